@@ -1,0 +1,1 @@
+"""Motion exporters: USD (UsdSkel), BVH, glTF/GLB. Installed as ``pgr2m.exporters``."""

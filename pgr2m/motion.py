@@ -1,0 +1,158 @@
+"""``Motion``: the one small record handed from the model to the exporters and the renderer.
+
+A Motion is joint names, parents, world positions (T, J, 3) in metres with Y up, the frame rate, optional local
+rotations (T, J, 4) as (w, x, y, z) quaternions (conventions in :mod:`pgr2m.rotations`), and free-form metadata
+(text, seed, backend, model id, …). It is saved and loaded as ``.npz`` without pickles.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import InputError
+from .files import write_bytes_atomic
+from .skeleton import T2M, Skeleton
+
+__all__ = ["Motion", "MOTION_FORMAT_VERSION"]
+
+MOTION_FORMAT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Motion:
+    """A skeletal motion. ``positions`` (T, J, 3) float32 metres, Y up; ``rotations`` (T, J, 4) or None."""
+
+    joint_names: tuple[str, ...]
+    parents: tuple[int, ...]
+    positions: np.ndarray
+    fps: float
+    rotations: np.ndarray | None = None
+    metadata: dict[str, Any] = field(default_factory=dict)
+    up_axis: str = "Y"
+    units: str = "m"
+
+    def __post_init__(self) -> None:
+        pos = np.asarray(self.positions, dtype=np.float32)
+        object.__setattr__(self, "positions", pos)
+        object.__setattr__(self, "joint_names", tuple(str(n) for n in self.joint_names))
+        object.__setattr__(self, "parents", tuple(int(p) for p in self.parents))
+        if pos.ndim != 3 or pos.shape[2] != 3:
+            raise InputError(f"Motion positions must have shape (T, J, 3); got {pos.shape}")
+        t, j, _ = pos.shape
+        if len(self.joint_names) != j or len(self.parents) != j:
+            raise InputError(
+                f"Motion has {j} joints in positions but {len(self.joint_names)} names and {len(self.parents)} parents"
+            )
+        for i, p in enumerate(self.parents):
+            if not (p == -1 and i == 0) and not (0 <= p < i):
+                raise InputError(
+                    f"Motion parents must list the root (-1) first and every parent before its child; "
+                    f"joint {i} ({self.joint_names[i]}) has parent {p}"
+                )
+        if not np.isfinite(pos).all():
+            bad = np.argwhere(~np.isfinite(pos))[0]
+            raise InputError(f"Motion positions contain NaN/inf (first at frame {bad[0]}, joint {bad[1]})")
+        if not (self.fps > 0 and np.isfinite(self.fps)):
+            raise InputError(f"Motion fps must be a positive number; got {self.fps}")
+        if self.rotations is not None:
+            rot = np.asarray(self.rotations, dtype=np.float32)
+            if rot.shape != (t, j, 4):
+                raise InputError(f"Motion rotations must have shape {(t, j, 4)}; got {rot.shape}")
+            object.__setattr__(self, "rotations", rot)
+        if self.up_axis != "Y" or self.units != "m":
+            raise InputError("Motion positions are always metres with Y up; convert at the format boundary")
+
+    # ------------------------------------------------------------------ constructors and views
+    @classmethod
+    def from_joints(
+        cls, positions: np.ndarray, fps: float = 20.0, skeleton: Skeleton = T2M, **metadata: Any
+    ) -> Motion:
+        """A motion on a known skeleton (default HumanML3D's 22 joints) from positions (T, J, 3)."""
+        return cls(skeleton.joint_names, skeleton.parents, np.asarray(positions), float(fps), metadata=dict(metadata))
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.positions.shape[0])
+
+    @property
+    def num_joints(self) -> int:
+        return int(self.positions.shape[1])
+
+    @property
+    def duration_s(self) -> float:
+        return self.num_frames / self.fps
+
+    def with_metadata(self, **extra: Any) -> Motion:
+        return replace(self, metadata={**self.metadata, **extra})
+
+    def frames(self, start: int, stop: int) -> Motion:
+        rot = None if self.rotations is None else self.rotations[start:stop]
+        return replace(self, positions=self.positions[start:stop], rotations=rot)
+
+    # ------------------------------------------------------------------ .npz
+    def to_npz_bytes(self) -> bytes:
+        arrays: dict[str, np.ndarray] = {
+            "format_version": np.array(MOTION_FORMAT_VERSION, dtype=np.int64),
+            "joint_names": np.array(self.joint_names, dtype=np.str_),
+            "parents": np.array(self.parents, dtype=np.int64),
+            "positions": self.positions,
+            "fps": np.array(self.fps, dtype=np.float64),
+            "metadata_json": np.array(json.dumps(self.metadata, sort_keys=True, default=_json_default)),
+        }
+        if self.rotations is not None:
+            arrays["rotations"] = self.rotations
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **arrays)
+        return buf.getvalue()
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write ``path`` (.npz) atomically."""
+        return write_bytes_atomic(path, self.to_npz_bytes())
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> Motion:
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                missing = {"joint_names", "parents", "positions", "fps"} - set(z.files)
+                if missing:
+                    raise InputError(
+                        f"{path}: not a pgr2m Motion file (missing {', '.join(sorted(missing))}); "
+                        "expected an .npz written by Motion.save"
+                    )
+                version = int(z["format_version"]) if "format_version" in z.files else 1
+                if version > MOTION_FORMAT_VERSION:
+                    raise InputError(f"{path}: Motion format version {version} is newer than this pgr2m reads "
+                                     f"({MOTION_FORMAT_VERSION})")
+                meta = json.loads(str(z["metadata_json"])) if "metadata_json" in z.files else {}
+                return cls(
+                    tuple(z["joint_names"].tolist()),
+                    tuple(z["parents"].tolist()),
+                    z["positions"],
+                    float(z["fps"]),
+                    rotations=z["rotations"] if "rotations" in z.files else None,
+                    metadata=meta,
+                )
+        except FileNotFoundError:
+            raise InputError(f"{path}: no such file") from None
+        except (OSError, ValueError) as exc:
+            if isinstance(exc, InputError):
+                raise
+            raise InputError(f"{path}: cannot read as a Motion .npz ({exc})") from exc
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"metadata value of type {type(obj).__name__} is not JSON-serialisable")

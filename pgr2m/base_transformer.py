@@ -1,0 +1,273 @@
+"""The Base Transformer (paper Sec. III-F, eq. 9; architecture.md §4): text → pose-code frames.
+
+Decoder-only GPT, pre-LN, causal over the whole sequence ``[P condition tokens | t motion tokens]``:
+
+* condition tokens: ``cond_emb`` Linear(D_text → D) of the text prefix (sentence, keywords…), row 0 valid;
+* motion tokens: ``tok_emb`` Linear(394 → D) of a 394-dim row = 392 pose codes + END (392) + PAD (393);
+* a fixed sinusoidal position encoding added to **all** tokens (conditions included), as the reference;
+* head: final LayerNorm + Linear(D → 394), no bias: N + 1 Bernoulli logits (+ the PAD column).
+
+Training (§4.3): target = the (max_tokens + 1)-row block [codes… | END | PAD…]; input = its first rows
+(teacher forcing); the logit at position P − 1 + i predicts row i; BCE-with-logits averaged over the rows
+up to and including END (all 394 columns), then over the batch. Optional input corruption re-projected to
+one code per category (:func:`corrupt_rows`).
+
+Sampling (§4.4): per category one code (argmax, or a softmax sample at ``temperature``), END by sigmoid > 0.5.
+A :class:`~pgr2m.transformer_blocks.KVCache` makes T′ steps cost T′ incremental steps; ``use_cache=False``
+re-runs the whole prefix every step (the reference behaviour) and must give the same codes. Deviation: END is
+ignored at step 0 (a motion has at least one token). No classifier-free guidance (the reference has none).
+
+Shapes: B batch, P prefix length, T′ (Tl) pose-code frames, R = max_tokens + 1 rows, D width.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from .errors import InputError
+from .posecodes import CATEGORIES, NUM_CODES
+from .transformer_blocks import Block, KVCache, causal_attend, init_gpt_weights, sinusoid_table
+
+__all__ = [
+    "BaseTransformerConfig", "BASE_CONFIGS", "BaseTransformer", "BaseSample",
+    "END", "PAD", "TOKEN_DIM", "token_rows", "project_to_codes", "corrupt_rows", "base_loss",
+]
+
+END = NUM_CODES          # 392: the END column (paper's N + 1)
+PAD = NUM_CODES + 1      # 393: the PAD column (code only, architecture.md §1.8)
+TOKEN_DIM = NUM_CODES + 2  # 394
+
+
+@dataclass(frozen=True)
+class BaseTransformerConfig:
+    width: int = 1024          # embed_dim_gpt 1024 (§4.1)
+    layers: int = 18           # 9 "trans_base" + 9 "trans_head" blocks (§4.1, §9 #9)
+    heads: int = 16            # n_head_gpt 16, 64 per head (§4.1)
+    mlp_ratio: int = 4         # ff_rate 4 (§4.1)
+    dropout: float = 0.1       # drop_out_rate 0.1 (§4.1)
+    cond_dim: int = 512        # clip_dim 512: CLIP ViT-B/32 (§4.2); set from the text encoder
+    cond_len: int = 12         # sentence + 11 keywords (§4.2); 1 = sentence only (KIT †)
+    max_tokens: int = 50       # 50 code frames = 200 frames; block size 62 = 12 + 50 (§1.8, §4.1)
+    use_keywords: bool = False  # prefix = sentence + keywords (the paper) or sentence + text tokens (ours)
+
+
+BASE_CONFIGS: dict[str, BaseTransformerConfig] = {
+    "paper": BaseTransformerConfig(),
+    # trains on a 2-core CPU in about an hour; MiniLM text (384-d): sentence + up to 15 word tokens
+    "small": BaseTransformerConfig(width=256, layers=4, heads=4, dropout=0.1, cond_dim=384, cond_len=16),
+    "tiny": BaseTransformerConfig(width=32, layers=2, heads=2, dropout=0.0, cond_dim=16, cond_len=4,
+                                  max_tokens=12),
+}
+
+
+class BaseSample(NamedTuple):
+    """Sampled pose codes: codes (B, T′, 392) bool (rows ≥ lengths[b] all False), lengths (B,) int64."""
+
+    codes: torch.Tensor
+    lengths: torch.Tensor
+
+
+# ---------------------------------------------------------------------------------------- token layout
+
+def _category_groups() -> list[torch.Tensor]:
+    """Code ids per category, grouped by bin count: each (n_categories, bins) int64."""
+    by_size: dict[int, list[list[int]]] = {}
+    for c in CATEGORIES:
+        by_size.setdefault(c.num_bins, []).append(list(range(c.code_start, c.code_start + c.num_bins)))
+    return [torch.tensor(v) for _, v in sorted(by_size.items())]
+
+
+_GROUPS = _category_groups()
+
+
+def project_to_codes(values: torch.Tensor) -> torch.Tensor:
+    """One code per category: (…, ≥392) scores → (…, 392) one-hot per category (float, exactly 70 ones)."""
+    scores = values[..., :NUM_CODES]
+    out = torch.zeros_like(scores)
+    for idx in _GROUPS:                                      # idx (n_cat, bins) code ids
+        idx = idx.to(scores.device)
+        picked = scores[..., idx].argmax(-1, keepdim=True)   # (…, n_cat, 1) bin within the category
+        code = idx.expand(*picked.shape[:-1], idx.shape[1]).gather(-1, picked).squeeze(-1)  # (…, n_cat)
+        out.scatter_(-1, code, 1.0)
+    return out
+
+
+def token_rows(codes: torch.Tensor, lengths: torch.Tensor, rows: int) -> torch.Tensor:
+    """The (B, rows, 394) block: codes for i < n, END at row n, PAD after (architecture.md §1.8).
+
+    codes (B, T′, 392) bool/float with T′ ≥ max(lengths); lengths (B,) with n < rows.
+    """
+    b = codes.shape[0]
+    if codes.shape[-1] != NUM_CODES:
+        raise InputError(f"pose codes need {NUM_CODES} columns; got shape {tuple(codes.shape)}")
+    if int(lengths.max()) >= rows:
+        raise InputError(f"a sequence of {int(lengths.max())} tokens does not fit {rows} rows (END included)")
+    out = torch.zeros(b, rows, TOKEN_DIM)
+    t = min(codes.shape[1], rows)
+    i = torch.arange(rows).unsqueeze(0)                      # (1, R)
+    n = lengths.view(-1, 1)
+    out[:, :t, :NUM_CODES] = codes[:, :t].float() * (i[:, :t] < n).unsqueeze(-1)
+    out[..., END] = (i == n).float()
+    out[..., PAD] = (i > n).float()
+    return out
+
+
+def corrupt_rows(rows: torch.Tensor, pkeep: float, generator: torch.Generator | None = None) -> torch.Tensor:
+    """Scheduled-sampling corruption (§4.3): keep each entry with probability ``pkeep``, else N(0, 1); then
+    re-project each category to a one-hot by argmax and END/PAD to value > 0. rows (B, R, 394) → same."""
+    keep = torch.rand(rows.shape, generator=generator) < pkeep
+    noisy = torch.where(keep, rows, torch.randn(rows.shape, generator=generator))
+    out = torch.zeros_like(rows)
+    motion = rows[..., NUM_CODES:].sum(-1, keepdim=True) == 0      # END/PAD rows keep no codes
+    out[..., :NUM_CODES] = project_to_codes(noisy) * motion
+    out[..., NUM_CODES:] = (noisy[..., NUM_CODES:] > 0).float()
+    return out
+
+
+def base_loss(logits: torch.Tensor, target: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
+    """BCE-with-logits over rows 0..n_b (END included), all 394 columns; per-sample mean, then batch mean.
+
+    logits, target (B, R, 394); lengths (B,) motion tokens per sample.
+    """
+    r = logits.shape[1]
+    bce = F.binary_cross_entropy_with_logits(logits, target[:, :r], reduction="none").mean(-1)  # (B, R)
+    valid = (torch.arange(r, device=logits.device).unsqueeze(0) <= lengths.view(-1, 1)).float()
+    return ((bce * valid).sum(1) / valid.sum(1)).mean()
+
+
+# ---------------------------------------------------------------------------------------------- model
+
+class BaseTransformer(nn.Module):
+    def __init__(self, config: BaseTransformerConfig):
+        super().__init__()
+        self.config = c = config
+        if c.cond_len < 1 or c.max_tokens < 1:
+            raise InputError(f"cond_len and max_tokens must be ≥ 1; got {c.cond_len}, {c.max_tokens}")
+        self.block_size = c.cond_len + c.max_tokens
+        self.cond_emb = nn.Linear(c.cond_dim, c.width)
+        self.tok_emb = nn.Linear(TOKEN_DIM, c.width)
+        self.blocks = nn.ModuleList(Block(c.width, c.heads, c.mlp_ratio, c.dropout) for _ in range(c.layers))
+        self.ln_f = nn.LayerNorm(c.width)
+        self.head = nn.Linear(c.width, TOKEN_DIM, bias=False)
+        self.apply(init_gpt_weights)
+        self.register_buffer("pos", sinusoid_table(self.block_size, c.width), persistent=False)
+
+    def _check_cond(self, cond: torch.Tensor, cond_mask: torch.Tensor) -> None:
+        c = self.config
+        if cond.dim() != 3 or cond.shape[1:] != (c.cond_len, c.cond_dim):
+            raise InputError(f"condition prefix must be (B, {c.cond_len}, {c.cond_dim}); "
+                             f"got {tuple(cond.shape)}")
+        if cond_mask.shape != cond.shape[:2] or not bool(cond_mask[:, 0].all()):
+            raise InputError("condition mask must be (B, P) bool with row 0 (the sentence) valid")
+
+    def _run(self, x: torch.Tensor, attend: torch.Tensor, cache: KVCache | None) -> torch.Tensor:
+        for i, block in enumerate(self.blocks):
+            x = block(x, attend, cache, i)
+        return self.head(self.ln_f(x))
+
+    def forward(self, cond: torch.Tensor, cond_mask: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
+        """cond (B, P, D_text), cond_mask (B, P), rows (B, t, 394), t ≤ max_tokens → logits (B, t + 1, 394).
+
+        Output i is the prediction of row i (from the prefix and rows < i); output 0 is read at the last valid
+        prefix position (the reference's position P − 1 when the prefix is full).
+        """
+        self._check_cond(cond, cond_mask)
+        p, t = cond.shape[1], rows.shape[1]
+        if t > self.config.max_tokens:
+            raise InputError(f"{t} input rows exceed max_tokens {self.config.max_tokens}")
+        x = torch.cat([self.cond_emb(cond), self.tok_emb(rows)], 1) + self.pos[: p + t]
+        valid = torch.cat([cond_mask, torch.ones(rows.shape[:2], dtype=torch.bool, device=rows.device)], 1)
+        logits = self._run(x, causal_attend(p + t, p + t, valid), None)
+        return torch.cat([self._last_prefix(logits, cond_mask).unsqueeze(1), logits[:, p:]], 1)
+
+    @staticmethod
+    def _last_prefix(logits: torch.Tensor, cond_mask: torch.Tensor) -> torch.Tensor:
+        """Row 0 is predicted at the last *valid* prefix position (B, 394) (padded prefixes end early)."""
+        last = cond_mask.long().cumsum(1).argmax(1)                      # index of the last True
+        return logits[torch.arange(logits.shape[0], device=logits.device), last]
+
+    # ------------------------------------------------------------------ incremental decoding (KV cache)
+
+    def start_cache(self, cond: torch.Tensor, cond_mask: torch.Tensor) -> tuple[KVCache, torch.Tensor]:
+        """Run the prefix once; returns the cache and the logits (B, 394) of row 0."""
+        self._check_cond(cond, cond_mask)
+        c = self.config
+        b, p = cond.shape[:2]
+        cache = KVCache(c.layers, b, c.heads, self.block_size, c.width // c.heads, cond.dtype, cond.device)
+        cache.valid[:, :p] = cond_mask
+        x = self.cond_emb(cond) + self.pos[:p]
+        logits = self._run(x, causal_attend(p, p, cache.valid[:, :p]), cache)
+        cache.advance(p, cond_mask)
+        return cache, self._last_prefix(logits, cond_mask)
+
+    def step_cache(self, cache: KVCache, row: torch.Tensor) -> torch.Tensor:
+        """Feed one row (B, 394); returns the logits (B, 394) of the next row."""
+        at = cache.length
+        x = self.tok_emb(row).unsqueeze(1) + self.pos[at: at + 1]
+        cache.valid[:, at] = True
+        logits = self._run(x, causal_attend(1, at + 1, cache.valid[:, : at + 1]), cache)
+        cache.advance(1)
+        return logits[:, -1]
+
+    # -------------------------------------------------------------------------------------- sampling
+
+    @torch.no_grad()
+    def sample(self, cond: torch.Tensor, cond_mask: torch.Tensor, *, lengths: torch.Tensor | None = None,
+               max_tokens: int | None = None, greedy: bool = True, temperature: float = 1.0,
+               generator: torch.Generator | None = None, use_cache: bool = True) -> BaseSample:
+        """Autoregressive pose codes for a batch of prefixes.
+
+        ``lengths`` (B,) forces each sample's token count (END is then ignored); otherwise a sample ends at
+        its first END (never at step 0) or at ``max_tokens``. Greedy = per-category argmax; otherwise a
+        softmax sample per category at ``temperature`` from ``generator`` (Gumbel-max; seeded = repeatable).
+        """
+        c = self.config
+        b = cond.shape[0]
+        limit = int(max_tokens or c.max_tokens)
+        if lengths is not None:
+            lengths = torch.as_tensor(lengths, dtype=torch.long).view(-1)
+            if lengths.shape[0] != b or int(lengths.min()) < 1:
+                raise InputError(f"lengths must be {b} positive token counts; got {lengths.tolist()}")
+            limit = int(lengths.max())
+        if not 1 <= limit <= c.max_tokens:
+            raise InputError(f"a motion of {limit} tokens is outside 1..{c.max_tokens} for this model")
+        if not greedy and temperature <= 0:
+            raise InputError(f"temperature must be > 0; got {temperature}")
+        was_training = self.training
+        self.eval()
+        rows = torch.zeros(b, limit, TOKEN_DIM, device=cond.device)
+        ended = torch.zeros(b, dtype=torch.bool, device=cond.device)
+        out_len = torch.full((b,), limit, dtype=torch.long, device=cond.device)
+        cache, logits = self.start_cache(cond, cond_mask) if use_cache else (None, None)
+        for t in range(limit):
+            if not use_cache:
+                logits = self.forward(cond, cond_mask, rows[:, :t])[:, -1]
+            scores = logits[:, :NUM_CODES].float()
+            if not greedy:
+                u = torch.rand(scores.shape, generator=generator, device=scores.device).clamp_(1e-20, 1.0)
+                scores = scores / temperature - torch.log(-torch.log(u))
+            row = torch.zeros(b, TOKEN_DIM, device=cond.device)
+            row[:, :NUM_CODES] = project_to_codes(scores)
+            if lengths is not None:
+                stop = t >= lengths
+            else:
+                stop = (logits[:, END] > 0) & (t > 0)
+            newly = stop & ~ended
+            out_len[newly] = t
+            ended |= stop
+            if bool(ended.all()):
+                break
+            row[ended] = 0
+            rows[:, t] = row
+            if use_cache and t + 1 < limit:
+                logits = self.step_cache(cache, row)
+        self.train(was_training)
+        n = int(out_len.max())
+        codes = rows[:, :n, :NUM_CODES] > 0.5
+        codes &= (torch.arange(n, device=cond.device).view(1, -1, 1) < out_len.view(-1, 1, 1))
+        return BaseSample(codes, out_len)

@@ -1,1 +1,35 @@
-"""The pose parser (paper Sec. III-B): 70 pose categories, 392 pose codes."""
+"""The pose parser (paper Sec. III-B): 70 pose categories, 392 pose codes.
+
+Contents:
+
+* :mod:`.tables` — the typed rules: 7 kinds (thresholds, noise, bin labels), 70 categories (joints, our names,
+  the official codebook labels with the 31–33 fix noted), code names;
+* :mod:`.measure` — the 27-joint array and the 70 raw measurements, vectorised in torch;
+* :mod:`.binning` — deterministic binning (jitter only with a ``torch.Generator``), multi-hot ↔ bins;
+* :mod:`.parser` — :func:`parse` joints → :class:`PoseCodes`, the "body" and "official" conventions;
+* :mod:`.editing` — "left elbow: straight" specs and span edits of the bins (the inverse path for editing);
+* :mod:`.timeline` — a categories × time picture (matplotlib, optional).
+"""
+
+from .binning import bins_to_multihot, multihot_to_bins
+from .parser import MIRRORED_CATEGORIES, MODEL_STRIDE, PARSER_FPS, PoseCodes, convert_bins, parse
+from .tables import (
+    CATEGORIES,
+    KINDS,
+    NUM_CATEGORIES,
+    NUM_CODES,
+    Category,
+    Kind,
+    KindName,
+    category_names,
+    code_names,
+    official_category_names,
+    official_code_names,
+)
+
+__all__ = [
+    "parse", "PoseCodes", "convert_bins", "MODEL_STRIDE", "PARSER_FPS", "MIRRORED_CATEGORIES",
+    "NUM_CODES", "NUM_CATEGORIES", "CATEGORIES", "KINDS", "Category", "Kind", "KindName",
+    "code_names", "category_names", "official_code_names", "official_category_names",
+    "bins_to_multihot", "multihot_to_bins",
+]

@@ -1,0 +1,135 @@
+"""Refine Transformer: stage sampling, stage history, bidirectional + padding masks, tying, keep, fitting."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+import torch
+
+from pgr2m.base_transformer import BASE_CONFIGS, BaseTransformer, project_to_codes
+from pgr2m.errors import InputError
+from pgr2m.posecodes import NUM_CODES
+from pgr2m.refine_transformer import (
+    REFINE_CONFIGS,
+    RefineTransformer,
+    refine_loss,
+    sample_training_stages,
+    stage_probabilities,
+)
+
+TINY = dataclasses.replace(REFINE_CONFIGS["tiny"], num_stages=3)
+
+
+def _model(seed=0, cfg=TINY):
+    torch.manual_seed(seed)
+    return RefineTransformer(cfg).eval()
+
+
+def _inputs(b=2, t=6, seed=1, cfg=TINY):
+    g = torch.Generator().manual_seed(seed)
+    cond = torch.randn(b, cfg.cond_len, cfg.cond_dim, generator=g)
+    mask = torch.ones(b, cfg.cond_len, dtype=torch.bool)
+    pose = project_to_codes(torch.randn(b, t, NUM_CODES, generator=g)) > 0.5
+    residual = torch.randint(0, cfg.codebook_size, (b, cfg.num_stages, t), generator=g)
+    lengths = torch.tensor([t] + [t - 2] * (b - 1))
+    return cond, mask, pose, residual, lengths
+
+
+def test_stage_probabilities_match_the_reference_and_the_sampler():
+    p = stage_probabilities(6)
+    assert torch.allclose(p, torch.tensor([0.287, 0.219, 0.160, 0.139, 0.130, 0.064], dtype=torch.float64),
+                          atol=6e-4)
+    assert abs(float(p.sum()) - 1.0) < 1e-12
+    s = sample_training_stages(200_000, 6, torch.Generator().manual_seed(0))
+    freq = torch.bincount(s, minlength=6).double() / s.numel()
+    assert torch.allclose(freq, p, atol=4e-3)
+    assert stage_probabilities(1).tolist() == [1.0]
+
+
+def test_stage_s_reads_only_earlier_stages():
+    model = _model()
+    cond, mask, pose, residual, lengths = _inputs()
+    stage = torch.tensor([1, 1])
+    base = model(cond, mask, pose, residual, stage, lengths)
+    assert base.shape == (2, 6, TINY.codebook_size)
+    later = residual.clone()
+    later[:, 1:] = (later[:, 1:] + 1) % TINY.codebook_size          # stages ≥ 1 are not inputs of stage 1
+    assert torch.equal(model(cond, mask, pose, later, stage, lengths), base)
+    earlier = residual.clone()
+    earlier[:, 0] = (earlier[:, 0] + 1) % TINY.codebook_size
+    assert not torch.allclose(model(cond, mask, pose, earlier, stage, lengths), base)
+    assert torch.equal(model(cond, mask, pose, earlier, torch.tensor([0, 0]), lengths),
+                       model(cond, mask, pose, residual, torch.tensor([0, 0]), lengths))
+
+
+def test_bidirectional_but_padding_is_invisible():
+    model = _model()
+    cond, mask, pose, residual, lengths = _inputs()
+    stage = torch.tensor([2, 2])
+    base = model(cond, mask, pose, residual, stage, lengths)
+    late = pose.clone()
+    late[:, 3] = project_to_codes(torch.randn(2, NUM_CODES)) > 0.5
+    moved = model(cond, mask, late, residual, stage, lengths)
+    assert not torch.allclose(moved[:, :3], base[:, :3])           # a later token changes earlier outputs
+    pad = pose.clone()
+    pad[1, 4:] = ~pad[1, 4:]                                        # sample 1 has 4 valid tokens
+    out = model(cond, mask, pad, residual, stage, lengths)
+    assert torch.allclose(out[1, :4], base[1, :4], atol=1e-6)
+
+
+def test_output_uses_the_tied_tables():
+    model = _model()
+    names = [n for n, _ in model.named_parameters()]
+    assert "codes" in names and not any("head" in n for n in names)
+    cond, mask, pose, residual, lengths = _inputs()
+    stage = torch.tensor([0, 0])
+    base = model(cond, mask, pose, residual, stage, lengths)
+    with torch.no_grad():
+        model.codes[0, 3] += 1.0                                    # a stage-0 code row: its logit moves
+    out = model(cond, mask, pose, residual, stage, lengths)
+    assert not torch.allclose(out[..., 3], base[..., 3])
+    assert torch.allclose(out[..., :3], base[..., :3])
+
+
+def test_predict_keep_padding_and_seeds():
+    model = _model()
+    cond, mask, pose, residual, lengths = _inputs()
+    a = model.predict(cond, mask, pose, lengths)
+    assert a.shape == (2, TINY.num_stages, 6) and a.dtype == torch.long
+    assert torch.all(a[1, :, 4:] == 0)
+    keep_mask = torch.zeros(2, 6, dtype=torch.bool)
+    keep_mask[:, :2] = True
+    kept = model.predict(cond, mask, pose, lengths, keep=residual, keep_mask=keep_mask)
+    assert torch.equal(kept[:, :, :2], residual[:, :, :2])
+    s1 = model.predict(cond, mask, pose, lengths, greedy=False, generator=torch.Generator().manual_seed(3))
+    s2 = model.predict(cond, mask, pose, lengths, greedy=False, generator=torch.Generator().manual_seed(3))
+    assert torch.equal(s1, s2)
+    with pytest.raises(InputError, match="stage indices"):
+        model(cond, mask, pose, residual, torch.tensor([0, 3]), lengths)
+
+
+def test_pose_embedding_copied_from_the_base_model_and_frozen():
+    base = BaseTransformer(dataclasses.replace(BASE_CONFIGS["tiny"], width=TINY.width))
+    model = _model()
+    model.init_pose_embedding(base)
+    assert torch.equal(model.pose_emb.weight, base.tok_emb.weight)
+    assert not model.pose_emb.weight.requires_grad
+    with pytest.raises(InputError, match="width"):
+        _model(cfg=dataclasses.replace(TINY, width=48, heads=2)).init_pose_embedding(base)
+
+
+def test_training_steps_fit_one_sample():
+    torch.manual_seed(0)
+    model = RefineTransformer(TINY)
+    cond, mask, pose, residual, lengths = _inputs(b=1, t=5)
+    opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
+    g = torch.Generator().manual_seed(0)
+    for _ in range(120):
+        stage = sample_training_stages(1, TINY.num_stages, g)
+        logits = model.train()(cond, mask, pose, residual, stage, lengths)
+        loss = refine_loss(logits, residual[torch.arange(1), stage], lengths)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert torch.equal(model.predict(cond, mask, pose, lengths), residual)

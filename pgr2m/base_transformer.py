@@ -22,6 +22,7 @@ Shapes: B batch, P prefix length, T′ (Tl) pose-code frames, R = max_tokens + 1
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -35,7 +36,7 @@ from .transformer_blocks import Block, KVCache, causal_attend, init_gpt_weights,
 
 __all__ = [
     "BaseTransformerConfig", "BASE_CONFIGS", "BaseTransformer", "BaseSample",
-    "END", "PAD", "TOKEN_DIM", "token_rows", "project_to_codes", "corrupt_rows", "base_loss",
+    "END", "PAD", "TOKEN_DIM", "token_rows", "project_to_codes", "corrupt_rows", "base_loss", "gumbel_noise",
 ]
 
 END = NUM_CODES          # 392: the END column (paper's N + 1)
@@ -140,6 +141,22 @@ def base_loss(logits: torch.Tensor, target: torch.Tensor, lengths: torch.Tensor)
     return ((bce * valid).sum(1) / valid.sum(1)).mean()
 
 
+def gumbel_noise(shape: tuple[int, ...], generator: torch.Generator | Sequence[torch.Generator] | None,
+                 device: torch.device | str = "cpu") -> torch.Tensor:
+    """Gumbel(0, 1) noise of ``shape`` (B, …): argmax(logits/T + noise) is a softmax(logits/T) sample.
+
+    With a list of B generators, row b is drawn from generator b alone (shape[1:] values per call), so a row's
+    draws do not depend on which other rows share its batch.
+    """
+    if generator is None or isinstance(generator, torch.Generator):
+        u = torch.rand(shape, generator=generator)
+    else:
+        if len(generator) != shape[0]:
+            raise InputError(f"{len(generator)} generators for a batch of {shape[0]}")
+        u = torch.stack([torch.rand(shape[1:], generator=g) for g in generator])
+    return -torch.log(-torch.log(u.clamp_(1e-20, 1.0 - 1e-7))).to(device)
+
+
 # ---------------------------------------------------------------------------------------------- model
 
 class BaseTransformer(nn.Module):
@@ -219,7 +236,8 @@ class BaseTransformer(nn.Module):
     @torch.no_grad()
     def sample(self, cond: torch.Tensor, cond_mask: torch.Tensor, *, lengths: torch.Tensor | None = None,
                max_tokens: int | None = None, greedy: bool = True, temperature: float = 1.0,
-               generator: torch.Generator | None = None, use_cache: bool = True) -> BaseSample:
+               generator: torch.Generator | Sequence[torch.Generator] | None = None,
+               use_cache: bool = True) -> BaseSample:
         """Autoregressive pose codes for a batch of prefixes.
 
         ``lengths`` (B,) forces each sample's token count (END is then ignored); otherwise a sample ends at
@@ -249,8 +267,7 @@ class BaseTransformer(nn.Module):
                 logits = self.forward(cond, cond_mask, rows[:, :t])[:, -1]
             scores = logits[:, :NUM_CODES].float()
             if not greedy:
-                u = torch.rand(scores.shape, generator=generator, device=scores.device).clamp_(1e-20, 1.0)
-                scores = scores / temperature - torch.log(-torch.log(u))
+                scores = scores / temperature + gumbel_noise(scores.shape, generator, scores.device)
             row = torch.zeros(b, TOKEN_DIM, device=cond.device)
             row[:, :NUM_CODES] = project_to_codes(scores)
             if lengths is not None:

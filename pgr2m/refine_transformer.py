@@ -23,13 +23,14 @@ Shapes: B batch, P prefix, T′ (Tl) motion tokens, S stages, K codes per stage,
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .base_transformer import TOKEN_DIM, BaseTransformer
+from .base_transformer import TOKEN_DIM, BaseTransformer, gumbel_noise
 from .errors import InputError
 from .posecodes import NUM_CODES
 from .transformer_blocks import Block, init_gpt_weights, sinusoid_table
@@ -160,7 +161,8 @@ class RefineTransformer(nn.Module):
 
     @torch.no_grad()
     def predict(self, cond: torch.Tensor, cond_mask: torch.Tensor, pose: torch.Tensor, lengths: torch.Tensor,
-                *, greedy: bool = True, temperature: float = 1.0, generator: torch.Generator | None = None,
+                *, greedy: bool = True, temperature: float = 1.0,
+                generator: torch.Generator | Sequence[torch.Generator] | None = None,
                 keep: torch.Tensor | None = None, keep_mask: torch.Tensor | None = None) -> torch.Tensor:
         """Residual indices (B, S, T′) int64, stage by stage; positions ≥ lengths[b] are 0.
 
@@ -183,9 +185,9 @@ class RefineTransformer(nn.Module):
             logits = self.forward(cond, cond_mask, pose, residual, stage, lengths).float()
             if greedy:
                 pick = logits.argmax(-1)
-            else:
-                u = torch.rand(logits.shape, generator=generator, device=logits.device).clamp_(1e-20, 1.0)
-                pick = (logits / temperature - torch.log(-torch.log(u))).argmax(-1)
+            else:   # noise of a fixed (max_tokens, K) per row and stage: draws do not depend on T′
+                noise = gumbel_noise((b, c.max_tokens, c.codebook_size), generator, logits.device)[:, :t]
+                pick = (logits / temperature + noise).argmax(-1)
             if keep is not None:
                 pick = torch.where(keep_mask, keep[:, s].to(pick.device), pick)
             residual[:, s] = pick * valid

@@ -195,3 +195,14 @@ def test_a_few_steps_fit_one_sequence():
     s = model.sample(cond, mask)
     assert s.lengths.tolist() == [3]
     assert torch.equal(s.codes[0], target[0, :3, :NUM_CODES] > 0.5)
+
+
+def test_per_row_generators_make_a_row_independent_of_its_batch():
+    model = _model(5)
+    cond, mask = _cond(3)
+    gens = [torch.Generator().manual_seed(s) for s in (11, 12, 13)]
+    batch = model.sample(cond, mask, greedy=False, generator=gens)
+    alone = model.sample(cond[1:2], mask[1:2], greedy=False, generator=[torch.Generator().manual_seed(12)])
+    n = int(alone.lengths[0])
+    assert int(batch.lengths[1]) == n
+    assert torch.equal(batch.codes[1, :n], alone.codes[0, :n])

@@ -1,1 +1,176 @@
-"""Motion exporters: USD (UsdSkel), BVH, glTF/GLB. Installed as ``pgr2m.exporters``."""
+"""Motion exporters: USD (UsdSkel), BVH, glTF/GLB. Installed as ``pgr2m.exporters``.
+
+Contents
+--------
+* :func:`export` — ``export(motion, path, target=None, **options) -> Path``: write a Motion to ``path``, the
+  format chosen by the extension (``.bvh``, ``.usda``, ``.usdc``, ``.usd``, ``.usdz``, ``.glb``, ``.gltf``),
+  atomically.
+* :func:`to_bvh` (→ str), :func:`to_usd_stage` (→ an in-memory ``pxr.Usd.Stage``), :func:`to_glb` (→ bytes),
+  :func:`to_gltf` (→ JSON text with the buffer embedded): the data, without touching the file system.
+* :func:`prepare` — the :class:`~.rig.Rig` (IK'd skeleton + animation in output units) an export would write.
+* ``presets`` — :class:`~.presets.ExportOptions` and the ``--target`` presets (blender, maya, unreal, unity,
+  omniverse, houdini); ``ik`` — rotations from positions; ``mannequin`` — the skinned procedural body mesh;
+  ``bvh_writer``, ``usd``, ``gltf`` — the writers (``gltf`` also has a small reader for round-trip tests).
+
+Options (keyword arguments, all optional; a target preset fills the ones not given): ``up_axis`` "Y"|"Z",
+``units`` "m"|"cm", ``fps`` (None = native, or e.g. 24/30/60), ``naming`` "smpl"|"humanik"|"mixamo",
+``root_motion`` "hips"|"in_place"|"ground", ``rotation_order`` (BVH, e.g. "ZXY"), ``rest_frame`` (prepend a
+T-pose frame), ``mannequin`` (mesh on/off), ``segments`` (mesh tessellation). docs/exporters.md has the
+details.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from pgr2m.errors import InputError
+from pgr2m.files import atomic_path
+from pgr2m.motion import Motion
+
+from .presets import PRESETS, TARGETS, ExportOptions, resolve_options
+from .rig import Rig, build_rig
+
+__all__ = [
+    "export",
+    "prepare",
+    "to_bvh",
+    "to_usd_stage",
+    "to_glb",
+    "to_gltf",
+    "FORMATS",
+    "TARGETS",
+    "PRESETS",
+    "ExportOptions",
+    "Rig",
+    "resolve_options",
+]
+
+log = logging.getLogger(__name__)
+
+# extension → format name
+FORMATS: dict[str, str] = {
+    ".bvh": "bvh",
+    ".usda": "usd",
+    ".usdc": "usd",
+    ".usd": "usd",
+    ".usdz": "usdz",
+    ".glb": "glb",
+    ".gltf": "gltf",
+}
+
+
+def _check_motion(motion: Any) -> Motion:
+    if not isinstance(motion, Motion):
+        raise InputError(
+            f"export needs a pgr2m Motion; got {type(motion).__name__} (load files with "
+            "pgr2m.motion_io.load_motion)"
+        )
+    return motion
+
+
+def _options(target: str | None, options: dict[str, Any] | ExportOptions) -> ExportOptions:
+    if isinstance(options, ExportOptions):
+        return options
+    return resolve_options(target, **options)
+
+
+def prepare(motion: Motion, target: str | None = None, **options: Any) -> Rig:
+    """The rig (skeleton, rest pose, animation in output units/axes) an export with these options writes."""
+    return build_rig(_check_motion(motion), _options(target, options))
+
+
+def _bvh_options(opts: ExportOptions) -> ExportOptions:
+    if opts.root_motion == "ground":
+        log.warning("BVH has position channels on the root only: root_motion 'ground' is written as 'hips'")
+        return replace(opts, root_motion="hips")
+    return opts
+
+
+def to_bvh(motion: Motion, target: str | None = None, **options: Any) -> str:
+    """The BVH text for ``motion``."""
+    from .bvh_writer import bvh_text
+
+    opts = _bvh_options(_options(target, options))
+    return bvh_text(build_rig(_check_motion(motion), opts), opts.rotation_order)
+
+
+def to_usd_stage(motion: Motion, target: str | None = None, **options: Any):
+    """An in-memory ``pxr.Usd.Stage`` with the SkelRoot, Skeleton, SkelAnimation and skinned mannequin."""
+    from .usd import usd_stage
+
+    opts = _options(target, options)
+    return usd_stage(build_rig(_check_motion(motion), opts), opts)
+
+
+def _gltf_options(opts: ExportOptions) -> ExportOptions:
+    if opts.up_axis != "Y" or opts.units != "m":
+        log.warning(
+            "glTF is always Y up in metres (the importer converts): ignoring up_axis=%s units=%s",
+            opts.up_axis,
+            opts.units,
+        )
+        return replace(opts, up_axis="Y", units="m")
+    return opts
+
+
+def to_glb(motion: Motion, target: str | None = None, **options: Any) -> bytes:
+    """The binary glTF (GLB) for ``motion``."""
+    from .gltf import glb_bytes
+
+    opts = _gltf_options(_options(target, options))
+    return glb_bytes(build_rig(_check_motion(motion), opts), opts)
+
+
+def to_gltf(motion: Motion, target: str | None = None, **options: Any) -> str:
+    """The glTF JSON for ``motion``, its buffer embedded as a base64 data URI (one self-contained file)."""
+    from .gltf import gltf_text
+
+    opts = _gltf_options(_options(target, options))
+    return gltf_text(build_rig(_check_motion(motion), opts), opts)
+
+
+def export(motion: Motion, path: str | os.PathLike, target: str | None = None, **options: Any) -> Path:
+    """Write ``motion`` to ``path`` in the format of its extension (see :data:`FORMATS`), atomically.
+
+    ``target`` is a preset name (:data:`TARGETS`) or None; ``options`` override it (see the module docstring).
+    Returns the path written. Raises :class:`~pgr2m.errors.InputError` for an unknown extension, an unknown
+    option or target, and motions that cannot be exported (NaNs, zero-length bones, fewer than 2 frames).
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in FORMATS:
+        raise InputError(
+            f"{path}: unknown export format {suffix or '(no extension)'!r}; expected one of "
+            f"{', '.join(FORMATS)}"
+        )
+    motion = _check_motion(motion)
+    opts = _options(target, options)
+    fmt = FORMATS[suffix]
+    if fmt == "bvh":
+        text = to_bvh(motion, **_as_kwargs(opts))
+        with atomic_path(path) as tmp:
+            tmp.write_text(text, encoding="utf-8")
+    elif fmt == "glb":
+        data = to_glb(motion, **_as_kwargs(opts))
+        with atomic_path(path) as tmp:
+            tmp.write_bytes(data)
+    elif fmt == "gltf":
+        text = to_gltf(motion, **_as_kwargs(opts))
+        with atomic_path(path) as tmp:
+            tmp.write_text(text, encoding="utf-8")
+    else:
+        from .usd import save_stage
+
+        stage = to_usd_stage(motion, **_as_kwargs(opts))
+        with atomic_path(path) as tmp:
+            save_stage(stage, tmp, usdz=(fmt == "usdz"))
+    log.info("wrote %s", path)
+    return path
+
+
+def _as_kwargs(opts: ExportOptions) -> dict[str, Any]:
+    return {f: getattr(opts, f) for f in ExportOptions.__dataclass_fields__}

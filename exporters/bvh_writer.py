@@ -1,0 +1,119 @@
+"""BVH: HIERARCHY (with End Sites) and MOTION, written from a :class:`~.rig.Rig`.
+
+* Position channels on the root only (``Xposition Yposition Zposition``), then the rotation channels in the
+  chosen intrinsic order (``"ZXY"`` → ``Zrotation Xrotation Yrotation``, R = Rz·Rx·Ry, as
+  :mod:`pgr2m.rotations`).
+* Angles in degrees, unwrapped along time: of the two Euler solutions of each rotation the one nearest the
+  previous frame is kept, shifted by whole turns, so curves never jump by 360° (or flip to the mirror
+  solution).
+* The root's OFFSET is zero and its position channels are its absolute position, the reading every importer
+  agrees on. Leaves end in an ``End Site`` half their bone's length further along the bone.
+* Units and up axis are those of the rig (metres or centimetres, Y or Z up); frame time is 1/fps.
+
+A ground root (root-motion mode ``"ground"``) would need position channels on the pelvis too, so BVH falls
+back to ``"hips"`` with a warning (see :func:`pgr2m.exporters.to_bvh`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+from pgr2m.rotations import matrix_to_euler, quat_to_matrix
+
+from .rig import Rig
+
+__all__ = ["bvh_text", "euler_curves", "END_SITE_RATIO"]
+
+END_SITE_RATIO = 0.5  # End Site offset = this × the leaf's incoming bone
+
+
+def euler_curves(rotations: np.ndarray, order: str) -> np.ndarray:
+    """Continuous intrinsic Euler angles (T, J, 3) in radians for quaternions (T, J, 4) and ``order``.
+
+    Frame 0 takes the principal solution (middle angle in [−90°, 90°]); each later frame takes whichever of
+    the two solutions, shifted by multiples of 2π per angle, is nearest (L2) to the previous frame's angles.
+    """
+    m = quat_to_matrix(torch.from_numpy(np.asarray(rotations, dtype=np.float64)))
+    e = matrix_to_euler(m, order).numpy()  # (T, J, 3)
+    alt = np.stack((e[..., 0] + math.pi, math.pi - e[..., 1], e[..., 2] + math.pi), axis=-1)
+    out = np.empty_like(e)
+    out[0] = e[0]
+    two_pi = 2 * math.pi
+    for t in range(1, e.shape[0]):
+        prev = out[t - 1]
+        best = None
+        best_d = None
+        for cand in (e[t], alt[t]):
+            c = cand + two_pi * np.round((prev - cand) / two_pi)
+            d = ((c - prev) ** 2).sum(-1)
+            if best is None:
+                best, best_d = c, d
+            else:
+                take = d < best_d - 1e-12
+                best = np.where(take[:, None], c, best)
+                best_d = np.where(take, d, best_d)
+        out[t] = best
+    return out
+
+
+def _fmt(x: float) -> str:
+    s = f"{x:.6f}"
+    return "0.000000" if s == "-0.000000" else s
+
+
+def bvh_text(rig: Rig, rotation_order: str = "ZXY") -> str:
+    """The BVH file for ``rig`` as text. ``rotation_order`` is one of pgr2m.rotations.EULER_ORDERS."""
+    order = rotation_order.upper()
+    rot_channels = " ".join(f"{axis}rotation" for axis in order)
+    children: list[list[int]] = [[] for _ in rig.parents]
+    for k, p in enumerate(rig.parents):
+        if p >= 0:
+            children[p].append(k)
+    roots = [k for k, p in enumerate(rig.parents) if p < 0]
+    if len(roots) != 1 or roots[0] != 0:
+        raise ValueError("BVH needs exactly one root joint, joint 0")
+    if set(rig.animated_translation) - {0}:
+        raise ValueError(
+            "BVH carries translation channels on the root only; rebuild the rig with root_motion='hips'"
+        )
+    lines: list[str] = ["HIERARCHY"]
+    channel_joints: list[int] = []  # depth-first order of joints = order of the channels in each frame line
+
+    def emit(k: int, depth: int) -> None:
+        pad = "\t" * depth
+        off = np.zeros(3) if k == 0 else rig.offsets[k]
+        lines.append(f"{pad}{'ROOT' if k == 0 else 'JOINT'} {rig.joint_names[k]}")
+        lines.append(f"{pad}{{")
+        lines.append(f"{pad}\tOFFSET {_fmt(off[0])} {_fmt(off[1])} {_fmt(off[2])}")
+        if k == 0:
+            lines.append(f"{pad}\tCHANNELS 6 Xposition Yposition Zposition {rot_channels}")
+        else:
+            lines.append(f"{pad}\tCHANNELS 3 {rot_channels}")
+        channel_joints.append(k)
+        for c in children[k]:
+            emit(c, depth + 1)
+        if not children[k]:
+            end = (
+                rig.offsets[k] * END_SITE_RATIO if k != 0 else np.array([0.0, 0.1 / rig.meters_per_unit, 0.0])
+            )
+            lines.append(f"{pad}\tEnd Site")
+            lines.append(f"{pad}\t{{")
+            lines.append(f"{pad}\t\tOFFSET {_fmt(end[0])} {_fmt(end[1])} {_fmt(end[2])}")
+            lines.append(f"{pad}\t}}")
+        lines.append(f"{pad}}}")
+
+    emit(0, 0)
+    angles = np.degrees(euler_curves(rig.rotations, order))  # (T, J, 3)
+    frame_values = np.concatenate(
+        (rig.translations[:, 0], angles[:, channel_joints].reshape(rig.num_frames, -1)), axis=1
+    )  # (T, 3 + 3J)
+    frame_values = np.where(np.abs(frame_values) < 5e-7, 0.0, frame_values)  # no "-0.000000"
+    lines.append("MOTION")
+    lines.append(f"Frames: {rig.num_frames}")
+    lines.append(f"Frame Time: {1.0 / rig.fps:.8f}")
+    fmt = " ".join(["%.6f"] * frame_values.shape[1])
+    lines.extend(fmt % tuple(row) for row in frame_values.tolist())
+    return "\n".join(lines) + "\n"

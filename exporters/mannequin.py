@@ -1,0 +1,193 @@
+"""The mannequin: a procedural, licence-free body mesh (one capsule per bone, a sphere for the head), skinned.
+
+Every exporter needs a body so that viewers show more than bones; the renderer may reuse it too. The mesh is
+built in the rest pose from joint positions (J, 3) and a parent array, nothing else: each bone parent→child
+gets a capsule whose vertices follow the parent joint (the joint whose rotation moves that bone), blending
+towards the child joint near the child end so that elbows and knees bend smoothly. Deterministic: same inputs
+→ same arrays.
+
+Shapes: V vertices, F triangles, J joints; ``joint_indices``/``joint_weights`` are (V, 4) (glTF's
+JOINTS_0/WEIGHTS_0 layout; unused slots have joint 0 and weight 0), weights sum to 1 per vertex.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+__all__ = ["MannequinConfig", "Mesh", "mannequin_mesh", "capsule"]
+
+INFLUENCES = 4
+
+
+@dataclass(frozen=True)
+class MannequinConfig:
+    """Look of the mannequin. Radii are metres; a bone's radius is ``radius_ratio`` × its length, clamped."""
+
+    segments: int = 12  # vertices around each capsule (tessellation); 12 → ~4k triangles for 22 joints
+    radius_ratio: float = 0.2
+    min_radius_m: float = 0.025
+    max_radius_m: float = 0.065
+    head_radius_m: float = 0.1  # a sphere on a joint whose name contains "head" (none when no such joint)
+    blend_start: float = (
+        0.75  # along a bone (0 parent … 1 child) where the child joint's weight starts rising
+    )
+    blend_max: float = 0.5  # the child joint's weight at the child end
+
+
+class Mesh(NamedTuple):
+    """A triangle mesh with linear-blend-skinning weights, in the rest pose."""
+
+    vertices: np.ndarray  # (V, 3) float32
+    faces: np.ndarray  # (F, 3) int32, counter-clockwise seen from outside
+    joint_indices: np.ndarray  # (V, 4) int32
+    joint_weights: np.ndarray  # (V, 4) float32, rows sum to 1
+    normals: np.ndarray  # (V, 3) float32, unit
+
+
+def capsule(
+    start: np.ndarray, end: np.ndarray, radius: float, segments: int = 12
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A closed capsule around the segment start→end: (vertices (V,3), faces (F,3), normals (V,3), t (V,)).
+
+    ``t`` is each vertex's position along the segment, 0 at ``start`` and 1 at ``end`` (caps clamp to 0/1).
+    A zero-length segment gives a sphere.
+    """
+    segments = max(int(segments), 3)
+    rings = max(segments // 4, 2)  # latitude rings per hemisphere
+    start = np.asarray(start, dtype=np.float64)
+    end = np.asarray(end, dtype=np.float64)
+    axis = end - start
+    length = float(np.linalg.norm(axis))
+    basis = _basis_along(axis / length if length > 1e-9 else np.array([0.0, 1.0, 0.0]))
+    # latitude angles from the start pole (-π/2) to the end pole (+π/2); the equator ring is doubled, one per
+    # half
+    if length > 1e-9:
+        lat = np.concatenate(
+            (np.linspace(-np.pi / 2, 0.0, rings + 1)[1:], np.linspace(0.0, np.pi / 2, rings + 1)[:-1])
+        )
+    else:  # a sphere: one equator ring, no zero-height band
+        lat = np.linspace(-np.pi / 2, np.pi / 2, 2 * rings + 1)[1:-1]
+    lon = np.arange(segments) * (2 * np.pi / segments)
+    cl, sl = np.cos(lat)[:, None], np.sin(lat)[:, None]
+    # unit normals in the local frame (x, y along the bone, z): ring r, segment s
+    n_local = np.stack(
+        (cl * np.cos(lon)[None], np.broadcast_to(sl, (lat.size, segments)), cl * np.sin(lon)[None]), -1
+    ).reshape(-1, 3)
+    along = np.repeat(np.where((np.arange(lat.size) < rings) | (length <= 1e-9), 0.0, length), segments)
+    n_local = np.concatenate(([[0.0, -1.0, 0.0]], n_local, [[0.0, 1.0, 0.0]]))
+    along = np.concatenate(([0.0], along, [length]))
+    centre_local = np.zeros_like(n_local)
+    centre_local[:, 1] = along
+    normals = n_local @ basis.T
+    verts = start + centre_local @ basis.T + radius * normals
+    t = along / length if length > 1e-9 else np.zeros_like(along)
+    faces = _capsule_faces(lat.size, segments)
+    return verts, faces, normals, t
+
+
+def _basis_along(y: np.ndarray) -> np.ndarray:
+    """A right-handed orthonormal basis (3, 3) whose columns are (x, y, z) with column 1 = ``y``."""
+    helper = np.array([1.0, 0.0, 0.0]) if abs(y[0]) < 0.9 else np.array([0.0, 0.0, 1.0])
+    z = np.cross(helper, y)
+    z /= np.linalg.norm(z)
+    x = np.cross(y, z)
+    return np.stack((x, y, z), axis=1)
+
+
+def _capsule_faces(n_rings: int, segments: int) -> np.ndarray:
+    """Triangles of a capsule: a bottom pole (vertex 0), ``n_rings`` rings and a top pole (last vertex)."""
+    s = np.arange(segments)
+    s1 = (s + 1) % segments
+    ring = lambda r: 1 + r * segments  # noqa: E731 — index of the first vertex of ring r
+    top = 1 + n_rings * segments
+    # winding: longitude increases from +x towards +z, i.e. clockwise seen from +y; outward faces need (a, c,
+    # b)
+    tris = [np.stack((np.zeros(segments, dtype=np.int64), ring(0) + s, ring(0) + s1), -1)]
+    for r in range(n_rings - 1):
+        a, b = ring(r) + s, ring(r) + s1
+        c, d = ring(r + 1) + s, ring(r + 1) + s1
+        tris.append(np.stack((a, c, b), -1))
+        tris.append(np.stack((b, c, d), -1))
+    tris.append(np.stack((ring(n_rings - 1) + s, np.full(segments, top), ring(n_rings - 1) + s1), -1))
+    return np.concatenate(tris)
+
+
+def mannequin_mesh(
+    rest_positions: np.ndarray,
+    parents: Sequence[int],
+    segments: int = 12,
+    joint_names: Sequence[str] | None = None,
+    config: MannequinConfig | None = None,
+) -> Mesh:
+    """The skinned mannequin for a skeleton in its rest pose.
+
+    ``rest_positions`` (J, 3) are world joint positions of the rest pose (any unit: radii are scaled by the
+    median bone length relative to a 0.25 m human bone when the skeleton is not in metres, see below),
+    ``parents`` (J,) with -1 for the root. ``segments`` sets the tessellation (≥ 3). ``joint_names``
+    (optional) finds the head joint.
+    """
+    cfg = config or MannequinConfig(segments=segments)
+    seg = segments if config is None else cfg.segments
+    rest = np.asarray(rest_positions, dtype=np.float64)
+    j = rest.shape[0]
+    if rest.shape != (j, 3) or len(parents) != j:
+        raise ValueError(
+            f"mannequin_mesh needs rest_positions (J, 3) and J parents; got {rest.shape}, {len(parents)}"
+        )
+    lengths = np.array([np.linalg.norm(rest[i] - rest[p]) if p >= 0 else 0.0 for i, p in enumerate(parents)])
+    bones = [i for i, p in enumerate(parents) if p >= 0 and lengths[i] > 1e-9]
+    # unit scale: a human skeleton in metres has a median bone of ~0.14 m; centimetres give ~14
+    unit = max(float(np.median(lengths[bones])) / 0.14, 1e-9) if bones else 1.0
+    unit = 1.0 if 0.2 < unit < 5.0 else unit
+    verts, faces, normals, idx, wts = [], [], [], [], []
+    offset = 0
+
+    def add(v: np.ndarray, f: np.ndarray, n: np.ndarray, ji: np.ndarray, jw: np.ndarray) -> None:
+        nonlocal offset
+        verts.append(v)
+        faces.append(f + offset)
+        normals.append(n)
+        idx.append(ji)
+        wts.append(jw)
+        offset += v.shape[0]
+
+    for i in bones:
+        p = parents[i]
+        r = float(np.clip(cfg.radius_ratio * lengths[i], cfg.min_radius_m * unit, cfg.max_radius_m * unit))
+        v, f, n, t = capsule(rest[p], rest[i], r, seg)
+        # the child's weight rises smoothly from blend_start to the child end
+        u = np.clip((t - cfg.blend_start) / max(1.0 - cfg.blend_start, 1e-9), 0.0, 1.0)
+        b = cfg.blend_max * u * u * (3 - 2 * u)
+        ji = np.zeros((v.shape[0], INFLUENCES), dtype=np.int32)
+        jw = np.zeros((v.shape[0], INFLUENCES), dtype=np.float64)
+        ji[:, 0], jw[:, 0] = p, 1.0 - b
+        ji[:, 1], jw[:, 1] = i, b
+        ji[b == 0, 1] = 0  # unused slot: joint 0, weight 0
+        add(v, f, n, ji, jw)
+    if joint_names is not None and cfg.head_radius_m > 0:
+        heads = [i for i, name in enumerate(joint_names) if "head" in name.lower()]
+        if heads:
+            h = heads[0]
+            r = cfg.head_radius_m * unit
+            up = rest[h] - rest[parents[h]] if parents[h] >= 0 else np.array([0.0, 1.0, 0.0])
+            up = up / max(np.linalg.norm(up), 1e-12)
+            v, f, n, _ = capsule(rest[h] + up * 0.3 * r, rest[h] + up * 0.3 * r, r, seg)
+            ji = np.zeros((v.shape[0], INFLUENCES), dtype=np.int32)
+            jw = np.zeros((v.shape[0], INFLUENCES), dtype=np.float64)
+            ji[:, 0], jw[:, 0] = h, 1.0
+            add(v, f, n, ji, jw)
+    if not verts:
+        raise ValueError("mannequin_mesh: the skeleton has no bone of non-zero length")
+    jw = np.concatenate(wts)
+    jw /= jw.sum(axis=1, keepdims=True)
+    return Mesh(
+        vertices=np.concatenate(verts).astype(np.float32),
+        faces=np.concatenate(faces).astype(np.int32),
+        joint_indices=np.concatenate(idx).astype(np.int32),
+        joint_weights=jw.astype(np.float32),
+        normals=np.concatenate(normals).astype(np.float32),
+    )

@@ -1,0 +1,169 @@
+"""Export options and the per-application presets (``--target``), as typed tables.
+
+Without a target an export is metres, Y up, the motion's native fps, SMPL joint names and the root on the
+hips. A preset sets up axis, units, fps, naming and root-motion mode for one application; explicit options
+override it. docs/exporters.md explains each choice.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+from pgr2m.errors import InputError
+from pgr2m.rotations import EULER_ORDERS
+
+__all__ = [
+    "ExportOptions",
+    "PRESETS",
+    "TARGETS",
+    "NAMINGS",
+    "ROOT_MOTIONS",
+    "UNITS",
+    "resolve_options",
+    "joint_display_names",
+    "GROUND_ROOT_NAME",
+]
+
+UNITS = {"m": 1.0, "cm": 100.0}  # output units per metre
+ROOT_MOTIONS = ("hips", "in_place", "ground")
+NAMINGS = ("smpl", "humanik", "mixamo")
+UP_AXES = ("Y", "Z")
+GROUND_ROOT_NAME = "root"
+
+
+@dataclass(frozen=True)
+class ExportOptions:
+    """Everything an exporter needs to know besides the motion. Field defaults are the no-target defaults."""
+
+    up_axis: str = "Y"  # "Y" or "Z" (Z up: the body stands along +Z and faces −Y)
+    units: str = "m"  # "m" or "cm"
+    fps: float | None = None  # None: the motion's own rate; else resampled (slerp) to this rate (24/30/60 …)
+    naming: str = (
+        "smpl"  # "smpl" (pelvis, left_hip …), "humanik" (Hips, LeftUpLeg …), "mixamo" (mixamorig:Hips …)
+    )
+    root_motion: str = "hips"  # "hips": translation on the pelvis; "in_place": no horizontal travel;
+    # "ground": a separate root joint on the floor under the pelvis carries the horizontal travel
+    rotation_order: str = "ZXY"  # BVH Euler channel order (intrinsic, as pgr2m.rotations)
+    rest_frame: bool = False  # prepend one frame in the rest pose (T-pose), e.g. for retargeting set-ups
+    mannequin: bool = True  # USD/glTF: include the skinned mannequin mesh
+    segments: int = 12  # mannequin tessellation
+
+    def __post_init__(self) -> None:
+        if self.up_axis not in UP_AXES:
+            raise InputError(f"up_axis must be one of {', '.join(UP_AXES)}; got {self.up_axis!r}")
+        if self.units not in UNITS:
+            raise InputError(f"units must be one of {', '.join(UNITS)}; got {self.units!r}")
+        if self.fps is not None and not (float(self.fps) > 0 and float(self.fps) < 1000):
+            raise InputError(
+                f"fps must be a positive frame rate (e.g. 24, 30, 60) or None for native; got {self.fps}"
+            )
+        if self.naming not in NAMINGS:
+            raise InputError(f"naming must be one of {', '.join(NAMINGS)}; got {self.naming!r}")
+        if self.root_motion not in ROOT_MOTIONS:
+            raise InputError(
+                f"root_motion must be one of {', '.join(ROOT_MOTIONS)}; got {self.root_motion!r}"
+            )
+        if self.rotation_order.upper() not in EULER_ORDERS:
+            raise InputError(
+                f"rotation_order must be one of {', '.join(EULER_ORDERS)}; got {self.rotation_order!r}"
+            )
+        if int(self.segments) < 3:
+            raise InputError(f"segments (mannequin tessellation) must be at least 3; got {self.segments}")
+        object.__setattr__(self, "rotation_order", self.rotation_order.upper())
+
+    @property
+    def scale(self) -> float:
+        """Output units per metre."""
+        return UNITS[self.units]
+
+    @property
+    def meters_per_unit(self) -> float:
+        return 1.0 / UNITS[self.units]
+
+
+@dataclass(frozen=True)
+class Preset:
+    target: str
+    options: dict[str, Any]
+    why: str
+
+
+PRESETS: dict[str, Preset] = {
+    p.target: p
+    for p in (
+        Preset(
+            "blender",
+            dict(up_axis="Y", units="m", fps=24.0, naming="smpl", root_motion="hips"),
+            "Blender's importers convert Y-up BVH/glTF/USD to its Z-up scene; metres; 24 fps, its default",
+        ),
+        Preset(
+            "maya",
+            dict(up_axis="Y", units="cm", fps=30.0, naming="humanik", root_motion="hips"),
+            "Maya's default scene is Y up in centimetres at 30 fps; HumanIK names characterise automatically",
+        ),
+        Preset(
+            "unreal",
+            dict(up_axis="Z", units="cm", fps=30.0, naming="smpl", root_motion="ground"),
+            "Unreal is Z up in centimetres; root motion wants a root joint on the floor under the pelvis",
+        ),
+        Preset(
+            "unity",
+            dict(up_axis="Y", units="m", fps=30.0, naming="humanik", root_motion="hips"),
+            "Unity is Y up in metres; its Humanoid avatar maps HumanIK/Mixamo names, root motion from hips",
+        ),
+        Preset(
+            "omniverse",
+            dict(up_axis="Y", units="cm", fps=30.0, naming="smpl", root_motion="hips"),
+            "USD's fallback up axis (Y) and Omniverse's fallback linear unit (centimetres)",
+        ),
+        Preset(
+            "houdini",
+            dict(up_axis="Y", units="m", fps=24.0, naming="smpl", root_motion="hips"),
+            "Houdini is Y up in metres at 24 fps (KineFX reads UsdSkel, BVH and glTF)",
+        ),
+    )
+}
+TARGETS = tuple(PRESETS)
+
+_OPTION_NAMES = tuple(f.name for f in fields(ExportOptions))
+
+
+def resolve_options(target: str | None = None, **options: Any) -> ExportOptions:
+    """The options for ``target`` (None: the defaults), then by explicit ``options`` (None: not given)."""
+    unknown = sorted(set(options) - set(_OPTION_NAMES))
+    if unknown:
+        raise InputError(f"unknown export option(s) {', '.join(unknown)}; known: {', '.join(_OPTION_NAMES)}")
+    base = ExportOptions()
+    if target is not None:
+        key = str(target).lower()
+        if key not in PRESETS:
+            raise InputError(f"unknown export target {target!r}; expected one of {', '.join(TARGETS)}")
+        base = replace(base, **PRESETS[key].options)
+    given = {k: v for k, v in options.items() if v is not None}
+    if "fps" in given and given["fps"] in ("native", 0):
+        given.pop("fps")
+        base = replace(base, fps=None)
+    return replace(base, **given)
+
+
+# T2M (SMPL) joint name → HumanIK / Mixamo name (Mixamo adds the "mixamorig:" prefix)
+_HUMANIK = {
+    "pelvis": "Hips", "left_hip": "LeftUpLeg", "right_hip": "RightUpLeg", "spine1": "Spine",
+    "left_knee": "LeftLeg", "right_knee": "RightLeg", "spine2": "Spine1", "left_ankle": "LeftFoot",
+    "right_ankle": "RightFoot", "spine3": "Spine2", "left_foot": "LeftToeBase", "right_foot": "RightToeBase",
+    "neck": "Neck", "left_collar": "LeftShoulder", "right_collar": "RightShoulder", "head": "Head",
+    "left_shoulder": "LeftArm", "right_shoulder": "RightArm", "left_elbow": "LeftForeArm",
+    "right_elbow": "RightForeArm", "left_wrist": "LeftHand", "right_wrist": "RightHand",
+    GROUND_ROOT_NAME: "Reference",
+}  # fmt: skip
+
+
+def joint_display_names(names: tuple[str, ...], naming: str) -> tuple[str, ...]:
+    """Joint names in the chosen style. Names without a HumanIK equivalent are kept as they are."""
+    if naming == "smpl":
+        return tuple(names)
+    mapped = tuple(_HUMANIK.get(n, n) for n in names)
+    if naming == "mixamo":
+        return tuple(f"mixamorig:{n}" for n in mapped)
+    return mapped

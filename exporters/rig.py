@@ -1,0 +1,229 @@
+"""The rig: what every exporter writes — a joint tree with rest offsets and per-frame local transforms.
+
+``build_rig(motion, options)`` runs IK (:mod:`.ik`), applies the root-motion mode, resamples to the output
+frame rate (slerp for rotations, linear for translations), optionally prepends a rest-pose frame, and converts
+to the output units and up axis. Writers then only serialise. ``Rig.world_positions()`` is forward kinematics
+of exactly what is written, in output units and axes: the round-trip tests compare readers against it.
+
+Shapes: T frames (output), J joints (output, +1 with a ground root), quaternions (w, x, y, z).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from pgr2m.errors import InputError
+from pgr2m.motion import Motion
+from pgr2m.rotations import qmul, qrot, qslerp
+
+from .ik import IKResult, solve_ik
+from .presets import GROUND_ROOT_NAME, ExportOptions, joint_display_names
+
+__all__ = ["Rig", "build_rig", "MIN_FRAMES", "axis_conversion", "expected_positions"]
+
+log = logging.getLogger(__name__)
+
+MIN_FRAMES = 2
+
+
+@dataclass(frozen=True)
+class Rig:
+    """A skeleton and its animation in output units and axes."""
+
+    joint_names: tuple[str, ...]  # display names (naming style applied)
+    source_names: tuple[str, ...]  # the motion's own names (+ "root" for a ground root)
+    parents: tuple[int, ...]
+    offsets: np.ndarray  # (J, 3) rest local translations (the root's: its rest position)
+    translations: (
+        np.ndarray
+    )  # (T, J, 3) local translations per frame (constant = offsets except animated joints)
+    rotations: np.ndarray  # (T, J, 4) local rotations (w, x, y, z), unit, sign-continuous
+    fps: float
+    up_axis: str
+    units: str
+    meters_per_unit: float
+    animated_translation: tuple[
+        int, ...
+    ]  # joints whose translation changes over time (the root, a ground root's pelvis)
+    ik_error_m: np.ndarray  # (J_motion,) max FK(IK(positions)) error per motion joint, metres
+    metadata: dict[str, Any] = field(default_factory=dict)
+    has_rest_frame: bool = False
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.rotations.shape[0])
+
+    @property
+    def num_joints(self) -> int:
+        return len(self.parents)
+
+    @property
+    def times(self) -> np.ndarray:
+        """(T,) seconds of each output frame."""
+        return np.arange(self.num_frames, dtype=np.float64) / self.fps
+
+    def world_transforms(self) -> tuple[np.ndarray, np.ndarray]:
+        """Forward kinematics → (positions (T, J, 3), world rotations (T, J, 4))."""
+        rot = torch.from_numpy(self.rotations.astype(np.float64))
+        tr = torch.from_numpy(self.translations.astype(np.float64))
+        pos: list[torch.Tensor] = []
+        wrot: list[torch.Tensor] = []
+        for j, p in enumerate(self.parents):
+            if p < 0:
+                pos.append(tr[:, j])
+                wrot.append(rot[:, j])
+            else:
+                pos.append(pos[p] + qrot(wrot[p], tr[:, j]))
+                wrot.append(qmul(wrot[p], rot[:, j]))
+        return torch.stack(pos, 1).numpy(), torch.stack(wrot, 1).numpy()
+
+    def world_positions(self) -> np.ndarray:
+        return self.world_transforms()[0]
+
+    def rest_world_positions(self) -> np.ndarray:
+        """(J, 3) joint positions of the rest pose (bind pose), root at its rest offset."""
+        out = np.zeros((self.num_joints, 3))
+        for j, p in enumerate(self.parents):
+            out[j] = self.offsets[j] if p < 0 else out[p] + self.offsets[j]
+        return out
+
+    def leaves(self) -> tuple[int, ...]:
+        has_child = set(p for p in self.parents if p >= 0)
+        return tuple(j for j in range(self.num_joints) if j not in has_child)
+
+
+def axis_conversion(up_axis: str) -> np.ndarray:
+    """The rotation (3, 3) from pgr2m's Y-up frame to the output frame (Y: identity; Z: +90° about X)."""
+    if up_axis == "Y":
+        return np.eye(3)
+    return np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+
+
+def _resample(
+    rot: np.ndarray, trans: np.ndarray, fps_in: float, fps_out: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Resample rotations (T, J, 4) by slerp and translations (T, J, 3) linearly to ``fps_out``, same span."""
+    t_in = rot.shape[0]
+    n_out = int(np.floor((t_in - 1) * fps_out / fps_in + 1e-6)) + 1
+    u = np.arange(n_out) * (fps_in / fps_out)  # fractional input frame of each output frame
+    i0 = np.minimum(np.floor(u + 1e-9).astype(np.int64), t_in - 1)
+    i1 = np.minimum(i0 + 1, t_in - 1)
+    frac = np.clip(u - i0, 0.0, 1.0)
+    r = torch.from_numpy(rot)
+    out_r = qslerp(r[i0], r[i1], torch.from_numpy(frac)[:, None].expand(n_out, rot.shape[1])).numpy()
+    out_t = trans[i0] * (1 - frac)[:, None, None] + trans[i1] * frac[:, None, None]
+    return out_r, out_t
+
+
+def _fix_signs(q: np.ndarray) -> np.ndarray:
+    """Sign continuity along time for (T, J, 4) quaternions, first frame with w ≥ 0."""
+    q = q.copy()
+    q[0] = np.where(q[0, :, :1] < 0, -q[0], q[0])
+    for t in range(1, q.shape[0]):
+        flip = (q[t] * q[t - 1]).sum(-1, keepdims=True) < 0
+        q[t] = np.where(flip, -q[t], q[t])
+    return q
+
+
+def build_rig(motion: Motion, options: ExportOptions) -> Rig:
+    """The rig to write for ``motion`` with ``options``; InputError for motions that cannot be exported."""
+    if motion.num_frames < MIN_FRAMES:
+        raise InputError(
+            f"motion is too short to export: {motion.num_frames} frame(s); expected at least "
+            f"{MIN_FRAMES} frames"
+        )
+    ik: IKResult = solve_ik(motion.positions, motion.parents, motion.joint_names)
+    t, j = ik.local_rotations.shape[:2]
+    names = tuple(motion.joint_names)
+    parents = tuple(motion.parents)
+    rot = ik.local_rotations.copy()
+    trans = np.broadcast_to(ik.offsets, (t, j, 3)).copy()
+    root = ik.root_positions.copy()
+    offsets = ik.offsets.copy()
+    # the rest pose stands on the floor: the lowest rest joint at y = 0, the root above the origin
+    rest = np.zeros((j, 3))
+    for k in range(1, j):
+        rest[k] = rest[parents[k]] + offsets[k]
+    rest_root = np.array([0.0, -rest[:, 1].min(), 0.0])
+    animated = (0,)
+    mode = options.root_motion
+    if mode == "in_place":
+        root[:, [0, 2]] = 0.0
+    if mode == "ground":
+        # a new joint 0 on the floor under the pelvis carries the horizontal travel; the pelvis keeps its
+        # height
+        ground = np.zeros((t, 3))
+        ground[:, [0, 2]] = root[:, [0, 2]]
+        pelvis = root - ground
+        names = (GROUND_ROOT_NAME,) + names
+        parents = (-1,) + tuple(p + 1 for p in parents)
+        ident = np.zeros((t, 1, 4))
+        ident[..., 0] = 1.0
+        rot = np.concatenate((ident, rot), axis=1)
+        trans = np.concatenate((ground[:, None], trans), axis=1)
+        trans[:, 1] = pelvis
+        offsets = np.concatenate((np.zeros((1, 3)), offsets), axis=0)
+        offsets[1] = rest_root
+        offsets[0] = 0.0
+        animated = (0, 1)
+        j += 1
+    else:
+        trans[:, 0] = root
+        offsets[0] = rest_root
+    fps = float(motion.fps)
+    if options.fps is not None and abs(float(options.fps) - fps) > 1e-9:
+        rot, trans = _resample(rot, trans, fps, float(options.fps))
+        fps = float(options.fps)
+    if options.rest_frame:
+        rest_rot = np.zeros((1, j, 4))
+        rest_rot[..., 0] = 1.0
+        rot = np.concatenate((rest_rot, rot), axis=0)
+        trans = np.concatenate((offsets[None], trans), axis=0)
+    # output axes and units: conjugate rotations by the axis change, rotate and scale translations
+    c = axis_conversion(options.up_axis)
+    if options.up_axis != "Y":
+        qc = torch.tensor([np.sqrt(0.5), np.sqrt(0.5), 0.0, 0.0], dtype=torch.float64)  # +90° about X
+        r = torch.from_numpy(rot)
+        rot = qmul(qmul(qc.expand_as(r), r), (qc * qc.new_tensor([1, -1, -1, -1])).expand_as(r)).numpy()
+    s = options.scale
+    trans = trans @ c.T * s
+    offsets = offsets @ c.T * s
+    rot = _fix_signs(rot / np.linalg.norm(rot, axis=-1, keepdims=True))
+    display = joint_display_names(names, options.naming)
+    if options.naming != "smpl" and display == names:
+        log.warning(
+            "naming %r has no mapping for this skeleton's joints; keeping the motion's own names",
+            options.naming,
+        )
+    if len(set(display)) != len(display):
+        raise InputError(f"joint names must be unique; got {', '.join(display)}")
+    return Rig(
+        joint_names=display,
+        source_names=names,
+        parents=parents,
+        offsets=offsets,
+        translations=trans,
+        rotations=rot,
+        fps=fps,
+        up_axis=options.up_axis,
+        units=options.units,
+        meters_per_unit=options.meters_per_unit,
+        animated_translation=animated,
+        ik_error_m=ik.position_error_m,
+        metadata=dict(motion.metadata),
+        has_rest_frame=bool(options.rest_frame),
+    )
+
+
+def expected_positions(motion: Motion, options: ExportOptions) -> np.ndarray:
+    """The motion's own positions (T, J, 3) in the output units and axes (no resampling, root mode 'hips').
+
+    For tests: with native fps, root_motion='hips' and no rest frame, ``build_rig(...).world_positions()`` and
+    every reader should give these.
+    """
+    return motion.positions.astype(np.float64) @ axis_conversion(options.up_axis).T * options.scale

@@ -1,0 +1,104 @@
+"""BVH export, read back by an independent reader (bvhio) and by our own structural checks."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+from pgr2m.exporters import export, prepare, to_bvh
+from pgr2m.exporters.bvh_writer import euler_curves
+from test_export_ik import CASES
+
+from pgr2m.errors import InputError
+
+bvhio = pytest.importorskip("bvhio", reason="the BVH round trip needs bvhio (pip install 'pgr2m[dev]')")
+
+
+def bvhio_positions(path, names, frames=None):
+    """World positions (T, J, 3) of the named joints at each frame, computed by bvhio."""
+    root = bvhio.readAsHierarchy(str(path))
+    joints = {j.Name: j for j, *_ in root.layout()}
+    n = len(root.Keyframes) if frames is None else frames
+    out = np.empty((n, len(names), 3))
+    for f in range(n):
+        root.loadPose(f)
+        out[f] = [list(joints[name].PositionWorld) for name in names]
+    return out
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_bvhio_world_positions_within_1mm(tmp_path, name):
+    m = CASES[name]
+    path = export(m, tmp_path / f"{name}.bvh")
+    got = bvhio_positions(path, m.joint_names)
+    assert got.shape == m.positions.shape
+    assert np.abs(got - m.positions).max() < 1e-3
+
+
+@pytest.mark.parametrize("order", ["XYZ", "YXZ", "ZYX"])
+def test_rotation_orders_and_centimetres(tmp_path, order):
+    m = CASES["wave"]
+    path = export(m, tmp_path / "w.bvh", rotation_order=order, units="cm")
+    text = path.read_text()
+    assert f"CHANNELS 3 {order[0]}rotation {order[1]}rotation {order[2]}rotation" in text
+    got = bvhio_positions(path, m.joint_names)
+    assert np.abs(got / 100.0 - m.positions).max() < 1e-3
+
+
+def test_resampled_and_rest_frame_match_the_rig(tmp_path):
+    m = CASES["walk"]
+    rig = prepare(m, fps=30, rest_frame=True, naming="humanik")
+    path = export(m, tmp_path / "w30.bvh", fps=30, rest_frame=True, naming="humanik")
+    text = path.read_text()
+    assert f"Frames: {rig.num_frames}" in text and "Frame Time: 0.03333333" in text
+    assert "ROOT Hips" in text and "JOINT LeftUpLeg" in text
+    got = bvhio_positions(path, rig.joint_names)
+    assert np.abs(got - rig.world_positions()).max() < 1e-3
+    assert np.allclose(got[0], rig.rest_world_positions(), atol=1e-3)
+
+
+def test_structure(tmp_path):
+    m = CASES["walk"]
+    text = to_bvh(m)
+    header, motion = text.split("MOTION\n")
+    assert header.count("CHANNELS 6") == 1, "position channels on the root only"
+    assert header.count("CHANNELS 3") == 21
+    assert header.count("End Site") == 5  # head, two wrists, two feet
+    assert header.count("{") == header.count("}")
+    rows = motion.strip().splitlines()[2:]
+    assert len(rows) == m.num_frames
+    assert all(len(r.split()) == 6 + 3 * 21 for r in rows)
+    assert not re.search(r"-0\.000000\b", motion)
+    assert to_bvh(m) == text, "deterministic"
+
+
+def test_euler_curves_are_unwrapped():
+    """A joint spinning 3 full turns about Y gives a monotone angle, no 360° jumps."""
+    t = np.linspace(0, 6 * np.pi, 200)
+    q = np.zeros((200, 1, 4))
+    q[:, 0, 0] = np.cos(t / 2)
+    q[:, 0, 2] = np.sin(t / 2)
+    for order in ("ZXY", "XYZ", "YZX"):
+        e = euler_curves(q, order)
+        steps = np.abs(np.diff(e, axis=0)).max()
+        assert steps < 0.2
+        total = e[-1, 0, order.index("Y")] - e[0, 0, order.index("Y")]
+        assert total == pytest.approx(6 * np.pi, abs=1e-6)
+
+
+def test_ground_root_falls_back_to_hips(tmp_path, caplog):
+    text = to_bvh(CASES["walk"], target="unreal")
+    assert "ROOT pelvis" in text
+    assert "falls back" in caplog.text or "written as 'hips'" in caplog.text
+
+
+def test_export_errors(tmp_path):
+    m = CASES["walk"]
+    with pytest.raises(InputError, match=r"unknown export format '\.fbx'.*\.bvh.*\.usda.*\.glb"):
+        export(m, tmp_path / "x.fbx")
+    with pytest.raises(InputError, match="too short"):
+        export(m.frames(0, 1), tmp_path / "x.bvh")
+    with pytest.raises(InputError, match="Motion"):
+        export(m.positions, tmp_path / "x.bvh")
+    assert not list(tmp_path.iterdir()), "failed exports leave no file behind"

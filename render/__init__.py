@@ -1,1 +1,39 @@
-"""Offscreen rendering (pyrender): MP4, GIF, PNG. Installed as ``pgr2m.render``."""
+"""Offscreen rendering (pyrender, headless): comparison movies, stills and filmstrips. Installed as
+``pgr2m.render``.
+
+Contents:
+
+* :mod:`.backend` — EGL → OSMesa selection (``select_backend``), before OpenGL is imported;
+* :mod:`.scene` — the stage: capsule mannequins posed per frame, checkerboard floor, lights, shadows;
+* :mod:`.camera` — fixed / follow / orbit framing of the whole motion, projection to pixels;
+* :mod:`.overlay` — captions, labels, legend and the timeline bar (Pillow);
+* :mod:`.video` — MP4 (H.264 yuv420p), GIF (every frame, exact timing), PNG, written atomically;
+* :mod:`.compose` — layouts grid | overlay (ghost) | filmstrip and ``render_to_file``.
+
+Importing this package does not import OpenGL; the back end is chosen at the first render.
+"""
+
+from .backend import Backend, BackendError, current_backend, select_backend
+from .camera import CAMERA_MODES, CameraConfig
+from .compose import (
+    LAYOUTS,
+    RenderConfig,
+    RenderResult,
+    Track,
+    parse_span,
+    render_filmstrip,
+    render_frames,
+    render_still,
+    render_to_file,
+)
+from .scene import BODY_PARTS, FigureStyle, StageConfig, expand_parts
+from .video import write_gif, write_mp4, write_png
+
+__all__ = [
+    "Backend", "BackendError", "select_backend", "current_backend",
+    "CameraConfig", "CAMERA_MODES",
+    "RenderConfig", "RenderResult", "Track", "LAYOUTS", "parse_span",
+    "render_frames", "render_still", "render_filmstrip", "render_to_file",
+    "StageConfig", "FigureStyle", "BODY_PARTS", "expand_parts",
+    "write_mp4", "write_gif", "write_png",
+]  # fmt: skip

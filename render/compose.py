@@ -1,0 +1,410 @@
+"""Comparison layouts: N motions in sync on one floor under one camera, as a movie, a still or a filmstrip.
+
+* ``grid`` — the figures side by side (one row up to four, then rows behind each other), each labelled above
+  its head; the CoMo vs PGR²M and before/after views.
+* ``overlay`` — all figures in the same place; every track but the last is a translucent ghost (the last is
+  the result: "after" in an edit), with a colour legend.
+* ``filmstrip`` — key poses of each motion side by side (evenly spaced in time), one row per motion, as papers
+  show them; a still only.
+
+Motions are resampled to the output frame rate by linear interpolation of joint positions; a shorter motion
+holds its last pose. A marked ``span`` (frames a:b of the first motion) shows on the timeline bar.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from pgr2m.errors import InputError
+from pgr2m.motion import Motion
+
+from .backend import select_backend
+from .camera import CameraConfig, camera_path, project
+from .overlay import Label, OverlaySpec, draw_overlay, draw_text_panel
+from .scene import Figure, FigureStyle, Stage, StageConfig
+
+__all__ = [
+    "LAYOUTS",
+    "PALETTE",
+    "Track",
+    "RenderConfig",
+    "RenderResult",
+    "render_frames",
+    "render_still",
+    "render_filmstrip",
+    "render_to_file",
+    "resample",
+    "parse_span",
+]
+
+LAYOUTS = ("grid", "overlay", "filmstrip")
+PALETTE = (
+    (0.30, 0.52, 0.80),
+    (0.93, 0.55, 0.18),
+    (0.30, 0.68, 0.40),
+    (0.60, 0.42, 0.75),
+    (0.80, 0.35, 0.55),
+    (0.45, 0.45, 0.45),
+)
+
+
+@dataclass(frozen=True)
+class Track:
+    """One motion in a composition: label, tinted joints, colour (None: from the palette), root trail."""
+
+    motion: Motion
+    label: str = ""
+    highlight: frozenset[str] = frozenset()
+    color: tuple[float, float, float] | None = None
+    trail: bool = False
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    """Output size, rate, layout and look. ``fps`` None: the first motion's. ``camera.mode`` may be 'auto'."""
+
+    width: int = 640
+    height: int = 480
+    fps: float | None = None
+    layout: str = "grid"
+    camera: CameraConfig = field(default_factory=lambda: CameraConfig(mode="auto"))
+    stage: StageConfig = field(default_factory=StageConfig)
+    backend: str | None = None  # auto | egl | osmesa
+    captions: bool = True
+    timeline: bool = True
+    ghost_alpha: float = 0.38
+    filmstrip_poses: int = 6
+    still_frame: int | None = None  # PNG of a grid/overlay: this output frame (None: the middle one)
+
+    def validate(self) -> None:
+        if self.layout not in LAYOUTS:
+            raise InputError(f"unknown layout {self.layout!r}; expected one of {', '.join(LAYOUTS)}")
+        if self.width < 16 or self.height < 16 or self.width > 7680 or self.height > 4320:
+            raise InputError(f"size {self.width}x{self.height} is out of range (16x16 … 7680x4320)")
+        if self.fps is not None and not (0 < self.fps <= 240):
+            raise InputError(f"fps must be in (0, 240]; got {self.fps}")
+        if self.filmstrip_poses < 1:
+            raise InputError("a filmstrip needs at least one pose")
+
+
+class RenderResult(NamedTuple):
+    path: Path
+    frames: int
+    fps: float
+    seconds: float  # duration of the output
+
+
+def parse_span(text: str) -> tuple[int, int]:
+    """'a:b' → (a, b), frames a ≤ t < b."""
+    try:
+        a, b = (int(x) for x in str(text).split(":"))
+    except ValueError:
+        raise InputError(f"span {text!r}: expected two frame numbers as a:b (e.g. 20:45)") from None
+    if not 0 <= a < b:
+        raise InputError(f"span {text!r}: expected 0 ≤ a < b")
+    return a, b
+
+
+def resample(motion: Motion, fps: float, num_frames: int) -> np.ndarray:
+    """Positions (num_frames, J, 3) at times i / fps by linear interpolation, holding the last pose."""
+    pos = motion.positions.astype(np.float64)
+    src = np.arange(num_frames) * motion.fps / fps
+    src = np.clip(src, 0, motion.num_frames - 1)
+    i0 = np.floor(src).astype(int)
+    i1 = np.minimum(i0 + 1, motion.num_frames - 1)
+    w = (src - i0)[:, None, None]
+    return pos[i0] * (1 - w) + pos[i1] * w
+
+
+def _check_tracks(tracks: Sequence[Track]) -> None:
+    if not tracks:
+        raise InputError("nothing to render: give at least one motion")
+    for tr in tracks:
+        unknown = set(tr.highlight) - set(tr.motion.joint_names)
+        if unknown:
+            raise InputError(f"highlight joints {sorted(unknown)} are not in the motion's skeleton")
+
+
+def _timebase(tracks: Sequence[Track], config: RenderConfig) -> tuple[float, int]:
+    fps = float(config.fps or tracks[0].motion.fps)
+    n = max(int(math.ceil(tr.motion.duration_s * fps - 1e-6)) for tr in tracks)
+    return fps, max(n, 1)
+
+
+def _recentre(pos: np.ndarray, centre_xz: np.ndarray) -> np.ndarray:
+    out = pos.copy()
+    out[..., 0] -= centre_xz[0]
+    out[..., 2] -= centre_xz[1]
+    return out
+
+
+def _root_centre(pos: np.ndarray) -> np.ndarray:
+    root = pos[:, 0, [0, 2]]
+    return (root.min(0) + root.max(0)) / 2
+
+
+def _place(tracks: Sequence[Track], config: RenderConfig, fps: float, n: int) -> list[np.ndarray]:
+    """Per-track positions (n, J, 3) placed on the shared floor for the grid or overlay layout."""
+    sampled = [resample(tr.motion, fps, n) for tr in tracks]
+    if config.layout == "overlay":
+        allroot = np.concatenate([p[:, 0, [0, 2]] for p in sampled])
+        centre = (allroot.min(0) + allroot.max(0)) / 2
+        return [_recentre(p, centre) for p in sampled]
+    centred = [_recentre(p, _root_centre(p)) for p in sampled]
+    k = len(centred)
+    cols = k if k <= 4 else math.ceil(math.sqrt(k))
+    width = max(np.ptp(p[..., 0]) for p in centred) + 0.6
+    depth = max(np.ptp(p[..., 2]) for p in centred) + 1.0
+    placed = []
+    for i, p in enumerate(centred):
+        r, c = divmod(i, cols)
+        q = p.copy()
+        q[..., 0] += (c - (cols - 1) / 2) * width
+        q[..., 2] -= r * depth
+        placed.append(q)
+    return placed
+
+
+def _styles(tracks: Sequence[Track], config: RenderConfig) -> list[FigureStyle]:
+    styles = []
+    for i, tr in enumerate(tracks):
+        ghost = config.layout == "overlay" and i < len(tracks) - 1
+        styles.append(
+            FigureStyle(
+                color=tr.color or PALETTE[i % len(PALETTE)],
+                highlight=frozenset(tr.highlight),
+                alpha=config.ghost_alpha if ghost else 1.0,
+                trail=tr.trail,
+            )
+        )
+    return styles
+
+
+def _camera(config: RenderConfig, points: np.ndarray, fps: float) -> tuple[np.ndarray, CameraConfig]:
+    cam = config.camera
+    if cam.mode == "auto":
+        root = points[:, :, [0, 2]]  # all joints, all figures: (n, N, 2)
+        travel = np.ptp(root.reshape(-1, 2), axis=0).max()
+        cam = replace(cam, mode="follow" if travel > 3.0 else "fixed")
+    return camera_path(points, config.width, config.height, cam, fps=fps), cam
+
+
+class _Scene(NamedTuple):
+    stage: Stage
+    poses: np.ndarray  # (n, 4, 4)
+    placed: list[np.ndarray]
+    fps: float
+    n: int
+    camera: CameraConfig
+
+
+def _build(tracks: Sequence[Track], config: RenderConfig) -> _Scene:
+    config.validate()
+    _check_tracks(tracks)
+    select_backend(config.backend)
+    fps, n = _timebase(tracks, config)
+    placed = _place(tracks, config, fps, n)
+    figures = [
+        Figure(p, tr.motion.joint_names, tr.motion.parents, st, config.stage)
+        for p, tr, st in zip(placed, tracks, _styles(tracks, config), strict=True)
+    ]
+    points = np.concatenate(placed, axis=1)  # (n, N·J, 3)
+    poses, cam = _camera(config, points, fps)
+    stage = Stage(
+        figures, config.width, config.height, math.radians(cam.yfov_deg), config.stage, config.backend
+    )
+    return _Scene(stage, poses, placed, fps, n, cam)
+
+
+def _overlay_spec(
+    sc: _Scene,
+    tracks: Sequence[Track],
+    config: RenderConfig,
+    t: int,
+    caption: Sequence[str],
+    span: tuple[int, int] | None,
+) -> OverlaySpec:
+    labels: list[Label] = []
+    legend: list[tuple[str, tuple[float, float, float]]] = []
+    styles = _styles(tracks, config)
+    if config.layout == "grid":
+        for p, tr, st in zip(sc.placed, tracks, styles, strict=True):
+            if not tr.label:
+                continue
+            top = p[t, :, :].copy()
+            anchor = top[top[:, 1].argmax()] + np.array([0.0, 0.28, 0.0])
+            xy = project(anchor[None], sc.poses[t], sc.camera.yfov_deg, config.width, config.height)[0]
+            labels.append(Label(tr.label, (float(xy[0]), float(xy[1])), st.color))
+    else:
+        legend = [
+            (tr.label + (" (ghost)" if st.alpha < 1 else ""), st.color)
+            for tr, st in zip(tracks, styles, strict=True)
+            if tr.label
+        ]
+    out_span = None
+    if span is not None:
+        scale = sc.fps / tracks[0].motion.fps
+        out_span = (int(round(span[0] * scale)), int(round(span[1] * scale)))
+    return OverlaySpec(
+        caption=tuple(caption) if config.captions else (),
+        labels=tuple(labels),
+        num_frames=sc.n,
+        frame=t,
+        fps=sc.fps,
+        span=out_span,
+        show_time=config.captions,
+        timeline=config.timeline,
+        legend=tuple(legend),
+    )
+
+
+def render_frames(
+    tracks: Sequence[Track],
+    config: RenderConfig = RenderConfig(),
+    caption: Sequence[str] = (),
+    span: tuple[int, int] | None = None,
+) -> Iterator[np.ndarray]:
+    """Frames (H, W, 3) uint8 of the grid or overlay layout, in order, at the output frame rate."""
+    if config.layout == "filmstrip":
+        raise InputError("the filmstrip layout makes a still image: write it as .png")
+    sc = _build(tracks, config)
+    try:
+        for t in range(sc.n):
+            frame = sc.stage.render(t, sc.poses[t])
+            yield draw_overlay(frame, _overlay_spec(sc, tracks, config, t, caption, span))
+    finally:
+        sc.stage.close()
+
+
+def num_output_frames(tracks: Sequence[Track], config: RenderConfig) -> tuple[float, int]:
+    """(fps, frame count) of the movie ``render_frames`` yields."""
+    return _timebase(tracks, config)
+
+
+def render_still(
+    tracks: Sequence[Track],
+    config: RenderConfig = RenderConfig(),
+    caption: Sequence[str] = (),
+    span: tuple[int, int] | None = None,
+) -> np.ndarray:
+    """One frame (``config.still_frame``, default the middle) of the grid or overlay layout."""
+    if config.layout == "filmstrip":
+        return render_filmstrip(tracks, config, caption, span)
+    sc = _build(tracks, config)
+    try:
+        t = sc.n // 2 if config.still_frame is None else min(max(config.still_frame, 0), sc.n - 1)
+        return draw_overlay(
+            sc.stage.render(t, sc.poses[t]), _overlay_spec(sc, tracks, config, t, caption, span)
+        )
+    finally:
+        sc.stage.close()
+
+
+def render_filmstrip(
+    tracks: Sequence[Track],
+    config: RenderConfig = RenderConfig(),
+    caption: Sequence[str] = (),
+    span: tuple[int, int] | None = None,
+) -> np.ndarray:
+    """Key poses of each track side by side: one row (H, W) per track, stacked → (N·H, W, 3) uint8."""
+    from PIL import Image, ImageDraw
+
+    config.validate()
+    _check_tracks(tracks)
+    select_backend(config.backend)
+    k = config.filmstrip_poses
+    rows = []
+    for i, tr in enumerate(tracks):
+        m = tr.motion
+        frames = np.unique(np.round(np.linspace(0, m.num_frames - 1, k)).astype(int))
+        poses = [m.positions[f].astype(np.float64) for f in frames]
+        poses = [p - np.array([p[0, 0], 0.0, p[0, 2]]) for p in poses]
+        stride = max(np.ptp(p[:, 0]) for p in poses) + 0.35
+        stride = max(stride, 0.75)
+        style = FigureStyle(color=tr.color or PALETTE[i % len(PALETTE)], highlight=frozenset(tr.highlight))
+        figs, placed = [], []
+        for j, p in enumerate(poses):
+            q = p.copy()
+            q[:, 0] += (j - (len(poses) - 1) / 2) * stride
+            placed.append(q)
+            figs.append(Figure(q[None], m.joint_names, m.parents, style, config.stage))
+        cam = replace(config.camera, mode="fixed", azimuth_deg=8.0, margin=1.05, yfov_deg=24.0)
+        pts = np.concatenate(placed)[None]
+        pose = camera_path(pts, config.width, config.height, cam)[0]
+        stage = Stage(
+            figs, config.width, config.height, math.radians(cam.yfov_deg), config.stage, config.backend
+        )
+        try:
+            img = stage.render(0, pose)
+        finally:
+            stage.close()
+        pil = Image.fromarray(img).convert("RGBA")
+        layer = Image.new("RGBA", pil.size, (0, 0, 0, 0))
+        draw = ImageDraw.Draw(layer)
+        px = max(int(config.height * 0.045), 9)
+        head = [tr.label] if tr.label else []
+        if i == 0 and config.captions:
+            head = [*caption, *head]
+        if head:
+            draw_text_panel(draw, (px // 2, px // 2), [line for line in head if line], px)
+        for f, q in zip(frames, placed, strict=True):
+            xy = project(
+                np.array([[q[0, 0], -0.05, q[0, 2]]]), pose, cam.yfov_deg, config.width, config.height
+            )[0]
+            inside = span is not None and span[0] <= f < span[1]
+            text = f"{f / m.fps:.1f} s"
+            if np.isfinite(xy).all():
+                y = min(xy[1] + px * 1.8, config.height - 2)
+                draw_text_panel(
+                    draw,
+                    (xy[0], y),
+                    [text],
+                    px,
+                    anchor_center=True,
+                    fill=(200, 50, 30, 255) if inside else (25, 25, 30, 255),
+                )
+        rows.append(np.asarray(Image.alpha_composite(pil, layer).convert("RGB")))
+    return np.concatenate(rows, axis=0)
+
+
+def render_to_file(
+    tracks: Sequence[Track],
+    out: str | os.PathLike,
+    config: RenderConfig = RenderConfig(),
+    caption: Sequence[str] = (),
+    span: tuple[int, int] | None = None,
+    progress=None,
+) -> RenderResult:
+    """Render to ``out`` (.mp4, .gif or .png), atomically; ``progress(1)`` is called per frame written."""
+    from .video import write_frames, write_png
+
+    out = Path(out)
+    suffix = out.suffix.lower()
+    if suffix not in (".mp4", ".gif", ".png"):
+        raise InputError(f"{out}: unknown output type {suffix or '(none)'}; expected .mp4, .gif or .png")
+    if suffix == ".png":
+        write_png(render_still(tracks, config, caption, span), out)
+        return RenderResult(out, 1, 0.0, 0.0)
+    if config.layout == "filmstrip":
+        raise InputError(f"{out}: the filmstrip layout makes a still image; write it as .png")
+    if suffix == ".mp4" and (config.width % 2 or config.height % 2):
+        raise InputError(
+            f"MP4 (H.264, yuv420p) needs an even width and height; got {config.width}x{config.height}"
+        )
+    fps, _ = _timebase(tracks, config)
+
+    def frames() -> Iterator[np.ndarray]:
+        for f in render_frames(tracks, config, caption, span):
+            yield f
+            if progress is not None:
+                progress(1)
+
+    n = write_frames(frames(), out, fps)
+    return RenderResult(out, n, fps, n / fps)

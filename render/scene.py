@@ -1,0 +1,360 @@
+"""The stage: mannequins posed per frame, a checkerboard floor, lights and shadows, as one pyrender scene.
+
+A mannequin is one rigid capsule per bone (parent → child joint) plus a head sphere, each a pyrender node
+whose 4×4 matrix is set every frame: the capsule's +Z axis is turned onto the bone, its length scaled to the
+bone's length in that frame. With 10 sections per capsule a 22-joint figure is ≈3k triangles, which keeps
+llvmpipe above 20 frames/s at 640×480 (reference environment.md). This duplicates the idea of
+``exporters/mannequin.py`` (a skinned mesh for export) in a form made for speed: nothing is re-uploaded to
+OpenGL after the first frame.
+
+Conventions are :mod:`pgr2m.rotations`' (Y up, metres). Colours are floats 0–1 (pyrender reads ints as 0–255).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .backend import select_backend
+
+__all__ = ["StageConfig", "FigureStyle", "Figure", "Stage", "bone_list", "BODY_PARTS", "expand_parts"]
+
+# body parts for --highlight, by T2M joint name; a bone is tinted when its child joint is in the set
+BODY_PARTS: dict[str, tuple[str, ...]] = {
+    "left_arm": ("left_collar", "left_shoulder", "left_elbow", "left_wrist"),
+    "right_arm": ("right_collar", "right_shoulder", "right_elbow", "right_wrist"),
+    "left_leg": ("left_hip", "left_knee", "left_ankle", "left_foot"),
+    "right_leg": ("right_hip", "right_knee", "right_ankle", "right_foot"),
+    "spine": ("spine1", "spine2", "spine3", "neck"),
+    "head": ("head",),
+}
+BODY_PARTS["arms"] = BODY_PARTS["left_arm"] + BODY_PARTS["right_arm"]
+BODY_PARTS["hands"] = ("left_elbow", "left_wrist", "right_elbow", "right_wrist")
+BODY_PARTS["legs"] = BODY_PARTS["left_leg"] + BODY_PARTS["right_leg"]
+BODY_PARTS["torso"] = BODY_PARTS["spine"] + ("left_collar", "right_collar", "left_hip", "right_hip")
+
+# capsule radius (m) per child joint of a T2M bone; other skeletons get a length-based radius
+_T2M_RADIUS = {
+    "left_hip": 0.075, "right_hip": 0.075, "spine1": 0.105, "left_knee": 0.07, "right_knee": 0.07,
+    "spine2": 0.11, "left_ankle": 0.05, "right_ankle": 0.05, "spine3": 0.115, "left_foot": 0.04,
+    "right_foot": 0.04, "neck": 0.05, "left_collar": 0.06, "right_collar": 0.06, "head": 0.045,
+    "left_shoulder": 0.05, "right_shoulder": 0.05, "left_elbow": 0.042, "right_elbow": 0.042,
+    "left_wrist": 0.036, "right_wrist": 0.036,
+}  # fmt: skip
+_HEAD_RADIUS = 0.1
+
+
+def expand_parts(names: Sequence[str], joint_names: Sequence[str]) -> frozenset[str]:
+    """Joint names from joint and/or body-part names (``arms``, ``left_leg`` …); raises on unknown names."""
+    from pgr2m.errors import InputError
+
+    out: set[str] = set()
+    for n in names:
+        n = n.strip()
+        if not n:
+            continue
+        if n in BODY_PARTS:
+            out.update(BODY_PARTS[n])
+        elif n in joint_names:
+            out.add(n)
+        else:
+            raise InputError(
+                f"--highlight: {n!r} is neither a joint nor a body part; body parts: "
+                f"{', '.join(sorted(BODY_PARTS))}; joints: {', '.join(joint_names)}"
+            )
+    return frozenset(out)
+
+
+@dataclass(frozen=True)
+class StageConfig:
+    """Look of the stage. Shadows: one directional key light's shadow map (costs ≈40 % of the frame rate)."""
+
+    shadows: bool = True
+    capsule_sections: int = 10  # ≈3k triangles per 22-joint figure
+    floor_tile_m: float = 0.5
+    floor_colors: tuple[tuple[float, float, float], tuple[float, float, float]] = (
+        (0.80, 0.81, 0.83),
+        (0.64, 0.66, 0.69),
+    )
+    background: tuple[float, float, float] = (0.95, 0.96, 0.975)
+    ambient: float = 0.38
+    key_light: float = 3.2
+    trail_color: tuple[float, float, float] = (0.85, 0.35, 0.15)
+
+
+@dataclass(frozen=True)
+class FigureStyle:
+    """How one figure is drawn: body colour, tinted joints (edited parts), ghost alpha (< 1: translucent)."""
+
+    color: tuple[float, float, float] = (0.30, 0.52, 0.80)
+    highlight: frozenset[str] = frozenset()
+    highlight_color: tuple[float, float, float] = (0.95, 0.30, 0.20)
+    alpha: float = 1.0
+    trail: bool = False
+
+
+def bone_list(parents: Sequence[int]) -> list[tuple[int, int]]:
+    """(parent, child) joint pairs, one per non-root joint."""
+    return [(p, j) for j, p in enumerate(parents) if p >= 0]
+
+
+def _z_to_dirs(d: np.ndarray) -> np.ndarray:
+    """Rotations (N, 3, 3) taking +Z onto unit directions d (N, 3) (Rodrigues; a half turn about X for −Z)."""
+    n = d.shape[0]
+    c = d[:, 2]
+    v = np.stack((-d[:, 1], d[:, 0], np.zeros(n)), axis=1)  # z × d
+    k = np.zeros((n, 3, 3))
+    k[:, 0, 1], k[:, 0, 2] = -v[:, 2], v[:, 1]
+    k[:, 1, 0], k[:, 1, 2] = v[:, 2], -v[:, 0]
+    k[:, 2, 0], k[:, 2, 1] = -v[:, 1], v[:, 0]
+    denom = np.where(c > -0.9999, 1.0 + c, 1.0)
+    r = np.eye(3)[None] + k + (k @ k) / denom[:, None, None]
+    flip = c <= -0.9999
+    if flip.any():
+        r[flip] = np.diag([1.0, -1.0, -1.0])
+    return r
+
+
+class Figure:
+    """One posed mannequin: positions (T, J, 3) already placed in the stage (offset applied), a style."""
+
+    def __init__(
+        self,
+        positions: np.ndarray,
+        joint_names: Sequence[str],
+        parents: Sequence[int],
+        style: FigureStyle,
+        config: StageConfig,
+    ) -> None:
+        select_backend()  # before pyrender (and OpenGL) is first imported
+        import pyrender
+        import trimesh
+
+        self.positions = np.asarray(positions, dtype=np.float64)  # (T, J, 3)
+        self.style = style
+        self.bones = bone_list(parents)
+        p_idx = np.array([b[0] for b in self.bones])
+        c_idx = np.array([b[1] for b in self.bones])
+        self._p, self._c = p_idx, c_idx
+        seg = self.positions[:, c_idx] - self.positions[:, p_idx]  # (T, B, 3)
+        self._len = np.linalg.norm(seg, axis=-1)  # (T, B)
+        self._rest = np.maximum(np.median(self._len, axis=0), 1e-3)  # (B,)
+        names = list(joint_names)
+        self.head = names.index("head") if "head" in names else None
+        base = np.array(style.color)
+        alpha = float(style.alpha)
+        mode = "BLEND" if alpha < 1.0 else "OPAQUE"
+
+        def material(rgb: np.ndarray) -> pyrender.MetallicRoughnessMaterial:
+            return pyrender.MetallicRoughnessMaterial(
+                baseColorFactor=[*rgb.tolist(), alpha],
+                metallicFactor=0.0,
+                roughnessFactor=0.75,
+                alphaMode=mode,
+            )
+
+        self.materials: list[pyrender.MetallicRoughnessMaterial] = []
+        self.meshes: list[pyrender.Mesh] = []
+        sections = config.capsule_sections
+        for (_p, c), length in zip(self.bones, self._rest, strict=True):
+            name = names[c]
+            radius = _T2M_RADIUS.get(name, float(np.clip(0.16 * length, 0.03, 0.09)))
+            rgb = np.array(style.highlight_color) if name in style.highlight else base
+            if name.startswith("left") and name not in style.highlight:
+                rgb = rgb * 0.86  # the body's left a shade darker: left and right stay readable
+            tm = trimesh.creation.capsule(height=max(length, 1e-3), radius=radius, count=[sections, sections])
+            tm.apply_translation([0.0, 0.0, length / 2.0])
+            mat = material(rgb)
+            self.materials.append(mat)
+            self.meshes.append(pyrender.Mesh.from_trimesh(tm, material=mat, smooth=True))
+        if self.head is not None:
+            rgb = np.array(style.highlight_color) if "head" in style.highlight else base
+            tm = trimesh.creation.icosphere(subdivisions=2, radius=_HEAD_RADIUS)
+            mat = material(rgb * 1.05)
+            self.materials.append(mat)
+            self.meshes.append(pyrender.Mesh.from_trimesh(tm, material=mat, smooth=True))
+        self.nodes: list[pyrender.Node] = [pyrender.Node(mesh=m, matrix=np.eye(4)) for m in self.meshes]
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.positions.shape[0])
+
+    def matrices(self, t: int) -> np.ndarray:
+        """Node matrices (B [+1 head], 4, 4) for frame ``t`` (clamped to the last frame)."""
+        t = min(max(t, 0), self.num_frames - 1)
+        x = self.positions[t]
+        seg = x[self._c] - x[self._p]
+        length = np.maximum(self._len[t], 1e-6)
+        rot = _z_to_dirs(seg / length[:, None])
+        n = len(self.bones) + (1 if self.head is not None else 0)
+        m = np.tile(np.eye(4), (n, 1, 1))
+        m[: len(self.bones), :3, :3] = (
+            rot * np.stack((np.ones_like(length), np.ones_like(length), length / self._rest), -1)[:, None, :]
+        )
+        m[: len(self.bones), :3, 3] = x[self._p]
+        if self.head is not None:
+            # the head sphere sits a little above the head joint, along the neck → head direction
+            neck = self.parents_of_head(x)
+            up = x[self.head] - neck
+            up = up / max(np.linalg.norm(up), 1e-6)
+            m[-1, :3, 3] = x[self.head] + 0.05 * up
+        return m
+
+    def parents_of_head(self, x: np.ndarray) -> np.ndarray:
+        for p, c in self.bones:
+            if c == self.head:
+                return x[p]
+        return x[self.head] - np.array([0.0, 0.1, 0.0])
+
+    def pose(self, scene, t: int) -> None:
+        for node, mat in zip(self.nodes, self.matrices(t), strict=True):
+            scene.set_pose(node, mat)
+
+
+def _checker_floor(center_xz: np.ndarray, half: float, config: StageConfig):
+    """A square textured quad at y = 0 around ``center_xz``, ``half`` metres each side, tiles aligned to 0."""
+    import pyrender
+
+    tile = config.floor_tile_m
+    x0 = np.floor((center_xz[0] - half) / tile) * tile
+    z0 = np.floor((center_xz[1] - half) / tile) * tile
+    n = int(np.ceil(2 * half / tile)) + 1
+    size = n * tile
+    ij = np.add.outer(np.arange(n), np.arange(n)) + int(round(x0 / tile)) + int(round(z0 / tile))
+    a, b = (np.array(c) for c in config.floor_colors)
+    img = np.where((ij % 2 == 0)[..., None], a, b)
+    img = (img * 255).round().astype(np.uint8)
+    img = np.concatenate(
+        [img, np.full(img.shape[:2] + (1,), 255, np.uint8)], -1
+    )  # RGBA: rows stay 4-byte aligned
+    sampler = pyrender.Sampler(magFilter=9728, minFilter=9728)  # GL_NEAREST: crisp tiles
+    tex = pyrender.Texture(source=img, source_channels="RGBA", sampler=sampler)
+    mat = pyrender.MetallicRoughnessMaterial(
+        baseColorFactor=[1.0, 1.0, 1.0, 1.0], baseColorTexture=tex, metallicFactor=0.0, roughnessFactor=0.95
+    )
+    pos = np.array(
+        [[x0, 0, z0], [x0 + size, 0, z0], [x0 + size, 0, z0 + size], [x0, 0, z0 + size]], np.float32
+    )
+    # texture row i ↔ x index, column j ↔ z index (the pattern is symmetric, only the parity matters)
+    uv = np.array([[0, 0], [0, 1], [1, 1], [1, 0]], np.float32)
+    prim = pyrender.Primitive(
+        positions=pos,
+        normals=np.tile([0, 1, 0], (4, 1)).astype(np.float32),
+        texcoord_0=uv,
+        indices=np.array([[0, 2, 1], [0, 3, 2]], np.uint32),
+        material=mat,
+    )
+    return pyrender.Mesh([prim])
+
+
+def _trail_mesh(path_xz: np.ndarray, color: Sequence[float], width: float = 0.025):
+    """A flat ribbon (2 triangles per step) just above the floor along a root path (T, 2)."""
+    import pyrender
+
+    p = np.asarray(path_xz, np.float64)
+    keep = np.r_[True, np.linalg.norm(np.diff(p, axis=0), axis=1) > 1e-4]
+    p = p[keep]
+    if len(p) < 2:
+        return None
+    d = np.gradient(p, axis=0)
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
+    side = np.stack((-d[:, 1], d[:, 0]), 1) * width / 2
+    left, right = p + side, p - side
+    verts = np.empty((2 * len(p), 3), np.float32)
+    verts[0::2, [0, 2]], verts[1::2, [0, 2]] = left, right
+    verts[:, 1] = 0.004
+    i = np.arange(len(p) - 1) * 2
+    faces = np.concatenate([np.stack((i, i + 1, i + 2), 1), np.stack((i + 1, i + 3, i + 2), 1)]).astype(
+        np.uint32
+    )
+    faces = np.concatenate([faces, faces[:, ::-1]])  # two-sided
+    mat = pyrender.MetallicRoughnessMaterial(
+        baseColorFactor=[*color, 1.0], metallicFactor=0.0, roughnessFactor=1.0
+    )
+    prim = pyrender.Primitive(
+        positions=verts,
+        normals=np.tile([0, 1, 0], (len(verts), 1)).astype(np.float32),
+        indices=faces,
+        material=mat,
+    )
+    return pyrender.Mesh([prim])
+
+
+class Stage:
+    """One scene: figures, a floor under them all, lights, a camera; ``render(t, pose)`` → (H, W, 3)."""
+
+    def __init__(
+        self,
+        figures: Sequence[Figure],
+        width: int,
+        height: int,
+        yfov: float,
+        config: StageConfig = StageConfig(),
+        backend: str | None = None,
+    ) -> None:
+        self.backend = select_backend(backend)
+        import pyrender
+
+        self.config = config
+        self.figures = list(figures)
+        self.width, self.height = int(width), int(height)
+        self.scene = pyrender.Scene(bg_color=[*config.background, 1.0], ambient_light=[config.ambient] * 3)
+        allpos = np.concatenate([f.positions.reshape(-1, 3) for f in self.figures])
+        lo, hi = allpos.min(0), allpos.max(0)
+        center_xz = np.array([(lo[0] + hi[0]) / 2, (lo[2] + hi[2]) / 2])
+        half = max(hi[0] - lo[0], hi[2] - lo[2]) / 2 + 2.5
+        self.scene.add(_checker_floor(center_xz, half, config))
+        for fig in self.figures:
+            for node in fig.nodes:
+                self.scene.add_node(node)
+            fig.pose(self.scene, 0)
+            if fig.style.trail:
+                trail = _trail_mesh(fig.positions[:, 0, [0, 2]], config.trail_color)
+                if trail is not None:
+                    self.scene.add(trail)
+        # key light from above front-left: shadows fall behind-right of the figures; a weak fill at the camera
+        key = pyrender.DirectionalLight(color=np.ones(3), intensity=config.key_light)
+        self.scene.add(key, pose=_look_dir(np.array([-0.45, -1.0, -0.55])))
+        self.fill = pyrender.DirectionalLight(color=np.ones(3), intensity=config.key_light * 0.35)
+        self.fill_node = self.scene.add(self.fill, pose=np.eye(4))
+        self.camera = pyrender.PerspectiveCamera(
+            yfov=yfov, aspectRatio=self.width / self.height, znear=0.05, zfar=200.0
+        )
+        self.camera_node = self.scene.add(self.camera, pose=np.eye(4))
+        self._flags = (
+            pyrender.RenderFlags.SHADOWS_DIRECTIONAL if config.shadows else pyrender.RenderFlags.NONE
+        )
+        self._renderer = pyrender.OffscreenRenderer(self.width, self.height)
+
+    def render(self, t: int, camera_pose: np.ndarray) -> np.ndarray:
+        """Frame ``t`` seen from ``camera_pose`` (4×4 camera-to-world, looks down −Z) → (H, W, 3) uint8."""
+        for fig in self.figures:
+            fig.pose(self.scene, t)
+        self.scene.set_pose(self.camera_node, camera_pose)
+        self.scene.set_pose(self.fill_node, camera_pose)
+        color, _ = self._renderer.render(self.scene, flags=self._flags)
+        return np.ascontiguousarray(color[..., :3])
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.delete()
+            self._renderer = None
+
+    def __enter__(self) -> Stage:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _look_dir(direction: np.ndarray) -> np.ndarray:
+    """A pose whose −Z axis points along ``direction`` (for directional lights)."""
+    z = -direction / np.linalg.norm(direction)
+    x = np.cross([0.0, 1.0, 0.0], z)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2] = x, y, z
+    return m

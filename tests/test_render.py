@@ -1,0 +1,232 @@
+"""Renderer contracts: pixels where the body is, layouts, MP4/GIF frame counts and timing, back-end errors,
+CLI."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import subprocess
+import sys
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+if importlib.util.find_spec("pyrender") is None:  # not importorskip: importing it would load OpenGL too early
+    pytest.skip("needs the render extra (pyrender)", allow_module_level=True)
+
+from pgr2m.render import (  # noqa: E402
+    RenderConfig,
+    StageConfig,
+    Track,
+    expand_parts,
+    parse_span,
+    render_still,
+    render_to_file,
+)
+from pgr2m.render.camera import project  # noqa: E402
+from pgr2m.render.compose import _build  # noqa: E402
+
+from pgr2m.cli import main  # noqa: E402
+from pgr2m.motion import Motion  # noqa: E402
+
+RED = (1.0, 0.0, 0.0)
+GREEN = (0.0, 0.9, 0.0)
+SMALL = RenderConfig(width=160, height=120, captions=False, timeline=False, stage=StageConfig(shadows=False))
+
+
+def _mask(img: np.ndarray, channel: int) -> np.ndarray:
+    """Pixels where ``channel`` clearly dominates (a saturated figure colour; floor and sky are grey)."""
+    c = img.astype(int)
+    others = [k for k in range(3) if k != channel]
+    return (c[..., channel] > 90) & (c[..., channel] - c[..., others].max(-1) > 50)
+
+
+def _short(motion: Motion, frames: int) -> Motion:
+    return motion.frames(0, frames)
+
+
+def test_body_pixels_lie_where_the_joints_project(wave_motion):
+    tracks = [Track(wave_motion, color=RED)]
+    img = render_still(tracks, SMALL)
+    assert img.shape == (120, 160, 3) and img.dtype == np.uint8
+    body = _mask(img, 0)
+    assert body.mean() > 0.02, "the figure covers almost no pixels"
+    grey = (np.abs(img.astype(int) - img.mean(-1, keepdims=True)).max(-1) < 12) & (img.mean(-1) < 235)
+    assert grey.mean() > 0.2, "no floor visible"
+    # the joints, projected with the same camera, fall on red pixels
+    sc = _build(tracks, SMALL)
+    try:
+        t = sc.n // 2
+        uv = project(sc.placed[0][t], sc.poses[t], sc.camera.yfov_deg, 160, 120)
+    finally:
+        sc.stage.close()
+    inside = np.isfinite(uv).all(1) & (uv[:, 0] >= 0) & (uv[:, 0] < 160) & (uv[:, 1] >= 0) & (uv[:, 1] < 120)
+    assert inside.all(), "the camera does not frame every joint"
+    hits = [body[max(int(v) - 1, 0) : int(v) + 2, max(int(u) - 1, 0) : int(u) + 2].any() for u, v in uv]
+    assert np.mean(hits) > 0.8
+
+
+def test_highlight_tints_only_the_named_part(wave_motion):
+    hl = expand_parts(["right_arm"], wave_motion.joint_names)
+    assert "right_wrist" in hl and "left_wrist" not in hl
+    img = render_still(
+        [Track(wave_motion, color=(0.2, 0.2, 0.9), highlight=hl)], replace(SMALL, stage=replace(SMALL.stage))
+    )
+    tinted = _mask(img, 0)
+    blue = _mask(img, 2)
+    assert tinted.sum() > 15 and blue.sum() > 4 * tinted.sum()
+
+
+def test_grid_places_figures_side_by_side_and_overlay_in_one_place(walk_motion, wave_motion):
+    tracks = [Track(wave_motion, "a", color=RED), Track(wave_motion, "b", color=GREEN)]
+    grid = render_still(tracks, SMALL)
+    xs_r = np.nonzero(_mask(grid, 0))[1]
+    xs_g = np.nonzero(_mask(grid, 1))[1]
+    assert xs_r.size > 20 and xs_g.size > 20
+    assert xs_r.mean() + 15 < xs_g.mean(), "grid: the first motion should stand left of the second"
+    over = render_still(tracks, replace(SMALL, layout="overlay", ghost_alpha=0.5))
+    xr, xg = np.nonzero(_mask(over, 0))[1], np.nonzero(_mask(over, 1))[1]
+    assert xg.size > 20 and xr.size > 0
+    assert abs(np.median(xg) - np.median(np.nonzero(_mask(grid, 0) | _mask(grid, 1))[1])) < 30
+
+
+def test_filmstrip_rows_and_poses(walk_motion, wave_motion):
+    cfg = replace(SMALL, layout="filmstrip", filmstrip_poses=4, width=240, height=100)
+    img = render_still([Track(walk_motion, "walk", color=RED), Track(wave_motion, "wave", color=GREEN)], cfg)
+    assert img.shape == (200, 240, 3)
+    top, bottom = img[:100], img[100:]
+    assert _mask(top, 0).sum() > 30 and _mask(top, 1).sum() == 0
+    assert _mask(bottom, 1).sum() > 30
+    # four separate figures: runs of red columns
+    cols = _mask(top, 0).any(0).astype(int)
+    runs = int(((np.diff(cols) == 1).sum()) + cols[0])
+    assert runs == 4
+
+
+def test_mp4_frame_count_duration_and_determinism(tmp_path, wave_motion):
+    import imageio.v3 as iio
+
+    m = _short(wave_motion, 12)
+    out = tmp_path / "w.mp4"
+    res = render_to_file([Track(m, "wave")], out, replace(SMALL, captions=True, timeline=True), span=(3, 8))
+    assert res.frames == 12 and res.fps == 20.0
+    frames = iio.imread(out, plugin="pyav") if _has_pyav() else np.stack(list(iio.imiter(out)))
+    assert frames.shape[0] == 12 and frames.shape[1:3] == (120, 160)
+    meta = iio.immeta(out, plugin="FFMPEG") if not _has_pyav() else iio.immeta(out)
+    assert float(meta["fps"]) == pytest.approx(20.0)
+    assert float(meta["duration"]) == pytest.approx(0.6, abs=0.06)
+    again = tmp_path / "w2.mp4"
+    render_to_file([Track(m, "wave")], again, replace(SMALL, captions=True, timeline=True), span=(3, 8))
+    assert out.read_bytes() == again.read_bytes()
+
+
+def _has_pyav() -> bool:
+    try:
+        import av  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def test_gif_keeps_every_frame_with_exact_delays(tmp_path, squat_still):
+    from PIL import Image, ImageSequence
+
+    out = tmp_path / "s.gif"
+    res = render_to_file([Track(squat_still)], out, replace(SMALL, fps=20.0))
+    assert res.frames == 10
+    with Image.open(out) as im:
+        durations = [f.info.get("duration") for f in ImageSequence.Iterator(im)]
+    assert len(durations) == 10, "identical frames must not be merged"
+    assert all(d == 50 for d in durations)
+
+
+def test_gif_rejects_rates_it_cannot_time_and_leaves_no_file(tmp_path, wave_motion):
+    from pgr2m.errors import InputError
+
+    out = tmp_path / "x.gif"
+    with pytest.raises(InputError, match="centiseconds"):
+        render_to_file([Track(_short(wave_motion, 4))], out, replace(SMALL, fps=30.0))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_output_rate_resamples_the_clip(tmp_path, wave_motion):
+    res = render_to_file([Track(_short(wave_motion, 10))], tmp_path / "r.gif", replace(SMALL, fps=10.0))
+    assert res.frames == 5 and res.seconds == pytest.approx(0.5)
+
+
+def test_bad_requests_are_input_errors(tmp_path, wave_motion):
+    from pgr2m.errors import InputError
+
+    with pytest.raises(InputError, match="layout"):
+        render_still([Track(wave_motion)], replace(SMALL, layout="mosaic"))
+    with pytest.raises(InputError, match="even"):
+        render_to_file([Track(wave_motion)], tmp_path / "o.mp4", replace(SMALL, width=161))
+    with pytest.raises(InputError, match="png"):
+        render_to_file([Track(wave_motion)], tmp_path / "o.mp4", replace(SMALL, layout="filmstrip"))
+    with pytest.raises(InputError, match="a:b"):
+        parse_span("3-4")
+    with pytest.raises(InputError, match="body part"):
+        expand_parts(["tail"], wave_motion.joint_names)
+    with pytest.raises(InputError, match="nothing to render"):
+        render_still([], SMALL)
+
+
+def test_no_backend_error_names_the_debian_packages():
+    code = (
+        "import pgr2m.render.backend as b\n"
+        "b._library_loads = lambda name: False\n"
+        "try:\n    b.select_backend()\nexcept b.BackendError as e:\n    print(e)\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k not in ("PYOPENGL_PLATFORM", "PGR2M_RENDER_BACKEND")}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60)
+    assert "libegl1" in out.stdout and "libosmesa6" in out.stdout and "apt-get install" in out.stdout
+
+
+def test_osmesa_backend_renders_the_same_scene():
+    code = (
+        "import numpy as np\nfrom pgr2m.procedural import wave\n"
+        "from pgr2m.render import RenderConfig, StageConfig, Track, render_still, current_backend\n"
+        "img = render_still([Track(wave(seconds=0.5))], RenderConfig(64, 48, captions=False, timeline=False,"
+        " stage=StageConfig(shadows=False)))\n"
+        "print(current_backend().name, int((img.astype(int)[..., 2] - img[..., 0] > 40).sum()))\n"
+    )
+    env = {**os.environ, "PGR2M_RENDER_BACKEND": "osmesa"}
+    env.pop("PYOPENGL_PLATFORM", None)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert out.returncode == 0, out.stderr[-800:]
+    name, blue = out.stdout.split()
+    assert name == "osmesa" and int(blue) > 20
+
+
+def test_cli_render_png_and_errors(tmp_path, capsys):
+    out = tmp_path / "cli.png"
+    rc = main(
+        [
+            "render",
+            "procedural:wave",
+            "procedural:squat",
+            "--size",
+            "160x120",
+            "--highlight",
+            "arms",
+            "--out",
+            str(out),
+        ]
+    )
+    assert rc == 0 and out.stat().st_size > 1000
+    assert "wrote" in capsys.readouterr().out
+    assert main(["render", "procedural:jump", "--out", str(tmp_path / "x.png")]) == 2
+    assert main(["render", "procedural:wave", "--size", "big", "--out", str(tmp_path / "x.png")]) == 2
+    assert main(["render", "procedural:wave", "--labels", "a", "b", "--out", str(tmp_path / "x.png")]) == 2
+    assert "--labels" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def squat_still():
+    """A motion whose 10 frames are all the same pose."""
+    from pgr2m.procedural import squat
+
+    m = squat(seconds=1.0)
+    pos = np.repeat(m.positions[:1], 10, axis=0)
+    return Motion(m.joint_names, m.parents, pos, m.fps)

@@ -1,0 +1,87 @@
+"""generate(): lengths, END, seeds, backends, metadata, errors — on a tiny random in-memory pipeline."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from pgr2m.base_transformer import BASE_CONFIGS, BaseTransformer
+from pgr2m.errors import InputError
+from pgr2m.generate import TextToMotionModel, generate, generate_codes
+from pgr2m.refine_transformer import REFINE_CONFIGS, RefineTransformer
+from pgr2m.text_encoder import HashedBagOfWords
+from pgr2m.tokenizer import Tokenizer, tokenizer_config
+
+
+def tiny_pipeline(seed: int = 0, refine: bool = True) -> TextToMotionModel:
+    torch.manual_seed(seed)
+    tok = Tokenizer(tokenizer_config("tiny"))
+    base = BaseTransformer(BASE_CONFIGS["tiny"])
+    ref = RefineTransformer(dataclasses.replace(REFINE_CONFIGS["tiny"], num_stages=tok.config.num_stages,
+                                                codebook_size=tok.config.codebook_size)) if refine else None
+    f = tok.config.feature_dim
+    return TextToMotionModel(tokenizer=tok, base=base, refine=ref, text_encoder=HashedBagOfWords(16),
+                             mean=np.zeros(f), std=np.full(f, 0.05))
+
+
+@pytest.fixture(scope="module")
+def pipeline():
+    return tiny_pipeline()
+
+
+def test_requested_length_is_honoured_and_metadata_is_complete(pipeline):
+    out = generate(["a person waves", "a person walks"], pipeline, seconds=1.6, n=2, seed=3)
+    assert len(out) == 4
+    for m, (text, seed) in zip(out, [("a person waves", 3), ("a person waves", 4), ("a person walks", 3),
+                                     ("a person walks", 4)], strict=True):
+        assert m.positions.shape == (32, 22, 3)                   # 1.6 s = 8 pose-code frames = 32 frames
+        assert m.fps == 20.0
+        assert m.metadata["text"] == text and m.metadata["seed"] == seed
+        assert m.metadata["backend"] == "pgr2m" and len(m.metadata["model_hash"]) == 64
+        assert m.metadata["tokens"] == 8
+
+
+def test_same_seed_same_motion_and_each_motion_reproducible_alone(pipeline):
+    a = generate(["jump", "kick"], pipeline, seed=5, n=3)
+    b = generate(["jump", "kick"], pipeline, seed=5, n=3)
+    for x, y in zip(a, b, strict=True):
+        assert np.array_equal(x.positions, y.positions)
+    alone = generate("kick", pipeline, seed=6, n=1)[0]              # kick's 2nd motion, seed 5 + 1
+    assert np.array_equal(alone.positions, a[4].positions)
+    other = generate(["jump"], pipeline, seed=99)[0]
+    same_shape = other.positions.shape == a[0].positions.shape
+    assert not same_shape or not np.array_equal(other.positions, a[0].positions)
+
+
+def test_end_decides_the_length_without_seconds(pipeline):
+    codes = generate_codes(pipeline, ["run", "sit"], [0, 0], backend="pgr2m")
+    out = generate(["run", "sit"], pipeline, seed=0)
+    for m, n in zip(out, codes.lengths.tolist(), strict=True):
+        assert m.positions.shape[0] == 4 * n and 1 <= n <= pipeline.base.config.max_tokens
+
+
+def test_backends_and_cache_switch(pipeline):
+    pg = generate("spin", pipeline, seconds=1.0, greedy=True)[0]
+    como = generate("spin", pipeline, seconds=1.0, greedy=True, backend="como")[0]
+    assert pg.positions.shape == como.positions.shape
+    assert not np.allclose(pg.positions, como.positions)             # residual codes change the motion
+    slow = generate("spin", pipeline, seconds=1.0, greedy=True, use_cache=False)[0]
+    assert np.allclose(slow.positions, pg.positions, atol=1e-5)
+    codes = generate_codes(pipeline, ["spin"], [0], tokens=5)
+    assert codes.residual.shape == (1, pipeline.tokenizer.num_stages, 5)
+
+
+def test_errors_are_input_errors(pipeline):
+    with pytest.raises(InputError, match="longer than"):
+        generate("walk", pipeline, seconds=60)
+    with pytest.raises(InputError, match="backend"):
+        generate("walk", pipeline, backend="t2m-gpt")
+    with pytest.raises(InputError, match="non-empty"):
+        generate(["walk", "  "], pipeline)
+    with pytest.raises(InputError, match="no refine"):
+        generate("walk", tiny_pipeline(refine=False))
+    base_only = generate("walk", tiny_pipeline(refine=False), backend="como", seconds=0.4)[0]
+    assert base_only.positions.shape[0] == 8

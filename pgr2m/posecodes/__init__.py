@@ -12,6 +12,7 @@ Contents:
 """
 
 from .binning import bins_to_multihot, multihot_to_bins
+from .editing import Edit, apply_edits, edit_multihot, parse_edit_spec
 from .parser import MIRRORED_CATEGORIES, MODEL_STRIDE, PARSER_FPS, PoseCodes, convert_bins, parse
 from .tables import (
     CATEGORIES,
@@ -26,10 +27,13 @@ from .tables import (
     official_category_names,
     official_code_names,
 )
+from .timeline import TimelineConfig, draw_timeline
 
 __all__ = [
     "parse", "PoseCodes", "convert_bins", "MODEL_STRIDE", "PARSER_FPS", "MIRRORED_CATEGORIES",
     "NUM_CODES", "NUM_CATEGORIES", "CATEGORIES", "KINDS", "Category", "Kind", "KindName",
     "code_names", "category_names", "official_code_names", "official_category_names",
     "bins_to_multihot", "multihot_to_bins",
+    "Edit", "parse_edit_spec", "apply_edits", "edit_multihot", "draw_timeline", "TimelineConfig",
 ]
+

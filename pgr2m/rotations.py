@@ -31,6 +31,7 @@ __all__ = [
     "quat_to_matrix",
     "matrix_to_quat",
     "euler_to_matrix",
+    "axis_rotation_matrix",
     "matrix_to_euler",
     "quat_to_cont6d",
     "cont6d_to_matrix",
@@ -167,7 +168,8 @@ def matrix_to_quat(m: torch.Tensor) -> torch.Tensor:
     return torch.where(q[..., :1] < 0, -q, q)
 
 
-def _axis_matrix(axis: str, angle: torch.Tensor) -> torch.Tensor:
+def axis_rotation_matrix(axis: str, angle: torch.Tensor) -> torch.Tensor:
+    """Rotation by ``angle`` radians (...) about axis "X", "Y" or "Z" → (..., 3, 3)."""
     c, s = torch.cos(angle), torch.sin(angle)
     one, zero = torch.ones_like(angle), torch.zeros_like(angle)
     if axis == "X":
@@ -189,9 +191,9 @@ def _check_order(order: str) -> str:
 def euler_to_matrix(angles: torch.Tensor, order: str) -> torch.Tensor:
     """Intrinsic Euler angles (..., 3) in radians, ``angles[..., i]`` about axis ``order[i]`` → (..., 3, 3)."""
     order = _check_order(order)
-    m = _axis_matrix(order[0], angles[..., 0])
-    m = m @ _axis_matrix(order[1], angles[..., 1])
-    return m @ _axis_matrix(order[2], angles[..., 2])
+    m = axis_rotation_matrix(order[0], angles[..., 0])
+    m = m @ axis_rotation_matrix(order[1], angles[..., 1])
+    return m @ axis_rotation_matrix(order[2], angles[..., 2])
 
 
 def matrix_to_euler(m: torch.Tensor, order: str) -> torch.Tensor:

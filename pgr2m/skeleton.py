@@ -71,7 +71,7 @@ class Skeleton:
         try:
             return self.joint_names.index(name)
         except ValueError:
-            raise KeyError(f"joint {name!r} is not in the {self.name} skeleton; known: {', '.join(self.joint_names)}")
+            raise KeyError(f"joint {name!r} is not in the {self.name} skeleton; known: {', '.join(self.joint_names)}") from None
 
 
 T2M = Skeleton(

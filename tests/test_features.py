@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 import torch
-
 from conftest import shared_path
+
 from pgr2m.errors import InputError
 from pgr2m.features import (
     feature_slices,

@@ -1,0 +1,78 @@
+"""``pgr2m generate``: text → Motion ``.npz`` files with a trained model.
+
+    pgr2m generate "a person waves the right hand" --model RUN [--backend pgr2m|como] [--seconds 4]
+                   [--seed 0] [--n 3] [--prompts prompts.txt] --out DIR
+
+Writes ``DIR/<prompt#>_<slug>_s<seed>.npz`` per motion and ``DIR/generate.json`` (one record per file:
+text, seed, backend, model hash, frames). Every output is written atomically.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+from pathlib import Path
+
+from ..errors import InputError
+from ..files import write_text_atomic
+
+
+def _prompts(args: argparse.Namespace) -> list[str]:
+    texts = list(args.text or [])
+    if args.prompts:
+        path = Path(args.prompts)
+        if not path.is_file():
+            raise InputError(f"{path}: prompt file not found (expected a text file, one prompt per line)")
+        texts += [ln.strip() for ln in path.read_text(encoding="utf-8").splitlines()
+                  if ln.strip() and not ln.lstrip().startswith("#")]
+    if not texts:
+        raise InputError("no prompt: give TEXT arguments or --prompts FILE")
+    return texts
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^a-z0-9]+", "_", text.lower()).strip("_")[:40] or "motion"
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from ..generate import TextToMotionModel, generate
+
+    texts = _prompts(args)
+    model = TextToMotionModel.load(args.model)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    records = []
+    bar = tqdm(total=len(texts) * args.n, desc="generate", unit="motion", disable=args.quiet or len(texts) < 2)
+    for i, text in enumerate(texts):
+        motions = generate(text, model, backend=args.backend, seconds=args.seconds, seed=args.seed, n=args.n,
+                           greedy=args.greedy, temperature=args.temperature)
+        for m in motions:
+            name = f"{i:03d}_{_slug(text)}_s{m.metadata['seed']}.npz"
+            m.save(out / name)
+            records.append({"file": name, "frames": int(m.positions.shape[0]), "fps": m.fps,
+                            **{k: m.metadata[k] for k in ("text", "seed", "backend", "model_hash", "tokens")}})
+            bar.update(1)
+    bar.close()
+    write_text_atomic(out / "generate.json", json.dumps({"motions": records}, indent=1) + "\n")
+    for r in records:
+        print(f"{out / r['file']}  {r['frames']} frames  seed {r['seed']}  {r['text']!r}")
+    return 0
+
+
+def register(cli) -> None:
+    p = cli.command("generate", run)
+    p.add_argument("text", nargs="*", help="prompt(s); or use --prompts")
+    p.add_argument("--prompts", help="text file with one prompt per line ('#' lines are skipped)")
+    p.add_argument("--model", required=True, help="a 'pgr2m train refine' run (or a base run with --backend como)")
+    p.add_argument("--backend", choices=("pgr2m", "como"), default="pgr2m",
+                   help="pgr2m: pose + residual codes; como: pose codes only")
+    p.add_argument("--seconds", type=float, help="fixed length in seconds (default: the model's END decides)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the first motion; the k-th uses seed + k")
+    p.add_argument("--n", type=int, default=1, help="motions per prompt")
+    p.add_argument("--greedy", action="store_true", help="argmax codes instead of sampling")
+    p.add_argument("--temperature", type=float, default=1.0, help="sampling temperature (default 1)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")

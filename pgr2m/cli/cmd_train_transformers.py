@@ -1,0 +1,268 @@
+"""``pgr2m train base|refine``: the Base and Refine Transformers on a HumanML3D-layout folder.
+
+    pgr2m train base   --data DIR --tokenizer RUN            --config small --out RUN_BASE
+    pgr2m train refine --data DIR --tokenizer RUN --base RUN_BASE --config small --out RUN_REFINE
+
+Samples follow the official rules (:class:`pgr2m.dataset.TextMotionSamples`: 40 ≤ T < 200 frames, sub-span
+captions, crops to a multiple of 4); pose codes are parsed from the clip's joints and taken at frames
+s, s+4, … of the crop; the refine targets are the frozen tokenizer's residual indices of that crop (eval mode,
+architecture.md §10.2 default). The generic loop (:func:`pgr2m.training.train`) gives progress, logs, plots,
+last/best checkpoints, ``--resume``, ``--seed`` and torchrun. A run records what ``pgr2m generate`` needs:
+the tokenizer (and base) run, the text encoder, the feature mean/std.
+
+Not reproduced from the reference: the 1/3 head/tail token drop and keyword slots (captions only, unless the
+data has keywords); the corruption schedule is p = max(0.1, 0.99^step) (the reference's extra 0.99 every 200
+iterations is a documented bug).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from ..base_transformer import (
+    BASE_CONFIGS,
+    BaseTransformer,
+    BaseTransformerConfig,
+    base_loss,
+    corrupt_rows,
+    token_rows,
+)
+from ..checkpoint import config_from_dict, load_checkpoint
+from ..dataset import MotionDataset, TextMotionSamples
+from ..errors import InputError
+from ..generate import BASE_KIND, FPS, REFINE_KIND, resolve_run
+from ..posecodes import MODEL_STRIDE, parse
+from ..refine_transformer import REFINE_CONFIGS, RefineTransformer, refine_loss, sample_training_stages
+from ..text_encoder import (
+    HashedBagOfWords,
+    MiniLMEncoder,
+    TextEncoder,
+    condition_prefix,
+    text_encoder_from_spec,
+)
+from ..tokenizer import Tokenizer
+from ..training import StepOutput, TrainConfig, train
+
+log = logging.getLogger(__name__)
+
+# optimisation recipes: paper values from architecture.md §4.3 (base) and §5.3 (refine)
+RECIPES: dict[tuple[str, str], TrainConfig] = {
+    ("base", "paper"): TrainConfig(steps=300_000, batch_size=64, lr=1e-4, betas=(0.5, 0.9), weight_decay=1e-6,
+                                   warmup_steps=0, milestones=(150_000,), gamma=0.05, eval_every=10_000,
+                                   checkpoint_every=10_000, seed=123),
+    ("refine", "paper"): TrainConfig(steps=150_000, batch_size=64, lr=2e-4, betas=(0.5, 0.9),
+                                     weight_decay=1e-6, warmup_steps=5000, milestones=(45_000,), gamma=0.5,
+                                     eval_every=1000, checkpoint_every=10_000, seed=123),
+    ("base", "small"): TrainConfig(steps=12_000, batch_size=32, lr=3e-4, betas=(0.9, 0.99), weight_decay=1e-6,
+                                   warmup_steps=500, milestones=(9000,), gamma=0.1, eval_every=1000,
+                                   checkpoint_every=1000, seed=123),
+    ("refine", "small"): TrainConfig(steps=8000, batch_size=32, lr=3e-4, betas=(0.9, 0.99), weight_decay=1e-6,
+                                     warmup_steps=500, milestones=(6000,), gamma=0.1, eval_every=1000,
+                                     checkpoint_every=1000, seed=123),
+    ("base", "tiny"): TrainConfig(steps=20, batch_size=2, lr=3e-3, betas=(0.9, 0.99), weight_decay=0.0,
+                                  warmup_steps=0, milestones=(), eval_every=10, log_every=5,
+                                  checkpoint_every=10, seed=0),
+    ("refine", "tiny"): TrainConfig(steps=20, batch_size=2, lr=3e-3, betas=(0.9, 0.99), weight_decay=0.0,
+                                    warmup_steps=0, milestones=(), eval_every=10, log_every=5,
+                                    checkpoint_every=10, seed=0),
+}
+
+PKEEP = 0.5          # corruption keep probability (§4.3)
+MIN_SAMPLING = 0.1   # floor of the clean-input probability (§4.3, hard-coded in the reference)
+
+
+def make_text_encoder(spec: str, config_name: str) -> TextEncoder:
+    """``minilm`` (default), ``hashed[:DIM]`` or ``clip:PATH``."""
+    if spec == "default":
+        spec = "hashed:16" if config_name == "tiny" else "minilm"
+    if spec == "minilm":
+        return MiniLMEncoder()
+    if spec.startswith("hashed"):
+        dim = int(spec.split(":", 1)[1]) if ":" in spec else 64
+        return HashedBagOfWords(dim)
+    if spec.startswith("clip:"):
+        return text_encoder_from_spec({"backend": "clip", "path": spec[5:]})
+    raise InputError(f"--text-encoder {spec!r}: expected minilm, hashed[:DIM] or clip:PATH")
+
+
+class TransformerSamples(Dataset):
+    """Items for both Transformers: dict(text vectors/mask (P, D_text), pose (T′, 392), length, residual)."""
+
+    def __init__(self, data: MotionDataset, encoder: TextEncoder, cond_len: int, use_keywords: bool,
+                 max_tokens: int, tokenizer: Tokenizer | None, convention: str, seed: int):
+        max_len = min(200, MODEL_STRIDE * max_tokens + 1)
+        self.samples = TextMotionSamples(data, min_len=min(40, max_len - 1), max_len=max_len,
+                                         unit=MODEL_STRIDE, seed=seed)
+        self.data, self.encoder, self.tokenizer = data, encoder, tokenizer
+        self.cond_len, self.use_keywords, self.convention = cond_len, use_keywords, convention
+        self._codes: dict[str, np.ndarray] = {}
+        self._text: dict[str, tuple[torch.Tensor, torch.Tensor]] = {}
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def codes(self, name: str) -> np.ndarray:
+        if name not in self._codes:
+            self._codes[name] = parse(self.data.joints(name), self.convention).multihot.numpy()
+        return self._codes[name]
+
+    def text(self, text: str) -> tuple[torch.Tensor, torch.Tensor]:
+        if text not in self._text:
+            p = condition_prefix(self.encoder, [text], self.cond_len, use_tokens=not self.use_keywords)
+            self._text[text] = (p.vectors[0], p.mask[0])
+        return self._text[text]
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        item = self.samples[i]
+        pose = torch.from_numpy(self.codes(item.name)[item.start: item.start + item.length: MODEL_STRIDE].copy())
+        n = item.length // MODEL_STRIDE
+        pose = pose[:n]
+        vec, mask = self.text(item.text)
+        out = {"cond": vec, "cond_mask": mask, "pose": pose.float(), "length": torch.tensor(n)}
+        if self.tokenizer is not None:
+            motion = item.motion[: n * MODEL_STRIDE].unsqueeze(0).float()
+            out["residual"] = self.tokenizer.encode(motion, pose[None].float()).residual_indices[0].cpu()
+        return out
+
+
+def collate(items: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
+    t = max(int(it["length"]) for it in items)
+    out = {"cond": torch.stack([it["cond"] for it in items]),
+           "cond_mask": torch.stack([it["cond_mask"] for it in items]),
+           "length": torch.stack([it["length"] for it in items]),
+           "pose": torch.stack([torch.nn.functional.pad(it["pose"], (0, 0, 0, t - it["pose"].shape[0]))
+                                for it in items])}
+    if "residual" in items[0]:
+        out["residual"] = torch.stack([torch.nn.functional.pad(it["residual"], (0, t - it["residual"].shape[1]))
+                                       for it in items])
+    return out
+
+
+def base_step(model, batch, step: int) -> StepOutput:
+    lengths = batch["length"]
+    target = token_rows(batch["pose"], lengths, rows=int(lengths.max()) + 1)   # (B, T′+1, 394)
+    rows = target[:, :-1]
+    corrupted = bool(torch.rand(()) > max(MIN_SAMPLING, 0.99 ** step))
+    if corrupted:
+        rows = corrupt_rows(rows, PKEEP)
+    loss = base_loss(model(batch["cond"], batch["cond_mask"], rows), target, lengths)
+    return StepOutput(loss, {"corrupted": float(corrupted)})
+
+
+def refine_step(model, batch, step: int) -> StepOutput:
+    core = model.module if hasattr(model, "module") else model
+    residual, lengths = batch["residual"], batch["length"]
+    stage = sample_training_stages(residual.shape[0], core.config.num_stages)
+    logits = model(batch["cond"], batch["cond_mask"], batch["pose"], residual, stage, lengths)
+    target = residual[torch.arange(residual.shape[0]), stage]
+    loss = refine_loss(logits, target, lengths)
+    acc = (logits.argmax(-1) == target).float()
+    valid = (torch.arange(target.shape[1]).unsqueeze(0) < lengths.view(-1, 1)).float()
+    return StepOutput(loss, {"acc": float((acc * valid).sum() / valid.sum())})
+
+
+def _validator(kind: str, data: Dataset | None, batch_size: int):
+    if data is None:
+        return None
+
+    def validate(model, step: int) -> dict[str, float]:
+        state = torch.random.get_rng_state()
+        torch.manual_seed(0)                     # the same validation draws at every evaluation
+        try:
+            losses = []
+            for start in range(0, min(len(data), 8 * batch_size), batch_size):
+                batch = collate([data[i] for i in range(start, min(len(data), start + batch_size))])
+                fn = base_step if kind == "base" else refine_step
+                losses.append(float(fn(model, batch, 10**9).loss))
+            return {"val_loss": float(np.mean(losses))}
+        finally:
+            torch.random.set_rng_state(state)
+    return validate
+
+
+def run(args: argparse.Namespace) -> int:
+    kind = args.subcommand
+    if kind == "refine" and not args.base:
+        raise InputError("train refine needs --base RUN (the trained base Transformer)")
+    tok_dir = resolve_run(args.tokenizer)
+    tokenizer = Tokenizer.from_checkpoint(tok_dir)
+    tok_extra = load_checkpoint(tok_dir, verify=False).extra
+    convention = str(tok_extra.get("pose_convention", "body"))
+    train_data = MotionDataset(args.data, "train")
+    try:
+        val_data = MotionDataset(args.data, "val")
+    except InputError:
+        val_data = None
+    recipe = RECIPES[(kind, args.config)]
+    recipe = dataclasses.replace(recipe, **{k: v for k, v in (("steps", args.steps), ("batch_size", args.batch_size),
+                                                              ("lr", args.lr), ("seed", args.seed))
+                                            if v is not None})
+    extra = {"data": str(Path(args.data).resolve()), "tokenizer": str(tok_dir.resolve()), "fps": FPS,
+             "pose_convention": convention, "config_name": args.config}
+    if kind == "base":
+        encoder = make_text_encoder(args.text_encoder, args.config)
+        cfg = dataclasses.replace(BASE_CONFIGS[args.config], cond_dim=encoder.dim)
+        model = BaseTransformer(cfg)
+        extra.update(text_encoder=encoder.spec, mean=train_data.mean.tolist(), std=train_data.std.tolist())
+        residual_from = None
+    else:
+        base_dir = resolve_run(args.base)
+        ck = load_checkpoint(base_dir, kind=BASE_KIND)
+        base = BaseTransformer(config_from_dict(BaseTransformerConfig, ck.config))
+        base.load_state_dict(ck.state_dict)
+        encoder = text_encoder_from_spec(ck.extra["text_encoder"])
+        tc = tokenizer.config
+        if tc.num_stages < 1:
+            raise InputError(f"{tok_dir}: a CoMo tokenizer has no residual codes to refine")
+        cfg = dataclasses.replace(REFINE_CONFIGS[args.config], cond_dim=encoder.dim, cond_len=base.config.cond_len,
+                                  use_keywords=base.config.use_keywords, width=base.config.width,
+                                  num_stages=tc.num_stages, codebook_size=tc.codebook_size)
+        model = RefineTransformer(cfg)
+        model.init_pose_embedding(base, freeze=True)
+        extra.update(base=str(base_dir.resolve()))
+        residual_from = tokenizer
+    mk = lambda d, s: TransformerSamples(d, encoder, cfg.cond_len, cfg.use_keywords, cfg.max_tokens,  # noqa: E731
+                                         residual_from, convention, s)
+    train_set = mk(train_data, recipe.seed)
+    val_set = mk(val_data, 0) if val_data is not None and len(val_data) else None
+    result = train(model=model, dataset=train_set, step_fn=base_step if kind == "base" else refine_step,
+                   config=recipe, out=args.out, kind=BASE_KIND if kind == "base" else REFINE_KIND,
+                   model_config=cfg, validate=_validator(kind, val_set, recipe.batch_size),
+                   select="val_loss" if val_set is not None else None, collate_fn=collate,
+                   resume=args.resume, extra=extra, progress=not args.quiet,
+                   optimizer_factory=lambda m, c: torch.optim.AdamW(
+                       [p for p in m.parameters() if p.requires_grad], lr=c.lr, betas=c.betas,
+                       weight_decay=c.weight_decay))
+    print(f"trained {kind} Transformer to step {result.step}: {result.out} "
+          f"(loss {result.train_metrics.get('loss', float('nan')):.4f}"
+          + (f", val_loss {result.val_metrics['val_loss']:.4f})" if "val_loss" in result.val_metrics else ")"))
+    return 0
+
+
+def register(cli) -> None:
+    for kind, help_ in (("base", "train the Base Transformer (text → pose codes)"),
+                        ("refine", "train the Refine Transformer (pose codes → residual codes)")):
+        p = cli.subcommand("train", kind, help_, run)
+        p.add_argument("--data", required=True, help="HumanML3D-layout folder (e.g. from 'pgr2m data import-bvh')")
+        p.add_argument("--tokenizer", required=True, help="trained tokenizer run or checkpoint folder")
+        if kind == "refine":
+            p.add_argument("--base", required=True, help="trained base Transformer run ('pgr2m train base')")
+        p.add_argument("--config", choices=("small", "paper", "tiny"), default="small",
+                       help="model size and recipe (default small: about an hour on a 2-core CPU)")
+        p.add_argument("--out", required=True, help="run folder to write (logs, last/ and best/ checkpoints)")
+        if kind == "base":
+            p.add_argument("--text-encoder", default="default",
+                           help="minilm (default), hashed[:DIM] (no weights; tests) or clip:PATH (local CLIP)")
+        p.add_argument("--steps", type=int, help="override the recipe's number of steps")
+        p.add_argument("--batch-size", type=int, help="override the recipe's batch size")
+        p.add_argument("--lr", type=float, help="override the recipe's learning rate")
+        p.add_argument("--seed", type=int, help="override the recipe's seed (default 123; tiny 0)")
+        p.add_argument("--resume", action="store_true", help="continue OUT/last")
+        p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -1,0 +1,102 @@
+"""CLI smoke tests: train tiny base and refine Transformers inside the test, then generate from the run."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from pgr2m.checkpoint import save_checkpoint
+from pgr2m.cli import main
+from pgr2m.features import features_to_joints, joints_to_features
+from pgr2m.generate import TextToMotionModel, generate
+from pgr2m.motion import Motion
+from pgr2m.procedural import squat, walk, wave
+from pgr2m.tokenizer import Tokenizer, tokenizer_config
+
+
+def write_dataset(root):
+    """A HumanML3D-layout folder of procedural clips, 41–47 frames (fits the tiny models' 12 tokens)."""
+    clips = {"walk": (walk(seconds=2.2), "a person walks forward"),
+             "wave": (wave(seconds=2.3, side="right"), "a person waves the right hand"),
+             "squat": (squat(seconds=2.1), "a person squats down")}
+    for sub in ("new_joint_vecs", "new_joints", "texts", "meta"):
+        (root / sub).mkdir(parents=True)
+    feats = []
+    for name, (motion, text) in clips.items():
+        f = joints_to_features(motion.positions)
+        feats.append(f)
+        np.save(root / "new_joint_vecs" / f"{name}.npy", f.astype(np.float32))
+        np.save(root / "new_joints" / f"{name}.npy", features_to_joints(f))
+        (root / "texts" / f"{name}.txt").write_text(f"{text}#{text}#0.0#0.0\n")
+    data = np.concatenate(feats)
+    np.save(root / "meta" / "mean.npy", data.mean(0).astype(np.float32))
+    np.save(root / "meta" / "std.npy", (data.std(0) + 0.05).astype(np.float32))
+    (root / "train.txt").write_text("walk\nwave\nsquat\n")
+    (root / "val.txt").write_text("wave\n")
+    return root
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    import torch
+
+    tmp = tmp_path_factory.mktemp("t2m")
+    data = write_dataset(tmp / "data")
+    torch.manual_seed(0)
+    cfg = tokenizer_config("tiny")
+    tok = save_checkpoint(tmp / "tok" / "best", Tokenizer(cfg), cfg, kind="tokenizer")
+    base, refine = tmp / "base", tmp / "refine"
+    assert main(["train", "base", "--data", str(data), "--tokenizer", str(tok.parent), "--config", "tiny",
+                 "--out", str(base), "--quiet"]) == 0
+    assert main(["train", "refine", "--data", str(data), "--tokenizer", str(tok.parent), "--base", str(base),
+                 "--config", "tiny", "--out", str(refine), "--quiet"]) == 0
+    return {"data": data, "tok": tok, "base": base, "refine": refine, "tmp": tmp}
+
+
+def test_training_writes_runs_with_logs_and_best_checkpoints(runs):
+    for run in (runs["base"], runs["refine"]):
+        assert (run / "last" / "config.json").is_file() and (run / "best" / "config.json").is_file()
+        assert (run / "train_log.csv").is_file()
+    cfg = json.loads((runs["refine"] / "last" / "config.json").read_text())
+    assert cfg["kind"] == "refine_transformer" and cfg["extra"]["step"] == 20
+    model = TextToMotionModel.load(runs["refine"])
+    assert model.refine is not None and model.tokenizer.num_stages == 2
+    # the refine model starts from the base model's pose embedding, frozen
+    assert np.array_equal(model.refine.pose_emb.weight.detach().numpy(), model.base.tok_emb.weight.detach().numpy())
+
+
+def test_resume_refuses_overwrite_and_continues(runs, capsys):
+    args = ["train", "base", "--data", str(runs["data"]), "--tokenizer", str(runs["tok"]), "--config", "tiny",
+            "--out", str(runs["base"]), "--quiet"]
+    assert main(args) == 2
+    assert "already holds a training run" in capsys.readouterr().err
+    assert main(args + ["--resume", "--steps", "25"]) == 0
+    assert json.loads((runs["base"] / "last" / "config.json").read_text())["extra"]["step"] == 25
+
+
+def test_generate_cli_writes_motions_with_metadata(runs, tmp_path):
+    prompts = tmp_path / "prompts.txt"
+    prompts.write_text("a person waves the right hand\n# comment\n\na person squats down\n")
+    out = tmp_path / "out"
+    assert main(["generate", "a person walks forward", "--prompts", str(prompts), "--model", str(runs["refine"]),
+                 "--seconds", "1.2", "--n", "2", "--seed", "4", "--out", str(out), "--quiet"]) == 0
+    manifest = json.loads((out / "generate.json").read_text())["motions"]
+    assert len(manifest) == 6
+    first = Motion.load(out / manifest[0]["file"])
+    assert first.positions.shape == (24, 22, 3)
+    assert first.metadata["text"] == "a person walks forward" and first.metadata["seed"] == 4
+    assert first.metadata["backend"] == "pgr2m" and first.metadata["model_hash"] == manifest[0]["model_hash"]
+    again = generate("a person walks forward", TextToMotionModel.load(runs["refine"]), seconds=1.2, seed=4)[0]
+    assert np.array_equal(again.positions, first.positions)
+
+
+def test_generate_cli_errors_are_one_line(runs, tmp_path, capsys):
+    assert main(["generate", "--model", str(runs["refine"]), "--out", str(tmp_path)]) == 2
+    assert "no prompt" in capsys.readouterr().err
+    assert main(["generate", "walk", "--model", str(runs["base"]), "--out", str(tmp_path)]) == 2
+    assert "no refine Transformer" in capsys.readouterr().err
+    assert main(["generate", "walk", "--model", str(runs["base"]), "--backend", "como", "--out",
+                 str(tmp_path / "como"), "--quiet"]) == 0
+    assert main(["generate", "walk", "--model", str(tmp_path / "nope"), "--out", str(tmp_path)]) == 2

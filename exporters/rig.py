@@ -10,6 +10,7 @@ Shapes: T frames (output), J joints (output, +1 with a ground root), quaternions
 
 from __future__ import annotations
 
+import json
 import logging
 from dataclasses import dataclass, field
 from typing import Any
@@ -22,13 +23,23 @@ from pgr2m.motion import Motion
 from pgr2m.rotations import qmul, qrot, qslerp
 
 from .ik import IKResult, solve_ik
+from .mannequin import Mesh, mannequin_mesh
 from .presets import GROUND_ROOT_NAME, ExportOptions, joint_display_names
 
-__all__ = ["Rig", "build_rig", "MIN_FRAMES", "axis_conversion", "expected_positions"]
+__all__ = [
+    "Rig",
+    "build_rig",
+    "MIN_FRAMES",
+    "axis_conversion",
+    "expected_positions",
+    "mannequin_for",
+    "provenance",
+]
 
 log = logging.getLogger(__name__)
 
 MIN_FRAMES = 2
+PROVENANCE_KEYS = ("text", "seed", "backend", "model_id", "model_hash", "source")
 
 
 @dataclass(frozen=True)
@@ -227,3 +238,33 @@ def expected_positions(motion: Motion, options: ExportOptions) -> np.ndarray:
     every reader should give these.
     """
     return motion.positions.astype(np.float64) @ axis_conversion(options.up_axis).T * options.scale
+
+
+def mannequin_for(rig: Rig, segments: int = 12) -> Mesh:
+    """The skinned mannequin in the rig's rest pose (output units/axes), joint indices in rig order.
+
+    A ground root gets no geometry (its bone to the pelvis is not part of the body).
+    """
+    body = [j for j, n in enumerate(rig.source_names) if not (n == GROUND_ROOT_NAME and rig.parents[j] < 0)]
+    remap = {j: k for k, j in enumerate(body)}
+    parents = [remap.get(rig.parents[j], -1) for j in body]
+    rest = rig.rest_world_positions()[body]
+    mesh = mannequin_mesh(rest, parents, segments=segments, joint_names=[rig.source_names[j] for j in body])
+    lookup = np.array(body, dtype=np.int32)
+    return mesh._replace(joint_indices=lookup[mesh.joint_indices])
+
+
+def provenance(rig: Rig) -> dict[str, Any]:
+    """Scalar provenance values for customData / extras (text, seed, backend, model id and hash, source …)."""
+    meta = rig.metadata
+    out: dict[str, Any] = {}
+    for key in PROVENANCE_KEYS:
+        if key in meta and meta[key] is not None:
+            v = meta[key]
+            out[key] = (
+                v if isinstance(v, (int, float, str, bool)) else json.dumps(v, sort_keys=True, default=str)
+            )
+    out["metadata_json"] = json.dumps(meta, sort_keys=True, default=str)
+    out["ik_max_error_mm"] = float(np.round(rig.ik_error_m.max() * 1000.0, 4))
+    out["generator"] = "pgr2m"
+    return out

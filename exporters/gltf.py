@@ -1,0 +1,312 @@
+"""glTF 2.0 export (binary ``.glb`` or ``.gltf`` with an embedded buffer), and a small reader for round trips.
+
+Layout: one node per joint (rest translation; the tree of the rig), a mesh node with the skinned mannequin and
+a skin (joints in rig order, inverse bind matrices = inverses of the rest-pose world matrices, ``skeleton`` =
+the root joint), one animation with a LINEAR sampler per channel: the translation of each joint whose
+translation moves (the root, and a ground root's pelvis) and the rotation of every joint, as unit (x, y, z, w)
+quaternions, at times in seconds. Provenance (text, seed, backend, model hash …) is in ``asset.extras`` and
+the scene's ``extras``.
+
+glTF is always Y up in metres; :func:`pgr2m.exporters.to_glb` forces those options.
+
+:func:`read_gltf_positions` parses what this module writes (any GLB/.gltf with one skin and node TRS
+animation, in fact) and computes the skin joints' world positions at each key time with its own numpy maths,
+independent of the rig code.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import struct
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from .presets import ExportOptions
+from .rig import Rig, mannequin_for, provenance
+
+__all__ = ["glb_bytes", "gltf_text", "gltf_document", "read_gltf_positions", "GltfPositions"]
+
+_FLOAT, _USHORT, _UINT = 5126, 5123, 5125
+_ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
+_GLB_MAGIC, _JSON_CHUNK, _BIN_CHUNK = 0x46546C67, 0x4E4F534A, 0x004E4942
+
+
+class _Buffer:
+    """Accumulates binary data as 4-byte-aligned buffer views with their accessors."""
+
+    def __init__(self) -> None:
+        self.data = bytearray()
+        self.views: list[dict[str, Any]] = []
+        self.accessors: list[dict[str, Any]] = []
+
+    def add(
+        self, array: np.ndarray, component: int, kind: str, target: int | None = None, min_max: bool = False
+    ) -> int:
+        """Append ``array`` (count, n) as a view + accessor; returns the accessor index."""
+        while len(self.data) % 4:
+            self.data.append(0)
+        raw = np.ascontiguousarray(array).tobytes()
+        view: dict[str, Any] = {"buffer": 0, "byteOffset": len(self.data), "byteLength": len(raw)}
+        if target is not None:
+            view["target"] = target
+        self.views.append(view)
+        self.data.extend(raw)
+        acc: dict[str, Any] = {
+            "bufferView": len(self.views) - 1,
+            "componentType": component,
+            "count": int(array.shape[0]),
+            "type": kind,
+        }
+        if min_max:
+            flat = array.reshape(array.shape[0], -1)
+            acc["min"] = [float(v) for v in flat.min(axis=0)]
+            acc["max"] = [float(v) for v in flat.max(axis=0)]
+        self.accessors.append(acc)
+        return len(self.accessors) - 1
+
+
+def gltf_document(rig: Rig, options: ExportOptions) -> tuple[dict[str, Any], bytes]:
+    """The glTF JSON document (without ``buffers[0].uri``) and its binary buffer."""
+    buf = _Buffer()
+    j = rig.num_joints
+    children: list[list[int]] = [[] for _ in range(j)]
+    for k, p in enumerate(rig.parents):
+        if p >= 0:
+            children[p].append(k)
+    nodes: list[dict[str, Any]] = []
+    for k in range(j):
+        node: dict[str, Any] = {"name": rig.joint_names[k]}
+        t = [float(v) for v in rig.offsets[k]]
+        if any(t):
+            node["translation"] = t
+        if children[k]:
+            node["children"] = children[k]
+        nodes.append(node)
+    roots = [k for k, p in enumerate(rig.parents) if p < 0]
+    info = provenance(rig)
+    doc: dict[str, Any] = {
+        "asset": {"version": "2.0", "generator": "pgr2m exporters", "extras": info},
+        "scene": 0,
+        "scenes": [{"name": "Character", "nodes": list(roots), "extras": info}],
+        "nodes": nodes,
+    }
+    if options.mannequin:
+        mesh = mannequin_for(rig, options.segments)
+        n_vert = mesh.vertices.shape[0]
+        attrs = {
+            "POSITION": buf.add(
+                mesh.vertices.astype(np.float32), _FLOAT, "VEC3", _ARRAY_BUFFER, min_max=True
+            ),
+            "NORMAL": buf.add(mesh.normals.astype(np.float32), _FLOAT, "VEC3", _ARRAY_BUFFER),
+            "JOINTS_0": buf.add(mesh.joint_indices.astype(np.uint16), _USHORT, "VEC4", _ARRAY_BUFFER),
+            "WEIGHTS_0": buf.add(mesh.joint_weights.astype(np.float32), _FLOAT, "VEC4", _ARRAY_BUFFER),
+        }
+        idx = mesh.faces.reshape(-1)
+        indices = (
+            buf.add(idx.astype(np.uint16), _USHORT, "SCALAR", _ELEMENT_ARRAY_BUFFER)
+            if n_vert < 65535
+            else buf.add(idx.astype(np.uint32), _UINT, "SCALAR", _ELEMENT_ARRAY_BUFFER)
+        )
+        rest = rig.rest_world_positions()
+        ibm = np.tile(np.eye(4, dtype=np.float32), (j, 1, 1))
+        ibm[:, :3, 3] = -rest  # rest world rotations are identity: the inverse bind is a translation
+        ibm_acc = buf.add(ibm.transpose(0, 2, 1).reshape(j, 16), _FLOAT, "MAT4")  # column-major
+        doc["materials"] = [
+            {
+                "name": "mannequin",
+                "pbrMetallicRoughness": {
+                    "baseColorFactor": [0.72, 0.72, 0.75, 1.0],
+                    "metallicFactor": 0.0,
+                    "roughnessFactor": 0.8,
+                },
+            }
+        ]
+        doc["meshes"] = [
+            {
+                "name": "Mannequin",
+                "primitives": [{"attributes": attrs, "indices": indices, "material": 0, "mode": 4}],
+            }
+        ]
+        doc["skins"] = [
+            {
+                "name": "Skeleton",
+                "joints": list(range(j)),
+                "inverseBindMatrices": ibm_acc,
+                "skeleton": roots[0],
+            }
+        ]
+        nodes.append({"name": "Mannequin", "mesh": 0, "skin": 0})
+        doc["scenes"][0]["nodes"].append(len(nodes) - 1)
+    times = buf.add(rig.times.astype(np.float32)[:, None], _FLOAT, "SCALAR", min_max=True)
+    samplers: list[dict[str, Any]] = []
+    channels: list[dict[str, Any]] = []
+    for k in rig.animated_translation:
+        out = buf.add(rig.translations[:, k].astype(np.float32), _FLOAT, "VEC3")
+        samplers.append({"input": times, "output": out, "interpolation": "LINEAR"})
+        channels.append({"sampler": len(samplers) - 1, "target": {"node": k, "path": "translation"}})
+    for k in range(j):
+        q = rig.rotations[:, k][:, [1, 2, 3, 0]].astype(np.float32)  # wxyz → glTF xyzw
+        q /= np.linalg.norm(q, axis=1, keepdims=True)
+        out = buf.add(q, _FLOAT, "VEC4")
+        samplers.append({"input": times, "output": out, "interpolation": "LINEAR"})
+        channels.append({"sampler": len(samplers) - 1, "target": {"node": k, "path": "rotation"}})
+    doc["animations"] = [
+        {"name": str(rig.metadata.get("text") or "motion"), "samplers": samplers, "channels": channels}
+    ]
+    while len(buf.data) % 4:
+        buf.data.append(0)
+    doc["buffers"] = [{"byteLength": len(buf.data)}]
+    doc["bufferViews"] = buf.views
+    doc["accessors"] = buf.accessors
+    return doc, bytes(buf.data)
+
+
+def glb_bytes(rig: Rig, options: ExportOptions) -> bytes:
+    """A binary glTF: 12-byte header, a JSON chunk (space-padded) and a BIN chunk (zero-padded)."""
+    doc, binary = gltf_document(rig, options)
+    js = json.dumps(doc, separators=(",", ":"), sort_keys=False).encode("utf-8")
+    js += b" " * (-len(js) % 4)
+    binary += b"\0" * (-len(binary) % 4)
+    total = 12 + 8 + len(js) + 8 + len(binary)
+    return b"".join((
+        struct.pack("<III", _GLB_MAGIC, 2, total),
+        struct.pack("<II", len(js), _JSON_CHUNK), js,
+        struct.pack("<II", len(binary), _BIN_CHUNK), binary,
+    ))  # fmt: skip
+
+
+def gltf_text(rig: Rig, options: ExportOptions) -> str:
+    """A self-contained ``.gltf``: JSON whose buffer is a base64 data URI."""
+    doc, binary = gltf_document(rig, options)
+    doc["buffers"][0]["uri"] = "data:application/octet-stream;base64," + base64.b64encode(binary).decode(
+        "ascii"
+    )
+    return json.dumps(doc, indent=1) + "\n"
+
+
+# ---------------------------------------------------------------------------------------------- reader
+class GltfPositions(NamedTuple):
+    """World positions of a skin's joints sampled at the animation's key times."""
+
+    joint_names: tuple[str, ...]
+    times: np.ndarray  # (T,) seconds
+    positions: np.ndarray  # (T, J, 3) metres, Y up (glTF space)
+    document: dict[str, Any]
+
+
+_NP = {_FLOAT: np.float32, _USHORT: np.uint16, _UINT: np.uint32, 5121: np.uint8}
+_WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
+
+
+def _load(path: str | Path) -> tuple[dict[str, Any], bytes]:
+    raw = Path(path).read_bytes()
+    if raw[:4] == b"glTF":
+        magic, version, length = struct.unpack_from("<III", raw, 0)
+        if version != 2 or length != len(raw):
+            raise ValueError(f"{path}: bad GLB header (version {version}, length {length} of {len(raw)})")
+        jlen, jtype = struct.unpack_from("<II", raw, 12)
+        doc = json.loads(raw[20 : 20 + jlen])
+        binary = b""
+        off = 20 + jlen
+        if off < len(raw):
+            blen, btype = struct.unpack_from("<II", raw, off)
+            binary = raw[off + 8 : off + 8 + blen]
+        return doc, binary
+    doc = json.loads(raw)
+    uri = doc["buffers"][0].get("uri", "")
+    if uri.startswith("data:"):
+        return doc, base64.b64decode(uri.split(",", 1)[1])
+    return doc, (Path(path).parent / uri).read_bytes()
+
+
+def _accessor(doc: dict[str, Any], binary: bytes, index: int) -> np.ndarray:
+    acc = doc["accessors"][index]
+    view = doc["bufferViews"][acc["bufferView"]]
+    dtype = np.dtype(_NP[acc["componentType"]])
+    width = _WIDTH[acc["type"]]
+    start = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
+    stride = view.get("byteStride", dtype.itemsize * width)
+    out = np.empty((acc["count"], width), dtype=dtype)
+    for i in range(acc["count"]):  # strided views are rare here; keep the reader obviously right
+        out[i] = np.frombuffer(binary, dtype=dtype, count=width, offset=start + i * stride)
+    return out
+
+
+def _qrot_xyzw(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate v (..., 3) by unit quaternions q (..., 4) stored (x, y, z, w)."""
+    u, w = q[..., :3], q[..., 3:]
+    uv = np.cross(u, v)
+    return v + 2.0 * (w * uv + np.cross(u, uv))
+
+
+def _qmul_xyzw(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    av, aw = a[..., :3], a[..., 3:]
+    bv, bw = b[..., :3], b[..., 3:]
+    return np.concatenate(
+        (aw * bv + bw * av + np.cross(av, bv), aw * bw - (av * bv).sum(-1, keepdims=True)), -1
+    )
+
+
+def _sample(times: np.ndarray, values: np.ndarray, at: np.ndarray, rotation: bool) -> np.ndarray:
+    """LINEAR sampling of (K,) key times and (K, n) values at times ``at`` (T,) (nlerp ≈ slerp here)."""
+    i1 = np.clip(np.searchsorted(times, at, side="right"), 1, len(times) - 1)
+    i0 = i1 - 1
+    span = np.maximum(times[i1] - times[i0], 1e-12)
+    f = np.clip((at - times[i0]) / span, 0.0, 1.0)[:, None]
+    a, b = values[i0].astype(np.float64), values[i1].astype(np.float64)
+    if rotation:
+        b = np.where((a * b).sum(-1, keepdims=True) < 0, -b, b)
+        out = a * (1 - f) + b * f
+        return out / np.linalg.norm(out, axis=-1, keepdims=True)
+    return a * (1 - f) + b * f
+
+
+def read_gltf_positions(path: str | Path) -> GltfPositions:
+    """World positions of the first skin's joints at every key time of the first animation."""
+    doc, binary = _load(path)
+    nodes = doc["nodes"]
+    joints = doc["skins"][0]["joints"] if doc.get("skins") else list(range(len(nodes)))
+    anim = doc["animations"][0]
+    times = _accessor(doc, binary, anim["samplers"][0]["input"])[:, 0].astype(np.float64)
+    n = len(nodes)
+    t_count = len(times)
+    trans = np.array([n_.get("translation", [0.0, 0.0, 0.0]) for n_ in nodes], dtype=np.float64)
+    rot = np.array([n_.get("rotation", [0.0, 0.0, 0.0, 1.0]) for n_ in nodes], dtype=np.float64)
+    trans = np.repeat(trans[None], t_count, axis=0)  # (T, N, 3)
+    rot = np.repeat(rot[None], t_count, axis=0)  # (T, N, 4)
+    for ch in anim["channels"]:
+        s = anim["samplers"][ch["sampler"]]
+        key_t = _accessor(doc, binary, s["input"])[:, 0].astype(np.float64)
+        vals = _accessor(doc, binary, s["output"])
+        node, what = ch["target"]["node"], ch["target"]["path"]
+        if what == "translation":
+            trans[:, node] = _sample(key_t, vals, times, rotation=False)
+        elif what == "rotation":
+            rot[:, node] = _sample(key_t, vals, times, rotation=True)
+    parent = [-1] * n
+    for i, n_ in enumerate(nodes):
+        for c in n_.get("children", []):
+            parent[c] = i
+    world_p = np.zeros((t_count, n, 3))
+    world_r = np.zeros((t_count, n, 4))
+    done = [False] * n
+
+    def solve(i: int) -> None:
+        if done[i]:
+            return
+        p = parent[i]
+        if p < 0:
+            world_p[:, i], world_r[:, i] = trans[:, i], rot[:, i]
+        else:
+            solve(p)
+            world_p[:, i] = world_p[:, p] + _qrot_xyzw(world_r[:, p], trans[:, i])
+            world_r[:, i] = _qmul_xyzw(world_r[:, p], rot[:, i])
+        done[i] = True
+
+    for i in joints:
+        solve(i)
+    names = tuple(nodes[i].get("name", str(i)) for i in joints)
+    return GltfPositions(names, times, world_p[:, joints], doc)

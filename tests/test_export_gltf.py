@@ -1,0 +1,96 @@
+"""glTF/GLB export: the Khronos glTF-Validator reports no errors, and our own reader gives the positions back."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import struct
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pgr2m.exporters import export, prepare, to_glb
+from pgr2m.exporters.gltf import read_gltf_positions
+from test_export_ik import CASES
+
+VALIDATOR = Path(__file__).resolve().parents[1] / "tools" / "gltf-validator"
+
+
+def khronos_report(path: Path) -> dict:
+    if shutil.which("node") is None:
+        pytest.skip("the Khronos glTF-Validator needs Node.js (node) on PATH")
+    if not (VALIDATOR / "node_modules" / "gltf-validator").is_dir():
+        pytest.skip(
+            f"the Khronos glTF-Validator is not installed: run 'cd {VALIDATOR} && npm install' "
+            "(./run setup does it)"
+        )
+    out = subprocess.run(
+        ["node", str(VALIDATOR / "validate.js"), str(path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    )
+    return json.loads(out.stdout)
+
+
+def assert_valid(path: Path) -> dict:
+    report = khronos_report(path)
+    issues = report["issues"]
+    errors = [m for m in issues["messages"] if m["severity"] == 0]
+    assert issues["numErrors"] == 0, errors
+    return report
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_glb_validates_and_reads_back_within_1mm(tmp_path, name):
+    m = CASES[name]
+    path = export(m, tmp_path / f"{name}.glb")
+    report = assert_valid(path)
+    assert report["issues"]["numWarnings"] == 0, report["issues"]["messages"]
+    back = read_gltf_positions(path)
+    assert back.joint_names == m.joint_names
+    assert np.allclose(back.times, np.arange(m.num_frames) / m.fps, atol=1e-6)
+    assert np.abs(back.positions - m.positions).max() < 1e-3
+
+
+def test_gltf_text_with_ground_root_and_resampling(tmp_path):
+    m = CASES["walk"]
+    path = export(
+        m, tmp_path / "w.gltf", target="unreal"
+    )  # Z up/cm are ignored for glTF; ground root, 30 fps
+    assert_valid(path)
+    rig = prepare(m, target="unreal", up_axis="Y", units="m")
+    back = read_gltf_positions(path)
+    assert back.joint_names[0] == "root" and len(back.joint_names) == 23
+    assert np.abs(back.positions - rig.world_positions()).max() < 1e-3
+    assert np.allclose(back.times, np.arange(rig.num_frames) / 30.0, atol=1e-5)
+    assert back.times[-1] <= (m.num_frames - 1) / m.fps
+
+
+def test_structure_and_provenance():
+    m = CASES["wave"].with_metadata(seed=3, model_hash="deadbeef")
+    data = to_glb(m, naming="humanik")
+    magic, version, length = struct.unpack_from("<III", data)
+    assert (magic, version, length) == (0x46546C67, 2, len(data))
+    jlen, jtype = struct.unpack_from("<II", data, 12)
+    doc = json.loads(data[20 : 20 + jlen])
+    assert doc["asset"]["extras"]["seed"] == 3 and doc["asset"]["extras"]["model_hash"] == "deadbeef"
+    assert doc["asset"]["extras"]["text"] == m.metadata["text"]
+    skin = doc["skins"][0]
+    assert len(skin["joints"]) == 22 and doc["nodes"][skin["skeleton"]]["name"] == "Hips"
+    channels = doc["animations"][0]["channels"]
+    paths = sorted({c["target"]["path"] for c in channels})
+    assert paths == ["rotation", "translation"]
+    assert sum(c["target"]["path"] == "translation" for c in channels) == 1  # root translation only
+    prim = doc["meshes"][0]["primitives"][0]
+    assert set(prim["attributes"]) == {"POSITION", "NORMAL", "JOINTS_0", "WEIGHTS_0"}
+    assert to_glb(m, naming="humanik") == data, "deterministic"
+
+
+def test_without_mannequin(tmp_path):
+    path = export(CASES["squat"], tmp_path / "s.glb", mannequin=False)
+    assert_valid(path)
+    back = read_gltf_positions(path)
+    assert np.abs(back.positions - CASES["squat"].positions).max() < 1e-3

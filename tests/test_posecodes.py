@@ -324,3 +324,40 @@ def test_jitter_only_with_generator_and_reproducible(sample_joints):
     assert 0.05 < changed < 0.15  # reference §2.2: about 10 % of the assignments move
     assert ((a.bins - clean.bins).abs() <= 1).all()  # jitter is at most half a bin for every kind
     assert (a.multihot.sum(-1) == 70).all()
+
+
+# ---------------------------------------------------------------- binning rule and edge cases
+
+
+def test_binning_is_right_closed_and_nan_goes_last():
+    from pgr2m.posecodes.binning import bin_values
+
+    v = torch.zeros(4, 70, dtype=torch.float64)
+    v[:, 0] = torch.tensor([10.0, 10.0001, 170.0, 179.9], dtype=v.dtype)  # angle thresholds 10, 20, …, 170
+    v[:, 4] = torch.tensor([0.0, 0.1, 0.1000001, 5.0], dtype=v.dtype)  # distance thresholds 0.1, …, 0.9
+    v[:, 22] = torch.tensor([-0.15, -0.1499, 0.15, 0.1501], dtype=v.dtype)  # relX thresholds ±0.15
+    v[:, 66] = torch.tensor([-0.01, 0.1, 0.11, float("nan")], dtype=v.dtype)  # ground threshold 0.10
+    b = bin_values(v)
+    assert b[:, 0].tolist() == [0, 1, 16, 17]
+    assert b[:, 4].tolist() == [0, 0, 1, 9]
+    assert b[:, 22].tolist() == [0, 1, 1, 2]
+    assert b[:, 66].tolist() == [0, 0, 1, 1]  # NaN lands in the last bin, like the official comparisons
+    with pytest.raises(InputError, match="70 categories"):
+        bin_values(torch.zeros(3, 69))
+
+
+def test_empty_and_float64_inputs(walk_motion):
+    empty = parse(np.zeros((0, 22, 3), np.float32))
+    assert empty.multihot.shape == (0, 392) and empty.bins.shape == (0, 70)
+    j64 = walk_motion.positions.astype(np.float64)
+    pc64 = parse(j64)
+    assert pc64.values.dtype == torch.float64
+    assert parse(walk_motion.positions).values.dtype == torch.float32
+    assert (pc64.bins != parse(walk_motion.positions).bins).float().mean() < 0.01  # only near thresholds
+
+
+def test_parse_leaves_input_untouched(walk_motion):
+    j = torch.from_numpy(walk_motion.positions.copy())
+    before = j.clone()
+    parse(j, convention="official", generator=torch.Generator().manual_seed(1))
+    assert torch.equal(j, before)

@@ -72,8 +72,6 @@ def test_png_timeline(walk_file, tmp_path):
         pixels = np.asarray(img.convert("RGB"))
     assert h > 1000 and w > 900  # 70 readable rows plus names
     assert len(np.unique(pixels.reshape(-1, 3), axis=0)) > 50  # not blank
-    assert main(["posecodes", str(walk_file), "-q", "--frames", "0:40", "--out", str(out)]) == 0
-    assert out.read_bytes() == data  # no timestamp: same bins, same bytes
 
 
 def test_resamples_to_20fps(tmp_path, walk_motion, capsys):
@@ -123,3 +121,22 @@ def test_cli_errors(walk_file, tmp_path, capsys):
     np.save(kit, np.zeros((10, 21, 3), np.float32))
     assert main(["posecodes", str(kit)]) == 2
     assert "22-joint" in capsys.readouterr().err
+
+
+def test_timeline_is_body_true_and_checks_input(walk_motion, tmp_path):
+    pytest.importorskip("matplotlib")
+    from pgr2m.posecodes import draw_timeline
+
+    frames = list(range(0, 24, 4))
+    body = parse(walk_motion.positions[frames]).bins
+    official = parse(walk_motion.positions[frames], convention="official").bins
+    a = draw_timeline(body, tmp_path / "a.png", frames=frames).read_bytes()
+    b = draw_timeline(official, tmp_path / "b.png", frames=frames, convention="official").read_bytes()
+    assert a == b  # the official bins are drawn with their body-true meaning, and no timestamp is written
+    with pytest.raises(InputError, match=r"\(T, 70\)"):
+        draw_timeline(body[:, :69], tmp_path / "c.png")
+    with pytest.raises(InputError, match="PNG"):
+        draw_timeline(body, tmp_path / "c.jpg")
+    with pytest.raises(InputError, match="frame numbers"):
+        draw_timeline(body, tmp_path / "c.png", frames=[0, 4])
+    assert not (tmp_path / "c.png").exists()

@@ -28,6 +28,15 @@ def test_parse_edit_spec_forms():
     assert parse_edit_spec("left hand vs right hand height: above", convention="official") == (30, 2)
 
 
+def test_parse_edit_spec_official_names():
+    # verbatim official codebook names name official code ids
+    assert parse_edit_spec("L-hand vs R-hand distance 1") == (5, 1)
+    assert parse_edit_spec("L-elbow angle 17") == parse_edit_spec("left elbow: straight")
+    assert parse_edit_spec("L-hand vs R-hand relX at the right of", convention="official") == (22, 0)
+    assert parse_edit_spec("L-hand vs R-hand relX at the right of") == (22, 2)  # body: mirrored
+    assert parse_edit_spec("L-ankle vs neck relY below") == (31, 0)  # the mislabelled category 31 (knees)
+
+
 @pytest.mark.parametrize("spec, message", [
     ("left elbow straight", "must look like"),
     ("left elbo: straight", "unknown pose category 'left elbo'.*did you mean: 'left elbow'"),

@@ -13,6 +13,7 @@ official code overwrites whole spans in the same way (reference §5.2, step 5).
 
 from __future__ import annotations
 
+import functools
 import re
 from collections.abc import Iterable, Sequence
 from typing import NamedTuple
@@ -20,7 +21,7 @@ from typing import NamedTuple
 import torch
 
 from ..errors import InputError
-from .tables import CATEGORIES, NUM_CATEGORIES, Category, check_convention
+from .tables import CATEGORIES, NUM_CATEGORIES, Category, check_convention, official_code_names
 
 __all__ = ["Edit", "parse_edit_spec", "apply_edits", "edit_multihot", "resolve_category", "resolve_bin"]
 
@@ -88,8 +89,25 @@ def resolve_bin(category: int | str, label: int | str, convention: str = "body")
                      f"(or a bin number 0..{cat.num_bins - 1})")
 
 
+@functools.lru_cache(maxsize=1)
+def _official_ids() -> dict[str, int]:
+    return {_norm(n): i for i, n in enumerate(official_code_names(full=True))}
+
+
 def parse_edit_spec(spec: str, convention: str = "body") -> tuple[int, int]:
-    """"<category>: <label>" → (category index, bin index in ``convention``)."""
+    """"<category>: <label>" → (category index, bin index in ``convention``).
+
+    The official codebook's full names (verbatim, e.g. "L-hand vs R-hand distance 1", as the official editing
+    notebook's custom mode uses them) are accepted too; they name official code ids, so in the body convention
+    their relX/relZ bins are mirrored. Their categories 31–33 are the mislabelled ones (tables docstring).
+    """
+    if isinstance(spec, str) and _norm(spec) in _official_ids():
+        code = _official_ids()[_norm(spec)]
+        cat = CATEGORIES[next(c.index for c in CATEGORIES if code in c.code_ids)]
+        b = code - cat.code_start
+        if convention != "official" and cat.spec.mirrored_by_turn:
+            b = cat.num_bins - 1 - b
+        return cat.index, b
     if not isinstance(spec, str) or ":" not in spec:
         raise InputError(f"edit spec {spec!r} must look like '<category>: <label>', "
                          "e.g. 'left elbow: straight'")

@@ -23,7 +23,7 @@ import torch
 from ..errors import InputError
 from .binning import bin_values, bins_to_multihot, kind_slices
 from .measure import MeasureConfig, measure
-from .tables import NUM_CATEGORIES, KindName, check_convention
+from .tables import NUM_CATEGORIES, NUM_CODES, KindName, check_convention
 
 __all__ = ["PoseCodes", "parse", "convert_bins", "MODEL_STRIDE", "PARSER_FPS", "MIRRORED_CATEGORIES"]
 
@@ -76,8 +76,9 @@ def parse(joints: torch.Tensor | np.ndarray, convention: str = "body",
 
     Computed in float32 (float64 inputs stay float64), on the input's device. Deterministic unless
     ``generator`` is given: then the official uniform jitter (±5° / ±0.05 m) is added to each value before
-    binning, reproducibly for a given generator state. ``convention`` is ``"body"`` or ``"official"`` (module
-    docstring).
+    binning, reproducibly for a given generator state. ``convention`` is ``"body"`` or ``"official"``: the
+    official relX/relZ bins (categories 22–27, 44–52) are 2 − the body bins and their values the negated body
+    values; every other category is identical (module docstring; :func:`convert_bins` maps one to the other).
     """
     check_convention(convention)
     joints = _as_joints(joints)
@@ -86,8 +87,8 @@ def parse(joints: torch.Tensor | np.ndarray, convention: str = "body",
     if convention == "official":
         values[:, list(MIRRORED_CATEGORIES)] *= -1.0  # the 180° turn negates x and z offsets, exactly
     bins = bin_values(values, generator)
-    return PoseCodes(bins_to_multihot(bins).reshape(lead + (-1,)), bins.reshape(lead + (NUM_CATEGORIES,)),
-                     values.reshape(lead + (NUM_CATEGORIES,)))
+    return PoseCodes(bins_to_multihot(bins).reshape(lead + (NUM_CODES,)),
+                     bins.reshape(lead + (NUM_CATEGORIES,)), values.reshape(lead + (NUM_CATEGORIES,)))
 
 
 def convert_bins(bins: torch.Tensor, source: str, target: str) -> torch.Tensor:

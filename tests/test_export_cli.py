@@ -1,0 +1,88 @@
+"""``pgr2m export``: formats by extension, presets, options and one-line errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pgr2m.exporters.presets import joint_display_names
+from test_export_ik import CASES
+
+from pgr2m.cli import main
+from pgr2m.motion_io import load_motion
+from pgr2m.skeleton import T2M
+
+
+def run(argv):
+    """The exit status of ``pgr2m ARGV`` (argparse errors exit with SystemExit)."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return exc.code
+
+
+@pytest.fixture()
+def motion_file(tmp_path):
+    return CASES["walk"].save(tmp_path / "walk.npz")
+
+
+def test_export_several_formats(tmp_path, motion_file, capsys):
+    outs = [tmp_path / n for n in ("w.bvh", "w.usda", "w.glb")]
+    rc = run(["export", str(motion_file), *map(str, outs), "--target", "maya", "--fps", "native"])
+    assert rc == 0
+    printed = capsys.readouterr().out
+    for o in outs:
+        assert o.is_file() and str(o) in printed
+    assert "cm, Y up" in printed and "IK max error" in printed
+    # the BVH is read back by the project's own BVH reader via load_motion (centimetres → metres)
+    back = load_motion(outs[0])
+    assert back.num_frames == CASES["walk"].num_frames
+    order = [back.joint_names.index(n) for n in joint_display_names(T2M.joint_names, "humanik")]
+    assert np.abs(back.positions[:, order] - CASES["walk"].positions).max() < 1e-3
+
+
+def test_joints_npy_input_and_options(tmp_path):
+    npy = tmp_path / "joints.npy"
+    np.save(npy, CASES["squat"].positions)
+    out = tmp_path / "s.bvh"
+    rc = run(
+        [
+            "export",
+            str(npy),
+            str(out),
+            "--fps",
+            "30",
+            "--rotation-order",
+            "XYZ",
+            "--rest-frame",
+            "--naming",
+            "humanik",
+        ]
+    )
+    assert rc == 0
+    text = out.read_text()
+    assert (
+        "ROOT Hips" in text and "Xrotation Yrotation Zrotation" in text and "Frame Time: 0.03333333" in text
+    )
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["x.fbx"], "unknown export format '.fbx'"),
+        (["x.bvh", "--fps", "fast"], "expected 'native' or a frame rate"),
+        (["x.bvh", "--target", "max"], "invalid choice"),
+        (["x.bvh", "--rotation-order", "XXZ"], "rotation_order must be one of"),
+    ],
+)
+def test_errors_are_one_line(tmp_path, motion_file, capsys, argv, message):
+    argv = [str(tmp_path / a) if a.startswith("x.") else a for a in argv]
+    rc = run(["export", str(motion_file), *argv])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+    assert not any(p.name.startswith("x.") for p in tmp_path.iterdir())
+
+
+def test_missing_motion(tmp_path, capsys):
+    assert run(["export", str(tmp_path / "nope.npz"), str(tmp_path / "o.bvh")]) == 2
+    assert "no such file" in capsys.readouterr().err

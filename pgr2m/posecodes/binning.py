@@ -51,7 +51,9 @@ def _thresholds(kind: KindName, dtype: torch.dtype, device: torch.device) -> tor
 def jitter(values: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
     """values (..., 70) + δ, δ ~ U(−m, m) per entry with the category's kind noise m (§2.2)."""
     m = _per_category("noise", values.dtype, values.device)
-    u = torch.rand(values.shape, generator=generator, dtype=values.dtype, device=values.device)
+    # drawn on the generator's device, so a CPU generator gives the same jitter for CPU and GPU values
+    u = torch.rand(values.shape, generator=generator, dtype=values.dtype, device=generator.device)
+    u = u.to(values.device)
     return values + (2.0 * u - 1.0) * m
 
 

@@ -21,7 +21,14 @@ from typing import NamedTuple
 import torch
 
 from ..errors import InputError
-from .tables import CATEGORIES, NUM_CATEGORIES, Category, check_convention, official_code_names
+from .tables import (
+    CATEGORIES,
+    NUM_CATEGORIES,
+    Category,
+    category_of_code,
+    check_convention,
+    official_code_names,
+)
 
 __all__ = ["Edit", "parse_edit_spec", "apply_edits", "edit_multihot", "resolve_category", "resolve_bin"]
 
@@ -103,7 +110,7 @@ def parse_edit_spec(spec: str, convention: str = "body") -> tuple[int, int]:
     """
     if isinstance(spec, str) and _norm(spec) in _official_ids():
         code = _official_ids()[_norm(spec)]
-        cat = CATEGORIES[next(c.index for c in CATEGORIES if code in c.code_ids)]
+        cat = CATEGORIES[category_of_code(code)]
         b = code - cat.code_start
         if convention != "official" and cat.spec.mirrored_by_turn:
             b = cat.num_bins - 1 - b

@@ -25,9 +25,9 @@ from dataclasses import dataclass
 from enum import Enum
 
 __all__ = [
-    "KindName", "Kind", "Category", "KINDS", "CATEGORIES", "NUM_CATEGORIES", "NUM_CODES",
+    "KindName", "Kind", "AngleKind", "LengthKind", "Category", "KINDS", "CATEGORIES", "NUM_CATEGORIES", "NUM_CODES",
     "JOINTS27", "code_names", "category_names", "official_code_names", "official_category_names",
-    "category_of_code", "code_start", "num_bins",
+    "category_of_code", "check_convention",
 ]
 
 
@@ -43,24 +43,74 @@ class KindName(str, Enum):
 
 @dataclass(frozen=True)
 class Kind:
-    """How one kind of category is measured and binned.
+    """How one kind of category is measured and binned (the unit-free part; see :class:`AngleKind` and
+    :class:`LengthKind`).
 
     A value ``v`` lands in the smallest bin ``i`` with ``v <= thresholds[i]``, else in the last bin
-    (right-closed intervals, reference §2.1). ``noise`` is the half-width of the official uniform jitter (same
-    unit as the value).
+    (right-closed intervals, reference §2.1). ``noise`` is the half-width of the official uniform jitter, in the
+    value's unit.
     """
 
     name: KindName
-    unit: str  # "deg" or "m"
-    thresholds: tuple[float, ...]  # ascending, in ``unit``; len = number of bins − 1
-    noise: float  # official "random_max_offset", in ``unit`` (§2.2)
     bin_labels: tuple[str, ...]  # ours, true of the body in the "body" convention
     official_bin_labels: tuple[str, ...]  # utils/codebook.py labels, verbatim
     mirrored_by_turn: bool  # True for relX/relZ: the official 180° turn maps bin b to 2 − b
 
     @property
+    def thresholds(self) -> tuple[float, ...]:
+        raise NotImplementedError
+
+    @property
+    def noise(self) -> float:
+        raise NotImplementedError
+
+    @property
+    def unit(self) -> str:
+        raise NotImplementedError
+
+    @property
     def num_bins(self) -> int:
         return len(self.thresholds) + 1
+
+
+@dataclass(frozen=True)
+class AngleKind(Kind):
+    """A kind measured in degrees (angle, relV)."""
+
+    thresholds_deg: tuple[float, ...]  # ascending; len = number of bins − 1
+    jitter_deg: float  # official "random_max_offset" (§2.2)
+
+    @property
+    def thresholds(self) -> tuple[float, ...]:
+        return self.thresholds_deg
+
+    @property
+    def noise(self) -> float:
+        return self.jitter_deg
+
+    @property
+    def unit(self) -> str:
+        return "deg"
+
+
+@dataclass(frozen=True)
+class LengthKind(Kind):
+    """A kind measured in metres (distance, relX/relY/relZ, ground)."""
+
+    thresholds_m: tuple[float, ...]  # ascending; len = number of bins − 1
+    jitter_m: float  # official "random_max_offset" (§2.2)
+
+    @property
+    def thresholds(self) -> tuple[float, ...]:
+        return self.thresholds_m
+
+    @property
+    def noise(self) -> float:
+        return self.jitter_m
+
+    @property
+    def unit(self) -> str:
+        return "m"
 
 
 def _angle_labels() -> tuple[str, ...]:
@@ -78,24 +128,25 @@ _REL_THR_M = (-0.15, 0.15)  # PoseScript's relative-position thresholds, kept by
 KINDS: dict[KindName, Kind] = {
     k.name: k
     for k in (
-        Kind(KindName.ANGLE, "deg", tuple(float(10 * i) for i in range(1, 18)), 5.0,
-             _angle_labels(), tuple(str(i) for i in range(18)), False),
-        Kind(KindName.DISTANCE, "m", tuple(i / 10 for i in range(1, 10)), 0.05,
-             _distance_labels(), tuple(str(i) for i in range(10)), False),
+        AngleKind(KindName.ANGLE, _angle_labels(), tuple(str(i) for i in range(18)), False,
+                  thresholds_deg=tuple(float(10 * i) for i in range(1, 18)), jitter_deg=5.0),
+        LengthKind(KindName.DISTANCE, _distance_labels(), tuple(str(i) for i in range(10)), False,
+                   thresholds_m=tuple(i / 10 for i in range(1, 10)), jitter_m=0.05),
         # relX: v = x_A − x_B; the body's left is +X (first frame): v <= −0.15 m means A is to its right
-        Kind(KindName.REL_X, "m", _REL_THR_M, 0.05, ("to the right", "aligned", "to the left"),
-             ("at the right of", "x-ignored", "at the left of"), True),
-        Kind(KindName.REL_Y, "m", _REL_THR_M, 0.05, ("below", "level", "above"),
-             ("below", "y-ignored", "above"), False),
+        LengthKind(KindName.REL_X, ("to the right", "aligned", "to the left"),
+                   ("at the right of", "x-ignored", "at the left of"), True,
+                   thresholds_m=_REL_THR_M, jitter_m=0.05),
+        LengthKind(KindName.REL_Y, ("below", "level", "above"), ("below", "y-ignored", "above"), False,
+                   thresholds_m=_REL_THR_M, jitter_m=0.05),
         # relZ: v = z_A − z_B; the body faces +Z (first frame), so v > 0.15 m means A is in front of B
-        Kind(KindName.REL_Z, "m", _REL_THR_M, 0.05, ("behind", "aligned", "in front"),
-             ("behind", "z-ignored", "in front of"), True),
+        LengthKind(KindName.REL_Z, ("behind", "aligned", "in front"), ("behind", "z-ignored", "in front of"), True,
+                   thresholds_m=_REL_THR_M, jitter_m=0.05),
         # relV: unsigned angle between the segment and the vertical axis, 0–90 degrees (§2.6)
-        Kind(KindName.REL_V, "deg", (10.0, 80.0), 5.0, ("vertical", "oblique", "horizontal"),
-             ("vertical", "ignored", "horizontal"), False),
+        AngleKind(KindName.REL_V, ("vertical", "oblique", "horizontal"), ("vertical", "ignored", "horizontal"),
+                  False, thresholds_deg=(10.0, 80.0), jitter_deg=5.0),
         # ground: height above the lowest of the 27 joints of the same frame (§2.7)
-        Kind(KindName.GROUND, "m", (0.10,), 0.05, ("on the ground", "off the ground"),
-             ("on the ground", "ground-ignored"), False),
+        LengthKind(KindName.GROUND, ("on the ground", "off the ground"), ("on the ground", "ground-ignored"),
+                   False, thresholds_m=(0.10,), jitter_m=0.05),
     )
 }
 
@@ -272,15 +323,7 @@ def official_code_names(full: bool = True, fixed: bool = False) -> list[str]:
 
 
 def category_of_code(code_id: int) -> int:
-    for c in CATEGORIES:
-        if code_id < c.code_start + c.num_bins:
-            return c.index
-    raise IndexError(code_id)
-
-
-def code_start() -> list[int]:
-    return [c.code_start for c in CATEGORIES]
-
-
-def num_bins() -> list[int]:
-    return [c.num_bins for c in CATEGORIES]
+    """The category index of a code id 0..391."""
+    if not 0 <= code_id < NUM_CODES:
+        raise IndexError(f"code id {code_id} is out of range 0..{NUM_CODES - 1}")
+    return next(c.index for c in CATEGORIES if code_id < c.code_start + c.num_bins)

@@ -15,6 +15,7 @@ from pgr2m.dataset import MotionDataset, TextMotionSamples, TokenizerWindows
 from pgr2m.errors import InputError
 from pgr2m.features import features_to_joints, joints_to_features
 from pgr2m.procedural import squat, walk, wave
+from pgr2m.retarget import PROFILES
 from pgr2m.skeleton import T2M
 
 LW, RW = T2M.index("left_wrist"), T2M.index("right_wrist")
@@ -168,3 +169,39 @@ def test_real_wave_right_hand_moves_the_right_wrist(tmp_path):
             assert right > 2 * left and all("right" in c.text for c in ds.captions(name))
         else:
             assert left > 2 * right and all("left" in c.text for c in ds.captions(name))
+
+
+def _renamed(text: str, mapping: dict[str, str]) -> str:
+    import re
+
+    return re.sub(r"\b(ROOT|JOINT) (\S+)", lambda m: f"{m.group(1)} {mapping.get(m.group(2), m.group(2))}", text)
+
+
+@pytest.mark.parametrize("profile, mapping", [
+    ("mixamo", {"Hips": "mixamorig:Hips", "Spine": "mixamorig:Spine", "Chest": "mixamorig:Spine2",
+                "Neck": "mixamorig:Neck", "Head": "mixamorig:Head",
+                **{f"{bn}_{s}": f"mixamorig:{side}{mx}" for s, side in (("L", "Left"), ("R", "Right"))
+                   for bn, mx in (("Shoulder", "Shoulder"), ("UpperArm", "Arm"), ("LowerArm", "ForeArm"),
+                                  ("Hand", "Hand"), ("UpperLeg", "UpLeg"), ("LowerLeg", "Leg"), ("Foot", "Foot"),
+                                  ("Toes", "ToeBase"))}}),
+])
+def test_other_profiles_and_json_maps(tmp_path, profile, mapping):
+    """A Mixamo-named file (spine1 from Spine1 is absent: derived through a JSON map instead) imports the same."""
+    text = _renamed(bandai_namco_bvh(walk(seconds=3.0, fps=30.0).positions), mapping)
+    (tmp_path / "src").mkdir()
+    (tmp_path / "src" / "clip.bvh").write_text(text)
+    user_map = {"name": "my-mixamo", "metres_per_unit": 0.01,
+                "joints": {**{k: v.a for k, v in PROFILES[profile].joints.items()},
+                           "spine1": "Spine", "spine2": {"lerp": ["Spine", "Spine2", 0.5]}, "spine3": "Spine2"}}
+    (tmp_path / "map.json").write_text(json.dumps(user_map))
+    rep = import_bvh([tmp_path / "src"], tmp_path / "out", tmp_path / "map.json")
+    assert rep.clips == 1 and not rep.failures
+    ref = features_to_joints(joints_to_features(walk(seconds=3.0, fps=20.0).positions))
+    got = np.load(tmp_path / "out" / "new_joints" / "clip.npy")
+    assert np.abs(got - ref).max() < 0.01
+    # the built-in profile wants Spine1, which this file lacks: a clear failure naming it
+    with pytest.raises(InputError, match=r"no clip could be imported.*Spine1"):
+        import_bvh([tmp_path / "src"], tmp_path / "out2", profile)
+    (tmp_path / "bad.json").write_text(json.dumps({"joints": {"pelvis": "Hips"}}))
+    with pytest.raises(InputError, match="missing T2M joints"):
+        import_bvh([tmp_path / "src"], tmp_path / "out3", tmp_path / "bad.json")

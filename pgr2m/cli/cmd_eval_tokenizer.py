@@ -1,0 +1,45 @@
+"""``pgr2m eval tokenizer``: reconstruction MPJPE with 0…S residual stages, perplexity, orthogonality."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+
+def _run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from ..dataset import MotionDataset
+    from ..files import write_text_atomic
+    from ..tokenizer import Tokenizer
+    from ..tokenizer_training import evaluate_tokenizer, format_eval_table, pose_code_parser, resolve_run
+
+    parser = pose_code_parser(args.convention)
+    results, report = [], {}
+    for run in tqdm(args.runs, desc="eval", unit="model", disable=args.quiet or len(args.runs) == 1):
+        folder = resolve_run(run)
+        model = Tokenizer.from_checkpoint(folder)
+        ds = MotionDataset(args.data, args.split, feature_dim=model.config.feature_dim)
+        ev = evaluate_tokenizer(model, ds, parser, max_clips=args.max_clips)
+        name = f"{model.config.backend} {run}"
+        results.append((name if len(name) <= 24 else "…" + name[-23:], ev))
+        report[str(run)] = {"checkpoint": str(folder), **ev.as_dict()}
+    print(f"{args.split} split of {args.data}; MPJPE on recovered joints (root-aligned, mm)")
+    print(format_eval_table(results))
+    if args.json:
+        write_text_atomic(args.json, json.dumps(report, indent=2, sort_keys=True) + "\n")
+        print(f"wrote {args.json}")
+    return 0
+
+
+def register(cli) -> None:
+    p = cli.subcommand("eval", "tokenizer", "reconstruction table of one or more tokenizer runs", _run)
+    p.add_argument("runs", nargs="+", metavar="RUN",
+                   help="run folder (uses RUN/best, else RUN/last), a checkpoint folder, or an official bundle")
+    p.add_argument("--data", required=True, help="dataset folder in the HumanML3D layout")
+    p.add_argument("--split", default="val", choices=["train", "val", "test"], help="default: val")
+    p.add_argument("--max-clips", type=int, help="evaluate only the first N clips")
+    p.add_argument("--convention", default="body", choices=["body", "official"],
+                   help="pose-parser convention (official bundles were trained with 'official')")
+    p.add_argument("--json", help="also write the numbers to this JSON file")
+    p.add_argument("--quiet", action="store_true")

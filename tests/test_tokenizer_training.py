@@ -1,0 +1,113 @@
+"""Tokenizer training and evaluation end to end, through the CLI, on a tiny procedural HumanML3D-layout set."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from pgr2m.checkpoint import load_checkpoint
+from pgr2m.cli import main
+from pgr2m.features import features_to_joints, joints_to_features
+from pgr2m.procedural import squat, walk, wave
+from pgr2m.tokenizer import Tokenizer
+from pgr2m.tokenizer_training import load_normalisation, resolve_run
+
+
+@pytest.fixture(scope="module")
+def tiny_data(tmp_path_factory):
+    root = tmp_path_factory.mktemp("hml")
+    clips = {
+        "walk_a": walk(4.0, speed_mps=1.0), "walk_b": walk(4.0, speed_mps=1.4, turn_deg=30),
+        "walk_c": walk(4.0, speed_mps=0.8, turn_deg=-20), "wave_r": wave(4.0, side="right"),
+        "wave_l": wave(4.0, side="left"), "squat": squat(4.0), "walk_v": walk(4.0, speed_mps=1.2),
+        "wave_v": wave(4.0, side="right"),
+    }
+    for sub in ("new_joint_vecs", "new_joints", "texts"):
+        (root / sub).mkdir()
+    feats = {}
+    for name, m in clips.items():
+        f = joints_to_features(m.positions)
+        feats[name] = f
+        np.save(root / "new_joint_vecs" / f"{name}.npy", f)
+        np.save(root / "new_joints" / f"{name}.npy", features_to_joints(f))
+        (root / "texts" / f"{name}.txt").write_text(f"a person does {name}#a/DET#0.0#0.0\n")
+    names = list(clips)
+    (root / "train.txt").write_text("\n".join(names[:6]) + "\n")
+    (root / "val.txt").write_text("\n".join(names[6:]) + "\n")
+    (root / "test.txt").write_text("\n".join(names[6:]) + "\n")
+    allf = np.concatenate(list(feats.values()))
+    np.save(root / "Mean.npy", allf.mean(0).astype(np.float32))
+    np.save(root / "Std.npy", (allf.std(0) + 1e-2).astype(np.float32))
+    return root
+
+
+def _train(data, out, backend="pgr2m", steps=4, extra=()):
+    return main(["train", "tokenizer", "--data", str(data), "--out", str(out), "--config", "tiny",
+                 "--backend", backend, "--steps", str(steps), "--batch-size", "4", "--eval-every", "2",
+                 "--quiet", *extra])
+
+
+def test_train_and_eval_through_the_cli(tiny_data, tmp_path, capsys):
+    torch.set_num_threads(1)
+    assert _train(tiny_data, tmp_path / "pg") == 0
+    assert _train(tiny_data, tmp_path / "co", backend="como") == 0
+    for run in ("pg", "co"):
+        for name in ("train_log.csv", "val_log.csv", "log.jsonl", "curves.png", "best/config.json",
+                     "last/model.safetensors", "last/optimizer.safetensors"):
+            assert (tmp_path / run / name).is_file(), f"{run}/{name}"
+    val = list(csv.DictReader(open(tmp_path / "pg" / "val_log.csv")))
+    assert [int(r["step"]) for r in val] == [2, 4]
+    assert {"val_mpjpe_mm", "val_mpjpe_pose_only_mm", "val_perplexity", "val_orthogonality"} <= set(val[0])
+    ck = load_checkpoint(tmp_path / "pg" / "last", kind="tokenizer")
+    assert ck.extra["backend"] == "pgr2m" and ck.config["num_stages"] == 2
+    mean, std = load_normalisation(tmp_path / "pg" / "last")
+    np.testing.assert_array_equal(mean, np.load(tiny_data / "Mean.npy"))
+    capsys.readouterr()
+    rc = main(["eval", "tokenizer", str(tmp_path / "pg"), str(tmp_path / "co"), "--data", str(tiny_data),
+               "--json", str(tmp_path / "ev.json"), "--quiet"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "MPJPE" in text and "per-stage perplexity" in text
+    report = json.loads((tmp_path / "ev.json").read_text())
+    pg, co = report[str(tmp_path / "pg")], report[str(tmp_path / "co")]
+    assert len(pg["mpjpe_mm"]) == 3 and len(co["mpjpe_mm"]) == 1  # stages 0, 1, 2 vs pose only
+    assert all(np.isfinite(pg["mpjpe_mm"])) and pg["clips"] == 2
+    assert 1.0 <= pg["perplexity_whole_set"] <= 16 and "perplexity_whole_set" not in co
+    assert 0.0 <= co["orthogonality_categories"] <= 1.0
+
+
+def test_resume_matches_an_uninterrupted_run(tiny_data, tmp_path):
+    torch.set_num_threads(1)
+    assert _train(tiny_data, tmp_path / "full", steps=4) == 0
+    assert _train(tiny_data, tmp_path / "part", steps=2) == 0
+    assert _train(tiny_data, tmp_path / "part", steps=4, extra=("--resume",)) == 0
+    a = Tokenizer.from_checkpoint(tmp_path / "full" / "last").state_dict()
+    b = Tokenizer.from_checkpoint(tmp_path / "part" / "last").state_dict()
+    assert load_checkpoint(tmp_path / "part" / "last").extra["step"] == 4
+    assert a.keys() == b.keys()
+    for k in a:  # same windows, same dropout draws, codebooks not re-initialised → identical weights
+        assert torch.equal(a[k], b[k]), k
+
+
+def test_cli_refuses_bad_input(tiny_data, tmp_path, capsys):
+    assert _train(tiny_data, tmp_path / "x", steps=2) == 0
+    assert _train(tiny_data, tmp_path / "x", steps=2) == 2  # exists, no --resume
+    assert "--resume" in capsys.readouterr().err
+    assert main(["eval", "tokenizer", str(tmp_path / "nothing"), "--data", str(tiny_data)]) == 2
+    assert "no tokenizer checkpoint" in capsys.readouterr().err
+    assert main(["train", "tokenizer", "--data", str(tmp_path / "missing"), "--out", str(tmp_path / "y"),
+                 "--config", "tiny", "--quiet"]) == 2
+
+
+def test_resolve_run_prefers_best(tmp_path):
+    from pgr2m.checkpoint import save_checkpoint
+
+    tok = Tokenizer(Tokenizer.__init__.__globals__["tokenizer_config"]("tiny"))
+    save_checkpoint(tmp_path / "r" / "last", tok, tok.config, "tokenizer")
+    assert resolve_run(tmp_path / "r") == tmp_path / "r" / "last"
+    save_checkpoint(tmp_path / "r" / "best", tok, tok.config, "tokenizer")
+    assert resolve_run(tmp_path / "r") == tmp_path / "r" / "best"

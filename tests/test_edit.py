@@ -107,3 +107,11 @@ def test_instruction_edit_and_bad_input(source, model):
         edit(source, model, frames=(20, 10), changes=["left knee: 1"])
     with pytest.raises(InputError, match="unknown pose category"):
         edit(source, model, changes=["left tentacle: 1"])
+
+
+def test_every_rule_is_documented():
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "editing.md").read_text()
+    for rule in RULES:
+        assert f"| {rule.name} |" in doc, rule.name

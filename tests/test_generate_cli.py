@@ -100,3 +100,24 @@ def test_generate_cli_errors_are_one_line(runs, tmp_path, capsys):
     assert main(["generate", "walk", "--model", str(runs["base"]), "--backend", "como", "--out",
                  str(tmp_path / "como"), "--quiet"]) == 0
     assert main(["generate", "walk", "--model", str(tmp_path / "nope"), "--out", str(tmp_path)]) == 2
+
+
+def test_edit_cli_span_edit_and_instruction(runs, tmp_path, capsys):
+    src = tmp_path / "clip.npz"
+    wave(seconds=2.3, side="right").with_metadata(text="a person waves the right hand").save(src)
+    out = tmp_path / "edit"
+    assert main(["edit", str(src), "--model", str(runs["refine"]), "--frames", "8:24", "--set",
+                 "left elbow: straight", "--instruction", "bend the knees more", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "inside the span" in printed
+    report = json.loads((out / "clip_edit.json").read_text())["report"]
+    assert (report["frame_start"], report["frame_stop"]) == (8, 24) and report["pose_codes_changed"] > 0
+    edited, recon = Motion.load(out / "clip_edited.npz"), Motion.load(out / "clip_reconstruction.npz")
+    assert edited.positions.shape == recon.positions.shape
+    assert edited.metadata["edit"]["instruction"] == "bend the knees more"
+    assert main(["edit", str(src), "--model", str(runs["refine"]), "--frames", "8-24", "--set", "left knee: 1",
+                 "--out", str(out)]) == 2
+    assert "START:STOP" in capsys.readouterr().err
+    assert main(["edit", str(src), "--model", str(runs["refine"]), "--instruction", "do a backflip",
+                 "--out", str(out)]) == 2
+    assert "no editing rule" in capsys.readouterr().err

@@ -148,7 +148,7 @@ class SourceCodes(NamedTuple):
     text: str
 
 
-def tokenize_motion(motion: Motion, model: TextToMotionModel, convention: str = "body") -> SourceCodes:
+def tokenize_motion(motion: Motion, model: TextToMotionModel, convention: str | None = None) -> SourceCodes:
     """Motion (T2M joints) → its pose codes (frames 0, 4, …) and the tokenizer's residual indices."""
     if motion.positions.shape[1] != 22:
         raise InputError(f"editing needs the 22-joint T2M skeleton; the motion has {motion.positions.shape[1]}")
@@ -164,7 +164,7 @@ def tokenize_motion(motion: Motion, model: TextToMotionModel, convention: str = 
     max_t = model.base.config.max_tokens * MODEL_STRIDE
     feats = feats[: min(t, max_t)]
     canon = features_to_joints(feats)                                           # the joints the codes describe
-    pose = parse(canon, convention).multihot[::MODEL_STRIDE]                    # (T′, 392)
+    pose = parse(canon, convention or model.pose_convention).multihot[::MODEL_STRIDE]                    # (T′, 392)
     norm = torch.from_numpy((feats - model.mean) / model.std).float()
     codes = model.tokenizer.encode(norm[None], pose[None].float())
     return SourceCodes(pose.bool(), codes.residual_indices[0].cpu(), str(motion.metadata.get("text", "")))

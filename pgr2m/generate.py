@@ -82,6 +82,7 @@ class TextToMotionModel:
     std: np.ndarray
     refine: RefineTransformer | None = None
     fps: float = FPS
+    pose_convention: str = "body"   # the pose parser convention the tokenizer was trained with
     model_hash: str = ""
     sources: dict[str, str] = field(default_factory=dict)
 
@@ -149,7 +150,8 @@ class TextToMotionModel:
         digest = hashlib.sha256("|".join(model_hash(p) for p in parts).encode()).hexdigest()
         return cls(tokenizer=tokenizer, base=base, refine=refine, text_encoder=text_encoder_from_spec(
             extra["text_encoder"]), mean=np.asarray(extra["mean"]), std=np.asarray(extra["std"]),
-            fps=float(extra.get("fps", FPS)), model_hash=digest, sources=sources)
+            fps=float(extra.get("fps", FPS)), pose_convention=str(extra.get("pose_convention", "body")),
+            model_hash=digest, sources=sources)
 
 
 def _recorded_path(extra: dict, key: str, folder: Path) -> Path:

@@ -96,12 +96,19 @@ class TransformerSamples(Dataset):
     """Items for both Transformers: dict(text vectors/mask (P, D_text), pose (T′, 392), length, residual)."""
 
     def __init__(self, data: MotionDataset, encoder: TextEncoder, cond_len: int, use_keywords: bool,
-                 max_tokens: int, tokenizer: Tokenizer | None, convention: str, seed: int):
+                 max_tokens: int, tokenizer: Tokenizer | None, convention: str, seed: int,
+                 norm: tuple[np.ndarray, np.ndarray] | None = None):
         max_len = min(200, MODEL_STRIDE * max_tokens + 1)
         self.samples = TextMotionSamples(data, min_len=min(40, max_len - 1), max_len=max_len,
                                          unit=MODEL_STRIDE, seed=seed)
         self.data, self.encoder, self.tokenizer = data, encoder, tokenizer
         self.cond_len, self.use_keywords, self.convention = cond_len, use_keywords, convention
+        # the tokenizer's own normalisation for its residual targets (the same stats when trained on this data)
+        self._renorm = None
+        if norm is not None and not (np.allclose(norm[0], data.mean) and np.allclose(norm[1], data.std)):
+            self._renorm = (torch.from_numpy(data.mean), torch.from_numpy(data.std),
+                            torch.from_numpy(np.asarray(norm[0], np.float32)),
+                            torch.from_numpy(np.asarray(norm[1], np.float32)))
         self._codes: dict[str, np.ndarray] = {}
         self._text: dict[str, tuple[torch.Tensor, torch.Tensor]] = {}
 
@@ -127,7 +134,11 @@ class TransformerSamples(Dataset):
         vec, mask = self.text(item.text)
         out = {"cond": vec, "cond_mask": mask, "pose": pose.float(), "length": torch.tensor(n)}
         if self.tokenizer is not None:
-            motion = item.motion[: n * MODEL_STRIDE].unsqueeze(0).float()
+            motion = item.motion[: n * MODEL_STRIDE].float()
+            if self._renorm is not None:
+                dm, ds, tm, ts = self._renorm
+                motion = (motion * ds + dm - tm) / ts
+            motion = motion.unsqueeze(0)
             out["residual"] = self.tokenizer.encode(motion, pose[None].float()).residual_indices[0].cpu()
         return out
 
@@ -195,6 +206,9 @@ def run(args: argparse.Namespace) -> int:
     tokenizer = Tokenizer.from_checkpoint(tok_dir)
     tok_extra = load_checkpoint(tok_dir, verify=False).extra
     convention = str(tok_extra.get("pose_convention", "body"))
+    tok_norm = None
+    if "feature_mean" in tok_extra and "feature_std" in tok_extra:
+        tok_norm = (np.asarray(tok_extra["feature_mean"], np.float32), np.asarray(tok_extra["feature_std"], np.float32))
     train_data = MotionDataset(args.data, "train")
     try:
         val_data = MotionDataset(args.data, "val")
@@ -210,7 +224,8 @@ def run(args: argparse.Namespace) -> int:
         encoder = make_text_encoder(args.text_encoder, args.config)
         cfg = dataclasses.replace(BASE_CONFIGS[args.config], cond_dim=encoder.dim)
         model = BaseTransformer(cfg)
-        extra.update(text_encoder=encoder.spec, mean=train_data.mean.tolist(), std=train_data.std.tolist())
+        mean, std = tok_norm if tok_norm is not None else (train_data.mean, train_data.std)
+        extra.update(text_encoder=encoder.spec, mean=np.asarray(mean).tolist(), std=np.asarray(std).tolist())
         residual_from = None
     else:
         base_dir = resolve_run(args.base)
@@ -229,7 +244,7 @@ def run(args: argparse.Namespace) -> int:
         extra.update(base=str(base_dir.resolve()))
         residual_from = tokenizer
     mk = lambda d, s: TransformerSamples(d, encoder, cfg.cond_len, cfg.use_keywords, cfg.max_tokens,  # noqa: E731
-                                         residual_from, convention, s)
+                                         residual_from, convention, s, tok_norm)
     train_set = mk(train_data, recipe.seed)
     val_set = mk(val_data, 0) if val_data is not None and len(val_data) else None
     result = train(model=model, dataset=train_set, step_fn=base_step if kind == "base" else refine_step,

@@ -108,7 +108,7 @@ def to_usd_stage(motion: Motion, target: str | None = None, **options: Any):
 
 def _gltf_options(opts: ExportOptions) -> ExportOptions:
     if opts.up_axis != "Y" or opts.units != "m":
-        log.warning(
+        log.info(
             "glTF is always Y up in metres (the importer converts): ignoring up_axis=%s units=%s",
             opts.up_axis,
             opts.units,

@@ -130,9 +130,12 @@ def test_timeline_is_body_true_and_checks_input(walk_motion, tmp_path):
     frames = list(range(0, 24, 4))
     body = parse(walk_motion.positions[frames]).bins
     official = parse(walk_motion.positions[frames], convention="official").bins
-    a = draw_timeline(body, tmp_path / "a.png", frames=frames).read_bytes()
-    b = draw_timeline(official, tmp_path / "b.png", frames=frames, convention="official").read_bytes()
-    assert a == b  # the official bins are drawn with their body-true meaning, and no timestamp is written
+    from pgr2m.posecodes.timeline import OFFICIAL_NOTE
+
+    a = draw_timeline(body, tmp_path / "a.png", frames=frames, title="walk" + OFFICIAL_NOTE).read_bytes()
+    b = draw_timeline(official, tmp_path / "b.png", frames=frames, convention="official", title="walk")
+    # the official bins are drawn with their body-true meaning (and a note says so); no timestamp is written
+    assert a == b.read_bytes()
     with pytest.raises(InputError, match=r"\(T, 70\)"):
         draw_timeline(body[:, :69], tmp_path / "c.png")
     with pytest.raises(InputError, match="PNG"):

@@ -19,9 +19,11 @@ from .tables import (
     KINDS,
     NUM_CATEGORIES,
     NUM_CODES,
+    AngleKind,
     Category,
     Kind,
     KindName,
+    LengthKind,
     category_names,
     code_names,
     official_category_names,
@@ -31,7 +33,7 @@ from .timeline import TimelineConfig, draw_timeline
 
 __all__ = [
     "parse", "PoseCodes", "convert_bins", "MODEL_STRIDE", "PARSER_FPS", "MIRRORED_CATEGORIES",
-    "NUM_CODES", "NUM_CATEGORIES", "CATEGORIES", "KINDS", "Category", "Kind", "KindName",
+    "NUM_CODES", "NUM_CATEGORIES", "CATEGORIES", "KINDS", "Category", "Kind", "AngleKind", "LengthKind", "KindName",
     "code_names", "category_names", "official_code_names", "official_category_names",
     "bins_to_multihot", "multihot_to_bins",
     "Edit", "parse_edit_spec", "apply_edits", "edit_multihot", "draw_timeline", "TimelineConfig",

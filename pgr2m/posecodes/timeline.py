@@ -25,7 +25,7 @@ from .binning import kind_slices
 from .parser import MODEL_STRIDE, PARSER_FPS, convert_bins
 from .tables import CATEGORIES, KINDS, NUM_CATEGORIES, KindName, check_convention
 
-__all__ = ["TimelineConfig", "draw_timeline"]
+__all__ = ["TimelineConfig", "draw_timeline", "OFFICIAL_NOTE"]
 
 
 @dataclass(frozen=True)
@@ -40,6 +40,8 @@ class TimelineConfig:
     numbers_every_cell_below: int = 40  # columns: below this, every cell shows its bin number
     numbers_min_col_in: float = 0.12  # narrower columns show no numbers
 
+
+OFFICIAL_NOTE = "\nofficial codes drawn as body-true bins: relX/relZ official bin = 2 − the number shown"
 
 # what the two ends of each kind's colour scale mean (true of the body)
 _ENDS = {
@@ -120,7 +122,8 @@ def draw_timeline(bins: torch.Tensor | np.ndarray, path: str | os.PathLike, *,
         ax.text(t - 0.5 + 0.25 * t / plot_w, mid,
                 f"{kind.value} ({spec.num_bins} bins)\ndark: {lo}{middle}\nlight: {hi}",
                 fontsize=6, va="center", ha="left", clip_on=False)
-    ax.set_title(title or f"pose codes, {t} frames", fontsize=9, loc="left")
+    note = OFFICIAL_NOTE if convention == "official" else ""
+    ax.set_title((title or f"pose codes, {t} frames") + note, fontsize=9, loc="left")
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", metadata={"Software": None})
     return Path(path)

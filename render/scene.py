@@ -118,7 +118,12 @@ def _z_to_dirs(d: np.ndarray) -> np.ndarray:
 
 
 class Figure:
-    """One posed mannequin: positions (T, J, 3) already placed in the stage (offset applied), a style."""
+    """One posed mannequin: positions (T, J, 3) already placed in the stage (offset applied), and a style.
+
+    Drawn by instancing: per colour group one unit cylinder (bones) and one unit sphere (joints, the head), each
+    instance a 4×4 matrix (rotation × radius/length scale + translation) recomputed per frame, so a figure is a
+    handful of draw calls whatever its joint count.
+    """
 
     def __init__(
         self,
@@ -135,82 +140,137 @@ class Figure:
         self.positions = np.asarray(positions, dtype=np.float64)  # (T, J, 3)
         self.style = style
         self.bones = bone_list(parents)
-        p_idx = np.array([b[0] for b in self.bones])
-        c_idx = np.array([b[1] for b in self.bones])
-        self._p, self._c = p_idx, c_idx
-        seg = self.positions[:, c_idx] - self.positions[:, p_idx]  # (T, B, 3)
-        self._len = np.linalg.norm(seg, axis=-1)  # (T, B)
-        self._rest = np.maximum(np.median(self._len, axis=0), 1e-3)  # (B,)
         names = list(joint_names)
+        j = len(names)
+        self._p = np.array([b[0] for b in self.bones], dtype=int)
+        self._c = np.array([b[1] for b in self.bones], dtype=int)
+        lengths = np.linalg.norm(self.positions[:, self._c] - self.positions[:, self._p], axis=-1)  # (T, B)
+        rest = np.maximum(np.median(lengths, axis=0), 1e-3) if len(self.bones) else np.zeros(0)
+        self.bone_radius = np.array(
+            [
+                _T2M_RADIUS.get(names[c], float(np.clip(0.16 * length, 0.03, 0.09)))
+                for c, length in zip(self._c, rest, strict=True)
+            ]
+        )
+        # a joint's sphere is as thick as the thickest bone touching it (a smooth capsule chain)
+        jr = np.full(j, 0.04)
+        for (p, c), r in zip(self.bones, self.bone_radius, strict=True):
+            jr[c] = max(jr[c], r) if jr[c] != 0.04 else r
+            jr[p] = max(jr[p], r)
+        for n in ("left_wrist", "right_wrist"):
+            if n in names:
+                jr[names.index(n)] = 0.045  # a hand
+        self.joint_radius = jr
         self.head = names.index("head") if "head" in names else None
-        base = np.array(style.color)
+        self._head_parent = next((p for p, c in self.bones if c == self.head), None)
+
+        base = np.array(style.color, dtype=np.float64)
+        hl = np.array(style.highlight_color, dtype=np.float64)
+
+        def group(name: str) -> int:  # 0 body, 1 body's left (a shade darker), 2 highlighted
+            return 2 if name in style.highlight else 1 if name.startswith("left") else 0
+
+        colours = (base, base * 0.84, hl)
+        self._bone_group = np.array([group(names[c]) for c in self._c], dtype=int)
+        self._joint_group = np.array([group(n) for n in names], dtype=int)
         alpha = float(style.alpha)
         mode = "BLEND" if alpha < 1.0 else "OPAQUE"
-
-        def material(rgb: np.ndarray) -> pyrender.MetallicRoughnessMaterial:
-            return pyrender.MetallicRoughnessMaterial(
-                baseColorFactor=[*rgb.tolist(), alpha],
+        cyl = trimesh.creation.cylinder(radius=1.0, height=1.0, sections=config.capsule_sections)
+        cyl.apply_translation([0.0, 0.0, 0.5])
+        sph = trimesh.creation.icosphere(subdivisions=1, radius=1.0)
+        head_sph = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
+        self._prims: list[tuple[object, str, int]] = []  # (primitive, 'bone' | 'joint' | 'head', group)
+        prims = []
+        for g, rgb in enumerate(colours):
+            mat = pyrender.MetallicRoughnessMaterial(
+                baseColorFactor=[*np.clip(rgb, 0, 1).tolist(), alpha],
                 metallicFactor=0.0,
-                roughnessFactor=0.75,
+                roughnessFactor=0.72,
                 alphaMode=mode,
             )
+            for kind, tm in (("bone", cyl), ("joint", sph), ("head", head_sph)):
+                count = self._count(kind, g)
+                if count == 0:
+                    continue
+                m = pyrender.Mesh.from_trimesh(
+                    tm, material=mat, smooth=kind != "bone", poses=np.tile(np.eye(4), (count, 1, 1))
+                )
+                prim = m.primitives[0]
+                self._prims.append((prim, kind, g))
+                prims.append(prim)
+        self.mesh = pyrender.Mesh(prims)
+        self.nodes = [pyrender.Node(mesh=self.mesh, matrix=np.eye(4))]
+        self.set_frame(0)
 
-        self.materials: list[pyrender.MetallicRoughnessMaterial] = []
-        self.meshes: list[pyrender.Mesh] = []
-        sections = config.capsule_sections
-        for (_p, c), length in zip(self.bones, self._rest, strict=True):
-            name = names[c]
-            radius = _T2M_RADIUS.get(name, float(np.clip(0.16 * length, 0.03, 0.09)))
-            rgb = np.array(style.highlight_color) if name in style.highlight else base
-            if name.startswith("left") and name not in style.highlight:
-                rgb = rgb * 0.86  # the body's left a shade darker: left and right stay readable
-            tm = trimesh.creation.capsule(height=max(length, 1e-3), radius=radius, count=[sections, sections])
-            tm.apply_translation([0.0, 0.0, length / 2.0])
-            mat = material(rgb)
-            self.materials.append(mat)
-            self.meshes.append(pyrender.Mesh.from_trimesh(tm, material=mat, smooth=True))
+    def _count(self, kind: str, g: int) -> int:
+        if kind == "bone":
+            return int((self._bone_group == g).sum())
+        if kind == "head":
+            return int(self.head is not None and self._joint_group[self.head] == g)
+        mask = self._joint_group == g
         if self.head is not None:
-            rgb = np.array(style.highlight_color) if "head" in style.highlight else base
-            tm = trimesh.creation.icosphere(subdivisions=2, radius=_HEAD_RADIUS)
-            mat = material(rgb * 1.05)
-            self.materials.append(mat)
-            self.meshes.append(pyrender.Mesh.from_trimesh(tm, material=mat, smooth=True))
-        self.nodes: list[pyrender.Node] = [pyrender.Node(mesh=m, matrix=np.eye(4)) for m in self.meshes]
+            mask[self.head] = False
+        return int(mask.sum())
 
     @property
     def num_frames(self) -> int:
         return int(self.positions.shape[0])
 
-    def matrices(self, t: int) -> np.ndarray:
-        """Node matrices (B [+1 head], 4, 4) for frame ``t`` (clamped to the last frame)."""
+    @property
+    def triangles(self) -> int:
+        return int(sum(_faces(p) * p.poses.shape[0] for p, _, _ in self._prims))
+
+    def instance_matrices(self, t: int) -> list[np.ndarray]:
+        """Per primitive, its instance matrices (n, 4, 4) for frame ``t`` (clamped to the clip)."""
         t = min(max(t, 0), self.num_frames - 1)
-        x = self.positions[t]
+        x = self.positions[t]  # (J, 3)
         seg = x[self._c] - x[self._p]
-        length = np.maximum(self._len[t], 1e-6)
-        rot = _z_to_dirs(seg / length[:, None])
-        n = len(self.bones) + (1 if self.head is not None else 0)
-        m = np.tile(np.eye(4), (n, 1, 1))
-        m[: len(self.bones), :3, :3] = (
-            rot * np.stack((np.ones_like(length), np.ones_like(length), length / self._rest), -1)[:, None, :]
-        )
-        m[: len(self.bones), :3, 3] = x[self._p]
+        length = np.maximum(np.linalg.norm(seg, axis=-1), 1e-6)
+        bone = np.tile(np.eye(4), (len(self.bones), 1, 1))
+        scale = np.stack((self.bone_radius, self.bone_radius, length), -1)  # (B, 3)
+        bone[:, :3, :3] = _z_to_dirs(seg / length[:, None]) * scale[:, None, :]
+        bone[:, :3, 3] = x[self._p]
+        joint = np.tile(np.eye(4), (len(x), 1, 1))
+        joint[:, :3, :3] = np.eye(3)[None] * self.joint_radius[:, None, None]
+        joint[:, :3, 3] = x
         if self.head is not None:
-            # the head sphere sits a little above the head joint, along the neck → head direction
-            neck = self.parents_of_head(x)
-            up = x[self.head] - neck
+            # the head: a sphere a little above the head joint, along the neck → head direction
+            up = x[self.head] - (
+                x[self._head_parent] if self._head_parent is not None else x[self.head] - [0, 1, 0]
+            )
             up = up / max(np.linalg.norm(up), 1e-6)
-            m[-1, :3, 3] = x[self.head] + 0.05 * up
-        return m
+            head = np.eye(4)
+            head[:3, :3] *= _HEAD_RADIUS
+            head[:3, 3] = x[self.head] + 0.05 * up
+        out = []
+        not_head = np.ones(len(x), dtype=bool)
+        if self.head is not None:
+            not_head[self.head] = False
+        for _prim, kind, g in self._prims:
+            if kind == "bone":
+                out.append(bone[self._bone_group == g])
+            elif kind == "joint":
+                out.append(joint[(self._joint_group == g) & not_head])
+            else:
+                out.append(head[None])
+        return out
 
-    def parents_of_head(self, x: np.ndarray) -> np.ndarray:
-        for p, c in self.bones:
-            if c == self.head:
-                return x[p]
-        return x[self.head] - np.array([0.0, 0.1, 0.0])
+    def set_frame(self, t: int) -> None:
+        """Pose the figure at frame ``t``; needs the renderer's context current once the figure was drawn."""
+        from OpenGL.GL import GL_ARRAY_BUFFER, glBindBuffer, glBufferSubData
 
-    def pose(self, scene, t: int) -> None:
-        for node, mat in zip(self.nodes, self.matrices(t), strict=True):
-            scene.set_pose(node, mat)
+        for (prim, _, _), mats in zip(self._prims, self.instance_matrices(t), strict=True):
+            if prim._vaid is None:  # not uploaded yet: the first draw uploads these
+                prim.poses = mats
+                continue
+            data = np.ascontiguousarray(np.transpose(mats, (0, 2, 1)), dtype=np.float32)
+            glBindBuffer(GL_ARRAY_BUFFER, prim._buffers[1])  # pyrender's per-instance model-matrix buffer
+            glBufferSubData(GL_ARRAY_BUFFER, 0, data.nbytes, data)
+            glBindBuffer(GL_ARRAY_BUFFER, 0)
+
+
+def _faces(prim) -> int:
+    return int(prim.indices.shape[0] if prim.indices is not None else prim.positions.shape[0] // 3)
 
 
 def _checker_floor(center_xz: np.ndarray, half: float, config: StageConfig):
@@ -305,11 +365,11 @@ class Stage:
         lo, hi = allpos.min(0), allpos.max(0)
         center_xz = np.array([(lo[0] + hi[0]) / 2, (lo[2] + hi[2]) / 2])
         half = max(hi[0] - lo[0], hi[2] - lo[2]) / 2 + 2.5
+        self._centre = (lo + hi) / 2
         self.scene.add(_checker_floor(center_xz, half, config))
         for fig in self.figures:
             for node in fig.nodes:
                 self.scene.add_node(node)
-            fig.pose(self.scene, 0)
             if fig.style.trail:
                 trail = _trail_mesh(fig.positions[:, 0, [0, 2]], config.trail_color)
                 if trail is not None:
@@ -317,7 +377,8 @@ class Stage:
         # key light from above front-left: shadows fall behind-right of the figures; a weak fill at the camera
         key = pyrender.DirectionalLight(color=np.ones(3), intensity=config.key_light)
         self.scene.add(key, pose=_look_dir(np.array([-0.45, -1.0, -0.55])))
-        self.fill = pyrender.DirectionalLight(color=np.ones(3), intensity=config.key_light * 0.35)
+        # the fill is a point light at the camera (a directional one would cost a second shadow map)
+        self.fill = pyrender.PointLight(color=np.ones(3), intensity=0.0)
         self.fill_node = self.scene.add(self.fill, pose=np.eye(4))
         self.camera = pyrender.PerspectiveCamera(
             yfov=yfov, aspectRatio=self.width / self.height, znear=0.05, zfar=200.0
@@ -330,10 +391,13 @@ class Stage:
 
     def render(self, t: int, camera_pose: np.ndarray) -> np.ndarray:
         """Frame ``t`` seen from ``camera_pose`` (4×4 camera-to-world, looks down −Z) → (H, W, 3) uint8."""
+        self._renderer._platform.make_current()
         for fig in self.figures:
-            fig.pose(self.scene, t)
+            fig.set_frame(t)
         self.scene.set_pose(self.camera_node, camera_pose)
         self.scene.set_pose(self.fill_node, camera_pose)
+        d2 = float(np.sum((camera_pose[:3, 3] - self._centre) ** 2))
+        self.fill.intensity = self.config.key_light * 0.35 * 4.0 * np.pi * d2 / (4.0 * np.pi)
         color, _ = self._renderer.render(self.scene, flags=self._flags)
         return np.ascontiguousarray(color[..., :3])
 

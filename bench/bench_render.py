@@ -1,0 +1,89 @@
+"""Render speed: frames/s per back end, size and shadows; seconds for a 10 s two-figure comparison MP4.
+
+Targets on the CPU with EGL at 640×480 (issue 7): ≥ 20 frames/s for one figure without shadows, ≥ 12 with;
+a 10 s two-figure comparison MP4 in < 40 s end to end. Each back end runs in its own process (PyOpenGL fixes its
+platform at import).
+
+    .venv/bin/python bench/bench_render.py [--backends egl osmesa] [--frames 60] [--no-e2e]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+
+def _inner(backend: str, frames: int, e2e: bool) -> dict:
+    from pgr2m.render import RenderConfig, StageConfig, Track, render_frames, render_to_file, select_backend
+
+    from pgr2m.procedural import walk, wave
+
+    select_backend(backend)
+    out: dict = {"backend": backend, "fps": {}}
+    one = walk(seconds=frames / 20.0)
+    for w, h in ((640, 480), (1280, 720)):
+        for shadows in (False, True):
+            cfg = RenderConfig(w, h, stage=StageConfig(shadows=shadows), captions=False, timeline=False)
+            it = render_frames([Track(one)], cfg)
+            next(it)  # scene build, first frame (shader compile)
+            t0 = time.perf_counter()
+            n = sum(1 for _ in it)
+            dt = time.perf_counter() - t0
+            out["fps"][f"{w}x{h}{' shadows' if shadows else ''}"] = n / dt
+        cfg = RenderConfig(w, h, stage=StageConfig(shadows=True))
+        it = render_frames([Track(one, "walk")], cfg)
+        next(it)
+        t0 = time.perf_counter()
+        n = sum(1 for _ in it)
+        out["fps"][f"{w}x{h} shadows+overlay"] = n / (time.perf_counter() - t0)
+    if e2e:
+        a, b = walk(seconds=10.0), wave(seconds=10.0)
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            res = render_to_file(
+                [Track(a, "CoMo"), Track(b, "PGR²M")],
+                os.path.join(tmp, "cmp.mp4"),
+                RenderConfig(640, 480),
+                caption=["a person walks forward"],
+            )
+            out["e2e_s"] = time.perf_counter() - t0
+            out["e2e_frames"] = res.frames
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--backends", nargs="+", default=["egl", "osmesa"])
+    ap.add_argument("--frames", type=int, default=60)
+    ap.add_argument("--no-e2e", action="store_true")
+    ap.add_argument("--inner", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.inner:
+        print(json.dumps(_inner(args.inner, args.frames, not args.no_e2e)))
+        return
+    for backend in args.backends:
+        env = {k: v for k, v in os.environ.items() if k != "PYOPENGL_PLATFORM"}
+        cmd = [sys.executable, __file__, "--inner", backend, "--frames", str(args.frames)]
+        if args.no_e2e:
+            cmd.append("--no-e2e")
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
+        if proc.returncode != 0:
+            print(f"{backend}: failed: {proc.stderr.strip().splitlines()[-1:]}")
+            continue
+        res = json.loads(proc.stdout.strip().splitlines()[-1])
+        for key, fps in res["fps"].items():
+            print(f"{backend:7s} {key:26s} {fps:6.1f} frames/s")
+        if "e2e_s" in res:
+            print(
+                f"{backend:7s} 10 s two-figure MP4 640x480 {res['e2e_s']:6.1f} s end to end "
+                f"({res['e2e_frames']} frames)"
+            )
+
+
+if __name__ == "__main__":
+    main()

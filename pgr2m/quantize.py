@@ -153,10 +153,12 @@ class AttentionQuantizer(nn.Module):
         logits = self.logits(x)  # (N, K)
         soft = logits.softmax(-1)
         indices = logits.argmax(-1)
-        hard = fn.one_hot(indices, soft.shape[-1]).to(soft.dtype)
         v = self.values()  # (K, D)
-        z_hard = hard @ v
-        z_st = (hard - soft.detach() + soft) @ v  # forward = hard, gradient = softmax's
+        z_hard = v[indices]  # A_hard V as a gather
+        # straight-through (A_hard − sg(A_soft) + A_soft) V, written as one product: forward value V[idx],
+        # gradient to V through the hard choice only and to the logits through A_soft V (as the official code)
+        soft_v = soft @ v.detach()
+        z_st = z_hard + soft_v - soft_v.detach()
         term_a = fn.mse_loss(z_st, x)  # ‖r̂_soft − r‖² (straight-through, as the code)
         term_b = fn.mse_loss(z_hard.detach(), x)  # ‖sg(r̂) − r‖²: commitment on the residual
         term_c = self.cfg.beta * fn.mse_loss(z_hard, x.detach())  # β‖r̂ − sg(r)‖²: codebook term

@@ -202,3 +202,30 @@ def test_tiny_overfit_loss_falls(backend):
         opt.step()
         first = float(out.recon_loss) if first is None else first
     assert float(out.recon_loss) < 0.6 * first
+
+
+def test_stage_matches_the_reference_formulas_and_gradients():
+    """The stage loss and pass-through, against a direct transcription of reference §2.4 (one-hot products)."""
+    from torch.nn import functional as fn
+
+    from pgr2m.quantize import AttentionQuantizer
+
+    torch.manual_seed(0)
+    stage = AttentionQuantizer(QuantizerConfig(width=6, codebook_size=5))
+    stage.init_from_data(torch.randn(5, 6))
+    x = torch.randn(7, 6, requires_grad=True)
+    out = stage(x)
+    got = torch.autograd.grad(out.loss + out.quantized.pow(2).sum(), [x, stage.codebook, stage.to_q.weight])
+
+    logits = stage.logits(x)
+    soft = logits.softmax(-1)
+    hard = fn.one_hot(logits.argmax(-1), 5).float()
+    v = stage.to_v(stage.codebook)
+    z_st = (hard - soft.detach() + soft) @ v
+    z_hard = hard @ v
+    loss = fn.mse_loss(z_st, x) + fn.mse_loss(z_hard.detach(), x) + 0.25 * fn.mse_loss(z_hard, x.detach())
+    passthrough = x + (z_st - x).detach()
+    want = torch.autograd.grad(loss + passthrough.pow(2).sum(), [x, stage.codebook, stage.to_q.weight])
+    torch.testing.assert_close(out.loss, loss)
+    for g, w in zip(got, want, strict=True):
+        torch.testing.assert_close(g, w, atol=1e-6, rtol=1e-5)

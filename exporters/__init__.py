@@ -103,6 +103,11 @@ def to_usd_stage(motion: Motion, target: str | None = None, **options: Any):
     from .usd import usd_stage
 
     opts = _options(target, options)
+    if opts.naming == "mixamo":
+        raise InputError(
+            "naming 'mixamo' puts ':' in joint names, which USD paths cannot hold; "
+            "use naming 'humanik' (the same names without the 'mixamorig:' prefix) for USD"
+        )
     return usd_stage(build_rig(_check_motion(motion), opts), opts)
 
 

@@ -205,6 +205,11 @@ def build_rig(motion: Motion, options: ExportOptions) -> Rig:
     trans = trans @ c.T * s
     offsets = offsets @ c.T * s
     rot = _fix_signs(rot / np.linalg.norm(rot, axis=-1, keepdims=True))
+    worst = np.argsort(-ik.position_error_m)[:3]
+    log.info(
+        "IK: FK(IK(positions)) max error per joint (mm): %s",
+        ", ".join(f"{motion.joint_names[k]} {ik.position_error_m[k] * 1000:.3f}" for k in worst),
+    )
     display = joint_display_names(names, options.naming)
     if options.naming != "smpl" and display == names:
         log.warning(

@@ -9,6 +9,7 @@ from pgr2m.exporters import export, prepare, resolve_options
 from pgr2m.exporters.rig import expected_positions
 from test_export_ik import CASES
 
+from pgr2m.errors import InputError
 from pgr2m.rotations import qrot
 
 pxr = pytest.importorskip("pxr", reason="USD export needs usd-core (pip install 'pgr2m[usd]')")
@@ -154,6 +155,12 @@ def test_mannequin_is_bound_and_skins(tmp_path):
     assert np.abs(skinned[rigid] - want).max() < 1e-3
     moved = np.linalg.norm(skinned - pts, axis=1)
     assert moved.max() > 0.3, "the wave moves the mesh"
+
+
+def test_mixamo_names_are_refused_for_usd(tmp_path):
+    with pytest.raises(InputError, match="naming 'mixamo'.*use naming 'humanik'"):
+        export(CASES["walk"], tmp_path / "w.usda", naming="mixamo")
+    assert not list(tmp_path.iterdir())
 
 
 def test_deterministic_bytes(tmp_path):

@@ -112,6 +112,29 @@ def test_generic_skeleton_falls_back():
     assert r.position_error_m.max() < 1e-9
 
 
+def test_kit_skeleton_round_trips():
+    """KIT-ML's 21-joint skeleton (no anatomical table): FK of random rotations is fitted exactly."""
+    import torch
+
+    from pgr2m.kinematics import forward_kinematics
+    from pgr2m.rotations import axis_angle_to_quat
+    from pgr2m.skeleton import KIT
+
+    g = torch.Generator().manual_seed(0)
+    t = 30
+    axis = torch.randn(KIT.num_joints, 3, generator=g, dtype=torch.float64)
+    amount = torch.rand(KIT.num_joints, generator=g, dtype=torch.float64)
+    ang = torch.linspace(0, 1, t, dtype=torch.float64)[:, None] * amount
+    q = axis_angle_to_quat(axis.expand(t, -1, -1), ang)
+    root = torch.zeros(t, 3, dtype=torch.float64)
+    root[:, 2] = torch.linspace(0, 1, t, dtype=torch.float64)
+    pos = forward_kinematics(q, root, KIT.canonical_offsets() * 0.2, KIT.parents).positions.numpy()
+    m = Motion.from_joints(pos.astype(np.float32), fps=12.5, skeleton=KIT)
+    rig = prepare(m)
+    assert rig.ik_error_m.max() < 1e-5
+    assert np.abs(rig.world_positions() - pos).max() < 1e-5
+
+
 def test_ik_errors():
     m = CASES["walk"]
     with pytest.raises(InputError, match="too short"):

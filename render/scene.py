@@ -44,6 +44,7 @@ _T2M_RADIUS = {
     "left_wrist": 0.036, "right_wrist": 0.036,
 }  # fmt: skip
 _HEAD_RADIUS = 0.1
+_pyrender_renderer = None  # pyrender.renderer, once imported (after the back end is chosen)
 
 
 def expand_parts(names: Sequence[str], joint_names: Sequence[str]) -> frozenset[str]:
@@ -82,6 +83,7 @@ class StageConfig:
     ambient: float = 0.38
     key_light: float = 3.2
     trail_color: tuple[float, float, float] = (0.85, 0.35, 0.15)
+    shadow_map: int = 1024  # texels a side; pyrender filters with 3×3 PCF, so edges come out soft
 
 
 @dataclass(frozen=True)
@@ -193,7 +195,7 @@ class Figure:
                 if count == 0:
                     continue
                 m = pyrender.Mesh.from_trimesh(
-                    tm, material=mat, smooth=kind != "bone", poses=np.tile(np.eye(4), (count, 1, 1))
+                    tm, material=mat, smooth=True, poses=np.tile(np.eye(4), (count, 1, 1))
                 )
                 prim = m.primitives[0]
                 self._prims.append((prim, kind, g))
@@ -267,6 +269,22 @@ class Figure:
             glBindBuffer(GL_ARRAY_BUFFER, prim._buffers[1])  # pyrender's per-instance model-matrix buffer
             glBufferSubData(GL_ARRAY_BUFFER, 0, data.nbytes, data)
             glBindBuffer(GL_ARRAY_BUFFER, 0)
+
+
+def _key_light(pyrender, intensity: float, extent: float, size: int):
+    """A directional light whose shadow map just covers the floor (``extent`` m from the centre): pyrender's
+    default spans twice the scene's diagonal, which wastes three quarters of the map's texels."""
+
+    class KeyLight(pyrender.DirectionalLight):
+        def _get_shadow_camera(self, scene_scale):
+            return pyrender.OrthographicCamera(
+                znear=0.01 * scene_scale, zfar=10 * scene_scale, xmag=extent, ymag=extent
+            )
+
+        def _generate_shadow_texture(self, size_=None):
+            super()._generate_shadow_texture(size)
+
+    return KeyLight(color=np.ones(3), intensity=intensity)
 
 
 def _faces(prim) -> int:
@@ -364,7 +382,7 @@ class Stage:
         allpos = np.concatenate([f.positions.reshape(-1, 3) for f in self.figures])
         lo, hi = allpos.min(0), allpos.max(0)
         center_xz = np.array([(lo[0] + hi[0]) / 2, (lo[2] + hi[2]) / 2])
-        half = max(hi[0] - lo[0], hi[2] - lo[2]) / 2 + 2.5
+        half = max(hi[0] - lo[0], hi[2] - lo[2]) / 2 + 2.0
         self._centre = (lo + hi) / 2
         self.scene.add(_checker_floor(center_xz, half, config))
         for fig in self.figures:
@@ -375,7 +393,7 @@ class Stage:
                 if trail is not None:
                     self.scene.add(trail)
         # key light from above front-left: shadows fall behind-right of the figures; a weak fill at the camera
-        key = pyrender.DirectionalLight(color=np.ones(3), intensity=config.key_light)
+        key = _key_light(pyrender, config.key_light, half * np.sqrt(2.0) + 0.3, config.shadow_map)
         self.scene.add(key, pose=_look_dir(np.array([-0.45, -1.0, -0.55])))
         # the fill is a point light at the camera (a directional one would cost a second shadow map)
         self.fill = pyrender.PointLight(color=np.ones(3), intensity=0.0)
@@ -388,10 +406,15 @@ class Stage:
             pyrender.RenderFlags.SHADOWS_DIRECTIONAL if config.shadows else pyrender.RenderFlags.NONE
         )
         self._renderer = pyrender.OffscreenRenderer(self.width, self.height)
+        global _pyrender_renderer
+        import pyrender.renderer as _pyrender_renderer
 
     def render(self, t: int, camera_pose: np.ndarray) -> np.ndarray:
         """Frame ``t`` seen from ``camera_pose`` (4×4 camera-to-world, looks down −Z) → (H, W, 3) uint8."""
         self._renderer._platform.make_current()
+        _pyrender_renderer.SHADOW_TEX_SZ = (
+            self.config.shadow_map
+        )  # pyrender sizes the shadow pass by this global
         for fig in self.figures:
             fig.set_frame(t)
         self.scene.set_pose(self.camera_node, camera_pose)

@@ -283,14 +283,18 @@ class Tokenizer(nn.Module):
     @classmethod
     def from_checkpoint(cls, folder: str | os.PathLike,
                         map_location: str | torch.device = "cpu") -> Tokenizer:
-        """Build from a folder written by :func:`pgr2m.checkpoint.save_checkpoint` (kind ``tokenizer``) or an
-        official PGR²M bundle folder (``net_best_fid.pth`` + ``arguments.yaml``). Returned in eval mode."""
+        """Build from a folder written by :func:`pgr2m.checkpoint.save_checkpoint` (kind ``tokenizer``), a
+        training run folder (its ``best``, else ``last``) or an official PGR²M bundle folder
+        (``net_best_fid.pth`` + ``arguments.yaml``). Returned in eval mode."""
         from pathlib import Path
 
         from .checkpoint import config_from_dict, is_checkpoint, load_checkpoint
 
         folder = Path(folder)
         if not is_checkpoint(folder) and folder.exists():
+            for sub in ("best", "last"):
+                if is_checkpoint(folder / sub):
+                    return cls.from_checkpoint(folder / sub, map_location)
             from .tokenizer_official import load_official_tokenizer
 
             return load_official_tokenizer(folder, map_location=map_location)

@@ -146,8 +146,8 @@ def evaluate_tokenizer(model: Tokenizer, dataset, pose_codes: Callable[[np.ndarr
     meters = {s: MPJPEMeter() for s in stages}
     ppl = PerplexityMeter(cfg.num_stages, cfg.codebook_size) if cfg.num_stages else None
     names = [n for n in dataset.names if dataset.features(n).shape[0] >= f]
-    if max_clips is not None:
-        names = names[:max_clips]
+    if max_clips is not None and len(names) > max_clips:
+        names = names[:: len(names) // max_clips][:max_clips]  # evenly spaced over the split, deterministic
     if not names:
         raise InputError(f"{dataset.root} ({dataset.split}): no clip with at least {f} frames to evaluate")
     cache = {} if cache is None else cache

@@ -13,7 +13,7 @@ from pgr2m.checkpoint import load_checkpoint
 from pgr2m.cli import main
 from pgr2m.features import features_to_joints, joints_to_features
 from pgr2m.procedural import squat, walk, wave
-from pgr2m.tokenizer import Tokenizer
+from pgr2m.tokenizer import Tokenizer, tokenizer_config
 from pgr2m.tokenizer_training import load_normalisation, resolve_run
 
 
@@ -106,8 +106,9 @@ def test_cli_refuses_bad_input(tiny_data, tmp_path, capsys):
 def test_resolve_run_prefers_best(tmp_path):
     from pgr2m.checkpoint import save_checkpoint
 
-    tok = Tokenizer(Tokenizer.__init__.__globals__["tokenizer_config"]("tiny"))
+    tok = Tokenizer(tokenizer_config("tiny"))
     save_checkpoint(tmp_path / "r" / "last", tok, tok.config, "tokenizer")
     assert resolve_run(tmp_path / "r") == tmp_path / "r" / "last"
     save_checkpoint(tmp_path / "r" / "best", tok, tok.config, "tokenizer")
     assert resolve_run(tmp_path / "r") == tmp_path / "r" / "best"
+    assert isinstance(Tokenizer.from_checkpoint(tmp_path / "r"), Tokenizer)  # a run folder works too

@@ -38,7 +38,7 @@ def register(cli) -> None:
                    help="run folder (uses RUN/best, else RUN/last), a checkpoint folder, or an official bundle")
     p.add_argument("--data", required=True, help="dataset folder in the HumanML3D layout")
     p.add_argument("--split", default="val", choices=["train", "val", "test"], help="default: val")
-    p.add_argument("--max-clips", type=int, help="evaluate only the first N clips")
+    p.add_argument("--max-clips", type=int, help="evaluate N clips evenly spaced over the split")
     p.add_argument("--convention", default="body", choices=["body", "official"],
                    help="pose-parser convention (official bundles were trained with 'official')")
     p.add_argument("--json", help="also write the numbers to this JSON file")

@@ -14,6 +14,8 @@ rotations + root translation). This module fits one:
   foot–toe direction and the shin. Every other joint takes the shortest swing from its parent's frame onto its
   bone direction (no twist of its own), so the whole rig is defined relative to the body, not the world: a
   character facing backwards or lying down gets the same local rotations.
+* **Hinges**: thighs and upper arms are then twisted about their bone to the bend plane of the limb
+  (:class:`HingeRule`), so knees flex about their local X and elbows about their local Y.
 * **Continuity**: quaternion signs are made continuous along time (no flips).
 
 Other skeletons work where the parent array allows: the rest pose is the first frame's directions, joints with
@@ -24,6 +26,7 @@ Shapes: T frames, J joints. All maths in float64 torch; results are numpy.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -33,7 +36,7 @@ import torch
 
 from pgr2m.errors import InputError
 from pgr2m.kinematics import forward_kinematics
-from pgr2m.rotations import matrix_to_quat, qbetween, qfix, qinv, qmul, qrot
+from pgr2m.rotations import axis_angle_to_quat, matrix_to_quat, qbetween, qfix, qinv, qmul, qrot
 from pgr2m.skeleton import T2M
 
 __all__ = [
@@ -92,6 +95,69 @@ T2M_TPOSE_DIRECTIONS: dict[str, tuple[float, float, float]] = {
 }  # fmt: skip
 
 
+@dataclass(frozen=True)
+class HingeRule:
+    """A limb root (thigh, upper arm) twisted about its bone so that the next joint bends about one local axis.
+
+    When the limb is bent, the grandchild bone (shin, forearm) seen in ``joint``'s frame leans away from the
+    bone axis; the twist turns ``joint`` so that this lean points along ``bend`` (a rest-frame unit vector
+    perpendicular to the bone): the knee then flexes about its local X, the elbow about its local Y. A nearly
+    straight limb (bend under ``full_weight_deg``) or a lean more than 120° off ``bend`` fades to no twist, so
+    the rotation stays continuous. Positions are unaffected (the twist is about the bone).
+    """
+
+    joint: str
+    child: str
+    grandchild: str
+    bend: tuple[float, float, float]
+
+
+HINGE_FULL_WEIGHT_DEG = 20.0
+HINGE_PRIOR = 0.02  # weight of "no twist" in the hinge average (a fully bent frame weighs ~1)
+HINGE_SMOOTH_S = 0.1  # σ of the hinge average, seconds
+
+# Knees flex backwards (the shin leans towards −Z in the T-pose frame), elbows forwards (+Z).
+T2M_HINGE_RULES: tuple[HingeRule, ...] = (
+    HingeRule("left_hip", "left_knee", "left_ankle", (0, 0, -1)),
+    HingeRule("right_hip", "right_knee", "right_ankle", (0, 0, -1)),
+    HingeRule("left_shoulder", "left_elbow", "left_wrist", (0, 0, 1)),
+    HingeRule("right_shoulder", "right_elbow", "right_wrist", (0, 0, 1)),
+)
+
+
+def _hinge_twist(
+    frame_q: torch.Tensor, axis: torch.Tensor, bend: torch.Tensor, limb: torch.Tensor, smooth_frames: float
+) -> torch.Tensor:
+    """The twist (T, 4) about ``axis`` (rest unit bone direction) to apply in the joint's frame ``frame_q``
+    (T, 4) so that the world direction ``limb`` (T, 3), seen in that frame, leans towards ``bend``.
+
+    Per frame the wanted angle φ has a confidence w: how bent the limb is (full from HINGE_FULL_WEIGHT_DEG) and
+    how plausible the lean is (full within 90° of ``bend``, none beyond 135°). The applied angle is the
+    confidence-weighted Gaussian average of φ over neighbouring frames (σ = ``smooth_frames``), shrunk towards
+    zero where no frame nearby is bent, so it never jumps when a limb straightens or bends the other way.
+    """
+    d = qrot(qinv(frame_q), limb)
+    d = d / d.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+    perp = d - (d * axis).sum(-1, keepdim=True) * axis
+    lean = perp.norm(dim=-1)
+    phi = torch.atan2((torch.cross(bend.expand_as(perp), perp, dim=-1) * axis).sum(-1), (perp * bend).sum(-1))
+    u = (lean / math.sin(math.radians(HINGE_FULL_WEIGHT_DEG))).clamp(0.0, 1.0)
+    w = u * u * (3 - 2 * u) * ((math.radians(135.0) - phi.abs()) / math.radians(45.0)).clamp(0.0, 1.0)
+    t = phi.shape[0]
+    half = int(math.ceil(3 * smooth_frames))
+    k = torch.exp(-0.5 * (torch.arange(-half, half + 1, dtype=phi.dtype) / smooth_frames) ** 2)
+    k = (k / k.sum())[None, None]
+    mode = "replicate" if t > half else "constant"
+
+    def blur(x: torch.Tensor) -> torch.Tensor:  # (T,) → (T,) Gaussian average, edges replicated
+        return torch.nn.functional.conv1d(torch.nn.functional.pad(x[None, None], (half, half), mode=mode), k)[
+            0, 0
+        ]
+
+    theta = blur(w * phi) / (blur(w) + HINGE_PRIOR)
+    return axis_angle_to_quat(axis.expand_as(perp), theta)
+
+
 class IKResult(NamedTuple):
     """A rig fitted to positions. FK(local_rotations, root_positions, offsets) ≈ the input positions."""
 
@@ -134,7 +200,9 @@ def _is_t2m(names: Sequence[str], parents: Sequence[int]) -> bool:
     return tuple(names) == T2M.joint_names and tuple(parents) == T2M.parents
 
 
-def solve_ik(positions: np.ndarray, parents: Sequence[int], joint_names: Sequence[str]) -> IKResult:
+def solve_ik(
+    positions: np.ndarray, parents: Sequence[int], joint_names: Sequence[str], fps: float = 20.0
+) -> IKResult:
     """Fit rest offsets and local rotations to world positions (T, J, 3) on the skeleton ``parents``.
 
     Raises :class:`InputError` for NaNs, fewer than 2 frames or zero-length bones.
@@ -193,6 +261,10 @@ def solve_ik(positions: np.ndarray, parents: Sequence[int], joint_names: Sequenc
                     rule_rot[p] = _rule_rotation(f, offsets[c1], offsets[c2])
 
     # ---- world rotations, parents first: rules, else the shortest swing from the parent's frame
+    hinges: dict[int, tuple[int, torch.Tensor]] = {}
+    if anatomical:
+        for h in T2M_HINGE_RULES:
+            hinges[idx[h.joint]] = (idx[h.grandchild], torch.tensor(h.bend, dtype=pos.dtype))
     world: list[torch.Tensor] = [torch.zeros(t, 4, dtype=pos.dtype)] * j
     ident = torch.zeros(t, 4, dtype=pos.dtype)
     ident[:, 0] = 1.0
@@ -204,6 +276,12 @@ def solve_ik(positions: np.ndarray, parents: Sequence[int], joint_names: Sequenc
             c = children[k][0]
             predicted = qrot(pw, offsets[c].expand(t, 3))
             world[k] = qmul(qbetween(predicted, bone[:, c]), pw)
+            if k in hinges:
+                g, bend = hinges[k]
+                axis = offsets[c] / offsets[c].norm()
+                world[k] = qmul(
+                    world[k], _hinge_twist(world[k], axis, bend, bone[:, g], HINGE_SMOOTH_S * fps)
+                )
         else:
             world[k] = pw
     world_q = torch.stack(world, dim=1)  # (T, J, 4)

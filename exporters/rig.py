@@ -148,7 +148,7 @@ def build_rig(motion: Motion, options: ExportOptions) -> Rig:
             f"motion is too short to export: {motion.num_frames} frame(s); expected at least "
             f"{MIN_FRAMES} frames"
         )
-    ik: IKResult = solve_ik(motion.positions, motion.parents, motion.joint_names)
+    ik: IKResult = solve_ik(motion.positions, motion.parents, motion.joint_names, motion.fps)
     t, j = ik.local_rotations.shape[:2]
     names = tuple(motion.joint_names)
     parents = tuple(motion.parents)

@@ -71,6 +71,48 @@ def test_ik_is_body_relative():
         assert np.allclose(ref.offsets, other.offsets, atol=1e-5)
 
 
+def _turned_out_leg_motion() -> Motion:
+    """Knees bending while the thighs are turned out by 35° about their own axis (and the arms swing)."""
+    import torch
+
+    from pgr2m.kinematics import forward_kinematics
+    from pgr2m.rotations import axis_angle_to_quat, qmul
+
+    t = 40
+    s = torch.sin(torch.linspace(0, 2 * math.pi, t, dtype=torch.float64))
+    x, y, z = (torch.eye(3, dtype=torch.float64)[i] for i in range(3))
+    rot = lambda axis, a: axis_angle_to_quat(axis.expand(t, 3), a)  # noqa: E731
+    q = torch.zeros(t, 22, 4, dtype=torch.float64)
+    q[..., 0] = 1.0
+    for hip, knee, sign in ((1, 4, 1.0), (2, 5, -1.0)):
+        q[:, hip] = qmul(
+            rot(y, torch.full((t,), sign * math.radians(35.0), dtype=torch.float64)), rot(x, -0.4 * s)
+        )
+        q[:, knee] = rot(x, 0.6 + 0.5 * s)
+    for shoulder, elbow in ((16, 18), (17, 19)):
+        q[:, shoulder] = qmul(
+            rot(y, torch.full((t,), math.radians(50.0), dtype=torch.float64)), rot(x, 0.3 * s)
+        )
+        q[:, elbow] = rot(x, -0.8 - 0.4 * s)
+    root = torch.zeros(t, 3, dtype=torch.float64)
+    root[:, 1] = 1.0
+    pos = forward_kinematics(q, root, T2M.canonical_offsets(), T2M.parents).positions
+    return Motion.from_joints(pos.numpy().astype(np.float32))
+
+
+def test_knees_and_elbows_bend_about_one_local_axis():
+    """The thigh and upper-arm twist follows the limb's bend plane: knees flex about local X, elbows about Y."""
+    m = _turned_out_leg_motion()
+    r = solve_ik(m.positions, m.parents, m.joint_names)
+    assert r.position_error_m.max() < 1e-5
+    for joint, axis in (("left_knee", 0), ("right_knee", 0), ("left_elbow", 1), ("right_elbow", 1)):
+        v = r.local_rotations[:, T2M.index(joint), 1:]
+        unit = np.abs(v) / np.linalg.norm(v, axis=1, keepdims=True)
+        assert unit[:, axis].min() > 0.99, joint
+    q = r.local_rotations
+    assert ((q[1:] * q[:-1]).sum(-1) > 0.97).all()
+
+
 def test_rest_pose_is_a_t_pose():
     m = CASES["walk"]
     r = solve_ik(m.positions, m.parents, m.joint_names)

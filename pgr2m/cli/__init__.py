@@ -20,6 +20,7 @@ __all__ = ["CLI", "main"]
 
 # top-level commands, in the order --help lists them; groups have their own sub-commands
 _TOP = {
+    "demo": "the main job: generate, export USD/BVH/GLB and render comparisons into one folder",
     "generate": "text → motion with a trained model",
     "edit": "edit a motion's pose codes over a span of frames",
     "export": "write a motion as USD (.usda/.usdc/.usdz), BVH or glTF (.glb/.gltf)",
@@ -90,8 +91,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
     func = getattr(args, "func", None)
     if func is None:
-        cli.parser.print_help()
-        return 2 if not argv and argv is not None else 0
+        cli.parser.print_help(sys.stderr)
+        return 2
     try:
         rc = func(args)
     except PGR2MError as exc:

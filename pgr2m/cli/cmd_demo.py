@@ -23,9 +23,6 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def register(cli) -> None:
-    from .__init__ import _TOP
-
-    _TOP.setdefault("demo", "the main job: generate, export USD/BVH/GLB and render comparisons into one folder")
     p = cli.command("demo", _run)
     p.add_argument("--out", default="pgr2m-demo", help="output folder (default ./pgr2m-demo)")
     p.add_argument("--model", default=None, help="a trained refine run (default: the built-in default model)")

@@ -14,6 +14,8 @@ rotations + root translation). This module fits one:
   foot–toe direction and the shin. Every other joint takes the shortest swing from its parent's frame onto its
   bone direction (no twist of its own), so the whole rig is defined relative to the body, not the world: a
   character facing backwards or lying down gets the same local rotations.
+* **Torso twist** between the pelvis and chest frames is shared equally by spine1, spine2 and spine3
+  (:class:`TwistChain`).
 * **Hinges**: thighs and upper arms are then twisted about their bone to the bend plane of the limb
   (:class:`HingeRule`), so knees flex about their local X and elbows about their local Y.
 * **Continuity**: quaternion signs are made continuous along time (no flips).
@@ -47,6 +49,10 @@ __all__ = [
     "T2M_FRAME_RULES",
     "MIN_BONE_M",
     "rest_positions",
+    "HingeRule",
+    "T2M_HINGE_RULES",
+    "TwistChain",
+    "T2M_TWIST_CHAINS",
 ]
 
 MIN_BONE_M = 1e-4  # a bone shorter than 0.1 mm (median over the clip) is a zero-length bone
@@ -111,6 +117,22 @@ class HingeRule:
     grandchild: str
     bend: tuple[float, float, float]
 
+
+@dataclass(frozen=True)
+class TwistChain:
+    """Joints between two anatomical frames that share the twist between them about the rest ``axis``.
+
+    Without it the chest frame would carry the whole torso twist (hips one way, shoulders the other) in one
+    joint; each of ``joints`` (single-child joints along ``axis``) takes an equal share, the end frame the rest.
+    """
+
+    start: str
+    joints: tuple[str, ...]
+    end: str
+    axis: tuple[float, float, float]
+
+
+T2M_TWIST_CHAINS: tuple[TwistChain, ...] = (TwistChain("pelvis", ("spine1", "spine2"), "spine3", (0, 1, 0)),)
 
 HINGE_FULL_WEIGHT_DEG = 20.0
 HINGE_PRIOR = 0.02  # weight of "no twist" in the hinge average (a fully bent frame weighs ~1)
@@ -262,7 +284,16 @@ def solve_ik(
 
     # ---- world rotations, parents first: rules, else the shortest swing from the parent's frame
     hinges: dict[int, tuple[int, torch.Tensor]] = {}
+    shares: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}  # joint → (rest axis, twist angle (T,))
     if anatomical:
+        for chain in T2M_TWIST_CHAINS:
+            axis = torch.tensor(chain.axis, dtype=pos.dtype)
+            rel = matrix_to_quat(rule_rot[idx[chain.start]].transpose(-1, -2) @ rule_rot[idx[chain.end]])
+            rel = qfix(rel, dim=0)
+            # swing–twist: the twist part about ``axis`` is (w, (v·axis) axis), its angle 2·atan2(v·axis, w)
+            angle = 2.0 * torch.atan2((rel[:, 1:] * axis).sum(-1), rel[:, 0])
+            for name in chain.joints:
+                shares[idx[name]] = (axis, angle / (len(chain.joints) + 1))
         for h in T2M_HINGE_RULES:
             hinges[idx[h.joint]] = (idx[h.grandchild], torch.tensor(h.bend, dtype=pos.dtype))
     world: list[torch.Tensor] = [torch.zeros(t, 4, dtype=pos.dtype)] * j
@@ -276,6 +307,9 @@ def solve_ik(
             c = children[k][0]
             predicted = qrot(pw, offsets[c].expand(t, 3))
             world[k] = qmul(qbetween(predicted, bone[:, c]), pw)
+            if k in shares:
+                axis, angle = shares[k]
+                world[k] = qmul(world[k], axis_angle_to_quat(axis.expand(t, 3), angle))
             if k in hinges:
                 g, bend = hinges[k]
                 axis = offsets[c] / offsets[c].norm()

@@ -113,6 +113,31 @@ def test_knees_and_elbows_bend_about_one_local_axis():
     assert ((q[1:] * q[:-1]).sum(-1) > 0.97).all()
 
 
+def test_torso_twist_is_shared_along_the_spine():
+    """Shoulders turning 60° against the hips: spine1, spine2 and spine3 each twist by about a third."""
+    import torch
+
+    from pgr2m.kinematics import forward_kinematics
+    from pgr2m.rotations import axis_angle_to_quat
+
+    t = 30
+    twist = torch.linspace(0, math.radians(60.0), t, dtype=torch.float64)
+    q = torch.zeros(t, 22, 4, dtype=torch.float64)
+    q[..., 0] = 1.0
+    q[:, T2M.index("spine3")] = axis_angle_to_quat(
+        torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64).expand(t, 3), twist
+    )
+    root = torch.zeros(t, 3, dtype=torch.float64)
+    root[:, 1] = 1.0
+    pos = forward_kinematics(q, root, T2M.canonical_offsets(), T2M.parents).positions.numpy()
+    r = solve_ik(pos, T2M.parents, T2M.joint_names)
+    assert r.position_error_m.max() < 1e-6
+    for joint in ("spine1", "spine2", "spine3"):
+        lq = r.local_rotations[:, T2M.index(joint)]
+        got = 2 * np.arctan2(lq[:, 2], lq[:, 0])
+        assert np.abs(got - twist.numpy() / 3).max() < math.radians(1.0), joint
+
+
 def test_rest_pose_is_a_t_pose():
     m = CASES["walk"]
     r = solve_ik(m.positions, m.parents, m.joint_names)

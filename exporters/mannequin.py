@@ -18,7 +18,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["MannequinConfig", "Mesh", "mannequin_mesh", "capsule"]
+__all__ = ["MannequinConfig", "Mesh", "mannequin_mesh", "capsule", "skin"]
 
 INFLUENCES = 4
 
@@ -191,3 +191,44 @@ def mannequin_mesh(
         joint_weights=jw.astype(np.float32),
         normals=np.concatenate(normals).astype(np.float32),
     )
+
+
+def skin(
+    mesh: Mesh, rest_positions: np.ndarray, world_positions: np.ndarray, world_rotations: np.ndarray
+) -> np.ndarray:
+    """Linear blend skinning: the mesh's vertices (T, V, 3) posed by joint world transforms.
+
+    ``rest_positions`` (J, 3) is the rest pose the mesh was built in (its joint rotations are the identity);
+    ``world_positions`` (T, J, 3) and ``world_rotations`` (T, J, 4) (w, x, y, z) are each frame's joint world
+    transforms, e.g. from ``pgr2m.exporters.prepare(motion).world_transforms()``.
+    """
+    rest = np.asarray(rest_positions, dtype=np.float64)
+    pos = np.asarray(world_positions, dtype=np.float64)
+    q = np.asarray(world_rotations, dtype=np.float64)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = (q[..., i] for i in range(4))
+    rot = np.stack(
+        (
+            1 - 2 * (y * y + z * z),
+            2 * (x * y - w * z),
+            2 * (x * z + w * y),
+            2 * (x * y + w * z),
+            1 - 2 * (x * x + z * z),
+            2 * (y * z - w * x),
+            2 * (x * z - w * y),
+            2 * (y * z + w * x),
+            1 - 2 * (x * x + y * y),
+        ),
+        -1,
+    ).reshape(q.shape[:-1] + (3, 3))  # fmt: skip — (T, J, 3, 3)
+    v = mesh.vertices.astype(np.float64)
+    out = np.zeros((pos.shape[0],) + v.shape)
+    for slot in range(mesh.joint_indices.shape[1]):
+        j = mesh.joint_indices[:, slot]
+        wt = mesh.joint_weights[:, slot].astype(np.float64)
+        if not wt.any():
+            continue
+        local = v - rest[j]  # (V, 3)
+        moved = np.einsum("tvab,vb->tva", rot[:, j], local) + pos[:, j]
+        out += wt[None, :, None] * moved
+    return out.astype(np.float32)

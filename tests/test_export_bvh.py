@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -101,4 +102,15 @@ def test_export_errors(tmp_path):
         export(m.frames(0, 1), tmp_path / "x.bvh")
     with pytest.raises(InputError, match="Motion"):
         export(m.positions, tmp_path / "x.bvh")
+    nan = replace(m, positions=m.positions.copy())
+    nan.positions[5, 7, 0] = np.nan  # arrays stay writable: the exporter checks again
+    for suffix in (".bvh", ".usda", ".glb"):
+        with pytest.raises(InputError, match="NaN"):
+            export(nan, tmp_path / f"x{suffix}")
+    flat = m.positions.copy()
+    flat[:, 16] = flat[:, 13]  # shoulder on the collar
+    with pytest.raises(InputError, match="zero-length bone left_collar→left_shoulder"):
+        export(replace(m, positions=flat), tmp_path / "x.glb")
+    with pytest.raises(InputError, match="unknown export option"):
+        export(m, tmp_path / "x.bvh", colour="red")
     assert not list(tmp_path.iterdir()), "failed exports leave no file behind"

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 from pgr2m.exporters import export, prepare, resolve_options
-from pgr2m.exporters.rig import expected_positions
+from pgr2m.exporters.mannequin import skin
+from pgr2m.exporters.rig import expected_positions, mannequin_for
 from test_export_ik import CASES
 
 from pgr2m.errors import InputError
@@ -155,6 +156,9 @@ def test_mannequin_is_bound_and_skins(tmp_path):
     assert np.abs(skinned[rigid] - want).max() < 1e-3
     moved = np.linalg.norm(skinned - pts, axis=1)
     assert moved.max() > 0.3, "the wave moves the mesh"
+    # our own skinning (for the renderer) agrees with UsdSkel's on every vertex
+    ours = skin(mannequin_for(rig, 12), rest, wpos[-1:], wrot[-1:])[0]
+    assert np.abs(ours - skinned).max() < 1e-4
 
 
 def test_mixamo_names_are_refused_for_usd(tmp_path):

@@ -94,3 +94,30 @@ def test_without_mannequin(tmp_path):
     assert_valid(path)
     back = read_gltf_positions(path)
     assert np.abs(back.positions - CASES["squat"].positions).max() < 1e-3
+
+
+@pytest.mark.shared
+def test_real_humanml3d_clip_all_formats(tmp_path):
+    """A real HumanML3D clip (a fast tennis serve) through every format, each read back within 1 mm."""
+    from conftest import shared_path
+
+    from pgr2m.motion_io import load_motion
+
+    m = load_motion(shared_path("data", "humanml3d-sample", "new_joints", "012314.npy"))
+    glb = export(m, tmp_path / "t.glb")
+    assert_valid(glb)
+    assert np.abs(read_gltf_positions(glb).positions - m.positions).max() < 1e-3
+    bvhio = pytest.importorskip("bvhio")
+    root = bvhio.readAsHierarchy(str(export(m, tmp_path / "t.bvh")))
+    joints = {j.Name: j for j, *_ in root.layout()}
+    for f in (0, 25, m.num_frames - 1):
+        root.loadPose(f)
+        got = np.array([list(joints[n].PositionWorld) for n in m.joint_names])
+        assert np.abs(got - m.positions[f]).max() < 1e-3
+    pytest.importorskip("pxr")
+    from pxr import Usd
+    from test_export_usd import usd_world_positions, validation_errors
+
+    stage = Usd.Stage.Open(str(export(m, tmp_path / "t.usdc")))
+    assert np.abs(usd_world_positions(stage) - m.positions).max() < 1e-3
+    assert validation_errors(stage) == []

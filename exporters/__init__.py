@@ -9,11 +9,14 @@ Contents
   :func:`to_gltf` (→ JSON text with the buffer embedded): the data, without touching the file system.
 * :func:`prepare` — the :class:`~.rig.Rig` (IK'd skeleton + animation in output units) an export would write.
 * ``presets`` — :class:`~.presets.ExportOptions` and the ``--target`` presets (blender, maya, unreal, unity,
-  omniverse, houdini); ``ik`` — rotations from positions; ``mannequin`` — the skinned procedural body mesh;
-  ``bvh_writer``, ``usd``, ``gltf`` — the writers (``gltf`` also has a small reader for round-trip tests).
+  omniverse, houdini); ``ik`` — rotations from positions (``solve_ik``); ``rig`` — IK + root mode + resampling
+  + units/axes (``build_rig``); ``mannequin`` — the procedural body: ``mannequin_mesh(rest_positions, parents,
+  segments=12) -> Mesh`` and ``skin(mesh, rest, world_positions, world_rotations)`` (also for the renderer);
+  ``bvh_writer``, ``usd``, ``gltf`` — the writers (``gltf`` also has ``read_gltf_positions``, a small reader).
 
 Options (keyword arguments, all optional; a target preset fills the ones not given): ``up_axis`` "Y"|"Z",
-``units`` "m"|"cm", ``fps`` (None = native, or e.g. 24/30/60), ``naming`` "smpl"|"humanik"|"mixamo",
+``units`` "m"|"cm", ``fps`` (a rate such as 24/30/60; "native" keeps the motion's even under a preset; not
+given: native or the preset's), ``naming`` "smpl"|"humanik"|"mixamo",
 ``root_motion`` "hips"|"in_place"|"ground", ``rotation_order`` (BVH, e.g. "ZXY"), ``rest_frame`` (prepend a
 T-pose frame), ``mannequin`` (mesh on/off), ``segments`` (mesh tessellation). docs/exporters.md has the
 details.

@@ -1,0 +1,206 @@
+"""Generation metrics on text / motion embeddings (reference §7.2; Guo et al. 2022 as used by PGR²M).
+
+Pure functions on embeddings (numpy, float64 inside):
+
+* :func:`fid` — Fréchet distance between Gaussian fits of two embedding sets (scipy ``sqrtm``, 1e-6 diagonal
+  jitter when the square root is not finite);
+* :func:`matching_scores` — R-precision top-1/2/3 and MM-Dist within consecutive batches of 32
+  (the remainder is left out, as the reference loader's ``drop_last``);
+* :func:`diversity` — mean distance of 300 random pairs (two draws without replacement);
+* :func:`multimodality` — per text, mean distance of 5 random pairs among its generations (PGR²M: 5 pairs,
+  T2M-GPT: 10);
+* :func:`confidence_interval` — mean ± 1.96·std/√R over R repetitions (population std, as the reference).
+
+Shapes: N samples, D embedding width, R generations per text.
+"""
+
+from __future__ import annotations
+
+import logging
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = [
+    "EvalProtocol", "PAPER_PROTOCOL", "MatchingScores", "Interval",
+    "gaussian_statistics", "frechet_distance", "fid", "distance_matrix", "matching_scores", "diversity",
+    "multimodality", "confidence_interval",
+]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class EvalProtocol:
+    """The numbers of the evaluation protocol (reference §7.2)."""
+
+    batch_size: int = 32  # R-precision / MM-Dist batch (eval loaders: batch 32, drop_last)
+    top_k: int = 3  # R-precision top-1, 2, 3
+    diversity_times: int = 300  # Diversity pairs
+    mm_generations: int = 30  # MultiModality: generations per text (T2M-GPT style, all test texts)
+    mm_times: int = 5  # MultiModality pairs per text (PGR²M 5; T2M-GPT 10)
+    repeats: int = 20  # repetitions, reported as mean ± 1.96·std/√R
+    max_motion_length: int = 196  # generated lengths are clipped to min(4n, 196)
+    fid_jitter: float = 1e-6  # diagonal jitter when sqrtm is not finite
+
+
+PAPER_PROTOCOL = EvalProtocol()
+
+
+class MatchingScores(NamedTuple):
+    """R-precision top-1…k (fractions in [0, 1]), MM-Dist, and how many samples were counted."""
+
+    r_precision: tuple[float, ...]
+    mm_dist: float
+    samples: int
+
+
+class Interval(NamedTuple):
+    """Mean ± half-width of the 95 % confidence interval over ``repeats`` values."""
+
+    mean: float
+    ci: float
+    repeats: int
+
+
+def _embeddings(x, what: str) -> np.ndarray:
+    a = np.asarray(x.detach().cpu().numpy() if hasattr(x, "detach") else x, dtype=np.float64)
+    if a.ndim != 2 or a.shape[0] == 0 or a.shape[1] == 0:
+        raise InputError(f"{what} must be a non-empty (N, D) array of embeddings; got shape {a.shape}")
+    if not np.isfinite(a).all():
+        raise InputError(f"{what} contains NaN or inf")
+    return a
+
+
+# --------------------------------------------------------------------------------------------------- FID
+
+def gaussian_statistics(embeddings) -> tuple[np.ndarray, np.ndarray]:
+    """(N, D) → mean (D,), covariance (D, D) (unbiased, ``np.cov(rowvar=False)`` as the reference)."""
+    a = _embeddings(embeddings, "embeddings")
+    if a.shape[0] < 2:
+        raise InputError(f"a covariance needs at least 2 embeddings; got {a.shape[0]}")
+    return a.mean(axis=0), np.atleast_2d(np.cov(a, rowvar=False))
+
+
+def frechet_distance(mu1: np.ndarray, cov1: np.ndarray, mu2: np.ndarray, cov2: np.ndarray,
+                     jitter: float = PAPER_PROTOCOL.fid_jitter) -> float:
+    """‖μ₁ − μ₂‖² + tr(Σ₁ + Σ₂ − 2 (Σ₁Σ₂)^½); the imaginary part of the root is dropped."""
+    from scipy import linalg
+
+    mu1, mu2 = np.atleast_1d(np.asarray(mu1, np.float64)), np.atleast_1d(np.asarray(mu2, np.float64))
+    cov1, cov2 = np.atleast_2d(np.asarray(cov1, np.float64)), np.atleast_2d(np.asarray(cov2, np.float64))
+    if mu1.shape != mu2.shape or cov1.shape != cov2.shape or cov1.shape != (mu1.size, mu1.size):
+        raise InputError(f"Fréchet distance needs matching shapes: means {mu1.shape}/{mu2.shape}, "
+                         f"covariances {cov1.shape}/{cov2.shape}")
+    diff = mu1 - mu2
+    with warnings.catch_warnings():  # a singular product warns; the finiteness check below decides
+        warnings.simplefilter("ignore", linalg.LinAlgWarning)
+        covmean = linalg.sqrtm(cov1 @ cov2)
+        if not np.isfinite(covmean).all():
+            log.warning("FID: sqrtm of the covariance product is not finite; adding %g to the diagonals",
+                        jitter)
+            offset = np.eye(cov1.shape[0]) * jitter
+            covmean = linalg.sqrtm((cov1 + offset) @ (cov2 + offset))
+    if np.iscomplexobj(covmean):
+        if not np.allclose(np.diagonal(covmean).imag, 0, atol=1e-3):
+            log.warning("FID: sqrtm has an imaginary part of %.3g; dropping it",
+                        float(np.max(np.abs(covmean.imag))))
+        covmean = covmean.real
+    return float(diff @ diff + np.trace(cov1) + np.trace(cov2) - 2.0 * np.trace(covmean))
+
+
+def fid(real, generated, jitter: float = PAPER_PROTOCOL.fid_jitter) -> float:
+    """FID between two embedding sets (N₁, D) and (N₂, D)."""
+    mu1, cov1 = gaussian_statistics(real)
+    mu2, cov2 = gaussian_statistics(generated)
+    if mu1.shape != mu2.shape:
+        raise InputError(f"FID needs embeddings of one width; got {mu1.size} and {mu2.size}")
+    return frechet_distance(mu1, cov1, mu2, cov2, jitter)
+
+
+# --------------------------------------------------------------------------------------- matching scores
+
+def distance_matrix(a, b) -> np.ndarray:
+    """Euclidean distances (N, D) × (M, D) → (N, M)."""
+    a, b = _embeddings(a, "first embeddings"), _embeddings(b, "second embeddings")
+    if a.shape[1] != b.shape[1]:
+        raise InputError(f"embeddings of widths {a.shape[1]} and {b.shape[1]} cannot be compared")
+    sq = (a * a).sum(1)[:, None] - 2.0 * a @ b.T + (b * b).sum(1)[None, :]
+    return np.sqrt(np.maximum(sq, 0.0))
+
+
+def matching_scores(text, motion, batch_size: int = PAPER_PROTOCOL.batch_size,
+                    top_k: int = PAPER_PROTOCOL.top_k) -> MatchingScores:
+    """R-precision and MM-Dist of matched rows ``text[i]`` ↔ ``motion[i]`` (N, D) each.
+
+    Consecutive batches of ``batch_size`` rows; in each, the (text × motion) distance matrix ranks the motions
+    for every text and a hit at rank < k counts for top-k (ties broken by the stable order of the rows).
+    MM-Dist = the mean matched distance. A trailing partial batch is left out (reference: drop_last).
+    """
+    t, m = _embeddings(text, "text embeddings"), _embeddings(motion, "motion embeddings")
+    if t.shape != m.shape:
+        raise InputError(f"text and motion embeddings must pair up row by row; got {t.shape} and {m.shape}")
+    if batch_size < top_k or top_k < 1:
+        raise InputError(f"need 1 ≤ top_k ≤ batch_size; got top_k {top_k}, batch_size {batch_size}")
+    n_batches = t.shape[0] // batch_size
+    if n_batches == 0:
+        raise InputError(f"R-precision needs at least one full batch of {batch_size} samples; got {t.shape[0]}")
+    hits = np.zeros(top_k)
+    matched = 0.0
+    for b in range(n_batches):
+        sl = slice(b * batch_size, (b + 1) * batch_size)
+        d = distance_matrix(t[sl], m[sl])  # (batch, batch)
+        order = np.argsort(d, axis=1, kind="stable")
+        rank = np.argmax(order == np.arange(batch_size)[:, None], axis=1)  # rank of the true motion per text
+        hits += np.array([(rank < k + 1).sum() for k in range(top_k)], dtype=np.float64)
+        matched += float(np.trace(d))
+    n = n_batches * batch_size
+    return MatchingScores(tuple(float(h / n) for h in hits), matched / n, n)
+
+
+# ------------------------------------------------------------------------------- diversity, multimodality
+
+def diversity(embeddings, times: int = PAPER_PROTOCOL.diversity_times, seed: int | np.random.Generator = 0
+              ) -> float:
+    """Mean L2 distance of ``times`` pairs: two index draws without replacement (N ≤ times: two permutations)."""
+    a = _embeddings(embeddings, "motion embeddings")
+    n = a.shape[0]
+    if n < 2:
+        raise InputError(f"diversity needs at least 2 embeddings; got {n}")
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    k = min(int(times), n)
+    first = rng.choice(n, k, replace=False)
+    second = rng.choice(n, k, replace=False)
+    return float(np.linalg.norm(a[first] - a[second], axis=1).mean())
+
+
+def multimodality(embeddings, times: int = PAPER_PROTOCOL.mm_times, seed: int | np.random.Generator = 0
+                  ) -> float:
+    """(N texts, R generations, D) → mean distance of ``times`` random pairs of generations per text."""
+    raw = embeddings.detach().cpu().numpy() if hasattr(embeddings, "detach") else embeddings
+    a = np.asarray(raw, dtype=np.float64)
+    if a.ndim != 3 or a.shape[0] == 0 or a.shape[1] < 2:
+        raise InputError(f"multimodality needs (N, R ≥ 2, D) embeddings; got shape {a.shape}")
+    if not np.isfinite(a).all():
+        raise InputError("multimodality embeddings contain NaN or inf")
+    r = a.shape[1]
+    if times > r:
+        raise InputError(f"multimodality draws {times} pairs without replacement from {r} generations per "
+                         f"text; generate at least {times}")
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    first = rng.choice(r, times, replace=False)
+    second = rng.choice(r, times, replace=False)
+    return float(np.linalg.norm(a[:, first] - a[:, second], axis=2).mean())
+
+
+def confidence_interval(values: Sequence[float]) -> Interval:
+    """Mean and 1.96·std/√R of R repetition values (population std, numpy's default as the reference)."""
+    v = np.asarray(list(values), dtype=np.float64)
+    if v.ndim != 1 or v.size == 0:
+        raise InputError("a confidence interval needs at least one value")
+    return Interval(float(v.mean()), float(1.96 * v.std() / np.sqrt(v.size)), int(v.size))

@@ -1,0 +1,125 @@
+"""Generation metrics against hand-computed values (reference §7.2)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pgr2m.errors import InputError
+from pgr2m.evaluation import (
+    confidence_interval,
+    distance_matrix,
+    diversity,
+    fid,
+    frechet_distance,
+    matching_scores,
+    multimodality,
+)
+
+
+def test_fid_of_a_set_with_itself_is_zero():
+    x = np.random.default_rng(0).normal(size=(200, 8))
+    assert abs(fid(x, x)) < 1e-8
+
+
+def test_fid_of_shifted_gaussians_is_the_closed_form():
+    # N(μ1, Σ1) vs N(μ2, Σ2) with commuting diagonal covariances: ‖Δμ‖² + Σ (σ1 − σ2)²
+    mu1, mu2 = np.zeros(3), np.array([1.0, -2.0, 0.5])
+    s1, s2 = np.array([1.0, 4.0, 0.25]), np.array([9.0, 1.0, 0.25])
+    closed = float(((mu1 - mu2) ** 2).sum() + ((np.sqrt(s1) - np.sqrt(s2)) ** 2).sum())
+    assert frechet_distance(mu1, np.diag(s1), mu2, np.diag(s2)) == pytest.approx(closed, abs=1e-9)
+    # the same from samples: whitened draws scaled exactly to those moments
+    z = np.random.default_rng(1).normal(size=(4000, 3))
+    z = (z - z.mean(0)) / z.std(0, ddof=1)
+    z = z @ np.linalg.inv(np.linalg.cholesky(np.cov(z, rowvar=False))).T  # exact identity sample covariance
+    a, b = mu1 + z * np.sqrt(s1), mu2 + z * np.sqrt(s2)
+    assert fid(a, b) == pytest.approx(closed, rel=1e-6)
+
+
+def test_fid_of_singular_covariances_stays_finite():
+    # rank-1 data in 4-D: a singular covariance product still gives a finite, positive distance
+    t = np.linspace(0, 1, 50)[:, None]
+    a = np.hstack([t, np.zeros((50, 3))])
+    b = np.hstack([2 * t, np.zeros((50, 3))])
+    value = fid(a, b)
+    assert np.isfinite(value) and value > 0
+
+
+def test_distance_matrix_matches_pairwise_norms():
+    rng = np.random.default_rng(2)
+    a, b = rng.normal(size=(5, 4)), rng.normal(size=(7, 4))
+    expected = np.linalg.norm(a[:, None] - b[None], axis=-1)
+    assert np.allclose(distance_matrix(a, b), expected, atol=1e-9)
+
+
+def test_r_precision_of_a_perfect_matching_is_one_and_mm_dist_zero():
+    m = np.random.default_rng(3).normal(size=(64, 6)) * 10
+    s = matching_scores(m, m)
+    assert s.r_precision == (1.0, 1.0, 1.0) and s.mm_dist == pytest.approx(0.0, abs=1e-6) and s.samples == 64
+
+
+def test_r_precision_by_hand_and_drop_last():
+    # 1-D points on a line; text i at i, motion i at i + offset: ranks worked out by hand
+    text = np.arange(4.0)[:, None]
+    motion = text[[1, 0, 2, 3]] + 0.0  # texts 0 and 1 swapped their motions
+    s = matching_scores(text, motion, batch_size=4, top_k=3)
+    # text 0: true motion (at 1) ranks 2nd; text 1: true motion (at 0) ranks 2nd; texts 2, 3 rank 1st
+    assert s.r_precision == (0.5, 1.0, 1.0)
+    assert s.mm_dist == pytest.approx(0.5)
+    # a trailing partial batch is dropped, like the reference loader
+    s2 = matching_scores(np.vstack([text, [[50.0]]]), np.vstack([motion, [[-50.0]]]), batch_size=4)
+    assert s2.samples == 4 and s2.r_precision == s.r_precision
+    with pytest.raises(InputError, match="full batch"):
+        matching_scores(text, motion, batch_size=32)
+
+
+def test_r_precision_of_random_embeddings_is_near_chance():
+    rng = np.random.default_rng(4)
+    s = matching_scores(rng.normal(size=(32 * 40, 8)), rng.normal(size=(32 * 40, 8)))
+    for k, r in enumerate(s.r_precision, start=1):
+        assert abs(r - k / 32) < 0.03
+
+
+def test_diversity_of_known_points():
+    # two points at distance 2: pairs drawn without replacement are (a,a), (a,b), (b,a) or (b,b)
+    pts = np.array([[0.0, 0.0], [2.0, 0.0]])
+    values = {round(diversity(pts, times=2, seed=s), 9) for s in range(20)}
+    assert values <= {0.0, 2.0} and values == {0.0, 2.0}
+    # identical points have zero diversity; a scaled set scales it
+    assert diversity(np.ones((500, 3)), seed=0) == 0.0
+    x = np.random.default_rng(5).normal(size=(500, 3))
+    assert diversity(3 * x, seed=7) == pytest.approx(3 * diversity(x, seed=7))
+    # 300 pairs out of 500 equal-spaced points on a circle of radius 1: mean chord ≈ 4/π
+    ang = np.linspace(0, 2 * np.pi, 500, endpoint=False)
+    circle = np.stack([np.cos(ang), np.sin(ang)], 1)
+    assert diversity(circle, seed=1) == pytest.approx(4 / np.pi, rel=0.08)
+
+
+def test_multimodality_by_hand():
+    # each text's generations sit at ±1 on a line: any pair distance is 0 or 2, and all-equal sets give 0
+    same = np.zeros((10, 30, 4))
+    assert multimodality(same, seed=0) == 0.0
+    x = np.random.default_rng(6).normal(size=(10, 30, 4))
+    assert multimodality(2 * x, seed=3) == pytest.approx(2 * multimodality(x, seed=3))
+    two = np.zeros((1, 2, 1))
+    two[0, 1, 0] = 2.0
+    assert multimodality(two, times=2, seed=0) in (0.0, 1.0, 2.0)
+    with pytest.raises(InputError, match="without replacement"):
+        multimodality(np.zeros((3, 4, 2)), times=5)
+
+
+def test_confidence_interval_is_196_std_over_sqrt_r():
+    v = [1.0, 2.0, 3.0, 4.0]
+    ci = confidence_interval(v)
+    assert ci.mean == 2.5 and ci.repeats == 4
+    assert ci.ci == pytest.approx(1.96 * np.std(v) / 2)
+    assert confidence_interval([5.0]).ci == 0.0
+
+
+def test_bad_inputs_name_the_problem():
+    with pytest.raises(InputError, match="NaN"):
+        fid(np.full((4, 2), np.nan), np.zeros((4, 2)))
+    with pytest.raises(InputError, match="pair up"):
+        matching_scores(np.zeros((32, 2)), np.zeros((31, 2)))
+    with pytest.raises(InputError, match="one width"):
+        fid(np.zeros((4, 2)), np.zeros((4, 3)))

@@ -256,7 +256,8 @@ def mannequin_for(rig: Rig, segments: int = 12) -> Mesh:
     rest = rig.rest_world_positions()[body]
     mesh = mannequin_mesh(rest, parents, segments=segments, joint_names=[rig.source_names[j] for j in body])
     lookup = np.array(body, dtype=np.int32)
-    return mesh._replace(joint_indices=lookup[mesh.joint_indices])
+    indices = np.where(mesh.joint_weights > 0, lookup[mesh.joint_indices], 0).astype(np.int32)  # unused: 0
+    return mesh._replace(joint_indices=indices)
 
 
 def provenance(rig: Rig) -> dict[str, Any]:

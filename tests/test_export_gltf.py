@@ -57,10 +57,10 @@ def test_glb_validates_and_reads_back_within_1mm(tmp_path, name):
 
 def test_gltf_text_with_ground_root_and_resampling(tmp_path):
     m = CASES["walk"]
-    path = export(
-        m, tmp_path / "w.gltf", target="unreal"
-    )  # Z up/cm are ignored for glTF; ground root, 30 fps
-    assert_valid(path)
+    # Z up and centimetres are ignored for glTF; the ground root and 30 fps stay
+    path = export(m, tmp_path / "w.gltf", target="unreal")
+    report = assert_valid(path)
+    assert report["issues"]["numWarnings"] == 0, report["issues"]["messages"][:5]
     rig = prepare(m, target="unreal", up_axis="Y", units="m")
     back = read_gltf_positions(path)
     assert back.joint_names[0] == "root" and len(back.joint_names) == 23

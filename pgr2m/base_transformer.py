@@ -227,7 +227,7 @@ class BaseTransformer(nn.Module):
         at = cache.length
         x = self.tok_emb(row).unsqueeze(1) + self.pos[at: at + 1]
         cache.valid[:, at] = True
-        logits = self._run(x, causal_attend(1, at + 1, cache.valid[:, : at + 1]), cache)
+        logits = self._run(x, cache.valid[:, None, None, : at + 1], cache)    # one query: keys ≤ it, valid
         cache.advance(1)
         return logits[:, -1]
 

@@ -69,22 +69,37 @@ class SelfAttention(nn.Module):
         self.proj = nn.Linear(width, width)
         self.attn_dropout = dropout
         self.resid_dropout = nn.Dropout(dropout)
+        self._fused: tuple | None = None
+
+    def _qkv(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Query, key, value (B, N, D). Without autograd one fused matmul (weights concatenated once and
+        re-concatenated only when a parameter changes), which makes incremental decoding cheaper."""
+        if torch.is_grad_enabled():
+            return self.query(x), self.key(x), self.value(x)
+        params = (self.query.weight, self.query.bias, self.key.weight, self.key.bias, self.value.weight,
+                  self.value.bias)
+        stamp = tuple((id(p), p._version) for p in params)
+        if self._fused is None or self._fused[0] != stamp:
+            w = torch.cat([self.query.weight, self.key.weight, self.value.weight], 0)
+            bias = torch.cat([self.query.bias, self.key.bias, self.value.bias], 0)
+            self._fused = (stamp, w, bias)
+        return F.linear(x, self._fused[1], self._fused[2]).chunk(3, dim=-1)
 
     def _split(self, x: torch.Tensor) -> torch.Tensor:
         b, n, d = x.shape                                     # (B, N, D) → (B, H, N, D/H)
-        return x.view(b, n, self.heads, d // self.heads).transpose(1, 2)
+        return x.reshape(b, n, self.heads, d // self.heads).transpose(1, 2)
 
     def forward(self, x: torch.Tensor, attend: torch.Tensor, cache: KVCache | None = None,
                 layer: int = 0) -> torch.Tensor:
         """x (B, N, D); attend (B or 1, 1, N, M) bool, True = query may look at key; returns (B, N, D)."""
-        q, k, v = self._split(self.query(x)), self._split(self.key(x)), self._split(self.value(x))
+        q, k, v = (self._split(t) for t in self._qkv(x))
         if cache is not None:
             k, v = cache.write(layer, k, v)
         p = self.attn_dropout if self.training else 0.0
         y = F.scaled_dot_product_attention(q, k, v, attn_mask=attend, dropout_p=p)
         b, h, n, dh = y.shape
-        y = y.transpose(1, 2).reshape(b, n, h * dh)
-        return self.resid_dropout(self.proj(y))
+        y = F.linear(y.transpose(1, 2).reshape(b, n, h * dh), self.proj.weight, self.proj.bias)
+        return F.dropout(y, self.resid_dropout.p, self.training) if self.training else y
 
 
 class Block(nn.Module):
@@ -101,7 +116,10 @@ class Block(nn.Module):
     def forward(self, x: torch.Tensor, attend: torch.Tensor, cache: KVCache | None = None,
                 layer: int = 0) -> torch.Tensor:
         x = x + self.attn(self.ln1(x), attend, cache, layer)
-        return x + self.mlp(self.ln2(x))
+        if self.training:
+            return x + self.mlp(self.ln2(x))
+        fc, out = self.mlp[0], self.mlp[2]            # the same layers without the module-call overhead
+        return x + F.linear(F.gelu(F.linear(self.ln2(x), fc.weight, fc.bias)), out.weight, out.bias)
 
 
 def causal_attend(n_query: int, n_key: int, key_valid: torch.Tensor | None = None) -> torch.Tensor:

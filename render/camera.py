@@ -29,6 +29,9 @@ class CameraConfig:
     orbit_turns: float = 1.0  # full turns over the clip
     follow_smooth_s: float = 1.0  # moving-average window of the tracked centre
     body_radius_m: float = 0.12  # joints are centres; the mannequin's surface reaches this far out
+    top_reserve: float = 0.0  # fraction of the image height kept free at the top (captions) …
+    bottom_reserve: float = 0.0  # … and at the bottom (the timeline bar)
+    headroom_m: float = 0.0  # extra height framed above the figures (labels above the heads)
 
 
 def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray | None = None) -> np.ndarray:
@@ -75,17 +78,30 @@ def camera_path(
     pts = np.asarray(points, dtype=np.float64)
     t = pts.shape[0]
     r = config.body_radius_m
-    tan_v = np.tan(np.radians(config.yfov_deg) / 2) / config.margin
-    tan_h = tan_v * width / height
+    tan_real = np.tan(np.radians(config.yfov_deg) / 2)
+    free = 1.0 - config.top_reserve - config.bottom_reserve
+    if not 0.2 <= free <= 1.0:
+        raise InputError("camera: top and bottom reserves must leave at least 20 % of the image")
+    tan_v = tan_real / config.margin * free
+    tan_h = tan_real / config.margin * width / height
     lo = pts.reshape(-1, 3).min(0) - r
     hi = pts.reshape(-1, 3).max(0) + r
+    hi[1] += config.headroom_m
     lo[1] = min(lo[1], 0.0)  # keep the floor contact in view
     view = _direction(config.azimuth_deg, config.elevation_deg)
+    lift = (
+        config.top_reserve - config.bottom_reserve
+    ) * tan_real  # × distance: shifts the box into the free band
+
+    def framed(target: np.ndarray, d: float, direction: np.ndarray) -> np.ndarray:
+        pose = look_at(target + d * direction, target)
+        pose[:3, 3] += pose[:3, 1] * lift * d
+        return pose
+
     if config.mode == "fixed":
         target = (lo + hi) / 2
         d = _fit_distance(_box_corners(lo, hi), target, view, tan_h, tan_v)
-        pose = look_at(target + d * view, target)
-        return np.repeat(pose[None], t, axis=0)
+        return np.repeat(framed(target, d, view)[None], t, axis=0)
     if config.mode == "orbit":
         target = (lo + hi) / 2
         radius = np.linalg.norm(hi - lo) / 2
@@ -93,10 +109,11 @@ def camera_path(
         poses = np.empty((t, 4, 4))
         for i in range(t):
             az = config.azimuth_deg + 360.0 * config.orbit_turns * i / max(t, 1)
-            poses[i] = look_at(target + d * _direction(az, config.elevation_deg), target)
+            poses[i] = framed(target, d, _direction(az, config.elevation_deg))
         return poses
     # follow: the centre of each frame's box, smoothed; one distance that fits every frame
     flo, fhi = pts.min(1) - r, pts.max(1) + r  # (T, 3)
+    fhi[:, 1] += config.headroom_m
     flo[:, 1] = np.minimum(flo[:, 1], 0.0)
     centres = (flo + fhi) / 2
     win = max(int(round(config.follow_smooth_s * fps)), 1)
@@ -104,7 +121,7 @@ def camera_path(
     pad = np.pad(centres, ((win // 2, win - 1 - win // 2), (0, 0)), mode="edge")
     smooth = np.stack([np.convolve(pad[:, k], kernel, mode="valid") for k in range(3)], 1)
     d = max(_fit_distance(_box_corners(flo[i], fhi[i]), smooth[i], view, tan_h, tan_v) for i in range(t))
-    return np.stack([look_at(c + d * view, c) for c in smooth])
+    return np.stack([framed(c, d, view) for c in smooth])
 
 
 def project(points: np.ndarray, pose: np.ndarray, yfov_deg: float, width: int, height: int) -> np.ndarray:

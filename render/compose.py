@@ -160,15 +160,16 @@ def _place(tracks: Sequence[Track], config: RenderConfig, fps: float, n: int) ->
     centred = [_recentre(p, _root_centre(p)) for p in sampled]
     k = len(centred)
     cols = k if k <= 4 else math.ceil(math.sqrt(k))
-    width = max(np.ptp(p[..., 0]) for p in centred) + 0.6
-    depth = max(np.ptp(p[..., 2]) for p in centred) + 1.0
+    # lanes run along the camera's right vector, rows away from it, so figures never stand behind each other
+    az = math.radians(config.camera.azimuth_deg)
+    right = np.array([math.cos(az), 0.0, -math.sin(az)])
+    back = np.array([-math.sin(az), 0.0, -math.cos(az)])
+    width = max(np.ptp(p.reshape(-1, 3) @ right) for p in centred) + 0.5
+    depth = max(np.ptp(p.reshape(-1, 3) @ back) for p in centred) + 1.0
     placed = []
     for i, p in enumerate(centred):
         r, c = divmod(i, cols)
-        q = p.copy()
-        q[..., 0] += (c - (cols - 1) / 2) * width
-        q[..., 2] -= r * depth
-        placed.append(q)
+        placed.append(p + (c - (cols - 1) / 2) * width * right + r * depth * back)
     return placed
 
 
@@ -187,11 +188,21 @@ def _styles(tracks: Sequence[Track], config: RenderConfig) -> list[FigureStyle]:
     return styles
 
 
-def _camera(config: RenderConfig, points: np.ndarray, fps: float) -> tuple[np.ndarray, CameraConfig]:
+def _camera(
+    config: RenderConfig, points: np.ndarray, fps: float, labels: bool, caption_lines: int, travel: float
+) -> tuple[np.ndarray, CameraConfig]:
+    """Camera poses; ``auto`` follows when one figure's root travels more than 3 m, else stays fixed."""
     cam = config.camera
+    top = 0.02
+    if config.captions:
+        top = min(0.05 + 0.062 * caption_lines, 0.4)  # the caption panel: lines of ≈ 5.2 % of the height
+    cam = replace(
+        cam,
+        top_reserve=max(cam.top_reserve, top),
+        bottom_reserve=max(cam.bottom_reserve, 0.07 if config.timeline else 0.0),
+        headroom_m=max(cam.headroom_m, 0.42 if labels else 0.0),
+    )
     if cam.mode == "auto":
-        root = points[:, :, [0, 2]]  # all joints, all figures: (n, N, 2)
-        travel = np.ptp(root.reshape(-1, 2), axis=0).max()
         cam = replace(cam, mode="follow" if travel > 3.0 else "fixed")
     return camera_path(points, config.width, config.height, cam, fps=fps), cam
 
@@ -205,7 +216,7 @@ class _Scene(NamedTuple):
     camera: CameraConfig
 
 
-def _build(tracks: Sequence[Track], config: RenderConfig) -> _Scene:
+def _build(tracks: Sequence[Track], config: RenderConfig, caption: Sequence[str] = ()) -> _Scene:
     config.validate()
     _check_tracks(tracks)
     select_backend(config.backend)
@@ -216,7 +227,10 @@ def _build(tracks: Sequence[Track], config: RenderConfig) -> _Scene:
         for p, tr, st in zip(placed, tracks, _styles(tracks, config), strict=True)
     ]
     points = np.concatenate(placed, axis=1)  # (n, N·J, 3)
-    poses, cam = _camera(config, points, fps)
+    labels = config.layout == "grid" and any(tr.label for tr in tracks)
+    lines = len([c for c in caption if c]) + (1 if config.captions else 0)
+    travel = max(float(np.ptp(p[:, 0, [0, 2]], axis=0).max()) for p in placed)
+    poses, cam = _camera(config, points, fps, labels, lines, travel)
     stage = Stage(
         figures, config.width, config.height, math.radians(cam.yfov_deg), config.stage, config.backend
     )
@@ -274,7 +288,7 @@ def render_frames(
     """Frames (H, W, 3) uint8 of the grid or overlay layout, in order, at the output frame rate."""
     if config.layout == "filmstrip":
         raise InputError("the filmstrip layout makes a still image: write it as .png")
-    sc = _build(tracks, config)
+    sc = _build(tracks, config, caption)
     try:
         for t in range(sc.n):
             frame = sc.stage.render(t, sc.poses[t])
@@ -297,7 +311,7 @@ def render_still(
     """One frame (``config.still_frame``, default the middle) of the grid or overlay layout."""
     if config.layout == "filmstrip":
         return render_filmstrip(tracks, config, caption, span)
-    sc = _build(tracks, config)
+    sc = _build(tracks, config, caption)
     try:
         t = sc.n // 2 if config.still_frame is None else min(max(config.still_frame, 0), sc.n - 1)
         return draw_overlay(

@@ -91,24 +91,25 @@ def draw_overlay(frame: np.ndarray, spec: OverlaySpec) -> np.ndarray:
     lines = [line for line in spec.caption if line]
     if spec.show_time and spec.num_frames:
         lines.append(f"t = {spec.frame / spec.fps:5.2f} s / {spec.num_frames / spec.fps:.2f} s")
+    below = margin  # first free line under the caption panel
     if lines:
-        draw_text_panel(draw, (margin, margin), lines, px)
+        below = draw_text_panel(draw, (margin, margin), lines, px)[3] + margin
     for label in spec.labels:
         if not np.all(np.isfinite(label.xy)):
             continue
         x = float(np.clip(label.xy[0], 0, w))
-        y = float(np.clip(label.xy[1], px * 1.6, h))
+        y = float(np.clip(label.xy[1], below + px * 1.6, h))
         box = draw_text_panel(draw, (x, y), [label.text], px, anchor_center=True)
         sw = max(px // 3, 3)
         draw.rectangle((box[0], box[3] - sw * 0.6, box[2], box[3]), fill=_rgb255(label.color))
     if spec.legend:
         f = font(px)
-        y = margin
+        y = below
         for text, color in spec.legend:
             tw = draw.textlength(text, font=f)
-            x = w - margin - tw - px * 1.4
+            x = margin + px * 0.3
             draw.rounded_rectangle(
-                (x - px * 0.3, y, w - margin, y + px * 1.3), radius=3, fill=(255, 255, 255, 190)
+                (margin, y, x + tw + px * 1.4, y + px * 1.3), radius=3, fill=(255, 255, 255, 190)
             )
             draw.rectangle((x, y + px * 0.25, x + px * 0.8, y + px * 1.05), fill=_rgb255(color))
             draw.text((x + px * 1.1, y + px * 0.1), text, font=f, fill=(25, 25, 30, 255))

@@ -1,0 +1,190 @@
+"""Recipe runner contracts: whole-recipe validation, outputs + manifest, resume skips, shards partition the jobs."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+if importlib.util.find_spec("pyrender") is None:  # not importorskip: importing it would load OpenGL too early
+    pytest.skip("needs the render extra (pyrender)", allow_module_level=True)
+
+from pgr2m.cli import main  # noqa: E402
+from pgr2m.files import sha256_file  # noqa: E402
+from pgr2m.recipe import RecipeError, load_recipe, parse_shard, run_recipe, shard_jobs  # noqa: E402
+
+RECIPES = Path(__file__).resolve().parents[1] / "recipes"
+
+
+def _small_copy(tmp_path: Path) -> Path:
+    """The shipped procedural recipe at thumbnail size and 1 s clips (same jobs, same kinds of output)."""
+    text = (RECIPES / "procedural.toml").read_text()
+    text = text.replace('size = "640x480"', 'size = "160x120"').replace('size = "800x240"', 'size = "240x80"')
+    text = text.replace("seconds = 3.0", "seconds = 1.0").replace("seconds = 4.0", "seconds = 1.0")
+    path = tmp_path / "procedural.toml"
+    path.write_text(text)
+    return path
+
+
+def test_shipped_procedural_recipe_validates():
+    recipe = load_recipe(RECIPES / "procedural.toml")
+    kinds = {k for job in recipe.jobs for k in job.options["outputs"]}
+    assert {"mp4", "gif", "png"} <= kinds
+    assert {job.options.get("layout", "grid") for job in recipe.jobs} == {"grid", "overlay", "filmstrip"}
+
+
+@pytest.mark.parametrize("name", ["fig5", "fig6", "gallery"])
+def test_model_recipes_validate_or_say_a_model_is_needed(name):
+    try:
+        recipe = load_recipe(RECIPES / f"{name}.toml")
+    except RecipeError as exc:
+        assert exc.problems and all("trained model" in p for p in exc.problems), exc.problems
+        return
+    assert all(t.source == "prompt" for job in recipe.jobs for t in job.tracks)
+
+
+def test_fig_recipes_carry_the_papers_prompts():
+    fig5 = (RECIPES / "fig5.toml").read_text()
+    assert "the soccer player kicks the ball." in fig5
+    assert "a person runs forward then abruptly turns to the left and continues running." in fig5
+    assert 'backends = ["como", "pgr2m"]' in fig5
+    fig6 = (RECIPES / "fig6.toml").read_text()
+    assert "this person bends forward as if to bow." in fig6 and "closer to the body" in fig6
+
+
+def test_every_problem_is_reported_and_nothing_runs(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("""
+[recipe]
+name = "bad"
+colour = "red"
+
+[defaults]
+size = "huge"
+
+[[job]]
+name = "a"
+lyout = "grid"
+fps = "fast"
+procedural = "moonwalk"
+
+[[job]]
+name = "a"
+motion = "missing.npz"
+span = "9:3"
+
+[[job]]
+name = "b"
+prompt = "a person waves"
+model = "no/such/run"
+
+[[job]]
+name = "c"
+outputs = ["mp4", "webm"]
+  [[job.track]]
+  procedural = "walk"
+  prompt = "also a prompt"
+""")
+    out = tmp_path / "out"
+    with pytest.raises(RecipeError) as info:
+        run_recipe(bad, out)
+    text = "\n".join(info.value.problems)
+    for needle in (
+        "unknown key 'colour'",
+        "size = 'huge'",
+        "unknown key 'lyout'",
+        "fps = 'fast' has the wrong type",
+        "procedural = 'moonwalk' is unknown",
+        "used by another job",
+        "missing.npz",
+        "span = '9:3'",
+        "trained model",
+        "webm",
+        "exactly one source",
+    ):
+        assert needle in text, f"{needle!r} not reported in:\n{text}"
+    assert len(info.value.problems) >= 11
+    assert not out.exists()
+    assert main(["recipe", "run", str(bad), "--out", str(out)]) == 2
+
+
+def test_prompt_and_edit_need_a_model(tmp_path):
+    r = tmp_path / "r.toml"
+    r.write_text(
+        '[[job]]\nname = "x"\nprompt = "a person bows"\n  [job.edit]\n  frames = "4:8"\n'
+        '  instruction = "the hands slightly closer to the body"\n'
+    )
+    with pytest.raises(RecipeError) as info:
+        load_recipe(r)
+    assert any("prompt needs a model" in p for p in info.value.problems)
+    assert any("editing needs a model" in p for p in info.value.problems)
+
+
+def test_run_writes_outputs_and_manifest_then_skips_unchanged_work(tmp_path):
+    import imageio.v3 as iio
+
+    recipe_path = _small_copy(tmp_path)
+    out = tmp_path / "out"
+    first = run_recipe(recipe_path, out)
+    assert [r.status for r in first] == ["done"] * 4
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["recipe"]["sha256"] == sha256_file(recipe_path)
+    assert "numpy" in manifest["packages"] and manifest["missing"] == []
+    for job in manifest["jobs"].values():
+        for rel, digest in job["outputs"].items():
+            assert sha256_file(out / rel) == digest
+    mp4 = out / "walk-vs-squat" / "walk-vs-squat.mp4"
+    assert len(list(iio.imiter(mp4))) == 20  # 1 s at 20 fps
+    assert (out / "walk-vs-squat" / "motions" / "walk.bvh").read_text().startswith("HIERARCHY")
+    assert (out / "key-poses" / "key-poses.png").is_file()
+    stamps = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file() and p.name != "manifest.json"}
+
+    second = run_recipe(recipe_path, out)
+    assert [r.status for r in second] == ["skipped"] * 4
+    assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
+
+    # change one job: only it is made again; a damaged output is remade too
+    recipe_path.write_text(recipe_path.read_text().replace("walk vs squat", "walk and squat"))
+    (out / "wave-left-right" / "wave-left-right.gif").write_bytes(b"broken")
+    third = {r.name: r.status for r in run_recipe(recipe_path, out)}
+    assert third == {
+        "walk-vs-squat": "done",
+        "wave-left-right": "done",
+        "key-poses": "skipped",
+        "turning-walk": "skipped",
+    }
+
+
+def test_shards_partition_the_jobs(tmp_path):
+    recipe = load_recipe(_small_copy(tmp_path))
+    names = [j.name for j in recipe.jobs]
+    for n in (1, 2, 3, 5):
+        parts = [[j.name for j in shard_jobs(recipe.jobs, (i, n))] for i in range(n)]
+        flat = [x for p in parts for x in p]
+        assert sorted(flat) == sorted(names) and len(flat) == len(set(flat))
+        assert parts == [[j.name for j in shard_jobs(recipe.jobs, (i, n))] for i in range(n)]  # deterministic
+    assert parse_shard("1/4") == (1, 4)
+    for bad in ("4/4", "1", "-1/2", "a/b"):
+        with pytest.raises(Exception, match="i/N"):
+            parse_shard(bad)
+
+
+def test_a_shard_runs_only_its_jobs_and_the_manifest_lists_the_rest(tmp_path, capsys):
+    recipe_path = _small_copy(tmp_path)
+    out = tmp_path / "out"
+    assert main(["recipe", "run", str(recipe_path), "--out", str(out), "--shard", "1/3"]) == 0
+    made = sorted(p.name for p in out.iterdir() if p.is_dir())
+    assert made == ["wave-left-right"]
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert sorted(manifest["missing"]) == ["key-poses", "turning-walk", "walk-vs-squat"]
+    assert "1 job(s) made" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_workers_make_the_same_bytes_as_one_process(tmp_path):
+    recipe_path = _small_copy(tmp_path)
+    serial = {r.name: r.outputs for r in run_recipe(recipe_path, tmp_path / "a")}
+    parallel = {r.name: r.outputs for r in run_recipe(recipe_path, tmp_path / "b", workers=2)}
+    assert serial == parallel

@@ -11,6 +11,11 @@ Pure functions on embeddings (numpy, float64 inside):
   T2M-GPT: 10);
 * :func:`confidence_interval` — mean ± 1.96·std/√R over R repetitions (population std, as the reference).
 
+The driver :func:`evaluate_generation` runs a :data:`Generator` (texts, seeds → raw features) over a test split
+(:class:`pgr2m.evaluator.MatchingSamples`: the evaluation loader's crop rules) for R passes and scores it with
+a :class:`pgr2m.evaluator.Evaluator`; :func:`model_generator` wraps a trained PGR²M / CoMo model;
+:func:`format_table` prints the paper's Table I layout.
+
 Shapes: N samples, D embedding width, R generations per text.
 """
 
@@ -18,8 +23,8 @@ from __future__ import annotations
 
 import logging
 import warnings
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, fields
 from typing import NamedTuple
 
 import numpy as np
@@ -29,7 +34,8 @@ from .errors import InputError
 __all__ = [
     "EvalProtocol", "PAPER_PROTOCOL", "MatchingScores", "Interval",
     "gaussian_statistics", "frechet_distance", "fid", "distance_matrix", "matching_scores", "diversity",
-    "multimodality", "confidence_interval",
+    "multimodality", "confidence_interval", "Generator", "GenerationEval", "METRICS", "evaluate_generation",
+    "format_table", "model_generator",
 ]
 
 log = logging.getLogger(__name__)
@@ -204,3 +210,150 @@ def confidence_interval(values: Sequence[float]) -> Interval:
     if v.ndim != 1 or v.size == 0:
         raise InputError("a confidence interval needs at least one value")
     return Interval(float(v.mean()), float(1.96 * v.std() / np.sqrt(v.size)), int(v.size))
+
+
+# ------------------------------------------------------------------------------------------------ driver
+
+#: ``generator(texts, seeds) -> [raw features (T_i, F)]``: one motion per text, de-normalised, any length ≥ 4
+Generator = Callable[[Sequence[str], Sequence[int]], list[np.ndarray]]
+
+METRICS = ("top1", "top2", "top3", "fid", "mm_dist", "diversity", "multimodality")
+_LABELS = {"top1": "Top-1 ↑", "top2": "Top-2 ↑", "top3": "Top-3 ↑", "fid": "FID ↓", "mm_dist": "MM-Dist ↓",
+           "diversity": "Diversity →", "multimodality": "MModality ↑"}
+
+
+@dataclass(frozen=True)
+class GenerationEval:
+    """Metrics over ``repeats`` passes: ``generated`` and ``real`` (ground truth against itself: R-precision,
+    MM-Dist, Diversity) as mean ± CI; ``samples`` pairs per pass; ``per_repeat`` the raw values."""
+
+    generated: dict[str, Interval]
+    real: dict[str, Interval]
+    repeats: int
+    samples: int
+    per_repeat: tuple[dict[str, float], ...]
+    protocol: EvalProtocol
+
+    def as_dict(self) -> dict:
+        def block(d: dict[str, Interval]) -> dict:
+            return {k: {"mean": v.mean, "ci95": v.ci} for k, v in d.items()}
+
+        return {"generated": block(self.generated), "real": block(self.real), "repeats": self.repeats,
+                "samples_per_repeat": self.samples, "per_repeat": list(self.per_repeat),
+                "protocol": {f.name: getattr(self.protocol, f.name) for f in fields(self.protocol)}}
+
+
+def _generation_seed(seed: int, repeat: int, position: int, k: int, per_text: int) -> int:
+    return seed + repeat * 1_000_003 + position * per_text + k
+
+
+def evaluate_generation(evaluator, samples, generator: Generator, *, protocol: EvalProtocol = PAPER_PROTOCOL,
+                        repeats: int | None = None, mm: bool = False, seed: int = 0, max_batches: int | None = None,
+                        progress: bool = False) -> GenerationEval:
+    """Run ``generator`` over ``samples`` (:class:`pgr2m.evaluator.MatchingSamples`, the test split) with the
+    reference protocol and score it with ``evaluator`` (:class:`pgr2m.evaluator.Evaluator`).
+
+    Each pass reshuffles the pairs and redraws their captions and crops (seeded by ``seed`` and the pass), keeps
+    whole batches of ``protocol.batch_size`` (at most ``max_batches``), generates one motion per text (with
+    ``mm``: ``protocol.mm_generations``, the first of them feeding the other metrics), and embeds texts, ground
+    truth and generations. Generated motions are cut to ``protocol.max_motion_length`` frames. Motion k of the
+    text at position i of pass r is drawn with seed ``seed + r·1000003 + i·G + k`` (G generations per text).
+    """
+    repeats = protocol.repeats if repeats is None else int(repeats)
+    if repeats < 1:
+        raise InputError(f"repeats must be ≥ 1; got {repeats}")
+    bs = protocol.batch_size
+    n_batches = len(samples) // bs
+    if max_batches is not None:
+        n_batches = min(n_batches, int(max_batches))
+    if n_batches < 1:
+        raise InputError(f"the split has {len(samples)} pairs, fewer than one batch of {bs}; lower the batch size")
+    per_text = protocol.mm_generations if mm else 1
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=repeats * n_batches, desc="eval generation", unit="batch", dynamic_ncols=True)
+    rows: list[dict[str, float]] = []
+    real_rows: list[dict[str, float]] = []
+    for r in range(repeats):
+        samples.reseed(seed * 7919 + r)
+        order = np.random.default_rng([seed, r]).permutation(len(samples))
+        texts_e, gt_e, gen_e = [], [], []
+        for b in range(n_batches):
+            items = [samples[int(i)] for i in order[b * bs: (b + 1) * bs]]
+            texts = [it.text for it in items]
+            texts_e.append(evaluator.embed_texts(texts, [it.tokens for it in items]))
+            gt_e.append(evaluator.embed_motions([it.features for it in items]))
+            gens = []
+            for k in range(per_text):
+                seeds = [_generation_seed(seed, r, b * bs + j, k, per_text) for j in range(len(items))]
+                feats = generator(texts, seeds)
+                if len(feats) != len(items):
+                    raise InputError(f"the generator returned {len(feats)} motions for {len(items)} texts")
+                gens.append(evaluator.embed_motions([np.asarray(f)[: protocol.max_motion_length] for f in feats]))
+            gen_e.append(np.stack(gens, axis=1))  # (B, G, D)
+            if bar is not None:
+                bar.update(1)
+        t, gt, gen = np.concatenate(texts_e), np.concatenate(gt_e), np.concatenate(gen_e)
+        first = gen[:, 0]
+        div_rng = np.random.default_rng([seed, r, 1])
+        real, ours = matching_scores(t, gt, bs, protocol.top_k), matching_scores(t, first, bs, protocol.top_k)
+        real_rows.append({**{f"top{k + 1}": v for k, v in enumerate(real.r_precision)}, "mm_dist": real.mm_dist,
+                          "diversity": diversity(gt, protocol.diversity_times, div_rng)})
+        row = {**{f"top{k + 1}": v for k, v in enumerate(ours.r_precision)}, "fid": fid(gt, first),
+               "mm_dist": ours.mm_dist, "diversity": diversity(first, protocol.diversity_times, div_rng)}
+        if mm:
+            row["multimodality"] = multimodality(gen, protocol.mm_times, np.random.default_rng([seed, r, 2]))
+        rows.append(row)
+        log.info("eval pass %d/%d: %s", r + 1, repeats, ", ".join(f"{k} {v:.4f}" for k, v in row.items()))
+    if bar is not None:
+        bar.close()
+
+    def summarise(table: list[dict[str, float]]) -> dict[str, Interval]:
+        return {k: confidence_interval([row[k] for row in table]) for k in METRICS if k in table[0]}
+
+    return GenerationEval(summarise(rows), summarise(real_rows), repeats, n_batches * bs, tuple(rows), protocol)
+
+
+def format_table(results: Sequence[tuple[str, GenerationEval]], real: bool = True) -> str:
+    """A Markdown table like the paper's Table I: one row per method (and ``Real motion`` first)."""
+    if not results:
+        raise InputError("nothing to tabulate")
+    keys = [k for k in METRICS if any(k in ev.generated for _, ev in results)]
+    lines = ["| Method | " + " | ".join(_LABELS[k] for k in keys) + " |", "|---" * (len(keys) + 1) + "|"]
+
+    def cell(d: dict[str, Interval], k: str) -> str:
+        if k not in d:
+            return "–"
+        v = d[k]
+        return f"{v.mean:.3f}±{v.ci:.3f}" if v.repeats > 1 else f"{v.mean:.3f}"
+
+    if real:
+        lines.append("| Real motion | " + " | ".join(cell(results[0][1].real, k) for k in keys) + " |")
+    for name, ev in results:
+        lines.append(f"| {name} | " + " | ".join(cell(ev.generated, k) for k in keys) + " |")
+    return "\n".join(lines)
+
+
+def model_generator(model, backend: str = "pgr2m", greedy: bool = False, temperature: float = 1.0,
+                    max_length: int = PAPER_PROTOCOL.max_motion_length) -> Generator:
+    """A :class:`Generator` over a :class:`pgr2m.generate.TextToMotionModel`: codes → tokenizer decoder → the
+    model's de-normalisation (raw features), each motion decoded alone and cut to ``max_length`` frames."""
+    import torch
+
+    from .generate import generate_codes
+
+    def run(texts: Sequence[str], seeds: Sequence[int]) -> list[np.ndarray]:
+        codes = generate_codes(model, list(texts), list(seeds), backend=backend, greedy=greedy,
+                               temperature=temperature)
+        out = []
+        with torch.no_grad():
+            for row in range(len(texts)):
+                tl = int(codes.lengths[row])
+                res = None if codes.residual is None else codes.residual[row: row + 1, :, :tl]
+                feats = model.tokenizer.decode(codes.pose[row: row + 1, :tl].float(), res)[0].cpu().numpy()
+                out.append((feats * model.std + model.mean)[:max_length])
+        return out
+
+    return run

@@ -123,3 +123,131 @@ def test_bad_inputs_name_the_problem():
         matching_scores(np.zeros((32, 2)), np.zeros((31, 2)))
     with pytest.raises(InputError, match="one width"):
         fid(np.zeros((4, 2)), np.zeros((4, 3)))
+
+
+# ------------------------------------------------------------------------------------------------ driver
+
+class _Recording:
+    """MatchingSamples wrapper that remembers the last items handed out (for an oracle generator)."""
+
+    def __init__(self, samples):
+        self.samples, self.last = samples, []
+
+    def __len__(self):
+        return len(self.samples)
+
+    def reseed(self, seed):
+        self.samples.reseed(seed)
+        self.last = []
+
+    def __getitem__(self, i):
+        item = self.samples[i]
+        self.last.append(item)
+        return item
+
+
+@pytest.fixture(scope="module")
+def tiny_eval(tmp_path_factory):
+    import torch
+    from test_evaluator import _evaluator, write_dataset
+
+    from pgr2m.dataset import MotionDataset
+    from pgr2m.evaluator import MatchingSamples
+
+    torch.manual_seed(0)
+    data = write_dataset(tmp_path_factory.mktemp("evaldata") / "d")
+    return _evaluator(seed=1), MatchingSamples(MotionDataset(data, "test"), seed=0), data
+
+
+def test_an_oracle_generator_scores_like_the_ground_truth(tiny_eval):
+    from dataclasses import replace
+
+    from pgr2m.evaluation import PAPER_PROTOCOL, evaluate_generation
+
+    ev, samples, _ = tiny_eval
+    rec = _Recording(samples)
+    calls = []
+
+    def oracle(texts, seeds):
+        calls.append(list(seeds))
+        items = rec.last[-len(texts):]
+        assert [it.text for it in items] == list(texts)
+        return [it.features for it in items]
+
+    protocol = replace(PAPER_PROTOCOL, batch_size=4)
+    res = evaluate_generation(ev, rec, oracle, protocol=protocol, repeats=3, seed=5)
+    assert res.samples == 8 and res.repeats == 3 and len(res.per_repeat) == 3
+    assert res.generated["fid"].mean == pytest.approx(0.0, abs=1e-6)
+    for k in ("top1", "top2", "top3", "mm_dist"):
+        assert res.generated[k].mean == pytest.approx(res.real[k].mean, abs=1e-9)
+    # seeds follow the documented formula: seed + r·1000003 + position
+    assert calls[0] == [5, 6, 7, 8] and calls[1] == [9, 10, 11, 12] and calls[2][0] == 5 + 1_000_003
+    assert "multimodality" not in res.generated
+
+
+def test_noise_generator_is_far_and_results_are_deterministic(tiny_eval):
+    from dataclasses import replace
+
+    from pgr2m.evaluation import PAPER_PROTOCOL, evaluate_generation, format_table
+
+    ev, samples, _ = tiny_eval
+
+    def noise(texts, seeds):
+        return [np.random.default_rng(s).normal(size=(48, 263)).astype(np.float32) * 3 for s in seeds]
+
+    protocol = replace(PAPER_PROTOCOL, batch_size=4, mm_generations=6, mm_times=5)
+    a = evaluate_generation(ev, samples, noise, protocol=protocol, repeats=2, mm=True, seed=1)
+    b = evaluate_generation(ev, samples, noise, protocol=protocol, repeats=2, mm=True, seed=1)
+    assert a.as_dict() == b.as_dict()
+    assert a.generated["fid"].mean > 0 and a.generated["multimodality"].mean > 0
+    table = format_table([("noise", a)])
+    assert table.splitlines()[2].startswith("| Real motion |") and "MModality" in table
+    assert "±" in table
+
+
+def test_driver_refuses_too_small_splits(tiny_eval):
+    from pgr2m.evaluation import evaluate_generation
+
+    ev, samples, _ = tiny_eval
+    with pytest.raises(InputError, match="fewer than one batch"):
+        evaluate_generation(ev, samples, lambda t, s: [], repeats=1)
+
+
+# --------------------------------------------------------------------------------------------------- CLIs
+
+def test_cli_train_evaluator_and_eval_generation(tiny_eval, tmp_path, capsys):
+    import json
+
+    import torch
+
+    from pgr2m.checkpoint import save_checkpoint
+    from pgr2m.cli import main
+    from pgr2m.tokenizer import Tokenizer, tokenizer_config
+
+    _, _, data = tiny_eval
+    torch.manual_seed(0)
+    cfg = tokenizer_config("tiny")
+    tok = save_checkpoint(tmp_path / "tok" / "best", Tokenizer(cfg), cfg, kind="tokenizer")
+    base, refine, evr = tmp_path / "base", tmp_path / "refine", tmp_path / "ev"
+    assert main(["train", "evaluator", "--data", str(data), "--config", "tiny", "--steps", "10",
+                 "--out", str(evr), "--quiet"]) == 0
+    assert "trained the evaluator (tiny) to step 10" in capsys.readouterr().out
+    assert main(["train", "base", "--data", str(data), "--tokenizer", str(tok.parent), "--config", "tiny",
+                 "--steps", "4", "--out", str(base), "--quiet"]) == 0
+    assert main(["train", "refine", "--data", str(data), "--tokenizer", str(tok.parent), "--base", str(base),
+                 "--config", "tiny", "--steps", "4", "--out", str(refine), "--quiet"]) == 0
+    capsys.readouterr()
+    out = tmp_path / "eval.json"
+    args = ["eval", "generation", "--model", str(refine), "--evaluator", str(evr), "--data", str(data),
+            "--backend", "pgr2m", "como", "--repeats", "2", "--batch-size", "4", "--out", str(out), "--quiet"]
+    assert main(args) == 0
+    printed = capsys.readouterr().out
+    assert "| Real motion |" in printed and "| PGR²M |" in printed and "| CoMo |" in printed
+    doc = json.loads(out.read_text())
+    assert set(doc["results"]) == {"pgr2m", "como"} and doc["results"]["pgr2m"]["repeats"] == 2
+    assert doc["results"]["pgr2m"]["samples_per_repeat"] == 8
+    first = out.read_text()
+    assert main(args) == 0 and out.read_text() == first  # same seed → same bytes
+    assert main(["eval", "generation", "--model", str(refine), "--evaluator", str(tmp_path / "nope"),
+                 "--data", str(data), "--out", str(out)]) == 2
+    assert "not an evaluator run" in capsys.readouterr().err

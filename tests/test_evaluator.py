@@ -41,11 +41,13 @@ CLIPS = {
     "wave_b": (lambda: wave(seconds=3.0, side="left"), "a person waves the left hand"),
     "squat_a": (lambda: squat(seconds=2.2), "a person squats down"),
     "squat_b": (lambda: squat(seconds=3.2), "someone does a deep squat"),
+    "walk_s": (lambda: walk(seconds=2.2, speed_mps=0.8), "a person walks slowly"),
+    "wave_s": (lambda: wave(seconds=2.2, side="left"), "someone waves with the left arm"),
 }
 
 
 def write_dataset(root, names=None):
-    """A HumanML3D-layout folder of procedural clips (44–68 frames) with word/POS-free token fields."""
+    """A HumanML3D-layout folder of procedural clips (43–67 frames); tokens tagged OTHER."""
     names = list(names or CLIPS)
     for sub in ("new_joint_vecs", "new_joints", "texts", "meta"):
         (root / sub).mkdir(parents=True, exist_ok=True)

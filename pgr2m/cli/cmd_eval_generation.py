@@ -1,0 +1,72 @@
+"""``pgr2m eval generation``: FID, R-precision, MM-Dist, Diversity (and MultiModality) of a text-to-motion model.
+
+    pgr2m eval generation --model RUN --evaluator RUN --data DIR [--backend pgr2m como] [--repeats N] [--mm]
+
+The reference protocol (architecture.md §7.2): the test split with the evaluation loader's crops, batches of
+32 (the remainder left out), 20 passes reported as mean ± 1.96·std/√R, MultiModality from 30 generations per
+text and 5 pairs. Prints the table (Markdown) and writes the numbers as JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+
+
+def _run(args: argparse.Namespace) -> int:
+    from ..dataset import MotionDataset
+    from ..errors import InputError
+    from ..evaluation import PAPER_PROTOCOL, evaluate_generation, format_table, model_generator
+    from ..evaluator import Evaluator, MatchingSamples
+    from ..files import write_text_atomic
+    from ..generate import TextToMotionModel
+
+    evaluator = Evaluator.load(args.evaluator, glove=args.glove, meta=args.meta)
+    model = TextToMotionModel.load(args.model)
+    if model.tokenizer.config.feature_dim != evaluator.config.feature_dim:
+        raise InputError(f"the model makes {model.tokenizer.config.feature_dim}-d features but the evaluator reads "
+                         f"{evaluator.config.feature_dim}-d ones")
+    data = MotionDataset(args.data, args.split, feature_dim=evaluator.config.feature_dim)
+    samples = MatchingSamples(data, seed=args.seed)
+    protocol = dataclasses.replace(PAPER_PROTOCOL, **({"batch_size": args.batch_size} if args.batch_size else {}))
+    results, report = [], {}
+    for backend in dict.fromkeys(args.backend):
+        gen = model_generator(model, backend, greedy=args.greedy, temperature=args.temperature)
+        ev = evaluate_generation(evaluator, samples, gen, protocol=protocol, repeats=args.repeats, mm=args.mm,
+                                 seed=args.seed, max_batches=args.max_batches, progress=not args.quiet)
+        name = {"pgr2m": "PGR²M", "como": "CoMo"}[backend]
+        results.append((name, ev))
+        report[backend] = ev.as_dict()
+    first = results[0][1]
+    print(f"{args.split} split of {args.data}: {first.samples} pairs per pass, {first.repeats} pass(es); "
+          f"evaluator {evaluator.source}")
+    print(format_table(results))
+    doc = {"model": str(args.model), "model_hash": model.model_hash, "evaluator": evaluator.source,
+           "data": str(args.data), "split": args.split, "seed": args.seed, "mm": bool(args.mm), "results": report}
+    write_text_atomic(args.out, json.dumps(doc, indent=2, sort_keys=True) + "\n")
+    print(f"wrote {args.out}")
+    return 0
+
+
+def register(cli) -> None:
+    p = cli.subcommand("eval", "generation", "FID / R-precision / MM-Dist / Diversity / MModality of a model", _run)
+    p.add_argument("--model", required=True, help="a 'train refine' run (PGR²M and CoMo) or a 'train base' run "
+                                                  "(CoMo only)")
+    p.add_argument("--evaluator", required=True,
+                   help="a 'train evaluator' run, or an official evaluator folder (needs --glove and --meta)")
+    p.add_argument("--data", required=True, help="dataset folder in the HumanML3D layout")
+    p.add_argument("--split", default="test", choices=["train", "val", "test"], help="default: test")
+    p.add_argument("--backend", nargs="+", default=["pgr2m"], choices=["pgr2m", "como"],
+                   help="pgr2m (pose + residual codes) and/or como (pose codes only); default pgr2m")
+    p.add_argument("--repeats", type=int, help="passes over the split (default 20, as the paper)")
+    p.add_argument("--mm", action="store_true", help="also MultiModality: 30 generations per text (slow)")
+    p.add_argument("--max-batches", type=int, help="at most N batches per pass (quick looks)")
+    p.add_argument("--batch-size", type=int, help="R-precision batch (default 32, as the reference)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the crops, captions and generations (default 0)")
+    p.add_argument("--greedy", action="store_true", help="argmax sampling instead of the softmax draw")
+    p.add_argument("--temperature", type=float, default=1.0, help="sampling temperature (default 1)")
+    p.add_argument("--glove", help="GloVe folder (our_vab_*) for an official evaluator")
+    p.add_argument("--meta", help="folder with the official evaluator's mean.npy / std.npy")
+    p.add_argument("--out", default="eval_generation.json", help="JSON report (default: eval_generation.json)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -60,11 +60,13 @@ RECIPES: dict[tuple[str, str], TrainConfig] = {
     ("refine", "paper"): TrainConfig(steps=150_000, batch_size=64, lr=2e-4, betas=(0.5, 0.9),
                                      weight_decay=1e-6, warmup_steps=5000, milestones=(45_000,), gamma=0.5,
                                      eval_every=1000, checkpoint_every=10_000, seed=123),
-    ("base", "small"): TrainConfig(steps=12_000, batch_size=32, lr=3e-4, betas=(0.9, 0.99), weight_decay=1e-6,
-                                   warmup_steps=500, milestones=(9000,), gamma=0.1, eval_every=1000,
+    # small: sized from ~0.9 s per batch-32 step measured with 1 thread on a loaded 2-core machine (load ≈ 5);
+    # expected ≈ 0.4 s/step on a quiet one, i.e. about an hour each (not verified end to end)
+    ("base", "small"): TrainConfig(steps=8000, batch_size=32, lr=3e-4, betas=(0.9, 0.99), weight_decay=1e-6,
+                                   warmup_steps=500, milestones=(6000,), gamma=0.1, eval_every=1000,
                                    checkpoint_every=1000, seed=123),
-    ("refine", "small"): TrainConfig(steps=8000, batch_size=32, lr=3e-4, betas=(0.9, 0.99), weight_decay=1e-6,
-                                     warmup_steps=500, milestones=(6000,), gamma=0.1, eval_every=1000,
+    ("refine", "small"): TrainConfig(steps=6000, batch_size=32, lr=3e-4, betas=(0.9, 0.99), weight_decay=1e-6,
+                                     warmup_steps=500, milestones=(4500,), gamma=0.1, eval_every=1000,
                                      checkpoint_every=1000, seed=123),
     ("base", "tiny"): TrainConfig(steps=20, batch_size=2, lr=3e-3, betas=(0.9, 0.99), weight_decay=0.0,
                                   warmup_steps=0, milestones=(), eval_every=10, log_every=5,
@@ -110,7 +112,14 @@ class TransformerSamples(Dataset):
                             torch.from_numpy(np.asarray(norm[0], np.float32)),
                             torch.from_numpy(np.asarray(norm[1], np.float32)))
         self._codes: dict[str, np.ndarray] = {}
+        self._residual: dict[tuple[str, int, int], torch.Tensor] = {}   # ≤ 4 crops per entry: cache them
         self._text: dict[str, tuple[torch.Tensor, torch.Tensor]] = {}
+        texts = sorted({c.text for e in self.samples.entries for c in e.captions})
+        for i in range(0, len(texts), 64):                               # encode every caption once, batched
+            chunk = texts[i: i + 64]
+            p = condition_prefix(encoder, chunk, cond_len, use_tokens=not use_keywords)
+            for k, t in enumerate(chunk):
+                self._text[t] = (p.vectors[k], p.mask[k])
 
     def __len__(self) -> int:
         return len(self.samples)
@@ -134,12 +143,15 @@ class TransformerSamples(Dataset):
         vec, mask = self.text(item.text)
         out = {"cond": vec, "cond_mask": mask, "pose": pose.float(), "length": torch.tensor(n)}
         if self.tokenizer is not None:
-            motion = item.motion[: n * MODEL_STRIDE].float()
-            if self._renorm is not None:
-                dm, ds, tm, ts = self._renorm
-                motion = (motion * ds + dm - tm) / ts
-            motion = motion.unsqueeze(0)
-            out["residual"] = self.tokenizer.encode(motion, pose[None].float()).residual_indices[0].cpu()
+            key = (item.name, item.start, n)
+            if key not in self._residual:
+                motion = item.motion[: n * MODEL_STRIDE].float()
+                if self._renorm is not None:
+                    dm, ds, tm, ts = self._renorm
+                    motion = (motion * ds + dm - tm) / ts
+                codes = self.tokenizer.encode(motion.unsqueeze(0), pose[None].float())
+                self._residual[key] = codes.residual_indices[0].cpu()
+            out["residual"] = self._residual[key]
         return out
 
 

@@ -131,3 +131,30 @@ def test_too_small_dataset_is_a_clear_error(tmp_path):
     with pytest.raises(InputError, match="fewer than one batch"):
         train(model=_Net(), dataset=_Noisy(), step_fn=_step, config=cfg, out=tmp_path / "r", kind="toy",
               model_config=_Cfg(), progress=False)
+
+
+@pytest.mark.slow
+def test_torchrun_two_processes_on_cpu(tmp_path):
+    """DDP under torchrun (gloo, 2 CPU processes): both ranks finish, rank 0 alone writes the run."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = tmp_path / "ddp.py"
+    script.write_text(
+        "import sys, torch\n"
+        f"sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
+        "torch.set_num_threads(1)\n"
+        "import test_training as t\n"
+        "from pgr2m.training import train, TrainConfig\n"
+        "cfg = TrainConfig(**{**t.CFG.__dict__, 'steps': 6})\n"
+        "r = train(model=t._Net(), dataset=t._Noisy(), step_fn=t._step, config=cfg, out=sys.argv[1], kind='toy',\n"
+        "          model_config=t._Cfg(), validate=t._val, select='val_mse', progress=False, plot=False)\n"
+        "print('done', r.step)\n")
+    torchrun = Path(sys.executable).with_name("torchrun")
+    out = tmp_path / "run"
+    proc = subprocess.run([str(torchrun), "--nproc_per_node", "2", str(script), str(out)], capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.count("done 6") == 2
+    assert load_checkpoint(out / "last").extra["step"] == 6

@@ -266,21 +266,26 @@ class WordInputs(NamedTuple):
 
 
 class TokenFeatureText:
-    """Texts → per-token features of a :class:`pgr2m.text_encoder.TextEncoder` (MiniLM: [CLS] … [SEP])."""
+    """Texts → per-token features of a :class:`pgr2m.text_encoder.TextEncoder` (MiniLM: [CLS] … [SEP]).
 
-    def __init__(self, encoder, cache: bool = True):
+    Each text is encoded alone (a batch mate's padding would move the features by float noise, and the same
+    text must always give the same bytes) and kept in a cache of at most ``cache_size`` texts."""
+
+    def __init__(self, encoder, cache_size: int = 20_000):
         self.encoder = encoder
         self.dim = int(encoder.dim)
         self.pos_dim = 0
         self.spec = {"kind": "token_features", "text_encoder": dict(encoder.spec)}
-        self._cache: dict[str, torch.Tensor] | None = {} if cache else None
+        self.cache_size = int(cache_size)
+        self._cache: dict[str, torch.Tensor] = {}
 
     def _one(self, text: str) -> torch.Tensor:
-        if self._cache is not None and text in self._cache:
-            return self._cache[text]
-        f = self.encoder.encode([text])
-        vec = f.tokens[0, f.mask[0]].clone()  # (L, D_word)
-        if self._cache is not None:
+        vec = self._cache.get(text)
+        if vec is None:
+            f = self.encoder.encode([text])
+            vec = f.tokens[0, f.mask[0]].clone()  # (L, D_word)
+            if len(self._cache) >= self.cache_size:
+                self._cache.clear()
             self._cache[text] = vec
         return vec
 
@@ -709,9 +714,11 @@ def _validator(val: MatchingSamples | None, text, mean: np.ndarray, std: np.ndar
         return None
     from .evaluation import matching_scores
 
+    order = np.random.default_rng(0).permutation(len(val))  # batches mix clips, as the shuffled test loader
+
     def validate(model: TextMotionEvaluator, step: int) -> dict[str, float]:
         val.reseed(0)  # the same crops and captions at every validation
-        items = [val[i] for i in range(len(val))]
+        items = [val[int(i)] for i in order]
         ev = Evaluator(model, text, mean, std)
         t, m = embed_pairs(ev, items, batch_size)
         model.eval()
@@ -734,8 +741,9 @@ def train_evaluator(data: str | os.PathLike, out: str | os.PathLike, config: str
                     progress: bool = True):
     """Train the matching evaluator on ``data``'s train split (validation on its val split, if any).
 
-    ``OUT/best`` is selected on the validation matching loss (as Guo et al.); R-precision and MM-Dist on the
-    validation pairs are logged beside it. Returns :class:`pgr2m.training.TrainResult`."""
+    ``OUT/best`` is selected on the validation R-precision top-1 (batches of 32 shuffled pairs: what the
+    evaluator is for; Guo et al. select on the validation loss, logged beside it with MM-Dist). Returns
+    :class:`pgr2m.training.TrainResult`."""
     from .dataset import MotionDataset
     from .training import train
 
@@ -760,5 +768,6 @@ def train_evaluator(data: str | os.PathLike, out: str | os.PathLike, config: str
              "data": str(Path(data).resolve()), "normalisation": train_data.normalisation}
     return train(model=model, dataset=pairs, step_fn=evaluator_step, config=recipe, out=out, kind=CHECKPOINT_KIND,
                  model_config=cfg, validate=_validator(val, text, mean, std, recipe.batch_size),
-                 select="val_loss" if val is not None else None, collate_fn=collate_pairs, resume=resume,
+                 select="val_top1" if val is not None else None, select_mode="max", collate_fn=collate_pairs,
+                 resume=resume,
                  extra=extra, progress=progress)

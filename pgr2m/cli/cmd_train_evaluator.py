@@ -3,7 +3,7 @@
     pgr2m train evaluator --data DIR --config small --out RUN
 
 The text side reads the default text encoder's token features (MiniLM; ``--text-encoder glove:PATH`` for
-GloVe-300 + POS as the reference). ``RUN/best`` (lowest validation matching loss) is what
+GloVe-300 + POS as the reference). ``RUN/best`` (best validation R-precision top-1) is what
 ``pgr2m eval generation --evaluator RUN`` uses.
 """
 
@@ -21,7 +21,7 @@ def _run(args: argparse.Namespace) -> int:
     val = result.val_metrics
     print(f"trained the evaluator ({args.config}) to step {result.step}"
           + (": " + ", ".join(f"{k} {v:.4g}" for k, v in val.items()) if val else ""))
-    print(f"checkpoints: {result.out / 'best'} (lowest val matching loss), {result.out / 'last'}; "
+    print(f"checkpoints: {result.out / 'best'} (best val R-precision top-1), {result.out / 'last'}; "
           f"logs: {result.out / 'train_log.csv'}, {result.out / 'curves.png'}")
     return 0
 

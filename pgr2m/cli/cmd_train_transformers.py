@@ -10,9 +10,9 @@ architecture.md §10.2 default). The generic loop (:func:`pgr2m.training.train`)
 last/best checkpoints, ``--resume``, ``--seed`` and torchrun. A run records what ``pgr2m generate`` needs:
 the tokenizer (and base) run, the text encoder, the feature mean/std.
 
-Not reproduced from the reference: the 1/3 head/tail token drop and keyword slots (captions only, unless the
-data has keywords); the corruption schedule is p = max(0.1, 0.99^step) (the reference's extra 0.99 every 200
-iterations is a documented bug).
+Kept from the reference: with probability 1/3 one token (and its 4 frames) is dropped at the head or the
+tail. Not reproduced: the keyword slots (captions only; the data has no keywords). The corruption schedule
+is p = max(0.1, 0.99^step) (the reference's extra 0.99 every 200 iterations is a documented bug).
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import logging
+import random
 from pathlib import Path
 
 import numpy as np
@@ -111,8 +112,9 @@ class TransformerSamples(Dataset):
             self._renorm = (torch.from_numpy(data.mean), torch.from_numpy(data.std),
                             torch.from_numpy(np.asarray(norm[0], np.float32)),
                             torch.from_numpy(np.asarray(norm[1], np.float32)))
+        self._rng = random.Random(seed + 1)
         self._codes: dict[str, np.ndarray] = {}
-        self._residual: dict[tuple[str, int, int], torch.Tensor] = {}   # ≤ 4 crops per entry: cache them
+        self._residual: dict[tuple[str, int, int], torch.Tensor] = {}   # ≤ 12 crops per entry: cache them
         self._text: dict[str, tuple[torch.Tensor, torch.Tensor]] = {}
         texts = sorted({c.text for e in self.samples.entries for c in e.captions})
         for i in range(0, len(texts), 64):                               # encode every caption once, batched
@@ -140,12 +142,17 @@ class TransformerSamples(Dataset):
         pose = torch.from_numpy(self.codes(item.name)[item.start: item.start + item.length: MODEL_STRIDE].copy())
         n = item.length // MODEL_STRIDE
         pose = pose[:n]
+        head = 0
+        if n > 1 and self._rng.random() < 1 / 3:      # drop one token at the head or the tail (§1.8)
+            head = int(self._rng.random() < 0.5)
+            pose = pose[1:] if head else pose[:-1]
+            n -= 1
         vec, mask = self.text(item.text)
         out = {"cond": vec, "cond_mask": mask, "pose": pose.float(), "length": torch.tensor(n)}
         if self.tokenizer is not None:
-            key = (item.name, item.start, n)
+            key = (item.name, item.start + head * MODEL_STRIDE, n)
             if key not in self._residual:
-                motion = item.motion[: n * MODEL_STRIDE].float()
+                motion = item.motion[head * MODEL_STRIDE: (head + n) * MODEL_STRIDE].float()
                 if self._renorm is not None:
                     dm, ds, tm, ts = self._renorm
                     motion = (motion * ds + dm - tm) / ts

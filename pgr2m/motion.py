@@ -20,9 +20,28 @@ from .errors import InputError
 from .files import write_bytes_atomic
 from .skeleton import T2M, Skeleton
 
-__all__ = ["Motion", "MOTION_FORMAT_VERSION"]
+__all__ = ["Motion", "MOTION_FORMAT_VERSION", "resample_positions"]
 
 MOTION_FORMAT_VERSION = 1
+
+
+def resample_positions(positions: np.ndarray, fps_in: float, fps_out: float,
+                       num_frames: int | None = None) -> np.ndarray:
+    """Linear interpolation in time of (T, J, 3) sampled at ``fps_in`` onto frames i / ``fps_out``.
+
+    By default the output covers the same duration (⌊(T − 1) · fps_out / fps_in⌋ + 1 frames); with ``num_frames``
+    it has exactly that many, holding the last pose past the end.
+    """
+    t = positions.shape[0]
+    if num_frames is None:
+        if t < 2 or abs(fps_in - fps_out) < 1e-9 * fps_out:
+            return positions
+        num_frames = int(np.floor((t - 1) / fps_in * fps_out + 1e-6)) + 1
+    src = np.clip(np.arange(num_frames) * (fps_in / fps_out), 0, t - 1)
+    i0 = np.floor(src).astype(np.int64)
+    i1 = np.minimum(i0 + 1, t - 1)
+    w = (src - i0)[:, None, None].astype(positions.dtype)
+    return positions[i0] * (1 - w) + positions[i1] * w
 
 
 @dataclass(frozen=True)
@@ -88,6 +107,13 @@ class Motion:
     @property
     def duration_s(self) -> float:
         return self.num_frames / self.fps
+
+    def resampled(self, fps: float) -> Motion:
+        """The same motion at ``fps`` (positions interpolated linearly; rotations are dropped)."""
+        if abs(fps - self.fps) < 1e-9 * fps:
+            return self
+        return replace(self, positions=resample_positions(self.positions, self.fps, fps), fps=float(fps),
+                       rotations=None)
 
     def with_metadata(self, **extra: Any) -> Motion:
         return replace(self, metadata={**self.metadata, **extra})

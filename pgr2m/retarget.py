@@ -23,6 +23,7 @@ import numpy as np
 
 from .bvh import guess_scale_to_metres
 from .errors import InputError
+from .motion import resample_positions as resample
 from .skeleton import T2M
 
 __all__ = ["JointSource", "RetargetProfile", "PROFILES", "load_profile", "retarget_positions", "resample"]
@@ -173,16 +174,3 @@ def retarget_positions(positions: np.ndarray, joint_names: tuple[str, ...] | lis
         out = np.stack((out[..., 0], out[..., 2], -out[..., 1]), axis=-1)
     scale = profile.metres_per_unit or guess_scale_to_metres(out)
     return out * scale
-
-
-def resample(positions: np.ndarray, fps_in: float, fps_out: float) -> np.ndarray:
-    """Linear interpolation of (T, J, 3) from ``fps_in`` to ``fps_out`` over the same time span."""
-    if abs(fps_in - fps_out) < 1e-6 * fps_out:
-        return positions
-    duration = (positions.shape[0] - 1) / fps_in
-    n_out = int(np.floor(duration * fps_out + 1e-6)) + 1
-    t = np.arange(n_out) * (fps_in / fps_out)
-    i0 = np.clip(np.floor(t).astype(int), 0, positions.shape[0] - 1)
-    i1 = np.clip(i0 + 1, 0, positions.shape[0] - 1)
-    w = (t - i0)[:, None, None]
-    return positions[i0] * (1 - w) + positions[i1] * w

@@ -9,9 +9,9 @@ import pytest
 import torch
 
 from pgr2m.cli import main
-from pgr2m.cli.cmd_posecodes import parse_frames, resample_linear
+from pgr2m.cli.cmd_posecodes import parse_frames
 from pgr2m.errors import InputError
-from pgr2m.motion import Motion
+from pgr2m.motion import Motion, resample_positions
 from pgr2m.posecodes import CATEGORIES, category_names, code_names, convert_bins, parse
 
 
@@ -75,7 +75,7 @@ def test_png_timeline(walk_file, tmp_path):
 
 
 def test_resamples_to_20fps(tmp_path, walk_motion, capsys):
-    fast = Motion.from_joints(resample_linear(walk_motion.positions, 20.0, 40.0), fps=40.0)
+    fast = Motion.from_joints(resample_positions(walk_motion.positions, 20.0, 40.0), fps=40.0)
     assert fast.num_frames == 2 * walk_motion.num_frames - 1
     path = tmp_path / "fast.npz"
     fast.save(path)
@@ -89,10 +89,10 @@ def test_resamples_to_20fps(tmp_path, walk_motion, capsys):
 
 def test_resample_linear_values():
     x = np.arange(5, dtype=np.float32)[:, None, None] * np.ones((1, 2, 3), np.float32)  # 5 frames at 10 fps
-    y = resample_linear(x, 10.0, 20.0)
+    y = resample_positions(x, 10.0, 20.0)
     assert y.shape == (9, 2, 3)
     np.testing.assert_allclose(y[:, 0, 0], np.arange(9) / 2)
-    assert resample_linear(x, 20.0, 20.0) is x
+    assert resample_positions(x, 20.0, 20.0) is x
 
 
 @pytest.mark.parametrize("text, message", [

@@ -14,11 +14,10 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from ..errors import InputError
+from ..motion import resample_positions
 
-__all__ = ["register", "parse_frames", "resample_linear"]
+__all__ = ["register", "parse_frames"]
 
 
 def parse_frames(text: str | None, num_frames: int) -> tuple[int, int]:
@@ -37,19 +36,6 @@ def parse_frames(text: str | None, num_frames: int) -> tuple[int, int]:
         raise InputError(f"--frames {text!r}: expected 0 <= START < STOP <= {num_frames} (the motion has "
                          f"{num_frames} frames at 20 fps)")
     return start, stop
-
-
-def resample_linear(positions: np.ndarray, fps_in: float, fps_out: float) -> np.ndarray:
-    """(T, J, 3) at ``fps_in`` → (T′, J, 3) at ``fps_out`` over the same duration, linear in time."""
-    t = positions.shape[0]
-    if t < 2 or fps_in == fps_out:
-        return positions
-    duration = (t - 1) / fps_in
-    n = int(np.floor(duration * fps_out + 1e-9)) + 1
-    x = np.arange(n) * (fps_in / fps_out)
-    lo = np.minimum(np.floor(x).astype(np.int64), t - 2)
-    w = (x - lo)[:, None, None].astype(positions.dtype)
-    return positions[lo] * (1 - w) + positions[lo + 1] * w
 
 
 def _json_text(doc: dict) -> str:
@@ -82,7 +68,7 @@ def _run(args: argparse.Namespace) -> int:
                          f"{motion.num_joints} joints")
     positions = motion.positions
     if abs(motion.fps - PARSER_FPS) > 1e-6:
-        positions = resample_linear(positions, motion.fps, PARSER_FPS)
+        positions = resample_positions(positions, motion.fps, PARSER_FPS)
         print(f"resampled {motion.num_frames} frames at {motion.fps:g} fps to {positions.shape[0]} frames at "
               f"{PARSER_FPS:g} fps", file=sys.stderr)
     start, stop = parse_frames(args.frames, positions.shape[0])

@@ -206,3 +206,34 @@ def test_per_row_generators_make_a_row_independent_of_its_batch():
     n = int(alone.lengths[0])
     assert int(batch.lengths[1]) == n
     assert torch.equal(batch.codes[1, :n], alone.codes[0, :n])
+
+
+def test_official_state_dict_maps_onto_the_model():
+    from pgr2m.base_transformer import from_official_state_dict
+
+    cfg = dataclasses.replace(TINY, layers=4, cond_len=12, max_tokens=50, use_keywords=True)
+    torch.manual_seed(0)
+    ours = BaseTransformer(cfg).eval()
+    mine = ours.state_dict()
+    official = {"trans_base.pos_embedding.weight": torch.randn(62, cfg.width),            # unused upstream
+                "trans_base.pos_embed.embed": ours.pos.reshape(62, 1, cfg.width) + 0.5,  # their own sinusoid
+                "trans_head.head.weight": mine["head.weight"]}
+    for a, b in (("tok_emb", "trans_base.tok_emb"), ("cond_emb", "trans_base.cond_emb"),
+                 ("ln_f", "trans_head.ln_f")):
+        for p in ("weight", "bias"):
+            official[f"{b}.{p}"] = mine[f"{a}.{p}"]
+    for j in range(4):
+        stack, i = ("trans_base", j) if j < 2 else ("trans_head", j - 2)
+        official[f"{stack}.blocks.{i}.attn.mask"] = torch.tril(torch.ones(1, 1, 62, 62))
+        for k, v in mine.items():
+            if k.startswith(f"blocks.{j}."):
+                official[f"{stack}.blocks.{i}." + k.split(".", 2)[2]] = v
+    model = from_official_state_dict(official, heads=cfg.heads)
+    assert model.config.layers == 4 and model.config.cond_len == 12 and model.config.max_tokens == 50
+    cond, mask = torch.randn(2, 12, cfg.cond_dim), torch.ones(2, 12, dtype=torch.bool)
+    rows = token_rows(_random_codes(2, 3), torch.tensor([3, 3]), rows=4)[:, :3]
+    with torch.no_grad():
+        ours.pos = ours.pos + 0.5
+        assert torch.allclose(model(cond, mask, rows), ours(cond, mask, rows), atol=1e-6)
+    with pytest.raises(InputError, match="official base"):
+        from_official_state_dict({"x": torch.zeros(1)})

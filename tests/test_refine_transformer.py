@@ -133,3 +133,31 @@ def test_training_steps_fit_one_sample():
         loss.backward()
         opt.step()
     assert torch.equal(model.predict(cond, mask, pose, lengths), residual)
+
+
+def test_official_state_dict_maps_onto_the_model():
+    from pgr2m.refine_transformer import from_official_state_dict
+
+    cfg = dataclasses.replace(TINY, cond_len=12, use_keywords=True)
+    torch.manual_seed(0)
+    ours = RefineTransformer(cfg).eval()
+    mine = ours.state_dict()
+    s, k, d = mine["codes"].shape
+    table = torch.cat([mine["codes"], torch.randn(s, 2, d)], 1)                 # + 2 spare classes
+    pe = torch.cat([ours.pos, torch.randn(12, d)]).reshape(-1, 1, d)
+    official = {"embed_proj_shared_weight": table, "proc_in.token_embed_weight": table,
+                "proc_out.output_proj_weight": table, "proc_in.token_embed_weight_": torch.randn(1, k + 2, d),
+                "proc_in.pos_embed.embed": pe}
+    for a, b in (("cond_emb", "cond_emb"), ("pose_emb", "pose_tok_emb"), ("stage_emb", "quant_emb")):
+        for p in ("weight", "bias"):
+            official[f"proc_in.{b}.{p}"] = official[f"trans_base.proc_in.{b}.{p}"] = mine[f"{a}.{p}"]
+    for key, v in mine.items():
+        if key.startswith("blocks."):
+            official["trans_base." + key] = v
+    model = from_official_state_dict(official, heads=cfg.heads)
+    assert (model.config.num_stages, model.config.codebook_size, model.config.layers) == (s, k, cfg.layers)
+    cond, mask, pose, residual, lengths = _inputs(cfg=cfg)
+    stage = torch.tensor([1, 0])
+    with torch.no_grad():
+        assert torch.allclose(model(cond, mask, pose, residual, stage, lengths),
+                              ours(cond, mask, pose, residual, stage, lengths), atol=1e-6)

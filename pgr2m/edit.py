@@ -13,11 +13,15 @@
 4. decode both the source codes and the edited codes; the report says how far joints moved inside vs outside
    the span (the decoder is convolutional, so a little motion leaks across the span edges).
 
+The source goes through the HumanML3D feature process, so the result is on the canonical T2M skeleton,
+starting at the origin and facing +Z, at the model's 20 fps, and at most the model's longest motion.
+
 Shapes: T frames, T′ (Tl) pose-code frames, S stages, C = 70 categories, P = 392 codes.
 """
 
 from __future__ import annotations
 
+import logging
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -37,6 +41,8 @@ __all__ = ["Change", "Rule", "RULES", "SourceCodes", "EditReport", "EditResult",
            "instruction_changes", "RESIDUAL_MODES"]
 
 RESIDUAL_MODES = ("refine", "keep", "drop")
+
+log = logging.getLogger(__name__)
 
 
 class Change(NamedTuple):
@@ -162,6 +168,8 @@ def tokenize_motion(motion: Motion, model: TextToMotionModel, convention: str | 
     if t < MODEL_STRIDE:
         raise InputError(f"the motion is too short to edit ({joints.shape[0]} frames); expected ≥ 5 frames")
     max_t = model.base.config.max_tokens * MODEL_STRIDE
+    if t > max_t:
+        log.warning("editing the first %d of %d frames (the model's longest motion)", max_t, t)
     feats = feats[: min(t, max_t)]
     canon = features_to_joints(feats)                                           # the joints the codes describe
     pose = parse(canon, convention or model.pose_convention).multihot[::MODEL_STRIDE]                    # (T′, 392)

@@ -285,3 +285,15 @@ def test_glove_token_rules(tmp_path):
     assert int(long.lengths[0]) == 22
     with pytest.raises(InputError, match="word/POS"):
         text(["x"])
+
+
+def test_training_on_glove_inputs_reads_the_caption_tokens(tmp_path):
+    data = write_dataset(tmp_path / "d", names=["walk_s", "wave_a", "squat_a", "wave_s"])
+    glove, _ = _glove(tmp_path / "glove", words=("unk", "sos", "eos", "a", "person", "walks", "waves"))
+    result = train_evaluator(data, tmp_path / "run", config="tiny", text_encoder=f"glove:{glove}", steps=4,
+                             progress=False)
+    assert result.step == 4
+    ev = Evaluator.load(tmp_path / "run")
+    assert isinstance(ev.text, GloveText) and (ev.config.word_dim, ev.config.pos_dim) == (300, 15)
+    emb = ev.embed_texts(["a person walks"], [["a/DET", "person/NOUN", "walks/VERB"]])
+    assert emb.shape == (1, 16) and np.isfinite(emb).all()

@@ -237,3 +237,11 @@ def test_official_state_dict_maps_onto_the_model():
         assert torch.allclose(model(cond, mask, rows), ours(cond, mask, rows), atol=1e-6)
     with pytest.raises(InputError, match="official base"):
         from_official_state_dict({"x": torch.zeros(1)})
+
+
+def test_paper_config_has_the_reference_parameter_count():
+    with torch.device("meta"):
+        model = BaseTransformer(BASE_CONFIGS["paper"])
+    n = sum(p.numel() for p in model.parameters())
+    # architecture.md §4.1: 228,194,304 including two unused/fixed 62 × 1024 position tables we do not train
+    assert n + 2 * 62 * 1024 == 228_194_304

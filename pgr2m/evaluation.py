@@ -14,7 +14,8 @@ Pure functions on embeddings (numpy, float64 inside):
 The driver :func:`evaluate_generation` runs a :data:`Generator` (texts, seeds → raw features) over a test split
 (:class:`pgr2m.evaluator.MatchingSamples`: the evaluation loader's crop rules) for R passes and scores it with
 a :class:`pgr2m.evaluator.Evaluator`; :func:`model_generator` wraps a trained PGR²M / CoMo model;
-:func:`format_table` prints the paper's Table I layout.
+:class:`Reconstructor` scores a tokenizer's reconstructions instead; :func:`format_table` prints the paper's Table I
+layout.
 
 Shapes: N samples, D embedding width, R generations per text.
 """
@@ -35,7 +36,7 @@ __all__ = [
     "EvalProtocol", "PAPER_PROTOCOL", "MatchingScores", "Interval",
     "gaussian_statistics", "frechet_distance", "fid", "distance_matrix", "matching_scores", "diversity",
     "multimodality", "confidence_interval", "Generator", "GenerationEval", "METRICS", "evaluate_generation",
-    "format_table", "model_generator",
+    "format_table", "model_generator", "Reconstructor",
 ]
 
 log = logging.getLogger(__name__)
@@ -247,7 +248,42 @@ def _generation_seed(seed: int, repeat: int, position: int, k: int, per_text: in
     return seed + repeat * 1_000_003 + position * per_text + k
 
 
-def evaluate_generation(evaluator, samples, generator: Generator, *, protocol: EvalProtocol = PAPER_PROTOCOL,
+class Reconstructor:
+    """Reconstruction through a tokenizer (reference §7.2, eval_pg_tokenizer): each ground-truth crop with its
+    pose codes (parsed from the joints recovered from its features, frames 0, 4, 8, …) is encoded and decoded with
+    the first ``stages`` residual stages (None = all; 0 = pose codes only). :func:`evaluate_generation` calls it
+    with the batch's items instead of texts. ``mean``/``std``: the tokenizer's feature normalisation."""
+
+    def __init__(self, tokenizer, mean: np.ndarray, std: np.ndarray, convention: str = "body",
+                 stages: int | None = None):
+        self.tokenizer = tokenizer.eval()
+        self.mean = np.asarray(mean, np.float32).reshape(-1)
+        self.std = np.asarray(std, np.float32).reshape(-1)
+        self.convention, self.stages = convention, stages
+
+    def __call__(self, items) -> list[np.ndarray]:
+        import torch
+
+        from .features import features_to_joints
+        from .posecodes import parse
+
+        f = self.tokenizer.config.factor
+        out = []
+        with torch.no_grad():
+            for it in items:
+                raw = np.asarray(it.features, np.float32)
+                t = raw.shape[0] // f * f
+                raw = raw[:t]
+                pose = parse(features_to_joints(raw), convention=self.convention).multihot[::f][: t // f]
+                motion = torch.from_numpy((raw - self.mean) / self.std)[None]  # (1, T, F)
+                codes = self.tokenizer.encode(motion, pose[None].float())
+                res = codes.residual_indices if self.tokenizer.num_stages else None
+                rec = self.tokenizer.decode(codes.pose, res, self.stages)[0].cpu().numpy()
+                out.append(rec * self.std + self.mean)
+        return out
+
+
+def evaluate_generation(evaluator, samples, generator: Generator | Reconstructor, *, protocol: EvalProtocol = PAPER_PROTOCOL,
                         repeats: int | None = None, mm: bool = False, seed: int = 0, max_batches: int | None = None,
                         progress: bool = False) -> GenerationEval:
     """Run ``generator`` over ``samples`` (:class:`pgr2m.evaluator.MatchingSamples`, the test split) with the
@@ -268,6 +304,8 @@ def evaluate_generation(evaluator, samples, generator: Generator, *, protocol: E
         n_batches = min(n_batches, int(max_batches))
     if n_batches < 1:
         raise InputError(f"the split has {len(samples)} pairs, fewer than one batch of {bs}; lower the batch size")
+    if mm and isinstance(generator, Reconstructor):
+        raise InputError("MultiModality needs a generator; a reconstruction is deterministic")
     per_text = protocol.mm_generations if mm else 1
     bar = None
     if progress:
@@ -288,7 +326,7 @@ def evaluate_generation(evaluator, samples, generator: Generator, *, protocol: E
             gens = []
             for k in range(per_text):
                 seeds = [_generation_seed(seed, r, b * bs + j, k, per_text) for j in range(len(items))]
-                feats = generator(texts, seeds)
+                feats = generator(items) if isinstance(generator, Reconstructor) else generator(texts, seeds)
                 if len(feats) != len(items):
                     raise InputError(f"the generator returned {len(feats)} motions for {len(items)} texts")
                 gens.append(evaluator.embed_motions([np.asarray(f)[: protocol.max_motion_length] for f in feats]))

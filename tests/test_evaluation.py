@@ -205,6 +205,25 @@ def test_noise_generator_is_far_and_results_are_deterministic(tiny_eval):
     assert "±" in table
 
 
+def test_reconstructor_returns_one_motion_per_crop(tiny_eval):
+    import torch
+
+    from pgr2m.evaluation import Reconstructor
+    from pgr2m.tokenizer import Tokenizer, tokenizer_config
+
+    ev, samples, _ = tiny_eval
+    torch.manual_seed(0)
+    tok = Tokenizer(tokenizer_config("tiny"))
+    rec = Reconstructor(tok, np.zeros(263), np.ones(263))
+    samples.reseed(0)
+    items = [samples[i] for i in range(3)]
+    out = rec(items)
+    assert [o.shape for o in out] == [(it.length, 263) for it in items]
+    assert all(np.array_equal(a, b) for a, b in zip(out, rec(items), strict=True))  # deterministic
+    pose_only = Reconstructor(tok, np.zeros(263), np.ones(263), stages=0)(items)
+    assert not np.allclose(pose_only[0], out[0])  # residual stages change the decoding
+
+
 def test_driver_refuses_too_small_splits(tiny_eval):
     from pgr2m.evaluation import evaluate_generation
 
@@ -239,15 +258,20 @@ def test_cli_train_evaluator_and_eval_generation(tiny_eval, tmp_path, capsys):
     capsys.readouterr()
     out = tmp_path / "eval.json"
     args = ["eval", "generation", "--model", str(refine), "--evaluator", str(evr), "--data", str(data),
-            "--backend", "pgr2m", "como", "--repeats", "2", "--batch-size", "4", "--out", str(out), "--quiet"]
+            "--backend", "pgr2m", "como", "--repeats", "2", "--batch-size", "4", "--out", str(out), "--quiet",
+            "--tokenizer", str(tok.parent)]
     assert main(args) == 0
     printed = capsys.readouterr().out
     assert "| Real motion |" in printed and "| PGR²M |" in printed and "| CoMo |" in printed
+    assert "| PGR²M reconstruction |" in printed
     doc = json.loads(out.read_text())
-    assert set(doc["results"]) == {"pgr2m", "como"} and doc["results"]["pgr2m"]["repeats"] == 2
+    assert set(doc["results"]) == {"pgr2m", "como", f"reconstruction:{tok.parent}"}
+    assert doc["results"]["pgr2m"]["repeats"] == 2
     assert doc["results"]["pgr2m"]["samples_per_repeat"] == 8
     first = out.read_text()
     assert main(args) == 0 and out.read_text() == first  # same seed → same bytes
     assert main(["eval", "generation", "--model", str(refine), "--evaluator", str(tmp_path / "nope"),
                  "--data", str(data), "--out", str(out)]) == 2
     assert "not an evaluator run" in capsys.readouterr().err
+    assert main(["eval", "generation", "--evaluator", str(evr), "--data", str(data), "--out", str(out)]) == 2
+    assert "nothing to evaluate" in capsys.readouterr().err

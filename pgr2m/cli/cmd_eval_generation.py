@@ -1,6 +1,7 @@
 """``pgr2m eval generation``: FID, R-precision, MM-Dist, Diversity (and MultiModality) of a text-to-motion model.
 
     pgr2m eval generation --model RUN --evaluator RUN --data DIR [--backend pgr2m como] [--repeats N] [--mm]
+                          [--tokenizer RUN ...]   (reconstruction rows, as eval_pg_tokenizer)
 
 The reference protocol (architecture.md §7.2): the test split with the evaluation loader's crops, batches of
 32 (the remainder left out), 20 passes reported as mean ± 1.96·std/√R, MultiModality from 30 generations per
@@ -14,6 +15,27 @@ import dataclasses
 import json
 
 
+def _tokenizer_row(run: str, data, feature_dim: int):
+    """(name, Reconstructor) for a tokenizer run: its recorded normalisation and pose convention."""
+    from ..checkpoint import is_checkpoint, load_checkpoint
+    from ..errors import InputError
+    from ..evaluation import Reconstructor
+    from ..tokenizer import Tokenizer
+    from ..tokenizer_training import resolve_run
+
+    folder = resolve_run(run)
+    tokenizer = Tokenizer.from_checkpoint(folder)
+    if tokenizer.config.feature_dim != feature_dim:
+        raise InputError(f"{run}: the tokenizer reads {tokenizer.config.feature_dim}-d features, the evaluator "
+                         f"{feature_dim}-d ones")
+    extra = load_checkpoint(folder, verify=False).extra if is_checkpoint(folder) else {}
+    mean = extra.get("feature_mean", data.mean)
+    std = extra.get("feature_std", data.std)
+    convention = str(extra.get("pose_convention", "body" if is_checkpoint(folder) else "official"))
+    name = f"{'CoMo' if tokenizer.num_stages == 0 else 'PGR²M'} reconstruction"
+    return name, Reconstructor(tokenizer, mean, std, convention)
+
+
 def _run(args: argparse.Namespace) -> int:
     from ..dataset import MotionDataset
     from ..errors import InputError
@@ -22,28 +44,39 @@ def _run(args: argparse.Namespace) -> int:
     from ..files import write_text_atomic
     from ..generate import TextToMotionModel
 
+    if not args.model and not args.tokenizer:
+        raise InputError("nothing to evaluate: pass --model RUN (generation) and/or --tokenizer RUN (reconstruction)")
     evaluator = Evaluator.load(args.evaluator, glove=args.glove, meta=args.meta)
-    model = TextToMotionModel.load(args.model)
-    if model.tokenizer.config.feature_dim != evaluator.config.feature_dim:
-        raise InputError(f"the model makes {model.tokenizer.config.feature_dim}-d features but the evaluator reads "
-                         f"{evaluator.config.feature_dim}-d ones")
     data = MotionDataset(args.data, args.split, feature_dim=evaluator.config.feature_dim)
+    jobs = []  # (name, key, generator)
+    for run in args.tokenizer or []:
+        name, rec = _tokenizer_row(run, data, evaluator.config.feature_dim)
+        jobs.append((name, f"reconstruction:{run}", rec))
+    model = None
+    if args.model:
+        model = TextToMotionModel.load(args.model)
+        if model.tokenizer.config.feature_dim != evaluator.config.feature_dim:
+            raise InputError(f"the model makes {model.tokenizer.config.feature_dim}-d features but the evaluator "
+                             f"reads {evaluator.config.feature_dim}-d ones")
+        for backend in dict.fromkeys(args.backend):
+            jobs.append(({"pgr2m": "PGR²M", "como": "CoMo"}[backend], backend,
+                         model_generator(model, backend, greedy=args.greedy, temperature=args.temperature)))
     samples = MatchingSamples(data, seed=args.seed)
     protocol = dataclasses.replace(PAPER_PROTOCOL, **({"batch_size": args.batch_size} if args.batch_size else {}))
     results, report = [], {}
-    for backend in dict.fromkeys(args.backend):
-        gen = model_generator(model, backend, greedy=args.greedy, temperature=args.temperature)
-        ev = evaluate_generation(evaluator, samples, gen, protocol=protocol, repeats=args.repeats, mm=args.mm,
+    for name, key, gen in jobs:
+        mm = args.mm and not key.startswith("reconstruction:")
+        ev = evaluate_generation(evaluator, samples, gen, protocol=protocol, repeats=args.repeats, mm=mm,
                                  seed=args.seed, max_batches=args.max_batches, progress=not args.quiet)
-        name = {"pgr2m": "PGR²M", "como": "CoMo"}[backend]
         results.append((name, ev))
-        report[backend] = ev.as_dict()
+        report[key] = ev.as_dict()
     first = results[0][1]
     print(f"{args.split} split of {args.data}: {first.samples} pairs per pass, {first.repeats} pass(es); "
           f"evaluator {evaluator.source}")
     print(format_table(results))
-    doc = {"model": str(args.model), "model_hash": model.model_hash, "evaluator": evaluator.source,
-           "data": str(args.data), "split": args.split, "seed": args.seed, "mm": bool(args.mm), "results": report}
+    doc = {"model": str(args.model) if args.model else None, "model_hash": model.model_hash if model else None,
+           "tokenizers": list(args.tokenizer or []), "evaluator": evaluator.source, "data": str(args.data),
+           "split": args.split, "seed": args.seed, "mm": bool(args.mm), "results": report}
     write_text_atomic(args.out, json.dumps(doc, indent=2, sort_keys=True) + "\n")
     print(f"wrote {args.out}")
     return 0
@@ -51,8 +84,9 @@ def _run(args: argparse.Namespace) -> int:
 
 def register(cli) -> None:
     p = cli.subcommand("eval", "generation", "FID / R-precision / MM-Dist / Diversity / MModality of a model", _run)
-    p.add_argument("--model", required=True, help="a 'train refine' run (PGR²M and CoMo) or a 'train base' run "
-                                                  "(CoMo only)")
+    p.add_argument("--model", help="a 'train refine' run (PGR²M and CoMo) or a 'train base' run (CoMo only)")
+    p.add_argument("--tokenizer", nargs="+", metavar="RUN",
+                   help="also score tokenizer reconstructions (GT motion + its pose codes, all residual stages)")
     p.add_argument("--evaluator", required=True,
                    help="a 'train evaluator' run, or an official evaluator folder (needs --glove and --meta)")
     p.add_argument("--data", required=True, help="dataset folder in the HumanML3D layout")

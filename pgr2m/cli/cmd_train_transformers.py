@@ -126,6 +126,11 @@ class TransformerSamples(Dataset):
     def __len__(self) -> int:
         return len(self.samples)
 
+    def reseed(self, seed: int) -> None:
+        """Restart the crop / caption / token-drop draws (validation sees the same items every time)."""
+        self.samples._rng.seed(seed)
+        self._rng.seed(seed + 1)
+
     def codes(self, name: str) -> np.ndarray:
         if name not in self._codes:
             self._codes[name] = parse(self.data.joints(name), self.convention).multihot.numpy()
@@ -175,11 +180,11 @@ def collate(items: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
     return out
 
 
-def base_step(model, batch, step: int) -> StepOutput:
+def base_step(model, batch, step: int, corrupt: bool = True) -> StepOutput:
     lengths = batch["length"]
     target = token_rows(batch["pose"], lengths, rows=int(lengths.max()) + 1)   # (B, T′+1, 394)
     rows = target[:, :-1]
-    corrupted = bool(torch.rand(()) > max(MIN_SAMPLING, 0.99 ** step))
+    corrupted = corrupt and bool(torch.rand(()) > max(MIN_SAMPLING, 0.99 ** step))
     if corrupted:
         rows = corrupt_rows(rows, PKEEP)
     loss = base_loss(model(batch["cond"], batch["cond_mask"], rows), target, lengths)
@@ -205,12 +210,13 @@ def _validator(kind: str, data: Dataset | None, batch_size: int):
     def validate(model, step: int) -> dict[str, float]:
         state = torch.random.get_rng_state()
         torch.manual_seed(0)                     # the same validation draws at every evaluation
+        data.reseed(0)
         try:
             losses = []
             for start in range(0, min(len(data), 8 * batch_size), batch_size):
                 batch = collate([data[i] for i in range(start, min(len(data), start + batch_size))])
-                fn = base_step if kind == "base" else refine_step
-                losses.append(float(fn(model, batch, 10**9).loss))
+                out = base_step(model, batch, 0, corrupt=False) if kind == "base" else refine_step(model, batch, 0)
+                losses.append(float(out.loss))
             return {"val_loss": float(np.mean(losses))}
         finally:
             torch.random.set_rng_state(state)

@@ -26,7 +26,8 @@ def _batch(b: int, device: torch.device, word_dim: int = 384) -> dict[str, torch
 
 
 def bench_training(config: str, steps: int, device: torch.device) -> float:
-    from pgr2m.evaluator import EVALUATOR_CONFIGS, TextMotionEvaluator, evaluator_step, with_text_dims
+    from pgr2m.evaluator import EVALUATOR_CONFIGS, TextMotionEvaluator, with_text_dims
+    from pgr2m.evaluator_training import evaluator_step
 
     model = TextMotionEvaluator(with_text_dims(EVALUATOR_CONFIGS[config], 384, 0)).to(device).train()
     opt = torch.optim.Adam(model.parameters(), lr=1e-4)

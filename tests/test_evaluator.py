@@ -16,18 +16,15 @@ from pgr2m.errors import InputError
 from pgr2m.evaluator import (
     CHECKPOINT_KIND,
     EVALUATOR_CONFIGS,
-    POS_TAGS,
     Evaluator,
-    GloveText,
     MatchingSamples,
     TextMotionEvaluator,
     TokenFeatureText,
-    load_official_evaluator,
-    map_official_state_dict,
     matching_loss,
-    train_evaluator,
     with_text_dims,
 )
+from pgr2m.evaluator_official import POS_TAGS, GloveText, load_official_evaluator, map_official_state_dict
+from pgr2m.evaluator_training import train_evaluator
 from pgr2m.features import features_to_joints, joints_to_features
 from pgr2m.procedural import squat, walk, wave
 from pgr2m.text_encoder import HashedBagOfWords

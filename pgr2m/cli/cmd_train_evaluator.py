@@ -13,7 +13,7 @@ import argparse
 
 
 def _run(args: argparse.Namespace) -> int:
-    from ..evaluator import train_evaluator
+    from ..evaluator_training import train_evaluator
 
     result = train_evaluator(args.data, args.out, config=args.config, text_encoder=args.text_encoder,
                              steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed,

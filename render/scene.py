@@ -360,6 +360,29 @@ def _trail_mesh(path_xz: np.ndarray, color: Sequence[float], width: float = 0.02
     return pyrender.Mesh([prim])
 
 
+class _InsertionOrderedSet(set):
+    """A set that iterates in insertion order (the operations pyrender uses on its node sets)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._order: dict = {}
+
+    def add(self, item) -> None:
+        super().add(item)
+        self._order[item] = None
+
+    def remove(self, item) -> None:
+        super().remove(item)
+        del self._order[item]
+
+    def discard(self, item) -> None:
+        super().discard(item)
+        self._order.pop(item, None)
+
+    def __iter__(self):
+        return iter(list(self._order))
+
+
 class Stage:
     """One scene: figures, a floor under them all, lights, a camera; ``render(t, pose)`` → (H, W, 3)."""
 
@@ -379,6 +402,9 @@ class Stage:
         self.figures = list(figures)
         self.width, self.height = int(width), int(height)
         self.scene = pyrender.Scene(bg_color=[*config.background, 1.0], ambient_light=[config.ambient] * 3)
+        # pyrender keeps mesh nodes in a set and sorts them by node distance (equal here): draw in insertion order
+        # instead, so depth ties (a foot touching the floor) resolve the same way in every run
+        self.scene._mesh_nodes = _InsertionOrderedSet()
         allpos = np.concatenate([f.positions.reshape(-1, 3) for f in self.figures])
         lo, hi = allpos.min(0), allpos.max(0)
         center_xz = np.array([(lo[0] + hi[0]) / 2, (lo[2] + hi[2]) / 2])

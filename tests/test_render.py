@@ -15,6 +15,8 @@ import pytest
 if importlib.util.find_spec("pyrender") is None:  # not importorskip: importing it would load OpenGL too early
     pytest.skip("needs the render extra (pyrender)", allow_module_level=True)
 
+from pgr2m.cli import main  # noqa: E402
+from pgr2m.motion import Motion  # noqa: E402
 from pgr2m.render import (  # noqa: E402
     RenderConfig,
     StageConfig,
@@ -26,9 +28,6 @@ from pgr2m.render import (  # noqa: E402
 )
 from pgr2m.render.camera import project  # noqa: E402
 from pgr2m.render.compose import _build  # noqa: E402
-
-from pgr2m.cli import main  # noqa: E402
-from pgr2m.motion import Motion  # noqa: E402
 
 RED = (1.0, 0.0, 0.0)
 GREEN = (0.0, 0.9, 0.0)
@@ -230,3 +229,34 @@ def squat_still():
     m = squat(seconds=1.0)
     pos = np.repeat(m.positions[:1], 10, axis=0)
     return Motion(m.joint_names, m.parents, pos, m.fps)
+
+
+@pytest.mark.parametrize("mode", ["fixed", "follow", "orbit"])
+def test_every_camera_mode_keeps_every_joint_in_frame(mode):
+    from pgr2m.procedural import walk
+    from pgr2m.render import CameraConfig
+    from pgr2m.render.camera import camera_path
+
+    pts = walk(seconds=4.0, turn_deg=120.0).positions.astype(np.float64)  # (T, J, 3), travels ~4 m
+    cfg = CameraConfig(mode=mode, top_reserve=0.15, bottom_reserve=0.07)
+    poses = camera_path(pts, 320, 240, cfg)
+    assert poses.shape == (pts.shape[0], 4, 4)
+    for t in range(0, pts.shape[0], 7):
+        uv = project(pts[t], poses[t], cfg.yfov_deg, 320, 240)
+        assert np.isfinite(uv).all()
+        assert (uv[:, 0] >= 0).all() and (uv[:, 0] < 320).all()
+        assert (uv[:, 1] >= 0.15 * 240 - 1).all() and (uv[:, 1] < 0.93 * 240 + 1).all(), (
+            "overlaps the reserves"
+        )
+    if mode == "orbit":
+        eye = poses[:, :3, 3]
+        assert np.ptp(eye[:, 0]) > 1.0 and np.ptp(eye[:, 2]) > 1.0  # it goes round
+    if mode == "fixed":
+        assert np.allclose(poses, poses[:1])
+
+
+def test_unknown_backend_name_is_refused():
+    from pgr2m.render import BackendError, select_backend
+
+    with pytest.raises(BackendError, match="expected auto, egl or osmesa"):
+        select_backend("vulkan")

@@ -177,6 +177,7 @@ def train_evaluator(data: str | os.PathLike, out: str | os.PathLike, config: str
         val = None
     mean, std = train_data.mean, train_data.std
     pairs = _TrainingPairs(MatchingSamples(train_data, rng=random), text, mean, std)
+    torch.manual_seed(recipe.seed)  # the initial weights are a function of the seed too
     model = TextMotionEvaluator(cfg)
     extra = {"text": text.spec, "mean": mean.tolist(), "std": std.tolist(), "config_name": config,
              "data": str(Path(data).resolve()), "normalisation": train_data.normalisation}

@@ -294,3 +294,12 @@ def test_training_on_glove_inputs_reads_the_caption_tokens(tmp_path):
     assert isinstance(ev.text, GloveText) and (ev.config.word_dim, ev.config.pos_dim) == (300, 15)
     emb = ev.embed_texts(["a person walks"], [["a/DET", "person/NOUN", "walks/VERB"]])
     assert emb.shape == (1, 16) and np.isfinite(emb).all()
+
+
+def test_resumed_training_matches_an_uninterrupted_run(tmp_path):
+    data = write_dataset(tmp_path / "d", names=["walk_s", "wave_a", "squat_a", "wave_s", "walk_a"])
+    train_evaluator(data, tmp_path / "full", config="tiny", steps=12, progress=False)
+    train_evaluator(data, tmp_path / "part", config="tiny", steps=6, progress=False)
+    train_evaluator(data, tmp_path / "part", config="tiny", steps=12, resume=True, progress=False)
+    full = (tmp_path / "full" / "last" / "model.safetensors").read_bytes()
+    assert (tmp_path / "part" / "last" / "model.safetensors").read_bytes() == full

@@ -4,7 +4,7 @@
 
 Random features (batch 32, lengths 40–196 frames) and random 384-d token features (12–20 tokens, the MiniLM
 width) stand in for data; the numbers depend only on the shapes. The small config's training length in
-:func:`pgr2m.evaluator.train_evaluator` (3000 steps) was sized from these numbers.
+:func:`pgr2m.evaluator_training.train_evaluator` (2000 steps) was sized from these numbers.
 """
 
 from __future__ import annotations

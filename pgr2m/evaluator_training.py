@@ -92,14 +92,14 @@ def evaluator_step(model: nn.Module, batch: dict[str, torch.Tensor], step: int) 
 
 
 #: paper: Guo et al. train with Adam at 1e-4, batch 32 [belief]; the step count is ours (no epoch schedule
-#: here). small: sized for the Bandai Namco train split on a 2-core CPU (about an hour). tiny: tests.
+#: here). small: sized for the Bandai Namco train split on a shared 2-core CPU (about an hour). tiny: tests.
 TRAIN_CONFIGS: dict[str, TrainConfig] = {
     "paper": TrainConfig(steps=100_000, batch_size=32, lr=1e-4, betas=(0.9, 0.999), weight_decay=0.0,
                          warmup_steps=0, milestones=(), eval_every=2000, log_every=100,
                          checkpoint_every=2000, seed=123),
-    "small": TrainConfig(steps=3000, batch_size=32, lr=3e-4, betas=(0.9, 0.999), weight_decay=0.0,
-                         warmup_steps=100, milestones=(2400,), gamma=0.3, eval_every=500, log_every=25,
-                         checkpoint_every=500, seed=123),
+    "small": TrainConfig(steps=2000, batch_size=32, lr=3e-4, betas=(0.9, 0.999), weight_decay=0.0,
+                         warmup_steps=100, milestones=(1600,), gamma=0.3, eval_every=250, log_every=25,
+                         checkpoint_every=250, seed=123),
     "tiny": TrainConfig(steps=30, batch_size=4, lr=1e-2, betas=(0.9, 0.999), weight_decay=0.0,
                         warmup_steps=0, milestones=(), eval_every=15, log_every=5, checkpoint_every=15, seed=0),
 }

@@ -283,9 +283,9 @@ class Reconstructor:
         return out
 
 
-def evaluate_generation(evaluator, samples, generator: Generator | Reconstructor, *, protocol: EvalProtocol = PAPER_PROTOCOL,
-                        repeats: int | None = None, mm: bool = False, seed: int = 0, max_batches: int | None = None,
-                        progress: bool = False) -> GenerationEval:
+def evaluate_generation(evaluator, samples, generator: Generator | Reconstructor, *,
+                        protocol: EvalProtocol = PAPER_PROTOCOL, repeats: int | None = None, mm: bool = False,
+                        seed: int = 0, max_batches: int | None = None, progress: bool = False) -> GenerationEval:
     """Run ``generator`` over ``samples`` (:class:`pgr2m.evaluator.MatchingSamples`, the test split) with the
     reference protocol and score it with ``evaluator`` (:class:`pgr2m.evaluator.Evaluator`).
 

@@ -18,10 +18,17 @@ import tempfile
 import time
 
 
-def _inner(backend: str, frames: int, e2e: bool) -> dict:
-    from pgr2m.render import RenderConfig, StageConfig, Track, render_frames, render_to_file, select_backend
+def _rate(frames) -> tuple[float, float]:
+    """(frames/s wall clock, CPU ms per frame over all threads) after the first frame (scene build, shaders)."""
+    next(frames)
+    t0, c0 = time.perf_counter(), time.process_time()
+    n = sum(1 for _ in frames)
+    return n / (time.perf_counter() - t0), 1000 * (time.process_time() - c0) / n
 
+
+def _inner(backend: str, frames: int, e2e: bool) -> dict:
     from pgr2m.procedural import walk, wave
+    from pgr2m.render import RenderConfig, StageConfig, Track, render_frames, render_to_file, select_backend
 
     select_backend(backend)
     out: dict = {"backend": backend, "fps": {}}
@@ -29,18 +36,9 @@ def _inner(backend: str, frames: int, e2e: bool) -> dict:
     for w, h in ((640, 480), (1280, 720)):
         for shadows in (False, True):
             cfg = RenderConfig(w, h, stage=StageConfig(shadows=shadows), captions=False, timeline=False)
-            it = render_frames([Track(one)], cfg)
-            next(it)  # scene build, first frame (shader compile)
-            t0 = time.perf_counter()
-            n = sum(1 for _ in it)
-            dt = time.perf_counter() - t0
-            out["fps"][f"{w}x{h}{' shadows' if shadows else ''}"] = n / dt
+            out["fps"][f"{w}x{h}{' shadows' if shadows else ''}"] = _rate(render_frames([Track(one)], cfg))
         cfg = RenderConfig(w, h, stage=StageConfig(shadows=True))
-        it = render_frames([Track(one, "walk")], cfg)
-        next(it)
-        t0 = time.perf_counter()
-        n = sum(1 for _ in it)
-        out["fps"][f"{w}x{h} shadows+overlay"] = n / (time.perf_counter() - t0)
+        out["fps"][f"{w}x{h} shadows+overlay"] = _rate(render_frames([Track(one, "walk")], cfg))
     if e2e:
         a, b = walk(seconds=10.0), wave(seconds=10.0)
         with tempfile.TemporaryDirectory() as tmp:
@@ -66,6 +64,9 @@ def main() -> None:
     if args.inner:
         print(json.dumps(_inner(args.inner, args.frames, not args.no_e2e)))
         return
+    print(
+        f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs (the targets assume an idle machine)"
+    )
     for backend in args.backends:
         env = {k: v for k, v in os.environ.items() if k != "PYOPENGL_PLATFORM"}
         cmd = [sys.executable, __file__, "--inner", backend, "--frames", str(args.frames)]
@@ -76,8 +77,8 @@ def main() -> None:
             print(f"{backend}: failed: {proc.stderr.strip().splitlines()[-1:]}")
             continue
         res = json.loads(proc.stdout.strip().splitlines()[-1])
-        for key, fps in res["fps"].items():
-            print(f"{backend:7s} {key:26s} {fps:6.1f} frames/s")
+        for key, (fps, cpu) in res["fps"].items():
+            print(f"{backend:7s} {key:26s} {fps:6.1f} frames/s  ({cpu:5.1f} CPU-ms/frame)")
         if "e2e_s" in res:
             print(
                 f"{backend:7s} 10 s two-figure MP4 640x480 {res['e2e_s']:6.1f} s end to end "

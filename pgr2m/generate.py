@@ -155,19 +155,16 @@ class TextToMotionModel:
 
 
 def _recorded_path(extra: dict, key: str, folder: Path) -> Path:
-    """A component path recorded in a checkpoint: absolute, or relative to the checkpoint's run folder."""
+    """A component recorded in a checkpoint: first relative to the run (runs moved together), then absolute."""
     if key not in extra:
         raise InputError(f"{folder}: checkpoint does not record its {key!r} (expected a pgr2m training run)")
-    p = Path(extra[key])
-    if p.is_absolute() and p.exists():
-        return p
-    for root in (folder, folder.parent, folder.parent.parent):
-        if (root / p).exists():
-            return root / p
     rel = extra.get(f"{key}_relative")
-    if rel and (folder.parent / rel).exists():
-        return folder.parent / rel
-    raise InputError(f"{folder}: its {key} {p} no longer exists; move runs together or retrain")
+    if rel and (folder.parent / rel).exists():        # folder = RUN/best or RUN/last; rel is relative to RUN
+        return (folder.parent / rel).resolve()
+    p = Path(extra[key])
+    if p.exists():
+        return p
+    raise InputError(f"{folder}: its {key} {p} no longer exists; keep runs together (or retrain)")
 
 
 @dataclass(frozen=True)

@@ -121,3 +121,18 @@ def test_edit_cli_span_edit_and_instruction(runs, tmp_path, capsys):
     assert main(["edit", str(src), "--model", str(runs["refine"]), "--instruction", "do a backflip",
                  "--out", str(out)]) == 2
     assert "no editing rule" in capsys.readouterr().err
+
+
+def test_runs_moved_together_still_load(runs, tmp_path):
+    import shutil
+
+    moved = tmp_path / "moved"
+    for name in ("tok", "base", "refine"):
+        shutil.copytree(runs["tmp"] / name, moved / name)
+    shutil.rmtree(runs["tmp"] / "tok")                        # the recorded absolute paths are gone …
+    try:
+        model = TextToMotionModel.load(moved / "refine")      # … the relative ones still resolve
+        assert model.sources["tokenizer"].startswith(str(moved))
+        assert model.sources["base"].startswith(str(moved))
+    finally:
+        shutil.copytree(moved / "tok", runs["tmp"] / "tok")

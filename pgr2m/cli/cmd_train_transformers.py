@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import logging
+import os
 import random
 from pathlib import Path
 
@@ -245,7 +246,9 @@ def run(args: argparse.Namespace) -> int:
     recipe = dataclasses.replace(recipe, **{k: v for k, v in (("steps", args.steps), ("batch_size", args.batch_size),
                                                               ("lr", args.lr), ("seed", args.seed))
                                             if v is not None})
+    out_dir = Path(args.out).resolve()
     extra = {"data": str(Path(args.data).resolve()), "tokenizer": str(tok_dir.resolve()), "fps": FPS,
+             "tokenizer_relative": os.path.relpath(tok_dir.resolve(), out_dir),
              "pose_convention": convention, "config_name": args.config}
     if kind == "base":
         encoder = make_text_encoder(args.text_encoder, args.config)
@@ -268,7 +271,7 @@ def run(args: argparse.Namespace) -> int:
                                   num_stages=tc.num_stages, codebook_size=tc.codebook_size)
         model = RefineTransformer(cfg)
         model.init_pose_embedding(base, freeze=True)
-        extra.update(base=str(base_dir.resolve()))
+        extra.update(base=str(base_dir.resolve()), base_relative=os.path.relpath(base_dir.resolve(), out_dir))
         residual_from = tokenizer
     mk = lambda d, s: TransformerSamples(d, encoder, cfg.cond_len, cfg.use_keywords, cfg.max_tokens,  # noqa: E731
                                          residual_from, convention, s, tok_norm)

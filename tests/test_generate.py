@@ -85,3 +85,19 @@ def test_errors_are_input_errors(pipeline):
         generate("walk", tiny_pipeline(refine=False))
     base_only = generate("walk", tiny_pipeline(refine=False), backend="como", seconds=0.4)[0]
     assert base_only.positions.shape[0] == 8
+
+
+def test_keyword_prefix_conditions_a_keyword_model():
+    torch.manual_seed(1)
+    tok = Tokenizer(tokenizer_config("tiny"))
+    base = BaseTransformer(dataclasses.replace(BASE_CONFIGS["tiny"], use_keywords=True))
+    f = tok.config.feature_dim
+    model = TextToMotionModel(tokenizer=tok, base=base, text_encoder=HashedBagOfWords(16), mean=np.zeros(f),
+                              std=np.full(f, 0.05))
+    plain = generate("a person kicks", model, backend="como", seconds=1.0, greedy=True)[0]
+    kw = generate("a person kicks", model, backend="como", seconds=1.0, greedy=True,
+                  keywords=[["right leg swings forward", "angry"]])[0]
+    assert kw.metadata["keywords"] == ["right leg swings forward", "angry"]
+    assert not np.array_equal(plain.positions, kw.positions)
+    with pytest.raises(InputError, match="keyword lists"):
+        generate(["a", "b"], model, backend="como", keywords=[["x"]])

@@ -2,8 +2,8 @@
 bar.
 
 Sizes scale with the frame height so that captions stay legible from 120 to 1080 lines. Text is drawn on a
-translucent panel so that it reads over the floor and the figures alike. Pillow's bundled FreeType font is
-used, so no system font is needed and output is the same on every machine.
+translucent panel so that it reads over the floor and the figures alike. The font is DejaVu Sans (matplotlib's
+copy, from the render extra, else the system's), with Pillow's own font as the last resort.
 """
 
 from __future__ import annotations
@@ -41,11 +41,29 @@ class OverlaySpec:
     legend: Sequence[tuple[str, tuple[float, float, float]]] = field(default=())
 
 
+def _font_file() -> str | None:
+    """DejaVu Sans (has ², –, “ ” …): matplotlib's copy (part of the render extra), else the system's."""
+    import os
+
+    candidates = []
+    try:
+        import matplotlib
+
+        candidates.append(os.path.join(matplotlib.get_data_path(), "fonts", "ttf", "DejaVuSans.ttf"))
+    except ImportError:
+        pass
+    candidates.append("/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf")
+    return next((c for c in candidates if os.path.isfile(c)), None)
+
+
 @lru_cache(maxsize=16)
 def font(px: int):
     from PIL import ImageFont
 
-    return ImageFont.load_default(size=max(int(px), 8))
+    path = _font_file()
+    if path is not None:
+        return ImageFont.truetype(path, size=max(int(px), 8))
+    return ImageFont.load_default(size=max(int(px), 8))  # Pillow's own font lacks some glyphs (²)
 
 
 def _rgb255(c: Sequence[float], a: int = 255) -> tuple[int, int, int, int]:

@@ -44,6 +44,8 @@ _T2M_RADIUS = {
     "left_wrist": 0.036, "right_wrist": 0.036,
 }  # fmt: skip
 _HEAD_RADIUS = 0.1
+_GL_CLAMP_TO_BORDER = 0x812D
+_GL_FLOAT = 0x1406
 _pyrender_renderer = None  # pyrender.renderer, once imported (after the back end is chosen)
 
 
@@ -272,8 +274,8 @@ class Figure:
 
 
 def _key_light(pyrender, intensity: float, extent: float, size: int):
-    """A directional light whose shadow map just covers the floor (``extent`` m from the centre): pyrender's
-    default spans twice the scene's diagonal, which wastes three quarters of the map's texels."""
+    """A directional light whose shadow map covers the figures (``extent`` m from the scene's centre) rather
+    than pyrender's default of twice the scene's diagonal, which would waste most texels on empty floor."""
 
     class KeyLight(pyrender.DirectionalLight):
         def _get_shadow_camera(self, scene_scale):
@@ -282,7 +284,11 @@ def _key_light(pyrender, intensity: float, extent: float, size: int):
             )
 
         def _generate_shadow_texture(self, size_=None):
-            super()._generate_shadow_texture(size)
+            # clamp to the border (depth 1: lit) so the floor beyond the map is not shadowed
+            border = pyrender.Sampler(wrapS=_GL_CLAMP_TO_BORDER, wrapT=_GL_CLAMP_TO_BORDER)
+            self.shadow_texture = pyrender.Texture(
+                width=size, height=size, source_channels="D", data_format=_GL_FLOAT, sampler=border
+            )
 
     return KeyLight(color=np.ones(3), intensity=intensity)
 
@@ -291,31 +297,40 @@ def _faces(prim) -> int:
     return int(prim.indices.shape[0] if prim.indices is not None else prim.positions.shape[0] // 3)
 
 
-def _checker_floor(center_xz: np.ndarray, half: float, config: StageConfig):
-    """A square textured quad at y = 0 around ``center_xz``, ``half`` metres each side, tiles aligned to 0."""
+def _checker_floor(center_xz: np.ndarray, half: float, clear: float, config: StageConfig):
+    """A square quad at y = 0 around ``center_xz`` (``half`` m each side), checker tiles aligned to the world
+    grid, fading out (alpha) from ``clear`` m off the centre to the edge, so no floor edge is ever seen."""
     import pyrender
 
     tile = config.floor_tile_m
+    k = 8  # texels per tile: crisp tiles up close (nearest), mipmaps far away, a smooth fade
+    n = int(np.ceil(2 * half / tile))
     x0 = np.floor((center_xz[0] - half) / tile) * tile
     z0 = np.floor((center_xz[1] - half) / tile) * tile
-    n = int(np.ceil(2 * half / tile)) + 1
     size = n * tile
-    ij = np.add.outer(np.arange(n), np.arange(n)) + int(round(x0 / tile)) + int(round(z0 / tile))
+    idx = np.arange(n * k) // k
+    parity = (np.add.outer(idx, idx) + int(round(x0 / tile)) + int(round(z0 / tile))) % 2
     a, b = (np.array(c) for c in config.floor_colors)
-    img = np.where((ij % 2 == 0)[..., None], a, b)
-    img = (img * 255).round().astype(np.uint8)
-    img = np.concatenate(
-        [img, np.full(img.shape[:2] + (1,), 255, np.uint8)], -1
-    )  # RGBA: rows stay 4-byte aligned
-    sampler = pyrender.Sampler(magFilter=9728, minFilter=9728)  # GL_NEAREST: crisp tiles
+    rgb = np.where((parity == 0)[..., None], a, b)
+    c = (np.arange(n * k) + 0.5) / k * tile - size / 2  # texel centres, metres from the quad's centre
+    dist = np.sqrt(np.add.outer(c**2, c**2))
+    fade = np.clip((dist - clear) / max(size / 2 - clear, 1e-3), 0.0, 1.0)
+    alpha = 1.0 - fade * fade * (3 - 2 * fade)  # smoothstep
+    img = np.concatenate([rgb, alpha[..., None]], -1)
+    img = (img * 255).round().astype(np.uint8)  # RGBA: rows stay 4-byte aligned
+    sampler = pyrender.Sampler(magFilter=9728)  # GL_NEAREST up close; trilinear mipmaps far away
     tex = pyrender.Texture(source=img, source_channels="RGBA", sampler=sampler)
     mat = pyrender.MetallicRoughnessMaterial(
-        baseColorFactor=[1.0, 1.0, 1.0, 1.0], baseColorTexture=tex, metallicFactor=0.0, roughnessFactor=0.95
+        baseColorFactor=[1.0, 1.0, 1.0, 1.0],
+        baseColorTexture=tex,
+        metallicFactor=0.0,
+        roughnessFactor=0.95,
+        alphaMode="BLEND",
     )
     pos = np.array(
         [[x0, 0, z0], [x0 + size, 0, z0], [x0 + size, 0, z0 + size], [x0, 0, z0 + size]], np.float32
     )
-    # texture row i ↔ x index, column j ↔ z index (the pattern is symmetric, only the parity matters)
+    # texture rows run along x, columns along z; the pattern and the fade are symmetric about the centre
     uv = np.array([[0, 0], [0, 1], [1, 1], [1, 0]], np.float32)
     prim = pyrender.Primitive(
         positions=pos,
@@ -408,9 +423,10 @@ class Stage:
         allpos = np.concatenate([f.positions.reshape(-1, 3) for f in self.figures])
         lo, hi = allpos.min(0), allpos.max(0)
         center_xz = np.array([(lo[0] + hi[0]) / 2, (lo[2] + hi[2]) / 2])
-        half = max(hi[0] - lo[0], hi[2] - lo[2]) / 2 + 2.0
+        reach = float(np.hypot(hi[0] - lo[0], hi[2] - lo[2])) / 2  # the figures' radius on the floor
+        half = reach + 9.0
         self._centre = (lo + hi) / 2
-        self.scene.add(_checker_floor(center_xz, half, config))
+        self.scene.add(_checker_floor(center_xz, half, reach + 1.5, config))
         for fig in self.figures:
             for node in fig.nodes:
                 self.scene.add_node(node)
@@ -419,7 +435,7 @@ class Stage:
                 if trail is not None:
                     self.scene.add(trail)
         # key light from above front-left: shadows fall behind-right of the figures; a weak fill at the camera
-        key = _key_light(pyrender, config.key_light, half * np.sqrt(2.0) + 0.3, config.shadow_map)
+        key = _key_light(pyrender, config.key_light, reach + 1.5, config.shadow_map)
         self.scene.add(key, pose=_look_dir(np.array([-0.45, -1.0, -0.55])))
         # the fill is a point light at the camera (a directional one would cost a second shadow map)
         self.fill = pyrender.PointLight(color=np.ones(3), intensity=0.0)

@@ -188,3 +188,83 @@ def test_workers_make_the_same_bytes_as_one_process(tmp_path):
     serial = {r.name: r.outputs for r in run_recipe(recipe_path, tmp_path / "a")}
     parallel = {r.name: r.outputs for r in run_recipe(recipe_path, tmp_path / "b", workers=2)}
     assert serial == parallel
+
+
+def _fake_models(monkeypatch, calls):
+    """Stand-ins for a trained model: generation returns procedural clips, editing lifts the arms in a span."""
+    import numpy as np
+
+    import pgr2m.edit
+    import pgr2m.generate
+    import pgr2m.recipe as recipe_mod
+    from pgr2m.procedural import squat, wave
+
+    monkeypatch.setattr(recipe_mod, "_resolve_model", lambda value, base, where, problems: str(base / value))
+    monkeypatch.setattr(recipe_mod, "_model_digest", lambda path: "0" * 64)
+    monkeypatch.setattr(recipe_mod, "_model", lambda path: "MODEL")
+
+    def generate(texts, model, backend="pgr2m", seconds=None, seed=0, **kw):
+        calls.append(("generate", texts[0], backend, seed, seconds))
+        clip = wave(seconds=seconds or 1.0) if backend == "pgr2m" else squat(seconds=seconds or 1.0)
+        return [clip.with_metadata(text=texts[0], backend=backend, seed=seed, model_hash="f" * 64)]
+
+    class Report:
+        frame_start, frame_stop = 4, 12
+
+        def summary(self):
+            return "frames 4:12"
+
+    def edit(source, model, frames=None, changes=(), instruction=None, text=None, residual="refine", seed=0):
+        calls.append(("edit", frames, instruction, residual, seed))
+        pos = source.positions.copy()
+        pos[frames[0] : frames[1], 20:22, 1] += 0.2
+        after = source.__class__(
+            source.joint_names, source.parents, pos, source.fps, metadata=source.metadata
+        )
+        return type("R", (), {"motion": after, "reconstruction": source, "report": Report()})()
+
+    monkeypatch.setattr(pgr2m.generate, "generate", generate)
+    monkeypatch.setattr(pgr2m.edit, "edit", edit)
+    return np
+
+
+def test_generation_and_edit_jobs_run_through_the_model_interfaces(tmp_path, monkeypatch):
+    calls: list = []
+    _fake_models(monkeypatch, calls)
+    r = tmp_path / "gen.toml"
+    r.write_text("""
+[defaults]
+model = "run"
+size = "160x120"
+seconds = 1.0
+seed = 7
+
+[[job]]
+name = "cmp"
+prompt = "the soccer player kicks the ball."
+backends = ["como", "pgr2m"]
+outputs = ["mp4"]
+
+[[job]]
+name = "bow-edit"
+prompt = "this person bends forward as if to bow."
+highlight = ["arms"]
+outputs = ["png", "mp4"]
+  [job.edit]
+  frames = "4:12"
+  instruction = "the hands are placed slightly closer to the body"
+  seed = 3
+""")
+    results = run_recipe(r, tmp_path / "out")
+    assert [x.status for x in results] == ["done", "done"]
+    assert ("generate", "the soccer player kicks the ball.", "como", 7, 1.0) in calls
+    assert ("generate", "the soccer player kicks the ball.", "pgr2m", 7, 1.0) in calls
+    assert ("edit", (4, 12), "the hands are placed slightly closer to the body", "refine", 3) in calls
+    manifest = json.loads((tmp_path / "out" / "manifest.json").read_text())
+    assert manifest["jobs"]["cmp"]["seeds"] == [7, 7]
+    assert manifest["jobs"]["cmp"]["model_hashes"] == ["f" * 64]
+    assert manifest["jobs"]["bow-edit"]["edit"] == "frames 4:12"
+    assert (tmp_path / "out" / "bow-edit" / "bow-edit.mp4").is_file()
+    # the seed is part of the input key: a new seed remakes the outputs
+    r.write_text(r.read_text().replace("seed = 7", "seed = 8"))
+    assert [x.status for x in run_recipe(r, tmp_path / "out")] == ["done", "done"]

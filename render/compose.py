@@ -45,13 +45,14 @@ __all__ = [
 ]
 
 LAYOUTS = ("grid", "overlay", "filmstrip")
+# figure colours, in track order; none is close to the red of highlighted (edited) parts
 PALETTE = (
     (0.30, 0.52, 0.80),
-    (0.93, 0.55, 0.18),
-    (0.30, 0.68, 0.40),
-    (0.60, 0.42, 0.75),
-    (0.80, 0.35, 0.55),
-    (0.45, 0.45, 0.45),
+    (0.36, 0.68, 0.42),
+    (0.60, 0.46, 0.78),
+    (0.93, 0.70, 0.25),
+    (0.35, 0.70, 0.72),
+    (0.50, 0.50, 0.52),
 )
 
 

@@ -141,7 +141,9 @@ def draw_overlay(frame: np.ndarray, spec: OverlaySpec) -> np.ndarray:
         scale = (x1 - x0) / (spec.num_frames - 1)
         if spec.span is not None:
             a, b = spec.span
-            draw.rectangle((x0 + a * scale, y0, x0 + max(b - 1, a) * scale, y1), fill=(235, 80, 50, 230))
+            draw.rectangle(
+                (x0 + a * scale, y0, x0 + max(b - 1, a) * scale, y1), fill=(235, 41, 41, 235)
+            )  # the highlight red
         head = x0 + spec.frame * scale
         r = bar_h * 0.9
         draw.ellipse(

@@ -94,7 +94,7 @@ class FigureStyle:
 
     color: tuple[float, float, float] = (0.30, 0.52, 0.80)
     highlight: frozenset[str] = frozenset()
-    highlight_color: tuple[float, float, float] = (0.95, 0.30, 0.20)
+    highlight_color: tuple[float, float, float] = (0.92, 0.16, 0.16)
     alpha: float = 1.0
     trail: bool = False
 

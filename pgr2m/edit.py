@@ -10,8 +10,9 @@
    source; **inside** it re-predicted by the Refine Transformer, stage by stage, conditioned on the edited pose
    codes, the text and the kept codes. ``"keep"`` reuses the source residuals everywhere; ``"drop"`` decodes the
    pose codes alone, as the official notebook does (reference §5.2 step 6);
-4. decode both the source codes and the edited codes; the report says how far joints moved inside vs outside
-   the span (the decoder is convolutional, so a little motion leaks across the span edges).
+4. decode both the source codes and the edited codes; the report says how far the root-relative pose moved
+   inside vs outside the span (the decoder is convolutional, so a little leaks across the span edges) and,
+   separately, the root drift (the root path integrates velocities, so a change carries on after the span).
 
 The source goes through the HumanML3D feature process, so the result is on the canonical T2M skeleton,
 starting at the origin and facing +Z, at the model's 20 fps, and at most the model's longest motion.
@@ -190,15 +191,17 @@ class EditReport:
     frame_stop: int
     pose_codes_changed: int       # (frame, category) pairs whose code changed
     residual_codes_changed: int   # (stage, frame) pairs whose code changed (0 outside the span by design)
-    moved_inside_m: float         # mean joint displacement edited vs source reconstruction, inside the span
+    moved_inside_m: float         # mean root-relative joint displacement, edited vs reconstruction, in the span
     moved_outside_m: float        # … outside the span
-    max_outside_m: float
+    max_outside_m: float          # largest per-frame mean outside the span
+    root_drift_m: float           # largest root displacement (the root path is integrated: it carries past the span)
 
     def summary(self) -> str:
         return (f"frames {self.frame_start}:{self.frame_stop} (pose-code frames {self.token_start}:"
                 f"{self.token_stop}): {self.pose_codes_changed} pose codes and {self.residual_codes_changed} "
-                f"residual codes changed; joints moved {self.moved_inside_m:.3f} m inside the span, "
-                f"{self.moved_outside_m:.3f} m outside (max {self.max_outside_m:.3f} m)")
+                f"residual codes changed; the pose moved {self.moved_inside_m:.3f} m inside the span, "
+                f"{self.moved_outside_m:.3f} m outside (max {self.max_outside_m:.3f} m); "
+                f"root drift {self.root_drift_m:.3f} m")
 
 
 class EditResult(NamedTuple):
@@ -270,14 +273,16 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel, *, frames: tupl
     src_res = None if residual == "drop" else codes.residual
     before = decode_codes(model, codes.pose, src_res)
     after = decode_codes(model, pose, res)
-    d = np.linalg.norm(after - before, axis=-1).mean(-1)                        # (T,) mean over joints
+    local = (after - after[:, :1]) - (before - before[:, :1])                   # root-relative pose change
+    d = np.linalg.norm(local, axis=-1).mean(-1)                                  # (T,) mean over joints
+    drift = float(np.linalg.norm(after[:, 0] - before[:, 0], axis=-1).max())
     fa, fb = ta * MODEL_STRIDE, tb * MODEL_STRIDE
     out_mask = np.ones(d.shape[0], dtype=bool)
     out_mask[fa:fb] = False
     report = EditReport(ta, tb, fa, fb, int((new_bins != bins).sum()),
                         0 if res is None else int((res != codes.residual).sum()),
                         float(d[fa:fb].mean()), float(d[out_mask].mean()) if out_mask.any() else 0.0,
-                        float(d[out_mask].max()) if out_mask.any() else 0.0)
+                        float(d[out_mask].max()) if out_mask.any() else 0.0, drift)
     meta = dict(source.metadata) if isinstance(source, Motion) else {"text": codes.text}
     meta.update(edit={"frames": [fa, fb], "changes": [list(map(lambda v: v if v is None else int(v), c))
                                                        for c in todo],

@@ -508,6 +508,8 @@ def load_recipe(path: str | os.PathLike) -> Recipe:
             problems.append(f"{where}: {len(labels)} labels for {len(tracks)} tracks")
         options = {k: raw.get(k, defaults.get(k)) for k in _SHARED if k in raw or k in defaults}
         options.setdefault("outputs", ["mp4"])
+        if options["outputs"] == []:
+            problems.append(f"{where}: outputs is empty; expected any of {', '.join(OUTPUT_KINDS)}")
         if options.get("layout") == "filmstrip" and any(o in MOVIE_KINDS for o in options["outputs"]):
             problems.append(
                 f"{where}: the filmstrip layout is a still; its outputs can be png/filmstrip and "
@@ -794,10 +796,18 @@ def run_job(job: Job, out: str | os.PathLike, force: bool = False) -> JobResult:
             }
         ),
         "seconds": round(time.perf_counter() - t0, 3),
+        "render_backend": _backend_name(),
         **facts,
     }
     write_text_atomic(record_path, json.dumps(record, indent=2, sort_keys=True) + "\n")
     return JobResult(job.name, "done", outputs, record)
+
+
+def _backend_name() -> str | None:
+    from .render import current_backend
+
+    backend = current_backend()
+    return backend.name if backend else None
 
 
 def _worker_init() -> None:
@@ -825,14 +835,11 @@ def write_manifest(recipe: Recipe, out: str | os.PathLike) -> Path:
                 jobs[job.name] = json.loads(p.read_text())
             except json.JSONDecodeError:
                 continue
-    from .render import current_backend
-
-    backend = current_backend()
     manifest = {
         "recipe": {"name": recipe.name, "path": str(recipe.path), "sha256": recipe.sha256},
         "runner": RUNNER_VERSION,
         "packages": _package_versions(),
-        "render_backend": backend.name if backend else None,
+        "render_backend": _backend_name(),
         "jobs": jobs,
         "missing": [j.name for j in recipe.jobs if j.name not in jobs],
     }

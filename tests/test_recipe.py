@@ -86,6 +86,11 @@ outputs = ["mp4", "webm"]
   [[job.track]]
   procedural = "walk"
   prompt = "also a prompt"
+
+[[job]]
+name = "d"
+procedural = "walk"
+outputs = []
 """)
     out = tmp_path / "out"
     with pytest.raises(RecipeError) as info:
@@ -103,9 +108,10 @@ outputs = ["mp4", "webm"]
         "trained model",
         "webm",
         "exactly one source",
+        "outputs is empty",
     ):
         assert needle in text, f"{needle!r} not reported in:\n{text}"
-    assert len(info.value.problems) >= 11
+    assert len(info.value.problems) >= 12
     assert not out.exists()
     assert main(["recipe", "run", str(bad), "--out", str(out)]) == 2
 

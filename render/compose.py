@@ -27,7 +27,7 @@ from pgr2m.motion import Motion
 
 from .backend import select_backend
 from .camera import CameraConfig, camera_path, project
-from .overlay import Label, OverlaySpec, draw_overlay, draw_text_panel
+from .overlay import Label, OverlaySpec, draw_overlay, draw_text_panel, wrap_lines
 from .scene import Figure, FigureStyle, Stage, StageConfig
 
 __all__ = [
@@ -229,7 +229,9 @@ def _build(tracks: Sequence[Track], config: RenderConfig, caption: Sequence[str]
     ]
     points = np.concatenate(placed, axis=1)  # (n, N·J, 3)
     labels = config.layout == "grid" and any(tr.label for tr in tracks)
-    lines = len([c for c in caption if c]) + (1 if config.captions else 0)
+    lines = len(wrap_lines([c for c in caption if c], config.width, config.height)) + (
+        1 if config.captions else 0
+    )
     travel = max(float(np.ptp(p[:, 0, [0, 2]], axis=0).max()) for p in placed)
     poses, cam = _camera(config, points, fps, labels, lines, travel)
     stage = Stage(

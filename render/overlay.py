@@ -14,7 +14,7 @@ from functools import lru_cache
 
 import numpy as np
 
-__all__ = ["OverlaySpec", "Label", "draw_overlay", "draw_text_panel", "font"]
+__all__ = ["OverlaySpec", "Label", "draw_overlay", "draw_text_panel", "font", "wrap_lines", "caption_px"]
 
 
 @dataclass(frozen=True)
@@ -66,6 +66,29 @@ def font(px: int):
     return ImageFont.load_default(size=max(int(px), 8))  # Pillow's own font lacks some glyphs (²)
 
 
+def caption_px(height: int) -> int:
+    """Caption text size in pixels for a frame ``height`` lines tall."""
+    return max(int(height * 0.042), 9)
+
+
+def wrap_lines(lines: Sequence[str], width: int, height: int) -> list[str]:
+    """Caption lines broken at spaces so that each fits the frame's width (a long word stays whole)."""
+    f = font(caption_px(height))
+    room = width * 0.94 - caption_px(height)
+    out: list[str] = []
+    for line in lines:
+        words, cur = line.split(" "), ""
+        for word in words:
+            trial = f"{cur} {word}" if cur else word
+            if cur and f.getlength(trial) > room:
+                out.append(cur)
+                cur = word
+            else:
+                cur = trial
+        out.append(cur)
+    return out
+
+
 def _rgb255(c: Sequence[float], a: int = 255) -> tuple[int, int, int, int]:
     return (*(int(round(255 * float(v))) for v in c[:3]), a)
 
@@ -104,20 +127,30 @@ def draw_overlay(frame: np.ndarray, spec: OverlaySpec) -> np.ndarray:
     img = Image.fromarray(frame).convert("RGBA")
     layer = Image.new("RGBA", img.size, (0, 0, 0, 0))
     draw = ImageDraw.Draw(layer)
-    px = max(int(h * 0.042), 9)
+    px = caption_px(h)
     margin = max(h // 60, 3)
-    lines = [line for line in spec.caption if line]
+    lines = wrap_lines([line for line in spec.caption if line], w, h)
     if spec.show_time and spec.num_frames:
         lines.append(f"t = {spec.frame / spec.fps:5.2f} s / {spec.num_frames / spec.fps:.2f} s")
     below = margin  # first free line under the caption panel
     if lines:
         below = draw_text_panel(draw, (margin, margin), lines, px)[3] + margin
+    placed: list[tuple[float, float, float, float]] = []
     for label in spec.labels:
         if not np.all(np.isfinite(label.xy)):
             continue
-        x = float(np.clip(label.xy[0], 0, w))
-        y = float(np.clip(label.xy[1], below + px * 1.6, h))
+        lw = draw.textlength(label.text, font=font(px)) + 2 * max(px // 4, 2)
+        lh = px + 2 * max(px // 4, 2)
+        x = float(np.clip(label.xy[0], lw / 2, max(w - lw / 2, lw / 2)))  # keep the whole label inside
+        y = float(np.clip(label.xy[1], below + lh, h))
+        for _ in range(len(placed)):  # lift a label above any earlier one it would cover
+            if not any(
+                x - lw / 2 < b[2] and b[0] < x + lw / 2 and y - lh < b[3] and b[1] < y for b in placed
+            ):
+                break
+            y = min(b[1] for b in placed if x - lw / 2 < b[2] and b[0] < x + lw / 2) - 2
         box = draw_text_panel(draw, (x, y), [label.text], px, anchor_center=True)
+        placed.append(box)
         sw = max(px // 3, 3)
         draw.rectangle((box[0], box[3] - sw * 0.6, box[2], box[3]), fill=_rgb255(label.color))
     if spec.legend:

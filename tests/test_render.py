@@ -260,3 +260,14 @@ def test_unknown_backend_name_is_refused():
 
     with pytest.raises(BackendError, match="expected auto, egl or osmesa"):
         select_backend("vulkan")
+
+
+def test_long_captions_wrap_to_the_frame_and_keep_every_word():
+    from pgr2m.render.overlay import caption_px, font, wrap_lines
+
+    text = "frames 20:60 (pose-code frames 5:15): 40 pose codes and 30 residual codes changed inside the span"
+    lines = wrap_lines([text, "short"], 320, 240)
+    assert len(lines) > 2 and lines[-1] == "short"
+    assert " ".join(lines[:-1]) == text
+    f = font(caption_px(240))
+    assert all(f.getlength(line) <= 320 * 0.94 for line in lines)

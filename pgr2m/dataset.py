@@ -154,6 +154,10 @@ class TokenizerWindows(Dataset):
     def __len__(self) -> int:
         return len(self.names)
 
+    def reseed(self, seed: int) -> None:
+        """Restart the window-start draws (so validation sees the same windows every time)."""
+        self._rng.seed(seed)
+
     def __getitem__(self, i: int) -> tuple[torch.Tensor, torch.Tensor]:
         name = self.names[i]
         feats = self.ds.normalised(name)
@@ -209,6 +213,10 @@ class TextMotionSamples(Dataset):
 
     def __len__(self) -> int:
         return len(self.entries)
+
+    def reseed(self, seed: int) -> None:
+        """Restart the caption and crop draws (so validation sees the same items every time)."""
+        self._rng.seed(seed)
 
     def __getitem__(self, i: int) -> TextMotionItem:
         e = self.entries[i]

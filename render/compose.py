@@ -23,7 +23,7 @@ from typing import NamedTuple
 import numpy as np
 
 from pgr2m.errors import InputError
-from pgr2m.motion import Motion
+from pgr2m.motion import Motion, resample_positions
 
 from .backend import select_backend
 from .camera import CameraConfig, camera_path, project
@@ -40,7 +40,6 @@ __all__ = [
     "render_still",
     "render_filmstrip",
     "render_to_file",
-    "resample",
     "parse_span",
 ]
 
@@ -113,17 +112,6 @@ def parse_span(text: str) -> tuple[int, int]:
     return a, b
 
 
-def resample(motion: Motion, fps: float, num_frames: int) -> np.ndarray:
-    """Positions (num_frames, J, 3) at times i / fps by linear interpolation, holding the last pose."""
-    pos = motion.positions.astype(np.float64)
-    src = np.arange(num_frames) * motion.fps / fps
-    src = np.clip(src, 0, motion.num_frames - 1)
-    i0 = np.floor(src).astype(int)
-    i1 = np.minimum(i0 + 1, motion.num_frames - 1)
-    w = (src - i0)[:, None, None]
-    return pos[i0] * (1 - w) + pos[i1] * w
-
-
 def _check_tracks(tracks: Sequence[Track]) -> None:
     if not tracks:
         raise InputError("nothing to render: give at least one motion")
@@ -153,7 +141,7 @@ def _root_centre(pos: np.ndarray) -> np.ndarray:
 
 def _place(tracks: Sequence[Track], config: RenderConfig, fps: float, n: int) -> list[np.ndarray]:
     """Per-track positions (n, J, 3) placed on the shared floor for the grid or overlay layout."""
-    sampled = [resample(tr.motion, fps, n) for tr in tracks]
+    sampled = [resample_positions(tr.motion.positions.astype(np.float64), tr.motion.fps, fps, n) for tr in tracks]
     if config.layout == "overlay":
         allroot = np.concatenate([p[:, 0, [0, 2]] for p in sampled])
         centre = (allroot.min(0) + allroot.max(0)) / 2

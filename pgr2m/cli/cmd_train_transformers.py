@@ -129,9 +129,7 @@ class TransformerSamples(Dataset):
 
     def reseed(self, seed: int) -> None:
         """Restart the crop / caption / token-drop draws (validation sees the same items every time)."""
-        rng = getattr(self.samples, "_rng", None)       # TextMotionSamples' own crop/caption generator
-        if rng is not None:
-            rng.seed(seed)
+        self.samples.reseed(seed)
         self._rng.seed(seed + 1)
 
     def codes(self, name: str) -> np.ndarray:

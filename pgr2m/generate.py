@@ -81,6 +81,7 @@ class TextToMotionModel:
     mean: np.ndarray
     std: np.ndarray
     refine: RefineTransformer | None = None
+    como_tokenizer: Tokenizer | None = None  # the CoMo baseline's own decoder (S = 0), trained on its own
     fps: float = FPS
     pose_convention: str = "body"   # the pose parser convention the tokenizer was trained with
     model_hash: str = ""
@@ -108,6 +109,13 @@ class TextToMotionModel:
         if not self.model_hash:
             self.model_hash = _state_hash(self.tokenizer, self.base, self.refine)
 
+    def decoder_for(self, backend: str) -> Tokenizer:
+        """The tokenizer that decodes ``backend``'s codes: PGR²M's own, or for ``"como"`` the CoMo tokenizer when
+        the model has one (the paper's baseline), else PGR²M's decoder on pose codes alone ("Ours (Base)")."""
+        if backend == "como" and self.como_tokenizer is not None:
+            return self.como_tokenizer
+        return self.tokenizer
+
     @property
     def max_seconds(self) -> float:
         return self.base.config.max_tokens * MODEL_STRIDE / self.fps
@@ -120,7 +128,26 @@ class TextToMotionModel:
 
     @classmethod
     def load(cls, path: str | os.PathLike, map_location: str = "cpu") -> TextToMotionModel:
-        """Read a ``train refine`` run (tokenizer + base + refine) or a ``train base`` run (no refine)."""
+        """Read a ``train refine`` run (tokenizer + base + refine), a ``train base`` run (no refine), or a model
+        bundle: a folder with ``model.json`` naming its parts relative to itself, ``{"refine": "refine",
+        "como_tokenizer": "tokenizer-como"}`` (``como_tokenizer`` optional)."""
+        bundle = Path(path) / "model.json"
+        if bundle.exists():
+            import json
+
+            try:
+                parts = json.loads(bundle.read_text())
+                main_part = parts.get("refine") or parts["base"]
+            except (json.JSONDecodeError, KeyError, AttributeError) as exc:
+                raise InputError(f"{bundle}: expected {{\"refine\" or \"base\": …, \"como_tokenizer\": …}} "
+                                 f"({exc})") from None
+            model = cls.load(Path(path) / main_part, map_location=map_location)
+            if parts.get("como_tokenizer"):
+                como_path = resolve_run(Path(path) / parts["como_tokenizer"])
+                model.como_tokenizer = Tokenizer.from_checkpoint(como_path, map_location=map_location).eval()
+                model.sources["como_tokenizer"] = str(como_path)
+                model.model_hash = hashlib.sha256((model.model_hash + model_hash(como_path)).encode()).hexdigest()
+            return model
         folder = resolve_run(path)
         ck = load_checkpoint(folder, map_location=map_location)
         refine = None
@@ -205,9 +232,12 @@ def generate_codes(model: TextToMotionModel, texts: Sequence[str], seeds: Sequen
     return GeneratedCodes(sample.codes, residual, sample.lengths)
 
 
-def decode_codes(model: TextToMotionModel, pose: torch.Tensor, residual: torch.Tensor | None) -> np.ndarray:
-    """One motion's codes → joints (T, J, 3): pose (T′, 392), residual (S, T′) or None."""
-    feats = model.tokenizer.decode(pose[None].float(), None if residual is None else residual[None])[0]
+def decode_codes(model: TextToMotionModel, pose: torch.Tensor, residual: torch.Tensor | None,
+                 backend: str = "pgr2m") -> np.ndarray:
+    """One motion's codes → joints (T, J, 3): pose (T′, 392), residual (S, T′) or None, decoded by
+    ``model.decoder_for(backend)``."""
+    tok = model.decoder_for(backend)
+    feats = tok.decode(pose[None].float(), None if residual is None else residual[None])[0]
     feats = feats.cpu().numpy() * model.std + model.mean                 # de-normalise (T, F)
     return features_to_joints(feats)
 
@@ -249,9 +279,11 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
         for row, (i, k) in enumerate(chunk):
             tl = int(codes.lengths[row])
             res = None if codes.residual is None else codes.residual[row, :, :tl]
-            joints = decode_codes(model, codes.pose[row, :tl], res)
+            joints = decode_codes(model, codes.pose[row, :tl], res, backend)
+            decoder = ("como-tokenizer" if model.decoder_for(backend) is not model.tokenizer else
+                       "pgr2m-tokenizer" + (" (pose codes only)" if res is None else ""))
             out.append(Motion.from_joints(
-                joints, fps=model.fps, text=texts[i], seed=seed + k, backend=backend,
+                joints, fps=model.fps, text=texts[i], seed=seed + k, backend=backend, decoder=decoder,
                 model_hash=model.model_hash, tokens=tl, greedy=bool(greedy), temperature=float(temperature),
                 requested_seconds=seconds, keywords=list(keywords[i]) if keywords is not None else None))
     return out

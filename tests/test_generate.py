@@ -101,3 +101,22 @@ def test_keyword_prefix_conditions_a_keyword_model():
     assert not np.array_equal(plain.positions, kw.positions)
     with pytest.raises(InputError, match="keyword lists"):
         generate(["a", "b"], model, backend="como", keywords=[["x"]])
+
+
+def test_como_backend_decodes_with_the_como_tokenizer_when_present():
+    model = tiny_pipeline(refine=True)
+    plain = generate("wave", model, seconds=1.0, greedy=True, backend="como")[0]
+    assert plain.metadata["decoder"] == "pgr2m-tokenizer (pose codes only)"
+    torch.manual_seed(7)
+    model.como_tokenizer = Tokenizer(tokenizer_config("tiny", "como")).eval()
+    assert model.decoder_for("como") is model.como_tokenizer and model.decoder_for("pgr2m") is model.tokenizer
+    como = generate("wave", model, seconds=1.0, greedy=True, backend="como")[0]
+    ours = generate("wave", model, seconds=1.0, greedy=True, backend="pgr2m")[0]
+    assert como.metadata["decoder"] == "como-tokenizer" and ours.metadata["decoder"] == "pgr2m-tokenizer"
+    assert not np.allclose(como.positions, plain.positions)  # same pose codes, another decoder
+    # the CoMo decoder on the same pose codes: decoding them by hand gives the same joints
+    from pgr2m.generate import decode_codes
+
+    codes = generate_codes(model, ["wave"], [0], backend="como", tokens=5, greedy=True)
+    joints = decode_codes(model, codes.pose[0], None, "como")
+    assert np.allclose(joints, como.positions, atol=1e-6)

@@ -9,6 +9,7 @@ import pytest
 
 from pgr2m.checkpoint import save_checkpoint
 from pgr2m.cli import main
+from pgr2m.errors import InputError
 from pgr2m.features import features_to_joints, joints_to_features
 from pgr2m.generate import TextToMotionModel, generate
 from pgr2m.motion import Motion
@@ -136,3 +137,29 @@ def test_runs_moved_together_still_load(runs, tmp_path):
         assert model.sources["base"].startswith(str(moved))
     finally:
         shutil.copytree(moved / "tok", runs["tmp"] / "tok")
+
+
+def test_model_bundle_with_a_como_tokenizer(runs, tmp_path, capsys):
+    import json
+    import shutil
+
+    import torch
+
+    bundle = tmp_path / "bundle"
+    for name in ("tok", "base", "refine"):
+        shutil.copytree(runs["tmp"] / name, bundle / name)
+    torch.manual_seed(1)
+    cfg = tokenizer_config("tiny", "como")
+    save_checkpoint(bundle / "tok-como" / "best", Tokenizer(cfg), cfg, kind="tokenizer")
+    (bundle / "model.json").write_text(json.dumps({"refine": "refine", "como_tokenizer": "tok-como"}))
+    model = TextToMotionModel.load(bundle)
+    assert model.como_tokenizer is not None and model.como_tokenizer.config.num_stages == 0
+    assert model.refine is not None and model.sources["como_tokenizer"].startswith(str(bundle))
+    out = tmp_path / "gen"
+    assert main(["generate", "a person waves", "--model", str(bundle), "--backend", "como", "--seconds", "1",
+                 "--out", str(out)]) == 0
+    m = Motion.load(next(out.glob("*.npz")))
+    assert m.metadata["decoder"] == "como-tokenizer" and m.metadata["backend"] == "como"
+    (bundle / "model.json").write_text("{}")
+    with pytest.raises(InputError, match="model.json"):
+        TextToMotionModel.load(bundle)

@@ -40,7 +40,9 @@ log = logging.getLogger(__name__)
 WINDOW = 64  # training window in frames (paper Sec. IV-B: 64 frames, downsampled ×4 → 16 tokens)
 
 #: optimisation presets. ``paper``: the released recipe (reference §2.8). ``small``: sized by
-#: bench/bench_tokenizer.py to about an hour on a 2-core CPU. ``tiny``: tests.
+#: bench/bench_tokenizer.py to about an hour on a 2-core CPU (PGR²M 1.3 steps/s on one busy core → 4,000
+#: steps ≈ 51 min; CoMo 2.8 steps/s); its LR 2e-4 and earlier decay suit the 75× shorter schedule.
+#: ``tiny``: tests.
 TRAIN_CONFIGS: dict[str, TrainConfig] = {
     "paper": TrainConfig(),
     "small": TrainConfig(steps=4000, batch_size=64, lr=2e-4, warmup_steps=200, milestones=(3200,), gamma=0.1,

@@ -200,7 +200,7 @@ def test_tiny_overfit_loss_falls(backend):
         opt.zero_grad()
         out.loss.backward()
         opt.step()
-        first = float(out.recon_loss) if first is None else first
+        first = float(out.recon_loss.detach()) if first is None else first
     assert float(out.recon_loss) < 0.6 * first
 
 

@@ -135,11 +135,13 @@ class TokenizerWindows(Dataset):
     """Windows for tokenizer training: (motion (W, F) normalised float32, pose codes (W/4, P) float32).
 
     ``pose_codes(joints (T, 22, 3)) -> (T, P)`` is the parser (frame-rate codes); its output per clip is cached.
-    Windows start uniformly at random (reference §1.8); clips shorter than the window are skipped.
+    Windows start uniformly at random (reference §1.8); clips shorter than the window are skipped. With
+    ``seed=None`` the starts come from the global torch RNG, which training checkpoints, so a resumed run sees the
+    same windows as an uninterrupted one; with a seed they come from a private generator (fixed validation).
     """
 
     def __init__(self, dataset: MotionDataset, pose_codes: Callable[[np.ndarray], np.ndarray], window: int = 64,
-                 unit: int = 4, seed: int = 0) -> None:
+                 unit: int = 4, seed: int | None = 0) -> None:
         if window % unit:
             raise InputError(f"window {window} must be a multiple of {unit}")
         self.ds = dataset
@@ -149,20 +151,21 @@ class TokenizerWindows(Dataset):
         if not self.names:
             raise InputError(f"{dataset.root} ({dataset.split}): no clip has {window} frames or more")
         self._codes = lru_cache(maxsize=None)(lambda n: np.asarray(pose_codes(dataset.joints(n)), np.float32))
-        self._rng = random.Random(seed)
+        self._rng = random.Random(seed) if seed is not None else None
 
     def __len__(self) -> int:
         return len(self.names)
 
     def reseed(self, seed: int) -> None:
         """Restart the window-start draws (so validation sees the same windows every time)."""
-        self._rng.seed(seed)
+        self._rng = random.Random(seed)
 
     def __getitem__(self, i: int) -> tuple[torch.Tensor, torch.Tensor]:
         name = self.names[i]
         feats = self.ds.normalised(name)
         codes = self._codes(name)
-        start = self._rng.randint(0, feats.shape[0] - self.window)
+        hi = feats.shape[0] - self.window
+        start = self._rng.randint(0, hi) if self._rng is not None else int(torch.randint(0, hi + 1, ()))
         motion = feats[start : start + self.window]
         pose = codes[start : start + self.window : self.unit]  # frames s, s+4, …  (W/4, P)
         return torch.from_numpy(np.ascontiguousarray(motion)), torch.from_numpy(np.ascontiguousarray(pose))

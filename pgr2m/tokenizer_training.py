@@ -64,24 +64,6 @@ def pose_code_parser(convention: str = "body") -> Callable[[np.ndarray], np.ndar
     return codes
 
 
-def _resumable_windows(train_set, parser, window: int, unit: int, seed: int):
-    """The lead's :class:`pgr2m.dataset.TokenizerWindows`, but drawing each window start from the global torch
-    RNG (which the training loop checkpoints), so a resumed run sees the same windows as an uninterrupted one."""
-    from .dataset import TokenizerWindows
-
-    class Windows(TokenizerWindows):
-        def __getitem__(self, i: int) -> tuple[torch.Tensor, torch.Tensor]:
-            name = self.names[i]
-            feats = self.ds.normalised(name)  # (T, F)
-            codes = self._codes(name)  # (≥ T, P), one row per joint frame
-            start = int(torch.randint(0, feats.shape[0] - self.window + 1, ()))
-            motion = feats[start : start + self.window]  # (W, F)
-            pose = codes[start : start + self.window : self.unit]  # frames s, s+4, … (W/4, P)
-            return torch.from_numpy(np.ascontiguousarray(motion)), torch.from_numpy(np.ascontiguousarray(pose))
-
-    return Windows(train_set, pose_codes=parser, window=window, unit=unit, seed=seed)
-
-
 def tokenizer_step(model: torch.nn.Module, batch, step: int) -> StepOutput:
     """One training step's forward: batch = (motion (B, 64, F), pose (B, 16, P))."""
     motion, pose = batch
@@ -233,7 +215,7 @@ def train_tokenizer(data: str | os.PathLike, out: str | os.PathLike, config: str
                     progress: bool = True, model_config: TokenizerConfig | None = None,
                     train_config: TrainConfig | None = None) -> TrainResult:
     """Train a ``backend`` tokenizer of the named ``config`` on ``data``'s train split; validate on val."""
-    from .dataset import MotionDataset
+    from .dataset import MotionDataset, TokenizerWindows
 
     if config not in TRAIN_CONFIGS:
         raise InputError(f"tokenizer config {config!r} is unknown; expected one of {sorted(TRAIN_CONFIGS)}")
@@ -252,7 +234,7 @@ def train_tokenizer(data: str | os.PathLike, out: str | os.PathLike, config: str
     train_set = MotionDataset(data, "train", feature_dim=mcfg.feature_dim)
     val_set = MotionDataset(data, "val", feature_dim=mcfg.feature_dim)
     parser = pose_code_parser()
-    windows = _resumable_windows(train_set, parser, WINDOW, mcfg.factor, tcfg.seed)
+    windows = TokenizerWindows(train_set, pose_codes=parser, window=WINDOW, unit=mcfg.factor, seed=None)
     torch.manual_seed(tcfg.seed)
     model = Tokenizer(mcfg)
     val_cache: dict = {}

@@ -376,11 +376,14 @@ def format_table(results: Sequence[tuple[str, GenerationEval]], real: bool = Tru
 
 def model_generator(model, backend: str = "pgr2m", greedy: bool = False, temperature: float = 1.0,
                     max_length: int = PAPER_PROTOCOL.max_motion_length) -> Generator:
-    """A :class:`Generator` over a :class:`pgr2m.generate.TextToMotionModel`: codes → tokenizer decoder → the
-    model's de-normalisation (raw features), each motion decoded alone and cut to ``max_length`` frames."""
+    """A :class:`Generator` over a :class:`pgr2m.generate.TextToMotionModel`: codes → the backend's decoder
+    (``model.decoder_for``, as :func:`pgr2m.generate.decode_codes`) → the model's de-normalisation (raw
+    features), each motion decoded alone and cut to ``max_length`` frames."""
     import torch
 
     from .generate import generate_codes
+
+    decoder = model.decoder_for(backend)  # "como": the CoMo tokenizer when the model bundles one
 
     def run(texts: Sequence[str], seeds: Sequence[int]) -> list[np.ndarray]:
         codes = generate_codes(model, list(texts), list(seeds), backend=backend, greedy=greedy,
@@ -390,7 +393,7 @@ def model_generator(model, backend: str = "pgr2m", greedy: bool = False, tempera
             for row in range(len(texts)):
                 tl = int(codes.lengths[row])
                 res = None if codes.residual is None else codes.residual[row: row + 1, :, :tl]
-                feats = model.tokenizer.decode(codes.pose[row: row + 1, :tl].float(), res)[0].cpu().numpy()
+                feats = decoder.decode(codes.pose[row: row + 1, :tl].float(), res)[0].cpu().numpy()
                 out.append((feats * model.std + model.mean)[:max_length])
         return out
 

@@ -51,11 +51,8 @@ class DemoReport:
 
 
 def default_model_path() -> Path | None:
-    """The built-in default model's refine run, if it is installed."""
-    for candidate in (DEFAULT_MODEL_DIR / "refine", DEFAULT_MODEL_DIR):
-        if (candidate / "config.json").exists() or (candidate / "best" / "config.json").exists():
-            return candidate
-    return None
+    """The built-in default model (a bundle: ``model.json`` naming its refine run and CoMo tokenizer), if any."""
+    return DEFAULT_MODEL_DIR if (DEFAULT_MODEL_DIR / "model.json").exists() else None
 
 
 def _slug(text: str) -> str:

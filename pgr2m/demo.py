@@ -25,7 +25,7 @@ from pathlib import Path
 from .files import write_text_atomic
 from .motion import Motion
 
-__all__ = ["DEMO_PROMPTS", "DEFAULT_MODEL_DIR", "DemoReport", "run_demo", "default_model_path"]
+__all__ = ["DEMO_PROMPTS", "DEFAULT_MODEL_DIR", "DemoReport", "run_demo", "default_model_path", "resolve_model_arg"]
 
 log = logging.getLogger(__name__)
 
@@ -158,3 +158,16 @@ def run_demo(out: str | os.PathLike = "pgr2m-demo", model: str | os.PathLike | N
              "seconds": round(report.seconds, 1)}
     report.add("index", write_text_atomic(out / "index.json", json.dumps(index, indent=2) + "\n"))
     return report
+
+
+def resolve_model_arg(model: str | os.PathLike | None) -> Path:
+    """A ``--model`` argument, or the built-in default model when it is None."""
+    if model is not None:
+        return Path(model)
+    path = default_model_path()
+    if path is None:
+        from .errors import InputError
+
+        raise InputError(f"no --model given and no built-in default model is installed ({DEFAULT_MODEL_DIR}); "
+                         "pass --model RUN (a 'pgr2m train refine' run or a model bundle)")
+    return path

@@ -126,7 +126,9 @@ class HashedBagOfWords(TextEncoder):
 def _offline_transformers():
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
-    return require("transformers", "text", "the text encoder")
+    transformers = require("transformers", "text", "the text encoder")
+    transformers.utils.logging.disable_progress_bar()  # the library logs; no weight-loading bars on stderr
+    return transformers
 
 
 def minilm_folder() -> Path:

@@ -30,6 +30,7 @@ def _frames(spec: str | None) -> tuple[int, int] | None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..demo import resolve_model_arg
     from ..edit import edit
     from ..generate import TextToMotionModel
     from ..motion_io import load_motion
@@ -37,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.set and not args.instruction:
         raise InputError("nothing to edit: give --set '<category>: <label>' and/or --instruction TEXT")
     motion = load_motion(args.motion)
-    model = TextToMotionModel.load(args.model)
+    model = TextToMotionModel.load(resolve_model_arg(args.model))
     res = edit(motion, model, frames=_frames(args.frames), changes=args.set or (),
                instruction=args.instruction, text=args.text, residual=args.residual, seed=args.seed,
                greedy=not args.sample)
@@ -56,7 +57,8 @@ def run(args: argparse.Namespace) -> int:
 def register(cli) -> None:
     p = cli.command("edit", run)
     p.add_argument("motion", help="motion file (.npz, joints/features .npy, .bvh)")
-    p.add_argument("--model", required=True, help="a 'pgr2m train refine' run")
+    p.add_argument("--model", default=None,
+                   help="a 'pgr2m train refine' run or a model bundle (default: the built-in default model)")
     p.add_argument("--frames", help="START:STOP motion frames to edit (default: the whole motion)")
     p.add_argument("--set", action="append", metavar="SPEC",
                    help="'<category>: <label>', e.g. 'left elbow: straight' (repeatable)")

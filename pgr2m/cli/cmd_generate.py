@@ -38,10 +38,11 @@ def _slug(text: str) -> str:
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from ..demo import resolve_model_arg
     from ..generate import TextToMotionModel, generate
 
     texts = _prompts(args)
-    model = TextToMotionModel.load(args.model)
+    model = TextToMotionModel.load(resolve_model_arg(args.model))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     records = []
@@ -66,7 +67,8 @@ def register(cli) -> None:
     p = cli.command("generate", run)
     p.add_argument("text", nargs="*", help="prompt(s); or use --prompts")
     p.add_argument("--prompts", help="text file with one prompt per line ('#' lines are skipped)")
-    p.add_argument("--model", required=True, help="a 'pgr2m train refine' run (or a base run with --backend como)")
+    p.add_argument("--model", default=None,
+                   help="a 'pgr2m train refine' run, a base run with --backend como, or a model bundle (default: the built-in default model)")
     p.add_argument("--backend", choices=("pgr2m", "como"), default="pgr2m",
                    help="pgr2m: pose + residual codes; como: pose codes only")
     p.add_argument("--seconds", type=float, help="fixed length in seconds (default: the model's END decides)")

@@ -1,0 +1,28 @@
+"""The shipped default model loads and generates (both backends); the CLI uses it without --model."""
+
+import numpy as np
+import pytest
+
+from pgr2m.demo import DEFAULT_MODEL_DIR, default_model_path
+
+pytestmark = pytest.mark.skipif(default_model_path() is None, reason=f"no default model in {DEFAULT_MODEL_DIR}")
+
+
+def test_default_model_generates_one_short_motion_with_each_backend():
+    from pgr2m.generate import TextToMotionModel, generate
+
+    model = TextToMotionModel.load(default_model_path())
+    assert model.refine is not None and model.como_tokenizer is not None
+    ours = generate("a person waves the right hand", model, seconds=1.0, seed=0)[0]
+    como = generate("a person waves the right hand", model, seconds=1.0, seed=0, backend="como")[0]
+    for m in (ours, como):
+        assert m.positions.shape == (20, 22, 3) and np.isfinite(m.positions).all()
+        assert len(m.metadata["model_hash"]) == 64
+    assert ours.metadata["decoder"] == "pgr2m-tokenizer" and como.metadata["decoder"] == "como-tokenizer"
+
+
+def test_generate_cli_defaults_to_the_built_in_model(tmp_path):
+    from pgr2m.cli import main
+
+    assert main(["generate", "a person walks forward", "--seconds", "1", "--out", str(tmp_path), "--quiet"]) == 0
+    assert len(list(tmp_path.glob("*.npz"))) == 1

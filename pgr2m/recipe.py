@@ -297,7 +297,8 @@ def _resolve_model(value: str, base: Path, where: str, problems: list[str]) -> s
     try:
         from .generate import resolve_run
 
-        resolve_run(path)
+        if not (path / "model.json").exists():  # a model bundle names its parts itself
+            resolve_run(path)
     except ImportError:
         problems.append(f"{where}: generation needs pgr2m.generate, which is not available")
         return None
@@ -596,10 +597,8 @@ def _package_versions() -> dict[str, str]:
 
 
 def _model_digest(path: str) -> str:
-    from .checkpoint import model_hash
-    from .generate import resolve_run
-
-    return model_hash(resolve_run(path))
+    """The model's own hash (over all its parts: tokenizers, base, refine), as generated motions record it."""
+    return _model(path).model_hash
 
 
 def input_key(job: Job) -> tuple[str, dict]:

@@ -274,3 +274,15 @@ outputs = ["png", "mp4"]
     # the seed is part of the input key: a new seed remakes the outputs
     r.write_text(r.read_text().replace("seed = 7", "seed = 8"))
     assert [x.status for x in run_recipe(r, tmp_path / "out")] == ["done", "done"]
+
+
+def test_a_model_bundle_is_a_valid_model(tmp_path):
+    from pgr2m.recipe import _resolve_model
+
+    (tmp_path / "bundle").mkdir()
+    (tmp_path / "bundle" / "model.json").write_text('{"refine": "refine"}')
+    problems: list[str] = []
+    assert _resolve_model("bundle", tmp_path, "job x", problems) == str((tmp_path / "bundle").resolve())
+    assert problems == []
+    _resolve_model("nothing-here", tmp_path, "job y", problems)
+    assert problems and "not found" in problems[0]

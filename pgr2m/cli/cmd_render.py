@@ -52,6 +52,9 @@ def _run(args: argparse.Namespace) -> int:
     )
     from ..render.compose import num_output_frames
 
+    out_suffix = Path(args.out).suffix.lower()
+    if out_suffix not in (".mp4", ".gif", ".png"):  # before loading or rendering anything
+        raise InputError(f"{args.out}: unknown output type {out_suffix or '(none)'}; expected .mp4, .gif or .png")
     motions = [load_motion_arg(m) for m in args.motions]
     labels = list(args.labels or [])
     if labels and len(labels) != len(motions):

@@ -15,8 +15,8 @@ import time
 from pathlib import Path
 
 import torch
-from pgr2m.exporters import export, prepare
 
+from pgr2m.exporters import export, prepare
 from pgr2m.procedural import walk
 
 FORMATS = (".bvh", ".usda", ".usdc", ".usdz", ".glb", ".gltf")

@@ -7,11 +7,11 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from pgr2m.exporters import export, prepare, to_bvh
-from pgr2m.exporters.bvh_writer import euler_curves
 from test_export_ik import CASES
 
 from pgr2m.errors import InputError
+from pgr2m.exporters import export, prepare, to_bvh
+from pgr2m.exporters.bvh_writer import euler_curves
 
 bvhio = pytest.importorskip("bvhio", reason="the BVH round trip needs bvhio (pip install 'pgr2m[dev]')")
 

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from pgr2m.exporters.presets import joint_display_names
 from test_export_ik import CASES
 
 from pgr2m.cli import main
+from pgr2m.exporters.presets import joint_display_names
 from pgr2m.motion_io import load_motion
 from pgr2m.skeleton import T2M
 

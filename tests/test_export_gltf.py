@@ -10,9 +10,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_export_ik import CASES
+
 from pgr2m.exporters import export, prepare, to_glb
 from pgr2m.exporters.gltf import read_gltf_positions
-from test_export_ik import CASES
 
 VALIDATOR = Path(__file__).resolve().parents[1] / "tools" / "gltf-validator"
 

@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from pgr2m.exporters import export, prepare, resolve_options
-from pgr2m.exporters.mannequin import skin
-from pgr2m.exporters.rig import expected_positions, mannequin_for
 from test_export_ik import CASES
 
 from pgr2m.errors import InputError
+from pgr2m.exporters import export, prepare, resolve_options
+from pgr2m.exporters.mannequin import skin
+from pgr2m.exporters.rig import expected_positions, mannequin_for
 from pgr2m.rotations import qrot
 
 pxr = pytest.importorskip("pxr", reason="USD export needs usd-core (pip install 'pgr2m[usd]')")

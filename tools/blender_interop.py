@@ -112,7 +112,6 @@ def main() -> int:
     args = ap.parse_args()
 
     from pgr2m.exporters import export, prepare
-
     from pgr2m.procedural import walk
 
     try:

@@ -96,22 +96,15 @@ def run_demo(out: str | os.PathLike = "pgr2m-demo", model: str | os.PathLike | N
             report.add("motions", como.save(out / "motions" / f"{name}.como.npz"))
 
     step("pose codes")
-    from .posecodes import code_names, parse
+    from .posecodes.document import codes_document, document_json, model_frame_codes
     from .posecodes.timeline import draw_timeline
 
-    names = code_names()
     for name, ours, _ in triples:
-        codes = parse(ours.positions)
-        bins = codes.bins[::4]
-        active = codes.multihot[::4].nonzero()
-        per_frame: list[list[str]] = [[] for _ in range(bins.shape[0])]
-        for f, c in active.tolist():
-            per_frame[f].append(names[c])
-        doc = {"motion": f"motions/{name}.npz", "frame_stride": 4, "codes": per_frame, "bins": bins.tolist()}
-        p = write_text_atomic(out / "posecodes" / f"{name}.json", json.dumps(doc) + "\n")
-        report.add("posecodes", p)
+        track = model_frame_codes(ours.resampled(20.0).positions)
+        doc = codes_document(track, source=f"motions/{name}.npz")
+        report.add("posecodes", write_text_atomic(out / "posecodes" / f"{name}.json", document_json(doc)))
         png = out / "posecodes" / f"{name}.png"
-        draw_timeline(bins, png, fps=ours.fps, title=ours.metadata.get("text", name))
+        draw_timeline(track.codes.bins, png, frames=track.frames, title=ours.metadata.get("text", name))
         report.add("posecodes", png)
 
     step("export")

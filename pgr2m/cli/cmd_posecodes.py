@@ -10,7 +10,6 @@ HumanML3D's 20 fps clips; the rate only matters for which frames become pose-cod
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -38,25 +37,11 @@ def parse_frames(text: str | None, num_frames: int) -> tuple[int, int]:
     return start, stop
 
 
-def _json_text(doc: dict) -> str:
-    # one key per line and one frame per line: small and diff-friendly, deterministic
-    lines = ["{"]
-    items = list(doc.items())
-    for k, (key, value) in enumerate(items):
-        end = "," if k < len(items) - 1 else ""
-        if isinstance(value, list) and value and isinstance(value[0], list):
-            rows = [f"    {json.dumps(row, ensure_ascii=False)}" for row in value]
-            lines.append(f"  {json.dumps(key)}: [\n" + ",\n".join(rows) + f"\n  ]{end}")
-        else:
-            lines.append(f"  {json.dumps(key)}: {json.dumps(value, ensure_ascii=False)}{end}")
-    lines.append("}")
-    return "\n".join(lines) + "\n"
-
-
 def _run(args: argparse.Namespace) -> int:
     from ..files import write_text_atomic
     from ..motion_io import load_motion
-    from ..posecodes import CATEGORIES, MODEL_STRIDE, PARSER_FPS, category_names, code_names, parse
+    from ..posecodes import PARSER_FPS
+    from ..posecodes.document import codes_document, document_json, model_frame_codes
     from ..posecodes.timeline import draw_timeline
 
     out = Path(args.out) if args.out else None
@@ -72,13 +57,8 @@ def _run(args: argparse.Namespace) -> int:
         print(f"resampled {motion.num_frames} frames at {motion.fps:g} fps to {positions.shape[0]} frames at "
               f"{PARSER_FPS:g} fps", file=sys.stderr)
     start, stop = parse_frames(args.frames, positions.shape[0])
-    frames = list(range(start, stop, MODEL_STRIDE))
-    codes = parse(positions[frames], convention=args.convention)
-    names = code_names(args.convention)
-    starts = [c.code_start for c in CATEGORIES]
-    bins = codes.bins.tolist()
-    ids = [[s + b for s, b in zip(starts, row, strict=True)] for row in bins]
-    per_frame = [[names[i] for i in row] for row in ids]
+    track = model_frame_codes(positions, args.convention, start, stop)
+    frames, per_frame = track.frames, track.names
 
     if not args.quiet:
         previous: list[str] | None = None
@@ -88,22 +68,11 @@ def _run(args: argparse.Namespace) -> int:
             print(f"frame {f} ({f / PARSER_FPS:.2f} s): " + ("; ".join(shown) or "(no change)"))
             previous = row
     if out is not None and out.suffix.lower() == ".json":
-        doc = {
-            "source": str(args.motion),
-            "convention": args.convention,
-            "fps": PARSER_FPS,
-            "stride": MODEL_STRIDE,
-            "frames": frames,
-            "category_names": category_names(),
-            "codes": per_frame,
-            "bins": bins,
-            "code_ids": ids,
-        }
-        write_text_atomic(out, _json_text(doc))
+        write_text_atomic(out, document_json(codes_document(track, str(args.motion))))
         print(f"wrote {out} ({len(frames)} pose-code frames)", file=sys.stderr)
     elif out is not None:
         title = f"{Path(args.motion).name}: pose codes ({args.convention} convention), frames {start}:{stop}"
-        draw_timeline(codes.bins, out, frames=frames, fps=PARSER_FPS, convention=args.convention, title=title)
+        draw_timeline(track.codes.bins, out, frames=frames, fps=PARSER_FPS, convention=args.convention, title=title)
         print(f"wrote {out} ({len(frames)} pose-code frames)", file=sys.stderr)
     return 0
 

@@ -8,10 +8,12 @@ Contents:
 * :mod:`.binning` — deterministic binning (jitter only with a ``torch.Generator``), multi-hot ↔ bins;
 * :mod:`.parser` — :func:`parse` joints → :class:`PoseCodes`, the "body" and "official" conventions;
 * :mod:`.editing` — "left elbow: straight" specs and span edits of the bins (the inverse path for editing);
+* :mod:`.document` — the codes at model frames as a JSON document (what ``pgr2m posecodes --out x.json`` writes);
 * :mod:`.timeline` — a categories × time picture (matplotlib, optional).
 """
 
 from .binning import bins_to_multihot, multihot_to_bins
+from .document import ModelFrameCodes, codes_document, document_json, model_frame_codes
 from .editing import Edit, apply_edits, edit_multihot, parse_edit_spec
 from .parser import MIRRORED_CATEGORIES, MODEL_STRIDE, PARSER_FPS, PoseCodes, convert_bins, parse
 from .tables import (
@@ -36,6 +38,7 @@ __all__ = [
     "NUM_CODES", "NUM_CATEGORIES", "CATEGORIES", "KINDS", "Category", "Kind", "AngleKind", "LengthKind", "KindName",
     "code_names", "category_names", "official_code_names", "official_category_names",
     "bins_to_multihot", "multihot_to_bins",
+    "ModelFrameCodes", "model_frame_codes", "codes_document", "document_json",
     "Edit", "parse_edit_spec", "apply_edits", "edit_multihot", "draw_timeline", "TimelineConfig",
 ]
 

@@ -35,8 +35,9 @@ def _info(args: argparse.Namespace) -> int:
     total_frames = 0
     print(f"dataset {root}")
     lengths_all = []
+    splits = {}
     for split in ("train", "val", "test"):
-        ds = MotionDataset(root, split)
+        splits[split] = ds = MotionDataset(root, split)
         lengths = ds.lengths()
         lengths_all.append(lengths)
         total_frames += int(lengths.sum())
@@ -50,7 +51,7 @@ def _info(args: argparse.Namespace) -> int:
     hist = np.histogram(lengths, bins=edges)[0]
     labels = ["<40", "40-63", "64-99", "100-199", "200-399", ">=400"]
     print("  histogram: " + ", ".join(f"{lab}: {h}" for lab, h in zip(labels, hist, strict=True)))
-    ds = MotionDataset(root, "train")
+    ds = splits["train"]
     print("  text examples:")
     for name in rng.sample(ds.names, min(args.examples, len(ds.names))):
         print(f"    {name}: {ds.captions(name)[0].text}")

@@ -49,6 +49,7 @@ __all__ = [
     "hml_forward_kinematics",
     "uniform_skeleton",
     "canonicalize_joints",
+    "rigid_bones",
 ]
 
 _UP = (0.0, 1.0, 0.0)
@@ -142,6 +143,21 @@ def uniform_skeleton(joints: torch.Tensor, skel: Skeleton = T2M, target_offsets:
     scale = tgt_len / src_len
     quats = hml_inverse_kinematics(joints, skel, smooth_sigma=None)
     return hml_forward_kinematics(quats, joints[:, 0] * scale, tgt, skel)
+
+
+def rigid_bones(joints: np.ndarray | torch.Tensor, skeleton: Skeleton | None = None) -> np.ndarray:
+    """Give (T, J, 3) joints the skeleton's canonical bone lengths, keeping the root path and every bone's direction.
+
+    Joints recovered from generated features (:func:`features_to_joints`) come from RIC positions that the network
+    predicts independently per joint, so their bones stretch from frame to frame. A rig cannot stretch: exporters
+    fit rotations to fixed bones. Projecting here (IK, then FK with the canonical offsets, root untouched) makes the
+    Motion record, its exports and its renders agree. Float64 inside; returns float32 (T, J, 3).
+    """
+    pos, skel = _as_joints(joints, skeleton)
+    pos = pos.double()
+    quats = hml_inverse_kinematics(pos, skel, smooth_sigma=None)
+    out = hml_forward_kinematics(quats, pos[:, 0], skel.canonical_offsets(torch.float64), skel)
+    return out.float().numpy()
 
 
 def canonicalize_joints(joints: torch.Tensor, skel: Skeleton = T2M) -> torch.Tensor:

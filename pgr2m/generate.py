@@ -6,7 +6,8 @@
 2. Base Transformer → pose-code frames until END, or exactly the requested length (``seconds``);
 3. Refine Transformer → S residual codes per frame, stage by stage (backend ``"pgr2m"`` only);
 4. tokenizer decoder on Σ pose codes + Σ residual codes (``"como"``: pose codes alone, CoMo / "Ours (Base)");
-5. de-normalise with the training data's mean/std, recover joints (:func:`pgr2m.features.features_to_joints`).
+5. de-normalise with the training data's mean/std, recover joints (:func:`pgr2m.features.features_to_joints`) and fix
+   the bone lengths to the canonical skeleton (:func:`pgr2m.features.rigid_bones`: generated RIC positions stretch).
 
 Seeds: the k-th motion of a prompt is drawn with seed ``seed + k`` from generators of its own, so any motion
 can be reproduced alone (``seed=s + k, n=1``) and does not depend on the other prompts of the call.
@@ -30,7 +31,7 @@ import torch
 from .base_transformer import BaseTransformer, BaseTransformerConfig
 from .checkpoint import config_from_dict, is_checkpoint, load_checkpoint, model_hash
 from .errors import InputError
-from .features import features_to_joints
+from .features import features_to_joints, rigid_bones
 from .motion import Motion
 from .posecodes import MODEL_STRIDE
 from .refine_transformer import RefineTransformer, RefineTransformerConfig
@@ -235,11 +236,11 @@ def generate_codes(model: TextToMotionModel, texts: Sequence[str], seeds: Sequen
 def decode_codes(model: TextToMotionModel, pose: torch.Tensor, residual: torch.Tensor | None,
                  backend: str = "pgr2m") -> np.ndarray:
     """One motion's codes → joints (T, J, 3): pose (T′, 392), residual (S, T′) or None, decoded by
-    ``model.decoder_for(backend)``."""
+    ``model.decoder_for(backend)``, with the canonical bone lengths (:func:`pgr2m.features.rigid_bones`)."""
     tok = model.decoder_for(backend)
     feats = tok.decode(pose[None].float(), None if residual is None else residual[None])[0]
     feats = feats.cpu().numpy() * model.std + model.mean                 # de-normalise (T, F)
-    return features_to_joints(feats)
+    return rigid_bones(features_to_joints(feats))
 
 
 def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.PathLike, *,

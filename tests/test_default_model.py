@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from pgr2m.demo import DEFAULT_MODEL_DIR, default_model_path
+from pgr2m.skeleton import T2M
 
 pytestmark = pytest.mark.skipif(default_model_path() is None, reason=f"no default model in {DEFAULT_MODEL_DIR}")
 
@@ -18,6 +19,8 @@ def test_default_model_generates_one_short_motion_with_each_backend():
     for m in (ours, como):
         assert m.positions.shape == (20, 22, 3) and np.isfinite(m.positions).all()
         assert len(m.metadata["model_hash"]) == 64
+        bones = np.linalg.norm(m.positions[:, 1:] - m.positions[:, list(T2M.parents[1:])], axis=-1)
+        assert np.allclose(bones, np.array(T2M.bone_lengths_m[1:])[None], atol=1e-5)  # a rig's bones, no stretch
     assert ours.metadata["decoder"] == "pgr2m-tokenizer" and como.metadata["decoder"] == "como-tokenizer"
 
 

@@ -11,6 +11,7 @@ from pgr2m.features import (
     features_to_joints,
     features_to_joints_torch,
     joints_to_features,
+    rigid_bones,
 )
 from pgr2m.procedural import walk
 from pgr2m.skeleton import KIT, T2M
@@ -102,3 +103,24 @@ def test_bad_inputs():
         joints_to_features(np.zeros((10, 22), np.float32))
     with pytest.raises(InputError, match="at least 2 frames"):
         joints_to_features(np.zeros((1, 22, 3), np.float32))
+
+
+def test_rigid_bones_fixes_lengths_and_keeps_directions_and_root():
+    m = walk(seconds=2.0, turn_deg=45.0)
+    rec = features_to_joints(joints_to_features(m.positions))           # canonical lengths already
+    assert np.abs(rigid_bones(rec) - rec).max() < 1e-5                 # a rigid skeleton is left alone
+    par = list(T2M.parents[1:])
+    rng = np.random.default_rng(0)
+    stretched = rec.copy()
+    for j in range(1, 22):                                              # stretch each bone per frame, in chain order
+        p = T2M.parents[j]
+        stretched[:, j] = stretched[:, p] + (rec[:, j] - rec[:, p]) * rng.uniform(0.8, 1.2, (len(rec), 1))
+    fixed = rigid_bones(stretched)
+    assert fixed.dtype == np.float32 and fixed.shape == rec.shape
+    lengths = np.linalg.norm(fixed[:, 1:] - fixed[:, par], axis=-1)
+    assert np.allclose(lengths, np.array(T2M.bone_lengths_m[1:])[None], atol=1e-5)
+    assert np.abs(fixed[:, 0] - stretched[:, 0]).max() < 1e-6          # root path untouched
+    def unit(x):
+        return x / np.linalg.norm(x, axis=-1, keepdims=True)
+    cos = (unit(fixed[:, 1:] - fixed[:, par]) * unit(stretched[:, 1:] - stretched[:, par])).sum(-1)
+    assert cos.min() > 1 - 1e-6                                         # every bone keeps its direction

@@ -51,6 +51,7 @@ from ..text_encoder import (
 )
 from ..tokenizer import Tokenizer
 from ..training import StepOutput, TrainConfig, train
+from .train_args import add_training_arguments, print_training_result
 
 log = logging.getLogger(__name__)
 
@@ -283,9 +284,8 @@ def run(args: argparse.Namespace) -> int:
                    optimizer_factory=lambda m, c: torch.optim.AdamW(
                        [p for p in m.parameters() if p.requires_grad], lr=c.lr, betas=c.betas,
                        weight_decay=c.weight_decay))
-    print(f"trained {kind} Transformer to step {result.step}: {result.out} "
-          f"(loss {result.train_metrics.get('loss', float('nan')):.4f}"
-          + (f", val_loss {result.val_metrics['val_loss']:.4f})" if "val_loss" in result.val_metrics else ")"))
+    print_training_result(f"the {kind} Transformer ({args.config})", result,
+                          "lowest val loss" if val_set is not None else "last step")
     return 0
 
 
@@ -293,19 +293,10 @@ def register(cli) -> None:
     for kind, help_ in (("base", "train the Base Transformer (text → pose codes)"),
                         ("refine", "train the Refine Transformer (pose codes → residual codes)")):
         p = cli.subcommand("train", kind, help_, run)
-        p.add_argument("--data", required=True, help="HumanML3D-layout folder (e.g. from 'pgr2m data import-bvh')")
         p.add_argument("--tokenizer", required=True, help="trained tokenizer run or checkpoint folder")
         if kind == "refine":
             p.add_argument("--base", required=True, help="trained base Transformer run ('pgr2m train base')")
-        p.add_argument("--config", choices=("small", "paper", "tiny"), default="small",
-                       help="model size and recipe (default small: about an hour on a 2-core CPU)")
-        p.add_argument("--out", required=True, help="run folder to write (logs, last/ and best/ checkpoints)")
-        if kind == "base":
+        else:
             p.add_argument("--text-encoder", default="default",
                            help="minilm (default), hashed[:DIM] (no weights; tests) or clip:PATH (local CLIP)")
-        p.add_argument("--steps", type=int, help="override the recipe's number of steps")
-        p.add_argument("--batch-size", type=int, help="override the recipe's batch size")
-        p.add_argument("--lr", type=float, help="override the recipe's learning rate")
-        p.add_argument("--seed", type=int, help="override the recipe's seed (default 123; tiny 0)")
-        p.add_argument("--resume", action="store_true", help="continue OUT/last")
-        p.add_argument("--quiet", action="store_true", help="no progress bar")
+        add_training_arguments(p, config_help="model size and recipe (default small: about an hour on a 2-core CPU)")

@@ -9,6 +9,8 @@ Table of contents (import what you need; heavy parts load on first use):
 * the pose parser: :mod:`pgr2m.posecodes`
 * exporters and renderer: :mod:`pgr2m.exporters`, :mod:`pgr2m.render`
 * test and demo clips: :mod:`pgr2m.procedural`
+* evaluation: :mod:`pgr2m.evaluation` (Table I metrics), :mod:`pgr2m.report` (the committed Markdown + PNG
+  report from the evaluation JSONs and training runs)
 
 Shape glossary, used in docstrings and at every reshape:
 

@@ -122,6 +122,7 @@ class TokenizerResult:
     perplexity_per_clip: float | None
     orthogonality_categories: float
     orthogonality_codes: float | None
+    split: str | None = None  # recorded by newer ``eval tokenizer --json`` files
 
 
 @dataclass(frozen=True)
@@ -322,6 +323,7 @@ def load_tokenizer_eval(path: str | os.PathLike) -> tuple[TokenizerResult, ...]:
         backend = str(rec["backend"])
         out.append(TokenizerResult(
             label=_BACKEND_NAMES.get(backend, backend), run=str(run), backend=backend, num_stages=stages,
+            split=str(rec["split"]) if "split" in rec else None,
             clips=int(_optional_number(rec, "clips", where, path, expected) or 0),
             frames=int(_optional_number(rec, "frames", where, path, expected) or 0),
             mpjpe_mm=tuple(_number(v, f"{where}.mpjpe_mm", path, expected) for v in mpjpe),
@@ -512,9 +514,12 @@ def _reconstruction_section(report: Report) -> list[str]:
                 f"{t.orthogonality_categories:.4f}", _opt(t.orthogonality_codes, ".4f")] for t in toks]
     clips = sorted({(t.clips, t.frames) for t in toks})
     where = "; ".join(f"{c} clips, {f} frames" for c, f in clips)
+    splits = sorted({t.split for t in toks if t.split})
+    where = (f"**{'/'.join(splits)}** split, " if splits else "") + where
+    if not splits:
+        where += "; the file does not record the split, see *How this was made*"
     lines = ["## Reconstruction", "",
-             f"From `{report.tokenizer_path}` ({where}; the file does not record the split, see *How this was "
-             "made*). MPJPE on the joints recovered from the features, "
+             f"From `{report.tokenizer_path}` ({where}). MPJPE on the joints recovered from the features, "
              "root-aligned, in millimetres; stage 0 decodes the pose codes alone, stage s adds the first s residual "
              "stages.", "",
              *_table(["Tokenizer", *(f"{s} stage{'s' if s != 1 else ''}" for s in range(s_max + 1))], mpjpe_rows),

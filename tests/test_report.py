@@ -115,6 +115,17 @@ def test_table_i_rows_and_order(inputs):
     for png in ("generation.png", "reconstruction.png", "training.png"):
         assert f"]({png})" in md
     assert "## Discussion" in md and "_No discussion yet._" in md
+    assert "does not record the split" in md                    # an older file without "split"
+
+
+def test_tokenizer_split_is_reported_when_recorded(inputs, tmp_path):
+    gen, tok, runs = inputs
+    doc = json.loads(tok.read_text())
+    for rec in doc.values():
+        rec["split"] = "test"
+    (tmp_path / "tok_split.json").write_text(json.dumps(doc))
+    md = render_markdown(build_report(gen, tmp_path / "tok_split.json", runs))
+    assert "**test** split" in md and "does not record the split" not in md
 
 
 def test_single_pass_shows_means_only(tmp_path):

@@ -23,7 +23,7 @@ def _run(args: argparse.Namespace) -> int:
         ev = evaluate_tokenizer(model, ds, parser, max_clips=args.max_clips)
         name = f"{model.config.backend} {run}"
         results.append((name if len(name) <= 24 else "…" + name[-23:], ev))
-        report[str(run)] = {"checkpoint": str(folder), **ev.as_dict()}
+        report[str(run)] = {"checkpoint": str(folder), "data": str(args.data), "split": args.split, **ev.as_dict()}
     print(f"{args.split} split of {args.data}; MPJPE on recovered joints (root-aligned, mm)")
     print(format_eval_table(results))
     if args.json:

@@ -13,7 +13,9 @@ up to and including END (all 394 columns), then over the batch. Optional input c
 one code per category (:func:`corrupt_rows`).
 
 Sampling (§4.4): per category one code (argmax, or a softmax sample at ``temperature``), END by sigmoid > 0.5.
-A :class:`~pgr2m.transformer_blocks.KVCache` makes T′ steps cost T′ incremental steps; ``use_cache=False``
+A :class:`~pgr2m.transformer_blocks.KVCache` makes T′ steps cost T′ incremental steps (each a few plain tensor
+ops per block, no module calls; a value is read back only for the END check; the loop runs in
+``torch.inference_mode``); ``use_cache=False``
 re-runs the whole prefix every step (the reference behaviour) and must give the same codes. Deviation: END is
 ignored at step 0 (a motion has at least one token). No classifier-free guidance (the reference has none).
 
@@ -32,12 +34,12 @@ from torch import nn
 
 from .errors import InputError
 from .posecodes import CATEGORIES, NUM_CODES
-from .transformer_blocks import Block, KVCache, causal_attend, init_gpt_weights, sinusoid_table
+from .transformer_blocks import Block, KVCache, block_step, causal_attend, init_gpt_weights, sinusoid_table
 
 __all__ = [
     "BaseTransformerConfig", "BASE_CONFIGS", "BaseTransformer", "BaseSample",
-    "END", "PAD", "TOKEN_DIM", "token_rows", "project_to_codes", "corrupt_rows", "base_loss", "gumbel_noise",
-    "from_official_state_dict",
+    "END", "PAD", "TOKEN_DIM", "token_rows", "category_codes", "project_to_codes", "corrupt_rows",
+    "base_loss", "gumbel_noise", "from_official_state_dict",
 ]
 
 END = NUM_CODES          # 392: the END column (paper's N + 1)
@@ -76,27 +78,34 @@ class BaseSample(NamedTuple):
 
 # ---------------------------------------------------------------------------------------- token layout
 
-def _category_groups() -> list[torch.Tensor]:
-    """Code ids per category, grouped by bin count: each (n_categories, bins) int64."""
-    by_size: dict[int, list[list[int]]] = {}
-    for c in CATEGORIES:
-        by_size.setdefault(c.num_bins, []).append(list(range(c.code_start, c.code_start + c.num_bins)))
-    return [torch.tensor(v) for _, v in sorted(by_size.items())]
+def _category_table() -> tuple[torch.Tensor, torch.Tensor]:
+    """Code ids per category padded to the widest one, (70, max bins) int64 — padding points at column 392,
+    which :func:`category_codes` fills with −inf — and the first code id of each category (70,)."""
+    width = max(c.num_bins for c in CATEGORIES)
+    table = torch.full((len(CATEGORIES), width), NUM_CODES, dtype=torch.long)
+    for i, c in enumerate(CATEGORIES):
+        table[i, : c.num_bins] = torch.arange(c.code_start, c.code_start + c.num_bins)
+    return table, torch.tensor([c.code_start for c in CATEGORIES])
 
 
-_GROUPS = _category_groups()
+_TABLE, _STARTS = _category_table()
+
+
+def category_codes(scores: torch.Tensor) -> torch.Tensor:
+    """The best code of every category: (…, ≥392) scores → (…, 70) int64 code ids (argmax within each
+    category; ties go to the lower code). A handful of tensor ops, no loop over categories."""
+    scores = scores[..., :NUM_CODES]
+    lead = scores.shape[:-1]
+    pad = scores.new_full((*lead, 1), float("-inf"))                   # column 392: never picked
+    bins = torch.cat([scores, pad], -1).index_select(-1, _TABLE.view(-1).to(scores.device))
+    bins = bins.view(*lead, *_TABLE.shape).argmax(-1)                    # (…, 70) bin within its category
+    return bins + _STARTS.to(scores.device)
 
 
 def project_to_codes(values: torch.Tensor) -> torch.Tensor:
     """One code per category: (…, ≥392) scores → (…, 392) one-hot per category (float, exactly 70 ones)."""
     scores = values[..., :NUM_CODES]
-    out = torch.zeros_like(scores)
-    for idx in _GROUPS:                                      # idx (n_cat, bins) code ids
-        idx = idx.to(scores.device)
-        picked = scores[..., idx].argmax(-1, keepdim=True)   # (…, n_cat, 1) bin within the category
-        code = idx.expand(*picked.shape[:-1], idx.shape[1]).gather(-1, picked).squeeze(-1)  # (…, n_cat)
-        out.scatter_(-1, code, 1.0)
-    return out
+    return torch.zeros_like(scores).scatter_(-1, category_codes(scores), 1.0)
 
 
 def token_rows(codes: torch.Tensor, lengths: torch.Tensor, rows: int) -> torch.Tensor:
@@ -211,30 +220,38 @@ class BaseTransformer(nn.Module):
 
     # ------------------------------------------------------------------ incremental decoding (KV cache)
 
+    @torch.no_grad()
     def start_cache(self, cond: torch.Tensor, cond_mask: torch.Tensor) -> tuple[KVCache, torch.Tensor]:
-        """Run the prefix once; returns the cache and the logits (B, 394) of row 0."""
+        """Run the prefix once; returns the cache and the logits (B, 394) of row 0 (no autograd).
+
+        The cache also keeps the blocks' :class:`~pgr2m.transformer_blocks.StepWeights` (``cache.weights``)
+        for :meth:`step_cache`: the parameters are read here, once per decoding run."""
         self._check_cond(cond, cond_mask)
         c = self.config
         b, p = cond.shape[:2]
         cache = KVCache(c.layers, b, c.heads, self.block_size, c.width // c.heads, cond.dtype, cond.device)
-        cache.valid[:, :p] = cond_mask
         x = self.cond_emb(cond) + self.pos[:p]
-        logits = self._run(x, causal_attend(p, p, cache.valid[:, :p]), cache)
+        logits = self._run(x, causal_attend(p, p, cond_mask), cache)
         cache.advance(p, cond_mask)
+        cache.weights = [block.step_weights() for block in self.blocks]
         return cache, self._last_prefix(logits, cond_mask)
 
+    @torch.no_grad()
     def step_cache(self, cache: KVCache, row: torch.Tensor) -> torch.Tensor:
-        """Feed one row (B, 394); returns the logits (B, 394) of the next row."""
-        at = cache.length
-        x = self.tok_emb(row).unsqueeze(1) + self.pos[at: at + 1]
-        cache.valid[:, at] = True
-        logits = self._run(x, cache.valid[:, None, None, : at + 1], cache)    # one query: keys ≤ it, valid
+        """Feed one row (B, 394); returns the logits (B, 394) of the next row (no autograd).
+
+        The same numbers as re-running the prefix (up to float rounding), as a few plain tensor ops per block
+        (:func:`~pgr2m.transformer_blocks.block_step`): no syncs, no branches on the data."""
+        x = F.linear(row, self.tok_emb.weight, self.tok_emb.bias) + self.pos[cache.length]      # (B, D)
+        attend = cache.attend(1)
+        for i, w in enumerate(cache.weights):
+            x = block_step(x, w, cache, i, attend)
         cache.advance(1)
-        return logits[:, -1]
+        ln = self.ln_f
+        return F.linear(F.layer_norm(x, ln.normalized_shape, ln.weight, ln.bias, ln.eps), self.head.weight)
 
     # -------------------------------------------------------------------------------------- sampling
 
-    @torch.no_grad()
     def sample(self, cond: torch.Tensor, cond_mask: torch.Tensor, *, lengths: torch.Tensor | None = None,
                max_tokens: int | None = None, greedy: bool = True, temperature: float = 1.0,
                generator: torch.Generator | Sequence[torch.Generator] | None = None,
@@ -244,6 +261,8 @@ class BaseTransformer(nn.Module):
         ``lengths`` (B,) forces each sample's token count (END is then ignored); otherwise a sample ends at
         its first END (never at step 0) or at ``max_tokens``. Greedy = per-category argmax; otherwise a
         softmax sample per category at ``temperature`` from ``generator`` (Gumbel-max; seeded = repeatable).
+        Runs in ``torch.inference_mode`` (no autograd bookkeeping per op: about a tenth of a batch-1 step);
+        the returned tensors are ordinary ones.
         """
         c = self.config
         b = cond.shape[0]
@@ -259,36 +278,46 @@ class BaseTransformer(nn.Module):
             raise InputError(f"temperature must be > 0; got {temperature}")
         was_training = self.training
         self.eval()
-        rows = torch.zeros(b, limit, TOKEN_DIM, device=cond.device)
-        ended = torch.zeros(b, dtype=torch.bool, device=cond.device)
-        out_len = torch.full((b,), limit, dtype=torch.long, device=cond.device)
+        try:
+            with torch.inference_mode():
+                codes, out_len = self._decode(cond, cond_mask, lengths, limit, greedy, temperature, generator,
+                                              use_cache)
+        finally:
+            self.train(was_training)
+        return BaseSample(codes.clone(), out_len.clone())
+
+    def _decode(self, cond: torch.Tensor, cond_mask: torch.Tensor, lengths: torch.Tensor | None, limit: int,
+                greedy: bool, temperature: float, generator,
+                use_cache: bool) -> tuple[torch.Tensor, torch.Tensor]:
+        """The sampling loop of :meth:`sample` (arguments checked): codes (B, T′, 392) bool, lengths (B,).
+
+        A step is a few tensor ops around :meth:`step_cache` (codes by :func:`category_codes`, scattered into
+        the pre-allocated rows); only END sampling reads a value back, to stop once every sample has ended.
+        Rows after a sample's END are still filled (they never reach the other samples nor the result).
+        """
+        b, device = cond.shape[0], cond.device
+        rows = torch.zeros(b, limit, TOKEN_DIM, dtype=cond.dtype, device=device)
+        out_len = torch.full((b,), limit, dtype=torch.long, device=device)
         cache, logits = self.start_cache(cond, cond_mask) if use_cache else (None, None)
         for t in range(limit):
             if not use_cache:
                 logits = self.forward(cond, cond_mask, rows[:, :t])[:, -1]
+            if lengths is None and t > 0:
+                out_len.masked_fill_((logits[:, END] > 0) & (out_len == limit), t)   # first END ends it
+                if bool((out_len < limit).all()):
+                    break
             scores = logits[:, :NUM_CODES].float()
             if not greedy:
                 scores = scores / temperature + gumbel_noise(scores.shape, generator, scores.device)
-            row = torch.zeros(b, TOKEN_DIM, device=cond.device)
-            row[:, :NUM_CODES] = project_to_codes(scores)
-            if lengths is not None:
-                stop = t >= lengths
-            else:
-                stop = (logits[:, END] > 0) & (t > 0)
-            newly = stop & ~ended
-            out_len[newly] = t
-            ended |= stop
-            if bool(ended.all()):
-                break
-            row[ended] = 0
-            rows[:, t] = row
+            rows[:, t].scatter_(-1, category_codes(scores), 1.0)
             if use_cache and t + 1 < limit:
-                logits = self.step_cache(cache, row)
-        self.train(was_training)
+                logits = self.step_cache(cache, rows[:, t])
+        if lengths is not None:
+            out_len = lengths.to(device)
         n = int(out_len.max())
         codes = rows[:, :n, :NUM_CODES] > 0.5
-        codes &= (torch.arange(n, device=cond.device).view(1, -1, 1) < out_len.view(-1, 1, 1))
-        return BaseSample(codes, out_len)
+        codes &= (torch.arange(n, device=device).view(1, -1, 1) < out_len.view(-1, 1, 1))
+        return codes, out_len
 
 
 # ------------------------------------------------------------------ official checkpoints (architecture.md §8)

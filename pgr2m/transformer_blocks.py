@@ -3,7 +3,10 @@
 * :class:`Block` — pre-LayerNorm: ``x + Attn(LN1(x))``, then ``+ MLP(LN2(x))``; MLP = Linear → exact GELU →
   Linear → dropout; attention with separate query/key/value/proj Linears (bias), scores scaled by 1/√(D/H).
 * :class:`KVCache` — pre-allocated keys/values per layer, so an autoregressive model pays one incremental step
-  per new token instead of re-running the prefix.
+  per new token instead of re-running the prefix; :func:`block_step` is that step for one block (one new token
+  per sample, no autograd): plain tensor ops on :class:`StepWeights` read once per decoding run, no module
+  calls — at batch 1 a step is a few dozen small ops, and their Python/dispatch cost matters as much as the
+  matmuls.
 * :func:`sinusoid_table` — the fixed (not trained) sinusoidal position encoding both models use.
 * :func:`init_gpt_weights` — Linear/Embedding N(0, 0.02) with zero bias, LayerNorm (1, 0).
 
@@ -13,48 +16,62 @@ Shapes: B batch, N new tokens, M attended tokens (cache + new), D width, H heads
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-__all__ = ["SelfAttention", "Block", "KVCache", "sinusoid_table", "init_gpt_weights", "causal_attend"]
+__all__ = ["SelfAttention", "Block", "KVCache", "StepWeights", "block_step", "sinusoid_table",
+           "init_gpt_weights", "causal_attend"]
 
 
 class KVCache:
-    """Keys and values of every layer, pre-allocated for ``capacity`` tokens: k[l], v[l] (B, H, cap, D/H).
+    """Keys and values of every layer, pre-allocated for ``capacity`` tokens and written in place.
 
-    ``valid`` (B, capacity) marks real (not padded) key positions; ``length`` counts the tokens written.
-    A model writes layer by layer through :meth:`write` and calls :meth:`advance` once all layers have seen
-    the new tokens.
+    ``kv[l]`` (B, 2, H, cap, D/H) holds the keys (``kv[l][:, 0]``) and values (``kv[l][:, 1]``) of layer l.
+    ``bias`` (B, 1, 1, cap) float is the additive attention mask of the key positions: 0 = real, −inf = padded
+    (positions not yet written stay 0 and are never read); :meth:`attend` slices it for the next tokens.
+    ``length`` counts the tokens written. A model writes layer by layer through :meth:`write` and calls
+    :meth:`advance` once all layers have seen the new tokens. ``weights`` is the model's: the per-layer
+    :class:`StepWeights` it decodes with, read once when it fills the prefix.
     """
 
     def __init__(self, layers: int, batch: int, heads: int, capacity: int, head_dim: int,
                  dtype: torch.dtype = torch.float32, device: torch.device | str = "cpu"):
-        shape = (batch, heads, capacity, head_dim)
-        self.k = [torch.zeros(shape, dtype=dtype, device=device) for _ in range(layers)]
-        self.v = [torch.zeros(shape, dtype=dtype, device=device) for _ in range(layers)]
-        self.valid = torch.zeros(batch, capacity, dtype=torch.bool, device=device)
+        shape = (batch, 2, heads, capacity, head_dim)
+        self.kv = [torch.zeros(shape, dtype=dtype, device=device) for _ in range(layers)]
+        self.bias = torch.zeros(batch, 1, 1, capacity, dtype=dtype, device=device)
         self.capacity = capacity
         self.length = 0
+        self.weights: list[StepWeights] = []
 
-    def write(self, layer: int, k: torch.Tensor, v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Store the new k, v (B, H, N, D/H) of one layer; return all keys/values so far (B, H, M, D/H)."""
-        n = k.shape[2]
-        stop = self.length + n
-        if stop > self.capacity:
-            raise ValueError(f"KV cache full: {stop} tokens > capacity {self.capacity}")
-        self.k[layer][:, :, self.length: stop] = k
-        self.v[layer][:, :, self.length: stop] = v
-        return self.k[layer][:, :, :stop], self.v[layer][:, :, :stop]
+    def write(self, layer: int, kv: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Store the new keys and values kv (B, 2, H, N, D/H) of one layer (one copy); return all keys and
+        values so far, each (B, H, M, D/H) (views of the buffer)."""
+        n = kv.shape[3]
+        if self.length + n > self.capacity:
+            raise ValueError(f"KV cache full: {self.length + n} tokens > capacity {self.capacity}")
+        buf = self.kv[layer]
+        buf.narrow(3, self.length, n).copy_(kv)
+        return buf.narrow(3, 0, self.length + n).unbind(1)
+
+    def attend(self, n: int) -> torch.Tensor:
+        """Additive mask (B, 1, 1, M) of the keys that ``n`` new tokens see, M = length + n. Only right for a
+        single new token (n = 1) or when the new tokens may see each other; several causal ones need
+        :func:`causal_attend`."""
+        return self.bias[..., : self.length + n]
 
     def advance(self, n: int, valid: torch.Tensor | None = None) -> None:
         """Mark ``n`` new tokens as written; ``valid`` (B, n) bool, default all real."""
         if valid is not None:
-            self.valid[:, self.length: self.length + n] = valid
-        else:
-            self.valid[:, self.length: self.length + n] = True
+            self.bias[:, 0, 0, self.length: self.length + n].masked_fill_(~valid, float("-inf"))
         self.length += n
+
+    @property
+    def valid(self) -> torch.Tensor:
+        """(B, length) bool: the written key positions that are real (not padded)."""
+        return self.bias[:, 0, 0, : self.length] == 0
 
 
 class SelfAttention(nn.Module):
@@ -69,32 +86,42 @@ class SelfAttention(nn.Module):
         self.proj = nn.Linear(width, width)
         self.attn_dropout = dropout
         self.resid_dropout = nn.Dropout(dropout)
-        self._fused: tuple | None = None
+        self._fused_qkv: tuple | None = None
 
-    def _qkv(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Query, key, value (B, N, D). Without autograd one fused matmul (weights concatenated once and
-        re-concatenated only when a parameter changes), which makes incremental decoding cheaper."""
-        if torch.is_grad_enabled():
-            return self.query(x), self.key(x), self.value(x)
+    def _fused(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The query/key/value weights (3D, D) and biases (3D,) concatenated; made once and again only when
+        a parameter changes: in place (its version counter) or replaced, moved or cast (``load_state_dict``,
+        ``.to``, ``.double``: its storage)."""
         params = (self.query.weight, self.query.bias, self.key.weight, self.key.bias, self.value.weight,
                   self.value.bias)
-        stamp = tuple((id(p), p._version) for p in params)
-        if self._fused is None or self._fused[0] != stamp:
+        stamp = [(p.data_ptr(), p.dtype, p.device, p._version) for p in params]
+        if self._fused_qkv is None or self._fused_qkv[0] != stamp:
             w = torch.cat([self.query.weight, self.key.weight, self.value.weight], 0)
             bias = torch.cat([self.query.bias, self.key.bias, self.value.bias], 0)
-            self._fused = (stamp, w, bias)
-        return F.linear(x, self._fused[1], self._fused[2]).chunk(3, dim=-1)
+            self._fused_qkv = (stamp, w, bias)
+        return self._fused_qkv[1], self._fused_qkv[2]
 
-    def _split(self, x: torch.Tensor) -> torch.Tensor:
-        b, n, d = x.shape                                     # (B, N, D) → (B, H, N, D/H)
-        return x.reshape(b, n, self.heads, d // self.heads).transpose(1, 2)
+    def _heads(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """Query, key, value (B, H, N, D/H) each, and keys/values stacked (B, 2, H, N, D/H) for a cache.
+
+        Without autograd one fused matmul whose output is viewed, not copied, into heads (cheaper incremental
+        decoding); with autograd the three Linears (training is unchanged) and no stacked keys/values
+        (None)."""
+        b, n, d = x.shape
+        if torch.is_grad_enabled():
+            q, k, v = (t.reshape(b, n, self.heads, d // self.heads).transpose(1, 2)
+                       for t in (self.query(x), self.key(x), self.value(x)))
+            return q, k, v, None
+        qkv = F.linear(x, *self._fused()).view(b, n, 3, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
+        return qkv[0], qkv[1], qkv[2], qkv[1:].transpose(0, 1)
 
     def forward(self, x: torch.Tensor, attend: torch.Tensor, cache: KVCache | None = None,
                 layer: int = 0) -> torch.Tensor:
-        """x (B, N, D); attend (B or 1, 1, N, M) bool, True = query may look at key; returns (B, N, D)."""
-        q, k, v = (self._split(t) for t in self._qkv(x))
+        """x (B, N, D); attend (B or 1, 1, N, M): bool (True = query may look at key) or an additive float
+        mask (0 or −inf, as :meth:`KVCache.attend`); returns (B, N, D)."""
+        q, k, v, kv = self._heads(x)
         if cache is not None:
-            k, v = cache.write(layer, k, v)
+            k, v = cache.write(layer, torch.stack((k, v), 1) if kv is None else kv)
         p = self.attn_dropout if self.training else 0.0
         y = F.scaled_dot_product_attention(q, k, v, attn_mask=attend, dropout_p=p)
         b, h, n, dh = y.shape
@@ -113,13 +140,53 @@ class Block(nn.Module):
         self.mlp = nn.Sequential(nn.Linear(width, mlp_ratio * width), nn.GELU(),
                                  nn.Linear(mlp_ratio * width, width), nn.Dropout(dropout))
 
+    def step_weights(self) -> StepWeights:
+        """This block's tensors for :func:`block_step` (the fused query/key/value made here if stale)."""
+        a, fc, out = self.attn, self.mlp[0], self.mlp[2]
+        return StepWeights(a.heads, self.ln1.eps, (self.ln1.weight, self.ln1.bias), a._fused(),
+                           (a.proj.weight, a.proj.bias), (self.ln2.weight, self.ln2.bias),
+                           (fc.weight, fc.bias), (out.weight, out.bias))
+
     def forward(self, x: torch.Tensor, attend: torch.Tensor, cache: KVCache | None = None,
                 layer: int = 0) -> torch.Tensor:
-        x = x + self.attn(self.ln1(x), attend, cache, layer)
         if self.training:
+            x = x + self.attn(self.ln1(x), attend, cache, layer)
             return x + self.mlp(self.ln2(x))
-        fc, out = self.mlp[0], self.mlp[2]            # the same layers without the module-call overhead
-        return x + F.linear(F.gelu(F.linear(self.ln2(x), fc.weight, fc.bias)), out.weight, out.bias)
+        ln1, ln2, fc, out = self.ln1, self.ln2, self.mlp[0], self.mlp[2]   # the same layers, no module calls
+        x = x + self.attn(F.layer_norm(x, ln1.normalized_shape, ln1.weight, ln1.bias, ln1.eps), attend, cache,
+                          layer)
+        h = F.layer_norm(x, ln2.normalized_shape, ln2.weight, ln2.bias, ln2.eps)
+        return x + F.linear(F.gelu(F.linear(h, fc.weight, fc.bias)), out.weight, out.bias)
+
+
+class StepWeights(NamedTuple):
+    """The tensors of one :class:`Block` that :func:`block_step` uses, as (weight, bias) pairs (from
+    :meth:`Block.step_weights`; the query/key/value pair is the fused (3D, D), (3D,) one)."""
+
+    heads: int
+    eps: float
+    ln1: tuple[torch.Tensor, torch.Tensor]
+    qkv: tuple[torch.Tensor, torch.Tensor]
+    proj: tuple[torch.Tensor, torch.Tensor]
+    ln2: tuple[torch.Tensor, torch.Tensor]
+    fc: tuple[torch.Tensor, torch.Tensor]
+    out: tuple[torch.Tensor, torch.Tensor]
+
+
+def block_step(x: torch.Tensor, w: StepWeights, cache: KVCache, layer: int,
+               attend: torch.Tensor) -> torch.Tensor:
+    """One new token per sample through one block in eval mode: x (B, D) → (B, D), the same operations (and
+    numbers) as :meth:`Block.forward` on (B, 1, D) with ``cache``. The token's key/value is written at
+    position ``cache.length`` (the caller advances the cache after the last layer); ``attend`` =
+    ``cache.attend(1)`` (the same for every layer). Call without autograd."""
+    b, d = x.shape
+    h = F.layer_norm(x, (d,), w.ln1[0], w.ln1[1], w.eps)
+    qkv = F.linear(h, *w.qkv).view(b, 3, w.heads, 1, d // w.heads)     # (B, q/k/v, H, 1, D/H), a view
+    k, v = cache.write(layer, qkv[:, 1:])
+    y = F.scaled_dot_product_attention(qkv[:, 0], k, v, attn_mask=attend)   # (B, H, 1, D/H)
+    x = x + F.linear(y.reshape(b, d), *w.proj)
+    h = F.layer_norm(x, (d,), w.ln2[0], w.ln2[1], w.eps)
+    return x + F.linear(F.gelu(F.linear(h, *w.fc)), *w.out)
 
 
 def causal_attend(n_query: int, n_key: int, key_valid: torch.Tensor | None = None) -> torch.Tensor:

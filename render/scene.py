@@ -85,7 +85,10 @@ class StageConfig:
     ambient: float = 0.38
     key_light: float = 3.2
     trail_color: tuple[float, float, float] = (0.85, 0.35, 0.15)
-    shadow_map: int = 1024  # texels a side; pyrender filters with 3×3 PCF, so edges come out soft
+    # shadow-map texels a side (pyrender filters with 3×3 PCF, so edges come out soft); None: by output size,
+    # 512 up to 800 px on the long side, else 1024 — at 640×480 the shadow pass is then smaller than the frame
+    # (≈7 % faster under load than 1024, looked at side by side: no visible difference at that size)
+    shadow_map: int | None = None
 
 
 @dataclass(frozen=True)
@@ -435,7 +438,8 @@ class Stage:
                 if trail is not None:
                     self.scene.add(trail)
         # key light from above front-left: shadows fall behind-right of the figures; a weak fill at the camera
-        key = _key_light(pyrender, config.key_light, reach + 1.5, config.shadow_map)
+        self.shadow_map = config.shadow_map or (512 if max(self.width, self.height) <= 800 else 1024)
+        key = _key_light(pyrender, config.key_light, reach + 1.5, self.shadow_map)
         self.scene.add(key, pose=_look_dir(np.array([-0.45, -1.0, -0.55])))
         # the fill is a point light at the camera (a directional one would cost a second shadow map)
         self.fill = pyrender.PointLight(color=np.ones(3), intensity=0.0)
@@ -454,9 +458,7 @@ class Stage:
     def render(self, t: int, camera_pose: np.ndarray) -> np.ndarray:
         """Frame ``t`` seen from ``camera_pose`` (4×4 camera-to-world, looks down −Z) → (H, W, 3) uint8."""
         self._renderer._platform.make_current()
-        _pyrender_renderer.SHADOW_TEX_SZ = (
-            self.config.shadow_map
-        )  # pyrender sizes the shadow pass by this global
+        _pyrender_renderer.SHADOW_TEX_SZ = self.shadow_map  # pyrender sizes the shadow pass by this global
         for fig in self.figures:
             fig.set_frame(t)
         self.scene.set_pose(self.camera_node, camera_pose)

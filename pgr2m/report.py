@@ -102,6 +102,8 @@ class GenerationResults:
     seed: int | None
     mm: bool
     protocol: dict[str, Any]
+    # MultiModality taken from a separate, smaller run (``--mm-generation``): (path, sha256, passes, pairs/pass)
+    mm_source: tuple[Path, str, int, int] | None = None
 
 
 @dataclass(frozen=True)
@@ -416,14 +418,41 @@ def load_training_run(name: str, folder: str | os.PathLike) -> TrainingRun:
         train=train, val=val if val and val.steps else None)
 
 
+def with_multimodality(gen: GenerationResults, mm: GenerationResults) -> GenerationResults:
+    """``gen`` with each method's MultiModality taken from ``mm`` (matched by method key; same data, split,
+    evaluator and model required). A single-pass ``mm`` gives means without an interval (ci95 = NaN)."""
+    if not mm.mm:
+        raise InputError(f"{mm.path}: not an --mm run (no MultiModality); expected 'pgr2m eval generation --mm'")
+    for field in ("data", "split", "evaluator", "model_hash"):
+        if getattr(gen, field) != getattr(mm, field):
+            raise InputError(f"{mm.path}: its {field} {getattr(mm, field)!r} differs from {gen.path}'s "
+                             f"{getattr(gen, field)!r}; both must evaluate the same model on the same data")
+    found = {r.key: r.metrics["multimodality"] for r in mm.rows if "multimodality" in r.metrics}
+    if not found:
+        raise InputError(f"{mm.path}: no method has a multimodality value")
+
+    def take(m: Metric) -> Metric:
+        return m if mm.repeats > 1 else Metric(m.mean, math.nan)
+
+    rows = tuple(replace(r, metrics={**r.metrics, "multimodality": take(found[r.key])})
+                 if r.key in found and "multimodality" not in r.metrics else r for r in gen.rows)
+    protocol = {**gen.protocol, **{k: v for k, v in mm.protocol.items() if k.startswith("mm_")}}
+    return replace(gen, rows=rows, mm=True, protocol=protocol,
+                   mm_source=(mm.path, mm.sha256, mm.repeats, mm.samples))
+
+
 def build_report(generation: str | os.PathLike, tokenizer: str | os.PathLike,
                  runs: Sequence[tuple[str, str | os.PathLike]] = (), *, title: str | None = None,
-                 commands: Sequence[str] = (), notes: str | None = None) -> Report:
+                 commands: Sequence[str] = (), notes: str | None = None,
+                 mm_generation: str | os.PathLike | None = None) -> Report:
     """Read the inputs into a :class:`Report`. ``runs``: (name, folder) pairs; ``commands``: the commands that
-    made the inputs, shown verbatim; ``notes``: Markdown for the Discussion section."""
+    made the inputs, shown verbatim; ``notes``: Markdown for the Discussion section; ``mm_generation``: a second
+    generation JSON (an ``--mm`` run, typically over fewer batches) whose MultiModality fills that column."""
     tok_path = Path(tokenizer)
     tokenizers = load_tokenizer_eval(tok_path)
     gen = load_generation(generation, {t.run: t.backend for t in tokenizers})
+    if mm_generation is not None:
+        gen = with_multimodality(gen, load_generation(mm_generation, {t.run: t.backend for t in tokenizers}))
     names = [n for n, _ in runs]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
@@ -444,7 +473,7 @@ def _cell(text: str) -> str:
 def _fmt(m: Metric | None, repeats: int) -> str:
     if m is None:
         return "–"
-    return f"{m.mean:.3f} ± {m.ci95:.3f}" if repeats > 1 else f"{m.mean:.3f}"
+    return f"{m.mean:.3f} ± {m.ci95:.3f}" if repeats > 1 and not math.isnan(m.ci95) else f"{m.mean:.3f}"
 
 
 def _opt(value: float | None, spec: str) -> str:
@@ -486,7 +515,11 @@ def _setup_section(gen: GenerationResults) -> list[str]:
              f"- Model: {model}" + (f", hash `{gen.model_hash}`." if gen.model_hash else "."),
              f"- Numbers: {ci}; seed {gen.seed if gen.seed is not None else '?'}.",
              "- MultiModality: " + (f"{p.get('mm_generations', '?')} generations per text, "
-                                    f"{p.get('mm_times', '?')} pairs." if gen.mm else
+                                    f"{p.get('mm_times', '?')} pairs" + (
+                                        f", from the separate run `{gen.mm_source[0]}` ({gen.mm_source[2]} "
+                                        f"pass{'es' if gen.mm_source[2] != 1 else ''} of {gen.mm_source[3]} "
+                                        "pairs; sha256 " + gen.mm_source[1][:12] + "…)."
+                                        if gen.mm_source else ".") if gen.mm else
                                     "not measured (run `pgr2m eval generation --mm`)."),
              ""]
     return lines
@@ -609,7 +642,8 @@ def plot_generation(gen: GenerationResults, path: str | os.PathLike) -> Path:
     x = list(range(len(methods)))
     for ax, key in zip(axes.flat, keys, strict=False):
         means = [r.metrics[key].mean if key in r.metrics else math.nan for r in methods]
-        cis = [r.metrics[key].ci95 if key in r.metrics and gen.repeats > 1 else 0.0 for r in methods]
+        cis = [r.metrics[key].ci95 if key in r.metrics and gen.repeats > 1 and not math.isnan(r.metrics[key].ci95)
+               else 0.0 for r in methods]
         colours = [(_LIGHT if r.reconstruction else _COLOURS)[r.family] for r in methods]
         ax.bar(x, means, color=colours, edgecolor=[_COLOURS[r.family] for r in methods], linewidth=1.0,
                yerr=cis if gen.repeats > 1 else None, capsize=4, error_kw={"elinewidth": 1.0, "ecolor": "black"})

@@ -128,6 +128,31 @@ def test_tokenizer_split_is_reported_when_recorded(inputs, tmp_path):
     assert "**test** split" in md and "does not record the split" not in md
 
 
+def test_multimodality_from_a_separate_run(inputs, tmp_path):
+    gen_mm_less, tok, runs = inputs
+    doc = json.loads(gen_mm_less.read_text())
+    for entry in doc["results"].values():
+        entry["generated"].pop("multimodality", None)
+    doc["mm"] = False
+    main_json = tmp_path / "gen_main.json"
+    main_json.write_text(json.dumps(doc))
+    mm_json = write_generation(tmp_path / "gen_mm.json", "/runs/tok-como", "/runs/tok-pgr2m", repeats=1, mm=True)
+    md = render_markdown(build_report(main_json, tok, runs, mm_generation=mm_json))
+    rows = _rows(md)
+    assert rows["CoMo"].endswith("| 9.600 ± 0.090 | 1.000 |")          # the single-pass MM: a mean alone
+    assert rows["CoMo reconstruction"].endswith("| – |")
+    assert "from the separate run" in md and "1 pass of 64 pairs" in md
+    not_mm = tmp_path / "not_mm.json"
+    not_mm.write_text(json.dumps(doc))
+    with pytest.raises(InputError, match="not an --mm run"):
+        build_report(main_json, tok, runs, mm_generation=not_mm)
+    other = json.loads(mm_json.read_text())
+    other["model_hash"] = "cd" * 32
+    (tmp_path / "other.json").write_text(json.dumps(other))
+    with pytest.raises(InputError, match="model_hash"):
+        build_report(main_json, tok, runs, mm_generation=tmp_path / "other.json")
+
+
 def test_single_pass_shows_means_only(tmp_path):
     a, b = str(tmp_path / "a"), str(tmp_path / "b")
     gen = load_generation(write_generation(tmp_path / "g.json", a, b, repeats=1, mm=False), {a: "como", b: "pgr2m"})

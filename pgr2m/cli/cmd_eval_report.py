@@ -39,7 +39,7 @@ def _run(args: argparse.Namespace) -> int:
             raise InputError(f"{path}: notes file not found (expected a Markdown file for the Discussion)")
         notes = path.read_text(encoding="utf-8")
     report = build_report(args.generation, args.tokenizer, _runs(args.runs or []), title=args.title,
-                          commands=args.command or [], notes=notes)
+                          commands=args.command or [], notes=notes, mm_generation=args.mm_generation)
     files = write_report(report, args.out)
     written = [files.markdown, files.generation, files.reconstruction] + ([files.training] if files.training else [])
     print("wrote " + ", ".join(str(p) for p in written))
@@ -50,6 +50,9 @@ def register(cli) -> None:
     p = cli.subcommand("eval", "report", "Markdown report with plots: Table I, reconstruction, training curves",
                        _run)
     p.add_argument("--generation", required=True, metavar="GEN.json", help="JSON of 'pgr2m eval generation --out'")
+    p.add_argument("--mm-generation", metavar="MM.json",
+                   help="JSON of a separate 'pgr2m eval generation --mm' run (e.g. fewer batches): its "
+                        "MultiModality fills that column")
     p.add_argument("--tokenizer", required=True, metavar="TOK.json", help="JSON of 'pgr2m eval tokenizer --json'")
     p.add_argument("--runs", nargs="+", metavar="NAME=RUN_DIR",
                    help="training runs to plot (folders with train_log.csv / val_log.csv)")

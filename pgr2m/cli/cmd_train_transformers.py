@@ -63,12 +63,12 @@ RECIPES: dict[tuple[str, str], TrainConfig] = {
     ("refine", "paper"): TrainConfig(steps=150_000, batch_size=64, lr=2e-4, betas=(0.5, 0.9),
                                      weight_decay=1e-6, warmup_steps=5000, milestones=(45_000,), gamma=0.5,
                                      eval_every=1000, checkpoint_every=10_000, seed=123),
-    # small: sized from ~0.9 s per batch-32 step measured with 1 thread on a loaded 2-core machine (load ≈ 5);
-    # expected ≈ 0.4 s/step on a quiet one, i.e. about an hour each (not verified end to end)
-    ("base", "small"): TrainConfig(steps=8000, batch_size=32, lr=3e-4, betas=(0.9, 0.99), weight_decay=1e-6,
+    # small: the default model's runs (one thread each, base and refine side by side on a 2-core CPU): base
+    # 7,000 steps in 91 min (1.3–1.8 steps/s), refine 5,000 steps in 63 min; validation still falling at the end
+    ("base", "small"): TrainConfig(steps=7000, batch_size=32, lr=3e-4, betas=(0.9, 0.99), weight_decay=1e-6,
                                    warmup_steps=500, milestones=(6000,), gamma=0.1, eval_every=1000,
                                    checkpoint_every=1000, seed=123),
-    ("refine", "small"): TrainConfig(steps=6000, batch_size=32, lr=3e-4, betas=(0.9, 0.99), weight_decay=1e-6,
+    ("refine", "small"): TrainConfig(steps=5000, batch_size=32, lr=3e-4, betas=(0.9, 0.99), weight_decay=1e-6,
                                      warmup_steps=500, milestones=(4500,), gamma=0.1, eval_every=1000,
                                      checkpoint_every=1000, seed=123),
     ("base", "tiny"): TrainConfig(steps=20, batch_size=2, lr=3e-3, betas=(0.9, 0.99), weight_decay=0.0,

@@ -167,7 +167,9 @@ class Figure:
         for n in ("left_wrist", "right_wrist"):
             if n in names:
                 jr[names.index(n)] = 0.045  # a hand
-        self.joint_radius = jr
+        # a sphere as wide as the capsule pokes its facets through the capsule's flat sides in a serrated line;
+        # shrunk to the capsule's inner radius (the face midpoints, cos(π / sections)) it stays inside
+        self.joint_radius = jr * np.cos(np.pi / config.capsule_sections)
         self.head = names.index("head") if "head" in names else None
         self._head_parent = next((p for p, c in self.bones if c == self.head), None)
 

@@ -131,6 +131,12 @@ def hml_forward_kinematics(quats: torch.Tensor, root_pos: torch.Tensor, offsets:
     return out
 
 
+def _refit(joints: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor, skel: Skeleton) -> torch.Tensor:
+    """IK on (T, J, 3) joints, then FK from ``root`` (T, 3) with bone ``offsets`` (J, 3): every bone keeps its
+    direction and gets the offset's length."""
+    return hml_forward_kinematics(hml_inverse_kinematics(joints, skel, smooth_sigma=None), root, offsets, skel)
+
+
 def uniform_skeleton(joints: torch.Tensor, skel: Skeleton = T2M, target_offsets: torch.Tensor | None = None
                      ) -> torch.Tensor:
     """Retarget (T, J, 3) to the canonical bone lengths (step 1), scaling the root path by the leg-length ratio."""
@@ -140,9 +146,7 @@ def uniform_skeleton(joints: torch.Tensor, skel: Skeleton = T2M, target_offsets:
     tgt_len = sum(tgt[b].abs().max() for b in skel.lower_leg)
     if float(src_len) < 1e-8:
         raise InputError("cannot retarget: the source skeleton's leg has zero length in frame 0")
-    scale = tgt_len / src_len
-    quats = hml_inverse_kinematics(joints, skel, smooth_sigma=None)
-    return hml_forward_kinematics(quats, joints[:, 0] * scale, tgt, skel)
+    return _refit(joints, joints[:, 0] * (tgt_len / src_len), tgt, skel)
 
 
 def rigid_bones(joints: np.ndarray | torch.Tensor, skeleton: Skeleton | None = None) -> np.ndarray:
@@ -153,11 +157,8 @@ def rigid_bones(joints: np.ndarray | torch.Tensor, skeleton: Skeleton | None = N
     fit rotations to fixed bones. Projecting here (IK, then FK with the canonical offsets, root untouched) makes the
     Motion record, its exports and its renders agree. Float64 inside; returns float32 (T, J, 3).
     """
-    pos, skel = _as_joints(joints, skeleton)
-    pos = pos.double()
-    quats = hml_inverse_kinematics(pos, skel, smooth_sigma=None)
-    out = hml_forward_kinematics(quats, pos[:, 0], skel.canonical_offsets(torch.float64), skel)
-    return out.float().numpy()
+    pos, skel = _as_joints(joints, skeleton)                              # float64, checked
+    return _refit(pos, pos[:, 0], skel.canonical_offsets(torch.float64), skel).float().numpy()
 
 
 def canonicalize_joints(joints: torch.Tensor, skel: Skeleton = T2M) -> torch.Tensor:

@@ -127,7 +127,8 @@ def run_demo(out: str | os.PathLike = "pgr2m-demo", model: str | os.PathLike | N
         caption = ["procedural clips (no model installed)"]
     report.add("videos", render_to_file(tracks, out / "videos" / "comparison.mp4", cfg, caption=caption).path)
     strip = RenderConfig(width=size[0] * 2, height=size[1] // 2, layout="filmstrip")
-    report.add("videos", render_to_file([Track(first, label=first_name)], out / "videos" / "filmstrip.png",
+    report.add("videos", render_to_file([Track(first, label=first.metadata.get("text") or first_name)],
+                                        out / "videos" / "filmstrip.png",
                                         strip).path)
 
     step("edit")

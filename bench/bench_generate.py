@@ -9,7 +9,9 @@ Prints, for 10 s motions (50 pose-code frames, length fixed so that random weigh
 * motions/s at batch 1 and 32, with and without the cache;
 * one base step at 50 tokens, batch 1 and 32: the cached step (one new row against the cached prefix) vs
   recomputing the prefix (the whole forward pass that predicts the same row) — the per-step speed-up;
-* the base sampler alone at 50 tokens: cached vs recomputing the prefix every step (end-to-end speed-up).
+* the base sampler alone at 50 tokens: cached vs recomputing the prefix every step (end-to-end speed-up);
+* the one-row matrix–vector products of a cached step (the base model's Linear shapes): torch's
+  ``F.linear`` vs :class:`~pgr2m.transformer_blocks.StepLinear` (NumPy's BLAS), which a batch-1 step uses.
 Speed-ups are the ratio of the medians of runs alternated in one process (and of the best runs); on a
 loaded machine ``--cpu-time`` times the CPU time of this process instead of the wall clock (use one thread).
 Targets (issue 5, CPU, small): one 10 s motion < 1 s; cache ≥ 5× faster than recomputing at that length.
@@ -42,6 +44,7 @@ from pgr2m.generate import TextToMotionModel, generate  # noqa: E402
 from pgr2m.refine_transformer import REFINE_CONFIGS, RefineTransformer  # noqa: E402
 from pgr2m.text_encoder import HashedBagOfWords, MiniLMEncoder  # noqa: E402
 from pgr2m.tokenizer import Tokenizer, tokenizer_config  # noqa: E402
+from pgr2m.transformer_blocks import StepLinear  # noqa: E402
 
 
 def build(config: str, text_encoder: str) -> TextToMotionModel:
@@ -120,6 +123,32 @@ def _steps(base: BaseTransformer, cond, tokens: int, batch: int, inner: int):
     return cached, recompute
 
 
+def gemv_lines(base: BaseTransformer, repeats: int) -> list[str]:
+    """Median µs of one row (B = 1) through each distinct Linear shape of a base step: torch vs StepLinear."""
+    w = base.blocks[0].step_weights()
+    shapes = {"query/key/value": w.qkv, "attention out": w.proj, "MLP in": w.fc, "MLP out": w.out,
+              "head": StepLinear.of(base.head.weight)}
+    lines, inner = [], 200
+    for name, lin in shapes.items():
+        x = torch.randn(1, lin.weight.shape[1])
+
+        @torch.inference_mode()
+        def numpy_path(lin=lin, x=x):
+            for _ in range(inner):
+                lin(x)
+
+        @torch.inference_mode()
+        def torch_path(lin=lin, x=x):
+            for _ in range(inner):
+                torch.nn.functional.linear(x, lin.weight, lin.bias)
+
+        fast, slow = timed_runs(numpy_path, torch_path, 3 * repeats)
+        lines.append(f"one-row product {name} {tuple(lin.weight.shape)}: StepLinear (NumPy) "
+                     f"{statistics.median(fast) / inner * 1e6:.1f} µs, torch F.linear "
+                     f"{statistics.median(slow) / inner * 1e6:.1f} µs, {speed_up(fast, slow)}")
+    return lines
+
+
 def main() -> None:
     global CLOCK
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -167,6 +196,8 @@ def main() -> None:
         print(f"base sampler, batch {batch:2d}, {tokens} tokens: "
               f"cache {statistics.median(fast) * 1e3:.1f} ms, recompute {statistics.median(slow) * 1e3:.1f} ms "
               f"(medians), speed-up {speed_up(fast, slow)}")
+    for line in gemv_lines(model.base, args.repeats):
+        print(line)
 
 
 if __name__ == "__main__":

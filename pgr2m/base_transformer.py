@@ -34,7 +34,15 @@ from torch import nn
 
 from .errors import InputError
 from .posecodes import CATEGORIES, NUM_CODES
-from .transformer_blocks import Block, KVCache, block_step, causal_attend, init_gpt_weights, sinusoid_table
+from .transformer_blocks import (
+    Block,
+    KVCache,
+    StepLinear,
+    block_step,
+    causal_attend,
+    init_gpt_weights,
+    sinusoid_table,
+)
 
 __all__ = [
     "BaseTransformerConfig", "BASE_CONFIGS", "BaseTransformer", "BaseSample",
@@ -225,7 +233,8 @@ class BaseTransformer(nn.Module):
         """Run the prefix once; returns the cache and the logits (B, 394) of row 0 (no autograd).
 
         The cache also keeps the blocks' :class:`~pgr2m.transformer_blocks.StepWeights` (``cache.weights``)
-        for :meth:`step_cache`: the parameters are read here, once per decoding run."""
+        and the token embedding and head (``cache.ends``) for :meth:`step_cache`: the parameters are read here,
+        once per decoding run."""
         self._check_cond(cond, cond_mask)
         c = self.config
         b, p = cond.shape[:2]
@@ -234,6 +243,7 @@ class BaseTransformer(nn.Module):
         logits = self._run(x, causal_attend(p, p, cond_mask), cache)
         cache.advance(p, cond_mask)
         cache.weights = [block.step_weights() for block in self.blocks]
+        cache.ends = (StepLinear.of(self.tok_emb.weight, self.tok_emb.bias), StepLinear.of(self.head.weight))
         return cache, self._last_prefix(logits, cond_mask)
 
     @torch.no_grad()
@@ -242,13 +252,14 @@ class BaseTransformer(nn.Module):
 
         The same numbers as re-running the prefix (up to float rounding), as a few plain tensor ops per block
         (:func:`~pgr2m.transformer_blocks.block_step`): no syncs, no branches on the data."""
-        x = F.linear(row, self.tok_emb.weight, self.tok_emb.bias) + self.pos[cache.length]      # (B, D)
+        embed, head = cache.ends
+        x = embed(row) + self.pos[cache.length]                                                 # (B, D)
         attend = cache.attend(1)
         for i, w in enumerate(cache.weights):
             x = block_step(x, w, cache, i, attend)
         cache.advance(1)
         ln = self.ln_f
-        return F.linear(F.layer_norm(x, ln.normalized_shape, ln.weight, ln.bias, ln.eps), self.head.weight)
+        return head(F.layer_norm(x, ln.normalized_shape, ln.weight, ln.bias, ln.eps))
 
     # -------------------------------------------------------------------------------------- sampling
 

@@ -6,7 +6,11 @@
   per new token instead of re-running the prefix; :func:`block_step` is that step for one block (one new token
   per sample, no autograd): plain tensor ops on :class:`StepWeights` read once per decoding run, no module
   calls — at batch 1 a step is a few dozen small ops, and their Python/dispatch cost matters as much as the
-  matmuls.
+  matmuls. Its Linears are :class:`StepLinear`: for one CPU float32 row (B = 1) the matrix–vector product is
+  NumPy's BLAS ``sgemv`` on the weight's own memory (OpenBLAS in NumPy's wheels), which on this project's AMD
+  EPYC test machine is 1.6–2× faster than torch's MKL ``sgemm`` for these shapes
+  (``bench/bench_generate.py`` prints both); it differs from :func:`torch.nn.functional.linear` only in float
+  rounding (summation order), and is deterministic.
 * :func:`sinusoid_table` — the fixed (not trained) sinusoidal position encoding both models use.
 * :func:`init_gpt_weights` — Linear/Embedding N(0, 0.02) with zero bias, LayerNorm (1, 0).
 
@@ -18,11 +22,12 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-__all__ = ["SelfAttention", "Block", "KVCache", "StepWeights", "block_step", "sinusoid_table",
+__all__ = ["SelfAttention", "Block", "KVCache", "StepLinear", "StepWeights", "block_step", "sinusoid_table",
            "init_gpt_weights", "causal_attend"]
 
 
@@ -33,8 +38,9 @@ class KVCache:
     ``bias`` (B, 1, 1, cap) float is the additive attention mask of the key positions: 0 = real, −inf = padded
     (positions not yet written stay 0 and are never read); :meth:`attend` slices it for the next tokens.
     ``length`` counts the tokens written. A model writes layer by layer through :meth:`write` and calls
-    :meth:`advance` once all layers have seen the new tokens. ``weights`` is the model's: the per-layer
-    :class:`StepWeights` it decodes with, read once when it fills the prefix.
+    :meth:`advance` once all layers have seen the new tokens. ``weights`` and ``ends`` are the model's: the
+    per-layer :class:`StepWeights` and the input/output :class:`StepLinear` pair it decodes with, read once when
+    it fills the prefix.
     """
 
     def __init__(self, layers: int, batch: int, heads: int, capacity: int, head_dim: int,
@@ -45,6 +51,7 @@ class KVCache:
         self.capacity = capacity
         self.length = 0
         self.weights: list[StepWeights] = []
+        self.ends: tuple[StepLinear, ...] = ()
 
     def write(self, layer: int, kv: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Store the new keys and values kv (B, 2, H, N, D/H) of one layer (one copy); return all keys and
@@ -143,9 +150,9 @@ class Block(nn.Module):
     def step_weights(self) -> StepWeights:
         """This block's tensors for :func:`block_step` (the fused query/key/value made here if stale)."""
         a, fc, out = self.attn, self.mlp[0], self.mlp[2]
-        return StepWeights(a.heads, self.ln1.eps, (self.ln1.weight, self.ln1.bias), a._fused(),
-                           (a.proj.weight, a.proj.bias), (self.ln2.weight, self.ln2.bias),
-                           (fc.weight, fc.bias), (out.weight, out.bias))
+        return StepWeights(a.heads, self.ln1.eps, (self.ln1.weight, self.ln1.bias), StepLinear.of(*a._fused()),
+                           StepLinear.of(a.proj.weight, a.proj.bias), (self.ln2.weight, self.ln2.bias),
+                           StepLinear.of(fc.weight, fc.bias), StepLinear.of(out.weight, out.bias))
 
     def forward(self, x: torch.Tensor, attend: torch.Tensor, cache: KVCache | None = None,
                 layer: int = 0) -> torch.Tensor:
@@ -159,34 +166,57 @@ class Block(nn.Module):
         return x + F.linear(F.gelu(F.linear(h, fc.weight, fc.bias)), out.weight, out.bias)
 
 
+class StepLinear(NamedTuple):
+    """One Linear of a decoding step: weight (out, in), bias (out,) or None, and ``host``, the weight as a NumPy
+    array on the same memory (CPU float32 weights; else None). Call it on x (B, in) → (B, out), no autograd."""
+
+    weight: torch.Tensor
+    bias: torch.Tensor | None
+    host: np.ndarray | None
+
+    @classmethod
+    def of(cls, weight: torch.Tensor, bias: torch.Tensor | None = None) -> StepLinear:
+        cpu32 = weight.device.type == "cpu" and weight.dtype == torch.float32 and weight.is_contiguous()
+        return cls(weight, bias, weight.detach().numpy() if cpu32 else None)
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        """``F.linear(x, weight, bias)``; one float32 row (B = 1) through NumPy's matrix–vector product."""
+        if self.host is not None and x.shape[0] == 1 and x.dtype == torch.float32:
+            y = torch.from_numpy(np.dot(self.host, x[0].numpy())).unsqueeze(0)        # (1, out)
+            return y if self.bias is None else y.add_(self.bias)
+        return F.linear(x, self.weight, self.bias)
+
+
 class StepWeights(NamedTuple):
-    """The tensors of one :class:`Block` that :func:`block_step` uses, as (weight, bias) pairs (from
-    :meth:`Block.step_weights`; the query/key/value pair is the fused (3D, D), (3D,) one)."""
+    """The tensors of one :class:`Block` that :func:`block_step` uses (from :meth:`Block.step_weights`):
+    LayerNorms as (weight, bias) pairs, Linears as :class:`StepLinear` (the query/key/value one fused,
+    (3D, D) and (3D,))."""
 
     heads: int
     eps: float
     ln1: tuple[torch.Tensor, torch.Tensor]
-    qkv: tuple[torch.Tensor, torch.Tensor]
-    proj: tuple[torch.Tensor, torch.Tensor]
+    qkv: StepLinear
+    proj: StepLinear
     ln2: tuple[torch.Tensor, torch.Tensor]
-    fc: tuple[torch.Tensor, torch.Tensor]
-    out: tuple[torch.Tensor, torch.Tensor]
+    fc: StepLinear
+    out: StepLinear
 
 
 def block_step(x: torch.Tensor, w: StepWeights, cache: KVCache, layer: int,
                attend: torch.Tensor) -> torch.Tensor:
     """One new token per sample through one block in eval mode: x (B, D) → (B, D), the same operations (and
-    numbers) as :meth:`Block.forward` on (B, 1, D) with ``cache``. The token's key/value is written at
+    numbers, up to float rounding at B = 1: see :class:`StepLinear`) as :meth:`Block.forward` on (B, 1, D) with
+    ``cache``. The token's key/value is written at
     position ``cache.length`` (the caller advances the cache after the last layer); ``attend`` =
     ``cache.attend(1)`` (the same for every layer). Call without autograd."""
     b, d = x.shape
     h = F.layer_norm(x, (d,), w.ln1[0], w.ln1[1], w.eps)
-    qkv = F.linear(h, *w.qkv).view(b, 3, w.heads, 1, d // w.heads)     # (B, q/k/v, H, 1, D/H), a view
+    qkv = w.qkv(h).view(b, 3, w.heads, 1, d // w.heads)                # (B, q/k/v, H, 1, D/H), a view
     k, v = cache.write(layer, qkv[:, 1:])
     y = F.scaled_dot_product_attention(qkv[:, 0], k, v, attn_mask=attend)   # (B, H, 1, D/H)
-    x = x + F.linear(y.reshape(b, d), *w.proj)
+    x = x + w.proj(y.reshape(b, d))
     h = F.layer_norm(x, (d,), w.ln2[0], w.ln2[1], w.eps)
-    return x + F.linear(F.gelu(F.linear(h, *w.fc)), *w.out)
+    return x + w.out(F.gelu(w.fc(h)))
 
 
 def causal_attend(n_query: int, n_key: int, key_valid: torch.Tensor | None = None) -> torch.Tensor:

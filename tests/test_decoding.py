@@ -6,10 +6,11 @@ import dataclasses
 
 import pytest
 import torch
+import torch.nn.functional as F
 
 from pgr2m.base_transformer import BASE_CONFIGS, TOKEN_DIM, BaseTransformer, category_codes, project_to_codes
 from pgr2m.posecodes import CATEGORIES, NUM_CODES
-from pgr2m.transformer_blocks import Block, KVCache, block_step, causal_attend
+from pgr2m.transformer_blocks import Block, KVCache, StepLinear, block_step, causal_attend
 
 TINY = BASE_CONFIGS["tiny"]
 
@@ -62,8 +63,29 @@ def test_block_step_equals_the_block_forward_on_one_token(batch):
             cache.advance(5, valid)
         fast = block_step(x, block.step_weights(), caches[0], 0, caches[0].attend(1))
         slow = block(x[:, None], caches[1].attend(1), caches[1], 0)[:, 0]
-    assert torch.equal(fast, slow)
-    assert torch.equal(caches[0].kv[0], caches[1].kv[0])
+    if batch == 1:      # one row: NumPy's matrix-vector product (StepLinear), another summation order
+        torch.testing.assert_close(fast, slow, rtol=0, atol=1e-5)
+        torch.testing.assert_close(caches[0].kv[0], caches[1].kv[0], rtol=0, atol=1e-5)
+    else:
+        assert torch.equal(fast, slow)
+        assert torch.equal(caches[0].kv[0], caches[1].kv[0])
+
+
+def test_step_linear_is_f_linear_and_shares_the_weights_memory():
+    g = torch.Generator().manual_seed(3)
+    w, b = torch.randn(7, 5, generator=g, requires_grad=True), torch.randn(7, generator=g)
+    lin = StepLinear.of(w, b)
+    assert lin.host is not None and lin.host.ctypes.data == w.data_ptr()        # a view, not a copy
+    with torch.no_grad():
+        for x in (torch.randn(1, 5, generator=g), torch.randn(4, 5, generator=g)):
+            y = lin(x)
+            assert y.shape == (x.shape[0], 7) and y.dtype == torch.float32
+            torch.testing.assert_close(y, F.linear(x, w, b), rtol=0, atol=1e-6)
+        w.mul_(2.0)                                                              # in place: seen by the view
+        torch.testing.assert_close(lin(x[:1]), F.linear(x[:1], w, b), rtol=0, atol=1e-6)
+    assert StepLinear.of(w.double()).host is None                                # not float32: torch's path
+    assert StepLinear.of(w.t()).host is None                                     # not contiguous
+    assert torch.equal(StepLinear.of(w.detach().double())(x.double()), F.linear(x.double(), w.double()))
 
 
 def _small(seed=0):

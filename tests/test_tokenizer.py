@@ -201,7 +201,7 @@ def test_tiny_overfit_loss_falls(backend):
         out.loss.backward()
         opt.step()
         first = float(out.recon_loss.detach()) if first is None else first
-    assert float(out.recon_loss) < 0.6 * first
+    assert float(out.recon_loss.detach()) < 0.6 * first
 
 
 def test_stage_matches_the_reference_formulas_and_gradients():

@@ -288,7 +288,7 @@ class Tokenizer(nn.Module):
         (``net_best_fid.pth`` + ``arguments.yaml``). Returned in eval mode."""
         from pathlib import Path
 
-        from .checkpoint import config_from_dict, is_checkpoint, load_checkpoint
+        from .checkpoint import is_checkpoint, load_checkpoint
 
         folder = Path(folder)
         if not is_checkpoint(folder) and folder.exists():
@@ -298,11 +298,20 @@ class Tokenizer(nn.Module):
             from .tokenizer_official import load_official_tokenizer
 
             return load_official_tokenizer(folder, map_location=map_location)
-        ck = load_checkpoint(folder, kind=CHECKPOINT_KIND, map_location=map_location)
+        return cls.from_loaded(load_checkpoint(folder, kind=CHECKPOINT_KIND, map_location=map_location),
+                               map_location)
+
+    @classmethod
+    def from_loaded(cls, ck, map_location: str | torch.device = "cpu") -> Tokenizer:
+        """Build from an already loaded :class:`~pgr2m.checkpoint.Checkpoint` of kind ``tokenizer``."""
+        from .checkpoint import config_from_dict
+
+        if ck.kind != CHECKPOINT_KIND:
+            raise InputError(f"{ck.folder}: a {ck.kind!r} checkpoint; expected a {CHECKPOINT_KIND!r} one")
         model = cls(config_from_dict(TokenizerConfig, ck.config))
         missing, unexpected = model.load_state_dict(ck.state_dict, strict=False)
         if missing or unexpected:
-            raise InputError(f"{folder}: weights do not fit the stored config (missing {missing[:5]}, "
+            raise InputError(f"{ck.folder}: weights do not fit the stored config (missing {missing[:5]}, "
                              f"unexpected {unexpected[:5]})")
         return model.to(map_location).eval()
 

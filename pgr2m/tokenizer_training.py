@@ -6,7 +6,9 @@
   ``OUT/best`` selected on the full-stage validation MPJPE (the official run selects on FID, which needs the
   T2M evaluator this project does not have);
 * :func:`evaluate_tokenizer` — whole clips (cropped to a multiple of 4 frames), decoded with 0…S stages:
-  MPJPE (mm) on recovered joints, per-stage perplexity (whole set and per clip), pose-codebook orthogonality.
+  MPJPE (mm) on recovered joints, per-stage perplexity (whole set and per clip), pose-codebook orthogonality;
+* :func:`load_tokenizer_run` — a trained tokenizer with what its users must match: the feature normalisation
+  and the pose-code convention it was trained with.
 """
 
 from __future__ import annotations
@@ -16,11 +18,12 @@ import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import torch
 
-from .checkpoint import load_checkpoint
+from .checkpoint import is_checkpoint, load_checkpoint
 from .errors import InputError
 from .metrics import (
     MPJPEMeter,
@@ -33,7 +36,7 @@ from .tokenizer import CHECKPOINT_KIND, Tokenizer, TokenizerConfig, tokenizer_co
 from .training import StepOutput, TrainConfig, TrainResult, train
 
 __all__ = ["TRAIN_CONFIGS", "WINDOW", "pose_code_parser", "tokenizer_step", "TokenizerEval",
-           "evaluate_tokenizer", "train_tokenizer", "format_eval_table", "resolve_run", "load_normalisation"]
+           "evaluate_tokenizer", "train_tokenizer", "format_eval_table", "resolve_run", "TokenizerRun", "load_tokenizer_run"]
 
 log = logging.getLogger(__name__)
 
@@ -111,11 +114,13 @@ class TokenizerEval:
 @torch.no_grad()
 def evaluate_tokenizer(model: Tokenizer, dataset, pose_codes: Callable[[np.ndarray], np.ndarray],
                        max_clips: int | None = None, all_stages: bool = True,
-                       cache: dict | None = None) -> TokenizerEval:
+                       cache: dict | None = None,
+                       normalisation: tuple[np.ndarray, np.ndarray] | None = None) -> TokenizerEval:
     """Reconstruct every clip of ``dataset`` (a :class:`pgr2m.dataset.MotionDataset`) with GT pose codes.
 
     ``all_stages`` False decodes only with 0 and S stages (faster, for periodic validation). ``cache`` (a dict
-    kept by the caller) memoises the parsed pose codes across calls.
+    kept by the caller) memoises the parsed pose codes across calls. ``normalisation`` (mean, std) is the one the
+    tokenizer was trained with (:attr:`TokenizerRun.normalisation`); default: the dataset's.
     """
     from .features import features_to_joints_torch
 
@@ -124,8 +129,8 @@ def evaluate_tokenizer(model: Tokenizer, dataset, pose_codes: Callable[[np.ndarr
     cfg = model.config
     device = model.device
     f = cfg.factor
-    mean = torch.as_tensor(dataset.mean, device=device)
-    std = torch.as_tensor(dataset.std, device=device)
+    mean, std = (torch.as_tensor(a, dtype=torch.float32, device=device)
+                 for a in (normalisation or (dataset.mean, dataset.std)))
     stages = list(range(cfg.num_stages + 1)) if all_stages else sorted({0, cfg.num_stages})
     meters = {s: MPJPEMeter() for s in stages}
     ppl = PerplexityMeter(cfg.num_stages, cfg.codebook_size) if cfg.num_stages else None
@@ -187,18 +192,34 @@ def format_eval_table(results: Sequence[tuple[str, TokenizerEval]]) -> str:
 
 # -------------------------------------------------------------------------------------------- training
 
-def load_normalisation(folder: str | os.PathLike) -> tuple[np.ndarray, np.ndarray] | None:
-    """The feature mean / std a tokenizer checkpoint was trained with (F,) each, or None if not recorded."""
-    ck = load_checkpoint(folder, kind=CHECKPOINT_KIND)
-    if "feature_mean" not in ck.extra:
-        return None
-    return (np.asarray(ck.extra["feature_mean"], np.float32), np.asarray(ck.extra["feature_std"], np.float32))
+class TokenizerRun(NamedTuple):
+    """A trained tokenizer and the conventions it was trained with (from :func:`load_tokenizer_run`)."""
+
+    folder: Path                                              # the checkpoint folder (or official bundle)
+    tokenizer: Tokenizer                                      # in eval mode
+    normalisation: tuple[np.ndarray, np.ndarray] | None       # feature mean, std (F,) each; None: not recorded
+    pose_convention: str                                      # pose parser: "body" (ours) or "official"
+
+
+def load_tokenizer_run(run: str | os.PathLike, map_location: str | torch.device = "cpu") -> TokenizerRun:
+    """A run folder (its ``best``, else ``last``), a checkpoint folder or an official bundle, read once.
+
+    An official bundle records no normalisation (its users bring the dataset's) and uses the ``official``
+    pose-code convention; a pgr2m checkpoint records both (``body`` if older runs did not say).
+    """
+    folder = resolve_run(run)
+    if not is_checkpoint(folder):
+        return TokenizerRun(folder, Tokenizer.from_checkpoint(folder, map_location), None, "official")
+    ck = load_checkpoint(folder, kind=CHECKPOINT_KIND, map_location=map_location)
+    norm = None
+    if "feature_mean" in ck.extra and "feature_std" in ck.extra:
+        norm = (np.asarray(ck.extra["feature_mean"], np.float32), np.asarray(ck.extra["feature_std"], np.float32))
+    return TokenizerRun(folder, Tokenizer.from_loaded(ck, map_location), norm,
+                        str(ck.extra.get("pose_convention", "body")))
 
 
 def resolve_run(run: str | os.PathLike) -> Path:
     """A run folder (→ its ``best``, else ``last``) or a checkpoint folder itself."""
-    from .checkpoint import is_checkpoint
-
     run = Path(run)
     for cand in (run / "best", run / "last", run):
         if is_checkpoint(cand):

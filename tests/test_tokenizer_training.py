@@ -14,7 +14,7 @@ from pgr2m.cli import main
 from pgr2m.features import features_to_joints, joints_to_features
 from pgr2m.procedural import squat, walk, wave
 from pgr2m.tokenizer import Tokenizer, tokenizer_config
-from pgr2m.tokenizer_training import load_normalisation, resolve_run
+from pgr2m.tokenizer_training import load_tokenizer_run, resolve_run
 
 
 @pytest.fixture(scope="module")
@@ -64,8 +64,11 @@ def test_train_and_eval_through_the_cli(tiny_data, tmp_path, capsys):
     assert {"val_mpjpe_mm", "val_mpjpe_pose_only_mm", "val_perplexity", "val_orthogonality"} <= set(val[0])
     ck = load_checkpoint(tmp_path / "pg" / "last", kind="tokenizer")
     assert ck.extra["backend"] == "pgr2m" and ck.config["num_stages"] == 2
-    mean, std = load_normalisation(tmp_path / "pg" / "last")
-    np.testing.assert_array_equal(mean, np.load(tiny_data / "Mean.npy"))
+    run = load_tokenizer_run(tmp_path / "pg")                     # the run folder → its best checkpoint
+    assert run.folder == tmp_path / "pg" / "best" and run.pose_convention == "body"
+    assert run.tokenizer.config.num_stages == 2 and not run.tokenizer.training
+    np.testing.assert_array_equal(run.normalisation[0], np.load(tiny_data / "Mean.npy"))
+    np.testing.assert_array_equal(run.normalisation[1], np.load(tiny_data / "Std.npy"))
     capsys.readouterr()
     rc = main(["eval", "tokenizer", str(tmp_path / "pg"), str(tmp_path / "co"), "--data", str(tiny_data),
                "--json", str(tmp_path / "ev.json"), "--quiet"])

@@ -16,24 +16,18 @@ import json
 
 
 def _tokenizer_row(run: str, data, feature_dim: int):
-    """(name, Reconstructor) for a tokenizer run: its recorded normalisation and pose convention."""
-    from ..checkpoint import is_checkpoint, load_checkpoint
+    """(name, Reconstructor) for a tokenizer run: its recorded normalisation (else the data's) and convention."""
     from ..errors import InputError
     from ..evaluation import Reconstructor
-    from ..tokenizer import Tokenizer
-    from ..tokenizer_training import resolve_run
+    from ..tokenizer_training import load_tokenizer_run
 
-    folder = resolve_run(run)
-    tokenizer = Tokenizer.from_checkpoint(folder)
-    if tokenizer.config.feature_dim != feature_dim:
-        raise InputError(f"{run}: the tokenizer reads {tokenizer.config.feature_dim}-d features, the evaluator "
-                         f"{feature_dim}-d ones")
-    extra = load_checkpoint(folder, verify=False).extra if is_checkpoint(folder) else {}
-    mean = extra.get("feature_mean", data.mean)
-    std = extra.get("feature_std", data.std)
-    convention = str(extra.get("pose_convention", "body" if is_checkpoint(folder) else "official"))
-    name = f"{'CoMo' if tokenizer.num_stages == 0 else 'PGR²M'} reconstruction"
-    return name, Reconstructor(tokenizer, mean, std, convention)
+    tok = load_tokenizer_run(run)
+    if tok.tokenizer.config.feature_dim != feature_dim:
+        raise InputError(f"{run}: the tokenizer reads {tok.tokenizer.config.feature_dim}-d features, the "
+                         f"evaluator {feature_dim}-d ones")
+    mean, std = tok.normalisation or (data.mean, data.std)
+    name = f"{'CoMo' if tok.tokenizer.num_stages == 0 else 'PGR²M'} reconstruction"
+    return name, Reconstructor(tok.tokenizer, mean, std, tok.pose_convention)
 
 
 def _run(args: argparse.Namespace) -> int:

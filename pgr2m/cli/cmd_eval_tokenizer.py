@@ -11,19 +11,24 @@ def _run(args: argparse.Namespace) -> int:
 
     from ..dataset import MotionDataset
     from ..files import write_text_atomic
-    from ..tokenizer import Tokenizer
-    from ..tokenizer_training import evaluate_tokenizer, format_eval_table, pose_code_parser, resolve_run
+    from ..tokenizer_training import (
+        evaluate_tokenizer,
+        format_eval_table,
+        load_tokenizer_run,
+        pose_code_parser,
+    )
 
-    parser = pose_code_parser(args.convention)
     results, report = [], {}
     for run in tqdm(args.runs, desc="eval", unit="model", disable=args.quiet or len(args.runs) == 1):
-        folder = resolve_run(run)
-        model = Tokenizer.from_checkpoint(folder)
+        folder, model, norm, convention = load_tokenizer_run(run)
+        convention = args.convention or convention
         ds = MotionDataset(args.data, args.split, feature_dim=model.config.feature_dim)
-        ev = evaluate_tokenizer(model, ds, parser, max_clips=args.max_clips)
+        ev = evaluate_tokenizer(model, ds, pose_code_parser(convention), max_clips=args.max_clips,
+                                normalisation=norm)
         name = f"{model.config.backend} {run}"
         results.append((name if len(name) <= 24 else "…" + name[-23:], ev))
-        report[str(run)] = {"checkpoint": str(folder), "data": str(args.data), "split": args.split, **ev.as_dict()}
+        report[str(run)] = {"checkpoint": str(folder), "data": str(args.data), "split": args.split,
+                            "pose_convention": convention, **ev.as_dict()}
     print(f"{args.split} split of {args.data}; MPJPE on recovered joints (root-aligned, mm)")
     print(format_eval_table(results))
     if args.json:
@@ -39,7 +44,8 @@ def register(cli) -> None:
     p.add_argument("--data", required=True, help="dataset folder in the HumanML3D layout")
     p.add_argument("--split", default="val", choices=["train", "val", "test"], help="default: val")
     p.add_argument("--max-clips", type=int, help="evaluate N clips evenly spaced over the split")
-    p.add_argument("--convention", default="body", choices=["body", "official"],
-                   help="pose-parser convention (official bundles were trained with 'official')")
+    p.add_argument("--convention", choices=["body", "official"],
+                   help="pose-parser convention (default: the run's own — 'body' for pgr2m runs, 'official' for "
+                        "official bundles)")
     p.add_argument("--json", help="also write the numbers to this JSON file")
     p.add_argument("--quiet", action="store_true")

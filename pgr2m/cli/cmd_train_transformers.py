@@ -36,7 +36,7 @@ from ..base_transformer import (
     corrupt_rows,
     token_rows,
 )
-from ..checkpoint import config_from_dict, load_checkpoint
+from ..checkpoint import config_from_dict, is_checkpoint, load_checkpoint
 from ..dataset import MotionDataset, TextMotionSamples
 from ..errors import InputError
 from ..generate import BASE_KIND, FPS, REFINE_KIND, resolve_run
@@ -50,6 +50,7 @@ from ..text_encoder import (
     text_encoder_from_spec,
 )
 from ..tokenizer import Tokenizer
+from ..tokenizer_training import load_tokenizer_run
 from ..training import StepOutput, TrainConfig, train
 from .train_args import add_training_arguments, print_training_result
 
@@ -229,13 +230,10 @@ def run(args: argparse.Namespace) -> int:
     kind = args.subcommand
     if kind == "refine" and not args.base:
         raise InputError("train refine needs --base RUN (the trained base Transformer)")
-    tok_dir = resolve_run(args.tokenizer)
-    tokenizer = Tokenizer.from_checkpoint(tok_dir)
-    tok_extra = load_checkpoint(tok_dir, verify=False).extra
-    convention = str(tok_extra.get("pose_convention", "body"))
-    tok_norm = None
-    if "feature_mean" in tok_extra and "feature_std" in tok_extra:
-        tok_norm = (np.asarray(tok_extra["feature_mean"], np.float32), np.asarray(tok_extra["feature_std"], np.float32))
+    tok_dir, tokenizer, tok_norm, convention = load_tokenizer_run(args.tokenizer)
+    if not is_checkpoint(tok_dir):
+        raise InputError(f"{args.tokenizer}: an official tokenizer bundle; the Transformers train on a pgr2m "
+                         "tokenizer run or checkpoint ('pgr2m train tokenizer')")
     train_data = MotionDataset(args.data, "train")
     try:
         val_data = MotionDataset(args.data, "val")

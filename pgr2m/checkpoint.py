@@ -34,7 +34,7 @@ from .files import atomic_path, sha256_file, write_text_atomic
 
 __all__ = [
     "CHECKPOINT_VERSION", "MODEL_FILE", "CONFIG_FILE", "Checkpoint", "save_checkpoint", "load_checkpoint",
-    "load_optimizer_state", "model_hash", "config_to_dict", "config_from_dict", "is_checkpoint",
+    "load_optimizer_state", "model_hash", "config_to_dict", "config_from_dict", "is_checkpoint", "resolve_run",
 ]
 
 log = logging.getLogger(__name__)
@@ -268,6 +268,15 @@ def save_checkpoint(folder: str | os.PathLike, model: torch.nn.Module | Mapping[
 def is_checkpoint(folder: str | os.PathLike) -> bool:
     folder = Path(folder)
     return (folder / CONFIG_FILE).is_file() and (folder / MODEL_FILE).is_file()
+
+
+def resolve_run(path: str | os.PathLike) -> Path:
+    """A checkpoint folder itself, or a training run's ``best`` (else ``last``) checkpoint."""
+    p = Path(path)
+    for cand in (p, p / "best", p / "last"):
+        if is_checkpoint(cand):
+            return cand
+    raise InputError(f"{p}: neither a checkpoint folder nor a training run (no best/ or last/ checkpoint)")
 
 
 def _read_config(folder: Path) -> dict[str, Any]:

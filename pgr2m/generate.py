@@ -29,7 +29,7 @@ import numpy as np
 import torch
 
 from .base_transformer import BaseTransformer, BaseTransformerConfig
-from .checkpoint import config_from_dict, is_checkpoint, load_checkpoint, model_hash
+from .checkpoint import config_from_dict, load_checkpoint, model_hash, resolve_run
 from .errors import InputError
 from .features import features_to_joints, rigid_bones
 from .motion import Motion
@@ -47,17 +47,6 @@ BACKENDS = ("pgr2m", "como")
 BASE_KIND = "base_transformer"
 REFINE_KIND = "refine_transformer"
 FPS = 20.0  # HumanML3D frame rate: one pose-code frame = 4 frames = 0.2 s
-
-
-def resolve_run(path: str | os.PathLike) -> Path:
-    """A checkpoint folder, or a training run's ``best`` (else ``last``) checkpoint."""
-    p = Path(path)
-    if is_checkpoint(p):
-        return p
-    for sub in ("best", "last"):
-        if is_checkpoint(p / sub):
-            return p / sub
-    raise InputError(f"{p}: neither a checkpoint folder nor a training run (no best/ or last/ checkpoint)")
 
 
 def _state_hash(*modules: torch.nn.Module | None) -> str:

@@ -24,6 +24,7 @@ import numpy as np
 import torch
 
 from .checkpoint import is_checkpoint, load_checkpoint
+from .checkpoint import resolve_run as resolve_checkpoint_run
 from .errors import InputError
 from .metrics import (
     MPJPEMeter,
@@ -219,15 +220,15 @@ def load_tokenizer_run(run: str | os.PathLike, map_location: str | torch.device 
 
 
 def resolve_run(run: str | os.PathLike) -> Path:
-    """A run folder (→ its ``best``, else ``last``) or a checkpoint folder itself."""
+    """:func:`pgr2m.checkpoint.resolve_run` (a checkpoint, or a run's best/last), or an official bundle folder."""
     run = Path(run)
-    for cand in (run / "best", run / "last", run):
-        if is_checkpoint(cand):
-            return cand
-    if (run / "net_best_fid.pth").is_file():
+    if (run / "net_best_fid.pth").is_file() and not is_checkpoint(run):
         return run
-    raise InputError(f"{run}: no tokenizer checkpoint here (expected RUN/best, RUN/last, a checkpoint folder or "
-                     "an official bundle with net_best_fid.pth)")
+    try:
+        return resolve_checkpoint_run(run)
+    except InputError:
+        raise InputError(f"{run}: no tokenizer checkpoint here (expected RUN/best, RUN/last, a checkpoint folder "
+                         "or an official bundle with net_best_fid.pth)") from None
 
 
 def train_tokenizer(data: str | os.PathLike, out: str | os.PathLike, config: str = "small",

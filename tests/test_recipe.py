@@ -202,12 +202,14 @@ def _fake_models(monkeypatch, calls):
 
     import pgr2m.edit
     import pgr2m.generate
-    import pgr2m.recipe as recipe_mod
+    import pgr2m.recipe.loading as loading_mod
+    import pgr2m.recipe.runner as runner_mod
     from pgr2m.procedural import squat, wave
 
-    monkeypatch.setattr(recipe_mod, "_resolve_model", lambda value, base, where, problems: str(base / value))
-    monkeypatch.setattr(recipe_mod, "_model_digest", lambda path: "0" * 64)
-    monkeypatch.setattr(recipe_mod, "_model", lambda path: "MODEL")
+    # patched where they are looked up: validation resolves models, the runner hashes and loads them
+    monkeypatch.setattr(loading_mod, "_resolve_model", lambda value, base, where, problems: str(base / value))
+    monkeypatch.setattr(runner_mod, "_model_digest", lambda path: "0" * 64)
+    monkeypatch.setattr(runner_mod, "_model", lambda path: "MODEL")
 
     def generate(texts, model, backend="pgr2m", seconds=None, seed=0, **kw):
         calls.append(("generate", texts[0], backend, seed, seconds))
@@ -277,7 +279,7 @@ outputs = ["png", "mp4"]
 
 
 def test_a_model_bundle_is_a_valid_model(tmp_path):
-    from pgr2m.recipe import _resolve_model
+    from pgr2m.recipe.loading import _resolve_model
 
     (tmp_path / "bundle").mkdir()
     (tmp_path / "bundle" / "model.json").write_text('{"refine": "refine"}')

@@ -1,0 +1,359 @@
+"""Running recipes: shards (``i/N``, round-robin over the recipe's job order), each job's input key (the job spec,
+input-file and model hashes, the pgr2m version, ``RUNNER_VERSION``), :func:`run_job` (skipped when its
+``job.json`` record and output hashes still match, otherwise motions made, rendered and exported atomically),
+``manifest.json`` and :func:`run_recipe` (serially or in spawned worker processes; the worker functions stay at
+module level so that they pickle).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import re
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, NamedTuple
+
+from ..errors import InputError
+from ..files import sha256_bytes, sha256_file, write_text_atomic
+from .loading import load_recipe
+from .schema import EXPORT_KINDS, MOVIE_KINDS, RUNNER_VERSION, Job, Recipe, TrackSpec
+
+log = logging.getLogger(__name__)
+
+
+# -------------------------------------------------------------------------------------------- shards
+def parse_shard(text: str) -> tuple[int, int]:
+    """'i/N' (0 ≤ i < N) → (i, N)."""
+    m = re.match(r"^(\d+)/(\d+)$", str(text).strip())
+    if not m or not 0 <= int(m[1]) < int(m[2]):
+        raise InputError(
+            f"--shard {text!r}: expected i/N with 0 <= i < N (e.g. 0/4, as $SLURM_ARRAY_TASK_ID/N)"
+        )
+    return int(m[1]), int(m[2])
+
+
+def shard_jobs(jobs: Sequence[Job], shard: tuple[int, int] = (0, 1)) -> list[Job]:
+    """The jobs of shard i of N: every N-th job of the recipe's order, starting at i."""
+    i, n = shard
+    return list(jobs[i::n])
+
+
+# ------------------------------------------------------------------------------------------- running
+class JobResult(NamedTuple):
+    name: str
+    status: str  # done | skipped
+    outputs: dict[str, str]  # relative path → sha256
+    record: dict
+
+
+def _package_versions() -> dict[str, str]:
+    from importlib import metadata
+
+    out = {}
+    for pkg in (
+        "pgr2m",
+        "numpy",
+        "torch",
+        "pyrender-maintained",
+        "PyOpenGL",
+        "trimesh",
+        "imageio-ffmpeg",
+        "pillow",
+        "usd-core",
+    ):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            continue
+    return out
+
+
+def _model_digest(path: str) -> str:
+    """The model's own hash (over all its parts: tokenizers, base, refine), as generated motions record it."""
+    return _model(path).model_hash
+
+
+def input_key(job: Job) -> tuple[str, dict]:
+    """The job's input key and the hashes it was made from (files by content, models by weights)."""
+    from .. import __version__
+
+    files: dict[str, str] = {}
+    models: dict[str, str] = {}
+    for t in job.tracks:
+        if t.source == "motion":
+            files[t.value] = sha256_file(t.value)
+        if t.model:
+            models[t.model] = _model_digest(t.model)
+    if job.edit and job.edit.get("model"):
+        models[job.edit["model"]] = _model_digest(job.edit["model"])
+    spec = job.spec()
+    payload = {
+        "runner": RUNNER_VERSION,
+        "pgr2m": __version__,
+        "spec": spec,
+        "files": sorted(files.values()),
+        "models": sorted(models.values()),
+    }
+    key = sha256_bytes(json.dumps(payload, sort_keys=True, default=str).encode())
+    return key, {"files": files, "models": models}
+
+
+def _output_paths(job: Job, out: Path) -> dict[str, Path]:
+    folder = out / job.name
+    paths: dict[str, Path] = {}
+    for kind in job.options["outputs"]:
+        if kind in MOVIE_KINDS:
+            paths[kind] = folder / f"{job.name}.{kind}"
+        elif kind == "png":
+            paths[kind] = folder / f"{job.name}.png"
+        elif kind == "filmstrip":
+            paths[kind] = folder / f"{job.name}_filmstrip.png"
+    return paths
+
+
+def _slug(text: str) -> str:
+    s = re.sub(r"[^A-Za-z0-9]+", "-", text.replace("²", "2")).strip("-").lower()
+    return s or "motion"
+
+
+_MODELS: dict[str, Any] = {}
+
+
+def _model(path: str):
+    if path not in _MODELS:
+        from ..generate import TextToMotionModel
+
+        _MODELS[path] = TextToMotionModel.load(path)
+    return _MODELS[path]
+
+
+def _make_motion(t: TrackSpec):
+    if t.source == "motion":
+        from ..motion_io import load_motion
+
+        return load_motion(t.value)
+    if t.source == "procedural":
+        from ..procedural import PROCEDURAL_CLIPS
+
+        return PROCEDURAL_CLIPS[t.value](**t.args)
+    from ..generate import generate
+
+    return generate([t.value], _model(t.model), backend=t.backend, seconds=t.seconds, seed=t.seed)[0]
+
+
+def _tracks(job: Job) -> tuple[list, tuple[int, int] | None, dict]:
+    """(render tracks, marked span, facts for the record)."""
+    from ..render import Track, expand_parts
+
+    motions = [_make_motion(t) for t in job.tracks]
+    facts: dict[str, Any] = {"seeds": [t.seed for t in job.tracks if t.source == "prompt"]}
+    span = job.span
+    if job.edit is None:
+        tracks = [
+            Track(
+                m,
+                t.label,
+                expand_parts(t.highlight, m.joint_names),
+                t.color,
+                bool(job.options.get("trail", False)),
+            )
+            for m, t in zip(motions, job.tracks, strict=True)
+        ]
+        return tracks, span, facts
+    from ..edit import edit
+    from ..render import parse_span
+
+    spec = job.tracks[0]
+    e = job.edit
+    res = edit(
+        motions[0],
+        _model(e["model"]),
+        frames=parse_span(e["frames"]),
+        changes=e.get("changes", ()),
+        instruction=e.get("instruction"),
+        text=e.get("text"),
+        residual=e.get("residual", "refine"),
+        seed=int(e.get("seed", 0)),
+    )
+    facts["edit"] = res.report.summary()
+    facts["seeds"].append(int(e.get("seed", 0)))
+    hl = expand_parts(spec.highlight, res.motion.joint_names)
+    trail = bool(job.options.get("trail", False))
+    tracks = [
+        Track(res.reconstruction, "before", frozenset(), spec.color, trail),
+        Track(res.motion, "after", hl, None, trail),
+    ]
+    return tracks, (res.report.frame_start, res.report.frame_stop), facts
+
+
+def _render_config(job: Job):
+    from ..render import CameraConfig, RenderConfig, StageConfig
+
+    o = job.options
+    w, h = (int(x) for x in o.get("size", "640x480").split("x"))
+    return RenderConfig(
+        width=w,
+        height=h,
+        fps=o.get("fps"),
+        layout=o.get("layout", "grid"),
+        camera=CameraConfig(mode=o.get("camera", "auto")),
+        stage=StageConfig(shadows=bool(o.get("shadows", True))),
+        captions=bool(o.get("captions", True)),
+        filmstrip_poses=int(o.get("poses", 6)),
+    )
+
+
+def run_job(job: Job, out: str | os.PathLike, force: bool = False) -> JobResult:
+    """Make one job's outputs under ``out/<job>/`` unless its record says they are up to date."""
+    from dataclasses import replace
+
+    out = Path(out)
+    folder = out / job.name
+    record_path = folder / "job.json"
+    key, hashes = input_key(job)
+    if not force and record_path.is_file():
+        try:
+            old = json.loads(record_path.read_text())
+        except (OSError, json.JSONDecodeError):
+            old = {}
+        outs = old.get("outputs", {})
+        if (
+            old.get("input_key") == key
+            and outs
+            and all((out / rel).is_file() and sha256_file(out / rel) == h for rel, h in outs.items())
+        ):
+            return JobResult(job.name, "skipped", outs, old)
+    t0 = time.perf_counter()
+    tracks, span, facts = _tracks(job)
+    config = _render_config(job)
+    caption = list(job.caption)
+    if not caption:
+        texts = {str(tr.motion.metadata.get("text", "")) for tr in tracks}
+        if len(texts) == 1 and "" not in texts:
+            caption = [f"\u201c{texts.pop()}\u201d"]
+    from ..render import render_to_file
+
+    written: list[Path] = []
+    for kind, path in _output_paths(job, out).items():
+        cfg = replace(config, layout="filmstrip") if kind == "filmstrip" else config
+        written.append(render_to_file(tracks, path, cfg, caption, span).path)
+    exports = [k for k in job.options["outputs"] if k in EXPORT_KINDS]
+    if exports:
+        used: set[str] = set()
+        for tr in tracks:
+            slug = _slug(tr.label)
+            while slug in used:
+                slug += "-2"
+            used.add(slug)
+            for kind in exports:
+                path = folder / "motions" / f"{slug}.{kind}"
+                if kind == "npz":
+                    written.append(tr.motion.save(path))
+                else:
+                    from ..exporters import export
+
+                    written.append(export(tr.motion, path))
+    outputs = {str(p.relative_to(out)): sha256_file(p) for p in written}
+    record = {
+        "job": job.name,
+        "input_key": key,
+        "inputs": hashes,
+        "outputs": outputs,
+        "model_hashes": sorted(
+            {
+                str(tr.motion.metadata.get("model_hash"))
+                for tr in tracks
+                if tr.motion.metadata.get("model_hash")
+            }
+        ),
+        "seconds": round(time.perf_counter() - t0, 3),
+        "render_backend": _backend_name(),
+        **facts,
+    }
+    write_text_atomic(record_path, json.dumps(record, indent=2, sort_keys=True) + "\n")
+    return JobResult(job.name, "done", outputs, record)
+
+
+def _backend_name() -> str | None:
+    from ..render import current_backend
+
+    backend = current_backend()
+    return backend.name if backend else None
+
+
+def _worker_init() -> None:
+    os.environ.setdefault("LP_NUM_THREADS", "1")  # llvmpipe: one thread per worker process scales better
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:
+        pass
+
+
+def _run_in_worker(job: Job, out: str, force: bool) -> JobResult:
+    return run_job(job, out, force)
+
+
+def write_manifest(recipe: Recipe, out: str | os.PathLike) -> Path:
+    """``out/manifest.json`` from every job record present (shards running elsewhere add theirs)."""
+    out = Path(out)
+    jobs = {}
+    for job in recipe.jobs:
+        p = out / job.name / "job.json"
+        if p.is_file():
+            try:
+                jobs[job.name] = json.loads(p.read_text())
+            except json.JSONDecodeError:
+                continue
+    manifest = {
+        "recipe": {"name": recipe.name, "path": str(recipe.path), "sha256": recipe.sha256},
+        "runner": RUNNER_VERSION,
+        "packages": _package_versions(),
+        "render_backend": _backend_name(),
+        "jobs": jobs,
+        "missing": [j.name for j in recipe.jobs if j.name not in jobs],
+    }
+    return write_text_atomic(out / "manifest.json", json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+
+
+def run_recipe(
+    recipe: Recipe | str | os.PathLike,
+    out: str | os.PathLike,
+    workers: int = 1,
+    shard: tuple[int, int] = (0, 1),
+    force: bool = False,
+    progress: Callable[[JobResult], None] | None = None,
+) -> list[JobResult]:
+    """Validate (when given a path), then run this shard's jobs; ``progress(result)`` after each job."""
+    if not isinstance(recipe, Recipe):
+        recipe = load_recipe(recipe)
+    if workers < 1:
+        raise InputError(f"--workers must be ≥ 1; got {workers}")
+    jobs = shard_jobs(recipe.jobs, shard)
+    results: list[JobResult] = []
+    if workers == 1 or len(jobs) <= 1:
+        for job in jobs:
+            res = run_job(job, out, force)
+            results.append(res)
+            if progress:
+                progress(res)
+    else:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        ctx = mp.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init) as pool:
+            futures = {pool.submit(_run_in_worker, job, str(out), force): job.name for job in jobs}
+            done: dict[str, JobResult] = {}
+            for fut in as_completed(futures):
+                res = fut.result()
+                done[res.name] = res
+                if progress:
+                    progress(res)
+        results = [done[j.name] for j in jobs]
+    write_manifest(recipe, out)
+    return results

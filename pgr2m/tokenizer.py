@@ -55,7 +55,8 @@ class TokenizerConfig:
     beta: float = 0.25  # β (paper Sec. IV-B, eq. 13)
     entropy_weight: float = 0.01  # γ (paper Sec. IV-B, eq. 15)
     entropy_temperature: float = 0.01  # logits / 0.01 in the entropy (code only; reference §9 row 8)
-    # weight of L_rvq: code 0.02, paper eq. 16 writes 1 — code followed (reference §9 row 2)
+    # weight of L_rvq: code 0.02, paper eq. 16 writes 1 — code followed (reference §9 row 2); measured on `small`:
+    # weight 1 gives 1.2 mm lower test MPJPE but reconstruction FID 0.377 vs 0.304 (default model card)
     rvq_weight: float = 0.02
     residual_dropout: float = 0.1  # τ: P(pose-only step), drawn once per step (paper Sec. III-E, IV-B)
     quantize_dropout_prob: float = 0.2  # code only (reference §9 row 6); the paper does not mention it

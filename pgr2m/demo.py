@@ -35,7 +35,7 @@ DEMO_PROMPTS = (
     "a person walks forward looking tired",
     "a person raises both hands",
 )
-EDIT = {"frames": (20, 60), "instruction": "keep the hands closer to the body"}
+EDIT = {"frames": (20, 60), "instruction": "raise the left arm"}
 
 
 @dataclass

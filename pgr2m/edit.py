@@ -31,6 +31,7 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
+from .edit_poses import PoseMove, pose_move_bins
 from .errors import InputError
 from .features import features_to_joints, joints_to_features
 from .generate import TextToMotionModel, decode_codes
@@ -38,8 +39,8 @@ from .motion import Motion
 from .posecodes import CATEGORIES, MODEL_STRIDE, bins_to_multihot, multihot_to_bins, parse
 from .posecodes.editing import parse_edit_spec, resolve_category
 
-__all__ = ["Change", "Rule", "RULES", "SourceCodes", "EditReport", "EditResult", "edit", "tokenize_motion",
-           "instruction_changes", "RESIDUAL_MODES"]
+__all__ = ["Change", "Rule", "RULES", "Instruction", "parse_instruction", "SourceCodes", "EditReport", "EditResult",
+           "edit", "tokenize_motion", "RESIDUAL_MODES"]
 
 RESIDUAL_MODES = ("refine", "keep", "drop")
 
@@ -67,28 +68,29 @@ class Target:
 
 @dataclass(frozen=True)
 class Rule:
-    """``pattern`` (a regex over the lower-cased instruction; group ``side`` = left/right/both) → targets.
+    """``pattern`` (a regex over the lower-cased instruction; group ``side`` = left/right/both) → code targets
+    and/or a pose move (:class:`~pgr2m.edit_poses.PoseMove` kind ``move``, per side, ``degrees`` for a bend).
 
-    ``intensify``: "more"/"a lot"/"much" doubles shifts; "less"/"a bit"/"slightly" inverts or halves them as
-    the rule says (``less_inverts``)."""
+    "more"/"a lot"/"much" doubles shifts and degrees; "less"/"a bit"/"slightly" inverts them (``less_inverts``)
+    or halves them."""
 
     name: str
     pattern: str
-    targets: tuple[Target, ...]
+    targets: tuple[Target, ...] = ()
     less_inverts: bool = False
+    move: str | None = None
+    degrees: float = 0.0
 
 
 _SIDE = r"(?:the\s+|your\s+|his\s+|her\s+)?(?P<side>left|right|both)?\s*"
 RULES: tuple[Rule, ...] = (
-    Rule("raise arm", rf"\b(?:raise|lift|put up|hold up)\s+{_SIDE}(?:arm|hand)s?\b",
-         (Target("{side} hand vs {side} shoulder height", "above"), Target("{side} wrist vs neck height", "above"))),
-    Rule("lower arm", rf"\b(?:lower|drop|put down)\s+{_SIDE}(?:arm|hand)s?\b",
-         (Target("{side} hand vs {side} shoulder height", "below"), Target("{side} wrist vs neck height", "below"))),
+    Rule("raise arm", rf"\b(?:raise|lift|put up|hold up)\s+{_SIDE}(?:arm|hand)s?\b", move="arm up"),
+    Rule("lower arm", rf"\b(?:lower|drop|put down)\s+{_SIDE}(?:arm|hand)s?\b", move="arm down"),
     Rule("bend knee", rf"\bbend\s+{_SIDE}(?:knee|leg)s?\b", (Target("{side} knee", shift=-3),), less_inverts=True),
     Rule("straighten knee", rf"\bstraighten\s+{_SIDE}(?:knee|leg)s?\b", (Target("{side} knee", "straight"),)),
-    Rule("bend elbow", rf"\bbend\s+{_SIDE}(?:elbow|arm)s?\b", (Target("{side} elbow", shift=-3),),
-         less_inverts=True),
-    Rule("straighten elbow", rf"\bstraighten\s+{_SIDE}(?:elbow|arm)s?\b", (Target("{side} elbow", "straight"),)),
+    Rule("bend elbow", rf"\bbend\s+{_SIDE}(?:elbow|arm)s?\b", less_inverts=True, move="elbow bend",
+         degrees=30.0),
+    Rule("straighten elbow", rf"\bstraighten\s+{_SIDE}(?:elbow|arm)s?\b", move="elbow straight"),
     Rule("hands closer to body", r"\b(?:hands?|arms?)\b.*\bclose(?:r)?\s+to\s+(?:the\s+)?(?:body|torso|chest)\b",
          (Target("left hand to left shoulder distance", shift=-2),
           Target("right hand to right shoulder distance", shift=-2),
@@ -115,14 +117,23 @@ _MORE = re.compile(r"\b(?:more|a lot|much|further|deeper)\b")
 _LESS = re.compile(r"\b(?:less|slightly|a bit|a little)\b")
 
 
-def instruction_changes(instruction: str) -> list[Change]:
-    """Words → changes, with no LLM: every matching rule of :data:`RULES` contributes its targets.
+class Instruction(NamedTuple):
+    """What an instruction asks for: code changes (set / shift a category) and pose moves (arm rules)."""
 
-    A side ("left", "right", "both", or none = both) fills ``{side}``; "more"/"a lot" doubles shifts,
-    "less"/"slightly" inverts a bend rule's shift (bend less = straighten a little) or halves others.
+    changes: list[Change]
+    moves: list[PoseMove]
+
+
+def parse_instruction(instruction: str) -> Instruction:
+    """Words → changes and pose moves, with no LLM: every matching rule of :data:`RULES` contributes.
+
+    A side ("left", "right", "both", or none = both) fills ``{side}`` and picks the moved arm(s); "more"/"a lot"
+    doubles shifts and degrees, "less"/"slightly" inverts a bend rule's (bend less = open up a little) or halves
+    others.
     """
     text = re.sub(r"\s+", " ", instruction.lower().strip())
-    out: list[Change] = []
+    changes: list[Change] = []
+    moves: list[PoseMove] = []
     for rule in RULES:
         for m in re.finditer(rule.pattern, text):
             side = m.groupdict().get("side") or "both"
@@ -130,29 +141,33 @@ def instruction_changes(instruction: str) -> list[Change]:
             factor = 2 if _MORE.search(text) else 1
             if _LESS.search(text):
                 factor = -1 if rule.less_inverts else 0.5
+            if rule.move is not None:
+                moves.extend(PoseMove(rule.move, s, rule.degrees * factor) for s in sides)
             for t in rule.targets:
                 for s in (sides if "{side}" in t.category else ("",)):
                     cat = resolve_category(t.category.format(side=s))
                     if t.label is not None:
-                        out.append(Change(cat, parse_edit_spec(f"{CATEGORIES[cat].name}: {t.label}")[1]))
+                        changes.append(Change(cat, parse_edit_spec(f"{CATEGORIES[cat].name}: {t.label}")[1]))
                     else:
                         shift = int(round(t.shift * factor)) or (1 if t.shift > 0 else -1)
-                        out.append(Change(cat, None, shift))
-    if not out:
+                        changes.append(Change(cat, None, shift))
+    if not changes and not moves:
         raise InputError(f"no editing rule matches {instruction!r}; see docs/editing.md for the vocabulary "
                          "(e.g. 'raise the left arm', 'bend the knees more', 'keep the hands closer to the body'), "
                          "or use --set '<category>: <label>'")
-    return out
+    return Instruction(changes, moves)
 
 
 # ----------------------------------------------------------------------------------- tokenizing
 
 class SourceCodes(NamedTuple):
-    """A tokenized motion: pose (T′, 392) bool, residual (S, T′) int64, text."""
+    """A tokenized motion: pose (T′, 392) bool, residual (S, T′) int64, text, and the canonical T2M joints
+    (4·T′, 22, 3) the pose codes were parsed from (None: unknown; pose moves then start from the decoded codes)."""
 
     pose: torch.Tensor
     residual: torch.Tensor
     text: str
+    joints: np.ndarray | None = None
 
 
 def tokenize_motion(motion: Motion, model: TextToMotionModel, convention: str | None = None) -> SourceCodes:
@@ -176,7 +191,8 @@ def tokenize_motion(motion: Motion, model: TextToMotionModel, convention: str | 
     pose = parse(canon, convention or model.pose_convention).multihot[::MODEL_STRIDE]                    # (T′, 392)
     norm = torch.from_numpy((feats - model.mean) / model.std).float()
     codes = model.tokenizer.encode(norm[None], pose[None].float())
-    return SourceCodes(pose.bool(), codes.residual_indices[0].cpu(), str(motion.metadata.get("text", "")))
+    return SourceCodes(pose.bool(), codes.residual_indices[0].cpu(), str(motion.metadata.get("text", "")),
+                       np.asarray(canon, dtype=np.float32))
 
 
 # --------------------------------------------------------------------------------------- editing
@@ -245,8 +261,9 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel, *, frames: tupl
     if residual not in RESIDUAL_MODES:
         raise InputError(f"residual mode {residual!r} is unknown; expected one of {list(RESIDUAL_MODES)}")
     codes = source if isinstance(source, SourceCodes) else tokenize_motion(source, model)
-    todo = _changes(changes) + (instruction_changes(instruction) if instruction else [])
-    if not todo:
+    asked = parse_instruction(instruction) if instruction else Instruction([], [])
+    todo = _changes(changes) + asked.changes
+    if not todo and not asked.moves:
         raise InputError("nothing to edit: give at least one change ('left elbow: straight') or an instruction")
     tl = codes.pose.shape[0]
     a, b = (0, tl * MODEL_STRIDE) if frames is None else frames
@@ -255,7 +272,13 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel, *, frames: tupl
                          "(expected 0 <= start < stop)")
     ta, tb = a // MODEL_STRIDE, min(tl, -(-b // MODEL_STRIDE))
     bins = multihot_to_bins(codes.pose)
-    new_bins = _apply(bins, todo, ta, tb)
+    new_bins = bins.clone()
+    if asked.moves:                     # arm rules: the codes of the moved body, then the explicit changes
+        joints = codes.joints if codes.joints is not None else decode_codes(model, codes.pose, codes.residual)
+        moved, cats = pose_move_bins(joints, asked.moves, model.pose_convention, MODEL_STRIDE)
+        stop = min(tb, moved.shape[0])
+        new_bins[ta:stop, cats] = torch.from_numpy(moved[ta:stop][:, cats]).to(new_bins.dtype)
+    new_bins = _apply(new_bins, todo, ta, tb)
     pose = bins_to_multihot(new_bins).bool()
     inside = torch.zeros(tl, dtype=torch.bool)
     inside[ta:tb] = True
@@ -286,6 +309,7 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel, *, frames: tupl
     meta = dict(source.metadata) if isinstance(source, Motion) else {"text": codes.text}
     meta.update(edit={"frames": [fa, fb], "changes": [list(map(lambda v: v if v is None else int(v), c))
                                                        for c in todo],
+                      "moves": [[m.kind, m.side, float(m.degrees)] for m in asked.moves],
                       "instruction": instruction, "residual": residual, "seed": seed},
                 model_hash=model.model_hash)
     fps = model.fps

@@ -29,3 +29,16 @@ def test_generate_cli_defaults_to_the_built_in_model(tmp_path):
 
     assert main(["generate", "a person walks forward", "--seconds", "1", "--out", str(tmp_path), "--quiet"]) == 0
     assert len(list(tmp_path.glob("*.npz"))) == 1
+
+
+def test_raise_the_left_arm_raises_it():
+    """The arm rule moves the arm on the body and re-parses it (pgr2m.edit_poses): the wrist really rises."""
+    from pgr2m.edit import edit
+    from pgr2m.generate import TextToMotionModel, generate
+
+    model = TextToMotionModel.load(default_model_path())
+    walk = generate("a person walks forward", model, seconds=4.0, seed=0)[0]
+    res = edit(walk, model, frames=(20, 60), instruction="raise the left arm")
+    rise = res.motion.positions[20:60, 20, 1] - res.reconstruction.positions[20:60, 20, 1]
+    assert rise.mean() > 0.15, rise.mean()                                         # measured: 0.45 m
+    assert abs(res.motion.positions[20:60, 21, 1] - res.reconstruction.positions[20:60, 21, 1]).mean() < 0.1

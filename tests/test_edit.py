@@ -9,10 +9,11 @@ import pytest
 import torch
 
 from pgr2m.base_transformer import BASE_CONFIGS, BaseTransformer
-from pgr2m.edit import RULES, Change, edit, instruction_changes, tokenize_motion
+from pgr2m.edit import RULES, Change, SourceCodes, edit, parse_instruction, tokenize_motion
+from pgr2m.edit_poses import PoseMove, move_joints, moved_categories
 from pgr2m.errors import InputError
 from pgr2m.generate import TextToMotionModel
-from pgr2m.posecodes import multihot_to_bins
+from pgr2m.posecodes import CATEGORIES, multihot_to_bins, parse
 from pgr2m.posecodes.editing import resolve_category
 from pgr2m.refine_transformer import REFINE_CONFIGS, RefineTransformer
 from pgr2m.text_encoder import HashedBagOfWords
@@ -83,24 +84,73 @@ def test_shifts_clamp_to_the_category_range(source, model):
 
 
 def test_instruction_rules():
-    up = instruction_changes("Raise the left arm")
-    assert {(c.category, c.bin) for c in up} == {(resolve_category("left hand vs left shoulder height"), 2),
-                                                (resolve_category("left wrist vs neck height"), 2)}
-    knees = instruction_changes("bend the knees more")
+    up = parse_instruction("Raise the left arm")
+    assert up.changes == [] and up.moves == [PoseMove("arm up", "left")]
+    both = parse_instruction("lower the arms")
+    assert [(m.kind, m.side) for m in both.moves] == [("arm down", "left"), ("arm down", "right")]
+    assert [m.degrees for m in parse_instruction("bend the right elbow more").moves] == [60.0]
+    assert [m.degrees for m in parse_instruction("bend the left arm less").moves] == [-30.0]
+    knees = parse_instruction("bend the knees more").changes
     assert sorted(c.category for c in knees) == [0, 1] and all(c.shift == -6 for c in knees)
-    less = instruction_changes("bend the right knee less")
+    less = parse_instruction("bend the right knee less").changes
     assert [(c.category, c.shift) for c in less] == [(1, 3)]
-    close = instruction_changes("keep the hands closer to the body")
+    close = parse_instruction("keep the hands closer to the body").changes
     assert len(close) == 4 and {c.category for c in close} >= {8, 10}
     with pytest.raises(InputError, match="no editing rule"):
-        instruction_changes("do a backflip")
+        parse_instruction("do a backflip")
     assert len({r.name for r in RULES}) == len(RULES)
+
+
+def _elbow_deg(joints, side):
+    return parse(joints.astype(np.float32)).values[:, resolve_category(f"{side} elbow")].numpy()
+
+
+def test_pose_moves_keep_bone_lengths_and_do_what_they_say(wave_motion):
+    j = wave_motion.positions.astype(np.float64)
+    bones = lambda x: np.linalg.norm(x[:, [18, 20, 19, 21]] - x[:, [16, 18, 17, 19]], axis=-1)  # noqa: E731
+    for kind in ("arm up", "arm down", "elbow straight", "elbow bend"):
+        for side in ("left", "right"):
+            moved = move_joints(j, PoseMove(kind, side, 30.0))
+            np.testing.assert_allclose(bones(moved), bones(j), atol=1e-9)
+            other = [19, 21] if side == "left" else [18, 20]
+            np.testing.assert_array_equal(moved[:, other], j[:, other])          # the other arm stays
+            assert np.array_equal(moved[:, :16], j[:, :16])                       # body and head stay
+    up = move_joints(j, PoseMove("arm up", "left"))
+    assert np.all(up[:, 20, 1] > j[:, 15, 1])                                     # left wrist above the head
+    down = move_joints(j, PoseMove("arm down", "right"))
+    assert np.all(down[:, 21, 1] < j[:, 0, 1] + 0.1)                              # right wrist by the hip
+    np.testing.assert_allclose(_elbow_deg(move_joints(j, PoseMove("elbow straight", "left")), "left"), 180.0,
+                               atol=0.1)
+    before, after = _elbow_deg(j, "right"), _elbow_deg(move_joints(j, PoseMove("elbow bend", "right", 30.0)), "right")
+    np.testing.assert_allclose(after, np.maximum(before - 30.0, 10.0), atol=0.1)
+    with pytest.raises(InputError, match="unknown"):
+        move_joints(j, PoseMove("arm sideways", "left"))
+    with pytest.raises(InputError, match=r"\(T, 22, 3\)"):
+        move_joints(j[:, :20], PoseMove("arm up", "left"))
+
+
+def test_moved_categories_are_those_of_the_moved_joints():
+    left = moved_categories([PoseMove("arm up", "left")])
+    names = [CATEGORIES[c].name for c in left]
+    assert len(left) == 24 and "left elbow" in names and "left upper arm orientation" in names
+    assert "right elbow" not in names and "left knee" not in names
+    fore = moved_categories([PoseMove("elbow bend", "left", 30.0)])
+    assert set(fore) < set(left) and "left elbow vs right elbow height" not in [CATEGORIES[c].name for c in fore]
 
 
 def test_instruction_edit_and_bad_input(source, model):
     res = edit(source, model, frames=(0, 16), instruction="raise the right arm")
-    bins = multihot_to_bins(res.pose)
-    assert torch.all(bins[:4, resolve_category("right hand vs right shoulder height")] == 2)
+    bins, src = multihot_to_bins(res.pose), multihot_to_bins(source.pose)
+    assert torch.all(bins[:4, resolve_category("right hand vs right shoulder height")] == 2)     # above
+    assert torch.all(bins[:4, resolve_category("right upper arm orientation")] == 0)             # vertical
+    touched = moved_categories([PoseMove("arm up", "right")])
+    untouched = [c for c in range(70) if c not in touched]
+    assert torch.equal(bins[:, untouched], src[:, untouched]) and torch.equal(bins[4:], src[4:])
+    assert res.motion.metadata["edit"]["moves"] == [["arm up", "right", 0.0]]
+    # without the source joints the move starts from the decoded source codes; an explicit --set still wins
+    bare = SourceCodes(source.pose, source.residual, source.text)
+    res2 = edit(bare, model, frames=(0, 16), instruction="raise the right arm", changes=["right elbow: 3"])
+    assert torch.all(multihot_to_bins(res2.pose)[:4, resolve_category("right elbow")] == 3)
     with pytest.raises(InputError, match="nothing to edit"):
         edit(source, model, frames=(0, 4))
     with pytest.raises(InputError, match="not a span"):

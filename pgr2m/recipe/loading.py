@@ -171,14 +171,14 @@ def _check_edit(
         problems.append(f"{where}: needs an instruction or changes")
     out = dict(raw)
     try:
-        from ..edit import instruction_changes
+        from ..edit import parse_instruction
         from ..posecodes.editing import parse_edit_spec
     except ImportError:
         problems.append(f"{where}: editing needs pgr2m.edit, which is not available")
         return None
     if isinstance(raw.get("instruction"), str):
         try:
-            instruction_changes(raw["instruction"])
+            parse_instruction(raw["instruction"])
         except InputError as exc:
             problems.append(f"{where}: {exc}")
     for spec in raw.get("changes", []) if isinstance(raw.get("changes"), list) else []:

@@ -15,7 +15,7 @@ from typing import Any, NamedTuple
 from ..errors import InputError
 
 RECIPE_FORMAT = 1
-RUNNER_VERSION = "recipe-1/render-1"  # part of every input key: bump when outputs change for the same inputs
+RUNNER_VERSION = "recipe-2/render-1"  # part of every input key: bump when outputs change for the same inputs
 MOVIE_KINDS = ("mp4", "gif")
 IMAGE_KINDS = ("png", "filmstrip")
 EXPORT_KINDS = ("npz", "bvh", "usd", "usda", "usdc", "usdz", "glb", "gltf")

@@ -31,7 +31,7 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from .edit_poses import PoseMove, pose_move_bins
+from .edit_poses import PAIR_MOVES, PoseMove, pose_move_bins
 from .errors import InputError
 from .features import features_to_joints, joints_to_features
 from .generate import TextToMotionModel, decode_codes
@@ -92,16 +92,11 @@ RULES: tuple[Rule, ...] = (
          degrees=30.0),
     Rule("straighten elbow", rf"\bstraighten\s+{_SIDE}(?:elbow|arm)s?\b", move="elbow straight"),
     Rule("hands closer to body", r"\b(?:hands?|arms?)\b.*\bclose(?:r)?\s+to\s+(?:the\s+)?(?:body|torso|chest)\b",
-         (Target("left hand to left shoulder distance", shift=-2),
-          Target("right hand to right shoulder distance", shift=-2),
-          Target("left hand vs torso depth", "aligned"), Target("right hand vs torso depth", "aligned"))),
+         move="hands in"),
     Rule("hands away from body", r"\b(?:hands?|arms?)\b.*\b(?:away|further|farther)\s+from\s+(?:the\s+)?body\b",
-         (Target("left hand to left shoulder distance", shift=2),
-          Target("right hand to right shoulder distance", shift=2))),
-    Rule("hands together", r"\bhands?\s+(?:closer\s+)?together\b",
-         (Target("left hand to right hand distance", shift=-3),)),
-    Rule("hands apart", r"\bhands?\s+(?:further\s+|farther\s+|wider\s+)?apart\b",
-         (Target("left hand to right hand distance", shift=3),)),
+         move="hands out"),
+    Rule("hands together", r"\bhands?\s+(?:closer\s+)?together\b", move="hands together"),
+    Rule("hands apart", r"\bhands?\s+(?:further\s+|farther\s+|wider\s+)?apart\b", move="hands apart"),
     Rule("feet apart", r"\b(?:feet|legs)\s+(?:further\s+|wider\s+)?apart\b|\bwider\s+stance\b",
          (Target("left foot to right foot distance", shift=2),)),
     Rule("feet together", r"\b(?:feet|legs)\s+together\b", (Target("left foot to right foot distance", "0.0-0.1 m"),)),
@@ -141,8 +136,10 @@ def parse_instruction(instruction: str) -> Instruction:
             factor = 2 if _MORE.search(text) else 1
             if _LESS.search(text):
                 factor = -1 if rule.less_inverts else 0.5
-            if rule.move is not None:
-                moves.extend(PoseMove(rule.move, s, rule.degrees * factor) for s in sides)
+            if rule.move in PAIR_MOVES:
+                moves.append(PoseMove(rule.move, "both", 0.0, abs(factor)))
+            elif rule.move is not None:
+                moves.extend(PoseMove(rule.move, s, rule.degrees * factor, abs(factor)) for s in sides)
             for t in rule.targets:
                 for s in (sides if "{side}" in t.category else ("",)):
                     cat = resolve_category(t.category.format(side=s))
@@ -309,7 +306,7 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel, *, frames: tupl
     meta = dict(source.metadata) if isinstance(source, Motion) else {"text": codes.text}
     meta.update(edit={"frames": [fa, fb], "changes": [list(map(lambda v: v if v is None else int(v), c))
                                                        for c in todo],
-                      "moves": [[m.kind, m.side, float(m.degrees)] for m in asked.moves],
+                      "moves": [[m.kind, m.side, float(m.degrees), float(m.factor)] for m in asked.moves],
                       "instruction": instruction, "residual": residual, "seed": seed},
                 model_hash=model.model_hash)
     fps = model.fps

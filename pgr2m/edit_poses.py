@@ -24,7 +24,7 @@ from .errors import InputError
 from .posecodes import CATEGORIES, parse
 from .posecodes.tables import JOINTS27
 
-__all__ = ["PoseMove", "POSE_MOVES", "move_joints", "moved_categories", "pose_move_bins"]
+__all__ = ["PoseMove", "POSE_MOVES", "PAIR_MOVES", "move_joints", "moved_categories", "pose_move_bins"]
 
 _J = {n: i for i, n in enumerate(JOINTS27)}
 #: joints (27-joint indices) that a move of one arm displaces: elbow, wrist and the derived hand points
@@ -39,13 +39,18 @@ HANGING_OUTWARD_DEG = 6.0
 MIN_ELBOW_DEG = 10.0         # bending stops here (the parser's first angle bin)
 
 
+PAIR_MOVES = ("hands together", "hands apart")   # moves of both hands at once (side "both")
+
+
 class PoseMove(NamedTuple):
-    """``kind`` ∈ :data:`POSE_MOVES` on ``side`` ("left" / "right"); ``degrees`` for "elbow bend"
-    (positive = more bent, negative = opened up)."""
+    """``kind`` ∈ :data:`POSE_MOVES` on ``side`` ("left" / "right"; the hand-pair moves "hands together" and
+    "hands apart" take "both"); ``degrees`` for "elbow bend" (positive = more bent, negative = opened up);
+    ``factor`` scales how far the hand moves ("more" = 2, "slightly" = 0.5)."""
 
     kind: str
     side: str
     degrees: float = 0.0
+    factor: float = 1.0
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -100,13 +105,76 @@ def _elbow_angle(joints: np.ndarray, side: str, degrees: float | None, delta: fl
     return out
 
 
+def _reach(joints: np.ndarray, side: str, target: np.ndarray) -> np.ndarray:
+    """Two-bone IK: the wrist to ``target`` (T, 3) — as near as the arm reaches —, the shoulder fixed, the elbow
+    in the plane of the shoulder, the target and the current elbow (which keeps the arm's bend direction)."""
+    s, e, w = _chain(side)
+    out = joints.copy()
+    l1 = np.linalg.norm(joints[:, e] - joints[:, s], axis=-1)
+    l2 = np.linalg.norm(joints[:, w] - joints[:, e], axis=-1)
+    to = target - joints[:, s]
+    d = np.clip(np.linalg.norm(to, axis=-1), np.abs(l1 - l2) + 1e-3, l1 + l2 - 1e-3)
+    a = _unit(to)
+    x = (l1 ** 2 - l2 ** 2 + d ** 2) / (2 * d)                 # along a, from the shoulder to the elbow's foot
+    h = np.sqrt(np.maximum(l1 ** 2 - x ** 2, 0.0))
+    pole = joints[:, e] - joints[:, s]
+    pole = pole - (pole * a).sum(-1, keepdims=True) * a
+    down = np.array([0.0, -1.0, 0.0])
+    down = down - (a @ down)[:, None] * a                      # fallback (arm at full stretch): elbow down
+    pole = np.where(np.linalg.norm(pole, axis=-1, keepdims=True) > 1e-4, pole, down)
+    b = _unit(pole)
+    out[:, e] = joints[:, s] + x[:, None] * a + h[:, None] * b
+    out[:, w] = joints[:, s] + d[:, None] * a
+    return out
+
+
+BODY_RADIUS_M = 0.20       # hands pulled "closer to the body" stop this far from the spine's vertical line
+HAND_MOVE_M = 0.25         # how far "together" / "apart" moves each hand (× factor)
+
+
+def _spine_axis(joints: np.ndarray) -> np.ndarray:
+    """(T, 3) points of the body's vertical axis: the mean of pelvis and neck, horizontally."""
+    return 0.5 * (joints[:, 0] + joints[:, 12])
+
+
+def _hands_radial(joints: np.ndarray, side: str, scale: float) -> np.ndarray:
+    """The wrist's horizontal offset from the spine's axis scaled by ``scale`` (height kept), by IK."""
+    w = _chain(side)[2]
+    axis = _spine_axis(joints)
+    off = (joints[:, w] - axis) * np.array([1.0, 0.0, 1.0])
+    r = np.linalg.norm(off, axis=-1, keepdims=True)
+    new_r = np.maximum(r * scale, BODY_RADIUS_M) if scale < 1 else r * scale
+    target = joints[:, w] + _unit(off) * (new_r - r)
+    return _reach(joints, side, target)
+
+
+def _hands_pair(joints: np.ndarray, together: bool, factor: float) -> np.ndarray:
+    """Both wrists moved along the line between them, towards (``together``) or away from its midpoint."""
+    lw, rw = joints[:, 20], joints[:, 21]
+    gap = np.linalg.norm(lw - rw, axis=-1, keepdims=True)
+    step = HAND_MOVE_M * factor
+    if together:
+        step = np.minimum(step, np.maximum(gap / 2 - 0.05, 0.0))  # stop with the hands 10 cm apart
+    d = _unit(lw - rw) * (-step if together else step)
+    out = _reach(joints, "left", lw + d)
+    return _reach(out, "right", rw - d)
+
+
 def move_joints(joints: np.ndarray, move: PoseMove) -> np.ndarray:
     """The joints (T, 22, 3) with ``move`` applied to every frame (a new array)."""
-    if move.side not in ("left", "right"):
-        raise InputError(f"a pose move needs side 'left' or 'right'; got {move.side!r}")
+    pair = move.kind in PAIR_MOVES
+    if move.side not in (("both",) if pair else ("left", "right")):
+        raise InputError(f"pose move {move.kind!r} needs side {'both' if pair else 'left or right'}; "
+                         f"got {move.side!r}")
     joints = np.asarray(joints, dtype=np.float64)
     if joints.ndim != 3 or joints.shape[1:] != (22, 3):
         raise InputError(f"pose moves need T2M joints (T, 22, 3); got shape {joints.shape}")
+    if pair:
+        return _hands_pair(joints, move.kind == "hands together", move.factor)
+    if move.kind == "hands in":
+        return _hands_radial(joints, move.side, 1.0 - 0.5 * min(move.factor, 1.5))
+    if move.kind == "hands out":
+        return _hands_radial(joints, move.side, 1.0 + 0.6 * move.factor)
     up = np.array([0.0, 1.0, 0.0])
     out_dir = _outward(joints, move.side)
     if move.kind == "arm up":
@@ -121,8 +189,10 @@ def move_joints(joints: np.ndarray, move: PoseMove) -> np.ndarray:
 
 
 #: the moves and the joints each displaces, per side (27-joint indices)
-POSE_MOVES: dict[str, dict[str, set[int]]] = {"arm up": _ARM, "arm down": _ARM, "elbow straight": _FOREARM,
-                                              "elbow bend": _FOREARM}
+_BOTH = {"both": _ARM["left"] | _ARM["right"]}
+POSE_MOVES: dict[str, dict[str, set[int]]] = {
+    "arm up": _ARM, "arm down": _ARM, "elbow straight": _FOREARM, "elbow bend": _FOREARM, "hands in": _ARM,
+    "hands out": _ARM, "hands together": _BOTH, "hands apart": _BOTH}
 
 
 def moved_categories(moves: Sequence[PoseMove]) -> list[int]:

@@ -94,8 +94,10 @@ def test_instruction_rules():
     assert sorted(c.category for c in knees) == [0, 1] and all(c.shift == -6 for c in knees)
     less = parse_instruction("bend the right knee less").changes
     assert [(c.category, c.shift) for c in less] == [(1, 3)]
-    close = parse_instruction("keep the hands closer to the body").changes
-    assert len(close) == 4 and {c.category for c in close} >= {8, 10}
+    close = parse_instruction("keep the hands closer to the body")
+    assert close.changes == [] and [(m.kind, m.side) for m in close.moves] == [("hands in", "left"),
+                                                                              ("hands in", "right")]
+    assert parse_instruction("hands apart, but only slightly").moves == [PoseMove("hands apart", "both", 0.0, 0.5)]
     with pytest.raises(InputError, match="no editing rule"):
         parse_instruction("do a backflip")
     assert len({r.name for r in RULES}) == len(RULES)
@@ -108,13 +110,24 @@ def _elbow_deg(joints, side):
 def test_pose_moves_keep_bone_lengths_and_do_what_they_say(wave_motion):
     j = wave_motion.positions.astype(np.float64)
     bones = lambda x: np.linalg.norm(x[:, [18, 20, 19, 21]] - x[:, [16, 18, 17, 19]], axis=-1)  # noqa: E731
-    for kind in ("arm up", "arm down", "elbow straight", "elbow bend"):
+    for kind in ("arm up", "arm down", "elbow straight", "elbow bend", "hands in", "hands out"):
         for side in ("left", "right"):
             moved = move_joints(j, PoseMove(kind, side, 30.0))
             np.testing.assert_allclose(bones(moved), bones(j), atol=1e-9)
             other = [19, 21] if side == "left" else [18, 20]
             np.testing.assert_array_equal(moved[:, other], j[:, other])          # the other arm stays
-            assert np.array_equal(moved[:, :16], j[:, :16])                       # body and head stay
+            assert np.array_equal(moved[:, :18], j[:, :18])                       # body, head, shoulders stay
+    gap = lambda x: np.linalg.norm(x[:, 20] - x[:, 21], axis=-1)  # noqa: E731
+    radius = lambda x, w: np.linalg.norm(((x[:, w] - 0.5 * (x[:, 0] + x[:, 12])) * [1, 0, 1]), axis=-1)  # noqa: E731
+    for kind, closer in (("hands together", True), ("hands apart", False)):
+        moved = move_joints(j, PoseMove(kind, "both"))
+        np.testing.assert_allclose(bones(moved), bones(j), atol=1e-9)
+        assert np.all((gap(moved) < gap(j) - 1e-3) if closer else (gap(moved) > gap(j) + 1e-3)), kind
+    inward = move_joints(j, PoseMove("hands in", "left"))
+    assert np.all(radius(inward, 20) <= np.maximum(radius(j, 20), 0.2) + 1e-6)
+    assert np.all(radius(move_joints(j, PoseMove("hands out", "right")), 21) >= radius(j, 21) - 1e-6)
+    with pytest.raises(InputError, match="needs side both"):
+        move_joints(j, PoseMove("hands together", "left"))
     up = move_joints(j, PoseMove("arm up", "left"))
     assert np.all(up[:, 20, 1] > j[:, 15, 1])                                     # left wrist above the head
     down = move_joints(j, PoseMove("arm down", "right"))
@@ -146,7 +159,7 @@ def test_instruction_edit_and_bad_input(source, model):
     touched = moved_categories([PoseMove("arm up", "right")])
     untouched = [c for c in range(70) if c not in touched]
     assert torch.equal(bins[:, untouched], src[:, untouched]) and torch.equal(bins[4:], src[4:])
-    assert res.motion.metadata["edit"]["moves"] == [["arm up", "right", 0.0]]
+    assert res.motion.metadata["edit"]["moves"] == [["arm up", "right", 0.0, 1.0]]
     # without the source joints the move starts from the decoded source codes; an explicit --set still wins
     bare = SourceCodes(source.pose, source.residual, source.text)
     res2 = edit(bare, model, frames=(0, 16), instruction="raise the right arm", changes=["right elbow: 3"])

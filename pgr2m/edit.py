@@ -86,8 +86,8 @@ _SIDE = r"(?:the\s+|your\s+|his\s+|her\s+)?(?P<side>left|right|both)?\s*"
 RULES: tuple[Rule, ...] = (
     Rule("raise arm", rf"\b(?:raise|lift|put up|hold up)\s+{_SIDE}(?:arm|hand)s?\b", move="arm up"),
     Rule("lower arm", rf"\b(?:lower|drop|put down)\s+{_SIDE}(?:arm|hand)s?\b", move="arm down"),
-    Rule("bend knee", rf"\bbend\s+{_SIDE}(?:knee|leg)s?\b", (Target("{side} knee", shift=-3),), less_inverts=True),
-    Rule("straighten knee", rf"\bstraighten\s+{_SIDE}(?:knee|leg)s?\b", (Target("{side} knee", "straight"),)),
+    Rule("bend knee", rf"\bbend\s+{_SIDE}(?:knee|leg)s?\b", less_inverts=True, move="knee bend", degrees=30.0),
+    Rule("straighten knee", rf"\bstraighten\s+{_SIDE}(?:knee|leg)s?\b", move="knee straight"),
     Rule("bend elbow", rf"\bbend\s+{_SIDE}(?:elbow|arm)s?\b", less_inverts=True, move="elbow bend",
          degrees=30.0),
     Rule("straighten elbow", rf"\bstraighten\s+{_SIDE}(?:elbow|arm)s?\b", move="elbow straight"),
@@ -98,16 +98,15 @@ RULES: tuple[Rule, ...] = (
     Rule("hands together", r"\bhands?\s+(?:closer\s+)?together\b", move="hands together"),
     Rule("hands apart", r"\bhands?\s+(?:further\s+|farther\s+|wider\s+)?apart\b", move="hands apart"),
     Rule("feet apart", r"\b(?:feet|legs)\s+(?:further\s+|wider\s+)?apart\b|\bwider\s+stance\b",
-         (Target("left foot to right foot distance", shift=2),)),
-    Rule("feet together", r"\b(?:feet|legs)\s+together\b", (Target("left foot to right foot distance", "0.0-0.1 m"),)),
-    Rule("lift foot", rf"\b(?:lift|raise)\s+{_SIDE}(?:foot|feet)\b", (Target("{side} foot ground contact",
-                                                                            "off the ground"),)),
-    Rule("lean forward", r"\blean(?:s|ing)?\s+forward\b", (Target("neck vs pelvis depth", "in front"),
-                                                            Target("torso (pelvis to neck) orientation", "oblique"))),
+         move="feet apart"),
+    Rule("feet together", r"\b(?:feet|legs)\s+together\b", move="feet together"),
+    Rule("lift foot", rf"\b(?:lift|raise)\s+{_SIDE}(?:foot|feet)\b", move="foot up"),
+    Rule("lean forward", r"\blean(?:s|ing)?\s+forward\b", move="lean forward"),
     Rule("stand upright", r"\b(?:stand|stay|keep)\s+(?:up\s*right|upright|straight)\b|\bupright\b",
-         (Target("neck vs pelvis depth", "aligned"), Target("torso (pelvis to neck) orientation", "vertical"))),
+         move="upright"),
 )
 
+_BOTH_LEGS = {"knee bend": "knees bend", "knee straight": "knees straight"}
 _MORE = re.compile(r"\b(?:more|a lot|much|further|deeper)\b")
 _LESS = re.compile(r"\b(?:less|slightly|a bit|a little)\b")
 
@@ -136,7 +135,10 @@ def parse_instruction(instruction: str) -> Instruction:
             factor = 2 if _MORE.search(text) else 1
             if _LESS.search(text):
                 factor = -1 if rule.less_inverts else 0.5
-            if rule.move in PAIR_MOVES:
+            kind = _BOTH_LEGS.get(rule.move) if side == "both" else None
+            if kind is not None:                     # both knees: a crouch (or standing up), not two kicks
+                moves.append(PoseMove(kind, "both", rule.degrees * factor, abs(factor)))
+            elif rule.move in PAIR_MOVES:
                 moves.append(PoseMove(rule.move, "both", 0.0, abs(factor)))
             elif rule.move is not None:
                 moves.extend(PoseMove(rule.move, s, rule.degrees * factor, abs(factor)) for s in sides)

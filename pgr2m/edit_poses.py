@@ -1,6 +1,7 @@
-"""Pose moves: the arm rules of editing, made on the body and read back as pose codes.
+"""Pose moves: the instruction rules of editing, made on the body and read back as pose codes.
 
-A pose code alone is a weak lever: "raise the left arm" written as *left hand above the shoulder* leaves the 20-odd
+Arms (up, down, elbow bend/straight, hands in/out/together/apart by two-bone IK), legs (crouch, stand up, one knee,
+foot up, feet apart/together) and trunk (lean forward, upright). A pose code alone is a weak lever: "raise the left arm" written as *left hand above the shoulder* leaves the 20-odd
 other categories that involve the left arm (elbow angle, hand distances, relative positions, segment
 orientations) saying the arm hangs, and the decoder, trained on consistent codes, barely moves it (the default
 model lifted the wrist 2 cm that way). A :class:`PoseMove` instead moves the arm in a copy of the source joints —
@@ -39,12 +40,14 @@ HANGING_OUTWARD_DEG = 6.0
 MIN_ELBOW_DEG = 10.0         # bending stops here (the parser's first angle bin)
 
 
-PAIR_MOVES = ("hands together", "hands apart")   # moves of both hands at once (side "both")
+#: moves of both sides or the whole body at once (side "both")
+PAIR_MOVES = ("hands together", "hands apart", "feet apart", "feet together", "knees bend", "knees straight",
+              "lean forward", "upright")
 
 
 class PoseMove(NamedTuple):
-    """``kind`` ∈ :data:`POSE_MOVES` on ``side`` ("left" / "right"; the hand-pair moves "hands together" and
-    "hands apart" take "both"); ``degrees`` for "elbow bend" (positive = more bent, negative = opened up);
+    """``kind`` ∈ :data:`POSE_MOVES` on ``side`` ("left" / "right"; the :data:`PAIR_MOVES` take "both");
+    ``degrees`` for the bends (positive = more bent, negative = opened up);
     ``factor`` scales how far the hand moves ("more" = 2, "slightly" = 0.5)."""
 
     kind: str
@@ -84,9 +87,12 @@ def _tilted(vertical: np.ndarray, outward: np.ndarray, degrees: float) -> np.nda
     return np.cos(a) * vertical + np.sin(a) * outward
 
 
-def _elbow_angle(joints: np.ndarray, side: str, degrees: float | None, delta: float = 0.0) -> np.ndarray:
-    """The forearm turned in the arm's own plane to elbow angle ``degrees`` (None: current − ``delta``)."""
-    s, e, w = _chain(side)
+def _elbow_angle(joints: np.ndarray, side: str, degrees: float | None, delta: float = 0.0,
+                 chain: tuple[int, int, int] | None = None, carry: tuple[int, ...] = (),
+                 backwards: bool = False) -> np.ndarray:
+    """The forearm (or ``chain``'s lower segment) turned in the limb's own plane to the middle joint's angle
+    ``degrees`` (None: current − ``delta``); a straight limb bends forwards (``backwards``: a knee's shin)."""
+    s, e, w = chain or _chain(side)
     out = joints.copy()
     u = _unit(joints[:, s] - joints[:, e])                     # elbow → shoulder
     f = joints[:, w] - joints[:, e]
@@ -95,36 +101,99 @@ def _elbow_angle(joints: np.ndarray, side: str, degrees: float | None, delta: fl
     cos = np.clip((u * f).sum(-1), -1.0, 1.0)
     p = f - cos[:, None] * u                                   # the forearm's part across the upper arm
     # a straight arm has no plane of its own: bend it forwards (the body's facing direction)
-    forward = np.cross(_outward(joints, "left"), np.array([0.0, 1.0, 0.0]))
+    forward = _forward(joints) * (-1.0 if backwards else 1.0)
     forward = forward - (forward * u).sum(-1, keepdims=True) * u
     p = np.where(np.linalg.norm(p, axis=-1, keepdims=True) > 1e-4, p, forward)
     p = _unit(p)
     target = np.degrees(np.arccos(cos)) - delta if degrees is None else np.full(cos.shape, degrees)
     a = np.radians(np.clip(target, MIN_ELBOW_DEG, 180.0))[:, None]
     out[:, w] = joints[:, e] + fore * (np.cos(a) * u + np.sin(a) * p)
+    for c in carry:
+        out[:, c] = joints[:, c] + (out[:, w] - joints[:, w])
     return out
 
 
-def _reach(joints: np.ndarray, side: str, target: np.ndarray) -> np.ndarray:
-    """Two-bone IK: the wrist to ``target`` (T, 3) — as near as the arm reaches —, the shoulder fixed, the elbow
-    in the plane of the shoulder, the target and the current elbow (which keeps the arm's bend direction)."""
-    s, e, w = _chain(side)
+def _forward(joints: np.ndarray) -> np.ndarray:
+    """(T, 3) the body's horizontal facing direction (the shoulder line's normal; left × up)."""
+    return np.cross(_outward(joints, "left"), np.array([0.0, 1.0, 0.0]))
+
+
+_LEGS = {"left": (1, 4, 7, 10), "right": (2, 5, 8, 11)}           # hip, knee, ankle, foot (T2M indices)
+_UPPER = (3, 6, 9, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21)           # spine1 and everything above it
+LIFT_FOOT_M = 0.25        # "lift the foot": the ankle rises this much (× factor)
+FEET_STEP_M = 0.15        # "feet apart": each foot moves out this much (× factor)
+LEAN_DEG = 25.0           # "lean forward": the upper body tilts this much (× factor)
+MIN_KNEE_DEG = 40.0       # a crouch stops here
+
+
+def _knee_deg(joints: np.ndarray, side: str) -> np.ndarray:
+    h, k, a, _ = _LEGS[side]
+    u, f = _unit(joints[:, h] - joints[:, k]), _unit(joints[:, a] - joints[:, k])
+    return np.degrees(np.arccos(np.clip((u * f).sum(-1), -1.0, 1.0)))
+
+
+def _crouch(joints: np.ndarray, target_deg) -> np.ndarray:
+    """Both knees to ``target_deg(current)`` by lowering (or raising) the pelvis and all above it, feet kept."""
+    drops, bones = [], {}
+    for side in ("left", "right"):
+        h, k, a, _ = _LEGS[side]
+        l1 = np.linalg.norm(joints[:, k] - joints[:, h], axis=-1)
+        l2 = np.linalg.norm(joints[:, a] - joints[:, k], axis=-1)
+        bones[side] = (l1, l2)
+        new = np.radians(np.clip(target_deg(_knee_deg(joints, side)), MIN_KNEE_DEG, 179.0))
+        reach = np.sqrt(l1 ** 2 + l2 ** 2 - 2 * l1 * l2 * np.cos(new))
+        drops.append(np.linalg.norm(joints[:, a] - joints[:, h], axis=-1) - reach)
     out = joints.copy()
-    l1 = np.linalg.norm(joints[:, e] - joints[:, s], axis=-1)
-    l2 = np.linalg.norm(joints[:, w] - joints[:, e], axis=-1)
+    above = [0, 1, 2, *_UPPER]
+    out[:, above, 1] -= np.mean(drops, axis=0)[:, None]
+    for side in ("left", "right"):
+        h, k, a, foot = _LEGS[side]
+        out = _reach(out, side, joints[:, a], chain=(h, k, a), carry=(foot,), lengths=bones[side])
+    return out
+
+
+def _rotate_upper(joints: np.ndarray, axis: np.ndarray, degrees: np.ndarray) -> np.ndarray:
+    """The upper body (spine1 and above) turned about the pelvis by ``degrees`` (T,) around ``axis`` (T, 3)."""
+    out = joints.copy()
+    k = _unit(axis)[:, None]                                   # (T, 1, 3)
+    t = np.radians(degrees)[:, None, None]
+    v = joints[:, list(_UPPER)] - joints[:, :1]
+    rot = v * np.cos(t) + np.cross(k, v) * np.sin(t) + k * (k * v).sum(-1, keepdims=True) * (1 - np.cos(t))
+    out[:, list(_UPPER)] = joints[:, :1] + rot
+    return out
+
+
+def _reach(joints: np.ndarray, side: str, target: np.ndarray, chain: tuple[int, int, int] | None = None,
+           carry: tuple[int, ...] = (), lengths: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """Two-bone IK: the chain's end (default the ``side`` arm's wrist) to ``target`` (T, 3) — as near as the
+    limb reaches —, its root fixed, the middle joint in the plane of root, target and its current position
+    (which keeps the limb's bend direction). ``carry`` joints translate with the end (a foot with its ankle).
+    ``lengths`` (T,) × 2: the two bones, when ``joints`` has the root already moved."""
+    s, e, w = chain or _chain(side)
+    out = joints.copy()
+    l1, l2 = lengths or (np.linalg.norm(joints[:, e] - joints[:, s], axis=-1),
+                         np.linalg.norm(joints[:, w] - joints[:, e], axis=-1))
     to = target - joints[:, s]
     d = np.clip(np.linalg.norm(to, axis=-1), np.abs(l1 - l2) + 1e-3, l1 + l2 - 1e-3)
     a = _unit(to)
     x = (l1 ** 2 - l2 ** 2 + d ** 2) / (2 * d)                 # along a, from the shoulder to the elbow's foot
     h = np.sqrt(np.maximum(l1 ** 2 - x ** 2, 0.0))
-    pole = joints[:, e] - joints[:, s]
-    pole = pole - (pole * a).sum(-1, keepdims=True) * a
-    down = np.array([0.0, -1.0, 0.0])
-    down = down - (a @ down)[:, None] * a                      # fallback (arm at full stretch): elbow down
-    pole = np.where(np.linalg.norm(pole, axis=-1, keepdims=True) > 1e-4, pole, down)
+    # the middle joint's side: where it is now; for a limb at full stretch, a knee forwards, an elbow down (or
+    # backwards when the arm itself points down)
+    across = lambda v: v - (v * a).sum(-1, keepdims=True) * a  # noqa: E731
+    forward = _forward(joints)
+    knee = chain is not None and e in (4, 5)
+    hints = [joints[:, e] - joints[:, s]] + ([forward] if knee else [np.broadcast_to([0.0, -1.0, 0.0], a.shape),
+                                                                     -forward])
+    pole = across(hints[-1])
+    for hint in reversed(hints[:-1]):
+        cand = across(hint)
+        pole = np.where(np.linalg.norm(cand, axis=-1, keepdims=True) > 1e-3, cand, pole)
     b = _unit(pole)
     out[:, e] = joints[:, s] + x[:, None] * a + h[:, None] * b
     out[:, w] = joints[:, s] + d[:, None] * a
+    for c in carry:
+        out[:, c] = joints[:, c] + (out[:, w] - joints[:, w])
     return out
 
 
@@ -160,6 +229,15 @@ def _hands_pair(joints: np.ndarray, together: bool, factor: float) -> np.ndarray
     return _reach(out, "right", rw - d)
 
 
+def _feet_pair(joints: np.ndarray, together: bool, factor: float) -> np.ndarray:
+    """Both ankles (feet carried) moved sideways: out by ``FEET_STEP_M`` × factor, or in to 0.1 m apart."""
+    lat = _outward(joints, "left")
+    gap = ((joints[:, 7] - joints[:, 8]) * lat).sum(-1, keepdims=True)
+    step = -np.maximum((gap - 0.1) / 2, 0.0) if together else np.full_like(gap, FEET_STEP_M * factor)
+    out = _reach(joints, "left", joints[:, 7] + step * lat, chain=(1, 4, 7), carry=(10,))
+    return _reach(out, "right", joints[:, 8] - step * lat, chain=(2, 5, 8), carry=(11,))
+
+
 def move_joints(joints: np.ndarray, move: PoseMove) -> np.ndarray:
     """The joints (T, 22, 3) with ``move`` applied to every frame (a new array)."""
     pair = move.kind in PAIR_MOVES
@@ -169,8 +247,31 @@ def move_joints(joints: np.ndarray, move: PoseMove) -> np.ndarray:
     joints = np.asarray(joints, dtype=np.float64)
     if joints.ndim != 3 or joints.shape[1:] != (22, 3):
         raise InputError(f"pose moves need T2M joints (T, 22, 3); got shape {joints.shape}")
-    if pair:
+    if move.kind in ("hands together", "hands apart"):
         return _hands_pair(joints, move.kind == "hands together", move.factor)
+    if move.kind in ("feet together", "feet apart"):
+        return _feet_pair(joints, move.kind == "feet together", move.factor)
+    if move.kind in ("knees bend", "knees straight"):
+        if move.kind == "knees straight":
+            return _crouch(joints, lambda deg: np.full_like(deg, 175.0))
+        return _crouch(joints, lambda deg: deg - move.degrees)
+    if move.kind in ("knee bend", "knee straight"):
+        h, k, a, foot = _LEGS[move.side]
+        return _elbow_angle(joints, move.side, 175.0 if move.kind == "knee straight" else None, move.degrees,
+                            chain=(h, k, a), carry=(foot,), backwards=True)
+    if move.kind == "foot up":
+        h, k, a, foot = _LEGS[move.side]
+        lift = LIFT_FOOT_M * move.factor
+        target = joints[:, a] + lift * np.array([0.0, 1.0, 0.0]) + 0.4 * lift * _forward(joints)
+        return _reach(joints, move.side, target, chain=(h, k, a), carry=(foot,))
+    if move.kind == "lean forward":
+        return _rotate_upper(joints, _outward(joints, "left"), np.full(joints.shape[0], LEAN_DEG * move.factor))
+    if move.kind == "upright":
+        v = _unit(joints[:, 12] - joints[:, 0])
+        axis = np.cross(v, np.array([0.0, 1.0, 0.0]))
+        tilt = np.degrees(np.arccos(np.clip(v[:, 1], -1.0, 1.0)))
+        return _rotate_upper(joints, np.where(np.linalg.norm(axis, axis=-1, keepdims=True) > 1e-6, axis,
+                                              _outward(joints, "left")), tilt)
     if move.kind == "hands in":
         return _hands_radial(joints, move.side, 1.0 - 0.5 * min(move.factor, 1.5))
     if move.kind == "hands out":
@@ -190,9 +291,16 @@ def move_joints(joints: np.ndarray, move: PoseMove) -> np.ndarray:
 
 #: the moves and the joints each displaces, per side (27-joint indices)
 _BOTH = {"both": _ARM["left"] | _ARM["right"]}
+_SHIN = {"left": {7, 10}, "right": {8, 11}}                          # ankle, foot
+_LEG = {"left": {4, 7, 10}, "right": {5, 8, 11}}                     # knee, ankle, foot
+_FEET = {"both": _LEG["left"] | _LEG["right"]}
+_CROUCH = {"both": set(range(27)) - {7, 8, 10, 11}}                  # all but the planted feet
+_TRUNK = {"both": set(_UPPER) | {22, 23, 24, 25, 26}}                # and the derived hand points and torso
 POSE_MOVES: dict[str, dict[str, set[int]]] = {
     "arm up": _ARM, "arm down": _ARM, "elbow straight": _FOREARM, "elbow bend": _FOREARM, "hands in": _ARM,
-    "hands out": _ARM, "hands together": _BOTH, "hands apart": _BOTH}
+    "hands out": _ARM, "hands together": _BOTH, "hands apart": _BOTH, "knee bend": _SHIN, "knee straight": _SHIN,
+    "knees bend": _CROUCH, "knees straight": _CROUCH, "foot up": _LEG, "feet apart": _FEET,
+    "feet together": _FEET, "lean forward": _TRUNK, "upright": _TRUNK}
 
 
 def moved_categories(moves: Sequence[PoseMove]) -> list[int]:

@@ -90,10 +90,10 @@ def test_instruction_rules():
     assert [(m.kind, m.side) for m in both.moves] == [("arm down", "left"), ("arm down", "right")]
     assert [m.degrees for m in parse_instruction("bend the right elbow more").moves] == [60.0]
     assert [m.degrees for m in parse_instruction("bend the left arm less").moves] == [-30.0]
-    knees = parse_instruction("bend the knees more").changes
-    assert sorted(c.category for c in knees) == [0, 1] and all(c.shift == -6 for c in knees)
-    less = parse_instruction("bend the right knee less").changes
-    assert [(c.category, c.shift) for c in less] == [(1, 3)]
+    assert parse_instruction("bend the knees more").moves == [PoseMove("knees bend", "both", 60.0, 2.0)]
+    assert parse_instruction("bend the right knee less").moves == [PoseMove("knee bend", "right", -30.0, 1.0)]
+    assert [m.kind for m in parse_instruction("lean forward and keep the feet together").moves] == [
+        "feet together", "lean forward"]
     close = parse_instruction("keep the hands closer to the body")
     assert close.changes == [] and [(m.kind, m.side) for m in close.moves] == [("hands in", "left"),
                                                                               ("hands in", "right")]
@@ -140,6 +140,37 @@ def test_pose_moves_keep_bone_lengths_and_do_what_they_say(wave_motion):
         move_joints(j, PoseMove("arm sideways", "left"))
     with pytest.raises(InputError, match=r"\(T, 22, 3\)"):
         move_joints(j[:, :20], PoseMove("arm up", "left"))
+
+
+def test_leg_and_trunk_moves(walk_motion):
+    j = walk_motion.positions.astype(np.float64)
+    legs = lambda x: np.linalg.norm(x[:, [4, 7, 5, 8]] - x[:, [1, 4, 2, 5]], axis=-1)  # noqa: E731
+    knee = lambda x: parse(x.astype(np.float32)).values[:, :2].numpy()  # noqa: E731
+    crouch = move_joints(j, PoseMove("knees bend", "both", 30.0))
+    np.testing.assert_allclose(legs(crouch), legs(j), atol=1e-9)
+    np.testing.assert_allclose(crouch[:, [7, 8, 10, 11]], j[:, [7, 8, 10, 11]], atol=1e-12)  # feet planted
+    assert np.all(crouch[:, 0, 1] < j[:, 0, 1]) and knee(crouch).mean() < knee(j).mean() - 20
+    stand = move_joints(crouch, PoseMove("knees straight", "both"))
+    assert np.all(stand[:, 0, 1] > crouch[:, 0, 1])
+    kick = move_joints(j, PoseMove("knee bend", "left", 30.0))
+    np.testing.assert_allclose(knee(kick)[:, 0], np.maximum(knee(j)[:, 0] - 30, 10), atol=0.1)
+    np.testing.assert_array_equal(kick[:, [2, 5, 8, 11]], j[:, [2, 5, 8, 11]])
+    up = move_joints(j, PoseMove("foot up", "right"))
+    np.testing.assert_allclose(legs(up), legs(j), atol=1e-9)
+    assert np.all(up[:, 8, 1] > j[:, 8, 1] + 0.1) and np.array_equal(up[:, 2], j[:, 2])
+    wide = move_joints(j, PoseMove("feet apart", "both"))
+    feet = lambda x: np.linalg.norm(x[:, 10] - x[:, 11], axis=-1)  # noqa: E731
+    assert feet(wide).mean() > feet(j).mean() + 0.1
+    lean = move_joints(j, PoseMove("lean forward", "both"))
+    spine = lambda x: np.degrees(np.arccos(_unit(x[:, 12] - x[:, 0])[:, 1]))  # noqa: E731
+    np.testing.assert_allclose(spine(lean), 25.0, atol=3.0)                           # the walk is upright
+    np.testing.assert_allclose(np.linalg.norm(lean[:, 15] - lean[:, 0], axis=-1),
+                               np.linalg.norm(j[:, 15] - j[:, 0], axis=-1), atol=1e-9)  # a rigid turn
+    np.testing.assert_allclose(spine(move_joints(lean, PoseMove("upright", "both"))), 0.0, atol=1e-6)
+
+
+def _unit(v):
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
 
 def test_moved_categories_are_those_of_the_moved_joints():

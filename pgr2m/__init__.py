@@ -7,6 +7,12 @@ Table of contents (import what you need; heavy parts load on first use):
 * data: :mod:`pgr2m.bvh` (reader + FK), :mod:`pgr2m.retarget` (profiles), :mod:`pgr2m.dataset` (loaders),
   :mod:`pgr2m.data_import` (BVH → HumanML3D layout), :mod:`pgr2m.captions`, :mod:`pgr2m.motion_io`
 * the pose parser: :mod:`pgr2m.posecodes`
+* the model: :mod:`pgr2m.motion_codec`, :mod:`pgr2m.quantize`, :mod:`pgr2m.tokenizer` (pose-guided RVQ),
+  :mod:`pgr2m.text_encoder`, :mod:`pgr2m.transformer_blocks`, :mod:`pgr2m.base_transformer`,
+  :mod:`pgr2m.refine_transformer`; training: :mod:`pgr2m.training`, :mod:`pgr2m.tokenizer_training`,
+  :mod:`pgr2m.checkpoint`
+* generation and editing: :mod:`pgr2m.generate`, :mod:`pgr2m.edit` (pose-code edits), :mod:`pgr2m.edit_poses`
+  (the instruction rules' pose moves), :mod:`pgr2m.demo`, :mod:`pgr2m.recipe` (batch figures)
 * exporters and renderer: :mod:`pgr2m.exporters`, :mod:`pgr2m.render`
 * test and demo clips: :mod:`pgr2m.procedural`
 * evaluation: :mod:`pgr2m.evaluation` (Table I metrics), :mod:`pgr2m.report` (the committed Markdown + PNG

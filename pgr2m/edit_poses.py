@@ -1,14 +1,15 @@
 """Pose moves: the instruction rules of editing, made on the body and read back as pose codes.
 
-Arms (up, down, elbow bend/straight, hands in/out/together/apart by two-bone IK), legs (crouch, stand up, one knee,
-foot up, feet apart/together) and trunk (lean forward, upright). A pose code alone is a weak lever: "raise the left arm" written as *left hand above the shoulder* leaves the 20-odd
-other categories that involve the left arm (elbow angle, hand distances, relative positions, segment
-orientations) saying the arm hangs, and the decoder, trained on consistent codes, barely moves it (the default
-model lifted the wrist 2 cm that way). A :class:`PoseMove` instead moves the arm in a copy of the source joints —
-overhead, hanging, straightened, or bent by a number of degrees — parses the moved joints, and takes the codes of
-**every category whose joints include a moved one** (:func:`moved_categories`), frame by frame. Everything else
-keeps the source's codes. Measured on the default model ("a person walks forward", seed 0, frames 20:60): the left
-wrist rises 0.45 m on average instead of 0.02 m (tests/test_default_model.py; docs/editing.md has the vocabulary).
+Arms (up, down, elbow bend / straight, hands in / out / together / apart by two-bone IK), legs (crouch, stand
+up, one knee, foot up, feet apart / together) and trunk (lean forward, upright). A pose code alone is a weak
+lever: "raise the left arm" written as *left hand above the shoulder* leaves the 20-odd other categories that
+involve the left arm (elbow angle, hand distances, relative positions, segment orientations) saying the arm
+hangs, and the decoder, trained on consistent codes, barely moves it (the default model lifted the wrist 2 cm
+that way). A :class:`PoseMove` instead moves the body in a copy of the source joints, parses the moved joints,
+and takes the codes of **every category whose joints include a moved one** (:func:`moved_categories`), frame by
+frame. Everything else keeps the source's codes. Measured on the default model ("a person walks forward", seed
+0, frames 20:60): the left wrist rises 0.45 m on average instead of 0.02 m (tests/test_default_model.py);
+docs/editing.md has the vocabulary and how far each move carries through the decoder.
 
 Conventions: T2M joints (T, 22, 3), metres, Y up, the character's left at its +X when it faces +Z; moves keep
 the bone lengths of each frame. Angles in degrees. Shapes: T frames, C = 70 categories.

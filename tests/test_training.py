@@ -150,11 +150,13 @@ def test_torchrun_two_processes_on_cpu(tmp_path):
         "cfg = TrainConfig(**{**t.CFG.__dict__, 'steps': 6})\n"
         "r = train(model=t._Net(), dataset=t._Noisy(), step_fn=t._step, config=cfg, out=sys.argv[1], kind='toy',\n"
         "          model_config=t._Cfg(), validate=t._val, select='val_mse', progress=False, plot=False)\n"
-        "print('done', r.step)\n")
+        "import os, pathlib\n"
+        "pathlib.Path(sys.argv[1] + '.rank' + os.environ['RANK']).write_text(f'done {r.step}')\n")
     torchrun = Path(sys.executable).with_name("torchrun")
     out = tmp_path / "run"
     proc = subprocess.run([str(torchrun), "--nproc_per_node", "2", str(script), str(out)], capture_output=True,
                           text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert proc.stdout.count("done 6") == 2
+    # each rank reports in its own file (the two ranks' stdout lines can interleave)
+    assert [(tmp_path / f"run.rank{r}").read_text() for r in (0, 1)] == ["done 6", "done 6"]
     assert load_checkpoint(out / "last").extra["step"] == 6

@@ -17,7 +17,12 @@ A :class:`~pgr2m.transformer_blocks.KVCache` makes T′ steps cost T′ incremen
 ops per block, no module calls; a value is read back only for the END check; the loop runs in
 ``torch.inference_mode``); ``use_cache=False``
 re-runs the whole prefix every step (the reference behaviour) and must give the same codes. Deviation: END is
-ignored at step 0 (a motion has at least one token). No classifier-free guidance (the reference has none).
+ignored at step 0 (a motion has at least one token).
+
+Classifier-free guidance (ours; the reference has none): a base trained with condition dropout (``pgr2m train
+base --cond-drop P``: each sample's prefix replaced by :func:`null_condition` with probability P) can sample
+with ``guidance`` g ≠ 1: logits = u + g · (c − u) from the conditional (c) and null-condition (u) passes, run
+as one batch of 2B (one cache).
 
 Shapes: B batch, P prefix length, T′ (Tl) pose-code frames, R = max_tokens + 1 rows, D width.
 """
@@ -47,7 +52,7 @@ from .transformer_blocks import (
 __all__ = [
     "BaseTransformerConfig", "BASE_CONFIGS", "BaseTransformer", "BaseSample",
     "END", "PAD", "TOKEN_DIM", "token_rows", "category_codes", "project_to_codes", "corrupt_rows",
-    "base_loss", "gumbel_noise", "from_official_state_dict",
+    "base_loss", "gumbel_noise", "from_official_state_dict", "null_condition", "drop_conditions",
 ]
 
 END = NUM_CODES          # 392: the END column (paper's N + 1)
@@ -134,6 +139,23 @@ def token_rows(codes: torch.Tensor, lengths: torch.Tensor, rows: int) -> torch.T
     out[..., END] = (i == n).float()
     out[..., PAD] = (i > n).float()
     return out
+
+
+def null_condition(cond: torch.Tensor, cond_mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The "no text" prefix of the same shape: zero vectors, only row 0 valid. cond (B, P, D_text), mask (B, P)."""
+    mask = torch.zeros_like(cond_mask)
+    mask[:, 0] = True
+    return torch.zeros_like(cond), mask
+
+
+def drop_conditions(cond: torch.Tensor, cond_mask: torch.Tensor, p: float,
+                    generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Condition dropout for guidance training: each sample's prefix → :func:`null_condition` with prob. ``p``."""
+    if p <= 0:
+        return cond, cond_mask
+    drop = torch.rand(cond.shape[0], generator=generator) < p                  # (B,)
+    null, null_mask = null_condition(cond, cond_mask)
+    return (torch.where(drop[:, None, None], null, cond), torch.where(drop[:, None], null_mask, cond_mask))
 
 
 def corrupt_rows(rows: torch.Tensor, pkeep: float, generator: torch.Generator | None = None) -> torch.Tensor:
@@ -266,14 +288,15 @@ class BaseTransformer(nn.Module):
     def sample(self, cond: torch.Tensor, cond_mask: torch.Tensor, *, lengths: torch.Tensor | None = None,
                max_tokens: int | None = None, greedy: bool = True, temperature: float = 1.0,
                generator: torch.Generator | Sequence[torch.Generator] | None = None,
-               use_cache: bool = True) -> BaseSample:
+               use_cache: bool = True, guidance: float = 1.0) -> BaseSample:
         """Autoregressive pose codes for a batch of prefixes.
 
         ``lengths`` (B,) forces each sample's token count (END is then ignored); otherwise a sample ends at
         its first END (never at step 0) or at ``max_tokens``. Greedy = per-category argmax; otherwise a
         softmax sample per category at ``temperature`` from ``generator`` (Gumbel-max; seeded = repeatable).
         Runs in ``torch.inference_mode`` (no autograd bookkeeping per op: about a tenth of a batch-1 step);
-        the returned tensors are ordinary ones.
+        the returned tensors are ordinary ones. ``guidance`` ≠ 1: classifier-free guidance (module docstring;
+        only meaningful for a base trained with condition dropout).
         """
         c = self.config
         b = cond.shape[0]
@@ -287,19 +310,21 @@ class BaseTransformer(nn.Module):
             raise InputError(f"a motion of {limit} tokens is outside 1..{c.max_tokens} for this model")
         if not greedy and temperature <= 0:
             raise InputError(f"temperature must be > 0; got {temperature}")
+        if not guidance > 0:
+            raise InputError(f"guidance must be > 0 (1 = none); got {guidance}")
         was_training = self.training
         self.eval()
         try:
             with torch.inference_mode():
                 codes, out_len = self._decode(cond, cond_mask, lengths, limit, greedy, temperature, generator,
-                                              use_cache)
+                                              use_cache, float(guidance))
         finally:
             self.train(was_training)
         return BaseSample(codes.clone(), out_len.clone())
 
     def _decode(self, cond: torch.Tensor, cond_mask: torch.Tensor, lengths: torch.Tensor | None, limit: int,
                 greedy: bool, temperature: float, generator,
-                use_cache: bool) -> tuple[torch.Tensor, torch.Tensor]:
+                use_cache: bool, guidance: float = 1.0) -> tuple[torch.Tensor, torch.Tensor]:
         """The sampling loop of :meth:`sample` (arguments checked): codes (B, T′, 392) bool, lengths (B,).
 
         A step is a few tensor ops around :meth:`step_cache` (codes by :func:`category_codes`, scattered into
@@ -307,12 +332,19 @@ class BaseTransformer(nn.Module):
         Rows after a sample's END are still filled (they never reach the other samples nor the result).
         """
         b, device = cond.shape[0], cond.device
-        rows = torch.zeros(b, limit, TOKEN_DIM, dtype=cond.dtype, device=device)
+        guided = guidance != 1.0
+        if guided:                          # conditional and null-condition passes as one batch of 2B
+            null, null_mask = null_condition(cond, cond_mask)
+            cond, cond_mask = torch.cat([cond, null]), torch.cat([cond_mask, null_mask])
+        rows = torch.zeros(cond.shape[0], limit, TOKEN_DIM, dtype=cond.dtype, device=device)
         out_len = torch.full((b,), limit, dtype=torch.long, device=device)
         cache, logits = self.start_cache(cond, cond_mask) if use_cache else (None, None)
         for t in range(limit):
             if not use_cache:
                 logits = self.forward(cond, cond_mask, rows[:, :t])[:, -1]
+            if guided:
+                c, u = logits[:b], logits[b:]
+                logits = u + guidance * (c - u)
             if lengths is None and t > 0:
                 out_len.masked_fill_((logits[:, END] > 0) & (out_len == limit), t)   # first END ends it
                 if bool((out_len < limit).all()):
@@ -320,13 +352,16 @@ class BaseTransformer(nn.Module):
             scores = logits[:, :NUM_CODES].float()
             if not greedy:
                 scores = scores / temperature + gumbel_noise(scores.shape, generator, scores.device)
-            rows[:, t].scatter_(-1, category_codes(scores), 1.0)
+            picked = category_codes(scores)
+            rows[:b, t].scatter_(-1, picked, 1.0)
+            if guided:
+                rows[b:, t].scatter_(-1, picked, 1.0)           # both passes continue from the same codes
             if use_cache and t + 1 < limit:
                 logits = self.step_cache(cache, rows[:, t])
         if lengths is not None:
             out_len = lengths.to(device)
         n = int(out_len.max())
-        codes = rows[:, :n, :NUM_CODES] > 0.5
+        codes = rows[:b, :n, :NUM_CODES] > 0.5
         codes &= (torch.arange(n, device=device).view(1, -1, 1) < out_len.view(-1, 1, 1))
         return codes, out_len
 

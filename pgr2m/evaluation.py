@@ -375,7 +375,7 @@ def format_table(results: Sequence[tuple[str, GenerationEval]], real: bool = Tru
 
 
 def model_generator(model, backend: str = "pgr2m", greedy: bool = False, temperature: float = 1.0,
-                    max_length: int = PAPER_PROTOCOL.max_motion_length) -> Generator:
+                    max_length: int = PAPER_PROTOCOL.max_motion_length, guidance: float = 1.0) -> Generator:
     """A :class:`Generator` over a :class:`pgr2m.generate.TextToMotionModel`: codes → the backend's decoder
     (``model.decoder_for``, as :func:`pgr2m.generate.decode_codes`) → the model's de-normalisation (raw
     features), each motion decoded alone and cut to ``max_length`` frames."""
@@ -387,7 +387,7 @@ def model_generator(model, backend: str = "pgr2m", greedy: bool = False, tempera
 
     def run(texts: Sequence[str], seeds: Sequence[int]) -> list[np.ndarray]:
         codes = generate_codes(model, list(texts), list(seeds), backend=backend, greedy=greedy,
-                               temperature=temperature)
+                               temperature=temperature, guidance=guidance)
         out = []
         with torch.no_grad():
             for row in range(len(texts)):

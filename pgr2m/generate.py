@@ -76,6 +76,7 @@ class TextToMotionModel:
     pose_convention: str = "body"   # the pose parser convention the tokenizer was trained with
     model_hash: str = ""
     sources: dict[str, str] = field(default_factory=dict)
+    cond_drop: float = 0.0          # the base's condition dropout in training (> 0: it can be guided)
 
     def __post_init__(self) -> None:
         f = self.tokenizer.config.feature_dim
@@ -168,7 +169,7 @@ class TextToMotionModel:
         return cls(tokenizer=tokenizer, base=base, refine=refine, text_encoder=text_encoder_from_spec(
             extra["text_encoder"]), mean=np.asarray(extra["mean"]), std=np.asarray(extra["std"]),
             fps=float(extra.get("fps", FPS)), pose_convention=str(extra.get("pose_convention", "body")),
-            model_hash=digest, sources=sources)
+            model_hash=digest, sources=sources, cond_drop=float(extra.get("cond_drop", 0.0)))
 
 
 def _recorded_path(extra: dict, key: str, folder: Path) -> Path:
@@ -202,10 +203,15 @@ def _generators(seeds: Sequence[int], stream: int) -> list[torch.Generator]:
 def generate_codes(model: TextToMotionModel, texts: Sequence[str], seeds: Sequence[int], *,
                    backend: str = "pgr2m", tokens: int | None = None, greedy: bool = False,
                    temperature: float = 1.0, keywords: Sequence[Sequence[str]] | None = None,
-                   use_cache: bool = True) -> GeneratedCodes:
-    """Pose (and residual) codes for a batch of texts, one seed per text."""
+                   use_cache: bool = True, guidance: float = 1.0) -> GeneratedCodes:
+    """Pose (and residual) codes for a batch of texts, one seed per text. ``guidance`` ≠ 1: classifier-free
+    guidance of the base Transformer (a base trained with ``--cond-drop``)."""
     if backend not in BACKENDS:
         raise InputError(f"backend {backend!r} is unknown; expected one of {list(BACKENDS)}")
+    if guidance != 1.0 and model.cond_drop <= 0:
+        raise InputError("this model's base Transformer was trained without condition dropout, so it has no "
+                         "text-free prediction to guide with; use guidance 1 (or train one with 'pgr2m train "
+                         "base --cond-drop 0.1')")
     if backend == "pgr2m" and model.refine is None:
         raise InputError("this model has no refine Transformer (a 'train base' run); use backend 'como' or "
                          "pass a 'train refine' run")
@@ -213,7 +219,8 @@ def generate_codes(model: TextToMotionModel, texts: Sequence[str], seeds: Sequen
     cond = model.prefix(texts, keywords, model.base.config)
     lengths = torch.full((b,), tokens, dtype=torch.long) if tokens is not None else None
     sample = model.base.sample(cond.vectors, cond.mask, lengths=lengths, greedy=greedy,
-                               temperature=temperature, generator=_generators(seeds, 0), use_cache=use_cache)
+                               temperature=temperature, generator=_generators(seeds, 0), use_cache=use_cache,
+                               guidance=guidance)
     residual = None
     if backend == "pgr2m" and model.tokenizer.num_stages > 0:
         rc = model.prefix(texts, keywords, model.refine.config)
@@ -236,10 +243,10 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
              backend: str = "pgr2m", seconds: float | None = None, seed: int = 0, n: int = 1,
              greedy: bool = False, temperature: float = 1.0,
              keywords: Sequence[Sequence[str]] | None = None, use_cache: bool = True,
-             batch_size: int = 32) -> list[Motion]:
+             batch_size: int = 32, guidance: float = 1.0) -> list[Motion]:
     """Generate ``n`` motions per text (text-major order). ``seconds`` fixes the length (rounded to whole
     0.2 s pose-code frames); otherwise END decides. Sampling is per-category softmax at ``temperature``
-    (the reference's test setting) unless ``greedy``."""
+    (the reference's test setting) unless ``greedy``; ``guidance`` see :func:`generate_codes`."""
     if isinstance(texts, str):
         texts = [texts]
     texts = [t.strip() for t in texts]
@@ -265,7 +272,7 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
         codes = generate_codes(model, [texts[i] for i, _ in chunk], [seed + k for _, k in chunk],
                                backend=backend, tokens=tokens, greedy=greedy, temperature=temperature,
                                keywords=None if keywords is None else [keywords[i] for i, _ in chunk],
-                               use_cache=use_cache)
+                               use_cache=use_cache, guidance=guidance)
         for row, (i, k) in enumerate(chunk):
             tl = int(codes.lengths[row])
             res = None if codes.residual is None else codes.residual[row, :, :tl]
@@ -275,5 +282,6 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
             out.append(Motion.from_joints(
                 joints, fps=model.fps, text=texts[i], seed=seed + k, backend=backend, decoder=decoder,
                 model_hash=model.model_hash, tokens=tl, greedy=bool(greedy), temperature=float(temperature),
+                guidance=float(guidance),
                 requested_seconds=seconds, keywords=list(keywords[i]) if keywords is not None else None))
     return out

@@ -9,6 +9,7 @@ import torch
 import torch.nn.functional as F
 
 from pgr2m.base_transformer import BASE_CONFIGS, TOKEN_DIM, BaseTransformer, category_codes, project_to_codes
+from pgr2m.errors import InputError
 from pgr2m.posecodes import CATEGORIES, NUM_CODES
 from pgr2m.transformer_blocks import Block, KVCache, StepLinear, block_step, causal_attend
 
@@ -136,3 +137,38 @@ def test_step_weights_follow_parameter_changes_and_outputs_are_ordinary_tensors(
     with torch.no_grad():
         full = model(cond, mask, rows)
     assert torch.allclose(_cached_logits(model, cond, mask, rows), full, atol=1e-5)
+
+
+@pytest.mark.parametrize("greedy", [True, False])
+def test_guided_sampling_cached_equals_recomputing_and_batch_equals_single(greedy):
+    model = _small()
+    c = model.config
+    g = torch.Generator().manual_seed(5)
+    cond = torch.randn(3, c.cond_len, c.cond_dim, generator=g)
+    mask = torch.ones(3, c.cond_len, dtype=torch.bool)
+    mask[1, 5:] = False
+    gens = lambda: [torch.Generator().manual_seed(i) for i in range(3)]  # noqa: E731
+    kw = dict(lengths=torch.tensor([6, 6, 6]), greedy=greedy, guidance=2.0)
+    fast = model.sample(cond, mask, generator=gens(), use_cache=True, **kw)
+    slow = model.sample(cond, mask, generator=gens(), use_cache=False, **kw)
+    assert torch.equal(fast.codes, slow.codes) and fast.codes.shape == (3, 6, NUM_CODES)
+    one = model.sample(cond[1:2], mask[1:2], generator=gens()[1:2], lengths=torch.tensor([6]), greedy=greedy,
+                       guidance=2.0)
+    assert torch.equal(one.codes[0], fast.codes[1])
+    plain = model.sample(cond, mask, generator=gens(), **{**kw, "guidance": 1.0})
+    assert not torch.equal(plain.codes, fast.codes)                     # guidance changes the draw
+    with pytest.raises(InputError, match="guidance"):
+        model.sample(cond, mask, guidance=0.0)
+
+
+def test_condition_dropout_and_the_null_condition():
+    from pgr2m.base_transformer import drop_conditions, null_condition
+
+    cond, mask = torch.randn(4, 5, 8), torch.ones(4, 5, dtype=torch.bool)
+    null, null_mask = null_condition(cond, mask)
+    assert torch.equal(null, torch.zeros_like(cond)) and null_mask.tolist() == [[True] + [False] * 4] * 4
+    assert drop_conditions(cond, mask, 0.0) == (cond, mask)
+    dropped, dmask = drop_conditions(cond, mask, 0.5, torch.Generator().manual_seed(0))
+    gone = (dropped == 0).all(-1).all(-1)
+    assert 0 < int(gone.sum()) < 4 and torch.equal(dmask[gone], null_mask[gone])
+    assert torch.equal(dropped[~gone], cond[~gone]) and torch.equal(dmask[~gone], mask[~gone])

@@ -163,3 +163,22 @@ def test_model_bundle_with_a_como_tokenizer(runs, tmp_path, capsys):
     (bundle / "model.json").write_text("{}")
     with pytest.raises(InputError, match="model.json"):
         TextToMotionModel.load(bundle)
+
+
+def test_guidance_needs_a_base_trained_with_condition_dropout(runs, tmp_path, capsys):
+    """--cond-drop records itself; --guidance then samples with CFG (and refuses a base trained without)."""
+    base = tmp_path / "base-cfg"
+    assert main(["train", "base", "--data", str(runs["data"]), "--tokenizer", str(runs["tok"]), "--config", "tiny",
+                 "--cond-drop", "0.5", "--out", str(base), "--quiet"]) == 0
+    assert json.loads((base / "last" / "config.json").read_text())["extra"]["cond_drop"] == 0.5
+    out = tmp_path / "out"
+    assert main(["generate", "a person walks", "--model", str(base), "--backend", "como", "--seconds", "1",
+                 "--guidance", "2.5", "--out", str(out), "--quiet"]) == 0
+    motion = Motion.load(next(out.glob("*.npz")))
+    assert motion.metadata["guidance"] == 2.5 and motion.positions.shape == (20, 22, 3)
+    assert main(["generate", "walk", "--model", str(runs["refine"]), "--guidance", "2", "--out",
+                 str(tmp_path / "x")]) == 2
+    assert "without condition dropout" in capsys.readouterr().err
+    assert main(["train", "base", "--data", str(runs["data"]), "--tokenizer", str(runs["tok"]), "--config", "tiny",
+                 "--cond-drop", "1.5", "--out", str(tmp_path / "bad"), "--quiet"]) == 2
+    assert "--cond-drop must be in [0, 1)" in capsys.readouterr().err

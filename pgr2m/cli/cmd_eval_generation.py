@@ -54,7 +54,8 @@ def _run(args: argparse.Namespace) -> int:
                              f"reads {evaluator.config.feature_dim}-d ones")
         for backend in dict.fromkeys(args.backend):
             jobs.append(({"pgr2m": "PGR²M", "como": "CoMo"}[backend], backend,
-                         model_generator(model, backend, greedy=args.greedy, temperature=args.temperature)))
+                         model_generator(model, backend, greedy=args.greedy, temperature=args.temperature,
+                                         guidance=args.guidance)))
     samples = MatchingSamples(data, seed=args.seed)
     protocol = dataclasses.replace(PAPER_PROTOCOL, **({"batch_size": args.batch_size} if args.batch_size else {}))
     results, report = [], {}
@@ -70,7 +71,9 @@ def _run(args: argparse.Namespace) -> int:
     print(format_table(results))
     doc = {"model": str(args.model) if args.model else None, "model_hash": model.model_hash if model else None,
            "tokenizers": list(args.tokenizer or []), "evaluator": evaluator.source, "data": str(args.data),
-           "split": args.split, "seed": args.seed, "mm": bool(args.mm), "results": report}
+           "split": args.split, "seed": args.seed, "mm": bool(args.mm),
+           "sampling": {"greedy": bool(args.greedy), "temperature": float(args.temperature),
+                        "guidance": float(args.guidance)}, "results": report}
     write_text_atomic(args.out, json.dumps(doc, indent=2, sort_keys=True) + "\n")
     print(f"wrote {args.out}")
     return 0
@@ -94,6 +97,8 @@ def register(cli) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the crops, captions and generations (default 0)")
     p.add_argument("--greedy", action="store_true", help="argmax sampling instead of the softmax draw")
     p.add_argument("--temperature", type=float, default=1.0, help="sampling temperature (default 1)")
+    p.add_argument("--guidance", type=float, default=1.0,
+                   help="classifier-free guidance scale of the base Transformer (default 1: none; needs a base trained with --cond-drop)")
     p.add_argument("--glove", help="GloVe folder (our_vab_*) for an official evaluator")
     p.add_argument("--meta", help="folder with the official evaluator's mean.npy / std.npy")
     p.add_argument("--out", default="eval_generation.json", help="JSON report (default: eval_generation.json)")

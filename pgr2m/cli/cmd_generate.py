@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     bar = tqdm(total=len(texts) * args.n, desc="generate", unit="motion", disable=args.quiet or len(texts) < 2)
     for i, text in enumerate(texts):
         motions = generate(text, model, backend=args.backend, seconds=args.seconds, seed=args.seed, n=args.n,
-                           greedy=args.greedy, temperature=args.temperature)
+                           greedy=args.greedy, temperature=args.temperature, guidance=args.guidance)
         for m in motions:
             name = f"{i:03d}_{_slug(text)}_s{m.metadata['seed']}.npz"
             m.save(out / name)
@@ -76,5 +76,7 @@ def register(cli) -> None:
     p.add_argument("--n", type=int, default=1, help="motions per prompt")
     p.add_argument("--greedy", action="store_true", help="argmax codes instead of sampling")
     p.add_argument("--temperature", type=float, default=1.0, help="sampling temperature (default 1)")
+    p.add_argument("--guidance", type=float, default=1.0,
+                   help="classifier-free guidance scale of the base Transformer (default 1: none; needs a base trained with --cond-drop)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

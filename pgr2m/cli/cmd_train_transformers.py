@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import logging
 import os
 import random
@@ -34,6 +35,7 @@ from ..base_transformer import (
     BaseTransformerConfig,
     base_loss,
     corrupt_rows,
+    drop_conditions,
     token_rows,
 )
 from ..checkpoint import config_from_dict, is_checkpoint, load_checkpoint
@@ -183,14 +185,16 @@ def collate(items: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
     return out
 
 
-def base_step(model, batch, step: int, corrupt: bool = True) -> StepOutput:
+def base_step(model, batch, step: int, corrupt: bool = True, cond_drop: float = 0.0) -> StepOutput:
+    """One base step; ``cond_drop`` > 0 trains for classifier-free guidance (prefixes → the null condition)."""
     lengths = batch["length"]
     target = token_rows(batch["pose"], lengths, rows=int(lengths.max()) + 1)   # (B, T′+1, 394)
     rows = target[:, :-1]
     corrupted = corrupt and bool(torch.rand(()) > max(MIN_SAMPLING, 0.99 ** step))
     if corrupted:
         rows = corrupt_rows(rows, PKEEP)
-    loss = base_loss(model(batch["cond"], batch["cond_mask"], rows), target, lengths)
+    cond, cond_mask = drop_conditions(batch["cond"], batch["cond_mask"], cond_drop)
+    loss = base_loss(model(cond, cond_mask, rows), target, lengths)
     return StepOutput(loss, {"corrupted": float(corrupted)})
 
 
@@ -252,7 +256,10 @@ def run(args: argparse.Namespace) -> int:
         cfg = dataclasses.replace(BASE_CONFIGS[args.config], cond_dim=encoder.dim)
         model = BaseTransformer(cfg)
         mean, std = tok_norm if tok_norm is not None else (train_data.mean, train_data.std)
-        extra.update(text_encoder=encoder.spec, mean=np.asarray(mean).tolist(), std=np.asarray(std).tolist())
+        if not 0.0 <= args.cond_drop < 1.0:
+            raise InputError(f"--cond-drop must be in [0, 1); got {args.cond_drop}")
+        extra.update(text_encoder=encoder.spec, mean=np.asarray(mean).tolist(), std=np.asarray(std).tolist(),
+                     cond_drop=float(args.cond_drop))
         residual_from = None
     else:
         base_dir = resolve_run(args.base)
@@ -274,7 +281,8 @@ def run(args: argparse.Namespace) -> int:
                                          residual_from, convention, s, tok_norm)
     train_set = mk(train_data, recipe.seed)
     val_set = mk(val_data, 0) if val_data is not None and len(val_data) else None
-    result = train(model=model, dataset=train_set, step_fn=base_step if kind == "base" else refine_step,
+    step_fn = functools.partial(base_step, cond_drop=args.cond_drop) if kind == "base" else refine_step
+    result = train(model=model, dataset=train_set, step_fn=step_fn,
                    config=recipe, out=args.out, kind=BASE_KIND if kind == "base" else REFINE_KIND,
                    model_config=cfg, validate=_validator(kind, val_set, recipe.batch_size),
                    select="val_loss" if val_set is not None else None, collate_fn=collate,
@@ -297,4 +305,7 @@ def register(cli) -> None:
         else:
             p.add_argument("--text-encoder", default="default",
                            help="minilm (default), hashed[:DIM] (no weights; tests) or clip:PATH (local CLIP)")
+            p.add_argument("--cond-drop", type=float, default=0.0,
+                           help="probability of training a sample without its text, so that 'generate "
+                                "--guidance' can use classifier-free guidance (default 0: off, as the paper)")
         add_training_arguments(p, config_help="model size and recipe (default small: about an hour on a 2-core CPU)")

@@ -13,6 +13,9 @@ the tokenizer (and base) run, the text encoder, the feature mean/std.
 Kept from the reference: with probability 1/3 one token (and its 4 frames) is dropped at the head or the
 tail. Not reproduced: the keyword slots (captions only; the data has no keywords). The corruption schedule
 is p = max(0.1, 0.99^step) (the reference's extra 0.99 every 200 iterations is a documented bug).
+
+Ours: ``train base --cond-drop P`` replaces each sample's text prefix by the null condition with probability P
+(default 0, as the reference), for classifier-free guidance at sampling (``generate --guidance``).
 """
 
 from __future__ import annotations

@@ -112,7 +112,7 @@ _LESS = re.compile(r"\b(?:less|slightly|a bit|a little)\b")
 
 
 class Instruction(NamedTuple):
-    """What an instruction asks for: code changes (set / shift a category) and pose moves (arm rules)."""
+    """What an instruction asks for: code changes (set / shift a category) and pose moves (every current rule)."""
 
     changes: list[Change]
     moves: list[PoseMove]

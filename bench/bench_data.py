@@ -35,7 +35,7 @@ def _clips(shared: Path, n: int, dst: Path) -> str:
         return f"{k} Bandai Namco clips"
     from bvh_fixtures import bandai_namco_bvh
 
-    from pgr2m.procedural import walk
+    from pgr2m.data.procedural import walk
 
     for i in range(n):
         (dst / f"dataset-2_walk_normal_{i:03d}.bvh").write_text(
@@ -50,9 +50,9 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
     torch.set_num_threads(1)
-    from pgr2m.data_import import import_bvh
-    from pgr2m.features import features_to_joints, joints_to_features
-    from pgr2m.procedural import walk
+    from pgr2m.data.features import features_to_joints, joints_to_features
+    from pgr2m.data.importer import import_bvh
+    from pgr2m.data.procedural import walk
 
     with tempfile.TemporaryDirectory() as d:
         src = Path(d) / "src"
@@ -80,7 +80,7 @@ def main() -> None:
     dt = time.perf_counter() - t
     print(f"features_to_joints: {reps * feats.shape[0] / dt:.0f} frames/s")
     batch = torch.from_numpy(np.repeat(feats[None], 256, 0))
-    from pgr2m.features import features_to_joints_torch
+    from pgr2m.data.features import features_to_joints_torch
 
     t = time.perf_counter()
     features_to_joints_torch(batch)

@@ -4,7 +4,7 @@
 
 Random features (batch 32, lengths 40–196 frames) and random 384-d token features (12–20 tokens, the MiniLM
 width) stand in for data; the numbers depend only on the shapes. The small config's training length in
-:func:`pgr2m.evaluator_training.train_evaluator` (2000 steps) was sized from these numbers.
+:func:`pgr2m.training.evaluator.train_evaluator` (2000 steps) was sized from these numbers.
 """
 
 from __future__ import annotations
@@ -26,8 +26,8 @@ def _batch(b: int, device: torch.device, word_dim: int = 384) -> dict[str, torch
 
 
 def bench_training(config: str, steps: int, device: torch.device) -> float:
-    from pgr2m.evaluator import EVALUATOR_CONFIGS, TextMotionEvaluator, with_text_dims
-    from pgr2m.evaluator_training import evaluator_step
+    from pgr2m.evaluation.evaluator import EVALUATOR_CONFIGS, TextMotionEvaluator, with_text_dims
+    from pgr2m.training.evaluator import evaluator_step
 
     model = TextMotionEvaluator(with_text_dims(EVALUATOR_CONFIGS[config], 384, 0)).to(device).train()
     opt = torch.optim.Adam(model.parameters(), lr=1e-4)
@@ -48,7 +48,7 @@ def bench_training(config: str, steps: int, device: torch.device) -> float:
 
 @torch.no_grad()
 def bench_embedding(config: str, device: torch.device, repeats: int = 5) -> tuple[float, float]:
-    from pgr2m.evaluator import EVALUATOR_CONFIGS, TextMotionEvaluator, with_text_dims
+    from pgr2m.evaluation.evaluator import EVALUATOR_CONFIGS, TextMotionEvaluator, with_text_dims
 
     model = TextMotionEvaluator(with_text_dims(EVALUATOR_CONFIGS[config], 384, 0)).to(device).eval()
     batch = _batch(32, device)
@@ -65,7 +65,7 @@ def bench_embedding(config: str, device: torch.device, repeats: int = 5) -> tupl
 
 
 def bench_metrics() -> dict[str, float]:
-    from pgr2m.evaluation import diversity, fid, matching_scores, multimodality
+    from pgr2m.evaluation.protocol import diversity, fid, matching_scores, multimodality
 
     rng = np.random.default_rng(0)
     a, b = rng.normal(size=(864, 512)), rng.normal(size=(864, 512))

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import torch
 
+from pgr2m.data.procedural import walk
 from pgr2m.exporters import export, prepare
-from pgr2m.procedural import walk
 
 FORMATS = (".bvh", ".usda", ".usdc", ".usdz", ".glb", ".gltf")
 TARGET_S = 0.2

@@ -11,7 +11,7 @@ Prints, for 10 s motions (50 pose-code frames, length fixed so that random weigh
   recomputing the prefix (the whole forward pass that predicts the same row) — the per-step speed-up;
 * the base sampler alone at 50 tokens: cached vs recomputing the prefix every step (end-to-end speed-up);
 * the one-row matrix–vector products of a cached step (the base model's Linear shapes): torch's
-  ``F.linear`` vs :class:`~pgr2m.transformer_blocks.StepLinear` (NumPy's BLAS), which a batch-1 step uses.
+  ``F.linear`` vs :class:`~pgr2m.model.blocks.StepLinear` (NumPy's BLAS), which a batch-1 step uses.
 Speed-ups are the ratio of the medians of runs alternated in one process (and of the best runs); on a
 loaded machine ``--cpu-time`` times the CPU time of this process instead of the wall clock (use one thread).
 Targets (issue 5, CPU, small): one 10 s motion < 1 s; cache ≥ 5× faster than recomputing at that length.
@@ -33,18 +33,18 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pgr2m.base_transformer import (  # noqa: E402
+from pgr2m.model.base_transformer import (  # noqa: E402
     BASE_CONFIGS,
     NUM_CODES,
     TOKEN_DIM,
     BaseTransformer,
     project_to_codes,
 )
-from pgr2m.generate import TextToMotionModel, generate  # noqa: E402
-from pgr2m.refine_transformer import REFINE_CONFIGS, RefineTransformer  # noqa: E402
-from pgr2m.text_encoder import HashedBagOfWords, MiniLMEncoder  # noqa: E402
-from pgr2m.tokenizer import Tokenizer, tokenizer_config  # noqa: E402
-from pgr2m.transformer_blocks import StepLinear  # noqa: E402
+from pgr2m.model.blocks import StepLinear  # noqa: E402
+from pgr2m.model.refine_transformer import REFINE_CONFIGS, RefineTransformer  # noqa: E402
+from pgr2m.model.text_encoder import HashedBagOfWords, MiniLMEncoder  # noqa: E402
+from pgr2m.model.tokenizer import Tokenizer, tokenizer_config  # noqa: E402
+from pgr2m.pipeline.generate import TextToMotionModel, generate  # noqa: E402
 
 
 def build(config: str, text_encoder: str) -> TextToMotionModel:

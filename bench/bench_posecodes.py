@@ -13,8 +13,8 @@ import time
 import numpy as np
 import torch
 
+from pgr2m.data.procedural import walk
 from pgr2m.posecodes import parse
-from pgr2m.procedural import walk
 
 
 def _time(fn, repeats: int) -> float:

@@ -27,7 +27,7 @@ def _rate(frames) -> tuple[float, float]:
 
 
 def _inner(backend: str, frames: int, e2e: bool) -> dict:
-    from pgr2m.procedural import walk, wave
+    from pgr2m.data.procedural import walk, wave
     from pgr2m.render import RenderConfig, StageConfig, Track, render_frames, render_to_file, select_backend
 
     select_backend(backend)

@@ -33,8 +33,8 @@ def random_pose(b: int, tl: int, device) -> torch.Tensor:
 
 
 def _train_worker(config: str, backend: str, steps: int, threads: int, device: str) -> dict:
-    from pgr2m.tokenizer import Tokenizer, tokenizer_config
-    from pgr2m.tokenizer_training import TRAIN_CONFIGS
+    from pgr2m.model.tokenizer import Tokenizer, tokenizer_config
+    from pgr2m.training.tokenizer import TRAIN_CONFIGS
 
     torch.set_num_threads(threads)
     dev = torch.device(device)
@@ -70,7 +70,7 @@ def _train_worker(config: str, backend: str, steps: int, threads: int, device: s
 
 
 def _latency(config: str, threads: int, device: str, repeats: int = 20) -> dict:
-    from pgr2m.tokenizer import Tokenizer, tokenizer_config
+    from pgr2m.model.tokenizer import Tokenizer, tokenizer_config
 
     torch.set_num_threads(threads)
     dev = torch.device(device)

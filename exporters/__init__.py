@@ -31,11 +31,10 @@ from pathlib import Path
 from typing import Any
 
 from pgr2m.errors import InputError
+from pgr2m.exporters.presets import PRESETS, TARGETS, ExportOptions, resolve_options
+from pgr2m.exporters.rig import Rig, build_rig
 from pgr2m.files import atomic_path
 from pgr2m.motion import Motion
-
-from .presets import PRESETS, TARGETS, ExportOptions, resolve_options
-from .rig import Rig, build_rig
 
 __all__ = [
     "export",
@@ -70,7 +69,7 @@ def _check_motion(motion: Any) -> Motion:
     if not isinstance(motion, Motion):
         raise InputError(
             f"export needs a pgr2m Motion; got {type(motion).__name__} (load files with "
-            "pgr2m.motion_io.load_motion)"
+            "pgr2m.data.motion_io.load_motion)"
         )
     return motion
 
@@ -95,7 +94,7 @@ def _bvh_options(opts: ExportOptions) -> ExportOptions:
 
 def to_bvh(motion: Motion, target: str | None = None, **options: Any) -> str:
     """The BVH text for ``motion``."""
-    from .bvh_writer import bvh_text
+    from pgr2m.exporters.bvh_writer import bvh_text
 
     opts = _bvh_options(_options(target, options))
     return bvh_text(build_rig(_check_motion(motion), opts), opts.rotation_order)
@@ -103,7 +102,7 @@ def to_bvh(motion: Motion, target: str | None = None, **options: Any) -> str:
 
 def to_usd_stage(motion: Motion, target: str | None = None, **options: Any):
     """An in-memory ``pxr.Usd.Stage`` with the SkelRoot, Skeleton, SkelAnimation and skinned mannequin."""
-    from .usd import usd_stage
+    from pgr2m.exporters.usd import usd_stage
 
     opts = _options(target, options)
     if opts.naming == "mixamo":
@@ -127,7 +126,7 @@ def _gltf_options(opts: ExportOptions) -> ExportOptions:
 
 def to_glb(motion: Motion, target: str | None = None, **options: Any) -> bytes:
     """The binary glTF (GLB) for ``motion``."""
-    from .gltf import glb_bytes
+    from pgr2m.exporters.gltf import glb_bytes
 
     opts = _gltf_options(_options(target, options))
     return glb_bytes(build_rig(_check_motion(motion), opts), opts)
@@ -135,7 +134,7 @@ def to_glb(motion: Motion, target: str | None = None, **options: Any) -> bytes:
 
 def to_gltf(motion: Motion, target: str | None = None, **options: Any) -> str:
     """The glTF JSON for ``motion``, its buffer embedded as a base64 data URI (one self-contained file)."""
-    from .gltf import gltf_text
+    from pgr2m.exporters.gltf import gltf_text
 
     opts = _gltf_options(_options(target, options))
     return gltf_text(build_rig(_check_motion(motion), opts), opts)
@@ -171,7 +170,7 @@ def export(motion: Motion, path: str | os.PathLike, target: str | None = None, *
         with atomic_path(path) as tmp:
             tmp.write_text(text, encoding="utf-8")
     else:
-        from .usd import save_stage
+        from pgr2m.exporters.usd import save_stage
 
         stage = to_usd_stage(motion, **_as_kwargs(opts))
         with atomic_path(path) as tmp:

@@ -2,7 +2,7 @@
 
 * Position channels on the root only (``Xposition Yposition Zposition``), then the rotation channels in the
   chosen intrinsic order (``"ZXY"`` → ``Zrotation Xrotation Yrotation``, R = Rz·Rx·Ry, as
-  :mod:`pgr2m.rotations`).
+  :mod:`pgr2m.geometry.rotations`).
 * Angles in degrees, unwrapped along time: of the two Euler solutions of each rotation the one nearest the
   previous frame is kept, shifted by whole turns, so curves never jump by 360° (or flip to the mirror
   solution).
@@ -21,9 +21,8 @@ import math
 import numpy as np
 import torch
 
-from pgr2m.rotations import matrix_to_euler, quat_to_matrix
-
-from .rig import Rig
+from pgr2m.exporters.rig import Rig
+from pgr2m.geometry.rotations import matrix_to_euler, quat_to_matrix
 
 __all__ = ["bvh_text", "euler_curves", "END_SITE_RATIO"]
 
@@ -65,7 +64,7 @@ def _fmt(x: float) -> str:
 
 
 def bvh_text(rig: Rig, rotation_order: str = "ZXY") -> str:
-    """The BVH file for ``rig`` as text. ``rotation_order`` is one of pgr2m.rotations.EULER_ORDERS."""
+    """The BVH file for ``rig`` as text. ``rotation_order`` is one of pgr2m.geometry.rotations.EULER_ORDERS."""
     order = rotation_order.upper()
     rot_channels = " ".join(f"{axis}rotation" for axis in order)
     children: list[list[int]] = [[] for _ in rig.parents]

@@ -24,8 +24,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from .presets import ExportOptions
-from .rig import Rig, mannequin_for, provenance
+from pgr2m.exporters.presets import ExportOptions
+from pgr2m.exporters.rig import Rig, mannequin_for, provenance
 
 __all__ = ["glb_bytes", "gltf_text", "gltf_document", "read_gltf_positions", "GltfPositions"]
 

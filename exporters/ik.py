@@ -4,7 +4,7 @@ Text-to-motion models give joint positions; animation tools want a rig (rest off
 rotations + root translation). This module fits one:
 
 * **Bone lengths** are constant over the clip: the median of each bone's length.
-* **Rest pose** is a T-pose facing +Z with Y up (conventions of :mod:`pgr2m.rotations`) for the T2M skeleton:
+* **Rest pose** is a T-pose facing +Z with Y up (conventions of :mod:`pgr2m.geometry.rotations`) for the T2M skeleton:
   legs and spine straight, arms out sideways, feet forward. Bones that leave a joint with several children
   (the hips and spine from the pelvis, the neck and collars from spine3) keep the clip's own geometry: their
   rest offsets are the median of the offsets seen in the joint's anatomical frame, so FK reproduces the input
@@ -37,9 +37,9 @@ import numpy as np
 import torch
 
 from pgr2m.errors import InputError
-from pgr2m.kinematics import forward_kinematics
-from pgr2m.rotations import axis_angle_to_quat, matrix_to_quat, qbetween, qfix, qinv, qmul, qrot
-from pgr2m.skeleton import T2M
+from pgr2m.geometry.kinematics import forward_kinematics
+from pgr2m.geometry.rotations import axis_angle_to_quat, matrix_to_quat, qbetween, qfix, qinv, qmul, qrot
+from pgr2m.geometry.skeleton import T2M
 
 __all__ = [
     "FrameRule",
@@ -73,7 +73,7 @@ class FrameRule:
     secondary_axis: tuple[float, float, float]
 
 
-# The anatomical frames of the T2M skeleton (joint names as in pgr2m.skeleton.T2M).
+# The anatomical frames of the T2M skeleton (joint names as in pgr2m.geometry.skeleton.T2M).
 T2M_FRAME_RULES: tuple[FrameRule, ...] = (
     FrameRule(
         "pelvis", ("left_hip", "right_hip"), (1, 0, 0), ("spine1", "pelvis"), (0, 1, 0)

@@ -11,7 +11,7 @@ from dataclasses import dataclass, fields, replace
 from typing import Any
 
 from pgr2m.errors import InputError
-from pgr2m.rotations import EULER_ORDERS
+from pgr2m.geometry.rotations import EULER_ORDERS
 
 __all__ = [
     "ExportOptions",
@@ -44,7 +44,7 @@ class ExportOptions:
     )
     root_motion: str = "hips"  # "hips": translation on the pelvis; "in_place": no horizontal travel;
     # "ground": a separate root joint on the floor under the pelvis carries the horizontal travel
-    rotation_order: str = "ZXY"  # BVH Euler channel order (intrinsic, as pgr2m.rotations)
+    rotation_order: str = "ZXY"  # BVH Euler channel order (intrinsic, as pgr2m.geometry.rotations)
     rest_frame: bool = False  # prepend one frame in the rest pose (T-pose), e.g. for retargeting set-ups
     mannequin: bool = True  # USD/glTF: include the skinned mannequin mesh
     segments: int = 12  # mannequin tessellation

@@ -19,12 +19,11 @@ import numpy as np
 import torch
 
 from pgr2m.errors import InputError
+from pgr2m.exporters.ik import IKResult, solve_ik
+from pgr2m.exporters.mannequin import Mesh, mannequin_mesh
+from pgr2m.exporters.presets import GROUND_ROOT_NAME, ExportOptions, joint_display_names
+from pgr2m.geometry.rotations import qmul, qrot, qslerp
 from pgr2m.motion import Motion
-from pgr2m.rotations import qmul, qrot, qslerp
-
-from .ik import IKResult, solve_ik
-from .mannequin import Mesh, mannequin_mesh
-from .presets import GROUND_ROOT_NAME, ExportOptions, joint_display_names
 
 __all__ = [
     "Rig",

@@ -24,9 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from pgr2m.errors import require
-
-from .presets import ExportOptions
-from .rig import Rig, mannequin_for, provenance
+from pgr2m.exporters.presets import ExportOptions
+from pgr2m.exporters.rig import Rig, mannequin_for, provenance
 
 __all__ = ["usd_stage", "save_stage", "joint_paths", "ROOT_PATH"]
 

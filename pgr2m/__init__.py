@@ -1,22 +1,23 @@
 """pgr2m — text to character animation with PGR²M (pose codes + residual codes), offline.
 
-Table of contents (import what you need; heavy parts load on first use):
+Table of contents — one folder per layer, lower layers never import higher ones (heavy parts load on first use):
 
-* conventions and records: :mod:`pgr2m.rotations`, :mod:`pgr2m.skeleton`, :mod:`pgr2m.motion` (``Motion``)
-* HumanML3D representation: :mod:`pgr2m.features` (joints ↔ 263/251-dim features), :mod:`pgr2m.kinematics`
-* data: :mod:`pgr2m.bvh` (reader + FK), :mod:`pgr2m.retarget` (profiles), :mod:`pgr2m.dataset` (loaders),
-  :mod:`pgr2m.data_import` (BVH → HumanML3D layout), :mod:`pgr2m.captions`, :mod:`pgr2m.motion_io`
-* the pose parser: :mod:`pgr2m.posecodes`
-* the model: :mod:`pgr2m.motion_codec`, :mod:`pgr2m.quantize`, :mod:`pgr2m.tokenizer` (pose-guided RVQ),
-  :mod:`pgr2m.text_encoder`, :mod:`pgr2m.transformer_blocks`, :mod:`pgr2m.base_transformer`,
-  :mod:`pgr2m.refine_transformer`; training: :mod:`pgr2m.training`, :mod:`pgr2m.tokenizer_training`,
-  :mod:`pgr2m.checkpoint`
-* generation and editing: :mod:`pgr2m.generate`, :mod:`pgr2m.edit` (pose-code edits), :mod:`pgr2m.edit_poses`
-  (the instruction rules' pose moves), :mod:`pgr2m.demo`, :mod:`pgr2m.recipe` (batch figures)
-* exporters and renderer: :mod:`pgr2m.exporters`, :mod:`pgr2m.render`
-* test and demo clips: :mod:`pgr2m.procedural`
-* evaluation: :mod:`pgr2m.evaluation` (Table I metrics), :mod:`pgr2m.report` (the committed Markdown + PNG
-  report from the evaluation JSONs and training runs)
+* :mod:`pgr2m.errors`, :mod:`pgr2m.files` (atomic writes), :mod:`pgr2m.motion` (``Motion``, the hand-off record
+  to exporters and renderer)
+* :mod:`pgr2m.geometry` — conventions (rotations), kinematics, skeletons
+* :mod:`pgr2m.data` — BVH, retargeting profiles, HumanML3D features, captions, import, datasets, motion files,
+  procedural clips
+* :mod:`pgr2m.posecodes` — the pose parser (70 categories, 392 codes), measurement, binning, timelines, code edits
+* :mod:`pgr2m.model` — the networks: motion codec, quantizers, pose-code encoder, tokenizer, text encoder,
+  Transformer blocks, base and refine Transformers, checkpoints
+* :mod:`pgr2m.interop` — official checkpoints and evaluator → our modules
+* :mod:`pgr2m.training` — the training loop, the tokenizer's and the evaluator's training
+* :mod:`pgr2m.pipeline` — model bundles and the default model, generation, editing, pose moves
+* :mod:`pgr2m.evaluation` — the matching evaluator, metrics, the paper's protocol; :mod:`pgr2m.report`
+* :mod:`pgr2m.recipe` — batch recipes and the demo (the built-in main job)
+* :mod:`pgr2m.exporters`, :mod:`pgr2m.render` — USD / BVH / glTF, offscreen rendering
+* :mod:`pgr2m.cli` — the thin command line
+* ``pgr2m/weights/default`` — the shipped model's files (data, not code)
 
 Shape glossary, used in docstrings and at every reshape:
 
@@ -42,14 +43,14 @@ __version__ = "0.1.0"
 
 _LAZY = {
     "Motion": "pgr2m.motion",
-    "Skeleton": "pgr2m.skeleton",
-    "T2M": "pgr2m.skeleton",
-    "KIT": "pgr2m.skeleton",
+    "Skeleton": "pgr2m.geometry.skeleton",
+    "T2M": "pgr2m.geometry.skeleton",
+    "KIT": "pgr2m.geometry.skeleton",
     "PGR2MError": "pgr2m.errors",
     "InputError": "pgr2m.errors",
-    "load_motion": "pgr2m.motion_io",
-    "joints_to_features": "pgr2m.features",
-    "features_to_joints": "pgr2m.features",
+    "load_motion": "pgr2m.data.motion_io",
+    "joints_to_features": "pgr2m.data.features",
+    "features_to_joints": "pgr2m.data.features",
 }
 
 __all__ = ["__version__", *_LAZY]

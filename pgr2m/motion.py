@@ -1,7 +1,7 @@
 """``Motion``: the one small record handed from the model to the exporters and the renderer.
 
 A Motion is joint names, parents, world positions (T, J, 3) in metres with Y up, the frame rate, optional local
-rotations (T, J, 4) as (w, x, y, z) quaternions (conventions in :mod:`pgr2m.rotations`), and free-form metadata
+rotations (T, J, 4) as (w, x, y, z) quaternions (conventions in :mod:`pgr2m.geometry.rotations`), and free-form metadata
 (text, seed, backend, model id, …). It is saved and loaded as ``.npz`` without pickles.
 """
 
@@ -16,9 +16,9 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputError
-from .files import write_bytes_atomic
-from .skeleton import T2M, Skeleton
+from pgr2m.errors import InputError
+from pgr2m.files import write_bytes_atomic
+from pgr2m.geometry.skeleton import T2M, Skeleton
 
 __all__ = ["Motion", "MOTION_FORMAT_VERSION", "resample_positions"]
 

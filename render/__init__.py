@@ -13,9 +13,9 @@ Contents:
 Importing this package does not import OpenGL; the back end is chosen at the first render.
 """
 
-from .backend import Backend, BackendError, current_backend, select_backend
-from .camera import CAMERA_MODES, CameraConfig
-from .compose import (
+from pgr2m.render.backend import Backend, BackendError, current_backend, select_backend
+from pgr2m.render.camera import CAMERA_MODES, CameraConfig
+from pgr2m.render.compose import (
     LAYOUTS,
     RenderConfig,
     RenderResult,
@@ -26,8 +26,8 @@ from .compose import (
     render_still,
     render_to_file,
 )
-from .scene import BODY_PARTS, FigureStyle, StageConfig, expand_parts
-from .video import write_gif, write_mp4, write_png
+from pgr2m.render.scene import BODY_PARTS, FigureStyle, StageConfig, expand_parts
+from pgr2m.render.video import write_gif, write_mp4, write_png
 
 __all__ = [
     "Backend", "BackendError", "select_backend", "current_backend",

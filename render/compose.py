@@ -24,11 +24,10 @@ import numpy as np
 
 from pgr2m.errors import InputError
 from pgr2m.motion import Motion, resample_positions
-
-from .backend import select_backend
-from .camera import CameraConfig, camera_path, project
-from .overlay import Label, OverlaySpec, draw_overlay, draw_text_panel, wrap_lines
-from .scene import Figure, FigureStyle, Stage, StageConfig
+from pgr2m.render.backend import select_backend
+from pgr2m.render.camera import CameraConfig, camera_path, project
+from pgr2m.render.overlay import Label, OverlaySpec, draw_overlay, draw_text_panel, wrap_lines
+from pgr2m.render.scene import Figure, FigureStyle, Stage, StageConfig
 
 __all__ = [
     "LAYOUTS",
@@ -388,7 +387,7 @@ def render_to_file(
     progress=None,
 ) -> RenderResult:
     """Render to ``out`` (.mp4, .gif or .png), atomically; ``progress(1)`` is called per frame written."""
-    from .video import write_frames, write_png
+    from pgr2m.render.video import write_frames, write_png
 
     out = Path(out)
     suffix = out.suffix.lower()

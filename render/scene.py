@@ -7,7 +7,7 @@ llvmpipe above 20 frames/s at 640×480 (reference environment.md). This duplicat
 ``exporters/mannequin.py`` (a skinned mesh for export) in a form made for speed: nothing is re-uploaded to
 OpenGL after the first frame.
 
-Conventions are :mod:`pgr2m.rotations`' (Y up, metres). Colours are floats 0–1 (pyrender reads ints as 0–255).
+Conventions are :mod:`pgr2m.geometry.rotations`' (Y up, metres). Colours are floats 0–1 (pyrender reads ints as 0–255).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .backend import select_backend
+from pgr2m.render.backend import select_backend
 
 __all__ = ["StageConfig", "FigureStyle", "Figure", "Stage", "bone_list", "BODY_PARTS", "expand_parts"]
 

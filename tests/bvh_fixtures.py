@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pgr2m.skeleton import T2M
+from pgr2m.geometry.skeleton import T2M
 
 # Bandai Namco joint → T2M joint (joint_Root sits on the floor under the hips)
 BN_JOINTS = [

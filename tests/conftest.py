@@ -24,13 +24,13 @@ def shared_path(*parts: str) -> Path:
 
 @pytest.fixture(scope="session")
 def walk_motion():
-    from pgr2m.procedural import walk
+    from pgr2m.data.procedural import walk
 
     return walk(seconds=3.0)
 
 
 @pytest.fixture(scope="session")
 def wave_motion():
-    from pgr2m.procedural import wave
+    from pgr2m.data.procedural import wave
 
     return wave(seconds=2.0, side="right")

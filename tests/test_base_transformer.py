@@ -7,7 +7,8 @@ import dataclasses
 import pytest
 import torch
 
-from pgr2m.base_transformer import (
+from pgr2m.errors import InputError
+from pgr2m.model.base_transformer import (
     BASE_CONFIGS,
     END,
     PAD,
@@ -18,7 +19,6 @@ from pgr2m.base_transformer import (
     project_to_codes,
     token_rows,
 )
-from pgr2m.errors import InputError
 from pgr2m.posecodes import CATEGORIES, NUM_CODES
 
 TINY = BASE_CONFIGS["tiny"]
@@ -209,7 +209,7 @@ def test_per_row_generators_make_a_row_independent_of_its_batch():
 
 
 def test_official_state_dict_maps_onto_the_model():
-    from pgr2m.base_transformer import from_official_state_dict
+    from pgr2m.model.base_transformer import from_official_state_dict
 
     cfg = dataclasses.replace(TINY, layers=4, cond_len=12, max_tokens=50, use_keywords=True)
     torch.manual_seed(0)

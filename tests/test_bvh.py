@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from conftest import shared_path
 
-from pgr2m.bvh import BVHError, parse_bvh, read_bvh
+from pgr2m.data.bvh import BVHError, parse_bvh, read_bvh
 
 ARM = """HIERARCHY
 ROOT root

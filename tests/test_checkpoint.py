@@ -9,7 +9,9 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
-from pgr2m.checkpoint import (
+from pgr2m.errors import InputError
+from pgr2m.files import sha256_file
+from pgr2m.model.checkpoint import (
     config_from_dict,
     config_to_dict,
     load_checkpoint,
@@ -17,8 +19,6 @@ from pgr2m.checkpoint import (
     model_hash,
     save_checkpoint,
 )
-from pgr2m.errors import InputError
-from pgr2m.files import sha256_file
 
 
 @dataclass(frozen=True)

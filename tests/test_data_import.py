@@ -10,13 +10,13 @@ from bvh_fixtures import bandai_namco_bvh
 from conftest import shared_path
 
 from pgr2m.cli import main
-from pgr2m.data_import import import_bvh, mirror_joints, split_ids
-from pgr2m.dataset import MotionDataset, TextMotionSamples, TokenizerWindows
+from pgr2m.data.dataset import MotionDataset, TextMotionSamples, TokenizerWindows
+from pgr2m.data.features import features_to_joints, joints_to_features
+from pgr2m.data.importer import import_bvh, mirror_joints, split_ids
+from pgr2m.data.procedural import squat, walk, wave
+from pgr2m.data.retarget import PROFILES
 from pgr2m.errors import InputError
-from pgr2m.features import features_to_joints, joints_to_features
-from pgr2m.procedural import squat, walk, wave
-from pgr2m.retarget import PROFILES
-from pgr2m.skeleton import T2M
+from pgr2m.geometry.skeleton import T2M
 
 LW, RW = T2M.index("left_wrist"), T2M.index("right_wrist")
 

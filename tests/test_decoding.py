@@ -8,10 +8,16 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from pgr2m.base_transformer import BASE_CONFIGS, TOKEN_DIM, BaseTransformer, category_codes, project_to_codes
 from pgr2m.errors import InputError
+from pgr2m.model.base_transformer import (
+    BASE_CONFIGS,
+    TOKEN_DIM,
+    BaseTransformer,
+    category_codes,
+    project_to_codes,
+)
+from pgr2m.model.blocks import Block, KVCache, StepLinear, block_step, causal_attend
 from pgr2m.posecodes import CATEGORIES, NUM_CODES
-from pgr2m.transformer_blocks import Block, KVCache, StepLinear, block_step, causal_attend
 
 TINY = BASE_CONFIGS["tiny"]
 
@@ -162,7 +168,7 @@ def test_guided_sampling_cached_equals_recomputing_and_batch_equals_single(greed
 
 
 def test_condition_dropout_and_the_null_condition():
-    from pgr2m.base_transformer import drop_conditions, null_condition
+    from pgr2m.model.base_transformer import drop_conditions, null_condition
 
     cond, mask = torch.randn(4, 5, 8), torch.ones(4, 5, dtype=torch.bool)
     null, null_mask = null_condition(cond, mask)

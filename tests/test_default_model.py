@@ -3,14 +3,14 @@
 import numpy as np
 import pytest
 
-from pgr2m.demo import DEFAULT_MODEL_DIR, default_model_path
-from pgr2m.skeleton import T2M
+from pgr2m.geometry.skeleton import T2M
+from pgr2m.pipeline.bundle import DEFAULT_MODEL_DIR, default_model_path
 
 pytestmark = pytest.mark.skipif(default_model_path() is None, reason=f"no default model in {DEFAULT_MODEL_DIR}")
 
 
 def test_default_model_generates_one_short_motion_with_each_backend():
-    from pgr2m.generate import TextToMotionModel, generate
+    from pgr2m.pipeline.generate import TextToMotionModel, generate
 
     model = TextToMotionModel.load(default_model_path())
     assert model.refine is not None and model.como_tokenizer is not None
@@ -32,9 +32,9 @@ def test_generate_cli_defaults_to_the_built_in_model(tmp_path):
 
 
 def test_raise_the_left_arm_raises_it():
-    """The arm rule moves the arm on the body and re-parses it (pgr2m.edit_poses): the wrist really rises."""
-    from pgr2m.edit import edit
-    from pgr2m.generate import TextToMotionModel, generate
+    """The arm rule moves the arm on the body and re-parses it (pgr2m.pipeline.pose_moves): the wrist really rises."""
+    from pgr2m.pipeline.edit import edit
+    from pgr2m.pipeline.generate import TextToMotionModel, generate
 
     model = TextToMotionModel.load(default_model_path())
     walk = generate("a person walks forward", model, seconds=4.0, seed=0)[0]

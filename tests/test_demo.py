@@ -10,9 +10,9 @@ from pgr2m.cli import main
 
 @pytest.mark.slow
 def test_demo_without_a_model(tmp_path, capsys, monkeypatch):
-    import pgr2m.demo as demo
+    import pgr2m.pipeline.bundle as bundle
 
-    monkeypatch.setattr(demo, "DEFAULT_MODEL_DIR", tmp_path / "no-model")
+    monkeypatch.setattr(bundle, "DEFAULT_MODEL_DIR", tmp_path / "no-model")
     assert main(["demo", "--out", str(tmp_path / "d"), "--seconds", "1", "--size", "160x120"]) == 0
     out = capsys.readouterr().out
     assert "procedural clips" in out and "comparison.mp4" in out

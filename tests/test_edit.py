@@ -8,16 +8,16 @@ import numpy as np
 import pytest
 import torch
 
-from pgr2m.base_transformer import BASE_CONFIGS, BaseTransformer
-from pgr2m.edit import RULES, Change, SourceCodes, edit, parse_instruction, tokenize_motion
-from pgr2m.edit_poses import PoseMove, move_joints, moved_categories
 from pgr2m.errors import InputError
-from pgr2m.generate import TextToMotionModel
+from pgr2m.model.base_transformer import BASE_CONFIGS, BaseTransformer
+from pgr2m.model.refine_transformer import REFINE_CONFIGS, RefineTransformer
+from pgr2m.model.text_encoder import HashedBagOfWords
+from pgr2m.model.tokenizer import Tokenizer, tokenizer_config
+from pgr2m.pipeline.edit import RULES, Change, SourceCodes, edit, parse_instruction, tokenize_motion
+from pgr2m.pipeline.generate import TextToMotionModel
+from pgr2m.pipeline.pose_moves import PoseMove, move_joints, moved_categories
 from pgr2m.posecodes import CATEGORIES, multihot_to_bins, parse
 from pgr2m.posecodes.editing import resolve_category
-from pgr2m.refine_transformer import REFINE_CONFIGS, RefineTransformer
-from pgr2m.text_encoder import HashedBagOfWords
-from pgr2m.tokenizer import Tokenizer, tokenizer_config
 
 
 @pytest.fixture(scope="module")

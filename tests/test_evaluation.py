@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pgr2m.errors import InputError
-from pgr2m.evaluation import (
+from pgr2m.evaluation.protocol import (
     confidence_interval,
     distance_matrix,
     diversity,
@@ -151,8 +151,8 @@ def tiny_eval(tmp_path_factory):
     import torch
     from test_evaluator import _evaluator, write_dataset
 
-    from pgr2m.dataset import MotionDataset
-    from pgr2m.evaluator import MatchingSamples
+    from pgr2m.data.dataset import MotionDataset
+    from pgr2m.evaluation.evaluator import MatchingSamples
 
     torch.manual_seed(0)
     data = write_dataset(tmp_path_factory.mktemp("evaldata") / "d")
@@ -162,7 +162,7 @@ def tiny_eval(tmp_path_factory):
 def test_an_oracle_generator_scores_like_the_ground_truth(tiny_eval):
     from dataclasses import replace
 
-    from pgr2m.evaluation import PAPER_PROTOCOL, evaluate_generation
+    from pgr2m.evaluation.protocol import PAPER_PROTOCOL, evaluate_generation
 
     ev, samples, _ = tiny_eval
     rec = _Recording(samples)
@@ -188,7 +188,7 @@ def test_an_oracle_generator_scores_like_the_ground_truth(tiny_eval):
 def test_noise_generator_is_far_and_results_are_deterministic(tiny_eval):
     from dataclasses import replace
 
-    from pgr2m.evaluation import PAPER_PROTOCOL, evaluate_generation, format_table
+    from pgr2m.evaluation.protocol import PAPER_PROTOCOL, evaluate_generation, format_table
 
     ev, samples, _ = tiny_eval
 
@@ -208,8 +208,8 @@ def test_noise_generator_is_far_and_results_are_deterministic(tiny_eval):
 def test_reconstructor_returns_one_motion_per_crop(tiny_eval):
     import torch
 
-    from pgr2m.evaluation import Reconstructor
-    from pgr2m.tokenizer import Tokenizer, tokenizer_config
+    from pgr2m.evaluation.protocol import Reconstructor
+    from pgr2m.model.tokenizer import Tokenizer, tokenizer_config
 
     ev, samples, _ = tiny_eval
     torch.manual_seed(0)
@@ -225,7 +225,7 @@ def test_reconstructor_returns_one_motion_per_crop(tiny_eval):
 
 
 def test_driver_refuses_too_small_splits(tiny_eval):
-    from pgr2m.evaluation import evaluate_generation
+    from pgr2m.evaluation.protocol import evaluate_generation
 
     ev, samples, _ = tiny_eval
     with pytest.raises(InputError, match="fewer than one batch"):
@@ -239,9 +239,9 @@ def test_cli_train_evaluator_and_eval_generation(tiny_eval, tmp_path, capsys):
 
     import torch
 
-    from pgr2m.checkpoint import save_checkpoint
     from pgr2m.cli import main
-    from pgr2m.tokenizer import Tokenizer, tokenizer_config
+    from pgr2m.model.checkpoint import save_checkpoint
+    from pgr2m.model.tokenizer import Tokenizer, tokenizer_config
 
     _, _, data = tiny_eval
     torch.manual_seed(0)

@@ -11,9 +11,10 @@ import pytest
 import torch
 from torch import nn
 
-from pgr2m.checkpoint import save_checkpoint
+from pgr2m.data.features import features_to_joints, joints_to_features
+from pgr2m.data.procedural import squat, walk, wave
 from pgr2m.errors import InputError
-from pgr2m.evaluator import (
+from pgr2m.evaluation.evaluator import (
     CHECKPOINT_KIND,
     EVALUATOR_CONFIGS,
     Evaluator,
@@ -23,11 +24,15 @@ from pgr2m.evaluator import (
     matching_loss,
     with_text_dims,
 )
-from pgr2m.evaluator_official import POS_TAGS, GloveText, load_official_evaluator, map_official_state_dict
-from pgr2m.evaluator_training import train_evaluator
-from pgr2m.features import features_to_joints, joints_to_features
-from pgr2m.procedural import squat, walk, wave
-from pgr2m.text_encoder import HashedBagOfWords
+from pgr2m.interop.official_evaluator import (
+    POS_TAGS,
+    GloveText,
+    load_official_evaluator,
+    map_official_state_dict,
+)
+from pgr2m.model.checkpoint import save_checkpoint
+from pgr2m.model.text_encoder import HashedBagOfWords
+from pgr2m.training.evaluator import train_evaluator
 
 TINY = with_text_dims(EVALUATOR_CONFIGS["tiny"], 16, 0)
 
@@ -145,7 +150,7 @@ def test_save_load_gives_the_same_embeddings(tmp_path):
 
 
 def test_matching_samples_follow_the_eval_crop_rule(tmp_path):
-    from pgr2m.dataset import MotionDataset
+    from pgr2m.data.dataset import MotionDataset
 
     data = write_dataset(tmp_path / "d")
     samples = MatchingSamples(MotionDataset(data, "test"), seed=0)

@@ -7,9 +7,9 @@ import pytest
 from test_export_ik import CASES
 
 from pgr2m.cli import main
+from pgr2m.data.motion_io import load_motion
 from pgr2m.exporters.presets import joint_display_names
-from pgr2m.motion_io import load_motion
-from pgr2m.skeleton import T2M
+from pgr2m.geometry.skeleton import T2M
 
 
 def run(argv):

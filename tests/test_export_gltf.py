@@ -102,7 +102,7 @@ def test_real_humanml3d_clip_all_formats(tmp_path):
     """A real HumanML3D clip (a fast tennis serve) through every format, each read back within 1 mm."""
     from conftest import shared_path
 
-    from pgr2m.motion_io import load_motion
+    from pgr2m.data.motion_io import load_motion
 
     m = load_motion(shared_path("data", "humanml3d-sample", "new_joints", "012314.npy"))
     glb = export(m, tmp_path / "t.glb")

@@ -12,15 +12,15 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from pgr2m.data.procedural import squat, walk, wave
 from pgr2m.errors import InputError
 from pgr2m.exporters import prepare, resolve_options
 from pgr2m.exporters.ik import solve_ik
 from pgr2m.exporters.mannequin import mannequin_mesh
 from pgr2m.exporters.presets import TARGETS
 from pgr2m.exporters.rig import build_rig, expected_positions
+from pgr2m.geometry.skeleton import T2M
 from pgr2m.motion import Motion
-from pgr2m.procedural import squat, walk, wave
-from pgr2m.skeleton import T2M
 
 BACKWARDS = np.diag([-1.0, 1.0, -1.0])  # 180° about Y: faces −Z
 LYING = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # +90° about X: lying on its back
@@ -75,8 +75,8 @@ def _turned_out_leg_motion() -> Motion:
     """Knees bending while the thighs are turned out by 35° about their own axis (and the arms swing)."""
     import torch
 
-    from pgr2m.kinematics import forward_kinematics
-    from pgr2m.rotations import axis_angle_to_quat, qmul
+    from pgr2m.geometry.kinematics import forward_kinematics
+    from pgr2m.geometry.rotations import axis_angle_to_quat, qmul
 
     t = 40
     s = torch.sin(torch.linspace(0, 2 * math.pi, t, dtype=torch.float64))
@@ -117,8 +117,8 @@ def test_torso_twist_is_shared_along_the_spine():
     """Shoulders turning 60° against the hips: spine1, spine2 and spine3 each twist by about a third."""
     import torch
 
-    from pgr2m.kinematics import forward_kinematics
-    from pgr2m.rotations import axis_angle_to_quat
+    from pgr2m.geometry.kinematics import forward_kinematics
+    from pgr2m.geometry.rotations import axis_angle_to_quat
 
     t = 30
     twist = torch.linspace(0, math.radians(60.0), t, dtype=torch.float64)
@@ -183,9 +183,9 @@ def test_kit_skeleton_round_trips():
     """KIT-ML's 21-joint skeleton (no anatomical table): FK of random rotations is fitted exactly."""
     import torch
 
-    from pgr2m.kinematics import forward_kinematics
-    from pgr2m.rotations import axis_angle_to_quat
-    from pgr2m.skeleton import KIT
+    from pgr2m.geometry.kinematics import forward_kinematics
+    from pgr2m.geometry.rotations import axis_angle_to_quat
+    from pgr2m.geometry.skeleton import KIT
 
     g = torch.Generator().manual_seed(0)
     t = 30

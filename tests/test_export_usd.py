@@ -11,7 +11,7 @@ from pgr2m.errors import InputError
 from pgr2m.exporters import export, prepare, resolve_options
 from pgr2m.exporters.mannequin import skin
 from pgr2m.exporters.rig import expected_positions, mannequin_for
-from pgr2m.rotations import qrot
+from pgr2m.geometry.rotations import qrot
 
 pxr = pytest.importorskip("pxr", reason="USD export needs usd-core (pip install 'pgr2m[usd]')")
 from pxr import Usd, UsdGeom, UsdSkel, UsdValidation  # noqa: E402

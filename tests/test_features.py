@@ -5,16 +5,16 @@ import pytest
 import torch
 from conftest import shared_path
 
-from pgr2m.errors import InputError
-from pgr2m.features import (
+from pgr2m.data.features import (
     feature_slices,
     features_to_joints,
     features_to_joints_torch,
     joints_to_features,
     rigid_bones,
 )
-from pgr2m.procedural import walk
-from pgr2m.skeleton import KIT, T2M
+from pgr2m.data.procedural import walk
+from pgr2m.errors import InputError
+from pgr2m.geometry.skeleton import KIT, T2M
 
 
 @pytest.fixture(scope="module")

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 import torch
 
-from pgr2m.base_transformer import BASE_CONFIGS, BaseTransformer
 from pgr2m.errors import InputError
-from pgr2m.generate import TextToMotionModel, generate, generate_codes
-from pgr2m.refine_transformer import REFINE_CONFIGS, RefineTransformer
-from pgr2m.text_encoder import HashedBagOfWords
-from pgr2m.tokenizer import Tokenizer, tokenizer_config
+from pgr2m.model.base_transformer import BASE_CONFIGS, BaseTransformer
+from pgr2m.model.refine_transformer import REFINE_CONFIGS, RefineTransformer
+from pgr2m.model.text_encoder import HashedBagOfWords
+from pgr2m.model.tokenizer import Tokenizer, tokenizer_config
+from pgr2m.pipeline.generate import TextToMotionModel, generate, generate_codes
 
 
 def tiny_pipeline(seed: int = 0, refine: bool = True) -> TextToMotionModel:
@@ -115,7 +115,7 @@ def test_como_backend_decodes_with_the_como_tokenizer_when_present():
     assert como.metadata["decoder"] == "como-tokenizer" and ours.metadata["decoder"] == "pgr2m-tokenizer"
     assert not np.allclose(como.positions, plain.positions)  # same pose codes, another decoder
     # the CoMo decoder on the same pose codes: decoding them by hand gives the same joints
-    from pgr2m.generate import decode_codes
+    from pgr2m.pipeline.generate import decode_codes
 
     codes = generate_codes(model, ["wave"], [0], backend="como", tokens=5, greedy=True)
     joints = decode_codes(model, codes.pose[0], None, "como")

@@ -7,14 +7,14 @@ import json
 import numpy as np
 import pytest
 
-from pgr2m.checkpoint import save_checkpoint
 from pgr2m.cli import main
+from pgr2m.data.features import features_to_joints, joints_to_features
+from pgr2m.data.procedural import squat, walk, wave
 from pgr2m.errors import InputError
-from pgr2m.features import features_to_joints, joints_to_features
-from pgr2m.generate import TextToMotionModel, generate
+from pgr2m.model.checkpoint import save_checkpoint
+from pgr2m.model.tokenizer import Tokenizer, tokenizer_config
 from pgr2m.motion import Motion
-from pgr2m.procedural import squat, walk, wave
-from pgr2m.tokenizer import Tokenizer, tokenizer_config
+from pgr2m.pipeline.generate import TextToMotionModel, generate
 
 
 def write_dataset(root):

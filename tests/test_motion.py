@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
+from pgr2m.data.features import joints_to_features
+from pgr2m.data.motion_io import load_motion
+from pgr2m.data.procedural import PROCEDURAL_CLIPS
 from pgr2m.errors import InputError
-from pgr2m.features import joints_to_features
+from pgr2m.geometry.skeleton import T2M
 from pgr2m.motion import Motion
-from pgr2m.motion_io import load_motion
-from pgr2m.procedural import PROCEDURAL_CLIPS
-from pgr2m.skeleton import T2M
 
 
 def test_save_load_identical(tmp_path, walk_motion):

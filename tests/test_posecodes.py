@@ -10,7 +10,9 @@ import torch
 from conftest import shared_path
 
 from pgr2m.errors import InputError
-from pgr2m.kinematics import forward_kinematics
+from pgr2m.geometry.kinematics import forward_kinematics
+from pgr2m.geometry.rotations import axis_angle_to_quat
+from pgr2m.geometry.skeleton import T2M
 from pgr2m.posecodes import (
     CATEGORIES,
     MIRRORED_CATEGORIES,
@@ -27,8 +29,6 @@ from pgr2m.posecodes import (
     parse,
 )
 from pgr2m.posecodes.measure import joints27
-from pgr2m.rotations import axis_angle_to_quat
-from pgr2m.skeleton import T2M
 
 X = torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64)
 

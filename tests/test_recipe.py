@@ -200,11 +200,11 @@ def _fake_models(monkeypatch, calls):
     """Stand-ins for a trained model: generation returns procedural clips, editing lifts the arms in a span."""
     import numpy as np
 
-    import pgr2m.edit
-    import pgr2m.generate
+    import pgr2m.pipeline.edit
+    import pgr2m.pipeline.generate
     import pgr2m.recipe.loading as loading_mod
     import pgr2m.recipe.runner as runner_mod
-    from pgr2m.procedural import squat, wave
+    from pgr2m.data.procedural import squat, wave
 
     # patched where they are looked up: validation resolves models, the runner hashes and loads them
     monkeypatch.setattr(loading_mod, "_resolve_model", lambda value, base, where, problems: str(base / value))
@@ -231,8 +231,8 @@ def _fake_models(monkeypatch, calls):
         )
         return type("R", (), {"motion": after, "reconstruction": source, "report": Report()})()
 
-    monkeypatch.setattr(pgr2m.generate, "generate", generate)
-    monkeypatch.setattr(pgr2m.edit, "edit", edit)
+    monkeypatch.setattr(pgr2m.pipeline.generate, "generate", generate)
+    monkeypatch.setattr(pgr2m.pipeline.edit, "edit", edit)
     return np
 
 

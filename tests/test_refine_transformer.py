@@ -7,16 +7,16 @@ import dataclasses
 import pytest
 import torch
 
-from pgr2m.base_transformer import BASE_CONFIGS, BaseTransformer, project_to_codes
 from pgr2m.errors import InputError
-from pgr2m.posecodes import NUM_CODES
-from pgr2m.refine_transformer import (
+from pgr2m.model.base_transformer import BASE_CONFIGS, BaseTransformer, project_to_codes
+from pgr2m.model.refine_transformer import (
     REFINE_CONFIGS,
     RefineTransformer,
     refine_loss,
     sample_training_stages,
     stage_probabilities,
 )
+from pgr2m.posecodes import NUM_CODES
 
 TINY = dataclasses.replace(REFINE_CONFIGS["tiny"], num_stages=3)
 
@@ -136,7 +136,7 @@ def test_training_steps_fit_one_sample():
 
 
 def test_official_state_dict_maps_onto_the_model():
-    from pgr2m.refine_transformer import from_official_state_dict
+    from pgr2m.model.refine_transformer import from_official_state_dict
 
     cfg = dataclasses.replace(TINY, cond_len=12, use_keywords=True)
     torch.manual_seed(0)

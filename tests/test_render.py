@@ -184,7 +184,7 @@ def test_no_backend_error_names_the_debian_packages():
 
 def test_osmesa_backend_renders_the_same_scene():
     code = (
-        "import numpy as np\nfrom pgr2m.procedural import wave\n"
+        "import numpy as np\nfrom pgr2m.data.procedural import wave\n"
         "from pgr2m.render import RenderConfig, StageConfig, Track, render_still, current_backend\n"
         "img = render_still([Track(wave(seconds=0.5))], RenderConfig(64, 48, captions=False, timeline=False,"
         " stage=StageConfig(shadows=False)))\n"
@@ -224,7 +224,7 @@ def test_cli_render_png_and_errors(tmp_path, capsys):
 @pytest.fixture(scope="module")
 def squat_still():
     """A motion whose 10 frames are all the same pose."""
-    from pgr2m.procedural import squat
+    from pgr2m.data.procedural import squat
 
     m = squat(seconds=1.0)
     pos = np.repeat(m.positions[:1], 10, axis=0)
@@ -233,7 +233,7 @@ def squat_still():
 
 @pytest.mark.parametrize("mode", ["fixed", "follow", "orbit"])
 def test_every_camera_mode_keeps_every_joint_in_frame(mode):
-    from pgr2m.procedural import walk
+    from pgr2m.data.procedural import walk
     from pgr2m.render import CameraConfig
     from pgr2m.render.camera import camera_path
 

@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-from pgr2m import rotations as R
+from pgr2m.geometry import rotations as R
 
 torch.manual_seed(0)
 

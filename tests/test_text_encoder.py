@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from pgr2m.errors import InputError
-from pgr2m.text_encoder import (
+from pgr2m.model.text_encoder import (
     CLIPTextEncoder,
     HashedBagOfWords,
     MiniLMEncoder,

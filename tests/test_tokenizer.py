@@ -6,8 +6,8 @@ import pytest
 import torch
 
 from pgr2m.errors import InputError
-from pgr2m.quantize import QuantizerConfig, ResidualQuantizer
-from pgr2m.tokenizer import CONFIGS, Tokenizer, TokenizerConfig, tokenizer_config
+from pgr2m.model.quantize import QuantizerConfig, ResidualQuantizer
+from pgr2m.model.tokenizer import CONFIGS, Tokenizer, TokenizerConfig, tokenizer_config
 
 # codes per category, in category order (reference §2.3): 4 angles × 18, 18 distances × 10, then 3-/2-way
 SIZES = [18] * 4 + [10] * 18 + [3] * 6 + [3] * 16 + [3] * 9 + [3] * 13 + [2] * 4
@@ -155,7 +155,7 @@ def test_same_seed_same_output():
 
 
 def test_save_load_same_output_and_no_codebook_reinit(tmp_path):
-    from pgr2m.checkpoint import config_to_dict, save_checkpoint
+    from pgr2m.model.checkpoint import config_to_dict, save_checkpoint
 
     tok = tiny().train()
     m, p = batch()
@@ -208,7 +208,7 @@ def test_stage_matches_the_reference_formulas_and_gradients():
     """The stage loss and pass-through, against a direct transcription of reference §2.4 (one-hot products)."""
     from torch.nn import functional as fn
 
-    from pgr2m.quantize import AttentionQuantizer
+    from pgr2m.model.quantize import AttentionQuantizer
 
     torch.manual_seed(0)
     stage = AttentionQuantizer(QuantizerConfig(width=6, codebook_size=5))

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from pgr2m.errors import InputError
-from pgr2m.metrics import (
+from pgr2m.evaluation.metrics import (
     MPJPEMeter,
     PerplexityMeter,
     category_means,

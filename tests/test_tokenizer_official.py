@@ -9,8 +9,8 @@ import pytest
 import torch
 
 from pgr2m.errors import InputError
-from pgr2m.tokenizer import Tokenizer
-from pgr2m.tokenizer_official import load_official_tokenizer, map_official_state_dict
+from pgr2m.interop.official_tokenizer import load_official_tokenizer, map_official_state_dict
+from pgr2m.model.tokenizer import Tokenizer
 
 
 def official_layout(width=16, feats=263, stages=6, k=8, depth=3, codes=392, seed=0) -> dict[str, torch.Tensor]:

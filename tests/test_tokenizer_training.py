@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 import torch
 
-from pgr2m.checkpoint import load_checkpoint
 from pgr2m.cli import main
-from pgr2m.features import features_to_joints, joints_to_features
-from pgr2m.procedural import squat, walk, wave
-from pgr2m.tokenizer import Tokenizer, tokenizer_config
-from pgr2m.tokenizer_training import load_tokenizer_run, resolve_run
+from pgr2m.data.features import features_to_joints, joints_to_features
+from pgr2m.data.procedural import squat, walk, wave
+from pgr2m.model.checkpoint import load_checkpoint
+from pgr2m.model.tokenizer import Tokenizer, tokenizer_config
+from pgr2m.training.tokenizer import load_tokenizer_run, resolve_run
 
 
 @pytest.fixture(scope="module")
@@ -107,7 +107,7 @@ def test_cli_refuses_bad_input(tiny_data, tmp_path, capsys):
 
 
 def test_resolve_run_prefers_best(tmp_path):
-    from pgr2m.checkpoint import save_checkpoint
+    from pgr2m.model.checkpoint import save_checkpoint
 
     tok = Tokenizer(tokenizer_config("tiny"))
     save_checkpoint(tmp_path / "r" / "last", tok, tok.config, "tokenizer")

@@ -10,9 +10,9 @@ import pytest
 import torch
 from torch.utils.data import Dataset
 
-from pgr2m.checkpoint import load_checkpoint
 from pgr2m.errors import InputError
-from pgr2m.training import StepOutput, TrainConfig, learning_rate, train
+from pgr2m.model.checkpoint import load_checkpoint
+from pgr2m.training.loop import StepOutput, TrainConfig, learning_rate, train
 
 
 @dataclass(frozen=True)
@@ -146,7 +146,7 @@ def test_torchrun_two_processes_on_cpu(tmp_path):
         f"sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
         "torch.set_num_threads(1)\n"
         "import test_training as t\n"
-        "from pgr2m.training import train, TrainConfig\n"
+        "from pgr2m.training.loop import train, TrainConfig\n"
         "cfg = TrainConfig(**{**t.CFG.__dict__, 'steps': 6})\n"
         "r = train(model=t._Net(), dataset=t._Noisy(), step_fn=t._step, config=cfg, out=sys.argv[1], kind='toy',\n"
         "          model_config=t._Cfg(), validate=t._val, select='val_mse', progress=False, plot=False)\n"

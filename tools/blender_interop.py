@@ -111,8 +111,8 @@ def main() -> int:
     ap.add_argument("--frames", type=int, nargs="*", default=[0, 7, 19, 33], help="output frames to compare")
     args = ap.parse_args()
 
+    from pgr2m.data.procedural import walk
     from pgr2m.exporters import export, prepare
-    from pgr2m.procedural import walk
 
     try:
         py = ensure_venv(args.venv)

@@ -14,7 +14,7 @@ import pkgutil
 import sys
 from collections.abc import Callable, Sequence
 
-from ..errors import PGR2MError
+from pgr2m.errors import PGR2MError
 
 __all__ = ["CLI", "main"]
 

@@ -1,5 +1,5 @@
 import sys
 
-from . import main
+from pgr2m.cli import main
 
 sys.exit(main())

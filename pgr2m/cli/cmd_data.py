@@ -12,7 +12,7 @@ import numpy as np
 def _import(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from ..data_import import import_bvh
+    from pgr2m.data.importer import import_bvh
 
     report = import_bvh(args.sources, args.out, args.profile, mirror=args.mirror, workers=args.workers,
                         progress=lambda it: tqdm(it, desc="import", unit="file", disable=args.quiet))
@@ -28,7 +28,7 @@ def _import(args: argparse.Namespace) -> int:
 
 
 def _info(args: argparse.Namespace) -> int:
-    from ..dataset import MotionDataset
+    from pgr2m.data.dataset import MotionDataset
 
     root = Path(args.dir)
     rng = random.Random(0)

@@ -6,7 +6,7 @@ import argparse
 
 
 def _run(args: argparse.Namespace) -> int:
-    from ..demo import run_demo
+    from pgr2m.recipe.demo import run_demo
 
     w, _, h = args.size.partition("x")
     report = run_demo(args.out, model=args.model, seconds=args.seconds, seed=args.seed, size=(int(w), int(h)),

@@ -3,7 +3,7 @@
     pgr2m edit MOTION --model RUN --frames 20:40 --set "left elbow: straight" [--set ...] --out DIR
     pgr2m edit MOTION --model RUN --frames 20:40 --instruction "raise the left arm" --out DIR
 
-MOTION is anything :func:`pgr2m.motion_io.load_motion` reads (.npz, joints .npy, features .npy, .bvh).
+MOTION is anything :func:`pgr2m.data.motion_io.load_motion` reads (.npz, joints .npy, features .npy, .bvh).
 Writes ``DIR/<stem>_edited.npz`` (the edit), ``DIR/<stem>_reconstruction.npz`` (the source codes decoded the
 same way) and ``DIR/<stem>_edit.json`` (the report). The vocabulary is in docs/editing.md.
 """
@@ -15,8 +15,8 @@ import dataclasses
 import json
 from pathlib import Path
 
-from ..errors import InputError
-from ..files import write_text_atomic
+from pgr2m.errors import InputError
+from pgr2m.files import write_text_atomic
 
 
 def _frames(spec: str | None) -> tuple[int, int] | None:
@@ -30,10 +30,10 @@ def _frames(spec: str | None) -> tuple[int, int] | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..demo import resolve_model_arg
-    from ..edit import edit
-    from ..generate import TextToMotionModel
-    from ..motion_io import load_motion
+    from pgr2m.data.motion_io import load_motion
+    from pgr2m.pipeline.bundle import resolve_model_arg
+    from pgr2m.pipeline.edit import edit
+    from pgr2m.pipeline.generate import TextToMotionModel
 
     if not args.set and not args.instruction:
         raise InputError("nothing to edit: give --set '<category>: <label>' and/or --instruction TEXT")

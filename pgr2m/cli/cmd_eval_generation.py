@@ -17,9 +17,9 @@ import json
 
 def _tokenizer_row(run: str, data, feature_dim: int):
     """(name, Reconstructor) for a tokenizer run: its recorded normalisation (else the data's) and convention."""
-    from ..errors import InputError
-    from ..evaluation import Reconstructor
-    from ..tokenizer_training import load_tokenizer_run
+    from pgr2m.errors import InputError
+    from pgr2m.evaluation.protocol import Reconstructor
+    from pgr2m.training.tokenizer import load_tokenizer_run
 
     tok = load_tokenizer_run(run)
     if tok.tokenizer.config.feature_dim != feature_dim:
@@ -31,12 +31,12 @@ def _tokenizer_row(run: str, data, feature_dim: int):
 
 
 def _run(args: argparse.Namespace) -> int:
-    from ..dataset import MotionDataset
-    from ..errors import InputError
-    from ..evaluation import PAPER_PROTOCOL, evaluate_generation, format_table, model_generator
-    from ..evaluator import Evaluator, MatchingSamples
-    from ..files import write_text_atomic
-    from ..generate import TextToMotionModel
+    from pgr2m.data.dataset import MotionDataset
+    from pgr2m.errors import InputError
+    from pgr2m.evaluation.evaluator import Evaluator, MatchingSamples
+    from pgr2m.evaluation.protocol import PAPER_PROTOCOL, evaluate_generation, format_table, model_generator
+    from pgr2m.files import write_text_atomic
+    from pgr2m.pipeline.generate import TextToMotionModel
 
     if not args.model and not args.tokenizer:
         raise InputError("nothing to evaluate: pass --model RUN (generation) and/or --tokenizer RUN (reconstruction)")

@@ -15,7 +15,7 @@ from pathlib import Path
 
 
 def _runs(specs: list[str]) -> list[tuple[str, Path]]:
-    from ..errors import InputError
+    from pgr2m.errors import InputError
 
     out = []
     for spec in specs:
@@ -29,8 +29,8 @@ def _runs(specs: list[str]) -> list[tuple[str, Path]]:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from ..errors import InputError
-    from ..report import build_report, write_report
+    from pgr2m.errors import InputError
+    from pgr2m.report import build_report, write_report
 
     notes = None
     if args.notes:

@@ -9,9 +9,9 @@ import json
 def _run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from ..dataset import MotionDataset
-    from ..files import write_text_atomic
-    from ..tokenizer_training import (
+    from pgr2m.data.dataset import MotionDataset
+    from pgr2m.files import write_text_atomic
+    from pgr2m.training.tokenizer import (
         evaluate_tokenizer,
         format_eval_table,
         load_tokenizer_run,

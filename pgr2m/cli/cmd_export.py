@@ -5,7 +5,7 @@
                  mixamo] [--root-motion hips|in_place|ground] [--rotation-order ZXY] [--rest-frame]
                  [--no-mannequin] [--segments 12]
 
-MOTION is anything :func:`pgr2m.motion_io.load_motion` reads (.npz Motion, features or joints .npy, .bvh). Each OUT
+MOTION is anything :func:`pgr2m.data.motion_io.load_motion` reads (.npz Motion, features or joints .npy, .bvh). Each OUT
 is written atomically in the format of its extension; options override the target preset (docs/exporters.md).
 """
 
@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..errors import InputError
+from pgr2m.errors import InputError
 
 
 def _fps(text: str) -> float | str:
@@ -29,8 +29,8 @@ def _fps(text: str) -> float | str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..exporters import FORMATS, export, prepare
-    from ..motion_io import load_motion
+    from pgr2m.data.motion_io import load_motion
+    from pgr2m.exporters import FORMATS, export, prepare
 
     for out in args.out:
         suffix = "." + out.rsplit(".", 1)[-1].lower() if "." in out else ""
@@ -53,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def register(cli) -> None:
-    from ..exporters.presets import NAMINGS, ROOT_MOTIONS, TARGETS, UNITS
+    from pgr2m.exporters.presets import NAMINGS, ROOT_MOTIONS, TARGETS, UNITS
 
     p = cli.command("export", run)
     p.add_argument("motion", help="input motion (.npz Motion, features/joints .npy, .bvh)")

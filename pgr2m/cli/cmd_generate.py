@@ -14,8 +14,8 @@ import json
 import re
 from pathlib import Path
 
-from ..errors import InputError
-from ..files import write_text_atomic
+from pgr2m.errors import InputError
+from pgr2m.files import write_text_atomic
 
 
 def _prompts(args: argparse.Namespace) -> list[str]:
@@ -38,8 +38,8 @@ def _slug(text: str) -> str:
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from ..demo import resolve_model_arg
-    from ..generate import TextToMotionModel, generate
+    from pgr2m.pipeline.bundle import resolve_model_arg
+    from pgr2m.pipeline.generate import TextToMotionModel, generate
 
     texts = _prompts(args)
     model = TextToMotionModel.load(resolve_model_arg(args.model))

@@ -13,8 +13,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..errors import InputError
-from ..motion import resample_positions
+from pgr2m.errors import InputError
+from pgr2m.motion import resample_positions
 
 __all__ = ["register", "parse_frames"]
 
@@ -38,11 +38,11 @@ def parse_frames(text: str | None, num_frames: int) -> tuple[int, int]:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from ..files import write_text_atomic
-    from ..motion_io import load_motion
-    from ..posecodes import PARSER_FPS
-    from ..posecodes.document import codes_document, document_json, model_frame_codes
-    from ..posecodes.timeline import draw_timeline
+    from pgr2m.data.motion_io import load_motion
+    from pgr2m.files import write_text_atomic
+    from pgr2m.posecodes import PARSER_FPS
+    from pgr2m.posecodes.document import codes_document, document_json, model_frame_codes
+    from pgr2m.posecodes.timeline import draw_timeline
 
     out = Path(args.out) if args.out else None
     if out is not None and out.suffix.lower() not in (".json", ".png"):

@@ -14,7 +14,7 @@ __all__ = ["register"]
 
 
 def _shard(args: argparse.Namespace) -> tuple[int, int]:
-    from ..recipe import parse_shard
+    from pgr2m.recipe import parse_shard
 
     return parse_shard(args.shard) if args.shard else (0, 1)
 
@@ -22,7 +22,7 @@ def _shard(args: argparse.Namespace) -> tuple[int, int]:
 def _run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from ..recipe import load_recipe, run_recipe, shard_jobs
+    from pgr2m.recipe import load_recipe, run_recipe, shard_jobs
 
     recipe = load_recipe(args.recipe)
     shard = _shard(args)
@@ -44,7 +44,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _check(args: argparse.Namespace) -> int:
-    from ..recipe import load_recipe
+    from pgr2m.recipe import load_recipe
 
     recipe = load_recipe(args.recipe)
     print(f"{args.recipe}: ok, {len(recipe.jobs)} job(s)")
@@ -52,7 +52,7 @@ def _check(args: argparse.Namespace) -> int:
 
 
 def _list(args: argparse.Namespace) -> int:
-    from ..recipe import load_recipe, shard_jobs
+    from pgr2m.recipe import load_recipe, shard_jobs
 
     recipe = load_recipe(args.recipe)
     for job in shard_jobs(recipe.jobs, _shard(args)):

@@ -1,6 +1,6 @@
 """``pgr2m render MOTION... --out x.mp4|x.gif|x.png``: comparison movies, stills and filmstrips.
 
-MOTION is a file :func:`pgr2m.motion_io.load_motion` reads (.npz, .npy, .bvh) or ``procedural:NAME`` for a
+MOTION is a file :func:`pgr2m.data.motion_io.load_motion` reads (.npz, .npy, .bvh) or ``procedural:NAME`` for a
 built-in clip (walk, wave, squat).
 """
 
@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..errors import InputError
+from pgr2m.errors import InputError
 
 __all__ = ["register", "load_motion_arg", "parse_size"]
 
@@ -24,7 +24,7 @@ def parse_size(text: str) -> tuple[int, int]:
 
 def load_motion_arg(text: str):
     """A motion file, or ``procedural:walk`` / ``procedural:wave`` / ``procedural:squat``."""
-    from ..procedural import PROCEDURAL_CLIPS
+    from pgr2m.data.procedural import PROCEDURAL_CLIPS
 
     if text.startswith("procedural:"):
         name = text.split(":", 1)[1]
@@ -33,7 +33,7 @@ def load_motion_arg(text: str):
                 f"{text}: unknown procedural clip; expected one of {', '.join(PROCEDURAL_CLIPS)}"
             )
         return PROCEDURAL_CLIPS[name]()
-    from ..motion_io import load_motion
+    from pgr2m.data.motion_io import load_motion
 
     return load_motion(text)
 
@@ -41,7 +41,7 @@ def load_motion_arg(text: str):
 def _run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from ..render import (
+    from pgr2m.render import (
         CameraConfig,
         RenderConfig,
         StageConfig,
@@ -50,7 +50,7 @@ def _run(args: argparse.Namespace) -> int:
         parse_span,
         render_to_file,
     )
-    from ..render.compose import num_output_frames
+    from pgr2m.render.compose import num_output_frames
 
     out_suffix = Path(args.out).suffix.lower()
     if out_suffix not in (".mp4", ".gif", ".png"):  # before loading or rendering anything

@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import argparse
 
-from .train_args import add_training_arguments, print_training_result
+from pgr2m.cli.train_args import add_training_arguments, print_training_result
 
 
 def _run(args: argparse.Namespace) -> int:
-    from ..evaluator_training import train_evaluator
+    from pgr2m.training.evaluator import train_evaluator
 
     result = train_evaluator(args.data, args.out, config=args.config, text_encoder=args.text_encoder,
                              steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed,

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import argparse
 
-from .train_args import add_training_arguments, print_training_result
+from pgr2m.cli.train_args import add_training_arguments, print_training_result
 
 
 def _run(args: argparse.Namespace) -> int:
-    from ..tokenizer_training import train_tokenizer
+    from pgr2m.training.tokenizer import train_tokenizer
 
     result = train_tokenizer(args.data, args.out, config=args.config, backend=args.backend, steps=args.steps,
                              seed=args.seed, resume=args.resume, batch_size=args.batch_size,

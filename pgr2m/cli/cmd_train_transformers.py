@@ -3,10 +3,10 @@
     pgr2m train base   --data DIR --tokenizer RUN            --config small --out RUN_BASE
     pgr2m train refine --data DIR --tokenizer RUN --base RUN_BASE --config small --out RUN_REFINE
 
-Samples follow the official rules (:class:`pgr2m.dataset.TextMotionSamples`: 40 ≤ T < 200 frames, sub-span
+Samples follow the official rules (:class:`pgr2m.data.dataset.TextMotionSamples`: 40 ≤ T < 200 frames, sub-span
 captions, crops to a multiple of 4); pose codes are parsed from the clip's joints and taken at frames
 s, s+4, … of the crop; the refine targets are the frozen tokenizer's residual indices of that crop (eval mode,
-architecture.md §10.2 default). The generic loop (:func:`pgr2m.training.train`) gives progress, logs, plots,
+architecture.md §10.2 default). The generic loop (:func:`pgr2m.training.loop.train`) gives progress, logs, plots,
 last/best checkpoints, ``--resume``, ``--seed`` and torchrun. A run records what ``pgr2m generate`` needs:
 the tokenizer (and base) run, the text encoder, the feature mean/std.
 
@@ -32,7 +32,10 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from ..base_transformer import (
+from pgr2m.cli.train_args import add_training_arguments, print_training_result
+from pgr2m.data.dataset import MotionDataset, TextMotionSamples
+from pgr2m.errors import InputError
+from pgr2m.model.base_transformer import (
     BASE_CONFIGS,
     BaseTransformer,
     BaseTransformerConfig,
@@ -41,23 +44,25 @@ from ..base_transformer import (
     drop_conditions,
     token_rows,
 )
-from ..checkpoint import config_from_dict, is_checkpoint, load_checkpoint
-from ..dataset import MotionDataset, TextMotionSamples
-from ..errors import InputError
-from ..generate import BASE_KIND, FPS, REFINE_KIND, resolve_run
-from ..posecodes import MODEL_STRIDE, parse
-from ..refine_transformer import REFINE_CONFIGS, RefineTransformer, refine_loss, sample_training_stages
-from ..text_encoder import (
+from pgr2m.model.checkpoint import config_from_dict, is_checkpoint, load_checkpoint
+from pgr2m.model.refine_transformer import (
+    REFINE_CONFIGS,
+    RefineTransformer,
+    refine_loss,
+    sample_training_stages,
+)
+from pgr2m.model.text_encoder import (
     HashedBagOfWords,
     MiniLMEncoder,
     TextEncoder,
     condition_prefix,
     text_encoder_from_spec,
 )
-from ..tokenizer import Tokenizer
-from ..tokenizer_training import load_tokenizer_run
-from ..training import StepOutput, TrainConfig, train
-from .train_args import add_training_arguments, print_training_result
+from pgr2m.model.tokenizer import Tokenizer
+from pgr2m.pipeline.generate import BASE_KIND, FPS, REFINE_KIND, resolve_run
+from pgr2m.posecodes import MODEL_STRIDE, parse
+from pgr2m.training.loop import StepOutput, TrainConfig, train
+from pgr2m.training.tokenizer import load_tokenizer_run
 
 log = logging.getLogger(__name__)
 

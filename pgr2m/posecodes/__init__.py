@@ -12,11 +12,18 @@ Contents:
 * :mod:`.timeline` — a categories × time picture (matplotlib, optional).
 """
 
-from .binning import bins_to_multihot, multihot_to_bins
-from .document import ModelFrameCodes, codes_document, document_json, model_frame_codes
-from .editing import Edit, apply_edits, edit_multihot, parse_edit_spec
-from .parser import MIRRORED_CATEGORIES, MODEL_STRIDE, PARSER_FPS, PoseCodes, convert_bins, parse
-from .tables import (
+from pgr2m.posecodes.binning import bins_to_multihot, multihot_to_bins
+from pgr2m.posecodes.document import ModelFrameCodes, codes_document, document_json, model_frame_codes
+from pgr2m.posecodes.editing import Edit, apply_edits, edit_multihot, parse_edit_spec
+from pgr2m.posecodes.parser import (
+    MIRRORED_CATEGORIES,
+    MODEL_STRIDE,
+    PARSER_FPS,
+    PoseCodes,
+    convert_bins,
+    parse,
+)
+from pgr2m.posecodes.tables import (
     CATEGORIES,
     KINDS,
     NUM_CATEGORIES,
@@ -31,7 +38,7 @@ from .tables import (
     official_category_names,
     official_code_names,
 )
-from .timeline import TimelineConfig, draw_timeline
+from pgr2m.posecodes.timeline import TimelineConfig, draw_timeline
 
 __all__ = [
     "parse", "PoseCodes", "convert_bins", "MODEL_STRIDE", "PARSER_FPS", "MIRRORED_CATEGORIES",

@@ -12,8 +12,8 @@ import functools
 
 import torch
 
-from ..errors import InputError
-from .tables import CATEGORIES, KINDS, NUM_CATEGORIES, NUM_CODES, KindName
+from pgr2m.errors import InputError
+from pgr2m.posecodes.tables import CATEGORIES, KINDS, NUM_CATEGORIES, NUM_CODES, KindName
 
 __all__ = ["bin_values", "jitter", "bins_to_multihot", "multihot_to_bins", "kind_slices"]
 

@@ -13,8 +13,8 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from .parser import MODEL_STRIDE, PARSER_FPS, PoseCodes, parse
-from .tables import CATEGORIES, category_names, code_names
+from pgr2m.posecodes.parser import MODEL_STRIDE, PARSER_FPS, PoseCodes, parse
+from pgr2m.posecodes.tables import CATEGORIES, category_names, code_names
 
 __all__ = ["ModelFrameCodes", "model_frame_codes", "codes_document", "document_json"]
 

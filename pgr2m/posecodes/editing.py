@@ -20,8 +20,8 @@ from typing import NamedTuple
 
 import torch
 
-from ..errors import InputError
-from .tables import (
+from pgr2m.errors import InputError
+from pgr2m.posecodes.tables import (
     CATEGORIES,
     NUM_CATEGORIES,
     Category,
@@ -156,6 +156,6 @@ def apply_edits(bins: torch.Tensor, edits: Iterable[Sequence], convention: str =
 def edit_multihot(multihot: torch.Tensor, edits: Iterable[Sequence],
                   convention: str = "body") -> torch.Tensor:
     """multi-hot (T, 392) + edits → the edited multi-hot (T, 392) bool, still one code per category."""
-    from .binning import bins_to_multihot, multihot_to_bins
+    from pgr2m.posecodes.binning import bins_to_multihot, multihot_to_bins
 
     return bins_to_multihot(apply_edits(multihot_to_bins(multihot), edits, convention))

@@ -1,7 +1,7 @@
 """Measuring a pose: the 27-joint array and the 70 raw values, vectorised in torch (reference §1.2, §2).
 
 Input joints are HumanML3D's 22 T2M joints in metres, Y up, the body facing +Z with its left at +X in the
-first frame (what HumanML3D's ``new_joints`` and :mod:`pgr2m.procedural` produce). Values are in each kind's
+first frame (what HumanML3D's ``new_joints`` and :mod:`pgr2m.data.procedural` produce). Values are in each kind's
 unit (:mod:`pgr2m.posecodes.tables`): degrees for angle and relV, metres otherwise.
 
 No per-frame heading normalisation is done, as in the official parser: relX/relZ are measured along the world
@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .tables import CATEGORIES, KINDS, KindName
+from pgr2m.posecodes.tables import CATEGORIES, KINDS, KindName
 
 __all__ = ["MeasureConfig", "joints27", "measure", "KIND_COLUMNS"]
 

@@ -20,10 +20,10 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from ..errors import InputError
-from .binning import bin_values, bins_to_multihot, kind_slices
-from .measure import MeasureConfig, measure
-from .tables import NUM_CATEGORIES, NUM_CODES, KindName, check_convention
+from pgr2m.errors import InputError
+from pgr2m.posecodes.binning import bin_values, bins_to_multihot, kind_slices
+from pgr2m.posecodes.measure import MeasureConfig, measure
+from pgr2m.posecodes.tables import NUM_CATEGORIES, NUM_CODES, KindName, check_convention
 
 __all__ = ["PoseCodes", "parse", "convert_bins", "MODEL_STRIDE", "PARSER_FPS", "MIRRORED_CATEGORIES"]
 

@@ -280,7 +280,7 @@ _CONVENTIONS = ("body", "official")
 
 def check_convention(convention: str) -> str:
     if convention not in _CONVENTIONS:
-        from ..errors import InputError
+        from pgr2m.errors import InputError
 
         raise InputError(f"unknown pose-code convention {convention!r}; "
                          f"expected one of {', '.join(_CONVENTIONS)}")

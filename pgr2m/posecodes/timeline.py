@@ -19,11 +19,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..errors import InputError, require
-from ..files import atomic_path
-from .binning import kind_slices
-from .parser import MODEL_STRIDE, PARSER_FPS, convert_bins
-from .tables import CATEGORIES, KINDS, NUM_CATEGORIES, KindName, check_convention
+from pgr2m.errors import InputError, require
+from pgr2m.files import atomic_path
+from pgr2m.posecodes.binning import kind_slices
+from pgr2m.posecodes.parser import MODEL_STRIDE, PARSER_FPS, convert_bins
+from pgr2m.posecodes.tables import CATEGORIES, KINDS, NUM_CATEGORIES, KindName, check_convention
 
 __all__ = ["TimelineConfig", "draw_timeline", "OFFICIAL_NOTE"]
 

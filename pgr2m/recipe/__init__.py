@@ -24,7 +24,7 @@ A recipe (read with :mod:`tomllib`)::
     procedural = "walk"             #   procedural = walk|wave|squat (+ args = {…})
     label = "walk"
     [[job.track]]
-    motion = "clips/wave.npz"       #   motion = a file pgr2m.motion_io reads (relative to the recipe)
+    motion = "clips/wave.npz"       #   motion = a file pgr2m.data.motion_io reads (relative to the recipe)
     [[job.track]]
     prompt = "a person waves"       #   prompt + model/backend/seed/seconds: generation
 
@@ -52,20 +52,29 @@ Contents:
 
 # ``__all__`` is the API; the ``X as X`` imports keep the other public names of the former single module
 # importable from here.
-from .loading import load_recipe
-from .runner import JobResult, parse_shard, run_recipe, shard_jobs
-from .runner import input_key as input_key
-from .runner import run_job as run_job
-from .runner import write_manifest as write_manifest
-from .schema import BACKEND_LABELS as BACKEND_LABELS
-from .schema import EDIT_KEYS, JOB_KEYS, OUTPUT_KINDS, TRACK_KEYS, Job, Recipe, RecipeError, TrackSpec
-from .schema import EXPORT_KINDS as EXPORT_KINDS
-from .schema import IMAGE_KINDS as IMAGE_KINDS
-from .schema import MOVIE_KINDS as MOVIE_KINDS
-from .schema import RECIPE_FORMAT as RECIPE_FORMAT
-from .schema import RECIPE_KEYS as RECIPE_KEYS
-from .schema import RUNNER_VERSION as RUNNER_VERSION
-from .schema import Key as Key
+from pgr2m.recipe.loading import load_recipe
+from pgr2m.recipe.runner import JobResult, parse_shard, run_recipe, shard_jobs
+from pgr2m.recipe.runner import input_key as input_key
+from pgr2m.recipe.runner import run_job as run_job
+from pgr2m.recipe.runner import write_manifest as write_manifest
+from pgr2m.recipe.schema import BACKEND_LABELS as BACKEND_LABELS
+from pgr2m.recipe.schema import (
+    EDIT_KEYS,
+    JOB_KEYS,
+    OUTPUT_KINDS,
+    TRACK_KEYS,
+    Job,
+    Recipe,
+    RecipeError,
+    TrackSpec,
+)
+from pgr2m.recipe.schema import EXPORT_KINDS as EXPORT_KINDS
+from pgr2m.recipe.schema import IMAGE_KINDS as IMAGE_KINDS
+from pgr2m.recipe.schema import MOVIE_KINDS as MOVIE_KINDS
+from pgr2m.recipe.schema import RECIPE_FORMAT as RECIPE_FORMAT
+from pgr2m.recipe.schema import RECIPE_KEYS as RECIPE_KEYS
+from pgr2m.recipe.schema import RUNNER_VERSION as RUNNER_VERSION
+from pgr2m.recipe.schema import Key as Key
 
 __all__ = [
     "Recipe",

@@ -13,9 +13,9 @@ from typing import Any
 
 import tomllib
 
-from ..errors import InputError
-from ..files import sha256_bytes
-from .schema import (
+from pgr2m.errors import InputError
+from pgr2m.files import sha256_bytes
+from pgr2m.recipe.schema import (
     _SHARED,
     _SOURCES,
     BACKEND_LABELS,
@@ -53,13 +53,13 @@ def _check_table(table: dict, keys: dict[str, Key], where: str, problems: list[s
 
 def _resolve_model(value: str, base: Path, where: str, problems: list[str]) -> str | None:
     if value == "default":
-        from ..demo import default_model_path
+        from pgr2m.pipeline.bundle import default_model_path
 
         found = default_model_path()
         if found is None:
             problems.append(
                 f"{where}: model = 'default' but the built-in default model is not installed "
-                "(pgr2m/models/default); generation needs a trained model ('pgr2m train …')"
+                "(pgr2m/weights/default); generation needs a trained model ('pgr2m train …')"
             )
             return None
         return str(found)
@@ -68,12 +68,12 @@ def _resolve_model(value: str, base: Path, where: str, problems: list[str]) -> s
         problems.append(f"{where}: model {value!r} not found ({path}); generation needs a trained model")
         return None
     try:
-        from ..generate import resolve_run
+        from pgr2m.pipeline.generate import resolve_run
 
         if not (path / "model.json").exists():  # a model bundle names its parts itself
             resolve_run(path)
     except ImportError:
-        problems.append(f"{where}: generation needs pgr2m.generate, which is not available")
+        problems.append(f"{where}: generation needs pgr2m.pipeline.generate, which is not available")
         return None
     except InputError as exc:
         problems.append(f"{where}: model {value!r}: {exc}")
@@ -82,7 +82,7 @@ def _resolve_model(value: str, base: Path, where: str, problems: list[str]) -> s
 
 
 def _check_procedural(name: str, args: dict, where: str, problems: list[str]) -> None:
-    from ..procedural import PROCEDURAL_CLIPS
+    from pgr2m.data.procedural import PROCEDURAL_CLIPS
 
     if name not in PROCEDURAL_CLIPS:
         problems.append(
@@ -171,10 +171,10 @@ def _check_edit(
         problems.append(f"{where}: needs an instruction or changes")
     out = dict(raw)
     try:
-        from ..edit import parse_instruction
-        from ..posecodes.editing import parse_edit_spec
+        from pgr2m.pipeline.edit import parse_instruction
+        from pgr2m.posecodes.editing import parse_edit_spec
     except ImportError:
-        problems.append(f"{where}: editing needs pgr2m.edit, which is not available")
+        problems.append(f"{where}: editing needs pgr2m.pipeline.edit, which is not available")
         return None
     if isinstance(raw.get("instruction"), str):
         try:
@@ -290,7 +290,7 @@ def load_recipe(path: str | os.PathLike) -> Recipe:
                 "exports, not mp4/gif"
             )
         if "gif" in options["outputs"]:
-            from ..render.video import gif_fps_ok
+            from pgr2m.render.video import gif_fps_ok
 
             fps = options.get("fps", 20)
             if isinstance(fps, int | float) and not gif_fps_ok(fps):

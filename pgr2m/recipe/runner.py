@@ -16,10 +16,10 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from ..errors import InputError
-from ..files import sha256_bytes, sha256_file, write_text_atomic
-from .loading import load_recipe
-from .schema import EXPORT_KINDS, MOVIE_KINDS, RUNNER_VERSION, Job, Recipe, TrackSpec
+from pgr2m.errors import InputError
+from pgr2m.files import sha256_bytes, sha256_file, write_text_atomic
+from pgr2m.recipe.loading import load_recipe
+from pgr2m.recipe.schema import EXPORT_KINDS, MOVIE_KINDS, RUNNER_VERSION, Job, Recipe, TrackSpec
 
 log = logging.getLogger(__name__)
 
@@ -78,7 +78,7 @@ def _model_digest(path: str) -> str:
 
 def input_key(job: Job) -> tuple[str, dict]:
     """The job's input key and the hashes it was made from (files by content, models by weights)."""
-    from .. import __version__
+    from pgr2m import __version__
 
     files: dict[str, str] = {}
     models: dict[str, str] = {}
@@ -124,7 +124,7 @@ _MODELS: dict[str, Any] = {}
 
 def _model(path: str):
     if path not in _MODELS:
-        from ..generate import TextToMotionModel
+        from pgr2m.pipeline.generate import TextToMotionModel
 
         _MODELS[path] = TextToMotionModel.load(path)
     return _MODELS[path]
@@ -132,21 +132,21 @@ def _model(path: str):
 
 def _make_motion(t: TrackSpec):
     if t.source == "motion":
-        from ..motion_io import load_motion
+        from pgr2m.data.motion_io import load_motion
 
         return load_motion(t.value)
     if t.source == "procedural":
-        from ..procedural import PROCEDURAL_CLIPS
+        from pgr2m.data.procedural import PROCEDURAL_CLIPS
 
         return PROCEDURAL_CLIPS[t.value](**t.args)
-    from ..generate import generate
+    from pgr2m.pipeline.generate import generate
 
     return generate([t.value], _model(t.model), backend=t.backend, seconds=t.seconds, seed=t.seed)[0]
 
 
 def _tracks(job: Job) -> tuple[list, tuple[int, int] | None, dict]:
     """(render tracks, marked span, facts for the record)."""
-    from ..render import Track, expand_parts
+    from pgr2m.render import Track, expand_parts
 
     motions = [_make_motion(t) for t in job.tracks]
     facts: dict[str, Any] = {"seeds": [t.seed for t in job.tracks if t.source == "prompt"]}
@@ -163,8 +163,8 @@ def _tracks(job: Job) -> tuple[list, tuple[int, int] | None, dict]:
             for m, t in zip(motions, job.tracks, strict=True)
         ]
         return tracks, span, facts
-    from ..edit import edit
-    from ..render import parse_span
+    from pgr2m.pipeline.edit import edit
+    from pgr2m.render import parse_span
 
     spec = job.tracks[0]
     e = job.edit
@@ -190,7 +190,7 @@ def _tracks(job: Job) -> tuple[list, tuple[int, int] | None, dict]:
 
 
 def _render_config(job: Job):
-    from ..render import CameraConfig, RenderConfig, StageConfig
+    from pgr2m.render import CameraConfig, RenderConfig, StageConfig
 
     o = job.options
     w, h = (int(x) for x in o.get("size", "640x480").split("x"))
@@ -234,7 +234,7 @@ def run_job(job: Job, out: str | os.PathLike, force: bool = False) -> JobResult:
         texts = {str(tr.motion.metadata.get("text", "")) for tr in tracks}
         if len(texts) == 1 and "" not in texts:
             caption = [f"\u201c{texts.pop()}\u201d"]
-    from ..render import render_to_file
+    from pgr2m.render import render_to_file
 
     written: list[Path] = []
     for kind, path in _output_paths(job, out).items():
@@ -253,7 +253,7 @@ def run_job(job: Job, out: str | os.PathLike, force: bool = False) -> JobResult:
                 if kind == "npz":
                     written.append(tr.motion.save(path))
                 else:
-                    from ..exporters import export
+                    from pgr2m.exporters import export
 
                     written.append(export(tr.motion, path))
     outputs = {str(p.relative_to(out)): sha256_file(p) for p in written}
@@ -278,7 +278,7 @@ def run_job(job: Job, out: str | os.PathLike, force: bool = False) -> JobResult:
 
 
 def _backend_name() -> str | None:
-    from ..render import current_backend
+    from pgr2m.render import current_backend
 
     backend = current_backend()
     return backend.name if backend else None

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from ..errors import InputError
+from pgr2m.errors import InputError
 
 RECIPE_FORMAT = 1
 RUNNER_VERSION = "recipe-2/render-1"  # part of every input key: bump when outputs change for the same inputs

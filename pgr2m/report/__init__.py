@@ -23,10 +23,16 @@ interval exists). Malformed inputs raise :class:`pgr2m.errors.InputError` naming
 
 from __future__ import annotations
 
-from .markdown import render_markdown
-from .plots import plot_generation, plot_reconstruction, plot_training
-from .readers import build_report, load_generation, load_tokenizer_eval, load_training_run, with_multimodality
-from .records import (
+from pgr2m.report.markdown import render_markdown
+from pgr2m.report.plots import plot_generation, plot_reconstruction, plot_training
+from pgr2m.report.readers import (
+    build_report,
+    load_generation,
+    load_tokenizer_eval,
+    load_training_run,
+    with_multimodality,
+)
+from pgr2m.report.records import (
     TABLE_COLUMNS,
     Curve,
     GenerationResults,
@@ -37,7 +43,7 @@ from .records import (
     TokenizerResult,
     TrainingRun,
 )
-from .write import write_report
+from pgr2m.report.write import write_report
 
 __all__ = [
     "Metric", "MethodRow", "GenerationResults", "TokenizerResult", "Curve", "TrainingRun", "Report",

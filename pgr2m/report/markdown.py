@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from .records import TABLE_COLUMNS, GenerationResults, Metric, Report, TrainingRun
+from pgr2m.report.records import TABLE_COLUMNS, GenerationResults, Metric, Report, TrainingRun
 
 __all__ = ["render_markdown"]
 

@@ -11,9 +11,9 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-from ..errors import InputError, require
-from ..files import atomic_path
-from .records import TABLE_COLUMNS, GenerationResults, MethodRow, TokenizerResult, TrainingRun
+from pgr2m.errors import InputError, require
+from pgr2m.files import atomic_path
+from pgr2m.report.records import TABLE_COLUMNS, GenerationResults, MethodRow, TokenizerResult, TrainingRun
 
 __all__ = ["plot_generation", "plot_reconstruction", "plot_training"]
 

@@ -17,9 +17,17 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from ..errors import InputError
-from ..files import sha256_file
-from .records import Curve, GenerationResults, MethodRow, Metric, Report, TokenizerResult, TrainingRun
+from pgr2m.errors import InputError
+from pgr2m.files import sha256_file
+from pgr2m.report.records import (
+    Curve,
+    GenerationResults,
+    MethodRow,
+    Metric,
+    Report,
+    TokenizerResult,
+    TrainingRun,
+)
 
 __all__ = ["load_generation", "load_tokenizer_eval", "load_training_run", "with_multimodality", "build_report"]
 

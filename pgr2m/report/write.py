@@ -9,11 +9,11 @@ import logging
 import os
 from pathlib import Path
 
-from ..errors import InputError
-from ..files import write_text_atomic
-from .markdown import render_markdown
-from .plots import plot_generation, plot_reconstruction, plot_training
-from .records import Report, ReportFiles
+from pgr2m.errors import InputError
+from pgr2m.files import write_text_atomic
+from pgr2m.report.markdown import render_markdown
+from pgr2m.report.plots import plot_generation, plot_reconstruction, plot_training
+from pgr2m.report.records import Report, ReportFiles
 
 __all__ = ["write_report"]
 

@@ -1,0 +1,275 @@
+"""A robust BVH reader and its forward kinematics.
+
+Reads any rotation channel order per joint, position channels on any joint (they replace that joint's OFFSET, as
+most tools do), End Sites, CRLF line ends, tabs and blank lines. A malformed file raises :class:`BVHError` naming the
+file and line. Rotation channels are intrinsic in the listed order (``Zrotation Xrotation Yrotation`` means
+``Rz @ Rx @ Ry``, see :mod:`pgr2m.geometry.rotations`), in degrees.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from pgr2m.errors import InputError
+from pgr2m.geometry.rotations import axis_rotation_matrix
+from pgr2m.motion import Motion
+
+__all__ = ["BVHError", "BVHJoint", "BVHClip", "parse_bvh", "read_bvh"]
+
+_CHANNELS = ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation")
+
+
+class BVHError(InputError):
+    """A malformed BVH file; the message names the file and line."""
+
+
+@dataclass(frozen=True)
+class BVHJoint:
+    name: str
+    parent: int  # -1 for the root
+    offset: tuple[float, float, float]
+    channels: tuple[str, ...]
+    end_site: tuple[float, float, float] | None = None  # offset of its End Site, if it has one
+
+    @property
+    def rotation_order(self) -> str:
+        return "".join(c[0].upper() for c in self.channels if c.endswith("rotation"))
+
+
+@dataclass(frozen=True)
+class BVHClip:
+    """A parsed BVH file: joints (parents first), frame time, and the channel values (T, C) as written."""
+
+    joints: tuple[BVHJoint, ...]
+    frame_time: float
+    values: np.ndarray  # (T, C) float64, channels in joint order
+    source: str = ""
+
+    @property
+    def fps(self) -> float:
+        return 1.0 / self.frame_time
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.values.shape[0])
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return tuple(j.name for j in self.joints)
+
+    @property
+    def parents(self) -> tuple[int, ...]:
+        return tuple(j.parent for j in self.joints)
+
+    def local_transforms(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per-frame local rotations (T, J, 3, 3) and translations (T, J, 3), float64, file units."""
+        t = self.num_frames
+        vals = torch.from_numpy(self.values)
+        rots, trans = [], []
+        col = 0
+        for j in self.joints:
+            n = len(j.channels)
+            block = vals[:, col : col + n]
+            col += n
+            tr = torch.tensor(j.offset, dtype=torch.float64).expand(t, 3).clone()
+            ang = []
+            for k, ch in enumerate(j.channels):
+                if ch.endswith("position"):
+                    tr[:, "XYZ".index(ch[0])] = block[:, k]
+                else:
+                    ang.append(block[:, k])
+            m = torch.eye(3, dtype=torch.float64).expand(t, 3, 3)
+            for axis, a in zip(j.rotation_order, ang, strict=True):  # intrinsic, in the listed order
+                m = m @ axis_rotation_matrix(axis, torch.deg2rad(a))
+            rots.append(m)
+            trans.append(tr)
+        return torch.stack(rots, 1), torch.stack(trans, 1)
+
+    def world_positions(self, include_end_sites: bool = False) -> np.ndarray:
+        """Forward kinematics: (T, J, 3) world positions in file units (plus End Sites appended, if asked)."""
+        rot, tr = self.local_transforms()
+        world_r: list[torch.Tensor] = []
+        world_p: list[torch.Tensor] = []
+        for i, j in enumerate(self.joints):
+            if j.parent < 0:
+                world_r.append(rot[:, i])
+                world_p.append(tr[:, i])
+            else:
+                pr, pp = world_r[j.parent], world_p[j.parent]
+                world_p.append(pp + (pr @ tr[:, i, :, None])[..., 0])
+                world_r.append(pr @ rot[:, i])
+        pos = torch.stack(world_p, 1)
+        if include_end_sites:
+            ends = [world_p[i] + (world_r[i] @ torch.tensor(j.end_site, dtype=torch.float64)[:, None])[..., 0]
+                    for i, j in enumerate(self.joints) if j.end_site is not None]
+            if ends:
+                pos = torch.cat((pos, torch.stack(ends, 1)), 1)
+        return pos.numpy()
+
+    def to_motion(self, scale: float | None = None) -> Motion:
+        """The clip as a Motion in metres (file units guessed from the skeleton's height unless ``scale`` given)."""
+        pos = self.world_positions()
+        if scale is None:
+            scale = guess_scale_to_metres(pos)
+        return Motion(self.joint_names, self.parents, (pos * scale).astype(np.float32), self.fps,
+                      metadata={"source": self.source} if self.source else {})
+
+
+def guess_scale_to_metres(positions: np.ndarray) -> float:
+    """Metres per file unit from the figure's height in frame 0: centimetres if it is taller than ~4 units."""
+    height = float(np.ptp(positions[0, :, 1])) if positions.size else 0.0
+    if height > 400.0:
+        return 0.001  # millimetres
+    if height > 4.0:
+        return 0.01  # centimetres
+    return 1.0
+
+
+# ---------------------------------------------------------------------------------------------- parsing
+_NUM = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
+
+
+class _Lines:
+    def __init__(self, text: str, source: str) -> None:
+        self.lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
+        self.i = 0
+        self.source = source
+
+    def error(self, msg: str, line: int | None = None) -> BVHError:
+        return BVHError(f"{self.source}:{(self.i if line is None else line)}: {msg}")
+
+    def next(self, what: str) -> list[str]:
+        while self.i < len(self.lines):
+            self.i += 1
+            toks = self.lines[self.i - 1].split()
+            if toks:
+                return toks
+        raise self.error(f"unexpected end of file; expected {what}")
+
+
+def _floats(toks: list[str], n: int, lines: _Lines, what: str) -> tuple[float, ...]:
+    if len(toks) != n or not all(_NUM.match(t) for t in toks):
+        raise lines.error(f"expected {n} numbers for {what}; got {' '.join(toks) or 'nothing'!r}")
+    return tuple(float(t) for t in toks)
+
+
+def _parse_joint(lines: _Lines, name: str, parent: int, joints: list[BVHJoint]) -> None:
+    if lines.next("'{'") != ["{"]:
+        raise lines.error(f"expected '{{' after joint {name!r}")
+    toks = lines.next("OFFSET")
+    if toks[0].upper() != "OFFSET":
+        raise lines.error(f"expected OFFSET in joint {name!r}; got {toks[0]!r}")
+    offset = _floats(toks[1:], 3, lines, "OFFSET")
+    toks = lines.next("CHANNELS")
+    channels: tuple[str, ...] = ()
+    if toks[0].upper() == "CHANNELS":
+        if len(toks) < 2 or not toks[1].isdigit() or int(toks[1]) != len(toks) - 2:
+            raise lines.error(f"CHANNELS of joint {name!r} must give a count followed by that many names")
+        norm = {c.lower(): c for c in _CHANNELS}
+        bad = [c for c in toks[2:] if c.lower() not in norm]
+        if bad:
+            raise lines.error(f"unknown channel {bad[0]!r} in joint {name!r}; expected {', '.join(_CHANNELS)}")
+        channels = tuple(norm[c.lower()] for c in toks[2:])
+        if len(set(channels)) != len(channels):
+            raise lines.error(f"joint {name!r} lists a channel twice")
+        toks = lines.next("JOINT, End Site or '}'")
+    index = len(joints)
+    joints.append(BVHJoint(name, parent, offset, channels))  # type: ignore[arg-type]
+    end_site = None
+    while True:
+        head = toks[0].upper()
+        if head == "}":
+            break
+        if head == "JOINT":
+            if len(toks) < 2:
+                raise lines.error("JOINT without a name")
+            _parse_joint(lines, " ".join(toks[1:]), index, joints)
+        elif head == "END":
+            if lines.next("'{'") != ["{"]:
+                raise lines.error("expected '{' after End Site")
+            t2 = lines.next("OFFSET")
+            if t2[0].upper() != "OFFSET":
+                raise lines.error(f"expected OFFSET in End Site; got {t2[0]!r}")
+            end_site = _floats(t2[1:], 3, lines, "End Site OFFSET")
+            if lines.next("'}'") != ["}"]:
+                raise lines.error("expected '}' to close End Site")
+        else:
+            raise lines.error(f"expected JOINT, End Site or '}}' in joint {name!r}; got {toks[0]!r}")
+        toks = lines.next("'}'")
+    if end_site is not None:
+        j = joints[index]
+        joints[index] = BVHJoint(j.name, j.parent, j.offset, j.channels, end_site)  # type: ignore[arg-type]
+
+
+def parse_bvh(text: str, source: str = "<bvh>") -> BVHClip:
+    """Parse BVH text; raises :class:`BVHError` with ``source:line`` on malformed input."""
+    lines = _Lines(text, source)
+    toks = lines.next("HIERARCHY")
+    if toks[0].upper() != "HIERARCHY":
+        raise lines.error(f"expected HIERARCHY at the start; got {toks[0]!r}")
+    toks = lines.next("ROOT")
+    if toks[0].upper() != "ROOT" or len(toks) < 2:
+        raise lines.error("expected 'ROOT <name>'")
+    joints: list[BVHJoint] = []
+    _parse_joint(lines, " ".join(toks[1:]), -1, joints)
+    toks = lines.next("MOTION")
+    if toks[0].upper() != "MOTION":
+        raise lines.error(f"expected MOTION after the hierarchy (one ROOT only); got {toks[0]!r}")
+    toks = lines.next("Frames:")
+    if toks[0].lower() != "frames:" or len(toks) != 2 or not toks[1].isdigit():
+        raise lines.error("expected 'Frames: <count>'")
+    n_frames = int(toks[1])
+    toks = lines.next("Frame Time:")
+    if len(toks) != 3 or toks[0].lower() != "frame" or toks[1].lower() != "time:" or not _NUM.match(toks[2]):
+        raise lines.error("expected 'Frame Time: <seconds>'")
+    frame_time = float(toks[2])
+    if not frame_time > 0:
+        raise lines.error(f"Frame Time must be positive; got {frame_time}")
+    n_ch = sum(len(j.channels) for j in joints)
+    start = lines.i
+    rows = [ln for ln in lines.lines[start:] if ln.strip()]
+    if len(rows) < n_frames:
+        raise lines.error(f"'Frames: {n_frames}' but only {len(rows)} frame lines follow", line=len(lines.lines))
+    try:
+        values = np.array(" ".join(rows[:n_frames]).split(), dtype=np.float64)
+    except ValueError:
+        values = None
+    if values is None or values.size != n_frames * n_ch:
+        # find the offending line for the message
+        for k, ln in enumerate(lines.lines[start:], start=start + 1):
+            if not ln.strip():
+                continue
+            parts = ln.split()
+            if len(parts) != n_ch:
+                raise lines.error(f"frame line has {len(parts)} values; expected {n_ch} (one per channel)", line=k)
+            bad = next((p for p in parts if not _NUM.match(p)), None)
+            if bad is not None:
+                raise lines.error(f"frame line has a non-number {bad!r}; expected {n_ch} numbers", line=k)
+        raise lines.error("frame data does not match the channel count")
+    if len(rows) > n_frames and any(r.split() for r in rows[n_frames:]):
+        raise lines.error(f"more frame lines than 'Frames: {n_frames}'", line=len(lines.lines))
+    values = values.reshape(n_frames, n_ch)
+    if not np.isfinite(values).all():
+        raise lines.error("frame data contains NaN or inf")
+    if n_frames == 0:
+        raise lines.error("the file has no frames")
+    names = [j.name for j in joints]
+    if len(set(names)) != len(names):
+        dup = next(n for n in names if names.count(n) > 1)
+        raise lines.error(f"joint name {dup!r} is used twice")
+    return BVHClip(tuple(joints), frame_time, values, source)
+
+
+def read_bvh(path: str | os.PathLike) -> BVHClip:
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8", errors="replace")
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    return parse_bvh(text, source=str(path))

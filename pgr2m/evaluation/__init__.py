@@ -1,0 +1,8 @@
+"""Evaluation: the matching evaluator, the metrics and the paper's protocol.
+
+* :mod:`pgr2m.evaluation.evaluator` — the text–motion matching evaluator network
+* :mod:`pgr2m.evaluation.metrics` — FID, R-precision, MM-Dist, diversity, MultiModality
+* :mod:`pgr2m.evaluation.protocol` — the evaluation protocol (batches of 32, passes with 95 % CIs)
+"""
+
+__all__ = ["evaluator", "metrics", "protocol"]

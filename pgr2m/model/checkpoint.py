@@ -1,0 +1,345 @@
+"""Checkpoints: a folder of safetensors weights plus a JSON config, never a pickle.
+
+Layout of a checkpoint folder (every file written atomically; ``config.json`` last, so a folder whose
+``config.json`` exists and whose recorded hash matches ``model.safetensors`` is complete):
+
+* ``model.safetensors`` — the model's ``state_dict`` (tied / aliased tensors are stored once per name);
+* ``optimizer.safetensors`` + ``optimizer.json`` — optional optimizer state: tensors in the first, the
+  structure (param groups, non-tensor per-parameter values) in the second;
+* ``state.safetensors`` — optional extra tensors of the training loop (RNG states and the like);
+* ``config.json`` — ``{"format", "version", "kind", "config", "extra", "model_sha256"}``.
+
+``kind`` names the model family (``"tokenizer"``, ``"base_transformer"``, …) so a loader can refuse the wrong
+folder with a clear message. ``config`` is a flat JSON object of the model's frozen config dataclass;
+:func:`config_from_dict` rebuilds the dataclass.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import os
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+import torch
+from safetensors.torch import load_file, save_file
+
+from pgr2m.errors import InputError
+from pgr2m.files import atomic_path, sha256_file, write_text_atomic
+
+__all__ = [
+    "CHECKPOINT_VERSION", "MODEL_FILE", "CONFIG_FILE", "Checkpoint", "save_checkpoint", "load_checkpoint",
+    "load_optimizer_state", "model_hash", "config_to_dict", "config_from_dict", "is_checkpoint", "resolve_run",
+]
+
+log = logging.getLogger(__name__)
+
+CHECKPOINT_FORMAT = "pgr2m-checkpoint"
+CHECKPOINT_VERSION = 1
+MODEL_FILE = "model.safetensors"
+CONFIG_FILE = "config.json"
+OPTIMIZER_FILE = "optimizer.safetensors"
+OPTIMIZER_META = "optimizer.json"
+STATE_FILE = "state.safetensors"
+
+C = TypeVar("C")
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    """What :func:`load_checkpoint` returns; ``state_dict`` holds CPU (or ``map_location``) tensors."""
+
+    kind: str
+    config: dict[str, Any]
+    state_dict: dict[str, torch.Tensor]
+    extra: dict[str, Any]
+    folder: Path
+    version: int = CHECKPOINT_VERSION
+    tensors: dict[str, torch.Tensor] = field(default_factory=dict)
+
+    @property
+    def has_optimizer(self) -> bool:
+        return (self.folder / OPTIMIZER_FILE).is_file() and (self.folder / OPTIMIZER_META).is_file()
+
+
+# ----------------------------------------------------------------------------------------------- configs
+
+def _jsonable(value: Any) -> Any:
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, Mapping):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, Path):
+        return str(value)
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    raise InputError(f"config value {value!r} of type {type(value).__name__} cannot be stored in JSON; "
+                     "expected numbers, strings, booleans, lists or nested dataclasses")
+
+
+def config_to_dict(config: Any) -> dict[str, Any]:
+    """A frozen config dataclass (or a mapping) as a JSON-ready dict; tuples become lists."""
+    if dataclasses.is_dataclass(config) and not isinstance(config, type):
+        return _jsonable(config)
+    if isinstance(config, Mapping):
+        return {str(k): _jsonable(v) for k, v in config.items()}
+    raise InputError(f"a checkpoint config must be a dataclass instance or a dict, "
+                     f"got {type(config).__name__}")
+
+
+def _coerce(value: Any, hint: Any) -> Any:
+    origin = typing.get_origin(hint)
+    if dataclasses.is_dataclass(hint) and isinstance(value, Mapping):
+        return config_from_dict(hint, value)
+    if (hint is tuple or origin is tuple) and isinstance(value, list):
+        args = typing.get_args(hint)
+        if args and args[-1] is not Ellipsis and len(args) == len(value):
+            return tuple(_coerce(v, a) for v, a in zip(value, args, strict=True))
+        inner = args[0] if args else Any
+        return tuple(_coerce(v, inner) for v in value)
+    if hint is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
+        for arg in typing.get_args(hint):
+            if arg is type(None):
+                continue
+            if (arg is tuple or typing.get_origin(arg) is tuple) and isinstance(value, list):
+                return _coerce(value, arg)
+    return value
+
+
+def config_from_dict(cls: type[C], data: Mapping[str, Any], *, strict: bool = True) -> C:
+    """Rebuild config dataclass ``cls`` from :func:`config_to_dict` output.
+
+    Lists go back to tuples where the field is a tuple. Fields missing from ``data`` keep their defaults (a
+    newer config may have added fields); unknown keys raise :class:`InputError` when ``strict``, else are
+    dropped with a warning.
+    """
+    if not dataclasses.is_dataclass(cls):
+        raise TypeError(f"{cls!r} is not a dataclass")
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls) if f.init}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        msg = f"config keys {unknown} are not fields of {cls.__name__} (expected some of {sorted(names)})"
+        if strict:
+            raise InputError(msg)
+        log.warning("%s; ignoring them", msg)
+    kwargs = {k: _coerce(v, hints.get(k, Any)) for k, v in data.items() if k in names}
+    try:
+        return cls(**kwargs)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"cannot build {cls.__name__} from the stored config: {exc}") from exc
+
+
+# ------------------------------------------------------------------------------------------- tensors
+
+def _module_state(model: torch.nn.Module | Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    if isinstance(model, torch.nn.Module):
+        model = getattr(model, "module", model)  # unwrap DistributedDataParallel / DataParallel
+        state = model.state_dict()
+    else:
+        state = dict(model)
+    return _storable(state)
+
+
+def _storable(state: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """Detached contiguous CPU copies; aliased tensors (tied weights) get their own storage each."""
+    out: dict[str, torch.Tensor] = {}
+    seen: set[tuple[int, int]] = set()
+    for name in sorted(state):
+        t = state[name]
+        if not isinstance(t, torch.Tensor):
+            raise InputError(f"state entry {name!r} is a {type(t).__name__}, expected a tensor")
+        t = t.detach().to("cpu")
+        key = (t.untyped_storage().data_ptr(), t.storage_offset()) if t.numel() else (id(t), 0)
+        if key in seen or not t.is_contiguous():
+            t = t.clone(memory_format=torch.contiguous_format)
+        else:
+            # a fresh copy: safetensors refuses tensors that share memory with another entry
+            t = t.clone()
+        seen.add(key)
+        out[name] = t
+    return out
+
+
+def _write_tensors(path: Path, tensors: Mapping[str, torch.Tensor],
+                   metadata: dict[str, str] | None = None) -> None:
+    with atomic_path(path) as tmp:
+        save_file(dict(tensors), str(tmp), metadata=metadata)
+
+
+def _read_tensors(path: Path, map_location: str | torch.device) -> dict[str, torch.Tensor]:
+    try:
+        return load_file(str(path), device=str(map_location))
+    except Exception as exc:  # safetensors raises its own error types
+        raise InputError(f"{path}: not a readable safetensors file ({exc})") from exc
+
+
+# ----------------------------------------------------------------------------------------- optimizer
+
+def _encode_value(value: Any) -> Any:
+    if isinstance(value, tuple):
+        return {"__tuple__": [_encode_value(v) for v in value]}
+    if isinstance(value, list):
+        return [_encode_value(v) for v in value]
+    if isinstance(value, Mapping):
+        return {str(k): _encode_value(v) for k, v in value.items()}
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    raise InputError(f"optimizer value {value!r} ({type(value).__name__}) cannot be stored in JSON")
+
+
+def _decode_value(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        if set(value) == {"__tuple__"}:
+            return tuple(_decode_value(v) for v in value["__tuple__"])
+        return {k: _decode_value(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_decode_value(v) for v in value]
+    return value
+
+
+def _split_optimizer(state: Mapping[str, Any]) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    """torch optimizer state dict → (tensors "state.<param>.<name>", JSON structure)."""
+    tensors: dict[str, torch.Tensor] = {}
+    per_param: dict[str, dict[str, Any]] = {}
+    for pid, entries in state["state"].items():
+        plain: dict[str, Any] = {}
+        for name, value in entries.items():
+            if isinstance(value, torch.Tensor):
+                tensors[f"state.{pid}.{name}"] = value
+            else:
+                plain[name] = _encode_value(value)
+        per_param[str(pid)] = plain
+    meta = {"param_groups": _encode_value(state["param_groups"]), "plain_state": per_param,
+            "param_ids": [str(k) for k in state["state"]]}
+    return _storable(tensors), meta
+
+
+def _join_optimizer(tensors: Mapping[str, torch.Tensor], meta: Mapping[str, Any]) -> dict[str, Any]:
+    state: dict[int, dict[str, Any]] = {}
+    for pid in meta["param_ids"]:
+        state[int(pid)] = {k: _decode_value(v) for k, v in meta["plain_state"].get(pid, {}).items()}
+    for key, value in tensors.items():
+        _, pid, name = key.split(".", 2)
+        state.setdefault(int(pid), {})[name] = value
+    return {"state": state, "param_groups": _decode_value(meta["param_groups"])}
+
+
+# ---------------------------------------------------------------------------------------------- API
+
+def save_checkpoint(folder: str | os.PathLike, model: torch.nn.Module | Mapping[str, torch.Tensor],
+                    config: Any, kind: str, extra: Mapping[str, Any] | None = None,
+                    optimizer: torch.optim.Optimizer | None = None,
+                    tensors: Mapping[str, torch.Tensor] | None = None) -> Path:
+    """Write ``model``'s weights and ``config`` (a dataclass or dict) to ``folder``; returns the folder.
+
+    ``extra`` is free JSON (training step, metrics, data hashes…); ``optimizer`` adds its state; ``tensors``
+    adds loose tensors (RNG states). Identical inputs give identical bytes.
+    """
+    if not kind or not isinstance(kind, str):
+        raise InputError(f"checkpoint kind must be a non-empty string, got {kind!r}")
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    cfg = config_to_dict(config)
+    extra_json = _jsonable(dict(extra or {}))
+    # one metadata key only: safetensors writes metadata in arbitrary order, which would break byte equality
+    _write_tensors(folder / MODEL_FILE, _module_state(model), metadata={"format": "pt"})
+    if optimizer is not None:
+        opt_tensors, opt_meta = _split_optimizer(optimizer.state_dict())
+        _write_tensors(folder / OPTIMIZER_FILE, opt_tensors, metadata={"format": "pt"})
+        write_text_atomic(folder / OPTIMIZER_META, json.dumps(opt_meta, indent=1, sort_keys=True) + "\n")
+    if tensors:
+        _write_tensors(folder / STATE_FILE, _storable(tensors), metadata={"format": "pt"})
+    doc = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "kind": kind, "config": cfg,
+           "extra": extra_json, "model_sha256": sha256_file(folder / MODEL_FILE)}
+    write_text_atomic(folder / CONFIG_FILE, json.dumps(doc, indent=2, sort_keys=True) + "\n")
+    return folder
+
+
+def is_checkpoint(folder: str | os.PathLike) -> bool:
+    folder = Path(folder)
+    return (folder / CONFIG_FILE).is_file() and (folder / MODEL_FILE).is_file()
+
+
+def resolve_run(path: str | os.PathLike) -> Path:
+    """A checkpoint folder itself, or a training run's ``best`` (else ``last``) checkpoint."""
+    p = Path(path)
+    for cand in (p, p / "best", p / "last"):
+        if is_checkpoint(cand):
+            return cand
+    raise InputError(f"{p}: neither a checkpoint folder nor a training run (no best/ or last/ checkpoint)")
+
+
+def _read_config(folder: Path) -> dict[str, Any]:
+    if not folder.is_dir():
+        raise InputError(f"{folder}: checkpoint folder not found (expected a folder with {CONFIG_FILE} and "
+                         f"{MODEL_FILE})")
+    path = folder / CONFIG_FILE
+    if not path.is_file():
+        raise InputError(f"{folder}: no {CONFIG_FILE}; not a pgr2m checkpoint folder "
+                         "(or an interrupted save)")
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: not valid JSON ({exc})") from exc
+    if not isinstance(doc, dict) or doc.get("format") != CHECKPOINT_FORMAT:
+        raise InputError(f"{path}: not a pgr2m checkpoint config (expected format {CHECKPOINT_FORMAT!r})")
+    if int(doc.get("version", 0)) > CHECKPOINT_VERSION:
+        raise InputError(f"{path}: checkpoint version {doc['version']} is newer than this pgr2m understands "
+                         f"({CHECKPOINT_VERSION}); upgrade pgr2m")
+    return doc
+
+
+def load_checkpoint(folder: str | os.PathLike, kind: str | None = None,
+                    map_location: str | torch.device = "cpu", verify: bool = True) -> Checkpoint:
+    """Read a folder written by :func:`save_checkpoint`.
+
+    ``kind`` (if given) must match the stored kind. ``verify`` checks the weights' hash against the config,
+    which catches a folder whose save was interrupted between files.
+    """
+    folder = Path(folder)
+    doc = _read_config(folder)
+    if kind is not None and doc.get("kind") != kind:
+        raise InputError(f"{folder}: holds a {doc.get('kind')!r} checkpoint, expected a {kind!r} one")
+    model_path = folder / MODEL_FILE
+    if not model_path.is_file():
+        raise InputError(f"{folder}: {MODEL_FILE} is missing")
+    if verify and doc.get("model_sha256") and sha256_file(model_path) != doc["model_sha256"]:
+        raise InputError(f"{folder}: {MODEL_FILE} does not match the hash in {CONFIG_FILE} "
+                         "(an interrupted or mixed save); use an intact checkpoint")
+    state = _read_tensors(model_path, map_location)
+    loose = _read_tensors(folder / STATE_FILE, map_location) if (folder / STATE_FILE).is_file() else {}
+    return Checkpoint(kind=str(doc["kind"]), config=dict(doc.get("config", {})), state_dict=state,
+                      extra=dict(doc.get("extra", {})), folder=folder, version=int(doc["version"]),
+                      tensors=loose)
+
+
+def load_optimizer_state(folder: str | os.PathLike, optimizer: torch.optim.Optimizer) -> bool:
+    """Restore ``optimizer`` from the folder's optimizer files; returns False when the folder has none."""
+    folder = Path(folder)
+    if not ((folder / OPTIMIZER_FILE).is_file() and (folder / OPTIMIZER_META).is_file()):
+        return False
+    meta = json.loads((folder / OPTIMIZER_META).read_text(encoding="utf-8"))
+    tensors = _read_tensors(folder / OPTIMIZER_FILE, "cpu")
+    try:
+        optimizer.load_state_dict(_join_optimizer(tensors, meta))
+    except (ValueError, KeyError, RuntimeError) as exc:
+        raise InputError(f"{folder}: optimizer state does not fit this optimizer ({exc})") from exc
+    return True
+
+
+def model_hash(folder: str | os.PathLike) -> str:
+    """sha256 hex digest of the folder's ``model.safetensors`` (identifies a trained model)."""
+    path = Path(folder) / MODEL_FILE
+    if not path.is_file():
+        raise InputError(f"{folder}: {MODEL_FILE} not found")
+    return sha256_file(path)

@@ -1,0 +1,287 @@
+"""Text → motion (paper Sec. III-H; architecture.md §6): the whole PGR²M pipeline behind one call.
+
+``generate(texts, model=…)``:
+
+1. text → condition prefix (the model's text encoder: sentence [+ keywords | word tokens]);
+2. Base Transformer → pose-code frames until END, or exactly the requested length (``seconds``);
+3. Refine Transformer → S residual codes per frame, stage by stage (backend ``"pgr2m"`` only);
+4. tokenizer decoder on Σ pose codes + Σ residual codes (``"como"``: pose codes alone, CoMo / "Ours (Base)");
+5. de-normalise with the training data's mean/std, recover joints (:func:`pgr2m.data.features.features_to_joints`) and fix
+   the bone lengths to the canonical skeleton (:func:`pgr2m.data.features.rigid_bones`: generated RIC positions stretch).
+
+Seeds: the k-th motion of a prompt is drawn with seed ``seed + k`` from generators of its own, so any motion
+can be reproduced alone (``seed=s + k, n=1``) and does not depend on the other prompts of the call.
+
+A :class:`TextToMotionModel` bundles the parts; :meth:`TextToMotionModel.load` reads a ``train base`` or
+``train refine`` run (it records its tokenizer, base model, text encoder and normalisation).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from pgr2m.data.features import features_to_joints, rigid_bones
+from pgr2m.errors import InputError
+from pgr2m.model.base_transformer import BaseTransformer, BaseTransformerConfig
+from pgr2m.model.checkpoint import config_from_dict, load_checkpoint, model_hash, resolve_run
+from pgr2m.model.refine_transformer import RefineTransformer, RefineTransformerConfig
+from pgr2m.model.text_encoder import ConditionPrefix, TextEncoder, condition_prefix, text_encoder_from_spec
+from pgr2m.model.tokenizer import Tokenizer
+from pgr2m.motion import Motion
+from pgr2m.posecodes import MODEL_STRIDE
+
+__all__ = ["TextToMotionModel", "GeneratedCodes", "generate", "generate_codes", "resolve_run", "BACKENDS",
+           "BASE_KIND", "REFINE_KIND", "FPS"]
+
+log = logging.getLogger(__name__)
+
+BACKENDS = ("pgr2m", "como")
+BASE_KIND = "base_transformer"
+REFINE_KIND = "refine_transformer"
+FPS = 20.0  # HumanML3D frame rate: one pose-code frame = 4 frames = 0.2 s
+
+
+def _state_hash(*modules: torch.nn.Module | None) -> str:
+    h = hashlib.sha256()
+    for m in modules:
+        if m is None:
+            h.update(b"none")
+            continue
+        for k, v in sorted(m.state_dict().items()):
+            h.update(k.encode())
+            h.update(v.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()
+
+
+@dataclass
+class TextToMotionModel:
+    """Everything text → joints needs; ``mean``/``std`` (F,) are the training data's feature normalisation."""
+
+    tokenizer: Tokenizer
+    base: BaseTransformer
+    text_encoder: TextEncoder
+    mean: np.ndarray
+    std: np.ndarray
+    refine: RefineTransformer | None = None
+    como_tokenizer: Tokenizer | None = None  # the CoMo baseline's own decoder (S = 0), trained on its own
+    fps: float = FPS
+    pose_convention: str = "body"   # the pose parser convention the tokenizer was trained with
+    model_hash: str = ""
+    sources: dict[str, str] = field(default_factory=dict)
+    cond_drop: float = 0.0          # the base's condition dropout in training (> 0: it can be guided)
+
+    def __post_init__(self) -> None:
+        f = self.tokenizer.config.feature_dim
+        self.mean = np.asarray(self.mean, dtype=np.float32).reshape(-1)
+        self.std = np.asarray(self.std, dtype=np.float32).reshape(-1)
+        if self.mean.shape != (f,) or self.std.shape != (f,):
+            raise InputError(f"mean/std must have {f} values (the tokenizer's feature width); "
+                             f"got {self.mean.shape} and {self.std.shape}")
+        if self.base.config.cond_dim != self.text_encoder.dim:
+            raise InputError(f"the base Transformer expects {self.base.config.cond_dim}-d text features but "
+                             f"the text encoder gives {self.text_encoder.dim}")
+        if self.refine is not None:
+            rc, tc = self.refine.config, self.tokenizer.config
+            if (rc.num_stages, rc.codebook_size) != (tc.num_stages, tc.codebook_size):
+                raise InputError(f"refine Transformer predicts {rc.num_stages}×{rc.codebook_size} codes but "
+                                 f"the tokenizer has {tc.num_stages}×{tc.codebook_size}")
+        self.tokenizer.eval()
+        self.base.eval()
+        if self.refine is not None:
+            self.refine.eval()
+        if not self.model_hash:
+            self.model_hash = _state_hash(self.tokenizer, self.base, self.refine)
+
+    def decoder_for(self, backend: str) -> Tokenizer:
+        """The tokenizer that decodes ``backend``'s codes: PGR²M's own, or for ``"como"`` the CoMo tokenizer when
+        the model has one (the paper's baseline), else PGR²M's decoder on pose codes alone ("Ours (Base)")."""
+        if backend == "como" and self.como_tokenizer is not None:
+            return self.como_tokenizer
+        return self.tokenizer
+
+    @property
+    def max_seconds(self) -> float:
+        return self.base.config.max_tokens * MODEL_STRIDE / self.fps
+
+    def prefix(self, texts: Sequence[str], keywords: Sequence[Sequence[str]] | None,
+               config: BaseTransformerConfig | RefineTransformerConfig) -> ConditionPrefix:
+        return condition_prefix(self.text_encoder, texts, config.cond_len,
+                                keywords=keywords if config.use_keywords else None,
+                                use_tokens=not config.use_keywords)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, map_location: str = "cpu") -> TextToMotionModel:
+        """Read a ``train refine`` run (tokenizer + base + refine), a ``train base`` run (no refine), or a model
+        bundle: a folder with ``model.json`` naming its parts relative to itself, ``{"refine": "refine",
+        "como_tokenizer": "tokenizer-como"}`` (``como_tokenizer`` optional)."""
+        bundle = Path(path) / "model.json"
+        if bundle.exists():
+            import json
+
+            try:
+                parts = json.loads(bundle.read_text())
+                main_part = parts.get("refine") or parts["base"]
+            except (json.JSONDecodeError, KeyError, AttributeError) as exc:
+                raise InputError(f"{bundle}: expected {{\"refine\" or \"base\": …, \"como_tokenizer\": …}} "
+                                 f"({exc})") from None
+            model = cls.load(Path(path) / main_part, map_location=map_location)
+            if parts.get("como_tokenizer"):
+                como_path = resolve_run(Path(path) / parts["como_tokenizer"])
+                model.como_tokenizer = Tokenizer.from_checkpoint(como_path, map_location=map_location).eval()
+                model.sources["como_tokenizer"] = str(como_path)
+                model.model_hash = hashlib.sha256((model.model_hash + model_hash(como_path)).encode()).hexdigest()
+            return model
+        folder = resolve_run(path)
+        ck = load_checkpoint(folder, map_location=map_location)
+        refine = None
+        sources = {}
+        if ck.kind == REFINE_KIND:
+            refine = RefineTransformer(config_from_dict(RefineTransformerConfig, ck.config))
+            refine.load_state_dict(ck.state_dict)
+            sources["refine"] = str(folder)
+            base_path = _recorded_path(ck.extra, "base", folder)
+            ck_base = load_checkpoint(resolve_run(base_path), kind=BASE_KIND, map_location=map_location)
+        elif ck.kind == BASE_KIND:
+            ck_base = ck
+        else:
+            raise InputError(f"{folder}: a {ck.kind!r} checkpoint; expected a base or refine Transformer run")
+        base = BaseTransformer(config_from_dict(BaseTransformerConfig, ck_base.config))
+        base.load_state_dict(ck_base.state_dict)
+        sources["base"] = str(ck_base.folder)
+        tok_path = resolve_run(_recorded_path(ck_base.extra, "tokenizer", ck_base.folder))
+        tokenizer = Tokenizer.from_checkpoint(tok_path, map_location=map_location)
+        sources["tokenizer"] = str(tok_path)
+        extra = ck_base.extra
+        for key in ("text_encoder", "mean", "std"):
+            if key not in extra:
+                raise InputError(f"{ck_base.folder}: checkpoint lacks {key!r}; "
+                                 "was it written by 'pgr2m train base'?")
+        parts = [tok_path, ck_base.folder] + ([folder] if refine is not None else [])
+        digest = hashlib.sha256("|".join(model_hash(p) for p in parts).encode()).hexdigest()
+        return cls(tokenizer=tokenizer, base=base, refine=refine, text_encoder=text_encoder_from_spec(
+            extra["text_encoder"]), mean=np.asarray(extra["mean"]), std=np.asarray(extra["std"]),
+            fps=float(extra.get("fps", FPS)), pose_convention=str(extra.get("pose_convention", "body")),
+            model_hash=digest, sources=sources, cond_drop=float(extra.get("cond_drop", 0.0)))
+
+
+def _recorded_path(extra: dict, key: str, folder: Path) -> Path:
+    """A component recorded in a checkpoint: first relative to the run (runs moved together), then absolute."""
+    if key not in extra:
+        raise InputError(f"{folder}: checkpoint does not record its {key!r} (expected a pgr2m training run)")
+    rel = extra.get(f"{key}_relative")
+    if rel and (folder.parent / rel).exists():        # folder = RUN/best or RUN/last; rel is relative to RUN
+        return (folder.parent / rel).resolve()
+    p = Path(extra[key])
+    if p.exists():
+        return p
+    raise InputError(f"{folder}: its {key} {p} no longer exists; keep runs together (or retrain)")
+
+
+@dataclass(frozen=True)
+class GeneratedCodes:
+    """Codes of one batch: pose (B, T′, 392) bool, residual (B, S, T′) int64 or None, lengths (B,) int64."""
+
+    pose: torch.Tensor
+    residual: torch.Tensor | None
+    lengths: torch.Tensor
+
+
+def _generators(seeds: Sequence[int], stream: int) -> list[torch.Generator]:
+    # stream 0 = base, 1 = refine: independent draws from one user seed
+    return [torch.Generator().manual_seed((int(s) * 2 + stream) % (2**63)) for s in seeds]
+
+
+@torch.no_grad()
+def generate_codes(model: TextToMotionModel, texts: Sequence[str], seeds: Sequence[int], *,
+                   backend: str = "pgr2m", tokens: int | None = None, greedy: bool = False,
+                   temperature: float = 1.0, keywords: Sequence[Sequence[str]] | None = None,
+                   use_cache: bool = True, guidance: float = 1.0) -> GeneratedCodes:
+    """Pose (and residual) codes for a batch of texts, one seed per text. ``guidance`` ≠ 1: classifier-free
+    guidance of the base Transformer (a base trained with ``--cond-drop``)."""
+    if backend not in BACKENDS:
+        raise InputError(f"backend {backend!r} is unknown; expected one of {list(BACKENDS)}")
+    if guidance != 1.0 and model.cond_drop <= 0:
+        raise InputError("this model's base Transformer was trained without condition dropout, so it has no "
+                         "text-free prediction to guide with; use guidance 1 (or train one with 'pgr2m train "
+                         "base --cond-drop 0.1')")
+    if backend == "pgr2m" and model.refine is None:
+        raise InputError("this model has no refine Transformer (a 'train base' run); use backend 'como' or "
+                         "pass a 'train refine' run")
+    b = len(texts)
+    cond = model.prefix(texts, keywords, model.base.config)
+    lengths = torch.full((b,), tokens, dtype=torch.long) if tokens is not None else None
+    sample = model.base.sample(cond.vectors, cond.mask, lengths=lengths, greedy=greedy,
+                               temperature=temperature, generator=_generators(seeds, 0), use_cache=use_cache,
+                               guidance=guidance)
+    residual = None
+    if backend == "pgr2m" and model.tokenizer.num_stages > 0:
+        rc = model.prefix(texts, keywords, model.refine.config)
+        residual = model.refine.predict(rc.vectors, rc.mask, sample.codes, sample.lengths, greedy=greedy,
+                                        temperature=temperature, generator=_generators(seeds, 1))
+    return GeneratedCodes(sample.codes, residual, sample.lengths)
+
+
+def decode_codes(model: TextToMotionModel, pose: torch.Tensor, residual: torch.Tensor | None,
+                 backend: str = "pgr2m") -> np.ndarray:
+    """One motion's codes → joints (T, J, 3): pose (T′, 392), residual (S, T′) or None, decoded by
+    ``model.decoder_for(backend)``, with the canonical bone lengths (:func:`pgr2m.data.features.rigid_bones`)."""
+    tok = model.decoder_for(backend)
+    feats = tok.decode(pose[None].float(), None if residual is None else residual[None])[0]
+    feats = feats.cpu().numpy() * model.std + model.mean                 # de-normalise (T, F)
+    return rigid_bones(features_to_joints(feats))
+
+
+def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.PathLike, *,
+             backend: str = "pgr2m", seconds: float | None = None, seed: int = 0, n: int = 1,
+             greedy: bool = False, temperature: float = 1.0,
+             keywords: Sequence[Sequence[str]] | None = None, use_cache: bool = True,
+             batch_size: int = 32, guidance: float = 1.0) -> list[Motion]:
+    """Generate ``n`` motions per text (text-major order). ``seconds`` fixes the length (rounded to whole
+    0.2 s pose-code frames); otherwise END decides. Sampling is per-category softmax at ``temperature``
+    (the reference's test setting) unless ``greedy``; ``guidance`` see :func:`generate_codes`."""
+    if isinstance(texts, str):
+        texts = [texts]
+    texts = [t.strip() for t in texts]
+    if not texts or any(not t for t in texts):
+        raise InputError("generate needs at least one non-empty text")
+    if n < 1:
+        raise InputError(f"n must be ≥ 1; got {n}")
+    if keywords is not None and len(keywords) != len(texts):
+        raise InputError(f"got {len(keywords)} keyword lists for {len(texts)} texts")
+    if not isinstance(model, TextToMotionModel):
+        model = TextToMotionModel.load(model)
+    tokens = None
+    if seconds is not None:
+        if not seconds > 0:
+            raise InputError(f"seconds must be > 0; got {seconds}")
+        tokens = max(1, round(seconds * model.fps / MODEL_STRIDE))
+        if tokens > model.base.config.max_tokens:
+            raise InputError(f"{seconds} s is longer than this model's maximum of {model.max_seconds:g} s")
+    jobs = [(i, k) for i in range(len(texts)) for k in range(n)]
+    out: list[Motion] = []
+    for start in range(0, len(jobs), batch_size):
+        chunk = jobs[start: start + batch_size]
+        codes = generate_codes(model, [texts[i] for i, _ in chunk], [seed + k for _, k in chunk],
+                               backend=backend, tokens=tokens, greedy=greedy, temperature=temperature,
+                               keywords=None if keywords is None else [keywords[i] for i, _ in chunk],
+                               use_cache=use_cache, guidance=guidance)
+        for row, (i, k) in enumerate(chunk):
+            tl = int(codes.lengths[row])
+            res = None if codes.residual is None else codes.residual[row, :, :tl]
+            joints = decode_codes(model, codes.pose[row, :tl], res, backend)
+            decoder = ("como-tokenizer" if model.decoder_for(backend) is not model.tokenizer else
+                       "pgr2m-tokenizer" + (" (pose codes only)" if res is None else ""))
+            out.append(Motion.from_joints(
+                joints, fps=model.fps, text=texts[i], seed=seed + k, backend=backend, decoder=decoder,
+                model_hash=model.model_hash, tokens=tl, greedy=bool(greedy), temperature=float(temperature),
+                guidance=float(guidance),
+                requested_seconds=seconds, keywords=list(keywords[i]) if keywords is not None else None))
+    return out

@@ -1,0 +1,328 @@
+"""Pose moves: the instruction rules of editing, made on the body and read back as pose codes.
+
+Arms (up, down, elbow bend / straight, hands in / out / together / apart by two-bone IK), legs (crouch, stand
+up, one knee, foot up, feet apart / together) and trunk (lean forward, upright). A pose code alone is a weak
+lever: "raise the left arm" written as *left hand above the shoulder* leaves the 20-odd other categories that
+involve the left arm (elbow angle, hand distances, relative positions, segment orientations) saying the arm
+hangs, and the decoder, trained on consistent codes, barely moves it (the default model lifted the wrist 2 cm
+that way). A :class:`PoseMove` instead moves the body in a copy of the source joints, parses the moved joints,
+and takes the codes of **every category whose joints include a moved one** (:func:`moved_categories`), frame by
+frame. Everything else keeps the source's codes. Measured on the default model ("a person walks forward", seed
+0, frames 20:60): the left wrist rises 0.45 m on average instead of 0.02 m (tests/test_default_model.py);
+docs/editing.md has the vocabulary and how far each move carries through the decoder.
+
+Conventions: T2M joints (T, 22, 3), metres, Y up, the character's left at its +X when it faces +Z; moves keep
+the bone lengths of each frame. Angles in degrees. Shapes: T frames, C = 70 categories.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import numpy as np
+
+from pgr2m.errors import InputError
+from pgr2m.posecodes import CATEGORIES, parse
+from pgr2m.posecodes.tables import JOINTS27
+
+__all__ = ["PoseMove", "POSE_MOVES", "PAIR_MOVES", "move_joints", "moved_categories", "pose_move_bins"]
+
+_J = {n: i for i, n in enumerate(JOINTS27)}
+#: joints (27-joint indices) that a move of one arm displaces: elbow, wrist and the derived hand points
+_ARM = {side: {_J[f"{side}_elbow"], _J[f"{side}_wrist"], _J[f"{side}_middle2"], _J[f"{side}_hand"]}
+        for side in ("left", "right")}
+_FOREARM = {side: _ARM[side] - {_J[f"{side}_elbow"]} for side in ("left", "right")}
+
+# a raised arm leans this far out from vertical (clear of the head) and a hanging one (clear of the hip), both
+# under the parser's 10° "vertical" threshold for segment orientation, so the arm codes say "vertical"
+RAISED_OUTWARD_DEG = 8.0
+HANGING_OUTWARD_DEG = 6.0
+MIN_ELBOW_DEG = 10.0         # bending stops here (the parser's first angle bin)
+
+
+#: moves of both sides or the whole body at once (side "both")
+PAIR_MOVES = ("hands together", "hands apart", "feet apart", "feet together", "knees bend", "knees straight",
+              "lean forward", "upright")
+
+
+class PoseMove(NamedTuple):
+    """``kind`` ∈ :data:`POSE_MOVES` on ``side`` ("left" / "right"; the :data:`PAIR_MOVES` take "both");
+    ``degrees`` for the bends (positive = more bent, negative = opened up);
+    ``factor`` scales how far the hand moves ("more" = 2, "slightly" = 0.5)."""
+
+    kind: str
+    side: str
+    degrees: float = 0.0
+    factor: float = 1.0
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.maximum(n, 1e-9)
+
+
+def _outward(joints: np.ndarray, side: str) -> np.ndarray:
+    """(T, 3) horizontal unit vector from the body's centre towards its ``side``: along the shoulder line."""
+    lat = joints[:, 16] - joints[:, 17]                       # right → left shoulder
+    lat = lat * np.array([1.0, 0.0, 1.0])
+    return _unit(lat if side == "left" else -lat)
+
+
+def _chain(side: str) -> tuple[int, int, int]:
+    return (16, 18, 20) if side == "left" else (17, 19, 21)      # shoulder, elbow, wrist (T2M indices)
+
+
+def _straight_arm(joints: np.ndarray, side: str, direction: np.ndarray) -> np.ndarray:
+    s, e, w = _chain(side)
+    out = joints.copy()
+    upper = np.linalg.norm(joints[:, e] - joints[:, s], axis=-1, keepdims=True)
+    fore = np.linalg.norm(joints[:, w] - joints[:, e], axis=-1, keepdims=True)
+    out[:, e] = joints[:, s] + upper * direction
+    out[:, w] = out[:, e] + fore * direction
+    return out
+
+
+def _tilted(vertical: np.ndarray, outward: np.ndarray, degrees: float) -> np.ndarray:
+    a = np.radians(degrees)
+    return np.cos(a) * vertical + np.sin(a) * outward
+
+
+def _elbow_angle(joints: np.ndarray, side: str, degrees: float | None, delta: float = 0.0,
+                 chain: tuple[int, int, int] | None = None, carry: tuple[int, ...] = (),
+                 backwards: bool = False) -> np.ndarray:
+    """The forearm (or ``chain``'s lower segment) turned in the limb's own plane to the middle joint's angle
+    ``degrees`` (None: current − ``delta``); a straight limb bends forwards (``backwards``: a knee's shin)."""
+    s, e, w = chain or _chain(side)
+    out = joints.copy()
+    u = _unit(joints[:, s] - joints[:, e])                     # elbow → shoulder
+    f = joints[:, w] - joints[:, e]
+    fore = np.linalg.norm(f, axis=-1, keepdims=True)
+    f = _unit(f)
+    cos = np.clip((u * f).sum(-1), -1.0, 1.0)
+    p = f - cos[:, None] * u                                   # the forearm's part across the upper arm
+    # a straight arm has no plane of its own: bend it forwards (the body's facing direction)
+    forward = _forward(joints) * (-1.0 if backwards else 1.0)
+    forward = forward - (forward * u).sum(-1, keepdims=True) * u
+    p = np.where(np.linalg.norm(p, axis=-1, keepdims=True) > 1e-4, p, forward)
+    p = _unit(p)
+    target = np.degrees(np.arccos(cos)) - delta if degrees is None else np.full(cos.shape, degrees)
+    a = np.radians(np.clip(target, MIN_ELBOW_DEG, 180.0))[:, None]
+    out[:, w] = joints[:, e] + fore * (np.cos(a) * u + np.sin(a) * p)
+    for c in carry:
+        out[:, c] = joints[:, c] + (out[:, w] - joints[:, w])
+    return out
+
+
+def _forward(joints: np.ndarray) -> np.ndarray:
+    """(T, 3) the body's horizontal facing direction (the shoulder line's normal; left × up)."""
+    return np.cross(_outward(joints, "left"), np.array([0.0, 1.0, 0.0]))
+
+
+_LEGS = {"left": (1, 4, 7, 10), "right": (2, 5, 8, 11)}           # hip, knee, ankle, foot (T2M indices)
+_UPPER = (3, 6, 9, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21)           # spine1 and everything above it
+LIFT_FOOT_M = 0.25        # "lift the foot": the ankle rises this much (× factor)
+FEET_STEP_M = 0.15        # "feet apart": each foot moves out this much (× factor)
+LEAN_DEG = 25.0           # "lean forward": the upper body tilts this much (× factor)
+MIN_KNEE_DEG = 40.0       # a crouch stops here
+
+
+def _knee_deg(joints: np.ndarray, side: str) -> np.ndarray:
+    h, k, a, _ = _LEGS[side]
+    u, f = _unit(joints[:, h] - joints[:, k]), _unit(joints[:, a] - joints[:, k])
+    return np.degrees(np.arccos(np.clip((u * f).sum(-1), -1.0, 1.0)))
+
+
+def _crouch(joints: np.ndarray, target_deg) -> np.ndarray:
+    """Both knees to ``target_deg(current)`` by lowering (or raising) the pelvis and all above it, feet kept."""
+    drops, bones = [], {}
+    for side in ("left", "right"):
+        h, k, a, _ = _LEGS[side]
+        l1 = np.linalg.norm(joints[:, k] - joints[:, h], axis=-1)
+        l2 = np.linalg.norm(joints[:, a] - joints[:, k], axis=-1)
+        bones[side] = (l1, l2)
+        new = np.radians(np.clip(target_deg(_knee_deg(joints, side)), MIN_KNEE_DEG, 179.0))
+        reach = np.sqrt(l1 ** 2 + l2 ** 2 - 2 * l1 * l2 * np.cos(new))
+        drops.append(np.linalg.norm(joints[:, a] - joints[:, h], axis=-1) - reach)
+    out = joints.copy()
+    above = [0, 1, 2, *_UPPER]
+    out[:, above, 1] -= np.mean(drops, axis=0)[:, None]
+    for side in ("left", "right"):
+        h, k, a, foot = _LEGS[side]
+        out = _reach(out, side, joints[:, a], chain=(h, k, a), carry=(foot,), lengths=bones[side])
+    return out
+
+
+def _rotate_upper(joints: np.ndarray, axis: np.ndarray, degrees: np.ndarray) -> np.ndarray:
+    """The upper body (spine1 and above) turned about the pelvis by ``degrees`` (T,) around ``axis`` (T, 3)."""
+    out = joints.copy()
+    k = _unit(axis)[:, None]                                   # (T, 1, 3)
+    t = np.radians(degrees)[:, None, None]
+    v = joints[:, list(_UPPER)] - joints[:, :1]
+    rot = v * np.cos(t) + np.cross(k, v) * np.sin(t) + k * (k * v).sum(-1, keepdims=True) * (1 - np.cos(t))
+    out[:, list(_UPPER)] = joints[:, :1] + rot
+    return out
+
+
+def _reach(joints: np.ndarray, side: str, target: np.ndarray, chain: tuple[int, int, int] | None = None,
+           carry: tuple[int, ...] = (), lengths: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """Two-bone IK: the chain's end (default the ``side`` arm's wrist) to ``target`` (T, 3) — as near as the
+    limb reaches —, its root fixed, the middle joint in the plane of root, target and its current position
+    (which keeps the limb's bend direction). ``carry`` joints translate with the end (a foot with its ankle).
+    ``lengths`` (T,) × 2: the two bones, when ``joints`` has the root already moved."""
+    s, e, w = chain or _chain(side)
+    out = joints.copy()
+    l1, l2 = lengths or (np.linalg.norm(joints[:, e] - joints[:, s], axis=-1),
+                         np.linalg.norm(joints[:, w] - joints[:, e], axis=-1))
+    to = target - joints[:, s]
+    d = np.clip(np.linalg.norm(to, axis=-1), np.abs(l1 - l2) + 1e-3, l1 + l2 - 1e-3)
+    a = _unit(to)
+    x = (l1 ** 2 - l2 ** 2 + d ** 2) / (2 * d)                 # along a, from the shoulder to the elbow's foot
+    h = np.sqrt(np.maximum(l1 ** 2 - x ** 2, 0.0))
+    # the middle joint's side: where it is now; for a limb at full stretch, a knee forwards, an elbow down (or
+    # backwards when the arm itself points down)
+    across = lambda v: v - (v * a).sum(-1, keepdims=True) * a  # noqa: E731
+    forward = _forward(joints)
+    knee = chain is not None and e in (4, 5)
+    hints = [joints[:, e] - joints[:, s]] + ([forward] if knee else [np.broadcast_to([0.0, -1.0, 0.0], a.shape),
+                                                                     -forward])
+    pole = across(hints[-1])
+    for hint in reversed(hints[:-1]):
+        cand = across(hint)
+        pole = np.where(np.linalg.norm(cand, axis=-1, keepdims=True) > 1e-3, cand, pole)
+    b = _unit(pole)
+    out[:, e] = joints[:, s] + x[:, None] * a + h[:, None] * b
+    out[:, w] = joints[:, s] + d[:, None] * a
+    for c in carry:
+        out[:, c] = joints[:, c] + (out[:, w] - joints[:, w])
+    return out
+
+
+BODY_RADIUS_M = 0.20       # hands pulled "closer to the body" stop this far from the spine's vertical line
+HAND_MOVE_M = 0.25         # how far "together" / "apart" moves each hand (× factor)
+
+
+def _spine_axis(joints: np.ndarray) -> np.ndarray:
+    """(T, 3) points of the body's vertical axis: the mean of pelvis and neck, horizontally."""
+    return 0.5 * (joints[:, 0] + joints[:, 12])
+
+
+def _hands_radial(joints: np.ndarray, side: str, scale: float) -> np.ndarray:
+    """The wrist's horizontal offset from the spine's axis scaled by ``scale`` (height kept), by IK."""
+    w = _chain(side)[2]
+    axis = _spine_axis(joints)
+    off = (joints[:, w] - axis) * np.array([1.0, 0.0, 1.0])
+    r = np.linalg.norm(off, axis=-1, keepdims=True)
+    new_r = np.maximum(r * scale, BODY_RADIUS_M) if scale < 1 else r * scale
+    target = joints[:, w] + _unit(off) * (new_r - r)
+    return _reach(joints, side, target)
+
+
+def _hands_pair(joints: np.ndarray, together: bool, factor: float) -> np.ndarray:
+    """Both wrists moved along the line between them, towards (``together``) or away from its midpoint."""
+    lw, rw = joints[:, 20], joints[:, 21]
+    gap = np.linalg.norm(lw - rw, axis=-1, keepdims=True)
+    step = HAND_MOVE_M * factor
+    if together:
+        step = np.minimum(step, np.maximum(gap / 2 - 0.05, 0.0))  # stop with the hands 10 cm apart
+    d = _unit(lw - rw) * (-step if together else step)
+    out = _reach(joints, "left", lw + d)
+    return _reach(out, "right", rw - d)
+
+
+def _feet_pair(joints: np.ndarray, together: bool, factor: float) -> np.ndarray:
+    """Both ankles (feet carried) moved sideways: out by ``FEET_STEP_M`` × factor, or in to 0.1 m apart."""
+    lat = _outward(joints, "left")
+    gap = ((joints[:, 7] - joints[:, 8]) * lat).sum(-1, keepdims=True)
+    step = -np.maximum((gap - 0.1) / 2, 0.0) if together else np.full_like(gap, FEET_STEP_M * factor)
+    out = _reach(joints, "left", joints[:, 7] + step * lat, chain=(1, 4, 7), carry=(10,))
+    return _reach(out, "right", joints[:, 8] - step * lat, chain=(2, 5, 8), carry=(11,))
+
+
+def move_joints(joints: np.ndarray, move: PoseMove) -> np.ndarray:
+    """The joints (T, 22, 3) with ``move`` applied to every frame (a new array)."""
+    pair = move.kind in PAIR_MOVES
+    if move.side not in (("both",) if pair else ("left", "right")):
+        raise InputError(f"pose move {move.kind!r} needs side {'both' if pair else 'left or right'}; "
+                         f"got {move.side!r}")
+    joints = np.asarray(joints, dtype=np.float64)
+    if joints.ndim != 3 or joints.shape[1:] != (22, 3):
+        raise InputError(f"pose moves need T2M joints (T, 22, 3); got shape {joints.shape}")
+    if move.kind in ("hands together", "hands apart"):
+        return _hands_pair(joints, move.kind == "hands together", move.factor)
+    if move.kind in ("feet together", "feet apart"):
+        return _feet_pair(joints, move.kind == "feet together", move.factor)
+    if move.kind in ("knees bend", "knees straight"):
+        if move.kind == "knees straight":
+            return _crouch(joints, lambda deg: np.full_like(deg, 175.0))
+        return _crouch(joints, lambda deg: deg - move.degrees)
+    if move.kind in ("knee bend", "knee straight"):
+        h, k, a, foot = _LEGS[move.side]
+        return _elbow_angle(joints, move.side, 175.0 if move.kind == "knee straight" else None, move.degrees,
+                            chain=(h, k, a), carry=(foot,), backwards=True)
+    if move.kind == "foot up":
+        h, k, a, foot = _LEGS[move.side]
+        lift = LIFT_FOOT_M * move.factor
+        target = joints[:, a] + lift * np.array([0.0, 1.0, 0.0]) + 0.4 * lift * _forward(joints)
+        return _reach(joints, move.side, target, chain=(h, k, a), carry=(foot,))
+    if move.kind == "lean forward":
+        return _rotate_upper(joints, _outward(joints, "left"), np.full(joints.shape[0], LEAN_DEG * move.factor))
+    if move.kind == "upright":
+        v = _unit(joints[:, 12] - joints[:, 0])
+        axis = np.cross(v, np.array([0.0, 1.0, 0.0]))
+        tilt = np.degrees(np.arccos(np.clip(v[:, 1], -1.0, 1.0)))
+        return _rotate_upper(joints, np.where(np.linalg.norm(axis, axis=-1, keepdims=True) > 1e-6, axis,
+                                              _outward(joints, "left")), tilt)
+    if move.kind == "hands in":
+        return _hands_radial(joints, move.side, 1.0 - 0.5 * min(move.factor, 1.5))
+    if move.kind == "hands out":
+        return _hands_radial(joints, move.side, 1.0 + 0.6 * move.factor)
+    up = np.array([0.0, 1.0, 0.0])
+    out_dir = _outward(joints, move.side)
+    if move.kind == "arm up":
+        return _straight_arm(joints, move.side, _tilted(up, out_dir, RAISED_OUTWARD_DEG))
+    if move.kind == "arm down":
+        return _straight_arm(joints, move.side, _tilted(-up, out_dir, HANGING_OUTWARD_DEG))
+    if move.kind == "elbow straight":
+        return _elbow_angle(joints, move.side, 180.0)
+    if move.kind == "elbow bend":
+        return _elbow_angle(joints, move.side, None, move.degrees)
+    raise InputError(f"pose move {move.kind!r} is unknown; expected one of {list(POSE_MOVES)}")
+
+
+#: the moves and the joints each displaces, per side (27-joint indices)
+_BOTH = {"both": _ARM["left"] | _ARM["right"]}
+_SHIN = {"left": {7, 10}, "right": {8, 11}}                          # ankle, foot
+_LEG = {"left": {4, 7, 10}, "right": {5, 8, 11}}                     # knee, ankle, foot
+_FEET = {"both": _LEG["left"] | _LEG["right"]}
+_CROUCH = {"both": set(range(27)) - {7, 8, 10, 11}}                  # all but the planted feet
+_TRUNK = {"both": set(_UPPER) | {22, 23, 24, 25, 26}}                # and the derived hand points and torso
+POSE_MOVES: dict[str, dict[str, set[int]]] = {
+    "arm up": _ARM, "arm down": _ARM, "elbow straight": _FOREARM, "elbow bend": _FOREARM, "hands in": _ARM,
+    "hands out": _ARM, "hands together": _BOTH, "hands apart": _BOTH, "knee bend": _SHIN, "knee straight": _SHIN,
+    "knees bend": _CROUCH, "knees straight": _CROUCH, "foot up": _LEG, "feet apart": _FEET,
+    "feet together": _FEET, "lean forward": _TRUNK, "upright": _TRUNK}
+
+
+def moved_categories(moves: Sequence[PoseMove]) -> list[int]:
+    """Categories (ascending ids) whose joints include a joint that one of ``moves`` displaces."""
+    moved: set[int] = set()
+    for m in moves:
+        if m.kind not in POSE_MOVES:
+            raise InputError(f"pose move {m.kind!r} is unknown; expected one of {list(POSE_MOVES)}")
+        moved |= POSE_MOVES[m.kind][m.side]
+    return [c.index for c in CATEGORIES if moved & set(c.joints)]
+
+
+def pose_move_bins(joints: np.ndarray, moves: Sequence[PoseMove], convention: str,
+                   stride: int) -> tuple[np.ndarray, list[int]]:
+    """Apply ``moves`` in order to ``joints`` (T, 22, 3); parse every ``stride``-th frame of the result.
+
+    Returns the bins (⌈T / stride⌉, 70) int64 of the moved body and the categories the moves decide
+    (:func:`moved_categories`); the caller copies those categories, inside its span, into the motion's codes.
+    """
+    moved = np.asarray(joints, dtype=np.float64)
+    for m in moves:
+        moved = move_joints(moved, m)
+    bins = parse(moved.astype(np.float32), convention).bins[::stride]
+    return np.asarray(bins, dtype=np.int64), moved_categories(moves)

@@ -1,0 +1,281 @@
+"""Training and evaluating the tokenizer on a HumanML3D-layout dataset (paper Sec. IV-B; reference §2.8–2.9).
+
+* :data:`TRAIN_CONFIGS` — optimisation presets matching the model configs ``paper``, ``small``, ``tiny``;
+* :func:`train_tokenizer` — 64-frame windows with their pose codes at frames s, s+4, …, the generic loop of
+  :mod:`pgr2m.training.loop`, validation MPJPE (pose only and with all residual stages) every ``eval_every`` steps,
+  ``OUT/best`` selected on the full-stage validation MPJPE (the official run selects on FID, which needs the
+  T2M evaluator this project does not have);
+* :func:`evaluate_tokenizer` — whole clips (cropped to a multiple of 4 frames), decoded with 0…S stages:
+  MPJPE (mm) on recovered joints, per-stage perplexity (whole set and per clip), pose-codebook orthogonality;
+* :func:`load_tokenizer_run` — a trained tokenizer with what its users must match: the feature normalisation
+  and the pose-code convention it was trained with.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+import torch
+
+from pgr2m.errors import InputError
+from pgr2m.evaluation.metrics import (
+    MPJPEMeter,
+    PerplexityMeter,
+    PerplexityResult,
+    PoseOrthogonality,
+    pose_codebook_orthogonality,
+)
+from pgr2m.model.checkpoint import is_checkpoint, load_checkpoint
+from pgr2m.model.checkpoint import resolve_run as resolve_checkpoint_run
+from pgr2m.model.tokenizer import CHECKPOINT_KIND, Tokenizer, TokenizerConfig, tokenizer_config
+from pgr2m.training.loop import StepOutput, TrainConfig, TrainResult, train
+
+__all__ = ["TRAIN_CONFIGS", "WINDOW", "pose_code_parser", "tokenizer_step", "TokenizerEval",
+           "evaluate_tokenizer", "train_tokenizer", "format_eval_table", "resolve_run", "TokenizerRun", "load_tokenizer_run"]
+
+log = logging.getLogger(__name__)
+
+WINDOW = 64  # training window in frames (paper Sec. IV-B: 64 frames, downsampled ×4 → 16 tokens)
+
+#: optimisation presets. ``paper``: the released recipe (reference §2.8). ``small``: sized by
+#: bench/bench_tokenizer.py to about an hour on a 2-core CPU (PGR²M 1.3 steps/s on one busy core → 4,000
+#: steps ≈ 51 min; CoMo 2.8 steps/s); its LR 2e-4 and earlier decay suit the 75× shorter schedule.
+#: ``tiny``: tests.
+TRAIN_CONFIGS: dict[str, TrainConfig] = {
+    "paper": TrainConfig(),
+    "small": TrainConfig(steps=4000, batch_size=64, lr=2e-4, warmup_steps=200, milestones=(3200,), gamma=0.1,
+                         eval_every=500, log_every=25, checkpoint_every=500),
+    "tiny": TrainConfig(steps=20, batch_size=8, lr=1e-3, warmup_steps=2, milestones=(), eval_every=10,
+                        log_every=5, checkpoint_every=10),
+}
+#: validation clips per periodic evaluation (the final ``pgr2m eval tokenizer`` uses all)
+VAL_CLIPS = {"paper": 256, "small": 64, "tiny": 4}
+
+
+def pose_code_parser(convention: str = "body") -> Callable[[np.ndarray], np.ndarray]:
+    """joints (T, 22, 3) → per-frame multi-hot (T, 392) float32, via :func:`pgr2m.posecodes.parse`."""
+    from pgr2m.posecodes import parse
+
+    def codes(joints: np.ndarray) -> np.ndarray:
+        return parse(joints, convention=convention).multihot.numpy().astype(np.float32)
+
+    return codes
+
+
+def tokenizer_step(model: torch.nn.Module, batch, step: int) -> StepOutput:
+    """One training step's forward: batch = (motion (B, 64, F), pose (B, 16, P))."""
+    motion, pose = batch
+    out = model(motion, pose)
+    metrics = {"recon_loss": out.recon_loss, "rvq_loss": out.rvq_loss, "entropy_loss": out.entropy_loss,
+               "residual_dropped": float(out.residual_dropped)}
+    if out.perplexity.numel() and bool(torch.isfinite(out.perplexity).any()):
+        metrics["perplexity"] = float(out.perplexity.nanmean())
+    return StepOutput(out.loss, metrics)
+
+
+# ------------------------------------------------------------------------------------------- evaluation
+
+@dataclass(frozen=True)
+class TokenizerEval:
+    """``mpjpe_mm[s]``: MPJPE decoding with the first s residual stages (s = 0 … S; s = 0 is pose codes only);
+    ``recon_loss`` the training reconstruction loss with all stages; ``perplexity`` None for CoMo."""
+
+    backend: str
+    num_stages: int
+    clips: int
+    frames: int
+    mpjpe_mm: tuple[float, ...]
+    recon_loss: float
+    perplexity: PerplexityResult | None
+    orthogonality: PoseOrthogonality
+
+    @property
+    def mpjpe_full(self) -> float:
+        return self.mpjpe_mm[-1]
+
+    def as_dict(self) -> dict:
+        d = {"backend": self.backend, "num_stages": self.num_stages, "clips": self.clips, "frames": self.frames,
+             "mpjpe_mm": list(self.mpjpe_mm), "recon_loss": self.recon_loss,
+             "orthogonality_categories": self.orthogonality.categories,
+             "orthogonality_codes": self.orthogonality.codes}
+        if self.perplexity is not None:
+            d.update(perplexity_whole_set=self.perplexity.mean_whole_set,
+                     perplexity_per_clip=self.perplexity.mean_per_batch,
+                     perplexity_stages_whole_set=self.perplexity.whole_set.tolist(),
+                     perplexity_stages_per_clip=self.perplexity.per_batch.tolist())
+        return d
+
+
+@torch.no_grad()
+def evaluate_tokenizer(model: Tokenizer, dataset, pose_codes: Callable[[np.ndarray], np.ndarray],
+                       max_clips: int | None = None, all_stages: bool = True,
+                       cache: dict | None = None,
+                       normalisation: tuple[np.ndarray, np.ndarray] | None = None) -> TokenizerEval:
+    """Reconstruct every clip of ``dataset`` (a :class:`pgr2m.data.dataset.MotionDataset`) with GT pose codes.
+
+    ``all_stages`` False decodes only with 0 and S stages (faster, for periodic validation). ``cache`` (a dict
+    kept by the caller) memoises the parsed pose codes across calls. ``normalisation`` (mean, std) is the one the
+    tokenizer was trained with (:attr:`TokenizerRun.normalisation`); default: the dataset's.
+    """
+    from pgr2m.data.features import features_to_joints_torch
+
+    was_training = model.training
+    model.eval()
+    cfg = model.config
+    device = model.device
+    f = cfg.factor
+    mean, std = (torch.as_tensor(a, dtype=torch.float32, device=device)
+                 for a in (normalisation or (dataset.mean, dataset.std)))
+    stages = list(range(cfg.num_stages + 1)) if all_stages else sorted({0, cfg.num_stages})
+    meters = {s: MPJPEMeter() for s in stages}
+    ppl = PerplexityMeter(cfg.num_stages, cfg.codebook_size) if cfg.num_stages else None
+    names = [n for n in dataset.names if dataset.features(n).shape[0] >= f]
+    if max_clips is not None and len(names) > max_clips:
+        names = names[:: len(names) // max_clips][:max_clips]  # evenly spaced over the split, deterministic
+    if not names:
+        raise InputError(f"{dataset.root} ({dataset.split}): no clip with at least {f} frames to evaluate")
+    cache = {} if cache is None else cache
+    losses, frames = [], 0
+    try:
+        for name in names:
+            feats = dataset.features(name)
+            length = feats.shape[0] // f * f
+            if name not in cache:
+                cache[name] = torch.from_numpy(pose_codes(dataset.joints(name)))
+            codes = cache[name][:length:f].to(device)[None]  # (1, T′, P): frames 0, 4, 8, …
+            raw = torch.from_numpy(feats[:length]).to(device)[None]  # (1, T, F) un-normalised
+            motion = (raw - mean) / std
+            tok = model.encode(motion, codes)
+            latents = torch.cat([model.latent(codes, tok.residual_indices, s) for s in stages])  # (len(s), T′, D)
+            recon = model.decoder(latents)  # (len(stages), T, F) normalised
+            losses.append(float(model.reconstruction_loss(recon[-1:], motion)))
+            gt = features_to_joints_torch(raw.double(), cfg.num_joints)
+            pred = features_to_joints_torch((recon * std + mean).double(), cfg.num_joints)
+            for k, s in enumerate(stages):
+                meters[s].update(pred[k : k + 1], gt)
+            if ppl is not None:
+                ppl.update(tok.residual_indices)
+            frames += length
+    finally:
+        model.train(was_training)
+    return TokenizerEval(cfg.backend, cfg.num_stages, len(names), frames,
+                         tuple(meters[s].value for s in stages), float(np.mean(losses)),
+                         ppl.result() if ppl is not None else None,
+                         pose_codebook_orthogonality(model.pose_encoder.codebook.weight))
+
+
+def format_eval_table(results: Sequence[tuple[str, TokenizerEval]]) -> str:
+    """A plain-text table: one row per (model, stages) with MPJPE, then perplexity and orthogonality."""
+    lines = [f"{'model':<24} {'stages':>6} {'MPJPE mm':>9} {'ppl(set)':>9} {'ppl(clip)':>9} "
+             f"{'orth70':>8} {'orth392':>8}"]
+    for name, ev in results:
+        for s, err in enumerate(ev.mpjpe_mm):
+            stages = s if len(ev.mpjpe_mm) == ev.num_stages + 1 else (0 if s == 0 else ev.num_stages)
+            last = s == len(ev.mpjpe_mm) - 1
+            p_set = f"{ev.perplexity.mean_whole_set:9.1f}" if (ev.perplexity and last) else f"{'':>9}"
+            p_clip = f"{ev.perplexity.mean_per_batch:9.1f}" if (ev.perplexity and last) else f"{'':>9}"
+            orth = (f"{ev.orthogonality.categories:8.4f} {ev.orthogonality.codes:8.4f}" if last
+                    else f"{'':>8} {'':>8}")
+            label = name if s == 0 else ""
+            lines.append(f"{label:<24} {stages:>6} {err:9.1f} {p_set} {p_clip} {orth}")
+        if ev.perplexity is not None:
+            per = " ".join(f"{v:.1f}" for v in ev.perplexity.whole_set.tolist())
+            lines.append(f"{'':<24} per-stage perplexity (whole set): {per}")
+    lines.append(f"clips: {results[0][1].clips}, frames: {results[0][1].frames}" if results else "no results")
+    return "\n".join(lines)
+
+
+# -------------------------------------------------------------------------------------------- training
+
+class TokenizerRun(NamedTuple):
+    """A trained tokenizer and the conventions it was trained with (from :func:`load_tokenizer_run`)."""
+
+    folder: Path                                              # the checkpoint folder (or official bundle)
+    tokenizer: Tokenizer                                      # in eval mode
+    normalisation: tuple[np.ndarray, np.ndarray] | None       # feature mean, std (F,) each; None: not recorded
+    pose_convention: str                                      # pose parser: "body" (ours) or "official"
+
+
+def load_tokenizer_run(run: str | os.PathLike, map_location: str | torch.device = "cpu") -> TokenizerRun:
+    """A run folder (its ``best``, else ``last``), a checkpoint folder or an official bundle, read once.
+
+    An official bundle records no normalisation (its users bring the dataset's) and uses the ``official``
+    pose-code convention; a pgr2m checkpoint records both (``body`` if older runs did not say).
+    """
+    folder = resolve_run(run)
+    if not is_checkpoint(folder):
+        return TokenizerRun(folder, Tokenizer.from_checkpoint(folder, map_location), None, "official")
+    ck = load_checkpoint(folder, kind=CHECKPOINT_KIND, map_location=map_location)
+    norm = None
+    if "feature_mean" in ck.extra and "feature_std" in ck.extra:
+        norm = (np.asarray(ck.extra["feature_mean"], np.float32), np.asarray(ck.extra["feature_std"], np.float32))
+    return TokenizerRun(folder, Tokenizer.from_loaded(ck, map_location), norm,
+                        str(ck.extra.get("pose_convention", "body")))
+
+
+def resolve_run(run: str | os.PathLike) -> Path:
+    """:func:`pgr2m.model.checkpoint.resolve_run` (a checkpoint, or a run's best/last), or an official bundle folder."""
+    run = Path(run)
+    if (run / "net_best_fid.pth").is_file() and not is_checkpoint(run):
+        return run
+    try:
+        return resolve_checkpoint_run(run)
+    except InputError:
+        raise InputError(f"{run}: no tokenizer checkpoint here (expected RUN/best, RUN/last, a checkpoint folder "
+                         "or an official bundle with net_best_fid.pth)") from None
+
+
+def train_tokenizer(data: str | os.PathLike, out: str | os.PathLike, config: str = "small",
+                    backend: str = "pgr2m", steps: int | None = None, seed: int | None = None,
+                    resume: bool = False, batch_size: int | None = None, eval_every: int | None = None,
+                    progress: bool = True, model_config: TokenizerConfig | None = None,
+                    train_config: TrainConfig | None = None) -> TrainResult:
+    """Train a ``backend`` tokenizer of the named ``config`` on ``data``'s train split; validate on val."""
+    from pgr2m.data.dataset import MotionDataset, TokenizerWindows
+
+    if config not in TRAIN_CONFIGS:
+        raise InputError(f"tokenizer config {config!r} is unknown; expected one of {sorted(TRAIN_CONFIGS)}")
+    mcfg = model_config or tokenizer_config(config, backend)
+    tcfg = train_config or TRAIN_CONFIGS[config]
+    changes = {k: v for k, v in (("steps", steps), ("seed", seed), ("batch_size", batch_size),
+                                 ("eval_every", eval_every)) if v is not None}
+    tcfg = replace(tcfg, **changes)
+    if steps is not None and train_config is None:
+        # keep the LR decay at the same fraction of the run as the preset
+        base = TRAIN_CONFIGS[config]
+        frac = [m / base.steps for m in base.milestones]
+        tcfg = replace(tcfg, milestones=tuple(max(1, round(fr * steps)) for fr in frac),
+                       warmup_steps=min(base.warmup_steps, max(1, steps // 10)),
+                       checkpoint_every=min(base.checkpoint_every, steps))
+    train_set = MotionDataset(data, "train", feature_dim=mcfg.feature_dim)
+    val_set = MotionDataset(data, "val", feature_dim=mcfg.feature_dim)
+    parser = pose_code_parser()
+    windows = TokenizerWindows(train_set, pose_codes=parser, window=WINDOW, unit=mcfg.factor, seed=None)
+    torch.manual_seed(tcfg.seed)
+    model = Tokenizer(mcfg)
+    val_cache: dict = {}
+    val_clips = VAL_CLIPS[config]
+
+    def validate(m: Tokenizer, step: int) -> dict[str, float]:
+        ev = evaluate_tokenizer(m, val_set, parser, max_clips=val_clips, all_stages=False, cache=val_cache)
+        res = {"val_recon_loss": ev.recon_loss, "val_mpjpe_mm": ev.mpjpe_full, "val_mpjpe_pose_only_mm":
+               ev.mpjpe_mm[0], "val_orthogonality": ev.orthogonality.categories}
+        if ev.perplexity is not None:
+            res["val_perplexity"] = ev.perplexity.mean_whole_set
+        return res
+
+    extra = {"backend": backend, "config_name": config, "data": str(Path(data).resolve()),
+             "normalisation": train_set.normalisation, "feature_mean": train_set.mean.tolist(),
+             "feature_std": train_set.std.tolist(), "pose_convention": "body", "window": WINDOW,
+             "train_clips": len(windows), "val_clips": len(val_set)}
+    log.info("training a %s %s tokenizer (%d parameters) on %d windows", config, backend,
+             model.num_parameters(), len(windows))
+    return train(model=model, dataset=windows, step_fn=tokenizer_step, config=tcfg, out=out,
+                 kind=CHECKPOINT_KIND, model_config=mcfg, validate=validate, select="val_mpjpe_mm",
+                 resume=resume, extra=extra, progress=progress)

@@ -51,6 +51,8 @@ _LAZY = {
     "load_motion": "pgr2m.data.motion_io",
     "joints_to_features": "pgr2m.data.features",
     "features_to_joints": "pgr2m.data.features",
+    "generate": "pgr2m.pipeline.generate",
+    "TextToMotionModel": "pgr2m.pipeline.generate",
 }
 
 __all__ = ["__version__", *_LAZY]

@@ -42,3 +42,14 @@ def test_raise_the_left_arm_raises_it():
     rise = res.motion.positions[20:60, 20, 1] - res.reconstruction.positions[20:60, 20, 1]
     assert rise.mean() > 0.15, rise.mean()                                         # measured: 0.45 m
     assert abs(res.motion.positions[20:60, 21, 1] - res.reconstruction.positions[20:60, 21, 1]).mean() < 0.1
+
+
+def test_library_takes_the_default_model_by_name():
+    """``model="default"`` (and leaving it out) names the built-in model, as on the command line."""
+    import pgr2m
+    from pgr2m.pipeline.generate import TextToMotionModel
+
+    assert TextToMotionModel.load("default").model_hash == TextToMotionModel.load(None).model_hash
+    a = pgr2m.generate("a person walks forward", model="default", seconds=0.4, seed=1)[0]
+    b = pgr2m.generate("a person walks forward", seconds=0.4, seed=1)[0]
+    assert a.positions.shape == (8, 22, 3) and np.array_equal(a.positions, b.positions)

@@ -23,6 +23,7 @@ Shapes: T frames, T′ (Tl) pose-code frames, S stages, C = 70 categories, P = 3
 from __future__ import annotations
 
 import logging
+import os
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -253,10 +254,13 @@ def _changes(changes: Sequence[str | Change | tuple[int, int]]) -> list[Change]:
 
 
 @torch.no_grad()
-def edit(source: Motion | SourceCodes, model: TextToMotionModel, *, frames: tuple[int, int] | None = None,
+def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathLike | None = "default", *, frames: tuple[int, int] | None = None,
          changes: Sequence[str | Change | tuple[int, int]] = (), instruction: str | None = None,
          text: str | None = None, residual: str = "refine", seed: int = 0, greedy: bool = True) -> EditResult:
-    """Edit ``source`` over ``frames`` = (start, stop) motion frames (half-open; None = the whole motion)."""
+    """Edit ``source`` over ``frames`` = (start, stop) motion frames (half-open; None = the whole motion).
+    ``model``: a loaded model, a path, or ``"default"`` (the built-in model)."""
+    if not isinstance(model, TextToMotionModel):
+        model = TextToMotionModel.load(model)
     if residual not in RESIDUAL_MODES:
         raise InputError(f"residual mode {residual!r} is unknown; expected one of {list(RESIDUAL_MODES)}")
     codes = source if isinstance(source, SourceCodes) else tokenize_motion(source, model)

@@ -36,6 +36,7 @@ from pgr2m.model.refine_transformer import RefineTransformer, RefineTransformerC
 from pgr2m.model.text_encoder import ConditionPrefix, TextEncoder, condition_prefix, text_encoder_from_spec
 from pgr2m.model.tokenizer import Tokenizer
 from pgr2m.motion import Motion
+from pgr2m.pipeline.bundle import resolve_model_arg
 from pgr2m.posecodes import MODEL_STRIDE
 
 __all__ = ["TextToMotionModel", "GeneratedCodes", "generate", "generate_codes", "resolve_run", "BACKENDS",
@@ -118,10 +119,12 @@ class TextToMotionModel:
                                 use_tokens=not config.use_keywords)
 
     @classmethod
-    def load(cls, path: str | os.PathLike, map_location: str = "cpu") -> TextToMotionModel:
+    def load(cls, path: str | os.PathLike | None = "default", map_location: str = "cpu") -> TextToMotionModel:
         """Read a ``train refine`` run (tokenizer + base + refine), a ``train base`` run (no refine), or a model
         bundle: a folder with ``model.json`` naming its parts relative to itself, ``{"refine": "refine",
-        "como_tokenizer": "tokenizer-como"}`` (``como_tokenizer`` optional)."""
+        "como_tokenizer": "tokenizer-como"}`` (``como_tokenizer`` optional). ``"default"`` (or ``None``) is the
+        built-in model, as on the command line (:func:`pgr2m.pipeline.bundle.resolve_model_arg`)."""
+        path = resolve_model_arg(path)
         bundle = Path(path) / "model.json"
         if bundle.exists():
             import json
@@ -239,14 +242,15 @@ def decode_codes(model: TextToMotionModel, pose: torch.Tensor, residual: torch.T
     return rigid_bones(features_to_joints(feats))
 
 
-def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.PathLike, *,
+def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.PathLike | None = "default", *,
              backend: str = "pgr2m", seconds: float | None = None, seed: int = 0, n: int = 1,
              greedy: bool = False, temperature: float = 1.0,
              keywords: Sequence[Sequence[str]] | None = None, use_cache: bool = True,
              batch_size: int = 32, guidance: float = 1.0) -> list[Motion]:
     """Generate ``n`` motions per text (text-major order). ``seconds`` fixes the length (rounded to whole
     0.2 s pose-code frames); otherwise END decides. Sampling is per-category softmax at ``temperature``
-    (the reference's test setting) unless ``greedy``; ``guidance`` see :func:`generate_codes`."""
+    (the reference's test setting) unless ``greedy``; ``guidance`` see :func:`generate_codes`. ``model`` is a
+    loaded model, a path, or ``"default"`` (the built-in model, also when left out)."""
     if isinstance(texts, str):
         texts = [texts]
     texts = [t.strip() for t in texts]

@@ -83,7 +83,7 @@ def test_generate_cli_writes_motions_with_metadata(runs, tmp_path):
     out = tmp_path / "out"
     assert main(["generate", "a person walks forward", "--prompts", str(prompts), "--model", str(runs["refine"]),
                  "--seconds", "1.2", "--n", "2", "--seed", "4", "--out", str(out), "--quiet"]) == 0
-    manifest = json.loads((out / "generate.json").read_text())["motions"]
+    manifest = json.loads((out / "generate.json").read_text())["runs"][0]["motions"]
     assert len(manifest) == 6
     first = Motion.load(out / manifest[0]["file"])
     assert first.positions.shape == (24, 22, 3)
@@ -91,6 +91,42 @@ def test_generate_cli_writes_motions_with_metadata(runs, tmp_path):
     assert first.metadata["backend"] == "pgr2m" and first.metadata["model_hash"] == manifest[0]["model_hash"]
     again = generate("a person walks forward", TextToMotionModel.load(runs["refine"]), seconds=1.2, seed=4)[0]
     assert np.array_equal(again.positions, first.positions)
+
+
+def test_generate_into_a_used_folder_appends_or_overwrites(runs, tmp_path, capsys):
+    """A second run never replaces the first silently: numbers continue and the log keeps both runs;
+    --overwrite replaces the earlier outputs on purpose."""
+    out = tmp_path / "out"
+    model = ["--model", str(runs["refine"]), "--out", str(out), "--quiet"]
+    assert main(["generate", "a person walks forward", "--seconds", "0.4", *model]) == 0
+    first = sorted(p.name for p in out.glob("*.npz"))
+    first_bytes = (out / first[0]).read_bytes()
+    assert main(["generate", "a person walks forward", "a person squats down", "--seconds", "1.2", *model]) == 0
+    names = sorted(p.name for p in out.glob("*.npz"))
+    assert names == ["000_a_person_walks_forward_s0.npz", "001_a_person_walks_forward_s0.npz",
+                     "002_a_person_squats_down_s0.npz"]
+    assert (out / first[0]).read_bytes() == first_bytes                          # the 8-frame motion is kept
+    log = json.loads((out / "generate.json").read_text())["runs"]
+    assert [len(r["motions"]) for r in log] == [1, 2] and log[1]["options"]["seconds"] == 1.2
+    assert [r["frames"] for r in log[0]["motions"] + log[1]["motions"]] == [8, 24, 24]
+    assert main(["generate", "a person waves the right hand", "--seconds", "0.4", "--overwrite", *model]) == 0
+    assert "removed 3 earlier output(s)" in capsys.readouterr().out
+    assert sorted(p.name for p in out.glob("*.npz")) == ["000_a_person_waves_the_right_hand_s0.npz"]
+    assert len(json.loads((out / "generate.json").read_text())["runs"]) == 1
+
+
+def test_run_log_reads_the_old_one_run_form_and_refuses_taken_names(tmp_path):
+    from pgr2m.cli.run_log import RunLog
+
+    (tmp_path / "generate.json").write_text(json.dumps({"motions": [{"file": "000_a_s0.npz"}]}))
+    (tmp_path / "000_a_s0.npz").write_bytes(b"x")
+    (tmp_path / "007_b_s0.npz").write_bytes(b"y")                    # not in the log, still numbered
+    log = RunLog.open(tmp_path, {})
+    assert log.first_index == 8 and log.runs == [{"run": 0, "motions": [{"file": "000_a_s0.npz"}]}]
+    with pytest.raises(InputError, match="refusing to replace"):
+        log.claim("007_b_s0.npz")
+    log.save()
+    assert len(json.loads((tmp_path / "generate.json").read_text())["runs"]) == 2
 
 
 def test_generate_cli_errors_are_one_line(runs, tmp_path, capsys):

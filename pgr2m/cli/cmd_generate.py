@@ -3,19 +3,19 @@
     pgr2m generate "a person waves the right hand" --model RUN [--backend pgr2m|como] [--seconds 4]
                    [--seed 0] [--n 3] [--prompts prompts.txt] --out DIR
 
-Writes ``DIR/<prompt#>_<slug>_s<seed>.npz`` per motion and ``DIR/generate.json`` (one record per file:
-text, seed, backend, model hash, frames). Every output is written atomically.
+Writes ``DIR/<number>_<slug>_s<seed>.npz`` per motion and ``DIR/generate.json`` (one record per run, each with
+one record per file: text, seed, backend, model hash, frames). A folder that already holds outputs is appended
+to (numbers continue after the highest, the log keeps every run); ``--overwrite`` replaces its earlier outputs
+instead (:mod:`pgr2m.cli.run_log`). Every output is written atomically.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import re
 from pathlib import Path
 
 from pgr2m.errors import InputError
-from pgr2m.files import write_text_atomic
 
 
 def _prompts(args: argparse.Namespace) -> list[str]:
@@ -31,6 +31,9 @@ def _prompts(args: argparse.Namespace) -> list[str]:
     return texts
 
 
+_LOGGED = ("model", "backend", "seconds", "seed", "n", "greedy", "temperature", "guidance")
+
+
 def _slug(text: str) -> str:
     return re.sub(r"[^a-z0-9]+", "_", text.lower()).strip("_")[:40] or "motion"
 
@@ -38,26 +41,28 @@ def _slug(text: str) -> str:
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from pgr2m.cli.run_log import RunLog
     from pgr2m.pipeline.bundle import resolve_model_arg
     from pgr2m.pipeline.generate import TextToMotionModel, generate
 
     texts = _prompts(args)
     model = TextToMotionModel.load(resolve_model_arg(args.model))
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    records = []
+    log = RunLog.open(args.out, {k: getattr(args, k) for k in _LOGGED}, overwrite=args.overwrite)
+    out, records = log.folder, log.run["motions"]
     bar = tqdm(total=len(texts) * args.n, desc="generate", unit="motion", disable=args.quiet or len(texts) < 2)
     for i, text in enumerate(texts):
         motions = generate(text, model, backend=args.backend, seconds=args.seconds, seed=args.seed, n=args.n,
                            greedy=args.greedy, temperature=args.temperature, guidance=args.guidance)
         for m in motions:
-            name = f"{i:03d}_{_slug(text)}_s{m.metadata['seed']}.npz"
-            m.save(out / name)
+            name = f"{log.first_index + i:03d}_{_slug(text)}_s{m.metadata['seed']}.npz"
+            m.save(log.claim(name))
             records.append({"file": name, "frames": int(m.positions.shape[0]), "fps": m.fps,
                             **{k: m.metadata[k] for k in ("text", "seed", "backend", "model_hash", "tokens")}})
             bar.update(1)
     bar.close()
-    write_text_atomic(out / "generate.json", json.dumps({"motions": records}, indent=1) + "\n")
+    log.save()
+    if log.replaced:
+        print(f"--overwrite: removed {len(log.replaced)} earlier output(s) of {out}")
     for r in records:
         print(f"{out / r['file']}  {r['frames']} frames  seed {r['seed']}  {r['text']!r}")
     return 0
@@ -78,5 +83,8 @@ def register(cli) -> None:
     p.add_argument("--temperature", type=float, default=1.0, help="sampling temperature (default 1)")
     p.add_argument("--guidance", type=float, default=1.0,
                    help="classifier-free guidance scale of the base Transformer (default 1: none; needs a base trained with --cond-drop)")
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--out", required=True,
+                   help="output folder; one that holds earlier outputs is appended to (see --overwrite)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the folder's earlier outputs (those its generate.json lists) instead of appending")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

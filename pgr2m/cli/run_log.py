@@ -1,0 +1,100 @@
+"""An output folder that keeps every run: numbered files continue, and a JSON log lists each run.
+
+``pgr2m generate`` (and any command that writes ``NNN_<name>.<ext>`` files into a folder a user may reuse) opens
+its ``--out`` through :class:`RunLog`:
+
+* a folder that already holds outputs is **appended to**: new files are numbered after the highest number
+  present, and the log (``generate.json``) gains one run record ``{"started", "options", "motions": [...]}``
+  while keeping every earlier one (a log in the old one-run form ``{"motions": [...]}`` becomes the first run);
+* ``overwrite=True`` replaces the earlier outputs: the files the old log lists are removed, numbering starts
+  at 000 and the log holds this run only.
+
+Nothing is replaced silently: a new file never takes the name of an existing one (:meth:`RunLog.claim` refuses).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pgr2m.errors import InputError
+from pgr2m.files import write_text_atomic
+
+__all__ = ["RunLog"]
+
+_NUMBERED = re.compile(r"^(\d{3,})_")
+
+
+def _numbers(folder: Path) -> list[int]:
+    return [int(m.group(1)) for p in folder.iterdir() if p.is_file() and (m := _NUMBERED.match(p.name))]
+
+
+@dataclass
+class RunLog:
+    """The log of an output folder; ``run`` is this run's record (append file records to ``run["motions"]``)."""
+
+    folder: Path
+    log_name: str
+    first_index: int
+    runs: list[dict[str, Any]] = field(default_factory=list)
+    run: dict[str, Any] = field(default_factory=dict)
+    replaced: list[str] = field(default_factory=list)
+
+    @classmethod
+    def open(cls, folder: str | Path, options: dict[str, Any], *, log_name: str = "generate.json",
+             overwrite: bool = False) -> RunLog:
+        folder = Path(folder)
+        if folder.exists() and not folder.is_dir():
+            raise InputError(f"{folder}: --out must be a folder; a file of that name exists")
+        folder.mkdir(parents=True, exist_ok=True)
+        try:
+            runs = _read_runs(folder / log_name)
+        except InputError:
+            if not overwrite:
+                raise
+            runs = []
+        replaced: list[str] = []
+        if overwrite:
+            for run in runs:
+                for rec in run.get("motions", []):
+                    p = folder / str(rec.get("file", ""))
+                    if rec.get("file") and p.is_file() and p.parent == folder:
+                        p.unlink()
+                        replaced.append(p.name)
+            runs = []
+        numbers = _numbers(folder)
+        first = max(numbers) + 1 if numbers else 0
+        started = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+        run = {"run": len(runs), "started": started, "options": options, "motions": []}
+        return cls(folder, log_name, first, runs, run, replaced)
+
+    def claim(self, name: str) -> Path:
+        """The path for a new output ``name``; refuses a name that is already taken."""
+        path = self.folder / name
+        if path.exists():
+            raise InputError(f"{path} already exists; refusing to replace it (use --overwrite to replace the "
+                             "folder's earlier outputs)")
+        return path
+
+    def save(self) -> Path:
+        """Write the log (atomically): every earlier run plus this one as it stands."""
+        return write_text_atomic(self.folder / self.log_name,
+                                 json.dumps({"runs": [*self.runs, self.run]}, indent=1) + "\n")
+
+
+def _read_runs(path: Path) -> list[dict[str, Any]]:
+    if not path.exists():
+        return []
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path}: not a readable run log ({exc}); move it away or use --overwrite") from None
+    if isinstance(data, dict) and isinstance(data.get("runs"), list):
+        return list(data["runs"])
+    if isinstance(data, dict) and isinstance(data.get("motions"), list):     # the old one-run form
+        return [{"run": 0, "motions": data["motions"]}]
+    raise InputError(f"{path}: expected {{\"runs\": [...]}}; move it away or use --overwrite")

@@ -1,10 +1,10 @@
-"""Motion exporters: USD (UsdSkel), BVH, glTF/GLB. Installed as ``pgr2m.exporters``.
+"""Motion exporters: USD (UsdSkel), BVH, glTF/GLB, FBX (through Blender). Installed as ``pgr2m.exporters``.
 
 Contents
 --------
 * :func:`export` — ``export(motion, path, target=None, **options) -> Path``: write a Motion to ``path``, the
-  format chosen by the extension (``.bvh``, ``.usda``, ``.usdc``, ``.usd``, ``.usdz``, ``.glb``, ``.gltf``),
-  atomically.
+  format chosen by the extension (``.bvh``, ``.usda``, ``.usdc``, ``.usd``, ``.usdz``, ``.glb``, ``.gltf``,
+  ``.fbx``), atomically. FBX needs Blender's ``bpy`` in its own environment (:mod:`.fbx`, the ``fbx`` extra).
 * :func:`to_bvh` (→ str), :func:`to_usd_stage` (→ an in-memory ``pxr.Usd.Stage``), :func:`to_glb` (→ bytes),
   :func:`to_gltf` (→ JSON text with the buffer embedded): the data, without touching the file system.
 * :func:`prepare` — the :class:`~.rig.Rig` (IK'd skeleton + animation in output units) an export would write.
@@ -12,7 +12,7 @@ Contents
   omniverse, houdini); ``ik`` — rotations from positions (``solve_ik``); ``rig`` — IK + root mode + resampling
   + units/axes (``build_rig``); ``mannequin`` — the procedural body: ``mannequin_mesh(rest_positions, parents,
   segments=12) -> Mesh`` and ``skin(mesh, rest, world_positions, world_rotations)`` (also for the renderer);
-  ``bvh_writer``, ``usd``, ``gltf`` — the writers (``gltf`` also has ``read_gltf_positions``, a small reader).
+  ``bvh_writer``, ``usd``, ``gltf``, ``fbx`` — the writers (``gltf`` also has ``read_gltf_positions``, a small reader).
 
 Options (keyword arguments, all optional; a target preset fills the ones not given): ``up_axis`` "Y"|"Z",
 ``units`` "m"|"cm", ``fps`` (a rate such as 24/30/60; "native" keeps the motion's even under a preset; not
@@ -62,6 +62,7 @@ FORMATS: dict[str, str] = {
     ".usdz": "usdz",
     ".glb": "glb",
     ".gltf": "gltf",
+    ".fbx": "fbx",  # through Blender's FBX exporter (optional: pgr2m[fbx], see exporters/fbx.py)
 }
 
 
@@ -169,6 +170,11 @@ def export(motion: Motion, path: str | os.PathLike, target: str | None = None, *
         text = to_gltf(motion, **_as_kwargs(opts))
         with atomic_path(path) as tmp:
             tmp.write_text(text, encoding="utf-8")
+    elif fmt == "fbx":
+        from pgr2m.exporters.fbx import write_fbx
+
+        # Blender imports the rig's GLB (metres, Y up) and its FBX exporter converts to the options' axes/units
+        write_fbx(build_rig(motion, replace(opts, up_axis="Y", units="m")), opts, path)
     else:
         from pgr2m.exporters.usd import save_stage
 

@@ -96,8 +96,8 @@ def test_ground_root_falls_back_to_hips(tmp_path, caplog):
 
 def test_export_errors(tmp_path):
     m = CASES["walk"]
-    with pytest.raises(InputError, match=r"unknown export format '\.fbx'.*\.bvh.*\.usda.*\.glb"):
-        export(m, tmp_path / "x.fbx")
+    with pytest.raises(InputError, match=r"unknown export format '\.obj'.*\.bvh.*\.usda.*\.glb"):
+        export(m, tmp_path / "x.obj")
     with pytest.raises(InputError, match="too short"):
         export(m.frames(0, 1), tmp_path / "x.bvh")
     with pytest.raises(InputError, match="Motion"):

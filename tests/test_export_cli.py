@@ -68,7 +68,7 @@ def test_joints_npy_input_and_options(tmp_path):
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["x.fbx"], "unknown export format '.fbx'"),
+        (["x.obj"], "unknown export format '.obj'"),
         (["x.bvh", "--fps", "fast"], "expected 'native' or a frame rate"),
         (["x.bvh", "--target", "max"], "invalid choice"),
         (["x.bvh", "--rotation-order", "XXZ"], "rotation_order must be one of"),

@@ -6,7 +6,7 @@ Outside the default test suite (it downloads Blender as the PyPI wheel ``bpy==5.
 which needs ``numpy<2`` and so lives in its own virtual environment, created on first use).
 
 Steps:
-1. export a procedural walk (turning) as .bvh, .glb, .usda and .usdc with the project's exporters, and write the
+1. export a procedural walk (turning) as .bvh, .glb, .usda, .usdc, .usdz and .fbx with the project's exporters, and write the
    positions each file should produce (the rig's forward kinematics, converted to Blender's Z-up world in metres);
 2. in the Blender venv, for each file: a factory-empty scene at the rig's fps, the format's importer, then at
    several frames the world position of every bone's head (``armature.matrix_world @ pose_bone.head``);
@@ -31,7 +31,7 @@ import numpy as np
 
 BPY = "bpy==5.0.1"
 DEFAULT_VENV = Path.home() / ".cache" / "pgr2m" / "blender-venv"
-FORMATS = (".bvh", ".glb", ".usda", ".usdc", ".usdz")
+FORMATS = (".bvh", ".glb", ".usda", ".usdc", ".usdz", ".fbx")
 TOLERANCE_MM = 1.0
 
 # Runs inside the Blender venv: imports one file per format and prints bone-head world positions as JSON.
@@ -55,6 +55,9 @@ INNER = textwrap.dedent(
                                     axis_forward="Y" if z_up else "-Z", axis_up="Z" if z_up else "Y")
         elif kind in (".glb", ".gltf"):
             bpy.ops.import_scene.gltf(filepath=path)
+        elif kind == ".fbx":
+            bpy.ops.import_scene.fbx(filepath=path, use_anim=True, ignore_leaf_bones=False,
+                                     automatic_bone_orientation=False)
         else:
             bpy.ops.wm.usd_import(filepath=path)
         arms = [o for o in scene.objects if o.type == "ARMATURE"]

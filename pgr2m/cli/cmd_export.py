@@ -1,6 +1,6 @@
-"""``pgr2m export``: write a motion as USD, BVH or glTF for an animation tool.
+"""``pgr2m export``: write a motion as USD, BVH, glTF or FBX for an animation tool.
 
-    pgr2m export MOTION OUT.{usda,usdc,usd,usdz,bvh,glb,gltf} [OUT2 …] [--target blender|maya|unreal|unity|
+    pgr2m export MOTION OUT.{usda,usdc,usd,usdz,bvh,glb,gltf,fbx} [OUT2 …] [--target blender|maya|unreal|unity|
                  omniverse|houdini] [--up-axis Y|Z] [--units m|cm] [--fps native|24|30|60] [--naming smpl|humanik|
                  mixamo] [--root-motion hips|in_place|ground] [--rotation-order ZXY] [--rest-frame]
                  [--no-mannequin] [--segments 12]
@@ -57,7 +57,7 @@ def register(cli) -> None:
 
     p = cli.command("export", run)
     p.add_argument("motion", help="input motion (.npz Motion, features/joints .npy, .bvh)")
-    p.add_argument("out", nargs="+", help="output file(s): .usda .usdc .usd .usdz .bvh .glb .gltf")
+    p.add_argument("out", nargs="+", help="output file(s): .usda .usdc .usd .usdz .bvh .glb .gltf .fbx (FBX: Blender's bpy)")
     p.add_argument("--target", choices=TARGETS, help="application preset (up axis, units, fps, names, root)")
     p.add_argument("--up-axis", choices=("Y", "Z"), help="up axis (default Y; glTF is always Y)")
     p.add_argument("--units", choices=tuple(UNITS), help="linear units (default m; glTF is always m)")

@@ -1,0 +1,134 @@
+"""FBX export (Blender's FBX exporter, headless bpy) checked with an independent reader, ufbx.
+
+Needs Blender's bpy (``python -m pgr2m.exporters.fbx --install``) and the ``ufbx`` package (dev extra);
+skipped with the reason otherwise. ufbx runs in a child process: its Python binding can crash at interpreter
+exit, which must not take pytest with it. The Blender re-import check is tools/blender_interop.py (slow tier).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from pgr2m.data.procedural import walk
+from pgr2m.errors import MissingExtraError
+from pgr2m.exporters import export, prepare
+
+READER = textwrap.dedent(
+    """
+    import json, os, sys
+    import ufbx
+
+    path, fps, names = sys.argv[1], float(sys.argv[2]), json.loads(sys.argv[3])
+    scene = ufbx.load_file(path)
+    settings = scene.settings
+    axes = settings.axes
+    stacks = scene.anim_stacks
+    stack = stacks[0]
+    anim = stack.anim
+    n = int(round((stack.time_end - stack.time_begin) * fps)) + 1
+    frames, keep = [], []  # keep every binding object alive: freeing one early can crash the binding
+    for k in range(n):
+        ev = scene.evaluate(anim, stack.time_begin + k / fps)
+        found = [ev.find_node(name) for name in names]
+        mats = [node.node_to_world for node in found]
+        frames.append([[m.c3.x, m.c3.y, m.c3.z] for m in mats])
+        keep.append((ev, found, mats))
+    nodes = scene.nodes
+    meshes = scene.meshes
+    skins = []
+    for mesh in meshes:
+        deformers = mesh.skin_deformers
+        skins.append([mesh.num_vertices, [len(d.clusters) for d in deformers]])
+    out = {"unit_meters": settings.unit_meters, "fps": settings.frames_per_second,
+           "up": axes.up.name, "front": axes.front.name, "time_begin": stack.time_begin,
+           "frames": frames, "nodes": [nd.name for nd in nodes], "meshes": skins}
+    print("UFBX " + json.dumps(out), flush=True)
+    os._exit(0)
+    """
+)
+
+
+def _blender_or_skip():
+    from pgr2m.exporters.fbx import blender_python
+
+    try:
+        return blender_python()
+    except MissingExtraError as exc:
+        pytest.skip(f"Blender's bpy is not installed (FBX export): {exc}")
+
+
+def _read(path, fps, names) -> dict:
+    if importlib.util.find_spec("ufbx") is None:
+        pytest.skip("the ufbx package (independent FBX reader, dev extra) is not installed")
+    proc = subprocess.run(
+        [sys.executable, "-c", READER, str(path), str(fps), json.dumps(list(names))],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("UFBX ")]
+    assert lines, f"ufbx could not read {path}: {proc.stderr[-2000:]}"
+    return json.loads(lines[-1][5:])
+
+
+def test_missing_blender_is_one_clear_line(monkeypatch, tmp_path):
+    monkeypatch.setenv("PGR2M_BLENDER_PYTHON", sys.executable)  # an interpreter without bpy
+    if importlib.util.find_spec("bpy") is not None:
+        pytest.skip("bpy is importable in the test interpreter itself")
+    with pytest.raises(MissingExtraError, match=r"cannot import bpy.*--install"):
+        export(walk(seconds=0.5), tmp_path / "w.fbx")
+    assert not (tmp_path / "w.fbx").exists()
+
+
+def _check(tmp_path, target: str, **options):
+    _blender_or_skip()
+    motion = walk(seconds=2.0, turn_deg=90.0)
+    rig = prepare(motion, target, **options)
+    path = export(motion, tmp_path / f"walk_{target}.fbx", target, **options)
+    got = _read(path, rig.fps, rig.joint_names)
+    # units and frame rate as the preset says
+    assert got["unit_meters"] == pytest.approx(rig.meters_per_unit)
+    assert got["fps"] == pytest.approx(rig.fps)
+    assert got["up"].endswith("POSITIVE_Y" if rig.up_axis == "Y" else "POSITIVE_Z")
+    assert got["front"].endswith("POSITIVE_Z" if rig.up_axis == "Y" else "NEGATIVE_Y")
+    assert got["time_begin"] == pytest.approx(0.0)
+    # every written frame, every joint: world positions within 1 mm of what the rig (the Motion) says
+    frames = np.array(got["frames"])
+    want = rig.world_positions()
+    assert frames.shape == want.shape
+    err_mm = np.abs(frames - want).max() * rig.meters_per_unit * 1000.0
+    assert err_mm < 1.0, f"{target}: FBX joint positions off by {err_mm:.3f} mm"
+    # the character: one skinned mannequin, a skin cluster per joint, no stray objects
+    assert len(got["meshes"]) == 1 and got["meshes"][0][0] > 100
+    assert got["meshes"][0][1] == [rig.num_joints]
+    assert set(got["nodes"]) - {""} == {"Armature", "Mannequin", *rig.joint_names}
+    return path
+
+
+def test_fbx_unreal_preset_matches_motion(tmp_path):
+    """Z up, centimetres, 30 fps, a ground root joint: the hardest preset."""
+    _check(tmp_path, "unreal")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("target", ["blender", "maya", "unity"])
+def test_fbx_presets_match_motion(tmp_path, target):
+    _check(tmp_path, target)
+
+
+@pytest.mark.slow
+def test_fbx_is_deterministic_and_mixamo_names(tmp_path):
+    _blender_or_skip()
+    motion = walk(seconds=1.0)
+    a = export(motion, tmp_path / "a.fbx", "unity", naming="mixamo")
+    b = export(motion, tmp_path / "b.fbx", "unity", naming="mixamo")
+    assert a.read_bytes() == b.read_bytes()
+    got = _read(a, 30.0, ["mixamorig:Hips"])
+    assert "mixamorig:LeftHand" in got["nodes"]

@@ -7,9 +7,11 @@ Contents
   ``.fbx``), atomically. FBX needs Blender's ``bpy`` in its own environment (:mod:`.fbx`, the ``fbx`` extra).
 * :func:`to_bvh` (→ str), :func:`to_usd_stage` (→ an in-memory ``pxr.Usd.Stage``), :func:`to_glb` (→ bytes),
   :func:`to_gltf` (→ JSON text with the buffer embedded): the data, without touching the file system.
-* :func:`prepare` — the :class:`~.rig.Rig` (IK'd skeleton + animation in output units) an export would write.
+* :func:`prepare` — the :class:`~.rig.Rig` (IK'd skeleton + animation in output units) an export would write;
+  :func:`fit` — the motion's IK (:func:`pgr2m.geometry.ik.solve_ik`), to pass as ``ik=`` to every call above so
+  several outputs of one motion solve it once.
 * ``presets`` — :class:`~.presets.ExportOptions` and the ``--target`` presets (blender, maya, unreal, unity,
-  omniverse, houdini); ``ik`` — rotations from positions (``solve_ik``); ``rig`` — IK + root mode + resampling
+  omniverse, houdini); ``rig`` — IK (:mod:`pgr2m.geometry.ik`) + root mode + resampling
   + units/axes (``build_rig``); ``mannequin`` — the procedural body: ``mannequin_mesh(rest_positions, parents,
   segments=12) -> Mesh`` and ``skin(mesh, rest, world_positions, world_rotations)`` (also for the renderer);
   ``bvh_writer``, ``usd``, ``gltf``, ``fbx`` — the writers (``gltf`` also has ``read_gltf_positions``, a small reader).
@@ -32,13 +34,15 @@ from typing import Any
 
 from pgr2m.errors import InputError
 from pgr2m.exporters.presets import PRESETS, TARGETS, ExportOptions, resolve_options
-from pgr2m.exporters.rig import Rig, build_rig
+from pgr2m.exporters.rig import Rig, build_rig, fit
 from pgr2m.files import atomic_path
+from pgr2m.geometry.ik import IKResult
 from pgr2m.motion import Motion
 
 __all__ = [
     "export",
     "prepare",
+    "fit",
     "to_bvh",
     "to_usd_stage",
     "to_glb",
@@ -81,27 +85,20 @@ def _options(target: str | None, options: dict[str, Any] | ExportOptions) -> Exp
     return resolve_options(target, **options)
 
 
-def prepare(motion: Motion, target: str | None = None, **options: Any) -> Rig:
+def prepare(motion: Motion, target: str | None = None, *, ik: IKResult | None = None, **options: Any) -> Rig:
     """The rig (skeleton, rest pose, animation in output units/axes) an export with these options writes."""
-    return build_rig(_check_motion(motion), _options(target, options))
+    return build_rig(_check_motion(motion), _options(target, options), ik)
 
 
-def _bvh_options(opts: ExportOptions) -> ExportOptions:
-    if opts.root_motion == "ground":
-        log.warning("BVH has position channels on the root only: root_motion 'ground' is written as 'hips'")
-        return replace(opts, root_motion="hips")
-    return opts
-
-
-def to_bvh(motion: Motion, target: str | None = None, **options: Any) -> str:
+def to_bvh(motion: Motion, target: str | None = None, *, ik: IKResult | None = None, **options: Any) -> str:
     """The BVH text for ``motion``."""
     from pgr2m.exporters.bvh_writer import bvh_text
 
-    opts = _bvh_options(_options(target, options))
-    return bvh_text(build_rig(_check_motion(motion), opts), opts.rotation_order)
+    opts = _options(target, options)
+    return bvh_text(build_rig(_check_motion(motion), opts, ik), opts.rotation_order)
 
 
-def to_usd_stage(motion: Motion, target: str | None = None, **options: Any):
+def to_usd_stage(motion: Motion, target: str | None = None, *, ik: IKResult | None = None, **options: Any):
     """An in-memory ``pxr.Usd.Stage`` with the SkelRoot, Skeleton, SkelAnimation and skinned mannequin."""
     from pgr2m.exporters.usd import usd_stage
 
@@ -111,7 +108,7 @@ def to_usd_stage(motion: Motion, target: str | None = None, **options: Any):
             "naming 'mixamo' puts ':' in joint names, which USD paths cannot hold; "
             "use naming 'humanik' (the same names without the 'mixamorig:' prefix) for USD"
         )
-    return usd_stage(build_rig(_check_motion(motion), opts), opts)
+    return usd_stage(build_rig(_check_motion(motion), opts, ik), opts)
 
 
 def _gltf_options(opts: ExportOptions) -> ExportOptions:
@@ -125,26 +122,34 @@ def _gltf_options(opts: ExportOptions) -> ExportOptions:
     return opts
 
 
-def to_glb(motion: Motion, target: str | None = None, **options: Any) -> bytes:
+def to_glb(motion: Motion, target: str | None = None, *, ik: IKResult | None = None, **options: Any) -> bytes:
     """The binary glTF (GLB) for ``motion``."""
     from pgr2m.exporters.gltf import glb_bytes
 
     opts = _gltf_options(_options(target, options))
-    return glb_bytes(build_rig(_check_motion(motion), opts), opts)
+    return glb_bytes(build_rig(_check_motion(motion), opts, ik), opts)
 
 
-def to_gltf(motion: Motion, target: str | None = None, **options: Any) -> str:
+def to_gltf(motion: Motion, target: str | None = None, *, ik: IKResult | None = None, **options: Any) -> str:
     """The glTF JSON for ``motion``, its buffer embedded as a base64 data URI (one self-contained file)."""
     from pgr2m.exporters.gltf import gltf_text
 
     opts = _gltf_options(_options(target, options))
-    return gltf_text(build_rig(_check_motion(motion), opts), opts)
+    return gltf_text(build_rig(_check_motion(motion), opts, ik), opts)
 
 
-def export(motion: Motion, path: str | os.PathLike, target: str | None = None, **options: Any) -> Path:
+def export(
+    motion: Motion,
+    path: str | os.PathLike,
+    target: str | None = None,
+    *,
+    ik: IKResult | None = None,
+    **options: Any,
+) -> Path:
     """Write ``motion`` to ``path`` in the format of its extension (see :data:`FORMATS`), atomically.
 
-    ``target`` is a preset name (:data:`TARGETS`) or None; ``options`` override it (see the module docstring).
+    ``target`` is a preset name (:data:`TARGETS`) or None; ``options`` override it (see the module docstring);
+    ``ik`` is the motion's :func:`fit`, for writing several files of one motion with one IK solve.
     Returns the path written. Raises :class:`~pgr2m.errors.InputError` for an unknown extension, an unknown
     option or target, and motions that cannot be exported (NaNs, zero-length bones, fewer than 2 frames).
     """
@@ -159,15 +164,15 @@ def export(motion: Motion, path: str | os.PathLike, target: str | None = None, *
     opts = _options(target, options)
     fmt = FORMATS[suffix]
     if fmt == "bvh":
-        text = to_bvh(motion, **_as_kwargs(opts))
+        text = to_bvh(motion, ik=ik, **_as_kwargs(opts))
         with atomic_path(path) as tmp:
             tmp.write_text(text, encoding="utf-8")
     elif fmt == "glb":
-        data = to_glb(motion, **_as_kwargs(opts))
+        data = to_glb(motion, ik=ik, **_as_kwargs(opts))
         with atomic_path(path) as tmp:
             tmp.write_bytes(data)
     elif fmt == "gltf":
-        text = to_gltf(motion, **_as_kwargs(opts))
+        text = to_gltf(motion, ik=ik, **_as_kwargs(opts))
         with atomic_path(path) as tmp:
             tmp.write_text(text, encoding="utf-8")
     elif fmt == "fbx":
@@ -178,7 +183,7 @@ def export(motion: Motion, path: str | os.PathLike, target: str | None = None, *
     else:
         from pgr2m.exporters.usd import save_stage
 
-        stage = to_usd_stage(motion, **_as_kwargs(opts))
+        stage = to_usd_stage(motion, ik=ik, **_as_kwargs(opts))
         with atomic_path(path) as tmp:
             save_stage(stage, tmp, usdz=(fmt == "usdz"))
     log.info("wrote %s", path)

@@ -1,17 +1,16 @@
 """BVH: HIERARCHY (with End Sites) and MOTION, written from a :class:`~.rig.Rig`.
 
-* Position channels on the root only (``Xposition Yposition Zposition``), then the rotation channels in the
-  chosen intrinsic order (``"ZXY"`` → ``Zrotation Xrotation Yrotation``, R = Rz·Rx·Ry, as
+* Position channels (``Xposition Yposition Zposition``) on the root and on every joint whose translation is
+  animated (a mocap ``Hips`` below a static root, the pelvis under a ground root), then the rotation channels
+  in the chosen intrinsic order (``"ZXY"`` → ``Zrotation Xrotation Yrotation``, R = Rz·Rx·Ry, as
   :mod:`pgr2m.geometry.rotations`).
 * Angles in degrees, unwrapped along time: of the two Euler solutions of each rotation the one nearest the
   previous frame is kept, shifted by whole turns, so curves never jump by 360° (or flip to the mirror
   solution).
 * The root's OFFSET is zero and its position channels are its absolute position, the reading every importer
   agrees on. Leaves end in an ``End Site`` half their bone's length further along the bone.
-* Units and up axis are those of the rig (metres or centimetres, Y or Z up); frame time is 1/fps.
-
-A ground root (root-motion mode ``"ground"``) would need position channels on the pelvis too, so BVH falls
-back to ``"hips"`` with a warning (see :func:`pgr2m.exporters.to_bvh`).
+* Units and up axis are those of the rig (metres or centimetres, Y or Z up); frame time is 1/fps, written
+  with 10 decimals so that importers recover the exact rate (1/30 s, not 0.0333333).
 """
 
 from __future__ import annotations
@@ -19,10 +18,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import torch
 
 from pgr2m.exporters.rig import Rig
-from pgr2m.geometry.rotations import matrix_to_euler, quat_to_matrix
+from pgr2m.geometry.rotations_np import matrix_to_euler, quat_to_matrix
 
 __all__ = ["bvh_text", "euler_curves", "END_SITE_RATIO"]
 
@@ -35,8 +33,8 @@ def euler_curves(rotations: np.ndarray, order: str) -> np.ndarray:
     Frame 0 takes the principal solution (middle angle in [−90°, 90°]); each later frame takes whichever of
     the two solutions, shifted by multiples of 2π per angle, is nearest (L2) to the previous frame's angles.
     """
-    m = quat_to_matrix(torch.from_numpy(np.asarray(rotations, dtype=np.float64)))
-    e = matrix_to_euler(m, order).numpy()  # (T, J, 3)
+    m = quat_to_matrix(np.asarray(rotations, dtype=np.float64))
+    e = matrix_to_euler(m, order)  # (T, J, 3)
     alt = np.stack((e[..., 0] + math.pi, math.pi - e[..., 1], e[..., 2] + math.pi), axis=-1)
     out = np.empty_like(e)
     out[0] = e[0]
@@ -74,10 +72,7 @@ def bvh_text(rig: Rig, rotation_order: str = "ZXY") -> str:
     roots = [k for k, p in enumerate(rig.parents) if p < 0]
     if len(roots) != 1 or roots[0] != 0:
         raise ValueError("BVH needs exactly one root joint, joint 0")
-    if set(rig.animated_translation) - {0}:
-        raise ValueError(
-            "BVH carries translation channels on the root only; rebuild the rig with root_motion='hips'"
-        )
+    moving = set(rig.animated_translation) | {0}
     lines: list[str] = ["HIERARCHY"]
     channel_joints: list[int] = []  # depth-first order of joints = order of the channels in each frame line
 
@@ -87,7 +82,7 @@ def bvh_text(rig: Rig, rotation_order: str = "ZXY") -> str:
         lines.append(f"{pad}{'ROOT' if k == 0 else 'JOINT'} {rig.joint_names[k]}")
         lines.append(f"{pad}{{")
         lines.append(f"{pad}\tOFFSET {_fmt(off[0])} {_fmt(off[1])} {_fmt(off[2])}")
-        if k == 0:
+        if k in moving:
             lines.append(f"{pad}\tCHANNELS 6 Xposition Yposition Zposition {rot_channels}")
         else:
             lines.append(f"{pad}\tCHANNELS 3 {rot_channels}")
@@ -107,12 +102,16 @@ def bvh_text(rig: Rig, rotation_order: str = "ZXY") -> str:
     emit(0, 0)
     angles = np.degrees(euler_curves(rig.rotations, order))  # (T, J, 3)
     frame_values = np.concatenate(
-        (rig.translations[:, 0], angles[:, channel_joints].reshape(rig.num_frames, -1)), axis=1
-    )  # (T, 3 + 3J)
+        [
+            np.concatenate((rig.translations[:, k], angles[:, k]), axis=1) if k in moving else angles[:, k]
+            for k in channel_joints
+        ],
+        axis=1,
+    )  # (T, 3J + 3 per translating joint), in channel order
     frame_values = np.where(np.abs(frame_values) < 5e-7, 0.0, frame_values)  # no "-0.000000"
     lines.append("MOTION")
     lines.append(f"Frames: {rig.num_frames}")
-    lines.append(f"Frame Time: {1.0 / rig.fps:.8f}")
+    lines.append(f"Frame Time: {1.0 / rig.fps:.10f}")
     fmt = " ".join(["%.6f"] * frame_values.shape[1])
     lines.extend(fmt % tuple(row) for row in frame_values.tolist())
     return "\n".join(lines) + "\n"

@@ -11,7 +11,7 @@ from dataclasses import dataclass, fields, replace
 from typing import Any
 
 from pgr2m.errors import InputError
-from pgr2m.geometry.rotations import EULER_ORDERS
+from pgr2m.geometry.rotations_np import EULER_ORDERS
 
 __all__ = [
     "ExportOptions",
@@ -23,6 +23,7 @@ __all__ = [
     "resolve_options",
     "joint_display_names",
     "GROUND_ROOT_NAME",
+    "importer_settings",
 ]
 
 UNITS = {"m": 1.0, "cm": 100.0}  # output units per metre
@@ -167,3 +168,42 @@ def joint_display_names(names: tuple[str, ...], naming: str) -> tuple[str, ...]:
     if naming == "mixamo":
         return tuple(f"mixamorig:{n}" for n in mapped)
     return mapped
+
+
+_APPS = {
+    "blender": "Blender", "maya": "Maya", "unreal": "Unreal", "unity": "Unity", "omniverse": "Omniverse",
+    "houdini": "Houdini",
+}  # fmt: skip
+
+
+def importer_settings(
+    target: str | None, fmt: str, units: str, up_axis: str, fps: float, frames: int
+) -> str:
+    """One line telling the user how to import a file written for ``target`` (None: any tool) so that it lands
+    at the right size, orientation and speed. ``fmt`` is "bvh", "usd", "usdz", "glb" or "gltf"; the rest are the
+    file's own units, up axis, frame rate and frame count. The Blender lines are what Blender 5's importers were
+    measured to do (tools/blender_interop.py); for other tools the line states the file's facts."""
+    span = f"{fps:g} fps, frames 0–{frames - 1}"
+    if target == "blender":
+        if fmt == "bvh":
+            scale = "1.0" if units == "m" else "0.01"
+            axes = "Forward -Z, Up Y" if up_axis == "Y" else "Forward Y, Up Z"
+            return (
+                f"Blender: File > Import > Motion Capture (.bvh) with Scale {scale}, {axes}; tick 'Update Scene "
+                f"FPS' and 'Update Scene Duration' (the file is {fps:g} fps, {frames} frames; Blender starts it "
+                f"at frame 1)"
+            )
+        if fmt in ("glb", "gltf"):
+            return (
+                f"Blender: File > Import > glTF 2.0 with the defaults (metres, Y up are converted); with the "
+                f"scene at {fps:g} fps every key lands on a whole frame 0–{frames - 1}: set the frame range to "
+                f"that (glTF cannot)"
+            )
+        return (
+            f"Blender: File > Import > Universal Scene Description with the defaults ('Set Frame Range' sets "
+            f"0–{frames - 1}; {units}, {up_axis} up are converted); the scene must be at {fps:g} fps "
+            f"(the importer keeps the scene's rate)"
+        )
+    app = _APPS.get(target or "", "Any tool")
+    size = "metres" if units == "m" else "centimetres"
+    return f"{app}: the file is {size}, {up_axis} up, {span}; set the scene to {fps:g} fps before importing"

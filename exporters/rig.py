@@ -16,18 +16,19 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import torch
 
 from pgr2m.errors import InputError
-from pgr2m.exporters.ik import IKResult, solve_ik
 from pgr2m.exporters.mannequin import Mesh, mannequin_mesh
 from pgr2m.exporters.presets import GROUND_ROOT_NAME, ExportOptions, joint_display_names
-from pgr2m.geometry.rotations import qmul, qrot, qslerp
+from pgr2m.geometry.ik import IKResult, forward_kinematics_np, solve_ik
+from pgr2m.geometry.rotations_np import qmul, qslerp
 from pgr2m.motion import Motion
 
 __all__ = [
     "Rig",
     "build_rig",
+    "fit",
+    "exact_fps",
     "MIN_FRAMES",
     "axis_conversion",
     "expected_positions",
@@ -79,18 +80,9 @@ class Rig:
 
     def world_transforms(self) -> tuple[np.ndarray, np.ndarray]:
         """Forward kinematics → (positions (T, J, 3), world rotations (T, J, 4))."""
-        rot = torch.from_numpy(self.rotations.astype(np.float64))
-        tr = torch.from_numpy(self.translations.astype(np.float64))
-        pos: list[torch.Tensor] = []
-        wrot: list[torch.Tensor] = []
-        for j, p in enumerate(self.parents):
-            if p < 0:
-                pos.append(tr[:, j])
-                wrot.append(rot[:, j])
-            else:
-                pos.append(pos[p] + qrot(wrot[p], tr[:, j]))
-                wrot.append(qmul(wrot[p], rot[:, j]))
-        return torch.stack(pos, 1).numpy(), torch.stack(wrot, 1).numpy()
+        return forward_kinematics_np(
+            self.rotations.astype(np.float64), self.translations.astype(np.float64), self.parents
+        )
 
     def world_positions(self) -> np.ndarray:
         return self.world_transforms()[0]
@@ -124,8 +116,7 @@ def _resample(
     i0 = np.minimum(np.floor(u + 1e-9).astype(np.int64), t_in - 1)
     i1 = np.minimum(i0 + 1, t_in - 1)
     frac = np.clip(u - i0, 0.0, 1.0)
-    r = torch.from_numpy(rot)
-    out_r = qslerp(r[i0], r[i1], torch.from_numpy(frac)[:, None].expand(n_out, rot.shape[1])).numpy()
+    out_r = qslerp(rot[i0], rot[i1], np.broadcast_to(frac[:, None], (n_out, rot.shape[1])))
     out_t = trans[i0] * (1 - frac)[:, None, None] + trans[i1] * frac[:, None, None]
     return out_r, out_t
 
@@ -140,52 +131,76 @@ def _fix_signs(q: np.ndarray) -> np.ndarray:
     return q
 
 
-def build_rig(motion: Motion, options: ExportOptions) -> Rig:
-    """The rig to write for ``motion`` with ``options``; InputError for motions that cannot be exported."""
+# frame rates that files state inexactly (a BVH "Frame Time: 0.0333333" is 30.00003 fps): within 2e-5 of one
+# of these, the rate is that one
+_COMMON_RATES = (12.5, 15.0, 20.0, 24.0, 25.0, 30.0, 48.0, 50.0, 60.0, 90.0, 100.0, 120.0, 240.0,
+                 24000 / 1001, 30000 / 1001, 60000 / 1001)
+
+
+def exact_fps(fps: float) -> float:
+    """The frame rate ``fps`` means: a common rate or a whole number within 2e-5 (relative), else ``fps``."""
+    fps = float(fps)
+    for rate in (*_COMMON_RATES, float(round(fps))):
+        if rate > 0 and abs(fps - rate) <= 2e-5 * rate:
+            return rate
+    return fps
+
+
+def fit(motion: Motion) -> IKResult:
+    """The rig fit (:func:`pgr2m.geometry.ik.solve_ik`) of ``motion``: pass it to :func:`build_rig` for several
+    outputs of one motion so the IK runs once."""
     if motion.num_frames < MIN_FRAMES:
         raise InputError(
             f"motion is too short to export: {motion.num_frames} frame(s); expected at least "
             f"{MIN_FRAMES} frames"
         )
-    ik: IKResult = solve_ik(motion.positions, motion.parents, motion.joint_names, motion.fps)
+    return solve_ik(motion.positions, motion.parents, motion.joint_names, motion.fps)
+
+
+def build_rig(motion: Motion, options: ExportOptions, ik: IKResult | None = None) -> Rig:
+    """The rig to write for ``motion`` with ``options`` (``ik``: its :func:`fit`, computed when not given);
+    InputError for motions that cannot be exported."""
+    if ik is None:
+        ik = fit(motion)
     t, j = ik.local_rotations.shape[:2]
     names = tuple(motion.joint_names)
     parents = tuple(motion.parents)
     rot = ik.local_rotations.copy()
-    trans = np.broadcast_to(ik.offsets, (t, j, 3)).copy()
+    trans = ik.translations.copy()
     root = ik.root_positions.copy()
     offsets = ik.offsets.copy()
+    # the body's horizontal path: the root's, or that of a translating root child (mocap whose root stays put)
+    body = ik.animated[1] if len(ik.animated) > 1 else 0
+    path = ik.root_positions if body == 0 else motion.positions[:, body].astype(np.float64)
     # the rest pose stands on the floor: the lowest rest joint at y = 0, the root above the origin
     rest = np.zeros((j, 3))
     for k in range(1, j):
         rest[k] = rest[parents[k]] + offsets[k]
     rest_root = np.array([0.0, -rest[:, 1].min(), 0.0])
-    animated = (0,)
+    animated = tuple(ik.animated)
     mode = options.root_motion
     if mode == "in_place":
-        root[:, [0, 2]] = 0.0
+        root[:, [0, 2]] -= path[:, [0, 2]]
     if mode == "ground":
-        # a new joint 0 on the floor under the pelvis carries the horizontal travel; the pelvis keeps its
-        # height
+        # a new joint 0 on the floor under the body carries its horizontal travel; the old root keeps the rest
         ground = np.zeros((t, 3))
-        ground[:, [0, 2]] = root[:, [0, 2]]
-        pelvis = root - ground
+        ground[:, [0, 2]] = path[:, [0, 2]]
         names = (GROUND_ROOT_NAME,) + names
         parents = (-1,) + tuple(p + 1 for p in parents)
         ident = np.zeros((t, 1, 4))
         ident[..., 0] = 1.0
         rot = np.concatenate((ident, rot), axis=1)
         trans = np.concatenate((ground[:, None], trans), axis=1)
-        trans[:, 1] = pelvis
+        trans[:, 1] = root - ground
         offsets = np.concatenate((np.zeros((1, 3)), offsets), axis=0)
         offsets[1] = rest_root
         offsets[0] = 0.0
-        animated = (0, 1)
+        animated = (0, *(k + 1 for k in animated))
         j += 1
     else:
         trans[:, 0] = root
         offsets[0] = rest_root
-    fps = float(motion.fps)
+    fps = exact_fps(motion.fps)
     if options.fps is not None and abs(float(options.fps) - fps) > 1e-9:
         rot, trans = _resample(rot, trans, fps, float(options.fps))
         fps = float(options.fps)
@@ -197,9 +212,8 @@ def build_rig(motion: Motion, options: ExportOptions) -> Rig:
     # output axes and units: conjugate rotations by the axis change, rotate and scale translations
     c = axis_conversion(options.up_axis)
     if options.up_axis != "Y":
-        qc = torch.tensor([np.sqrt(0.5), np.sqrt(0.5), 0.0, 0.0], dtype=torch.float64)  # +90° about X
-        r = torch.from_numpy(rot)
-        rot = qmul(qmul(qc.expand_as(r), r), (qc * qc.new_tensor([1, -1, -1, -1])).expand_as(r)).numpy()
+        qc = np.array([np.sqrt(0.5), np.sqrt(0.5), 0.0, 0.0])  # +90° about X
+        rot = qmul(qmul(qc, rot), qc * np.array([1.0, -1.0, -1.0, -1.0]))
     s = options.scale
     trans = trans @ c.T * s
     offsets = offsets @ c.T * s

@@ -25,21 +25,32 @@ BN_JOINTS = [
 ]
 
 
-def bandai_namco_bvh(positions_m: np.ndarray, fps: float = 30.0) -> str:
-    """(T, 22, 3) metres → BVH text in the Bandai Namco layout."""
+def bandai_namco_bvh(positions_m: np.ndarray, fps: float = 30.0, root: str = "floor",
+                     end_site_cm: float = 0.0) -> str:
+    """(T, 22, 3) metres → BVH text in the Bandai Namco layout (centimetres).
+
+    ``root``: "floor" — joint_Root on the floor under the hips, following them; "origin" — joint_Root stays at
+    the origin while Hips travels (as the real Bandai Namco files); "none" — no joint_Root, Hips is the root and
+    carries the body. Leaves end in an End Site ``end_site_cm`` along +Y (0: a zero offset, as the real files).
+    """
     t = positions_m.shape[0]
+    layout = BN_JOINTS if root != "none" else [
+        (n, None if p == "joint_Root" else p, j) for n, p, j in BN_JOINTS[1:]
+    ]
     world = {}
-    for name, _parent, t2m in BN_JOINTS:
+    for name, _parent, t2m in layout:
         if t2m is None:
             p = positions_m[:, 0].copy()
             p[:, 1] = 0.0
+            if root == "origin":
+                p[:] = 0.0
             world[name] = p * 100.0
         else:
             world[name] = positions_m[:, T2M.joint_names.index(t2m)] * 100.0
     children: dict[str | None, list[str]] = {}
-    for name, parent, _ in BN_JOINTS:
+    for name, parent, _ in layout:
         children.setdefault(parent, []).append(name)
-    parent_of = {n: p for n, p, _ in BN_JOINTS}
+    parent_of = {n: p for n, p, _ in layout}
     lines: list[str] = ["HIERARCHY"]
     order: list[str] = []
 
@@ -58,11 +69,11 @@ def bandai_namco_bvh(positions_m: np.ndarray, fps: float = 30.0) -> str:
         if not kids:
             lines.append(f"{ind}  End Site")
             lines.append(f"{ind}  {{")
-            lines.append(f"{ind}    OFFSET 0 0 0")
+            lines.append(f"{ind}    OFFSET 0 {end_site_cm:g} 0")
             lines.append(f"{ind}  }}")
         lines.append(f"{ind}}}")
 
-    emit("joint_Root", 0)
+    emit(layout[0][0], 0)
     lines += ["MOTION", f"Frames: {t}", f"Frame Time: {1.0 / fps:.7f}"]
     for f in range(t):
         vals = []

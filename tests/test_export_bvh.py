@@ -88,12 +88,6 @@ def test_euler_curves_are_unwrapped():
         assert total == pytest.approx(6 * np.pi, abs=1e-6)
 
 
-def test_ground_root_falls_back_to_hips(tmp_path, caplog):
-    text = to_bvh(CASES["walk"], target="unreal")
-    assert "ROOT pelvis" in text
-    assert "falls back" in caplog.text or "written as 'hips'" in caplog.text
-
-
 def test_export_errors(tmp_path):
     m = CASES["walk"]
     with pytest.raises(InputError, match=r"unknown export format '\.obj'.*\.bvh.*\.usda.*\.glb"):

@@ -32,7 +32,7 @@ def test_export_several_formats(tmp_path, motion_file, capsys):
     printed = capsys.readouterr().out
     for o in outs:
         assert o.is_file() and str(o) in printed
-    assert "cm, Y up" in printed and "IK max error" in printed
+    assert "cm, Y up" in printed and "max error" in printed and "Maya:" in printed
     # the BVH is read back by the project's own BVH reader via load_motion (centimetres → metres)
     back = load_motion(outs[0])
     assert back.num_frames == CASES["walk"].num_frames

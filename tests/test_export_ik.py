@@ -15,10 +15,10 @@ import pytest
 from pgr2m.data.procedural import squat, walk, wave
 from pgr2m.errors import InputError
 from pgr2m.exporters import prepare, resolve_options
-from pgr2m.exporters.ik import solve_ik
 from pgr2m.exporters.mannequin import mannequin_mesh
 from pgr2m.exporters.presets import TARGETS
 from pgr2m.exporters.rig import build_rig, expected_positions
+from pgr2m.geometry.ik import solve_ik
 from pgr2m.geometry.skeleton import T2M
 from pgr2m.motion import Motion
 

@@ -3,17 +3,24 @@
     pgr2m export MOTION OUT.{usda,usdc,usd,usdz,bvh,glb,gltf,fbx} [OUT2 …] [--target blender|maya|unreal|unity|
                  omniverse|houdini] [--up-axis Y|Z] [--units m|cm] [--fps native|24|30|60] [--naming smpl|humanik|
                  mixamo] [--root-motion hips|in_place|ground] [--rotation-order ZXY] [--rest-frame]
-                 [--no-mannequin] [--segments 12]
+                 [--no-mannequin] [--segments 12] [--allow-error MM]
 
 MOTION is anything :func:`pgr2m.data.motion_io.load_motion` reads (.npz Motion, features or joints .npy, .bvh). Each OUT
-is written atomically in the format of its extension; options override the target preset (docs/exporters.md).
+is written atomically in the format of its extension; options override the target preset (docs/exporters.md). The
+IK runs once for all outputs; when the rig cannot reproduce the motion's joints within 1 mm (non-rigid bones) the
+command names the joints and exits 2 unless ``--allow-error MM``. For each file it prints the importer settings for
+the target.
 """
 
 from __future__ import annotations
 
 import argparse
 
+import numpy as np
+
 from pgr2m.errors import InputError
+
+DEFAULT_ALLOWED_MM = 1.0  # exported joints must be within this of the motion's, unless --allow-error says
 
 
 def _fps(text: str) -> float | str:
@@ -28,15 +35,30 @@ def _fps(text: str) -> float | str:
     return value
 
 
+def _rig_error(path: str, names: tuple[str, ...], ik, allowed_mm: float) -> InputError:
+    worst = sorted(range(len(names)), key=lambda k: -float(ik.bone_error_m[k]))
+    worst = [k for k in worst if ik.bone_error_m[k] * 1000 > 0.5 * allowed_mm][:4]
+    joints = ", ".join(f"{names[k]} {ik.bone_error_m[k] * 1000:.1f} mm" for k in worst)
+    error_mm = float(ik.position_error_m.max()) * 1000
+    return InputError(
+        f"{path}: the rig cannot follow this motion: its joints come out up to {error_mm:.1f} mm off (more than "
+        f"the {allowed_mm:g} mm allowed) because these joints do not keep a fixed offset from their parent "
+        f"(non-rigid bones): {joints}. Export anyway with --allow-error {np.ceil(error_mm):g}"
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     from pgr2m.data.motion_io import load_motion
-    from pgr2m.exporters import FORMATS, export, prepare
+    from pgr2m.exporters import FORMATS, export, fit, prepare
+    from pgr2m.exporters.presets import importer_settings
 
     for out in args.out:
         suffix = "." + out.rsplit(".", 1)[-1].lower() if "." in out else ""
         if suffix not in FORMATS:
             raise InputError(f"{out}: unknown export format {suffix or '(no extension)'!r}; expected one of "
                              f"{', '.join(FORMATS)}")
+    if args.allow_error is not None and not args.allow_error >= 0:
+        raise InputError(f"--allow-error must be a distance in millimetres (>= 0); got {args.allow_error}")
     motion = load_motion(args.motion)
     options = dict(
         up_axis=args.up_axis, units=args.units, fps=args.fps, naming=args.naming, root_motion=args.root_motion,
@@ -44,11 +66,21 @@ def run(args: argparse.Namespace) -> int:
         mannequin=False if args.no_mannequin else None, segments=args.segments,
     )  # fmt: skip
     options = {k: v for k, v in options.items() if v is not None}
-    rig = prepare(motion, args.target, **options)
+    ik = fit(motion)  # once for every output
+    allowed = DEFAULT_ALLOWED_MM if args.allow_error is None else float(args.allow_error)
+    error_mm = float(ik.position_error_m.max()) * 1000
+    if error_mm > allowed:
+        raise _rig_error(args.motion, motion.joint_names, ik, allowed)
     for out in args.out:
-        path = export(motion, out, args.target, **options)
+        fmt = FORMATS["." + out.rsplit(".", 1)[-1].lower()]
+        given = dict(options)
+        if fmt in ("glb", "gltf"):  # glTF is metres, Y up whatever the preset says
+            given.update(units="m", up_axis="Y")
+        rig = prepare(motion, args.target, ik=ik, **given)
+        path = export(motion, out, args.target, ik=ik, **options)
         print(f"{path}  {rig.num_frames} frames @ {rig.fps:g} fps  {rig.units}, {rig.up_axis} up  "
-              f"IK max error {rig.ik_error_m.max() * 1000:.3f} mm")
+              f"max error {error_mm:.4f} mm vs the motion's joints")
+        print("  " + importer_settings(args.target, fmt, rig.units, rig.up_axis, rig.fps, rig.num_frames))
     return 0
 
 
@@ -69,3 +101,6 @@ def register(cli) -> None:
     p.add_argument("--rest-frame", action="store_true", help="prepend one frame in the rest pose (T-pose)")
     p.add_argument("--no-mannequin", action="store_true", help="USD/glTF: skeleton only, no body mesh")
     p.add_argument("--segments", type=int, help="mannequin tessellation (default 12)")
+    p.add_argument("--allow-error", type=float, metavar="MM",
+                   help=f"export even when the rig is up to MM millimetres off the motion's joints (default "
+                        f"{DEFAULT_ALLOWED_MM:g}: fail, exit 2)")

@@ -14,10 +14,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from pgr2m.errors import InputError
-from pgr2m.geometry.rotations import axis_rotation_matrix
+from pgr2m.geometry.rotations_np import axis_rotation_matrix
 from pgr2m.motion import Motion
 
 __all__ = ["BVHError", "BVHJoint", "BVHClip", "parse_bvh", "read_bvh"]
@@ -67,35 +66,35 @@ class BVHClip:
     def parents(self) -> tuple[int, ...]:
         return tuple(j.parent for j in self.joints)
 
-    def local_transforms(self) -> tuple[torch.Tensor, torch.Tensor]:
+    def local_transforms(self) -> tuple[np.ndarray, np.ndarray]:
         """Per-frame local rotations (T, J, 3, 3) and translations (T, J, 3), float64, file units."""
         t = self.num_frames
-        vals = torch.from_numpy(self.values)
+        vals = self.values
         rots, trans = [], []
         col = 0
         for j in self.joints:
             n = len(j.channels)
             block = vals[:, col : col + n]
             col += n
-            tr = torch.tensor(j.offset, dtype=torch.float64).expand(t, 3).clone()
+            tr = np.tile(np.asarray(j.offset, dtype=np.float64), (t, 1))
             ang = []
             for k, ch in enumerate(j.channels):
                 if ch.endswith("position"):
                     tr[:, "XYZ".index(ch[0])] = block[:, k]
                 else:
                     ang.append(block[:, k])
-            m = torch.eye(3, dtype=torch.float64).expand(t, 3, 3)
+            m = np.broadcast_to(np.eye(3), (t, 3, 3))
             for axis, a in zip(j.rotation_order, ang, strict=True):  # intrinsic, in the listed order
-                m = m @ axis_rotation_matrix(axis, torch.deg2rad(a))
+                m = m @ axis_rotation_matrix(axis, np.deg2rad(a))
             rots.append(m)
             trans.append(tr)
-        return torch.stack(rots, 1), torch.stack(trans, 1)
+        return np.stack(rots, 1), np.stack(trans, 1)
 
     def world_positions(self, include_end_sites: bool = False) -> np.ndarray:
         """Forward kinematics: (T, J, 3) world positions in file units (plus End Sites appended, if asked)."""
         rot, tr = self.local_transforms()
-        world_r: list[torch.Tensor] = []
-        world_p: list[torch.Tensor] = []
+        world_r: list[np.ndarray] = []
+        world_p: list[np.ndarray] = []
         for i, j in enumerate(self.joints):
             if j.parent < 0:
                 world_r.append(rot[:, i])
@@ -104,13 +103,13 @@ class BVHClip:
                 pr, pp = world_r[j.parent], world_p[j.parent]
                 world_p.append(pp + (pr @ tr[:, i, :, None])[..., 0])
                 world_r.append(pr @ rot[:, i])
-        pos = torch.stack(world_p, 1)
+        pos = np.stack(world_p, 1)
         if include_end_sites:
-            ends = [world_p[i] + (world_r[i] @ torch.tensor(j.end_site, dtype=torch.float64)[:, None])[..., 0]
+            ends = [world_p[i] + world_r[i] @ np.asarray(j.end_site, dtype=np.float64)
                     for i, j in enumerate(self.joints) if j.end_site is not None]
             if ends:
-                pos = torch.cat((pos, torch.stack(ends, 1)), 1)
-        return pos.numpy()
+                pos = np.concatenate((pos, np.stack(ends, 1)), 1)
+        return pos
 
     def to_motion(self, scale: float | None = None) -> Motion:
         """The clip as a Motion in metres (file units guessed from the skeleton's height unless ``scale`` given)."""

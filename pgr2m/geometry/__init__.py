@@ -3,8 +3,12 @@ but :mod:`pgr2m.errors`).
 
 * :mod:`pgr2m.geometry.rotations` — quaternions ``(w, x, y, z)``, Euler orders, 6D rotations; metres, Y up,
   +Z forward, stated once
+* :mod:`pgr2m.geometry.rotations_np` — the same conventions in NumPy, for the torch-free paths (export, BVH)
 * :mod:`pgr2m.geometry.kinematics` — forward kinematics over a parent table
+* :mod:`pgr2m.geometry.ik` — inverse kinematics: a rig (rest offsets, local rotations, translating root children)
+  fitted to joint positions, exact for a rig's positions
+* :mod:`pgr2m.geometry.realise` — project joint positions onto what that rig reproduces (generated motions)
 * :mod:`pgr2m.geometry.skeleton` — ``Skeleton`` (names, parents, offsets) and the T2M / KIT skeletons
 """
 
-__all__ = ["rotations", "kinematics", "skeleton"]
+__all__ = ["rotations", "rotations_np", "kinematics", "ik", "realise", "skeleton"]

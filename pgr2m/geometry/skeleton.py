@@ -11,8 +11,10 @@ repository's example clip, whose joints were rebuilt on that uniform skeleton (e
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
-import torch
+if TYPE_CHECKING:  # torch loads on first use: exporting and reading motions do not need it
+    import torch
 
 __all__ = ["Skeleton", "T2M", "KIT", "skeleton_for_joints"]
 
@@ -56,7 +58,10 @@ class Skeleton:
         """4 + 3(J−1) + 6(J−1) + 3J + 4 = 12J − 1 (263 for 22 joints, 251 for 21)."""
         return 12 * self.num_joints - 1
 
-    def canonical_offsets(self, dtype: torch.dtype = torch.float64) -> torch.Tensor:
+    def canonical_offsets(self, dtype: torch.dtype | None = None) -> torch.Tensor:
+        import torch
+
+        dtype = torch.float64 if dtype is None else dtype
         raw = torch.tensor(self.raw_offsets, dtype=dtype)
         return raw * torch.tensor(self.bone_lengths_m, dtype=dtype)[:, None]
 

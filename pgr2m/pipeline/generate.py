@@ -30,6 +30,7 @@ import torch
 
 from pgr2m.data.features import features_to_joints, rigid_bones
 from pgr2m.errors import InputError
+from pgr2m.geometry.realise import realise
 from pgr2m.model.base_transformer import BaseTransformer, BaseTransformerConfig
 from pgr2m.model.checkpoint import config_from_dict, load_checkpoint, model_hash, resolve_run
 from pgr2m.model.refine_transformer import RefineTransformer, RefineTransformerConfig
@@ -235,11 +236,12 @@ def generate_codes(model: TextToMotionModel, texts: Sequence[str], seeds: Sequen
 def decode_codes(model: TextToMotionModel, pose: torch.Tensor, residual: torch.Tensor | None,
                  backend: str = "pgr2m") -> np.ndarray:
     """One motion's codes → joints (T, J, 3): pose (T′, 392), residual (S, T′) or None, decoded by
-    ``model.decoder_for(backend)``, with the canonical bone lengths (:func:`pgr2m.data.features.rigid_bones`)."""
+    ``model.decoder_for(backend)``, with the canonical bone lengths (:func:`pgr2m.data.features.rigid_bones`),
+    realised on the rig the exporters write (:func:`pgr2m.geometry.realise.realise`: exports match exactly)."""
     tok = model.decoder_for(backend)
     feats = tok.decode(pose[None].float(), None if residual is None else residual[None])[0]
     feats = feats.cpu().numpy() * model.std + model.mean                 # de-normalise (T, F)
-    return rigid_bones(features_to_joints(feats))
+    return realise(rigid_bones(features_to_joints(feats)))
 
 
 def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.PathLike | None = "default", *,

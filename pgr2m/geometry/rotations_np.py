@@ -1,0 +1,183 @@
+"""The rotation conventions of :mod:`pgr2m.geometry.rotations`, in NumPy float64, for torch-free paths.
+
+Exporting, realising generated joints on the rig and reading BVH must not need torch (a process that only
+exports should start in a fraction of a second), so the inverse kinematics, the rig and the BVH writer use
+these. Same conventions: quaternions (w, x, y, z), Hamilton product, acting on column vectors; rotation
+matrices act on column vectors; Euler angles intrinsic in the listed order (``"ZXY"`` → Rz @ Rx @ Ry).
+
+Shapes: ``(..., 4)`` quaternions, ``(..., 3, 3)`` matrices, ``(..., 3)`` vectors or Euler angles.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "EULER_ORDERS",
+    "qmul",
+    "qinv",
+    "qrot",
+    "qnormalize",
+    "qbetween",
+    "qfix",
+    "qslerp",
+    "quat_to_matrix",
+    "matrix_to_quat",
+    "axis_rotation_matrix",
+    "matrix_to_euler",
+    "axis_angle_to_quat",
+]
+
+EULER_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
+_AXIS = {"X": 0, "Y": 1, "Z": 2}
+_EPS = 1e-12
+
+
+def qnormalize(q: np.ndarray) -> np.ndarray:
+    return q / np.maximum(np.linalg.norm(q, axis=-1, keepdims=True), _EPS)
+
+
+def qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a ⊗ b of (..., 4) quaternions (broadcasting)."""
+    aw, ax, ay, az = np.moveaxis(a, -1, 0)
+    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    return np.stack(
+        (
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ),
+        axis=-1,
+    )
+
+
+def qinv(q: np.ndarray) -> np.ndarray:
+    """Inverse of unit quaternions (the conjugate)."""
+    return q * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def qrot(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate vectors v (..., 3) by unit quaternions q (..., 4); shapes broadcast."""
+    w = q[..., :1]
+    u = q[..., 1:]
+    shape = np.broadcast_shapes(u.shape, v.shape)
+    u = np.broadcast_to(u, shape)
+    v = np.broadcast_to(v, shape)
+    uv = np.cross(u, v)
+    return v + 2.0 * (w * uv + np.cross(u, uv))
+
+
+def qbetween(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """The shortest-arc rotation taking direction u to direction v (..., 3); antiparallel: 180° turn."""
+    u = u / np.maximum(np.linalg.norm(u, axis=-1, keepdims=True), _EPS)
+    v = v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), _EPS)
+    w = 1.0 + (u * v).sum(-1, keepdims=True)
+    q = np.concatenate((w, np.cross(u, v)), axis=-1)
+    anti = w[..., 0] < 1e-7
+    if anti.any():
+        basis = np.eye(3)[np.abs(u).argmin(axis=-1)]
+        perp = np.cross(u, basis)
+        perp = perp / np.maximum(np.linalg.norm(perp, axis=-1, keepdims=True), _EPS)
+        q = np.where(anti[..., None], np.concatenate((np.zeros_like(w), perp), axis=-1), q)
+    return qnormalize(q)
+
+
+def qfix(q: np.ndarray, axis: int = 0) -> np.ndarray:
+    """Make a quaternion sequence sign-continuous along ``axis`` (q and −q are the same rotation)."""
+    q = np.moveaxis(np.array(q, dtype=np.float64), axis, 0)
+    for t in range(1, q.shape[0]):
+        flip = (q[t] * q[t - 1]).sum(-1, keepdims=True) < 0
+        q[t] = np.where(flip, -q[t], q[t])
+    return np.moveaxis(q, 0, axis)
+
+
+def qslerp(a: np.ndarray, b: np.ndarray, t: np.ndarray | float) -> np.ndarray:
+    """Spherical interpolation between unit quaternions a and b (..., 4) at fraction t (...)."""
+    t = np.asarray(t, dtype=np.float64)
+    if t.ndim == a.ndim - 1:
+        t = t[..., None]
+    dot = (a * b).sum(-1, keepdims=True)
+    b = np.where(dot < 0, -b, b)
+    dot = np.minimum(np.abs(dot), 1.0)
+    theta = np.arccos(dot)
+    sin = np.sin(theta)
+    small = sin < 1e-6
+    safe = np.maximum(sin, 1e-12)
+    wa = np.where(small, 1.0 - t, np.sin((1.0 - t) * theta) / safe)
+    wb = np.where(small, t, np.sin(t * theta) / safe)
+    return qnormalize(wa * a + wb * b)
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """(..., 4) (w, x, y, z) → (..., 3, 3)."""
+    w, x, y, z = np.moveaxis(qnormalize(q), -1, 0)
+    m = np.stack(
+        (
+            1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+        ),
+        axis=-1,
+    )  # fmt: skip
+    return m.reshape(q.shape[:-1] + (3, 3))
+
+
+def matrix_to_quat(m: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotation matrices → (..., 4) unit quaternions with w ≥ 0 (stable branch choice)."""
+    m00, m01, m02 = m[..., 0, 0], m[..., 0, 1], m[..., 0, 2]
+    m10, m11, m12 = m[..., 1, 0], m[..., 1, 1], m[..., 1, 2]
+    m20, m21, m22 = m[..., 2, 0], m[..., 2, 1], m[..., 2, 2]
+    cand = np.stack(
+        (
+            np.stack((1 + m00 + m11 + m22, m21 - m12, m02 - m20, m10 - m01), -1),
+            np.stack((m21 - m12, 1 + m00 - m11 - m22, m01 + m10, m02 + m20), -1),
+            np.stack((m02 - m20, m01 + m10, 1 - m00 + m11 - m22, m12 + m21), -1),
+            np.stack((m10 - m01, m02 + m20, m12 + m21, 1 - m00 - m11 + m22), -1),
+        ),
+        axis=-2,
+    )  # (..., 4 candidates, 4)
+    lead = np.stack((1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22), -1)
+    best = lead.argmax(axis=-1)
+    q = np.take_along_axis(cand, best[..., None, None], axis=-2)[..., 0, :]
+    q = qnormalize(q)
+    return np.where(q[..., :1] < 0, -q, q)
+
+
+def axis_rotation_matrix(axis: str, angle: np.ndarray) -> np.ndarray:
+    """Rotation by ``angle`` radians (...) about "X", "Y" or "Z" → (..., 3, 3)."""
+    angle = np.asarray(angle, dtype=np.float64)
+    c, s = np.cos(angle), np.sin(angle)
+    one, zero = np.ones_like(angle), np.zeros_like(angle)
+    if axis == "X":
+        rows = (one, zero, zero, zero, c, -s, zero, s, c)
+    elif axis == "Y":
+        rows = (c, zero, s, zero, one, zero, -s, zero, c)
+    else:
+        rows = (c, -s, zero, s, c, zero, zero, zero, one)
+    return np.stack(rows, -1).reshape(angle.shape + (3, 3))
+
+
+def matrix_to_euler(m: np.ndarray, order: str) -> np.ndarray:
+    """(..., 3, 3) → intrinsic Euler angles (..., 3) in radians; middle angle in [−π/2, π/2], gimbal lock:
+    the last angle is zero (as :func:`pgr2m.geometry.rotations.matrix_to_euler`)."""
+    order = order.upper()
+    if order not in EULER_ORDERS:
+        raise ValueError(f"unknown Euler order {order!r}; expected one of {', '.join(EULER_ORDERS)}")
+    i, j, k = (_AXIS[a] for a in order)
+    sign = 1.0 if (j - i) % 3 == 1 else -1.0
+    sb = np.clip(sign * m[..., i, k], -1.0, 1.0)
+    b = np.arcsin(sb)
+    locked = np.sqrt(np.maximum(1 - sb * sb, 0.0)) < 1e-6
+    a = np.arctan2(-sign * m[..., j, k], m[..., k, k])
+    c = np.arctan2(-sign * m[..., i, j], m[..., i, i])
+    a = np.where(locked, np.arctan2(sign * m[..., k, j], m[..., j, j]), a)
+    c = np.where(locked, 0.0, c)
+    return np.stack((a, b, c), axis=-1)
+
+
+def axis_angle_to_quat(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Axis (..., 3) and angle (...) in radians → (..., 4)."""
+    axis = axis / np.maximum(np.linalg.norm(axis, axis=-1, keepdims=True), _EPS)
+    half = np.asarray(angle, dtype=np.float64)[..., None] * 0.5
+    return np.concatenate((np.cos(half), np.sin(half) * axis), axis=-1)

@@ -1,0 +1,221 @@
+"""Exports match the Motion's joints at every frame, to the IK's real precision (≤ 1e-4 m), for mocap of every
+root convention and for generated (realised) joints — read back by UsdSkel, bvhio, our own BVH reader and the
+glTF reader.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import tarfile
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from bvh_fixtures import bandai_namco_bvh
+
+from pgr2m.cli import main
+from pgr2m.data.motion_io import load_motion
+from pgr2m.data.procedural import walk
+from pgr2m.exporters import export, fit, prepare
+from pgr2m.exporters.gltf import read_gltf_positions
+from pgr2m.exporters.rig import exact_fps
+from pgr2m.geometry.realise import realise, realise_joints
+from pgr2m.geometry.skeleton import T2M
+from pgr2m.motion import Motion
+
+EXACT_M = 1e-4
+REPO = Path(__file__).resolve().parents[1]
+
+
+def readback(m: Motion, tmp_path: Path, stem: str, **options) -> dict[str, np.ndarray]:
+    """World positions (T, J, 3) in metres of m's joints, per reader, from files exported with ``options``."""
+    out: dict[str, np.ndarray] = {}
+    bvh = export(m, tmp_path / f"{stem}.bvh", **options)
+    scale = 0.01 if options.get("units") == "cm" else 1.0
+    ours = load_motion(bvh)
+    out["pgr2m BVH reader"] = ours.positions[:, [ours.joint_names.index(n) for n in m.joint_names]]
+    bvhio = pytest.importorskip("bvhio")
+    root = bvhio.readAsHierarchy(str(bvh))
+    joints = {j.Name: j for j, *_ in root.layout()}
+    got = np.empty(m.positions.shape)
+    for f in range(m.num_frames):
+        root.loadPose(f)
+        got[f] = [list(joints[n].PositionWorld) for n in m.joint_names]
+    out["bvhio"] = got * scale
+    glb = read_gltf_positions(export(m, tmp_path / f"{stem}.glb", **options))
+    out["glTF reader"] = glb.positions[:, [glb.joint_names.index(n) for n in m.joint_names]]
+    pytest.importorskip("pxr")
+    from pxr import Usd
+    from test_export_usd import usd_world_positions
+
+    stage = Usd.Stage.Open(str(export(m, tmp_path / f"{stem}.usda", **options)))
+    out["UsdSkel"] = usd_world_positions(stage) * scale
+    return out
+
+
+def assert_exact(m: Motion, tmp_path: Path, stem: str, **options) -> None:
+    for reader, got in readback(m, tmp_path, stem, **options).items():
+        assert got.shape == m.positions.shape, reader
+        err = np.abs(got - m.positions).max()
+        assert err <= EXACT_M, f"{reader}: {err * 1000:.4f} mm off the motion's joints"
+
+
+@pytest.mark.parametrize("root", ["origin", "floor", "none"])
+def test_mocap_root_conventions_export_exactly(tmp_path, root):
+    """A static root with travelling Hips, a root on the floor under the hips, and Hips as the root; cm offsets,
+    End Sites beyond the leaves, a "Frame Time: 0.0333333" header."""
+    src = walk(seconds=2.0, fps=30.0, turn_deg=60.0)
+    path = tmp_path / f"{root}.bvh"
+    path.write_text(bandai_namco_bvh(src.positions, fps=30.0, root=root, end_site_cm=7.5))
+    m = load_motion(path)
+    hips = m.joint_names.index("Hips")
+    assert np.abs(m.positions[:, hips] - src.positions[:, 0]).max() < 1e-5  # the file is what we think
+    if root == "origin":
+        assert np.abs(m.positions[:, 0]).max() == 0.0
+    ik = fit(m)
+    assert ik.position_error_m.max() <= EXACT_M
+    assert (hips in ik.animated[1:]) == (root != "none")  # a translating Hips below a separate root
+    rig = prepare(m, ik=ik)
+    assert rig.fps == 30.0  # not 30.00003
+    assert np.abs(rig.world_positions() - m.positions).max() <= EXACT_M
+    # the source's proportions: every bone keeps the file's length
+    bones = [k for k in range(1, m.num_joints) if k not in ik.animated]
+    want = np.linalg.norm(m.positions[0, bones] - m.positions[0, [m.parents[k] for k in bones]], axis=-1)
+    assert np.allclose(np.linalg.norm(ik.offsets[bones], axis=-1), want, atol=1e-5)
+    assert_exact(m, tmp_path, root)
+    assert_exact(m, tmp_path, root + "_cm", units="cm", rotation_order="XYZ")
+    for mode in ("ground", "in_place"):  # other root modes stay exact up to the travel they remove
+        w = prepare(m, ik=ik, root_motion=mode).world_positions()
+        w = w[:, 1:] if mode == "ground" else w
+        if mode == "in_place":
+            assert np.abs(w[:, hips, [0, 2]]).max() < 1e-9
+        else:
+            assert np.abs(w - m.positions).max() <= EXACT_M
+
+
+def test_ground_root_bvh_has_pelvis_position_channels(tmp_path):
+    m = walk(seconds=2.0)
+    path = export(m, tmp_path / "g.bvh", target="unreal", fps="native")
+    text = path.read_text()
+    assert "ROOT root" in text and text.count("CHANNELS 6") == 2
+    bvhio = pytest.importorskip("bvhio")
+    root = bvhio.readAsHierarchy(str(path))
+    joints = {j.Name: j for j, *_ in root.layout()}
+    for f in (0, 17, m.num_frames - 1):
+        root.loadPose(f)
+        got = np.array([list(joints[n].PositionWorld) for n in m.joint_names]) / 100.0  # cm, Z up
+        want = m.positions[f] @ np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]]).T
+        assert np.abs(got - want).max() <= EXACT_M
+
+
+def _drifting(m: Motion, degrees: float = 12.0) -> Motion:
+    """Like decoder output: the hips and the collars swing up and down about the pelvis / chest, both sides
+    together, against the spine (the angles a rig keeps fixed)."""
+    pos = m.positions.astype(np.float64).copy()
+    t = np.linspace(0.0, 2 * np.pi, m.num_frames)
+    for joint, centre, side in (("left_hip", "pelvis", 1), ("right_hip", "pelvis", -1),
+                                ("left_collar", "spine3", 1), ("right_collar", "spine3", -1)):
+        a = np.radians(degrees) * np.sin(t) * side
+        j, c = T2M.index(joint), T2M.index(centre)
+        v = pos[:, j] - pos[:, c]
+        rotated = np.stack((np.cos(a) * v[:, 0] - np.sin(a) * v[:, 1],
+                            np.sin(a) * v[:, 0] + np.cos(a) * v[:, 1], v[:, 2]), -1)  # about Z
+        delta = rotated - v
+        for k in [j, *_descendants(j)]:
+            pos[:, k] += delta
+    return replace(m, positions=pos.astype(np.float32))
+
+
+def _descendants(j: int) -> list[int]:
+    out = []
+    for k in range(j + 1, T2M.num_joints):
+        if T2M.parents[k] == j or T2M.parents[k] in out:
+            out.append(k)
+    return out
+
+
+def test_realise_makes_drifting_joints_exportable_exactly(tmp_path):
+    m = _drifting(walk(seconds=2.0, turn_deg=45.0))
+    assert fit(m).position_error_m.max() > 0.005  # the rig cannot follow the raw joints
+    r = realise_joints(m.positions)
+    assert 0.005 < r.moved_m.max() < 0.1
+    real = replace(m, positions=r.positions)
+    assert fit(real).position_error_m.max() <= EXACT_M
+    assert_exact(real, tmp_path, "realised")
+    # a motion a rig already reproduces is left as it is
+    w = walk(seconds=2.0)
+    assert np.abs(realise(w.positions) - w.positions).max() < 1e-5
+
+
+def _cli(argv) -> int:
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return int(exc.code)
+
+
+def test_cli_refuses_non_rigid_motion_unless_allowed(tmp_path, capsys):
+    raw = _drifting(walk(seconds=2.0)).save(tmp_path / "raw.npz")
+    assert _cli(["export", str(raw), str(tmp_path / "r.bvh")]) == 2
+    err = capsys.readouterr().err
+    assert "rig cannot follow" in err and "left_hip" in err and "--allow-error" in err and "mm" in err
+    assert not (tmp_path / "r.bvh").exists()
+    assert _cli(["export", str(raw), str(tmp_path / "r.bvh"), "--allow-error", "100"]) == 0
+    assert (tmp_path / "r.bvh").is_file()
+
+
+def test_cli_prints_real_units_and_importer_settings(tmp_path, capsys):
+    src = walk(seconds=2.0).save(tmp_path / "w.npz")
+    outs = [str(tmp_path / n) for n in ("w.glb", "w.usda", "w.bvh")]
+    assert _cli(["export", str(src), *outs, "--target", "unreal"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    glb = next(ln for ln in lines if ln.startswith(outs[0]))
+    assert "m, Y up" in glb and "@ 30 fps" in glb
+    assert "cm, Z up" in next(ln for ln in lines if ln.startswith(outs[1]))
+    assert _cli(["export", str(src), outs[2], "--target", "blender"]) == 0
+    text = capsys.readouterr().out
+    assert "Update Scene FPS" in text and "@ 24 fps" in text
+
+
+def test_exact_frame_rates(tmp_path):
+    assert exact_fps(1 / 0.0333333) == 30.0 and exact_fps(1 / 0.0416667) == 24.0
+    assert exact_fps(30000 / 1001) == 30000 / 1001 and exact_fps(17.3) == 17.3
+    m = replace(walk(seconds=2.0, fps=30.0), fps=1 / 0.0333333)
+    text = export(m, tmp_path / "w.bvh").read_text()
+    assert "Frame Time: 0.0333333333" in text
+    pytest.importorskip("pxr")
+    from pxr import Usd
+
+    stage = Usd.Stage.Open(str(export(m, tmp_path / "w.usda")))
+    assert stage.GetTimeCodesPerSecond() == 30.0 and stage.GetFramesPerSecond() == 30.0
+    assert (stage.GetStartTimeCode(), stage.GetEndTimeCode()) == (0.0, m.num_frames - 1.0)
+    glb = read_gltf_positions(export(m, tmp_path / "w.glb"))
+    assert np.allclose(glb.times, np.arange(m.num_frames) / 30.0, atol=1e-7)
+
+
+def test_export_process_does_not_import_torch(tmp_path):
+    src = walk(seconds=2.0).save(tmp_path / "w.npz")
+    code = (
+        "import sys; from pgr2m.cli import main; "
+        f"rc = main(['export', {str(src)!r}, {str(tmp_path / 'w.bvh')!r}, {str(tmp_path / 'w.glb')!r}]); "
+        "assert rc == 0, rc; assert 'torch' not in sys.modules, 'export imported torch'"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=REPO, timeout=120)
+
+
+@pytest.mark.shared
+def test_real_bandai_namco_walk_exports_exactly(tmp_path):
+    """A real Bandai Namco walk (root at the origin, Hips travelling 4 m, 30 fps, cm) in every format."""
+    from conftest import shared_path
+
+    archive = shared_path("data", "bandai-namco", "bandai-namco-1.tar.xz")
+    with tarfile.open(archive) as tar:
+        member = next(x for x in tar if x.name.endswith("dataset-1_walk_normal_001.bvh"))
+        (tmp_path / "walk.bvh").write_bytes(tar.extractfile(member).read())
+    m = load_motion(tmp_path / "walk.bvh")
+    assert np.ptp(m.positions[:, m.joint_names.index("Hips"), 2]) > 2.0  # the hips really travel
+    assert fit(m).position_error_m.max() <= EXACT_M
+    assert prepare(m).fps == 30.0
+    assert_exact(m, tmp_path, "bn")

@@ -179,7 +179,7 @@ def export(
         from pgr2m.exporters.fbx import write_fbx
 
         # Blender imports the rig's GLB (metres, Y up) and its FBX exporter converts to the options' axes/units
-        write_fbx(build_rig(motion, replace(opts, up_axis="Y", units="m")), opts, path)
+        write_fbx(build_rig(motion, replace(opts, up_axis="Y", units="m"), ik), opts, path)
     else:
         from pgr2m.exporters.usd import save_stage
 

@@ -180,9 +180,10 @@ def importer_settings(
     target: str | None, fmt: str, units: str, up_axis: str, fps: float, frames: int
 ) -> str:
     """One line telling the user how to import a file written for ``target`` (None: any tool) so that it lands
-    at the right size, orientation and speed. ``fmt`` is "bvh", "usd", "usdz", "glb" or "gltf"; the rest are the
-    file's own units, up axis, frame rate and frame count. The Blender lines are what Blender 5's importers were
-    measured to do (tools/blender_interop.py); for other tools the line states the file's facts."""
+    at the right size, orientation and speed. ``fmt`` is a format name of ``pgr2m.exporters.FORMATS``; the rest
+    are the file's own units, up axis, frame rate and frame count. The Blender lines for BVH, glTF and USD are
+    what Blender 5's importers were measured to do (tools/blender_interop.py); otherwise the line states the
+    file's facts."""
     span = f"{fps:g} fps, frames 0–{frames - 1}"
     if target == "blender":
         if fmt == "bvh":
@@ -199,11 +200,12 @@ def importer_settings(
                 f"scene at {fps:g} fps every key lands on a whole frame 0–{frames - 1}: set the frame range to "
                 f"that (glTF cannot)"
             )
-        return (
-            f"Blender: File > Import > Universal Scene Description with the defaults ('Set Frame Range' sets "
-            f"0–{frames - 1}; {units}, {up_axis} up are converted); the scene must be at {fps:g} fps "
-            f"(the importer keeps the scene's rate)"
-        )
+        if fmt in ("usd", "usdz"):
+            return (
+                f"Blender: File > Import > Universal Scene Description with the defaults ('Set Frame Range' "
+                f"sets 0–{frames - 1}; {units}, {up_axis} up are converted); the scene must be at {fps:g} fps "
+                f"(the importer keeps the scene's rate)"
+            )
     app = _APPS.get(target or "", "Any tool")
     size = "metres" if units == "m" else "centimetres"
     return f"{app}: the file is {size}, {up_axis} up, {span}; set the scene to {fps:g} fps before importing"

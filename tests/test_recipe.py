@@ -222,7 +222,8 @@ def _fake_models(monkeypatch, calls):
         def summary(self):
             return "frames 4:12"
 
-    def edit(source, model, frames=None, changes=(), instruction=None, text=None, residual="refine", seed=0):
+    def edit(source, model, frames=None, changes=(), instruction=None, text=None, residual="refine", seed=0,
+             threads=None):
         calls.append(("edit", frames, instruction, residual, seed))
         pos = source.positions.copy()
         pos[frames[0] : frames[1], 20:22, 1] += 0.2

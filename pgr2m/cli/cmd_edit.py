@@ -15,6 +15,7 @@ import dataclasses
 import json
 from pathlib import Path
 
+from pgr2m.cli.thread_args import add_threads_argument
 from pgr2m.errors import InputError
 from pgr2m.files import write_text_atomic
 
@@ -41,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
     model = TextToMotionModel.load(resolve_model_arg(args.model))
     res = edit(motion, model, frames=_frames(args.frames), changes=args.set or (),
                instruction=args.instruction, text=args.text, residual=args.residual, seed=args.seed,
-               greedy=not args.sample)
+               greedy=not args.sample, threads=args.threads)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     stem = Path(args.motion).stem
@@ -70,3 +71,4 @@ def register(cli) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--sample", action="store_true", help="sample residual codes instead of argmax")
     p.add_argument("--out", required=True, help="output folder")
+    add_threads_argument(p)

@@ -14,6 +14,8 @@ import argparse
 import dataclasses
 import json
 
+from pgr2m.cli.thread_args import add_threads_argument
+
 
 def _tokenizer_row(run: str, data, feature_dim: int):
     """(name, Reconstructor) for a tokenizer run: its recorded normalisation (else the data's) and convention."""
@@ -55,7 +57,7 @@ def _run(args: argparse.Namespace) -> int:
         for backend in dict.fromkeys(args.backend):
             jobs.append(({"pgr2m": "PGR²M", "como": "CoMo"}[backend], backend,
                          model_generator(model, backend, greedy=args.greedy, temperature=args.temperature,
-                                         guidance=args.guidance)))
+                                         guidance=args.guidance, threads=args.threads)))
     samples = MatchingSamples(data, seed=args.seed)
     protocol = dataclasses.replace(PAPER_PROTOCOL, **({"batch_size": args.batch_size} if args.batch_size else {}))
     results, report = [], {}
@@ -103,3 +105,4 @@ def register(cli) -> None:
     p.add_argument("--meta", help="folder with the official evaluator's mean.npy / std.npy")
     p.add_argument("--out", default="eval_generation.json", help="JSON report (default: eval_generation.json)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_threads_argument(p)

@@ -15,6 +15,7 @@ import argparse
 import re
 from pathlib import Path
 
+from pgr2m.cli.thread_args import add_threads_argument
 from pgr2m.errors import InputError
 
 
@@ -52,7 +53,8 @@ def run(args: argparse.Namespace) -> int:
     bar = tqdm(total=len(texts) * args.n, desc="generate", unit="motion", disable=args.quiet or len(texts) < 2)
     for i, text in enumerate(texts):
         motions = generate(text, model, backend=args.backend, seconds=args.seconds, seed=args.seed, n=args.n,
-                           greedy=args.greedy, temperature=args.temperature, guidance=args.guidance)
+                           greedy=args.greedy, temperature=args.temperature, guidance=args.guidance,
+                           threads=args.threads)
         for m in motions:
             name = f"{log.first_index + i:03d}_{_slug(text)}_s{m.metadata['seed']}.npz"
             m.save(log.claim(name))
@@ -88,3 +90,4 @@ def register(cli) -> None:
     p.add_argument("--overwrite", action="store_true",
                    help="replace the folder's earlier outputs (those its generate.json lists) instead of appending")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_threads_argument(p)

@@ -10,6 +10,8 @@ from __future__ import annotations
 import argparse
 import os
 
+from pgr2m.cli.thread_args import add_threads_argument
+
 __all__ = ["register"]
 
 
@@ -35,7 +37,8 @@ def _run(args: argparse.Namespace) -> int:
             bar.set_postfix_str(f"{res.name}: {res.status}")
             bar.update(1)
 
-        run_recipe(recipe, args.out, workers=args.workers, shard=shard, force=args.force, progress=progress)
+        run_recipe(recipe, args.out, workers=args.workers, shard=shard, force=args.force, progress=progress,
+                   threads=args.threads)
     print(
         f"{recipe.name}: {counts['done']} job(s) made, {counts['skipped']} up to date, shard "
         f"{shard[0]}/{shard[1]}; manifest: {os.path.join(args.out, 'manifest.json')}"
@@ -70,6 +73,7 @@ def register(cli) -> None:
     p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--shard", help="run only shard i of N (i/N, 0-based), e.g. $SLURM_ARRAY_TASK_ID/8")
     p.add_argument("--force", action="store_true", help="remake outputs even when they are up to date")
+    add_threads_argument(p)
     p = cli.subcommand("recipe", "check", "validate a recipe without running it", _check)
     p.add_argument("recipe")
     p = cli.subcommand("recipe", "list", "list a recipe's jobs (of one shard)", _list)

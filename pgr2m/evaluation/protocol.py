@@ -375,21 +375,26 @@ def format_table(results: Sequence[tuple[str, GenerationEval]], real: bool = Tru
 
 
 def model_generator(model, backend: str = "pgr2m", greedy: bool = False, temperature: float = 1.0,
-                    max_length: int = PAPER_PROTOCOL.max_motion_length, guidance: float = 1.0) -> Generator:
+                    max_length: int = PAPER_PROTOCOL.max_motion_length, guidance: float = 1.0,
+                    threads=None) -> Generator:
     """A :class:`Generator` over a :class:`pgr2m.pipeline.generate.TextToMotionModel`: codes → the backend's decoder
     (``model.decoder_for``, as :func:`pgr2m.pipeline.generate.decode_codes`) → the model's de-normalisation (raw
-    features), each motion decoded alone and cut to ``max_length`` frames."""
+    features), each motion decoded alone and cut to ``max_length`` frames. ``threads``: as
+    :func:`pgr2m.pipeline.generate.generate` (a count for every stage, a plan, or None: chosen per stage)."""
     import torch
 
     from pgr2m.pipeline.generate import generate_codes
+    from pgr2m.pipeline.threads import as_plan, stage_threads
+
+    plan = as_plan(threads)
 
     decoder = model.decoder_for(backend)  # "como": the CoMo tokenizer when the model bundles one
 
     def run(texts: Sequence[str], seeds: Sequence[int]) -> list[np.ndarray]:
         codes = generate_codes(model, list(texts), list(seeds), backend=backend, greedy=greedy,
-                               temperature=temperature, guidance=guidance)
+                               temperature=temperature, guidance=guidance, threads=plan)
         out = []
-        with torch.no_grad():
+        with torch.no_grad(), stage_threads(plan, "decode", max_length, decoder.config.codec().width):
             for row in range(len(texts)):
                 tl = int(codes.lengths[row])
                 res = None if codes.residual is None else codes.residual[row: row + 1, :, :tl]

@@ -37,6 +37,7 @@ from pgr2m.errors import InputError
 from pgr2m.motion import Motion
 from pgr2m.pipeline.generate import TextToMotionModel, decode_codes
 from pgr2m.pipeline.pose_moves import PAIR_MOVES, PoseMove, pose_move_bins
+from pgr2m.pipeline.threads import ThreadPlan, as_plan, stage_threads
 from pgr2m.posecodes import CATEGORIES, MODEL_STRIDE, bins_to_multihot, multihot_to_bins, parse
 from pgr2m.posecodes.editing import parse_edit_spec, resolve_category
 
@@ -256,9 +257,11 @@ def _changes(changes: Sequence[str | Change | tuple[int, int]]) -> list[Change]:
 @torch.no_grad()
 def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathLike | None = "default", *, frames: tuple[int, int] | None = None,
          changes: Sequence[str | Change | tuple[int, int]] = (), instruction: str | None = None,
-         text: str | None = None, residual: str = "refine", seed: int = 0, greedy: bool = True) -> EditResult:
+         text: str | None = None, residual: str = "refine", seed: int = 0, greedy: bool = True,
+         threads: int | ThreadPlan | None = None) -> EditResult:
     """Edit ``source`` over ``frames`` = (start, stop) motion frames (half-open; None = the whole motion).
-    ``model``: a loaded model, a path, or ``"default"`` (the built-in model)."""
+    ``model``: a loaded model, a path, or ``"default"`` (the built-in model). ``threads``: a count for every
+    stage, or a :class:`~pgr2m.pipeline.threads.ThreadPlan` (default: chosen per stage)."""
     if not isinstance(model, TextToMotionModel):
         model = TextToMotionModel.load(model)
     if residual not in RESIDUAL_MODES:
@@ -277,7 +280,8 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     bins = multihot_to_bins(codes.pose)
     new_bins = bins.clone()
     if asked.moves:                     # arm rules: the codes of the moved body, then the explicit changes
-        joints = codes.joints if codes.joints is not None else decode_codes(model, codes.pose, codes.residual)
+        joints = codes.joints if codes.joints is not None else decode_codes(model, codes.pose, codes.residual,
+                                                                            threads=threads)
         moved, cats = pose_move_bins(joints, asked.moves, model.pose_convention, MODEL_STRIDE)
         stop = min(tb, moved.shape[0])
         new_bins[ta:stop, cats] = torch.from_numpy(moved[ta:stop][:, cats]).to(new_bins.dtype)
@@ -292,13 +296,16 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
         if model.refine is None:
             raise InputError("residual='refine' needs a model with a refine Transformer; use 'keep' or 'drop'")
         prompt = text if text is not None else codes.text
-        cond = model.prefix([prompt], None, model.refine.config)
+        plan = as_plan(threads)
+        with stage_threads(plan, "text_encoder", 1, model.text_encoder.dim):
+            cond = model.prefix([prompt], None, model.refine.config)
         gen = [torch.Generator().manual_seed(int(seed) * 2 + 1)]
-        res = model.refine.predict(cond.vectors, cond.mask, pose[None], torch.tensor([tl]), greedy=greedy,
-                                   generator=gen, keep=codes.residual[None], keep_mask=~inside[None])[0]
+        with stage_threads(plan, "refine", cond.vectors.shape[1] + 1 + tl, model.refine.config.width):
+            res = model.refine.predict(cond.vectors, cond.mask, pose[None], torch.tensor([tl]), greedy=greedy,
+                                       generator=gen, keep=codes.residual[None], keep_mask=~inside[None])[0]
     src_res = None if residual == "drop" else codes.residual
-    before = decode_codes(model, codes.pose, src_res)
-    after = decode_codes(model, pose, res)
+    before = decode_codes(model, codes.pose, src_res, threads=threads)
+    after = decode_codes(model, pose, res, threads=threads)
     local = (after - after[:, :1]) - (before - before[:, :1])                   # root-relative pose change
     d = np.linalg.norm(local, axis=-1).mean(-1)                                  # (T,) mean over joints
     drift = float(np.linalg.norm(after[:, 0] - before[:, 0], axis=-1).max())

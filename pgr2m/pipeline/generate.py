@@ -38,6 +38,7 @@ from pgr2m.model.text_encoder import ConditionPrefix, TextEncoder, condition_pre
 from pgr2m.model.tokenizer import Tokenizer
 from pgr2m.motion import Motion
 from pgr2m.pipeline.bundle import resolve_model_arg
+from pgr2m.pipeline.threads import ThreadPlan, as_plan, stage_threads
 from pgr2m.posecodes import MODEL_STRIDE
 
 __all__ = ["TextToMotionModel", "GeneratedCodes", "generate", "generate_codes", "resolve_run", "BACKENDS",
@@ -207,9 +208,12 @@ def _generators(seeds: Sequence[int], stream: int) -> list[torch.Generator]:
 def generate_codes(model: TextToMotionModel, texts: Sequence[str], seeds: Sequence[int], *,
                    backend: str = "pgr2m", tokens: int | None = None, greedy: bool = False,
                    temperature: float = 1.0, keywords: Sequence[Sequence[str]] | None = None,
-                   use_cache: bool = True, guidance: float = 1.0) -> GeneratedCodes:
+                   use_cache: bool = True, guidance: float = 1.0, threads: int | ThreadPlan | None = None,
+                   timings: dict[str, float] | None = None) -> GeneratedCodes:
     """Pose (and residual) codes for a batch of texts, one seed per text. ``guidance`` ≠ 1: classifier-free
-    guidance of the base Transformer (a base trained with ``--cond-drop``)."""
+    guidance of the base Transformer (a base trained with ``--cond-drop``). ``threads``: a count for every stage
+    or a :class:`~pgr2m.pipeline.threads.ThreadPlan` (default: per stage, :mod:`pgr2m.pipeline.threads`);
+    ``timings`` (stage → seconds) accumulates each stage's wall time."""
     if backend not in BACKENDS:
         raise InputError(f"backend {backend!r} is unknown; expected one of {list(BACKENDS)}")
     if guidance != 1.0 and model.cond_drop <= 0:
@@ -219,40 +223,53 @@ def generate_codes(model: TextToMotionModel, texts: Sequence[str], seeds: Sequen
     if backend == "pgr2m" and model.refine is None:
         raise InputError("this model has no refine Transformer (a 'train base' run); use backend 'como' or "
                          "pass a 'train refine' run")
+    plan = as_plan(threads)
     b = len(texts)
-    cond = model.prefix(texts, keywords, model.base.config)
+    refining = backend == "pgr2m" and model.tokenizer.num_stages > 0
+    with stage_threads(plan, "text_encoder", b, model.text_encoder.dim, timings):
+        cond = model.prefix(texts, keywords, model.base.config)
+        rc = model.prefix(texts, keywords, model.refine.config) if refining else None
     lengths = torch.full((b,), tokens, dtype=torch.long) if tokens is not None else None
-    sample = model.base.sample(cond.vectors, cond.mask, lengths=lengths, greedy=greedy,
-                               temperature=temperature, generator=_generators(seeds, 0), use_cache=use_cache,
-                               guidance=guidance)
+    with stage_threads(plan, "base", b * (2 if guidance != 1.0 else 1), model.base.config.width, timings):
+        sample = model.base.sample(cond.vectors, cond.mask, lengths=lengths, greedy=greedy,
+                                   temperature=temperature, generator=_generators(seeds, 0),
+                                   use_cache=use_cache, guidance=guidance)
     residual = None
-    if backend == "pgr2m" and model.tokenizer.num_stages > 0:
-        rc = model.prefix(texts, keywords, model.refine.config)
-        residual = model.refine.predict(rc.vectors, rc.mask, sample.codes, sample.lengths, greedy=greedy,
-                                        temperature=temperature, generator=_generators(seeds, 1))
+    if refining:
+        rows = b * (rc.vectors.shape[1] + 1 + sample.codes.shape[1])          # B × (P + 1 + T′) per pass
+        with stage_threads(plan, "refine", rows, model.refine.config.width, timings):
+            residual = model.refine.predict(rc.vectors, rc.mask, sample.codes, sample.lengths, greedy=greedy,
+                                            temperature=temperature, generator=_generators(seeds, 1))
     return GeneratedCodes(sample.codes, residual, sample.lengths)
 
 
 def decode_codes(model: TextToMotionModel, pose: torch.Tensor, residual: torch.Tensor | None,
-                 backend: str = "pgr2m") -> np.ndarray:
+                 backend: str = "pgr2m", threads: int | ThreadPlan | None = None,
+                 timings: dict[str, float] | None = None) -> np.ndarray:
     """One motion's codes → joints (T, J, 3): pose (T′, 392), residual (S, T′) or None, decoded by
     ``model.decoder_for(backend)``, with the canonical bone lengths (:func:`pgr2m.data.features.rigid_bones`),
-    realised on the rig the exporters write (:func:`pgr2m.geometry.realise.realise`: exports match exactly)."""
+    realised on the rig the exporters write (:func:`pgr2m.geometry.realise.realise`: exports match exactly).
+    ``threads``/``timings``: as :func:`generate_codes` (stages ``decode`` and ``joints``)."""
+    plan = as_plan(threads)
     tok = model.decoder_for(backend)
-    feats = tok.decode(pose[None].float(), None if residual is None else residual[None])[0]
-    feats = feats.cpu().numpy() * model.std + model.mean                 # de-normalise (T, F)
-    return realise(rigid_bones(features_to_joints(feats)))
+    with stage_threads(plan, "decode", pose.shape[0] * 4, tok.config.codec().width, timings):
+        feats = tok.decode(pose[None].float(), None if residual is None else residual[None])[0]
+    with stage_threads(plan, "joints", timings=timings):
+        feats = feats.cpu().numpy() * model.std + model.mean                 # de-normalise (T, F)
+        return realise(rigid_bones(features_to_joints(feats)))
 
 
 def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.PathLike | None = "default", *,
              backend: str = "pgr2m", seconds: float | None = None, seed: int = 0, n: int = 1,
              greedy: bool = False, temperature: float = 1.0,
              keywords: Sequence[Sequence[str]] | None = None, use_cache: bool = True,
-             batch_size: int = 32, guidance: float = 1.0) -> list[Motion]:
+             batch_size: int = 32, guidance: float = 1.0, threads: int | ThreadPlan | None = None,
+             timings: dict[str, float] | None = None) -> list[Motion]:
     """Generate ``n`` motions per text (text-major order). ``seconds`` fixes the length (rounded to whole
     0.2 s pose-code frames); otherwise END decides. Sampling is per-category softmax at ``temperature``
-    (the reference's test setting) unless ``greedy``; ``guidance`` see :func:`generate_codes`. ``model`` is a
-    loaded model, a path, or ``"default"`` (the built-in model, also when left out)."""
+    (the reference's test setting) unless ``greedy``; ``guidance``, ``threads`` and ``timings`` see
+    :func:`generate_codes`. ``model`` is a loaded model, a path, or ``"default"`` (the built-in model, also
+    when left out)."""
     if isinstance(texts, str):
         texts = [texts]
     texts = [t.strip() for t in texts]
@@ -278,11 +295,11 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
         codes = generate_codes(model, [texts[i] for i, _ in chunk], [seed + k for _, k in chunk],
                                backend=backend, tokens=tokens, greedy=greedy, temperature=temperature,
                                keywords=None if keywords is None else [keywords[i] for i, _ in chunk],
-                               use_cache=use_cache, guidance=guidance)
+                               use_cache=use_cache, guidance=guidance, threads=threads, timings=timings)
         for row, (i, k) in enumerate(chunk):
             tl = int(codes.lengths[row])
             res = None if codes.residual is None else codes.residual[row, :, :tl]
-            joints = decode_codes(model, codes.pose[row, :tl], res, backend)
+            joints = decode_codes(model, codes.pose[row, :tl], res, backend, threads, timings)
             decoder = ("como-tokenizer" if model.decoder_for(backend) is not model.tokenizer else
                        "pgr2m-tokenizer" + (" (pose codes only)" if res is None else ""))
             out.append(Motion.from_joints(

@@ -319,4 +319,5 @@ def load_recipe(path: str | os.PathLike) -> Recipe:
         str(head.get("description", "")),
         tuple(jobs),
         sha256_bytes(data_bytes),
+        head.get("threads"),
     )

@@ -120,6 +120,7 @@ def _slug(text: str) -> str:
 
 
 _MODELS: dict[str, Any] = {}
+_THREADS: list[int | None] = [None]   # this process's thread count per generation stage (run_recipe sets it)
 
 
 def _model(path: str):
@@ -141,7 +142,8 @@ def _make_motion(t: TrackSpec):
         return PROCEDURAL_CLIPS[t.value](**t.args)
     from pgr2m.pipeline.generate import generate
 
-    return generate([t.value], _model(t.model), backend=t.backend, seconds=t.seconds, seed=t.seed)[0]
+    return generate([t.value], _model(t.model), backend=t.backend, seconds=t.seconds, seed=t.seed,
+                    threads=_THREADS[0])[0]
 
 
 def _tracks(job: Job) -> tuple[list, tuple[int, int] | None, dict]:
@@ -177,6 +179,7 @@ def _tracks(job: Job) -> tuple[list, tuple[int, int] | None, dict]:
         text=e.get("text"),
         residual=e.get("residual", "refine"),
         seed=int(e.get("seed", 0)),
+        threads=_THREADS[0],
     )
     facts["edit"] = res.report.summary()
     facts["seeds"].append(int(e.get("seed", 0)))
@@ -284,8 +287,9 @@ def _backend_name() -> str | None:
     return backend.name if backend else None
 
 
-def _worker_init() -> None:
+def _worker_init(threads: int | None = None) -> None:
     os.environ.setdefault("LP_NUM_THREADS", "1")  # llvmpipe: one thread per worker process scales better
+    _THREADS[0] = threads
     try:
         import torch
 
@@ -327,26 +331,38 @@ def run_recipe(
     shard: tuple[int, int] = (0, 1),
     force: bool = False,
     progress: Callable[[JobResult], None] | None = None,
+    threads: int | None = None,
 ) -> list[JobResult]:
-    """Validate (when given a path), then run this shard's jobs; ``progress(result)`` after each job."""
+    """Validate (when given a path), then run this shard's jobs; ``progress(result)`` after each job.
+    ``threads`` (else the recipe's ``threads``, else chosen per stage): CPU threads of each generation stage,
+    split between the ``workers`` so that they never ask for more threads than cores."""
     if not isinstance(recipe, Recipe):
         recipe = load_recipe(recipe)
     if workers < 1:
         raise InputError(f"--workers must be ≥ 1; got {workers}")
+    if threads is not None and threads < 1:
+        raise InputError(f"--threads must be ≥ 1; got {threads}")
+    threads = threads if threads is not None else recipe.threads
     jobs = shard_jobs(recipe.jobs, shard)
+    per_worker = None if threads is None else max(1, threads // max(1, min(workers, len(jobs))))
     results: list[JobResult] = []
     if workers == 1 or len(jobs) <= 1:
-        for job in jobs:
-            res = run_job(job, out, force)
-            results.append(res)
-            if progress:
-                progress(res)
+        _THREADS[0] = threads
+        try:
+            for job in jobs:
+                res = run_job(job, out, force)
+                results.append(res)
+                if progress:
+                    progress(res)
+        finally:
+            _THREADS[0] = None
     else:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
         ctx = mp.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init) as pool:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
+                                 initargs=(per_worker,)) as pool:
             futures = {pool.submit(_run_in_worker, job, str(out), force): job.name for job in jobs}
             done: dict[str, JobResult] = {}
             for fut in as_completed(futures):

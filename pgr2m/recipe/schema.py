@@ -149,6 +149,7 @@ RECIPE_KEYS: dict[str, Key] = {
         "recipe format version",
         lambda v: None if v <= RECIPE_FORMAT else f"this pgr2m reads recipe format ≤ {RECIPE_FORMAT}",
     ),
+    "threads": Key((int,), "CPU threads per generation stage (default: chosen per stage)", _positive),
 }
 _SOURCES = ("motion", "procedural", "prompt")
 
@@ -197,3 +198,4 @@ class Recipe:
     description: str
     jobs: tuple[Job, ...]
     sha256: str
+    threads: int | None = None  # [recipe] threads: every generation stage on this many (None: per stage)

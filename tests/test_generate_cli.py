@@ -129,6 +129,34 @@ def test_run_log_reads_the_old_one_run_form_and_refuses_taken_names(tmp_path):
     assert len(json.loads((tmp_path / "generate.json").read_text())["runs"]) == 2
 
 
+def test_vocab_build_check_and_generate_report_the_nearest_captions(runs, tmp_path, capsys, caplog):
+    """A bundle gains a vocabulary from its training split; generate records each prompt's match and marks a
+    prompt outside it on the command line, in generate.json and in the Motion's metadata."""
+    bundle = tmp_path / "bundle"
+    bundle.mkdir()
+    (bundle / "model.json").write_text(json.dumps({"refine": str(runs["refine"])}))
+    assert main(["vocab", "build", "--data", str(runs["data"]), "--model", str(bundle)]) == 0
+    built = capsys.readouterr().out
+    assert "3 clips" in built and "out-of-domain prompts" in built
+    assert json.loads((bundle / "model.json").read_text())["vocabulary"] == "vocab"
+    assert main(["vocab", "--model", str(bundle)]) == 0
+    listed = capsys.readouterr().out
+    assert "walk" in listed and "'a person walks forward'" in listed
+    assert main(["vocab", "check", "a person walks forward", "--model", str(bundle), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["a person walks forward"]["known"] is True
+    out = tmp_path / "out"
+    assert main(["generate", "a person walks forward", "zombie cartwheel pirouette", "--model", str(bundle),
+                 "--seconds", "0.4", "--out", str(out), "--quiet"]) == 0
+    printed = capsys.readouterr()
+    lines = printed.out.strip().splitlines()
+    assert "outside" not in lines[0] and "outside the model's vocabulary" in lines[1]
+    assert "outside what the model was trained on" in caplog.text            # the library's warning
+    rec = json.loads((out / "generate.json").read_text())["runs"][0]["motions"]
+    assert rec[0]["vocabulary"]["known"] and not rec[1]["vocabulary"]["known"]
+    meta = Motion.load(out / rec[1]["file"]).metadata["vocabulary"]
+    assert meta["nearest"][0][0] in json.loads((bundle / "vocab" / "vocab.json").read_text())["captions"]
+
+
 def test_generate_cli_errors_are_one_line(runs, tmp_path, capsys):
     assert main(["generate", "--model", str(runs["refine"]), "--out", str(tmp_path)]) == 2
     assert "no prompt" in capsys.readouterr().err

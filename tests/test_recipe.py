@@ -45,11 +45,21 @@ def test_model_recipes_validate_or_say_a_model_is_needed(name):
     assert all(t.source == "prompt" for job in recipe.jobs for t in job.tracks)
 
 
-def test_fig_recipes_carry_the_papers_prompts():
+def test_fig_recipes_use_prompts_the_built_in_model_knows():
+    from pgr2m.pipeline.bundle import default_model_path
+    from pgr2m.pipeline.generate import TextToMotionModel
+
+    if default_model_path() is None:
+        pytest.skip("no built-in default model")
     fig5 = (RECIPES / "fig5.toml").read_text()
-    assert "the soccer player kicks the ball." in fig5
-    assert "a person runs forward then abruptly turns to the left and continues running." in fig5
     assert 'backends = ["como", "pgr2m"]' in fig5
+    model = TextToMotionModel.load("default")
+    prompts = sorted({t.value for name in ("fig5", "fig6", "gallery")
+                      for job in load_recipe(RECIPES / f"{name}.toml").jobs for t in job.tracks
+                      if t.source == "prompt"})
+    assert len(prompts) >= 10
+    for m in model.vocabulary.match(prompts, model.text_encoder):
+        assert m.known and not m.rare, (m.text, m.nearest)
     fig6 = (RECIPES / "fig6.toml").read_text()
     assert "this person bends forward as if to bow." in fig6 and "closer to the body" in fig6
 

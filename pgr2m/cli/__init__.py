@@ -23,6 +23,7 @@ _TOP = {
     "demo": "the main job: generate, export USD/BVH/GLB and render comparisons into one folder",
     "generate": "text → motion with a trained model",
     "edit": "edit a motion's pose codes over a span of frames",
+    "vocab": "what a model knows: its actions × styles, and how close a prompt is to them",
     "export": "write a motion as USD (.usda/.usdc/.usdz), BVH or glTF (.glb/.gltf)",
     "render": "render motions to MP4, GIF or PNG",
     "recipe": "run declarative batch recipes (figures, galleries)",

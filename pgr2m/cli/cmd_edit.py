@@ -50,6 +50,10 @@ def run(args: argparse.Namespace) -> int:
     res.reconstruction.save(out / f"{stem}_reconstruction.npz")
     write_text_atomic(out / f"{stem}_edit.json", json.dumps(
         {"report": dataclasses.asdict(res.report), "edit": res.motion.metadata["edit"]}, indent=1) + "\n")
+    v = res.motion.metadata["edit"].get("vocabulary")
+    if v is not None and not v["known"]:
+        print(f"warning: --text {args.text!r} is outside the model's vocabulary (nearest training caption "
+              f"{v['nearest'][0][0]!r}, similarity {v['similarity']:.2f} < {v['threshold']:.2f})")
     print(res.report.summary())
     print(f"wrote {out / (stem + '_edited.npz')}")
     return 0

@@ -59,14 +59,18 @@ def run(args: argparse.Namespace) -> int:
             name = f"{log.first_index + i:03d}_{_slug(text)}_s{m.metadata['seed']}.npz"
             m.save(log.claim(name))
             records.append({"file": name, "frames": int(m.positions.shape[0]), "fps": m.fps,
-                            **{k: m.metadata[k] for k in ("text", "seed", "backend", "model_hash", "tokens")}})
+                            **{k: m.metadata[k] for k in ("text", "seed", "backend", "model_hash", "tokens")},
+                            **({"vocabulary": m.metadata["vocabulary"]} if "vocabulary" in m.metadata else {})})
             bar.update(1)
     bar.close()
     log.save()
     if log.replaced:
         print(f"--overwrite: removed {len(log.replaced)} earlier output(s) of {out}")
     for r in records:
-        print(f"{out / r['file']}  {r['frames']} frames  seed {r['seed']}  {r['text']!r}")
+        v = r.get("vocabulary")
+        flag = ("" if v is None or (v["known"] and not v.get("rare")) else
+                f"  [{'rare in' if v['known'] else 'outside'} the model's vocabulary: {v['similarity']:.2f}]")
+        print(f"{out / r['file']}  {r['frames']} frames  seed {r['seed']}  {r['text']!r}{flag}")
     return 0
 
 

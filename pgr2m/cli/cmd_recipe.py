@@ -30,15 +30,22 @@ def _run(args: argparse.Namespace) -> int:
     shard = _shard(args)
     jobs = shard_jobs(recipe.jobs, shard)
     counts = {"done": 0, "skipped": 0}
+    unknown: list[str] = []
     with tqdm(total=len(jobs), unit="job", desc=recipe.name) as bar:
 
         def progress(res) -> None:
             counts[res.status] += 1
+            for text, v in (res.record or {}).get("vocabulary", {}).items():
+                if not v["known"]:
+                    unknown.append(f"warning: {res.name}: prompt {text!r} is outside the model's vocabulary "
+                                   f"(nearest {v['nearest'][0][0]!r}, similarity {v['similarity']:.2f})")
             bar.set_postfix_str(f"{res.name}: {res.status}")
             bar.update(1)
 
         run_recipe(recipe, args.out, workers=args.workers, shard=shard, force=args.force, progress=progress,
                    threads=args.threads)
+    for line in unknown:
+        print(line)
     print(
         f"{recipe.name}: {counts['done']} job(s) made, {counts['skipped']} up to date, shard "
         f"{shard[0]}/{shard[1]}; manifest: {os.path.join(args.out, 'manifest.json')}"

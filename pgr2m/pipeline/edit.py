@@ -35,7 +35,7 @@ import torch
 from pgr2m.data.features import features_to_joints, joints_to_features
 from pgr2m.errors import InputError
 from pgr2m.motion import Motion
-from pgr2m.pipeline.generate import TextToMotionModel, decode_codes
+from pgr2m.pipeline.generate import TextToMotionModel, decode_codes, vocabulary_matches
 from pgr2m.pipeline.pose_moves import PAIR_MOVES, PoseMove, pose_move_bins
 from pgr2m.pipeline.threads import ThreadPlan, as_plan, stage_threads
 from pgr2m.posecodes import CATEGORIES, MODEL_STRIDE, bins_to_multihot, multihot_to_bins, parse
@@ -290,6 +290,7 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     inside = torch.zeros(tl, dtype=torch.bool)
     inside[ta:tb] = True
     res = None
+    known = vocabulary_matches(model, [text]) if text is not None else None    # a new caption: is it known?
     if residual == "keep" or (residual == "refine" and model.tokenizer.num_stages == 0):
         res = codes.residual.clone()
     elif residual == "refine":
@@ -320,7 +321,8 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     meta.update(edit={"frames": [fa, fb], "changes": [list(map(lambda v: v if v is None else int(v), c))
                                                        for c in todo],
                       "moves": [[m.kind, m.side, float(m.degrees), float(m.factor)] for m in asked.moves],
-                      "instruction": instruction, "residual": residual, "seed": seed},
+                      "instruction": instruction, "residual": residual, "seed": seed,
+                      **({"vocabulary": known[0].to_dict()} if known else {})},
                 model_hash=model.model_hash)
     fps = model.fps
     return EditResult(Motion.from_joints(after, fps=fps, **meta),

@@ -39,9 +39,11 @@ from pgr2m.model.tokenizer import Tokenizer
 from pgr2m.motion import Motion
 from pgr2m.pipeline.bundle import resolve_model_arg
 from pgr2m.pipeline.threads import ThreadPlan, as_plan, stage_threads
+from pgr2m.pipeline.vocabulary import PromptMatch, Vocabulary
 from pgr2m.posecodes import MODEL_STRIDE
 
-__all__ = ["TextToMotionModel", "GeneratedCodes", "generate", "generate_codes", "resolve_run", "BACKENDS",
+__all__ = ["TextToMotionModel", "GeneratedCodes", "generate", "generate_codes", "vocabulary_matches",
+           "resolve_run", "BACKENDS",
            "BASE_KIND", "REFINE_KIND", "FPS"]
 
 log = logging.getLogger(__name__)
@@ -80,6 +82,7 @@ class TextToMotionModel:
     model_hash: str = ""
     sources: dict[str, str] = field(default_factory=dict)
     cond_drop: float = 0.0          # the base's condition dropout in training (> 0: it can be guided)
+    vocabulary: Vocabulary | None = None  # what it was trained on (a bundle's "vocabulary" part)
 
     def __post_init__(self) -> None:
         f = self.tokenizer.config.feature_dim
@@ -143,6 +146,8 @@ class TextToMotionModel:
                 model.como_tokenizer = Tokenizer.from_checkpoint(como_path, map_location=map_location).eval()
                 model.sources["como_tokenizer"] = str(como_path)
                 model.model_hash = hashlib.sha256((model.model_hash + model_hash(como_path)).encode()).hexdigest()
+            if parts.get("vocabulary"):
+                model.vocabulary = Vocabulary.load(Path(path) / parts["vocabulary"])
             return model
         folder = resolve_run(path)
         ck = load_checkpoint(folder, map_location=map_location)
@@ -288,6 +293,7 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
         tokens = max(1, round(seconds * model.fps / MODEL_STRIDE))
         if tokens > model.base.config.max_tokens:
             raise InputError(f"{seconds} s is longer than this model's maximum of {model.max_seconds:g} s")
+    known = vocabulary_matches(model, texts)
     jobs = [(i, k) for i in range(len(texts)) for k in range(n)]
     out: list[Motion] = []
     for start in range(0, len(jobs), batch_size):
@@ -306,5 +312,18 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
                 joints, fps=model.fps, text=texts[i], seed=seed + k, backend=backend, decoder=decoder,
                 model_hash=model.model_hash, tokens=tl, greedy=bool(greedy), temperature=float(temperature),
                 guidance=float(guidance),
-                requested_seconds=seconds, keywords=list(keywords[i]) if keywords is not None else None))
+                requested_seconds=seconds, keywords=list(keywords[i]) if keywords is not None else None,
+                **({"vocabulary": known[i].to_dict()} if known else {})))
     return out
+
+
+def vocabulary_matches(model: TextToMotionModel, texts: Sequence[str]) -> list[PromptMatch] | None:
+    """Each text's nearest training captions (None for a model without a vocabulary); logs a warning for a
+    text outside it."""
+    if model.vocabulary is None:
+        return None
+    matches = model.vocabulary.match(list(texts), model.text_encoder)
+    for m in matches:
+        if m.warning():
+            log.warning(m.warning())
+    return matches

@@ -152,6 +152,9 @@ def _tracks(job: Job) -> tuple[list, tuple[int, int] | None, dict]:
 
     motions = [_make_motion(t) for t in job.tracks]
     facts: dict[str, Any] = {"seeds": [t.seed for t in job.tracks if t.source == "prompt"]}
+    known = {str(m.metadata["text"]): m.metadata["vocabulary"] for m in motions if "vocabulary" in m.metadata}
+    if known:
+        facts["vocabulary"] = known                          # each prompt's nearest training captions
     span = job.span
     if job.edit is None:
         tracks = [
@@ -182,6 +185,9 @@ def _tracks(job: Job) -> tuple[list, tuple[int, int] | None, dict]:
         threads=_THREADS[0],
     )
     facts["edit"] = res.report.summary()
+    asked = (res.motion.metadata.get("edit") or {}).get("vocabulary")
+    if asked:                                                # the edit's own caption (edit.text)
+        facts.setdefault("vocabulary", {})[e["text"]] = asked
     facts["seeds"].append(int(e.get("seed", 0)))
     hl = expand_parts(spec.highlight, res.motion.joint_names)
     trail = bool(job.options.get("trail", False))

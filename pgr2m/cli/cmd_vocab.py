@@ -1,0 +1,129 @@
+"""``pgr2m vocab``: what a model knows, and how close a prompt is to it.
+
+    pgr2m vocab [--model MODEL] [--json]                       actions × styles, example prompts, the threshold
+    pgr2m vocab check "a person jumps" [...] [--model MODEL]   each prompt's nearest training captions
+    pgr2m vocab build --data DIR [--model MODEL] [--out DIR]   embed a training split's captions and calibrate
+
+``build`` writes ``vocab.safetensors`` + ``vocab.json`` (:mod:`pgr2m.pipeline.vocabulary`) into ``--out``, by
+default the bundle's ``vocab/`` folder, and names it in the bundle's ``model.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from pgr2m.errors import InputError
+from pgr2m.files import write_text_atomic
+
+
+def _model(args: argparse.Namespace):
+    from pgr2m.pipeline.bundle import resolve_model_arg
+    from pgr2m.pipeline.generate import TextToMotionModel
+
+    path = resolve_model_arg(args.model)
+    return path, TextToMotionModel.load(path)
+
+
+def _known(model, path: Path):
+    if model.vocabulary is None:
+        raise InputError(f"{path}: this model carries no vocabulary; build one with 'pgr2m vocab build --data "
+                         "DIR --model MODEL' (DIR: the data it was trained on)")
+    return model.vocabulary
+
+
+def run_list(args: argparse.Namespace) -> int:
+    path, model = _model(args)
+    vocab = _known(model, path)
+    actions = vocab.actions()
+    if args.json:
+        print(json.dumps({"threshold": vocab.threshold, "captions": len(vocab.captions), "source": vocab.source,
+                          "actions": {a: {"clips": vocab.action_clips.get(a, 0), "styles": s,
+                                          "examples": vocab.examples(a)} for a, s in actions.items()}}, indent=1))
+        return 0
+    print(f"{path}: trained on {vocab.source.get('clips', '?')} clips of {vocab.source.get('data', '?')} "
+          f"({vocab.source.get('split', '?')} split), {len(vocab.captions)} distinct captions")
+    print(f"a prompt is 'known' when its nearest training caption has cosine similarity ≥ {vocab.threshold:.2f}")
+    print()
+    for a, styles in actions.items():
+        ex = "; ".join(repr(e) for e in vocab.examples(a))
+        print(f"{a:20s} {vocab.action_clips.get(a, 0):5d} clips  {len(styles):2d} styles  e.g. {ex}")
+    all_styles = sorted({s for st in actions.values() for s in st})
+    print(f"\nstyles: {', '.join(all_styles)}")
+    return 0
+
+
+def run_check(args: argparse.Namespace) -> int:
+    path, model = _model(args)
+    vocab = _known(model, path)
+    matches = vocab.match(list(args.text), model.text_encoder, k=args.k)
+    if args.json:
+        print(json.dumps({m.text: m.to_dict() for m in matches}, indent=1))
+        return 0
+    for m in matches:
+        verdict = ("OUTSIDE the vocabulary" if not m.known else
+                   f"known, but rare ({m.action_clips} training clips of {m.action!r})" if m.rare else "known")
+        print(f"{m.text!r}: {verdict} (similarity {m.similarity:.3f}, threshold {m.threshold:.3f})")
+        for cap, sim in m.nearest:
+            print(f"    {sim:.3f}  {cap}")
+    return 0
+
+
+def run_build(args: argparse.Namespace) -> int:
+    from pgr2m.pipeline.vocabulary import (
+        IN_DOMAIN_PARAPHRASES,
+        OUT_OF_DOMAIN_PROMPTS,
+        build_vocabulary,
+        calibrate,
+        read_split_captions,
+    )
+
+    path, model = _model(args)
+    vocab = build_vocabulary(args.data, model.text_encoder, split=args.split)
+    known = {c.lower() for c in vocab.captions}
+    held = set()
+    for split in args.held_out:
+        try:
+            held |= {c for caps in read_split_captions(args.data, split).values() for c in caps}
+        except InputError:
+            continue
+    groups_in = {"held-back captions (" + "+".join(args.held_out) + ")": sorted(held),
+                 "in-domain paraphrases": list(IN_DOMAIN_PARAPHRASES)}
+    unseen = sorted(c for c in held if c.lower() not in known)
+    if unseen:
+        groups_in["held-back captions not in train"] = unseen
+    calibrate(vocab, model.text_encoder, groups_in, {"out-of-domain prompts": list(OUT_OF_DOMAIN_PROMPTS)})
+    out = Path(args.out) if args.out else path / "vocab"
+    vocab.save(out)
+    bundle = path / "model.json"
+    if args.out is None and bundle.is_file():
+        parts = json.loads(bundle.read_text())
+        parts["vocabulary"] = "vocab"
+        write_text_atomic(bundle, json.dumps(parts, indent=2) + "\n")
+    print(f"wrote {out}: {len(vocab.captions)} captions of {vocab.source['clips']} clips, threshold "
+          f"{vocab.threshold:.3f}")
+    print(f"{'group':40s} {'n':>5s} {'min':>6s} {'median':>6s} {'max':>6s} {'known':>6s}")
+    for r in vocab.calibration:
+        print(f"{r.group:40s} {r.count:5d} {r.minimum:6.3f} {r.median:6.3f} {r.maximum:6.3f} {r.known:6d}")
+    return 0
+
+
+def register(cli) -> None:
+    p = cli.command("vocab", run_list)
+    p.add_argument("--model", default=None, help="a model bundle (default: the built-in default model)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    sub = p.add_subparsers(dest="vocab_command", metavar="{check,build}", parser_class=type(cli.parser))
+    c = sub.add_parser("check", help="each prompt's nearest training captions and whether it is known")
+    c.set_defaults(func=run_check)
+    c.add_argument("text", nargs="+", help="prompt(s)")
+    c.add_argument("--model", default=argparse.SUPPRESS, help="a model bundle (default: the built-in model)")
+    c.add_argument("--k", type=int, default=3, help="nearest captions to show (default 3)")
+    c.add_argument("--json", action="store_true", default=argparse.SUPPRESS, help="print JSON")
+    b = sub.add_parser("build", help="embed a training split's captions with the model's text encoder, calibrate")
+    b.set_defaults(func=run_build)
+    b.add_argument("--data", required=True, help="the HumanML3D-layout folder the model was trained on")
+    b.add_argument("--model", default=argparse.SUPPRESS, help="a model bundle (default: the built-in model)")
+    b.add_argument("--split", default="train", help="the training split (default train)")
+    b.add_argument("--held-out", nargs="+", default=["val", "test"], help="held-back splits for the calibration")
+    b.add_argument("--out", help="output folder (default: the bundle's vocab/, named in its model.json)")

@@ -1,0 +1,337 @@
+"""What a model was trained on, and how close a prompt is to it.
+
+A text-to-motion model only knows the motions its training captions describe; a prompt far from all of them
+still yields a motion (the nearest thing the base Transformer can write), which looks like an answer but is not
+one. A :class:`Vocabulary` is the compact record a model bundle carries of its training text: the distinct
+training captions, their sentence embeddings from the model's own text encoder (N, D_text) float16, unit
+length, and, where the captions come from labelled mocap (Bandai Namco: action × style), the labels and clip
+counts. :meth:`Vocabulary.match` gives each prompt its nearest training captions with cosine similarities and
+says whether the prompt is inside the model's vocabulary: ``similarity ≥ threshold``, a threshold calibrated
+(:func:`calibrate`) on held-back captions and in-domain paraphrases against out-of-domain prompts.
+
+Files (a folder, normally the bundle's): ``vocab.safetensors`` (``embeddings`` (N, D_text) float16) and
+``vocab.json`` (captions, labels, counts, threshold, calibration table, the encoder's spec, provenance).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from pgr2m.data.captions import (
+    BANDAI_NAMCO_CONTENTS,
+    BANDAI_NAMCO_STYLES,
+    bandai_namco_captions,
+    mirror_caption,
+    parse_text_line,
+)
+from pgr2m.errors import InputError
+from pgr2m.files import atomic_path, write_text_atomic
+from pgr2m.model.text_encoder import TextEncoder
+
+__all__ = ["Vocabulary", "PromptMatch", "CalibrationRow", "build_vocabulary", "calibrate", "read_split_captions",
+           "caption_label", "RARE_CLIPS", "VOCAB_FILE", "VOCAB_JSON", "IN_DOMAIN_PARAPHRASES", "OUT_OF_DOMAIN_PROMPTS"]
+
+log = logging.getLogger(__name__)
+
+RARE_CLIPS = 10   # an action with fewer training clips than this is "rare": known words, little to learn from
+VOCAB_FILE = "vocab.safetensors"
+VOCAB_JSON = "vocab.json"
+_BATCH = 64
+
+# Prompts for the calibration, written for it (not training captions). In-domain: other wordings of actions and
+# styles the Bandai Namco data holds. Out-of-domain: actions it does not hold (HumanML3D's wider vocabulary).
+IN_DOMAIN_PARAPHRASES: tuple[str, ...] = (
+    "a person walks", "a man walks forward slowly", "someone walks backwards", "a person walks to the right",
+    "a person walks and then turns left", "someone runs", "a person jogs happily", "a man sprints forward",
+    "a person bows politely", "a person waves goodbye", "someone waves with the left hand",
+    "a person raises both arms", "a man lifts the right hand up", "a person raises the left arm",
+    "a person walks like an old man", "an elderly person walks", "a tired person walks forward",
+    "a person walks proudly", "someone walks sadly", "a child walks playfully", "a person punches",
+    "a person dances", "a person waves both hands in the air", "a person beckons someone over",
+    "a person walks angrily", "a person runs like a giant", "someone walks in a feminine way",
+)
+OUT_OF_DOMAIN_PROMPTS: tuple[str, ...] = (
+    "a person jumps forward", "a person sits down on a chair", "a person squats down", "a person turns around",
+    "a person claps", "a person crawls on the floor", "a person does a cartwheel", "a person picks up a box",
+    "a person walks in a circle", "a zombie walk", "a person climbs a ladder", "a person swims",
+    "a person lies down on the ground", "a person throws a ball", "a person drinks from a cup",
+    "a person does push ups", "a person stretches the arms", "a person stumbles and falls",
+    "a person plays the guitar", "a person skips rope", "a person balances on one leg",
+)
+
+
+def _label_table() -> dict[str, tuple[str, str]]:
+    """Caption text (lower case) → (action, style) for every Bandai Namco caption, and its mirror."""
+    table: dict[str, tuple[str, str]] = {}
+    for content in BANDAI_NAMCO_CONTENTS:
+        for style in BANDAI_NAMCO_STYLES:
+            for cap in bandai_namco_captions(content, style):
+                table.setdefault(cap.text.lower(), (content, style))
+    for content in BANDAI_NAMCO_CONTENTS:           # mirrors: "waves the left hand" ↔ the right-hand action
+        for style in BANDAI_NAMCO_STYLES:
+            for cap in bandai_namco_captions(content, style):
+                m = mirror_caption(cap).text.lower()
+                if m not in table:
+                    swapped = content.replace("left", "\0").replace("right", "left").replace("\0", "right")
+                    table[m] = (swapped if swapped in BANDAI_NAMCO_CONTENTS else content, style)
+    return table
+
+
+_LABELS: dict[str, tuple[str, str]] | None = None
+
+
+def caption_label(text: str) -> tuple[str, str] | None:
+    """The (action, style) of a Bandai Namco caption, or None for a caption of another kind."""
+    global _LABELS
+    if _LABELS is None:
+        _LABELS = _label_table()
+    return _LABELS.get(text.strip().lower())
+
+
+def read_split_captions(root: str | os.PathLike, split: str) -> dict[str, list[str]]:
+    """The captions of a HumanML3D-layout split: clip id → caption texts (``texts/<id>.txt``, ``<split>.txt``)."""
+    root = Path(root)
+    ids_file = root / f"{split}.txt"
+    if not ids_file.is_file():
+        raise InputError(f"{ids_file}: split file not found (expected a HumanML3D-layout folder with "
+                         f"{split}.txt and texts/)")
+    out: dict[str, list[str]] = {}
+    for clip in (ln.strip() for ln in ids_file.read_text(encoding="utf-8").splitlines()):
+        if not clip:
+            continue
+        path = root / "texts" / f"{clip}.txt"
+        if not path.is_file():
+            continue
+        lines = [ln for ln in path.read_text(encoding="utf-8").splitlines() if ln.strip()]
+        try:
+            out[clip] = [parse_text_line(ln, str(path)).text for ln in lines]
+        except ValueError as exc:
+            raise InputError(str(exc)) from None
+    if not out:
+        raise InputError(f"{ids_file}: no clip of the split has a texts/<id>.txt caption file")
+    return out
+
+
+@torch.no_grad()
+def _embed(encoder: TextEncoder, texts: list[str]) -> np.ndarray:
+    """Unit sentence embeddings (N, D_text) float32 from the model's text encoder."""
+    rows = []
+    for start in range(0, len(texts), _BATCH):
+        s = encoder.encode(texts[start: start + _BATCH]).sentence                 # (B, D_text)
+        rows.append(torch.nn.functional.normalize(s.float(), dim=-1).numpy())
+    return np.concatenate(rows) if rows else np.zeros((0, encoder.dim), np.float32)
+
+
+@dataclass(frozen=True)
+class PromptMatch:
+    """One prompt against the vocabulary: ``nearest`` = [(caption, cosine)], best first; ``known`` =
+    similarity ≥ threshold; ``action``/``style`` of the best caption where labelled, with its training clips."""
+
+    text: str
+    similarity: float
+    threshold: float
+    known: bool
+    nearest: tuple[tuple[str, float], ...]
+    action: str | None = None
+    style: str | None = None
+    action_clips: int = 0
+
+    @property
+    def rare(self) -> bool:
+        """Known, but its nearest caption's action had fewer than :data:`RARE_CLIPS` training clips."""
+        return self.known and self.action is not None and self.action_clips < RARE_CLIPS
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"similarity": round(self.similarity, 4), "threshold": round(self.threshold, 4),
+                "known": self.known, "rare": self.rare, "nearest": [[c, round(s, 4)] for c, s in self.nearest],
+                "action": self.action, "style": self.style, "action_clips": self.action_clips}
+
+    def warning(self) -> str | None:
+        """A one-line warning for a prompt outside the vocabulary or of a rare action, else None."""
+        if self.rare:
+            return (f"prompt {self.text!r} is nearest to {self.nearest[0][0]!r} (similarity {self.similarity:.2f}), "
+                    f"an action the model saw in only {self.action_clips} training clip(s): expect a poor motion")
+        if self.known:
+            return None
+        return (f"prompt {self.text!r} is outside what the model was trained on: nearest training caption "
+                f"{self.nearest[0][0]!r} (similarity {self.similarity:.2f} < {self.threshold:.2f}); the motion "
+                "will be the nearest thing the model knows, not what was asked ('pgr2m vocab' lists what it knows)")
+
+
+@dataclass(frozen=True)
+class CalibrationRow:
+    """Similarity of one group of prompts to the vocabulary: its size, min / median / max, and how many the
+    threshold calls known."""
+
+    group: str
+    count: int
+    minimum: float
+    median: float
+    maximum: float
+    known: int
+
+
+@dataclass
+class Vocabulary:
+    """Distinct training captions with unit embeddings (N, D_text) and their labels; see the module doc."""
+
+    captions: list[str]
+    embeddings: np.ndarray
+    encoder_spec: dict[str, Any]
+    threshold: float = 0.0
+    labels: list[tuple[str, str] | None] = field(default_factory=list)
+    action_clips: dict[str, int] = field(default_factory=dict)
+    pair_clips: dict[str, int] = field(default_factory=dict)        # "action|style" → training clips
+    calibration: list[CalibrationRow] = field(default_factory=list)
+    source: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.embeddings = np.asarray(self.embeddings)
+        if self.embeddings.ndim != 2 or self.embeddings.shape[0] != len(self.captions):
+            raise InputError(f"vocabulary: {len(self.captions)} captions but embeddings of shape "
+                             f"{self.embeddings.shape}; expected (N, D_text)")
+        if not self.labels:
+            self.labels = [caption_label(c) for c in self.captions]
+
+    # ------------------------------------------------------------------------------------------- queries
+    def match(self, texts: list[str], encoder: TextEncoder, k: int = 3) -> list[PromptMatch]:
+        """Each text's ``k`` nearest training captions (cosine of the encoder's sentence embeddings)."""
+        if encoder.spec.get("backend") != self.encoder_spec.get("backend") or encoder.dim != self.dim:
+            raise InputError(f"the vocabulary was embedded with {self.encoder_spec} ({self.dim}-d) but the model's "
+                             f"text encoder is {encoder.spec} ({encoder.dim}-d); rebuild it with 'pgr2m vocab build'")
+        q = _embed(encoder, list(texts))                                           # (B, D_text)
+        sims = q @ self.embeddings.astype(np.float32).T                            # (B, N)
+        out = []
+        for text, row in zip(texts, sims, strict=True):
+            top = np.argsort(-row, kind="stable")[:k]
+            best = int(top[0])
+            lab = self.labels[best]
+            out.append(PromptMatch(text, float(row[best]), self.threshold, bool(row[best] >= self.threshold),
+                                   tuple((self.captions[i], float(row[i])) for i in top),
+                                   lab[0] if lab else None, lab[1] if lab else None,
+                                   self.action_clips.get(lab[0], 0) if lab else 0))
+        return out
+
+    @property
+    def dim(self) -> int:
+        return int(self.embeddings.shape[1])
+
+    def actions(self) -> dict[str, list[str]]:
+        """Action → the styles it was trained with (labelled captions only), actions by training clips."""
+        styles: dict[str, set[str]] = {}
+        for key in self.pair_clips:
+            a, s = key.split("|")
+            styles.setdefault(a, set()).add(s)
+        order = sorted(styles, key=lambda a: (-self.action_clips.get(a, 0), a))
+        return {a: sorted(styles[a]) for a in order}
+
+    def examples(self, action: str, count: int = 2) -> list[str]:
+        """Training captions of an action (the shortest first: the plainest wording)."""
+        caps = sorted((c for c, lab in zip(self.captions, self.labels, strict=True) if lab and lab[0] == action),
+                      key=lambda c: (len(c), c))
+        return caps[:count]
+
+    # ------------------------------------------------------------------------------------------- files
+    def save(self, folder: str | os.PathLike) -> Path:
+        from safetensors.numpy import save_file
+
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        with atomic_path(folder / VOCAB_FILE) as tmp:
+            save_file({"embeddings": np.ascontiguousarray(self.embeddings.astype(np.float16))}, str(tmp))
+        meta = {"format": "pgr2m-vocabulary/1", "encoder": self.encoder_spec, "threshold": self.threshold,
+                "captions": self.captions, "labels": [list(x) if x else None for x in self.labels],
+                "action_clips": self.action_clips, "pair_clips": self.pair_clips,
+                "calibration": [asdict(r) for r in self.calibration], "source": self.source}
+        write_text_atomic(folder / VOCAB_JSON, json.dumps(meta, indent=0, ensure_ascii=False) + "\n")
+        return folder
+
+    @classmethod
+    def load(cls, folder: str | os.PathLike) -> Vocabulary:
+        from safetensors.numpy import load_file
+
+        folder = Path(folder)
+        meta_path, emb_path = folder / VOCAB_JSON, folder / VOCAB_FILE
+        if not meta_path.is_file() or not emb_path.is_file():
+            raise InputError(f"{folder}: no vocabulary (expected {VOCAB_JSON} and {VOCAB_FILE}; "
+                             "'pgr2m vocab build' writes them)")
+        try:
+            meta = json.loads(meta_path.read_text(encoding="utf-8"))
+            emb = load_file(str(emb_path))["embeddings"]
+            return cls(list(meta["captions"]), emb, dict(meta["encoder"]), float(meta["threshold"]),
+                       [tuple(x) if x else None for x in meta["labels"]], dict(meta.get("action_clips", {})),
+                       dict(meta.get("pair_clips", {})),
+                       [CalibrationRow(**r) for r in meta.get("calibration", [])], dict(meta.get("source", {})))
+        except (json.JSONDecodeError, KeyError, TypeError) as exc:
+            raise InputError(f"{folder}: malformed vocabulary ({exc!r}); rebuild it with 'pgr2m vocab build'") from None
+
+
+def build_vocabulary(root: str | os.PathLike, encoder: TextEncoder, split: str = "train") -> Vocabulary:
+    """The vocabulary of a HumanML3D-layout training split: its distinct captions (case-insensitive), embedded
+    with ``encoder``; labels and clip counts from the Bandai Namco caption tables where captions match them."""
+    by_clip = read_split_captions(root, split)
+    seen: dict[str, str] = {}
+    action_clips: Counter[str] = Counter()
+    pair_clips: Counter[str] = Counter()
+    for caps in by_clip.values():
+        labels = set()
+        for c in caps:
+            seen.setdefault(c.lower(), c)
+            lab = caption_label(c)
+            if lab:
+                labels.add(lab)
+        for a, s in labels:
+            pair_clips[f"{a}|{s}"] += 1
+        for a in {a for a, _ in labels}:
+            action_clips[a] += 1
+    captions = sorted(seen.values(), key=str.lower)
+    log.info("vocabulary: %d distinct captions of %d %s clips", len(captions), len(by_clip), split)
+    emb = _embed(encoder, captions)
+    return Vocabulary(captions, emb.astype(np.float16), dict(encoder.spec), 0.0,
+                      action_clips=dict(action_clips), pair_clips=dict(pair_clips),
+                      source={"data": Path(root).name, "split": split, "clips": len(by_clip)})
+
+
+def calibrate(vocab: Vocabulary, encoder: TextEncoder, groups_in: dict[str, list[str]],
+              groups_out: dict[str, list[str]]) -> Vocabulary:
+    """Set ``vocab.threshold`` between in-domain and out-of-domain prompts and record the table.
+
+    The threshold maximises balanced accuracy: the mean over groups of the fraction it gets right (in-domain
+    groups: called known; out-of-domain: called unknown), each group weighing the same whatever its size. It
+    sits at the midpoint of two neighbouring similarities, so a clean separation puts it halfway across the gap.
+    """
+    def sims(texts: list[str]) -> np.ndarray:
+        if not texts:
+            return np.zeros(0, np.float32)
+        q = _embed(encoder, texts)
+        return (q @ vocab.embeddings.astype(np.float32).T).max(1)                 # (B,) best cosine
+
+    s_in = {g: sims(t) for g, t in groups_in.items()}
+    s_out = {g: sims(t) for g, t in groups_out.items()}
+    s_in = {g: v for g, v in s_in.items() if len(v)}
+    s_out = {g: v for g, v in s_out.items() if len(v)}
+    if not s_in or not s_out:
+        raise InputError("calibration needs at least one in-domain and one out-of-domain prompt")
+    cands = np.unique(np.concatenate([*s_in.values(), *s_out.values()]))
+    best, best_t = -1.0, 0.0
+    edges = np.concatenate([[cands[0] - 1e-3], cands, [cands[-1] + 1e-3]])
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        t = (lo + hi) / 2
+        score = np.mean([(v >= t).mean() for v in s_in.values()] + [(v < t).mean() for v in s_out.values()])
+        if score > best + 1e-9:
+            best, best_t = score, float(t)
+    vocab.threshold = round(best_t, 4)
+    vocab.calibration = [CalibrationRow(g, len(v), float(v.min()), float(np.median(v)), float(v.max()),
+                                        int((v >= vocab.threshold).sum()))
+                         for g, v in [*s_in.items(), *s_out.items()]]
+    log.info("vocabulary threshold %.3f (balanced accuracy %.3f)", vocab.threshold, best)
+    return vocab

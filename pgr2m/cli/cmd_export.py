@@ -66,6 +66,13 @@ def run(args: argparse.Namespace) -> int:
         mannequin=False if args.no_mannequin else None, segments=args.segments,
     )  # fmt: skip
     options = {k: v for k, v in options.items() if v is not None}
+    if args.character:  # onto the animator's own character (pgr2m retarget)
+        from pgr2m.character.writers import retarget_to_file
+
+        for out in args.out:
+            path, res = retarget_to_file(motion, args.character, out, args.target, **options)
+            print(f"{path}  {res.num_frames} frames @ {res.fps:g} fps on {res.character.name} ({res.joint_map.profile})")
+        return 0
     ik = fit(motion)  # once for every output
     allowed = DEFAULT_ALLOWED_MM if args.allow_error is None else float(args.allow_error)
     error_mm = float(ik.position_error_m.max()) * 1000
@@ -104,3 +111,4 @@ def register(cli) -> None:
     p.add_argument("--allow-error", type=float, metavar="MM",
                    help=f"export even when the rig is up to MM millimetres off the motion's joints (default "
                         f"{DEFAULT_ALLOWED_MM:g}: fail, exit 2)")
+    p.add_argument("--character", help="retarget onto this character (.glb/.gltf/.bvh) first (see pgr2m retarget)")

@@ -2,7 +2,7 @@
 
 A profile maps every T2M joint to a source joint name, or to a point between two source joints
 (``{"lerp": ["Spine", "Chest", 0.5]}``), and states the source's up axis and units. Built-in profiles cover the
-Bandai Namco Research datasets, the CMU (cgspeed) BVH conversion and Mixamo; users give their own as JSON::
+Bandai Namco Research datasets, the CMU (cgspeed) BVH conversion, Mixamo, the Unreal mannequin and SMPL; users give their own as JSON::
 
     {"name": "my-rig", "up_axis": "Y", "metres_per_unit": 0.01,
      "joints": {"pelvis": "Hips", "spine2": {"lerp": ["Spine", "Chest", 0.5]}, ...}}
@@ -123,6 +123,24 @@ PROFILES: dict[str, RetargetProfile] = {
         {"hip": "{s}UpLeg", "knee": "{s}Leg", "ankle": "{s}Foot", "foot": "{s}ToeBase", "collar": "{s}Shoulder",
          "shoulder": "{s}Arm", "elbow": "{s}ForeArm", "wrist": "{s}Hand"},
         "Left", "Right",
+    ),
+    # Unreal Engine mannequin (UE4/UE5): root → pelvis → spine_01…; twist and finger bones are not mapped
+    "unreal": _profile(
+        "unreal",
+        {"pelvis": "pelvis", "spine1": "spine_01", "spine2": "spine_02", "spine3": "spine_03", "neck": "neck_01",
+         "head": "head"},
+        {"hip": "thigh_{s}", "knee": "calf_{s}", "ankle": "foot_{s}", "foot": "ball_{s}", "collar": "clavicle_{s}",
+         "shoulder": "upperarm_{s}", "elbow": "lowerarm_{s}", "wrist": "hand_{s}"},
+        "l", "r",
+    ),
+    # SMPL body model joint names (Pelvis, L_Hip, …; the official rigs prefix them, e.g. m_avg_L_Hip)
+    "smpl": _profile(
+        "smpl",
+        {"pelvis": "Pelvis", "spine1": "Spine1", "spine2": "Spine2", "spine3": "Spine3", "neck": "Neck",
+         "head": "Head"},
+        {"hip": "{s}_Hip", "knee": "{s}_Knee", "ankle": "{s}_Ankle", "foot": "{s}_Foot", "collar": "{s}_Collar",
+         "shoulder": "{s}_Shoulder", "elbow": "{s}_Elbow", "wrist": "{s}_Wrist"},
+        "L", "R",
     ),
 }
 

@@ -1,0 +1,239 @@
+"""Which character joint plays which of HumanML3D's 22 joints: built-in profiles, name matching, a user map.
+
+``map_joints(character, user_map=None) -> JointMap``:
+
+1. every built-in profile of :mod:`pgr2m.data.retarget` (Bandai Namco, CMU, Mixamo, Unreal mannequin, SMPL) is
+   tried; the one naming most of the character's joints is used (names match case-insensitively, without a
+   namespace such as ``mixamorig:`` or a prefix such as ``m_avg_``);
+2. joints it leaves open are matched by name: a side (``Left``/``L_``/``_l``/``.L`` …) and a body-part word
+   (``thigh``/``upleg``, ``calf``/``shin``, ``forearm``, ``clavicle`` …); twist, roll, finger, end and helper bones
+   are never matched;
+3. a user map (JSON ``{"joints": {"left_knee": "Knee.L", "spine2": null, …}}``) overrides both.
+
+Joints not in the map (fingers, twist bones, props, extra spine joints) keep their rest pose relative to their
+parent. The spine joints, the neck, the collars and the toes may be missing; the pelvis, both hips, knees,
+ankles, shoulders, elbows and wrists, and the neck or head, are needed: without them map_joints raises an
+InputError listing what is missing and how to map it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from pgr2m.character.skeleton import Character
+from pgr2m.data.retarget import PROFILES
+from pgr2m.errors import InputError
+from pgr2m.geometry.skeleton import T2M
+
+__all__ = ["JointMap", "map_joints", "REQUIRED", "OPTIONAL", "load_user_map"]
+
+REQUIRED = (
+    "pelvis", "left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle",
+    "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist",
+)  # fmt: skip
+OPTIONAL = tuple(n for n in T2M.joint_names if n not in REQUIRED)
+
+_SKIP = re.compile(
+    r"twist|roll|end|nub|tip|finger|thumb|index|middle|ring|pinky|little|ik|pole|target|helper|prop|weapon|"
+    r"socket|attach|corrective|bend|eye|jaw|toe_?\d|toes_?\d|metacarpal|breast|hair|tail"
+)
+# body-part word (name with side and separators removed, lower case) → T2M joint (without side)
+_PART = (
+    (("upleg", "thigh", "upperleg", "hip"), "hip"),
+    (("calf", "shin", "lowerleg", "knee", "leg"), "knee"),
+    (("foot", "ankle"), "ankle"),
+    (("toebase", "toe", "toes", "ball"), "foot"),
+    (("clavicle", "collar", "collarbone"), "collar"),
+    (("upperarm", "uparm", "arm"), "shoulder"),
+    (("forearm", "lowerarm", "elbow"), "elbow"),
+    (("hand", "wrist"), "wrist"),
+)
+
+
+@dataclass(frozen=True)
+class JointMap:
+    """T2M joint name → character joint index (None: not on this character), and how the map was made."""
+
+    joints: dict[str, int | None]
+    profile: str  # the built-in profile used, "names" (name matching only) or with "+user"
+
+    def index(self, t2m_name: str) -> int | None:
+        return self.joints.get(t2m_name)
+
+    def mapped(self) -> dict[str, int]:
+        return {k: v for k, v in self.joints.items() if v is not None}
+
+
+def _norm(name: str) -> str:
+    base = name.split(":")[-1].split("|")[-1]
+    base = re.sub(r"^(m_avg_|f_avg_|bip0?1_?|def[-_]|mch[-_])", "", base, flags=re.IGNORECASE)
+    return base.lower()
+
+
+def _side_and_part(name: str) -> tuple[str | None, str]:
+    """('left'|'right'|None, the name without its side marker and separators, lower case)."""
+    base = name.split(":")[-1].split("|")[-1]
+    base = re.sub(r"^(m_avg_|f_avg_|bip0?1_?|def[-_]|mch[-_])", "", base, flags=re.IGNORECASE)
+    tokens = [t for t in re.split(r"[_.\-\s]+|(?<=[a-z])(?=[A-Z])", base) if t]
+    side = None
+    rest = []
+    for t in tokens:
+        low = t.lower()
+        if side is None and low in ("l", "left"):
+            side = "left"
+        elif side is None and low in ("r", "right"):
+            side = "right"
+        else:
+            rest.append(low)
+    if side is None:  # glued: LeftArm / armleft
+        low = "".join(tokens).lower()
+        for word in ("left", "right"):
+            if low.startswith(word) or low.endswith(word):
+                side = word
+                rest = [low[len(word) :] if low.startswith(word) else low[: -len(word)]]
+                break
+    return side, "".join(rest)
+
+
+def _depth(ch: Character, j: int) -> int:
+    d = 0
+    while ch.parents[j] >= 0:
+        j = ch.parents[j]
+        d += 1
+    return d
+
+
+def _by_profiles(ch: Character) -> tuple[str, dict[str, int]]:
+    lookup = {_norm(n): i for i, n in enumerate(ch.joint_names)}
+    best_name, best = "", {}
+    for pname, prof in PROFILES.items():
+        got = {}
+        for t2m, src in prof.joints.items():
+            if src.b is not None:  # derived joints (lerp) have no character bone
+                continue
+            i = lookup.get(_norm(src.a))
+            if i is not None:
+                got[t2m] = i
+        if len(got) > len(best):
+            best_name, best = pname, got
+    return best_name, best
+
+
+def _by_names(ch: Character) -> dict[str, int]:
+    cand: dict[str, list[int]] = {}
+    spine: list[int] = []
+    for i, name in enumerate(ch.joint_names):
+        side, part = _side_and_part(name)
+        if _SKIP.search(part) and part not in ("hip", "hips"):
+            continue
+        if side is None:
+            if part in ("hips", "pelvis", "hip"):
+                cand.setdefault("pelvis", []).append(i)
+            elif re.fullmatch(r"(spine|chest|upperchest|torso|abdomen|waist)\d*", part):
+                spine.append(i)
+            elif re.fullmatch(r"neck\d*", part):
+                cand.setdefault("neck", []).append(i)
+            elif part == "head":
+                cand.setdefault("head", []).append(i)
+            continue
+        part = part.rstrip("0123456789")
+        for words, t2m in _PART:
+            if part in words:
+                cand.setdefault(f"{side}_{t2m}", []).append(i)
+                break
+        else:
+            if part == "shoulder":
+                cand.setdefault(f"{side}_shoulderword", []).append(i)
+    out = {k: min(v, key=lambda i: _depth(ch, i)) for k, v in cand.items() if not k.endswith("shoulderword")}
+    for side in ("left", "right"):  # "Shoulder": the collar when an upper-arm bone exists, else the upper arm
+        words = cand.get(f"{side}_shoulderword")
+        if words:
+            slot = f"{side}_collar" if f"{side}_shoulder" in out else f"{side}_shoulder"
+            out.setdefault(slot, min(words, key=lambda i: _depth(ch, i)))
+    spine.sort(key=lambda i: _depth(ch, i))
+    slots = {1: ("spine1",), 2: ("spine1", "spine3")}.get(len(spine), ("spine1", "spine2", "spine3"))
+    picks = [spine[0], spine[len(spine) // 2], spine[-1]] if len(spine) >= 3 else spine
+    for slot, i in zip(slots, picks, strict=False):
+        out[slot] = i
+    return out
+
+
+def load_user_map(spec: str | os.PathLike | dict[str, Any]) -> dict[str, str | None]:
+    """A user map: a dict or a JSON file ``{"joints": {T2M name: character joint name or null}}``."""
+    if isinstance(spec, dict):
+        data = spec
+    else:
+        path = Path(spec)
+        try:
+            data = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise InputError(f"joint map file {path} does not exist") from None
+        except json.JSONDecodeError as exc:
+            raise InputError(f"joint map {path}: invalid JSON ({exc})") from exc
+    joints = data.get("joints") if isinstance(data, dict) else None
+    if not isinstance(joints, dict):
+        raise InputError('a joint map is {"joints": {"left_knee": "MyKnee_L", ...}} (T2M joint → character joint)')
+    unknown = [k for k in joints if k not in T2M.joint_names]
+    if unknown:
+        raise InputError(f"joint map: unknown T2M joints {unknown}; the names are {', '.join(T2M.joint_names)}")
+    return {k: (None if v is None else str(v)) for k, v in joints.items()}
+
+
+def map_joints(ch: Character, user_map: str | os.PathLike | dict[str, Any] | None = None) -> JointMap:
+    """The joint map for ``ch`` (see the module docstring); InputError when needed joints are missing."""
+    profile, joints = _by_profiles(ch)
+    names = _by_names(ch)
+    if len(joints) < len(REQUIRED):  # no profile fits: name matching decides
+        profile = "names"
+        joints = {}
+    for k, v in names.items():
+        if k not in joints and v not in joints.values():
+            joints[k] = v
+    out: dict[str, int | None] = {n: joints.get(n) for n in T2M.joint_names}
+    if user_map is not None:
+        profile += "+user"
+        for k, v in load_user_map(user_map).items():
+            if v is None:
+                out[k] = None
+            elif v in ch.joint_names:
+                out[k] = ch.joint_names.index(v)
+            else:
+                raise InputError(f"joint map: {k!r} → {v!r}, but the character has no joint {v!r} "
+                                 f"(it has: {', '.join(ch.joint_names[:40])}{' …' if ch.num_joints > 40 else ''})")
+    missing = [n for n in REQUIRED if out[n] is None]
+    if out["neck"] is None and out["head"] is None:
+        missing.append("neck or head")
+    if missing:
+        raise InputError(
+            f"character {ch.name!r} is not a humanoid pgr2m can map: no joint found for {', '.join(missing)} "
+            f"(its joints: {', '.join(ch.joint_names[:40])}{' …' if ch.num_joints > 40 else ''}); map them in a "
+            'JSON file {"joints": {"left_knee": "<its knee joint>", ...}} and pass it with --map FILE'
+        )
+    _check_tree(ch, out)
+    return JointMap(out, profile)
+
+
+def _check_tree(ch: Character, joints: dict[str, int | None]) -> None:
+    """Every mapped joint lies below the character joint of its T2M parent (catches swapped or wrong maps)."""
+    par = T2M.parents
+    for k, name in enumerate(T2M.joint_names):
+        c = joints[name]
+        p = par[k]
+        while p >= 0 and joints[T2M.joint_names[p]] is None:
+            p = par[p]
+        if c is None or p < 0:
+            continue
+        a = joints[T2M.joint_names[p]]
+        j = ch.parents[c]
+        while j >= 0 and j != a:
+            j = ch.parents[j]
+        if j != a:
+            raise InputError(
+                f"joint map: {name} → {ch.joint_names[c]!r} is not below {T2M.joint_names[p]} → "
+                f"{ch.joint_names[a]!r} in the character's skeleton; fix the map (--map FILE)"
+            )

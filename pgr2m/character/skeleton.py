@@ -1,0 +1,196 @@
+"""A character: its skeleton, its rest (bind) pose and, for glTF, its own skinned mesh, read from a file.
+
+``read_character(path)`` reads ``.bvh`` (the rest pose is the OFFSETs with zero rotations; units guessed from the
+figure's height unless given; a Z-up file is detected from its rest extent) and ``.glb``/``.gltf`` (the skin's
+joints; the rest pose is the nodes' rest TRS, ancestors that are not joints included; the document is kept so the
+writer can animate the character's own mesh).
+
+Everything is converted to pgr2m's frame (metres, Y up) here, at the format boundary. Joints are ordered parents
+first. Shapes: J joints; quaternions (w, x, y, z).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import struct
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from pgr2m.errors import InputError
+from pgr2m.geometry.rotations import matrix_to_quat, quat_to_matrix
+
+__all__ = ["Character", "GltfSource", "read_character", "CHARACTER_SUFFIXES", "parse_glb"]
+
+CHARACTER_SUFFIXES = (".bvh", ".glb", ".gltf")
+
+
+@dataclass(frozen=True)
+class GltfSource:
+    """The character's glTF document, kept to write its own mesh animated."""
+
+    doc: dict[str, Any]
+    binary: bytes
+    joint_nodes: tuple[int, ...]  # node index of each character joint (character order)
+    base_world: np.ndarray  # (J, 4, 4) world matrix of each joint's parent node at rest (identity for none)
+    node_parent: tuple[int, ...]  # parent node of every node (-1 for scene roots)
+
+
+@dataclass(frozen=True)
+class Character:
+    """A skeleton in its rest pose, in metres, Y up, parents first."""
+
+    name: str
+    joint_names: tuple[str, ...]
+    parents: tuple[int, ...]
+    rest_positions: np.ndarray  # (J, 3) world, metres
+    rest_rotations: np.ndarray  # (J, 4) world, unit (identity for BVH)
+    kind: str  # "bvh" or "gltf"
+    meters_per_unit: float = 1.0  # of the source file (BVH)
+    up_axis: str = "Y"  # of the source file
+    gltf: GltfSource | None = None
+    has_mesh: bool = False
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def num_joints(self) -> int:
+        return len(self.parents)
+
+    def children(self, j: int) -> list[int]:
+        return [k for k, p in enumerate(self.parents) if p == j]
+
+    def height(self) -> float:
+        return float(np.ptp(self.rest_positions[:, 1]))
+
+
+def _to_y_up(p: np.ndarray, up_axis: str) -> np.ndarray:
+    return p if up_axis == "Y" else np.stack((p[..., 0], p[..., 2], -p[..., 1]), axis=-1)
+
+
+def _read_bvh(path: Path, meters_per_unit: float | None) -> Character:
+    from pgr2m.data.bvh import guess_scale_to_metres, read_bvh
+
+    clip = read_bvh(path)
+    rest = np.zeros((len(clip.joints), 3))
+    for i, j in enumerate(clip.joints):
+        rest[i] = np.asarray(j.offset) if j.parent < 0 else rest[j.parent] + np.asarray(j.offset)
+    ext = np.ptp(rest, axis=0)
+    up = "Z" if ext[2] > 1.5 * ext[1] else "Y"
+    rest = _to_y_up(rest, up)
+    rest[0] = rest[0]  # the root's OFFSET is its rest position
+    scale = meters_per_unit or guess_scale_to_metres(rest[None])
+    rot = np.zeros((len(clip.joints), 4))
+    rot[:, 0] = 1.0
+    return Character(path.stem, clip.joint_names, clip.parents, rest * scale, rot, "bvh", float(scale), up)
+
+
+def parse_glb(data: bytes, source: str) -> tuple[dict[str, Any], bytes]:
+    """A GLB's JSON document and BIN chunk; InputError for anything else."""
+    if len(data) < 20 or data[:4] != b"glTF":
+        raise InputError(f"{source}: not a binary glTF (GLB) file")
+    _, _, total = struct.unpack_from("<III", data, 0)
+    off, doc, binary = 12, None, b""
+    while off + 8 <= min(total, len(data)):
+        length, kind = struct.unpack_from("<II", data, off)
+        chunk = data[off + 8 : off + 8 + length]
+        if kind == 0x4E4F534A:
+            doc = json.loads(chunk.decode("utf-8"))
+        elif kind == 0x004E4942:
+            binary = bytes(chunk)
+        off += 8 + length
+    if doc is None:
+        raise InputError(f"{source}: GLB has no JSON chunk")
+    return doc, binary
+
+
+def _node_matrix(node: dict[str, Any]) -> np.ndarray:
+    if "matrix" in node:
+        return np.asarray(node["matrix"], dtype=np.float64).reshape(4, 4).T  # column-major
+    m = np.eye(4)
+    x, y, z, w = node.get("rotation", (0.0, 0.0, 0.0, 1.0))
+    r = quat_to_matrix(torch.tensor([w, x, y, z], dtype=torch.float64)).numpy()
+    m[:3, :3] = r * np.asarray(node.get("scale", (1.0, 1.0, 1.0)))[None]
+    m[:3, 3] = node.get("translation", (0.0, 0.0, 0.0))
+    return m
+
+
+def _read_gltf(path: Path) -> Character:
+    raw = path.read_bytes()
+    if path.suffix.lower() == ".glb":
+        doc, binary = parse_glb(raw, str(path))
+    else:
+        try:
+            doc = json.loads(raw.decode("utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise InputError(f"{path}: not a glTF JSON file ({exc})") from exc
+        binary = b""
+        uri = (doc.get("buffers") or [{}])[0].get("uri", "")
+        if uri.startswith("data:"):
+            import base64
+
+            binary = base64.b64decode(uri.split(",", 1)[1])
+        elif uri:
+            binary = (path.parent / uri).read_bytes()
+    nodes = doc.get("nodes") or []
+    skins = doc.get("skins") or []
+    if not skins:
+        raise InputError(f"{path}: the glTF has no skin, so no skeleton to retarget onto (expected a rigged character)")
+    node_parent = [-1] * len(nodes)
+    for i, n in enumerate(nodes):
+        for c in n.get("children", []):
+            node_parent[c] = i
+    world = [None] * len(nodes)
+
+    def world_of(i: int) -> np.ndarray:
+        if world[i] is None:
+            local = _node_matrix(nodes[i])
+            world[i] = local if node_parent[i] < 0 else world_of(node_parent[i]) @ local
+        return world[i]
+
+    joint_nodes = list(skins[0]["joints"])
+    js = set(joint_nodes)
+
+    def depth(i: int) -> int:
+        return 0 if node_parent[i] < 0 else 1 + depth(node_parent[i])
+
+    order = sorted(joint_nodes, key=lambda i: (depth(i), joint_nodes.index(i)))  # parents first
+    index = {n: k for k, n in enumerate(order)}
+    parents, names, pos, rot, base = [], [], [], [], []
+    for n in order:
+        p = node_parent[n]
+        while p >= 0 and p not in js:
+            p = node_parent[p]
+        parents.append(index[p] if p >= 0 else -1)
+        names.append(str(nodes[n].get("name", f"joint{n}")))
+        w = world_of(n)
+        pos.append(w[:3, 3])
+        r = w[:3, :3] / np.cbrt(max(abs(np.linalg.det(w[:3, :3])), 1e-12))
+        rot.append(matrix_to_quat(torch.from_numpy(r)).numpy())
+        base.append(world_of(node_parent[n]) if node_parent[n] >= 0 else np.eye(4))
+    if len(set(names)) != len(names):
+        raise InputError(f"{path}: joint names must be unique to map them; got duplicates in {names}")
+    has_mesh = any("skin" in n and "mesh" in n for n in nodes)
+    src = GltfSource(doc, binary, tuple(order), np.stack(base), tuple(node_parent))
+    return Character(path.stem, tuple(names), tuple(parents), np.asarray(pos), np.asarray(rot), "gltf",
+                     1.0, "Y", src, has_mesh)
+
+
+def read_character(path: str | os.PathLike, meters_per_unit: float | None = None) -> Character:
+    """The character in ``path`` (.bvh, .glb, .gltf). ``meters_per_unit`` overrides a BVH's guessed units."""
+    path = Path(path)
+    if not path.exists():
+        raise InputError(f"{path}: no such character file (expected {', '.join(CHARACTER_SUFFIXES)})")
+    suffix = path.suffix.lower()
+    if suffix == ".bvh":
+        ch = _read_bvh(path, meters_per_unit)
+    elif suffix in (".glb", ".gltf"):
+        ch = _read_gltf(path)
+    else:
+        raise InputError(f"{path}: unsupported character format {suffix!r}; expected {', '.join(CHARACTER_SUFFIXES)}")
+    if ch.num_joints < 2:
+        raise InputError(f"{path}: a character needs a skeleton of several joints; found {ch.num_joints}")
+    return ch

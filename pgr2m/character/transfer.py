@@ -1,0 +1,221 @@
+"""Motion transfer: a HumanML3D motion's joint rotations onto a character's own skeleton and bone lengths.
+
+For every frame, each mapped character joint is turned so that its bone points where the motion's bone points:
+
+* the pelvis and the spine joints (and the neck) take a full frame — the bone's direction plus the body's
+  left-right axis (across the hips for the pelvis, blending to across the shoulders up the spine) — measured on
+  the motion and on the character's rest pose alike, so any rest pose (T-pose, A-pose, a bind pose with rotated
+  joints) is aligned by construction: ``D = F_motion(t) · F_character_rest⁻¹``;
+* limb joints (collars, upper arms, elbows, hips, knees, ankles) take the shortest turn from where their parent
+  carried their rest bone to the motion's bone direction (their twist is the parent's: no flips);
+* with ``foot_ik`` the legs are solved as two-bone chains (the knee bending in the motion's knee plane) so that
+  the ankles follow the motion's ankles scaled by leg length: planted feet stay planted on a character with
+  other thigh/shin proportions or hip width;
+* joints without a T2M counterpart (fingers, twist bones, props, extra spine joints) and the T2M leaves (head,
+  wrists, toes) keep their rest rotation relative to their parent.
+
+The root path is the motion's scaled by ``leg length (character) / leg length (motion)`` (hip→knee→ankle): the
+character's mid-hip point follows the motion's scaled mid-hip point. The skeleton root above the pelvis (e.g.
+Unreal's ``root``) carries the travel; it does not rotate.
+
+Results are world delta rotations ``D`` (rotation from the rest pose, per joint) and world positions; the
+writers turn them into the local rotations of each format (:mod:`.writers`). Shapes: T frames, J character
+joints; quaternions (w, x, y, z).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch
+
+from pgr2m.character.mapping import JointMap, map_joints
+from pgr2m.character.skeleton import Character
+from pgr2m.errors import InputError
+from pgr2m.geometry.rotations import matrix_to_quat, qbetween, qfix, qinv, qmul, qrot
+from pgr2m.geometry.skeleton import T2M
+from pgr2m.motion import Motion
+
+__all__ = ["RetargetConfig", "Retargeted", "retarget", "leg_length"]
+
+SPINE = ("spine1", "spine2", "spine3", "neck", "head")
+ARM = ("collar", "shoulder", "elbow", "wrist")
+LEG = ("hip", "knee", "ankle", "foot")
+_ACROSS_W = {"pelvis": 0.0, "spine1": 1 / 3, "spine2": 2 / 3, "spine3": 1.0, "neck": 1.0}  # hips → shoulders
+
+
+@dataclass(frozen=True)
+class RetargetConfig:
+    foot_ik: bool = True  # two-bone leg IK onto the motion's scaled ankle paths
+    scale: float | None = None  # root-path scale; None: leg length ratio
+
+
+class Retargeted(NamedTuple):
+    character: Character
+    joint_map: JointMap
+    world_delta: np.ndarray  # (T, J, 4) rotation of each joint from its rest orientation, world frame
+    positions: np.ndarray  # (T, J, 3) world positions, metres, Y up
+    fps: float
+    scale: float  # the root-path scale used (character leg / motion leg)
+    mover: int  # the joint whose translation is animated (the skeleton root above the pelvis, or the pelvis)
+    metadata: dict[str, Any]  # the motion's, for provenance
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.positions.shape[0])
+
+    def local_rotations(self) -> np.ndarray:
+        """(T, J, 4) local rotations for a rest pose with identity world rotations (BVH): D_parent⁻¹ · D."""
+        d = torch.from_numpy(self.world_delta)
+        out = d.clone()
+        for c, p in enumerate(self.character.parents):
+            if p >= 0:
+                out[:, c] = qmul(qinv(d[:, p]), d[:, c])
+        return qfix(out).numpy()
+
+
+def _t2m(name: str) -> int:
+    return T2M.joint_names.index(name)
+
+
+def leg_length(pos: np.ndarray, idx: dict[str, int]) -> float:
+    """Mean over both legs of |hip−knee| + |knee−ankle| for positions (…, J, 3) (median over frames)."""
+    total = []
+    for s in ("left", "right"):
+        h, k, a = (pos[..., idx[f"{s}_{n}"], :] for n in ("hip", "knee", "ankle"))
+        total.append(np.linalg.norm(h - k, axis=-1) + np.linalg.norm(k - a, axis=-1))
+    return float(np.median(np.mean(total, axis=0)))
+
+
+def _frame(primary: torch.Tensor, across: torch.Tensor) -> torch.Tensor:
+    """(…, 3, 3) rotation with columns x = across (orthogonalised), y = primary, z = x × y."""
+    y = primary / primary.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    x = across - (across * y).sum(-1, keepdim=True) * y
+    x = x / x.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    z = torch.cross(x, y, dim=-1)
+    return torch.stack((x, y, z), dim=-1)
+
+
+def _two_bone(h, a, pole, l1: float, l2: float):
+    """Knee position for hip h, ankle target a (…, 3), bending towards ``pole``; the target clamped to reach."""
+    ha = a - h
+    dist = ha.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    u = ha / dist
+    reach = torch.clamp(dist, abs(l1 - l2) + 1e-6, l1 + l2 - 1e-6)
+    cos_a = (l1 * l1 + reach * reach - l2 * l2) / (2 * l1 * reach)
+    sin_a = torch.sqrt(torch.clamp(1 - cos_a * cos_a, min=0.0))
+    side = pole - (pole * u).sum(-1, keepdim=True) * u
+    side = side / side.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    knee = h + l1 * (cos_a * u + sin_a * side)
+    return knee, h + reach * u
+
+
+def retarget(
+    motion: Motion, character: Character, joint_map: JointMap | None = None, config: RetargetConfig = RetargetConfig()
+) -> Retargeted:
+    """Transfer ``motion`` (HumanML3D's 22 joints) onto ``character``; see the module docstring."""
+    if tuple(motion.joint_names) != T2M.joint_names:
+        raise InputError(
+            f"retarget needs a motion on HumanML3D's 22 joints (pgr2m generate/edit output, or a BVH imported with "
+            f"pgr2m data import-bvh); got {motion.num_joints} joints ({', '.join(motion.joint_names[:5])} …)"
+        )
+    ch = character
+    jm = joint_map or map_joints(ch)
+    cmap = jm.mapped()
+    inv = {c: n for n, c in cmap.items()}
+    src = torch.from_numpy(motion.positions.astype(np.float64))  # (T, 22, 3)
+    t = src.shape[0]
+    rest = torch.from_numpy(ch.rest_positions.astype(np.float64))  # (J, 3)
+    t2m_idx = {n: i for i, n in enumerate(T2M.joint_names)}
+    s = config.scale or leg_length(ch.rest_positions, cmap) / leg_length(motion.positions.astype(np.float64), t2m_idx)
+    if not (np.isfinite(s) and s > 0):
+        raise InputError(f"character {ch.name!r}: cannot measure its leg length (zero-length hip/knee/ankle bones)")
+
+    def sp(name):  # source positions (T, 3)
+        return src[:, t2m_idx[name]]
+
+    def rp(name):  # character rest position (3,)
+        return rest[cmap[name]]
+
+    def chain_next(name: str) -> str | None:
+        for chain, prefix in ((SPINE, ""), (ARM, "left_"), (ARM, "right_"), (LEG, "left_"), (LEG, "right_")):
+            full = tuple(prefix + c for c in chain)
+            if name in full:
+                for nxt in full[full.index(name) + 1 :]:
+                    if nxt in cmap:
+                        return nxt
+                return None
+        return None
+
+    def across(pos_fn, w: float):
+        hips = pos_fn("left_hip") - pos_fn("right_hip")
+        sh = pos_fn("left_shoulder") - pos_fn("right_shoulder")
+        hips = hips / hips.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+        sh = sh / sh.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+        return (1 - w) * hips + w * sh
+
+    ident = torch.zeros(t, 4, dtype=torch.float64)
+    ident[:, 0] = 1.0
+    j_count = ch.num_joints
+    delta: list[torch.Tensor | None] = [None] * j_count
+    pos: list[torch.Tensor | None] = [None] * j_count
+    pelvis = cmap["pelvis"]
+    above = []  # ancestors of the pelvis, root first
+    j = ch.parents[pelvis]
+    while j >= 0:
+        above.insert(0, j)
+        j = ch.parents[j]
+    mover = above[0] if above else pelvis
+    # pelvis: full frame (up to the first mapped spine/neck joint, across the hips)
+    up_name = next(n for n in SPINE if n in cmap)
+    f_src = _frame(sp(up_name) - sp("pelvis"), across(sp, 0.0))
+    f_rest = _frame(rp(up_name) - rp("pelvis"), across(rp, 0.0))
+    d_pelvis = matrix_to_quat(f_src @ f_rest.transpose(-1, -2))
+    mid_src = 0.5 * (sp("left_hip") + sp("right_hip"))
+    mid_rest = 0.5 * (rp("left_hip") + rp("right_hip"))
+    p_pelvis = s * mid_src - qrot(d_pelvis, (mid_rest - rest[pelvis]).expand(t, 3))
+    for k in above:
+        delta[k] = ident
+        pos[k] = rest[k] + (p_pelvis - rest[pelvis])
+    delta[pelvis], pos[pelvis] = d_pelvis, p_pelvis
+    leg_dirs: dict[str, torch.Tensor] = {}  # knee joint name → its IK'd bone direction
+    for c in range(j_count):
+        if delta[c] is not None:
+            continue
+        p = ch.parents[c]
+        if p < 0:  # a second root: stays at rest
+            delta[c], pos[c] = ident, rest[c].expand(t, 3).clone()
+            continue
+        dp = delta[p]
+        pos[c] = pos[p] + qrot(dp, (rest[c] - rest[p]).expand(t, 3))
+        name = inv.get(c)
+        nxt = chain_next(name) if name else None
+        if name is None or nxt is None:
+            delta[c] = dp  # unmapped, or a T2M leaf (head, wrists, toes): rest pose relative to the parent
+            continue
+        if name in _ACROSS_W:  # spine joints and neck: full frame
+            w = _ACROSS_W[name]
+            f_src = _frame(sp(nxt) - sp(name), across(sp, w))
+            f_rest = _frame(rp(nxt) - rp(name), across(rp, w))
+            delta[c] = matrix_to_quat(f_src @ f_rest.transpose(-1, -2))
+            continue
+        want = sp(nxt) - sp(name)
+        side = name.split("_")[0]
+        if config.foot_ik and name == f"{side}_hip" and nxt == f"{side}_knee" and f"{side}_ankle" in cmap:
+            l1 = float((rp(f"{side}_knee") - rp(name)).norm())
+            l2 = float((rp(f"{side}_ankle") - rp(f"{side}_knee")).norm())
+            h_src, k_src, a_src = sp(name), sp(f"{side}_knee"), sp(f"{side}_ankle")
+            pole = k_src - 0.5 * (h_src + a_src)  # the motion's knee plane
+            knee, ankle = _two_bone(pos[c], s * a_src, pole, l1, l2)
+            want = knee - pos[c]
+            leg_dirs[f"{side}_knee"] = ankle - knee
+        elif name in leg_dirs:
+            want = leg_dirs[name]
+        carried = qrot(dp, (rest[cmap[nxt]] - rest[c]).expand(t, 3))
+        delta[c] = qmul(qbetween(carried, want), dp)
+    d = qfix(torch.stack(delta, 1))
+    return Retargeted(
+        ch, jm, d.numpy(), torch.stack(pos, 1).numpy(), float(motion.fps), float(s), mover, dict(motion.metadata)
+    )

@@ -1,0 +1,276 @@
+"""Retargeting onto characters made by the project, checked through independent readers.
+
+Characters (pgr2m.character.procedural): Mixamo-named (T-pose, fingers, a 0.01-scaled Armature over centimetres
+in GLB, centimetres in BVH), Unreal-named (A-pose, a root joint, twist and finger bones, taller), Blender-named
+with no spine chain (short, long arms). Readers: bvhio (BVH), the Khronos glTF-Validator plus a glTF node/TRS
+evaluator written here from the spec (GLB), usd-core's UsdSkel (USD), ufbx (FBX, when Blender is installed).
+
+Checks: ankle and toe paths equal the motion's scaled by the leg-length ratio within 2 cm; the feet slide no
+more than the motion's (scaled) while planted; no joint's local rotation turns more than ROT_JUMP_DEG between
+frames; the character's mesh deforms with its joints.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+
+import numpy as np
+import pytest
+
+from pgr2m.character import map_joints, read_character, retarget, retarget_to_file
+from pgr2m.character.procedural import make_character, write_character
+from pgr2m.data.procedural import walk
+from pgr2m.errors import InputError
+from pgr2m.geometry.skeleton import T2M
+from pgr2m.motion import Motion
+
+ROT_JUMP_DEG = 20.0  # per frame at 20 fps; the source walk's own largest is ~9° (its IK'd rotations)
+TOL_M = 0.02
+
+CHARACTERS = {
+    "mixamo": dict(style="mixamo", pose="T"),
+    "unreal_apose_tall": dict(style="unreal", pose="A", scale=1.12),
+    "blender_nospine_short_longarms": dict(style="blender", pose="T", scale=0.8, arm_scale=1.3),
+}
+
+
+@pytest.fixture(scope="module")
+def motion() -> Motion:
+    return walk(seconds=3.0, turn_deg=90.0)
+
+
+def _t2m(name: str) -> int:
+    return T2M.joint_names.index(name)
+
+
+def _glb_doc(path):
+    raw = path.read_bytes()
+    jlen = struct.unpack_from("<I", raw, 12)[0]
+    doc = json.loads(raw[20 : 20 + jlen])
+    blen = struct.unpack_from("<I", raw, 20 + jlen)[0]
+    return doc, raw[28 + jlen : 28 + jlen + blen]
+
+
+def _acc(doc, binary, i):
+    a = doc["accessors"][i]
+    v = doc["bufferViews"][a["bufferView"]]
+    dt = {5126: np.float32, 5123: np.uint16, 5125: np.uint32, 5121: np.uint8}[a["componentType"]]
+    w = {"SCALAR": 1, "VEC3": 3, "VEC4": 4, "MAT4": 16}[a["type"]]
+    off = v.get("byteOffset", 0) + a.get("byteOffset", 0)
+    return np.frombuffer(binary, dtype=dt, count=a["count"] * w, offset=off).reshape(a["count"], w)
+
+
+def _mat(t, q, s):
+    x, y, z, w = q
+    r = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                  [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                  [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])  # fmt: skip
+    m = np.eye(4)
+    m[:3, :3] = r * np.asarray(s)[None]
+    m[:3, 3] = t
+    return m
+
+
+def gltf_world(path):
+    """Per key frame: world matrices (T, N, 4, 4) of every node, evaluated from the file (glTF 2.0 §3.5, §3.11)."""
+    doc, binary = _glb_doc(path)
+    nodes = doc["nodes"]
+    anim = doc["animations"][0]
+    times = _acc(doc, binary, anim["samplers"][0]["input"])[:, 0]
+    trs = [[np.asarray(n.get("translation", [0, 0, 0]), float), np.asarray(n.get("rotation", [0, 0, 0, 1]), float),
+            np.asarray(n.get("scale", [1, 1, 1]), float)] for n in nodes]
+    anim_vals = {}
+    for ch in anim["channels"]:
+        s = anim["samplers"][ch["sampler"]]
+        anim_vals[(ch["target"]["node"], ch["target"]["path"])] = _acc(doc, binary, s["output"]).astype(float)
+    parent = [-1] * len(nodes)
+    for i, n in enumerate(nodes):
+        for c in n.get("children", []):
+            parent[c] = i
+    out = np.zeros((len(times), len(nodes), 4, 4))
+    for k in range(len(times)):
+        done = {}
+
+        def world(i, k=k, done=done):
+            if i not in done:
+                t = anim_vals.get((i, "translation"), [trs[i][0]] * (k + 1))[k] if (i, "translation") in anim_vals \
+                    else trs[i][0]
+                q = anim_vals[(i, "rotation")][k] if (i, "rotation") in anim_vals else trs[i][1]
+                local = _mat(t, q, trs[i][2])
+                done[i] = local if parent[i] < 0 else world(parent[i]) @ local
+            return done[i]
+
+        for i in range(len(nodes)):
+            out[k, i] = world(i)
+    return doc, binary, times, out
+
+
+def _paths(res, motion):
+    """(character ankle/toe positions, the motion's scaled) for the mapped feet, (T, F, 3) each."""
+    cm = res.joint_map.mapped()
+    names = [n for n in ("left_ankle", "right_ankle", "left_foot", "right_foot") if n in cm]
+    got = res.positions[:, [cm[n] for n in names]]
+    want = res.scale * motion.positions[:, [_t2m(n) for n in names]]
+    return got, want
+
+
+def _skate(feet: np.ndarray, contact: np.ndarray) -> float:
+    """Mean horizontal speed (m/frame) of feet (T, F, 3) over frames where ``contact`` (T−1, F) is set."""
+    v = np.linalg.norm(np.diff(feet[..., [0, 2]], axis=0), axis=-1)
+    return float(v[contact].mean()) if contact.any() else 0.0
+
+
+def _max_jump_deg(q: np.ndarray) -> float:
+    dot = np.abs((q[1:] * q[:-1]).sum(-1)).clip(0, 1)
+    return float(np.degrees(2 * np.arccos(dot)).max())
+
+
+@pytest.mark.parametrize("name", sorted(CHARACTERS))
+@pytest.mark.parametrize("ext", [".bvh", ".glb"])
+def test_retarget_follows_the_motion(tmp_path, motion, name, ext):
+    pc = make_character(**CHARACTERS[name])
+    ch = read_character(write_character(pc, tmp_path / f"{name}{ext}"))
+    res = retarget(motion, ch)
+    got, want = _paths(res, motion)
+    err = np.linalg.norm(got - want, axis=-1).max()
+    assert err < TOL_M, f"{name}{ext}: feet off the scaled motion by {err * 100:.2f} cm"
+    # planted feet: the motion's stance frames (ankle slower than 2.5 cm/frame; the procedural walk's feet slide
+    # a little themselves): the character's feet slide no more than the motion's, scaled
+    src_feet = motion.positions[:, [_t2m("left_ankle"), _t2m("right_ankle")]] * res.scale
+    speed = np.linalg.norm(np.diff(src_feet[..., [0, 2]], axis=0), axis=-1)
+    contact = speed < 0.025 * res.scale
+    assert contact.sum() > 10
+    skate_src, skate_got = _skate(src_feet, contact), _skate(got[:, :2], contact)
+    assert skate_got <= skate_src + 1e-3, (skate_got, skate_src)
+    assert _max_jump_deg(res.local_rotations()) < ROT_JUMP_DEG
+    # the character's own bone lengths are kept
+    bones = [(c, p) for c, p in enumerate(ch.parents) if p >= 0]
+    rest_len = np.array([np.linalg.norm(ch.rest_positions[c] - ch.rest_positions[p]) for c, p in bones])
+    posed = np.array([np.linalg.norm(res.positions[:, c] - res.positions[:, p], axis=-1) for c, p in bones])
+    assert np.abs(posed - rest_len[:, None]).max() < 1e-6
+
+
+def test_mapping_profiles_names_and_user_map(tmp_path):
+    mix = read_character(write_character(make_character("mixamo"), tmp_path / "m.glb"))
+    jm = map_joints(mix)
+    assert jm.profile == "mixamo" and len(jm.mapped()) == 22
+    assert mix.joint_names[jm.index("left_elbow")] == "mixamorig:LeftForeArm"
+    ue = read_character(write_character(make_character("unreal"), tmp_path / "u.bvh"))
+    jm = map_joints(ue)
+    assert jm.profile == "unreal" and ue.joint_names[jm.index("right_knee")] == "calf_r"
+    bl = read_character(write_character(make_character("blender"), tmp_path / "b.bvh"))
+    jm = map_joints(bl)
+    assert jm.profile == "names"
+    assert bl.joint_names[jm.index("left_shoulder")] == "UpperArm.L"
+    assert bl.joint_names[jm.index("left_collar")] == "Shoulder.L"
+    assert bl.joint_names[jm.index("right_knee")] == "Shin.R"
+    assert all(jm.index(n) is None for n in ("spine1", "spine2", "spine3"))
+    # a user map overrides: unmap the collars, and a wrong name is one clear error
+    jm = map_joints(bl, {"joints": {"left_collar": None, "right_collar": None}})
+    assert jm.index("left_collar") is None and jm.profile == "names+user"
+    with pytest.raises(InputError, match="no joint 'Nope'"):
+        map_joints(bl, {"joints": {"head": "Nope"}})
+    with pytest.raises(InputError, match="not below"):
+        map_joints(bl, {"joints": {"left_knee": "Shin.R"}})
+
+
+def test_non_humanoid_gets_a_clear_error(tmp_path):
+    text = ("HIERARCHY\nROOT Body\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation "
+            "Yrotation\n JOINT Tail\n {\n  OFFSET 0 0 -50\n  CHANNELS 3 Zrotation Xrotation Yrotation\n  End Site\n"
+            "  {\n   OFFSET 0 0 -50\n  }\n }\n}\nMOTION\nFrames: 1\nFrame Time: 0.033\n0 0 0 0 0 0 0 0 0\n")
+    (tmp_path / "snake.bvh").write_text(text)
+    with pytest.raises(InputError, match=r"not a humanoid.*left_hip.*--map FILE"):
+        map_joints(read_character(tmp_path / "snake.bvh"))
+
+
+def test_bvh_output_read_by_bvhio(tmp_path, motion):
+    bvhio = pytest.importorskip("bvhio")
+    pc = make_character("unreal", pose="A", scale=1.12)
+    out, res = retarget_to_file(motion, write_character(pc, tmp_path / "ue.glb"), tmp_path / "out.bvh", units="cm")
+    root = bvhio.readAsHierarchy(str(out))
+    joints = {j.Name: j for j, _, _ in root.layout()}
+    cm = res.joint_map.mapped()
+    for k in range(0, res.num_frames, 7):
+        root.loadPose(k)
+        for n in ("left_ankle", "right_wrist", "head", "left_foot"):
+            j = joints[res.character.joint_names[cm[n]]]
+            p = np.asarray(j.PositionWorld) / 100.0
+            assert np.linalg.norm(p - res.positions[k, cm[n]]) < 1e-3, (n, k)
+
+
+def test_glb_output_is_the_characters_own_mesh_animated(tmp_path, motion):
+    from tests.test_export_gltf import assert_valid
+
+    pc = make_character("mixamo")
+    src = write_character(pc, tmp_path / "mixamo.glb")
+    assert_valid(src)
+    out, res = retarget_to_file(motion, src, tmp_path / "out.glb")
+    report = assert_valid(out)
+    assert report["issues"]["numErrors"] == 0
+    doc, binary, times, world = gltf_world(out)
+    assert np.allclose(times, np.arange(res.num_frames) / res.fps, atol=1e-5)
+    joints = doc["skins"][0]["joints"]
+    node_of = {doc["nodes"][n]["name"]: n for n in joints}
+    for n, c in res.joint_map.mapped().items():
+        p = world[:, node_of[res.character.joint_names[c]], :3, 3]
+        assert np.abs(p - res.positions[:, c]).max() < 1e-3, n
+    # the mesh: the character's own (same vertex count as the input), skinned with the file's bind matrices
+    src_doc, _ = _glb_doc(src)
+    prim = doc["meshes"][0]["primitives"][0]
+    verts = _acc(doc, binary, prim["attributes"]["POSITION"]).astype(float)
+    assert len(verts) == _acc(*_glb_doc(src), src_doc["meshes"][0]["primitives"][0]["attributes"]["POSITION"]).shape[0]
+    jidx = _acc(doc, binary, prim["attributes"]["JOINTS_0"]).astype(int)
+    wts = _acc(doc, binary, prim["attributes"]["WEIGHTS_0"]).astype(float)
+    ibm = _acc(doc, binary, doc["skins"][0]["inverseBindMatrices"]).reshape(-1, 4, 4).transpose(0, 2, 1)
+    k = res.num_frames // 2
+    skin = world[k, joints] @ ibm  # (J, 4, 4)
+    vh = np.concatenate((verts, np.ones((len(verts), 1))), 1)
+    posed = np.einsum("vi,vijk,vk->vj", wts, skin[jidx], vh)[:, :3]
+    moved = np.linalg.norm(posed - verts, axis=1)
+    assert moved.max() > 0.3  # it walks: the mesh travels with the character
+    # a vertex bound only to the left hand stays at the same place relative to the hand
+    hand = joints.index(node_of["mixamorig:LeftHand"])
+    only = np.where((jidx[:, 0] == hand) & (wts[:, 0] > 0.999))[0]
+    assert len(only) > 0
+    hand_pos = world[k, joints[hand], :3, 3]
+    rest_pos = np.linalg.inv(ibm[hand])[:3, 3]
+    assert abs(np.linalg.norm(posed[only[0]] - hand_pos) - np.linalg.norm(verts[only[0]] - rest_pos)) < 1e-4
+
+
+def test_usd_output_through_usdskel(tmp_path, motion):
+    pytest.importorskip("pxr")
+    from pxr import Usd, UsdGeom, UsdSkel
+
+    pc = make_character("blender", scale=0.8, arm_scale=1.3)
+    out, res = retarget_to_file(motion, write_character(pc, tmp_path / "b.bvh"), tmp_path / "out.usda",
+                                target="omniverse")
+    stage = Usd.Stage.Open(str(out))
+    cache = UsdSkel.Cache()
+    skel = UsdSkel.Skeleton(next(p for p in stage.Traverse() if p.IsA(UsdSkel.Skeleton)))
+    query = cache.GetSkelQuery(skel)
+    order = list(query.GetJointOrder())
+    for k in (0, 13, res.num_frames - 1):
+        xf = query.ComputeJointWorldTransforms(UsdGeom.XformCache(k))
+        for c in range(res.character.num_joints):
+            p = np.array(xf[order.index(order[c])].ExtractTranslation()) / 100.0
+            assert np.linalg.norm(p - res.positions[k, c]) < 1e-3
+
+
+def test_retarget_cli_and_errors(tmp_path, motion, capsys):
+    from pgr2m.cli import main
+
+    motion.save(tmp_path / "walk.npz")
+    write_character(make_character("unreal", pose="A"), tmp_path / "ue.glb")
+    assert main(["retarget", str(tmp_path / "walk.npz"), "--to", str(tmp_path / "ue.glb"), "--out",
+                 str(tmp_path / "o.glb"), str(tmp_path / "o.bvh"), "--target", "unreal"]) == 0
+    assert (tmp_path / "o.glb").exists() and (tmp_path / "o.bvh").exists()
+    assert "22 of 22 joints mapped (unreal)" in capsys.readouterr().out
+    assert main(["retarget", str(tmp_path / "walk.npz"), "--to", str(tmp_path / "ue.glb"), "--out",
+                 str(tmp_path / "o.obj")]) == 2
+    assert "unknown retarget output format '.obj'" in capsys.readouterr().err
+    assert main(["export", str(tmp_path / "walk.npz"), str(tmp_path / "e.bvh"), "--character",
+                 str(tmp_path / "ue.glb"), "--target", "maya"]) == 0
+    assert "on ue (unreal)" in capsys.readouterr().out
+    text = (tmp_path / "e.bvh").read_text()
+    assert "ROOT root" in text and "JOINT upperarm_twist_01_l" in text and "Frame Time: 0.033333" in text

@@ -230,7 +230,9 @@ def test_official_weights_load_through_the_key_map(tmp_path):
     meta.mkdir()
     np.save(meta / "mean.npy", np.zeros(263, np.float32))
     np.save(meta / "std.npy", np.ones(263, np.float32))
-    ev = Evaluator.load(tmp_path / "t2m", glove=glove, meta=meta)
+    from pgr2m.interop.loading import load_evaluator
+
+    ev = load_evaluator(tmp_path / "t2m", glove=glove, meta=meta)
     c = ev.config
     assert (c.movement_hidden, c.motion_hidden, c.text_hidden, c.embed_dim, c.word_dim, c.pos_dim) == (
         cfg.movement_hidden, cfg.motion_hidden, cfg.text_hidden, cfg.embed_dim, 300, 15)

@@ -9,8 +9,8 @@ import pytest
 import torch
 
 from pgr2m.errors import InputError
+from pgr2m.interop.loading import load_tokenizer
 from pgr2m.interop.official_tokenizer import load_official_tokenizer, map_official_state_dict
-from pgr2m.model.tokenizer import Tokenizer
 
 
 def official_layout(width=16, feats=263, stages=6, k=8, depth=3, codes=392, seed=0) -> dict[str, torch.Tensor]:
@@ -68,7 +68,7 @@ def test_loaded_weights_land_where_they_belong(tmp_path):
     args = {"code_dim": 16, "nb_code": 392, "down_t": 2, "depth": 3, "dilation_growth_rate": 3,
             "rvq_num_quantizers": 6, "rvq_nb_code": 8, "rvq_vq_loss_beta": 0.25, "params_soft_ent_loss": 0.01,
             "rvq_loss_weight": 0.02, "pdrop_res": 0.1, "rvq_residual_ratio": 1.0, "dataname": "t2m"}
-    tok = Tokenizer.from_checkpoint(_bundle(tmp_path, sd, args))
+    tok = load_tokenizer(_bundle(tmp_path, sd, args))
     c = tok.config
     assert (c.width, c.num_stages, c.codebook_size, c.depth, c.backend) == (16, 6, 8, 3, "pgr2m")
     assert not tok.training

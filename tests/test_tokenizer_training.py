@@ -12,9 +12,10 @@ import torch
 from pgr2m.cli import main
 from pgr2m.data.features import features_to_joints, joints_to_features
 from pgr2m.data.procedural import squat, walk, wave
+from pgr2m.interop.loading import resolve_tokenizer_run as resolve_run
 from pgr2m.model.checkpoint import load_checkpoint
 from pgr2m.model.tokenizer import Tokenizer, tokenizer_config
-from pgr2m.training.tokenizer import load_tokenizer_run, resolve_run
+from pgr2m.training.tokenizer import load_tokenizer_run
 
 
 @pytest.fixture(scope="module")

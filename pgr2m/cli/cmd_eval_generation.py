@@ -35,14 +35,15 @@ def _tokenizer_row(run: str, data, feature_dim: int):
 def _run(args: argparse.Namespace) -> int:
     from pgr2m.data.dataset import MotionDataset
     from pgr2m.errors import InputError
-    from pgr2m.evaluation.evaluator import Evaluator, MatchingSamples
+    from pgr2m.evaluation.evaluator import MatchingSamples
     from pgr2m.evaluation.protocol import PAPER_PROTOCOL, evaluate_generation, format_table, model_generator
     from pgr2m.files import write_text_atomic
+    from pgr2m.interop.loading import load_evaluator
     from pgr2m.pipeline.generate import TextToMotionModel
 
     if not args.model and not args.tokenizer:
         raise InputError("nothing to evaluate: pass --model RUN (generation) and/or --tokenizer RUN (reconstruction)")
-    evaluator = Evaluator.load(args.evaluator, glove=args.glove, meta=args.meta)
+    evaluator = load_evaluator(args.evaluator, glove=args.glove, meta=args.meta)
     data = MotionDataset(args.data, args.split, feature_dim=evaluator.config.feature_dim)
     jobs = []  # (name, key, generator)
     for run in args.tokenizer or []:

@@ -1,34 +1,33 @@
-"""``pgr2m train base|refine``: the Base and Refine Transformers on a HumanML3D-layout folder.
+"""``pgr2m train base|refine``: the Base and Refine Transformers (:mod:`pgr2m.training.transformers`).
 
     pgr2m train base   --data DIR --tokenizer RUN            --config small --out RUN_BASE
     pgr2m train refine --data DIR --tokenizer RUN --base RUN_BASE --config small --out RUN_REFINE
-
-Samples follow the official rules (:class:`pgr2m.data.dataset.TextMotionSamples`: 40 ≤ T < 200 frames, sub-span
-captions, crops to a multiple of 4); pose codes are parsed from the clip's joints and taken at frames
-s, s+4, … of the crop; the refine targets are the frozen tokenizer's residual indices of that crop (eval mode,
-architecture.md §10.2 default). The generic loop (:func:`pgr2m.training.loop.train`) gives progress, logs, plots,
-last/best checkpoints, ``--resume``, ``--seed`` and torchrun. A run records what ``pgr2m generate`` needs:
-the tokenizer (and base) run, the text encoder, the feature mean/std.
-
-Kept from the reference: with probability 1/3 one token (and its 4 frames) is dropped at the head or the
-tail. Not reproduced: the keyword slots (captions only; the data has no keywords). The corruption schedule
-is p = max(0.1, 0.99^step) (the reference's extra 0.99 every 200 iterations is a documented bug).
-
-Ours: ``train base --cond-drop P`` replaces each sample's text prefix by the null condition with probability P
-(default 0, as the reference), for classifier-free guidance at sampling (``generate --guidance``).
 """
 
 from __future__ import annotations
 
 import argparse
 
-from pgr2m.cli.train_args import add_training_arguments
+from pgr2m.cli.train_args import add_training_arguments, print_training_result
+from pgr2m.errors import InputError
 
 
 def run(args: argparse.Namespace) -> int:
-    from pgr2m.cli.train_transformers import run as train_run
+    from pgr2m.training.transformers import train_base, train_refine
 
-    return train_run(args)
+    kind = args.subcommand
+    common = dict(config=args.config, steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
+                  resume=args.resume, progress=not args.quiet)
+    if kind == "base":
+        result = train_base(args.data, args.tokenizer, args.out, text_encoder=args.text_encoder,
+                            cond_drop=args.cond_drop, **common)
+    else:
+        if not args.base:
+            raise InputError("train refine needs --base RUN (the trained base Transformer)")
+        result = train_refine(args.data, args.tokenizer, args.base, args.out, **common)
+    print_training_result(f"the {kind} Transformer ({args.config})", result,
+                          "lowest val loss" if result.best is not None else "last step")
+    return 0
 
 
 def register(cli) -> None:

@@ -359,31 +359,24 @@ class Evaluator:
         return {"text": self.text.spec, "mean": self.mean.tolist(), "std": self.std.tolist()}
 
     @classmethod
-    def load(cls, path: str | os.PathLike, map_location: str = "cpu", glove: str | os.PathLike | None = None,
-             meta: str | os.PathLike | None = None) -> Evaluator:
-        """A ``pgr2m train evaluator`` run (its best, else last checkpoint) or checkpoint folder; or an official
-        ``finest.tar`` (file or a folder holding ``text_mot_match/model/finest.tar``) with ``glove`` and
-        ``meta`` (the folder with mean.npy / std.npy)."""
+    def load(cls, path: str | os.PathLike, map_location: str = "cpu",
+             glove: str | os.PathLike | None = None) -> Evaluator:
+        """A ``pgr2m train evaluator`` run (its best, else last checkpoint) or checkpoint folder. ``glove``
+        overrides the GloVe folder an evaluator trained with GloVe text recorded. Guo et al.'s released
+        ``finest.tar`` loads through :func:`pgr2m.interop.load_evaluator`."""
         from pgr2m.model.checkpoint import config_from_dict, is_checkpoint, load_checkpoint
 
         p = Path(path)
         folder = next((q for q in (p, p / "best", p / "last") if is_checkpoint(q)), None)
         if folder is None:
-            from pgr2m.interop.official_evaluator import find_official, load_official_evaluator
-
-            official = find_official(p)
-            if official is None:
-                raise InputError(f"{p}: not an evaluator run or checkpoint (no best/ or last/) nor an official "
-                                 "finest.tar")
-            if glove is None or meta is None:
-                raise InputError("an official evaluator needs --glove (GloVe folder) and --meta (mean.npy/std.npy)")
-            return load_official_evaluator(official, glove, meta, map_location)
+            raise InputError(f"{p}: not an evaluator run or checkpoint (no best/ or last/); an official "
+                             "finest.tar loads with pgr2m.interop.load_evaluator")
         ck = load_checkpoint(folder, kind=CHECKPOINT_KIND, map_location=map_location)
         model = TextMotionEvaluator(config_from_dict(EvaluatorConfig, ck.config))
         model.load_state_dict(ck.state_dict)
         spec = ck.extra.get("text", {})
         if spec.get("kind") == "glove":
-            from pgr2m.interop.official_evaluator import GloveText
+            from pgr2m.evaluation.glove import GloveText
 
             text = GloveText(glove or spec["path"])
         else:

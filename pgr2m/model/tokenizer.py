@@ -284,23 +284,13 @@ class Tokenizer(nn.Module):
     @classmethod
     def from_checkpoint(cls, folder: str | os.PathLike,
                         map_location: str | torch.device = "cpu") -> Tokenizer:
-        """Build from a folder written by :func:`pgr2m.model.checkpoint.save_checkpoint` (kind ``tokenizer``), a
-        training run folder (its ``best``, else ``last``) or an official PGR²M bundle folder
-        (``net_best_fid.pth`` + ``arguments.yaml``). Returned in eval mode."""
-        from pathlib import Path
+        """Build from a folder written by :func:`pgr2m.model.checkpoint.save_checkpoint` (kind ``tokenizer``) or a
+        training run folder (its ``best``, else ``last``). Returned in eval mode. Official PGR²M bundles load
+        through :func:`pgr2m.interop.load_tokenizer`."""
+        from pgr2m.model.checkpoint import load_checkpoint, resolve_run
 
-        from pgr2m.model.checkpoint import is_checkpoint, load_checkpoint
-
-        folder = Path(folder)
-        if not is_checkpoint(folder) and folder.exists():
-            for sub in ("best", "last"):
-                if is_checkpoint(folder / sub):
-                    return cls.from_checkpoint(folder / sub, map_location)
-            from pgr2m.interop.official_tokenizer import load_official_tokenizer
-
-            return load_official_tokenizer(folder, map_location=map_location)
-        return cls.from_loaded(load_checkpoint(folder, kind=CHECKPOINT_KIND, map_location=map_location),
-                               map_location)
+        return cls.from_loaded(load_checkpoint(resolve_run(folder), kind=CHECKPOINT_KIND,
+                                               map_location=map_location), map_location)
 
     @classmethod
     def from_loaded(cls, ck, map_location: str | torch.device = "cpu") -> Tokenizer:

@@ -43,8 +43,7 @@ from pgr2m.pipeline.vocabulary import PromptMatch, Vocabulary
 from pgr2m.posecodes import MODEL_STRIDE
 
 __all__ = ["TextToMotionModel", "GeneratedCodes", "generate", "generate_codes", "vocabulary_matches",
-           "resolve_run", "BACKENDS",
-           "BASE_KIND", "REFINE_KIND", "FPS"]
+           "BACKENDS", "BASE_KIND", "REFINE_KIND", "FPS"]
 
 log = logging.getLogger(__name__)
 

@@ -68,7 +68,7 @@ def _resolve_model(value: str, base: Path, where: str, problems: list[str]) -> s
         problems.append(f"{where}: model {value!r} not found ({path}); generation needs a trained model")
         return None
     try:
-        from pgr2m.pipeline.generate import resolve_run
+        from pgr2m.model.checkpoint import resolve_run
 
         if not (path / "model.json").exists():  # a model bundle names its parts itself
             resolve_run(path)

@@ -18,7 +18,6 @@ import hashlib
 import os
 import random
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -108,7 +107,7 @@ TRAIN_CONFIGS: dict[str, TrainConfig] = {
 def make_text_front_end(spec: str, config_name: str):
     """``default`` (MiniLM tokens; ``hashed:16`` for tiny), ``minilm``, ``hashed[:DIM]``, ``clip:PATH`` or
     ``glove:PATH`` (GloVe-300 + POS, the reference's inputs)."""
-    from pgr2m.interop.official_evaluator import GloveText
+    from pgr2m.evaluation.glove import GloveText
     from pgr2m.model.text_encoder import HashedBagOfWords, MiniLMEncoder, text_encoder_from_spec
 
     if spec == "default":
@@ -180,7 +179,7 @@ def train_evaluator(data: str | os.PathLike, out: str | os.PathLike, config: str
     torch.manual_seed(recipe.seed)  # the initial weights are a function of the seed too
     model = TextMotionEvaluator(cfg)
     extra = {"text": text.spec, "mean": mean.tolist(), "std": std.tolist(), "config_name": config,
-             "data": str(Path(data).resolve()), "normalisation": train_data.normalisation}
+             "data": str(data), "normalisation": train_data.normalisation}
     return train(model=model, dataset=pairs, step_fn=evaluator_step, config=recipe, out=out, kind=CHECKPOINT_KIND,
                  model_config=cfg, validate=_validator(val, text, mean, std, recipe.batch_size),
                  select="val_top1" if val is not None else None, select_mode="max", collate_fn=collate_pairs,

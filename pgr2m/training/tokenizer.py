@@ -31,13 +31,12 @@ from pgr2m.evaluation.metrics import (
     PoseOrthogonality,
     pose_codebook_orthogonality,
 )
-from pgr2m.model.checkpoint import is_checkpoint, load_checkpoint
-from pgr2m.model.checkpoint import resolve_run as resolve_checkpoint_run
+from pgr2m.model.checkpoint import load_checkpoint
 from pgr2m.model.tokenizer import CHECKPOINT_KIND, Tokenizer, TokenizerConfig, tokenizer_config
 from pgr2m.training.loop import StepOutput, TrainConfig, TrainResult, train
 
 __all__ = ["TRAIN_CONFIGS", "WINDOW", "pose_code_parser", "tokenizer_step", "TokenizerEval",
-           "evaluate_tokenizer", "train_tokenizer", "format_eval_table", "resolve_run", "TokenizerRun", "load_tokenizer_run"]
+           "evaluate_tokenizer", "train_tokenizer", "format_eval_table", "TokenizerRun", "load_tokenizer_run"]
 
 log = logging.getLogger(__name__)
 
@@ -208,27 +207,17 @@ def load_tokenizer_run(run: str | os.PathLike, map_location: str | torch.device 
     An official bundle records no normalisation (its users bring the dataset's) and uses the ``official``
     pose-code convention; a pgr2m checkpoint records both (``body`` if older runs did not say).
     """
-    folder = resolve_run(run)
-    if not is_checkpoint(folder):
-        return TokenizerRun(folder, Tokenizer.from_checkpoint(folder, map_location), None, "official")
+    from pgr2m.interop.loading import is_official_tokenizer, load_tokenizer, resolve_tokenizer_run
+
+    folder = resolve_tokenizer_run(run)
+    if is_official_tokenizer(folder):
+        return TokenizerRun(folder, load_tokenizer(folder, map_location), None, "official")
     ck = load_checkpoint(folder, kind=CHECKPOINT_KIND, map_location=map_location)
     norm = None
     if "feature_mean" in ck.extra and "feature_std" in ck.extra:
         norm = (np.asarray(ck.extra["feature_mean"], np.float32), np.asarray(ck.extra["feature_std"], np.float32))
     return TokenizerRun(folder, Tokenizer.from_loaded(ck, map_location), norm,
                         str(ck.extra.get("pose_convention", "body")))
-
-
-def resolve_run(run: str | os.PathLike) -> Path:
-    """:func:`pgr2m.model.checkpoint.resolve_run` (a checkpoint, or a run's best/last), or an official bundle folder."""
-    run = Path(run)
-    if (run / "net_best_fid.pth").is_file() and not is_checkpoint(run):
-        return run
-    try:
-        return resolve_checkpoint_run(run)
-    except InputError:
-        raise InputError(f"{run}: no tokenizer checkpoint here (expected RUN/best, RUN/last, a checkpoint folder "
-                         "or an official bundle with net_best_fid.pth)") from None
 
 
 def train_tokenizer(data: str | os.PathLike, out: str | os.PathLike, config: str = "small",
@@ -270,7 +259,7 @@ def train_tokenizer(data: str | os.PathLike, out: str | os.PathLike, config: str
             res["val_perplexity"] = ev.perplexity.mean_whole_set
         return res
 
-    extra = {"backend": backend, "config_name": config, "data": str(Path(data).resolve()),
+    extra = {"backend": backend, "config_name": config, "data": str(data),
              "normalisation": train_set.normalisation, "feature_mean": train_set.mean.tolist(),
              "feature_std": train_set.std.tolist(), "pose_convention": "body", "window": WINDOW,
              "train_clips": len(windows), "val_clips": len(val_set)}

@@ -1,9 +1,23 @@
-"""The work behind ``pgr2m train base|refine`` (:mod:`pgr2m.cli.cmd_train_transformers` registers the
-command and loads this, and with it torch, only when it runs)."""
+"""Training the Base and Refine Transformers on a HumanML3D-layout folder: :func:`train_base`, :func:`train_refine`
+(``pgr2m train base|refine`` is a thin CLI over them).
+
+Samples follow the official rules (:class:`pgr2m.data.dataset.TextMotionSamples`: 40 ≤ T < 200 frames, sub-span
+captions, crops to a multiple of 4); pose codes are parsed from the clip's joints and taken at frames
+s, s+4, … of the crop; the refine targets are the frozen tokenizer's residual indices of that crop (eval mode,
+the official default). The generic loop (:func:`pgr2m.training.loop.train`) gives progress, logs, plots,
+last/best checkpoints, ``--resume``, ``--seed`` and torchrun. A run records what ``pgr2m generate`` needs:
+the tokenizer (and base) run, the text encoder, the feature mean/std.
+
+Kept from the reference: with probability 1/3 one token (and its 4 frames) is dropped at the head or the
+tail. Not reproduced: the keyword slots (captions only; the data has no keywords). The corruption schedule
+is p = max(0.1, 0.99^step) (the reference's extra 0.99 every 200 iterations is a documented bug).
+
+Ours: ``train base --cond-drop P`` replaces each sample's text prefix by the null condition with probability P
+(default 0, as the reference), for classifier-free guidance at sampling (``generate --guidance``).
+"""
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import functools
 import logging
@@ -15,7 +29,6 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from pgr2m.cli.train_args import print_training_result
 from pgr2m.data.dataset import MotionDataset, TextMotionSamples
 from pgr2m.errors import InputError
 from pgr2m.model.base_transformer import (
@@ -27,7 +40,7 @@ from pgr2m.model.base_transformer import (
     drop_conditions,
     token_rows,
 )
-from pgr2m.model.checkpoint import config_from_dict, is_checkpoint, load_checkpoint
+from pgr2m.model.checkpoint import config_from_dict, is_checkpoint, load_checkpoint, resolve_run
 from pgr2m.model.refine_transformer import (
     REFINE_CONFIGS,
     RefineTransformer,
@@ -42,14 +55,17 @@ from pgr2m.model.text_encoder import (
     text_encoder_from_spec,
 )
 from pgr2m.model.tokenizer import Tokenizer
-from pgr2m.pipeline.generate import BASE_KIND, FPS, REFINE_KIND, resolve_run
+from pgr2m.pipeline.generate import BASE_KIND, FPS, REFINE_KIND
 from pgr2m.posecodes import MODEL_STRIDE, parse
-from pgr2m.training.loop import StepOutput, TrainConfig, train
+from pgr2m.training.loop import StepOutput, TrainConfig, TrainResult, train
 from pgr2m.training.tokenizer import load_tokenizer_run
+
+__all__ = ["RECIPES", "PKEEP", "MIN_SAMPLING", "make_text_encoder", "TransformerSamples", "collate", "base_step",
+           "refine_step", "train_base", "train_refine", "recipe_for"]
 
 log = logging.getLogger(__name__)
 
-# optimisation recipes: paper values from architecture.md §4.3 (base) and §5.3 (refine)
+# optimisation recipes: the paper's values (§IV-C implementation details) for 'paper'
 RECIPES: dict[tuple[str, str], TrainConfig] = {
     ("base", "paper"): TrainConfig(steps=300_000, batch_size=64, lr=1e-4, betas=(0.5, 0.9), weight_decay=1e-6,
                                    warmup_steps=0, milestones=(150_000,), gamma=0.05, eval_every=10_000,
@@ -221,66 +237,98 @@ def _validator(kind: str, data: Dataset | None, batch_size: int):
     return validate
 
 
-def run(args: argparse.Namespace) -> int:
-    kind = args.subcommand
-    if kind == "refine" and not args.base:
-        raise InputError("train refine needs --base RUN (the trained base Transformer)")
-    tok_dir, tokenizer, tok_norm, convention = load_tokenizer_run(args.tokenizer)
+
+def recipe_for(kind: str, config: str, **overrides) -> TrainConfig:
+    """The optimisation recipe of ``kind`` (``base`` / ``refine``) and size ``config``; ``overrides`` (steps,
+    batch_size, lr, seed; None = keep) replace fields. ``steps`` only stops earlier or later: the learning-rate
+    schedule (warm-up, milestones) stays the recipe's, as for every pgr2m trainer."""
+    if (kind, config) not in RECIPES:
+        raise InputError(f"no {kind} recipe {config!r}; expected one of "
+                         f"{sorted(c for k, c in RECIPES if k == kind)}")
+    return dataclasses.replace(RECIPES[(kind, config)], **{k: v for k, v in overrides.items() if v is not None})
+
+
+def _common(data: str | os.PathLike, tokenizer: str | os.PathLike, out: str | os.PathLike, config: str):
+    tok_dir, tok, tok_norm, convention = load_tokenizer_run(tokenizer)
     if not is_checkpoint(tok_dir):
-        raise InputError(f"{args.tokenizer}: an official tokenizer bundle; the Transformers train on a pgr2m "
+        raise InputError(f"{tokenizer}: an official tokenizer bundle; the Transformers train on a pgr2m "
                          "tokenizer run or checkpoint ('pgr2m train tokenizer')")
-    train_data = MotionDataset(args.data, "train")
+    train_data = MotionDataset(data, "train")
     try:
-        val_data = MotionDataset(args.data, "val")
+        val_data = MotionDataset(data, "val")
     except InputError:
         val_data = None
-    recipe = RECIPES[(kind, args.config)]
-    recipe = dataclasses.replace(recipe, **{k: v for k, v in (("steps", args.steps), ("batch_size", args.batch_size),
-                                                              ("lr", args.lr), ("seed", args.seed))
-                                            if v is not None})
-    out_dir = Path(args.out).resolve()
-    extra = {"data": str(Path(args.data).resolve()), "tokenizer": str(tok_dir.resolve()), "fps": FPS,
+    out_dir = Path(out).resolve()
+    # paths as the user gave them plus relative ones: no absolute path of the training machine is recorded
+    extra = {"data": str(data), "tokenizer": str(tokenizer), "fps": FPS,
              "tokenizer_relative": os.path.relpath(tok_dir.resolve(), out_dir),
-             "pose_convention": convention, "config_name": args.config}
-    if kind == "base":
-        encoder = make_text_encoder(args.text_encoder, args.config)
-        cfg = dataclasses.replace(BASE_CONFIGS[args.config], cond_dim=encoder.dim)
-        model = BaseTransformer(cfg)
-        mean, std = tok_norm if tok_norm is not None else (train_data.mean, train_data.std)
-        if not 0.0 <= args.cond_drop < 1.0:
-            raise InputError(f"--cond-drop must be in [0, 1); got {args.cond_drop}")
-        extra.update(text_encoder=encoder.spec, mean=np.asarray(mean).tolist(), std=np.asarray(std).tolist(),
-                     cond_drop=float(args.cond_drop))
-        residual_from = None
-    else:
-        base_dir = resolve_run(args.base)
-        ck = load_checkpoint(base_dir, kind=BASE_KIND)
-        base = BaseTransformer(config_from_dict(BaseTransformerConfig, ck.config))
-        base.load_state_dict(ck.state_dict)
-        encoder = text_encoder_from_spec(ck.extra["text_encoder"])
-        tc = tokenizer.config
-        if tc.num_stages < 1:
-            raise InputError(f"{tok_dir}: a CoMo tokenizer has no residual codes to refine")
-        cfg = dataclasses.replace(REFINE_CONFIGS[args.config], cond_dim=encoder.dim, cond_len=base.config.cond_len,
-                                  use_keywords=base.config.use_keywords, width=base.config.width,
-                                  num_stages=tc.num_stages, codebook_size=tc.codebook_size)
-        model = RefineTransformer(cfg)
-        model.init_pose_embedding(base, freeze=True)
-        extra.update(base=str(base_dir.resolve()), base_relative=os.path.relpath(base_dir.resolve(), out_dir))
-        residual_from = tokenizer
-    mk = lambda d, s: TransformerSamples(d, encoder, cfg.cond_len, cfg.use_keywords, cfg.max_tokens,  # noqa: E731
-                                         residual_from, convention, s, tok_norm)
+             "pose_convention": convention, "config_name": config}
+    return tok_dir, tok, tok_norm, convention, train_data, val_data, extra
+
+
+def _fit(kind: str, model, cfg, encoder: TextEncoder, residual_from: Tokenizer | None, convention: str,
+         tok_norm, train_data, val_data, recipe: TrainConfig, out, extra: dict, step_fn, resume: bool,
+         progress: bool) -> TrainResult:
+    def mk(d, s):
+        return TransformerSamples(d, encoder, cfg.cond_len, cfg.use_keywords, cfg.max_tokens, residual_from,
+                                  convention, s, tok_norm)
+
     train_set = mk(train_data, recipe.seed)
     val_set = mk(val_data, 0) if val_data is not None and len(val_data) else None
-    step_fn = functools.partial(base_step, cond_drop=args.cond_drop) if kind == "base" else refine_step
-    result = train(model=model, dataset=train_set, step_fn=step_fn,
-                   config=recipe, out=args.out, kind=BASE_KIND if kind == "base" else REFINE_KIND,
-                   model_config=cfg, validate=_validator(kind, val_set, recipe.batch_size),
-                   select="val_loss" if val_set is not None else None, collate_fn=collate,
-                   resume=args.resume, extra=extra, progress=not args.quiet,
-                   optimizer_factory=lambda m, c: torch.optim.AdamW(
-                       [p for p in m.parameters() if p.requires_grad], lr=c.lr, betas=c.betas,
-                       weight_decay=c.weight_decay))
-    print_training_result(f"the {kind} Transformer ({args.config})", result,
-                          "lowest val loss" if val_set is not None else "last step")
-    return 0
+    return train(model=model, dataset=train_set, step_fn=step_fn,
+                 config=recipe, out=out, kind=BASE_KIND if kind == "base" else REFINE_KIND,
+                 model_config=cfg, validate=_validator(kind, val_set, recipe.batch_size),
+                 select="val_loss" if val_set is not None else None, collate_fn=collate,
+                 resume=resume, extra=extra, progress=progress,
+                 optimizer_factory=lambda m, c: torch.optim.AdamW(
+                     [p for p in m.parameters() if p.requires_grad], lr=c.lr, betas=c.betas,
+                     weight_decay=c.weight_decay))
+
+
+def train_base(data: str | os.PathLike, tokenizer: str | os.PathLike, out: str | os.PathLike, *,
+               config: str = "small", text_encoder: str = "default", cond_drop: float = 0.0,
+               steps: int | None = None, batch_size: int | None = None, lr: float | None = None,
+               seed: int | None = None, resume: bool = False, progress: bool = True) -> TrainResult:
+    """Train the Base Transformer (text → pose codes) on ``data`` with a trained ``tokenizer`` run into ``out``.
+
+    ``text_encoder``: ``minilm`` (``default``; ``hashed:16`` for ``tiny``), ``hashed[:DIM]`` or ``clip:PATH``.
+    ``cond_drop`` > 0 trains for classifier-free guidance."""
+    if not 0.0 <= cond_drop < 1.0:
+        raise InputError(f"cond_drop must be in [0, 1); got {cond_drop}")
+    recipe = recipe_for("base", config, steps=steps, batch_size=batch_size, lr=lr, seed=seed)
+    _, _, tok_norm, convention, train_data, val_data, extra = _common(data, tokenizer, out, config)
+    encoder = make_text_encoder(text_encoder, config)
+    cfg = dataclasses.replace(BASE_CONFIGS[config], cond_dim=encoder.dim)
+    model = BaseTransformer(cfg)
+    mean, std = tok_norm if tok_norm is not None else (train_data.mean, train_data.std)
+    extra.update(text_encoder=encoder.spec, mean=np.asarray(mean).tolist(), std=np.asarray(std).tolist(),
+                 cond_drop=float(cond_drop))
+    return _fit("base", model, cfg, encoder, None, convention, tok_norm, train_data, val_data, recipe, out, extra,
+                functools.partial(base_step, cond_drop=cond_drop), resume, progress)
+
+
+def train_refine(data: str | os.PathLike, tokenizer: str | os.PathLike, base: str | os.PathLike,
+                 out: str | os.PathLike, *, config: str = "small", steps: int | None = None,
+                 batch_size: int | None = None, lr: float | None = None, seed: int | None = None,
+                 resume: bool = False, progress: bool = True) -> TrainResult:
+    """Train the Refine Transformer (pose codes → residual codes) on ``data`` over a trained ``base`` run; the
+    refine's pose-code embedding is the base's, frozen."""
+    recipe = recipe_for("refine", config, steps=steps, batch_size=batch_size, lr=lr, seed=seed)
+    tok_dir, tok, tok_norm, convention, train_data, val_data, extra = _common(data, tokenizer, out, config)
+    base_dir = resolve_run(base)
+    ck = load_checkpoint(base_dir, kind=BASE_KIND)
+    base_model = BaseTransformer(config_from_dict(BaseTransformerConfig, ck.config))
+    base_model.load_state_dict(ck.state_dict)
+    encoder = text_encoder_from_spec(ck.extra["text_encoder"])
+    tc = tok.config
+    if tc.num_stages < 1:
+        raise InputError(f"{tok_dir}: a CoMo tokenizer has no residual codes to refine")
+    bc = base_model.config
+    cfg = dataclasses.replace(REFINE_CONFIGS[config], cond_dim=encoder.dim, cond_len=bc.cond_len,
+                              use_keywords=bc.use_keywords, width=bc.width, num_stages=tc.num_stages,
+                              codebook_size=tc.codebook_size)
+    model = RefineTransformer(cfg)
+    model.init_pose_embedding(base_model, freeze=True)
+    extra.update(base=str(base), base_relative=os.path.relpath(base_dir.resolve(), Path(out).resolve()))
+    return _fit("refine", model, cfg, encoder, tok, convention, tok_norm, train_data, val_data, recipe, out, extra,
+                refine_step, resume, progress)

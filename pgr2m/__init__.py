@@ -2,6 +2,8 @@
 
 Table of contents — one folder per layer, lower layers never import higher ones (heavy parts load on first use):
 
+* :mod:`pgr2m.api` — the common jobs, also as ``pgr2m.load_model``, ``pgr2m.generate``, ``pgr2m.edit``,
+  ``pgr2m.export``, ``pgr2m.render_motions``, ``pgr2m.load_motion``
 * :mod:`pgr2m.errors`, :mod:`pgr2m.files` (atomic writes), :mod:`pgr2m.motion` (``Motion``, the hand-off record
   to exporters and renderer)
 * :mod:`pgr2m.geometry` — conventions (rotations), kinematics, skeletons
@@ -42,13 +44,20 @@ from typing import Any
 __version__ = "0.1.0"
 
 _LAZY = {
+    # the common jobs (pgr2m.api): load the default model, generate, edit, export, render, read a motion file
+    "load_model": "pgr2m.api",
+    "generate": "pgr2m.api",
+    "edit": "pgr2m.api",
+    "export": "pgr2m.api",
+    "render_motions": "pgr2m.api",  # (pgr2m.render is the renderer package)
+    "load_motion": "pgr2m.api",
+    # records and errors
     "Motion": "pgr2m.motion",
     "Skeleton": "pgr2m.geometry.skeleton",
     "T2M": "pgr2m.geometry.skeleton",
     "KIT": "pgr2m.geometry.skeleton",
     "PGR2MError": "pgr2m.errors",
     "InputError": "pgr2m.errors",
-    "load_motion": "pgr2m.data.motion_io",
     "joints_to_features": "pgr2m.data.features",
     "features_to_joints": "pgr2m.data.features",
     "generate": "pgr2m.pipeline.generate",

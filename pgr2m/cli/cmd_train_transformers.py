@@ -19,6 +19,8 @@ def run(args: argparse.Namespace) -> int:
     common = dict(config=args.config, steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                   resume=args.resume, progress=not args.quiet)
     if kind == "base":
+        if not 0.0 <= args.cond_drop < 1.0:
+            raise InputError(f"--cond-drop must be in [0, 1); got {args.cond_drop}")
         result = train_base(args.data, args.tokenizer, args.out, text_encoder=args.text_encoder,
                             cond_drop=args.cond_drop, **common)
     else:

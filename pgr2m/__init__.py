@@ -60,7 +60,6 @@ _LAZY = {
     "InputError": "pgr2m.errors",
     "joints_to_features": "pgr2m.data.features",
     "features_to_joints": "pgr2m.data.features",
-    "generate": "pgr2m.pipeline.generate",
     "TextToMotionModel": "pgr2m.pipeline.generate",
 }
 

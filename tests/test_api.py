@@ -1,0 +1,38 @@
+"""The public surface: ``import pgr2m`` names the common jobs, and the README's Python example runs as written."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+import pgr2m
+from pgr2m.pipeline.bundle import default_model_path
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def test_top_level_names_resolve():
+    for name in pgr2m.__all__:
+        assert getattr(pgr2m, name) is not None, name
+    with pytest.raises(AttributeError):
+        pgr2m.no_such_thing  # noqa: B018
+
+
+def test_unknown_model_name_is_an_input_error(tmp_path):
+    with pytest.raises(pgr2m.PGR2MError):
+        pgr2m.load_model(tmp_path / "nothing-here")
+
+
+@pytest.mark.skipif(default_model_path() is None, reason="no built-in default model in pgr2m/weights/default")
+def test_readme_python_example_runs(tmp_path, monkeypatch, capsys):
+    block = re.search(r"<!-- python-example -->\n```python\n(.*?)```", README.read_text(), re.S)
+    assert block, "README lost its Python example"
+    monkeypatch.chdir(tmp_path)
+    exec(compile(block.group(1), "README.md", "exec"), {})
+    assert "80 frames at 20.0 fps" in capsys.readouterr().out
+    for name in ("walk.glb", "walk.bvh", "edit.mp4"):
+        assert (tmp_path / name).stat().st_size > 1000, name
+    back = pgr2m.load_motion(tmp_path / "walk.bvh")
+    assert back.positions.shape == (80, 22, 3)

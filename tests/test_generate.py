@@ -115,8 +115,8 @@ def test_como_backend_decodes_with_the_como_tokenizer_when_present():
     assert como.metadata["decoder"] == "como-tokenizer" and ours.metadata["decoder"] == "pgr2m-tokenizer"
     assert not np.allclose(como.positions, plain.positions)  # same pose codes, another decoder
     # the CoMo decoder on the same pose codes: decoding them by hand gives the same joints
-    from pgr2m.pipeline.generate import decode_codes
+    from pgr2m.pipeline.generate import DEFAULT_CLEANUP, decode_codes
 
     codes = generate_codes(model, ["wave"], [0], backend="como", tokens=5, greedy=True)
-    joints = decode_codes(model, codes.pose[0], None, "como")
+    joints = decode_codes(model, codes.pose[0], None, "como", cleanup=DEFAULT_CLEANUP)
     assert np.allclose(joints, como.positions, atol=1e-6)

@@ -27,6 +27,7 @@ _TOP = {
     "export": "write a motion as USD (.usda/.usdc/.usdz), BVH or glTF (.glb/.gltf)",
     "render": "render motions to MP4, GIF or PNG",
     "recipe": "run declarative batch recipes (figures, galleries)",
+    "cleanup": "plant the feet on a floor and remove jitter (any motion file)",
     "posecodes": "parse a motion into its 70 pose categories / 392 pose codes",
     "train": "train the tokenizer and the Transformers",
     "eval": "evaluate tokenizers and generation",

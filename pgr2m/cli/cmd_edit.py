@@ -5,7 +5,8 @@
 
 MOTION is anything :func:`pgr2m.data.motion_io.load_motion` reads (.npz, joints .npy, features .npy, .bvh).
 Writes ``DIR/<stem>_edited.npz`` (the edit), ``DIR/<stem>_reconstruction.npz`` (the source codes decoded the
-same way) and ``DIR/<stem>_edit.json`` (the report). The vocabulary is in docs/editing.md.
+same way) and ``DIR/<stem>_edit.json`` (the report), both cleaned up (:mod:`pgr2m.cleanup`) unless
+``--no-cleanup``. The vocabulary is in docs/editing.md.
 """
 
 from __future__ import annotations
@@ -43,11 +44,16 @@ def run(args: argparse.Namespace) -> int:
     res = edit(motion, model, frames=_frames(args.frames), changes=args.set or (),
                instruction=args.instruction, text=args.text, residual=args.residual, seed=args.seed,
                greedy=not args.sample, threads=args.threads)
+    edited, reconstruction = res.motion, res.reconstruction
+    if not args.no_cleanup:
+        from pgr2m.cleanup import cleanup_motion
+
+        edited, reconstruction = cleanup_motion(edited).motion, cleanup_motion(reconstruction).motion
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     stem = Path(args.motion).stem
-    res.motion.save(out / f"{stem}_edited.npz")
-    res.reconstruction.save(out / f"{stem}_reconstruction.npz")
+    edited.save(out / f"{stem}_edited.npz")
+    reconstruction.save(out / f"{stem}_reconstruction.npz")
     write_text_atomic(out / f"{stem}_edit.json", json.dumps(
         {"report": dataclasses.asdict(res.report), "edit": res.motion.metadata["edit"]}, indent=1) + "\n")
     v = res.motion.metadata["edit"].get("vocabulary")
@@ -74,5 +80,7 @@ def register(cli) -> None:
                         "drop (pose codes only, as the official notebook)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--sample", action="store_true", help="sample residual codes instead of argmax")
+    p.add_argument("--no-cleanup", action="store_true",
+                   help="write the decoded motions as they are (no foot locking, floor or jitter removal)")
     p.add_argument("--out", required=True, help="output folder")
     add_threads_argument(p)

@@ -1,12 +1,14 @@
 """``pgr2m generate``: text → Motion ``.npz`` files with a trained model.
 
     pgr2m generate "a person waves the right hand" --model RUN [--backend pgr2m|como] [--seconds 4]
-                   [--seed 0] [--n 3] [--prompts prompts.txt] --out DIR
+                   [--seed 0] [--n 3] [--prompts prompts.txt] [--no-cleanup] --out DIR
 
 Writes ``DIR/<number>_<slug>_s<seed>.npz`` per motion and ``DIR/generate.json`` (one record per run, each with
 one record per file: text, seed, backend, model hash, frames). A folder that already holds outputs is appended
 to (numbers continue after the highest, the log keeps every run); ``--overwrite`` replaces its earlier outputs
 instead (:mod:`pgr2m.cli.run_log`). Every output is written atomically.
+Motions are cleaned up (:mod:`pgr2m.cleanup`: planted feet, a floor at y = 0, no jitter) unless
+``--no-cleanup``.
 """
 
 from __future__ import annotations
@@ -42,6 +44,7 @@ def _slug(text: str) -> str:
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from pgr2m.cleanup import CleanupConfig
     from pgr2m.cli.run_log import RunLog
     from pgr2m.pipeline.bundle import resolve_model_arg
     from pgr2m.pipeline.generate import TextToMotionModel, generate
@@ -54,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     for i, text in enumerate(texts):
         motions = generate(text, model, backend=args.backend, seconds=args.seconds, seed=args.seed, n=args.n,
                            greedy=args.greedy, temperature=args.temperature, guidance=args.guidance,
-                           threads=args.threads)
+                           threads=args.threads, cleanup=None if args.no_cleanup else CleanupConfig())
         for m in motions:
             name = f"{log.first_index + i:03d}_{_slug(text)}_s{m.metadata['seed']}.npz"
             m.save(log.claim(name))
@@ -89,6 +92,8 @@ def register(cli) -> None:
     p.add_argument("--temperature", type=float, default=1.0, help="sampling temperature (default 1)")
     p.add_argument("--guidance", type=float, default=1.0,
                    help="classifier-free guidance scale of the base Transformer (default 1: none; needs a base trained with --cond-drop)")
+    p.add_argument("--no-cleanup", action="store_true",
+                   help="keep the decoder's raw motion (no foot locking, floor or jitter removal; see 'pgr2m cleanup')")
     p.add_argument("--out", required=True,
                    help="output folder; one that holds earlier outputs is appended to (see --overwrite)")
     p.add_argument("--overwrite", action="store_true",

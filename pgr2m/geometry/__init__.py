@@ -9,6 +9,7 @@ but :mod:`pgr2m.errors`).
   fitted to joint positions, exact for a rig's positions
 * :mod:`pgr2m.geometry.realise` — project joint positions onto what that rig reproduces (generated motions)
 * :mod:`pgr2m.geometry.skeleton` — ``Skeleton`` (names, parents, offsets) and the T2M / KIT skeletons
+* :mod:`pgr2m.geometry.limb_ik` — two-bone inverse kinematics (arms and legs reaching for a target)
 """
 
-__all__ = ["rotations", "rotations_np", "kinematics", "ik", "realise", "skeleton"]
+__all__ = ["rotations", "rotations_np", "kinematics", "ik", "realise", "skeleton", "limb_ik"]

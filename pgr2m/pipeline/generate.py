@@ -7,7 +7,8 @@
 3. Refine Transformer → S residual codes per frame, stage by stage (backend ``"pgr2m"`` only);
 4. tokenizer decoder on Σ pose codes + Σ residual codes (``"como"``: pose codes alone, CoMo / "Ours (Base)");
 5. de-normalise with the training data's mean/std, recover joints (:func:`pgr2m.data.features.features_to_joints`) and fix
-   the bone lengths to the canonical skeleton (:func:`pgr2m.data.features.rigid_bones`: generated RIC positions stretch).
+   the bone lengths to the canonical skeleton (:func:`pgr2m.data.features.rigid_bones`: generated RIC positions stretch);
+6. clean up (on by default; :mod:`pgr2m.cleanup`): planted feet, a floor at y = 0, no jitter.
 
 Seeds: the k-th motion of a prompt is drawn with seed ``seed + k`` from generators of its own, so any motion
 can be reproduced alone (``seed=s + k, n=1``) and does not depend on the other prompts of the call.
@@ -28,6 +29,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from pgr2m.cleanup import CleanupConfig, cleanup_motion
 from pgr2m.data.features import features_to_joints, rigid_bones
 from pgr2m.errors import InputError
 from pgr2m.geometry.realise import realise
@@ -51,6 +53,7 @@ BACKENDS = ("pgr2m", "como")
 BASE_KIND = "base_transformer"
 REFINE_KIND = "refine_transformer"
 FPS = 20.0  # HumanML3D frame rate: one pose-code frame = 4 frames = 0.2 s
+DEFAULT_CLEANUP = CleanupConfig()  # generate cleans up by default
 
 
 def _state_hash(*modules: torch.nn.Module | None) -> str:
@@ -247,20 +250,35 @@ def generate_codes(model: TextToMotionModel, texts: Sequence[str], seeds: Sequen
     return GeneratedCodes(sample.codes, residual, sample.lengths)
 
 
-def decode_codes(model: TextToMotionModel, pose: torch.Tensor, residual: torch.Tensor | None,
-                 backend: str = "pgr2m", threads: int | ThreadPlan | None = None,
-                 timings: dict[str, float] | None = None) -> np.ndarray:
-    """One motion's codes → joints (T, J, 3): pose (T′, 392), residual (S, T′) or None, decoded by
-    ``model.decoder_for(backend)``, with the canonical bone lengths (:func:`pgr2m.data.features.rigid_bones`),
-    realised on the rig the exporters write (:func:`pgr2m.geometry.realise.realise`: exports match exactly).
-    ``threads``/``timings``: as :func:`generate_codes` (stages ``decode`` and ``joints``)."""
+def decode_features(model: TextToMotionModel, pose: torch.Tensor, residual: torch.Tensor | None,
+                    backend: str = "pgr2m", threads: int | ThreadPlan | None = None,
+                    timings: dict[str, float] | None = None) -> np.ndarray:
+    """One motion's codes → de-normalised features (T, F): pose (T′, 392), residual (S, T′) or None, decoded by
+    ``model.decoder_for(backend)``. ``threads``/``timings``: as :func:`generate_codes` (stage ``decode``)."""
     plan = as_plan(threads)
     tok = model.decoder_for(backend)
     with stage_threads(plan, "decode", pose.shape[0] * 4, tok.config.codec().width, timings):
         feats = tok.decode(pose[None].float(), None if residual is None else residual[None])[0]
+    return feats.cpu().numpy() * model.std + model.mean                 # de-normalise (T, F)
+
+
+def decode_codes(model: TextToMotionModel, pose: torch.Tensor, residual: torch.Tensor | None,
+                 backend: str = "pgr2m", threads: int | ThreadPlan | None = None,
+                 timings: dict[str, float] | None = None, cleanup: CleanupConfig | None = None) -> np.ndarray:
+    """One motion's codes → joints (T, J, 3): pose (T′, 392), residual (S, T′) or None, decoded by
+    ``model.decoder_for(backend)``, with the canonical bone lengths (:func:`pgr2m.data.features.rigid_bones`),
+    realised on the rig the exporters write (:func:`pgr2m.geometry.realise.realise`: exports match exactly),
+    then with ``cleanup`` planted feet on a floor (:func:`pgr2m.cleanup.cleanup_motion`, told the model's own
+    foot-contact features; it moves joints only by rotations of the rig's bones and translation of the root).
+    ``threads``/``timings``: as :func:`generate_codes` (stages ``decode`` and ``joints``)."""
+    plan = as_plan(threads)
+    feats = decode_features(model, pose, residual, backend, plan, timings)
     with stage_threads(plan, "joints", timings=timings):
-        feats = feats.cpu().numpy() * model.std + model.mean                 # de-normalise (T, F)
-        return realise(rigid_bones(features_to_joints(feats)))
+        joints = realise(rigid_bones(features_to_joints(feats)))
+        if cleanup is not None:
+            joints = cleanup_motion(Motion.from_joints(joints, fps=model.fps), cleanup,
+                                    contacts=feats[:, -4:]).motion.positions
+        return joints
 
 
 def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.PathLike | None = "default", *,
@@ -268,12 +286,14 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
              greedy: bool = False, temperature: float = 1.0,
              keywords: Sequence[Sequence[str]] | None = None, use_cache: bool = True,
              batch_size: int = 32, guidance: float = 1.0, threads: int | ThreadPlan | None = None,
-             timings: dict[str, float] | None = None) -> list[Motion]:
+             timings: dict[str, float] | None = None,
+             cleanup: CleanupConfig | None = DEFAULT_CLEANUP) -> list[Motion]:
     """Generate ``n`` motions per text (text-major order). ``seconds`` fixes the length (rounded to whole
     0.2 s pose-code frames); otherwise END decides. Sampling is per-category softmax at ``temperature``
     (the reference's test setting) unless ``greedy``; ``guidance``, ``threads`` and ``timings`` see
     :func:`generate_codes`. ``model`` is a loaded model, a path, or ``"default"`` (the built-in model, also
-    when left out)."""
+    when left out). ``cleanup`` (on by default; None: off) plants the feet on a floor and removes jitter
+    (:mod:`pgr2m.cleanup`)."""
     if isinstance(texts, str):
         texts = [texts]
     texts = [t.strip() for t in texts]
@@ -304,13 +324,13 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
         for row, (i, k) in enumerate(chunk):
             tl = int(codes.lengths[row])
             res = None if codes.residual is None else codes.residual[row, :, :tl]
-            joints = decode_codes(model, codes.pose[row, :tl], res, backend, threads, timings)
+            joints = decode_codes(model, codes.pose[row, :tl], res, backend, threads, timings, cleanup=cleanup)
             decoder = ("como-tokenizer" if model.decoder_for(backend) is not model.tokenizer else
                        "pgr2m-tokenizer" + (" (pose codes only)" if res is None else ""))
             out.append(Motion.from_joints(
                 joints, fps=model.fps, text=texts[i], seed=seed + k, backend=backend, decoder=decoder,
                 model_hash=model.model_hash, tokens=tl, greedy=bool(greedy), temperature=float(temperature),
-                guidance=float(guidance),
+                guidance=float(guidance), cleanup=cleanup is not None,
                 requested_seconds=seconds, keywords=list(keywords[i]) if keywords is not None else None,
                 **({"vocabulary": known[i].to_dict()} if known else {})))
     return out

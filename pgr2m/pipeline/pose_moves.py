@@ -23,6 +23,7 @@ from typing import NamedTuple
 import numpy as np
 
 from pgr2m.errors import InputError
+from pgr2m.geometry.limb_ik import two_bone_ik
 from pgr2m.posecodes import CATEGORIES, parse
 from pgr2m.posecodes.tables import JOINTS27
 
@@ -166,33 +167,23 @@ def _rotate_upper(joints: np.ndarray, axis: np.ndarray, degrees: np.ndarray) -> 
 
 def _reach(joints: np.ndarray, side: str, target: np.ndarray, chain: tuple[int, int, int] | None = None,
            carry: tuple[int, ...] = (), lengths: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
-    """Two-bone IK: the chain's end (default the ``side`` arm's wrist) to ``target`` (T, 3) — as near as the
-    limb reaches —, its root fixed, the middle joint in the plane of root, target and its current position
+    """Two-bone IK (:func:`pgr2m.geometry.limb_ik.two_bone_ik`): the chain's end (default the ``side`` arm's
+    wrist) to ``target`` (T, 3) — as near as the limb reaches —, its root fixed, the middle joint in the plane of root, target and its current position
     (which keeps the limb's bend direction). ``carry`` joints translate with the end (a foot with its ankle).
     ``lengths`` (T,) × 2: the two bones, when ``joints`` has the root already moved."""
     s, e, w = chain or _chain(side)
     out = joints.copy()
     l1, l2 = lengths or (np.linalg.norm(joints[:, e] - joints[:, s], axis=-1),
                          np.linalg.norm(joints[:, w] - joints[:, e], axis=-1))
-    to = target - joints[:, s]
-    d = np.clip(np.linalg.norm(to, axis=-1), np.abs(l1 - l2) + 1e-3, l1 + l2 - 1e-3)
-    a = _unit(to)
-    x = (l1 ** 2 - l2 ** 2 + d ** 2) / (2 * d)                 # along a, from the shoulder to the elbow's foot
-    h = np.sqrt(np.maximum(l1 ** 2 - x ** 2, 0.0))
     # the middle joint's side: where it is now; for a limb at full stretch, a knee forwards, an elbow down (or
     # backwards when the arm itself points down)
-    across = lambda v: v - (v * a).sum(-1, keepdims=True) * a  # noqa: E731
     forward = _forward(joints)
     knee = chain is not None and e in (4, 5)
-    hints = [joints[:, e] - joints[:, s]] + ([forward] if knee else [np.broadcast_to([0.0, -1.0, 0.0], a.shape),
-                                                                     -forward])
-    pole = across(hints[-1])
-    for hint in reversed(hints[:-1]):
-        cand = across(hint)
-        pole = np.where(np.linalg.norm(cand, axis=-1, keepdims=True) > 1e-3, cand, pole)
-    b = _unit(pole)
-    out[:, e] = joints[:, s] + x[:, None] * a + h[:, None] * b
-    out[:, w] = joints[:, s] + d[:, None] * a
+    hints = [joints[:, e] - joints[:, s]] + ([forward] if knee else [np.broadcast_to([0.0, -1.0, 0.0],
+                                                                                     forward.shape), -forward])
+    limb = two_bone_ik(joints[:, s], target, l1, l2, hints)
+    out[:, e] = limb.middle
+    out[:, w] = limb.end
     for c in carry:
         out[:, c] = joints[:, c] + (out[:, w] - joints[:, w])
     return out

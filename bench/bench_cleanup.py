@@ -1,0 +1,178 @@
+"""Motion clean-up: speed on one core, and foot measures before / after on generated and real motions.
+
+    OMP_NUM_THREADS=1 .venv/bin/python bench/bench_cleanup.py [--prompts 15] [--seeds 5] [--seconds 4]
+        [--real 75] [--data /work/data-bn] [--cache /tmp/bench_cleanup.npz] [--json out.json]
+
+Generated: the built-in default model, ``--prompts`` prompts from its own vocabulary (below), seeds 0…, both
+backends (PGR²M and CoMo), ``--seconds`` long, decoded exactly as ``generate`` does (joints, rigid bones) but
+without the clean-up, which the bench then runs with the model's own contact features. Real: ``--real`` clips
+of the imported Bandai Namco data (``new_joints`` of the test split, every k-th clip by name), the middle ``--seconds`` of each;
+their floor is their lowest foot (y = 0 in the HumanML3D layout). Measures: :mod:`pgr2m.evaluation.foot_metrics`
+(feet = ankles and toes, contact = within 5 cm of the floor). Speed: frames/s of ``cleanup_motion`` over all
+generated motions on one thread (the median of 3 passes).
+
+Targets (issue 15): skating ≤ 2× real mocap in place and in locomotion; no frame with a foot > 1 cm below the
+floor; jitter ≤ real + 10 %; ≥ 2,000 frames/s on one core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+PROMPTS = [
+    "a person walks forward", "a person runs forward", "a person walks backward", "a person walks and turns left",
+    "a person waves the right hand", "a person waves both hands", "a person raises the left hand",
+    "a person raises both hands", "a person bows", "a person waves goodbye",
+    "a person shows someone the way with a hand", "a person waves bye bye",
+    "a person walks forward like an elderly person", "a person walks forward looking exhausted",
+    "a person walks forward energetically", "a person dashes forward", "a person walks to the left",
+]
+
+ROWS = [
+    ("skating, in place, mean (m/s)", "skating_in_place_mean_mps", 1.0, "{:.3f}"),
+    ("skating, locomotion, median (m/s)", "skating_locomotion_median_mps", 1.0, "{:.3f}"),
+    ("frames with a foot below the floor (%)", "penetration_frames", 100.0, "{:.1f}"),
+    ("frames with a foot > 1 cm below (%)", "deep_penetration_frames", 100.0, "{:.1f}"),
+    ("deepest penetration per clip, mean (cm)", "penetration_clip_mean_m", 100.0, "{:.2f}"),
+    ("deepest penetration per clip, max (cm)", "penetration_clip_max_m", 100.0, "{:.2f}"),
+    ("frames floating > 5 cm (%)", "floating_frames", 100.0, "{:.1f}"),
+    ("jitter, in place (m/s²)", "jitter_in_place_mps2", 1.0, "{:.2f}"),
+    ("jitter, all (m/s²)", "jitter_mps2", 1.0, "{:.2f}"),
+]
+
+
+def generated(args) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
+    """{backend: [(joints (T, 22, 3), contact features (T, 4)), …]} — cached in ``--cache``."""
+    cache = Path(args.cache) if args.cache else None
+    key = f"{args.prompts}-{args.seeds}-{args.seconds}"
+    if cache and cache.exists():
+        z = np.load(cache, allow_pickle=False)
+        if str(z["key"]) == key:
+            return {b: [(z[f"{b}_j{i}"], z[f"{b}_c{i}"]) for i in range(int(z[f"{b}_n"]))] for b in ("pgr2m", "como")}
+    from pgr2m.data.features import features_to_joints, rigid_bones
+    from pgr2m.pipeline.bundle import resolve_model_arg
+    from pgr2m.pipeline.generate import MODEL_STRIDE, TextToMotionModel, decode_features, generate_codes
+
+    model = TextToMotionModel.load(resolve_model_arg(None))
+    tokens = round(args.seconds * model.fps / MODEL_STRIDE)
+    out: dict[str, list] = {}
+    for backend in ("pgr2m", "como"):
+        out[backend] = []
+        for text in PROMPTS[: args.prompts]:
+            codes = generate_codes(model, [text] * args.seeds, list(range(args.seeds)), backend=backend,
+                                   tokens=tokens)
+            for row in range(args.seeds):
+                tl = int(codes.lengths[row])
+                res = None if codes.residual is None else codes.residual[row, :, :tl]
+                feats = decode_features(model, codes.pose[row, :tl], res, backend)
+                out[backend].append((rigid_bones(features_to_joints(feats)), feats[:, -4:].astype(np.float32)))
+        print(f"generated {len(out[backend])} {backend} motions", file=sys.stderr)
+    if cache:
+        arrays = {"key": np.array(key)}
+        for b, items in out.items():
+            arrays[f"{b}_n"] = np.array(len(items))
+            for i, (j, c) in enumerate(items):
+                arrays[f"{b}_j{i}"], arrays[f"{b}_c{i}"] = j, c
+        np.savez_compressed(cache, **arrays)
+    return out
+
+
+def real_clips(args) -> list[np.ndarray]:
+    folder = Path(args.data) / "new_joints"
+    split = Path(args.data) / "test.txt"
+    if split.exists():
+        files = sorted(folder / f"{n.strip()}.npy" for n in split.read_text().splitlines() if n.strip())
+        files = [f for f in files if f.exists()]
+    else:
+        files = sorted(folder.glob("*.npy"))
+    if not files:
+        print(f"no real clips under {folder}; the real column is left out", file=sys.stderr)
+        return []
+    step = max(1, len(files) // args.real)
+    clips, n = [], round(args.seconds * 20)
+    for f in files[::step][: args.real]:
+        j = np.load(f).astype(np.float32)
+        if j.shape[0] > n:
+            a = (j.shape[0] - n) // 2
+            j = j[a: a + n]
+        clips.append(j)
+    return clips
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--prompts", type=int, default=15)
+    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--seconds", type=float, default=4.0)
+    ap.add_argument("--real", type=int, default=75)
+    ap.add_argument("--data", default="/work/data-bn")
+    ap.add_argument("--cache", default="/tmp/bench_cleanup.npz")
+    ap.add_argument("--json", help="also write the table as JSON")
+    args = ap.parse_args()
+
+    import torch
+
+    torch.set_num_threads(1)
+    from pgr2m.cleanup import cleanup_motion
+    from pgr2m.evaluation.foot_metrics import measure_feet, summarise_feet
+    from pgr2m.motion import Motion
+
+    gen = generated(args)
+    groups = {"real": [(j, None) for j in real_clips(args)], "como": gen["como"], "pgr2m": gen["pgr2m"]}
+    table: dict[str, dict[str, dict[str, float]]] = {}
+    changed: dict[str, float] = {}
+    nocontact: dict[str, int] = {}
+    for name, items in groups.items():
+        if not items:
+            continue
+        before, after, moved, none = [], [], [], 0
+        for joints, contacts in items:
+            m = Motion.from_joints(joints, fps=20.0)
+            res = cleanup_motion(m, contacts=contacts)
+            before.append(measure_feet(joints, 20.0))
+            after.append(measure_feet(res.motion.positions, 20.0))
+            moved.append(res.report.changed_mean_m)
+            none += not res.report.found_contact
+        table[name] = {"before": summarise_feet(before), "after": summarise_feet(after)}
+        changed[name] = float(np.mean(moved))
+        nocontact[name] = none
+
+    cols = [(g, w) for g in ("real", "como", "pgr2m") if g in table for w in ("before", "after")]
+    head = "| measure | " + " | ".join(f"{g} {w}" for g, w in cols) + " |"
+    print(head)
+    print("|" + " --- |" * (len(cols) + 1))
+    for label, key, mul, fmt in ROWS:
+        print(f"| {label} | " + " | ".join(fmt.format(table[g][w][key] * mul) for g, w in cols) + " |")
+    print("| joints moved by clean-up, mean (cm) | " + " | ".join(
+        ("" if w == "before" else f"{100 * changed[g]:.2f}") for g, w in cols) + " |")
+    print("clips per group: " + ", ".join(f"{g} {table[g]['before']['clips']} "
+                                          f"({table[g]['before']['clips_in_place']} in place, "
+                                          f"{nocontact[g]} without contact)" for g in table))
+
+    motions = [(Motion.from_joints(j, fps=20.0), c) for j, c in gen["pgr2m"] + gen["como"]]
+    frames = sum(m.num_frames for m, _ in motions)
+    times = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for m, c in motions:
+            cleanup_motion(m, contacts=c)
+        times.append(time.perf_counter() - t0)
+    fps = frames / statistics.median(times)
+    print(f"speed: {fps:,.0f} frames/s on one thread ({len(motions)} motions, {frames} frames; median of 3 passes)")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"table": table, "changed_mean_m": changed, "frames_per_s": fps},
+                                              indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

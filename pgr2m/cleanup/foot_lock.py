@@ -1,0 +1,166 @@
+"""Foot locking: planted feet held where they stand, legs re-solved by two-bone IK, the root lowered or moved
+where the legs cannot reach.
+
+For each foot joint (ankle, toe) and each run of contact frames, the joint is held at one point: the run's mean
+horizontal position, its vertical path moved as a whole to the floor plus the joint's flat-foot height (plus
+the run's own height over the floor, up to ``max_above``). The correction (held − current) is 1 inside
+the run and fades out over ``blend`` frames on either side with a smoothstep, so locking begins and ends without a
+pop; between two close runs the two fades are mixed. The foot pivots about whichever joint is planted: the heel
+(ankle) when it is, else the toe — a foot rolling onto its toes keeps the toe fixed and the ankle rises about it.
+
+The hip must reach the held ankle: where the leg would have to be longer than ``reach`` × its length, the whole
+body is moved (down, and sideways when even a straight vertical leg is too short) by the smallest offset, spread
+over the neighbouring frames and smoothed so the body does not bob. The leg is then solved by
+:func:`pgr2m.geometry.limb_ik.two_bone_ik` with the knee kept on the side it was bending to, and no foot joint
+ends below its floor clearance.
+
+Shapes: T frames, J joints, K = 4 foot joints (left ankle, left toe, right ankle, right toe).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pgr2m.cleanup.contacts import contact_runs
+from pgr2m.cleanup.legs import Leg, Legs
+from pgr2m.geometry.limb_ik import two_bone_ik
+
+__all__ = ["spread", "held_offsets", "root_offset", "place_legs", "fade_weights"]
+
+_UP = np.array([0.0, 1.0, 0.0])
+IK_SLACK_M = 1e-6      # a straight leg stays straight (a knee bent by 1 mm of slack would move 2 cm)
+
+
+def _fall(x: np.ndarray) -> np.ndarray:
+    """1 at x = 0 falling smoothly (smoothstep) to 0 at x ≥ 1."""
+    x = np.clip(x, 0.0, 1.0)
+    return 1.0 - x * x * (3.0 - 2.0 * x)
+
+
+def fade_weights(mask: np.ndarray, blend: int) -> np.ndarray:
+    """(T,) 1 on ``mask`` frames, fading to 0 over ``blend`` frames away from them."""
+    return spread(np.zeros((mask.shape[0], 1)), mask, blend)[1]
+
+
+def spread(values: np.ndarray, mask: np.ndarray, blend: int) -> tuple[np.ndarray, np.ndarray]:
+    """``values`` (T, C) known on ``mask`` frames, carried into the other frames with a fade of ``blend`` frames
+    from the nearest known frame on each side. Returns the values (T, C) and the fade weight (T,) in [0, 1]."""
+    t = mask.shape[0]
+    idx = np.arange(t)
+    prev = np.maximum.accumulate(np.where(mask, idx, -1))
+    nxt = np.minimum.accumulate(np.where(mask, idx, t)[::-1])[::-1]
+    span = float(blend + 1)
+    w1 = np.where(prev >= 0, _fall((idx - prev) / span), 0.0)
+    w2 = np.where(nxt < t, _fall((nxt - idx) / span), 0.0)
+    v1, v2 = values[np.clip(prev, 0, t - 1)], values[np.clip(nxt, 0, t - 1)]
+    total = w1 + w2
+    out = (w1[:, None] * v1 + w2[:, None] * v2) / np.maximum(total, 1.0)[:, None]
+    return out, np.minimum(total, 1.0)
+
+
+def held_offsets(feet: np.ndarray, contacts: np.ndarray, floor: float, flat_heights: np.ndarray, blend: int,
+                 max_above: float) -> tuple[np.ndarray, np.ndarray]:
+    """Corrections (T, K, 3) that hold each foot joint during its contact runs, and their weights (T, K).
+
+    Heights: the run keeps its own vertical path (a heel settling, a toe rolling), moved as a whole so that its
+    median sole height is on the floor, or up to ``max_above`` over it where it was (a real foot stands a few
+    mm higher or lower from step to step; two legs may differ in length)."""
+    t, k, _ = feet.shape
+    offsets = np.zeros((t, k, 3))
+    weights = np.zeros((t, k))
+    for j in range(k):
+        held = np.zeros((t, 3))
+        for a, b in contact_runs(contacts[:, j]):
+            held[a:b, [0, 2]] = feet[a:b, j][:, [0, 2]].mean(axis=0)
+            level = float(np.median(feet[a:b, j, 1]))
+            above = level - flat_heights[j] - floor
+            held[a:b, 1] = feet[a:b, j, 1] + (floor + flat_heights[j] + min(max(above, 0.0), max_above) - level)
+        offsets[:, j], weights[:, j] = spread(held - feet[:, j], contacts[:, j], blend)
+    return offsets, weights
+
+
+def _smooth(x: np.ndarray, sigma: float) -> np.ndarray:
+    from scipy.ndimage import gaussian_filter1d
+
+    return gaussian_filter1d(x, sigma, axis=0, mode="nearest") if sigma > 0 else x
+
+
+def root_offset(pos: np.ndarray, legs: Legs, ankle_targets: np.ndarray, weights: np.ndarray, reach: float,
+                blend: int) -> np.ndarray:
+    """(T, 3) the smallest smooth body offset that lets each leg reach its held ankle.
+
+    ``ankle_targets`` (T, 2, 3) left and right held ankles, ``weights`` (T, 2) how much each is held."""
+    from scipy.ndimage import minimum_filter1d
+
+    t = pos.shape[0]
+    down = np.zeros(t)
+    side = np.zeros((t, 3))
+    for s, leg in enumerate(legs):
+        hip = pos[:, leg.hip]
+        length = reach * (np.linalg.norm(pos[:, leg.knee] - hip, axis=-1)
+                          + np.linalg.norm(pos[:, leg.ankle] - pos[:, leg.knee], axis=-1))
+        v = ankle_targets[:, s] - hip
+        flat = np.hypot(v[:, 0], v[:, 2])
+        too_far = np.maximum(flat - 0.97 * length, 0.0)             # even a vertical leg would not reach
+        held = weights[:, s] > 0
+        side[:, [0, 2]] += np.where(held, too_far, 0.0)[:, None] * v[:, [0, 2]] / np.maximum(flat, 1e-9)[:, None]
+        flat = np.minimum(flat, 0.97 * length)
+        need = ankle_targets[:, s, 1] + np.sqrt(length ** 2 - flat ** 2) - hip[:, 1]    # ≤ 0: lower the hip
+        down = np.minimum(down, np.where(held, need, 0.0))
+    if not down.any() and not side.any():
+        return np.zeros((t, 3))
+    size = 2 * blend + 1
+    out = np.zeros((t, 3))
+    out[:, 1] = _smooth(minimum_filter1d(down, size, mode="nearest"), blend / 2)
+    out[:, [0, 2]] = _smooth(side[:, [0, 2]], blend / 2)
+    return out
+
+
+def _foot(ankle: np.ndarray, toe: np.ndarray, foot_len: np.ndarray, toe_pivot: np.ndarray
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """Ankle and toe targets at the foot's length, pivoting about the ankle (toe_pivot 0) or the toe (1)."""
+    def unit(v):
+        return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
+
+    heel_first = (ankle, ankle + foot_len[:, None] * unit(toe - ankle))
+    toe_first = (toe + foot_len[:, None] * unit(ankle - toe), toe)
+    a = toe_pivot[:, None]
+    return (1 - a) * heel_first[0] + a * toe_first[0], (1 - a) * heel_first[1] + a * toe_first[1]
+
+
+def _solve_leg(out: np.ndarray, leg: Leg, ankle: np.ndarray, toe: np.ndarray, forward: np.ndarray) -> None:
+    hip, knee = out[:, leg.hip], out[:, leg.knee]
+    upper = np.linalg.norm(knee - hip, axis=-1)
+    lower = np.linalg.norm(out[:, leg.ankle] - knee, axis=-1)
+    foot_len = np.linalg.norm(out[:, leg.toe] - out[:, leg.ankle], axis=-1)
+    old_toe = out[:, leg.toe].copy()
+    limb = two_bone_ik(hip, ankle, upper, lower, [knee - hip, forward], slack=IK_SLACK_M)
+    out[:, leg.knee] = limb.middle
+    out[:, leg.ankle] = limb.end
+    d = toe - limb.end
+    out[:, leg.toe] = limb.end + d * (foot_len / np.maximum(np.linalg.norm(d, axis=-1), 1e-9))[:, None]
+    if leg.below:
+        out[:, list(leg.below)] += (out[:, leg.toe] - old_toe)[:, None]
+
+
+def place_legs(pos: np.ndarray, legs: Legs, offsets: np.ndarray, weights: np.ndarray, body: np.ndarray,
+               floor: float, clearance: np.ndarray) -> np.ndarray:
+    """The pose with the body moved by ``body`` (T, 3) and each leg solved for its held feet.
+
+    ``offsets`` / ``weights`` from :func:`held_offsets` (T, K, 3) / (T, K); a free foot joint moves with the body
+    (weight 0) and a held one stays (weight 1). ``clearance`` (K,): no foot joint ends lower than floor + it."""
+    out = pos + body[:, None]
+    lat = pos[:, legs.left.hip] - pos[:, legs.right.hip]
+    forward = np.cross(lat, _UP)
+    feet = pos[:, list(legs.feet)]                                           # (T, K, 3)
+    targets = feet + offsets + (1.0 - weights)[..., None] * body[:, None]
+    for s, leg in enumerate(legs):
+        a, t = 2 * s, 2 * s + 1
+        foot_len = np.linalg.norm(pos[:, leg.toe] - pos[:, leg.ankle], axis=-1)
+        toe_pivot = weights[:, t] * (1.0 - weights[:, a])
+        ankle, toe = _foot(targets[:, a], targets[:, t], foot_len, toe_pivot)
+        lift = np.maximum(np.maximum(floor + clearance[a] - ankle[:, 1], floor + clearance[t] - toe[:, 1]), 0.0)
+        ankle[:, 1] += lift
+        toe[:, 1] += lift
+        _solve_leg(out, leg, ankle, toe, forward)
+    return out

@@ -1,0 +1,96 @@
+"""The legs of a skeleton: which joints are hip, knee, ankle and toe on each side.
+
+The T2M skeleton (HumanML3D's 22 joints) is known by its names; any other skeleton (a BVH rig, KIT-ML) is read
+from its joint names and parent table: a thigh joint named for a side (``left_hip``, ``LeftUpLeg``,
+``UpperLeg_L``, ``l_thigh`` …), then its chain of first children (knee, ankle, toe). Joints below the toe (a toe
+end site) travel with the foot.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+from typing import NamedTuple
+
+from pgr2m.errors import InputError
+from pgr2m.geometry.skeleton import T2M
+
+__all__ = ["Leg", "Legs", "find_legs"]
+
+
+class Leg(NamedTuple):
+    """One leg's joints; ``below`` the joints under the toe (moved with it)."""
+
+    hip: int
+    knee: int
+    ankle: int
+    toe: int
+    below: tuple[int, ...] = ()
+
+
+class Legs(NamedTuple):
+    left: Leg
+    right: Leg
+
+    @property
+    def feet(self) -> tuple[int, int, int, int]:
+        """Left ankle, left toe, right ankle, right toe — the order of the model's foot-contact features."""
+        return (self.left.ankle, self.left.toe, self.right.ankle, self.right.toe)
+
+
+_T2M_LEGS = Legs(Leg(1, 4, 7, 10), Leg(2, 5, 8, 11))
+_THIGH = {"hip", "upleg", "upperleg", "thigh", "femur", "uleg"}
+_SIDE = {"left": "left", "l": "left", "right": "right", "r": "right"}
+
+
+def _tokens(name: str) -> list[str]:
+    spaced = re.sub(r"([a-z0-9])([A-Z])", r"\1 \2", name)
+    return [t for t in re.split(r"[^A-Za-z0-9]+", spaced.lower()) if t]
+
+
+def _side_and_part(name: str) -> tuple[str | None, str]:
+    toks = _tokens(name)
+    side = next((_SIDE[t] for t in toks if t in _SIDE), None)
+    if side is None:                          # "lhip", "rthigh", "leftupleg" written as one word
+        for prefix, s in (("left", "left"), ("right", "right"), ("l", "left"), ("r", "right")):
+            joined = "".join(toks)
+            if joined.startswith(prefix) and joined[len(prefix):] in _THIGH:
+                return s, joined[len(prefix):]
+        return None, "".join(toks)
+    return side, "".join(t for t in toks if t not in _SIDE)
+
+
+def _children(parents: Sequence[int]) -> dict[int, list[int]]:
+    out: dict[int, list[int]] = {}
+    for j, p in enumerate(parents):
+        out.setdefault(p, []).append(j)
+    return out
+
+
+def find_legs(joint_names: Sequence[str], parents: Sequence[int]) -> Legs:
+    """The two legs of a skeleton, or an :class:`InputError` saying what was missing."""
+    if tuple(joint_names) == T2M.joint_names:
+        return _T2M_LEGS
+    kids = _children(parents)
+    found: dict[str, Leg] = {}
+    for j, name in enumerate(joint_names):
+        side, part = _side_and_part(name)
+        if side is None or part not in _THIGH or side in found:
+            continue
+        chain = [j]
+        while len(chain) < 4 and kids.get(chain[-1]):
+            chain.append(kids[chain[-1]][0])
+        if len(chain) < 4:
+            continue
+        below: list[int] = []
+        stack = list(kids.get(chain[3], []))
+        while stack:
+            c = stack.pop()
+            below.append(c)
+            stack.extend(kids.get(c, []))
+        found[side] = Leg(*chain, tuple(sorted(below)))
+    missing = [s for s in ("left", "right") if s not in found]
+    if missing:
+        raise InputError(f"motion clean-up needs two legs (hip → knee → ankle → toe); found no {' or '.join(missing)} "
+                         "thigh joint among the joint names (expected names like left_hip, LeftUpLeg, UpperLeg_L)")
+    return Legs(found["left"], found["right"])

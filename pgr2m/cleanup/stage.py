@@ -1,0 +1,182 @@
+"""The motion clean-up stage: planted feet, a real floor, no jitter — on any Motion with two legs.
+
+``cleanup_motion(motion)`` runs, in order:
+
+1. **jitter removal** (:mod:`pgr2m.cleanup.smoothing`): a zero-phase low-pass on every joint, bones back to their
+   lengths;
+2. **flat-foot heights**: how high the ankle sits above the toe when the foot is flat, measured on the motion's own
+   slow, low toe frames (a rig whose ankle is at sole level gets 0): soles, not ankles, go on the floor;
+3. **contacts** (:mod:`pgr2m.cleanup.contacts`): sole height, speed and the model's contact channels, with
+   hysteresis;
+4. **the floor**: under the lowest planted foot (the lowest run's median sole height); every planted foot stands
+   on it, and with ``floor_to_zero`` the motion is moved so that the floor is y = 0;
+5. **foot locking** (:mod:`pgr2m.cleanup.foot_lock`): held feet, legs by two-bone IK, the body lowered where a leg
+   cannot reach, no foot joint below the floor;
+6. ``keep`` frames come out bit-identical, with a smoothstep blend of ``blend_s`` into the cleaned frames.
+
+A motion with no contact at all (a jump's flight, a swim) is returned unchanged; the report says so. Bones are
+rigid: each keeps its median length over the input (so a rigid input keeps its lengths exactly). Rotations, if the Motion had any, are dropped (they described the old
+positions). ``CleanupReport`` has the foot measures (:mod:`pgr2m.evaluation.foot_metrics`) before and after,
+both relative to the floor found.
+
+Shapes: T frames, J joints, K = 4 foot joints (left ankle, left toe, right ankle, right toe).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import asdict, dataclass, field, replace
+from typing import NamedTuple
+
+import numpy as np
+
+from pgr2m.cleanup.contacts import ContactConfig, contact_runs, detect_contacts, foot_speeds
+from pgr2m.cleanup.foot_lock import fade_weights, held_offsets, place_legs, root_offset
+from pgr2m.cleanup.legs import find_legs
+from pgr2m.cleanup.smoothing import bone_lengths, low_pass, rigid_lengths
+from pgr2m.errors import InputError
+from pgr2m.evaluation.foot_metrics import FootMeasures, measure_feet
+from pgr2m.motion import Motion
+
+__all__ = ["CleanupConfig", "CleanupReport", "CleanupResult", "cleanup_motion", "T2M_LEG_M"]
+
+log = logging.getLogger(__name__)
+
+T2M_LEG_M = 0.826     # thigh + shin of the T2M skeleton: the body size the metre-valued settings are for
+
+
+@dataclass(frozen=True)
+class CleanupConfig:
+    """Settings of the clean-up; lengths and speeds are for the T2M body and scale with the leg length."""
+
+    cutoff_hz: float = 5.0                 # jitter low-pass (0: off)
+    blend_s: float = 0.2                   # fades at contact starts / ends and into kept frames
+    reach: float = 1.0                     # a leg stretches at most this fraction of its length
+    default_ankle_height_m: float = 0.095  # flat foot, when the motion has no slow, low toe frame to measure it
+    max_above_floor_m: float = 0.015       # a planted foot this close above the floor keeps its height
+    ankle_clearance: float = 0.65          # an ankle stays this fraction of its flat-foot height above the floor
+    floor_to_zero: bool = True             # move the motion so that its floor is y = 0 (not with ``keep``)
+    contacts: ContactConfig = field(default_factory=ContactConfig)
+
+
+@dataclass(frozen=True)
+class CleanupReport:
+    """What the clean-up found and did (metres, m/s, m/s²)."""
+
+    found_contact: bool
+    contact_frames: int            # frames with at least one foot joint planted
+    contact_runs: int              # runs of contact over the four foot joints
+    floor_m: float                 # the floor found, in the input's coordinates
+    ankle_height_m: float          # the flat-foot ankle height used
+    body_lowered_max_m: float      # the largest body offset needed for the legs to reach
+    changed_mean_m: float          # mean joint displacement, output vs input (after the floor shift is removed)
+    changed_max_m: float
+    before: FootMeasures | None    # relative to the floor found
+    after: FootMeasures | None
+    note: str = ""
+
+    def summary(self) -> str:
+        if not self.found_contact:
+            return f"no foot contact found: the motion is left as it is ({self.note})"
+        b, a = self.before, self.after
+        return (f"{self.contact_runs} contacts over {self.contact_frames} frames; floor at {self.floor_m:+.3f} m; "
+                f"skating {b.skating_mean_mps:.3f} → {a.skating_mean_mps:.3f} m/s; deepest penetration "
+                f"{100 * b.penetration_max_m:.1f} → {100 * a.penetration_max_m:.1f} cm; jitter "
+                f"{b.jitter_mps2:.2f} → {a.jitter_mps2:.2f} m/s²; joints moved {100 * self.changed_mean_m:.1f} cm "
+                f"on average (max {100 * self.changed_max_m:.1f} cm)")
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+class CleanupResult(NamedTuple):
+    motion: Motion
+    report: CleanupReport
+
+
+def _check(name: str, arr: np.ndarray | None, shape: tuple[int, ...]) -> np.ndarray | None:
+    if arr is None:
+        return None
+    arr = np.asarray(arr)
+    if arr.shape != shape:
+        raise InputError(f"clean-up {name} must have shape {shape} (one row per frame); got {arr.shape}")
+    return arr
+
+
+def _ankle_height(pos: np.ndarray, feet: tuple[int, ...], fps: float, scale: float, default: float) -> float:
+    """The ankle's height above the toe on frames where a toe is slow and near the lowest toe level."""
+    toes = pos[:, [feet[1], feet[3]]]                                    # (T, 2, 3)
+    ankles = pos[:, [feet[0], feet[2]]]
+    low = np.percentile(toes[..., 1].min(axis=1), 10)
+    sel = (toes[..., 1] < low + 0.03 * scale) & (foot_speeds(toes, fps) < 0.2 * scale)
+    if sel.sum() < 3:
+        return default * scale
+    return float(np.clip(np.median((ankles[..., 1] - toes[..., 1])[sel]), 0.0, 0.15 * scale))
+
+
+def _untouched(motion: Motion, note: str, before: FootMeasures | None) -> CleanupResult:
+    log.info("clean-up: %s", note)
+    return CleanupResult(motion, CleanupReport(False, 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, before, before, note))
+
+
+def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, contacts: np.ndarray | None = None,
+                   keep: np.ndarray | None = None) -> CleanupResult:
+    """Clean ``motion`` up. ``contacts`` (T, 4): the model's foot-contact channels (left ankle, left toe, right
+    ankle, right toe; probabilities or 0/1); ``keep`` (T,) bool: frames returned bit-identical to the input."""
+    legs = find_legs(motion.joint_names, motion.parents)
+    feet = legs.feet
+    t = motion.num_frames
+    channels = _check("contacts", contacts, (t, 4))
+    keep = _check("keep", keep, (t,))
+    keep = None if keep is None else keep.astype(bool)
+    if t < 4:
+        return _untouched(motion, f"too short to clean up ({t} frames)", None)
+    if keep is not None and keep.all():
+        return _untouched(motion, "every frame is kept", None)
+    fps = motion.fps
+    src = motion.positions.astype(np.float64)                            # (T, J, 3)
+    # rigid bones: each bone's median length over the clip (a rigid input keeps its lengths exactly)
+    lengths = np.broadcast_to(np.median(bone_lengths(src, motion.parents), axis=0), src.shape[:2])   # (T, J)
+    leg_len = float(np.median(lengths[:, [legs.left.knee, legs.left.ankle, legs.right.knee,
+                                          legs.right.ankle]].sum(-1) / 2))
+    scale = leg_len / T2M_LEG_M
+
+    smooth = rigid_lengths(low_pass(src, fps, config.cutoff_hz), motion.parents, lengths)
+    ankle_h = _ankle_height(smooth, feet, fps, scale, config.default_ankle_height_m)
+    flat = np.array([ankle_h, 0.0, ankle_h, 0.0])                       # (K,) flat-foot heights
+    clearance = flat * np.array([config.ankle_clearance, 1.0, config.ankle_clearance, 1.0])
+    foot = smooth[:, list(feet)]                                        # (T, K, 3)
+    sole = foot[..., 1] - flat                                          # (T, K)
+    guess = float(np.percentile(sole.min(axis=1), 10))
+    planted = detect_contacts(sole - guess, foot_speeds(foot, fps), config.contacts, channels, scale)
+    before_floor = guess
+    if not planted.any():
+        return _untouched(motion, "no frame has a foot near the floor and still",
+                          measure_feet(src, fps, feet, floor=before_floor))
+    runs = [(j, a, b) for j in range(4) for a, b in contact_runs(planted[:, j])]
+    floor = min(float(np.median(sole[a:b, j])) for j, a, b in runs)
+    blend = max(1, int(round(config.blend_s * fps)))
+    offsets, weights = held_offsets(foot, planted, floor, flat, blend, config.max_above_floor_m * scale)
+    ankles = foot[:, [0, 2]] + offsets[:, [0, 2]]                       # (T, 2, 3) held ankles
+    body = root_offset(smooth, legs, ankles, weights[:, [0, 2]], config.reach, blend)
+    out = place_legs(smooth, legs, offsets, weights, body, floor, clearance)
+
+    shift = floor if (config.floor_to_zero and keep is None) else 0.0
+    out[..., 1] -= shift
+    if keep is not None:
+        w = 1.0 - fade_weights(keep, blend)                             # 0 on kept frames
+        mixed = src + w[:, None, None] * (out - src)
+        between = (w > 0) & (w < 1)
+        out = rigid_lengths(mixed, motion.parents, lengths, frames=between) if between.any() else mixed
+    result = out.astype(np.float32)
+    if keep is not None:
+        result[keep] = motion.positions[keep]
+    moved = np.linalg.norm(result.astype(np.float64) - src - np.array([0.0, -shift, 0.0]), axis=-1)
+    report = CleanupReport(
+        found_contact=True, contact_frames=int(planted.any(axis=1).sum()), contact_runs=len(runs),
+        floor_m=floor, ankle_height_m=ankle_h, body_lowered_max_m=float(np.abs(body).max()),
+        changed_mean_m=float(moved.mean()), changed_max_m=float(moved.max()),
+        before=measure_feet(src, fps, feet, floor=floor), after=measure_feet(result, fps, feet, floor=floor - shift))
+    meta = {**motion.metadata, "cleanup": {"floor_m": floor, "floor_shift_m": shift, "contact_runs": len(runs),
+                                           "contact_frames": report.contact_frames}}
+    return CleanupResult(replace(motion, positions=result, rotations=None, metadata=meta), report)

@@ -1,0 +1,60 @@
+"""``pgr2m cleanup``: planted feet, a floor at y = 0 and no jitter for any motion file.
+
+    pgr2m cleanup MOTION --out OUT.npz [--contacts FEATURES.npy] [--cutoff-hz 5] [--keep-floor]
+
+MOTION is anything :func:`pgr2m.data.motion_io.load_motion` reads (.npz, joints or features .npy, .bvh). A
+features ``.npy`` input (T, 263) also gives the clean-up its foot-contact channels. Writes ``OUT.npz`` (a Motion;
+export it with ``pgr2m export``) and ``OUT.cleanup.json`` (the report: contacts, floor, measures before / after).
+A motion with no foot contact at all (a jump's flight) is written unchanged, and the command says so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from pgr2m.errors import InputError
+from pgr2m.files import write_text_atomic
+
+
+def run(args: argparse.Namespace) -> int:
+    from pgr2m.cleanup import CleanupConfig, cleanup_motion
+    from pgr2m.data.motion_io import load_motion
+
+    motion = load_motion(args.motion)
+    contacts = None
+    source = Path(args.contacts or args.motion)
+    if source.suffix.lower() == ".npy":
+        arr = np.load(source, allow_pickle=False)
+        if arr.ndim == 2 and arr.shape[1] == 263:
+            contacts = arr[:, -4:]
+        elif args.contacts:
+            raise InputError(f"{source}: --contacts needs HumanML3D features (T, 263); got shape {arr.shape}")
+    if contacts is not None and contacts.shape[0] != motion.num_frames:
+        raise InputError(f"{source}: {contacts.shape[0]} frames of contact features for a {motion.num_frames}-frame "
+                         "motion")
+    config = replace(CleanupConfig(), cutoff_hz=args.cutoff_hz, floor_to_zero=not args.keep_floor)
+    res = cleanup_motion(motion, config, contacts=contacts)
+    out = Path(args.out)
+    if out.suffix.lower() != ".npz":
+        raise InputError(f"--out {out}: expected a .npz path (a Motion; use 'pgr2m export' for USD/BVH/glTF)")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    res.motion.save(out)
+    write_text_atomic(out.with_suffix(".cleanup.json"), json.dumps(res.report.as_dict(), indent=1, default=float)
+                      + "\n")
+    print(res.report.summary())
+    print(f"wrote {out}")
+    return 0
+
+
+def register(cli) -> None:
+    p = cli.command("cleanup", run)
+    p.add_argument("motion", help="motion file (.npz, joints/features .npy, .bvh)")
+    p.add_argument("--out", required=True, help="output Motion .npz (the report goes next to it, .cleanup.json)")
+    p.add_argument("--contacts", help="HumanML3D features .npy (T, 263) whose last 4 channels are foot contacts")
+    p.add_argument("--cutoff-hz", type=float, default=5.0, help="jitter low-pass cutoff in Hz (0: no smoothing)")
+    p.add_argument("--keep-floor", action="store_true", help="do not move the motion so that its floor is y = 0")

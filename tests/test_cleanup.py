@@ -1,0 +1,221 @@
+"""Motion clean-up (issue 15): planted feet, a floor, no jitter, rigid bones; and its measures and CLI."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pgr2m.cleanup import CleanupConfig, cleanup_motion
+from pgr2m.cleanup.contacts import ContactConfig, detect_contacts
+from pgr2m.cleanup.legs import find_legs
+from pgr2m.cleanup.smoothing import bone_lengths
+from pgr2m.data.procedural import walk, wave
+from pgr2m.errors import InputError
+from pgr2m.evaluation.foot_metrics import measure_feet, summarise_feet
+from pgr2m.geometry.limb_ik import two_bone_ik
+from pgr2m.motion import Motion
+
+FEET = [7, 10, 8, 11]
+
+
+def _speeds(pos: np.ndarray, fps: float = 20.0) -> np.ndarray:
+    f = pos[:, FEET].astype(np.float64)
+    return np.linalg.norm(np.gradient(f[..., [0, 2]], axis=0), axis=-1) * fps       # (T, 4) horizontal
+
+
+def _sliding(seconds: float = 3.0, speed: float = 0.15) -> Motion:
+    """A standing wave whose whole body (feet too) glides forward at ``speed``: every foot skates."""
+    m = wave(seconds=seconds)
+    p = m.positions.copy()
+    p[..., 2] += (speed * np.arange(len(p)) / m.fps)[:, None]
+    return Motion.from_joints(p, fps=m.fps)
+
+
+def _flight() -> Motion:
+    """A second of a jump's flight: the body flies forward at 2 m/s on a ballistic arc, no foot ever still."""
+    m = wave(seconds=1.0)
+    p = m.positions.copy()
+    t = np.arange(len(p)) / m.fps
+    p[..., 2] += (2.0 * t)[:, None]
+    p[..., 1] += (0.3 + 2.0 * t - 4.9 * t * t)[:, None]
+    return Motion.from_joints(p, fps=m.fps)
+
+
+def test_sliding_feet_get_planted():
+    m = _sliding()
+    assert _speeds(m.positions).max() == pytest.approx(0.15, abs=1e-3)
+    res = cleanup_motion(m)
+    assert res.report.found_contact
+    near = res.motion.positions[:, FEET, 1] < 0.05                      # in contact by the measure's rule
+    assert near.mean() > 0.9
+    assert _speeds(res.motion.positions)[near].max() < 0.01              # planted (was 0.15 m/s everywhere)
+    assert res.report.after.skating_mean_mps < 0.01 < res.report.before.skating_mean_mps
+
+
+def test_bone_lengths_are_unchanged():
+    for m in (_sliding(), walk(seconds=3.0)):
+        out = cleanup_motion(m).motion
+        before = bone_lengths(m.positions.astype(np.float64), m.parents)
+        after = bone_lengths(out.positions.astype(np.float64), m.parents)
+        assert np.abs(after - before).max() < 1e-5
+
+
+def test_a_clean_standing_clip_barely_changes():
+    m = wave(seconds=3.0)                        # feet exactly still on the floor
+    res = cleanup_motion(m)
+    d = np.linalg.norm(res.motion.positions - m.positions, axis=-1)
+    assert d.mean() < 1e-3
+    assert np.percentile(d, 99) < 5e-3
+    assert np.abs(d[:, FEET]).max() < 2e-3       # the planted feet stay where they are
+
+
+def test_a_real_mocap_clip_changes_by_a_few_mm():
+    from pathlib import Path
+
+    folder = Path("/work/data-bn/new_joints")
+    files = sorted(folder.glob("dataset-2_walk_normal_*.npy"))[:2] if folder.exists() else []
+    if not files:
+        pytest.skip(f"needs imported Bandai Namco clips in {folder}")
+    for f in files:
+        m = Motion.from_joints(np.load(f), fps=20.0)
+        res = cleanup_motion(m)
+        shift = res.motion.metadata["cleanup"]["floor_shift_m"]
+        d = np.linalg.norm(res.motion.positions + np.array([0, shift, 0], np.float32) - m.positions, axis=-1)
+        assert d.mean() < 5e-3, f.name
+
+
+def test_cleanup_is_idempotent():
+    # a second pass finds the same contacts and floor: the feet and the body stay; only a nearly straight knee
+    # (whose bend plane is ill-defined) may swing by up to ~1 cm
+    for m, feet_tol in ((_sliding(), 2e-3), (wave(seconds=3.0), 2e-3), (walk(seconds=3.0), 1.5e-2)):
+        once = cleanup_motion(m).motion
+        twice = cleanup_motion(once).motion
+        d = np.linalg.norm(twice.positions - once.positions, axis=-1)
+        assert d.mean() < 1e-3
+        assert d[:, [0, 3, 6, 9, 12, 15]].max() < 2e-3                  # root, spine, head
+        assert d[:, [20, 21]].max() < 5e-3                              # hands (the low-pass again)
+        assert d[:, FEET].max() < feet_tol
+
+
+def test_kept_frames_are_bit_identical_and_the_blend_is_rigid():
+    m = _sliding(speed=0.05)
+    keep = np.zeros(m.num_frames, dtype=bool)
+    keep[:20] = True
+    keep[50:] = True
+    res = cleanup_motion(m, keep=keep)
+    assert np.array_equal(res.motion.positions[keep], m.positions[keep])
+    assert not np.allclose(res.motion.positions[30], m.positions[30], atol=1e-3)    # the rest is cleaned
+    step = np.diff(res.motion.positions.astype(np.float64), axis=0) - np.diff(m.positions, axis=0)
+    assert np.abs(step).max() < 0.02                                                   # blended, no pop at 20 / 50
+    lengths = bone_lengths(res.motion.positions.astype(np.float64), m.parents)
+    assert np.abs(lengths - bone_lengths(m.positions.astype(np.float64), m.parents)).max() < 1e-5
+
+
+def test_a_motion_without_contact_is_left_alone():
+    m = _flight()
+    res = cleanup_motion(m, contacts=np.zeros((m.num_frames, 4)))
+    assert not res.report.found_contact
+    assert res.motion is m
+    assert "no foot contact" in res.report.summary()
+
+
+def test_floor_under_the_lowest_planted_foot_and_no_foot_below_it():
+    m = wave(seconds=3.0)
+    p = m.positions.copy()
+    p[..., 1] -= 0.04                                                    # sunk 4 cm into the floor
+    p[30:, 7:12:3, 1] -= 0.0                                             # (the left foot stays level)
+    res = cleanup_motion(Motion.from_joints(p, fps=m.fps))
+    assert res.report.floor_m == pytest.approx(-0.04, abs=2e-3)
+    assert res.motion.positions[:, FEET, 1].min() > -1e-3              # soles on y = 0, none below
+    assert res.report.after.deep_penetration_frames == 0.0
+
+
+def test_model_contact_channels_decide_with_hysteresis():
+    t = 40
+    height = np.full((t, 4), 0.03)
+    speed = np.full((t, 4), 0.95)                                        # between the enter and exit speeds
+    none = detect_contacts(height, speed)
+    assert not none.any()                                                # geometry alone: not slow enough
+    ch = np.zeros((t, 4))
+    ch[5:30] = 1.0
+    ch[12] = 0.0                                                         # one flicker
+    got = detect_contacts(height, speed, ContactConfig(), channels=ch)
+    assert got[5:30].all() and not got[30:].any() and not got[:5].any()
+
+
+def test_jitter_is_removed_and_the_motion_kept():
+    rng = np.random.default_rng(0)
+    m = _sliding(speed=0.0)
+    noisy = m.positions + rng.normal(0, 0.004, m.positions.shape).astype(np.float32)
+    res = cleanup_motion(Motion.from_joints(noisy, fps=m.fps))
+    clean = measure_feet(m.positions, m.fps).jitter_mps2
+    assert measure_feet(noisy, m.fps).jitter_mps2 > 5 * clean
+    assert res.report.after.jitter_mps2 < 0.5 * res.report.before.jitter_mps2
+    # the waving hand still waves: its path keeps its amplitude
+    amp = lambda p: np.ptp(p[:, 21], axis=0).max()  # noqa: E731
+    assert amp(res.motion.positions) == pytest.approx(amp(m.positions), rel=0.1)
+
+
+def test_bad_inputs_say_what_was_expected():
+    m = wave(seconds=1.0)
+    with pytest.raises(InputError, match="contacts must have shape"):
+        cleanup_motion(m, contacts=np.zeros((3, 4)))
+    with pytest.raises(InputError, match="keep must have shape"):
+        cleanup_motion(m, keep=np.zeros(3, dtype=bool))
+    arms = Motion(("root", "a", "b"), (-1, 0, 1), np.zeros((5, 3, 3)), 20.0)
+    with pytest.raises(InputError, match="two legs"):
+        cleanup_motion(arms)
+
+
+def test_legs_are_found_by_name_on_other_rigs():
+    names = ("Hips", "LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase", "LeftToe_End",
+             "RightUpLeg", "RightLeg", "RightFoot", "RightToeBase", "Spine")
+    parents = (-1, 0, 1, 2, 3, 4, 0, 6, 7, 8, 0)
+    legs = find_legs(names, parents)
+    assert legs.left[:4] == (1, 2, 3, 4) and legs.left.below == (5,)
+    assert legs.right[:4] == (6, 7, 8, 9)
+
+
+def test_two_bone_ik_reaches_and_keeps_the_knee_side():
+    root = np.array([[0.0, 1.0, 0.0]])
+    knee = np.array([[0.0, 0.55, 0.1]])                                 # bent forwards (+Z)
+    target = np.array([[0.05, 0.2, 0.05]])
+    limb = two_bone_ik(root, target, np.array([0.45]), np.array([0.45]), [knee - root])
+    assert np.allclose(limb.end, target, atol=1e-9)
+    assert np.linalg.norm(limb.middle - root) == pytest.approx(0.45)
+    assert np.linalg.norm(limb.end - limb.middle) == pytest.approx(0.45)
+    assert limb.middle[0, 2] > target[0, 2]                              # the knee still points forwards
+
+
+def test_foot_measures_on_a_known_slide():
+    m = _sliding(speed=0.1)
+    fm = measure_feet(m.positions, m.fps)
+    assert fm.skating_mean_mps == pytest.approx(0.1, abs=1e-3)
+    assert fm.penetration_frames == 0.0 and not fm.locomotion
+    sunk = m.positions.copy()
+    sunk[..., 1] -= 0.02
+    fs = measure_feet(sunk, m.fps)
+    assert fs.penetration_frames == 1.0 and fs.penetration_max_m == pytest.approx(0.02, abs=1e-4)
+    s = summarise_feet([fm, fs])
+    assert s["clips_in_place"] == 2 and s["skating_in_place_mean_mps"] == pytest.approx(0.1, abs=1e-3)
+
+
+def test_cli_cleans_and_says_when_there_is_no_contact(tmp_path, capsys):
+    from pgr2m.cli import main
+
+    _sliding().save(tmp_path / "slide.npz")
+    assert main(["cleanup", str(tmp_path / "slide.npz"), "--out", str(tmp_path / "out.npz")]) == 0
+    out = Motion.load(tmp_path / "out.npz")
+    assert _speeds(out.positions)[out.positions[:, FEET, 1] < 0.05].max() < 0.01
+    assert (tmp_path / "out.cleanup.json").exists()
+    _flight().save(tmp_path / "flight.npz")
+    assert main(["cleanup", str(tmp_path / "flight.npz"), "--out", str(tmp_path / "f.npz")]) == 0
+    assert "no foot contact found" in capsys.readouterr().out
+    assert np.array_equal(Motion.load(tmp_path / "f.npz").positions, _flight().positions)
+
+
+def test_config_can_turn_smoothing_off():
+    m = _sliding()
+    a = cleanup_motion(m, CleanupConfig(cutoff_hz=0.0)).motion
+    b = cleanup_motion(m).motion
+    assert not np.array_equal(a.positions, b.positions)

@@ -4,7 +4,8 @@
         [--real 75] [--data /work/data-bn] [--cache /tmp/bench_cleanup.npz] [--json out.json]
 
 Generated: the built-in default model, ``--prompts`` prompts from its own vocabulary (below), seeds 0…, both
-backends (PGR²M and CoMo), ``--seconds`` long, decoded exactly as ``generate`` does (joints, rigid bones) but
+backends (PGR²M and CoMo), ``--seconds`` long, decoded exactly as ``generate`` does (joints, rigid bones, realised
+on the rig) but
 without the clean-up, which the bench then runs with the model's own contact features. Real: ``--real`` clips
 of the imported Bandai Namco data (``new_joints`` of the test split, every k-th clip by name), the middle ``--seconds`` of each;
 their floor is their lowest foot (y = 0 in the HumanML3D layout). Measures: :mod:`pgr2m.evaluation.foot_metrics`
@@ -53,12 +54,13 @@ ROWS = [
 def generated(args) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
     """{backend: [(joints (T, 22, 3), contact features (T, 4)), …]} — cached in ``--cache``."""
     cache = Path(args.cache) if args.cache else None
-    key = f"{args.prompts}-{args.seeds}-{args.seconds}"
+    key = f"{args.prompts}-{args.seeds}-{args.seconds}-realised"
     if cache and cache.exists():
         z = np.load(cache, allow_pickle=False)
         if str(z["key"]) == key:
             return {b: [(z[f"{b}_j{i}"], z[f"{b}_c{i}"]) for i in range(int(z[f"{b}_n"]))] for b in ("pgr2m", "como")}
     from pgr2m.data.features import features_to_joints, rigid_bones
+    from pgr2m.geometry.realise import realise
     from pgr2m.pipeline.bundle import resolve_model_arg
     from pgr2m.pipeline.generate import MODEL_STRIDE, TextToMotionModel, decode_features, generate_codes
 
@@ -74,7 +76,7 @@ def generated(args) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
                 tl = int(codes.lengths[row])
                 res = None if codes.residual is None else codes.residual[row, :, :tl]
                 feats = decode_features(model, codes.pose[row, :tl], res, backend)
-                out[backend].append((rigid_bones(features_to_joints(feats)), feats[:, -4:].astype(np.float32)))
+                out[backend].append((realise(rigid_bones(features_to_joints(feats))), feats[:, -4:].astype(np.float32)))
         print(f"generated {len(out[backend])} {backend} motions", file=sys.stderr)
     if cache:
         arrays = {"key": np.array(key)}

@@ -63,7 +63,7 @@ def held_offsets(feet: np.ndarray, contacts: np.ndarray, floor: float, flat_heig
     """Corrections (T, K, 3) that hold each foot joint during its contact runs, and their weights (T, K).
 
     Heights: the run keeps its own vertical path (a heel settling, a toe rolling), moved as a whole so that its
-    median sole height is on the floor, or up to ``max_above`` over it where it was (a real foot stands a few
+    mean sole height is on the floor, or up to ``max_above`` over it where it was (a real foot stands a few
     mm higher or lower from step to step; two legs may differ in length)."""
     t, k, _ = feet.shape
     offsets = np.zeros((t, k, 3))
@@ -72,7 +72,7 @@ def held_offsets(feet: np.ndarray, contacts: np.ndarray, floor: float, flat_heig
         held = np.zeros((t, 3))
         for a, b in contact_runs(contacts[:, j]):
             held[a:b, [0, 2]] = feet[a:b, j][:, [0, 2]].mean(axis=0)
-            level = float(np.median(feet[a:b, j, 1]))
+            level = float(feet[a:b, j, 1].mean())
             above = level - flat_heights[j] - floor
             held[a:b, 1] = feet[a:b, j, 1] + (floor + flat_heights[j] + min(max(above, 0.0), max_above) - level)
         offsets[:, j], weights[:, j] = spread(held - feet[:, j], contacts[:, j], blend)

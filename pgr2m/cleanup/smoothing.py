@@ -12,6 +12,7 @@ Shapes: T frames, J joints.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import lru_cache
 
 import numpy as np
 
@@ -27,16 +28,23 @@ def bone_lengths(positions: np.ndarray, parents: Sequence[int]) -> np.ndarray:
 def low_pass(positions: np.ndarray, fps: float, cutoff_hz: float, order: int = 4) -> np.ndarray:
     """``positions`` (T, J, 3) filtered at ``cutoff_hz`` forwards and backwards (a copy; unchanged when the
     cutoff is at or above 90 % of the Nyquist rate or the clip is too short to pad)."""
-    from scipy.signal import butter, sosfiltfilt
+    from scipy.signal import sosfiltfilt
 
     t = positions.shape[0]
     nyquist = 0.5 * fps
     if cutoff_hz <= 0 or cutoff_hz >= 0.9 * nyquist or t < 4:
         return positions.copy()
-    sos = butter(order, cutoff_hz / nyquist, output="sos")
+    sos = _butter(order, cutoff_hz / nyquist)
     flat = positions.reshape(t, -1)                                     # (T, J·3)
     pad = min(3 * (2 * len(sos) + 1), t - 1)
     return sosfiltfilt(sos, flat, axis=0, padtype="odd", padlen=pad).reshape(positions.shape)
+
+
+@lru_cache(maxsize=16)
+def _butter(order: int, normalised_cutoff: float) -> np.ndarray:
+    from scipy.signal import butter
+
+    return butter(order, normalised_cutoff, output="sos")
 
 
 def rigid_lengths(positions: np.ndarray, parents: Sequence[int], lengths: np.ndarray,

@@ -8,16 +8,16 @@
    slow, low toe frames (a rig whose ankle is at sole level gets 0): soles, not ankles, go on the floor;
 3. **contacts** (:mod:`pgr2m.cleanup.contacts`): sole height, speed and the model's contact channels, with
    hysteresis;
-4. **the floor**: under the lowest planted foot (the lowest run's median sole height); every planted foot stands
+4. **the floor**: under the lowest planted foot (the lowest run's mean sole height); every planted foot stands
    on it, and with ``floor_to_zero`` the motion is moved so that the floor is y = 0;
 5. **foot locking** (:mod:`pgr2m.cleanup.foot_lock`): held feet, legs by two-bone IK, the body lowered where a leg
    cannot reach, no foot joint below the floor;
 6. ``keep`` frames come out bit-identical, with a smoothstep blend of ``blend_s`` into the cleaned frames.
 
 A motion with no contact at all (a jump's flight, a swim) is returned unchanged; the report says so. Bones are
-rigid: each keeps its median length over the input (so a rigid input keeps its lengths exactly). Rotations, if the Motion had any, are dropped (they described the old
-positions). ``CleanupReport`` has the foot measures (:mod:`pgr2m.evaluation.foot_metrics`) before and after,
-both relative to the floor found.
+rigid: each keeps its median length over the input (so a rigid input keeps its lengths exactly). Rotations, if
+the Motion had any, are dropped (they described the old positions). ``CleanupReport`` has the foot measures
+(:mod:`pgr2m.evaluation.foot_metrics`) before and after, both relative to the floor found.
 
 Shapes: T frames, J joints, K = 4 foot joints (left ankle, left toe, right ankle, right toe).
 """
@@ -137,8 +137,7 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
     src = motion.positions.astype(np.float64)                            # (T, J, 3)
     # rigid bones: each bone's median length over the clip (a rigid input keeps its lengths exactly)
     lengths = np.broadcast_to(np.median(bone_lengths(src, motion.parents), axis=0), src.shape[:2])   # (T, J)
-    leg_len = float(np.median(lengths[:, [legs.left.knee, legs.left.ankle, legs.right.knee,
-                                          legs.right.ankle]].sum(-1) / 2))
+    leg_len = float(lengths[0, [legs.left.knee, legs.left.ankle, legs.right.knee, legs.right.ankle]].sum() / 2)
     scale = leg_len / T2M_LEG_M
 
     smooth = rigid_lengths(low_pass(src, fps, config.cutoff_hz), motion.parents, lengths)
@@ -154,7 +153,7 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
         return _untouched(motion, "no frame has a foot near the floor and still",
                           measure_feet(src, fps, feet, floor=before_floor))
     runs = [(j, a, b) for j in range(4) for a, b in contact_runs(planted[:, j])]
-    floor = min(float(np.median(sole[a:b, j])) for j, a, b in runs)
+    floor = min(float(sole[a:b, j].mean()) for j, a, b in runs)
     blend = max(1, int(round(config.blend_s * fps)))
     offsets, weights = held_offsets(foot, planted, floor, flat, blend, config.max_above_floor_m * scale)
     ankles = foot[:, [0, 2]] + offsets[:, [0, 2]]                       # (T, 2, 3) held ankles

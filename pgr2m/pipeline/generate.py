@@ -269,15 +269,15 @@ def decode_codes(model: TextToMotionModel, pose: torch.Tensor, residual: torch.T
     ``model.decoder_for(backend)``, with the canonical bone lengths (:func:`pgr2m.data.features.rigid_bones`),
     realised on the rig the exporters write (:func:`pgr2m.geometry.realise.realise`: exports match exactly),
     then with ``cleanup`` planted feet on a floor (:func:`pgr2m.cleanup.cleanup_motion`, told the model's own
-    foot-contact features; it moves joints only by rotations of the rig's bones and translation of the root).
+    foot-contact features) and realised once more.
     ``threads``/``timings``: as :func:`generate_codes` (stages ``decode`` and ``joints``)."""
     plan = as_plan(threads)
     feats = decode_features(model, pose, residual, backend, plan, timings)
     with stage_threads(plan, "joints", timings=timings):
         joints = realise(rigid_bones(features_to_joints(feats)))
-        if cleanup is not None:
-            joints = cleanup_motion(Motion.from_joints(joints, fps=model.fps), cleanup,
-                                    contacts=feats[:, -4:]).motion.positions
+        if cleanup is not None:           # then realised again: the low-pass bends the rig by < 1 mm
+            joints = realise(cleanup_motion(Motion.from_joints(joints, fps=model.fps), cleanup,
+                                            contacts=feats[:, -4:]).motion.positions)
         return joints
 
 

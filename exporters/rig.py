@@ -21,7 +21,7 @@ from pgr2m.errors import InputError
 from pgr2m.exporters.mannequin import Mesh, mannequin_mesh
 from pgr2m.exporters.presets import GROUND_ROOT_NAME, ExportOptions, joint_display_names
 from pgr2m.geometry.ik import IKResult, forward_kinematics_np, solve_ik
-from pgr2m.geometry.rotations_np import qmul, qslerp
+from pgr2m.geometry.rotations_np import qfix, qmul, qslerp
 from pgr2m.motion import Motion
 
 __all__ = [
@@ -123,12 +123,8 @@ def _resample(
 
 def _fix_signs(q: np.ndarray) -> np.ndarray:
     """Sign continuity along time for (T, J, 4) quaternions, first frame with w ≥ 0."""
-    q = q.copy()
-    q[0] = np.where(q[0, :, :1] < 0, -q[0], q[0])
-    for t in range(1, q.shape[0]):
-        flip = (q[t] * q[t - 1]).sum(-1, keepdims=True) < 0
-        q[t] = np.where(flip, -q[t], q[t])
-    return q
+    q = np.where(q[:1, :, :1] < 0, -q, q)
+    return qfix(q, axis=0)
 
 
 # frame rates that files state inexactly (a BVH "Frame Time: 0.0333333" is 30.00003 fps): within 2e-5 of one

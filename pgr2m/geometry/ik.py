@@ -45,6 +45,7 @@ import numpy as np
 from pgr2m.errors import InputError
 from pgr2m.geometry.rotations_np import (
     axis_angle_to_quat,
+    cross,
     matrix_to_quat,
     qbetween,
     qfix,
@@ -195,7 +196,7 @@ def _hinge_twist(
     d = d / np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-12)
     perp = d - (d * axis).sum(-1, keepdims=True) * axis
     lean = np.linalg.norm(perp, axis=-1)
-    phi = np.arctan2((np.cross(np.broadcast_to(bend, perp.shape), perp) * axis).sum(-1), (perp * bend).sum(-1))
+    phi = np.arctan2((cross(np.broadcast_to(bend, perp.shape), perp) * axis).sum(-1), (perp * bend).sum(-1))
     u = np.clip(lean / math.sin(math.radians(HINGE_FULL_WEIGHT_DEG)), 0.0, 1.0)
     w = u * u * (3 - 2 * u) * np.clip((math.radians(135.0) - np.abs(phi)) / math.radians(45.0), 0.0, 1.0)
     theta = _blur(w * phi, smooth_frames) / (_blur(w, smooth_frames) + HINGE_PRIOR)
@@ -238,7 +239,7 @@ def _frame(primary: np.ndarray, secondary: np.ndarray) -> np.ndarray:
     e1 = primary / np.maximum(np.linalg.norm(primary, axis=-1, keepdims=True), 1e-12)
     s = secondary - (secondary * e1).sum(-1, keepdims=True) * e1
     e2 = s / np.maximum(np.linalg.norm(s, axis=-1, keepdims=True), 1e-12)
-    return np.stack((e1, e2, np.cross(e1, e2)), axis=-1)
+    return np.stack((e1, e2, cross(e1, e2)), axis=-1)
 
 
 def _rule_rotation(f_data: np.ndarray, axis1: np.ndarray, axis2: np.ndarray) -> np.ndarray:

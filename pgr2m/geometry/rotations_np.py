@@ -14,6 +14,7 @@ import numpy as np
 
 __all__ = [
     "EULER_ORDERS",
+    "cross",
     "qmul",
     "qinv",
     "qrot",
@@ -39,17 +40,14 @@ def qnormalize(q: np.ndarray) -> np.ndarray:
 
 def qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product a ⊗ b of (..., 4) quaternions (broadcasting)."""
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
-    return np.stack(
-        (
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ),
-        axis=-1,
-    )
+    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape), dtype=np.result_type(a, b, np.float64))
+    out[..., 0] = aw * bw - ax * bx - ay * by - az * bz
+    out[..., 1] = aw * bx + ax * bw + ay * bz - az * by
+    out[..., 2] = aw * by - ax * bz + ay * bw + az * bx
+    out[..., 3] = aw * bz + ax * by - ay * bx + az * bw
+    return out
 
 
 def qinv(q: np.ndarray) -> np.ndarray:
@@ -57,15 +55,23 @@ def qinv(q: np.ndarray) -> np.ndarray:
     return q * np.array([1.0, -1.0, -1.0, -1.0])
 
 
+def cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Cross products of (..., 3) vectors (broadcasting; faster than np.cross on small arrays)."""
+    ux, uy, uz = u[..., 0], u[..., 1], u[..., 2]
+    vx, vy, vz = v[..., 0], v[..., 1], v[..., 2]
+    out = np.empty(np.broadcast_shapes(u.shape, v.shape), dtype=np.result_type(u, v, np.float64))
+    out[..., 0] = uy * vz - uz * vy
+    out[..., 1] = uz * vx - ux * vz
+    out[..., 2] = ux * vy - uy * vx
+    return out
+
+
 def qrot(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Rotate vectors v (..., 3) by unit quaternions q (..., 4); shapes broadcast."""
     w = q[..., :1]
     u = q[..., 1:]
-    shape = np.broadcast_shapes(u.shape, v.shape)
-    u = np.broadcast_to(u, shape)
-    v = np.broadcast_to(v, shape)
-    uv = np.cross(u, v)
-    return v + 2.0 * (w * uv + np.cross(u, uv))
+    uv = cross(u, v)
+    return v + 2.0 * (w * uv + cross(u, uv))
 
 
 def qbetween(u: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -73,11 +79,11 @@ def qbetween(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     u = u / np.maximum(np.linalg.norm(u, axis=-1, keepdims=True), _EPS)
     v = v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), _EPS)
     w = 1.0 + (u * v).sum(-1, keepdims=True)
-    q = np.concatenate((w, np.cross(u, v)), axis=-1)
+    q = np.concatenate((w, cross(u, v)), axis=-1)
     anti = w[..., 0] < 1e-7
     if anti.any():
         basis = np.eye(3)[np.abs(u).argmin(axis=-1)]
-        perp = np.cross(u, basis)
+        perp = cross(u, basis)
         perp = perp / np.maximum(np.linalg.norm(perp, axis=-1, keepdims=True), _EPS)
         q = np.where(anti[..., None], np.concatenate((np.zeros_like(w), perp), axis=-1), q)
     return qnormalize(q)
@@ -85,11 +91,11 @@ def qbetween(u: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 def qfix(q: np.ndarray, axis: int = 0) -> np.ndarray:
     """Make a quaternion sequence sign-continuous along ``axis`` (q and −q are the same rotation)."""
-    q = np.moveaxis(np.array(q, dtype=np.float64), axis, 0)
-    for t in range(1, q.shape[0]):
-        flip = (q[t] * q[t - 1]).sum(-1, keepdims=True) < 0
-        q[t] = np.where(flip, -q[t], q[t])
-    return np.moveaxis(q, 0, axis)
+    q = np.moveaxis(np.asarray(q, dtype=np.float64), axis, 0)
+    # frame t flips when the product of the signs of the consecutive dot products up to t is negative
+    step = np.where((q[1:] * q[:-1]).sum(-1, keepdims=True) < 0, -1.0, 1.0)
+    sign = np.concatenate((np.ones_like(step[:1]), np.cumprod(step, axis=0)), axis=0)
+    return np.moveaxis(q * sign, 0, axis)
 
 
 def qslerp(a: np.ndarray, b: np.ndarray, t: np.ndarray | float) -> np.ndarray:

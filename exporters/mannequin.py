@@ -1,10 +1,20 @@
-"""The mannequin: a procedural, licence-free body mesh (one capsule per bone, a sphere for the head), skinned.
+"""The mannequin: a procedural, licence-free body mesh, skinned.
 
 Every exporter needs a body so that viewers show more than bones; the renderer may reuse it too. The mesh is
-built in the rest pose from joint positions (J, 3) and a parent array, nothing else: each bone parent→child
-gets a capsule whose vertices follow the parent joint (the joint whose rotation moves that bone), blending
-towards the child joint near the child end so that elbows and knees bend smoothly. Deterministic: same inputs
-→ same arrays.
+built in the rest pose from joint positions (J, 3) and a parent array (and, optionally, joint names and the
+joints that only translate), nothing else:
+
+* each bone parent→child gets a capsule whose vertices follow the parent joint (the joint whose rotation moves
+  that bone), blending towards the child joint near the child end so that elbows and knees bend smoothly;
+* the **torso has volume**: the bones of the spine (root → chest, the joint where the arms branch off) are thick,
+  and a capsule across the hips (between the pelvis' two side children) and one across the shoulders (between
+  the chest's side children) give it width;
+* a **nose** on the head shows which way the figure faces (the way its feet point in the rest pose);
+* **soles on the floor**: the capsules of the bones at the lowest joints (the feet) are cut flat at the height
+  of those joints, so the mesh stands on the floor where they do instead of sinking under it;
+* bones to joints that only translate (a mocap root left at the origin while the hips travel) get no capsule.
+
+Deterministic: same inputs → same arrays.
 
 Shapes: V vertices, F triangles, J joints; ``joint_indices``/``joint_weights`` are (V, 4) (glTF's
 JOINTS_0/WEIGHTS_0 layout; unused slots have joint 0 and weight 0), weights sum to 1 per vertex.
@@ -32,6 +42,11 @@ class MannequinConfig:
     min_radius_m: float = 0.025
     max_radius_m: float = 0.065
     head_radius_m: float = 0.1  # a sphere on a joint whose name contains "head" (none when no such joint)
+    spine_radius_m: float = 0.095  # the spine bones (root → chest)
+    hips_radius_m: float = 0.09  # the capsule across the hips
+    shoulders_radius_m: float = 0.07  # the capsule across the shoulders
+    nose_radius_ratio: float = 0.22  # of the head radius
+    floor_band_m: float = 0.03  # joints this close to the lowest rest joint are on the floor
     blend_start: float = (
         0.75  # along a bone (0 parent … 1 child) where the child joint's weight starts rising
     )
@@ -116,19 +131,42 @@ def _capsule_faces(n_rings: int, segments: int) -> np.ndarray:
     return np.concatenate(tris)
 
 
+def _trunk(parents: Sequence[int], head: int | None, skip: set[int]) -> tuple[list[int], int | None]:
+    """The joints from the root to the chest along the path to the head (the chest: the last joint on that
+    path with two or more children), and the chest; without a head joint: none."""
+    if head is None:
+        return [], None
+    path = [head]
+    while parents[path[-1]] >= 0:
+        path.append(parents[path[-1]])
+    path = path[::-1]  # root … head
+    kids = [sum(1 for q in parents if q == k) for k in range(len(parents))]
+    branching = [k for k in path[:-1] if kids[k] >= 2 and k not in skip]
+    if not branching:
+        return [], None
+    chest = branching[-1]
+    return [k for k in path[: path.index(chest) + 1] if k not in skip], chest
+
+
+def _side_children(parents: Sequence[int], joint: int, path: set[int], skip: set[int]) -> list[int]:
+    return [k for k, q in enumerate(parents) if q == joint and k not in path and k not in skip]
+
+
 def mannequin_mesh(
     rest_positions: np.ndarray,
     parents: Sequence[int],
     segments: int = 12,
     joint_names: Sequence[str] | None = None,
     config: MannequinConfig | None = None,
+    translating: Sequence[int] = (),
 ) -> Mesh:
     """The skinned mannequin for a skeleton in its rest pose.
 
     ``rest_positions`` (J, 3) are world joint positions of the rest pose (any unit: radii are scaled by the
-    median bone length relative to a 0.25 m human bone when the skeleton is not in metres, see below),
+    median bone length relative to a 0.14 m human bone when the skeleton is not in metres, see below), Y up,
     ``parents`` (J,) with -1 for the root. ``segments`` sets the tessellation (≥ 3). ``joint_names``
-    (optional) finds the head joint.
+    (optional) finds the head joint (torso, nose). ``translating``: joints whose bone from their parent is not a
+    bone (no capsule).
     """
     cfg = config or MannequinConfig(segments=segments)
     seg = segments if config is None else cfg.segments
@@ -138,11 +176,19 @@ def mannequin_mesh(
         raise ValueError(
             f"mannequin_mesh needs rest_positions (J, 3) and J parents; got {rest.shape}, {len(parents)}"
         )
+    skip = set(int(k) for k in translating)
     lengths = np.array([np.linalg.norm(rest[i] - rest[p]) if p >= 0 else 0.0 for i, p in enumerate(parents)])
-    bones = [i for i, p in enumerate(parents) if p >= 0 and lengths[i] > 1e-9]
+    bones = [i for i, p in enumerate(parents) if p >= 0 and lengths[i] > 1e-9 and i not in skip]
     # unit scale: a human skeleton in metres has a median bone of ~0.14 m; centimetres give ~14
     unit = max(float(np.median(lengths[bones])) / 0.14, 1e-9) if bones else 1.0
     unit = 1.0 if 0.2 < unit < 5.0 else unit
+    heads = [i for i, name in enumerate(joint_names or ()) if "head" in name.lower()]
+    head = heads[0] if heads and cfg.head_radius_m > 0 else None
+    trunk, chest = _trunk(parents, head, skip)
+    drawn = sorted(set(bones) | {parents[i] for i in bones})
+    floor = rest[drawn, 1].min() if drawn else 0.0  # the lowest joint of the body (not a root left on the floor)
+    has_child = {q for q in parents if q >= 0}
+    on_floor = {k for k in range(j) if rest[k, 1] - floor < cfg.floor_band_m * unit}
     verts, faces, normals, idx, wts = [], [], [], [], []
     offset = 0
 
@@ -155,31 +201,54 @@ def mannequin_mesh(
         wts.append(jw)
         offset += v.shape[0]
 
+    def rigid(a: np.ndarray, b: np.ndarray, radius: float, joint: int) -> None:
+        v, f, n, _ = capsule(a, b, radius, seg)
+        ji = np.zeros((v.shape[0], INFLUENCES), dtype=np.int32)
+        jw = np.zeros((v.shape[0], INFLUENCES), dtype=np.float64)
+        ji[:, 0], jw[:, 0] = joint, 1.0
+        add(v, f, n, ji, jw)
+
     for i in bones:
         p = parents[i]
         r = float(np.clip(cfg.radius_ratio * lengths[i], cfg.min_radius_m * unit, cfg.max_radius_m * unit))
+        if p in trunk and i in trunk + [c for c in range(j) if parents[c] == chest and c not in has_child]:
+            r = cfg.spine_radius_m * unit
         v, f, n, t = capsule(rest[p], rest[i], r, seg)
+        if i in on_floor or p in on_floor:  # a foot: a flat sole where its joints touch the floor
+            under = v[:, 1] < floor
+            v[under, 1] = floor
+            n[under] = [0.0, -1.0, 0.0]
         # the child's weight rises smoothly from blend_start to the child end
         u = np.clip((t - cfg.blend_start) / max(1.0 - cfg.blend_start, 1e-9), 0.0, 1.0)
-        b = cfg.blend_max * u * u * (3 - 2 * u)
+        bw = cfg.blend_max * u * u * (3 - 2 * u)
         ji = np.zeros((v.shape[0], INFLUENCES), dtype=np.int32)
         jw = np.zeros((v.shape[0], INFLUENCES), dtype=np.float64)
-        ji[:, 0], jw[:, 0] = p, 1.0 - b
-        ji[:, 1], jw[:, 1] = i, b
-        ji[b == 0, 1] = 0  # unused slot: joint 0, weight 0
+        ji[:, 0], jw[:, 0] = p, 1.0 - bw
+        ji[:, 1], jw[:, 1] = i, bw
+        ji[bw == 0, 1] = 0  # unused slot: joint 0, weight 0
         add(v, f, n, ji, jw)
-    if joint_names is not None and cfg.head_radius_m > 0:
-        heads = [i for i, name in enumerate(joint_names) if "head" in name.lower()]
-        if heads:
-            h = heads[0]
-            r = cfg.head_radius_m * unit
-            up = rest[h] - rest[parents[h]] if parents[h] >= 0 else np.array([0.0, 1.0, 0.0])
-            up = up / max(np.linalg.norm(up), 1e-12)
-            v, f, n, _ = capsule(rest[h] + up * 0.3 * r, rest[h] + up * 0.3 * r, r, seg)
-            ji = np.zeros((v.shape[0], INFLUENCES), dtype=np.int32)
-            jw = np.zeros((v.shape[0], INFLUENCES), dtype=np.float64)
-            ji[:, 0], jw[:, 0] = h, 1.0
-            add(v, f, n, ji, jw)
+    if trunk:
+        path = set(trunk)
+        pelvis = next((k for k in trunk if len(_side_children(parents, k, path, skip)) >= 2), None)
+        for joint, radius in ((pelvis, cfg.hips_radius_m), (chest, cfg.shoulders_radius_m)):
+            side = _side_children(parents, joint, path, skip) if joint is not None else []
+            if len(side) >= 2:
+                a, b = rest[side[0]], rest[side[1]]
+                inset = (b - a) * 0.12  # the capsule's ends stay inside the limbs' first joints
+                rigid(a + inset, b - inset, radius * unit, joint)
+    if head is not None:
+        r = cfg.head_radius_m * unit
+        up = rest[head] - rest[parents[head]] if parents[head] >= 0 else np.array([0.0, 1.0, 0.0])
+        up = up / max(np.linalg.norm(up), 1e-12)
+        centre = rest[head] + up * 0.3 * r
+        rigid(centre, centre, r, head)
+        # the way the figure faces: where its feet point (rest pose), else +Z (the canonical facing)
+        toes = [k for k in on_floor if parents[k] >= 0 and k not in has_child]
+        fwd = sum((rest[k] - rest[parents[k]] for k in toes), np.zeros(3))
+        fwd[1] = 0.0
+        fwd = fwd / np.linalg.norm(fwd) if np.linalg.norm(fwd) > 1e-9 else np.array([0.0, 0.0, 1.0])
+        nose = cfg.nose_radius_ratio * r
+        rigid(centre + fwd * (0.55 * r), centre + fwd * (1.0 * r), nose, head)
     if not verts:
         raise ValueError("mannequin_mesh: the skeleton has no bone of non-zero length")
     jw = np.concatenate(wts)

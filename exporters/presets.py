@@ -191,8 +191,8 @@ def importer_settings(
             axes = "Forward -Z, Up Y" if up_axis == "Y" else "Forward Y, Up Z"
             return (
                 f"Blender: File > Import > Motion Capture (.bvh) with Scale {scale}, {axes}; tick 'Update Scene "
-                f"FPS' and 'Update Scene Duration' (the file is {fps:g} fps, {frames} frames; Blender starts it "
-                f"at frame 1)"
+                f"FPS' (the file is {fps:g} fps); the clip lands on frames 1–{frames}: set the scene's frame "
+                f"range to that ('Update Scene Duration' only ever lengthens the scene)"
             )
         if fmt in ("glb", "gltf"):
             return (

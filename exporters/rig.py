@@ -172,7 +172,10 @@ def build_rig(motion: Motion, options: ExportOptions, ik: IKResult | None = None
     rest = np.zeros((j, 3))
     for k in range(1, j):
         rest[k] = rest[parents[k]] + offsets[k]
-    rest_root = np.array([0.0, -rest[:, 1].min(), 0.0])
+    # (a root whose children all translate is not part of the body: the body's lowest joint goes on the floor)
+    kids = [k for k in range(1, j) if parents[k] == 0]
+    body_joints = [k for k in range(j) if k != 0 or not kids or any(c not in ik.animated for c in kids)]
+    rest_root = np.array([0.0, -rest[body_joints, 1].min(), 0.0])
     animated = tuple(ik.animated)
     mode = options.root_motion
     if mode == "in_place":
@@ -257,16 +260,24 @@ def expected_positions(motion: Motion, options: ExportOptions) -> np.ndarray:
 def mannequin_for(rig: Rig, segments: int = 12) -> Mesh:
     """The skinned mannequin in the rig's rest pose (output units/axes), joint indices in rig order.
 
-    A ground root gets no geometry (its bone to the pelvis is not part of the body).
+    A ground root gets no geometry (its bone to the pelvis is not part of the body), nor does the bone to a
+    translating joint (a mocap root left at the origin while the hips travel).
     """
     body = [j for j, n in enumerate(rig.source_names) if not (n == GROUND_ROOT_NAME and rig.parents[j] < 0)]
     remap = {j: k for k, j in enumerate(body)}
     parents = [remap.get(rig.parents[j], -1) for j in body]
-    rest = rig.rest_world_positions()[body]
-    mesh = mannequin_mesh(rest, parents, segments=segments, joint_names=[rig.source_names[j] for j in body])
+    c = axis_conversion(rig.up_axis)  # the mannequin is built Y up (its floor, its facing), then turned
+    rest = rig.rest_world_positions()[body] @ c
+    translating = [remap[k] for k in rig.animated_translation if k in remap and parents[remap[k]] >= 0]
+    mesh = mannequin_mesh(rest, parents, segments=segments, joint_names=[rig.source_names[j] for j in body],
+                          translating=translating)
     lookup = np.array(body, dtype=np.int32)
     indices = np.where(mesh.joint_weights > 0, lookup[mesh.joint_indices], 0).astype(np.int32)  # unused: 0
-    return mesh._replace(joint_indices=indices)
+    return mesh._replace(
+        joint_indices=indices,
+        vertices=(mesh.vertices.astype(np.float64) @ c.T).astype(np.float32),
+        normals=(mesh.normals.astype(np.float64) @ c.T).astype(np.float32),
+    )
 
 
 def provenance(rig: Rig) -> dict[str, Any]:

@@ -219,3 +219,24 @@ def test_real_bandai_namco_walk_exports_exactly(tmp_path):
     assert fit(m).position_error_m.max() <= EXACT_M
     assert prepare(m).fps == 30.0
     assert_exact(m, tmp_path, "bn")
+
+
+def test_mannequin_has_a_torso_a_nose_and_soles_on_the_floor(tmp_path):
+    from pgr2m.exporters.rig import mannequin_for
+
+    rig = prepare(walk(seconds=2.0))
+    mesh = mannequin_for(rig)
+    rest = rig.rest_world_positions()
+    v = mesh.vertices.astype(np.float64)
+    assert abs(v[:, 1].min() - rest[:, 1].min()) < 1e-6, "soles on the floor, not under it"
+    spine = T2M.index("spine2")
+    near = v[np.abs(v[:, 1] - rest[spine, 1]) < 0.02]
+    assert np.ptp(near[:, 2]) > 0.15, "the torso has depth"
+    head = T2M.index("head")
+    on_head = mesh.joint_indices[:, 0] == head
+    assert v[on_head, 2].max() - rest[head, 2] > 0.1, "a nose on the front (+Z, where the feet point)"
+    # a mocap root left at the origin gets no pole up to the travelling hips
+    path = tmp_path / "origin.bvh"
+    path.write_text(bandai_namco_bvh(walk(seconds=1.0, fps=30.0).positions, root="origin"))
+    m2 = mannequin_for(prepare(load_motion(path)))
+    assert not ((m2.joint_indices == 0) & (m2.joint_weights > 0)).any(), "nothing follows joint_Root"

@@ -245,3 +245,22 @@ def test_paper_config_has_the_reference_parameter_count():
     n = sum(p.numel() for p in model.parameters())
     # architecture.md §4.1: 228,194,304 including two unused/fixed 62 × 1024 position tables we do not train
     assert n + 2 * 62 * 1024 == 228_194_304
+
+
+@pytest.mark.parametrize("greedy", [True, False])
+def test_context_rows_are_fed_as_given_and_sampling_continues_from_them(greedy):
+    """``context``: the first C rows are the given codes (cached == recomputed), the rest sampled after them."""
+    model = _model(4)
+    cond, mask = _cond(2)
+    ctx = _random_codes(2, 3, seed=9)
+    kw = dict(greedy=greedy, lengths=torch.tensor([8, 6]), context=ctx)
+    fast = model.sample(cond, mask, use_cache=True, generator=torch.Generator().manual_seed(5), **kw)
+    slow = model.sample(cond, mask, use_cache=False, generator=torch.Generator().manual_seed(5), **kw)
+    assert torch.equal(fast.codes, slow.codes) and fast.lengths.tolist() == [8, 6]
+    assert torch.equal(fast.codes[:, :3], ctx)
+    assert (_per_category_counts(fast.codes[0, 3:]) == 1).all()
+    plain = model.sample(cond, mask, greedy=True, lengths=torch.tensor([8, 6]))
+    if greedy:              # the continuation depends on the context rows
+        assert not torch.equal(plain.codes[:, 3:], fast.codes[:, 3:])
+    with pytest.raises(InputError, match="context must be"):
+        model.sample(cond, mask, lengths=torch.tensor([3, 3]), context=ctx)

@@ -2,6 +2,7 @@
 
     pgr2m generate "a person waves the right hand" --model RUN [--backend pgr2m|como] [--seconds 4]
                    [--seed 0] [--n 3] [--prompts prompts.txt] [--no-cleanup] --out DIR
+    pgr2m generate --timeline "0-4: a person walks forward; 4-7: a person bows" --out DIR    (one long shot)
 
 Writes ``DIR/<number>_<slug>_s<seed>.npz`` per motion and ``DIR/generate.json`` (one record per run, each with
 one record per file: text, seed, backend, model hash, frames). A folder that already holds outputs is appended
@@ -22,6 +23,11 @@ from pgr2m.errors import InputError
 
 
 def _prompts(args: argparse.Namespace) -> list[str]:
+    if args.timeline:                                  # each --timeline is one shot (pgr2m.pipeline.shots)
+        if args.text or args.prompts or args.seconds is not None or args.guidance != 1.0:
+            raise InputError("--timeline gives the prompts and their times; drop TEXT, --prompts, --seconds "
+                             "and --guidance")
+        return list(args.timeline)
     texts = list(args.text or [])
     if args.prompts:
         path = Path(args.prompts)
@@ -41,6 +47,13 @@ def _slug(text: str) -> str:
     return re.sub(r"[^a-z0-9]+", "_", text.lower()).strip("_")[:40] or "motion"
 
 
+def _shots(args: argparse.Namespace, model, timeline: str) -> list:
+    from pgr2m.pipeline.shots import generate_shot
+
+    return [generate_shot(timeline, model, backend=args.backend, seed=args.seed + k, greedy=args.greedy,
+                          temperature=args.temperature) for k in range(args.n)]
+
+
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
@@ -55,15 +68,16 @@ def run(args: argparse.Namespace) -> int:
     out, records = log.folder, log.run["motions"]
     bar = tqdm(total=len(texts) * args.n, desc="generate", unit="motion", disable=args.quiet or len(texts) < 2)
     for i, text in enumerate(texts):
-        motions = generate(text, model, backend=args.backend, seconds=args.seconds, seed=args.seed, n=args.n,
-                           greedy=args.greedy, temperature=args.temperature, guidance=args.guidance,
-                           threads=args.threads, cleanup=None if args.no_cleanup else CleanupConfig())
+        motions = (_shots(args, model, text) if args.timeline else
+                   generate(text, model, backend=args.backend, seconds=args.seconds, seed=args.seed, n=args.n,
+                            greedy=args.greedy, temperature=args.temperature, guidance=args.guidance,
+                            threads=args.threads, cleanup=None if args.no_cleanup else CleanupConfig()))
         for m in motions:
             name = f"{log.first_index + i:03d}_{_slug(text)}_s{m.metadata['seed']}.npz"
             m.save(log.claim(name))
             records.append({"file": name, "frames": int(m.positions.shape[0]), "fps": m.fps,
                             **{k: m.metadata[k] for k in ("text", "seed", "backend", "model_hash", "tokens")},
-                            **({"vocabulary": m.metadata["vocabulary"]} if "vocabulary" in m.metadata else {})})
+                            **{k: m.metadata[k] for k in ("vocabulary", "timeline") if k in m.metadata}})
             bar.update(1)
     bar.close()
     log.save()
@@ -81,6 +95,9 @@ def register(cli) -> None:
     p = cli.command("generate", run)
     p.add_argument("text", nargs="*", help="prompt(s); or use --prompts")
     p.add_argument("--prompts", help="text file with one prompt per line ('#' lines are skipped)")
+    p.add_argument("--timeline", action="append", metavar="SPEC",
+                   help="one continuous shot of any length, e.g. '0-4: a person walks forward; 4-7: a person "
+                        "bows' (seconds; repeatable: one shot each)")
     p.add_argument("--model", default=None,
                    help="a 'pgr2m train refine' run, a base run with --backend como, or a model bundle (default: the built-in default model)")
     p.add_argument("--backend", choices=("pgr2m", "como"), default="pgr2m",

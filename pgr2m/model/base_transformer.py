@@ -288,8 +288,11 @@ class BaseTransformer(nn.Module):
     def sample(self, cond: torch.Tensor, cond_mask: torch.Tensor, *, lengths: torch.Tensor | None = None,
                max_tokens: int | None = None, greedy: bool = True, temperature: float = 1.0,
                generator: torch.Generator | Sequence[torch.Generator] | None = None,
-               use_cache: bool = True, guidance: float = 1.0) -> BaseSample:
+               use_cache: bool = True, guidance: float = 1.0, context: torch.Tensor | None = None) -> BaseSample:
         """Autoregressive pose codes for a batch of prefixes.
+
+        ``context`` (B, C, 392): the first C rows are these codes, fed instead of sampled (a motion continued
+        from the end of another; they count in ``lengths`` and are returned as given), then sampling goes on.
 
         ``lengths`` (B,) forces each sample's token count (END is then ignored); otherwise a sample ends at
         its first END (never at step 0) or at ``max_tokens``. Greedy = per-category argmax; otherwise a
@@ -312,19 +315,24 @@ class BaseTransformer(nn.Module):
             raise InputError(f"temperature must be > 0; got {temperature}")
         if not guidance > 0:
             raise InputError(f"guidance must be > 0 (1 = none); got {guidance}")
+        if context is not None and (context.dim() != 3 or context.shape[0] != b or context.shape[2] != NUM_CODES
+                                    or context.shape[1] >= limit):
+            raise InputError(f"context must be (B={b}, C < {limit}, {NUM_CODES}) pose codes; "
+                             f"got {tuple(context.shape)}")
         was_training = self.training
         self.eval()
         try:
             with torch.inference_mode():
                 codes, out_len = self._decode(cond, cond_mask, lengths, limit, greedy, temperature, generator,
-                                              use_cache, float(guidance))
+                                              use_cache, float(guidance), context)
         finally:
             self.train(was_training)
         return BaseSample(codes.clone(), out_len.clone())
 
     def _decode(self, cond: torch.Tensor, cond_mask: torch.Tensor, lengths: torch.Tensor | None, limit: int,
                 greedy: bool, temperature: float, generator,
-                use_cache: bool, guidance: float = 1.0) -> tuple[torch.Tensor, torch.Tensor]:
+                use_cache: bool, guidance: float = 1.0,
+                context: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """The sampling loop of :meth:`sample` (arguments checked): codes (B, T′, 392) bool, lengths (B,).
 
         A step is a few tensor ops around :meth:`step_cache` (codes by :func:`category_codes`, scattered into
@@ -339,13 +347,20 @@ class BaseTransformer(nn.Module):
         rows = torch.zeros(cond.shape[0], limit, TOKEN_DIM, dtype=cond.dtype, device=device)
         out_len = torch.full((b,), limit, dtype=torch.long, device=device)
         cache, logits = self.start_cache(cond, cond_mask) if use_cache else (None, None)
+        n_ctx = 0 if context is None else int(context.shape[1])
+        if n_ctx:
+            rows[:, :n_ctx, :NUM_CODES] = context.to(rows.dtype).repeat(2 if guided else 1, 1, 1)
         for t in range(limit):
             if not use_cache:
                 logits = self.forward(cond, cond_mask, rows[:, :t])[:, -1]
             if guided:
                 c, u = logits[:b], logits[b:]
                 logits = u + guidance * (c - u)
-            if lengths is None and t > 0:
+            if t < n_ctx:                                       # a context row: fed as given
+                if use_cache and t + 1 < limit:
+                    logits = self.step_cache(cache, rows[:, t])
+                continue
+            if lengths is None and t > n_ctx:
                 out_len.masked_fill_((logits[:, END] > 0) & (out_len == limit), t)   # first END ends it
                 if bool((out_len < limit).all()):
                     break

@@ -107,6 +107,15 @@ def _track(
         return None
     src = sources[0]
     value = raw[src]
+    if src == "timeline" and isinstance(value, list | str):          # one long shot (pgr2m.pipeline.shots)
+        from pgr2m.pipeline.shots import parse_timeline
+
+        try:
+            segs = parse_timeline(value)
+            value = "; ".join(f"{g.start_s:g}-{g.end_s:g}: {g.text}" for g in segs)
+        except InputError as exc:
+            problems.append(f"{where}: {exc}")
+            return None
     if not isinstance(value, str):
         return None  # the type problem is already reported
 
@@ -253,11 +262,11 @@ def load_recipe(path: str | os.PathLike) -> Recipe:
                     continue
                 _check_table(tr, TRACK_KEYS, tw, problems)
                 tracks.append(_track(tr, raw, defaults, base, tw, k, problems))
-        elif shorthand == ["prompt"] and "backends" in raw and isinstance(raw["backends"], list):
+        elif shorthand in (["prompt"], ["timeline"]) and "backends" in raw and isinstance(raw["backends"], list):
             for k, b in enumerate(raw["backends"]):
                 tracks.append(
                     _track(
-                        {"prompt": raw["prompt"], "backend": b},
+                        {shorthand[0]: raw[shorthand[0]], "backend": b},
                         raw,
                         defaults,
                         base,

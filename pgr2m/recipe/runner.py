@@ -140,6 +140,10 @@ def _make_motion(t: TrackSpec):
         from pgr2m.data.procedural import PROCEDURAL_CLIPS
 
         return PROCEDURAL_CLIPS[t.value](**t.args)
+    if t.source == "timeline":                      # one long shot (pgr2m.pipeline.shots)
+        from pgr2m.pipeline.shots import generate_shot
+
+        return generate_shot(t.value, _model(t.model), backend=t.backend, seed=t.seed)
     from pgr2m.pipeline.generate import generate
 
     return generate([t.value], _model(t.model), backend=t.backend, seconds=t.seconds, seed=t.seed,
@@ -151,8 +155,10 @@ def _tracks(job: Job) -> tuple[list, tuple[int, int] | None, dict]:
     from pgr2m.render import Track, expand_parts
 
     motions = [_make_motion(t) for t in job.tracks]
-    facts: dict[str, Any] = {"seeds": [t.seed for t in job.tracks if t.source == "prompt"]}
+    facts: dict[str, Any] = {"seeds": [t.seed for t in job.tracks if t.source in ("prompt", "timeline")]}
     known = {str(m.metadata["text"]): m.metadata["vocabulary"] for m in motions if "vocabulary" in m.metadata}
+    known.update({r["text"]: r["vocabulary"] for m in motions for r in m.metadata.get("timeline") or []
+                  if "vocabulary" in r})
     if known:
         facts["vocabulary"] = known                          # each prompt's nearest training captions
     span = job.span

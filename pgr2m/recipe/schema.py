@@ -111,6 +111,7 @@ JOB_KEYS: dict[str, Key] = {
     "span": Key((str,), "frames a:b marked on the timeline", _span),
     "labels": Key((list,), "one label per track", _list_of(str)),
     "prompt": Key((str,), "shorthand: the one prompt of every track"),
+    "timeline": Key((str, list), "shorthand: one long shot, '0-4: prompt; 4-7: prompt' (seconds), every track"),
     "backends": Key((list,), "shorthand: one generated track per backend", _list_of(str, ("pgr2m", "como"))),
     "motion": Key((str,), "shorthand: one track from a motion file"),
     "procedural": Key((str,), "shorthand: one procedural track"),
@@ -125,6 +126,7 @@ TRACK_KEYS: dict[str, Key] = {
     "procedural": Key((str,), "walk | wave | squat"),
     "args": Key((dict,), "arguments of the procedural clip"),
     "prompt": Key((str,), "text to generate from"),
+    "timeline": Key((str, list), "a long shot: '0-4: prompt; 4-7: prompt' or a list of 'A-B: prompt'"),
     "model": _SHARED["model"],
     "backend": _SHARED["backend"],
     "seed": _SHARED["seed"],
@@ -151,7 +153,7 @@ RECIPE_KEYS: dict[str, Key] = {
     ),
     "threads": Key((int,), "CPU threads per generation stage (default: chosen per stage)", _positive),
 }
-_SOURCES = ("motion", "procedural", "prompt")
+_SOURCES = ("motion", "procedural", "prompt", "timeline")
 
 
 @dataclass(frozen=True)
@@ -159,7 +161,7 @@ class TrackSpec:
     """One resolved motion source (paths absolute, defaults applied)."""
 
     label: str
-    source: str  # motion | procedural | prompt
+    source: str  # motion | procedural | prompt | timeline (value: "0-4: prompt; 4-7: prompt")
     value: str
     args: dict = field(default_factory=dict)
     model: str | None = None

@@ -1,0 +1,226 @@
+"""Shots longer than the model's window: one continuous motion from a timeline of prompts.
+
+The base Transformer writes at most ``max_tokens`` pose-code frames (10 s for the shipped model) and always
+from the start of a motion. A shot is a timeline ``"0-4: a person walks forward; 4-7: a person waves the right
+hand; 7-12: a person bows"``; :func:`generate_shot` makes it one motion of any length:
+
+1. each segment (a segment longer than the window is cut into chunks with the same prompt) is sampled by the
+   base Transformer with the last C pose-code frames written so far as its **context**: the first C rows are
+   those codes, fed instead of sampled (:meth:`~pgr2m.model.base_transformer.BaseTransformer.sample`), so the
+   new prompt continues the motion from where it is instead of starting a new one;
+2. backend ``"pgr2m"``: the refine Transformer predicts every chunk's residual codes in one batch, each chunk
+   over its window (its C context frames and its own, its own prompt), keeping its own frames' codes;
+3. all pose (and residual) codes are decoded **at once** by the tokenizer decoder (T′ = the whole shot): its
+   convolutions see across every seam, and the root's velocity and heading features are integrated over the
+   whole shot by :func:`pgr2m.data.features.features_to_joints`, so the root and heading are continuous.
+
+Seams are checked by :func:`seam_report` (joint speed at each seam against the motion's own peak). Times are
+rounded to whole pose-code frames (0.2 s at 20 fps); every segment is at least one frame long.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from pgr2m.cleanup import CleanupConfig
+from pgr2m.errors import InputError
+from pgr2m.motion import Motion
+from pgr2m.pipeline.generate import (
+    BACKENDS,
+    DEFAULT_CLEANUP,
+    TextToMotionModel,
+    _generators,
+    decode_codes,
+    vocabulary_matches,
+)
+from pgr2m.posecodes import MODEL_STRIDE, NUM_CODES
+
+__all__ = ["ShotSegment", "ShotConfig", "SeamReport", "parse_timeline", "generate_shot", "seam_report"]
+
+_SEGMENT = re.compile(r"^\s*(\d+(?:\.\d+)?)\s*-\s*(\d+(?:\.\d+)?)\s*(?:s\s*)?:\s*(.+?)\s*$", re.S)
+
+
+@dataclass(frozen=True)
+class ShotSegment:
+    """One prompt over [start_s, end_s) seconds of the shot."""
+
+    start_s: float
+    end_s: float
+    text: str
+
+
+@dataclass(frozen=True)
+class ShotConfig:
+    """``context_tokens``: pose-code frames of the motion so far fed to each new chunk (C; 4 = 0.8 s)."""
+
+    context_tokens: int = 4
+
+
+@dataclass(frozen=True)
+class SeamReport:
+    """Peak joint speed (m/s, over joints) within ±``window`` frames of each seam, and elsewhere."""
+
+    seam_frames: tuple[int, ...]
+    seam_peak: tuple[float, ...]
+    motion_peak: float
+    root_jump: tuple[float, ...]          # root displacement across each seam frame (m), vs its median step
+    median_root_step: float
+    heading_jump: tuple[float, ...] = ()  # |Δ heading| (rad) across each seam frame, vs the largest elsewhere
+    max_heading_step: float = 0.0
+
+    @property
+    def smooth(self) -> bool:
+        """No pop: joint speed at every seam no higher than the motion's own peak elsewhere, and the heading
+        turns across a seam frame no faster than anywhere else."""
+        return (all(p <= self.motion_peak for p in self.seam_peak)
+                and all(h <= self.max_heading_step for h in self.heading_jump))
+
+
+def parse_timeline(spec: str | list) -> list[ShotSegment]:
+    """``"0-4: text; 4-7: text"`` (or ``;``/newline separated, or a list of ``{start, end, text}`` tables / of
+    ``"A-B: text"`` strings) → segments. They must start at 0 and follow each other without gaps."""
+    if isinstance(spec, str):
+        parts = [p for p in re.split(r"[;\n]", spec) if p.strip()]
+    else:
+        parts = list(spec)
+    if not parts:
+        raise InputError("empty timeline; expected '0-4: a person walks forward; 4-7: a person bows'")
+    segs: list[ShotSegment] = []
+    for part in parts:
+        if isinstance(part, dict):
+            try:
+                seg = ShotSegment(float(part["start"]), float(part["end"]), str(part["text"]).strip())
+            except (KeyError, TypeError, ValueError):
+                raise InputError(f"timeline entry {part!r}: expected {{start = 0, end = 4, text = \"...\"}}") from None
+        else:
+            m = _SEGMENT.match(str(part))
+            if not m:
+                raise InputError(f"timeline segment {str(part).strip()!r}: expected 'START-END: prompt' in seconds, "
+                                 "e.g. '0-4: a person walks forward'")
+            seg = ShotSegment(float(m.group(1)), float(m.group(2)), m.group(3).strip())
+        if not seg.text:
+            raise InputError(f"timeline segment {seg.start_s:g}-{seg.end_s:g} has no prompt")
+        if not seg.end_s > seg.start_s:
+            raise InputError(f"timeline segment {seg.start_s:g}-{seg.end_s:g}: the end must be after the start")
+        expect = segs[-1].end_s if segs else 0.0
+        if abs(seg.start_s - expect) > 1e-6:
+            raise InputError(f"timeline segment {seg.start_s:g}-{seg.end_s:g} should start at {expect:g} s "
+                             "(segments start at 0 and follow each other without gaps or overlaps)")
+        segs.append(seg)
+    return segs
+
+
+def _chunks(segments: list[ShotSegment], fps: float, window: int) -> list[tuple[int, int, int]]:
+    """(segment index, first token, token count) per chunk: times rounded to pose-code frames, a segment
+    longer than ``window`` tokens cut into equal chunks."""
+    ends = [round(s.end_s * fps / MODEL_STRIDE) for s in segments]
+    out, start = [], 0
+    for i, (seg, end) in enumerate(zip(segments, ends, strict=True)):
+        n = end - start
+        if n < 1:
+            raise InputError(f"timeline segment {seg.start_s:g}-{seg.end_s:g} is shorter than one pose-code "
+                             f"frame ({MODEL_STRIDE / fps:g} s) after rounding")
+        pieces = -(-n // window)
+        for k in range(pieces):
+            a, b = start + n * k // pieces, start + n * (k + 1) // pieces
+            out.append((i, a, b - a))
+        start = end
+    return out
+
+
+@torch.no_grad()
+def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backend: str = "pgr2m",
+                  seed: int = 0, greedy: bool = False, temperature: float = 1.0,
+                  config: ShotConfig = ShotConfig(), cleanup: CleanupConfig | None = DEFAULT_CLEANUP) -> Motion:
+    """One continuous motion for a timeline (module doc). ``model``: a loaded ``TextToMotionModel``, a path or
+    ``"default"``; ``cleanup`` as :func:`pgr2m.pipeline.generate.generate` (on by default, over the whole shot).
+    Deterministic in ``seed``."""
+
+    if backend not in BACKENDS:
+        raise InputError(f"backend {backend!r} is unknown; expected one of {list(BACKENDS)}")
+    segments = (list(timeline) if isinstance(timeline, list) and timeline and
+                isinstance(timeline[0], ShotSegment) else parse_timeline(timeline))
+    if not isinstance(model, TextToMotionModel):
+        model = TextToMotionModel.load(model)
+    if backend == "pgr2m" and model.refine is None:
+        raise InputError("this model has no refine Transformer; use backend 'como'")
+    ctx_n = int(config.context_tokens)
+    max_tokens = model.base.config.max_tokens
+    if not 0 <= ctx_n < max_tokens:
+        raise InputError(f"context_tokens must be in 0..{max_tokens - 1}; got {ctx_n}")
+    if backend == "pgr2m":
+        max_tokens = min(max_tokens, model.refine.config.max_tokens)
+    chunks = _chunks(segments, model.fps, max_tokens - ctx_n)
+    refine = backend == "pgr2m" and model.tokenizer.num_stages > 0
+    texts = list(dict.fromkeys(s.text for s in segments))                   # distinct prompts, encoded once
+    row_of = {t: i for i, t in enumerate(texts)}
+    base_cond = model.prefix(texts, None, model.base.config)                 # (K, P, D_text)
+    gen_base = _generators([seed], 0)[0]
+    pose = torch.zeros(0, NUM_CODES, dtype=torch.bool)                        # (T′ so far, 392)
+    windows = []                                                              # (first frame of window, C)
+    for seg_i, _, n in chunks:
+        k = row_of[segments[seg_i].text]
+        c = min(ctx_n, pose.shape[0])
+        context = pose[pose.shape[0] - c:].unsqueeze(0) if c else None       # (1, C, 392)
+        sample = model.base.sample(base_cond.vectors[k:k + 1], base_cond.mask[k:k + 1],
+                                   lengths=torch.tensor([c + n]), greedy=greedy, temperature=temperature,
+                                   generator=[gen_base], context=context)
+        windows.append((pose.shape[0] - c, c))
+        pose = torch.cat([pose, sample.codes[0, c: c + n]])
+    residual = None
+    if refine:   # every chunk at once: its window = its C context frames + its own, its own prompt
+        rc = model.prefix(texts, None, model.refine.config)
+        idx = torch.tensor([row_of[segments[i].text] for i, _, _ in chunks])
+        lengths = torch.tensor([c + n for (_, c), (_, _, n) in zip(windows, chunks, strict=True)])
+        win = torch.zeros(len(chunks), int(lengths.max()), NUM_CODES, dtype=torch.bool)    # (B, T′, 392)
+        for j, (a, _) in enumerate(windows):
+            win[j, : int(lengths[j])] = pose[a: a + int(lengths[j])]
+        gens = [torch.Generator().manual_seed((int(seed) * 2 + 1) * 7919 + j) for j in range(len(chunks))]
+        res = model.refine.predict(rc.vectors[idx], rc.mask[idx], win, lengths, greedy=greedy,
+                                   temperature=temperature, generator=gens)                 # (B, S, T′)
+        residual = torch.cat([res[j, :, c: int(lengths[j])] for j, (_, c) in enumerate(windows)], 1)
+    joints = decode_codes(model, pose, residual, backend, cleanup=cleanup)
+    known = vocabulary_matches(model, [s.text for s in segments])
+    frames = [round(s.end_s * model.fps / MODEL_STRIDE) * MODEL_STRIDE for s in segments]
+    records = []
+    for i, s in enumerate(segments):
+        rec = {"start_s": s.start_s, "end_s": s.end_s, "text": s.text,
+               "frames": [frames[i - 1] if i else 0, frames[i]]}
+        if known:
+            rec["vocabulary"] = known[i].to_dict()
+        records.append(rec)
+    decoder = ("como-tokenizer" if model.decoder_for(backend) is not model.tokenizer else
+               "pgr2m-tokenizer" + ("" if refine else " (pose codes only)"))
+    text = "; ".join(f"{s.start_s:g}-{s.end_s:g}: {s.text}" for s in segments)
+    return Motion.from_joints(joints, fps=model.fps, text=text, seed=seed, backend=backend, decoder=decoder,
+                              model_hash=model.model_hash, tokens=int(pose.shape[0]), greedy=bool(greedy),
+                              temperature=float(temperature), timeline=records, context_tokens=ctx_n,
+                              cleanup=cleanup is not None,
+                              requested_seconds=segments[-1].end_s)
+
+
+def seam_report(motion: Motion, window: int = 4) -> SeamReport:
+    """Joint speeds at a shot's seams (from its ``timeline`` metadata) against the rest of the motion."""
+    p = np.asarray(motion.positions, dtype=np.float64)                      # (T, J, 3)
+    speed = np.linalg.norm(np.diff(p, axis=0), axis=-1).max(-1) * motion.fps  # (T − 1,) peak over joints
+    seams = [int(r["frames"][0]) for r in motion.metadata.get("timeline", [])[1:]]
+    near = np.zeros(speed.shape[0], dtype=bool)
+    peaks = []
+    for f in seams:
+        a, b = max(0, f - window), min(speed.shape[0], f + window)
+        near[a:b] = True
+        peaks.append(float(speed[a:b].max()))
+    rest = speed[~near] if (~near).any() else speed
+    step = np.linalg.norm(np.diff(p[:, 0], axis=0), axis=-1)                  # (T − 1,) root step
+    jumps = tuple(float(step[min(f, step.shape[0] - 1)]) for f in seams)
+    hips = p[:, 2] - p[:, 1]                           # left hip → right hip: its yaw is the body's heading
+    yaw = np.unwrap(np.arctan2(hips[:, 0], hips[:, 2]))
+    turn = np.abs(np.diff(yaw))                                                # (T − 1,)
+    at = [min(f, turn.shape[0] - 1) for f in seams]
+    others = np.delete(turn, at) if turn.shape[0] > len(at) else turn
+    return SeamReport(tuple(seams), tuple(peaks), float(rest.max()), jumps, float(np.median(step)),
+                      tuple(float(turn[i]) for i in at), float(others.max()))

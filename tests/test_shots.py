@@ -1,0 +1,92 @@
+"""Shots longer than the model's window: timelines parse strictly; with the built-in model a 12 s, 3-segment
+shot is one continuous motion (no pops at the seams, root and heading continuous) with both backends."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pgr2m.errors import InputError
+from pgr2m.pipeline.bundle import default_model_path
+from pgr2m.pipeline.shots import ShotSegment, _chunks, parse_timeline, seam_report
+
+TIMELINE = "0-4: a person walks forward; 4-7: a person waves the right hand; 7-12: a person bows"
+
+
+def test_parse_timeline_forms_and_errors():
+    segs = parse_timeline(TIMELINE)
+    assert segs == [ShotSegment(0, 4, "a person walks forward"), ShotSegment(4, 7, "a person waves the right hand"),
+                    ShotSegment(7, 12, "a person bows")]
+    assert parse_timeline([{"start": 0, "end": 2.5, "text": "a person bows"}, "2.5-3: a person runs"])[1].end_s == 3
+    for bad, msg in [("", "empty timeline"), ("0-4 walk", "START-END: prompt"), ("1-4: walk", "should start at 0"),
+                     ("0-4: walk; 5-6: bow", "should start at 4"), ("0-4: walk; 4-4: bow", "end must be after"),
+                     ([{"start": 0}], "expected {start")]:
+        with pytest.raises(InputError, match=msg):
+            parse_timeline(bad)
+
+
+def test_chunks_round_to_pose_code_frames_and_split_long_segments():
+    segs = parse_timeline("0-4: a; 4-30: b")
+    chunks = _chunks(segs, 20.0, 46)                  # 0.2 s frames: 20 tokens, then 130 tokens in 3 chunks
+    assert chunks == [(0, 0, 20), (1, 20, 43), (1, 63, 43), (1, 106, 44)]
+    with pytest.raises(InputError, match="shorter than one pose-code frame"):
+        _chunks(parse_timeline("0-4: a; 4-4.05: b"), 20.0, 46)
+
+
+@pytest.mark.skipif(default_model_path() is None, reason="no built-in default model")
+@pytest.mark.parametrize("backend", ["pgr2m", "como"])
+def test_a_12_s_shot_is_one_continuous_motion(backend):
+    from pgr2m.pipeline.generate import TextToMotionModel
+    from pgr2m.pipeline.shots import generate_shot
+
+    model = TextToMotionModel.load("default")
+    shot = generate_shot(TIMELINE, model, backend=backend, seed=0)
+    assert shot.positions.shape == (240, 22, 3) and np.isfinite(shot.positions).all()
+    assert [r["frames"] for r in shot.metadata["timeline"]] == [[0, 80], [80, 140], [140, 240]]
+    report = seam_report(shot)
+    assert report.seam_frames == (80, 140)
+    assert report.smooth, report                      # seam joint speed never above the motion's own peak
+    root = shot.positions[:, 0]
+    step = np.linalg.norm(np.diff(root, axis=0), axis=-1)
+    assert max(report.root_jump) <= step.max()        # no root jump: a seam step is an ordinary step
+    again = generate_shot(TIMELINE, model, backend=backend, seed=0)
+    assert np.array_equal(again.positions, shot.positions)           # deterministic in the seed
+
+
+def test_recipe_timeline_form_is_checked_and_runs(tmp_path):
+    from pgr2m.motion import Motion
+    from pgr2m.recipe import RecipeError, load_recipe, run_recipe
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[[job]]\nname = "shot"\nmodel = "default"\ntimeline = "0-2: a person walks; 3-4: bows"\n')
+    with pytest.raises(RecipeError, match="should start at 2"):
+        load_recipe(bad)
+    if default_model_path() is None:
+        pytest.skip("no built-in default model")
+    r = tmp_path / "shot.toml"
+    r.write_text('[[job]]\nname = "shot"\nmodel = "default"\noutputs = ["npz"]\nbackends = ["como", "pgr2m"]\n'
+                 'timeline = ["0-2: a person walks forward", "2-3.2: a person does a cartwheel"]\n')
+    job = load_recipe(r).jobs[0]
+    assert [t.source for t in job.tracks] == ["timeline", "timeline"]
+    assert job.tracks[0].value == "0-2: a person walks forward; 2-3.2: a person does a cartwheel"
+    res = run_recipe(r, tmp_path / "out")[0]
+    assert res.status == "done" and not res.record["vocabulary"]["a person does a cartwheel"]["known"]
+    files = sorted((tmp_path / "out" / "shot" / "motions").glob("*.npz"))
+    assert len(files) == 2 and all(Motion.load(f).positions.shape == (64, 22, 3) for f in files)
+
+
+def test_generate_cli_timeline(tmp_path, capsys):
+    import json
+
+    from pgr2m.cli import main
+
+    spec = "0-1: a person walks forward; 1-2: a person bows"
+    assert main(["generate", "--timeline", spec, "walk", "--out", str(tmp_path)]) == 2
+    assert "--timeline gives the prompts" in capsys.readouterr().err
+    if default_model_path() is None:
+        pytest.skip("no built-in default model")
+    assert main(["generate", "--timeline", spec, "--backend", "como", "--n", "2", "--out", str(tmp_path),
+                 "--quiet"]) == 0
+    recs = json.loads((tmp_path / "generate.json").read_text())["runs"][0]["motions"]
+    assert [r["frames"] for r in recs] == [40, 40] and [r["seed"] for r in recs] == [0, 1]
+    assert [s["text"] for s in recs[0]["timeline"]] == ["a person walks forward", "a person bows"]

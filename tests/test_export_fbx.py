@@ -132,3 +132,34 @@ def test_fbx_is_deterministic_and_mixamo_names(tmp_path):
     assert a.read_bytes() == b.read_bytes()
     got = _read(a, 30.0, ["mixamorig:Hips"])
     assert "mixamorig:LeftHand" in got["nodes"]
+
+
+def _retarget_fbx(tmp_path, style: str, target: str):
+    from pgr2m.character import retarget_to_file
+    from pgr2m.character.procedural import make_character, write_character
+
+    _blender_or_skip()
+    motion = walk(seconds=2.0, turn_deg=90.0)
+    src = write_character(make_character(style, pose="A"), tmp_path / f"{style}.glb")
+    out, res = retarget_to_file(motion, src, tmp_path / f"{style}.fbx", target)
+    got = _read(out, res.fps, res.character.joint_names)
+    frames = np.array(got["frames"]) * got["unit_meters"]  # metres, the file's axes
+    want = res.positions if target != "unreal" else np.stack(
+        (res.positions[..., 0], -res.positions[..., 2], res.positions[..., 1]), -1
+    )
+    assert frames.shape == want.shape
+    err_mm = np.abs(frames - want).max() * 1000.0
+    assert err_mm < 1.0, f"retargeted FBX off by {err_mm:.3f} mm"
+    # the character's own mesh (the procedural body), skinned to every one of its joints
+    assert len(got["meshes"]) == 1 and got["meshes"][0][1] == [res.character.num_joints]
+    assert {"Armature", "Body"} <= set(got["nodes"])
+
+
+def test_retargeted_fbx_carries_the_characters_mesh(tmp_path):
+    """A Mixamo-named GLB character (0.01-scaled Armature over centimetres) → FBX for Unity."""
+    _retarget_fbx(tmp_path, "mixamo", "unity")
+
+
+@pytest.mark.slow
+def test_retargeted_fbx_unreal(tmp_path):
+    _retarget_fbx(tmp_path, "unreal", "unreal")

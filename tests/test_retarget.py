@@ -274,3 +274,54 @@ def test_retarget_cli_and_errors(tmp_path, motion, capsys):
     assert "on ue (unreal)" in capsys.readouterr().out
     text = (tmp_path / "e.bvh").read_text()
     assert "ROOT root" in text and "JOINT upperarm_twist_01_l" in text and "Frame Time: 0.033333" in text
+
+
+BLENDER_INNER = """
+import json, sys
+import bpy
+job = json.load(open(sys.argv[-1]))
+bpy.ops.wm.read_factory_settings(use_empty=True)
+scene = bpy.context.scene
+scene.render.fps = int(job["fps"])
+bpy.ops.import_scene.gltf(filepath=job["path"]) if job["path"].endswith(".glb") else \\
+    bpy.ops.import_scene.fbx(filepath=job["path"], use_anim=True, ignore_leaf_bones=False)
+arm = [o for o in scene.objects if o.type == "ARMATURE"][0]
+out = {}
+for f in job["frames"]:
+    scene.frame_set(f)
+    bpy.context.view_layer.update()
+    out[str(f)] = [list(arm.matrix_world @ arm.pose.bones[n].head) for n in job["names"]]
+print("PGR2M-RESULT " + json.dumps(out))
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("ext", [".glb", ".fbx"])
+def test_blender_imports_the_retargeted_character(tmp_path, motion, ext):
+    """Blender's own glTF/FBX importer: every bone head within 1 mm of the retarget at several frames."""
+    import subprocess
+
+    from pgr2m.errors import MissingExtraError
+    from pgr2m.exporters.fbx import blender_python
+
+    try:
+        py = blender_python()
+    except MissingExtraError as exc:
+        pytest.skip(f"Blender's bpy is not installed: {exc}")
+    src = write_character(make_character("unreal", pose="A", scale=1.12), tmp_path / "ue.glb")
+    out, res = retarget_to_file(motion, src, tmp_path / f"out{ext}", fps=24)
+    frames = [0, 11, 29, res.num_frames - 1]
+    offset = 1 if ext == ".fbx" else 0  # Blender's FBX importer puts frame 0 on scene frame 1
+    job = {"path": str(out), "fps": 24, "names": list(res.character.joint_names), "frames": [f + offset for f in frames]}
+    (tmp_path / "job.json").write_text(json.dumps(job))
+    (tmp_path / "inner.py").write_text(BLENDER_INNER)
+    proc = subprocess.run([str(py), str(tmp_path / "inner.py"), str(tmp_path / "job.json")], capture_output=True,
+                          text=True, timeout=600)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("PGR2M-RESULT ")]
+    assert lines, proc.stderr[-2000:]
+    got = json.loads(lines[-1].split(" ", 1)[1])
+    for f in frames:
+        p = res.positions[f]
+        want = np.stack((p[:, 0], -p[:, 2], p[:, 1]), -1)  # Blender: Z up
+        err = np.abs(np.array(got[str(f + offset)]) - want).max()
+        assert err < 1e-3, (ext, f, err)

@@ -17,6 +17,7 @@ __all__ = [
     "ExportOptions",
     "PRESETS",
     "TARGETS",
+    "RECOMMENDED_FORMAT",
     "NAMINGS",
     "ROOT_MOTIONS",
     "UNITS",
@@ -126,6 +127,12 @@ PRESETS: dict[str, Preset] = {
     )
 }
 TARGETS = tuple(PRESETS)
+
+# the file each application imports best (docs/exporters.md, "Which file for which tool"); `pgr2m export --target
+# X OUT` with no extension on OUT writes this one
+RECOMMENDED_FORMAT: dict[str, str] = {
+    "blender": ".glb", "maya": ".fbx", "unreal": ".fbx", "unity": ".fbx", "omniverse": ".usdc", "houdini": ".usdc",
+}  # fmt: skip
 
 _OPTION_NAMES = tuple(f.name for f in fields(ExportOptions))
 

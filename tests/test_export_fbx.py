@@ -163,3 +163,17 @@ def test_retargeted_fbx_carries_the_characters_mesh(tmp_path):
 @pytest.mark.slow
 def test_retargeted_fbx_unreal(tmp_path):
     _retarget_fbx(tmp_path, "unreal", "unreal")
+
+
+def test_target_picks_the_recommended_format(tmp_path, capsys):
+    from pgr2m.cli import main
+    from pgr2m.exporters.presets import RECOMMENDED_FORMAT
+
+    walk(seconds=1.0).save(tmp_path / "w.npz")
+    assert main(["export", str(tmp_path / "w.npz"), str(tmp_path / "for_blender"), "--target", "blender"]) == 0
+    assert (tmp_path / "for_blender.glb").exists() and RECOMMENDED_FORMAT["blender"] == ".glb"
+    assert main(["export", str(tmp_path / "w.npz"), str(tmp_path / "for_omni"), "--target", "omniverse"]) == 0
+    assert (tmp_path / "for_omni.usdc").exists()
+    assert RECOMMENDED_FORMAT["maya"] == RECOMMENDED_FORMAT["unreal"] == RECOMMENDED_FORMAT["unity"] == ".fbx"
+    assert main(["export", str(tmp_path / "w.npz"), str(tmp_path / "none")]) == 2  # no target: still an error
+    assert "unknown export format '(no extension)'" in capsys.readouterr().err

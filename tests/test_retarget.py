@@ -25,7 +25,7 @@ from pgr2m.errors import InputError
 from pgr2m.geometry.skeleton import T2M
 from pgr2m.motion import Motion
 
-ROT_JUMP_DEG = 20.0  # per frame at 20 fps; the source walk's own largest is ~9° (its IK'd rotations)
+ROT_JUMP_DEG = 12.0  # per frame at 20 fps; measured 9.4° (knees); the motion's own rig: 8.5°
 TOL_M = 0.02
 
 CHARACTERS = {
@@ -142,7 +142,7 @@ def test_retarget_follows_the_motion(tmp_path, motion, name, ext):
     contact = speed < 0.025 * res.scale
     assert contact.sum() > 10
     skate_src, skate_got = _skate(src_feet, contact), _skate(got[:, :2], contact)
-    assert skate_got <= skate_src + 1e-3, (skate_got, skate_src)
+    assert skate_got <= skate_src + 0.5e-3, (skate_got, skate_src)  # measured: +0.1 mm/frame at most
     assert _max_jump_deg(res.local_rotations()) < ROT_JUMP_DEG
     # the character's own bone lengths are kept
     bones = [(c, p) for c, p in enumerate(ch.parents) if p >= 0]

@@ -103,7 +103,13 @@ def _two_bone(h, a, pole, l1: float, l2: float):
     ha = a - h
     dist = ha.norm(dim=-1, keepdim=True).clamp_min(1e-9)
     u = ha / dist
-    reach = torch.clamp(dist, abs(l1 - l2) + 1e-6, l1 + l2 - 1e-6)
+    # soft reach: beyond 98 % of the leg's length the ankle approaches full extension smoothly (no snap of the
+    # knee when a target comes back within reach)
+    full = l1 + l2
+    soft = 0.98 * full
+    over = (dist - soft).clamp_min(0.0)
+    reach = torch.where(dist > soft, soft + (full - soft) * (1 - torch.exp(-over / (full - soft))), dist)
+    reach = torch.clamp(reach, abs(l1 - l2) + 1e-6, full - 1e-6)
     cos_a = (l1 * l1 + reach * reach - l2 * l2) / (2 * l1 * reach)
     sin_a = torch.sqrt(torch.clamp(1 - cos_a * cos_a, min=0.0))
     side = pole - (pole * u).sum(-1, keepdim=True) * u
@@ -176,6 +182,7 @@ def retarget(
     mid_src = 0.5 * (sp("left_hip") + sp("right_hip"))
     mid_rest = 0.5 * (rp("left_hip") + rp("right_hip"))
     p_pelvis = s * mid_src - qrot(d_pelvis, (mid_rest - rest[pelvis]).expand(t, 3))
+    forward = qrot(d_pelvis, f_rest[:, 2].expand(t, 3))  # the character's facing (rest frame's z) over time
     for k in above:
         delta[k] = ident
         pos[k] = rest[k] + (p_pelvis - rest[pelvis])
@@ -207,7 +214,8 @@ def retarget(
             l1 = float((rp(f"{side}_knee") - rp(name)).norm())
             l2 = float((rp(f"{side}_ankle") - rp(f"{side}_knee")).norm())
             h_src, k_src, a_src = sp(name), sp(f"{side}_knee"), sp(f"{side}_ankle")
-            pole = k_src - 0.5 * (h_src + a_src)  # the motion's knee plane
+            # the motion's knee plane; a nearly straight leg falls back on the body's forward direction
+            pole = k_src - 0.5 * (h_src + a_src) + 0.01 * forward
             knee, ankle = _two_bone(pos[c], s * a_src, pole, l1, l2)
             want = knee - pos[c]
             leg_dirs[f"{side}_knee"] = ankle - knee

@@ -47,11 +47,23 @@ def _rig_error(path: str, names: tuple[str, ...], ik, allowed_mm: float) -> Inpu
     )
 
 
+def _with_recommended_suffix(out: str, target: str | None) -> str:
+    """OUT without an extension, with a target: the format that application imports best (RECOMMENDED_FORMAT)."""
+    from pathlib import PurePath
+
+    from pgr2m.exporters.presets import RECOMMENDED_FORMAT
+
+    if target is None or PurePath(out).suffix:
+        return out
+    return out + RECOMMENDED_FORMAT[target]
+
+
 def run(args: argparse.Namespace) -> int:
     from pgr2m.data.motion_io import load_motion
     from pgr2m.exporters import FORMATS, export, fit, prepare
     from pgr2m.exporters.presets import importer_settings
 
+    args.out = [_with_recommended_suffix(out, args.target) for out in args.out]
     for out in args.out:
         suffix = "." + out.rsplit(".", 1)[-1].lower() if "." in out else ""
         if suffix not in FORMATS:
@@ -96,7 +108,8 @@ def register(cli) -> None:
 
     p = cli.command("export", run)
     p.add_argument("motion", help="input motion (.npz Motion, features/joints .npy, .bvh)")
-    p.add_argument("out", nargs="+", help="output file(s): .usda .usdc .usd .usdz .bvh .glb .gltf .fbx (FBX: Blender's bpy)")
+    p.add_argument("out", nargs="+", help="output file(s): .usda .usdc .usd .usdz .bvh .glb .gltf .fbx (FBX: Blender's "
+                   "bpy); no extension with --target: the format that application imports best")
     p.add_argument("--target", choices=TARGETS, help="application preset (up axis, units, fps, names, root)")
     p.add_argument("--up-axis", choices=("Y", "Z"), help="up axis (default Y; glTF is always Y)")
     p.add_argument("--units", choices=tuple(UNITS), help="linear units (default m; glTF is always m)")

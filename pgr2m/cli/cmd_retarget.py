@@ -17,12 +17,13 @@ def run(args: argparse.Namespace) -> int:
     from pgr2m.character import map_joints, read_character
     from pgr2m.character.transfer import RetargetConfig, retarget
     from pgr2m.character.writers import OUTPUT_SUFFIXES, write_retargeted
-    from pgr2m.cli.cmd_export import _fps
+    from pgr2m.cli.cmd_export import _fps, _with_recommended_suffix
     from pgr2m.data.motion_io import load_motion
     from pgr2m.errors import InputError
     from pgr2m.exporters.presets import resolve_options
     from pgr2m.motion import Motion, resample_positions
 
+    args.out = [_with_recommended_suffix(out, args.target) for out in args.out]
     for out in args.out:
         suffix = "." + out.rsplit(".", 1)[-1].lower() if "." in out else ""
         if suffix not in OUTPUT_SUFFIXES:
@@ -54,7 +55,8 @@ def register(cli) -> None:
     p.add_argument("motion", help="input motion (.npz Motion, features/joints .npy) on HumanML3D's 22 joints")
     p.add_argument("--to", required=True, help="the character: .glb/.gltf (skinned) or .bvh (skeleton)")
     p.add_argument("--out", required=True, nargs="+",
-                   help="output file(s): .glb .gltf (the character's own mesh) .bvh .usda .usdc .usd .usdz .fbx")
+                   help="output file(s): .glb .gltf (the character's own mesh) .bvh .usda .usdc .usd .usdz .fbx; no "
+                        "extension with --target: the format that application imports best")
     p.add_argument("--map", help='JSON joint map overriding the automatic one: {"joints": {"left_knee": "Knee.L"}}')
     p.add_argument("--target", choices=TARGETS, help="application preset (up axis, units, fps)")
     p.add_argument("--fps", help="'native' (default) or a frame rate to resample to")

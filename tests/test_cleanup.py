@@ -219,3 +219,20 @@ def test_config_can_turn_smoothing_off():
     a = cleanup_motion(m, CleanupConfig(cutoff_hz=0.0)).motion
     b = cleanup_motion(m).motion
     assert not np.array_equal(a.positions, b.positions)
+
+
+def test_recipes_turn_cleanup_off_with_a_key(tmp_path):
+    from pgr2m.pipeline.bundle import default_model_path
+    from pgr2m.recipe import RecipeError, load_recipe
+
+    if default_model_path() is None:
+        pytest.skip("needs the built-in default model (pgr2m/weights/default)")
+    (tmp_path / "r.toml").write_text('[recipe]\nname = "r"\n[defaults]\nmodel = "default"\n'
+                                     '[[job]]\nname = "on"\nprompt = "a person waves"\n'
+                                     '[[job]]\nname = "off"\nprompt = "a person waves"\ncleanup = false\n')
+    recipe = load_recipe(tmp_path / "r.toml")
+    on, off = recipe.jobs
+    assert on.tracks[0].cleanup and not off.tracks[0].cleanup
+    (tmp_path / "bad.toml").write_text('[recipe]\nname = "b"\n[[job]]\nname = "x"\nprocedural = "walk"\ncleanup = "no"\n')
+    with pytest.raises(RecipeError, match="cleanup"):
+        load_recipe(tmp_path / "bad.toml")

@@ -2,7 +2,8 @@
 
 With a text-to-motion model (the built-in default model in ``pgr2m/weights/default`` or ``--model RUN``):
 
-1. generate a few prompts with both backends, PGR²M and CoMo, same seed (``motions/*.npz``);
+1. generate a few prompts with both backends, PGR²M and CoMo, same seed (``motions/*.npz``), cleaned up
+   (:mod:`pgr2m.cleanup`: planted feet, a floor at y = 0, no jitter) as ``generate`` does by default;
 2. parse their pose codes (``posecodes/*.json`` and timeline pictures);
 3. export each PGR²M motion as USD, BVH and GLB (``export/``);
 4. render the CoMo vs PGR²M comparison (``videos/comparison.mp4``), a filmstrip (``videos/filmstrip.png``) and
@@ -128,13 +129,15 @@ def run_demo(out: str | os.PathLike = "pgr2m-demo", model: str | os.PathLike | N
 
     step("edit")
     if loaded is not None:
+        from pgr2m.cleanup import cleanup_motion
         from pgr2m.pipeline.edit import edit
 
         res = edit(first, loaded, frames=EDIT["frames"], instruction=EDIT["instruction"],
                    text=first.metadata.get("text"), seed=seed)
-        report.add("motions", res.motion.save(out / "motions" / f"{first_name}.edited.npz"))
-        tracks = [Track(res.reconstruction, label="before"),
-                  Track(res.motion, label=f"after: {EDIT['instruction']}",
+        before, after = cleanup_motion(res.reconstruction).motion, cleanup_motion(res.motion).motion
+        report.add("motions", after.save(out / "motions" / f"{first_name}.edited.npz"))
+        tracks = [Track(before, label="before"),
+                  Track(after, label=f"after: {EDIT['instruction']}",
                         highlight=frozenset({"left_wrist", "right_wrist", "left_elbow", "right_elbow"}))]
         report.add("videos", render_to_file(tracks, out / "videos" / "edit_before_after.mp4", cfg,
                                             caption=[res.report.summary()], span=EDIT["frames"]).path)

@@ -163,6 +163,7 @@ def _track(
         seconds=None if opt("seconds") is None else float(opt("seconds")),
         highlight=tuple(opt("highlight", ())),
         color=_tuple(raw.get("color")),
+        cleanup=bool(opt("cleanup", True)),
     )
 
 

@@ -144,10 +144,10 @@ def _make_motion(t: TrackSpec):
         from pgr2m.pipeline.shots import generate_shot
 
         return generate_shot(t.value, _model(t.model), backend=t.backend, seed=t.seed)
-    from pgr2m.pipeline.generate import generate
+    from pgr2m.pipeline.generate import DEFAULT_CLEANUP, generate
 
     return generate([t.value], _model(t.model), backend=t.backend, seconds=t.seconds, seed=t.seed,
-                    threads=_THREADS[0])[0]
+                    threads=_THREADS[0], cleanup=DEFAULT_CLEANUP if t.cleanup else None)[0]
 
 
 def _tracks(job: Job) -> tuple[list, tuple[int, int] | None, dict]:
@@ -197,9 +197,14 @@ def _tracks(job: Job) -> tuple[list, tuple[int, int] | None, dict]:
     facts["seeds"].append(int(e.get("seed", 0)))
     hl = expand_parts(spec.highlight, res.motion.joint_names)
     trail = bool(job.options.get("trail", False))
+    before, after = res.reconstruction, res.motion
+    if job.options.get("cleanup", True):
+        from pgr2m.cleanup import cleanup_motion
+
+        before, after = cleanup_motion(before).motion, cleanup_motion(after).motion
     tracks = [
-        Track(res.reconstruction, "before", frozenset(), spec.color, trail),
-        Track(res.motion, "after", hl, None, trail),
+        Track(before, "before", frozenset(), spec.color, trail),
+        Track(after, "after", hl, None, trail),
     ]
     return tracks, (res.report.frame_start, res.report.frame_stop), facts
 

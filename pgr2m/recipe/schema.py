@@ -100,6 +100,7 @@ _SHARED: dict[str, Key] = {
     "model": Key((str,), "'default' or a training run"),
     "backend": Key((str,), "pgr2m | como", _choices("pgr2m", "como")),
     "highlight": Key((list,), "joints or body parts to tint", _list_of(str)),
+    "cleanup": Key((bool,), "clean up generated and edited motions: planted feet, a floor, no jitter (default true)"),
 }
 JOB_KEYS: dict[str, Key] = {
     "name": Key(
@@ -132,6 +133,7 @@ TRACK_KEYS: dict[str, Key] = {
     "seed": _SHARED["seed"],
     "seconds": _SHARED["seconds"],
     "highlight": _SHARED["highlight"],
+    "cleanup": _SHARED["cleanup"],
     "color": Key((list,), "figure colour", _color),
 }
 EDIT_KEYS: dict[str, Key] = {
@@ -170,6 +172,7 @@ class TrackSpec:
     seconds: float | None = None
     highlight: tuple[str, ...] = ()
     color: tuple[float, float, float] | None = None
+    cleanup: bool = True  # generated motions go through pgr2m.cleanup
 
 
 @dataclass(frozen=True)

@@ -140,12 +140,13 @@ def _make_motion(t: TrackSpec):
         from pgr2m.data.procedural import PROCEDURAL_CLIPS
 
         return PROCEDURAL_CLIPS[t.value](**t.args)
+    from pgr2m.pipeline.generate import DEFAULT_CLEANUP, generate
+
     if t.source == "timeline":                      # one long shot (pgr2m.pipeline.shots)
         from pgr2m.pipeline.shots import generate_shot
 
-        return generate_shot(t.value, _model(t.model), backend=t.backend, seed=t.seed)
-    from pgr2m.pipeline.generate import DEFAULT_CLEANUP, generate
-
+        return generate_shot(t.value, _model(t.model), backend=t.backend, seed=t.seed,
+                             cleanup=DEFAULT_CLEANUP if t.cleanup else None)
     return generate([t.value], _model(t.model), backend=t.backend, seconds=t.seconds, seed=t.seed,
                     threads=_THREADS[0], cleanup=DEFAULT_CLEANUP if t.cleanup else None)[0]
 

@@ -1,0 +1,179 @@
+"""Probe suite: does the model do what an in-vocabulary prompt asks? Prompts × seeds × a measurable check each.
+
+    .venv/bin/python bench/bench_probes.py [--seeds 5] [--seconds 4] [--model default] [--temperature 1]
+        [--greedy] [--real /work/data-bn] [--only walk-back,bye]
+
+For each probe (an action of the training vocabulary, a prompt worded as its captions, a kinematic check), it
+generates ``--seeds`` motions per backend (PGR²M and CoMo, the same pose codes' seeds) and prints the pass table
+with the measured value of each motion. ``--real DIR`` first runs every check on the real (unmirrored) clips of
+the same action in an imported HumanML3D-layout folder, so a check is known to pass on real motion before it
+judges a generated one (the real pass rate and median value are printed beside each probe).
+
+Checks (body frame from the first frame: forward = the hips' left × up, conventions of pgr2m.geometry.rotations):
+forward / backward / leftward / rightward root speed, speed band, wrist above shoulder for a fraction of the
+frames, torso lean, heading change (left turns positive).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from pgr2m.pipeline.generate import TextToMotionModel, generate  # noqa: E402
+
+FPS = 20.0
+L_HIP, R_HIP, NECK, HEAD, L_SHO, R_SHO, L_WRI, R_WRI = 1, 2, 12, 15, 16, 17, 20, 21
+
+
+def _frame(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Forward and left unit vectors (ground plane) of the body in the first frames. p (T, J, 3)."""
+    left = (p[:5, L_HIP] - p[:5, R_HIP]).mean(0)
+    left[1] = 0
+    left /= np.linalg.norm(left) + 1e-9
+    fwd = np.cross(left, [0.0, 1.0, 0.0])
+    return fwd, left
+
+
+def _velocity(p: np.ndarray, axis: str) -> float:
+    """Mean root velocity (m/s) along the first frame's forward or left direction."""
+    fwd, left = _frame(p)
+    d = p[-1, 0] - p[0, 0]
+    secs = (p.shape[0] - 1) / FPS
+    return float(np.dot(d, fwd if axis == "forward" else left) / secs)
+
+
+def _speed(p: np.ndarray) -> float:
+    d = np.linalg.norm(np.diff(p[:, 0, [0, 2]], axis=0), axis=-1)
+    return float(d.sum() / ((p.shape[0] - 1) / FPS))
+
+
+def _above(p: np.ndarray, wrist: int, shoulder: int) -> float:
+    return float((p[:, wrist, 1] > p[:, shoulder, 1]).mean())
+
+
+def _lean(p: np.ndarray) -> float:
+    v = p[:, NECK] - p[:, 0]
+    return float(np.degrees(np.arccos(np.clip(v[:, 1] / np.linalg.norm(v, axis=1), -1, 1))).max())
+
+
+def _turn(p: np.ndarray) -> float:
+    """Heading change (degrees), left turns positive: the hips' left vector turning toward the old forward."""
+    left = p[:, L_HIP] - p[:, R_HIP]
+    fwd = np.cross(left, [0.0, 1.0, 0.0])
+    yaw = np.unwrap(np.arctan2(fwd[:, 0], fwd[:, 2]))
+    return float(np.degrees(yaw[-5:].mean() - yaw[:5].mean()))
+
+
+@dataclass(frozen=True)
+class Probe:
+    action: str                       # the Bandai Namco content label (real clips: dataset-*_<action>_*)
+    prompt: str
+    measure: Callable[[np.ndarray], float]
+    unit: str
+    passes: Callable[[float], bool]
+    rule: str
+
+
+PROBES = (
+    Probe("walk", "a person walks forward", lambda p: _velocity(p, "forward"), "m/s", lambda v: v > 0.4,
+          "forward > 0.4 m/s"),
+    Probe("walk-back", "a person walks backward", lambda p: _velocity(p, "forward"), "m/s", lambda v: v < -0.2,
+          "forward < -0.2 m/s"),
+    Probe("walk-left", "a person walks to the left", lambda p: _velocity(p, "left"), "m/s", lambda v: v > 0.2,
+          "leftward > 0.2 m/s"),
+    Probe("walk-right", "a person walks to the right", lambda p: _velocity(p, "left"), "m/s",
+          lambda v: v < -0.2, "leftward < -0.2 m/s"),
+    Probe("run", "a person runs forward", lambda p: _velocity(p, "forward"), "m/s", lambda v: v > 1.5,
+          "forward > 1.5 m/s"),
+    Probe("walk-turn-left", "a person walks and turns left", _turn, "deg", lambda v: v > 30, "turn > +30 deg"),
+    Probe("walk-turn-right", "a person walks and turns right", _turn, "deg", lambda v: v < -30,
+          "turn < -30 deg"),
+    Probe("wave-right-hand", "a person waves the right hand", lambda p: _above(p, R_WRI, R_SHO), "frac",
+          lambda v: v > 0.2, "right wrist above shoulder > 20%"),
+    Probe("wave-left-hand", "a person waves the left hand", lambda p: _above(p, L_WRI, L_SHO), "frac",
+          lambda v: v > 0.2, "left wrist above shoulder > 20%"),
+    Probe("raise-up-both-hands", "a person raises both hands",
+          lambda p: min(_above(p, L_WRI, L_SHO), _above(p, R_WRI, R_SHO)), "frac", lambda v: v > 0.2,
+          "both wrists above shoulders > 20%"),
+    Probe("bye", "a person waves goodbye",
+          lambda p: max(_above(p, L_WRI, L_SHO), _above(p, R_WRI, R_SHO)), "frac", lambda v: v > 0.1,
+          "a wrist above its shoulder > 10%"),
+    Probe("bow", "a person bows", _lean, "deg", lambda v: v > 20, "torso lean > 20 deg"),
+    Probe("walk", "a person walks like an elderly person", _speed, "m/s", lambda v: 0.3 < v < 1.2,
+          "speed 0.3-1.2 m/s"),
+)
+
+
+def _real(root: Path, probe: Probe, limit: int = 12) -> tuple[float, float, int]:
+    """(pass rate, median value, clips) of a check on the real unmirrored clips of the probe's action."""
+    styles = ("_old_", "_elderly_") if "elderly" in probe.prompt else ("",)
+    files = sorted(p for p in (root / "new_joints").glob(f"dataset-*_{probe.action}_*.npy")
+                   if any(s in p.name for s in styles))[:limit]
+    vals = [probe.measure(np.load(f)) for f in files]
+    if not vals:
+        return float("nan"), float("nan"), 0
+    return float(np.mean([probe.passes(v) for v in vals])), float(np.median(vals)), len(vals)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--seconds", type=float, default=4.0)
+    ap.add_argument("--model", default="default")
+    ap.add_argument("--temperature", type=float, default=1.0)
+    ap.add_argument("--greedy", action="store_true")
+    ap.add_argument("--real", help="an imported HumanML3D-layout folder: validate each check on real clips")
+    ap.add_argument("--only", help="comma-separated actions to probe")
+    ap.add_argument("--prompt", action="append", default=[],
+                    help="ACTION=PROMPT: probe ACTION's check with another wording (repeatable)")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    model = TextToMotionModel.load(args.model)
+    probes = list(PROBES)
+    if args.only:
+        keep = set(args.only.split(","))
+        probes = [p for p in probes if p.action in keep or p.prompt in keep]
+    for spec in args.prompt:
+        action, text = spec.split("=", 1)
+        base = next(p for p in PROBES if p.action == action)
+        probes.append(Probe(base.action, text, base.measure, base.unit, base.passes, base.rule))
+    texts = [p.prompt for p in probes]
+    totals = {}
+    rows = {}
+    for backend in ("pgr2m", "como"):
+        motions = generate(texts, model, backend=backend, seconds=args.seconds, seed=0, n=args.seeds,
+                           greedy=args.greedy, temperature=args.temperature)
+        for i, probe in enumerate(probes):
+            vals = [probe.measure(m.positions) for m in motions[i * args.seeds:(i + 1) * args.seeds]]
+            rows[(i, backend)] = vals
+            totals[backend] = totals.get(backend, 0) + sum(probe.passes(v) for v in vals)
+    print(f"model {args.model}, {args.seeds} seeds, {args.seconds:g} s, "
+          f"{'greedy' if args.greedy else f'temperature {args.temperature:g}'}")
+    head = f"{'prompt':42s} {'check':34s} {'real':>12s} {'PGR2M':>6s} {'CoMo':>6s}  values (PGR2M | CoMo)"
+    print(head)
+    for i, probe in enumerate(probes):
+        real = ""
+        if args.real:
+            rate, med, n = _real(Path(args.real), probe)
+            real = f"{rate * n:.0f}/{n} {med:+.2f}" if n else "no clips"
+        cells = []
+        for backend in ("pgr2m", "como"):
+            vals = rows[(i, backend)]
+            cells.append(f"{sum(probe.passes(v) for v in vals)}/{len(vals)}")
+        vals = " ".join(f"{v:+.2f}" for v in rows[(i, "pgr2m")]) + " | " + \
+            " ".join(f"{v:+.2f}" for v in rows[(i, "como")])
+        print(f"{probe.prompt[:42]:42s} {probe.rule:34s} {real:>12s} {cells[0]:>6s} {cells[1]:>6s}  {vals}")
+    n = len(probes) * args.seeds
+    print(f"overall: PGR2M {totals['pgr2m']}/{n}, CoMo {totals['como']}/{n}")
+
+
+if __name__ == "__main__":
+    main()

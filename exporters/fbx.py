@@ -34,7 +34,7 @@ from pgr2m.exporters.presets import ExportOptions
 from pgr2m.exporters.rig import Rig, provenance
 from pgr2m.files import atomic_path
 
-__all__ = ["BPY", "DEFAULT_VENV", "blender_python", "install_blender", "fbx_axes", "write_fbx"]
+__all__ = ["BPY", "DEFAULT_VENV", "blender_python", "install_blender", "fbx_axes", "write_fbx", "fbx_to_glb"]
 
 BPY = "bpy==5.0.1"
 DEFAULT_VENV = Path.home() / ".cache" / "pgr2m" / "blender-venv"
@@ -201,6 +201,49 @@ def write_fbx(rig_m: Rig, options: ExportOptions, path: str | os.PathLike, glb: 
                 tail = " | ".join((proc.stderr or proc.stdout).strip().splitlines()[-3:])
                 raise PGR2MError(f"Blender's FBX export of {path} failed (exit {proc.returncode}): {tail}")
     return path
+
+
+# Runs inside Blender's Python: an FBX character in, the same character as a GLB (skin, bind pose, rest pose) out.
+FBX_TO_GLB = textwrap.dedent(
+    """
+    import json, sys
+    import bpy
+
+    job = json.load(open(sys.argv[-1]))
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.import_scene.fbx(filepath=job["fbx"], use_anim=False, ignore_leaf_bones=False,
+                             automatic_bone_orientation=False)
+    arms = [o for o in bpy.context.scene.objects if o.type == "ARMATURE"]
+    if not arms:
+        raise SystemExit("the FBX has no armature (skeleton)")
+    bpy.ops.export_scene.gltf(filepath=job["glb"], export_format="GLB", export_yup=True, export_skins=True,
+                              export_animations=False, export_apply=False, export_def_bones=False)
+    print("PGR2M-GLB " + json.dumps({"bones": len(arms[0].data.bones)}))
+    """
+)
+
+
+def fbx_to_glb(path: str | os.PathLike) -> bytes:
+    """An FBX character converted to GLB by Blender (its importer, then its glTF exporter): skeleton, rest pose,
+    skinned meshes. Raises MissingExtraError without Blender, PGR2MError when Blender fails."""
+    python = blender_python()
+    path = Path(path)
+    with tempfile.TemporaryDirectory(prefix="pgr2m-fbx-") as tmp:
+        tmpdir = Path(tmp)
+        job = {"fbx": str(path.resolve()), "glb": str(tmpdir / "character.glb")}
+        (tmpdir / "job.json").write_text(json.dumps(job), encoding="utf-8")
+        (tmpdir / "inner.py").write_text(FBX_TO_GLB, encoding="utf-8")
+        env = dict(os.environ, PYTHONHASHSEED="0", PYTHONNOUSERSITE="1")
+        try:
+            proc = subprocess.run([str(python), str(tmpdir / "inner.py"), str(tmpdir / "job.json")],
+                                  capture_output=True, text=True, timeout=TIMEOUT_S, env=env)
+        except subprocess.TimeoutExpired as exc:
+            raise PGR2MError(f"Blender's reading of {path} took over {TIMEOUT_S} s") from exc
+        out = tmpdir / "character.glb"
+        if proc.returncode != 0 or not out.exists():
+            tail = " | ".join((proc.stderr or proc.stdout).strip().splitlines()[-3:])
+            raise PGR2MError(f"Blender could not read the FBX character {path} (exit {proc.returncode}): {tail}")
+        return out.read_bytes()
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -325,3 +325,31 @@ def test_blender_imports_the_retargeted_character(tmp_path, motion, ext):
         want = np.stack((p[:, 0], -p[:, 2], p[:, 1]), -1)  # Blender: Z up
         err = np.abs(np.array(got[str(f + offset)]) - want).max()
         assert err < 1e-3, (ext, f, err)
+
+
+@pytest.mark.slow
+def test_fbx_character_is_read_through_blender(tmp_path, motion):
+    """An FBX character (made here: the Unreal-named GLB through Blender's FBX exporter) reads as the same
+    skeleton and rest pose, and retargets the same, within 0.01 mm."""
+    import subprocess
+
+    from pgr2m.errors import MissingExtraError
+    from pgr2m.exporters.fbx import blender_python
+
+    try:
+        py = blender_python()
+    except MissingExtraError as exc:
+        pytest.skip(f"Blender's bpy is not installed: {exc}")
+    src = write_character(make_character("unreal", pose="A"), tmp_path / "ue.glb")
+    code = ("import bpy, sys\nbpy.ops.wm.read_factory_settings(use_empty=True)\n"
+            "bpy.ops.import_scene.gltf(filepath=sys.argv[-2])\n"
+            "bpy.ops.export_scene.fbx(filepath=sys.argv[-1], add_leaf_bones=False, bake_anim=False)\n")
+    (tmp_path / "to_fbx.py").write_text(code)
+    subprocess.run([str(py), str(tmp_path / "to_fbx.py"), str(src), str(tmp_path / "ue.fbx")], check=True,
+                   capture_output=True, timeout=600)
+    a, b = read_character(src), read_character(tmp_path / "ue.fbx")
+    assert b.has_mesh and sorted(a.joint_names) == sorted(b.joint_names)
+    order = [a.joint_names.index(n) for n in b.joint_names]
+    assert np.abs(b.rest_positions - a.rest_positions[order]).max() < 1e-5
+    ra, rb = retarget(motion, a), retarget(motion, b)
+    assert np.abs(rb.positions - ra.positions[:, order]).max() < 1e-5

@@ -1,6 +1,7 @@
 """A character: its skeleton, its rest (bind) pose and, for glTF, its own skinned mesh, read from a file.
 
-``read_character(path)`` reads ``.bvh`` (the rest pose is the OFFSETs with zero rotations; units guessed from the
+``read_character(path)`` reads ``.fbx`` (converted to GLB by Blender, :func:`pgr2m.exporters.fbx.fbx_to_glb`),
+``.bvh`` (the rest pose is the OFFSETs with zero rotations; units guessed from the
 figure's height unless given; a Z-up file is detected from its rest extent) and ``.glb``/``.gltf`` (the skin's
 joints; the rest pose is the nodes' rest TRS, ancestors that are not joints included; the document is kept so the
 writer can animate the character's own mesh).
@@ -26,7 +27,7 @@ from pgr2m.geometry.rotations import matrix_to_quat, quat_to_matrix
 
 __all__ = ["Character", "GltfSource", "read_character", "CHARACTER_SUFFIXES", "parse_glb"]
 
-CHARACTER_SUFFIXES = (".bvh", ".glb", ".gltf")
+CHARACTER_SUFFIXES = (".bvh", ".glb", ".gltf", ".fbx")
 
 
 @dataclass(frozen=True)
@@ -118,9 +119,9 @@ def _node_matrix(node: dict[str, Any]) -> np.ndarray:
     return m
 
 
-def _read_gltf(path: Path) -> Character:
-    raw = path.read_bytes()
-    if path.suffix.lower() == ".glb":
+def _read_gltf(path: Path, raw: bytes | None = None) -> Character:
+    raw = path.read_bytes() if raw is None else raw
+    if raw[:4] == b"glTF":
         doc, binary = parse_glb(raw, str(path))
     else:
         try:
@@ -189,6 +190,10 @@ def read_character(path: str | os.PathLike, meters_per_unit: float | None = None
         ch = _read_bvh(path, meters_per_unit)
     elif suffix in (".glb", ".gltf"):
         ch = _read_gltf(path)
+    elif suffix == ".fbx":  # through Blender: its FBX importer, then its glTF exporter
+        from pgr2m.exporters.fbx import fbx_to_glb
+
+        ch = _read_gltf(path, fbx_to_glb(path))
     else:
         raise InputError(f"{path}: unsupported character format {suffix!r}; expected {', '.join(CHARACTER_SUFFIXES)}")
     if ch.num_joints < 2:

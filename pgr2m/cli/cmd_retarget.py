@@ -1,6 +1,6 @@
 """``pgr2m retarget``: put a motion on the animator's own character.
 
-    pgr2m retarget MOTION --to CHARACTER.{glb,gltf,bvh} --out OUT.{glb,gltf,bvh,usda,usdc,usd,usdz,fbx} [OUT2 …]
+    pgr2m retarget MOTION --to CHARACTER.{glb,gltf,fbx,bvh} --out OUT.{glb,gltf,bvh,usda,usdc,usd,usdz,fbx} [OUT2 …]
                    [--map MAP.json] [--target blender|maya|unreal|unity|omniverse|houdini] [--fps native|24|30|60]
                    [--units m|cm] [--up-axis Y|Z] [--root-motion hips|in_place] [--rest-frame] [--no-foot-ik]
 
@@ -53,7 +53,8 @@ def register(cli) -> None:
 
     p = cli.command("retarget", run)
     p.add_argument("motion", help="input motion (.npz Motion, features/joints .npy) on HumanML3D's 22 joints")
-    p.add_argument("--to", required=True, help="the character: .glb/.gltf (skinned) or .bvh (skeleton)")
+    p.add_argument("--to", required=True,
+                   help="the character: .glb/.gltf (skinned), .fbx (read through Blender) or .bvh (skeleton)")
     p.add_argument("--out", required=True, nargs="+",
                    help="output file(s): .glb .gltf (the character's own mesh) .bvh .usda .usdc .usd .usdz .fbx; no "
                         "extension with --target: the format that application imports best")

@@ -161,3 +161,41 @@ def test_official_state_dict_maps_onto_the_model():
     with torch.no_grad():
         assert torch.allclose(model(cond, mask, pose, residual, stage, lengths),
                               ours(cond, mask, pose, residual, stage, lengths), atol=1e-6)
+
+
+def _predict_by_forward(model, cond, mask, pose, lengths, greedy, generator):
+    """The stage loop over the full :meth:`RefineTransformer.forward` (what ``predict`` did before it shared work
+    across stages): the reference the faster passes must agree with."""
+    from pgr2m.model.base_transformer import gumbel_noise
+
+    c = model.config
+    b, t = pose.shape[:2]
+    valid = torch.arange(t).unsqueeze(0) < lengths.view(-1, 1)
+    residual = torch.zeros(b, c.num_stages, t, dtype=torch.long)
+    with torch.no_grad():
+        for s in range(c.num_stages):
+            logits = model(cond, mask, pose, residual, torch.full((b,), s), lengths).float()
+            if greedy:
+                pick = logits.argmax(-1)
+            else:
+                noise = gumbel_noise((b, c.max_tokens, c.codebook_size), generator, logits.device)[:, :t]
+                pick = (logits + noise).argmax(-1)
+            residual[:, s] = pick * valid
+    return residual
+
+
+@pytest.mark.parametrize("greedy", [True, False])
+def test_predict_gives_the_codes_of_stage_by_stage_full_passes(greedy):
+    cfg = dataclasses.replace(REFINE_CONFIGS["small"], cond_dim=32, cond_len=8, num_stages=4, codebook_size=64)
+    model = _model(2, cfg)
+    b, t = 5, 20
+    cond, _, pose, _, _ = _inputs(b, t, seed=4, cfg=cfg)
+    mask = torch.zeros(b, cfg.cond_len, dtype=torch.bool)      # padded prefixes: columns 5..7 unused by anyone
+    for i, n in enumerate((1, 3, 5, 2, 4)):
+        mask[i, :n] = True
+    lengths = torch.tensor([20, 13, 20, 7, 1])
+    gens = lambda: [torch.Generator().manual_seed(10 + i) for i in range(b)]  # noqa: E731
+    fast = model.predict(cond, mask, pose, lengths, greedy=greedy, generator=gens())
+    slow = _predict_by_forward(model, cond, mask, pose, lengths, greedy, gens())
+    assert torch.equal(fast, slow)
+    assert len(torch.unique(fast[lengths == 20])) > 10            # real, varied predictions

@@ -123,10 +123,13 @@ class SelfAttention(nn.Module):
         return qkv[0], qkv[1], qkv[2], qkv[1:].transpose(0, 1)
 
     def forward(self, x: torch.Tensor, attend: torch.Tensor, cache: KVCache | None = None,
-                layer: int = 0) -> torch.Tensor:
+                layer: int = 0, last: int | None = None) -> torch.Tensor:
         """x (B, N, D); attend (B or 1, 1, N, M): bool (True = query may look at key) or an additive float
-        mask (0 or −inf, as :meth:`KVCache.attend`); returns (B, N, D)."""
+        mask (0 or −inf, as :meth:`KVCache.attend`); returns (B, N, D). ``last`` = n: only the last n tokens ask
+        (queries), all N still answer (keys/values): returns (B, n, D)."""
         q, k, v, kv = self._heads(x)
+        if last is not None:
+            q = q[:, :, -last:]
         if cache is not None:
             k, v = cache.write(layer, torch.stack((k, v), 1) if kv is None else kv)
         p = self.attn_dropout if self.training else 0.0
@@ -155,13 +158,18 @@ class Block(nn.Module):
                            StepLinear.of(fc.weight, fc.bias), StepLinear.of(out.weight, out.bias))
 
     def forward(self, x: torch.Tensor, attend: torch.Tensor, cache: KVCache | None = None,
-                layer: int = 0) -> torch.Tensor:
+                layer: int = 0, last: int | None = None) -> torch.Tensor:
+        """x (B, N, D) → (B, N, D); ``last`` = n (eval only): the outputs of the last n tokens alone, (B, n, D),
+        which a final block needs when only those are read (the others' attention and MLP are skipped)."""
         if self.training:
+            if last is not None:
+                raise ValueError("Block(last=…) is an inference shortcut; call it in eval mode")
             x = x + self.attn(self.ln1(x), attend, cache, layer)
             return x + self.mlp(self.ln2(x))
         ln1, ln2, fc, out = self.ln1, self.ln2, self.mlp[0], self.mlp[2]   # the same layers, no module calls
-        x = x + self.attn(F.layer_norm(x, ln1.normalized_shape, ln1.weight, ln1.bias, ln1.eps), attend, cache,
-                          layer)
+        y = self.attn(F.layer_norm(x, ln1.normalized_shape, ln1.weight, ln1.bias, ln1.eps), attend, cache, layer,
+                      last)
+        x = (x if last is None else x[:, -last:]) + y
         h = F.layer_norm(x, ln2.normalized_shape, ln2.weight, ln2.bias, ln2.eps)
         return x + F.linear(F.gelu(F.linear(h, fc.weight, fc.bias)), out.weight, out.bias)
 

@@ -130,6 +130,12 @@ class RefineTransformer(nn.Module):
                                               self.codes[j])
         return out
 
+    def _check_cond(self, cond: torch.Tensor) -> None:
+        c = self.config
+        if cond.dim() != 3 or cond.shape[1:] != (c.cond_len, c.cond_dim):
+            raise InputError(f"condition prefix must be (B, {c.cond_len}, {c.cond_dim}); "
+                             f"got {tuple(cond.shape)}")
+
     def forward(self, cond: torch.Tensor, cond_mask: torch.Tensor, pose: torch.Tensor, residual: torch.Tensor,
                 stage: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
         """Logits (B, T′, K) of stage ``stage[b]`` at every motion position.
@@ -139,9 +145,7 @@ class RefineTransformer(nn.Module):
         """
         c = self.config
         b, t = pose.shape[:2]
-        if cond.dim() != 3 or cond.shape[1:] != (c.cond_len, c.cond_dim):
-            raise InputError(f"condition prefix must be (B, {c.cond_len}, {c.cond_dim}); "
-                             f"got {tuple(cond.shape)}")
+        self._check_cond(cond)
         if pose.shape[-1] != NUM_CODES or t > c.max_tokens:
             raise InputError(f"pose codes must be (B, ≤{c.max_tokens}, {NUM_CODES}); got {tuple(pose.shape)}")
         if residual.shape != (b, c.num_stages, t):
@@ -179,11 +183,12 @@ class RefineTransformer(nn.Module):
         was_training = self.training
         self.eval()
         lengths = torch.as_tensor(lengths, dtype=torch.long, device=pose.device).view(-1)
-        valid = torch.arange(t, device=pose.device).unsqueeze(0) < lengths.view(-1, 1)
+        self._check_cond(cond)
+        stages = _StagePasses(self, cond, cond_mask, pose, lengths)
+        valid = stages.valid[:, stages.valid.shape[1] - t:]                 # (B, T′) real motion tokens
         residual = torch.zeros(b, c.num_stages, t, dtype=torch.long, device=pose.device)
         for s in range(c.num_stages):
-            stage = torch.full((b,), s, dtype=torch.long, device=pose.device)
-            logits = self.forward(cond, cond_mask, pose, residual, stage, lengths).float()
+            logits = stages.logits(s, residual).float()
             if greedy:
                 pick = logits.argmax(-1)
             else:   # noise of a fixed (max_tokens, K) per row and stage: draws do not depend on T′
@@ -230,3 +235,50 @@ def from_official_state_dict(state: dict[str, torch.Tensor], heads: int = 8,
     model.load_state_dict(mine)
     model.pos = pe[: cfg.max_tokens].float().clone()
     return model.eval()
+
+
+class _StagePasses:
+    """The S inference passes of :meth:`RefineTransformer.predict` over one batch, with what they share made once.
+
+    Each pass is :meth:`RefineTransformer.forward` for one stage s (the same numbers up to float rounding;
+    ``tests/test_refine_transformer.py`` checks the codes are the same) less three kinds of work whose results are
+    never read: prefix positions that no sample of the batch uses (padded text tokens: keys masked for everyone,
+    outputs unread) are left out; the text and pose-code embeddings and the position encoding are computed once
+    and the earlier stages' code embeddings are summed as the stages go (the same additions in the same order as
+    :meth:`RefineTransformer._history`); the last block runs attention queries and the MLP for the motion tokens
+    only, and the stage-s logits are one matrix product with table E_s (not a per-sample gather of tables).
+    """
+
+    def __init__(self, model: RefineTransformer, cond: torch.Tensor, cond_mask: torch.Tensor, pose: torch.Tensor,
+                 lengths: torch.Tensor):
+        c = model.config
+        self.model, (b, t) = model, pose.shape[:2]
+        if pose.shape[-1] != NUM_CODES or t > c.max_tokens:
+            raise InputError(f"pose codes must be (B, ≤{c.max_tokens}, {NUM_CODES}); got {tuple(pose.shape)}")
+        used = cond_mask.any(0)                                             # (P,) prefix columns anyone reads
+        used[0] = True
+        cond, cond_mask = cond[:, used], cond_mask[:, used]                 # (B, P′, D_text), P′ ≤ P
+        self.prefix = model.cond_emb(cond)                                  # (B, P′, D)
+        rows = F.pad(pose.float(), (0, TOKEN_DIM - NUM_CODES))              # END/PAD bits zero
+        self.pose = model.pose_emb(rows)                                    # (B, T′, D)
+        self.history = torch.zeros(b, t, c.width, device=pose.device)       # Σ_{j<s} E_j[c_j]
+        self.done = 0                                                       # stages summed into history
+        self.valid = torch.cat([cond_mask, torch.ones(b, 1, dtype=torch.bool, device=pose.device),
+                                torch.arange(t, device=pose.device).unsqueeze(0) < lengths.view(-1, 1)], 1)
+        self.attend = self.valid[:, None, None, :]                          # (B, 1, 1, M) keys
+        self.t = t
+
+    def logits(self, s: int, residual: torch.Tensor) -> torch.Tensor:
+        """Stage-s logits (B, T′, K) given residual (B, S, T′) with stages < s filled in."""
+        m, c, t = self.model, self.model.config, self.t
+        for j in range(self.done, s):
+            self.history = self.history + F.embedding(residual[:, j].clamp(0, c.codebook_size - 1), m.codes[j])
+        self.done = max(self.done, s)
+        motion = self.pose + self.history + m.pos[:t]
+        one_hot = F.one_hot(torch.full((motion.shape[0],), s, dtype=torch.long, device=motion.device),
+                            c.num_stages).float()
+        stage_tok = m.stage_emb(one_hot).unsqueeze(1)
+        x = torch.cat([self.prefix, stage_tok, motion], 1)                  # (B, P′ + 1 + T′, D)
+        for i, block in enumerate(m.blocks):
+            x = block(x, self.attend, last=t if t and i == len(m.blocks) - 1 else None)
+        return F.linear(x[:, x.shape[1] - t:], m.codes[s])                  # (B, T′, K)

@@ -68,6 +68,33 @@ def test_minilm_loads_offline_from_the_package(monkeypatch):
     assert sim[0, 0] > sim[0, 1] and sim[1, 1] > sim[1, 0]         # meaning survives: a real model loaded
 
 
+def test_minilm_is_transformers_bert_bit_for_bit_without_importing_it():
+    """The project's own BERT forward gives transformers' BertModel numbers exactly (padded batches, long texts
+    cut at 77 tokens, odd characters), and building and running it does not import transformers."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from pgr2m.model.text_encoder import MiniLMEncoder; MiniLMEncoder().encode(['a walk']); "
+            "print('transformers' in sys.modules)")
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True).stdout.strip() == "False"
+    transformers = pytest.importorskip("transformers")
+    from pgr2m.model.text_encoder import minilm_folder
+
+    folder = str(minilm_folder())
+    tok = transformers.AutoTokenizer.from_pretrained(folder, local_files_only=True)
+    bert = transformers.AutoModel.from_pretrained(folder, local_files_only=True).eval()
+    enc = MiniLMEncoder()
+    for texts in (["a person waves the right hand"], ["A MAN, running!  fast... über-café 123", "x", "walk " * 100]):
+        batch = tok(texts, padding=True, truncation=True, max_length=77, return_tensors="pt")
+        with torch.no_grad():
+            want = bert(input_ids=batch["input_ids"], attention_mask=batch["attention_mask"]).last_hidden_state
+        got = enc.encode(texts)
+        assert torch.equal(got.mask, batch["attention_mask"].bool())
+        m = got.mask.unsqueeze(-1)
+        assert torch.equal(got.tokens * m, want * m)
+
+
 def _tiny_clip_folder(tmp_path):
     transformers = pytest.importorskip("transformers")
     # a byte-level BPE vocabulary of single characters, no merges: enough for CLIPTokenizer

@@ -141,17 +141,18 @@ def minilm_folder() -> Path:
 
 
 class MiniLMEncoder(TextEncoder):
-    """all-MiniLM-L6-v2 (BERT, 6 layers, 384 wide) from the installed package, in eval mode, frozen, CPU."""
+    """all-MiniLM-L6-v2 (BERT, 6 layers, 384 wide) from the installed package, frozen, CPU; run by
+    :class:`pgr2m.model.minilm.MiniLM` (the same numbers as ``transformers``' BertModel, bit for bit, without
+    importing ``transformers``)."""
 
     def __init__(self, path: str | Path | None = None, max_length: int = 77):
-        transformers = _offline_transformers()
+        from pgr2m.model.minilm import MiniLM
+
         folder = Path(path) if path is not None else minilm_folder()
         if not folder.is_dir():
             raise InputError(f"MiniLM folder {folder} does not exist; expected a transformers model folder")
-        self.tokenizer = transformers.AutoTokenizer.from_pretrained(str(folder), local_files_only=True)
-        self.model = transformers.AutoModel.from_pretrained(str(folder), local_files_only=True).eval()
-        self.model.requires_grad_(False)
-        self.dim = int(self.model.config.hidden_size)
+        self.model = MiniLM(folder, max_length=max_length)
+        self.dim = self.model.dim
         self.max_length = int(max_length)
         self.spec = {"backend": "minilm", "max_length": self.max_length}
         if path is not None:
@@ -160,11 +161,7 @@ class MiniLMEncoder(TextEncoder):
     @torch.no_grad()
     def encode(self, texts: Sequence[str]) -> TextFeatures:
         texts = _check_texts(texts)
-        batch = self.tokenizer(texts, padding=True, truncation=True, max_length=self.max_length,
-                               return_tensors="pt")
-        out = self.model(input_ids=batch["input_ids"], attention_mask=batch["attention_mask"])
-        tokens = out.last_hidden_state.float()                       # (B, L, 384)
-        mask = batch["attention_mask"].bool()                        # (B, L)
+        tokens, mask = self.model(texts)                             # (B, L, 384), (B, L)
         m = mask.unsqueeze(-1).float()
         sentence = (tokens * m).sum(1) / m.sum(1).clamp_min(1e-9)    # masked mean pooling
         sentence = torch.nn.functional.normalize(sentence, dim=-1)   # the model's Normalize module

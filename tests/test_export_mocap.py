@@ -240,3 +240,16 @@ def test_mannequin_has_a_torso_a_nose_and_soles_on_the_floor(tmp_path):
     path.write_text(bandai_namco_bvh(walk(seconds=1.0, fps=30.0).positions, root="origin"))
     m2 = mannequin_for(prepare(load_motion(path)))
     assert not ((m2.joint_indices == 0) & (m2.joint_weights > 0)).any(), "nothing follows joint_Root"
+
+
+def test_cli_solves_the_ik_once_for_several_outputs(tmp_path, monkeypatch, capsys):
+    import pgr2m.exporters.rig as rig_module
+
+    calls = []
+    real = rig_module.solve_ik
+    monkeypatch.setattr(rig_module, "solve_ik", lambda *a, **k: calls.append(1) or real(*a, **k))
+    src = walk(seconds=2.0).save(tmp_path / "w.npz")
+    outs = [str(tmp_path / n) for n in ("a.usda", "a.bvh", "a.glb")]
+    assert _cli(["export", str(src), *outs, "--target", "blender"]) == 0
+    assert len(calls) == 1
+    assert all(Path(o).is_file() for o in outs)

@@ -28,9 +28,39 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["MannequinConfig", "Mesh", "mannequin_mesh", "capsule", "skin"]
+__all__ = [
+    "MannequinConfig",
+    "Mesh",
+    "mannequin_mesh",
+    "capsule",
+    "skin",
+    "T2M_BONE_RADIUS_M",
+    "HEAD_RADIUS_M",
+    "HEAD_LIFT",
+    "NOSE",
+    "CROSS_BARS",
+]
 
 INFLUENCES = 4
+
+# The body, shared with the renderer's instanced figure (render/scene.py) so that a preview looks like what a user
+# imports. Capsule radius (m) per child joint of a T2M bone (other skeletons: a length-based radius); the spine's
+# make the torso.
+T2M_BONE_RADIUS_M: dict[str, float] = {
+    "left_hip": 0.075, "right_hip": 0.075, "spine1": 0.105, "left_knee": 0.07, "right_knee": 0.07,
+    "spine2": 0.11, "left_ankle": 0.05, "right_ankle": 0.05, "spine3": 0.115, "left_foot": 0.04,
+    "right_foot": 0.04, "neck": 0.05, "left_collar": 0.06, "right_collar": 0.06, "head": 0.045,
+    "left_shoulder": 0.05, "right_shoulder": 0.05, "left_elbow": 0.042, "right_elbow": 0.042,
+    "left_wrist": 0.036, "right_wrist": 0.036,
+}  # fmt: skip
+HEAD_RADIUS_M = 0.1
+HEAD_LIFT = 0.5  # the head sphere's centre: this many head radii above the head joint, along neck → head
+# the nose: from NOSE[0] to NOSE[1] head radii in front of the head's centre, NOSE[2] head radii thick
+NOSE = (0.55, 1.0, 0.22)
+# T2M capsules across the body (joint a, joint b, radius m): the hips and the shoulders give the torso width
+CROSS_BARS: tuple[tuple[str, str, float], ...] = (
+    ("left_hip", "right_hip", 0.09), ("left_collar", "right_collar", 0.07),
+)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -41,11 +71,11 @@ class MannequinConfig:
     radius_ratio: float = 0.2
     min_radius_m: float = 0.025
     max_radius_m: float = 0.065
-    head_radius_m: float = 0.1  # a sphere on a joint whose name contains "head" (none when no such joint)
+    head_radius_m: float = HEAD_RADIUS_M  # a sphere on a joint named "…head…" (none when no such joint)
     spine_radius_m: float = 0.095  # the spine bones (root → chest)
     hips_radius_m: float = 0.09  # the capsule across the hips
     shoulders_radius_m: float = 0.07  # the capsule across the shoulders
-    nose_radius_ratio: float = 0.22  # of the head radius
+    nose_radius_ratio: float = NOSE[2]  # of the head radius
     floor_band_m: float = 0.03  # joints this close to the lowest rest joint are on the floor
     blend_start: float = (
         0.75  # along a bone (0 parent … 1 child) where the child joint's weight starts rising
@@ -211,7 +241,10 @@ def mannequin_mesh(
     for i in bones:
         p = parents[i]
         r = float(np.clip(cfg.radius_ratio * lengths[i], cfg.min_radius_m * unit, cfg.max_radius_m * unit))
-        if p in trunk and i in trunk + [c for c in range(j) if parents[c] == chest and c not in has_child]:
+        name = joint_names[i] if joint_names is not None else ""
+        if name in T2M_BONE_RADIUS_M:
+            r = T2M_BONE_RADIUS_M[name] * unit
+        elif p in trunk and i in trunk + [c for c in range(j) if parents[c] == chest and c not in has_child]:
             r = cfg.spine_radius_m * unit
         v, f, n, t = capsule(rest[p], rest[i], r, seg)
         if i in on_floor or p in on_floor:  # a foot: a flat sole where its joints touch the floor
@@ -240,7 +273,7 @@ def mannequin_mesh(
         r = cfg.head_radius_m * unit
         up = rest[head] - rest[parents[head]] if parents[head] >= 0 else np.array([0.0, 1.0, 0.0])
         up = up / max(np.linalg.norm(up), 1e-12)
-        centre = rest[head] + up * 0.3 * r
+        centre = rest[head] + up * HEAD_LIFT * r
         rigid(centre, centre, r, head)
         # the way the figure faces: where its feet point (rest pose), else +Z (the canonical facing)
         toes = [k for k in on_floor if parents[k] >= 0 and k not in has_child]
@@ -248,7 +281,7 @@ def mannequin_mesh(
         fwd[1] = 0.0
         fwd = fwd / np.linalg.norm(fwd) if np.linalg.norm(fwd) > 1e-9 else np.array([0.0, 0.0, 1.0])
         nose = cfg.nose_radius_ratio * r
-        rigid(centre + fwd * (0.55 * r), centre + fwd * (1.0 * r), nose, head)
+        rigid(centre + fwd * (NOSE[0] * r), centre + fwd * (NOSE[1] * r), nose, head)
     if not verts:
         raise ValueError("mannequin_mesh: the skeleton has no bone of non-zero length")
     jw = np.concatenate(wts)

@@ -1,11 +1,11 @@
 """The stage: mannequins posed per frame, a checkerboard floor, lights and shadows, as one pyrender scene.
 
-A mannequin is one rigid capsule per bone (parent → child joint) plus a head sphere, each a pyrender node
-whose 4×4 matrix is set every frame: the capsule's +Z axis is turned onto the bone, its length scaled to the
-bone's length in that frame. With 10 sections per capsule a 22-joint figure is ≈3k triangles, which keeps
-llvmpipe above 20 frames/s at 640×480 (reference environment.md). This duplicates the idea of
-``exporters/mannequin.py`` (a skinned mesh for export) in a form made for speed: nothing is re-uploaded to
-OpenGL after the first frame.
+A mannequin is one rigid capsule per bone (parent → child joint), capsules across the hips and the shoulders,
+a head sphere and a nose, each a pyrender instance whose 4×4 matrix is set every frame: the capsule's +Z axis is
+turned onto the bone, its length scaled to the bone's length in that frame. With 10 sections per capsule a
+22-joint figure is ≈3k triangles, which keeps llvmpipe above 20 frames/s at 640×480. Its body — radii, the
+cross bars, head and nose — is the exporters' mannequin's (:mod:`pgr2m.exporters.mannequin`), drawn by
+instancing for speed instead of skinning: nothing is re-uploaded to OpenGL after the first frame.
 
 Conventions are :mod:`pgr2m.geometry.rotations`' (Y up, metres). Colours are floats 0–1 (pyrender reads ints as 0–255).
 """
@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pgr2m.exporters.mannequin import CROSS_BARS, HEAD_LIFT, HEAD_RADIUS_M, NOSE, T2M_BONE_RADIUS_M
 from pgr2m.render.backend import select_backend
 
 __all__ = ["StageConfig", "FigureStyle", "Figure", "Stage", "bone_list", "BODY_PARTS", "expand_parts"]
@@ -35,15 +36,8 @@ BODY_PARTS["hands"] = ("left_elbow", "left_wrist", "right_elbow", "right_wrist")
 BODY_PARTS["legs"] = BODY_PARTS["left_leg"] + BODY_PARTS["right_leg"]
 BODY_PARTS["torso"] = BODY_PARTS["spine"] + ("left_collar", "right_collar", "left_hip", "right_hip")
 
-# capsule radius (m) per child joint of a T2M bone; other skeletons get a length-based radius
-_T2M_RADIUS = {
-    "left_hip": 0.075, "right_hip": 0.075, "spine1": 0.105, "left_knee": 0.07, "right_knee": 0.07,
-    "spine2": 0.11, "left_ankle": 0.05, "right_ankle": 0.05, "spine3": 0.115, "left_foot": 0.04,
-    "right_foot": 0.04, "neck": 0.05, "left_collar": 0.06, "right_collar": 0.06, "head": 0.045,
-    "left_shoulder": 0.05, "right_shoulder": 0.05, "left_elbow": 0.042, "right_elbow": 0.042,
-    "left_wrist": 0.036, "right_wrist": 0.036,
-}  # fmt: skip
-_HEAD_RADIUS = 0.1
+_T2M_RADIUS = T2M_BONE_RADIUS_M  # capsule radius (m) per child joint of a T2M bone
+_HEAD_RADIUS = HEAD_RADIUS_M
 _GL_CLAMP_TO_BORDER = 0x812D
 _GL_FLOAT = 0x1406
 _pyrender_renderer = None  # pyrender.renderer, once imported (after the back end is chosen)
@@ -146,22 +140,25 @@ class Figure:
 
         self.positions = np.asarray(positions, dtype=np.float64)  # (T, J, 3)
         self.style = style
-        self.bones = bone_list(parents)
         names = list(joint_names)
         j = len(names)
+        cross = [(names.index(a), names.index(b), r) for a, b, r in CROSS_BARS if a in names and b in names]
+        self.bones = bone_list(parents) + [(a, b) for a, b, _ in cross]
+        cross_radius = {b: r for _, b, r in cross}
         self._p = np.array([b[0] for b in self.bones], dtype=int)
         self._c = np.array([b[1] for b in self.bones], dtype=int)
         lengths = np.linalg.norm(self.positions[:, self._c] - self.positions[:, self._p], axis=-1)  # (T, B)
         rest = np.maximum(np.median(lengths, axis=0), 1e-3) if len(self.bones) else np.zeros(0)
         self.bone_radius = np.array(
             [
-                _T2M_RADIUS.get(names[c], float(np.clip(0.16 * length, 0.03, 0.09)))
-                for c, length in zip(self._c, rest, strict=True)
+                cross_radius[c] if k >= len(self.bones) - len(cross)
+                else _T2M_RADIUS.get(names[c], float(np.clip(0.16 * length, 0.03, 0.09)))
+                for k, (c, length) in enumerate(zip(self._c, rest, strict=True))
             ]
         )
         # a joint's sphere is as thick as the thickest bone touching it (a smooth capsule chain)
         jr = np.full(j, 0.04)
-        for (p, c), r in zip(self.bones, self.bone_radius, strict=True):
+        for (p, c), r in zip(self.bones[: len(self.bones) - len(cross)], self.bone_radius, strict=False):
             jr[c] = max(jr[c], r) if jr[c] != 0.04 else r
             jr[p] = max(jr[p], r)
         for n in ("left_wrist", "right_wrist"):
@@ -172,6 +169,10 @@ class Figure:
         self.joint_radius = jr * np.cos(np.pi / config.capsule_sections)
         self.head = names.index("head") if "head" in names else None
         self._head_parent = next((p for p, c in self.bones if c == self.head), None)
+        # the nose shows the facing: forward = (body's left) × up, the left from the hip and shoulder lines
+        sides = [(names.index(f"left_{n}"), names.index(f"right_{n}")) for n in ("hip", "collar")
+                 if f"left_{n}" in names and f"right_{n}" in names]
+        self._sides = sides if self.head is not None else []
 
         base = np.array(style.color, dtype=np.float64)
         hl = np.array(style.highlight_color, dtype=np.float64)
@@ -214,8 +215,8 @@ class Figure:
     def _count(self, kind: str, g: int) -> int:
         if kind == "bone":
             return int((self._bone_group == g).sum())
-        if kind == "head":
-            return int(self.head is not None and self._joint_group[self.head] == g)
+        if kind == "head":  # the head, and its nose
+            return int(self.head is not None and self._joint_group[self.head] == g) * (1 + bool(self._sides))
         mask = self._joint_group == g
         if self.head is not None:
             mask[self.head] = False
@@ -250,7 +251,17 @@ class Figure:
             up = up / max(np.linalg.norm(up), 1e-6)
             head = np.eye(4)
             head[:3, :3] *= _HEAD_RADIUS
-            head[:3, 3] = x[self.head] + 0.05 * up
+            head[:3, 3] = x[self.head] + HEAD_LIFT * _HEAD_RADIUS * up
+            heads = [head]
+            if self._sides:
+                left = sum((x[a] - x[b] for a, b in self._sides), np.zeros(3))
+                fwd = np.cross(left, [0.0, 1.0, 0.0])
+                fwd = fwd / max(np.linalg.norm(fwd), 1e-9)
+                nose = np.eye(4)
+                length = (NOSE[1] - NOSE[0]) * _HEAD_RADIUS
+                nose[:3, :3] = _z_to_dirs(fwd[None])[0] * np.array([NOSE[2] * _HEAD_RADIUS] * 2 + [length])
+                nose[:3, 3] = head[:3, 3] + fwd * ((NOSE[0] + NOSE[1]) / 2 * _HEAD_RADIUS)
+                heads.append(nose)
         out = []
         not_head = np.ones(len(x), dtype=bool)
         if self.head is not None:
@@ -261,7 +272,7 @@ class Figure:
             elif kind == "joint":
                 out.append(joint[(self._joint_group == g) & not_head])
             else:
-                out.append(head[None])
+                out.append(np.stack(heads))
         return out
 
     def set_frame(self, t: int) -> None:

@@ -116,13 +116,21 @@ def root_offset(pos: np.ndarray, legs: Legs, ankle_targets: np.ndarray, weights:
     return out
 
 
-def _foot(ankle: np.ndarray, toe: np.ndarray, foot_len: np.ndarray, toe_pivot: np.ndarray
+def _foot(ankle: np.ndarray, toe: np.ndarray, foot_len: np.ndarray, toe_pivot: np.ndarray, toe_held: np.ndarray
           ) -> tuple[np.ndarray, np.ndarray]:
-    """Ankle and toe targets at the foot's length, pivoting about the ankle (toe_pivot 0) or the toe (1)."""
+    """Ankle and toe targets at the foot's length, pivoting about the ankle (toe_pivot 0) or the toe (1).
+
+    About the ankle, a held toe (weight ``toe_held``) keeps its horizontal place and takes the height the foot's
+    length gives it, so an ankle that bobs moves the toe up and down, not along the floor."""
     def unit(v):
         return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
 
-    heel_first = (ankle, ankle + foot_len[:, None] * unit(toe - ankle))
+    along = ankle + foot_len[:, None] * unit(toe - ankle)
+    flat = np.hypot(toe[:, 0] - ankle[:, 0], toe[:, 2] - ankle[:, 2])
+    drop = np.sqrt(np.maximum(foot_len ** 2 - flat ** 2, 0.0)) * np.where(toe[:, 1] > ankle[:, 1], 1.0, -1.0)
+    placed = np.stack([toe[:, 0], ankle[:, 1] + drop, toe[:, 2]], axis=-1)
+    w = np.where(flat < foot_len, toe_held, 0.0)[:, None]
+    heel_first = (ankle, w * placed + (1 - w) * along)
     toe_first = (toe + foot_len[:, None] * unit(ankle - toe), toe)
     a = toe_pivot[:, None]
     return (1 - a) * heel_first[0] + a * toe_first[0], (1 - a) * heel_first[1] + a * toe_first[1]
@@ -158,7 +166,7 @@ def place_legs(pos: np.ndarray, legs: Legs, offsets: np.ndarray, weights: np.nda
         a, t = 2 * s, 2 * s + 1
         foot_len = np.linalg.norm(pos[:, leg.toe] - pos[:, leg.ankle], axis=-1)
         toe_pivot = weights[:, t] * (1.0 - weights[:, a])
-        ankle, toe = _foot(targets[:, a], targets[:, t], foot_len, toe_pivot)
+        ankle, toe = _foot(targets[:, a], targets[:, t], foot_len, toe_pivot, weights[:, t])
         lift = np.maximum(np.maximum(floor + clearance[a] - ankle[:, 1], floor + clearance[t] - toe[:, 1]), 0.0)
         ankle[:, 1] += lift
         toe[:, 1] += lift

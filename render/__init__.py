@@ -14,7 +14,7 @@ Importing this package does not import OpenGL; the back end is chosen at the fir
 """
 
 from pgr2m.render.backend import Backend, BackendError, current_backend, select_backend
-from pgr2m.render.camera import CAMERA_MODES, CameraConfig
+from pgr2m.render.camera import CAMERA_MODES, CAMERA_VIEWS, CameraConfig, camera_config
 from pgr2m.render.compose import (
     LAYOUTS,
     RenderConfig,
@@ -31,7 +31,7 @@ from pgr2m.render.video import write_gif, write_mp4, write_png
 
 __all__ = [
     "Backend", "BackendError", "select_backend", "current_backend",
-    "CameraConfig", "CAMERA_MODES",
+    "CameraConfig", "CAMERA_MODES", "CAMERA_VIEWS", "camera_config",
     "RenderConfig", "RenderResult", "Track", "LAYOUTS", "parse_span",
     "render_frames", "render_still", "render_filmstrip", "render_to_file",
     "StageConfig", "FigureStyle", "BODY_PARTS", "expand_parts",

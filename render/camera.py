@@ -14,9 +14,13 @@ import numpy as np
 
 from pgr2m.errors import InputError
 
-__all__ = ["CameraConfig", "CAMERA_MODES", "camera_path", "look_at", "project"]
+__all__ = ["CameraConfig", "CAMERA_MODES", "CAMERA_VIEWS", "camera_config", "camera_path", "look_at", "project"]
 
 CAMERA_MODES = ("fixed", "follow", "orbit")
+#: named viewpoints (azimuth from the front +Z towards the body's left +X, elevation), in degrees, for a body
+#: facing +Z: "side" looks at its left side (a bow in profile), "top" from high above
+CAMERA_VIEWS: dict[str, tuple[float, float]] = {
+    "front": (0.0, 8.0), "side": (90.0, 6.0), "three-quarter": (28.0, 14.0), "top": (0.0, 72.0)}
 
 
 @dataclass(frozen=True)
@@ -32,6 +36,18 @@ class CameraConfig:
     top_reserve: float = 0.0  # fraction of the image height kept free at the top (captions) …
     bottom_reserve: float = 0.0  # … and at the bottom (the timeline bar)
     headroom_m: float = 0.0  # extra height framed above the figures (labels above the heads)
+
+
+def camera_config(name: str) -> CameraConfig:
+    """``--camera NAME``: a path mode (auto, fixed, follow, orbit) or a view (front, side, three-quarter, top;
+    framed as ``auto`` frames)."""
+    if name == "auto" or name in CAMERA_MODES:
+        return CameraConfig(mode=name)
+    if name in CAMERA_VIEWS:
+        az, el = CAMERA_VIEWS[name]
+        return CameraConfig(mode="auto", azimuth_deg=az, elevation_deg=el)
+    raise InputError(f"unknown camera {name!r}; expected one of auto, {', '.join(CAMERA_MODES)}, "
+                     f"{', '.join(CAMERA_VIEWS)}")
 
 
 def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray | None = None) -> np.ndarray:

@@ -39,9 +39,11 @@ def test_raise_the_left_arm_raises_it():
     model = TextToMotionModel.load(default_model_path())
     walk = generate("a person walks forward", model, seconds=4.0, seed=0)[0]
     res = edit(walk, model, frames=(20, 60), instruction="raise the left arm")
-    rise = res.motion.positions[20:60, 20, 1] - res.reconstruction.positions[20:60, 20, 1]
-    assert rise.mean() > 0.15, rise.mean()                                         # measured: 0.45 m
-    assert abs(res.motion.positions[20:60, 21, 1] - res.reconstruction.positions[20:60, 21, 1]).mean() < 0.1
+    rise = res.motion.positions[20:60, 20, 1] - walk.positions[20:60, 20, 1]
+    assert rise.mean() > 0.4, rise.mean()                                          # measured: 0.56 m
+    assert np.array_equal(res.motion.positions[:20], walk.positions[:20])          # the source, exactly
+    assert np.array_equal(res.motion.positions[60:], walk.positions[60:])
+    np.testing.assert_allclose(res.motion.positions[20:60, 21], walk.positions[20:60, 21], atol=1e-6)  # other arm
 
 
 def test_library_takes_the_default_model_by_name():

@@ -17,7 +17,7 @@ from pgr2m.pipeline.edit import RULES, Change, SourceCodes, edit, parse_instruct
 from pgr2m.pipeline.generate import TextToMotionModel
 from pgr2m.pipeline.pose_moves import PoseMove, move_joints, moved_categories
 from pgr2m.posecodes import CATEGORIES, multihot_to_bins, parse
-from pgr2m.posecodes.editing import resolve_category
+from pgr2m.posecodes.editing import parse_edit_spec, resolve_category
 
 
 @pytest.fixture(scope="module")
@@ -42,9 +42,10 @@ def test_tokenize_motion(source, wave_motion):
     assert source.residual.shape == (2, source.pose.shape[0]) and source.text == "a person waves"
 
 
-def test_pose_codes_change_only_inside_and_residuals_outside_stay_identical(source, model):
+def test_pose_codes_change_only_inside_and_residuals_outside_stay_identical(source, model, wave_motion):
     cat = resolve_category("left elbow")
-    res = edit(source, model, frames=(12, 28), changes=["left elbow: straight", "left knee: 3"])
+    src = wave_motion.with_metadata(text="a person waves")
+    res = edit(src, model, frames=(12, 28), changes=["left elbow: straight", "left knee: 3"])
     inside = torch.zeros(source.pose.shape[0], dtype=torch.bool)
     inside[3:7] = True
     assert (res.report.token_start, res.report.token_stop) == (3, 7)
@@ -53,10 +54,8 @@ def test_pose_codes_change_only_inside_and_residuals_outside_stay_identical(sour
     assert torch.all(bins[inside, cat] == 17) and torch.all(bins[inside, 0] == 3)
     assert torch.equal(res.residual[:, ~inside], source.residual[:, ~inside])      # bit-identical outside
     assert res.report.residual_codes_changed == int((res.residual != source.residual).sum())
-    assert res.motion.positions.shape == res.reconstruction.positions.shape
-    assert res.report.pose_codes_changed > 0 and res.report.moved_inside_m > 0
-    assert np.isfinite([res.report.moved_inside_m, res.report.moved_outside_m]).all()
-    assert res.motion.metadata["edit"]["frames"] == [12, 28] and "moved" in res.report.summary()
+    assert res.report.pose_codes_changed > 0
+    assert res.motion.metadata["edit"]["frames"] == [12, 28] and "outside the span" in res.report.summary()
 
 
 def test_residual_modes(source, model):
@@ -66,21 +65,157 @@ def test_residual_modes(source, model):
     assert drop.residual is None
     a = edit(source, model, frames=(8, 20), changes=["right knee: 0"], seed=1, greedy=False)
     b = edit(source, model, frames=(8, 20), changes=["right knee: 0"], seed=1, greedy=False)
-    assert np.array_equal(a.motion.positions, b.motion.positions)
+    assert np.array_equal(a.motion.positions, b.motion.positions) and torch.equal(a.residual, b.residual)
 
 
-def test_a_no_op_edit_changes_nothing(source, model):
-    cat = resolve_category("left knee")
-    current = int(multihot_to_bins(source.pose)[2, cat])
-    res = edit(source, model, frames=(8, 12), changes=[Change(cat, current)], residual="keep")
-    assert res.report.pose_codes_changed == 0
-    assert np.array_equal(res.motion.positions, res.reconstruction.positions)
+def test_a_no_op_edit_changes_nothing(wave_motion, model):
+    now = int(parse(wave_motion.positions[8:12]).bins[:, resolve_category("left knee")].mode().values)
+    res = edit(wave_motion, model, frames=(8, 12), changes=[Change(resolve_category("left knee"), now)],
+               residual="keep")
+    assert np.abs(res.motion.positions - wave_motion.positions).max() < 1e-5
 
 
 def test_shifts_clamp_to_the_category_range(source, model):
     cat = resolve_category("left knee")
     res = edit(source, model, changes=[Change(cat, None, -40)], residual="keep")
     assert torch.all(multihot_to_bins(res.pose)[:, cat] == 0)
+
+
+def _outside_is_the_source(res, src, a, b):
+    assert res.motion.positions.shape == src.positions.shape and res.motion.fps == src.fps
+    assert np.array_equal(res.motion.positions[:a], src.positions[:a])                    # exactly, bit for bit
+    assert np.array_equal(res.motion.positions[b:], src.positions[b:])
+    assert res.report.max_outside_change_m == 0.0
+    assert not np.array_equal(res.motion.positions[a:b], src.positions[a:b])
+
+
+@pytest.mark.parametrize("span", [(13, 37), (0, 17), (43, 60), (21, 22)])
+def test_outside_the_span_the_edit_is_the_source_exactly(walk_motion, model, span):
+    """Any span (not a multiple of 4, at the start, at the end, one frame): same frames, fps, world space."""
+    src = walk_motion.with_metadata(text="a person walks")
+    a, b = span
+    res = edit(src, model, frames=span, instruction="raise the left arm")
+    _outside_is_the_source(res, src, a, b)
+    assert res.before is src and res.motion.metadata["text"] == "a person walks"
+    assert (res.report.seam_start_mps is None) == (a == 0)
+    assert (res.report.seam_stop_mps is None) == (b == src.num_frames)
+    if b - a > 4:                                          # a span long enough to hold: the arm goes all the way up
+        up = res.motion.positions[a:b, 20, 1] - res.motion.positions[a:b, 16, 1]
+        assert up.max() > 0.45
+
+
+def test_seams_are_no_faster_than_the_motion_itself(walk_motion, model):
+    src = walk_motion
+    for ins in ("raise the left arm", "bend the knees", "lean forward", "keep the hands closer to the body"):
+        res = edit(src, model, frames=(15, 45), instruction=ins)
+        speed = np.linalg.norm(np.diff(res.motion.positions.astype(np.float64), axis=0), axis=-1).max(-1) * src.fps
+        peak = (np.linalg.norm(np.diff(src.positions.astype(np.float64), axis=0), axis=-1).max() * src.fps)
+        ramp = np.flatnonzero((res.weights > 0) & (res.weights < 1))
+        assert ramp.size > 0 and ramp.min() >= 15 and ramp.max() < 45                     # inside the span
+        seams = np.r_[speed[ramp - 1], speed[ramp]]                       # into and out of each ramp frame
+        held = np.flatnonzero(res.weights >= 1)
+        held_peak = speed[held[:-1]].max()
+        assert res.report.seams_ok and seams.max() <= max(peak, held_peak) + 1e-4, ins
+        assert abs(res.report.source_peak_mps - peak) < 1e-6
+
+
+def test_any_frame_rate_is_kept_and_the_resampling_for_the_codes_is_said(walk_motion, model):
+    src = walk_motion.resampled(24.0).with_metadata(text="a person walks")
+    res = edit(src, model, frames=(30, 50), instruction="bend the left elbow")
+    _outside_is_the_source(res, src, 30, 50)
+    assert res.motion.fps == 24.0 and any("24 → 20 fps" in n for n in res.report.notes)
+    assert res.report.effects[0].reached >= 0.8
+
+
+def test_a_bvh_with_its_own_joint_order_and_edits_of_edits(walk_motion, model, tmp_path):
+    from pgr2m.data.motion_io import load_motion
+    from pgr2m.exporters import export
+
+    bvh = load_motion(export(walk_motion, tmp_path / "walk.bvh"))
+    assert bvh.joint_names != walk_motion.joint_names                     # depth-first order
+    once = edit(bvh, model, frames=(10, 30), instruction="raise the right arm")
+    assert once.motion.joint_names == bvh.joint_names
+    _outside_is_the_source(once, bvh, 10, 30)
+    twice = edit(once.motion, model, frames=(40, 55), instruction="lean forward")
+    assert np.array_equal(twice.motion.positions[10:30], once.motion.positions[10:30])
+    assert np.array_equal(twice.motion.positions[:10], bvh.positions[:10])
+    assert np.array_equal(twice.motion.positions[55:], bvh.positions[55:])
+    assert [e["instruction"] for e in twice.motion.metadata["edits"]] == ["raise the right arm", "lean forward"]
+    with pytest.raises(InputError, match="22-joint T2M"):
+        edit(walk_motion.__class__(tuple(f"j{i}" for i in range(22)), walk_motion.parents,
+                                   walk_motion.positions, 20.0), model, frames=(0, 8), instruction="lean forward")
+
+
+RULE_WORDS = {
+    "raise arm": "raise the left arm", "lower arm": "lower the right arm", "bend knee": "bend the knees",
+    "straighten knee": "straighten the right knee", "bend elbow": "bend the left elbow",
+    "straighten elbow": "straighten the right arm", "hands closer to body": "keep the hands closer to the body",
+    "hands away from body": "hold the arms away from the body", "hands together": "hands together",
+    "hands apart": "hands apart", "feet apart": "feet apart", "feet together": "feet together",
+    "lift foot": "lift the left foot", "lean forward": "lean forward", "stand upright": "stand upright",
+}
+
+
+@pytest.mark.parametrize("rule", [r.name for r in RULES])
+def test_every_rule_moves_the_body_the_asked_way_and_nothing_else(rule, walk_motion, wave_motion, model):
+    src = (wave_motion if rule in ("straighten elbow", "lower arm", "hands together") else walk_motion)
+    if rule in ("stand upright", "straighten knee"):               # needs something to undo: a bent source
+        src = edit(src, model, instruction="lean forward" if rule == "stand upright" else "bend the right knee"
+                   ).motion
+    res = edit(src, model, frames=(10, 34), instruction=RULE_WORDS[rule])
+    _outside_is_the_source(res, src, 10, 34)
+    assert res.report.effects, rule
+    for e in res.report.effects:
+        assert np.sign(e.after - e.before) == np.sign(e.target - e.before), (rule, e)
+        assert e.reached >= 0.8, (rule, e)
+        assert e.others_m < 1e-4, (rule, e)                          # the rest keeps its pose
+        if rule not in ("lean forward", "stand upright"):
+            assert abs(e.trunk_deg) < 0.05, (rule, e)                # e.g. a hand move does not deepen a bow
+
+
+def test_rule_effects_measured_independently(walk_motion, model):
+    """The report's numbers checked against plain geometry of the edited frames (held part of 10:50)."""
+    j0 = walk_motion.positions.astype(np.float64)
+    knee = lambda x: np.degrees(np.arccos(np.clip((_unit(x[:, 1] - x[:, 4]) * _unit(x[:, 7] - x[:, 4])).sum(-1),  # noqa: E731
+                                                  -1, 1)))
+    res = edit(walk_motion, model, frames=(10, 50), instruction="bend the knees")
+    held = res.weights >= 1
+    j1 = res.motion.positions.astype(np.float64)
+    assert knee(j1[held]).mean() < knee(j0[held]).mean() - 0.8 * 30
+    np.testing.assert_allclose(j1[held][:, [7, 8]], j0[held][:, [7, 8]], atol=1e-5)   # feet planted
+    res = edit(walk_motion, model, frames=(10, 50), instruction="lift the left foot")
+    j1 = res.motion.positions.astype(np.float64)
+    held = res.weights >= 1
+    assert (j1[held, 7, 1] - j0[held, 7, 1]).mean() > 0.8 * 0.25
+    res = edit(walk_motion, model, frames=(10, 50), instruction="lean forward")
+    j1 = res.motion.positions.astype(np.float64)
+    held = res.weights >= 1
+    tilt = lambda x: np.degrees(np.arccos(_unit(x[:, 12] - x[:, 0])[:, 1]))  # noqa: E731
+    assert (tilt(j1[held]) - tilt(j0[held])).mean() > 0.8 * 25
+
+
+@pytest.mark.parametrize("spec", ["left elbow: bent 90-100 deg", "right knee: bent 110-120 deg",
+                                  "left hand vs torso depth: in front", "left hand vs left shoulder height: above",
+                                  "left hand to right hand distance: 0.0-0.1 m"])
+def test_set_labels_land_in_their_bin(spec, walk_motion, model):
+    cat, b = parse_edit_spec(spec)
+    res = edit(walk_motion, model, frames=(12, 40), changes=[spec])
+    _outside_is_the_source(res, walk_motion, 12, 40)
+    held = res.weights >= 1
+    assert held.sum() >= 8
+    heading = np.eye(3)                                              # the procedural walk faces +Z at frame 0
+    bins = parse((res.motion.positions[held] @ heading.T).astype(np.float32)).bins[:, cat].numpy()
+    assert (bins == b).mean() >= 0.8, (spec, bins)
+    e = res.report.effects[-1]
+    assert e.reached >= 0.8 and e.others_m < 1e-4, e
+
+
+def test_set_applies_after_the_instruction(walk_motion, model):
+    res = edit(walk_motion, model, frames=(12, 40), instruction="straighten the left arm",
+               changes=["left elbow: bent 90-100 deg"])
+    held = res.weights >= 1
+    v = parse(res.motion.positions[held]).values[:, resolve_category("left elbow")].numpy()
+    assert np.all((v > 90) & (v <= 100))
 
 
 def test_instruction_rules():

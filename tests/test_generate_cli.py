@@ -174,12 +174,16 @@ def test_edit_cli_span_edit_and_instruction(runs, tmp_path, capsys):
     assert main(["edit", str(src), "--model", str(runs["refine"]), "--frames", "8:24", "--set",
                  "left elbow: straight", "--instruction", "bend the knees more", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
-    assert "inside the span" in printed
+    assert "max change outside the span 0 m" in printed and "seam speeds" in printed
     report = json.loads((out / "clip_edit.json").read_text())["report"]
     assert (report["frame_start"], report["frame_stop"]) == (8, 24) and report["pose_codes_changed"] > 0
-    edited, recon = Motion.load(out / "clip_edited.npz"), Motion.load(out / "clip_reconstruction.npz")
-    assert edited.positions.shape == recon.positions.shape
+    assert report["max_outside_change_m"] == 0 and {e["change"] for e in report["effects"]} >= {"knees bend"}
+    source, edited = Motion.load(src), Motion.load(out / "clip_edited.npz")
+    assert edited.positions.shape == source.positions.shape and edited.fps == source.fps
+    assert np.array_equal(edited.positions[:8], source.positions[:8])
+    assert np.array_equal(edited.positions[24:], source.positions[24:])
     assert edited.metadata["edit"]["instruction"] == "bend the knees more"
+    assert edited.metadata["text"] == "a person waves the right hand"
     assert main(["edit", str(src), "--model", str(runs["refine"]), "--frames", "8-24", "--set", "left knee: 1",
                  "--out", str(out)]) == 2
     assert "START:STOP" in capsys.readouterr().err

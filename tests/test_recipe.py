@@ -233,14 +233,14 @@ def _fake_models(monkeypatch, calls):
             return "frames 4:12"
 
     def edit(source, model, frames=None, changes=(), instruction=None, text=None, residual="refine", seed=0,
-             threads=None):
+             threads=None, blend=None, cleanup=True):
         calls.append(("edit", frames, instruction, residual, seed))
         pos = source.positions.copy()
         pos[frames[0] : frames[1], 20:22, 1] += 0.2
         after = source.__class__(
             source.joint_names, source.parents, pos, source.fps, metadata=source.metadata
         )
-        return type("R", (), {"motion": after, "reconstruction": source, "report": Report()})()
+        return type("R", (), {"motion": after, "before": source, "report": Report()})()
 
     monkeypatch.setattr(pgr2m.pipeline.generate, "generate", generate)
     monkeypatch.setattr(pgr2m.pipeline.edit, "edit", edit)

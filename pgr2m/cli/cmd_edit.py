@@ -1,18 +1,20 @@
-"""``pgr2m edit``: change a motion's pose codes over a span of frames, keep the rest.
+"""``pgr2m edit``: change a motion over a span of frames; outside the span it stays the source, exactly.
 
-    pgr2m edit MOTION --model RUN --frames 20:40 --set "left elbow: straight" [--set ...] --out DIR
-    pgr2m edit MOTION --model RUN --frames 20:40 --instruction "raise the left arm" --out DIR
+    pgr2m edit MOTION --frames 20:40 --set "left elbow: straight" [--set ...] --out DIR
+    pgr2m edit MOTION --frames 20:40 --instruction "raise the left arm" [--blend 8] --out DIR
 
-MOTION is anything :func:`pgr2m.data.motion_io.load_motion` reads (.npz, joints .npy, features .npy, .bvh).
-Writes ``DIR/<stem>_edited.npz`` (the edit), ``DIR/<stem>_reconstruction.npz`` (the source codes decoded the
-same way) and ``DIR/<stem>_edit.json`` (the report), both cleaned up (:mod:`pgr2m.cleanup`) unless
-``--no-cleanup``. The vocabulary is in docs/editing.md.
+MOTION is anything :func:`pgr2m.data.motion_io.load_motion` reads (.npz, joints .npy, features .npy, .bvh) on
+the 22-joint T2M skeleton, or any BVH with ``--profile NAME`` (retargeted to T2M first, which is said). The
+frames are the motion's own, at its own rate. Writes ``DIR/<stem>_edited.npz`` (the edit: same frames and fps
+as the source) and ``DIR/<stem>_edit.json`` (the report: max change outside the span, seam speeds, each asked
+change's effect), the span cleaned up (:mod:`pgr2m.cleanup`, the other frames kept bit-identical) unless
+``--no-cleanup``; ``--diagnostics`` also writes PGR²M's decodings of the source and edited codes. The
+vocabulary is in docs/editing.md.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 from pathlib import Path
 
@@ -40,22 +42,29 @@ def run(args: argparse.Namespace) -> int:
     if not args.set and not args.instruction:
         raise InputError("nothing to edit: give --set '<category>: <label>' and/or --instruction TEXT")
     motion = load_motion(args.motion)
+    if args.profile:
+        from pgr2m.data.retarget import load_profile, retarget_positions
+        from pgr2m.motion import Motion
+
+        profile = load_profile(args.profile)
+        joints = retarget_positions(motion.positions, motion.joint_names, profile, source=str(args.motion))
+        motion = Motion.from_joints(joints, fps=motion.fps, **{**motion.metadata, "retargeted": profile.name})
+        print(f"retargeted {args.motion} to the 22 T2M joints with profile {profile.name!r} "
+              f"({motion.num_frames} frames at {motion.fps:g} fps)")
     model = TextToMotionModel.load(resolve_model_arg(args.model))
     res = edit(motion, model, frames=_frames(args.frames), changes=args.set or (),
                instruction=args.instruction, text=args.text, residual=args.residual, seed=args.seed,
-               greedy=not args.sample, threads=args.threads)
-    edited, reconstruction = res.motion, res.reconstruction
-    if not args.no_cleanup:
-        from pgr2m.cleanup import cleanup_motion
-
-        edited, reconstruction = cleanup_motion(edited).motion, cleanup_motion(reconstruction).motion
+               greedy=not args.sample, blend=args.blend, threads=args.threads, cleanup=not args.no_cleanup)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     stem = Path(args.motion).stem
-    edited.save(out / f"{stem}_edited.npz")
-    reconstruction.save(out / f"{stem}_reconstruction.npz")
+    res.motion.save(out / f"{stem}_edited.npz")
+    if args.diagnostics:
+        for name, m in (("reconstruction", res.reconstruction), ("decoded", res.decoded)):
+            if m is not None:
+                m.save(out / f"{stem}_{name}.npz")
     write_text_atomic(out / f"{stem}_edit.json", json.dumps(
-        {"report": dataclasses.asdict(res.report), "edit": res.motion.metadata["edit"]}, indent=1) + "\n")
+        {"report": res.report.as_dict(), "edit": res.motion.metadata["edit"]}, indent=1) + "\n")
     v = res.motion.metadata["edit"].get("vocabulary")
     if v is not None and not v["known"]:
         print(f"warning: --text {args.text!r} is outside the model's vocabulary (nearest training caption "
@@ -70,17 +79,26 @@ def register(cli) -> None:
     p.add_argument("motion", help="motion file (.npz, joints/features .npy, .bvh)")
     p.add_argument("--model", default=None,
                    help="a 'pgr2m train refine' run or a model bundle (default: the built-in default model)")
-    p.add_argument("--frames", help="START:STOP motion frames to edit (default: the whole motion)")
+    p.add_argument("--frames", help="START:STOP frames of the motion to edit, half-open, at its own rate "
+                                    "(default: the whole motion)")
+    p.add_argument("--blend", type=int, default=None, metavar="FRAMES",
+                   help="transition frames inside the span at each seam (default: 0.3 s, lengthened until no "
+                        "seam is faster than the motion's own peak joint speed)")
+    p.add_argument("--profile", help="retarget profile for a motion not on the T2M skeleton (e.g. a raw BVH)")
+    p.add_argument("--diagnostics", action="store_true",
+                   help="also write PGR²M's decodings of the source codes and the edited codes")
     p.add_argument("--set", action="append", metavar="SPEC",
-                   help="'<category>: <label>', e.g. 'left elbow: straight' (repeatable)")
+                   help="'<category>: <label>', e.g. 'left elbow: straight' (repeatable; made after --instruction's "
+                        "moves, so it wins)")
     p.add_argument("--instruction", help="rule-based instruction, e.g. 'bend the knees more' (docs/editing.md)")
     p.add_argument("--text", help="caption for the refine Transformer (default: the motion's own text)")
     p.add_argument("--residual", choices=("refine", "keep", "drop"), default="refine",
-                   help="residual codes inside the span: refine (re-predict; default), keep (source), "
-                        "drop (pose codes only, as the official notebook)")
+                   help="PGR²M's residual codes inside the span (reported): refine (re-predict; default), keep "
+                        "(source), drop (pose codes only, as the official notebook)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--sample", action="store_true", help="sample residual codes instead of argmax")
     p.add_argument("--no-cleanup", action="store_true",
-                   help="write the decoded motions as they are (no foot locking, floor or jitter removal)")
+                   help="leave the edited span as made (no foot locking, floor or jitter removal inside it; "
+                        "outside the span the motion is always the source)")
     p.add_argument("--out", required=True, help="output folder")
     add_threads_argument(p)

@@ -42,10 +42,10 @@ def _run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from pgr2m.render import (
-        CameraConfig,
         RenderConfig,
         StageConfig,
         Track,
+        camera_config,
         expand_parts,
         parse_span,
         render_to_file,
@@ -79,7 +79,7 @@ def _run(args: argparse.Namespace) -> int:
         height=h,
         fps=args.fps,
         layout=args.layout,
-        camera=CameraConfig(mode=args.camera),
+        camera=camera_config(args.camera),
         stage=StageConfig(shadows=not args.no_shadows),
         backend=args.backend,
         captions=not args.no_captions,
@@ -126,9 +126,11 @@ def register(cli) -> None:
     p.add_argument("--span", metavar="A:B", help="mark frames A..B-1 (of the first motion) on the timeline")
     p.add_argument(
         "--camera",
-        choices=("auto", "fixed", "follow", "orbit"),
+        choices=("auto", "fixed", "follow", "orbit", "front", "side", "three-quarter", "top"),
         default="auto",
-        help="auto: follow when the figures travel more than 3 m, else fixed",
+        help="path: auto (follow when the figures travel more than 3 m, else fixed), fixed, follow, orbit; or a "
+             "view, framed as auto: front, side (the body's left: a bow in profile), three-quarter (the "
+             "default view), top",
     )
     p.add_argument("--size", default="640x480", help="WIDTHxHEIGHT (default 640x480)")
     p.add_argument("--fps", type=float, help="output frame rate (default: the first motion's)")

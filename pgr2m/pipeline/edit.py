@@ -1,169 +1,71 @@
-"""Pose-code editing (paper Sec. III-H, IV-E; posecodes.md §5): change what a motion does over a span of frames.
+"""Editing a motion over a span of frames (paper Sec. III-H, IV-E): only what the animator selected changes.
 
-``edit(motion, model, frames=(a, b), changes=["left elbow: straight"])`` or ``instruction="raise the left arm"``:
+``edit(motion, model, frames=(a, b), instruction="raise the left arm")`` or ``changes=["left elbow: straight"]``:
 
-1. tokenize the source: joints → features (normalised) and pose codes at frames 0, 4, 8, … → the tokenizer's
-   residual indices (eval mode);
-2. change pose codes **only inside** the span's pose-code frames [a // 4, ⌈b / 4⌉): a spec sets a category to a
-   bin, an instruction rule sets or shifts bins (:data:`RULES`, documented in ``docs/editing.md``);
-3. residual codes (``residual="refine"``, the default, PGR²M-correct): **outside** the span bit-identical to the
-   source; **inside** it re-predicted by the Refine Transformer, stage by stage, conditioned on the edited pose
-   codes, the text and the kept codes. ``"keep"`` reuses the source residuals everywhere; ``"drop"`` decodes the
-   pose codes alone, as the official notebook does (reference §5.2 step 6);
-4. decode both the source codes and the edited codes; the report says how far the root-relative pose moved
-   inside vs outside the span (the decoder is convolutional, so a little leaks across the span edges) and,
-   separately, the root drift (the root path integrates velocities, so a change carries on after the span).
+1. **outside** [a, b) the result *is* the source: the same array values, frames, frame rate and world
+   placement (root included), never re-encoded or re-decoded;
+2. the asked change is made **on the body**, on the source's own joints over the span: an instruction's pose
+   moves (:mod:`pgr2m.pipeline.pose_moves`, e.g. the wrists pulled towards the spine by IK), then the
+   ``--set`` labels (:mod:`pgr2m.pipeline.label_moves`: the category's limb turned until its measured value
+   lies in the asked bin; set last, so they win). Joints no change names keep the source's pose relative to
+   the root, and the root's path is the source's (no rule is about locomotion; a crouch lowers the pelvis);
+3. that target is blended into the source over ``blend`` frames inside the span at each seam
+   (:mod:`pgr2m.pipeline.edit_span`; by default 0.3 s, lengthened until the seams are no faster than the
+   motion's own peak joint speed);
+4. PGR²M's own edit runs alongside: the source tokenized (at the model's frame rate; a resampling is said),
+   its pose codes changed inside the span's pose-code frames to those of the target, residual codes
+   re-predicted there by the Refine Transformer (``residual="refine"``; ``"keep"`` / ``"drop"``), and decoded.
+   The decoder alone follows a change only part of the way (docs/editing.md), so the result takes the body
+   from step 2; the report says how far the decoder went (``decoder_reached``) next to the result's reach.
 
-The source goes through the HumanML3D feature process, so the result is on the canonical T2M skeleton,
-starting at the origin and facing +Z, at the model's 20 fps, and at most the model's longest motion.
+The report (:class:`EditReport`) gives the largest change outside the span (0 by construction, measured), the
+seam speeds and each asked change's effect (:mod:`pgr2m.pipeline.edit_effects`).
 
-Shapes: T frames, T′ (Tl) pose-code frames, S stages, C = 70 categories, P = 392 codes.
+Shapes: T frames, n = b − a span frames, T′ pose-code frames, S stages, J = 22 joints, P = 392 codes.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
-import re
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import NamedTuple
+from dataclasses import dataclass, replace
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
 
 from pgr2m.data.features import features_to_joints, joints_to_features
 from pgr2m.errors import InputError
-from pgr2m.motion import Motion
+from pgr2m.geometry.skeleton import T2M
+from pgr2m.motion import Motion, resample_positions
+from pgr2m.pipeline.edit_effects import Effect, label_effect, move_effect, move_quantity, named_joints
+from pgr2m.pipeline.edit_span import choose_blend
 from pgr2m.pipeline.generate import TextToMotionModel, decode_codes, vocabulary_matches
-from pgr2m.pipeline.pose_moves import PAIR_MOVES, PoseMove, pose_move_bins
+from pgr2m.pipeline.instructions import RULES, Change, Instruction, Rule, parse_instruction
+from pgr2m.pipeline.label_moves import LabelGoal, label_drivers, label_goal, solve_labels
+from pgr2m.pipeline.pose_moves import move_joints, moved_categories
 from pgr2m.pipeline.threads import ThreadPlan, as_plan, stage_threads
 from pgr2m.posecodes import CATEGORIES, MODEL_STRIDE, bins_to_multihot, multihot_to_bins, parse
 from pgr2m.posecodes.editing import parse_edit_spec, resolve_category
+from pgr2m.posecodes.parser import MIRRORED_CATEGORIES
 
 __all__ = ["Change", "Rule", "RULES", "Instruction", "parse_instruction", "SourceCodes", "EditReport", "EditResult",
-           "edit", "tokenize_motion", "RESIDUAL_MODES"]
+           "edit", "tokenize_motion", "RESIDUAL_MODES", "REACH_GOAL"]
 
 RESIDUAL_MODES = ("refine", "keep", "drop")
+#: an asked change that gets less of the way than this is reported as short (docs/editing.md)
+REACH_GOAL = 0.8
 
 log = logging.getLogger(__name__)
-
-
-class Change(NamedTuple):
-    """Set ``category`` to ``bin`` (``shift`` = 0), or move its bin by ``shift`` (``bin`` None), clamped."""
-
-    category: int
-    bin: int | None
-    shift: int = 0
-
-
-# ------------------------------------------------------------------------------- instruction rules
-
-@dataclass(frozen=True)
-class Target:
-    """One category a rule touches. ``category`` may hold ``{side}``; ``label`` sets, ``shift`` moves bins."""
-
-    category: str
-    label: str | None = None
-    shift: int = 0
-
-
-@dataclass(frozen=True)
-class Rule:
-    """``pattern`` (a regex over the lower-cased instruction; group ``side`` = left/right/both) → code targets
-    and/or a pose move (:class:`~pgr2m.pipeline.pose_moves.PoseMove` kind ``move``, per side, ``degrees`` for a bend).
-
-    "more"/"a lot"/"much" doubles shifts and degrees; "less"/"a bit"/"slightly" inverts them (``less_inverts``)
-    or halves them."""
-
-    name: str
-    pattern: str
-    targets: tuple[Target, ...] = ()
-    less_inverts: bool = False
-    move: str | None = None
-    degrees: float = 0.0
-
-
-_SIDE = r"(?:the\s+|your\s+|his\s+|her\s+)?(?P<side>left|right|both)?\s*"
-RULES: tuple[Rule, ...] = (
-    Rule("raise arm", rf"\b(?:raise|lift|put up|hold up)\s+{_SIDE}(?:arm|hand)s?\b", move="arm up"),
-    Rule("lower arm", rf"\b(?:lower|drop|put down)\s+{_SIDE}(?:arm|hand)s?\b", move="arm down"),
-    Rule("bend knee", rf"\bbend\s+{_SIDE}(?:knee|leg)s?\b", less_inverts=True, move="knee bend", degrees=30.0),
-    Rule("straighten knee", rf"\bstraighten\s+{_SIDE}(?:knee|leg)s?\b", move="knee straight"),
-    Rule("bend elbow", rf"\bbend\s+{_SIDE}(?:elbow|arm)s?\b", less_inverts=True, move="elbow bend",
-         degrees=30.0),
-    Rule("straighten elbow", rf"\bstraighten\s+{_SIDE}(?:elbow|arm)s?\b", move="elbow straight"),
-    Rule("hands closer to body", r"\b(?:hands?|arms?)\b.*\bclose(?:r)?\s+to\s+(?:the\s+)?(?:body|torso|chest)\b",
-         move="hands in"),
-    Rule("hands away from body", r"\b(?:hands?|arms?)\b.*\b(?:away|further|farther)\s+from\s+(?:the\s+)?body\b",
-         move="hands out"),
-    Rule("hands together", r"\bhands?\s+(?:closer\s+)?together\b", move="hands together"),
-    Rule("hands apart", r"\bhands?\s+(?:further\s+|farther\s+|wider\s+)?apart\b", move="hands apart"),
-    Rule("feet apart", r"\b(?:feet|legs)\s+(?:further\s+|wider\s+)?apart\b|\bwider\s+stance\b",
-         move="feet apart"),
-    Rule("feet together", r"\b(?:feet|legs)\s+together\b", move="feet together"),
-    Rule("lift foot", rf"\b(?:lift|raise)\s+{_SIDE}(?:foot|feet)\b", move="foot up"),
-    Rule("lean forward", r"\blean(?:s|ing)?\s+forward\b", move="lean forward"),
-    Rule("stand upright", r"\b(?:stand|stay|keep)\s+(?:up\s*right|upright|straight)\b|\bupright\b",
-         move="upright"),
-)
-
-_BOTH_LEGS = {"knee bend": "knees bend", "knee straight": "knees straight"}
-_MORE = re.compile(r"\b(?:more|a lot|much|further|deeper)\b")
-_LESS = re.compile(r"\b(?:less|slightly|a bit|a little)\b")
-
-
-class Instruction(NamedTuple):
-    """What an instruction asks for: code changes (set / shift a category) and pose moves (every current rule)."""
-
-    changes: list[Change]
-    moves: list[PoseMove]
-
-
-def parse_instruction(instruction: str) -> Instruction:
-    """Words → changes and pose moves, with no LLM: every matching rule of :data:`RULES` contributes.
-
-    A side ("left", "right", "both", or none = both) fills ``{side}`` and picks the moved arm(s); "more"/"a lot"
-    doubles shifts and degrees, "less"/"slightly" inverts a bend rule's (bend less = open up a little) or halves
-    others.
-    """
-    text = re.sub(r"\s+", " ", instruction.lower().strip())
-    changes: list[Change] = []
-    moves: list[PoseMove] = []
-    for rule in RULES:
-        for m in re.finditer(rule.pattern, text):
-            side = m.groupdict().get("side") or "both"
-            sides = ("left", "right") if side == "both" else (side,)
-            factor = 2 if _MORE.search(text) else 1
-            if _LESS.search(text):
-                factor = -1 if rule.less_inverts else 0.5
-            kind = _BOTH_LEGS.get(rule.move) if side == "both" else None
-            if kind is not None:                     # both knees: a crouch (or standing up), not two kicks
-                moves.append(PoseMove(kind, "both", rule.degrees * factor, abs(factor)))
-            elif rule.move in PAIR_MOVES:
-                moves.append(PoseMove(rule.move, "both", 0.0, abs(factor)))
-            elif rule.move is not None:
-                moves.extend(PoseMove(rule.move, s, rule.degrees * factor, abs(factor)) for s in sides)
-            for t in rule.targets:
-                for s in (sides if "{side}" in t.category else ("",)):
-                    cat = resolve_category(t.category.format(side=s))
-                    if t.label is not None:
-                        changes.append(Change(cat, parse_edit_spec(f"{CATEGORIES[cat].name}: {t.label}")[1]))
-                    else:
-                        shift = int(round(t.shift * factor)) or (1 if t.shift > 0 else -1)
-                        changes.append(Change(cat, None, shift))
-    if not changes and not moves:
-        raise InputError(f"no editing rule matches {instruction!r}; see docs/editing.md for the vocabulary "
-                         "(e.g. 'raise the left arm', 'bend the knees more', 'keep the hands closer to the body'), "
-                         "or use --set '<category>: <label>'")
-    return Instruction(changes, moves)
 
 
 # ----------------------------------------------------------------------------------- tokenizing
 
 class SourceCodes(NamedTuple):
     """A tokenized motion: pose (T′, 392) bool, residual (S, T′) int64, text, and the canonical T2M joints
-    (4·T′, 22, 3) the pose codes were parsed from (None: unknown; pose moves then start from the decoded codes)."""
+    (4·T′, 22, 3) the pose codes were parsed from (None: unknown; the codes are decoded for the body)."""
 
     pose: torch.Tensor
     residual: torch.Tensor
@@ -172,21 +74,21 @@ class SourceCodes(NamedTuple):
 
 
 def tokenize_motion(motion: Motion, model: TextToMotionModel, convention: str | None = None) -> SourceCodes:
-    """Motion (T2M joints) → its pose codes (frames 0, 4, …) and the tokenizer's residual indices."""
+    """Motion (T2M joints, any frame rate: resampled to the model's) → pose codes (frames 0, 4, …) and the
+    tokenizer's residual indices, of at most the model's longest motion."""
     if motion.positions.shape[1] != 22:
         raise InputError(f"editing needs the 22-joint T2M skeleton; the motion has {motion.positions.shape[1]}")
     joints = motion.positions
     if abs(motion.fps - model.fps) > 1e-6:
-        from pgr2m.data.retarget import resample
-
-        joints = resample(joints, motion.fps, model.fps)
+        joints = resample_positions(joints, motion.fps, model.fps)
     feats = joints_to_features(joints)                                         # (T − 1, F)
     t = feats.shape[0] // MODEL_STRIDE * MODEL_STRIDE
     if t < MODEL_STRIDE:
-        raise InputError(f"the motion is too short to edit ({joints.shape[0]} frames); expected ≥ 5 frames")
+        raise InputError(f"the motion is too short to edit ({joints.shape[0]} frames at {model.fps:g} fps); "
+                         f"expected ≥ {MODEL_STRIDE + 1} frames")
     max_t = model.base.config.max_tokens * MODEL_STRIDE
     if t > max_t:
-        log.warning("editing the first %d of %d frames (the model's longest motion)", max_t, t)
+        log.info("the model codes the first %d of %d frames (its longest motion)", max_t, t)
     feats = feats[: min(t, max_t)]
     canon = features_to_joints(feats)                                           # the joints the codes describe
     pose = parse(canon, convention or model.pose_convention).multihot[::MODEL_STRIDE]                    # (T′, 392)
@@ -196,50 +98,58 @@ def tokenize_motion(motion: Motion, model: TextToMotionModel, convention: str | 
                        np.asarray(canon, dtype=np.float32))
 
 
-# --------------------------------------------------------------------------------------- editing
+# --------------------------------------------------------------------------------------- report
 
 @dataclass(frozen=True)
 class EditReport:
-    """Token span [token_start, token_stop) = frames [frame_start, frame_stop); displacement in metres."""
+    """Frames [frame_start, frame_stop) of the source's ``num_frames`` at ``fps``; speeds in m/s."""
 
-    token_start: int
-    token_stop: int
     frame_start: int
     frame_stop: int
-    pose_codes_changed: int       # (frame, category) pairs whose code changed
-    residual_codes_changed: int   # (stage, frame) pairs whose code changed (0 outside the span by design)
-    moved_inside_m: float         # mean root-relative joint displacement, edited vs reconstruction, in the span
-    moved_outside_m: float        # … outside the span
-    max_outside_m: float          # largest per-frame mean outside the span
-    root_drift_m: float           # largest root displacement (the root path is integrated: it carries past the span)
+    num_frames: int
+    fps: float
+    blend: int                     # transition frames inside the span at each seam
+    max_outside_change_m: float    # largest joint change outside the span, world space (0: the source exactly)
+    seam_start_mps: float | None   # fastest joint across the first seam's transition (None: the span starts at 0)
+    seam_stop_mps: float | None    # … the last seam's (None: the span ends the motion)
+    source_peak_mps: float         # fastest joint anywhere in the source
+    held_peak_mps: float           # fastest joint where the edit is held
+    seams_ok: bool                 # no seam faster than the motion's own peak
+    effects: tuple[Effect, ...]    # each asked change, measured where the edit is held
+    token_start: int               # the pose-code frames PGR²M's codes were edited on (model frames / 4)
+    token_stop: int
+    pose_codes_changed: int        # (frame, category) pairs whose code changed
+    residual_codes_changed: int    # (stage, frame) pairs re-predicted differently
+    decoder_reached: tuple[float | None, ...]  # per effect: how far the decoded codes alone went (None: not known)
+    notes: tuple[str, ...] = ()
 
     def summary(self) -> str:
-        return (f"frames {self.frame_start}:{self.frame_stop} (pose-code frames {self.token_start}:"
-                f"{self.token_stop}): {self.pose_codes_changed} pose codes and {self.residual_codes_changed} "
-                f"residual codes changed; the pose moved {self.moved_inside_m:.3f} m inside the span, "
-                f"{self.moved_outside_m:.3f} m outside (max {self.max_outside_m:.3f} m); "
-                f"root drift {self.root_drift_m:.3f} m")
+        seams = "/".join("–" if v is None else f"{v:.2f}" for v in (self.seam_start_mps, self.seam_stop_mps))
+        head = (f"frames {self.frame_start}:{self.frame_stop} of {self.num_frames} at {self.fps:g} fps, blend "
+                f"{self.blend}: max change outside the span {self.max_outside_change_m:.3g} m; seam speeds "
+                f"{seams} m/s (source peak {self.source_peak_mps:.2f}){'' if self.seams_ok else ' FASTER'}")
+        parts = [head] + [e.summary() for e in self.effects] + list(self.notes)
+        return "; ".join(parts)
+
+    def as_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["effects"] = [dataclasses.asdict(e) for e in self.effects]
+        return d
 
 
 class EditResult(NamedTuple):
-    motion: Motion            # the edited motion
-    reconstruction: Motion    # the source codes decoded the same way (the fair "before")
-    source: SourceCodes
-    pose: torch.Tensor        # edited pose codes (T′, 392) bool
+    motion: Motion            # the edited motion: the source outside the span
+    before: Motion            # the source as given (the "before" of a comparison)
+    reconstruction: Motion | None  # PGR²M's decoding of the source codes (canonical, model fps), a diagnostic
+    decoded: Motion | None    # PGR²M's decoding of the edited codes (canonical, model fps), a diagnostic
+    source: SourceCodes | None
+    pose: torch.Tensor | None      # edited pose codes (T′, 392) bool
     residual: torch.Tensor | None  # edited residual codes (S, T′), None for residual="drop"
     report: EditReport
+    weights: np.ndarray       # (T,) how much of the edit each frame holds: 0 outside the span, 1 where held
 
 
-def _apply(bins: torch.Tensor, changes: Sequence[Change], start: int, stop: int) -> torch.Tensor:
-    out = bins.clone()
-    for c in changes:
-        n = CATEGORIES[c.category].num_bins
-        if c.bin is not None:
-            out[start:stop, c.category] = int(c.bin)
-        else:
-            out[start:stop, c.category] = (out[start:stop, c.category] + c.shift).clamp(0, n - 1)
-    return out
-
+# --------------------------------------------------------------------------------------- editing
 
 def _changes(changes: Sequence[str | Change | tuple[int, int]]) -> list[Change]:
     out = []
@@ -254,76 +164,225 @@ def _changes(changes: Sequence[str | Change | tuple[int, int]]) -> list[Change]:
     return out
 
 
+def _heading(joints0: np.ndarray) -> np.ndarray:
+    """(3, 3) the turn about Y that makes frame ``joints0`` (22, 3) face +Z with its left at +X."""
+    across = (joints0[1] - joints0[2]) + (joints0[16] - joints0[17])           # right → left, hips + shoulders
+    x, z = float(across[0]), float(across[2])
+    n = np.hypot(x, z)
+    if n < 1e-9:
+        return np.eye(3)
+    c, s = x / n, z / n                                                      # left → +X: turn by −atan2(z, x)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def _goals(changes: Sequence[Change], joints: np.ndarray, heading: np.ndarray) -> list[LabelGoal]:
+    """Changes → one bin per category (a shift moves the span's most common bin), body convention."""
+    goals = []
+    bins = None
+    for c in changes:
+        n = CATEGORIES[c.category].num_bins
+        if c.bin is None:
+            if bins is None:
+                bins = parse((joints @ heading.T).astype(np.float32)).bins.numpy()
+            b = int(np.clip(np.bincount(bins[:, c.category]).argmax() + c.shift, 0, n - 1))
+        else:
+            b = int(c.bin)
+        goals = [g for g in goals if g.category != c.category] + [label_goal(c.category, b)]
+    return goals
+
+
+def _source_motion(source: Motion | SourceCodes, model: TextToMotionModel) -> tuple[Motion, list[int] | None]:
+    """The source on the T2M joints in T2M order, and the order of the given motion's joints (None: same)."""
+    if isinstance(source, Motion):
+        names = tuple(source.joint_names)
+        if names == T2M.joint_names:
+            return source, None
+        if sorted(names) == sorted(T2M.joint_names):             # a BVH lists its joints depth-first
+            perm = [names.index(n) for n in T2M.joint_names]
+            return replace(source, joint_names=T2M.joint_names, parents=T2M.parents,
+                           positions=source.positions[:, perm], rotations=None), perm
+        raise InputError(f"editing needs the 22-joint T2M skeleton; the motion has {source.num_joints} joints "
+                         f"({', '.join(names[:4])}, …): retarget it first (`pgr2m edit MOTION --profile NAME`)")
+    joints = source.joints if source.joints is not None else decode_codes(model, source.pose, source.residual)
+    return Motion.from_joints(joints, fps=model.fps, text=source.text), None
+
+
 @torch.no_grad()
-def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathLike | None = "default", *, frames: tuple[int, int] | None = None,
-         changes: Sequence[str | Change | tuple[int, int]] = (), instruction: str | None = None,
-         text: str | None = None, residual: str = "refine", seed: int = 0, greedy: bool = True,
-         threads: int | ThreadPlan | None = None) -> EditResult:
-    """Edit ``source`` over ``frames`` = (start, stop) motion frames (half-open; None = the whole motion).
-    ``model``: a loaded model, a path, or ``"default"`` (the built-in model). ``threads``: a count for every
-    stage, or a :class:`~pgr2m.pipeline.threads.ThreadPlan` (default: chosen per stage)."""
-    if not isinstance(model, TextToMotionModel):
-        model = TextToMotionModel.load(model)
-    if residual not in RESIDUAL_MODES:
-        raise InputError(f"residual mode {residual!r} is unknown; expected one of {list(RESIDUAL_MODES)}")
-    codes = source if isinstance(source, SourceCodes) else tokenize_motion(source, model)
-    asked = parse_instruction(instruction) if instruction else Instruction([], [])
-    todo = _changes(changes) + asked.changes
-    if not todo and not asked.moves:
-        raise InputError("nothing to edit: give at least one change ('left elbow: straight') or an instruction")
+def _pgr2m_edit(src: Motion, codes: SourceCodes | None, model: TextToMotionModel, moves, goals, a: int, b: int,
+                text: str, residual: str, seed: int, greedy: bool, threads: int | ThreadPlan | None):
+    """PGR²M's own edit of the codes over the span → (codes, pose, residual, before, after, token span, counts,
+    notes); ``before``/``after`` are decoded joints (4·T′, 22, 3) at the model's rate, canonical."""
+    notes = []
+    if abs(src.fps - model.fps) > 1e-6:
+        notes.append(f"the model's codes were made from the source resampled {src.fps:g} → {model.fps:g} fps; "
+                     "the edited motion keeps the source's frames and rate")
+    if codes is None:
+        codes = tokenize_motion(src, model)
     tl = codes.pose.shape[0]
-    a, b = (0, tl * MODEL_STRIDE) if frames is None else frames
-    if not (0 <= a < b) or a >= tl * MODEL_STRIDE:
-        raise InputError(f"frames {a}:{b} are not a span inside the motion's {tl * MODEL_STRIDE} frames "
-                         "(expected 0 <= start < stop)")
-    ta, tb = a // MODEL_STRIDE, min(tl, -(-b // MODEL_STRIDE))
+    r = model.fps / src.fps
+    ta, tb = int(a * r) // MODEL_STRIDE, min(tl, -(-int(np.ceil(b * r)) // MODEL_STRIDE))
+    if ta >= tb:
+        notes.append("the span lies past the frames the model codes; PGR²M's decoder was not consulted")
+        return codes, None, None, None, None, (ta, ta), (0, 0), notes
     bins = multihot_to_bins(codes.pose)
     new_bins = bins.clone()
-    if asked.moves:                     # arm rules: the codes of the moved body, then the explicit changes
-        joints = codes.joints if codes.joints is not None else decode_codes(model, codes.pose, codes.residual,
-                                                                            threads=threads)
-        moved, cats = pose_move_bins(joints, asked.moves, model.pose_convention, MODEL_STRIDE)
-        stop = min(tb, moved.shape[0])
-        new_bins[ta:stop, cats] = torch.from_numpy(moved[ta:stop][:, cats]).to(new_bins.dtype)
-    new_bins = _apply(new_bins, todo, ta, tb)
+    canon = codes.joints if codes.joints is not None else decode_codes(model, codes.pose, codes.residual,
+                                                                       threads=threads)
+    moved = np.asarray(canon, dtype=np.float64)
+    for m in moves:
+        moved = move_joints(moved, m)
+    cats = moved_categories(moves) if moves else []
+    if goals:                                          # the labels on the span's coded frames only
+        fa, fb = ta * MODEL_STRIDE, min(tb * MODEL_STRIDE, moved.shape[0])
+        moved[fa:fb] = solve_labels(moved[fa:fb], goals, np.eye(3), steps=150)
+        cats = sorted(set(cats) | {g.category for g in goals})
+    moved_bins = parse(moved.astype(np.float32), model.pose_convention).bins[::MODEL_STRIDE]
+    stop = min(tb, moved_bins.shape[0])
+    new_bins[ta:stop, cats] = moved_bins[ta:stop][:, cats].to(new_bins.dtype)
+    for g in goals:                                   # the asked bin, exactly, in the model's convention
+        gb = 2 - g.bin if model.pose_convention == "official" and g.category in MIRRORED_CATEGORIES else g.bin
+        new_bins[ta:tb, g.category] = gb
     pose = bins_to_multihot(new_bins).bool()
     inside = torch.zeros(tl, dtype=torch.bool)
     inside[ta:tb] = True
     res = None
-    known = vocabulary_matches(model, [text]) if text is not None else None    # a new caption: is it known?
     if residual == "keep" or (residual == "refine" and model.tokenizer.num_stages == 0):
         res = codes.residual.clone()
     elif residual == "refine":
         if model.refine is None:
             raise InputError("residual='refine' needs a model with a refine Transformer; use 'keep' or 'drop'")
-        prompt = text if text is not None else codes.text
         plan = as_plan(threads)
         with stage_threads(plan, "text_encoder", 1, model.text_encoder.dim):
-            cond = model.prefix([prompt], None, model.refine.config)
+            cond = model.prefix([text], None, model.refine.config)
         gen = [torch.Generator().manual_seed(int(seed) * 2 + 1)]
         with stage_threads(plan, "refine", cond.vectors.shape[1] + 1 + tl, model.refine.config.width):
             res = model.refine.predict(cond.vectors, cond.mask, pose[None], torch.tensor([tl]), greedy=greedy,
                                        generator=gen, keep=codes.residual[None], keep_mask=~inside[None])[0]
-    src_res = None if residual == "drop" else codes.residual
-    before = decode_codes(model, codes.pose, src_res, threads=threads)
+    before = decode_codes(model, codes.pose, None if residual == "drop" else codes.residual, threads=threads)
     after = decode_codes(model, pose, res, threads=threads)
-    local = (after - after[:, :1]) - (before - before[:, :1])                   # root-relative pose change
-    d = np.linalg.norm(local, axis=-1).mean(-1)                                  # (T,) mean over joints
-    drift = float(np.linalg.norm(after[:, 0] - before[:, 0], axis=-1).max())
-    fa, fb = ta * MODEL_STRIDE, tb * MODEL_STRIDE
-    out_mask = np.ones(d.shape[0], dtype=bool)
-    out_mask[fa:fb] = False
-    report = EditReport(ta, tb, fa, fb, int((new_bins != bins).sum()),
-                        0 if res is None else int((res != codes.residual).sum()),
-                        float(d[fa:fb].mean()), float(d[out_mask].mean()) if out_mask.any() else 0.0,
-                        float(d[out_mask].max()) if out_mask.any() else 0.0, drift)
-    meta = dict(source.metadata) if isinstance(source, Motion) else {"text": codes.text}
-    meta.update(edit={"frames": [fa, fb], "changes": [list(map(lambda v: v if v is None else int(v), c))
-                                                       for c in todo],
-                      "moves": [[m.kind, m.side, float(m.degrees), float(m.factor)] for m in asked.moves],
-                      "instruction": instruction, "residual": residual, "seed": seed,
-                      **({"vocabulary": known[0].to_dict()} if known else {})},
-                model_hash=model.model_hash)
-    fps = model.fps
-    return EditResult(Motion.from_joints(after, fps=fps, **meta),
-                      Motion.from_joints(before, fps=fps, **{**meta, "edit": None}), codes, pose, res, report)
+    counts = (int((new_bins != bins).sum()), 0 if res is None else int((res != codes.residual).sum()))
+    return codes, pose, res, before, after, (ta, tb), counts, notes
+
+
+def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathLike | None = "default", *,
+         frames: tuple[int, int] | None = None, changes: Sequence[str | Change | tuple[int, int]] = (),
+         instruction: str | None = None, text: str | None = None, residual: str = "refine", seed: int = 0,
+         greedy: bool = True, blend: int | None = None, threads: int | ThreadPlan | None = None,
+         cleanup: bool = False) -> EditResult:
+    """Edit ``source`` over ``frames`` = (start, stop), its own frames, half-open (None = the whole motion).
+
+    ``model``: a loaded model, a path, or ``"default"`` (the built-in model). ``blend``: transition frames at
+    each seam (None: automatic, module docstring). ``text``: the caption for the Refine Transformer (default:
+    the motion's own). Instruction moves are made first, ``changes`` (labels) last. ``threads``: a count for
+    every model stage, or a :class:`~pgr2m.pipeline.threads.ThreadPlan`. ``cleanup``: run the motion clean-up
+    (:func:`pgr2m.cleanup.cleanup_motion`) on the span only, every other frame kept bit-identical."""
+    if not isinstance(model, TextToMotionModel):
+        model = TextToMotionModel.load(model)
+    if residual not in RESIDUAL_MODES:
+        raise InputError(f"residual mode {residual!r} is unknown; expected one of {list(RESIDUAL_MODES)}")
+    given = source
+    src, perm = _source_motion(source, model)
+    codes = source if isinstance(source, SourceCodes) else None
+    asked = parse_instruction(instruction) if instruction else Instruction([], [])
+    todo = _changes(changes) + asked.changes
+    if not todo and not asked.moves:
+        raise InputError("nothing to edit: give at least one change ('left elbow: straight') or an instruction")
+    t, fps = src.num_frames, src.fps
+    a, b = (0, t) if frames is None else (int(frames[0]), int(frames[1]))
+    if not 0 <= a < b <= t:
+        raise InputError(f"frames {a}:{b} are not a span inside the motion's {t} frames "
+                         f"(expected 0 <= start < stop <= {t}, half-open)")
+    caption = text if text is not None else str(src.metadata.get("text", ""))
+    notes: list[str] = []
+    if not caption:
+        notes.append("the motion has no caption: the Refine Transformer was given an empty text (use --text)")
+
+    # the change on the body: moves first, then labels (in the codes' measuring frame)
+    heading = _heading(src.positions[0].astype(np.float64))
+    span = src.positions[a:b].astype(np.float64)
+    target = span
+    for m in asked.moves:
+        target = move_joints(target, m)
+    goals = _goals(todo, target, heading)
+    target = solve_labels(target, goals, heading)
+    k, weights, out, speeds = choose_blend(src.positions, target, a, b, fps, src.parents, blend)
+    if cleanup:                                       # feet, floor and jitter, on the span alone
+        from pgr2m.cleanup import cleanup_motion
+        from pgr2m.pipeline.edit_span import seam_speeds
+
+        keep = np.ones(t, dtype=bool)
+        keep[a:b] = False
+        cleaned = cleanup_motion(replace(src, positions=out, rotations=None), keep=keep)
+        out = cleaned.motion.positions
+        speeds = seam_speeds(out, src.positions, weights, a, b, fps)
+    if not speeds.ok:
+        notes.append(f"a seam is faster ({speeds.worst:.2f} m/s) than the motion's own peak ({speeds.limit:.2f}); "
+                     "widen the span or give a longer --blend")
+
+    # PGR²M's own edit of the codes, for the record
+    codes, pose, res, dec_before, dec_after, (ta, tb), counts, more = _pgr2m_edit(
+        src, codes, model, asked.moves, goals, a, b, caption, residual, seed, greedy, threads)
+    notes += more
+
+    # effects, where the edit is held (or at its fullest)
+    held = np.flatnonzero(weights >= 1.0)
+    if held.size == 0:
+        held = np.flatnonzero(weights == weights.max())
+    named = named_joints(asked.moves, label_drivers([g.category for g in goals]))
+    s_h, o_h = span[held - a], out[held].astype(np.float64)
+    dec_span = None                    # PGR²M's decodings over the same (held) time, at the model's rate
+    if dec_before is not None:
+        r = model.fps / fps
+        lo, hi = int(held.min() * r), min(int(np.ceil((held.max() + 1) * r)), dec_after.shape[0])
+        if hi > lo:
+            dec_span = (dec_before[lo:hi].astype(np.float64), dec_after[lo:hi].astype(np.float64))
+    effects, dec = [], []
+    moved_src = s_h
+    for m in asked.moves:
+        step = move_joints(moved_src, m)
+        e = move_effect(m, s_h, step, o_h, named)
+        effects.append(e)
+        moved_src = step
+        f = move_quantity(m)[2]
+        dec.append(None if dec_span is None or abs(e.target - e.before) < 1e-6 else
+                   float((f(dec_span[1]).mean() - f(dec_span[0]).mean()) / (e.target - e.before)))
+    for g in goals:
+        effects.append(label_effect(g, s_h, o_h, heading, named))
+        dec.append(None if dec_span is None else label_effect(g, dec_span[0], dec_span[1], np.eye(3), named).reached)
+    for e in effects:
+        if e.reached < REACH_GOAL:
+            notes.append(f"{e.change} reached only {100 * e.reached:.0f} % of its target")
+    base = given if isinstance(given, Motion) else src
+    if base.rotations is not None:
+        notes.append("the source's joint rotations were dropped (positions are edited; exporters re-solve them)")
+    if perm is not None:                                          # back to the given motion's joint order
+        back = np.empty_like(out)
+        back[:, perm] = out
+        out = back
+    outside = np.ones(t, dtype=bool)
+    outside[a:b] = False
+    max_out = float(np.abs(out[outside] - base.positions[outside]).max()) if outside.any() else 0.0
+    report = EditReport(a, b, t, float(fps), k, max_out, speeds.start, speeds.stop, speeds.source_peak,
+                        speeds.held_peak, speeds.ok, tuple(effects), ta, tb, counts[0], counts[1], tuple(dec),
+                        tuple(notes))
+    for n in notes:
+        log.warning("edit: %s", n)
+
+    record = {"frames": [a, b], "blend": k, "instruction": instruction,
+              "changes": [[CATEGORIES[g.category].name, CATEGORIES[g.category].spec.bin_labels[g.bin]]
+                          for g in goals],
+              "moves": [[m.kind, m.side, float(m.degrees), float(m.factor)] for m in asked.moves],
+              "residual": residual, "seed": seed, "max_outside_change_m": max_out, "cleanup": cleanup}
+    known = vocabulary_matches(model, [text]) if text is not None else None    # a new caption: is it known?
+    if known:
+        record["vocabulary"] = known[0].to_dict()
+    meta = dict(base.metadata)
+    meta["edits"] = list(meta.get("edits") or []) + [record]
+    meta.update(edit=record, model_hash=model.model_hash)
+    if caption and not meta.get("text"):
+        meta["text"] = caption
+    edited = replace(base, positions=out, rotations=None, metadata=meta)
+    mf = model.fps
+    recon = None if dec_before is None else Motion.from_joints(dec_before, fps=mf, **{**meta, "edit": None})
+    decoded = None if dec_after is None else Motion.from_joints(dec_after, fps=mf, **meta)
+    return EditResult(edited, base, recon, decoded, codes, pose, res, report, weights)

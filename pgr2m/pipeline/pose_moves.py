@@ -27,7 +27,8 @@ from pgr2m.geometry.limb_ik import two_bone_ik
 from pgr2m.posecodes import CATEGORIES, parse
 from pgr2m.posecodes.tables import JOINTS27
 
-__all__ = ["PoseMove", "POSE_MOVES", "PAIR_MOVES", "move_joints", "moved_categories", "pose_move_bins"]
+__all__ = ["PoseMove", "POSE_MOVES", "PAIR_MOVES", "move_joints", "bend_limb", "moved_categories",
+           "pose_move_bins"]
 
 _J = {n: i for i, n in enumerate(JOINTS27)}
 #: joints (27-joint indices) that a move of one arm displaces: elbow, wrist and the derived hand points
@@ -105,14 +106,24 @@ def _elbow_angle(joints: np.ndarray, side: str, degrees: float | None, delta: fl
     # a straight arm has no plane of its own: bend it forwards (the body's facing direction)
     forward = _forward(joints) * (-1.0 if backwards else 1.0)
     forward = forward - (forward * u).sum(-1, keepdims=True) * u
-    p = np.where(np.linalg.norm(p, axis=-1, keepdims=True) > 1e-4, p, forward)
-    p = _unit(p)
+    # … and a nearly straight one a plane that does not flip from frame to frame: towards the front, more so
+    # the straighter it is (the bias fades out once the limb is bent 30°)
+    across = np.linalg.norm(p, axis=-1, keepdims=True)
+    p = _unit(p + np.maximum(0.5 - across, 0.0) * _unit(forward))
     target = np.degrees(np.arccos(cos)) - delta if degrees is None else np.full(cos.shape, degrees)
     a = np.radians(np.clip(target, MIN_ELBOW_DEG, 180.0))[:, None]
     out[:, w] = joints[:, e] + fore * (np.cos(a) * u + np.sin(a) * p)
     for c in carry:
         out[:, c] = joints[:, c] + (out[:, w] - joints[:, w])
     return out
+
+
+def bend_limb(joints: np.ndarray, chain: tuple[int, int, int], degrees: np.ndarray, carry: tuple[int, ...] = (),
+              backwards: bool = False) -> np.ndarray:
+    """The limb ``chain`` (root, middle, end T2M joints) bent in its own plane to ``degrees`` (T,) at the middle
+    joint, the end and ``carry`` joints moved (a knee: ``backwards``, its shin turns back)."""
+    return _elbow_angle(np.asarray(joints, dtype=np.float64), "left", degrees, chain=chain, carry=carry,
+                        backwards=backwards)
 
 
 def _forward(joints: np.ndarray) -> np.ndarray:
@@ -179,8 +190,12 @@ def _reach(joints: np.ndarray, side: str, target: np.ndarray, chain: tuple[int, 
     # backwards when the arm itself points down)
     forward = _forward(joints)
     knee = chain is not None and e in (4, 5)
-    hints = [joints[:, e] - joints[:, s]] + ([forward] if knee else [np.broadcast_to([0.0, -1.0, 0.0],
-                                                                                     forward.shape), -forward])
+    if knee:
+        # a knee bends forwards: its current side (as a fraction of the thigh) plus the facing direction, so
+        # a leg near full stretch, or a target that moves past the knee's side, never flips it backwards
+        hints = [(joints[:, e] - joints[:, s]) / np.maximum(l1, 1e-9)[:, None] + forward]
+    else:
+        hints = [joints[:, e] - joints[:, s], np.broadcast_to([0.0, -1.0, 0.0], forward.shape), -forward]
     limb = two_bone_ik(joints[:, s], target, l1, l2, hints)
     out[:, e] = limb.middle
     out[:, w] = limb.end

@@ -129,18 +129,19 @@ def run_demo(out: str | os.PathLike = "pgr2m-demo", model: str | os.PathLike | N
 
     step("edit")
     if loaded is not None:
-        from pgr2m.cleanup import cleanup_motion
         from pgr2m.pipeline.edit import edit
 
         res = edit(first, loaded, frames=EDIT["frames"], instruction=EDIT["instruction"],
-                   text=first.metadata.get("text"), seed=seed)
-        before, after = cleanup_motion(res.reconstruction).motion, cleanup_motion(res.motion).motion
-        report.add("motions", after.save(out / "motions" / f"{first_name}.edited.npz"))
-        tracks = [Track(before, label="before"),
-                  Track(after, label=f"after: {EDIT['instruction']}",
+                   text=first.metadata.get("text"), seed=seed, cleanup=True)
+        report.add("motions", res.motion.save(out / "motions" / f"{first_name}.edited.npz"))
+        tracks = [Track(res.before, label="before (the generated motion)"),
+                  Track(res.motion, label=f"after: \"{EDIT['instruction']}\"",
                         highlight=frozenset({"left_wrist", "right_wrist", "left_elbow", "right_elbow"}))]
+        a, b = EDIT["frames"]
+        caption = [f'edit frames {a}:{b}: "{EDIT["instruction"]}"',
+                   f"outside the span: the source exactly (max change {res.report.max_outside_change_m:.3g} m)"]
         report.add("videos", render_to_file(tracks, out / "videos" / "edit_before_after.mp4", cfg,
-                                            caption=[res.report.summary()], span=EDIT["frames"]).path)
+                                            caption=caption, span=EDIT["frames"]).path)
         report.notes.append("edit: " + res.report.summary())
     else:
         report.notes.append("edit before/after skipped: pose-code editing needs a trained model")

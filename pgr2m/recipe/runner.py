@@ -190,6 +190,8 @@ def _tracks(job: Job) -> tuple[list, tuple[int, int] | None, dict]:
         residual=e.get("residual", "refine"),
         seed=int(e.get("seed", 0)),
         threads=_THREADS[0],
+        blend=e.get("blend"),
+        cleanup=bool(job.options.get("cleanup", True)),
     )
     facts["edit"] = res.report.summary()
     asked = (res.motion.metadata.get("edit") or {}).get("vocabulary")
@@ -198,20 +200,16 @@ def _tracks(job: Job) -> tuple[list, tuple[int, int] | None, dict]:
     facts["seeds"].append(int(e.get("seed", 0)))
     hl = expand_parts(spec.highlight, res.motion.joint_names)
     trail = bool(job.options.get("trail", False))
-    before, after = res.reconstruction, res.motion
-    if job.options.get("cleanup", True):
-        from pgr2m.cleanup import cleanup_motion
-
-        before, after = cleanup_motion(before).motion, cleanup_motion(after).motion
+    asked = e.get("instruction") or "; ".join(e.get("changes", ()))
     tracks = [
-        Track(before, "before", frozenset(), spec.color, trail),
-        Track(after, "after", hl, None, trail),
+        Track(res.before, "before (the source)", frozenset(), spec.color, trail),
+        Track(res.motion, f'after: "{asked}"', hl, None, trail),
     ]
     return tracks, (res.report.frame_start, res.report.frame_stop), facts
 
 
 def _render_config(job: Job):
-    from pgr2m.render import CameraConfig, RenderConfig, StageConfig
+    from pgr2m.render import RenderConfig, StageConfig, camera_config
 
     o = job.options
     w, h = (int(x) for x in o.get("size", "640x480").split("x"))
@@ -220,7 +218,7 @@ def _render_config(job: Job):
         height=h,
         fps=o.get("fps"),
         layout=o.get("layout", "grid"),
-        camera=CameraConfig(mode=o.get("camera", "auto")),
+        camera=camera_config(o.get("camera", "auto")),
         stage=StageConfig(shadows=bool(o.get("shadows", True))),
         captions=bool(o.get("captions", True)),
         filmstrip_poses=int(o.get("poses", 6)),

@@ -87,7 +87,8 @@ _NUM = (int, float)
 # keys a job shares with [defaults]
 _SHARED: dict[str, Key] = {
     "layout": Key((str,), "grid | overlay | filmstrip", _choices("grid", "overlay", "filmstrip")),
-    "camera": Key((str,), "auto | fixed | follow | orbit", _choices("auto", "fixed", "follow", "orbit")),
+    "camera": Key((str,), "auto | fixed | follow | orbit | front | side | three-quarter | top",
+                  _choices("auto", "fixed", "follow", "orbit", "front", "side", "three-quarter", "top")),
     "size": Key((str,), "WIDTHxHEIGHT", _size),
     "fps": Key(_NUM, "output frame rate", _positive),
     "shadows": Key((bool,), "soft shadows on the floor"),
@@ -143,6 +144,7 @@ EDIT_KEYS: dict[str, Key] = {
     "residual": Key((str,), "refine | keep | drop", _choices("refine", "keep", "drop")),
     "seed": Key((int,), "seed of the re-predicted residual codes"),
     "text": Key((str,), "text conditioning the refinement (default: the source's)"),
+    "blend": Key((int,), "transition frames at each seam inside the span (default: automatic)"),
     "model": _SHARED["model"],
 }
 RECIPE_KEYS: dict[str, Key] = {

@@ -62,6 +62,10 @@ def span_weights(num_frames: int, start: int, stop: int, blend: int) -> np.ndarr
     return w
 
 
+#: bones turned further than this (150°) keep turning about the same side as in the previous frame
+OPPOSITE_RAD = np.radians(150.0)
+
+
 def _rotate_towards(d0: np.ndarray, d1: np.ndarray, w: np.ndarray) -> np.ndarray:
     """Unit vectors (n, J, 3): d0 turned towards d1 by the fraction w (n,) of the angle between them."""
     cos = np.clip((d0 * d1).sum(-1), -1.0, 1.0)
@@ -77,7 +81,7 @@ def _rotate_towards(d0: np.ndarray, d1: np.ndarray, w: np.ndarray) -> np.ndarray
     # nearly opposite directions: the shortest way flips from over to under as the source swings; keep each
     # bone turning about the same side from frame to frame (the other way round is 2π − angle)
     for i in range(1, axis.shape[0]):
-        flip = (axis[i] * axis[i - 1]).sum(-1) < 0
+        flip = ((axis[i] * axis[i - 1]).sum(-1) < 0) & (angle[i] > OPPOSITE_RAD)
         axis[i, flip] *= -1.0
         angle[i, flip] = 2 * np.pi - angle[i, flip]
     t = (angle * w[:, None])[..., None]

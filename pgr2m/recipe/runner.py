@@ -253,6 +253,9 @@ def run_job(job: Job, out: str | os.PathLike, force: bool = False) -> JobResult:
         texts = {str(tr.motion.metadata.get("text", "")) for tr in tracks}
         if len(texts) == 1 and "" not in texts:
             caption = [f"\u201c{texts.pop()}\u201d"]
+        if job.edit is not None and span is not None:      # the instruction in the frame
+            asked = job.edit.get("instruction") or "; ".join(job.edit.get("changes", ()))
+            caption.append(f"edit, frames {span[0]}:{span[1]}: \u201c{asked}\u201d")
     from pgr2m.render import render_to_file
 
     written: list[Path] = []

@@ -9,8 +9,9 @@ on the rig) but
 without the clean-up, which the bench then runs with the model's own contact features. Real: ``--real`` clips
 of the imported Bandai Namco data (``new_joints`` of the test split, every k-th clip by name), the middle ``--seconds`` of each;
 their floor is their lowest foot (y = 0 in the HumanML3D layout). Measures: :mod:`pgr2m.evaluation.foot_metrics`
-(feet = ankles and toes, contact = within 5 cm of the floor). Speed: frames/s of ``cleanup_motion`` over all
-generated motions on one thread (the median of 3 passes).
+(feet = ankles and toes, contact = within 5 cm of the floor). Speed: frames per second of this process's CPU
+time (the machine is shared) of ``cleanup_motion`` over all generated motions on one thread, best of 3 passes,
+as ``generate`` runs it and with the report's before/after measures.
 
 Targets (issue 15): skating ≤ 2× real mocap in place and in locomotion; no frame with a foot > 1 cm below the
 floor; jitter ≤ real + 10 %; ≥ 2,000 frames/s on one core.
@@ -20,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -160,16 +160,24 @@ def main() -> int:
                                           f"({table[g]['before']['clips_in_place']} in place, "
                                           f"{nocontact[g]} without contact)" for g in table))
 
+    from pgr2m.cleanup import CleanupConfig
+    from pgr2m.pipeline.generate import DEFAULT_CLEANUP
+
     motions = [(Motion.from_joints(j, fps=20.0), c) for j, c in gen["pgr2m"] + gen["como"]]
     frames = sum(m.num_frames for m, _ in motions)
-    times = []
-    for _ in range(3):
-        t0 = time.perf_counter()
-        for m, c in motions:
-            cleanup_motion(m, contacts=c)
-        times.append(time.perf_counter() - t0)
-    fps = frames / statistics.median(times)
-    print(f"speed: {fps:,.0f} frames/s on one thread ({len(motions)} motions, {frames} frames; median of 3 passes)")
+    speeds = {}
+    for label, config in (("as generate runs it (no report measures)", DEFAULT_CLEANUP),
+                          ("with the report's measures (pgr2m cleanup)", CleanupConfig())):
+        times = []
+        for _ in range(3):
+            t0 = time.process_time()
+            for m, c in motions:
+                cleanup_motion(m, config, contacts=c)
+            times.append(time.process_time() - t0)
+        speeds[label] = frames / min(times)
+        print(f"speed, {label}: {speeds[label]:,.0f} frames/s of CPU time on one thread ({len(motions)} motions, "
+              f"{frames} frames; best of 3 passes)")
+    fps = speeds["as generate runs it (no report measures)"]
     if args.json:
         Path(args.json).write_text(json.dumps({"table": table, "changed_mean_m": changed, "frames_per_s": fps},
                                               indent=1) + "\n")

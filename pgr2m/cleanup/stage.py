@@ -56,6 +56,7 @@ class CleanupConfig:
     max_above_floor_m: float = 0.015       # a planted foot this close above the floor keeps its height
     ankle_clearance: float = 0.65          # an ankle stays this fraction of its flat-foot height above the floor
     floor_to_zero: bool = True             # move the motion so that its floor is y = 0 (not with ``keep``)
+    measure: bool = True                   # foot measures before / after in the report (a third of the time)
     contacts: ContactConfig = field(default_factory=ContactConfig)
 
 
@@ -71,7 +72,7 @@ class CleanupReport:
     body_lowered_max_m: float      # the largest body offset needed for the legs to reach
     changed_mean_m: float          # mean joint displacement, output vs input (after the floor shift is removed)
     changed_max_m: float
-    before: FootMeasures | None    # relative to the floor found
+    before: FootMeasures | None    # relative to the floor found (None when not measured)
     after: FootMeasures | None
     note: str = ""
 
@@ -79,6 +80,9 @@ class CleanupReport:
         if not self.found_contact:
             return f"no foot contact found: the motion is left as it is ({self.note})"
         b, a = self.before, self.after
+        if b is None or a is None:
+            return (f"{self.contact_runs} contacts over {self.contact_frames} frames; floor at {self.floor_m:+.3f} m; "
+                    f"joints moved {100 * self.changed_mean_m:.1f} cm on average (max {100 * self.changed_max_m:.1f} cm)")
         return (f"{self.contact_runs} contacts over {self.contact_frames} frames; floor at {self.floor_m:+.3f} m; "
                 f"skating {b.skating_mean_mps:.3f} → {a.skating_mean_mps:.3f} m/s; deepest penetration "
                 f"{100 * b.penetration_max_m:.1f} → {100 * a.penetration_max_m:.1f} cm; jitter "
@@ -151,7 +155,7 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
     before_floor = guess
     if not planted.any():
         return _untouched(motion, "no frame has a foot near the floor and still",
-                          measure_feet(src, fps, feet, floor=before_floor))
+                          measure_feet(src, fps, feet, floor=before_floor) if config.measure else None)
     runs = [(j, a, b) for j in range(4) for a, b in contact_runs(planted[:, j])]
     floor = min(float(sole[a:b, j].mean()) for j, a, b in runs)
     blend = max(1, int(round(config.blend_s * fps)))
@@ -175,7 +179,8 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
         found_contact=True, contact_frames=int(planted.any(axis=1).sum()), contact_runs=len(runs),
         floor_m=floor, ankle_height_m=ankle_h, body_lowered_max_m=float(np.abs(body).max()),
         changed_mean_m=float(moved.mean()), changed_max_m=float(moved.max()),
-        before=measure_feet(src, fps, feet, floor=floor), after=measure_feet(result, fps, feet, floor=floor - shift))
+        before=measure_feet(src, fps, feet, floor=floor) if config.measure else None,
+        after=measure_feet(result, fps, feet, floor=floor - shift) if config.measure else None)
     meta = {**motion.metadata, "cleanup": {"floor_m": floor, "floor_shift_m": shift, "contact_runs": len(runs),
                                            "contact_frames": report.contact_frames}}
     return CleanupResult(replace(motion, positions=result, rotations=None, metadata=meta), report)

@@ -53,7 +53,7 @@ BACKENDS = ("pgr2m", "como")
 BASE_KIND = "base_transformer"
 REFINE_KIND = "refine_transformer"
 FPS = 20.0  # HumanML3D frame rate: one pose-code frame = 4 frames = 0.2 s
-DEFAULT_CLEANUP = CleanupConfig()  # generate cleans up by default
+DEFAULT_CLEANUP = CleanupConfig(measure=False)  # generate cleans up by default (its report is not kept)
 
 
 def _state_hash(*modules: torch.nn.Module | None) -> str:

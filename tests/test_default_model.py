@@ -55,3 +55,43 @@ def test_library_takes_the_default_model_by_name():
     a = pgr2m.generate("a person walks forward", model="default", seconds=0.4, seed=1)[0]
     b = pgr2m.generate("a person walks forward", seconds=0.4, seed=1)[0]
     assert a.positions.shape == (8, 22, 3) and np.array_equal(a.positions, b.positions)
+
+
+class _Clips:
+    """A minimal dataset view (names, features, joints, mean/std) over in-memory feature clips (T, F)."""
+
+    def __init__(self, feats: dict, mean, std):
+        from pgr2m.data.features import features_to_joints
+
+        self.root, self.split = "clips", "test"
+        self._f = {n: np.asarray(f, np.float32) for n, f in feats.items()}
+        self._j = {n: features_to_joints(f) for n, f in self._f.items()}
+        self.names, self.mean, self.std = sorted(self._f), mean, std
+
+    def features(self, name):
+        return self._f[name]
+
+    def joints(self, name):
+        return self._j[name]
+
+
+def test_table_ii_residual_codes_beat_pose_codes_alone():
+    """The paper's Table II claim on the shipped tokenizer: decoding with all six residual stages reconstructs
+    better than pose codes alone, and so does every count from two stages on, on real mocap the model never saw
+    (the HumanML3D sample). Measured: 234.9 mm with pose codes only, 222.3 … 199.7 mm with 1 … 6 stages; on 60
+    clips of the Bandai Namco test split 42.0 mm vs 42.7 (one stage) … 35.7 (six), so one stage alone is not
+    always better (noted in the model card)."""
+    from conftest import shared_path
+
+    from pgr2m.training.tokenizer import evaluate_tokenizer, load_tokenizer_run, pose_code_parser
+
+    folder = shared_path("data", "humanml3d-sample", "new_joint_vecs")
+    run = load_tokenizer_run(default_model_path() / "tokenizer")
+    feats = {f.stem: np.load(f, allow_pickle=False)[:196] for f in sorted(folder.glob("*.npy"))}
+    assert feats, f"no clips in {folder}"
+    ev = evaluate_tokenizer(run.tokenizer, _Clips(feats, *run.normalisation), pose_code_parser(run.pose_convention),
+                            normalisation=run.normalisation)
+    pose_only, *with_stages = ev.mpjpe_mm
+    assert len(with_stages) == 6
+    assert with_stages[-1] < 0.9 * pose_only, ev.mpjpe_mm
+    assert all(m < pose_only for m in with_stages[1:]), ev.mpjpe_mm

@@ -51,9 +51,11 @@ def test_same_seed_same_motion_and_each_motion_reproducible_alone(pipeline):
         assert np.array_equal(x.positions, y.positions)
     alone = generate("kick", pipeline, seed=6, n=1)[0]              # kick's 2nd motion, seed 5 + 1
     assert np.array_equal(alone.positions, a[4].positions)
-    other = generate(["jump"], pipeline, seed=99)[0]
-    same_shape = other.positions.shape == a[0].positions.shape
-    assert not same_shape or not np.array_equal(other.positions, a[0].positions)
+    # another seed gives another motion (fixed length, so the comparison cannot pass by a shape difference)
+    one = generate(["jump"], pipeline, seed=5, seconds=1.6)[0]
+    other = generate(["jump"], pipeline, seed=99, seconds=1.6)[0]
+    assert one.positions.shape == other.positions.shape
+    assert not np.array_equal(other.positions, one.positions)
 
 
 def test_end_decides_the_length_without_seconds(pipeline):

@@ -184,7 +184,7 @@ def axis_rotation_matrix(axis: str, angle: torch.Tensor) -> torch.Tensor:
 def _check_order(order: str) -> str:
     order = order.upper()
     if order not in EULER_ORDERS:
-        raise ValueError(f"unknown Euler order {order!r}; expected one of {', '.join(EULER_ORDERS)}")
+        raise InputError(f"unknown Euler order {order!r}; expected one of {', '.join(EULER_ORDERS)}")
     return order
 
 

@@ -59,7 +59,9 @@ def test_euler_order_meaning():
 
 
 def test_unknown_order_is_rejected():
-    with pytest.raises(ValueError, match="unknown Euler order"):
+    from pgr2m.errors import InputError
+
+    with pytest.raises(InputError, match="unknown Euler order 'XXY'; expected one of XYZ"):
         R.euler_to_matrix(torch.zeros(3), "XXY")
 
 

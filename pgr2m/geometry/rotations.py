@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import torch
 
+from pgr2m.errors import InputError
+
 __all__ = [
     "EULER_ORDERS",
     "qmul",

@@ -5,7 +5,8 @@ in GLB, centimetres in BVH), Unreal-named (A-pose, a root joint, twist and finge
 with no spine chain (short, long arms). Readers: bvhio (BVH), the Khronos glTF-Validator plus a glTF node/TRS
 evaluator written here from the spec (GLB), usd-core's UsdSkel (USD), ufbx (FBX, when Blender is installed).
 
-Checks: ankle and toe paths equal the motion's scaled by the leg-length ratio within 2 cm; the feet slide no
+Checks: ankle paths equal the motion's scaled by the leg-length ratio within 2 cm (toes: one character foot
+length along the motion's foot); the feet slide no
 more than the motion's (scaled) while planted; no joint's local rotation turns more than ROT_JUMP_DEG between
 frames; the character's mesh deforms with its joints.
 """
@@ -107,11 +108,18 @@ def gltf_world(path):
 
 
 def _paths(res, motion):
-    """(character ankle/toe positions, the motion's scaled) for the mapped feet, (T, F, 3) each."""
+    """(character ankle/toe positions, what they should be), (T, F, 3) each: ankles at the motion's ankles scaled by
+    the leg-length ratio; toes one character foot length from the ankle along the motion's foot."""
     cm = res.joint_map.mapped()
     names = [n for n in ("left_ankle", "right_ankle", "left_foot", "right_foot") if n in cm]
     got = res.positions[:, [cm[n] for n in names]]
-    want = res.scale * motion.positions[:, [_t2m(n) for n in names]]
+    want = res.scale * motion.positions[:, [_t2m(n) for n in names]].astype(np.float64)
+    for k, n in enumerate(names):
+        if n.endswith("_foot"):
+            ankle = n.replace("_foot", "_ankle")
+            length = np.linalg.norm(res.character.rest_positions[cm[n]] - res.character.rest_positions[cm[ankle]])
+            d = motion.positions[:, _t2m(n)] - motion.positions[:, _t2m(ankle)]
+            want[:, k] = res.positions[:, cm[ankle]] + length * d / np.linalg.norm(d, axis=-1, keepdims=True)
     return got, want
 
 
@@ -353,3 +361,23 @@ def test_fbx_character_is_read_through_blender(tmp_path, motion):
     assert np.abs(b.rest_positions - a.rest_positions[order]).max() < 1e-5
     ra, rb = retarget(motion, a), retarget(motion, b)
     assert np.abs(rb.positions - ra.positions[:, order]).max() < 1e-5
+
+
+@pytest.mark.shared
+def test_bandai_namco_skeleton_from_shared(tmp_path, motion):
+    """The Bandai Namco dataset's own skeleton (its BVH rest pose, centimetres) as the character."""
+    import tarfile
+
+    from conftest import shared_path
+
+    archive = shared_path("data", "bandai-namco", "bandai-namco-1.tar.xz")
+    with tarfile.open(archive) as tar:
+        member = next(x for x in tar if x.name.endswith("dataset-1_walk_normal_001.bvh"))
+        (tmp_path / "bn.bvh").write_bytes(tar.extractfile(member).read())
+    ch = read_character(tmp_path / "bn.bvh")
+    res = retarget(motion, ch)
+    assert res.joint_map.profile == "bandai-namco"
+    assert res.joint_map.index("spine2") is None  # the profile derives it; the character has no such bone
+    got, want = _paths(res, motion)
+    assert np.linalg.norm(got - want, axis=-1).max() < TOL_M
+    assert _max_jump_deg(res.local_rotations()) < ROT_JUMP_DEG

@@ -1,5 +1,8 @@
 """A character: its skeleton, its rest (bind) pose and, for glTF, its own skinned mesh, read from a file.
 
+A BVH whose zero-rotation pose is not a standing figure (some datasets, e.g. Bandai Namco's, write each OFFSET in
+its bone's own frame) keeps its first frame as ``first_pose``; retargeting then uses that as the rest pose.
+
 ``read_character(path)`` reads ``.fbx`` (converted to GLB by Blender, :func:`pgr2m.exporters.fbx.fbx_to_glb`),
 ``.bvh`` (the rest pose is the OFFSETs with zero rotations; units guessed from the
 figure's height unless given; a Z-up file is detected from its rest extent) and ``.glb``/``.gltf`` (the skin's
@@ -56,6 +59,7 @@ class Character:
     gltf: GltfSource | None = None
     has_mesh: bool = False
     metadata: dict[str, Any] = field(default_factory=dict)
+    first_pose: np.ndarray | None = None  # (J, 3) BVH: the file's first frame (a fallback rest pose), metres
 
     @property
     def num_joints(self) -> int:
@@ -86,7 +90,9 @@ def _read_bvh(path: Path, meters_per_unit: float | None) -> Character:
     scale = meters_per_unit or guess_scale_to_metres(rest[None])
     rot = np.zeros((len(clip.joints), 4))
     rot[:, 0] = 1.0
-    return Character(path.stem, clip.joint_names, clip.parents, rest * scale, rot, "bvh", float(scale), up)
+    first = _to_y_up(clip.world_positions()[0], up) * scale if clip.num_frames else None
+    return Character(path.stem, clip.joint_names, clip.parents, rest * scale, rot, "bvh", float(scale), up,
+                     first_pose=first)
 
 
 def parse_glb(data: bytes, source: str) -> tuple[dict[str, Any], bytes]:

@@ -25,7 +25,8 @@ joints; quaternions (w, x, y, z).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import logging
+from dataclasses import dataclass, replace
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -39,6 +40,8 @@ from pgr2m.geometry.skeleton import T2M
 from pgr2m.motion import Motion
 
 __all__ = ["RetargetConfig", "Retargeted", "retarget", "leg_length"]
+
+log = logging.getLogger(__name__)
 
 SPINE = ("spine1", "spine2", "spine3", "neck", "head")
 ARM = ("collar", "shoulder", "elbow", "wrist")
@@ -89,6 +92,20 @@ def leg_length(pos: np.ndarray, idx: dict[str, int]) -> float:
     return float(np.median(np.mean(total, axis=0)))
 
 
+def _stands(rest: np.ndarray, cmap: dict[str, int]) -> bool:
+    """Whether a rest pose (J, 3) is a standing figure: both legs (hip → ankle) point away from the spine."""
+    top = next((cmap[n] for n in ("neck", "head", "spine3", "spine2", "spine1") if n in cmap), None)
+    if top is None:
+        return True
+    up = rest[top] - rest[cmap["pelvis"]]
+    up = up / max(np.linalg.norm(up), 1e-9)
+    for s in ("left", "right"):
+        leg = rest[cmap[f"{s}_ankle"]] - rest[cmap[f"{s}_hip"]]
+        if float(leg @ up) > -0.7 * np.linalg.norm(leg):
+            return False
+    return True
+
+
 def _frame(primary: torch.Tensor, across: torch.Tensor) -> torch.Tensor:
     """(…, 3, 3) rotation with columns x = across (orthogonalised), y = primary, z = x × y."""
     y = primary / primary.norm(dim=-1, keepdim=True).clamp_min(1e-9)
@@ -130,6 +147,14 @@ def retarget(
     ch = character
     jm = joint_map or map_joints(ch)
     cmap = jm.mapped()
+    if not _stands(ch.rest_positions, cmap):
+        if ch.first_pose is not None and _stands(ch.first_pose, cmap):
+            log.warning("%s: the skeleton's zero pose is not a standing figure; using the file's first frame as "
+                        "its rest (bind) pose", ch.name)
+            ch = replace(ch, rest_positions=np.asarray(ch.first_pose, dtype=np.float64))
+        else:
+            log.warning("%s: the rest pose is not a standing figure (legs not below the spine): expect a poor "
+                        "transfer; give the character in a T-pose or A-pose", ch.name)
     inv = {c: n for n, c in cmap.items()}
     src = torch.from_numpy(motion.positions.astype(np.float64))  # (T, 22, 3)
     t = src.shape[0]

@@ -236,3 +236,26 @@ def test_recipes_turn_cleanup_off_with_a_key(tmp_path):
     (tmp_path / "bad.toml").write_text('[recipe]\nname = "b"\n[[job]]\nname = "x"\nprocedural = "walk"\ncleanup = "no"\n')
     with pytest.raises(RecipeError, match="cleanup"):
         load_recipe(tmp_path / "bad.toml")
+
+
+def test_eval_foot_tally_measures_and_can_score_cleaned_motions():
+    from pgr2m.data.features import joints_to_features
+    from pgr2m.evaluation.foot_eval import FootTally, feet_block
+
+    sliding = _sliding(speed=0.1).positions.copy()
+    sliding[..., 1] -= 0.03                                              # 3 cm into the floor
+    feats = joints_to_features(sliding)                                  # (T − 1, 263), floor put back at 0
+
+    def gen(texts, seeds):
+        return [feats.copy() for _ in texts]
+
+    tally = FootTally(gen, limit=3)
+    out = tally(["a", "b"], [0, 1])
+    assert all(np.array_equal(o, feats) for o in out)                   # measured only
+    s = tally.summary()
+    assert s["before"]["clips"] == 2 and s["before"]["skating_in_place_mean_mps"] > 0.05
+    assert s["after"]["skating_in_place_mean_mps"] < 0.01
+    applied = FootTally(gen, limit=0, apply=True)(["a"], [0])[0]
+    assert applied.shape == feats.shape and not np.allclose(applied, feats)
+    block = feet_block({}, {"pgr2m": s}, applied=False, limit=3)
+    assert block["pgr2m"]["after"]["deep_penetration_frames"] == 0.0

@@ -268,6 +268,12 @@ def test_cli_train_evaluator_and_eval_generation(tiny_eval, tmp_path, capsys):
     assert set(doc["results"]) == {"pgr2m", "como", f"reconstruction:{tok.parent}"}
     assert doc["results"]["pgr2m"]["repeats"] == 2
     assert doc["results"]["pgr2m"]["samples_per_repeat"] == 8
+    feet = doc["feet"]                                   # foot / floor measures before and after clean-up
+    assert set(feet) >= {"real", "pgr2m", "como"} and not feet["matching_metrics_after_cleanup"]
+    for key in ("real", "pgr2m", "como"):
+        assert feet[key]["after"]["deep_penetration_frames"] == 0.0
+        assert feet[key]["before"]["clips"] == feet[key]["after"]["clips"] > 0
+    assert "feet, pgr2m: skating in place" in printed
     first = out.read_text()
     assert main(args) == 0 and out.read_text() == first  # same seed → same bytes
     assert main(["eval", "generation", "--model", str(refine), "--evaluator", str(tmp_path / "nope"),

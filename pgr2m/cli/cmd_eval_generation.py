@@ -5,7 +5,9 @@
 
 The reference protocol (architecture.md §7.2): the test split with the evaluation loader's crops, batches of
 32 (the remainder left out), 20 passes reported as mean ± 1.96·std/√R, MultiModality from 30 generations per
-text and 5 pairs. Prints the table (Markdown) and writes the numbers as JSON.
+text and 5 pairs. Prints the table (Markdown) and writes the numbers as JSON, with a ``feet`` block: foot skating,
+floor penetration, floating and jitter of the split's clips and of each method's first ``--foot-clips`` motions,
+before and after clean-up (:mod:`pgr2m.evaluation.foot_eval`). ``--cleanup`` scores the cleaned motions.
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ def _run(args: argparse.Namespace) -> int:
     from pgr2m.data.dataset import MotionDataset
     from pgr2m.errors import InputError
     from pgr2m.evaluation.evaluator import MatchingSamples
+    from pgr2m.evaluation.foot_eval import FootTally, feet_block, real_feet
     from pgr2m.evaluation.protocol import PAPER_PROTOCOL, evaluate_generation, format_table, model_generator
     from pgr2m.files import write_text_atomic
     from pgr2m.interop.loading import load_evaluator
@@ -50,15 +53,18 @@ def _run(args: argparse.Namespace) -> int:
         name, rec = _tokenizer_row(run, data, evaluator.config.feature_dim)
         jobs.append((name, f"reconstruction:{run}", rec))
     model = None
+    tallies: dict[str, FootTally] = {}
     if args.model:
         model = TextToMotionModel.load(args.model)
         if model.tokenizer.config.feature_dim != evaluator.config.feature_dim:
             raise InputError(f"the model makes {model.tokenizer.config.feature_dim}-d features but the evaluator "
                              f"reads {evaluator.config.feature_dim}-d ones")
         for backend in dict.fromkeys(args.backend):
-            jobs.append(({"pgr2m": "PGR²M", "como": "CoMo"}[backend], backend,
-                         model_generator(model, backend, greedy=args.greedy, temperature=args.temperature,
-                                         guidance=args.guidance, threads=args.threads)))
+            gen = model_generator(model, backend, greedy=args.greedy, temperature=args.temperature,
+                                  guidance=args.guidance, threads=args.threads)
+            if args.foot_clips > 0 or args.cleanup:
+                gen = tallies[backend] = FootTally(gen, limit=args.foot_clips, apply=args.cleanup)
+            jobs.append(({"pgr2m": "PGR²M", "como": "CoMo"}[backend], backend, gen))
     samples = MatchingSamples(data, seed=args.seed)
     protocol = dataclasses.replace(PAPER_PROTOCOL, **({"batch_size": args.batch_size} if args.batch_size else {}))
     results, report = [], {}
@@ -77,6 +83,17 @@ def _run(args: argparse.Namespace) -> int:
            "split": args.split, "seed": args.seed, "mm": bool(args.mm),
            "sampling": {"greedy": bool(args.greedy), "temperature": float(args.temperature),
                         "guidance": float(args.guidance)}, "results": report}
+    if tallies:
+        doc["feet"] = feet_block(real_feet(data, args.foot_clips), {k: t.summary() for k, t in tallies.items()},
+                                 args.cleanup, args.foot_clips)
+        for key, block in doc["feet"].items():
+            if isinstance(block, dict) and block.get("before"):
+                b, a = block["before"], block["after"]
+                print(f"feet, {key}: skating in place {b['skating_in_place_mean_mps']:.3f} → "
+                      f"{a['skating_in_place_mean_mps']:.3f} m/s, locomotion {b['skating_locomotion_median_mps']:.3f}"
+                      f" → {a['skating_locomotion_median_mps']:.3f} m/s, frames > 1 cm below the floor "
+                      f"{100 * b['deep_penetration_frames']:.1f} → {100 * a['deep_penetration_frames']:.1f} %, "
+                      f"jitter in place {b['jitter_in_place_mps2']:.2f} → {a['jitter_in_place_mps2']:.2f} m/s²")
     write_text_atomic(args.out, json.dumps(doc, indent=2, sort_keys=True) + "\n")
     print(f"wrote {args.out}")
     return 0
@@ -102,6 +119,11 @@ def register(cli) -> None:
     p.add_argument("--temperature", type=float, default=1.0, help="sampling temperature (default 1)")
     p.add_argument("--guidance", type=float, default=1.0,
                    help="classifier-free guidance scale of the base Transformer (default 1: none; needs a base trained with --cond-drop)")
+    p.add_argument("--cleanup", action="store_true",
+                   help="score the motions after clean-up (planted feet, floor, no jitter; as 'generate' writes them)")
+    p.add_argument("--foot-clips", type=int, default=256,
+                   help="foot / floor measures before and after clean-up on the first N motions of each method and "
+                        "of the split (default 256; 0: none)")
     p.add_argument("--glove", help="GloVe folder (our_vab_*) for an official evaluator")
     p.add_argument("--meta", help="folder with the official evaluator's mean.npy / std.npy")
     p.add_argument("--out", default="eval_generation.json", help="JSON report (default: eval_generation.json)")

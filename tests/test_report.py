@@ -246,3 +246,27 @@ def test_bad_inputs(inputs, tmp_path):
     (empty / "train_log.csv").write_text("split,step,lr\ntrain,1,0.1\n")
     with pytest.raises(InputError, match="no loss column"):
         load_training_run("x", empty)
+
+
+def test_feet_and_floor_table_from_the_generation_json(inputs, tmp_path):
+    from pgr2m.data.procedural import wave
+    from pgr2m.evaluation.foot_eval import feet_block
+    from pgr2m.evaluation.foot_metrics import measure_feet, summarise_feet
+
+    gen, tok, runs = inputs
+    assert "## Feet and floor" not in render_markdown(build_report(gen, tok, runs))    # older files: no table
+    still = wave(seconds=2.0).positions
+    sunk = still.copy()
+    sunk[..., 1] -= 0.02
+    s = lambda *clips: summarise_feet([measure_feet(c, 20.0) for c in clips])  # noqa: E731
+    doc = json.loads(gen.read_text())
+    doc["feet"] = feet_block({"before": s(still), "after": s(still)},
+                             {"pgr2m": {"before": s(sunk), "after": s(still)}}, applied=False, limit=1)
+    gen.write_text(json.dumps(doc))
+    md = render_markdown(build_report(gen, tok, runs))
+    assert "## Feet and floor" in md and "| measure | Real before | Real after | PGR²M before | PGR²M after |" in md
+    section = md.split("## Feet and floor", 1)[1].split("\n## ", 1)[0]
+    rows = {ln.split("|")[1].strip(): ln for ln in section.splitlines() if ln.startswith("| ")}
+    assert rows["frames with a foot below the floor (%)"] == ("| frames with a foot below the floor (%) | 0.0 | 0.0 | "
+                                                             "100.0 | 0.0 |")
+    assert rows["deepest penetration per clip, mean / max (cm)"].endswith("| 2.00 / 2.00 | 0.00 / 0.00 |")

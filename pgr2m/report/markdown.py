@@ -1,5 +1,5 @@
 """The report page: :func:`render_markdown` turns a :class:`~.records.Report` into ``README.md`` (Setup, Table I,
-Reconstruction, Training, Discussion, How this was made), with relative links to the plots. Table I's cells are
+Feet and floor, Reconstruction, Training, Discussion, How this was made), with relative links to the plots. Table I's cells are
 ``mean ± ci95`` with 3 decimals (the mean alone after a single pass, where no interval exists); table cells are
 escaped and the command block gets a fence longer than any backtick run in it.
 """
@@ -85,6 +85,45 @@ def _table_i(gen: GenerationResults) -> list[str]:
             *_table(header, rows), "", "![Table I metrics, CoMo vs PGR²M](generation.png)", ""]
 
 
+_FEET_ROWS = (
+    ("foot skating, in place, mean (m/s)", "skating_in_place_mean_mps", 1.0, ".3f"),
+    ("foot skating, locomotion, median (m/s)", "skating_locomotion_median_mps", 1.0, ".3f"),
+    ("frames with a foot below the floor (%)", "penetration_frames", 100.0, ".1f"),
+    ("frames with a foot > 1 cm below (%)", "deep_penetration_frames", 100.0, ".1f"),
+    ("deepest penetration per clip, mean / max (cm)", ("penetration_clip_mean_m", "penetration_clip_max_m"),
+     100.0, ".2f"),
+    ("frames floating > 5 cm (%)", "floating_frames", 100.0, ".1f"),
+    ("jitter, in place (m/s²)", "jitter_in_place_mps2", 1.0, ".2f"),
+)
+
+
+def _feet_section(gen: GenerationResults) -> list[str]:
+    """Feet and floor (the JSON's ``feet`` block): real / CoMo / PGR²M, before and after clean-up."""
+    feet = gen.feet or {}
+    cols = [(k, n) for k, n in (("real", "Real"), ("como", "CoMo"), ("pgr2m", "PGR²M"))
+            if isinstance(feet.get(k), dict) and feet[k].get("before")]
+    if not cols:
+        return []
+    header = ["measure"] + [f"{n} {w}" for _, n in cols for w in ("before", "after")]
+
+    def cell(block: dict, key, mul: float, spec: str) -> str:
+        keys = key if isinstance(key, tuple) else (key,)
+        vals = [block.get(k) for k in keys]
+        if any(not isinstance(v, (int, float)) or math.isnan(v) for v in vals):
+            return "–"
+        return " / ".join(format(v * mul, spec) for v in vals)
+
+    rows = [[label] + [cell(feet[k][w], key, mul, spec) for k, _ in cols for w in ("before", "after")]
+            for label, key, mul, spec in _FEET_ROWS]
+    clips = ", ".join(f"{n} {feet[k]['before'].get('clips', '?')}" for k, n in cols)
+    scored = ("the matching metrics above are of the cleaned motions" if feet.get("matching_metrics_after_cleanup")
+              else "the matching metrics above are of the motions before clean-up")
+    return ["## Feet and floor", "",
+            f"Foot joints (ankles, toes) within 5 cm of the floor count as in contact; clips per column: {clips}; "
+            f"after = `pgr2m.cleanup` (on by default in `generate`); {scored}.", "",
+            *_table(header, rows), ""]
+
+
 def _reconstruction_section(report: Report) -> list[str]:
     toks = report.tokenizers
     s_max = max(len(t.mpjpe_mm) for t in toks) - 1
@@ -142,6 +181,7 @@ def render_markdown(report: Report) -> str:
              "edit the inputs or the notes and regenerate rather than editing this page.", ""]
     lines += _setup_section(gen)
     lines += _table_i(gen)
+    lines += _feet_section(gen)
     lines += _reconstruction_section(report)
     if report.runs:
         lines += _training_section(report.runs)

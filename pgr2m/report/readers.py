@@ -142,7 +142,8 @@ def load_generation(path: str | os.PathLike, tokenizer_backends: dict[str, str] 
         data=str(doc.get("data", "?")), split=str(doc.get("split", "?")), evaluator=str(doc.get("evaluator", "?")),
         model=None if doc.get("model") is None else str(doc["model"]),
         model_hash=None if doc.get("model_hash") is None else str(doc["model_hash"]),
-        seed=int(seed) if isinstance(seed, int) else None, mm=bool(doc.get("mm", False)), protocol=protocol)
+        seed=int(seed) if isinstance(seed, int) else None, mm=bool(doc.get("mm", False)), protocol=protocol,
+        feet=doc["feet"] if isinstance(doc.get("feet"), dict) else None)
 
 
 def _looks_like_tokenizer_eval(doc: dict) -> bool:

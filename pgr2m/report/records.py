@@ -66,6 +66,8 @@ class GenerationResults:
     protocol: dict[str, Any]
     # MultiModality taken from a separate, smaller run (``--mm-generation``): (path, sha256, passes, pairs/pass)
     mm_source: tuple[Path, str, int, int] | None = None
+    # the JSON's "feet" block (pgr2m.evaluation.foot_eval): {"real" | backend: {"before": {...}, "after": {...}}}
+    feet: dict[str, Any] | None = None
 
 
 @dataclass(frozen=True)

@@ -158,6 +158,16 @@ class Motion:
                     raise InputError(f"{path}: Motion format version {version} is newer than this pgr2m reads "
                                      f"({MOTION_FORMAT_VERSION})")
                 meta = json.loads(str(z["metadata_json"])) if "metadata_json" in z.files else {}
+                if not isinstance(meta, dict):
+                    raise InputError(f"{path}: metadata_json holds a {type(meta).__name__}; expected a JSON object")
+                if z["fps"].shape != () or not np.issubdtype(z["fps"].dtype, np.number):
+                    raise InputError(f"{path}: fps has shape {z['fps'].shape} and dtype {z['fps'].dtype}; "
+                                     "expected one number")
+                if z["positions"].ndim != 3 or not np.issubdtype(z["positions"].dtype, np.floating):
+                    raise InputError(f"{path}: positions have shape {z['positions'].shape} and dtype "
+                                     f"{z['positions'].dtype}; expected floats of shape (T, J, 3)")
+                if z["joint_names"].ndim != 1 or z["parents"].ndim != 1:
+                    raise InputError(f"{path}: joint_names and parents must be 1-D lists")
                 return cls(
                     tuple(z["joint_names"].tolist()),
                     tuple(z["parents"].tolist()),
@@ -168,10 +178,14 @@ class Motion:
                 )
         except FileNotFoundError:
             raise InputError(f"{path}: no such file") from None
-        except (OSError, ValueError) as exc:
-            if isinstance(exc, InputError):
-                raise
-            raise InputError(f"{path}: cannot read as a Motion .npz ({exc})") from exc
+        except IsADirectoryError:
+            raise InputError(f"{path}: is a folder; expected a Motion .npz file") from None
+        except InputError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - zero-byte, truncated or foreign files are the user's input
+            msg = str(exc).splitlines()[0][:200] if str(exc) else "truncated or empty"
+            raise InputError(f"{path}: cannot read as a Motion .npz ({type(exc).__name__}: {msg}); expected an "
+                             ".npz written by Motion.save") from None
 
 
 def _json_default(obj: Any) -> Any:

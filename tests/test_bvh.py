@@ -78,7 +78,7 @@ def test_channel_order_matters():
         (lambda s: s.replace("Frames: 2", "Frames: 3"), r"only 2 frame lines"),
         (lambda s: s.replace("1 2 3 90 0 0", "1 2 x 90 0 0"), r"<bvh>:25: frame line has a non-number 'x'"),
         (lambda s: s.replace("0 0 0 0 0 0   0 0 0", "0 0 0 0 0 0   0 0"), r"<bvh>:24: frame line has 14 values"),
-        (lambda s: s.replace("Frame Time: 0.04", "Frame Time: 0"), r"Frame Time must be positive"),
+        (lambda s: s.replace("Frame Time: 0.04", "Frame Time: 0"), r"Frame Time 0 is out of range"),
         (lambda s: s.split("MOTION")[0], r"unexpected end of file; expected MOTION"),
         (lambda s: s.replace("JOINT lower", "JOINT upper"), r"'upper' is used twice"),
     ],

@@ -1,17 +1,22 @@
 """The ``pgr2m`` command line: a thin layer over the library.
 
 Subcommands live in ``pgr2m/cli/cmd_*.py``; each module defines ``register(cli)`` and adds its parsers through
-:class:`CLI`. A user's mistake (:class:`pgr2m.errors.PGR2MError`, a missing file) exits with status 2 and one line
-on stderr; anything else is a bug and keeps its traceback.
+:class:`CLI`. A user's mistake (:class:`pgr2m.errors.PGR2MError`, a missing or unreadable file, a value out of range) exits
+with status 2 and one line on stderr naming the input, what was wrong and what was expected. Anything else is a
+bug: one line saying so (status 1), and ``--debug`` shows its traceback. Ctrl-C exits 130; a closed pipe
+(``pgr2m ... | head``) ends quietly.
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import logging
+import os
 import pkgutil
 import sys
+import traceback
 from collections.abc import Callable, Sequence
 
 from pgr2m.errors import PGR2MError
@@ -47,6 +52,8 @@ class CLI:
     def __init__(self) -> None:
         self.parser = _ArgumentParser(prog="pgr2m", description="PGR2M: text to character animation, offline.")
         self.parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv: debug)")
+        self.parser.add_argument("--debug", action="store_true",
+                                 help="show the traceback of an unexpected internal error")
         self._top = self.parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_ArgumentParser)
         self._parsers: dict[str, argparse.ArgumentParser] = {}
         self._groups: dict[str, argparse._SubParsersAction] = {}
@@ -86,7 +93,76 @@ def _build() -> CLI:
     return cli
 
 
+def _one_line(text: str) -> str:
+    """A message as one line (multi-line messages are joined with '; ')."""
+    parts = [p.strip().lstrip("- ").strip() for p in str(text).splitlines()]
+    return "; ".join(p for p in parts if p) or "(no message)"
+
+
+def _os_error(exc: OSError) -> str:
+    """A user-facing line for an OSError: the path, what happened, what was expected."""
+    name = exc.filename if exc.filename is not None else ""
+    what = {
+        errno.ENOENT: "no such file or folder",
+        errno.EISDIR: "is a folder; expected a file",
+        errno.ENOTDIR: "a part of this path is a file; expected a folder",
+        errno.EACCES: "permission denied; expected a readable/writable path",
+        errno.EPERM: "operation not permitted; expected a readable/writable path",
+        errno.ENOSPC: "no space left on the device",
+        errno.EROFS: "read-only file system; expected a writable path",
+        errno.EEXIST: "already exists",
+        errno.ENAMETOOLONG: "file name too long",
+    }.get(exc.errno or -1, exc.strerror or type(exc).__name__)
+    return f"{name}: {what}" if name else what
+
+
+def _report(exc: BaseException, debug: bool) -> int:
+    """Print one line for an exception that ended a command; the exit status."""
+    if isinstance(exc, PGR2MError):
+        print(f"pgr2m: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    if isinstance(exc, OSError) and exc.errno is not None and not isinstance(exc, BrokenPipeError):
+        print(f"pgr2m: error: {_one_line(_os_error(exc))}", file=sys.stderr)
+        if debug:
+            traceback.print_exc()
+        return 2
+    if isinstance(exc, UnicodeDecodeError):
+        print(f"pgr2m: error: an input is not UTF-8 text ({_one_line(exc)}); expected UTF-8", file=sys.stderr)
+        return 2
+    if isinstance(exc, MemoryError):
+        print("pgr2m: error: out of memory; expected inputs small enough for this machine", file=sys.stderr)
+        return 2
+    if debug:
+        traceback.print_exc()
+    else:
+        print(f"pgr2m: internal error: {type(exc).__name__}: {_one_line(exc)[:300]} "
+              "(a bug; rerun with --debug for the traceback)", file=sys.stderr)
+    return 1
+
+
+def _broken_pipe() -> int:
+    """stdout's reader went away (``| head``): silence the final flush and end like a SIGPIPE'd tool."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
+    return 141
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    try:
+        return _main(argv)
+    except BrokenPipeError:
+        return _broken_pipe()
+    except KeyboardInterrupt:
+        print("pgr2m: interrupted", file=sys.stderr)
+        return 130
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    from pgr2m.cli.values import check_values
+
     cli = _build()
     args = cli.parser.parse_args(argv)
     level = logging.WARNING - 10 * min(args.verbose, 2)
@@ -96,14 +172,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         cli.parser.print_help(sys.stderr)
         return 2
     try:
+        check_values(args)
         rc = func(args)
-    except PGR2MError as exc:
-        print(f"pgr2m: error: {exc}", file=sys.stderr)
+        sys.stdout.flush()
+    except (KeyboardInterrupt, BrokenPipeError):
+        raise
+    except RecursionError as exc:  # before Exception: a too-deep input, not a bug of ours
+        print(f"pgr2m: error: an input is nested too deeply ({_one_line(exc)}); expected a shallower structure",
+              file=sys.stderr)
         return 2
-    except FileNotFoundError as exc:
-        print(f"pgr2m: error: {exc.filename or exc}: no such file or folder", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("pgr2m: interrupted", file=sys.stderr)
-        return 130
+    except Exception as exc:  # noqa: BLE001 - the one place every error becomes one line
+        return _report(exc, args.debug or bool(os.environ.get("PGR2M_DEBUG")))
     return int(rc or 0)

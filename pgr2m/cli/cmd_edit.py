@@ -41,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
 
     if not args.set and not args.instruction:
         raise InputError("nothing to edit: give --set '<category>: <label>' and/or --instruction TEXT")
-    motion = load_motion(args.motion)
+    motion = load_motion(args.motion, t2m=not args.profile)  # a known rig is retargeted by joint names
     if args.profile:
         from pgr2m.data.retarget import load_profile, retarget_positions
         from pgr2m.motion import Motion

@@ -47,7 +47,7 @@ def _run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else None
     if out is not None and out.suffix.lower() not in (".json", ".png"):
         raise InputError(f"--out {out}: expected a .json (code names and bins) or .png (timeline) file")
-    motion = load_motion(args.motion)
+    motion = load_motion(args.motion, t2m=True)
     if motion.num_joints != 22:
         raise InputError(f"{args.motion}: pose codes need HumanML3D's 22-joint skeleton; this motion has "
                          f"{motion.num_joints} joints")

@@ -2,7 +2,9 @@
 
 Reads any rotation channel order per joint, position channels on any joint (they replace that joint's OFFSET, as
 most tools do), End Sites, CRLF line ends, tabs and blank lines. A malformed file raises :class:`BVHError` naming the
-file and line. Rotation channels are intrinsic in the listed order (``Zrotation Xrotation Yrotation`` means
+file and line, and so does one outside sane limits (:data:`LIMITS`: file size, hierarchy depth and joint count,
+frame time, duration, the magnitude of offsets and channel values), so nothing downstream sizes memory or
+statistics from a hostile file. Rotation channels are intrinsic in the listed order (``Zrotation Xrotation Yrotation`` means
 ``Rz @ Rx @ Ry``, see :mod:`pgr2m.geometry.rotations`), in degrees.
 """
 
@@ -19,9 +21,25 @@ from pgr2m.errors import InputError
 from pgr2m.geometry.rotations_np import axis_rotation_matrix
 from pgr2m.motion import Motion
 
-__all__ = ["BVHError", "BVHJoint", "BVHClip", "parse_bvh", "read_bvh"]
+__all__ = ["BVHError", "BVHJoint", "BVHClip", "BVHLimits", "LIMITS", "parse_bvh", "read_bvh"]
 
 _CHANNELS = ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation")
+
+
+@dataclass(frozen=True)
+class BVHLimits:
+    """What a BVH file may contain; anything beyond is refused with the file and line."""
+
+    max_bytes: int = 256 * 2**20  # a 256 MB text file is hours of dense mocap
+    max_depth: int = 128  # joints from the root to the deepest leaf
+    max_joints: int = 1024
+    min_frame_time: float = 1e-4  # 10 000 fps
+    max_frame_time: float = 1.0  # 1 fps
+    max_seconds: float = 3600.0  # (frames - 1) x Frame Time
+    max_abs_value: float = 1e6  # offsets and channel values (file units, degrees)
+
+
+LIMITS = BVHLimits()
 
 
 class BVHError(InputError):
@@ -152,18 +170,31 @@ class _Lines:
         raise self.error(f"unexpected end of file; expected {what}")
 
 
+def _show(text: str, limit: int = 40) -> str:
+    """A token for an error message, cut short (a hostile file can hold one huge token)."""
+    return repr(text if len(text) <= limit else text[:limit] + "…")
+
+
 def _floats(toks: list[str], n: int, lines: _Lines, what: str) -> tuple[float, ...]:
     if len(toks) != n or not all(_NUM.match(t) for t in toks):
-        raise lines.error(f"expected {n} numbers for {what}; got {' '.join(toks) or 'nothing'!r}")
-    return tuple(float(t) for t in toks)
+        raise lines.error(f"expected {n} numbers for {what}; got {_show(' '.join(toks) or 'nothing')}")
+    vals = tuple(float(t) for t in toks)
+    if not all(abs(v) <= LIMITS.max_abs_value for v in vals):
+        raise lines.error(f"{what} {' '.join(toks)} is out of range; expected finite values within "
+                          f"±{LIMITS.max_abs_value:g}")
+    return vals
 
 
-def _parse_joint(lines: _Lines, name: str, parent: int, joints: list[BVHJoint]) -> None:
+def _parse_joint(lines: _Lines, name: str, parent: int, joints: list[BVHJoint], depth: int = 1) -> None:
+    if depth > LIMITS.max_depth:
+        raise lines.error(f"the hierarchy is deeper than {LIMITS.max_depth} joints; expected a character skeleton")
+    if len(joints) >= LIMITS.max_joints:
+        raise lines.error(f"more than {LIMITS.max_joints} joints; expected a character skeleton")
     if lines.next("'{'") != ["{"]:
         raise lines.error(f"expected '{{' after joint {name!r}")
     toks = lines.next("OFFSET")
     if toks[0].upper() != "OFFSET":
-        raise lines.error(f"expected OFFSET in joint {name!r}; got {toks[0]!r}")
+        raise lines.error(f"expected OFFSET in joint {_show(name)}; got {_show(toks[0])}")
     offset = _floats(toks[1:], 3, lines, "OFFSET")
     toks = lines.next("CHANNELS")
     channels: tuple[str, ...] = ()
@@ -173,7 +204,8 @@ def _parse_joint(lines: _Lines, name: str, parent: int, joints: list[BVHJoint]) 
         norm = {c.lower(): c for c in _CHANNELS}
         bad = [c for c in toks[2:] if c.lower() not in norm]
         if bad:
-            raise lines.error(f"unknown channel {bad[0]!r} in joint {name!r}; expected {', '.join(_CHANNELS)}")
+            raise lines.error(f"unknown channel {_show(bad[0])} in joint {_show(name)}; expected "
+                              f"{', '.join(_CHANNELS)}")
         channels = tuple(norm[c.lower()] for c in toks[2:])
         if len(set(channels)) != len(channels):
             raise lines.error(f"joint {name!r} lists a channel twice")
@@ -188,18 +220,18 @@ def _parse_joint(lines: _Lines, name: str, parent: int, joints: list[BVHJoint]) 
         if head == "JOINT":
             if len(toks) < 2:
                 raise lines.error("JOINT without a name")
-            _parse_joint(lines, " ".join(toks[1:]), index, joints)
+            _parse_joint(lines, " ".join(toks[1:]), index, joints, depth + 1)
         elif head == "END":
             if lines.next("'{'") != ["{"]:
                 raise lines.error("expected '{' after End Site")
             t2 = lines.next("OFFSET")
             if t2[0].upper() != "OFFSET":
-                raise lines.error(f"expected OFFSET in End Site; got {t2[0]!r}")
+                raise lines.error(f"expected OFFSET in End Site; got {_show(t2[0])}")
             end_site = _floats(t2[1:], 3, lines, "End Site OFFSET")
             if lines.next("'}'") != ["}"]:
                 raise lines.error("expected '}' to close End Site")
         else:
-            raise lines.error(f"expected JOINT, End Site or '}}' in joint {name!r}; got {toks[0]!r}")
+            raise lines.error(f"expected JOINT, End Site or '}}' in joint {_show(name)}; got {_show(toks[0])}")
         toks = lines.next("'}'")
     if end_site is not None:
         j = joints[index]
@@ -208,10 +240,13 @@ def _parse_joint(lines: _Lines, name: str, parent: int, joints: list[BVHJoint]) 
 
 def parse_bvh(text: str, source: str = "<bvh>") -> BVHClip:
     """Parse BVH text; raises :class:`BVHError` with ``source:line`` on malformed input."""
+    if len(text) > LIMITS.max_bytes:
+        raise BVHError(f"{source}: {len(text) / 2**20:.0f} MB of text; expected a BVH of at most "
+                       f"{LIMITS.max_bytes / 2**20:.0f} MB (split longer takes)")
     lines = _Lines(text, source)
     toks = lines.next("HIERARCHY")
     if toks[0].upper() != "HIERARCHY":
-        raise lines.error(f"expected HIERARCHY at the start; got {toks[0]!r}")
+        raise lines.error(f"expected HIERARCHY at the start; got {_show(toks[0])}")
     toks = lines.next("ROOT")
     if toks[0].upper() != "ROOT" or len(toks) < 2:
         raise lines.error("expected 'ROOT <name>'")
@@ -219,7 +254,7 @@ def parse_bvh(text: str, source: str = "<bvh>") -> BVHClip:
     _parse_joint(lines, " ".join(toks[1:]), -1, joints)
     toks = lines.next("MOTION")
     if toks[0].upper() != "MOTION":
-        raise lines.error(f"expected MOTION after the hierarchy (one ROOT only); got {toks[0]!r}")
+        raise lines.error(f"expected MOTION after the hierarchy (one ROOT only); got {_show(toks[0])}")
     toks = lines.next("Frames:")
     if toks[0].lower() != "frames:" or len(toks) != 2 or not toks[1].isdigit():
         raise lines.error("expected 'Frames: <count>'")
@@ -228,8 +263,13 @@ def parse_bvh(text: str, source: str = "<bvh>") -> BVHClip:
     if len(toks) != 3 or toks[0].lower() != "frame" or toks[1].lower() != "time:" or not _NUM.match(toks[2]):
         raise lines.error("expected 'Frame Time: <seconds>'")
     frame_time = float(toks[2])
-    if not frame_time > 0:
-        raise lines.error(f"Frame Time must be positive; got {frame_time}")
+    if not LIMITS.min_frame_time <= frame_time <= LIMITS.max_frame_time:
+        raise lines.error(f"Frame Time {toks[2]} is out of range; expected {LIMITS.min_frame_time:g} to "
+                          f"{LIMITS.max_frame_time:g} seconds ({1 / LIMITS.max_frame_time:g} to "
+                          f"{1 / LIMITS.min_frame_time:g} fps)")
+    if (n_frames - 1) * frame_time > LIMITS.max_seconds:
+        raise lines.error(f"{n_frames} frames at {frame_time:g} s last {(n_frames - 1) * frame_time:.6g} s; "
+                          f"expected at most {LIMITS.max_seconds:g} s (split longer takes)")
     n_ch = sum(len(j.channels) for j in joints)
     start = lines.i
     rows = [ln for ln in lines.lines[start:] if ln.strip()]
@@ -249,26 +289,48 @@ def parse_bvh(text: str, source: str = "<bvh>") -> BVHClip:
                 raise lines.error(f"frame line has {len(parts)} values; expected {n_ch} (one per channel)", line=k)
             bad = next((p for p in parts if not _NUM.match(p)), None)
             if bad is not None:
-                raise lines.error(f"frame line has a non-number {bad!r}; expected {n_ch} numbers", line=k)
+                raise lines.error(f"frame line has a non-number {_show(bad)}; expected {n_ch} numbers", line=k)
         raise lines.error("frame data does not match the channel count")
     if len(rows) > n_frames and any(r.split() for r in rows[n_frames:]):
         raise lines.error(f"more frame lines than 'Frames: {n_frames}'", line=len(lines.lines))
     values = values.reshape(n_frames, n_ch)
-    if not np.isfinite(values).all():
-        raise lines.error("frame data contains NaN or inf")
+    finite = np.isfinite(values)
+    if not finite.all() or np.abs(values).max(initial=0.0) > LIMITS.max_abs_value:
+        bad = np.argwhere(~finite | (np.abs(np.where(finite, values, 0.0)) > LIMITS.max_abs_value))[0]
+        raise lines.error(f"frame {bad[0]} channel {bad[1] + 1} is {values[bad[0], bad[1]]:g}; expected finite "
+                          f"values within ±{LIMITS.max_abs_value:g}", line=_frame_line(lines, start, int(bad[0])))
     if n_frames == 0:
         raise lines.error("the file has no frames")
     names = [j.name for j in joints]
     if len(set(names)) != len(names):
         dup = next(n for n in names if names.count(n) > 1)
-        raise lines.error(f"joint name {dup!r} is used twice")
+        raise lines.error(f"joint name {_show(dup)} is used twice")
     return BVHClip(tuple(joints), frame_time, values, source)
+
+
+def _frame_line(lines: _Lines, start: int, frame: int) -> int:
+    """The 1-based line number of frame ``frame`` (frame lines start after line ``start``)."""
+    seen = -1
+    for k in range(start, len(lines.lines)):
+        if lines.lines[k].strip():
+            seen += 1
+            if seen == frame:
+                return k + 1
+    return len(lines.lines)
 
 
 def read_bvh(path: str | os.PathLike) -> BVHClip:
     path = Path(path)
     try:
+        size = path.stat().st_size
+        if path.is_dir():
+            raise InputError(f"{path}: is a folder; expected a .bvh file")
+        if size > LIMITS.max_bytes:
+            raise BVHError(f"{path}: the file is {size / 2**20:.0f} MB; expected a BVH of at most "
+                           f"{LIMITS.max_bytes / 2**20:.0f} MB (split longer takes)")
         text = path.read_text(encoding="utf-8", errors="replace")
     except FileNotFoundError:
         raise InputError(f"{path}: no such file") from None
+    except PermissionError:
+        raise InputError(f"{path}: permission denied; expected a readable .bvh file") from None
     return parse_bvh(text, source=str(path))

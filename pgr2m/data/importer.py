@@ -14,12 +14,20 @@ feature process. The result has the form of HumanML3D::
                                   the normalisation PGR²M's models train with (reference §1.7)
     OUT/import.json               what was imported, failures, timing
 
-A malformed file is reported with its file and line, nothing is written for it, and the import goes on. Every
-output file is written atomically.
+A malformed file (or an unreadable one, or a truncated archive) is reported with its file and line, nothing is
+written for it, and the import goes on, whatever went wrong with that file. Clip ids are unique: a file stem
+shared by several sources takes its folders as a prefix (``a_walk``, ``b_walk``), and with ``mirror`` a real clip
+whose id is a mirror's (``Mwalk`` beside ``walk``) is renamed (``Mwalk_bvh``), so no file is overwritten. Every
+output file is written atomically; the finished-dataset files (splits, statistics, ``import.json`` last) are
+removed when an import starts and written only when it succeeds, so a failed or killed import leaves nothing that
+looks finished. Clips are bounded in length by the BVH reader (:data:`pgr2m.data.bvh.LIMITS`) and must be
+physically plausible after retargeting (joints within :data:`MAX_REACH_M` of the pelvis, the pelvis slower than
+:data:`MAX_SPEED_MPS`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import io
 import json
@@ -35,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pgr2m.data.bvh import parse_bvh
+from pgr2m.data.bvh import LIMITS, parse_bvh
 from pgr2m.data.captions import (
     Caption,
     bandai_namco_captions,
@@ -54,6 +62,10 @@ __all__ = ["ImportReport", "import_bvh", "split_ids", "dataset_statistics", "mir
 log = logging.getLogger(__name__)
 
 TARGET_FPS = 20.0
+MAX_REACH_M = 10.0  # no joint further than this from the pelvis
+MAX_SPEED_MPS = 100.0  # pelvis speed between frames at 20 fps
+_FINISHED = ("import.json", "train.txt", "val.txt", "test.txt", "all.txt", "Mean.npy", "Std.npy",
+             "meta/mean.npy", "meta/std.npy")
 _BN_NAME = re.compile(r"^dataset-(\d)_(?P<content>[a-z-]+)_(?P<style>[a-z-]+)_(?P<take>\d+)$")
 _BN_DATASET1_CONTENTS = ("walk", "run", "dash", "walk-back", "walk-left", "walk-right", "bow", "bye", "guide",
                          "byebye", "respond", "call", "punch", "kick", "slash", "dance-long", "dance-short")
@@ -77,14 +89,25 @@ class ImportReport:
 
 @dataclass(frozen=True)
 class _Item:
-    name: str  # clip id (file stem)
+    name: str  # file stem (captions are made from it)
     source: str  # display path
     text: str  # BVH text
     sidecar: str | None  # .json labels or .txt captions, if found next to it
+    parts: tuple[str, ...] = ()  # folders from the source root down to the file (ids of same-named files)
+    clip_id: str = ""  # the unique id its files are written under (set by _assign_ids)
 
 
 # ---------------------------------------------------------------------------------------------- sources
-def _iter_sources(sources: Iterable[str | os.PathLike]) -> Iterator[_Item]:
+def _error_line(source: str, exc: BaseException) -> str:
+    """One line for a file that failed: PGR2MError messages already name the file (and line)."""
+    msg = " ".join(str(exc).split())[:300]
+    if isinstance(exc, PGR2MError):
+        return msg if source in msg else f"{source}: {msg}"
+    return f"{source}: cannot be imported ({type(exc).__name__}: {msg or 'no message'})"
+
+
+def _iter_sources(sources: Iterable[str | os.PathLike], failures: list[tuple[str, str]]) -> Iterator[_Item]:
+    """Every BVH item of ``sources``; a file or archive that cannot be read is added to ``failures``."""
     for src in sources:
         p = Path(src)
         if not p.exists():
@@ -92,45 +115,119 @@ def _iter_sources(sources: Iterable[str | os.PathLike]) -> Iterator[_Item]:
         if p.is_dir():
             for f in sorted(p.rglob("*")):
                 if f.suffix.lower() == ".bvh" and f.is_file():
-                    yield _read_item(f)
+                    item = _read_item(f, failures, f.relative_to(p).parent.parts)
+                    if item is not None:
+                        yield item
         elif p.suffix.lower() == ".bvh":
-            yield _read_item(p)
+            item = _read_item(p, failures, ())
+            if item is not None:
+                yield item
         elif tarfile.is_tarfile(p):
-            yield from _iter_tar(p)
+            yield from _iter_tar(p, failures)
         else:
             raise InputError(f"{p}: not a .bvh file, a folder or a tar archive")
 
 
-def _read_item(f: Path) -> _Item:
-    side = None
-    for ext in (".json", ".txt"):
-        s = f.with_suffix(ext)
-        if s.exists():
-            side = s.read_text(encoding="utf-8", errors="replace")
-            break
-    return _Item(f.stem, str(f), f.read_text(encoding="utf-8", errors="replace"), side)
+def _read_item(f: Path, failures: list[tuple[str, str]], parts: tuple[str, ...]) -> _Item | None:
+    try:
+        if f.stat().st_size > LIMITS.max_bytes:
+            raise InputError(f"{f}: the file is {f.stat().st_size / 2**20:.0f} MB; expected a BVH of at most "
+                             f"{LIMITS.max_bytes / 2**20:.0f} MB")
+        side = None
+        for ext in (".json", ".txt"):
+            s = f.with_suffix(ext)
+            if s.is_file():
+                side = s.read_text(encoding="utf-8", errors="replace")
+                break
+        return _Item(f.stem, str(f), f.read_text(encoding="utf-8", errors="replace"), side, parts)
+    except Exception as exc:  # noqa: BLE001 - one unreadable file is reported and skipped
+        failures.append((str(f), _error_line(str(f), exc)))
+        log.warning("skipped %s", failures[-1][1])
+        return None
 
 
-def _iter_tar(path: Path) -> Iterator[_Item]:
-    """One sequential pass (compressed archives cannot seek cheaply), then BVH items in name order."""
+def _iter_tar(path: Path, failures: list[tuple[str, str]]) -> Iterator[_Item]:
+    """One sequential pass (compressed archives cannot seek cheaply), then BVH items in name order. A truncated
+    or corrupt archive is reported; the members read whole before the damage are kept."""
     bvh: dict[str, tuple[str, str]] = {}
     side: dict[str, str] = {}
-    with tarfile.open(path, mode="r:*") as tar:
-        for m in tar:
-            if not m.isfile():
-                continue
-            stem, ext = os.path.splitext(m.name)
-            ext = ext.lower()
-            if ext not in (".bvh", ".json", ".txt"):
-                continue
-            text = tar.extractfile(m).read().decode("utf-8", errors="replace")
-            if ext == ".bvh":
-                bvh[stem] = (m.name, text)
-            else:
-                side.setdefault(stem, text)
+    try:
+        with tarfile.open(path, mode="r:*") as tar:
+            for m in tar:
+                if not m.isfile():
+                    continue
+                stem, ext = os.path.splitext(m.name)
+                ext = ext.lower()
+                if ext not in (".bvh", ".json", ".txt"):
+                    continue
+                if m.size > LIMITS.max_bytes:
+                    failures.append((f"{path}:{m.name}", f"{path}:{m.name}: {m.size / 2**20:.0f} MB; expected a "
+                                     f"BVH of at most {LIMITS.max_bytes / 2**20:.0f} MB"))
+                    continue
+                text = tar.extractfile(m).read().decode("utf-8", errors="replace")
+                if ext == ".bvh":
+                    bvh[stem] = (m.name, text)
+                else:
+                    side.setdefault(stem, text)
+    except Exception as exc:  # noqa: BLE001 - EOFError, tarfile.ReadError, lzma/zlib errors: a damaged archive
+        failures.append((str(path), f"{path}: damaged archive after {len(bvh)} BVH files "
+                         f"({type(exc).__name__}: {' '.join(str(exc).split())[:200]}); the rest of it is skipped"))
+        log.warning("skipped %s", failures[-1][1])
     for stem in sorted(bvh):
         name, text = bvh[stem]
-        yield _Item(os.path.basename(stem), f"{path}:{name}", text, side.get(stem))
+        yield _Item(os.path.basename(stem), f"{path}:{name}", text, side.get(stem),
+                    tuple(Path(stem).parent.parts))
+
+
+_ID_CHARS = re.compile(r"[^A-Za-z0-9._-]+")
+
+
+def _assign_ids(items: list[_Item], mirror: bool) -> list[_Item]:
+    """Unique clip ids, deterministic: the stem; stems shared by several files take folder prefixes until they
+    differ (then a number); with ``mirror``, a real id equal to ``"M" + another id`` gets a ``_bvh`` suffix."""
+    seen_sources: set[str] = set()
+    unique = []
+    for it in items:  # the same file named twice is imported once
+        if it.source not in seen_sources:
+            seen_sources.add(it.source)
+            unique.append(it)
+    ids = [_ID_CHARS.sub("_", it.name) or "clip" for it in unique]
+    depth = [0] * len(unique)
+    while True:
+        groups: dict[str, list[int]] = {}
+        for i, cid in enumerate(ids):
+            groups.setdefault(cid, []).append(i)
+        clashes = [g for g in groups.values() if len(g) > 1]
+        if not clashes:
+            break
+        grew = False
+        for g in clashes:
+            for i in g:
+                parts = unique[i].parts
+                if depth[i] < len(parts):
+                    depth[i] += 1
+                    prefix = "_".join(_ID_CHARS.sub("_", p) for p in parts[len(parts) - depth[i]:])
+                    ids[i] = f"{prefix}_{_ID_CHARS.sub('_', unique[i].name)}"
+                    grew = True
+        if not grew:  # same relative path in two sources: number them in source order
+            for g in clashes:
+                for n, i in enumerate(g[1:], start=2):
+                    ids[i] = f"{ids[i]}_{n}"
+    if mirror:
+        taken = set(ids)
+        changed = True
+        while changed:
+            changed = False
+            for i, cid in enumerate(ids):
+                if cid.startswith("M") and cid[1:] in taken:
+                    new = f"{cid}_bvh"
+                    while new in taken or new[1:] in taken:
+                        new += "_bvh"
+                    taken.discard(cid)
+                    taken.add(new)
+                    ids[i] = new
+                    changed = True
+    return [dataclasses.replace(it, clip_id=cid) for it, cid in zip(unique, ids, strict=True)]
 
 
 # ---------------------------------------------------------------------------------------------- captions
@@ -178,15 +275,34 @@ def _process(item: _Item, profile: RetargetProfile, mirror: bool) -> list[tuple[
     pos = resample(pos, clip.fps, TARGET_FPS)
     if pos.shape[0] < 2:
         raise InputError(f"{item.source}: too short ({clip.num_frames} frames at {clip.fps:.3g} fps)")
+    _check_plausible(pos, item.source)
     captions = _captions_for(item, profile)
     out = []
-    variants = [(item.name, pos, captions)]
+    cid = item.clip_id or item.name
+    variants = [(cid, pos, captions)]
     if mirror:
-        variants.append(("M" + item.name, mirror_joints(pos), [mirror_caption(c) for c in captions]))
+        variants.append(("M" + cid, mirror_joints(pos), [mirror_caption(c) for c in captions]))
     for name, joints, caps in variants:
         feats = joints_to_features(joints)
         out.append((name, feats, features_to_joints(feats), caps))
     return out
+
+
+def _check_plausible(pos: np.ndarray, source: str) -> None:
+    """Refuse a clip no body makes: (T, 22, 3) metres at 20 fps."""
+    if not np.isfinite(pos).all():
+        raise InputError(f"{source}: the retargeted joints are not finite; expected finite positions")
+    reach = np.linalg.norm(pos - pos[:, :1], axis=-1).max(axis=1)  # (T,)
+    if reach.max() > MAX_REACH_M:
+        f = int(reach.argmax())
+        raise InputError(f"{source}: at frame {f} (20 fps) a joint is {reach[f]:.3g} m from the pelvis; expected a "
+                         f"body within {MAX_REACH_M:g} m (wrong units or a corrupt value?)")
+    if pos.shape[0] > 1:
+        speed = np.linalg.norm(np.diff(pos[:, 0], axis=0), axis=-1) * TARGET_FPS
+        if speed.max() > MAX_SPEED_MPS:
+            f = int(speed.argmax())
+            raise InputError(f"{source}: the pelvis moves at {speed[f]:.3g} m/s at frame {f} (20 fps); expected at "
+                             f"most {MAX_SPEED_MPS:g} m/s (wrong units or a corrupt value?)")
 
 
 def _worker_init() -> None:
@@ -198,9 +314,9 @@ def _worker_init() -> None:
 def _process_safe(args):
     item, profile, mirror = args
     try:
-        return item.name, item.source, _process(item, profile, mirror), None
-    except PGR2MError as exc:
-        return item.name, item.source, None, str(exc)
+        return item.clip_id or item.name, item.source, _process(item, profile, mirror), None
+    except Exception as exc:  # noqa: BLE001 - RecursionError, IndexError, MemoryError …: skip the file, say why
+        return item.clip_id or item.name, item.source, None, _error_line(item.source, exc)
 
 
 # ---------------------------------------------------------------------------------------------- splits and stats
@@ -250,12 +366,19 @@ def import_bvh(sources: Iterable[str | os.PathLike], out: str | os.PathLike, pro
     sources = [str(s) for s in sources]
     prof = profile if isinstance(profile, RetargetProfile) else load_profile(profile)
     out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out}: is a file; expected a folder for the dataset")
+    read_failures: list[tuple[str, str]] = []
+    items = _assign_ids(list(_iter_sources(sources, read_failures)), mirror)
+    if not items:
+        first = f"; first failure: {read_failures[0][1]}" if read_failures else ""
+        raise InputError(f"no .bvh files could be read from the given sources{first}")
     for sub in ("new_joint_vecs", "new_joints", "texts", "meta"):
         (out / sub).mkdir(parents=True, exist_ok=True)
-    items = list(_iter_sources(sources))
-    if not items:
-        raise InputError("no .bvh files found in the given sources")
-    report = ImportReport(source_files=len(items))
+    for name in _FINISHED:  # a stale finished marker must not outlive a failed import
+        (out / name).unlink(missing_ok=True)
+    report = ImportReport(source_files=len(items) + len(read_failures))
+    report.failures.extend(read_failures)
     jobs = [(it, prof, mirror) for it in items]
     if workers > 1:
         pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init)

@@ -26,7 +26,8 @@ from pgr2m.errors import InputError
 from pgr2m.geometry.skeleton import T2M
 from pgr2m.motion import resample_positions as resample
 
-__all__ = ["JointSource", "RetargetProfile", "PROFILES", "load_profile", "retarget_positions", "resample"]
+__all__ = ["JointSource", "RetargetProfile", "PROFILES", "load_profile", "profile_matches", "retarget_positions",
+           "resample"]
 
 
 @dataclass(frozen=True)
@@ -96,6 +97,8 @@ def _profile(name: str, center: dict[str, Any], sided: dict[str, str], left: str
 
 
 PROFILES: dict[str, RetargetProfile] = {
+    # HumanML3D's own joint names (pgr2m's exports with SMPL naming, or T2M joints in another order)
+    "t2m": RetargetProfile("t2m", {n: JointSource(n) for n in T2M.joint_names}),
     # Bandai Namco Research Motion datasets 1 and 2: no upper-chest joint, so spine2 is derived halfway
     # between Spine and Chest (README of the data); centimetres, Y up.
     "bandai-namco": _profile(
@@ -159,6 +162,13 @@ def load_profile(spec: str | os.PathLike) -> RetargetProfile:
             raise InputError(f"retarget profile {path}: invalid JSON ({exc})") from exc
         return RetargetProfile.from_dict(data, name=path.stem)
     raise InputError(f"unknown retarget profile {str(spec)!r}; built-in: {', '.join(PROFILES)}, or a .json file")
+
+
+def profile_matches(profile: RetargetProfile, joint_names: tuple[str, ...] | list[str]) -> bool:
+    """Whether every source joint ``profile`` needs is among ``joint_names``."""
+    names = list(joint_names)
+    return all(_find(names, src.a) is not None and (src.b is None or _find(names, src.b) is not None)
+               for src in profile.joints.values())
 
 
 def _find(names: list[str], wanted: str) -> int | None:

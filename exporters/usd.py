@@ -161,4 +161,24 @@ def save_stage(stage, path: str | os.PathLike, usdz: bool = False) -> Path:
             raise OSError(f"USD could not write {inner}")
         if not UsdUtils.CreateNewUsdzPackage(Sdf.AssetPath(str(inner)), str(path)):
             raise OSError(f"USD could not package {path}")
+    _zero_zip_times(path)
     return path
+
+
+def _zero_zip_times(path: Path) -> None:
+    """Set every entry's DOS time stamp in the .usdz (a zip) to 1980-01-01 00:00 in place, so the same stage gives
+    the same bytes; offsets and the 64-byte alignment are untouched."""
+    import struct
+    import zipfile
+
+    data = bytearray(path.read_bytes())
+    with zipfile.ZipFile(path) as z:
+        locals_, start = [i.header_offset for i in z.infolist()], z.start_dir
+    for off in locals_:  # local header: signature, version, flags, method, time (+10), date (+12)
+        struct.pack_into("<HH", data, off + 10, 0, 0x21)
+    off = start
+    while data[off:off + 4] == b"PK\x01\x02":  # central directory: time (+12), date (+14)
+        struct.pack_into("<HH", data, off + 12, 0, 0x21)
+        n, m, k = struct.unpack_from("<HHH", data, off + 28)
+        off += 46 + n + m + k
+    path.write_bytes(bytes(data))

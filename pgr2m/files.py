@@ -1,7 +1,9 @@
 """Atomic output files: everything pgr2m writes appears whole or not at all.
 
 Writers build the bytes (or write to a temporary sibling) and rename into place, so an interrupted run never
-leaves a half-written file under the final name.
+leaves a half-written file under the final name. Temporary siblings are named ``.<name>.pgr2m-<pid>-<random><suffix>``;
+a process killed with ``kill -9`` cannot remove its own, so the next write into the same folder removes every
+such file whose process is gone (:func:`remove_orphans`).
 """
 
 from __future__ import annotations
@@ -9,11 +11,55 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
+import re
+import socket
 import tempfile
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["atomic_path", "write_bytes_atomic", "write_text_atomic", "sha256_file", "sha256_bytes"]
+__all__ = ["atomic_path", "write_bytes_atomic", "write_text_atomic", "sha256_file", "sha256_bytes",
+           "remove_orphans", "TEMP_MARK"]
+
+TEMP_MARK = ".pgr2m-"  # in every temporary name: ".<name>.pgr2m-<host>-<pid>-<random><suffix>"
+_HOST = re.sub(r"[^A-Za-z0-9]+", "", socket.gethostname())[:32] or "host"
+_ORPHAN = re.compile(r"^\..*\.pgr2m-(?P<host>[A-Za-z0-9]*)-(?P<pid>\d+)-")
+_ORPHAN_AGE_S = 5.0  # a dead writer's file, if older than this (another host's: an hour)
+_cleaned: set[str] = set()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_orphans(folder: str | os.PathLike) -> list[Path]:
+    """Remove the temporary files of pgr2m writes into ``folder`` whose process no longer runs; the removed."""
+    removed = []
+    now = time.time()
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return removed
+    for e in entries:
+        m = _ORPHAN.match(e.name)
+        if m is None:
+            continue
+        try:
+            age = now - e.stat(follow_symlinks=False).st_mtime
+            same_host = m["host"] == _HOST
+            if (same_host and age > _ORPHAN_AGE_S and not _alive(int(m["pid"]))) or (
+                    not same_host and age > 3600.0):
+                os.unlink(e.path)
+                removed.append(Path(e.path))
+        except OSError:
+            continue
+    return removed
 
 
 @contextlib.contextmanager
@@ -24,8 +70,12 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix if suffix is not None else path.suffix,
-                               dir=path.parent)
+    key = str(path.parent.resolve())
+    if key not in _cleaned:  # once per folder and process: earlier killed runs' leftovers
+        _cleaned.add(key)
+        remove_orphans(path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name[:100]}{TEMP_MARK}{_HOST}-{os.getpid()}-",
+                               suffix=suffix if suffix is not None else path.suffix, dir=path.parent)
     os.close(fd)
     tmp_path = Path(tmp)
     try:

@@ -33,7 +33,11 @@ def _prompts(args: argparse.Namespace) -> list[str]:
         path = Path(args.prompts)
         if not path.is_file():
             raise InputError(f"{path}: prompt file not found (expected a text file, one prompt per line)")
-        texts += [ln.strip() for ln in path.read_text(encoding="utf-8").splitlines()
+        try:
+            raw = path.read_text(encoding="utf-8")
+        except UnicodeDecodeError as exc:
+            raise InputError(f"{path}: not UTF-8 text (byte {exc.start}); expected a UTF-8 prompt file") from None
+        texts += [ln.strip() for ln in raw.splitlines()
                   if ln.strip() and not ln.lstrip().startswith("#")]
     if not texts:
         raise InputError("no prompt: give TEXT arguments or --prompts FILE")
@@ -66,19 +70,22 @@ def run(args: argparse.Namespace) -> int:
     model = TextToMotionModel.load(resolve_model_arg(args.model))
     log = RunLog.open(args.out, {k: getattr(args, k) for k in _LOGGED}, overwrite=args.overwrite)
     out, records = log.folder, log.run["motions"]
-    bar = tqdm(total=len(texts) * args.n, desc="generate", unit="motion", disable=args.quiet or len(texts) < 2)
+    bar = tqdm(total=len(texts) * args.n, desc="generate", unit="motion", disable=args.quiet or len(texts) * args.n < 2)
+    chunk = 32  # motions in flight: each chunk is written before the next is made (seeds are per motion)
     for i, text in enumerate(texts):
-        motions = (_shots(args, model, text) if args.timeline else
-                   generate(text, model, backend=args.backend, seconds=args.seconds, seed=args.seed, n=args.n,
-                            greedy=args.greedy, temperature=args.temperature, guidance=args.guidance,
-                            threads=args.threads, cleanup=None if args.no_cleanup else CleanupConfig()))
-        for m in motions:
-            name = f"{log.first_index + i:03d}_{_slug(text)}_s{m.metadata['seed']}.npz"
-            m.save(log.claim(name))
-            records.append({"file": name, "frames": int(m.positions.shape[0]), "fps": m.fps,
-                            **{k: m.metadata[k] for k in ("text", "seed", "backend", "model_hash", "tokens")},
-                            **{k: m.metadata[k] for k in ("vocabulary", "timeline") if k in m.metadata}})
-            bar.update(1)
+        for k0 in ([0] if args.timeline else range(0, args.n, chunk)):
+            motions = (_shots(args, model, text) if args.timeline else
+                       generate(text, model, backend=args.backend, seconds=args.seconds, seed=args.seed + k0,
+                                n=min(chunk, args.n - k0), greedy=args.greedy, temperature=args.temperature,
+                                guidance=args.guidance, threads=args.threads,
+                                cleanup=None if args.no_cleanup else CleanupConfig()))
+            for m in motions:
+                name = f"{log.first_index + i:03d}_{_slug(text)}_s{m.metadata['seed']}.npz"
+                m.save(log.claim(name))
+                records.append({"file": name, "frames": int(m.positions.shape[0]), "fps": m.fps,
+                                **{k: m.metadata[k] for k in ("text", "seed", "backend", "model_hash", "tokens")},
+                                **{k: m.metadata[k] for k in ("vocabulary", "timeline") if k in m.metadata}})
+                bar.update(1)
     bar.close()
     log.save()
     if log.replaced:

@@ -1,6 +1,8 @@
 """Reading and validating a recipe: :func:`load_recipe` parses the TOML, checks every table against the key tables
 of :mod:`.schema` (unknown keys, wrong types, bad values), resolves motion files and models relative to the recipe,
-checks procedural arguments and edit specs, and either returns a :class:`~.schema.Recipe` of resolved jobs or raises
+checks procedural arguments (types, ranges, and that the clip can be made) and edit specs, reads every motion file
+and validates each job's render settings exactly as ``recipe run`` will (so ``recipe check`` passing means the run
+will not fail on its inputs), and either returns a :class:`~.schema.Recipe` of resolved jobs or raises
 one :class:`~.schema.RecipeError` listing every problem (nothing is run).
 """
 
@@ -21,6 +23,8 @@ from pgr2m.recipe.schema import (
     BACKEND_LABELS,
     EDIT_KEYS,
     JOB_KEYS,
+    MAX_FPS,
+    MAX_SECONDS,
     MOVIE_KINDS,
     OUTPUT_KINDS,
     RECIPE_KEYS,
@@ -89,10 +93,41 @@ def _check_procedural(name: str, args: dict, where: str, problems: list[str]) ->
             f"{where}: procedural = {name!r} is unknown; expected one of {', '.join(PROCEDURAL_CLIPS)}"
         )
         return
+    sig = inspect.signature(PROCEDURAL_CLIPS[name])
     try:
-        inspect.signature(PROCEDURAL_CLIPS[name]).bind(**args)
+        sig.bind(**args)
     except TypeError as exc:
         problems.append(f"{where}: args {args!r} do not fit procedural {name!r} ({exc})")
+        return
+    for k, v in args.items():  # the type of each default says what a value must be
+        default = sig.parameters[k].default
+        if isinstance(default, int | float) and not isinstance(default, bool):
+            if isinstance(v, bool) or not isinstance(v, int | float):
+                problems.append(f"{where}: args.{k} = {v!r} has the wrong type; expected a number")
+                return
+            hi = MAX_SECONDS if k == "seconds" else (MAX_FPS if k == "fps" else 1e4)
+            lo_ok = v > 0 if k in ("seconds", "fps") else v >= -1e4
+            if not (lo_ok and v <= hi):
+                low = "> 0" if k in ("seconds", "fps") else ">= -10000"
+                problems.append(f"{where}: args.{k} = {v!r}: expected a finite number {low} and <= {hi:g}")
+                return
+        elif isinstance(default, str) and not isinstance(v, str):
+            problems.append(f"{where}: args.{k} = {v!r} has the wrong type; expected a string")
+            return
+    try:  # cheap at these sizes: the run makes exactly this clip
+        PROCEDURAL_CLIPS[name](**args)
+    except (InputError, ValueError, TypeError) as exc:
+        problems.append(f"{where}: procedural {name!r} with args {args!r}: {exc}")
+
+
+def _check_motion_file(path: Path, where: str, problems: list[str], t2m: bool = False) -> None:
+    """Read the motion file as the run will, so a bad one fails the check, not the run."""
+    from pgr2m.data.motion_io import load_motion
+
+    try:
+        load_motion(path, t2m=t2m)
+    except InputError as exc:
+        problems.append(f"{where}: motion {exc}")
 
 
 def _track(
@@ -128,6 +163,8 @@ def _track(
         path = (base / value).resolve()
         if not path.is_file():
             problems.append(f"{where}: motion file {value!r} not found ({path})")
+        else:
+            _check_motion_file(path, where, problems, t2m="edit" in job)
         value = str(path)
         label = label or Path(value).stem
     elif src == "procedural":
@@ -159,16 +196,23 @@ def _track(
         value,
         model=model,
         backend=opt("backend", "pgr2m"),
-        seed=int(opt("seed", 0)),
-        seconds=None if opt("seconds") is None else float(opt("seconds")),
-        highlight=tuple(opt("highlight", ())),
+        seed=_number(opt("seed", 0), int, 0),
+        seconds=_number(opt("seconds"), float, None),
+        highlight=tuple(opt("highlight", ())) if isinstance(opt("highlight", ()), list | tuple) else (),
         color=_tuple(raw.get("color")),
         cleanup=bool(opt("cleanup", True)),
     )
 
 
+def _number(v: Any, kind: type, fallback: Any) -> Any:
+    """``kind(v)`` for a number; ``fallback`` for anything else (its type problem is already reported)."""
+    return kind(v) if isinstance(v, int | float) and not isinstance(v, bool) else fallback
+
+
 def _tuple(v: Any) -> tuple | None:
-    return None if v is None else tuple(float(x) for x in v)
+    if not isinstance(v, list | tuple) or not all(isinstance(x, int | float) for x in v):
+        return None  # the type problem is already reported
+    return tuple(float(x) for x in v)
 
 
 def _check_edit(
@@ -204,13 +248,27 @@ def _check_edit(
     return out
 
 
+def _check_render(job: Job, where: str, problems: list[str]) -> None:
+    """The render settings the run will use, validated the way the renderer does."""
+    from pgr2m.recipe.runner import _render_config
+
+    try:
+        _render_config(job).validate()
+    except (InputError, ValueError, TypeError) as exc:
+        problems.append(f"{where}: {exc}")
+
+
 def load_recipe(path: str | os.PathLike) -> Recipe:
     """Read and validate a recipe; raises :class:`RecipeError` listing every problem."""
     path = Path(path)
+    if path.is_dir():
+        raise InputError(f"{path}: is a folder; expected a recipe .toml file")
     try:
         data_bytes = path.read_bytes()
     except FileNotFoundError:
         raise InputError(f"{path}: no such recipe file") from None
+    except PermissionError:
+        raise InputError(f"{path}: permission denied; expected a readable recipe .toml file") from None
     try:
         data = tomllib.loads(data_bytes.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
@@ -309,7 +367,8 @@ def load_recipe(path: str | os.PathLike) -> Recipe:
                     "use 10, 20, 25 or 50 fps"
                 )
         caption = raw.get("caption", ())
-        caption = (caption,) if isinstance(caption, str) else tuple(str(c) for c in caption)
+        caption = (caption,) if isinstance(caption, str) else (
+            tuple(str(c) for c in caption) if isinstance(caption, list) else ())
         span = raw.get("span")
         span_t = (
             tuple(int(x) for x in span.split(":")) if isinstance(span, str) and _span(span) is None else None
@@ -320,7 +379,9 @@ def load_recipe(path: str | os.PathLike) -> Recipe:
             tracks = [
                 TrackSpec(**{**t.__dict__, "label": lab}) for t, lab in zip(tracks, labels, strict=True)
             ]
-        jobs.append(Job(name, tuple(tracks), options, caption, span_t, edit))  # type: ignore[arg-type]
+        job = Job(name, tuple(tracks), options, caption, span_t, edit)  # type: ignore[arg-type]
+        _check_render(job, where, problems)
+        jobs.append(job)
     if problems:
         raise RecipeError(path, problems)
     return Recipe(

@@ -180,8 +180,10 @@ def _tracks(job: Job) -> tuple[list, tuple[int, int] | None, dict]:
 
     spec = job.tracks[0]
     e = job.edit
+    from pgr2m.data.motion_io import to_t2m
+
     res = edit(
-        motions[0],
+        to_t2m(motions[0], spec.value),
         _model(e["model"]),
         frames=parse_span(e["frames"]),
         changes=e.get("changes", ()),

@@ -27,12 +27,12 @@ _SPAN = re.compile(r"^(\d+):(\d+)$")
 
 
 class RecipeError(InputError):
-    """Everything wrong with a recipe, one problem per line."""
+    """Everything wrong with a recipe, on one line (``problems`` has them one by one)."""
 
     def __init__(self, path: Path, problems: Sequence[str]) -> None:
         self.problems = list(problems)
-        lines = "\n".join(f"  - {p}" for p in self.problems)
-        super().__init__(f"{path}: {len(self.problems)} problem(s), nothing was run:\n{lines}")
+        listed = "; ".join(" ".join(str(p).split()) for p in self.problems)
+        super().__init__(f"{path}: {len(self.problems)} problem(s), nothing was run: {listed}")
 
 
 # ------------------------------------------------------------------------------------------- schema
@@ -65,6 +65,19 @@ def _positive(v: Any) -> str | None:
     return None if v > 0 and not isinstance(v, bool) else "expected a positive number"
 
 
+def _within(lo: float, hi: float) -> Callable[[Any], str | None]:
+    """lo < v ≤ hi, finite (the ranges the renderer and the generator accept)."""
+
+    def check(v: Any) -> str | None:
+        return None if lo < v <= hi else f"expected a number > {lo:g} and <= {hi:g}"
+
+    return check
+
+
+MAX_SECONDS = 600.0  # a generated or procedural track
+MAX_FPS = 240.0  # the renderer's limit
+MAX_POSES = 64
+
 def _size(v: str) -> str | None:
     m = _SIZE.match(v)
     if not m:
@@ -90,14 +103,14 @@ _SHARED: dict[str, Key] = {
     "camera": Key((str,), "auto | fixed | follow | orbit | front | side | three-quarter | top",
                   _choices("auto", "fixed", "follow", "orbit", "front", "side", "three-quarter", "top")),
     "size": Key((str,), "WIDTHxHEIGHT", _size),
-    "fps": Key(_NUM, "output frame rate", _positive),
+    "fps": Key(_NUM, "output frame rate", _within(0.0, MAX_FPS)),
     "shadows": Key((bool,), "soft shadows on the floor"),
     "trail": Key((bool,), "the root's path on the floor"),
     "captions": Key((bool,), "captions and clock"),
     "outputs": Key((list,), "what to write", _list_of(str, OUTPUT_KINDS)),
-    "poses": Key((int,), "key poses per filmstrip row", _positive),
-    "seconds": Key(_NUM, "length of generated / procedural motions", _positive),
-    "seed": Key((int,), "generation seed"),
+    "poses": Key((int,), "key poses per filmstrip row", _within(0, MAX_POSES)),
+    "seconds": Key(_NUM, "length of generated / procedural motions", _within(0.0, MAX_SECONDS)),
+    "seed": Key((int,), "generation seed", lambda v: None if 0 <= v < 2**63 else "expected 0 <= seed < 2**63"),
     "model": Key((str,), "'default' or a training run"),
     "backend": Key((str,), "pgr2m | como", _choices("pgr2m", "como")),
     "highlight": Key((list,), "joints or body parts to tint", _list_of(str)),
@@ -109,7 +122,7 @@ JOB_KEYS: dict[str, Key] = {
         "the job's name and output folder",
         lambda v: None if _NAME.match(v) else "expected letters, digits, - and _ (≤ 64)",
     ),
-    "caption": Key((str, list), "caption line(s)"),
+    "caption": Key((str, list), "caption line(s)", lambda v: None if isinstance(v, str) else _list_of(str)(v)),
     "span": Key((str,), "frames a:b marked on the timeline", _span),
     "labels": Key((list,), "one label per track", _list_of(str)),
     "prompt": Key((str,), "shorthand: the one prompt of every track"),

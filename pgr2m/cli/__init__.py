@@ -15,6 +15,7 @@ import importlib
 import logging
 import os
 import pkgutil
+import re
 import sys
 import traceback
 from collections.abc import Callable, Sequence
@@ -95,7 +96,7 @@ def _build() -> CLI:
 
 def _one_line(text: str) -> str:
     """A message as one line (multi-line messages are joined with '; ')."""
-    parts = [p.strip().lstrip("- ").strip() for p in str(text).splitlines()]
+    parts = [re.sub(r"^-\s+", "", p.strip()) for p in str(text).splitlines()]  # "  - item" bullets
     return "; ".join(p for p in parts if p) or "(no message)"
 
 

@@ -53,7 +53,6 @@ VALUE_RANGES: dict[str, Range] = {
     "steps": Range(1, 100_000_000),
     "batch_size": Range(1, 1_000_000),
     "lr": Range(0.0, 10.0, lo_open=True),
-    "cond_drop": Range(0.0, 1.0),
     "eval_every": Range(1, 100_000_000),
     "max_batches": Range(1, 100_000_000),
     "max_clips": Range(1, 100_000_000),

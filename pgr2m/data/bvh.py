@@ -154,7 +154,7 @@ _NUM = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
 
 class _Lines:
     def __init__(self, text: str, source: str) -> None:
-        self.lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
+        self.lines = text.lstrip("\ufeff").replace("\r\n", "\n").replace("\r", "\n").split("\n")
         self.i = 0
         self.source = source
 
@@ -245,16 +245,16 @@ def parse_bvh(text: str, source: str = "<bvh>") -> BVHClip:
                        f"{LIMITS.max_bytes / 2**20:.0f} MB (split longer takes)")
     lines = _Lines(text, source)
     toks = lines.next("HIERARCHY")
-    if toks[0].upper() != "HIERARCHY":
-        raise lines.error(f"expected HIERARCHY at the start; got {_show(toks[0])}")
+    if toks[0].upper() != "HIERARCHY" or len(toks) != 1:
+        raise lines.error(f"expected HIERARCHY at the start; got {_show(' '.join(toks))}")
     toks = lines.next("ROOT")
     if toks[0].upper() != "ROOT" or len(toks) < 2:
         raise lines.error("expected 'ROOT <name>'")
     joints: list[BVHJoint] = []
     _parse_joint(lines, " ".join(toks[1:]), -1, joints)
     toks = lines.next("MOTION")
-    if toks[0].upper() != "MOTION":
-        raise lines.error(f"expected MOTION after the hierarchy (one ROOT only); got {_show(toks[0])}")
+    if toks[0].upper() != "MOTION" or len(toks) != 1:
+        raise lines.error(f"expected MOTION after the hierarchy (one ROOT only); got {_show(' '.join(toks))}")
     toks = lines.next("Frames:")
     if toks[0].lower() != "frames:" or len(toks) != 2 or not toks[1].isdigit():
         raise lines.error("expected 'Frames: <count>'")

@@ -89,8 +89,13 @@ def load_motion(path: str | os.PathLike, fps: float | None = None, mean: np.ndar
         raise InputError(f"{path}: is a folder; expected a motion file ({', '.join(MOTION_SUFFIXES)})")
     if fps is not None and not (np.isfinite(fps) and MIN_FPS <= fps <= MAX_FPS):
         raise InputError(f"fps {fps!r}: expected {MIN_FPS:g} to {MAX_FPS:g}")
-    motion = check_motion(_read(path, fps, mean, std), path)
-    return to_t2m(motion, path) if t2m else motion
+    try:
+        motion = check_motion(_read(path, fps, mean, std), path)
+        return to_t2m(motion, path) if t2m else motion
+    except InputError as exc:  # every message names the file
+        if str(path) in str(exc):
+            raise
+        raise type(exc)(f"{path}: {exc}") from None
 
 
 def _read(path: Path, fps: float | None, mean: np.ndarray | None, std: np.ndarray | None) -> Motion:

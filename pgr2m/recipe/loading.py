@@ -170,8 +170,9 @@ def _track(
     elif src == "procedural":
         args = raw.get("args", job.get("args", {}))
         if isinstance(args, dict):
-            if "seconds" not in args and opt("seconds") is not None and value in ("walk", "wave", "squat"):
-                args = {**args, "seconds": float(opt("seconds"))}
+            seconds = _number(opt("seconds"), float, None)
+            if "seconds" not in args and seconds is not None and value in ("walk", "wave", "squat"):
+                args = {**args, "seconds": seconds}
             _check_procedural(value, args, where, problems)
         label = label or value
         return TrackSpec(

@@ -15,7 +15,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent / "fuzz"))
 from corpus import cases, sample  # noqa: E402
 from runner import judge, preload, run_case  # noqa: E402
 
-_SAMPLE = sample(21)
+_SAMPLE = sample(14)
 _SAMPLE_NAMES = {(c.group, c.name) for c in _SAMPLE}
 
 

@@ -85,7 +85,10 @@ def run(args: argparse.Namespace) -> int:
             path, res = retarget_to_file(motion, args.character, out, args.target, **options)
             print(f"{path}  {res.num_frames} frames @ {res.fps:g} fps on {res.character.name} ({res.joint_map.profile})")
         return 0
-    ik = fit(motion)  # once for every output
+    try:
+        ik = fit(motion)  # once for every output
+    except InputError as exc:  # name the input in the one-line error
+        raise InputError(f"{args.motion}: {exc}") from None
     allowed = DEFAULT_ALLOWED_MM if args.allow_error is None else float(args.allow_error)
     error_mm = float(ik.position_error_m.max()) * 1000
     if error_mm > allowed:

@@ -72,7 +72,7 @@ def to_t2m(motion: Motion, source: str | os.PathLike = "motion") -> Motion:
         return Motion(T2M.joint_names, T2M.parents, pos.astype(np.float32), motion.fps, metadata=meta)
     shown = ", ".join(motion.joint_names[:6]) + (" …" if motion.num_joints > 6 else "")
     raise InputError(
-        f"{source}: its {motion.num_joints} joints ({shown}) are not HumanML3D's 22 T2M joints and match no "
+        f"{source}: its {motion.num_joints} joints ({shown}) are not HumanML3D's 22-joint T2M skeleton and match no "
         f"retarget profile ({', '.join(PROFILES)}); expected a T2M motion or a rig of a known profile "
         "(import other rigs with 'pgr2m data import-bvh --profile map.json')"
     )

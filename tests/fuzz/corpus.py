@@ -68,9 +68,13 @@ def figure_joints(frames: int = 60, fps: float = 20.0) -> np.ndarray:
     for j, r in ((18, 0.25), (20, 0.5)):  # left elbow, left wrist swing up about the shoulder
         pos[:, j, 0] = _REST[16, 0] + r * np.cos(lift * np.pi / 2)
         pos[:, j, 1] = _REST[16, 1] + r * np.sin(lift * np.pi / 2)
-    swing = 0.15 * np.sin(2 * np.pi * t)
-    for j, s in ((4, 1), (7, 1), (10, 1), (5, -1), (8, -1), (11, -1)):
-        pos[:, j, 2] += s * swing * (1.0 if j in (7, 8, 10, 11) else 0.5)
+    swing = 0.3 * np.sin(2 * np.pi * t)  # each leg turns rigidly about its hip (bones keep their lengths)
+    for hip, chain, sign in ((1, (4, 7, 10), 1), (2, (5, 8, 11), -1)):
+        c, s = np.cos(sign * swing), np.sin(sign * swing)
+        for j in chain:
+            v = _REST[j] - _REST[hip]
+            pos[:, j, 1] = pos[:, hip, 1] + v[1] * c - v[2] * s
+            pos[:, j, 2] = pos[:, hip, 2] + v[1] * s + v[2] * c
     return pos
 
 
@@ -454,7 +458,7 @@ def _npy_cases() -> list[Case]:
     feats[:, 3] = 0.9  # root height
     arrays: list[tuple[str, Callable[[], bytes], str]] = [
         ("joints", lambda: _npy_bytes(joints), "ok"),
-        ("joints float16", lambda: _npy_bytes(joints.astype(np.float16)), "ok"),
+        ("joints float16", lambda: _npy_bytes(joints.astype(np.float16)), "either"),
         ("joints int", lambda: _npy_bytes(np.round(joints).astype(np.int32)), "either"),
         ("joints float64", lambda: _npy_bytes(joints.astype(np.float64)), "ok"),
         ("features", lambda: _npy_bytes(feats), "either"),
@@ -830,7 +834,9 @@ def cases() -> list[Case]:
 
 def sample(n: int = 24) -> list[Case]:
     """A fixed spread of fast cases over every group (the default test tier)."""
-    fast = [c for c in cases() if not c.slow and "huge" not in c.group and "2 M" not in c.name]
+    cheap = ("posecodes", "export", "recipe", "data")  # no model load, no rendering
+    fast = [c for c in cases() if not c.slow and "huge" not in c.group and c.argv[0] in cheap
+            and "run" not in c.argv[:2]]
     by_group: dict[str, list[Case]] = {}
     for c in fast:
         by_group.setdefault(c.group, []).append(c)

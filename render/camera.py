@@ -36,6 +36,7 @@ class CameraConfig:
     top_reserve: float = 0.0  # fraction of the image height kept free at the top (captions) …
     bottom_reserve: float = 0.0  # … and at the bottom (the timeline bar)
     headroom_m: float = 0.0  # extra height framed above the figures (labels above the heads)
+    view: str | None = None  # the CAMERA_VIEWS name the angles came from (a filmstrip turns its poses to it)
 
 
 def camera_config(name: str) -> CameraConfig:
@@ -45,7 +46,7 @@ def camera_config(name: str) -> CameraConfig:
         return CameraConfig(mode=name)
     if name in CAMERA_VIEWS:
         az, el = CAMERA_VIEWS[name]
-        return CameraConfig(mode="auto", azimuth_deg=az, elevation_deg=el)
+        return CameraConfig(mode="auto", azimuth_deg=az, elevation_deg=el, view=name)
     raise InputError(f"unknown camera {name!r}; expected one of auto, {', '.join(CAMERA_MODES)}, "
                      f"{', '.join(CAMERA_VIEWS)}")
 

@@ -330,6 +330,10 @@ def render_filmstrip(
         frames = np.unique(np.round(np.linspace(0, m.num_frames - 1, k)).astype(int))
         poses = [m.positions[f].astype(np.float64) for f in frames]
         poses = [p - np.array([p[0, 0], 0.0, p[0, 2]]) for p in poses]
+        if config.camera.view is not None:      # a named view: each pose turned so the row camera sees it so
+            phi = -math.radians(config.camera.azimuth_deg)
+            c, s_ = math.cos(phi), math.sin(phi)
+            poses = [np.stack((p[:, 0] * c + p[:, 2] * s_, p[:, 1], -p[:, 0] * s_ + p[:, 2] * c), -1) for p in poses]
         stride = max(np.ptp(p[:, 0]) for p in poses) + 0.35
         stride = max(stride, 0.75)
         style = FigureStyle(color=tr.color or PALETTE[i % len(PALETTE)], highlight=frozenset(tr.highlight))

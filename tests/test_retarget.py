@@ -381,3 +381,23 @@ def test_bandai_namco_skeleton_from_shared(tmp_path, motion):
     got, want = _paths(res, motion)
     assert np.linalg.norm(got - want, axis=-1).max() < TOL_M
     assert _max_jump_deg(res.local_rotations()) < ROT_JUMP_DEG
+
+
+def test_recipe_character_key(tmp_path):
+    """A recipe job with ``character = "..."`` writes its exports on that character (and validates the path)."""
+    pytest.importorskip("pyrender")
+    from pgr2m.recipe import RecipeError, load_recipe, run_recipe
+
+    write_character(make_character("unreal", pose="A"), tmp_path / "ue.glb")
+    text = ('[[job]]\nname = "onchar"\nprocedural = "walk"\nseconds = 1.0\ncharacter = "ue.glb"\n'
+            'outputs = ["bvh", "glb"]\n')
+    (tmp_path / "r.toml").write_text(text)
+    run_recipe(tmp_path / "r.toml", tmp_path / "out")
+    bvh = next((tmp_path / "out" / "onchar" / "motions").glob("*.bvh")).read_text()
+    assert "ROOT root" in bvh and "JOINT upperarm_twist_01_l" in bvh
+    glb = next((tmp_path / "out" / "onchar" / "motions").glob("*.glb"))
+    doc, _ = _glb_doc(glb)
+    assert doc["asset"]["generator"] == "pgr2m retarget" and doc["meshes"][0]["name"] == "Body"
+    (tmp_path / "bad.toml").write_text(text.replace("ue.glb", "missing.glb"))
+    with pytest.raises(RecipeError, match="character file 'missing.glb' not found"):
+        load_recipe(tmp_path / "bad.toml")

@@ -31,7 +31,8 @@ A recipe (read with :mod:`tomllib`)::
 A job with an ``[job.edit]`` table (``frames = "a:b"``, ``instruction`` and/or ``changes``, ``residual``, ``seed``)
 edits its one source and shows before/after, with the span on the timeline and ``highlight`` tinting the edited
 parts. ``outputs``: mp4, gif, png (a still, or the filmstrip layout), filmstrip (key poses, PNG) and per-track
-exports npz, bvh, usd, usda, usdc, usdz, glb, gltf, fbx (FBX needs Blender's bpy: exporters/fbx.py).
+exports npz, bvh, usd, usda, usdc, usdz, glb, gltf, fbx (FBX needs Blender's bpy: exporters/fbx.py); with
+``character = "hero.glb"`` (relative to the recipe) the exports are retargeted onto that character.
 
 Running validates the whole recipe first (unknown keys, wrong types, missing files and models: every problem, one
 line each, nothing run), then runs the jobs of ``shard`` i/N (round-robin over the recipe's job order), each

@@ -351,6 +351,11 @@ def load_recipe(path: str | os.PathLike) -> Recipe:
             problems.append(f"{where}: {len(labels)} labels for {len(tracks)} tracks")
         options = {k: raw.get(k, defaults.get(k)) for k in _SHARED if k in raw or k in defaults}
         options.setdefault("outputs", ["mp4"])
+        if isinstance(options.get("character"), str):  # pgr2m retarget's character, for the exports
+            char = (base / options["character"]).resolve()
+            if not char.is_file():
+                problems.append(f"{where}: character file {options['character']!r} not found ({char})")
+            options["character"] = str(char)
         if options["outputs"] == []:
             problems.append(f"{where}: outputs is empty; expected any of {', '.join(OUTPUT_KINDS)}")
         if options.get("layout") == "filmstrip" and any(o in MOVIE_KINDS for o in options["outputs"]):

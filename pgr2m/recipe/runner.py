@@ -89,6 +89,8 @@ def input_key(job: Job) -> tuple[str, dict]:
             models[t.model] = _model_digest(t.model)
     if job.edit and job.edit.get("model"):
         models[job.edit["model"]] = _model_digest(job.edit["model"])
+    if job.options.get("character"):
+        files[job.options["character"]] = sha256_file(job.options["character"])
     spec = job.spec()
     payload = {
         "runner": RUNNER_VERSION,
@@ -276,6 +278,10 @@ def run_job(job: Job, out: str | os.PathLike, force: bool = False) -> JobResult:
                 path = folder / "motions" / f"{slug}.{kind}"
                 if kind == "npz":
                     written.append(tr.motion.save(path))
+                elif job.options.get("character"):  # onto the recipe's character (pgr2m retarget)
+                    from pgr2m.character import retarget_to_file
+
+                    written.append(retarget_to_file(tr.motion, job.options["character"], path)[0])
                 else:
                     from pgr2m.exporters import export
 

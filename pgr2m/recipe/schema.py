@@ -115,6 +115,7 @@ _SHARED: dict[str, Key] = {
     "backend": Key((str,), "pgr2m | como", _choices("pgr2m", "como")),
     "highlight": Key((list,), "joints or body parts to tint", _list_of(str)),
     "cleanup": Key((bool,), "clean up generated and edited motions: planted feet, a floor, no jitter (default true)"),
+    "character": Key((str,), "exports retargeted onto this character (.glb/.gltf/.fbx/.bvh, relative to the recipe)"),
 }
 JOB_KEYS: dict[str, Key] = {
     "name": Key(

@@ -35,6 +35,7 @@ import torch
 from pgr2m.character.mapping import JointMap, map_joints
 from pgr2m.character.skeleton import Character
 from pgr2m.errors import InputError
+from pgr2m.geometry.limb_ik import two_bone_ik
 from pgr2m.geometry.rotations import matrix_to_quat, qbetween, qfix, qinv, qmul, qrot
 from pgr2m.geometry.skeleton import T2M
 from pgr2m.motion import Motion
@@ -116,23 +117,11 @@ def _frame(primary: torch.Tensor, across: torch.Tensor) -> torch.Tensor:
 
 
 def _two_bone(h, a, pole, l1: float, l2: float):
-    """Knee position for hip h, ankle target a (…, 3), bending towards ``pole``; the target clamped to reach."""
-    ha = a - h
-    dist = ha.norm(dim=-1, keepdim=True).clamp_min(1e-9)
-    u = ha / dist
-    # soft reach: beyond 98 % of the leg's length the ankle approaches full extension smoothly (no snap of the
-    # knee when a target comes back within reach)
-    full = l1 + l2
-    soft = 0.98 * full
-    over = (dist - soft).clamp_min(0.0)
-    reach = torch.where(dist > soft, soft + (full - soft) * (1 - torch.exp(-over / (full - soft))), dist)
-    reach = torch.clamp(reach, abs(l1 - l2) + 1e-6, full - 1e-6)
-    cos_a = (l1 * l1 + reach * reach - l2 * l2) / (2 * l1 * reach)
-    sin_a = torch.sqrt(torch.clamp(1 - cos_a * cos_a, min=0.0))
-    side = pole - (pole * u).sum(-1, keepdim=True) * u
-    side = side / side.norm(dim=-1, keepdim=True).clamp_min(1e-9)
-    knee = h + l1 * (cos_a * u + sin_a * side)
-    return knee, h + reach * u
+    """Knee position for hip h, ankle target a (…, 3), bending towards ``pole``; the target clamped to reach, with a
+    soft reach beyond 98 % of the leg's length (no snap of the knee when a target comes back within reach)."""
+    limb = two_bone_ik(h.numpy(), a.numpy(), np.float64(l1), np.float64(l2), [pole.numpy()], slack=1e-6,
+                       soft_from=0.98)
+    return torch.from_numpy(limb.middle).to(h.dtype), torch.from_numpy(limb.end).to(h.dtype)
 
 
 def retarget(

@@ -1,7 +1,7 @@
 """Two-bone inverse kinematics: a limb (root → middle → end) reaching for a target, its bones kept.
 
-Used by the pose moves of editing (an arm reaching, a leg crouching) and by the motion clean-up (a planted foot
-held in place while the hip moves). Positions (..., 3) in metres, conventions of :mod:`pgr2m.geometry.rotations`.
+The one two-bone solver of the project: the pose moves of editing (an arm reaching, a leg crouching), the motion
+clean-up (a planted foot held in place while the hip moves) and retargeting's leg IK (with a soft reach). Positions (..., 3) in metres, conventions of :mod:`pgr2m.geometry.rotations`.
 
 The solution is the classic triangle: with d = |target − root| clipped to what the two bones reach
 (|l₁ − l₂| + ε ≤ d ≤ l₁ + l₂ − ε), the middle joint lies x = (l₁² − l₂² + d²) / 2d along the reach direction and
@@ -35,17 +35,26 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 
 def two_bone_ik(root: np.ndarray, target: np.ndarray, upper: np.ndarray, lower: np.ndarray,
-                hints: Sequence[np.ndarray], slack: float = REACH_SLACK_M) -> LimbPose:
+                hints: Sequence[np.ndarray], slack: float = REACH_SLACK_M, soft_from: float | None = None
+                ) -> LimbPose:
     """The limb's middle and end joints with the end as near ``target`` as the bones reach.
 
     ``root``, ``target`` (..., 3); ``upper``, ``lower`` (...,) the bone lengths (root → middle, middle → end);
     ``hints`` one or more (..., 3) directions for the middle joint's side, in order of preference (the first
-    one with a part across the reach wins; the last is used as it is).
+    one with a part across the reach wins; the last is used as it is). ``soft_from`` (a fraction of the limb's
+    length, e.g. 0.98): beyond it the reach approaches full extension smoothly, s + (L − s)(1 − e^(−(d − s)/(L − s))),
+    so that the middle joint does not snap when a target comes back within reach.
     """
     if not hints:
         raise ValueError("two_bone_ik needs at least one pole hint")
     to = target - root
-    d = np.clip(np.linalg.norm(to, axis=-1), np.abs(upper - lower) + slack, upper + lower - slack)
+    d = np.linalg.norm(to, axis=-1)
+    if soft_from is not None:
+        full = upper + lower
+        soft = soft_from * full
+        over = np.maximum(d - soft, 0.0)
+        d = np.where(d > soft, soft + (full - soft) * (1 - np.exp(-over / (full - soft))), d)
+    d = np.clip(d, np.abs(upper - lower) + slack, upper + lower - slack)
     a = _unit(to)
     x = (upper ** 2 - lower ** 2 + d ** 2) / (2 * d)            # along a, from the root to the middle's foot
     h = np.sqrt(np.maximum(upper ** 2 - x ** 2, 0.0))

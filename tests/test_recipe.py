@@ -54,12 +54,14 @@ def test_fig_recipes_use_prompts_the_built_in_model_knows():
     fig5 = (RECIPES / "fig5.toml").read_text()
     assert 'backends = ["como", "pgr2m"]' in fig5
     model = TextToMotionModel.load("default")
-    prompts = sorted({t.value for name in ("fig5", "fig6", "gallery")
-                      for job in load_recipe(RECIPES / f"{name}.toml").jobs for t in job.tracks
-                      if t.source == "prompt"})
-    assert len(prompts) >= 10
-    for m in model.vocabulary.match(prompts, model.text_encoder):
+    def prompts(*names):
+        return sorted({t.value for name in names for job in load_recipe(RECIPES / f"{name}.toml").jobs
+                       for t in job.tracks if t.source == "prompt"})
+
+    for m in model.vocabulary.match(prompts("fig5", "fig6"), model.text_encoder):    # figures: well known
         assert m.known and not m.rare, (m.text, m.nearest)
+    gallery = prompts("gallery")                  # the gallery shows the vocabulary, rare actions included
+    assert len(gallery) >= 10 and all(m.known for m in model.vocabulary.match(gallery, model.text_encoder))
     fig6 = (RECIPES / "fig6.toml").read_text()
     assert "this person bends forward as if to bow." in fig6 and "closer to the body" in fig6
 

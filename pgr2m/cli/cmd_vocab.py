@@ -63,7 +63,8 @@ def run_check(args: argparse.Namespace) -> int:
         return 0
     for m in matches:
         verdict = ("OUTSIDE the vocabulary" if not m.known else
-                   f"known, but rare ({m.action_clips} training clips of {m.action!r})" if m.rare else "known")
+                   f"known, but rare ({m.action_clips} training clips of {m.action!r}, {m.style_clips} of them "
+                   f"{m.style!r})" if m.rare else "known")
         print(f"{m.text!r}: {verdict} (similarity {m.similarity:.3f}, threshold {m.threshold:.3f})")
         for cap, sim in m.nearest:
             print(f"    {sim:.3f}  {cap}")

@@ -42,7 +42,11 @@ __all__ = ["Vocabulary", "PromptMatch", "CalibrationRow", "build_vocabulary", "c
 
 log = logging.getLogger(__name__)
 
-RARE_CLIPS = 10   # an action with fewer training clips than this is "rare": known words, little to learn from
+# An action with fewer training clips than this is "rare": known words, little to learn from. Measured with
+# bench/bench_probes.py on the built-in model: walk backward (16 clips), to the left / right (21) and waves
+# goodbye (22) fail every seed with both backends, bow (28) passes every seed.
+RARE_CLIPS = 25
+RARE_STYLE_SHARE = 0.05   # ... and an action's style with fewer clips than that and under 5 % of the action's
 VOCAB_FILE = "vocab.safetensors"
 VOCAB_JSON = "vocab.json"
 _BATCH = 64
@@ -54,9 +58,9 @@ IN_DOMAIN_PARAPHRASES: tuple[str, ...] = (
     "a person walks and then turns left", "someone runs", "a person jogs happily", "a man sprints forward",
     "a person bows politely", "a person waves goodbye", "someone waves with the left hand",
     "a person raises both arms", "a man lifts the right hand up", "a person raises the left arm",
-    "a person walks like an old man", "an elderly person walks", "a tired person walks forward",
-    "a person walks proudly", "someone walks sadly", "a child walks playfully", "a person punches",
-    "a person dances", "a person waves both hands in the air", "a person beckons someone over",
+    "a person runs like an old man", "an exhausted person walks", "a tired person walks forward",
+    "a person walks energetically", "a person walks in a masculine way", "a child walks playfully",
+    "a person waves both hands in the air", "a person beckons someone over",
     "a person walks angrily", "a person runs like a giant", "someone walks in a feminine way",
 )
 OUT_OF_DOMAIN_PROMPTS: tuple[str, ...] = (
@@ -144,22 +148,33 @@ class PromptMatch:
     action: str | None = None
     style: str | None = None
     action_clips: int = 0
+    style_clips: int = 0              # training clips of the best caption's action in its style
 
     @property
     def rare(self) -> bool:
-        """Known, but its nearest caption's action had fewer than :data:`RARE_CLIPS` training clips."""
-        return self.known and self.action is not None and self.action_clips < RARE_CLIPS
+        """Known, but its nearest caption's action had fewer than :data:`RARE_CLIPS` training clips, or the
+        action in that style fewer than that and under :data:`RARE_STYLE_SHARE` of the action's."""
+        if not self.known or self.action is None:
+            return False
+        return self.action_clips < RARE_CLIPS or self._rare_style
+
+    @property
+    def _rare_style(self) -> bool:
+        return self.style_clips < RARE_CLIPS and self.style_clips < RARE_STYLE_SHARE * self.action_clips
 
     def to_dict(self) -> dict[str, Any]:
         return {"similarity": round(self.similarity, 4), "threshold": round(self.threshold, 4),
                 "known": self.known, "rare": self.rare, "nearest": [[c, round(s, 4)] for c, s in self.nearest],
-                "action": self.action, "style": self.style, "action_clips": self.action_clips}
+                "action": self.action, "style": self.style, "action_clips": self.action_clips,
+                "style_clips": self.style_clips}
 
     def warning(self) -> str | None:
         """A one-line warning for a prompt outside the vocabulary or of a rare action, else None."""
         if self.rare:
             return (f"prompt {self.text!r} is nearest to {self.nearest[0][0]!r} (similarity {self.similarity:.2f}), "
-                    f"an action the model saw in only {self.action_clips} training clip(s): expect a poor motion")
+                    f"{'an action in a style' if self._rare_style else 'an action'} the model saw in only "
+                    f"{self.style_clips if self._rare_style else self.action_clips} training clip(s): expect a "
+                    "poor motion")
         if self.known:
             return None
         return (f"prompt {self.text!r} is outside what the model was trained on: nearest training caption "
@@ -218,7 +233,8 @@ class Vocabulary:
             out.append(PromptMatch(text, float(row[best]), self.threshold, bool(row[best] >= self.threshold),
                                    tuple((self.captions[i], float(row[i])) for i in top),
                                    lab[0] if lab else None, lab[1] if lab else None,
-                                   self.action_clips.get(lab[0], 0) if lab else 0))
+                                   self.action_clips.get(lab[0], 0) if lab else 0,
+                                   self.pair_clips.get(f"{lab[0]}|{lab[1]}", 0) if lab else 0))
         return out
 
     @property
@@ -275,10 +291,35 @@ class Vocabulary:
             raise InputError(f"{folder}: malformed vocabulary ({exc!r}); rebuild it with 'pgr2m vocab build'") from None
 
 
-def build_vocabulary(root: str | os.PathLike, encoder: TextEncoder, split: str = "train") -> Vocabulary:
-    """The vocabulary of a HumanML3D-layout training split: its distinct captions (case-insensitive), embedded
-    with ``encoder``; labels and clip counts from the Bandai Namco caption tables where captions match them."""
+def _trained_clips(root: Path, clips: list[str], min_frames: int, max_frames: int) -> set[str]:
+    """The clips the Transformers train on: ``min_frames ≤ T < max_frames`` (the training samples' rule,
+    :class:`pgr2m.data.dataset.TextMotionSamples`); T from ``new_joint_vecs/<id>.npy``."""
+    keep = set()
+    for clip in clips:
+        path = root / "new_joint_vecs" / f"{clip}.npy"
+        if path.is_file() and min_frames <= np.load(path, mmap_mode="r").shape[0] < max_frames:
+            keep.add(clip)
+    return keep
+
+
+def build_vocabulary(root: str | os.PathLike, encoder: TextEncoder, split: str = "train",
+                     min_frames: int = 40, max_frames: int = 200) -> Vocabulary:
+    """The vocabulary of a HumanML3D-layout training split: the distinct captions (case-insensitive) of the
+    clips the text-to-motion Transformers trained on (``min_frames ≤ T < max_frames``, the training samples'
+    rule: longer clips train only the tokenizer), embedded with ``encoder``; labels and clip counts from the
+    Bandai Namco caption tables where captions match them."""
+    root = Path(root)
     by_clip = read_split_captions(root, split)
+    if (root / "new_joint_vecs").is_dir():
+        trained = _trained_clips(root, list(by_clip), min_frames, max_frames)
+        log.info("vocabulary: %d of %d %s clips are %d-%d frames long", len(trained), len(by_clip), split,
+                 min_frames, max_frames - 1)
+        dropped = len(by_clip) - len(trained)
+        by_clip = {k: v for k, v in by_clip.items() if k in trained}
+    else:
+        dropped = 0
+    if not by_clip:
+        raise InputError(f"{root}: no {split} clip is {min_frames}-{max_frames - 1} frames long")
     seen: dict[str, str] = {}
     action_clips: Counter[str] = Counter()
     pair_clips: Counter[str] = Counter()
@@ -298,7 +339,8 @@ def build_vocabulary(root: str | os.PathLike, encoder: TextEncoder, split: str =
     emb = _embed(encoder, captions)
     return Vocabulary(captions, emb.astype(np.float16), dict(encoder.spec), 0.0,
                       action_clips=dict(action_clips), pair_clips=dict(pair_clips),
-                      source={"data": Path(root).name, "split": split, "clips": len(by_clip)})
+                      source={"data": root.name, "split": split, "clips": len(by_clip),
+                              "frames": [min_frames, max_frames - 1], "clips_too_long_or_short": dropped})
 
 
 def calibrate(vocab: Vocabulary, encoder: TextEncoder, groups_in: dict[str, list[str]],

@@ -33,7 +33,7 @@ log = logging.getLogger(__name__)
 
 DEMO_PROMPTS = (
     "a person waves the right hand",
-    "a person walks forward looking tired",
+    "a person walks forward looking exhausted",
     "a person raises both hands",
 )
 EDIT = {"frames": (20, 60), "instruction": "raise the left arm"}

@@ -20,6 +20,7 @@ import math
 import numpy as np
 
 from pgr2m.exporters.rig import Rig
+from pgr2m.geometry.kinematics_np import children as child_lists
 from pgr2m.geometry.rotations_np import matrix_to_euler, quat_to_matrix
 
 __all__ = ["bvh_text", "euler_curves", "END_SITE_RATIO"]
@@ -65,10 +66,7 @@ def bvh_text(rig: Rig, rotation_order: str = "ZXY") -> str:
     """The BVH file for ``rig`` as text. ``rotation_order`` is one of pgr2m.geometry.rotations.EULER_ORDERS."""
     order = rotation_order.upper()
     rot_channels = " ".join(f"{axis}rotation" for axis in order)
-    children: list[list[int]] = [[] for _ in rig.parents]
-    for k, p in enumerate(rig.parents):
-        if p >= 0:
-            children[p].append(k)
+    children = child_lists(rig.parents)
     roots = [k for k, p in enumerate(rig.parents) if p < 0]
     if len(roots) != 1 or roots[0] != 0:
         raise ValueError("BVH needs exactly one root joint, joint 0")

@@ -26,6 +26,7 @@ import numpy as np
 
 from pgr2m.exporters.presets import ExportOptions
 from pgr2m.exporters.rig import Rig, mannequin_for, provenance
+from pgr2m.geometry.kinematics_np import children as child_lists
 
 __all__ = ["glb_bytes", "gltf_text", "gltf_document", "read_gltf_positions", "GltfPositions"]
 
@@ -72,10 +73,7 @@ def gltf_document(rig: Rig, options: ExportOptions) -> tuple[dict[str, Any], byt
     """The glTF JSON document (without ``buffers[0].uri``) and its binary buffer."""
     buf = _Buffer()
     j = rig.num_joints
-    children: list[list[int]] = [[] for _ in range(j)]
-    for k, p in enumerate(rig.parents):
-        if p >= 0:
-            children[p].append(k)
+    children = child_lists(rig.parents)
     nodes: list[dict[str, Any]] = []
     for k in range(j):
         node: dict[str, Any] = {"name": rig.joint_names[k]}

@@ -28,6 +28,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from pgr2m.geometry.rotations_np import quat_to_matrix
+
 __all__ = [
     "MannequinConfig",
     "Mesh",
@@ -307,22 +309,7 @@ def skin(
     rest = np.asarray(rest_positions, dtype=np.float64)
     pos = np.asarray(world_positions, dtype=np.float64)
     q = np.asarray(world_rotations, dtype=np.float64)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = (q[..., i] for i in range(4))
-    rot = np.stack(
-        (
-            1 - 2 * (y * y + z * z),
-            2 * (x * y - w * z),
-            2 * (x * z + w * y),
-            2 * (x * y + w * z),
-            1 - 2 * (x * x + z * z),
-            2 * (y * z - w * x),
-            2 * (x * z - w * y),
-            2 * (y * z + w * x),
-            1 - 2 * (x * x + y * y),
-        ),
-        -1,
-    ).reshape(q.shape[:-1] + (3, 3))  # fmt: skip — (T, J, 3, 3)
+    rot = quat_to_matrix(q)  # (T, J, 3, 3), normalised first
     v = mesh.vertices.astype(np.float64)
     out = np.zeros((pos.shape[0],) + v.shape)
     for slot in range(mesh.joint_indices.shape[1]):

@@ -20,7 +20,8 @@ import numpy as np
 from pgr2m.errors import InputError
 from pgr2m.exporters.mannequin import Mesh, mannequin_mesh
 from pgr2m.exporters.presets import GROUND_ROOT_NAME, ExportOptions, joint_display_names
-from pgr2m.geometry.ik import IKResult, forward_kinematics_np, solve_ik
+from pgr2m.geometry.ik import IKResult, solve_ik
+from pgr2m.geometry.kinematics_np import forward_kinematics_np, rest_positions
 from pgr2m.geometry.rotations_np import qfix, qmul, qslerp
 from pgr2m.motion import Motion
 
@@ -89,10 +90,7 @@ class Rig:
 
     def rest_world_positions(self) -> np.ndarray:
         """(J, 3) joint positions of the rest pose (bind pose), root at its rest offset."""
-        out = np.zeros((self.num_joints, 3))
-        for j, p in enumerate(self.parents):
-            out[j] = self.offsets[j] if p < 0 else out[p] + self.offsets[j]
-        return out
+        return rest_positions(self.offsets, self.parents)
 
     def leaves(self) -> tuple[int, ...]:
         has_child = set(p for p in self.parents if p >= 0)
@@ -119,12 +117,6 @@ def _resample(
     out_r = qslerp(rot[i0], rot[i1], np.broadcast_to(frac[:, None], (n_out, rot.shape[1])))
     out_t = trans[i0] * (1 - frac)[:, None, None] + trans[i1] * frac[:, None, None]
     return out_r, out_t
-
-
-def _fix_signs(q: np.ndarray) -> np.ndarray:
-    """Sign continuity along time for (T, J, 4) quaternions, first frame with w ≥ 0."""
-    q = np.where(q[:1, :, :1] < 0, -q, q)
-    return qfix(q, axis=0)
 
 
 # frame rates that files state inexactly (a BVH "Frame Time: 0.0333333" is 30.00003 fps): within 2e-5 of one
@@ -169,9 +161,7 @@ def build_rig(motion: Motion, options: ExportOptions, ik: IKResult | None = None
     body = ik.animated[1] if len(ik.animated) > 1 else 0
     path = ik.root_positions if body == 0 else motion.positions[:, body].astype(np.float64)
     # the rest pose stands on the floor: the lowest rest joint at y = 0, the root above the origin
-    rest = np.zeros((j, 3))
-    for k in range(1, j):
-        rest[k] = rest[parents[k]] + offsets[k]
+    rest = rest_positions(offsets, parents)  # the IK's root offset is 0: root at the origin
     # (a root whose children all translate is not part of the body: the body's lowest joint goes on the floor)
     kids = [k for k in range(1, j) if parents[k] == 0]
     body_joints = [k for k in range(j) if k != 0 or not kids or any(c not in ik.animated for c in kids)]
@@ -216,7 +206,7 @@ def build_rig(motion: Motion, options: ExportOptions, ik: IKResult | None = None
     s = options.scale
     trans = trans @ c.T * s
     offsets = offsets @ c.T * s
-    rot = _fix_signs(rot / np.linalg.norm(rot, axis=-1, keepdims=True))
+    rot = qfix(rot / np.linalg.norm(rot, axis=-1, keepdims=True), axis=0, start_positive=True)
     worst = np.argsort(-ik.position_error_m)[:3]
     log.info(
         "IK: FK(IK(positions)) max error per joint (mm): %s",

@@ -26,6 +26,7 @@ import numpy as np
 from pgr2m.errors import require
 from pgr2m.exporters.presets import ExportOptions
 from pgr2m.exporters.rig import Rig, mannequin_for, provenance
+from pgr2m.geometry.rotations_np import quat_to_matrix
 
 __all__ = ["usd_stage", "save_stage", "joint_paths", "ROOT_PATH"]
 
@@ -52,16 +53,7 @@ def _matrices(vt_cls, translations: np.ndarray, rotations: np.ndarray | None = N
     j = translations.shape[0]
     m = np.tile(np.eye(4), (j, 1, 1))
     if rotations is not None:
-        w, x, y, z = (rotations[:, i] for i in range(4))
-        r = np.stack(
-            (
-                1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-                2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-                2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
-            ),
-            -1,
-        ).reshape(j, 3, 3)  # fmt: skip
-        m[:, :3, :3] = r.transpose(0, 2, 1)
+        m[:, :3, :3] = quat_to_matrix(rotations).transpose(0, 2, 1)
     m[:, 3, :3] = translations
     return vt_cls.FromNumpy(np.ascontiguousarray(m))
 

@@ -26,6 +26,8 @@ import numpy as np
 import torch
 
 from pgr2m.errors import InputError
+from pgr2m.geometry.kinematics_np import children as child_lists
+from pgr2m.geometry.kinematics_np import rest_positions
 from pgr2m.geometry.rotations import matrix_to_quat, quat_to_matrix
 
 __all__ = ["Character", "GltfSource", "read_character", "CHARACTER_SUFFIXES", "parse_glb"]
@@ -66,7 +68,7 @@ class Character:
         return len(self.parents)
 
     def children(self, j: int) -> list[int]:
-        return [k for k, p in enumerate(self.parents) if p == j]
+        return child_lists(self.parents)[j]
 
     def height(self) -> float:
         return float(np.ptp(self.rest_positions[:, 1]))
@@ -80,9 +82,7 @@ def _read_bvh(path: Path, meters_per_unit: float | None) -> Character:
     from pgr2m.data.bvh import guess_scale_to_metres, read_bvh
 
     clip = read_bvh(path)
-    rest = np.zeros((len(clip.joints), 3))
-    for i, j in enumerate(clip.joints):
-        rest[i] = np.asarray(j.offset) if j.parent < 0 else rest[j.parent] + np.asarray(j.offset)
+    rest = rest_positions(np.array([j.offset for j in clip.joints], dtype=np.float64), clip.parents)
     ext = np.ptp(rest, axis=0)
     up = "Z" if ext[2] > 1.5 * ext[1] else "Y"
     rest = _to_y_up(rest, up)

@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from typing import NamedTuple
 
 from pgr2m.errors import InputError
+from pgr2m.geometry.kinematics_np import children as child_lists
 from pgr2m.geometry.skeleton import T2M
 
 __all__ = ["Leg", "Legs", "find_legs"]
@@ -60,34 +61,27 @@ def _side_and_part(name: str) -> tuple[str | None, str]:
     return side, "".join(t for t in toks if t not in _SIDE)
 
 
-def _children(parents: Sequence[int]) -> dict[int, list[int]]:
-    out: dict[int, list[int]] = {}
-    for j, p in enumerate(parents):
-        out.setdefault(p, []).append(j)
-    return out
-
-
 def find_legs(joint_names: Sequence[str], parents: Sequence[int]) -> Legs:
     """The two legs of a skeleton, or an :class:`InputError` saying what was missing."""
     if tuple(joint_names) == T2M.joint_names:
         return _T2M_LEGS
-    kids = _children(parents)
+    kids = child_lists(parents)
     found: dict[str, Leg] = {}
     for j, name in enumerate(joint_names):
         side, part = _side_and_part(name)
         if side is None or part not in _THIGH or side in found:
             continue
         chain = [j]
-        while len(chain) < 4 and kids.get(chain[-1]):
+        while len(chain) < 4 and kids[chain[-1]]:
             chain.append(kids[chain[-1]][0])
         if len(chain) < 4:
             continue
         below: list[int] = []
-        stack = list(kids.get(chain[3], []))
+        stack = list(kids[chain[3]])
         while stack:
             c = stack.pop()
             below.append(c)
-            stack.extend(kids.get(c, []))
+            stack.extend(kids[c])
         found[side] = Leg(*chain, tuple(sorted(below)))
     missing = [s for s in ("left", "right") if s not in found]
     if missing:

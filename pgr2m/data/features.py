@@ -121,7 +121,11 @@ def hml_inverse_kinematics(joints: torch.Tensor, skel: Skeleton = T2M, smooth_si
 
 def hml_forward_kinematics(quats: torch.Tensor, root_pos: torch.Tensor, offsets: torch.Tensor,
                            skel: Skeleton = T2M) -> torch.Tensor:
-    """The FK matching :func:`hml_inverse_kinematics`: quats (T, J, 4), root (T, 3), offsets (J, 3) → (T, J, 3)."""
+    """The FK matching :func:`hml_inverse_kinematics`: quats (T, J, 4), root (T, 3), offsets (J, 3) → (T, J, 3).
+
+    Not the parent-tree FK of :mod:`pgr2m.geometry.kinematics`: HumanML3D's features walk the skeleton's
+    kinematic chains, each chain restarting from the root's rotation, and a joint's rotation turns its own bone
+    (not its children's). The feature extraction (§IV-A's motion representation) is defined by this convention."""
     t = quats.shape[0]
     out = torch.zeros(t, skel.num_joints, 3, dtype=quats.dtype)
     out[:, 0] = root_pos

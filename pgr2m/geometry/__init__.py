@@ -4,7 +4,9 @@ but :mod:`pgr2m.errors`).
 * :mod:`pgr2m.geometry.rotations` — quaternions ``(w, x, y, z)``, Euler orders, 6D rotations; metres, Y up,
   +Z forward, stated once
 * :mod:`pgr2m.geometry.rotations_np` — the same conventions in NumPy, for the torch-free paths (export, BVH)
-* :mod:`pgr2m.geometry.kinematics` — forward kinematics over a parent table
+* :mod:`pgr2m.geometry.kinematics` — forward kinematics over a parent table (torch)
+* :mod:`pgr2m.geometry.kinematics_np` — the same in NumPy, the rest pose and the child lists of a parent table
+  (the one copy every torch-free user calls; tested against the torch one)
 * :mod:`pgr2m.geometry.ik` — inverse kinematics: a rig (rest offsets, local rotations, translating root children)
   fitted to joint positions, exact for a rig's positions
 * :mod:`pgr2m.geometry.realise` — project joint positions onto what that rig reproduces (generated motions)
@@ -12,4 +14,4 @@ but :mod:`pgr2m.errors`).
 * :mod:`pgr2m.geometry.limb_ik` — two-bone inverse kinematics (arms and legs reaching for a target)
 """
 
-__all__ = ["rotations", "rotations_np", "kinematics", "ik", "realise", "skeleton", "limb_ik"]
+__all__ = ["rotations", "rotations_np", "kinematics", "kinematics_np", "ik", "realise", "skeleton", "limb_ik"]

@@ -43,6 +43,8 @@ from typing import NamedTuple
 import numpy as np
 
 from pgr2m.errors import InputError
+from pgr2m.geometry.kinematics_np import children as child_lists
+from pgr2m.geometry.kinematics_np import forward_kinematics_np, rest_positions
 from pgr2m.geometry.rotations_np import (
     axis_angle_to_quat,
     cross,
@@ -217,23 +219,6 @@ class IKResult(NamedTuple):
     # rig fails to follow (a non-rigid bone or joint group), as opposed to errors inherited from above
 
 
-def forward_kinematics_np(
-    local_rotations: np.ndarray, translations: np.ndarray, parents: Sequence[int]
-) -> tuple[np.ndarray, np.ndarray]:
-    """(T, J, 4) local rotations and (T, J, 3) local translations → world positions (T, J, 3) and world
-    rotations (T, J, 4); each joint = parent position + parent world rotation · its translation."""
-    pos = np.empty(translations.shape, dtype=np.float64)
-    rot = np.empty(local_rotations.shape, dtype=np.float64)
-    for j, p in enumerate(parents):
-        if p < 0:
-            pos[:, j] = translations[:, j]
-            rot[:, j] = local_rotations[:, j]
-        else:
-            pos[:, j] = pos[:, p] + qrot(rot[:, p], translations[:, j])
-            rot[:, j] = qmul(rot[:, p], local_rotations[:, j])
-    return pos, rot
-
-
 def _frame(primary: np.ndarray, secondary: np.ndarray) -> np.ndarray:
     """Orthonormal frame (..., 3, 3) with columns (e1, e2, e1×e2) from two vectors by Gram–Schmidt."""
     e1 = primary / np.maximum(np.linalg.norm(primary, axis=-1, keepdims=True), 1e-12)
@@ -295,9 +280,7 @@ def solve_ik(
     per_frame = np.linalg.norm(bone, axis=-1)  # (T, J)
     lengths = np.median(per_frame, axis=0)
     lengths[0] = 0.0
-    children: list[list[int]] = [[] for _ in range(j)]
-    for c in range(1, j):
-        children[parents[c]].append(c)
+    children = child_lists(parents)
     stretch = per_frame.max(axis=0) - per_frame.min(axis=0)
     translating = {c for c in children[0] if stretch[c] > RIGID_TOLERANCE_M}
     _check_lengths(lengths, parents, names, translating)
@@ -382,8 +365,7 @@ def solve_ik(
     local = qmul(qinv(world[:, par]), world)
     local[:, 0] = world[:, 0]
     local = local / np.linalg.norm(local, axis=-1, keepdims=True)
-    local = np.where(local[:1, :, :1] < 0, -local, local)  # first frame w ≥ 0, then sign continuity
-    local = qfix(local, axis=0)
+    local = qfix(local, axis=0, start_positive=True)  # first frame w ≥ 0, then sign continuity
     trans = np.broadcast_to(offsets, (t, j, 3)).copy()
     trans[:, 0] = pos[:, 0]
     for c in sorted(translating):
@@ -394,11 +376,3 @@ def solve_ik(
     bone_err[0] = err[0]
     animated = (0, *sorted(translating))
     return IKResult(offsets, local, pos[:, 0].copy(), err, anatomical, trans, animated, bone_err)
-
-
-def rest_positions(offsets: np.ndarray, parents: Sequence[int]) -> np.ndarray:
-    """(J, 3) rest-pose joint positions (root at the origin) from rest offsets (J, 3)."""
-    out = np.zeros_like(np.asarray(offsets, dtype=np.float64))
-    for k in range(1, len(parents)):
-        out[k] = out[parents[k]] + offsets[k]
-    return out

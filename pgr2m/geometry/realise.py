@@ -18,7 +18,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from pgr2m.geometry.ik import _T2M_NAMES, _T2M_PARENTS, forward_kinematics_np, solve_ik
+from pgr2m.geometry.ik import _T2M_NAMES, _T2M_PARENTS, solve_ik
+from pgr2m.geometry.kinematics_np import forward_kinematics_np
 
 __all__ = ["Realised", "realise", "realise_joints"]
 

@@ -89,9 +89,15 @@ def qbetween(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return qnormalize(q)
 
 
-def qfix(q: np.ndarray, axis: int = 0) -> np.ndarray:
-    """Make a quaternion sequence sign-continuous along ``axis`` (q and −q are the same rotation)."""
+def qfix(q: np.ndarray, axis: int = 0, start_positive: bool = False) -> np.ndarray:
+    """Make a quaternion sequence sign-continuous along ``axis`` (q and −q are the same rotation);
+    ``start_positive``: first make the first element's w ≥ 0, so the whole sequence has one canonical sign.
+
+    Same result as the torch :func:`pgr2m.geometry.rotations.qfix` (tested against it) except where a dot
+    product of consecutive quaternions is exactly 0 (a 180° step: either sign is as near)."""
     q = np.moveaxis(np.asarray(q, dtype=np.float64), axis, 0)
+    if start_positive:
+        q = np.where(q[:1, ..., :1] < 0, -q, q)
     # frame t flips when the product of the signs of the consecutive dot products up to t is negative
     step = np.where((q[1:] * q[:-1]).sum(-1, keepdims=True) < 0, -1.0, 1.0)
     sign = np.concatenate((np.ones_like(step[:1]), np.cumprod(step, axis=0)), axis=0)

@@ -1,0 +1,56 @@
+"""Forward kinematics, the rest pose and the child lists of a parent table, in NumPy float64 (torch-free).
+
+The NumPy twin of :mod:`pgr2m.geometry.kinematics` for the paths that must not import torch (export, the rig,
+realising generated joints); ``tests/test_kinematics.py`` checks the two against each other. Conventions as in
+:mod:`pgr2m.geometry.rotations`: quaternions (w, x, y, z); parents come before their children (``parents[j] <
+j``); a root has parent −1.
+
+Shapes: T frames, J joints; ``(T, J, 4)`` local rotations, ``(T, J, 3)`` local translations, ``(J, 3)`` rest
+offsets (bone vectors parent → joint in the parent's frame).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from pgr2m.geometry.rotations_np import qmul, qrot
+
+__all__ = ["children", "rest_positions", "forward_kinematics_np"]
+
+
+def children(parents: Sequence[int]) -> list[list[int]]:
+    """The child joints of each joint, in joint order: ``children(parents)[j]`` lists every k with parents[k] = j."""
+    out: list[list[int]] = [[] for _ in parents]
+    for k, p in enumerate(parents):
+        if p >= 0:
+            out[p].append(k)
+    return out
+
+
+def rest_positions(offsets: np.ndarray, parents: Sequence[int]) -> np.ndarray:
+    """(J, 3) joint positions of the rest pose from rest offsets (J, 3): a root at its own offset, every other
+    joint at its parent's position + its offset (rest rotations are the identity)."""
+    off = np.asarray(offsets, dtype=np.float64)
+    out = np.zeros((len(parents), 3))
+    for j, p in enumerate(parents):
+        out[j] = off[j] if p < 0 else out[p] + off[j]
+    return out
+
+
+def forward_kinematics_np(
+    local_rotations: np.ndarray, translations: np.ndarray, parents: Sequence[int]
+) -> tuple[np.ndarray, np.ndarray]:
+    """(T, J, 4) local rotations and (T, J, 3) local translations → world positions (T, J, 3) and world
+    rotations (T, J, 4); each joint = parent position + parent world rotation · its translation."""
+    pos = np.empty(translations.shape, dtype=np.float64)
+    rot = np.empty(local_rotations.shape, dtype=np.float64)
+    for j, p in enumerate(parents):
+        if p < 0:
+            pos[:, j] = translations[:, j]
+            rot[:, j] = local_rotations[:, j]
+        else:
+            pos[:, j] = pos[:, p] + qrot(rot[:, p], translations[:, j])
+            rot[:, j] = qmul(rot[:, p], local_rotations[:, j])
+    return pos, rot

@@ -305,8 +305,10 @@ print("PGR2M-RESULT " + json.dumps(out))
 
 @pytest.mark.slow
 @pytest.mark.parametrize("ext", [".glb", ".fbx"])
-def test_blender_imports_the_retargeted_character(tmp_path, motion, ext):
-    """Blender's own glTF/FBX importer: every bone head within 1 mm of the retarget at several frames."""
+@pytest.mark.parametrize("style", ["unreal", "mixamo"])
+def test_blender_imports_the_retargeted_character(tmp_path, motion, ext, style):
+    """Blender's own glTF/FBX importer: every bone head within 1 mm of the retarget at several frames (the Mixamo
+    character has a 0.01-scaled Armature over centimetres)."""
     import subprocess
 
     from pgr2m.errors import MissingExtraError
@@ -316,7 +318,7 @@ def test_blender_imports_the_retargeted_character(tmp_path, motion, ext):
         py = blender_python()
     except MissingExtraError as exc:
         pytest.skip(f"Blender's bpy is not installed: {exc}")
-    src = write_character(make_character("unreal", pose="A", scale=1.12), tmp_path / "ue.glb")
+    src = write_character(make_character(style, pose="A", scale=1.12), tmp_path / f"{style}.glb")
     out, res = retarget_to_file(motion, src, tmp_path / f"out{ext}", fps=24)
     frames = [0, 11, 29, res.num_frames - 1]
     offset = 1 if ext == ".fbx" else 0  # Blender's FBX importer puts frame 0 on scene frame 1

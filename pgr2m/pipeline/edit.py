@@ -201,8 +201,17 @@ def _source_motion(source: Motion | SourceCodes, model: TextToMotionModel) -> tu
             perm = [names.index(n) for n in T2M.joint_names]
             return replace(source, joint_names=T2M.joint_names, parents=T2M.parents,
                            positions=source.positions[:, perm], rotations=None), perm
-        raise InputError(f"editing needs the 22-joint T2M skeleton; the motion has {source.num_joints} joints "
-                         f"({', '.join(names[:4])}, …): retarget it first (`pgr2m edit MOTION --profile NAME`)")
+        from pgr2m.data.motion_io import to_t2m
+
+        try:                                                     # another rig: retargeted by joint names
+            moved = to_t2m(source, str(source.metadata.get("source", "motion")))
+        except InputError as exc:
+            raise InputError(f"editing needs the 22-joint T2M skeleton; the motion has {source.num_joints} joints "
+                             f"({', '.join(names[:4])}, …) and {exc}; retarget it first "
+                             "(`pgr2m edit MOTION --profile NAME`)") from None
+        log.warning("edit: the %d-joint motion was retargeted to the T2M joints by joint names; the edited "
+                    "motion is that retargeted motion", source.num_joints)
+        return moved, None
     joints = source.joints if source.joints is not None else decode_codes(model, source.pose, source.residual)
     return Motion.from_joints(joints, fps=model.fps, text=source.text), None
 
@@ -352,7 +361,7 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     for e in effects:
         if e.reached < REACH_GOAL:
             notes.append(f"{e.change} reached only {100 * e.reached:.0f} % of its target")
-    base = given if isinstance(given, Motion) else src
+    base = given if isinstance(given, Motion) and (perm is not None or src is given) else src
     if base.rotations is not None:
         notes.append("the source's joint rotations were dropped (positions are edited; exporters re-solve them)")
     if perm is not None:                                          # back to the given motion's joint order

@@ -14,7 +14,8 @@ Contents
   omniverse, houdini); ``rig`` — IK (:mod:`pgr2m.geometry.ik`) + root mode + resampling
   + units/axes (``build_rig``); ``mannequin`` — the procedural body: ``mannequin_mesh(rest_positions, parents,
   segments=12) -> Mesh`` and ``skin(mesh, rest, world_positions, world_rotations)`` (also for the renderer);
-  ``bvh_writer``, ``usd``, ``gltf``, ``fbx`` — the writers (``gltf`` also has ``read_gltf_positions``, a small reader).
+  ``bvh_writer``, ``usd``, ``gltf``, ``fbx`` — the writers; :data:`WRITERS` — the registry (file extension →
+  :class:`FormatWriter`) that :func:`export` dispatches on; :data:`FORMATS` — extension → format name.
 
 Options (keyword arguments, all optional; a target preset fills the ones not given): ``up_axis`` "Y"|"Z",
 ``units`` "m"|"cm", ``fps`` (a rate such as 24/30/60; "native" keeps the motion's even under a preset; not
@@ -28,9 +29,10 @@ from __future__ import annotations
 
 import logging
 import os
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from pgr2m.errors import InputError
 from pgr2m.exporters.presets import PRESETS, TARGETS, ExportOptions, resolve_options
@@ -48,6 +50,8 @@ __all__ = [
     "to_glb",
     "to_gltf",
     "FORMATS",
+    "WRITERS",
+    "FormatWriter",
     "TARGETS",
     "PRESETS",
     "ExportOptions",
@@ -57,17 +61,6 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-# extension → format name
-FORMATS: dict[str, str] = {
-    ".bvh": "bvh",
-    ".usda": "usd",
-    ".usdc": "usd",
-    ".usd": "usd",
-    ".usdz": "usdz",
-    ".glb": "glb",
-    ".gltf": "gltf",
-    ".fbx": "fbx",  # through Blender's FBX exporter (optional: pgr2m[fbx], see exporters/fbx.py)
-}
 
 
 def _check_motion(motion: Any) -> Motion:
@@ -155,40 +148,77 @@ def export(
     """
     path = Path(path)
     suffix = path.suffix.lower()
-    if suffix not in FORMATS:
+    if suffix not in WRITERS:
         raise InputError(
             f"{path}: unknown export format {suffix or '(no extension)'!r}; expected one of "
             f"{', '.join(FORMATS)}"
         )
     motion = _check_motion(motion)
-    opts = _options(target, options)
-    fmt = FORMATS[suffix]
-    if fmt == "bvh":
-        text = to_bvh(motion, ik=ik, **_as_kwargs(opts))
-        with atomic_path(path) as tmp:
-            tmp.write_text(text, encoding="utf-8")
-    elif fmt == "glb":
-        data = to_glb(motion, ik=ik, **_as_kwargs(opts))
-        with atomic_path(path) as tmp:
-            tmp.write_bytes(data)
-    elif fmt == "gltf":
-        text = to_gltf(motion, ik=ik, **_as_kwargs(opts))
-        with atomic_path(path) as tmp:
-            tmp.write_text(text, encoding="utf-8")
-    elif fmt == "fbx":
-        from pgr2m.exporters.fbx import write_fbx
-
-        # Blender imports the rig's GLB (metres, Y up) and its FBX exporter converts to the options' axes/units
-        write_fbx(build_rig(motion, replace(opts, up_axis="Y", units="m"), ik), opts, path)
-    else:
-        from pgr2m.exporters.usd import save_stage
-
-        stage = to_usd_stage(motion, ik=ik, **_as_kwargs(opts))
-        with atomic_path(path) as tmp:
-            save_stage(stage, tmp, usdz=(fmt == "usdz"))
+    WRITERS[suffix].write(motion, path, _options(target, options), ik)
     log.info("wrote %s", path)
     return path
 
 
 def _as_kwargs(opts: ExportOptions) -> dict[str, Any]:
     return {f: getattr(opts, f) for f in ExportOptions.__dataclass_fields__}
+
+
+# ------------------------------------------------------------------------------------------ writer registry
+class FormatWriter(NamedTuple):
+    """How one file format is written: ``write(motion, path, options, ik)`` puts the file at ``path``."""
+
+    format: str  # the format's name ("bvh", "usd", "usdz", "glb", "gltf", "fbx")
+    write: Callable[[Motion, Path, ExportOptions, IKResult | None], None]
+
+
+def _write_text(path: Path, text: str) -> None:
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+
+
+def _write_bvh(motion: Motion, path: Path, opts: ExportOptions, ik: IKResult | None) -> None:
+    _write_text(path, to_bvh(motion, ik=ik, **_as_kwargs(opts)))
+
+
+def _write_gltf(motion: Motion, path: Path, opts: ExportOptions, ik: IKResult | None) -> None:
+    _write_text(path, to_gltf(motion, ik=ik, **_as_kwargs(opts)))
+
+
+def _write_glb(motion: Motion, path: Path, opts: ExportOptions, ik: IKResult | None) -> None:
+    data = to_glb(motion, ik=ik, **_as_kwargs(opts))
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+
+
+def _usd_writer(usdz: bool) -> Callable[[Motion, Path, ExportOptions, IKResult | None], None]:
+    def write(motion: Motion, path: Path, opts: ExportOptions, ik: IKResult | None) -> None:
+        from pgr2m.exporters.usd import save_stage
+
+        stage = to_usd_stage(motion, ik=ik, **_as_kwargs(opts))
+        with atomic_path(path) as tmp:
+            save_stage(stage, tmp, usdz=usdz)
+
+    return write
+
+
+def _write_fbx(motion: Motion, path: Path, opts: ExportOptions, ik: IKResult | None) -> None:
+    from pgr2m.exporters.fbx import write_fbx
+
+    # Blender imports the rig's GLB (metres, Y up) and its FBX exporter converts to the options' axes/units
+    write_fbx(build_rig(motion, replace(opts, up_axis="Y", units="m"), ik), opts, path)
+
+
+# file extension → its writer; :func:`export` dispatches on this table
+WRITERS: dict[str, FormatWriter] = {
+    ".bvh": FormatWriter("bvh", _write_bvh),
+    ".usda": FormatWriter("usd", _usd_writer(usdz=False)),
+    ".usdc": FormatWriter("usd", _usd_writer(usdz=False)),
+    ".usd": FormatWriter("usd", _usd_writer(usdz=False)),
+    ".usdz": FormatWriter("usdz", _usd_writer(usdz=True)),
+    ".glb": FormatWriter("glb", _write_glb),
+    ".gltf": FormatWriter("gltf", _write_gltf),
+    ".fbx": FormatWriter("fbx", _write_fbx),  # through Blender's FBX exporter (optional: pgr2m[fbx], fbx.py)
+}
+
+# extension → format name (the registry's view that the CLI and docs list)
+FORMATS: dict[str, str] = {suffix: w.format for suffix, w in WRITERS.items()}

@@ -10,10 +10,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from gltf_reader import read_gltf_positions
 from test_export_ik import CASES
 
 from pgr2m.exporters import export, prepare, to_glb
-from pgr2m.exporters.gltf import read_gltf_positions
 
 VALIDATOR = Path(__file__).resolve().parents[1] / "tools" / "gltf-validator"
 
@@ -122,3 +122,19 @@ def test_real_humanml3d_clip_all_formats(tmp_path):
     stage = Usd.Stage.Open(str(export(m, tmp_path / "t.usdc")))
     assert np.abs(usd_world_positions(stage) - m.positions).max() < 1e-3
     assert validation_errors(stage) == []
+
+
+def test_writer_registry_dispatches_on_the_suffix(tmp_path):
+    from pgr2m.data.procedural import walk
+    from pgr2m.errors import InputError
+    from pgr2m.exporters import FORMATS, WRITERS, to_bvh, to_gltf
+
+    m = walk(seconds=0.5)
+    assert set(WRITERS) == set(FORMATS) and {w.format for w in WRITERS.values()} >= {"bvh", "usd", "glb", "gltf"}
+    assert export(m, tmp_path / "a.GLB").read_bytes() == to_glb(m)  # suffixes are case-blind
+    assert export(m, tmp_path / "a.gltf").read_text(encoding="utf-8") == to_gltf(m)
+    assert export(m, tmp_path / "a.bvh", rotation_order="XYZ").read_text(encoding="utf-8") == to_bvh(
+        m, rotation_order="XYZ"
+    )
+    with pytest.raises(InputError, match=r"unknown export format '\.obj'.*\.bvh, \.usda"):
+        export(m, tmp_path / "a.obj")

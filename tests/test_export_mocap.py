@@ -14,12 +14,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 from bvh_fixtures import bandai_namco_bvh
+from gltf_reader import read_gltf_positions
 
 from pgr2m.cli import main
 from pgr2m.data.motion_io import load_motion
 from pgr2m.data.procedural import walk
 from pgr2m.exporters import export, fit, prepare
-from pgr2m.exporters.gltf import read_gltf_positions
 from pgr2m.exporters.rig import exact_fps
 from pgr2m.geometry.realise import realise, realise_joints
 from pgr2m.geometry.skeleton import T2M

@@ -133,3 +133,24 @@ def test_clip_text_tower_from_a_local_folder(tmp_path):
     assert torch.allclose(again.sentence[0], f.sentence[1], atol=1e-5)
     with pytest.raises(InputError, match="does not exist"):
         CLIPTextEncoder(tmp_path / "missing")
+
+
+def test_one_parser_for_the_string_form():
+    from pgr2m.model.text_encoder import text_encoder_spec
+    from pgr2m.training.evaluator import make_text_front_end
+    from pgr2m.training.transformers import make_text_encoder
+
+    assert text_encoder_spec("default", "tiny") == {"backend": "hashed", "dim": 16}
+    assert text_encoder_spec("default", "paper") == {"backend": "minilm"}
+    assert text_encoder_spec("hashed") == {"backend": "hashed", "dim": 64}
+    assert text_encoder_spec("clip:/x/y") == {"backend": "clip", "path": "/x/y"}
+    for bad in ("hashed:0", "hashed:x", "hashedfoo", "clip:", "word2vec"):
+        with pytest.raises(InputError, match="text encoder"):
+            text_encoder_spec(bad)
+    enc = make_text_encoder("hashed:12", "tiny")
+    assert isinstance(enc, HashedBagOfWords) and enc.spec == text_encoder_from_spec(enc.spec).spec
+    assert enc.spec["dim"] == 12 and enc.spec["max_tokens"] == 32
+    front = make_text_front_end("default", "tiny")
+    assert torch.equal(front.encoder.encode(["walk"]).sentence, HashedBagOfWords(16).encode(["walk"]).sentence)
+    with pytest.raises(InputError, match="glove:PATH"):
+        make_text_front_end("word2vec", "tiny")

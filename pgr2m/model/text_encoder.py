@@ -44,6 +44,8 @@ __all__ = [
     "HashedBagOfWords",
     "condition_prefix",
     "text_encoder_from_spec",
+    "text_encoder_spec",
+    "TEXT_ENCODER_FORMS",
 ]
 
 log = logging.getLogger(__name__)
@@ -196,8 +198,30 @@ class CLIPTextEncoder(TextEncoder):
         return TextFeatures(tokens.contiguous(), batch["attention_mask"].bool(), sentence.contiguous())
 
 
+TEXT_ENCODER_FORMS = "default, minilm, hashed[:DIM] or clip:PATH"
+
+
+def text_encoder_spec(text: str, config_name: str | None = None) -> dict:
+    """The command-line form of an encoder → its ``spec`` dict (what :func:`text_encoder_from_spec` builds and a
+    checkpoint stores): ``minilm``, ``hashed[:DIM]`` (DIM 64 when not given), ``clip:PATH``, or ``default``
+    (``minilm``; ``hashed:16`` for the ``tiny`` model config)."""
+    if text == "default":
+        text = "hashed:16" if config_name == "tiny" else "minilm"
+    if text == "minilm":
+        return {"backend": "minilm"}
+    if text == "hashed" or text.startswith("hashed:"):
+        dim = text.split(":", 1)[1] if ":" in text else "64"
+        if not dim.isdigit() or int(dim) < 1:
+            raise InputError(f"text encoder {text!r}: DIM must be a positive whole number (e.g. hashed:64)")
+        return {"backend": "hashed", "dim": int(dim)}
+    if text.startswith("clip:") and text[5:]:
+        return {"backend": "clip", "path": text[5:]}
+    raise InputError(f"text encoder {text!r}: expected {TEXT_ENCODER_FORMS}")
+
+
 def text_encoder_from_spec(spec: dict) -> TextEncoder:
-    """Rebuild an encoder from its ``spec`` (as stored in a Transformer checkpoint)."""
+    """Rebuild an encoder from its ``spec`` (as stored in a Transformer checkpoint, or from
+    :func:`text_encoder_spec`)."""
     backend = spec.get("backend")
     if backend == "hashed":
         return HashedBagOfWords(dim=int(spec.get("dim", 64)), max_tokens=int(spec.get("max_tokens", 32)))

@@ -108,19 +108,15 @@ def make_text_front_end(spec: str, config_name: str):
     """``default`` (MiniLM tokens; ``hashed:16`` for tiny), ``minilm``, ``hashed[:DIM]``, ``clip:PATH`` or
     ``glove:PATH`` (GloVe-300 + POS, the reference's inputs)."""
     from pgr2m.evaluation.glove import GloveText
-    from pgr2m.model.text_encoder import HashedBagOfWords, MiniLMEncoder, text_encoder_from_spec
+    from pgr2m.model.text_encoder import TEXT_ENCODER_FORMS, text_encoder_from_spec, text_encoder_spec
 
-    if spec == "default":
-        spec = "hashed:16" if config_name == "tiny" else "minilm"
-    if spec == "minilm":
-        return TokenFeatureText(MiniLMEncoder())
-    if spec.startswith("hashed"):
-        return TokenFeatureText(HashedBagOfWords(int(spec.split(":", 1)[1]) if ":" in spec else 64))
-    if spec.startswith("clip:"):
-        return TokenFeatureText(text_encoder_from_spec({"backend": "clip", "path": spec[5:]}))
     if spec.startswith("glove:"):
         return GloveText(spec[6:])
-    raise InputError(f"text encoder {spec!r}: expected default, minilm, hashed[:DIM], clip:PATH or glove:PATH")
+    try:
+        parsed = text_encoder_spec(spec, config_name)
+    except InputError as e:
+        raise InputError(f"text encoder {spec!r}: expected {TEXT_ENCODER_FORMS} or glove:PATH") from e
+    return TokenFeatureText(text_encoder_from_spec(parsed))
 
 
 def _validator(val: MatchingSamples | None, text, mean: np.ndarray, std: np.ndarray, batch_size: int):

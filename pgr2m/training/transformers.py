@@ -48,11 +48,10 @@ from pgr2m.model.refine_transformer import (
     sample_training_stages,
 )
 from pgr2m.model.text_encoder import (
-    HashedBagOfWords,
-    MiniLMEncoder,
     TextEncoder,
     condition_prefix,
     text_encoder_from_spec,
+    text_encoder_spec,
 )
 from pgr2m.model.tokenizer import Tokenizer
 from pgr2m.pipeline.generate import BASE_KIND, FPS, REFINE_KIND
@@ -94,17 +93,8 @@ MIN_SAMPLING = 0.1   # floor of the clean-input probability (§4.3, hard-coded i
 
 
 def make_text_encoder(spec: str, config_name: str) -> TextEncoder:
-    """``minilm`` (default), ``hashed[:DIM]`` or ``clip:PATH``."""
-    if spec == "default":
-        spec = "hashed:16" if config_name == "tiny" else "minilm"
-    if spec == "minilm":
-        return MiniLMEncoder()
-    if spec.startswith("hashed"):
-        dim = int(spec.split(":", 1)[1]) if ":" in spec else 64
-        return HashedBagOfWords(dim)
-    if spec.startswith("clip:"):
-        return text_encoder_from_spec({"backend": "clip", "path": spec[5:]})
-    raise InputError(f"--text-encoder {spec!r}: expected minilm, hashed[:DIM] or clip:PATH")
+    """``minilm`` (default), ``hashed[:DIM]`` or ``clip:PATH``: see :func:`pgr2m.model.text_encoder.text_encoder_spec`."""
+    return text_encoder_from_spec(text_encoder_spec(spec, config_name))
 
 
 class TransformerSamples(Dataset):

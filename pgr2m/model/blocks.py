@@ -112,8 +112,9 @@ class SelfAttention(nn.Module):
         """Query, key, value (B, H, N, D/H) each, and keys/values stacked (B, 2, H, N, D/H) for a cache.
 
         Without autograd one fused matmul whose output is viewed, not copied, into heads (cheaper incremental
-        decoding); with autograd the three Linears (training is unchanged) and no stacked keys/values
-        (None)."""
+        decoding); with autograd the three Linears and no stacked keys/values (None): the fused matmul gives
+        the same outputs and weight gradients bit for bit but rounds the input gradient differently (one
+        summation over 3D instead of three over D), so training keeps the three."""
         b, n, d = x.shape
         if torch.is_grad_enabled():
             q, k, v = (t.reshape(b, n, self.heads, d // self.heads).transpose(1, 2)
@@ -160,18 +161,20 @@ class Block(nn.Module):
     def forward(self, x: torch.Tensor, attend: torch.Tensor, cache: KVCache | None = None,
                 layer: int = 0, last: int | None = None) -> torch.Tensor:
         """x (B, N, D) → (B, N, D); ``last`` = n (eval only): the outputs of the last n tokens alone, (B, n, D),
-        which a final block needs when only those are read (the others' attention and MLP are skipped)."""
-        if self.training:
-            if last is not None:
-                raise ValueError("Block(last=…) is an inference shortcut; call it in eval mode")
-            x = x + self.attn(self.ln1(x), attend, cache, layer)
-            return x + self.mlp(self.ln2(x))
-        ln1, ln2, fc, out = self.ln1, self.ln2, self.mlp[0], self.mlp[2]   # the same layers, no module calls
+        which a final block needs when only those are read (the others' attention and MLP are skipped).
+
+        One path for training and inference: the layers' own functions called directly (the same operations as
+        the modules' ``forward``, without their call overhead, which counts in decoding); the MLP's dropout
+        only in training."""
+        if self.training and last is not None:
+            raise ValueError("Block(last=…) is an inference shortcut; call it in eval mode")
+        ln1, ln2, fc, out = self.ln1, self.ln2, self.mlp[0], self.mlp[2]
         y = self.attn(F.layer_norm(x, ln1.normalized_shape, ln1.weight, ln1.bias, ln1.eps), attend, cache, layer,
                       last)
         x = (x if last is None else x[:, -last:]) + y
         h = F.layer_norm(x, ln2.normalized_shape, ln2.weight, ln2.bias, ln2.eps)
-        return x + F.linear(F.gelu(F.linear(h, fc.weight, fc.bias)), out.weight, out.bias)
+        m = F.linear(F.gelu(F.linear(h, fc.weight, fc.bias)), out.weight, out.bias)
+        return x + (F.dropout(m, self.mlp[3].p, True) if self.training else m)
 
 
 class StepLinear(NamedTuple):

@@ -13,6 +13,9 @@ Conventions (every module of the project follows these; convert only at format b
 * **6D rotations** are the first two *columns* of the matrix, column 0 then column 1 (HumanML3D's ``cont6d``).
 
 Shapes: ``(..., 4)`` quaternions, ``(..., 3, 3)`` matrices, ``(..., 3)`` vectors/Euler angles, ``(..., 6)`` 6D.
+
+:mod:`pgr2m.geometry.rotations_np` has the same functions in NumPy float64 for the torch-free paths (export,
+the rig); the two are tested against each other.
 """
 
 from __future__ import annotations

@@ -2,8 +2,11 @@
 
 Exporting, realising generated joints on the rig and reading BVH must not need torch (a process that only
 exports should start in a fraction of a second), so the inverse kinematics, the rig and the BVH writer use
-these. Same conventions: quaternions (w, x, y, z), Hamilton product, acting on column vectors; rotation
-matrices act on column vectors; Euler angles intrinsic in the listed order (``"ZXY"`` → Rz @ Rx @ Ry).
+these. Two array back-ends because the torch one must work on autograd tensors and devices for the model and
+data pipeline, and this one must not import torch; ``tests/test_rotations_np.py`` checks every function here
+against its torch twin and SciPy. Same conventions: quaternions (w, x, y, z), Hamilton product, acting on
+column vectors; rotation matrices act on column vectors; Euler angles intrinsic in the listed order
+(``"ZXY"`` → Rz @ Rx @ Ry).
 
 Shapes: ``(..., 4)`` quaternions, ``(..., 3, 3)`` matrices, ``(..., 3)`` vectors or Euler angles.
 """
@@ -11,6 +14,8 @@ Shapes: ``(..., 4)`` quaternions, ``(..., 3, 3)`` matrices, ``(..., 3)`` vectors
 from __future__ import annotations
 
 import numpy as np
+
+from pgr2m.errors import InputError
 
 __all__ = [
     "EULER_ORDERS",
@@ -175,7 +180,7 @@ def matrix_to_euler(m: np.ndarray, order: str) -> np.ndarray:
     the last angle is zero (as :func:`pgr2m.geometry.rotations.matrix_to_euler`)."""
     order = order.upper()
     if order not in EULER_ORDERS:
-        raise ValueError(f"unknown Euler order {order!r}; expected one of {', '.join(EULER_ORDERS)}")
+        raise InputError(f"unknown Euler order {order!r}; expected one of {', '.join(EULER_ORDERS)}")
     i, j, k = (_AXIS[a] for a in order)
     sign = 1.0 if (j - i) % 3 == 1 else -1.0
     sb = np.clip(sign * m[..., i, k], -1.0, 1.0)

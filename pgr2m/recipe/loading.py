@@ -253,6 +253,8 @@ def _check_render(job: Job, where: str, problems: list[str]) -> None:
     """The render settings the run will use, validated the way the renderer does."""
     from pgr2m.recipe.runner import _render_config
 
+    if any(p.startswith(where) for p in problems):  # its keys are already reported
+        return
     try:
         _render_config(job).validate()
     except (InputError, ValueError, TypeError) as exc:

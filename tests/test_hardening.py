@@ -1,0 +1,92 @@
+"""Issue #19's specific promises, beyond the fuzz corpus: deterministic .usdz bytes, retargeting instead of
+reading joints by position, one-line internal errors with --debug, and one-line recipe errors."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import pytest
+from bvh_fixtures import bandai_namco_bvh
+
+from pgr2m.cli import main
+from pgr2m.data.procedural import PROCEDURAL_CLIPS
+
+
+def test_usdz_bytes_do_not_depend_on_the_clock(tmp_path):
+    pytest.importorskip("pxr")
+    src = PROCEDURAL_CLIPS["walk"](seconds=1.0).save(tmp_path / "w.npz")
+    assert main(["export", str(src), str(tmp_path / "a.usdz")]) == 0
+    time.sleep(2.1)  # zip time stamps have a 2 s resolution
+    assert main(["export", str(src), str(tmp_path / "b.usdz")]) == 0
+    a, b = (tmp_path / "a.usdz").read_bytes(), (tmp_path / "b.usdz").read_bytes()
+    assert a == b
+    from pxr import Usd
+
+    assert Usd.Stage.Open(str(tmp_path / "a.usdz")).GetDefaultPrim().IsValid()
+
+
+def test_posecodes_of_a_bandai_namco_bvh_are_those_of_its_t2m_joints(tmp_path, capsys):
+    """The 22-joint BVH lists its joints in another order; it is retargeted by name, not read by position."""
+    m = PROCEDURAL_CLIPS["wave"]()
+    (tmp_path / "w.bvh").write_text(bandai_namco_bvh(m.positions, fps=20))
+    np.save(tmp_path / "w.npy", m.positions)
+    for f in ("w.bvh", "w.npy"):
+        assert main(["posecodes", str(tmp_path / f), "-q", "--out", str(tmp_path / f"{f}.json")]) == 0
+    a = np.array(json.loads((tmp_path / "w.bvh.json").read_text())["bins"])
+    b = np.array(json.loads((tmp_path / "w.npy.json").read_text())["bins"])
+    # spine2 is derived halfway between Spine and Chest: the one source of difference (measured 99.9 %)
+    assert a.shape == b.shape and (a == b).mean() > 0.99
+
+
+def test_unknown_rig_is_refused_by_posecodes_but_exported(tmp_path, capsys):
+    m = PROCEDURAL_CLIPS["walk"](seconds=1.0)
+    text = bandai_namco_bvh(m.positions, fps=20)
+    for i, name in enumerate(("Hips", "Spine", "Chest", "Neck", "Head")):
+        text = text.replace(f"JOINT {name}\n", f"JOINT bone{i}\n").replace(f"ROOT {name}\n", f"ROOT bone{i}\n")
+    (tmp_path / "r.bvh").write_text(text)
+    assert main(["posecodes", str(tmp_path / "r.bvh"), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "r.bvh" in err and "retarget profile" in err
+
+
+def test_internal_errors_are_one_line_and_debug_shows_the_traceback(monkeypatch, capsys, tmp_path):
+    def boom(args):
+        raise ZeroDivisionError("a bug")
+
+    src = PROCEDURAL_CLIPS["walk"](seconds=1.0).save(tmp_path / "w.npz")
+    # the parser binds func at build time: patch through the registry
+    import pgr2m.cli as cli_mod
+
+    real_build = cli_mod._build
+
+    def build():
+        cli = real_build()
+        cli._parsers["posecodes"].set_defaults(func=boom)
+        return cli
+
+    monkeypatch.setattr(cli_mod, "_build", build)
+    assert main(["posecodes", str(src)]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "internal error: ZeroDivisionError: a bug" in err and "--debug" in err
+    assert main(["--debug", "posecodes", str(src)]) == 1
+    assert "Traceback (most recent call last)" in capsys.readouterr().err
+
+
+def test_recipe_problems_on_one_line(tmp_path, capsys):
+    (tmp_path / "r.toml").write_text('[[job]]\nname = "j"\nprocedural = "walk"\nfps = 1e9\nseconds = "abc"\n'
+                                     'caption = 5\noutputs = ["npz"]\n')
+    assert main(["recipe", "check", str(tmp_path / "r.toml")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "3 problem(s)" in err and "fps" in err and "seconds" in err
+
+
+def test_out_of_range_values_refused_before_work(tmp_path, capsys):
+    for argv in (["generate", "walk", "--temperature", "nan", "--out", str(tmp_path / "o")],
+                 ["generate", "walk", "--seconds", "inf", "--out", str(tmp_path / "o")],
+                 ["export", "procedural:walk", str(tmp_path / "o.glb"), "--segments", "100000"]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and argv[argv.index(next(a for a in argv if a.startswith("--")))] in err
+    assert not (tmp_path / "o").exists()

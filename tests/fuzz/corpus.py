@@ -644,7 +644,7 @@ def _value_cases() -> list[Case]:
     def gen(opt: str, value: str, expect: str = "error") -> Case:
         return Case(g, f"generate {opt} {value}", lambda d: None,
                     ("generate", "a person walks", opt, value, "--out", "{d}/o", "--quiet")
-                    + (() if opt == "--seconds" else ("--seconds", "1")), expect, (opt, f"{value} s is longer"),
+                    + (() if opt == "--seconds" else ("--seconds", "1")), expect, (opt, "s is longer than this model's maximum"),
                     ("o/generate.json",) if expect == "ok" else (), slow=expect == "ok")
 
     for v in ("nan", "inf", "-inf", "-1", "0", "1e308", "abc", ""):

@@ -19,7 +19,7 @@ import time
 
 import torch
 
-# codes per category in category order (reference §2.3)
+# codes per category in category order (official code)
 SIZES = [18] * 4 + [10] * 18 + [3] * 6 + [3] * 16 + [3] * 9 + [3] * 13 + [2] * 4
 
 

@@ -243,7 +243,7 @@ def test_paper_config_has_the_reference_parameter_count():
     with torch.device("meta"):
         model = BaseTransformer(BASE_CONFIGS["paper"])
     n = sum(p.numel() for p in model.parameters())
-    # architecture.md §4.1: 228,194,304 including two unused/fixed 62 × 1024 position tables we do not train
+    # official code: 228,194,304 including two unused/fixed 62 × 1024 position tables we do not train
     assert n + 2 * 62 * 1024 == 228_194_304
 
 

@@ -1,4 +1,4 @@
-"""Generation metrics against hand-computed values (reference §7.2)."""
+"""Generation metrics against hand-computed values (official code)."""
 
 from __future__ import annotations
 

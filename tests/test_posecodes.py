@@ -1,4 +1,4 @@
-"""Pose parser: layout, hand-built poses per kind, the reference §7 test vectors, conventions, jitter."""
+"""Pose parser: layout, hand-built poses per kind, official code test vectors, conventions, jitter."""
 
 from __future__ import annotations
 
@@ -58,7 +58,7 @@ def test_layout_counts_and_code_starts():
         per_kind.setdefault(c.kind.value, []).append(c)
     assert {k: len(v) for k, v in per_kind.items()} == {
         "angle": 4, "distance": 18, "relX": 6, "relY": 16, "relZ": 9, "relV": 13, "ground": 4}
-    # reference §3.2: start(g) formulas
+    # official code: start(g) formulas
     for g, c in enumerate(CATEGORIES):
         expect = (18 * g if g < 4 else 72 + 10 * (g - 4) if g < 22 else 252 + 3 * (g - 22) if g < 28
                   else 270 + 3 * (g - 28) if g < 44 else 318 + 3 * (g - 44) if g < 53 else 345 + 3 * (g - 53)
@@ -226,13 +226,13 @@ def test_ground_bins():
     assert parse(high).bins[0, feet].tolist() == [0, 0]
 
 
-# ---------------------------------------------------------------- reference §7 test vectors (official)
+# ---------------------------------------------------------------- official code test vectors (official)
 
 def _ints(text: str) -> list[int]:
     return [int(v) for v in text.split()]
 
 
-FRAME_BINS = {  # reference §7, 70 bins per frame in category order
+FRAME_BINS = {  # official code, 70 bins per frame in category order
     0: _ints(
         "13 11 14 16 3 2 4 6 5 7 5 5 5 4 3 5 3 4 7 9 8 8 0 2 0 0 0 2 1 1 1 1 0 0 2 2 0 0 0 0 0 0 1 "
         "1 1 1 1 1 1 0 0 1 1 1 1 1 1 1 1 1 1 1 1 1 2 2 1 1 0 0"
@@ -285,7 +285,7 @@ def test_reference_vectors_official(sample_joints):
     # each near-threshold value can move its code by at most one id
     total = int(pc.multihot.nonzero()[:, 1].sum())
     assert abs(total - 3_162_305) <= int(near.sum())
-    assert int(near.sum()) <= 20  # reference §2.8: 12 of the 11,900 values lie within 1e-4 of a threshold
+    assert int(near.sum()) <= 20  # official code: 12 of the 11,900 values lie within 1e-4 of a threshold
 
 
 def test_reference_without_turn(sample_joints):
@@ -321,7 +321,7 @@ def test_jitter_only_with_generator_and_reproducible(sample_joints):
     assert torch.equal(a.bins, b.bins) and not torch.equal(a.bins, c.bins)
     assert torch.equal(a.values, clean.values)  # values are the raw, un-jittered measurements
     changed = (a.bins != clean.bins).float().mean().item()
-    assert 0.05 < changed < 0.15  # reference §2.2: about 10 % of the assignments move
+    assert 0.05 < changed < 0.15  # official code: about 10 % of the assignments move
     assert ((a.bins - clean.bins).abs() <= 1).all()  # jitter is at most half a bin for every kind
     assert (a.multihot.sum(-1) == 70).all()
 

@@ -74,7 +74,7 @@ def _mat(t, q, s):
 
 
 def gltf_world(path):
-    """Per key frame: world matrices (T, N, 4, 4) of every node, evaluated from the file (glTF 2.0 §3.5, §3.11)."""
+    """Per key frame: world matrices (T, N, 4, 4) of every node, evaluated from the file (glTF 2.0 official code)."""
     doc, binary = _glb_doc(path)
     nodes = doc["nodes"]
     anim = doc["animations"][0]

@@ -9,7 +9,7 @@ from pgr2m.errors import InputError
 from pgr2m.model.quantize import QuantizerConfig, ResidualQuantizer
 from pgr2m.model.tokenizer import CONFIGS, Tokenizer, TokenizerConfig, tokenizer_config
 
-# codes per category, in category order (reference §2.3): 4 angles × 18, 18 distances × 10, then 3-/2-way
+# codes per category, in category order (official code): 4 angles × 18, 18 distances × 10, then 3-/2-way
 SIZES = [18] * 4 + [10] * 18 + [3] * 6 + [3] * 16 + [3] * 9 + [3] * 13 + [2] * 4
 
 
@@ -63,7 +63,7 @@ def test_como_is_the_same_class_without_encoder_or_stages():
 
 
 def test_paper_config_matches_the_official_parameter_count():
-    tok = Tokenizer(CONFIGS["paper"])  # reference §2.2: 25,944,327 parameters, by part
+    tok = Tokenizer(CONFIGS["paper"])  # official code: 25,944,327 parameters, by part
     parts = {n: sum(p.numel() for p in getattr(tok, n).parameters())
              for n in ("encoder", "decoder", "pose_encoder", "rvq")}
     assert parts == {"encoder": 9_587_200, "decoder": 9_849_607, "pose_encoder": 200_704, "rvq": 6_306_816}
@@ -116,7 +116,7 @@ def test_residual_dropout_rate_follows_tau():
 
 
 def test_rvq_gradient_to_the_input_is_the_number_of_active_stages():
-    """Reference §2.5 (verified there): ∂ΣR̂/∂r⁽¹⁾ = active stages, everywhere."""
+    """Reference official code (verified there): ∂ΣR̂/∂r⁽¹⁾ = active stages, everywhere."""
     torch.manual_seed(0)
     cfg = QuantizerConfig(width=8, num_stages=3, codebook_size=4, quantize_dropout_prob=0.0)
     rvq = ResidualQuantizer(cfg)
@@ -205,7 +205,7 @@ def test_tiny_overfit_loss_falls(backend):
 
 
 def test_stage_matches_the_reference_formulas_and_gradients():
-    """The stage loss and pass-through, against a direct transcription of reference §2.4 (one-hot products)."""
+    """The stage loss and pass-through, against a direct transcription of official code (one-hot products)."""
     from torch.nn import functional as fn
 
     from pgr2m.model.quantize import AttentionQuantizer

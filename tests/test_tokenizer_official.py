@@ -1,4 +1,4 @@
-"""The official-checkpoint key map, on state dicts built in the official layout (reference §8.2)."""
+"""The official-checkpoint key map, on state dicts built in the official layout (official code)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from pgr2m.interop.official_tokenizer import load_official_tokenizer, map_offici
 
 
 def official_layout(width=16, feats=263, stages=6, k=8, depth=3, codes=392, seed=0) -> dict[str, torch.Tensor]:
-    """Random tensors under the official names and shapes of reference §8.2 (written from the list, not from
+    """Random tensors under the official names and shapes of official code (written from the list, not from
     our modules)."""
     g = torch.Generator().manual_seed(seed)
     sd: dict[str, torch.Tensor] = {}
@@ -58,7 +58,7 @@ def _bundle(tmp_path, sd, args=None):
 
 def test_release_layout_has_121_tensors_and_maps_one_to_one():
     sd = official_layout()
-    assert len(sd) == 121  # reference §8.1
+    assert len(sd) == 121  # official code
     mapped = map_official_state_dict(sd)
     assert len(mapped) == 121 and len(set(mapped)) == 121
 

@@ -3,7 +3,7 @@
     pgr2m eval generation --model RUN --evaluator RUN --data DIR [--backend pgr2m como] [--repeats N] [--mm]
                           [--tokenizer RUN ...]   (reconstruction rows, as eval_pg_tokenizer)
 
-The reference protocol (architecture.md §7.2): the test split with the evaluation loader's crops, batches of
+The reference protocol (official code): the test split with the evaluation loader's crops, batches of
 32 (the remainder left out), 20 passes reported as mean ± 1.96·std/√R, MultiModality from 30 generations per
 text and 5 pairs. Prints the table (Markdown) and writes the numbers as JSON, with a ``feet`` block: foot skating,
 floor penetration, floating and jitter of the split's clips and of each method's first ``--foot-clips`` motions,

@@ -5,7 +5,7 @@
 * :class:`TokenizerWindows` — 64-frame windows for tokenizer training (paper Sec. IV: random start, as the code),
   with the pose codes of frames s, s+4, …, s+60 (16 × 392).
 * :class:`TextMotionSamples` — (text, motion, length) items for the Transformers with the official length rules:
-  40 ≤ T < 200 frames, sub-span captions as extra items, lengths cropped to a multiple of 4 (reference §1.8).
+  40 ≤ T < 200 frames, sub-span captions as extra items, lengths cropped to a multiple of 4 (official code).
 
 Missing files, a wrong feature width and NaNs raise :class:`~pgr2m.errors.InputError` naming the file.
 """
@@ -135,7 +135,7 @@ class TokenizerWindows(Dataset):
     """Windows for tokenizer training: (motion (W, F) normalised float32, pose codes (W/4, P) float32).
 
     ``pose_codes(joints (T, 22, 3)) -> (T, P)`` is the parser (frame-rate codes); its output per clip is cached.
-    Windows start uniformly at random (reference §1.8); clips shorter than the window are skipped. With
+    Windows start uniformly at random (official code); clips shorter than the window are skipped. With
     ``seed=None`` the starts come from the global torch RNG, which training checkpoints, so a resumed run sees the
     same windows as an uninterrupted one; with a seed they come from a private generator (fixed validation).
     """

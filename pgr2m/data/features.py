@@ -1,6 +1,6 @@
 """The HumanML3D motion representation: joints (T, J, 3) ↔ features (T−1, 12J−1).
 
-The forward direction is HumanML3D's whole feature process (reference architecture.md §1.3–1.4), reproduced with
+The forward direction is HumanML3D's whole feature process (official code), reproduced with
 its quirks so that features match the released data:
 
 1. uniform skeleton — IK on the clip, FK with the canonical bone lengths, root trajectory scaled by the leg ratio;

@@ -11,7 +11,7 @@ feature process. The result has the form of HumanML3D::
     OUT/train.txt val.txt test.txt all.txt     deterministic 80/5/15 split of clip ids (mirrors follow their clip)
     OUT/Mean.npy Std.npy          HumanML3D statistics of the train split (group-averaged std)
     OUT/meta/mean.npy std.npy     the same with root and contact std divided by 5 (Guo et al.'s feat_bias),
-                                  the normalisation PGR²M's models train with (reference §1.7)
+                                  the normalisation PGR²M's models train with (official code)
     OUT/import.json               what was imported, failures, timing
 
 A malformed file (or an unreadable one, or a truncated archive) is reported with its file and line, nothing is

@@ -1,6 +1,6 @@
 """The text–motion matching evaluator of Guo et al. (CVPR 2022), the embedding space of every generation metric.
 
-Three encoders (reference §7.1) map a text and a motion into one D-wide space where matched pairs lie close:
+Three encoders (official code) map a text and a motion into one D-wide space where matched pairs lie close:
 
 * :class:`MovementEncoder` — motion features without the 4 foot-contact dims (B, T, F−4) → two stride-2 convs
   (k4, p1; dropout 0.2, LeakyReLU 0.2) and a linear layer → (B, T/4, D_mov);
@@ -11,7 +11,7 @@ Three encoders (reference §7.1) map a text and a motion into one D-wide space w
 
 Here the text side reads the **default text encoder's per-token features** (all-MiniLM-L6-v2, 384-d, no POS),
 since GloVe is not available offline; users with Guo's bundle load ``finest.tar`` (Comp_v6_KLD005) and GloVe
-through :mod:`pgr2m.interop.official_evaluator` (GloVe-300 + 15-way POS, reference §1.8 token rules).
+through :mod:`pgr2m.interop.official_evaluator` (GloVe-300 + 15-way POS, official code token rules).
 
 Padding never changes an embedding (``mask_padding``): frames past a motion's length are zeroed before each
 convolution, so a padded motion and the same motion alone embed identically; the GRUs run packed. The official
@@ -58,7 +58,7 @@ CHECKPOINT_KIND = "t2m_evaluator"
 
 @dataclass(frozen=True)
 class EvaluatorConfig:
-    """Sizes of the evaluator. Defaults: Guo et al.'s Comp_v6_KLD005 (reference §7.1, [belief] 512/1024 sizes)."""
+    """Sizes of the evaluator. Defaults: Guo et al.'s Comp_v6_KLD005 (official code, [belief] 512/1024 sizes)."""
 
     feature_dim: int = 263  # F: HumanML3D features (KIT 251)
     contact_dims: int = 4  # the foot-contact dims dropped from the movement input (259-d for t2m)
@@ -405,7 +405,7 @@ class MatchingItem(NamedTuple):
 
 
 class MatchingSamples(TextMotionSamples):
-    """Test / training pairs with the evaluation loader's rules (reference §1.8): 40 ≤ T < 200 frames, sub-span
+    """Test / training pairs with the evaluation loader's rules (official code): 40 ≤ T < 200 frames, sub-span
     captions as entries, one random caption, length ⌊L/4⌋·4 with probability 2/3 and (⌊L/4⌋ − 1)·4 with
     probability 1/3, at a random position. ``rng``: a ``random.Random`` (or the ``random`` module itself, whose
     state the training loop checkpoints)."""

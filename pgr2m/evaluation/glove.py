@@ -26,7 +26,7 @@ __all__ = ["POS_TAGS", "VIP_WORDS", "MAX_TEXT_TOKENS", "GloveText"]
 #: Guo et al.'s 15 POS classes (utils/word_vectorizer.py) [belief: from memory of the reference code]
 POS_TAGS: tuple[str, ...] = ("VERB", "NOUN", "DET", "ADP", "NUM", "AUX", "PRON", "ADJ", "ADV", "Loc_VIP",
                              "Body_VIP", "Obj_VIP", "Act_VIP", "Desc_VIP", "OTHER")
-#: words that take a VIP class instead of their POS (reference §1.8) [belief: from memory of the reference code]
+#: words that take a VIP class instead of their POS (official code) [belief: from memory of the reference code]
 VIP_WORDS: dict[str, frozenset[str]] = {
     "Loc_VIP": frozenset("left right clockwise counterclockwise anticlockwise forward back backward up down "
                          "straight curve".split()),
@@ -38,7 +38,7 @@ VIP_WORDS: dict[str, frozenset[str]] = {
     "Desc_VIP": frozenset("slowly carefully fast careful slow quickly happy angry sad happily angrily "
                           "sadly".split()),
 }
-MAX_TEXT_TOKENS = 20  # reference §1.8: crop to 20 tokens, then sos/eos
+MAX_TEXT_TOKENS = 20  # official code: crop to 20 tokens, then sos/eos
 
 
 class _NoCodeUnpickler(pickle.Unpickler):

@@ -1,14 +1,14 @@
 """Tokenizer metrics: reconstruction MPJPE, residual-codebook perplexity (eq. 19), pose-codebook
-orthogonality (eq. 20) (paper Sec. IV-C; reference §7.2).
+orthogonality (eq. 20) (paper Sec. IV-C; official code).
 
 * MPJPE: per frame, both skeletons root-aligned (joint 0 subtracted), mean L2 over joints; summed over frames
   and divided by the total frame count; reported in millimetres.
 * Perplexity: per stage, exp(−Σ u log(u + 1e-7)) of the histogram u of selected indices, averaged over stages
   (eq. 19). The paper does not say whether Table II used one whole-set histogram or the mean of per-batch
-  values (reference §10.4): :class:`PerplexityMeter` reports both.
+  values (official code): :class:`PerplexityMeter` reports both.
 * Orthogonality: Σ_{i≠j} ⟨ĉ_i, ĉ_j⟩² / (N(N−1)) over L2-normalised vectors = ‖G − I‖²_F / (N(N−1)). The
   paper's N = 70 reads as the 70 category means (the official group routine); it could also mean the 392
-  codes, so both are computed (reference §7.2).
+  codes, so both are computed (official code).
 """
 
 from __future__ import annotations
@@ -138,7 +138,7 @@ def orthogonality(vectors: torch.Tensor) -> float:
 
 
 def category_means(codebook: torch.Tensor) -> torch.Tensor:
-    """(392, D) pose codebook → (70, D) the mean code vector of each category (reference §7.2)."""
+    """(392, D) pose codebook → (70, D) the mean code vector of each category (official code)."""
     from pgr2m.posecodes import CATEGORIES, NUM_CODES
 
     if codebook.dim() != 2 or codebook.shape[0] != NUM_CODES:

@@ -1,4 +1,4 @@
-"""Generation metrics on text / motion embeddings (reference §7.2; Guo et al. 2022 as used by PGR²M).
+"""Generation metrics on text / motion embeddings (official code; Guo et al. 2022 as used by PGR²M).
 
 Pure functions on embeddings (numpy, float64 inside):
 
@@ -44,7 +44,7 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class EvalProtocol:
-    """The numbers of the evaluation protocol (reference §7.2)."""
+    """The numbers of the evaluation protocol (official code)."""
 
     batch_size: int = 32  # R-precision / MM-Dist batch (eval loaders: batch 32, drop_last)
     top_k: int = 3  # R-precision top-1, 2, 3
@@ -249,7 +249,7 @@ def _generation_seed(seed: int, repeat: int, position: int, k: int, per_text: in
 
 
 class Reconstructor:
-    """Reconstruction through a tokenizer (reference §7.2, eval_pg_tokenizer): each ground-truth crop with its
+    """Reconstruction through a tokenizer (official code, eval_pg_tokenizer): each ground-truth crop with its
     pose codes (parsed from the joints recovered from its features, frames 0, 4, 8, …) is encoded and decoded with
     the first ``stages`` residual stages (None = all; 0 = pose codes only). :func:`evaluate_generation` calls it
     with the batch's items instead of texts. ``mean``/``std``: the tokenizer's feature normalisation."""

@@ -1,6 +1,6 @@
 """Skeletons: HumanML3D's 22-joint T2M skeleton and KIT-ML's 21-joint one.
 
-Facts from the HumanML3D parameters (reference architecture.md §1.1, §1.6). Joint indices are those of the feature
+Facts from the HumanML3D parameters (official code). Joint indices are those of the feature
 layout; parents are derived from the kinematic chains. Conventions are those of :mod:`pgr2m.geometry.rotations`: Y up, the
 template faces +Z, the body's left is +X.
 

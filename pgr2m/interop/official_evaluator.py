@@ -1,5 +1,5 @@
 """Guo et al.'s released evaluator for users who have it: ``finest.tar`` (Comp_v6_KLD005), GloVe and the meta
-mean / std (reference §7.1, §1.8).
+mean / std (official code).
 
 * the GloVe front end lives in :mod:`pgr2m.evaluation.glove` (re-exported here);
 * :data:`OFFICIAL_KEYS` / :func:`map_official_state_dict` — the typed key map from the three official state

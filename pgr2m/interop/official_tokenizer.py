@@ -1,4 +1,4 @@
-"""Loading official PGR²M tokenizer checkpoints (``net_best_fid.pth``; reference §8) and CoMo decoders (§3).
+"""Loading official PGR²M tokenizer checkpoints (``net_best_fid.pth``; official code) and CoMo decoders (official code).
 
 The official file is a torch pickle ``{'net': state_dict, 'nb_iter': int}``; it is read with
 ``torch.load(weights_only=True)`` (tensors and plain containers only, no code). Parameter names are mapped onto
@@ -88,7 +88,7 @@ def map_official_state_dict(state: Mapping[str, torch.Tensor], down_t: int = 2) 
     return out
 
 
-_YAML_FIELDS = {  # arguments.yaml dest → TokenizerConfig field (reference §8.3)
+_YAML_FIELDS = {  # arguments.yaml dest → TokenizerConfig field (official code)
     "code_dim": "width", "nb_code": "num_pose_codes", "down_t": "down_t", "depth": "depth",
     "dilation_growth_rate": "dilation_growth", "rvq_num_quantizers": "num_stages", "rvq_nb_code": "codebook_size",
     "rvq_vq_loss_beta": "beta", "params_soft_ent_loss": "entropy_weight", "rvq_loss_weight": "rvq_weight",
@@ -101,7 +101,7 @@ def official_config(state: Mapping[str, torch.Tensor], arguments: Mapping[str, A
     """Sizes from ``arguments.yaml`` where present, checked against (else taken from) the tensor shapes."""
     kw: dict[str, Any] = {}
     if arguments:
-        # older parsers wrote rvq_resi_beta (reference §8.3); F = ẑ + ratio·R̂ is implemented for ratio 1 only
+        # older parsers wrote rvq_resi_beta (official code); F = ẑ + ratio·R̂ is implemented for ratio 1 only
         ratio = arguments.get("rvq_residual_ratio", arguments.get("rvq_resi_beta", 1.0))
         if ratio is not None and float(ratio) != 1.0:
             raise InputError(f"arguments.yaml has residual ratio {ratio}; only 1.0 (the release) is supported")

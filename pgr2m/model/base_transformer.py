@@ -1,4 +1,4 @@
-"""The Base Transformer (paper Sec. III-F, eq. 9; architecture.md §4): text → pose-code frames.
+"""The Base Transformer (paper Sec. III-F, eq. 9; official code): text → pose-code frames.
 
 Decoder-only GPT, pre-LN, causal over the whole sequence ``[P condition tokens | t motion tokens]``:
 
@@ -7,12 +7,12 @@ Decoder-only GPT, pre-LN, causal over the whole sequence ``[P condition tokens |
 * a fixed sinusoidal position encoding added to **all** tokens (conditions included), as the reference;
 * head: final LayerNorm + Linear(D → 394), no bias: N + 1 Bernoulli logits (+ the PAD column).
 
-Training (§4.3): target = the (max_tokens + 1)-row block [codes… | END | PAD…]; input = its first rows
+Training (official code): target = the (max_tokens + 1)-row block [codes… | END | PAD…]; input = its first rows
 (teacher forcing); the logit at position P − 1 + i predicts row i; BCE-with-logits averaged over the rows
 up to and including END (all 394 columns), then over the batch. Optional input corruption re-projected to
 one code per category (:func:`corrupt_rows`).
 
-Sampling (§4.4): per category one code (argmax, or a softmax sample at ``temperature``), END by sigmoid > 0.5.
+Sampling (official code): per category one code (argmax, or a softmax sample at ``temperature``), END by sigmoid > 0.5.
 A :class:`~pgr2m.model.blocks.KVCache` makes T′ steps cost T′ incremental steps (each a few plain tensor
 ops per block, no module calls; a value is read back only for the END check; the loop runs in
 ``torch.inference_mode``); ``use_cache=False``
@@ -56,20 +56,20 @@ __all__ = [
 ]
 
 END = NUM_CODES          # 392: the END column (paper's N + 1)
-PAD = NUM_CODES + 1      # 393: the PAD column (code only, architecture.md §1.8)
+PAD = NUM_CODES + 1      # 393: the PAD column (code only, official code)
 TOKEN_DIM = NUM_CODES + 2  # 394
 
 
 @dataclass(frozen=True)
 class BaseTransformerConfig:
-    width: int = 1024          # embed_dim_gpt 1024 (§4.1)
-    layers: int = 18           # 9 "trans_base" + 9 "trans_head" blocks (§4.1, §9 #9)
-    heads: int = 16            # n_head_gpt 16, 64 per head (§4.1)
-    mlp_ratio: int = 4         # ff_rate 4 (§4.1)
-    dropout: float = 0.1       # drop_out_rate 0.1 (§4.1)
-    cond_dim: int = 512        # clip_dim 512: CLIP ViT-B/32 (§4.2); set from the text encoder
-    cond_len: int = 12         # sentence + 11 keywords (§4.2); 1 = sentence only (KIT †)
-    max_tokens: int = 50       # 50 code frames = 200 frames; block size 62 = 12 + 50 (§1.8, §4.1)
+    width: int = 1024          # embed_dim_gpt 1024 (official code)
+    layers: int = 18           # 9 "trans_base" + 9 "trans_head" blocks (official code)
+    heads: int = 16            # n_head_gpt 16, 64 per head (official code)
+    mlp_ratio: int = 4         # ff_rate 4 (official code)
+    dropout: float = 0.1       # drop_out_rate 0.1 (official code)
+    cond_dim: int = 512        # clip_dim 512: CLIP ViT-B/32 (official code); set from the text encoder
+    cond_len: int = 12         # sentence + 11 keywords (official code); 1 = sentence only (KIT †)
+    max_tokens: int = 50       # 50 code frames = 200 frames; block size 62 = 12 + 50 (official code)
     use_keywords: bool = False  # prefix = sentence + keywords (the paper) or sentence + text tokens (ours)
 
 
@@ -122,7 +122,7 @@ def project_to_codes(values: torch.Tensor) -> torch.Tensor:
 
 
 def token_rows(codes: torch.Tensor, lengths: torch.Tensor, rows: int) -> torch.Tensor:
-    """The (B, rows, 394) block: codes for i < n, END at row n, PAD after (architecture.md §1.8).
+    """The (B, rows, 394) block: codes for i < n, END at row n, PAD after (official code).
 
     codes (B, T′, 392) bool/float with T′ ≥ max(lengths); lengths (B,) with n < rows.
     """
@@ -159,7 +159,7 @@ def drop_conditions(cond: torch.Tensor, cond_mask: torch.Tensor, p: float,
 
 
 def corrupt_rows(rows: torch.Tensor, pkeep: float, generator: torch.Generator | None = None) -> torch.Tensor:
-    """Scheduled-sampling corruption (§4.3): keep each entry with probability ``pkeep``, else N(0, 1); then
+    """Scheduled-sampling corruption (official code): keep each entry with probability ``pkeep``, else N(0, 1); then
     re-project each category to a one-hot by argmax and END/PAD to value > 0. rows (B, R, 394) → same."""
     keep = torch.rand(rows.shape, generator=generator) < pkeep
     noisy = torch.where(keep, rows, torch.randn(rows.shape, generator=generator))
@@ -381,7 +381,7 @@ class BaseTransformer(nn.Module):
         return codes, out_len
 
 
-# ------------------------------------------------------------------ official checkpoints (architecture.md §8)
+# ------------------------------------------------------------------ official checkpoints (official code)
 
 def from_official_state_dict(state: dict[str, torch.Tensor], heads: int = 16,
                              use_keywords: bool = True) -> BaseTransformer:

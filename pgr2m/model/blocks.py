@@ -1,4 +1,4 @@
-"""Shared Transformer parts of the base and refine models (architecture.md §4.1, §5.1).
+"""Shared Transformer parts of the base and refine models (official code).
 
 * :class:`Block` — pre-LayerNorm: ``x + Attn(LN1(x))``, then ``+ MLP(LN2(x))``; MLP = Linear → exact GELU →
   Linear → dropout; attention with separate query/key/value/proj Linears (bias), scores scaled by 1/√(D/H).
@@ -255,7 +255,7 @@ def sinusoid_table(n: int, width: int) -> torch.Tensor:
 
 
 def init_gpt_weights(module: nn.Module) -> None:
-    """N(0, 0.02) for Linear/Embedding weights, zero biases, LayerNorm (1, 0) — architecture.md §4.1."""
+    """N(0, 0.02) for Linear/Embedding weights, zero biases, LayerNorm (1, 0) — official code."""
     if isinstance(module, (nn.Linear, nn.Embedding)):
         nn.init.normal_(module.weight, mean=0.0, std=0.02)
         if isinstance(module, nn.Linear) and module.bias is not None:

@@ -1,4 +1,4 @@
-"""The motion encoder E and decoder D: T2M-GPT's 1-D CNN (paper Sec. III-C; reference §2.2).
+"""The motion encoder E and decoder D: T2M-GPT's 1-D CNN (paper Sec. III-C; official code).
 
 The encoder maps a motion M (B, T, F) to a latent sequence h (B, T′, D) with T′ = T / 4 (two stride-2 stages);
 the decoder maps a fused latent F (B, T′, D) back to (B, T, F). Each stage has a Resnet1D of pre-activation
@@ -27,7 +27,7 @@ __all__ = ["CodecConfig", "ResidualBlock", "DilatedStack", "MotionEncoder", "Mot
 
 @dataclass(frozen=True)
 class CodecConfig:
-    """Sizes of the 1-D CNN (reference §2.2; the paper defers to T2M-GPT, Sec. III-C)."""
+    """Sizes of the 1-D CNN (official code; the paper defers to T2M-GPT, Sec. III-C)."""
 
     feature_dim: int = 263  # F: HumanML3D feature width (paper Sec. IV-A)
     width: int = 512  # D: channels and latent width D_c = 512 (paper Sec. IV-B)

@@ -1,4 +1,4 @@
-"""The pose-code encoder E_p's learned part: the pose codebook C (paper Sec. III-B, eq. 2; reference §2.3).
+"""The pose-code encoder E_p's learned part: the pose codebook C (paper Sec. III-B, eq. 2; official code).
 
 A frame's pose latent is the sum of the codebook rows of its active pose codes: ẑ = Z · C with Z the multi-hot
 (B, T′, P) over P = 392 codes (exactly 70 active, one per category) and C (P, D). No bias, no normalisation.
@@ -14,7 +14,7 @@ from pgr2m.errors import InputError
 
 __all__ = ["NUM_POSE_CODES", "PoseCodeEncoder"]
 
-# P: 70 categories expand to 392 codes (reference §2.3; paper's "N = 70" counts categories)
+# P: 70 categories expand to 392 codes (official code; paper's "N = 70" counts categories)
 NUM_POSE_CODES = 392
 
 
@@ -25,7 +25,7 @@ class PoseCodeEncoder(nn.Module):
         super().__init__()
         self.num_codes = num_codes
         self.codebook = nn.Embedding(num_codes, width)
-        # official (CoMo-inherited) asymmetric init: U[−1/num_codes, +1/width] (reference §2.3)
+        # official (CoMo-inherited) asymmetric init: U[−1/num_codes, +1/width] (official code)
         nn.init.uniform_(self.codebook.weight, -1.0 / num_codes, 1.0 / width)
 
     def forward(self, pose: torch.Tensor) -> torch.Tensor:

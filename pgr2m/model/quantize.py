@@ -1,4 +1,4 @@
-"""Attention-based residual vector quantization (paper Sec. III-D, eqs. 3–6, 13–15; reference §2.4–2.5).
+"""Attention-based residual vector quantization (paper Sec. III-D, eqs. 3–6, 13–15; official code).
 
 One :class:`AttentionQuantizer` stage holds a codebook R (K, D) and projections W_Q, W_K, W_V. For
 residual vectors x (N, D): Q = RMSNorm(x W_Q), K = RMSNorm(R W_K), V = R W_V, logits = Q Kᵀ / √D_k; the hard
@@ -8,12 +8,12 @@ S stages on r⁽ˢ⁺¹⁾ = r⁽ˢ⁾ − sg(r̂⁽ˢ⁾) (eq. 3) and returns R
 Where paper and official code differ, the code is followed (it produced the published numbers):
 
 * eq. 13's soft term ‖r̂_soft − r‖² is computed with the straight-through one-hot (forward value hard,
-  gradient of the softmax), as the code does (reference §9 row 4);
+  gradient of the softmax), as the code does (official code);
 * the entropy (eq. 15) is taken on logits / 0.01 (row 8);
 * quantize dropout (row 6), off unless configured;
 * codebooks start at zero and copy the first K residuals of the first training batch; the "initialised"
   flag is a persistent buffer here, so a resumed run does **not** re-initialise
-  (fixing the official bug, §2.5).
+  (fixing the official bug, official code).
 """
 
 from __future__ import annotations
@@ -39,13 +39,13 @@ class QuantizerConfig:
     num_stages: int = 6  # S = 6 RVQ stages (paper Sec. IV-B)
     codebook_size: int = 512  # K = N_r = 512 residual codes per stage (paper Sec. IV-B)
     beta: float = 0.25  # β on the codebook term of eq. 13 (paper Sec. IV-B)
-    entropy_temperature: float = 0.01  # logits / 0.01 before the entropy (code only, reference §9 row 8)
-    quantize_dropout_prob: float = 0.2  # P(drop trailing stages) per batch (code only, reference §9 row 6)
+    entropy_temperature: float = 0.01  # logits / 0.01 before the entropy (code only, official code)
+    quantize_dropout_prob: float = 0.2  # P(drop trailing stages) per batch (code only, official code)
     quantize_dropout_cutoff: int = 0  # keep stages 0..k with k ~ U{cutoff, …, S−1} (code: cutoff index 0)
 
 
 class RMSNorm(nn.Module):
-    """x / rms(x) · g over the last dim, eps 1e-5, in fp32, gain initialised to 1 (reference §2.4)."""
+    """x / rms(x) · g over the last dim, eps 1e-5, in fp32, gain initialised to 1 (official code)."""
 
     def __init__(self, dim: int, eps: float = 1e-5):
         super().__init__()

@@ -1,4 +1,4 @@
-"""The Refine Transformer (paper Sec. III-G, eq. 10–11; architecture.md §5): residual codes, stage by stage.
+"""The Refine Transformer (paper Sec. III-G, eq. 10–11; official code): residual codes, stage by stage.
 
 Encoder-only, bidirectional over ``[P text tokens | 1 stage token | T′ motion tokens]`` with a padding mask:
 
@@ -10,9 +10,9 @@ Encoder-only, bidirectional over ``[P text tokens | 1 stage token | T′ motion 
 * ``codes`` (S, K, D): stage j's table E_j, N(0, 0.02), **tied**: it embeds stage-j codes at the input and
   scores them at the output, logits(s, i) = h_i · E_sᵀ (K classes, no bias). No final LayerNorm.
 
-Training (§5.3): ground-truth pose and residual codes (teacher forcing), one stage per sample drawn as
+Training (official code): ground-truth pose and residual codes (teacher forcing), one stage per sample drawn as
 s = round((S − 1)(1 − cos(πu/2))), u ~ U(0, 1) (:func:`sample_training_stages`); cross-entropy over the valid
-motion positions. Inference (§5.4): stages 0..S−1 in turn, each predicting all positions in parallel from the
+motion positions. Inference (official code): stages 0..S−1 in turn, each predicting all positions in parallel from the
 pose codes, the text and the stages chosen so far. ``keep``/``keep_mask`` pin chosen positions to given codes
 (editing: residual codes outside the edited span stay bit-identical, the others are re-predicted).
 
@@ -44,16 +44,16 @@ __all__ = [
 
 @dataclass(frozen=True)
 class RefineTransformerConfig:
-    width: int = 1024          # embed_dim_gpt 1024 (§5.1)
-    layers: int = 6            # num_layers 6 (§5.1)
-    heads: int = 8             # n_head_gpt 8, 128 per head (§5.1)
-    mlp_ratio: int = 4         # ff_rate 4 (§5.1)
-    dropout: float = 0.2       # drop_out_rate 0.2 (§5.1)
-    cond_dim: int = 512        # clip_dim 512 (§4.2); set from the text encoder
-    cond_len: int = 12         # sentence + 11 keywords (§5.1)
-    max_tokens: int = 50       # 12 + 1 + 50 = 63 tokens at inference (§5.1)
-    num_stages: int = 6        # S: rvq_num_quantizers 6 (§2.5); set from the tokenizer
-    codebook_size: int = 512   # K: rvq_nb_code 512 (§2.5); set from the tokenizer
+    width: int = 1024          # embed_dim_gpt 1024 (official code)
+    layers: int = 6            # num_layers 6 (official code)
+    heads: int = 8             # n_head_gpt 8, 128 per head (official code)
+    mlp_ratio: int = 4         # ff_rate 4 (official code)
+    dropout: float = 0.2       # drop_out_rate 0.2 (official code)
+    cond_dim: int = 512        # clip_dim 512 (official code); set from the text encoder
+    cond_len: int = 12         # sentence + 11 keywords (official code)
+    max_tokens: int = 50       # 12 + 1 + 50 = 63 tokens at inference (official code)
+    num_stages: int = 6        # S: rvq_num_quantizers 6 (official code); set from the tokenizer
+    codebook_size: int = 512   # K: rvq_nb_code 512 (official code); set from the tokenizer
     use_keywords: bool = False  # prefix = sentence + keywords (the paper) or sentence + text tokens (ours)
 
 
@@ -68,7 +68,7 @@ REFINE_CONFIGS: dict[str, RefineTransformerConfig] = {
 def stage_probabilities(num_stages: int) -> torch.Tensor:
     """Closed-form P(s) of s = round((S − 1)(1 − cos(πu/2))).
 
-    S = 6 gives 0.287, 0.219, 0.160, 0.139, 0.130, 0.064 (architecture.md §5.3).
+    S = 6 gives 0.287, 0.219, 0.160, 0.139, 0.130, 0.064 (official code).
     """
     s1 = num_stages - 1
     if s1 == 0:
@@ -80,7 +80,7 @@ def stage_probabilities(num_stages: int) -> torch.Tensor:
 
 def sample_training_stages(batch: int, num_stages: int,
                            generator: torch.Generator | None = None) -> torch.Tensor:
-    """One target stage per sample, s = round((S − 1)(1 − cos(πu/2))), u ~ U(0, 1) (§5.3) → (B,) int64."""
+    """One target stage per sample, s = round((S − 1)(1 − cos(πu/2))), u ~ U(0, 1) (official code) → (B,) int64."""
     u = torch.rand(batch, generator=generator, dtype=torch.float64)
     return torch.round((num_stages - 1) * (1.0 - torch.cos(math.pi * u / 2))).long()
 
@@ -110,7 +110,7 @@ class RefineTransformer(nn.Module):
         self.register_buffer("pos", sinusoid_table(c.max_tokens, c.width), persistent=False)
 
     def init_pose_embedding(self, base: BaseTransformer, freeze: bool = True) -> None:
-        """Copy the base model's ``tok_emb`` into ``pose_emb`` (and freeze it), as the reference (§5.1)."""
+        """Copy the base model's ``tok_emb`` into ``pose_emb`` (and freeze it), as the reference (official code)."""
         if base.tok_emb.weight.shape != self.pose_emb.weight.shape:
             raise InputError(f"base width {base.config.width} ≠ refine width {self.config.width}: "
                              "cannot share the pose-code embedding")
@@ -207,7 +207,7 @@ def from_official_state_dict(state: dict[str, torch.Tensor], heads: int = 8,
 
     Takes ``embed_proj_shared_weight`` (S, K + 2, D) without its 2 spare classes, ``proc_in.{cond_emb,
     pose_tok_emb, quant_emb}`` and ``trans_base.blocks.*``; aliases, duplicates and the ``_`` leftovers are
-    ignored (architecture.md §8.2). The stored sinusoid ``proc_in.pos_embed.embed`` replaces ours.
+    ignored (official code). The stored sinusoid ``proc_in.pos_embed.embed`` replaces ours.
     """
     try:
         table = state["embed_proj_shared_weight"]

@@ -1,4 +1,4 @@
-"""The pose-guided RVQ tokenizer (paper Sec. III-A–E, eqs. 2–7, 12–16; reference §2) and CoMo (§3).
+"""The pose-guided RVQ tokenizer (paper Sec. III-A–E, eqs. 2–7, 12–16; official code) and CoMo (official code).
 
 Data flow for a motion M (B, T, F) (normalised features) and its pose codes Z (B, T′, P), T′ = T / 4:
 
@@ -11,7 +11,7 @@ Data flow for a motion M (B, T, F) (normalised features) and its pose codes Z (B
 
 CoMo is the same class with ``num_stages = 0``: no motion encoder, no RVQ, F = ẑ — one code path, two configs.
 
-Loss (reference §2.7, the code is followed; the paper's eq. 16 has unit weights and plain L1):
+Loss (official code, the code is followed; the paper's eq. 16 has unit weights and plain L1):
 ``recon(M̂, M) + ric_weight · recon on the RIC joint slice + rvq_weight · L_rvq + γ · L_ent``, the last
 two only on steps that keep the residual.
 """
@@ -54,16 +54,16 @@ class TokenizerConfig:
     codebook_size: int = 512  # K = 512 residual codes per stage (paper Sec. IV-B)
     beta: float = 0.25  # β (paper Sec. IV-B, eq. 13)
     entropy_weight: float = 0.01  # γ (paper Sec. IV-B, eq. 15)
-    entropy_temperature: float = 0.01  # logits / 0.01 in the entropy (code only; reference §9 row 8)
-    # weight of L_rvq: code 0.02, paper eq. 16 writes 1 — code followed (reference §9 row 2); measured on `small`:
+    entropy_temperature: float = 0.01  # logits / 0.01 in the entropy (code only; official code)
+    # weight of L_rvq: code 0.02, paper eq. 16 writes 1 — code followed (official code); measured on `small`:
     # weight 1 gives 1.2 mm lower test MPJPE but reconstruction FID 0.377 vs 0.304 (default model card)
     rvq_weight: float = 0.02
     residual_dropout: float = 0.1  # τ: P(pose-only step), drawn once per step (paper Sec. III-E, IV-B)
-    quantize_dropout_prob: float = 0.2  # code only (reference §9 row 6); the paper does not mention it
+    quantize_dropout_prob: float = 0.2  # code only (official code); the paper does not mention it
     quantize_dropout_cutoff: int = 0  # code: keep stages 0..k, k ~ U{0..S−1}
-    # paper eq. 12 says L1; the author's runs used SmoothL1 (reference §2.7, §10.1)
+    # paper eq. 12 says L1; the author's runs used SmoothL1 (official code)
     recon_loss: str = "smooth_l1"
-    ric_weight: float = 0.5  # extra weight on the RIC joint-position slice 4:4+3(J−1) (reference §2.7)
+    ric_weight: float = 0.5  # extra weight on the RIC joint-position slice 4:4+3(J−1) (official code)
     detach_pose_latent: bool = True  # r⁽¹⁾ = h − sg(ẑ) (paper Sec. III-D; code --detach-p-latent)
 
     def __post_init__(self) -> None:
@@ -257,7 +257,7 @@ class Tokenizer(nn.Module):
         ppl = torch.full((c.num_stages,), float("nan"))
         rvq_loss = ent_loss = zero
         if c.num_stages == 0 or drop_residual:
-            latent = z  # pose-only: encoder and RVQ skipped (reference §2.6)
+            latent = z  # pose-only: encoder and RVQ skipped (official code)
         else:
             h = self.encoder(motion)
             residual = h - (z.detach() if c.detach_pose_latent else z)
@@ -271,7 +271,7 @@ class Tokenizer(nn.Module):
                                bool(drop_residual))
 
     def reconstruction_loss(self, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-        """Loss over all F dims + ric_weight × the same on the RIC slice 4:4+3(J−1) (reference §2.7)."""
+        """Loss over all F dims + ric_weight × the same on the RIC slice 4:4+3(J−1) (official code)."""
         c = self.config
         loss_fn = {"smooth_l1": fn.smooth_l1_loss, "l1": fn.l1_loss, "mse": fn.mse_loss}[c.recon_loss]
         ric = slice(4, 4 + 3 * (c.num_joints - 1))

@@ -1,4 +1,4 @@
-"""Text → motion (paper Sec. III-H; architecture.md §6): the whole PGR²M pipeline behind one call.
+"""Text → motion (paper Sec. III-H; official code): the whole PGR²M pipeline behind one call.
 
 ``generate(texts, model=…)``:
 

@@ -1,4 +1,4 @@
-"""Binning raw values into one code per category, and the multi-hot layout (reference §2.1–§2.2, §3.2).
+"""Binning raw values into one code per category, and the multi-hot layout (official code).
 
 Deterministic unless a ``torch.Generator`` is passed: then each (frame, category) value first gets the
 official uniform jitter δ ~ U(−m, m) (m = 5° for angle/relV, 0.05 m otherwise), PoseScript's imitation of
@@ -44,12 +44,12 @@ def _per_category(name: str, dtype: torch.dtype, device: torch.device) -> torch.
 
 @functools.lru_cache(maxsize=32)
 def _thresholds(kind: KindName, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
-    # compared in the values' dtype, like the official float32 comparison (§2.8)
+    # compared in the values' dtype, like the official float32 comparison (official code)
     return torch.tensor(KINDS[kind].thresholds, dtype=dtype, device=device)
 
 
 def jitter(values: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
-    """values (..., 70) + δ, δ ~ U(−m, m) per entry with the category's kind noise m (§2.2)."""
+    """values (..., 70) + δ, δ ~ U(−m, m) per entry with the category's kind noise m (official code)."""
     m = _per_category("noise", values.dtype, values.device)
     # drawn on the generator's device, so a CPU generator gives the same jitter for CPU and GPU values
     u = torch.rand(values.shape, generator=generator, dtype=values.dtype, device=generator.device)
@@ -77,7 +77,7 @@ def bin_values(values: torch.Tensor, generator: torch.Generator | None = None) -
 
 
 def bins_to_multihot(bins: torch.Tensor) -> torch.Tensor:
-    """bins int (..., 70) → multi-hot bool (..., 392): code id = category start + bin (§3.2)."""
+    """bins int (..., 70) → multi-hot bool (..., 392): code id = category start + bin (official code)."""
     bins = torch.as_tensor(bins)
     if bins.shape[-1:] != (NUM_CATEGORIES,) or bins.dtype.is_floating_point or bins.dtype == torch.bool:
         raise InputError(f"pose-code bins must be integers of shape (..., {NUM_CATEGORIES}); got "

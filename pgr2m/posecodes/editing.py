@@ -8,7 +8,7 @@ bin), so that it can be written into bins parsed with that convention.
 
 An edit is (category, bin, start_frame, stop_frame) with the frames half-open, ``start <= f < stop``, in the
 frames of the bins being edited (pose-code frames when they are model-rate codes). The notebook of the
-official code overwrites whole spans in the same way (reference §5.2, step 5).
+official code overwrites whole spans in the same way (official code, step 5).
 """
 
 from __future__ import annotations

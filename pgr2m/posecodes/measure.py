@@ -1,11 +1,11 @@
-"""Measuring a pose: the 27-joint array and the 70 raw values, vectorised in torch (reference §1.2, §2).
+"""Measuring a pose: the 27-joint array and the 70 raw values, vectorised in torch (official code).
 
 Input joints are HumanML3D's 22 T2M joints in metres, Y up, the body facing +Z with its left at +X in the
 first frame (what HumanML3D's ``new_joints`` and :mod:`pgr2m.data.procedural` produce). Values are in each kind's
 unit (:mod:`pgr2m.posecodes.tables`): degrees for angle and relV, metres otherwise.
 
 No per-frame heading normalisation is done, as in the official parser: relX/relZ are measured along the world
-X/Z axes, so their labels are true of the body while it keeps the first frame's heading (reference §1.4).
+X/Z axes, so their labels are true of the body while it keeps the first frame's heading (official code).
 """
 
 from __future__ import annotations
@@ -22,9 +22,9 @@ __all__ = ["MeasureConfig", "joints27", "measure", "KIND_COLUMNS"]
 
 @dataclass(frozen=True)
 class MeasureConfig:
-    finger_m: float = 0.1367  # wrist → middle-finger joint distance, PoseScript's SMPL-H mean (§1.2)
-    eps: float = 1e-12  # normaliser guard: a zero-length vector becomes a zero vector (§2.8)
-    clamp_cosine: bool = True  # clamp cosines to [−1, 1] before arccos (the official code does not: §2.8)
+    finger_m: float = 0.1367  # wrist → middle-finger joint distance, PoseScript's SMPL-H mean (official code)
+    eps: float = 1e-12  # normaliser guard: a zero-length vector becomes a zero vector (official code)
+    clamp_cosine: bool = True  # clamp cosines to [−1, 1] before arccos (the official code does not: official code)
 
 
 def _unit(v: torch.Tensor, eps: float) -> torch.Tensor:
@@ -32,7 +32,7 @@ def _unit(v: torch.Tensor, eps: float) -> torch.Tensor:
 
 
 def joints27(joints: torch.Tensor, config: MeasureConfig = MeasureConfig()) -> torch.Tensor:
-    """(N, 22, 3) → (N, 27, 3): append left/right middle2, left/right hand and torso (§1.2)."""
+    """(N, 22, 3) → (N, 27, 3): append left/right middle2, left/right hand and torso (official code)."""
     elbows, wrists = joints[:, 18:20], joints[:, 20:22]  # (N, 2, 3) left, right
     middle2 = wrists + config.finger_m * _unit(wrists - elbows, config.eps)
     hands = (wrists + middle2) * 0.5
@@ -61,22 +61,22 @@ def measure(joints: torch.Tensor, config: MeasureConfig = MeasureConfig()) -> to
     dev = joints.device
     j27 = joints27(joints, config)
     out: list[torch.Tensor] = []
-    # angle: at the vertex b of (a, b, c), between b→c and b→a (§2.4)
+    # angle: at the vertex b of (a, b, c), between b→c and b→a (official code)
     a, b, c = (j27[:, _index(KindName.ANGLE, s, dev)] for s in range(3))
     cos = (_unit(c - b, config.eps) * _unit(a - b, config.eps)).sum(-1)
     out.append(torch.rad2deg(torch.acos(cos.clamp(-1.0, 1.0) if config.clamp_cosine else cos)))
-    # distance (§2.5)
+    # distance (official code)
     a, b = (j27[:, _index(KindName.DISTANCE, s, dev)] for s in range(2))
     out.append((a - b).norm(dim=-1))
-    # relative position along one axis: first minus second (§2.5)
+    # relative position along one axis: first minus second (official code)
     for kind in (KindName.REL_X, KindName.REL_Y, KindName.REL_Z):
         ax = _AXIS[kind]
         out.append(j27[:, _index(kind, 0, dev), ax] - j27[:, _index(kind, 1, dev), ax])
-    # orientation w.r.t. the vertical: arccos |u_y| of the unit segment A→B (§2.6)
+    # orientation w.r.t. the vertical: arccos |u_y| of the unit segment A→B (official code)
     a, b = (j27[:, _index(KindName.REL_V, s, dev)] for s in range(2))
     uy = _unit(b - a, config.eps)[..., 1].abs()
     out.append(torch.rad2deg(torch.acos(uy.clamp(max=1.0) if config.clamp_cosine else uy)))
-    # ground contact: height above the lowest of the 27 joints of the frame (§2.7)
+    # ground contact: height above the lowest of the 27 joints of the frame (official code)
     low = j27[..., 1].amin(dim=1, keepdim=True)
     out.append(j27[:, _index(KindName.GROUND, 0, dev), 1] - low)
     return torch.cat(out, dim=1)

@@ -1,4 +1,4 @@
-"""The pose parser: joints → 70 bins → 392-code multi-hot (paper Sec. III-B, reference §1–§3, §7).
+"""The pose parser: joints → 70 bins → 392-code multi-hot (paper Sec. III-B, official code).
 
 Two frame conventions:
 
@@ -10,7 +10,7 @@ Two frame conventions:
   on ±0.15 m); all other bins are identical. Use it with official code files and checkpoints.
 
 The parser works at the input frame rate (20 fps for HumanML3D); models take every 4th frame
-(:data:`MODEL_STRIDE`, reference §1.5).
+(:data:`MODEL_STRIDE`, official code).
 """
 
 from __future__ import annotations
@@ -27,8 +27,8 @@ from pgr2m.posecodes.tables import NUM_CATEGORIES, NUM_CODES, KindName, check_co
 
 __all__ = ["PoseCodes", "parse", "convert_bins", "MODEL_STRIDE", "PARSER_FPS", "MIRRORED_CATEGORIES"]
 
-MODEL_STRIDE = 4  # pose-code frames are every 4th parsed frame: unit_length = 2^down_t, down_t = 2 (§1.5)
-PARSER_FPS = 20.0  # HumanML3D's frame rate, at which the official codes are computed (§1.3)
+MODEL_STRIDE = 4  # pose-code frames are every 4th parsed frame: unit_length = 2^down_t, down_t = 2 (official code)
+PARSER_FPS = 20.0  # HumanML3D's frame rate, at which the official codes are computed (official code)
 
 # categories whose bins the official 180° turn mirrors (b ↔ 2 − b): relX 22–27 and relZ 44–52
 MIRRORED_CATEGORIES: tuple[int, ...] = tuple(
@@ -61,7 +61,7 @@ def _as_joints(joints: torch.Tensor | np.ndarray) -> torch.Tensor:
         raise InputError(f"joints must have shape (..., T, 22, 3) (HumanML3D T2M joints, metres, Y up); got "
                          f"{tuple(joints.shape)}")
     if joints.dtype != torch.float64:
-        joints = joints.to(torch.float32)  # the official parser computes in float32 (§2.8)
+        joints = joints.to(torch.float32)  # the official parser computes in float32 (official code)
     if not torch.isfinite(joints).all():
         raise InputError("joints contain NaN or inf values")
     return joints

@@ -1,6 +1,6 @@
 """The pose-code rules as typed tables: 7 measurement kinds, 70 categories, 392 codes (paper Sec. III-B).
 
-Every number here comes from the reference (posecodes.md §2.3, §3.1–§3.4), which read it from the official
+Every number here comes from the reference (official code), which read it from the official
 PGR²M/CoMo parser. A *kind* says how a value is measured and binned (thresholds in the kind's unit); a
 *category* says which joints a kind is applied to; a *code* is one bin of one category. Code id =
 ``category.code_start + bin``.
@@ -11,9 +11,9 @@ Two sets of names exist:
   ``"left elbow: straight"`` or ``"left hand vs right hand sideways: to the left"``;
 * the official codebook's (``Category.official_label`` + ``Kind.official_bin_labels``), e.g.
   ``"L-hand vs R-hand relX at the right of"``. Those are kept verbatim for compatibility: categories 31–33
-  carry the official names of the wrong rows (reference §3.4: 31 measures the knees but is called "L-ankle vs
+  carry the official names of the wrong rows (official code: 31 measures the knees but is called "L-ankle vs
   neck"), and the relX/relZ bin names are inverted with respect to the body because the official parser turns
-  every frame 180° (reference §1.4). ``Category.official_label_is_wrong`` marks the three rows.
+  every frame 180° (official code). ``Category.official_label_is_wrong`` marks the three rows.
 
 Joint indices refer to the 27-joint array of :mod:`pgr2m.posecodes.measure` (the 22 HumanML3D joints + 5
 derived).
@@ -47,7 +47,7 @@ class Kind:
     :class:`LengthKind`).
 
     A value ``v`` lands in the smallest bin ``i`` with ``v <= thresholds[i]``, else in the last bin
-    (right-closed intervals, reference §2.1). ``noise`` is the half-width of the official uniform jitter, in the
+    (right-closed intervals, official code). ``noise`` is the half-width of the official uniform jitter, in the
     value's unit.
     """
 
@@ -78,7 +78,7 @@ class AngleKind(Kind):
     """A kind measured in degrees (angle, relV)."""
 
     thresholds_deg: tuple[float, ...]  # ascending; len = number of bins − 1
-    jitter_deg: float  # official "random_max_offset" (§2.2)
+    jitter_deg: float  # official "random_max_offset" (official code)
 
     @property
     def thresholds(self) -> tuple[float, ...]:
@@ -98,7 +98,7 @@ class LengthKind(Kind):
     """A kind measured in metres (distance, relX/relY/relZ, ground)."""
 
     thresholds_m: tuple[float, ...]  # ascending; len = number of bins − 1
-    jitter_m: float  # official "random_max_offset" (§2.2)
+    jitter_m: float  # official "random_max_offset" (official code)
 
     @property
     def thresholds(self) -> tuple[float, ...]:
@@ -114,16 +114,16 @@ class LengthKind(Kind):
 
 
 def _angle_labels() -> tuple[str, ...]:
-    # bin k < 17 holds (10k, 10k + 10] degrees; bin 17 is (170, 180] = "straight" (§2.4)
+    # bin k < 17 holds (10k, 10k + 10] degrees; bin 17 is (170, 180] = "straight" (official code)
     return tuple(f"bent {10 * k}-{10 * k + 10} deg" for k in range(17)) + ("straight",)
 
 
 def _distance_labels() -> tuple[str, ...]:
-    # bin k < 9 holds (0.1k, 0.1k + 0.1] m, bin 9 holds > 0.9 m (§2.5)
+    # bin k < 9 holds (0.1k, 0.1k + 0.1] m, bin 9 holds > 0.9 m (official code)
     return tuple(f"{k / 10:.1f}-{(k + 1) / 10:.1f} m" for k in range(9)) + ("over 0.9 m",)
 
 
-_REL_THR_M = (-0.15, 0.15)  # PoseScript's relative-position thresholds, kept by CoMo/PGR²M (§2.3)
+_REL_THR_M = (-0.15, 0.15)  # PoseScript's relative-position thresholds, kept by CoMo/PGR²M (official code)
 
 KINDS: dict[KindName, Kind] = {
     k.name: k
@@ -141,16 +141,16 @@ KINDS: dict[KindName, Kind] = {
         # relZ: v = z_A − z_B; the body faces +Z (first frame), so v > 0.15 m means A is in front of B
         LengthKind(KindName.REL_Z, ("behind", "aligned", "in front"), ("behind", "z-ignored", "in front of"), True,
                    thresholds_m=_REL_THR_M, jitter_m=0.05),
-        # relV: unsigned angle between the segment and the vertical axis, 0–90 degrees (§2.6)
+        # relV: unsigned angle between the segment and the vertical axis, 0–90 degrees (official code)
         AngleKind(KindName.REL_V, ("vertical", "oblique", "horizontal"), ("vertical", "ignored", "horizontal"),
                   False, thresholds_deg=(10.0, 80.0), jitter_deg=5.0),
-        # ground: height above the lowest of the 27 joints of the same frame (§2.7)
+        # ground: height above the lowest of the 27 joints of the same frame (official code)
         LengthKind(KindName.GROUND, ("on the ground", "off the ground"), ("on the ground", "ground-ignored"),
                    False, thresholds_m=(0.10,), jitter_m=0.05),
     )
 }
 
-# The 27-joint array: HumanML3D's 22 joints, then the derived ones (§1.2).
+# The 27-joint array: HumanML3D's 22 joints, then the derived ones (official code).
 JOINTS27: tuple[str, ...] = (
     "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2", "left_ankle",
     "right_ankle", "spine3", "left_foot", "right_foot", "neck", "left_collar", "right_collar", "head",
@@ -161,7 +161,7 @@ JOINTS27: tuple[str, ...] = (
 
 @dataclass(frozen=True)
 class Category:
-    """One row of §3.3: a kind applied to a joint set.
+    """One row of official code: a kind applied to a joint set.
 
     ``joints``: angle (a, b, c) with the vertex b; distance/relX/relY/relZ (A, B), value = f(A) − f(B); relV
     (A, B), the segment A→B; ground (J,). ``name`` is ours (unique); ``official_label`` the codebook's (not
@@ -205,7 +205,7 @@ _OFF = {  # codebook abbreviations
     21: "R-wrist", 24: "L-hand", 25: "R-hand", 26: "torso",
 }
 
-# (kind, joints) in the official (measured) order of §3.3
+# (kind, joints) in the official (measured) order of official code
 _ROWS: tuple[tuple[KindName, tuple[int, ...]], ...] = (
     *((KindName.ANGLE, j) for j in ((1, 4, 7), (2, 5, 8), (16, 18, 20), (17, 19, 21))),
     *((KindName.DISTANCE, j) for j in (
@@ -223,10 +223,10 @@ _ROWS: tuple[tuple[KindName, tuple[int, ...]], ...] = (
     *((KindName.GROUND, (j,)) for j in (4, 5, 10, 11)),
 )
 
-# official codebook labels of categories 31, 32, 33 (they belong to the rows 32, 33, 31: §3.4)
+# official codebook labels of categories 31, 32, 33 (they belong to the rows 32, 33, 31: official code)
 _WRONG_OFFICIAL = {31: "L-ankle vs neck", 32: "R-ankle vs neck", 33: "L-knee vs R-knee"}
 
-# PoseScript's body-part names for the relV segments (§3.3, in parentheses)
+# PoseScript's body-part names for the relV segments (official code, in parentheses)
 _SEGMENTS = {
     (1, 4): "left thigh", (2, 5): "right thigh", (4, 7): "left shin", (5, 8): "right shin",
     (16, 18): "left upper arm", (17, 19): "right upper arm",

@@ -1,4 +1,4 @@
-"""Training the text–motion matching evaluator (Guo et al.'s contrastive loss; reference §7.1).
+"""Training the text–motion matching evaluator (Guo et al.'s contrastive loss; official code).
 
 :func:`train_evaluator` draws pairs from the train split with the evaluation loader's rules
 (:class:`pgr2m.evaluation.evaluator.MatchingSamples`), encodes each caption with the chosen text front end (cached), and runs

@@ -54,11 +54,11 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Optimisation settings. Defaults: the released tokenizer recipe (reference §2.8)."""
+    """Optimisation settings. Defaults: the released tokenizer recipe (official code)."""
 
     steps: int = 300_000  # total optimiser steps (code: total_iter 300000)
     batch_size: int = 256  # per process (paper Sec. IV-B: 256)
-    lr: float = 1e-4  # code and README 1e-4; the paper says 2e-4 — code followed (reference §9 row 1)
+    lr: float = 1e-4  # code and README 1e-4; the paper says 2e-4 — code followed (official code)
     betas: tuple[float, float] = (0.9, 0.99)  # AdamW (code)
     weight_decay: float = 0.0  # code: 0.0
     warmup_steps: int = 1000  # linear warm-up lr·(i+1)/(warmup+1) (paper Sec. IV-B: first 1,000 steps)

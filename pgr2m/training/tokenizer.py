@@ -1,4 +1,4 @@
-"""Training and evaluating the tokenizer on a HumanML3D-layout dataset (paper Sec. IV-B; reference §2.8–2.9).
+"""Training and evaluating the tokenizer on a HumanML3D-layout dataset (paper Sec. IV-B; official code).
 
 * :data:`TRAIN_CONFIGS` — optimisation presets matching the model configs ``paper``, ``small``, ``tiny``;
 * :func:`train_tokenizer` — 64-frame windows with their pose codes at frames s, s+4, …, the generic loop of
@@ -42,7 +42,7 @@ log = logging.getLogger(__name__)
 
 WINDOW = 64  # training window in frames (paper Sec. IV-B: 64 frames, downsampled ×4 → 16 tokens)
 
-#: optimisation presets. ``paper``: the released recipe (reference §2.8). ``small``: sized by
+#: optimisation presets. ``paper``: the released recipe (official code). ``small``: sized by
 #: bench/bench_tokenizer.py to about an hour on a 2-core CPU (PGR²M 1.3 steps/s on one busy core → 4,000
 #: steps ≈ 51 min; CoMo 2.8 steps/s); its LR 2e-4 and earlier decay suit the 75× shorter schedule.
 #: ``tiny``: tests.

@@ -64,7 +64,7 @@ __all__ = ["RECIPES", "PKEEP", "MIN_SAMPLING", "make_text_encoder", "Transformer
 
 log = logging.getLogger(__name__)
 
-# optimisation recipes: the paper's values (§IV-C implementation details) for 'paper'
+# optimisation recipes: the paper's values (paper Sec. V-B, experimental setup) for 'paper'
 RECIPES: dict[tuple[str, str], TrainConfig] = {
     ("base", "paper"): TrainConfig(steps=300_000, batch_size=64, lr=1e-4, betas=(0.5, 0.9), weight_decay=1e-6,
                                    warmup_steps=0, milestones=(150_000,), gamma=0.05, eval_every=10_000,
@@ -88,8 +88,8 @@ RECIPES: dict[tuple[str, str], TrainConfig] = {
                                     checkpoint_every=10, seed=0),
 }
 
-PKEEP = 0.5          # corruption keep probability (§4.3)
-MIN_SAMPLING = 0.1   # floor of the clean-input probability (§4.3, hard-coded in the reference)
+PKEEP = 0.5          # corruption keep probability (official code)
+MIN_SAMPLING = 0.1   # floor of the clean-input probability (official code, hard-coded in the reference)
 
 
 def make_text_encoder(spec: str, config_name: str) -> TextEncoder:
@@ -150,7 +150,7 @@ class TransformerSamples(Dataset):
         n = item.length // MODEL_STRIDE
         pose = pose[:n]
         head = 0
-        if n > 1 and self._rng.random() < 1 / 3:      # drop one token at the head or the tail (§1.8)
+        if n > 1 and self._rng.random() < 1 / 3:      # drop one token at the head or the tail (official code)
             head = int(self._rng.random() < 0.5)
             pose = pose[1:] if head else pose[:-1]
             n -= 1

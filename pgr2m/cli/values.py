@@ -27,13 +27,12 @@ class Range(NamedTuple):
     lo_open: bool = False
 
     def problem(self, value: float) -> str | None:
-        if isinstance(value, float) and not math.isfinite(value):
-            return "expected a finite number"
-        low_ok = value > self.lo if self.lo_open else value >= self.lo
-        if low_ok and value <= self.hi:
-            return None
         left = f"> {self.lo:g}" if self.lo_open else f">= {self.lo:g}"
-        return f"expected a number {left} and <= {self.hi:g}"
+        expected = f"expected a finite number {left} and <= {self.hi:g}"
+        if isinstance(value, float) and not math.isfinite(value):
+            return expected
+        low_ok = value > self.lo if self.lo_open else value >= self.lo
+        return None if low_ok and value <= self.hi else expected
 
 
 # option dest → accepted range (an option a command does not have is skipped)

@@ -67,7 +67,8 @@ def _tidy(mask: np.ndarray, min_frames: int, max_gap: int) -> np.ndarray:
 def detect_contacts(sole_height: np.ndarray, speed: np.ndarray, config: ContactConfig = ContactConfig(),
                     channels: np.ndarray | None = None, scale: float = 1.0) -> np.ndarray:
     """(T, K) bool contacts from sole heights (T, K) in metres above the floor, speeds (T, K) m/s and optionally
-    the model's contact channels (T, K) (probabilities or 0/1); K = left ankle, left toe, right ankle, right toe. ``scale``: the body's size relative to T2M."""
+    the model's contact channels (T, K) (probabilities or 0/1); K = left ankle, left toe, right ankle, right
+    toe. ``scale``: the body's size relative to T2M."""
     c = config
     enter = np.array([c.heel_enter_height_m, c.enter_height_m] * 2) * scale          # (K,)
     exit_ = np.array([c.heel_exit_height_m, c.exit_height_m] * 2) * scale

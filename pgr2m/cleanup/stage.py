@@ -82,7 +82,8 @@ class CleanupReport:
         b, a = self.before, self.after
         if b is None or a is None:
             return (f"{self.contact_runs} contacts over {self.contact_frames} frames; floor at {self.floor_m:+.3f} m; "
-                    f"joints moved {100 * self.changed_mean_m:.1f} cm on average (max {100 * self.changed_max_m:.1f} cm)")
+                    f"joints moved {100 * self.changed_mean_m:.1f} cm on average "
+                    f"(max {100 * self.changed_max_m:.1f} cm)")
         return (f"{self.contact_runs} contacts over {self.contact_frames} frames; floor at {self.floor_m:+.3f} m; "
                 f"skating {b.skating_mean_mps:.3f} → {a.skating_mean_mps:.3f} m/s; deepest penetration "
                 f"{100 * b.penetration_max_m:.1f} → {100 * a.penetration_max_m:.1f} cm; jitter "

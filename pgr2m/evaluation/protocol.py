@@ -12,7 +12,8 @@ Pure functions on embeddings (numpy, float64 inside):
 * :func:`confidence_interval` — mean ± 1.96·std/√R over R repetitions (population std, as the reference).
 
 The driver :func:`evaluate_generation` runs a :data:`Generator` (texts, seeds → raw features) over a test split
-(:class:`pgr2m.evaluation.evaluator.MatchingSamples`: the evaluation loader's crop rules) for R passes and scores it with
+(:class:`pgr2m.evaluation.evaluator.MatchingSamples`: the evaluation loader's crop rules) for R passes and
+scores it with
 a :class:`pgr2m.evaluation.evaluator.Evaluator`; :func:`model_generator` wraps a trained PGR²M / CoMo model;
 :class:`Reconstructor` scores a tokenizer's reconstructions instead; :func:`format_table` prints the paper's Table I
 layout.

@@ -1,7 +1,8 @@
 """Two-bone inverse kinematics: a limb (root → middle → end) reaching for a target, its bones kept.
 
 The one two-bone solver of the project: the pose moves of editing (an arm reaching, a leg crouching), the motion
-clean-up (a planted foot held in place while the hip moves) and retargeting's leg IK (with a soft reach). Positions (..., 3) in metres, conventions of :mod:`pgr2m.geometry.rotations`.
+clean-up (a planted foot held in place while the hip moves) and retargeting's leg IK (with a soft reach).
+Positions (..., 3) in metres, conventions of :mod:`pgr2m.geometry.rotations`.
 
 The solution is the classic triangle: with d = |target − root| clipped to what the two bones reach
 (|l₁ − l₂| + ε ≤ d ≤ l₁ + l₂ − ε), the middle joint lies x = (l₁² − l₂² + d²) / 2d along the reach direction and

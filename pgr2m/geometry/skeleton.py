@@ -1,7 +1,8 @@
 """Skeletons: HumanML3D's 22-joint T2M skeleton and KIT-ML's 21-joint one.
 
 Facts from the HumanML3D parameters (official code). Joint indices are those of the feature
-layout; parents are derived from the kinematic chains. Conventions are those of :mod:`pgr2m.geometry.rotations`: Y up, the
+layout; parents are derived from the kinematic chains. Conventions are those of
+:mod:`pgr2m.geometry.rotations`: Y up, the
 template faces +Z, the body's left is +X.
 
 The canonical bone lengths of the T2M skeleton (HumanML3D's target clip 000021) were measured on the HumanML3D
@@ -76,7 +77,8 @@ class Skeleton:
         try:
             return self.joint_names.index(name)
         except ValueError:
-            raise KeyError(f"joint {name!r} is not in the {self.name} skeleton; known: {', '.join(self.joint_names)}") from None
+            known = ", ".join(self.joint_names)
+            raise KeyError(f"joint {name!r} is not in the {self.name} skeleton; known: {known}") from None
 
 
 T2M = Skeleton(

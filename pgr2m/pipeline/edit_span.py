@@ -25,7 +25,8 @@ from pgr2m.errors import InputError
 __all__ = ["BLEND_SECONDS", "span_weights", "blend_span", "joint_speeds", "SeamSpeeds", "seam_speeds",
            "choose_blend"]
 
-#: the default transition at a seam, in seconds (lengthened, up to half the span at each of two seams, while a seam is faster
+#: the default transition at a seam, in seconds (lengthened, up to half the span at each of two seams, while a
+#: seam is faster
 #: than the motion's own peak joint speed)
 BLEND_SECONDS = 0.3
 

@@ -6,8 +6,10 @@
 2. Base Transformer → pose-code frames until END, or exactly the requested length (``seconds``);
 3. Refine Transformer → S residual codes per frame, stage by stage (backend ``"pgr2m"`` only);
 4. tokenizer decoder on Σ pose codes + Σ residual codes (``"como"``: pose codes alone, CoMo / "Ours (Base)");
-5. de-normalise with the training data's mean/std, recover joints (:func:`pgr2m.data.features.features_to_joints`) and fix
-   the bone lengths to the canonical skeleton (:func:`pgr2m.data.features.rigid_bones`: generated RIC positions stretch);
+5. de-normalise with the training data's mean/std, recover joints
+(:func:`pgr2m.data.features.features_to_joints`) and fix
+   the bone lengths to the canonical skeleton (:func:`pgr2m.data.features.rigid_bones`: generated RIC
+   positions stretch);
 6. clean up (on by default; :mod:`pgr2m.cleanup`): planted feet, a floor at y = 0, no jitter.
 
 Seeds: the k-th motion of a prompt is drawn with seed ``seed + k`` from generators of its own, so any motion

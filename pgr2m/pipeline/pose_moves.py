@@ -179,7 +179,8 @@ def _rotate_upper(joints: np.ndarray, axis: np.ndarray, degrees: np.ndarray) -> 
 def _reach(joints: np.ndarray, side: str, target: np.ndarray, chain: tuple[int, int, int] | None = None,
            carry: tuple[int, ...] = (), lengths: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """Two-bone IK (:func:`pgr2m.geometry.limb_ik.two_bone_ik`): the chain's end (default the ``side`` arm's
-    wrist) to ``target`` (T, 3) — as near as the limb reaches —, its root fixed, the middle joint in the plane of root, target and its current position
+    wrist) to ``target`` (T, 3) — as near as the limb reaches —, its root fixed, the middle joint in the plane
+    of root, target and its current position
     (which keeps the limb's bend direction). ``carry`` joints translate with the end (a foot with its ankle).
     ``lengths`` (T,) × 2: the two bones, when ``joints`` has the root already moved."""
     s, e, w = chain or _chain(side)

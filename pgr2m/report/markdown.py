@@ -1,5 +1,6 @@
 """The report page: :func:`render_markdown` turns a :class:`~.records.Report` into ``README.md`` (Setup, Table I,
-Feet and floor, Reconstruction, Training, Discussion, How this was made), with relative links to the plots. Table I's cells are
+Feet and floor, Reconstruction, Training, Discussion, How this was made), with relative links to the plots.
+Table I's cells are
 ``mean ± ci95`` with 3 decimals (the mean alone after a single pass, where no interval exists); table cells are
 escaped and the command block gets a fence longer than any backtick run in it.
 """

@@ -1,7 +1,8 @@
 """Training the text–motion matching evaluator (Guo et al.'s contrastive loss; official code).
 
 :func:`train_evaluator` draws pairs from the train split with the evaluation loader's rules
-(:class:`pgr2m.evaluation.evaluator.MatchingSamples`), encodes each caption with the chosen text front end (cached), and runs
+(:class:`pgr2m.evaluation.evaluator.MatchingSamples`), encodes each caption with the chosen text front end
+(cached), and runs
 :func:`pgr2m.training.loop.train` with :func:`evaluator_step`: the matching loss of matched pairs against each text's
 motion shifted by a random 1 ≤ s < B in the batch. Validation embeds the val split in shuffled batches of 32 and
 logs R-precision, MM-Dist and the loss; ``OUT/best`` keeps the best R-precision top-1.

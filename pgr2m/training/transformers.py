@@ -93,7 +93,8 @@ MIN_SAMPLING = 0.1   # floor of the clean-input probability (official code, hard
 
 
 def make_text_encoder(spec: str, config_name: str) -> TextEncoder:
-    """``minilm`` (default), ``hashed[:DIM]`` or ``clip:PATH``: see :func:`pgr2m.model.text_encoder.text_encoder_spec`."""
+    """``minilm`` (default), ``hashed[:DIM]`` or ``clip:PATH``: see
+    :func:`pgr2m.model.text_encoder.text_encoder_spec`."""
     return text_encoder_from_spec(text_encoder_spec(spec, config_name))
 
 

@@ -20,7 +20,7 @@ ALLOWED = {
     "pgr2m.model": {"pgr2m.geometry", "pgr2m.data", "pgr2m.posecodes", "pgr2m.motion"},
     # evaluating generation runs the pipeline (model_generator)
     "pgr2m.evaluation": {"pgr2m.geometry", "pgr2m.data", "pgr2m.posecodes", "pgr2m.model", "pgr2m.motion",
-                         "pgr2m.pipeline"},
+                         "pgr2m.pipeline", "pgr2m.cleanup"},
     "pgr2m.exporters": {"pgr2m.geometry", "pgr2m.motion"},
     "pgr2m.render": {"pgr2m.geometry", "pgr2m.motion", "pgr2m.exporters"},
 }

@@ -1,7 +1,8 @@
 """The ``pgr2m`` command line: a thin layer over the library.
 
 Subcommands live in ``pgr2m/cli/cmd_*.py``; each module defines ``register(cli)`` and adds its parsers through
-:class:`CLI`. A user's mistake (:class:`pgr2m.errors.PGR2MError`, a missing or unreadable file, a value out of range) exits
+:class:`CLI`. A user's mistake (:class:`pgr2m.errors.PGR2MError`, a missing or unreadable file, a value out of
+range) exits
 with status 2 and one line on stderr naming the input, what was wrong and what was expected. Anything else is a
 bug: one line saying so (status 1), and ``--debug`` shows its traceback. Ctrl-C exits 130; a closed pipe
 (``pgr2m ... | head``) ends quietly.

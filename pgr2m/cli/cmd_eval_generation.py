@@ -118,7 +118,8 @@ def register(cli) -> None:
     p.add_argument("--greedy", action="store_true", help="argmax sampling instead of the softmax draw")
     p.add_argument("--temperature", type=float, default=1.0, help="sampling temperature (default 1)")
     p.add_argument("--guidance", type=float, default=1.0,
-                   help="classifier-free guidance scale of the base Transformer (default 1: none; needs a base trained with --cond-drop)")
+                   help="classifier-free guidance scale of the base Transformer (default 1: none; needs a base "
+                        "trained with --cond-drop)")
     p.add_argument("--cleanup", action="store_true",
                    help="score the motions after clean-up (planted feet, floor, no jitter; as 'generate' writes them)")
     p.add_argument("--foot-clips", type=int, default=256,

@@ -29,7 +29,8 @@ def _fps(text: str) -> float | str:
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected 'native' or a frame rate such as 24, 30, 60; got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"expected 'native' or a frame rate such as 24, 30, 60; got {text!r}") from None
     if not value > 0:
         raise argparse.ArgumentTypeError(f"frame rate must be positive; got {text!r}")
     return value
@@ -83,7 +84,8 @@ def run(args: argparse.Namespace) -> int:
 
         for out in args.out:
             path, res = retarget_to_file(motion, args.character, out, args.target, **options)
-            print(f"{path}  {res.num_frames} frames @ {res.fps:g} fps on {res.character.name} ({res.joint_map.profile})")
+            print(f"{path}  {res.num_frames} frames @ {res.fps:g} fps on {res.character.name} "
+                  f"({res.joint_map.profile})")
         return 0
     try:
         ik = fit(motion)  # once for every output

@@ -106,7 +106,8 @@ def register(cli) -> None:
                    help="one continuous shot of any length, e.g. '0-4: a person walks forward; 4-7: a person "
                         "bows' (seconds; repeatable: one shot each)")
     p.add_argument("--model", default=None,
-                   help="a 'pgr2m train refine' run, a base run with --backend como, or a model bundle (default: the built-in default model)")
+                   help="a 'pgr2m train refine' run, a base run with --backend como, or a model bundle "
+                        "(default: the built-in default model)")
     p.add_argument("--backend", choices=("pgr2m", "como"), default="pgr2m",
                    help="pgr2m: pose + residual codes; como: pose codes only")
     p.add_argument("--seconds", type=float, help="fixed length in seconds (default: the model's END decides)")
@@ -115,7 +116,8 @@ def register(cli) -> None:
     p.add_argument("--greedy", action="store_true", help="argmax codes instead of sampling")
     p.add_argument("--temperature", type=float, default=1.0, help="sampling temperature (default 1)")
     p.add_argument("--guidance", type=float, default=1.0,
-                   help="classifier-free guidance scale of the base Transformer (default 1: none; needs a base trained with --cond-drop)")
+                   help="classifier-free guidance scale of the base Transformer (default 1: none; needs a base "
+                        "trained with --cond-drop)")
     p.add_argument("--no-cleanup", action="store_true",
                    help="keep the decoder's raw motion (no foot locking, floor or jitter removal; see 'pgr2m cleanup')")
     p.add_argument("--out", required=True,

@@ -1,5 +1,7 @@
 """``pgr2m train base|refine``: the Base and Refine Transformers (:mod:`pgr2m.training.transformers`).
 
+Usage::
+
     pgr2m train base   --data DIR --tokenizer RUN            --config small --out RUN_BASE
     pgr2m train refine --data DIR --tokenizer RUN --base RUN_BASE --config small --out RUN_REFINE
 """

@@ -4,7 +4,8 @@ Reads any rotation channel order per joint, position channels on any joint (they
 most tools do), End Sites, CRLF line ends, tabs and blank lines. A malformed file raises :class:`BVHError` naming the
 file and line, and so does one outside sane limits (:data:`LIMITS`: file size, hierarchy depth and joint count,
 frame time, duration, the magnitude of offsets and channel values), so nothing downstream sizes memory or
-statistics from a hostile file. Rotation channels are intrinsic in the listed order (``Zrotation Xrotation Yrotation`` means
+statistics from a hostile file. Rotation channels are intrinsic in the listed order (``Zrotation Xrotation
+Yrotation`` means
 ``Rz @ Rx @ Ry``, see :mod:`pgr2m.geometry.rotations`), in degrees.
 """
 

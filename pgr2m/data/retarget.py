@@ -2,7 +2,8 @@
 
 A profile maps every T2M joint to a source joint name, or to a point between two source joints
 (``{"lerp": ["Spine", "Chest", 0.5]}``), and states the source's up axis and units. Built-in profiles cover the
-Bandai Namco Research datasets, the CMU (cgspeed) BVH conversion, Mixamo, the Unreal mannequin and SMPL; users give their own as JSON::
+Bandai Namco Research datasets, the CMU (cgspeed) BVH conversion, Mixamo, the Unreal mannequin and SMPL; users
+give their own as JSON::
 
     {"name": "my-rig", "up_axis": "Y", "metres_per_unit": 0.01,
      "joints": {"pelvis": "Hips", "spine2": {"lerp": ["Spine", "Chest", 0.5]}, ...}}

@@ -152,7 +152,7 @@ class Block(nn.Module):
                                  nn.Linear(mlp_ratio * width, width), nn.Dropout(dropout))
 
     def step_weights(self) -> StepWeights:
-        """This block's tensors for :func:`block_step` (the fused query/key/value made here if stale)."""
+        """The block's tensors for :func:`block_step` (the fused query/key/value made here if stale)."""
         a, fc, out = self.attn, self.mlp[0], self.mlp[2]
         return StepWeights(a.heads, self.ln1.eps, (self.ln1.weight, self.ln1.bias), StepLinear.of(*a._fused()),
                            StepLinear.of(a.proj.weight, a.proj.bias), (self.ln2.weight, self.ln2.bias),

@@ -139,7 +139,6 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
     """One continuous motion for a timeline (module doc). ``model``: a loaded ``TextToMotionModel``, a path or
     ``"default"``; ``cleanup`` as :func:`pgr2m.pipeline.generate.generate` (on by default, over the whole shot).
     Deterministic in ``seed``."""
-
     if backend not in BACKENDS:
         raise InputError(f"backend {backend!r} is unknown; expected one of {list(BACKENDS)}")
     segments = (list(timeline) if isinstance(timeline, list) and timeline and

@@ -70,7 +70,7 @@ def usable_cores() -> int:
 
 
 def _own_running() -> int:
-    """This process's threads that are running or runnable now (they count in /proc/loadavg too)."""
+    """The threads of this process that are running or runnable now (they count in /proc/loadavg too)."""
     n = 0
     try:
         for task in Path("/proc/self/task").iterdir():

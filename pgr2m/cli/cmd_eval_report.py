@@ -39,7 +39,7 @@ def _run(args: argparse.Namespace) -> int:
             raise InputError(f"{path}: notes file not found (expected a Markdown file for the Discussion)")
         notes = path.read_text(encoding="utf-8")
     report = build_report(args.generation, args.tokenizer, _runs(args.runs or []), title=args.title,
-                          commands=args.command or [], notes=notes, mm_generation=args.mm_generation)
+                          commands=args.commands or [], notes=notes, mm_generation=args.mm_generation)
     files = write_report(report, args.out)
     written = [files.markdown, files.generation, files.reconstruction] + ([files.training] if files.training else [])
     print("wrote " + ", ".join(str(p) for p in written))
@@ -58,6 +58,6 @@ def register(cli) -> None:
                    help="training runs to plot (folders with train_log.csv / val_log.csv)")
     p.add_argument("--title", help="report title (default: 'PGR²M vs CoMo on the <split> split')")
     p.add_argument("--notes", metavar="FILE.md", help="Markdown inserted under the Discussion heading")
-    p.add_argument("--command", action="append", metavar="CMD",
+    p.add_argument("--command", action="append", metavar="CMD", dest="commands",
                    help="a command that made the inputs, written verbatim under 'How this was made' (repeatable)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (README.md and the PNGs)")

@@ -7,6 +7,7 @@ Stage layout (``defaultPrim`` = ``/Character``)::
                     skel:animationSource → Animation
       Animation     SkelAnimation: translations, rotations AND scales, all authored at every time code
       Mannequin     Mesh, SkelBindingAPI: skel:skeleton → Skeleton, jointIndices/jointWeights (4 per vertex)
+                    (``Mesh`` instead when a character's own mesh is given)
 
 Stage metadata is explicit: ``upAxis``, ``metersPerUnit``, ``timeCodesPerSecond`` = ``framesPerSecond`` = the
 rig's fps, ``startTimeCode`` 0 and ``endTimeCode`` T−1 (time code = output frame). Blender's USD importer
@@ -24,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from pgr2m.errors import require
+from pgr2m.exporters.mannequin import Mesh
 from pgr2m.exporters.presets import ExportOptions
 from pgr2m.exporters.rig import Rig, mannequin_for, provenance
 from pgr2m.geometry.rotations_np import quat_to_matrix
@@ -58,8 +60,11 @@ def _matrices(vt_cls, translations: np.ndarray, rotations: np.ndarray | None = N
     return vt_cls.FromNumpy(np.ascontiguousarray(m))
 
 
-def usd_stage(rig: Rig, options: ExportOptions):
-    """An in-memory ``Usd.Stage`` for ``rig`` (see the module docstring for the layout)."""
+def usd_stage(rig: Rig, options: ExportOptions, mesh: Mesh | None = None):
+    """An in-memory ``Usd.Stage`` for ``rig`` (see the module docstring for the layout).
+
+    ``mesh`` (rest pose, output units and axes, joint indices in rig order) replaces the mannequin: a
+    character's own skinned mesh (written as the ``Mannequin`` prim's geometry, under the name ``Mesh``)."""
     Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt = _pxr()
     stage = Usd.Stage.CreateInMemory()
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z if rig.up_axis == "Z" else UsdGeom.Tokens.y)
@@ -102,9 +107,10 @@ def usd_stage(rig: Rig, options: ExportOptions):
     binding = UsdSkel.BindingAPI.Apply(skel.GetPrim())
     binding.CreateAnimationSourceRel().SetTargets([anim.GetPath()])
 
-    if options.mannequin:
-        mesh_data = mannequin_for(rig, options.segments)
-        mesh = UsdGeom.Mesh.Define(stage, f"{ROOT_PATH}/Mannequin")
+    if options.mannequin or mesh is not None:
+        mesh_data = mesh if mesh is not None else mannequin_for(rig, options.segments)
+        prim_name = "Mannequin" if mesh is None else "Mesh"
+        mesh = UsdGeom.Mesh.Define(stage, f"{ROOT_PATH}/{prim_name}")
         pts = mesh_data.vertices.astype(np.float32)
         mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(pts))
         mesh.CreateFaceVertexCountsAttr(

@@ -7,7 +7,9 @@ its bone's own frame) keeps its first frame as ``first_pose``; retargeting then 
 ``.bvh`` (the rest pose is the OFFSETs with zero rotations; units guessed from the
 figure's height unless given; a Z-up file is detected from its rest extent) and ``.glb``/``.gltf`` (the skin's
 joints; the rest pose is the nodes' rest TRS, ancestors that are not joints included; the document is kept so the
-writer can animate the character's own mesh).
+writer can animate the character's own mesh) and ``.usd``/``.usda``/``.usdc``/``.usdz`` (a UsdSkel Skeleton's joints,
+its restTransforms or else bindTransforms, the stage's metersPerUnit/upAxis, and its skinned meshes:
+:mod:`.usd_character`).
 
 Everything is converted to pgr2m's frame (metres, Y up) here, at the format boundary. Joints are ordered parents
 first. Shapes: J joints; quaternions (w, x, y, z).
@@ -26,13 +28,14 @@ import numpy as np
 import torch
 
 from pgr2m.errors import InputError
+from pgr2m.exporters.mannequin import Mesh
 from pgr2m.geometry.kinematics_np import children as child_lists
 from pgr2m.geometry.kinematics_np import rest_positions
 from pgr2m.geometry.rotations import matrix_to_quat, quat_to_matrix
 
 __all__ = ["Character", "GltfSource", "read_character", "CHARACTER_SUFFIXES", "parse_glb"]
 
-CHARACTER_SUFFIXES = (".bvh", ".glb", ".gltf", ".fbx")
+CHARACTER_SUFFIXES = (".bvh", ".glb", ".gltf", ".fbx", ".usd", ".usda", ".usdc", ".usdz")
 
 
 @dataclass(frozen=True)
@@ -55,13 +58,14 @@ class Character:
     parents: tuple[int, ...]
     rest_positions: np.ndarray  # (J, 3) world, metres
     rest_rotations: np.ndarray  # (J, 4) world, unit (identity for BVH)
-    kind: str  # "bvh" or "gltf"
-    meters_per_unit: float = 1.0  # of the source file (BVH)
+    kind: str  # "bvh", "gltf" or "usd"
+    meters_per_unit: float = 1.0  # of the source file (BVH, USD)
     up_axis: str = "Y"  # of the source file
     gltf: GltfSource | None = None
     has_mesh: bool = False
     metadata: dict[str, Any] = field(default_factory=dict)
     first_pose: np.ndarray | None = None  # (J, 3) BVH: the file's first frame (a fallback rest pose), metres
+    mesh: Mesh | None = None  # USD: its skinned meshes merged, in the rest pose, metres, Y up, character joint order
 
     @property
     def num_joints(self) -> int:
@@ -187,7 +191,7 @@ def _read_gltf(path: Path, raw: bytes | None = None) -> Character:
 
 
 def read_character(path: str | os.PathLike, meters_per_unit: float | None = None) -> Character:
-    """The character in ``path`` (.bvh, .glb, .gltf). ``meters_per_unit`` overrides a BVH's guessed units."""
+    """The character in ``path`` (.bvh, .glb, .gltf, .fbx, .usd*); ``meters_per_unit`` overrides a BVH's units."""
     path = Path(path)
     if not path.exists():
         raise InputError(f"{path}: no such character file (expected {', '.join(CHARACTER_SUFFIXES)})")
@@ -200,6 +204,10 @@ def read_character(path: str | os.PathLike, meters_per_unit: float | None = None
         from pgr2m.exporters.fbx import fbx_to_glb
 
         ch = _read_gltf(path, fbx_to_glb(path))
+    elif suffix in (".usd", ".usda", ".usdc", ".usdz"):
+        from pgr2m.character.usd_character import read_usd_character
+
+        ch = read_usd_character(path)
     else:
         raise InputError(f"{path}: unsupported character format {suffix!r}; expected {', '.join(CHARACTER_SUFFIXES)}")
     if ch.num_joints < 2:

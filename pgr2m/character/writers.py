@@ -7,7 +7,8 @@
 * ``.bvh`` (any character), and ``.glb``/``.gltf``/``.usd*``/``.fbx`` onto a BVH character: the character's
   skeleton as a :class:`pgr2m.exporters.rig.Rig` whose rest pose has identity world rotations (BVH's
   convention; a glTF character's bind pose is baked into its offsets), written by pgr2m's exporters with the
-  procedural mannequin where the format carries a mesh. USD onto a glTF character also gets the mannequin.
+  procedural mannequin where the format carries a mesh. USD onto a glTF character also gets the mannequin; USD
+  onto a USD character with a skinned mesh carries that mesh (its bind pose = the rest pose written).
 
 The rest pose is explicit in every file (BVH OFFSETs, glTF node TRS and inverse bind matrices, USD rest and
 bind transforms); ``rest_frame`` additionally prepends one frame in it. Units, up axis and fps follow the
@@ -248,15 +249,21 @@ def write_retargeted(res: Retargeted, path: str | os.PathLike, options: ExportOp
     else:
         from pgr2m.exporters.usd import save_stage, usd_stage
 
+        own_mesh = res.character.mesh
         if own_gltf:
             log.info("USD output carries the character's skeleton with pgr2m's mannequin, not its own mesh")
         rig = retarget_rig(res, options)
+        if own_mesh is not None:  # rest pose, metres, Y up → the output's units and axes
+            c = axis_conversion(options.up_axis)
+            own_mesh = own_mesh._replace(
+                vertices=(own_mesh.vertices.astype(np.float64) @ c.T * options.scale).astype(np.float32),
+                normals=(own_mesh.normals.astype(np.float64) @ c.T).astype(np.float32))
         usd_names = _usd_names(rig.joint_names)
         if usd_names != rig.joint_names:
             log.info("USD joint names are identifiers: ':' '.' and other signs become '_' (e.g. %s → %s)",
                      next(a for a, b in zip(rig.joint_names, usd_names, strict=True) if a != b),
                      next(b for a, b in zip(rig.joint_names, usd_names, strict=True) if a != b))
-        stage = usd_stage(replace(rig, joint_names=usd_names), options)
+        stage = usd_stage(replace(rig, joint_names=usd_names), options, mesh=own_mesh)
         with atomic_path(path) as tmp:
             save_stage(stage, tmp, usdz=(suffix == ".usdz"))
     log.info("wrote %s", path)

@@ -1,8 +1,9 @@
 """``pgr2m retarget``: put a motion on the animator's own character.
 
-    pgr2m retarget MOTION --to CHARACTER.{glb,gltf,fbx,bvh} --out OUT.{glb,gltf,bvh,usda,usdc,usd,usdz,fbx} [OUT2 …]
-                   [--map MAP.json] [--target blender|maya|unreal|unity|omniverse|houdini] [--fps native|24|30|60]
-                   [--units m|cm] [--up-axis Y|Z] [--root-motion hips|in_place] [--rest-frame] [--no-foot-ik]
+    pgr2m retarget MOTION --to CHARACTER.{glb,gltf,fbx,bvh,usd*} --out OUT.{glb,gltf,bvh,usda,usdc,usd,usdz,fbx}
+                   [OUT2 …] [--map MAP.json] [--target blender|maya|unreal|unity|omniverse|houdini]
+                   [--fps native|24|30|60] [--units m|cm] [--up-axis Y|Z] [--root-motion hips|in_place] [--rest-frame]
+                   [--no-foot-ik]
 
 The character's joints are mapped automatically (built-in profiles: Mixamo, Unreal mannequin, SMPL, CMU,
 Bandai Namco; else by name); ``--map`` overrides. A glTF character is written with its own mesh animated.
@@ -54,7 +55,7 @@ def register(cli) -> None:
     p = cli.command("retarget", run)
     p.add_argument("motion", help="input motion (.npz Motion, features/joints .npy) on HumanML3D's 22 joints")
     p.add_argument("--to", required=True,
-                   help="the character: .glb/.gltf (skinned), .fbx (read through Blender) or .bvh (skeleton)")
+                   help="the character: .glb/.gltf (skinned), .fbx (read through Blender), .usd* (UsdSkel) or .bvh")
     p.add_argument("--out", required=True, nargs="+",
                    help="output file(s): .glb .gltf (the character's own mesh) .bvh .usda .usdc .usd .usdz .fbx; no "
                         "extension with --target: the format that application imports best")

@@ -166,3 +166,39 @@ def test_usd_without_a_skeleton_is_a_clear_error(tmp_path):
     (tmp_path / "junk.usda").write_text("not usd at all")
     with pytest.raises(InputError, match="could not open this file as a USD stage"):
         read_character(tmp_path / "junk.usda")
+
+
+def test_usd_rest_differs_from_bind_and_a_mesh_with_its_own_joint_order(tmp_path):
+    """restTransforms (an A-pose) win over bindTransforms (a T-pose); the mesh, bound in the T-pose and naming its
+    joints in its own ``skel:joints`` order, is skinned onto the rest pose (as UsdSkel skins it) with the skeleton's
+    joint indices."""
+    t_pose, a_pose = make_character("unreal", pose="T"), make_character("unreal", pose="A")
+    path = _pxr_character(tmp_path / "ab.usda", t_pose)
+    stage = Usd.Stage.Open(str(path))
+    skel = UsdSkel.Skeleton(stage.GetPrimAtPath("/Hero/Rig"))
+    local = np.tile(np.eye(4), (len(a_pose.parents), 1, 1))  # identity joint frames, A-pose offsets, cm Z up
+    for c, p in enumerate(a_pose.parents):
+        local[c, :3, 3] = _z_up_cm(a_pose.rest_positions[c] - (a_pose.rest_positions[p] if p >= 0 else 0.0))
+    skel.CreateRestTransformsAttr(Vt.Matrix4dArray.FromNumpy(np.ascontiguousarray(local.transpose(0, 2, 1))))
+    mesh = UsdSkel.BindingAPI(stage.GetPrimAtPath("/Hero/Body"))
+    tokens = list(skel.GetJointsAttr().Get())
+    mesh.CreateJointsAttr(Vt.TokenArray(tokens[::-1]))  # its own order: reversed
+    ji = np.asarray(mesh.GetJointIndicesPrimvar().Get()).reshape(-1, 4)
+    mesh.GetJointIndicesPrimvar().Set(Vt.IntArray.FromNumpy((len(tokens) - 1 - ji).reshape(-1).astype(np.int32)))
+    stage.GetRootLayer().Save()
+    ch = read_character(path)
+    assert np.abs(ch.rest_positions - a_pose.rest_positions).max() < 1e-5  # the rest, not the bind pose
+    want = mannequin_mesh(t_pose.rest_positions, t_pose.parents, segments=8, joint_names=t_pose.joint_names)
+    assert np.array_equal(ch.mesh.joint_indices[want.joint_weights > 0], want.joint_indices[want.joint_weights > 0])
+    # the same as UsdSkel's own skinning of the un-animated skeleton (its rest transforms)
+    stage = Usd.Stage.Open(str(path))
+    cache = UsdSkel.Cache()
+    cache.Populate(UsdSkel.Root(stage.GetPrimAtPath("/Hero")), Usd.TraverseInstanceProxies())
+    body = stage.GetPrimAtPath("/Hero/Body")
+    pts = Vt.Vec3fArray(UsdGeom.Mesh(body).GetPointsAttr().Get())
+    xf = cache.GetSkelQuery(UsdSkel.Skeleton(stage.GetPrimAtPath("/Hero/Rig"))).ComputeSkinningTransforms(
+        Usd.TimeCode.Default())
+    assert cache.GetSkinningQuery(body).ComputeSkinnedPoints(xf, pts, Usd.TimeCode.Default())
+    usd_rest = _z_up_cm_inv(np.array(pts, dtype=np.float64))
+    assert np.abs(ch.mesh.vertices - usd_rest).max() < 1e-5
+    assert np.abs(ch.mesh.vertices - want.vertices).max() > 0.05  # the rest pose is not the bind pose

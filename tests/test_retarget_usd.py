@@ -202,3 +202,20 @@ def test_usd_rest_differs_from_bind_and_a_mesh_with_its_own_joint_order(tmp_path
     usd_rest = _z_up_cm_inv(np.array(pts, dtype=np.float64))
     assert np.abs(ch.mesh.vertices - usd_rest).max() < 1e-5
     assert np.abs(ch.mesh.vertices - want.vertices).max() > 0.05  # the rest pose is not the bind pose
+
+
+def test_usdz_character_through_the_cli(tmp_path, motion, capsys):
+    from pgr2m.cli import main
+
+    pc = make_character("unreal", pose="T", scale=0.9)
+    retarget_to_file(motion, _pxr_character(tmp_path / "hero.usda", pc), tmp_path / "hero.usdz", units="cm")
+    motion.save(tmp_path / "walk.npz")
+    assert main(["retarget", str(tmp_path / "walk.npz"), "--to", str(tmp_path / "hero.usdz"), "--out",
+                 str(tmp_path / "out.usda"), "--units", "m"]) == 0
+    assert "22 of 22 joints mapped (unreal)" in capsys.readouterr().out
+    pos, stage, _ = _usd_joints(tmp_path / "out.usda")
+    assert stage.GetPrimAtPath("/Character/Mesh")  # the character's own mesh, carried through .usdz
+    assert pos.shape == (motion.num_frames, len(pc.parents), 3)
+    assert main(["retarget", str(tmp_path / "walk.npz"), "--to", str(tmp_path / "none.usda"), "--out",
+                 str(tmp_path / "x.usda")]) == 2
+    assert "no such character file" in capsys.readouterr().err

@@ -8,6 +8,10 @@
   40 ≤ T < 200 frames, sub-span captions as extra items, lengths cropped to a multiple of 4 (official code).
 
 Missing files, a wrong feature width and NaNs raise :class:`~pgr2m.errors.InputError` naming the file.
+
+Torch is imported only where an item is built (``__getitem__``): reading a folder (``pgr2m data info``) loads no
+torch. The two sample sets are map-style datasets (``__len__`` + ``__getitem__``), which is all
+``torch.utils.data.DataLoader`` needs.
 """
 
 from __future__ import annotations
@@ -18,14 +22,15 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
-import torch
-from torch.utils.data import Dataset
 
 from pgr2m.data.captions import Caption, parse_text_line
 from pgr2m.errors import InputError
+
+if TYPE_CHECKING:
+    import torch
 
 __all__ = ["MotionDataset", "TokenizerWindows", "TextMotionSamples", "TextMotionItem", "SPLITS"]
 
@@ -131,7 +136,7 @@ class MotionDataset:
         return np.array([self._length(n) for n in self.names])
 
 
-class TokenizerWindows(Dataset):
+class TokenizerWindows:
     """Windows for tokenizer training: (motion (W, F) normalised float32, pose codes (W/4, P) float32).
 
     ``pose_codes(joints (T, 22, 3)) -> (T, P)`` is the parser (frame-rate codes); its output per clip is cached.
@@ -161,6 +166,8 @@ class TokenizerWindows(Dataset):
         self._rng = random.Random(seed)
 
     def __getitem__(self, i: int) -> tuple[torch.Tensor, torch.Tensor]:
+        import torch
+
         name = self.names[i]
         feats = self.ds.normalised(name)
         codes = self._codes(name)
@@ -187,7 +194,7 @@ class _Entry:
     captions: tuple[Caption, ...]
 
 
-class TextMotionSamples(Dataset):
+class TextMotionSamples:
     """(text, motion, length) samples with the official rules: min_len ≤ T < max_len, sub-span captions as
     separate entries (frames int(start·fps) … int(end·fps)), one random caption per item, the length cropped to a
     multiple of ``unit`` at a random offset."""
@@ -222,6 +229,8 @@ class TextMotionSamples(Dataset):
         self._rng.seed(seed)
 
     def __getitem__(self, i: int) -> TextMotionItem:
+        import torch
+
         e = self.entries[i]
         caption = self._rng.choice(e.captions)
         length = (e.stop - e.start) // self.unit * self.unit

@@ -13,8 +13,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from PIL import Image
 
-from pgr2m.data.procedural import walk
+from pgr2m.data.procedural import squat, walk, wave
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -65,7 +66,36 @@ def test_render_does_not_import_torch(clips, source):
     motion = str(clips[source]) if source in clips else source
     png = clips["dir"] / f"{source.replace(':', '_')}.png"
     run_without_torch(["render", motion, "--out", str(png), "--frame", "5", "--size", "96x72"])
-    from PIL import Image
-
     pixels = np.asarray(Image.open(png).convert("L"), dtype=np.float64)
     assert pixels.shape[0] == 72 and pixels.std() > 1.0  # a real picture, not a blank frame
+
+
+def test_render_of_a_features_npy_does_not_import_torch(clips):
+    from pgr2m.data.features import joints_to_features
+
+    npy = clips["dir"] / "walk_features.npy"
+    np.save(npy, joints_to_features(walk(seconds=1.0).positions))
+    png = clips["dir"] / "features.png"
+    run_without_torch(["render", str(npy), "--out", str(png), "--frame", "5", "--size", "96x72"])
+    assert np.asarray(Image.open(png).convert("L"), dtype=np.float64).std() > 1.0
+
+
+@pytest.mark.parametrize("clip", [walk(seconds=3.0, turn_deg=120.0), wave(seconds=2.0), squat(seconds=2.0)])
+def test_numpy_recovery_equals_the_torch_one_bit_for_bit(clip):
+    from pgr2m.data.features import features_to_joints, joints_to_features
+    from pgr2m.data.recovery import features_to_joints_np
+
+    feats = joints_to_features(clip.positions)
+    assert np.array_equal(features_to_joints_np(feats), features_to_joints(feats))
+
+
+def test_numpy_recovery_rejects_bad_features():
+    from pgr2m.data.recovery import features_to_joints_np
+    from pgr2m.errors import InputError
+
+    with pytest.raises(InputError, match="12J"):
+        features_to_joints_np(np.zeros((4, 100)))
+    bad = np.zeros((4, 263))
+    bad[1, 7] = np.nan
+    with pytest.raises(InputError, match="NaN"):
+        features_to_joints_np(bad)

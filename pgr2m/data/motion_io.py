@@ -142,12 +142,12 @@ def _read_npy(path: Path, fps: float | None, mean: np.ndarray | None, std: np.nd
                          + ("features" if features else "joint positions in metres") + f" within ±{limit:g}")
     name = path.stem
     if features:
-        from pgr2m.data.features import features_to_joints
+        from pgr2m.data.recovery import features_to_joints_np
 
         if mean is not None and std is not None:
             arr = arr * std + mean
         skel = T2M if arr.shape[1] == T2M.feature_dim else KIT
-        pos = features_to_joints(arr.astype(np.float32), skel)
+        pos = features_to_joints_np(arr.astype(np.float32), skel.num_joints)
         return Motion.from_joints(pos, fps=fps or skel.fps, skeleton=skel, source=name)
     skel = T2M if arr.shape[1] == 22 else KIT
     return Motion.from_joints(arr.astype(np.float32), fps=fps or skel.fps, skeleton=skel, source=name)

@@ -40,3 +40,22 @@ def test_recipe_overrides_and_unknown_config():
         recipe_for("base", "huge")
     with pytest.raises(InputError, match="cond_drop"):
         train_base("nowhere", "nowhere", "out", cond_drop=1.5)
+
+
+def test_steps_mean_the_same_for_every_trainer():
+    """``--steps`` keeps the learning-rate schedule's shape in the tokenizer, base/refine and evaluator trainers."""
+    from pgr2m.training.evaluator import TRAIN_CONFIGS as EVALUATOR
+    from pgr2m.training.loop import with_steps
+    from pgr2m.training.tokenizer import TRAIN_CONFIGS as TOKENIZER
+    from pgr2m.training.transformers import RECIPES
+
+    for recipe in (TOKENIZER["small"], EVALUATOR["small"], RECIPES[("base", "small")], RECIPES[("refine", "small")]):
+        half = with_steps(recipe, recipe.steps // 2)
+        assert half.steps == recipe.steps // 2
+        assert [m / half.steps for m in half.milestones] == pytest.approx(
+            [m / recipe.steps for m in recipe.milestones], abs=1e-3)
+        assert half.warmup_steps <= max(1, half.steps // 10) and half.checkpoint_every <= half.steps
+        assert with_steps(recipe, None) is recipe
+    assert recipe_for("base", "small", steps=3500).milestones == (3000,)
+    with pytest.raises(InputError, match="steps must be ≥ 1"):
+        with_steps(RECIPES[("base", "small")], 0)

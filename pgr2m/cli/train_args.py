@@ -15,7 +15,8 @@ def add_training_arguments(p: argparse.ArgumentParser, *, config_help: str, lr: 
                                                  "'pgr2m data import-bvh'), with train/val splits")
     p.add_argument("--out", required=True, help="run folder: logs, curves.png, best/ and last/ checkpoints")
     p.add_argument("--config", default="small", choices=["paper", "small", "tiny"], help=config_help)
-    p.add_argument("--steps", type=int, help="optimiser steps (default: the preset's)")
+    p.add_argument("--steps", type=int, help="optimiser steps (default: the preset's); the learning-rate schedule "
+                   "keeps its shape (decay at the same fractions of the run, warm-up at most a tenth)")
     p.add_argument("--batch-size", type=int, help="samples per step and process (default: the preset's)")
     if lr:
         p.add_argument("--lr", type=float, help="learning rate (default: the preset's)")

@@ -36,7 +36,7 @@ from pgr2m.evaluation.evaluator import (
     matching_loss,
     with_text_dims,
 )
-from pgr2m.training.loop import StepOutput, TrainConfig, TrainResult
+from pgr2m.training.loop import StepOutput, TrainConfig, TrainResult, with_steps
 
 __all__ = ["TRAIN_CONFIGS", "collate_pairs", "evaluator_step", "make_text_front_end", "train_evaluator"]
 
@@ -160,8 +160,9 @@ def train_evaluator(data: str | os.PathLike, out: str | os.PathLike, config: str
 
     if config not in TRAIN_CONFIGS:
         raise InputError(f"unknown evaluator config {config!r}; expected one of {sorted(TRAIN_CONFIGS)}")
-    recipe = replace(TRAIN_CONFIGS[config], **{k: v for k, v in (("steps", steps), ("batch_size", batch_size),
-                                                           ("lr", lr), ("seed", seed)) if v is not None})
+    recipe = with_steps(replace(TRAIN_CONFIGS[config], **{k: v for k, v in (("batch_size", batch_size),
+                                                                       ("lr", lr), ("seed", seed)) if v is not None}),
+                        steps)
     train_data = MotionDataset(data, "train")
     text = make_text_front_end(text_encoder, config)
     cfg = with_text_dims(replace(evaluator_config(config), feature_dim=train_data.feature_dim), text.dim,

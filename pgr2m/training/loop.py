@@ -26,7 +26,7 @@ import os
 import random
 import time
 from collections.abc import Callable, Iterator, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -46,7 +46,7 @@ from pgr2m.model.checkpoint import (
     save_checkpoint,
 )
 
-__all__ = ["TrainConfig", "StepOutput", "TrainResult", "DistributedContext", "train", "learning_rate",
+__all__ = ["TrainConfig", "with_steps", "StepOutput", "TrainResult", "DistributedContext", "train", "learning_rate",
            "seed_everything", "distributed_context", "to_device", "rng_state", "restore_rng_state"]
 
 log = logging.getLogger(__name__)
@@ -70,6 +70,20 @@ class TrainConfig:
     checkpoint_every: int = 1000  # OUT/last period
     seed: int = 123  # code: seed 123
     num_workers: int = 0  # DataLoader workers (0 keeps every draw in the main process: exact resume)
+
+
+def with_steps(config: TrainConfig, steps: int | None) -> TrainConfig:
+    """``config`` run for ``steps`` optimiser steps instead, the learning-rate schedule keeping its shape: decay
+    milestones at the same fractions of the run, warm-up at most a tenth of it, checkpoints at least once.
+    What ``--steps`` means for every pgr2m trainer (None: the recipe as it is)."""
+    if steps is None or steps == config.steps:
+        return config
+    if steps < 1:
+        raise InputError(f"steps must be ≥ 1; got {steps}")
+    milestones = tuple(max(1, round(m / config.steps * steps)) for m in config.milestones)
+    return replace(config, steps=steps, milestones=milestones,
+                   warmup_steps=min(config.warmup_steps, max(1, steps // 10)) if config.warmup_steps else 0,
+                   checkpoint_every=min(config.checkpoint_every, steps))
 
 
 class StepOutput(NamedTuple):

@@ -33,7 +33,7 @@ from pgr2m.evaluation.metrics import (
 )
 from pgr2m.model.checkpoint import load_checkpoint
 from pgr2m.model.tokenizer import CHECKPOINT_KIND, Tokenizer, TokenizerConfig, tokenizer_config
-from pgr2m.training.loop import StepOutput, TrainConfig, TrainResult, train
+from pgr2m.training.loop import StepOutput, TrainConfig, TrainResult, train, with_steps
 
 __all__ = ["TRAIN_CONFIGS", "WINDOW", "pose_code_parser", "tokenizer_step", "TokenizerEval",
            "evaluate_tokenizer", "train_tokenizer", "format_eval_table", "TokenizerRun", "load_tokenizer_run"]
@@ -232,16 +232,13 @@ def train_tokenizer(data: str | os.PathLike, out: str | os.PathLike, config: str
         raise InputError(f"tokenizer config {config!r} is unknown; expected one of {sorted(TRAIN_CONFIGS)}")
     mcfg = model_config or tokenizer_config(config, backend)
     tcfg = train_config or TRAIN_CONFIGS[config]
-    changes = {k: v for k, v in (("steps", steps), ("seed", seed), ("batch_size", batch_size),
+    changes = {k: v for k, v in (("seed", seed), ("batch_size", batch_size),
                                  ("eval_every", eval_every)) if v is not None}
     tcfg = replace(tcfg, **changes)
-    if steps is not None and train_config is None:
-        # keep the LR decay at the same fraction of the run as the preset
-        base = TRAIN_CONFIGS[config]
-        frac = [m / base.steps for m in base.milestones]
-        tcfg = replace(tcfg, milestones=tuple(max(1, round(fr * steps)) for fr in frac),
-                       warmup_steps=min(base.warmup_steps, max(1, steps // 10)),
-                       checkpoint_every=min(base.checkpoint_every, steps))
+    if train_config is None:
+        tcfg = with_steps(tcfg, steps)  # the schedule keeps its shape, as for every trainer
+    elif steps is not None:
+        tcfg = replace(tcfg, steps=steps)  # an explicit train_config is taken as given
     train_set = MotionDataset(data, "train", feature_dim=mcfg.feature_dim)
     val_set = MotionDataset(data, "val", feature_dim=mcfg.feature_dim)
     parser = pose_code_parser()

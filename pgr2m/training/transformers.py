@@ -56,7 +56,7 @@ from pgr2m.model.text_encoder import (
 from pgr2m.model.tokenizer import Tokenizer
 from pgr2m.pipeline.generate import BASE_KIND, FPS, REFINE_KIND
 from pgr2m.posecodes import MODEL_STRIDE, parse
-from pgr2m.training.loop import StepOutput, TrainConfig, TrainResult, train
+from pgr2m.training.loop import StepOutput, TrainConfig, TrainResult, train, with_steps
 from pgr2m.training.tokenizer import load_tokenizer_run
 
 __all__ = ["RECIPES", "PKEEP", "MIN_SAMPLING", "make_text_encoder", "TransformerSamples", "collate", "base_step",
@@ -231,12 +231,14 @@ def _validator(kind: str, data: Dataset | None, batch_size: int):
 
 def recipe_for(kind: str, config: str, **overrides) -> TrainConfig:
     """The optimisation recipe of ``kind`` (``base`` / ``refine``) and size ``config``; ``overrides`` (steps,
-    batch_size, lr, seed; None = keep) replace fields. ``steps`` only stops earlier or later: the learning-rate
-    schedule (warm-up, milestones) stays the recipe's, as for every pgr2m trainer."""
+    batch_size, lr, seed; None = keep) replace fields; a new ``steps`` keeps the schedule's shape
+    (:func:`pgr2m.training.loop.with_steps`), as for every pgr2m trainer."""
     if (kind, config) not in RECIPES:
         raise InputError(f"no {kind} recipe {config!r}; expected one of "
                          f"{sorted(c for k, c in RECIPES if k == kind)}")
-    return dataclasses.replace(RECIPES[(kind, config)], **{k: v for k, v in overrides.items() if v is not None})
+    steps = overrides.pop("steps", None)
+    recipe = dataclasses.replace(RECIPES[(kind, config)], **{k: v for k, v in overrides.items() if v is not None})
+    return with_steps(recipe, steps)
 
 
 def _common(data: str | os.PathLike, tokenizer: str | os.PathLike, out: str | os.PathLike, config: str):

@@ -37,7 +37,8 @@ from pgr2m.exporters.rig import Rig, axis_conversion, provenance
 from pgr2m.files import atomic_path
 from pgr2m.geometry.rotations import matrix_to_quat, qfix, qinv, qmul, qrot
 
-__all__ = ["retarget_rig", "character_gltf", "write_retargeted", "retarget_to_file", "OUTPUT_SUFFIXES"]
+__all__ = ["retarget_rig", "character_gltf", "write_retargeted", "retarget_to_file", "retarget_for_output",
+           "OUTPUT_SUFFIXES"]
 
 log = logging.getLogger(__name__)
 
@@ -284,16 +285,23 @@ def retarget_to_file(
     ``target``/``options`` are the export presets and options (fps resamples the motion before the transfer);
     ``joint_map`` a user map (dict or JSON file) overriding the automatic one.
     """
+    from pgr2m.exporters.presets import resolve_options
+
+    opts = resolve_options(target, **options)
+    res = retarget_for_output(motion, character, opts, joint_map, foot_ik)
+    return write_retargeted(res, out, opts), res
+
+
+def retarget_for_output(motion, character, opts, joint_map=None, foot_ik: bool = True) -> Retargeted:
+    """The transfer behind :func:`retarget_to_file`, done once for any number of outputs written with ``opts``
+    (resolved export options: their fps resamples the motion before the transfer)."""
     from pgr2m.character.mapping import map_joints
     from pgr2m.character.skeleton import Character, read_character
     from pgr2m.character.transfer import RetargetConfig, retarget
-    from pgr2m.exporters.presets import resolve_options
     from pgr2m.motion import Motion, resample_positions
 
-    opts = resolve_options(target, **options)
     ch = character if isinstance(character, Character) else read_character(character)
     if opts.fps is not None and abs(float(opts.fps) - motion.fps) > 1e-9:
         pos = resample_positions(motion.positions, motion.fps, float(opts.fps))
         motion = Motion(motion.joint_names, motion.parents, pos, float(opts.fps), metadata=dict(motion.metadata))
-    res = retarget(motion, ch, map_joints(ch, joint_map), RetargetConfig(foot_ik=foot_ik))
-    return write_retargeted(res, out, opts), res
+    return retarget(motion, ch, map_joints(ch, joint_map), RetargetConfig(foot_ik=foot_ik))

@@ -59,17 +59,24 @@ def _with_recommended_suffix(out: str, target: str | None) -> str:
     return out + RECOMMENDED_FORMAT[target]
 
 
+def checked_outputs(outs: list[str], target: str | None, formats, what: str) -> list[str]:
+    """The output paths with the target's recommended suffix where they have none; each must end in one of
+    ``formats`` (else an InputError naming ``what`` was unknown)."""
+    outs = [_with_recommended_suffix(out, target) for out in outs]
+    for out in outs:
+        suffix = "." + out.rsplit(".", 1)[-1].lower() if "." in out else ""
+        if suffix not in formats:
+            raise InputError(f"{out}: unknown {what} {suffix or '(no extension)'!r}; expected one of "
+                             f"{', '.join(formats)}")
+    return outs
+
+
 def run(args: argparse.Namespace) -> int:
     from pgr2m.data.motion_io import load_motion
     from pgr2m.exporters import FORMATS, export, fit, prepare
     from pgr2m.exporters.presets import importer_settings
 
-    args.out = [_with_recommended_suffix(out, args.target) for out in args.out]
-    for out in args.out:
-        suffix = "." + out.rsplit(".", 1)[-1].lower() if "." in out else ""
-        if suffix not in FORMATS:
-            raise InputError(f"{out}: unknown export format {suffix or '(no extension)'!r}; expected one of "
-                             f"{', '.join(FORMATS)}")
+    args.out = checked_outputs(args.out, args.target, FORMATS, "export format")
     if args.allow_error is not None and not args.allow_error >= 0:
         raise InputError(f"--allow-error must be a distance in millimetres (>= 0); got {args.allow_error}")
     motion = load_motion(args.motion)
@@ -80,10 +87,13 @@ def run(args: argparse.Namespace) -> int:
     )  # fmt: skip
     options = {k: v for k, v in options.items() if v is not None}
     if args.character:  # onto the animator's own character (pgr2m retarget)
-        from pgr2m.character.writers import retarget_to_file
+        from pgr2m.character.writers import retarget_for_output, write_retargeted
+        from pgr2m.exporters.presets import resolve_options
 
+        opts = resolve_options(args.target, **options)
+        res = retarget_for_output(motion, args.character, opts)     # one transfer for every output
         for out in args.out:
-            path, res = retarget_to_file(motion, args.character, out, args.target, **options)
+            path = write_retargeted(res, out, opts)
             print(f"{path}  {res.num_frames} frames @ {res.fps:g} fps on {res.character.name} "
                   f"({res.joint_map.profile})")
         return 0

@@ -15,32 +15,18 @@ import argparse
 
 
 def run(args: argparse.Namespace) -> int:
-    from pgr2m.character import map_joints, read_character
-    from pgr2m.character.transfer import RetargetConfig, retarget
-    from pgr2m.character.writers import OUTPUT_SUFFIXES, write_retargeted
-    from pgr2m.cli.cmd_export import _fps, _with_recommended_suffix
+    from pgr2m.character.writers import OUTPUT_SUFFIXES, retarget_for_output, write_retargeted
+    from pgr2m.cli.cmd_export import _fps, checked_outputs
     from pgr2m.data.motion_io import load_motion
-    from pgr2m.errors import InputError
     from pgr2m.exporters.presets import resolve_options
-    from pgr2m.motion import Motion, resample_positions
 
-    args.out = [_with_recommended_suffix(out, args.target) for out in args.out]
-    for out in args.out:
-        suffix = "." + out.rsplit(".", 1)[-1].lower() if "." in out else ""
-        if suffix not in OUTPUT_SUFFIXES:
-            raise InputError(f"{out}: unknown retarget output format {suffix or '(no extension)'!r}; expected one of "
-                             f"{', '.join(OUTPUT_SUFFIXES)}")
+    args.out = checked_outputs(args.out, args.target, OUTPUT_SUFFIXES, "retarget output format")
     fps = _fps(args.fps) if args.fps else None
     opts = resolve_options(args.target, up_axis=args.up_axis, units=args.units, fps=fps,
                            root_motion=args.root_motion, rest_frame=True if args.rest_frame else None)
     motion = load_motion(args.motion)
-    character = read_character(args.to)
-    jmap = map_joints(character, args.map)
-    if opts.fps is not None and abs(float(opts.fps) - motion.fps) > 1e-9:
-        motion = Motion(motion.joint_names, motion.parents,
-                        resample_positions(motion.positions, motion.fps, float(opts.fps)), float(opts.fps),
-                        metadata=dict(motion.metadata))
-    res = retarget(motion, character, jmap, RetargetConfig(foot_ik=not args.no_foot_ik))
+    res = retarget_for_output(motion, args.to, opts, args.map, foot_ik=not args.no_foot_ik)
+    character, jmap = res.character, res.joint_map
     print(f"{character.name}: {len(jmap.mapped())} of 22 joints mapped ({jmap.profile}), "
           f"{character.num_joints - len(jmap.mapped())} left at rest; root path ×{res.scale:.3f} (leg length)")
     for out in args.out:

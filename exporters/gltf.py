@@ -8,7 +8,7 @@ quaternions, at times in seconds. Provenance (text, seed, backend, model hash â€
 the scene's ``extras``.
 
 glTF is always Y up in metres; :func:`pgr2m.exporters.to_glb` forces those options. (The round-trip reader
-the tests use lives in ``tests/gltf_reader.py``.)
+the tests use lives in ``tests/exporters/gltf_reader.py``.)
 """
 
 from __future__ import annotations

@@ -1,4 +1,11 @@
-"""Shared test fixtures. Tests that need ../shared data use ``shared_path`` and skip with a reason without it."""
+"""Shared test fixtures. Tests that need ../shared data use ``shared_path`` and skip with a reason without it.
+
+The tests mirror the package: ``tests/<folder>/`` tests ``pgr2m/<folder>/`` (``tests/exporters`` and
+``tests/render`` the two installed folders); tests of top-level modules and of the whole package sit here. Helpers
+shared across folders (``bvh_fixtures``, ``motion_cases``, ``tiny_dataset``) sit here too and are imported by
+module name: pytest puts this folder on ``sys.path`` when it loads this conftest (the default prepend import mode;
+test folders have no ``__init__.py``, so test file names stay unique).
+"""
 
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 
 Each command runs in a fresh interpreter (``sys.executable -c``) on inputs the test writes itself, and the
 interpreter then asserts that ``torch`` was never imported. ``export`` has its own such test in
-tests/test_export_mocap.py.
+tests/exporters/test_export_mocap.py.
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ def clips(tmp_path_factory):
 
 
 def test_data_info_does_not_import_torch(tmp_path):
-    from test_generate_cli import write_dataset
+    from tiny_dataset import write_dataset
 
     root = write_dataset(tmp_path / "data")
     (root / "test.txt").write_text("squat\n")

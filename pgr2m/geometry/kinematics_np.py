@@ -1,7 +1,7 @@
 """Forward kinematics, the rest pose and the child lists of a parent table, in NumPy float64 (torch-free).
 
 The NumPy twin of :mod:`pgr2m.geometry.kinematics` for the paths that must not import torch (export, the rig,
-realising generated joints); ``tests/test_kinematics.py`` checks the two against each other. Conventions as in
+realising generated joints); ``tests/geometry/test_kinematics.py`` checks the two against each other. Conventions as in
 :mod:`pgr2m.geometry.rotations`: quaternions (w, x, y, z); parents come before their children (``parents[j] <
 j``); a root has parent −1.
 

@@ -3,7 +3,7 @@
 Exporting, realising generated joints on the rig and reading BVH must not need torch (a process that only
 exports should start in a fraction of a second), so the inverse kinematics, the rig and the BVH writer use
 these. Two array back-ends because the torch one must work on autograd tensors and devices for the model and
-data pipeline, and this one must not import torch; ``tests/test_rotations_np.py`` checks every function here
+data pipeline, and this one must not import torch; ``tests/geometry/test_rotations_np.py`` checks every function here
 against its torch twin and SciPy. Same conventions: quaternions (w, x, y, z), Hamilton product, acting on
 column vectors; rotation matrices act on column vectors; Euler angles intrinsic in the listed order
 (``"ZXY"`` → Rz @ Rx @ Ry).

@@ -241,7 +241,7 @@ class _StagePasses:
     """The S inference passes of :meth:`RefineTransformer.predict` over one batch, with what they share made once.
 
     Each pass is :meth:`RefineTransformer.forward` for one stage s (the same numbers up to float rounding;
-    ``tests/test_refine_transformer.py`` checks the codes are the same) less three kinds of work whose results are
+    ``tests/model/test_refine_transformer.py`` checks the codes are the same) less three kinds of work whose results are
     never read: prefix positions that no sample of the batch uses (padded text tokens: keys masked for everyone,
     outputs unread) are left out; the text and pose-code embeddings and the position encoding are computed once
     and the earlier stages' code embeddings are summed as the stages go (the same additions in the same order as

@@ -8,7 +8,7 @@ hangs, and the decoder, trained on consistent codes, barely moves it (the defaul
 that way). A :class:`PoseMove` instead moves the body in a copy of the source joints, parses the moved joints,
 and takes the codes of **every category whose joints include a moved one** (:func:`moved_categories`), frame by
 frame. Everything else keeps the source's codes. Measured on the default model ("a person walks forward", seed
-0, frames 20:60): the left wrist rises 0.45 m on average instead of 0.02 m (tests/test_default_model.py);
+0, frames 20:60): the left wrist rises 0.45 m on average instead of 0.02 m (tests/pipeline/test_default_model.py);
 docs/editing.md has the vocabulary and how far each move carries through the decoder.
 
 Conventions: T2M joints (T, 22, 3), metres, Y up, the character's left at its +X when it faces +Z; moves keep

@@ -23,7 +23,7 @@ was shared with other jobs (py-spy on the sampling loop; ``bench/bench_paper_con
   process's own threads).
 
 Thread counts do not change results here: torch's CPU kernels split work across threads by output rows, and
-generation with 1 and 2 threads gives bit-identical motions (``tests/test_threads.py``).
+generation with 1 and 2 threads gives bit-identical motions (``tests/pipeline/test_threads.py``).
 
 ``ThreadPlan(threads=N)`` (``--threads N``, the recipe key ``threads``, ``generate(..., threads=N)``) runs every
 stage on exactly N threads, capped at the cores this process may use; ``ThreadPlan()`` is the default above.

@@ -1,7 +1,7 @@
-"""The fuzz corpus (tests/fuzz/corpus.py) through the command line: every malformed or edge-case input ends in a
+"""The fuzz corpus (tests/cli/fuzz/corpus.py) through the command line: every malformed or edge-case input ends in a
 correct result or exit 2 with exactly one line naming it; never a traceback, a hang, a silently wrong result or
 an orphaned temporary file. A fixed sample runs by default; the whole corpus in the slow tier.
-(``tests/fuzz/measure.py`` prints the same outcomes as issue #19's table.)"""
+(``tests/cli/fuzz/measure.py`` prints the same outcomes as issue #19's table.)"""
 
 from __future__ import annotations
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_export_ik import CASES
+from motion_cases import CASES
 
 from pgr2m.cli import main
 from pgr2m.data.motion_io import load_motion

@@ -560,7 +560,7 @@ def _model_copy(mutate: Callable[[Path], None] | None = None) -> Callable[[Path]
     def make(d: Path) -> None:
         import shutil
 
-        src = Path(__file__).resolve().parents[2] / "pgr2m" / "weights" / "default"
+        src = Path(__file__).resolve().parents[3] / "pgr2m" / "weights" / "default"
         shutil.copytree(src, d / "model", ignore=shutil.ignore_patterns("*.md"))
         if mutate is not None:
             mutate(d / "model")

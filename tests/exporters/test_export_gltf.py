@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 from gltf_reader import read_gltf_positions
-from test_export_ik import CASES
+from motion_cases import CASES
 
 from pgr2m.exporters import export, prepare, to_glb
 
-VALIDATOR = Path(__file__).resolve().parents[1] / "tools" / "gltf-validator"
+VALIDATOR = Path(__file__).resolve().parents[2] / "tools" / "gltf-validator"
 
 
 def khronos_report(path: Path) -> dict:

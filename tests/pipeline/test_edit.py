@@ -343,6 +343,6 @@ def test_instruction_edit_and_bad_input(source, model):
 def test_every_rule_is_documented():
     from pathlib import Path
 
-    doc = (Path(__file__).resolve().parents[1] / "docs" / "editing.md").read_text()
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "editing.md").read_text()
     for rule in RULES:
         assert f"| {rule.name} |" in doc, rule.name

@@ -1,7 +1,7 @@
 """IK (rotations from positions), the rig, presets and the mannequin mesh of pgr2m.exporters.
 
-The motion cases (procedural walk/wave/squat, plus a backwards-facing and a lying-down variant) are shared
-with the other test_export_* files.
+The motion cases (procedural walk/wave/squat, plus a backwards-facing and a lying-down variant) come from
+tests/motion_cases.py, shared with the other export tests.
 """
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from motion_cases import BACKWARDS, CASES, LYING, rotated
 
-from pgr2m.data.procedural import squat, walk, wave
 from pgr2m.errors import InputError
 from pgr2m.exporters import prepare, resolve_options
 from pgr2m.exporters.mannequin import mannequin_mesh
@@ -21,29 +21,6 @@ from pgr2m.exporters.rig import build_rig, expected_positions
 from pgr2m.geometry.ik import solve_ik
 from pgr2m.geometry.skeleton import T2M
 from pgr2m.motion import Motion
-
-BACKWARDS = np.diag([-1.0, 1.0, -1.0])  # 180° about Y: faces −Z
-LYING = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # +90° about X: lying on its back
-
-
-def rotated(m: Motion, r: np.ndarray, lift: float = 0.0) -> Motion:
-    pos = m.positions.astype(np.float64) @ r.T
-    pos[..., 1] += lift - pos[..., 1].min()
-    return replace(m, positions=pos.astype(np.float32))
-
-
-def make_cases() -> dict[str, Motion]:
-    w = walk(seconds=2.0, turn_deg=90.0)
-    return {
-        "walk": w,
-        "wave": wave(seconds=1.5, side="left"),
-        "squat": squat(seconds=1.5),
-        "backwards": rotated(w, BACKWARDS),
-        "lying": rotated(wave(seconds=1.5), LYING, lift=0.1),
-    }
-
-
-CASES = make_cases()
 
 
 @pytest.mark.parametrize("name", sorted(CASES))

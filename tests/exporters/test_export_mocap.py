@@ -26,7 +26,7 @@ from pgr2m.geometry.skeleton import T2M
 from pgr2m.motion import Motion
 
 EXACT_M = 1e-4
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def readback(m: Motion, tmp_path: Path, stem: str, **options) -> dict[str, np.ndarray]:

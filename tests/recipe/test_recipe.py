@@ -15,7 +15,7 @@ from pgr2m.cli import main  # noqa: E402
 from pgr2m.files import sha256_file  # noqa: E402
 from pgr2m.recipe import RecipeError, load_recipe, parse_shard, run_recipe, shard_jobs  # noqa: E402
 
-RECIPES = Path(__file__).resolve().parents[1] / "recipes"
+RECIPES = Path(__file__).resolve().parents[2] / "recipes"
 
 
 def _small_copy(tmp_path: Path) -> Path:

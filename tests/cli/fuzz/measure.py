@@ -1,6 +1,6 @@
 """Run the whole fuzz corpus and print issue #19's table (outcomes per group) and every failing case.
 
-    OMP_NUM_THREADS=1 .venv/bin/python tests/fuzz/measure.py [--timeout 60] [--group WORD] [--fast] [--json out.json]
+    OMP_NUM_THREADS=1 .venv/bin/python tests/cli/fuzz/measure.py [--timeout 60] [--group WORD] [--fast] [--json out.json]
 """
 
 from __future__ import annotations

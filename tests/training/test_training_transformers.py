@@ -6,7 +6,7 @@ import json
 
 import pytest
 import torch
-from test_generate_cli import write_dataset
+from tiny_dataset import write_dataset
 
 from pgr2m.errors import InputError
 from pgr2m.model.checkpoint import load_checkpoint, save_checkpoint

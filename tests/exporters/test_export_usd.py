@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from test_export_ik import CASES
+from motion_cases import CASES
 
 from pgr2m.errors import InputError
 from pgr2m.exporters import export, prepare, resolve_options

@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from test_export_ik import CASES
+from motion_cases import CASES
 
 from pgr2m.errors import InputError
 from pgr2m.exporters import export, prepare, to_bvh

@@ -16,7 +16,7 @@ joints that only translate), nothing else:
 
 Deterministic: same inputs → same arrays.
 
-Shapes: V vertices, F triangles, J joints; ``joint_indices``/``joint_weights`` are (V, 4) (glTF's
+Shapes: V vertices, J joints, ``n_faces`` triangles; ``joint_indices``/``joint_weights`` are (V, 4) (glTF's
 JOINTS_0/WEIGHTS_0 layout; unused slots have joint 0 and weight 0), weights sum to 1 per vertex.
 """
 
@@ -89,7 +89,7 @@ class Mesh(NamedTuple):
     """A triangle mesh with linear-blend-skinning weights, in the rest pose."""
 
     vertices: np.ndarray  # (V, 3) float32
-    faces: np.ndarray  # (F, 3) int32, counter-clockwise seen from outside
+    faces: np.ndarray  # (n_faces, 3) int32, counter-clockwise seen from outside
     joint_indices: np.ndarray  # (V, 4) int32
     joint_weights: np.ndarray  # (V, 4) float32, rows sum to 1
     normals: np.ndarray  # (V, 3) float32, unit
@@ -98,7 +98,7 @@ class Mesh(NamedTuple):
 def capsule(
     start: np.ndarray, end: np.ndarray, radius: float, segments: int = 12
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """A closed capsule around the segment start→end: (vertices (V,3), faces (F,3), normals (V,3), t (V,)).
+    """A closed capsule around the segment start→end: (vertices (V,3), faces (n_faces, 3), normals (V,3), t (V,)).
 
     ``t`` is each vertex's position along the segment, 0 at ``start`` and 1 at ``end`` (caps clamp to 0/1).
     A zero-length segment gives a sphere.

@@ -21,7 +21,7 @@ Table of contents — one folder per layer, lower layers never import higher one
 * :mod:`pgr2m.cli` — the thin command line
 * ``pgr2m/weights/default`` — the shipped model's files (data, not code)
 
-Shape glossary, used in docstrings and at every reshape:
+Shape glossary, used in docstrings and at every reshape; each letter has this one meaning:
 
 ====  ==========================================================
 B     batch
@@ -32,8 +32,15 @@ F     features per frame (263 for HumanML3D, 251 for KIT-ML)
 D     model width
 S     RVQ (residual) stages
 K     codebook size of one RVQ stage
-P     pose codes (392), in C = 70 pose categories
+P     pose codes (392)
+C     pose categories (70)
+L     text tokens (L_c: the fixed rows of a Transformer's text prefix)
 ====  ==========================================================
+
+Subscripts name a part: D_text, D_word (vector widths), J_f (foot joints), T′_c (context rows). Sizes without a
+letter are written out (``n_texts``, ``(n_faces, 3)``) or are N, a plain count of rows. The paper's symbols that
+would clash with a letter above are set in bold or script, as in the paper: 𝐅 the fused latent (eq. 7), 𝐂 the
+pose codebook (eq. 2), ℰ / 𝒟 the motion encoder / decoder, 𝐐 𝐊 𝐕 attention queries, keys and values.
 """
 
 from __future__ import annotations

@@ -126,7 +126,7 @@ class MovementEncoder(nn.Module):
 
     @staticmethod
     def _mask(x: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
-        """Zero time steps ≥ lengths: x (B, C, T)."""
+        """Zero time steps ≥ lengths: x (B, D, T) channels first."""
         keep = torch.arange(x.shape[-1], device=x.device)[None, :] < lengths.to(x.device)[:, None]
         return x * keep[:, None, :].to(x.dtype)
 
@@ -208,7 +208,7 @@ class TextMotionEvaluator(nn.Module):
 
     def embed_text(self, words: torch.Tensor, lengths: torch.Tensor, pos: torch.Tensor | None = None
                    ) -> torch.Tensor:
-        """(B, L, D_word), lengths (B,) tokens [, POS (B, L, P)] → (B, D)."""
+        """(B, L, D_word), lengths (B,) tokens [, POS (B, L, 15)] → (B, D)."""
         c = self.config
         if words.dim() != 3 or words.shape[-1] != c.word_dim:
             raise InputError(f"word inputs must be (B, L, {c.word_dim}); got {tuple(words.shape)}")

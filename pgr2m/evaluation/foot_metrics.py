@@ -15,7 +15,7 @@ hovering above it, and high-frequency shaking. All are measured on joint positio
   the median of the clips' medians).
 
 The floor is y = 0 by default (the HumanML3D convention: a real clip's lowest foot is at 0 and the model is
-trained on that); pass ``floor`` for another level. Shapes: T frames, J joints, K = 4 foot joints.
+trained on that); pass ``floor`` for another level. Shapes: T frames, J joints, J_f = 4 foot joints.
 """
 
 from __future__ import annotations
@@ -75,9 +75,9 @@ def measure_feet(positions: np.ndarray, fps: float, feet: Sequence[int] = T2M_FE
     feet = list(feet)
     if not feet or max(feet) >= pos.shape[1]:
         raise InputError(f"foot joints {feet} are not joints of a {pos.shape[1]}-joint motion")
-    f = pos[:, feet]                                                        # (T, K, 3)
-    height = f[..., 1] - floor                                              # (T, K)
-    speed = np.linalg.norm(_velocity(f[..., [0, 2]], fps), axis=-1)          # (T, K) horizontal
+    f = pos[:, feet]                                                        # (T, J_f, 3)
+    height = f[..., 1] - floor                                              # (T, J_f)
+    speed = np.linalg.norm(_velocity(f[..., [0, 2]], fps), axis=-1)          # (T, J_f) horizontal
     contact = height < CONTACT_HEIGHT_M
     slide = speed[contact]
     lowest = height.min(axis=1)                                             # (T,)

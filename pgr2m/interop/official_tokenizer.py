@@ -101,7 +101,7 @@ def official_config(state: Mapping[str, torch.Tensor], arguments: Mapping[str, A
     """Sizes from ``arguments.yaml`` where present, checked against (else taken from) the tensor shapes."""
     kw: dict[str, Any] = {}
     if arguments:
-        # older parsers wrote rvq_resi_beta (official code); F = ẑ + ratio·R̂ is implemented for ratio 1 only
+        # older parsers wrote rvq_resi_beta (official code); 𝐅 = ẑ + ratio·R̂ is implemented for ratio 1 only
         ratio = arguments.get("rvq_residual_ratio", arguments.get("rvq_resi_beta", 1.0))
         if ratio is not None and float(ratio) != 1.0:
             raise InputError(f"arguments.yaml has residual ratio {ratio}; only 1.0 (the release) is supported")

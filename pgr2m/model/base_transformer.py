@@ -1,6 +1,6 @@
 """The Base Transformer (paper Sec. III-F, eq. 9; official code): text → pose-code frames.
 
-Decoder-only GPT, pre-LN, causal over the whole sequence ``[P condition tokens | t motion tokens]``:
+Decoder-only GPT, pre-LN, causal over the whole sequence ``[L_c condition tokens | t motion tokens]``:
 
 * condition tokens: ``cond_emb`` Linear(D_text → D) of the text prefix (sentence, keywords…), row 0 valid;
 * motion tokens: ``tok_emb`` Linear(394 → D) of a 394-dim row = 392 pose codes + END (392) + PAD (393);
@@ -8,7 +8,7 @@ Decoder-only GPT, pre-LN, causal over the whole sequence ``[P condition tokens |
 * head: final LayerNorm + Linear(D → 394), no bias: N + 1 Bernoulli logits (+ the PAD column).
 
 Training (official code): target = the (max_tokens + 1)-row block [codes… | END | PAD…]; input = its first rows
-(teacher forcing); the logit at position P − 1 + i predicts row i; BCE-with-logits averaged over the rows
+(teacher forcing); the logit at position L_c − 1 + i predicts row i; BCE-with-logits averaged over the rows
 up to and including END (all 394 columns), then over the batch. Optional input corruption re-projected to
 one code per category (:func:`corrupt_rows`).
 
@@ -20,11 +20,11 @@ re-runs the whole prefix every step (the reference behaviour) and must give the 
 ignored at step 0 (a motion has at least one token).
 
 Classifier-free guidance (ours; the reference has none): a base trained with condition dropout (``pgr2m train
-base --cond-drop P``: each sample's prefix replaced by :func:`null_condition` with probability P) can sample
+base --cond-drop p``: each sample's prefix replaced by :func:`null_condition` with probability p) can sample
 with ``guidance`` g ≠ 1: logits = u + g · (c − u) from the conditional (c) and null-condition (u) passes, run
 as one batch of 2B (one cache).
 
-Shapes: B batch, P prefix length, T′ (Tl) pose-code frames, R = max_tokens + 1 rows, D width.
+Shapes: B batch, L_c prefix length, T′ (Tl) pose-code frames, R = max_tokens + 1 rows, D width.
 """
 
 from __future__ import annotations
@@ -142,7 +142,7 @@ def token_rows(codes: torch.Tensor, lengths: torch.Tensor, rows: int) -> torch.T
 
 
 def null_condition(cond: torch.Tensor, cond_mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """The "no text" prefix of the same shape: zero vectors, only row 0 valid. cond (B, P, D_text), mask (B, P)."""
+    """The "no text" prefix of the same shape: zero vectors, only row 0 valid. cond (B, L_c, D_text), mask (B, L_c)."""
     mask = torch.zeros_like(cond_mask)
     mask[:, 0] = True
     return torch.zeros_like(cond), mask
@@ -220,7 +220,7 @@ class BaseTransformer(nn.Module):
             raise InputError(f"condition prefix must be (B, {c.cond_len}, {c.cond_dim}); "
                              f"got {tuple(cond.shape)}")
         if cond_mask.shape != cond.shape[:2] or not bool(cond_mask[:, 0].all()):
-            raise InputError("condition mask must be (B, P) bool with row 0 (the sentence) valid")
+            raise InputError("condition mask must be (B, L_c) bool with row 0 (the sentence) valid")
 
     def _run(self, x: torch.Tensor, attend: torch.Tensor, cache: KVCache | None) -> torch.Tensor:
         for i, block in enumerate(self.blocks):
@@ -228,10 +228,10 @@ class BaseTransformer(nn.Module):
         return self.head(self.ln_f(x))
 
     def forward(self, cond: torch.Tensor, cond_mask: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
-        """cond (B, P, D_text), cond_mask (B, P), rows (B, t, 394), t ≤ max_tokens → logits (B, t + 1, 394).
+        """cond (B, L_c, D_text), cond_mask (B, L_c), rows (B, t, 394), t ≤ max_tokens → logits (B, t + 1, 394).
 
         Output i is the prediction of row i (from the prefix and rows < i); output 0 is read at the last valid
-        prefix position (the reference's position P − 1 when the prefix is full).
+        prefix position (the reference's position L_c − 1 when the prefix is full).
         """
         self._check_cond(cond, cond_mask)
         p, t = cond.shape[1], rows.shape[1]
@@ -291,7 +291,7 @@ class BaseTransformer(nn.Module):
                use_cache: bool = True, guidance: float = 1.0, context: torch.Tensor | None = None) -> BaseSample:
         """Autoregressive pose codes for a batch of prefixes.
 
-        ``context`` (B, C, 392): the first C rows are these codes, fed instead of sampled (a motion continued
+        ``context`` (B, T′_c, 392): the first T′_c rows are these codes, fed instead of sampled (a motion continued
         from the end of another; they count in ``lengths`` and are returned as given), then sampling goes on.
 
         ``lengths`` (B,) forces each sample's token count (END is then ignored); otherwise a sample ends at

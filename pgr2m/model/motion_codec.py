@@ -1,7 +1,7 @@
-"""The motion encoder E and decoder D: T2M-GPT's 1-D CNN (paper Sec. III-C; official code).
+"""The motion encoder ℰ and decoder 𝒟: T2M-GPT's 1-D CNN (paper Sec. III-C; official code).
 
 The encoder maps a motion M (B, T, F) to a latent sequence h (B, T′, D) with T′ = T / 4 (two stride-2 stages);
-the decoder maps a fused latent F (B, T′, D) back to (B, T, F). Each stage has a Resnet1D of pre-activation
+the decoder maps a fused latent 𝐅 (B, T′, D) back to (B, T, F). Each stage has a Resnet1D of pre-activation
 dilated residual blocks whose dilations 3⁰…3^(depth−1) are applied in **reverse** order (9, 3, 1), as the
 official constructor does by default, in both encoder and decoder.
 
@@ -87,7 +87,7 @@ class _Up(nn.Module):
 
 
 class MotionEncoder(nn.Module):
-    """E: (B, T, F) → (B, T′, D), T′ = floor(T / 4) for the default two stages."""
+    """ℰ: (B, T, F) → (B, T′, D), T′ = floor(T / 4) for the default two stages."""
 
     def __init__(self, cfg: CodecConfig):
         super().__init__()
@@ -103,7 +103,7 @@ class MotionEncoder(nn.Module):
 
 
 class MotionDecoder(nn.Module):
-    """D: (B, T′, D) → (B, 4·T′, F)."""
+    """𝒟: (B, T′, D) → (B, 4·T′, F)."""
 
     def __init__(self, cfg: CodecConfig):
         super().__init__()

@@ -1,7 +1,7 @@
-"""The pose-code encoder E_p's learned part: the pose codebook C (paper Sec. III-B, eq. 2; official code).
+"""The pose-code encoder E_p's learned part: the pose codebook 𝐂 (paper Sec. III-B, eq. 2; official code).
 
-A frame's pose latent is the sum of the codebook rows of its active pose codes: ẑ = Z · C with Z the multi-hot
-(B, T′, P) over P = 392 codes (exactly 70 active, one per category) and C (P, D). No bias, no normalisation.
+A frame's pose latent is the sum of the codebook rows of its active pose codes: ẑ = Z · 𝐂 with Z the multi-hot
+(B, T′, P) over P = 392 codes (exactly 70 active, one per category) and 𝐂 (P, D). No bias, no normalisation.
 The pose parser that produces Z lives in :mod:`pgr2m.posecodes`.
 """
 

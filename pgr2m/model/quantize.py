@@ -1,8 +1,8 @@
 """Attention-based residual vector quantization (paper Sec. III-D, eqs. 3–6, 13–15; official code).
 
 One :class:`AttentionQuantizer` stage holds a codebook R (K, D) and projections W_Q, W_K, W_V. For
-residual vectors x (N, D): Q = RMSNorm(x W_Q), K = RMSNorm(R W_K), V = R W_V, logits = Q Kᵀ / √D_k; the hard
-choice is the argmax and the quantized residual is r̂ = V[argmax] (eq. 5–6). :class:`ResidualQuantizer` stacks
+residual vectors x (N, D): 𝐐 = RMSNorm(x W_Q), 𝐊 = RMSNorm(R W_K), 𝐕 = R W_V, logits = 𝐐 𝐊ᵀ / √D_k; the hard
+choice is the argmax and the quantized residual is r̂ = 𝐕[argmax] (eq. 5–6). :class:`ResidualQuantizer` stacks
 S stages on r⁽ˢ⁺¹⁾ = r⁽ˢ⁾ − sg(r̂⁽ˢ⁾) (eq. 3) and returns R̂ = Σ_s r̂⁽ˢ⁾.
 
 Where paper and official code differ, the code is followed (it produced the published numbers):
@@ -129,11 +129,11 @@ class AttentionQuantizer(nn.Module):
 
     # ------------------------------------------------------------------------------------------ parts
     def values(self) -> torch.Tensor:
-        """V = R W_V + b (K, D): the vectors indices decode to."""
+        """𝐕 = R W_V + b (K, D): the vectors indices decode to."""
         return self.to_v(self.codebook)
 
     def logits(self, x: torch.Tensor) -> torch.Tensor:
-        """(N, D) → (N, K) = RMSNorm(Q) RMSNorm(K)ᵀ / √D_k."""
+        """(N, D) → (N, K) = RMSNorm(𝐐) RMSNorm(𝐊)ᵀ / √D_k."""
         q = self.norm_q(self.to_q(x))
         keys = self.norm_k(self.to_k(self.codebook))
         return q @ keys.t() / math.sqrt(q.shape[-1])

@@ -1,6 +1,6 @@
 """The Refine Transformer (paper Sec. III-G, eq. 10–11; official code): residual codes, stage by stage.
 
-Encoder-only, bidirectional over ``[P text tokens | 1 stage token | T′ motion tokens]`` with a padding mask:
+Encoder-only, bidirectional over ``[L_c text tokens | 1 stage token | T′ motion tokens]`` with a padding mask:
 
 * text tokens: ``cond_emb`` Linear(D_text → D) of the same prefix the base model reads;
 * stage token: ``stage_emb`` Linear(S → D) of the one-hot target stage s (0-based);
@@ -17,7 +17,7 @@ pose codes, the text and the stages chosen so far. ``keep``/``keep_mask`` pin ch
 (editing: residual codes outside the edited span stay bit-identical, the others are re-predicted).
 
 Deviation: the reference's two spare classes per stage (514 = 512 + 2) are dropped; tables have K rows.
-Shapes: B batch, P prefix, T′ (Tl) motion tokens, S stages, K codes per stage, D width.
+Shapes: B batch, L_c prefix rows, T′ (Tl) motion tokens, S stages, K codes per stage, D width.
 """
 
 from __future__ import annotations
@@ -140,7 +140,7 @@ class RefineTransformer(nn.Module):
                 stage: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
         """Logits (B, T′, K) of stage ``stage[b]`` at every motion position.
 
-        cond (B, P, D_text), cond_mask (B, P) bool, pose (B, T′, 392) multi-hot, residual (B, S, T′) int64
+        cond (B, L_c, D_text), cond_mask (B, L_c) bool, pose (B, T′, 392) multi-hot, residual (B, S, T′) int64
         (only stages < stage[b] are read), stage (B,) int64 in 0..S−1, lengths (B,) valid motion tokens.
         """
         c = self.config
@@ -155,7 +155,7 @@ class RefineTransformer(nn.Module):
         rows = F.pad(pose.float(), (0, TOKEN_DIM - NUM_CODES))              # END/PAD bits zero
         motion = self.pose_emb(rows) + self._history(residual, stage) + self.pos[:t]
         stage_tok = self.stage_emb(F.one_hot(stage, c.num_stages).float()).unsqueeze(1)
-        x = torch.cat([self.cond_emb(cond), stage_tok, motion], 1)          # (B, P + 1 + T′, D)
+        x = torch.cat([self.cond_emb(cond), stage_tok, motion], 1)          # (B, L_c + 1 + T′, D)
         valid = torch.cat([cond_mask, torch.ones(b, 1, dtype=torch.bool, device=pose.device),
                            torch.arange(t, device=pose.device).unsqueeze(0) < lengths.view(-1, 1)], 1)
         attend = valid[:, None, None, :]                                    # (B, 1, 1, M) keys
@@ -255,10 +255,10 @@ class _StagePasses:
         self.model, (b, t) = model, pose.shape[:2]
         if pose.shape[-1] != NUM_CODES or t > c.max_tokens:
             raise InputError(f"pose codes must be (B, ≤{c.max_tokens}, {NUM_CODES}); got {tuple(pose.shape)}")
-        used = cond_mask.any(0)                                             # (P,) prefix columns anyone reads
+        used = cond_mask.any(0)                                             # (L_c,) prefix columns anyone reads
         used[0] = True
-        cond, cond_mask = cond[:, used], cond_mask[:, used]                 # (B, P′, D_text), P′ ≤ P
-        self.prefix = model.cond_emb(cond)                                  # (B, P′, D)
+        cond, cond_mask = cond[:, used], cond_mask[:, used]                 # (B, L_c′, D_text), L_c′ ≤ L_c
+        self.prefix = model.cond_emb(cond)                                  # (B, L_c′, D)
         rows = F.pad(pose.float(), (0, TOKEN_DIM - NUM_CODES))              # END/PAD bits zero
         self.pose = model.pose_emb(rows)                                    # (B, T′, D)
         self.history = torch.zeros(b, t, c.width, device=pose.device)       # Σ_{j<s} E_j[c_j]
@@ -278,7 +278,7 @@ class _StagePasses:
         one_hot = F.one_hot(torch.full((motion.shape[0],), s, dtype=torch.long, device=motion.device),
                             c.num_stages).float()
         stage_tok = m.stage_emb(one_hot).unsqueeze(1)
-        x = torch.cat([self.prefix, stage_tok, motion], 1)                  # (B, P′ + 1 + T′, D)
+        x = torch.cat([self.prefix, stage_tok, motion], 1)                  # (B, L_c′ + 1 + T′, D)
         for i, block in enumerate(m.blocks):
             x = block(x, self.attend, last=t if t and i == len(m.blocks) - 1 else None)
         return F.linear(x[:, x.shape[1] - t:], m.codes[s])                  # (B, T′, K)

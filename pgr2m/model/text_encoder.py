@@ -18,7 +18,7 @@ Back ends (all offline, none ever reaches a model hub):
 
 Keyword prefix (the paper's 10 body-part + 1 emotion keyword embeddings): :func:`condition_prefix` stacks the
 sentence vector, then each keyword's sentence vector, then (optionally) the token vectors, into a fixed-length
-prefix ``(B, P, D_text)`` with its mask; that is what the Transformers consume.
+prefix ``(B, L_c, D_text)`` with its mask; that is what the Transformers consume.
 """
 
 from __future__ import annotations
@@ -60,7 +60,7 @@ class TextFeatures(NamedTuple):
 
 
 class ConditionPrefix(NamedTuple):
-    """Prefix tokens for a Transformer: vectors (B, P, D_text) float32, mask (B, P) bool (row 0 valid)."""
+    """Prefix tokens for a Transformer: vectors (B, L_c, D_text) float32, mask (B, L_c) bool (row 0 valid)."""
 
     vectors: torch.Tensor
     mask: torch.Tensor
@@ -243,9 +243,9 @@ def condition_prefix(
 ) -> ConditionPrefix:
     """The fixed-length prefix the Transformers read: [sentence | keyword sentences | token vectors | pad].
 
-    ``length`` is P (the model's ``cond_len``; the reference uses 12 = sentence + 11 keywords). Keywords,
+    ``length`` is L_c (the model's ``cond_len``; the reference uses 12 = sentence + 11 keywords). Keywords,
     when given, are one list per text (any count; the paper uses 10 body-part + 1 emotion keyword). Entries
-    past P are dropped; missing entries are zero and masked out. Row 0 (the sentence) is always valid, so no
+    past L_c are dropped; missing entries are zero and masked out. Row 0 (the sentence) is always valid, so no
     query row of a causal model is ever fully masked.
     """
     texts = _check_texts(texts)

@@ -2,14 +2,14 @@
 
 Data flow for a motion M (B, T, F) (normalised features) and its pose codes Z (B, T′, P), T′ = T / 4:
 
-    ẑ = Z·C                          pose latent (eq. 2)                        (B, T′, D)
-    h = E(M)                         motion latent                              (B, T′, D)
+    ẑ = Z·𝐂                          pose latent (eq. 2)                        (B, T′, D)
+    h = ℰ(M)                         motion latent                              (B, T′, D)
     r⁽¹⁾ = h − sg(ẑ)                 initial residual
     R̂ = Σ_s r̂⁽ˢ⁾ = RVQ(r⁽¹⁾)        S attention stages (eq. 3–6)
-    F = ẑ + R̂                        fused latent (eq. 7); F = ẑ on residual-dropout steps (Sec. III-E)
-    M̂ = D(F)                                                                    (B, T, F)
+    𝐅 = ẑ + R̂                        fused latent (eq. 7); 𝐅 = ẑ on residual-dropout steps (Sec. III-E)
+    M̂ = 𝒟(𝐅)                                                                    (B, T, F)
 
-CoMo is the same class with ``num_stages = 0``: no motion encoder, no RVQ, F = ẑ — one code path, two configs.
+CoMo is the same class with ``num_stages = 0``: no motion encoder, no RVQ, 𝐅 = ẑ — one code path, two configs.
 
 Loss (official code, the code is followed; the paper's eq. 16 has unit weights and plain L1):
 ``recon(M̂, M) + ric_weight · recon on the RIC joint slice + rvq_weight · L_rvq + γ · L_ent``, the last
@@ -132,7 +132,7 @@ class TokenizerCodes(NamedTuple):
 class TokenizerOutput(NamedTuple):
     """A training/eval forward pass.
 
-    ``reconstruction`` M̂ (B, T, F); ``latent`` F (B, T′, D); ``residual_indices`` (B, S, T′) (−1 where a
+    ``reconstruction`` M̂ (B, T, F); ``latent`` 𝐅 (B, T′, D); ``residual_indices`` (B, S, T′) (−1 where a
     stage did not run); ``loss`` total scalar; ``recon_loss``, ``rvq_loss``, ``entropy_loss`` the unweighted
     parts;
     ``perplexity`` (S,) per-batch per stage; ``residual_dropped`` whether this step ran pose-only.
@@ -190,7 +190,7 @@ class Tokenizer(nn.Module):
 
     # ------------------------------------------------------------------------------------------ parts
     def pose_latent(self, pose: torch.Tensor) -> torch.Tensor:
-        """ẑ = Z·C: (B, T′, P) → (B, T′, D)."""
+        """ẑ = Z·𝐂: (B, T′, P) → (B, T′, D)."""
         return self.pose_encoder(pose)
 
     def residual_embedding(self, indices: torch.Tensor, stages: int | None = None) -> torch.Tensor:
@@ -205,7 +205,7 @@ class Tokenizer(nn.Module):
 
     def latent(self, pose: torch.Tensor, residual_indices: torch.Tensor | None,
                stages: int | None = None) -> torch.Tensor:
-        """F = ẑ + Σ_{s<stages} r̂⁽ˢ⁾ (eq. 7): (B, T′, D)."""
+        """𝐅 = ẑ + Σ_{s<stages} r̂⁽ˢ⁾ (eq. 7): (B, T′, D)."""
         self._check(None, pose)
         z = self.pose_latent(pose.to(self.device))
         if residual_indices is None or self.num_stages == 0 or stages == 0:

@@ -245,7 +245,7 @@ def generate_codes(model: TextToMotionModel, texts: Sequence[str], seeds: Sequen
                                    use_cache=use_cache, guidance=guidance)
     residual = None
     if refining:
-        rows = b * (rc.vectors.shape[1] + 1 + sample.codes.shape[1])          # B × (P + 1 + T′) per pass
+        rows = b * (rc.vectors.shape[1] + 1 + sample.codes.shape[1])          # B × (L_c + 1 + T′) per pass
         with stage_threads(plan, "refine", rows, model.refine.config.width, timings):
             residual = model.refine.predict(rc.vectors, rc.mask, sample.codes, sample.lengths, greedy=greedy,
                                             temperature=temperature, generator=_generators(seeds, 1))

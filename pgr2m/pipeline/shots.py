@@ -157,10 +157,10 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
     refine = backend == "pgr2m" and model.tokenizer.num_stages > 0
     texts = list(dict.fromkeys(s.text for s in segments))                   # distinct prompts, encoded once
     row_of = {t: i for i, t in enumerate(texts)}
-    base_cond = model.prefix(texts, None, model.base.config)                 # (K, P, D_text)
+    base_cond = model.prefix(texts, None, model.base.config)                 # (n_texts, L_c, D_text)
     gen_base = _generators([seed], 0)[0]
     pose = torch.zeros(0, NUM_CODES, dtype=torch.bool)                        # (T′ so far, 392)
-    windows = []                                                              # (first frame of window, C)
+    windows = []                                                              # (first T′ row, context rows)
     for seg_i, _, n in chunks:
         k = row_of[segments[seg_i].text]
         c = min(ctx_n, pose.shape[0])

@@ -46,7 +46,7 @@ def _text_id(text: str) -> int:
 
 
 class _TrainingPairs(torch.utils.data.Dataset):
-    """dict(motion (T, F) normalised, length, words (L, D_word), text_length, text_id[, pos (L, P)])."""
+    """dict(motion (T, F) normalised, length, words (L, D_word), text_length, text_id[, pos (L, 15)])."""
 
     def __init__(self, samples, text, mean: np.ndarray, std: np.ndarray):
         self.samples, self.text = samples, text

@@ -12,7 +12,7 @@ Kept from the reference: with probability 1/3 one token (and its 4 frames) is dr
 tail. Not reproduced: the keyword slots (captions only; the data has no keywords). The corruption schedule
 is p = max(0.1, 0.99^step) (the reference's extra 0.99 every 200 iterations is a documented bug).
 
-Ours: ``train base --cond-drop P`` replaces each sample's text prefix by the null condition with probability P
+Ours: ``train base --cond-drop p`` replaces each sample's text prefix by the null condition with probability p
 (default 0, as the reference), for classifier-free guidance at sampling (``generate --guidance``).
 """
 
@@ -99,7 +99,7 @@ def make_text_encoder(spec: str, config_name: str) -> TextEncoder:
 
 
 class TransformerSamples(Dataset):
-    """Items for both Transformers: dict(text vectors/mask (P, D_text), pose (T′, 392), length, residual)."""
+    """Items for both Transformers: dict(text vectors/mask (L_c, D_text), pose (T′, 392), length, residual)."""
 
     def __init__(self, data: MotionDataset, encoder: TextEncoder, cond_len: int, use_keywords: bool,
                  max_tokens: int, tokenizer: Tokenizer | None, convention: str, seed: int,

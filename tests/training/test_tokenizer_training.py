@@ -12,10 +12,12 @@ import torch
 from pgr2m.cli import main
 from pgr2m.data.features import features_to_joints, joints_to_features
 from pgr2m.data.procedural import squat, walk, wave
+from pgr2m.data.recovery import features_to_joints_np
 from pgr2m.interop.loading import resolve_tokenizer_run as resolve_run
 from pgr2m.model.checkpoint import load_checkpoint
 from pgr2m.model.tokenizer import Tokenizer, tokenizer_config
-from pgr2m.training.tokenizer import load_tokenizer_run
+from pgr2m.posecodes import CATEGORIES
+from pgr2m.training.tokenizer import load_tokenizer_run, pose_code_parser
 
 
 @pytest.fixture(scope="module")
@@ -79,9 +81,63 @@ def test_train_and_eval_through_the_cli(tiny_data, tmp_path, capsys):
     report = json.loads((tmp_path / "ev.json").read_text())
     pg, co = report[str(tmp_path / "pg")], report[str(tmp_path / "co")]
     assert len(pg["mpjpe_mm"]) == 3 and len(co["mpjpe_mm"]) == 1  # stages 0, 1, 2 vs pose only
-    assert all(np.isfinite(pg["mpjpe_mm"])) and pg["clips"] == 2
-    assert 1.0 <= pg["perplexity_whole_set"] <= 16 and "perplexity_whole_set" not in co
-    assert 0.0 <= co["orthogonality_categories"] <= 1.0
+    assert pg["clips"] == 2 and "perplexity_whole_set" not in co
+    # every number equals an independent recomputation from the checkpoint: decode per stage count, NumPy
+    # joint recovery, root-aligned MPJPE, whole-set histograms (eq. 19), category-mean Gram matrix (eq. 20)
+    for run, doc in (("pg", pg), ("co", co)):
+        want = _recompute_eval(tmp_path / run, tiny_data, ["walk_v", "wave_v"])
+        assert doc["mpjpe_mm"] == pytest.approx(want["mpjpe_mm"], rel=1e-4), run
+        assert doc["orthogonality_categories"] == pytest.approx(want["orthogonality_categories"], rel=1e-6)
+    assert pg["perplexity_whole_set"] == pytest.approx(want_pg_ppl(tmp_path / "pg", tiny_data), rel=1e-5)
+
+
+def _codes_and_motion(run, data, name):
+    """One test clip cropped to whole latent frames: pose codes (1, T′, P), normalised (1, T, F), raw (T, F)."""
+    feats = np.load(data / "new_joint_vecs" / f"{name}.npy")
+    length = feats.shape[0] // 4 * 4
+    codes = pose_code_parser()(np.load(data / "new_joints" / f"{name}.npy"))[:length:4]
+    mean, std = run.normalisation
+    raw = feats[:length].astype(np.float32)
+    return torch.from_numpy(codes)[None], torch.from_numpy((raw - mean) / std)[None], raw
+
+
+def _recompute_eval(folder, data, names):
+    run = load_tokenizer_run(folder)
+    tok, (mean, std) = run.tokenizer, run.normalisation
+    stages = range(tok.config.num_stages + 1)
+    err, frames = np.zeros(len(stages)), 0
+    for name in names:
+        codes, motion, raw = _codes_and_motion(run, data, name)
+        with torch.no_grad():
+            indices = tok.encode(motion, codes).residual_indices
+            for s in stages:
+                recon = tok.decode(codes, indices if s else None, stages=s)[0].numpy() * std + mean
+                pred, gt = features_to_joints_np(recon), features_to_joints_np(raw)
+                d = (pred - pred[:, :1]) - (gt - gt[:, :1])
+                err[s] += np.linalg.norm(d.astype(np.float64), axis=-1).mean(-1).sum()
+        frames += raw.shape[0]
+    book = tok.pose_encoder.codebook.weight.detach().double().numpy()
+    means = np.stack([book[list(c.code_ids)].mean(0) for c in CATEGORIES])
+    v = means / np.linalg.norm(means, axis=1, keepdims=True)
+    gram = v @ v.T - np.eye(len(v))
+    return {"mpjpe_mm": list(err / frames * 1000.0),
+            "orthogonality_categories": float((gram ** 2).sum() / (len(v) * (len(v) - 1)))}
+
+
+def want_pg_ppl(folder, data):
+    """Eq. 19 on one histogram per stage over both test clips, averaged over the stages."""
+    run = load_tokenizer_run(folder)
+    k = run.tokenizer.config.codebook_size
+    picked = []
+    for name in ("walk_v", "wave_v"):
+        codes, motion, _ = _codes_and_motion(run, data, name)
+        with torch.no_grad():
+            picked.append(run.tokenizer.encode(motion, codes).residual_indices[0].numpy())  # (S, T′)
+    ppl = []
+    for stage in np.concatenate(picked, axis=1):
+        u = np.bincount(stage, minlength=k) / stage.size
+        ppl.append(np.exp(-(u * np.log(u + 1e-7)).sum()))
+    return float(np.mean(ppl))
 
 
 def test_resume_matches_an_uninterrupted_run(tiny_data, tmp_path):

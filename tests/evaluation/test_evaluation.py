@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import zlib
+
 import numpy as np
 import pytest
 
@@ -36,13 +38,13 @@ def test_fid_of_shifted_gaussians_is_the_closed_form():
     assert fid(a, b) == pytest.approx(closed, rel=1e-6)
 
 
-def test_fid_of_singular_covariances_stays_finite():
-    # rank-1 data in 4-D: a singular covariance product still gives a finite, positive distance
+def test_fid_of_singular_covariances_is_the_closed_form():
+    # rank-1 data in 4-D (a singular covariance product): t vs 2t along one axis, v = var(t) unbiased, gives
+    # ‖Δμ‖² + tr(Σ₁ + Σ₂ − 2(Σ₁Σ₂)^½) = 0.5² + (v + 4v − 2·2v) = 0.25 + v
     t = np.linspace(0, 1, 50)[:, None]
     a = np.hstack([t, np.zeros((50, 3))])
     b = np.hstack([2 * t, np.zeros((50, 3))])
-    value = fid(a, b)
-    assert np.isfinite(value) and value > 0
+    assert fid(a, b) == pytest.approx(0.25 + float(np.var(t, ddof=1)), rel=1e-9)
 
 
 def test_distance_matrix_matches_pairwise_norms():
@@ -101,9 +103,12 @@ def test_multimodality_by_hand():
     assert multimodality(same, seed=0) == 0.0
     x = np.random.default_rng(6).normal(size=(10, 30, 4))
     assert multimodality(2 * x, seed=3) == pytest.approx(2 * multimodality(x, seed=3))
-    two = np.zeros((1, 2, 1))
-    two[0, 1, 0] = 2.0
-    assert multimodality(two, times=2, seed=0) in (0.0, 1.0, 2.0)
+    # two texts, two generations each, at distance 2 and 6: both draws are permutations of (0, 1) without
+    # replacement, the same for every text, so a seed gives 0 (same order) or (2 + 6) / 2 = 4 (swapped);
+    # drawing with replacement would give 1 or 3 for some seeds, pairing across texts other values again
+    two = np.zeros((2, 2, 1))
+    two[0, 1, 0], two[1, 0, 0] = 2.0, 6.0
+    assert {multimodality(two, times=2, seed=s) for s in range(20)} == {0.0, 4.0}
     with pytest.raises(InputError, match="without replacement"):
         multimodality(np.zeros((3, 4, 2)), times=5)
 
@@ -200,6 +205,14 @@ def test_noise_generator_is_far_and_results_are_deterministic(tiny_eval):
     b = evaluate_generation(ev, samples, noise, protocol=protocol, repeats=2, mm=True, seed=1)
     assert a.as_dict() == b.as_dict()
     assert a.generated["fid"].mean > 0 and a.generated["multimodality"].mean > 0
+    # a generator that ignores the seed makes the same motion for every generation of a text: MModality is
+    # exactly 0 (the pairs are drawn within a text), while its diversity across texts stays that of noise
+    def per_text(texts, seeds):
+        return [np.random.default_rng(zlib.crc32(t.encode())).normal(size=(48, 263)).astype(np.float32) * 3
+                for t in texts]
+
+    c = evaluate_generation(ev, samples, per_text, protocol=protocol, repeats=1, mm=True, seed=1)
+    assert c.generated["multimodality"].mean == 0.0 and c.generated["diversity"].mean > 0
     table = format_table([("noise", a)])
     assert table.splitlines()[2].startswith("| Real motion |") and "MModality" in table
     assert "±" in table

@@ -34,6 +34,7 @@ CASES = [
     (WALK, "lift the left foot", ()), (WALK, "lean forward", ()), (BOW, "stand upright", ()),
     (WALK, None, ("left elbow: bent 90-100 deg",)), (WALK, None, ("right knee: bent 110-120 deg",)),
     (WALK, None, ("left hand vs torso depth: in front",)), (WALK, None, ("left hand vs left shoulder height: above",)),
+    (WALK, None, ("left foot ground contact: off the ground",)), (WALK, None, ("right foot ground contact: on the ground",)),
 ]
 
 

@@ -139,8 +139,9 @@ class SeamSpeeds(NamedTuple):
 
     @property
     def limit(self) -> float:
-        """The motion's own peak: the faster of the source and the held edit."""
-        return max(self.source_peak, self.held_peak)
+        """The motion's own peak: the source's fastest joint (an edit that is faster where it is held does not
+        excuse a fast seam)."""
+        return self.source_peak
 
     @property
     def ok(self) -> bool:

@@ -11,7 +11,8 @@ asked bin, aiming at the bin's middle part, frame by frame, and touches nothing 
   body about the pelvis;
 * each driver bone gets a rotation about its parent joint, carried by everything below it; bone lengths are
   kept; the rotations minimise the distance of the value to the bin plus a small cost on their size and on
-  their change from frame to frame (smooth in time).
+  their change from frame to frame (smooth in time: a label whose value jumps between frames, such as ground
+  contact in a walk, may not make the limb jump with it).
 
 Values are measured as the pose codes are, in the frame of the source's first frame (facing +Z, its left at
 +X: relX/relZ are along those axes); ``heading`` is the rotation about Y into that frame.
@@ -44,6 +45,11 @@ _CARRY = {7: (10,), 8: (11,)}                                  # a shin carries 
 _TRUNK = {3, 6, 9, 12, 13, 14, 15, 16, 17, 26}
 #: the value's natural scale per unit (a 10° or 5 cm miss costs the same)
 _SCALE = {"deg": 10.0, "m": 0.05}
+#: the cost of a driver's turn changing from one frame to the next (per rad²), against a 5 cm / 10° miss costing 1:
+#: a turn that jumps 0.1 rad between frames costs as much as that miss. Weaker (1) left a label on a walk
+#: (ground contact, hand above the shoulder) jittering at 6.4 m/s, half again the walk's own peak, so no blend
+#: could bring its seams under that peak (bench/bench_edits.py)
+SMOOTH = 100.0
 
 
 class LabelGoal(NamedTuple):
@@ -184,6 +190,6 @@ def _descend(opt, rot, base, drivers, values, miss, steps: int) -> None:
         x = _pose(base, drivers, rot)
         loss = (miss(values(x)) ** 2).sum() + 1e-3 * (rot ** 2).sum()
         if rot.shape[0] > 1:
-            loss = loss + 1.0 * ((rot[1:] - rot[:-1]) ** 2).sum()
+            loss = loss + SMOOTH * ((rot[1:] - rot[:-1]) ** 2).sum()
         loss.backward()
         opt.step()

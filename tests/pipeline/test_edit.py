@@ -113,10 +113,22 @@ def test_seams_are_no_faster_than_the_motion_itself(walk_motion, model):
         ramp = np.flatnonzero((res.weights > 0) & (res.weights < 1))
         assert ramp.size > 0 and ramp.min() >= 15 and ramp.max() < 45                     # inside the span
         seams = np.r_[speed[ramp - 1], speed[ramp]]                       # into and out of each ramp frame
-        held = np.flatnonzero(res.weights >= 1)
-        held_peak = speed[held[:-1]].max()
-        assert res.report.seams_ok and seams.max() <= max(peak, held_peak) + 1e-4, ins
+        assert res.report.seams_ok and seams.max() <= peak + 1e-4, ins
         assert abs(res.report.source_peak_mps - peak) < 1e-6
+
+
+@pytest.mark.parametrize("spec", ["left hand vs left shoulder height: above", "left foot ground contact: off the ground"])
+def test_label_seams_are_no_faster_than_the_source(spec, walk_motion, model):
+    """Labels solved frame by frame on a walk (the hand over the shoulder, a foot off the ground) made the limb
+    jitter faster than the walk itself, and then no blend kept the seams under the source's peak."""
+    src = walk_motion
+    res = edit(src, model, frames=(12, 40), changes=[spec])
+    speed = np.linalg.norm(np.diff(res.motion.positions.astype(np.float64), axis=0), axis=-1).max(-1) * src.fps
+    peak = np.linalg.norm(np.diff(src.positions.astype(np.float64), axis=0), axis=-1).max() * src.fps
+    ramp = np.flatnonzero((res.weights > 0) & (res.weights < 1))
+    seams = np.r_[speed[ramp - 1], speed[ramp]]
+    assert seams.max() <= peak + 1e-4 and res.report.seams_ok, (spec, seams.max(), peak)
+    assert res.report.effects[-1].reached >= 0.8, res.report.effects[-1]
 
 
 def test_any_frame_rate_is_kept_and_the_resampling_for_the_codes_is_said(walk_motion, model):
@@ -199,10 +211,11 @@ def test_rule_effects_measured_independently(walk_motion, model):
                                   "left hand to right hand distance: 0.0-0.1 m"])
 def test_set_labels_land_in_their_bin(spec, walk_motion, model):
     cat, b = parse_edit_spec(spec)
-    res = edit(walk_motion, model, frames=(12, 40), changes=[spec])
-    _outside_is_the_source(res, walk_motion, 12, 40)
+    # the hand from the hip to over the shoulder needs ~0.5 s each side at the walk's own peak speed
+    res = edit(walk_motion, model, frames=(8, 52), changes=[spec])
+    _outside_is_the_source(res, walk_motion, 8, 52)
     held = res.weights >= 1
-    assert held.sum() >= 8
+    assert held.sum() >= 8 and res.report.seams_ok
     heading = np.eye(3)                                              # the procedural walk faces +Z at frame 0
     bins = parse((res.motion.positions[held] @ heading.T).astype(np.float32)).bins[:, cat].numpy()
     assert (bins == b).mean() >= 0.8, (spec, bins)

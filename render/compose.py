@@ -44,6 +44,10 @@ __all__ = [
 
 LAYOUTS = ("grid", "overlay", "filmstrip")
 # figure colours, in track order; none is close to the red of highlighted (edited) parts
+#: an overlay's ghost (the "before" of a before/after) when its track names no colour: a dark warm grey, so it
+#: stands out from the light floor and from any palette colour the figure in front wears
+GHOST_COLOR = (0.34, 0.20, 0.12)
+
 PALETTE = (
     (0.30, 0.52, 0.80),
     (0.36, 0.68, 0.42),
@@ -78,7 +82,7 @@ class RenderConfig:
     backend: str | None = None  # auto | egl | osmesa
     captions: bool = True
     timeline: bool = True
-    ghost_alpha: float = 0.38
+    ghost_alpha: float = 0.65
     filmstrip_poses: int = 6
     still_frame: int | None = None  # PNG of a grid/overlay: this output frame (None: the middle one)
 
@@ -167,7 +171,7 @@ def _styles(tracks: Sequence[Track], config: RenderConfig) -> list[FigureStyle]:
         ghost = config.layout == "overlay" and i < len(tracks) - 1
         styles.append(
             FigureStyle(
-                color=tr.color or PALETTE[i % len(PALETTE)],
+                color=tr.color or (GHOST_COLOR if ghost else PALETTE[i % len(PALETTE)]),
                 highlight=frozenset(tr.highlight),
                 alpha=config.ghost_alpha if ghost else 1.0,
                 trail=tr.trail,

@@ -271,3 +271,20 @@ def test_long_captions_wrap_to_the_frame_and_keep_every_word():
     assert " ".join(lines[:-1]) == text
     f = font(caption_px(240))
     assert all(f.getlength(line) <= 320 * 0.94 for line in lines)
+
+
+def test_an_overlays_ghost_stands_out_from_the_floor_and_from_the_figure_in_front(wave_motion):
+    """Before/after as an overlay: the ghost (no colour given) was a pale blue at 38 % that nearly vanished on the
+    light floor. It must differ clearly from what it covers and have a hue of its own."""
+    beside = replace(wave_motion, positions=wave_motion.positions + np.array([0.9, 0.0, 0.0], dtype=np.float32))
+    cfg = replace(SMALL, layout="overlay", width=240, height=160)
+    both = render_still([Track(beside, "before"), Track(wave_motion, "after")], cfg).astype(float)
+    alone = render_still([Track(beside, "before", color=(1, 1, 1)), Track(wave_motion, "after")],
+                         replace(cfg, ghost_alpha=0.0)).astype(float)     # the same framing, the ghost unseen
+    diff = np.abs(both - alone).sum(-1)
+    ghost = diff > 6
+    assert ghost.sum() > 40
+    assert diff[ghost].mean() > 150, diff[ghost].mean()                   # a clear step from the floor behind it
+    after = (np.abs(alone - both).sum(-1) < 1) & (alone.std(-1) > 25)      # the figure in front: saturated
+    hue = lambda px: px / np.maximum(px.sum(-1, keepdims=True), 1)  # noqa: E731
+    assert np.abs(hue(both[ghost]).mean(0) - hue(alone[after]).mean(0)).sum() > 0.1

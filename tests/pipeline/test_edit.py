@@ -54,7 +54,9 @@ def test_pose_codes_change_only_inside_and_residuals_outside_stay_identical(sour
     assert torch.all(bins[inside, cat] == 17) and torch.all(bins[inside, 0] == 3)
     assert torch.equal(res.residual[:, ~inside], source.residual[:, ~inside])      # bit-identical outside
     assert res.report.residual_codes_changed == int((res.residual != source.residual).sum())
-    assert res.report.pose_codes_changed > 0
+    before = multihot_to_bins(source.pose)
+    assert res.report.pose_codes_changed == int((bins != before).sum()) > 0       # (frame, category) pairs
+    assert res.report.pose_codes_changed == int((before[inside, cat] != 17).sum() + (before[inside, 0] != 3).sum())
     assert res.motion.metadata["edit"]["frames"] == [12, 28] and "outside the span" in res.report.summary()
 
 

@@ -12,13 +12,14 @@ The chosen back end is exported through ``PYOPENGL_PLATFORM``, so worker process
 from __future__ import annotations
 
 import ctypes
+import importlib.util
 import logging
 import os
 import subprocess
 import sys
 from typing import NamedTuple
 
-from pgr2m.errors import PGR2MError
+from pgr2m.errors import MissingExtraError, PGR2MError
 
 __all__ = ["Backend", "BACKENDS", "BackendError", "select_backend", "current_backend", "DEBIAN_PACKAGES"]
 
@@ -34,6 +35,8 @@ _LIBRARIES = {
     "osmesa": ("libOSMesa.so.8", "libOSMesa.so.6", "libOSMesa.so"),
 }
 ENV_VAR = "PGR2M_RENDER_BACKEND"  # auto | egl | osmesa; the --backend option and recipes override it
+#: the render extra's packages (module names) that rendering imports
+_PACKAGES = ("pyrender", "trimesh", "OpenGL", "PIL", "imageio_ffmpeg")
 
 _EGL_PROBE = """
 import os, ctypes
@@ -103,6 +106,21 @@ def _missing_message(tried: list[str]) -> str:
     )
 
 
+def _require_packages() -> None:
+    """Fail with the install hint when a package of the render extra is missing.
+
+    The packages are looked up, not imported: OpenGL must not be imported before the back end is chosen.
+    """
+    for name in _PACKAGES:
+        try:
+            found = importlib.util.find_spec(name) is not None
+        except ImportError:
+            found = False
+        if not found:
+            raise MissingExtraError(f"rendering needs the Python package '{name}', which is not installed; "
+                                    "install it with pip install 'pgr2m[render]'")
+
+
 def select_backend(prefer: str | None = None) -> Backend:
     """Choose the back end once per process and set ``PYOPENGL_PLATFORM`` accordingly.
 
@@ -114,6 +132,8 @@ def select_backend(prefer: str | None = None) -> Backend:
     want = (prefer or os.environ.get(ENV_VAR) or "auto").lower()
     if want not in ("auto",) + BACKENDS:
         raise BackendError(f"unknown render back end {want!r}; expected auto, egl or osmesa")
+    if _SELECTED is None:
+        _require_packages()
     if _SELECTED is not None:
         if want not in ("auto", _SELECTED.name):
             raise BackendError(

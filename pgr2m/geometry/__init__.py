@@ -1,5 +1,6 @@
-"""Geometry: the project's conventions and the kinematics every other part builds on (imports nothing else of pgr2m
-but :mod:`pgr2m.errors`).
+"""Geometry: the project's conventions and the kinematics every other part builds on.
+
+It imports nothing else of pgr2m but :mod:`pgr2m.errors`.
 
 * :mod:`pgr2m.geometry.rotations` — quaternions ``(w, x, y, z)``, Euler orders, 6D rotations; metres, Y up,
   +Z forward, stated once

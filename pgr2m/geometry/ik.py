@@ -1,5 +1,6 @@
-"""Rotations from positions: inverse kinematics on the motion's own skeleton (for the exporters and for
-realising generated joints on a rig, :mod:`pgr2m.geometry.realise`).
+"""Rotations from positions: inverse kinematics on the motion's own skeleton.
+
+Used by the exporters and for realising generated joints on a rig (:mod:`pgr2m.geometry.realise`).
 
 Text-to-motion models and mocap readers give joint positions; animation tools want a rig (rest offsets +
 per-frame local rotations + root translation). This module fits one, exactly wherever the positions are those
@@ -186,8 +187,10 @@ def _blur(x: np.ndarray, sigma: float) -> np.ndarray:
 def _hinge_twist(
     frame_q: np.ndarray, axis: np.ndarray, bend: np.ndarray, limb: np.ndarray, smooth_frames: float
 ) -> np.ndarray:
-    """The twist (T, 4) about ``axis`` (rest unit bone direction) to apply in the joint's frame ``frame_q``
-    (T, 4) so that the world direction ``limb`` (T, 3), seen in that frame, leans towards ``bend``.
+    """Return the twist (T, 4) about ``axis`` that makes a limb lean towards ``bend``.
+
+    ``axis`` is the rest unit bone direction; the twist applies in the joint's frame ``frame_q`` (T, 4) so that
+    the world direction ``limb`` (T, 3), seen in that frame, leans towards ``bend``.
 
     Per frame the wanted angle φ has a confidence w: how bent the limb is (full from HINGE_FULL_WEIGHT_DEG) and
     how plausible the lean is (full within 90° of ``bend``, none beyond 135°). The applied angle is the
@@ -233,7 +236,7 @@ def _rule_rotation(f_data: np.ndarray, axis1: np.ndarray, axis2: np.ndarray) -> 
 
 
 def _best_rotation(rest: np.ndarray, data: np.ndarray) -> np.ndarray:
-    """The rotations (T, 3, 3) R minimising Σ_c |R rest_c − data_t,c|² (Kabsch): rest (C, 3), data (T, C, 3)."""
+    """Fit rotations (T, 3, 3) R minimising Σ_c |R rest_c − data_t,c|² (Kabsch): rest (N, 3), data (T, N, 3)."""
     h = np.einsum("ci,tcj->tij", rest, data)  # (T, 3, 3) Σ rest_c data_c^T
     u, _, vt = np.linalg.svd(h)
     d = np.sign(np.linalg.det(np.swapaxes(vt, -1, -2) @ np.swapaxes(u, -1, -2)))

@@ -17,6 +17,8 @@ __all__ = ["FKResult", "forward_kinematics", "bone_lengths"]
 
 
 class FKResult(NamedTuple):
+    """World positions and rotations from :func:`forward_kinematics`."""
+
     positions: torch.Tensor  # (T, J, 3)
     world_rotations: torch.Tensor  # (T, J, 4)
 

@@ -21,7 +21,7 @@ __all__ = ["children", "rest_positions", "forward_kinematics_np"]
 
 
 def children(parents: Sequence[int]) -> list[list[int]]:
-    """The child joints of each joint, in joint order: ``children(parents)[j]`` lists every k with parents[k] = j."""
+    """List the child joints of each joint in joint order: ``children(parents)[j]`` holds each k with parents[k] = j."""
     out: list[list[int]] = [[] for _ in parents]
     for k, p in enumerate(parents):
         if p >= 0:
@@ -30,8 +30,11 @@ def children(parents: Sequence[int]) -> list[list[int]]:
 
 
 def rest_positions(offsets: np.ndarray, parents: Sequence[int]) -> np.ndarray:
-    """(J, 3) joint positions of the rest pose from rest offsets (J, 3): a root at its own offset, every other
-    joint at its parent's position + its offset (rest rotations are the identity)."""
+    """Place the rest pose's joints (J, 3) from rest offsets (J, 3).
+
+    A root sits at its own offset, every other joint at its parent's position + its offset (rest rotations are
+    the identity).
+    """
     off = np.asarray(offsets, dtype=np.float64)
     out = np.zeros((len(parents), 3))
     for j, p in enumerate(parents):
@@ -42,8 +45,11 @@ def rest_positions(offsets: np.ndarray, parents: Sequence[int]) -> np.ndarray:
 def forward_kinematics_np(
     local_rotations: np.ndarray, translations: np.ndarray, parents: Sequence[int]
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(T, J, 4) local rotations and (T, J, 3) local translations → world positions (T, J, 3) and world
-    rotations (T, J, 4); each joint = parent position + parent world rotation · its translation."""
+    """Compose local rotations (T, J, 4) and translations (T, J, 3) into world positions and rotations.
+
+    Returns world positions (T, J, 3) and world rotations (T, J, 4); each joint = parent position + parent world
+    rotation · its translation.
+    """
     pos = np.empty(translations.shape, dtype=np.float64)
     rot = np.empty(local_rotations.shape, dtype=np.float64)
     for j, p in enumerate(parents):

@@ -38,7 +38,7 @@ def _unit(v: np.ndarray) -> np.ndarray:
 def two_bone_ik(root: np.ndarray, target: np.ndarray, upper: np.ndarray, lower: np.ndarray,
                 hints: Sequence[np.ndarray], slack: float = REACH_SLACK_M, soft_from: float | None = None
                 ) -> LimbPose:
-    """The limb's middle and end joints with the end as near ``target`` as the bones reach.
+    """Place a limb's middle and end joints with the end as near ``target`` as the bones reach.
 
     ``root``, ``target`` (..., 3); ``upper``, ``lower`` (...,) the bone lengths (root → middle, middle → end);
     ``hints`` one or more (..., 3) directions for the middle joint's side, in order of preference (the first

@@ -1,5 +1,6 @@
-"""Realising joints on a rig: project joint positions onto what a rig (rigid bones, one rest offset per bone,
-rotations only) can reproduce.
+"""Realising joints on a rig: project joint positions onto what a rig can reproduce.
+
+A rig has rigid bones, one rest offset per bone and rotations only.
 
 A decoder predicts every joint's position independently (the RIC features of the paper's motion
 representation), so even with the canonical bone lengths the angles between the bones that leave the pelvis
@@ -25,6 +26,8 @@ __all__ = ["Realised", "realise", "realise_joints"]
 
 
 class Realised(NamedTuple):
+    """Joints a rig reproduces, and how far each joint had to move to get there."""
+
     positions: np.ndarray  # (T, J, 3) float32, the rig's forward kinematics
     moved_m: np.ndarray  # (J,) the largest distance any frame's joint moved, metres
 

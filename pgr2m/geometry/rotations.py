@@ -87,7 +87,7 @@ def qrot(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
 
 
 def qbetween(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """The shortest-arc rotation taking direction u to direction v, both (..., 3), not necessarily unit.
+    """Return the shortest-arc rotation taking direction u to direction v, both (..., 3), not necessarily unit.
 
     Antiparallel pairs get a 180° turn about an axis perpendicular to u. Zero vectors give identity.
     """

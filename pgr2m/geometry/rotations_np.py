@@ -40,6 +40,7 @@ _EPS = 1e-12
 
 
 def qnormalize(q: np.ndarray) -> np.ndarray:
+    """Scale quaternions (..., 4) to unit length (zero stays zero)."""
     return q / np.maximum(np.linalg.norm(q, axis=-1, keepdims=True), _EPS)
 
 
@@ -80,7 +81,7 @@ def qrot(q: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def qbetween(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """The shortest-arc rotation taking direction u to direction v (..., 3); antiparallel: 180° turn."""
+    """Return the shortest-arc rotation taking direction u to direction v (..., 3); antiparallel: 180° turn."""
     u = u / np.maximum(np.linalg.norm(u, axis=-1, keepdims=True), _EPS)
     v = v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), _EPS)
     w = 1.0 + (u * v).sum(-1, keepdims=True)
@@ -95,7 +96,8 @@ def qbetween(u: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def qfix(q: np.ndarray, axis: int = 0, start_positive: bool = False) -> np.ndarray:
-    """Make a quaternion sequence sign-continuous along ``axis`` (q and −q are the same rotation);
+    """Make a quaternion sequence sign-continuous along ``axis`` (q and −q are the same rotation).
+
     ``start_positive``: first make the first element's w ≥ 0, so the whole sequence has one canonical sign.
 
     Same result as the torch :func:`pgr2m.geometry.rotations.qfix` (tested against it) except where a dot
@@ -176,8 +178,11 @@ def axis_rotation_matrix(axis: str, angle: np.ndarray) -> np.ndarray:
 
 
 def matrix_to_euler(m: np.ndarray, order: str) -> np.ndarray:
-    """(..., 3, 3) → intrinsic Euler angles (..., 3) in radians; middle angle in [−π/2, π/2], gimbal lock:
-    the last angle is zero (as :func:`pgr2m.geometry.rotations.matrix_to_euler`)."""
+    """Convert rotation matrices (..., 3, 3) to intrinsic Euler angles (..., 3) in radians.
+
+    The middle angle is in [−π/2, π/2]; at gimbal lock the last angle is zero (as
+    :func:`pgr2m.geometry.rotations.matrix_to_euler`).
+    """
     order = order.upper()
     if order not in EULER_ORDERS:
         raise InputError(f"unknown Euler order {order!r}; expected one of {', '.join(EULER_ORDERS)}")

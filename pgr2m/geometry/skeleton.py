@@ -44,10 +44,12 @@ class Skeleton:
 
     @property
     def num_joints(self) -> int:
+        """Number of joints J."""
         return len(self.joint_names)
 
     @property
     def parents(self) -> tuple[int, ...]:
+        """Parent index of every joint (−1 for the root), from the kinematic chains."""
         par = [-1] * self.num_joints
         for chain in self.chains:
             for a, b in zip(chain[:-1], chain[1:], strict=True):
@@ -60,6 +62,7 @@ class Skeleton:
         return 12 * self.num_joints - 1
 
     def canonical_offsets(self, dtype: torch.dtype | None = None) -> torch.Tensor:
+        """Return the rest offsets (J, 3) in metres: unit directions scaled by the bone lengths (float64)."""
         import torch
 
         dtype = torch.float64 if dtype is None else dtype
@@ -74,6 +77,7 @@ class Skeleton:
         return perm
 
     def index(self, name: str) -> int:
+        """Return the index of joint ``name``; an InputError lists the known names."""
         try:
             return self.joint_names.index(name)
         except ValueError:
@@ -137,7 +141,7 @@ KIT = Skeleton(
 
 
 def skeleton_for_joints(num_joints: int) -> Skeleton:
-    """The skeleton with ``num_joints`` joints (22 → T2M, 21 → KIT)."""
+    """Return the skeleton with ``num_joints`` joints (22 → T2M, 21 → KIT)."""
     if num_joints == T2M.num_joints:
         return T2M
     if num_joints == KIT.num_joints:

@@ -1,5 +1,6 @@
-"""Load a tokenizer or an evaluator from whatever folder a user names: a pgr2m checkpoint or run, or the
-official release's files.
+"""Load a tokenizer or an evaluator from whatever folder a user names.
+
+That is a pgr2m checkpoint or run, or the official release's files.
 
 :mod:`pgr2m.model` and :mod:`pgr2m.evaluation` read only pgr2m checkpoints; the official formats are this
 package's business, so the dependency runs one way (interop → model, evaluation), never back.
@@ -23,7 +24,7 @@ OFFICIAL_TOKENIZER_FILE = "net_best_fid.pth"
 
 
 def is_official_tokenizer(folder: str | os.PathLike) -> bool:
-    """An official PGR²M tokenizer bundle (``net_best_fid.pth`` + ``arguments.yaml``) that is not ours."""
+    """Tell whether ``folder`` is an official PGR²M tokenizer bundle (``net_best_fid.pth`` + ``arguments.yaml``)."""
     folder = Path(folder)
     return (folder / OFFICIAL_TOKENIZER_FILE).is_file() and not is_checkpoint(folder)
 
@@ -41,7 +42,7 @@ def resolve_tokenizer_run(run: str | os.PathLike) -> Path:
 
 
 def load_tokenizer(folder: str | os.PathLike, map_location: str | torch.device = "cpu") -> Tokenizer:
-    """A pgr2m tokenizer checkpoint or run, or an official bundle; in eval mode."""
+    """Load a pgr2m tokenizer checkpoint or run, or an official bundle, in eval mode."""
     folder = resolve_tokenizer_run(folder)
     if is_official_tokenizer(folder):
         from pgr2m.interop.official_tokenizer import load_official_tokenizer
@@ -52,8 +53,11 @@ def load_tokenizer(folder: str | os.PathLike, map_location: str | torch.device =
 
 def load_evaluator(path: str | os.PathLike, map_location: str = "cpu", glove: str | os.PathLike | None = None,
                    meta: str | os.PathLike | None = None) -> Evaluator:
-    """A ``pgr2m train evaluator`` run or checkpoint; or Guo et al.'s ``finest.tar`` (a file, or a folder holding
-    ``text_mot_match/model/finest.tar``) with ``glove`` and ``meta`` (the folder with mean.npy / std.npy)."""
+    """Load a ``pgr2m train evaluator`` run or checkpoint, or Guo et al.'s released evaluator.
+
+    The released one is ``finest.tar`` (a file, or a folder holding ``text_mot_match/model/finest.tar``) with
+    ``glove`` and ``meta`` (the folder with mean.npy / std.npy).
+    """
     from pgr2m.interop.official_evaluator import find_official, load_official_evaluator
 
     p = Path(path)

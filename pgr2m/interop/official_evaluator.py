@@ -1,5 +1,6 @@
-"""Guo et al.'s released evaluator for users who have it: ``finest.tar`` (Comp_v6_KLD005), GloVe and the meta
-mean / std (official code).
+"""Guo et al.'s released evaluator for users who have it (official code).
+
+Its files are ``finest.tar`` (Comp_v6_KLD005), GloVe and the meta mean / std.
 
 * the GloVe front end lives in :mod:`pgr2m.evaluation.glove` (re-exported here);
 * :data:`OFFICIAL_KEYS` / :func:`map_official_state_dict` — the typed key map from the three official state
@@ -46,7 +47,7 @@ OFFICIAL_KEYS: tuple[OfficialKey, ...] = (
 
 
 def map_official_state_dict(blob: Mapping[str, Mapping[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
-    """The three state dicts of ``finest.tar`` → one :class:`TextMotionEvaluator` state dict."""
+    """Map the three state dicts of ``finest.tar`` onto one :class:`TextMotionEvaluator` state dict."""
     out: dict[str, torch.Tensor] = {}
     for entry in dict.fromkeys(k.entry for k in OFFICIAL_KEYS):
         if entry not in blob:
@@ -73,6 +74,7 @@ def _official_config(state: Mapping[str, torch.Tensor], feature_dim: int) -> Eva
 
 
 def find_official(p: Path) -> Path | None:
+    """Find ``finest.tar`` at ``p`` or in its usual sub-folders; None when there is none."""
     for q in (p, p / "finest.tar", p / "model" / "finest.tar", p / "text_mot_match" / "model" / "finest.tar"):
         if q.is_file():
             return q

@@ -144,7 +144,7 @@ def _read_arguments(folder: Path) -> dict[str, Any] | None:
 
 
 def load_official_tokenizer(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> Tokenizer:
-    """A bundle folder (``net_best_fid.pth`` [+ ``arguments.yaml``]) or a ``.pth`` file → Tokenizer in eval mode."""
+    """Load a bundle folder (``net_best_fid.pth`` [+ ``arguments.yaml``]) or a ``.pth`` file as a Tokenizer (eval)."""
     path = Path(path)
     file = path / OFFICIAL_FILE if path.is_dir() else path
     if not file.is_file():

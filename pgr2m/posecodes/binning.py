@@ -20,7 +20,7 @@ __all__ = ["bin_values", "jitter", "bins_to_multihot", "multihot_to_bins", "kind
 
 @functools.lru_cache(maxsize=1)
 def kind_slices() -> tuple[tuple[KindName, slice], ...]:
-    """The contiguous category range of each kind, in category order."""
+    """Return the contiguous category range of each kind, in category order."""
     out, start = [], 0
     for kind in KINDS:
         n = sum(1 for c in CATEGORIES if c.kind is kind)

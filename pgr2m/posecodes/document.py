@@ -20,6 +20,8 @@ __all__ = ["ModelFrameCodes", "model_frame_codes", "codes_document", "document_j
 
 
 class ModelFrameCodes(NamedTuple):
+    """The pose codes of the model's frames (every 4th source frame) with their names and ids."""
+
     frames: list[int]  # source frame numbers (20 fps) of the T′ pose-code frames
     codes: PoseCodes  # parse() of those frames: bins (T′, 70), multihot (T′, 392), values
     code_ids: list[list[int]]  # (T′, 70) active code id per category
@@ -40,6 +42,7 @@ def model_frame_codes(positions: np.ndarray | torch.Tensor, convention: str = "b
 
 
 def codes_document(track: ModelFrameCodes, source: str) -> dict:
+    """Build the JSON document of a clip's pose codes: conventions, frames, names, bins and code ids."""
     return {
         "source": source,
         "convention": track.convention,
@@ -54,6 +57,7 @@ def codes_document(track: ModelFrameCodes, source: str) -> dict:
 
 
 def document_json(doc: dict) -> str:
+    """Write ``doc`` as JSON text with one line per row of each nested list (readable, still plain JSON)."""
     lines = ["{"]
     items = list(doc.items())
     for k, (key, value) in enumerate(items):

@@ -50,7 +50,7 @@ _BY_NAME = {_norm(c.name): c.index for c in CATEGORIES}
 
 
 def resolve_category(category: int | str) -> int:
-    """A category index or name (ours, any case) → its index; :class:`InputError` listing the valid names."""
+    """Resolve a category index or name (ours, any case) to its index; an InputError lists the valid names."""
     if isinstance(category, bool):
         raise InputError(f"category must be an index 0..{NUM_CATEGORIES - 1} or a name; got {category!r}")
     if isinstance(category, int):
@@ -73,7 +73,7 @@ def _labels(cat: Category) -> list[str]:
 
 
 def resolve_bin(category: int | str, label: int | str, convention: str = "body") -> int:
-    """A bin label (ours, body-true) or bin number of ``category`` → the bin index in ``convention``."""
+    """Resolve a bin label (ours, body-true) or bin number of ``category`` to its bin index in ``convention``."""
     check_convention(convention)
     cat = CATEGORIES[resolve_category(category)]
     labels = _labels(cat)

@@ -22,6 +22,8 @@ __all__ = ["MeasureConfig", "joints27", "measure", "KIND_COLUMNS"]
 
 @dataclass(frozen=True)
 class MeasureConfig:
+    """Constants of the joint measurements (official code)."""
+
     finger_m: float = 0.1367  # wrist → middle-finger joint distance, PoseScript's SMPL-H mean (official code)
     eps: float = 1e-12  # normaliser guard: a zero-length vector becomes a zero vector (official code)
     clamp_cosine: bool = True  # clamp cosines to [−1, 1] before arccos (the official code does not: official code)

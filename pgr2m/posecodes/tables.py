@@ -32,6 +32,8 @@ __all__ = [
 
 
 class KindName(str, Enum):
+    """The six kinds of pose category."""
+
     ANGLE = "angle"
     DISTANCE = "distance"
     REL_X = "relX"
@@ -43,8 +45,9 @@ class KindName(str, Enum):
 
 @dataclass(frozen=True)
 class Kind:
-    """How one kind of category is measured and binned (the unit-free part; see :class:`AngleKind` and
-    :class:`LengthKind`).
+    """Describe how one kind of category is measured and binned (the unit-free part).
+
+    :class:`AngleKind` and :class:`LengthKind` give the units.
 
     A value ``v`` lands in the smallest bin ``i`` with ``v <= thresholds[i]``, else in the last bin
     (right-closed intervals, official code). ``noise`` is the half-width of the official uniform jitter, in the
@@ -58,18 +61,22 @@ class Kind:
 
     @property
     def thresholds(self) -> tuple[float, ...]:
+        """Upper bin edges, in the kind's unit (one fewer than the bins)."""
         raise NotImplementedError
 
     @property
     def noise(self) -> float:
+        """Half-width of the official uniform jitter, in the kind's unit."""
         raise NotImplementedError
 
     @property
     def unit(self) -> str:
+        """The unit of values and thresholds ("deg" or "m")."""
         raise NotImplementedError
 
     @property
     def num_bins(self) -> int:
+        """Number of bins: one more than the thresholds."""
         return len(self.thresholds) + 1
 
 
@@ -82,14 +89,17 @@ class AngleKind(Kind):
 
     @property
     def thresholds(self) -> tuple[float, ...]:
+        """Upper bin edges in degrees."""
         return self.thresholds_deg
 
     @property
     def noise(self) -> float:
+        """Jitter half-width in degrees."""
         return self.jitter_deg
 
     @property
     def unit(self) -> str:
+        """Degrees."""
         return "deg"
 
 
@@ -102,14 +112,17 @@ class LengthKind(Kind):
 
     @property
     def thresholds(self) -> tuple[float, ...]:
+        """Upper bin edges in metres."""
         return self.thresholds_m
 
     @property
     def noise(self) -> float:
+        """Jitter half-width in metres."""
         return self.jitter_m
 
     @property
     def unit(self) -> str:
+        """Metres."""
         return "m"
 
 
@@ -178,14 +191,17 @@ class Category:
 
     @property
     def spec(self) -> Kind:
+        """The kind's measuring and binning rules."""
         return KINDS[self.kind]
 
     @property
     def num_bins(self) -> int:
+        """Number of bins (codes) of this category."""
         return KINDS[self.kind].num_bins
 
     @property
     def code_ids(self) -> range:
+        """The category's code ids among the P = 392 codes."""
         return range(self.code_start, self.code_start + self.num_bins)
 
     def label(self, bin_index: int, convention: str = "body") -> str:
@@ -279,6 +295,7 @@ _CONVENTIONS = ("body", "official")
 
 
 def check_convention(convention: str) -> str:
+    """Return ``convention`` if it is "body" or "official"; an InputError otherwise."""
     if convention not in _CONVENTIONS:
         from pgr2m.errors import InputError
 
@@ -293,7 +310,7 @@ def category_names() -> list[str]:
 
 
 def code_names(convention: str = "body") -> list[str]:
-    """The 392 code names "<category>: <bin label>", in code-id order, true of the body.
+    """Name the 392 codes "<category>: <bin label>", in code-id order, true of the body.
 
     With ``convention="official"`` the names describe what each official code id means for the body: relX/relZ
     codes of bin b get the label of body bin 2 − b.
@@ -303,12 +320,12 @@ def code_names(convention: str = "body") -> list[str]:
 
 
 def official_category_names(fixed: bool = False) -> list[str]:
-    """The codebook's 70 category labels; ``fixed=True`` corrects 31–33 to the joints they really measure."""
+    """Return the codebook's 70 category labels; ``fixed=True`` corrects 31–33 to the joints they measure."""
     return [_official(c.kind, c.joints) if fixed else c.official_label for c in CATEGORIES]
 
 
 def official_code_names(full: bool = True, fixed: bool = False) -> list[str]:
-    """The codebook's 392 names: full "<label> <kind> <bin>" (e.g. "L-knee angle 0") or short "<label> <bin>".
+    """Return the codebook's 392 names: "<label> <kind> <bin>" (e.g. "L-knee angle 0") or short "<label> <bin>".
 
     Verbatim by default (relX/relZ bin names relative to the turned frame, 31–33 mislabelled); ``fixed=True``
     corrects only the 31–33 category labels.
@@ -323,7 +340,7 @@ def official_code_names(full: bool = True, fixed: bool = False) -> list[str]:
 
 
 def category_of_code(code_id: int) -> int:
-    """The category index of a code id 0..391."""
+    """Return the category index of a code id 0..391."""
     if not 0 <= code_id < NUM_CODES:
         raise IndexError(f"code id {code_id} is out of range 0..{NUM_CODES - 1}")
     return next(c.index for c in CATEGORIES if code_id < c.code_start + c.num_bins)

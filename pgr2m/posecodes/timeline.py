@@ -30,6 +30,8 @@ __all__ = ["TimelineConfig", "draw_timeline", "OFFICIAL_NOTE"]
 
 @dataclass(frozen=True)
 class TimelineConfig:
+    """Sizes and colours of the pose-code timeline figure."""
+
     row_in: float = 0.17  # height of one category row, inches
     col_in: float = 0.16  # width of one frame column, inches (shrinks for long clips)
     max_plot_in: float = 18.0  # widest plot area, inches

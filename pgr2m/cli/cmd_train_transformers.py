@@ -4,6 +4,11 @@ Usage::
 
     pgr2m train base   --data DIR --tokenizer RUN            --config small --out RUN_BASE
     pgr2m train refine --data DIR --tokenizer RUN --base RUN_BASE --config small --out RUN_REFINE
+
+Fine-tuning a trained pair on other sampling rules (``--init``: its weights, a fresh schedule)::
+
+    pgr2m train base --data DIR --tokenizer TOK --init OLD_BASE --long-clips window --balance 0.7 \
+        --steps 2000 --lr 1e-4 --out RUN_BASE
 """
 
 from __future__ import annotations
@@ -15,11 +20,12 @@ from pgr2m.errors import InputError
 
 
 def run(args: argparse.Namespace) -> int:
-    from pgr2m.training.transformers import train_base, train_refine
+    from pgr2m.training.transformers import Sampling, train_base, train_refine
 
     kind = args.subcommand
     common = dict(config=args.config, steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
-                  resume=args.resume, progress=not args.quiet)
+                  resume=args.resume, progress=not args.quiet, init=args.init,
+                  sampling=Sampling(long_clips=args.long_clips, balance=args.balance))
     if kind == "base":
         if not 0.0 <= args.cond_drop < 1.0:
             raise InputError(f"--cond-drop must be in [0, 1); got {args.cond_drop}")
@@ -47,4 +53,12 @@ def register(cli) -> None:
             p.add_argument("--cond-drop", type=float, default=0.0,
                            help="probability of training a sample without its text, so that 'generate "
                                 "--guidance' can use classifier-free guidance (default 0: off, as the paper)")
+        p.add_argument("--init", help=f"a trained {kind} run or checkpoint to start from (fine-tuning: its weights, a "
+                                      "fresh optimiser and learning-rate schedule; same --config)")
+        p.add_argument("--long-clips", choices=["drop", "window"], default="drop",
+                       help="clips of 200 frames or more: drop them (default, the paper's rule) or train on "
+                            "random windows of them")
+        p.add_argument("--balance", type=float, default=0.0, metavar="ALPHA",
+                       help="class-balanced sampling: draw each sample with weight n^-ALPHA, n the training "
+                            "samples of its caption's action (0 = uniform, default; 1 = every action equally)")
         add_training_arguments(p, config_help="model size and recipe (default small: about an hour on a 2-core CPU)")

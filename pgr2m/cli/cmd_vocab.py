@@ -72,6 +72,7 @@ def run_check(args: argparse.Namespace) -> int:
 
 
 def run_build(args: argparse.Namespace) -> int:
+    from pgr2m.model.checkpoint import load_checkpoint
     from pgr2m.pipeline.vocabulary import (
         IN_DOMAIN_PARAPHRASES,
         OUT_OF_DOMAIN_PROMPTS,
@@ -81,7 +82,10 @@ def run_build(args: argparse.Namespace) -> int:
     )
 
     path, model = _model(args)
-    vocab = build_vocabulary(args.data, model.text_encoder, split=args.split)
+    # the base Transformer's run says whether clips of 200 frames or more trained it (as windows) or not
+    sampling = load_checkpoint(model.sources["base"], verify=False).extra.get("sampling", {})
+    windows = sampling.get("long_clips") == "window"
+    vocab = build_vocabulary(args.data, model.text_encoder, split=args.split, max_frames=None if windows else 200)
     known = {c.lower() for c in vocab.captions}
     held = set()
     for split in args.held_out:

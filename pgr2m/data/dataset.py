@@ -5,7 +5,9 @@
 * :class:`TokenizerWindows` — 64-frame windows for tokenizer training (paper Sec. IV: random start, as the code),
   with the pose codes of frames s, s+4, …, s+60 (16 × 392).
 * :class:`TextMotionSamples` — (text, motion, length) items for the Transformers with the official length rules:
-  40 ≤ T < 200 frames, sub-span captions as extra items, lengths cropped to a multiple of 4 (official code).
+  40 ≤ T < 200 frames, sub-span captions as extra items, lengths cropped to a multiple of 4 (official code);
+  optionally (``long_clips="window"``, ours) a random window of each longer clip instead of dropping it, and
+  :meth:`TextMotionSamples.balance_weights` for class-balanced sampling by the captions' action labels.
 
 Missing files, a wrong feature width and NaNs raise :class:`~pgr2m.errors.InputError` naming the file.
 
@@ -32,7 +34,7 @@ from pgr2m.errors import InputError
 if TYPE_CHECKING:
     import torch
 
-__all__ = ["MotionDataset", "TokenizerWindows", "TextMotionSamples", "TextMotionItem", "SPLITS"]
+__all__ = ["MotionDataset", "TokenizerWindows", "TextMotionSamples", "TextMotionItem", "SPLITS", "LONG_CLIPS"]
 
 SPLITS = ("train", "val", "test", "all")
 
@@ -192,31 +194,51 @@ class _Entry:
     start: int
     stop: int
     captions: tuple[Caption, ...]
+    window: bool = False   # longer than the samples' maximum: each item is a random window of it
+
+
+LONG_CLIPS = ("drop", "window")
 
 
 class TextMotionSamples:
     """(text, motion, length) samples with the official rules: min_len ≤ T < max_len, sub-span captions as
     separate entries (frames int(start·fps) … int(end·fps)), one random caption per item, the length cropped to a
-    multiple of ``unit`` at a random offset."""
+    multiple of ``unit`` at a random offset.
+
+    ``long_clips``: what happens to a clip (or captioned span) of ``max_len`` frames or more: ``"drop"`` (the
+    official rule) or ``"window"`` (ours): each draw of it is a window of a random length on the ``unit`` grid
+    in [min_len, max_len) starting at a random multiple of ``unit``, with the clip's caption — a long clip of
+    one action (the 13–15 s elderly walks of Bandai Namco) then trains the Transformers as its short pieces."""
 
     def __init__(self, dataset: MotionDataset, min_len: int = 40, max_len: int = 200, unit: int = 4,
-                 fps: float = 20.0, seed: int = 0) -> None:
+                 fps: float = 20.0, seed: int = 0, long_clips: str = "drop") -> None:
+        if long_clips not in LONG_CLIPS:
+            raise InputError(f"long_clips must be one of {', '.join(LONG_CLIPS)}; got {long_clips!r}")
         self.ds = dataset
         self.unit = unit
+        self.long_clips = long_clips
+        # the window lengths: multiples of the unit in [min_len, max_len)
+        self.window_lengths = (-(-min_len // unit) * unit, (max_len - 1) // unit * unit)
         self._rng = random.Random(seed)
         entries: list[_Entry] = []
+        windows = long_clips == "window" and self.window_lengths[0] <= self.window_lengths[1]
+
+        def keep(name: str, a: int, b: int, caps: tuple[Caption, ...]) -> None:
+            if min_len <= b - a < max_len:
+                entries.append(_Entry(name, a, b, caps))
+            elif windows and b - a >= max_len:
+                entries.append(_Entry(name, a, b, caps, window=True))
+
         for name in dataset.names:
             n = dataset.features(name).shape[0]
             whole, spans = [], []
             for c in dataset.captions(name):
                 (spans if (c.start_s or c.end_s) else whole).append(c)
-            if whole and min_len <= n < max_len:
-                entries.append(_Entry(name, 0, n, tuple(whole)))
+            if whole:
+                keep(name, 0, n, tuple(whole))
             for c in spans:
                 a, b = int(c.start_s * fps), int(c.end_s * fps)
-                b = min(b, n)
-                if min_len <= b - a < max_len:
-                    entries.append(_Entry(name, a, b, (c,)))
+                keep(name, a, min(b, n), (c,))
         if not entries:
             raise InputError(f"{dataset.root} ({dataset.split}): no clip between {min_len} and {max_len} frames")
         self.entries = entries
@@ -228,13 +250,37 @@ class TextMotionSamples:
         """Restart the caption and crop draws (so validation sees the same items every time)."""
         self._rng.seed(seed)
 
+    def balance_weights(self, alpha: float, label: Callable[[str], str | None]) -> np.ndarray:
+        """Sampling weights (N,) that balance the entries' classes: each entry weighs n_c^-alpha, n_c the number
+        of entries of its class c (alpha 0: uniform, as without weights; 1: every class drawn equally often).
+        ``label(caption text)`` gives a caption's class (e.g. its action) or None; an entry's class is its
+        captions' one label, and entries whose captions have none or several labels form one class together.
+        Normalised to sum to N."""
+        if not 0.0 <= alpha <= 1.0:
+            raise InputError(f"balance alpha must be in [0, 1]; got {alpha}")
+        classes = []
+        for e in self.entries:
+            labels = {label(c.text) for c in e.captions} - {None}
+            classes.append(labels.pop() if len(labels) == 1 else None)
+        counts: dict[str | None, int] = {}
+        for c in classes:
+            counts[c] = counts.get(c, 0) + 1
+        w = np.array([counts[c] ** -alpha for c in classes], np.float64)
+        return w * (len(w) / w.sum())
+
     def __getitem__(self, i: int) -> TextMotionItem:
         import torch
 
         e = self.entries[i]
         caption = self._rng.choice(e.captions)
-        length = (e.stop - e.start) // self.unit * self.unit
-        offset = self._rng.randint(0, (e.stop - e.start) - length)
+        span = e.stop - e.start
+        if e.window:
+            lo, hi = self.window_lengths
+            length = self._rng.randint(lo // self.unit, hi // self.unit) * self.unit
+            offset = self._rng.randint(0, (span - length) // self.unit) * self.unit
+        else:
+            length = span // self.unit * self.unit
+            offset = self._rng.randint(0, span - length)
         start = e.start + offset
         feats = self.ds.normalised(e.name)[start : start + length]
         return TextMotionItem(caption.text, torch.from_numpy(np.ascontiguousarray(feats)), length, e.name, start)

@@ -291,35 +291,41 @@ class Vocabulary:
             raise InputError(f"{folder}: malformed vocabulary ({exc!r}); rebuild it with 'pgr2m vocab build'") from None
 
 
-def _trained_clips(root: Path, clips: list[str], min_frames: int, max_frames: int) -> set[str]:
+def _trained_clips(root: Path, clips: list[str], min_frames: int, max_frames: int | None) -> set[str]:
     """The clips the Transformers train on: ``min_frames ≤ T < max_frames`` (the training samples' rule,
-    :class:`pgr2m.data.dataset.TextMotionSamples`); T from ``new_joint_vecs/<id>.npy``."""
+    :class:`pgr2m.data.dataset.TextMotionSamples`; ``max_frames`` None: longer clips train as windows);
+    T from ``new_joint_vecs/<id>.npy``."""
     keep = set()
     for clip in clips:
         path = root / "new_joint_vecs" / f"{clip}.npy"
-        if path.is_file() and min_frames <= np.load(path, mmap_mode="r").shape[0] < max_frames:
+        if not path.is_file():
+            continue
+        n = np.load(path, mmap_mode="r").shape[0]
+        if min_frames <= n and (max_frames is None or n < max_frames):
             keep.add(clip)
     return keep
 
 
 def build_vocabulary(root: str | os.PathLike, encoder: TextEncoder, split: str = "train",
-                     min_frames: int = 40, max_frames: int = 200) -> Vocabulary:
+                     min_frames: int = 40, max_frames: int | None = 200) -> Vocabulary:
     """The vocabulary of a HumanML3D-layout training split: the distinct captions (case-insensitive) of the
     clips the text-to-motion Transformers trained on (``min_frames ≤ T < max_frames``, the training samples'
-    rule: longer clips train only the tokenizer), embedded with ``encoder``; labels and clip counts from the
-    Bandai Namco caption tables where captions match them."""
+    rule: longer clips train only the tokenizer; ``max_frames`` None for Transformers trained on windows of the
+    longer clips, ``--long-clips window``), embedded with ``encoder``; labels and clip counts from the Bandai
+    Namco caption tables where captions match them."""
     root = Path(root)
     by_clip = read_split_captions(root, split)
+    upto = "" if max_frames is None else f"-{max_frames - 1}"
     if (root / "new_joint_vecs").is_dir():
         trained = _trained_clips(root, list(by_clip), min_frames, max_frames)
-        log.info("vocabulary: %d of %d %s clips are %d-%d frames long", len(trained), len(by_clip), split,
-                 min_frames, max_frames - 1)
+        log.info("vocabulary: %d of %d %s clips are %d%s frames long", len(trained), len(by_clip), split,
+                 min_frames, upto or "+")
         dropped = len(by_clip) - len(trained)
         by_clip = {k: v for k, v in by_clip.items() if k in trained}
     else:
         dropped = 0
     if not by_clip:
-        raise InputError(f"{root}: no {split} clip is {min_frames}-{max_frames - 1} frames long")
+        raise InputError(f"{root}: no {split} clip is {min_frames}{upto or ' or more'} frames long")
     seen: dict[str, str] = {}
     action_clips: Counter[str] = Counter()
     pair_clips: Counter[str] = Counter()
@@ -340,7 +346,8 @@ def build_vocabulary(root: str | os.PathLike, encoder: TextEncoder, split: str =
     return Vocabulary(captions, emb.astype(np.float16), dict(encoder.spec), 0.0,
                       action_clips=dict(action_clips), pair_clips=dict(pair_clips),
                       source={"data": root.name, "split": split, "clips": len(by_clip),
-                              "frames": [min_frames, max_frames - 1], "clips_too_long_or_short": dropped})
+                              "frames": [min_frames, None if max_frames is None else max_frames - 1],
+                              "clips_too_long_or_short": dropped})
 
 
 def calibrate(vocab: Vocabulary, encoder: TextEncoder, groups_in: dict[str, list[str]],

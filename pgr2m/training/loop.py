@@ -197,15 +197,29 @@ def to_device(batch: Any, device: torch.device) -> Any:
 
 
 class _ResumableSampler(DistributedSampler):
-    """DistributedSampler whose epoch order is a function of (seed, epoch) only, able to skip a prefix."""
+    """DistributedSampler whose epoch order is a function of (seed, epoch) only, able to skip a prefix.
 
-    def __init__(self, dataset: Dataset, ctx: DistributedContext, seed: int):
+    With ``weights`` (N,) an epoch is N draws with replacement in proportion to them (class-balanced sampling),
+    again a function of (seed, epoch) only, sharded over the processes like the plain shuffle."""
+
+    def __init__(self, dataset: Dataset, ctx: DistributedContext, seed: int, weights=None):
         super().__init__(dataset, num_replicas=ctx.world_size, rank=ctx.rank, shuffle=True, seed=seed,
                          drop_last=True)
         self.skip = 0
+        self.weights = None
+        if weights is not None:
+            w = torch.as_tensor(np.asarray(weights, np.float64))
+            if w.shape != (len(dataset),) or not torch.isfinite(w).all() or (w < 0).any() or w.sum() <= 0:
+                raise InputError(f"sample weights must be {len(dataset)} finite non-negative numbers, not all 0")
+            self.weights = w
 
     def __iter__(self) -> Iterator[int]:
-        indices = list(super().__iter__())
+        if self.weights is None:
+            indices = list(super().__iter__())
+        else:
+            g = torch.Generator().manual_seed(self.seed + self.epoch)
+            drawn = torch.multinomial(self.weights, self.total_size, replacement=True, generator=g).tolist()
+            indices = drawn[self.rank: self.total_size: self.num_replicas]
         return iter(indices[self.skip:])
 
 
@@ -318,13 +332,15 @@ def train(*, model: torch.nn.Module, dataset: Dataset,
           select: str | None = None, select_mode: str = "min", collate_fn: Callable | None = None,
           resume: bool = False, extra: Mapping[str, Any] | None = None, progress: bool = True,
           optimizer_factory: Callable[[torch.nn.Module, TrainConfig], torch.optim.Optimizer] | None = None,
-          find_unused_parameters: bool = True, plot: bool = True) -> TrainResult:
+          find_unused_parameters: bool = True, plot: bool = True,
+          sample_weights: Any = None) -> TrainResult:
     """Train ``model`` on ``dataset`` for ``config.steps`` steps, writing logs and checkpoints under ``out``.
 
     ``step_fn(model, batch, step)`` gets the (possibly DDP-wrapped) model in train mode and a batch already on
     the device; ``validate(model, step)`` gets the bare model in eval mode under ``torch.no_grad``. ``select``
     names the validation metric that picks ``OUT/best`` (``select_mode`` "min" or "max"). ``extra`` goes into
-    every checkpoint's JSON. ``plot`` False skips ``curves.png``. Refuses to overwrite an existing run unless
+    every checkpoint's JSON. ``plot`` False skips ``curves.png``. ``sample_weights`` (N,): draw the items in
+    proportion to them (with replacement) instead of shuffling. Refuses to overwrite an existing run unless
     ``resume``.
     """
     if select_mode not in ("min", "max"):
@@ -367,7 +383,7 @@ def train(*, model: torch.nn.Module, dataset: Dataset,
         wrapped = torch.nn.parallel.DistributedDataParallel(
             model, device_ids=[ctx.device.index] if ctx.device.type == "cuda" else None,
             find_unused_parameters=find_unused_parameters)
-    sampler = _ResumableSampler(dataset, ctx, config.seed)
+    sampler = _ResumableSampler(dataset, ctx, config.seed, sample_weights)
     loader = DataLoader(dataset, batch_size=config.batch_size, sampler=sampler, drop_last=True,
                         num_workers=config.num_workers, collate_fn=collate_fn,
                         pin_memory=ctx.device.type == "cuda", persistent_workers=False,

@@ -13,7 +13,11 @@ tail. Not reproduced: the keyword slots (captions only; the data has no keywords
 is p = max(0.1, 0.99^step) (the reference's extra 0.99 every 200 iterations is a documented bug).
 
 Ours: ``train base --cond-drop p`` replaces each sample's text prefix by the null condition with probability p
-(default 0, as the reference), for classifier-free guidance at sampling (``generate --guidance``).
+(default 0, as the reference), for classifier-free guidance at sampling (``generate --guidance``). A
+:class:`Sampling` (``--long-clips window``, ``--balance ALPHA``) trains on random windows of clips longer than the
+samples' maximum instead of dropping them, and draws the samples class-balanced by their captions' action labels
+(weight n_action^-ALPHA); both are off by default (the reference's rules). ``--init RUN`` starts a new run from a
+trained run's weights with a fresh optimiser and schedule (fine-tuning).
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from pgr2m.data.dataset import MotionDataset, TextMotionSamples
+from pgr2m.data.dataset import LONG_CLIPS, MotionDataset, TextMotionSamples
 from pgr2m.errors import InputError
 from pgr2m.model.base_transformer import (
     BASE_CONFIGS,
@@ -59,8 +63,8 @@ from pgr2m.posecodes import MODEL_STRIDE, parse
 from pgr2m.training.loop import StepOutput, TrainConfig, TrainResult, train, with_steps
 from pgr2m.training.tokenizer import load_tokenizer_run
 
-__all__ = ["RECIPES", "PKEEP", "MIN_SAMPLING", "make_text_encoder", "TransformerSamples", "collate", "base_step",
-           "refine_step", "train_base", "train_refine", "recipe_for"]
+__all__ = ["RECIPES", "PKEEP", "MIN_SAMPLING", "Sampling", "make_text_encoder", "TransformerSamples", "collate",
+           "base_step", "refine_step", "train_base", "train_refine", "recipe_for", "caption_action"]
 
 log = logging.getLogger(__name__)
 
@@ -88,6 +92,31 @@ RECIPES: dict[tuple[str, str], TrainConfig] = {
                                     checkpoint_every=10, seed=0),
 }
 
+@dataclasses.dataclass(frozen=True)
+class Sampling:
+    """Which training samples the Transformers see, and how often. ``long_clips``: ``"drop"`` (the reference:
+    clips of 200 frames or more are not samples) or ``"window"`` (a random window of them, on the 4-frame grid,
+    :class:`pgr2m.data.dataset.TextMotionSamples`); ``balance``: α in [0, 1], each sample drawn with weight
+    n^-α, n the training samples of its caption's action (0: uniform, the reference)."""
+
+    long_clips: str = "drop"
+    balance: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.long_clips not in LONG_CLIPS:
+            raise InputError(f"long_clips must be one of {', '.join(LONG_CLIPS)}; got {self.long_clips!r}")
+        if not 0.0 <= self.balance <= 1.0:
+            raise InputError(f"balance must be in [0, 1]; got {self.balance}")
+
+
+def caption_action(text: str) -> str | None:
+    """The action label of a caption (Bandai Namco captions: walk, walk-back, bye, …), else None."""
+    from pgr2m.pipeline.vocabulary import caption_label
+
+    label = caption_label(text)
+    return label[0] if label else None
+
+
 PKEEP = 0.5          # corruption keep probability (official code)
 MIN_SAMPLING = 0.1   # floor of the clean-input probability (official code, hard-coded in the reference)
 
@@ -103,10 +132,10 @@ class TransformerSamples(Dataset):
 
     def __init__(self, data: MotionDataset, encoder: TextEncoder, cond_len: int, use_keywords: bool,
                  max_tokens: int, tokenizer: Tokenizer | None, convention: str, seed: int,
-                 norm: tuple[np.ndarray, np.ndarray] | None = None):
+                 norm: tuple[np.ndarray, np.ndarray] | None = None, long_clips: str = "drop"):
         max_len = min(200, MODEL_STRIDE * max_tokens + 1)
         self.samples = TextMotionSamples(data, min_len=min(40, max_len - 1), max_len=max_len,
-                                         unit=MODEL_STRIDE, seed=seed)
+                                         unit=MODEL_STRIDE, seed=seed, long_clips=long_clips)
         self.data, self.encoder, self.tokenizer = data, encoder, tokenizer
         self.cond_len, self.use_keywords, self.convention = cond_len, use_keywords, convention
         # the tokenizer's own normalisation for its residual targets (the same stats when trained on this data)
@@ -261,51 +290,90 @@ def _common(data: str | os.PathLike, tokenizer: str | os.PathLike, out: str | os
 
 def _fit(kind: str, model, cfg, encoder: TextEncoder, residual_from: Tokenizer | None, convention: str,
          tok_norm, train_data, val_data, recipe: TrainConfig, out, extra: dict, step_fn, resume: bool,
-         progress: bool) -> TrainResult:
-    def mk(d, s):
+         progress: bool, sampling: Sampling) -> TrainResult:
+    def mk(d, s, long_clips):
         return TransformerSamples(d, encoder, cfg.cond_len, cfg.use_keywords, cfg.max_tokens, residual_from,
-                                  convention, s, tok_norm)
+                                  convention, s, tok_norm, long_clips=long_clips)
 
-    train_set = mk(train_data, recipe.seed)
-    val_set = mk(val_data, 0) if val_data is not None and len(val_data) else None
+    train_set = mk(train_data, recipe.seed, sampling.long_clips)
+    # validation keeps the reference's rule (whole clips of 40–199 frames), comparable across samplings
+    val_set = mk(val_data, 0, "drop") if val_data is not None and len(val_data) else None
+    weights = None
+    if sampling.balance > 0:
+        weights = train_set.samples.balance_weights(sampling.balance, caption_action)
+    windows = sum(e.window for e in train_set.samples.entries)
+    log.info("%s: %d training samples (%d of them windows of longer clips)%s", kind, len(train_set), windows,
+             f", class-balanced with alpha {sampling.balance}" if weights is not None else "")
+    extra.update(sampling=dataclasses.asdict(sampling))
     return train(model=model, dataset=train_set, step_fn=step_fn,
                  config=recipe, out=out, kind=BASE_KIND if kind == "base" else REFINE_KIND,
                  model_config=cfg, validate=_validator(kind, val_set, recipe.batch_size),
                  select="val_loss" if val_set is not None else None, collate_fn=collate,
-                 resume=resume, extra=extra, progress=progress,
+                 resume=resume, extra=extra, progress=progress, sample_weights=weights,
                  optimizer_factory=lambda m, c: torch.optim.AdamW(
                      [p for p in m.parameters() if p.requires_grad], lr=c.lr, betas=c.betas,
                      weight_decay=c.weight_decay))
 
 
+def _init_from(init: str | os.PathLike | None, kind: str, model: torch.nn.Module, cfg, extra: dict,
+               out: str | os.PathLike) -> dict | None:
+    """Load ``init``'s weights into ``model`` (fine-tuning), checking that its kind and config are ``cfg``;
+    record where they came from in ``extra``. Returns the init checkpoint's extra (None without ``init``)."""
+    if init is None:
+        return None
+    folder = resolve_run(init)
+    ck = load_checkpoint(folder, kind=BASE_KIND if kind == "base" else REFINE_KIND)
+    stored = config_from_dict(type(cfg), ck.config)
+    if stored != cfg:
+        diff = {k: (v, getattr(cfg, k)) for k, v in dataclasses.asdict(stored).items() if getattr(cfg, k) != v}
+        raise InputError(f"{init}: the {kind} Transformer there has another config than this run's "
+                         f"(field: (init, this run) {diff}); --init needs the same --config and text encoder")
+    model.load_state_dict(ck.state_dict)
+    extra.update(init=str(init), init_relative=os.path.relpath(folder.resolve(), Path(out).resolve()),
+                 init_step=ck.extra.get("step"))
+    log.info("%s: starting from the weights of %s (step %s)", kind, folder, ck.extra.get("step"))
+    return ck.extra
+
+
 def train_base(data: str | os.PathLike, tokenizer: str | os.PathLike, out: str | os.PathLike, *,
                config: str = "small", text_encoder: str = "default", cond_drop: float = 0.0,
                steps: int | None = None, batch_size: int | None = None, lr: float | None = None,
-               seed: int | None = None, resume: bool = False, progress: bool = True) -> TrainResult:
+               seed: int | None = None, resume: bool = False, progress: bool = True,
+               sampling: Sampling = Sampling(), init: str | os.PathLike | None = None) -> TrainResult:
     """Train the Base Transformer (text → pose codes) on ``data`` with a trained ``tokenizer`` run into ``out``.
 
-    ``text_encoder``: ``minilm`` (``default``; ``hashed:16`` for ``tiny``), ``hashed[:DIM]`` or ``clip:PATH``.
-    ``cond_drop`` > 0 trains for classifier-free guidance."""
+    ``text_encoder``: ``minilm`` (``default``; ``hashed:16`` for ``tiny``), ``hashed[:DIM]`` or ``clip:PATH``;
+    with ``init`` (a base run or checkpoint to fine-tune) ``default`` means the init's encoder.
+    ``cond_drop`` > 0 trains for classifier-free guidance. ``sampling``: see :class:`Sampling`."""
     if not 0.0 <= cond_drop < 1.0:
         raise InputError(f"cond_drop must be in [0, 1); got {cond_drop}")
     recipe = recipe_for("base", config, steps=steps, batch_size=batch_size, lr=lr, seed=seed)
     _, _, tok_norm, convention, train_data, val_data, extra = _common(data, tokenizer, out, config)
-    encoder = make_text_encoder(text_encoder, config)
+    if init is not None and text_encoder == "default":
+        encoder = text_encoder_from_spec(load_checkpoint(resolve_run(init), kind=BASE_KIND).extra["text_encoder"])
+    else:
+        encoder = make_text_encoder(text_encoder, config)
     cfg = dataclasses.replace(BASE_CONFIGS[config], cond_dim=encoder.dim)
     model = BaseTransformer(cfg)
+    init_extra = _init_from(init, "base", model, cfg, extra, out)
+    if init_extra is not None and init_extra.get("text_encoder") != encoder.spec:
+        raise InputError(f"{init}: trained with the text encoder {init_extra.get('text_encoder')}, not "
+                         f"{encoder.spec}; fine-tune with the same --text-encoder")
     mean, std = tok_norm if tok_norm is not None else (train_data.mean, train_data.std)
     extra.update(text_encoder=encoder.spec, mean=np.asarray(mean).tolist(), std=np.asarray(std).tolist(),
                  cond_drop=float(cond_drop))
     return _fit("base", model, cfg, encoder, None, convention, tok_norm, train_data, val_data, recipe, out, extra,
-                functools.partial(base_step, cond_drop=cond_drop), resume, progress)
+                functools.partial(base_step, cond_drop=cond_drop), resume, progress, sampling)
 
 
 def train_refine(data: str | os.PathLike, tokenizer: str | os.PathLike, base: str | os.PathLike,
                  out: str | os.PathLike, *, config: str = "small", steps: int | None = None,
                  batch_size: int | None = None, lr: float | None = None, seed: int | None = None,
-                 resume: bool = False, progress: bool = True) -> TrainResult:
+                 resume: bool = False, progress: bool = True, sampling: Sampling = Sampling(),
+                 init: str | os.PathLike | None = None) -> TrainResult:
     """Train the Refine Transformer (pose codes → residual codes) on ``data`` over a trained ``base`` run; the
-    refine's pose-code embedding is the base's, frozen."""
+    refine's pose-code embedding is the base's, frozen — with ``init`` (a refine run or checkpoint to
+    fine-tune) the init's own frozen copy, which it was trained with. ``sampling``: see :class:`Sampling`."""
     recipe = recipe_for("refine", config, steps=steps, batch_size=batch_size, lr=lr, seed=seed)
     tok_dir, tok, tok_norm, convention, train_data, val_data, extra = _common(data, tokenizer, out, config)
     base_dir = resolve_run(base)
@@ -323,5 +391,10 @@ def train_refine(data: str | os.PathLike, tokenizer: str | os.PathLike, base: st
     model = RefineTransformer(cfg)
     model.init_pose_embedding(base_model, freeze=True)
     extra.update(base=str(base), base_relative=os.path.relpath(base_dir.resolve(), Path(out).resolve()))
+    init_extra = _init_from(init, "refine", model, cfg, extra, out)
+    if init_extra is not None and "pose_embedding_from" in init_extra:
+        extra["pose_embedding_from"] = init_extra["pose_embedding_from"]
+    elif init_extra is not None:
+        extra["pose_embedding_from"] = f"the --init run {init} (its own frozen copy)"
     return _fit("refine", model, cfg, encoder, tok, convention, tok_norm, train_data, val_data, recipe, out, extra,
-                refine_step, resume, progress)
+                refine_step, resume, progress, sampling)

@@ -56,3 +56,21 @@ def test_build_match_calibrate_save_load(tmp_path):
         again.match(["x"], HashedBagOfWords(dim=32))
     with pytest.raises(InputError, match="split file not found"):
         build_vocabulary(tmp_path / "nowhere", enc)
+
+
+def test_long_clips_count_when_the_transformers_trained_on_windows_of_them(tmp_path):
+    """Clips of 200 frames or more are not in the vocabulary of Transformers trained on 40–199-frame clips, and
+    are in that of Transformers trained on windows of them (``train base --long-clips window``)."""
+    root = _data(tmp_path / "d", {"train": [("walk_a", ("walk", "normal")), ("walk_long", ("walk", "tired")),
+                                            ("bow_a", ("bow", "normal"))]})
+    (root / "new_joint_vecs").mkdir()
+    for name, frames in (("walk_a", 120), ("walk_long", 290), ("bow_a", 30)):
+        np.save(root / "new_joint_vecs" / f"{name}.npy", np.zeros((frames, 263), np.float32))
+    enc = HashedBagOfWords(dim=64)
+    short = build_vocabulary(root, enc)
+    assert short.source["clips"] == 1 and short.source["clips_too_long_or_short"] == 2
+    assert short.pair_clips == {"walk|normal": 1} and short.source["frames"] == [40, 199]
+    windows = build_vocabulary(root, enc, max_frames=None)
+    assert windows.source["clips"] == 2 and windows.source["frames"] == [40, None]
+    assert windows.pair_clips == {"walk|normal": 1, "walk|tired": 1} and windows.action_clips == {"walk": 2}
+    assert any("tired" in c for c in windows.captions) and not any("tired" in c for c in short.captions)

@@ -33,8 +33,10 @@ _LOADED: dict[str, Any] = {}
 
 
 def load_model(model: str | os.PathLike = "default", map_location: str = "cpu") -> TextToMotionModel:
-    """A text-to-motion model: ``"default"`` (the shipped one), a ``pgr2m train refine`` run or a bundle folder.
-    Loaded once per folder and process."""
+    """Load a text-to-motion model: ``"default"`` (the shipped one), a ``pgr2m train refine`` run or a bundle.
+
+    Each folder is loaded once per process.
+    """
     from pgr2m.pipeline.bundle import resolve_model_arg
     from pgr2m.pipeline.generate import TextToMotionModel
 
@@ -49,8 +51,11 @@ def _model(model) -> TextToMotionModel:
 
 
 def generate(text: str | Sequence[str], model: Any = "default", **options: Any) -> list[Motion]:
-    """Motions for ``text`` (one or several prompts); ``options`` as :func:`pgr2m.pipeline.generate.generate`
-    (``backend``, ``seconds``, ``seed``, ``n``, ``temperature`` …)."""
+    """Generate motions for ``text`` (one or several prompts).
+
+    ``options`` as :func:`pgr2m.pipeline.generate.generate` (``backend``, ``seconds``, ``seed``, ``n``,
+    ``temperature`` …).
+    """
     from pgr2m.pipeline.generate import generate as _generate
 
     return _generate(text, _model(model), **options)
@@ -58,16 +63,21 @@ def generate(text: str | Sequence[str], model: Any = "default", **options: Any) 
 
 def edit(motion: Motion, instruction: str | None = None, model: Any = "default", *,
          frames: tuple[int, int] | None = None, **options: Any) -> EditResult:
-    """Edit ``motion`` over ``frames`` (start, stop) by a plain-words ``instruction`` and/or
-    ``changes=["left elbow: straight", …]``; ``options`` as :func:`pgr2m.pipeline.edit.edit`."""
+    """Edit ``motion`` over ``frames`` (start, stop) by an ``instruction`` in plain words and/or ``changes``.
+
+    ``changes`` as ``["left elbow: straight", …]``; ``options`` as :func:`pgr2m.pipeline.edit.edit`.
+    """
     from pgr2m.pipeline.edit import edit as _edit
 
     return _edit(motion, _model(model), frames=frames, instruction=instruction, **options)
 
 
 def export(motion: Motion, path: str | os.PathLike, target: str | None = None, **options: Any) -> Path:
-    """Write ``motion`` to ``path`` (format by extension), for ``target`` (blender, maya, unreal, unity,
-    omniverse, houdini) or in metres, Y up, native fps."""
+    """Write ``motion`` to ``path`` in the format its extension names.
+
+    ``target`` (blender, maya, unreal, unity, omniverse, houdini) sets units, axes and rate; without one the
+    file is in metres, Y up, at the motion's own fps.
+    """
     from pgr2m.exporters import export as _export
 
     return _export(motion, path, target=target, **options)
@@ -94,8 +104,11 @@ def render_motions(motions: Motion | Sequence[Motion], out: str | os.PathLike, *
 
 
 def load_motion(path: str | os.PathLike) -> Motion:
-    """A Motion from ``.npz`` (what ``generate`` writes), HumanML3D features ``.npy`` (T, 263), joints ``.npy``
-    (T, 22, 3) in metres, or a ``.bvh``."""
+    """Read a Motion from a file.
+
+    The file is an ``.npz`` (what ``generate`` writes), HumanML3D features ``.npy`` (T, 263), joints ``.npy``
+    (T, 22, 3) in metres, or a ``.bvh``.
+    """
     from pgr2m.data.motion_io import load_motion as _load
 
     return _load(path)

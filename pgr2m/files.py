@@ -97,20 +97,24 @@ def _umask() -> int:
 
 
 def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically: the whole file or, on any failure, the old one."""
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)
     return Path(path)
 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` to ``path`` as UTF-8, atomically."""
     return write_bytes_atomic(path, text.encode("utf-8"))
 
 
 def sha256_bytes(data: bytes) -> str:
+    """Return the SHA-256 of ``data`` as hex."""
     return hashlib.sha256(data).hexdigest()
 
 
 def sha256_file(path: str | os.PathLike) -> str:
+    """Return the SHA-256 of the file at ``path`` as hex, read in chunks."""
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):

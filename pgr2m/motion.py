@@ -93,37 +93,43 @@ class Motion:
     def from_joints(
         cls, positions: np.ndarray, fps: float = 20.0, skeleton: Skeleton = T2M, **metadata: Any
     ) -> Motion:
-        """A motion on a known skeleton (default HumanML3D's 22 joints) from positions (T, J, 3)."""
+        """Make a motion on a known skeleton (default HumanML3D's 22 joints) from positions (T, J, 3)."""
         return cls(skeleton.joint_names, skeleton.parents, np.asarray(positions), float(fps), metadata=dict(metadata))
 
     @property
     def num_frames(self) -> int:
+        """Number of frames T."""
         return int(self.positions.shape[0])
 
     @property
     def num_joints(self) -> int:
+        """Number of joints J."""
         return int(self.positions.shape[1])
 
     @property
     def duration_s(self) -> float:
+        """Length in seconds: T / fps."""
         return self.num_frames / self.fps
 
     def resampled(self, fps: float) -> Motion:
-        """The same motion at ``fps`` (positions interpolated linearly; rotations are dropped)."""
+        """Return the same motion at ``fps`` (positions interpolated linearly; rotations are dropped)."""
         if abs(fps - self.fps) < 1e-9 * fps:
             return self
         return replace(self, positions=resample_positions(self.positions, self.fps, fps), fps=float(fps),
                        rotations=None)
 
     def with_metadata(self, **extra: Any) -> Motion:
+        """Return a copy whose metadata has ``extra`` added (replacing keys of the same name)."""
         return replace(self, metadata={**self.metadata, **extra})
 
     def frames(self, start: int, stop: int) -> Motion:
+        """Return frames ``start:stop`` (positions and, if present, rotations)."""
         rot = None if self.rotations is None else self.rotations[start:stop]
         return replace(self, positions=self.positions[start:stop], rotations=rot)
 
     # ------------------------------------------------------------------ .npz
     def to_npz_bytes(self) -> bytes:
+        """Serialise to the bytes of a versioned ``.npz`` (no pickle; metadata as JSON), deterministic."""
         arrays: dict[str, np.ndarray] = {
             "format_version": np.array(MOTION_FORMAT_VERSION, dtype=np.int64),
             "joint_names": np.array(self.joint_names, dtype=np.str_),
@@ -144,6 +150,7 @@ class Motion:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Motion:
+        """Read a motion ``.npz`` written by :meth:`save`; an InputError names what is wrong with the file."""
         path = Path(path)
         try:
             with np.load(path, allow_pickle=False) as z:

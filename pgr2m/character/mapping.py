@@ -63,9 +63,11 @@ class JointMap:
     profile: str  # the built-in profile used, "names" (name matching only) or with "+user"
 
     def index(self, t2m_name: str) -> int | None:
+        """Return the character joint of T2M joint ``t2m_name`` (None: not on this character)."""
         return self.joints.get(t2m_name)
 
     def mapped(self) -> dict[str, int]:
+        """Return the T2M joints that have a character joint, with its index."""
         return {k: v for k, v in self.joints.items() if v is not None}
 
 
@@ -164,7 +166,7 @@ def _by_names(ch: Character) -> dict[str, int]:
 
 
 def load_user_map(spec: str | os.PathLike | dict[str, Any]) -> dict[str, str | None]:
-    """A user map: a dict or a JSON file ``{"joints": {T2M name: character joint name or null}}``."""
+    """Read a user map: a dict or a JSON file ``{"joints": {T2M name: character joint name or null}}``."""
     if isinstance(spec, dict):
         data = spec
     else:
@@ -185,7 +187,7 @@ def load_user_map(spec: str | os.PathLike | dict[str, Any]) -> dict[str, str | N
 
 
 def map_joints(ch: Character, user_map: str | os.PathLike | dict[str, Any] | None = None) -> JointMap:
-    """The joint map for ``ch`` (see the module docstring); InputError when needed joints are missing."""
+    """Map T2M joints onto ``ch`` (see the module docstring); InputError when needed joints are missing."""
     profile, joints = _by_profiles(ch)
     names = _by_names(ch)
     if len(joints) < len(REQUIRED):  # no profile fits: name matching decides

@@ -38,6 +38,8 @@ STYLES = ("mixamo", "unreal", "blender")
 
 @dataclass(frozen=True)
 class ProceduralCharacter:
+    """A humanoid made by the project: joint names of one rig style, parents and a rest pose."""
+
     name: str
     joint_names: tuple[str, ...]
     parents: tuple[int, ...]
@@ -112,7 +114,7 @@ def _template() -> tuple[list[tuple[str, str | None, tuple[float, float, float]]
 def make_character(
     style: str = "mixamo", scale: float = 1.0, arm_scale: float = 1.0, pose: str = "T", name: str | None = None
 ) -> ProceduralCharacter:
-    """A procedural humanoid (see the module docstring)."""
+    """Make a procedural humanoid (see the module docstring)."""
     names = _names(style)
     template, _ = _template()
     pos = {k: np.asarray(p, dtype=np.float64) for k, _, p in template}

@@ -69,12 +69,15 @@ class Character:
 
     @property
     def num_joints(self) -> int:
+        """Number of the character's joints."""
         return len(self.parents)
 
     def children(self, j: int) -> list[int]:
+        """Return the child joints of joint ``j``."""
         return child_lists(self.parents)[j]
 
     def height(self) -> float:
+        """Return the rest pose's height (extent along Y), metres."""
         return float(np.ptp(self.rest_positions[:, 1]))
 
 
@@ -100,7 +103,7 @@ def _read_bvh(path: Path, meters_per_unit: float | None) -> Character:
 
 
 def parse_glb(data: bytes, source: str) -> tuple[dict[str, Any], bytes]:
-    """A GLB's JSON document and BIN chunk; InputError for anything else."""
+    """Split a GLB into its JSON document and BIN chunk; InputError for anything else."""
     if len(data) < 20 or data[:4] != b"glTF":
         raise InputError(f"{source}: not a binary glTF (GLB) file")
     _, _, total = struct.unpack_from("<III", data, 0)
@@ -191,7 +194,7 @@ def _read_gltf(path: Path, raw: bytes | None = None) -> Character:
 
 
 def read_character(path: str | os.PathLike, meters_per_unit: float | None = None) -> Character:
-    """The character in ``path`` (.bvh, .glb, .gltf, .fbx, .usd*); ``meters_per_unit`` overrides a BVH's units."""
+    """Read the character in ``path`` (.bvh, .glb, .gltf, .fbx, .usd*); ``meters_per_unit`` overrides BVH units."""
     path = Path(path)
     if not path.exists():
         raise InputError(f"{path}: no such character file (expected {', '.join(CHARACTER_SUFFIXES)})")

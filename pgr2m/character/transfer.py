@@ -52,11 +52,15 @@ _ACROSS_W = {"pelvis": 0.0, "spine1": 1 / 3, "spine2": 2 / 3, "spine3": 1.0, "ne
 
 @dataclass(frozen=True)
 class RetargetConfig:
+    """Options of the transfer: leg IK onto the scaled ankle paths, and the root-path scale."""
+
     foot_ik: bool = True  # two-bone leg IK onto the motion's scaled ankle paths
     scale: float | None = None  # root-path scale; None: leg length ratio
 
 
 class Retargeted(NamedTuple):
+    """A motion transferred onto a character: per-joint world rotations from rest, positions, scale, mover."""
+
     character: Character
     joint_map: JointMap
     world_delta: np.ndarray  # (T, J, 4) rotation of each joint from its rest orientation, world frame
@@ -68,6 +72,7 @@ class Retargeted(NamedTuple):
 
     @property
     def num_frames(self) -> int:
+        """Number of frames T."""
         return int(self.positions.shape[0])
 
     def local_rotations(self) -> np.ndarray:
@@ -117,8 +122,11 @@ def _frame(primary: torch.Tensor, across: torch.Tensor) -> torch.Tensor:
 
 
 def _two_bone(h, a, pole, l1: float, l2: float):
-    """Knee position for hip h, ankle target a (…, 3), bending towards ``pole``; the target clamped to reach, with a
-    soft reach beyond 98 % of the leg's length (no snap of the knee when a target comes back within reach)."""
+    """Place the knee for hip h and ankle target a (…, 3), bending towards ``pole``.
+
+    The target is clamped to the leg's reach, softly beyond 98 % of its length (no snap of the knee when a
+    target comes back within reach).
+    """
     limb = two_bone_ik(h.numpy(), a.numpy(), np.float64(l1), np.float64(l2), [pole.numpy()], slack=1e-6,
                        soft_from=0.98)
     return torch.from_numpy(limb.middle).to(h.dtype), torch.from_numpy(limb.end).to(h.dtype)

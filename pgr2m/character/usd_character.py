@@ -32,7 +32,7 @@ MAX_INFLUENCES = 4
 
 
 def _np(matrices) -> np.ndarray:
-    """A Vt.Matrix4dArray → (N, 4, 4) column-vector matrices (pgr2m's convention)."""
+    """Convert a Vt.Matrix4dArray to (N, 4, 4) column-vector matrices (pgr2m's convention)."""
     return np.array([np.array(m) for m in matrices], dtype=np.float64).reshape(-1, 4, 4).transpose(0, 2, 1)
 
 
@@ -124,7 +124,7 @@ def _mesh(skel_prim, joint_order: list[str], bind: np.ndarray, rest: np.ndarray,
 
 
 def read_usd_character(path: Path):
-    """The Character (metres, Y up, parents first) of the first UsdSkel Skeleton in ``path``."""
+    """Read the Character (metres, Y up, parents first) of the first UsdSkel Skeleton in ``path``."""
     require("pxr", "usd", "Reading a USD character")
     import torch
     from pxr import Tf, Usd, UsdGeom, UsdSkel

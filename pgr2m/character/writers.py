@@ -57,7 +57,7 @@ def _meta(res: Retargeted) -> dict[str, Any]:
 
 
 def retarget_rig(res: Retargeted, options: ExportOptions) -> Rig:
-    """The retargeted character as a Rig with identity rest rotations, in the options' units and axes."""
+    """Build the retargeted character as a Rig with identity rest rotations, in the options' units and axes."""
     ch = res.character
     t, j = res.positions.shape[:2]
     rest = ch.rest_positions.astype(np.float64)
@@ -115,7 +115,7 @@ def _to_trs(node: dict[str, Any]) -> None:
 
 
 def character_gltf(res: Retargeted, options: ExportOptions) -> tuple[dict[str, Any], bytes]:
-    """The glTF character's own document and buffer with the retargeted animation (metres, Y up: glTF's)."""
+    """Return the glTF character's own document and buffer with the retargeted animation (metres, Y up)."""
     ch = res.character
     src = ch.gltf
     if src is None:
@@ -293,8 +293,11 @@ def retarget_to_file(
 
 
 def retarget_for_output(motion, character, opts, joint_map=None, foot_ik: bool = True) -> Retargeted:
-    """The transfer behind :func:`retarget_to_file`, done once for any number of outputs written with ``opts``
-    (resolved export options: their fps resamples the motion before the transfer)."""
+    """Transfer the motion as :func:`retarget_to_file` does, once for any number of outputs.
+
+    The outputs are written with ``opts`` (resolved export options: their fps resamples the motion before the
+    transfer).
+    """
     from pgr2m.character.mapping import map_joints
     from pgr2m.character.skeleton import Character, read_character
     from pgr2m.character.transfer import RetargetConfig, retarget

@@ -41,6 +41,8 @@ EDIT = {"frames": (20, 60), "instruction": "raise the left arm"}
 
 @dataclass
 class DemoReport:
+    """What the demo made: its output files by group, notes and the time it took."""
+
     out: Path
     model: str | None
     outputs: dict[str, list[str]] = field(default_factory=dict)
@@ -48,6 +50,7 @@ class DemoReport:
     seconds: float = 0.0
 
     def add(self, group: str, path: Path) -> None:
+        """Record ``path`` (inside the output folder) under ``group``."""
         self.outputs.setdefault(group, []).append(str(path.relative_to(self.out)))
 
 
@@ -77,6 +80,10 @@ def _motions(report: DemoReport, model_path: Path | None, seconds: float, seed: 
 def run_demo(out: str | os.PathLike = "pgr2m-demo", model: str | os.PathLike | None = None, seconds: float = 4.0,
              seed: int = 0, size: tuple[int, int] = (640, 480),
              progress: Callable[[str], None] | None = None) -> DemoReport:
+    """Run the built-in main job into ``out``: generate, edit, export and render with ``model`` (the default).
+
+    ``progress`` is called with a line per step; the report lists every file written.
+    """
     t0 = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -1,9 +1,11 @@
-"""Reading and validating a recipe: :func:`load_recipe` parses the TOML, checks every table against the key tables
-of :mod:`.schema` (unknown keys, wrong types, bad values), resolves motion files and models relative to the recipe,
-checks procedural arguments (types, ranges, and that the clip can be made) and edit specs, reads every motion file
-and validates each job's render settings exactly as ``recipe run`` will (so ``recipe check`` passing means the run
-will not fail on its inputs), and either returns a :class:`~.schema.Recipe` of resolved jobs or raises
-one :class:`~.schema.RecipeError` listing every problem (nothing is run).
+"""Reading and validating a recipe, all problems reported at once.
+
+:func:`load_recipe` parses the TOML, checks every table against the key tables of :mod:`.schema` (unknown
+keys, wrong types, bad values), resolves motion files and models relative to the recipe, checks procedural
+arguments (types, ranges, and that the clip can be made) and edit specs, reads every motion file and validates
+each job's render settings exactly as ``recipe run`` will (so ``recipe check`` passing means the run will not
+fail on its inputs), and either returns a :class:`~.schema.Recipe` of resolved jobs or raises one
+:class:`~.schema.RecipeError` listing every problem (nothing is run).
 """
 
 from __future__ import annotations
@@ -250,7 +252,7 @@ def _check_edit(
 
 
 def _check_render(job: Job, where: str, problems: list[str]) -> None:
-    """The render settings the run will use, validated the way the renderer does."""
+    """Return the render settings the run will use, validated the way the renderer does."""
     from pgr2m.recipe.runner import _render_config
 
     if any(p.startswith(where) for p in problems):  # its keys are already reported

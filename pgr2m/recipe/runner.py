@@ -1,4 +1,6 @@
-"""Running recipes: shards (``i/N``, round-robin over the recipe's job order), each job's input key (the job spec,
+"""Running recipes, resumable and sharded.
+
+This module holds shards (``i/N``, round-robin over the recipe's job order), each job's input key (the job spec,
 input-file and model hashes, the pgr2m version, ``RUNNER_VERSION``), :func:`run_job` (skipped when its
 ``job.json`` record and output hashes still match, otherwise motions made, rendered and exported atomically),
 ``manifest.json`` and :func:`run_recipe` (serially or in spawned worker processes; the worker functions stay at
@@ -36,13 +38,15 @@ def parse_shard(text: str) -> tuple[int, int]:
 
 
 def shard_jobs(jobs: Sequence[Job], shard: tuple[int, int] = (0, 1)) -> list[Job]:
-    """The jobs of shard i of N: every N-th job of the recipe's order, starting at i."""
+    """Select the jobs of shard i of N: every N-th job of the recipe's order, starting at i."""
     i, n = shard
     return list(jobs[i::n])
 
 
 # ------------------------------------------------------------------------------------------- running
 class JobResult(NamedTuple):
+    """One job's outcome: done or skipped, its outputs with their hashes, and its ``job.json`` record."""
+
     name: str
     status: str  # done | skipped
     outputs: dict[str, str]  # relative path → sha256
@@ -72,12 +76,12 @@ def _package_versions() -> dict[str, str]:
 
 
 def _model_digest(path: str) -> str:
-    """The model's own hash (over all its parts: tokenizers, base, refine), as generated motions record it."""
+    """Return the model's own hash (over all its parts: tokenizers, base, refine), as generated motions record it."""
     return _model(path).model_hash
 
 
 def input_key(job: Job) -> tuple[str, dict]:
-    """The job's input key and the hashes it was made from (files by content, models by weights)."""
+    """Compute the job's input key and the hashes it is made from (files by content, models by weights)."""
     from pgr2m import __version__
 
     files: dict[str, str] = {}
@@ -361,6 +365,7 @@ def run_recipe(
     threads: int | None = None,
 ) -> list[JobResult]:
     """Validate (when given a path), then run this shard's jobs; ``progress(result)`` after each job.
+
     ``threads`` (else the recipe's ``threads``, else chosen per stage): CPU threads of each generation stage,
     split between the ``workers`` so that they never ask for more threads than cores."""
     if not isinstance(recipe, Recipe):

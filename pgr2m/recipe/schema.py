@@ -1,4 +1,6 @@
-"""The recipe schema: format and runner versions, output kinds, :class:`RecipeError`, the tables of accepted keys
+"""The recipe schema: what a recipe may say and what a valid one becomes.
+
+It holds the format and runner versions, output kinds, :class:`RecipeError`, the tables of accepted keys
 (:class:`Key`: types, a check, a meaning) for ``[recipe]``, ``[defaults]``, ``[[job]]``, ``[[job.track]]`` and
 ``[job.edit]``, and the resolved specs a valid recipe becomes (:class:`TrackSpec`, :class:`Job`, :class:`Recipe`).
 ``RUNNER_VERSION`` is part of every job's input key: bump it when outputs change for the same inputs.
@@ -193,6 +195,8 @@ class TrackSpec:
 
 @dataclass(frozen=True)
 class Job:
+    """One resolved job: its tracks, shared options (defaults applied), caption, frame span and edit."""
+
     name: str
     tracks: tuple[TrackSpec, ...]
     options: dict  # the job's shared keys with defaults applied
@@ -201,7 +205,7 @@ class Job:
     edit: dict | None = None
 
     def spec(self) -> dict:
-        """A JSON-able description of everything that decides the outputs (file paths replaced later)."""
+        """Describe, JSON-able, everything that decides the outputs (file paths replaced later)."""
         return {
             "name": self.name,
             "tracks": [t.__dict__ for t in self.tracks],
@@ -214,6 +218,8 @@ class Job:
 
 @dataclass(frozen=True)
 class Recipe:
+    """A validated recipe: its resolved jobs, its file's hash and its thread setting."""
+
     path: Path
     name: str
     description: str

@@ -1,8 +1,9 @@
-"""The report page: :func:`render_markdown` turns a :class:`~.records.Report` into ``README.md`` (Setup, Table I,
-Feet and floor, Reconstruction, Training, Discussion, How this was made), with relative links to the plots.
-Table I's cells are
-``mean ± ci95`` with 3 decimals (the mean alone after a single pass, where no interval exists); table cells are
-escaped and the command block gets a fence longer than any backtick run in it.
+"""The report page, ``README.md``, from a :class:`~.records.Report`.
+
+:func:`render_markdown` writes its sections (Setup, Table I, Feet and floor, Reconstruction, Training,
+Discussion, How this was made), with relative links to the plots. Table I's cells are ``mean ± ci95`` with 3
+decimals (the mean alone after a single pass, where no interval exists); table cells are escaped and the
+command block gets a fence longer than any backtick run in it.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ def _table(header: Sequence[str], rows: Sequence[Sequence[str]], align: str = "r
 
 
 def _fence(lines: Sequence[str]) -> str:
-    """A code fence longer than any run of backticks in ``lines``."""
+    """Return a code fence longer than any run of backticks in ``lines``."""
     longest = max([0] + [len(s) for ln in lines for s in _backtick_runs(ln)])
     return "`" * max(3, longest + 1)
 
@@ -175,7 +176,7 @@ def _training_section(runs: Sequence[TrainingRun]) -> list[str]:
 
 
 def render_markdown(report: Report) -> str:
-    """The report page (``README.md``), with relative links to the plots."""
+    """Render the report page (``README.md``), with relative links to the plots."""
     gen = report.generation
     lines = [f"# {report.title}", "",
              "Written by `pgr2m eval report` from the evaluation files listed under *How this was made*; "

@@ -1,4 +1,6 @@
-"""The report's PNG plots with matplotlib (imported lazily, on the first plot): :func:`plot_generation` (Table I
+"""The report's PNG plots, byte-identical for the same inputs.
+
+Matplotlib is imported lazily, on the first plot: :func:`plot_generation` (Table I
 metrics as bars with 95 % CI error bars), :func:`plot_reconstruction` (MPJPE against residual stages) and
 :func:`plot_training` (loss curves per run). Each PNG is written atomically at a fixed DPI and without a
 ``Software`` stamp, so the same inputs give byte-identical files.
@@ -94,8 +96,10 @@ def _short_name(row: MethodRow) -> str:
 
 
 def plot_reconstruction(tokenizers: Sequence[TokenizerResult], path: str | os.PathLike) -> Path:
-    """MPJPE (mm) against the residual stages used (0 … S) per tokenizer with stages; single-stage ones (CoMo)
-    as horizontal lines."""
+    """Plot MPJPE (mm) against the residual stages used (0 … S) per tokenizer.
+
+    Tokenizers without stages (CoMo) are horizontal lines.
+    """
     fig = _figure(6.4, 4.0)
     ax = fig.add_subplot()
     s_max = max([len(t.mpjpe_mm) - 1 for t in tokenizers] + [1])
@@ -131,7 +135,7 @@ def plot_reconstruction(tokenizers: Sequence[TokenizerResult], path: str | os.Pa
 
 
 def _loss_axis(ax, values: Sequence[float]) -> None:
-    """A log y axis when the losses span a decade or more (plain labels: 2, 5, 10, 20, …), else linear."""
+    """Use a log y axis when the losses span a decade or more (plain labels: 2, 5, 10, 20, …), else linear."""
     from matplotlib.ticker import FuncFormatter
 
     lo, hi = min(values), max(values)

@@ -1,4 +1,6 @@
-"""Reading and validating the report's inputs: the generation JSON (:func:`load_generation`), the tokenizer JSON
+"""Reading and validating the report's inputs.
+
+They are the generation JSON (:func:`load_generation`), the tokenizer JSON
 (:func:`load_tokenizer_eval`), training run folders (:func:`load_training_run`), a separate MultiModality run
 (:func:`with_multimodality`), and :func:`build_report`, which gathers them into a :class:`~.records.Report`.
 Malformed inputs raise :class:`pgr2m.errors.InputError` naming the file and what was expected; Table I's rows
@@ -100,7 +102,9 @@ def _unique_names(rows: list[MethodRow]) -> list[MethodRow]:
 
 def load_generation(path: str | os.PathLike, tokenizer_backends: dict[str, str] | None = None
                     ) -> GenerationResults:
-    """Read a ``pgr2m eval generation --out`` JSON. ``tokenizer_backends`` (run → "como"/"pgr2m", from the
+    """Read a ``pgr2m eval generation --out`` JSON.
+
+    ``tokenizer_backends`` (run → "como"/"pgr2m", from the
     tokenizer JSON) names the reconstruction rows."""
     path = Path(path)
     expected = f"the JSON written by {GENERATION_WRITER}"
@@ -230,7 +234,7 @@ def _curve(rows: list[dict[str, str]], column: str) -> Curve:
 
 
 def _loss_columns(train_cols: Sequence[str], val_cols: Sequence[str]) -> tuple[str | None, str | None]:
-    """The validation loss column and the train column comparable with it (``val_X`` ↔ ``X``)."""
+    """Pick the validation loss column and the train column comparable with it (``val_X`` ↔ ``X``)."""
     val = next((c for c in ("val_loss", "val_recon_loss") if c in val_cols),
                next((c for c in val_cols if c.startswith("val_") and c.endswith("loss")), None))
     partner = val[len("val_"):] if val else None
@@ -249,7 +253,7 @@ def _run_config(folder: Path) -> dict:
 
 
 def load_training_run(name: str, folder: str | os.PathLike) -> TrainingRun:
-    """A training run folder (``train_log.csv``, optional ``val_log.csv`` and ``last/config.json``)."""
+    """Read a training run folder (``train_log.csv``, optional ``val_log.csv`` and ``last/config.json``)."""
     folder = Path(folder)
     expected = "a training run folder with train_log.csv (and val_log.csv, last/config.json)"
     if not folder.is_dir():
@@ -281,8 +285,10 @@ def load_training_run(name: str, folder: str | os.PathLike) -> TrainingRun:
 
 
 def with_multimodality(gen: GenerationResults, mm: GenerationResults) -> GenerationResults:
-    """``gen`` with each method's MultiModality taken from ``mm`` (matched by method key; same data, split,
-    evaluator and model required). A single-pass ``mm`` gives means without an interval (ci95 = NaN)."""
+    """Return ``gen`` with each method's MultiModality taken from ``mm``.
+
+    Methods are matched by key; same data, split, evaluator and model are required. A single-pass ``mm``
+    gives means without an interval (ci95 = NaN)."""
     if not mm.mm:
         raise InputError(f"{mm.path}: not an --mm run (no MultiModality); expected 'pgr2m eval generation --mm'")
     for field in ("data", "split", "evaluator", "model_hash"):
@@ -307,7 +313,9 @@ def build_report(generation: str | os.PathLike, tokenizer: str | os.PathLike,
                  runs: Sequence[tuple[str, str | os.PathLike]] = (), *, title: str | None = None,
                  commands: Sequence[str] = (), notes: str | None = None,
                  mm_generation: str | os.PathLike | None = None) -> Report:
-    """Read the inputs into a :class:`Report`. ``runs``: (name, folder) pairs; ``commands``: the commands that
+    """Read the inputs into a :class:`Report`.
+
+    ``runs``: (name, folder) pairs; ``commands``: the commands that
     made the inputs, shown verbatim; ``notes``: Markdown for the Discussion section; ``mm_generation``: a second
     generation JSON (an ``--mm`` run, typically over fewer batches) whose MultiModality fills that column."""
     tok_path = Path(tokenizer)

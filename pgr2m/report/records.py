@@ -35,7 +35,9 @@ class Metric:
 
 @dataclass(frozen=True)
 class MethodRow:
-    """One row of Table I. ``family``: "como", "pgr2m" or None (unknown); ``reconstruction``: a tokenizer
+    """One row of Table I.
+
+    ``family``: "como", "pgr2m" or None (unknown); ``reconstruction``: a tokenizer
     reconstruction rather than a generation; ``key``: the method's key in the generation JSON."""
 
     name: str
@@ -47,8 +49,10 @@ class MethodRow:
 
 @dataclass(frozen=True)
 class GenerationResults:
-    """A generation JSON: ``real`` (Real motion) and the method ``rows`` in table order, ``repeats`` passes of
-    ``samples`` pairs each, and where they came from."""
+    """A generation JSON: the Real-motion row and the method rows in table order.
+
+    ``repeats`` passes of ``samples`` pairs each, and where they came from.
+    """
 
     path: Path
     sha256: str
@@ -72,7 +76,9 @@ class GenerationResults:
 
 @dataclass(frozen=True)
 class TokenizerResult:
-    """One run of a tokenizer JSON. ``mpjpe_mm[s]``: MPJPE decoding with the first s residual stages;
+    """One run of a tokenizer JSON.
+
+    ``mpjpe_mm[s]``: MPJPE decoding with the first s residual stages;
     ``perplexity_stages``: per residual stage over the whole set (None for CoMo)."""
 
     label: str

@@ -1,4 +1,6 @@
-"""Writing the report: :func:`write_report` puts ``README.md`` (:mod:`.markdown`) and the plots
+"""Writing the report folder, each file atomically.
+
+:func:`write_report` puts ``README.md`` (:mod:`.markdown`) and the plots
 ``generation.png``, ``reconstruction.png`` and, with runs, ``training.png`` (:mod:`.plots`) into a folder, each
 file atomically.
 """

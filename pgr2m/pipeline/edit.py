@@ -8,7 +8,8 @@
    moves (:mod:`pgr2m.pipeline.pose_moves`, e.g. the wrists pulled towards the spine by IK), then the
    ``--set`` labels (:mod:`pgr2m.pipeline.label_moves`: the category's limb turned until its measured value
    lies in the asked bin; set last, so they win). Joints no change names keep the source's pose relative to
-   the root, and the root's path is the source's (no rule is about locomotion; a crouch lowers the pelvis);
+   the root, and the root's path is the source's (a crouch lowers the pelvis) unless the instruction is about
+   locomotion (:mod:`pgr2m.pipeline.locomotion`: "turn left", "walk faster", "stop"), made first;
 3. that target is blended into the source over ``blend`` frames inside the span at each seam
    (:mod:`pgr2m.pipeline.edit_span`; by default 0.3 s, lengthened until the seams are no faster than the
    motion's own peak joint speed);
@@ -40,11 +41,19 @@ from pgr2m.data.features import features_to_joints, joints_to_features
 from pgr2m.errors import InputError
 from pgr2m.geometry.skeleton import T2M
 from pgr2m.motion import Motion, resample_positions
-from pgr2m.pipeline.edit_effects import Effect, label_effect, move_effect, move_quantity, named_joints
+from pgr2m.pipeline.edit_effects import (
+    Effect,
+    label_effect,
+    move_effect,
+    move_quantity,
+    named_joints,
+    trunk_tilt,
+)
 from pgr2m.pipeline.edit_span import choose_blend
 from pgr2m.pipeline.generate import TextToMotionModel, decode_codes, vocabulary_matches
 from pgr2m.pipeline.instructions import RULES, Change, Instruction, Rule, parse_instruction
 from pgr2m.pipeline.label_moves import LabelGoal, label_drivers, label_goal, solve_labels
+from pgr2m.pipeline.locomotion import is_locomotion, locomote, locomotion_quantity
 from pgr2m.pipeline.pose_moves import move_joints, moved_categories
 from pgr2m.pipeline.threads import ThreadPlan, as_plan, stage_threads
 from pgr2m.posecodes import CATEGORIES, MODEL_STRIDE, bins_to_multihot, multihot_to_bins, parse
@@ -122,6 +131,7 @@ class EditReport:
     residual_codes_changed: int    # (stage, frame) pairs re-predicted differently
     decoder_reached: tuple[float | None, ...]  # per effect: how far the decoded codes alone went (None: not known)
     notes: tuple[str, ...] = ()
+    seam_limit_mps: float | None = None  # the fastest a seam may be: the source's peak (× a faster pace asked for)
 
     def summary(self) -> str:
         seams = "/".join("–" if v is None else f"{v:.2f}" for v in (self.seam_start_mps, self.seam_stop_mps))
@@ -238,11 +248,15 @@ def _pgr2m_edit(src: Motion, codes: SourceCodes | None, model: TextToMotionModel
     canon = codes.joints if codes.joints is not None else decode_codes(model, codes.pose, codes.residual,
                                                                        threads=threads)
     moved = np.asarray(canon, dtype=np.float64)
-    for m in moves:
+    fa, fb = ta * MODEL_STRIDE, min(tb * MODEL_STRIDE, moved.shape[0])
+    loco = [m for m in moves if is_locomotion(m)]
+    body = [m for m in moves if not is_locomotion(m)]
+    for m in loco:                                     # the path and pace, over the span's coded frames
+        moved[fa:fb] = locomote(moved, fa, fb, m)[0]
+    for m in body:
         moved = move_joints(moved, m)
-    cats = moved_categories(moves) if moves else []
+    cats = list(range(len(CATEGORIES))) if loco else moved_categories(body) if body else []
     if goals:                                          # the labels on the span's coded frames only
-        fa, fb = ta * MODEL_STRIDE, min(tb * MODEL_STRIDE, moved.shape[0])
         moved[fa:fb] = solve_labels(moved[fa:fb], goals, np.eye(3), steps=150)
         cats = sorted(set(cats) | {g.category for g in goals})
     moved_bins = parse(moved.astype(np.float32), model.pose_convention).bins[::MODEL_STRIDE]
@@ -309,12 +323,23 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     # the change on the body: moves first, then labels (in the codes' measuring frame)
     heading = _heading(src.positions[0].astype(np.float64))
     span = src.positions[a:b].astype(np.float64)
-    target = span
-    for m in asked.moves:
+    loco = [m for m in asked.moves if is_locomotion(m)]          # the path and pace first, then the body
+    body = [m for m in asked.moves if not is_locomotion(m)]
+    full = src.positions.astype(np.float64)
+    loco_targets = []
+    for m in loco:
+        full = full.copy()
+        full[a:b], more = locomote(full, a, b, m)
+        loco_targets.append(full[a:b])
+        notes += more
+    target = full[a:b]
+    for m in body:
         target = move_joints(target, m)
     goals = _goals(todo, target, heading)
     target = solve_labels(target, goals, heading)
-    k, weights, out, speeds = choose_blend(src.positions, target, a, b, fps, src.parents, blend)
+
+    pace = max([1.0] + [m.factor for m in loco if m.kind == "pace"])
+    k, weights, out, speeds = choose_blend(src.positions, target, a, b, fps, src.parents, blend, pace)
     if cleanup:                                       # feet, floor and jitter, on the span alone
         from pgr2m.cleanup import cleanup_motion
         from pgr2m.pipeline.edit_span import seam_speeds
@@ -323,7 +348,7 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
         keep[a:b] = False
         cleaned = cleanup_motion(replace(src, positions=out, rotations=None), keep=keep)
         out = cleaned.motion.positions
-        speeds = seam_speeds(out, src.positions, weights, a, b, fps)
+        speeds = seam_speeds(out, src.positions, weights, a, b, fps, pace)
     if not speeds.ok:
         notes.append(f"a seam is faster ({speeds.worst:.2f} m/s) than the motion's own peak ({speeds.limit:.2f}); "
                      "widen the span or give a longer --blend")
@@ -346,8 +371,17 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
         if hi > lo:
             dec_span = (dec_before[lo:hi].astype(np.float64), dec_after[lo:hi].astype(np.float64))
     effects, dec = [], []
-    moved_src = s_h
-    for m in asked.moves:
+    for m, lt in zip(loco, loco_targets, strict=True):
+        what, unit, f = locomotion_quantity(m)
+        e0, et, e1 = f(s_h, s_h), f(lt[held - a], s_h), f(o_h, s_h)
+        reach = 1.0 if abs(et - e0) < 1e-6 else (e1 - e0) / (et - e0)
+        side = "" if m.side == "both" else f" ({m.side})"
+        effects.append(Effect(f"{m.kind}{side}", what, unit, e0, et, e1, float(reach), 0.0,
+                              float((trunk_tilt(o_h) - trunk_tilt(s_h)).mean())))
+        dec.append(None if dec_span is None or abs(et - e0) < 1e-6 else
+                   float((f(dec_span[1], dec_span[0]) - f(dec_span[0], dec_span[0])) / (et - e0)))
+    moved_src = loco_targets[-1][held - a] if loco else s_h
+    for m in body:
         step = move_joints(moved_src, m)
         e = move_effect(m, s_h, step, o_h, named)
         effects.append(e)
@@ -373,7 +407,7 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     max_out = float(np.abs(out[outside] - base.positions[outside]).max()) if outside.any() else 0.0
     report = EditReport(a, b, t, float(fps), k, max_out, speeds.start, speeds.stop, speeds.source_peak,
                         speeds.held_peak, speeds.ok, tuple(effects), ta, tb, counts[0], counts[1], tuple(dec),
-                        tuple(notes))
+                        tuple(notes), seam_limit_mps=speeds.limit)
     for n in notes:
         log.warning("edit: %s", n)
 

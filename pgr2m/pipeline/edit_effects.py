@@ -89,6 +89,8 @@ MOVE_JOINTS: dict[str, Callable[[str], set[int]]] = {
     # a crouch lowers the pelvis and all above it (feet planted): relative to the root only the legs move
     **{k: (lambda side: {4, 5, 7, 8, 10, 11}) for k in ("knees bend", "knees straight")},
     **{k: (lambda side: {3, 6, 9, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21}) for k in ("lean forward", "upright")},
+    # a turn turns the whole body about the root, a change of pace replays other poses: every joint may move
+    **{k: (lambda side: set(range(22))) for k in ("turn", "pace")},
 }
 
 

@@ -132,6 +132,7 @@ class SeamSpeeds(NamedTuple):
     stop: float | None
     source_peak: float
     held_peak: float
+    pace: float = 1.0              # an edit asked to move faster ("walk faster" 1.5) may be that much faster
 
     @property
     def worst(self) -> float:
@@ -140,8 +141,8 @@ class SeamSpeeds(NamedTuple):
     @property
     def limit(self) -> float:
         """The motion's own peak: the source's fastest joint (an edit that is faster where it is held does not
-        excuse a fast seam)."""
-        return self.source_peak
+        excuse a fast seam), times the pace asked for (a walk asked to go 1.5 × faster may)."""
+        return self.source_peak * max(self.pace, 1.0)
 
     @property
     def ok(self) -> bool:
@@ -149,7 +150,7 @@ class SeamSpeeds(NamedTuple):
 
 
 def seam_speeds(edited: np.ndarray, source: np.ndarray, weights: np.ndarray, start: int, stop: int,
-                fps: float) -> SeamSpeeds:
+                fps: float, pace: float = 1.0) -> SeamSpeeds:
     """The seam speeds of ``edited`` (T, J, 3): over each transition and the velocity across its boundary."""
     v = joint_speeds(edited, fps).max(-1)                                  # (T − 1,) fastest joint
     t = edited.shape[0]
@@ -171,7 +172,7 @@ def seam_speeds(edited: np.ndarray, source: np.ndarray, weights: np.ndarray, sta
         last = np.array([stop - 1])
     held_v = joint_speeds(edited[held], fps).max() if held.size > 1 and np.all(np.diff(held) == 1) else 0.0
     return SeamSpeeds(over(first), over(last), float(joint_speeds(source, fps).max()) if t > 1 else 0.0,
-                      float(held_v))
+                      float(held_v), float(pace))
 
 
 def _limited_weights(source: np.ndarray, target: np.ndarray, start: int, stop: int, fps: float,
@@ -213,10 +214,12 @@ def _limited_weights(source: np.ndarray, target: np.ndarray, start: int, stop: i
 
 
 def choose_blend(source: np.ndarray, target: np.ndarray, start: int, stop: int, fps: float,
-                 parents: Sequence[int], blend: int | None) -> tuple[int, np.ndarray, np.ndarray, SeamSpeeds]:
+                 parents: Sequence[int], blend: int | None,
+                 pace: float = 1.0) -> tuple[int, np.ndarray, np.ndarray, SeamSpeeds]:
     """The transition (``blend`` frames if given; else the shortest eased one from :data:`BLEND_SECONDS` up to
     half the span whose seams are no faster than the motion's own peak, and failing that a ramp that rises as
-    fast as that peak allows) → (blend frames, weights, edited, seam speeds)."""
+    fast as that peak allows) → (blend frames, weights, edited, seam speeds). ``pace``: the speed multiplier
+    a locomotion edit asked for (the peak it may reach is the source's times that, when over 1)."""
     t, n = source.shape[0], stop - start
     open_sides = (start > 0) + (stop < t)
     cap = n if open_sides == 1 else max(n // 2, 0)
@@ -230,14 +233,14 @@ def choose_blend(source: np.ndarray, target: np.ndarray, start: int, stop: int, 
     for k in tries:
         w = span_weights(t, start, stop, k)
         out = blend_span(source, target, start, w, parents)
-        speeds = seam_speeds(out, source, w, start, stop, fps)
+        speeds = seam_speeds(out, source, w, start, stop, fps, pace)
         if speeds.ok:
             return k, w, out, speeds
     if blend is None and open_sides:
-        limit = 0.995 * speeds.source_peak
+        limit = 0.995 * speeds.limit
         w = _limited_weights(source, target, start, stop, fps, parents, limit, cap)
         out2 = blend_span(source, target, start, w, parents)
-        speeds2 = seam_speeds(out2, source, w, start, stop, fps)
+        speeds2 = seam_speeds(out2, source, w, start, stop, fps, pace)
         if speeds2.worst < speeds.worst:
             ramp = (w > 0) & (w < 1)
             k = int(max(ramp[start:start + max(cap, 1)].sum(), ramp[max(stop - cap, start):stop].sum()))

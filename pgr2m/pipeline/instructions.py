@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from pgr2m.errors import InputError
+from pgr2m.pipeline.locomotion import FASTER, SLOWER, TURN_DEG
 from pgr2m.pipeline.pose_moves import PAIR_MOVES, PoseMove
 from pgr2m.posecodes import CATEGORIES
 from pgr2m.posecodes.editing import parse_edit_spec, resolve_category
@@ -42,7 +43,7 @@ class Rule:
     and/or a pose move (:class:`~pgr2m.pipeline.pose_moves.PoseMove` kind ``move``, per side, ``degrees`` for a bend).
 
     "more"/"a lot"/"much" doubles shifts and degrees; "less"/"a bit"/"slightly" inverts them (``less_inverts``)
-    or halves them."""
+    or halves them. ``pace`` (locomotion move "pace"): +1 faster, −1 slower, 0 stop."""
 
     name: str
     pattern: str
@@ -50,9 +51,12 @@ class Rule:
     less_inverts: bool = False
     move: str | None = None
     degrees: float = 0.0
+    pace: int | None = None
 
 
 _SIDE = r"(?:the\s+|your\s+|his\s+|her\s+)?(?P<side>left|right|both)?\s*"
+_GO = r"(?:walk|run|move|go|step)(?:s|ing)?"
+_HOW = r"(?:a\s+(?:bit|little|lot)\s+|much\s+|slightly\s+)?"
 RULES: tuple[Rule, ...] = (
     Rule("raise arm", rf"\b(?:raise|lift|put up|hold up)\s+{_SIDE}(?:arm|hand)s?\b", move="arm up"),
     Rule("lower arm", rf"\b(?:lower|drop|put down)\s+{_SIDE}(?:arm|hand)s?\b", move="arm down"),
@@ -72,6 +76,12 @@ RULES: tuple[Rule, ...] = (
     Rule("feet together", r"\b(?:feet|legs)\s+together\b", move="feet together"),
     Rule("lift foot", rf"\b(?:lift|raise)\s+{_SIDE}(?:foot|feet)\b", move="foot up"),
     Rule("lean forward", r"\blean(?:s|ing)?\s+forward\b", move="lean forward"),
+    Rule("turn", r"\bturn(?:s|ing)?\s+(?:to\s+)?(?:the\s+|your\s+|his\s+|her\s+)?(?P<side>left|right)\b", move="turn",
+         degrees=TURN_DEG),
+    Rule("walk faster", rf"\b{_GO}\s+{_HOW}faster\b|\bspeed(?:s|ing)?\s+up\b|\bhurr(?:y|ies)\b", move="pace", pace=1),
+    Rule("walk slower", rf"\b{_GO}\s+{_HOW}(?:slower|more slowly)\b|\bslow(?:s|ing)?\s+down\b", move="pace",
+         pace=-1),
+    Rule("stop", r"\bstop(?:s|ping)?\b|\bstand(?:s|ing)?\s+still\b|\bhalts?\b", move="pace", pace=0),
     Rule("stand upright", r"\b(?:stand|stay|keep)\s+(?:up\s*right|upright|straight)\b|\bupright\b",
          move="upright"),
 )
@@ -106,7 +116,11 @@ def parse_instruction(instruction: str) -> Instruction:
             if _LESS.search(text):
                 factor = -1 if rule.less_inverts else 0.5
             kind = _BOTH_LEGS.get(rule.move) if side == "both" else None
-            if kind is not None:                     # both knees: a crouch (or standing up), not two kicks
+            if rule.pace is not None:                 # the speed multiplier of a locomotion "pace" move
+                f = abs(factor)
+                pace = 1.0 + FASTER * f if rule.pace > 0 else 1.0 / (1.0 + SLOWER * f) if rule.pace < 0 else 0.0
+                moves.append(PoseMove("pace", "both", 0.0, pace))
+            elif kind is not None:                     # both knees: a crouch (or standing up), not two kicks
                 moves.append(PoseMove(kind, "both", rule.degrees * factor, abs(factor)))
             elif rule.move in PAIR_MOVES:
                 moves.append(PoseMove(rule.move, "both", 0.0, abs(factor)))

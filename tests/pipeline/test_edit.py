@@ -167,6 +167,7 @@ RULE_WORDS = {
     "hands away from body": "hold the arms away from the body", "hands together": "hands together",
     "hands apart": "hands apart", "feet apart": "feet apart", "feet together": "feet together",
     "lift foot": "lift the left foot", "lean forward": "lean forward", "stand upright": "stand upright",
+    "turn": "turn left", "walk faster": "walk faster", "walk slower": "walk slower", "stop": "stop",
 }
 
 
@@ -183,7 +184,7 @@ def test_every_rule_moves_the_body_the_asked_way_and_nothing_else(rule, walk_mot
         assert np.sign(e.after - e.before) == np.sign(e.target - e.before), (rule, e)
         assert e.reached >= 0.8, (rule, e)
         assert e.others_m < 1e-4, (rule, e)                          # the rest keeps its pose
-        if rule not in ("lean forward", "stand upright"):
+        if rule not in ("lean forward", "stand upright", "walk faster", "walk slower", "stop"):  # a pace: other poses
             assert abs(e.trunk_deg) < 0.05, (rule, e)                # e.g. a hand move does not deepen a bow
 
 
@@ -361,3 +362,41 @@ def test_every_rule_is_documented():
     doc = (Path(__file__).resolve().parents[2] / "docs" / "editing.md").read_text()
     for rule in RULES:
         assert f"| {rule.name} |" in doc, rule.name
+
+
+def _heading(j):
+    across = (j[:, 1] - j[:, 2]) + (j[:, 16] - j[:, 17])
+    return np.degrees(np.unwrap(np.arctan2(-across[:, 2], across[:, 0])))
+
+
+def test_locomotion_changes_the_root_path_inside_only(walk_motion, model):
+    """"turn left", "walk faster", "stop": the root's path changes inside the span, the outside stays the source
+    exactly and the root is continuous at the seams (no faster than the motion's own peak)."""
+    src = walk_motion.with_metadata(text="a person walks")
+    j0 = src.positions.astype(np.float64)
+    peak = np.linalg.norm(np.diff(j0, axis=0), axis=-1).max() * src.fps
+    travel = lambda x: np.linalg.norm(np.diff(x[:, 0, [0, 2]], axis=0), axis=-1).sum()  # noqa: E731
+    # a turn to the motion's end: the body faces a quarter turn to its left (+X from +Z) by the last frame
+    res = edit(src, model, frames=(30, 60), instruction="turn left")
+    _outside_is_the_source(res, src, 30, 60)
+    j1 = res.motion.positions.astype(np.float64)
+    turned = _heading(j1) - _heading(j0)
+    assert abs(turned[-1] - 90.0) < 5.0 and abs(turned[29]) < 1e-6, turned[[29, 45, -1]]
+    assert np.abs(j1[45:, 0, [0, 2]] - j0[45:, 0, [0, 2]]).max() > 0.2               # the path left the source's
+    assert np.linalg.norm(j1[30, 0] - j1[29, 0]) * src.fps <= peak                     # root continuous at the seam
+    assert res.report.effects[0].reached >= 0.8 and res.report.seams_ok
+    # inside a span with source after it: faster and a stop, rejoining the source's path at the last seam
+    for ins, more in (("walk faster", True), ("stop", False)):
+        res = edit(src, model, frames=(10, 40), instruction=ins)
+        _outside_is_the_source(res, src, 10, 40)
+        j1 = res.motion.positions.astype(np.float64)
+        held = np.flatnonzero(res.weights >= 1)
+        assert held.size >= 4, ins
+        if more:
+            assert travel(j1[held]) > 1.3 * travel(j0[held]), ins
+            assert res.report.seam_limit_mps == pytest.approx(1.5 * res.report.source_peak_mps)
+        else:
+            assert travel(j1[held]) < 0.01 and np.abs(np.diff(j1[held], axis=0)).max() < 1e-9, ins
+        for k in (10, 40):                                                  # no jump of the root at either seam
+            assert np.linalg.norm(j1[k, 0] - j1[k - 1, 0]) * src.fps <= res.report.seam_limit_mps + 1e-6, (ins, k)
+        assert res.report.effects[0].reached >= 0.8, (ins, res.report.effects[0])

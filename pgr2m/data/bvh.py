@@ -49,6 +49,8 @@ class BVHError(InputError):
 
 @dataclass(frozen=True)
 class BVHJoint:
+    """One joint of a BVH hierarchy: name, parent index, offset in file units, channels, End Site."""
+
     name: str
     parent: int  # -1 for the root
     offset: tuple[float, float, float]
@@ -57,6 +59,7 @@ class BVHJoint:
 
     @property
     def rotation_order(self) -> str:
+        """The rotation channels' axes in file order, e.g. "ZXY" (intrinsic)."""
         return "".join(c[0].upper() for c in self.channels if c.endswith("rotation"))
 
 
@@ -71,18 +74,22 @@ class BVHClip:
 
     @property
     def fps(self) -> float:
+        """Frames per second: 1 / frame time."""
         return 1.0 / self.frame_time
 
     @property
     def num_frames(self) -> int:
+        """Number of frames T."""
         return int(self.values.shape[0])
 
     @property
     def joint_names(self) -> tuple[str, ...]:
+        """Joint names, parents first."""
         return tuple(j.name for j in self.joints)
 
     @property
     def parents(self) -> tuple[int, ...]:
+        """Parent index of every joint (−1 for the root)."""
         return tuple(j.parent for j in self.joints)
 
     def local_transforms(self) -> tuple[np.ndarray, np.ndarray]:
@@ -131,7 +138,7 @@ class BVHClip:
         return pos
 
     def to_motion(self, scale: float | None = None) -> Motion:
-        """The clip as a Motion in metres (file units guessed from the skeleton's height unless ``scale`` given)."""
+        """Return the clip as a Motion in metres (file units guessed from the skeleton's height unless ``scale``)."""
         pos = self.world_positions()
         if scale is None:
             scale = guess_scale_to_metres(pos)
@@ -172,7 +179,7 @@ class _Lines:
 
 
 def _show(text: str, limit: int = 40) -> str:
-    """A token for an error message, cut short (a hostile file can hold one huge token)."""
+    """Quote a token for an error message, cut short (a hostile file can hold one huge token)."""
     return repr(text if len(text) <= limit else text[:limit] + "…")
 
 
@@ -310,7 +317,7 @@ def parse_bvh(text: str, source: str = "<bvh>") -> BVHClip:
 
 
 def _frame_line(lines: _Lines, start: int, frame: int) -> int:
-    """The 1-based line number of frame ``frame`` (frame lines start after line ``start``)."""
+    """Return the 1-based line number of frame ``frame`` (frame lines start after line ``start``)."""
     seen = -1
     for k in range(start, len(lines.lines)):
         if lines.lines[k].strip():
@@ -321,6 +328,7 @@ def _frame_line(lines: _Lines, start: int, frame: int) -> int:
 
 
 def read_bvh(path: str | os.PathLike) -> BVHClip:
+    """Read a BVH file; an InputError names the line and what was expected when it is malformed."""
     path = Path(path)
     try:
         size = path.stat().st_size

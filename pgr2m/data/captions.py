@@ -20,6 +20,8 @@ __all__ = ["Caption", "bandai_namco_captions", "format_text_line", "parse_text_l
 
 @dataclass(frozen=True)
 class Caption:
+    """One HumanML3D caption line: the text, its "word/POS" tokens and the span it describes (0, 0: the clip)."""
+
     text: str
     tokens: tuple[str, ...]  # "word/POS"
     start_s: float = 0.0
@@ -159,10 +161,12 @@ def bandai_namco_captions(content: str, style: str) -> list[Caption]:
 
 
 def format_text_line(c: Caption) -> str:
+    """Write a caption as a HumanML3D ``texts/*.txt`` line: ``text#tokens#start#end``."""
     return f"{c.text}#{' '.join(c.tokens)}#{c.start_s:.1f}#{c.end_s:.1f}"
 
 
 def parse_text_line(line: str, source: str = "") -> Caption:
+    """Read a HumanML3D ``texts/*.txt`` line; an InputError names ``source`` when it is malformed."""
     parts = line.rstrip("\n").split("#")
     if len(parts) != 4:
         raise ValueError(f"{source}: a text line must be 'caption#tokens#start#end'; got {line.strip()!r}")

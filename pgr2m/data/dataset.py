@@ -107,9 +107,11 @@ class MotionDataset:
         return arr
 
     def normalised(self, name: str) -> np.ndarray:
+        """Return clip ``name``'s features (T, F), normalised with the split's mean and std."""
         return (self.features(name) - self.mean) / self.std
 
     def joints(self, name: str) -> np.ndarray:
+        """Return clip ``name``'s joints (T, J, 3) from ``new_joints``."""
         path = self.root / "new_joints" / f"{name}.npy"
         arr = _load_npy(path, "joints")
         if arr.ndim != 3 or arr.shape[2] != 3:
@@ -117,6 +119,7 @@ class MotionDataset:
         return arr.astype(np.float32)
 
     def captions(self, name: str) -> list[Caption]:
+        """Return clip ``name``'s captions from ``texts``."""
         path = self.root / "texts" / f"{name}.txt"
         if not path.exists():
             raise InputError(f"{path}: missing captions")
@@ -135,6 +138,7 @@ class MotionDataset:
         return len(self.names)
 
     def lengths(self) -> np.ndarray:
+        """Return every clip's frame count, in split order."""
         return np.array([self._length(n) for n in self.names])
 
 
@@ -181,6 +185,8 @@ class TokenizerWindows:
 
 
 class TextMotionItem(NamedTuple):
+    """One sample for the Transformers: a caption and a normalised crop of its motion."""
+
     text: str
     motion: torch.Tensor  # (T, F) normalised, T a multiple of 4
     length: int
@@ -201,9 +207,11 @@ LONG_CLIPS = ("drop", "window")
 
 
 class TextMotionSamples:
-    """(text, motion, length) samples with the official rules: min_len ≤ T < max_len, sub-span captions as
-    separate entries (frames int(start·fps) … int(end·fps)), one random caption per item, the length cropped to a
-    multiple of ``unit`` at a random offset.
+    """Samples of (text, motion, length), drawn by the official rules.
+
+    The rules: min_len ≤ T < max_len, sub-span captions as separate entries (frames int(start·fps) …
+    int(end·fps)), one random caption per item, the length cropped to a multiple of ``unit`` at a random
+    offset.
 
     ``long_clips``: what happens to a clip (or captioned span) of ``max_len`` frames or more: ``"drop"`` (the
     official rule) or ``"window"`` (ours): each draw of it is a window of a random length on the ``unit`` grid
@@ -251,11 +259,12 @@ class TextMotionSamples:
         self._rng.seed(seed)
 
     def balance_weights(self, alpha: float, label: Callable[[str], str | None]) -> np.ndarray:
-        """Sampling weights (N,) that balance the entries' classes: each entry weighs n_c^-alpha, n_c the number
-        of entries of its class c (alpha 0: uniform, as without weights; 1: every class drawn equally often).
-        ``label(caption text)`` gives a caption's class (e.g. its action) or None; an entry's class is its
-        captions' one label, and entries whose captions have none or several labels form one class together.
-        Normalised to sum to N."""
+        """Return sampling weights (N,) that balance the entries' classes.
+
+        Each entry weighs n_c^-alpha, n_c the number of entries of its class c (alpha 0: uniform, as
+        without weights; 1: every class drawn equally often). ``label(caption text)`` gives a caption's
+        class (e.g. its action) or None; an entry's class is its captions' one label, and entries whose
+        captions have none or several labels form one class together. Normalised to sum to N."""
         if not 0.0 <= alpha <= 1.0:
             raise InputError(f"balance alpha must be in [0, 1]; got {alpha}")
         classes = []

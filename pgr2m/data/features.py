@@ -56,6 +56,8 @@ _FWD = (0.0, 0.0, 1.0)
 
 
 class FeatureSlices(NamedTuple):
+    """Where each part of the F feature dims lies, for J joints."""
+
     root_yaw_velocity: slice
     root_linear_velocity: slice
     root_height: slice
@@ -66,6 +68,7 @@ class FeatureSlices(NamedTuple):
 
 
 def feature_slices(num_joints: int = 22) -> FeatureSlices:
+    """Return the slices of the F = 12J − 1 feature dims for ``num_joints`` joints."""
     j = num_joints
     a = 4 + 3 * (j - 1)
     b = a + 6 * (j - 1)
@@ -121,7 +124,7 @@ def hml_inverse_kinematics(joints: torch.Tensor, skel: Skeleton = T2M, smooth_si
 
 def hml_forward_kinematics(quats: torch.Tensor, root_pos: torch.Tensor, offsets: torch.Tensor,
                            skel: Skeleton = T2M) -> torch.Tensor:
-    """The FK matching :func:`hml_inverse_kinematics`: quats (T, J, 4), root (T, 3), offsets (J, 3) → (T, J, 3).
+    """Run the FK matching :func:`hml_inverse_kinematics`: quats (T, J, 4), root (T, 3), offsets (J, 3) → (T, J, 3).
 
     Not the parent-tree FK of :mod:`pgr2m.geometry.kinematics`: HumanML3D's features walk the skeleton's
     kinematic chains, each chain restarting from the root's rotation, and a joint's rotation turns its own bone
@@ -138,8 +141,10 @@ def hml_forward_kinematics(quats: torch.Tensor, root_pos: torch.Tensor, offsets:
 
 
 def _refit(joints: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor, skel: Skeleton) -> torch.Tensor:
-    """IK on (T, J, 3) joints, then FK from ``root`` (T, 3) with bone ``offsets`` (J, 3): every bone keeps its
-    direction and gets the offset's length."""
+    """Give joints (T, J, 3) the bone lengths of ``offsets`` (J, 3), keeping every bone's direction.
+
+    IK on the joints, then FK from ``root`` (T, 3) with the offsets.
+    """
     return hml_forward_kinematics(hml_inverse_kinematics(joints, skel, smooth_sigma=None), root, offsets, skel)
 
 
@@ -168,7 +173,7 @@ def rigid_bones(joints: np.ndarray | torch.Tensor, skeleton: Skeleton | None = N
 
 
 def canonicalize_joints(joints: torch.Tensor, skel: Skeleton = T2M) -> torch.Tensor:
-    """Steps 2–4: floor at y = 0, frame-0 root x, z at the origin, frame 0 facing +Z. (T, J, 3) → (T, J, 3)."""
+    """Put joints (T, J, 3) on the floor at y = 0, frame-0 root x, z at the origin, frame 0 facing +Z (steps 2–4)."""
     joints = joints.clone()
     joints[..., 1] -= joints[..., 1].min()
     joints = joints - joints[0, 0] * joints.new_tensor([1.0, 0.0, 1.0])

@@ -78,6 +78,8 @@ _BN_DATASET2_STYLES = ("active", "elderly", "exhausted", "feminine", "masculine"
 
 @dataclass
 class ImportReport:
+    """What an import wrote: clips, source files, frames, hours, time taken and the files that failed."""
+
     clips: int = 0  # clips written (mirrors included)
     source_files: int = 0
     frames: int = 0
@@ -147,8 +149,11 @@ def _read_item(f: Path, failures: list[tuple[str, str]], parts: tuple[str, ...])
 
 
 def _iter_tar(path: Path, failures: list[tuple[str, str]]) -> Iterator[_Item]:
-    """One sequential pass (compressed archives cannot seek cheaply), then BVH items in name order. A truncated
-    or corrupt archive is reported; the members read whole before the damage are kept."""
+    """Read an archive's BVH members in one sequential pass (compressed archives cannot seek cheaply).
+
+    Items come in name order. A truncated or corrupt archive is reported; the members read whole before the
+    damage are kept.
+    """
     bvh: dict[str, tuple[str, str]] = {}
     side: dict[str, str] = {}
     try:
@@ -183,8 +188,11 @@ _ID_CHARS = re.compile(r"[^A-Za-z0-9._-]+")
 
 
 def _assign_ids(items: list[_Item], mirror: bool) -> list[_Item]:
-    """Unique clip ids, deterministic: the stem; stems shared by several files take folder prefixes until they
-    differ (then a number); with ``mirror``, a real id equal to ``"M" + another id`` gets a ``_bvh`` suffix."""
+    """Give every file a unique, deterministic clip id.
+
+    The id is the stem; stems shared by several files take folder prefixes until they differ (then a number);
+    with ``mirror``, a real id equal to ``"M" + another id`` gets a ``_bvh`` suffix.
+    """
     seen_sources: set[str] = set()
     unique = []
     for it in items:  # the same file named twice is imported once

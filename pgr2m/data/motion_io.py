@@ -56,8 +56,11 @@ def check_motion(motion: Motion, source: str | os.PathLike) -> Motion:
 
 
 def to_t2m(motion: Motion, source: str | os.PathLike = "motion") -> Motion:
-    """``motion`` on HumanML3D's 22 joints in T2M order: as is if it already is, else retargeted by joint names
-    through the first profile of :data:`pgr2m.data.retarget.PROFILES` whose joints it has."""
+    """Put ``motion`` on HumanML3D's 22 joints in T2M order.
+
+    A motion already there is returned as is; others are retargeted by joint names through the first profile
+    of :data:`pgr2m.data.retarget.PROFILES` whose joints they have.
+    """
     from pgr2m.data.retarget import PROFILES, profile_matches, retarget_positions
 
     if motion.joint_names == T2M.joint_names and motion.parents == T2M.parents:
@@ -80,7 +83,9 @@ def to_t2m(motion: Motion, source: str | os.PathLike = "motion") -> Motion:
 
 def load_motion(path: str | os.PathLike, fps: float | None = None, mean: np.ndarray | None = None,
                 std: np.ndarray | None = None, t2m: bool = False) -> Motion:
-    """Load ``path`` as a Motion. ``fps`` overrides the frame rate of .npy inputs (default 20 for HumanML3D);
+    """Load ``path`` as a Motion.
+
+    ``fps`` overrides the frame rate of .npy inputs (default 20 for HumanML3D);
     ``t2m`` returns it on the T2M skeleton (see :func:`to_t2m`)."""
     path = Path(path)
     if not path.exists():

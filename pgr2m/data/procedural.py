@@ -61,7 +61,7 @@ def _arms_down(local: np.ndarray, phase: np.ndarray, swing_deg: float) -> None:
 
 
 def walk(seconds: float = 4.0, fps: float = 20.0, speed_mps: float = 1.2, turn_deg: float = 0.0) -> Motion:
-    """A walk forward (+Z at the start), optionally turning by ``turn_deg`` over the clip."""
+    """Make a walk forward (+Z at the start), optionally turning by ``turn_deg`` over the clip."""
     t = max(int(round(seconds * fps)), 2)
     time = np.arange(t, dtype=np.float64) / fps
     cadence_hz = 0.9

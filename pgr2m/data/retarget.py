@@ -42,6 +42,8 @@ class JointSource:
 
 @dataclass(frozen=True)
 class RetargetProfile:
+    """How a source skeleton's joints give the 22 T2M joints, its up axis and its units."""
+
     name: str
     joints: dict[str, JointSource]  # T2M joint name → source
     up_axis: str = "Y"  # "Y" or "Z"
@@ -62,6 +64,7 @@ class RetargetProfile:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], name: str = "user") -> RetargetProfile:
+        """Build a profile from its JSON form; an InputError names unknown keys and bad joint sources."""
         known = {"name", "joints", "up_axis", "metres_per_unit"}
         extra = set(data) - known
         if extra:
@@ -150,7 +153,7 @@ PROFILES: dict[str, RetargetProfile] = {
 
 
 def load_profile(spec: str | os.PathLike) -> RetargetProfile:
-    """A built-in profile by name, or a JSON profile file."""
+    """Return a built-in profile by name, or read a JSON profile file."""
     if str(spec) in PROFILES:
         return PROFILES[str(spec)]
     path = Path(spec)

@@ -79,12 +79,12 @@ def _options(target: str | None, options: dict[str, Any] | ExportOptions) -> Exp
 
 
 def prepare(motion: Motion, target: str | None = None, *, ik: IKResult | None = None, **options: Any) -> Rig:
-    """The rig (skeleton, rest pose, animation in output units/axes) an export with these options writes."""
+    """Build the rig (skeleton, rest pose, animation in output units/axes) an export with these options writes."""
     return build_rig(_check_motion(motion), _options(target, options), ik)
 
 
 def to_bvh(motion: Motion, target: str | None = None, *, ik: IKResult | None = None, **options: Any) -> str:
-    """The BVH text for ``motion``."""
+    """Return the BVH text for ``motion``."""
     from pgr2m.exporters.bvh_writer import bvh_text
 
     opts = _options(target, options)
@@ -92,7 +92,7 @@ def to_bvh(motion: Motion, target: str | None = None, *, ik: IKResult | None = N
 
 
 def to_usd_stage(motion: Motion, target: str | None = None, *, ik: IKResult | None = None, **options: Any):
-    """An in-memory ``pxr.Usd.Stage`` with the SkelRoot, Skeleton, SkelAnimation and skinned mannequin."""
+    """Build an in-memory ``pxr.Usd.Stage`` with the SkelRoot, Skeleton, SkelAnimation and skinned mannequin."""
     from pgr2m.exporters.usd import usd_stage
 
     opts = _options(target, options)
@@ -116,7 +116,7 @@ def _gltf_options(opts: ExportOptions) -> ExportOptions:
 
 
 def to_glb(motion: Motion, target: str | None = None, *, ik: IKResult | None = None, **options: Any) -> bytes:
-    """The binary glTF (GLB) for ``motion``."""
+    """Return the binary glTF (GLB) for ``motion``."""
     from pgr2m.exporters.gltf import glb_bytes
 
     opts = _gltf_options(_options(target, options))
@@ -124,7 +124,7 @@ def to_glb(motion: Motion, target: str | None = None, *, ik: IKResult | None = N
 
 
 def to_gltf(motion: Motion, target: str | None = None, *, ik: IKResult | None = None, **options: Any) -> str:
-    """The glTF JSON for ``motion``, its buffer embedded as a base64 data URI (one self-contained file)."""
+    """Return the glTF JSON for ``motion``, its buffer embedded as a base64 data URI (one self-contained file)."""
     from pgr2m.exporters.gltf import gltf_text
 
     opts = _gltf_options(_options(target, options))

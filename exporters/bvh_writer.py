@@ -63,7 +63,7 @@ def _fmt(x: float) -> str:
 
 
 def bvh_text(rig: Rig, rotation_order: str = "ZXY") -> str:
-    """The BVH file for ``rig`` as text. ``rotation_order`` is one of pgr2m.geometry.rotations.EULER_ORDERS."""
+    """Write the BVH file for ``rig`` as text; ``rotation_order`` is one of pgr2m.geometry.rotations.EULER_ORDERS."""
     order = rotation_order.upper()
     rot_channels = " ".join(f"{axis}rotation" for axis in order)
     children = child_lists(rig.parents)

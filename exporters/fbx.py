@@ -114,7 +114,7 @@ def _has_bpy(python: str | os.PathLike) -> bool:
 
 
 def blender_python(venv: Path = DEFAULT_VENV) -> Path:
-    """The Python interpreter with ``bpy`` to run Blender in; MissingExtraError (with how to install) if none."""
+    """Find a Python interpreter with ``bpy`` to run Blender in; MissingExtraError (how to install) if none."""
     named = os.environ.get(ENV_VAR)
     if named:
         if not _has_bpy(named):
@@ -224,8 +224,10 @@ FBX_TO_GLB = textwrap.dedent(
 
 
 def fbx_to_glb(path: str | os.PathLike) -> bytes:
-    """An FBX character converted to GLB by Blender (its importer, then its glTF exporter): skeleton, rest pose,
-    skinned meshes. Raises MissingExtraError without Blender, PGR2MError when Blender fails."""
+    """Convert an FBX character to GLB with Blender (its importer, then its glTF exporter).
+
+    The GLB keeps the skeleton, rest pose and skinned meshes. Raises MissingExtraError without Blender,
+    PGR2MError when Blender fails."""
     python = blender_python()
     path = Path(path)
     with tempfile.TemporaryDirectory(prefix="pgr2m-fbx-") as tmp:

@@ -66,7 +66,7 @@ class _Buffer:
 
 
 def gltf_document(rig: Rig, options: ExportOptions) -> tuple[dict[str, Any], bytes]:
-    """The glTF JSON document (without ``buffers[0].uri``) and its binary buffer."""
+    """Build the glTF JSON document (without ``buffers[0].uri``) and its binary buffer."""
     buf = _Buffer()
     j = rig.num_joints
     children = child_lists(rig.parents)
@@ -159,7 +159,7 @@ def gltf_document(rig: Rig, options: ExportOptions) -> tuple[dict[str, Any], byt
 
 
 def glb_bytes(rig: Rig, options: ExportOptions) -> bytes:
-    """A binary glTF: 12-byte header, a JSON chunk (space-padded) and a BIN chunk (zero-padded)."""
+    """Pack a binary glTF: 12-byte header, a JSON chunk (space-padded) and a BIN chunk (zero-padded)."""
     doc, binary = gltf_document(rig, options)
     js = json.dumps(doc, separators=(",", ":"), sort_keys=False).encode("utf-8")
     js += b" " * (-len(js) % 4)
@@ -173,7 +173,7 @@ def glb_bytes(rig: Rig, options: ExportOptions) -> bytes:
 
 
 def gltf_text(rig: Rig, options: ExportOptions) -> str:
-    """A self-contained ``.gltf``: JSON whose buffer is a base64 data URI."""
+    """Write a self-contained ``.gltf``: JSON whose buffer is a base64 data URI."""
     doc, binary = gltf_document(rig, options)
     doc["buffers"][0]["uri"] = "data:application/octet-stream;base64," + base64.b64encode(binary).decode(
         "ascii"

@@ -98,7 +98,7 @@ class Mesh(NamedTuple):
 def capsule(
     start: np.ndarray, end: np.ndarray, radius: float, segments: int = 12
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """A closed capsule around the segment start→end: (vertices (V,3), faces (n_faces, 3), normals (V,3), t (V,)).
+    """Mesh a closed capsule around the segment start→end: vertices (V, 3), faces, normals (V, 3), t (V,).
 
     ``t`` is each vertex's position along the segment, 0 at ``start`` and 1 at ``end`` (caps clamp to 0/1).
     A zero-length segment gives a sphere.
@@ -137,7 +137,7 @@ def capsule(
 
 
 def _basis_along(y: np.ndarray) -> np.ndarray:
-    """A right-handed orthonormal basis (3, 3) whose columns are (x, y, z) with column 1 = ``y``."""
+    """Return a right-handed orthonormal basis (3, 3) whose columns are (x, y, z) with column 1 = ``y``."""
     helper = np.array([1.0, 0.0, 0.0]) if abs(y[0]) < 0.9 else np.array([0.0, 0.0, 1.0])
     z = np.cross(helper, y)
     z /= np.linalg.norm(z)
@@ -164,8 +164,10 @@ def _capsule_faces(n_rings: int, segments: int) -> np.ndarray:
 
 
 def _trunk(parents: Sequence[int], head: int | None, skip: set[int]) -> tuple[list[int], int | None]:
-    """The joints from the root to the chest along the path to the head (the chest: the last joint on that
-    path with two or more children), and the chest; without a head joint: none."""
+    """Find the joints from the root to the chest along the path to the head, and the chest.
+
+    The chest is the last joint on that path with two or more children; without a head joint there are none.
+    """
     if head is None:
         return [], None
     path = [head]
@@ -192,7 +194,7 @@ def mannequin_mesh(
     config: MannequinConfig | None = None,
     translating: Sequence[int] = (),
 ) -> Mesh:
-    """The skinned mannequin for a skeleton in its rest pose.
+    """Mesh the skinned mannequin for a skeleton in its rest pose.
 
     ``rest_positions`` (J, 3) are world joint positions of the rest pose (any unit: radii are scaled by the
     median bone length relative to a 0.14 m human bone when the skeleton is not in metres, see below), Y up,

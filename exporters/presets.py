@@ -81,6 +81,7 @@ class ExportOptions:
 
     @property
     def meters_per_unit(self) -> float:
+        """Metres in one output unit."""
         return 1.0 / UNITS[self.units]
 
 
@@ -138,7 +139,7 @@ _OPTION_NAMES = tuple(f.name for f in fields(ExportOptions))
 
 
 def resolve_options(target: str | None = None, **options: Any) -> ExportOptions:
-    """The options for ``target`` (None: the defaults), then by explicit ``options`` (None: not given)."""
+    """Resolve the options of ``target`` (None: the defaults), overridden by ``options`` (None: not given)."""
     unknown = sorted(set(options) - set(_OPTION_NAMES))
     if unknown:
         raise InputError(f"unknown export option(s) {', '.join(unknown)}; known: {', '.join(_OPTION_NAMES)}")
@@ -186,11 +187,12 @@ _APPS = {
 def importer_settings(
     target: str | None, fmt: str, units: str, up_axis: str, fps: float, frames: int
 ) -> str:
-    """One line telling the user how to import a file written for ``target`` (None: any tool) so that it lands
-    at the right size, orientation and speed. ``fmt`` is a format name of ``pgr2m.exporters.FORMATS``; the rest
-    are the file's own units, up axis, frame rate and frame count. The Blender lines for BVH, glTF and USD are
-    what Blender 5's importers were measured to do (tools/blender_interop.py); otherwise the line states the
-    file's facts."""
+    """Tell the user in one line how to import a file written for ``target`` (None: any tool).
+
+    Following it, the motion lands at the right size, orientation and speed. ``fmt`` is a format name of
+    ``pgr2m.exporters.FORMATS``; the rest are the file's own units, up axis, frame rate and frame count.
+    The Blender lines for BVH, glTF and USD are what Blender 5's importers were measured to do
+    (tools/blender_interop.py); otherwise the line states the file's facts."""
     span = f"{fps:g} fps, frames 0–{frames - 1}"
     if target == "blender":
         if fmt == "bvh":

@@ -68,10 +68,12 @@ class Rig:
 
     @property
     def num_frames(self) -> int:
+        """Number of frames T."""
         return int(self.rotations.shape[0])
 
     @property
     def num_joints(self) -> int:
+        """Number of joints J."""
         return len(self.parents)
 
     @property
@@ -86,6 +88,7 @@ class Rig:
         )
 
     def world_positions(self) -> np.ndarray:
+        """Return the joints' world positions (T, J, 3) by forward kinematics, output units and axes."""
         return self.world_transforms()[0]
 
     def rest_world_positions(self) -> np.ndarray:
@@ -93,12 +96,13 @@ class Rig:
         return rest_positions(self.offsets, self.parents)
 
     def leaves(self) -> tuple[int, ...]:
+        """Return the joints without children."""
         has_child = set(p for p in self.parents if p >= 0)
         return tuple(j for j in range(self.num_joints) if j not in has_child)
 
 
 def axis_conversion(up_axis: str) -> np.ndarray:
-    """The rotation (3, 3) from pgr2m's Y-up frame to the output frame (Y: identity; Z: +90° about X)."""
+    """Return the rotation (3, 3) from pgr2m's Y-up frame to the output frame (Y: identity; Z: +90° about X)."""
     if up_axis == "Y":
         return np.eye(3)
     return np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
@@ -126,7 +130,7 @@ _COMMON_RATES = (12.5, 15.0, 20.0, 24.0, 25.0, 30.0, 48.0, 50.0, 60.0, 90.0, 100
 
 
 def exact_fps(fps: float) -> float:
-    """The frame rate ``fps`` means: a common rate or a whole number within 2e-5 (relative), else ``fps``."""
+    """Snap ``fps`` to the rate it means: a common rate or a whole number within 2e-5 (relative), else ``fps``."""
     fps = float(fps)
     for rate in (*_COMMON_RATES, float(round(fps))):
         if rate > 0 and abs(fps - rate) <= 2e-5 * rate:
@@ -135,8 +139,10 @@ def exact_fps(fps: float) -> float:
 
 
 def fit(motion: Motion) -> IKResult:
-    """The rig fit (:func:`pgr2m.geometry.ik.solve_ik`) of ``motion``: pass it to :func:`build_rig` for several
-    outputs of one motion so the IK runs once."""
+    """Fit the rig of ``motion`` (:func:`pgr2m.geometry.ik.solve_ik`).
+
+    Pass it to :func:`build_rig` for several outputs of one motion so that the IK runs once.
+    """
     if motion.num_frames < MIN_FRAMES:
         raise InputError(
             f"motion is too short to export: {motion.num_frames} frame(s); expected at least "
@@ -146,8 +152,10 @@ def fit(motion: Motion) -> IKResult:
 
 
 def build_rig(motion: Motion, options: ExportOptions, ik: IKResult | None = None) -> Rig:
-    """The rig to write for ``motion`` with ``options`` (``ik``: its :func:`fit`, computed when not given);
-    InputError for motions that cannot be exported."""
+    """Build the rig to write for ``motion`` with ``options``; InputError for motions that cannot be exported.
+
+    ``ik`` is the motion's :func:`fit`, computed when not given.
+    """
     if ik is None:
         ik = fit(motion)
     t, j = ik.local_rotations.shape[:2]
@@ -239,7 +247,7 @@ def build_rig(motion: Motion, options: ExportOptions, ik: IKResult | None = None
 
 
 def expected_positions(motion: Motion, options: ExportOptions) -> np.ndarray:
-    """The motion's own positions (T, J, 3) in the output units and axes (no resampling, root mode 'hips').
+    """Return the motion's own positions (T, J, 3) in the output units and axes (no resampling, root 'hips').
 
     For tests: with native fps, root_motion='hips' and no rest frame, ``build_rig(...).world_positions()`` and
     every reader should give these.
@@ -248,7 +256,7 @@ def expected_positions(motion: Motion, options: ExportOptions) -> np.ndarray:
 
 
 def mannequin_for(rig: Rig, segments: int = 12) -> Mesh:
-    """The skinned mannequin in the rig's rest pose (output units/axes), joint indices in rig order.
+    """Mesh the skinned mannequin in the rig's rest pose (output units/axes), joint indices in rig order.
 
     A ground root gets no geometry (its bone to the pelvis is not part of the body), nor does the bone to a
     translating joint (a mocap root left at the origin while the hips travel).

@@ -61,7 +61,7 @@ def _matrices(vt_cls, translations: np.ndarray, rotations: np.ndarray | None = N
 
 
 def usd_stage(rig: Rig, options: ExportOptions, mesh: Mesh | None = None):
-    """An in-memory ``Usd.Stage`` for ``rig`` (see the module docstring for the layout).
+    """Build an in-memory ``Usd.Stage`` for ``rig`` (see the module docstring for the layout).
 
     ``mesh`` (rest pose, output units and axes, joint indices in rig order) replaces the mannequin: a
     character's own skinned mesh (written as the ``Mannequin`` prim's geometry, under the name ``Mesh``)."""
@@ -142,8 +142,10 @@ def usd_stage(rig: Rig, options: ExportOptions, mesh: Mesh | None = None):
 
 
 def save_stage(stage, path: str | os.PathLike, usdz: bool = False) -> Path:
-    """Write ``stage`` to ``path`` (format by its extension: .usda text, .usdc/.usd crate); ``usdz`` packages
-    a crate file into a .usdz archive at ``path``. Callers make it atomic (``pgr2m.files.atomic_path``)."""
+    """Write ``stage`` to ``path`` in the format of its extension: .usda text, .usdc/.usd crate.
+
+    ``usdz`` packages a crate file into a .usdz archive at ``path``. Callers make it atomic
+    (``pgr2m.files.atomic_path``)."""
     _, Sdf, _, _, _, _ = _pxr()
     path = Path(path)
     if not usdz:
@@ -164,8 +166,9 @@ def save_stage(stage, path: str | os.PathLike, usdz: bool = False) -> Path:
 
 
 def _zero_zip_times(path: Path) -> None:
-    """Set every entry's DOS time stamp in the .usdz (a zip) to 1980-01-01 00:00 in place, so the same stage gives
-    the same bytes; offsets and the 64-byte alignment are untouched."""
+    """Set every entry's DOS time stamp in the .usdz (a zip) to 1980-01-01 00:00, in place.
+
+    The same stage then gives the same bytes; offsets and the 64-byte alignment are untouched."""
     import struct
     import zipfile
 

@@ -62,6 +62,8 @@ TOKEN_DIM = NUM_CODES + 2  # 394
 
 @dataclass(frozen=True)
 class BaseTransformerConfig:
+    """Sizes of the Base Transformer (defaults: the paper's, official code)."""
+
     width: int = 1024          # embed_dim_gpt 1024 (official code)
     layers: int = 18           # 9 "trans_base" + 9 "trans_head" blocks (official code)
     heads: int = 16            # n_head_gpt 16, 64 per head (official code)
@@ -92,8 +94,11 @@ class BaseSample(NamedTuple):
 # ---------------------------------------------------------------------------------------- token layout
 
 def _category_table() -> tuple[torch.Tensor, torch.Tensor]:
-    """Code ids per category padded to the widest one, (70, max bins) int64 — padding points at column 392,
-    which :func:`category_codes` fills with −inf — and the first code id of each category (70,)."""
+    """Return the code ids per category, padded to the widest one, and each category's first code id.
+
+    The ids are (C, max bins) int64 — padding points at column 392, which :func:`category_codes` fills with
+    −inf — and the first ids (C,).
+    """
     width = max(c.num_bins for c in CATEGORIES)
     table = torch.full((len(CATEGORIES), width), NUM_CODES, dtype=torch.long)
     for i, c in enumerate(CATEGORIES):
@@ -105,8 +110,11 @@ _TABLE, _STARTS = _category_table()
 
 
 def category_codes(scores: torch.Tensor) -> torch.Tensor:
-    """The best code of every category: (…, ≥392) scores → (…, 70) int64 code ids (argmax within each
-    category; ties go to the lower code). A handful of tensor ops, no loop over categories."""
+    """Pick the best code of every category: (…, ≥ P) scores → (…, C) int64 code ids.
+
+    The argmax within each category (ties go to the lower code), in a handful of tensor ops, no loop over
+    categories.
+    """
     scores = scores[..., :NUM_CODES]
     lead = scores.shape[:-1]
     pad = scores.new_full((*lead, 1), float("-inf"))                   # column 392: never picked
@@ -122,7 +130,7 @@ def project_to_codes(values: torch.Tensor) -> torch.Tensor:
 
 
 def token_rows(codes: torch.Tensor, lengths: torch.Tensor, rows: int) -> torch.Tensor:
-    """The (B, rows, 394) block: codes for i < n, END at row n, PAD after (official code).
+    """Lay out the (B, rows, 394) block: codes for i < n, END at row n, PAD after (official code).
 
     codes (B, T′, 392) bool/float with T′ ≥ max(lengths); lengths (B,) with n < rows.
     """
@@ -142,7 +150,7 @@ def token_rows(codes: torch.Tensor, lengths: torch.Tensor, rows: int) -> torch.T
 
 
 def null_condition(cond: torch.Tensor, cond_mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """The "no text" prefix of the same shape: zero vectors, only row 0 valid. cond (B, L_c, D_text), mask (B, L_c)."""
+    """Return the "no text" prefix of the same shape, (B, L_c, D_text) and (B, L_c): zeros, row 0 valid."""
     mask = torch.zeros_like(cond_mask)
     mask[:, 0] = True
     return torch.zeros_like(cond), mask
@@ -159,8 +167,11 @@ def drop_conditions(cond: torch.Tensor, cond_mask: torch.Tensor, p: float,
 
 
 def corrupt_rows(rows: torch.Tensor, pkeep: float, generator: torch.Generator | None = None) -> torch.Tensor:
-    """Scheduled-sampling corruption (official code): keep each entry with probability ``pkeep``, else N(0, 1); then
-    re-project each category to a one-hot by argmax and END/PAD to value > 0. rows (B, R, 394) → same."""
+    """Corrupt rows (B, R, 394) for scheduled sampling (official code).
+
+    Each entry is kept with probability ``pkeep``, else N(0, 1); then each category is re-projected to a
+    one-hot by argmax and END/PAD to value > 0.
+    """
     keep = torch.rand(rows.shape, generator=generator) < pkeep
     noisy = torch.where(keep, rows, torch.randn(rows.shape, generator=generator))
     out = torch.zeros_like(rows)
@@ -200,6 +211,8 @@ def gumbel_noise(shape: tuple[int, ...], generator: torch.Generator | Sequence[t
 # ---------------------------------------------------------------------------------------------- model
 
 class BaseTransformer(nn.Module):
+    """Text prefix → pose-code frames, autoregressive (see the module docstring)."""
+
     def __init__(self, config: BaseTransformerConfig):
         super().__init__()
         self.config = c = config
@@ -333,7 +346,7 @@ class BaseTransformer(nn.Module):
                 greedy: bool, temperature: float, generator,
                 use_cache: bool, guidance: float = 1.0,
                 context: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        """The sampling loop of :meth:`sample` (arguments checked): codes (B, T′, 392) bool, lengths (B,).
+        """Run the sampling loop of :meth:`sample` (arguments checked): codes (B, T′, 392), lengths (B,).
 
         A step is a few tensor ops around :meth:`step_cache` (codes by :func:`category_codes`, scattered into
         the pre-allocated rows); only END sampling reads a value back, to stop once every sample has ended.
@@ -385,7 +398,7 @@ class BaseTransformer(nn.Module):
 
 def from_official_state_dict(state: dict[str, torch.Tensor], heads: int = 16,
                              use_keywords: bool = True) -> BaseTransformer:
-    """A :class:`BaseTransformer` from the official ``BaseTrans`` state dict (the ``'trans'`` entry).
+    """Build a :class:`BaseTransformer` from the official ``BaseTrans`` state dict (the ``'trans'`` entry).
 
     ``trans_base.blocks.*`` then ``trans_head.blocks.*`` become ``blocks.0..L−1``; the unused learned position
     table and the attention-mask buffers are ignored; the stored sinusoid ``trans_base.pos_embed.embed``

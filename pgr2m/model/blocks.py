@@ -54,8 +54,10 @@ class KVCache:
         self.ends: tuple[StepLinear, ...] = ()
 
     def write(self, layer: int, kv: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Store the new keys and values kv (B, 2, H, N, D/H) of one layer (one copy); return all keys and
-        values so far, each (B, H, M, D/H) (views of the buffer)."""
+        """Store the new keys and values kv (B, 2, H, N, D/H) of one layer (one copy); return all so far.
+
+        The keys and values so far are each (B, H, M, D/H), views of the buffer.
+        """
         n = kv.shape[3]
         if self.length + n > self.capacity:
             raise ValueError(f"KV cache full: {self.length + n} tokens > capacity {self.capacity}")
@@ -64,9 +66,10 @@ class KVCache:
         return buf.narrow(3, 0, self.length + n).unbind(1)
 
     def attend(self, n: int) -> torch.Tensor:
-        """Additive mask (B, 1, 1, M) of the keys that ``n`` new tokens see, M = length + n. Only right for a
-        single new token (n = 1) or when the new tokens may see each other; several causal ones need
-        :func:`causal_attend`."""
+        """Return the additive mask (B, 1, 1, M) of the keys that ``n`` new tokens see, M = length + n.
+
+        Only right for a single new token (n = 1) or when the new tokens may see each other; several causal
+        ones need :func:`causal_attend`."""
         return self.bias[..., : self.length + n]
 
     def advance(self, n: int, valid: torch.Tensor | None = None) -> None:
@@ -82,6 +85,8 @@ class KVCache:
 
 
 class SelfAttention(nn.Module):
+    """Multi-head self-attention with a fused query/key/value projection."""
+
     def __init__(self, width: int, heads: int, dropout: float):
         super().__init__()
         if width % heads:
@@ -96,9 +101,10 @@ class SelfAttention(nn.Module):
         self._fused_qkv: tuple | None = None
 
     def _fused(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """The query/key/value weights (3D, D) and biases (3D,) concatenated; made once and again only when
-        a parameter changes: in place (its version counter) or replaced, moved or cast (``load_state_dict``,
-        ``.to``, ``.double``: its storage)."""
+        """Return the query/key/value weights (3D, D) and biases (3D,) concatenated.
+
+        They are made once and again only when a parameter changes: in place (its version counter) or
+        replaced, moved or cast (``load_state_dict``, ``.to``, ``.double``: its storage)."""
         params = (self.query.weight, self.query.bias, self.key.weight, self.key.bias, self.value.weight,
                   self.value.bias)
         stamp = [(p.data_ptr(), p.dtype, p.device, p._version) for p in params]
@@ -125,8 +131,10 @@ class SelfAttention(nn.Module):
 
     def forward(self, x: torch.Tensor, attend: torch.Tensor, cache: KVCache | None = None,
                 layer: int = 0, last: int | None = None) -> torch.Tensor:
-        """x (B, N, D); attend (B or 1, 1, N, M): bool (True = query may look at key) or an additive float
-        mask (0 or −inf, as :meth:`KVCache.attend`); returns (B, N, D). ``last`` = n: only the last n tokens ask
+        """Attend: x (B, N, D) → (B, N, D).
+
+        ``attend`` (B or 1, 1, N, M) is bool (True = query may look at key) or an additive float mask (0 or
+        −inf, as :meth:`KVCache.attend`); returns (B, N, D). ``last`` = n: only the last n tokens ask
         (queries), all N still answer (keys/values): returns (B, n, D)."""
         q, k, v, kv = self._heads(x)
         if last is not None:
@@ -152,7 +160,7 @@ class Block(nn.Module):
                                  nn.Linear(mlp_ratio * width, width), nn.Dropout(dropout))
 
     def step_weights(self) -> StepWeights:
-        """The block's tensors for :func:`block_step` (the fused query/key/value made here if stale)."""
+        """Collect the block's tensors for :func:`block_step` (the fused query/key/value remade if stale)."""
         a, fc, out = self.attn, self.mlp[0], self.mlp[2]
         return StepWeights(a.heads, self.ln1.eps, (self.ln1.weight, self.ln1.bias), StepLinear.of(*a._fused()),
                            StepLinear.of(a.proj.weight, a.proj.bias), (self.ln2.weight, self.ln2.bias),
@@ -160,8 +168,10 @@ class Block(nn.Module):
 
     def forward(self, x: torch.Tensor, attend: torch.Tensor, cache: KVCache | None = None,
                 layer: int = 0, last: int | None = None) -> torch.Tensor:
-        """x (B, N, D) → (B, N, D); ``last`` = n (eval only): the outputs of the last n tokens alone, (B, n, D),
-        which a final block needs when only those are read (the others' attention and MLP are skipped).
+        """Run the block: x (B, N, D) → (B, N, D).
+
+        ``last`` = n (eval only): the outputs of the last n tokens alone, (B, n, D), which a final block needs
+        when only those are read (the others' attention and MLP are skipped).
 
         One path for training and inference: the layers' own functions called directly (the same operations as
         the modules' ``forward``, without their call overhead, which counts in decoding); the MLP's dropout
@@ -178,8 +188,10 @@ class Block(nn.Module):
 
 
 class StepLinear(NamedTuple):
-    """One Linear of a decoding step: weight (out, in), bias (out,) or None, and ``host``, the weight as a NumPy
-    array on the same memory (CPU float32 weights; else None). Call it on x (B, in) → (B, out), no autograd."""
+    """One Linear of a decoding step: weight (out, in), bias (out,) or None, and ``host``.
+
+    ``host`` is the weight as a NumPy array on the same memory (CPU float32 weights; else None). Call it on
+    x (B, in) → (B, out), no autograd."""
 
     weight: torch.Tensor
     bias: torch.Tensor | None
@@ -187,6 +199,7 @@ class StepLinear(NamedTuple):
 
     @classmethod
     def of(cls, weight: torch.Tensor, bias: torch.Tensor | None = None) -> StepLinear:
+        """Wrap ``weight`` and ``bias``, with a NumPy view when the weight is contiguous CPU float32."""
         cpu32 = weight.device.type == "cpu" and weight.dtype == torch.float32 and weight.is_contiguous()
         return cls(weight, bias, weight.detach().numpy() if cpu32 else None)
 
@@ -199,7 +212,8 @@ class StepLinear(NamedTuple):
 
 
 class StepWeights(NamedTuple):
-    """The tensors of one :class:`Block` that :func:`block_step` uses (from :meth:`Block.step_weights`):
+    """The tensors of one :class:`Block` that :func:`block_step` uses (from :meth:`Block.step_weights`).
+
     LayerNorms as (weight, bias) pairs, Linears as :class:`StepLinear` (the query/key/value one fused,
     (3D, D) and (3D,))."""
 
@@ -215,9 +229,10 @@ class StepWeights(NamedTuple):
 
 def block_step(x: torch.Tensor, w: StepWeights, cache: KVCache, layer: int,
                attend: torch.Tensor) -> torch.Tensor:
-    """One new token per sample through one block in eval mode: x (B, D) → (B, D), the same operations (and
-    numbers, up to float rounding at B = 1: see :class:`StepLinear`) as :meth:`Block.forward` on (B, 1, D) with
-    ``cache``. The token's key/value is written at
+    """Run one new token per sample through one block in eval mode: x (B, D) → (B, D).
+
+    The same operations (and numbers, up to float rounding at B = 1: see :class:`StepLinear`) as
+    :meth:`Block.forward` on (B, 1, D) with ``cache``. The token's key/value is written at
     position ``cache.length`` (the caller advances the cache after the last layer); ``attend`` =
     ``cache.attend(1)`` (the same for every layer). Call without autograd."""
     b, d = x.shape
@@ -245,7 +260,7 @@ def causal_attend(n_query: int, n_key: int, key_valid: torch.Tensor | None = Non
 
 
 def sinusoid_table(n: int, width: int) -> torch.Tensor:
-    """Fixed sinusoidal position encoding (n, width): sin on even, cos on odd channels."""
+    """Return the fixed sinusoidal position encoding (n, width): sin on even, cos on odd channels."""
     pos = torch.arange(n, dtype=torch.float64).unsqueeze(1)
     freq = torch.exp(torch.arange(0, width, 2, dtype=torch.float64) * (-math.log(10000.0) / width))
     table = torch.zeros(n, width, dtype=torch.float64)

@@ -64,6 +64,7 @@ class Checkpoint:
 
     @property
     def has_optimizer(self) -> bool:
+        """Whether the folder holds an optimizer state to resume from."""
         return (self.folder / OPTIMIZER_FILE).is_file() and (self.folder / OPTIMIZER_META).is_file()
 
 
@@ -85,7 +86,7 @@ def _jsonable(value: Any) -> Any:
 
 
 def config_to_dict(config: Any) -> dict[str, Any]:
-    """A frozen config dataclass (or a mapping) as a JSON-ready dict; tuples become lists."""
+    """Convert a frozen config dataclass (or a mapping) to a JSON-ready dict; tuples become lists."""
     if dataclasses.is_dataclass(config) and not isinstance(config, type):
         return _jsonable(config)
     if isinstance(config, Mapping):
@@ -266,12 +267,13 @@ def save_checkpoint(folder: str | os.PathLike, model: torch.nn.Module | Mapping[
 
 
 def is_checkpoint(folder: str | os.PathLike) -> bool:
+    """Tell whether ``folder`` holds a pgr2m checkpoint (its config JSON and model safetensors)."""
     folder = Path(folder)
     return (folder / CONFIG_FILE).is_file() and (folder / MODEL_FILE).is_file()
 
 
 def resolve_run(path: str | os.PathLike) -> Path:
-    """A checkpoint folder itself, or a training run's ``best`` (else ``last``) checkpoint."""
+    """Resolve a checkpoint folder itself, or a training run's ``best`` (else ``last``) checkpoint."""
     p = Path(path)
     for cand in (p, p / "best", p / "last"):
         if is_checkpoint(cand):

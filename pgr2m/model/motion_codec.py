@@ -37,6 +37,7 @@ class CodecConfig:
 
     @property
     def factor(self) -> int:
+        """Frames per latent frame: T / T′ = 2^down_t."""
         return 2 ** self.down_t
 
 
@@ -49,6 +50,7 @@ class ResidualBlock(nn.Module):
         self.conv2 = nn.Conv1d(width, width, 1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Add the block's residual: x (B, D, T) → (B, D, T)."""
         return x + self.conv2(fn.relu(self.conv1(fn.relu(x))))
 
 
@@ -61,6 +63,7 @@ class DilatedStack(nn.Module):
         self.blocks = nn.ModuleList(ResidualBlock(width, d) for d in dilations)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Run the residual blocks in order: x (B, D, T) → (B, D, T)."""
         for block in self.blocks:
             x = block(x)
         return x
@@ -96,6 +99,7 @@ class MotionEncoder(nn.Module):
         self.output = nn.Conv1d(cfg.width, cfg.width, 3, padding=1)
 
     def forward(self, motion: torch.Tensor) -> torch.Tensor:
+        """Encode a motion (B, T, F) to latents (B, T′, D)."""
         x = fn.relu(self.input(motion.transpose(1, 2)))  # (B, F, T) → (B, D, T)
         for stage in self.down:
             x = stage(x)  # (B, D, T/2^i)
@@ -113,6 +117,7 @@ class MotionDecoder(nn.Module):
         self.output = nn.Conv1d(cfg.width, cfg.feature_dim, 3, padding=1)
 
     def forward(self, latent: torch.Tensor) -> torch.Tensor:
+        """Decode latents (B, T′, D) to a motion (B, T, F)."""
         x = fn.relu(self.input(latent.transpose(1, 2)))  # (B, D, T′)
         for stage in self.up:
             x = stage(x)  # (B, D, 2·t)

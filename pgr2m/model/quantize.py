@@ -53,6 +53,7 @@ class RMSNorm(nn.Module):
         self.weight = nn.Parameter(torch.ones(dim))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Normalise x (…, D) by its root mean square (computed in float32), then scale."""
         x32 = x.float()
         y = x32 * torch.rsqrt(x32.pow(2).mean(-1, keepdim=True) + self.eps)
         return (y * self.weight.float()).to(x.dtype)
@@ -139,7 +140,7 @@ class AttentionQuantizer(nn.Module):
         return q @ keys.t() / math.sqrt(q.shape[-1])
 
     def lookup(self, indices: torch.Tensor) -> torch.Tensor:
-        """indices (…) int64 → (…, D); index −1 gives a zero vector."""
+        """Look up the vectors of indices (…) int64 → (…, D); index −1 gives a zero vector."""
         v = self.values()
         safe = indices.clamp_min(0)
         out = v[safe]
@@ -187,6 +188,7 @@ class ResidualQuantizer(nn.Module):
 
     @property
     def num_stages(self) -> int:
+        """Number of RVQ stages S."""
         return len(self.stages)
 
     def _draw_active(self) -> int:

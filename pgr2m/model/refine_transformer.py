@@ -44,6 +44,8 @@ __all__ = [
 
 @dataclass(frozen=True)
 class RefineTransformerConfig:
+    """Sizes of the Refine Transformer (defaults: the paper's, official code)."""
+
     width: int = 1024          # embed_dim_gpt 1024 (official code)
     layers: int = 6            # num_layers 6 (official code)
     heads: int = 8             # n_head_gpt 8, 128 per head (official code)
@@ -96,6 +98,8 @@ def refine_loss(logits: torch.Tensor, target: torch.Tensor, lengths: torch.Tenso
 
 
 class RefineTransformer(nn.Module):
+    """Text prefix and pose codes → residual codes, stage by stage (see the module docstring)."""
+
     def __init__(self, config: RefineTransformerConfig):
         super().__init__()
         self.config = c = config
@@ -203,7 +207,7 @@ class RefineTransformer(nn.Module):
 
 def from_official_state_dict(state: dict[str, torch.Tensor], heads: int = 8,
                              use_keywords: bool = True) -> RefineTransformer:
-    """A :class:`RefineTransformer` from the official ``RefineTrans`` state dict (the ``'r_trans'`` entry).
+    """Build a :class:`RefineTransformer` from the official ``RefineTrans`` state dict (``'r_trans'``).
 
     Takes ``embed_proj_shared_weight`` (S, K + 2, D) without its 2 spare classes, ``proc_in.{cond_emb,
     pose_tok_emb, quant_emb}`` and ``trans_base.blocks.*``; aliases, duplicates and the ``_`` leftovers are

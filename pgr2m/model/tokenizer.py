@@ -86,18 +86,21 @@ class TokenizerConfig:
 
     @property
     def num_joints(self) -> int:
+        """Number of joints J, from F = 12J − 1."""
         return (self.feature_dim + 1) // 12
 
     def codec(self) -> CodecConfig:
+        """Config of the motion encoder and decoder."""
         return CodecConfig(self.feature_dim, self.width, self.down_t, self.depth, self.dilation_growth)
 
     def quantizer(self) -> QuantizerConfig:
+        """Config of the residual quantizer."""
         return QuantizerConfig(self.width, self.num_stages, self.codebook_size, self.beta,
                                self.entropy_temperature, self.quantize_dropout_prob,
                                self.quantize_dropout_cutoff)
 
     def as_backend(self, backend: str) -> TokenizerConfig:
-        """The same sizes for the other backend (CoMo: S = 0)."""
+        """Return the same sizes for the other backend (CoMo: S = 0)."""
         if backend == "como":
             return replace(self, backend="como", num_stages=0)
         if backend == "pgr2m":
@@ -116,7 +119,7 @@ CONFIGS: dict[str, TokenizerConfig] = {
 
 
 def tokenizer_config(name: str, backend: str = "pgr2m") -> TokenizerConfig:
-    """A named config (``paper``, ``small``, ``tiny``) for ``backend`` (``pgr2m`` or ``como``)."""
+    """Return a named config (``paper``, ``small``, ``tiny``) for ``backend`` (``pgr2m`` or ``como``)."""
     if name not in CONFIGS:
         raise InputError(f"tokenizer config {name!r} is unknown; expected one of {sorted(CONFIGS)}")
     return CONFIGS[name].as_backend(backend)
@@ -165,10 +168,12 @@ class Tokenizer(nn.Module):
     # ------------------------------------------------------------------------------------- properties
     @property
     def num_stages(self) -> int:
+        """Number of RVQ stages S (0 for CoMo)."""
         return self.config.num_stages
 
     @property
     def device(self) -> torch.device:
+        """The device the weights are on."""
         return self.pose_encoder.codebook.weight.device
 
     # ----------------------------------------------------------------------------------------- checks
@@ -218,8 +223,10 @@ class Tokenizer(nn.Module):
     # -------------------------------------------------------------------------------------------- API
     @torch.no_grad()
     def encode(self, motion: torch.Tensor, pose: torch.Tensor) -> TokenizerCodes:
-        """Tokenise: motion (B, T, F) normalised, pose (B, T′, P) → :class:`TokenizerCodes` (all S stages run,
-        no dropout, whatever the module's mode)."""
+        """Tokenise: motion (B, T, F) normalised, pose (B, T′, P) → :class:`TokenizerCodes`.
+
+        All S stages run, without dropout, whatever the module's mode.
+        """
         self._check(motion, pose)
         motion, pose = motion.to(self.device), pose.to(self.device).float()
         b, tl = pose.shape[:2]
@@ -237,13 +244,17 @@ class Tokenizer(nn.Module):
     @torch.no_grad()
     def decode(self, pose: torch.Tensor, residual_indices: torch.Tensor | None = None,
                stages: int | None = None) -> torch.Tensor:
-        """(B, T′, P) pose codes [+ (B, S, T′) residual indices, the first ``stages`` used; None = all]
-        → (B, T, F)."""
+        """Decode pose codes (B, T′, P) [+ residual indices (B, S, T′)] to a motion (B, T, F).
+
+        The first ``stages`` residual stages are used (None: all).
+        """
         return self.decoder(self.latent(pose, residual_indices, stages))
 
     def forward(self, motion: torch.Tensor, pose: torch.Tensor,
                 drop_residual: bool | None = None) -> TokenizerOutput:
-        """Training / validation pass with losses. ``drop_residual``: None draws residual dropout (p = τ) in
+        """Run a training / validation pass with losses.
+
+        ``drop_residual``: None draws residual dropout (p = τ) in
         training mode and never in eval mode; True/False force it."""
         self._check(motion, pose)
         c = self.config
@@ -284,9 +295,10 @@ class Tokenizer(nn.Module):
     @classmethod
     def from_checkpoint(cls, folder: str | os.PathLike,
                         map_location: str | torch.device = "cpu") -> Tokenizer:
-        """Build from a folder written by :func:`pgr2m.model.checkpoint.save_checkpoint` (kind ``tokenizer``) or a
-        training run folder (its ``best``, else ``last``). Returned in eval mode. Official PGR²M bundles load
-        through :func:`pgr2m.interop.load_tokenizer`."""
+        """Build from a checkpoint folder (kind ``tokenizer``) or a run (its ``best``, else ``last``).
+
+        The folder is one written by :func:`pgr2m.model.checkpoint.save_checkpoint`. Returned in eval mode.
+        Official PGR²M bundles load through :func:`pgr2m.interop.load_tokenizer`."""
         from pgr2m.model.checkpoint import load_checkpoint, resolve_run
 
         return cls.from_loaded(load_checkpoint(resolve_run(folder), kind=CHECKPOINT_KIND,
@@ -307,6 +319,7 @@ class Tokenizer(nn.Module):
         return model.to(map_location).eval()
 
     def num_parameters(self) -> int:
+        """Return the number of parameters."""
         return sum(p.numel() for p in self.parameters())
 
 

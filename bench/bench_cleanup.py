@@ -1,7 +1,7 @@
 """Motion clean-up: speed on one core, and foot measures before / after on generated and real motions.
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/bench_cleanup.py [--prompts 15] [--seeds 5] [--seconds 4]
-        [--real 75] [--data /work/data-bn] [--cache /tmp/bench_cleanup.npz] [--json out.json]
+        [--real 75] [--data /work/data-bn] [--cache /tmp/bench_cleanup.npz] [--json out.json] [--plain-low-pass]
 
 Generated: the built-in default model, ``--prompts`` prompts from its own vocabulary (below), seeds 0…, both
 backends (PGR²M and CoMo), ``--seconds`` long, decoded exactly as ``generate`` does (joints, rigid bones, realised
@@ -11,7 +11,11 @@ of the imported Bandai Namco data (``new_joints`` of the test split, every k-th 
 their floor is their lowest foot (y = 0 in the HumanML3D layout). Measures: :mod:`pgr2m.evaluation.foot_metrics`
 (feet = ankles and toes, contact = within 5 cm of the floor). Speed: frames per second of this process's CPU
 time (the machine is shared) of ``cleanup_motion`` over all generated motions on one thread, best of 3 passes,
-as ``generate`` runs it and with the report's before/after measures.
+as ``generate`` runs it and with the report's before/after measures. *Motion kept* (in-place clips; each
+joint relative to the root's horizontal place): the RMS of the part slower than 2 Hz, of the 2–5 Hz part of the
+hands (wrists, elbows) and of the trunk, and each joint's spread over the clip (standard deviation), after
+clean-up as a fraction of before. ``--plain-low-pass`` runs the stage without its small-detail floors (the
+low-pass alone, as before they were added) for comparison.
 
 Targets (issue 15): skating ≤ 2× real mocap in place and in locomotion; no frame with a foot > 1 cm below the
 floor; jitter ≤ real + 10 %; ≥ 2,000 frames/s on one core.
@@ -110,6 +114,28 @@ def real_clips(args) -> list[np.ndarray]:
     return clips
 
 
+HANDS, TRUNK = [18, 19, 20, 21], [0, 3, 6, 9, 12, 15]
+
+
+def kept_motion(before: np.ndarray, after: np.ndarray) -> dict[str, tuple[float, float]]:
+    """{measure: (after, before)} sums of squares whose ratio says how much intended motion is kept."""
+    from pgr2m.cleanup.smoothing import low_pass
+
+    def rel(p):
+        q = p.astype(np.float64).copy()
+        q[..., [0, 2]] -= q[:, :1, [0, 2]]
+        return q
+
+    out = {}
+    for key, p in (("after", rel(after)), ("before", rel(before))):
+        slow = low_pass(p, 20.0, 2.0)
+        band = low_pass(p, 20.0, 5.0) - slow
+        out[key] = {"slow": ((slow - p.mean(0)) ** 2).sum(-1).mean(), "hands_2_5hz": (band[:, HANDS] ** 2).sum(-1).mean(),
+                    "trunk_2_5hz": (band[:, TRUNK] ** 2).sum(-1).mean(),
+                    "spread": np.linalg.norm(p.std(0), axis=-1).mean() ** 2}
+    return {k: (out["after"][k], out["before"][k]) for k in out["after"]}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--prompts", type=int, default=15)
@@ -119,34 +145,44 @@ def main() -> int:
     ap.add_argument("--data", default="/work/data-bn")
     ap.add_argument("--cache", default="/tmp/bench_cleanup.npz")
     ap.add_argument("--json", help="also write the table as JSON")
+    ap.add_argument("--plain-low-pass", action="store_true", help="no small-detail floors (the low-pass alone)")
     args = ap.parse_args()
 
     import torch
 
     torch.set_num_threads(1)
-    from pgr2m.cleanup import cleanup_motion
+    from dataclasses import replace
+
+    from pgr2m.cleanup import CleanupConfig, cleanup_motion
     from pgr2m.evaluation.foot_metrics import measure_feet, summarise_feet
     from pgr2m.motion import Motion
+    from pgr2m.pipeline.generate import DEFAULT_CLEANUP
 
+    plain = {"jitter_floor_m": 0.0, "root_jitter_floor_m": 0.0} if args.plain_low_pass else {}
+    config, fast = replace(CleanupConfig(), **plain), replace(DEFAULT_CLEANUP, **plain)
     gen = generated(args)
     groups = {"real": [(j, None) for j in real_clips(args)], "como": gen["como"], "pgr2m": gen["pgr2m"]}
     table: dict[str, dict[str, dict[str, float]]] = {}
     changed: dict[str, float] = {}
     nocontact: dict[str, int] = {}
+    kept: dict[str, dict[str, float]] = {}
     for name, items in groups.items():
         if not items:
             continue
-        before, after, moved, none = [], [], [], 0
+        before, after, moved, none, sums = [], [], [], 0, []
         for joints, contacts in items:
             m = Motion.from_joints(joints, fps=20.0)
-            res = cleanup_motion(m, contacts=contacts)
+            res = cleanup_motion(m, config, contacts=contacts)
             before.append(measure_feet(joints, 20.0))
             after.append(measure_feet(res.motion.positions, 20.0))
             moved.append(res.report.changed_mean_m)
             none += not res.report.found_contact
+            if not before[-1].locomotion:
+                sums.append(kept_motion(joints, res.motion.positions))
         table[name] = {"before": summarise_feet(before), "after": summarise_feet(after)}
         changed[name] = float(np.mean(moved))
         nocontact[name] = none
+        kept[name] = {k: float(np.sqrt(sum(s[k][0] for s in sums) / sum(s[k][1] for s in sums))) for k in sums[0]}
 
     cols = [(g, w) for g in ("real", "como", "pgr2m") if g in table for w in ("before", "after")]
     head = "| measure | " + " | ".join(f"{g} {w}" for g, w in cols) + " |"
@@ -156,30 +192,33 @@ def main() -> int:
         print(f"| {label} | " + " | ".join(fmt.format(table[g][w][key] * mul) for g, w in cols) + " |")
     print("| joints moved by clean-up, mean (cm) | " + " | ".join(
         ("" if w == "before" else f"{100 * changed[g]:.2f}") for g, w in cols) + " |")
+    for key, label in (("slow", "motion kept, in place: part under 2 Hz (%)"),
+                       ("hands_2_5hz", "motion kept, in place: hands' 2–5 Hz part (%)"),
+                       ("trunk_2_5hz", "motion kept, in place: trunk's 2–5 Hz part (%)"),
+                       ("spread", "motion kept, in place: joints' spread over the clip (%)")):
+        print(f"| {label} | " + " | ".join(("" if w == "before" else f"{100 * kept[g][key]:.1f}") for g, w in cols) + " |")
     print("clips per group: " + ", ".join(f"{g} {table[g]['before']['clips']} "
                                           f"({table[g]['before']['clips_in_place']} in place, "
                                           f"{nocontact[g]} without contact)" for g in table))
 
-    from pgr2m.cleanup import CleanupConfig
-    from pgr2m.pipeline.generate import DEFAULT_CLEANUP
-
     motions = [(Motion.from_joints(j, fps=20.0), c) for j, c in gen["pgr2m"] + gen["como"]]
     frames = sum(m.num_frames for m, _ in motions)
     speeds = {}
-    for label, config in (("as generate runs it (no report measures)", DEFAULT_CLEANUP),
-                          ("with the report's measures (pgr2m cleanup)", CleanupConfig())):
+    for label, cfg in (("as generate runs it (no report measures)", fast),
+                       ("with the report's measures (pgr2m cleanup)", config)):
         times = []
         for _ in range(3):
             t0 = time.process_time()
             for m, c in motions:
-                cleanup_motion(m, config, contacts=c)
+                cleanup_motion(m, cfg, contacts=c)
             times.append(time.process_time() - t0)
         speeds[label] = frames / min(times)
         print(f"speed, {label}: {speeds[label]:,.0f} frames/s of CPU time on one thread ({len(motions)} motions, "
               f"{frames} frames; best of 3 passes)")
     fps = speeds["as generate runs it (no report measures)"]
     if args.json:
-        Path(args.json).write_text(json.dumps({"table": table, "changed_mean_m": changed, "frames_per_s": fps},
+        Path(args.json).write_text(json.dumps({"table": table, "changed_mean_m": changed, "kept_in_place": kept,
+                                               "frames_per_s": fps},
                                               indent=1) + "\n")
     return 0
 

@@ -1,10 +1,21 @@
-"""Jitter removal and rigid bones: a zero-phase low-pass on joint positions, then every bone back to its length.
+"""Jitter removal and rigid bones: a zero-phase low-pass, small fast detail shrunk away, bones back to length.
 
-Human motion lives below ~6 Hz; what a decoder adds on top, frame-to-frame shaking, sits between that and the
-Nyquist rate (10 Hz at 20 fps). A 4th-order Butterworth low-pass run forwards and backwards (zero phase, so
-nothing lags; magnitude 1 / (1 + (f/f_c)^8)) at f_c = 6 Hz keeps a 2 Hz movement to 2·10⁻⁴ of its amplitude and
-takes 90 % of the power at 8 Hz. Then :func:`rigid_lengths` walks the tree from the root and puts each child
-back at its bone's length along the filtered bone's direction, so the skeleton stays rigid.
+Two kinds of shaking sit on a decoded motion. *Frame-to-frame* noise lies between ~5 Hz and the Nyquist rate
+(10 Hz at 20 fps): a 4th-order Butterworth low-pass run forwards and backwards (zero phase, so nothing lags;
+power gain 1 / (1 + (f/f_c)⁸)) at f_c = 5 Hz takes it. *Token-rate* wobble lies below it: the decoder makes 4
+frames per token (0.2 s), and detail that changes from token to token, what the residual codes add, has its
+energy under the token rate (a per-token step has a sinc² spectrum with its null at 5 Hz), where intended motion
+lives too. On the built-in model's in-place motions it is a 2–4.5 Hz wobble of a few mm on every joint of the
+trunk, twice CoMo's and four times real mocap's in acceleration (``bench/bench_cleanup.py``); a cutoff low
+enough to remove it would flatten a waving hand. What tells it from intended motion is its size, so the band
+between ``detail_hz`` (2 Hz) and f_c is kept where its local amplitude (RMS over ~2 s) is well above a floor and
+removed where it is below (gain e⁶ / (e⁶ + floor⁶): ½ at the floor, 0.98 at twice it, 0.02 at half of it).
+Motion under ``detail_hz`` is kept as it is. The pose (each joint relative to the root) and the body as a whole
+(the root) have floors of their own: a wave or a jump moves centimetres, a walk bobs the body by ≥ 3 mm in that
+band, and the wobble is ~1–4 mm of pose and ~1 mm of body.
+
+Then :func:`rigid_lengths` walks the tree from the root and puts each child back at its bone's length along the
+filtered bone's direction, so the skeleton stays rigid.
 
 Shapes: T frames, J joints.
 """
@@ -16,7 +27,7 @@ from functools import lru_cache
 
 import numpy as np
 
-__all__ = ["low_pass", "rigid_lengths", "bone_lengths"]
+__all__ = ["low_pass", "remove_jitter", "rigid_lengths", "bone_lengths"]
 
 
 def bone_lengths(positions: np.ndarray, parents: Sequence[int]) -> np.ndarray:
@@ -38,6 +49,32 @@ def low_pass(positions: np.ndarray, fps: float, cutoff_hz: float, order: int = 4
     flat = positions.reshape(t, -1)                                     # (T, J·3)
     pad = min(3 * (2 * len(sos) + 1), t - 1)
     return sosfiltfilt(sos, flat, axis=0, padtype="odd", padlen=pad).reshape(positions.shape)
+
+
+def _kept(band: np.ndarray, fps: float, floor_m: float, envelope_hz: float) -> np.ndarray:
+    """(T, J, 1) the gain e⁶ / (e⁶ + floor⁶) of a band (T, J, 3) whose local power is e² (its squared 3-D
+    length, low-passed at ``envelope_hz``)."""
+    power = np.maximum(low_pass((band * band).sum(-1, keepdims=True), fps, envelope_hz), 0.0)    # (T, J, 1)
+    e6 = power ** 3
+    return e6 / (e6 + floor_m ** 6)
+
+
+def remove_jitter(positions: np.ndarray, fps: float, cutoff_hz: float, detail_hz: float, floor_m: float,
+                  root_floor_m: float, root: int = 0, envelope_hz: float = 0.5) -> np.ndarray:
+    """``positions`` (T, J, 3) low-passed at ``cutoff_hz``, with the band above ``detail_hz`` kept only where it
+    is larger than a floor: the pose's band (each joint's relative to the ``root`` joint's) against ``floor_m``,
+    the root's own band (the body as a whole) against ``root_floor_m``. ``floor_m`` 0 or ``detail_hz`` not below
+    ``cutoff_hz``: the plain low-pass."""
+    smooth = low_pass(positions, fps, cutoff_hz)
+    if floor_m <= 0 or not 0 < detail_hz < min(cutoff_hz, 0.9 * 0.5 * fps) or positions.shape[0] < 4:
+        return smooth
+    band = smooth - low_pass(positions, fps, detail_hz)                    # (T, J, 3)
+    whole = band[:, root:root + 1]                                         # (T, 1, 3) the body as a whole
+    pose = band - whole
+    out = smooth - (1.0 - _kept(pose, fps, floor_m, envelope_hz)) * pose
+    if root_floor_m > 0:
+        out -= (1.0 - _kept(whole, fps, root_floor_m, envelope_hz)) * whole
+    return out
 
 
 @lru_cache(maxsize=16)

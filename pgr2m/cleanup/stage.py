@@ -2,8 +2,8 @@
 
 ``cleanup_motion(motion)`` runs, in order:
 
-1. **jitter removal** (:mod:`pgr2m.cleanup.smoothing`): a zero-phase low-pass on every joint, bones back to their
-   lengths;
+1. **jitter removal** (:mod:`pgr2m.cleanup.smoothing`): a zero-phase low-pass on every joint, small fast detail
+   (above ``detail_hz``, under ``jitter_floor_m`` / ``root_jitter_floor_m``) shrunk away, bones back to length;
 2. **flat-foot heights**: how high the ankle sits above the toe when the foot is flat, measured on the motion's own
    slow, low toe frames (a rig whose ankle is at sole level gets 0): soles, not ankles, go on the floor;
 3. **contacts** (:mod:`pgr2m.cleanup.contacts`): sole height, speed and the model's contact channels, with
@@ -33,7 +33,7 @@ import numpy as np
 from pgr2m.cleanup.contacts import ContactConfig, contact_runs, detect_contacts, foot_speeds
 from pgr2m.cleanup.foot_lock import fade_weights, held_offsets, place_legs, root_offset
 from pgr2m.cleanup.legs import find_legs
-from pgr2m.cleanup.smoothing import bone_lengths, low_pass, rigid_lengths
+from pgr2m.cleanup.smoothing import bone_lengths, remove_jitter, rigid_lengths
 from pgr2m.errors import InputError
 from pgr2m.evaluation.foot_metrics import FootMeasures, measure_feet
 from pgr2m.motion import Motion
@@ -49,7 +49,10 @@ T2M_LEG_M = 0.826     # thigh + shin of the T2M skeleton: the body size the metr
 class CleanupConfig:
     """Settings of the clean-up; lengths and speeds are for the T2M body and scale with the leg length."""
 
-    cutoff_hz: float = 5.0                 # jitter low-pass (0: off)
+    cutoff_hz: float = 5.0                 # jitter low-pass (0: no smoothing at all)
+    detail_hz: float = 2.0                 # motion slower than this is kept; faster only where it is large:
+    jitter_floor_m: float = 0.005          # the pose's fast detail under this local amplitude is jitter (0: keep)
+    root_jitter_floor_m: float = 0.00125   # the body's own (root's) fast detail under this is jitter
     blend_s: float = 0.2                   # fades at contact starts / ends and into kept frames
     reach: float = 1.0                     # a leg stretches at most this fraction of its length
     default_ankle_height_m: float = 0.095  # flat foot, when the motion has no slow, low toe frame to measure it
@@ -145,7 +148,9 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
     leg_len = float(lengths[0, [legs.left.knee, legs.left.ankle, legs.right.knee, legs.right.ankle]].sum() / 2)
     scale = leg_len / T2M_LEG_M
 
-    smooth = rigid_lengths(low_pass(src, fps, config.cutoff_hz), motion.parents, lengths)
+    calm = remove_jitter(src, fps, config.cutoff_hz, config.detail_hz, config.jitter_floor_m * scale,
+                         config.root_jitter_floor_m * scale)                  # root: joint 0 (Motion's rule)
+    smooth = rigid_lengths(calm, motion.parents, lengths)
     ankle_h = _ankle_height(smooth, feet, fps, scale, config.default_ankle_height_m)
     flat = np.array([ankle_h, 0.0, ankle_h, 0.0])                       # (K,) flat-foot heights
     clearance = flat * np.array([config.ankle_clearance, 1.0, config.ankle_clearance, 1.0])

@@ -156,6 +156,25 @@ def test_jitter_is_removed_and_the_motion_kept():
     assert amp(res.motion.positions) == pytest.approx(amp(m.positions), rel=0.1)
 
 
+def test_token_rate_wobble_goes_and_a_fast_wave_stays():
+    # a hand waving at 3 Hz (the band the wobble shares), every joint shaken by a ~1.7 mm step per 4-frame token (the
+    # residual codes' kind of detail: its energy lies below the 5 Hz token rate, where a low-pass keeps it)
+    clean = wave(seconds=6.0).positions[::2].astype(np.float64)          # 1.5 Hz at 20 fps → 3 Hz
+    rng = np.random.default_rng(1)
+    steps = np.repeat(rng.normal(0.0, 0.001, (len(clean) // 4 + 1, 22, 3)), 4, axis=0)[: len(clean)]
+    wobbly = Motion.from_joints((clean + steps).astype(np.float32), fps=20.0)
+    trunk = [0, 3, 6, 9, 12, 15]
+
+    def jitter(p):
+        return np.linalg.norm(np.diff(p[:, trunk].astype(np.float64), n=2, axis=0), axis=-1).mean() * 400.0
+
+    out = cleanup_motion(wobbly).motion.positions
+    plain = cleanup_motion(wobbly, CleanupConfig(jitter_floor_m=0.0, root_jitter_floor_m=0.0)).motion.positions
+    assert jitter(out) < 0.4 * jitter(plain)                              # a 5 Hz low-pass alone keeps it
+    amp = lambda p: np.ptp(p[20:, 21], axis=0).max()  # noqa: E731
+    assert amp(out) == pytest.approx(amp(clean), rel=0.03)               # the wave keeps its swing
+
+
 def test_bad_inputs_say_what_was_expected():
     m = wave(seconds=1.0)
     with pytest.raises(InputError, match="contacts must have shape"):

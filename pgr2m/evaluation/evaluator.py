@@ -96,6 +96,7 @@ EVALUATOR_CONFIGS: dict[str, EvaluatorConfig] = {
 
 
 def evaluator_config(name: str) -> EvaluatorConfig:
+    """Return the named evaluator config; an InputError lists the known names."""
     if name not in EVALUATOR_CONFIGS:
         raise InputError(f"unknown evaluator config {name!r}; expected one of {sorted(EVALUATOR_CONFIGS)}")
     return EVALUATOR_CONFIGS[name]
@@ -131,6 +132,7 @@ class MovementEncoder(nn.Module):
         return x * keep[:, None, :].to(x.dtype)
 
     def forward(self, x: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
+        """Encode features (B, T, F−4), lengths (B,) frames → movement latents (B, T/4, D_mov)."""
         h = x.transpose(1, 2)  # (B, F−4, T)
         if self.mask_padding:
             h = self._mask(h, lengths)
@@ -167,6 +169,7 @@ class MotionGRUEncoder(_BiGRUHead):
         super().__init__(cfg.movement_latent, cfg.motion_hidden, cfg.embed_dim)
 
     def forward(self, movements: torch.Tensor, steps: torch.Tensor) -> torch.Tensor:
+        """Embed movement latents (B, T/4, D_mov) with their valid steps (B,) → (B, D)."""
         return self.encode(movements, steps)
 
 
@@ -178,6 +181,7 @@ class TextGRUEncoder(_BiGRUHead):
         self.pos_emb = nn.Linear(cfg.pos_dim, cfg.word_dim) if cfg.pos_dim else None
 
     def forward(self, words: torch.Tensor, lengths: torch.Tensor, pos: torch.Tensor | None = None) -> torch.Tensor:
+        """Embed word vectors (B, L, D_word) [+ POS one-hots (B, L, 15)], lengths (B,) tokens → (B, D)."""
         if self.pos_emb is not None:
             if pos is None:
                 raise InputError("this text encoder was trained with POS one-hots; pass them")
@@ -224,6 +228,8 @@ class TextMotionEvaluator(nn.Module):
 # -------------------------------------------------------------------------------------------------- loss
 
 class MatchingLoss(NamedTuple):
+    """The contrastive matching loss and its positive and negative parts."""
+
     loss: torch.Tensor
     positive: torch.Tensor
     negative: torch.Tensor
@@ -288,6 +294,7 @@ class TokenFeatureText:
         return vec
 
     def __call__(self, texts: Sequence[str], tokens: Sequence[Sequence[str]] | None = None) -> WordInputs:
+        """Turn texts into the text encoder's inputs: per-token vectors of the text encoder (no POS)."""
         rows = [self._one(t) for t in texts]
         lengths = torch.tensor([r.shape[0] for r in rows])
         words = torch.zeros(len(rows), int(lengths.max()), self.dim)
@@ -322,24 +329,28 @@ class Evaluator:
 
     @property
     def config(self) -> EvaluatorConfig:
+        """The network's config."""
         return self.model.config
 
     @property
     def device(self) -> torch.device:
+        """The device the weights are on."""
         return self.model.text.hidden.device
 
     def normalise(self, features: np.ndarray) -> np.ndarray:
+        """Normalise raw features (…, F) with the evaluator's own mean and std."""
         return (np.asarray(features, np.float32) - self.mean) / self.std
 
     @torch.no_grad()
     def embed_texts(self, texts: Sequence[str], tokens: Sequence[Sequence[str]] | None = None) -> np.ndarray:
+        """Embed captions (and their "word/POS" tokens, which GloVe text needs) → (B, D)."""
         w = self.text(list(texts), tokens)
         pos = None if w.pos is None else w.pos.to(self.device)
         return self.model.embed_text(w.words.to(self.device), w.lengths, pos).cpu().numpy()
 
     @torch.no_grad()
     def embed_motions(self, features: Sequence[np.ndarray], normalised: bool = False) -> np.ndarray:
-        """A list of (T_i, F) feature arrays (raw unless ``normalised``) → (B, D); T_i cropped to ×4 frames."""
+        """Embed a list of (T_i, F) feature arrays (raw unless ``normalised``) → (B, D); T_i cropped to ×4."""
         f = self.config.feature_dim
         arrays = []
         for i, x in enumerate(features):
@@ -356,14 +367,16 @@ class Evaluator:
 
     # ------------------------------------------------------------------------------------------ storage
     def extra(self) -> dict:
+        """Return what a checkpoint records besides the weights: the text front end and the normalisation."""
         return {"text": self.text.spec, "mean": self.mean.tolist(), "std": self.std.tolist()}
 
     @classmethod
     def load(cls, path: str | os.PathLike, map_location: str = "cpu",
              glove: str | os.PathLike | None = None) -> Evaluator:
-        """A ``pgr2m train evaluator`` run (its best, else last checkpoint) or checkpoint folder. ``glove``
-        overrides the GloVe folder an evaluator trained with GloVe text recorded. Guo et al.'s released
-        ``finest.tar`` loads through :func:`pgr2m.interop.load_evaluator`."""
+        """Load a ``pgr2m train evaluator`` run (its best, else last checkpoint) or checkpoint folder.
+
+        ``glove`` overrides the GloVe folder an evaluator trained with GloVe text recorded. Guo et al.'s
+        released ``finest.tar`` loads through :func:`pgr2m.interop.load_evaluator`."""
         from pgr2m.model.checkpoint import config_from_dict, is_checkpoint, load_checkpoint
 
         p = Path(path)
@@ -388,7 +401,7 @@ class Evaluator:
 
 
 def with_text_dims(cfg: EvaluatorConfig, word_dim: int, pos_dim: int) -> EvaluatorConfig:
-    """The preset with the text front end's word width and POS count."""
+    """Return the preset with the text front end's word width and POS count."""
     return replace(cfg, word_dim=int(word_dim), pos_dim=int(pos_dim))
 
 
@@ -405,10 +418,11 @@ class MatchingItem(NamedTuple):
 
 
 class MatchingSamples(TextMotionSamples):
-    """Test / training pairs with the evaluation loader's rules (official code): 40 ≤ T < 200 frames, sub-span
-    captions as entries, one random caption, length ⌊L/4⌋·4 with probability 2/3 and (⌊L/4⌋ − 1)·4 with
-    probability 1/3, at a random position. ``rng``: a ``random.Random`` (or the ``random`` module itself, whose
-    state the training loop checkpoints)."""
+    """Test / training pairs with the evaluation loader's rules (official code).
+
+    The rules: 40 ≤ T < 200 frames, sub-span captions as entries, one random caption, length ⌊L/4⌋·4 with
+    probability 2/3 and (⌊L/4⌋ − 1)·4 with probability 1/3, at a random position. ``rng``: a
+    ``random.Random`` (or the ``random`` module itself, whose state the training loop checkpoints)."""
 
     def __init__(self, dataset, seed: int = 0, min_len: int = 40, max_len: int = 200, rng=None):
         super().__init__(dataset, min_len=min_len, max_len=max_len, unit=4, seed=seed)
@@ -416,6 +430,7 @@ class MatchingSamples(TextMotionSamples):
             self._rng = rng
 
     def reseed(self, seed: int) -> None:
+        """Restart the caption and crop draws from ``seed``."""
         self._rng = random.Random(seed)
 
     def __getitem__(self, i: int) -> MatchingItem:

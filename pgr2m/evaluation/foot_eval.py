@@ -42,6 +42,7 @@ class FootTally:
         self.after: list[FootMeasures] = []
 
     def __call__(self, texts: Sequence[str], seeds: Sequence[int]) -> list[np.ndarray]:
+        """Generate, measure the feet before and after clean-up, and return the features to score."""
         from pgr2m.cleanup import CleanupConfig, cleanup_motion
         from pgr2m.data.features import joints_to_features
         from pgr2m.motion import Motion
@@ -66,14 +67,17 @@ class FootTally:
         return out
 
     def summary(self) -> dict:
+        """Return the group measures before and after clean-up ({} when nothing was measured)."""
         if not self.before:
             return {}
         return {"before": summarise_feet(self.before), "after": summarise_feet(self.after)}
 
 
 def real_feet(data, limit: int = 256) -> dict:
-    """The split's own clips (a :class:`pgr2m.data.dataset.MotionDataset`), the first ``limit`` by name, measured
-    before and after clean-up (their floor: y = 0, the lowest foot, by the HumanML3D layout)."""
+    """Measure the split's own clips before and after clean-up, the first ``limit`` by name.
+
+    The split is a :class:`pgr2m.data.dataset.MotionDataset`; the clips are measured (their floor: y = 0,
+    the lowest foot, by the HumanML3D layout)."""
     from pgr2m.cleanup import CleanupConfig, cleanup_motion
     from pgr2m.motion import Motion
 
@@ -91,5 +95,5 @@ def real_feet(data, limit: int = 256) -> dict:
 
 
 def feet_block(real: dict, methods: dict[str, dict], applied: bool, limit: int) -> dict:
-    """The ``"feet"`` JSON block: per key (``real``, backends) ``{"before": {...}, "after": {...}}``."""
+    """Build the ``"feet"`` JSON block: per key (``real``, backends) ``{"before": {...}, "after": {...}}``."""
     return {"clips": limit, "matching_metrics_after_cleanup": bool(applied), "real": real, **methods}

@@ -56,6 +56,7 @@ class FootMeasures:
     jitter_mps2: float
 
     def as_dict(self) -> dict:
+        """Return the measures as a JSON-ready dict."""
         return asdict(self)
 
 
@@ -66,7 +67,7 @@ def _velocity(x: np.ndarray, fps: float) -> np.ndarray:
 
 def measure_feet(positions: np.ndarray, fps: float, feet: Sequence[int] = T2M_FEET, floor: float = 0.0
                  ) -> FootMeasures:
-    """The measures of one clip: ``positions`` (T, J, 3), ``feet`` the K foot joints (ankles and toes)."""
+    """Measure one clip: ``positions`` (T, J, 3), ``feet`` the J_f foot joints (ankles and toes)."""
     pos = np.asarray(positions, dtype=np.float64)
     if pos.ndim != 3 or pos.shape[2] != 3:
         raise InputError(f"foot measures need positions of shape (T, J, 3); got {pos.shape}")
@@ -112,7 +113,9 @@ def _nanmedian(values: list[float]) -> float:
 
 
 def summarise_feet(measures: Sequence[FootMeasures]) -> dict[str, float]:
-    """Group numbers of many clips: skating in place (the mean of the clips' means) and in locomotion (the median
+    """Sum up many clips' measures into group numbers.
+
+    They are skating in place (the mean of the clips' means) and in locomotion (the median
     of the clips' medians: a stepping foot's swing passes below 5 cm at speed, which a mean would count),
     penetrating frames (pooled over frames), deepest penetration per clip (mean and max), floating, jitter
     (all clips and in place). Keys are stable: they are the JSON fields of ``pgr2m eval generation``."""

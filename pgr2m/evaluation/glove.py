@@ -98,6 +98,7 @@ class GloveText:
         return self.vectors[self.index["unk"]], len(POS_TAGS) - 1
 
     def __call__(self, texts: Sequence[str], tokens: Sequence[Sequence[str]] | None = None) -> WordInputs:
+        """Turn captions' "word/POS" tokens into GloVe word vectors and POS one-hots (official code)."""
         if tokens is None or len(tokens) != len(texts):
             raise InputError("the GloVe text encoder needs each caption's 'word/POS' tokens")
         seqs, lengths = [], []

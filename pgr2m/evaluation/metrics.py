@@ -1,5 +1,6 @@
-"""Tokenizer metrics: reconstruction MPJPE, residual-codebook perplexity (eq. 19), pose-codebook
-orthogonality (eq. 20) (paper Sec. IV-C; official code).
+"""Tokenizer metrics (paper Sec. IV-C; official code).
+
+They are reconstruction MPJPE, residual-codebook perplexity (eq. 19) and pose-codebook orthogonality (eq. 20).
 
 * MPJPE: per frame, both skeletons root-aligned (joint 0 subtracted), mean L2 over joints; summed over frames
   and divided by the total frame count; reported in millimetres.
@@ -57,13 +58,14 @@ class MPJPEMeter:
 
     @property
     def value(self) -> float:
+        """MPJPE so far in millimetres (NaN before any frame)."""
         return self.total / self.frames * 1000.0 if self.frames else float("nan")
 
 
 # ---------------------------------------------------------------------------------------- perplexity
 
 def _histograms(indices: torch.Tensor, codebook_size: int) -> torch.Tensor:
-    """indices (B, S, T′) (−1 = none) → counts (S, K) float64."""
+    """Count the indices (B, S, T′) (−1 = none) per stage → counts (S, K) float64."""
     if indices.dim() != 3:
         raise InputError(f"residual indices must be (B, S, T′), got {tuple(indices.shape)}")
     if bool((indices >= codebook_size).any()):
@@ -78,7 +80,7 @@ def _histograms(indices: torch.Tensor, codebook_size: int) -> torch.Tensor:
 
 
 def _perplexity(counts: torch.Tensor) -> torch.Tensor:
-    """counts (S, K) → (S,) exp(−Σ u log(u + 1e-7)); NaN for a stage that never ran."""
+    """Compute exp(−Σ u log(u + 1e-7)) per stage: counts (S, K) → (S,); NaN for a stage that never ran."""
     tot = counts.sum(-1, keepdim=True)
     u = counts / tot.clamp_min(1)
     ppl = torch.exp(-(u * torch.log(u + 1e-7)).sum(-1))
@@ -91,7 +93,9 @@ def stage_perplexity(indices: torch.Tensor, codebook_size: int) -> torch.Tensor:
 
 
 class PerplexityResult(NamedTuple):
-    """``whole_set`` (S,) from one histogram over everything; ``per_batch`` (S,) mean of per-batch values;
+    """Perplexities per stage and their mean over stages (eq. 19).
+
+    ``whole_set`` (S,) from one histogram over everything; ``per_batch`` (S,) mean of per-batch values;
     ``mean_whole_set`` / ``mean_per_batch`` eq. 19 (the average over stages)."""
 
     whole_set: torch.Tensor
@@ -101,17 +105,21 @@ class PerplexityResult(NamedTuple):
 
 
 class PerplexityMeter:
+    """Accumulates residual indices per batch: one whole-set histogram and per-batch perplexities."""
+
     def __init__(self, num_stages: int, codebook_size: int) -> None:
         self.k = codebook_size
         self.counts = torch.zeros(num_stages, codebook_size, dtype=torch.float64)
         self.batch_values: list[torch.Tensor] = []
 
     def update(self, indices: torch.Tensor) -> None:
+        """Add one batch's indices (B, S, T′)."""
         counts = _histograms(indices, self.k)
         self.counts += counts
         self.batch_values.append(_perplexity(counts))
 
     def result(self) -> PerplexityResult:
+        """Return the perplexities so far."""
         whole = _perplexity(self.counts)
         if self.batch_values:
             per_batch = torch.stack(self.batch_values).nanmean(0)
@@ -125,8 +133,10 @@ class PerplexityMeter:
 # -------------------------------------------------------------------------------------- orthogonality
 
 def orthogonality(vectors: torch.Tensor) -> float:
-    """Σ_{i≠j} ⟨v_i/‖v_i‖, v_j/‖v_j‖⟩² / (N(N−1)) for vectors (N, D), N ≥ 2 (eq. 20). 0 = orthogonal, 1 =
-    parallel."""
+    """Compute Σ_{i≠j} ⟨v_i/‖v_i‖, v_j/‖v_j‖⟩² / (N(N−1)) for vectors (N, D), N ≥ 2 (eq. 20).
+
+    0 = orthogonal, 1 = parallel.
+    """
     if vectors.dim() != 2 or vectors.shape[0] < 2:
         raise InputError(f"orthogonality needs (N ≥ 2, D) vectors, got {tuple(vectors.shape)}")
     v = vectors.double()
@@ -147,13 +157,16 @@ def category_means(codebook: torch.Tensor) -> torch.Tensor:
 
 
 class PoseOrthogonality(NamedTuple):
-    """Eq. 20 over the 70 category means (``categories``, the reading the official code supports) and over the
-    392 individual codes (``codes``)."""
+    """Eq. 20 over the C = 70 category means and over the P = 392 individual codes.
+
+    ``categories`` is the reading the official code supports; ``codes`` the other.
+    """
 
     categories: float
     codes: float
 
 
 def pose_codebook_orthogonality(codebook: torch.Tensor) -> PoseOrthogonality:
+    """Compute eq. 20 of the pose codebook (P, D) over its category means and over its codes."""
     codebook = codebook.detach().cpu()
     return PoseOrthogonality(orthogonality(category_means(codebook)), orthogonality(codebook))

@@ -226,8 +226,10 @@ _LABELS = {"top1": "Top-1 ↑", "top2": "Top-2 ↑", "top3": "Top-3 ↑", "fid":
 
 @dataclass(frozen=True)
 class GenerationEval:
-    """Metrics over ``repeats`` passes: ``generated`` and ``real`` (ground truth against itself: R-precision,
-    MM-Dist, Diversity) as mean ± CI; ``samples`` pairs per pass; ``per_repeat`` the raw values."""
+    """Metrics over ``repeats`` passes.
+
+    ``generated`` and ``real`` (ground truth against itself: R-precision, MM-Dist, Diversity) as mean ± CI;
+    ``samples`` pairs per pass; ``per_repeat`` the raw values."""
 
     generated: dict[str, Interval]
     real: dict[str, Interval]
@@ -237,6 +239,7 @@ class GenerationEval:
     protocol: EvalProtocol
 
     def as_dict(self) -> dict:
+        """Return the results as the JSON ``pgr2m eval generation`` writes."""
         def block(d: dict[str, Interval]) -> dict:
             return {k: {"mean": v.mean, "ci95": v.ci} for k, v in d.items()}
 
@@ -250,10 +253,12 @@ def _generation_seed(seed: int, repeat: int, position: int, k: int, per_text: in
 
 
 class Reconstructor:
-    """Reconstruction through a tokenizer (official code, eval_pg_tokenizer): each ground-truth crop with its
-    pose codes (parsed from the joints recovered from its features, frames 0, 4, 8, …) is encoded and decoded with
-    the first ``stages`` residual stages (None = all; 0 = pose codes only). :func:`evaluate_generation` calls it
-    with the batch's items instead of texts. ``mean``/``std``: the tokenizer's feature normalisation."""
+    """Reconstruction through a tokenizer (official code, eval_pg_tokenizer).
+
+    Each ground-truth crop with its pose codes (parsed from the joints recovered from its features, frames
+    0, 4, 8, …) is encoded and decoded with the first ``stages`` residual stages (None = all; 0 = pose
+    codes only). :func:`evaluate_generation` calls it with the batch's items instead of texts.
+    ``mean``/``std``: the tokenizer's feature normalisation."""
 
     def __init__(self, tokenizer, mean: np.ndarray, std: np.ndarray, convention: str = "body",
                  stages: int | None = None):
@@ -263,6 +268,7 @@ class Reconstructor:
         self.convention, self.stages = convention, stages
 
     def __call__(self, items) -> list[np.ndarray]:
+        """Reconstruct each item's crop: raw features (T, F), one array per item."""
         import torch
 
         from pgr2m.data.features import features_to_joints
@@ -287,8 +293,10 @@ class Reconstructor:
 def evaluate_generation(evaluator, samples, generator: Generator | Reconstructor, *,
                         protocol: EvalProtocol = PAPER_PROTOCOL, repeats: int | None = None, mm: bool = False,
                         seed: int = 0, max_batches: int | None = None, progress: bool = False) -> GenerationEval:
-    """Run ``generator`` over ``samples`` (:class:`pgr2m.evaluation.evaluator.MatchingSamples`, the test split) with the
-    reference protocol and score it with ``evaluator`` (:class:`pgr2m.evaluation.evaluator.Evaluator`).
+    """Run ``generator`` over ``samples`` with the reference protocol and score it with ``evaluator``.
+
+    ``samples`` is a :class:`pgr2m.evaluation.evaluator.MatchingSamples` (the test split), ``evaluator`` a
+    :class:`pgr2m.evaluation.evaluator.Evaluator`.
 
     Each pass reshuffles the pairs and redraws their captions and crops (seeded by ``seed`` and the pass), keeps
     whole batches of ``protocol.batch_size`` (at most ``max_batches``), generates one motion per text (with
@@ -356,7 +364,7 @@ def evaluate_generation(evaluator, samples, generator: Generator | Reconstructor
 
 
 def format_table(results: Sequence[tuple[str, GenerationEval]], real: bool = True) -> str:
-    """A Markdown table like the paper's Table I: one row per method (and ``Real motion`` first)."""
+    """Format a Markdown table like the paper's Table I: one row per method (and ``Real motion`` first)."""
     if not results:
         raise InputError("nothing to tabulate")
     keys = [k for k in METRICS if any(k in ev.generated for _, ev in results)]
@@ -378,10 +386,12 @@ def format_table(results: Sequence[tuple[str, GenerationEval]], real: bool = Tru
 def model_generator(model, backend: str = "pgr2m", greedy: bool = False, temperature: float = 1.0,
                     max_length: int = PAPER_PROTOCOL.max_motion_length, guidance: float = 1.0,
                     threads=None) -> Generator:
-    """A :class:`Generator` over a :class:`pgr2m.pipeline.generate.TextToMotionModel`: codes → the backend's decoder
-    (``model.decoder_for``, as :func:`pgr2m.pipeline.generate.decode_codes`) → the model's de-normalisation (raw
-    features), each motion decoded alone and cut to ``max_length`` frames. ``threads``: as
-    :func:`pgr2m.pipeline.generate.generate` (a count for every stage, a plan, or None: chosen per stage)."""
+    """Make a :class:`Generator` of a :class:`pgr2m.pipeline.generate.TextToMotionModel`.
+
+    Codes go through the backend's decoder (``model.decoder_for``, as
+    :func:`pgr2m.pipeline.generate.decode_codes`) → the model's de-normalisation (raw features), each motion
+    decoded alone and cut to ``max_length`` frames. ``threads``: as :func:`pgr2m.pipeline.generate.generate`
+    (a count for every stage, a plan, or None: chosen per stage)."""
     import torch
 
     from pgr2m.pipeline.generate import generate_codes

@@ -71,7 +71,7 @@ class CLI:
         return self._parsers[name]
 
     def command(self, name: str, func: Callable[[argparse.Namespace], int | None]) -> argparse.ArgumentParser:
-        """The parser of a top-level command; ``func(args)`` runs it."""
+        """Add the parser of a top-level command; ``func(args)`` runs it."""
         if name in _GROUPS:
             raise ValueError(f"{name} is a group; use CLI.subcommand")
         p = self._top_parser(name)
@@ -80,6 +80,7 @@ class CLI:
 
     def subcommand(self, group: str, name: str, help: str,
                    func: Callable[[argparse.Namespace], int | None]) -> argparse.ArgumentParser:
+        """Add the parser of ``group name`` (e.g. ``train tokenizer``); ``func(args)`` runs it."""
         self._top_parser(group)
         p = self._groups[group].add_parser(name, help=help, description=help)
         p.set_defaults(func=func)
@@ -96,13 +97,13 @@ def _build() -> CLI:
 
 
 def _one_line(text: str) -> str:
-    """A message as one line (multi-line messages are joined with '; ')."""
+    """Put a message on one line (multi-line messages are joined with '; ')."""
     parts = [re.sub(r"^-\s+", "", p.strip()) for p in str(text).splitlines()]  # "  - item" bullets
     return "; ".join(p for p in parts if p) or "(no message)"
 
 
 def _os_error(exc: OSError) -> str:
-    """A user-facing line for an OSError: the path, what happened, what was expected."""
+    """Describe an OSError in one user-facing line: the path, what happened, what was expected."""
     name = exc.filename if exc.filename is not None else ""
     what = {
         errno.ENOENT: "no such file or folder",
@@ -153,6 +154,11 @@ def _broken_pipe() -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line on ``argv`` (default: ``sys.argv[1:]``) and return the exit status.
+
+    A pgr2m error is one line on stderr and exit status 2; anything else is a bug: one line and status 1 (the
+    traceback with ``--debug``).
+    """
     try:
         return _main(argv)
     except BrokenPipeError:

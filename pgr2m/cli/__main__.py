@@ -1,3 +1,5 @@
+"""Run the command line: ``python -m pgr2m.cli``."""
+
 import sys
 
 from pgr2m.cli import main

@@ -22,6 +22,7 @@ from pgr2m.files import write_text_atomic
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``pgr2m cleanup`` with the parsed ``args``; return the exit status."""
     from pgr2m.cleanup import CleanupConfig, cleanup_motion
     from pgr2m.data.motion_io import load_motion
 
@@ -52,6 +53,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def register(cli) -> None:
+    """Add ``pgr2m cleanup`` and its options to the command line."""
     p = cli.command("cleanup", run)
     p.add_argument("motion", help="motion file (.npz, joints/features .npy, .bvh)")
     p.add_argument("--out", required=True, help="output Motion .npz (the report goes next to it, .cleanup.json)")

@@ -59,6 +59,7 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def register(cli) -> None:
+    """Add ``pgr2m data import-bvh`` and ``pgr2m data info`` and their options to the command line."""
     p = cli.subcommand("data", "import-bvh", "import BVH files/folders/archives into the HumanML3D layout",
                        _import)
     p.add_argument("sources", nargs="+", help="BVH files, folders (searched recursively) or .tar/.tar.xz archives")

@@ -23,6 +23,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def register(cli) -> None:
+    """Add ``pgr2m demo`` and its options to the command line."""
     p = cli.command("demo", _run)
     p.add_argument("--out", default="pgr2m-demo", help="output folder (default ./pgr2m-demo)")
     p.add_argument("--model", default=None, help="a trained refine run (default: the built-in default model)")

@@ -34,6 +34,7 @@ def _frames(spec: str | None) -> tuple[int, int] | None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``pgr2m edit`` with the parsed ``args``; return the exit status."""
     from pgr2m.data.motion_io import load_motion
     from pgr2m.pipeline.bundle import resolve_model_arg
     from pgr2m.pipeline.edit import edit
@@ -75,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def register(cli) -> None:
+    """Add ``pgr2m edit`` and its options to the command line."""
     p = cli.command("edit", run)
     p.add_argument("motion", help="motion file (.npz, joints/features .npy, .bvh)")
     p.add_argument("--model", default=None,

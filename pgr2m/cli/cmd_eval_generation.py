@@ -100,6 +100,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def register(cli) -> None:
+    """Add ``pgr2m eval generation`` and its options to the command line."""
     p = cli.subcommand("eval", "generation", "FID / R-precision / MM-Dist / Diversity / MModality of a model", _run)
     p.add_argument("--model", help="a 'train refine' run (PGR²M and CoMo) or a 'train base' run (CoMo only)")
     p.add_argument("--tokenizer", nargs="+", metavar="RUN",

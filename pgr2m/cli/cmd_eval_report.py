@@ -47,6 +47,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def register(cli) -> None:
+    """Add ``pgr2m eval report`` and its options to the command line."""
     p = cli.subcommand("eval", "report", "Markdown report with plots: Table I, reconstruction, training curves",
                        _run)
     p.add_argument("--generation", required=True, metavar="GEN.json", help="JSON of 'pgr2m eval generation --out'")

@@ -38,6 +38,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def register(cli) -> None:
+    """Add ``pgr2m eval tokenizer`` and its options to the command line."""
     p = cli.subcommand("eval", "tokenizer", "reconstruction table of one or more tokenizer runs", _run)
     p.add_argument("runs", nargs="+", metavar="RUN",
                    help="run folder (uses RUN/best, else RUN/last), a checkpoint folder, or an official bundle")

@@ -60,8 +60,10 @@ def _with_recommended_suffix(out: str, target: str | None) -> str:
 
 
 def checked_outputs(outs: list[str], target: str | None, formats, what: str) -> list[str]:
-    """The output paths with the target's recommended suffix where they have none; each must end in one of
-    ``formats`` (else an InputError naming ``what`` was unknown)."""
+    """Give output paths without a suffix the target's recommended one, and check every suffix.
+
+    Each path must end in one of ``formats`` (else an InputError naming ``what`` was unknown).
+    """
     outs = [_with_recommended_suffix(out, target) for out in outs]
     for out in outs:
         suffix = "." + out.rsplit(".", 1)[-1].lower() if "." in out else ""
@@ -72,6 +74,7 @@ def checked_outputs(outs: list[str], target: str | None, formats, what: str) -> 
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``pgr2m export`` with the parsed ``args``; return the exit status."""
     from pgr2m.data.motion_io import load_motion
     from pgr2m.exporters import FORMATS, export, fit, prepare
     from pgr2m.exporters.presets import importer_settings
@@ -119,6 +122,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def register(cli) -> None:
+    """Add ``pgr2m export`` and its options to the command line."""
     from pgr2m.exporters.presets import NAMINGS, ROOT_MOTIONS, TARGETS, UNITS
 
     p = cli.command("export", run)

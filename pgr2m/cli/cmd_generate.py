@@ -59,6 +59,7 @@ def _shots(args: argparse.Namespace, model, timeline: str) -> list:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``pgr2m generate`` with the parsed ``args``; return the exit status."""
     from tqdm import tqdm
 
     from pgr2m.cleanup import CleanupConfig
@@ -99,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def register(cli) -> None:
+    """Add ``pgr2m generate`` and its options to the command line."""
     p = cli.command("generate", run)
     p.add_argument("text", nargs="*", help="prompt(s); or use --prompts")
     p.add_argument("--prompts", help="text file with one prompt per line ('#' lines are skipped)")

@@ -78,6 +78,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def register(cli) -> None:
+    """Add ``pgr2m posecodes`` and its options to the command line."""
     p = cli.command("posecodes", _run)
     p.add_argument("motion", metavar="MOTION", help="a motion file (.npz, joints/features .npy, .bvh)")
     p.add_argument("--frames", metavar="A:B", help="source frames A <= f < B at 20 fps (default: all)")

@@ -72,6 +72,7 @@ def _list(args: argparse.Namespace) -> int:
 
 
 def register(cli) -> None:
+    """Add ``pgr2m recipe run / check / list`` and their options to the command line."""
     p = cli.subcommand(
         "recipe", "run", "run a recipe's jobs (validated first, finished outputs skipped)", _run
     )

@@ -15,6 +15,7 @@ __all__ = ["register", "load_motion_arg", "parse_size"]
 
 
 def parse_size(text: str) -> tuple[int, int]:
+    """Parse ``WIDTHxHEIGHT`` (e.g. 640x480) into (width, height)."""
     try:
         w, h = (int(v) for v in str(text).lower().split("x"))
     except ValueError:
@@ -23,7 +24,7 @@ def parse_size(text: str) -> tuple[int, int]:
 
 
 def load_motion_arg(text: str):
-    """A motion file, or ``procedural:walk`` / ``procedural:wave`` / ``procedural:squat``."""
+    """Load a motion file, or make ``procedural:walk`` / ``procedural:wave`` / ``procedural:squat``."""
     from pgr2m.data.procedural import PROCEDURAL_CLIPS
 
     if text.startswith("procedural:"):
@@ -106,6 +107,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def register(cli) -> None:
+    """Add ``pgr2m render`` and its options to the command line."""
     p = cli.command("render", _run)
     p.add_argument(
         "motions",

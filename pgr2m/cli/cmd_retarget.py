@@ -15,6 +15,7 @@ import argparse
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``pgr2m retarget`` with the parsed ``args``; return the exit status."""
     from pgr2m.character.writers import OUTPUT_SUFFIXES, retarget_for_output, write_retargeted
     from pgr2m.cli.cmd_export import _fps, checked_outputs
     from pgr2m.data.motion_io import load_motion
@@ -36,6 +37,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def register(cli) -> None:
+    """Add ``pgr2m retarget`` and its options to the command line."""
     from pgr2m.exporters.presets import TARGETS, UNITS
 
     p = cli.command("retarget", run)

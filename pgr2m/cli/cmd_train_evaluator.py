@@ -25,6 +25,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def register(cli) -> None:
+    """Add ``pgr2m train evaluator`` and its options to the command line."""
     p = cli.subcommand("train", "evaluator", "train the text-motion matching evaluator (FID, R-precision…)", _run)
     p.add_argument("--text-encoder", default="default",
                    help="default (MiniLM token features; tiny: hashed), minilm, hashed[:DIM], clip:PATH, glove:PATH")

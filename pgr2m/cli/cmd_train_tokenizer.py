@@ -18,6 +18,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def register(cli) -> None:
+    """Add ``pgr2m train tokenizer`` and its options to the command line."""
     p = cli.subcommand("train", "tokenizer", "train the pose-guided RVQ tokenizer (or the CoMo baseline)", _run)
     p.add_argument("--backend", default="pgr2m", choices=["pgr2m", "como"],
                    help="pgr2m: pose + residual codes; como: pose codes only (S = 0)")

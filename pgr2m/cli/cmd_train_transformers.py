@@ -20,6 +20,7 @@ from pgr2m.errors import InputError
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``pgr2m train base`` or ``train refine`` with the parsed ``args``; return the exit status."""
     from pgr2m.training.transformers import Sampling, train_base, train_refine
 
     kind = args.subcommand
@@ -41,6 +42,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def register(cli) -> None:
+    """Add ``pgr2m train base`` and ``pgr2m train refine`` and their options to the command line."""
     for kind, help_ in (("base", "train the Base Transformer (text → pose codes)"),
                         ("refine", "train the Refine Transformer (pose codes → residual codes)")):
         p = cli.subcommand("train", kind, help_, run)

@@ -34,6 +34,7 @@ def _known(model, path: Path):
 
 
 def run_list(args: argparse.Namespace) -> int:
+    """Run ``pgr2m vocab``: print the model's known actions and styles and its threshold."""
     path, model = _model(args)
     vocab = _known(model, path)
     actions = vocab.actions()
@@ -55,6 +56,7 @@ def run_list(args: argparse.Namespace) -> int:
 
 
 def run_check(args: argparse.Namespace) -> int:
+    """Run ``pgr2m vocab check``: each prompt's nearest training captions and whether it is known."""
     path, model = _model(args)
     vocab = _known(model, path)
     matches = vocab.match(list(args.text), model.text_encoder, k=args.k)
@@ -72,6 +74,7 @@ def run_check(args: argparse.Namespace) -> int:
 
 
 def run_build(args: argparse.Namespace) -> int:
+    """Run ``pgr2m vocab build``: embed a training split's captions and calibrate the threshold."""
     from pgr2m.model.checkpoint import load_checkpoint
     from pgr2m.pipeline.vocabulary import (
         IN_DOMAIN_PARAPHRASES,
@@ -115,6 +118,7 @@ def run_build(args: argparse.Namespace) -> int:
 
 
 def register(cli) -> None:
+    """Add ``pgr2m vocab`` (list), ``vocab check`` and ``vocab build`` and their options to the command line."""
     p = cli.command("vocab", run_list)
     p.add_argument("--model", default=None, help="a model bundle (default: the built-in default model)")
     p.add_argument("--json", action="store_true", help="print JSON")

@@ -47,6 +47,10 @@ class RunLog:
     @classmethod
     def open(cls, folder: str | Path, options: dict[str, Any], *, log_name: str = "generate.json",
              overwrite: bool = False) -> RunLog:
+        """Open the output folder's run log (made if needed) and start this run's entry with ``options``.
+
+        ``overwrite`` replaces the folder's earlier outputs (see the module docstring).
+        """
         folder = Path(folder)
         if folder.exists() and not folder.is_dir():
             raise InputError(f"{folder}: --out must be a folder; a file of that name exists")
@@ -73,7 +77,7 @@ class RunLog:
         return cls(folder, log_name, first, runs, run, replaced)
 
     def claim(self, name: str) -> Path:
-        """The path for a new output ``name``; refuses a name that is already taken."""
+        """Claim the path for a new output ``name``; an InputError when the name is already taken."""
         path = self.folder / name
         if path.exists():
             raise InputError(f"{path} already exists; refusing to replace it (use --overwrite to replace the "

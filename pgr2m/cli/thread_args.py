@@ -18,6 +18,7 @@ def _count(text: str) -> int:
 
 
 def add_threads_argument(p: argparse.ArgumentParser) -> None:
+    """Add ``--threads N`` (CPU threads of every generation stage) to ``p``."""
     p.add_argument("--threads", type=_count, default=None, metavar="N",
                    help="CPU threads for every generation stage, at most the cores (default: chosen per stage "
                         "from the work and the idle cores)")

@@ -9,8 +9,11 @@ __all__ = ["add_training_arguments", "print_training_result"]
 
 def add_training_arguments(p: argparse.ArgumentParser, *, config_help: str, lr: bool = True,
                            eval_every: bool = False) -> None:
-    """--data, --out, --config and the recipe overrides (--steps, --batch-size, [--lr], --seed, [--eval-every]),
-    --resume and --quiet."""
+    """Add the options every trainer shares to ``p``.
+
+    They are --data, --out, --config and the recipe overrides (--steps, --batch-size, [--lr], --seed,
+    [--eval-every]), --resume and --quiet.
+    """
     p.add_argument("--data", required=True, help="dataset folder in the HumanML3D layout (e.g. from "
                                                  "'pgr2m data import-bvh'), with train/val splits")
     p.add_argument("--out", required=True, help="run folder: logs, curves.png, best/ and last/ checkpoints")

@@ -27,6 +27,7 @@ class Range(NamedTuple):
     lo_open: bool = False
 
     def problem(self, value: float) -> str | None:
+        """Say what is wrong with ``value`` (None: it is in range), naming the accepted range."""
         left = f"> {self.lo:g}" if self.lo_open else f">= {self.lo:g}"
         expected = f"expected a finite number {left} and <= {self.hi:g}"
         if isinstance(value, float) and not math.isfinite(value):

@@ -21,12 +21,12 @@ _OLD_DEFAULT = ("pgr2m", "models", "default")
 
 
 def default_model_path() -> Path | None:
-    """The built-in default model (a bundle: ``model.json`` naming its refine run and CoMo tokenizer), if any."""
+    """Return the built-in default model's folder (a bundle: ``model.json`` naming its parts), if any."""
     return DEFAULT_MODEL_DIR if (DEFAULT_MODEL_DIR / "model.json").exists() else None
 
 
 def resolve_model_arg(model: str | os.PathLike | None) -> Path:
-    """A model argument as a folder: a path as given, or the built-in default for ``None`` / ``"default"``."""
+    """Resolve a model argument to a folder: a path as given, or the built-in default for None / "default"."""
     if model is not None and str(model) != DEFAULT_MODEL_NAME:
         path = Path(model)
         if path.exists() or tuple(path.parts[-3:]) != _OLD_DEFAULT:

@@ -111,28 +111,35 @@ class TextToMotionModel:
             self.model_hash = _state_hash(self.tokenizer, self.base, self.refine)
 
     def decoder_for(self, backend: str) -> Tokenizer:
-        """The tokenizer that decodes ``backend``'s codes: PGR²M's own, or for ``"como"`` the CoMo tokenizer when
-        the model has one (the paper's baseline), else PGR²M's decoder on pose codes alone ("Ours (Base)")."""
+        """Return the tokenizer that decodes ``backend``'s codes.
+
+        That is PGR²M's own, or for ``"como"`` the CoMo tokenizer when the model has one (the paper's
+        baseline), else PGR²M's decoder on pose codes alone ("Ours (Base)").
+        """
         if backend == "como" and self.como_tokenizer is not None:
             return self.como_tokenizer
         return self.tokenizer
 
     @property
     def max_seconds(self) -> float:
+        """The longest motion the base Transformer makes, in seconds."""
         return self.base.config.max_tokens * MODEL_STRIDE / self.fps
 
     def prefix(self, texts: Sequence[str], keywords: Sequence[Sequence[str]] | None,
                config: BaseTransformerConfig | RefineTransformerConfig) -> ConditionPrefix:
+        """Encode ``texts`` (and ``keywords`` if the Transformer uses them) as its prefix (B, L_c, D_text)."""
         return condition_prefix(self.text_encoder, texts, config.cond_len,
                                 keywords=keywords if config.use_keywords else None,
                                 use_tokens=not config.use_keywords)
 
     @classmethod
     def load(cls, path: str | os.PathLike | None = "default", map_location: str = "cpu") -> TextToMotionModel:
-        """Read a ``train refine`` run (tokenizer + base + refine), a ``train base`` run (no refine), or a model
-        bundle: a folder with ``model.json`` naming its parts relative to itself, ``{"refine": "refine",
-        "como_tokenizer": "tokenizer-como"}`` (``como_tokenizer`` optional). ``"default"`` (or ``None``) is the
-        built-in model, as on the command line (:func:`pgr2m.pipeline.bundle.resolve_model_arg`)."""
+        """Read a ``train refine`` run, a ``train base`` run (no refine), or a model bundle.
+
+        A refine run brings tokenizer + base + refine; a bundle is a folder with ``model.json`` naming its
+        parts relative to itself, ``{"refine": "refine", "como_tokenizer": "tokenizer-como"}``
+        (``como_tokenizer`` optional). ``"default"`` (or ``None``) is the built-in model, as on the command
+        line (:func:`pgr2m.pipeline.bundle.resolve_model_arg`)."""
         path = resolve_model_arg(path)
         bundle = Path(path) / "model.json"
         if bundle.exists():
@@ -187,7 +194,7 @@ class TextToMotionModel:
 
 
 def _recorded_path(extra: dict, key: str, folder: Path) -> Path:
-    """A component recorded in a checkpoint: first relative to the run (runs moved together), then absolute."""
+    """Find a component a checkpoint records: first relative to the run (runs moved together), then as is."""
     if key not in extra:
         raise InputError(f"{folder}: checkpoint does not record its {key!r} (expected a pgr2m training run)")
     rel = extra.get(f"{key}_relative")
@@ -219,10 +226,12 @@ def generate_codes(model: TextToMotionModel, texts: Sequence[str], seeds: Sequen
                    temperature: float = 1.0, keywords: Sequence[Sequence[str]] | None = None,
                    use_cache: bool = True, guidance: float = 1.0, threads: int | ThreadPlan | None = None,
                    timings: dict[str, float] | None = None) -> GeneratedCodes:
-    """Pose (and residual) codes for a batch of texts, one seed per text. ``guidance`` ≠ 1: classifier-free
-    guidance of the base Transformer (a base trained with ``--cond-drop``). ``threads``: a count for every stage
-    or a :class:`~pgr2m.pipeline.threads.ThreadPlan` (default: per stage, :mod:`pgr2m.pipeline.threads`);
-    ``timings`` (stage → seconds) accumulates each stage's wall time."""
+    """Sample pose (and residual) codes for a batch of texts, one seed per text.
+
+    ``guidance`` ≠ 1: classifier-free guidance of the base Transformer (a base trained with
+    ``--cond-drop``). ``threads``: a count for every stage or a :class:`~pgr2m.pipeline.threads.ThreadPlan`
+    (default: per stage, :mod:`pgr2m.pipeline.threads`); ``timings`` (stage → seconds) accumulates each
+    stage's wall time."""
     if backend not in BACKENDS:
         raise InputError(f"backend {backend!r} is unknown; expected one of {list(BACKENDS)}")
     if guidance != 1.0 and model.cond_drop <= 0:
@@ -255,8 +264,10 @@ def generate_codes(model: TextToMotionModel, texts: Sequence[str], seeds: Sequen
 def decode_features(model: TextToMotionModel, pose: torch.Tensor, residual: torch.Tensor | None,
                     backend: str = "pgr2m", threads: int | ThreadPlan | None = None,
                     timings: dict[str, float] | None = None) -> np.ndarray:
-    """One motion's codes → de-normalised features (T, F): pose (T′, 392), residual (S, T′) or None, decoded by
-    ``model.decoder_for(backend)``. ``threads``/``timings``: as :func:`generate_codes` (stage ``decode``)."""
+    """Decode one motion's codes to de-normalised features (T, F).
+
+    Pose (T′, 392), residual (S, T′) or None, decoded by ``model.decoder_for(backend)``.
+    ``threads``/``timings``: as :func:`generate_codes` (stage ``decode``)."""
     plan = as_plan(threads)
     tok = model.decoder_for(backend)
     with stage_threads(plan, "decode", pose.shape[0] * 4, tok.config.codec().width, timings):
@@ -267,12 +278,13 @@ def decode_features(model: TextToMotionModel, pose: torch.Tensor, residual: torc
 def decode_codes(model: TextToMotionModel, pose: torch.Tensor, residual: torch.Tensor | None,
                  backend: str = "pgr2m", threads: int | ThreadPlan | None = None,
                  timings: dict[str, float] | None = None, cleanup: CleanupConfig | None = None) -> np.ndarray:
-    """One motion's codes → joints (T, J, 3): pose (T′, 392), residual (S, T′) or None, decoded by
-    ``model.decoder_for(backend)``, with the canonical bone lengths (:func:`pgr2m.data.features.rigid_bones`),
-    realised on the rig the exporters write (:func:`pgr2m.geometry.realise.realise`: exports match exactly),
-    then with ``cleanup`` planted feet on a floor (:func:`pgr2m.cleanup.cleanup_motion`, told the model's own
-    foot-contact features) and realised once more.
-    ``threads``/``timings``: as :func:`generate_codes` (stages ``decode`` and ``joints``)."""
+    """Decode one motion's codes to joints (T, J, 3), rigid and realised on the exporters' rig.
+
+    Pose (T′, 392), residual (S, T′) or None, decoded by ``model.decoder_for(backend)``, with the canonical
+    bone lengths (:func:`pgr2m.data.features.rigid_bones`), realised on the rig the exporters write
+    (:func:`pgr2m.geometry.realise.realise`: exports match exactly), then with ``cleanup`` planted feet on
+    a floor (:func:`pgr2m.cleanup.cleanup_motion`, told the model's own foot-contact features) and realised
+    once more. ``threads``/``timings``: as :func:`generate_codes` (stages ``decode`` and ``joints``)."""
     plan = as_plan(threads)
     feats = decode_features(model, pose, residual, backend, plan, timings)
     with stage_threads(plan, "joints", timings=timings):
@@ -290,12 +302,13 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
              batch_size: int = 32, guidance: float = 1.0, threads: int | ThreadPlan | None = None,
              timings: dict[str, float] | None = None,
              cleanup: CleanupConfig | None = DEFAULT_CLEANUP) -> list[Motion]:
-    """Generate ``n`` motions per text (text-major order). ``seconds`` fixes the length (rounded to whole
-    0.2 s pose-code frames); otherwise END decides. Sampling is per-category softmax at ``temperature``
-    (the reference's test setting) unless ``greedy``; ``guidance``, ``threads`` and ``timings`` see
-    :func:`generate_codes`. ``model`` is a loaded model, a path, or ``"default"`` (the built-in model, also
-    when left out). ``cleanup`` (on by default; None: off) plants the feet on a floor and removes jitter
-    (:mod:`pgr2m.cleanup`)."""
+    """Generate ``n`` motions per text (text-major order).
+
+    ``seconds`` fixes the length (rounded to whole 0.2 s pose-code frames); otherwise END decides. Sampling
+    is per-category softmax at ``temperature`` (the reference's test setting) unless ``greedy``;
+    ``guidance``, ``threads`` and ``timings`` see :func:`generate_codes`. ``model`` is a loaded model, a
+    path, or ``"default"`` (the built-in model, also when left out). ``cleanup`` (on by default; None: off)
+    plants the feet on a floor and removes jitter (:mod:`pgr2m.cleanup`)."""
     if isinstance(texts, str):
         texts = [texts]
     texts = [t.strip() for t in texts]
@@ -339,8 +352,10 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
 
 
 def vocabulary_matches(model: TextToMotionModel, texts: Sequence[str]) -> list[PromptMatch] | None:
-    """Each text's nearest training captions (None for a model without a vocabulary); logs a warning for a
-    text outside it."""
+    """Match each text to its nearest training captions (None for a model without a vocabulary).
+
+    A text outside the vocabulary logs a warning.
+    """
     if model.vocabulary is None:
         return None
     matches = model.vocabulary.match(list(texts), model.text_encoder)

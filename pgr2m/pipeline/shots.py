@@ -74,15 +74,20 @@ class SeamReport:
 
     @property
     def smooth(self) -> bool:
-        """No pop: joint speed at every seam no higher than the motion's own peak elsewhere, and the heading
-        turns across a seam frame no faster than anywhere else."""
+        """Whether no seam pops: no seam is faster than the motion elsewhere.
+
+        That is joint speed at every seam no higher than the motion's own peak elsewhere, and the heading
+        turning across a seam frame no faster than anywhere else.
+        """
         return (all(p <= self.motion_peak for p in self.seam_peak)
                 and all(h <= self.max_heading_step for h in self.heading_jump))
 
 
 def parse_timeline(spec: str | list) -> list[ShotSegment]:
-    """``"0-4: text; 4-7: text"`` (or ``;``/newline separated, or a list of ``{start, end, text}`` tables / of
-    ``"A-B: text"`` strings) → segments. They must start at 0 and follow each other without gaps."""
+    """Parse a timeline ``"0-4: text; 4-7: text"`` into segments.
+
+    Also ``;``/newline separated, or a list of ``{start, end, text}`` tables / of ``"A-B: text"`` strings.
+    They must start at 0 and follow each other without gaps."""
     if isinstance(spec, str):
         parts = [p for p in re.split(r"[;\n]", spec) if p.strip()]
     else:
@@ -115,8 +120,10 @@ def parse_timeline(spec: str | list) -> list[ShotSegment]:
 
 
 def _chunks(segments: list[ShotSegment], fps: float, window: int) -> list[tuple[int, int, int]]:
-    """(segment index, first token, token count) per chunk: times rounded to pose-code frames, a segment
-    longer than ``window`` tokens cut into equal chunks."""
+    """Cut the segments into chunks: (segment index, first token, token count) each.
+
+    Times are rounded to pose-code frames; a segment longer than ``window`` tokens is cut into equal chunks.
+    """
     ends = [round(s.end_s * fps / MODEL_STRIDE) for s in segments]
     out, start = [], 0
     for i, (seg, end) in enumerate(zip(segments, ends, strict=True)):
@@ -136,9 +143,11 @@ def _chunks(segments: list[ShotSegment], fps: float, window: int) -> list[tuple[
 def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backend: str = "pgr2m",
                   seed: int = 0, greedy: bool = False, temperature: float = 1.0,
                   config: ShotConfig = ShotConfig(), cleanup: CleanupConfig | None = DEFAULT_CLEANUP) -> Motion:
-    """One continuous motion for a timeline (module doc). ``model``: a loaded ``TextToMotionModel``, a path or
-    ``"default"``; ``cleanup`` as :func:`pgr2m.pipeline.generate.generate` (on by default, over the whole shot).
-    Deterministic in ``seed``."""
+    """Generate one continuous motion for a timeline (see the module docstring).
+
+    ``model``: a loaded ``TextToMotionModel``, a path or ``"default"``; ``cleanup`` as
+    :func:`pgr2m.pipeline.generate.generate` (on by default, over the whole shot). Deterministic in
+    ``seed``."""
     if backend not in BACKENDS:
         raise InputError(f"backend {backend!r} is unknown; expected one of {list(BACKENDS)}")
     segments = (list(timeline) if isinstance(timeline, list) and timeline and

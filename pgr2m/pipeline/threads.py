@@ -62,7 +62,7 @@ MIN_WORK: dict[str, int | None] = {
 
 
 def usable_cores() -> int:
-    """The CPUs this process may run on (its affinity mask), at least 1."""
+    """Count the CPUs this process may run on (its affinity mask), at least 1."""
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except (AttributeError, OSError):   # not Linux
@@ -70,7 +70,7 @@ def usable_cores() -> int:
 
 
 def _own_running() -> int:
-    """The threads of this process that are running or runnable now (they count in /proc/loadavg too)."""
+    """Count this process's threads that are running or runnable now (they count in /proc/loadavg too)."""
     n = 0
     try:
         for task in Path("/proc/self/task").iterdir():
@@ -93,8 +93,10 @@ def idle_cores() -> int:
 
 @dataclass(frozen=True)
 class ThreadPlan:
-    """Thread counts per stage. ``threads`` None: :data:`MIN_WORK` and the idle cores decide; N ≥ 1: every
-    stage runs on N threads (capped at :func:`usable_cores`, so torch never oversubscribes the CPU)."""
+    """Thread counts per stage.
+
+    ``threads`` None: :data:`MIN_WORK` and the idle cores decide; N ≥ 1: every stage runs on N threads
+    (capped at :func:`usable_cores`, so torch never oversubscribes the CPU)."""
 
     threads: int | None = None
 
@@ -135,8 +137,10 @@ def _blas_controller():
 @contextmanager
 def stage_threads(plan: ThreadPlan, stage: str, rows: int = 1, width: int = 1,
                   timings: MutableMapping[str, float] | None = None) -> Iterator[int]:
-    """Run a block as ``stage``: torch on :meth:`ThreadPlan.count` threads and NumPy's BLAS on one, both put
-    back afterwards; yields the thread count. ``timings`` (stage → seconds) accumulates the block's wall time."""
+    """Run a block as ``stage``: torch on :meth:`ThreadPlan.count` threads and NumPy's BLAS on one.
+
+    Both are put back afterwards; yields the thread count. ``timings`` (stage → seconds) accumulates the
+    block's wall time."""
     n = plan.count(stage, rows, width)
     before = torch.get_num_threads()
     if n != before:

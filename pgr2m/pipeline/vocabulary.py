@@ -94,7 +94,7 @@ _LABELS: dict[str, tuple[str, str]] | None = None
 
 
 def caption_label(text: str) -> tuple[str, str] | None:
-    """The (action, style) of a Bandai Namco caption, or None for a caption of another kind."""
+    """Label a Bandai Namco caption with its (action, style), or None for a caption of another kind."""
     global _LABELS
     if _LABELS is None:
         _LABELS = _label_table()
@@ -102,7 +102,7 @@ def caption_label(text: str) -> tuple[str, str] | None:
 
 
 def read_split_captions(root: str | os.PathLike, split: str) -> dict[str, list[str]]:
-    """The captions of a HumanML3D-layout split: clip id → caption texts (``texts/<id>.txt``, ``<split>.txt``)."""
+    """Read the captions of a HumanML3D-layout split: clip id → caption texts (``texts/<id>.txt``)."""
     root = Path(root)
     ids_file = root / f"{split}.txt"
     if not ids_file.is_file():
@@ -127,7 +127,7 @@ def read_split_captions(root: str | os.PathLike, split: str) -> dict[str, list[s
 
 @torch.no_grad()
 def _embed(encoder: TextEncoder, texts: list[str]) -> np.ndarray:
-    """Unit sentence embeddings (N, D_text) float32 from the model's text encoder."""
+    """Embed sentences as unit vectors (N, D_text) float32 with the model's text encoder."""
     rows = []
     for start in range(0, len(texts), _BATCH):
         s = encoder.encode(texts[start: start + _BATCH]).sentence                 # (B, D_text)
@@ -137,8 +137,10 @@ def _embed(encoder: TextEncoder, texts: list[str]) -> np.ndarray:
 
 @dataclass(frozen=True)
 class PromptMatch:
-    """One prompt against the vocabulary: ``nearest`` = [(caption, cosine)], best first; ``known`` =
-    similarity ≥ threshold; ``action``/``style`` of the best caption where labelled, with its training clips."""
+    """One prompt against the vocabulary.
+
+    ``nearest`` = [(caption, cosine)], best first; ``known`` = similarity ≥ threshold; ``action``/``style``
+    of the best caption where labelled, with its training clips."""
 
     text: str
     similarity: float
@@ -152,8 +154,11 @@ class PromptMatch:
 
     @property
     def rare(self) -> bool:
-        """Known, but its nearest caption's action had fewer than :data:`RARE_CLIPS` training clips, or the
-        action in that style fewer than that and under :data:`RARE_STYLE_SHARE` of the action's."""
+        """Whether the prompt is known but rare in training.
+
+        Its nearest caption's action had fewer than :data:`RARE_CLIPS` training clips, or the action in that
+        style fewer than that and under :data:`RARE_STYLE_SHARE` of the action's.
+        """
         if not self.known or self.action is None:
             return False
         return self.action_clips < RARE_CLIPS or self._rare_style
@@ -163,13 +168,14 @@ class PromptMatch:
         return self.style_clips < RARE_CLIPS and self.style_clips < RARE_STYLE_SHARE * self.action_clips
 
     def to_dict(self) -> dict[str, Any]:
+        """Return the match as a JSON-ready dict."""
         return {"similarity": round(self.similarity, 4), "threshold": round(self.threshold, 4),
                 "known": self.known, "rare": self.rare, "nearest": [[c, round(s, 4)] for c, s in self.nearest],
                 "action": self.action, "style": self.style, "action_clips": self.action_clips,
                 "style_clips": self.style_clips}
 
     def warning(self) -> str | None:
-        """A one-line warning for a prompt outside the vocabulary or of a rare action, else None."""
+        """Warn in one line for a prompt outside the vocabulary or of a rare action; None otherwise."""
         if self.rare:
             return (f"prompt {self.text!r} is nearest to {self.nearest[0][0]!r} (similarity {self.similarity:.2f}), "
                     f"{'an action in a style' if self._rare_style else 'an action'} the model saw in only "
@@ -184,8 +190,10 @@ class PromptMatch:
 
 @dataclass(frozen=True)
 class CalibrationRow:
-    """Similarity of one group of prompts to the vocabulary: its size, min / median / max, and how many the
-    threshold calls known."""
+    """Similarity of one group of prompts to the vocabulary.
+
+    Its size, min / median / max, and how many the threshold calls known.
+    """
 
     group: str
     count: int
@@ -239,10 +247,11 @@ class Vocabulary:
 
     @property
     def dim(self) -> int:
+        """Width D_text of the embeddings."""
         return int(self.embeddings.shape[1])
 
     def actions(self) -> dict[str, list[str]]:
-        """Action → the styles it was trained with (labelled captions only), actions by training clips."""
+        """Map each action to the styles it was trained with (labelled captions only), by training clips."""
         styles: dict[str, set[str]] = {}
         for key in self.pair_clips:
             a, s = key.split("|")
@@ -258,6 +267,7 @@ class Vocabulary:
 
     # ------------------------------------------------------------------------------------------- files
     def save(self, folder: str | os.PathLike) -> Path:
+        """Write the vocabulary into ``folder``: embeddings as safetensors, the rest as JSON, atomically."""
         from safetensors.numpy import save_file
 
         folder = Path(folder)
@@ -273,6 +283,7 @@ class Vocabulary:
 
     @classmethod
     def load(cls, folder: str | os.PathLike) -> Vocabulary:
+        """Read a vocabulary written by :meth:`save`; an InputError names what is missing or malformed."""
         from safetensors.numpy import load_file
 
         folder = Path(folder)
@@ -292,9 +303,11 @@ class Vocabulary:
 
 
 def _trained_clips(root: Path, clips: list[str], min_frames: int, max_frames: int | None) -> set[str]:
-    """The clips the Transformers train on: ``min_frames ≤ T < max_frames`` (the training samples' rule,
-    :class:`pgr2m.data.dataset.TextMotionSamples`; ``max_frames`` None: longer clips train as windows);
-    T from ``new_joint_vecs/<id>.npy``."""
+    """List the clips the Transformers train on.
+
+    The rule is ``min_frames ≤ T < max_frames`` (the training samples' rule,
+    :class:`pgr2m.data.dataset.TextMotionSamples`; ``max_frames`` None: longer clips train as windows); T
+    from ``new_joint_vecs/<id>.npy``."""
     keep = set()
     for clip in clips:
         path = root / "new_joint_vecs" / f"{clip}.npy"
@@ -308,11 +321,13 @@ def _trained_clips(root: Path, clips: list[str], min_frames: int, max_frames: in
 
 def build_vocabulary(root: str | os.PathLike, encoder: TextEncoder, split: str = "train",
                      min_frames: int = 40, max_frames: int | None = 200) -> Vocabulary:
-    """The vocabulary of a HumanML3D-layout training split: the distinct captions (case-insensitive) of the
-    clips the text-to-motion Transformers trained on (``min_frames ≤ T < max_frames``, the training samples'
-    rule: longer clips train only the tokenizer; ``max_frames`` None for Transformers trained on windows of the
-    longer clips, ``--long-clips window``), embedded with ``encoder``; labels and clip counts from the Bandai
-    Namco caption tables where captions match them."""
+    """Build the vocabulary of a HumanML3D-layout training split.
+
+    It holds the distinct captions (case-insensitive) of the clips the text-to-motion Transformers trained
+    on (``min_frames ≤ T < max_frames``, the training samples' rule: longer clips train only the tokenizer;
+    ``max_frames`` None for Transformers trained on windows of the longer clips, ``--long-clips window``),
+    embedded with ``encoder``; labels and clip counts from the Bandai Namco caption tables where captions
+    match them."""
     root = Path(root)
     by_clip = read_split_captions(root, split)
     upto = "" if max_frames is None else f"-{max_frames - 1}"

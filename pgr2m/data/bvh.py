@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from pgr2m.errors import InputError
-from pgr2m.geometry.rotations_np import axis_rotation_matrix
+from pgr2m.geometry.kinematics_np import forward_kinematics_np
+from pgr2m.geometry.rotations_np import euler_to_quat, qrot
 from pgr2m.motion import Motion
 
 __all__ = ["BVHError", "BVHJoint", "BVHClip", "BVHLimits", "LIMITS", "parse_bvh", "read_bvh"]
@@ -93,15 +94,13 @@ class BVHClip:
         return tuple(j.parent for j in self.joints)
 
     def local_transforms(self) -> tuple[np.ndarray, np.ndarray]:
-        """Per-frame local rotations (T, J, 3, 3) and translations (T, J, 3), float64, file units."""
+        """Per-frame local rotations (T, J, 4) and translations (T, J, 3), float64, file units."""
         t = self.num_frames
-        vals = self.values
         rots, trans = [], []
         col = 0
         for j in self.joints:
-            n = len(j.channels)
-            block = vals[:, col : col + n]
-            col += n
+            block = self.values[:, col : col + len(j.channels)]
+            col += len(j.channels)
             tr = np.tile(np.asarray(j.offset, dtype=np.float64), (t, 1))
             ang = []
             for k, ch in enumerate(j.channels):
@@ -109,29 +108,16 @@ class BVHClip:
                     tr[:, "XYZ".index(ch[0])] = block[:, k]
                 else:
                     ang.append(block[:, k])
-            m = np.broadcast_to(np.eye(3), (t, 3, 3))
-            for axis, a in zip(j.rotation_order, ang, strict=True):  # intrinsic, in the listed order
-                m = m @ axis_rotation_matrix(axis, np.deg2rad(a))
-            rots.append(m)
+            angles = np.stack(ang, -1) if ang else np.zeros((t, 0))
+            rots.append(euler_to_quat(np.deg2rad(angles), j.rotation_order))  # intrinsic, in the listed order
             trans.append(tr)
         return np.stack(rots, 1), np.stack(trans, 1)
 
     def world_positions(self, include_end_sites: bool = False) -> np.ndarray:
         """Forward kinematics: (T, J, 3) world positions in file units (plus End Sites appended, if asked)."""
-        rot, tr = self.local_transforms()
-        world_r: list[np.ndarray] = []
-        world_p: list[np.ndarray] = []
-        for i, j in enumerate(self.joints):
-            if j.parent < 0:
-                world_r.append(rot[:, i])
-                world_p.append(tr[:, i])
-            else:
-                pr, pp = world_r[j.parent], world_p[j.parent]
-                world_p.append(pp + (pr @ tr[:, i, :, None])[..., 0])
-                world_r.append(pr @ rot[:, i])
-        pos = np.stack(world_p, 1)
+        pos, rot = forward_kinematics_np(*self.local_transforms(), self.parents)
         if include_end_sites:
-            ends = [world_p[i] + world_r[i] @ np.asarray(j.end_site, dtype=np.float64)
+            ends = [pos[:, i] + qrot(rot[:, i], np.broadcast_to(np.asarray(j.end_site, np.float64), pos[:, i].shape))
                     for i, j in enumerate(self.joints) if j.end_site is not None]
             if ends:
                 pos = np.concatenate((pos, np.stack(ends, 1)), 1)

@@ -32,6 +32,7 @@ __all__ = [
     "axis_rotation_matrix",
     "matrix_to_euler",
     "axis_angle_to_quat",
+    "euler_to_quat",
 ]
 
 EULER_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
@@ -203,3 +204,24 @@ def axis_angle_to_quat(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
     axis = axis / np.maximum(np.linalg.norm(axis, axis=-1, keepdims=True), _EPS)
     half = np.asarray(angle, dtype=np.float64)[..., None] * 0.5
     return np.concatenate((np.cos(half), np.sin(half) * axis), axis=-1)
+
+
+def euler_to_quat(angles: np.ndarray, order: str) -> np.ndarray:
+    """Convert intrinsic rotations about the axes of ``order``, angles (..., n) in radians, to quaternions (..., 4).
+
+    ``angles[..., i]`` turns about axis ``order[i]``, each turn in the frame the previous ones left: the
+    rotation is R(order[0]) · R(order[1]) · … (as :func:`pgr2m.geometry.rotations.euler_to_matrix`). ``order``
+    is any string of X, Y and Z — the six Tait–Bryan orders, proper Euler orders such as "ZXZ", or fewer axes,
+    as a BVH joint's rotation channels may list; an empty order is the identity.
+    """
+    order = order.upper()
+    angles = np.asarray(angles, dtype=np.float64)
+    if any(a not in _AXIS for a in order) or angles.shape[-1:] != (len(order),):
+        raise InputError(f"Euler angles {angles.shape} do not match the axes {order!r} (X, Y or Z, one angle each)")
+    q = np.zeros(angles.shape[:-1] + (4,))
+    q[..., 0] = 1.0
+    for i, a in enumerate(order):
+        axis = np.zeros(3)
+        axis[_AXIS[a]] = 1.0
+        q = qmul(q, axis_angle_to_quat(np.broadcast_to(axis, angles.shape[:-1] + (3,)), angles[..., i]))
+    return q

@@ -10,6 +10,7 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation, Slerp
 
+from pgr2m.errors import InputError
 from pgr2m.geometry import rotations as R
 
 N = 64
@@ -82,3 +83,16 @@ def test_cont6d_is_the_first_two_matrix_columns(rots):
     m = rots.as_matrix()
     np.testing.assert_allclose(d6, np.concatenate([m[:, :, 0], m[:, :, 1]], axis=1), atol=TOL)
     np.testing.assert_allclose(R.cont6d_to_matrix(torch.from_numpy(d6)).numpy(), m, atol=TOL)
+
+
+@pytest.mark.parametrize("order", ["ZXY", "XYZ", "YZX", "ZXZ", "YX", "Z", ""])
+def test_numpy_euler_to_quat_any_axes(order):
+    """BVH channel orders: Tait–Bryan, proper Euler, fewer axes; intrinsic like SciPy's upper-case sequences."""
+    from pgr2m.geometry import rotations_np as rn
+
+    ang = np.random.default_rng(3).uniform(-np.pi, np.pi, size=(N, len(order)))
+    q = torch.from_numpy(rn.euler_to_quat(ang, order))
+    ref = Rotation.from_euler(order, ang) if order else Rotation.identity(N)
+    _same_rotation(q, ref)
+    with pytest.raises(InputError, match="do not match"):
+        rn.euler_to_quat(ang, order + "W")

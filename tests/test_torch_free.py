@@ -99,3 +99,64 @@ def test_numpy_recovery_rejects_bad_features():
     bad[1, 7] = np.nan
     with pytest.raises(InputError, match="NaN"):
         features_to_joints_np(bad)
+
+
+def test_posecodes_does_not_import_torch_and_writes_the_parse(clips):
+    import json
+
+    import torch
+
+    from pgr2m.posecodes import parse
+
+    out = clips["dir"] / "codes.json"
+    printed = run_without_torch(["posecodes", str(clips["npz"]), "--out", str(out)])
+    assert "frame 0 (0.00 s):" in printed
+    doc = json.loads(out.read_text())
+    positions = walk(seconds=1.0).positions
+    expected = parse(torch.from_numpy(positions[doc["frames"]])).bins  # the torch parse the models train on
+    assert doc["bins"] == expected.tolist()
+    png = clips["dir"] / "timeline.png"
+    run_without_torch(["posecodes", str(clips["bvh"]), "--out", str(png), "--convention", "official", "--quiet"])
+    assert np.asarray(Image.open(png).convert("L"), dtype=np.float64).std() > 10.0
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("convention", ["body", "official"])
+def test_numpy_parse_equals_the_torch_measurement(dtype, convention):
+    import torch
+
+    from pgr2m.posecodes import parse, parse_bins
+    from pgr2m.posecodes.binning import bin_values
+    from pgr2m.posecodes.measure import measure
+
+    rng = np.random.default_rng(0)
+    joints = np.concatenate([c.positions for c in (walk(seconds=3.0, turn_deg=120.0), wave(seconds=2.0),
+                                                   squat(seconds=2.0))]).astype(dtype)
+    joints = joints + rng.normal(0.0, 0.01, joints.shape).astype(dtype)  # values off the procedural grid
+    values = measure(joints)
+    tensor_values = measure(torch.from_numpy(joints))  # the torch path (GPU tensors and the label solver's)
+    assert values.dtype == dtype and tensor_values.dtype == torch.from_numpy(joints).dtype
+    if dtype == np.float32:  # the official parser's precision: bit-identical
+        assert values.tobytes() == tensor_values.numpy().tobytes()
+    else:  # torch's float64 square root is not correctly rounded: a few ulp apart
+        np.testing.assert_allclose(tensor_values.numpy(), values, rtol=0, atol=1e-11)
+    assert np.array_equal(bin_values(values), bin_values(tensor_values).numpy())
+    a, b = parse_bins(joints, convention), parse(torch.from_numpy(joints), convention)
+    assert a.bins.dtype == np.int64 and np.array_equal(a.bins, b.bins.numpy())
+    assert np.array_equal(a.values, b.values.numpy())
+
+
+def test_numpy_parse_rejects_bad_joints():
+    import torch
+
+    from pgr2m.errors import InputError
+    from pgr2m.posecodes import parse_bins
+
+    with pytest.raises(InputError, match=r"\(\.\.\., T, 22, 3\)"):
+        parse_bins(np.zeros((4, 21, 3)))
+    bad = np.zeros((4, 22, 3))
+    bad[2, 3, 1] = np.inf
+    with pytest.raises(InputError, match="NaN or inf"):
+        parse_bins(bad)
+    with pytest.raises(InputError, match="use parse"):
+        parse_bins(torch.zeros(4, 22, 3))

@@ -11,9 +11,8 @@ import json
 from typing import NamedTuple
 
 import numpy as np
-import torch
 
-from pgr2m.posecodes.parser import MODEL_STRIDE, PARSER_FPS, PoseCodes, parse
+from pgr2m.posecodes.parser import MODEL_STRIDE, PARSER_FPS, PoseBins, parse_bins
 from pgr2m.posecodes.tables import CATEGORIES, category_names, code_names
 
 __all__ = ["ModelFrameCodes", "model_frame_codes", "codes_document", "document_json"]
@@ -23,18 +22,18 @@ class ModelFrameCodes(NamedTuple):
     """The pose codes of the model's frames (every 4th source frame) with their names and ids."""
 
     frames: list[int]  # source frame numbers (20 fps) of the T′ pose-code frames
-    codes: PoseCodes  # parse() of those frames: bins (T′, 70), multihot (T′, 392), values
+    codes: PoseBins  # parse_bins() of those frames: bins (T′, 70) and values (T′, 70), NumPy
     code_ids: list[list[int]]  # (T′, 70) active code id per category
     names: list[list[str]]  # (T′, 70) their names in the chosen convention
     convention: str
 
 
-def model_frame_codes(positions: np.ndarray | torch.Tensor, convention: str = "body", start: int = 0,
+def model_frame_codes(positions: np.ndarray, convention: str = "body", start: int = 0,
                       stop: int | None = None) -> ModelFrameCodes:
-    """Parse frames start, start + 4, … < stop of joints (T, 22, 3) sampled at 20 fps."""
+    """Parse frames start, start + 4, … < stop of joints (T, 22, 3) sampled at 20 fps (NumPy, no torch)."""
     stop = positions.shape[0] if stop is None else stop
     frames = list(range(start, stop, MODEL_STRIDE))
-    codes = parse(positions[frames], convention=convention)
+    codes = parse_bins(np.asarray(positions)[frames], convention=convention)
     names = code_names(convention)
     starts = [c.code_start for c in CATEGORIES]
     ids = [[s + b for s, b in zip(starts, row, strict=True)] for row in codes.bins.tolist()]

@@ -16,9 +16,7 @@ from __future__ import annotations
 import functools
 import re
 from collections.abc import Iterable, Sequence
-from typing import NamedTuple
-
-import torch
+from typing import TYPE_CHECKING, NamedTuple
 
 from pgr2m.errors import InputError
 from pgr2m.posecodes.tables import (
@@ -29,6 +27,9 @@ from pgr2m.posecodes.tables import (
     check_convention,
     official_code_names,
 )
+
+if TYPE_CHECKING:
+    import torch
 
 __all__ = ["Edit", "parse_edit_spec", "apply_edits", "edit_multihot", "resolve_category", "resolve_bin"]
 
@@ -131,6 +132,8 @@ def apply_edits(bins: torch.Tensor, edits: Iterable[Sequence], convention: str =
     are half-open and must satisfy 0 <= start < stop <= T. Later edits overwrite earlier ones where they
     overlap.
     """
+    import torch
+
     out = torch.as_tensor(bins)
     integer = not (out.dtype.is_floating_point or out.dtype.is_complex or out.dtype == torch.bool)
     if out.ndim != 2 or out.shape[1] != NUM_CATEGORIES or not integer:
@@ -156,6 +159,6 @@ def apply_edits(bins: torch.Tensor, edits: Iterable[Sequence], convention: str =
 def edit_multihot(multihot: torch.Tensor, edits: Iterable[Sequence],
                   convention: str = "body") -> torch.Tensor:
     """multi-hot (T, 392) + edits → the edited multi-hot (T, 392) bool, still one code per category."""
-    from pgr2m.posecodes.binning import bins_to_multihot, multihot_to_bins
+    from pgr2m.posecodes.multihot import bins_to_multihot, multihot_to_bins
 
     return bins_to_multihot(apply_edits(multihot_to_bins(multihot), edits, convention))

@@ -17,7 +17,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from pgr2m.errors import InputError, require
 from pgr2m.files import atomic_path
@@ -57,7 +56,7 @@ _ENDS = {
 }
 
 
-def draw_timeline(bins: torch.Tensor | np.ndarray, path: str | os.PathLike, *,
+def draw_timeline(bins: np.ndarray, path: str | os.PathLike, *,
                   frames: Sequence[int] | None = None, fps: float = PARSER_FPS, convention: str = "body",
                   title: str = "", config: TimelineConfig = TimelineConfig()) -> Path:
     """Draw bins (T′, 70) to ``path`` (.png) and return the path.
@@ -66,11 +65,11 @@ def draw_timeline(bins: torch.Tensor | np.ndarray, path: str | os.PathLike, *,
     are pose-code frames 0, 4, 8, … (every :data:`MODEL_STRIDE`-th source frame).
     """
     check_convention(convention)
-    b = torch.as_tensor(bins)
+    b = np.asarray(bins)  # a tensor too: NumPy reads it through its array interface
     if b.ndim != 2 or b.shape[1] != NUM_CATEGORIES or b.shape[0] == 0:
         raise InputError(f"timeline bins must have shape (T, {NUM_CATEGORIES}) with T >= 1; "
                          f"got {tuple(b.shape)}")
-    b = convert_bins(b.long(), convention, "body").numpy()
+    b = convert_bins(b.astype(np.int64), convention, "body")
     t = b.shape[0]
     frames = [MODEL_STRIDE * i for i in range(t)] if frames is None else [int(f) for f in frames]
     if len(frames) != t:

@@ -32,7 +32,7 @@ def kind_slices() -> tuple[tuple[KindName, slice], ...]:
 
 
 def _thresholds(kind: KindName, like: Any) -> Any:
-    """The kind's thresholds (K,) in the values' dtype (and device), like the official float32 comparison."""
+    """Return the kind's thresholds (n,) in the values' dtype and device, as the official float32 comparison."""
     t = KINDS[kind].thresholds
     if isinstance(like, np.ndarray):
         return np.asarray(t, dtype=like.dtype)

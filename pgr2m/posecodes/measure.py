@@ -113,7 +113,7 @@ KIND_COLUMNS: dict[KindName, list[int]] = {k: _columns(k) for k in KINDS}
 
 @functools.lru_cache(maxsize=32)
 def _index(kind: KindName, slot: int) -> np.ndarray:
-    """The 27-joint indices (C_kind,) of one joint slot of each category of a kind."""
+    """Return the 27-joint indices (C_kind,) of one joint slot of each category of a kind."""
     return np.array([CATEGORIES[i].joints[slot] for i in KIND_COLUMNS[kind]], dtype=np.int64)
 
 

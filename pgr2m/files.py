@@ -17,9 +17,12 @@ import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
+
+from pgr2m.errors import InputError
 
 __all__ = ["atomic_path", "write_bytes_atomic", "write_text_atomic", "sha256_file", "sha256_bytes",
-           "remove_orphans", "TEMP_MARK"]
+           "remove_orphans", "read_bytes", "read_text", "read_json", "TEMP_MARK"]
 
 TEMP_MARK = ".pgr2m-"  # in every temporary name: ".<name>.pgr2m-<host>-<pid>-<random><suffix>"
 _HOST = re.sub(r"[^A-Za-z0-9]+", "", socket.gethostname())[:32] or "host"
@@ -120,3 +123,43 @@ def sha256_file(path: str | os.PathLike) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
+
+
+# ---------------------------------------------------------------------------------------------- reading
+def read_bytes(path: str | os.PathLike, what: str) -> bytes:
+    """Read a file the user named; an InputError in one line when it cannot be.
+
+    ``what`` says what the file should be (e.g. "a recipe .toml file"); the message names the path, the
+    problem (no such file, a folder, permission denied) and ``what``.
+    """
+    path = Path(path)
+    try:
+        return path.read_bytes()
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file; expected {what}") from None
+    except IsADirectoryError:
+        raise InputError(f"{path}: is a folder; expected {what}") from None
+    except PermissionError:
+        raise InputError(f"{path}: permission denied; expected a readable {what.removeprefix('a ')}") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot be read ({exc.strerror or exc}); expected {what}") from None
+
+
+def read_text(path: str | os.PathLike, what: str) -> str:
+    """Read a UTF-8 text file the user named; an InputError in one line as :func:`read_bytes`, or if not UTF-8."""
+    data = read_bytes(path, what)
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not UTF-8 text; expected {what}") from None
+
+
+def read_json(path: str | os.PathLike, what: str) -> Any:
+    """Read a JSON file the user named; an InputError in one line as :func:`read_text`, or for bad JSON."""
+    import json
+
+    text = read_text(path, what)
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path}: not valid JSON ({exc}); expected {what}") from None

@@ -28,3 +28,31 @@ def _umask():
     m = os.umask(0)
     os.umask(m)
     return m
+
+
+@pytest.mark.parametrize("reader", ["joint map", "retarget profile", "recipe"])
+def test_user_files_fail_in_one_line_naming_path_problem_and_kind(tmp_path, reader):
+    """The JSON/TOML files users name (joint maps, retarget profiles, recipes) share one reader's messages."""
+    from pgr2m.character.mapping import load_user_map
+    from pgr2m.data.retarget import load_profile
+    from pgr2m.errors import InputError, PGR2MError
+    from pgr2m.recipe import load_recipe
+
+    load, suffix, kind = {"joint map": (load_user_map, ".json", "a joint map .json file"),
+                          "retarget profile": (load_profile, ".json", "a retarget profile .json file"),
+                          "recipe": (load_recipe, ".toml", "a recipe .toml file")}[reader]
+    (tmp_path / f"folder{suffix}").mkdir()
+    (tmp_path / f"latin1{suffix}").write_bytes("{\"name\": \"caf\xe9\"}".encode("latin-1"))
+    (tmp_path / f"broken{suffix}").write_text("{not json" if suffix == ".json" else "[recipe\n")
+    cases = {"missing": "no such file; expected " + kind, "folder": "is a folder; expected " + kind}
+    if suffix == ".json":
+        cases.update({"latin1": "not UTF-8 text; expected " + kind, "broken": "not valid JSON"})
+    for name, why in cases.items():
+        path = tmp_path / f"{name}{suffix}"
+        with pytest.raises(InputError) as info:
+            load(path)
+        msg = str(info.value)
+        assert msg.startswith(f"{path}: ") and why in msg and "\n" not in msg, msg
+    if suffix == ".toml":  # TOML problems are the recipe's own report (a PGR2MError listing every problem)
+        with pytest.raises(PGR2MError, match="not valid TOML"):
+            load(tmp_path / "broken.toml")

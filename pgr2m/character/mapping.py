@@ -18,16 +18,15 @@ InputError listing what is missing and how to map it.
 
 from __future__ import annotations
 
-import json
 import os
 import re
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 from pgr2m.character.skeleton import Character
 from pgr2m.data.retarget import PROFILES
 from pgr2m.errors import InputError
+from pgr2m.files import read_json
 from pgr2m.geometry.skeleton import T2M
 
 __all__ = ["JointMap", "map_joints", "REQUIRED", "OPTIONAL", "load_user_map"]
@@ -170,13 +169,7 @@ def load_user_map(spec: str | os.PathLike | dict[str, Any]) -> dict[str, str | N
     if isinstance(spec, dict):
         data = spec
     else:
-        path = Path(spec)
-        try:
-            data = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise InputError(f"joint map file {path} does not exist") from None
-        except json.JSONDecodeError as exc:
-            raise InputError(f"joint map {path}: invalid JSON ({exc})") from exc
+        data = read_json(spec, "a joint map .json file")
     joints = data.get("joints") if isinstance(data, dict) else None
     if not isinstance(joints, dict):
         raise InputError('a joint map is {"joints": {"left_knee": "MyKnee_L", ...}} (T2M joint → character joint)')

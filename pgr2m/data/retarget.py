@@ -14,7 +14,6 @@ case-insensitively after dropping a namespace prefix such as ``mixamorig:``.
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,6 +23,7 @@ import numpy as np
 
 from pgr2m.data.bvh import guess_scale_to_metres
 from pgr2m.errors import InputError
+from pgr2m.files import read_json
 from pgr2m.geometry.skeleton import T2M
 from pgr2m.motion import resample_positions as resample
 
@@ -158,12 +158,7 @@ def load_profile(spec: str | os.PathLike) -> RetargetProfile:
         return PROFILES[str(spec)]
     path = Path(spec)
     if path.suffix.lower() == ".json" or path.exists():
-        try:
-            data = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise InputError(f"retarget profile file {path} does not exist") from None
-        except json.JSONDecodeError as exc:
-            raise InputError(f"retarget profile {path}: invalid JSON ({exc})") from exc
+        data = read_json(path, "a retarget profile .json file")
         return RetargetProfile.from_dict(data, name=path.stem)
     raise InputError(f"unknown retarget profile {str(spec)!r}; built-in: {', '.join(PROFILES)}, or a .json file")
 

@@ -18,7 +18,7 @@ from typing import Any
 import tomllib
 
 from pgr2m.errors import InputError
-from pgr2m.files import sha256_bytes
+from pgr2m.files import read_bytes, sha256_bytes
 from pgr2m.recipe.schema import (
     _SHARED,
     _SOURCES,
@@ -266,14 +266,7 @@ def _check_render(job: Job, where: str, problems: list[str]) -> None:
 def load_recipe(path: str | os.PathLike) -> Recipe:
     """Read and validate a recipe; raises :class:`RecipeError` listing every problem."""
     path = Path(path)
-    if path.is_dir():
-        raise InputError(f"{path}: is a folder; expected a recipe .toml file")
-    try:
-        data_bytes = path.read_bytes()
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such recipe file") from None
-    except PermissionError:
-        raise InputError(f"{path}: permission denied; expected a readable recipe .toml file") from None
+    data_bytes = read_bytes(path, "a recipe .toml file")
     try:
         data = tomllib.loads(data_bytes.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:

@@ -10,7 +10,6 @@ are put in order here (Real motion, reconstructions CoMo then PGR²M, generation
 from __future__ import annotations
 
 import csv
-import json
 import logging
 import math
 import os
@@ -20,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from pgr2m.errors import InputError
-from pgr2m.files import sha256_file
+from pgr2m.files import read_json, sha256_file
 from pgr2m.report.records import (
     Curve,
     GenerationResults,
@@ -40,13 +39,6 @@ TOKENIZER_WRITER = "'pgr2m eval tokenizer --json'"
 _BACKEND_NAMES = {"como": "CoMo", "pgr2m": "PGR²M"}
 
 
-def _read_json(path: Path, expected: str) -> Any:
-    if not path.is_file():
-        raise InputError(f"{path}: no such file (expected {expected})")
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(f"{path}: not valid JSON ({exc}); expected {expected}") from exc
 
 
 def _number(value: Any, where: str, path: Path, expected: str) -> float:
@@ -104,11 +96,10 @@ def load_generation(path: str | os.PathLike, tokenizer_backends: dict[str, str] 
                     ) -> GenerationResults:
     """Read a ``pgr2m eval generation --out`` JSON.
 
-    ``tokenizer_backends`` (run → "como"/"pgr2m", from the
-    tokenizer JSON) names the reconstruction rows."""
+    ``tokenizer_backends`` (run → "como"/"pgr2m", from the tokenizer JSON) names the reconstruction rows."""
     path = Path(path)
     expected = f"the JSON written by {GENERATION_WRITER}"
-    doc = _read_json(path, expected)
+    doc = read_json(path, expected)
     if not isinstance(doc, dict) or not isinstance(doc.get("results"), dict):
         hint = (f" (it looks like a tokenizer JSON from {TOKENIZER_WRITER}; pass it as --tokenizer)"
                 if isinstance(doc, dict) and _looks_like_tokenizer_eval(doc) else "")
@@ -162,7 +153,7 @@ def load_tokenizer_eval(path: str | os.PathLike) -> tuple[TokenizerResult, ...]:
     """Read a ``pgr2m eval tokenizer --json`` file: one :class:`TokenizerResult` per run, CoMo first."""
     path = Path(path)
     expected = f"the JSON written by {TOKENIZER_WRITER}: {{run: {{backend, mpjpe_mm, …}}}}"
-    doc = _read_json(path, expected)
+    doc = read_json(path, expected)
     if isinstance(doc, dict) and "results" in doc:
         raise InputError(f"{path}: this is a generation JSON from {GENERATION_WRITER} (it has 'results'); "
                          f"expected {expected}")
@@ -246,7 +237,7 @@ def _loss_columns(train_cols: Sequence[str], val_cols: Sequence[str]) -> tuple[s
 def _run_config(folder: Path) -> dict:
     for cand in (folder / "last" / "config.json", folder / "best" / "config.json"):
         if cand.is_file():
-            doc = _read_json(cand, "a pgr2m checkpoint's config.json")
+            doc = read_json(cand, "a pgr2m checkpoint's config.json")
             return doc if isinstance(doc, dict) else {}
     log.info("%s: no last/config.json; the run table shows what the logs say", folder)
     return {}

@@ -213,7 +213,7 @@ def test_cli(inputs, tmp_path, capsys):
 
 def test_bad_inputs(inputs, tmp_path):
     gen, tok, runs = inputs
-    with pytest.raises(InputError, match=r"nope\.json: no such file .*eval generation"):
+    with pytest.raises(InputError, match=r"nope\.json: no such file; expected .*eval generation"):
         build_report(tmp_path / "nope.json", tok)
     with pytest.raises(InputError, match=r"tok\.json: no 'results' object.*pass it as --tokenizer"):
         build_report(tok, tok)

@@ -5,8 +5,16 @@
   joints), both backends (PGR²M and the CoMo baseline)
 * :mod:`pgr2m.pipeline.vocabulary` — what a model was trained on: nearest training captions, the known threshold
 * :mod:`pgr2m.pipeline.shots` — shots of any length from a timeline of prompts, one continuous motion
-* :mod:`pgr2m.pipeline.edit` — pose-code editing of a motion over a frame span
+* :mod:`pgr2m.pipeline.edit` — editing a motion over a frame span (the source kept exactly outside it)
+* :mod:`pgr2m.pipeline.instructions` — the rule vocabulary of editing instructions (no language model)
 * :mod:`pgr2m.pipeline.pose_moves` — the instruction rules' pose moves (move the body, then re-parse)
+* :mod:`pgr2m.pipeline.label_moves` — ``--set`` labels made on the body
+* :mod:`pgr2m.pipeline.locomotion` — instructions about the root's path and pace (turn, faster, slower, stop)
+* :mod:`pgr2m.pipeline.edit_decoder` — PGR²M's decoded edit made on the source's own limbs
+* :mod:`pgr2m.pipeline.edit_span` — the edited span blended into the source: weights, seams, joint speeds
+* :mod:`pgr2m.pipeline.edit_effects` — what each asked change reached, and what else moved
+* :mod:`pgr2m.pipeline.edit_report` — the edit's report
 """
 
-__all__ = ["bundle", "generate", "vocabulary", "shots", "edit", "pose_moves"]
+__all__ = ["bundle", "generate", "vocabulary", "shots", "edit", "instructions", "pose_moves", "label_moves",
+           "locomotion", "edit_decoder", "edit_span", "edit_effects", "edit_report"]

@@ -10,14 +10,17 @@
    lies in the asked bin; set last, so they win). Joints no change names keep the source's pose relative to
    the root, and the root's path is the source's (a crouch lowers the pelvis) unless the instruction is about
    locomotion (:mod:`pgr2m.pipeline.locomotion`: "turn left", "walk faster", "stop"), made first;
-3. that target is blended into the source over ``blend`` frames inside the span at each seam
+3. that target (or step 4's) is blended into the source over ``blend`` frames inside the span at each seam
    (:mod:`pgr2m.pipeline.edit_span`; by default 0.3 s, lengthened until the seams are no faster than the
    motion's own peak joint speed);
-4. PGR²M's own edit runs alongside: the source tokenized (at the model's frame rate; a resampling is said),
-   its pose codes changed inside the span's pose-code frames to those of the target, residual codes
-   re-predicted there by the Refine Transformer (``residual="refine"``; ``"keep"`` / ``"drop"``), and decoded.
-   The decoder alone follows a change only part of the way (docs/editing.md), so the result takes the body
-   from step 2; the report says how far the decoder went (``decoder_reached``) next to the result's reach.
+4. PGR²M's own edit is made on the codes: the source tokenized (at the model's frame rate; a resampling is
+   said), its pose codes changed inside the span's pose-code frames to those of the target, residual codes
+   re-predicted there by the Refine Transformer (``residual="refine"``; ``"keep"`` / ``"drop"``), and decoded;
+   the decoder's change (each bone's turn from the decoded source codes to the decoded edited codes) is made
+   on the source's own bones of the named limbs (:mod:`pgr2m.pipeline.edit_decoder`), and that pose is the
+   span's (``pose_from="decoder"``) when it reaches every asked change's target at least :data:`REACH_GOAL`
+   of the way where held; otherwise the body-side target of step 2 is (``pose_from="body"``). The report says
+   which, per span frame (``frame_sources``), and how far the decoder went.
 
 The report (:class:`EditReport`) gives the largest change outside the span (0 by construction, measured), the
 seam speeds and each asked change's effect (:mod:`pgr2m.pipeline.edit_effects`).
@@ -27,12 +30,11 @@ Shapes: T frames, n = b − a span frames, T′ pose-code frames, S stages, J = 
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
-from typing import Any, NamedTuple
+from dataclasses import replace
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -41,6 +43,7 @@ from pgr2m.data.features import features_to_joints, joints_to_features
 from pgr2m.errors import InputError
 from pgr2m.geometry.skeleton import T2M
 from pgr2m.motion import Motion, resample_positions
+from pgr2m.pipeline.edit_decoder import decoded_on_source, model_times
 from pgr2m.pipeline.edit_effects import (
     Effect,
     label_effect,
@@ -49,6 +52,7 @@ from pgr2m.pipeline.edit_effects import (
     named_joints,
     trunk_tilt,
 )
+from pgr2m.pipeline.edit_report import EditReport
 from pgr2m.pipeline.edit_span import choose_blend
 from pgr2m.pipeline.generate import TextToMotionModel, decode_codes, vocabulary_matches
 from pgr2m.pipeline.instructions import RULES, Change, Instruction, Rule, parse_instruction
@@ -105,46 +109,6 @@ def tokenize_motion(motion: Motion, model: TextToMotionModel, convention: str | 
     codes = model.tokenizer.encode(norm[None], pose[None].float())
     return SourceCodes(pose.bool(), codes.residual_indices[0].cpu(), str(motion.metadata.get("text", "")),
                        np.asarray(canon, dtype=np.float32))
-
-
-# --------------------------------------------------------------------------------------- report
-
-@dataclass(frozen=True)
-class EditReport:
-    """Frames [frame_start, frame_stop) of the source's ``num_frames`` at ``fps``; speeds in m/s."""
-
-    frame_start: int
-    frame_stop: int
-    num_frames: int
-    fps: float
-    blend: int                     # transition frames inside the span at each seam
-    max_outside_change_m: float    # largest joint change outside the span, world space (0: the source exactly)
-    seam_start_mps: float | None   # fastest joint across the first seam's transition (None: the span starts at 0)
-    seam_stop_mps: float | None    # … the last seam's (None: the span ends the motion)
-    source_peak_mps: float         # fastest joint anywhere in the source
-    held_peak_mps: float           # fastest joint where the edit is held
-    seams_ok: bool                 # no seam faster than the motion's own peak
-    effects: tuple[Effect, ...]    # each asked change, measured where the edit is held
-    token_start: int               # the pose-code frames PGR²M's codes were edited on (model frames / 4)
-    token_stop: int
-    pose_codes_changed: int        # (frame, category) pairs whose code changed
-    residual_codes_changed: int    # (stage, frame) pairs re-predicted differently
-    decoder_reached: tuple[float | None, ...]  # per effect: how far the decoded codes alone went (None: not known)
-    notes: tuple[str, ...] = ()
-    seam_limit_mps: float | None = None  # the fastest a seam may be: the source's peak (× a faster pace asked for)
-
-    def summary(self) -> str:
-        seams = "/".join("–" if v is None else f"{v:.2f}" for v in (self.seam_start_mps, self.seam_stop_mps))
-        head = (f"frames {self.frame_start}:{self.frame_stop} of {self.num_frames} at {self.fps:g} fps, blend "
-                f"{self.blend}: max change outside the span {self.max_outside_change_m:.3g} m; seam speeds "
-                f"{seams} m/s (source peak {self.source_peak_mps:.2f}){'' if self.seams_ok else ' FASTER'}")
-        parts = [head] + [e.summary() for e in self.effects] + list(self.notes)
-        return "; ".join(parts)
-
-    def as_dict(self) -> dict[str, Any]:
-        d = dataclasses.asdict(self)
-        d["effects"] = [dataclasses.asdict(e) for e in self.effects]
-        return d
 
 
 class EditResult(NamedTuple):
@@ -287,6 +251,32 @@ def _pgr2m_edit(src: Motion, codes: SourceCodes | None, model: TextToMotionModel
     return codes, pose, res, before, after, (ta, tb), counts, notes
 
 
+def _least_reach(span: np.ndarray, cand: np.ndarray, body, goals, heading, named) -> float | None:
+    """The least share of its target any asked change reaches on ``cand`` (n, 22, 3) against ``span`` (the
+    source's same frames); each pose move's target is that move made on the body (None: nothing asked)."""
+    reach = []
+    step = span
+    for m in body:
+        nxt = move_joints(step, m)
+        f = move_quantity(m)[2]
+        want = f(nxt).mean() - f(span).mean()
+        reach.append(1.0 if abs(want) < 1e-6 else float((f(cand).mean() - f(span).mean()) / want))
+        step = nxt
+    for g in goals:
+        reach.append(label_effect(g, span, cand, heading, named).reached)
+    return min(reach) if reach else None
+
+
+def _decoder_pose(span, body, goals, loco, dec_before, dec_after, a: int, b: int, fps: float, model_fps: float,
+                  parents, heading, named) -> np.ndarray | None:
+    """The decoder's change made on the source's named limbs over the span
+    (:func:`~pgr2m.pipeline.edit_decoder.decoded_on_source`); None when there is no decoding of the span or the
+    edit is about locomotion (the decoder's root path is not the source's: the body-side path is kept)."""
+    if dec_before is None or loco:
+        return None
+    return decoded_on_source(span, dec_before, dec_after, model_times(a, b, fps, model_fps), named, parents)
+
+
 def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathLike | None = "default", *,
          frames: tuple[int, int] | None = None, changes: Sequence[str | Change | tuple[int, int]] = (),
          instruction: str | None = None, text: str | None = None, residual: str = "refine", seed: int = 0,
@@ -338,8 +328,24 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     goals = _goals(todo, target, heading)
     target = solve_labels(target, goals, heading)
 
+    # PGR²M's own edit of the codes; its decoded change is the span's pose where it reaches every target
+    codes, pose, res, dec_before, dec_after, (ta, tb), counts, more = _pgr2m_edit(
+        src, codes, model, asked.moves, goals, a, b, caption, residual, seed, greedy, threads)
+    notes += more
+    named = named_joints(asked.moves, label_drivers([g.category for g in goals]))
+    cand = _decoder_pose(span, body, goals, loco, dec_before, dec_after, a, b, fps, model.fps, src.parents,
+                         heading, named)
     pace = max([1.0] + [m.factor for m in loco if m.kind == "pace"])
-    k, weights, out, speeds = choose_blend(src.positions, target, a, b, fps, src.parents, blend, pace)
+    pose_from, dec_reach = "body", None
+    if cand is not None:               # the decoder's change, where it reaches every target over the held frames
+        k, weights, out, speeds = choose_blend(src.positions, cand, a, b, fps, src.parents, blend, pace)
+        h = np.flatnonzero(weights >= 1.0)
+        h = h if h.size else np.flatnonzero(weights == weights.max())
+        dec_reach = _least_reach(span[h - a], out[h].astype(np.float64), body, goals, heading, named)
+        if dec_reach is not None and dec_reach >= REACH_GOAL:
+            pose_from = "decoder"
+    if pose_from == "body":
+        k, weights, out, speeds = choose_blend(src.positions, target, a, b, fps, src.parents, blend, pace)
     if cleanup:                                       # feet, floor and jitter, on the span alone
         from pgr2m.cleanup import cleanup_motion
         from pgr2m.pipeline.edit_span import seam_speeds
@@ -353,16 +359,12 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
         notes.append(f"a seam is faster ({speeds.worst:.2f} m/s) than the motion's own peak ({speeds.limit:.2f}); "
                      "widen the span or give a longer --blend")
 
-    # PGR²M's own edit of the codes, for the record
-    codes, pose, res, dec_before, dec_after, (ta, tb), counts, more = _pgr2m_edit(
-        src, codes, model, asked.moves, goals, a, b, caption, residual, seed, greedy, threads)
-    notes += more
+    frame_sources = tuple(pose_from if w >= 1.0 else f"blend:{pose_from}" for w in weights[a:b])
 
     # effects, where the edit is held (or at its fullest)
     held = np.flatnonzero(weights >= 1.0)
     if held.size == 0:
         held = np.flatnonzero(weights == weights.max())
-    named = named_joints(asked.moves, label_drivers([g.category for g in goals]))
     s_h, o_h = span[held - a], out[held].astype(np.float64)
     dec_span = None                    # PGR²M's decodings over the same (held) time, at the model's rate
     if dec_before is not None:
@@ -407,7 +409,8 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     max_out = float(np.abs(out[outside] - base.positions[outside]).max()) if outside.any() else 0.0
     report = EditReport(a, b, t, float(fps), k, max_out, speeds.start, speeds.stop, speeds.source_peak,
                         speeds.held_peak, speeds.ok, tuple(effects), ta, tb, counts[0], counts[1], tuple(dec),
-                        tuple(notes), seam_limit_mps=speeds.limit)
+                        tuple(notes), seam_limit_mps=speeds.limit, pose_from=pose_from,
+                        decoder_pose_reached=dec_reach, frame_sources=frame_sources)
     for n in notes:
         log.warning("edit: %s", n)
 
@@ -415,7 +418,8 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
               "changes": [[CATEGORIES[g.category].name, CATEGORIES[g.category].spec.bin_labels[g.bin]]
                           for g in goals],
               "moves": [[m.kind, m.side, float(m.degrees), float(m.factor)] for m in asked.moves],
-              "residual": residual, "seed": seed, "max_outside_change_m": max_out, "cleanup": cleanup}
+              "residual": residual, "seed": seed, "max_outside_change_m": max_out, "cleanup": cleanup,
+              "pose_from": pose_from}
     known = vocabulary_matches(model, [text]) if text is not None else None    # a new caption: is it known?
     if known:
         record["vocabulary"] = known[0].to_dict()

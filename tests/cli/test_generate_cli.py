@@ -156,6 +156,10 @@ def test_edit_cli_span_edit_and_instruction(runs, tmp_path, capsys):
     report = json.loads((out / "clip_edit.json").read_text())["report"]
     assert (report["frame_start"], report["frame_stop"]) == (8, 24) and report["pose_codes_changed"] > 0
     assert report["max_outside_change_m"] == 0 and {e["change"] for e in report["effects"]} >= {"knees bend"}
+    # which source each span frame's pose came from: the decoder's change or the body-side moves
+    assert report["pose_from"] in ("decoder", "body") and len(report["frame_sources"]) == 16
+    assert set(report["frame_sources"]) <= {report["pose_from"], "blend:" + report["pose_from"]}
+    assert f"pose from the {report['pose_from']}" in printed
     source, edited = Motion.load(src), Motion.load(out / "clip_edited.npz")
     assert edited.positions.shape == source.positions.shape and edited.fps == source.fps
     assert np.array_equal(edited.positions[:8], source.positions[:8])

@@ -46,6 +46,26 @@ def test_raise_the_left_arm_raises_it():
     np.testing.assert_allclose(res.motion.positions[20:60, 21], walk.positions[20:60, 21], atol=1e-6)  # other arm
 
 
+def test_an_edit_the_decoder_reaches_takes_the_decoders_pose():
+    """"lower the right arm" on the default model's raised hands: PGR²M's decoded change, made on the source's
+    right arm, gets 84 % of the way (bench/bench_edits.py), so the span's pose is the decoder's, the rest of the
+    body the source's; "raise the left arm" on a walk (the decoder: under half the way) takes the body-side move."""
+    from pgr2m.pipeline.edit import edit
+    from pgr2m.pipeline.generate import TextToMotionModel, generate
+
+    model = TextToMotionModel.load(default_model_path())
+    arms = generate("a person raises both hands", model, seconds=4.0, seed=0)[0]
+    res = edit(arms, model, frames=(20, 60), instruction="lower the right arm")
+    r = res.report
+    assert r.pose_from == "decoder" and r.decoder_pose_reached >= 0.8 and r.effects[0].reached >= 0.8
+    assert r.effects[0].others_m < 1e-4 and r.seams_ok and r.max_outside_change_m == 0
+    assert "decoder" in r.frame_sources
+    left = [j for j in range(22) if j not in (19, 21)]                       # all but the right elbow and wrist
+    np.testing.assert_allclose(res.motion.positions[20:60, left], arms.positions[20:60, left], atol=1e-5)
+    walk = generate("a person walks forward", model, seconds=4.0, seed=0)[0]
+    assert edit(walk, model, frames=(20, 60), instruction="raise the left arm").report.pose_from == "body"
+
+
 def test_library_takes_the_default_model_by_name():
     """``model="default"`` (and leaving it out) names the built-in model, as on the command line."""
     import pgr2m

@@ -400,3 +400,50 @@ def test_locomotion_changes_the_root_path_inside_only(walk_motion, model):
         for k in (10, 40):                                                  # no jump of the root at either seam
             assert np.linalg.norm(j1[k, 0] - j1[k - 1, 0]) * src.fps <= res.report.seam_limit_mps + 1e-6, (ins, k)
         assert res.report.effects[0].reached >= 0.8, (ins, res.report.effects[0])
+
+
+def test_the_decoders_change_made_on_the_source(walk_motion):
+    """decoded_on_source: a decoder's change (before → after, in its own canonical frame: turned and moved) is
+    made on the source's own bones of the named limbs, in the source's frame; the rest stays the source."""
+    from pgr2m.geometry.skeleton import T2M
+    from pgr2m.pipeline.edit_decoder import decoded_on_source
+
+    src = walk_motion.positions.astype(np.float64)[10:30]
+    c, s = np.cos(1.1), np.sin(1.1)
+    turn = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+    canon = src @ turn.T + np.array([0.4, 0.0, -2.0])                 # the decoder's frame differs from the source's
+    after = move_joints(canon, PoseMove("arm up", "left"))
+    out = decoded_on_source(src, canon, after, np.arange(20.0), {18, 20}, T2M.parents)
+    np.testing.assert_allclose(out, move_joints(src, PoseMove("arm up", "left")), atol=1e-6)
+    assert decoded_on_source(src, canon[:10], after[:10], np.arange(20.0), {18, 20}, T2M.parents) is None
+
+
+def test_the_span_takes_the_decoders_edit_where_it_reaches_the_target(walk_motion, model, monkeypatch):
+    """The PGR²M decoder's edit is the span's pose when its change reaches the target (here a decoder made to
+    raise the arm all the way), the body-side move when it does not (the tiny random model's decoder); the
+    report and the edit record say which, frame by frame."""
+    import pgr2m.pipeline.edit as editing
+
+    src = walk_motion.with_metadata(text="a person walks")
+    res = edit(src, model, frames=(10, 40), instruction="raise the left arm")
+    assert res.report.pose_from == "body" and res.report.decoder_pose_reached < 0.8
+    assert set(res.report.frame_sources) == {"body", "blend:body"} and len(res.report.frame_sources) == 30
+    original = editing._pgr2m_edit
+
+    def reaching(*args, **kw):                   # the decoder's edit raises the left arm in its canonical frame
+        out = list(original(*args, **kw))
+        canon = out[0].joints.astype(np.float64)
+        ta, tb = out[5]
+        after = canon.copy()
+        after[ta * 4:tb * 4] = move_joints(canon[ta * 4:tb * 4], PoseMove("arm up", "left"))
+        out[3], out[4] = canon, after
+        return tuple(out)
+
+    monkeypatch.setattr(editing, "_pgr2m_edit", reaching)
+    res = edit(src, model, frames=(10, 40), instruction="raise the left arm")
+    _outside_is_the_source(res, src, 10, 40)
+    r = res.report
+    assert r.pose_from == "decoder" and r.decoder_pose_reached >= 0.8, r.decoder_pose_reached
+    assert "decoder" in r.frame_sources and set(r.frame_sources) <= {"decoder", "blend:decoder"}
+    assert r.effects[0].reached >= 0.8 and r.effects[0].others_m < 1e-4 and r.seams_ok
+    assert res.motion.metadata["edit"]["pose_from"] == "decoder" and "pose from the decoder" in r.summary()

@@ -37,7 +37,7 @@ def test_export_several_formats(tmp_path, motion_file, capsys):
     back = load_motion(outs[0])
     assert back.num_frames == CASES["walk"].num_frames
     order = [back.joint_names.index(n) for n in joint_display_names(T2M.joint_names, "humanik")]
-    assert np.abs(back.positions[:, order] - CASES["walk"].positions).max() < 1e-3
+    assert np.abs(back.positions[:, order] - CASES["walk"].positions).max() < 1e-5
 
 
 def test_joints_npy_input_and_options(tmp_path):

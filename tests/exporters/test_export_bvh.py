@@ -29,12 +29,12 @@ def bvhio_positions(path, names, frames=None):
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
-def test_bvhio_world_positions_within_1mm(tmp_path, name):
+def test_bvhio_world_positions_within_10um(tmp_path, name):
     m = CASES[name]
     path = export(m, tmp_path / f"{name}.bvh")
     got = bvhio_positions(path, m.joint_names)
     assert got.shape == m.positions.shape
-    assert np.abs(got - m.positions).max() < 1e-3
+    assert np.abs(got - m.positions).max() < 1e-5
 
 
 @pytest.mark.parametrize("order", ["XYZ", "YXZ", "ZYX"])
@@ -44,7 +44,7 @@ def test_rotation_orders_and_centimetres(tmp_path, order):
     text = path.read_text()
     assert f"CHANNELS 3 {order[0]}rotation {order[1]}rotation {order[2]}rotation" in text
     got = bvhio_positions(path, m.joint_names)
-    assert np.abs(got / 100.0 - m.positions).max() < 1e-3
+    assert np.abs(got / 100.0 - m.positions).max() < 1e-5
 
 
 def test_resampled_and_rest_frame_match_the_rig(tmp_path):
@@ -55,8 +55,8 @@ def test_resampled_and_rest_frame_match_the_rig(tmp_path):
     assert f"Frames: {rig.num_frames}" in text and "Frame Time: 0.03333333" in text
     assert "ROOT Hips" in text and "JOINT LeftUpLeg" in text
     got = bvhio_positions(path, rig.joint_names)
-    assert np.abs(got - rig.world_positions()).max() < 1e-3
-    assert np.allclose(got[0], rig.rest_world_positions(), atol=1e-3)
+    assert np.abs(got - rig.world_positions()).max() < 1e-5
+    assert np.allclose(got[0], rig.rest_world_positions(), atol=1e-5)
 
 
 def test_structure(tmp_path):

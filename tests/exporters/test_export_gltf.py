@@ -45,7 +45,7 @@ def assert_valid(path: Path) -> dict:
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
-def test_glb_validates_and_reads_back_within_1mm(tmp_path, name):
+def test_glb_validates_and_reads_back_within_10um(tmp_path, name):
     m = CASES[name]
     path = export(m, tmp_path / f"{name}.glb")
     report = assert_valid(path)
@@ -53,7 +53,7 @@ def test_glb_validates_and_reads_back_within_1mm(tmp_path, name):
     back = read_gltf_positions(path)
     assert back.joint_names == m.joint_names
     assert np.allclose(back.times, np.arange(m.num_frames) / m.fps, atol=1e-6)
-    assert np.abs(back.positions - m.positions).max() < 1e-3
+    assert np.abs(back.positions - m.positions).max() < 1e-5
 
 
 def test_gltf_text_with_ground_root_and_resampling(tmp_path):
@@ -65,7 +65,7 @@ def test_gltf_text_with_ground_root_and_resampling(tmp_path):
     rig = prepare(m, target="unreal", up_axis="Y", units="m")
     back = read_gltf_positions(path)
     assert back.joint_names[0] == "root" and len(back.joint_names) == 23
-    assert np.abs(back.positions - rig.world_positions()).max() < 1e-3
+    assert np.abs(back.positions - rig.world_positions()).max() < 1e-5
     assert np.allclose(back.times, np.arange(rig.num_frames) / 30.0, atol=1e-5)
     assert back.times[-1] <= (m.num_frames - 1) / m.fps
 
@@ -94,12 +94,12 @@ def test_without_mannequin(tmp_path):
     path = export(CASES["squat"], tmp_path / "s.glb", mannequin=False)
     assert_valid(path)
     back = read_gltf_positions(path)
-    assert np.abs(back.positions - CASES["squat"].positions).max() < 1e-3
+    assert np.abs(back.positions - CASES["squat"].positions).max() < 1e-5
 
 
 @pytest.mark.shared
 def test_real_humanml3d_clip_all_formats(tmp_path):
-    """A real HumanML3D clip (a fast tennis serve) through every format, each read back within 1 mm."""
+    """A real HumanML3D clip (a fast tennis serve) through every format, each read back within 10 µm."""
     from conftest import shared_path
 
     from pgr2m.data.motion_io import load_motion
@@ -107,20 +107,20 @@ def test_real_humanml3d_clip_all_formats(tmp_path):
     m = load_motion(shared_path("data", "humanml3d-sample", "new_joints", "012314.npy"))
     glb = export(m, tmp_path / "t.glb")
     assert_valid(glb)
-    assert np.abs(read_gltf_positions(glb).positions - m.positions).max() < 1e-3
+    assert np.abs(read_gltf_positions(glb).positions - m.positions).max() < 1e-5
     bvhio = pytest.importorskip("bvhio")
     root = bvhio.readAsHierarchy(str(export(m, tmp_path / "t.bvh")))
     joints = {j.Name: j for j, *_ in root.layout()}
     for f in (0, 25, m.num_frames - 1):
         root.loadPose(f)
         got = np.array([list(joints[n].PositionWorld) for n in m.joint_names])
-        assert np.abs(got - m.positions[f]).max() < 1e-3
+        assert np.abs(got - m.positions[f]).max() < 1e-5
     pytest.importorskip("pxr")
     from pxr import Usd
     from test_export_usd import usd_world_positions, validation_errors
 
     stage = Usd.Stage.Open(str(export(m, tmp_path / "t.usdc")))
-    assert np.abs(usd_world_positions(stage) - m.positions).max() < 1e-3
+    assert np.abs(usd_world_positions(stage) - m.positions).max() < 1e-5
     assert validation_errors(stage) == []
 
 

@@ -47,13 +47,13 @@ def validation_errors(stage) -> list[str]:
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
-def test_usdskel_world_positions_within_1mm(tmp_path, name):
+def test_usdskel_world_positions_within_10um(tmp_path, name):
     m = CASES[name]
     path = export(m, tmp_path / f"{name}.usda")
     stage = Usd.Stage.Open(str(path))
     got = usd_world_positions(stage)
     assert got.shape == m.positions.shape
-    assert np.abs(got - m.positions).max() < 1e-3
+    assert np.abs(got - m.positions).max() < 1e-5
     _, query = skel_query(stage)
     ok, why = query.GetTopology().Validate()
     assert ok, why
@@ -65,7 +65,7 @@ def test_crate_and_package(tmp_path, suffix):
     m = CASES["wave"]
     path = export(m, tmp_path / f"w{suffix}")
     stage = Usd.Stage.Open(str(path))
-    assert np.abs(usd_world_positions(stage) - m.positions).max() < 1e-3
+    assert np.abs(usd_world_positions(stage) - m.positions).max() < 1e-5
     assert validation_errors(stage) == []
     if suffix == ".usdz":
         import zipfile
@@ -87,7 +87,7 @@ def test_presets_units_axes_and_ground_root(tmp_path, target):
     if opts.root_motion == "ground":
         assert np.allclose(got[:, 0, 1 if opts.up_axis == "Y" else 2], 0.0, atol=1e-4)  # on the floor
         got = got[:, 1:]
-    assert np.abs(got - want).max() < 1e-3 * opts.scale
+    assert np.abs(got - want).max() < 1e-5 * opts.scale
     assert validation_errors(stage) == []
 
 
@@ -117,7 +117,7 @@ def test_stage_metadata_and_samples(tmp_path):
     assert times[0] == times[1] == times[2] == [float(t) for t in range(rig.num_frames)]
     info = stage.GetDefaultPrim().GetCustomDataByKey("pgr2m")
     assert info["text"] == "a person walks forward" and info["seed"] == 7 and info["model_hash"] == "abc123"
-    assert np.abs(usd_world_positions(stage) - rig.world_positions()).max() < 1e-3
+    assert np.abs(usd_world_positions(stage) - rig.world_positions()).max() < 1e-5
     skel = UsdSkel.Skeleton(stage.GetPrimAtPath("/Character/Skeleton"))
     joints = list(skel.GetJointsAttr().Get())
     assert joints[:2] == ["pelvis", "pelvis/left_hip"]
@@ -153,7 +153,7 @@ def test_mannequin_is_bound_and_skins(tmp_path):
     assert rigid.mean() > 0.5
     j = idx[rigid, 0]
     want = wpos[-1, j] + qrot(torch.from_numpy(wrot[-1, j]), torch.from_numpy(pts[rigid] - rest[j])).numpy()
-    assert np.abs(skinned[rigid] - want).max() < 1e-3
+    assert np.abs(skinned[rigid] - want).max() < 1e-5
     moved = np.linalg.norm(skinned - pts, axis=1)
     assert moved.max() > 0.3, "the wave moves the mesh"
     # our own skinning (for the renderer) agrees with UsdSkel's on every vertex

@@ -91,6 +91,6 @@ def test_core_install_works_and_optional_parts_name_their_extra(tmp_path):
     assert not (tmp_path / "walk.mp4").exists() and not (tmp_path / "walk.usda").exists()
     # the CLI: exit status 2 and one line naming the extra (stderr of the in-process main calls)
     assert r["cli render"] == 2 and r["cli export usd"] == 2
-    lines = [ln for ln in done.stderr.splitlines() if "pgr2m[" in ln]
-    assert any("pgr2m[render]" in ln for ln in lines) and any("pgr2m[usd]" in ln for ln in lines)
-    assert "Traceback" not in done.stderr
+    lines = [ln for ln in done.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 2 and all(ln.startswith("pgr2m: error: ") for ln in lines), lines
+    assert "pip install 'pgr2m[render]'" in lines[0] and "pip install 'pgr2m[usd]'" in lines[1]

@@ -50,6 +50,7 @@ def _run(args: argparse.Namespace) -> int:
         expand_parts,
         parse_span,
         render_to_file,
+        select_backend,
     )
     from pgr2m.render.compose import num_output_frames
 
@@ -98,6 +99,7 @@ def _run(args: argparse.Namespace) -> int:
         res = render_to_file(tracks, out, config, caption, span)
     else:
         config.validate()
+        select_backend(config.backend)  # a missing renderer fails here, before the progress bar starts
         _, n = num_output_frames(tracks, config)
         with tqdm(total=n, unit="frame", desc=out.name, leave=False) as bar:
             res = render_to_file(tracks, out, config, caption, span, progress=bar.update)

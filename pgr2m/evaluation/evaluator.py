@@ -420,8 +420,8 @@ class MatchingItem(NamedTuple):
 class MatchingSamples(TextMotionSamples):
     """Test / training pairs with the evaluation loader's rules (official code).
 
-    The rules: 40 ≤ T < 200 frames, sub-span captions as entries, one random caption, length ⌊L/4⌋·4 with
-    probability 2/3 and (⌊L/4⌋ − 1)·4 with probability 1/3, at a random position. ``rng``: a
+    The rules: 40 ≤ T < 200 frames, sub-span captions as entries, one random caption, length ⌊T/4⌋·4 with
+    probability 2/3 and (⌊T/4⌋ − 1)·4 with probability 1/3, at a random position. ``rng``: a
     ``random.Random`` (or the ``random`` module itself, whose state the training loop checkpoints)."""
 
     def __init__(self, dataset, seed: int = 0, min_len: int = 40, max_len: int = 200, rng=None):

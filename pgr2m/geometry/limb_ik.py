@@ -43,8 +43,9 @@ def two_bone_ik(root: np.ndarray, target: np.ndarray, upper: np.ndarray, lower: 
     ``root``, ``target`` (..., 3); ``upper``, ``lower`` (...,) the bone lengths (root → middle, middle → end);
     ``hints`` one or more (..., 3) directions for the middle joint's side, in order of preference (the first
     one with a part across the reach wins; the last is used as it is). ``soft_from`` (a fraction of the limb's
-    length, e.g. 0.98): beyond it the reach approaches full extension smoothly, s + (L − s)(1 − e^(−(d − s)/(L − s))),
-    so that the middle joint does not snap when a target comes back within reach.
+    length ℓ, e.g. 0.98): beyond s = soft_from·ℓ the reach approaches full extension smoothly,
+    s + (ℓ − s)(1 − e^(−(d − s)/(ℓ − s))) for a target at distance d, so that the middle joint does not snap when
+    a target comes back within reach.
     """
     if not hints:
         raise ValueError("two_bone_ik needs at least one pole hint")

@@ -106,8 +106,11 @@ TRAIN_CONFIGS: dict[str, TrainConfig] = {
 
 
 def make_text_front_end(spec: str, config_name: str):
-    """``default`` (MiniLM tokens; ``hashed:16`` for tiny), ``minilm``, ``hashed[:DIM]``, ``clip:PATH`` or
-    ``glove:PATH`` (GloVe-300 + POS, the reference's inputs)."""
+    """Build the evaluator's text front end from its command-line form.
+
+    The forms: ``default`` (MiniLM tokens; ``hashed:16`` for tiny), ``minilm``, ``hashed[:DIM]``, ``clip:PATH``
+    or ``glove:PATH`` (GloVe-300 + POS, the reference's inputs).
+    """
     from pgr2m.evaluation.glove import GloveText
     from pgr2m.model.text_encoder import TEXT_ENCODER_FORMS, text_encoder_from_spec, text_encoder_spec
 

@@ -73,9 +73,11 @@ class TrainConfig:
 
 
 def with_steps(config: TrainConfig, steps: int | None) -> TrainConfig:
-    """``config`` run for ``steps`` optimiser steps instead, the learning-rate schedule keeping its shape: decay
-    milestones at the same fractions of the run, warm-up at most a tenth of it, checkpoints at least once.
-    What ``--steps`` means for every pgr2m trainer (None: the recipe as it is)."""
+    """Return ``config`` run for ``steps`` optimiser steps, the learning-rate schedule keeping its shape.
+
+    Decay milestones stay at the same fractions of the run, warm-up is at most a tenth of it, checkpoints come
+    at least once. This is what ``--steps`` means for every pgr2m trainer (None: the recipe as it is).
+    """
     if steps is None or steps == config.steps:
         return config
     if steps < 1:
@@ -107,6 +109,8 @@ class TrainResult:
 
 @dataclass(frozen=True)
 class DistributedContext:
+    """Where this process stands in a torchrun job (rank 0 of 1 when not distributed)."""
+
     rank: int
     world_size: int
     local_rank: int
@@ -114,10 +118,12 @@ class DistributedContext:
 
     @property
     def is_main(self) -> bool:
+        """Whether this is rank 0, the process that logs and writes the run."""
         return self.rank == 0
 
     @property
     def distributed(self) -> bool:
+        """Whether more than one process trains."""
         return self.world_size > 1
 
 
@@ -131,6 +137,7 @@ def learning_rate(step: int, cfg: TrainConfig) -> float:
 
 
 def seed_everything(seed: int) -> None:
+    """Seed Python's, NumPy's and torch's random number generators."""
     random.seed(seed)
     np.random.seed(seed % 2**32)
     torch.manual_seed(seed)
@@ -154,6 +161,7 @@ def rng_state() -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
 
 
 def restore_rng_state(tensors: Mapping[str, torch.Tensor], meta: Mapping[str, Any]) -> None:
+    """Put back the random number generators' states a checkpoint saved (for an exact resume)."""
     if "rng.torch" in tensors:
         torch.set_rng_state(tensors["rng.torch"].to(torch.uint8))
     cuda = sorted(k for k in tensors if k.startswith("rng.cuda."))

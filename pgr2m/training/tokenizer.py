@@ -82,7 +82,9 @@ def tokenizer_step(model: torch.nn.Module, batch, step: int) -> StepOutput:
 
 @dataclass(frozen=True)
 class TokenizerEval:
-    """``mpjpe_mm[s]``: MPJPE decoding with the first s residual stages (s = 0 … S; s = 0 is pose codes only);
+    """A tokenizer evaluation: MPJPE per stage count, the reconstruction loss, perplexity, orthogonality.
+
+    ``mpjpe_mm[s]``: MPJPE decoding with the first s residual stages (s = 0 … S; s = 0 is pose codes only);
     ``recon_loss`` the training reconstruction loss with all stages; ``perplexity`` None for CoMo."""
 
     backend: str
@@ -96,9 +98,11 @@ class TokenizerEval:
 
     @property
     def mpjpe_full(self) -> float:
+        """MPJPE (mm) decoding with all S stages."""
         return self.mpjpe_mm[-1]
 
     def as_dict(self) -> dict:
+        """Return the evaluation as the JSON ``pgr2m eval tokenizer --json`` writes."""
         d = {"backend": self.backend, "num_stages": self.num_stages, "clips": self.clips, "frames": self.frames,
              "mpjpe_mm": list(self.mpjpe_mm), "recon_loss": self.recon_loss,
              "orthogonality_categories": self.orthogonality.categories,
@@ -170,7 +174,7 @@ def evaluate_tokenizer(model: Tokenizer, dataset, pose_codes: Callable[[np.ndarr
 
 
 def format_eval_table(results: Sequence[tuple[str, TokenizerEval]]) -> str:
-    """A plain-text table: one row per (model, stages) with MPJPE, then perplexity and orthogonality."""
+    """Format a plain-text table: one row per (model, stages) with MPJPE, then perplexity and orthogonality."""
     lines = [f"{'model':<24} {'stages':>6} {'MPJPE mm':>9} {'ppl(set)':>9} {'ppl(clip)':>9} "
              f"{'orth70':>8} {'orth392':>8}"]
     for name, ev in results:
@@ -202,7 +206,7 @@ class TokenizerRun(NamedTuple):
 
 
 def load_tokenizer_run(run: str | os.PathLike, map_location: str | torch.device = "cpu") -> TokenizerRun:
-    """A run folder (its ``best``, else ``last``), a checkpoint folder or an official bundle, read once.
+    """Read a run folder (its ``best``, else ``last``), a checkpoint folder or an official bundle, once.
 
     An official bundle records no normalisation (its users bring the dataset's) and uses the ``official``
     pose-code convention; a pgr2m checkpoint records both (``body`` if older runs did not say).

@@ -1,5 +1,7 @@
-"""Training the Base and Refine Transformers on a HumanML3D-layout folder: :func:`train_base`, :func:`train_refine`
-(``pgr2m train base|refine`` is a thin CLI over them).
+"""Training the Base and Refine Transformers on a HumanML3D-layout folder.
+
+The library functions are :func:`train_base` and :func:`train_refine`; ``pgr2m train base|refine`` is a thin
+CLI over them.
 
 Samples follow the official rules (:class:`pgr2m.data.dataset.TextMotionSamples`: 40 ≤ T < 200 frames, sub-span
 captions, crops to a multiple of 4); pose codes are parsed from the clip's joints and taken at frames
@@ -94,10 +96,12 @@ RECIPES: dict[tuple[str, str], TrainConfig] = {
 
 @dataclasses.dataclass(frozen=True)
 class Sampling:
-    """Which training samples the Transformers see, and how often. ``long_clips``: ``"drop"`` (the reference:
-    clips of 200 frames or more are not samples) or ``"window"`` (a random window of them, on the 4-frame grid,
-    :class:`pgr2m.data.dataset.TextMotionSamples`); ``balance``: α in [0, 1], each sample drawn with weight
-    n^-α, n the training samples of its caption's action (0: uniform, the reference)."""
+    """Which training samples the Transformers see, and how often.
+
+    ``long_clips``: ``"drop"`` (the reference: clips of 200 frames or more are not samples) or ``"window"``
+    (a random window of them, on the 4-frame grid, :class:`pgr2m.data.dataset.TextMotionSamples`);
+    ``balance``: α in [0, 1], each sample drawn with weight n^-α, n the training samples of its caption's
+    action (0: uniform, the reference)."""
 
     long_clips: str = "drop"
     balance: float = 0.0
@@ -110,7 +114,7 @@ class Sampling:
 
 
 def caption_action(text: str) -> str | None:
-    """The action label of a caption (Bandai Namco captions: walk, walk-back, bye, …), else None."""
+    """Return the action label of a caption (Bandai Namco captions: walk, walk-back, bye, …), else None."""
     from pgr2m.pipeline.vocabulary import caption_label
 
     label = caption_label(text)
@@ -122,8 +126,10 @@ MIN_SAMPLING = 0.1   # floor of the clean-input probability (official code, hard
 
 
 def make_text_encoder(spec: str, config_name: str) -> TextEncoder:
-    """``minilm`` (default), ``hashed[:DIM]`` or ``clip:PATH``: see
-    :func:`pgr2m.model.text_encoder.text_encoder_spec`."""
+    """Build a text encoder from ``minilm`` (default), ``hashed[:DIM]`` or ``clip:PATH``.
+
+    The forms are those of :func:`pgr2m.model.text_encoder.text_encoder_spec`.
+    """
     return text_encoder_from_spec(text_encoder_spec(spec, config_name))
 
 
@@ -164,11 +170,13 @@ class TransformerSamples(Dataset):
         self._rng.seed(seed + 1)
 
     def codes(self, name: str) -> np.ndarray:
+        """Return clip ``name``'s per-frame pose codes (T, P), parsed once."""
         if name not in self._codes:
             self._codes[name] = parse(self.data.joints(name), self.convention).multihot.numpy()
         return self._codes[name]
 
     def text(self, text: str) -> tuple[torch.Tensor, torch.Tensor]:
+        """Return a caption's prefix vectors (L_c, D_text) and mask (L_c,), encoded once."""
         if text not in self._text:
             p = condition_prefix(self.encoder, [text], self.cond_len, use_tokens=not self.use_keywords)
             self._text[text] = (p.vectors[0], p.mask[0])
@@ -200,6 +208,7 @@ class TransformerSamples(Dataset):
 
 
 def collate(items: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
+    """Stack items into a batch, pose codes and residual indices padded to the longest (T′ rows)."""
     t = max(int(it["length"]) for it in items)
     out = {"cond": torch.stack([it["cond"] for it in items]),
            "cond_mask": torch.stack([it["cond_mask"] for it in items]),
@@ -226,6 +235,7 @@ def base_step(model, batch, step: int, corrupt: bool = True, cond_drop: float = 
 
 
 def refine_step(model, batch, step: int) -> StepOutput:
+    """Run one Refine Transformer training step's forward: the loss on a randomly drawn stage per sample."""
     core = model.module if hasattr(model, "module") else model
     residual, lengths = batch["residual"], batch["length"]
     stage = sample_training_stages(residual.shape[0], core.config.num_stages)
@@ -259,9 +269,10 @@ def _validator(kind: str, data: Dataset | None, batch_size: int):
 
 
 def recipe_for(kind: str, config: str, **overrides) -> TrainConfig:
-    """The optimisation recipe of ``kind`` (``base`` / ``refine``) and size ``config``; ``overrides`` (steps,
-    batch_size, lr, seed; None = keep) replace fields; a new ``steps`` keeps the schedule's shape
-    (:func:`pgr2m.training.loop.with_steps`), as for every pgr2m trainer."""
+    """Return the optimisation recipe of ``kind`` (``base`` / ``refine``) and size ``config``.
+
+    ``overrides`` (steps, batch_size, lr, seed; None = keep) replace fields; a new ``steps`` keeps the
+    schedule's shape (:func:`pgr2m.training.loop.with_steps`), as for every pgr2m trainer."""
     if (kind, config) not in RECIPES:
         raise InputError(f"no {kind} recipe {config!r}; expected one of "
                          f"{sorted(c for k, c in RECIPES if k == kind)}")
@@ -317,8 +328,10 @@ def _fit(kind: str, model, cfg, encoder: TextEncoder, residual_from: Tokenizer |
 
 def _init_from(init: str | os.PathLike | None, kind: str, model: torch.nn.Module, cfg, extra: dict,
                out: str | os.PathLike) -> dict | None:
-    """Load ``init``'s weights into ``model`` (fine-tuning), checking that its kind and config are ``cfg``;
-    record where they came from in ``extra``. Returns the init checkpoint's extra (None without ``init``)."""
+    """Load ``init``'s weights into ``model`` (fine-tuning), checking that its kind and config are ``cfg``.
+
+    Where they came from is recorded in ``extra``. Returns the init checkpoint's extra (None without
+    ``init``)."""
     if init is None:
         return None
     folder = resolve_run(init)
@@ -371,8 +384,9 @@ def train_refine(data: str | os.PathLike, tokenizer: str | os.PathLike, base: st
                  batch_size: int | None = None, lr: float | None = None, seed: int | None = None,
                  resume: bool = False, progress: bool = True, sampling: Sampling = Sampling(),
                  init: str | os.PathLike | None = None) -> TrainResult:
-    """Train the Refine Transformer (pose codes → residual codes) on ``data`` over a trained ``base`` run; the
-    refine's pose-code embedding is the base's, frozen — with ``init`` (a refine run or checkpoint to
+    """Train the Refine Transformer (pose codes → residual codes) on ``data`` over a trained ``base`` run.
+
+    The refine's pose-code embedding is the base's, frozen — with ``init`` (a refine run or checkpoint to
     fine-tune) the init's own frozen copy, which it was trained with. ``sampling``: see :class:`Sampling`."""
     recipe = recipe_for("refine", config, steps=steps, batch_size=batch_size, lr=lr, seed=seed)
     tok_dir, tok, tok_norm, convention, train_data, val_data, extra = _common(data, tokenizer, out, config)

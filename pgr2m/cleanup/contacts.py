@@ -9,7 +9,7 @@ in with weight ``channel_weight``. Hysteresis turns the score into contacts that
 starts when the score reaches ``start_score`` and lasts while it stays above ``stay_score`` (and the joint
 below the exit height and speed); one-frame gaps are closed and runs shorter than ``min_frames`` dropped.
 
-Shapes: T frames, K = 4 foot joints. Heights and speeds are for the T2M body and scale with the leg length.
+Shapes: T frames, J_f = 4 foot joints. Heights and speeds are for the T2M body and scale with the leg length.
 """
 
 from __future__ import annotations
@@ -23,6 +23,8 @@ __all__ = ["ContactConfig", "detect_contacts", "contact_runs", "foot_speeds"]
 
 @dataclass(frozen=True)
 class ContactConfig:
+    """Thresholds of contact detection (for the T2M body; they scale with the leg length)."""
+
     enter_height_m: float = 0.05           # toes
     exit_height_m: float = 0.09
     heel_enter_height_m: float = 0.025     # ankles: a heel that lifts is off the floor (the toe may stay)
@@ -37,7 +39,7 @@ class ContactConfig:
 
 
 def foot_speeds(feet: np.ndarray, fps: float) -> np.ndarray:
-    """(T, K, 3) → (T, K) speed in m/s (central differences, one-sided at the ends)."""
+    """(T, J_f, 3) → (T, J_f) speed in m/s (central differences, one-sided at the ends)."""
     return np.linalg.norm(np.gradient(feet, axis=0), axis=-1) * fps
 
 
@@ -66,11 +68,13 @@ def _tidy(mask: np.ndarray, min_frames: int, max_gap: int) -> np.ndarray:
 
 def detect_contacts(sole_height: np.ndarray, speed: np.ndarray, config: ContactConfig = ContactConfig(),
                     channels: np.ndarray | None = None, scale: float = 1.0) -> np.ndarray:
-    """(T, K) bool contacts from sole heights (T, K) in metres above the floor, speeds (T, K) m/s and optionally
-    the model's contact channels (T, K) (probabilities or 0/1); K = left ankle, left toe, right ankle, right
-    toe. ``scale``: the body's size relative to T2M."""
+    """Decide contacts (T, J_f) bool from sole heights (T, J_f) in metres above the floor and speeds (T, J_f) m/s.
+
+    Optionally the model's contact channels (T, J_f) (probabilities or 0/1) count too; J_f: left ankle, left
+    toe, right ankle, right toe. ``scale``: the body's size relative to T2M.
+    """
     c = config
-    enter = np.array([c.heel_enter_height_m, c.enter_height_m] * 2) * scale          # (K,)
+    enter = np.array([c.heel_enter_height_m, c.enter_height_m] * 2) * scale          # (J_f,)
     exit_ = np.array([c.heel_exit_height_m, c.exit_height_m] * 2) * scale
     score = _ramp(sole_height, enter, exit_) * _ramp(speed, c.enter_speed_mps * scale, c.exit_speed_mps * scale)
     if channels is not None:
@@ -81,7 +85,7 @@ def detect_contacts(sole_height: np.ndarray, speed: np.ndarray, config: ContactC
     out = np.zeros((t, k), dtype=bool)
     on = np.zeros(k, dtype=bool)
     start, stay = score >= c.start_score, score >= c.stay_score
-    for i in range(t):                       # hysteresis: a short loop over frames, K joints at once
+    for i in range(t):                       # hysteresis: a short loop over frames, J_f joints at once
         on = np.where(on, stay[i], start[i])
         out[i] = on
     for j in range(k):

@@ -1,5 +1,6 @@
-"""Foot locking: planted feet held where they stand, legs re-solved by two-bone IK, the root lowered or moved
-where the legs cannot reach.
+"""Foot locking: planted feet held where they stand, legs re-solved by two-bone IK.
+
+Where the legs cannot reach, the root is lowered or moved.
 
 For each foot joint (ankle, toe) and each run of contact frames, the joint is held at one point: the run's mean
 horizontal position, its vertical path moved as a whole to the floor plus the joint's flat-foot height (plus
@@ -14,7 +15,7 @@ over the neighbouring frames and smoothed so the body does not bob. The leg is t
 :func:`pgr2m.geometry.limb_ik.two_bone_ik` with the knee kept on the side it was bending to, and no foot joint
 ends below its floor clearance.
 
-Shapes: T frames, J joints, K = 4 foot joints (left ankle, left toe, right ankle, right toe).
+Shapes: T frames, J joints, J_f = 4 foot joints (left ankle, left toe, right ankle, right toe).
 """
 
 from __future__ import annotations
@@ -43,8 +44,10 @@ def fade_weights(mask: np.ndarray, blend: int) -> np.ndarray:
 
 
 def spread(values: np.ndarray, mask: np.ndarray, blend: int) -> tuple[np.ndarray, np.ndarray]:
-    """``values`` (T, C) known on ``mask`` frames, carried into the other frames with a fade of ``blend`` frames
-    from the nearest known frame on each side. Returns the values (T, C) and the fade weight (T,) in [0, 1]."""
+    """Carry ``values`` (T, N) known on ``mask`` frames into the other frames, fading over ``blend`` frames.
+
+    The fade starts from the nearest known frame on each side. Returns the values (T, N) and the fade
+    weight (T,) in [0, 1]."""
     t = mask.shape[0]
     idx = np.arange(t)
     prev = np.maximum.accumulate(np.where(mask, idx, -1))
@@ -60,7 +63,7 @@ def spread(values: np.ndarray, mask: np.ndarray, blend: int) -> tuple[np.ndarray
 
 def held_offsets(feet: np.ndarray, contacts: np.ndarray, floor: float, flat_heights: np.ndarray, blend: int,
                  max_above: float) -> tuple[np.ndarray, np.ndarray]:
-    """Corrections (T, K, 3) that hold each foot joint during its contact runs, and their weights (T, K).
+    """Corrections (T, J_f, 3) that hold each foot joint during its contact runs, and their weights (T, J_f).
 
     Heights: the run keeps its own vertical path (a heel settling, a toe rolling), moved as a whole so that its
     mean sole height is on the floor, or up to ``max_above`` over it where it was (a real foot stands a few
@@ -153,14 +156,14 @@ def _solve_leg(out: np.ndarray, leg: Leg, ankle: np.ndarray, toe: np.ndarray, fo
 
 def place_legs(pos: np.ndarray, legs: Legs, offsets: np.ndarray, weights: np.ndarray, body: np.ndarray,
                floor: float, clearance: np.ndarray) -> np.ndarray:
-    """The pose with the body moved by ``body`` (T, 3) and each leg solved for its held feet.
+    """Move the body by ``body`` (T, 3) and solve each leg for its held feet; return the pose.
 
-    ``offsets`` / ``weights`` from :func:`held_offsets` (T, K, 3) / (T, K); a free foot joint moves with the body
-    (weight 0) and a held one stays (weight 1). ``clearance`` (K,): no foot joint ends lower than floor + it."""
+    ``offsets`` / ``weights`` from :func:`held_offsets` (T, J_f, 3) / (T, J_f); a free foot joint moves with the body
+    (weight 0) and a held one stays (weight 1). ``clearance`` (J_f,): no foot joint ends lower than floor + it."""
     out = pos + body[:, None]
     lat = pos[:, legs.left.hip] - pos[:, legs.right.hip]
     forward = np.cross(lat, _UP)
-    feet = pos[:, list(legs.feet)]                                           # (T, K, 3)
+    feet = pos[:, list(legs.feet)]                                           # (T, J_f, 3)
     targets = feet + offsets + (1.0 - weights)[..., None] * body[:, None]
     for s, leg in enumerate(legs):
         a, t = 2 * s, 2 * s + 1

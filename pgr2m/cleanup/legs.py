@@ -30,6 +30,8 @@ class Leg(NamedTuple):
 
 
 class Legs(NamedTuple):
+    """A skeleton's two legs, left and right."""
+
     left: Leg
     right: Leg
 
@@ -62,7 +64,7 @@ def _side_and_part(name: str) -> tuple[str | None, str]:
 
 
 def find_legs(joint_names: Sequence[str], parents: Sequence[int]) -> Legs:
-    """The two legs of a skeleton, or an :class:`InputError` saying what was missing."""
+    """Find the two legs of a skeleton; an :class:`InputError` says what was missing."""
     if tuple(joint_names) == T2M.joint_names:
         return _T2M_LEGS
     kids = child_lists(parents)

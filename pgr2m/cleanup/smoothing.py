@@ -37,8 +37,11 @@ def bone_lengths(positions: np.ndarray, parents: Sequence[int]) -> np.ndarray:
 
 
 def low_pass(positions: np.ndarray, fps: float, cutoff_hz: float, order: int = 4) -> np.ndarray:
-    """``positions`` (T, J, 3) filtered at ``cutoff_hz`` forwards and backwards (a copy; unchanged when the
-    cutoff is at or above 90 % of the Nyquist rate or the clip is too short to pad)."""
+    """Low-pass ``positions`` (T, J, 3) at ``cutoff_hz``, forwards and backwards (a copy).
+
+    They are returned unchanged when the cutoff is at or above 90 % of the Nyquist rate or the clip is too
+    short to pad.
+    """
     from scipy.signal import sosfiltfilt
 
     t = positions.shape[0]
@@ -52,8 +55,10 @@ def low_pass(positions: np.ndarray, fps: float, cutoff_hz: float, order: int = 4
 
 
 def _kept(band: np.ndarray, fps: float, floor_m: float, envelope_hz: float) -> np.ndarray:
-    """(T, J, 1) the gain e⁶ / (e⁶ + floor⁶) of a band (T, J, 3) whose local power is e² (its squared 3-D
-    length, low-passed at ``envelope_hz``)."""
+    """Return the gain (T, J, 1) e⁶ / (e⁶ + floor⁶) of a band (T, J, 3) whose local power is e².
+
+    The power is the band's squared 3-D length, low-passed at ``envelope_hz``.
+    """
     power = np.maximum(low_pass((band * band).sum(-1, keepdims=True), fps, envelope_hz), 0.0)    # (T, J, 1)
     e6 = power ** 3
     return e6 / (e6 + floor_m ** 6)
@@ -61,10 +66,11 @@ def _kept(band: np.ndarray, fps: float, floor_m: float, envelope_hz: float) -> n
 
 def remove_jitter(positions: np.ndarray, fps: float, cutoff_hz: float, detail_hz: float, floor_m: float,
                   root_floor_m: float, root: int = 0, envelope_hz: float = 0.5) -> np.ndarray:
-    """``positions`` (T, J, 3) low-passed at ``cutoff_hz``, with the band above ``detail_hz`` kept only where it
-    is larger than a floor: the pose's band (each joint's relative to the ``root`` joint's) against ``floor_m``,
-    the root's own band (the body as a whole) against ``root_floor_m``. ``floor_m`` 0 or ``detail_hz`` not below
-    ``cutoff_hz``: the plain low-pass."""
+    """Low-pass ``positions`` (T, J, 3) at ``cutoff_hz``, keeping the band above ``detail_hz`` where it is large.
+
+    The band is kept only where it is larger than a floor: the pose's band (each joint's relative to the
+    ``root`` joint's) against ``floor_m``, the root's own band (the body as a whole) against
+    ``root_floor_m``. ``floor_m`` 0 or ``detail_hz`` not below ``cutoff_hz``: the plain low-pass."""
     smooth = low_pass(positions, fps, cutoff_hz)
     if floor_m <= 0 or not 0 < detail_hz < min(cutoff_hz, 0.9 * 0.5 * fps) or positions.shape[0] < 4:
         return smooth

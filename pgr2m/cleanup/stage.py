@@ -19,7 +19,7 @@ rigid: each keeps its median length over the input (so a rigid input keeps its l
 the Motion had any, are dropped (they described the old positions). ``CleanupReport`` has the foot measures
 (:mod:`pgr2m.evaluation.foot_metrics`) before and after, both relative to the floor found.
 
-Shapes: T frames, J joints, K = 4 foot joints (left ankle, left toe, right ankle, right toe).
+Shapes: T frames, J joints, J_f = 4 foot joints (left ankle, left toe, right ankle, right toe).
 """
 
 from __future__ import annotations
@@ -80,6 +80,7 @@ class CleanupReport:
     note: str = ""
 
     def summary(self) -> str:
+        """Say in one line what the clean-up found and changed (contacts, floor, before → after measures)."""
         if not self.found_contact:
             return f"no foot contact found: the motion is left as it is ({self.note})"
         b, a = self.before, self.after
@@ -94,10 +95,13 @@ class CleanupReport:
                 f"on average (max {100 * self.changed_max_m:.1f} cm)")
 
     def as_dict(self) -> dict:
+        """Return the report as a JSON-ready dict."""
         return asdict(self)
 
 
 class CleanupResult(NamedTuple):
+    """The cleaned motion and the report of what changed."""
+
     motion: Motion
     report: CleanupReport
 
@@ -112,7 +116,7 @@ def _check(name: str, arr: np.ndarray | None, shape: tuple[int, ...]) -> np.ndar
 
 
 def _ankle_height(pos: np.ndarray, feet: tuple[int, ...], fps: float, scale: float, default: float) -> float:
-    """The ankle's height above the toe on frames where a toe is slow and near the lowest toe level."""
+    """Measure the ankle's height above the toe on frames where a toe is slow and near the lowest toe level."""
     toes = pos[:, [feet[1], feet[3]]]                                    # (T, 2, 3)
     ankles = pos[:, [feet[0], feet[2]]]
     low = np.percentile(toes[..., 1].min(axis=1), 10)
@@ -129,8 +133,10 @@ def _untouched(motion: Motion, note: str, before: FootMeasures | None) -> Cleanu
 
 def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, contacts: np.ndarray | None = None,
                    keep: np.ndarray | None = None) -> CleanupResult:
-    """Clean ``motion`` up. ``contacts`` (T, 4): the model's foot-contact channels (left ankle, left toe, right
-    ankle, right toe; probabilities or 0/1); ``keep`` (T,) bool: frames returned bit-identical to the input."""
+    """Clean ``motion`` up: planted feet, a floor, no jitter, rigid bones.
+
+    ``contacts`` (T, 4): the model's foot-contact channels (left ankle, left toe, right ankle, right toe;
+    probabilities or 0/1); ``keep`` (T,) bool: frames returned bit-identical to the input."""
     legs = find_legs(motion.joint_names, motion.parents)
     feet = legs.feet
     t = motion.num_frames
@@ -152,10 +158,10 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
                          config.root_jitter_floor_m * scale)                  # root: joint 0 (Motion's rule)
     smooth = rigid_lengths(calm, motion.parents, lengths)
     ankle_h = _ankle_height(smooth, feet, fps, scale, config.default_ankle_height_m)
-    flat = np.array([ankle_h, 0.0, ankle_h, 0.0])                       # (K,) flat-foot heights
+    flat = np.array([ankle_h, 0.0, ankle_h, 0.0])                       # (J_f,) flat-foot heights
     clearance = flat * np.array([config.ankle_clearance, 1.0, config.ankle_clearance, 1.0])
-    foot = smooth[:, list(feet)]                                        # (T, K, 3)
-    sole = foot[..., 1] - flat                                          # (T, K)
+    foot = smooth[:, list(feet)]                                        # (T, J_f, 3)
+    sole = foot[..., 1] - flat                                          # (T, J_f)
     guess = float(np.percentile(sole.min(axis=1), 10))
     planted = detect_contacts(sole - guess, foot_speeds(foot, fps), config.contacts, channels, scale)
     before_floor = guess

@@ -1,5 +1,6 @@
-"""Offscreen rendering (pyrender, headless): comparison movies, stills and filmstrips. Installed as
-``pgr2m.render``.
+"""Offscreen rendering (pyrender, headless): comparison movies, stills and filmstrips.
+
+Installed as ``pgr2m.render``.
 
 Contents:
 

@@ -79,7 +79,7 @@ def _library_loads(name: str) -> bool:
 
 
 def _probe_egl() -> str | None:
-    """The EGL vendor string when an EGL display initialises (in a child process), else None."""
+    """Probe EGL in a child process: its vendor string when a display initialises, else None."""
     if not _library_loads("egl"):
         return None
     try:
@@ -179,7 +179,7 @@ def select_backend(prefer: str | None = None) -> Backend:
 
 
 def _loaded_platform() -> str:
-    """The platform an already-imported PyOpenGL chose by itself ('egl', 'osmesa' or its class name)."""
+    """Return the platform an already-imported PyOpenGL chose by itself ('egl', 'osmesa' or its class name)."""
     try:
         from OpenGL import platform
     except ImportError:
@@ -189,5 +189,5 @@ def _loaded_platform() -> str:
 
 
 def current_backend() -> Backend | None:
-    """The back end chosen in this process, or None before the first render."""
+    """Return the back end chosen in this process, or None before the first render."""
     return _SELECTED

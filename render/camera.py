@@ -25,6 +25,8 @@ CAMERA_VIEWS: dict[str, tuple[float, float]] = {
 
 @dataclass(frozen=True)
 class CameraConfig:
+    """How the camera frames the motion: path mode, field of view, view angles, margins."""
+
     mode: str = "fixed"
     yfov_deg: float = 38.0
     azimuth_deg: float = 28.0  # from the front (+Z) towards the body's left (+X)
@@ -40,8 +42,11 @@ class CameraConfig:
 
 
 def camera_config(name: str) -> CameraConfig:
-    """``--camera NAME``: a path mode (auto, fixed, follow, orbit) or a view (front, side, three-quarter, top;
-    framed as ``auto`` frames)."""
+    """Build the camera config of ``--camera NAME``.
+
+    NAME is a path mode (auto, fixed, follow, orbit) or a view (front, side, three-quarter, top; framed as
+    ``auto`` frames).
+    """
     if name == "auto" or name in CAMERA_MODES:
         return CameraConfig(mode=name)
     if name in CAMERA_VIEWS:

@@ -87,6 +87,7 @@ class RenderConfig:
     still_frame: int | None = None  # PNG of a grid/overlay: this output frame (None: the middle one)
 
     def validate(self) -> None:
+        """Check the settings before any work; an InputError names the first one out of range."""
         if self.layout not in LAYOUTS:
             raise InputError(f"unknown layout {self.layout!r}; expected one of {', '.join(LAYOUTS)}")
         if self.width < 16 or self.height < 16 or self.width > 7680 or self.height > 4320:
@@ -98,6 +99,8 @@ class RenderConfig:
 
 
 class RenderResult(NamedTuple):
+    """What a render wrote: the file, its frame count, frame rate and duration."""
+
     path: Path
     frames: int
     fps: float

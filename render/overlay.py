@@ -1,5 +1,6 @@
-"""2-D overlays drawn with Pillow onto rendered frames: captions, figure labels, a legend and the timeline
-bar.
+"""2-D overlays drawn with Pillow onto rendered frames.
+
+They are captions, figure labels, a legend and the timeline bar.
 
 Sizes scale with the frame height so that captions stay legible from 120 to 1080 lines. Text is drawn on a
 translucent panel so that it reads over the floor and the figures alike. The font is DejaVu Sans (matplotlib's
@@ -58,6 +59,7 @@ def _font_file() -> str | None:
 
 @lru_cache(maxsize=16)
 def font(px: int):
+    """Return the overlay font at ``px`` pixels (DejaVu Sans, else Pillow's own), cached."""
     from PIL import ImageFont
 
     path = _font_file()
@@ -120,7 +122,7 @@ def draw_text_panel(
 
 
 def draw_overlay(frame: np.ndarray, spec: OverlaySpec) -> np.ndarray:
-    """A copy of ``frame`` (H, W, 3) uint8 with the overlay drawn on it."""
+    """Draw the overlay on a copy of ``frame`` (H, W, 3) uint8 and return it."""
     from PIL import Image, ImageDraw
 
     h, w = frame.shape[:2]

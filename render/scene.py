@@ -224,10 +224,12 @@ class Figure:
 
     @property
     def num_frames(self) -> int:
+        """Number of frames T."""
         return int(self.positions.shape[0])
 
     @property
     def triangles(self) -> int:
+        """Triangles drawn per frame for this figure."""
         return int(sum(_faces(p) * p.poses.shape[0] for p, _, _ in self._prims))
 
     def instance_matrices(self, t: int) -> list[np.ndarray]:
@@ -290,8 +292,10 @@ class Figure:
 
 
 def _key_light(pyrender, intensity: float, extent: float, size: int):
-    """A directional light whose shadow map covers the figures (``extent`` m from the scene's centre) rather
-    than pyrender's default of twice the scene's diagonal, which would waste most texels on empty floor."""
+    """Make a directional light whose shadow map covers the figures (``extent`` m from the scene's centre).
+
+    Pyrender's default, twice the scene's diagonal, would waste most texels on empty floor.
+    """
 
     class KeyLight(pyrender.DirectionalLight):
         def _get_shadow_camera(self, scene_scale):
@@ -314,8 +318,11 @@ def _faces(prim) -> int:
 
 
 def _checker_floor(center_xz: np.ndarray, half: float, clear: float, config: StageConfig):
-    """A square quad at y = 0 around ``center_xz`` (``half`` m each side), checker tiles aligned to the world
-    grid, fading out (alpha) from ``clear`` m off the centre to the edge, so no floor edge is ever seen."""
+    """Make the floor: a square quad at y = 0 around ``center_xz`` (``half`` m each side).
+
+    Checker tiles are aligned to the world grid and fade out (alpha) from ``clear`` m off the centre to the
+    edge, so no floor edge is ever seen.
+    """
     import pyrender
 
     tile = config.floor_tile_m
@@ -359,7 +366,7 @@ def _checker_floor(center_xz: np.ndarray, half: float, clear: float, config: Sta
 
 
 def _trail_mesh(path_xz: np.ndarray, color: Sequence[float], width: float = 0.025):
-    """A flat ribbon (2 triangles per step) just above the floor along a root path (T, 2)."""
+    """Make a flat ribbon (2 triangles per step) just above the floor along a root path (T, 2)."""
     import pyrender
 
     p = np.asarray(path_xz, np.float64)
@@ -482,6 +489,7 @@ class Stage:
         return np.ascontiguousarray(color[..., :3])
 
     def close(self) -> None:
+        """Release the offscreen renderer and its GL context (the stage renders no more frames afterwards)."""
         if self._renderer is not None:
             self._renderer.delete()
             self._renderer = None
@@ -494,7 +502,7 @@ class Stage:
 
 
 def _look_dir(direction: np.ndarray) -> np.ndarray:
-    """A pose whose −Z axis points along ``direction`` (for directional lights)."""
+    """Return a pose whose −Z axis points along ``direction`` (for directional lights)."""
     z = -direction / np.linalg.norm(direction)
     x = np.cross([0.0, 1.0, 0.0], z)
     x /= np.linalg.norm(x)

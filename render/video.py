@@ -33,6 +33,7 @@ VIDEO_SUFFIXES = (".mp4", ".gif", ".png")
 
 
 def ffmpeg_exe() -> str:
+    """Return the path of the ffmpeg executable that ``imageio-ffmpeg`` ships (render extra)."""
     iff = require("imageio_ffmpeg", "render", "writing MP4/GIF")
     return iff.get_ffmpeg_exe()
 

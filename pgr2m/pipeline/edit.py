@@ -77,8 +77,11 @@ log = logging.getLogger(__name__)
 # ----------------------------------------------------------------------------------- tokenizing
 
 class SourceCodes(NamedTuple):
-    """A tokenized motion: pose (T′, 392) bool, residual (S, T′) int64, text, and the canonical T2M joints
-    (4·T′, 22, 3) the pose codes were parsed from (None: unknown; the codes are decoded for the body)."""
+    """A tokenized motion: pose (T′, 392) bool, residual (S, T′) int64, text, and its canonical joints.
+
+    The joints (4·T′, 22, 3) are the T2M ones the pose codes were parsed from (None: unknown; the codes are
+    decoded for the body).
+    """
 
     pose: torch.Tensor
     residual: torch.Tensor
@@ -87,8 +90,10 @@ class SourceCodes(NamedTuple):
 
 
 def tokenize_motion(motion: Motion, model: TextToMotionModel, convention: str | None = None) -> SourceCodes:
-    """Motion (T2M joints, any frame rate: resampled to the model's) → pose codes (frames 0, 4, …) and the
-    tokenizer's residual indices, of at most the model's longest motion."""
+    """Tokenize a motion: its pose codes (frames 0, 4, …) and the tokenizer's residual indices.
+
+    The motion (T2M joints, any frame rate: resampled to the model's) is cut to the model's longest motion.
+    """
     if motion.positions.shape[1] != 22:
         raise InputError(f"editing needs the 22-joint T2M skeleton; the motion has {motion.positions.shape[1]}")
     joints = motion.positions
@@ -112,6 +117,8 @@ def tokenize_motion(motion: Motion, model: TextToMotionModel, convention: str | 
 
 
 class EditResult(NamedTuple):
+    """An edit's outcome: the edited motion, the source, diagnostic decodings, the codes and the report."""
+
     motion: Motion            # the edited motion: the source outside the span
     before: Motion            # the source as given (the "before" of a comparison)
     reconstruction: Motion | None  # PGR²M's decoding of the source codes (canonical, model fps), a diagnostic
@@ -150,7 +157,7 @@ def _heading(joints0: np.ndarray) -> np.ndarray:
 
 
 def _goals(changes: Sequence[Change], joints: np.ndarray, heading: np.ndarray) -> list[LabelGoal]:
-    """Changes → one bin per category (a shift moves the span's most common bin), body convention."""
+    """Resolve changes to one bin per category (a shift moves the span's most common bin), body convention."""
     goals = []
     bins = None
     for c in changes:
@@ -166,7 +173,7 @@ def _goals(changes: Sequence[Change], joints: np.ndarray, heading: np.ndarray) -
 
 
 def _source_motion(source: Motion | SourceCodes, model: TextToMotionModel) -> tuple[Motion, list[int] | None]:
-    """The source on the T2M joints in T2M order, and the order of the given motion's joints (None: same)."""
+    """Put the source on the T2M joints in T2M order; also return the given motion's order (None: the same)."""
     if isinstance(source, Motion):
         names = tuple(source.joint_names)
         if names == T2M.joint_names:
@@ -193,8 +200,11 @@ def _source_motion(source: Motion | SourceCodes, model: TextToMotionModel) -> tu
 @torch.no_grad()
 def _pgr2m_edit(src: Motion, codes: SourceCodes | None, model: TextToMotionModel, moves, goals, a: int, b: int,
                 text: str, residual: str, seed: int, greedy: bool, threads: int | ThreadPlan | None):
-    """PGR²M's own edit of the codes over the span → (codes, pose, residual, before, after, token span, counts,
-    notes); ``before``/``after`` are decoded joints (4·T′, 22, 3) at the model's rate, canonical."""
+    """Edit the codes over the span as PGR²M does.
+
+    Returns (codes, pose, residual, before, after, token span, counts, notes); ``before``/``after`` are decoded
+    joints (4·T′, 22, 3) at the model's rate, canonical.
+    """
     notes = []
     if abs(src.fps - model.fps) > 1e-6:
         notes.append(f"the model's codes were made from the source resampled {src.fps:g} → {model.fps:g} fps; "
@@ -252,8 +262,10 @@ def _pgr2m_edit(src: Motion, codes: SourceCodes | None, model: TextToMotionModel
 
 
 def _least_reach(span: np.ndarray, cand: np.ndarray, body, goals, heading, named) -> float | None:
-    """The least share of its target any asked change reaches on ``cand`` (n, 22, 3) against ``span`` (the
-    source's same frames); each pose move's target is that move made on the body (None: nothing asked)."""
+    """Return the least share of its target any asked change reaches on ``cand`` (n, 22, 3).
+
+    ``span`` holds the source's same frames; each pose move's target is that move made on the body (None:
+    nothing asked)."""
     reach = []
     step = span
     for m in body:
@@ -269,9 +281,11 @@ def _least_reach(span: np.ndarray, cand: np.ndarray, body, goals, heading, named
 
 def _decoder_pose(span, body, goals, loco, dec_before, dec_after, a: int, b: int, fps: float, model_fps: float,
                   parents, heading, named) -> np.ndarray | None:
-    """The decoder's change made on the source's named limbs over the span
-    (:func:`~pgr2m.pipeline.edit_decoder.decoded_on_source`); None when there is no decoding of the span or the
-    edit is about locomotion (the decoder's root path is not the source's: the body-side path is kept)."""
+    """Make the decoder's change on the source's named limbs over the span.
+
+    See :func:`~pgr2m.pipeline.edit_decoder.decoded_on_source`; None when there is no decoding of the span
+    or the edit is about locomotion (the decoder's root path is not the source's: the body-side path is
+    kept)."""
     if dec_before is None or loco:
         return None
     return decoded_on_source(span, dec_before, dec_after, model_times(a, b, fps, model_fps), named, parents)

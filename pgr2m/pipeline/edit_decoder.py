@@ -69,8 +69,10 @@ def model_times(start: int, stop: int, fps: float, model_fps: float) -> np.ndarr
 
 def decoded_on_source(source: np.ndarray, before: np.ndarray, after: np.ndarray, times: np.ndarray,
                       bones: Iterable[int], parents: Sequence[int]) -> np.ndarray | None:
-    """``source`` (n, J, 3) with the decoder's per-bone change from ``before`` to ``after`` (T_m, J, 3), sampled
-    at model frames ``times`` (n,), made on the bones ending in ``bones`` (child joints). None when the span
+    """Make the decoder's per-bone change from ``before`` to ``after`` (T_m, J, 3) on ``source`` (n, J, 3).
+
+    The change is sampled at model frames ``times`` (n,) and made on the bones ending in ``bones`` (child
+    joints). None when the span
     reaches past the decoded frames (the model codes at most its longest motion)."""
     if times.size == 0 or times[-1] > before.shape[0] - 1 or times[-1] > after.shape[0] - 1:
         return None

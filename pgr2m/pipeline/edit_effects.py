@@ -49,7 +49,7 @@ def _sides(side: str) -> tuple[str, ...]:
 
 
 def move_quantity(move: PoseMove) -> tuple[str, str, Callable[[np.ndarray], np.ndarray]]:
-    """(what, unit, f(joints (n, 22, 3)) → (n,)) for ``move``."""
+    """Return what ``move`` changes: (what, unit, f(joints (n, 22, 3)) → (n,))."""
     k, sides = move.kind, _sides(move.side)
     if k in ("arm up", "arm down"):
         sign = 1.0 if k == "arm up" else -1.0
@@ -109,6 +109,7 @@ class Effect:
     trunk_deg: float       # change of the trunk's tilt
 
     def summary(self) -> str:
+        """Say in one line what the change did: the quantity before → after, its target and what else moved."""
         tgt = "" if self.target is None else f" (target {self.target:.3g})"
         return (f"{self.change}: {self.quantity} {self.before:.3g} → {self.after:.3g} {self.unit}{tgt}, "
                 f"reached {100 * self.reached:.0f} %")
@@ -122,8 +123,9 @@ def _others(before: np.ndarray, after: np.ndarray, named: set[int]) -> float:
 
 def move_effect(move: PoseMove, before: np.ndarray, target: np.ndarray, after: np.ndarray,
                 named: set[int]) -> Effect:
-    """``move`` measured on ``before`` (the source), ``target`` (the move's own result) and ``after`` (the
-    edit), each (n, 22, 3) over the held frames; ``named``: joints any asked change may move."""
+    """Measure ``move`` on ``before`` (the source), ``target`` (the move's own result) and ``after`` (the edit).
+
+    Each is (n, 22, 3) over the held frames; ``named``: joints any asked change may move."""
     what, unit, f = move_quantity(move)
     b, t, a = (float(f(x).mean()) for x in (before, target, after))
     reached = 1.0 if abs(t - b) < 1e-6 else (a - b) / (t - b)
@@ -134,7 +136,7 @@ def move_effect(move: PoseMove, before: np.ndarray, target: np.ndarray, after: n
 
 def label_effect(goal: LabelGoal, before: np.ndarray, after: np.ndarray, heading: np.ndarray,
                  named: set[int]) -> Effect:
-    """A label measured as the pose codes measure it (in the source's first-frame frame, ``heading``)."""
+    """Measure a label as the pose codes measure it (in the source's first-frame frame, ``heading``)."""
     cat = CATEGORIES[goal.category]
 
     def value(x: np.ndarray) -> np.ndarray:

@@ -1,5 +1,7 @@
-"""The report of an edit: where it was made, what stayed, how fast its seams are, what each change reached and
-where the span's pose came from (:func:`pgr2m.pipeline.edit.edit`; docs/editing.md lists the fields).
+"""The report of an edit (:func:`pgr2m.pipeline.edit.edit`; docs/editing.md lists the fields).
+
+It says where the edit was made, what stayed, how fast its seams are, what each change reached and where the
+span's pose came from.
 
 Speeds in m/s, lengths in metres, frames half-open at the source's own rate.
 """
@@ -45,6 +47,7 @@ class EditReport:
     frame_sources: tuple[str, ...] = ()  # per span frame: "decoder" / "body" where held, "blend:<that>" on a ramp
 
     def summary(self) -> str:
+        """Say in one line where the edit was made, its seams, where the pose came from and each change's effect."""
         seams = "/".join("–" if v is None else f"{v:.2f}" for v in (self.seam_start_mps, self.seam_stop_mps))
         head = (f"frames {self.frame_start}:{self.frame_stop} of {self.num_frames} at {self.fps:g} fps, blend "
                 f"{self.blend}: max change outside the span {self.max_outside_change_m:.3g} m; seam speeds "
@@ -57,6 +60,7 @@ class EditReport:
         return "; ".join(parts)
 
     def as_dict(self) -> dict[str, Any]:
+        """Return the report as the JSON the edit's metadata and ``--json`` hold."""
         d = dataclasses.asdict(self)
         d["effects"] = [dataclasses.asdict(e) for e in self.effects]
         return d

@@ -36,8 +36,11 @@ EASE = 0.2
 
 
 def _ease(x: np.ndarray) -> np.ndarray:
-    """0 → 1 with a trapezoidal rate: it speeds up over the first :data:`EASE` of the way, moves at the steady
-    rate 1 / (1 − EASE) (the smallest peak rate of a C¹ ramp with that easing) and slows down over the last."""
+    """Ramp 0 → 1 with a trapezoidal rate.
+
+    It speeds up over the first :data:`EASE` of the way, moves at the steady rate 1 / (1 − EASE) (the smallest
+    peak rate of a C¹ ramp with that easing) and slows down over the last.
+    """
     c = EASE
     return np.where(x < c, x * x / (2 * c * (1 - c)),
                     np.where(x <= 1 - c, (x - c / 2) / (1 - c), 1 - (1 - x) ** 2 / (2 * c * (1 - c))))
@@ -68,7 +71,7 @@ OPPOSITE_RAD = np.radians(150.0)
 
 
 def _rotate_towards(d0: np.ndarray, d1: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Unit vectors (n, J, 3): d0 turned towards d1 by the fraction w (n,) of the angle between them."""
+    """Turn unit vectors d0 (n, J, 3) towards d1 by the fraction w (n,) of the angle between them."""
     cos = np.clip((d0 * d1).sum(-1), -1.0, 1.0)
     angle = np.arccos(cos)                                                 # (n, J)
     axis = np.cross(d0, d1)
@@ -125,8 +128,11 @@ def joint_speeds(positions: np.ndarray, fps: float) -> np.ndarray:
 
 
 class SeamSpeeds(NamedTuple):
-    """Fastest joint speed (m/s) across each seam's transition (None: no seam on that side), the source's
-    peak over the whole motion and the edit's peak where it is held (weight 1)."""
+    """Seam speeds: the fastest joint (m/s) across each seam's transition, and the peaks to compare with.
+
+    None where there is no seam on that side; the source's peak is over the whole motion, the edit's where it
+    is held (weight 1).
+    """
 
     start: float | None
     stop: float | None
@@ -136,22 +142,27 @@ class SeamSpeeds(NamedTuple):
 
     @property
     def worst(self) -> float:
+        """The faster of the two seams (0 without seams)."""
         return max([v for v in (self.start, self.stop) if v is not None], default=0.0)
 
     @property
     def limit(self) -> float:
-        """The motion's own peak: the source's fastest joint (an edit that is faster where it is held does not
-        excuse a fast seam), times the pace asked for (a walk asked to go 1.5 × faster may)."""
+        """The fastest a seam may be: the source's fastest joint, times the pace asked for.
+
+        An edit that is faster where it is held does not excuse a fast seam; a walk asked to go 1.5 × faster
+        may be that much faster.
+        """
         return self.source_peak * max(self.pace, 1.0)
 
     @property
     def ok(self) -> bool:
+        """Whether no seam is faster than :attr:`limit`."""
         return self.worst <= self.limit + 1e-6
 
 
 def seam_speeds(edited: np.ndarray, source: np.ndarray, weights: np.ndarray, start: int, stop: int,
                 fps: float, pace: float = 1.0) -> SeamSpeeds:
-    """The seam speeds of ``edited`` (T, J, 3): over each transition and the velocity across its boundary."""
+    """Measure the seam speeds of ``edited`` (T, J, 3): over each transition and across its boundary."""
     v = joint_speeds(edited, fps).max(-1)                                  # (T − 1,) fastest joint
     t = edited.shape[0]
     ramp = (weights > 0) & (weights < 1)
@@ -177,8 +188,11 @@ def seam_speeds(edited: np.ndarray, source: np.ndarray, weights: np.ndarray, sta
 
 def _limited_weights(source: np.ndarray, target: np.ndarray, start: int, stop: int, fps: float,
                      parents: Sequence[int], limit: float, cap: int) -> np.ndarray:
-    """(T,) weights that rise from each seam as fast as the joints may move (no joint faster than ``limit``
-    m/s), frame by frame, over at most ``cap`` frames (then the rest of the way at once)."""
+    """Return weights (T,) that rise from each seam as fast as the joints may move.
+
+    No joint moves faster than ``limit`` m/s, frame by frame, over at most ``cap`` frames (then the rest of the
+    way at once).
+    """
     t = source.shape[0]
     w = np.zeros(t)
     w[start:stop] = 1.0
@@ -216,10 +230,12 @@ def _limited_weights(source: np.ndarray, target: np.ndarray, start: int, stop: i
 def choose_blend(source: np.ndarray, target: np.ndarray, start: int, stop: int, fps: float,
                  parents: Sequence[int], blend: int | None,
                  pace: float = 1.0) -> tuple[int, np.ndarray, np.ndarray, SeamSpeeds]:
-    """The transition (``blend`` frames if given; else the shortest eased one from :data:`BLEND_SECONDS` up to
-    half the span whose seams are no faster than the motion's own peak, and failing that a ramp that rises as
-    fast as that peak allows) → (blend frames, weights, edited, seam speeds). ``pace``: the speed multiplier
-    a locomotion edit asked for (the peak it may reach is the source's times that, when over 1)."""
+    """Choose the transition into and out of the span → (blend frames, weights, edited, seam speeds).
+
+    It is ``blend`` frames if given; else the shortest eased one from :data:`BLEND_SECONDS` up to half the
+    span whose seams are no faster than the motion's own peak, and failing that a ramp that rises as fast
+    as that peak allows) → (blend frames, weights, edited, seam speeds). ``pace``: the speed multiplier a
+    locomotion edit asked for (the peak it may reach is the source's times that, when over 1)."""
     t, n = source.shape[0], stop - start
     open_sides = (start > 0) + (stop < t)
     cap = n if open_sides == 1 else max(n // 2, 0)

@@ -39,8 +39,10 @@ class Target:
 
 @dataclass(frozen=True)
 class Rule:
-    """``pattern`` (a regex over the lower-cased instruction; group ``side`` = left/right/both) → code targets
-    and/or a pose move (:class:`~pgr2m.pipeline.pose_moves.PoseMove` kind ``move``, per side, ``degrees`` for a bend).
+    """One instruction rule: a regex over the lower-cased instruction and what it asks for.
+
+    ``pattern`` (group ``side`` = left/right/both) gives code targets and/or a pose move
+    (:class:`~pgr2m.pipeline.pose_moves.PoseMove` kind ``move``, per side, ``degrees`` for a bend).
 
     "more"/"a lot"/"much" doubles shifts and degrees; "less"/"a bit"/"slightly" inverts them (``less_inverts``)
     or halves them. ``pace`` (locomotion move "pace"): +1 faster, −1 slower, 0 stop."""

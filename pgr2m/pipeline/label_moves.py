@@ -70,12 +70,16 @@ def bin_range(category: int, b: int) -> tuple[float, float]:
 
 
 def label_goal(category: int, b: int) -> LabelGoal:
+    """Return the goal of moving ``category`` into bin ``b``, with the bin's value range."""
     return LabelGoal(category, b, *bin_range(category, b))
 
 
 def _aim(goal: LabelGoal) -> tuple[float, float]:
-    """The part of the bin aimed at: its middle half, or beyond the threshold by a quarter of the
-    neighbouring bin at an open end (angles stay within 0–180°, relV within 0–90°)."""
+    """Return the part of the bin aimed at: its middle half, or past the threshold at an open end.
+
+    At an open end the aim is beyond the threshold by a quarter of the neighbouring bin (angles stay within
+    0–180°, relV within 0–90°).
+    """
     lo, hi = goal.low, goal.high
     thr = KINDS[CATEGORIES[goal.category].kind].thresholds
     width = (thr[-1] - thr[0]) / max(len(thr) - 1, 1) if len(thr) > 1 else 0.1
@@ -88,7 +92,7 @@ def _aim(goal: LabelGoal) -> tuple[float, float]:
 
 
 def label_drivers(categories: Sequence[int]) -> tuple[int, ...]:
-    """The driver bones (their child joints, ascending) that move ``categories``' joints."""
+    """Find the driver bones (their child joints, ascending) that move ``categories``' joints."""
     out: set[int] = set()
     for c in categories:
         joints = CATEGORIES[c].joints
@@ -113,8 +117,10 @@ def _axis_angle(r: torch.Tensor) -> torch.Tensor:
 
 
 def _pose(joints: torch.Tensor, drivers: Sequence[int], rot: torch.Tensor) -> torch.Tensor:
-    """``joints`` (n, J, 3) with driver bone d turned by ``rot[:, i]`` (n, D, 3) about its parent joint,
-    every joint below it carried along."""
+    """Turn each driver bone of ``joints`` (n, J, 3) by its rotation about its parent joint.
+
+    Driver bone i turns by ``rot[:, i]``, every joint below it carried along.
+    """
     mats = _axis_angle(rot)                                                 # (n, D, 3, 3)
     acc: list[torch.Tensor | None] = [None] * joints.shape[1]               # accumulated turn of each bone
     out = [joints[:, 0]]

@@ -40,6 +40,7 @@ SLOWER = 1.0
 
 
 def is_locomotion(move: PoseMove) -> bool:
+    """Whether ``move`` changes the root's path (a turn or a pace) rather than the pose."""
     return move.kind in LOCOMOTION_MOVES
 
 
@@ -66,7 +67,7 @@ def _sample(joints: np.ndarray, times: np.ndarray) -> np.ndarray:
 
 
 def locomote(joints: np.ndarray, start: int, stop: int, move: PoseMove) -> tuple[np.ndarray, list[str]]:
-    """The span [start, stop) of ``joints`` (T, 22, 3) with ``move`` made → (n, 22, 3) float64, notes."""
+    """Make ``move`` on the span [start, stop) of ``joints`` (T, 22, 3) → (n, 22, 3) float64, notes."""
     j = np.asarray(joints, dtype=np.float64)
     if j.ndim != 3 or j.shape[1:] != (22, 3):
         raise InputError(f"locomotion moves need T2M joints (T, 22, 3); got shape {j.shape}")
@@ -103,9 +104,10 @@ def heading_deg(j: np.ndarray) -> np.ndarray:
 
 
 def locomotion_quantity(move: PoseMove) -> tuple[str, str, Callable[[np.ndarray, np.ndarray], float]]:
-    """(what, unit, f(joints (n, 22, 3), reference (n, 22, 3)) → one number) for a locomotion move: a turn's
-    mean heading relative to ``reference`` (the source, wrapped to ±180°), a pace's root travel (path length
-    along the floor over the frames)."""
+    """Return what a locomotion move changes: (what, unit, f(joints, reference) → one number), joints (n, 22, 3).
+
+    That is a turn's mean heading relative to ``reference`` (the source, wrapped to ±180°), a pace's root
+    travel (path length along the floor over the frames)."""
     if move.kind == "turn":
         def turned(x: np.ndarray, ref: np.ndarray) -> float:
             d = heading_deg(x) - heading_deg(ref)

@@ -49,7 +49,9 @@ PAIR_MOVES = ("hands together", "hands apart", "feet apart", "feet together", "k
 
 
 class PoseMove(NamedTuple):
-    """``kind`` ∈ :data:`POSE_MOVES` on ``side`` ("left" / "right"; the :data:`PAIR_MOVES` take "both");
+    """One pose move asked for: its kind, side, degrees and factor.
+
+    ``kind`` ∈ :data:`POSE_MOVES` on ``side`` ("left" / "right"; the :data:`PAIR_MOVES` take "both");
     ``degrees`` for the bends (positive = more bent, negative = opened up);
     ``factor`` scales how far the hand moves ("more" = 2, "slightly" = 0.5)."""
 
@@ -93,8 +95,10 @@ def _tilted(vertical: np.ndarray, outward: np.ndarray, degrees: float) -> np.nda
 def _elbow_angle(joints: np.ndarray, side: str, degrees: float | None, delta: float = 0.0,
                  chain: tuple[int, int, int] | None = None, carry: tuple[int, ...] = (),
                  backwards: bool = False) -> np.ndarray:
-    """The forearm (or ``chain``'s lower segment) turned in the limb's own plane to the middle joint's angle
-    ``degrees`` (None: current − ``delta``); a straight limb bends forwards (``backwards``: a knee's shin)."""
+    """Turn the forearm (or ``chain``'s lower segment) in the limb's own plane.
+
+    The middle joint's angle becomes ``degrees`` (None: current − ``delta``); a straight limb bends
+    forwards (``backwards``: a knee's shin)."""
     s, e, w = chain or _chain(side)
     out = joints.copy()
     u = _unit(joints[:, s] - joints[:, e])                     # elbow → shoulder
@@ -120,8 +124,10 @@ def _elbow_angle(joints: np.ndarray, side: str, degrees: float | None, delta: fl
 
 def bend_limb(joints: np.ndarray, chain: tuple[int, int, int], degrees: np.ndarray, carry: tuple[int, ...] = (),
               backwards: bool = False) -> np.ndarray:
-    """The limb ``chain`` (root, middle, end T2M joints) bent in its own plane to ``degrees`` (T,) at the middle
-    joint, the end and ``carry`` joints moved (a knee: ``backwards``, its shin turns back)."""
+    """Bend the limb ``chain`` (root, middle, end T2M joints) in its own plane to ``degrees`` (T,).
+
+    The angle is the middle joint's; the end and ``carry`` joints are moved (a knee: ``backwards``, its
+    shin turns back)."""
     return _elbow_angle(np.asarray(joints, dtype=np.float64), "left", degrees, chain=chain, carry=carry,
                         backwards=backwards)
 
@@ -166,7 +172,7 @@ def _crouch(joints: np.ndarray, target_deg) -> np.ndarray:
 
 
 def _rotate_upper(joints: np.ndarray, axis: np.ndarray, degrees: np.ndarray) -> np.ndarray:
-    """The upper body (spine1 and above) turned about the pelvis by ``degrees`` (T,) around ``axis`` (T, 3)."""
+    """Turn the upper body (spine1 and above) about the pelvis by ``degrees`` (T,) around ``axis`` (T, 3)."""
     out = joints.copy()
     k = _unit(axis)[:, None]                                   # (T, 1, 3)
     t = np.radians(degrees)[:, None, None]
@@ -178,11 +184,12 @@ def _rotate_upper(joints: np.ndarray, axis: np.ndarray, degrees: np.ndarray) -> 
 
 def _reach(joints: np.ndarray, side: str, target: np.ndarray, chain: tuple[int, int, int] | None = None,
            carry: tuple[int, ...] = (), lengths: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
-    """Two-bone IK (:func:`pgr2m.geometry.limb_ik.two_bone_ik`): the chain's end (default the ``side`` arm's
-    wrist) to ``target`` (T, 3) — as near as the limb reaches —, its root fixed, the middle joint in the plane
-    of root, target and its current position
-    (which keeps the limb's bend direction). ``carry`` joints translate with the end (a foot with its ankle).
-    ``lengths`` (T,) × 2: the two bones, when ``joints`` has the root already moved."""
+    """Reach the chain's end to ``target`` (T, 3) by two-bone IK (:func:`pgr2m.geometry.limb_ik.two_bone_ik`).
+
+    The end (default the ``side`` arm's wrist) goes to ``target`` — as near as the limb reaches —, its root
+    fixed, the middle joint in the plane of root, target and its current position (which keeps the limb's
+    bend direction). ``carry`` joints translate with the end (a foot with its ankle). ``lengths`` (T,) × 2:
+    the two bones, when ``joints`` has the root already moved."""
     s, e, w = chain or _chain(side)
     out = joints.copy()
     l1, l2 = lengths or (np.linalg.norm(joints[:, e] - joints[:, s], axis=-1),
@@ -215,7 +222,7 @@ def _spine_axis(joints: np.ndarray) -> np.ndarray:
 
 
 def _hands_radial(joints: np.ndarray, side: str, scale: float) -> np.ndarray:
-    """The wrist's horizontal offset from the spine's axis scaled by ``scale`` (height kept), by IK."""
+    """Scale the wrist's horizontal offset from the spine's axis by ``scale`` (height kept), by IK."""
     w = _chain(side)[2]
     axis = _spine_axis(joints)
     off = (joints[:, w] - axis) * np.array([1.0, 0.0, 1.0])
@@ -247,7 +254,7 @@ def _feet_pair(joints: np.ndarray, together: bool, factor: float) -> np.ndarray:
 
 
 def move_joints(joints: np.ndarray, move: PoseMove) -> np.ndarray:
-    """The joints (T, 22, 3) with ``move`` applied to every frame (a new array)."""
+    """Apply ``move`` to every frame of ``joints`` (T, 22, 3); return a new array."""
     pair = move.kind in PAIR_MOVES
     if move.side not in (("both",) if pair else ("left", "right")):
         raise InputError(f"pose move {move.kind!r} needs side {'both' if pair else 'left or right'}; "

@@ -1,4 +1,6 @@
-"""BVH export, read back by an independent reader (bvhio) and by our own structural checks."""
+"""BVH export, read back by an independent reader (bvhio), by our own BVH reader and by structural checks.
+
+The round trips run through both readers, so without bvhio (a dev extra) only its half skips."""
 
 from __future__ import annotations
 
@@ -9,15 +11,15 @@ import numpy as np
 import pytest
 from motion_cases import CASES
 
+from pgr2m.data.bvh import read_bvh
 from pgr2m.errors import InputError
 from pgr2m.exporters import export, prepare, to_bvh
 from pgr2m.exporters.bvh_writer import euler_curves
 
-bvhio = pytest.importorskip("bvhio", reason="the BVH round trip needs bvhio (pip install 'pgr2m[dev]')")
-
 
 def bvhio_positions(path, names, frames=None):
     """World positions (T, J, 3) of the named joints at each frame, computed by bvhio."""
+    bvhio = pytest.importorskip("bvhio", reason="this round trip needs bvhio (pip install 'pgr2m[dev]')")
     root = bvhio.readAsHierarchy(str(path))
     joints = {j.Name: j for j, *_ in root.layout()}
     n = len(root.Keyframes) if frames is None else frames
@@ -28,33 +30,45 @@ def bvhio_positions(path, names, frames=None):
     return out
 
 
+def pgr2m_positions(path, names):
+    """World positions (T, J, 3) of the named joints at each frame, by pgr2m's own BVH reader (file units)."""
+    clip = read_bvh(path)
+    return clip.world_positions()[:, [clip.joint_names.index(n) for n in names]]
+
+
+READERS = {"bvhio": bvhio_positions, "pgr2m": pgr2m_positions}
+
+
+@pytest.mark.parametrize("reader", sorted(READERS))
 @pytest.mark.parametrize("name", sorted(CASES))
-def test_bvhio_world_positions_within_10um(tmp_path, name):
+def test_world_positions_read_back_within_10um(tmp_path, name, reader):
     m = CASES[name]
     path = export(m, tmp_path / f"{name}.bvh")
-    got = bvhio_positions(path, m.joint_names)
+    got = READERS[reader](path, m.joint_names)
     assert got.shape == m.positions.shape
     assert np.abs(got - m.positions).max() < 1e-5
 
 
+@pytest.mark.parametrize("reader", sorted(READERS))
 @pytest.mark.parametrize("order", ["XYZ", "YXZ", "ZYX"])
-def test_rotation_orders_and_centimetres(tmp_path, order):
+def test_rotation_orders_and_centimetres(tmp_path, order, reader):
     m = CASES["wave"]
     path = export(m, tmp_path / "w.bvh", rotation_order=order, units="cm")
     text = path.read_text()
     assert f"CHANNELS 3 {order[0]}rotation {order[1]}rotation {order[2]}rotation" in text
-    got = bvhio_positions(path, m.joint_names)
+    got = READERS[reader](path, m.joint_names)
     assert np.abs(got / 100.0 - m.positions).max() < 1e-5
 
 
-def test_resampled_and_rest_frame_match_the_rig(tmp_path):
+@pytest.mark.parametrize("reader", sorted(READERS))
+def test_resampled_and_rest_frame_match_the_rig(tmp_path, reader):
     m = CASES["walk"]
     rig = prepare(m, fps=30, rest_frame=True, naming="humanik")
     path = export(m, tmp_path / "w30.bvh", fps=30, rest_frame=True, naming="humanik")
     text = path.read_text()
     assert f"Frames: {rig.num_frames}" in text and "Frame Time: 0.03333333" in text
     assert "ROOT Hips" in text and "JOINT LeftUpLeg" in text
-    got = bvhio_positions(path, rig.joint_names)
+    got = READERS[reader](path, rig.joint_names)
     assert np.abs(got - rig.world_positions()).max() < 1e-5
     assert np.allclose(got[0], rig.rest_world_positions(), atol=1e-5)
 

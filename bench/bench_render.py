@@ -31,10 +31,79 @@ def _rate(frames) -> tuple[float, float]:
 
 
 SAMPLE_CLIP = "/work/shared/data/humanml3d-sample/new_joints/012314.npy"
+# the official code's stick figure (T2M-GPT's lineage, which PGR²M's visualisation keeps): HumanML3D's five
+# kinematic chains (right leg, left leg, spine to head, right arm, left arm) and their colours
+T2M_CHAINS = (
+    (0, 2, 5, 8, 11),
+    (0, 1, 4, 7, 10),
+    (0, 3, 6, 9, 12, 15),
+    (9, 14, 17, 19, 21),
+    (9, 13, 16, 18, 20),
+)
+T2M_CHAIN_COLORS = ("red", "blue", "black", "red", "blue")
 
 
-def _gif960(clip: str) -> dict:
-    """The clip as a 960×960 GIF with shadows, end to end (load excluded): frames/s wall, CPU ms per frame."""
+def _stick_figure_gif960(clip: str) -> dict:
+    """The official renderer's way, as a baseline: per frame a new 10×10-inch, 96-dpi matplotlib figure (960×960)
+    with a 3-D axes (elevation 110°, azimuth −90°, camera distance 7.5), a grey translucent floor, the root's
+    trajectory so far and the five chains as 4-px lines, rasterised by Agg, then all frames written as one GIF
+    (imageio over Pillow, 50 ms a frame). Root-centred, floor at the lowest joint, ±2 m limits, title on top."""
+    import imageio
+    import matplotlib
+    import numpy as np
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    data = np.load(clip).astype(np.float64).copy()  # (T, 22, 3)
+    t0, p0 = time.perf_counter(), time.process_time()
+    lo, hi = data.min(axis=(0, 1)), data.max(axis=(0, 1))
+    data[..., 1] -= lo[1]
+    path = data[:, 0, [0, 2]].copy()  # (T, 2) root on the floor
+    data[..., 0] -= data[:, :1, 0]
+    data[..., 2] -= data[:, :1, 2]
+    frames = []
+    for t in range(len(data)):
+        fig = plt.figure(figsize=(10, 10), dpi=96)
+        fig.suptitle(os.path.basename(clip), fontsize=16)
+        ax = fig.add_subplot(projection="3d")
+        ax.set_xlim(-2, 2)
+        ax.set_ylim(-2, 2)
+        ax.set_zlim(0, 2)
+        ax.grid(False)
+        ax.view_init(elev=110, azim=-90)
+        ax.set_box_aspect(None, zoom=10 / 7.5)  # matplotlib's old default distance 10 over the official 7.5
+        x0, x1 = lo[0] - path[t, 0], hi[0] - path[t, 0]
+        z0, z1 = lo[2] - path[t, 1], hi[2] - path[t, 1]
+        floor = Poly3DCollection([[[x0, 0, z0], [x0, 0, z1], [x1, 0, z1], [x1, 0, z0]]])
+        floor.set_facecolor((0.5, 0.5, 0.5, 0.5))
+        ax.add_collection3d(floor)
+        if t > 1:
+            tr = path[:t] - path[t]
+            ax.plot3D(tr[:, 0], np.zeros(len(tr)), tr[:, 1], linewidth=1.0, color="blue")
+        for chain, colour in zip(T2M_CHAINS, T2M_CHAIN_COLORS, strict=True):
+            c = list(chain)
+            ax.plot3D(data[t, c, 0], data[t, c, 1], data[t, c, 2], linewidth=4.0, color=colour)
+        plt.axis("off")
+        ax.set_xticklabels([])
+        ax.set_yticklabels([])
+        ax.set_zticklabels([])
+        fig.canvas.draw()
+        frames.append(np.asarray(fig.canvas.buffer_rgba()).copy())  # (960, 960, 4)
+        plt.close(fig)
+    with tempfile.TemporaryDirectory() as tmp:
+        imageio.mimsave(os.path.join(tmp, "clip.gif"), frames, duration=50)
+        if os.environ.get("PGR2M_BENCH_KEEP"):
+            import shutil
+
+            shutil.copy(os.path.join(tmp, "clip.gif"), os.environ["PGR2M_BENCH_KEEP"])
+    wall, cpu = time.perf_counter() - t0, time.process_time() - p0
+    return {"frames": len(frames), "fps": len(frames) / wall, "cpu_ms": 1000 * cpu / len(frames)}
+
+
+def _gif960(clip: str, shadows: bool = True, workers: int | None = None) -> dict:
+    """The clip as a 960×960 GIF, end to end (load excluded): frames/s wall, CPU ms per frame."""
     from pgr2m.data.motion_io import load_motion
     from pgr2m.render import RenderConfig, StageConfig, Track, render_to_file
 
@@ -45,8 +114,17 @@ def _gif960(clip: str) -> dict:
         res = render_to_file(
             [Track(motion, os.path.basename(clip))],
             os.path.join(tmp, "clip.gif"),
-            RenderConfig(960, 960, stage=StageConfig(shadows=True)),
+            RenderConfig(
+                960,
+                960,
+                stage=StageConfig(shadows=shadows),
+                **({} if workers is None else {"workers": workers}),
+            ),
         )
+        if os.environ.get("PGR2M_BENCH_KEEP"):
+            import shutil
+
+            shutil.copy(os.path.join(tmp, "clip.gif"), os.environ["PGR2M_BENCH_KEEP"])
         wall, cpu = time.perf_counter() - t0, time.process_time() - p0
         c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     child = (c1.ru_utime + c1.ru_stime) - (c0.ru_utime + c0.ru_stime)
@@ -88,6 +166,53 @@ def _inner(backend: str, frames: int, e2e: bool, clip: str | None = None) -> dic
     return out
 
 
+def _run_gif(clip: str, what: str) -> dict:
+    env = {k: v for k, v in os.environ.items() if k != "PYOPENGL_PLATFORM"}
+    env.setdefault("OMP_NUM_THREADS", "1")
+    load = os.getloadavg()[0]
+    proc = subprocess.run(
+        [sys.executable, __file__, "--inner-gif", what, "--clip", clip],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
+    if proc.returncode != 0:
+        raise SystemExit(f"{what}: failed: {proc.stderr.strip()[-800:]}")
+    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    res["load"] = (load + os.getloadavg()[0]) / 2
+    return res
+
+
+def _pairs(clip: str, pairs: int, variants: list[str]) -> None:
+    """Ours (each variant) and the official-style stick figure, alternated, each in a fresh process; ratios per
+    pair (the machine's load changes between pairs, not within one)."""
+    if not os.path.exists(clip):
+        raise SystemExit(f"{clip} not found (give --clip)")
+    print(
+        f"960x960 GIF of {os.path.basename(clip)}, end to end; {pairs} alternated pairs; {os.cpu_count()} CPUs"
+    )
+    ratios: dict[str, list[float]] = {v: [] for v in variants}
+    for i in range(pairs):
+        stick = _run_gif(clip, "stick")
+        print(
+            f"pair {i + 1}  stick figure    {stick['fps']:6.2f} frames/s  ({stick['cpu_ms']:4.0f} CPU-ms/frame, "
+            f"load {stick['load']:.1f})",
+            flush=True,
+        )
+        for v in variants:
+            ours = _run_gif(clip, v)
+            ratios[v].append(ours["fps"] / stick["fps"])
+            print(
+                f"pair {i + 1}  pgr2m {v:9s} {ours['fps']:6.2f} frames/s  ({ours['cpu_ms']:4.0f} CPU-ms/frame + "
+                f"{ours['ffmpeg_cpu_ms']:.0f} ffmpeg, load {ours['load']:.1f})  ×{ratios[v][-1]:.2f}",
+                flush=True,
+            )
+    for v, r in ratios.items():
+        print(
+            f"pgr2m {v}: ×{min(r):.2f}–{max(r):.2f} the stick figure's frames/s (median ×{sorted(r)[len(r) // 2]:.2f})"
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--backends", nargs="+", default=["egl", "osmesa"])
@@ -95,10 +220,33 @@ def main() -> None:
     ap.add_argument("--no-e2e", action="store_true")
     ap.add_argument("--no-gif", action="store_true", help="skip the 960×960 GIF of the HumanML3D clip")
     ap.add_argument("--clip", default=SAMPLE_CLIP, help="joints (T, 22, 3) .npy for the 960×960 GIF case")
+    ap.add_argument(
+        "--pairs",
+        type=int,
+        default=0,
+        help="only the 960×960 GIF: N alternated runs, ours and the stick figure",
+    )
+    ap.add_argument(
+        "--variants", nargs="+", default=["shadows"], help="ours in --pairs: shadows, plain, shadows/w1, …"
+    )
     ap.add_argument("--inner", help=argparse.SUPPRESS)
+    ap.add_argument("--inner-gif", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.inner_gif:
+        if args.inner_gif == "stick":
+            res = _stick_figure_gif960(args.clip)
+        else:
+            kind, _, w = args.inner_gif.partition("/")
+            res = _gif960(args.clip, shadows=kind == "shadows", workers=int(w[1:]) if w else None)
+        print(json.dumps(res))
+        return
+    if args.pairs:
+        _pairs(args.clip, args.pairs, args.variants)
+        return
     if args.inner:
-        print(json.dumps(_inner(args.inner, args.frames, not args.no_e2e, None if args.no_gif else args.clip)))
+        print(
+            json.dumps(_inner(args.inner, args.frames, not args.no_e2e, None if args.no_gif else args.clip))
+        )
         return
     if not args.no_gif and not os.path.exists(args.clip):
         print(f"960x960 GIF case skipped: {args.clip} not found (give --clip, or --no-gif)")

@@ -19,6 +19,8 @@ import numpy as np
 
 from pgr2m.exporters.mannequin import CROSS_BARS, HEAD_LIFT, HEAD_RADIUS_M, NOSE, T2M_BONE_RADIUS_M
 from pgr2m.render.backend import select_backend
+from pgr2m.render.floor import Floor
+from pgr2m.render.shadow import Casters, LightFrame, shadow_mask, shadow_window
 
 __all__ = ["StageConfig", "FigureStyle", "Figure", "Stage", "bone_list", "BODY_PARTS", "expand_parts"]
 
@@ -38,9 +40,8 @@ BODY_PARTS["torso"] = BODY_PARTS["spine"] + ("left_collar", "right_collar", "lef
 
 _T2M_RADIUS = T2M_BONE_RADIUS_M  # capsule radius (m) per child joint of a T2M bone
 _HEAD_RADIUS = HEAD_RADIUS_M
-_GL_CLAMP_TO_BORDER = 0x812D
-_GL_FLOAT = 0x1406
-_pyrender_renderer = None  # pyrender.renderer, once imported (after the back end is chosen)
+# the key light's direction (from above front-left: shadows fall behind-right of the figures)
+KEY_LIGHT_DIRECTION = np.array([-0.45, -1.0, -0.55])
 
 
 def expand_parts(names: Sequence[str], joint_names: Sequence[str]) -> frozenset[str]:
@@ -66,7 +67,8 @@ def expand_parts(names: Sequence[str], joint_names: Sequence[str]) -> frozenset[
 
 @dataclass(frozen=True)
 class StageConfig:
-    """Look of the stage. Shadows: one directional key light's shadow map (costs ≈40 % of the frame rate)."""
+    """Look of the stage. Shadows: the figures' planar shadow on the floor along the key light
+    (:mod:`pgr2m.render.shadow`), its edge ``shadow_softness_m`` wide."""
 
     shadows: bool = True
     capsule_sections: int = 10  # ≈3k triangles per 22-joint figure
@@ -79,10 +81,7 @@ class StageConfig:
     ambient: float = 0.38
     key_light: float = 3.2
     trail_color: tuple[float, float, float] = (0.85, 0.35, 0.15)
-    # shadow-map texels a side (pyrender filters with 3×3 PCF, so edges come out soft); None: by output size,
-    # 512 up to 800 px on the long side, else 1024 — at 640×480 the shadow pass is then smaller than the frame
-    # (≈7 % faster under load than 1024, looked at side by side: no visible difference at that size)
-    shadow_map: int | None = None
+    shadow_softness_m: float = 0.03
 
 
 @dataclass(frozen=True)
@@ -246,23 +245,16 @@ class Figure:
         joint[:, :3, :3] = np.eye(3)[None] * self.joint_radius[:, None, None]
         joint[:, :3, 3] = x
         if self.head is not None:
-            # the head: a sphere a little above the head joint, along the neck → head direction
-            up = x[self.head] - (
-                x[self._head_parent] if self._head_parent is not None else x[self.head] - [0, 1, 0]
-            )
-            up = up / max(np.linalg.norm(up), 1e-6)
+            centre, fwd = self._head(x)
             head = np.eye(4)
             head[:3, :3] *= _HEAD_RADIUS
-            head[:3, 3] = x[self.head] + HEAD_LIFT * _HEAD_RADIUS * up
+            head[:3, 3] = centre
             heads = [head]
-            if self._sides:
-                left = sum((x[a] - x[b] for a, b in self._sides), np.zeros(3))
-                fwd = np.cross(left, [0.0, 1.0, 0.0])
-                fwd = fwd / max(np.linalg.norm(fwd), 1e-9)
+            if fwd is not None:
                 nose = np.eye(4)
                 length = (NOSE[1] - NOSE[0]) * _HEAD_RADIUS
                 nose[:3, :3] = _z_to_dirs(fwd[None])[0] * np.array([NOSE[2] * _HEAD_RADIUS] * 2 + [length])
-                nose[:3, 3] = head[:3, 3] + fwd * ((NOSE[0] + NOSE[1]) / 2 * _HEAD_RADIUS)
+                nose[:3, 3] = centre + fwd * ((NOSE[0] + NOSE[1]) / 2 * _HEAD_RADIUS)
                 heads.append(nose)
         out = []
         not_head = np.ones(len(x), dtype=bool)
@@ -276,6 +268,35 @@ class Figure:
             else:
                 out.append(np.stack(heads))
         return out
+
+    def _head(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """The head sphere's centre (a little above the head joint, along neck → head) and the facing (unit,
+        horizontal; None without hips or shoulders) for joint positions x (J, 3)."""
+        up = x[self.head] - (x[self._head_parent] if self._head_parent is not None else x[self.head] - [0, 1, 0])
+        up = up / max(np.linalg.norm(up), 1e-6)
+        centre = x[self.head] + HEAD_LIFT * _HEAD_RADIUS * up
+        if not self._sides:
+            return centre, None
+        left = sum((x[a] - x[b] for a, b in self._sides), np.zeros(3))
+        fwd = np.cross(left, [0.0, 1.0, 0.0])
+        return centre, fwd / max(np.linalg.norm(fwd), 1e-9)
+
+    def shadow_casters(self, t: int) -> Casters:
+        """The body as capsules for the planar shadow at frame ``t``: bones (with the joints' spheres at their
+        ends, so a bone is a capsule), joints, the head and the nose."""
+        t = min(max(t, 0), self.num_frames - 1)
+        x = self.positions[t]
+        a, b, r = [x[self._p], x], [x[self._c], x], [self.bone_radius, self.joint_radius]
+        if self.head is not None:
+            centre, fwd = self._head(x)
+            a.append(centre[None])
+            b.append(centre[None])
+            r.append(np.array([_HEAD_RADIUS]))
+            if fwd is not None:
+                a.append((centre + NOSE[0] * _HEAD_RADIUS * fwd)[None])
+                b.append((centre + NOSE[1] * _HEAD_RADIUS * fwd)[None])
+                r.append(np.array([NOSE[2] * _HEAD_RADIUS]))
+        return Casters(np.concatenate(a), np.concatenate(b), np.concatenate(r))
 
     def set_frame(self, t: int) -> None:
         """Pose the figure at frame ``t``; needs the renderer's context current once the figure was drawn."""
@@ -291,78 +312,8 @@ class Figure:
             glBindBuffer(GL_ARRAY_BUFFER, 0)
 
 
-def _key_light(pyrender, intensity: float, extent: float, size: int):
-    """Make a directional light whose shadow map covers the figures (``extent`` m from the scene's centre).
-
-    Pyrender's default, twice the scene's diagonal, would waste most texels on empty floor.
-    """
-
-    class KeyLight(pyrender.DirectionalLight):
-        def _get_shadow_camera(self, scene_scale):
-            return pyrender.OrthographicCamera(
-                znear=0.01 * scene_scale, zfar=10 * scene_scale, xmag=extent, ymag=extent
-            )
-
-        def _generate_shadow_texture(self, size_=None):
-            # clamp to the border (depth 1: lit) so the floor beyond the map is not shadowed
-            border = pyrender.Sampler(wrapS=_GL_CLAMP_TO_BORDER, wrapT=_GL_CLAMP_TO_BORDER)
-            self.shadow_texture = pyrender.Texture(
-                width=size, height=size, source_channels="D", data_format=_GL_FLOAT, sampler=border
-            )
-
-    return KeyLight(color=np.ones(3), intensity=intensity)
-
-
 def _faces(prim) -> int:
     return int(prim.indices.shape[0] if prim.indices is not None else prim.positions.shape[0] // 3)
-
-
-def _checker_floor(center_xz: np.ndarray, half: float, clear: float, config: StageConfig):
-    """Make the floor: a square quad at y = 0 around ``center_xz`` (``half`` m each side).
-
-    Checker tiles are aligned to the world grid and fade out (alpha) from ``clear`` m off the centre to the
-    edge, so no floor edge is ever seen.
-    """
-    import pyrender
-
-    tile = config.floor_tile_m
-    k = 8  # texels per tile: crisp tiles up close (nearest), mipmaps far away, a smooth fade
-    n = int(np.ceil(2 * half / tile))
-    x0 = np.floor((center_xz[0] - half) / tile) * tile
-    z0 = np.floor((center_xz[1] - half) / tile) * tile
-    size = n * tile
-    idx = np.arange(n * k) // k
-    parity = (np.add.outer(idx, idx) + int(round(x0 / tile)) + int(round(z0 / tile))) % 2
-    a, b = (np.array(c) for c in config.floor_colors)
-    rgb = np.where((parity == 0)[..., None], a, b)
-    c = (np.arange(n * k) + 0.5) / k * tile - size / 2  # texel centres, metres from the quad's centre
-    dist = np.sqrt(np.add.outer(c**2, c**2))
-    fade = np.clip((dist - clear) / max(size / 2 - clear, 1e-3), 0.0, 1.0)
-    alpha = 1.0 - fade * fade * (3 - 2 * fade)  # smoothstep
-    img = np.concatenate([rgb, alpha[..., None]], -1)
-    img = (img * 255).round().astype(np.uint8)  # RGBA: rows stay 4-byte aligned
-    sampler = pyrender.Sampler(magFilter=9728)  # GL_NEAREST up close; trilinear mipmaps far away
-    tex = pyrender.Texture(source=img, source_channels="RGBA", sampler=sampler)
-    mat = pyrender.MetallicRoughnessMaterial(
-        baseColorFactor=[1.0, 1.0, 1.0, 1.0],
-        baseColorTexture=tex,
-        metallicFactor=0.0,
-        roughnessFactor=0.95,
-        alphaMode="BLEND",
-    )
-    pos = np.array(
-        [[x0, 0, z0], [x0 + size, 0, z0], [x0 + size, 0, z0 + size], [x0, 0, z0 + size]], np.float32
-    )
-    # texture rows run along x, columns along z; the pattern and the fade are symmetric about the centre
-    uv = np.array([[0, 0], [0, 1], [1, 1], [1, 0]], np.float32)
-    prim = pyrender.Primitive(
-        positions=pos,
-        normals=np.tile([0, 1, 0], (4, 1)).astype(np.float32),
-        texcoord_0=uv,
-        indices=np.array([[0, 2, 1], [0, 3, 2]], np.uint32),
-        material=mat,
-    )
-    return pyrender.Mesh([prim])
 
 
 def _trail_mesh(path_xz: np.ndarray, color: Sequence[float], width: float = 0.025):
@@ -449,7 +400,10 @@ class Stage:
         reach = float(np.hypot(hi[0] - lo[0], hi[2] - lo[2])) / 2  # the figures' radius on the floor
         half = reach + 9.0
         self._centre = (lo + hi) / 2
-        self.scene.add(_checker_floor(center_xz, half, reach + 1.5, config))
+        self.floor = Floor(
+            center_xz, half, reach + 1.5, config.floor_tile_m, config.floor_colors, roughness=0.95
+        )
+        self.scene.add(self.floor.mesh)
         for fig in self.figures:
             for node in fig.nodes:
                 self.scene.add_node(node)
@@ -458,29 +412,38 @@ class Stage:
                 if trail is not None:
                     self.scene.add(trail)
         # key light from above front-left: shadows fall behind-right of the figures; a weak fill at the camera
-        self.shadow_map = config.shadow_map or (512 if max(self.width, self.height) <= 800 else 1024)
-        key = _key_light(pyrender, config.key_light, reach + 1.5, self.shadow_map)
-        self.scene.add(key, pose=_look_dir(np.array([-0.45, -1.0, -0.55])))
-        # the fill is a point light at the camera (a directional one would cost a second shadow map)
+        key = pyrender.DirectionalLight(color=np.ones(3), intensity=config.key_light)
+        self.scene.add(key, pose=_look_dir(KEY_LIGHT_DIRECTION))
+        self._light = LightFrame.of(KEY_LIGHT_DIRECTION)
+        self._shadow_window = None
+        if config.shadows:
+            frames = max(f.num_frames for f in self.figures)
+            self._casters = [
+                _concat_casters([f.shadow_casters(t) for f in self.figures]) for t in range(frames)
+            ]
+            self._shadow_window = shadow_window(self._light, self._casters, config.shadow_softness_m)
+        # the fill is a point light at the camera
         self.fill = pyrender.PointLight(color=np.ones(3), intensity=0.0)
         self.fill_node = self.scene.add(self.fill, pose=np.eye(4))
         self.camera = pyrender.PerspectiveCamera(
             yfov=yfov, aspectRatio=self.width / self.height, znear=0.05, zfar=200.0
         )
         self.camera_node = self.scene.add(self.camera, pose=np.eye(4))
-        self._flags = (
-            pyrender.RenderFlags.SHADOWS_DIRECTIONAL if config.shadows else pyrender.RenderFlags.NONE
-        )
+        self._flags = pyrender.RenderFlags.NONE
         self._renderer = pyrender.OffscreenRenderer(self.width, self.height)
-        global _pyrender_renderer
-        import pyrender.renderer as _pyrender_renderer
+        self.floor.attach(self._renderer._renderer)
+        _colour_only_readback(self._renderer._renderer)
 
     def render(self, t: int, camera_pose: np.ndarray) -> np.ndarray:
         """Frame ``t`` seen from ``camera_pose`` (4×4 camera-to-world, looks down −Z) → (H, W, 3) uint8."""
         self._renderer._platform.make_current()
-        _pyrender_renderer.SHADOW_TEX_SZ = self.shadow_map  # pyrender sizes the shadow pass by this global
         for fig in self.figures:
             fig.set_frame(t)
+        if self._shadow_window is not None:
+            w = self._shadow_window
+            tc = min(max(t, 0), len(self._casters) - 1)
+            mask = shadow_mask(self._light, self._casters[tc], w, tc, self.config.shadow_softness_m)
+            self.floor.set_shadow(mask, self._light, w.origin[tc], w.texel)
         self.scene.set_pose(self.camera_node, camera_pose)
         self.scene.set_pose(self.fill_node, camera_pose)
         d2 = float(np.sum((camera_pose[:3, 3] - self._centre) ** 2))
@@ -491,6 +454,8 @@ class Stage:
     def close(self) -> None:
         """Release the offscreen renderer and its GL context (the stage renders no more frames afterwards)."""
         if self._renderer is not None:
+            self._renderer._platform.make_current()
+            self.floor.delete()
             self._renderer.delete()
             self._renderer = None
 
@@ -499,6 +464,27 @@ class Stage:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _concat_casters(parts: Sequence[Casters]) -> Casters:
+    return Casters(*(np.concatenate([getattr(p, k) for p in parts]) for k in ("a", "b", "r")))
+
+
+def _colour_only_readback(renderer) -> None:
+    """pyrender reads back depth with every frame too (and converts it to metres in NumPy); the stage only needs
+    the colour: resolve the multisampled colour buffer and read RGB, nothing else."""
+    import OpenGL.GL as gl
+
+    def read(scene, flags):
+        w, h = renderer._main_fb_dims
+        gl.glBindFramebuffer(gl.GL_READ_FRAMEBUFFER, renderer._main_fb_ms)
+        gl.glBindFramebuffer(gl.GL_DRAW_FRAMEBUFFER, renderer._main_fb)
+        gl.glBlitFramebuffer(0, 0, w, h, 0, 0, w, h, gl.GL_COLOR_BUFFER_BIT, gl.GL_LINEAR)
+        gl.glBindFramebuffer(gl.GL_READ_FRAMEBUFFER, renderer._main_fb)
+        buf = gl.glReadPixels(0, 0, w, h, gl.GL_RGB, gl.GL_UNSIGNED_BYTE)
+        return np.flip(np.frombuffer(buf, np.uint8).reshape(h, w, 3), axis=0), None
+
+    renderer._read_main_framebuffer = read
 
 
 def _look_dir(direction: np.ndarray) -> np.ndarray:

@@ -288,3 +288,59 @@ def test_an_overlays_ghost_stands_out_from_the_floor_and_from_the_figure_in_fron
     after = (np.abs(alone - both).sum(-1) < 1) & (alone.std(-1) > 25)      # the figure in front: saturated
     hue = lambda px: px / np.maximum(px.sum(-1, keepdims=True), 1)  # noqa: E731
     assert np.abs(hue(both[ghost]).mean(0) - hue(alone[after]).mean(0)).sum() > 0.1
+
+
+def test_the_figure_casts_its_shadow_on_the_floor_where_the_key_light_puts_it(wave_motion):
+    from pgr2m.render.scene import KEY_LIGHT_DIRECTION
+
+    cfg = replace(SMALL, width=320, height=240)
+    tracks = [Track(wave_motion, color=RED)]
+    lit = render_still(tracks, replace(cfg, stage=StageConfig(shadows=True))).astype(int)
+    unlit = render_still(tracks, cfg).astype(int)
+    assert np.array_equal(unlit, render_still(tracks, cfg).astype(int)), "renders differ run to run"
+    darker = (unlit - lit).min(-1) > 12  # all three channels darker: the floor in shadow
+    assert darker.sum() > 150, "no shadow on the floor"
+    assert ((lit - unlit).max(-1) <= 2).all(), "a shadow must only darken"
+    body = _mask(unlit, 0)
+    inner = body[1:-1, 1:-1] & body[:-2, 1:-1] & body[2:, 1:-1] & body[1:-1, :-2] & body[1:-1, 2:]
+    assert not (darker[1:-1, 1:-1] & inner).any(), "the figure itself was darkened (beyond its edge pixels)"
+    # the darkened pixels lie around the joints' projections onto the floor along the key light
+    sc = _build(tracks, cfg)
+    try:
+        t = sc.n // 2
+        x = sc.placed[0][t]
+        d = KEY_LIGHT_DIRECTION / np.linalg.norm(KEY_LIGHT_DIRECTION)
+        on_floor = x - (x[:, 1:2] / d[1]) * d
+        uv = project(on_floor, sc.poses[t], sc.camera.yfov_deg, 320, 240)
+    finally:
+        sc.stage.close()
+    ys, xs = np.nonzero(darker)
+    (u0, v0), (u1, v1) = uv.min(0) - 12, uv.max(0) + 12
+    inside = (xs >= u0) & (xs <= u1) & (ys >= v0) & (ys <= v1)
+    assert inside.mean() > 0.97, "shadow pixels away from where the light projects the figure"
+    # dark in proportion: the key light's share removed, a tile's shade stays a tile's shade (not black)
+    ratio = lit[darker].mean() / unlit[darker].mean()
+    assert 0.45 < ratio < 0.85, ratio
+
+
+def test_shadow_mask_is_the_silhouette_along_the_light():
+    from pgr2m.render.shadow import Casters, LightFrame, shadow_mask, shadow_window
+
+    frame = LightFrame.of(np.array([-0.45, -1.0, -0.55]))
+    uv = np.array([[0.3, -1.2], [2.0, 0.5]])
+    assert np.allclose(frame.project(frame.floor_point(uv)), uv)
+    assert np.allclose(frame.floor_point(uv)[:, 1], 0.0)
+    ball = Casters(np.array([[0.0, 1.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]), np.array([0.1]))
+    stick = Casters(np.array([[0.0, 0.5, 0.0]]), np.array([[0.0, 1.5, 0.0]]), np.array([0.05]))
+    win = shadow_window(frame, [ball, stick], softness=0.02, texel=0.005)
+    disc = shadow_mask(frame, ball, win, 0, softness=0.02)
+    area = disc.sum() * win.texel**2
+    assert abs(area - np.pi * 0.1**2) < 0.02 * np.pi * 0.1**2, area
+    rows, cols = np.nonzero(disc > 0.5)
+    centre = win.origin[0] + (np.array([cols.mean(), rows.mean()]) + 0.5) * win.texel
+    assert np.allclose(centre, frame.project(ball.a[0]), atol=win.texel)
+    bar = shadow_mask(frame, stick, win, 1, softness=0.02)  # a stadium: 2r wide, 1 m · |d × y| + 2r long
+    along = np.linalg.norm(np.cross(frame.d, [0.0, 1.0, 0.0]))
+    expect = 2 * 0.05 * along * 1.0 + np.pi * 0.05**2
+    assert abs(bar.sum() * win.texel**2 - expect) < 0.03 * expect
+    assert disc.max() == 1.0 and disc.min() == 0.0 and (disc[0] == 0).all() and (disc[:, -1] == 0).all()

@@ -5,7 +5,10 @@ Installed as ``pgr2m.render``.
 Contents:
 
 * :mod:`.backend` — EGL → OSMesa selection (``select_backend``), before OpenGL is imported;
-* :mod:`.scene` — the stage: capsule mannequins posed per frame, checkerboard floor, lights, shadows;
+* :mod:`.scene` — the stage: capsule mannequins posed per frame, lights, multisampling where the figures are;
+* :mod:`.floor` — the checkerboard floor, lit per vertex by its own shader, with the shadow;
+* :mod:`.shadow` — the planar shadow: the figures' silhouette along the key light as a floor mask;
+* :mod:`.workers` — worker processes that render one movie's frames between them;
 * :mod:`.camera` — fixed / follow / orbit framing of the whole motion, projection to pixels;
 * :mod:`.overlay` — captions, labels, legend and the timeline bar (Pillow);
 * :mod:`.video` — MP4 (H.264 yuv420p), GIF (every frame, exact timing), PNG, written atomically;

@@ -85,6 +85,9 @@ class RenderConfig:
     ghost_alpha: float = 0.65
     filmstrip_poses: int = 6
     still_frame: int | None = None  # PNG of a grid/overlay: this output frame (None: the middle one)
+    # processes that render a movie's frames between them (None: by the length, see ``movie_workers``); the
+    # frames are the same whatever the count
+    workers: int | None = None
 
     def validate(self) -> None:
         """Check the settings before any work; an InputError names the first one out of range."""
@@ -96,6 +99,8 @@ class RenderConfig:
             raise InputError(f"fps must be in (0, 240]; got {self.fps}")
         if self.filmstrip_poses < 1:
             raise InputError("a filmstrip needs at least one pose")
+        if self.workers is not None and not 1 <= self.workers <= 64:
+            raise InputError(f"workers must be 1 … 64; got {self.workers}")
 
 
 class RenderResult(NamedTuple):
@@ -285,13 +290,41 @@ def render_frames(
     """Frames (H, W, 3) uint8 of the grid or overlay layout, in order, at the output frame rate."""
     if config.layout == "filmstrip":
         raise InputError("the filmstrip layout makes a still image: write it as .png")
+    config.validate()
+    _check_tracks(tracks)
+    _, n = _timebase(tracks, config)
+    workers = movie_workers(config, n)
+    if workers > 1:
+        from pgr2m.render.workers import render_in_workers
+
+        select_backend(config.backend)  # the choice reaches the workers through PYOPENGL_PLATFORM
+        yield from render_in_workers(tracks, config, caption, span, workers, n, (config.height, config.width))
+        return
     sc = _build(tracks, config, caption)
     try:
         for t in range(sc.n):
-            frame = sc.stage.render(t, sc.poses[t])
-            yield draw_overlay(frame, _overlay_spec(sc, tracks, config, t, caption, span))
+            yield _frame(sc, tracks, config, t, caption, span)
     finally:
         sc.stage.close()
+
+
+def _frame(sc: _Scene, tracks, config: RenderConfig, t: int, caption, span) -> np.ndarray:
+    return draw_overlay(sc.stage.render(t, sc.poses[t]), _overlay_spec(sc, tracks, config, t, caption, span))
+
+
+WORKERS_ENV = "PGR2M_RENDER_WORKERS"
+MIN_FRAMES_PER_WORKER = 40  # below this a worker's start-up (imports, OpenGL context, shaders: ≈ 1 s) is not won back
+
+
+def movie_workers(config: RenderConfig, frames: int) -> int:
+    """How many processes render a movie of ``frames`` frames: ``config.workers`` if set, else one per core
+    (at most 2) once each gets ``MIN_FRAMES_PER_WORKER`` frames."""
+    if config.workers is not None:
+        return max(1, min(config.workers, frames))
+    if os.environ.get(WORKERS_ENV, "").strip().isdigit():  # set by callers that run several renders at once
+        return max(1, min(int(os.environ[WORKERS_ENV]), frames))
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    return max(1, min(cores, 2, frames // MIN_FRAMES_PER_WORKER))
 
 
 def num_output_frames(tracks: Sequence[Track], config: RenderConfig) -> tuple[float, int]:

@@ -126,8 +126,7 @@ def draw_overlay(frame: np.ndarray, spec: OverlaySpec) -> np.ndarray:
     from PIL import Image, ImageDraw
 
     h, w = frame.shape[:2]
-    img = Image.fromarray(frame).convert("RGBA")
-    layer = Image.new("RGBA", img.size, (0, 0, 0, 0))
+    layer = Image.new("RGBA", (w, h), (0, 0, 0, 0))
     draw = ImageDraw.Draw(layer)
     px = caption_px(h)
     margin = max(h // 60, 3)
@@ -135,8 +134,10 @@ def draw_overlay(frame: np.ndarray, spec: OverlaySpec) -> np.ndarray:
     if spec.show_time and spec.num_frames:
         lines.append(f"t = {spec.frame / spec.fps:5.2f} s / {spec.num_frames / spec.fps:.2f} s")
     below = margin  # first free line under the caption panel
+    boxes: list[tuple[float, float, float, float]] = []  # what was drawn where: only there is compositing done
     if lines:
-        below = draw_text_panel(draw, (margin, margin), lines, px)[3] + margin
+        boxes.append(draw_text_panel(draw, (margin, margin), lines, px))
+        below = boxes[-1][3] + margin
     placed: list[tuple[float, float, float, float]] = []
     for label in spec.labels:
         if not np.all(np.isfinite(label.xy)):
@@ -153,6 +154,7 @@ def draw_overlay(frame: np.ndarray, spec: OverlaySpec) -> np.ndarray:
             y = min(b[1] for b in placed if x - lw / 2 < b[2] and b[0] < x + lw / 2) - 2
         box = draw_text_panel(draw, (x, y), [label.text], px, anchor_center=True)
         placed.append(box)
+        boxes.append(box)
         sw = max(px // 3, 3)
         draw.rectangle((box[0], box[3] - sw * 0.6, box[2], box[3]), fill=_rgb255(label.color))
     if spec.legend:
@@ -161,9 +163,8 @@ def draw_overlay(frame: np.ndarray, spec: OverlaySpec) -> np.ndarray:
         for text, color in spec.legend:
             tw = draw.textlength(text, font=f)
             x = margin + px * 0.3
-            draw.rounded_rectangle(
-                (margin, y, x + tw + px * 1.4, y + px * 1.3), radius=3, fill=(255, 255, 255, 190)
-            )
+            boxes.append((margin, y, x + tw + px * 1.4, y + px * 1.3))
+            draw.rounded_rectangle(boxes[-1], radius=3, fill=(255, 255, 255, 190))
             draw.rectangle((x, y + px * 0.25, x + px * 0.8, y + px * 1.05), fill=_rgb255(color))
             draw.text((x + px * 1.1, y + px * 0.1), text, font=f, fill=(25, 25, 30, 255))
             y += px * 1.5
@@ -181,9 +182,28 @@ def draw_overlay(frame: np.ndarray, spec: OverlaySpec) -> np.ndarray:
             )  # the highlight red
         head = x0 + spec.frame * scale
         r = bar_h * 0.9
+        boxes.append((x0 - r, (y0 + y1) / 2 - r, x1 + r, (y0 + y1) / 2 + r))
         draw.ellipse(
             (head - r, (y0 + y1) / 2 - r, head + r, (y0 + y1) / 2 + r),
             fill=(255, 255, 255, 255),
             outline=(40, 40, 48, 255),
         )
-    return np.asarray(Image.alpha_composite(img, layer).convert("RGB"))
+    return _composite(frame, layer, boxes)
+
+
+def _composite(frame: np.ndarray, layer, boxes) -> np.ndarray:
+    """The RGBA ``layer`` (a Pillow image) over the opaque ``frame`` (H, W, 3), only inside ``boxes`` (x0, y0,
+    x1, y1), where it was drawn: the panels and the timeline cover a few per cent of a frame, and compositing the
+    whole of a 960×960 one cost ≈ 25 ms."""
+    h, w = frame.shape[:2]
+    out = np.array(frame[..., :3], dtype=np.uint8)
+    for b in boxes:
+        x0, y0 = max(int(np.floor(b[0])) - 2, 0), max(int(np.floor(b[1])) - 2, 0)
+        x1, y1 = min(int(np.ceil(b[2])) + 3, w), min(int(np.ceil(b[3])) + 3, h)
+        if x1 <= x0 or y1 <= y0:
+            continue
+        top = np.asarray(layer.crop((x0, y0, x1, y1)), dtype=np.uint16)
+        a = top[..., 3:]
+        dst = frame[y0:y1, x0:x1, :3]  # from the frame itself: boxes that overlap composite the same
+        out[y0:y1, x0:x1] = (top[..., :3] * a + dst * (255 - a) + 127) // 255
+    return out

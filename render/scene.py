@@ -404,6 +404,7 @@ class Stage:
             center_xz, half, reach + 1.5, config.floor_tile_m, config.floor_colors, roughness=0.95
         )
         self.scene.add(self.floor.mesh)
+        self._trails: list[np.ndarray] = []  # the trails' points, for the multisampled box
         for fig in self.figures:
             for node in fig.nodes:
                 self.scene.add_node(node)
@@ -411,6 +412,7 @@ class Stage:
                 trail = _trail_mesh(fig.positions[:, 0, [0, 2]], config.trail_color)
                 if trail is not None:
                     self.scene.add(trail)
+                    self._trails.append(trail.primitives[0].positions.astype(np.float64))
         # key light from above front-left: shadows fall behind-right of the figures; a weak fill at the camera
         key = pyrender.DirectionalLight(color=np.ones(3), intensity=config.key_light)
         self.scene.add(key, pose=_look_dir(KEY_LIGHT_DIRECTION))
@@ -432,7 +434,9 @@ class Stage:
         self._flags = pyrender.RenderFlags.NONE
         self._renderer = pyrender.OffscreenRenderer(self.width, self.height)
         self.floor.attach(self._renderer._renderer)
-        _colour_only_readback(self._renderer._renderer)
+        self._renderer._renderer._configure_main_framebuffer()
+        self._readback = _Readback(self._renderer._renderer)
+        self._yfov = float(yfov)
 
     def render(self, t: int, camera_pose: np.ndarray) -> np.ndarray:
         """Frame ``t`` seen from ``camera_pose`` (4×4 camera-to-world, looks down −Z) → (H, W, 3) uint8."""
@@ -448,8 +452,56 @@ class Stage:
         self.scene.set_pose(self.fill_node, camera_pose)
         d2 = float(np.sum((camera_pose[:3, 3] - self._centre) ** 2))
         self.fill.intensity = self.config.key_light * 0.35 * 4.0 * np.pi * d2 / (4.0 * np.pi)
-        color, _ = self._renderer.render(self.scene, flags=self._flags)
-        return np.ascontiguousarray(color[..., :3])
+        return self._two_pass(t, camera_pose)
+
+    def _two_pass(self, t: int, camera_pose: np.ndarray) -> np.ndarray:
+        """The frame without multisampling, then again with 4× multisampling inside the figures' box only, resolved
+        over it. Away from the figures nothing has an edge to smooth (the floor's tiles are texels, it fades into
+        the background), and multisampling the whole frame — clearing, shading per sample and resolving four
+        samples a pixel — was ≈ 55 % of a 960×960 frame on llvmpipe."""
+        import OpenGL.GL as gl
+        from pyrender.constants import RenderFlags
+
+        r = self._renderer._renderer
+        flags = self._flags | RenderFlags.OFFSCREEN
+        ms = r._main_fb_ms
+        box = self._figure_box(t, camera_pose)
+        r._main_fb_ms, self._readback.box = r._main_fb, None  # pass 1: into the single-sample buffer
+        self._readback.skip = box is not None
+        try:
+            color, _ = r.render(self.scene, flags)
+        finally:
+            r._main_fb_ms = ms
+        if box is None:
+            return color
+        x0, y0, x1, y1 = box
+        gl.glEnable(gl.GL_SCISSOR_TEST)
+        gl.glScissor(x0, self.height - y1, x1 - x0, y1 - y0)
+        self._readback.box, self._readback.skip = box, False
+        try:
+            color, _ = r.render(self.scene, flags)
+        finally:
+            gl.glDisable(gl.GL_SCISSOR_TEST)
+        return color
+
+    def _figure_box(self, t: int, camera_pose: np.ndarray) -> tuple[int, int, int, int] | None:
+        """Pixels (x0, y0, x1, y1), y down, that hold every figure (and trail) at frame ``t``, with a margin for
+        the body's thickness; None when nothing is in front of the camera."""
+        pts = [f.positions[min(max(t, 0), f.num_frames - 1)] for f in self.figures] + self._trails
+        p = (np.concatenate(pts) - camera_pose[:3, 3]) @ camera_pose[:3, :3]  # camera frame, looking down −z
+        z = -p[:, 2]
+        if not (z > 0.06).any():
+            return None
+        p, z = p[z > 0.06], z[z > 0.06]
+        f = self.height / 2 / np.tan(self._yfov / 2)
+        u = self.width / 2 + f * p[:, 0] / z
+        v = self.height / 2 - f * p[:, 1] / z
+        pad = 0.14 * f / z + 3  # thicker than the thickest body part (the head, 0.1 m), plus edge pixels
+        x0, x1 = int(np.floor((u - pad).min())), int(np.ceil((u + pad).max()))
+        y0, y1 = int(np.floor((v - pad).min())), int(np.ceil((v + pad).max()))
+        x0, y0 = max(x0, 0), max(y0, 0)
+        x1, y1 = min(x1, self.width), min(y1, self.height)
+        return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
 
     def close(self) -> None:
         """Release the offscreen renderer and its GL context (the stage renders no more frames afterwards)."""
@@ -470,21 +522,34 @@ def _concat_casters(parts: Sequence[Casters]) -> Casters:
     return Casters(*(np.concatenate([getattr(p, k) for p in parts]) for k in ("a", "b", "r")))
 
 
-def _colour_only_readback(renderer) -> None:
-    """pyrender reads back depth with every frame too (and converts it to metres in NumPy); the stage only needs
-    the colour: resolve the multisampled colour buffer and read RGB, nothing else."""
-    import OpenGL.GL as gl
+class _Readback:
+    """Replaces pyrender's read-back, which also reads depth (and converts it to metres in NumPy) and always
+    resolves the whole multisampled buffer: here only colour, and only the ``box`` that was multisampled
+    (None: nothing was, the single-sample buffer is read as it is)."""
 
-    def read(scene, flags):
-        w, h = renderer._main_fb_dims
-        gl.glBindFramebuffer(gl.GL_READ_FRAMEBUFFER, renderer._main_fb_ms)
-        gl.glBindFramebuffer(gl.GL_DRAW_FRAMEBUFFER, renderer._main_fb)
-        gl.glBlitFramebuffer(0, 0, w, h, 0, 0, w, h, gl.GL_COLOR_BUFFER_BIT, gl.GL_LINEAR)
-        gl.glBindFramebuffer(gl.GL_READ_FRAMEBUFFER, renderer._main_fb)
+    def __init__(self, renderer) -> None:
+        self.renderer = renderer
+        self.box: tuple[int, int, int, int] | None = None
+        self.skip = False  # the first of two passes: the second reads the frame
+        renderer._read_main_framebuffer = self.read
+
+    def read(self, scene, flags):
+        import OpenGL.GL as gl
+
+        r = self.renderer
+        w, h = r._main_fb_dims
+        if self.box is not None:
+            x0, y0, x1, y1 = self.box
+            gl.glBindFramebuffer(gl.GL_READ_FRAMEBUFFER, r._main_fb_ms)
+            gl.glBindFramebuffer(gl.GL_DRAW_FRAMEBUFFER, r._main_fb)
+            gl.glBlitFramebuffer(
+                x0, h - y1, x1, h - y0, x0, h - y1, x1, h - y0, gl.GL_COLOR_BUFFER_BIT, gl.GL_NEAREST
+            )
+        elif self.skip:
+            return None, None
+        gl.glBindFramebuffer(gl.GL_READ_FRAMEBUFFER, r._main_fb)
         buf = gl.glReadPixels(0, 0, w, h, gl.GL_RGB, gl.GL_UNSIGNED_BYTE)
-        return np.flip(np.frombuffer(buf, np.uint8).reshape(h, w, 3), axis=0), None
-
-    renderer._read_main_framebuffer = read
+        return np.ascontiguousarray(np.flip(np.frombuffer(buf, np.uint8).reshape(h, w, 3), axis=0)), None
 
 
 def _look_dir(direction: np.ndarray) -> np.ndarray:

@@ -320,6 +320,7 @@ def _backend_name() -> str | None:
 
 def _worker_init(threads: int | None = None) -> None:
     os.environ.setdefault("LP_NUM_THREADS", "1")  # llvmpipe: one thread per worker process scales better
+    os.environ.setdefault("PGR2M_RENDER_WORKERS", "1")  # the jobs already fill the cores: one process a movie
     _THREADS[0] = threads
     try:
         import torch

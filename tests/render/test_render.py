@@ -344,3 +344,15 @@ def test_shadow_mask_is_the_silhouette_along_the_light():
     expect = 2 * 0.05 * along * 1.0 + np.pi * 0.05**2
     assert abs(bar.sum() * win.texel**2 - expect) < 0.03 * expect
     assert disc.max() == 1.0 and disc.min() == 0.0 and (disc[0] == 0).all() and (disc[:, -1] == 0).all()
+
+
+def test_worker_processes_render_the_same_frames(wave_motion):
+    from pgr2m.render import render_frames
+
+    tracks = [Track(_short(wave_motion, 12), "wave", color=RED)]
+    cfg = replace(SMALL, stage=StageConfig(shadows=True), captions=True, timeline=True)
+    one = list(render_frames(tracks, replace(cfg, workers=1)))
+    two = list(render_frames(tracks, replace(cfg, workers=2)))
+    assert len(one) == len(two) == 12
+    assert all(np.array_equal(a, b) for a, b in zip(one, two, strict=True))
+    assert not np.array_equal(one[0], one[-1]), "the figure does not move"

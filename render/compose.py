@@ -317,8 +317,11 @@ MIN_FRAMES_PER_WORKER = 40  # below this a worker's start-up (imports, OpenGL co
 
 
 def movie_workers(config: RenderConfig, frames: int) -> int:
-    """How many processes render a movie of ``frames`` frames: ``config.workers`` if set, else one per core
-    (at most 2) once each gets ``MIN_FRAMES_PER_WORKER`` frames."""
+    """Count the processes that render a movie of ``frames`` frames.
+
+    ``config.workers`` if set, else ``PGR2M_RENDER_WORKERS`` if set, else one per core (at most 2) once each
+    gets ``MIN_FRAMES_PER_WORKER`` frames.
+    """
     if config.workers is not None:
         return max(1, min(config.workers, frames))
     if os.environ.get(WORKERS_ENV, "").strip().isdigit():  # set by callers that run several renders at once

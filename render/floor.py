@@ -129,7 +129,7 @@ def _upload(mask: np.ndarray, new: bool) -> None:
 
 
 def srgb_to_linear(c: np.ndarray) -> np.ndarray:
-    """The sRGB transfer function's inverse (IEC 61966-2-1), elementwise on values in [0, 1]."""
+    """Invert the sRGB transfer function (IEC 61966-2-1), elementwise on values in [0, 1]."""
     c = np.asarray(c, np.float64)
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
 
@@ -137,9 +137,11 @@ def srgb_to_linear(c: np.ndarray) -> np.ndarray:
 def checker_image(
     x0: float, z0: float, n: int, tile: float, clear: float, colors, texels: int = 8
 ) -> np.ndarray:
-    """RGBA (n·texels, n·texels, 4) uint8 of ``n`` × ``n`` tiles from (x0, z0): rows run along x, columns along z;
-    RGB the tiles' colours (sRGB in ``colors``) as linear albedo, alpha 1 up to ``clear`` m from the centre,
-    then a smoothstep to 0 at the edge (so no floor edge is ever seen)."""
+    """Make the checker texture: RGBA (n·texels, n·texels, 4) uint8 of ``n`` × ``n`` tiles from (x0, z0).
+
+    Rows run along x, columns along z; RGB the tiles' colours (sRGB in ``colors``) as linear albedo, alpha 1 up
+    to ``clear`` m from the centre, then a smoothstep to 0 at the edge (so no floor edge is ever seen).
+    """
     size = n * tile
     idx = np.arange(n * texels) // texels
     parity = (np.add.outer(idx, idx) + int(round(x0 / tile)) + int(round(z0 / tile))) % 2
@@ -231,8 +233,11 @@ class Floor:
         renderer._get_primitive_program = program_for
 
     def set_shadow(self, mask: np.ndarray | None, frame=None, origin=None, texel: float = 0.0) -> None:
-        """The next frame's shadow: coverage (rows, cols) in [0, 1] whose texel (0, 0) starts at ``origin`` in the
-        light frame's (u, v) (:class:`pgr2m.render.shadow.LightFrame`), ``texel`` m a side; None: no shadow."""
+        """Set the next frame's shadow (None: no shadow).
+
+        ``mask``: coverage (rows, cols) in [0, 1] whose texel (0, 0) starts at ``origin`` in the light frame's
+        (u, v) (:class:`pgr2m.render.shadow.LightFrame`), ``texel`` m a side.
+        """
         if mask is None:
             self.shadow_on, self._mask = 0.0, None
             return

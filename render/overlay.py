@@ -192,9 +192,11 @@ def draw_overlay(frame: np.ndarray, spec: OverlaySpec) -> np.ndarray:
 
 
 def _composite(frame: np.ndarray, layer, boxes) -> np.ndarray:
-    """The RGBA ``layer`` (a Pillow image) over the opaque ``frame`` (H, W, 3), only inside ``boxes`` (x0, y0,
-    x1, y1), where it was drawn: the panels and the timeline cover a few per cent of a frame, and compositing the
-    whole of a 960×960 one cost ≈ 25 ms."""
+    """Lay the RGBA ``layer`` (a Pillow image) over the opaque ``frame`` (H, W, 3) inside ``boxes`` only.
+
+    ``boxes`` (x0, y0, x1, y1) are where it was drawn: the panels and the timeline cover a few per cent of a
+    frame, and compositing the whole of a 960×960 one cost ≈ 25 ms.
+    """
     h, w = frame.shape[:2]
     out = np.array(frame[..., :3], dtype=np.uint8)
     for b in boxes:

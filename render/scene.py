@@ -67,8 +67,11 @@ def expand_parts(names: Sequence[str], joint_names: Sequence[str]) -> frozenset[
 
 @dataclass(frozen=True)
 class StageConfig:
-    """Look of the stage. Shadows: the figures' planar shadow on the floor along the key light
-    (:mod:`pgr2m.render.shadow`), its edge ``shadow_softness_m`` wide."""
+    """Look of the stage.
+
+    Shadows: the figures' planar shadow on the floor along the key light (:mod:`pgr2m.render.shadow`), its edge
+    ``shadow_softness_m`` wide.
+    """
 
     shadows: bool = True
     capsule_sections: int = 10  # ≈3k triangles per 22-joint figure
@@ -270,8 +273,11 @@ class Figure:
         return out
 
     def _head(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-        """The head sphere's centre (a little above the head joint, along neck → head) and the facing (unit,
-        horizontal; None without hips or shoulders) for joint positions x (J, 3)."""
+        """Return the head sphere's centre and the facing for joint positions x (J, 3).
+
+        The centre is a little above the head joint, along neck → head; the facing is unit and horizontal, None
+        without hips or shoulders.
+        """
         up = x[self.head] - (x[self._head_parent] if self._head_parent is not None else x[self.head] - [0, 1, 0])
         up = up / max(np.linalg.norm(up), 1e-6)
         centre = x[self.head] + HEAD_LIFT * _HEAD_RADIUS * up
@@ -282,8 +288,10 @@ class Figure:
         return centre, fwd / max(np.linalg.norm(fwd), 1e-9)
 
     def shadow_casters(self, t: int) -> Casters:
-        """The body as capsules for the planar shadow at frame ``t``: bones (with the joints' spheres at their
-        ends, so a bone is a capsule), joints, the head and the nose."""
+        """Return the body as capsules for the planar shadow at frame ``t``.
+
+        Bones (with the joints' spheres at their ends, so a bone is a capsule), joints, the head and the nose.
+        """
         t = min(max(t, 0), self.num_frames - 1)
         x = self.positions[t]
         a, b, r = [x[self._p], x], [x[self._c], x], [self.bone_radius, self.joint_radius]
@@ -455,10 +463,12 @@ class Stage:
         return self._two_pass(t, camera_pose)
 
     def _two_pass(self, t: int, camera_pose: np.ndarray) -> np.ndarray:
-        """The frame without multisampling, then again with 4× multisampling inside the figures' box only, resolved
-        over it. Away from the figures nothing has an edge to smooth (the floor's tiles are texels, it fades into
-        the background), and multisampling the whole frame — clearing, shading per sample and resolving four
-        samples a pixel — was ≈ 55 % of a 960×960 frame on llvmpipe."""
+        """Render the frame without multisampling, then with 4× multisampling inside the figures' box only.
+
+        The second pass is resolved over the first. Away from the figures nothing has an edge to smooth (the
+        floor's tiles are texels, it fades into the background), and multisampling the whole frame — clearing,
+        shading per sample and resolving four samples a pixel — was ≈ 55 % of a 960×960 frame on llvmpipe.
+        """
         import OpenGL.GL as gl
         from pyrender.constants import RenderFlags
 
@@ -485,8 +495,10 @@ class Stage:
         return color
 
     def _figure_box(self, t: int, camera_pose: np.ndarray) -> tuple[int, int, int, int] | None:
-        """Pixels (x0, y0, x1, y1), y down, that hold every figure (and trail) at frame ``t``, with a margin for
-        the body's thickness; None when nothing is in front of the camera."""
+        """Return the pixels (x0, y0, x1, y1), y down, that hold every figure (and trail) at frame ``t``.
+
+        With a margin for the body's thickness; None when nothing is in front of the camera.
+        """
         pts = [f.positions[min(max(t, 0), f.num_frames - 1)] for f in self.figures] + self._trails
         p = (np.concatenate(pts) - camera_pose[:3, 3]) @ camera_pose[:3, :3]  # camera frame, looking down −z
         z = -p[:, 2]
@@ -523,9 +535,11 @@ def _concat_casters(parts: Sequence[Casters]) -> Casters:
 
 
 class _Readback:
-    """Replaces pyrender's read-back, which also reads depth (and converts it to metres in NumPy) and always
-    resolves the whole multisampled buffer: here only colour, and only the ``box`` that was multisampled
-    (None: nothing was, the single-sample buffer is read as it is)."""
+    """A read-back in place of pyrender's: colour only, resolving only the ``box`` that was multisampled.
+
+    pyrender's also reads depth (and converts it to metres in NumPy) and always resolves the whole multisampled
+    buffer. ``box`` None: nothing was multisampled, the single-sample buffer is read as it is.
+    """
 
     def __init__(self, renderer) -> None:
         self.renderer = renderer

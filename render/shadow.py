@@ -1,5 +1,6 @@
-"""The planar shadow: the figures' silhouette seen along the key light, rasterised on the CPU into a mask that the
-floor's shader reads (:mod:`pgr2m.render.floor`).
+"""The planar shadow: the figures' silhouette seen along the key light, rasterised on the CPU into a floor mask.
+
+The floor's shader (:mod:`pgr2m.render.floor`) reads the mask.
 
 A directional light projects a point P onto the floor (y = 0) along its direction d; with u, v an orthonormal
 basis of the plane ⊥ d, that floor point has the same (u·P, v·P) as P itself, because the projection moves P only
@@ -24,8 +25,10 @@ __all__ = ["LightFrame", "Casters", "ShadowWindow", "shadow_window", "shadow_mas
 
 
 class Casters(NamedTuple):
-    """Shadow-casting capsules of one frame: segment ends ``a``, ``b`` (N, 3) in metres and radii ``r`` (N,);
-    a sphere is a capsule with a = b."""
+    """Shadow-casting capsules of one frame.
+
+    Segment ends ``a``, ``b`` (N, 3) in metres and radii ``r`` (N,); a sphere is a capsule with a = b.
+    """
 
     a: np.ndarray
     b: np.ndarray
@@ -42,6 +45,7 @@ class LightFrame:
 
     @staticmethod
     def of(direction: np.ndarray) -> LightFrame:
+        """Build the frame of a light shining along ``direction`` (pointing down)."""
         d = np.asarray(direction, np.float64)
         d = d / np.linalg.norm(d)
         if d[1] > -0.05:
@@ -62,8 +66,11 @@ class LightFrame:
 
 
 class ShadowWindow(NamedTuple):
-    """The mask's extent: ``texel`` metres a side, ``shape`` (rows along v, columns along u) and, per frame, the
-    (u, v) of its corner texel's outer corner, ``origin`` (T, 2), multiples of ``texel``."""
+    """The mask's extent.
+
+    ``texel`` metres a side, ``shape`` (rows along v, columns along u) and, per frame, the (u, v) of its corner
+    texel's outer corner, ``origin`` (T, 2), multiples of ``texel``.
+    """
 
     texel: float
     shape: tuple[int, int]
@@ -73,7 +80,7 @@ class ShadowWindow(NamedTuple):
 def shadow_window(
     frame: LightFrame, casters: list[Casters], softness: float, texel: float = 0.005, max_texels: int = 1024
 ) -> ShadowWindow:
-    """A window per frame that holds every caster's silhouette plus its penumbra, one size for the whole clip.
+    """Place a window per frame that holds every caster's silhouette plus its penumbra, one size for the clip.
 
     ``casters``: per frame t, all figures' capsules. The texel is ``texel`` metres unless the silhouette would
     then need more than ``max_texels`` a side (wide grids), in which case it grows to fit.
@@ -96,8 +103,11 @@ def shadow_window(
 def shadow_mask(
     frame: LightFrame, casters: Casters, window: ShadowWindow, t: int, softness: float
 ) -> np.ndarray:
-    """The silhouette's coverage (rows, cols) float32 in [0, 1] for frame ``t``: per capsule, 1 inside radius
-    r − softness/2 of its segment falling linearly to 0 at r + softness/2, the union as the maximum."""
+    """Rasterise the silhouette's coverage (rows, cols) float32 in [0, 1] for frame ``t``.
+
+    Per capsule, 1 inside radius r − softness/2 of its segment falling linearly to 0 at r + softness/2; the
+    union is the maximum.
+    """
     rows, cols = window.shape
     h = window.texel
     out = np.zeros((rows, cols), np.float32)

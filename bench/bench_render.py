@@ -204,7 +204,7 @@ def _pairs(clip: str, pairs: int, variants: list[str]) -> None:
             ratios[v].append(ours["fps"] / stick["fps"])
             print(
                 f"pair {i + 1}  pgr2m {v:9s} {ours['fps']:6.2f} frames/s  ({ours['cpu_ms']:4.0f} CPU-ms/frame + "
-                f"{ours['ffmpeg_cpu_ms']:.0f} ffmpeg, load {ours['load']:.1f})  ×{ratios[v][-1]:.2f}",
+                f"{ours['ffmpeg_cpu_ms']:.0f} in child processes (ffmpeg, workers), load {ours['load']:.1f})  ×{ratios[v][-1]:.2f}",
                 flush=True,
             )
     for v, r in ratios.items():

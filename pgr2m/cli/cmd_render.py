@@ -87,6 +87,7 @@ def _run(args: argparse.Namespace) -> int:
         captions=not args.no_captions,
         filmstrip_poses=args.poses,
         still_frame=args.frame,
+        workers=args.workers,
     )
     caption = list(args.caption or [])
     if not caption and not args.no_captions:
@@ -142,6 +143,12 @@ def register(cli) -> None:
     p.add_argument("--no-captions", action="store_true", help="no captions and no clock")
     p.add_argument("--no-shadows", action="store_true")
     p.add_argument("--trail", action="store_true", help="draw the root's path on the floor")
+    p.add_argument(
+        "--workers",
+        type=int,
+        help="processes that render a movie's frames between them (default: 2 when a core is idle, from 80 frames; "
+        "the frames are the same whatever the count)",
+    )
     p.add_argument("--poses", type=int, default=6, help="key poses per filmstrip row (default 6)")
     p.add_argument("--frame", type=int, help="output frame of a grid/overlay PNG (default: the middle)")
     p.add_argument(

@@ -2,12 +2,17 @@
 
     .venv/bin/python bench/bench_probes.py [--seeds 5] [--seconds 4] [--model default] [--temperature 1]
         [--greedy] [--real /work/data-bn] [--only walk-back,bye]
+    .venv/bin/python bench/bench_probes.py --real /work/data-bn --reconstruct
 
 For each probe (an action of the training vocabulary, a prompt worded as its captions, a kinematic check), it
 generates ``--seeds`` motions per backend (PGR²M and CoMo, the same pose codes' seeds) and prints the pass table
 with the measured value of each motion. ``--real DIR`` first runs every check on the real (unmirrored) clips of
 the same action in an imported HumanML3D-layout folder, so a check is known to pass on real motion before it
 judges a generated one (the real pass rate and median value are printed beside each probe).
+
+``--reconstruct`` asks where a failure starts: instead of generating, it runs each check on those real clips
+tokenised with their own codes and decoded again — by the PGR²M tokenizer with all residual stages, with pose
+codes only, and by the CoMo tokenizer. A check that fails there fails before any Transformer is involved.
 
 Checks (body frame from the first frame: forward = the hips' left × up, conventions of pgr2m.geometry.rotations):
 forward / backward / leftward / rightward root speed, speed band, wrist above shoulder for a fraction of the
@@ -112,15 +117,52 @@ PROBES = (
 )
 
 
+def _real_files(root: Path, probe: Probe, limit: int = 12) -> list[Path]:
+    """The real unmirrored clips (joints .npy) of the probe's action, at most ``limit``."""
+    styles = ("_old_", "_elderly_") if "elderly" in probe.prompt else ("",)
+    return sorted(p for p in (root / "new_joints").glob(f"dataset-*_{probe.action}_*.npy")
+                  if any(s in p.name for s in styles))[:limit]
+
+
+def _summary(probe: Probe, vals: list[float]) -> str:
+    """Return "passed/clips median" of a check's values."""
+    if not vals:
+        return "no clips"
+    return f"{sum(probe.passes(v) for v in vals)}/{len(vals)} {float(np.median(vals)):+.2f}"
+
+
 def _real(root: Path, probe: Probe, limit: int = 12) -> tuple[float, float, int]:
     """(pass rate, median value, clips) of a check on the real unmirrored clips of the probe's action."""
-    styles = ("_old_", "_elderly_") if "elderly" in probe.prompt else ("",)
-    files = sorted(p for p in (root / "new_joints").glob(f"dataset-*_{probe.action}_*.npy")
-                   if any(s in p.name for s in styles))[:limit]
-    vals = [probe.measure(np.load(f)) for f in files]
+    vals = [probe.measure(np.load(f)) for f in _real_files(root, probe, limit)]
     if not vals:
         return float("nan"), float("nan"), 0
     return float(np.mean([probe.passes(v) for v in vals])), float(np.median(vals)), len(vals)
+
+
+def _reconstruct(model: TextToMotionModel, root: Path, probes: list[Probe]) -> None:
+    """Print each check on the real clips and on their tokenizer reconstructions from their own codes."""
+    from pgr2m.data.features import features_to_joints
+    from pgr2m.posecodes import parse
+
+    decoders = (("PGR2M, 6 stages", model.tokenizer, None), ("PGR2M, pose only", model.tokenizer, 0),
+                ("CoMo", model.decoder_for("como"), None))
+    print("checks on real clips and on their reconstructions from their own codes (passed/clips, median)")
+    print(f"{'prompt':42s} {'check':34s} {'real':>12s} " + " ".join(f"{n:>16s}" for n, _, _ in decoders))
+    for probe in probes:
+        real, rec = [], {n: [] for n, _, _ in decoders}
+        for f in _real_files(root, probe):
+            raw = np.load(root / "new_joint_vecs" / f.name).astype(np.float32)     # (T, F)
+            raw = raw[: raw.shape[0] // 4 * 4]
+            pose = parse(features_to_joints(raw)).multihot[::4][None].float()       # (1, T′, P)
+            x = torch.from_numpy((raw - model.mean) / model.std)[None]              # (1, T, F)
+            residual = model.tokenizer.encode(x, pose).residual_indices             # (1, S, T′)
+            real.append(probe.measure(features_to_joints(raw)))
+            for name, tok, stages in decoders:
+                res = residual if tok.num_stages else None
+                feats = tok.decode(pose, res, stages)[0].numpy() * model.std + model.mean
+                rec[name].append(probe.measure(features_to_joints(feats)))
+        print(f"{probe.prompt[:42]:42s} {probe.rule:34s} {_summary(probe, real):>12s} "
+              + " ".join(f"{_summary(probe, rec[n]):>16s}" for n, _, _ in decoders))
 
 
 def main() -> None:
@@ -132,6 +174,8 @@ def main() -> None:
     ap.add_argument("--greedy", action="store_true")
     ap.add_argument("--real", help="an imported HumanML3D-layout folder: validate each check on real clips")
     ap.add_argument("--only", help="comma-separated actions to probe")
+    ap.add_argument("--reconstruct", action="store_true",
+                    help="with --real: run the checks on the real clips' tokenizer reconstructions instead")
     ap.add_argument("--prompt", action="append", default=[],
                     help="ACTION=PROMPT: probe ACTION's check with another wording (repeatable)")
     args = ap.parse_args()
@@ -145,6 +189,13 @@ def main() -> None:
         action, text = spec.split("=", 1)
         base = next(p for p in PROBES if p.action == action)
         probes.append(Probe(base.action, text, base.measure, base.unit, base.passes, base.rule))
+    if args.reconstruct:
+        if not args.real:
+            ap.error("--reconstruct needs --real DIR (the clips to reconstruct)")
+        with torch.no_grad():
+            print(f"model {args.model}")
+            _reconstruct(model, Path(args.real), probes)
+        return
     texts = [p.prompt for p in probes]
     totals = {}
     rows = {}

@@ -7,7 +7,8 @@ The reference protocol (official code): the test split with the evaluation loade
 32 (the remainder left out), 20 passes reported as mean ± 1.96·std/√R, MultiModality from 30 generations per
 text and 5 pairs. Prints the table (Markdown) and writes the numbers as JSON, with a ``feet`` block: foot skating,
 floor penetration, floating and jitter of the split's clips and of each method's first ``--foot-clips`` motions,
-before and after clean-up (:mod:`pgr2m.evaluation.foot_eval`). ``--cleanup`` scores the cleaned motions.
+before and after clean-up (:mod:`pgr2m.evaluation.foot_eval`). ``--cleanup`` scores the cleaned motions,
+``--rederive`` the same path without the clean-up (its control).
 """
 
 from __future__ import annotations
@@ -62,8 +63,9 @@ def _run(args: argparse.Namespace) -> int:
         for backend in dict.fromkeys(args.backend):
             gen = model_generator(model, backend, greedy=args.greedy, temperature=args.temperature,
                                   guidance=args.guidance, threads=args.threads)
-            if args.foot_clips > 0 or args.cleanup:
-                gen = tallies[backend] = FootTally(gen, limit=args.foot_clips, apply=args.cleanup)
+            if args.foot_clips > 0 or args.cleanup or args.rederive:
+                gen = tallies[backend] = FootTally(gen, limit=args.foot_clips, apply=args.cleanup,
+                                                   rederive=args.rederive)
             jobs.append(({"pgr2m": "PGR²M", "como": "CoMo"}[backend], backend, gen))
     samples = MatchingSamples(data, seed=args.seed)
     protocol = dataclasses.replace(PAPER_PROTOCOL, **({"batch_size": args.batch_size} if args.batch_size else {}))
@@ -82,7 +84,8 @@ def _run(args: argparse.Namespace) -> int:
            "tokenizers": list(args.tokenizer or []), "evaluator": evaluator.source, "data": str(args.data),
            "split": args.split, "seed": args.seed, "mm": bool(args.mm),
            "sampling": {"greedy": bool(args.greedy), "temperature": float(args.temperature),
-                        "guidance": float(args.guidance)}, "results": report}
+                        "guidance": float(args.guidance)}, "results": report,
+           "scored": "cleaned" if args.cleanup else "rederived" if args.rederive else "raw"}
     if tallies:
         doc["feet"] = feet_block(real_feet(data, args.foot_clips), {k: t.summary() for k, t in tallies.items()},
                                  args.cleanup, args.foot_clips)
@@ -123,6 +126,8 @@ def register(cli) -> None:
                         "trained with --cond-drop)")
     p.add_argument("--cleanup", action="store_true",
                    help="score the motions after clean-up (planted feet, floor, no jitter; as 'generate' writes them)")
+    p.add_argument("--rederive", action="store_true",
+                   help="score features re-derived from the joints without clean-up (the control for --cleanup)")
     p.add_argument("--foot-clips", type=int, default=256,
                    help="foot / floor measures before and after clean-up on the first N motions of each method and "
                         "of the split (default 256; 0: none)")

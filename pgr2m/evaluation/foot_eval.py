@@ -5,7 +5,10 @@ the first ``limit`` motions it makes are turned into joints as ``generate`` make
 realised on the rig) and measured (:mod:`pgr2m.evaluation.foot_metrics`) before and after
 :func:`pgr2m.cleanup.cleanup_motion` (told the model's foot-contact features). With ``apply`` the generator
 hands the evaluator the cleaned motions' features (``joints_to_features``), so that the matching metrics are
-those of what users get; otherwise its features pass through unchanged. :func:`real_feet` measures the split's
+those of what users get; otherwise its features pass through unchanged. ``rederive`` is the control for
+``apply``: the same re-derived features, from the joints before clean-up (the evaluator reads all 263
+channels, and the model's own rotation / velocity / contact channels are not derived from its positions, so
+re-deriving them changes the score by itself). :func:`real_feet` measures the split's
 own clips the same way. :func:`feet_block` is the JSON block (``"feet"``) of the generation report.
 
 Shapes: T frames, F features, J joints.
@@ -32,12 +35,14 @@ def _joints(features: np.ndarray) -> np.ndarray:
 
 
 class FootTally:
-    """Measures the motions a generator makes (the first ``limit``); ``apply``: evaluate cleaned motions."""
+    """Measures the motions a generator makes (the first ``limit``); ``apply``: evaluate cleaned motions;
+    ``rederive``: evaluate the features re-derived from the joints without clean-up (``apply``'s control)."""
 
-    def __init__(self, generator, limit: int = 256, apply: bool = False) -> None:
+    def __init__(self, generator, limit: int = 256, apply: bool = False, rederive: bool = False) -> None:
         self.generator = generator
         self.limit = int(limit)
         self.apply = bool(apply)
+        self.rederive = bool(rederive) and not self.apply
         self.before: list[FootMeasures] = []
         self.after: list[FootMeasures] = []
 
@@ -50,7 +55,7 @@ class FootTally:
         out = []
         for feats in self.generator(texts, seeds):
             measure = len(self.before) < self.limit
-            if not (measure or self.apply) or feats.shape[0] < 4:
+            if not (measure or self.apply or self.rederive) or feats.shape[0] < 4:
                 out.append(feats)
                 continue
             joints = _joints(feats)
@@ -59,8 +64,8 @@ class FootTally:
             if measure:
                 self.before.append(measure_feet(joints, FPS))
                 self.after.append(measure_feet(clean, FPS))
-            if self.apply:
-                f = joints_to_features(clean)                               # (T − 1, F)
+            if self.apply or self.rederive:
+                f = joints_to_features(clean if self.apply else joints)     # (T − 1, F)
                 out.append(np.concatenate([f, f[-1:]], axis=0).astype(feats.dtype))
             else:
                 out.append(feats)

@@ -276,5 +276,8 @@ def test_eval_foot_tally_measures_and_can_score_cleaned_motions():
     assert s["after"]["skating_in_place_mean_mps"] < 0.01
     applied = FootTally(gen, limit=0, apply=True)(["a"], [0])[0]
     assert applied.shape == feats.shape and not np.allclose(applied, feats)
+    control = FootTally(gen, limit=0, rederive=True)(["a"], [0])[0]         # re-derived, not cleaned
+    assert control.shape == feats.shape and not np.allclose(control, applied)
+    assert np.abs(control[:-1, 4:67] - feats[:-1, 4:67]).max() < 1e-3      # the positions are the input's
     block = feet_block({}, {"pgr2m": s}, applied=False, limit=3)
     assert block["pgr2m"]["after"]["deep_penetration_frames"] == 0.0

@@ -35,8 +35,10 @@ def _joints(features: np.ndarray) -> np.ndarray:
 
 
 class FootTally:
-    """Measures the motions a generator makes (the first ``limit``); ``apply``: evaluate cleaned motions;
-    ``rederive``: evaluate the features re-derived from the joints without clean-up (``apply``'s control)."""
+    """Measures the motions a generator makes (the first ``limit``).
+
+    ``apply``: evaluate the cleaned motions; ``rederive``: evaluate the features re-derived from the joints without
+    clean-up (``apply``'s control)."""
 
     def __init__(self, generator, limit: int = 256, apply: bool = False, rederive: bool = False) -> None:
         self.generator = generator

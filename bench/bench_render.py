@@ -2,12 +2,17 @@
 
 Targets on the CPU with EGL at 640×480 (issue 7): ≥ 20 frames/s for one figure without shadows, ≥ 12 with;
 a 10 s two-figure comparison MP4 in < 40 s end to end. Issue 20: the HumanML3D sample clip (170 frames) to a
-960×960 GIF with shadows, end to end through ``render_to_file``, against the official matplotlib stick-figure
-renderer's 8.3–9.7 frames/s on this machine (target ≥ 2× that); it runs when the clip is there (``--clip``),
-and reports wall-clock frames/s and CPU time per frame (this process, llvmpipe's threads, and ffmpeg). Each back
-end runs in its own process (PyOpenGL fixes its platform at import).
+960×960 GIF with shadows, end to end through ``render_to_file``, against the official renderer's kind of
+output (target ≥ 2× its frames/s): ``_stick_figure_gif960`` draws the same clip the way the official code's
+visualisation does (a new 960×960 matplotlib 3-D figure per frame, the five kinematic chains as lines, a GIF
+through imageio). ``--pairs N`` runs ours (``--variants``: ``shadows`` or ``plain``, ``/w1`` ``/w2`` for the
+worker count) and the stick figure alternated, each in a fresh process, and prints the ratio per pair; without
+it the GIF case runs once per back end. Reported: wall-clock frames/s and CPU time per frame (this process with
+llvmpipe's threads; child processes: ffmpeg and render workers). Each back end runs in its own process (PyOpenGL
+fixes its platform at import).
 
     .venv/bin/python bench/bench_render.py [--backends egl osmesa] [--frames 60] [--no-e2e] [--no-gif] [--clip X]
+    .venv/bin/python bench/bench_render.py --pairs 3 --variants shadows/w1 plain/w1 shadows/w2
 """
 
 from __future__ import annotations
@@ -277,7 +282,7 @@ def main() -> None:
             print(
                 f"{backend:7s} clip → 960x960 GIF shadows  {g['fps']:6.2f} frames/s end to end "
                 f"({g['frames']} frames; {g['cpu_ms']:.0f} CPU-ms/frame render, "
-                f"{g['ffmpeg_cpu_ms']:.0f} ffmpeg; official stick figure 8.3–9.7)"
+                f"{g['ffmpeg_cpu_ms']:.0f} ffmpeg; the stick figure: --pairs)"
             )
 
 

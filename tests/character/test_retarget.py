@@ -208,7 +208,7 @@ def test_bvh_output_read_by_bvhio(tmp_path, motion):
 
 
 def test_glb_output_is_the_characters_own_mesh_animated(tmp_path, motion):
-    from tests.test_export_gltf import assert_valid
+    from gltf_validator import assert_valid
 
     pc = make_character("mixamo")
     src = write_character(pc, tmp_path / "mixamo.glb")
@@ -387,7 +387,10 @@ def test_bandai_namco_skeleton_from_shared(tmp_path, motion):
 
 def test_recipe_character_key(tmp_path):
     """A recipe job with ``character = "..."`` writes its exports on that character (and validates the path)."""
-    pytest.importorskip("pyrender")
+    import importlib.util
+
+    if importlib.util.find_spec("pyrender") is None:  # looked up, not imported: importing it loads OpenGL
+        pytest.skip("the recipe renders a preview: needs the render extra (pyrender)")  # before a back end is chosen
     from pgr2m.recipe import RecipeError, load_recipe, run_recipe
 
     write_character(make_character("unreal", pose="A"), tmp_path / "ue.glb")

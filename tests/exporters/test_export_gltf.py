@@ -3,45 +3,15 @@
 from __future__ import annotations
 
 import json
-import shutil
 import struct
-import subprocess
-from pathlib import Path
 
 import numpy as np
 import pytest
 from gltf_reader import read_gltf_positions
+from gltf_validator import assert_valid
 from motion_cases import CASES
 
 from pgr2m.exporters import export, prepare, to_glb
-
-VALIDATOR = Path(__file__).resolve().parents[2] / "tools" / "gltf-validator"
-
-
-def khronos_report(path: Path) -> dict:
-    if shutil.which("node") is None:
-        pytest.skip("the Khronos glTF-Validator needs Node.js (node) on PATH")
-    if not (VALIDATOR / "node_modules" / "gltf-validator").is_dir():
-        pytest.skip(
-            f"the Khronos glTF-Validator is not installed: run 'cd {VALIDATOR} && npm install' "
-            "(./run setup does it)"
-        )
-    out = subprocess.run(
-        ["node", str(VALIDATOR / "validate.js"), str(path)],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=True,
-    )
-    return json.loads(out.stdout)
-
-
-def assert_valid(path: Path) -> dict:
-    report = khronos_report(path)
-    issues = report["issues"]
-    errors = [m for m in issues["messages"] if m["severity"] == 0]
-    assert issues["numErrors"] == 0, errors
-    return report
 
 
 @pytest.mark.parametrize("name", sorted(CASES))

@@ -8,11 +8,12 @@ from pgr2m.data.features import features_to_joints, joints_to_features
 from pgr2m.data.procedural import squat, walk, wave
 
 
-def write_dataset(root):
-    """A HumanML3D-layout folder of procedural clips, 41–47 frames (fits the tiny models' 12 tokens)."""
-    clips = {"walk": (walk(seconds=2.2), "a person walks forward"),
-             "wave": (wave(seconds=2.3, side="right"), "a person waves the right hand"),
-             "squat": (squat(seconds=2.1), "a person squats down")}
+def write_clips(root, clips: dict, train: list[str], val: list[str] | None = None):
+    """Write ``clips`` {name: (Motion, caption)} as a HumanML3D-layout folder with these train/val splits.
+
+    Features, joints recovered from them, one caption line each, and the mean/std of all clips' features (std
+    floored by 0.05); ``val`` defaults to the first train clip.
+    """
     for sub in ("new_joint_vecs", "new_joints", "texts", "meta"):
         (root / sub).mkdir(parents=True)
     feats = []
@@ -25,6 +26,14 @@ def write_dataset(root):
     data = np.concatenate(feats)
     np.save(root / "meta" / "mean.npy", data.mean(0).astype(np.float32))
     np.save(root / "meta" / "std.npy", (data.std(0) + 0.05).astype(np.float32))
-    (root / "train.txt").write_text("walk\nwave\nsquat\n")
-    (root / "val.txt").write_text("wave\n")
+    (root / "train.txt").write_text("\n".join(train) + "\n")
+    (root / "val.txt").write_text("\n".join(val or train[:1]) + "\n")
     return root
+
+
+def write_dataset(root):
+    """A HumanML3D-layout folder of procedural clips, 41–47 frames (fits the tiny models' 12 tokens)."""
+    clips = {"walk": (walk(seconds=2.2), "a person walks forward"),
+             "wave": (wave(seconds=2.3, side="right"), "a person waves the right hand"),
+             "squat": (squat(seconds=2.1), "a person squats down")}
+    return write_clips(root, clips, ["walk", "wave", "squat"], val=["wave"])

@@ -9,10 +9,10 @@ from collections import Counter
 import numpy as np
 import pytest
 import torch
+from tiny_dataset import write_clips
 
 from pgr2m.cli import main
 from pgr2m.data.dataset import MotionDataset, TextMotionSamples
-from pgr2m.data.features import features_to_joints, joints_to_features
 from pgr2m.data.procedural import walk, wave
 from pgr2m.errors import InputError
 from pgr2m.model.checkpoint import load_checkpoint, save_checkpoint
@@ -24,31 +24,13 @@ WALK = "a person walks forward"          # Bandai Namco captions: their action l
 WAVE = "a person waves the right hand"
 
 
-def _write(root, clips: dict[str, tuple[object, str]], train: list[str], val: list[str] | None = None):
-    for sub in ("new_joint_vecs", "new_joints", "texts", "meta"):
-        (root / sub).mkdir(parents=True)
-    feats = []
-    for name, (motion, text) in clips.items():
-        f = joints_to_features(motion.positions)
-        feats.append(f)
-        np.save(root / "new_joint_vecs" / f"{name}.npy", f.astype(np.float32))
-        np.save(root / "new_joints" / f"{name}.npy", features_to_joints(f))
-        (root / "texts" / f"{name}.txt").write_text(f"{text}#{text}#0.0#0.0\n")
-    data = np.concatenate(feats)
-    np.save(root / "meta" / "mean.npy", data.mean(0).astype(np.float32))
-    np.save(root / "meta" / "std.npy", (data.std(0) + 0.05).astype(np.float32))
-    (root / "train.txt").write_text("\n".join(train) + "\n")
-    (root / "val.txt").write_text("\n".join(val or train[:1]) + "\n")
-    return root
-
-
 @pytest.fixture(scope="module")
 def long_data(tmp_path_factory):
     """Two short clips (43, 45 frames) and one long walk (7 s = 141 frames), too long for the tiny models' 49."""
     root = tmp_path_factory.mktemp("long") / "data"
     clips = {"short": (walk(seconds=2.1), WALK), "short2": (wave(seconds=2.2, side="right"), WAVE),
              "long": (walk(seconds=7.0), WALK)}
-    return _write(root, clips, ["short", "short2", "long"])
+    return write_clips(root, clips, ["short", "short2", "long"])
 
 
 @pytest.fixture(scope="module")
@@ -82,7 +64,7 @@ def test_windows_reach_the_batches_and_train(long_data, tok, tmp_path):
     """A split of long clips only: nothing to train on with the reference's rule, windows of 40–48 frames with
     the window rule, both Transformers (the refine's residual targets are the tokenizer's codes of the window)."""
     clips = {"long": (walk(seconds=7.0), WALK), "long2": (walk(seconds=6.0), WALK), "short": (walk(seconds=2.1), WALK)}
-    only_long = _write(tmp_path / "data", clips, ["long", "long2"], val=["short"])  # val: the reference's rule
+    only_long = write_clips(tmp_path / "data", clips, ["long", "long2"], val=["short"])  # val: the reference's rule
     with pytest.raises(InputError, match="no clip between 40 and 49 frames"):
         train_base(only_long, tok, tmp_path / "b0", config="tiny", steps=2, progress=False)
     ds = MotionDataset(only_long, "train")
@@ -124,7 +106,7 @@ def test_balanced_sampler_draws_the_rare_class_at_the_asked_rate(tmp_path):
     gives 1/(1 + 9·3^-1) = 25 %."""
     clips = {f"wave{i}": (wave(seconds=2.1 + 0.05 * i, side="right"), WAVE) for i in range(9)}
     clips["walk"] = (walk(seconds=2.2), WALK)
-    root = _write(tmp_path / "data", clips, list(clips))
+    root = write_clips(tmp_path / "data", clips, list(clips))
     samples = TextMotionSamples(MotionDataset(root, "train"), min_len=40, max_len=200)
     walk_index = [e.name for e in samples.entries].index("walk")
     assert caption_action(WALK) == "walk" and caption_action(WAVE) == "wave-right-hand"

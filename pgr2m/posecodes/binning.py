@@ -65,20 +65,16 @@ def bin_values(values: Any, generator: Any = None) -> Any:
                          f"shape {tuple(values.shape)}")
     if generator is not None:
         values = jitter(values, generator)
-    numpy = isinstance(values, np.ndarray)
+    if isinstance(values, np.ndarray):  # side="left": thr[i-1] < v <= thr[i]; NaN sorts last, into the last bin
+        parts = [np.searchsorted(_thresholds(kind, values), values[..., sl], side="left")   # (..., C_kind)
+                 for kind, sl in kind_slices()]
+        return np.concatenate(parts, axis=-1).astype(np.int64)
+    import torch  # a tensor input: torch is loaded already
+
     parts = []
     for kind, sl in kind_slices():
         v = values[..., sl]                                  # (..., C_kind)
         thr = _thresholds(kind, values)                      # (n,) ascending
-        if numpy:  # side="left": thr[i-1] < v <= thr[i]; NaN sorts last, into the last bin
-            parts.append(np.searchsorted(thr, v, side="left"))
-        else:  # right=False: the same rule
-            import torch
-
-            b = torch.bucketize(v.contiguous(), thr, right=False)
-            parts.append(torch.where(torch.isnan(v), torch.full_like(b, len(thr)), b))
-    if numpy:
-        return np.concatenate(parts, axis=-1).astype(np.int64)
-    import torch
-
+        b = torch.bucketize(v.contiguous(), thr, right=False)  # the same rule as NumPy's side="left"
+        parts.append(torch.where(torch.isnan(v), torch.full_like(b, len(thr)), b))
     return torch.cat(parts, dim=-1)

@@ -21,6 +21,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from pgr2m.errors import InputError
+
 __all__ = ["LightFrame", "Casters", "ShadowWindow", "shadow_window", "shadow_mask"]
 
 
@@ -49,7 +51,7 @@ class LightFrame:
         d = np.asarray(direction, np.float64)
         d = d / np.linalg.norm(d)
         if d[1] > -0.05:
-            raise ValueError(f"the key light must point down onto the floor; got direction {d.tolist()}")
+            raise InputError(f"the key light must point down onto the floor; got direction {d.tolist()}")
         u = np.cross(d, [0.0, 0.0, 1.0])
         u /= np.linalg.norm(u)
         v = np.cross(u, d)

@@ -23,26 +23,13 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
+from pgr2m.pipeline.locomotion import heading_rad, turn_y
+
 __all__ = ["decoded_on_source", "model_times"]
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
-
-
-def _heading(j: np.ndarray) -> np.ndarray:
-    """(n,) facing angle about +Y (radians; 0 = +Z, π/2 = +X)."""
-    across = (j[:, 1] - j[:, 2]) + (j[:, 16] - j[:, 17])
-    return np.arctan2(-across[:, 2], across[:, 0])
-
-
-def _turn_y(v: np.ndarray, phi: np.ndarray) -> np.ndarray:
-    """v (n, K, 3) turned about +Y by phi (n,)."""
-    c, s = np.cos(phi)[:, None], np.sin(phi)[:, None]
-    out = v.copy()
-    out[..., 0] = v[..., 0] * c + v[..., 2] * s
-    out[..., 2] = -v[..., 0] * s + v[..., 2] * c
-    return out
 
 
 def _turn_between(v: np.ndarray, d0: np.ndarray, d1: np.ndarray) -> np.ndarray:
@@ -78,8 +65,8 @@ def decoded_on_source(source: np.ndarray, before: np.ndarray, after: np.ndarray,
         return None
     src = np.asarray(source, dtype=np.float64)
     db, da = _sample(np.asarray(before, np.float64), times), _sample(np.asarray(after, np.float64), times)
-    phi = _heading(src) - _heading(db)                               # canonical → the source's frame, per frame
-    db, da = _turn_y(db, phi), _turn_y(da, phi)
+    phi = heading_rad(src) - heading_rad(db)                               # canonical → the source's frame, per frame
+    db, da = turn_y(db, phi), turn_y(da, phi)
     chosen = set(bones)
     out = np.empty_like(src)
     out[:, 0] = src[:, 0]

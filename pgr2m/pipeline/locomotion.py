@@ -28,8 +28,8 @@ import numpy as np
 from pgr2m.errors import InputError
 from pgr2m.pipeline.pose_moves import PoseMove
 
-__all__ = ["LOCOMOTION_MOVES", "is_locomotion", "locomote", "locomotion_quantity", "heading_deg", "TURN_DEG",
-           "FASTER", "SLOWER"]
+__all__ = ["LOCOMOTION_MOVES", "is_locomotion", "locomote", "locomotion_quantity", "heading_deg", "heading_rad",
+           "turn_y", "TURN_DEG", "FASTER", "SLOWER"]
 
 LOCOMOTION_MOVES = ("turn", "pace")
 #: "turn left": a quarter turn ("slightly" halves it, "more" doubles it: about-face)
@@ -44,7 +44,7 @@ def is_locomotion(move: PoseMove) -> bool:
     return move.kind in LOCOMOTION_MOVES
 
 
-def _turn_y(v: np.ndarray, phi: np.ndarray) -> np.ndarray:
+def turn_y(v: np.ndarray, phi: np.ndarray) -> np.ndarray:
     """Vectors v (n, …, 3) turned about +Y by phi (n,) radians (+Z towards +X for phi > 0)."""
     c = np.cos(phi).reshape((-1,) + (1,) * (v.ndim - 2))
     s = np.sin(phi).reshape((-1,) + (1,) * (v.ndim - 2))
@@ -84,9 +84,9 @@ def locomote(joints: np.ndarray, start: int, stop: int, move: PoseMove) -> tuple
         span = j[start:stop]
         root = span[:, 0]
         steps = np.diff(root, axis=0) * np.array([1.0, 0.0, 1.0])                                     # (n − 1, 3)
-        path = np.concatenate([root[:1], root[:1] + np.cumsum(_turn_y(steps, phi[1:]), axis=0)])
+        path = np.concatenate([root[:1], root[:1] + np.cumsum(turn_y(steps, phi[1:]), axis=0)])
         path[:, 1] = root[:, 1]
-        return _turn_y(span - root[:, None], phi) + path[:, None], notes
+        return turn_y(span - root[:, None], phi) + path[:, None], notes
     if move.kind == "pace":
         times = start + float(move.factor) * np.arange(n)
         if times[-1] > t - 1:
@@ -97,10 +97,15 @@ def locomote(joints: np.ndarray, start: int, stop: int, move: PoseMove) -> tuple
     raise InputError(f"locomotion move {move.kind!r} is unknown; expected one of {list(LOCOMOTION_MOVES)}")
 
 
+def heading_rad(j: np.ndarray) -> np.ndarray:
+    """(n,) the facing direction of T2M joints (n, 22, 3) about +Y in radians (0 = +Z, π/2 = +X), in (−π, π]."""
+    across = (j[:, 1] - j[:, 2]) + (j[:, 16] - j[:, 17])            # right → left, hips + shoulders
+    return np.arctan2(-across[:, 2], across[:, 0])                  # forward = (−across_z, across_x)
+
+
 def heading_deg(j: np.ndarray) -> np.ndarray:
     """(n,) the facing direction about +Y in degrees (0 = +Z, 90 = +X), unwrapped over the frames."""
-    across = (j[:, 1] - j[:, 2]) + (j[:, 16] - j[:, 17])            # right → left, hips + shoulders
-    return np.degrees(np.unwrap(np.arctan2(-across[:, 2], across[:, 0])))        # forward = (−across_z, across_x)
+    return np.degrees(np.unwrap(heading_rad(j)))
 
 
 def locomotion_quantity(move: PoseMove) -> tuple[str, str, Callable[[np.ndarray, np.ndarray], float]]:

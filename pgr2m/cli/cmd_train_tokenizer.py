@@ -12,7 +12,8 @@ def _run(args: argparse.Namespace) -> int:
 
     result = train_tokenizer(args.data, args.out, config=args.config, backend=args.backend, steps=args.steps,
                              seed=args.seed, resume=args.resume, batch_size=args.batch_size,
-                             eval_every=args.eval_every, progress=not args.quiet)
+                             eval_every=args.eval_every, progress=not args.quiet, lr=args.lr,
+                             root_weight=args.root_weight, init=args.init, balance=args.balance)
     print_training_result(f"{args.backend} ({args.config})", result, "lowest val MPJPE")
     return 0
 
@@ -23,4 +24,12 @@ def register(cli) -> None:
     p.add_argument("--backend", default="pgr2m", choices=["pgr2m", "como"],
                    help="pgr2m: pose + residual codes; como: pose codes only (S = 0)")
     add_training_arguments(p, config_help="model + optimisation preset (default: small, about an hour on a "
-                                          "2-core CPU)", lr=False, eval_every=True)
+                                          "2-core CPU)", eval_every=True)
+    p.add_argument("--root-weight", type=float, metavar="W",
+                   help="extra loss weight on the 4 root features (yaw and planar velocity, height), which say "
+                        "where the body travels (default: the config's, 0 as in the paper)")
+    p.add_argument("--init", help="a trained tokenizer run or checkpoint to start from (fine-tuning: its weights, "
+                                  "a fresh optimiser and schedule; same --config and --backend)")
+    p.add_argument("--balance", type=float, default=0.0, metavar="ALPHA",
+                   help="draw the training windows class-balanced by their clips' action, weight n^-ALPHA "
+                        "(0: uniform, the reference; 1: every action equally often)")

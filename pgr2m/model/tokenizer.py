@@ -13,7 +13,8 @@ CoMo is the same class with ``num_stages = 0``: no motion encoder, no RVQ, 𝐅 
 
 Loss (official code, the code is followed; the paper's eq. 16 has unit weights and plain L1):
 ``recon(M̂, M) + ric_weight · recon on the RIC joint slice + rvq_weight · L_rvq + γ · L_ent``, the last
-two only on steps that keep the residual.
+two only on steps that keep the residual; ``root_weight`` (0 in the paper's recipe) adds the same on the root
+slice 0:4, which alone says where the body travels.
 """
 
 from __future__ import annotations
@@ -64,6 +65,10 @@ class TokenizerConfig:
     # paper eq. 12 says L1; the author's runs used SmoothL1 (official code)
     recon_loss: str = "smooth_l1"
     ric_weight: float = 0.5  # extra weight on the RIC joint-position slice 4:4+3(J−1) (official code)
+    # extra weight on the root slice 0:4 (yaw velocity, planar velocity, height). Not in the paper or the
+    # official code (0 there): 4 of 263 features carry where the body travels, and without it the decoder
+    # walks rare backward / sideways clips forward (default model card, "Where the backward …")
+    root_weight: float = 0.0
     detach_pose_latent: bool = True  # r⁽¹⁾ = h − sg(ẑ) (paper Sec. III-D; code --detach-p-latent)
 
     def __post_init__(self) -> None:
@@ -76,6 +81,9 @@ class TokenizerConfig:
             raise InputError("the PGR2M backend needs at least one residual stage (num_stages >= 1)")
         if self.recon_loss not in ("smooth_l1", "l1", "mse"):
             raise InputError(f"recon_loss {self.recon_loss!r} is unknown; expected smooth_l1, l1 or mse")
+        if self.root_weight < 0 or self.ric_weight < 0:
+            raise InputError(f"loss weights must be ≥ 0; got ric_weight {self.ric_weight}, "
+                             f"root_weight {self.root_weight}")
         if (self.feature_dim + 1) % 12:
             raise InputError(f"feature_dim {self.feature_dim} is not 12·J − 1 for a joint count J")
 
@@ -282,13 +290,17 @@ class Tokenizer(nn.Module):
                                bool(drop_residual))
 
     def reconstruction_loss(self, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-        """Loss over all F dims + ric_weight × the same on the RIC slice 4:4+3(J−1) (official code)."""
+        """Loss over all F dims + ric_weight × the same on the RIC slice 4:4+3(J−1) (official code).
+
+        With ``root_weight`` > 0, + root_weight × the same on the root slice 0:4 (pgr2m's addition)."""
         c = self.config
         loss_fn = {"smooth_l1": fn.smooth_l1_loss, "l1": fn.l1_loss, "mse": fn.mse_loss}[c.recon_loss]
         ric = slice(4, 4 + 3 * (c.num_joints - 1))
         loss = loss_fn(pred, target)
         if c.ric_weight:
             loss = loss + c.ric_weight * loss_fn(pred[..., ric], target[..., ric])
+        if c.root_weight:
+            loss = loss + c.root_weight * loss_fn(pred[..., :4], target[..., :4])
         return loss
 
     # ------------------------------------------------------------------------------------ checkpoints

@@ -224,20 +224,72 @@ def load_tokenizer_run(run: str | os.PathLike, map_location: str | torch.device 
                         str(ck.extra.get("pose_convention", "body")))
 
 
+#: the loss weights: an ``init`` run may differ from the new run in these and nothing else
+LOSS_FIELDS = ("beta", "entropy_weight", "rvq_weight", "residual_dropout", "quantize_dropout_prob",
+               "quantize_dropout_cutoff", "recon_loss", "ric_weight", "root_weight")
+
+
+def _init_tokenizer(init: str | os.PathLike, model: Tokenizer, extra: dict) -> None:
+    """Load ``init``'s weights into ``model`` (fine-tuning); the architectures must be the same."""
+    from pgr2m.model.checkpoint import config_from_dict, resolve_run
+
+    folder = resolve_run(init)
+    ck = load_checkpoint(folder, kind=CHECKPOINT_KIND)
+    stored = config_from_dict(TokenizerConfig, ck.config)
+    cfg = model.config
+    diff = {k: (getattr(stored, k), getattr(cfg, k)) for k in stored.__dataclass_fields__
+            if k not in LOSS_FIELDS and getattr(stored, k) != getattr(cfg, k)}
+    if diff:
+        raise InputError(f"{init}: the tokenizer there has another architecture than this run's "
+                         f"(field: (init, this run) {diff}); --init needs the same --config and --backend")
+    model.load_state_dict(ck.state_dict)
+    extra.update(init=str(init), init_step=ck.extra.get("step"))
+    log.info("tokenizer: starting from the weights of %s (step %s)", folder, ck.extra.get("step"))
+
+
+def window_balance_weights(windows, alpha: float) -> np.ndarray:
+    """Return sampling weights (N,) for tokenizer windows: a clip weighs n^-alpha, n the clips of its action.
+
+    A clip's action is its captions' one action label (:func:`pgr2m.training.transformers.caption_action`);
+    clips with none or several form one class. Normalised to sum to N; alpha 0 gives uniform weights."""
+    from pgr2m.training.transformers import caption_action
+
+    if not 0.0 <= alpha <= 1.0:
+        raise InputError(f"balance alpha must be in [0, 1]; got {alpha}")
+    classes = []
+    for name in windows.names:
+        labels = {caption_action(c.text) for c in windows.ds.captions(name)} - {None}
+        classes.append(labels.pop() if len(labels) == 1 else None)
+    counts: dict[str | None, int] = {}
+    for c in classes:
+        counts[c] = counts.get(c, 0) + 1
+    w = np.array([counts[c] ** -alpha for c in classes], np.float64)
+    return w * (len(w) / w.sum())
+
+
 def train_tokenizer(data: str | os.PathLike, out: str | os.PathLike, config: str = "small",
                     backend: str = "pgr2m", steps: int | None = None, seed: int | None = None,
                     resume: bool = False, batch_size: int | None = None, eval_every: int | None = None,
                     progress: bool = True, model_config: TokenizerConfig | None = None,
-                    train_config: TrainConfig | None = None) -> TrainResult:
-    """Train a ``backend`` tokenizer of the named ``config`` on ``data``'s train split; validate on val."""
+                    train_config: TrainConfig | None = None, lr: float | None = None,
+                    root_weight: float | None = None, init: str | os.PathLike | None = None,
+                    balance: float = 0.0) -> TrainResult:
+    """Train a ``backend`` tokenizer of the named ``config`` on ``data``'s train split; validate on val.
+
+    ``root_weight`` overrides the config's weight on the root features (see :class:`TokenizerConfig`);
+    ``init`` starts from a trained tokenizer's weights (same architecture; fine-tuning, a fresh optimiser and
+    schedule); ``balance`` α in [0, 1] draws the windows class-balanced by their clips' action (weight
+    n^-α; 0: uniform, the reference)."""
     from pgr2m.data.dataset import MotionDataset, TokenizerWindows
 
     if config not in TRAIN_CONFIGS:
         raise InputError(f"tokenizer config {config!r} is unknown; expected one of {sorted(TRAIN_CONFIGS)}")
     mcfg = model_config or tokenizer_config(config, backend)
+    if root_weight is not None:
+        mcfg = replace(mcfg, root_weight=root_weight)
     tcfg = train_config or TRAIN_CONFIGS[config]
     changes = {k: v for k, v in (("seed", seed), ("batch_size", batch_size),
-                                 ("eval_every", eval_every)) if v is not None}
+                                 ("eval_every", eval_every), ("lr", lr)) if v is not None}
     tcfg = replace(tcfg, **changes)
     if train_config is None:
         tcfg = with_steps(tcfg, steps)  # the schedule keeps its shape, as for every trainer
@@ -247,6 +299,7 @@ def train_tokenizer(data: str | os.PathLike, out: str | os.PathLike, config: str
     val_set = MotionDataset(data, "val", feature_dim=mcfg.feature_dim)
     parser = pose_code_parser()
     windows = TokenizerWindows(train_set, pose_codes=parser, window=WINDOW, unit=mcfg.factor, seed=None)
+    weights = window_balance_weights(windows, balance) if balance > 0 else None
     torch.manual_seed(tcfg.seed)
     model = Tokenizer(mcfg)
     val_cache: dict = {}
@@ -263,9 +316,11 @@ def train_tokenizer(data: str | os.PathLike, out: str | os.PathLike, config: str
     extra = {"backend": backend, "config_name": config, "data": str(data),
              "normalisation": train_set.normalisation, "feature_mean": train_set.mean.tolist(),
              "feature_std": train_set.std.tolist(), "pose_convention": "body", "window": WINDOW,
-             "train_clips": len(windows), "val_clips": len(val_set)}
+             "train_clips": len(windows), "val_clips": len(val_set), "balance": balance}
+    if init is not None and not resume:
+        _init_tokenizer(init, model, extra)
     log.info("training a %s %s tokenizer (%d parameters) on %d windows", config, backend,
              model.num_parameters(), len(windows))
     return train(model=model, dataset=windows, step_fn=tokenizer_step, config=tcfg, out=out,
                  kind=CHECKPOINT_KIND, model_config=mcfg, validate=validate, select="val_mpjpe_mm",
-                 resume=resume, extra=extra, progress=progress)
+                 resume=resume, extra=extra, progress=progress, sample_weights=weights)

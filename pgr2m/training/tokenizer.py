@@ -85,6 +85,8 @@ class TokenizerEval:
     """A tokenizer evaluation: MPJPE per stage count, the reconstruction loss, perplexity, orthogonality.
 
     ``mpjpe_mm[s]``: MPJPE decoding with the first s residual stages (s = 0 … S; s = 0 is pose codes only);
+    ``root_path_mm[s]`` the same decodes' mean horizontal distance between the reconstructed and the real root
+    (both paths start where the clip starts; root-aligned MPJPE cannot see where the body travels);
     ``recon_loss`` the training reconstruction loss with all stages; ``perplexity`` None for CoMo."""
 
     backend: str
@@ -95,6 +97,7 @@ class TokenizerEval:
     recon_loss: float
     perplexity: PerplexityResult | None
     orthogonality: PoseOrthogonality
+    root_path_mm: tuple[float, ...] = ()
 
     @property
     def mpjpe_full(self) -> float:
@@ -104,7 +107,8 @@ class TokenizerEval:
     def as_dict(self) -> dict:
         """Return the evaluation as the JSON ``pgr2m eval tokenizer --json`` writes."""
         d = {"backend": self.backend, "num_stages": self.num_stages, "clips": self.clips, "frames": self.frames,
-             "mpjpe_mm": list(self.mpjpe_mm), "recon_loss": self.recon_loss,
+             "mpjpe_mm": list(self.mpjpe_mm), "root_path_mm": list(self.root_path_mm),
+             "recon_loss": self.recon_loss,
              "orthogonality_categories": self.orthogonality.categories,
              "orthogonality_codes": self.orthogonality.codes}
         if self.perplexity is not None:
@@ -137,6 +141,7 @@ def evaluate_tokenizer(model: Tokenizer, dataset, pose_codes: Callable[[np.ndarr
                  for a in (normalisation or (dataset.mean, dataset.std)))
     stages = list(range(cfg.num_stages + 1)) if all_stages else sorted({0, cfg.num_stages})
     meters = {s: MPJPEMeter() for s in stages}
+    root_err = dict.fromkeys(stages, 0.0)  # Σ over frames of the horizontal root distance (m)
     ppl = PerplexityMeter(cfg.num_stages, cfg.codebook_size) if cfg.num_stages else None
     names = [n for n in dataset.names if dataset.features(n).shape[0] >= f]
     if max_clips is not None and len(names) > max_clips:
@@ -162,6 +167,7 @@ def evaluate_tokenizer(model: Tokenizer, dataset, pose_codes: Callable[[np.ndarr
             pred = features_to_joints_torch((recon * std + mean).double(), cfg.num_joints)
             for k, s in enumerate(stages):
                 meters[s].update(pred[k : k + 1], gt)
+                root_err[s] += float((pred[k, :, 0, [0, 2]] - gt[0, :, 0, [0, 2]]).norm(dim=-1).sum())  # (T,)
             if ppl is not None:
                 ppl.update(tok.residual_indices)
             frames += length
@@ -170,12 +176,13 @@ def evaluate_tokenizer(model: Tokenizer, dataset, pose_codes: Callable[[np.ndarr
     return TokenizerEval(cfg.backend, cfg.num_stages, len(names), frames,
                          tuple(meters[s].value for s in stages), float(np.mean(losses)),
                          ppl.result() if ppl is not None else None,
-                         pose_codebook_orthogonality(model.pose_encoder.codebook.weight))
+                         pose_codebook_orthogonality(model.pose_encoder.codebook.weight),
+                         tuple(root_err[s] / frames * 1000.0 for s in stages))
 
 
 def format_eval_table(results: Sequence[tuple[str, TokenizerEval]]) -> str:
     """Format a plain-text table: one row per (model, stages) with MPJPE, then perplexity and orthogonality."""
-    lines = [f"{'model':<24} {'stages':>6} {'MPJPE mm':>9} {'ppl(set)':>9} {'ppl(clip)':>9} "
+    lines = [f"{'model':<24} {'stages':>6} {'MPJPE mm':>9} {'root mm':>8} {'ppl(set)':>9} {'ppl(clip)':>9} "
              f"{'orth70':>8} {'orth392':>8}"]
     for name, ev in results:
         for s, err in enumerate(ev.mpjpe_mm):
@@ -186,7 +193,8 @@ def format_eval_table(results: Sequence[tuple[str, TokenizerEval]]) -> str:
             orth = (f"{ev.orthogonality.categories:8.4f} {ev.orthogonality.codes:8.4f}" if last
                     else f"{'':>8} {'':>8}")
             label = name if s == 0 else ""
-            lines.append(f"{label:<24} {stages:>6} {err:9.1f} {p_set} {p_clip} {orth}")
+            root = f"{ev.root_path_mm[s]:8.1f}" if len(ev.root_path_mm) > s else f"{'':>8}"
+            lines.append(f"{label:<24} {stages:>6} {err:9.1f} {root} {p_set} {p_clip} {orth}")
         if ev.perplexity is not None:
             per = " ".join(f"{v:.1f}" for v in ev.perplexity.whole_set.tolist())
             lines.append(f"{'':<24} per-stage perplexity (whole set): {per}")

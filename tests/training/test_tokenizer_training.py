@@ -87,6 +87,7 @@ def test_train_and_eval_through_the_cli(tiny_data, tmp_path, capsys):
     for run, doc in (("pg", pg), ("co", co)):
         want = _recompute_eval(tmp_path / run, tiny_data, ["walk_v", "wave_v"])
         assert doc["mpjpe_mm"] == pytest.approx(want["mpjpe_mm"], rel=1e-4), run
+        assert doc["root_path_mm"] == pytest.approx(want["root_path_mm"], rel=1e-4), run
         assert doc["orthogonality_categories"] == pytest.approx(want["orthogonality_categories"], rel=1e-6)
     assert pg["perplexity_whole_set"] == pytest.approx(want_pg_ppl(tmp_path / "pg", tiny_data), rel=1e-5)
 
@@ -105,7 +106,7 @@ def _recompute_eval(folder, data, names):
     run = load_tokenizer_run(folder)
     tok, (mean, std) = run.tokenizer, run.normalisation
     stages = range(tok.config.num_stages + 1)
-    err, frames = np.zeros(len(stages)), 0
+    err, root, frames = np.zeros(len(stages)), np.zeros(len(stages)), 0
     for name in names:
         codes, motion, raw = _codes_and_motion(run, data, name)
         with torch.no_grad():
@@ -115,12 +116,13 @@ def _recompute_eval(folder, data, names):
                 pred, gt = features_to_joints_np(recon), features_to_joints_np(raw)
                 d = (pred - pred[:, :1]) - (gt - gt[:, :1])
                 err[s] += np.linalg.norm(d.astype(np.float64), axis=-1).mean(-1).sum()
+                root[s] += np.linalg.norm((pred[:, 0] - gt[:, 0])[:, [0, 2]].astype(np.float64), axis=-1).sum()
         frames += raw.shape[0]
     book = tok.pose_encoder.codebook.weight.detach().double().numpy()
     means = np.stack([book[list(c.code_ids)].mean(0) for c in CATEGORIES])
     v = means / np.linalg.norm(means, axis=1, keepdims=True)
     gram = v @ v.T - np.eye(len(v))
-    return {"mpjpe_mm": list(err / frames * 1000.0),
+    return {"mpjpe_mm": list(err / frames * 1000.0), "root_path_mm": list(root / frames * 1000.0),
             "orthogonality_categories": float((gram ** 2).sum() / (len(v) * (len(v) - 1)))}
 
 

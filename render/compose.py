@@ -233,8 +233,9 @@ def _build(tracks: Sequence[Track], config: RenderConfig, caption: Sequence[str]
     )
     travel = max(float(np.ptp(p[:, 0, [0, 2]], axis=0).max()) for p in placed)
     poses, cam = _camera(config, points, fps, labels, lines, travel)
+    still = poses[0] if bool((poses == poses[0]).all()) else None  # a camera that does not move
     stage = Stage(
-        figures, config.width, config.height, math.radians(cam.yfov_deg), config.stage, config.backend
+        figures, config.width, config.height, math.radians(cam.yfov_deg), config.stage, config.backend, still
     )
     return _Scene(stage, poses, placed, fps, n, cam)
 

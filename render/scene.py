@@ -391,6 +391,7 @@ class Stage:
         yfov: float,
         config: StageConfig = StageConfig(),
         backend: str | None = None,
+        still_camera: np.ndarray | None = None,
     ) -> None:
         self.backend = select_backend(backend)
         import pyrender
@@ -445,10 +446,17 @@ class Stage:
         self._renderer._renderer._configure_main_framebuffer()
         self._readback = _Readback(self._renderer._renderer)
         self._yfov = float(yfov)
+        # a camera that does not move: the floor without figures or shadow is drawn once (``_background``), and a
+        # frame redraws only the box of its figures and their shadow over it
+        self._still_camera = None if still_camera is None else np.array(still_camera, np.float64)
+        self._background: np.ndarray | None = None
 
     def render(self, t: int, camera_pose: np.ndarray) -> np.ndarray:
         """Frame ``t`` seen from ``camera_pose`` (4×4 camera-to-world, looks down −Z) → (H, W, 3) uint8."""
         self._renderer._platform.make_current()
+        still = self._still_camera is not None and np.array_equal(camera_pose, self._still_camera)
+        if still and self._background is None:
+            self._background = self._render_background(camera_pose)
         for fig in self.figures:
             fig.set_frame(t)
         if self._shadow_window is not None:
@@ -456,11 +464,58 @@ class Stage:
             tc = min(max(t, 0), len(self._casters) - 1)
             mask = shadow_mask(self._light, self._casters[tc], w, tc, self.config.shadow_softness_m)
             self.floor.set_shadow(mask, self._light, w.origin[tc], w.texel)
+        self._set_lights(camera_pose)
+        if still:
+            return self._over_background(t, camera_pose)
+        return self._two_pass(t, camera_pose)
+
+    def _set_lights(self, camera_pose: np.ndarray) -> None:
         self.scene.set_pose(self.camera_node, camera_pose)
         self.scene.set_pose(self.fill_node, camera_pose)
         d2 = float(np.sum((camera_pose[:3, 3] - self._centre) ** 2))
-        self.fill.intensity = self.config.key_light * 0.35 * 4.0 * np.pi * d2 / (4.0 * np.pi)
-        return self._two_pass(t, camera_pose)
+        self.fill.intensity = self.config.key_light * 0.35 * d2  # the key light's 35 % at the figures
+
+    def _render_background(self, camera_pose: np.ndarray) -> np.ndarray:
+        """Render the stage without its figures and without shadow, 4× multisampled over the whole frame."""
+        from pyrender.constants import RenderFlags
+
+        r = self._renderer._renderer
+        self._set_lights(camera_pose)
+        self.floor.set_shadow(None)
+        shown = [(node.mesh, node.mesh.is_visible) for f in self.figures for node in f.nodes]
+        for mesh, _ in shown:
+            mesh.is_visible = False
+        self._readback.box, self._readback.skip = (0, 0, self.width, self.height), False
+        self._readback.crop = False
+        try:
+            color, _ = r.render(self.scene, self._flags | RenderFlags.OFFSCREEN)
+        finally:
+            for mesh, visible in shown:
+                mesh.is_visible = visible
+        return color
+
+    def _over_background(self, t: int, camera_pose: np.ndarray) -> np.ndarray:
+        """Render frame ``t`` of a still camera: the figures' and shadow's box, 4× multisampled, over the background.
+
+        The rest of the frame is the background's: the same floor under the same lights, with nothing on it.
+        """
+        import OpenGL.GL as gl
+        from pyrender.constants import RenderFlags
+
+        box = self._figure_box(t, camera_pose, shadow=True, trails=False)
+        if box is None:
+            return self._background.copy()
+        x0, y0, x1, y1 = box
+        self._readback.box, self._readback.skip, self._readback.crop = box, False, True
+        gl.glEnable(gl.GL_SCISSOR_TEST)
+        gl.glScissor(x0, self.height - y1, x1 - x0, y1 - y0)
+        try:
+            inside, _ = self._renderer._renderer.render(self.scene, self._flags | RenderFlags.OFFSCREEN)
+        finally:
+            gl.glDisable(gl.GL_SCISSOR_TEST)
+        out = self._background.copy()
+        out[y0:y1, x0:x1] = inside
+        return out
 
     def _two_pass(self, t: int, camera_pose: np.ndarray) -> np.ndarray:
         """Render the frame without multisampling, then with 4× multisampling inside the figures' box only.
@@ -477,6 +532,7 @@ class Stage:
         ms = r._main_fb_ms
         box = self._figure_box(t, camera_pose)
         r._main_fb_ms, self._readback.box = r._main_fb, None  # pass 1: into the single-sample buffer
+        self._readback.crop = False
         self._readback.skip = box is not None
         try:
             color, _ = r.render(self.scene, flags)
@@ -494,12 +550,22 @@ class Stage:
             gl.glDisable(gl.GL_SCISSOR_TEST)
         return color
 
-    def _figure_box(self, t: int, camera_pose: np.ndarray) -> tuple[int, int, int, int] | None:
+    def _figure_box(
+        self, t: int, camera_pose: np.ndarray, shadow: bool = False, trails: bool = True
+    ) -> tuple[int, int, int, int] | None:
         """Return the pixels (x0, y0, x1, y1), y down, that hold every figure (and trail) at frame ``t``.
 
-        With a margin for the body's thickness; None when nothing is in front of the camera.
+        With a margin for the body's thickness; ``shadow``: and the figures' shadow on the floor. None when
+        nothing is in front of the camera.
         """
-        pts = [f.positions[min(max(t, 0), f.num_frames - 1)] for f in self.figures] + self._trails
+        pts = [f.positions[min(max(t, 0), f.num_frames - 1)] for f in self.figures]
+        if trails:
+            pts += self._trails
+        if shadow and self._shadow_window is not None:
+            c = self._casters[min(max(t, 0), len(self._casters) - 1)]
+            d = self._light.d
+            ends = np.concatenate([c.a, c.b])
+            pts.append(ends - (ends[:, 1:2] / d[1]) * d)  # where the light puts them on the floor
         p = (np.concatenate(pts) - camera_pose[:3, 3]) @ camera_pose[:3, :3]  # camera frame, looking down −z
         z = -p[:, 2]
         if not (z > 0.06).any():
@@ -545,6 +611,7 @@ class _Readback:
         self.renderer = renderer
         self.box: tuple[int, int, int, int] | None = None
         self.skip = False  # the first of two passes: the second reads the frame
+        self.crop = False  # read the box alone, (y1 − y0, x1 − x0, 3), not the whole frame
         renderer._read_main_framebuffer = self.read
 
     def read(self, scene, flags):
@@ -562,8 +629,14 @@ class _Readback:
         elif self.skip:
             return None, None
         gl.glBindFramebuffer(gl.GL_READ_FRAMEBUFFER, r._main_fb)
-        buf = gl.glReadPixels(0, 0, w, h, gl.GL_RGB, gl.GL_UNSIGNED_BYTE)
-        return np.ascontiguousarray(np.flip(np.frombuffer(buf, np.uint8).reshape(h, w, 3), axis=0)), None
+        x, y, rw, rh = 0, 0, w, h
+        if self.crop and self.box is not None:
+            x0, y0, x1, y1 = self.box
+            x, y, rw, rh = x0, h - y1, x1 - x0, y1 - y0
+        gl.glPixelStorei(gl.GL_PACK_ALIGNMENT, 1)  # rows of any width, no padding
+        buf = gl.glReadPixels(x, y, rw, rh, gl.GL_RGB, gl.GL_UNSIGNED_BYTE)
+        img = np.flip(np.frombuffer(buf, np.uint8).reshape(rh, rw, 3), axis=0)
+        return (img if self.crop else np.ascontiguousarray(img)), None
 
 
 def _look_dir(direction: np.ndarray) -> np.ndarray:

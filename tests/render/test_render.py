@@ -356,3 +356,30 @@ def test_worker_processes_render_the_same_frames(wave_motion):
     assert len(one) == len(two) == 12
     assert all(np.array_equal(a, b) for a, b in zip(one, two, strict=True))
     assert not np.array_equal(one[0], one[-1]), "the figure does not move"
+
+
+def test_a_still_camera_draws_the_floor_once_and_the_frames_as_two_passes_draw_them(wave_motion):
+    """A camera that does not move: the floor is rendered once and each frame redraws only the box of the figure
+    and its shadow over it. Frames must match the full two-pass render (away from a rare floor-triangle seam
+    pixel) and keep the shadow whole, not cut at the box."""
+    tracks = [Track(_short(wave_motion, 6), color=RED)]
+    cfg = replace(SMALL, width=320, height=240, stage=StageConfig(shadows=True))
+    sc = _build(tracks, cfg)
+    try:
+        assert sc.stage._still_camera is not None, "a fixed camera is a still camera"
+        for t in (0, 5):
+            still = sc.stage.render(t, sc.poses[t]).astype(int)
+            assert sc.stage._background is not None
+            sc.stage._still_camera, keep = None, sc.stage._still_camera
+            full = sc.stage.render(t, sc.poses[t]).astype(int)
+            sc.stage._still_camera = keep
+            diff = np.abs(still - full).max(-1)
+            assert (diff > 3).mean() < 2e-3, (diff > 3).sum()
+            assert _mask(still, 0).sum() == _mask(full, 0).sum() > 100
+    finally:
+        sc.stage.close()
+    moving = _build(tracks, replace(cfg, camera=replace(cfg.camera, mode="orbit")))
+    try:
+        assert moving.stage._still_camera is None
+    finally:
+        moving.stage.close()

@@ -18,11 +18,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from pgr2m.render.shading import BRDF_GLSL, program_class, route_programs
+
 __all__ = ["Floor", "checker_image", "srgb_to_linear"]
 
 GRID = 64  # vertices a side of the lit grid
 
-_VERTEX = """#version 330 core
+_VERTEX = (
+    """#version 330 core
 layout(location = 0) in vec3 position;
 layout(location = 1) in vec3 normal;
 layout(location = 2) in vec2 texcoord_0;
@@ -48,26 +51,9 @@ out vec2 uv_0;
 out vec2 shadow_uv;
 out vec4 light;  // per unit albedo: all lights; specular: all lights; the key light's share of each
 
-const float PI = 3.141592653589793;
-const float F0 = 0.04;  // a dielectric's reflectance at normal incidence
-
-// (diffuse per unit albedo, specular) reflected towards v from unit radiance arriving from l
-vec2 brdf(vec3 n, vec3 v, vec3 l, float r)
-{
-    vec3 h = normalize(l + v);
-    float nl = clamp(dot(n, l), 0.001, 1.0);
-    float nv = clamp(abs(dot(n, v)), 0.001, 1.0);
-    float nh = clamp(dot(n, h), 0.0, 1.0);
-    float vh = clamp(dot(v, h), 0.0, 1.0);
-    float fresnel = F0 + (1.0 - F0) * pow(clamp(1.0 - vh, 0.0, 1.0), 5.0);
-    float k = (r + 1.0) * (r + 1.0) / 8.0;
-    float geometry = nv / (nv * (1.0 - k) + k) * nl / (nl * (1.0 - k) + k);
-    float a2 = r * r * r * r;
-    float q = nh * nh * (a2 - 1.0) + 1.0;
-    float distribution = a2 / (PI * q * q);
-    return nl * vec2((1.0 - fresnel) * (1.0 - F0) / PI, fresnel * geometry * distribution / (4.0 * nl * nv + 0.001));
-}
-
+"""
+    + BRDF_GLSL
+    + """
 void main()
 {
     vec4 world = M * inst_m * vec4(position, 1.0);
@@ -92,6 +78,7 @@ void main()
     light = vec4(all, key);
 }
 """
+)
 
 _FRAGMENT = """#version 330 core
 in vec2 uv_0;
@@ -165,7 +152,6 @@ class Floor:
         self, center_xz: np.ndarray, half: float, clear: float, tile: float, colors, roughness: float
     ):
         import pyrender
-        from pyrender.shader_program import ShaderProgram
 
         n = int(np.ceil(2 * half / tile))
         x0 = float(np.floor((center_xz[0] - half) / tile) * tile)
@@ -206,10 +192,7 @@ class Floor:
         self._mask_tex: int | None = None
         floor = self
 
-        class _Program(ShaderProgram):
-            def _load(self, shader_filename):
-                return shader_filename  # the sources themselves, not file names
-
+        class _Program(program_class()):
             def _bind(self):
                 super()._bind()
                 floor._bind_shadow(self)
@@ -218,19 +201,7 @@ class Floor:
 
     def attach(self, renderer) -> None:
         """Make pyrender's ``renderer`` (a ``pyrender.Renderer``) draw the floor with this module's program."""
-        from pyrender.constants import ProgramFlags
-
-        pick = renderer._get_primitive_program
-        floor = self
-
-        def program_for(primitive, flags, program_flags):
-            if primitive is floor.primitive and program_flags & ProgramFlags.USE_MATERIAL:
-                if not floor.program._in_context():
-                    floor.program._add_to_context()
-                return floor.program
-            return pick(primitive, flags, program_flags)
-
-        renderer._get_primitive_program = program_for
+        route_programs(renderer, {id(self.primitive): self.program})
 
     def set_shadow(self, mask: np.ndarray | None, frame=None, origin=None, texel: float = 0.0) -> None:
         """Set the next frame's shadow (None: no shadow).

@@ -20,6 +20,7 @@ import numpy as np
 from pgr2m.exporters.mannequin import CROSS_BARS, HEAD_LIFT, HEAD_RADIUS_M, NOSE, T2M_BONE_RADIUS_M
 from pgr2m.render.backend import select_backend
 from pgr2m.render.floor import Floor
+from pgr2m.render.shading import figure_program, route_programs
 from pgr2m.render.shadow import Casters, LightFrame, shadow_mask, shadow_window
 
 __all__ = ["StageConfig", "FigureStyle", "Figure", "Stage", "bone_list", "BODY_PARTS", "expand_parts"]
@@ -414,6 +415,7 @@ class Stage:
         )
         self.scene.add(self.floor.mesh)
         self._trails: list[np.ndarray] = []  # the trails' points, for the multisampled box
+        self._trail_prims = []
         for fig in self.figures:
             for node in fig.nodes:
                 self.scene.add_node(node)
@@ -422,6 +424,7 @@ class Stage:
                 if trail is not None:
                     self.scene.add(trail)
                     self._trails.append(trail.primitives[0].positions.astype(np.float64))
+                    self._trail_prims.append(trail.primitives[0])
         # key light from above front-left: shadows fall behind-right of the figures; a weak fill at the camera
         key = pyrender.DirectionalLight(color=np.ones(3), intensity=config.key_light)
         self.scene.add(key, pose=_look_dir(KEY_LIGHT_DIRECTION))
@@ -443,6 +446,13 @@ class Stage:
         self._flags = pyrender.RenderFlags.NONE
         self._renderer = pyrender.OffscreenRenderer(self.width, self.height)
         self.floor.attach(self._renderer._renderer)
+        # the figures (and trails): untextured, metallic 0, the stage's two lights — the lean program shades them
+        self._figure_program = figure_program()
+        lean = [p for f in self.figures for p, _, _ in f._prims] + self._trail_prims
+        route_programs(
+            self._renderer._renderer,
+            {id(p): self._figure_program for p in lean if p.texcoord_0 is None and p.color_0 is None},
+        )
         self._renderer._renderer._configure_main_framebuffer()
         self._readback = _Readback(self._renderer._renderer)
         self._yfov = float(yfov)
@@ -586,6 +596,7 @@ class Stage:
         if self._renderer is not None:
             self._renderer._platform.make_current()
             self.floor.delete()
+            self._figure_program.delete()
             self._renderer.delete()
             self._renderer = None
 

@@ -383,3 +383,22 @@ def test_a_still_camera_draws_the_floor_once_and_the_frames_as_two_passes_draw_t
         assert moving.stage._still_camera is None
     finally:
         moving.stage.close()
+
+
+def test_the_figures_lean_shading_matches_pyrenders_shader(wave_motion):
+    """The figures are shaded by the stage's own program (render/shading.py); pyrender's mesh shader, with the
+    same material and lights, must give the same pixels but where surfaces meet (depth ties)."""
+    tracks = [Track(_short(wave_motion, 3), color=(0.85, 0.25, 0.20))]
+    sc = _build(tracks, replace(SMALL, width=320, height=240))
+    try:
+        lean = sc.stage.render(1, sc.poses[1]).astype(int)
+        r = sc.stage._renderer._renderer
+        del r._get_primitive_program  # pyrender's choice of program again …
+        sc.stage.floor.attach(r)  # … but for the floor's
+        theirs = sc.stage.render(1, sc.poses[1]).astype(int)
+    finally:
+        sc.stage.close()
+    body = _mask(lean, 0) & _mask(theirs, 0)
+    assert body.sum() > 300
+    diff = np.abs(lean - theirs).max(-1)[body]
+    assert diff.mean() < 0.1 and np.percentile(diff, 99) <= 1, (diff.mean(), np.percentile(diff, 99))

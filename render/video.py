@@ -154,7 +154,8 @@ class GifEncoder:
     """Encode RGB frames (H, W, 3) uint8 one by one into an open binary file as a looping GIF.
 
     The palette is the first frame's (:func:`gif_palette`); ``delay_cs``: centiseconds per frame. ``close`` writes
-    the trailer and returns the frame count.
+    the trailer and returns the frame count. The encoder keeps a copy of the last frame (the next one's changes are
+    found against it), so a caller may reuse its buffer.
     """
 
     def __init__(self, fp, delay_cs: int) -> None:
@@ -168,7 +169,7 @@ class GifEncoder:
 
     def add(self, frame: np.ndarray) -> None:
         """Append one frame."""
-        frame = np.ascontiguousarray(np.asarray(frame)[..., :3], dtype=np.uint8)
+        frame = np.array(np.asarray(frame)[..., :3], dtype=np.uint8)  # a copy, kept until the next frame
         if frame.ndim != 3 or frame.shape[2] != 3:
             raise InputError(f"frame {self.frames}: expected an RGB image (H, W, 3); got shape {frame.shape}")
         h, w = frame.shape[:2]

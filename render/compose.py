@@ -310,7 +310,10 @@ def render_frames(
 
 
 def _frame(sc: _Scene, tracks, config: RenderConfig, t: int, caption, span) -> np.ndarray:
-    return draw_overlay(sc.stage.render(t, sc.poses[t]), _overlay_spec(sc, tracks, config, t, caption, span))
+    # the stage's frame is a new array each time: the overlay is drawn on it, not on a copy
+    return draw_overlay(
+        sc.stage.render(t, sc.poses[t]), _overlay_spec(sc, tracks, config, t, caption, span), copy=False
+    )
 
 
 WORKERS_ENV = "PGR2M_RENDER_WORKERS"

@@ -43,16 +43,20 @@ class OverlaySpec:
 
 
 def _font_file() -> str | None:
-    """DejaVu Sans (has ², –, “ ” …): matplotlib's copy (part of the render extra), else the system's."""
+    """DejaVu Sans (has ², –, “ ” …): matplotlib's copy (part of the render extra), else the system's.
+
+    matplotlib is found, not imported (importing it took ≈ 0.16 s of a movie's start).
+    """
+    import importlib.util
     import os
 
     candidates = []
     try:
-        import matplotlib
-
-        candidates.append(os.path.join(matplotlib.get_data_path(), "fonts", "ttf", "DejaVuSans.ttf"))
-    except ImportError:
-        pass
+        spec = importlib.util.find_spec("matplotlib")
+    except (ImportError, ValueError):
+        spec = None
+    for folder in (spec.submodule_search_locations or []) if spec is not None else []:
+        candidates.append(os.path.join(folder, "mpl-data", "fonts", "ttf", "DejaVuSans.ttf"))
     candidates.append("/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf")
     return next((c for c in candidates if os.path.isfile(c)), None)
 
@@ -121,8 +125,11 @@ def draw_text_panel(
     return box
 
 
-def draw_overlay(frame: np.ndarray, spec: OverlaySpec) -> np.ndarray:
-    """Draw the overlay on a copy of ``frame`` (H, W, 3) uint8 and return it."""
+def draw_overlay(frame: np.ndarray, spec: OverlaySpec, copy: bool = True) -> np.ndarray:
+    """Draw the overlay on a copy of ``frame`` (H, W, 3) uint8 and return it.
+
+    ``copy`` False: on ``frame`` itself when it is a writable (H, W, 3) uint8 array (a frame the caller owns).
+    """
     from PIL import Image, ImageDraw
 
     h, w = frame.shape[:2]
@@ -188,24 +195,32 @@ def draw_overlay(frame: np.ndarray, spec: OverlaySpec) -> np.ndarray:
             fill=(255, 255, 255, 255),
             outline=(40, 40, 48, 255),
         )
-    return _composite(frame, layer, boxes)
+    return _composite(frame, layer, boxes, copy)
 
 
-def _composite(frame: np.ndarray, layer, boxes) -> np.ndarray:
+def _composite(frame: np.ndarray, layer, boxes, copy: bool = True) -> np.ndarray:
     """Lay the RGBA ``layer`` (a Pillow image) over the opaque ``frame`` (H, W, 3) inside ``boxes`` only.
 
     ``boxes`` (x0, y0, x1, y1) are where it was drawn: the panels and the timeline cover a few per cent of a
-    frame, and compositing the whole of a 960×960 one cost ≈ 25 ms.
+    frame, and compositing the whole of a 960×960 one cost ≈ 25 ms. ``copy`` False: into ``frame`` itself when it
+    can be written.
     """
     h, w = frame.shape[:2]
-    out = np.array(frame[..., :3], dtype=np.uint8)
+    in_place = (
+        not copy and frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3 and frame.flags.writeable
+    )
+    out = frame if in_place else np.array(frame[..., :3], dtype=np.uint8)
+    crops = []
     for b in boxes:
         x0, y0 = max(int(np.floor(b[0])) - 2, 0), max(int(np.floor(b[1])) - 2, 0)
         x1, y1 = min(int(np.ceil(b[2])) + 3, w), min(int(np.ceil(b[3])) + 3, h)
-        if x1 <= x0 or y1 <= y0:
-            continue
-        top = np.asarray(layer.crop((x0, y0, x1, y1)), dtype=np.uint16)
+        if x1 > x0 and y1 > y0:
+            crops.append((x0, y0, x1, y1))
+    # what lies under each box, read before any is written: boxes that overlap composite the same
+    under = [frame[y0:y1, x0:x1, :3].astype(np.uint32) for x0, y0, x1, y1 in crops]
+    for (x0, y0, x1, y1), dst in zip(crops, under, strict=True):
+        top = np.asarray(layer.crop((x0, y0, x1, y1)), dtype=np.uint32)
         a = top[..., 3:]
-        dst = frame[y0:y1, x0:x1, :3]  # from the frame itself: boxes that overlap composite the same
-        out[y0:y1, x0:x1] = (top[..., :3] * a + dst * (255 - a) + 127) // 255
+        # (x + 127) // 255 for x ≤ 255², as a multiply and a shift (exact over that range; division is slow)
+        out[y0:y1, x0:x1] = ((top[..., :3] * a + dst * (255 - a) + 127) * 32897) >> 23
     return out

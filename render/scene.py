@@ -170,6 +170,13 @@ class Figure:
         # a sphere as wide as the capsule pokes its facets through the capsule's flat sides in a serrated line;
         # shrunk to the capsule's inner radius (the face midpoints, cos(π / sections)) it stays inside
         self.joint_radius = jr * np.cos(np.pi / config.capsule_sections)
+        # a joint's sphere casts no shadow of its own where a bone ending at it is at least as thick: that bone's
+        # capsule (round ends of its radius) covers the sphere's silhouette, the penumbra included
+        covered = np.zeros(j, dtype=bool)
+        for (p, c), r in zip(self.bones, self.bone_radius, strict=True):
+            covered[p] |= r >= self.joint_radius[p]
+            covered[c] |= r >= self.joint_radius[c]
+        self._shadow_joints = np.flatnonzero(~covered)
         self.head = names.index("head") if "head" in names else None
         self._head_parent = next((p for p, c in self.bones if c == self.head), None)
         # the nose shows the facing: forward = (body's left) × up, the left from the hip and shoulder lines
@@ -295,7 +302,8 @@ class Figure:
         """
         t = min(max(t, 0), self.num_frames - 1)
         x = self.positions[t]
-        a, b, r = [x[self._p], x], [x[self._c], x], [self.bone_radius, self.joint_radius]
+        js = self._shadow_joints
+        a, b, r = [x[self._p], x[js]], [x[self._c], x[js]], [self.bone_radius, self.joint_radius[js]]
         if self.head is not None:
             centre, fwd = self._head(x)
             a.append(centre[None])

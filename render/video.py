@@ -248,7 +248,7 @@ class GifEncoder:
 def gif_palette(frame: np.ndarray, colours: int = 255) -> np.ndarray:
     """Choose a movie's palette from its first frame: (P, 3) uint8, P ≤ ``colours``.
 
-    Median cut (Pillow, with k-means refinement) over the frame's pixels on a 2-pixel grid plus each distinct colour
+    Median cut (Pillow, one k-means refinement) over the frame's pixels on a 3-pixel grid plus each distinct colour
     of the whole frame: counted by pixels alone, the floor and the sky would take nearly every entry and the
     figures' shading would band; the distinct colours give small areas their share.
     """
@@ -258,7 +258,7 @@ def gif_palette(frame: np.ndarray, colours: int = 255) -> np.ndarray:
     key = (flat[:, 0].astype(np.int32) << 16) | (flat[:, 1].astype(np.int32) << 8) | flat[:, 2]
     distinct = np.unique(key)
     distinct_rgb = np.stack(((distinct >> 16) & 255, (distinct >> 8) & 255, distinct & 255), -1).astype(np.uint8)
-    grid = frame[::2, ::2].reshape(-1, 3)
+    grid = frame[::3, ::3].reshape(-1, 3)
     reps = max(1, len(grid) // (2 * len(distinct)))  # the distinct colours weigh about a third
     pixels = np.concatenate([grid, np.tile(distinct_rgb, (reps, 1))])
     width = 1024
@@ -267,7 +267,7 @@ def gif_palette(frame: np.ndarray, colours: int = 255) -> np.ndarray:
     im = Image.fromarray(pixels.reshape(-1, width, 3), "RGB")
     if len(distinct) <= colours:
         return distinct_rgb  # every colour has its own entry
-    q = im.quantize(colours, method=Image.Quantize.MEDIANCUT, kmeans=2, dither=Image.Dither.NONE)
+    q = im.quantize(colours, method=Image.Quantize.MEDIANCUT, kmeans=1, dither=Image.Dither.NONE)
     return np.array(q.getpalette(), np.uint8).reshape(-1, 3)[:colours]
 
 

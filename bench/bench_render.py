@@ -8,8 +8,9 @@ visualisation does (a new 960×960 matplotlib 3-D figure per frame, the five kin
 through imageio). ``--pairs N`` runs ours (``--variants``: ``shadows`` or ``plain``, ``/w1`` ``/w2`` for the
 worker count) and the stick figure alternated, each in a fresh process, and prints the ratio per pair; without
 it the GIF case runs once per back end. Reported: wall-clock frames/s and CPU time per frame (this process with
-llvmpipe's threads; child processes: ffmpeg and render workers). Each back end runs in its own process (PyOpenGL
-fixes its platform at import).
+llvmpipe's threads; child processes: render workers; ffmpeg for MP4), from after each side's imports (matplotlib and
+imageio; pgr2m.render, the back-end probe and pyrender) and, in brackets, with them. Each back end runs in its own
+process (PyOpenGL fixes its platform at import).
 
     .venv/bin/python bench/bench_render.py [--backends egl osmesa] [--frames 60] [--no-e2e] [--no-gif] [--clip X]
     .venv/bin/python bench/bench_render.py --pairs 3 --variants shadows/w1 plain/w1 shadows/w2
@@ -53,14 +54,17 @@ def _stick_figure_gif960(clip: str) -> dict:
     with a 3-D axes (elevation 110°, azimuth −90°, camera distance 7.5), a grey translucent floor, the root's
     trajectory so far and the five chains as 4-px lines, rasterised by Agg, then all frames written as one GIF
     (imageio over Pillow, 50 ms a frame). Root-centred, floor at the lowest joint, ±2 m limits, title on top."""
+    import numpy as np
+
+    i0 = time.perf_counter()
     import imageio
     import matplotlib
-    import numpy as np
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
+    imports = time.perf_counter() - i0
     data = np.load(clip).astype(np.float64).copy()  # (T, 22, 3)
     t0, p0 = time.perf_counter(), time.process_time()
     lo, hi = data.min(axis=(0, 1)), data.max(axis=(0, 1))
@@ -104,14 +108,31 @@ def _stick_figure_gif960(clip: str) -> dict:
 
             shutil.copy(os.path.join(tmp, "clip.gif"), os.environ["PGR2M_BENCH_KEEP"])
     wall, cpu = time.perf_counter() - t0, time.process_time() - p0
-    return {"frames": len(frames), "fps": len(frames) / wall, "cpu_ms": 1000 * cpu / len(frames)}
+    return {
+        "frames": len(frames),
+        "fps": len(frames) / wall,
+        "fps_imports": len(frames) / (wall + imports),
+        "import_s": imports,
+        "cpu_ms": 1000 * cpu / len(frames),
+    }
 
 
 def _gif960(clip: str, shadows: bool = True, workers: int | None = None) -> dict:
-    """The clip as a 960×960 GIF, end to end (load excluded): frames/s wall, CPU ms per frame."""
-    from pgr2m.data.motion_io import load_motion
-    from pgr2m.render import RenderConfig, StageConfig, Track, render_to_file
+    """The clip as a 960×960 GIF, end to end (load excluded): frames/s wall, CPU ms per frame.
 
+    ``fps`` counts from after the imports (pgr2m.render, the back-end probe and pyrender, which the first render
+    would import), as the stick figure's counts from after matplotlib's; ``fps_imports`` with them, for both.
+    """
+    import numpy  # noqa: F401 - imported before the clock starts, as for the stick figure
+
+    i0 = time.perf_counter()
+    from pgr2m.data.motion_io import load_motion
+    from pgr2m.render import RenderConfig, StageConfig, Track, render_to_file, select_backend
+
+    select_backend()
+    import pyrender  # noqa: F401
+
+    imports = time.perf_counter() - i0
     motion = load_motion(clip)
     with tempfile.TemporaryDirectory() as tmp:
         c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -136,8 +157,10 @@ def _gif960(clip: str, shadows: bool = True, workers: int | None = None) -> dict
     return {
         "frames": res.frames,
         "fps": res.frames / wall,
+        "fps_imports": res.frames / (wall + imports),
+        "import_s": imports,
         "cpu_ms": 1000 * cpu / res.frames,
-        "ffmpeg_cpu_ms": 1000 * child / res.frames,
+        "child_cpu_ms": 1000 * child / res.frames,
     }
 
 
@@ -196,25 +219,32 @@ def _pairs(clip: str, pairs: int, variants: list[str]) -> None:
     print(
         f"960x960 GIF of {os.path.basename(clip)}, end to end; {pairs} alternated pairs; {os.cpu_count()} CPUs"
     )
+    print("frames/s from after the imports, then [with the imports]; ratios likewise")
     ratios: dict[str, list[float]] = {v: [] for v in variants}
+    with_imports: dict[str, list[float]] = {v: [] for v in variants}
     for i in range(pairs):
         stick = _run_gif(clip, "stick")
         print(
-            f"pair {i + 1}  stick figure    {stick['fps']:6.2f} frames/s  ({stick['cpu_ms']:4.0f} CPU-ms/frame, "
-            f"load {stick['load']:.1f})",
+            f"pair {i + 1}  stick figure    {stick['fps']:6.2f} [{stick['fps_imports']:5.2f}] frames/s  "
+            f"({stick['cpu_ms']:4.0f} CPU-ms/frame, imports {stick['import_s']:.2f} s, load {stick['load']:.1f})",
             flush=True,
         )
         for v in variants:
             ours = _run_gif(clip, v)
             ratios[v].append(ours["fps"] / stick["fps"])
+            with_imports[v].append(ours["fps_imports"] / stick["fps_imports"])
             print(
-                f"pair {i + 1}  pgr2m {v:9s} {ours['fps']:6.2f} frames/s  ({ours['cpu_ms']:4.0f} CPU-ms/frame + "
-                f"{ours['ffmpeg_cpu_ms']:.0f} in child processes (ffmpeg, workers), load {ours['load']:.1f})  ×{ratios[v][-1]:.2f}",
+                f"pair {i + 1}  pgr2m {v:9s} {ours['fps']:6.2f} [{ours['fps_imports']:5.2f}] frames/s  "
+                f"({ours['cpu_ms']:4.0f} CPU-ms/frame + {ours['child_cpu_ms']:.0f} in child processes (workers), "
+                f"imports {ours['import_s']:.2f} s, load {ours['load']:.1f})  ×{ratios[v][-1]:.2f} "
+                f"[×{with_imports[v][-1]:.2f}]",
                 flush=True,
             )
-    for v, r in ratios.items():
+    for v in variants:
+        r, ri = sorted(ratios[v]), sorted(with_imports[v])
         print(
-            f"pgr2m {v}: ×{min(r):.2f}–{max(r):.2f} the stick figure's frames/s (median ×{sorted(r)[len(r) // 2]:.2f})"
+            f"pgr2m {v}: ×{r[0]:.2f}–{r[-1]:.2f} the stick figure's frames/s (median ×{r[len(r) // 2]:.2f}); "
+            f"with the imports ×{ri[0]:.2f}–{ri[-1]:.2f} (median ×{ri[len(ri) // 2]:.2f})"
         )
 
 
@@ -282,7 +312,7 @@ def main() -> None:
             print(
                 f"{backend:7s} clip → 960x960 GIF shadows  {g['fps']:6.2f} frames/s end to end "
                 f"({g['frames']} frames; {g['cpu_ms']:.0f} CPU-ms/frame render, "
-                f"{g['ffmpeg_cpu_ms']:.0f} ffmpeg; the stick figure: --pairs)"
+                f"{g['child_cpu_ms']:.0f} in child processes; the stick figure: --pairs)"
             )
 
 

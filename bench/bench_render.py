@@ -14,6 +14,7 @@ process (PyOpenGL fixes its platform at import).
 
     .venv/bin/python bench/bench_render.py [--backends egl osmesa] [--frames 60] [--no-e2e] [--no-gif] [--clip X]
     .venv/bin/python bench/bench_render.py --pairs 3 --variants shadows/w1 plain/w1 shadows/w2
+    .venv/bin/python bench/bench_render.py --pairs 4 --variants shadows/w1 shadows --before 1a855e5
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import argparse
 import json
 import os
 import resource
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -194,15 +196,21 @@ def _inner(backend: str, frames: int, e2e: bool, clip: str | None = None) -> dic
     return out
 
 
-def _run_gif(clip: str, what: str) -> dict:
+def _run_gif(clip: str, what: str, tree: str | None = None) -> dict:
+    """One GIF run in a fresh process; ``tree``: an older checkout (``--before``) whose own bench and code run it."""
     env = {k: v for k, v in os.environ.items() if k != "PYOPENGL_PLATFORM"}
     env.setdefault("OMP_NUM_THREADS", "1")
+    bench = __file__
+    if tree is not None:
+        env["PYTHONPATH"] = tree  # ahead of the editable install of this checkout
+        bench = os.path.join(tree, "bench", "bench_render.py")
     load = os.getloadavg()[0]
     proc = subprocess.run(
-        [sys.executable, __file__, "--inner-gif", what, "--clip", clip],
+        [sys.executable, bench, "--inner-gif", what, "--clip", clip],
         capture_output=True,
         text=True,
         env=env,
+        cwd=tree,
     )
     if proc.returncode != 0:
         raise SystemExit(f"{what}: failed: {proc.stderr.strip()[-800:]}")
@@ -211,17 +219,40 @@ def _run_gif(clip: str, what: str) -> dict:
     return res
 
 
-def _pairs(clip: str, pairs: int, variants: list[str]) -> None:
+def _old_tree(commit: str, into: str) -> str:
+    """Extract ``commit`` of this repository (``git archive``; the repository is only read) as an importable tree."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    archive = subprocess.run(["git", "-C", root, "archive", commit], capture_output=True)
+    if archive.returncode != 0:
+        raise SystemExit(f"--before {commit}: {archive.stderr.decode(errors='replace').strip()}")
+    subprocess.run(["tar", "-x", "-C", into], input=archive.stdout, check=True)
+    for sub in ("render", "exporters"):  # installed as pgr2m.render, pgr2m.exporters (pyproject's package-dir)
+        if os.path.isdir(os.path.join(into, sub)) and not os.path.exists(os.path.join(into, "pgr2m", sub)):
+            os.symlink(os.path.join("..", sub), os.path.join(into, "pgr2m", sub))
+    return into
+
+
+def _pairs(clip: str, pairs: int, variants: list[str], before: str | None = None) -> None:
     """Ours (each variant) and the official-style stick figure, alternated, each in a fresh process; ratios per
-    pair (the machine's load changes between pairs, not within one)."""
+    pair (the machine's load changes between pairs, not within one). ``before``: a commit whose renderer (one
+    process, shadows) runs in each pair too, after the stick figure."""
     if not os.path.exists(clip):
         raise SystemExit(f"{clip} not found (give --clip)")
+    if before is not None:
+        with tempfile.TemporaryDirectory() as tmp:
+            _pairs_in(clip, pairs, variants, _old_tree(before, tmp), before)
+    else:
+        _pairs_in(clip, pairs, variants, None, None)
+
+
+def _pairs_in(clip: str, pairs: int, variants: list[str], tree: str | None, before: str | None) -> None:
     print(
         f"960x960 GIF of {os.path.basename(clip)}, end to end; {pairs} alternated pairs; {os.cpu_count()} CPUs"
     )
     print("frames/s from after the imports, then [with the imports]; ratios likewise")
     ratios: dict[str, list[float]] = {v: [] for v in variants}
     with_imports: dict[str, list[float]] = {v: [] for v in variants}
+    old_ratios: list[float] = []
     for i in range(pairs):
         stick = _run_gif(clip, "stick")
         print(
@@ -229,6 +260,15 @@ def _pairs(clip: str, pairs: int, variants: list[str]) -> None:
             f"({stick['cpu_ms']:4.0f} CPU-ms/frame, imports {stick['import_s']:.2f} s, load {stick['load']:.1f})",
             flush=True,
         )
+        if tree is not None:
+            old = _run_gif(clip, "shadows/w1", tree)
+            old_ratios.append(old["fps"] / stick["fps"])
+            print(
+                f"pair {i + 1}  before {before[:9]:9s} {old['fps']:6.2f} frames/s  ({old['cpu_ms']:4.0f} CPU-ms/frame + "
+                f"{old.get('child_cpu_ms', old.get('ffmpeg_cpu_ms', 0.0)):.0f} in child processes, "
+                f"load {old['load']:.1f})  ×{old_ratios[-1]:.2f}",
+                flush=True,
+            )
         for v in variants:
             ours = _run_gif(clip, v)
             ratios[v].append(ours["fps"] / stick["fps"])
@@ -240,11 +280,14 @@ def _pairs(clip: str, pairs: int, variants: list[str]) -> None:
                 f"[×{with_imports[v][-1]:.2f}]",
                 flush=True,
             )
+    if old_ratios:
+        r = sorted(old_ratios)
+        print(f"before ({before}): ×{r[0]:.2f}–{r[-1]:.2f} the stick figure's frames/s (median ×{statistics.median(r):.2f})")
     for v in variants:
         r, ri = sorted(ratios[v]), sorted(with_imports[v])
         print(
-            f"pgr2m {v}: ×{r[0]:.2f}–{r[-1]:.2f} the stick figure's frames/s (median ×{r[len(r) // 2]:.2f}); "
-            f"with the imports ×{ri[0]:.2f}–{ri[-1]:.2f} (median ×{ri[len(ri) // 2]:.2f})"
+            f"pgr2m {v}: ×{r[0]:.2f}–{r[-1]:.2f} the stick figure's frames/s (median ×{statistics.median(r):.2f}); "
+            f"with the imports ×{ri[0]:.2f}–{ri[-1]:.2f} (median ×{statistics.median(ri):.2f})"
         )
 
 
@@ -264,6 +307,11 @@ def main() -> None:
     ap.add_argument(
         "--variants", nargs="+", default=["shadows"], help="ours in --pairs: shadows, plain, shadows/w1, …"
     )
+    ap.add_argument(
+        "--before",
+        metavar="COMMIT",
+        help="with --pairs: also run the renderer of COMMIT (git archive of this repository) in each pair",
+    )
     ap.add_argument("--inner", help=argparse.SUPPRESS)
     ap.add_argument("--inner-gif", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -276,7 +324,7 @@ def main() -> None:
         print(json.dumps(res))
         return
     if args.pairs:
-        _pairs(args.clip, args.pairs, args.variants)
+        _pairs(args.clip, args.pairs, args.variants, args.before)
         return
     if args.inner:
         print(

@@ -138,6 +138,9 @@ def test_gif_keeps_every_frame_with_exact_delays(tmp_path, squat_still):
         durations = [f.info.get("duration") for f in ImageSequence.Iterator(im)]
     assert len(durations) == 10, "identical frames must not be merged"
     assert all(d == 50 for d in durations)
+    again = tmp_path / "s2.gif"
+    render_to_file([Track(squat_still)], again, replace(SMALL, fps=20.0))
+    assert out.read_bytes() == again.read_bytes(), "the same motion must give the same GIF"
 
 
 def test_gif_rejects_rates_it_cannot_time_and_leaves_no_file(tmp_path, wave_motion):

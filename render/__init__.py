@@ -5,13 +5,16 @@ Installed as ``pgr2m.render``.
 Contents:
 
 * :mod:`.backend` — EGL → OSMesa selection (``select_backend``), before OpenGL is imported;
-* :mod:`.scene` — the stage: capsule mannequins posed per frame, lights, multisampling where the figures are;
+* :mod:`.scene` — the stage: capsule mannequins posed per frame, lights, multisampling where the figures are, the
+  floor drawn once for a still camera;
 * :mod:`.floor` — the checkerboard floor, lit per vertex by its own shader, with the shadow;
+* :mod:`.shading` — the figures' own lean shader program and a program base that caches uniform locations;
 * :mod:`.shadow` — the planar shadow: the figures' silhouette along the key light as a floor mask;
 * :mod:`.workers` — worker processes that render one movie's frames between them;
 * :mod:`.camera` — fixed / follow / orbit framing of the whole motion, projection to pixels;
 * :mod:`.overlay` — captions, labels, legend and the timeline bar (Pillow);
-* :mod:`.video` — MP4 (H.264 yuv420p), GIF (every frame, exact timing), PNG, written atomically;
+* :mod:`.video` — MP4 (H.264 yuv420p), GIF (encoded here: one palette per movie, every frame, exact timing), PNG,
+  written atomically;
 * :mod:`.compose` — layouts grid | overlay (ghost) | filmstrip and ``render_to_file``.
 
 Importing this package does not import OpenGL; the back end is chosen at the first render.

@@ -117,7 +117,7 @@ void main()
 
 @cache
 def program_class():
-    """Return the ``ShaderProgram`` subclass of GLSL sources with cached uniform locations (imports pyrender)."""
+    """Return the ``ShaderProgram`` subclass of GLSL sources that sets uniforms only when needed (imports pyrender)."""
     from OpenGL import GL
     from pyrender.shader_program import ShaderProgram
 
@@ -127,17 +127,23 @@ def program_class():
     }  # fmt: skip
 
     class Program(ShaderProgram):
-        """A program of GLSL sources; each uniform's location is asked for once, absent uniforms cost nothing."""
+        """A program of GLSL sources.
+
+        Each uniform's location is asked for once, absent uniforms cost nothing, and a uniform is sent only when
+        its value changed: a program keeps its uniforms, and pyrender sets the camera and the lights again for
+        every primitive.
+        """
 
         def __init__(self, vertex_source: str, fragment_source: str) -> None:
             super().__init__(vertex_source, fragment_source)
             self._locations: dict[str, int] = {}
+            self._values: dict[str, object] = {}
 
         def _load(self, shader_filename):
             return shader_filename  # the sources themselves, not file names
 
         def _add_to_context(self):
-            self._locations = {}
+            self._locations, self._values = {}, {}
             super()._add_to_context()
 
         def set_uniform(self, name, value, unsigned=False):
@@ -148,20 +154,37 @@ def program_class():
                 return
             if isinstance(value, np.ndarray):
                 if value.ndim == 2 and value.shape == (4, 4):
-                    GL.glUniformMatrix4fv(loc, 1, GL.GL_TRUE, np.ascontiguousarray(value, np.float32))
+                    data = np.ascontiguousarray(value, np.float32)
+                    if self._unchanged(name, data):
+                        return
+                    GL.glUniformMatrix4fv(loc, 1, GL.GL_TRUE, data)
                     return
                 if value.ndim == 1 and value.size <= 4 and not unsigned:
                     kind = "i" if np.issubdtype(value.dtype, np.integer) else "f"
                     data = np.ascontiguousarray(value, np.int32 if kind == "i" else np.float32)
+                    if self._unchanged(name, data):
+                        return
                     vec[(value.size, kind)](loc, 1, data)
                     return
+                self._values.pop(name, None)
                 super().set_uniform(name, value, unsigned)  # anything else: pyrender's own way
             elif isinstance(value, (bool, int, np.integer)) and not unsigned:
-                GL.glUniform1i(loc, int(value))
+                if not self._unchanged(name, ("i", int(value))):
+                    GL.glUniform1i(loc, int(value))
             elif isinstance(value, (float, np.floating)):
-                GL.glUniform1f(loc, float(value))
+                if not self._unchanged(name, ("f", float(value))):
+                    GL.glUniform1f(loc, float(value))
             else:
+                self._values.pop(name, None)
                 super().set_uniform(name, value, unsigned)
+
+        def _unchanged(self, name: str, value) -> bool:
+            """Whether ``name`` holds ``value`` already; if not, remember it as set."""
+            key = (value.dtype.char, value.tobytes()) if isinstance(value, np.ndarray) else value
+            if self._values.get(name) == key:
+                return True
+            self._values[name] = key
+            return False
 
     return Program
 

@@ -1,7 +1,7 @@
 """Generation at the paper's sizes: per-stage times at batch 1 and 32, on fixed thread counts and the default plan.
 
     .venv/bin/python bench/bench_paper_config.py [--batch 1 32] [--threads 1 2 auto] [--repeats 3]
-        [--text-encoder minilm|hashed] [--cpu-time] [--official PATH --official-cmd CMD]
+        [--precision fp32 int8] [--text-encoder minilm|hashed] [--cpu-time] [--official PATH --official-cmd CMD]
 
 Random weights at the paper's sizes (speed does not depend on training): base Transformer 228M parameters
 (18 blocks, width 1024), refine Transformer 80M (6 blocks, width 1024), tokenizer 26M; one 196-frame motion per
@@ -9,8 +9,11 @@ prompt (49 pose-code frames, length fixed so that random weights need no END), t
 :func:`pgr2m.pipeline.generate.generate` with its per-stage ``timings`` (text encoder, base, refine, decode,
 joint recovery). ``--threads`` lists the settings compared: a number runs every stage on that many threads
 (``generate(threads=N)``, the CLI's ``--threads N``), ``auto`` is the default per-stage plan
-(:mod:`pgr2m.pipeline.threads`). Runs of every (batch, threads) setting are alternated within each repeat so that
-load from other processes hits all of them; the script prints medians and ranges per stage and per motion.
+(:mod:`pgr2m.pipeline.threads`). ``--precision`` lists the precisions of the base and refine Transformers compared
+(``generate(precision=…)``: ``fp32``, the default, and ``int8``, :mod:`pgr2m.model.int8`; the int8 copy is made once,
+before the runs, and the time that takes is printed). Runs of every (batch, threads, precision) setting are
+alternated within each repeat so that load from other processes hits all of them; the script prints medians and
+ranges per stage and per motion, and with two precisions the ratio of their medians per stage.
 
 ``--official PATH --official-cmd CMD``: also time the official PGR²M code, alternated with ours: ``CMD`` runs in
 ``PATH`` with ``OMP_NUM_THREADS`` set to each fixed thread count and ``PGR2M_BENCH_BATCH`` to the batch; it must
@@ -59,6 +62,7 @@ def _ours(model, batch: int, threads: int | None, clock) -> dict[str, float]:
     timings: dict[str, float] = {}
     t0 = clock()
     out = generate(prompts, model, seconds=SECONDS, batch_size=batch, threads=threads, timings=timings)
+    assert out[0].metadata["precision"] == model.precision
     timings["total"] = clock() - t0
     assert len(out) == batch and out[0].positions.shape[0] == 196
     return timings
@@ -81,6 +85,8 @@ def main() -> None:
     ap.add_argument("--batch", type=int, nargs="+", default=[1, 32])
     ap.add_argument("--threads", type=_setting, nargs="+", default=[1, 2, None], metavar="N|auto")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--precision", nargs="+", default=["fp32"], choices=("fp32", "int8"),
+                    help="precisions of the base and refine Transformers compared (default fp32)")
     ap.add_argument("--text-encoder", default="minilm", choices=("minilm", "hashed"))
     ap.add_argument("--cpu-time", action="store_true", help="CPU seconds of this process, not wall clock")
     ap.add_argument("--official", metavar="PATH", help="an official PGR²M checkout (with --official-cmd)")
@@ -95,28 +101,46 @@ def main() -> None:
     print(f"paper config, text encoder {args.text_encoder}, parameters {n_par}, one 196-frame motion per prompt; "
           f"{'CPU' if args.cpu_time else 'wall-clock'} seconds; {usable_cores()} usable cores; load average "
           f"{os.getloadavg()[0]:.2f}")
-    settings = [(b, t) for b in args.batch for t in args.threads]
-    _ours(model, 1, 1, clock)                                  # warm-up (first-call allocations, text encoder)
+    models = {}
+    for p in args.precision:
+        t0 = time.perf_counter()
+        models[p] = model.with_precision(p)
+        if p != "fp32":
+            print(f"{p} copy of the base and refine Transformers made in {time.perf_counter() - t0:.2f} s")
+    settings = [(b, t, p) for b in args.batch for t in args.threads for p in args.precision]
+    for m in models.values():
+        _ours(m, 1, 1, clock)                                  # warm-up (first-call allocations, text encoder)
     ours: dict[tuple, list[dict[str, float]]] = {s: [] for s in settings}
     theirs: dict[tuple, list[float]] = {}
     for rep in range(args.repeats):
-        for b, t in settings:
-            ours[(b, t)].append(_ours(model, b, t, clock))
-            line = f"repeat {rep + 1}, batch {b:2d}, threads {t or 'auto'}: {ours[(b, t)][-1]['total']:.2f} s"
-            if args.official and t is not None:
+        for b, t, p in settings:
+            ours[(b, t, p)].append(_ours(models[p], b, t, clock))
+            line = (f"repeat {rep + 1}, batch {b:2d}, threads {t or 'auto'}, {p}: "
+                    f"{ours[(b, t, p)][-1]['total']:.2f} s")
+            if args.official and t is not None and p == args.precision[0]:
                 theirs.setdefault((b, t), []).append(_official(args.official, args.official_cmd, b, t))
                 line += f"; official {theirs[(b, t)][-1]:.2f} s"
             print(line + f" (load {os.getloadavg()[0]:.1f})", flush=True)
     print("\nmedian (range) seconds per run, " + ", ".join(STAGES) + ", total, per motion")
-    for b, t in settings:
-        runs = ours[(b, t)]
+    for b, t, p in settings:
+        runs = ours[(b, t, p)]
         cells = [_span([r.get(s, 0.0) for r in runs]) for s in STAGES + ("total",)]
         per = _span([r["total"] / b for r in runs])
-        line = f"batch {b:2d}, threads {str(t or 'auto'):>4}: " + " | ".join(cells) + f" | {per}"
-        if (b, t) in theirs:
+        line = f"batch {b:2d}, threads {str(t or 'auto'):>4}, {p}: " + " | ".join(cells) + f" | {per}"
+        if (b, t) in theirs and p == args.precision[0]:
             ratio = statistics.median(theirs[(b, t)]) / statistics.median([r["total"] for r in runs])
             line += f" | official {_span(theirs[(b, t)])}, ×{ratio:.1f}"
         print(line)
+    if len(args.precision) > 1:
+        ref = args.precision[0]
+        print(f"\nspeed-up over {ref} (ratio of medians), " + ", ".join(STAGES) + ", total")
+        for b, t, p in settings:
+            if p == ref:
+                continue
+            med = {q: {s: statistics.median([r.get(s, 0.0) for r in ours[(b, t, q)]]) for s in STAGES + ("total",)}
+                   for q in (ref, p)}
+            print(f"batch {b:2d}, threads {str(t or 'auto'):>4}, {p}: " + " | ".join(
+                f"×{med[ref][s] / med[p][s]:.2f}" if med[p][s] > 0 else "–" for s in STAGES + ("total",)))
     print(f"torch {torch.__version__}, load average at the end {os.getloadavg()[0]:.2f}")
 
 

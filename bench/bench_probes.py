@@ -1,7 +1,7 @@
 """Probe suite: does the model do what an in-vocabulary prompt asks? Prompts × seeds × a measurable check each.
 
     .venv/bin/python bench/bench_probes.py [--seeds 5] [--seconds 4] [--model default] [--temperature 1]
-        [--greedy] [--real /work/data-bn] [--only walk-back,bye]
+        [--greedy] [--real /work/data-bn] [--only walk-back,bye] [--precision fp32 int8]
     .venv/bin/python bench/bench_probes.py --real /work/data-bn --reconstruct
 
 For each probe (an action of the training vocabulary, a prompt worded as its captions, a kinematic check), it
@@ -9,6 +9,9 @@ generates ``--seeds`` motions per backend (PGR²M and CoMo, the same pose codes'
 with the measured value of each motion. ``--real DIR`` first runs every check on the real (unmirrored) clips of
 the same action in an imported HumanML3D-layout folder, so a check is known to pass on real motion before it
 judges a generated one (the real pass rate and median value are printed beside each probe).
+
+``--precision fp32 int8``: the suite once per precision of the base and refine Transformers (same seeds; int8:
+:mod:`pgr2m.model.int8`), each table in turn, then the pass counts per probe side by side.
 
 ``--reconstruct`` asks where a failure starts: instead of generating, it runs each check on those real clips
 tokenised with their own codes and decoded again — by the PGR²M tokenizer with all residual stages, with pose
@@ -176,6 +179,8 @@ def main() -> None:
     ap.add_argument("--only", help="comma-separated actions to probe")
     ap.add_argument("--reconstruct", action="store_true",
                     help="with --real: run the checks on the real clips' tokenizer reconstructions instead")
+    ap.add_argument("--precision", nargs="+", default=["fp32"], choices=("fp32", "int8"),
+                    help="precisions of the base and refine Transformers to run the suite at (default fp32)")
     ap.add_argument("--prompt", action="append", default=[],
                     help="ACTION=PROMPT: probe ACTION's check with another wording (repeatable)")
     args = ap.parse_args()
@@ -196,18 +201,33 @@ def main() -> None:
             print(f"model {args.model}")
             _reconstruct(model, Path(args.real), probes)
         return
+    passed = {precision: _suite(model, probes, args, precision) for precision in args.precision}
+    if len(passed) > 1:
+        print("\npasses per probe (PGR2M, CoMo) at each precision")
+        print(f"{'prompt':42s} " + " ".join(f"{p:>12s}" for p in passed))
+        for i, probe in enumerate(probes):
+            print(f"{probe.prompt[:42]:42s} " + " ".join(
+                f"{passed[p][(i, 'pgr2m')]:>5d} {passed[p][(i, 'como')]:>5d} " for p in passed))
+        print(f"{'overall':42s} " + " ".join(
+            f"{sum(v for (_, b), v in passed[p].items() if b == 'pgr2m'):>5d} "
+            f"{sum(v for (_, b), v in passed[p].items() if b == 'como'):>5d} " for p in passed))
+
+
+def _suite(model: TextToMotionModel, probes: list[Probe], args: argparse.Namespace,
+           precision: str) -> dict[tuple[int, str], int]:
+    """Generate and check every probe at ``precision``; print its table; return the passes per (probe, backend)."""
     texts = [p.prompt for p in probes]
     totals = {}
     rows = {}
     for backend in ("pgr2m", "como"):
         motions = generate(texts, model, backend=backend, seconds=args.seconds, seed=0, n=args.seeds,
-                           greedy=args.greedy, temperature=args.temperature)
+                           greedy=args.greedy, temperature=args.temperature, precision=precision)
         for i, probe in enumerate(probes):
             vals = [probe.measure(m.positions) for m in motions[i * args.seeds:(i + 1) * args.seeds]]
             rows[(i, backend)] = vals
             totals[backend] = totals.get(backend, 0) + sum(probe.passes(v) for v in vals)
-    print(f"model {args.model}, {args.seeds} seeds, {args.seconds:g} s, "
-          f"{'greedy' if args.greedy else f'temperature {args.temperature:g}'}")
+    print(f"model {args.model} (hash {model.model_hash[:12]}), precision {precision}, {args.seeds} seeds, "
+          f"{args.seconds:g} s, {'greedy' if args.greedy else f'temperature {args.temperature:g}'}")
     head = f"{'prompt':42s} {'check':34s} {'real':>12s} {'PGR2M':>6s} {'CoMo':>6s}  values (PGR2M | CoMo)"
     print(head)
     for i, probe in enumerate(probes):
@@ -224,6 +244,8 @@ def main() -> None:
         print(f"{probe.prompt[:42]:42s} {probe.rule:34s} {real:>12s} {cells[0]:>6s} {cells[1]:>6s}  {vals}")
     n = len(probes) * args.seeds
     print(f"overall: PGR2M {totals['pgr2m']}/{n}, CoMo {totals['como']}/{n}")
+    return {(i, b): sum(probe.passes(v) for v in rows[(i, b)]) for i, probe in enumerate(probes)
+            for b in ("pgr2m", "como")}
 
 
 if __name__ == "__main__":

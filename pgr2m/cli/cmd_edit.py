@@ -18,7 +18,7 @@ import argparse
 import json
 from pathlib import Path
 
-from pgr2m.cli.thread_args import add_threads_argument
+from pgr2m.cli.thread_args import add_precision_argument, add_threads_argument
 from pgr2m.errors import InputError
 from pgr2m.files import write_text_atomic
 
@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
         motion = Motion.from_joints(joints, fps=motion.fps, **{**motion.metadata, "retargeted": profile.name})
         print(f"retargeted {args.motion} to the 22 T2M joints with profile {profile.name!r} "
               f"({motion.num_frames} frames at {motion.fps:g} fps)")
-    model = TextToMotionModel.load(resolve_model_arg(args.model))
+    model = TextToMotionModel.load(resolve_model_arg(args.model), precision=args.precision)
     res = edit(motion, model, frames=_frames(args.frames), changes=args.set or (),
                instruction=args.instruction, text=args.text, residual=args.residual, seed=args.seed,
                greedy=not args.sample, blend=args.blend, threads=args.threads, cleanup=not args.no_cleanup)
@@ -104,3 +104,4 @@ def register(cli) -> None:
                         "outside the span the motion is always the source)")
     p.add_argument("--out", required=True, help="output folder")
     add_threads_argument(p)
+    add_precision_argument(p)

@@ -17,7 +17,7 @@ import argparse
 import dataclasses
 import json
 
-from pgr2m.cli.thread_args import add_threads_argument
+from pgr2m.cli.thread_args import add_precision_argument, add_threads_argument
 
 
 def _tokenizer_row(run: str, data, feature_dim: int):
@@ -56,7 +56,7 @@ def _run(args: argparse.Namespace) -> int:
     model = None
     tallies: dict[str, FootTally] = {}
     if args.model:
-        model = TextToMotionModel.load(args.model)
+        model = TextToMotionModel.load(args.model, precision=args.precision)
         if model.tokenizer.config.feature_dim != evaluator.config.feature_dim:
             raise InputError(f"the model makes {model.tokenizer.config.feature_dim}-d features but the evaluator "
                              f"reads {evaluator.config.feature_dim}-d ones")
@@ -81,6 +81,7 @@ def _run(args: argparse.Namespace) -> int:
           f"evaluator {evaluator.source}")
     print(format_table(results))
     doc = {"model": str(args.model) if args.model else None, "model_hash": model.model_hash if model else None,
+           "precision": model.precision if model else None,
            "tokenizers": list(args.tokenizer or []), "evaluator": evaluator.source, "data": str(args.data),
            "split": args.split, "seed": args.seed, "mm": bool(args.mm),
            "sampling": {"greedy": bool(args.greedy), "temperature": float(args.temperature),
@@ -137,3 +138,4 @@ def register(cli) -> None:
     p.add_argument("--out", default="eval_generation.json", help="JSON report (default: eval_generation.json)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_threads_argument(p)
+    add_precision_argument(p)

@@ -18,7 +18,7 @@ import argparse
 import re
 from pathlib import Path
 
-from pgr2m.cli.thread_args import add_threads_argument
+from pgr2m.cli.thread_args import add_precision_argument, add_threads_argument
 from pgr2m.errors import InputError
 
 
@@ -44,7 +44,7 @@ def _prompts(args: argparse.Namespace) -> list[str]:
     return texts
 
 
-_LOGGED = ("model", "backend", "seconds", "seed", "n", "greedy", "temperature", "guidance")
+_LOGGED = ("model", "backend", "seconds", "seed", "n", "greedy", "temperature", "guidance", "precision")
 
 
 def _slug(text: str) -> str:
@@ -55,7 +55,7 @@ def _shots(args: argparse.Namespace, model, timeline: str) -> list:
     from pgr2m.pipeline.shots import generate_shot
 
     return [generate_shot(timeline, model, backend=args.backend, seed=args.seed + k, greedy=args.greedy,
-                          temperature=args.temperature) for k in range(args.n)]
+                          temperature=args.temperature, precision=args.precision) for k in range(args.n)]
 
 
 def run(args: argparse.Namespace) -> int:
@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
     from pgr2m.pipeline.generate import TextToMotionModel, generate
 
     texts = _prompts(args)
-    model = TextToMotionModel.load(resolve_model_arg(args.model))
+    model = TextToMotionModel.load(resolve_model_arg(args.model), precision=args.precision)
     log = RunLog.open(args.out, {k: getattr(args, k) for k in _LOGGED}, overwrite=args.overwrite)
     out, records = log.folder, log.run["motions"]
     bar = tqdm(total=len(texts) * args.n, desc="generate", unit="motion", disable=args.quiet or len(texts) * args.n < 2)
@@ -84,7 +84,8 @@ def run(args: argparse.Namespace) -> int:
                 name = f"{log.first_index + i:03d}_{_slug(text)}_s{m.metadata['seed']}.npz"
                 m.save(log.claim(name))
                 records.append({"file": name, "frames": int(m.positions.shape[0]), "fps": m.fps,
-                                **{k: m.metadata[k] for k in ("text", "seed", "backend", "model_hash", "tokens")},
+                                **{k: m.metadata[k] for k in ("text", "seed", "backend", "model_hash", "precision",
+                                                              "tokens")},
                                 **{k: m.metadata[k] for k in ("vocabulary", "timeline") if k in m.metadata}})
                 bar.update(1)
     bar.close()
@@ -128,3 +129,4 @@ def register(cli) -> None:
                    help="replace the folder's earlier outputs (those its generate.json lists) instead of appending")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_threads_argument(p)
+    add_precision_argument(p)

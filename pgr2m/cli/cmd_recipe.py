@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from pgr2m.cli.thread_args import add_threads_argument
+from pgr2m.cli.thread_args import add_precision_argument, add_threads_argument
 
 __all__ = ["register"]
 
@@ -43,7 +43,7 @@ def _run(args: argparse.Namespace) -> int:
             bar.update(1)
 
         run_recipe(recipe, args.out, workers=args.workers, shard=shard, force=args.force, progress=progress,
-                   threads=args.threads)
+                   threads=args.threads, precision=args.precision)
     for line in unknown:
         print(line)
     print(
@@ -82,6 +82,7 @@ def register(cli) -> None:
     p.add_argument("--shard", help="run only shard i of N (i/N, 0-based), e.g. $SLURM_ARRAY_TASK_ID/8")
     p.add_argument("--force", action="store_true", help="remake outputs even when they are up to date")
     add_threads_argument(p)
+    add_precision_argument(p, default=None)
     p = cli.subcommand("recipe", "check", "validate a recipe without running it", _check)
     p.add_argument("recipe")
     p = cli.subcommand("recipe", "list", "list a recipe's jobs (of one shard)", _list)

@@ -1,10 +1,15 @@
-"""The ``--threads N`` option shared by the commands that generate (generate, edit, eval generation, recipe run)."""
+"""The ``--threads N`` and ``--precision`` options shared by the commands that generate.
+
+Those are generate, edit, eval generation and recipe run.
+"""
 
 from __future__ import annotations
 
 import argparse
 
-__all__ = ["add_threads_argument"]
+__all__ = ["add_threads_argument", "add_precision_argument"]
+
+PRECISION_CHOICES = ("fp32", "int8")   # pgr2m.pipeline.generate.PRECISIONS (not imported: keeps the CLI light)
 
 
 def _count(text: str) -> int:
@@ -22,3 +27,12 @@ def add_threads_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=_count, default=None, metavar="N",
                    help="CPU threads for every generation stage, at most the cores (default: chosen per stage "
                         "from the work and the idle cores)")
+
+
+def add_precision_argument(p: argparse.ArgumentParser, default: str | None = "fp32") -> None:
+    """Add ``--precision {fp32,int8}`` (the base and refine Transformers' weights) to ``p``."""
+    p.add_argument("--precision", choices=PRECISION_CHOICES, default=default,
+                   help="weights of the base and refine Transformers: fp32 (exact"
+                        + (", the default" if default == "fp32" else "") + ") or int8 (dynamic int8 Linears, "
+                        "faster on CPU; the text encoder and decoder stay fp32)"
+                        + ("" if default else " (default: the recipe's 'precision', else fp32)"))

@@ -385,20 +385,21 @@ def format_table(results: Sequence[tuple[str, GenerationEval]], real: bool = Tru
 
 def model_generator(model, backend: str = "pgr2m", greedy: bool = False, temperature: float = 1.0,
                     max_length: int = PAPER_PROTOCOL.max_motion_length, guidance: float = 1.0,
-                    threads=None) -> Generator:
+                    threads=None, precision: str | None = None) -> Generator:
     """Make a :class:`Generator` of a :class:`pgr2m.pipeline.generate.TextToMotionModel`.
 
     Codes go through the backend's decoder (``model.decoder_for``, as
     :func:`pgr2m.pipeline.generate.decode_codes`) → the model's de-normalisation (raw features), each motion
     decoded alone and cut to ``max_length`` frames. ``threads``: as :func:`pgr2m.pipeline.generate.generate`
-    (a count for every stage, a plan, or None: chosen per stage)."""
+    (a count for every stage, a plan, or None: chosen per stage). ``precision``: of the base and refine
+    Transformers, ``"fp32"`` or ``"int8"`` (None: the model's own; ``TextToMotionModel.with_precision``)."""
     import torch
 
     from pgr2m.pipeline.generate import generate_codes
     from pgr2m.pipeline.threads import as_plan, stage_threads
 
     plan = as_plan(threads)
-
+    model = model.with_precision(precision)
     decoder = model.decoder_for(backend)  # "como": the CoMo tokenizer when the model bundles one
 
     def run(texts: Sequence[str], seeds: Sequence[int]) -> list[np.ndarray]:

@@ -41,11 +41,11 @@ from pgr2m.errors import InputError
 from pgr2m.model.blocks import (
     Block,
     KVCache,
-    StepLinear,
     block_step,
     causal_attend,
     init_gpt_weights,
     sinusoid_table,
+    step_linear,
 )
 from pgr2m.posecodes import CATEGORIES, NUM_CODES
 
@@ -278,7 +278,7 @@ class BaseTransformer(nn.Module):
         logits = self._run(x, causal_attend(p, p, cond_mask), cache)
         cache.advance(p, cond_mask)
         cache.weights = [block.step_weights() for block in self.blocks]
-        cache.ends = (StepLinear.of(self.tok_emb.weight, self.tok_emb.bias), StepLinear.of(self.head.weight))
+        cache.ends = (step_linear(self.tok_emb), step_linear(self.head))
         return cache, self._last_prefix(logits, cond_mask)
 
     @torch.no_grad()

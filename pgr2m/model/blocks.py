@@ -10,7 +10,9 @@
   NumPy's BLAS ``sgemv`` on the weight's own memory (OpenBLAS in NumPy's wheels), which on this project's AMD
   EPYC test machine is 1.6–2× faster than torch's MKL ``sgemm`` for these shapes
   (``bench/bench_generate.py`` prints both); it differs from :func:`torch.nn.functional.linear` only in float
-  rounding (summation order), and is deterministic.
+  rounding (summation order), and is deterministic. In an int8 model (:func:`pgr2m.model.int8.quantize_int8_`,
+  ``precision="int8"``) every Linear is an :class:`~pgr2m.model.int8.Int8Linear` and a step multiplies with its
+  :class:`~pgr2m.model.int8.Int8Op` instead; the float32 path is unchanged.
 * :func:`sinusoid_table` — the fixed (not trained) sinusoidal position encoding both models use.
 * :func:`init_gpt_weights` — Linear/Embedding N(0, 0.02) with zero bias, LayerNorm (1, 0).
 
@@ -27,8 +29,10 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-__all__ = ["SelfAttention", "Block", "KVCache", "StepLinear", "StepWeights", "block_step", "sinusoid_table",
-           "init_gpt_weights", "causal_attend"]
+from pgr2m.model.int8 import Int8Linear, Int8Op
+
+__all__ = ["SelfAttention", "Block", "KVCache", "StepLinear", "StepWeights", "block_step", "step_linear",
+           "sinusoid_table", "init_gpt_weights", "causal_attend"]
 
 
 class KVCache:
@@ -99,6 +103,7 @@ class SelfAttention(nn.Module):
         self.attn_dropout = dropout
         self.resid_dropout = nn.Dropout(dropout)
         self._fused_qkv: tuple | None = None
+        self._qkv8: nn.Module | None = None   # the fused query/key/value in int8 (pgr2m.model.int8), if quantised
 
     def _fused(self) -> tuple[torch.Tensor, torch.Tensor]:
         """Return the query/key/value weights (3D, D) and biases (3D,) concatenated.
@@ -126,7 +131,8 @@ class SelfAttention(nn.Module):
             q, k, v = (t.reshape(b, n, self.heads, d // self.heads).transpose(1, 2)
                        for t in (self.query(x), self.key(x), self.value(x)))
             return q, k, v, None
-        qkv = F.linear(x, *self._fused()).view(b, n, 3, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
+        fused = F.linear(x, *self._fused()) if self._qkv8 is None else self._qkv8(x)
+        qkv = fused.view(b, n, 3, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
         return qkv[0], qkv[1], qkv[2], qkv[1:].transpose(0, 1)
 
     def forward(self, x: torch.Tensor, attend: torch.Tensor, cache: KVCache | None = None,
@@ -144,7 +150,7 @@ class SelfAttention(nn.Module):
         p = self.attn_dropout if self.training else 0.0
         y = F.scaled_dot_product_attention(q, k, v, attn_mask=attend, dropout_p=p)
         b, h, n, dh = y.shape
-        y = F.linear(y.transpose(1, 2).reshape(b, n, h * dh), self.proj.weight, self.proj.bias)
+        y = _linear(y.transpose(1, 2).reshape(b, n, h * dh), self.proj)
         return F.dropout(y, self.resid_dropout.p, self.training) if self.training else y
 
 
@@ -162,9 +168,9 @@ class Block(nn.Module):
     def step_weights(self) -> StepWeights:
         """Collect the block's tensors for :func:`block_step` (the fused query/key/value remade if stale)."""
         a, fc, out = self.attn, self.mlp[0], self.mlp[2]
-        return StepWeights(a.heads, self.ln1.eps, (self.ln1.weight, self.ln1.bias), StepLinear.of(*a._fused()),
-                           StepLinear.of(a.proj.weight, a.proj.bias), (self.ln2.weight, self.ln2.bias),
-                           StepLinear.of(fc.weight, fc.bias), StepLinear.of(out.weight, out.bias))
+        qkv = StepLinear.of(*a._fused()) if a._qkv8 is None else a._qkv8.op
+        return StepWeights(a.heads, self.ln1.eps, (self.ln1.weight, self.ln1.bias), qkv, step_linear(a.proj),
+                           (self.ln2.weight, self.ln2.bias), step_linear(fc), step_linear(out))
 
     def forward(self, x: torch.Tensor, attend: torch.Tensor, cache: KVCache | None = None,
                 layer: int = 0, last: int | None = None) -> torch.Tensor:
@@ -183,7 +189,7 @@ class Block(nn.Module):
                       last)
         x = (x if last is None else x[:, -last:]) + y
         h = F.layer_norm(x, ln2.normalized_shape, ln2.weight, ln2.bias, ln2.eps)
-        m = F.linear(F.gelu(F.linear(h, fc.weight, fc.bias)), out.weight, out.bias)
+        m = _linear(F.gelu(_linear(h, fc)), out)
         return x + (F.dropout(m, self.mlp[3].p, True) if self.training else m)
 
 
@@ -211,20 +217,30 @@ class StepLinear(NamedTuple):
         return F.linear(x, self.weight, self.bias)
 
 
+def _linear(x: torch.Tensor, m: nn.Module) -> torch.Tensor:
+    """Apply a Linear without its module call: ``F.linear`` on an nn.Linear's weight, or an int8 one's op."""
+    return m.op(x) if isinstance(m, Int8Linear) else F.linear(x, m.weight, m.bias)
+
+
+def step_linear(m: nn.Module) -> StepLinear | Int8Op:
+    """Return what a decoding step multiplies with for the Linear ``m``: a :class:`StepLinear`, or int8's op."""
+    return m.op if isinstance(m, Int8Linear) else StepLinear.of(m.weight, m.bias)
+
+
 class StepWeights(NamedTuple):
     """The tensors of one :class:`Block` that :func:`block_step` uses (from :meth:`Block.step_weights`).
 
     LayerNorms as (weight, bias) pairs, Linears as :class:`StepLinear` (the query/key/value one fused,
-    (3D, D) and (3D,))."""
+    (3D, D) and (3D,)), or as :class:`~pgr2m.model.int8.Int8Op` in an int8 model."""
 
     heads: int
     eps: float
     ln1: tuple[torch.Tensor, torch.Tensor]
-    qkv: StepLinear
-    proj: StepLinear
+    qkv: StepLinear | Int8Op
+    proj: StepLinear | Int8Op
     ln2: tuple[torch.Tensor, torch.Tensor]
-    fc: StepLinear
-    out: StepLinear
+    fc: StepLinear | Int8Op
+    out: StepLinear | Int8Op
 
 
 def block_step(x: torch.Tensor, w: StepWeights, cache: KVCache, layer: int,

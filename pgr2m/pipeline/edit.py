@@ -54,7 +54,7 @@ from pgr2m.pipeline.edit_effects import (
 )
 from pgr2m.pipeline.edit_report import EditReport
 from pgr2m.pipeline.edit_span import choose_blend
-from pgr2m.pipeline.generate import TextToMotionModel, decode_codes, vocabulary_matches
+from pgr2m.pipeline.generate import TextToMotionModel, check_precision, decode_codes, vocabulary_matches
 from pgr2m.pipeline.instructions import RULES, Change, Instruction, Rule, parse_instruction
 from pgr2m.pipeline.label_moves import LabelGoal, label_drivers, label_goal, solve_labels
 from pgr2m.pipeline.locomotion import is_locomotion, locomote, locomotion_quantity
@@ -295,16 +295,21 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
          frames: tuple[int, int] | None = None, changes: Sequence[str | Change | tuple[int, int]] = (),
          instruction: str | None = None, text: str | None = None, residual: str = "refine", seed: int = 0,
          greedy: bool = True, blend: int | None = None, threads: int | ThreadPlan | None = None,
-         cleanup: bool = False) -> EditResult:
+         cleanup: bool = False, precision: str | None = None) -> EditResult:
     """Edit ``source`` over ``frames`` = (start, stop), its own frames, half-open (None = the whole motion).
 
     ``model``: a loaded model, a path, or ``"default"`` (the built-in model). ``blend``: transition frames at
     each seam (None: automatic, module docstring). ``text``: the caption for the Refine Transformer (default:
     the motion's own). Instruction moves are made first, ``changes`` (labels) last. ``threads``: a count for
     every model stage, or a :class:`~pgr2m.pipeline.threads.ThreadPlan`. ``cleanup``: run the motion clean-up
-    (:func:`pgr2m.cleanup.cleanup_motion`) on the span only, every other frame kept bit-identical."""
+    (:func:`pgr2m.cleanup.cleanup_motion`) on the span only, every other frame kept bit-identical.
+    ``precision``: of the base and refine Transformers, ``"fp32"`` or ``"int8"`` (None: the model's own;
+    :meth:`~pgr2m.pipeline.generate.TextToMotionModel.with_precision`), recorded in the metadata."""
+    if precision is not None:
+        check_precision(precision)
     if not isinstance(model, TextToMotionModel):
         model = TextToMotionModel.load(model)
+    model = model.with_precision(precision)
     if residual not in RESIDUAL_MODES:
         raise InputError(f"residual mode {residual!r} is unknown; expected one of {list(RESIDUAL_MODES)}")
     given = source
@@ -439,7 +444,7 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
         record["vocabulary"] = known[0].to_dict()
     meta = dict(base.metadata)
     meta["edits"] = list(meta.get("edits") or []) + [record]
-    meta.update(edit=record, model_hash=model.model_hash)
+    meta.update(edit=record, model_hash=model.model_hash, precision=model.precision)
     if caption and not meta.get("text"):
         meta["text"] = caption
     edited = replace(base, positions=out, rotations=None, metadata=meta)

@@ -17,10 +17,17 @@ can be reproduced alone (``seed=s + k, n=1``) and does not depend on the other p
 
 A :class:`TextToMotionModel` bundles the parts; :meth:`TextToMotionModel.load` reads a ``train base`` or
 ``train refine`` run (it records its tokenizer, base model, text encoder and normalisation).
+
+Precision (:data:`PRECISIONS`): ``"fp32"`` (the default: exact float32 everywhere) or ``"int8"`` (the Linears
+of the base and refine Transformers with int8 weights and dynamically quantised inputs,
+:mod:`pgr2m.model.int8`; the text encoder and the tokenizer's decoder stay float32). ``generate(...,
+precision="int8")``, ``TextToMotionModel.load(..., precision="int8")`` or :meth:`TextToMotionModel.with_precision`;
+every motion records its ``precision``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import logging
 import os
@@ -47,7 +54,7 @@ from pgr2m.pipeline.vocabulary import PromptMatch, Vocabulary
 from pgr2m.posecodes import MODEL_STRIDE
 
 __all__ = ["TextToMotionModel", "GeneratedCodes", "generate", "generate_codes", "vocabulary_matches",
-           "BACKENDS", "BASE_KIND", "REFINE_KIND", "FPS"]
+           "BACKENDS", "BASE_KIND", "REFINE_KIND", "FPS", "PRECISIONS", "check_precision"]
 
 log = logging.getLogger(__name__)
 
@@ -56,6 +63,14 @@ BASE_KIND = "base_transformer"
 REFINE_KIND = "refine_transformer"
 FPS = 20.0  # HumanML3D frame rate: one pose-code frame = 4 frames = 0.2 s
 DEFAULT_CLEANUP = CleanupConfig(measure=False)  # generate cleans up by default (its report is not kept)
+PRECISIONS = ("fp32", "int8")
+
+
+def check_precision(precision: str) -> str:
+    """Return ``precision`` if it is one of :data:`PRECISIONS`, else raise an :class:`InputError` naming them."""
+    if precision not in PRECISIONS:
+        raise InputError(f"precision {precision!r} is unknown; expected one of {list(PRECISIONS)}")
+    return precision
 
 
 def _state_hash(*modules: torch.nn.Module | None) -> str:
@@ -87,8 +102,11 @@ class TextToMotionModel:
     sources: dict[str, str] = field(default_factory=dict)
     cond_drop: float = 0.0          # the base's condition dropout in training (> 0: it can be guided)
     vocabulary: Vocabulary | None = None  # what it was trained on (a bundle's "vocabulary" part)
+    precision: str = "fp32"         # of the base and refine Transformers (PRECISIONS); see with_precision
+    _variants: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
+        check_precision(self.precision)
         f = self.tokenizer.config.feature_dim
         self.mean = np.asarray(self.mean, dtype=np.float32).reshape(-1)
         self.std = np.asarray(self.std, dtype=np.float32).reshape(-1)
@@ -109,6 +127,29 @@ class TextToMotionModel:
             self.refine.eval()
         if not self.model_hash:
             self.model_hash = _state_hash(self.tokenizer, self.base, self.refine)
+
+    def with_precision(self, precision: str | None) -> TextToMotionModel:
+        """Return this model with its base and refine Transformers at ``precision`` (None: as they are).
+
+        ``"int8"`` of a float32 model is a copy (made once, then kept: the float32 model stays as it was)
+        whose Transformers' Linears hold int8 weights (:func:`pgr2m.model.int8.quantize_int8_`); the
+        tokenizers, text encoder, normalisation, vocabulary and ``model_hash`` (the weights it was made from)
+        are shared. An int8 model cannot give back float32 weights: load the model again for ``"fp32"``."""
+        if precision is None or precision == self.precision:
+            return self
+        check_precision(precision)
+        if self.precision != "fp32":
+            raise InputError(f"this model's Transformers are already {self.precision}; load it again "
+                             f"(TextToMotionModel.load(..., precision={precision!r})) for {precision}")
+        if precision not in self._variants:
+            import copy
+
+            from pgr2m.model.int8 import quantize_int8_
+
+            base = quantize_int8_(copy.deepcopy(self.base))
+            refine = None if self.refine is None else quantize_int8_(copy.deepcopy(self.refine))
+            self._variants[precision] = dataclasses.replace(self, base=base, refine=refine, precision=precision)
+        return self._variants[precision]
 
     def decoder_for(self, backend: str) -> Tokenizer:
         """Return the tokenizer that decodes ``backend``'s codes.
@@ -133,13 +174,20 @@ class TextToMotionModel:
                                 use_tokens=not config.use_keywords)
 
     @classmethod
-    def load(cls, path: str | os.PathLike | None = "default", map_location: str = "cpu") -> TextToMotionModel:
+    def load(cls, path: str | os.PathLike | None = "default", map_location: str = "cpu",
+             precision: str = "fp32") -> TextToMotionModel:
         """Read a ``train refine`` run, a ``train base`` run (no refine), or a model bundle.
+
+        ``precision`` (:data:`PRECISIONS`): ``"int8"`` quantises the base and refine Transformers as they are
+        loaded (:meth:`with_precision`; no float32 copy is kept).
 
         A refine run brings tokenizer + base + refine; a bundle is a folder with ``model.json`` naming its
         parts relative to itself, ``{"refine": "refine", "como_tokenizer": "tokenizer-como"}``
         (``como_tokenizer`` optional). ``"default"`` (or ``None``) is the built-in model, as on the command
         line (:func:`pgr2m.pipeline.bundle.resolve_model_arg`)."""
+        check_precision(precision)
+        if precision != "fp32":
+            return cls.load(path, map_location=map_location).with_precision(precision)
         path = resolve_model_arg(path)
         bundle = Path(path) / "model.json"
         if bundle.exists():
@@ -225,13 +273,15 @@ def generate_codes(model: TextToMotionModel, texts: Sequence[str], seeds: Sequen
                    backend: str = "pgr2m", tokens: int | None = None, greedy: bool = False,
                    temperature: float = 1.0, keywords: Sequence[Sequence[str]] | None = None,
                    use_cache: bool = True, guidance: float = 1.0, threads: int | ThreadPlan | None = None,
-                   timings: dict[str, float] | None = None) -> GeneratedCodes:
+                   timings: dict[str, float] | None = None, precision: str | None = None) -> GeneratedCodes:
     """Sample pose (and residual) codes for a batch of texts, one seed per text.
 
     ``guidance`` ≠ 1: classifier-free guidance of the base Transformer (a base trained with
     ``--cond-drop``). ``threads``: a count for every stage or a :class:`~pgr2m.pipeline.threads.ThreadPlan`
     (default: per stage, :mod:`pgr2m.pipeline.threads`); ``timings`` (stage → seconds) accumulates each
-    stage's wall time."""
+    stage's wall time. ``precision`` (:data:`PRECISIONS`; None: the model's own) of the base and refine
+    Transformers (:meth:`TextToMotionModel.with_precision`)."""
+    model = model.with_precision(precision)
     if backend not in BACKENDS:
         raise InputError(f"backend {backend!r} is unknown; expected one of {list(BACKENDS)}")
     if guidance != 1.0 and model.cond_drop <= 0:
@@ -301,14 +351,16 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
              keywords: Sequence[Sequence[str]] | None = None, use_cache: bool = True,
              batch_size: int = 32, guidance: float = 1.0, threads: int | ThreadPlan | None = None,
              timings: dict[str, float] | None = None,
-             cleanup: CleanupConfig | None = DEFAULT_CLEANUP) -> list[Motion]:
+             cleanup: CleanupConfig | None = DEFAULT_CLEANUP, precision: str | None = None) -> list[Motion]:
     """Generate ``n`` motions per text (text-major order).
 
     ``seconds`` fixes the length (rounded to whole 0.2 s pose-code frames); otherwise END decides. Sampling
     is per-category softmax at ``temperature`` (the reference's test setting) unless ``greedy``;
     ``guidance``, ``threads`` and ``timings`` see :func:`generate_codes`. ``model`` is a loaded model, a
     path, or ``"default"`` (the built-in model, also when left out). ``cleanup`` (on by default; None: off)
-    plants the feet on a floor and removes jitter (:mod:`pgr2m.cleanup`)."""
+    plants the feet on a floor and removes jitter (:mod:`pgr2m.cleanup`). ``precision``: ``"fp32"`` (exact; the
+    default of a model loaded without one) or ``"int8"`` (:data:`PRECISIONS`; None: the model's own), recorded in
+    each motion's metadata."""
     if isinstance(texts, str):
         texts = [texts]
     texts = [t.strip() for t in texts]
@@ -318,8 +370,11 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
         raise InputError(f"n must be ≥ 1; got {n}")
     if keywords is not None and len(keywords) != len(texts):
         raise InputError(f"got {len(keywords)} keyword lists for {len(texts)} texts")
+    if precision is not None:
+        check_precision(precision)
     if not isinstance(model, TextToMotionModel):
         model = TextToMotionModel.load(model)
+    model = model.with_precision(precision)
     tokens = None
     if seconds is not None:
         if not seconds > 0:
@@ -345,7 +400,7 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
             out.append(Motion.from_joints(
                 joints, fps=model.fps, text=texts[i], seed=seed + k, backend=backend, decoder=decoder,
                 model_hash=model.model_hash, tokens=tl, greedy=bool(greedy), temperature=float(temperature),
-                guidance=float(guidance), cleanup=cleanup is not None,
+                guidance=float(guidance), cleanup=cleanup is not None, precision=model.precision,
                 requested_seconds=seconds, keywords=list(keywords[i]) if keywords is not None else None,
                 **({"vocabulary": known[i].to_dict()} if known else {})))
     return out

@@ -34,6 +34,7 @@ from pgr2m.pipeline.generate import (
     DEFAULT_CLEANUP,
     TextToMotionModel,
     _generators,
+    check_precision,
     decode_codes,
     vocabulary_matches,
 )
@@ -142,18 +143,22 @@ def _chunks(segments: list[ShotSegment], fps: float, window: int) -> list[tuple[
 @torch.no_grad()
 def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backend: str = "pgr2m",
                   seed: int = 0, greedy: bool = False, temperature: float = 1.0,
-                  config: ShotConfig = ShotConfig(), cleanup: CleanupConfig | None = DEFAULT_CLEANUP) -> Motion:
+                  config: ShotConfig = ShotConfig(), cleanup: CleanupConfig | None = DEFAULT_CLEANUP,
+                  precision: str | None = None) -> Motion:
     """Generate one continuous motion for a timeline (see the module docstring).
 
     ``model``: a loaded ``TextToMotionModel``, a path or ``"default"``; ``cleanup`` as
-    :func:`pgr2m.pipeline.generate.generate` (on by default, over the whole shot). Deterministic in
-    ``seed``."""
+    :func:`pgr2m.pipeline.generate.generate` (on by default, over the whole shot), and ``precision`` (None: the
+    model's own). Deterministic in ``seed``."""
     if backend not in BACKENDS:
         raise InputError(f"backend {backend!r} is unknown; expected one of {list(BACKENDS)}")
     segments = (list(timeline) if isinstance(timeline, list) and timeline and
                 isinstance(timeline[0], ShotSegment) else parse_timeline(timeline))
+    if precision is not None:
+        check_precision(precision)
     if not isinstance(model, TextToMotionModel):
         model = TextToMotionModel.load(model)
+    model = model.with_precision(precision)
     if backend == "pgr2m" and model.refine is None:
         raise InputError("this model has no refine Transformer; use backend 'como'")
     ctx_n = int(config.context_tokens)
@@ -205,9 +210,9 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
                "pgr2m-tokenizer" + ("" if refine else " (pose codes only)"))
     text = "; ".join(f"{s.start_s:g}-{s.end_s:g}: {s.text}" for s in segments)
     return Motion.from_joints(joints, fps=model.fps, text=text, seed=seed, backend=backend, decoder=decoder,
-                              model_hash=model.model_hash, tokens=int(pose.shape[0]), greedy=bool(greedy),
-                              temperature=float(temperature), timeline=records, context_tokens=ctx_n,
-                              cleanup=cleanup is not None,
+                              model_hash=model.model_hash, precision=model.precision, tokens=int(pose.shape[0]),
+                              greedy=bool(greedy), temperature=float(temperature), timeline=records,
+                              context_tokens=ctx_n, cleanup=cleanup is not None,
                               requested_seconds=segments[-1].end_s)
 
 

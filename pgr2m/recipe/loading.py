@@ -394,4 +394,5 @@ def load_recipe(path: str | os.PathLike) -> Recipe:
         tuple(jobs),
         sha256_bytes(data_bytes),
         head.get("threads"),
+        head.get("precision", "fp32"),
     )

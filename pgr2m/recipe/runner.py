@@ -80,6 +80,10 @@ def _model_digest(path: str) -> str:
     return _model(path).model_hash
 
 
+def _precision() -> str:
+    return _PRECISION[0]
+
+
 def input_key(job: Job) -> tuple[str, dict]:
     """Compute the job's input key and the hashes it is made from (files by content, models by weights)."""
     from pgr2m import __version__
@@ -103,6 +107,8 @@ def input_key(job: Job) -> tuple[str, dict]:
         "files": sorted(files.values()),
         "models": sorted(models.values()),
     }
+    if _precision() != "fp32":          # int8 outputs are other outputs; fp32 keys stay as they were
+        payload["precision"] = _precision()
     key = sha256_bytes(json.dumps(payload, sort_keys=True, default=str).encode())
     return key, {"files": files, "models": models}
 
@@ -127,14 +133,16 @@ def _slug(text: str) -> str:
 
 _MODELS: dict[str, Any] = {}
 _THREADS: list[int | None] = [None]   # this process's thread count per generation stage (run_recipe sets it)
+_PRECISION: list[str] = ["fp32"]      # this process's Transformer precision (run_recipe sets it)
 
 
 def _model(path: str):
+    """Return the loaded model at ``path`` (kept) at this process's precision (its int8 copy is kept too)."""
     if path not in _MODELS:
         from pgr2m.pipeline.generate import TextToMotionModel
 
         _MODELS[path] = TextToMotionModel.load(path)
-    return _MODELS[path]
+    return _MODELS[path].with_precision(_precision())
 
 
 def _make_motion(t: TrackSpec):
@@ -303,6 +311,7 @@ def run_job(job: Job, out: str | os.PathLike, force: bool = False) -> JobResult:
                 if tr.motion.metadata.get("model_hash")
             }
         ),
+        "precision": _precision(),
         "seconds": round(time.perf_counter() - t0, 3),
         "render_backend": _backend_name(),
         **facts,
@@ -318,10 +327,11 @@ def _backend_name() -> str | None:
     return backend.name if backend else None
 
 
-def _worker_init(threads: int | None = None) -> None:
+def _worker_init(threads: int | None = None, precision: str = "fp32") -> None:
     os.environ.setdefault("LP_NUM_THREADS", "1")  # llvmpipe: one thread per worker process scales better
     os.environ.setdefault("PGR2M_RENDER_WORKERS", "1")  # the jobs already fill the cores: one process a movie
     _THREADS[0] = threads
+    _PRECISION[0] = precision
     try:
         import torch
 
@@ -364,11 +374,14 @@ def run_recipe(
     force: bool = False,
     progress: Callable[[JobResult], None] | None = None,
     threads: int | None = None,
+    precision: str | None = None,
 ) -> list[JobResult]:
     """Validate (when given a path), then run this shard's jobs; ``progress(result)`` after each job.
 
     ``threads`` (else the recipe's ``threads``, else chosen per stage): CPU threads of each generation stage,
-    split between the ``workers`` so that they never ask for more threads than cores."""
+    split between the ``workers`` so that they never ask for more threads than cores. ``precision`` (else the
+    recipe's ``precision``, else fp32): the base and refine Transformers' weights, ``"fp32"`` or ``"int8"``
+    (part of each job's input key when not fp32, and recorded in its ``job.json``)."""
     if not isinstance(recipe, Recipe):
         recipe = load_recipe(recipe)
     if workers < 1:
@@ -376,11 +389,16 @@ def run_recipe(
     if threads is not None and threads < 1:
         raise InputError(f"--threads must be ≥ 1; got {threads}")
     threads = threads if threads is not None else recipe.threads
+    if precision is not None:
+        from pgr2m.pipeline.generate import check_precision
+
+        check_precision(precision)
+    precision = precision if precision is not None else recipe.precision
     jobs = shard_jobs(recipe.jobs, shard)
     per_worker = None if threads is None else max(1, threads // max(1, min(workers, len(jobs))))
     results: list[JobResult] = []
     if workers == 1 or len(jobs) <= 1:
-        _THREADS[0] = threads
+        _THREADS[0], _PRECISION[0] = threads, precision
         try:
             for job in jobs:
                 res = run_job(job, out, force)
@@ -388,14 +406,14 @@ def run_recipe(
                 if progress:
                     progress(res)
         finally:
-            _THREADS[0] = None
+            _THREADS[0], _PRECISION[0] = None, "fp32"
     else:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
         ctx = mp.get_context("spawn")
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
-                                 initargs=(per_worker,)) as pool:
+                                 initargs=(per_worker, precision)) as pool:
             futures = {pool.submit(_run_in_worker, job, str(out), force): job.name for job in jobs}
             done: dict[str, JobResult] = {}
             for fut in as_completed(futures):

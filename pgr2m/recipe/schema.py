@@ -172,6 +172,8 @@ RECIPE_KEYS: dict[str, Key] = {
         lambda v: None if v <= RECIPE_FORMAT else f"this pgr2m reads recipe format ≤ {RECIPE_FORMAT}",
     ),
     "threads": Key((int,), "CPU threads per generation stage (default: chosen per stage)", _positive),
+    "precision": Key((str,), "weights of the base and refine Transformers: fp32 (default, exact) | int8",
+                     _choices("fp32", "int8")),
 }
 _SOURCES = ("motion", "procedural", "prompt", "timeline")
 
@@ -226,3 +228,4 @@ class Recipe:
     jobs: tuple[Job, ...]
     sha256: str
     threads: int | None = None  # [recipe] threads: every generation stage on this many (None: per stage)
+    precision: str = "fp32"     # [recipe] precision: of the base and refine Transformers (fp32 | int8)

@@ -8,7 +8,7 @@ The reference protocol (official code): the test split with the evaluation loade
 text and 5 pairs. Prints the table (Markdown) and writes the numbers as JSON, with a ``feet`` block: foot skating,
 floor penetration, floating and jitter of the split's clips and of each method's first ``--foot-clips`` motions,
 before and after clean-up (:mod:`pgr2m.evaluation.foot_eval`). ``--cleanup`` scores the cleaned motions,
-``--rederive`` all features re-derived from the joints before clean-up (the control: what re-deriving costs).
+``--rederive`` the same path without the clean-up (its control).
 """
 
 from __future__ import annotations
@@ -126,8 +126,7 @@ def register(cli) -> None:
                    help="classifier-free guidance scale of the base Transformer (default 1: none; needs a base "
                         "trained with --cond-drop)")
     p.add_argument("--cleanup", action="store_true",
-                   help="score the motions after clean-up (planted feet, floor, no jitter; as 'generate' writes them): "
-                        "the model's features moved by what the clean-up changed in them")
+                   help="score the motions after clean-up (planted feet, floor, no jitter; as 'generate' writes them)")
     p.add_argument("--rederive", action="store_true",
                    help="score features re-derived from the joints without clean-up (the control for --cleanup)")
     p.add_argument("--foot-clips", type=int, default=256,

@@ -4,14 +4,12 @@
 the first ``limit`` motions it makes are turned into joints as ``generate`` makes them (recovered, rigid bones,
 realised on the rig) and measured (:mod:`pgr2m.evaluation.foot_metrics`) before and after
 :func:`pgr2m.cleanup.cleanup_motion` (told the model's foot-contact features). With ``apply`` the generator
-hands the evaluator the model's own features plus what making the user's motion changed in them: F(cleaned
-joints) − F(recovered joints), F = ``joints_to_features`` (foot contacts kept in [0, 1]) — where nothing moved
-a joint the model's features pass through bit for bit, where the clean-up moved one the features move by what
-that move changes in them. Scoring F(cleaned joints) alone would not do: the evaluator reads all 263 channels,
-and the model's own rotation / velocity / contact channels are not derived from its positions, so re-deriving
-them changes the score by itself. ``rederive`` is that control: F(joints before clean-up), no model channels.
-Otherwise the features pass through unchanged. :func:`real_feet` measures the split's own clips the same way.
-:func:`feet_block` is the JSON block (``"feet"``) of the generation report.
+hands the evaluator the cleaned motions' features (``joints_to_features``), so that the matching metrics are
+those of what users get; otherwise its features pass through unchanged. ``rederive`` is the control for
+``apply``: the same re-derived features, from the joints before clean-up (the evaluator reads all 263
+channels, and the model's own rotation / velocity / contact channels are not derived from its positions, so
+re-deriving them changes the score by itself). :func:`real_feet` measures the split's
+own clips the same way. :func:`feet_block` is the JSON block (``"feet"``) of the generation report.
 
 Shapes: T frames, F features, J joints.
 """
@@ -24,33 +22,16 @@ import numpy as np
 
 from pgr2m.evaluation.foot_metrics import FootMeasures, measure_feet, summarise_feet
 
-__all__ = ["FootTally", "changed_features", "real_feet", "feet_block"]
+__all__ = ["FootTally", "real_feet", "feet_block"]
 
 FPS = 20.0
 
 
-def _joints(features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(recovered joints, joints as ``generate`` makes them: rigid bones, realised on the rig), (T, J, 3) each."""
+def _joints(features: np.ndarray) -> np.ndarray:
     from pgr2m.data.features import features_to_joints, rigid_bones
     from pgr2m.geometry.realise import realise
 
-    raw = features_to_joints(features)
-    return raw, realise(rigid_bones(raw))
-
-
-def changed_features(features: np.ndarray, before: np.ndarray, after: np.ndarray) -> np.ndarray:
-    """Return ``features`` (T, F) moved by what changed from joints ``before`` to ``after`` (T, J, 3).
-
-    features + F(after) − F(before), F = ``joints_to_features`` (its T − 1 rows, the last repeated); the foot
-    contact channels (the last 4) stay in [0, 1]. Identical joints give the features back unchanged."""
-    from pgr2m.data.features import joints_to_features
-
-    if np.array_equal(before, after):
-        return features
-    delta = joints_to_features(after) - joints_to_features(before)            # (T − 1, F)
-    out = features + np.concatenate([delta, delta[-1:]], axis=0)
-    out[:, -4:] = np.clip(out[:, -4:], 0.0, 1.0)
-    return out.astype(features.dtype)
+    return realise(rigid_bones(features_to_joints(features)))
 
 
 class FootTally:
@@ -79,16 +60,14 @@ class FootTally:
             if not (measure or self.apply or self.rederive) or feats.shape[0] < 4:
                 out.append(feats)
                 continue
-            raw, joints = _joints(feats)
+            joints = _joints(feats)
             clean = cleanup_motion(Motion.from_joints(joints, fps=FPS), CleanupConfig(measure=False),
                                    contacts=feats[:, -4:]).motion.positions
             if measure:
                 self.before.append(measure_feet(joints, FPS))
                 self.after.append(measure_feet(clean, FPS))
-            if self.apply:
-                out.append(changed_features(feats, raw, clean))
-            elif self.rederive:
-                f = joints_to_features(joints)                                # (T − 1, F)
+            if self.apply or self.rederive:
+                f = joints_to_features(clean if self.apply else joints)     # (T − 1, F)
                 out.append(np.concatenate([f, f[-1:]], axis=0).astype(feats.dtype))
             else:
                 out.append(feats)

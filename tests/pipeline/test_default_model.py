@@ -126,9 +126,9 @@ def test_table_ii_residual_codes_beat_pose_codes_alone(tmp_path):
     better than pose codes alone, and so does every count from two stages on, on held-out real mocap (the 25
     dataset-1 clips of the Bandai Namco test split, 6 s of mostly travelling motion on average); one stage alone
     is not better (noted in the model card). The residual stages also carry where the body travels: with all six
-    the root path error is at most half of pose codes alone. Measured: MPJPE 88.8 mm with pose codes only, 89.6 …
-    83.8 mm with 1 … 6 stages; root path 1,333 mm → 449 mm (the previous tokenizer, trained without the root
-    loss: 91.7 → 82.1 mm, 1,544 → 690 mm)."""
+    the root path error is at most half of pose codes alone. Measured: MPJPE 91.7 mm with pose codes only, 92.8 …
+    82.1 mm with 1 … 6 stages; root path 1,544 mm → 690 mm (a tokenizer fine-tuned with the root loss, the model
+    card's candidate: 88.8 → 83.8 mm, 1,333 → 449 mm)."""
     from pgr2m.training.tokenizer import evaluate_tokenizer, load_tokenizer_run, pose_code_parser
 
     feats = _held_out_bandai_clips(tmp_path)

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import os
 import random
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -34,9 +34,31 @@ from pgr2m.errors import InputError
 if TYPE_CHECKING:
     import torch
 
-__all__ = ["MotionDataset", "TokenizerWindows", "TextMotionSamples", "TextMotionItem", "SPLITS", "LONG_CLIPS"]
+__all__ = ["MotionDataset", "TokenizerWindows", "TextMotionSamples", "TextMotionItem", "SPLITS", "LONG_CLIPS",
+           "class_balance_weights"]
 
 SPLITS = ("train", "val", "test", "all")
+
+
+def class_balance_weights(captions: Sequence[Sequence[Caption]], alpha: float,
+                          label: Callable[[str], str | None]) -> np.ndarray:
+    """Return sampling weights (N,) that balance N items' classes, item i having the captions ``captions[i]``.
+
+    Each item weighs n_c^-alpha, n_c the number of items of its class c (alpha 0: uniform, as without
+    weights; 1: every class drawn equally often). ``label(caption text)`` gives a caption's class (e.g. its
+    action) or None; an item's class is its captions' one label, and items whose captions have none or several
+    labels form one class together. Normalised to sum to N."""
+    if not 0.0 <= alpha <= 1.0:
+        raise InputError(f"balance alpha must be in [0, 1]; got {alpha}")
+    classes = []
+    for caps in captions:
+        labels = {label(c.text) for c in caps} - {None}
+        classes.append(labels.pop() if len(labels) == 1 else None)
+    counts: dict[str | None, int] = {}
+    for c in classes:
+        counts[c] = counts.get(c, 0) + 1
+    w = np.array([counts[c] ** -alpha for c in classes], np.float64)
+    return w * (len(w) / w.sum())
 
 
 def _load_npy(path: Path, what: str) -> np.ndarray:
@@ -265,17 +287,7 @@ class TextMotionSamples:
         without weights; 1: every class drawn equally often). ``label(caption text)`` gives a caption's
         class (e.g. its action) or None; an entry's class is its captions' one label, and entries whose
         captions have none or several labels form one class together. Normalised to sum to N."""
-        if not 0.0 <= alpha <= 1.0:
-            raise InputError(f"balance alpha must be in [0, 1]; got {alpha}")
-        classes = []
-        for e in self.entries:
-            labels = {label(c.text) for c in e.captions} - {None}
-            classes.append(labels.pop() if len(labels) == 1 else None)
-        counts: dict[str | None, int] = {}
-        for c in classes:
-            counts[c] = counts.get(c, 0) + 1
-        w = np.array([counts[c] ** -alpha for c in classes], np.float64)
-        return w * (len(w) / w.sum())
+        return class_balance_weights([e.captions for e in self.entries], alpha, label)
 
     def __getitem__(self, i: int) -> TextMotionItem:
         import torch

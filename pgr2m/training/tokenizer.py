@@ -260,19 +260,10 @@ def window_balance_weights(windows, alpha: float) -> np.ndarray:
 
     A clip's action is its captions' one action label (:func:`pgr2m.training.transformers.caption_action`);
     clips with none or several form one class. Normalised to sum to N; alpha 0 gives uniform weights."""
+    from pgr2m.data.dataset import class_balance_weights
     from pgr2m.training.transformers import caption_action
 
-    if not 0.0 <= alpha <= 1.0:
-        raise InputError(f"balance alpha must be in [0, 1]; got {alpha}")
-    classes = []
-    for name in windows.names:
-        labels = {caption_action(c.text) for c in windows.ds.captions(name)} - {None}
-        classes.append(labels.pop() if len(labels) == 1 else None)
-    counts: dict[str | None, int] = {}
-    for c in classes:
-        counts[c] = counts.get(c, 0) + 1
-    w = np.array([counts[c] ** -alpha for c in classes], np.float64)
-    return w * (len(w) / w.sum())
+    return class_balance_weights([windows.ds.captions(n) for n in windows.names], alpha, caption_action)
 
 
 def train_tokenizer(data: str | os.PathLike, out: str | os.PathLike, config: str = "small",

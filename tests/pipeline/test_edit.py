@@ -2,19 +2,13 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 import torch
+from tiny_models import tiny_pipeline
 
 from pgr2m.errors import InputError
-from pgr2m.model.base_transformer import BASE_CONFIGS, BaseTransformer
-from pgr2m.model.refine_transformer import REFINE_CONFIGS, RefineTransformer
-from pgr2m.model.text_encoder import HashedBagOfWords
-from pgr2m.model.tokenizer import Tokenizer, tokenizer_config
 from pgr2m.pipeline.edit import RULES, Change, SourceCodes, edit, parse_instruction, tokenize_motion
-from pgr2m.pipeline.generate import TextToMotionModel
 from pgr2m.pipeline.pose_moves import PoseMove, move_joints, moved_categories
 from pgr2m.posecodes import CATEGORIES, multihot_to_bins, parse
 from pgr2m.posecodes.editing import parse_edit_spec, resolve_category
@@ -22,13 +16,7 @@ from pgr2m.posecodes.editing import parse_edit_spec, resolve_category
 
 @pytest.fixture(scope="module")
 def model():
-    torch.manual_seed(0)
-    tok = Tokenizer(tokenizer_config("tiny"))
-    ref = RefineTransformer(dataclasses.replace(REFINE_CONFIGS["tiny"], num_stages=tok.config.num_stages,
-                                                codebook_size=tok.config.codebook_size))
-    f = tok.config.feature_dim
-    return TextToMotionModel(tokenizer=tok, base=BaseTransformer(BASE_CONFIGS["tiny"]), refine=ref,
-                             text_encoder=HashedBagOfWords(16), mean=np.zeros(f), std=np.full(f, 0.05))
+    return tiny_pipeline()
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
-from test_generate import tiny_pipeline
+from tiny_models import tiny_pipeline
 from torch import nn
 
 from pgr2m.errors import InputError

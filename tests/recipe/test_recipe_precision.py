@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
+from tiny_models import tiny_pipeline
 
 import pgr2m.recipe as recipe_pkg
 import pgr2m.recipe.runner as runner_mod
@@ -21,27 +22,6 @@ seconds = 1.0
 size = "160x120"
 outputs = ["png"]
 """
-
-
-def _tiny_model():
-    import dataclasses
-
-    import numpy as np
-    import torch
-
-    from pgr2m.model.base_transformer import BASE_CONFIGS, BaseTransformer
-    from pgr2m.model.refine_transformer import REFINE_CONFIGS, RefineTransformer
-    from pgr2m.model.text_encoder import HashedBagOfWords
-    from pgr2m.model.tokenizer import Tokenizer, tokenizer_config
-    from pgr2m.pipeline.generate import TextToMotionModel
-
-    torch.manual_seed(0)
-    tok = Tokenizer(tokenizer_config("tiny"))
-    ref = RefineTransformer(dataclasses.replace(REFINE_CONFIGS["tiny"], num_stages=tok.config.num_stages,
-                                                codebook_size=tok.config.codebook_size))
-    f = tok.config.feature_dim
-    return TextToMotionModel(tokenizer=tok, base=BaseTransformer(BASE_CONFIGS["tiny"]), refine=ref,
-                             text_encoder=HashedBagOfWords(16), mean=np.zeros(f), std=np.full(f, 0.05))
 
 
 def _recipe(tmp_path, head: str = ""):
@@ -80,7 +60,7 @@ def test_precision_is_part_of_the_input_key_and_the_job_record(tmp_path):
 def test_runner_loads_models_at_the_run_precision(monkeypatch):
     from pgr2m.pipeline.generate import TextToMotionModel
 
-    model = _tiny_model()
+    model = tiny_pipeline()
     monkeypatch.setattr(TextToMotionModel, "load", classmethod(lambda cls, path, **kw: model))
     monkeypatch.setattr(runner_mod, "_MODELS", {})
     monkeypatch.setattr(runner_mod, "_PRECISION", ["int8"])

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pgr2m.render.shading import BRDF_GLSL, program_class, route_programs
+from pgr2m.render.shading import BRDF_GLSL, LIGHTS_GLSL, program_class, route_programs
 
 __all__ = ["Floor", "checker_image", "srgb_to_linear"]
 
@@ -30,19 +30,12 @@ layout(location = 0) in vec3 position;
 layout(location = 1) in vec3 normal;
 layout(location = 2) in vec2 texcoord_0;
 layout(location = 3) in mat4 inst_m;
-
-struct DirectionalLight { vec3 color; float intensity; vec3 direction; };
-struct PointLight { vec3 color; float intensity; float range; vec3 position; };
-
+"""
+    + LIGHTS_GLSL
+    + """
 uniform mat4 M;
 uniform mat4 V;
 uniform mat4 P;
-uniform vec3 cam_pos;
-uniform vec3 ambient_light;
-uniform DirectionalLight directional_lights[1];
-uniform int n_directional_lights;
-uniform PointLight point_lights[1];
-uniform int n_point_lights;
 uniform float roughness;
 uniform vec4 shadow_u;  // shadow-mask s = dot(shadow_u, (world, 1)), t likewise
 uniform vec4 shadow_v;

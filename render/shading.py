@@ -20,7 +20,22 @@ from functools import cache
 
 import numpy as np
 
-__all__ = ["BRDF_GLSL", "FIGURE_VERTEX", "FIGURE_FRAGMENT", "program_class", "figure_program", "route_programs"]
+__all__ = ["BRDF_GLSL", "LIGHTS_GLSL", "FIGURE_VERTEX", "FIGURE_FRAGMENT", "program_class", "figure_program",
+           "route_programs"]
+
+#: the camera and the lights as pyrender sets them (one directional, one point light at most), shared by the floor's
+#: shader
+LIGHTS_GLSL = """
+struct DirectionalLight { vec3 color; float intensity; vec3 direction; };
+struct PointLight { vec3 color; float intensity; float range; vec3 position; };
+
+uniform vec3 cam_pos;
+uniform vec3 ambient_light;
+uniform DirectionalLight directional_lights[1];
+uniform int n_directional_lights;
+uniform PointLight point_lights[1];
+uniform int n_point_lights;
+"""
 
 #: (diffuse per unit albedo, specular) reflected towards v from unit radiance arriving from l; pyrender's BRDF for
 #: metallic 0 (its ``compute_brdf`` with f0 = 0.04 and c_diff = albedo · 0.96), shared by the floor's shader
@@ -72,18 +87,12 @@ FIGURE_FRAGMENT = (
     """#version 330 core
 in vec3 frag_position;
 in vec3 frag_normal;
-
-struct DirectionalLight { vec3 color; float intensity; vec3 direction; };
-struct PointLight { vec3 color; float intensity; float range; vec3 position; };
+"""
+    + LIGHTS_GLSL
+    + """
 struct Material { vec4 base_color_factor; float roughness_factor; };
 
 uniform Material material;
-uniform vec3 cam_pos;
-uniform vec3 ambient_light;
-uniform DirectionalLight directional_lights[1];
-uniform int n_directional_lights;
-uniform PointLight point_lights[1];
-uniform int n_point_lights;
 
 out vec4 frag_color;
 """

@@ -1,9 +1,9 @@
 """Motion clean-up: speed on one core, and foot measures before / after on generated and real motions.
 
-    OMP_NUM_THREADS=1 .venv/bin/python bench/bench_cleanup.py [--prompts 15] [--seeds 5] [--seconds 4]
+    OMP_NUM_THREADS=1 .venv/bin/python bench/bench_cleanup.py [--model default] [--prompts 15] [--seeds 5] [--seconds 4]
         [--real 75] [--data /work/data-bn] [--cache /tmp/bench_cleanup.npz] [--json out.json] [--plain-low-pass]
 
-Generated: the built-in default model, ``--prompts`` prompts from its own vocabulary (below), seeds 0…, both
+Generated: ``--model`` (the built-in default model unless given; the cache is keyed on its weights), ``--prompts`` prompts from its own vocabulary (below), seeds 0…, both
 backends (PGR²M and CoMo), ``--seconds`` long, decoded exactly as ``generate`` does (joints, rigid bones, realised
 on the rig) but
 without the clean-up, which the bench then runs with the model's own contact features. Real: ``--real`` clips
@@ -58,17 +58,18 @@ ROWS = [
 def generated(args) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
     """{backend: [(joints (T, 22, 3), contact features (T, 4)), …]} — cached in ``--cache``."""
     cache = Path(args.cache) if args.cache else None
-    key = f"{args.prompts}-{args.seeds}-{args.seconds}-realised"
+    from pgr2m.pipeline.bundle import resolve_model_arg
+    from pgr2m.pipeline.generate import MODEL_STRIDE, TextToMotionModel, decode_features, generate_codes
+
+    model = TextToMotionModel.load(resolve_model_arg(args.model))
+    key = f"{model.model_hash}-{args.prompts}-{args.seeds}-{args.seconds}-realised"
     if cache and cache.exists():
         z = np.load(cache, allow_pickle=False)
         if str(z["key"]) == key:
             return {b: [(z[f"{b}_j{i}"], z[f"{b}_c{i}"]) for i in range(int(z[f"{b}_n"]))] for b in ("pgr2m", "como")}
     from pgr2m.data.features import features_to_joints, rigid_bones
     from pgr2m.geometry.realise import realise
-    from pgr2m.pipeline.bundle import resolve_model_arg
-    from pgr2m.pipeline.generate import MODEL_STRIDE, TextToMotionModel, decode_features, generate_codes
 
-    model = TextToMotionModel.load(resolve_model_arg(None))
     tokens = round(args.seconds * model.fps / MODEL_STRIDE)
     out: dict[str, list] = {}
     for backend in ("pgr2m", "como"):
@@ -138,6 +139,7 @@ def kept_motion(before: np.ndarray, after: np.ndarray) -> dict[str, tuple[float,
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--model", default="default", help="model bundle or run (default: the built-in model)")
     ap.add_argument("--prompts", type=int, default=15)
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--seconds", type=float, default=4.0)

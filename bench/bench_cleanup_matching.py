@@ -1,13 +1,20 @@
 """Where clean-up moves MM-Dist: one backend's generations scored as written, re-derived, and cleaned variants.
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/bench_cleanup_matching.py --evaluator runs/evaluator-small/best \
-        --data /work/data-bn [--backend pgr2m|como] [--pairs 256] [--model default]
+        --data /work/data-bn [--backend pgr2m|como] [--pairs 256] [--model default] [--channels]
 
 An evenly spaced ``--pairs`` of the test split's text–motion pairs (``MatchingSamples``, seed 0), one generation
 each (seed = its index), scored by the evaluator's mean text–motion distance (MM-Dist over these pairs; not the
 paper protocol's batches and passes, so compare the rows with each other, not with ``eval generation``). Rows: the
 features as the model wrote them; re-derived from the joints ``generate`` makes without clean-up; after the full
 clean-up; and the clean-up without its low-pass, without its jitter floors, without moving the floor.
+
+``--channels``: which channels the re-derivation changes the score by. The model's features cut to the
+re-derived ones' T − 1 frames, and for each channel group (root yaw velocity, planar velocity, height, joint
+positions, rotations, local velocities, contacts) MM-Dist of the re-derived features with that group taken from
+the model's, of the model's with that group re-derived, and the groups' mean absolute difference; then per
+joint the mean angle between the model's rotation and the re-derived one, and MM-Dist of the model's features
+with that joint's rotation re-derived.
 """
 
 from __future__ import annotations
@@ -37,6 +44,7 @@ def main() -> None:
     ap.add_argument("--backend", default="pgr2m", choices=["pgr2m", "como"])
     ap.add_argument("--pairs", type=int, default=256)
     ap.add_argument("--model", default="default")
+    ap.add_argument("--channels", action="store_true", help="also the channel-group and per-joint rotation swaps")
     args = ap.parse_args()
     torch.set_num_threads(1)
 
@@ -66,10 +74,56 @@ def main() -> None:
         for name, cfg in variants.items():
             clean = cleanup_motion(Motion.from_joints(joints, fps=20.0), cfg, contacts=f[:, -4:]).motion.positions
             rows[name].append(rederive(clean))
+    def mm_dist(fs: list[np.ndarray]) -> float:
+        return float(np.linalg.norm(texts - ev.embed_motions(fs), axis=1).mean())
+
     print(f"{args.backend}, {len(items)} pairs of the test split, evaluator {args.evaluator}")
     for name, fs in rows.items():
-        dist = float(np.linalg.norm(texts - ev.embed_motions(fs), axis=1).mean())
-        print(f"{name:36s} MM-Dist {dist:.3f}")
+        print(f"{name:36s} MM-Dist {mm_dist(fs):.3f}")
+    if args.channels:
+        channel_swaps(feats, [realise(rigid_bones(features_to_joints(f))) for f in feats], mm_dist)
+
+
+def channel_swaps(feats: list[np.ndarray], joints: list[np.ndarray], mm_dist) -> None:
+    """Print the channel-group and per-joint rotation swaps between the model's and the re-derived features."""
+    from pgr2m.data.features import feature_slices, joints_to_features
+    from pgr2m.geometry.skeleton import T2M
+
+    red = [joints_to_features(j).astype(np.float32) for j in joints]     # (T − 1, F) each
+    raw = [f[: len(r)].astype(np.float32) for f, r in zip(feats, red, strict=True)]   # the model's, same frames
+    print(f"\nchannel groups (model's cut to T − 1 frames: MM-Dist {mm_dist(raw):.3f}; re-derived {mm_dist(red):.3f})")
+    print(f"{'group':24s} {'re-derived, this group the model’s':>36s} {'the model’s, this group re-derived':>36s} "
+          f"{'mean |diff|':>12s}")
+    sl = feature_slices(T2M.num_joints)
+    groups = {"root yaw velocity": sl.root_yaw_velocity, "root planar velocity": sl.root_linear_velocity,
+              "root height": sl.root_height, "joint positions (RIC)": sl.ric, "rotations (6D)": sl.rotations_6d,
+              "local velocities": sl.local_velocity, "foot contacts": sl.contacts}
+
+    def swapped(into: list[np.ndarray], src: list[np.ndarray], cut: slice) -> list[np.ndarray]:
+        out = [x.copy() for x in into]
+        for x, y in zip(out, src, strict=True):
+            x[:, cut] = y[:, cut]
+        return out
+
+    for name, cut in groups.items():
+        diff = float(np.mean([np.abs(x[:, cut] - y[:, cut]).mean() for x, y in zip(raw, red, strict=True)]))
+        print(f"{name:24s} {mm_dist(swapped(red, raw, cut)):36.3f} {mm_dist(swapped(raw, red, cut)):36.3f} "
+              f"{diff:12.4f}")
+    print(f"\n{'joint':16s} {'mean angle (deg)':>17s} {'model’s with its rotation re-derived':>38s}")
+    start = sl.rotations_6d.start
+    for j, name in enumerate(T2M.joint_names[1:]):
+        cut = slice(start + 6 * j, start + 6 * j + 6)
+        angle = float(np.mean([_angle_deg(x[:, cut], y[:, cut]).mean() for x, y in zip(raw, red, strict=True)]))
+        print(f"{name:16s} {angle:17.1f} {mm_dist(swapped(raw, red, cut)):38.3f}")
+
+
+def _angle_deg(a6: np.ndarray, b6: np.ndarray) -> np.ndarray:
+    """Angle (degrees) between two sequences of 6D rotations (T, 6) → (T,)."""
+    from pgr2m.geometry.rotations import cont6d_to_matrix
+
+    ra, rb = (cont6d_to_matrix(torch.from_numpy(x).double()).numpy() for x in (a6, b6))   # (T, 3, 3)
+    cos = (np.einsum("tij,tij->t", ra, rb) - 1.0) / 2.0
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
 if __name__ == "__main__":

@@ -125,10 +125,10 @@ def test_table_ii_residual_codes_beat_pose_codes_alone(tmp_path):
     """The paper's Table II claim on the shipped tokenizer: decoding with all six residual stages reconstructs
     better than pose codes alone, and so does every count from two stages on, on held-out real mocap (the 25
     dataset-1 clips of the Bandai Namco test split, 6 s of mostly travelling motion on average); one stage alone
-    is not better (noted in the model card). The residual stages also carry where the body travels: with all six
-    the root path error is at most half of pose codes alone. Measured: MPJPE 91.7 mm with pose codes only, 92.8 …
-    82.1 mm with 1 … 6 stages; root path 1,544 mm → 690 mm (a tokenizer fine-tuned with the root loss, the model
-    card's candidate: 88.8 → 83.8 mm, 1,333 → 449 mm)."""
+    is only just better, so it is not asserted (noted in the model card). The residual stages also carry where the body travels: with all six
+    the root path error is at most half of pose codes alone. Measured: MPJPE 83.5 mm with pose codes only, 83.3 …
+    71.4 mm with 1 … 6 stages; root path 1,388 mm → 472 mm (the previous built-in tokenizer, before the root-loss
+    fine-tune: 91.7 mm, 92.8 … 82.1 mm; 1,544 mm → 690 mm)."""
     from pgr2m.training.tokenizer import evaluate_tokenizer, load_tokenizer_run, pose_code_parser
 
     feats = _held_out_bandai_clips(tmp_path)

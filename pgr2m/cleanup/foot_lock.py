@@ -25,6 +25,7 @@ import numpy as np
 from pgr2m.cleanup.contacts import contact_runs
 from pgr2m.cleanup.legs import Leg, Legs
 from pgr2m.geometry.limb_ik import two_bone_ik
+from pgr2m.geometry.time_filters import gaussian_nearest, minimum_nearest
 
 __all__ = ["spread", "held_offsets", "root_offset", "place_legs", "fade_weights"]
 
@@ -83,9 +84,7 @@ def held_offsets(feet: np.ndarray, contacts: np.ndarray, floor: float, flat_heig
 
 
 def _smooth(x: np.ndarray, sigma: float) -> np.ndarray:
-    from scipy.ndimage import gaussian_filter1d
-
-    return gaussian_filter1d(x, sigma, axis=0, mode="nearest") if sigma > 0 else x
+    return gaussian_nearest(x, sigma) if sigma > 0 else x
 
 
 def root_offset(pos: np.ndarray, legs: Legs, ankle_targets: np.ndarray, weights: np.ndarray, reach: float,
@@ -93,8 +92,6 @@ def root_offset(pos: np.ndarray, legs: Legs, ankle_targets: np.ndarray, weights:
     """(T, 3) the smallest smooth body offset that lets each leg reach its held ankle.
 
     ``ankle_targets`` (T, 2, 3) left and right held ankles, ``weights`` (T, 2) how much each is held."""
-    from scipy.ndimage import minimum_filter1d
-
     t = pos.shape[0]
     down = np.zeros(t)
     side = np.zeros((t, 3))
@@ -114,7 +111,7 @@ def root_offset(pos: np.ndarray, legs: Legs, ankle_targets: np.ndarray, weights:
         return np.zeros((t, 3))
     size = 2 * blend + 1
     out = np.zeros((t, 3))
-    out[:, 1] = _smooth(minimum_filter1d(down, size, mode="nearest"), blend / 2)
+    out[:, 1] = _smooth(minimum_nearest(down, size), blend / 2)
     out[:, [0, 2]] = _smooth(side[:, [0, 2]], blend / 2)
     return out
 

@@ -27,6 +27,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from pgr2m.geometry.time_filters import butter_sos, filtfilt_sos
+
 __all__ = ["low_pass", "remove_jitter", "rigid_lengths", "bone_lengths"]
 
 
@@ -42,16 +44,13 @@ def low_pass(positions: np.ndarray, fps: float, cutoff_hz: float, order: int = 4
     They are returned unchanged when the cutoff is at or above 90 % of the Nyquist rate or the clip is too
     short to pad.
     """
-    from scipy.signal import sosfiltfilt
-
     t = positions.shape[0]
     nyquist = 0.5 * fps
     if cutoff_hz <= 0 or cutoff_hz >= 0.9 * nyquist or t < 4:
         return positions.copy()
     sos = _butter(order, cutoff_hz / nyquist)
-    flat = positions.reshape(t, -1)                                     # (T, J·3)
     pad = min(3 * (2 * len(sos) + 1), t - 1)
-    return sosfiltfilt(sos, flat, axis=0, padtype="odd", padlen=pad).reshape(positions.shape)
+    return filtfilt_sos(sos, positions, pad)                          # float64, as scipy's was
 
 
 def _kept(band: np.ndarray, fps: float, floor_m: float, envelope_hz: float) -> np.ndarray:
@@ -85,9 +84,7 @@ def remove_jitter(positions: np.ndarray, fps: float, cutoff_hz: float, detail_hz
 
 @lru_cache(maxsize=16)
 def _butter(order: int, normalised_cutoff: float) -> np.ndarray:
-    from scipy.signal import butter
-
-    return butter(order, normalised_cutoff, output="sos")
+    return butter_sos(order, normalised_cutoff)
 
 
 def rigid_lengths(positions: np.ndarray, parents: Sequence[int], lengths: np.ndarray,

@@ -37,6 +37,7 @@ import torch
 from pgr2m.errors import InputError
 from pgr2m.geometry.rotations import qbetween, qfix, qinv, qmul, qrot, quat_to_cont6d
 from pgr2m.geometry.skeleton import T2M, Skeleton, skeleton_for_joints
+from pgr2m.geometry.time_filters import gaussian_nearest
 
 __all__ = [
     "FeatureSlices",
@@ -88,10 +89,7 @@ def _heading_quat(joints: torch.Tensor, skel: Skeleton, smooth_sigma: float | No
     up = joints.new_tensor(_UP).expand_as(across)
     forward = torch.cross(up, across, dim=-1)
     if smooth_sigma:
-        # imported here, not with the module: generation never smooths, and scipy.ndimage slows start-up
-        from scipy.ndimage import gaussian_filter1d
-
-        forward = torch.from_numpy(gaussian_filter1d(forward.numpy(), smooth_sigma, axis=0, mode="nearest"))
+        forward = torch.from_numpy(gaussian_nearest(forward.numpy(), smooth_sigma))
     forward = forward / forward.norm(dim=-1, keepdim=True).clamp_min(1e-12)
     return qbetween(forward, joints.new_tensor(_FWD).expand_as(forward))
 

@@ -13,6 +13,9 @@ It imports nothing else of pgr2m but :mod:`pgr2m.errors`.
 * :mod:`pgr2m.geometry.realise` — project joint positions onto what that rig reproduces (generated motions)
 * :mod:`pgr2m.geometry.skeleton` — ``Skeleton`` (names, parents, offsets) and the T2M / KIT skeletons
 * :mod:`pgr2m.geometry.limb_ik` — two-bone inverse kinematics (arms and legs reaching for a target)
+* :mod:`pgr2m.geometry.time_filters` — filters along time in NumPy: zero-phase Butterworth low-pass, Gaussian,
+  running minimum (no ``scipy.signal`` / ``scipy.ndimage`` at start-up)
 """
 
-__all__ = ["rotations", "rotations_np", "kinematics", "kinematics_np", "ik", "realise", "skeleton", "limb_ik"]
+__all__ = ["rotations", "rotations_np", "kinematics", "kinematics_np", "ik", "realise", "skeleton", "limb_ik",
+           "time_filters"]

@@ -74,11 +74,26 @@ def qinv(q: torch.Tensor) -> torch.Tensor:
     return q * q.new_tensor([1.0, -1.0, -1.0, -1.0])
 
 
+def _broadcast_shape(a: torch.Size, b: torch.Size) -> torch.Size:
+    """Return the broadcast of two shapes (NumPy's rules), in plain Python.
+
+    ``torch.broadcast_shapes`` imports ``torch.fx``'s symbolic shapes (and sympy) on its first call: 0.7 s of
+    start-up.
+    """
+    n = max(len(a), len(b))
+    out = []
+    for x, y in zip((1,) * (n - len(a)) + tuple(a), (1,) * (n - len(b)) + tuple(b), strict=True):
+        if x != y and 1 not in (x, y):
+            raise RuntimeError(f"shapes {tuple(a)} and {tuple(b)} do not broadcast")
+        out.append(y if x == 1 else x)
+    return torch.Size(out)
+
+
 def qrot(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     """Rotate vectors v (..., 3) by unit quaternions q (..., 4); shapes broadcast."""
     w = q[..., :1]
     u = q[..., 1:]
-    shape = torch.broadcast_shapes(u.shape, v.shape)
+    shape = _broadcast_shape(u.shape, v.shape)
     u = u.expand(shape)
     v = v.expand(shape)
     uv = torch.cross(u, v, dim=-1)

@@ -94,7 +94,9 @@ def filtfilt_sos(sos: np.ndarray, x: np.ndarray, pad: int) -> np.ndarray:
 def _operator(sos_bytes: bytes, sections: int, t: int, pad: int) -> np.ndarray:
     """(T, T) M with filtfilt(x) = M @ x: column j is the filtering of the j-th unit impulse."""
     sos = np.frombuffer(sos_bytes, dtype=np.float64).reshape(sections, 6)
-    return _filtfilt(sos, np.eye(t), pad)
+    op = _filtfilt(sos, np.eye(t), pad)
+    op.setflags(write=False)                                             # shared by every caller (cached)
+    return op
 
 
 def _filtfilt(sos: np.ndarray, flat: np.ndarray, pad: int) -> np.ndarray:

@@ -59,7 +59,13 @@ def generated(args) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
     """{backend: [(joints (T, 22, 3), contact features (T, 4)), …]} — cached in ``--cache``."""
     cache = Path(args.cache) if args.cache else None
     from pgr2m.pipeline.bundle import resolve_model_arg
-    from pgr2m.pipeline.generate import MODEL_STRIDE, TextToMotionModel, decode_features, generate_codes
+    from pgr2m.pipeline.generate import (
+        MODEL_STRIDE,
+        TextToMotionModel,
+        decode_features,
+        decoded_joints,
+        generate_codes,
+    )
 
     model = TextToMotionModel.load(resolve_model_arg(args.model))
     key = f"{model.model_hash}-{args.prompts}-{args.seeds}-{args.seconds}-realised"
@@ -67,9 +73,6 @@ def generated(args) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
         z = np.load(cache, allow_pickle=False)
         if str(z["key"]) == key:
             return {b: [(z[f"{b}_j{i}"], z[f"{b}_c{i}"]) for i in range(int(z[f"{b}_n"]))] for b in ("pgr2m", "como")}
-    from pgr2m.data.features import features_to_joints, rigid_bones
-    from pgr2m.geometry.realise import realise
-
     tokens = round(args.seconds * model.fps / MODEL_STRIDE)
     out: dict[str, list] = {}
     for backend in ("pgr2m", "como"):
@@ -81,7 +84,7 @@ def generated(args) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
                 tl = int(codes.lengths[row])
                 res = None if codes.residual is None else codes.residual[row, :, :tl]
                 feats = decode_features(model, codes.pose[row, :tl], res, backend)
-                out[backend].append((realise(rigid_bones(features_to_joints(feats))), feats[:, -4:].astype(np.float32)))
+                out[backend].append((decoded_joints(feats), feats[:, -4:].astype(np.float32)))
         print(f"generated {len(out[backend])} {backend} motions", file=sys.stderr)
     if cache:
         arrays = {"key": np.array(key)}

@@ -30,13 +30,12 @@ def main() -> None:
     """Print MM-Dist per variant."""
     from pgr2m.cleanup import CleanupConfig, cleanup_motion
     from pgr2m.data.dataset import MotionDataset
-    from pgr2m.data.features import features_to_joints, joints_to_features, rigid_bones
+    from pgr2m.data.features import joints_to_features
     from pgr2m.evaluation.evaluator import MatchingSamples
     from pgr2m.evaluation.protocol import model_generator
-    from pgr2m.geometry.realise import realise
     from pgr2m.interop.loading import load_evaluator
     from pgr2m.motion import Motion
-    from pgr2m.pipeline.generate import TextToMotionModel
+    from pgr2m.pipeline.generate import TextToMotionModel, decoded_joints
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--evaluator", required=True)
@@ -58,22 +57,22 @@ def main() -> None:
         feats += gen([x.text for x in batch], list(range(i, i + len(batch))))
     texts = ev.embed_texts([x.text for x in items], [x.tokens for x in items])
 
-    def rederive(joints: np.ndarray) -> np.ndarray:
-        f = joints_to_features(joints)                                   # (T − 1, F)
-        return np.concatenate([f, f[-1:]]).astype(np.float32)
+    def padded(f: np.ndarray) -> np.ndarray:
+        return np.concatenate([f, f[-1:]]).astype(np.float32)            # (T − 1, F) → (T, F)
 
     base = CleanupConfig(measure=False)
     variants = {"full clean-up": base, "clean-up without the low-pass": replace(base, cutoff_hz=0.0),
                 "clean-up without jitter floors": replace(base, jitter_floor_m=0.0, root_jitter_floor_m=0.0),
                 "clean-up without moving the floor": replace(base, floor_to_zero=False)}
-    rows: dict[str, list[np.ndarray]] = {"as the model wrote them": feats, "re-derived, no clean-up": []}
+    joints = [decoded_joints(f) for f in feats]                          # as generate makes them (T, J, 3)
+    red = [joints_to_features(j) for j in joints]                        # re-derived (T − 1, F)
+    rows: dict[str, list[np.ndarray]] = {"as the model wrote them": feats,
+                                         "re-derived, no clean-up": [padded(r) for r in red]}
     rows.update({k: [] for k in variants})
-    for f in feats:
-        joints = realise(rigid_bones(features_to_joints(f)))          # as generate makes them (T, J, 3)
-        rows["re-derived, no clean-up"].append(rederive(joints))
+    for f, j in zip(feats, joints, strict=True):
         for name, cfg in variants.items():
-            clean = cleanup_motion(Motion.from_joints(joints, fps=20.0), cfg, contacts=f[:, -4:]).motion.positions
-            rows[name].append(rederive(clean))
+            clean = cleanup_motion(Motion.from_joints(j, fps=20.0), cfg, contacts=f[:, -4:]).motion.positions
+            rows[name].append(padded(joints_to_features(clean)))
     def mm_dist(fs: list[np.ndarray]) -> float:
         return float(np.linalg.norm(texts - ev.embed_motions(fs), axis=1).mean())
 
@@ -81,15 +80,15 @@ def main() -> None:
     for name, fs in rows.items():
         print(f"{name:36s} MM-Dist {mm_dist(fs):.3f}")
     if args.channels:
-        channel_swaps(feats, [realise(rigid_bones(features_to_joints(f))) for f in feats], mm_dist)
+        channel_swaps(feats, red, mm_dist)
 
 
-def channel_swaps(feats: list[np.ndarray], joints: list[np.ndarray], mm_dist) -> None:
+def channel_swaps(feats: list[np.ndarray], rederived: list[np.ndarray], mm_dist) -> None:
     """Print the channel-group and per-joint rotation swaps between the model's and the re-derived features."""
-    from pgr2m.data.features import feature_slices, joints_to_features
+    from pgr2m.data.features import feature_slices
     from pgr2m.geometry.skeleton import T2M
 
-    red = [joints_to_features(j).astype(np.float32) for j in joints]     # (T − 1, F) each
+    red = [r.astype(np.float32) for r in rederived]                      # (T − 1, F) each
     raw = [f[: len(r)].astype(np.float32) for f, r in zip(feats, red, strict=True)]   # the model's, same frames
     print(f"\nchannel groups (model's cut to T − 1 frames: MM-Dist {mm_dist(raw):.3f}; re-derived {mm_dist(red):.3f})")
     print(f"{'group':24s} {'re-derived, this group the model’s':>36s} {'the model’s, this group re-derived':>36s} "

@@ -27,13 +27,6 @@ __all__ = ["FootTally", "real_feet", "feet_block"]
 FPS = 20.0
 
 
-def _joints(features: np.ndarray) -> np.ndarray:
-    from pgr2m.data.features import features_to_joints, rigid_bones
-    from pgr2m.geometry.realise import realise
-
-    return realise(rigid_bones(features_to_joints(features)))
-
-
 class FootTally:
     """Measures the motions a generator makes (the first ``limit``).
 
@@ -53,6 +46,7 @@ class FootTally:
         from pgr2m.cleanup import CleanupConfig, cleanup_motion
         from pgr2m.data.features import joints_to_features
         from pgr2m.motion import Motion
+        from pgr2m.pipeline.generate import decoded_joints
 
         out = []
         for feats in self.generator(texts, seeds):
@@ -60,7 +54,7 @@ class FootTally:
             if not (measure or self.apply or self.rederive) or feats.shape[0] < 4:
                 out.append(feats)
                 continue
-            joints = _joints(feats)
+            joints = decoded_joints(feats)
             clean = cleanup_motion(Motion.from_joints(joints, fps=FPS), CleanupConfig(measure=False),
                                    contacts=feats[:, -4:]).motion.positions
             if measure:

@@ -53,7 +53,7 @@ from pgr2m.pipeline.threads import ThreadPlan, as_plan, stage_threads
 from pgr2m.pipeline.vocabulary import PromptMatch, Vocabulary
 from pgr2m.posecodes import MODEL_STRIDE
 
-__all__ = ["TextToMotionModel", "GeneratedCodes", "generate", "generate_codes", "vocabulary_matches",
+__all__ = ["TextToMotionModel", "GeneratedCodes", "generate", "generate_codes", "decoded_joints", "vocabulary_matches",
            "BACKENDS", "BASE_KIND", "REFINE_KIND", "FPS", "PRECISIONS", "check_precision"]
 
 log = logging.getLogger(__name__)
@@ -325,6 +325,14 @@ def decode_features(model: TextToMotionModel, pose: torch.Tensor, residual: torc
     return feats.cpu().numpy() * model.std + model.mean                 # de-normalise (T, F)
 
 
+def decoded_joints(features: np.ndarray) -> np.ndarray:
+    """Joints (T, J, 3) from decoded features (T, F) as ``generate`` makes them before clean-up.
+
+    The canonical bone lengths (:func:`pgr2m.data.features.rigid_bones`), realised on the rig the exporters write.
+    """
+    return realise(rigid_bones(features_to_joints(features)))
+
+
 def decode_codes(model: TextToMotionModel, pose: torch.Tensor, residual: torch.Tensor | None,
                  backend: str = "pgr2m", threads: int | ThreadPlan | None = None,
                  timings: dict[str, float] | None = None, cleanup: CleanupConfig | None = None) -> np.ndarray:
@@ -338,7 +346,7 @@ def decode_codes(model: TextToMotionModel, pose: torch.Tensor, residual: torch.T
     plan = as_plan(threads)
     feats = decode_features(model, pose, residual, backend, plan, timings)
     with stage_threads(plan, "joints", timings=timings):
-        joints = realise(rigid_bones(features_to_joints(feats)))
+        joints = decoded_joints(feats)
         if cleanup is not None:           # then realised again: the low-pass bends the rig by < 1 mm
             joints = realise(cleanup_motion(Motion.from_joints(joints, fps=model.fps), cleanup,
                                             contacts=feats[:, -4:]).motion.positions)

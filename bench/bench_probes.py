@@ -8,7 +8,8 @@ For each probe (an action of the training vocabulary, a prompt worded as its cap
 generates ``--seeds`` motions per backend (PGR²M and CoMo, the same pose codes' seeds) and prints the pass table
 with the measured value of each motion. ``--real DIR`` first runs every check on the real (unmirrored) clips of
 the same action in an imported HumanML3D-layout folder, so a check is known to pass on real motion before it
-judges a generated one (the real pass rate and median value are printed beside each probe).
+judges a generated one (the real pass rate and median value are printed beside each probe), and on the clips
+one of whose captions is the prompt word for word ("own clip": what the model was shown for exactly this text).
 
 ``--precision fp32 int8``: the suite once per precision of the base and refine Transformers (same seeds; int8:
 :mod:`pgr2m.model.int8`), each table in turn, then the pass counts per probe side by side.
@@ -19,7 +20,11 @@ codes only, and by the CoMo tokenizer. A check that fails there fails before any
 
 Checks (body frame from the first frame: forward = the hips' left × up, conventions of pgr2m.geometry.rotations):
 forward / backward / leftward / rightward root speed, speed band, wrist above shoulder for a fraction of the
-frames, torso lean, heading change (left turns positive).
+frames, a waving wrist above its elbow, torso lean, heading change (left turns positive).
+
+"Waves goodbye" is checked as a wave (a wrist moving ≥ 3 cm RMS faster than 0.7 Hz, above its elbow in over half
+the frames), not as a wrist above the shoulder: the training clip captioned "a person waves goodbye" (the normal
+style) waves with the wrist below the shoulder in every frame, and so do the model's goodbyes.
 """
 
 from __future__ import annotations
@@ -38,7 +43,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from pgr2m.pipeline.generate import TextToMotionModel, generate  # noqa: E402
 
 FPS = 20.0
-L_HIP, R_HIP, NECK, HEAD, L_SHO, R_SHO, L_WRI, R_WRI = 1, 2, 12, 15, 16, 17, 20, 21
+L_HIP, R_HIP, NECK, HEAD, L_SHO, R_SHO, L_ELB, R_ELB, L_WRI, R_WRI = 1, 2, 12, 15, 16, 17, 18, 19, 20, 21
 
 
 def _frame(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -65,6 +70,21 @@ def _speed(p: np.ndarray) -> float:
 
 def _above(p: np.ndarray, wrist: int, shoulder: int) -> float:
     return float((p[:, wrist, 1] > p[:, shoulder, 1]).mean())
+
+
+def _wave(p: np.ndarray) -> float:
+    """Share of frames a waving wrist is above its elbow (0 when neither wrist waves).
+
+    A wrist waves when its motion relative to its shoulder, faster than 0.7 Hz, is at least 3 cm RMS."""
+    from pgr2m.cleanup.smoothing import low_pass
+
+    best = 0.0
+    for wrist, elbow, shoulder in ((L_WRI, L_ELB, L_SHO), (R_WRI, R_ELB, R_SHO)):
+        rel = (p[:, wrist] - p[:, shoulder]).astype(np.float64)
+        fast = rel - low_pass(rel, FPS, 0.7)
+        if np.sqrt((fast ** 2).sum(-1).mean()) >= 0.03:
+            best = max(best, float((p[:, wrist, 1] > p[:, elbow, 1]).mean()))
+    return best
 
 
 def _lean(p: np.ndarray) -> float:
@@ -111,9 +131,7 @@ PROBES = (
     Probe("raise-up-both-hands", "a person raises both hands",
           lambda p: min(_above(p, L_WRI, L_SHO), _above(p, R_WRI, R_SHO)), "frac", lambda v: v > 0.2,
           "both wrists above shoulders > 20%"),
-    Probe("bye", "a person waves goodbye",
-          lambda p: max(_above(p, L_WRI, L_SHO), _above(p, R_WRI, R_SHO)), "frac", lambda v: v > 0.1,
-          "a wrist above its shoulder > 10%"),
+    Probe("bye", "a person waves goodbye", _wave, "frac", lambda v: v > 0.5, "waving wrist above elbow > 50%"),
     Probe("bow", "a person bows", _lean, "deg", lambda v: v > 20, "torso lean > 20 deg"),
     Probe("walk", "a person walks like an elderly person", _speed, "m/s", lambda v: 0.3 < v < 1.2,
           "speed 0.3-1.2 m/s"),
@@ -125,6 +143,17 @@ def _real_files(root: Path, probe: Probe, limit: int = 12) -> list[Path]:
     styles = ("_old_", "_elderly_") if "elderly" in probe.prompt else ("",)
     return sorted(p for p in (root / "new_joints").glob(f"dataset-*_{probe.action}_*.npy")
                   if any(s in p.name for s in styles))[:limit]
+
+
+def _own_clips(root: Path, prompt: str) -> list[Path]:
+    """The real clips (joints .npy; mirrors included) one of whose captions is the prompt word for word."""
+    out = []
+    for f in sorted((root / "texts").glob("*.txt")):
+        if any(line.split("#", 1)[0].strip() == prompt for line in f.read_text().splitlines()):
+            joints = root / "new_joints" / f"{f.stem}.npy"
+            if joints.exists():
+                out.append(joints)
+    return out
 
 
 def _summary(probe: Probe, vals: list[float]) -> str:
@@ -228,20 +257,23 @@ def _suite(model: TextToMotionModel, probes: list[Probe], args: argparse.Namespa
             totals[backend] = totals.get(backend, 0) + sum(probe.passes(v) for v in vals)
     print(f"model {args.model} (hash {model.model_hash[:12]}), precision {precision}, {args.seeds} seeds, "
           f"{args.seconds:g} s, {'greedy' if args.greedy else f'temperature {args.temperature:g}'}")
-    head = f"{'prompt':42s} {'check':34s} {'real':>12s} {'PGR2M':>6s} {'CoMo':>6s}  values (PGR2M | CoMo)"
+    head = (f"{'prompt':42s} {'check':34s} {'real':>12s} {'own clip':>12s} {'PGR2M':>6s} {'CoMo':>6s}  "
+            "values (PGR2M | CoMo)")
     print(head)
     for i, probe in enumerate(probes):
-        real = ""
+        real = own = ""
         if args.real:
             rate, med, n = _real(Path(args.real), probe)
             real = f"{rate * n:.0f}/{n} {med:+.2f}" if n else "no clips"
+            own = _summary(probe, [probe.measure(np.load(f)) for f in _own_clips(Path(args.real), probe.prompt)])
+            own = "none" if own == "no clips" else own
         cells = []
         for backend in ("pgr2m", "como"):
             vals = rows[(i, backend)]
             cells.append(f"{sum(probe.passes(v) for v in vals)}/{len(vals)}")
         vals = " ".join(f"{v:+.2f}" for v in rows[(i, "pgr2m")]) + " | " + \
             " ".join(f"{v:+.2f}" for v in rows[(i, "como")])
-        print(f"{probe.prompt[:42]:42s} {probe.rule:34s} {real:>12s} {cells[0]:>6s} {cells[1]:>6s}  {vals}")
+        print(f"{probe.prompt[:42]:42s} {probe.rule:34s} {real:>12s} {own:>12s} {cells[0]:>6s} {cells[1]:>6s}  {vals}")
     n = len(probes) * args.seeds
     print(f"overall: PGR2M {totals['pgr2m']}/{n}, CoMo {totals['como']}/{n}")
     return {(i, b): sum(probe.passes(v) for v in rows[(i, b)]) for i, probe in enumerate(probes)

@@ -187,7 +187,8 @@ def main() -> int:
         table[name] = {"before": summarise_feet(before), "after": summarise_feet(after)}
         changed[name] = float(np.mean(moved))
         nocontact[name] = none
-        kept[name] = {k: float(np.sqrt(sum(s[k][0] for s in sums) / sum(s[k][1] for s in sums))) for k in sums[0]}
+        kept[name] = ({k: float(np.sqrt(sum(s[k][0] for s in sums) / sum(s[k][1] for s in sums))) for k in sums[0]}
+                      if sums else {})                        # a small run may have no in-place clip
 
     cols = [(g, w) for g in ("real", "como", "pgr2m") if g in table for w in ("before", "after")]
     head = "| measure | " + " | ".join(f"{g} {w}" for g, w in cols) + " |"
@@ -201,7 +202,8 @@ def main() -> int:
                        ("hands_2_5hz", "motion kept, in place: hands' 2–5 Hz part (%)"),
                        ("trunk_2_5hz", "motion kept, in place: trunk's 2–5 Hz part (%)"),
                        ("spread", "motion kept, in place: joints' spread over the clip (%)")):
-        print(f"| {label} | " + " | ".join(("" if w == "before" else f"{100 * kept[g][key]:.1f}") for g, w in cols) + " |")
+        print(f"| {label} | " + " | ".join(("" if w == "before" else f"{100 * kept[g][key]:.1f}" if key in kept[g]
+                                            else "–") for g, w in cols) + " |")
     print("clips per group: " + ", ".join(f"{g} {table[g]['before']['clips']} "
                                           f"({table[g]['before']['clips_in_place']} in place, "
                                           f"{nocontact[g]} without contact)" for g in table))

@@ -48,7 +48,9 @@ Contents:
 * :mod:`.loading` — :func:`load_recipe`: whole-recipe validation (every problem, one line each) into a
   :class:`Recipe`;
 * :mod:`.runner` — shards (:func:`parse_shard`, :func:`shard_jobs`), input keys, :func:`run_job` and
-  :class:`JobResult`, ``manifest.json`` and :func:`run_recipe` (serial or worker processes).
+  :class:`JobResult`, ``manifest.json`` and :func:`run_recipe` (serial or worker processes);
+* :mod:`.pool` — :func:`~pgr2m.recipe.pool.run_in_workers`: spawned worker processes, the unfinished jobs run
+  once more when a worker dies, :class:`~pgr2m.recipe.pool.WorkerCrash` when one dies again.
 """
 
 # ``__all__`` is the API; the ``X as X`` imports keep the other public names of the former single module

@@ -3,8 +3,8 @@
 This module holds shards (``i/N``, round-robin over the recipe's job order), each job's input key (the job spec,
 input-file and model hashes, the pgr2m version, ``RUNNER_VERSION``), :func:`run_job` (skipped when its
 ``job.json`` record and output hashes still match, otherwise motions made, rendered and exported atomically),
-``manifest.json`` and :func:`run_recipe` (serially or in spawned worker processes; the worker functions stay at
-module level so that they pickle).
+``manifest.json`` and :func:`run_recipe` (serially or in spawned worker processes, :mod:`pgr2m.recipe.pool`: a job
+a dead worker left unfinished is run once more; the worker functions stay at module level so that they pickle).
 """
 
 from __future__ import annotations
@@ -408,19 +408,12 @@ def run_recipe(
         finally:
             _THREADS[0], _PRECISION[0] = None, "fp32"
     else:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+        from functools import partial
 
-        ctx = mp.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
-                                 initargs=(per_worker, precision)) as pool:
-            futures = {pool.submit(_run_in_worker, job, str(out), force): job.name for job in jobs}
-            done: dict[str, JobResult] = {}
-            for fut in as_completed(futures):
-                res = fut.result()
-                done[res.name] = res
-                if progress:
-                    progress(res)
+        from pgr2m.recipe.pool import run_in_workers
+
+        done = run_in_workers(jobs, partial(_run_in_worker, out=str(out), force=force), workers,
+                              initializer=_worker_init, initargs=(per_worker, precision), on_result=progress)
         results = [done[j.name] for j in jobs]
     write_manifest(recipe, out)
     return results

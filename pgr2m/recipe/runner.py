@@ -340,10 +340,6 @@ def _worker_init(threads: int | None = None, precision: str = "fp32") -> None:
         pass
 
 
-def _run_in_worker(job: Job, out: str, force: bool) -> JobResult:
-    return run_job(job, out, force)
-
-
 def write_manifest(recipe: Recipe, out: str | os.PathLike) -> Path:
     """``out/manifest.json`` from every job record present (shards running elsewhere add theirs)."""
     out = Path(out)
@@ -412,7 +408,7 @@ def run_recipe(
 
         from pgr2m.recipe.pool import run_in_workers
 
-        done = run_in_workers(jobs, partial(_run_in_worker, out=str(out), force=force), workers,
+        done = run_in_workers(jobs, partial(run_job, out=str(out), force=force), workers,
                               initializer=_worker_init, initargs=(per_worker, precision), on_result=progress)
         results = [done[j.name] for j in jobs]
     write_manifest(recipe, out)

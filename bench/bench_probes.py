@@ -33,6 +33,7 @@ import argparse
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -147,12 +148,19 @@ def _real_files(root: Path, probe: Probe, limit: int = 12) -> list[Path]:
 
 def _own_clips(root: Path, prompt: str) -> list[Path]:
     """The real clips (joints .npy; mirrors included) one of whose captions is the prompt word for word."""
-    out = []
+    return _captioned(root).get(prompt, [])
+
+
+@lru_cache(maxsize=2)
+def _captioned(root: Path) -> dict[str, list[Path]]:
+    """{caption: the clips (joints .npy) that have it}, read once from ``root/texts``."""
+    out: dict[str, list[Path]] = {}
     for f in sorted((root / "texts").glob("*.txt")):
-        if any(line.split("#", 1)[0].strip() == prompt for line in f.read_text().splitlines()):
-            joints = root / "new_joints" / f"{f.stem}.npy"
-            if joints.exists():
-                out.append(joints)
+        joints = root / "new_joints" / f"{f.stem}.npy"
+        if not joints.exists():
+            continue
+        for caption in dict.fromkeys(line.split("#", 1)[0].strip() for line in f.read_text().splitlines()):
+            out.setdefault(caption, []).append(joints)
     return out
 
 

@@ -51,7 +51,7 @@ class CleanupConfig:
 
     cutoff_hz: float = 5.0                 # jitter low-pass (0: no smoothing at all)
     detail_hz: float = 2.0                 # motion slower than this is kept; faster only where it is large:
-    jitter_floor_m: float = 0.005          # the pose's fast detail under this local amplitude is jitter (0: keep)
+    jitter_floor_m: float = 0.006          # the pose's fast detail under this local amplitude is jitter (0: keep)
     root_jitter_floor_m: float = 0.00125   # the body's own (root's) fast detail under this is jitter
     blend_s: float = 0.2                   # fades at contact starts / ends and into kept frames
     reach: float = 1.0                     # a leg stretches at most this fraction of its length

@@ -24,9 +24,8 @@ from pgr2m.errors import InputError
 
 def _prompts(args: argparse.Namespace) -> list[str]:
     if args.timeline:                                  # each --timeline is one shot (pgr2m.pipeline.shots)
-        if args.text or args.prompts or args.seconds is not None or args.guidance != 1.0:
-            raise InputError("--timeline gives the prompts and their times; drop TEXT, --prompts, --seconds "
-                             "and --guidance")
+        if args.text or args.prompts or args.seconds is not None:
+            raise InputError("--timeline gives the prompts and their times; drop TEXT, --prompts and --seconds")
         return list(args.timeline)
     texts = list(args.text or [])
     if args.prompts:
@@ -55,7 +54,8 @@ def _shots(args: argparse.Namespace, model, timeline: str) -> list:
     from pgr2m.pipeline.shots import generate_shot
 
     return [generate_shot(timeline, model, backend=args.backend, seed=args.seed + k, greedy=args.greedy,
-                          temperature=args.temperature, precision=args.precision) for k in range(args.n)]
+                          temperature=args.temperature, precision=args.precision, guidance=args.guidance)
+            for k in range(args.n)]
 
 
 def run(args: argparse.Namespace) -> int:

@@ -30,6 +30,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import logging
+import math
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -54,7 +55,7 @@ from pgr2m.pipeline.vocabulary import PromptMatch, Vocabulary
 from pgr2m.posecodes import MODEL_STRIDE
 
 __all__ = ["TextToMotionModel", "GeneratedCodes", "generate", "generate_codes", "decoded_joints", "vocabulary_matches",
-           "BACKENDS", "BASE_KIND", "REFINE_KIND", "FPS", "PRECISIONS", "check_precision"]
+           "BACKENDS", "BASE_KIND", "REFINE_KIND", "FPS", "PRECISIONS", "check_precision", "check_guidance"]
 
 log = logging.getLogger(__name__)
 
@@ -268,6 +269,18 @@ def _generators(seeds: Sequence[int], stream: int) -> list[torch.Generator]:
     return [torch.Generator().manual_seed((int(s) * 2 + stream) % (2**63)) for s in seeds]
 
 
+def check_guidance(model: TextToMotionModel, guidance: float) -> None:
+    """Refuse a guidance scale the model cannot use: ≤ 0, not finite, or ≠ 1 with an unguidable base.
+
+    A base trained without condition dropout has no text-free prediction to guide with."""
+    if not (math.isfinite(guidance) and guidance > 0):
+        raise InputError(f"guidance must be a positive number (1: none); got {guidance}")
+    if guidance != 1.0 and model.cond_drop <= 0:
+        raise InputError("this model's base Transformer was trained without condition dropout, so it has no "
+                         "text-free prediction to guide with; use guidance 1 (or train one with 'pgr2m train "
+                         "base --cond-drop 0.1')")
+
+
 @torch.no_grad()
 def generate_codes(model: TextToMotionModel, texts: Sequence[str], seeds: Sequence[int], *,
                    backend: str = "pgr2m", tokens: int | None = None, greedy: bool = False,
@@ -284,10 +297,7 @@ def generate_codes(model: TextToMotionModel, texts: Sequence[str], seeds: Sequen
     model = model.with_precision(precision)
     if backend not in BACKENDS:
         raise InputError(f"backend {backend!r} is unknown; expected one of {list(BACKENDS)}")
-    if guidance != 1.0 and model.cond_drop <= 0:
-        raise InputError("this model's base Transformer was trained without condition dropout, so it has no "
-                         "text-free prediction to guide with; use guidance 1 (or train one with 'pgr2m train "
-                         "base --cond-drop 0.1')")
+    check_guidance(model, guidance)
     if backend == "pgr2m" and model.refine is None:
         raise InputError("this model has no refine Transformer (a 'train base' run); use backend 'como' or "
                          "pass a 'train refine' run")

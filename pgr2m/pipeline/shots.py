@@ -34,6 +34,7 @@ from pgr2m.pipeline.generate import (
     DEFAULT_CLEANUP,
     TextToMotionModel,
     _generators,
+    check_guidance,
     check_precision,
     decode_codes,
     vocabulary_matches,
@@ -144,12 +145,14 @@ def _chunks(segments: list[ShotSegment], fps: float, window: int) -> list[tuple[
 def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backend: str = "pgr2m",
                   seed: int = 0, greedy: bool = False, temperature: float = 1.0,
                   config: ShotConfig = ShotConfig(), cleanup: CleanupConfig | None = DEFAULT_CLEANUP,
-                  precision: str | None = None) -> Motion:
+                  precision: str | None = None, guidance: float = 1.0) -> Motion:
     """Generate one continuous motion for a timeline (see the module docstring).
 
     ``model``: a loaded ``TextToMotionModel``, a path or ``"default"``; ``cleanup`` as
     :func:`pgr2m.pipeline.generate.generate` (on by default, over the whole shot), and ``precision`` (None: the
-    model's own). Deterministic in ``seed``."""
+    model's own); ``guidance`` ≠ 1: classifier-free guidance of the base Transformer for every segment (a base
+    trained with ``--cond-drop``; see :func:`pgr2m.pipeline.generate.generate_codes`). Deterministic in
+    ``seed``."""
     if backend not in BACKENDS:
         raise InputError(f"backend {backend!r} is unknown; expected one of {list(BACKENDS)}")
     segments = (list(timeline) if isinstance(timeline, list) and timeline and
@@ -159,6 +162,7 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
     if not isinstance(model, TextToMotionModel):
         model = TextToMotionModel.load(model)
     model = model.with_precision(precision)
+    check_guidance(model, float(guidance))
     if backend == "pgr2m" and model.refine is None:
         raise InputError("this model has no refine Transformer; use backend 'como'")
     ctx_n = int(config.context_tokens)
@@ -181,7 +185,7 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
         context = pose[pose.shape[0] - c:].unsqueeze(0) if c else None       # (1, C, 392)
         sample = model.base.sample(base_cond.vectors[k:k + 1], base_cond.mask[k:k + 1],
                                    lengths=torch.tensor([c + n]), greedy=greedy, temperature=temperature,
-                                   generator=[gen_base], context=context)
+                                   generator=[gen_base], context=context, guidance=float(guidance))
         windows.append((pose.shape[0] - c, c))
         pose = torch.cat([pose, sample.codes[0, c: c + n]])
     residual = None
@@ -211,7 +215,8 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
     text = "; ".join(f"{s.start_s:g}-{s.end_s:g}: {s.text}" for s in segments)
     return Motion.from_joints(joints, fps=model.fps, text=text, seed=seed, backend=backend, decoder=decoder,
                               model_hash=model.model_hash, precision=model.precision, tokens=int(pose.shape[0]),
-                              greedy=bool(greedy), temperature=float(temperature), timeline=records,
+                              greedy=bool(greedy), temperature=float(temperature), guidance=float(guidance),
+                              timeline=records,
                               context_tokens=ctx_n, cleanup=cleanup is not None,
                               requested_seconds=segments[-1].end_s)
 

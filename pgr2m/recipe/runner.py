@@ -159,10 +159,10 @@ def _make_motion(t: TrackSpec):
     if t.source == "timeline":                      # one long shot (pgr2m.pipeline.shots)
         from pgr2m.pipeline.shots import generate_shot
 
-        return generate_shot(t.value, _model(t.model), backend=t.backend, seed=t.seed,
+        return generate_shot(t.value, _model(t.model), backend=t.backend, seed=t.seed, guidance=t.guidance,
                              cleanup=DEFAULT_CLEANUP if t.cleanup else None)
     return generate([t.value], _model(t.model), backend=t.backend, seconds=t.seconds, seed=t.seed,
-                    threads=_THREADS[0], cleanup=DEFAULT_CLEANUP if t.cleanup else None)[0]
+                    guidance=t.guidance, threads=_THREADS[0], cleanup=DEFAULT_CLEANUP if t.cleanup else None)[0]
 
 
 def _tracks(job: Job) -> tuple[list, tuple[int, int] | None, dict]:

@@ -79,6 +79,7 @@ def _within(lo: float, hi: float) -> Callable[[Any], str | None]:
 MAX_SECONDS = 600.0  # a generated or procedural track
 MAX_FPS = 240.0  # the renderer's limit
 MAX_POSES = 64
+MAX_GUIDANCE = 10.0  # classifier-free guidance scale (useful values: 1-3)
 
 def _size(v: str) -> str | None:
     m = _SIZE.match(v)
@@ -113,6 +114,8 @@ _SHARED: dict[str, Key] = {
     "poses": Key((int,), "key poses per filmstrip row", _within(0, MAX_POSES)),
     "seconds": Key(_NUM, "length of generated / procedural motions", _within(0.0, MAX_SECONDS)),
     "seed": Key((int,), "generation seed", lambda v: None if 0 <= v < 2**63 else "expected 0 <= seed < 2**63"),
+    "guidance": Key(_NUM, "classifier-free guidance of the base Transformer (default 1: none; needs a base "
+                    "trained with --cond-drop, as the built-in model's)", _within(0.0, MAX_GUIDANCE)),
     "model": Key((str,), "'default' or a training run"),
     "backend": Key((str,), "pgr2m | como", _choices("pgr2m", "como")),
     "highlight": Key((list,), "joints or body parts to tint", _list_of(str)),
@@ -148,6 +151,7 @@ TRACK_KEYS: dict[str, Key] = {
     "model": _SHARED["model"],
     "backend": _SHARED["backend"],
     "seed": _SHARED["seed"],
+    "guidance": _SHARED["guidance"],
     "seconds": _SHARED["seconds"],
     "highlight": _SHARED["highlight"],
     "cleanup": _SHARED["cleanup"],
@@ -193,6 +197,7 @@ class TrackSpec:
     highlight: tuple[str, ...] = ()
     color: tuple[float, float, float] | None = None
     cleanup: bool = True  # generated motions go through pgr2m.cleanup
+    guidance: float = 1.0  # classifier-free guidance of the base Transformer (1: none)
 
 
 @dataclass(frozen=True)
@@ -210,7 +215,9 @@ class Job:
         """Describe, JSON-able, everything that decides the outputs (file paths replaced later)."""
         return {
             "name": self.name,
-            "tracks": [t.__dict__ for t in self.tracks],
+            # guidance 1 (none) is left out, so that recipes without the key keep their input keys
+            "tracks": [{k: v for k, v in t.__dict__.items() if not (k == "guidance" and v == 1.0)}
+                       for t in self.tracks],
             "options": self.options,
             "caption": list(self.caption),
             "span": self.span,

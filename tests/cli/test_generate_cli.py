@@ -229,6 +229,9 @@ def test_guidance_needs_a_base_trained_with_condition_dropout(runs, tmp_path, ca
     assert main(["generate", "walk", "--model", str(runs["refine"]), "--guidance", "2", "--out",
                  str(tmp_path / "x")]) == 2
     assert "without condition dropout" in capsys.readouterr().err
+    assert main(["generate", "--timeline", "0-1: a person walks; 1-2: a person bows", "--model", str(runs["refine"]),
+                 "--guidance", "2", "--out", str(tmp_path / "y")]) == 2           # a shot is refused the same way
+    assert "without condition dropout" in capsys.readouterr().err
     assert main(["train", "base", "--data", str(runs["data"]), "--tokenizer", str(runs["tok"]), "--config", "tiny",
                  "--cond-drop", "1.5", "--out", str(tmp_path / "bad"), "--quiet"]) == 2
     assert "--cond-drop must be in [0, 1)" in capsys.readouterr().err

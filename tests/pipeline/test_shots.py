@@ -90,3 +90,58 @@ def test_generate_cli_timeline(tmp_path, capsys):
     recs = json.loads((tmp_path / "generate.json").read_text())["runs"][0]["motions"]
     assert [r["frames"] for r in recs] == [40, 40] and [r["seed"] for r in recs] == [0, 1]
     assert [s["text"] for s in recs[0]["timeline"]] == ["a person walks forward", "a person bows"]
+
+
+@pytest.mark.skipif(default_model_path() is None, reason="no built-in default model")
+def test_a_guided_shot_is_its_own_deterministic_motion():
+    # the built-in base was trained with condition dropout, so a shot can be guided like generate(); the
+    # context rows that continue each segment go through the guided sampler too
+    from pgr2m.pipeline.generate import TextToMotionModel
+    from pgr2m.pipeline.shots import generate_shot
+
+    model = TextToMotionModel.load("default")
+    spec = "0-2: a person walks forward; 2-4: a person bows"
+    plain = generate_shot(spec, model, seed=3)
+    guided = generate_shot(spec, model, seed=3, guidance=1.5)
+    assert guided.metadata["guidance"] == 1.5 and plain.metadata["guidance"] == 1.0
+    assert guided.positions.shape == plain.positions.shape == (80, 22, 3)
+    assert not np.array_equal(guided.positions, plain.positions)
+    assert np.array_equal(generate_shot(spec, model, seed=3, guidance=1.5).positions, guided.positions)
+    assert seam_report(guided).smooth
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(InputError, match="guidance must be a positive number"):
+            generate_shot(spec, model, guidance=bad)
+
+
+def test_recipe_guidance_key_is_checked_and_keeps_unguided_keys(tmp_path):
+    from pgr2m.recipe import RecipeError, load_recipe
+    from pgr2m.recipe.runner import input_key
+
+    def recipe(extra: str):
+        p = tmp_path / "r.toml"
+        p.write_text('[[job]]\nname = "w"\nprocedural = "walk"\n' + extra)
+        return p
+
+    bad = recipe('[[job]]\nname = "g"\nmodel = "default"\nprompt = "a person bows"\nguidance = 0\n')
+    with pytest.raises(RecipeError, match="guidance.*expected a number > 0"):
+        load_recipe(bad)
+    jobs = load_recipe(recipe('[[job]]\nname = "g"\nmodel = "default"\nprompt = "a person bows"\n'
+                              'guidance = 1.5\n[[job]]\nname = "h"\nmodel = "default"\n'
+                              'prompt = "a person bows"\n')).jobs
+    assert jobs[1].tracks[0].guidance == 1.5 and jobs[2].tracks[0].guidance == 1.0
+    assert "guidance" in jobs[1].spec()["tracks"][0] and "guidance" not in jobs[2].spec()["tracks"][0]
+    if default_model_path() is None:
+        pytest.skip("no built-in default model")
+    plain, guided = input_key(jobs[2])[0], input_key(jobs[1])[0]
+    assert plain != guided
+    from pgr2m.motion import Motion
+    from pgr2m.recipe import run_recipe
+
+    r = tmp_path / "run.toml"
+    r.write_text('[[job]]\nname = "g"\nmodel = "default"\noutputs = ["npz"]\nseconds = 1.0\nguidance = 1.5\n'
+                 'timeline = "0-1: a person walks forward; 1-2: a person bows"\n[[job]]\nname = "p"\n'
+                 'model = "default"\noutputs = ["npz"]\nseconds = 1.0\nguidance = 1.5\nprompt = "a person bows"\n')
+    assert all(res.status == "done" for res in run_recipe(r, tmp_path / "out"))
+    for name in ("g", "p"):
+        (f,) = (tmp_path / "out" / name / "motions").glob("*.npz")
+        assert Motion.load(f).metadata["guidance"] == 1.5, name

@@ -85,7 +85,8 @@ def _run(args: argparse.Namespace) -> int:
            "tokenizers": list(args.tokenizer or []), "evaluator": evaluator.source, "data": str(args.data),
            "split": args.split, "seed": args.seed, "mm": bool(args.mm),
            "sampling": {"greedy": bool(args.greedy), "temperature": float(args.temperature),
-                        "guidance": float(args.guidance)}, "results": report,
+                        "guidance": (float(args.guidance) if args.guidance is not None else
+                                     model.guidance if model else None)}, "results": report,
            "scored": "cleaned" if args.cleanup else "rederived" if args.rederive else "raw"}
     if tallies:
         doc["feet"] = feet_block(real_feet(data, args.foot_clips), {k: t.summary() for k, t in tallies.items()},
@@ -122,9 +123,10 @@ def register(cli) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the crops, captions and generations (default 0)")
     p.add_argument("--greedy", action="store_true", help="argmax sampling instead of the softmax draw")
     p.add_argument("--temperature", type=float, default=1.0, help="sampling temperature (default 1)")
-    p.add_argument("--guidance", type=float, default=1.0,
-                   help="classifier-free guidance scale of the base Transformer (default 1: none; needs a base "
-                        "trained with --cond-drop)")
+    p.add_argument("--guidance", type=float, default=None,
+                   help="classifier-free guidance scale of the base Transformer (1: none; default: the model's "
+                        "own, 1 unless its model.json sets \"guidance\"; other than 1 needs a base trained with "
+                        "--cond-drop)")
     p.add_argument("--cleanup", action="store_true",
                    help="score the motions after clean-up (planted feet, floor, no jitter; as 'generate' writes them)")
     p.add_argument("--rederive", action="store_true",

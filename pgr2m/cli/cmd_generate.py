@@ -69,6 +69,8 @@ def run(args: argparse.Namespace) -> int:
 
     texts = _prompts(args)
     model = TextToMotionModel.load(resolve_model_arg(args.model), precision=args.precision)
+    if args.guidance is None:                          # the model's own default, recorded as used
+        args.guidance = model.guidance
     log = RunLog.open(args.out, {k: getattr(args, k) for k in _LOGGED}, overwrite=args.overwrite)
     out, records = log.folder, log.run["motions"]
     bar = tqdm(total=len(texts) * args.n, desc="generate", unit="motion", disable=args.quiet or len(texts) * args.n < 2)
@@ -118,9 +120,10 @@ def register(cli) -> None:
     p.add_argument("--n", type=int, default=1, help="motions per prompt")
     p.add_argument("--greedy", action="store_true", help="argmax codes instead of sampling")
     p.add_argument("--temperature", type=float, default=1.0, help="sampling temperature (default 1)")
-    p.add_argument("--guidance", type=float, default=1.0,
-                   help="classifier-free guidance scale of the base Transformer (default 1: none; needs a base "
-                        "trained with --cond-drop)")
+    p.add_argument("--guidance", type=float, default=None,
+                   help="classifier-free guidance scale of the base Transformer (1: none; default: the model's "
+                        "own, 1 unless its model.json sets \"guidance\"; other than 1 needs a base trained with "
+                        "--cond-drop)")
     p.add_argument("--no-cleanup", action="store_true",
                    help="keep the decoder's raw motion (no foot locking, floor or jitter removal; see 'pgr2m cleanup')")
     p.add_argument("--out", required=True,

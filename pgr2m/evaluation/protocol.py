@@ -384,7 +384,7 @@ def format_table(results: Sequence[tuple[str, GenerationEval]], real: bool = Tru
 
 
 def model_generator(model, backend: str = "pgr2m", greedy: bool = False, temperature: float = 1.0,
-                    max_length: int = PAPER_PROTOCOL.max_motion_length, guidance: float = 1.0,
+                    max_length: int = PAPER_PROTOCOL.max_motion_length, guidance: float | None = None,
                     threads=None, precision: str | None = None) -> Generator:
     """Make a :class:`Generator` of a :class:`pgr2m.pipeline.generate.TextToMotionModel`.
 

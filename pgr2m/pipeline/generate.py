@@ -102,6 +102,7 @@ class TextToMotionModel:
     model_hash: str = ""
     sources: dict[str, str] = field(default_factory=dict)
     cond_drop: float = 0.0          # the base's condition dropout in training (> 0: it can be guided)
+    guidance: float = 1.0           # default guidance scale (a bundle's model.json "guidance"; 1: none)
     vocabulary: Vocabulary | None = None  # what it was trained on (a bundle's "vocabulary" part)
     precision: str = "fp32"         # of the base and refine Transformers (PRECISIONS); see with_precision
     _variants: dict = field(default_factory=dict, init=False, repr=False, compare=False)
@@ -184,7 +185,8 @@ class TextToMotionModel:
 
         A refine run brings tokenizer + base + refine; a bundle is a folder with ``model.json`` naming its
         parts relative to itself, ``{"refine": "refine", "como_tokenizer": "tokenizer-como"}``
-        (``como_tokenizer`` optional). ``"default"`` (or ``None``) is the built-in model, as on the command
+        (``como_tokenizer`` optional; ``"guidance": G`` sets :attr:`guidance`, the scale generation uses unless
+        told otherwise). ``"default"`` (or ``None``) is the built-in model, as on the command
         line (:func:`pgr2m.pipeline.bundle.resolve_model_arg`)."""
         check_precision(precision)
         if precision != "fp32":
@@ -208,6 +210,15 @@ class TextToMotionModel:
                 model.model_hash = hashlib.sha256((model.model_hash + model_hash(como_path)).encode()).hexdigest()
             if parts.get("vocabulary"):
                 model.vocabulary = Vocabulary.load(Path(path) / parts["vocabulary"])
+            if "guidance" in parts:                       # the bundle's default sampling
+                g = parts["guidance"]
+                if isinstance(g, bool) or not isinstance(g, int | float):
+                    raise InputError(f"{bundle}: \"guidance\" must be a number (1: none); got {g!r}")
+                check_guidance(model, float(g))
+                model.guidance = float(g)
+                if model.guidance != 1.0:                 # other outputs from the same weights: another hash
+                    model.model_hash = hashlib.sha256(
+                        f"{model.model_hash}|guidance={model.guidance!r}".encode()).hexdigest()
             return model
         folder = resolve_run(path)
         ck = load_checkpoint(folder, map_location=map_location)
@@ -285,18 +296,20 @@ def check_guidance(model: TextToMotionModel, guidance: float) -> None:
 def generate_codes(model: TextToMotionModel, texts: Sequence[str], seeds: Sequence[int], *,
                    backend: str = "pgr2m", tokens: int | None = None, greedy: bool = False,
                    temperature: float = 1.0, keywords: Sequence[Sequence[str]] | None = None,
-                   use_cache: bool = True, guidance: float = 1.0, threads: int | ThreadPlan | None = None,
+                   use_cache: bool = True, guidance: float | None = None, threads: int | ThreadPlan | None = None,
                    timings: dict[str, float] | None = None, precision: str | None = None) -> GeneratedCodes:
     """Sample pose (and residual) codes for a batch of texts, one seed per text.
 
     ``guidance`` ≠ 1: classifier-free guidance of the base Transformer (a base trained with
-    ``--cond-drop``). ``threads``: a count for every stage or a :class:`~pgr2m.pipeline.threads.ThreadPlan`
+    ``--cond-drop``; None: the model's default, :attr:`TextToMotionModel.guidance`). ``threads``: a count for
+    every stage or a :class:`~pgr2m.pipeline.threads.ThreadPlan`
     (default: per stage, :mod:`pgr2m.pipeline.threads`); ``timings`` (stage → seconds) accumulates each
     stage's wall time. ``precision`` (:data:`PRECISIONS`; None: the model's own) of the base and refine
     Transformers (:meth:`TextToMotionModel.with_precision`)."""
     model = model.with_precision(precision)
     if backend not in BACKENDS:
         raise InputError(f"backend {backend!r} is unknown; expected one of {list(BACKENDS)}")
+    guidance = model.guidance if guidance is None else float(guidance)
     check_guidance(model, guidance)
     if backend == "pgr2m" and model.refine is None:
         raise InputError("this model has no refine Transformer (a 'train base' run); use backend 'como' or "
@@ -367,7 +380,7 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
              backend: str = "pgr2m", seconds: float | None = None, seed: int = 0, n: int = 1,
              greedy: bool = False, temperature: float = 1.0,
              keywords: Sequence[Sequence[str]] | None = None, use_cache: bool = True,
-             batch_size: int = 32, guidance: float = 1.0, threads: int | ThreadPlan | None = None,
+             batch_size: int = 32, guidance: float | None = None, threads: int | ThreadPlan | None = None,
              timings: dict[str, float] | None = None,
              cleanup: CleanupConfig | None = DEFAULT_CLEANUP, precision: str | None = None) -> list[Motion]:
     """Generate ``n`` motions per text (text-major order).
@@ -393,6 +406,7 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
     if not isinstance(model, TextToMotionModel):
         model = TextToMotionModel.load(model)
     model = model.with_precision(precision)
+    guidance = model.guidance if guidance is None else float(guidance)
     tokens = None
     if seconds is not None:
         if not seconds > 0:

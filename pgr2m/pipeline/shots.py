@@ -145,14 +145,14 @@ def _chunks(segments: list[ShotSegment], fps: float, window: int) -> list[tuple[
 def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backend: str = "pgr2m",
                   seed: int = 0, greedy: bool = False, temperature: float = 1.0,
                   config: ShotConfig = ShotConfig(), cleanup: CleanupConfig | None = DEFAULT_CLEANUP,
-                  precision: str | None = None, guidance: float = 1.0) -> Motion:
+                  precision: str | None = None, guidance: float | None = None) -> Motion:
     """Generate one continuous motion for a timeline (see the module docstring).
 
     ``model``: a loaded ``TextToMotionModel``, a path or ``"default"``; ``cleanup`` as
     :func:`pgr2m.pipeline.generate.generate` (on by default, over the whole shot), and ``precision`` (None: the
     model's own); ``guidance`` ≠ 1: classifier-free guidance of the base Transformer for every segment (a base
-    trained with ``--cond-drop``; see :func:`pgr2m.pipeline.generate.generate_codes`). Deterministic in
-    ``seed``."""
+    trained with ``--cond-drop``; None: the model's default; see :func:`pgr2m.pipeline.generate.generate_codes`).
+    Deterministic in ``seed``."""
     if backend not in BACKENDS:
         raise InputError(f"backend {backend!r} is unknown; expected one of {list(BACKENDS)}")
     segments = (list(timeline) if isinstance(timeline, list) and timeline and
@@ -162,7 +162,8 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
     if not isinstance(model, TextToMotionModel):
         model = TextToMotionModel.load(model)
     model = model.with_precision(precision)
-    check_guidance(model, float(guidance))
+    guidance = model.guidance if guidance is None else float(guidance)
+    check_guidance(model, guidance)
     if backend == "pgr2m" and model.refine is None:
         raise InputError("this model has no refine Transformer; use backend 'como'")
     ctx_n = int(config.context_tokens)

@@ -201,7 +201,7 @@ def _track(
         backend=opt("backend", "pgr2m"),
         seed=_number(opt("seed", 0), int, 0),
         seconds=_number(opt("seconds"), float, None),
-        guidance=_number(opt("guidance", 1.0), float, 1.0),
+        guidance=_number(opt("guidance"), float, None),
         highlight=tuple(opt("highlight", ())) if isinstance(opt("highlight", ()), list | tuple) else (),
         color=_tuple(raw.get("color")),
         cleanup=bool(opt("cleanup", True)),

@@ -114,8 +114,9 @@ _SHARED: dict[str, Key] = {
     "poses": Key((int,), "key poses per filmstrip row", _within(0, MAX_POSES)),
     "seconds": Key(_NUM, "length of generated / procedural motions", _within(0.0, MAX_SECONDS)),
     "seed": Key((int,), "generation seed", lambda v: None if 0 <= v < 2**63 else "expected 0 <= seed < 2**63"),
-    "guidance": Key(_NUM, "classifier-free guidance of the base Transformer (default 1: none; needs a base "
-                    "trained with --cond-drop, as the built-in model's)", _within(0.0, MAX_GUIDANCE)),
+    "guidance": Key(_NUM, "classifier-free guidance of the base Transformer (1: none; default: the model's own; "
+                    "other than 1 needs a base trained with --cond-drop, as the built-in model's)",
+                    _within(0.0, MAX_GUIDANCE)),
     "model": Key((str,), "'default' or a training run"),
     "backend": Key((str,), "pgr2m | como", _choices("pgr2m", "como")),
     "highlight": Key((list,), "joints or body parts to tint", _list_of(str)),
@@ -197,7 +198,7 @@ class TrackSpec:
     highlight: tuple[str, ...] = ()
     color: tuple[float, float, float] | None = None
     cleanup: bool = True  # generated motions go through pgr2m.cleanup
-    guidance: float = 1.0  # classifier-free guidance of the base Transformer (1: none)
+    guidance: float | None = None  # classifier-free guidance of the base Transformer (None: the model's own)
 
 
 @dataclass(frozen=True)
@@ -215,8 +216,8 @@ class Job:
         """Describe, JSON-able, everything that decides the outputs (file paths replaced later)."""
         return {
             "name": self.name,
-            # guidance 1 (none) is left out, so that recipes without the key keep their input keys
-            "tracks": [{k: v for k, v in t.__dict__.items() if not (k == "guidance" and v == 1.0)}
+            # no guidance key (the model's own, part of its hash) is left out: recipes without it keep their keys
+            "tracks": [{k: v for k, v in t.__dict__.items() if not (k == "guidance" and v is None)}
                        for t in self.tracks],
             "options": self.options,
             "caption": list(self.caption),

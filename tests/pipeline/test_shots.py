@@ -103,7 +103,7 @@ def test_a_guided_shot_is_its_own_deterministic_motion():
     spec = "0-2: a person walks forward; 2-4: a person bows"
     plain = generate_shot(spec, model, seed=3)
     guided = generate_shot(spec, model, seed=3, guidance=1.5)
-    assert guided.metadata["guidance"] == 1.5 and plain.metadata["guidance"] == 1.0
+    assert guided.metadata["guidance"] == 1.5 and plain.metadata["guidance"] == model.guidance == 1.0
     assert guided.positions.shape == plain.positions.shape == (80, 22, 3)
     assert not np.array_equal(guided.positions, plain.positions)
     assert np.array_equal(generate_shot(spec, model, seed=3, guidance=1.5).positions, guided.positions)
@@ -128,7 +128,7 @@ def test_recipe_guidance_key_is_checked_and_keeps_unguided_keys(tmp_path):
     jobs = load_recipe(recipe('[[job]]\nname = "g"\nmodel = "default"\nprompt = "a person bows"\n'
                               'guidance = 1.5\n[[job]]\nname = "h"\nmodel = "default"\n'
                               'prompt = "a person bows"\n')).jobs
-    assert jobs[1].tracks[0].guidance == 1.5 and jobs[2].tracks[0].guidance == 1.0
+    assert jobs[1].tracks[0].guidance == 1.5 and jobs[2].tracks[0].guidance is None     # None: the model's own
     assert "guidance" in jobs[1].spec()["tracks"][0] and "guidance" not in jobs[2].spec()["tracks"][0]
     if default_model_path() is None:
         pytest.skip("no built-in default model")

@@ -1,7 +1,7 @@
 """Probe suite: does the model do what an in-vocabulary prompt asks? Prompts × seeds × a measurable check each.
 
     .venv/bin/python bench/bench_probes.py [--seeds 5] [--seconds 4] [--model default] [--temperature 1]
-        [--greedy] [--guidance 1] [--real /work/data-bn] [--only walk-back,bye] [--precision fp32 int8]
+        [--greedy] [--guidance G] [--real /work/data-bn] [--only walk-back,bye] [--precision fp32 int8]
     .venv/bin/python bench/bench_probes.py --real /work/data-bn --reconstruct
 
 For each probe (an action of the training vocabulary, a prompt worded as its captions, a kinematic check), it
@@ -212,8 +212,9 @@ def main() -> None:
     ap.add_argument("--model", default="default")
     ap.add_argument("--temperature", type=float, default=1.0)
     ap.add_argument("--greedy", action="store_true")
-    ap.add_argument("--guidance", type=float, default=1.0,
-                    help="classifier-free guidance of the base Transformer (a base trained with --cond-drop)")
+    ap.add_argument("--guidance", type=float, default=None,
+                    help="classifier-free guidance of the base Transformer (default: the model's own; other than 1 "
+                         "needs a base trained with --cond-drop)")
     ap.add_argument("--real", help="an imported HumanML3D-layout folder: validate each check on real clips")
     ap.add_argument("--only", help="comma-separated actions to probe")
     ap.add_argument("--reconstruct", action="store_true",
@@ -266,8 +267,10 @@ def _suite(model: TextToMotionModel, probes: list[Probe], args: argparse.Namespa
             vals = [probe.measure(m.positions) for m in motions[i * args.seeds:(i + 1) * args.seeds]]
             rows[(i, backend)] = vals
             totals[backend] = totals.get(backend, 0) + sum(probe.passes(v) for v in vals)
+    guidance = model.guidance if args.guidance is None else args.guidance
     print(f"model {args.model} (hash {model.model_hash[:12]}), precision {precision}, {args.seeds} seeds, "
-          f"{args.seconds:g} s, {'greedy' if args.greedy else f'temperature {args.temperature:g}'}, guidance {args.guidance:g}")
+          f"{args.seconds:g} s, {'greedy' if args.greedy else f'temperature {args.temperature:g}'}, "
+          f"guidance {guidance:g}")
     head = (f"{'prompt':42s} {'check':34s} {'real':>12s} {'own clip':>12s} {'PGR2M':>6s} {'CoMo':>6s}  "
             "values (PGR2M | CoMo)")
     print(head)

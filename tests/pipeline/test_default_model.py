@@ -78,8 +78,8 @@ def test_library_takes_the_default_model_by_name():
 
 
 def test_a_bundle_carries_its_default_guidance(tmp_path, capsys):
-    """model.json "guidance" is the bundle's default scale: generate and the CLI use it unless told otherwise;
-    it is part of the model's hash; a bad value is refused."""
+    """model.json "guidance" is the bundle's default scale (the built-in bundle's: 1.5): generate and the CLI use it
+    unless told otherwise; it is part of the model's hash; a bad value is refused."""
     import json
 
     from pgr2m.cli import main
@@ -88,20 +88,23 @@ def test_a_bundle_carries_its_default_guidance(tmp_path, capsys):
     from pgr2m.pipeline.generate import TextToMotionModel, generate
 
     parts = json.loads((DEFAULT_MODEL_DIR / "model.json").read_text())
-    bundle = {k: str(DEFAULT_MODEL_DIR / v) for k, v in parts.items()}
-    (tmp_path / "model.json").write_text(json.dumps({**bundle, "guidance": 1.5}))
-    default, guided = TextToMotionModel.load("default"), TextToMotionModel.load(tmp_path)
-    assert default.guidance == 1.0 and guided.guidance == 1.5 and guided.model_hash != default.model_hash
+    assert parts["guidance"] == 1.5
+    bundle = {k: str(DEFAULT_MODEL_DIR / v) for k, v in parts.items() if isinstance(v, str)}
+    (tmp_path / "model.json").write_text(json.dumps({**bundle, "guidance": 2.0}))
+    default, other = TextToMotionModel.load("default"), TextToMotionModel.load(tmp_path)
+    assert default.guidance == 1.5 and other.guidance == 2.0 and other.model_hash != default.model_hash
     text = "a person walks like an elderly person"
-    own = generate(text, guided, seconds=1, seed=2)[0]
-    asked = generate(text, default, seconds=1, seed=2, guidance=1.5)[0]
-    assert own.metadata["guidance"] == 1.5 and np.array_equal(own.positions, asked.positions)
-    plain = generate(text, guided, seconds=1, seed=2, guidance=1)[0]             # an explicit scale wins
+    own = generate(text, other, seconds=1, seed=2)[0]
+    asked = generate(text, default, seconds=1, seed=2, guidance=2.0)[0]
+    assert own.metadata["guidance"] == 2.0 and np.array_equal(own.positions, asked.positions)
+    plain = generate(text, other, seconds=1, seed=2, guidance=1.5)[0]            # an explicit scale wins
     assert np.array_equal(plain.positions, generate(text, default, seconds=1, seed=2)[0].positions)
     assert main(["generate", text, "--model", str(tmp_path), "--seconds", "1", "--seed", "2", "--out",
                  str(tmp_path / "out"), "--quiet"]) == 0
-    assert json.loads((tmp_path / "out" / "generate.json").read_text())["runs"][0]["options"]["guidance"] == 1.5
+    assert json.loads((tmp_path / "out" / "generate.json").read_text())["runs"][0]["options"]["guidance"] == 2.0
     assert np.array_equal(Motion.load(next((tmp_path / "out").glob("*.npz"))).positions, own.positions)
+    (tmp_path / "model.json").write_text(json.dumps(bundle))                       # no key: guidance 1
+    assert TextToMotionModel.load(tmp_path).guidance == 1.0
     for bad in ('"x"', "0", "true"):
         (tmp_path / "model.json").write_text(json.dumps(bundle)[:-1] + f', "guidance": {bad}}}')
         with pytest.raises(InputError, match="guidance"):

@@ -90,9 +90,11 @@ def test_int8_default_model_stays_close_to_fp32(small):
     ra = small.refine.predict(rc.vectors, rc.mask, codes.pose, codes.lengths)
     rb = q.refine.predict(rc.vectors, rc.mask, codes.pose, codes.lengths)
     assert float((ra == rb).float().mean()) > 0.9                    # measured 0.975
-    a = generate(texts[:1], small, seed=0, seconds=2, greedy=True)[0]
-    b = generate(texts[:1], small, seed=0, seconds=2, greedy=True, precision="int8")[0]
-    assert np.isfinite(b.positions).all() and np.abs(a.positions - b.positions).mean() < 0.05   # metres
+    # free-running, one differing code makes a walk's path drift apart (2 s, greedy, the bundle's guidance: 5 cm
+    # mean per coordinate on the walk), so the free-running check is on the in-place wave (measured 3 mm)
+    a = generate(texts[1:2], small, seed=0, seconds=2, greedy=True)[0]
+    b = generate(texts[1:2], small, seed=0, seconds=2, greedy=True, precision="int8")[0]
+    assert np.isfinite(b.positions).all() and np.abs(a.positions - b.positions).mean() < 0.02   # metres
 
 
 def test_edit_and_evaluation_generator_take_the_precision(tiny, walk_motion):

@@ -101,9 +101,9 @@ def test_a_guided_shot_is_its_own_deterministic_motion():
 
     model = TextToMotionModel.load("default")
     spec = "0-2: a person walks forward; 2-4: a person bows"
-    plain = generate_shot(spec, model, seed=3)
-    guided = generate_shot(spec, model, seed=3, guidance=1.5)
-    assert guided.metadata["guidance"] == 1.5 and plain.metadata["guidance"] == model.guidance == 1.0
+    plain = generate_shot(spec, model, seed=3, guidance=1.0)
+    guided = generate_shot(spec, model, seed=3)                        # the bundle's own guidance
+    assert guided.metadata["guidance"] == model.guidance == 1.5 and plain.metadata["guidance"] == 1.0
     assert guided.positions.shape == plain.positions.shape == (80, 22, 3)
     assert not np.array_equal(guided.positions, plain.positions)
     assert np.array_equal(generate_shot(spec, model, seed=3, guidance=1.5).positions, guided.positions)

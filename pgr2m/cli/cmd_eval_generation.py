@@ -43,7 +43,7 @@ def _run(args: argparse.Namespace) -> int:
     from pgr2m.evaluation.protocol import PAPER_PROTOCOL, evaluate_generation, format_table, model_generator
     from pgr2m.files import write_text_atomic
     from pgr2m.interop.loading import load_evaluator
-    from pgr2m.pipeline.generate import TextToMotionModel
+    from pgr2m.pipeline.generate import TextToMotionModel, check_guidance
 
     if not args.model and not args.tokenizer:
         raise InputError("nothing to evaluate: pass --model RUN (generation) and/or --tokenizer RUN (reconstruction)")
@@ -85,8 +85,8 @@ def _run(args: argparse.Namespace) -> int:
            "tokenizers": list(args.tokenizer or []), "evaluator": evaluator.source, "data": str(args.data),
            "split": args.split, "seed": args.seed, "mm": bool(args.mm),
            "sampling": {"greedy": bool(args.greedy), "temperature": float(args.temperature),
-                        "guidance": (float(args.guidance) if args.guidance is not None else
-                                     model.guidance if model else None)}, "results": report,
+                        "guidance": check_guidance(model, args.guidance) if model else args.guidance},
+           "results": report,
            "scored": "cleaned" if args.cleanup else "rederived" if args.rederive else "raw"}
     if tallies:
         doc["feet"] = feet_block(real_feet(data, args.foot_clips), {k: t.summary() for k, t in tallies.items()},

@@ -214,8 +214,7 @@ class TextToMotionModel:
                 g = parts["guidance"]
                 if isinstance(g, bool) or not isinstance(g, int | float):
                     raise InputError(f"{bundle}: \"guidance\" must be a number (1: none); got {g!r}")
-                check_guidance(model, float(g))
-                model.guidance = float(g)
+                model.guidance = check_guidance(model, g)
                 if model.guidance != 1.0:                 # other outputs from the same weights: another hash
                     model.model_hash = hashlib.sha256(
                         f"{model.model_hash}|guidance={model.guidance!r}".encode()).hexdigest()
@@ -280,16 +279,19 @@ def _generators(seeds: Sequence[int], stream: int) -> list[torch.Generator]:
     return [torch.Generator().manual_seed((int(s) * 2 + stream) % (2**63)) for s in seeds]
 
 
-def check_guidance(model: TextToMotionModel, guidance: float) -> None:
-    """Refuse a guidance scale the model cannot use: ≤ 0, not finite, or ≠ 1 with an unguidable base.
+def check_guidance(model: TextToMotionModel, guidance: float | None) -> float:
+    """Return the scale to sample with (None: the model's default, :attr:`TextToMotionModel.guidance`).
 
-    A base trained without condition dropout has no text-free prediction to guide with."""
+    Refuses a scale the model cannot use: ≤ 0, not finite, or ≠ 1 with an unguidable base (a base trained
+    without condition dropout has no text-free prediction to guide with)."""
+    guidance = model.guidance if guidance is None else float(guidance)
     if not (math.isfinite(guidance) and guidance > 0):
         raise InputError(f"guidance must be a positive number (1: none); got {guidance}")
     if guidance != 1.0 and model.cond_drop <= 0:
         raise InputError("this model's base Transformer was trained without condition dropout, so it has no "
                          "text-free prediction to guide with; use guidance 1 (or train one with 'pgr2m train "
                          "base --cond-drop 0.1')")
+    return guidance
 
 
 @torch.no_grad()
@@ -309,8 +311,7 @@ def generate_codes(model: TextToMotionModel, texts: Sequence[str], seeds: Sequen
     model = model.with_precision(precision)
     if backend not in BACKENDS:
         raise InputError(f"backend {backend!r} is unknown; expected one of {list(BACKENDS)}")
-    guidance = model.guidance if guidance is None else float(guidance)
-    check_guidance(model, guidance)
+    guidance = check_guidance(model, guidance)
     if backend == "pgr2m" and model.refine is None:
         raise InputError("this model has no refine Transformer (a 'train base' run); use backend 'como' or "
                          "pass a 'train refine' run")
@@ -406,7 +407,7 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
     if not isinstance(model, TextToMotionModel):
         model = TextToMotionModel.load(model)
     model = model.with_precision(precision)
-    guidance = model.guidance if guidance is None else float(guidance)
+    guidance = check_guidance(model, guidance)
     tokens = None
     if seconds is not None:
         if not seconds > 0:

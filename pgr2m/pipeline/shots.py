@@ -162,8 +162,7 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
     if not isinstance(model, TextToMotionModel):
         model = TextToMotionModel.load(model)
     model = model.with_precision(precision)
-    guidance = model.guidance if guidance is None else float(guidance)
-    check_guidance(model, guidance)
+    guidance = check_guidance(model, guidance)
     if backend == "pgr2m" and model.refine is None:
         raise InputError("this model has no refine Transformer; use backend 'como'")
     ctx_n = int(config.context_tokens)
@@ -186,7 +185,7 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
         context = pose[pose.shape[0] - c:].unsqueeze(0) if c else None       # (1, C, 392)
         sample = model.base.sample(base_cond.vectors[k:k + 1], base_cond.mask[k:k + 1],
                                    lengths=torch.tensor([c + n]), greedy=greedy, temperature=temperature,
-                                   generator=[gen_base], context=context, guidance=float(guidance))
+                                   generator=[gen_base], context=context, guidance=guidance)
         windows.append((pose.shape[0] - c, c))
         pose = torch.cat([pose, sample.codes[0, c: c + n]])
     residual = None
@@ -216,7 +215,7 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
     text = "; ".join(f"{s.start_s:g}-{s.end_s:g}: {s.text}" for s in segments)
     return Motion.from_joints(joints, fps=model.fps, text=text, seed=seed, backend=backend, decoder=decoder,
                               model_hash=model.model_hash, precision=model.precision, tokens=int(pose.shape[0]),
-                              greedy=bool(greedy), temperature=float(temperature), guidance=float(guidance),
+                              greedy=bool(greedy), temperature=float(temperature), guidance=guidance,
                               timeline=records,
                               context_tokens=ctx_n, cleanup=cleanup is not None,
                               requested_seconds=segments[-1].end_s)

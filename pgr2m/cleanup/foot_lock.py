@@ -13,7 +13,11 @@ The hip must reach the held ankle: where the leg would have to be longer than ``
 body is moved (down, and sideways when even a straight vertical leg is too short) by the smallest offset, spread
 over the neighbouring frames and smoothed so the body does not bob. The leg is then solved by
 :func:`pgr2m.geometry.limb_ik.two_bone_ik` with the knee kept on the side it was bending to, and no foot joint
-ends below its floor clearance.
+ends below its floor clearance. *The side it was bending to* is taken relative to the leg itself: the input knee's
+direction is turned by the shortest rotation that takes the input leg's axis (hip → ankle) to the solved one
+(hip → held ankle). Taken as it is, the input knee follows the input's sliding ankle, so a held leg's knee would
+swing about its axis with every slide it no longer makes (on the built-in model's in-place motions the knees'
+acceleration after clean-up fell 0.98 / 1.11 → 0.79 / 0.86 m/s² with this, real clips' 0.20 → 0.19).
 
 Shapes: T frames, J joints, J_f = 4 foot joints (left ankle, left toe, right ankle, right toe).
 """
@@ -25,6 +29,7 @@ import numpy as np
 from pgr2m.cleanup.contacts import contact_runs
 from pgr2m.cleanup.legs import Leg, Legs
 from pgr2m.geometry.limb_ik import two_bone_ik
+from pgr2m.geometry.rotations_np import qbetween, qrot
 from pgr2m.geometry.time_filters import gaussian_nearest, minimum_nearest
 
 __all__ = ["spread", "held_offsets", "root_offset", "place_legs", "fade_weights"]
@@ -142,7 +147,8 @@ def _solve_leg(out: np.ndarray, leg: Leg, ankle: np.ndarray, toe: np.ndarray, fo
     lower = np.linalg.norm(out[:, leg.ankle] - knee, axis=-1)
     foot_len = np.linalg.norm(out[:, leg.toe] - out[:, leg.ankle], axis=-1)
     old_toe = out[:, leg.toe].copy()
-    limb = two_bone_ik(hip, ankle, upper, lower, [knee - hip, forward], slack=IK_SLACK_M)
+    bend = qrot(qbetween(out[:, leg.ankle] - hip, ankle - hip), knee - hip)      # the knee's side, leg-relative
+    limb = two_bone_ik(hip, ankle, upper, lower, [bend, forward], slack=IK_SLACK_M)
     out[:, leg.knee] = limb.middle
     out[:, leg.ankle] = limb.end
     d = toe - limb.end

@@ -175,6 +175,21 @@ def test_token_rate_wobble_goes_and_a_fast_wave_stays():
     assert amp(out) == pytest.approx(amp(clean), rel=0.03)               # the wave keeps its swing
 
 
+def test_a_held_leg_keeps_its_knee_side_when_the_input_foot_slid():
+    # standing, the left foot sliding 3 cm sideways and back (the knee half as far), all frames in contact: the foot
+    # is held and the knee keeps pointing where it pointed relative to the leg (taken from the world, the input
+    # knee's slide had swung it 3 cm from side to side)
+    m = wave(seconds=4.0)
+    p = m.positions.astype(np.float64)
+    slide = 0.03 * np.sin(2 * np.pi * 0.5 * np.arange(len(p)) / m.fps)
+    p[:, 4, 0] += slide / 2
+    p[:, [7, 10], 0] += slide[:, None]
+    out = cleanup_motion(Motion.from_joints(p.astype(np.float32), fps=m.fps),
+                         contacts=np.ones((len(p), 4), np.float32)).motion.positions
+    assert np.ptp(out[:, 7, 0]) < 1e-3                                   # the ankle is held
+    assert np.ptp(out[:, 4, 0]) < 2e-3, np.ptp(out[:, 4, 0])              # the knee does not swing (measured: 0)
+
+
 def test_bad_inputs_say_what_was_expected():
     m = wave(seconds=1.0)
     with pytest.raises(InputError, match="contacts must have shape"):

@@ -13,7 +13,8 @@ def _run(args: argparse.Namespace) -> int:
     result = train_tokenizer(args.data, args.out, config=args.config, backend=args.backend, steps=args.steps,
                              seed=args.seed, resume=args.resume, batch_size=args.batch_size,
                              eval_every=args.eval_every, progress=not args.quiet, lr=args.lr,
-                             root_weight=args.root_weight, init=args.init, balance=args.balance)
+                             root_weight=args.root_weight, init=args.init, balance=args.balance,
+                             edge_tokens=args.edge_tokens, decoder_only=args.decoder_only)
     print_training_result(f"{args.backend} ({args.config})", result, "lowest val MPJPE")
     return 0
 
@@ -33,3 +34,9 @@ def register(cli) -> None:
     p.add_argument("--balance", type=float, default=0.0, metavar="ALPHA",
                    help="draw the training windows class-balanced by their clips' action, weight n^-ALPHA "
                         "(0: uniform, the reference; 1: every action equally often)")
+    p.add_argument("--edge-tokens", type=int, metavar="K",
+                   help="decode with the first and last codes held K latent frames longer (then cut off), in "
+                        "training and in use (default: the config's, 0 as in the paper: zero padding)")
+    p.add_argument("--decoder-only", action="store_true",
+                   help="train the decoder alone (needs --init): every motion keeps its codes, so the "
+                        "Transformers trained on them stay valid")

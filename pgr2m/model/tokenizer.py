@@ -70,6 +70,11 @@ class TokenizerConfig:
     # walks rare backward / sideways clips forward (default model card, "Where the backward …")
     root_weight: float = 0.0
     detach_pose_latent: bool = True  # r⁽¹⁾ = h − sg(ẑ) (paper Sec. III-D; code --detach-p-latent)
+    # ours (0 in the paper and the official code: the decoder's convolutions see zero padding at both ends):
+    # decode as if the first and the last latent frames were held this many frames longer, then cut the frames
+    # they made; a decoder trained so (`train tokenizer --edge-tokens k --decoder-only`) does not jerk at the
+    # motion's ends (docs/cleanup.md, "The ends of a motion")
+    edge_tokens: int = 0
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -86,6 +91,8 @@ class TokenizerConfig:
                              f"root_weight {self.root_weight}")
         if (self.feature_dim + 1) % 12:
             raise InputError(f"feature_dim {self.feature_dim} is not 12·J − 1 for a joint count J")
+        if self.edge_tokens < 0:
+            raise InputError(f"edge_tokens must be ≥ 0; got {self.edge_tokens}")
 
     @property
     def factor(self) -> int:
@@ -254,9 +261,41 @@ class Tokenizer(nn.Module):
                stages: int | None = None) -> torch.Tensor:
         """Decode pose codes (B, T′, P) [+ residual indices (B, S, T′)] to a motion (B, T, F).
 
-        The first ``stages`` residual stages are used (None: all).
+        The first ``stages`` residual stages are used (None: all); the ends as the config's ``edge_tokens`` says.
         """
-        return self.decoder(self.latent(pose, residual_indices, stages))
+        return self.decode_latent(self.latent(pose, residual_indices, stages))
+
+    def decode_latent(self, latent: torch.Tensor) -> torch.Tensor:
+        """Decode a latent sequence (B, T′, D) to a motion (B, T, F), T = l·T′.
+
+        With ``edge_tokens`` k > 0 the first and last latent frames are repeated k times before the decoder and
+        the k·l frames they make at each end are cut off (a latent frame is its codes' embeddings: repeating it
+        is holding its codes)."""
+        k = self.config.edge_tokens
+        if k == 0:
+            return self.decoder(latent)
+        padded = torch.cat([latent[:, :1].expand(-1, k, -1), latent, latent[:, -1:].expand(-1, k, -1)], dim=1)
+        out = self.decoder(padded)                                            # (B, l·(T′ + 2k), F)
+        cut = k * self.config.factor
+        return out[:, cut: out.shape[1] - cut]
+
+    def freeze_codes(self) -> None:
+        """Train the decoder alone: every other part keeps its weights and stays in eval mode.
+
+        The codes of every motion are then the same as before, so Transformers trained on them stay valid."""
+        self._codes_frozen = True
+        for name, param in self.named_parameters():
+            param.requires_grad_(name.startswith("decoder."))
+        self.train(self.training)
+
+    def train(self, mode: bool = True) -> Tokenizer:
+        """Set the training mode (``nn.Module.train``); after :meth:`freeze_codes` only the decoder trains."""
+        super().train(mode)
+        if getattr(self, "_codes_frozen", False):
+            for name, child in self.named_children():
+                if name != "decoder":
+                    child.eval()
+        return self
 
     def forward(self, motion: torch.Tensor, pose: torch.Tensor,
                 drop_residual: bool | None = None) -> TokenizerOutput:
@@ -283,7 +322,7 @@ class Tokenizer(nn.Module):
             rq = self.rvq(residual)
             latent = z + rq.quantized
             indices, ppl, rvq_loss, ent_loss = rq.indices, rq.perplexity, rq.loss, rq.entropy
-        recon = self.decoder(latent)
+        recon = self.decode_latent(latent)
         recon_loss = self.reconstruction_loss(recon, motion)
         loss = recon_loss + c.rvq_weight * rvq_loss + c.entropy_weight * ent_loss
         return TokenizerOutput(recon, latent, indices, loss, recon_loss, rvq_loss, ent_loss, ppl,

@@ -232,9 +232,9 @@ def load_tokenizer_run(run: str | os.PathLike, map_location: str | torch.device 
                         str(ck.extra.get("pose_convention", "body")))
 
 
-#: the loss weights: an ``init`` run may differ from the new run in these and nothing else
+#: the loss weights and how the ends are decoded: an ``init`` run may differ from the new run in these alone
 LOSS_FIELDS = ("beta", "entropy_weight", "rvq_weight", "residual_dropout", "quantize_dropout_prob",
-               "quantize_dropout_cutoff", "recon_loss", "ric_weight", "root_weight")
+               "quantize_dropout_cutoff", "recon_loss", "ric_weight", "root_weight", "edge_tokens")
 
 
 def _init_tokenizer(init: str | os.PathLike, model: Tokenizer, extra: dict) -> None:
@@ -272,12 +272,14 @@ def train_tokenizer(data: str | os.PathLike, out: str | os.PathLike, config: str
                     progress: bool = True, model_config: TokenizerConfig | None = None,
                     train_config: TrainConfig | None = None, lr: float | None = None,
                     root_weight: float | None = None, init: str | os.PathLike | None = None,
-                    balance: float = 0.0) -> TrainResult:
+                    balance: float = 0.0, edge_tokens: int | None = None,
+                    decoder_only: bool = False) -> TrainResult:
     """Train a ``backend`` tokenizer of the named ``config`` on ``data``'s train split; validate on val.
 
-    ``root_weight`` overrides the config's weight on the root features (see :class:`TokenizerConfig`);
-    ``init`` starts from a trained tokenizer's weights (same architecture; fine-tuning, a fresh optimiser and
-    schedule); ``balance`` α in [0, 1] draws the windows class-balanced by their clips' action (weight
+    ``root_weight`` and ``edge_tokens`` override the config's (see :class:`TokenizerConfig`); ``init`` starts
+    from a trained tokenizer's weights (same architecture; fine-tuning, a fresh optimiser and schedule);
+    ``decoder_only`` (with ``init``) trains the decoder alone (:meth:`Tokenizer.freeze_codes`: every motion
+    keeps its codes); ``balance`` α in [0, 1] draws the windows class-balanced by their clips' action (weight
     n^-α; 0: uniform, the reference)."""
     from pgr2m.data.dataset import MotionDataset, TokenizerWindows
 
@@ -286,6 +288,10 @@ def train_tokenizer(data: str | os.PathLike, out: str | os.PathLike, config: str
     mcfg = model_config or tokenizer_config(config, backend)
     if root_weight is not None:
         mcfg = replace(mcfg, root_weight=root_weight)
+    if edge_tokens is not None:
+        mcfg = replace(mcfg, edge_tokens=edge_tokens)
+    if decoder_only and init is None and not resume:
+        raise InputError("--decoder-only trains a trained tokenizer's decoder: give --init")
     tcfg = train_config or TRAIN_CONFIGS[config]
     changes = {k: v for k, v in (("seed", seed), ("batch_size", batch_size),
                                  ("eval_every", eval_every), ("lr", lr)) if v is not None}
@@ -318,6 +324,9 @@ def train_tokenizer(data: str | os.PathLike, out: str | os.PathLike, config: str
              "train_clips": len(windows), "val_clips": len(val_set), "balance": balance}
     if init is not None and not resume:
         _init_tokenizer(init, model, extra)
+    if decoder_only:
+        model.freeze_codes()
+        extra["decoder_only"] = True
     log.info("training a %s %s tokenizer (%d parameters) on %d windows", config, backend,
              model.num_parameters(), len(windows))
     return train(model=model, dataset=windows, step_fn=tokenizer_step, config=tcfg, out=out,

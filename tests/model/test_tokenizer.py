@@ -86,6 +86,50 @@ def test_eval_decode_of_indices_reproduces_the_quantized_latent():
     assert torch.equal(codes.residual_indices, out.residual_indices)
 
 
+@pytest.mark.parametrize("backend", ["pgr2m", "como"])
+def test_edge_tokens_decode_the_codes_held_longer_at_both_ends(backend):
+    """edge_tokens = k: the motion of the codes with the first and last held k latent frames longer, the frames
+    those make cut off — the same T; in training (forward) as in decode; each row of a batch as alone."""
+    from dataclasses import replace
+
+    plain = tiny(backend).eval()
+    edged = Tokenizer(replace(plain.config, edge_tokens=2)).eval()
+    edged.load_state_dict(plain.state_dict())
+    m, p = batch()
+    res = plain.encode(m, p).residual_indices if plain.num_stages else None
+    out = edged.decode(p, res)
+    assert out.shape == m.shape
+    held = torch.cat([p[:, :1].expand(-1, 2, -1), p, p[:, -1:].expand(-1, 2, -1)], dim=1)
+    held_res = None if res is None else torch.cat([res[..., :1].expand(-1, -1, 2), res,
+                                                   res[..., -1:].expand(-1, -1, 2)], dim=-1)
+    torch.testing.assert_close(out, plain.decode(held, held_res)[:, 8:-8], atol=1e-6, rtol=1e-6)
+    torch.testing.assert_close(edged(m, p, drop_residual=False).reconstruction, out, atol=1e-5, rtol=1e-5)
+    one = edged.decode(p[1:2], None if res is None else res[1:2])
+    torch.testing.assert_close(one, out[1:2], atol=1e-5, rtol=1e-5)
+    with pytest.raises(InputError, match="edge_tokens"):
+        replace(plain.config, edge_tokens=-1)
+
+
+def test_freeze_codes_trains_the_decoder_alone_and_keeps_every_code():
+    tok = tiny()
+    m, p = batch()
+    tok.train()
+    tok(m, p, drop_residual=False)                                        # initialise the codebooks
+    before = tok.eval().encode(m, p).residual_indices
+    frozen = {n: q.detach().clone() for n, q in tok.named_parameters() if not n.startswith("decoder.")}
+    tok.freeze_codes()
+    tok.train()
+    assert tok.training and tok.decoder.training and not tok.rvq.training and not tok.encoder.training
+    opt = torch.optim.SGD([q for q in tok.parameters() if q.requires_grad], lr=0.1)
+    for _ in range(3):
+        opt.zero_grad()
+        tok(m, p, drop_residual=False).loss.backward()
+        opt.step()
+    assert all(torch.equal(q, frozen[n]) for n, q in tok.named_parameters() if n in frozen)
+    assert torch.equal(tok.eval().encode(m, p).residual_indices, before)
+    assert any(q.grad is not None for n, q in tok.named_parameters() if n.startswith("decoder."))
+
+
 def test_residual_dropout_removes_exactly_the_residual():
     tok = tiny()
     m, p = batch()

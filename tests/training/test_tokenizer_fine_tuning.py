@@ -91,3 +91,18 @@ def test_init_starts_from_the_given_weights(data, tmp_path):
     # another architecture is refused with the fields that differ; so is a bad alpha
     assert _cli(data, tmp_path / "d", "--init", str(tmp_path / "a"), "--backend", "como") == 2
     assert _cli(data, tmp_path / "e", "--balance", "2") == 2
+
+
+def test_decoder_only_fine_tuning_with_edge_tokens_keeps_every_other_weight(data, tmp_path):
+    torch.set_num_threads(1)
+    assert _cli(data, tmp_path / "a") == 0
+    a = load_checkpoint(tmp_path / "a" / "last").state_dict
+    assert _cli(data, tmp_path / "b", "--init", str(tmp_path / "a"), "--edge-tokens", "2", "--decoder-only",
+                "--lr", "1e-3") == 0
+    ck = load_checkpoint(tmp_path / "b" / "last")
+    assert ck.config["edge_tokens"] == 2 and ck.extra["decoder_only"] is True
+    assert Tokenizer.from_loaded(ck).config.edge_tokens == 2                   # decoded so where it is used
+    for k, v in a.items():
+        same = torch.equal(ck.state_dict[k], v)
+        assert same != k.startswith("decoder.") or not v.is_floating_point(), k   # the decoder alone moved
+    assert _cli(data, tmp_path / "c", "--decoder-only") == 2                  # a decoder of what? (no --init)

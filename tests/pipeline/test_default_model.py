@@ -24,6 +24,28 @@ def test_default_model_generates_one_short_motion_with_each_backend():
     assert ours.metadata["decoder"] == "pgr2m-tokenizer" and como.metadata["decoder"] == "como-tokenizer"
 
 
+def test_generated_motions_do_not_jerk_at_their_ends():
+    """The built-in decoders decode a motion's ends with context (``edge_tokens``): its first and last frames
+    accelerate about as much as its middle (the three frames at each end 1.5 times the middle's median on
+    average; the previous decoders, against zero padding, 4.6 times: docs/cleanup.md, "The ends of a motion").
+    Before clean-up, both backends, three prompts."""
+    from pgr2m.pipeline.generate import TextToMotionModel, decode_features, decoded_joints, generate_codes
+
+    model = TextToMotionModel.load(default_model_path())
+    ratios = []
+    for backend in ("pgr2m", "como"):
+        assert model.decoder_for(backend).config.edge_tokens == 2
+        codes = generate_codes(model, ["a person waves the right hand", "a person walks forward", "a person bows"],
+                               [0, 1, 2], backend=backend, tokens=20)
+        for row in range(3):
+            tl = int(codes.lengths[row])
+            res = None if codes.residual is None else codes.residual[row, :, :tl]
+            j = decoded_joints(decode_features(model, codes.pose[row, :tl], res, backend))       # (T, J, 3)
+            acc = np.linalg.norm(j[2:] - 2 * j[1:-1] + j[:-2], axis=-1).mean(1)               # (T − 2,)
+            ratios.append(np.concatenate([acc[:3], acc[-3:]]).mean() / np.median(acc[8:-8]))
+    assert np.mean(ratios) < 2.0, ratios              # measured: 1.50 (the previous decoders: 4.62)
+
+
 def test_generate_cli_defaults_to_the_built_in_model(tmp_path):
     from pgr2m.cli import main
 
@@ -159,9 +181,10 @@ def test_table_ii_residual_codes_beat_pose_codes_alone(tmp_path):
     """The paper's Table II claim on the shipped tokenizer: decoding with all six residual stages reconstructs
     better than pose codes alone, and so does every count from two stages on, on held-out real mocap (the 25
     dataset-1 clips of the Bandai Namco test split, 6 s of mostly travelling motion on average); one stage alone
-    is only just better, so it is not asserted (noted in the model card). The residual stages also carry where the body travels: with all six
-    the root path error is at most half of pose codes alone. Measured: MPJPE 83.5 mm with pose codes only, 83.3 …
-    71.4 mm with 1 … 6 stages; root path 1,388 mm → 472 mm (the previous built-in tokenizer, before the root-loss
+    is worse since the decoder's fine-tune, so it is not asserted (noted in the model card). The residual stages
+    also carry where the body travels: with all six the root path error is at most half of pose codes alone.
+    Measured: MPJPE 80.7 mm with pose codes only, 84.5, 76.8 … 69.7 mm with 1, 2 … 6 stages; root path 1,279 mm →
+    461 mm (before the decoder's fine-tune: 83.5 mm, 83.3 … 71.4 mm, 1,388 → 472 mm; before the root-loss
     fine-tune: 91.7 mm, 92.8 … 82.1 mm; 1,544 mm → 690 mm)."""
     from pgr2m.training.tokenizer import evaluate_tokenizer, load_tokenizer_run, pose_code_parser
 

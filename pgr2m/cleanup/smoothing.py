@@ -53,12 +53,23 @@ def low_pass(positions: np.ndarray, fps: float, cutoff_hz: float, order: int = 4
     return filtfilt_sos(sos, positions, pad)                          # float64, as scipy's was
 
 
+ENVELOPE_PAD_S = 0.75   # the power is mirrored this far past each end before its low-pass
+
+
 def _kept(band: np.ndarray, fps: float, floor_m: float, envelope_hz: float) -> np.ndarray:
     """Return the gain (T, J, 1) e⁶ / (e⁶ + floor⁶) of a band (T, J, 3) whose local power is e².
 
-    The power is the band's squared 3-D length, low-passed at ``envelope_hz``.
+    The power is the band's squared 3-D length, low-passed at ``envelope_hz`` after mirroring it past each end
+    (even extension). The odd extension that suits positions would make the power near an end depend on the
+    band's phase there (2·p(0) − p(t): below zero wherever the band crosses zero at the first frame), so that the
+    first and last ~0.75 s would lose detail of any size.
     """
-    power = np.maximum(low_pass((band * band).sum(-1, keepdims=True), fps, envelope_hz), 0.0)    # (T, J, 1)
+    power = (band * band).sum(-1, keepdims=True)                                                  # (T, J, 1)
+    t = power.shape[0]
+    pad = min(int(round(ENVELOPE_PAD_S * fps)), t - 1)
+    if pad > 0:
+        power = np.concatenate([power[pad:0:-1], power, power[-2:-pad - 2:-1]])                    # (T + 2·pad, J, 1)
+    power = np.maximum(low_pass(power, fps, envelope_hz), 0.0)[pad: pad + t]
     e6 = power ** 3
     return e6 / (e6 + floor_m ** 6)
 

@@ -8,7 +8,7 @@ import pytest
 from pgr2m.cleanup import CleanupConfig, cleanup_motion
 from pgr2m.cleanup.contacts import ContactConfig, detect_contacts
 from pgr2m.cleanup.legs import find_legs
-from pgr2m.cleanup.smoothing import bone_lengths
+from pgr2m.cleanup.smoothing import bone_lengths, low_pass, remove_jitter
 from pgr2m.data.procedural import walk, wave
 from pgr2m.errors import InputError
 from pgr2m.evaluation.foot_metrics import measure_feet, summarise_feet
@@ -173,6 +173,23 @@ def test_token_rate_wobble_goes_and_a_fast_wave_stays():
     assert jitter(out) < 0.4 * jitter(plain)                              # a 5 Hz low-pass alone keeps it
     amp = lambda p: np.ptp(p[20:, 21], axis=0).max()  # noqa: E731
     assert amp(out) == pytest.approx(amp(clean), rel=0.03)               # the wave keeps its swing
+
+
+def test_the_ends_of_a_clip_keep_detail_like_its_middle():
+    # a hand waving at 3 Hz, 1.5 cm: the floor's gain depends on the band's local size, not on its phase at the
+    # first frame (the power's odd extension had left the first and last 0.75 s 81–89 % of it, the middle 96 %)
+    t = np.arange(80) / 20.0
+    for phase in (0.0, np.pi / 2):
+        p = np.zeros((80, 2, 3))
+        p[:, 1] = [0.5, 1.0, 0.0]
+        p[:, 1, 0] += 0.015 * np.sin(2 * np.pi * 3.0 * t + phase)
+        out = remove_jitter(p, 20.0, 5.0, 2.0, 0.006, 0.00125)
+        slow = low_pass(p, 20.0, 2.0)[:, 1]
+        had, kept = low_pass(p, 20.0, 5.0)[:, 1] - slow, out[:, 1] - slow            # the 2–5 Hz band (T, 3)
+        first, middle, last = (np.sqrt((kept[a:b] ** 2).sum() / (had[a:b] ** 2).sum())
+                               for a, b in ((0, 15), (15, 65), (65, 80)))
+        assert middle > 0.9
+        assert abs(first - middle) < 0.05 and abs(last - middle) < 0.05, (first, middle, last)
 
 
 def test_a_held_leg_keeps_its_knee_side_when_the_input_foot_slid():

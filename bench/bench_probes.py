@@ -41,7 +41,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pgr2m.pipeline.generate import TextToMotionModel, generate  # noqa: E402
+from pgr2m.pipeline.generate import TextToMotionModel, check_guidance, generate  # noqa: E402
 
 FPS = 20.0
 L_HIP, R_HIP, NECK, HEAD, L_SHO, R_SHO, L_ELB, R_ELB, L_WRI, R_WRI = 1, 2, 12, 15, 16, 17, 18, 19, 20, 21
@@ -267,7 +267,7 @@ def _suite(model: TextToMotionModel, probes: list[Probe], args: argparse.Namespa
             vals = [probe.measure(m.positions) for m in motions[i * args.seeds:(i + 1) * args.seeds]]
             rows[(i, backend)] = vals
             totals[backend] = totals.get(backend, 0) + sum(probe.passes(v) for v in vals)
-    guidance = model.guidance if args.guidance is None else args.guidance
+    guidance = check_guidance(model, args.guidance)
     print(f"model {args.model} (hash {model.model_hash[:12]}), precision {precision}, {args.seeds} seeds, "
           f"{args.seconds:g} s, {'greedy' if args.greedy else f'temperature {args.temperature:g}'}, "
           f"guidance {guidance:g}")

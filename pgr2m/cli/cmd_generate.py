@@ -65,12 +65,11 @@ def run(args: argparse.Namespace) -> int:
     from pgr2m.cleanup import CleanupConfig
     from pgr2m.cli.run_log import RunLog
     from pgr2m.pipeline.bundle import resolve_model_arg
-    from pgr2m.pipeline.generate import TextToMotionModel, generate
+    from pgr2m.pipeline.generate import TextToMotionModel, check_guidance, generate
 
     texts = _prompts(args)
     model = TextToMotionModel.load(resolve_model_arg(args.model), precision=args.precision)
-    if args.guidance is None:                          # the model's own default, recorded as used
-        args.guidance = model.guidance
+    args.guidance = check_guidance(model, args.guidance)   # the scale used (None: the model's own), as logged
     log = RunLog.open(args.out, {k: getattr(args, k) for k in _LOGGED}, overwrite=args.overwrite)
     out, records = log.folder, log.run["motions"]
     bar = tqdm(total=len(texts) * args.n, desc="generate", unit="motion", disable=args.quiet or len(texts) * args.n < 2)

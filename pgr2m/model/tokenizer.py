@@ -175,6 +175,7 @@ class Tokenizer(nn.Module):
         if not isinstance(config, TokenizerConfig):
             raise TypeError(f"Tokenizer needs a TokenizerConfig, got {type(config).__name__}")
         self.config = config
+        self._codes_frozen = False                    # freeze_codes(): only the decoder trains
         self.pose_encoder = PoseCodeEncoder(config.num_pose_codes, config.width)
         self.encoder = MotionEncoder(config.codec()) if config.num_stages > 0 else None
         self.rvq = ResidualQuantizer(config.quantizer())
@@ -291,7 +292,7 @@ class Tokenizer(nn.Module):
     def train(self, mode: bool = True) -> Tokenizer:
         """Set the training mode (``nn.Module.train``); after :meth:`freeze_codes` only the decoder trains."""
         super().train(mode)
-        if getattr(self, "_codes_frozen", False):
+        if self._codes_frozen:
             for name, child in self.named_children():
                 if name != "decoder":
                     child.eval()

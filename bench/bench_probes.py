@@ -41,7 +41,12 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pgr2m.pipeline.generate import TextToMotionModel, check_guidance, generate  # noqa: E402
+from pgr2m.pipeline.generate import (  # noqa: E402
+    TextToMotionModel,
+    check_guidance,
+    check_refine_guidance,
+    generate,
+)
 
 FPS = 20.0
 L_HIP, R_HIP, NECK, HEAD, L_SHO, R_SHO, L_ELB, R_ELB, L_WRI, R_WRI = 1, 2, 12, 15, 16, 17, 18, 19, 20, 21
@@ -215,6 +220,9 @@ def main() -> None:
     ap.add_argument("--guidance", type=float, default=None,
                     help="classifier-free guidance of the base Transformer (default: the model's own; other than 1 "
                          "needs a base trained with --cond-drop)")
+    ap.add_argument("--refine-guidance", type=float, default=None,
+                    help="the same for the refine Transformer (default: the model's own; other than 1 needs a "
+                         "refine trained with --cond-drop)")
     ap.add_argument("--real", help="an imported HumanML3D-layout folder: validate each check on real clips")
     ap.add_argument("--only", help="comma-separated actions to probe")
     ap.add_argument("--reconstruct", action="store_true",
@@ -262,15 +270,16 @@ def _suite(model: TextToMotionModel, probes: list[Probe], args: argparse.Namespa
     for backend in ("pgr2m", "como"):
         motions = generate(texts, model, backend=backend, seconds=args.seconds, seed=0, n=args.seeds,
                            greedy=args.greedy, temperature=args.temperature, precision=precision,
-                           guidance=args.guidance)
+                           guidance=args.guidance, refine_guidance=args.refine_guidance)
         for i, probe in enumerate(probes):
             vals = [probe.measure(m.positions) for m in motions[i * args.seeds:(i + 1) * args.seeds]]
             rows[(i, backend)] = vals
             totals[backend] = totals.get(backend, 0) + sum(probe.passes(v) for v in vals)
     guidance = check_guidance(model, args.guidance)
+    refine_guidance = check_refine_guidance(model, args.refine_guidance)
     print(f"model {args.model} (hash {model.model_hash[:12]}), precision {precision}, {args.seeds} seeds, "
           f"{args.seconds:g} s, {'greedy' if args.greedy else f'temperature {args.temperature:g}'}, "
-          f"guidance {guidance:g}")
+          f"guidance {guidance:g}, refine guidance {refine_guidance:g}")
     head = (f"{'prompt':42s} {'check':34s} {'real':>12s} {'own clip':>12s} {'PGR2M':>6s} {'CoMo':>6s}  "
             "values (PGR2M | CoMo)")
     print(head)

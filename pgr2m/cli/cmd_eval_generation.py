@@ -43,7 +43,7 @@ def _run(args: argparse.Namespace) -> int:
     from pgr2m.evaluation.protocol import PAPER_PROTOCOL, evaluate_generation, format_table, model_generator
     from pgr2m.files import write_text_atomic
     from pgr2m.interop.loading import load_evaluator
-    from pgr2m.pipeline.generate import TextToMotionModel, check_guidance
+    from pgr2m.pipeline.generate import TextToMotionModel, check_guidance, check_refine_guidance
 
     if not args.model and not args.tokenizer:
         raise InputError("nothing to evaluate: pass --model RUN (generation) and/or --tokenizer RUN (reconstruction)")
@@ -62,7 +62,8 @@ def _run(args: argparse.Namespace) -> int:
                              f"reads {evaluator.config.feature_dim}-d ones")
         for backend in dict.fromkeys(args.backend):
             gen = model_generator(model, backend, greedy=args.greedy, temperature=args.temperature,
-                                  guidance=args.guidance, threads=args.threads)
+                                  guidance=args.guidance, threads=args.threads,
+                                  refine_guidance=args.refine_guidance)
             if args.foot_clips > 0 or args.cleanup or args.rederive:
                 gen = tallies[backend] = FootTally(gen, limit=args.foot_clips, apply=args.cleanup,
                                                    rederive=args.rederive)
@@ -85,7 +86,9 @@ def _run(args: argparse.Namespace) -> int:
            "tokenizers": list(args.tokenizer or []), "evaluator": evaluator.source, "data": str(args.data),
            "split": args.split, "seed": args.seed, "mm": bool(args.mm),
            "sampling": {"greedy": bool(args.greedy), "temperature": float(args.temperature),
-                        "guidance": check_guidance(model, args.guidance) if model else args.guidance},
+                        "guidance": check_guidance(model, args.guidance) if model else args.guidance,
+                        **({"refine_guidance": g} if model and (g := check_refine_guidance(
+                            model, args.refine_guidance)) != 1.0 else {})},
            "results": report,
            "scored": "cleaned" if args.cleanup else "rederived" if args.rederive else "raw"}
     if tallies:
@@ -127,6 +130,9 @@ def register(cli) -> None:
                    help="classifier-free guidance scale of the base Transformer (1: none; default: the model's "
                         "own, 1 unless its model.json sets \"guidance\"; other than 1 needs a base trained with "
                         "--cond-drop)")
+    p.add_argument("--refine-guidance", type=float, default=None,
+                   help="the same for the refine Transformer (default: the model's own; other than 1 needs a refine "
+                        "trained with --cond-drop)")
     p.add_argument("--cleanup", action="store_true",
                    help="score the motions after clean-up (planted feet, floor, no jitter; as 'generate' writes them)")
     p.add_argument("--rederive", action="store_true",

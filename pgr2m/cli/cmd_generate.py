@@ -44,6 +44,7 @@ def _prompts(args: argparse.Namespace) -> list[str]:
 
 
 _LOGGED = ("model", "backend", "seconds", "seed", "n", "greedy", "temperature", "guidance", "precision")
+# logged only when it is not 1, so that run logs of models without a guided refine keep their form
 
 
 def _slug(text: str) -> str:
@@ -54,7 +55,8 @@ def _shots(args: argparse.Namespace, model, timeline: str) -> list:
     from pgr2m.pipeline.shots import generate_shot
 
     return [generate_shot(timeline, model, backend=args.backend, seed=args.seed + k, greedy=args.greedy,
-                          temperature=args.temperature, precision=args.precision, guidance=args.guidance)
+                          temperature=args.temperature, precision=args.precision, guidance=args.guidance,
+                          refine_guidance=args.refine_guidance)
             for k in range(args.n)]
 
 
@@ -65,12 +67,16 @@ def run(args: argparse.Namespace) -> int:
     from pgr2m.cleanup import CleanupConfig
     from pgr2m.cli.run_log import RunLog
     from pgr2m.pipeline.bundle import resolve_model_arg
-    from pgr2m.pipeline.generate import TextToMotionModel, check_guidance, generate
+    from pgr2m.pipeline.generate import TextToMotionModel, check_guidance, check_refine_guidance, generate
 
     texts = _prompts(args)
     model = TextToMotionModel.load(resolve_model_arg(args.model), precision=args.precision)
     args.guidance = check_guidance(model, args.guidance)   # the scale used (None: the model's own), as logged
-    log = RunLog.open(args.out, {k: getattr(args, k) for k in _LOGGED}, overwrite=args.overwrite)
+    args.refine_guidance = check_refine_guidance(model, args.refine_guidance)
+    options = {k: getattr(args, k) for k in _LOGGED}
+    if args.refine_guidance != 1.0:
+        options["refine_guidance"] = args.refine_guidance
+    log = RunLog.open(args.out, options, overwrite=args.overwrite)
     out, records = log.folder, log.run["motions"]
     bar = tqdm(total=len(texts) * args.n, desc="generate", unit="motion", disable=args.quiet or len(texts) * args.n < 2)
     chunk = 32  # motions in flight: each chunk is written before the next is made (seeds are per motion)
@@ -79,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
             motions = (_shots(args, model, text) if args.timeline else
                        generate(text, model, backend=args.backend, seconds=args.seconds, seed=args.seed + k0,
                                 n=min(chunk, args.n - k0), greedy=args.greedy, temperature=args.temperature,
-                                guidance=args.guidance, threads=args.threads,
+                                guidance=args.guidance, threads=args.threads, refine_guidance=args.refine_guidance,
                                 cleanup=None if args.no_cleanup else CleanupConfig()))
             for m in motions:
                 name = f"{log.first_index + i:03d}_{_slug(text)}_s{m.metadata['seed']}.npz"
@@ -122,6 +128,10 @@ def register(cli) -> None:
     p.add_argument("--guidance", type=float, default=None,
                    help="classifier-free guidance scale of the base Transformer (1: none; default: the model's "
                         "own, 1 unless its model.json sets \"guidance\"; other than 1 needs a base trained with "
+                        "--cond-drop)")
+    p.add_argument("--refine-guidance", type=float, default=None,
+                   help="the same for the refine Transformer's residual codes (default: the model's own, 1 unless "
+                        "its model.json sets \"refine_guidance\"; other than 1 needs a refine trained with "
                         "--cond-drop)")
     p.add_argument("--no-cleanup", action="store_true",
                    help="keep the decoder's raw motion (no foot locking, floor or jitter removal; see 'pgr2m cleanup')")

@@ -27,15 +27,15 @@ def run(args: argparse.Namespace) -> int:
     common = dict(config=args.config, steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                   resume=args.resume, progress=not args.quiet, init=args.init,
                   sampling=Sampling(long_clips=args.long_clips, balance=args.balance))
+    if not 0.0 <= args.cond_drop < 1.0:
+        raise InputError(f"--cond-drop must be in [0, 1); got {args.cond_drop}")
     if kind == "base":
-        if not 0.0 <= args.cond_drop < 1.0:
-            raise InputError(f"--cond-drop must be in [0, 1); got {args.cond_drop}")
         result = train_base(args.data, args.tokenizer, args.out, text_encoder=args.text_encoder,
                             cond_drop=args.cond_drop, **common)
     else:
         if not args.base:
             raise InputError("train refine needs --base RUN (the trained base Transformer)")
-        result = train_refine(args.data, args.tokenizer, args.base, args.out, **common)
+        result = train_refine(args.data, args.tokenizer, args.base, args.out, cond_drop=args.cond_drop, **common)
     print_training_result(f"the {kind} Transformer ({args.config})", result,
                           "lowest val loss" if result.best is not None else "last step")
     return 0
@@ -52,9 +52,9 @@ def register(cli) -> None:
         else:
             p.add_argument("--text-encoder", default="default",
                            help="minilm (default), hashed[:DIM] (no weights; tests) or clip:PATH (local CLIP)")
-            p.add_argument("--cond-drop", type=float, default=0.0,
-                           help="probability of training a sample without its text, so that 'generate "
-                                "--guidance' can use classifier-free guidance (default 0: off, as the paper)")
+        p.add_argument("--cond-drop", type=float, default=0.0,
+                       help="probability of training a sample without its text, so that generation can use "
+                            "classifier-free guidance (default 0: off, as the paper)")
         p.add_argument("--init", help=f"a trained {kind} run or checkpoint to start from (fine-tuning: its weights, a "
                                       "fresh optimiser and learning-rate schedule; same --config)")
         p.add_argument("--long-clips", choices=["drop", "window"], default="drop",

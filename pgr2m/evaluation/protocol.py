@@ -385,14 +385,15 @@ def format_table(results: Sequence[tuple[str, GenerationEval]], real: bool = Tru
 
 def model_generator(model, backend: str = "pgr2m", greedy: bool = False, temperature: float = 1.0,
                     max_length: int = PAPER_PROTOCOL.max_motion_length, guidance: float | None = None,
-                    threads=None, precision: str | None = None) -> Generator:
+                    threads=None, precision: str | None = None, refine_guidance: float | None = None) -> Generator:
     """Make a :class:`Generator` of a :class:`pgr2m.pipeline.generate.TextToMotionModel`.
 
     Codes go through the backend's decoder (``model.decoder_for``, as
     :func:`pgr2m.pipeline.generate.decode_codes`) → the model's de-normalisation (raw features), each motion
     decoded alone and cut to ``max_length`` frames. ``threads``: as :func:`pgr2m.pipeline.generate.generate`
     (a count for every stage, a plan, or None: chosen per stage). ``precision``: of the base and refine
-    Transformers, ``"fp32"`` or ``"int8"`` (None: the model's own; ``TextToMotionModel.with_precision``)."""
+    Transformers, ``"fp32"`` or ``"int8"`` (None: the model's own; ``TextToMotionModel.with_precision``).
+    ``guidance``/``refine_guidance``: as :func:`pgr2m.pipeline.generate.generate_codes`."""
     import torch
 
     from pgr2m.pipeline.generate import generate_codes
@@ -404,7 +405,8 @@ def model_generator(model, backend: str = "pgr2m", greedy: bool = False, tempera
 
     def run(texts: Sequence[str], seeds: Sequence[int]) -> list[np.ndarray]:
         codes = generate_codes(model, list(texts), list(seeds), backend=backend, greedy=greedy,
-                               temperature=temperature, guidance=guidance, threads=plan)
+                               temperature=temperature, guidance=guidance, threads=plan,
+                               refine_guidance=refine_guidance)
         out = []
         with torch.no_grad(), stage_threads(plan, "decode", max_length, decoder.config.codec().width):
             for row in range(len(texts)):

@@ -31,7 +31,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from pgr2m.errors import InputError
-from pgr2m.model.base_transformer import TOKEN_DIM, BaseTransformer, gumbel_noise
+from pgr2m.model.base_transformer import TOKEN_DIM, BaseTransformer, gumbel_noise, null_condition
 from pgr2m.model.blocks import Block, init_gpt_weights, sinusoid_table
 from pgr2m.posecodes import NUM_CODES
 
@@ -172,11 +172,14 @@ class RefineTransformer(nn.Module):
     def predict(self, cond: torch.Tensor, cond_mask: torch.Tensor, pose: torch.Tensor, lengths: torch.Tensor,
                 *, greedy: bool = True, temperature: float = 1.0,
                 generator: torch.Generator | Sequence[torch.Generator] | None = None,
-                keep: torch.Tensor | None = None, keep_mask: torch.Tensor | None = None) -> torch.Tensor:
+                keep: torch.Tensor | None = None, keep_mask: torch.Tensor | None = None,
+                guidance: float = 1.0) -> torch.Tensor:
         """Residual indices (B, S, T′) int64, stage by stage; positions ≥ lengths[b] are 0.
 
         ``keep`` (B, S, T′) with ``keep_mask`` (B, T′) bool: where the mask is True the given codes are used
-        (and condition later stages) instead of predictions.
+        (and condition later stages) instead of predictions. ``guidance`` g ≠ 1 (ours; a refine trained with
+        condition dropout): each stage's logits are u + g · (c − u) from the text's (c) and the null
+        condition's (u) passes, run as one batch of 2B rows that share the stages chosen so far.
         """
         c = self.config
         b, t = pose.shape[:2]
@@ -188,11 +191,23 @@ class RefineTransformer(nn.Module):
         self.eval()
         lengths = torch.as_tensor(lengths, dtype=torch.long, device=pose.device).view(-1)
         self._check_cond(cond)
-        stages = _StagePasses(self, cond, cond_mask, pose, lengths)
-        valid = stages.valid[:, stages.valid.shape[1] - t:]                 # (B, T′) real motion tokens
+        if not guidance > 0:
+            raise InputError(f"guidance must be > 0 (1 = none); got {guidance}")
+        guided = guidance != 1.0
+        if guided:                                                          # rows: B texts, then B null
+            null, null_mask = null_condition(cond, cond_mask)
+            stages = _StagePasses(self, torch.cat([cond, null]), torch.cat([cond_mask, null_mask]),
+                                  torch.cat([pose, pose]), torch.cat([lengths, lengths]))
+        else:
+            stages = _StagePasses(self, cond, cond_mask, pose, lengths)
+        valid = stages.valid[:b, stages.valid.shape[1] - t:]                # (B, T′) real motion tokens
         residual = torch.zeros(b, c.num_stages, t, dtype=torch.long, device=pose.device)
         for s in range(c.num_stages):
-            logits = stages.logits(s, residual).float()
+            if guided:
+                both = stages.logits(s, torch.cat([residual, residual])).float()     # (2B, T′, K)
+                logits = both[b:] + guidance * (both[:b] - both[b:])
+            else:
+                logits = stages.logits(s, residual).float()
             if greedy:
                 pick = logits.argmax(-1)
             else:   # noise of a fixed (max_tokens, K) per row and stage: draws do not depend on T′

@@ -54,7 +54,13 @@ from pgr2m.pipeline.edit_effects import (
 )
 from pgr2m.pipeline.edit_report import EditReport
 from pgr2m.pipeline.edit_span import choose_blend
-from pgr2m.pipeline.generate import TextToMotionModel, check_precision, decode_codes, vocabulary_matches
+from pgr2m.pipeline.generate import (
+    TextToMotionModel,
+    check_precision,
+    check_refine_guidance,
+    decode_codes,
+    vocabulary_matches,
+)
 from pgr2m.pipeline.instructions import RULES, Change, Instruction, Rule, parse_instruction
 from pgr2m.pipeline.label_moves import LabelGoal, label_drivers, label_goal, solve_labels
 from pgr2m.pipeline.locomotion import is_locomotion, locomote, locomotion_quantity
@@ -254,7 +260,8 @@ def _pgr2m_edit(src: Motion, codes: SourceCodes | None, model: TextToMotionModel
         gen = [torch.Generator().manual_seed(int(seed) * 2 + 1)]
         with stage_threads(plan, "refine", cond.vectors.shape[1] + 1 + tl, model.refine.config.width):
             res = model.refine.predict(cond.vectors, cond.mask, pose[None], torch.tensor([tl]), greedy=greedy,
-                                       generator=gen, keep=codes.residual[None], keep_mask=~inside[None])[0]
+                                       generator=gen, keep=codes.residual[None], keep_mask=~inside[None],
+                                       guidance=check_refine_guidance(model, None))[0]
     before = decode_codes(model, codes.pose, None if residual == "drop" else codes.residual, threads=threads)
     after = decode_codes(model, pose, res, threads=threads)
     counts = (int((new_bins != bins).sum()), 0 if res is None else int((res != codes.residual).sum()))

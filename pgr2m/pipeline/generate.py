@@ -55,7 +55,8 @@ from pgr2m.pipeline.vocabulary import PromptMatch, Vocabulary
 from pgr2m.posecodes import MODEL_STRIDE
 
 __all__ = ["TextToMotionModel", "GeneratedCodes", "generate", "generate_codes", "decoded_joints", "vocabulary_matches",
-           "BACKENDS", "BASE_KIND", "REFINE_KIND", "FPS", "PRECISIONS", "check_precision", "check_guidance"]
+           "BACKENDS", "BASE_KIND", "REFINE_KIND", "FPS", "PRECISIONS", "check_precision", "check_guidance",
+           "check_refine_guidance"]
 
 log = logging.getLogger(__name__)
 
@@ -103,6 +104,8 @@ class TextToMotionModel:
     sources: dict[str, str] = field(default_factory=dict)
     cond_drop: float = 0.0          # the base's condition dropout in training (> 0: it can be guided)
     guidance: float = 1.0           # default guidance scale (a bundle's model.json "guidance"; 1: none)
+    refine_cond_drop: float = 0.0   # the refine's condition dropout in training (> 0: it can be guided)
+    refine_guidance: float = 1.0    # its default guidance scale (model.json "refine_guidance"; 1: none)
     vocabulary: Vocabulary | None = None  # what it was trained on (a bundle's "vocabulary" part)
     precision: str = "fp32"         # of the base and refine Transformers (PRECISIONS); see with_precision
     _variants: dict = field(default_factory=dict, init=False, repr=False, compare=False)
@@ -186,7 +189,8 @@ class TextToMotionModel:
         A refine run brings tokenizer + base + refine; a bundle is a folder with ``model.json`` naming its
         parts relative to itself, ``{"refine": "refine", "como_tokenizer": "tokenizer-como"}``
         (``como_tokenizer`` optional; ``"guidance": G`` sets :attr:`guidance`, the scale generation uses unless
-        told otherwise). ``"default"`` (or ``None``) is the built-in model, as on the command
+        told otherwise, and ``"refine_guidance": G`` :attr:`refine_guidance`, the refine Transformer's).
+        ``"default"`` (or ``None``) is the built-in model, as on the command
         line (:func:`pgr2m.pipeline.bundle.resolve_model_arg`)."""
         check_precision(precision)
         if precision != "fp32":
@@ -210,14 +214,17 @@ class TextToMotionModel:
                 model.model_hash = hashlib.sha256((model.model_hash + model_hash(como_path)).encode()).hexdigest()
             if parts.get("vocabulary"):
                 model.vocabulary = Vocabulary.load(Path(path) / parts["vocabulary"])
-            if "guidance" in parts:                       # the bundle's default sampling
-                g = parts["guidance"]
+            for key, check in (("guidance", check_guidance), ("refine_guidance", check_refine_guidance)):
+                if key not in parts:                      # the bundle's default sampling
+                    continue
+                g = parts[key]
                 if isinstance(g, bool) or not isinstance(g, int | float):
-                    raise InputError(f"{bundle}: \"guidance\" must be a number (1: none); got {g!r}")
-                model.guidance = check_guidance(model, g)
-                if model.guidance != 1.0:                 # other outputs from the same weights: another hash
+                    raise InputError(f"{bundle}: \"{key}\" must be a number (1: none); got {g!r}")
+                setattr(model, key, check(model, g))
+                if getattr(model, key) != 1.0:            # other outputs from the same weights: another hash
+                    tag = "guidance" if key == "guidance" else "refine guidance"
                     model.model_hash = hashlib.sha256(
-                        f"{model.model_hash}|guidance={model.guidance!r}".encode()).hexdigest()
+                        f"{model.model_hash}|{tag}={getattr(model, key)!r}".encode()).hexdigest()
             return model
         folder = resolve_run(path)
         ck = load_checkpoint(folder, map_location=map_location)
@@ -249,7 +256,8 @@ class TextToMotionModel:
         return cls(tokenizer=tokenizer, base=base, refine=refine, text_encoder=text_encoder_from_spec(
             extra["text_encoder"]), mean=np.asarray(extra["mean"]), std=np.asarray(extra["std"]),
             fps=float(extra.get("fps", FPS)), pose_convention=str(extra.get("pose_convention", "body")),
-            model_hash=digest, sources=sources, cond_drop=float(extra.get("cond_drop", 0.0)))
+            model_hash=digest, sources=sources, cond_drop=float(extra.get("cond_drop", 0.0)),
+            refine_cond_drop=float(ck.extra.get("cond_drop", 0.0)) if refine is not None else 0.0)
 
 
 def _recorded_path(extra: dict, key: str, folder: Path) -> Path:
@@ -294,16 +302,32 @@ def check_guidance(model: TextToMotionModel, guidance: float | None) -> float:
     return guidance
 
 
+def check_refine_guidance(model: TextToMotionModel, guidance: float | None) -> float:
+    """Return the refine Transformer's scale to sample with (None: :attr:`TextToMotionModel.refine_guidance`).
+
+    Refuses a scale that is not a positive number, and one ≠ 1 for a refine trained without condition dropout."""
+    guidance = model.refine_guidance if guidance is None else float(guidance)
+    if not (math.isfinite(guidance) and guidance > 0):
+        raise InputError(f"refine guidance must be a positive number (1: none); got {guidance}")
+    if guidance != 1.0 and model.refine_cond_drop <= 0:
+        raise InputError("this model's refine Transformer was trained without condition dropout, so it has no "
+                         "text-free prediction to guide with; use refine guidance 1 (or train one with 'pgr2m "
+                         "train refine --cond-drop 0.1')")
+    return guidance
+
+
 @torch.no_grad()
 def generate_codes(model: TextToMotionModel, texts: Sequence[str], seeds: Sequence[int], *,
                    backend: str = "pgr2m", tokens: int | None = None, greedy: bool = False,
                    temperature: float = 1.0, keywords: Sequence[Sequence[str]] | None = None,
                    use_cache: bool = True, guidance: float | None = None, threads: int | ThreadPlan | None = None,
-                   timings: dict[str, float] | None = None, precision: str | None = None) -> GeneratedCodes:
+                   timings: dict[str, float] | None = None, precision: str | None = None,
+                   refine_guidance: float | None = None) -> GeneratedCodes:
     """Sample pose (and residual) codes for a batch of texts, one seed per text.
 
     ``guidance`` ≠ 1: classifier-free guidance of the base Transformer (a base trained with
-    ``--cond-drop``; None: the model's default, :attr:`TextToMotionModel.guidance`). ``threads``: a count for
+    ``--cond-drop``; None: the model's default, :attr:`TextToMotionModel.guidance`); ``refine_guidance`` the
+    same for the refine Transformer's residual codes (:func:`check_refine_guidance`). ``threads``: a count for
     every stage or a :class:`~pgr2m.pipeline.threads.ThreadPlan`
     (default: per stage, :mod:`pgr2m.pipeline.threads`); ``timings`` (stage → seconds) accumulates each
     stage's wall time. ``precision`` (:data:`PRECISIONS`; None: the model's own) of the base and refine
@@ -312,6 +336,7 @@ def generate_codes(model: TextToMotionModel, texts: Sequence[str], seeds: Sequen
     if backend not in BACKENDS:
         raise InputError(f"backend {backend!r} is unknown; expected one of {list(BACKENDS)}")
     guidance = check_guidance(model, guidance)
+    refine_guidance = check_refine_guidance(model, refine_guidance)
     if backend == "pgr2m" and model.refine is None:
         raise InputError("this model has no refine Transformer (a 'train base' run); use backend 'como' or "
                          "pass a 'train refine' run")
@@ -329,9 +354,11 @@ def generate_codes(model: TextToMotionModel, texts: Sequence[str], seeds: Sequen
     residual = None
     if refining:
         rows = b * (rc.vectors.shape[1] + 1 + sample.codes.shape[1])          # B × (L_c + 1 + T′) per pass
+        rows *= 2 if refine_guidance != 1.0 else 1
         with stage_threads(plan, "refine", rows, model.refine.config.width, timings):
             residual = model.refine.predict(rc.vectors, rc.mask, sample.codes, sample.lengths, greedy=greedy,
-                                            temperature=temperature, generator=_generators(seeds, 1))
+                                            temperature=temperature, generator=_generators(seeds, 1),
+                                            guidance=refine_guidance)
     return GeneratedCodes(sample.codes, residual, sample.lengths)
 
 
@@ -383,16 +410,17 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
              keywords: Sequence[Sequence[str]] | None = None, use_cache: bool = True,
              batch_size: int = 32, guidance: float | None = None, threads: int | ThreadPlan | None = None,
              timings: dict[str, float] | None = None,
-             cleanup: CleanupConfig | None = DEFAULT_CLEANUP, precision: str | None = None) -> list[Motion]:
+             cleanup: CleanupConfig | None = DEFAULT_CLEANUP, precision: str | None = None,
+             refine_guidance: float | None = None) -> list[Motion]:
     """Generate ``n`` motions per text (text-major order).
 
     ``seconds`` fixes the length (rounded to whole 0.2 s pose-code frames); otherwise END decides. Sampling
     is per-category softmax at ``temperature`` (the reference's test setting) unless ``greedy``;
-    ``guidance``, ``threads`` and ``timings`` see :func:`generate_codes`. ``model`` is a loaded model, a
-    path, or ``"default"`` (the built-in model, also when left out). ``cleanup`` (on by default; None: off)
-    plants the feet on a floor and removes jitter (:mod:`pgr2m.cleanup`). ``precision``: ``"fp32"`` (exact; the
-    default of a model loaded without one) or ``"int8"`` (:data:`PRECISIONS`; None: the model's own), recorded in
-    each motion's metadata."""
+    ``guidance``, ``refine_guidance``, ``threads`` and ``timings`` see :func:`generate_codes`. ``model`` is a
+    loaded model, a path, or ``"default"`` (the built-in model, also when left out). ``cleanup`` (on by default;
+    None: off) plants the feet on a floor and removes jitter (:mod:`pgr2m.cleanup`). ``precision``: ``"fp32"``
+    (exact; the default of a model loaded without one) or ``"int8"`` (:data:`PRECISIONS`; None: the model's
+    own), recorded in each motion's metadata."""
     if isinstance(texts, str):
         texts = [texts]
     texts = [t.strip() for t in texts]
@@ -408,6 +436,7 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
         model = TextToMotionModel.load(model)
     model = model.with_precision(precision)
     guidance = check_guidance(model, guidance)
+    refine_guidance = check_refine_guidance(model, refine_guidance)
     tokens = None
     if seconds is not None:
         if not seconds > 0:
@@ -423,7 +452,8 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
         codes = generate_codes(model, [texts[i] for i, _ in chunk], [seed + k for _, k in chunk],
                                backend=backend, tokens=tokens, greedy=greedy, temperature=temperature,
                                keywords=None if keywords is None else [keywords[i] for i, _ in chunk],
-                               use_cache=use_cache, guidance=guidance, threads=threads, timings=timings)
+                               use_cache=use_cache, guidance=guidance, threads=threads, timings=timings,
+                               refine_guidance=refine_guidance)
         for row, (i, k) in enumerate(chunk):
             tl = int(codes.lengths[row])
             res = None if codes.residual is None else codes.residual[row, :, :tl]
@@ -434,6 +464,7 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
                 joints, fps=model.fps, text=texts[i], seed=seed + k, backend=backend, decoder=decoder,
                 model_hash=model.model_hash, tokens=tl, greedy=bool(greedy), temperature=float(temperature),
                 guidance=float(guidance), cleanup=cleanup is not None, precision=model.precision,
+                **({"refine_guidance": float(refine_guidance)} if refine_guidance != 1.0 else {}),
                 requested_seconds=seconds, keywords=list(keywords[i]) if keywords is not None else None,
                 **({"vocabulary": known[i].to_dict()} if known else {})))
     return out

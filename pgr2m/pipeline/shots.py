@@ -36,6 +36,7 @@ from pgr2m.pipeline.generate import (
     _generators,
     check_guidance,
     check_precision,
+    check_refine_guidance,
     decode_codes,
     vocabulary_matches,
 )
@@ -145,14 +146,15 @@ def _chunks(segments: list[ShotSegment], fps: float, window: int) -> list[tuple[
 def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backend: str = "pgr2m",
                   seed: int = 0, greedy: bool = False, temperature: float = 1.0,
                   config: ShotConfig = ShotConfig(), cleanup: CleanupConfig | None = DEFAULT_CLEANUP,
-                  precision: str | None = None, guidance: float | None = None) -> Motion:
+                  precision: str | None = None, guidance: float | None = None,
+                  refine_guidance: float | None = None) -> Motion:
     """Generate one continuous motion for a timeline (see the module docstring).
 
     ``model``: a loaded ``TextToMotionModel``, a path or ``"default"``; ``cleanup`` as
     :func:`pgr2m.pipeline.generate.generate` (on by default, over the whole shot), and ``precision`` (None: the
     model's own); ``guidance`` ≠ 1: classifier-free guidance of the base Transformer for every segment (a base
-    trained with ``--cond-drop``; None: the model's default; see :func:`pgr2m.pipeline.generate.generate_codes`).
-    Deterministic in ``seed``."""
+    trained with ``--cond-drop``; None: the model's default; see :func:`pgr2m.pipeline.generate.generate_codes`),
+    ``refine_guidance`` the same for the refine Transformer. Deterministic in ``seed``."""
     if backend not in BACKENDS:
         raise InputError(f"backend {backend!r} is unknown; expected one of {list(BACKENDS)}")
     segments = (list(timeline) if isinstance(timeline, list) and timeline and
@@ -163,6 +165,7 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
         model = TextToMotionModel.load(model)
     model = model.with_precision(precision)
     guidance = check_guidance(model, guidance)
+    refine_guidance = check_refine_guidance(model, refine_guidance)
     if backend == "pgr2m" and model.refine is None:
         raise InputError("this model has no refine Transformer; use backend 'como'")
     ctx_n = int(config.context_tokens)
@@ -198,7 +201,8 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
             win[j, : int(lengths[j])] = pose[a: a + int(lengths[j])]
         gens = [torch.Generator().manual_seed((int(seed) * 2 + 1) * 7919 + j) for j in range(len(chunks))]
         res = model.refine.predict(rc.vectors[idx], rc.mask[idx], win, lengths, greedy=greedy,
-                                   temperature=temperature, generator=gens)                 # (B, S, T′)
+                                   temperature=temperature, generator=gens,
+                                   guidance=refine_guidance)                                # (B, S, T′)
         residual = torch.cat([res[j, :, c: int(lengths[j])] for j, (_, c) in enumerate(windows)], 1)
     joints = decode_codes(model, pose, residual, backend, cleanup=cleanup)
     known = vocabulary_matches(model, [s.text for s in segments])
@@ -217,6 +221,7 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
                               model_hash=model.model_hash, precision=model.precision, tokens=int(pose.shape[0]),
                               greedy=bool(greedy), temperature=float(temperature), guidance=guidance,
                               timeline=records,
+                              **({"refine_guidance": refine_guidance} if refine_guidance != 1.0 else {}),
                               context_tokens=ctx_n, cleanup=cleanup is not None,
                               requested_seconds=segments[-1].end_s)
 

@@ -234,12 +234,15 @@ def base_step(model, batch, step: int, corrupt: bool = True, cond_drop: float = 
     return StepOutput(loss, {"corrupted": float(corrupted)})
 
 
-def refine_step(model, batch, step: int) -> StepOutput:
-    """Run one Refine Transformer training step's forward: the loss on a randomly drawn stage per sample."""
+def refine_step(model, batch, step: int, cond_drop: float = 0.0) -> StepOutput:
+    """Run one Refine Transformer training step's forward: the loss on a randomly drawn stage per sample.
+
+    ``cond_drop`` > 0 trains for classifier-free guidance (prefixes → the null condition, as the base)."""
     core = model.module if hasattr(model, "module") else model
     residual, lengths = batch["residual"], batch["length"]
     stage = sample_training_stages(residual.shape[0], core.config.num_stages)
-    logits = model(batch["cond"], batch["cond_mask"], batch["pose"], residual, stage, lengths)
+    cond, cond_mask = drop_conditions(batch["cond"], batch["cond_mask"], cond_drop)
+    logits = model(cond, cond_mask, batch["pose"], residual, stage, lengths)
     target = residual[torch.arange(residual.shape[0]), stage]
     loss = refine_loss(logits, target, lengths)
     acc = (logits.argmax(-1) == target).float()
@@ -383,11 +386,14 @@ def train_refine(data: str | os.PathLike, tokenizer: str | os.PathLike, base: st
                  out: str | os.PathLike, *, config: str = "small", steps: int | None = None,
                  batch_size: int | None = None, lr: float | None = None, seed: int | None = None,
                  resume: bool = False, progress: bool = True, sampling: Sampling = Sampling(),
-                 init: str | os.PathLike | None = None) -> TrainResult:
+                 init: str | os.PathLike | None = None, cond_drop: float = 0.0) -> TrainResult:
     """Train the Refine Transformer (pose codes → residual codes) on ``data`` over a trained ``base`` run.
 
     The refine's pose-code embedding is the base's, frozen — with ``init`` (a refine run or checkpoint to
-    fine-tune) the init's own frozen copy, which it was trained with. ``sampling``: see :class:`Sampling`."""
+    fine-tune) the init's own frozen copy, which it was trained with. ``cond_drop`` > 0 trains for
+    classifier-free guidance of the residual codes. ``sampling``: see :class:`Sampling`."""
+    if not 0.0 <= cond_drop < 1.0:
+        raise InputError(f"cond_drop must be in [0, 1); got {cond_drop}")
     recipe = recipe_for("refine", config, steps=steps, batch_size=batch_size, lr=lr, seed=seed)
     tok_dir, tok, tok_norm, convention, train_data, val_data, extra = _common(data, tokenizer, out, config)
     base_dir = resolve_run(base)
@@ -410,5 +416,6 @@ def train_refine(data: str | os.PathLike, tokenizer: str | os.PathLike, base: st
         extra["pose_embedding_from"] = init_extra["pose_embedding_from"]
     elif init_extra is not None:
         extra["pose_embedding_from"] = f"the --init run {init} (its own frozen copy)"
+    extra["cond_drop"] = float(cond_drop)
     return _fit("refine", model, cfg, encoder, tok, convention, tok_norm, train_data, val_data, recipe, out, extra,
-                refine_step, resume, progress, sampling)
+                functools.partial(refine_step, cond_drop=cond_drop), resume, progress, sampling)

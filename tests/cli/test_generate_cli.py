@@ -235,3 +235,55 @@ def test_guidance_needs_a_base_trained_with_condition_dropout(runs, tmp_path, ca
     assert main(["train", "base", "--data", str(runs["data"]), "--tokenizer", str(runs["tok"]), "--config", "tiny",
                  "--cond-drop", "1.5", "--out", str(tmp_path / "bad"), "--quiet"]) == 2
     assert "--cond-drop must be in [0, 1)" in capsys.readouterr().err
+
+
+def test_refine_guidance_needs_a_refine_trained_with_condition_dropout(runs, tmp_path, capsys, monkeypatch):
+    """'train refine --cond-drop' records itself; --refine-guidance (and a bundle's "refine_guidance") then guide
+    the residual codes, in generate, shots and the run log; a refine trained without it is refused."""
+    from pgr2m.pipeline.shots import generate_shot
+
+    refine = tmp_path / "refine-cfg"
+    assert main(["train", "refine", "--data", str(runs["data"]), "--tokenizer", str(runs["tok"]), "--base",
+                 str(runs["base"]), "--config", "tiny", "--cond-drop", "0.5", "--out", str(refine), "--quiet"]) == 0
+    assert json.loads((refine / "last" / "config.json").read_text())["extra"]["cond_drop"] == 0.5
+    model = TextToMotionModel.load(refine)
+    assert model.refine_cond_drop == 0.5 and model.refine_guidance == 1.0
+    scales = []                                   # the scale each refine pass was given (20 tiny steps decide
+    predict = type(model.refine).predict          # too little for the codes to show it; the model tests do)
+
+    def spy(self, *args, **kwargs):
+        scales.append(kwargs["guidance"])
+        return predict(self, *args, **kwargs)
+
+    monkeypatch.setattr(type(model.refine), "predict", spy)
+    guided = generate("a person walks", model, seconds=2, seed=3, refine_guidance=3.0)[0]
+    plain = generate("a person walks", model, seconds=2, seed=3)[0]
+    assert scales == [3.0, 1.0]
+    assert guided.metadata["refine_guidance"] == 3.0 and "refine_guidance" not in plain.metadata
+    out = tmp_path / "out"
+    assert main(["generate", "a person walks", "--model", str(refine), "--seconds", "2", "--seed", "3",
+                 "--refine-guidance", "3", "--out", str(out), "--quiet"]) == 0
+    assert json.loads((out / "generate.json").read_text())["runs"][0]["options"]["refine_guidance"] == 3.0
+    assert np.array_equal(Motion.load(next(out.glob("*.npz"))).positions, guided.positions)
+    assert scales[-1] == 3.0
+    bundle = tmp_path / "bundle"
+    bundle.mkdir()
+    (bundle / "model.json").write_text(json.dumps({"refine": str(refine), "refine_guidance": 3.0}))
+    own = TextToMotionModel.load(bundle)
+    assert own.refine_guidance == 3.0 and own.model_hash != model.model_hash
+    del scales[:]
+    assert np.array_equal(generate("a person walks", own, seconds=2, seed=3)[0].positions, guided.positions)
+    shot = "0-1: a person walks; 1-2: a person bows"
+    assert generate_shot(shot, own, seed=1).metadata["refine_guidance"] == 3.0
+    assert "refine_guidance" not in generate_shot(shot, model, seed=1).metadata
+    generate_shot(shot, model, seed=1, refine_guidance=2.0)
+    assert scales == [3.0, 3.0, 1.0, 2.0]
+    assert main(["generate", "walk", "--model", str(runs["refine"]), "--refine-guidance", "2", "--out",
+                 str(tmp_path / "x")]) == 2
+    assert "refine Transformer was trained without condition dropout" in capsys.readouterr().err
+    assert main(["generate", "walk", "--model", str(refine), "--refine-guidance", "0", "--out",
+                 str(tmp_path / "y")]) == 2
+    assert "refine guidance must be a positive number" in capsys.readouterr().err
+    (bundle / "model.json").write_text(json.dumps({"refine": str(runs["refine"]), "refine_guidance": 2.0}))
+    with pytest.raises(InputError, match="without condition dropout"):
+        TextToMotionModel.load(bundle)

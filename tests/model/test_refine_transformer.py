@@ -163,10 +163,11 @@ def test_official_state_dict_maps_onto_the_model():
                               ours(cond, mask, pose, residual, stage, lengths), atol=1e-6)
 
 
-def _predict_by_forward(model, cond, mask, pose, lengths, greedy, generator):
+def _predict_by_forward(model, cond, mask, pose, lengths, greedy, generator, guidance=1.0):
     """The stage loop over the full :meth:`RefineTransformer.forward` (what ``predict`` did before it shared work
-    across stages): the reference the faster passes must agree with."""
-    from pgr2m.model.base_transformer import gumbel_noise
+    across stages): the reference the faster passes must agree with. ``guidance`` ≠ 1: u + g · (c − u), u from
+    separate forward passes on the null condition."""
+    from pgr2m.model.base_transformer import gumbel_noise, null_condition
 
     c = model.config
     b, t = pose.shape[:2]
@@ -175,6 +176,10 @@ def _predict_by_forward(model, cond, mask, pose, lengths, greedy, generator):
     with torch.no_grad():
         for s in range(c.num_stages):
             logits = model(cond, mask, pose, residual, torch.full((b,), s), lengths).float()
+            if guidance != 1.0:
+                null, null_mask = null_condition(cond, mask)
+                u = model(null, null_mask, pose, residual, torch.full((b,), s), lengths).float()
+                logits = u + guidance * (logits - u)
             if greedy:
                 pick = logits.argmax(-1)
             else:
@@ -199,3 +204,25 @@ def test_predict_gives_the_codes_of_stage_by_stage_full_passes(greedy):
     slow = _predict_by_forward(model, cond, mask, pose, lengths, greedy, gens())
     assert torch.equal(fast, slow)
     assert len(torch.unique(fast[lengths == 20])) > 10            # real, varied predictions
+
+
+@pytest.mark.parametrize("greedy", [True, False])
+def test_guided_predict_combines_the_text_and_null_condition_passes(greedy):
+    cfg = dataclasses.replace(REFINE_CONFIGS["small"], cond_dim=32, cond_len=8, num_stages=4, codebook_size=64)
+    model = _model(3, cfg)
+    b, t = 3, 12
+    cond, _, pose, _, _ = _inputs(b, t, seed=5, cfg=cfg)
+    mask = torch.zeros(b, cfg.cond_len, dtype=torch.bool)
+    for i, n in enumerate((2, 8, 5)):
+        mask[i, :n] = True
+    lengths = torch.tensor([12, 9, 4])
+    gens = lambda: [torch.Generator().manual_seed(20 + i) for i in range(b)]  # noqa: E731
+    guided = model.predict(cond, mask, pose, lengths, greedy=greedy, generator=gens(), guidance=2.5)
+    slow = _predict_by_forward(model, cond, mask, pose, lengths, greedy, gens(), guidance=2.5)
+    assert torch.equal(guided, slow)
+    plain = model.predict(cond, mask, pose, lengths, greedy=greedy, generator=gens())
+    assert torch.equal(plain, model.predict(cond, mask, pose, lengths, greedy=greedy, generator=gens(), guidance=1.0))
+    assert not torch.equal(guided, plain)
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(InputError, match="guidance"):
+            model.predict(cond, mask, pose, lengths, guidance=bad)

@@ -15,10 +15,12 @@ before the runs, and the time that takes is printed). Runs of every (batch, thre
 alternated within each repeat so that load from other processes hits all of them; the script prints medians and
 ranges per stage and per motion, and with two precisions the ratio of their medians per stage.
 
-``--official PATH --official-cmd CMD``: also time the official PGR²M code, alternated with ours: ``CMD`` runs in
-``PATH`` with ``OMP_NUM_THREADS`` set to each fixed thread count and ``PGR2M_BENCH_BATCH`` to the batch; it must
-generate that many 196-frame motions with random weights at the paper's sizes (the official checkout has no such
-entry point, so CMD is the user's own driver script); its wall time is compared with ours end to end.
+``--official PATH``: also time the official PGR²M code (a checkout at PATH), alternated with ours: ``CMD``
+(default: ``bench/official_driver.py`` with this Python, which builds the official models at the paper's sizes
+with random weights and runs their generation path) runs in ``PATH`` with ``OMP_NUM_THREADS`` set to each fixed
+thread count and ``PGR2M_BENCH_BATCH`` to the batch, and must generate that many 196-frame motions. When it
+prints ``official STAGE X s`` lines (the driver does: base, refine, decode, total; imports and model building
+excluded, as in ours) those are compared stage by stage; otherwise the command's wall time is the total.
 ``--cpu-time`` reports this process's CPU time instead of wall time (useful on a shared machine at one thread;
 meaningless for ``--official``).
 """
@@ -27,6 +29,8 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
+import shlex
 import statistics
 import subprocess
 import sys
@@ -68,12 +72,16 @@ def _ours(model, batch: int, threads: int | None, clock) -> dict[str, float]:
     return timings
 
 
-def _official(path: str, cmd: str, batch: int, threads: int) -> float:
+def _official(path: str, cmd: str, batch: int, threads: int) -> dict[str, float]:
+    """Run the official code's driver once; return its stage seconds (at least ``total``)."""
     env = dict(os.environ, OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads),
                OPENBLAS_NUM_THREADS=str(threads), PGR2M_BENCH_BATCH=str(batch))
     t0 = time.perf_counter()
-    subprocess.run(cmd, shell=True, cwd=path, env=env, check=True)
-    return time.perf_counter() - t0
+    done = subprocess.run(cmd, shell=True, cwd=path, env=env, check=True, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    stages = {m.group(1): float(m.group(2)) for m in
+              re.finditer(r"^official (\w+) ([0-9.]+) s$", done.stdout, flags=re.MULTILINE)}
+    return stages if "total" in stages else {"total": wall}
 
 
 def _span(values: list[float]) -> str:
@@ -89,11 +97,15 @@ def main() -> None:
                     help="precisions of the base and refine Transformers compared (default fp32)")
     ap.add_argument("--text-encoder", default="minilm", choices=("minilm", "hashed"))
     ap.add_argument("--cpu-time", action="store_true", help="CPU seconds of this process, not wall clock")
-    ap.add_argument("--official", metavar="PATH", help="an official PGR²M checkout (with --official-cmd)")
-    ap.add_argument("--official-cmd", metavar="CMD", help="shell command generating PGR2M_BENCH_BATCH motions")
+    ap.add_argument("--official", metavar="PATH", help="an official PGR²M checkout to time alternated with ours")
+    ap.add_argument("--official-cmd", metavar="CMD", help="shell command generating PGR2M_BENCH_BATCH motions "
+                                                          "(default: bench/official_driver.py)")
     args = ap.parse_args()
-    if bool(args.official) != bool(args.official_cmd):
-        ap.error("--official PATH and --official-cmd CMD go together")
+    if args.official_cmd and not args.official:
+        ap.error("--official-cmd needs --official PATH")
+    if args.official and not args.official_cmd:
+        driver = Path(__file__).resolve().parent / "official_driver.py"
+        args.official_cmd = f"{shlex.quote(sys.executable)} {shlex.quote(str(driver))}"
     clock = time.process_time if args.cpu_time else time.perf_counter
     model = build("paper", args.text_encoder)
     n_par = {k: f"{sum(p.numel() for p in m.parameters()) / 1e6:.1f}M" for k, m in
@@ -111,7 +123,7 @@ def main() -> None:
     for m in models.values():
         _ours(m, 1, 1, clock)                                  # warm-up (first-call allocations, text encoder)
     ours: dict[tuple, list[dict[str, float]]] = {s: [] for s in settings}
-    theirs: dict[tuple, list[float]] = {}
+    theirs: dict[tuple, list[dict[str, float]]] = {}
     for rep in range(args.repeats):
         for b, t, p in settings:
             ours[(b, t, p)].append(_ours(models[p], b, t, clock))
@@ -119,7 +131,7 @@ def main() -> None:
                     f"{ours[(b, t, p)][-1]['total']:.2f} s")
             if args.official and t is not None and p == args.precision[0]:
                 theirs.setdefault((b, t), []).append(_official(args.official, args.official_cmd, b, t))
-                line += f"; official {theirs[(b, t)][-1]:.2f} s"
+                line += f"; official {theirs[(b, t)][-1]['total']:.2f} s"
             print(line + f" (load {os.getloadavg()[0]:.1f})", flush=True)
     print("\nmedian (range) seconds per run, " + ", ".join(STAGES) + ", total, per motion")
     for b, t, p in settings:
@@ -127,10 +139,14 @@ def main() -> None:
         cells = [_span([r.get(s, 0.0) for r in runs]) for s in STAGES + ("total",)]
         per = _span([r["total"] / b for r in runs])
         line = f"batch {b:2d}, threads {str(t or 'auto'):>4}, {p}: " + " | ".join(cells) + f" | {per}"
-        if (b, t) in theirs and p == args.precision[0]:
-            ratio = statistics.median(theirs[(b, t)]) / statistics.median([r["total"] for r in runs])
-            line += f" | official {_span(theirs[(b, t)])}, ×{ratio:.1f}"
         print(line)
+        if (b, t) in theirs and p == args.precision[0]:
+            off = theirs[(b, t)]
+            names = [s for s in STAGES + ("total",) if s in off[0]]
+            ratio = statistics.median([r["total"] for r in off]) / statistics.median([r["total"] for r in runs])
+            print(f"  official, batch {b:2d}, threads {t}: " + " | ".join(
+                f"{s} {_span([r[s] for r in off])}" for s in names) + f" | per motion "
+                f"{_span([r['total'] / b for r in off])} | ours ×{ratio:.1f} faster")
     if len(args.precision) > 1:
         ref = args.precision[0]
         print(f"\nspeed-up over {ref} (ratio of medians), " + ", ".join(STAGES) + ", total")

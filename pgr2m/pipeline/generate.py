@@ -287,33 +287,32 @@ def _generators(seeds: Sequence[int], stream: int) -> list[torch.Generator]:
     return [torch.Generator().manual_seed((int(s) * 2 + stream) % (2**63)) for s in seeds]
 
 
+def _checked_scale(scale: float, cond_drop: float, name: str, part: str) -> float:
+    """``scale`` as a float, refused when not a positive number or ≠ 1 for a ``part`` trained without dropout."""
+    scale = float(scale)
+    if not (math.isfinite(scale) and scale > 0):
+        raise InputError(f"{name} must be a positive number (1: none); got {scale}")
+    if scale != 1.0 and cond_drop <= 0:
+        raise InputError(f"this model's {part} Transformer was trained without condition dropout, so it has no "
+                         f"text-free prediction to guide with; use {name} 1 (or train one with 'pgr2m train "
+                         f"{part} --cond-drop 0.1')")
+    return scale
+
+
 def check_guidance(model: TextToMotionModel, guidance: float | None) -> float:
     """Return the scale to sample with (None: the model's default, :attr:`TextToMotionModel.guidance`).
 
     Refuses a scale the model cannot use: ≤ 0, not finite, or ≠ 1 with an unguidable base (a base trained
     without condition dropout has no text-free prediction to guide with)."""
-    guidance = model.guidance if guidance is None else float(guidance)
-    if not (math.isfinite(guidance) and guidance > 0):
-        raise InputError(f"guidance must be a positive number (1: none); got {guidance}")
-    if guidance != 1.0 and model.cond_drop <= 0:
-        raise InputError("this model's base Transformer was trained without condition dropout, so it has no "
-                         "text-free prediction to guide with; use guidance 1 (or train one with 'pgr2m train "
-                         "base --cond-drop 0.1')")
-    return guidance
+    return _checked_scale(model.guidance if guidance is None else guidance, model.cond_drop, "guidance", "base")
 
 
 def check_refine_guidance(model: TextToMotionModel, guidance: float | None) -> float:
     """Return the refine Transformer's scale to sample with (None: :attr:`TextToMotionModel.refine_guidance`).
 
     Refuses a scale that is not a positive number, and one ≠ 1 for a refine trained without condition dropout."""
-    guidance = model.refine_guidance if guidance is None else float(guidance)
-    if not (math.isfinite(guidance) and guidance > 0):
-        raise InputError(f"refine guidance must be a positive number (1: none); got {guidance}")
-    if guidance != 1.0 and model.refine_cond_drop <= 0:
-        raise InputError("this model's refine Transformer was trained without condition dropout, so it has no "
-                         "text-free prediction to guide with; use refine guidance 1 (or train one with 'pgr2m "
-                         "train refine --cond-drop 0.1')")
-    return guidance
+    return _checked_scale(model.refine_guidance if guidance is None else guidance, model.refine_cond_drop,
+                          "refine guidance", "refine")
 
 
 @torch.no_grad()

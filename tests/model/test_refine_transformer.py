@@ -189,8 +189,10 @@ def _predict_by_forward(model, cond, mask, pose, lengths, greedy, generator, gui
     return residual
 
 
+@pytest.mark.parametrize("guidance", [1.0, 2.5])
 @pytest.mark.parametrize("greedy", [True, False])
-def test_predict_gives_the_codes_of_stage_by_stage_full_passes(greedy):
+def test_predict_gives_the_codes_of_stage_by_stage_full_passes(greedy, guidance):
+    """Also when guided: the shared passes over 2B rows equal separate full passes with the null condition."""
     cfg = dataclasses.replace(REFINE_CONFIGS["small"], cond_dim=32, cond_len=8, num_stages=4, codebook_size=64)
     model = _model(2, cfg)
     b, t = 5, 20
@@ -200,29 +202,21 @@ def test_predict_gives_the_codes_of_stage_by_stage_full_passes(greedy):
         mask[i, :n] = True
     lengths = torch.tensor([20, 13, 20, 7, 1])
     gens = lambda: [torch.Generator().manual_seed(10 + i) for i in range(b)]  # noqa: E731
-    fast = model.predict(cond, mask, pose, lengths, greedy=greedy, generator=gens())
-    slow = _predict_by_forward(model, cond, mask, pose, lengths, greedy, gens())
+    fast = model.predict(cond, mask, pose, lengths, greedy=greedy, generator=gens(), guidance=guidance)
+    slow = _predict_by_forward(model, cond, mask, pose, lengths, greedy, gens(), guidance)
     assert torch.equal(fast, slow)
     assert len(torch.unique(fast[lengths == 20])) > 10            # real, varied predictions
 
 
-@pytest.mark.parametrize("greedy", [True, False])
-def test_guided_predict_combines_the_text_and_null_condition_passes(greedy):
+def test_guidance_changes_the_codes_and_refuses_bad_scales():
     cfg = dataclasses.replace(REFINE_CONFIGS["small"], cond_dim=32, cond_len=8, num_stages=4, codebook_size=64)
     model = _model(3, cfg)
-    b, t = 3, 12
-    cond, _, pose, _, _ = _inputs(b, t, seed=5, cfg=cfg)
-    mask = torch.zeros(b, cfg.cond_len, dtype=torch.bool)
-    for i, n in enumerate((2, 8, 5)):
-        mask[i, :n] = True
-    lengths = torch.tensor([12, 9, 4])
-    gens = lambda: [torch.Generator().manual_seed(20 + i) for i in range(b)]  # noqa: E731
-    guided = model.predict(cond, mask, pose, lengths, greedy=greedy, generator=gens(), guidance=2.5)
-    slow = _predict_by_forward(model, cond, mask, pose, lengths, greedy, gens(), guidance=2.5)
-    assert torch.equal(guided, slow)
-    plain = model.predict(cond, mask, pose, lengths, greedy=greedy, generator=gens())
-    assert torch.equal(plain, model.predict(cond, mask, pose, lengths, greedy=greedy, generator=gens(), guidance=1.0))
-    assert not torch.equal(guided, plain)
+    cond, mask, pose, _, lengths = _inputs(3, 12, seed=5, cfg=cfg)
+    gens = lambda: [torch.Generator().manual_seed(20 + i) for i in range(3)]  # noqa: E731
+    plain = model.predict(cond, mask, pose, lengths, greedy=False, generator=gens())
+    assert torch.equal(plain, model.predict(cond, mask, pose, lengths, greedy=False, generator=gens(), guidance=1.0))
+    assert not torch.equal(plain, model.predict(cond, mask, pose, lengths, greedy=False, generator=gens(),
+                                                guidance=2.5))
     for bad in (0.0, -1.0, float("nan")):
         with pytest.raises(InputError, match="guidance"):
             model.predict(cond, mask, pose, lengths, guidance=bad)

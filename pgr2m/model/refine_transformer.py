@@ -16,6 +16,10 @@ motion positions. Inference (official code): stages 0..S−1 in turn, each predi
 pose codes, the text and the stages chosen so far. ``keep``/``keep_mask`` pin chosen positions to given codes
 (editing: residual codes outside the edited span stay bit-identical, the others are re-predicted).
 
+Classifier-free guidance (ours; the reference has none): a refine trained with condition dropout (``pgr2m
+train refine --cond-drop p``, the prefix replaced by the base's null condition with probability p) can predict
+with ``guidance`` g ≠ 1, each stage's logits u + g · (c − u) from the text's and the null condition's passes.
+
 Deviation: the reference's two spare classes per stage (514 = 512 + 2) are dropped; tables have K rows.
 Shapes: B batch, L_c prefix rows, T′ (Tl) motion tokens, S stages, K codes per stage, D width.
 """

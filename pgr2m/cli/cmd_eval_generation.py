@@ -81,14 +81,16 @@ def _run(args: argparse.Namespace) -> int:
     print(f"{args.split} split of {args.data}: {first.samples} pairs per pass, {first.repeats} pass(es); "
           f"evaluator {evaluator.source}")
     print(format_table(results))
+    sampling = {"greedy": bool(args.greedy), "temperature": float(args.temperature),
+                "guidance": check_guidance(model, args.guidance) if model else args.guidance}
+    refine_guidance = check_refine_guidance(model, args.refine_guidance) if model else 1.0
+    if refine_guidance != 1.0:                             # only then: other JSONs keep their form
+        sampling["refine_guidance"] = refine_guidance
     doc = {"model": str(args.model) if args.model else None, "model_hash": model.model_hash if model else None,
            "precision": model.precision if model else None,
            "tokenizers": list(args.tokenizer or []), "evaluator": evaluator.source, "data": str(args.data),
            "split": args.split, "seed": args.seed, "mm": bool(args.mm),
-           "sampling": {"greedy": bool(args.greedy), "temperature": float(args.temperature),
-                        "guidance": check_guidance(model, args.guidance) if model else args.guidance,
-                        **({"refine_guidance": g} if model and (g := check_refine_guidance(
-                            model, args.refine_guidance)) != 1.0 else {})},
+           "sampling": sampling,
            "results": report,
            "scored": "cleaned" if args.cleanup else "rederived" if args.rederive else "raw"}
     if tallies:

@@ -44,7 +44,6 @@ def _prompts(args: argparse.Namespace) -> list[str]:
 
 
 _LOGGED = ("model", "backend", "seconds", "seed", "n", "greedy", "temperature", "guidance", "precision")
-# logged only when it is not 1, so that run logs of models without a guided refine keep their form
 
 
 def _slug(text: str) -> str:
@@ -74,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
     args.guidance = check_guidance(model, args.guidance)   # the scale used (None: the model's own), as logged
     args.refine_guidance = check_refine_guidance(model, args.refine_guidance)
     options = {k: getattr(args, k) for k in _LOGGED}
-    if args.refine_guidance != 1.0:
+    if args.refine_guidance != 1.0:                        # only then: other run logs keep their form
         options["refine_guidance"] = args.refine_guidance
     log = RunLog.open(args.out, options, overwrite=args.overwrite)
     out, records = log.folder, log.run["motions"]

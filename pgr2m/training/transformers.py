@@ -351,6 +351,12 @@ def _init_from(init: str | os.PathLike | None, kind: str, model: torch.nn.Module
     return ck.extra
 
 
+def _check_cond_drop(cond_drop: float) -> None:
+    """Refuse a condition-dropout probability outside [0, 1) (1 would never show the text)."""
+    if not 0.0 <= cond_drop < 1.0:
+        raise InputError(f"cond_drop must be in [0, 1); got {cond_drop}")
+
+
 def train_base(data: str | os.PathLike, tokenizer: str | os.PathLike, out: str | os.PathLike, *,
                config: str = "small", text_encoder: str = "default", cond_drop: float = 0.0,
                steps: int | None = None, batch_size: int | None = None, lr: float | None = None,
@@ -361,8 +367,7 @@ def train_base(data: str | os.PathLike, tokenizer: str | os.PathLike, out: str |
     ``text_encoder``: ``minilm`` (``default``; ``hashed:16`` for ``tiny``), ``hashed[:DIM]`` or ``clip:PATH``;
     with ``init`` (a base run or checkpoint to fine-tune) ``default`` means the init's encoder.
     ``cond_drop`` > 0 trains for classifier-free guidance. ``sampling``: see :class:`Sampling`."""
-    if not 0.0 <= cond_drop < 1.0:
-        raise InputError(f"cond_drop must be in [0, 1); got {cond_drop}")
+    _check_cond_drop(cond_drop)
     recipe = recipe_for("base", config, steps=steps, batch_size=batch_size, lr=lr, seed=seed)
     _, _, tok_norm, convention, train_data, val_data, extra = _common(data, tokenizer, out, config)
     if init is not None and text_encoder == "default":
@@ -392,8 +397,7 @@ def train_refine(data: str | os.PathLike, tokenizer: str | os.PathLike, base: st
     The refine's pose-code embedding is the base's, frozen — with ``init`` (a refine run or checkpoint to
     fine-tune) the init's own frozen copy, which it was trained with. ``cond_drop`` > 0 trains for
     classifier-free guidance of the residual codes. ``sampling``: see :class:`Sampling`."""
-    if not 0.0 <= cond_drop < 1.0:
-        raise InputError(f"cond_drop must be in [0, 1); got {cond_drop}")
+    _check_cond_drop(cond_drop)
     recipe = recipe_for("refine", config, steps=steps, batch_size=batch_size, lr=lr, seed=seed)
     tok_dir, tok, tok_norm, convention, train_data, val_data, extra = _common(data, tokenizer, out, config)
     base_dir = resolve_run(base)

@@ -40,6 +40,8 @@ def test_recipe_overrides_and_unknown_config():
         recipe_for("base", "huge")
     with pytest.raises(InputError, match="cond_drop"):
         train_base("nowhere", "nowhere", "out", cond_drop=1.5)
+    with pytest.raises(InputError, match="cond_drop"):
+        train_refine("nowhere", "nowhere", "nowhere", "out", cond_drop=-0.1)
 
 
 def test_steps_mean_the_same_for_every_trainer():

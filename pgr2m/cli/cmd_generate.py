@@ -55,7 +55,7 @@ def _shots(args: argparse.Namespace, model, timeline: str) -> list:
 
     return [generate_shot(timeline, model, backend=args.backend, seed=args.seed + k, greedy=args.greedy,
                           temperature=args.temperature, precision=args.precision, guidance=args.guidance,
-                          refine_guidance=args.refine_guidance)
+                          refine_guidance=args.refine_guidance, threads=args.threads)
             for k in range(args.n)]
 
 

@@ -346,7 +346,9 @@ def generate_codes(model: TextToMotionModel, texts: Sequence[str], seeds: Sequen
         cond = model.prefix(texts, keywords, model.base.config)
         rc = model.prefix(texts, keywords, model.refine.config) if refining else None
     lengths = torch.full((b,), tokens, dtype=torch.long) if tokens is not None else None
-    with stage_threads(plan, "base", b * (2 if guidance != 1.0 else 1), model.base.config.width, timings):
+    rows = b * (2 if guidance != 1.0 else 1)                               # of each cached step
+    numpy_rows = rows == 1 and use_cache and model.precision == "fp32"      # StepLinear's NumPy products
+    with stage_threads(plan, "base", rows, model.base.config.width, timings, numpy_rows=numpy_rows):
         sample = model.base.sample(cond.vectors, cond.mask, lengths=lengths, greedy=greedy,
                                    temperature=temperature, generator=_generators(seeds, 0),
                                    use_cache=use_cache, guidance=guidance)

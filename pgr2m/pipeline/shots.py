@@ -40,6 +40,7 @@ from pgr2m.pipeline.generate import (
     decode_codes,
     vocabulary_matches,
 )
+from pgr2m.pipeline.threads import ThreadPlan, as_plan, stage_threads
 from pgr2m.posecodes import MODEL_STRIDE, NUM_CODES
 
 __all__ = ["ShotSegment", "ShotConfig", "SeamReport", "parse_timeline", "generate_shot", "seam_report"]
@@ -147,14 +148,15 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
                   seed: int = 0, greedy: bool = False, temperature: float = 1.0,
                   config: ShotConfig = ShotConfig(), cleanup: CleanupConfig | None = DEFAULT_CLEANUP,
                   precision: str | None = None, guidance: float | None = None,
-                  refine_guidance: float | None = None) -> Motion:
+                  refine_guidance: float | None = None, threads: int | ThreadPlan | None = None) -> Motion:
     """Generate one continuous motion for a timeline (see the module docstring).
 
     ``model``: a loaded ``TextToMotionModel``, a path or ``"default"``; ``cleanup`` as
     :func:`pgr2m.pipeline.generate.generate` (on by default, over the whole shot), and ``precision`` (None: the
     model's own); ``guidance`` ≠ 1: classifier-free guidance of the base Transformer for every segment (a base
     trained with ``--cond-drop``; None: the model's default; see :func:`pgr2m.pipeline.generate.generate_codes`),
-    ``refine_guidance`` the same for the refine Transformer. Deterministic in ``seed``."""
+    ``refine_guidance`` the same for the refine Transformer; ``threads`` as :func:`pgr2m.pipeline.generate.generate`
+    (the same stages; thread counts do not change the numbers). Deterministic in ``seed``."""
     if backend not in BACKENDS:
         raise InputError(f"backend {backend!r} is unknown; expected one of {list(BACKENDS)}")
     segments = (list(timeline) if isinstance(timeline, list) and timeline and
@@ -178,7 +180,12 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
     refine = backend == "pgr2m" and model.tokenizer.num_stages > 0
     texts = list(dict.fromkeys(s.text for s in segments))                   # distinct prompts, encoded once
     row_of = {t: i for i, t in enumerate(texts)}
-    base_cond = model.prefix(texts, None, model.base.config)                 # (n_texts, L_c, D_text)
+    plan = as_plan(threads)
+    with stage_threads(plan, "text_encoder", len(texts), model.text_encoder.dim):
+        base_cond = model.prefix(texts, None, model.base.config)             # (n_texts, L_c, D_text)
+        rc = model.prefix(texts, None, model.refine.config) if refine else None
+    rows = 2 if guidance != 1.0 else 1                                       # of each cached step
+    numpy_rows = rows == 1 and model.precision == "fp32"                     # as generate_codes
     gen_base = _generators([seed], 0)[0]
     pose = torch.zeros(0, NUM_CODES, dtype=torch.bool)                        # (T′ so far, 392)
     windows = []                                                              # (first T′ row, context rows)
@@ -186,25 +193,27 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
         k = row_of[segments[seg_i].text]
         c = min(ctx_n, pose.shape[0])
         context = pose[pose.shape[0] - c:].unsqueeze(0) if c else None       # (1, C, 392)
-        sample = model.base.sample(base_cond.vectors[k:k + 1], base_cond.mask[k:k + 1],
-                                   lengths=torch.tensor([c + n]), greedy=greedy, temperature=temperature,
-                                   generator=[gen_base], context=context, guidance=guidance)
+        with stage_threads(plan, "base", rows, model.base.config.width, numpy_rows=numpy_rows):
+            sample = model.base.sample(base_cond.vectors[k:k + 1], base_cond.mask[k:k + 1],
+                                       lengths=torch.tensor([c + n]), greedy=greedy, temperature=temperature,
+                                       generator=[gen_base], context=context, guidance=guidance)
         windows.append((pose.shape[0] - c, c))
         pose = torch.cat([pose, sample.codes[0, c: c + n]])
     residual = None
     if refine:   # every chunk at once: its window = its C context frames + its own, its own prompt
-        rc = model.prefix(texts, None, model.refine.config)
         idx = torch.tensor([row_of[segments[i].text] for i, _, _ in chunks])
         lengths = torch.tensor([c + n for (_, c), (_, _, n) in zip(windows, chunks, strict=True)])
         win = torch.zeros(len(chunks), int(lengths.max()), NUM_CODES, dtype=torch.bool)    # (B, T′, 392)
         for j, (a, _) in enumerate(windows):
             win[j, : int(lengths[j])] = pose[a: a + int(lengths[j])]
         gens = [torch.Generator().manual_seed((int(seed) * 2 + 1) * 7919 + j) for j in range(len(chunks))]
-        res = model.refine.predict(rc.vectors[idx], rc.mask[idx], win, lengths, greedy=greedy,
-                                   temperature=temperature, generator=gens,
-                                   guidance=refine_guidance)                                # (B, S, T′)
+        work = len(chunks) * (rc.vectors.shape[1] + 1 + win.shape[1]) * (2 if refine_guidance != 1.0 else 1)
+        with stage_threads(plan, "refine", work, model.refine.config.width):
+            res = model.refine.predict(rc.vectors[idx], rc.mask[idx], win, lengths, greedy=greedy,
+                                       temperature=temperature, generator=gens,
+                                       guidance=refine_guidance)                            # (B, S, T′)
         residual = torch.cat([res[j, :, c: int(lengths[j])] for j, (_, c) in enumerate(windows)], 1)
-    joints = decode_codes(model, pose, residual, backend, cleanup=cleanup)
+    joints = decode_codes(model, pose, residual, backend, plan, cleanup=cleanup)
     known = vocabulary_matches(model, [s.text for s in segments])
     frames = [round(s.end_s * model.fps / MODEL_STRIDE) * MODEL_STRIDE for s in segments]
     records = []

@@ -11,8 +11,10 @@ was shared with other jobs (py-spy on the sampling loop; ``bench/bench_paper_con
   OpenBLAS (:class:`pgr2m.model.blocks.StepLinear`) and everything else through torch's OpenMP pool. With both
   at 2 threads the main thread spent 43 % of the paper-size base sampler waiting in OpenBLAS's ``exec_blas``
   for its worker against 7 % in the ``sgemv`` kernel itself; with OpenBLAS held to one thread the wait is gone
-  and the kernel is the largest item (40 %). Inside every stage OpenBLAS is therefore held to one thread
-  (:func:`stage_threads`): NumPy's BLAS only ever multiplies one row here, and the torch pool alone decides.
+  and the kernel is the largest item (40 %). So the two pools never both hold more than one thread
+  (:func:`stage_threads`): NumPy's BLAS runs on one thread while torch's pool decides, and a stage whose
+  products go through NumPy (``numpy_rows``) runs torch on one thread and may give NumPy's BLAS the idle
+  cores instead (:data:`MIN_STEP_WIDTH`).
 * **a gang of threads on a busy machine.** An OpenMP parallel region ends at a barrier that waits for its
   slowest thread; when another process holds one of the cores, every op of a 2-thread stage waits for a
   scheduler time slice. Stages made of many small ops pay that per op: decoding one paper-size motion (26M
@@ -42,15 +44,16 @@ import torch
 
 from pgr2m.errors import InputError
 
-__all__ = ["STAGES", "MIN_WORK", "ThreadPlan", "usable_cores", "idle_cores", "stage_threads", "as_plan"]
+__all__ = ["STAGES", "MIN_WORK", "MIN_STEP_WIDTH", "ThreadPlan", "usable_cores", "idle_cores", "stage_threads", "as_plan"]
 
 STAGES = ("text_encoder", "base", "refine", "decode", "joints", "cleanup")
 
 # Per stage: the smallest rows × width per op (rows: the batch of a cached step, or tokens × batch of a full
-# pass; width: the model's) given a second thread; None = never (ops too small for torch to split, so extra
-# threads only spin). A batch-1 step of any model stays on one thread: it is a memory-bound matrix–vector
-# product, and on the shared machine 1 thread was fastest (paper base sampler, 49 tokens: 7.7–19 s on 1 thread,
-# 25–51 s on 2 with OpenBLAS held to 1, 72–142 s with both pools on 2).
+# pass; width: the model's) given a second torch thread; None = never (ops too small for torch to split, so
+# extra threads only spin). A batch-1 step keeps torch on one thread: its products are matrix–vector ones (through
+# NumPy in float32, see MIN_STEP_WIDTH), and on the shared machine a second torch thread made it slower (paper
+# base sampler, 49 tokens: 7.7–19 s on 1 thread, 25–51 s on 2 with OpenBLAS held to 1, 72–142 s with both pools
+# on 2).
 MIN_WORK: dict[str, int | None] = {
     "text_encoder": 32 * 384,
     "base": 32 * 256,
@@ -59,6 +62,13 @@ MIN_WORK: dict[str, int | None] = {
     "joints": None,
     "cleanup": None,
 }
+
+# The smallest model width whose batch-1 cached step gives NumPy's BLAS the idle cores (torch then on one
+# thread). Such a step is a matrix–vector product per Linear, bound by reading the weights from memory; one
+# step over every Linear of a model (qkv, proj, fc, out per layer; best of 30 on the quiet 2-core machine,
+# OpenBLAS on 1 → 2 threads): width 256 ×1.03, 384 ×1.20, 512 ×1.40, 768 ×1.85, 1024 (the paper's, 18 layers)
+# ×1.46. OpenBLAS splits a matrix–vector product by output rows, so the numbers do not change (test).
+MIN_STEP_WIDTH = 512
 
 
 def usable_cores() -> int:
@@ -115,6 +125,17 @@ class ThreadPlan:
             return 1
         return min(usable_cores(), idle_cores())
 
+    def blas_count(self, stage: str, width: int = 1) -> int:
+        """Threads for NumPy's BLAS in ``stage`` when its products go through NumPy one row at a time.
+
+        N when the plan fixes N (capped at :func:`usable_cores`); otherwise the idle cores for a model of
+        ``width`` ≥ :data:`MIN_STEP_WIDTH`, else one."""
+        if stage not in STAGES:
+            raise InputError(f"unknown stage {stage!r}; expected one of {list(STAGES)}")
+        if self.threads is not None:
+            return min(self.threads, usable_cores())
+        return min(usable_cores(), idle_cores()) if width >= MIN_STEP_WIDTH else 1
+
 
 def as_plan(threads: int | ThreadPlan | None) -> ThreadPlan:
     """``threads`` as a plan: a plan as given, a count (every stage), or None (automatic)."""
@@ -136,18 +157,21 @@ def _blas_controller():
 
 @contextmanager
 def stage_threads(plan: ThreadPlan, stage: str, rows: int = 1, width: int = 1,
-                  timings: MutableMapping[str, float] | None = None) -> Iterator[int]:
+                  timings: MutableMapping[str, float] | None = None, numpy_rows: bool = False) -> Iterator[int]:
     """Run a block as ``stage``: torch on :meth:`ThreadPlan.count` threads and NumPy's BLAS on one.
 
-    Both are put back afterwards; yields the thread count. ``timings`` (stage → seconds) accumulates the
-    block's wall time."""
-    n = plan.count(stage, rows, width)
+    ``numpy_rows``: the block's products go through NumPy one row at a time (a float32 batch-1 cached step,
+    :class:`pgr2m.model.blocks.StepLinear`); then NumPy's BLAS gets :meth:`ThreadPlan.blas_count` threads and
+    torch one, so the two pools never both run more than one. Both are put back afterwards; yields torch's
+    thread count. ``timings`` (stage → seconds) accumulates the block's wall time."""
+    blas = plan.blas_count(stage, width) if numpy_rows else 1
+    n = 1 if blas > 1 else plan.count(stage, rows, width)
     before = torch.get_num_threads()
     if n != before:
         torch.set_num_threads(n)
     t0 = time.perf_counter()
     try:
-        with _blas_controller().limit(limits=1, user_api="blas"):
+        with _blas_controller().limit(limits=blas, user_api="blas"):
             yield n
     finally:
         if timings is not None:

@@ -160,7 +160,7 @@ def _make_motion(t: TrackSpec):
         from pgr2m.pipeline.shots import generate_shot
 
         return generate_shot(t.value, _model(t.model), backend=t.backend, seed=t.seed, guidance=t.guidance,
-                             cleanup=DEFAULT_CLEANUP if t.cleanup else None)
+                             threads=_THREADS[0], cleanup=DEFAULT_CLEANUP if t.cleanup else None)
     return generate([t.value], _model(t.model), backend=t.backend, seconds=t.seconds, seed=t.seed,
                     guidance=t.guidance, threads=_THREADS[0], cleanup=DEFAULT_CLEANUP if t.cleanup else None)[0]
 

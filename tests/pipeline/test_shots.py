@@ -145,3 +145,25 @@ def test_recipe_guidance_key_is_checked_and_keeps_unguided_keys(tmp_path):
     for name in ("g", "p"):
         (f,) = (tmp_path / "out" / name / "motions").glob("*.npz")
         assert Motion.load(f).metadata["guidance"] == 1.5, name
+
+
+@pytest.mark.skipif(default_model_path() is None, reason="no built-in default model")
+def test_a_shot_runs_its_stages_on_the_threads_asked_for(monkeypatch):
+    import pgr2m.pipeline.shots as shots
+    from pgr2m.pipeline.generate import TextToMotionModel
+
+    seen = []
+    real = shots.stage_threads
+
+    def spy(plan, stage, *args, **kwargs):
+        seen.append((stage, plan.threads))
+        return real(plan, stage, *args, **kwargs)
+
+    monkeypatch.setattr(shots, "stage_threads", spy)
+    model = TextToMotionModel.load("default")
+    spec = "0-2: a person walks forward; 2-4: a person bows"
+    one = shots.generate_shot(spec, model, seed=1, threads=1)
+    two = shots.generate_shot(spec, model, seed=1, threads=2)
+    assert np.array_equal(one.positions, two.positions)              # thread counts do not change the numbers
+    assert {s for s, _ in seen} == {"text_encoder", "base", "refine"}
+    assert {t for _, t in seen} == {1, 2}

@@ -16,7 +16,8 @@ from pgr2m.model.refine_transformer import REFINE_CONFIGS, RefineTransformer
 from pgr2m.model.text_encoder import HashedBagOfWords
 from pgr2m.model.tokenizer import Tokenizer, tokenizer_config
 from pgr2m.pipeline.generate import TextToMotionModel, generate
-from pgr2m.pipeline.threads import STAGES, ThreadPlan, idle_cores, stage_threads, usable_cores
+from pgr2m.pipeline.threads import (MIN_STEP_WIDTH, STAGES, ThreadPlan, idle_cores, stage_threads,
+                                    usable_cores)
 
 
 def _blas_threads() -> list[int]:
@@ -55,13 +56,30 @@ def test_stage_threads_sets_torch_and_blas_then_restores_them():
     assert set(timings) == {"base"} and timings["base"] >= 0
 
 
-def _model() -> TextToMotionModel:
+def test_a_stage_stepping_through_numpy_gives_blas_the_threads_and_torch_one():
+    torch.set_num_threads(1)
+    blas_before = _blas_threads()
+    with stage_threads(ThreadPlan(usable_cores()), "base", 1, 256, numpy_rows=True) as n:
+        assert n == (1 if usable_cores() > 1 else usable_cores()) and torch.get_num_threads() == n
+        assert all(t == usable_cores() for t in _blas_threads())     # the two pools never both above one
+    with stage_threads(ThreadPlan(), "base", 1, MIN_STEP_WIDTH - 1, numpy_rows=True):
+        assert all(t == 1 for t in _blas_threads())                  # too narrow to gain from a second thread
+    assert ThreadPlan().blas_count("base", MIN_STEP_WIDTH) in range(1, usable_cores() + 1)
+    assert ThreadPlan(3).blas_count("base") == min(3, usable_cores())
+    with pytest.raises(InputError, match="unknown stage"):
+        ThreadPlan().blas_count("render")
+    assert torch.get_num_threads() == 1 and _blas_threads() == blas_before
+
+
+def _model(width: int | None = None) -> TextToMotionModel:
+    """A random small model; ``width``: its Transformers that wide, with two layers each."""
     torch.manual_seed(0)
     tok = Tokenizer(tokenizer_config("small"))
-    base = BaseTransformer(dataclasses.replace(BASE_CONFIGS["small"], cond_dim=64, cond_len=4))
+    sizes = {} if width is None else {"width": width, "layers": 2}
+    base = BaseTransformer(dataclasses.replace(BASE_CONFIGS["small"], cond_dim=64, cond_len=4, **sizes))
     ref = RefineTransformer(dataclasses.replace(REFINE_CONFIGS["small"], cond_dim=64, cond_len=4,
                                                 num_stages=tok.config.num_stages,
-                                                codebook_size=tok.config.codebook_size))
+                                                codebook_size=tok.config.codebook_size, **sizes))
     f = tok.config.feature_dim
     return TextToMotionModel(tokenizer=tok, base=base, refine=ref, text_encoder=HashedBagOfWords(64),
                              mean=np.zeros(f), std=np.full(f, 0.05))
@@ -78,6 +96,14 @@ def test_generation_is_bit_identical_on_one_and_two_threads_and_times_every_stag
         assert np.array_equal(a.positions, b.positions) and np.array_equal(a.positions, c.positions)
     assert set(timings) == {"text_encoder", "base", "refine", "decode", "joints"}
     assert all(v > 0 for v in timings.values())
+
+
+@pytest.mark.skipif(usable_cores() < 2, reason="needs two usable cores to run NumPy's BLAS on two threads")
+def test_a_wide_batch_one_motion_is_bit_identical_with_blas_on_one_and_two_threads():
+    model = _model(width=MIN_STEP_WIDTH)              # its cached steps give NumPy's BLAS the threads
+    one = generate(["a person waves"], model, seconds=1.6, seed=2, threads=1)
+    two = generate(["a person waves"], model, seconds=1.6, seed=2, threads=2)
+    assert np.array_equal(one[0].positions, two[0].positions)
 
 
 def test_cli_rejects_a_bad_thread_count_and_recipes_take_threads(tmp_path, capsys):

@@ -16,8 +16,7 @@ from pgr2m.model.refine_transformer import REFINE_CONFIGS, RefineTransformer
 from pgr2m.model.text_encoder import HashedBagOfWords
 from pgr2m.model.tokenizer import Tokenizer, tokenizer_config
 from pgr2m.pipeline.generate import TextToMotionModel, generate
-from pgr2m.pipeline.threads import (MIN_STEP_WIDTH, STAGES, ThreadPlan, idle_cores, stage_threads,
-                                    usable_cores)
+from pgr2m.pipeline.threads import MIN_STEP_WIDTH, STAGES, ThreadPlan, idle_cores, stage_threads, usable_cores
 
 
 def _blas_threads() -> list[int]:

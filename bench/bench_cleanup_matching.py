@@ -15,6 +15,11 @@ positions, rotations, local velocities, contacts) MM-Dist of the re-derived feat
 the model's, of the model's with that group re-derived, and the groups' mean absolute difference; then per
 joint the mean angle between the model's rotation and the re-derived one, and MM-Dist of the model's features
 with that joint's rotation re-derived.
+
+``--passes N``: instead, each variant scored by the paper protocol (``evaluate_generation``: the test split, batches
+of 32, N passes, mean ± 95 % interval of FID, MM-Dist, Top-1) on the same generations (a pass's motions are made
+once and reused by every variant): re-derived without clean-up, the full clean-up, the clean-up without any
+smoothing (``cutoff_hz=0``: what is left is the foot locking), without moving the floor.
 """
 
 from __future__ import annotations
@@ -44,11 +49,15 @@ def main() -> None:
     ap.add_argument("--pairs", type=int, default=256)
     ap.add_argument("--model", default="default")
     ap.add_argument("--channels", action="store_true", help="also the channel-group and per-joint rotation swaps")
+    ap.add_argument("--passes", type=int, default=0, help="score the variants by the paper protocol, N passes")
     args = ap.parse_args()
     torch.set_num_threads(1)
 
     ev = load_evaluator(args.evaluator)
     samples = MatchingSamples(MotionDataset(args.data, "test", feature_dim=ev.config.feature_dim), seed=0)
+    if args.passes > 0:
+        protocol_rows(ev, samples, TextToMotionModel.load(args.model), args.backend, args.passes)
+        return
     items = [samples[i] for i in range(0, len(samples), max(1, len(samples) // args.pairs))][: args.pairs]
     gen = model_generator(TextToMotionModel.load(args.model), args.backend, threads=1)
     feats: list[np.ndarray] = []
@@ -81,6 +90,44 @@ def main() -> None:
         print(f"{name:36s} MM-Dist {mm_dist(fs):.3f}")
     if args.channels:
         channel_swaps(feats, red, mm_dist)
+
+
+def protocol_rows(ev, samples, model, backend: str, passes: int) -> None:
+    """Print FID, MM-Dist and Top-1 (mean ± 95 % interval over ``passes``) of each clean-up variant."""
+    from pgr2m.cleanup import CleanupConfig, cleanup_motion
+    from pgr2m.data.features import joints_to_features
+    from pgr2m.evaluation.protocol import evaluate_generation, model_generator
+    from pgr2m.motion import Motion
+    from pgr2m.pipeline.generate import decoded_joints
+
+    raw = model_generator(model, backend, threads=1)
+    made: dict[tuple, list[np.ndarray]] = {}
+
+    def generations(texts, seeds) -> list[np.ndarray]:
+        key = (tuple(texts), tuple(seeds))
+        if key not in made:
+            made[key] = raw(texts, seeds)
+        return made[key]
+
+    base = CleanupConfig(measure=False)
+    variants = {"re-derived, no clean-up": None, "full clean-up": base,
+                "clean-up without smoothing": replace(base, cutoff_hz=0.0),
+                "clean-up without moving the floor": replace(base, floor_to_zero=False)}
+    print(f"{backend}, paper protocol, {passes} passes, evaluator {ev.source}")
+    for name, cfg in variants.items():
+        def scored(texts, seeds, cfg=cfg) -> list[np.ndarray]:
+            out = []
+            for f in generations(texts, seeds):
+                j = decoded_joints(f)
+                if cfg is not None:
+                    j = cleanup_motion(Motion.from_joints(j, fps=20.0), cfg, contacts=f[:, -4:]).motion.positions
+                g = joints_to_features(j)
+                out.append(np.concatenate([g, g[-1:]]).astype(f.dtype))
+            return out
+
+        d = evaluate_generation(ev, samples, scored, repeats=passes, seed=0).as_dict()["generated"]
+        cells = "  ".join(f"{k} {d[k]['mean']:.3f} ± {d[k]['ci95']:.3f}" for k in ("fid", "mm_dist", "top1"))
+        print(f"{name:36s} {cells}")
 
 
 def channel_swaps(feats: list[np.ndarray], rederived: list[np.ndarray], mm_dist) -> None:

@@ -6,7 +6,8 @@ POS tags) and ``start``/``end`` in seconds (0.0 for the whole clip). The Bandai 
 several natural phrasings. Each template word carries its own lemma and tag, so the tokens are exact without a
 tagger. Left and right in the words are the performer's own (the body's left is +X in the canonical frame).
 
-``mirror_caption`` swaps left and right words, for HumanML3D-style mirror augmentation.
+``mirror_caption`` swaps left and right words, for HumanML3D-style mirror augmentation; ``without_forward`` leaves
+out the words "forward" and "ahead" (people write a forward walk as "walks", which no Bandai Namco caption does).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import re
 from dataclasses import dataclass
 
 __all__ = ["Caption", "bandai_namco_captions", "format_text_line", "parse_text_line", "mirror_caption",
-           "BANDAI_NAMCO_CONTENTS", "BANDAI_NAMCO_STYLES"]
+           "without_forward", "BANDAI_NAMCO_CONTENTS", "BANDAI_NAMCO_STYLES"]
 
 
 @dataclass(frozen=True)
@@ -190,3 +191,19 @@ def mirror_caption(c: Caption) -> Caption:
         return re.sub(r"\b(left|right|Left|Right|clockwise|counterclockwise)\b", lambda m: _SWAP[m.group(1)], s)
 
     return Caption(swap(c.text), tuple(swap(t) for t in c.tokens), c.start_s, c.end_s)
+
+
+_FORWARD = re.compile(r"\s*\b(?:forward|forwards|ahead)\b", re.I)
+_FORWARD_WORDS = frozenset({"forward", "forwards", "ahead"})
+
+
+def without_forward(c: Caption) -> Caption | None:
+    """Return the caption with the words "forward", "forwards" and "ahead" left out, or None when it has none.
+
+    "a person walks forward like an elderly person" → "a person walks like an elderly person"; the tokens lose
+    the same words."""
+    text, n = _FORWARD.subn("", c.text)
+    if not n:
+        return None
+    tokens = tuple(t for t in c.tokens if t.split("/")[0].lower() not in _FORWARD_WORDS)
+    return Caption(re.sub(r"\s+,", ",", text).strip(), tokens, c.start_s, c.end_s)

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
-from pgr2m.data.captions import Caption, parse_text_line
+from pgr2m.data.captions import Caption, parse_text_line, without_forward
 from pgr2m.errors import InputError
 
 if TYPE_CHECKING:
@@ -238,12 +238,19 @@ class TextMotionSamples:
     ``long_clips``: what happens to a clip (or captioned span) of ``max_len`` frames or more: ``"drop"`` (the
     official rule) or ``"window"`` (ours): each draw of it is a window of a random length on the ``unit`` grid
     in [min_len, max_len) starting at a random multiple of ``unit``, with the clip's caption — a long clip of
-    one action (the 13–15 s elderly walks of Bandai Namco) then trains the Transformers as its short pieces."""
+    one action (the 13–15 s elderly walks of Bandai Namco) then trains the Transformers as its short pieces.
+
+    ``drop_forward``: the probability that a drawn caption is replaced by its wording without "forward" / "ahead"
+    (:func:`pgr2m.data.captions.without_forward`; ours): every Bandai Namco walk says where it goes, people write
+    "a person walks like an elderly person". 0 (the default) draws exactly as without it."""
 
     def __init__(self, dataset: MotionDataset, min_len: int = 40, max_len: int = 200, unit: int = 4,
-                 fps: float = 20.0, seed: int = 0, long_clips: str = "drop") -> None:
+                 fps: float = 20.0, seed: int = 0, long_clips: str = "drop", drop_forward: float = 0.0) -> None:
         if long_clips not in LONG_CLIPS:
             raise InputError(f"long_clips must be one of {', '.join(LONG_CLIPS)}; got {long_clips!r}")
+        if not 0.0 <= drop_forward <= 1.0:
+            raise InputError(f"drop_forward must be in [0, 1]; got {drop_forward}")
+        self.drop_forward = float(drop_forward)
         self.ds = dataset
         self.unit = unit
         self.long_clips = long_clips
@@ -294,6 +301,8 @@ class TextMotionSamples:
 
         e = self.entries[i]
         caption = self._rng.choice(e.captions)
+        if self.drop_forward > 0 and self._rng.random() < self.drop_forward:
+            caption = without_forward(caption) or caption
         span = e.stop - e.start
         if e.window:
             lo, hi = self.window_lengths

@@ -179,3 +179,34 @@ def test_init_starts_from_the_given_weights(long_data, tok, tmp_path):
         train_base(long_data, tok, tmp_path / "f", config="tiny", steps=1, progress=False, init=tmp_path / "a",
                    text_encoder="hashed:8")
     assert json.loads((tmp_path / "b" / "last" / "config.json").read_text())["extra"]["init_step"] == 4
+
+
+def test_captions_can_be_drawn_without_forward(long_data, tok, tmp_path):
+    from pgr2m.data.captions import bandai_namco_captions, without_forward
+
+    caps = bandai_namco_captions("walk", "elderly")
+    plain = [without_forward(c) for c in caps]
+    assert [c.text for c in plain] == ["a person walks like an elderly person",
+                                       "someone is walking slowly like an old person",
+                                       "a man takes a walk with an aged posture",
+                                       "like an elderly person, the person walks"]
+    assert all("forward/ADV" not in c.tokens and "ahead/ADV" not in c.tokens for c in plain)
+    assert plain[0].tokens == tuple(t for t in caps[0].tokens if t != "forward/ADV")
+    assert without_forward(bandai_namco_captions("walk-back", "normal")[0]) is None    # "backward" stays
+    ds = MotionDataset(long_data, "train")
+    same = TextMotionSamples(ds, min_len=40, max_len=49, unit=4, seed=5)
+    zero = TextMotionSamples(ds, min_len=40, max_len=49, unit=4, seed=5, drop_forward=0.0)
+    assert [same[0].text for _ in range(8)] == [zero[0].text for _ in range(8)]        # 0: the draws as before
+    always = TextMotionSamples(ds, min_len=40, max_len=49, unit=4, seed=5, drop_forward=1.0)
+    assert {always[0].text for _ in range(8)} == {"a person walks"}
+    half = TextMotionSamples(ds, min_len=40, max_len=49, unit=4, seed=5, drop_forward=0.5)
+    assert {half[0].text for _ in range(40)} == {"a person walks", WALK}
+    with pytest.raises(InputError, match="drop_forward must be in"):
+        TextMotionSamples(ds, drop_forward=1.5)
+    with pytest.raises(InputError, match="drop_forward must be in"):
+        Sampling(drop_forward=-0.1)
+    # a run records it when used; the CLI passes it
+    assert main(["train", "base", "--data", str(long_data), "--tokenizer", str(tok), "--config", "tiny",
+                 "--steps", "2", "--drop-forward", "0.3", "--out", str(tmp_path / "f"), "--quiet"]) == 0
+    assert load_checkpoint(tmp_path / "f" / "last").extra["sampling"] == {"long_clips": "drop", "balance": 0.0,
+                                                                          "drop_forward": 0.3}

@@ -56,6 +56,7 @@ from pgr2m.pipeline.edit_report import EditReport
 from pgr2m.pipeline.edit_span import choose_blend
 from pgr2m.pipeline.generate import (
     TextToMotionModel,
+    _refine_stage,
     check_precision,
     check_refine_guidance,
     decode_codes,
@@ -258,10 +259,11 @@ def _pgr2m_edit(src: Motion, codes: SourceCodes | None, model: TextToMotionModel
         with stage_threads(plan, "text_encoder", 1, model.text_encoder.dim):
             cond = model.prefix([text], None, model.refine.config)
         gen = [torch.Generator().manual_seed(int(seed) * 2 + 1)]
-        with stage_threads(plan, "refine", cond.vectors.shape[1] + 1 + tl, model.refine.config.width):
+        guidance = check_refine_guidance(model, None)
+        with _refine_stage(plan, model, 1, cond.vectors.shape[1], tl, guidance):
             res = model.refine.predict(cond.vectors, cond.mask, pose[None], torch.tensor([tl]), greedy=greedy,
                                        generator=gen, keep=codes.residual[None], keep_mask=~inside[None],
-                                       guidance=check_refine_guidance(model, None))[0]
+                                       guidance=guidance)[0]
     before = decode_codes(model, codes.pose, None if residual == "drop" else codes.residual, threads=threads)
     after = decode_codes(model, pose, res, threads=threads)
     counts = (int((new_bins != bins).sum()), 0 if res is None else int((res != codes.residual).sum()))

@@ -315,6 +315,24 @@ def check_refine_guidance(model: TextToMotionModel, guidance: float | None) -> f
                           "refine guidance", "refine")
 
 
+def _base_stage(plan: ThreadPlan, model: TextToMotionModel, batch: int, guidance: float, use_cache: bool = True,
+                timings: dict[str, float] | None = None):
+    """Return :func:`stage_threads` for the base sampler of ``batch`` texts.
+
+    Each cached step has B rows (2B guided); a float32 step of one row multiplies through NumPy
+    (:class:`pgr2m.model.blocks.StepLinear`)."""
+    rows = batch * (2 if guidance != 1.0 else 1)
+    numpy_rows = rows == 1 and use_cache and model.precision == "fp32"
+    return stage_threads(plan, "base", rows, model.base.config.width, timings, numpy_rows=numpy_rows)
+
+
+def _refine_stage(plan: ThreadPlan, model: TextToMotionModel, batch: int, prefix_len: int, tokens: int,
+                  guidance: float, timings: dict[str, float] | None = None):
+    """Return :func:`stage_threads` for the refine Transformer's passes: B × (L_c + 1 + T′) rows (twice guided)."""
+    rows = batch * (prefix_len + 1 + tokens) * (2 if guidance != 1.0 else 1)
+    return stage_threads(plan, "refine", rows, model.refine.config.width, timings)
+
+
 @torch.no_grad()
 def generate_codes(model: TextToMotionModel, texts: Sequence[str], seeds: Sequence[int], *,
                    backend: str = "pgr2m", tokens: int | None = None, greedy: bool = False,
@@ -346,17 +364,13 @@ def generate_codes(model: TextToMotionModel, texts: Sequence[str], seeds: Sequen
         cond = model.prefix(texts, keywords, model.base.config)
         rc = model.prefix(texts, keywords, model.refine.config) if refining else None
     lengths = torch.full((b,), tokens, dtype=torch.long) if tokens is not None else None
-    rows = b * (2 if guidance != 1.0 else 1)                               # of each cached step
-    numpy_rows = rows == 1 and use_cache and model.precision == "fp32"      # StepLinear's NumPy products
-    with stage_threads(plan, "base", rows, model.base.config.width, timings, numpy_rows=numpy_rows):
+    with _base_stage(plan, model, b, guidance, use_cache, timings):
         sample = model.base.sample(cond.vectors, cond.mask, lengths=lengths, greedy=greedy,
                                    temperature=temperature, generator=_generators(seeds, 0),
                                    use_cache=use_cache, guidance=guidance)
     residual = None
     if refining:
-        rows = b * (rc.vectors.shape[1] + 1 + sample.codes.shape[1])          # B × (L_c + 1 + T′) per pass
-        rows *= 2 if refine_guidance != 1.0 else 1
-        with stage_threads(plan, "refine", rows, model.refine.config.width, timings):
+        with _refine_stage(plan, model, b, rc.vectors.shape[1], sample.codes.shape[1], refine_guidance, timings):
             residual = model.refine.predict(rc.vectors, rc.mask, sample.codes, sample.lengths, greedy=greedy,
                                             temperature=temperature, generator=_generators(seeds, 1),
                                             guidance=refine_guidance)

@@ -33,7 +33,9 @@ from pgr2m.pipeline.generate import (
     BACKENDS,
     DEFAULT_CLEANUP,
     TextToMotionModel,
+    _base_stage,
     _generators,
+    _refine_stage,
     check_guidance,
     check_precision,
     check_refine_guidance,
@@ -184,8 +186,6 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
     with stage_threads(plan, "text_encoder", len(texts), model.text_encoder.dim):
         base_cond = model.prefix(texts, None, model.base.config)             # (n_texts, L_c, D_text)
         rc = model.prefix(texts, None, model.refine.config) if refine else None
-    rows = 2 if guidance != 1.0 else 1                                       # of each cached step
-    numpy_rows = rows == 1 and model.precision == "fp32"                     # as generate_codes
     gen_base = _generators([seed], 0)[0]
     pose = torch.zeros(0, NUM_CODES, dtype=torch.bool)                        # (T′ so far, 392)
     windows = []                                                              # (first T′ row, context rows)
@@ -193,7 +193,7 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
         k = row_of[segments[seg_i].text]
         c = min(ctx_n, pose.shape[0])
         context = pose[pose.shape[0] - c:].unsqueeze(0) if c else None       # (1, C, 392)
-        with stage_threads(plan, "base", rows, model.base.config.width, numpy_rows=numpy_rows):
+        with _base_stage(plan, model, 1, guidance):
             sample = model.base.sample(base_cond.vectors[k:k + 1], base_cond.mask[k:k + 1],
                                        lengths=torch.tensor([c + n]), greedy=greedy, temperature=temperature,
                                        generator=[gen_base], context=context, guidance=guidance)
@@ -207,8 +207,7 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
         for j, (a, _) in enumerate(windows):
             win[j, : int(lengths[j])] = pose[a: a + int(lengths[j])]
         gens = [torch.Generator().manual_seed((int(seed) * 2 + 1) * 7919 + j) for j in range(len(chunks))]
-        work = len(chunks) * (rc.vectors.shape[1] + 1 + win.shape[1]) * (2 if refine_guidance != 1.0 else 1)
-        with stage_threads(plan, "refine", work, model.refine.config.width):
+        with _refine_stage(plan, model, len(chunks), rc.vectors.shape[1], win.shape[1], refine_guidance):
             res = model.refine.predict(rc.vectors[idx], rc.mask[idx], win, lengths, greedy=greedy,
                                        temperature=temperature, generator=gens,
                                        guidance=refine_guidance)                            # (B, S, T′)

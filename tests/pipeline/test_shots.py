@@ -149,6 +149,7 @@ def test_recipe_guidance_key_is_checked_and_keeps_unguided_keys(tmp_path):
 
 @pytest.mark.skipif(default_model_path() is None, reason="no built-in default model")
 def test_a_shot_runs_its_stages_on_the_threads_asked_for(monkeypatch):
+    import pgr2m.pipeline.generate as generate
     import pgr2m.pipeline.shots as shots
     from pgr2m.pipeline.generate import TextToMotionModel
 
@@ -159,11 +160,12 @@ def test_a_shot_runs_its_stages_on_the_threads_asked_for(monkeypatch):
         seen.append((stage, plan.threads))
         return real(plan, stage, *args, **kwargs)
 
-    monkeypatch.setattr(shots, "stage_threads", spy)
+    for module in (shots, generate):          # the shot's own stages and the ones it shares with generate()
+        monkeypatch.setattr(module, "stage_threads", spy)
     model = TextToMotionModel.load("default")
     spec = "0-2: a person walks forward; 2-4: a person bows"
     one = shots.generate_shot(spec, model, seed=1, threads=1)
     two = shots.generate_shot(spec, model, seed=1, threads=2)
     assert np.array_equal(one.positions, two.positions)              # thread counts do not change the numbers
-    assert {s for s, _ in seen} == {"text_encoder", "base", "refine"}
+    assert {s for s, _ in seen} == {"text_encoder", "base", "refine", "decode", "joints"}
     assert {t for _, t in seen} == {1, 2}

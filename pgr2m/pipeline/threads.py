@@ -102,6 +102,11 @@ def idle_cores() -> int:
     return max(1, min(cores, cores - (running - _own_running())))
 
 
+def _check_stage(stage: str) -> None:
+    if stage not in STAGES:
+        raise InputError(f"unknown stage {stage!r}; expected one of {list(STAGES)}")
+
+
 @dataclass(frozen=True)
 class ThreadPlan:
     """Thread counts per stage.
@@ -117,8 +122,7 @@ class ThreadPlan:
 
     def count(self, stage: str, rows: int = 1, width: int = 1) -> int:
         """Threads for ``stage`` doing ops of ``rows`` rows × ``width`` columns."""
-        if stage not in STAGES:
-            raise InputError(f"unknown stage {stage!r}; expected one of {list(STAGES)}")
+        _check_stage(stage)
         if self.threads is not None:
             return min(self.threads, usable_cores())
         need = MIN_WORK[stage]
@@ -131,8 +135,7 @@ class ThreadPlan:
 
         N when the plan fixes N (capped at :func:`usable_cores`); otherwise the idle cores for a model of
         ``width`` ≥ :data:`MIN_STEP_WIDTH`, else one."""
-        if stage not in STAGES:
-            raise InputError(f"unknown stage {stage!r}; expected one of {list(STAGES)}")
+        _check_stage(stage)
         if self.threads is not None:
             return min(self.threads, usable_cores())
         return min(usable_cores(), idle_cores()) if width >= MIN_STEP_WIDTH else 1

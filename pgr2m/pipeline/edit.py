@@ -375,14 +375,25 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     if pose_from == "body":
         k, weights, out, speeds = choose_blend(src.positions, target, a, b, fps, src.parents, blend, pace)
     if cleanup:                                       # feet, floor and jitter, on the span alone
-        from pgr2m.cleanup import cleanup_motion
+        from pgr2m.cleanup import CleanupConfig, cleanup_motion
         from pgr2m.pipeline.edit_span import seam_speeds
 
         keep = np.ones(t, dtype=bool)
         keep[a:b] = False
-        cleaned = cleanup_motion(replace(src, positions=out, rotations=None), keep=keep)
-        out = cleaned.motion.positions
-        speeds = seam_speeds(out, src.positions, weights, a, b, fps, pace)
+        # the clean-up fades into the kept frames over its blend; where that makes a seam faster than the edit
+        # left it and than the motion's peak, fade over longer (up to half the span) and keep the best
+        best, was_ok = None, speeds.ok
+        fade = CleanupConfig().blend_s
+        while True:
+            cleaned = cleanup_motion(replace(src, positions=out, rotations=None), CleanupConfig(blend_s=fade),
+                                     keep=keep)
+            s2 = seam_speeds(cleaned.motion.positions, src.positions, weights, a, b, fps, pace)
+            if best is None or s2.worst < best[1].worst:
+                best = (cleaned.motion.positions, s2)
+            fade *= 2
+            if s2.ok or not was_ok or fade * fps > max((b - a) // 2, 1):
+                break
+        out, speeds = best
     if not speeds.ok:
         notes.append(f"a seam is faster ({speeds.worst:.2f} m/s) than the motion's own peak ({speeds.limit:.2f}); "
                      "widen the span or give a longer --blend")

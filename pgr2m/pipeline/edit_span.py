@@ -66,12 +66,12 @@ def span_weights(num_frames: int, start: int, stop: int, blend: int) -> np.ndarr
     return w
 
 
-#: bones turned further than this (150°) keep turning about the same side as in the previous frame
-OPPOSITE_RAD = np.radians(150.0)
+def _turns(d0: np.ndarray, d1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Return the turns from unit vectors d0 (n, J, 3) to d1 → (unit axes (n, J, 3), angles (n, J), radians).
 
-
-def _rotate_towards(d0: np.ndarray, d1: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Turn unit vectors d0 (n, J, 3) towards d1 by the fraction w (n,) of the angle between them."""
+    Frames are taken in order: each takes the shortest turn or the other way round, whichever is nearer the
+    frame before's, so the turns of frame i depend on the frames before it (never on the weights).
+    """
     cos = np.clip((d0 * d1).sum(-1), -1.0, 1.0)
     angle = np.arccos(cos)                                                 # (n, J)
     axis = np.cross(d0, d1)
@@ -82,14 +82,102 @@ def _rotate_towards(d0: np.ndarray, d1: np.ndarray, w: np.ndarray) -> np.ndarray
                      np.cross(d0, np.array([0.0, 0.0, 1.0])))
     axis = np.where(norm > 1e-9, axis, other)
     axis = axis / np.maximum(np.linalg.norm(axis, axis=-1, keepdims=True), 1e-12)
-    # nearly opposite directions: the shortest way flips from over to under as the source swings; keep each
-    # bone turning about the same side from frame to frame (the other way round is 2π − angle)
+    # nearly opposite directions: the shortest way flips from over to under as the source swings past the
+    # target's antipode, and a part-way turn would jump to the other side. Each frame takes, of its two turns
+    # (the shortest, and the other way round: −axis by 2π − angle), the one whose rotation vector is nearer the
+    # frame before's, so that a bone posed at any fixed weight moves continuously with the source
     for i in range(1, axis.shape[0]):
-        flip = ((axis[i] * axis[i - 1]).sum(-1) < 0) & (angle[i] > OPPOSITE_RAD)
+        prev = axis[i - 1] * angle[i - 1, :, None]                         # (J, 3) rotation vectors
+        short = axis[i] * angle[i, :, None]
+        other = -axis[i] * (2 * np.pi - angle[i])[:, None]
+        flip = np.linalg.norm(other - prev, axis=-1) < np.linalg.norm(short - prev, axis=-1)
         axis[i, flip] *= -1.0
         angle[i, flip] = 2 * np.pi - angle[i, flip]
-    t = (angle * w[:, None])[..., None]
-    return d0 * np.cos(t) + np.cross(axis, d0) * np.sin(t) + axis * (axis * d0).sum(-1, keepdims=True) * (1 - np.cos(t))
+    return axis, angle
+
+
+#: a bone whose turn towards the target exceeds this (120°) somewhere in the span turns about one axis over the
+#: whole span (the plane of a turn between nearly opposite directions swings with the source; a part-way pose
+#: would swing with it)
+WIDE_TURN_RAD = np.radians(120.0)
+
+
+def _rotate(v: np.ndarray, axis: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Vectors v (..., 3) turned about unit ``axis`` (..., 3) by ``t`` (...) radians (right-handed)."""
+    t = t[..., None]
+    return v * np.cos(t) + np.cross(axis, v) * np.sin(t) + axis * (axis * v).sum(-1, keepdims=True) * (1 - np.cos(t))
+
+
+def _shortest(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Return the shortest turn from unit u to unit v (..., 3) → (unit axes, angles); any axis where they agree."""
+    axis = np.cross(u, v)
+    norm = np.linalg.norm(axis, axis=-1, keepdims=True)
+    axis = np.where(norm > 1e-12, axis / np.maximum(norm, 1e-12), np.array([0.0, 1.0, 0.0]))
+    return axis, np.arccos(np.clip((u * v).sum(-1), -1.0, 1.0))
+
+
+def _fixed_axis_turns(d0: np.ndarray, d1: np.ndarray, axis: np.ndarray, angle: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """One bone's turns over the span (d0, d1: (n, 3)) about one axis, then the small rest of the way.
+
+    The axis is the mean of the frames' (continuous) rotation vectors; the first turn is about it, by the angle
+    between the two directions' projections across it (unwrapped over the frames); the second is the shortest
+    turn from there to d1. None when the mean vanishes (the frames disagree about the side).
+    """
+    mean = (axis * angle[:, None]).sum(0)
+    if np.linalg.norm(mean) < 1e-6:
+        return None
+    a = mean / np.linalg.norm(mean)
+    p0, p1 = d0 - np.outer(d0 @ a, a), d1 - np.outer(d1 @ a, a)
+    theta = np.unwrap(np.arctan2((np.cross(p0, p1) @ a), (p0 * p1).sum(-1)))
+    ref = (axis @ a) * angle                                          # the per-frame turns, about a
+    theta += 2 * np.pi * np.round(np.median(ref - theta) / (2 * np.pi))
+    first = np.broadcast_to(a, d0.shape).copy()
+    second, rest = _shortest(_rotate(d0, first, theta), d1)
+    return first, theta, second, rest
+
+
+class _SpanBlend:
+    """A span's bone-by-bone blend from its source frames (n, J, 3) towards its target, its turns worked out once.
+
+    Any frame can so be posed at any weight exactly as the whole span's blend poses it.
+    Each bone turns by w of its turn: the great circle from the source's direction to the target's, frame by
+    frame; a bone turned wider than :data:`WIDE_TURN_RAD` somewhere in the span turns by w about one axis for
+    the whole span and then by w of the small rest of the way, so that at any fixed weight it moves smoothly
+    with the source. At w = 1 every bone points where the target's does.
+    """
+
+    def __init__(self, source: np.ndarray, target: np.ndarray, parents: Sequence[int]) -> None:
+        self.s, self.tg = np.asarray(source, dtype=np.float64), np.asarray(target, dtype=np.float64)
+        self.par = list(parents)
+        self.kids = list(range(1, len(self.par)))
+        p = np.array([self.par[j] for j in self.kids])
+        b0, b1 = self.s[:, self.kids] - self.s[:, p], self.tg[:, self.kids] - self.tg[:, p]   # (n, J − 1, 3)
+        self.l0, self.l1 = np.linalg.norm(b0, axis=-1), np.linalg.norm(b1, axis=-1)
+        self.d0 = b0 / np.maximum(self.l0, 1e-12)[..., None]
+        d1 = b1 / np.maximum(self.l1, 1e-12)[..., None]
+        self.axis, self.angle = _turns(self.d0, d1)                      # (n, J − 1, 3), (n, J − 1)
+        self.axis2 = np.broadcast_to(np.array([0.0, 1.0, 0.0]), self.axis.shape).copy()
+        self.angle2 = np.zeros_like(self.angle)
+        if self.angle.shape[0]:
+            for k in np.flatnonzero(self.angle.max(axis=0) > WIDE_TURN_RAD):
+                turns = _fixed_axis_turns(self.d0[:, k], d1[:, k], self.axis[:, k], self.angle[:, k])
+                if turns is not None:
+                    self.axis[:, k], self.angle[:, k], self.axis2[:, k], self.angle2[:, k] = turns
+
+    def pose(self, rows: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """Frames ``rows`` (m,) of the span posed at weights ``w`` (m,) → (m, J, 3) float64."""
+        d = _rotate(self.d0[rows], self.axis[rows], self.angle[rows] * w[:, None])
+        d = _rotate(d, self.axis2[rows], self.angle2[rows] * w[:, None])
+        length = self.l0[rows] + w[:, None] * (self.l1[rows] - self.l0[rows])
+        s, tg = self.s[rows], self.tg[rows]
+        pos = np.empty_like(s)
+        pos[:, 0] = s[:, 0] + w[:, None] * (tg[:, 0] - s[:, 0])
+        for i, j in enumerate(self.kids):                                  # parents precede their children
+            pos[:, j] = pos[:, self.par[j]] + length[:, i, None] * d[:, i]
+        full = w >= 1.0
+        pos[full] = tg[full]
+        return pos
 
 
 def blend_span(source: np.ndarray, target: np.ndarray, start: int, weights: np.ndarray,
@@ -103,21 +191,7 @@ def blend_span(source: np.ndarray, target: np.ndarray, start: int, weights: np.n
     out = src.copy()
     n = target.shape[0]
     w = np.asarray(weights, dtype=np.float64)[start:start + n]
-    s = src[start:start + n].astype(np.float64)
-    tg = np.asarray(target, dtype=np.float64)
-    par = list(parents)
-    kids = list(range(1, len(par)))
-    p = np.array([par[j] for j in kids])
-    b0, b1 = s[:, kids] - s[:, p], tg[:, kids] - tg[:, p]                  # (n, J − 1, 3) bones
-    l0, l1 = np.linalg.norm(b0, axis=-1), np.linalg.norm(b1, axis=-1)
-    d = _rotate_towards(b0 / np.maximum(l0, 1e-12)[..., None], b1 / np.maximum(l1, 1e-12)[..., None], w)
-    length = l0 + w[:, None] * (l1 - l0)
-    pos = np.empty_like(s)
-    pos[:, 0] = s[:, 0] + w[:, None] * (tg[:, 0] - s[:, 0])
-    for i, j in enumerate(kids):                                           # parents precede their children
-        pos[:, j] = pos[:, par[j]] + length[:, i, None] * d[:, i]
-    full = w >= 1.0
-    pos[full] = tg[full]
+    pos = _SpanBlend(src[start:start + n], target, parents).pose(np.arange(n), w)
     out[start:start + n] = pos.astype(src.dtype)
     return out
 
@@ -196,10 +270,12 @@ def _limited_weights(source: np.ndarray, target: np.ndarray, start: int, stop: i
     t = source.shape[0]
     w = np.zeros(t)
     w[start:stop] = 1.0
+    span = _SpanBlend(source[start:stop], target, parents)      # the same turns as the whole span's blend
+    dtype = np.asarray(source).dtype
 
     def speed(i: int, wi: float, prev: np.ndarray) -> tuple[float, np.ndarray]:
-        pose = blend_span(source[i:i + 1], target[i - start:i - start + 1], 0, np.array([wi]), parents)[0]
-        return float(np.linalg.norm(pose.astype(np.float64) - prev, axis=-1).max() * fps), pose.astype(np.float64)
+        pose = span.pose(np.array([i - start]), np.array([wi]))[0].astype(dtype).astype(np.float64)
+        return float(np.linalg.norm(pose - prev, axis=-1).max() * fps), pose
 
     def ramp(frames: list[int], prev: np.ndarray) -> np.ndarray:
         out, wp = np.ones(len(frames)), 0.0
@@ -254,11 +330,11 @@ def choose_blend(source: np.ndarray, target: np.ndarray, start: int, stop: int, 
             return k, w, out, speeds
     if blend is None and open_sides:
         limit = 0.995 * speeds.limit
-        w = _limited_weights(source, target, start, stop, fps, parents, limit, cap)
-        out2 = blend_span(source, target, start, w, parents)
-        speeds2 = seam_speeds(out2, source, w, start, stop, fps, pace)
+        w2 = _limited_weights(source, target, start, stop, fps, parents, limit, cap)
+        out2 = blend_span(source, target, start, w2, parents)
+        speeds2 = seam_speeds(out2, source, w2, start, stop, fps, pace)
         if speeds2.worst < speeds.worst:
-            ramp = (w > 0) & (w < 1)
+            ramp = (w2 > 0) & (w2 < 1)
             k = int(max(ramp[start:start + max(cap, 1)].sum(), ramp[max(stop - cap, start):stop].sum()))
-            return k, w, out2, speeds2
+            return k, w2, out2, speeds2
     return k, w, out, speeds

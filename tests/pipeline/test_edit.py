@@ -107,6 +107,20 @@ def test_seams_are_no_faster_than_the_motion_itself(walk_motion, model):
         assert abs(res.report.source_peak_mps - peak) < 1e-6
 
 
+def test_a_cleaned_span_keeps_its_seams_within_the_motion_s_peak(walk_motion, model):
+    """The span's clean-up fades into the kept frames; it must not make a seam faster than the motion's peak."""
+    src = walk_motion.with_metadata(text="a person walks")
+    peak = np.linalg.norm(np.diff(src.positions.astype(np.float64), axis=0), axis=-1).max() * src.fps
+    for ins in ("raise the left arm", "bend the knees", "lift the left foot"):
+        plain = edit(src, model, frames=(15, 45), instruction=ins)
+        res = edit(src, model, frames=(15, 45), instruction=ins, cleanup=True)
+        _outside_is_the_source(res, src, 15, 45)
+        speed = np.linalg.norm(np.diff(res.motion.positions.astype(np.float64), axis=0), axis=-1).max(-1) * src.fps
+        assert res.report.seams_ok == plain.report.seams_ok, ins
+        if plain.report.seams_ok:
+            assert speed.max() <= peak + 1e-4, ins
+
+
 @pytest.mark.parametrize("spec", ["left hand vs left shoulder height: above", "left foot ground contact: off the ground"])
 def test_label_seams_are_no_faster_than_the_source(spec, walk_motion, model):
     """Labels solved frame by frame on a walk (the hand over the shoulder, a foot off the ground) made the limb

@@ -13,6 +13,13 @@
   rounding (summation order), and is deterministic. In an int8 model (:func:`pgr2m.model.int8.quantize_int8_`,
   ``precision="int8"``) every Linear is an :class:`~pgr2m.model.int8.Int8Linear` and a step multiplies with its
   :class:`~pgr2m.model.int8.Int8Op` instead; the float32 path is unchanged.
+* :func:`dense_linear` — ``F.linear`` for inference. A wide Linear (both dimensions ≥ :data:`WIDE_LINEAR`, i.e.
+  the paper's sizes, not the built-in ``small`` model) on CPU float32 rows without autograd multiplies through
+  oneDNN's matrix product instead of MKL's: on the AMD EPYC test machine 1.1–1.35× faster on one thread and
+  1.1–2.3× on two for these shapes (32–1,888 rows), and its rows do not depend on how many rows are multiplied
+  together or on the thread count (MKL's do: a row of a 2- or 3-row product rounds differently from the same row
+  in a 4-row one). oneDNN's one-row kernel rounds differently from its many-row one, so one row is multiplied
+  as two. Training and every narrower Linear keep ``F.linear``.
 * :func:`sinusoid_table` — the fixed (not trained) sinusoidal position encoding both models use.
 * :func:`init_gpt_weights` — Linear/Embedding N(0, 0.02) with zero bias, LayerNorm (1, 0).
 
@@ -32,7 +39,40 @@ from torch import nn
 from pgr2m.model.int8 import Int8Linear, Int8Op
 
 __all__ = ["SelfAttention", "Block", "KVCache", "StepLinear", "StepWeights", "block_step", "step_linear",
-           "sinusoid_table", "init_gpt_weights", "causal_attend"]
+           "sinusoid_table", "init_gpt_weights", "causal_attend", "dense_linear", "WIDE_LINEAR"]
+
+#: a Linear at least this wide in both dimensions multiplies through oneDNN at inference (:func:`dense_linear`)
+WIDE_LINEAR = 512
+
+
+def _onednn_linear() -> object | None:
+    """Return oneDNN's dense linear op when this torch has it (x86 builds with MKL-DNN), else None."""
+    try:
+        if torch.backends.mkldnn.is_available():
+            return torch.ops.mkldnn._linear_pointwise
+    except (AttributeError, RuntimeError):
+        pass
+    return None
+
+
+_ONEDNN = _onednn_linear()
+
+
+def dense_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None = None) -> torch.Tensor:
+    """Return ``F.linear(x, weight, bias)``: x (..., in) → (..., out).
+
+    A wide CPU float32 Linear at inference goes through oneDNN (see the module docstring), which differs from
+    ``F.linear`` only in float rounding."""
+    if (_ONEDNN is None or torch.is_grad_enabled() or x.device.type != "cpu" or x.dtype != torch.float32
+            or weight.dtype != torch.float32 or min(weight.shape) < WIDE_LINEAR or not weight.is_contiguous()
+            or (bias is not None and bias.dtype != torch.float32)):
+        return F.linear(x, weight, bias)
+    rows = x.reshape(-1, x.shape[-1])                                      # (N, in)
+    if rows.shape[0] == 1:                 # the one-row kernel rounds differently: multiply the row twice
+        y = _ONEDNN(rows.expand(2, -1).contiguous(), weight, bias, "none", [], "")[:1]
+    else:
+        y = _ONEDNN(rows, weight, bias, "none", [], "")
+    return y.view(*x.shape[:-1], weight.shape[0])
 
 
 class KVCache:
@@ -131,7 +171,7 @@ class SelfAttention(nn.Module):
             q, k, v = (t.reshape(b, n, self.heads, d // self.heads).transpose(1, 2)
                        for t in (self.query(x), self.key(x), self.value(x)))
             return q, k, v, None
-        fused = F.linear(x, *self._fused()) if self._qkv8 is None else self._qkv8(x)
+        fused = dense_linear(x, *self._fused()) if self._qkv8 is None else self._qkv8(x)
         qkv = fused.view(b, n, 3, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
         return qkv[0], qkv[1], qkv[2], qkv[1:].transpose(0, 1)
 
@@ -214,12 +254,12 @@ class StepLinear(NamedTuple):
         if self.host is not None and x.shape[0] == 1 and x.dtype == torch.float32:
             y = torch.from_numpy(np.dot(self.host, x[0].numpy())).unsqueeze(0)        # (1, out)
             return y if self.bias is None else y.add_(self.bias)
-        return F.linear(x, self.weight, self.bias)
+        return dense_linear(x, self.weight, self.bias)
 
 
 def _linear(x: torch.Tensor, m: nn.Module) -> torch.Tensor:
-    """Apply a Linear without its module call: ``F.linear`` on an nn.Linear's weight, or an int8 one's op."""
-    return m.op(x) if isinstance(m, Int8Linear) else F.linear(x, m.weight, m.bias)
+    """Apply a Linear without its module call: :func:`dense_linear` on an nn.Linear's weight, or an int8 one's op."""
+    return m.op(x) if isinstance(m, Int8Linear) else dense_linear(x, m.weight, m.bias)
 
 
 def step_linear(m: nn.Module) -> StepLinear | Int8Op:

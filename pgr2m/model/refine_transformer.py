@@ -36,7 +36,7 @@ from torch import nn
 
 from pgr2m.errors import InputError
 from pgr2m.model.base_transformer import TOKEN_DIM, BaseTransformer, gumbel_noise, null_condition
-from pgr2m.model.blocks import Block, init_gpt_weights, sinusoid_table
+from pgr2m.model.blocks import Block, dense_linear, init_gpt_weights, sinusoid_table
 from pgr2m.posecodes import NUM_CODES
 
 __all__ = [
@@ -304,4 +304,4 @@ class _StagePasses:
         x = torch.cat([self.prefix, stage_tok, motion], 1)                  # (B, L_c′ + 1 + T′, D)
         for i, block in enumerate(m.blocks):
             x = block(x, self.attend, last=t if t and i == len(m.blocks) - 1 else None)
-        return F.linear(x[:, x.shape[1] - t:], m.codes[s])                  # (B, T′, K)
+        return dense_linear(x[:, x.shape[1] - t:], m.codes[s])              # (B, T′, K)

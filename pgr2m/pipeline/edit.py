@@ -383,17 +383,20 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
         # the clean-up fades into the kept frames over its blend; where that makes a seam faster than the edit
         # left it and than the motion's peak, fade over longer (up to half the span) and keep the best
         best, was_ok = None, speeds.ok
-        fade = CleanupConfig().blend_s
+        first = fade = CleanupConfig().blend_s
         while True:
             cleaned = cleanup_motion(replace(src, positions=out, rotations=None), CleanupConfig(blend_s=fade),
                                      keep=keep)
             s2 = seam_speeds(cleaned.motion.positions, src.positions, weights, a, b, fps, pace)
             if best is None or s2.worst < best[1].worst:
-                best = (cleaned.motion.positions, s2)
+                best = (cleaned.motion.positions, s2, fade)
             fade *= 2
             if s2.ok or not was_ok or fade * fps > max((b - a) // 2, 1):
                 break
-        out, speeds = best
+        out, speeds, fade = best
+        if fade != first:
+            notes.append(f"the span's clean-up faded in over {fade:g} s (not {first:g} s) to keep the seams within "
+                         "the motion's peak speed")
     if not speeds.ok:
         notes.append(f"a seam is faster ({speeds.worst:.2f} m/s) than the motion's own peak ({speeds.limit:.2f}); "
                      "widen the span or give a longer --blend")

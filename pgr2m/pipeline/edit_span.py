@@ -66,22 +66,27 @@ def span_weights(num_frames: int, start: int, stop: int, blend: int) -> np.ndarr
     return w
 
 
+def _shortest(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Return the shortest turn from unit u to unit v (..., 3) → (unit axes, angles in radians).
+
+    Where the two agree or are opposite (no plane of their own) the axis is any one across u."""
+    angle = np.arccos(np.clip((u * v).sum(-1), -1.0, 1.0))
+    axis = np.cross(u, v)
+    norm = np.linalg.norm(axis, axis=-1, keepdims=True)
+    other = np.cross(u, np.array([1.0, 0.0, 0.0]))
+    other = np.where(np.linalg.norm(other, axis=-1, keepdims=True) > 1e-6, other,
+                     np.cross(u, np.array([0.0, 0.0, 1.0])))
+    axis = np.where(norm > 1e-9, axis, other)
+    return axis / np.maximum(np.linalg.norm(axis, axis=-1, keepdims=True), 1e-12), angle
+
+
 def _turns(d0: np.ndarray, d1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Return the turns from unit vectors d0 (n, J, 3) to d1 → (unit axes (n, J, 3), angles (n, J), radians).
 
     Frames are taken in order: each takes the shortest turn or the other way round, whichever is nearer the
     frame before's, so the turns of frame i depend on the frames before it (never on the weights).
     """
-    cos = np.clip((d0 * d1).sum(-1), -1.0, 1.0)
-    angle = np.arccos(cos)                                                 # (n, J)
-    axis = np.cross(d0, d1)
-    norm = np.linalg.norm(axis, axis=-1, keepdims=True)
-    # opposite directions have no plane of their own: turn about any axis across d0
-    other = np.cross(d0, np.array([1.0, 0.0, 0.0]))
-    other = np.where(np.linalg.norm(other, axis=-1, keepdims=True) > 1e-6, other,
-                     np.cross(d0, np.array([0.0, 0.0, 1.0])))
-    axis = np.where(norm > 1e-9, axis, other)
-    axis = axis / np.maximum(np.linalg.norm(axis, axis=-1, keepdims=True), 1e-12)
+    axis, angle = _shortest(d0, d1)                                        # (n, J, 3), (n, J)
     # nearly opposite directions: the shortest way flips from over to under as the source swings past the
     # target's antipode, and a part-way turn would jump to the other side. Each frame takes, of its two turns
     # (the shortest, and the other way round: −axis by 2π − angle), the one whose rotation vector is nearer the
@@ -106,14 +111,6 @@ def _rotate(v: np.ndarray, axis: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Vectors v (..., 3) turned about unit ``axis`` (..., 3) by ``t`` (...) radians (right-handed)."""
     t = t[..., None]
     return v * np.cos(t) + np.cross(axis, v) * np.sin(t) + axis * (axis * v).sum(-1, keepdims=True) * (1 - np.cos(t))
-
-
-def _shortest(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Return the shortest turn from unit u to unit v (..., 3) → (unit axes, angles); any axis where they agree."""
-    axis = np.cross(u, v)
-    norm = np.linalg.norm(axis, axis=-1, keepdims=True)
-    axis = np.where(norm > 1e-12, axis / np.maximum(norm, 1e-12), np.array([0.0, 1.0, 0.0]))
-    return axis, np.arccos(np.clip((u * v).sum(-1), -1.0, 1.0))
 
 
 def _fixed_axis_turns(d0: np.ndarray, d1: np.ndarray, axis: np.ndarray, angle: np.ndarray
@@ -187,12 +184,17 @@ def blend_span(source: np.ndarray, target: np.ndarray, start: int, weights: np.n
     Returns a new (T, J, 3) array (the source's dtype); frames outside the span are the source's, bit for bit,
     and frames where the weight is 1 are the target's (to float64 rounding).
     """
+    n = target.shape[0]
+    return _laid(source, _SpanBlend(np.asarray(source)[start:start + n], target, parents), start, weights)
+
+
+def _laid(source: np.ndarray, span: _SpanBlend, start: int, weights: np.ndarray) -> np.ndarray:
+    """:func:`blend_span` with the span's turns already worked out (``span`` over frames [start, start + n))."""
     src = np.asarray(source)
     out = src.copy()
-    n = target.shape[0]
+    n = span.s.shape[0]
     w = np.asarray(weights, dtype=np.float64)[start:start + n]
-    pos = _SpanBlend(src[start:start + n], target, parents).pose(np.arange(n), w)
-    out[start:start + n] = pos.astype(src.dtype)
+    out[start:start + n] = span.pose(np.arange(n), w).astype(src.dtype)
     return out
 
 
@@ -260,17 +262,16 @@ def seam_speeds(edited: np.ndarray, source: np.ndarray, weights: np.ndarray, sta
                       float(held_v), float(pace))
 
 
-def _limited_weights(source: np.ndarray, target: np.ndarray, start: int, stop: int, fps: float,
-                     parents: Sequence[int], limit: float, cap: int) -> np.ndarray:
+def _limited_weights(source: np.ndarray, span: _SpanBlend, start: int, stop: int, fps: float, limit: float,
+                     cap: int) -> np.ndarray:
     """Return weights (T,) that rise from each seam as fast as the joints may move.
 
     No joint moves faster than ``limit`` m/s, frame by frame, over at most ``cap`` frames (then the rest of the
-    way at once).
+    way at once); each frame posed with ``span``'s turns, as the whole span's blend poses it.
     """
     t = source.shape[0]
     w = np.zeros(t)
     w[start:stop] = 1.0
-    span = _SpanBlend(source[start:stop], target, parents)      # the same turns as the whole span's blend
     dtype = np.asarray(source).dtype
 
     def speed(i: int, wi: float, prev: np.ndarray) -> tuple[float, np.ndarray]:
@@ -322,16 +323,17 @@ def choose_blend(source: np.ndarray, target: np.ndarray, start: int, stop: int, 
     else:
         first = min(max(int(round(BLEND_SECONDS * fps)), 1), cap)
         tries = list(range(first, cap + 1)) or [first]
+    span = _SpanBlend(np.asarray(source)[start:stop], target, parents)     # the turns, the same for every try
     for k in tries:
         w = span_weights(t, start, stop, k)
-        out = blend_span(source, target, start, w, parents)
+        out = _laid(source, span, start, w)
         speeds = seam_speeds(out, source, w, start, stop, fps, pace)
         if speeds.ok:
             return k, w, out, speeds
     if blend is None and open_sides:
         limit = 0.995 * speeds.limit
-        w2 = _limited_weights(source, target, start, stop, fps, parents, limit, cap)
-        out2 = blend_span(source, target, start, w2, parents)
+        w2 = _limited_weights(source, span, start, stop, fps, limit, cap)
+        out2 = _laid(source, span, start, w2)
         speeds2 = seam_speeds(out2, source, w2, start, stop, fps, pace)
         if speeds2.worst < speeds.worst:
             ramp = (w2 > 0) & (w2 < 1)

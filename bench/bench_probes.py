@@ -14,6 +14,14 @@ one of whose captions is the prompt word for word ("own clip": what the model wa
 ``--precision fp32 int8``: the suite once per precision of the base and refine Transformers (same seeds; int8:
 :mod:`pgr2m.model.int8`), each table in turn, then the pass counts per probe side by side.
 
+``--record`` keeps the fp32 pass counts in the model bundle's vocabulary (``vocab/vocab.json``, "measured", tied
+to the model's hash): each probe under its prompt's nearest caption's (action, style), per backend. ``generate``
+then warns about a prompt by what was measured of its (action, style) — fewer than 80 % of the seeds passing,
+the suite's bar of 4 in 5 — instead of by its clip counts (:mod:`pgr2m.pipeline.vocabulary`). Record with the
+bundle's own sampling (no ``--guidance``, ``--temperature``, ``--greedy``) and enough seeds to mean something:
+
+    .venv/bin/python bench/bench_probes.py --seeds 20 --record
+
 ``--reconstruct`` asks where a failure starts: instead of generating, it runs each check on those real clips
 tokenised with their own codes and decoded again — by the PGR²M tokenizer with all residual stages, with pose
 codes only, and by the CoMo tokenizer. A check that fails there fails before any Transformer is involved.
@@ -229,6 +237,8 @@ def main() -> None:
                     help="with --real: run the checks on the real clips' tokenizer reconstructions instead")
     ap.add_argument("--precision", nargs="+", default=["fp32"], choices=("fp32", "int8"),
                     help="precisions of the base and refine Transformers to run the suite at (default fp32)")
+    ap.add_argument("--record", action="store_true",
+                    help="keep the fp32 pass counts in the bundle's vocabulary (its measured checks)")
     ap.add_argument("--prompt", action="append", default=[],
                     help="ACTION=PROMPT: probe ACTION's check with another wording (repeatable)")
     args = ap.parse_args()
@@ -249,7 +259,16 @@ def main() -> None:
             print(f"model {args.model}")
             _reconstruct(model, Path(args.real), probes)
         return
+    if args.record:
+        if args.greedy or args.temperature != 1.0 or args.guidance is not None or args.refine_guidance is not None \
+                or args.prompt or "fp32" not in args.precision:
+            ap.error("--record measures the bundle's own sampling at fp32: leave out --greedy, --temperature, "
+                     "--guidance, --refine-guidance and --prompt, and keep fp32 in --precision")
+        if model.vocabulary is None or "vocabulary" not in model.sources:
+            ap.error(f"--record: {args.model} is not a model bundle with a vocabulary")
     passed = {precision: _suite(model, probes, args, precision) for precision in args.precision}
+    if args.record:
+        _record(model, probes, passed["fp32"], args)
     if len(passed) > 1:
         print("\npasses per probe (PGR2M, CoMo) at each precision")
         print(f"{'prompt':42s} " + " ".join(f"{p:>12s}" for p in passed))
@@ -259,6 +278,30 @@ def main() -> None:
         print(f"{'overall':42s} " + " ".join(
             f"{sum(v for (_, b), v in passed[p].items() if b == 'pgr2m'):>5d} "
             f"{sum(v for (_, b), v in passed[p].items() if b == 'como'):>5d} " for p in passed))
+
+
+def _record(model: TextToMotionModel, probes: list[Probe], passed: dict[tuple[int, str], int],
+            args: argparse.Namespace) -> None:
+    """Keep each probe's pass count in the bundle's vocabulary under its prompt's nearest (action, style)."""
+    from datetime import date
+
+    from pgr2m.pipeline.vocabulary import MeasuredCheck
+
+    vocab = model.vocabulary
+    matches = vocab.match([p.prompt for p in probes], model.text_encoder)
+    for backend in ("pgr2m", "como"):
+        checks = {}
+        for i, (probe, m) in enumerate(zip(probes, matches, strict=True)):
+            if not m.known or m.action is None:
+                print(f"not recorded: {probe.prompt!r} has no labelled caption in the vocabulary")
+                continue
+            checks[(m.action, m.style)] = MeasuredCheck(probe.prompt, probe.rule, passed[(i, backend)], args.seeds)
+        vocab.record_checks(model.model_hash, backend, checks, {
+            "command": f"bench/bench_probes.py --seeds {args.seeds} --seconds {args.seconds:g} --record"
+                       + (f" --only {args.only}" if args.only else ""),
+            "seconds": args.seconds, "precision": "fp32", "date": date.today().isoformat()})
+    folder = vocab.save(model.sources["vocabulary"])
+    print(f"recorded {len(probes)} checks per backend in {folder} (model {model.model_hash[:12]})")
 
 
 def _suite(model: TextToMotionModel, probes: list[Probe], args: argparse.Namespace,

@@ -100,7 +100,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"--overwrite: removed {len(log.replaced)} earlier output(s) of {out}")
     for r in records:
         v = r.get("vocabulary")
+        measured = (v or {}).get("measured")
         flag = ("" if v is None or (v["known"] and not v.get("rare")) else
+                f"  [measured poor: {measured['passed']} of {measured['seeds']} seeds passed its check]"
+                if v["known"] and measured else
                 f"  [{'rare in' if v['known'] else 'outside'} the model's vocabulary: {v['similarity']:.2f}]")
         print(f"{out / r['file']}  {r['frames']} frames  seed {r['seed']}  {r['text']!r}{flag}")
     return 0

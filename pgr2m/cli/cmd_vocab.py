@@ -59,14 +59,18 @@ def run_check(args: argparse.Namespace) -> int:
     """Run ``pgr2m vocab check``: each prompt's nearest training captions and whether it is known."""
     path, model = _model(args)
     vocab = _known(model, path)
-    matches = vocab.match(list(args.text), model.text_encoder, k=args.k)
+    matches = vocab.match(list(args.text), model.text_encoder, k=args.k, backend=args.backend,
+                          model_hash=model.model_hash)
     if args.json:
         print(json.dumps({m.text: m.to_dict() for m in matches}, indent=1))
         return 0
     for m in matches:
+        measured = (f"; measured with {args.backend}: {m.measured.passed} of {m.measured.seeds} seeds passed "
+                    f"'{m.measured.check}'" if m.measured is not None else "")
         verdict = ("OUTSIDE the vocabulary" if not m.known else
+                   f"known, but measured poor{measured}" if m.rare and m.measured is not None else
                    f"known, but rare ({m.action_clips} training clips of {m.action!r}, {m.style_clips} of them "
-                   f"{m.style!r})" if m.rare else "known")
+                   f"{m.style!r})" if m.rare else f"known{measured}")
         print(f"{m.text!r}: {verdict} (similarity {m.similarity:.3f}, threshold {m.threshold:.3f})")
         for cap, sim in m.nearest:
             print(f"    {sim:.3f}  {cap}")
@@ -103,6 +107,17 @@ def run_build(args: argparse.Namespace) -> int:
         groups_in["held-back captions not in train"] = unseen
     calibrate(vocab, model.text_encoder, groups_in, {"out-of-domain prompts": list(OUT_OF_DOMAIN_PROMPTS)})
     out = Path(args.out) if args.out else path / "vocab"
+    kept = ""
+    if (out / "vocab.json").is_file():            # checks measured of this very model stay (bench_probes --record)
+        from pgr2m.pipeline.vocabulary import Vocabulary
+
+        try:
+            earlier = Vocabulary.load(out).measured
+        except InputError:
+            earlier = {}
+        if earlier.get("model_hash") == model.model_hash:
+            vocab.measured = earlier
+            kept = "; kept the checks measured of this model"
     vocab.save(out)
     bundle = path / "model.json"
     if args.out is None and bundle.is_file():
@@ -110,7 +125,7 @@ def run_build(args: argparse.Namespace) -> int:
         parts["vocabulary"] = "vocab"
         write_text_atomic(bundle, json.dumps(parts, indent=2) + "\n")
     print(f"wrote {out}: {len(vocab.captions)} captions of {vocab.source['clips']} clips, threshold "
-          f"{vocab.threshold:.3f}")
+          f"{vocab.threshold:.3f}{kept}")
     print(f"{'group':40s} {'n':>5s} {'min':>6s} {'median':>6s} {'max':>6s} {'known':>6s}")
     for r in vocab.calibration:
         print(f"{r.group:40s} {r.count:5d} {r.minimum:6.3f} {r.median:6.3f} {r.maximum:6.3f} {r.known:6d}")
@@ -128,6 +143,8 @@ def register(cli) -> None:
     c.add_argument("text", nargs="+", help="prompt(s)")
     c.add_argument("--model", default=argparse.SUPPRESS, help="a model bundle (default: the built-in model)")
     c.add_argument("--k", type=int, default=3, help="nearest captions to show (default 3)")
+    c.add_argument("--backend", choices=("pgr2m", "como"), default="pgr2m",
+                   help="whose measured checks to show (default pgr2m)")
     c.add_argument("--json", action="store_true", default=argparse.SUPPRESS, help="print JSON")
     b = sub.add_parser("build", help="embed a training split's captions with the model's text encoder, calibrate")
     b.set_defaults(func=run_build)

@@ -214,6 +214,7 @@ class TextToMotionModel:
                 model.model_hash = hashlib.sha256((model.model_hash + model_hash(como_path)).encode()).hexdigest()
             if parts.get("vocabulary"):
                 model.vocabulary = Vocabulary.load(Path(path) / parts["vocabulary"])
+                model.sources["vocabulary"] = str(Path(path) / parts["vocabulary"])
             for key, check in (("guidance", check_guidance), ("refine_guidance", check_refine_guidance)):
                 if key not in parts:                      # the bundle's default sampling
                     continue
@@ -459,7 +460,7 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
         tokens = max(1, round(seconds * model.fps / MODEL_STRIDE))
         if tokens > model.base.config.max_tokens:
             raise InputError(f"{seconds} s is longer than this model's maximum of {model.max_seconds:g} s")
-    known = vocabulary_matches(model, texts)
+    known = vocabulary_matches(model, texts, backend)
     jobs = [(i, k) for i in range(len(texts)) for k in range(n)]
     out: list[Motion] = []
     for start in range(0, len(jobs), batch_size):
@@ -485,14 +486,16 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
     return out
 
 
-def vocabulary_matches(model: TextToMotionModel, texts: Sequence[str]) -> list[PromptMatch] | None:
+def vocabulary_matches(model: TextToMotionModel, texts: Sequence[str],
+                       backend: str = "pgr2m") -> list[PromptMatch] | None:
     """Match each text to its nearest training captions (None for a model without a vocabulary).
 
-    A text outside the vocabulary logs a warning.
+    A text outside the vocabulary, or one this model's motions with ``backend`` were measured to do poorly
+    (or, unmeasured, of a rare action), logs a warning.
     """
     if model.vocabulary is None:
         return None
-    matches = model.vocabulary.match(list(texts), model.text_encoder)
+    matches = model.vocabulary.match(list(texts), model.text_encoder, backend=backend, model_hash=model.model_hash)
     for m in matches:
         if m.warning():
             log.warning(m.warning())

@@ -213,7 +213,7 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
                                        guidance=refine_guidance)                            # (B, S, T′)
         residual = torch.cat([res[j, :, c: int(lengths[j])] for j, (_, c) in enumerate(windows)], 1)
     joints = decode_codes(model, pose, residual, backend, plan, cleanup=cleanup)
-    known = vocabulary_matches(model, [s.text for s in segments])
+    known = vocabulary_matches(model, [s.text for s in segments], backend)
     frames = [round(s.end_s * model.fps / MODEL_STRIDE) * MODEL_STRIDE for s in segments]
     records = []
     for i, s in enumerate(segments):

@@ -37,16 +37,23 @@ from pgr2m.errors import InputError
 from pgr2m.files import atomic_path, write_text_atomic
 from pgr2m.model.text_encoder import TextEncoder
 
-__all__ = ["Vocabulary", "PromptMatch", "CalibrationRow", "build_vocabulary", "calibrate", "read_split_captions",
-           "caption_label", "RARE_CLIPS", "VOCAB_FILE", "VOCAB_JSON", "IN_DOMAIN_PARAPHRASES", "OUT_OF_DOMAIN_PROMPTS"]
+__all__ = ["Vocabulary", "PromptMatch", "MeasuredCheck", "CalibrationRow", "build_vocabulary", "calibrate",
+           "read_split_captions", "caption_label", "RARE_CLIPS", "MEASURED_PASS_SHARE", "VOCAB_FILE", "VOCAB_JSON",
+           "IN_DOMAIN_PARAPHRASES", "OUT_OF_DOMAIN_PROMPTS"]
 
 log = logging.getLogger(__name__)
 
-# An action with fewer training clips than this is "rare": known words, little to learn from. Measured with
-# bench/bench_probes.py on the built-in model: walk backward (16 clips), to the left / right (21) and waves
-# goodbye (22) fail every seed with both backends, bow (28) passes every seed.
+# An action with fewer training clips than this is "rare": known words, little to learn from — the rule for a
+# prompt whose (action, style) has no measured check (below). Set with bench/bench_probes.py on an earlier
+# built-in model, where walk backward (16 clips), to the left / right (21) and waves goodbye (22) failed every seed
+# with both backends and bow (28) passed every seed. Later models learned several of them (the built-in one walks
+# backward and to the right and waves goodbye in ≥ 19 of 20 seeds), so a bundle carries its own measurements and
+# they take precedence; for an action nobody measured the count stays the cautious guess.
 RARE_CLIPS = 25
 RARE_STYLE_SHARE = 0.05   # ... and an action's style with fewer clips than that and under 5 % of the action's
+# A measured (action, style) is rare when its motions pass their check in fewer than this share of the seeds: the
+# probe suite's bar, 4 of 5 seeds.
+MEASURED_PASS_SHARE = 0.8
 VOCAB_FILE = "vocab.safetensors"
 VOCAB_JSON = "vocab.json"
 _BATCH = 64
@@ -136,11 +143,33 @@ def _embed(encoder: TextEncoder, texts: list[str]) -> np.ndarray:
 
 
 @dataclass(frozen=True)
+class MeasuredCheck:
+    """How often a model's motions for one labelled prompt did what it asks (``bench/bench_probes.py --record``).
+
+    ``check`` is the kinematic rule (e.g. "leftward > 0.2 m/s"), ``passed`` of ``seeds`` motions passed it."""
+
+    prompt: str
+    check: str
+    passed: int
+    seeds: int
+
+    @property
+    def poor(self) -> bool:
+        """Whether fewer than :data:`MEASURED_PASS_SHARE` of the seeds passed."""
+        return self.passed < MEASURED_PASS_SHARE * self.seeds
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the check as a JSON-ready dict."""
+        return asdict(self)
+
+
+@dataclass(frozen=True)
 class PromptMatch:
     """One prompt against the vocabulary.
 
     ``nearest`` = [(caption, cosine)], best first; ``known`` = similarity ≥ threshold; ``action``/``style``
-    of the best caption where labelled, with its training clips."""
+    of the best caption where labelled, with its training clips; ``measured`` what the vocabulary recorded of
+    this model's motions for that (action, style) with the backend asked for, if anything."""
 
     text: str
     similarity: float
@@ -151,17 +180,23 @@ class PromptMatch:
     style: str | None = None
     action_clips: int = 0
     style_clips: int = 0              # training clips of the best caption's action in its style
+    measured: MeasuredCheck | None = None
+    action_passed: bool = False       # the action was measured in another style and passed there
 
     @property
     def rare(self) -> bool:
-        """Whether the prompt is known but rare in training.
+        """Whether the prompt is known but one the model does poorly.
 
-        Its nearest caption's action had fewer than :data:`RARE_CLIPS` training clips, or the action in that
-        style fewer than that and under :data:`RARE_STYLE_SHARE` of the action's.
+        Where its nearest caption's (action, style) was measured (:attr:`measured`), whether fewer than
+        :data:`MEASURED_PASS_SHARE` of the measured motions passed their check; otherwise whether the action had
+        fewer than :data:`RARE_CLIPS` training clips (unless it passed in a style that was measured), or the
+        action in that style fewer than that and under :data:`RARE_STYLE_SHARE` of the action's.
         """
         if not self.known or self.action is None:
             return False
-        return self.action_clips < RARE_CLIPS or self._rare_style
+        if self.measured is not None:
+            return self.measured.poor
+        return (self.action_clips < RARE_CLIPS and not self.action_passed) or self._rare_style
 
     @property
     def _rare_style(self) -> bool:
@@ -172,10 +207,16 @@ class PromptMatch:
         return {"similarity": round(self.similarity, 4), "threshold": round(self.threshold, 4),
                 "known": self.known, "rare": self.rare, "nearest": [[c, round(s, 4)] for c, s in self.nearest],
                 "action": self.action, "style": self.style, "action_clips": self.action_clips,
-                "style_clips": self.style_clips}
+                "style_clips": self.style_clips, "action_passed": self.action_passed,
+                "measured": self.measured.to_dict() if self.measured is not None else None}
 
     def warning(self) -> str | None:
         """Warn in one line for a prompt outside the vocabulary or of a rare action; None otherwise."""
+        if self.rare and self.measured is not None:
+            m = self.measured
+            return (f"prompt {self.text!r} is nearest to {self.nearest[0][0]!r} (similarity {self.similarity:.2f}); "
+                    f"measured on this model, its motions for {m.prompt!r} passed the check '{m.check}' in only "
+                    f"{m.passed} of {m.seeds} seeds: expect a motion that may not do what was asked")
         if self.rare:
             return (f"prompt {self.text!r} is nearest to {self.nearest[0][0]!r} (similarity {self.similarity:.2f}), "
                     f"{'an action in a style' if self._rare_style else 'an action'} the model saw in only "
@@ -216,6 +257,9 @@ class Vocabulary:
     pair_clips: dict[str, int] = field(default_factory=dict)        # "action|style" → training clips
     calibration: list[CalibrationRow] = field(default_factory=list)
     source: dict[str, Any] = field(default_factory=dict)
+    # measured checks of one model's motions: {"model_hash", "source", "backends": {backend: {"action|style":
+    # MeasuredCheck fields}}} (record_checks); used only for that model
+    measured: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.embeddings = np.asarray(self.embeddings)
@@ -226,8 +270,12 @@ class Vocabulary:
             self.labels = [caption_label(c) for c in self.captions]
 
     # ------------------------------------------------------------------------------------------- queries
-    def match(self, texts: list[str], encoder: TextEncoder, k: int = 3) -> list[PromptMatch]:
-        """Each text's ``k`` nearest training captions (cosine of the encoder's sentence embeddings)."""
+    def match(self, texts: list[str], encoder: TextEncoder, k: int = 3, *, backend: str | None = None,
+              model_hash: str | None = None) -> list[PromptMatch]:
+        """Each text's ``k`` nearest training captions (cosine of the encoder's sentence embeddings).
+
+        With ``backend`` and ``model_hash``: each match carries what :meth:`record_checks` measured of that
+        model's motions for its nearest caption's (action, style) with that backend, if anything."""
         if encoder.spec.get("backend") != self.encoder_spec.get("backend") or encoder.dim != self.dim:
             raise InputError(f"the vocabulary was embedded with {self.encoder_spec} ({self.dim}-d) but the model's "
                              f"text encoder is {encoder.spec} ({encoder.dim}-d); rebuild it with 'pgr2m vocab build'")
@@ -242,8 +290,44 @@ class Vocabulary:
                                    tuple((self.captions[i], float(row[i])) for i in top),
                                    lab[0] if lab else None, lab[1] if lab else None,
                                    self.action_clips.get(lab[0], 0) if lab else 0,
-                                   self.pair_clips.get(f"{lab[0]}|{lab[1]}", 0) if lab else 0))
+                                   self.pair_clips.get(f"{lab[0]}|{lab[1]}", 0) if lab else 0,
+                                   self.measured_check(model_hash, backend, *lab) if lab else None,
+                                   bool(lab) and self._action_passed(model_hash, backend, lab[0])))
         return out
+
+    def _action_passed(self, model_hash: str | None, backend: str | None, action: str) -> bool:
+        """Whether some style of ``action`` was measured for this model and backend, and none of them was poor."""
+        if not model_hash or backend is None or self.measured.get("model_hash") != model_hash:
+            return False
+        rows = [MeasuredCheck(**r) for k, r in self.measured.get("backends", {}).get(backend, {}).items()
+                if k.split("|")[0] == action]
+        return bool(rows) and not any(r.poor for r in rows)
+
+    def measured_check(self, model_hash: str | None, backend: str | None, action: str,
+                       style: str) -> MeasuredCheck | None:
+        """Return what was measured of model ``model_hash``'s motions for (action, style) with ``backend``."""
+        if not model_hash or backend is None or self.measured.get("model_hash") != model_hash:
+            return None
+        row = self.measured.get("backends", {}).get(backend, {}).get(f"{action}|{style}")
+        return MeasuredCheck(**row) if row else None
+
+    def record_checks(self, model_hash: str, backend: str, checks: dict[tuple[str, str], MeasuredCheck],
+                      source: dict[str, Any]) -> None:
+        """Keep measured checks of model ``model_hash``'s motions with ``backend``, by (action, style).
+
+        They replace that backend's earlier ones of the same (action, style), the others stay; measurements of
+        another model are dropped. ``source`` (how they were measured) is kept per backend and (action, style)."""
+        if not model_hash:
+            raise InputError("record_checks needs the hash of the model that was measured")
+        if self.measured.get("model_hash") != model_hash:
+            self.measured = {"model_hash": model_hash, "source": {}, "backends": {}}
+        rows = self.measured["backends"].setdefault(backend, {})
+        sources = self.measured["source"].setdefault(backend, {})
+        for (a, s), c in sorted(checks.items()):
+            rows[f"{a}|{s}"] = c.to_dict()
+            sources[f"{a}|{s}"] = dict(source)
+        self.measured["backends"][backend] = dict(sorted(rows.items()))
+        self.measured["source"][backend] = dict(sorted(sources.items()))
 
     @property
     def dim(self) -> int:
@@ -277,7 +361,8 @@ class Vocabulary:
         meta = {"format": "pgr2m-vocabulary/1", "encoder": self.encoder_spec, "threshold": self.threshold,
                 "captions": self.captions, "labels": [list(x) if x else None for x in self.labels],
                 "action_clips": self.action_clips, "pair_clips": self.pair_clips,
-                "calibration": [asdict(r) for r in self.calibration], "source": self.source}
+                "calibration": [asdict(r) for r in self.calibration], "source": self.source,
+                **({"measured": self.measured} if self.measured else {})}
         write_text_atomic(folder / VOCAB_JSON, json.dumps(meta, indent=0, ensure_ascii=False) + "\n")
         return folder
 
@@ -297,9 +382,28 @@ class Vocabulary:
             return cls(list(meta["captions"]), emb, dict(meta["encoder"]), float(meta["threshold"]),
                        [tuple(x) if x else None for x in meta["labels"]], dict(meta.get("action_clips", {})),
                        dict(meta.get("pair_clips", {})),
-                       [CalibrationRow(**r) for r in meta.get("calibration", [])], dict(meta.get("source", {})))
+                       [CalibrationRow(**r) for r in meta.get("calibration", [])], dict(meta.get("source", {})),
+                       _checked_measured(meta.get("measured", {}), folder))
         except (json.JSONDecodeError, KeyError, TypeError) as exc:
             raise InputError(f"{folder}: malformed vocabulary ({exc!r}); rebuild it with 'pgr2m vocab build'") from None
+
+
+def _checked_measured(measured: Any, folder: Path) -> dict[str, Any]:
+    """Return a vocabulary file's measured checks, every row checked; an InputError names a malformed one."""
+    if not measured:
+        return {}
+    try:
+        for backend, rows in measured["backends"].items():
+            for key, row in rows.items():
+                c = MeasuredCheck(**row)
+                if "|" not in key or not (0 <= int(c.passed) <= int(c.seeds)) or int(c.seeds) < 1:
+                    raise ValueError(f"{backend} {key}: {row}")
+        str(measured["model_hash"])
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise InputError(f"{folder}: malformed measured checks in {VOCAB_JSON} ({exc}); expected "
+                         "{'model_hash', 'backends': {backend: {'action|style': {prompt, check, passed, seeds}}}} "
+                         "as bench/bench_probes.py --record writes them") from None
+    return dict(measured)
 
 
 def _trained_clips(root: Path, clips: list[str], min_frames: int, max_frames: int | None) -> set[str]:

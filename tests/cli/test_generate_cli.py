@@ -133,6 +133,23 @@ def test_vocab_build_check_and_generate_report_the_nearest_captions(runs, tmp_pa
     assert rec[0]["vocabulary"]["known"] and not rec[1]["vocabulary"]["known"]
     meta = Motion.load(out / rec[1]["file"]).metadata["vocabulary"]
     assert meta["nearest"][0][0] in json.loads((bundle / "vocab" / "vocab.json").read_text())["captions"]
+    # a check measured of this model (bench_probes --record) decides the warning, and a rebuild keeps it
+    from pgr2m.pipeline.generate import TextToMotionModel
+    from pgr2m.pipeline.vocabulary import MeasuredCheck
+
+    model = TextToMotionModel.load(bundle)
+    vocab = model.vocabulary
+    match = vocab.match(["a person walks forward"], model.text_encoder)[0]
+    vocab.record_checks(model.model_hash, "pgr2m", {(match.action, match.style): MeasuredCheck(
+        "a person walks forward", "forward > 0.4 m/s", 1, 5)}, {"command": "test"})
+    vocab.save(bundle / "vocab")
+    assert main(["vocab", "build", "--data", str(runs["data"]), "--model", str(bundle)]) == 0
+    assert "kept the checks measured of this model" in capsys.readouterr().out
+    assert main(["generate", "a person walks forward", "--model", str(bundle), "--seconds", "0.4",
+                 "--out", str(tmp_path / "out2"), "--quiet"]) == 0
+    assert "[measured poor: 1 of 5 seeds passed its check]" in capsys.readouterr().out
+    assert main(["vocab", "check", "a person walks forward", "--model", str(bundle)]) == 0
+    assert "measured with pgr2m: 1 of 5 seeds passed 'forward > 0.4 m/s'" in capsys.readouterr().out
 
 
 def test_generate_cli_errors_are_one_line(runs, tmp_path, capsys):

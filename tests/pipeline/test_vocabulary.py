@@ -74,3 +74,91 @@ def test_long_clips_count_when_the_transformers_trained_on_windows_of_them(tmp_p
     assert windows.source["clips"] == 2 and windows.source["frames"] == [40, None]
     assert windows.pair_clips == {"walk|normal": 1, "walk|tired": 1} and windows.action_clips == {"walk": 2}
     assert any("tired" in c for c in windows.captions) and not any("tired" in c for c in short.captions)
+
+
+def _small_vocab(tmp_path):
+    root = _data(tmp_path / "d", {"train": [("walk_a", ("walk", "normal")), ("walk_b", ("walk", "tired")),
+                                            ("bow_a", ("bow", "normal"))]})
+    enc = HashedBagOfWords(dim=64)
+    vocab = build_vocabulary(root, enc)
+    vocab.threshold = 0.5
+    return vocab, enc
+
+
+def test_measured_checks_decide_what_is_rare_for_the_model_measured(tmp_path):
+    """A prompt whose (action, style) was measured is rare when fewer than 80 % of its seeds passed, whatever the
+    clip counts say; for another model, another backend or an unmeasured (action, style) the counts decide."""
+    from pgr2m.pipeline.vocabulary import MeasuredCheck
+
+    vocab, enc = _small_vocab(tmp_path)
+    prompts = ["a person walks forward", "a person bows"]
+    before = vocab.match(prompts, enc, backend="pgr2m", model_hash="abc")
+    assert all(m.rare and m.measured is None for m in before)                     # 2 and 1 clips: counts say rare
+    vocab.record_checks("abc", "pgr2m", {("walk", "normal"): MeasuredCheck("a person walks forward",
+                                                                           "forward > 0.4 m/s", 19, 20),
+                                         ("bow", "normal"): MeasuredCheck("a person bows", "lean > 20 deg", 3, 5)},
+                        {"command": "test"})
+    walk, bow = vocab.match(prompts, enc, backend="pgr2m", model_hash="abc")
+    assert not walk.rare and walk.warning() is None and walk.measured.passed == 19
+    assert walk.to_dict()["measured"] == {"prompt": "a person walks forward", "check": "forward > 0.4 m/s",
+                                          "passed": 19, "seeds": 20}
+    assert bow.rare and "passed the check 'lean > 20 deg' in only 3 of 5 seeds" in bow.warning()
+    for other in (dict(backend="como", model_hash="abc"), dict(backend="pgr2m", model_hash="xyz"), {}):
+        assert all(m.measured is None and m.rare for m in vocab.match(prompts, enc, **other)), other
+    tired = vocab.match(["a person walks forward looking tired"], enc, backend="pgr2m", model_hash="abc")[0]
+    assert tired.style == "tired" and tired.measured is None                      # measured per (action, style)
+    again = Vocabulary.load(vocab.save(tmp_path / "v"))
+    assert again.measured == vocab.measured
+    assert [m.rare for m in again.match(prompts, enc, backend="pgr2m", model_hash="abc")] == [False, True]
+    again.record_checks("abc", "pgr2m", {("bow", "normal"): MeasuredCheck("a person bows", "lean > 20 deg", 5, 5)},
+                        {"command": "again"})                                    # one probe again: the rest stays
+    assert [m.rare for m in again.match(prompts, enc, backend="pgr2m", model_hash="abc")] == [False, False]
+    again.record_checks("new", "como", {}, {"command": "another model"})        # another model: earlier dropped
+    assert again.measured["model_hash"] == "new" and again.measured["backends"] == {"como": {}}
+
+
+def test_a_malformed_measured_block_is_named(tmp_path):
+    import json
+
+    vocab, _ = _small_vocab(tmp_path)
+    folder = vocab.save(tmp_path / "v")
+    meta = json.loads((folder / "vocab.json").read_text())
+    meta["measured"] = {"model_hash": "abc", "backends": {"pgr2m": {"walk|normal": {"prompt": "p", "check": "c",
+                                                                                       "passed": 7, "seeds": 5}}}}
+    (folder / "vocab.json").write_text(json.dumps(meta))
+    with pytest.raises(InputError, match="malformed measured checks"):
+        Vocabulary.load(folder)
+
+
+def test_an_action_measured_well_in_one_style_is_not_rare_for_its_clip_count_in_another(tmp_path):
+    from pgr2m.pipeline.vocabulary import MeasuredCheck
+
+    vocab, enc = _small_vocab(tmp_path)
+    tired = "a person walks forward looking tired"
+    assert vocab.match([tired], enc, backend="pgr2m", model_hash="abc")[0].rare              # 2 walk clips
+    vocab.record_checks("abc", "pgr2m", {("walk", "normal"): MeasuredCheck("p", "c", 5, 5)}, {})
+    m = vocab.match([tired], enc, backend="pgr2m", model_hash="abc")[0]
+    assert m.style == "tired" and m.measured is None and m.action_passed and not m.rare
+    vocab.record_checks("abc", "pgr2m", {("walk", "happy"): MeasuredCheck("p", "c", 2, 5)}, {})
+    assert vocab.match([tired], enc, backend="pgr2m", model_hash="abc")[0].rare               # one style poor
+
+
+def test_the_built_in_model_carries_its_own_measured_checks():
+    """The built-in bundle's measured checks are of its own weights (a new model must be measured again:
+    ``bench/bench_probes.py --seeds 20 --record``) and decide its warnings."""
+    from pgr2m.pipeline.bundle import default_model_path
+    from pgr2m.pipeline.generate import TextToMotionModel, vocabulary_matches
+
+    if default_model_path() is None:
+        pytest.skip("no built-in default model")
+    model = TextToMotionModel.load("default")
+    vocab = model.vocabulary
+    assert vocab.measured["model_hash"] == model.model_hash, "re-record the probes for this model"
+    for backend in ("pgr2m", "como"):
+        rows = vocab.measured["backends"][backend]
+        prompts = [r["prompt"] for r in rows.values()]
+        for m in vocabulary_matches(model, prompts, backend):
+            assert m.measured is not None and m.rare == (m.measured.passed < 0.8 * m.measured.seeds), m.text
+    left, right = vocabulary_matches(model, ["a person walks to the left", "a person walks to the right"])
+    assert right.measured.seeds >= 20 and not right.rare and right.warning() is None
+    assert left.rare == left.measured.poor and (not left.rare or "seeds" in left.warning())

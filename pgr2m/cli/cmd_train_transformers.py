@@ -27,7 +27,7 @@ def run(args: argparse.Namespace) -> int:
     common = dict(config=args.config, steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                   resume=args.resume, progress=not args.quiet, init=args.init,
                   sampling=Sampling(long_clips=args.long_clips, balance=args.balance,
-                                    drop_forward=args.drop_forward))
+                                    drop_forward=args.drop_forward, drop_style=args.drop_style))
     if not 0.0 <= args.cond_drop < 1.0:
         raise InputError(f"--cond-drop must be in [0, 1); got {args.cond_drop}")
     if kind == "base":
@@ -67,4 +67,7 @@ def register(cli) -> None:
         p.add_argument("--drop-forward", type=float, default=0.0, metavar="P",
                        help="probability that a sample's caption is trained without 'forward' / 'ahead' (people "
                             "write a forward walk as 'walks'; default 0)")
+        p.add_argument("--drop-style", type=float, default=0.0, metavar="P",
+                       help="probability that a styled caption ('walks to the left energetically') is trained as a "
+                            "plain wording of its action ('walks to the left'; default 0)")
         add_training_arguments(p, config_help="model size and recipe (default small: about an hour on a 2-core CPU)")

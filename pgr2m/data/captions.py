@@ -7,7 +7,9 @@ several natural phrasings. Each template word carries its own lemma and tag, so 
 tagger. Left and right in the words are the performer's own (the body's left is +X in the canonical frame).
 
 ``mirror_caption`` swaps left and right words, for HumanML3D-style mirror augmentation; ``without_forward`` leaves
-out the words "forward" and "ahead" (people write a forward walk as "walks", which no Bandai Namco caption does).
+out the words "forward" and "ahead" (people write a forward walk as "walks", which no Bandai Namco caption does);
+``caption_label`` names a caption's (content, style) and ``without_style`` gives the plain wordings of its content
+(people write "a person walks to the left" for a left walk of any style).
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import re
 from dataclasses import dataclass
 
 __all__ = ["Caption", "bandai_namco_captions", "format_text_line", "parse_text_line", "mirror_caption",
-           "without_forward", "BANDAI_NAMCO_CONTENTS", "BANDAI_NAMCO_STYLES"]
+           "without_forward", "caption_label", "without_style", "BANDAI_NAMCO_CONTENTS", "BANDAI_NAMCO_STYLES"]
 
 
 @dataclass(frozen=True)
@@ -207,3 +209,42 @@ def without_forward(c: Caption) -> Caption | None:
         return None
     tokens = tuple(t for t in c.tokens if t.split("/")[0].lower() not in _FORWARD_WORDS)
     return Caption(re.sub(r"\s+,", ",", text).strip(), tokens, c.start_s, c.end_s)
+
+
+def _label_table() -> dict[str, tuple[str, str]]:
+    """Caption text (lower case) → (action, style) for every Bandai Namco caption, and its mirror."""
+    table: dict[str, tuple[str, str]] = {}
+    for content in BANDAI_NAMCO_CONTENTS:
+        for style in BANDAI_NAMCO_STYLES:
+            for cap in bandai_namco_captions(content, style):
+                table.setdefault(cap.text.lower(), (content, style))
+    for content in BANDAI_NAMCO_CONTENTS:           # mirrors: "waves the left hand" ↔ the right-hand action
+        for style in BANDAI_NAMCO_STYLES:
+            for cap in bandai_namco_captions(content, style):
+                m = mirror_caption(cap).text.lower()
+                if m not in table:
+                    swapped = content.replace("left", "\0").replace("right", "left").replace("\0", "right")
+                    table[m] = (swapped if swapped in BANDAI_NAMCO_CONTENTS else content, style)
+    return table
+
+
+_LABELS: dict[str, tuple[str, str]] | None = None
+
+
+def caption_label(text: str) -> tuple[str, str] | None:
+    """Label a Bandai Namco caption with its (action, style), or None for a caption of another kind."""
+    global _LABELS
+    if _LABELS is None:
+        _LABELS = _label_table()
+    return _LABELS.get(text.strip().lower())
+
+
+def without_style(text: str) -> list[Caption] | None:
+    """Return the plain (normal-style) wordings of a styled Bandai Namco caption's content, or None.
+
+    "a person walks to the left energetically" → the "a person walks to the left" wordings; None for a caption
+    already plain or not from the tables. Mirrored captions map to their mirrored content (their label)."""
+    label = caption_label(text)
+    if label is None or label[1] == "normal":
+        return None
+    return bandai_namco_captions(label[0], "normal")

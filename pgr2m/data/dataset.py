@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
-from pgr2m.data.captions import Caption, parse_text_line, without_forward
+from pgr2m.data.captions import Caption, parse_text_line, without_forward, without_style
 from pgr2m.errors import InputError
 
 if TYPE_CHECKING:
@@ -242,15 +242,21 @@ class TextMotionSamples:
 
     ``drop_forward``: the probability that a drawn caption is replaced by its wording without "forward" / "ahead"
     (:func:`pgr2m.data.captions.without_forward`; ours): every Bandai Namco walk says where it goes, people write
-    "a person walks like an elderly person". 0 (the default) draws exactly as without it."""
+    "a person walks like an elderly person". ``drop_style``: the probability that a drawn styled Bandai Namco
+    caption is replaced by one of its content's plain wordings (:func:`pgr2m.data.captions.without_style`; ours):
+    "a person walks to the left" then stands for left walks of every style, as people write it, not for the one
+    normal-style clip. 0 (the default for both) draws exactly as without them."""
 
     def __init__(self, dataset: MotionDataset, min_len: int = 40, max_len: int = 200, unit: int = 4,
-                 fps: float = 20.0, seed: int = 0, long_clips: str = "drop", drop_forward: float = 0.0) -> None:
+                 fps: float = 20.0, seed: int = 0, long_clips: str = "drop", drop_forward: float = 0.0,
+                 drop_style: float = 0.0) -> None:
         if long_clips not in LONG_CLIPS:
             raise InputError(f"long_clips must be one of {', '.join(LONG_CLIPS)}; got {long_clips!r}")
-        if not 0.0 <= drop_forward <= 1.0:
-            raise InputError(f"drop_forward must be in [0, 1]; got {drop_forward}")
+        for name, p in (("drop_forward", drop_forward), ("drop_style", drop_style)):
+            if not 0.0 <= p <= 1.0:
+                raise InputError(f"{name} must be in [0, 1]; got {p}")
         self.drop_forward = float(drop_forward)
+        self.drop_style = float(drop_style)
         self.ds = dataset
         self.unit = unit
         self.long_clips = long_clips
@@ -301,6 +307,9 @@ class TextMotionSamples:
 
         e = self.entries[i]
         caption = self._rng.choice(e.captions)
+        if self.drop_style > 0 and self._rng.random() < self.drop_style:
+            plain = without_style(caption.text)
+            caption = self._rng.choice(plain) if plain else caption
         if self.drop_forward > 0 and self._rng.random() < self.drop_forward:
             caption = without_forward(caption) or caption
         span = e.stop - e.start

@@ -26,13 +26,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from pgr2m.data.captions import (
-    BANDAI_NAMCO_CONTENTS,
-    BANDAI_NAMCO_STYLES,
-    bandai_namco_captions,
-    mirror_caption,
-    parse_text_line,
-)
+from pgr2m.data.captions import caption_label, parse_text_line
 from pgr2m.errors import InputError
 from pgr2m.files import atomic_path, write_text_atomic
 from pgr2m.model.text_encoder import TextEncoder
@@ -78,34 +72,6 @@ OUT_OF_DOMAIN_PROMPTS: tuple[str, ...] = (
     "a person does push ups", "a person stretches the arms", "a person stumbles and falls",
     "a person plays the guitar", "a person skips rope", "a person balances on one leg",
 )
-
-
-def _label_table() -> dict[str, tuple[str, str]]:
-    """Caption text (lower case) → (action, style) for every Bandai Namco caption, and its mirror."""
-    table: dict[str, tuple[str, str]] = {}
-    for content in BANDAI_NAMCO_CONTENTS:
-        for style in BANDAI_NAMCO_STYLES:
-            for cap in bandai_namco_captions(content, style):
-                table.setdefault(cap.text.lower(), (content, style))
-    for content in BANDAI_NAMCO_CONTENTS:           # mirrors: "waves the left hand" ↔ the right-hand action
-        for style in BANDAI_NAMCO_STYLES:
-            for cap in bandai_namco_captions(content, style):
-                m = mirror_caption(cap).text.lower()
-                if m not in table:
-                    swapped = content.replace("left", "\0").replace("right", "left").replace("\0", "right")
-                    table[m] = (swapped if swapped in BANDAI_NAMCO_CONTENTS else content, style)
-    return table
-
-
-_LABELS: dict[str, tuple[str, str]] | None = None
-
-
-def caption_label(text: str) -> tuple[str, str] | None:
-    """Label a Bandai Namco caption with its (action, style), or None for a caption of another kind."""
-    global _LABELS
-    if _LABELS is None:
-        _LABELS = _label_table()
-    return _LABELS.get(text.strip().lower())
 
 
 def read_split_captions(root: str | os.PathLike, split: str) -> dict[str, list[str]]:

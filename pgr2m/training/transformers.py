@@ -102,19 +102,22 @@ class Sampling:
     (a random window of them, on the 4-frame grid, :class:`pgr2m.data.dataset.TextMotionSamples`);
     ``balance``: α in [0, 1], each sample drawn with weight n^-α, n the training samples of its caption's
     action (0: uniform, the reference); ``drop_forward``: the probability that a sample's caption loses its
-    "forward" / "ahead" (:class:`pgr2m.data.dataset.TextMotionSamples`; 0: never, the reference)."""
+    "forward" / "ahead", ``drop_style`` that a styled caption is replaced by a plain wording of its action
+    (:class:`pgr2m.data.dataset.TextMotionSamples`; 0: never, the reference)."""
 
     long_clips: str = "drop"
     balance: float = 0.0
     drop_forward: float = 0.0
+    drop_style: float = 0.0
 
     def __post_init__(self) -> None:
         if self.long_clips not in LONG_CLIPS:
             raise InputError(f"long_clips must be one of {', '.join(LONG_CLIPS)}; got {self.long_clips!r}")
         if not 0.0 <= self.balance <= 1.0:
             raise InputError(f"balance must be in [0, 1]; got {self.balance}")
-        if not 0.0 <= self.drop_forward <= 1.0:
-            raise InputError(f"drop_forward must be in [0, 1]; got {self.drop_forward}")
+        for name in ("drop_forward", "drop_style"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise InputError(f"{name} must be in [0, 1]; got {getattr(self, name)}")
 
 
 def caption_action(text: str) -> str | None:
@@ -143,11 +146,11 @@ class TransformerSamples(Dataset):
     def __init__(self, data: MotionDataset, encoder: TextEncoder, cond_len: int, use_keywords: bool,
                  max_tokens: int, tokenizer: Tokenizer | None, convention: str, seed: int,
                  norm: tuple[np.ndarray, np.ndarray] | None = None, long_clips: str = "drop",
-                 drop_forward: float = 0.0):
+                 drop_forward: float = 0.0, drop_style: float = 0.0):
         max_len = min(200, MODEL_STRIDE * max_tokens + 1)
         self.samples = TextMotionSamples(data, min_len=min(40, max_len - 1), max_len=max_len,
                                          unit=MODEL_STRIDE, seed=seed, long_clips=long_clips,
-                                         drop_forward=drop_forward)
+                                         drop_forward=drop_forward, drop_style=drop_style)
         self.data, self.encoder, self.tokenizer = data, encoder, tokenizer
         self.cond_len, self.use_keywords, self.convention = cond_len, use_keywords, convention
         # the tokenizer's own normalisation for its residual targets (the same stats when trained on this data)
@@ -311,11 +314,12 @@ def _common(data: str | os.PathLike, tokenizer: str | os.PathLike, out: str | os
 def _fit(kind: str, model, cfg, encoder: TextEncoder, residual_from: Tokenizer | None, convention: str,
          tok_norm, train_data, val_data, recipe: TrainConfig, out, extra: dict, step_fn, resume: bool,
          progress: bool, sampling: Sampling) -> TrainResult:
-    def mk(d, s, long_clips, drop_forward=0.0):
+    def mk(d, s, long_clips, drop_forward=0.0, drop_style=0.0):
         return TransformerSamples(d, encoder, cfg.cond_len, cfg.use_keywords, cfg.max_tokens, residual_from,
-                                  convention, s, tok_norm, long_clips=long_clips, drop_forward=drop_forward)
+                                  convention, s, tok_norm, long_clips=long_clips, drop_forward=drop_forward,
+                                  drop_style=drop_style)
 
-    train_set = mk(train_data, recipe.seed, sampling.long_clips, sampling.drop_forward)
+    train_set = mk(train_data, recipe.seed, sampling.long_clips, sampling.drop_forward, sampling.drop_style)
     # validation keeps the reference's rule (whole clips of 40–199 frames, captions as written), comparable
     # across samplings
     val_set = mk(val_data, 0, "drop") if val_data is not None and len(val_data) else None
@@ -325,8 +329,9 @@ def _fit(kind: str, model, cfg, encoder: TextEncoder, residual_from: Tokenizer |
     windows = sum(e.window for e in train_set.samples.entries)
     log.info("%s: %d training samples (%d of them windows of longer clips)%s", kind, len(train_set), windows,
              f", class-balanced with alpha {sampling.balance}" if weights is not None else "")
+    # the caption drops are recorded when used: older runs read the same
     extra.update(sampling={k: v for k, v in dataclasses.asdict(sampling).items()
-                           if k != "drop_forward" or v})          # recorded when used: older runs read the same
+                           if k not in ("drop_forward", "drop_style") or v})
     return train(model=model, dataset=train_set, step_fn=step_fn,
                  config=recipe, out=out, kind=BASE_KIND if kind == "base" else REFINE_KIND,
                  model_config=cfg, validate=_validator(kind, val_set, recipe.batch_size),

@@ -210,3 +210,34 @@ def test_captions_can_be_drawn_without_forward(long_data, tok, tmp_path):
                  "--steps", "2", "--drop-forward", "0.3", "--out", str(tmp_path / "f"), "--quiet"]) == 0
     assert load_checkpoint(tmp_path / "f" / "last").extra["sampling"] == {"long_clips": "drop", "balance": 0.0,
                                                                           "drop_forward": 0.3}
+
+
+def test_styled_captions_can_be_drawn_as_their_action_s_plain_wording(tmp_path):
+    """``drop_style``: a styled caption is sometimes trained as one of its action's plain wordings (mirrored
+    captions as their mirrored action's), so a plain prompt stands for every style of the action."""
+    from pgr2m.data.captions import bandai_namco_captions, mirror_caption, without_style
+
+    left_happy = bandai_namco_captions("walk-left", "happy")[0].text
+    plain_left = {c.text for c in bandai_namco_captions("walk-left", "normal")}
+    assert {c.text for c in without_style(left_happy)} == plain_left
+    mirrored = mirror_caption(bandai_namco_captions("walk-left", "happy")[1]).text          # "… toward the right …"
+    assert {c.text for c in without_style(mirrored)} == {c.text for c in bandai_namco_captions("walk-right",
+                                                                                                "normal")}
+    assert without_style("a person walks to the left") is None and without_style("a person juggles") is None
+    root = write_clips(tmp_path / "d", {"a": (walk(seconds=2.1), left_happy), "b": (walk(seconds=2.2), WALK)},
+                       ["a", "b"])
+    ds = MotionDataset(root, "train")
+    same = TextMotionSamples(ds, min_len=40, max_len=49, unit=4, seed=5)
+    zero = TextMotionSamples(ds, min_len=40, max_len=49, unit=4, seed=5, drop_style=0.0)
+    assert [same[i % 2].text for i in range(8)] == [zero[i % 2].text for i in range(8)]    # 0: as before
+    always = TextMotionSamples(ds, min_len=40, max_len=49, unit=4, seed=5, drop_style=1.0)
+    i = [e.name for e in always.entries].index("a")
+    drawn = {always[i].text for _ in range(60)}
+    assert drawn == plain_left                                                          # every plain wording
+    assert {always[1 - i].text for _ in range(8)} == {WALK}                            # plain already: unchanged
+    half = TextMotionSamples(ds, min_len=40, max_len=49, unit=4, seed=5, drop_style=0.5)
+    assert left_happy in {half[i].text for _ in range(40)}
+    with pytest.raises(InputError, match="drop_style must be in"):
+        TextMotionSamples(ds, drop_style=2.0)
+    with pytest.raises(InputError, match="drop_style must be in"):
+        Sampling(drop_style=-1.0)

@@ -240,11 +240,16 @@ def caption_label(text: str) -> tuple[str, str] | None:
 
 
 def without_style(text: str) -> list[Caption] | None:
-    """Return the plain (normal-style) wordings of a styled Bandai Namco caption's content, or None.
+    """Return the plain wordings of a styled Bandai Namco caption's content, or None.
 
-    "a person walks to the left energetically" → the "a person walks to the left" wordings; None for a caption
-    already plain or not from the tables. Mirrored captions map to their mirrored content (their label)."""
+    "a person walks to the left energetically" → "a person walks to the left", "someone walks toward the left":
+    the normal style's wordings that carry no style word (not "… while walking normally", "calmly, …", which
+    stay the normal style's own); None for a caption of the normal style or not from the tables. Mirrored
+    captions map to their mirrored content (their label)."""
     label = caption_label(text)
     if label is None or label[1] == "normal":
         return None
-    return bandai_namco_captions(label[0], "normal")
+    style_words = {w for phrase in BANDAI_NAMCO_STYLES["normal"] if phrase for w in phrase.split()} | {"calmly"}
+    plain = [c for c in bandai_namco_captions(label[0], "normal")
+             if not style_words & set(re.findall(r"[a-z]+", c.text.lower()))]
+    return plain or None

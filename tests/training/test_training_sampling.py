@@ -218,11 +218,12 @@ def test_styled_captions_can_be_drawn_as_their_action_s_plain_wording(tmp_path):
     from pgr2m.data.captions import bandai_namco_captions, mirror_caption, without_style
 
     left_happy = bandai_namco_captions("walk-left", "happy")[0].text
-    plain_left = {c.text for c in bandai_namco_captions("walk-left", "normal")}
+    plain_left = {"a person walks to the left", "someone walks toward the left"}     # no "normally", "calmly"
+    assert {c.text for c in bandai_namco_captions("walk-left", "normal")} > plain_left
     assert {c.text for c in without_style(left_happy)} == plain_left
     mirrored = mirror_caption(bandai_namco_captions("walk-left", "happy")[1]).text          # "… toward the right …"
-    assert {c.text for c in without_style(mirrored)} == {c.text for c in bandai_namco_captions("walk-right",
-                                                                                                "normal")}
+    assert {c.text for c in without_style(mirrored)} == {"a person walks to the right",
+                                                         "someone walks toward the right"}
     assert without_style("a person walks to the left") is None and without_style("a person juggles") is None
     root = write_clips(tmp_path / "d", {"a": (walk(seconds=2.1), left_happy), "b": (walk(seconds=2.2), WALK)},
                        ["a", "b"])

@@ -22,6 +22,9 @@ bundle's own sampling (no ``--guidance``, ``--temperature``, ``--greedy``) and e
 
     .venv/bin/python bench/bench_probes.py --seeds 20 --record
 
+``--extended`` adds probes of five more actions (dash, bye-bye, waving both hands, raising the left / right hand;
+``EXTENDED``), outside the 13-probe suite whose totals the docs quote.
+
 ``--reconstruct`` asks where a failure starts: instead of generating, it runs each check on those real clips
 tokenised with their own codes and decoded again — by the PGR²M tokenizer with all residual stages, with pose
 codes only, and by the CoMo tokenizer. A check that fails there fails before any Transformer is involved.
@@ -152,6 +155,21 @@ PROBES = (
 )
 
 
+# More of the vocabulary's actions, outside the suite whose totals the docs quote (``--extended`` adds them)
+EXTENDED = (
+    Probe("dash", "a person dashes forward", lambda p: _velocity(p, "forward"), "m/s", lambda v: v > 2.5,
+          "forward > 2.5 m/s"),
+    Probe("byebye", "a person waves bye bye", _wave, "frac", lambda v: v > 0.5, "waving wrist above elbow > 50%"),
+    Probe("wave-both-hands", "a person waves both hands",
+          lambda p: min(_above(p, L_WRI, L_SHO), _above(p, R_WRI, R_SHO)), "frac", lambda v: v > 0.2,
+          "both wrists above shoulders > 20%"),
+    Probe("raise-up-left-hand", "a person raises the left hand", lambda p: _above(p, L_WRI, L_SHO), "frac",
+          lambda v: v > 0.2, "left wrist above shoulder > 20%"),
+    Probe("raise-up-right-hand", "a person raises the right hand", lambda p: _above(p, R_WRI, R_SHO), "frac",
+          lambda v: v > 0.2, "right wrist above shoulder > 20%"),
+)
+
+
 def _real_files(root: Path, probe: Probe, limit: int = 12) -> list[Path]:
     """The real unmirrored clips (joints .npy) of the probe's action, at most ``limit``."""
     styles = ("_old_", "_elderly_") if "elderly" in probe.prompt else ("",)
@@ -237,6 +255,9 @@ def main() -> None:
                     help="with --real: run the checks on the real clips' tokenizer reconstructions instead")
     ap.add_argument("--precision", nargs="+", default=["fp32"], choices=("fp32", "int8"),
                     help="precisions of the base and refine Transformers to run the suite at (default fp32)")
+    ap.add_argument("--extended", action="store_true",
+                    help="also the probes of more actions (EXTENDED: dash, bye-bye, waving both hands, raising "
+                         "one hand), outside the 13-probe suite")
     ap.add_argument("--record", action="store_true",
                     help="keep the fp32 pass counts in the bundle's vocabulary (its measured checks)")
     ap.add_argument("--prompt", action="append", default=[],
@@ -244,7 +265,7 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     model = TextToMotionModel.load(args.model)
-    probes = list(PROBES)
+    probes = list(PROBES) + (list(EXTENDED) if args.extended else [])
     if args.only:
         keep = set(args.only.split(","))
         probes = [p for p in probes if p.action in keep or p.prompt in keep]

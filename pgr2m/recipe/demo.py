@@ -23,6 +23,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from pgr2m.files import write_text_atomic
 from pgr2m.motion import Motion
 from pgr2m.pipeline.bundle import DEFAULT_MODEL_DIR, default_model_path, resolve_model_arg
@@ -141,9 +143,12 @@ def run_demo(out: str | os.PathLike = "pgr2m-demo", model: str | os.PathLike | N
         res = edit(first, loaded, frames=EDIT["frames"], instruction=EDIT["instruction"],
                    text=first.metadata.get("text"), seed=seed, cleanup=True)
         report.add("motions", res.motion.save(out / "motions" / f"{first_name}.edited.npz"))
+        # tint what the edit moved: the joints that went more than 1 cm from the source somewhere in the span
+        moved = np.linalg.norm(res.motion.positions - res.before.positions, axis=-1).max(axis=0)    # (J,)
         tracks = [Track(res.before, label="before (the generated motion)"),
                   Track(res.motion, label=f"after: \"{EDIT['instruction']}\"",
-                        highlight=frozenset({"left_wrist", "right_wrist", "left_elbow", "right_elbow"}))]
+                        highlight=frozenset(n for n, d in zip(res.motion.joint_names, moved, strict=True)
+                                            if d > 0.01))]
         a, b = EDIT["frames"]
         caption = [f'edit frames {a}:{b}: "{EDIT["instruction"]}"',
                    f"outside the span: the source exactly (max change {res.report.max_outside_change_m:.3g} m)"]

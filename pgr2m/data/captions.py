@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from functools import cache
 
 __all__ = ["Caption", "bandai_namco_captions", "format_text_line", "parse_text_line", "mirror_caption",
            "without_forward", "caption_label", "without_style", "BANDAI_NAMCO_CONTENTS", "BANDAI_NAMCO_STYLES"]
@@ -144,6 +145,10 @@ def _caption(text: str, start_s: float = 0.0, end_s: float = 0.0) -> Caption:
     return Caption(text, _tokens(text), start_s, end_s)
 
 
+# the style words that lead the last phrasing, where they are not the style's first adverb
+_LEADS = {"normal": "calmly", "masculinity": "in a masculine way"}
+
+
 def bandai_namco_captions(content: str, style: str) -> list[Caption]:
     """Three or more phrasings of a (content, style) pair, e.g. ("wave-right-hand", "tired")."""
     if content not in BANDAI_NAMCO_CONTENTS:
@@ -158,7 +163,7 @@ def bandai_namco_captions(content: str, style: str) -> list[Caption]:
         adv = styles[k % len(styles)]
         out.append(_caption(" ".join(p for p in (subject, verb, adv) if p)))
     # one more with the style first, as people also write
-    lead = {"normal": "calmly", "masculinity": "in a masculine way"}.get(style, styles[0])
+    lead = _LEADS.get(style, styles[0])
     out.append(_caption(f"{lead}, {_SUBJECTS[3]} {verbs[0]}" if lead else f"{_SUBJECTS[3]} {verbs[0]}"))
     return out
 
@@ -239,7 +244,7 @@ def caption_label(text: str) -> tuple[str, str] | None:
     return _LABELS.get(text.strip().lower())
 
 
-def without_style(text: str) -> list[Caption] | None:
+def without_style(text: str) -> tuple[Caption, ...] | None:
     """Return the plain wordings of a styled Bandai Namco caption's content, or None.
 
     "a person walks to the left energetically" → "a person walks to the left", "someone walks toward the left":
@@ -249,7 +254,12 @@ def without_style(text: str) -> list[Caption] | None:
     label = caption_label(text)
     if label is None or label[1] == "normal":
         return None
-    style_words = {w for phrase in BANDAI_NAMCO_STYLES["normal"] if phrase for w in phrase.split()} | {"calmly"}
-    plain = [c for c in bandai_namco_captions(label[0], "normal")
-             if not style_words & set(re.findall(r"[a-z]+", c.text.lower()))]
-    return plain or None
+    return _plain_wordings(label[0]) or None
+
+
+@cache
+def _plain_wordings(content: str) -> tuple[Caption, ...]:
+    """Return the normal style's phrasings of ``content`` without any of its style words ("normally", "calmly")."""
+    style_words = set(" ".join(BANDAI_NAMCO_STYLES["normal"]).split()) | set(_LEADS["normal"].split())
+    return tuple(c for c in bandai_namco_captions(content, "normal")
+                 if not style_words & set(re.findall(r"[a-z]+", c.text.lower())))

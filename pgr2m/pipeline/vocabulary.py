@@ -261,20 +261,22 @@ class Vocabulary:
                                    bool(lab) and self._action_passed(model_hash, backend, lab[0])))
         return out
 
+    def _measured_rows(self, model_hash: str | None, backend: str | None) -> dict[str, dict[str, Any]]:
+        """Return the rows measured of model ``model_hash`` with ``backend`` ("action|style" → fields), else {}."""
+        if not model_hash or backend is None or self.measured.get("model_hash") != model_hash:
+            return {}
+        return self.measured.get("backends", {}).get(backend, {})
+
     def _action_passed(self, model_hash: str | None, backend: str | None, action: str) -> bool:
         """Whether some style of ``action`` was measured for this model and backend, and none of them was poor."""
-        if not model_hash or backend is None or self.measured.get("model_hash") != model_hash:
-            return False
-        rows = [MeasuredCheck(**r) for k, r in self.measured.get("backends", {}).get(backend, {}).items()
+        rows = [MeasuredCheck(**r) for k, r in self._measured_rows(model_hash, backend).items()
                 if k.split("|")[0] == action]
         return bool(rows) and not any(r.poor for r in rows)
 
     def measured_check(self, model_hash: str | None, backend: str | None, action: str,
                        style: str) -> MeasuredCheck | None:
         """Return what was measured of model ``model_hash``'s motions for (action, style) with ``backend``."""
-        if not model_hash or backend is None or self.measured.get("model_hash") != model_hash:
-            return None
-        row = self.measured.get("backends", {}).get(backend, {}).get(f"{action}|{style}")
+        row = self._measured_rows(model_hash, backend).get(f"{action}|{style}")
         return MeasuredCheck(**row) if row else None
 
     def record_checks(self, model_hash: str, backend: str, checks: dict[tuple[str, str], MeasuredCheck],

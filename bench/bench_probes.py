@@ -319,10 +319,10 @@ def _record(model: TextToMotionModel, probes: list[Probe], passed: dict[tuple[in
             checks[(m.action, m.style)] = MeasuredCheck(probe.prompt, probe.rule, passed[(i, backend)], args.seeds)
         vocab.record_checks(model.model_hash, backend, checks, {
             "command": f"bench/bench_probes.py --seeds {args.seeds} --seconds {args.seconds:g} --record"
-                       + (f" --only {args.only}" if args.only else ""),
+                       + (" --extended" if args.extended else "") + (f" --only {args.only}" if args.only else ""),
             "seconds": args.seconds, "precision": "fp32", "date": date.today().isoformat()})
     folder = vocab.save(model.sources["vocabulary"])
-    print(f"recorded {len(probes)} checks per backend in {folder} (model {model.model_hash[:12]})")
+    print(f"recorded {len(checks)} checks per backend in {folder} (model {model.model_hash[:12]})")
 
 
 def _suite(model: TextToMotionModel, probes: list[Probe], args: argparse.Namespace,

@@ -22,8 +22,9 @@ bundle's own sampling (no ``--guidance``, ``--temperature``, ``--greedy``) and e
 
     .venv/bin/python bench/bench_probes.py --seeds 20 --record
 
-``--extended`` adds probes of five more actions (dash, bye-bye, waving both hands, raising the left / right hand;
-``EXTENDED``), outside the 13-probe suite whose totals the docs quote.
+``--extended`` adds probes of the ten other actions (dash, bye-bye, waving both hands, raising the left / right
+hand, guiding, calling over, a punch, a sword slash, the short dance; ``EXTENDED``), outside the 13-probe suite
+whose totals the docs quote: with them every action of the Bandai Namco training vocabulary has a check.
 
 ``--reconstruct`` asks where a failure starts: instead of generating, it runs each check on those real clips
 tokenised with their own codes and decoded again — by the PGR²M tokenizer with all residual stages, with pose
@@ -31,7 +32,8 @@ codes only, and by the CoMo tokenizer. A check that fails there fails before any
 
 Checks (body frame from the first frame: forward = the hips' left × up, conventions of pgr2m.geometry.rotations):
 forward / backward / leftward / rightward root speed, speed band, wrist above shoulder for a fraction of the
-frames, a waving wrist above its elbow, torso lean, heading change (left turns positive).
+frames, a waving wrist above its elbow, torso lean, heading change (left turns positive), an arm held out, a fist
+thrust forward at shoulder height, a wrist swung after rising over the head, hands and feet moving in place.
 
 "Waves goodbye" is checked as a wave (a wrist moving ≥ 3 cm RMS faster than 0.7 Hz, above its elbow in over half
 the frames), not as a wrist above the shoulder: the training clip captioned "a person waves goodbye" (the normal
@@ -61,6 +63,7 @@ from pgr2m.pipeline.generate import (  # noqa: E402
 
 FPS = 20.0
 L_HIP, R_HIP, NECK, HEAD, L_SHO, R_SHO, L_ELB, R_ELB, L_WRI, R_WRI = 1, 2, 12, 15, 16, 17, 18, 19, 20, 21
+L_ANK, R_ANK = 7, 8
 
 
 def _frame(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -117,6 +120,47 @@ def _turn(p: np.ndarray) -> float:
     return float(np.degrees(yaw[-5:].mean() - yaw[:5].mean()))
 
 
+def _arm_out(p: np.ndarray) -> float:
+    """Share of frames an arm is held out: its wrist ≥ 0.35 m from its shoulder across the ground and no lower
+    than 0.25 m below it (the better arm)."""
+    best = 0.0
+    for wrist, shoulder in ((L_WRI, L_SHO), (R_WRI, R_SHO)):
+        d = p[:, wrist] - p[:, shoulder]
+        best = max(best, float(((np.linalg.norm(d[:, [0, 2]], axis=1) >= 0.35) & (d[:, 1] >= -0.25)).mean()))
+    return best
+
+
+def _thrust(p: np.ndarray) -> float:
+    """Fastest forward speed (m/s, body frame of each frame) of a wrist relative to the pelvis while the wrist is
+    within 0.25 m of its shoulder's height: a punch."""
+    left = p[:, L_HIP] - p[:, R_HIP]
+    left[:, 1] = 0
+    left /= np.linalg.norm(left, axis=1, keepdims=True) + 1e-9
+    fwd = np.cross(left, [0.0, 1.0, 0.0])[1:]
+    best = 0.0
+    for wrist, shoulder in ((L_WRI, L_SHO), (R_WRI, R_SHO)):
+        v = np.diff(p[:, wrist] - p[:, 0], axis=0) * FPS                           # (T-1, 3)
+        level = np.abs(p[1:, wrist, 1] - p[1:, shoulder, 1]) <= 0.25
+        best = max(best, float(np.where(level, (v * fwd).sum(1), 0.0).max()))
+    return best
+
+
+def _swing(p: np.ndarray) -> float:
+    """Fastest wrist speed (m/s) relative to the pelvis, 0 unless a wrist rises above the head: a swung blade."""
+    if not (p[:, [L_WRI, R_WRI], 1] > p[:, HEAD, 1:2]).any():
+        return 0.0
+    return float((np.linalg.norm(np.diff(p[:, [L_WRI, R_WRI]] - p[:, :1], axis=0), axis=-1) * FPS).max())
+
+
+def _dance(p: np.ndarray) -> float:
+    """The slower of the wrists' and the ankles' mean speed (m/s) relative to the pelvis, 0 when the root
+    travels ≥ 1 m/s: hands and feet both moving, in place."""
+    if _speed(p) >= 1.0:
+        return 0.0
+    v = np.linalg.norm(np.diff(p - p[:, :1], axis=0), axis=-1) * FPS                 # (T-1, J)
+    return float(min(v[:, [L_WRI, R_WRI]].mean(), v[:, [L_ANK, R_ANK]].mean()))
+
+
 @dataclass(frozen=True)
 class Probe:
     action: str                       # the Bandai Namco content label (real clips: dataset-*_<action>_*)
@@ -167,6 +211,14 @@ EXTENDED = (
           lambda v: v > 0.2, "left wrist above shoulder > 20%"),
     Probe("raise-up-right-hand", "a person raises the right hand", lambda p: _above(p, R_WRI, R_SHO), "frac",
           lambda v: v > 0.2, "right wrist above shoulder > 20%"),
+    Probe("guide", "a person gestures to guide someone", _arm_out, "frac", lambda v: v > 0.25,
+          "an arm held out > 25%"),
+    Probe("call", "a person calls someone over", _wave, "frac", lambda v: v > 0.3, "waving wrist above elbow > 30%"),
+    Probe("punch", "a person throws a punch", _thrust, "m/s", lambda v: v > 2.0, "fist thrust > 2 m/s"),
+    Probe("slash", "a person slashes with a sword", _swing, "m/s", lambda v: v > 2.5,
+          "wrist over head, swung > 2.5 m/s"),
+    Probe("dance-short", "a person dances briefly", _dance, "m/s", lambda v: v > 0.4,
+          "hands and feet > 0.4 m/s in place"),
 )
 
 

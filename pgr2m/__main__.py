@@ -2,6 +2,6 @@
 
 import sys
 
-from pgr2m.cli import main
+from pgr2m.cli import entry
 
-sys.exit(main())
+sys.exit(entry())

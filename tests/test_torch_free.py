@@ -160,3 +160,13 @@ def test_numpy_parse_rejects_bad_joints():
         parse_bins(bad)
     with pytest.raises(InputError, match="use parse"):
         parse_bins(torch.zeros(4, 22, 3))
+
+
+def test_the_console_script_ends_with_main_s_status():
+    """``python -m pgr2m`` (and the ``pgr2m`` script) run ``entry``: main's exit status and one-line errors."""
+    done = subprocess.run([sys.executable, "-m", "pgr2m", "generate", "a person walks", "--seconds", "0",
+                           "--out", "unused"], cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 2 and "--seconds 0.0: expected a finite number > 0" in done.stderr
+    assert not (REPO / "unused").exists()
+    text = (REPO / "pyproject.toml").read_text()
+    assert 'pgr2m = "pgr2m.cli:entry"' in text

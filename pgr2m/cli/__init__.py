@@ -23,7 +23,7 @@ from collections.abc import Callable, Sequence
 
 from pgr2m.errors import PGR2MError
 
-__all__ = ["CLI", "main"]
+__all__ = ["CLI", "main", "entry"]
 
 # top-level commands, in the order --help lists them; groups have their own sub-commands
 _TOP = {
@@ -166,6 +166,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("pgr2m: interrupted", file=sys.stderr)
         return 130
+
+
+def entry() -> int:
+    """Run the ``pgr2m`` console script (and ``python -m pgr2m``): :func:`main`, then a quicker end of the process.
+
+    Before the interpreter shuts down, every object alive is moved out of the garbage collector's reach
+    (``gc.freeze``): the collections Python runs while it tears down the imported modules walked torch's many
+    objects for 0.25 s of every command that imported it (``pgr2m generate``: 2.24 → 1.99 s wall). The process
+    ends as before otherwise (atexit handlers, threads joined, files closed); only cycles still alive at exit are
+    not collected, which the operating system reclaims anyway. Library callers of :func:`main` are unaffected."""
+    import gc
+
+    rc = main()
+    gc.freeze()
+    return rc
 
 
 def _main(argv: Sequence[str] | None) -> int:

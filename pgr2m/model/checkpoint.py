@@ -20,8 +20,10 @@ import dataclasses
 import json
 import logging
 import os
+import threading
 import typing
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
@@ -35,6 +37,7 @@ from pgr2m.files import atomic_path, sha256_file, write_text_atomic
 __all__ = [
     "CHECKPOINT_VERSION", "MODEL_FILE", "CONFIG_FILE", "Checkpoint", "save_checkpoint", "load_checkpoint",
     "load_optimizer_state", "model_hash", "config_to_dict", "config_from_dict", "is_checkpoint", "resolve_run",
+    "weights_to_be_loaded",
 ]
 
 log = logging.getLogger(__name__)
@@ -61,11 +64,45 @@ class Checkpoint:
     folder: Path
     version: int = CHECKPOINT_VERSION
     tensors: dict[str, torch.Tensor] = field(default_factory=dict)
+    sha256: str = ""               # model.safetensors' digest as checked on loading ("" when not checked)
 
     @property
     def has_optimizer(self) -> bool:
         """Whether the folder holds an optimizer state to resume from."""
         return (self.folder / OPTIMIZER_FILE).is_file() and (self.folder / OPTIMIZER_META).is_file()
+
+
+# the in-place initialisers that torch.nn's layers and our own modules draw their starting weights with
+_INITIALISERS = ("uniform_", "normal_", "trunc_normal_", "constant_", "ones_", "zeros_", "kaiming_uniform_",
+                 "kaiming_normal_", "xavier_uniform_", "xavier_normal_", "orthogonal_")
+_INIT_LOCK = threading.Lock()
+
+
+@contextmanager
+def weights_to_be_loaded() -> Iterator[None]:
+    """Build modules without drawing their random starting weights: every parameter is about to be replaced.
+
+    Inside, ``torch.nn.init``'s initialisers leave their tensor as it is (allocated, not filled), so a model
+    built here holds arbitrary values until its ``load_state_dict`` — use it only where every parameter and
+    persistent buffer is then loaded (a strict load, or a check that nothing was missing). Buffers computed
+    directly (sinusoid tables, masks) are built as usual, and the global random state is not advanced.
+    Building the default model's modules drew random numbers for 0.14 s that its weights then overwrote. One
+    thread at a time: the initialisers are ``torch.nn.init``'s module attributes while it lasts."""
+    import torch.nn.init as init
+
+    with _INIT_LOCK:
+        saved = {name: getattr(init, name) for name in _INITIALISERS}
+
+        def _leave(tensor, *args, **kwargs):
+            return tensor
+
+        try:
+            for name in _INITIALISERS:
+                setattr(init, name, _leave)
+            yield
+        finally:
+            for name, fn in saved.items():
+                setattr(init, name, fn)
 
 
 # ----------------------------------------------------------------------------------------------- configs
@@ -315,14 +352,15 @@ def load_checkpoint(folder: str | os.PathLike, kind: str | None = None,
     model_path = folder / MODEL_FILE
     if not model_path.is_file():
         raise InputError(f"{folder}: {MODEL_FILE} is missing")
-    if verify and doc.get("model_sha256") and sha256_file(model_path) != doc["model_sha256"]:
+    digest = sha256_file(model_path) if verify else ""
+    if digest and doc.get("model_sha256") and digest != doc["model_sha256"]:
         raise InputError(f"{folder}: {MODEL_FILE} does not match the hash in {CONFIG_FILE} "
                          "(an interrupted or mixed save); use an intact checkpoint")
     state = _read_tensors(model_path, map_location)
     loose = _read_tensors(folder / STATE_FILE, map_location) if (folder / STATE_FILE).is_file() else {}
     return Checkpoint(kind=str(doc["kind"]), config=dict(doc.get("config", {})), state_dict=state,
                       extra=dict(doc.get("extra", {})), folder=folder, version=int(doc["version"]),
-                      tensors=loose)
+                      tensors=loose, sha256=digest)
 
 
 def load_optimizer_state(folder: str | os.PathLike, optimizer: torch.optim.Optimizer) -> bool:

@@ -44,7 +44,12 @@ from pgr2m.data.features import features_to_joints, rigid_bones
 from pgr2m.errors import InputError
 from pgr2m.geometry.realise import realise
 from pgr2m.model.base_transformer import BaseTransformer, BaseTransformerConfig
-from pgr2m.model.checkpoint import config_from_dict, load_checkpoint, model_hash, resolve_run
+from pgr2m.model.checkpoint import (
+    config_from_dict,
+    load_checkpoint,
+    resolve_run,
+    weights_to_be_loaded,
+)
 from pgr2m.model.refine_transformer import RefineTransformer, RefineTransformerConfig
 from pgr2m.model.text_encoder import ConditionPrefix, TextEncoder, condition_prefix, text_encoder_from_spec
 from pgr2m.model.tokenizer import Tokenizer
@@ -209,9 +214,10 @@ class TextToMotionModel:
             model = cls.load(Path(path) / main_part, map_location=map_location)
             if parts.get("como_tokenizer"):
                 como_path = resolve_run(Path(path) / parts["como_tokenizer"])
-                model.como_tokenizer = Tokenizer.from_checkpoint(como_path, map_location=map_location).eval()
+                ck_como = load_checkpoint(como_path, map_location=map_location)
+                model.como_tokenizer = Tokenizer.from_loaded(ck_como, map_location=map_location).eval()
                 model.sources["como_tokenizer"] = str(como_path)
-                model.model_hash = hashlib.sha256((model.model_hash + model_hash(como_path)).encode()).hexdigest()
+                model.model_hash = hashlib.sha256((model.model_hash + ck_como.sha256).encode()).hexdigest()
             if parts.get("vocabulary"):
                 model.vocabulary = Vocabulary.load(Path(path) / parts["vocabulary"])
                 model.sources["vocabulary"] = str(Path(path) / parts["vocabulary"])
@@ -232,7 +238,8 @@ class TextToMotionModel:
         refine = None
         sources = {}
         if ck.kind == REFINE_KIND:
-            refine = RefineTransformer(config_from_dict(RefineTransformerConfig, ck.config))
+            with weights_to_be_loaded():                  # replaced next by a strict load
+                refine = RefineTransformer(config_from_dict(RefineTransformerConfig, ck.config))
             refine.load_state_dict(ck.state_dict)
             sources["refine"] = str(folder)
             base_path = _recorded_path(ck.extra, "base", folder)
@@ -241,19 +248,21 @@ class TextToMotionModel:
             ck_base = ck
         else:
             raise InputError(f"{folder}: a {ck.kind!r} checkpoint; expected a base or refine Transformer run")
-        base = BaseTransformer(config_from_dict(BaseTransformerConfig, ck_base.config))
+        with weights_to_be_loaded():
+            base = BaseTransformer(config_from_dict(BaseTransformerConfig, ck_base.config))
         base.load_state_dict(ck_base.state_dict)
         sources["base"] = str(ck_base.folder)
         tok_path = resolve_run(_recorded_path(ck_base.extra, "tokenizer", ck_base.folder))
-        tokenizer = Tokenizer.from_checkpoint(tok_path, map_location=map_location)
+        ck_tok = load_checkpoint(tok_path, map_location=map_location)
+        tokenizer = Tokenizer.from_loaded(ck_tok, map_location=map_location)
         sources["tokenizer"] = str(tok_path)
         extra = ck_base.extra
         for key in ("text_encoder", "mean", "std"):
             if key not in extra:
                 raise InputError(f"{ck_base.folder}: checkpoint lacks {key!r}; "
                                  "was it written by 'pgr2m train base'?")
-        parts = [tok_path, ck_base.folder] + ([folder] if refine is not None else [])
-        digest = hashlib.sha256("|".join(model_hash(p) for p in parts).encode()).hexdigest()
+        parts = [ck_tok, ck_base] + ([ck] if refine is not None else [])   # each file's digest as checked
+        digest = hashlib.sha256("|".join(p.sha256 for p in parts).encode()).hexdigest()
         return cls(tokenizer=tokenizer, base=base, refine=refine, text_encoder=text_encoder_from_spec(
             extra["text_encoder"]), mean=np.asarray(extra["mean"]), std=np.asarray(extra["std"]),
             fps=float(extra.get("fps", FPS)), pose_convention=str(extra.get("pose_convention", "body")),

@@ -18,7 +18,10 @@ from pgr2m.model.checkpoint import (
     load_optimizer_state,
     model_hash,
     save_checkpoint,
+    weights_to_be_loaded,
 )
+
+_KAIMING, _NORMAL = torch.nn.init.kaiming_uniform_, torch.nn.init.normal_
 
 
 @dataclass(frozen=True)
@@ -144,3 +147,35 @@ def test_config_from_dict_rejects_unknown_keys():
         config_from_dict(_Cfg, d)
     assert config_from_dict(_Cfg, d, strict=False) == _Cfg()
     assert config_from_dict(_Cfg, {"width": 3}) == _Cfg(width=3)  # missing keys keep defaults
+
+
+def test_a_loaded_checkpoint_carries_the_digest_it_was_checked_against(tmp_path):
+    net, _, _ = _trained()
+    save_checkpoint(tmp_path / "ck", net, _Cfg(), "toy")
+    assert load_checkpoint(tmp_path / "ck").sha256 == model_hash(tmp_path / "ck")
+    assert load_checkpoint(tmp_path / "ck", verify=False).sha256 == ""     # not checked: not claimed
+
+
+def test_modules_built_for_loading_draw_no_random_weights_and_load_the_same():
+    torch.manual_seed(3)
+    before = torch.get_rng_state()
+    with weights_to_be_loaded():
+        blank = _Net(_Cfg())
+    assert torch.equal(torch.get_rng_state(), before)                     # nothing was drawn
+    assert torch.nn.init.kaiming_uniform_ is _KAIMING                      # the initialisers are back
+    net, _, x = _trained()
+    blank.load_state_dict(net.state_dict())
+    assert torch.equal(blank(x), net(x))
+    ahead = torch.get_rng_state()
+    _Net(_Cfg())                                                           # outside: initialised as usual
+    assert not torch.equal(torch.get_rng_state(), ahead)
+
+
+def test_the_initialisers_come_back_when_building_fails():
+    with pytest.raises(ValueError, match="broken"), weights_to_be_loaded():
+        torch.nn.Linear(2, 2)
+        raise ValueError("broken")
+    assert torch.nn.init.kaiming_uniform_ is _KAIMING and torch.nn.init.normal_ is _NORMAL
+    w = torch.empty(64)
+    torch.nn.init.normal_(w)
+    assert w.std() > 0.5

@@ -33,15 +33,29 @@ def _known(model, path: Path):
     return model.vocabulary
 
 
+def _checked(checks: dict) -> str:
+    """Return the action's column: its worst measured check ("checked 19/20", "POOR 0/20"), or "not checked"."""
+    if not checks:
+        return "not checked"
+    worst = min(checks.values(), key=lambda c: c.passed / c.seeds)
+    return f"{'POOR' if worst.poor else 'checked'} {worst.passed}/{worst.seeds}"
+
+
 def run_list(args: argparse.Namespace) -> int:
-    """Run ``pgr2m vocab``: print the model's known actions and styles and its threshold."""
+    """Run ``pgr2m vocab``: print the model's known actions and styles, its threshold and what was measured."""
+    from pgr2m.pipeline.vocabulary import MEASURED_PASS_SHARE
+
     path, model = _model(args)
     vocab = _known(model, path)
     actions = vocab.actions()
+    checks = {a: vocab.action_checks(model.model_hash, args.backend, a) for a in actions}
     if args.json:
         print(json.dumps({"threshold": vocab.threshold, "captions": len(vocab.captions), "source": vocab.source,
+                          "backend": args.backend,
                           "actions": {a: {"clips": vocab.action_clips.get(a, 0), "styles": s,
-                                          "examples": vocab.examples(a)} for a, s in actions.items()}}, indent=1))
+                                          "examples": vocab.examples(a),
+                                          "measured": {st: c.to_dict() for st, c in checks[a].items()}}
+                                      for a, s in actions.items()}}, indent=1))
         return 0
     print(f"{path}: trained on {vocab.source.get('clips', '?')} clips of {vocab.source.get('data', '?')} "
           f"({vocab.source.get('split', '?')} split), {len(vocab.captions)} distinct captions")
@@ -49,9 +63,17 @@ def run_list(args: argparse.Namespace) -> int:
     print()
     for a, styles in actions.items():
         ex = "; ".join(repr(e) for e in vocab.examples(a))
-        print(f"{a:20s} {vocab.action_clips.get(a, 0):5d} clips  {len(styles):2d} styles  e.g. {ex}")
+        print(f"{a:20s} {vocab.action_clips.get(a, 0):5d} clips  {len(styles):2d} styles  {_checked(checks[a]):13s}"
+              f"  e.g. {ex}")
     all_styles = sorted({s for st in actions.values() for s in st})
     print(f"\nstyles: {', '.join(all_styles)}")
+    if any(checks.values()):
+        print(f"checked N/M: of M motions made with {args.backend} for the action's probe prompt, N did what its "
+              f"kinematic check asks (bench/bench_probes.py --record); POOR: under {MEASURED_PASS_SHARE:.0%}, "
+              "and generate warns about such prompts ('pgr2m vocab check PROMPT' shows the check)")
+    else:
+        print(f"no checks were measured of this model with {args.backend} (bench/bench_probes.py --record): "
+              "rare actions are flagged by their training clips")
     return 0
 
 
@@ -137,13 +159,15 @@ def register(cli) -> None:
     p = cli.command("vocab", run_list)
     p.add_argument("--model", default=None, help="a model bundle (default: the built-in default model)")
     p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--backend", choices=("pgr2m", "como"), default="pgr2m",
+                   help="whose measured checks to list (default pgr2m)")
     sub = p.add_subparsers(dest="vocab_command", metavar="{check,build}", parser_class=type(cli.parser))
     c = sub.add_parser("check", help="each prompt's nearest training captions and whether it is known")
     c.set_defaults(func=run_check)
     c.add_argument("text", nargs="+", help="prompt(s)")
     c.add_argument("--model", default=argparse.SUPPRESS, help="a model bundle (default: the built-in model)")
     c.add_argument("--k", type=int, default=3, help="nearest captions to show (default 3)")
-    c.add_argument("--backend", choices=("pgr2m", "como"), default="pgr2m",
+    c.add_argument("--backend", choices=("pgr2m", "como"), default=argparse.SUPPRESS,
                    help="whose measured checks to show (default pgr2m)")
     c.add_argument("--json", action="store_true", default=argparse.SUPPRESS, help="print JSON")
     b = sub.add_parser("build", help="embed a training split's captions with the model's text encoder, calibrate")

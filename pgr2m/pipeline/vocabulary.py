@@ -279,6 +279,12 @@ class Vocabulary:
         row = self._measured_rows(model_hash, backend).get(f"{action}|{style}")
         return MeasuredCheck(**row) if row else None
 
+    def action_checks(self, model_hash: str | None, backend: str | None,
+                      action: str) -> dict[str, MeasuredCheck]:
+        """Return what was measured of model ``model_hash``'s motions for ``action`` with ``backend``, by style."""
+        return {k.split("|", 1)[1]: MeasuredCheck(**r) for k, r in self._measured_rows(model_hash, backend).items()
+                if k.split("|", 1)[0] == action}
+
     def record_checks(self, model_hash: str, backend: str, checks: dict[tuple[str, str], MeasuredCheck],
                       source: dict[str, Any]) -> None:
         """Keep measured checks of model ``model_hash``'s motions with ``backend``, by (action, style).

@@ -150,6 +150,15 @@ def test_vocab_build_check_and_generate_report_the_nearest_captions(runs, tmp_pa
     assert "[measured poor: 1 of 5 seeds passed its check]" in capsys.readouterr().out
     assert main(["vocab", "check", "a person walks forward", "--model", str(bundle)]) == 0
     assert "measured with pgr2m: 1 of 5 seeds passed 'forward > 0.4 m/s'" in capsys.readouterr().out
+    assert main(["vocab", "--model", str(bundle)]) == 0                  # the listing shows it per action
+    row = next(line for line in capsys.readouterr().out.splitlines() if line.startswith(f"{match.action} "))
+    assert "POOR 1/5" in row
+    assert main(["vocab", "--model", str(bundle), "--backend", "como", "--json"]) == 0   # not measured with CoMo
+    assert json.loads(capsys.readouterr().out)["actions"][match.action]["measured"] == {}
+    assert main(["vocab", "--model", str(bundle), "--json"]) == 0
+    listed = json.loads(capsys.readouterr().out)["actions"][match.action]["measured"]
+    assert listed == {match.style: {"prompt": "a person walks forward", "check": "forward > 0.4 m/s", "passed": 1,
+                                    "seeds": 5}}
 
 
 def test_generate_cli_errors_are_one_line(runs, tmp_path, capsys):

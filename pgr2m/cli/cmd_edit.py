@@ -55,7 +55,8 @@ def run(args: argparse.Namespace) -> int:
     model = TextToMotionModel.load(resolve_model_arg(args.model), precision=args.precision)
     res = edit(motion, model, frames=_frames(args.frames), changes=args.set or (),
                instruction=args.instruction, text=args.text, residual=args.residual, seed=args.seed,
-               greedy=not args.sample, blend=args.blend, threads=args.threads, cleanup=not args.no_cleanup)
+               greedy=not args.sample, blend=args.blend, threads=args.threads, cleanup=not args.no_cleanup,
+               strict_vocabulary=args.strict_vocabulary)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     stem = Path(args.motion).stem
@@ -99,6 +100,9 @@ def register(cli) -> None:
                         "(source), drop (pose codes only, as the official notebook)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--sample", action="store_true", help="sample residual codes instead of argmax")
+    p.add_argument("--strict-vocabulary", action="store_true",
+                   help="refuse (exit 2, nothing written) a --text the model does not know or was measured to do "
+                        "poorly, instead of warning about it")
     p.add_argument("--no-cleanup", action="store_true",
                    help="leave the edited span as made (no foot locking, floor or jitter removal inside it; "
                         "outside the span the motion is always the source)")

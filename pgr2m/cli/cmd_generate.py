@@ -55,7 +55,8 @@ def _shots(args: argparse.Namespace, model, timeline: str) -> list:
 
     return [generate_shot(timeline, model, backend=args.backend, seed=args.seed + k, greedy=args.greedy,
                           temperature=args.temperature, precision=args.precision, guidance=args.guidance,
-                          refine_guidance=args.refine_guidance, threads=args.threads)
+                          refine_guidance=args.refine_guidance, threads=args.threads,
+                          strict_vocabulary=args.strict_vocabulary)
             for k in range(args.n)]
 
 
@@ -72,6 +73,12 @@ def run(args: argparse.Namespace) -> int:
     model = TextToMotionModel.load(resolve_model_arg(args.model), precision=args.precision)
     args.guidance = check_guidance(model, args.guidance)   # the scale used (None: the model's own), as logged
     args.refine_guidance = check_refine_guidance(model, args.refine_guidance)
+    if args.strict_vocabulary:                         # refused before the output folder is touched
+        from pgr2m.pipeline.generate import vocabulary_matches
+        from pgr2m.pipeline.shots import parse_timeline
+
+        asked = [seg.text for t in texts for seg in parse_timeline(t)] if args.timeline else texts
+        vocabulary_matches(model, list(dict.fromkeys(asked)), args.backend, strict=True)
     options = {k: getattr(args, k) for k in _LOGGED}
     if args.refine_guidance != 1.0:                        # only then: other run logs keep their form
         options["refine_guidance"] = args.refine_guidance
@@ -85,7 +92,8 @@ def run(args: argparse.Namespace) -> int:
                        generate(text, model, backend=args.backend, seconds=args.seconds, seed=args.seed + k0,
                                 n=min(chunk, args.n - k0), greedy=args.greedy, temperature=args.temperature,
                                 guidance=args.guidance, threads=args.threads, refine_guidance=args.refine_guidance,
-                                cleanup=None if args.no_cleanup else CleanupConfig()))
+                                cleanup=None if args.no_cleanup else CleanupConfig(),
+                                strict_vocabulary=args.strict_vocabulary))
             for m in motions:
                 name = f"{log.first_index + i:03d}_{_slug(text)}_s{m.metadata['seed']}.npz"
                 m.save(log.claim(name))
@@ -135,6 +143,9 @@ def register(cli) -> None:
                    help="the same for the refine Transformer's residual codes (default: the model's own, 1 unless "
                         "its model.json sets \"refine_guidance\"; other than 1 needs a refine trained with "
                         "--cond-drop)")
+    p.add_argument("--strict-vocabulary", action="store_true",
+                   help="refuse (exit 2, nothing written) any prompt the model does not know or was measured to "
+                        "do poorly, instead of warning about it")
     p.add_argument("--no-cleanup", action="store_true",
                    help="keep the decoder's raw motion (no foot locking, floor or jitter removal; see 'pgr2m cleanup')")
     p.add_argument("--out", required=True,

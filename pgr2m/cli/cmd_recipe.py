@@ -43,7 +43,7 @@ def _run(args: argparse.Namespace) -> int:
             bar.update(1)
 
         run_recipe(recipe, args.out, workers=args.workers, shard=shard, force=args.force, progress=progress,
-                   threads=args.threads, precision=args.precision)
+                   threads=args.threads, precision=args.precision, strict_vocabulary=args.strict_vocabulary)
     for line in unknown:
         print(line)
     print(
@@ -81,6 +81,9 @@ def register(cli) -> None:
     p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--shard", help="run only shard i of N (i/N, 0-based), e.g. $SLURM_ARRAY_TASK_ID/8")
     p.add_argument("--force", action="store_true", help="remake outputs even when they are up to date")
+    p.add_argument("--strict-vocabulary", action="store_true",
+                   help="refuse the run (exit 2, nothing made) if a prompt is one its model does not know or was "
+                        "measured to do poorly, instead of warning about it")
     add_threads_argument(p)
     add_precision_argument(p, default=None)
     p = cli.subcommand("recipe", "check", "validate a recipe without running it", _check)

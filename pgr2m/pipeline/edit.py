@@ -304,7 +304,7 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
          frames: tuple[int, int] | None = None, changes: Sequence[str | Change | tuple[int, int]] = (),
          instruction: str | None = None, text: str | None = None, residual: str = "refine", seed: int = 0,
          greedy: bool = True, blend: int | None = None, threads: int | ThreadPlan | None = None,
-         cleanup: bool = False, precision: str | None = None) -> EditResult:
+         cleanup: bool = False, precision: str | None = None, strict_vocabulary: bool = False) -> EditResult:
     """Edit ``source`` over ``frames`` = (start, stop), its own frames, half-open (None = the whole motion).
 
     ``model``: a loaded model, a path, or ``"default"`` (the built-in model). ``blend``: transition frames at
@@ -313,12 +313,16 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     every model stage, or a :class:`~pgr2m.pipeline.threads.ThreadPlan`. ``cleanup``: run the motion clean-up
     (:func:`pgr2m.cleanup.cleanup_motion`) on the span only, every other frame kept bit-identical.
     ``precision``: of the base and refine Transformers, ``"fp32"`` or ``"int8"`` (None: the model's own;
-    :meth:`~pgr2m.pipeline.generate.TextToMotionModel.with_precision`), recorded in the metadata."""
+    :meth:`~pgr2m.pipeline.generate.TextToMotionModel.with_precision`), recorded in the metadata.
+    ``strict_vocabulary``: refuse a ``text`` the model does not know or was measured to do poorly, before
+    editing (:func:`~pgr2m.pipeline.generate.vocabulary_matches`)."""
     if precision is not None:
         check_precision(precision)
     if not isinstance(model, TextToMotionModel):
         model = TextToMotionModel.load(model)
     model = model.with_precision(precision)
+    if strict_vocabulary and text is not None:
+        vocabulary_matches(model, [text], strict=True)
     if residual not in RESIDUAL_MODES:
         raise InputError(f"residual mode {residual!r} is unknown; expected one of {list(RESIDUAL_MODES)}")
     given = source

@@ -436,7 +436,7 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
              batch_size: int = 32, guidance: float | None = None, threads: int | ThreadPlan | None = None,
              timings: dict[str, float] | None = None,
              cleanup: CleanupConfig | None = DEFAULT_CLEANUP, precision: str | None = None,
-             refine_guidance: float | None = None) -> list[Motion]:
+             refine_guidance: float | None = None, strict_vocabulary: bool = False) -> list[Motion]:
     """Generate ``n`` motions per text (text-major order).
 
     ``seconds`` fixes the length (rounded to whole 0.2 s pose-code frames); otherwise END decides. Sampling
@@ -445,7 +445,9 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
     loaded model, a path, or ``"default"`` (the built-in model, also when left out). ``cleanup`` (on by default;
     None: off) plants the feet on a floor and removes jitter (:mod:`pgr2m.cleanup`). ``precision``: ``"fp32"``
     (exact; the default of a model loaded without one) or ``"int8"`` (:data:`PRECISIONS`; None: the model's
-    own), recorded in each motion's metadata."""
+    own), recorded in each motion's metadata. ``strict_vocabulary``: refuse, before generating, any text the
+    model does not know or was measured to do poorly (:func:`vocabulary_matches`); otherwise each is warned
+    about and recorded in its motion's metadata."""
     if isinstance(texts, str):
         texts = [texts]
     texts = [t.strip() for t in texts]
@@ -469,7 +471,7 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
         tokens = max(1, round(seconds * model.fps / MODEL_STRIDE))
         if tokens > model.base.config.max_tokens:
             raise InputError(f"{seconds} s is longer than this model's maximum of {model.max_seconds:g} s")
-    known = vocabulary_matches(model, texts, backend)
+    known = vocabulary_matches(model, texts, backend, strict=strict_vocabulary)
     jobs = [(i, k) for i in range(len(texts)) for k in range(n)]
     out: list[Motion] = []
     for start in range(0, len(jobs), batch_size):
@@ -495,17 +497,26 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
     return out
 
 
-def vocabulary_matches(model: TextToMotionModel, texts: Sequence[str],
-                       backend: str = "pgr2m") -> list[PromptMatch] | None:
+def vocabulary_matches(model: TextToMotionModel, texts: Sequence[str], backend: str = "pgr2m", *,
+                       strict: bool = False) -> list[PromptMatch] | None:
     """Match each text to its nearest training captions (None for a model without a vocabulary).
 
     A text outside the vocabulary, or one this model's motions with ``backend`` were measured to do poorly
-    (or, unmeasured, of a rare action), logs a warning.
+    (or, unmeasured, of a rare action), logs a warning. ``strict``: such a text is refused instead — an
+    InputError naming every one of them and why — and so is a model without a vocabulary (nothing to check
+    against); callers check before making anything.
     """
     if model.vocabulary is None:
+        if strict:
+            raise InputError("strict vocabulary: this model carries no vocabulary to check the prompts against "
+                             "(build one with 'pgr2m vocab build'), or drop the strict option")
         return None
     matches = model.vocabulary.match(list(texts), model.text_encoder, backend=backend, model_hash=model.model_hash)
-    for m in matches:
-        if m.warning():
-            log.warning(m.warning())
+    warnings = list(dict.fromkeys(m.warning() for m in matches if m.warning()))
+    if strict and warnings:
+        raise InputError(f"strict vocabulary: refused {len(warnings)} prompt(s) the model does not know or was "
+                         f"measured to do poorly with {backend}: " + " | ".join(warnings)
+                         + " — reword them ('pgr2m vocab' lists what it knows) or drop the strict option")
+    for w in warnings:
+        log.warning(w)
     return matches

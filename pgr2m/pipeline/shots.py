@@ -150,7 +150,8 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
                   seed: int = 0, greedy: bool = False, temperature: float = 1.0,
                   config: ShotConfig = ShotConfig(), cleanup: CleanupConfig | None = DEFAULT_CLEANUP,
                   precision: str | None = None, guidance: float | None = None,
-                  refine_guidance: float | None = None, threads: int | ThreadPlan | None = None) -> Motion:
+                  refine_guidance: float | None = None, threads: int | ThreadPlan | None = None,
+                  strict_vocabulary: bool = False) -> Motion:
     """Generate one continuous motion for a timeline (see the module docstring).
 
     ``model``: a loaded ``TextToMotionModel``, a path or ``"default"``; ``cleanup`` as
@@ -158,7 +159,8 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
     model's own); ``guidance`` ≠ 1: classifier-free guidance of the base Transformer for every segment (a base
     trained with ``--cond-drop``; None: the model's default; see :func:`pgr2m.pipeline.generate.generate_codes`),
     ``refine_guidance`` the same for the refine Transformer; ``threads`` as :func:`pgr2m.pipeline.generate.generate`
-    (the same stages; thread counts do not change the numbers). Deterministic in ``seed``."""
+    (the same stages; thread counts do not change the numbers), ``strict_vocabulary`` as there (every segment's
+    prompt checked before anything is made). Deterministic in ``seed``."""
     if backend not in BACKENDS:
         raise InputError(f"backend {backend!r} is unknown; expected one of {list(BACKENDS)}")
     segments = (list(timeline) if isinstance(timeline, list) and timeline and
@@ -172,6 +174,8 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
     refine_guidance = check_refine_guidance(model, refine_guidance)
     if backend == "pgr2m" and model.refine is None:
         raise InputError("this model has no refine Transformer; use backend 'como'")
+    if strict_vocabulary:
+        vocabulary_matches(model, [s.text for s in segments], backend, strict=True)
     ctx_n = int(config.context_tokens)
     max_tokens = model.base.config.max_tokens
     if not 0 <= ctx_n < max_tokens:

@@ -165,6 +165,24 @@ def _make_motion(t: TrackSpec):
                     guidance=t.guidance, threads=_THREADS[0], cleanup=DEFAULT_CLEANUP if t.cleanup else None)[0]
 
 
+def check_vocabulary(jobs: list[Job]) -> None:
+    """Refuse (InputError naming each) the jobs' prompts their models do not know or do poorly, per backend."""
+    from pgr2m.pipeline.generate import vocabulary_matches
+    from pgr2m.pipeline.shots import parse_timeline
+
+    asked: dict[tuple[str, str], list[str]] = {}
+    for job in jobs:
+        for t in job.tracks:
+            if t.source == "prompt":
+                asked.setdefault((t.model, t.backend), []).append(t.value)
+            elif t.source == "timeline":
+                asked.setdefault((t.model, t.backend), []).extend(s.text for s in parse_timeline(t.value))
+        if job.edit is not None and job.edit.get("text"):
+            asked.setdefault((job.edit["model"], "pgr2m"), []).append(job.edit["text"])
+    for (path, backend), texts in asked.items():
+        vocabulary_matches(_model(path), list(dict.fromkeys(texts)), backend, strict=True)
+
+
 def _tracks(job: Job) -> tuple[list, tuple[int, int] | None, dict]:
     """(render tracks, marked span, facts for the record)."""
     from pgr2m.render import Track, expand_parts
@@ -371,13 +389,16 @@ def run_recipe(
     progress: Callable[[JobResult], None] | None = None,
     threads: int | None = None,
     precision: str | None = None,
+    strict_vocabulary: bool = False,
 ) -> list[JobResult]:
     """Validate (when given a path), then run this shard's jobs; ``progress(result)`` after each job.
 
     ``threads`` (else the recipe's ``threads``, else chosen per stage): CPU threads of each generation stage,
     split between the ``workers`` so that they never ask for more threads than cores. ``precision`` (else the
     recipe's ``precision``, else fp32): the base and refine Transformers' weights, ``"fp32"`` or ``"int8"``
-    (part of each job's input key when not fp32, and recorded in its ``job.json``)."""
+    (part of each job's input key when not fp32, and recorded in its ``job.json``). ``strict_vocabulary``: before
+    any job runs, refuse the shard if one of its prompts (a track's, a timeline segment's, an edit's text) is one
+    its model does not know or was measured to do poorly (:func:`check_vocabulary`)."""
     if not isinstance(recipe, Recipe):
         recipe = load_recipe(recipe)
     if workers < 1:
@@ -391,6 +412,8 @@ def run_recipe(
         check_precision(precision)
     precision = precision if precision is not None else recipe.precision
     jobs = shard_jobs(recipe.jobs, shard)
+    if strict_vocabulary:
+        check_vocabulary(jobs)
     per_worker = None if threads is None else max(1, threads // max(1, min(workers, len(jobs))))
     results: list[JobResult] = []
     if workers == 1 or len(jobs) <= 1:

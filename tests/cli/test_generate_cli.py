@@ -313,3 +313,35 @@ def test_refine_guidance_needs_a_refine_trained_with_condition_dropout(runs, tmp
     (bundle / "model.json").write_text(json.dumps({"refine": str(runs["refine"]), "refine_guidance": 2.0}))
     with pytest.raises(InputError, match="without condition dropout"):
         TextToMotionModel.load(bundle)
+
+
+def test_strict_vocabulary_refuses_before_writing(runs, tmp_path, capsys):
+    """--strict-vocabulary: a prompt outside the vocabulary (or any prompt, for a model without one) is refused
+    with exit 2 and nothing written; a known prompt is generated as usual."""
+    bundle = tmp_path / "bundle"
+    bundle.mkdir()
+    (bundle / "model.json").write_text(json.dumps({"refine": str(runs["refine"])}))
+    out = tmp_path / "out"
+    assert main(["generate", "a person walks forward", "--model", str(bundle), "--seconds", "0.4",
+                 "--strict-vocabulary", "--out", str(out), "--quiet"]) == 2
+    assert "carries no vocabulary" in capsys.readouterr().err and not out.exists()
+    assert main(["vocab", "build", "--data", str(runs["data"]), "--model", str(bundle)]) == 0
+    capsys.readouterr()
+    from pgr2m.pipeline.generate import TextToMotionModel
+    from pgr2m.pipeline.vocabulary import MeasuredCheck
+
+    model = TextToMotionModel.load(bundle)                 # every action of the tiny data is rare by its counts:
+    match = model.vocabulary.match(["a person walks forward"], model.text_encoder)[0]      # measured good here
+    model.vocabulary.record_checks(model.model_hash, "pgr2m", {(match.action, match.style): MeasuredCheck(
+        "a person walks forward", "forward > 0.4 m/s", 5, 5)}, {"command": "test"})
+    model.vocabulary.save(bundle / "vocab")
+    for argv in (["zombie cartwheel pirouette", "a person walks forward"],
+                 ["--timeline", "0-0.4: a person walks forward; 0.4-0.8: zombie cartwheel pirouette"]):
+        assert main(["generate", *argv, "--model", str(bundle), "--seconds", "0.4", "--strict-vocabulary",
+                     "--out", str(out), "--quiet"] if argv[0] != "--timeline" else
+                    ["generate", *argv, "--model", str(bundle), "--strict-vocabulary", "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert "refused 1 prompt" in err and "'zombie cartwheel pirouette'" in err and not out.exists()
+    assert main(["generate", "a person walks forward", "--model", str(bundle), "--seconds", "0.4",
+                 "--strict-vocabulary", "--out", str(out), "--quiet"]) == 0
+    assert len(list(out.glob("*.npz"))) == 1

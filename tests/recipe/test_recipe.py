@@ -12,6 +12,7 @@ if importlib.util.find_spec("pyrender") is None:  # not importorskip: importing 
     pytest.skip("needs the render extra (pyrender)", allow_module_level=True)
 
 from pgr2m.cli import main  # noqa: E402
+from pgr2m.errors import InputError  # noqa: E402
 from pgr2m.files import sha256_file  # noqa: E402
 from pgr2m.recipe import RecipeError, load_recipe, parse_shard, run_recipe, shard_jobs  # noqa: E402
 
@@ -62,6 +63,10 @@ def test_fig_recipes_use_prompts_the_built_in_model_knows():
         assert m.known and not m.rare, (m.text, m.nearest)
     gallery = prompts("gallery")                  # the gallery shows the vocabulary, rare actions included
     assert len(gallery) >= 10 and all(m.known for m in model.vocabulary.match(gallery, model.text_encoder))
+    from pgr2m.recipe.runner import check_vocabulary
+
+    for name in ("fig5", "fig6", "gallery", "longshot"):       # none measured poor: --strict-vocabulary runs them
+        check_vocabulary(load_recipe(RECIPES / f"{name}.toml").jobs)
     fig6 = (RECIPES / "fig6.toml").read_text()
     assert "this person bends forward as if to bow." in fig6 and "closer to the body" in fig6
 
@@ -301,3 +306,32 @@ def test_a_model_bundle_is_a_valid_model(tmp_path):
     assert problems == []
     _resolve_model("nothing-here", tmp_path, "job y", problems)
     assert problems and "not found" in problems[0]
+
+
+def test_strict_vocabulary_refuses_the_run_before_any_job_is_made(tmp_path):
+    """With the built-in model: an edit's text it was measured to do poorly stops the whole run, by name."""
+    r = tmp_path / "strict.toml"
+    r.write_text("""
+[defaults]
+model = "default"
+size = "160x120"
+seconds = 1.0
+
+[[job]]
+name = "walk"
+prompt = "a person walks forward"
+outputs = ["npz"]
+
+[[job]]
+name = "slash-edit"
+prompt = "a person walks forward"
+outputs = ["npz"]
+  [job.edit]
+  frames = "4:12"
+  instruction = "raise the left arm"
+  text = "a person slashes with a sword"
+""")
+    with pytest.raises(InputError, match="strict vocabulary: refused 1 prompt") as err:
+        run_recipe(r, tmp_path / "out", strict_vocabulary=True)
+    assert "'a person slashes with a sword'" in str(err.value) and "walks forward" not in str(err.value)
+    assert not (tmp_path / "out" / "walk").exists() and not (tmp_path / "out" / "manifest.json").exists()

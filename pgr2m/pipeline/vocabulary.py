@@ -269,8 +269,7 @@ class Vocabulary:
 
     def _action_passed(self, model_hash: str | None, backend: str | None, action: str) -> bool:
         """Whether some style of ``action`` was measured for this model and backend, and none of them was poor."""
-        rows = [MeasuredCheck(**r) for k, r in self._measured_rows(model_hash, backend).items()
-                if k.split("|")[0] == action]
+        rows = self.action_checks(model_hash, backend, action).values()
         return bool(rows) and not any(r.poor for r in rows)
 
     def measured_check(self, model_hash: str | None, backend: str | None, action: str,

@@ -170,3 +170,19 @@ def test_the_console_script_ends_with_main_s_status():
     assert not (REPO / "unused").exists()
     text = (REPO / "pyproject.toml").read_text()
     assert 'pgr2m = "pgr2m.cli:entry"' in text
+
+
+def test_the_console_script_s_quick_end_keeps_its_output_and_files(clips, tmp_path):
+    """``entry`` ends the process from its last atexit handler: what was printed into a pipe is all there,
+    logging's lines too, the written file is whole, and the status is main's."""
+    out = tmp_path / "walk.glb"
+    done = subprocess.run([sys.executable, "-m", "pgr2m", "-v", "export", str(clips["npz"]), str(out)], cwd=REPO,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert str(out) in done.stdout and done.stdout.endswith("\n")
+    assert out.read_bytes()[:4] == b"glTF" and len(out.read_bytes()) == int.from_bytes(out.read_bytes()[8:12],
+                                                                                        "little")
+    long = walk(seconds=10.0).save(tmp_path / "long.npz")             # its pose codes: far more than a pipe holds
+    closed = subprocess.run(f"{sys.executable} -m pgr2m posecodes {long} | head -c 1", shell=True, cwd=REPO,
+                            capture_output=True, text=True, timeout=300)
+    assert closed.stdout == "f" and closed.stderr == ""                  # a closed pipe ends quietly

@@ -168,19 +168,39 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
 
 
+_EXIT_STATUS: list[int] = []     # set by entry() once main has returned: the status _end_now exits with
+
+
 def entry() -> int:
     """Run the ``pgr2m`` console script (and ``python -m pgr2m``): :func:`main`, then a quicker end of the process.
 
-    Before the interpreter shuts down, every object alive is moved out of the garbage collector's reach
-    (``gc.freeze``): the collections Python runs while it tears down the imported modules walked torch's many
-    objects for 0.25 s of every command that imported it (``pgr2m generate``: 2.24 → 1.99 s wall). The process
-    ends as before otherwise (atexit handlers, threads joined, files closed); only cycles still alive at exit are
-    not collected, which the operating system reclaims anyway. Library callers of :func:`main` are unaffected."""
-    import gc
+    Once ``main`` has returned, the process ends without tearing down the modules it imported: Python's
+    shutdown walked torch's objects and unloaded its modules for 0.32 s of every command that imported torch
+    (``python -c "import torch"``: 1.53 s, 1.21 s ending with ``os._exit``). :func:`_end_now` is registered
+    before anything heavy is imported, so it runs last among the atexit handlers (they run in reverse order):
+    non-daemon threads have been joined and every later handler (torch's, multiprocessing's, tempfile's) has run;
+    it then shuts logging down (its handler came first), flushes stdout and stderr and exits with main's status.
+    An exception that escapes ``main`` ends the process the usual way. Library callers of :func:`main` are
+    unaffected."""
+    import atexit
 
+    atexit.register(_end_now)
     rc = main()
-    gc.freeze()
+    _EXIT_STATUS.append(int(rc))
     return rc
+
+
+def _end_now() -> None:
+    """End a finished command as the last atexit handler: shut logging down, flush, exit with main's status."""
+    if not _EXIT_STATUS:
+        return
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):       # a closed pipe or stream: nothing more can be said on it
+            pass
+    os._exit(_EXIT_STATUS[0])
 
 
 def _main(argv: Sequence[str] | None) -> int:

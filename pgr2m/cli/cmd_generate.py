@@ -55,8 +55,7 @@ def _shots(args: argparse.Namespace, model, timeline: str) -> list:
 
     return [generate_shot(timeline, model, backend=args.backend, seed=args.seed + k, greedy=args.greedy,
                           temperature=args.temperature, precision=args.precision, guidance=args.guidance,
-                          refine_guidance=args.refine_guidance, threads=args.threads,
-                          strict_vocabulary=args.strict_vocabulary)
+                          refine_guidance=args.refine_guidance, threads=args.threads)
             for k in range(args.n)]
 
 
@@ -73,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
     model = TextToMotionModel.load(resolve_model_arg(args.model), precision=args.precision)
     args.guidance = check_guidance(model, args.guidance)   # the scale used (None: the model's own), as logged
     args.refine_guidance = check_refine_guidance(model, args.refine_guidance)
-    if args.strict_vocabulary:                         # refused before the output folder is touched
+    if args.strict_vocabulary:      # every prompt checked here, once, before the output folder is touched
         from pgr2m.pipeline.generate import vocabulary_matches
         from pgr2m.pipeline.shots import parse_timeline
 
@@ -92,8 +91,7 @@ def run(args: argparse.Namespace) -> int:
                        generate(text, model, backend=args.backend, seconds=args.seconds, seed=args.seed + k0,
                                 n=min(chunk, args.n - k0), greedy=args.greedy, temperature=args.temperature,
                                 guidance=args.guidance, threads=args.threads, refine_guidance=args.refine_guidance,
-                                cleanup=None if args.no_cleanup else CleanupConfig(),
-                                strict_vocabulary=args.strict_vocabulary))
+                                cleanup=None if args.no_cleanup else CleanupConfig()))
             for m in motions:
                 name = f"{log.first_index + i:03d}_{_slug(text)}_s{m.metadata['seed']}.npz"
                 m.save(log.claim(name))
@@ -107,14 +105,22 @@ def run(args: argparse.Namespace) -> int:
     if log.replaced:
         print(f"--overwrite: removed {len(log.replaced)} earlier output(s) of {out}")
     for r in records:
-        v = r.get("vocabulary")
-        measured = (v or {}).get("measured")
-        flag = ("" if v is None or (v["known"] and not v.get("rare")) else
-                f"  [measured poor: {measured['passed']} of {measured['seeds']} seeds passed its check]"
-                if v["known"] and measured else
-                f"  [{'rare in' if v['known'] else 'outside'} the model's vocabulary: {v['similarity']:.2f}]")
-        print(f"{out / r['file']}  {r['frames']} frames  seed {r['seed']}  {r['text']!r}{flag}")
+        flag = vocabulary_flag(r.get("vocabulary"))
+        print(f"{out / r['file']}  {r['frames']} frames  seed {r['seed']}  {r['text']!r}{f'  {flag}' if flag else ''}")
     return 0
+
+
+def vocabulary_flag(v: dict | None) -> str:
+    """Return a prompt's vocabulary flag from its match record (``PromptMatch.to_dict``), "" when it is fine.
+
+    "[measured poor: 0 of 20 seeds passed its check]", "[rare in the model's vocabulary: 0.91]" or "[outside the
+    model's vocabulary: 0.52]"."""
+    if v is None or (v["known"] and not v.get("rare")):
+        return ""
+    measured = v.get("measured")
+    if v["known"] and measured:
+        return f"[measured poor: {measured['passed']} of {measured['seeds']} seeds passed its check]"
+    return f"[{'rare in' if v['known'] else 'outside'} the model's vocabulary: {v['similarity']:.2f}]"
 
 
 def register(cli) -> None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import os
 
+from pgr2m.cli.cmd_generate import vocabulary_flag
 from pgr2m.cli.thread_args import add_precision_argument, add_threads_argument
 
 __all__ = ["register"]
@@ -36,17 +37,10 @@ def _run(args: argparse.Namespace) -> int:
         def progress(res) -> None:
             counts[res.status] += 1
             for text, v in (res.record or {}).get("vocabulary", {}).items():
-                measured = v.get("measured")
-                if not v["known"]:
-                    unknown.append(f"warning: {res.name}: prompt {text!r} is outside the model's vocabulary "
-                                   f"(nearest {v['nearest'][0][0]!r}, similarity {v['similarity']:.2f})")
-                elif v.get("rare") and measured:
-                    unknown.append(f"warning: {res.name}: prompt {text!r} was measured poor on this model (its "
-                                   f"check '{measured['check']}' passed in {measured['passed']} of "
-                                   f"{measured['seeds']} seeds)")
-                elif v.get("rare"):
-                    unknown.append(f"warning: {res.name}: prompt {text!r} is of an action rare in the model's "
-                                   f"training data (nearest {v['nearest'][0][0]!r})")
+                flag = vocabulary_flag(v)               # the flag generate prints beside a file
+                if flag:
+                    unknown.append(f"warning: {res.name}: prompt {text!r} {flag} (nearest training caption "
+                                   f"{v['nearest'][0][0]!r})")
             bar.set_postfix_str(f"{res.name}: {res.status}")
             bar.update(1)
 

@@ -216,6 +216,7 @@ def without_forward(c: Caption) -> Caption | None:
     return Caption(re.sub(r"\s+,", ",", text).strip(), tokens, c.start_s, c.end_s)
 
 
+@cache
 def _label_table() -> dict[str, tuple[str, str]]:
     """Caption text (lower case) → (action, style) for every Bandai Namco caption, and its mirror."""
     table: dict[str, tuple[str, str]] = {}
@@ -233,15 +234,9 @@ def _label_table() -> dict[str, tuple[str, str]]:
     return table
 
 
-_LABELS: dict[str, tuple[str, str]] | None = None
-
-
 def caption_label(text: str) -> tuple[str, str] | None:
     """Label a Bandai Namco caption with its (action, style), or None for a caption of another kind."""
-    global _LABELS
-    if _LABELS is None:
-        _LABELS = _label_table()
-    return _LABELS.get(text.strip().lower())
+    return _label_table().get(text.strip().lower())
 
 
 def without_style(text: str) -> tuple[Caption, ...] | None:

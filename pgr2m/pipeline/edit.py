@@ -321,8 +321,6 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     if not isinstance(model, TextToMotionModel):
         model = TextToMotionModel.load(model)
     model = model.with_precision(precision)
-    if strict_vocabulary and text is not None:
-        vocabulary_matches(model, [text], strict=True)
     if residual not in RESIDUAL_MODES:
         raise InputError(f"residual mode {residual!r} is unknown; expected one of {list(RESIDUAL_MODES)}")
     given = source
@@ -337,6 +335,8 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     if not 0 <= a < b <= t:
         raise InputError(f"frames {a}:{b} are not a span inside the motion's {t} frames "
                          f"(expected 0 <= start < stop <= {t}, half-open)")
+    # a new caption: is it known? (refused here, before any work, under strict_vocabulary)
+    known = vocabulary_matches(model, [text], strict=strict_vocabulary) if text is not None else None
     caption = text if text is not None else str(src.metadata.get("text", ""))
     notes: list[str] = []
     if not caption:
@@ -466,7 +466,6 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
               "moves": [[m.kind, m.side, float(m.degrees), float(m.factor)] for m in asked.moves],
               "residual": residual, "seed": seed, "max_outside_change_m": max_out, "cleanup": cleanup,
               "pose_from": pose_from}
-    known = vocabulary_matches(model, [text]) if text is not None else None    # a new caption: is it known?
     if known:
         record["vocabulary"] = known[0].to_dict()
     meta = dict(base.metadata)

@@ -174,8 +174,7 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
     refine_guidance = check_refine_guidance(model, refine_guidance)
     if backend == "pgr2m" and model.refine is None:
         raise InputError("this model has no refine Transformer; use backend 'como'")
-    if strict_vocabulary:
-        vocabulary_matches(model, [s.text for s in segments], backend, strict=True)
+    known = vocabulary_matches(model, [s.text for s in segments], backend, strict=strict_vocabulary)
     ctx_n = int(config.context_tokens)
     max_tokens = model.base.config.max_tokens
     if not 0 <= ctx_n < max_tokens:
@@ -217,7 +216,6 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
                                        guidance=refine_guidance)                            # (B, S, T′)
         residual = torch.cat([res[j, :, c: int(lengths[j])] for j, (_, c) in enumerate(windows)], 1)
     joints = decode_codes(model, pose, residual, backend, plan, cleanup=cleanup)
-    known = vocabulary_matches(model, [s.text for s in segments], backend)
     frames = [round(s.end_s * model.fps / MODEL_STRIDE) * MODEL_STRIDE for s in segments]
     records = []
     for i, s in enumerate(segments):

@@ -308,8 +308,8 @@ def main() -> None:
     ap.add_argument("--precision", nargs="+", default=["fp32"], choices=("fp32", "int8"),
                     help="precisions of the base and refine Transformers to run the suite at (default fp32)")
     ap.add_argument("--extended", action="store_true",
-                    help="also the probes of more actions (EXTENDED: dash, bye-bye, waving both hands, raising "
-                         "one hand), outside the 13-probe suite")
+                    help="also the probes of the ten other actions (EXTENDED: dash, bye-bye, waving both hands, "
+                         "raising one hand, guide, call, punch, slash, the short dance), outside the 13-probe suite")
     ap.add_argument("--record", action="store_true",
                     help="keep the fp32 pass counts in the bundle's vocabulary (its measured checks)")
     ap.add_argument("--prompt", action="append", default=[],

@@ -314,6 +314,13 @@ def main() -> None:
                     help="keep the fp32 pass counts in the bundle's vocabulary (its measured checks)")
     ap.add_argument("--prompt", action="append", default=[],
                     help="ACTION=PROMPT: probe ACTION's check with another wording (repeatable)")
+    ap.add_argument("--first-seed", type=int, default=0, help="seeds FIRST .. FIRST + SEEDS - 1 (default 0)")
+    ap.add_argument("--calibrate", action="store_true",
+                    help="for each probe PGR2M does poorly at the model's default guidance, choose the guidance of "
+                         "--ladder that passes most often on these seeds (the smaller on a tie), then measure it on "
+                         "the next --seeds seeds; with --record keep it, where those pass too, and those counts in "
+                         "the bundle's vocabulary")
+    ap.add_argument("--ladder", default="2,3,4,6,8,12,16", help="guidance scales --calibrate tries")
     args = ap.parse_args()
     torch.set_num_threads(1)
     model = TextToMotionModel.load(args.model)
@@ -339,6 +346,11 @@ def main() -> None:
                      "--guidance, --refine-guidance and --prompt, and keep fp32 in --precision")
         if model.vocabulary is None or "vocabulary" not in model.sources:
             ap.error(f"--record: {args.model} is not a model bundle with a vocabulary")
+    if args.calibrate:
+        if args.guidance is not None:
+            ap.error("--calibrate chooses the guidance: leave out --guidance")
+        _calibrate(model, probes, args)
+        return
     passed = {precision: _suite(model, probes, args, precision) for precision in args.precision}
     if args.record:
         _record(model, probes, passed["fp32"], args)
@@ -377,20 +389,99 @@ def _record(model: TextToMotionModel, probes: list[Probe], passed: dict[tuple[in
     print(f"recorded {len(checks)} checks per backend in {folder} (model {model.model_hash[:12]})")
 
 
+def _values(model: TextToMotionModel, probes: list[Probe], args: argparse.Namespace, precision: str = "fp32",
+            guidance: float | None = None, first_seed: int | None = None,
+            backends: tuple[str, ...] = ("pgr2m", "como")) -> dict[tuple[int, str], list[float]]:
+    """Generate ``args.seeds`` motions per probe and backend; return each probe's measured values per backend.
+
+    ``guidance`` None: as ``generate`` samples (the model's default, or an action's measured guidance)."""
+    texts = [p.prompt for p in probes]
+    first = args.first_seed if first_seed is None else first_seed
+    rows = {}
+    for backend in backends:
+        motions = generate(texts, model, backend=backend, seconds=args.seconds, seed=first, n=args.seeds,
+                           greedy=args.greedy, temperature=args.temperature, precision=precision,
+                           guidance=guidance, refine_guidance=args.refine_guidance)
+        for i, probe in enumerate(probes):
+            rows[(i, backend)] = [probe.measure(m.positions) for m in motions[i * args.seeds:(i + 1) * args.seeds]]
+    return rows
+
+
+def _calibrate(model: TextToMotionModel, probes: list[Probe], args: argparse.Namespace) -> None:
+    """Find, per probe done poorly at the default guidance, the ladder's scale that passes most often (see --help)."""
+    import logging
+    from datetime import date
+
+    from pgr2m.pipeline.vocabulary import MEASURED_PASS_SHARE, MeasuredCheck
+
+    logging.getLogger("pgr2m.pipeline.generate").setLevel(logging.ERROR)   # the prompts' flags, once per scale
+    default = check_guidance(model, None)
+    ladder = sorted({check_guidance(model, float(g)) for g in args.ladder.split(",")})   # ascending: ties → smaller
+    bar = MEASURED_PASS_SHARE * args.seeds
+    first, held_out = args.first_seed, args.first_seed + args.seeds
+    print(f"model {args.model} (hash {model.model_hash[:12]}): guidance {default:g} by default; ladder "
+          f"{', '.join(f'{g:g}' for g in ladder)}; chosen on seeds {first}-{held_out - 1}, measured on "
+          f"{held_out}-{held_out + args.seeds - 1}")
+    at_default = _values(model, probes, args, guidance=default, backends=("pgr2m",))
+    todo = [i for i, p in enumerate(probes) if sum(map(p.passes, at_default[(i, "pgr2m")])) < bar]
+    best: dict[int, tuple[int, float]] = {}           # probe → (passes, scale): the most passes, the smaller scale
+    for g in ladder if todo else ():
+        vals = _values(model, [probes[i] for i in todo], args, guidance=g, backends=("pgr2m",))
+        line = []
+        for j, i in enumerate(todo):
+            n = sum(map(probes[i].passes, vals[(j, "pgr2m")]))
+            line.append(f"{probes[i].action} {n}/{args.seeds}")
+            if n >= bar and n > best.get(i, (-1, 0.0))[0]:
+                best[i] = (n, g)
+        print(f"guidance {g:g}: " + ", ".join(line))
+    chosen = {i: g for i, (_, g) in best.items()}
+    results = {}
+    picked = sorted(chosen)
+    for g in dict.fromkeys(chosen[i] for i in picked):
+        group = [i for i in picked if chosen[i] == g]
+        vals = _values(model, [probes[i] for i in group], args, guidance=g, first_seed=held_out)
+        for j, i in enumerate(group):
+            results[i] = {b: sum(map(probes[i].passes, vals[(j, b)])) for b in ("pgr2m", "como")}
+    print(f"{'prompt':42s} {'check':34s} {'default':>8s} {'chosen':>7s} {'PGR2M':>6s} {'CoMo':>6s}  (held-out seeds)")
+    for i, probe in enumerate(probes):
+        base = f"{sum(map(probe.passes, at_default[(i, 'pgr2m')]))}/{args.seeds}"
+        if i in results:
+            r = results[i]
+            print(f"{probe.prompt[:42]:42s} {probe.rule:34s} {base:>8s} {chosen[i]:>7g} {r['pgr2m']:>3d}/{args.seeds:<2d}"
+                  f" {r['como']:>3d}/{args.seeds:<2d}" + ("" if r["pgr2m"] >= bar else "  (fails on held-out seeds)"))
+        elif sum(map(probe.passes, at_default[(i, "pgr2m")])) < bar:
+            print(f"{probe.prompt[:42]:42s} {probe.rule:34s} {base:>8s} {'none':>7s}  (no scale of the ladder passes)")
+    if not args.record:
+        return
+    vocab = model.vocabulary
+    matches = vocab.match([probes[i].prompt for i in results], model.text_encoder)
+    keep = {i: m for i, m in zip(results, matches, strict=True) if m.known and m.action is not None
+            and results[i]["pgr2m"] >= bar}
+    if not keep:
+        print("nothing recorded: no scale passed on the held-out seeds")
+        return
+    vocab.record_guidance(model.model_hash, {(m.action, m.style): chosen[i] for i, m in keep.items()})
+    for backend in ("pgr2m", "como"):
+        for i, m in keep.items():
+            vocab.record_checks(model.model_hash, backend, {(m.action, m.style): MeasuredCheck(
+                probes[i].prompt, probes[i].rule, results[i][backend], args.seeds, guidance=chosen[i])}, {
+                "command": f"bench/bench_probes.py --calibrate --seeds {args.seeds} --seconds {args.seconds:g} "
+                           f"--ladder {args.ladder} --record" + (" --extended" if args.extended else "")
+                           + (f" --only {args.only}" if args.only else ""),
+                "seconds": args.seconds, "precision": "fp32", "date": date.today().isoformat(),
+                "chosen_on_seeds": [first, held_out - 1], "measured_on_seeds": [held_out, held_out + args.seeds - 1],
+                "at_default_guidance": {"guidance": default,
+                                        "pgr2m_passed": sum(map(probes[i].passes, at_default[(i, "pgr2m")]))}})
+    folder = vocab.save(model.sources["vocabulary"])
+    print(f"recorded the guidance of {len(keep)} (action, style) pairs in {folder} (model {model.model_hash[:12]})")
+
+
 def _suite(model: TextToMotionModel, probes: list[Probe], args: argparse.Namespace,
            precision: str) -> dict[tuple[int, str], int]:
     """Generate and check every probe at ``precision``; print its table; return the passes per (probe, backend)."""
-    texts = [p.prompt for p in probes]
-    totals = {}
-    rows = {}
-    for backend in ("pgr2m", "como"):
-        motions = generate(texts, model, backend=backend, seconds=args.seconds, seed=0, n=args.seeds,
-                           greedy=args.greedy, temperature=args.temperature, precision=precision,
-                           guidance=args.guidance, refine_guidance=args.refine_guidance)
-        for i, probe in enumerate(probes):
-            vals = [probe.measure(m.positions) for m in motions[i * args.seeds:(i + 1) * args.seeds]]
-            rows[(i, backend)] = vals
-            totals[backend] = totals.get(backend, 0) + sum(probe.passes(v) for v in vals)
+    rows = _values(model, probes, args, precision, guidance=args.guidance)
+    totals = {b: sum(probes[i].passes(v) for (i, bb), vals in rows.items() if bb == b for v in vals)
+              for b in ("pgr2m", "como")}
     guidance = check_guidance(model, args.guidance)
     refine_guidance = check_refine_guidance(model, args.refine_guidance)
     print(f"model {args.model} (hash {model.model_hash[:12]}), precision {precision}, {args.seeds} seeds, "

@@ -83,6 +83,9 @@ def _run(args: argparse.Namespace) -> int:
     print(format_table(results))
     sampling = {"greedy": bool(args.greedy), "temperature": float(args.temperature),
                 "guidance": check_guidance(model, args.guidance) if model else args.guidance}
+    if model and args.guidance is None and model.vocabulary is not None \
+            and model.vocabulary.guidance_table(model.model_hash):         # as generate samples those captions
+        sampling["measured_guidance"] = model.vocabulary.guidance_table(model.model_hash)
     refine_guidance = check_refine_guidance(model, args.refine_guidance) if model else 1.0
     if refine_guidance != 1.0:                             # only then: other JSONs keep their form
         sampling["refine_guidance"] = refine_guidance
@@ -129,9 +132,10 @@ def register(cli) -> None:
     p.add_argument("--greedy", action="store_true", help="argmax sampling instead of the softmax draw")
     p.add_argument("--temperature", type=float, default=1.0, help="sampling temperature (default 1)")
     p.add_argument("--guidance", type=float, default=None,
-                   help="classifier-free guidance scale of the base Transformer (1: none; default: the model's "
-                        "own, 1 unless its model.json sets \"guidance\"; other than 1 needs a base trained with "
-                        "--cond-drop)")
+                   help="classifier-free guidance scale of the base Transformer for every caption (1: none; "
+                        "default: as generate, the model's own — 1 unless its model.json sets \"guidance\" — or the "
+                        "one its vocabulary measured for the caption's action; other than 1 needs a base trained "
+                        "with --cond-drop)")
     p.add_argument("--refine-guidance", type=float, default=None,
                    help="the same for the refine Transformer (default: the model's own; other than 1 needs a refine "
                         "trained with --cond-drop)")

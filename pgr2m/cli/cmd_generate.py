@@ -70,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
 
     texts = _prompts(args)
     model = TextToMotionModel.load(resolve_model_arg(args.model), precision=args.precision)
-    args.guidance = check_guidance(model, args.guidance)   # the scale used (None: the model's own), as logged
+    check_guidance(model, args.guidance)      # refused before anything is made; None: the model's own or measured
     args.refine_guidance = check_refine_guidance(model, args.refine_guidance)
     if args.strict_vocabulary:      # every prompt checked here, once, before the output folder is touched
         from pgr2m.pipeline.generate import vocabulary_matches
@@ -79,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
         asked = [seg.text for t in texts for seg in parse_timeline(t)] if args.timeline else texts
         vocabulary_matches(model, list(dict.fromkeys(asked)), args.backend, strict=True)
     options = {k: getattr(args, k) for k in _LOGGED}
+    options["guidance"] = check_guidance(model, args.guidance)           # the default scale, as logged
     if args.refine_guidance != 1.0:                        # only then: other run logs keep their form
         options["refine_guidance"] = args.refine_guidance
     log = RunLog.open(args.out, options, overwrite=args.overwrite)
@@ -97,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
                 m.save(log.claim(name))
                 records.append({"file": name, "frames": int(m.positions.shape[0]), "fps": m.fps,
                                 **{k: m.metadata[k] for k in ("text", "seed", "backend", "model_hash", "precision",
-                                                              "tokens")},
+                                                              "tokens", "guidance")},
                                 **{k: m.metadata[k] for k in ("vocabulary", "timeline") if k in m.metadata}})
                 bar.update(1)
     bar.close()
@@ -105,22 +106,29 @@ def run(args: argparse.Namespace) -> int:
     if log.replaced:
         print(f"--overwrite: removed {len(log.replaced)} earlier output(s) of {out}")
     for r in records:
-        flag = vocabulary_flag(r.get("vocabulary"))
+        flag = vocabulary_flag(r.get("vocabulary"), r.get("guidance"))
         print(f"{out / r['file']}  {r['frames']} frames  seed {r['seed']}  {r['text']!r}{f'  {flag}' if flag else ''}")
     return 0
 
 
-def vocabulary_flag(v: dict | None) -> str:
+def vocabulary_flag(v: dict | None, guidance: float | None = None) -> str:
     """Return a prompt's vocabulary flag from its match record (``PromptMatch.to_dict``), "" when it is fine.
 
     "[measured poor: 0 of 20 seeds passed its check]", "[rare in the model's vocabulary: 0.91]" or "[outside the
-    model's vocabulary: 0.52]"."""
-    if v is None or (v["known"] and not v.get("rare")):
+    model's vocabulary: 0.52]"; with ``guidance`` (the scale it was sampled with) equal to the one measured for its
+    action, "[guidance 8, measured for its action: 19 of 20 seeds passed its check]" first."""
+    if v is None:
         return ""
+    flags = []
     measured = v.get("measured")
-    if v["known"] and measured:
-        return f"[measured poor: {measured['passed']} of {measured['seeds']} seeds passed its check]"
-    return f"[{'rare in' if v['known'] else 'outside'} the model's vocabulary: {v['similarity']:.2f}]"
+    if v.get("guidance") is not None and guidance == v["guidance"]:
+        count = f": {measured['passed']} of {measured['seeds']} seeds passed its check" if measured else ""
+        flags.append(f"[guidance {guidance:g}, measured for its action{count}]")
+    if not v["known"] or v.get("rare"):
+        flags.append(f"[measured poor: {measured['passed']} of {measured['seeds']} seeds passed its check]"
+                     if v["known"] and measured else
+                     f"[{'rare in' if v['known'] else 'outside'} the model's vocabulary: {v['similarity']:.2f}]")
+    return "  ".join(flags)
 
 
 def register(cli) -> None:
@@ -142,9 +150,10 @@ def register(cli) -> None:
     p.add_argument("--greedy", action="store_true", help="argmax codes instead of sampling")
     p.add_argument("--temperature", type=float, default=1.0, help="sampling temperature (default 1)")
     p.add_argument("--guidance", type=float, default=None,
-                   help="classifier-free guidance scale of the base Transformer (1: none; default: the model's "
-                        "own, 1 unless its model.json sets \"guidance\"; other than 1 needs a base trained with "
-                        "--cond-drop)")
+                   help="classifier-free guidance scale of the base Transformer for every prompt (1: none; "
+                        "default: the model's own, 1 unless its model.json sets \"guidance\", or the one its "
+                        "vocabulary measured for the prompt's action, see 'pgr2m vocab'; other than 1 needs a base "
+                        "trained with --cond-drop)")
     p.add_argument("--refine-guidance", type=float, default=None,
                    help="the same for the refine Transformer's residual codes (default: the model's own, 1 unless "
                         "its model.json sets \"refine_guidance\"; other than 1 needs a refine trained with "

@@ -34,11 +34,15 @@ def _known(model, path: Path):
 
 
 def _checked(checks: dict) -> str:
-    """Return the action's column: its worst measured check ("checked 19/20", "POOR 0/20"), or "not checked"."""
+    """Return the action's column: its worst measured check, or "not checked".
+
+    "checked 19/20", "POOR 0/20", or "checked 20/20 at guidance 16" where it was measured at its own guidance.
+    """
     if not checks:
         return "not checked"
     worst = min(checks.values(), key=lambda c: c.passed / c.seeds)
-    return f"{'POOR' if worst.poor else 'checked'} {worst.passed}/{worst.seeds}"
+    at = f" at guidance {worst.guidance:g}" if worst.guidance is not None else ""
+    return f"{'POOR' if worst.poor else 'checked'} {worst.passed}/{worst.seeds}{at}"
 
 
 def run_list(args: argparse.Namespace) -> int:
@@ -63,14 +67,16 @@ def run_list(args: argparse.Namespace) -> int:
     print()
     for a, styles in actions.items():
         ex = "; ".join(repr(e) for e in vocab.examples(a))
-        print(f"{a:20s} {vocab.action_clips.get(a, 0):5d} clips  {len(styles):2d} styles  {_checked(checks[a]):13s}"
+        print(f"{a:20s} {vocab.action_clips.get(a, 0):5d} clips  {len(styles):2d} styles  {_checked(checks[a]):28s}"
               f"  e.g. {ex}")
     all_styles = sorted({s for st in actions.values() for s in st})
     print(f"\nstyles: {', '.join(all_styles)}")
     if any(checks.values()):
         print(f"checked N/M: of M motions made with {args.backend} for the action's probe prompt, N did what its "
               f"kinematic check asks (bench/bench_probes.py --record); POOR: under {MEASURED_PASS_SHARE:.0%}, "
-              "and generate warns about such prompts ('pgr2m vocab check PROMPT' shows the check)")
+              "and generate warns about such prompts ('pgr2m vocab check PROMPT' shows the check); at guidance G: "
+              "the base Transformer's guidance measured for the action (bench/bench_probes.py --calibrate), which "
+              "generate uses for its prompts unless given --guidance")
     else:
         print(f"no checks were measured of this model with {args.backend} (bench/bench_probes.py --record): "
               "rare actions are flagged by their training clips")
@@ -87,8 +93,11 @@ def run_check(args: argparse.Namespace) -> int:
         print(json.dumps({m.text: m.to_dict() for m in matches}, indent=1))
         return 0
     for m in matches:
-        measured = (f"; measured with {args.backend}: {m.measured.passed} of {m.measured.seeds} seeds passed "
+        at = f" at guidance {m.measured.guidance:g}" if m.measured is not None and m.measured.guidance else ""
+        measured = (f"; measured with {args.backend}{at}: {m.measured.passed} of {m.measured.seeds} seeds passed "
                     f"'{m.measured.check}'" if m.measured is not None else "")
+        if m.guidance is not None:
+            measured += f"; generate samples it at guidance {m.guidance:g} (measured for its action)"
         verdict = ("OUTSIDE the vocabulary" if not m.known else
                    f"known, but measured poor{measured}" if m.rare and m.measured is not None else
                    f"known, but rare ({m.action_clips} training clips of {m.action!r}, {m.style_clips} of them "

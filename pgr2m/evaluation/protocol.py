@@ -393,10 +393,12 @@ def model_generator(model, backend: str = "pgr2m", greedy: bool = False, tempera
     decoded alone and cut to ``max_length`` frames. ``threads``: as :func:`pgr2m.pipeline.generate.generate`
     (a count for every stage, a plan, or None: chosen per stage). ``precision``: of the base and refine
     Transformers, ``"fp32"`` or ``"int8"`` (None: the model's own; ``TextToMotionModel.with_precision``).
-    ``guidance``/``refine_guidance``: as :func:`pgr2m.pipeline.generate.generate_codes`."""
+    ``guidance``/``refine_guidance``: as :func:`pgr2m.pipeline.generate.generate_codes`; with ``guidance`` None
+    each caption samples as ``generate`` would sample it (:func:`pgr2m.pipeline.generate.prompt_guidance`: the
+    model's default, or the guidance measured for its nearest caption's (action, style))."""
     import torch
 
-    from pgr2m.pipeline.generate import generate_codes
+    from pgr2m.pipeline.generate import generate_codes, prompt_guidance
     from pgr2m.pipeline.threads import as_plan, stage_threads
 
     plan = as_plan(threads)
@@ -404,16 +406,21 @@ def model_generator(model, backend: str = "pgr2m", greedy: bool = False, tempera
     decoder = model.decoder_for(backend)  # "como": the CoMo tokenizer when the model bundles one
 
     def run(texts: Sequence[str], seeds: Sequence[int]) -> list[np.ndarray]:
-        codes = generate_codes(model, list(texts), list(seeds), backend=backend, greedy=greedy,
-                               temperature=temperature, guidance=guidance, threads=plan,
-                               refine_guidance=refine_guidance)
-        out = []
-        with torch.no_grad(), stage_threads(plan, "decode", max_length, decoder.config.codec().width):
-            for row in range(len(texts)):
-                tl = int(codes.lengths[row])
-                res = None if codes.residual is None else codes.residual[row: row + 1, :, :tl]
-                feats = decoder.decode(codes.pose[row: row + 1, :tl].float(), res)[0].cpu().numpy()
-                out.append((feats * model.std + model.mean)[:max_length])
+        matches = (model.vocabulary.match(list(texts), model.text_encoder, model_hash=model.model_hash)
+                   if guidance is None and model.vocabulary is not None else None)
+        scales = prompt_guidance(model, matches, guidance, len(texts))
+        out: list[np.ndarray | None] = [None] * len(texts)
+        for scale in dict.fromkeys(scales):                   # one batch per guidance, in the texts' order
+            rows = [i for i, s in enumerate(scales) if s == scale]
+            codes = generate_codes(model, [texts[i] for i in rows], [seeds[i] for i in rows], backend=backend,
+                                   greedy=greedy, temperature=temperature, guidance=scale, threads=plan,
+                                   refine_guidance=refine_guidance)
+            with torch.no_grad(), stage_threads(plan, "decode", max_length, decoder.config.codec().width):
+                for j, i in enumerate(rows):
+                    tl = int(codes.lengths[j])
+                    res = None if codes.residual is None else codes.residual[j: j + 1, :, :tl]
+                    feats = decoder.decode(codes.pose[j: j + 1, :tl].float(), res)[0].cpu().numpy()
+                    out[i] = (feats * model.std + model.mean)[:max_length]
         return out
 
     return run

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import itertools
 import logging
 import math
 import os
@@ -61,7 +62,7 @@ from pgr2m.posecodes import MODEL_STRIDE
 
 __all__ = ["TextToMotionModel", "GeneratedCodes", "generate", "generate_codes", "decoded_joints", "vocabulary_matches",
            "BACKENDS", "BASE_KIND", "REFINE_KIND", "FPS", "PRECISIONS", "check_precision", "check_guidance",
-           "check_refine_guidance"]
+           "check_refine_guidance", "prompt_guidance"]
 
 log = logging.getLogger(__name__)
 
@@ -441,7 +442,9 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
 
     ``seconds`` fixes the length (rounded to whole 0.2 s pose-code frames); otherwise END decides. Sampling
     is per-category softmax at ``temperature`` (the reference's test setting) unless ``greedy``;
-    ``guidance``, ``refine_guidance``, ``threads`` and ``timings`` see :func:`generate_codes`. ``model`` is a
+    ``guidance``, ``refine_guidance``, ``threads`` and ``timings`` see :func:`generate_codes`; with ``guidance``
+    left out, a prompt of an (action, style) whose guidance was measured on this model samples with that one
+    (:func:`prompt_guidance`), recorded in its metadata. ``model`` is a
     loaded model, a path, or ``"default"`` (the built-in model, also when left out). ``cleanup`` (on by default;
     None: off) plants the feet on a floor and removes jitter (:mod:`pgr2m.cleanup`). ``precision``: ``"fp32"``
     (exact; the default of a model loaded without one) or ``"int8"`` (:data:`PRECISIONS`; None: the model's
@@ -462,7 +465,7 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
     if not isinstance(model, TextToMotionModel):
         model = TextToMotionModel.load(model)
     model = model.with_precision(precision)
-    guidance = check_guidance(model, guidance)
+    check_guidance(model, guidance)
     refine_guidance = check_refine_guidance(model, refine_guidance)
     tokens = None
     if seconds is not None:
@@ -472,14 +475,17 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
         if tokens > model.base.config.max_tokens:
             raise InputError(f"{seconds} s is longer than this model's maximum of {model.max_seconds:g} s")
     known = vocabulary_matches(model, texts, backend, strict=strict_vocabulary)
+    scales = prompt_guidance(model, known, guidance, len(texts))
     jobs = [(i, k) for i in range(len(texts)) for k in range(n)]
+    # batches of one guidance each (consecutive texts with the same scale share a batch)
+    chunks = [c[start: start + batch_size] for _, run in itertools.groupby(jobs, key=lambda j: scales[j[0]])
+              for c in [list(run)] for start in range(0, len(c), batch_size)]
     out: list[Motion] = []
-    for start in range(0, len(jobs), batch_size):
-        chunk = jobs[start: start + batch_size]
+    for chunk in chunks:
         codes = generate_codes(model, [texts[i] for i, _ in chunk], [seed + k for _, k in chunk],
                                backend=backend, tokens=tokens, greedy=greedy, temperature=temperature,
                                keywords=None if keywords is None else [keywords[i] for i, _ in chunk],
-                               use_cache=use_cache, guidance=guidance, threads=threads, timings=timings,
+                               use_cache=use_cache, guidance=scales[chunk[0][0]], threads=threads, timings=timings,
                                refine_guidance=refine_guidance)
         for row, (i, k) in enumerate(chunk):
             tl = int(codes.lengths[row])
@@ -490,11 +496,23 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
             out.append(Motion.from_joints(
                 joints, fps=model.fps, text=texts[i], seed=seed + k, backend=backend, decoder=decoder,
                 model_hash=model.model_hash, tokens=tl, greedy=bool(greedy), temperature=float(temperature),
-                guidance=float(guidance), cleanup=cleanup is not None, precision=model.precision,
+                guidance=scales[i], cleanup=cleanup is not None, precision=model.precision,
                 **({"refine_guidance": float(refine_guidance)} if refine_guidance != 1.0 else {}),
                 requested_seconds=seconds, keywords=list(keywords[i]) if keywords is not None else None,
                 **({"vocabulary": known[i].to_dict()} if known else {})))
     return out
+
+
+def prompt_guidance(model: TextToMotionModel, matches: Sequence[PromptMatch] | None, guidance: float | None,
+                    count: int) -> list[float]:
+    """Return the base Transformer's guidance for each of ``count`` prompts, checked (:func:`check_guidance`).
+
+    ``guidance`` given: that scale for every prompt. Otherwise a prompt whose match (:func:`vocabulary_matches`)
+    carries a guidance measured for its (action, style) on this model (``PromptMatch.guidance``, kept by
+    ``bench/bench_probes.py --calibrate``) gets that one, every other prompt the model's default."""
+    if guidance is not None or not matches:
+        return [check_guidance(model, guidance)] * count
+    return [check_guidance(model, m.guidance) for m in matches]
 
 
 def vocabulary_matches(model: TextToMotionModel, texts: Sequence[str], backend: str = "pgr2m", *,

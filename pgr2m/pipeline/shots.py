@@ -40,6 +40,7 @@ from pgr2m.pipeline.generate import (
     check_precision,
     check_refine_guidance,
     decode_codes,
+    prompt_guidance,
     vocabulary_matches,
 )
 from pgr2m.pipeline.threads import ThreadPlan, as_plan, stage_threads
@@ -157,7 +158,8 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
     ``model``: a loaded ``TextToMotionModel``, a path or ``"default"``; ``cleanup`` as
     :func:`pgr2m.pipeline.generate.generate` (on by default, over the whole shot), and ``precision`` (None: the
     model's own); ``guidance`` ≠ 1: classifier-free guidance of the base Transformer for every segment (a base
-    trained with ``--cond-drop``; None: the model's default; see :func:`pgr2m.pipeline.generate.generate_codes`),
+    trained with ``--cond-drop``; None: the model's default, or a segment's measured one as
+    :func:`pgr2m.pipeline.generate.generate` does, recorded in its timeline record),
     ``refine_guidance`` the same for the refine Transformer; ``threads`` as :func:`pgr2m.pipeline.generate.generate`
     (the same stages; thread counts do not change the numbers), ``strict_vocabulary`` as there (every segment's
     prompt checked before anything is made). Deterministic in ``seed``."""
@@ -170,11 +172,12 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
     if not isinstance(model, TextToMotionModel):
         model = TextToMotionModel.load(model)
     model = model.with_precision(precision)
-    guidance = check_guidance(model, guidance)
+    default_guidance = check_guidance(model, guidance)
     refine_guidance = check_refine_guidance(model, refine_guidance)
     if backend == "pgr2m" and model.refine is None:
         raise InputError("this model has no refine Transformer; use backend 'como'")
     known = vocabulary_matches(model, [s.text for s in segments], backend, strict=strict_vocabulary)
+    scales = prompt_guidance(model, known, guidance, len(segments))           # one per segment
     ctx_n = int(config.context_tokens)
     max_tokens = model.base.config.max_tokens
     if not 0 <= ctx_n < max_tokens:
@@ -196,10 +199,10 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
         k = row_of[segments[seg_i].text]
         c = min(ctx_n, pose.shape[0])
         context = pose[pose.shape[0] - c:].unsqueeze(0) if c else None       # (1, C, 392)
-        with _base_stage(plan, model, 1, guidance):
+        with _base_stage(plan, model, 1, scales[seg_i]):
             sample = model.base.sample(base_cond.vectors[k:k + 1], base_cond.mask[k:k + 1],
                                        lengths=torch.tensor([c + n]), greedy=greedy, temperature=temperature,
-                                       generator=[gen_base], context=context, guidance=guidance)
+                                       generator=[gen_base], context=context, guidance=scales[seg_i])
         windows.append((pose.shape[0] - c, c))
         pose = torch.cat([pose, sample.codes[0, c: c + n]])
     residual = None
@@ -220,7 +223,7 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
     records = []
     for i, s in enumerate(segments):
         rec = {"start_s": s.start_s, "end_s": s.end_s, "text": s.text,
-               "frames": [frames[i - 1] if i else 0, frames[i]]}
+               "frames": [frames[i - 1] if i else 0, frames[i]], "guidance": scales[i]}
         if known:
             rec["vocabulary"] = known[i].to_dict()
         records.append(rec)
@@ -229,7 +232,7 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
     text = "; ".join(f"{s.start_s:g}-{s.end_s:g}: {s.text}" for s in segments)
     return Motion.from_joints(joints, fps=model.fps, text=text, seed=seed, backend=backend, decoder=decoder,
                               model_hash=model.model_hash, precision=model.precision, tokens=int(pose.shape[0]),
-                              greedy=bool(greedy), temperature=float(temperature), guidance=guidance,
+                              greedy=bool(greedy), temperature=float(temperature), guidance=default_guidance,
                               timeline=records,
                               **({"refine_guidance": refine_guidance} if refine_guidance != 1.0 else {}),
                               context_tokens=ctx_n, cleanup=cleanup is not None,

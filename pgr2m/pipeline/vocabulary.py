@@ -112,12 +112,15 @@ def _embed(encoder: TextEncoder, texts: list[str]) -> np.ndarray:
 class MeasuredCheck:
     """How often a model's motions for one labelled prompt did what it asks (``bench/bench_probes.py --record``).
 
-    ``check`` is the kinematic rule (e.g. "leftward > 0.2 m/s"), ``passed`` of ``seeds`` motions passed it."""
+    ``check`` is the kinematic rule (e.g. "leftward > 0.2 m/s"), ``passed`` of ``seeds`` motions passed it;
+    ``guidance`` the base Transformer's guidance they were sampled with where it was the (action, style)'s own
+    measured guidance (:meth:`Vocabulary.record_guidance`), None where it was the model's default."""
 
     prompt: str
     check: str
     passed: int
     seeds: int
+    guidance: float | None = None
 
     @property
     def poor(self) -> bool:
@@ -125,8 +128,8 @@ class MeasuredCheck:
         return self.passed < MEASURED_PASS_SHARE * self.seeds
 
     def to_dict(self) -> dict[str, Any]:
-        """Return the check as a JSON-ready dict."""
-        return asdict(self)
+        """Return the check as a JSON-ready dict (``guidance`` only where it is set)."""
+        return {k: v for k, v in asdict(self).items() if k != "guidance" or v is not None}
 
 
 @dataclass(frozen=True)
@@ -135,7 +138,9 @@ class PromptMatch:
 
     ``nearest`` = [(caption, cosine)], best first; ``known`` = similarity ≥ threshold; ``action``/``style``
     of the best caption where labelled, with its training clips; ``measured`` what the vocabulary recorded of
-    this model's motions for that (action, style) with the backend asked for, if anything."""
+    this model's motions for that (action, style) with the backend asked for, if anything; ``guidance`` the
+    base Transformer's guidance measured for that (action, style) on this model (:meth:`Vocabulary.record_guidance`),
+    which generation uses for a known prompt unless told another, else None."""
 
     text: str
     similarity: float
@@ -148,6 +153,7 @@ class PromptMatch:
     style_clips: int = 0              # training clips of the best caption's action in its style
     measured: MeasuredCheck | None = None
     action_passed: bool = False       # the action was measured in another style and passed there
+    guidance: float | None = None
 
     @property
     def rare(self) -> bool:
@@ -174,14 +180,16 @@ class PromptMatch:
                 "known": self.known, "rare": self.rare, "nearest": [[c, round(s, 4)] for c, s in self.nearest],
                 "action": self.action, "style": self.style, "action_clips": self.action_clips,
                 "style_clips": self.style_clips, "action_passed": self.action_passed,
-                "measured": self.measured.to_dict() if self.measured is not None else None}
+                "measured": self.measured.to_dict() if self.measured is not None else None,
+                **({"guidance": self.guidance} if self.guidance is not None else {})}
 
     def warning(self) -> str | None:
         """Warn in one line for a prompt outside the vocabulary or of a rare action; None otherwise."""
         if self.rare and self.measured is not None:
             m = self.measured
+            at = f" at guidance {m.guidance:g}" if m.guidance is not None else ""
             return (f"prompt {self.text!r} is nearest to {self.nearest[0][0]!r} (similarity {self.similarity:.2f}); "
-                    f"measured on this model, its motions for {m.prompt!r} passed the check '{m.check}' in only "
+                    f"measured on this model, its motions for {m.prompt!r}{at} passed the check '{m.check}' in only "
                     f"{m.passed} of {m.seeds} seeds: expect a motion that may not do what was asked")
         if self.rare:
             return (f"prompt {self.text!r} is nearest to {self.nearest[0][0]!r} (similarity {self.similarity:.2f}), "
@@ -224,7 +232,8 @@ class Vocabulary:
     calibration: list[CalibrationRow] = field(default_factory=list)
     source: dict[str, Any] = field(default_factory=dict)
     # measured checks of one model's motions: {"model_hash", "source", "backends": {backend: {"action|style":
-    # MeasuredCheck fields}}} (record_checks); used only for that model
+    # MeasuredCheck fields}}} (record_checks), and "guidance": {"action|style": G} (record_guidance); used only
+    # for that model
     measured: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -258,7 +267,9 @@ class Vocabulary:
                                    self.action_clips.get(lab[0], 0) if lab else 0,
                                    self.pair_clips.get(f"{lab[0]}|{lab[1]}", 0) if lab else 0,
                                    self.measured_check(model_hash, backend, *lab) if lab else None,
-                                   bool(lab) and self._action_passed(model_hash, backend, lab[0])))
+                                   bool(lab) and self._action_passed(model_hash, backend, lab[0]),
+                                   self.measured_guidance(model_hash, *lab)
+                                   if lab and row[best] >= self.threshold else None))
         return out
 
     def _measured_rows(self, model_hash: str | None, backend: str | None) -> dict[str, dict[str, Any]]:
@@ -277,6 +288,16 @@ class Vocabulary:
         """Return what was measured of model ``model_hash``'s motions for (action, style) with ``backend``."""
         row = self._measured_rows(model_hash, backend).get(f"{action}|{style}")
         return MeasuredCheck(**row) if row else None
+
+    def guidance_table(self, model_hash: str | None) -> dict[str, float]:
+        """Return the base guidance measured per "action|style" on model ``model_hash`` (:meth:`record_guidance`)."""
+        if not model_hash or self.measured.get("model_hash") != model_hash:
+            return {}
+        return {k: float(g) for k, g in self.measured.get("guidance", {}).items()}
+
+    def measured_guidance(self, model_hash: str | None, action: str, style: str) -> float | None:
+        """Return the base guidance measured for (action, style) on model ``model_hash`` (any backend), else None."""
+        return self.guidance_table(model_hash).get(f"{action}|{style}")
 
     def action_checks(self, model_hash: str | None, backend: str | None,
                       action: str) -> dict[str, MeasuredCheck]:
@@ -301,6 +322,28 @@ class Vocabulary:
             sources[f"{a}|{s}"] = dict(source)
         self.measured["backends"][backend] = dict(sorted(rows.items()))
         self.measured["source"][backend] = dict(sorted(sources.items()))
+
+    def record_guidance(self, model_hash: str, guidance: dict[tuple[str, str], float | None]) -> None:
+        """Keep the base Transformer's guidance measured for each (action, style) of model ``model_hash``.
+
+        One scale per (action, style), for every backend (their pose codes come from the same base); None drops
+        one. Measurements of another model are dropped first, as :meth:`record_checks` does."""
+        if not model_hash:
+            raise InputError("record_guidance needs the hash of the model that was measured")
+        if self.measured.get("model_hash") != model_hash:
+            self.measured = {"model_hash": model_hash, "source": {}, "backends": {}}
+        table = dict(self.measured.get("guidance", {}))
+        for (a, s), g in guidance.items():
+            if g is None:
+                table.pop(f"{a}|{s}", None)
+            elif not (np.isfinite(g) and g > 0):
+                raise InputError(f"guidance for {a}|{s} must be a positive number; got {g}")
+            else:
+                table[f"{a}|{s}"] = float(g)
+        if table:
+            self.measured["guidance"] = dict(sorted(table.items()))
+        else:
+            self.measured.pop("guidance", None)
 
     @property
     def dim(self) -> int:
@@ -369,13 +412,18 @@ def _checked_measured(measured: Any, folder: Path) -> dict[str, Any]:
         for backend, rows in measured["backends"].items():
             for key, row in rows.items():
                 c = MeasuredCheck(**row)
-                if "|" not in key or not (0 <= int(c.passed) <= int(c.seeds)) or int(c.seeds) < 1:
+                if "|" not in key or not (0 <= int(c.passed) <= int(c.seeds)) or int(c.seeds) < 1 or \
+                        (c.guidance is not None and not float(c.guidance) > 0):
                     raise ValueError(f"{backend} {key}: {row}")
+        for key, g in measured.get("guidance", {}).items():
+            if "|" not in key or not (np.isfinite(float(g)) and float(g) > 0):
+                raise ValueError(f"guidance {key}: {g}")
         str(measured["model_hash"])
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise InputError(f"{folder}: malformed measured checks in {VOCAB_JSON} ({exc}); expected "
-                         "{'model_hash', 'backends': {backend: {'action|style': {prompt, check, passed, seeds}}}} "
-                         "as bench/bench_probes.py --record writes them") from None
+                         "{'model_hash', 'backends': {backend: {'action|style': {prompt, check, passed, "
+                         "seeds[, guidance]}}}[, 'guidance': {'action|style': G > 0}]} as bench/bench_probes.py "
+                         "--record writes them") from None
     return dict(measured)
 
 

@@ -80,6 +80,12 @@ def _model_digest(path: str) -> str:
     return _model(path).model_hash
 
 
+def _measured_guidance(path: str) -> dict[str, float]:
+    """Return the guidance the model's vocabulary measured per (action, style), which its prompts sample with."""
+    model = _model(path)
+    return model.vocabulary.guidance_table(model.model_hash) if model.vocabulary is not None else {}
+
+
 def _precision() -> str:
     return _PRECISION[0]
 
@@ -109,6 +115,9 @@ def input_key(job: Job) -> tuple[str, dict]:
     }
     if _precision() != "fp32":          # int8 outputs are other outputs; fp32 keys stay as they were
         payload["precision"] = _precision()
+    guidance = {h: g for h, g in ((models[p], _measured_guidance(p)) for p in models) if g}
+    if guidance:                        # a measured guidance changes what its prompts sample; others keep their keys
+        payload["measured_guidance"] = guidance
     key = sha256_bytes(json.dumps(payload, sort_keys=True, default=str).encode())
     return key, {"files": files, "models": models}
 

@@ -345,3 +345,53 @@ def test_strict_vocabulary_refuses_before_writing(runs, tmp_path, capsys):
     assert main(["generate", "a person walks forward", "--model", str(bundle), "--seconds", "0.4",
                  "--strict-vocabulary", "--out", str(out), "--quiet"]) == 0
     assert len(list(out.glob("*.npz"))) == 1
+
+
+def test_a_prompt_of_an_action_with_a_measured_guidance_samples_at_it(runs, tmp_path, capsys):
+    """A guidance the bundle's vocabulary measured for an (action, style) is what generate, a shot's segment and
+    eval's generator sample that action's prompts with (printed, in generate.json, in the metadata); another
+    prompt keeps the model's own; --guidance overrides both."""
+    from pgr2m.evaluation.protocol import model_generator
+    from pgr2m.pipeline.generate import generate_codes
+
+    base = tmp_path / "base-cfg"
+    assert main(["train", "base", "--data", str(runs["data"]), "--tokenizer", str(runs["tok"]), "--config", "tiny",
+                 "--cond-drop", "0.5", "--steps", "2", "--out", str(base), "--quiet"]) == 0
+    bundle = tmp_path / "bundle"
+    bundle.mkdir()
+    (bundle / "model.json").write_text(json.dumps({"base": str(base / "last"), "guidance": 1.5}))
+    assert main(["vocab", "build", "--data", str(runs["data"]), "--model", str(bundle)]) == 0
+    model = TextToMotionModel.load(bundle)
+    walk = model.vocabulary.match(["a person walks forward"], model.text_encoder)[0]
+    other = "a person waves the right hand"
+    assert model.vocabulary.match([other], model.text_encoder)[0].action == "wave-right-hand"
+    model.vocabulary.record_guidance(model.model_hash, {(walk.action, walk.style): 3.0})
+    model.vocabulary.save(bundle / "vocab")
+    capsys.readouterr()
+    out = tmp_path / "out"
+    assert main(["generate", "a person walks forward", other, "--model", str(bundle), "--backend", "como",
+                 "--seconds", "0.4", "--out", str(out), "--quiet"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert "[guidance 3, measured for its action]" in lines[0] and "guidance" not in lines[1]
+    rec = json.loads((out / "generate.json").read_text())["runs"][0]
+    assert [m["guidance"] for m in rec["motions"]] == [3.0, 1.5] and rec["options"]["guidance"] == 1.5
+    assert Motion.load(out / rec["motions"][0]["file"]).metadata["vocabulary"]["guidance"] == 3.0
+    assert main(["generate", "a person walks forward", "--model", str(bundle), "--backend", "como", "--seconds",
+                 "0.4", "--guidance", "2", "--out", str(tmp_path / "forced"), "--quiet"]) == 0
+    assert "measured for its action" not in capsys.readouterr().out
+    assert json.loads((tmp_path / "forced" / "generate.json").read_text())["runs"][0]["motions"][0]["guidance"] == 2
+    from pgr2m.pipeline.shots import generate_shot
+
+    shot = generate_shot(f"0-1: a person walks forward; 1-2: {other}", bundle, backend="como", cleanup=None)
+    assert [r["guidance"] for r in shot.metadata["timeline"]] == [3.0, 1.5] and shot.metadata["guidance"] == 1.5
+    model = TextToMotionModel.load(bundle)
+    texts, seeds = ["a person walks forward", other, "a person walks forward"], [0, 1, 2]
+    got = model_generator(model, "como")(texts, seeds)                 # eval samples as generate does
+    for i, g in ((0, 3.0), (1, 1.5), (2, 3.0)):
+        codes = generate_codes(model, [texts[i]], [seeds[i]], backend="como", guidance=g)
+        n = int(codes.lengths[0])
+        want = model.como_tokenizer or model.tokenizer
+        feats = want.decode(codes.pose[:1, :n].float(), None)[0].detach().numpy() * model.std + model.mean
+        np.testing.assert_allclose(got[i], feats[: got[i].shape[0]], rtol=0, atol=1e-5)
+    fixed = model_generator(model, "como", guidance=1.5)(texts[:1], seeds[:1])[0]
+    assert not np.allclose(fixed, got[0])

@@ -169,3 +169,34 @@ def test_a_shot_runs_its_stages_on_the_threads_asked_for(monkeypatch):
     assert np.array_equal(one.positions, two.positions)              # thread counts do not change the numbers
     assert {s for s, _ in seen} == {"text_encoder", "base", "refine", "decode", "joints"}
     assert {t for _, t in seen} == {1, 2}
+
+
+def test_a_recipe_job_key_follows_the_models_measured_guidance(tmp_path):
+    """A job's input key holds the guidance its model's vocabulary measured (it changes what such prompts sample):
+    the same bundle with its table dropped gives another key (a folder of its own: the runner caches models)."""
+    import shutil
+
+    from pgr2m.pipeline.vocabulary import Vocabulary
+    from pgr2m.recipe import load_recipe
+    from pgr2m.recipe.runner import input_key
+
+    if default_model_path() is None:
+        pytest.skip("no built-in default model")
+    copy = tmp_path / "bundle"
+    shutil.copytree(default_model_path(), copy)
+    vocab = Vocabulary.load(copy / "vocab")
+    table = vocab.guidance_table(vocab.measured["model_hash"])
+    assert table, "the built-in bundle has no measured guidance to drop"
+
+    def key(model) -> str:
+        p = tmp_path / "r.toml"
+        p.write_text(f'[[job]]\nname = "g"\nmodel = "{model}"\nprompt = "a person bows"\n')
+        return input_key(load_recipe(p).jobs[0])[0]
+
+    before = key(copy)
+    vocab.record_guidance(vocab.measured["model_hash"], dict.fromkeys((tuple(k.split("|")) for k in table), None))
+    vocab.save(copy / "vocab")
+    without = tmp_path / "bundle-without"
+    shutil.copytree(copy, without)
+    assert key(without) != before
+    assert key(without) == key(without)

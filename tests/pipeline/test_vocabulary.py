@@ -162,3 +162,73 @@ def test_the_built_in_model_carries_its_own_measured_checks():
     left, right = vocabulary_matches(model, ["a person walks to the left", "a person walks to the right"])
     assert right.measured.seeds >= 20 and not right.rare and right.warning() is None
     assert left.rare == left.measured.poor and (not left.rare or "seeds" in left.warning())
+
+
+def test_a_measured_guidance_belongs_to_its_model_and_known_prompts(tmp_path):
+    """``record_guidance`` keeps one base guidance per (action, style) for one model, for every backend; a known
+    prompt nearest to that pair carries it, an outside prompt, another pair or another model's does not; it
+    survives save → load, None drops it, a bad scale is refused, and the checks measured at it say so."""
+    from pgr2m.pipeline.vocabulary import MeasuredCheck
+
+    vocab, enc = _small_vocab(tmp_path)
+    vocab.record_guidance("abc", {("bow", "normal"): 6.0})
+    vocab.record_checks("abc", "pgr2m", {("bow", "normal"): MeasuredCheck("a person bows", "lean", 1, 5,
+                                                                          guidance=6.0)}, {})
+    bow, walk, far = vocab.match(["a person bows", "a person walks forward", "zzz qqq"], enc, model_hash="abc")
+    assert bow.guidance == 6.0 and bow.to_dict()["guidance"] == 6.0
+    assert walk.guidance is None and "guidance" not in walk.to_dict()
+    assert not far.known and far.guidance is None
+    assert vocab.match(["a person bows"], enc, model_hash="xyz")[0].guidance is None
+    assert vocab.match(["a person bows"], enc, backend="como", model_hash="abc")[0].guidance == 6.0
+    m = vocab.match(["a person bows"], enc, backend="pgr2m", model_hash="abc")[0]
+    assert m.measured.guidance == 6.0 and "'a person bows' at guidance 6 passed" in m.warning()
+    assert MeasuredCheck("p", "c", 1, 2).to_dict() == {"prompt": "p", "check": "c", "passed": 1, "seeds": 2}
+    again = Vocabulary.load(vocab.save(tmp_path / "v"))
+    assert again.guidance_table("abc") == {"bow|normal": 6.0} and again.guidance_table("xyz") == {}
+    again.record_guidance("abc", {("bow", "normal"): None})
+    assert again.guidance_table("abc") == {} and "guidance" not in again.measured
+    with pytest.raises(InputError, match="positive"):
+        again.record_guidance("abc", {("bow", "normal"): 0.0})
+    again.record_guidance("new", {("walk", "normal"): 2.0})                     # another model: earlier dropped
+    assert again.measured["backends"] == {} and again.guidance_table("new") == {"walk|normal": 2.0}
+
+
+def test_a_malformed_measured_guidance_is_named(tmp_path):
+    import json
+
+    vocab, _ = _small_vocab(tmp_path)
+    vocab.record_guidance("abc", {("bow", "normal"): 4.0})
+    folder = vocab.save(tmp_path / "v")
+    meta = json.loads((folder / "vocab.json").read_text())
+    meta["measured"]["guidance"] = {"bow|normal": -1}
+    (folder / "vocab.json").write_text(json.dumps(meta))
+    with pytest.raises(InputError, match="malformed measured checks"):
+        Vocabulary.load(folder)
+
+
+def test_the_built_in_model_samples_its_measured_actions_at_their_guidance():
+    """Each guidance the built-in bundle measured has both backends' checks measured at it and passing (the
+    reason it is kept); ``generate`` samples a prompt of such an action at it, records it and batches it apart
+    (the same motion as made alone), and an explicit guidance still wins."""
+    from pgr2m.pipeline.bundle import default_model_path
+    from pgr2m.pipeline.generate import TextToMotionModel, generate
+
+    if default_model_path() is None:
+        pytest.skip("no built-in default model")
+    model = TextToMotionModel.load("default")
+    table = model.vocabulary.guidance_table(model.model_hash)
+    assert table, "the built-in bundle records no measured guidance (bench/bench_probes.py --calibrate --record)"
+    for key, g in table.items():
+        row = model.vocabulary.measured["backends"]["pgr2m"][key]
+        assert row["guidance"] == g and row["passed"] >= 0.8 * row["seeds"], key
+        assert model.vocabulary.measured["backends"]["como"][key]["guidance"] == g
+    key, g = sorted(table.items())[0]
+    prompt = model.vocabulary.measured["backends"]["pgr2m"][key]["prompt"]
+    both = generate([prompt, "a person walks forward"], model, seconds=2, cleanup=None)
+    assert [m.metadata["guidance"] for m in both] == [g, model.guidance]
+    assert both[0].metadata["vocabulary"]["guidance"] == g
+    alone = generate(prompt, model, seconds=2, cleanup=None)[0]
+    np.testing.assert_array_equal(both[0].positions, alone.positions)
+    forced = generate(prompt, model, seconds=2, cleanup=None, guidance=model.guidance)[0]
+    assert forced.metadata["guidance"] == model.guidance
+    assert not np.array_equal(forced.positions, alone.positions)

@@ -226,6 +226,7 @@ def _fake_models(monkeypatch, calls):
     # patched where they are looked up: validation resolves models, the runner hashes and loads them
     monkeypatch.setattr(loading_mod, "_resolve_model", lambda value, base, where, problems: str(base / value))
     monkeypatch.setattr(runner_mod, "_model_digest", lambda path: "0" * 64)
+    monkeypatch.setattr(runner_mod, "_measured_guidance", lambda path: {})
     monkeypatch.setattr(runner_mod, "_model", lambda path: "MODEL")
 
     def generate(texts, model, backend="pgr2m", seconds=None, seed=0, **kw):

@@ -380,7 +380,8 @@ def _record(model: TextToMotionModel, probes: list[Probe], passed: dict[tuple[in
             if not m.known or m.action is None:
                 print(f"not recorded: {probe.prompt!r} has no labelled caption in the vocabulary")
                 continue
-            checks[(m.action, m.style)] = MeasuredCheck(probe.prompt, probe.rule, passed[(i, backend)], args.seeds)
+            checks[(m.action, m.style)] = MeasuredCheck(probe.prompt, probe.rule, passed[(i, backend)], args.seeds,
+                                                        guidance=m.guidance)    # the scale it was sampled at
         vocab.record_checks(model.model_hash, backend, checks, {
             "command": f"bench/bench_probes.py --seeds {args.seeds} --seconds {args.seconds:g} --record"
                        + (" --extended" if args.extended else "") + (f" --only {args.only}" if args.only else ""),
@@ -487,6 +488,11 @@ def _suite(model: TextToMotionModel, probes: list[Probe], args: argparse.Namespa
     print(f"model {args.model} (hash {model.model_hash[:12]}), precision {precision}, {args.seeds} seeds, "
           f"{args.seconds:g} s, {'greedy' if args.greedy else f'temperature {args.temperature:g}'}, "
           f"guidance {guidance:g}, refine guidance {refine_guidance:g}")
+    if args.guidance is None and model.vocabulary is not None:
+        table = model.vocabulary.guidance_table(model.model_hash)
+        if table:
+            print("measured guidance, which these actions' prompts sample at: "
+                  + ", ".join(f"{k.split('|')[0]} {g:g}" for k, g in sorted(table.items())))
     head = (f"{'prompt':42s} {'check':34s} {'real':>12s} {'own clip':>12s} {'PGR2M':>6s} {'CoMo':>6s}  "
             "values (PGR2M | CoMo)")
     print(head)

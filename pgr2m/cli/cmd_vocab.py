@@ -67,7 +67,8 @@ def run_list(args: argparse.Namespace) -> int:
     print()
     for a, styles in actions.items():
         ex = "; ".join(repr(e) for e in vocab.examples(a))
-        print(f"{a:20s} {vocab.action_clips.get(a, 0):5d} clips  {len(styles):2d} styles  {_checked(checks[a]):28s}"
+        noun = "style " if len(styles) == 1 else "styles"
+        print(f"{a:20s} {vocab.action_clips.get(a, 0):5d} clips  {len(styles):2d} {noun}  {_checked(checks[a]):28s}"
               f"  e.g. {ex}")
     all_styles = sorted({s for st in actions.values() for s in st})
     print(f"\nstyles: {', '.join(all_styles)}")

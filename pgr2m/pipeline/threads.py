@@ -34,6 +34,7 @@ stage on exactly N threads, capped at the cores this process may use; ``ThreadPl
 from __future__ import annotations
 
 import os
+import sys
 import time
 from collections.abc import Iterator, MutableMapping
 from contextlib import contextmanager
@@ -146,17 +147,22 @@ def as_plan(threads: int | ThreadPlan | None) -> ThreadPlan:
     return threads if isinstance(threads, ThreadPlan) else ThreadPlan(threads)
 
 
-_BLAS = None
+_BLAS: tuple[int, object] | None = None     # (len(sys.modules) when scanned, threadpoolctl's controller)
 
 
 def _blas_controller():
-    """threadpoolctl's view of the loaded BLAS libraries, made once (scanning them costs milliseconds)."""
+    """threadpoolctl's view of the loaded BLAS libraries.
+
+    Scanning them costs about a millisecond, so the view is kept, and made again once modules were imported
+    since: a BLAS comes with an extension module (SciPy's, loaded by the renderer after the first stage), and
+    a kept view would leave it out of every later stage's limit."""
     global _BLAS
-    if _BLAS is None:
+    if _BLAS is None or _BLAS[0] != len(sys.modules):
         from threadpoolctl import ThreadpoolController
 
-        _BLAS = ThreadpoolController()
-    return _BLAS
+        controller = ThreadpoolController()
+        _BLAS = (len(sys.modules), controller)
+    return _BLAS[1]
 
 
 @contextmanager

@@ -4,6 +4,10 @@ count does not change what generate() makes."""
 from __future__ import annotations
 
 import dataclasses
+import json
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -121,3 +125,26 @@ def test_cli_rejects_a_bad_thread_count_and_recipes_take_threads(tmp_path, capsy
     (tmp_path / "bad.toml").write_text(text.replace("threads = 1", "threads = 0"))
     with pytest.raises(RecipeError, match="threads"):
         load_recipe(tmp_path / "bad.toml")
+
+
+def test_a_blas_loaded_after_the_first_stage_is_limited_in_later_stages():
+    # A fresh process, so the first stage runs before SciPy (which brings its own BLAS) is imported, as
+    # generate does before the renderer imports SciPy.
+    script = (
+        "import json\n"
+        "import numpy\n"
+        "from threadpoolctl import threadpool_info\n"
+        "from pgr2m.pipeline.threads import ThreadPlan, stage_threads\n"
+        "with stage_threads(ThreadPlan(1), 'decode'):\n"
+        "    pass\n"
+        "before = {p['filepath'] for p in threadpool_info() if p['user_api'] == 'blas'}\n"
+        "import scipy.linalg\n"
+        "with stage_threads(ThreadPlan(1), 'decode'):\n"
+        "    inside = [(p['filepath'], p['num_threads']) for p in threadpool_info() if p['user_api'] == 'blas']\n"
+        "print(json.dumps({'new': [f for f, _ in inside if f not in before], 'inside': inside}))\n")
+    env = {k: v for k, v in os.environ.items() if not k.endswith("NUM_THREADS")}    # BLAS free to use more
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, check=True)
+    seen = json.loads(out.stdout)
+    if not seen["new"]:
+        pytest.skip("SciPy uses NumPy's BLAS here, so no BLAS is loaded after the first stage")
+    assert all(n == 1 for _, n in seen["inside"]), seen["inside"]

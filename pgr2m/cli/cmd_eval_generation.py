@@ -83,9 +83,10 @@ def _run(args: argparse.Namespace) -> int:
     print(format_table(results))
     sampling = {"greedy": bool(args.greedy), "temperature": float(args.temperature),
                 "guidance": check_guidance(model, args.guidance) if model else args.guidance}
-    if model and args.guidance is None and model.vocabulary is not None \
-            and model.vocabulary.guidance_table(model.model_hash):         # as generate samples those captions
-        sampling["measured_guidance"] = model.vocabulary.guidance_table(model.model_hash)
+    measured = model.vocabulary.guidance_table(model.model_hash) \
+        if model and args.guidance is None and model.vocabulary is not None else {}
+    if measured:                                           # as generate samples those captions
+        sampling["measured_guidance"] = measured
     refine_guidance = check_refine_guidance(model, args.refine_guidance) if model else 1.0
     if refine_guidance != 1.0:                             # only then: other JSONs keep their form
         sampling["refine_guidance"] = refine_guidance

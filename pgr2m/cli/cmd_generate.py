@@ -70,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
 
     texts = _prompts(args)
     model = TextToMotionModel.load(resolve_model_arg(args.model), precision=args.precision)
-    check_guidance(model, args.guidance)      # refused before anything is made; None: the model's own or measured
+    default_guidance = check_guidance(model, args.guidance)   # refused before anything is made; logged below
     args.refine_guidance = check_refine_guidance(model, args.refine_guidance)
     if args.strict_vocabulary:      # every prompt checked here, once, before the output folder is touched
         from pgr2m.pipeline.generate import vocabulary_matches
@@ -79,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
         asked = [seg.text for t in texts for seg in parse_timeline(t)] if args.timeline else texts
         vocabulary_matches(model, list(dict.fromkeys(asked)), args.backend, strict=True)
     options = {k: getattr(args, k) for k in _LOGGED}
-    options["guidance"] = check_guidance(model, args.guidance)           # the default scale, as logged
+    options["guidance"] = default_guidance        # a prompt of an action with a measured guidance: its own, per motion
     if args.refine_guidance != 1.0:                        # only then: other run logs keep their form
         options["refine_guidance"] = args.refine_guidance
     log = RunLog.open(args.out, options, overwrite=args.overwrite)

@@ -336,7 +336,7 @@ class Vocabulary:
         for (a, s), g in guidance.items():
             if g is None:
                 table.pop(f"{a}|{s}", None)
-            elif not (np.isfinite(g) and g > 0):
+            elif not _is_scale(g):
                 raise InputError(f"guidance for {a}|{s} must be a positive number; got {g}")
             else:
                 table[f"{a}|{s}"] = float(g)
@@ -404,6 +404,14 @@ class Vocabulary:
             raise InputError(f"{folder}: malformed vocabulary ({exc!r}); rebuild it with 'pgr2m vocab build'") from None
 
 
+def _is_scale(g: Any) -> bool:
+    """Return whether ``g`` is a guidance scale as kept: a finite number > 0."""
+    try:
+        return bool(np.isfinite(float(g)) and float(g) > 0)
+    except (TypeError, ValueError):
+        return False
+
+
 def _checked_measured(measured: Any, folder: Path) -> dict[str, Any]:
     """Return a vocabulary file's measured checks, every row checked; an InputError names a malformed one."""
     if not measured:
@@ -413,10 +421,10 @@ def _checked_measured(measured: Any, folder: Path) -> dict[str, Any]:
             for key, row in rows.items():
                 c = MeasuredCheck(**row)
                 if "|" not in key or not (0 <= int(c.passed) <= int(c.seeds)) or int(c.seeds) < 1 or \
-                        (c.guidance is not None and not float(c.guidance) > 0):
+                        (c.guidance is not None and not _is_scale(c.guidance)):
                     raise ValueError(f"{backend} {key}: {row}")
         for key, g in measured.get("guidance", {}).items():
-            if "|" not in key or not (np.isfinite(float(g)) and float(g) > 0):
+            if "|" not in key or not _is_scale(g):
                 raise ValueError(f"guidance {key}: {g}")
         str(measured["model_hash"])
     except (KeyError, TypeError, ValueError, AttributeError) as exc:

@@ -328,9 +328,12 @@ def main() -> None:
     if args.only:
         keep = set(args.only.split(","))
         probes = [p for p in probes if p.action in keep or p.prompt in keep]
+    checks = {p.action: p for p in (*PROBES, *EXTENDED)}
     for spec in args.prompt:
-        action, text = spec.split("=", 1)
-        base = next(p for p in PROBES if p.action == action)
+        action, _, text = spec.partition("=")
+        if action not in checks or not text.strip():
+            ap.error(f"--prompt {spec!r}: expected ACTION=PROMPT with ACTION one of {', '.join(checks)}")
+        base = checks[action]
         probes.append(Probe(base.action, text, base.measure, base.unit, base.passes, base.rule))
     if args.reconstruct:
         if not args.real:

@@ -161,7 +161,8 @@ class PromptMatch:
 
         Where its nearest caption's (action, style) was measured (:attr:`measured`), whether fewer than
         :data:`MEASURED_PASS_SHARE` of the measured motions passed their check; otherwise whether the action had
-        fewer than :data:`RARE_CLIPS` training clips (unless it passed in a style that was measured), or the
+        fewer than :data:`RARE_CLIPS` training clips (unless it passed in a style measured at the guidance this
+        prompt samples at), or the
         action in that style fewer than that and under :data:`RARE_STYLE_SHARE` of the action's.
         """
         if not self.known or self.action is None:
@@ -261,15 +262,16 @@ class Vocabulary:
             top = np.argsort(-row, kind="stable")[:k]
             best = int(top[0])
             lab = self.labels[best]
-            out.append(PromptMatch(text, float(row[best]), self.threshold, bool(row[best] >= self.threshold),
+            known = bool(row[best] >= self.threshold)
+            guidance = self.measured_guidance(model_hash, *lab) if lab and known else None
+            out.append(PromptMatch(text, float(row[best]), self.threshold, known,
                                    tuple((self.captions[i], float(row[i])) for i in top),
                                    lab[0] if lab else None, lab[1] if lab else None,
                                    self.action_clips.get(lab[0], 0) if lab else 0,
                                    self.pair_clips.get(f"{lab[0]}|{lab[1]}", 0) if lab else 0,
                                    self.measured_check(model_hash, backend, *lab) if lab else None,
-                                   bool(lab) and self._action_passed(model_hash, backend, lab[0]),
-                                   self.measured_guidance(model_hash, *lab)
-                                   if lab and row[best] >= self.threshold else None))
+                                   bool(lab) and self._action_passed(model_hash, backend, lab[0], guidance),
+                                   guidance))
         return out
 
     def _measured_rows(self, model_hash: str | None, backend: str | None) -> dict[str, dict[str, Any]]:
@@ -278,9 +280,15 @@ class Vocabulary:
             return {}
         return self.measured.get("backends", {}).get(backend, {})
 
-    def _action_passed(self, model_hash: str | None, backend: str | None, action: str) -> bool:
-        """Whether some style of ``action`` was measured for this model and backend, and none of them was poor."""
-        rows = self.action_checks(model_hash, backend, action).values()
+    def _action_passed(self, model_hash: str | None, backend: str | None, action: str,
+                       guidance: float | None) -> bool:
+        """Whether some style of ``action`` was measured, and none was poor, at the prompt's ``guidance``.
+
+        Measured for this model and backend at ``guidance`` (None: the model's default), the scale the prompt
+        samples at. A style measured at its own guidance speaks for that scale only: another style of the action
+        samples at the default, where the measured one may have failed (the built-in model's guide: 4 of 20 at
+        1.5)."""
+        rows = [r for r in self.action_checks(model_hash, backend, action).values() if r.guidance == guidance]
         return bool(rows) and not any(r.poor for r in rows)
 
     def measured_check(self, model_hash: str | None, backend: str | None, action: str,

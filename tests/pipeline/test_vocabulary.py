@@ -143,6 +143,23 @@ def test_an_action_measured_well_in_one_style_is_not_rare_for_its_clip_count_in_
     assert vocab.match([tired], enc, backend="pgr2m", model_hash="abc")[0].rare               # one style poor
 
 
+def test_a_style_measured_at_its_own_guidance_does_not_vouch_for_the_actions_other_styles(tmp_path):
+    """Another style of the action samples at the default guidance, where the measured style was not checked:
+    its clip count decides again (the built-in guide passed 20/20 at 4, a tired guide at 1.5 0 of 10)."""
+    from pgr2m.pipeline.vocabulary import MeasuredCheck
+
+    vocab, enc = _small_vocab(tmp_path)
+    tired, normal = "a person walks forward looking tired", "a person walks forward"
+    vocab.record_guidance("abc", {("walk", "normal"): 4.0})
+    vocab.record_checks("abc", "pgr2m", {("walk", "normal"): MeasuredCheck("p", "c", 5, 5, guidance=4.0)}, {})
+    t, n = vocab.match([tired, normal], enc, backend="pgr2m", model_hash="abc")
+    assert n.guidance == 4.0 and not n.rare
+    assert t.style == "tired" and t.guidance is None and not t.action_passed and t.rare        # 2 walk clips
+    vocab.record_checks("abc", "pgr2m", {("walk", "happy"): MeasuredCheck("p", "c", 5, 5)}, {})   # at the default
+    t = vocab.match([tired], enc, backend="pgr2m", model_hash="abc")[0]
+    assert t.action_passed and not t.rare
+
+
 def test_the_built_in_model_carries_its_own_measured_checks():
     """The built-in bundle's measured checks are of its own weights (a new model must be measured again:
     ``bench/bench_probes.py --seeds 20 --record``) and decide its warnings."""

@@ -198,6 +198,10 @@ def _tracks(job: Job) -> tuple[list, tuple[int, int] | None, dict]:
 
     motions = [_make_motion(t) for t in job.tracks]
     facts: dict[str, Any] = {"seeds": [t.seed for t in job.tracks if t.source in ("prompt", "timeline")]}
+    made = [m for t, m in zip(job.tracks, motions, strict=True) if t.source in ("prompt", "timeline")]
+    if made:         # the base's scale per track (a timeline: per segment), a measured one where it applied
+        facts["guidance"] = [[r["guidance"] for r in m.metadata["timeline"]] if m.metadata.get("timeline")
+                             else m.metadata.get("guidance") for m in made]
     known = {str(m.metadata["text"]): m.metadata["vocabulary"] for m in motions if "vocabulary" in m.metadata}
     known.update({r["text"]: r["vocabulary"] for m in motions for r in m.metadata.get("timeline") or []
                   if "vocabulary" in r})

@@ -200,3 +200,24 @@ def test_a_recipe_job_key_follows_the_models_measured_guidance(tmp_path):
     shutil.copytree(copy, without)
     assert key(without) != before
     assert key(without) == key(without)
+
+
+def test_a_recipe_job_records_the_guidance_each_track_sampled_at(tmp_path):
+    """job.json says which scale made each generated track (a timeline: each segment), the measured one where it
+    applied: the call at its measured 16 after a bow at the default, the guide at 4."""
+    import json
+
+    from pgr2m.recipe import load_recipe, run_recipe
+
+    if default_model_path() is None:
+        pytest.skip("no built-in default model")
+    p = tmp_path / "r.toml"
+    p.write_text('[defaults]\nmodel = "default"\noutputs = ["bvh"]\n\n'
+                 '[[job]]\nname = "shot"\ntimeline = "0-2: a person bows; 2-4: a person calls someone over"\n\n'
+                 '[[job]]\nname = "guide"\nprompt = "a person gestures to guide someone"\nseconds = 2.0\n\n'
+                 '[[job]]\nname = "fixed"\nprompt = "a person gestures to guide someone"\nseconds = 2.0\n'
+                 'guidance = 2.0\n')
+    run_recipe(load_recipe(p), tmp_path / "out")
+    got = {j: json.loads((tmp_path / "out" / j / "job.json").read_text())["guidance"]
+           for j in ("shot", "guide", "fixed")}
+    assert got == {"shot": [[1.5, 16.0]], "guide": [4.0], "fixed": [2.0]}

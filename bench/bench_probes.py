@@ -3,6 +3,7 @@
     .venv/bin/python bench/bench_probes.py [--seeds 5] [--seconds 4] [--model default] [--temperature 1]
         [--greedy] [--guidance G] [--real /work/data-bn] [--only walk-back,bye] [--precision fp32 int8]
     .venv/bin/python bench/bench_probes.py --real /work/data-bn --reconstruct
+    .venv/bin/python bench/bench_probes.py --extended --only guide,call --seeds 20 --calibrate [--record]
 
 For each probe (an action of the training vocabulary, a prompt worded as its captions, a kinematic check), it
 generates ``--seeds`` motions per backend (PGR²M and CoMo, the same pose codes' seeds) and prints the pass table
@@ -25,6 +26,18 @@ bundle's own sampling (no ``--guidance``, ``--temperature``, ``--greedy``) and e
 ``--extended`` adds probes of the ten other actions (dash, bye-bye, waving both hands, raising the left / right
 hand, guiding, calling over, a punch, a sword slash, the short dance; ``EXTENDED``), outside the 13-probe suite
 whose totals the docs quote: with them every action of the Bandai Namco training vocabulary has a check.
+
+``--calibrate`` chooses a guidance per action PGR²M does poorly at the bundle's default: each scale of
+``--ladder`` (2, 3, 4, 6, 8, 12, 16) on seeds ``--first-seed`` … + ``--seeds`` − 1, the one passing most often
+(the smaller on a tie), then measured again on the next ``--seeds`` seeds, held out; with ``--record`` the scales
+that pass there are kept in the vocabulary ("guidance", per (action, style)) with those counts, and ``generate``
+samples such prompts at them. Without ``--record`` it only prints the ladder and the held-out counts:
+
+    .venv/bin/python bench/bench_probes.py --extended --only guide,call,punch,slash,dance-short --seeds 20 \
+        --calibrate --record
+
+The default run samples those prompts at their kept guidance (its header lists them); ``--guidance G`` samples
+every prompt at G.
 
 ``--reconstruct`` asks where a failure starts: instead of generating, it runs each check on those real clips
 tokenised with their own codes and decoded again — by the PGR²M tokenizer with all residual stages, with pose

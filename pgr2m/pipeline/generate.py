@@ -477,9 +477,10 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
     known = vocabulary_matches(model, texts, backend, strict=strict_vocabulary)
     scales = prompt_guidance(model, known, guidance, len(texts))
     jobs = [(i, k) for i in range(len(texts)) for k in range(n)]
-    # batches of one guidance each (consecutive texts with the same scale share a batch)
-    chunks = [c[start: start + batch_size] for _, run in itertools.groupby(jobs, key=lambda j: scales[j[0]])
-              for c in [list(run)] for start in range(0, len(c), batch_size)]
+    chunks = []                      # batches of one guidance each (consecutive texts of one scale share them)
+    for _, same in itertools.groupby(jobs, key=lambda j: scales[j[0]]):
+        same = list(same)
+        chunks += [same[start: start + batch_size] for start in range(0, len(same), batch_size)]
     out: list[Motion] = []
     for chunk in chunks:
         codes = generate_codes(model, [texts[i] for i, _ in chunk], [seed + k for _, k in chunk],

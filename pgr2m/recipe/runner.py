@@ -197,11 +197,11 @@ def _tracks(job: Job) -> tuple[list, tuple[int, int] | None, dict]:
     from pgr2m.render import Track, expand_parts
 
     motions = [_make_motion(t) for t in job.tracks]
-    facts: dict[str, Any] = {"seeds": [t.seed for t in job.tracks if t.source in ("prompt", "timeline")]}
-    made = [m for t, m in zip(job.tracks, motions, strict=True) if t.source in ("prompt", "timeline")]
+    made = [(t, m) for t, m in zip(job.tracks, motions, strict=True) if t.source in ("prompt", "timeline")]
+    facts: dict[str, Any] = {"seeds": [t.seed for t, _ in made]}
     if made:         # the base's scale per track (a timeline: per segment), a measured one where it applied
         facts["guidance"] = [[r["guidance"] for r in m.metadata["timeline"]] if m.metadata.get("timeline")
-                             else m.metadata.get("guidance") for m in made]
+                             else m.metadata.get("guidance") for _, m in made]
     known = {str(m.metadata["text"]): m.metadata["vocabulary"] for m in motions if "vocabulary" in m.metadata}
     known.update({r["text"]: r["vocabulary"] for m in motions for r in m.metadata.get("timeline") or []
                   if "vocabulary" in r})

@@ -158,12 +158,15 @@ def _solve_leg(out: np.ndarray, leg: Leg, ankle: np.ndarray, toe: np.ndarray, fo
 
 
 def place_legs(pos: np.ndarray, legs: Legs, offsets: np.ndarray, weights: np.ndarray, body: np.ndarray,
-               floor: float, clearance: np.ndarray) -> np.ndarray:
+               floor: float, clearance: np.ndarray, ground_root: bool = False) -> np.ndarray:
     """Move the body by ``body`` (T, 3) and solve each leg for its held feet; return the pose.
 
     ``offsets`` / ``weights`` from :func:`held_offsets` (T, J_f, 3) / (T, J_f); a free foot joint moves with the body
-    (weight 0) and a held one stays (weight 1). ``clearance`` (J_f,): no foot joint ends lower than floor + it."""
+    (weight 0) and a held one stays (weight 1). ``clearance`` (J_f,): no foot joint ends lower than floor + it.
+    ``ground_root``: joint 0 is a ground root (on the floor, the body travelling under it) and stays where it is."""
     out = pos + body[:, None]
+    if ground_root:
+        out[:, 0] = pos[:, 0]
     lat = pos[:, legs.left.hip] - pos[:, legs.right.hip]
     forward = np.cross(lat, _UP)
     feet = pos[:, list(legs.feet)]                                           # (T, J_f, 3)

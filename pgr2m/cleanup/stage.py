@@ -15,7 +15,10 @@
 6. ``keep`` frames come out bit-identical, with a smoothstep blend of ``blend_s`` into the cleaned frames.
 
 A motion with no contact at all (a jump's flight, a swim) is returned unchanged; the report says so. Bones are
-rigid: each keeps its median length over the input (so a rigid input keeps its lengths exactly). Rotations, if
+rigid: each keeps its median length over the input (so a rigid input keeps its lengths exactly), and the result
+is put on the motion's rig (:func:`pgr2m.geometry.realise.realise`, after the low-pass and at the end), so
+exporters reproduce it exactly. A ground root (joint 0 on the floor, the body travelling under it: a BVH's
+``joint_Root``) stays where it is and is the floor; its child's travel is no bone. Rotations, if
 the Motion had any, are dropped (they described the old positions). ``CleanupReport`` has the foot measures
 (:mod:`pgr2m.evaluation.foot_metrics`) before and after, both relative to the floor found.
 
@@ -25,6 +28,7 @@ Shapes: T frames, J joints, J_f = 4 foot joints (left ankle, left toe, right ank
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
 from typing import NamedTuple
 
@@ -33,9 +37,10 @@ import numpy as np
 from pgr2m.cleanup.contacts import ContactConfig, contact_runs, detect_contacts, foot_speeds
 from pgr2m.cleanup.foot_lock import fade_weights, held_offsets, place_legs, root_offset
 from pgr2m.cleanup.legs import find_legs
-from pgr2m.cleanup.smoothing import bone_lengths, remove_jitter, rigid_lengths
+from pgr2m.cleanup.smoothing import bone_lengths, low_pass, remove_jitter, rigid_lengths
 from pgr2m.errors import InputError
 from pgr2m.evaluation.foot_metrics import FootMeasures, measure_feet
+from pgr2m.geometry.realise import realise
 from pgr2m.motion import Motion
 
 __all__ = ["CleanupConfig", "CleanupReport", "CleanupResult", "cleanup_motion", "T2M_LEG_M"]
@@ -60,6 +65,7 @@ class CleanupConfig:
     ankle_clearance: float = 0.65          # an ankle stays this fraction of its flat-foot height above the floor
     floor_to_zero: bool = True             # move the motion so that its floor is y = 0 (not with ``keep``)
     measure: bool = True                   # foot measures before / after in the report (a third of the time)
+    realise: bool = True                   # the output put back on the motion's rig: exports reproduce it exactly
     contacts: ContactConfig = field(default_factory=ContactConfig)
 
 
@@ -89,7 +95,7 @@ class CleanupReport:
                     f"joints moved {100 * self.changed_mean_m:.1f} cm on average "
                     f"(max {100 * self.changed_max_m:.1f} cm)")
         return (f"{self.contact_runs} contacts over {self.contact_frames} frames; floor at {self.floor_m:+.3f} m; "
-                f"skating {b.skating_mean_mps:.3f} → {a.skating_mean_mps:.3f} m/s; deepest penetration "
+                f"skating {_speed(b.skating_mean_mps)} → {_speed(a.skating_mean_mps)} m/s; deepest penetration "
                 f"{100 * b.penetration_max_m:.1f} → {100 * a.penetration_max_m:.1f} cm; jitter "
                 f"{b.jitter_mps2:.2f} → {a.jitter_mps2:.2f} m/s²; joints moved {100 * self.changed_mean_m:.1f} cm "
                 f"on average (max {100 * self.changed_max_m:.1f} cm)")
@@ -97,6 +103,11 @@ class CleanupReport:
     def as_dict(self) -> dict:
         """Return the report as a JSON-ready dict."""
         return asdict(self)
+
+
+def _speed(mps: float) -> str:
+    """Format a skating speed for the summary: '–' where no foot was in contact to measure one (NaN)."""
+    return "–" if np.isnan(mps) else f"{mps:.3f}"
 
 
 class CleanupResult(NamedTuple):
@@ -115,6 +126,15 @@ def _check(name: str, arr: np.ndarray | None, shape: tuple[int, ...]) -> np.ndar
     return arr
 
 
+def _with_travel(lengths: np.ndarray, pos: np.ndarray, moving: tuple[int, ...]) -> np.ndarray:
+    """``lengths`` (T, J) with the travelling root children's columns at their distance to the root in ``pos``."""
+    if not moving:
+        return lengths
+    out = np.array(lengths)
+    out[:, list(moving)] = np.linalg.norm(pos[:, list(moving)] - pos[:, :1], axis=-1)
+    return out
+
+
 def _ankle_height(pos: np.ndarray, feet: tuple[int, ...], fps: float, scale: float, default: float) -> float:
     """Measure the ankle's height above the toe on frames where a toe is slow and near the lowest toe level."""
     toes = pos[:, [feet[1], feet[3]]]                                    # (T, 2, 3)
@@ -124,6 +144,51 @@ def _ankle_height(pos: np.ndarray, feet: tuple[int, ...], fps: float, scale: flo
     if sel.sum() < 3:
         return default * scale
     return float(np.clip(np.median((ankles[..., 1] - toes[..., 1])[sel]), 0.0, 0.15 * scale))
+
+
+def _body_under_ground_root(pos: np.ndarray, parents: Sequence[int], legs) -> int:
+    """Return the body's own root (``Hips``) when joint 0 is a ground root, else 0.
+
+    A ground root (a BVH's ``joint_Root``) is no higher than the feet ever are, and the joint both legs hang from
+    is below it but not it; the body travels under it as the translation of the root's child above the legs."""
+    hip_parent = parents[legs.left.hip]
+    if hip_parent <= 0 or parents[legs.right.hip] != hip_parent:
+        return 0
+    feet = list(legs.feet)
+    if pos[:, 0, 1].max() > pos[:, feet, 1].min() + 1e-3:
+        return 0
+    j = hip_parent
+    while parents[j] > 0:
+        j = parents[j]
+    return j if parents[j] == 0 else 0
+
+
+def _ground_level(pos: np.ndarray, moving: tuple[int, ...], feet: tuple[int, ...]) -> float | None:
+    """Return the floor a rig states itself: the height of a ground root that keeps one height.
+
+    None otherwise: the floor is then found from the feet."""
+    if not moving:
+        return None
+    y = pos[:, 0, 1]
+    if np.ptp(y) > 1e-3:
+        return None
+    return float(np.median(y))
+
+
+def _toe_height(pos: np.ndarray, feet: tuple[int, ...], fps: float, scale: float, ground: float) -> float:
+    """Measure how high the toe joints sit above a stated floor when the foot is flat.
+
+    A rig's toe joint may be at the ball of the foot, above the sole: per toe, the median height of its slow
+    frames near its lowest level; the lower toe's (the other stands up to ``max_above_floor_m`` higher)."""
+    toes = pos[:, [feet[1], feet[3]]]                                    # (T, 2, 3)
+    h = toes[..., 1] - ground
+    slow = foot_speeds(toes, fps) < 0.2 * scale
+    levels = []
+    for k in range(2):
+        sel = slow[:, k] & (h[:, k] < np.percentile(h[:, k], 10) + 0.03 * scale)
+        if sel.sum() >= 3:
+            levels.append(float(np.median(h[sel, k])))
+    return float(np.clip(min(levels), 0.0, 0.1 * scale)) if levels else 0.0
 
 
 def _untouched(motion: Motion, note: str, before: FootMeasures | None) -> CleanupResult:
@@ -149,16 +214,26 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
         return _untouched(motion, "every frame is kept", None)
     fps = motion.fps
     src = motion.positions.astype(np.float64)                            # (T, J, 3)
-    # rigid bones: each bone's median length over the clip (a rigid input keeps its lengths exactly)
+    # rigid bones: each bone's median length over the clip (a rigid input keeps its lengths exactly) — but a
+    # ground root's travelling children (a BVH's joint_Root on the floor, Hips moving) are no bones: they keep
+    # their own distance to it, and the body's own motion is theirs
+    body_root = _body_under_ground_root(src, motion.parents, legs)
+    moving = (body_root,) if body_root else ()
     lengths = np.broadcast_to(np.median(bone_lengths(src, motion.parents), axis=0), src.shape[:2])   # (T, J)
     leg_len = float(lengths[0, [legs.left.knee, legs.left.ankle, legs.right.knee, legs.right.ankle]].sum() / 2)
     scale = leg_len / T2M_LEG_M
 
     calm = remove_jitter(src, fps, config.cutoff_hz, config.detail_hz, config.jitter_floor_m * scale,
-                         config.root_jitter_floor_m * scale)                  # root: joint 0 (Motion's rule)
-    smooth = rigid_lengths(calm, motion.parents, lengths)
+                         config.root_jitter_floor_m * scale, root=body_root)
+    if body_root:                               # the ground root: its own path, low-passed alone
+        calm[:, 0] = low_pass(src[:, :1], fps, config.cutoff_hz)[:, 0]
+    smooth = rigid_lengths(calm, motion.parents, _with_travel(lengths, calm, moving))
+    if config.realise:      # per-joint smoothing bends the joint groups of a rig (hips and spine, neck and collars)
+        smooth = realise(smooth, motion.parents, motion.joint_names, fps).astype(np.float64)
     ankle_h = _ankle_height(smooth, feet, fps, scale, config.default_ankle_height_m)
-    flat = np.array([ankle_h, 0.0, ankle_h, 0.0])                       # (J_f,) flat-foot heights
+    ground = _ground_level(src, moving, feet)
+    toe_h = 0.0 if ground is None else _toe_height(smooth, feet, fps, scale, ground)
+    flat = np.array([ankle_h + toe_h, toe_h, ankle_h + toe_h, toe_h])   # (J_f,) flat-foot heights
     clearance = flat * np.array([config.ankle_clearance, 1.0, config.ankle_clearance, 1.0])
     foot = smooth[:, list(feet)]                                        # (T, J_f, 3)
     sole = foot[..., 1] - flat                                          # (T, J_f)
@@ -169,12 +244,12 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
         return _untouched(motion, "no frame has a foot near the floor and still",
                           measure_feet(src, fps, feet, floor=before_floor) if config.measure else None)
     runs = [(j, a, b) for j in range(4) for a, b in contact_runs(planted[:, j])]
-    floor = min(float(sole[a:b, j].mean()) for j, a, b in runs)
+    floor = ground if ground is not None else min(float(sole[a:b, j].mean()) for j, a, b in runs)
     blend = max(1, int(round(config.blend_s * fps)))
     offsets, weights = held_offsets(foot, planted, floor, flat, blend, config.max_above_floor_m * scale)
     ankles = foot[:, [0, 2]] + offsets[:, [0, 2]]                       # (T, 2, 3) held ankles
     body = root_offset(smooth, legs, ankles, weights[:, [0, 2]], config.reach, blend)
-    out = place_legs(smooth, legs, offsets, weights, body, floor, clearance)
+    out = place_legs(smooth, legs, offsets, weights, body, floor, clearance, ground_root=bool(moving))
 
     shift = floor if (config.floor_to_zero and keep is None) else 0.0
     out[..., 1] -= shift
@@ -182,8 +257,12 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
         w = 1.0 - fade_weights(keep, blend)                             # 0 on kept frames
         mixed = src + w[:, None, None] * (out - src)
         between = (w > 0) & (w < 1)
-        out = rigid_lengths(mixed, motion.parents, lengths, frames=between) if between.any() else mixed
+        out = (rigid_lengths(mixed, motion.parents, _with_travel(lengths, mixed, moving), frames=between)
+               if between.any() else mixed)
     result = out.astype(np.float32)
+    if config.realise:           # and the blends into kept frames: the output is the rig's (exports match it)
+        rest = keep if keep is not None and keep.sum() >= 2 else None
+        result = realise(result, motion.parents, motion.joint_names, fps, rest_frames=rest)
     if keep is not None:
         result[keep] = motion.positions[keep]
     moved = np.linalg.norm(result.astype(np.float64) - src - np.array([0.0, -shift, 0.0]), axis=-1)

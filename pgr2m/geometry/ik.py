@@ -27,7 +27,7 @@ of a rig (rigid bones, rigid joint groups):
   (:class:`HingeRule`), so knees flex about their local X and elbows about their local Y.
 * **Continuity**: quaternion signs are made continuous along time (no flips).
 
-Other skeletons (mocap BVH, KIT-ML): the rest pose is the first frame's bone directions, a joint with two or
+Other skeletons (mocap BVH, KIT-ML): the rest pose is the first (rest) frame's bone directions, a joint with two or
 more children takes the rotation that best maps all its rigid child bones (least squares, exact when they are
 rigid), the others swing only.
 
@@ -66,6 +66,7 @@ __all__ = [
     "T2M_FRAME_RULES",
     "MIN_BONE_M",
     "RIGID_TOLERANCE_M",
+    "translating_children",
     "rest_positions",
     "HingeRule",
     "T2M_HINGE_RULES",
@@ -260,12 +261,29 @@ def _is_t2m(names: Sequence[str], parents: Sequence[int]) -> bool:
     return tuple(names) == _T2M_NAMES and tuple(parents) == _T2M_PARENTS
 
 
+def translating_children(positions: np.ndarray, parents: Sequence[int]) -> tuple[int, ...]:
+    """Children of the root (joint 0) whose distance to it varies by more than :data:`RIGID_TOLERANCE_M`.
+
+    They are not bones but the body's own travel under a ground root (mocap whose root stays on the floor
+    while ``Hips`` moves): their translations are animated, never held at a length."""
+    pos = np.asarray(positions, dtype=np.float64)
+    kids = [c for c, p in enumerate(parents) if p == 0]
+    if not kids:
+        return ()
+    d = np.linalg.norm(pos[:, kids] - pos[:, :1], axis=-1)                 # (T, children of the root)
+    stretch = d.max(axis=0) - d.min(axis=0)
+    return tuple(c for c, s in zip(kids, stretch, strict=True) if s > RIGID_TOLERANCE_M)
+
+
 def solve_ik(
-    positions: np.ndarray, parents: Sequence[int], joint_names: Sequence[str], fps: float = 20.0
+    positions: np.ndarray, parents: Sequence[int], joint_names: Sequence[str], fps: float = 20.0,
+    rest_frames: np.ndarray | None = None,
 ) -> IKResult:
     """Fit rest offsets and local rotations to world positions (T, J, 3) on the skeleton ``parents``.
 
-    Raises :class:`InputError` for NaNs, fewer than 2 frames or zero-length bones.
+    ``rest_frames`` (T,) bool: the frames the rig itself (bone lengths, rest offsets) is measured on — frames
+    of a rig left as they are beside changed ones, so that the rig stays theirs and FK reproduces them
+    exactly; None: every frame. Raises :class:`InputError` for NaNs, fewer than 2 frames or zero-length bones.
     """
     pos = np.asarray(positions, dtype=np.float64)
     if pos.ndim != 3 or pos.shape[2] != 3 or pos.shape[1] != len(parents):
@@ -281,11 +299,14 @@ def solve_ik(
     bone = pos - pos[:, par]  # (T, J, 3) parent→joint vectors
     bone[:, 0] = 0.0
     per_frame = np.linalg.norm(bone, axis=-1)  # (T, J)
-    lengths = np.median(per_frame, axis=0)
+    rf = np.arange(t) if rest_frames is None else np.flatnonzero(np.asarray(rest_frames, dtype=bool))
+    if rest_frames is not None and (np.shape(rest_frames) != (t,) or rf.size == 0):
+        raise InputError(f"IK rest_frames must be (T,) = ({t},) bool with a frame set; got shape "
+                         f"{np.shape(rest_frames)}, {rf.size} set")
+    lengths = np.median(per_frame[rf], axis=0)
     lengths[0] = 0.0
     children = child_lists(parents)
-    stretch = per_frame.max(axis=0) - per_frame.min(axis=0)
-    translating = {c for c in children[0] if stretch[c] > RIGID_TOLERANCE_M}
+    translating = set(translating_children(pos, parents))
     _check_lengths(lengths, parents, names, translating)
     rigid_children = [[c for c in children[k] if c not in translating] for k in range(j)]
     anatomical = _is_t2m(names, parents)
@@ -308,13 +329,13 @@ def solve_ik(
         p = parents[c]
         if anatomical and p in rule_rot and len(children[p]) > 1:
             # the clip's own geometry, seen in the parent's anatomical frame
-            d = np.median(np.einsum("tji,tj->ti", rule_rot[p], bone[:, c]), axis=0)
+            d = np.median(np.einsum("tji,tj->ti", rule_rot[p][rf], bone[rf, c]), axis=0)
         elif anatomical and names[c] in T2M_TPOSE_DIRECTIONS:
             d = np.array(T2M_TPOSE_DIRECTIONS[names[c]], dtype=np.float64)
         else:
-            d = bone[0, c]
+            d = bone[rf[0], c]
         if c in translating:  # its rest translation: straight up from the root at its median height
-            offsets[c] = [0.0, float(np.median(bone[:, c, 1])), 0.0]
+            offsets[c] = [0.0, float(np.median(bone[rf, c, 1])), 0.0]
         else:
             offsets[c] = d / max(float(np.linalg.norm(d)), 1e-12) * lengths[c]
 

@@ -37,10 +37,14 @@ def realise_joints(
     parents: Sequence[int] = _T2M_PARENTS,
     joint_names: Sequence[str] = _T2M_NAMES,
     fps: float = 20.0,
+    rest_frames: np.ndarray | None = None,
 ) -> Realised:
-    """Project (T, J, 3) positions onto the rig fitted to them (T2M by default) → :class:`Realised`."""
+    """Project (T, J, 3) positions onto the rig fitted to them (T2M by default) → :class:`Realised`.
+
+    ``rest_frames`` (T,) bool: fit the rig on these frames only (a rig's frames kept beside changed ones:
+    the rig stays theirs); None: on all."""
     pos = np.asarray(positions, dtype=np.float64)
-    ik = solve_ik(pos, parents, joint_names, fps)
+    ik = solve_ik(pos, parents, joint_names, fps, rest_frames)
     fk, _ = forward_kinematics_np(ik.local_rotations, ik.translations, tuple(parents))
     moved = np.linalg.norm(fk - pos, axis=-1).max(axis=0)
     return Realised(fk.astype(np.float32), moved)
@@ -51,6 +55,7 @@ def realise(
     parents: Sequence[int] = _T2M_PARENTS,
     joint_names: Sequence[str] = _T2M_NAMES,
     fps: float = 20.0,
+    rest_frames: np.ndarray | None = None,
 ) -> np.ndarray:
     """(T, J, 3) → (T, J, 3) float32: the positions a rig reproduces exactly (see :func:`realise_joints`)."""
-    return realise_joints(positions, parents, joint_names, fps).positions
+    return realise_joints(positions, parents, joint_names, fps, rest_frames).positions

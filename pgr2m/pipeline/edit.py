@@ -41,6 +41,7 @@ import torch
 
 from pgr2m.data.features import features_to_joints, joints_to_features
 from pgr2m.errors import InputError
+from pgr2m.geometry.realise import realise
 from pgr2m.geometry.skeleton import T2M
 from pgr2m.motion import Motion, resample_positions
 from pgr2m.pipeline.edit_decoder import decoded_on_source, model_times
@@ -199,7 +200,8 @@ def _source_motion(source: Motion | SourceCodes, model: TextToMotionModel) -> tu
                              "(`pgr2m edit MOTION --profile NAME`)") from None
         log.warning("edit: the %d-joint motion was retargeted to the T2M joints by joint names; the edited "
                     "motion is that retargeted motion", source.num_joints)
-        return moved, None
+        # joints picked and interpolated by name are not quite a rig's: put them on one, so exports match
+        return replace(moved, positions=realise(moved.positions, moved.parents, moved.joint_names, moved.fps)), None
     joints = source.joints if source.joints is not None else decode_codes(model, source.pose, source.residual)
     return Motion.from_joints(joints, fps=model.fps, text=source.text), None
 
@@ -401,6 +403,11 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
         if fade != first:
             notes.append(f"the span's clean-up faded in over {fade:g} s (not {first:g} s) to keep the seams within "
                          "the motion's peak speed")
+    else:                  # the blend of two poses bends a rig's joint groups (hips and spine, neck and collars)
+        kept = np.ones(t, dtype=bool)
+        kept[a:b] = False
+        out = realise(out, src.parents, src.joint_names, fps, rest_frames=kept if kept.sum() >= 2 else None)
+        out[kept] = src.positions[kept]
     if not speeds.ok:
         notes.append(f"a seam is faster ({speeds.worst:.2f} m/s) than the motion's own peak ({speeds.limit:.2f}); "
                      "widen the span or give a longer --blend")

@@ -418,15 +418,15 @@ def decode_codes(model: TextToMotionModel, pose: torch.Tensor, residual: torch.T
     Pose (T′, 392), residual (S, T′) or None, decoded by ``model.decoder_for(backend)``, with the canonical
     bone lengths (:func:`pgr2m.data.features.rigid_bones`), realised on the rig the exporters write
     (:func:`pgr2m.geometry.realise.realise`: exports match exactly), then with ``cleanup`` planted feet on
-    a floor (:func:`pgr2m.cleanup.cleanup_motion`, told the model's own foot-contact features) and realised
-    once more. ``threads``/``timings``: as :func:`generate_codes` (stages ``decode`` and ``joints``)."""
+    a floor (:func:`pgr2m.cleanup.cleanup_motion`, told the model's own foot-contact features; its result is
+    the rig's again). ``threads``/``timings``: as :func:`generate_codes` (stages ``decode`` and ``joints``)."""
     plan = as_plan(threads)
     feats = decode_features(model, pose, residual, backend, plan, timings)
     with stage_threads(plan, "joints", timings=timings):
         joints = decoded_joints(feats)
-        if cleanup is not None:           # then realised again: the low-pass bends the rig by < 1 mm
-            joints = realise(cleanup_motion(Motion.from_joints(joints, fps=model.fps), cleanup,
-                                            contacts=feats[:, -4:]).motion.positions)
+        if cleanup is not None:           # the clean-up puts its result back on the rig (CleanupConfig.realise)
+            joints = cleanup_motion(Motion.from_joints(joints, fps=model.fps), cleanup,
+                                    contacts=feats[:, -4:]).motion.positions
         return joints
 
 

@@ -313,3 +313,68 @@ def test_eval_foot_tally_measures_and_can_score_cleaned_motions():
     assert np.abs(control[:-1, 4:67] - feats[:-1, 4:67]).max() < 1e-3      # the positions are the input's
     block = feet_block({}, {"pgr2m": s}, applied=False, limit=3)
     assert block["pgr2m"]["after"]["deep_penetration_frames"] == 0.0
+
+
+def _rig_error_m(m: Motion) -> float:
+    """How far the rig an exporter fits (rest offsets, rotations) lands from the motion's joints."""
+    from pgr2m.geometry.ik import solve_ik
+    from pgr2m.geometry.kinematics_np import forward_kinematics_np
+
+    ik = solve_ik(m.positions, m.parents, m.joint_names, m.fps)
+    fk, _ = forward_kinematics_np(ik.local_rotations, ik.translations, tuple(m.parents))
+    return float(np.linalg.norm(fk - m.positions, axis=-1).max())
+
+
+def _jittery_walk() -> Motion:
+    """A walk whose every joint shakes by ~2 mm (a decoder's kind of noise), put on the rig exactly."""
+    from pgr2m.geometry.realise import realise
+
+    m = walk(seconds=3.0)
+    rng = np.random.default_rng(3)
+    p = m.positions + rng.normal(0.0, 0.002, m.positions.shape).astype(np.float32)
+    return Motion.from_joints(realise(p, m.parents, m.joint_names, m.fps), fps=m.fps)
+
+
+def test_the_cleaned_motion_is_the_rigs_so_exports_match_it():
+    # the per-joint low-pass bends the joint groups of the rig (the hips and the spine leave the pelvis, the neck
+    # and the collars the chest); without putting it back on the rig the fit was off by 0.8-6 mm and a strict export
+    # refused it
+    m = _jittery_walk()
+    assert _rig_error_m(m) < 1e-5
+    assert _rig_error_m(cleanup_motion(m, CleanupConfig(realise=False)).motion) > 2e-4
+    assert _rig_error_m(cleanup_motion(m).motion) < 1e-5
+    keep = np.zeros(m.num_frames, dtype=bool)
+    keep[:15] = keep[45:] = True
+    kept = cleanup_motion(m, keep=keep).motion
+    assert np.array_equal(kept.positions[keep], m.positions[keep])
+    assert _rig_error_m(kept) < 1e-5                                   # the span is on the kept frames' rig
+
+
+def _on_a_ground_root(m: Motion, toe_height: float = 0.04) -> Motion:
+    """``m`` under a BVH-style ground root: joint 0 stays on the floor (y = 0) and the pelvis travels under it;
+    the toe joints sit ``toe_height`` above the floor when the foot is flat (the ball of the foot)."""
+    p = m.positions.astype(np.float64).copy()
+    p[..., 1] += toe_height - p[:, [10, 11], 1].min()
+    pos = np.concatenate([np.zeros((len(p), 1, 3)), p], axis=1).astype(np.float32)
+    parents = (-1, *(0 if q < 0 else q + 1 for q in m.parents))
+    return Motion(joint_names=("joint_Root", *m.joint_names), parents=parents, positions=pos, fps=m.fps)
+
+
+def test_a_ground_root_stays_on_the_floor_and_its_body_is_no_bone():
+    # before: the root → pelvis distance was held at its median like a bone (the body moved up to 22 cm on a real
+    # kick), the floor was put under the toe joints (4 cm into a character's soles) and the root was lowered
+    src = _on_a_ground_root(_sliding())
+    res = cleanup_motion(src)
+    out = res.motion.positions
+    assert np.array_equal(out[:, 0], src.positions[:, 0])             # the ground root does not move
+    assert res.report.floor_m == 0.0 and res.motion.metadata["cleanup"]["floor_shift_m"] == 0.0
+    feet = [f + 1 for f in FEET]
+    toes = out[:, [feet[1], feet[3]], 1]
+    assert toes.min() == pytest.approx(0.04, abs=2e-3)                 # the toes keep their height over the floor
+    speed = np.linalg.norm(np.gradient(out[:, feet][..., [0, 2]].astype(np.float64), axis=0), axis=-1) * 20
+    assert speed.max() < 0.01                                          # planted (was 0.15 m/s everywhere)
+    assert _rig_error_m(res.motion) < 1e-5
+    # a clean clip on a ground root barely changes, as it does without one
+    still = _on_a_ground_root(wave(seconds=3.0))
+    d = np.linalg.norm(cleanup_motion(still).motion.positions - still.positions, axis=-1)
+    assert d.mean() < 1e-3 and d[:, feet].max() < 2e-3

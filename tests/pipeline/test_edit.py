@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -92,6 +94,25 @@ def test_outside_the_span_the_edit_is_the_source_exactly(walk_motion, model, spa
     if b - a > 4:                                          # a span long enough to hold: the arm goes all the way up
         up = res.motion.positions[a:b, 20, 1] - res.motion.positions[a:b, 16, 1]
         assert up.max() > 0.45
+
+
+@pytest.mark.parametrize("cleanup", [False, True])
+def test_the_edited_motion_is_a_rigs_so_exports_match_it(walk_motion, model, cleanup):
+    """The span's blend of two poses (and its clean-up) bent the rig's joint groups: exports were 0.8 mm off."""
+    from pgr2m.geometry.ik import solve_ik
+    from pgr2m.geometry.kinematics_np import forward_kinematics_np
+    from pgr2m.geometry.realise import realise
+
+    rng = np.random.default_rng(3)                                  # a decoder's kind of shake, on the rig
+    shaken = walk_motion.positions + rng.normal(0.0, 0.002, walk_motion.positions.shape).astype(np.float32)
+    src = walk_motion.with_metadata(text="a person walks")
+    src = dataclasses.replace(src, positions=realise(shaken, src.parents, src.joint_names, src.fps))
+    res = edit(src, model, frames=(10, 50), instruction="lean forward and raise the right arm", cleanup=cleanup)
+    _outside_is_the_source(res, src, 10, 50)
+    m = res.motion
+    ik = solve_ik(m.positions, m.parents, m.joint_names, m.fps)
+    fk, _ = forward_kinematics_np(ik.local_rotations, ik.translations, tuple(m.parents))
+    assert np.linalg.norm(fk - m.positions, axis=-1).max() < 1e-5
 
 
 def test_seams_are_no_faster_than_the_motion_itself(walk_motion, model):

@@ -135,12 +135,19 @@ def _two_bone(h, a, pole, l1: float, l2: float):
 def retarget(
     motion: Motion, character: Character, joint_map: JointMap | None = None, config: RetargetConfig = RetargetConfig()
 ) -> Retargeted:
-    """Transfer ``motion`` (HumanML3D's 22 joints) onto ``character``; see the module docstring."""
+    """Transfer ``motion`` onto ``character``; see the module docstring.
+
+    The motion is on HumanML3D's 22 joints, in any order (a BVH the exporter wrote), or on a rig of a known
+    import profile (a Bandai Namco, CMU or Mixamo BVH), which is first put on them by joint names
+    (:func:`pgr2m.data.motion_io.to_t2m`)."""
     if tuple(motion.joint_names) != T2M.joint_names:
-        raise InputError(
-            f"retarget needs a motion on HumanML3D's 22 joints (pgr2m generate/edit output, or a BVH imported with "
-            f"pgr2m data import-bvh); got {motion.num_joints} joints ({', '.join(motion.joint_names[:5])} …)"
-        )
+        from pgr2m.data.motion_io import to_t2m
+
+        given = motion.num_joints
+        motion = to_t2m(motion, str(motion.metadata.get("source", "motion")))
+        if "retargeted_from" in motion.metadata:
+            log.info("retarget: the %d-joint motion was put on HumanML3D's 22 joints by joint names (%s) first",
+                     given, motion.metadata["retargeted_from"])
     ch = character
     jm = joint_map or map_joints(ch)
     cmap = jm.mapped()

@@ -58,13 +58,20 @@ def check_motion(motion: Motion, source: str | os.PathLike) -> Motion:
 def to_t2m(motion: Motion, source: str | os.PathLike = "motion") -> Motion:
     """Put ``motion`` on HumanML3D's 22 joints in T2M order.
 
-    A motion already there is returned as is; others are retargeted by joint names through the first profile
-    of :data:`pgr2m.data.retarget.PROFILES` whose joints they have.
+    A motion already there is returned as is; the T2M joints in another order (a BVH lists its joints depth
+    first, as the BVH exporter writes them) are put back in T2M order; others are retargeted by joint names
+    through the first profile of :data:`pgr2m.data.retarget.PROFILES` whose joints they have.
     """
     from pgr2m.data.retarget import PROFILES, profile_matches, retarget_positions
 
     if motion.joint_names == T2M.joint_names and motion.parents == T2M.parents:
         return motion
+    names = tuple(motion.joint_names)
+    if sorted(names) == sorted(T2M.joint_names):
+        perm = [names.index(n) for n in T2M.joint_names]
+        if all(motion.parents[perm[j]] == (perm[p] if p >= 0 else -1) for j, p in enumerate(T2M.parents)):
+            return Motion(T2M.joint_names, T2M.parents, motion.positions[:, perm], motion.fps,
+                          metadata=dict(motion.metadata))
     for profile in PROFILES.values():
         if not profile_matches(profile, motion.joint_names):
             continue

@@ -406,3 +406,40 @@ def test_recipe_character_key(tmp_path):
     (tmp_path / "bad.toml").write_text(text.replace("ue.glb", "missing.glb"))
     with pytest.raises(RecipeError, match="character file 'missing.glb' not found"):
         load_recipe(tmp_path / "bad.toml")
+
+
+def test_a_bvh_of_the_t2m_joints_and_a_known_rig_retarget_too(tmp_path, motion):
+    # the exporter's own BVH lists the T2M joints depth first: retarget refused it ("needs HumanML3D's 22 joints"),
+    # and a rig of a known import profile (here the Bandai Namco one) had to be imported first
+    from pgr2m.data.motion_io import load_motion
+    from pgr2m.exporters import export
+
+    ch = read_character(write_character(make_character("mixamo", pose="T"), tmp_path / "mixamo.glb"))
+    want = retarget(motion, ch).positions
+    export(motion, tmp_path / "walk.bvh")
+    again = load_motion(tmp_path / "walk.bvh")
+    assert again.joint_names != T2M.joint_names                          # depth first
+    assert np.abs(retarget(again, ch).positions - want).max() < 1e-4
+    bn = ("joint_Root", "Hips", "Spine", "Chest", "Neck", "Head", "Shoulder_L", "UpperArm_L", "LowerArm_L", "Hand_L",
+          "Shoulder_R", "UpperArm_R", "LowerArm_R", "Hand_R", "UpperLeg_L", "LowerLeg_L", "Foot_L", "Toes_L",
+          "UpperLeg_R", "LowerLeg_R", "Foot_R", "Toes_R")
+    src = {"Hips": "pelvis", "Spine": "spine1", "Chest": "spine3", "Neck": "neck", "Head": "head",
+           "Shoulder_L": "left_collar", "UpperArm_L": "left_shoulder", "LowerArm_L": "left_elbow",
+           "Hand_L": "left_wrist", "Shoulder_R": "right_collar", "UpperArm_R": "right_shoulder",
+           "LowerArm_R": "right_elbow", "Hand_R": "right_wrist", "UpperLeg_L": "left_hip", "LowerLeg_L": "left_knee",
+           "Foot_L": "left_ankle", "Toes_L": "left_foot", "UpperLeg_R": "right_hip", "LowerLeg_R": "right_knee",
+           "Foot_R": "right_ankle", "Toes_R": "right_foot"}
+    parent = {"joint_Root": None, "Hips": "joint_Root", "Spine": "Hips", "Chest": "Spine", "Neck": "Chest",
+              "Head": "Neck", "UpperLeg_L": "Hips", "UpperLeg_R": "Hips"}
+    for side in "LR":
+        parent.update({f"Shoulder_{side}": "Chest", f"UpperArm_{side}": f"Shoulder_{side}",
+                       f"LowerArm_{side}": f"UpperArm_{side}", f"Hand_{side}": f"LowerArm_{side}",
+                       f"LowerLeg_{side}": f"UpperLeg_{side}", f"Foot_{side}": f"LowerLeg_{side}",
+                       f"Toes_{side}": f"Foot_{side}"})
+    pos = np.zeros((motion.num_frames, len(bn), 3), np.float32)
+    for i, n in enumerate(bn[1:], start=1):
+        pos[:, i] = motion.positions[:, T2M.joint_names.index(src[n])]
+    rig = Motion(bn, tuple(-1 if parent[n] is None else bn.index(parent[n]) for n in bn), pos, motion.fps)
+    res = retarget(rig, ch)
+    assert res.joint_map.mapped()                                        # it ran, on the profile's T2M joints
+    assert np.linalg.norm(res.positions - want, axis=-1).max() < 0.05         # the same walk

@@ -8,6 +8,7 @@ left toe, right ankle, right toe; trained on "moved less than √0.002 m in a fr
 in with weight ``channel_weight``. Hysteresis turns the score into contacts that do not flicker: a contact
 starts when the score reaches ``start_score`` and lasts while it stays above ``stay_score`` (and the joint
 below the exit height and speed); one-frame gaps are closed and runs shorter than ``min_frames`` dropped.
+:func:`split_steps` then ends a contact where the input's foot steps to a new place within it.
 
 Shapes: T frames, J_f = 4 foot joints. Heights and speeds are for the T2M body and scale with the leg length.
 """
@@ -18,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ContactConfig", "detect_contacts", "contact_runs", "foot_speeds"]
+__all__ = ["ContactConfig", "detect_contacts", "split_steps", "contact_runs", "foot_speeds"]
 
 
 @dataclass(frozen=True)
@@ -36,6 +37,10 @@ class ContactConfig:
     stay_score: float = 0.25
     min_frames: int = 2
     max_gap_frames: int = 1
+    still_speed_mps: float = 0.1           # a contact's still part: slower than this ...
+    still_frames: int = 3                  # ... for at least this many frames
+    step_m: float = 0.03                   # two still parts of one contact this far apart are two (a shuffled step)
+    release_m: float = 0.015               # a contact's ends farther than this from its still part are free
 
 
 def foot_speeds(feet: np.ndarray, fps: float) -> np.ndarray:
@@ -90,4 +95,46 @@ def detect_contacts(sole_height: np.ndarray, speed: np.ndarray, config: ContactC
         out[i] = on
     for j in range(k):
         out[:, j] = _tidy(out[:, j], c.min_frames, c.max_gap_frames)
+    return out
+
+
+def split_steps(planted: np.ndarray, feet: np.ndarray, speed: np.ndarray, config: ContactConfig = ContactConfig(),
+                scale: float = 1.0) -> np.ndarray:
+    """End a contact where the foot steps to a new place within it: (T, J_f) bool, a copy of ``planted``.
+
+    A run of contact (one foot joint) whose joint stands still (slower than ``still_speed_mps`` for
+    ``still_frames`` or more), moves, and stands still again more than ``step_m`` from where it stood is two
+    contacts — a foot shuffled along the floor, which the height and speed thresholds (made to catch feet that
+    skate) keep as one: held at the run's mean place, such a foot would land away from both of its places. The
+    frames between the two still parts are left free. Likewise the frames before a run's first still part and
+    after its last that are more than ``release_m`` from it are the foot landing and leaving (a heel rising while
+    the thresholds still call it planted), not the contact. A run without a still part (a foot that skates all
+    through it) is left as it is. ``feet`` (T, J_f, 3) positions; ``speed`` (T, J_f) m/s.
+
+    The clean-up applies it to motions without a model's contact channels (mocap, files): a generated foot the
+    model calls planted stands still for a moment and then skates, and freeing it then would keep the skating
+    (on the built-in model, PGR²M's in-place skating after clean-up 0.002 → 0.037 m/s with the splits alone,
+    0.088 with the released ends too).
+    """
+    c = config
+    out = planted.copy()
+    still = speed < c.still_speed_mps * scale
+    for j in range(planted.shape[1]):
+        xz = feet[:, j][:, [0, 2]]
+        for a, b in contact_runs(planted[:, j]):
+            parts = [(a + p, a + q) for p, q in contact_runs(still[a:b, j]) if q - p >= c.still_frames]
+            if not parts:
+                continue
+            places = [xz[p:q].mean(axis=0) for p, q in parts]
+            for (_, p1), (q0, _), here, there in zip(parts[:-1], parts[1:], places[:-1], places[1:], strict=True):
+                if np.linalg.norm(there - here) > c.step_m * scale:
+                    out[p1:q0, j] = False
+            far = c.release_m * scale
+            first, last = parts[0][0], parts[-1][1]
+            lead = np.linalg.norm(xz[a:first] - places[0], axis=-1) > far
+            trail = np.linalg.norm(xz[last:b] - places[-1], axis=-1) > far
+            if lead.any():                                  # free from the run's start to the last far frame
+                out[a:a + int(np.flatnonzero(lead)[-1]) + 1, j] = False
+            if trail.any():                                 # free from the first far frame to the run's end
+                out[last + int(np.flatnonzero(trail)[0]):b, j] = False
     return out

@@ -34,7 +34,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from pgr2m.cleanup.contacts import ContactConfig, contact_runs, detect_contacts, foot_speeds
+from pgr2m.cleanup.contacts import ContactConfig, contact_runs, detect_contacts, foot_speeds, split_steps
 from pgr2m.cleanup.foot_lock import fade_weights, held_offsets, place_legs, root_offset
 from pgr2m.cleanup.legs import find_legs
 from pgr2m.cleanup.smoothing import bone_lengths, low_pass, remove_jitter, rigid_lengths
@@ -239,6 +239,9 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
     sole = foot[..., 1] - flat                                          # (T, J_f)
     guess = float(np.percentile(sole.min(axis=1), 10))
     planted = detect_contacts(sole - guess, foot_speeds(foot, fps), config.contacts, channels, scale)
+    if channels is None:        # mocap: where its feet stand still and step (not a model's planted, skating feet)
+        given = src[:, list(feet)]              # the input's own: the low-pass moves a still foot a little
+        planted = split_steps(planted, given, foot_speeds(given, fps), config.contacts, scale)
     before_floor = guess
     if not planted.any():
         return _untouched(motion, "no frame has a foot near the floor and still",

@@ -378,3 +378,21 @@ def test_a_ground_root_stays_on_the_floor_and_its_body_is_no_bone():
     still = _on_a_ground_root(wave(seconds=3.0))
     d = np.linalg.norm(cleanup_motion(still).motion.positions - still.positions, axis=-1)
     assert d.mean() < 1e-3 and d[:, feet].max() < 2e-3
+
+
+def test_a_foot_shuffled_to_a_new_place_stands_in_both_places():
+    # a standing clip that glides 10 cm in 0.2 s (0.5 m/s, the feet on the floor) and stands again: the height and
+    # speed thresholds, made to catch feet that skate, keep each foot in one contact; held at its mean place the
+    # feet stood ~5 cm from both of their places (a real Bandai Namco kick's foot up to 15 cm)
+    m = wave(seconds=3.0)
+    p = m.positions.astype(np.float64).copy()
+    glide = np.clip((np.arange(len(p)) - 25) / 4.0, 0.0, 1.0) * 0.10
+    p[..., 0] += glide[:, None]
+    src = Motion.from_joints(p.astype(np.float32), fps=m.fps)
+    still = np.r_[5:22, 32:55]
+    err = lambda out: np.linalg.norm(out[still][:, FEET] - p[still][:, FEET], axis=-1).max()  # noqa: E731
+    assert err(cleanup_motion(src).motion.positions) < 5e-3
+    as_one = CleanupConfig(contacts=ContactConfig(step_m=1.0, release_m=1.0))
+    assert err(cleanup_motion(src, as_one).motion.positions) > 0.03
+    # a model that calls its feet planted all through is taken at its word: its feet skate, and are held
+    assert err(cleanup_motion(src, contacts=np.ones((len(p), 4))).motion.positions) > 0.03

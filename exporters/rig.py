@@ -40,6 +40,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 MIN_FRAMES = 2
+_UNMAPPED_SAID: set[tuple[str, tuple[str, ...]]] = set()  # (naming, joint names) already warned about
 PROVENANCE_KEYS = ("text", "seed", "backend", "model_id", "model_hash", "source")
 
 
@@ -221,7 +222,8 @@ def build_rig(motion: Motion, options: ExportOptions, ik: IKResult | None = None
         ", ".join(f"{motion.joint_names[k]} {ik.position_error_m[k] * 1000:.3f}" for k in worst),
     )
     display = joint_display_names(names, options.naming)
-    if options.naming != "smpl" and display == names:
+    if options.naming != "smpl" and display == names and (options.naming, names) not in _UNMAPPED_SAID:
+        _UNMAPPED_SAID.add((options.naming, names))    # once: the CLI's report and the writer both build the rig
         log.warning(
             "naming %r has no mapping for this skeleton's joints; keeping the motion's own names",
             options.naming,

@@ -253,3 +253,16 @@ def test_cli_solves_the_ik_once_for_several_outputs(tmp_path, monkeypatch, capsy
     assert _cli(["export", str(src), *outs, "--target", "blender"]) == 0
     assert len(calls) == 1
     assert all(Path(o).is_file() for o in outs)
+
+
+def test_an_unmapped_naming_is_said_once(tmp_path, caplog, monkeypatch):
+    # the CLI builds the rig for its report and again to write: the warning came twice
+    import pgr2m.exporters.rig as rig_module
+
+    monkeypatch.setattr(rig_module, "_UNMAPPED_SAID", set(), raising=False)   # not said by an earlier test
+    path = tmp_path / "bn2.bvh"
+    path.write_text(bandai_namco_bvh(walk(seconds=1.1, fps=30.0).positions, root="origin"))
+    with caplog.at_level("WARNING", logger="pgr2m.exporters.rig"):
+        assert _cli(["export", str(path), str(tmp_path / "a.bvh"), str(tmp_path / "a.glb"), "--target",
+                     "unity"]) == 0
+    assert sum("naming 'humanik' has no mapping" in r.getMessage() for r in caplog.records) == 1

@@ -18,14 +18,14 @@ def run(args: argparse.Namespace) -> int:
     """Run ``pgr2m retarget`` with the parsed ``args``; return the exit status."""
     from pgr2m.character.writers import OUTPUT_SUFFIXES, retarget_for_output, write_retargeted
     from pgr2m.cli.cmd_export import _fps, checked_outputs
-    from pgr2m.data.motion_io import load_motion
+    from pgr2m.data.motion_io import load_motion, to_t2m
     from pgr2m.exporters.presets import resolve_options
 
     args.out = checked_outputs(args.out, args.target, OUTPUT_SUFFIXES, "retarget output format")
     fps = _fps(args.fps) if args.fps else None
     opts = resolve_options(args.target, up_axis=args.up_axis, units=args.units, fps=fps,
                            root_motion=args.root_motion, rest_frame=True if args.rest_frame else None)
-    motion = load_motion(args.motion)
+    motion = to_t2m(load_motion(args.motion), args.motion)      # here, so that a rig it cannot read names the file
     res = retarget_for_output(motion, args.to, opts, args.map, foot_ik=not args.no_foot_ik)
     character, jmap = res.character, res.joint_map
     print(f"{character.name}: {len(jmap.mapped())} of 22 joints mapped ({jmap.profile}), "
@@ -41,7 +41,8 @@ def register(cli) -> None:
     from pgr2m.exporters.presets import TARGETS, UNITS
 
     p = cli.command("retarget", run)
-    p.add_argument("motion", help="input motion (.npz Motion, features/joints .npy) on HumanML3D's 22 joints")
+    p.add_argument("motion", help="input motion (.npz Motion, features/joints .npy, .bvh) on HumanML3D's 22 joints "
+                                  "or a rig of a known import profile (Bandai Namco, CMU, Mixamo)")
     p.add_argument("--to", required=True,
                    help="the character: .glb/.gltf (skinned), .fbx (read through Blender), .usd* (UsdSkel) or .bvh")
     p.add_argument("--out", required=True, nargs="+",

@@ -277,6 +277,10 @@ def test_retarget_cli_and_errors(tmp_path, motion, capsys):
     assert main(["retarget", str(tmp_path / "walk.npz"), "--to", str(tmp_path / "ue.glb"), "--out",
                  str(tmp_path / "o.obj")]) == 2
     assert "unknown retarget output format '.obj'" in capsys.readouterr().err
+    odd = Motion(("a", "b", "c"), (-1, 0, 1), np.zeros((5, 3, 3), np.float32) + [[0, 0, 0], [0, 1, 0], [0, 2, 0]],
+                 20.0).save(tmp_path / "odd.npz")
+    assert main(["retarget", str(odd), "--to", str(tmp_path / "ue.glb"), "--out", str(tmp_path / "p.glb")]) == 2
+    assert f"{odd}: its 3 joints (a, b, c) are not HumanML3D's" in capsys.readouterr().err
     assert main(["export", str(tmp_path / "walk.npz"), str(tmp_path / "e.bvh"), "--character",
                  str(tmp_path / "ue.glb"), "--target", "maya"]) == 0
     assert "on ue (unreal)" in capsys.readouterr().out

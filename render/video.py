@@ -138,7 +138,8 @@ def write_gif(frames: Iterable[np.ndarray], path: str | os.PathLike, fps: float)
     if not gif_fps_ok(fps):
         raise InputError(
             f"GIF frame delays are whole centiseconds: {fps:g} fps cannot be timed exactly; "
-            "use 10, 20, 25 or 50 fps for GIF (or write an MP4)"
+            "render the GIF at 10, 20, 25 or 50 fps (pgr2m render --fps, RenderConfig.fps; the default is the first "
+            "motion's rate) or write an MP4"
         )
     with atomic_path(path, suffix=".gif") as tmp, open(tmp, "wb") as fp:
         enc = GifEncoder(fp, int(round(100.0 / fps)))

@@ -90,15 +90,16 @@ class CleanupReport:
         if not self.found_contact:
             return f"no foot contact found: the motion is left as it is ({self.note})"
         b, a = self.before, self.after
+        tail = f"; {self.note}" if self.note else ""
         if b is None or a is None:
             return (f"{self.contact_runs} contacts over {self.contact_frames} frames; floor at {self.floor_m:+.3f} m; "
                     f"joints moved {100 * self.changed_mean_m:.1f} cm on average "
-                    f"(max {100 * self.changed_max_m:.1f} cm)")
+                    f"(max {100 * self.changed_max_m:.1f} cm){tail}")
         return (f"{self.contact_runs} contacts over {self.contact_frames} frames; floor at {self.floor_m:+.3f} m; "
                 f"skating {_speed(b.skating_mean_mps)} → {_speed(a.skating_mean_mps)} m/s; deepest penetration "
                 f"{100 * b.penetration_max_m:.1f} → {100 * a.penetration_max_m:.1f} cm; jitter "
                 f"{b.jitter_mps2:.2f} → {a.jitter_mps2:.2f} m/s²; joints moved {100 * self.changed_mean_m:.1f} cm "
-                f"on average (max {100 * self.changed_max_m:.1f} cm)")
+                f"on average (max {100 * self.changed_max_m:.1f} cm){tail}")
 
     def as_dict(self) -> dict:
         """Return the report as a JSON-ready dict."""
@@ -191,6 +192,19 @@ def _toe_height(pos: np.ndarray, feet: tuple[int, ...], fps: float, scale: float
     return float(np.clip(min(levels), 0.0, 0.1 * scale)) if levels else 0.0
 
 
+def _no_rig(pos: np.ndarray, motion: Motion) -> str | None:
+    """Why no rig can hold ``pos`` (a zero-length bone: two joints that coincide), or None when one can."""
+    from pgr2m.geometry.ik import MIN_BONE_M, translating_children
+
+    lengths = np.median(bone_lengths(pos, motion.parents), axis=0)
+    moving = set(translating_children(pos, motion.parents))
+    short = [j for j in range(1, len(motion.parents)) if j not in moving and lengths[j] < MIN_BONE_M]
+    if not short:
+        return None
+    names = motion.joint_names
+    return "zero-length bone " + ", ".join(f"{names[motion.parents[j]]}→{names[j]}" for j in short)
+
+
 def _untouched(motion: Motion, note: str, before: FootMeasures | None) -> CleanupResult:
     log.info("clean-up: %s", note)
     return CleanupResult(motion, CleanupReport(False, 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, before, before, note))
@@ -228,7 +242,8 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
     if body_root:                               # the ground root: its own path, low-passed alone
         calm[:, 0] = low_pass(src[:, :1], fps, config.cutoff_hz)[:, 0]
     smooth = rigid_lengths(calm, motion.parents, _with_travel(lengths, calm, moving))
-    if config.realise:      # per-joint smoothing bends the joint groups of a rig (hips and spine, neck and collars)
+    no_rig = _no_rig(smooth, motion) if config.realise else None
+    if config.realise and no_rig is None:   # per-joint smoothing bends a rig's joint groups (hips, spine; collars)
         smooth = realise(smooth, motion.parents, motion.joint_names, fps).astype(np.float64)
     ankle_h = _ankle_height(smooth, feet, fps, scale, config.default_ankle_height_m)
     ground = _ground_level(src, moving, feet)
@@ -263,8 +278,8 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
         out = (rigid_lengths(mixed, motion.parents, _with_travel(lengths, mixed, moving), frames=between)
                if between.any() else mixed)
     result = out.astype(np.float32)
-    if config.realise:           # and the blends into kept frames: the output is the rig's (exports match it)
-        rest = keep if keep is not None and keep.sum() >= 2 else None
+    if config.realise and no_rig is None:   # and the blends into kept frames: the output is the rig's (exports
+        rest = keep if keep is not None and keep.sum() >= 2 else None     # reproduce it)
         result = realise(result, motion.parents, motion.joint_names, fps, rest_frames=rest)
     if keep is not None:
         result[keep] = motion.positions[keep]
@@ -274,7 +289,10 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
         floor_m=floor, ankle_height_m=ankle_h, body_lowered_max_m=float(np.abs(body).max()),
         changed_mean_m=float(moved.mean()), changed_max_m=float(moved.max()),
         before=measure_feet(src, fps, feet, floor=floor) if config.measure else None,
-        after=measure_feet(result, fps, feet, floor=floor - shift) if config.measure else None)
+        after=measure_feet(result, fps, feet, floor=floor - shift) if config.measure else None,
+        note="" if no_rig is None else f"the result is not a rig's, and exporters will refuse it too: {no_rig}")
+    if no_rig is not None:
+        log.warning("clean-up: %s", report.note)
     meta = {**motion.metadata, "cleanup": {"floor_m": floor, "floor_shift_m": shift, "contact_runs": len(runs),
                                            "contact_frames": report.contact_frames}}
     return CleanupResult(replace(motion, positions=result, rotations=None, metadata=meta), report)

@@ -396,3 +396,13 @@ def test_a_foot_shuffled_to_a_new_place_stands_in_both_places():
     assert err(cleanup_motion(src, as_one).motion.positions) > 0.03
     # a model that calls its feet planted all through is taken at its word: its feet skate, and are held
     assert err(cleanup_motion(src, contacts=np.ones((len(p), 4))).motion.positions) > 0.03
+
+
+def test_a_motion_no_rig_can_hold_is_still_cleaned_and_says_so():
+    # two joints that coincide (a zero-length bone) leave no rig to put the result on: the stage cleans the motion
+    # as before and says that exporters will refuse it (it had raised the rig fit's error)
+    p = wave(seconds=2.0).positions.copy()
+    p[:, 15] = p[:, 12]                                                  # the head on the neck
+    res = cleanup_motion(Motion.from_joints(p, fps=20.0))
+    assert res.report.found_contact and "zero-length bone neck→head" in res.report.note
+    assert "exporters will refuse it too" in res.report.summary()

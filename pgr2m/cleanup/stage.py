@@ -66,6 +66,7 @@ class CleanupConfig:
     floor_to_zero: bool = True             # move the motion so that its floor is y = 0 (not with ``keep``)
     measure: bool = True                   # foot measures before / after in the report (a third of the time)
     realise: bool = True                   # the output put back on the motion's rig: exports reproduce it exactly
+    split_steps: bool | None = None        # end contacts where the input's foot steps (None: without contact channels)
     contacts: ContactConfig = field(default_factory=ContactConfig)
 
 
@@ -254,7 +255,8 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
     sole = foot[..., 1] - flat                                          # (T, J_f)
     guess = float(np.percentile(sole.min(axis=1), 10))
     planted = detect_contacts(sole - guess, foot_speeds(foot, fps), config.contacts, channels, scale)
-    if channels is None:        # mocap: where its feet stand still and step (not a model's planted, skating feet)
+    split = channels is None if config.split_steps is None else config.split_steps
+    if split:                   # mocap: where its feet stand still and step (not a model's planted, skating feet)
         given = src[:, list(feet)]              # the input's own: the low-pass moves a still foot a little
         planted = split_steps(planted, given, foot_speeds(given, fps), config.contacts, scale)
     before_floor = guess

@@ -390,9 +390,11 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
         # left it and than the motion's peak, fade over longer (up to half the span) and keep the best
         best, was_ok = None, speeds.ok
         first = fade = CleanupConfig().blend_s
+        # a generated source's feet are held as generate holds them (one contact each), mocap's end where they step
+        split = None if str(src.metadata.get("backend", "")) not in ("pgr2m", "como") else False
         while True:
-            cleaned = cleanup_motion(replace(src, positions=out, rotations=None), CleanupConfig(blend_s=fade),
-                                     keep=keep)
+            cleaned = cleanup_motion(replace(src, positions=out, rotations=None),
+                                     CleanupConfig(blend_s=fade, split_steps=split), keep=keep)
             s2 = seam_speeds(cleaned.motion.positions, src.positions, weights, a, b, fps, pace)
             if best is None or s2.worst < best[1].worst:
                 best = (cleaned.motion.positions, s2, fade)

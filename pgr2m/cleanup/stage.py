@@ -36,10 +36,11 @@ import numpy as np
 
 from pgr2m.cleanup.contacts import ContactConfig, contact_runs, detect_contacts, foot_speeds, split_steps
 from pgr2m.cleanup.foot_lock import fade_weights, held_offsets, place_legs, root_offset
-from pgr2m.cleanup.legs import find_legs
+from pgr2m.cleanup.legs import Legs, find_legs
 from pgr2m.cleanup.smoothing import bone_lengths, low_pass, remove_jitter, rigid_lengths
 from pgr2m.errors import InputError
 from pgr2m.evaluation.foot_metrics import FootMeasures, measure_feet
+from pgr2m.geometry.ik import MIN_BONE_M, translating_children
 from pgr2m.geometry.realise import realise
 from pgr2m.motion import Motion
 
@@ -148,7 +149,7 @@ def _ankle_height(pos: np.ndarray, feet: tuple[int, ...], fps: float, scale: flo
     return float(np.clip(np.median((ankles[..., 1] - toes[..., 1])[sel]), 0.0, 0.15 * scale))
 
 
-def _body_under_ground_root(pos: np.ndarray, parents: Sequence[int], legs) -> int:
+def _body_under_ground_root(pos: np.ndarray, parents: Sequence[int], legs: Legs) -> int:
     """Return the body's own root (``Hips``) when joint 0 is a ground root, else 0.
 
     A ground root (a BVH's ``joint_Root``) is no higher than the feet ever are, and the joint both legs hang from
@@ -165,7 +166,7 @@ def _body_under_ground_root(pos: np.ndarray, parents: Sequence[int], legs) -> in
     return j if parents[j] == 0 else 0
 
 
-def _ground_level(pos: np.ndarray, moving: tuple[int, ...], feet: tuple[int, ...]) -> float | None:
+def _ground_level(pos: np.ndarray, moving: tuple[int, ...]) -> float | None:
     """Return the floor a rig states itself: the height of a ground root that keeps one height.
 
     None otherwise: the floor is then found from the feet."""
@@ -194,9 +195,7 @@ def _toe_height(pos: np.ndarray, feet: tuple[int, ...], fps: float, scale: float
 
 
 def _no_rig(pos: np.ndarray, motion: Motion) -> str | None:
-    """Why no rig can hold ``pos`` (a zero-length bone: two joints that coincide), or None when one can."""
-    from pgr2m.geometry.ik import MIN_BONE_M, translating_children
-
+    """Say why no rig can hold ``pos`` (a zero-length bone: two joints that coincide); None when one can."""
     lengths = np.median(bone_lengths(pos, motion.parents), axis=0)
     moving = set(translating_children(pos, motion.parents))
     short = [j for j in range(1, len(motion.parents)) if j not in moving and lengths[j] < MIN_BONE_M]
@@ -247,7 +246,7 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
     if config.realise and no_rig is None:   # per-joint smoothing bends a rig's joint groups (hips, spine; collars)
         smooth = realise(smooth, motion.parents, motion.joint_names, fps).astype(np.float64)
     ankle_h = _ankle_height(smooth, feet, fps, scale, config.default_ankle_height_m)
-    ground = _ground_level(src, moving, feet)
+    ground = _ground_level(src, moving)
     toe_h = 0.0 if ground is None else _toe_height(smooth, feet, fps, scale, ground)
     flat = np.array([ankle_h + toe_h, toe_h, ankle_h + toe_h, toe_h])   # (J_f,) flat-foot heights
     clearance = flat * np.array([config.ankle_clearance, 1.0, config.ankle_clearance, 1.0])

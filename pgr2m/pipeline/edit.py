@@ -391,7 +391,7 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
         best, was_ok = None, speeds.ok
         first = fade = CleanupConfig().blend_s
         # a generated source's feet are held as generate holds them (one contact each), mocap's end where they step
-        split = None if str(src.metadata.get("backend", "")) not in ("pgr2m", "como") else False
+        split = False if str(src.metadata.get("backend", "")) in ("pgr2m", "como") else None
         while True:
             cleaned = cleanup_motion(replace(src, positions=out, rotations=None),
                                      CleanupConfig(blend_s=fade, split_steps=split), keep=keep)

@@ -40,7 +40,6 @@ from pgr2m.cleanup.legs import Legs, find_legs
 from pgr2m.cleanup.smoothing import bone_lengths, low_pass, remove_jitter, rigid_lengths
 from pgr2m.errors import InputError
 from pgr2m.evaluation.foot_metrics import FootMeasures, measure_feet
-from pgr2m.geometry.ik import MIN_BONE_M, translating_children
 from pgr2m.geometry.realise import realise
 from pgr2m.motion import Motion
 
@@ -194,15 +193,15 @@ def _toe_height(pos: np.ndarray, feet: tuple[int, ...], fps: float, scale: float
     return float(np.clip(min(levels), 0.0, 0.1 * scale)) if levels else 0.0
 
 
-def _no_rig(pos: np.ndarray, motion: Motion) -> str | None:
-    """Say why no rig can hold ``pos`` (a zero-length bone: two joints that coincide); None when one can."""
-    lengths = np.median(bone_lengths(pos, motion.parents), axis=0)
-    moving = set(translating_children(pos, motion.parents))
-    short = [j for j in range(1, len(motion.parents)) if j not in moving and lengths[j] < MIN_BONE_M]
-    if not short:
-        return None
-    names = motion.joint_names
-    return "zero-length bone " + ", ".join(f"{names[motion.parents[j]]}→{names[j]}" for j in short)
+def _on_rig(pos: np.ndarray, motion: Motion, rest_frames: np.ndarray | None = None) -> tuple[np.ndarray, str | None]:
+    """Put ``pos`` on the motion's rig (:func:`~pgr2m.geometry.realise.realise`); return it and None.
+
+    Where the rig fit refuses it (a zero-length bone: two joints that coincide), return ``pos`` as it is and the
+    fit's reason."""
+    try:
+        return realise(pos, motion.parents, motion.joint_names, motion.fps, rest_frames=rest_frames), None
+    except InputError as exc:
+        return pos, str(exc)
 
 
 def _untouched(motion: Motion, note: str, before: FootMeasures | None) -> CleanupResult:
@@ -242,9 +241,10 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
     if body_root:                               # the ground root: its own path, low-passed alone
         calm[:, 0] = low_pass(src[:, :1], fps, config.cutoff_hz)[:, 0]
     smooth = rigid_lengths(calm, motion.parents, _with_travel(lengths, calm, moving))
-    no_rig = _no_rig(smooth, motion) if config.realise else None
-    if config.realise and no_rig is None:   # per-joint smoothing bends a rig's joint groups (hips, spine; collars)
-        smooth = realise(smooth, motion.parents, motion.joint_names, fps).astype(np.float64)
+    no_rig = None
+    if config.realise:      # per-joint smoothing bends a rig's joint groups (hips and spine, neck and collars)
+        smooth, no_rig = _on_rig(smooth, motion)
+        smooth = smooth.astype(np.float64)
     ankle_h = _ankle_height(smooth, feet, fps, scale, config.default_ankle_height_m)
     ground = _ground_level(src, moving)
     toe_h = 0.0 if ground is None else _toe_height(smooth, feet, fps, scale, ground)
@@ -281,7 +281,7 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
     result = out.astype(np.float32)
     if config.realise and no_rig is None:   # and the blends into kept frames: the output is the rig's (exports
         rest = keep if keep is not None and keep.sum() >= 2 else None     # reproduce it)
-        result = realise(result, motion.parents, motion.joint_names, fps, rest_frames=rest)
+        result, no_rig = _on_rig(result, motion, rest)
     if keep is not None:
         result[keep] = motion.positions[keep]
     moved = np.linalg.norm(result.astype(np.float64) - src - np.array([0.0, -shift, 0.0]), axis=-1)

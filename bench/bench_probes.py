@@ -440,7 +440,8 @@ def _calibrate(model: TextToMotionModel, probes: list[Probe], args: argparse.Nam
           f"{', '.join(f'{g:g}' for g in ladder)}; chosen on seeds {first}-{held_out - 1}, measured on "
           f"{held_out}-{held_out + args.seeds - 1}")
     at_default = _values(model, probes, args, guidance=default, backends=("pgr2m",))
-    todo = [i for i, p in enumerate(probes) if sum(map(p.passes, at_default[(i, "pgr2m")])) < bar]
+    passed = {i: sum(map(p.passes, at_default[(i, "pgr2m")])) for i, p in enumerate(probes)}   # at the default
+    todo = [i for i in passed if passed[i] < bar]
     best: dict[int, tuple[int, float]] = {}           # probe → (passes, scale): the most passes, the smaller scale
     for g in ladder if todo else ():
         vals = _values(model, [probes[i] for i in todo], args, guidance=g, backends=("pgr2m",))
@@ -461,12 +462,12 @@ def _calibrate(model: TextToMotionModel, probes: list[Probe], args: argparse.Nam
             results[i] = {b: sum(map(probes[i].passes, vals[(j, b)])) for b in ("pgr2m", "como")}
     print(f"{'prompt':42s} {'check':34s} {'default':>8s} {'chosen':>7s} {'PGR2M':>6s} {'CoMo':>6s}  (held-out seeds)")
     for i, probe in enumerate(probes):
-        base = f"{sum(map(probe.passes, at_default[(i, 'pgr2m')]))}/{args.seeds}"
+        base = f"{passed[i]}/{args.seeds}"
         if i in results:
             r = results[i]
             print(f"{probe.prompt[:42]:42s} {probe.rule:34s} {base:>8s} {chosen[i]:>7g} {r['pgr2m']:>3d}/{args.seeds:<2d}"
                   f" {r['como']:>3d}/{args.seeds:<2d}" + ("" if r["pgr2m"] >= bar else "  (fails on held-out seeds)"))
-        elif sum(map(probe.passes, at_default[(i, "pgr2m")])) < bar:
+        elif passed[i] < bar:
             print(f"{probe.prompt[:42]:42s} {probe.rule:34s} {base:>8s} {'none':>7s}  (no scale of the ladder passes)")
     if not args.record:
         return
@@ -487,8 +488,7 @@ def _calibrate(model: TextToMotionModel, probes: list[Probe], args: argparse.Nam
                            + (f" --only {args.only}" if args.only else ""),
                 "seconds": args.seconds, "precision": "fp32", "date": date.today().isoformat(),
                 "chosen_on_seeds": [first, held_out - 1], "measured_on_seeds": [held_out, held_out + args.seeds - 1],
-                "at_default_guidance": {"guidance": default,
-                                        "pgr2m_passed": sum(map(probes[i].passes, at_default[(i, "pgr2m")]))}})
+                "at_default_guidance": {"guidance": default, "pgr2m_passed": passed[i]}})
     folder = vocab.save(model.sources["vocabulary"])
     print(f"recorded the guidance of {len(keep)} (action, style) pairs in {folder} (model {model.model_hash[:12]})")
 

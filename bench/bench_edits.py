@@ -38,8 +38,8 @@ CASES = [
     (WALK, None, ("left elbow: bent 90-100 deg",)), (WALK, None, ("right knee: bent 110-120 deg",)),
     (WALK, None, ("left hand vs torso depth: in front",)), (WALK, None, ("left hand vs left shoulder height: above",)),
     (WALK, None, ("left foot ground contact: off the ground",)), (WALK, None, ("right foot ground contact: on the ground",)),
-    # locomotion: the root's path changes inside the span; a span to the motion's end keeps the change, one that
-    # ends before it rejoins the source's path over the last seam
+    # locomotion: the root's path changes from the span on; after a span that ends before the motion does, the
+    # source carries on from where the span left it (turned, or re-timed)
     (WALK, "turn left", (), (40, 80)), (WALK, "turn left", ()), (WALK, "walk faster", ()),
     (WALK, "walk slower", (), (40, 80)), (WALK, "stop", (), (40, 80)), (WALK, "stop", ()),
 ]

@@ -3,7 +3,10 @@
 ``edit(motion, model, frames=(a, b), instruction="raise the left arm")`` or ``changes=["left elbow: straight"]``:
 
 1. **outside** [a, b) the result *is* the source: the same array values, frames, frame rate and world
-   placement (root included), never re-encoded or re-decoded;
+   placement (root included), never re-encoded or re-decoded — except that after a locomotion move's span
+   the source carries on from where the span left it (:mod:`pgr2m.pipeline.locomotion`: the source's own
+   poses, turned and moved rigidly or re-timed; the report's ``after_span``), so the feet are not dragged
+   back to the source's path;
 2. the asked change is made **on the body**, on the source's own joints over the span: an instruction's pose
    moves (:mod:`pgr2m.pipeline.pose_moves`, e.g. the wrists pulled towards the spine by IK), then the
    ``--set`` labels (:mod:`pgr2m.pipeline.label_moves`: the category's limb turned until its measured value
@@ -65,7 +68,7 @@ from pgr2m.pipeline.generate import (
 )
 from pgr2m.pipeline.instructions import RULES, Change, Instruction, Rule, parse_instruction
 from pgr2m.pipeline.label_moves import LabelGoal, label_drivers, label_goal, solve_labels
-from pgr2m.pipeline.locomotion import is_locomotion, locomote, locomotion_quantity
+from pgr2m.pipeline.locomotion import PACE_EASE_SECONDS, is_locomotion, locomote, locomotion_quantity
 from pgr2m.pipeline.pose_moves import move_joints, moved_categories
 from pgr2m.pipeline.threads import ThreadPlan, as_plan, stage_threads
 from pgr2m.posecodes import CATEGORIES, MODEL_STRIDE, bins_to_multihot, multihot_to_bins, parse
@@ -234,8 +237,10 @@ def _pgr2m_edit(src: Motion, codes: SourceCodes | None, model: TextToMotionModel
     fa, fb = ta * MODEL_STRIDE, min(tb * MODEL_STRIDE, moved.shape[0])
     loco = [m for m in moves if is_locomotion(m)]
     body = [m for m in moves if not is_locomotion(m)]
-    for m in loco:                                     # the path and pace, over the span's coded frames
-        moved[fa:fb] = locomote(moved, fa, fb, m)[0]
+    for m in loco:                                     # the path and pace from the span on (carried past it)
+        moved = locomote(moved, fa, fb, m, _pace_ease(model.fps)).joints
+    if loco and fb < moved.shape[0]:                   # the frames after the span changed with it: their codes too
+        tb = tl
     for m in body:
         moved = move_joints(moved, m)
     cats = list(range(len(CATEGORIES))) if loco else moved_categories(body) if body else []
@@ -270,6 +275,11 @@ def _pgr2m_edit(src: Motion, codes: SourceCodes | None, model: TextToMotionModel
     after = decode_codes(model, pose, res, threads=threads)
     counts = (int((new_bins != bins).sum()), 0 if res is None else int((res != codes.residual).sum()))
     return codes, pose, res, before, after, (ta, tb), counts, notes
+
+
+def _pace_ease(fps: float) -> int:
+    """Return the frames a pace change eases over at ``fps`` (even, at least 2)."""
+    return max(2, int(round(PACE_EASE_SECONDS * fps / 2)) * 2)
 
 
 def _least_reach(span: np.ndarray, cand: np.ndarray, body, goals, heading, named) -> float | None:
@@ -350,12 +360,15 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     loco = [m for m in asked.moves if is_locomotion(m)]          # the path and pace first, then the body
     body = [m for m in asked.moves if not is_locomotion(m)]
     full = src.positions.astype(np.float64)
-    loco_targets = []
-    for m in loco:
-        full = full.copy()
-        full[a:b], more = locomote(full, a, b, m)
-        loco_targets.append(full[a:b])
-        notes += more
+    loco_targets, carried, paces = [], None, []
+    for m in loco:                    # the motion from the span on: before it the source, after it carried on
+        carried = locomote(full, a, b, m, _pace_ease(fps))
+        full = carried.joints
+        paces.append(carried.factor)
+        loco_targets.append((full[a:b], carried.held_from))
+        notes += carried.notes
+    # what the frames outside the span are: the source, or after a locomotion move the source carried on
+    reference = src.positions if carried is None else full.astype(src.positions.dtype)
     target = full[a:b]
     for m in body:
         target = move_joints(target, m)
@@ -369,17 +382,19 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     named = named_joints(asked.moves, label_drivers([g.category for g in goals]))
     cand = _decoder_pose(span, body, goals, loco, dec_before, dec_after, a, b, fps, model.fps, src.parents,
                          heading, named)
-    pace = max([1.0] + [m.factor for m in loco if m.kind == "pace"])
+    pace = max([1.0] + paces)
     pose_from, dec_reach = "body", None
     if cand is not None:               # the decoder's change, where it reaches every target over the held frames
-        k, weights, out, speeds = choose_blend(src.positions, cand, a, b, fps, src.parents, blend, pace)
+        k, weights, out, speeds = choose_blend(src.positions, cand, a, b, fps, src.parents, blend, pace,
+                                               base=reference)
         h = np.flatnonzero(weights >= 1.0)
         h = h if h.size else np.flatnonzero(weights == weights.max())
         dec_reach = _least_reach(span[h - a], out[h].astype(np.float64), body, goals, heading, named)
         if dec_reach is not None and dec_reach >= REACH_GOAL:
             pose_from = "decoder"
     if pose_from == "body":
-        k, weights, out, speeds = choose_blend(src.positions, target, a, b, fps, src.parents, blend, pace)
+        k, weights, out, speeds = choose_blend(src.positions, target, a, b, fps, src.parents, blend, pace,
+                                               base=reference)
     if cleanup:                                       # feet, floor and jitter, on the span alone
         from pgr2m.cleanup import CleanupConfig, cleanup_motion
         from pgr2m.pipeline.edit_span import seam_speeds
@@ -409,7 +424,7 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
         kept = np.ones(t, dtype=bool)
         kept[a:b] = False
         out = realise(out, src.parents, src.joint_names, fps, rest_frames=kept if kept.sum() >= 2 else None)
-        out[kept] = src.positions[kept]
+        out[kept] = reference[kept]
     if not speeds.ok:
         notes.append(f"a seam is faster ({speeds.worst:.2f} m/s) than the motion's own peak ({speeds.limit:.2f}); "
                      "widen the span or give a longer --blend")
@@ -428,16 +443,18 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
         if hi > lo:
             dec_span = (dec_before[lo:hi].astype(np.float64), dec_after[lo:hi].astype(np.float64))
     effects, dec = [], []
-    for m, lt in zip(loco, loco_targets, strict=True):
+    for m, (lt, held_from) in zip(loco, loco_targets, strict=True):
         what, unit, f = locomotion_quantity(m)
-        e0, et, e1 = f(s_h, s_h), f(lt[held - a], s_h), f(o_h, s_h)
+        hm = held if held_from is None or (held < held_from).sum() < 2 else held[held < held_from]
+        sm, om = span[hm - a], out[hm].astype(np.float64)          # a pace: where it replays, not holds
+        e0, et, e1 = f(sm, sm), f(lt[hm - a], sm), f(om, sm)
         reach = 1.0 if abs(et - e0) < 1e-6 else (e1 - e0) / (et - e0)
         side = "" if m.side == "both" else f" ({m.side})"
         effects.append(Effect(f"{m.kind}{side}", what, unit, e0, et, e1, float(reach), 0.0,
-                              float((trunk_tilt(o_h) - trunk_tilt(s_h)).mean())))
+                              float((trunk_tilt(om) - trunk_tilt(sm)).mean())))
         dec.append(None if dec_span is None or abs(et - e0) < 1e-6 else
                    float((f(dec_span[1], dec_span[0]) - f(dec_span[0], dec_span[0])) / (et - e0)))
-    moved_src = loco_targets[-1][held - a] if loco else s_h
+    moved_src = loco_targets[-1][0][held - a] if loco else s_h
     for m in body:
         step = move_joints(moved_src, m)
         e = move_effect(m, s_h, step, o_h, named)
@@ -452,6 +469,9 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     for e in effects:
         if e.reached < REACH_GOAL:
             notes.append(f"{e.change} reached only {100 * e.reached:.0f} % of its target")
+    outside = np.ones(t, dtype=bool)
+    outside[a:b] = False
+    max_out = float(np.abs(out[outside] - reference[outside]).max()) if outside.any() else 0.0
     base = given if isinstance(given, Motion) and (perm is not None or src is given) else src
     if base.rotations is not None:
         notes.append("the source's joint rotations were dropped (positions are edited; exporters re-solve them)")
@@ -459,13 +479,11 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
         back = np.empty_like(out)
         back[:, perm] = out
         out = back
-    outside = np.ones(t, dtype=bool)
-    outside[a:b] = False
-    max_out = float(np.abs(out[outside] - base.positions[outside]).max()) if outside.any() else 0.0
     report = EditReport(a, b, t, float(fps), k, max_out, speeds.start, speeds.stop, speeds.source_peak,
                         speeds.held_peak, speeds.ok, tuple(effects), ta, tb, counts[0], counts[1], tuple(dec),
                         tuple(notes), seam_limit_mps=speeds.limit, pose_from=pose_from,
-                        decoder_pose_reached=dec_reach, frame_sources=frame_sources)
+                        decoder_pose_reached=dec_reach, frame_sources=frame_sources,
+                        after_span="" if carried is None else carried.after(b, t))
     for n in notes:
         log.warning("edit: %s", n)
 

@@ -27,7 +27,8 @@ class EditReport:
     num_frames: int
     fps: float
     blend: int                     # transition frames inside the span at each seam
-    max_outside_change_m: float    # largest joint change outside the span, world space (0: the source exactly)
+    max_outside_change_m: float    # largest joint change outside the span, world space, from the source there
+    #                                (after a locomotion edit's span: the source carried on, ``after_span``; 0: exactly)
     seam_start_mps: float | None   # fastest joint across the first seam's transition (None: the span starts at 0)
     seam_stop_mps: float | None    # … the last seam's (None: the span ends the motion)
     source_peak_mps: float         # fastest joint anywhere in the source
@@ -45,6 +46,7 @@ class EditReport:
     decoder_pose_reached: float | None = None  # the least share of a target the decoder's change made on the
     #                                            source reached (None: not tried); "decoder" from REACH_GOAL up
     frame_sources: tuple[str, ...] = ()  # per span frame: "decoder" / "body" where held, "blend:<that>" on a ramp
+    after_span: str = ""           # a locomotion edit's frames after the span: which source frames, how moved
 
     def summary(self) -> str:
         """Say in one line where the edit was made, its seams, where the pose came from and each change's effect."""
@@ -56,7 +58,7 @@ class EditReport:
                  f", the decoder's change reached {100 * self.decoder_pose_reached:.0f} %")
         runs = _runs(self.frame_sources, self.frame_start)
         parts = ([head, f"pose from the {self.pose_from}{tried}: {runs}"] + [e.summary() for e in self.effects]
-                 + list(self.notes))
+                 + ([f"after the span: {self.after_span}"] if self.after_span else []) + list(self.notes))
         return "; ".join(parts)
 
     def as_dict(self) -> dict[str, Any]:

@@ -306,13 +306,19 @@ def _limited_weights(source: np.ndarray, span: _SpanBlend, start: int, stop: int
 
 def choose_blend(source: np.ndarray, target: np.ndarray, start: int, stop: int, fps: float,
                  parents: Sequence[int], blend: int | None,
-                 pace: float = 1.0) -> tuple[int, np.ndarray, np.ndarray, SeamSpeeds]:
+                 pace: float = 1.0, base: np.ndarray | None = None) -> tuple[int, np.ndarray, np.ndarray, SeamSpeeds]:
     """Choose the transition into and out of the span → (blend frames, weights, edited, seam speeds).
 
     It is ``blend`` frames if given; else the shortest eased one from :data:`BLEND_SECONDS` up to half the
     span whose seams are no faster than the motion's own peak, and failing that a ramp that rises as fast
     as that peak allows) → (blend frames, weights, edited, seam speeds). ``pace``: the speed multiplier a
-    locomotion edit asked for (the peak it may reach is the source's times that, when over 1)."""
+    locomotion edit asked for (the peak it may reach is the source's times that, when over 1). ``base``: the
+    motion the target is blended into, when it is not the source (a locomotion edit's, carried on past the
+    span); the seams' limit stays the source's peak."""
+    peak_of = source
+    source = peak_of if base is None else base
+    if source.shape != peak_of.shape:
+        raise InputError(f"the blend's base motion {source.shape} and the source {peak_of.shape} differ in shape")
     t, n = source.shape[0], stop - start
     open_sides = (start > 0) + (stop < t)
     cap = n if open_sides == 1 else max(n // 2, 0)
@@ -327,14 +333,14 @@ def choose_blend(source: np.ndarray, target: np.ndarray, start: int, stop: int, 
     for k in tries:
         w = span_weights(t, start, stop, k)
         out = _laid(source, span, start, w)
-        speeds = seam_speeds(out, source, w, start, stop, fps, pace)
+        speeds = seam_speeds(out, peak_of, w, start, stop, fps, pace)
         if speeds.ok:
             return k, w, out, speeds
     if blend is None and open_sides:
         limit = 0.995 * speeds.limit
         w2 = _limited_weights(source, span, start, stop, fps, limit, cap)
         out2 = _laid(source, span, start, w2)
-        speeds2 = seam_speeds(out2, source, w2, start, stop, fps, pace)
+        speeds2 = seam_speeds(out2, peak_of, w2, start, stop, fps, pace)
         if speeds2.worst < speeds.worst:
             ramp = (w2 > 0) & (w2 < 1)
             k = int(max(ramp[start:start + max(cap, 1)].sum(), ramp[max(stop - cap, start):stop].sum()))

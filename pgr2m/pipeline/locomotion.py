@@ -1,20 +1,26 @@
 """Locomotion moves: instructions about where and how fast the body travels ("turn left", "walk faster", "stop").
 
 Every other editing rule keeps the root's path (:mod:`pgr2m.pipeline.pose_moves` moves limbs relative to the
-root). A locomotion move changes the path itself, inside the span only, starting from the span's first frame
-(where the moved body *is* the source, so the first seam is continuous by construction):
+root). A locomotion move changes the path itself from the span's first frame (where the moved body *is* the
+source, so the first seam is continuous by construction), and the motion goes on from where the span left it:
 
 * **turn** (side left / right, ``degrees``): the heading turns by ``degrees`` (towards the character's left
   = about +Y, its facing +Z turning to +X) with an eased rate over the first half of the span, then holds. The
-  source's own travel, frame by frame, is turned with the heading, and so is the body about the root;
-* **pace** (``factor`` = the speed multiplier; 0 = stop): the span replays the source's own motion at
-  ``factor`` times its rate from the span's first frame, poses and path (linearly interpolated between source
-  frames): a faster walk takes faster steps along the source's path, a stop holds the first frame's pose where
-  it is. Past the source's last frame the replay holds that frame (the report says so).
+  source's own travel, frame by frame, is turned with the heading, and so is the body about the root. After
+  the span the source goes on turned by the whole turn along the new path: its frames moved rigidly (turned
+  about +Y and shifted), each pose the source's;
+* **pace** (``factor`` = the speed multiplier; 0 = stop): the motion is re-timed. Over the span it replays the
+  source at ``factor`` times its rate, poses and path (linearly interpolated between source frames), the rate
+  eased from 1 over the span's first :data:`PACE_EASE_SECONDS` and back to 1 over its last where source frames
+  follow: a faster walk takes faster steps along the source's own path, a stop slows to a standstill, holds,
+  and walks on. After the span the motion is the source's own frames from the one the replay reached (the
+  held rate is rounded so that it reaches a whole frame: 1.5 × over 31 frames is 1.48 ×), so the path and
+  the steps go on unbroken. A faster replay that runs past the source's last frame holds it; a slower one
+  leaves the source's last frames past the motion's end. The frame count stays the source's; the notes say
+  what was held or left out.
 
-Outside the span the motion stays the source exactly; where the span has source frames after it the edit
-blends back into the source over the last seam (:mod:`pgr2m.pipeline.edit_span`), so the path rejoins the
-source's there — a turn inside a span that ends before the motion does is a detour.
+Before the span the motion stays the source exactly. A turn or a pace never slides the body back to where the
+source would have been (the feet would skate to get there): the frames after the span follow the edited path.
 
 Conventions: T2M joints (T, 22, 3), metres, Y up. Shapes: T frames, n = b − a span frames.
 """
@@ -22,14 +28,15 @@ Conventions: T2M joints (T, 22, 3), metres, Y up. Shapes: T frames, n = b − a 
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 
 from pgr2m.errors import InputError
 from pgr2m.pipeline.pose_moves import PoseMove
 
-__all__ = ["LOCOMOTION_MOVES", "is_locomotion", "locomote", "locomotion_quantity", "heading_deg", "heading_rad",
-           "turn_y", "TURN_DEG", "FASTER", "SLOWER"]
+__all__ = ["LOCOMOTION_MOVES", "Carried", "is_locomotion", "locomote", "locomotion_quantity", "heading_deg",
+           "heading_rad", "turn_y", "TURN_DEG", "FASTER", "SLOWER", "PACE_EASE_SECONDS"]
 
 LOCOMOTION_MOVES = ("turn", "pace")
 #: "turn left": a quarter turn ("slightly" halves it, "more" doubles it: about-face)
@@ -37,6 +44,38 @@ TURN_DEG = 90.0
 #: "walk faster" → 1.5 × the source's rate ("much" 2 ×, "slightly" 1.25 ×); "walk slower" → 1 / (1 + that)
 FASTER = 0.5
 SLOWER = 1.0
+#: a pace change eases in (and, where source frames follow the span, back out) over this long, as a walker
+#: speeds up or slows down over a step or so rather than at once (an even number of frames: see ``_pace``)
+PACE_EASE_SECONDS = 0.3
+
+
+class Carried(NamedTuple):
+    """A locomotion move made: the whole motion, and how the frames after the span carry on.
+
+    ``joints`` (T, 22, 3) float64: the source before the span, the move over it, the source carried on after it.
+    ``factor``: the pace made where the span is held (a pace's rounded rate; 1 for a turn). ``tail_from``: the
+    source frame the span's stop frame shows (a pace with frames after the span; None otherwise).
+    ``turned_deg``: the heading change the frames after the span keep (a turn; 0 otherwise). ``held_from``: the
+    first frame that holds the source's last frame (a faster pace that runs past it; None otherwise)."""
+
+    joints: np.ndarray
+    notes: list[str]
+    factor: float = 1.0
+    tail_from: int | None = None
+    turned_deg: float = 0.0
+    held_from: int | None = None
+
+    def after(self, stop: int, num_frames: int) -> str:
+        """Say what the frames after the span are ("" when the span ends the motion)."""
+        if stop >= num_frames:
+            return ""
+        if self.tail_from is not None:
+            last = min(self.tail_from + num_frames - stop, num_frames)
+            return (f"frames {stop}:{num_frames} are the source's frames {min(self.tail_from, num_frames - 1)}:"
+                    f"{last}" + ("" if last - self.tail_from >= num_frames - stop else ", then its last frame held")
+                    + (" (after the stop)" if self.factor == 0 else f" (the span replayed at {self.factor:.3g}×)"))
+        return (f"frames {stop}:{num_frames} are the source's, turned {abs(self.turned_deg):.3g}° "
+                f"{'left' if self.turned_deg > 0 else 'right'} along the new path")
 
 
 def is_locomotion(move: PoseMove) -> bool:
@@ -66,34 +105,77 @@ def _sample(joints: np.ndarray, times: np.ndarray) -> np.ndarray:
     return joints[lo] * (1.0 - f) + joints[hi] * f
 
 
-def locomote(joints: np.ndarray, start: int, stop: int, move: PoseMove) -> tuple[np.ndarray, list[str]]:
-    """Make ``move`` on the span [start, stop) of ``joints`` (T, 22, 3) → (n, 22, 3) float64, notes."""
+def _pace(j: np.ndarray, start: int, stop: int, factor: float, ease: int) -> Carried:
+    """Re-time ``j`` (T, 22, 3) from ``start``: ``factor`` × its rate over [start, stop), eased, then 1 again.
+
+    Each step k of the span (frame start + k → start + k + 1) advances the source's time by
+    r_k = 1 + (factor − 1)·w_k, w_k rising 0 → 1 over ``ease`` steps (sampled at step midpoints, a smoothstep:
+    the ramp sums to exactly ease / 2) and falling back where the span has frames after it. The held rate is
+    then rounded so that the time at ``stop`` is a whole frame, whose source frames follow one for one."""
+    t, n = j.shape[0], stop - start
+    tail = stop < t
+    half = ease // 2 * 2                                        # even: the ramps sum to whole frames
+    e_in = min(half, (n // 2 if tail else n) // 2 * 2) if start > 0 else 0
+    e_out = min(half, n // 2 // 2 * 2) if tail else 0
+    w = np.ones(n)
+    if e_in:
+        w[:e_in] = _ease((np.arange(e_in) + 0.5) / e_in)
+    if e_out:
+        w[n - e_out:] = _ease((e_out - np.arange(e_out) - 0.5) / e_out)
+    notes: list[str] = []
+    made, tail_from = float(factor), None
+    if tail:
+        total = int(round(w.sum()))                             # n − (e_in + e_out) / 2, exactly
+        extra = int(round((factor - 1.0) * total))
+        made = 1.0 + extra / total if total else 1.0
+        tail_from = start + n + extra
+    rate = 1.0 + (made - 1.0) * w                                # (n,) source frames per frame
+    times = np.concatenate([[float(start)], start + np.cumsum(rate)[:-1]])              # frames start … stop − 1
+    if tail:
+        times = np.concatenate([times, tail_from + np.arange(t - stop, dtype=np.float64)])
+    out = j.copy()
+    out[start:] = _sample(j, np.minimum(times, t - 1))
+    if tail:                                                    # the tail's times are whole: the source's frames
+        held = np.clip(np.arange(tail_from, tail_from + t - stop), 0, t - 1)
+        out[stop:] = j[held]
+    over = times > t - 1
+    held_from = start + int(np.argmax(over)) if over.any() else None
+    if held_from is not None:
+        notes.append(f"at {made:.3g}× the motion runs past the source's last frame from frame {held_from}; it "
+                     "holds that frame (give a longer source motion to keep walking)")
+    if tail and tail_from + (t - stop) < t:
+        notes.append(f"at {made:.3g}× the source's last {t - tail_from - (t - stop)} frames fall past the "
+                     "motion's end")
+    return Carried(out, notes, made, tail_from, 0.0, held_from)
+
+
+def locomote(joints: np.ndarray, start: int, stop: int, move: PoseMove, ease: int = 0) -> Carried:
+    """Make ``move`` from frame ``start`` of ``joints`` (T, 22, 3) over the span [start, stop), carried on after.
+
+    ``ease``: the frames a pace eases in and out over (module docstring). Returns the whole motion (T, 22, 3)
+    float64 with how the frames after the span carry on (:class:`Carried`)."""
     j = np.asarray(joints, dtype=np.float64)
     if j.ndim != 3 or j.shape[1:] != (22, 3):
         raise InputError(f"locomotion moves need T2M joints (T, 22, 3); got shape {j.shape}")
     t, n = j.shape[0], stop - start
     if not 0 <= start < stop <= t:
         raise InputError(f"frames {start}:{stop} are not a span inside the motion's {t} frames")
-    notes: list[str] = []
     if move.kind == "turn":
         if move.side not in ("left", "right"):
             raise InputError(f"a turn needs side left or right; got {move.side!r}")
         sign = 1.0 if move.side == "left" else -1.0
         over = max((n - 1) // 2, 1)
-        phi = sign * np.radians(move.degrees) * _ease(np.clip(np.arange(n) / over, 0.0, 1.0))       # (n,)
-        span = j[start:stop]
-        root = span[:, 0]
-        steps = np.diff(root, axis=0) * np.array([1.0, 0.0, 1.0])                                     # (n − 1, 3)
+        phi = sign * np.radians(move.degrees) * _ease(np.clip(np.arange(t - start) / over, 0.0, 1.0))  # (T − a,)
+        rest = j[start:]
+        root = rest[:, 0]
+        steps = np.diff(root, axis=0) * np.array([1.0, 0.0, 1.0])                                 # (T − a − 1, 3)
         path = np.concatenate([root[:1], root[:1] + np.cumsum(turn_y(steps, phi[1:]), axis=0)])
         path[:, 1] = root[:, 1]
-        return turn_y(span - root[:, None], phi) + path[:, None], notes
+        out = j.copy()
+        out[start:] = turn_y(rest - root[:, None], phi) + path[:, None]
+        return Carried(out, [], 1.0, None, float(np.degrees(phi[min(n, t - start) - 1])) if stop < t else 0.0)
     if move.kind == "pace":
-        times = start + float(move.factor) * np.arange(n)
-        if times[-1] > t - 1:
-            k = int(np.argmax(times > t - 1))
-            notes.append(f"at {move.factor:g}× the span runs past the source's last frame from span frame {k}; "
-                         "it holds that frame")
-        return _sample(j, np.minimum(times, t - 1)), notes
+        return _pace(j, start, stop, float(move.factor), ease)
     raise InputError(f"locomotion move {move.kind!r} is unknown; expected one of {list(LOCOMOTION_MOVES)}")
 
 

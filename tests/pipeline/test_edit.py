@@ -11,6 +11,7 @@ from tiny_models import tiny_pipeline
 
 from pgr2m.errors import InputError
 from pgr2m.pipeline.edit import RULES, Change, SourceCodes, edit, parse_instruction, tokenize_motion
+from pgr2m.pipeline.locomotion import locomote, turn_y
 from pgr2m.pipeline.pose_moves import PoseMove, move_joints, moved_categories
 from pgr2m.posecodes import CATEGORIES, multihot_to_bins, parse
 from pgr2m.posecodes.editing import parse_edit_spec, resolve_category
@@ -79,6 +80,32 @@ def _outside_is_the_source(res, src, a, b):
     assert np.array_equal(res.motion.positions[b:], src.positions[b:])
     assert res.report.max_outside_change_m == 0.0
     assert not np.array_equal(res.motion.positions[a:b], src.positions[a:b])
+
+
+def _outside_follows_the_path(res, src, a, b):
+    """A locomotion edit: before the span the source exactly; after it the source carried on along the new path —
+    a pace's frames are source frames one for one (from the one the replay reached, the last one held), a turn's
+    are the source's own frames turned about +Y and moved, rigidly."""
+    j, s = res.motion.positions.astype(np.float64), src.positions.astype(np.float64)
+    assert res.motion.positions.shape == src.positions.shape and res.motion.fps == src.fps
+    assert np.array_equal(res.motion.positions[:a], src.positions[:a])
+    assert res.report.max_outside_change_m == 0.0
+    if b == len(j):
+        assert res.report.after_span == ""
+        return
+    assert res.report.after_span.startswith(f"frames {b}:{len(j)} are the source's")
+    if "turned" in res.report.after_span:
+        phi = np.radians(_heading(j[b:]) - _heading(s[b:]))
+        np.testing.assert_allclose(phi, phi[0], atol=1e-4)                       # one turn, held
+        np.testing.assert_allclose(turn_y(j[b:] - j[b:, :1], np.full(len(j) - b, -phi[0])), s[b:] - s[b:, :1],
+                                   atol=1e-5)                                     # the source's poses
+        step = lambda x: np.linalg.norm(np.diff(x[:, 0], axis=0), axis=-1)     # noqa: E731
+        np.testing.assert_allclose(step(j[b - 1:]), step(s[b - 1:]), atol=1e-5)  # its travel, turned
+    else:
+        k = int(np.argmin(np.abs(s - j[b]).max(axis=(1, 2))))
+        assert np.array_equal(res.motion.positions[b], src.positions[k]), k       # a source frame, exactly
+        frames = np.minimum(k + np.arange(len(j) - b), len(j) - 1)
+        assert np.array_equal(res.motion.positions[b:], src.positions[frames])
 
 
 @pytest.mark.parametrize("span", [(13, 37), (0, 17), (43, 60), (21, 22)])
@@ -201,7 +228,10 @@ def test_every_rule_moves_the_body_the_asked_way_and_nothing_else(rule, walk_mot
         src = edit(src, model, instruction="lean forward" if rule == "stand upright" else "bend the right knee"
                    ).motion
     res = edit(src, model, frames=(10, 34), instruction=RULE_WORDS[rule])
-    _outside_is_the_source(res, src, 10, 34)
+    if rule in ("turn", "walk faster", "walk slower", "stop"):
+        _outside_follows_the_path(res, src, 10, 34)
+    else:
+        _outside_is_the_source(res, src, 10, 34)
     assert res.report.effects, rule
     for e in res.report.effects:
         assert np.sign(e.after - e.before) == np.sign(e.target - e.before), (rule, e)
@@ -392,37 +422,70 @@ def _heading(j):
     return np.degrees(np.unwrap(np.arctan2(-across[:, 2], across[:, 0])))
 
 
-def test_locomotion_changes_the_root_path_inside_only(walk_motion, model):
-    """"turn left", "walk faster", "stop": the root's path changes inside the span, the outside stays the source
-    exactly and the root is continuous at the seams (no faster than the motion's own peak)."""
+def test_locomotion_changes_the_path_from_the_span_on(walk_motion, model):
+    """"turn left", "walk faster", "stop": the root's path changes from the span on; before it the motion is the
+    source exactly, after it the source carried on (turned, or from where the replay got to), the root
+    continuous at the seams (no faster than the motion's own peak) and the feet not slid back to the source's
+    path (the old rejoin dragged them at metres per second)."""
     src = walk_motion.with_metadata(text="a person walks")
     j0 = src.positions.astype(np.float64)
     peak = np.linalg.norm(np.diff(j0, axis=0), axis=-1).max() * src.fps
     travel = lambda x: np.linalg.norm(np.diff(x[:, 0, [0, 2]], axis=0), axis=-1).sum()  # noqa: E731
+    feet = lambda x: np.linalg.norm(np.diff(x[:, [7, 8, 10, 11]][..., [0, 2]], axis=0), axis=-1).max() * src.fps  # noqa: E731
     # a turn to the motion's end: the body faces a quarter turn to its left (+X from +Z) by the last frame
     res = edit(src, model, frames=(30, 60), instruction="turn left")
-    _outside_is_the_source(res, src, 30, 60)
+    _outside_follows_the_path(res, src, 30, 60)
     j1 = res.motion.positions.astype(np.float64)
     turned = _heading(j1) - _heading(j0)
     assert abs(turned[-1] - 90.0) < 5.0 and abs(turned[29]) < 1e-6, turned[[29, 45, -1]]
     assert np.abs(j1[45:, 0, [0, 2]] - j0[45:, 0, [0, 2]]).max() > 0.2               # the path left the source's
     assert np.linalg.norm(j1[30, 0] - j1[29, 0]) * src.fps <= peak                     # root continuous at the seam
     assert res.report.effects[0].reached >= 0.8 and res.report.seams_ok
-    # inside a span with source after it: faster and a stop, rejoining the source's path at the last seam
-    for ins, more in (("walk faster", True), ("stop", False)):
+    # a turn, faster, slower and a stop inside a span with source after it: the motion goes on from the span
+    for ins, how in (("turn left", "turn"), ("walk faster", "more"), ("walk slower", "less"), ("stop", "none")):
         res = edit(src, model, frames=(10, 40), instruction=ins)
-        _outside_is_the_source(res, src, 10, 40)
+        _outside_follows_the_path(res, src, 10, 40)
         j1 = res.motion.positions.astype(np.float64)
         held = np.flatnonzero(res.weights >= 1)
         assert held.size >= 4, ins
-        if more:
-            assert travel(j1[held]) > 1.3 * travel(j0[held]), ins
-            assert res.report.seam_limit_mps == pytest.approx(1.5 * res.report.source_peak_mps)
-        else:
-            assert travel(j1[held]) < 0.01 and np.abs(np.diff(j1[held], axis=0)).max() < 1e-9, ins
+        if how == "more":
+            assert travel(j1[20:34]) > 1.3 * travel(j0[20:34]), ins                 # the eased rate, held
+            assert res.report.seam_limit_mps == pytest.approx(1.47 * res.report.source_peak_mps, rel=0.03)
+        elif how == "less":
+            assert travel(j1[20:34]) < 0.6 * travel(j0[20:34]), ins
+        elif how == "none":
+            still = j1[18:32]                                                       # between the eased ends
+            assert travel(still) < 1e-9 and np.abs(np.diff(still, axis=0)).max() < 1e-9, ins
         for k in (10, 40):                                                  # no jump of the root at either seam
             assert np.linalg.norm(j1[k, 0] - j1[k - 1, 0]) * src.fps <= res.report.seam_limit_mps + 1e-6, (ins, k)
-        assert res.report.effects[0].reached >= 0.8, (ins, res.report.effects[0])
+        if how != "turn":             # (a turn swings planted feet about the root; the clean-up plants them)
+            assert feet(j1[8:44]) <= feet(j0) * max(1.0, res.report.seam_limit_mps / peak) + 1e-6, ins
+        assert res.report.effects[0].reached >= 0.8 and res.report.seams_ok, (ins, res.report.effects[0])
+
+
+def test_a_pace_replays_whole_source_frames_after_the_span(walk_motion):
+    """The pace's rate is eased in and out and rounded so that the span ends on a source frame; a stop holds a
+    source frame; a faster replay past the source's end holds its last frame and says so."""
+    j = walk_motion.positions.astype(np.float64)
+    for factor in (1.5, 2.0, 1.25, 0.5, 1 / 3, 0.0):
+        c = locomote(j, 5, 25, PoseMove("pace", "both", 0.0, factor), ease=6)
+        assert c.tail_from == 5 + 20 + round((factor - 1) * 14), factor        # 20 frames, 14 of them held
+        assert abs(c.factor - factor) <= 1 / 14 + 1e-12 and (factor != 0 or c.factor == 0.0), factor
+        frames = np.minimum(c.tail_from + np.arange(len(j) - 25), len(j) - 1)
+        assert np.array_equal(c.joints[25:], j[frames]) and np.array_equal(c.joints[:5], j[:5]), factor
+        rate = np.diff(_replayed_times(c.joints[4:27], j))
+        assert rate[0] == pytest.approx(1.0) and rate[-1] == pytest.approx(1.0), (factor, rate)
+        assert np.all(np.abs(np.diff(rate)) <= abs(1 - c.factor) / 2 + 1e-6), (factor, rate)   # eased, no jump
+    c = locomote(j, 10, 40, PoseMove("pace", "both", 0.0, 2.0), ease=6)
+    assert c.held_from is not None and any("holds that frame" in n for n in c.notes)
+    c = locomote(j, 10, 40, PoseMove("pace", "both", 0.0, 0.5), ease=6)
+    assert c.held_from is None and any("fall past the motion's end" in n for n in c.notes)
+
+
+def _replayed_times(frames, j):
+    """The source time each of ``frames`` (n, 22, 3) shows, from the root's travel along the source's (a walk)."""
+    root = j[:, 0, 2]                                                # the procedural walk goes straight along +Z
+    return np.interp(frames[:, 0, 2], root, np.arange(len(root), dtype=np.float64))
 
 
 def test_the_decoders_change_made_on_the_source(walk_motion):

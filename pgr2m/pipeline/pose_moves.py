@@ -139,6 +139,7 @@ def _forward(joints: np.ndarray) -> np.ndarray:
 
 _LEGS = {"left": (1, 4, 7, 10), "right": (2, 5, 8, 11)}           # hip, knee, ankle, foot (T2M indices)
 _UPPER = (3, 6, 9, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21)           # spine1 and everything above it
+_ABOVE_SPINE1 = _UPPER[1:]
 LIFT_FOOT_M = 0.25        # "lift the foot": the ankle rises this much (× factor)
 FEET_STEP_M = 0.15        # "feet apart": each foot moves out this much (× factor)
 LEAN_DEG = 25.0           # "lean forward": the upper body tilts this much (× factor)
@@ -171,14 +172,32 @@ def _crouch(joints: np.ndarray, target_deg) -> np.ndarray:
     return out
 
 
-def _rotate_upper(joints: np.ndarray, axis: np.ndarray, degrees: np.ndarray) -> np.ndarray:
-    """Turn the upper body (spine1 and above) about the pelvis by ``degrees`` (T,) around ``axis`` (T, 3)."""
+def _rodrigues(v: np.ndarray, k: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Vectors ``v`` (T, N, 3) turned by ``t`` (T,) radians about unit axes ``k`` (T, 3), right-handed."""
+    k, t = k[:, None], t[:, None, None]
+    return v * np.cos(t) + np.cross(k, v) * np.sin(t) + k * (k * v).sum(-1, keepdims=True) * (1 - np.cos(t))
+
+
+def _trunk_towards(joints: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """Turn the body above spine1 about spine1 until pelvis → neck points along unit ``direction`` (T, 3).
+
+    The pelvis, hips, legs and spine1 stay: the pelvis and its three children are one rigid group on a rig (the
+    hips and spine leave it at fixed offsets), so the bend is at the lower spine, where a rig can make it. The
+    neck lands on the ray from the pelvis along ``direction`` at its own distance from spine1; the upper body
+    takes the shortest turn that puts it there."""
+    p, s, n = joints[:, 0], joints[:, 3], joints[:, 12]                       # (T, 3) pelvis, spine1, neck
+    r2 = ((n - s) ** 2).sum(-1)
+    d = p - s
+    b = (direction * d).sum(-1)
+    length = -b + np.sqrt(np.maximum(b * b - (d * d).sum(-1) + r2, 0.0))    # |p + L·u − s| = |n − s|
+    a, c = _unit(n - s), _unit(p + length[:, None] * direction - s)
+    axis = np.cross(a, c)
+    norm = np.linalg.norm(axis, axis=-1)
+    angle = np.arctan2(norm, (a * c).sum(-1))
+    axis = np.where(norm[:, None] > 1e-12, axis / np.maximum(norm, 1e-12)[:, None], np.array([1.0, 0.0, 0.0]))
     out = joints.copy()
-    k = _unit(axis)[:, None]                                   # (T, 1, 3)
-    t = np.radians(degrees)[:, None, None]
-    v = joints[:, list(_UPPER)] - joints[:, :1]
-    rot = v * np.cos(t) + np.cross(k, v) * np.sin(t) + k * (k * v).sum(-1, keepdims=True) * (1 - np.cos(t))
-    out[:, list(_UPPER)] = joints[:, :1] + rot
+    above = list(_ABOVE_SPINE1)
+    out[:, above] = s[:, None] + _rodrigues(joints[:, above] - s[:, None], axis, angle)
     return out
 
 
@@ -279,14 +298,12 @@ def move_joints(joints: np.ndarray, move: PoseMove) -> np.ndarray:
         lift = LIFT_FOOT_M * move.factor
         target = joints[:, a] + lift * np.array([0.0, 1.0, 0.0]) + 0.4 * lift * _forward(joints)
         return _reach(joints, move.side, target, chain=(h, k, a), carry=(foot,))
-    if move.kind == "lean forward":
-        return _rotate_upper(joints, _outward(joints, "left"), np.full(joints.shape[0], LEAN_DEG * move.factor))
-    if move.kind == "upright":
+    if move.kind == "lean forward":                   # the trunk (pelvis → neck) tilted LEAN_DEG further forwards
         v = _unit(joints[:, 12] - joints[:, 0])
-        axis = np.cross(v, np.array([0.0, 1.0, 0.0]))
-        tilt = np.degrees(np.arccos(np.clip(v[:, 1], -1.0, 1.0)))
-        return _rotate_upper(joints, np.where(np.linalg.norm(axis, axis=-1, keepdims=True) > 1e-6, axis,
-                                              _outward(joints, "left")), tilt)
+        lean = np.full(joints.shape[0], np.radians(LEAN_DEG * move.factor))
+        return _trunk_towards(joints, _rodrigues(v[:, None], _unit(_outward(joints, "left")), lean)[:, 0])
+    if move.kind == "upright":                         # pelvis → neck vertical
+        return _trunk_towards(joints, np.broadcast_to(np.array([0.0, 1.0, 0.0]), (joints.shape[0], 3)))
     if move.kind == "hands in":
         return _hands_radial(joints, move.side, 1.0 - 0.5 * min(move.factor, 1.5))
     if move.kind == "hands out":

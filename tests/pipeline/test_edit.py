@@ -370,8 +370,9 @@ def test_leg_and_trunk_moves(walk_motion):
     np.testing.assert_allclose(spine(lean), 25.0, atol=3.0)                           # the walk is upright
     facing = np.cross(_unit((j[:, 16] - j[:, 17]) * [1, 0, 1]), [0.0, 1.0, 0.0])        # left × up
     assert np.all(((lean[:, 12] - j[:, 12]) * facing).sum(-1) > 0.1)                   # forwards, not back
-    np.testing.assert_allclose(np.linalg.norm(lean[:, 15] - lean[:, 0], axis=-1),
-                               np.linalg.norm(j[:, 15] - j[:, 0], axis=-1), atol=1e-9)  # a rigid turn
+    np.testing.assert_allclose(np.linalg.norm(lean[:, 15] - lean[:, 3], axis=-1),
+                               np.linalg.norm(j[:, 15] - j[:, 3], axis=-1), atol=1e-9)  # a rigid turn at spine1
+    np.testing.assert_array_equal(lean[:, :6], j[:, :6])       # pelvis, hips, spine1, knees: a rig's pelvis group stays
     np.testing.assert_allclose(spine(move_joints(lean, PoseMove("upright", "both"))), 0.0, atol=1e-6)
 
 

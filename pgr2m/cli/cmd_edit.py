@@ -44,12 +44,18 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("nothing to edit: give --set '<category>: <label>' and/or --instruction TEXT")
     motion = load_motion(args.motion, t2m=not args.profile)  # a known rig is retargeted by joint names
     if args.profile:
-        from pgr2m.data.retarget import load_profile, retarget_positions
-        from pgr2m.motion import Motion
+        from dataclasses import replace
+
+        from pgr2m.data.motion_io import to_t2m
+        from pgr2m.data.retarget import load_profile
+        from pgr2m.geometry.realise import realise
 
         profile = load_profile(args.profile)
-        joints = retarget_positions(motion.positions, motion.joint_names, profile, source=str(args.motion))
-        motion = Motion.from_joints(joints, fps=motion.fps, **{**motion.metadata, "retargeted": profile.name})
+        # the file's units and up axis were converted on reading: the profile maps the joints
+        moved = to_t2m(motion, str(args.motion), profile=profile)
+        # joints picked and interpolated by name are not quite a rig's: put them on one, so exports match
+        motion = replace(moved, positions=realise(moved.positions, moved.parents, moved.joint_names, moved.fps),
+                         metadata={**moved.metadata, "retargeted": profile.name})
         print(f"retargeted {args.motion} to the 22 T2M joints with profile {profile.name!r} "
               f"({motion.num_frames} frames at {motion.fps:g} fps)")
     model = TextToMotionModel.load(resolve_model_arg(args.model), precision=args.precision)

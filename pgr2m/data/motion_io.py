@@ -21,12 +21,16 @@ from __future__ import annotations
 import dataclasses
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from pgr2m.errors import InputError
 from pgr2m.geometry.skeleton import KIT, T2M
 from pgr2m.motion import Motion
+
+if TYPE_CHECKING:
+    from pgr2m.data.retarget import RetargetProfile
 
 __all__ = ["load_motion", "to_t2m", "check_motion", "MOTION_SUFFIXES", "MAX_SECONDS", "MAX_FPS"]
 
@@ -55,12 +59,14 @@ def check_motion(motion: Motion, source: str | os.PathLike) -> Motion:
     return motion
 
 
-def to_t2m(motion: Motion, source: str | os.PathLike = "motion") -> Motion:
+def to_t2m(motion: Motion, source: str | os.PathLike = "motion", profile: RetargetProfile | None = None) -> Motion:
     """Put ``motion`` on HumanML3D's 22 joints in T2M order.
 
     A motion already there is returned as is; the T2M joints in another order (a BVH lists its joints depth
     first, as the BVH exporter writes them) are put back in T2M order; others are retargeted by joint names
-    through the first profile of :data:`pgr2m.data.retarget.PROFILES` whose joints they have.
+    through ``profile``, or else the first profile of :data:`pgr2m.data.retarget.PROFILES` whose joints they
+    have. A motion's positions are metres with Y up already: the profile maps joints only (its file units and
+    up axis are those of the file the motion was read from, already converted).
     """
     from pgr2m.data.retarget import PROFILES, profile_matches, retarget_positions
 
@@ -72,13 +78,13 @@ def to_t2m(motion: Motion, source: str | os.PathLike = "motion") -> Motion:
         if all(motion.parents[perm[j]] == (perm[p] if p >= 0 else -1) for j, p in enumerate(T2M.parents)):
             return Motion(T2M.joint_names, T2M.parents, motion.positions[:, perm], motion.fps,
                           metadata=dict(motion.metadata))
-    for profile in PROFILES.values():
-        if not profile_matches(profile, motion.joint_names):
+    for prof in [profile] if profile is not None else PROFILES.values():
+        if profile is None and not profile_matches(prof, motion.joint_names):
             continue
         # positions are already metres with Y up: map the joints only
-        prof = dataclasses.replace(profile, up_axis="Y", metres_per_unit=1.0)
+        prof = dataclasses.replace(prof, up_axis="Y", metres_per_unit=1.0)
         pos = retarget_positions(motion.positions.astype(np.float64), motion.joint_names, prof, str(source))
-        meta = {**motion.metadata, "retargeted_from": profile.name}
+        meta = {**motion.metadata, "retargeted_from": prof.name}
         return Motion(T2M.joint_names, T2M.parents, pos.astype(np.float32), motion.fps, metadata=meta)
     shown = ", ".join(motion.joint_names[:6]) + (" …" if motion.num_joints > 6 else "")
     raise InputError(

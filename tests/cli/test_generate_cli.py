@@ -171,6 +171,25 @@ def test_generate_cli_errors_are_one_line(runs, tmp_path, capsys):
     assert main(["generate", "walk", "--model", str(tmp_path / "nope"), "--out", str(tmp_path)]) == 2
 
 
+def test_edit_cli_profile_keeps_the_figures_size(runs, tmp_path, capsys):
+    """``edit take.bvh --profile bandai-namco``: the file's centimetres are metres once read, so the profile maps
+    the joints only (it scaled them again: a 1.4 cm figure), the same edit as the rig found by its joint names."""
+    from bvh_fixtures import bandai_namco_bvh
+
+    from pgr2m.data.procedural import walk
+
+    m = walk(seconds=2.0)
+    (tmp_path / "take.bvh").write_text(bandai_namco_bvh(m.positions, fps=20))
+    for name, extra in (("found", []), ("named", ["--profile", "bandai-namco"])):
+        assert main(["edit", str(tmp_path / "take.bvh"), "--model", str(runs["refine"]), "--frames", "8:24",
+                     "--instruction", "raise the left arm", "--no-cleanup", "--out", str(tmp_path / name),
+                     *extra]) == 0
+    found, named = (Motion.load(tmp_path / n / "take_edited.npz") for n in ("found", "named"))
+    height = lambda x: float(np.ptp(x[0, :, 1]))                                 # noqa: E731
+    assert abs(height(named.positions) - height(m.positions)) < 0.05, height(named.positions)
+    np.testing.assert_allclose(named.positions, found.positions, atol=1e-5)
+
+
 def test_edit_cli_span_edit_and_instruction(runs, tmp_path, capsys):
     src = tmp_path / "clip.npz"
     wave(seconds=2.3, side="right").with_metadata(text="a person waves the right hand").save(src)

@@ -8,6 +8,8 @@ the run's own height over the floor, up to ``max_above``). The correction (held 
 the run and fades out over ``blend`` frames on either side with a smoothstep, so locking begins and ends without a
 pop; between two close runs the two fades are mixed. The foot pivots about whichever joint is planted: the heel
 (ankle) when it is, else the toe — a foot rolling onto its toes keeps the toe fixed and the ankle rises about it.
+Where both are, a real foot (``own_shape``: mocap, files) is held at its toe and keeps its own shape about it, a
+model's at its heel with the toe at the foot's length (:func:`place_legs`).
 
 The hip must reach the held ankle: where the leg would have to be longer than ``reach`` × its length, the whole
 body is moved (down, and sideways when even a straight vertical leg is too short) by the smallest offset, spread
@@ -158,12 +160,17 @@ def _solve_leg(out: np.ndarray, leg: Leg, ankle: np.ndarray, toe: np.ndarray, fo
 
 
 def place_legs(pos: np.ndarray, legs: Legs, offsets: np.ndarray, weights: np.ndarray, body: np.ndarray,
-               floor: float, clearance: np.ndarray, ground_root: bool = False) -> np.ndarray:
+               floor: float, clearance: np.ndarray, ground_root: bool = False, own_shape: bool = False) -> np.ndarray:
     """Move the body by ``body`` (T, 3) and solve each leg for its held feet; return the pose.
 
     ``offsets`` / ``weights`` from :func:`held_offsets` (T, J_f, 3) / (T, J_f); a free foot joint moves with the body
     (weight 0) and a held one stays (weight 1). ``clearance`` (J_f,): no foot joint ends lower than floor + it.
-    ``ground_root``: joint 0 is a ground root (on the floor, the body travelling under it) and stays where it is."""
+    ``ground_root``: joint 0 is a ground root (on the floor, the body travelling under it) and stays where it is.
+    ``own_shape``: where heel and toe are both held, the toe is held and the ankle keeps the input's own place
+    about it (the input's foot is a real one: its heel rises about the toe), instead of the ankle held and the
+    toe put at the foot's length from it (a model's ankle bobs: its toe follows up and down, not along the
+    floor). Each joint held at its own mean place, the two means are not a foot's length apart frame by frame:
+    on a steep running foot 2 mm of that lifted the toe by up to 2 cm through its stance."""
     out = pos + body[:, None]
     if ground_root:
         out[:, 0] = pos[:, 0]
@@ -176,6 +183,13 @@ def place_legs(pos: np.ndarray, legs: Legs, offsets: np.ndarray, weights: np.nda
         foot_len = np.linalg.norm(pos[:, leg.toe] - pos[:, leg.ankle], axis=-1)
         toe_pivot = weights[:, t] * (1.0 - weights[:, a])
         ankle, toe = _foot(targets[:, a], targets[:, t], foot_len, toe_pivot, weights[:, t])
+        if own_shape:               # heel and toe held: the toe where it is held, the foot's own shape about it
+            both = (weights[:, a] * weights[:, t])[:, None]
+            rel = pos[:, leg.ankle] - pos[:, leg.toe]
+            shaped = targets[:, t] + foot_len[:, None] * rel / np.maximum(np.linalg.norm(rel, axis=-1,
+                                                                                         keepdims=True), 1e-9)
+            ankle = (1.0 - both) * ankle + both * shaped
+            toe = (1.0 - both) * toe + both * targets[:, t]
         lift = np.maximum(np.maximum(floor + clearance[a] - ankle[:, 1], floor + clearance[t] - toe[:, 1]), 0.0)
         ankle[:, 1] += lift
         toe[:, 1] += lift

@@ -67,6 +67,8 @@ class CleanupConfig:
     measure: bool = True                   # foot measures before / after in the report (a third of the time)
     realise: bool = True                   # the output put back on the motion's rig: exports reproduce it exactly
     split_steps: bool | None = None        # end contacts where the input's foot steps (None: without contact channels)
+    own_foot_shape: bool | None = None     # a foot held at heel and toe keeps its own shape about the toe (None: as
+    #                                        split_steps: the input's feet are real ones, mocap or a file)
     contacts: ContactConfig = field(default_factory=ContactConfig)
 
 
@@ -268,7 +270,8 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
     offsets, weights = held_offsets(foot, planted, floor, flat, blend, config.max_above_floor_m * scale)
     ankles = foot[:, [0, 2]] + offsets[:, [0, 2]]                       # (T, 2, 3) held ankles
     body = root_offset(smooth, legs, ankles, weights[:, [0, 2]], config.reach, blend)
-    out = place_legs(smooth, legs, offsets, weights, body, floor, clearance, ground_root=bool(moving))
+    own = split if config.own_foot_shape is None else config.own_foot_shape
+    out = place_legs(smooth, legs, offsets, weights, body, floor, clearance, ground_root=bool(moving), own_shape=own)
 
     shift = floor if (config.floor_to_zero and keep is None) else 0.0
     out[..., 1] -= shift

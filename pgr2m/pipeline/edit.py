@@ -409,7 +409,7 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
         split = False if str(src.metadata.get("backend", "")) in ("pgr2m", "como") else None
         while True:
             cleaned = cleanup_motion(replace(src, positions=out, rotations=None),
-                                     CleanupConfig(blend_s=fade, split_steps=split), keep=keep)
+                                     CleanupConfig(blend_s=fade, split_steps=split, own_foot_shape=split), keep=keep)
             s2 = seam_speeds(cleaned.motion.positions, src.positions, weights, a, b, fps, pace)
             if best is None or s2.worst < best[1].worst:
                 best = (cleaned.motion.positions, s2, fade)

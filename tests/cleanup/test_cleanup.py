@@ -406,3 +406,32 @@ def test_a_motion_no_rig_can_hold_is_still_cleaned_and_says_so():
     res = cleanup_motion(Motion.from_joints(p, fps=20.0))
     assert res.report.found_contact and "zero-length bone neck→head" in res.report.note
     assert "exporters will refuse it too" in res.report.summary()
+
+
+def test_a_heel_rising_about_a_held_toe_keeps_the_toe_down():
+    # standing, the left heel rises 20° about the toe and comes down again over 1.5 s, both joints held: held each at
+    # its own mean place the two are not a foot's length apart frame by frame, and putting the toe at that length
+    # from the held ankle lifted it with the heel (a real running stance: up to 2 cm); with the foot's own shape
+    # the toe stays down and the ankle rises about it as the input's did
+    m = wave(seconds=3.5)
+    p = m.positions.astype(np.float64).copy()
+    ang = np.radians(20.0) * np.sin(np.pi * np.clip((np.arange(len(p)) - 20) / 30, 0, 1)) ** 2   # frames 20–50
+    p[:, [7, 8], 1] += 0.08                                               # the ankle over the sole, as on a real foot
+    rel = p[:, 7] - p[:, 10]
+    c, s = np.cos(ang), np.sin(ang)                # about the lateral (x) axis, the heel (behind the toe) up
+    p[:, 7, 1] = p[:, 10, 1] + c * rel[:, 1] - s * rel[:, 2]
+    p[:, 7, 2] = p[:, 10, 2] + s * rel[:, 1] + c * rel[:, 2]
+    up, low = (np.linalg.norm(p[0, 4] - p[0, 1]), np.linalg.norm(p[0, 7] - p[0, 4]))
+    knee = two_bone_ik(p[:, 1], p[:, 7], np.full(len(p), up), np.full(len(p), low), [p[:, 4] - p[:, 1]])
+    p[:, 4] = knee.middle                                  # the knee bends with it: a rig's pose
+    assert p[:, 7, 1].max() > p[0, 7, 1] + 0.03
+    src = Motion.from_joints(p.astype(np.float32), fps=m.fps)
+    held = np.ones((len(p), 4), np.float32)
+    clean = lambda cfg: cleanup_motion(src, cfg, contacts=held).motion.positions.astype(np.float64)  # noqa: E731
+    own = clean(CleanupConfig(own_foot_shape=True, cutoff_hz=0.0))
+    lift = own[:, 10, 1] - own[0, 10, 1]
+    assert np.abs(lift).max() < 5e-3, np.abs(lift).max()          # the toe stays down (measured: 3.5 mm, the rig fit)
+    heel = (own[:, 7, 1] - own[:, 10, 1]) - (p[:, 7, 1] - p[:, 10, 1])
+    assert np.abs(heel).max() < 5e-3, np.abs(heel).max()                           # the heel rises as it did
+    first = clean(CleanupConfig(own_foot_shape=False, cutoff_hz=0.0))
+    assert (first[:, 10, 1] - first[0, 10, 1]).max() > 0.01                        # the toe went up with it

@@ -1,5 +1,8 @@
 """``pgr2m edit``: change a motion over a span of frames; outside the span it stays the source, exactly.
 
+(A locomotion instruction — "turn left", "walk faster", "stop" — changes where the body goes from the span on:
+after the span the source carries on from where the span left it, as the report's ``after_span`` says.)
+
     pgr2m edit MOTION --frames 20:40 --set "left elbow: straight" [--set ...] --out DIR
     pgr2m edit MOTION --frames 20:40 --instruction "raise the left arm" [--blend 8] --out DIR
 

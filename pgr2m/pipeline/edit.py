@@ -360,13 +360,14 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     loco = [m for m in asked.moves if is_locomotion(m)]          # the path and pace first, then the body
     body = [m for m in asked.moves if not is_locomotion(m)]
     full = src.positions.astype(np.float64)
-    loco_targets, carried, paces = [], None, []
+    loco_targets, carried, paces, after_span = [], None, [], []
     for m in loco:                    # the motion from the span on: before it the source, after it carried on
         carried = locomote(full, a, b, m, _pace_ease(fps))
         full = carried.joints
         paces.append(carried.factor)
         loco_targets.append((full[a:b], carried.held_from))
         notes += carried.notes
+        after_span.append(carried.after(b, t))           # (a second move carries on the first's result)
     # what the frames outside the span are: the source, or after a locomotion move the source carried on
     reference = src.positions if carried is None else full.astype(src.positions.dtype)
     target = full[a:b]
@@ -483,7 +484,7 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
                         speeds.held_peak, speeds.ok, tuple(effects), ta, tb, counts[0], counts[1], tuple(dec),
                         tuple(notes), seam_limit_mps=speeds.limit, pose_from=pose_from,
                         decoder_pose_reached=dec_reach, frame_sources=frame_sources,
-                        after_span="" if carried is None else carried.after(b, t))
+                        after_span="; then ".join(x for x in after_span if x))
     for n in notes:
         log.warning("edit: %s", n)
 

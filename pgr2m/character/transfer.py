@@ -121,14 +121,18 @@ def _frame(primary: torch.Tensor, across: torch.Tensor) -> torch.Tensor:
     return torch.stack((x, y, z), dim=-1)
 
 
-def _two_bone(h, a, pole, l1: float, l2: float):
+def _two_bone(h, a, pole, l1: float, l2: float, own_reach: torch.Tensor):
     """Place the knee for hip h and ankle target a (…, 3), bending towards ``pole``.
 
     The target is clamped to the leg's reach, softly beyond 98 % of its length (no snap of the knee when a
-    target comes back within reach).
+    target comes back within reach) or beyond the motion's own leg's reach ``own_reach`` (…,) (hip → ankle over
+    thigh + shin), where that is longer: a leg the motion holds straight is straight on the character too.
+    Softened from 98 % throughout, a straight leg stayed bent: on a Bandai Namco walk put back on its own rig
+    the knee stood 4.9 cm off and the ankle 6 mm short at every heel strike.
     """
+    soft = np.maximum(0.98, own_reach.numpy())
     limb = two_bone_ik(h.numpy(), a.numpy(), np.float64(l1), np.float64(l2), [pole.numpy()], slack=1e-6,
-                       soft_from=0.98)
+                       soft_from=soft)
     return torch.from_numpy(limb.middle).to(h.dtype), torch.from_numpy(limb.end).to(h.dtype)
 
 
@@ -245,7 +249,9 @@ def retarget(
             h_src, k_src, a_src = sp(name), sp(f"{side}_knee"), sp(f"{side}_ankle")
             # the motion's knee plane; a nearly straight leg falls back on the body's forward direction
             pole = k_src - 0.5 * (h_src + a_src) + 0.01 * forward
-            knee, ankle = _two_bone(pos[c], s * a_src, pole, l1, l2)
+            own = (a_src - h_src).norm(dim=-1) / ((k_src - h_src).norm(dim=-1) + (a_src - k_src).norm(dim=-1)
+                                                 ).clamp_min(1e-9)
+            knee, ankle = _two_bone(pos[c], s * a_src, pole, l1, l2, own)
             want = knee - pos[c]
             leg_dirs[f"{side}_knee"] = ankle - knee
         elif name in leg_dirs:

@@ -43,9 +43,9 @@ def two_bone_ik(root: np.ndarray, target: np.ndarray, upper: np.ndarray, lower: 
     ``root``, ``target`` (..., 3); ``upper``, ``lower`` (...,) the bone lengths (root → middle, middle → end);
     ``hints`` one or more (..., 3) directions for the middle joint's side, in order of preference (the first
     one with a part across the reach wins; the last is used as it is). ``soft_from`` (a fraction of the limb's
-    length ℓ, e.g. 0.98): beyond s = soft_from·ℓ the reach approaches full extension smoothly,
-    s + (ℓ − s)(1 − e^(−(d − s)/(ℓ − s))) for a target at distance d, so that the middle joint does not snap when
-    a target comes back within reach.
+    length ℓ, e.g. 0.98, or one per limb pose (...,)): beyond s = soft_from·ℓ the reach approaches full
+    extension smoothly, s + (ℓ − s)(1 − e^(−(d − s)/(ℓ − s))) for a target at distance d, so that the middle joint
+    does not snap when a target comes back within reach (soft_from 1: a hard clamp).
     """
     if not hints:
         raise ValueError("two_bone_ik needs at least one pole hint")
@@ -55,7 +55,8 @@ def two_bone_ik(root: np.ndarray, target: np.ndarray, upper: np.ndarray, lower: 
         full = upper + lower
         soft = soft_from * full
         over = np.maximum(d - soft, 0.0)
-        d = np.where(d > soft, soft + (full - soft) * (1 - np.exp(-over / (full - soft))), d)
+        room = np.maximum(full - soft, 1e-12)                      # soft_from 1: a hard clamp at full reach
+        d = np.where(d > soft, soft + (full - soft) * (1 - np.exp(-over / room)), d)
     d = np.clip(d, np.abs(upper - lower) + slack, upper + lower - slack)
     a = _unit(to)
     x = (upper ** 2 - lower ** 2 + d ** 2) / (2 * d)            # along a, from the root to the middle's foot

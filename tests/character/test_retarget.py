@@ -447,3 +447,26 @@ def test_a_bvh_of_the_t2m_joints_and_a_known_rig_retarget_too(tmp_path, motion):
     res = retarget(rig, ch)
     assert res.joint_map.mapped()                                        # it ran, on the profile's T2M joints
     assert np.linalg.norm(res.positions - want, axis=-1).max() < 0.05         # the same walk
+
+
+def test_a_motion_put_back_on_its_own_rig_is_that_motion(tmp_path):
+    # a Bandai Namco BVH as the character and as the motion: every body joint where the file has it — the legs
+    # too where they are straight (softened from 98 % of the leg throughout, a straight knee stayed 4.9 cm bent
+    # and the ankle 6 mm short on a real walk); the root above the pelvis may carry the travel instead
+    from bvh_fixtures import bandai_namco_bvh
+
+    from pgr2m.data.motion_io import load_motion
+
+    src = walk(seconds=3.0)
+    legs = src.positions.astype(np.float64)
+    reach = np.linalg.norm(legs[:, 7] - legs[:, 1], axis=-1) / (
+        np.linalg.norm(legs[:, 4] - legs[:, 1], axis=-1) + np.linalg.norm(legs[:, 7] - legs[:, 4], axis=-1))
+    assert (reach > 0.995).sum() >= 10                                  # the walk straightens its legs
+    path = tmp_path / "take.bvh"
+    path.write_text(bandai_namco_bvh(src.positions, fps=20))
+    motion, ch = load_motion(path), read_character(path)
+    res = retarget(motion, ch)
+    body = [i for i, n in enumerate(ch.joint_names) if n != "joint_Root"]
+    idx = [motion.joint_names.index(ch.joint_names[i]) for i in body]
+    err = np.linalg.norm(res.positions[:, body] - motion.positions[:, idx], axis=-1)
+    assert err.max() < 1e-3, (err.max(), ch.joint_names[body[int(err.max(0).argmax())]])

@@ -15,8 +15,9 @@ For every frame, each mapped character joint is turned so that its bone points w
   wrists, toes) keep their rest rotation relative to their parent.
 
 The root path is the motion's scaled by ``leg length (character) / leg length (motion)`` (hip→knee→ankle): the
-character's mid-hip point follows the motion's scaled mid-hip point. The skeleton root above the pelvis (e.g.
-Unreal's ``root``) carries the travel; it does not rotate.
+character's mid-hip point follows the motion's scaled mid-hip point. The pelvis carries that travel; the joints
+above it (a BVH's ``joint_Root``, Unreal's ``root``) stay at rest and do not rotate — the writers' root motion
+``ground`` moves the skeleton root along the floor under the pelvis instead (Unreal's root motion).
 
 Results are world delta rotations ``D`` (rotation from the rest pose, per joint) and world positions; the
 writers turn them into the local rotations of each format (:mod:`.writers`). Shapes: T frames, J character
@@ -67,7 +68,8 @@ class Retargeted(NamedTuple):
     positions: np.ndarray  # (T, J, 3) world positions, metres, Y up
     fps: float
     scale: float  # the root-path scale used (character leg / motion leg)
-    mover: int  # the joint whose translation is animated (the skeleton root above the pelvis, or the pelvis)
+    mover: int  # the joint whose translation is animated: the pelvis (the writers' root motion "ground" moves a
+    #             root above it along the floor instead: :func:`pgr2m.character.writers.retarget_rig`)
     metadata: dict[str, Any]  # the motion's, for provenance
 
     @property
@@ -206,7 +208,7 @@ def retarget(
     while j >= 0:
         above.insert(0, j)
         j = ch.parents[j]
-    mover = above[0] if above else pelvis
+    mover = pelvis
     # pelvis: full frame (up to the first mapped spine/neck joint, across the hips)
     up_name = next(n for n in SPINE if n in cmap)
     f_src = _frame(sp(up_name) - sp("pelvis"), across(sp, 0.0))
@@ -216,9 +218,9 @@ def retarget(
     mid_rest = 0.5 * (rp("left_hip") + rp("right_hip"))
     p_pelvis = s * mid_src - qrot(d_pelvis, (mid_rest - rest[pelvis]).expand(t, 3))
     forward = qrot(d_pelvis, f_rest[:, 2].expand(t, 3))  # the character's facing (rest frame's z) over time
-    for k in above:
+    for k in above:                   # at rest: the pelvis carries the travel (the default root motion, "hips")
         delta[k] = ident
-        pos[k] = rest[k] + (p_pelvis - rest[pelvis])
+        pos[k] = rest[k].expand(t, 3).clone()
     delta[pelvis], pos[pelvis] = d_pelvis, p_pelvis
     leg_dirs: dict[str, torch.Tensor] = {}  # knee joint name → its IK'd bone direction
     for c in range(j_count):

@@ -2,7 +2,8 @@
 
 * ``.glb``/``.gltf`` onto a glTF character: the character's own document (its meshes, skin, inverse bind matrices
   — the bind pose — and node rest TRS — the rest pose — untouched, its old animations dropped) plus one new
-  animation: every joint's local rotation per frame and the moving root's translation.
+  animation: every joint's local rotation per frame and the pelvis's translation (and a root's above it, with
+  root motion ``ground``: :func:`_carriers`).
 * ``.fbx`` onto a glTF character: that animated GLB, converted by Blender's FBX exporter (:mod:`pgr2m.exporters.fbx`).
 * ``.bvh`` (any character), and ``.glb``/``.gltf``/``.usd*``/``.fbx`` onto a BVH character: the character's
   skeleton as a :class:`pgr2m.exporters.rig.Rig` whose rest pose has identity world rotations (BVH's
@@ -56,6 +57,36 @@ def _meta(res: Retargeted) -> dict[str, Any]:
     return meta
 
 
+def _carriers(res: Retargeted, mode: str) -> tuple[dict[int, np.ndarray], tuple[int, ...]]:
+    """World positions (T, 3) of the pelvis and the joints above it, by root-motion mode; and those that move.
+
+    The joints above the pelvis do not turn. ``hips`` (the default): the pelvis carries the travel and the joints
+    above it stay at rest (a mocap BVH's root at the origin); ``in_place``: the same without horizontal travel;
+    ``ground``: the skeleton root above the pelvis carries the pelvis's travel along the floor (Unreal's root
+    motion) and the pelvis the rest of its path (the bob). A character without a joint above its pelvis: the
+    pelvis carries it all."""
+    ch = res.character
+    pel = res.joint_map.mapped()["pelvis"]
+    rest = ch.rest_positions.astype(np.float64)
+    pelvis = res.positions[:, pel].astype(np.float64).copy()
+    if mode == "in_place":
+        pelvis[:, [0, 2]] = rest[pel, [0, 2]]
+    above: list[int] = []
+    j = ch.parents[pel]
+    while j >= 0:
+        above.insert(0, j)
+        j = ch.parents[j]
+    t = pelvis.shape[0]
+    world = {k: np.broadcast_to(rest[k], (t, 3)).copy() for k in above}
+    world[pel] = pelvis
+    if mode == "ground" and above:
+        travel = (pelvis - rest[pel]) * np.array([1.0, 0.0, 1.0])
+        for k in above:
+            world[k] = world[k] + travel
+        return world, (above[0], pel)
+    return world, (pel,)
+
+
 def retarget_rig(res: Retargeted, options: ExportOptions) -> Rig:
     """Build the retargeted character as a Rig with identity rest rotations, in the options' units and axes."""
     ch = res.character
@@ -63,15 +94,10 @@ def retarget_rig(res: Retargeted, options: ExportOptions) -> Rig:
     rest = ch.rest_positions.astype(np.float64)
     offsets = np.array([rest[c] if p < 0 else rest[c] - rest[p] for c, p in enumerate(ch.parents)])
     trans = np.broadcast_to(offsets, (t, j, 3)).copy()
-    m = res.mover
-    p = ch.parents[m]
-    if p < 0:
-        trans[:, m] = res.positions[:, m]
-    else:
-        d = torch.from_numpy(res.world_delta[:, p])
-        trans[:, m] = qrot(qinv(d), torch.from_numpy(res.positions[:, m] - res.positions[:, p])).numpy()
-    if options.root_motion == "in_place":
-        trans[:, m, [0, 2]] = offsets[m, [0, 2]]
+    world, moving = _carriers(res, options.root_motion)
+    for k, x in world.items():          # the joints above the pelvis do not turn: offsets along world axes
+        p = ch.parents[k]
+        trans[:, k] = x if p < 0 else x - world[p]
     rot = res.local_rotations()
     if options.rest_frame:
         ident = np.zeros((1, j, 4))
@@ -95,7 +121,7 @@ def retarget_rig(res: Retargeted, options: ExportOptions) -> Rig:
         up_axis=options.up_axis,
         units=options.units,
         meters_per_unit=options.meters_per_unit,
-        animated_translation=(m,),
+        animated_translation=moving,
         ik_error_m=np.zeros(1),
         metadata=_meta(res),
         has_rest_frame=bool(options.rest_frame),
@@ -140,14 +166,14 @@ def character_gltf(res: Retargeted, options: ExportOptions) -> tuple[dict[str, A
         local[:, c] = qmul(qinv(parent_q), world_q[:, c])
     local = qfix(local).numpy()
     frames = np.arange(t, dtype=np.float64) / res.fps
-    m = res.mover
-    if ch.parents[m] >= 0:
-        raise InputError("the moving joint of a glTF character must be a skeleton root")
-    mover_t = res.positions[:, m] - base[m, :3, 3]
-    mover_t = qrot(qinv(base_q[m]).expand(t, 4), torch.from_numpy(mover_t)).numpy() / base_scale[m]
-    if options.root_motion == "in_place":
-        rest_local = np.asarray(nodes[src.joint_nodes[m]].get("translation", [0.0, 0.0, 0.0]), dtype=np.float64)
-        mover_t[:, [0, 2]] = rest_local[[0, 2]]
+    world, moving = _carriers(res, options.root_motion)
+    rest = ch.rest_positions.astype(np.float64)
+    moved_t = {}            # each moving joint's node translation: its place in its parent node's frame, which
+    for m in moving:        # is the rest one shifted by the parent's own travel (the joints above do not turn)
+        p = ch.parents[m]
+        shift = world[p] - rest[p] if p in world else 0.0
+        local_t = world[m] - base[m, :3, 3] - shift
+        moved_t[m] = qrot(qinv(base_q[m]).expand(t, 4), torch.from_numpy(local_t)).numpy() / base_scale[m]
     if options.rest_frame:
         frames = np.concatenate((frames, [frames[-1] + 1.0 / res.fps]))  # rest first: shift the clip by a frame
         rest_local_q = local[:1].copy()
@@ -155,8 +181,9 @@ def character_gltf(res: Retargeted, options: ExportOptions) -> tuple[dict[str, A
             x, y, z, w = nodes[n].get("rotation", [0.0, 0.0, 0.0, 1.0])
             rest_local_q[0, c] = (w, x, y, z)
         local = np.concatenate((rest_local_q, local), 0)
-        tr0 = np.asarray(nodes[src.joint_nodes[m]].get("translation", [0.0, 0.0, 0.0]), dtype=np.float64)
-        mover_t = np.concatenate((tr0[None], mover_t), 0)
+        for m in moving:
+            tr0 = np.asarray(nodes[src.joint_nodes[m]].get("translation", [0.0, 0.0, 0.0]), dtype=np.float64)
+            moved_t[m] = np.concatenate((tr0[None], moved_t[m]), 0)
     views, accessors = doc.setdefault("bufferViews", []), doc.setdefault("accessors", [])
 
     def add(array: np.ndarray, kind: str, min_max: bool = False) -> int:
@@ -179,8 +206,9 @@ def character_gltf(res: Retargeted, options: ExportOptions) -> tuple[dict[str, A
         samplers.append({"input": times, "output": add(q / np.linalg.norm(q, axis=1, keepdims=True), "VEC4"),
                          "interpolation": "LINEAR"})
         channels.append({"sampler": len(samplers) - 1, "target": {"node": n, "path": "rotation"}})
-    samplers.append({"input": times, "output": add(mover_t, "VEC3"), "interpolation": "LINEAR"})
-    channels.append({"sampler": len(samplers) - 1, "target": {"node": src.joint_nodes[m], "path": "translation"}})
+    for m in moving:
+        samplers.append({"input": times, "output": add(moved_t[m], "VEC3"), "interpolation": "LINEAR"})
+        channels.append({"sampler": len(samplers) - 1, "target": {"node": src.joint_nodes[m], "path": "translation"}})
     doc["animations"] = [{"name": str(res.metadata.get("text") or "retargeted"), "samplers": samplers,
                           "channels": channels}]
     doc.setdefault("buffers", [{}])

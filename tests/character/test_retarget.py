@@ -152,8 +152,12 @@ def test_retarget_follows_the_motion(tmp_path, motion, name, ext):
     skate_src, skate_got = _skate(src_feet, contact), _skate(got[:, :2], contact)
     assert skate_got <= skate_src + 0.5e-3, (skate_got, skate_src)  # measured: +0.1 mm/frame at most
     assert _max_jump_deg(res.local_rotations()) < ROT_JUMP_DEG
-    # the character's own bone lengths are kept
-    bones = [(c, p) for c, p in enumerate(ch.parents) if p >= 0]
+    # the character's own bone lengths are kept (the pelvis carries the travel: its link to a root is no bone),
+    # and a root above the pelvis stays where it rests
+    pelvis = res.joint_map.mapped()["pelvis"]
+    bones = [(c, p) for c, p in enumerate(ch.parents) if p >= 0 and c != pelvis]
+    for r in (j for j, p in enumerate(ch.parents) if p < 0 and j != pelvis):
+        assert np.abs(res.positions[:, r] - ch.rest_positions[r]).max() < 1e-9
     rest_len = np.array([np.linalg.norm(ch.rest_positions[c] - ch.rest_positions[p]) for c, p in bones])
     posed = np.array([np.linalg.norm(res.positions[:, c] - res.positions[:, p], axis=-1) for c, p in bones])
     assert np.abs(posed - rest_len[:, None]).max() < 1e-6
@@ -470,3 +474,58 @@ def test_a_motion_put_back_on_its_own_rig_is_that_motion(tmp_path):
     idx = [motion.joint_names.index(ch.joint_names[i]) for i in body]
     err = np.linalg.norm(res.positions[:, body] - motion.positions[:, idx], axis=-1)
     assert err.max() < 1e-3, (err.max(), ch.joint_names[body[int(err.max(0).argmax())]])
+
+
+@pytest.mark.parametrize("mode", ["hips", "ground", "in_place"])
+def test_root_motion_on_a_character_with_a_root(tmp_path, motion, mode):
+    # which joint carries the travel: the pelvis, its root at rest (hips, the default; a mocap BVH's joint_Root
+    # stays at the origin); the root along the floor under the pelvis, which keeps the bob (ground: Unreal's root
+    # motion; before, the root carried the pelvis's whole path, the bob too); none horizontally (in_place)
+    from dataclasses import replace as dc_replace
+
+    from pgr2m.character.writers import retarget_rig
+    from pgr2m.exporters.presets import resolve_options
+
+    ch = read_character(write_character(make_character("unreal", pose="A"), tmp_path / "ue.glb"))
+    res = retarget(motion, ch)
+    rig = retarget_rig(res, dc_replace(resolve_options(None), root_motion=mode, fps=None))
+    world = rig.world_positions()
+    root, pelvis = ch.joint_names.index("root"), res.joint_map.mapped()["pelvis"]
+    body = [j for j in range(ch.num_joints) if j != root]
+    if mode == "in_place":
+        assert np.ptp(world[:, pelvis, 0]) < 1e-9 and np.ptp(world[:, pelvis, 2]) < 1e-9
+        assert np.ptp(world[:, root], axis=0).max() < 1e-9
+        return
+    assert np.abs(world[:, body] - res.positions[:, body]).max() < 1e-6         # the same body either way
+    travel = res.positions[:, pelvis] - ch.rest_positions[pelvis]
+    if mode == "hips":
+        assert np.ptp(world[:, root], axis=0).max() < 1e-9 and rig.animated_translation == (pelvis,)
+    else:
+        np.testing.assert_allclose(world[:, root, [0, 2]] - ch.rest_positions[root, [0, 2]], travel[:, [0, 2]],
+                                   atol=1e-9)
+        assert np.ptp(world[:, root, 1]) < 1e-9 and rig.animated_translation == (root, pelvis)
+
+
+@pytest.mark.parametrize("mode", ["hips", "ground"])
+def test_glb_of_a_character_with_a_root_carries_its_root_motion(tmp_path, motion, mode):
+    # the character's own glTF animated: the pelvis node's translation (and with ground the root's too), read back
+    # by the spec's node evaluator: every joint where the transfer put it, the root at rest or along the floor
+    from gltf_validator import assert_valid
+
+    src = write_character(make_character("unreal", pose="A"), tmp_path / "ue.glb")
+    out, res = retarget_to_file(motion, src, tmp_path / f"{mode}.glb", root_motion=mode)
+    assert assert_valid(out)["issues"]["numErrors"] == 0
+    doc, _, _, world = gltf_world(out)
+    node_of = {doc["nodes"][n]["name"]: n for n in doc["skins"][0]["joints"]}
+    names = res.character.joint_names
+    pos = np.stack([world[:, node_of[n], :3, 3] for n in names], 1)
+    root, pelvis = names.index("root"), res.joint_map.mapped()["pelvis"]
+    body = [j for j in range(len(names)) if j != root]
+    assert np.abs(pos[:, body] - res.positions[:, body]).max() < 1e-4
+    if mode == "hips":
+        assert np.ptp(pos[:, root], axis=0).max() < 1e-6
+    else:
+        travel = res.positions[:, pelvis] - res.character.rest_positions[pelvis]
+        np.testing.assert_allclose(pos[:, root, [0, 2]] - pos[0, root, [0, 2]], travel[:, [0, 2]] - travel[0, [0, 2]],
+                                   atol=1e-4)
+        assert np.ptp(pos[:, root, 1]) < 1e-6

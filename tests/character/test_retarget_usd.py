@@ -84,7 +84,8 @@ def _usd_joints(path):
 
 
 def _check(res, motion, out):
-    """Feet follow the motion's scaled by leg length within 2 cm; bones keep the character's lengths (file read)."""
+    """Feet follow the motion's scaled by leg length within 2 cm; bones keep the character's lengths (file read);
+    the root above the pelvis stays where it rests (the default root motion: the pelvis travels)."""
     pos, _, _ = _usd_joints(out)
     assert pos.shape[0] == motion.num_frames
     cm = res.joint_map.mapped()
@@ -94,10 +95,13 @@ def _check(res, motion, out):
         err = np.linalg.norm(got - want, axis=-1).max()
         assert err < TOL_M, f"{side} ankle off the scaled motion by {err * 100:.2f} cm"
     rest = res.character.rest_positions
+    pelvis = cm["pelvis"]                  # it carries the travel: its link to a root above it is no bone
     for c, p in enumerate(res.character.parents):
-        if p >= 0:
+        if p >= 0 and c != pelvis:
             posed = np.linalg.norm(pos[:, c] - pos[:, p], axis=-1)
             assert np.abs(posed - np.linalg.norm(rest[c] - rest[p])).max() < 1e-3
+    for r in (j for j, p in enumerate(res.character.parents) if p < 0):
+        assert np.abs(pos[:, r] - pos[:1, r]).max() < 1e-6
     return pos
 
 

@@ -144,9 +144,13 @@ def _retarget_fbx(tmp_path, style: str, target: str):
     out, res = retarget_to_file(motion, src, tmp_path / f"{style}.fbx", target)
     got = _read(out, res.fps, res.character.joint_names)
     frames = np.array(got["frames"]) * got["unit_meters"]  # metres, the file's axes
-    want = res.positions if target != "unreal" else np.stack(
-        (res.positions[..., 0], -res.positions[..., 2], res.positions[..., 1]), -1
-    )
+    want = res.positions.copy()
+    if target == "unreal":                        # root motion "ground": the root goes along the floor under the
+        ch = res.character                        # pelvis (the transfer leaves it at rest; the pelvis travels)
+        root, pelvis = ch.joint_names.index("root"), res.joint_map.mapped()["pelvis"]
+        travel = (res.positions[:, pelvis] - ch.rest_positions[pelvis]) * np.array([1.0, 0.0, 1.0])
+        want[:, root] = ch.rest_positions[root] + travel
+        want = np.stack((want[..., 0], -want[..., 2], want[..., 1]), -1)
     assert frames.shape == want.shape
     err_mm = np.abs(frames - want).max() * 1000.0
     assert err_mm < 1.0, f"retargeted FBX off by {err_mm:.3f} mm"

@@ -39,6 +39,7 @@ def _frames(spec: str | None) -> tuple[int, int] | None:
 def run(args: argparse.Namespace) -> int:
     """Run ``pgr2m edit`` with the parsed ``args``; return the exit status."""
     from pgr2m.data.motion_io import load_motion
+    from pgr2m.geometry.skeleton import T2M
     from pgr2m.pipeline.bundle import resolve_model_arg
     from pgr2m.pipeline.edit import edit
     from pgr2m.pipeline.generate import TextToMotionModel
@@ -46,7 +47,9 @@ def run(args: argparse.Namespace) -> int:
     if not args.set and not args.instruction:
         raise InputError("nothing to edit: give --set '<category>: <label>' and/or --instruction TEXT")
     motion = load_motion(args.motion, t2m=not args.profile)  # a known rig is retargeted by joint names
-    if args.profile:
+    if args.profile and sorted(motion.joint_names) == sorted(T2M.joint_names):
+        print(f"{args.motion} is on the 22 T2M joints already: --profile {args.profile} is not used")
+    elif args.profile:
         from dataclasses import replace
 
         from pgr2m.data.motion_io import to_t2m

@@ -188,6 +188,14 @@ def test_edit_cli_profile_keeps_the_figures_size(runs, tmp_path, capsys):
     height = lambda x: float(np.ptp(x[0, :, 1]))                                 # noqa: E731
     assert abs(height(named.positions) - height(m.positions)) < 0.05, height(named.positions)
     np.testing.assert_allclose(named.positions, found.positions, atol=1e-5)
+    # a motion on the T2M joints already needs no profile: it is edited as it is, and the CLI says so
+    m.save(tmp_path / "t2m.npz")
+    assert main(["edit", str(tmp_path / "t2m.npz"), "--model", str(runs["refine"]), "--frames", "8:24",
+                 "--instruction", "raise the left arm", "--no-cleanup", "--profile", "bandai-namco",
+                 "--out", str(tmp_path / "t2m")]) == 0
+    assert "is not used" in capsys.readouterr().out
+    edited = Motion.load(tmp_path / "t2m" / "t2m_edited.npz")
+    assert np.array_equal(edited.positions[:8], m.positions[:8])
 
 
 def test_edit_cli_span_edit_and_instruction(runs, tmp_path, capsys):

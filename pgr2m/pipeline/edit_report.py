@@ -51,8 +51,9 @@ class EditReport:
     def summary(self) -> str:
         """Say in one line where the edit was made, its seams, where the pose came from and each change's effect."""
         seams = "/".join("–" if v is None else f"{v:.2f}" for v in (self.seam_start_mps, self.seam_stop_mps))
+        outside = "outside the span" if not self.after_span else "outside the span, from the source carried on"
         head = (f"frames {self.frame_start}:{self.frame_stop} of {self.num_frames} at {self.fps:g} fps, blend "
-                f"{self.blend}: max change outside the span {self.max_outside_change_m:.3g} m; seam speeds "
+                f"{self.blend}: max change {outside} {self.max_outside_change_m:.3g} m; seam speeds "
                 f"{seams} m/s (source peak {self.source_peak_mps:.2f}){'' if self.seams_ok else ' FASTER'}")
         tried = ("" if self.decoder_pose_reached is None else
                  f", the decoder's change reached {100 * self.decoder_pose_reached:.0f} %")

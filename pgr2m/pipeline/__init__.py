@@ -10,6 +10,7 @@
 * :mod:`pgr2m.pipeline.pose_moves` — the instruction rules' pose moves (move the body, then re-parse)
 * :mod:`pgr2m.pipeline.label_moves` — ``--set`` labels made on the body
 * :mod:`pgr2m.pipeline.locomotion` — instructions about the root's path and pace (turn, faster, slower, stop)
+* :mod:`pgr2m.pipeline.continuation` — a motion the model made, continued past its last frame (for a faster pace)
 * :mod:`pgr2m.pipeline.edit_decoder` — PGR²M's decoded edit made on the source's own limbs
 * :mod:`pgr2m.pipeline.edit_span` — the edited span blended into the source: weights, seams, joint speeds
 * :mod:`pgr2m.pipeline.edit_effects` — what each asked change reached, and what else moved
@@ -17,4 +18,4 @@
 """
 
 __all__ = ["bundle", "generate", "vocabulary", "shots", "edit", "instructions", "pose_moves", "label_moves",
-           "locomotion", "edit_decoder", "edit_span", "edit_effects", "edit_report"]
+           "locomotion", "continuation", "edit_decoder", "edit_span", "edit_effects", "edit_report"]

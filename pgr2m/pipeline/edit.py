@@ -277,6 +277,25 @@ def _pgr2m_edit(src: Motion, codes: SourceCodes | None, model: TextToMotionModel
     return codes, pose, res, before, after, (ta, tb), counts, notes
 
 
+def _continued(src: Motion, model: TextToMotionModel, carried, loco, perm, seed: int) -> Motion | None:
+    """Continue the source by the model for a pace that ran past its end (None where it cannot be).
+
+    Only a motion the model made (its ``backend``), at the model's rate, on the T2M joints in T2M order, with
+    one locomotion move asked (a pace after a turn would continue the turned motion)."""
+    from pgr2m.pipeline.continuation import continue_motion
+    from pgr2m.pipeline.generate import BACKENDS
+
+    if len(loco) != 1 or perm is not None or str(src.metadata.get("backend", "")) not in BACKENDS:
+        return None
+    if abs(src.fps - model.fps) > 1e-6 or model.base is None:
+        return None
+    try:
+        return continue_motion(src, model, carried.short_by + 1, seed=seed)
+    except InputError as exc:                  # too much to continue: the replay holds the last frame, as said
+        log.info("edit: the source could not be continued: %s", exc)
+        return None
+
+
 def _pace_ease(fps: float) -> int:
     """Return the frames a pace change eases over at ``fps`` (even, at least 2)."""
     return max(2, int(round(PACE_EASE_SECONDS * fps / 2)) * 2)
@@ -363,11 +382,21 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     loco_targets, carried, paces, after_span = [], None, [], []
     for m in loco:                    # the motion from the span on: before it the source, after it carried on
         carried = locomote(full, a, b, m, _pace_ease(fps))
+        longer = _continued(src, model, carried, loco, perm, seed) if carried.short_by else None
+        if longer is not None:        # a faster pace that ran out of source: the model writes more of it
+            short = carried.short_by
+            carried = locomote(longer.positions.astype(np.float64), a, b, m, _pace_ease(fps))
+            past = carried.held_from is not None and carried.held_from < t     # (still short: it holds, as said)
+            carried = carried._replace(joints=carried.joints[:t], held_from=carried.held_from if past else None,
+                                       notes=carried.notes if past else [n for n in carried.notes
+                                                                         if "runs past" not in n])
+            notes.append(f"the replay needed {short} frames past the source's last: the model continued the source "
+                         f"by {longer.num_frames - t} frames (its own caption, seed {seed})")
         full = carried.joints
         paces.append(carried.factor)
         loco_targets.append((full[a:b], carried.held_from))
         notes += carried.notes
-        after_span.append(carried.after(b, t))           # (a second move carries on the first's result)
+        after_span.append(carried.after(b, t, t if longer is not None else None))   # (a second move carries on
     # what the frames outside the span are: the source, or after a locomotion move the source carried on
     reference = src.positions if carried is None else full.astype(src.positions.dtype)
     target = full[a:b]

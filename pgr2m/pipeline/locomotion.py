@@ -15,7 +15,8 @@ source, so the first seam is continuous by construction), and the motion goes on
   follow: a faster walk takes faster steps along the source's own path, a stop slows to a standstill, holds,
   and walks on. After the span the motion is the source's own frames from the one the replay reached (the
   held rate is rounded so that it reaches a whole frame: 1.5 × over 31 frames is 1.48 ×), so the path and
-  the steps go on unbroken. A faster replay that runs past the source's last frame holds it; a slower one
+  the steps go on unbroken. A faster replay that runs past the source's last frame holds it (``short_by``
+  says by how much: :func:`pgr2m.pipeline.edit.edit` has the model continue a source it made instead); a slower one
   leaves the source's last frames past the motion's end. The frame count stays the source's; the notes say
   what was held or left out.
 
@@ -56,7 +57,8 @@ class Carried(NamedTuple):
     ``factor``: the pace made where the span is held (a pace's rounded rate; 1 for a turn). ``tail_from``: the
     source frame the span's stop frame shows (a pace with frames after the span; None otherwise).
     ``turned_deg``: the heading change the frames after the span keep (a turn; 0 otherwise). ``held_from``: the
-    first frame that holds the source's last frame (a faster pace that runs past it; None otherwise)."""
+    first frame that holds the source's last frame (a faster pace that runs past it; None otherwise), and
+    ``short_by`` how many more source frames the replay would have needed."""
 
     joints: np.ndarray
     notes: list[str]
@@ -64,15 +66,23 @@ class Carried(NamedTuple):
     tail_from: int | None = None
     turned_deg: float = 0.0
     held_from: int | None = None
+    short_by: int = 0
 
-    def after(self, stop: int, num_frames: int) -> str:
-        """Say what the frames after the span are ("" when the span ends the motion)."""
+    def after(self, stop: int, num_frames: int, source_frames: int | None = None) -> str:
+        """Say what the frames after the span are ("" when the span ends the motion).
+
+        ``source_frames``: the source's own frames, where the joints were a longer motion (the source continued
+        by the model past its end, :mod:`pgr2m.pipeline.continuation`)."""
         if stop >= num_frames:
             return ""
+        own = num_frames if source_frames is None else source_frames
         if self.tail_from is not None:
-            last = min(self.tail_from + num_frames - stop, num_frames)
-            return (f"frames {stop}:{num_frames} are the source's frames {min(self.tail_from, num_frames - 1)}:"
-                    f"{last}" + ("" if last - self.tail_from >= num_frames - stop else ", then its last frame held")
+            first = min(self.tail_from, own - 1)
+            last = min(self.tail_from + num_frames - stop, own)
+            more = self.tail_from + num_frames - stop - last
+            rest = ("" if more <= 0 else ", then its last frame held" if source_frames is None else
+                    f", then {more} frames of the model's continuation of it")
+            return (f"frames {stop}:{num_frames} are the source's frames {first}:{last}{rest}"
                     + (" (after the stop)" if self.factor == 0 else f" (the span replayed at {self.factor:.3g}×)"))
         return (f"frames {stop}:{num_frames} are the source's, turned {abs(self.turned_deg):.3g}° "
                 f"{'left' if self.turned_deg > 0 else 'right'} along the new path")
@@ -140,13 +150,14 @@ def _pace(j: np.ndarray, start: int, stop: int, factor: float, ease: int) -> Car
         out[stop:] = j[held]
     over = times > t - 1
     held_from = start + int(np.argmax(over)) if over.any() else None
+    short_by = int(np.ceil(times.max() - (t - 1) - 1e-9)) if over.any() else 0
     if held_from is not None:
         notes.append(f"at {made:.3g}× the motion runs past the source's last frame from frame {held_from}; it "
                      "holds that frame (give a longer source motion to keep walking)")
     if tail and tail_from + (t - stop) < t:
         notes.append(f"at {made:.3g}× the source's last {t - tail_from - (t - stop)} frames fall past the "
                      "motion's end")
-    return Carried(out, notes, made, tail_from, 0.0, held_from)
+    return Carried(out, notes, made, tail_from, 0.0, held_from, short_by)
 
 
 def locomote(joints: np.ndarray, start: int, stop: int, move: PoseMove, ease: int = 0) -> Carried:

@@ -534,3 +534,39 @@ def test_the_span_takes_the_decoders_edit_where_it_reaches_the_target(walk_motio
     assert "decoder" in r.frame_sources and set(r.frame_sources) <= {"decoder", "blend:decoder"}
     assert r.effects[0].reached >= 0.8 and r.effects[0].others_m < 1e-4 and r.seams_ok
     assert res.motion.metadata["edit"]["pose_from"] == "decoder" and "pose from the decoder" in r.summary()
+
+
+def test_a_motion_continued_by_the_model_keeps_its_own_frames(model):
+    """continue_motion: the motion's frames bit for bit, then the model's continuation from where it stands (no
+    jump at the junction), the same for the same seed."""
+    from pgr2m.pipeline.continuation import continue_motion
+    from pgr2m.pipeline.generate import generate
+
+    src = generate("a person walks", model, seconds=2.0, seed=0)[0]
+    t = src.num_frames
+    ext = continue_motion(src, model, 12, seed=3)
+    assert ext.num_frames == t + 12 and np.array_equal(ext.positions[:t], src.positions)
+    assert np.isfinite(ext.positions).all() and ext.metadata["continued"]["frames"] == 12
+    assert np.array_equal(continue_motion(src, model, 12, seed=3).positions, ext.positions)
+    step = np.linalg.norm(np.diff(ext.positions.astype(np.float64), axis=0), axis=-1).max(-1)   # (T + N − 1,)
+    assert step[t - 1] <= max(step[: t - 1].max(), step[t:].max()) + 1e-6, step[t - 3:t + 3]
+    with pytest.raises(InputError, match="fps"):                              # the model's rate only
+        continue_motion(dataclasses.replace(src, fps=30.0), model, 4)
+
+
+def test_a_faster_pace_past_the_end_of_a_model_made_motion_walks_on(model):
+    # the replay needs more source than there is: the model continues it instead of the last frame being held
+    from pgr2m.pipeline.generate import generate
+
+    src = generate("a person walks", model, seconds=2.0, seed=0)[0]
+    t = src.num_frames
+    res = edit(src, model, frames=(10, 30), instruction="walk much faster")
+    r = res.report
+    assert "continuation" in r.after_span and any("continued the source" in n for n in r.notes), r
+    assert not any("holds that frame" in n for n in r.notes)
+    out = res.motion.positions
+    assert np.array_equal(out[:10], src.positions[:10]) and out.shape == src.positions.shape
+    assert np.abs(np.diff(out[30:t], axis=0)).max() > 1e-4                    # it moves on: no frame held
+    # a motion not made by the model (here the procedural walk) still holds the source's last frame, and says so
+    walked = edit(src.with_metadata(backend="procedural"), model, frames=(10, 30), instruction="walk much faster")
+    assert any("holds that frame" in n for n in walked.report.notes)

@@ -41,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
     from pgr2m.data.motion_io import load_motion
     from pgr2m.geometry.skeleton import T2M
     from pgr2m.pipeline.bundle import resolve_model_arg
-    from pgr2m.pipeline.edit import edit
+    from pgr2m.pipeline.edit import edit, on_rig
     from pgr2m.pipeline.generate import TextToMotionModel
 
     if not args.set and not args.instruction:
@@ -54,14 +54,11 @@ def run(args: argparse.Namespace) -> int:
 
         from pgr2m.data.motion_io import to_t2m
         from pgr2m.data.retarget import load_profile
-        from pgr2m.geometry.realise import realise
 
         profile = load_profile(args.profile)
         # the file's units and up axis were converted on reading: the profile maps the joints
-        moved = to_t2m(motion, str(args.motion), profile=profile)
-        # joints picked and interpolated by name are not quite a rig's: put them on one, so exports match
-        motion = replace(moved, positions=realise(moved.positions, moved.parents, moved.joint_names, moved.fps),
-                         metadata={**moved.metadata, "retargeted": profile.name})
+        moved = on_rig(to_t2m(motion, str(args.motion), profile=profile))
+        motion = replace(moved, metadata={**moved.metadata, "retargeted": profile.name})
         print(f"retargeted {args.motion} to the 22 T2M joints with profile {profile.name!r} "
               f"({motion.num_frames} frames at {motion.fps:g} fps)")
     model = TextToMotionModel.load(resolve_model_arg(args.model), precision=args.precision)

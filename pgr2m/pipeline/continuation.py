@@ -45,7 +45,6 @@ __all__ = ["continue_motion", "JOIN_SECONDS", "CONTEXT_TOKENS"]
 CONTEXT_TOKENS = 4
 #: the junction's difference of pose fades out over this long
 JOIN_SECONDS = 0.4
-_FEET = (7, 10, 8, 11)          # left ankle, left toe, right ankle, right toe (T2M)
 
 
 def _fall(x: np.ndarray) -> np.ndarray:
@@ -111,7 +110,7 @@ def continue_motion(motion: Motion, model: TextToMotionModel, frames: int, *, se
     # the foot the motion stands on at the junction stays where it stands: the continuation is moved along the
     # floor so that its foot is there, and the rest of the pose's jump fades out (fading the foot too would
     # slide it while it is planted)
-    feet = (_FEET[:2], _FEET[2:])
+    feet = (T2M.contact_order[:2], T2M.contact_order[2:])                                # (ankle, toe) per leg
     speed = [np.linalg.norm(np.diff(src[max(q - 2, 0):q + 1, list(f)][..., [0, 2]], axis=0), axis=-1).max()
              if q >= 1 else 0.0 for f in feet]
     stand = list(feet[int(np.argmin(speed))])

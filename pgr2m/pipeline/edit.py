@@ -76,7 +76,7 @@ from pgr2m.posecodes.editing import parse_edit_spec, resolve_category
 from pgr2m.posecodes.parser import MIRRORED_CATEGORIES
 
 __all__ = ["Change", "Rule", "RULES", "Instruction", "parse_instruction", "SourceCodes", "EditReport", "EditResult",
-           "edit", "tokenize_motion", "RESIDUAL_MODES", "REACH_GOAL"]
+           "edit", "on_rig", "tokenize_motion", "RESIDUAL_MODES", "REACH_GOAL"]
 
 RESIDUAL_MODES = ("refine", "keep", "drop")
 #: an asked change that gets less of the way than this is reported as short (docs/editing.md)
@@ -183,6 +183,13 @@ def _goals(changes: Sequence[Change], joints: np.ndarray, heading: np.ndarray) -
     return goals
 
 
+def on_rig(motion: Motion) -> Motion:
+    """Return a motion retargeted to the T2M joints by joint names put on a rig, so exports reproduce it.
+
+    Joints picked and interpolated by name are not quite a rig's (:func:`~pgr2m.geometry.realise.realise`)."""
+    return replace(motion, positions=realise(motion.positions, motion.parents, motion.joint_names, motion.fps))
+
+
 def _source_motion(source: Motion | SourceCodes, model: TextToMotionModel) -> tuple[Motion, list[int] | None]:
     """Put the source on the T2M joints in T2M order; also return the given motion's order (None: the same)."""
     if isinstance(source, Motion):
@@ -203,8 +210,7 @@ def _source_motion(source: Motion | SourceCodes, model: TextToMotionModel) -> tu
                              "(`pgr2m edit MOTION --profile NAME`)") from None
         log.warning("edit: the %d-joint motion was retargeted to the T2M joints by joint names; the edited "
                     "motion is that retargeted motion", source.num_joints)
-        # joints picked and interpolated by name are not quite a rig's: put them on one, so exports match
-        return replace(moved, positions=realise(moved.positions, moved.parents, moved.joint_names, moved.fps)), None
+        return on_rig(moved), None
     joints = source.joints if source.joints is not None else decode_codes(model, source.pose, source.residual)
     return Motion.from_joints(joints, fps=model.fps, text=source.text), None
 
@@ -383,20 +389,17 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     for m in loco:                    # the motion from the span on: before it the source, after it carried on
         carried = locomote(full, a, b, m, _pace_ease(fps))
         longer = _continued(src, model, carried, loco, perm, seed) if carried.short_by else None
-        if longer is not None:        # a faster pace that ran out of source: the model writes more of it
-            short = carried.short_by
-            carried = locomote(longer.positions.astype(np.float64), a, b, m, _pace_ease(fps))
-            past = carried.held_from is not None and carried.held_from < t     # (still short: it holds, as said)
-            carried = carried._replace(joints=carried.joints[:t], held_from=carried.held_from if past else None,
-                                       notes=carried.notes if past else [n for n in carried.notes
-                                                                         if "runs past" not in n])
-            notes.append(f"the replay needed {short} frames past the source's last: the model continued the source "
-                         f"by {longer.num_frames - t} frames (its own caption, seed {seed})")
+        if longer is not None:        # a faster pace that ran out of source: the replay goes on into the model's
+            notes.append(f"the replay needed {carried.short_by} frames past the source's last: the model continued "
+                         f"the source by {longer.num_frames - t} frames (its own caption, seed {seed})")
+            more = longer.positions[:t + carried.short_by].astype(np.float64)          # continuation of it
+            carried = locomote(more, a, b, m, _pace_ease(fps), frames=t)
         full = carried.joints
         paces.append(carried.factor)
         loco_targets.append((full[a:b], carried.held_from))
         notes += carried.notes
-        after_span.append(carried.after(b, t, t if longer is not None else None))   # (a second move carries on
+        # (a second move carries on the first's result)
+        after_span.append(carried.after(b, t, t if longer is not None else None))
     # what the frames outside the span are: the source, or after a locomotion move the source carried on
     reference = src.positions if carried is None else full.astype(src.positions.dtype)
     target = full[a:b]
@@ -425,12 +428,12 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     if pose_from == "body":
         k, weights, out, speeds = choose_blend(src.positions, target, a, b, fps, src.parents, blend, pace,
                                                base=reference)
+    outside = np.ones(t, dtype=bool)                  # the frames the edit keeps as they are (the reference's)
+    outside[a:b] = False
     if cleanup:                                       # feet, floor and jitter, on the span alone
         from pgr2m.cleanup import CleanupConfig, cleanup_motion
         from pgr2m.pipeline.edit_span import seam_speeds
 
-        keep = np.ones(t, dtype=bool)
-        keep[a:b] = False
         # the clean-up fades into the kept frames over its blend; where that makes a seam faster than the edit
         # left it and than the motion's peak, fade over longer (up to half the span) and keep the best
         best, was_ok = None, speeds.ok
@@ -439,7 +442,8 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
         split = False if str(src.metadata.get("backend", "")) in ("pgr2m", "como") else None
         while True:
             cleaned = cleanup_motion(replace(src, positions=out, rotations=None),
-                                     CleanupConfig(blend_s=fade, split_steps=split, own_foot_shape=split), keep=keep)
+                                     CleanupConfig(blend_s=fade, split_steps=split, own_foot_shape=split),
+                                     keep=outside)
             s2 = seam_speeds(cleaned.motion.positions, src.positions, weights, a, b, fps, pace)
             if best is None or s2.worst < best[1].worst:
                 best = (cleaned.motion.positions, s2, fade)
@@ -451,10 +455,8 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
             notes.append(f"the span's clean-up faded in over {fade:g} s (not {first:g} s) to keep the seams within "
                          "the motion's peak speed")
     else:                  # the blend of two poses bends a rig's joint groups (hips and spine, neck and collars)
-        kept = np.ones(t, dtype=bool)
-        kept[a:b] = False
-        out = realise(out, src.parents, src.joint_names, fps, rest_frames=kept if kept.sum() >= 2 else None)
-        out[kept] = reference[kept]
+        out = realise(out, src.parents, src.joint_names, fps, rest_frames=outside if outside.sum() >= 2 else None)
+        out[outside] = reference[outside]
     if not speeds.ok:
         notes.append(f"a seam is faster ({speeds.worst:.2f} m/s) than the motion's own peak ({speeds.limit:.2f}); "
                      "widen the span or give a longer --blend")
@@ -499,8 +501,6 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     for e in effects:
         if e.reached < REACH_GOAL:
             notes.append(f"{e.change} reached only {100 * e.reached:.0f} % of its target")
-    outside = np.ones(t, dtype=bool)
-    outside[a:b] = False
     max_out = float(np.abs(out[outside] - reference[outside]).max()) if outside.any() else 0.0
     base = given if isinstance(given, Motion) and (perm is not None or src is given) else src
     if base.rotations is not None:

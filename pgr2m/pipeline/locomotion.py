@@ -115,14 +115,16 @@ def _sample(joints: np.ndarray, times: np.ndarray) -> np.ndarray:
     return joints[lo] * (1.0 - f) + joints[hi] * f
 
 
-def _pace(j: np.ndarray, start: int, stop: int, factor: float, ease: int) -> Carried:
-    """Re-time ``j`` (T, 22, 3) from ``start``: ``factor`` × its rate over [start, stop), eased, then 1 again.
+def _pace(j: np.ndarray, start: int, stop: int, factor: float, ease: int, t: int) -> Carried:
+    """Re-time ``j`` (≥ t, 22, 3) from ``start``: ``factor`` × its rate over [start, stop), eased, then 1 again.
+
+    The result has ``t`` frames; the replay may use all of ``j``'s frames (a source continued past its end).
 
     Each step k of the span (frame start + k → start + k + 1) advances the source's time by
     r_k = 1 + (factor − 1)·w_k, w_k rising 0 → 1 over ``ease`` steps (sampled at step midpoints, a smoothstep:
     the ramp sums to exactly ease / 2) and falling back where the span has frames after it. The held rate is
     then rounded so that the time at ``stop`` is a whole frame, whose source frames follow one for one."""
-    t, n = j.shape[0], stop - start
+    last, n = j.shape[0] - 1, stop - start
     tail = stop < t
     half = ease // 2 * 2                                        # even: the ramps sum to whole frames
     e_in = min(half, (n // 2 if tail else n) // 2 * 2) if start > 0 else 0
@@ -143,33 +145,36 @@ def _pace(j: np.ndarray, start: int, stop: int, factor: float, ease: int) -> Car
     times = np.concatenate([[float(start)], start + np.cumsum(rate)[:-1]])              # frames start … stop − 1
     if tail:
         times = np.concatenate([times, tail_from + np.arange(t - stop, dtype=np.float64)])
-    out = j.copy()
-    out[start:] = _sample(j, np.minimum(times, t - 1))
+    out = j[:t].copy()
+    out[start:] = _sample(j, np.minimum(times, last))
     if tail:                                                    # the tail's times are whole: the source's frames
-        held = np.clip(np.arange(tail_from, tail_from + t - stop), 0, t - 1)
+        held = np.clip(np.arange(tail_from, tail_from + t - stop), 0, last)
         out[stop:] = j[held]
-    over = times > t - 1
+    over = times > last
     held_from = start + int(np.argmax(over)) if over.any() else None
-    short_by = int(np.ceil(times.max() - (t - 1) - 1e-9)) if over.any() else 0
+    short_by = int(np.ceil(times.max() - last - 1e-9)) if over.any() else 0
     if held_from is not None:
         notes.append(f"at {made:.3g}× the motion runs past the source's last frame from frame {held_from}; it "
                      "holds that frame (give a longer source motion to keep walking)")
-    if tail and tail_from + (t - stop) < t:
-        notes.append(f"at {made:.3g}× the source's last {t - tail_from - (t - stop)} frames fall past the "
+    if tail and tail_from + (t - stop) <= last:
+        notes.append(f"at {made:.3g}× the source's last {last + 1 - tail_from - (t - stop)} frames fall past the "
                      "motion's end")
     return Carried(out, notes, made, tail_from, 0.0, held_from, short_by)
 
 
-def locomote(joints: np.ndarray, start: int, stop: int, move: PoseMove, ease: int = 0) -> Carried:
+def locomote(joints: np.ndarray, start: int, stop: int, move: PoseMove, ease: int = 0,
+             frames: int | None = None) -> Carried:
     """Make ``move`` from frame ``start`` of ``joints`` (T, 22, 3) over the span [start, stop), carried on after.
 
-    ``ease``: the frames a pace eases in and out over (module docstring). Returns the whole motion (T, 22, 3)
-    float64 with how the frames after the span carry on (:class:`Carried`)."""
+    ``ease``: the frames a pace eases in and out over (module docstring). ``frames``: the result's frame count
+    (default T); ``joints`` may run longer — a source continued past its end — and a pace replays into those
+    frames. Returns the whole motion (``frames``, 22, 3) float64 with how the frames after the span carry on
+    (:class:`Carried`)."""
     j = np.asarray(joints, dtype=np.float64)
     if j.ndim != 3 or j.shape[1:] != (22, 3):
         raise InputError(f"locomotion moves need T2M joints (T, 22, 3); got shape {j.shape}")
-    t, n = j.shape[0], stop - start
-    if not 0 <= start < stop <= t:
+    t, n = (j.shape[0] if frames is None else int(frames)), stop - start
+    if not 0 <= start < stop <= t <= j.shape[0]:
         raise InputError(f"frames {start}:{stop} are not a span inside the motion's {t} frames")
     if move.kind == "turn":
         if move.side not in ("left", "right"):
@@ -177,16 +182,16 @@ def locomote(joints: np.ndarray, start: int, stop: int, move: PoseMove, ease: in
         sign = 1.0 if move.side == "left" else -1.0
         over = max((n - 1) // 2, 1)
         phi = sign * np.radians(move.degrees) * _ease(np.clip(np.arange(t - start) / over, 0.0, 1.0))  # (T − a,)
-        rest = j[start:]
+        rest = j[start:t]
         root = rest[:, 0]
         steps = np.diff(root, axis=0) * np.array([1.0, 0.0, 1.0])                                 # (T − a − 1, 3)
         path = np.concatenate([root[:1], root[:1] + np.cumsum(turn_y(steps, phi[1:]), axis=0)])
         path[:, 1] = root[:, 1]
-        out = j.copy()
+        out = j[:t].copy()
         out[start:] = turn_y(rest - root[:, None], phi) + path[:, None]
         return Carried(out, [], 1.0, None, float(np.degrees(phi[min(n, t - start) - 1])) if stop < t else 0.0)
     if move.kind == "pace":
-        return _pace(j, start, stop, float(move.factor), ease)
+        return _pace(j, start, stop, float(move.factor), ease, t)
     raise InputError(f"locomotion move {move.kind!r} is unknown; expected one of {list(LOCOMOTION_MOVES)}")
 
 

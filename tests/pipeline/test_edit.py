@@ -481,6 +481,15 @@ def test_a_pace_replays_whole_source_frames_after_the_span(walk_motion):
     assert c.held_from is not None and any("holds that frame" in n for n in c.notes)
     c = locomote(j, 10, 40, PoseMove("pace", "both", 0.0, 0.5), ease=6)
     assert c.held_from is None and any("fall past the motion's end" in n for n in c.notes)
+    # a span to the motion's end over a longer source (one continued past its end): no seam after it, so no
+    # ease back to 1 and no rounding of the rate, and the replay runs on into the extra frames instead of holding
+    fast = PoseMove("pace", "both", 0.0, 2.0)
+    c = locomote(j, 5, 25, fast, ease=6, frames=25)
+    assert c.joints.shape[0] == 25 and c.tail_from is None and c.factor == 2.0 and c.held_from is None
+    assert np.array_equal(c.joints[:5], j[:5]) and not c.notes
+    short = locomote(j[:25], 5, 25, fast, ease=6)
+    assert short.held_from is not None and short.short_by > 0
+    np.testing.assert_array_equal(c.joints[:short.held_from], short.joints[:short.held_from])  # the same replay
 
 
 def _replayed_times(frames, j):

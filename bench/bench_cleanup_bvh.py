@@ -78,7 +78,8 @@ def main() -> int:
     base = CleanupConfig()
     other = None
     if args.compare:
-        if not isinstance(getattr(base, args.compare, None), bool | None):
+        if args.compare not in CleanupConfig.__dataclass_fields__ or not isinstance(getattr(base, args.compare),
+                                                                                   bool | None):
             print(f"--compare {args.compare}: not a boolean CleanupConfig field", file=sys.stderr)
             return 2
         other = replace(base, **{args.compare: False})

@@ -76,6 +76,15 @@ class Character:
         """Return the child joints of joint ``j``."""
         return child_lists(self.parents)[j]
 
+    def ancestors(self, j: int) -> list[int]:
+        """Return joint ``j``'s ancestors, the skeleton root first."""
+        out: list[int] = []
+        k = self.parents[j]
+        while k >= 0:
+            out.insert(0, k)
+            k = self.parents[k]
+        return out
+
     def height(self) -> float:
         """Return the rest pose's height (extent along Y), metres."""
         return float(np.ptp(self.rest_positions[:, 1]))

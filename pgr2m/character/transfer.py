@@ -60,7 +60,10 @@ class RetargetConfig:
 
 
 class Retargeted(NamedTuple):
-    """A motion transferred onto a character: per-joint world rotations from rest, positions, scale, mover."""
+    """A motion transferred onto a character: per-joint world rotations from rest, positions, scale.
+
+    The pelvis carries the travel; the joints above it stay at rest (the writers' root motion ``ground`` moves a
+    root above it along the floor instead: :func:`pgr2m.character.writers.retarget_rig`)."""
 
     character: Character
     joint_map: JointMap
@@ -68,8 +71,6 @@ class Retargeted(NamedTuple):
     positions: np.ndarray  # (T, J, 3) world positions, metres, Y up
     fps: float
     scale: float  # the root-path scale used (character leg / motion leg)
-    mover: int  # the joint whose translation is animated: the pelvis (the writers' root motion "ground" moves a
-    #             root above it along the floor instead: :func:`pgr2m.character.writers.retarget_rig`)
     metadata: dict[str, Any]  # the motion's, for provenance
 
     @property
@@ -203,12 +204,7 @@ def retarget(
     delta: list[torch.Tensor | None] = [None] * j_count
     pos: list[torch.Tensor | None] = [None] * j_count
     pelvis = cmap["pelvis"]
-    above = []  # ancestors of the pelvis, root first
-    j = ch.parents[pelvis]
-    while j >= 0:
-        above.insert(0, j)
-        j = ch.parents[j]
-    mover = pelvis
+    above = ch.ancestors(pelvis)
     # pelvis: full frame (up to the first mapped spine/neck joint, across the hips)
     up_name = next(n for n in SPINE if n in cmap)
     f_src = _frame(sp(up_name) - sp("pelvis"), across(sp, 0.0))
@@ -262,5 +258,5 @@ def retarget(
         delta[c] = qmul(qbetween(carried, want), dp)
     d = qfix(torch.stack(delta, 1))
     return Retargeted(
-        ch, jm, d.numpy(), torch.stack(pos, 1).numpy(), float(motion.fps), float(s), mover, dict(motion.metadata)
+        ch, jm, d.numpy(), torch.stack(pos, 1).numpy(), float(motion.fps), float(s), dict(motion.metadata)
     )

@@ -71,11 +71,7 @@ def _carriers(res: Retargeted, mode: str) -> tuple[dict[int, np.ndarray], tuple[
     pelvis = res.positions[:, pel].astype(np.float64).copy()
     if mode == "in_place":
         pelvis[:, [0, 2]] = rest[pel, [0, 2]]
-    above: list[int] = []
-    j = ch.parents[pel]
-    while j >= 0:
-        above.insert(0, j)
-        j = ch.parents[j]
+    above = ch.ancestors(pel)
     t = pelvis.shape[0]
     world = {k: np.broadcast_to(rest[k], (t, 3)).copy() for k in above}
     world[pel] = pelvis

@@ -34,7 +34,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _clips(data: Path, per_action: int) -> list[tuple[str, str]]:
+def one_clip_per_action(data: Path, per_action: int) -> list[tuple[str, str]]:
     """(name, BVH text) for the first ``per_action`` clips (by name) of each action in each archive or folder."""
     out: list[tuple[str, str]] = []
     for src in sorted(data.glob("*.tar.xz")) or [data]:
@@ -83,7 +83,7 @@ def main() -> int:
             print(f"--compare {args.compare}: not a boolean CleanupConfig field", file=sys.stderr)
             return 2
         other = replace(base, **{args.compare: False})
-    clips = _clips(args.data, args.per_action)
+    clips = one_clip_per_action(args.data, args.per_action)
     head = "| clip | skating mean | skating median | floating | moved mean / max | below floor |"
     if other is not None:
         head += f" without {args.compare}: skating mean, median, floating, moved max |"

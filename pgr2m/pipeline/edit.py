@@ -283,23 +283,38 @@ def _pgr2m_edit(src: Motion, codes: SourceCodes | None, model: TextToMotionModel
     return codes, pose, res, before, after, (ta, tb), counts, notes
 
 
-def _continued(src: Motion, model: TextToMotionModel, carried, loco, perm, seed: int) -> Motion | None:
-    """Continue the source by the model for a pace that ran past its end (None where it cannot be).
+def _continued(src: Motion, joints: np.ndarray, model: TextToMotionModel, carried, loco, perm, seed: int,
+               cleanup: bool) -> tuple[Motion, str] | None:
+    """Continue the motion for a pace that ran past its end: the motion, longer, and what its new frames are.
 
-    Only a motion the model made (its ``backend``), at the model's rate, on the T2M joints in T2M order, with
-    one locomotion move asked (a pace after a turn would continue the turned motion)."""
-    from pgr2m.pipeline.continuation import continue_motion
+    ``joints`` (T, 22, 3): the motion as the moves before this one left it. The model continues a motion it made
+    (its ``backend``), at its rate, on the T2M joints in T2M order, with one locomotion move asked (a pace after
+    a turn would continue the turned motion); any other goes on from its own frames
+    (:func:`~pgr2m.pipeline.continuation.loop_motion`, a walk's steps again). None where neither can: the
+    replay holds the last frame, as its note says."""
+    from pgr2m.pipeline.continuation import continue_motion, loop_motion
     from pgr2m.pipeline.generate import BACKENDS
 
-    if len(loco) != 1 or perm is not None or str(src.metadata.get("backend", "")) not in BACKENDS:
-        return None
-    if abs(src.fps - model.fps) > 1e-6 or model.base is None:
-        return None
+    need = carried.short_by + 1
+    if (len(loco) == 1 and perm is None and str(src.metadata.get("backend", "")) in BACKENDS
+            and abs(src.fps - model.fps) <= 1e-6 and model.base is not None):
+        try:
+            longer = continue_motion(src, model, need, seed=seed)
+            return longer, (f"the model continued the source by {longer.num_frames - src.num_frames} frames (its "
+                            f"own caption, seed {seed})"), "the model's continuation of it"
+        except InputError as exc:              # too much to continue: its own frames, else the last one held
+            log.info("edit: the model could not continue the source: %s", exc)
+    from pgr2m.cleanup import CleanupConfig
+
     try:
-        return continue_motion(src, model, carried.short_by + 1, seed=seed)
-    except InputError as exc:                  # too much to continue: the replay holds the last frame, as said
-        log.info("edit: the source could not be continued: %s", exc)
+        longer = loop_motion(replace(src, positions=joints.astype(src.positions.dtype), rotations=None), need,
+                             cleanup=CleanupConfig(measure=False) if cleanup else None)
+    except InputError as exc:
+        log.info("edit: the source could not go on from its own frames: %s", exc)
         return None
+    k = longer.metadata["continued"]["loop_from"]
+    return longer, (f"the source went on by {need} frames from its own frames after frame {k} (the frame "
+                    f"most like its last), turned and moved on from there"), f"its own frames from {k + 1} on, again"
 
 
 def _pace_ease(fps: float) -> int:
@@ -388,18 +403,18 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     loco_targets, carried, paces, after_span = [], None, [], []
     for m in loco:                    # the motion from the span on: before it the source, after it carried on
         carried = locomote(full, a, b, m, _pace_ease(fps))
-        longer = _continued(src, model, carried, loco, perm, seed) if carried.short_by else None
-        if longer is not None:        # a faster pace that ran out of source: the replay goes on into the model's
-            notes.append(f"the replay needed {carried.short_by} frames past the source's last: the model continued "
-                         f"the source by {longer.num_frames - t} frames (its own caption, seed {seed})")
-            more = longer.positions[:t + carried.short_by].astype(np.float64)          # continuation of it
+        went_on = _continued(src, full, model, carried, loco, perm, seed, cleanup) if carried.short_by else None
+        if went_on is not None:       # a faster pace that ran out of source: the replay goes on into more of it
+            longer, how, more_is = went_on
+            notes.append(f"the replay needed {carried.short_by} frames past the source's last: {how}")
+            more = longer.positions[:t + carried.short_by].astype(np.float64)
             carried = locomote(more, a, b, m, _pace_ease(fps), frames=t)
         full = carried.joints
         paces.append(carried.factor)
         loco_targets.append((full[a:b], carried.held_from))
         notes += carried.notes
         # (a second move carries on the first's result)
-        after_span.append(carried.after(b, t, t if longer is not None else None))
+        after_span.append(carried.after(b, t, None if went_on is None else (t, more_is)))
     # what the frames outside the span are: the source, or after a locomotion move the source carried on
     reference = src.positions if carried is None else full.astype(src.positions.dtype)
     target = full[a:b]

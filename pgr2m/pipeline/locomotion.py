@@ -16,7 +16,8 @@ source, so the first seam is continuous by construction), and the motion goes on
   and walks on. After the span the motion is the source's own frames from the one the replay reached (the
   held rate is rounded so that it reaches a whole frame: 1.5 × over 31 frames is 1.48 ×), so the path and
   the steps go on unbroken. A faster replay that runs past the source's last frame holds it (``short_by``
-  says by how much: :func:`pgr2m.pipeline.edit.edit` has the model continue a source it made instead); a slower one
+  says by how much: :func:`pgr2m.pipeline.edit.edit` first makes the source longer, by the model for a source it
+  made, otherwise from the source's own frames, :mod:`pgr2m.pipeline.continuation`); a slower one
   leaves the source's last frames past the motion's end. The frame count stays the source's; the notes say
   what was held or left out.
 
@@ -68,20 +69,21 @@ class Carried(NamedTuple):
     held_from: int | None = None
     short_by: int = 0
 
-    def after(self, stop: int, num_frames: int, source_frames: int | None = None) -> str:
+    def after(self, stop: int, num_frames: int, more: tuple[int, str] | None = None) -> str:
         """Say what the frames after the span are ("" when the span ends the motion).
 
-        ``source_frames``: the source's own frames, where the joints were a longer motion (the source continued
-        by the model past its end, :mod:`pgr2m.pipeline.continuation`)."""
+        ``more``: where the joints were a longer motion (the source gone on past its end,
+        :mod:`pgr2m.pipeline.continuation`), the source's own frame count and what its frames past that are
+        (e.g. "the model's continuation of it")."""
         if stop >= num_frames:
             return ""
-        own = num_frames if source_frames is None else source_frames
+        own = num_frames if more is None else more[0]
         if self.tail_from is not None:
             first = min(self.tail_from, own - 1)
             last = min(self.tail_from + num_frames - stop, own)
-            more = self.tail_from + num_frames - stop - last
-            rest = ("" if more <= 0 else ", then its last frame held" if source_frames is None else
-                    f", then {more} frames of the model's continuation of it")
+            extra = self.tail_from + num_frames - stop - last
+            rest = ("" if extra <= 0 else ", then its last frame held" if more is None else
+                    f", then {extra} frames of {more[1]}")
             return (f"frames {stop}:{num_frames} are the source's frames {first}:{last}{rest}"
                     + (" (after the stop)" if self.factor == 0 else f" (the span replayed at {self.factor:.3g}×)"))
         return (f"frames {stop}:{num_frames} are the source's, turned {abs(self.turned_deg):.3g}° "

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import numpy as np
 import pytest
@@ -10,6 +11,7 @@ import torch
 from tiny_models import tiny_pipeline
 
 from pgr2m.errors import InputError
+from pgr2m.pipeline.continuation import JOIN_SECONDS
 from pgr2m.pipeline.edit import RULES, Change, SourceCodes, edit, parse_instruction, tokenize_motion
 from pgr2m.pipeline.locomotion import locomote, turn_y
 from pgr2m.pipeline.pose_moves import PoseMove, move_joints, moved_categories
@@ -82,10 +84,18 @@ def _outside_is_the_source(res, src, a, b):
     assert not np.array_equal(res.motion.positions[a:b], src.positions[a:b])
 
 
+def _facing_poses(x):
+    """(n, 22, 3) joints about the root along the floor, turned to face +Z."""
+    from pgr2m.pipeline.locomotion import heading_rad
+
+    return turn_y(x - x[:, :1] * np.array([1.0, 0.0, 1.0]), -heading_rad(x))
+
+
 def _outside_follows_the_path(res, src, a, b):
     """A locomotion edit: before the span the source exactly; after it the source carried on along the new path —
-    a pace's frames are source frames one for one (from the one the replay reached, the last one held), a turn's
-    are the source's own frames turned about +Y and moved, rigidly."""
+    a pace's frames are source frames one for one (from the one the replay reached; past the source's last, its
+    own frames again from the loop's frame, or the last one held), a turn's are the source's own frames turned
+    about +Y and moved, rigidly."""
     j, s = res.motion.positions.astype(np.float64), src.positions.astype(np.float64)
     assert res.motion.positions.shape == src.positions.shape and res.motion.fps == src.fps
     assert np.array_equal(res.motion.positions[:a], src.positions[:a])
@@ -104,8 +114,19 @@ def _outside_follows_the_path(res, src, a, b):
     else:
         k = int(np.argmin(np.abs(s - j[b]).max(axis=(1, 2))))
         assert np.array_equal(res.motion.positions[b], src.positions[k]), k       # a source frame, exactly
-        frames = np.minimum(k + np.arange(len(j) - b), len(j) - 1)
-        assert np.array_equal(res.motion.positions[b:], src.positions[frames])
+        own = len(j) - max(b, k)                                                  # source frames up to its last
+        assert np.array_equal(res.motion.positions[b:b + own], src.positions[k:k + own])
+        looped = re.search(r"then (\d+) frames of its own frames from (\d+) on, again", res.report.after_span)
+        if looped is None:                                                        # its last frame held
+            assert np.array_equal(res.motion.positions[b + own:], np.broadcast_to(src.positions[-1], j[b + own:].shape))
+        else:                # its own frames again from the loop's frame: the same poses, turned and moved on
+            n, first = int(looped.group(1)), int(looped.group(2))
+            assert n == len(j) - b - own
+            period = len(s) - first
+            made = _facing_poses(j[b + own:])
+            again = _facing_poses(s[first + np.arange(n) % period])
+            settled = int(np.ceil(JOIN_SECONDS * src.fps)) + 1                   # the junction's fade is over
+            np.testing.assert_allclose(made[settled:], again[settled:], atol=1e-4)
 
 
 @pytest.mark.parametrize("span", [(13, 37), (0, 17), (43, 60), (21, 22)])
@@ -576,6 +597,66 @@ def test_a_faster_pace_past_the_end_of_a_model_made_motion_walks_on(model):
     out = res.motion.positions
     assert np.array_equal(out[:10], src.positions[:10]) and out.shape == src.positions.shape
     assert np.abs(np.diff(out[30:t], axis=0)).max() > 1e-4                    # it moves on: no frame held
-    # a motion not made by the model (here the procedural walk) still holds the source's last frame, and says so
-    walked = edit(src.with_metadata(backend="procedural"), model, frames=(10, 30), instruction="walk much faster")
-    assert any("holds that frame" in n for n in walked.report.notes)
+
+
+def _rising(motion):
+    """``motion`` lifted steadily by 40 cm over its frames: its end is like none of its earlier frames."""
+    up = motion.positions.copy()
+    up[..., 1] += np.linspace(0.0, 0.4, motion.num_frames, dtype=np.float32)[:, None]
+    return dataclasses.replace(motion, positions=up)
+
+
+def test_a_motion_goes_on_from_its_own_frames(walk_motion):
+    """loop_motion (a source the model did not make): its frames bit for bit, then its own frames again from the
+    one most like its last — the same poses turned and moved on, pass after pass, bones as they were, the walk's
+    pace kept and no joint at a junction faster than the motion's peak."""
+    from pgr2m.cleanup import CleanupConfig
+    from pgr2m.pipeline.continuation import find_loop, loop_motion
+
+    src, t = walk_motion, walk_motion.num_frames
+    loop = find_loop(src.positions, src.fps)
+    n = 2 * loop.period + 7                                                    # three passes
+    ext = loop_motion(src, n)
+    x, s = ext.positions.astype(np.float64), src.positions.astype(np.float64)
+    assert ext.num_frames == t + n and np.array_equal(ext.positions[:t], src.positions)
+    assert ext.metadata["continued"] == {"frames": n, "loop_from": loop.start, "loop_pose_m": round(loop.pose_m, 4),
+                                         "loop_speed_m_s": round(loop.speed_m_s, 3), "join_s": JOIN_SECONDS}
+    again = s[loop.start + 1 + np.arange(n) % loop.period]
+    settled = np.ones(n, dtype=bool)
+    for j in range(0, n, loop.period):                                         # each junction's fade
+        settled[j:j + int(np.ceil(JOIN_SECONDS * src.fps)) + 1] = False
+    np.testing.assert_allclose(_facing_poses(x[t:])[settled], _facing_poses(again)[settled], atol=1e-4)
+    bones = lambda m: np.linalg.norm(m - m[:, np.maximum(src.parents, 0)], axis=-1)   # noqa: E731
+    np.testing.assert_allclose(bones(x[t:]), np.broadcast_to(bones(s[:1]), (n, 22)), atol=1e-5)
+    speed = lambda m: np.linalg.norm(np.diff(m[:, 0, [0, 2]], axis=0), axis=-1).mean() * src.fps  # noqa: E731
+    assert abs(speed(x[t - 1:]) - speed(s[loop.start:])) < 0.05 * speed(s[loop.start:])
+    step = np.linalg.norm(np.diff(x, axis=0), axis=-1).max(-1)
+    assert step[t - 1:].max() <= step[:t - 1].max() + 1e-6
+    assert np.array_equal(loop_motion(src, n).positions, ext.positions)        # deterministic
+    cleaned = loop_motion(src, n, cleanup=CleanupConfig(measure=False))
+    assert np.array_equal(cleaned.positions[:t], src.positions) and np.isfinite(cleaned.positions).all()
+
+
+def test_a_motion_unlike_its_own_end_is_not_looped(walk_motion):
+    from pgr2m.pipeline.continuation import loop_motion
+
+    with pytest.raises(InputError, match="like none of its earlier frames"):
+        loop_motion(_rising(walk_motion), 20)
+    with pytest.raises(InputError, match="too short"):
+        loop_motion(dataclasses.replace(walk_motion, positions=walk_motion.positions[:8]), 20)
+    assert loop_motion(walk_motion, 0) is walk_motion
+
+
+def test_a_faster_pace_past_the_end_of_any_other_motion_goes_on_from_its_own_frames(walk_motion, model):
+    src = walk_motion                                             # the procedural walk: not the model's
+    res = edit(src, model, frames=(10, 34), instruction="walk much faster")
+    r = res.report
+    assert "from its own frames" in " ".join(r.notes) and not any("holds that frame" in n for n in r.notes), r
+    assert re.search(r"frames of its own frames from \d+ on, again", r.after_span), r.after_span
+    _outside_follows_the_path(res, src, 10, 34)
+    root = res.motion.positions[:, 0, [0, 2]].astype(np.float64)
+    assert (np.linalg.norm(np.diff(root[34:], axis=0), axis=-1) > 0.01).all()  # it walks on to the end
+    # a motion whose end is like none of its frames holds the last frame, and says so
+    held = edit(_rising(src), model, frames=(10, 34), instruction="walk much faster")
+    assert any("holds that frame" in n for n in held.report.notes), held.report.notes
+    assert "its last frame held" in held.report.after_span

@@ -41,6 +41,7 @@ class ContactConfig:
     still_frames: int = 3                  # ... for at least this many frames
     step_m: float = 0.03                   # two still parts of one contact this far apart are two (a shuffled step)
     release_m: float = 0.015               # a contact's ends farther than this from its still part are free
+    slide_max_s: float = 1.0               # a contact never still, moving > step_m, at most this long: a slide
 
 
 def foot_speeds(feet: np.ndarray, fps: float) -> np.ndarray:
@@ -99,17 +100,21 @@ def detect_contacts(sole_height: np.ndarray, speed: np.ndarray, config: ContactC
 
 
 def split_steps(planted: np.ndarray, feet: np.ndarray, speed: np.ndarray, config: ContactConfig = ContactConfig(),
-                scale: float = 1.0) -> np.ndarray:
+                scale: float = 1.0, fps: float = 20.0) -> np.ndarray:
     """End a contact where the foot steps to a new place within it: (T, J_f) bool, a copy of ``planted``.
 
-    A run of contact (one foot joint) whose joint stands still (slower than ``still_speed_mps`` for
-    ``still_frames`` or more), moves, and stands still again more than ``step_m`` from where it stood is two
-    contacts — a foot shuffled along the floor, which the height and speed thresholds (made to catch feet that
-    skate) keep as one: held at the run's mean place, such a foot would land away from both of its places. The
-    frames between the two still parts are left free. Likewise the frames before a run's first still part and
-    after its last that are more than ``release_m`` from it are the foot landing and leaving (a heel rising while
-    the thresholds still call it planted), not the contact. A run without a still part (a foot that skates all
-    through it) is left as it is. ``feet`` (T, J_f, 3) positions; ``speed`` (T, J_f) m/s.
+    A run of contact (one foot joint) whose joint stands still (slower than ``still_speed_mps`` for ``still_frames``
+    or more), moves, and stands still again more than ``step_m`` from where it stood is two contacts — a foot
+    shuffled along the floor, which the height and speed thresholds (made to catch feet that skate) keep as one:
+    held at the run's mean place, such a foot would land away from both of its places. So is one whose foot goes
+    farther than ``step_m`` from both places between them (a toe drawn out along the floor and back, which held
+    moved it by 5 cm). The frames between the two still parts are left free. Likewise the frames before a run's
+    first still part and after its last that are more than ``release_m`` from it are the foot landing and leaving (a
+    heel rising while the thresholds still call it planted), not the contact. A run without a still part, at most
+    ``slide_max_s`` long, is no contact where the foot goes farther than ``step_m`` from its mean place in it: a
+    real foot slid on purpose (a dancer's toe drawn 15 cm along the floor in half a second, which held at its mean
+    place moved the toe by 8 cm). Otherwise it is left as it is: a foot that skates for longer without ever standing
+    still is not drawn but skating. ``feet`` (T, J_f, 3) positions; ``speed`` (T, J_f) m/s at ``fps``.
 
     The clean-up applies it to motions without a model's contact channels (mocap, files): a generated foot the
     model calls planted stands still for a moment and then skates, and freeing it then would keep the skating
@@ -124,10 +129,16 @@ def split_steps(planted: np.ndarray, feet: np.ndarray, speed: np.ndarray, config
         for a, b in contact_runs(planted[:, j]):
             parts = [(a + p, a + q) for p, q in contact_runs(still[a:b, j]) if q - p >= c.still_frames]
             if not parts:
+                slid = np.linalg.norm(xz[a:b] - xz[a:b].mean(axis=0), axis=-1).max() > c.step_m * scale
+                if slid and b - a <= c.slide_max_s * fps:
+                    out[a:b, j] = False         # a slide: a real foot drawn along the floor on purpose
                 continue
             places = [xz[p:q].mean(axis=0) for p, q in parts]
             for (_, p1), (q0, _), here, there in zip(parts[:-1], parts[1:], places[:-1], places[1:], strict=True):
-                if np.linalg.norm(there - here) > c.step_m * scale:
+                between = xz[p1:q0]
+                away = min(np.linalg.norm(between - here, axis=-1).max(initial=0.0),
+                           np.linalg.norm(between - there, axis=-1).max(initial=0.0))
+                if np.linalg.norm(there - here) > c.step_m * scale or away > c.step_m * scale:
                     out[p1:q0, j] = False
             far = c.release_m * scale
             first, last = parts[0][0], parts[-1][1]

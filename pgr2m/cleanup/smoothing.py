@@ -27,7 +27,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from pgr2m.geometry.time_filters import butter_sos, filtfilt_sos
+from pgr2m.geometry.time_filters import butter_sos, filtfilt_sos, gaussian_nearest
 
 __all__ = ["low_pass", "remove_jitter", "rigid_lengths", "bone_lengths"]
 
@@ -53,29 +53,32 @@ def low_pass(positions: np.ndarray, fps: float, cutoff_hz: float, order: int = 4
     return filtfilt_sos(sos, positions, pad)                          # float64, as scipy's was
 
 
-ENVELOPE_PAD_S = 0.75   # the power is mirrored this far past each end before its low-pass
+ENVELOPE_S = 0.5   # σ of the Gaussian that averages a band's power into its local power (±2σ: ~2 s)
 
 
-def _kept(band: np.ndarray, fps: float, floor_m: float, envelope_hz: float) -> np.ndarray:
+def _kept(band: np.ndarray, fps: float, floor_m: float, envelope_s: float = ENVELOPE_S) -> np.ndarray:
     """Return the gain (T, J, 1) e⁶ / (e⁶ + floor⁶) of a band (T, J, 3) whose local power is e².
 
-    The power is the band's squared 3-D length, low-passed at ``envelope_hz`` after mirroring it past each end
-    (even extension). The odd extension that suits positions would make the power near an end depend on the
-    band's phase there (2·p(0) − p(t): below zero wherever the band crosses zero at the first frame), so that the
-    first and last ~0.75 s would lose detail of any size.
+    The power is the band's squared 3-D length averaged by a Gaussian of σ = ``envelope_s``, after mirroring it
+    past each end (even extension). A Gaussian, not a low-pass filter: a Butterworth's ringing took the power
+    below zero after a burst (on a dance, a hand's band of 6 cm was taken as none for half a second: its gain
+    went from 0 to 1 in one frame, a 5 cm jump). The odd extension that suits positions would make the power
+    near an end depend on the band's phase there (2·p(0) − p(t): below zero wherever the band crosses zero at
+    the first frame), so that the first and last seconds would lose detail of any size.
     """
     power = (band * band).sum(-1, keepdims=True)                                                  # (T, J, 1)
     t = power.shape[0]
-    pad = min(int(round(ENVELOPE_PAD_S * fps)), t - 1)
+    sigma = envelope_s * fps
+    pad = min(int(np.ceil(4.0 * sigma)), t - 1)
     if pad > 0:
         power = np.concatenate([power[pad:0:-1], power, power[-2:-pad - 2:-1]])                    # (T + 2·pad, J, 1)
-    power = np.maximum(low_pass(power, fps, envelope_hz), 0.0)[pad: pad + t]
+    power = gaussian_nearest(power, sigma)[pad: pad + t]
     e6 = power ** 3
     return e6 / (e6 + floor_m ** 6)
 
 
 def remove_jitter(positions: np.ndarray, fps: float, cutoff_hz: float, detail_hz: float, floor_m: float,
-                  root_floor_m: float, root: int = 0, envelope_hz: float = 0.5) -> np.ndarray:
+                  root_floor_m: float, root: int = 0) -> np.ndarray:
     """Low-pass ``positions`` (T, J, 3) at ``cutoff_hz``, keeping the band above ``detail_hz`` where it is large.
 
     The band is kept only where it is larger than a floor: the pose's band (each joint's relative to the
@@ -87,9 +90,9 @@ def remove_jitter(positions: np.ndarray, fps: float, cutoff_hz: float, detail_hz
     band = smooth - low_pass(positions, fps, detail_hz)                    # (T, J, 3)
     whole = band[:, root:root + 1]                                         # (T, 1, 3) the body as a whole
     pose = band - whole
-    out = smooth - (1.0 - _kept(pose, fps, floor_m, envelope_hz)) * pose
+    out = smooth - (1.0 - _kept(pose, fps, floor_m)) * pose
     if root_floor_m > 0:
-        out -= (1.0 - _kept(whole, fps, root_floor_m, envelope_hz)) * whole
+        out -= (1.0 - _kept(whole, fps, root_floor_m)) * whole
     return out
 
 

@@ -61,14 +61,16 @@ class CleanupConfig:
     blend_s: float = 0.2                   # fades at contact starts / ends and into kept frames
     reach: float = 1.0                     # a leg stretches at most this fraction of its length
     default_ankle_height_m: float = 0.095  # flat foot, when the motion has no slow, low toe frame to measure it
-    max_above_floor_m: float = 0.015       # a planted foot this close above the floor keeps its height
+    max_above_floor_m: float = 0.015       # a planted foot this close above the floor keeps its height (a model's;
+    #                                        a real one, own_foot_shape, keeps any height above it)
     ankle_clearance: float = 0.65          # an ankle stays this fraction of its flat-foot height above the floor
     floor_to_zero: bool = True             # move the motion so that its floor is y = 0 (not with ``keep``)
     measure: bool = True                   # foot measures before / after in the report (a third of the time)
     realise: bool = True                   # the output put back on the motion's rig: exports reproduce it exactly
     split_steps: bool | None = None        # end contacts where the input's foot steps (None: without contact channels)
-    own_foot_shape: bool | None = None     # a foot held at heel and toe keeps its own shape about the toe (None: as
-    #                                        split_steps: the input's feet are real ones, mocap or a file)
+    own_foot_shape: bool | None = None     # a foot held at heel and toe keeps its own shape about the toe, and a
+    #                                        held foot its own height over the floor (None: as split_steps: the
+    #                                        input's feet are real ones, mocap or a file)
     contacts: ContactConfig = field(default_factory=ContactConfig)
 
 
@@ -259,7 +261,7 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
     split = channels is None if config.split_steps is None else config.split_steps
     if split:                   # mocap: where its feet stand still and step (not a model's planted, skating feet)
         given = src[:, list(feet)]              # the input's own: the low-pass moves a still foot a little
-        planted = split_steps(planted, given, foot_speeds(given, fps), config.contacts, scale)
+        planted = split_steps(planted, given, foot_speeds(given, fps), config.contacts, scale, fps)
     before_floor = guess
     if not planted.any():
         return _untouched(motion, "no frame has a foot near the floor and still",
@@ -267,10 +269,12 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
     runs = [(j, a, b) for j in range(4) for a, b in contact_runs(planted[:, j])]
     floor = ground if ground is not None else min(float(sole[a:b, j].mean()) for j, a, b in runs)
     blend = max(1, int(round(config.blend_s * fps)))
-    offsets, weights = held_offsets(foot, planted, floor, flat, blend, config.max_above_floor_m * scale)
+    own = split if config.own_foot_shape is None else config.own_foot_shape
+    # a real foot held above the floor stands there (on the tips of its toes, say); a model's is brought down
+    above = np.inf if own else config.max_above_floor_m * scale
+    offsets, weights = held_offsets(foot, planted, floor, flat, blend, above)
     ankles = foot[:, [0, 2]] + offsets[:, [0, 2]]                       # (T, 2, 3) held ankles
     body = root_offset(smooth, legs, ankles, weights[:, [0, 2]], config.reach, blend)
-    own = split if config.own_foot_shape is None else config.own_foot_shape
     out = place_legs(smooth, legs, offsets, weights, body, floor, clearance, ground_root=bool(moving), own_shape=own)
 
     shift = floor if (config.floor_to_zero and keep is None) else 0.0

@@ -435,3 +435,56 @@ def test_a_heel_rising_about_a_held_toe_keeps_the_toe_down():
     assert np.abs(heel).max() < 5e-3, np.abs(heel).max()                           # the heel rises as it did
     first = clean(CleanupConfig(own_foot_shape=False, cutoff_hz=0.0))
     assert (first[:, 10, 1] - first[0, 10, 1]).max() > 0.01                        # the toe went up with it
+
+
+def _left_foot_moved(offset: np.ndarray) -> Motion:
+    """The standing wave with its left foot (ankle and toe) moved by ``offset`` (T, 3), the knee solved."""
+    m = wave(seconds=3.0)
+    p = m.positions.astype(np.float64).copy()
+    hip, knee, ankle, toe = 1, 4, 7, 10
+    upper = np.linalg.norm(p[:, knee] - p[:, hip], axis=-1)
+    lower = np.linalg.norm(p[:, ankle] - p[:, knee], axis=-1)
+    p[:, ankle] += offset
+    p[:, toe] += offset
+    limb = two_bone_ik(p[:, hip], p[:, ankle], upper, lower, [p[:, knee] - p[:, hip]])
+    p[:, knee] = limb.middle
+    return Motion.from_joints(p.astype(np.float32), fps=m.fps)
+
+
+def test_a_real_foot_standing_higher_keeps_its_height():
+    # the left foot stands 3.5 cm higher than the right (on the ball of the foot, say): a real foot keeps that
+    # height; a model's (own_foot_shape off) is brought down to 1.5 cm over the floor, as its feet float
+    t = wave(seconds=3.0).num_frames
+    m = _left_foot_moved(np.tile([0.0, 0.035, 0.0], (t, 1)))
+    real = cleanup_motion(m).motion.positions
+    model = cleanup_motion(m, CleanupConfig(own_foot_shape=False)).motion.positions
+    higher = lambda p: p[:, 10, 1] - p[:, 11, 1]                              # noqa: E731  left toe over right
+    assert np.abs(higher(real) - higher(m.positions)).max() < 3e-3 and higher(m.positions).min() > 0.024
+    assert higher(model).max() < 0.016
+
+
+def test_a_real_toe_drawn_out_and_back_is_not_held():
+    # the left foot slides 8 cm out along the floor and back in 0.6 s (at most 0.42 m/s: slow and low enough for
+    # the contact thresholds); a real foot keeps its path, a model's is held at its contact's mean place
+    fps = wave(seconds=3.0).fps
+    t = np.arange(wave(seconds=3.0).num_frames) / fps
+    out = np.where((t >= 1.0) & (t < 1.6), 0.08 * np.sin(np.pi * (t - 1.0) / 0.6) ** 2, 0.0)
+    m = _left_foot_moved(np.stack([out, np.zeros_like(out), np.zeros_like(out)], axis=1))
+    keep_xz = lambda p: np.abs(p[:, 10, [0, 2]] - m.positions[:, 10, [0, 2]]).max()   # noqa: E731
+    assert keep_xz(cleanup_motion(m).motion.positions) < 0.01
+    assert keep_xz(cleanup_motion(m, CleanupConfig(split_steps=False)).motion.positions) > 0.03
+
+
+def test_a_large_burst_does_not_hide_the_detail_after_it():
+    # a hand's 20 cm, 4 Hz burst, then 1 s later a 3 cm one: the floors' envelope averages the band's power with
+    # no ringing (a low-pass filter's went below zero after the first burst and took the second away whole)
+    fps = 30.0
+    t = np.arange(int(8 * fps)) / fps
+    pos = np.zeros((len(t), 2, 3))
+    pos[:, 1, 1] = 1.0
+    for t0, dur, amp in ((2.0, 0.5, 0.20), (3.5, 0.4, 0.03)):
+        on = (t >= t0) & (t < t0 + dur)
+        pos[on, 1, 0] += amp * np.sin(2 * np.pi * 4.0 * (t[on] - t0))
+    out = remove_jitter(pos, fps, 5.0, 2.0, 0.006, 0.00125)
+    second = (t >= 3.5) & (t < 3.9)
+    assert np.ptp(out[second, 1, 0]) > 0.9 * np.ptp(low_pass(pos, fps, 5.0)[second, 1, 0])   # as the low-pass keeps it

@@ -1,10 +1,13 @@
 """``pgr2m cleanup``: planted feet, a floor at y = 0 and no jitter for any motion file.
 
-    pgr2m cleanup MOTION --out OUT.npz [--contacts FEATURES.npy] [--cutoff-hz 5] [--keep-floor]
+    pgr2m cleanup MOTION --out OUT.{npz,bvh,usda,glb,fbx,…} [--contacts FEATURES.npy] [--cutoff-hz 5] [--keep-floor]
 
-MOTION is anything :func:`pgr2m.data.motion_io.load_motion` reads (.npz, joints or features .npy, .bvh). A
-features ``.npy`` input (T, 263) also gives the clean-up its foot-contact channels. Writes ``OUT.npz`` (a Motion;
-export it with ``pgr2m export``) and ``OUT.cleanup.json`` (the report: contacts, floor, measures before / after).
+MOTION is anything :func:`pgr2m.data.motion_io.load_motion` reads (.npz, joints or features .npy, .bvh). A features
+``.npy`` input (T, 263) also gives the clean-up its foot-contact channels. Writes ``OUT`` — a Motion ``.npz``, or
+any format ``pgr2m export`` writes (.bvh, .usda/.usdc/.usd/.usdz, .glb/.gltf, .fbx) with its default options; a BVH
+take is written back onto its own skeleton (its joints, hierarchy and OFFSETs, in its own units and up axis, posed
+exactly: ``export --character take.bvh``) — and ``OUT.cleanup.json`` (the report: contacts, floor, measures before /
+after).
 A motion with no foot contact at all (a jump's flight) is written unchanged, and the command says so.
 """
 
@@ -25,7 +28,12 @@ def run(args: argparse.Namespace) -> int:
     """Run ``pgr2m cleanup`` with the parsed ``args``; return the exit status."""
     from pgr2m.cleanup import CleanupConfig, cleanup_motion
     from pgr2m.data.motion_io import load_motion
+    from pgr2m.exporters import FORMATS
 
+    out = Path(args.out)
+    if out.suffix.lower() != ".npz" and out.suffix.lower() not in FORMATS:
+        raise InputError(f"--out {out}: unknown output {out.suffix or '(no extension)'!r}; expected .npz (a Motion) "
+                         f"or one of {', '.join(FORMATS)}")
     motion = load_motion(args.motion)
     contacts = None
     source = Path(args.contacts or args.motion)
@@ -40,11 +48,22 @@ def run(args: argparse.Namespace) -> int:
                          "motion")
     config = replace(CleanupConfig(), cutoff_hz=args.cutoff_hz, floor_to_zero=not args.keep_floor)
     res = cleanup_motion(motion, config, contacts=contacts)
-    out = Path(args.out)
-    if out.suffix.lower() != ".npz":
-        raise InputError(f"--out {out}: expected a .npz path (a Motion; use 'pgr2m export' for USD/BVH/glTF)")
     out.parent.mkdir(parents=True, exist_ok=True)
-    res.motion.save(out)
+    if out.suffix.lower() == ".npz":
+        res.motion.save(out)
+    elif Path(args.motion).suffix.lower() == ".bvh":      # back onto the take's own skeleton, exactly
+        from pgr2m.character import read_character
+        from pgr2m.character.writers import retarget_to_file
+        from pgr2m.exporters.presets import UNITS
+
+        take = read_character(args.motion)
+        units = next((u for u, per_m in UNITS.items() if abs(per_m * take.meters_per_unit - 1.0) < 1e-6), "m")
+        given = {} if out.suffix.lower() in (".glb", ".gltf") else {"units": units, "up_axis": take.up_axis}
+        retarget_to_file(res.motion, take, out, **given)       # in the take's own units and up axis
+    else:
+        from pgr2m.exporters import export
+
+        export(res.motion, out)
     write_text_atomic(out.with_suffix(".cleanup.json"), json.dumps(res.report.as_dict(), indent=1, default=float)
                       + "\n")
     print(res.report.summary())
@@ -56,7 +75,8 @@ def register(cli) -> None:
     """Add ``pgr2m cleanup`` and its options to the command line."""
     p = cli.command("cleanup", run)
     p.add_argument("motion", help="motion file (.npz, joints/features .npy, .bvh)")
-    p.add_argument("--out", required=True, help="output Motion .npz (the report goes next to it, .cleanup.json)")
+    p.add_argument("--out", required=True, help="output: a Motion .npz, or .bvh/.usda/.glb/.fbx… (a BVH take: on its "
+                   "own skeleton); the report goes next to it, .cleanup.json")
     p.add_argument("--contacts", help="HumanML3D features .npy (T, 263) whose last 4 channels are foot contacts")
     p.add_argument("--cutoff-hz", type=float, default=5.0, help="jitter low-pass cutoff in Hz (0: no smoothing)")
     p.add_argument("--keep-floor", action="store_true", help="do not move the motion so that its floor is y = 0")

@@ -13,6 +13,7 @@ frames; the character's mesh deforms with its joints.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import struct
 
@@ -459,7 +460,10 @@ def test_a_motion_put_back_on_its_own_rig_is_that_motion(tmp_path):
     # and the ankle 6 mm short on a real walk); the root above the pelvis may carry the travel instead
     from bvh_fixtures import bandai_namco_bvh
 
-    from pgr2m.data.motion_io import load_motion
+    from pgr2m.character.writers import retarget_rig
+    from pgr2m.cleanup import cleanup_motion
+    from pgr2m.data.motion_io import load_motion, to_t2m
+    from pgr2m.exporters.presets import resolve_options
 
     src = walk(seconds=3.0)
     legs = src.positions.astype(np.float64)
@@ -469,11 +473,20 @@ def test_a_motion_put_back_on_its_own_rig_is_that_motion(tmp_path):
     path = tmp_path / "take.bvh"
     path.write_text(bandai_namco_bvh(src.positions, fps=20))
     motion, ch = load_motion(path), read_character(path)
-    res = retarget(motion, ch)
+    t2m = retarget(to_t2m(motion, "take"), ch)                            # through the T2M joints: within 1 mm
     body = [i for i, n in enumerate(ch.joint_names) if n != "joint_Root"]
     idx = [motion.joint_names.index(ch.joint_names[i]) for i in body]
-    err = np.linalg.norm(res.positions[:, body] - motion.positions[:, idx], axis=-1)
+    err = np.linalg.norm(t2m.positions[:, body] - motion.positions[:, idx], axis=-1)
     assert err.max() < 1e-3, (err.max(), ch.joint_names[body[int(err.max(0).argmax())]])
+    # on the file's own joints it is posed exactly: the rig the writers build (rest offsets and rotations) is it
+    for take in (motion, cleanup_motion(motion).motion):                 # as read, and cleaned up
+        res = retarget(take, ch)
+        assert res.scale == 1.0
+        world = retarget_rig(res, resolve_options(None)).world_positions()
+        assert np.abs(world[:, body] - take.positions[:, body]).max() < 1e-5
+    # bones of other lengths are another figure: transferred (scaled), not posed
+    bigger = dataclasses.replace(motion, positions=motion.positions * np.float32(1.1))
+    assert retarget(bigger, ch).scale == pytest.approx(1 / 1.1, rel=1e-3)
 
 
 @pytest.mark.parametrize("mode", ["hips", "ground", "in_place"])

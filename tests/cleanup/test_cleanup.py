@@ -488,3 +488,36 @@ def test_a_large_burst_does_not_hide_the_detail_after_it():
     out = remove_jitter(pos, fps, 5.0, 2.0, 0.006, 0.00125)
     second = (t >= 3.5) & (t < 3.9)
     assert np.ptp(out[second, 1, 0]) > 0.9 * np.ptp(low_pass(pos, fps, 5.0)[second, 1, 0])   # as the low-pass keeps it
+
+
+def test_cli_cleans_a_bvh_take_back_onto_its_own_skeleton(tmp_path, capsys):
+    # `pgr2m cleanup take.bvh --out clean.bvh`: the take's joints, hierarchy and OFFSETs (its centimetres), its
+    # cleaned motion read back by bvhio as the .npz clean-up has it; other formats, and a wrong suffix refused
+    bvhio = pytest.importorskip("bvhio")
+    from bvh_fixtures import bandai_namco_bvh
+
+    from pgr2m.cli import main
+    from pgr2m.data.bvh import read_bvh
+
+    take = tmp_path / "take.bvh"
+    take.write_text(bandai_namco_bvh(walk(seconds=3.0).positions, fps=20, root="origin"))
+    assert main(["cleanup", str(take), "--out", str(tmp_path / "clean.npz")]) == 0
+    assert main(["cleanup", str(take), "--out", str(tmp_path / "clean.bvh")]) == 0
+    assert "wrote" in capsys.readouterr().out and (tmp_path / "clean.cleanup.json").exists()
+    given, back = read_bvh(take), read_bvh(tmp_path / "clean.bvh")
+    assert back.joint_names == given.joint_names and back.parents == given.parents
+    np.testing.assert_allclose([j.offset for j in back.joints], [j.offset for j in given.joints], atol=1e-4)
+    cleaned = Motion.load(tmp_path / "clean.npz")
+    hier = bvhio.readAsHierarchy(str(tmp_path / "clean.bvh"))
+    joints = {j.Name: j for j, _, _ in hier.layout()}
+    worst = 0.0
+    for f in range(0, cleaned.num_frames, 7):
+        hier.loadPose(f)
+        for k, name in enumerate(cleaned.joint_names):
+            if name != "joint_Root":
+                worst = max(worst, float(np.linalg.norm(np.array(joints[name].PositionWorld) * 0.01
+                                                        - cleaned.positions[f, k])))
+    assert worst < 1e-4, worst
+    assert main(["cleanup", str(take), "--out", str(tmp_path / "clean.glb")]) == 0
+    assert main(["cleanup", str(take), "--out", str(tmp_path / "clean.txt")]) == 2
+    assert "unknown output '.txt'" in capsys.readouterr().err and not (tmp_path / "clean.txt").exists()

@@ -69,6 +69,13 @@ LOOP_MAX_POSE_M = 0.15
 LOOP_MAX_SPEED_SHARE = 0.5
 #: the best frames tried, in turn, until one makes a loop no faster at its junctions than the motion itself
 LOOP_TRIES = 5
+#: a loop's junctions may be this much faster than the motion's peak joint speed (2 %: the body moved to keep a
+#: planted foot put while the other foot swings at its peak)
+LOOP_JUNCTION_SLACK = 1.02
+#: a foot slower than this along the floor stands (the one at a loop's junction is kept where it stands)
+LOOP_STILL_FOOT_M_S = 0.3
+#: ... and stands where its ankle and toe are this close to the lowest they go in the motion
+LOOP_LOW_FOOT_M = 0.05
 
 
 def _fall(x: np.ndarray) -> np.ndarray:
@@ -232,19 +239,19 @@ def find_loop(positions: np.ndarray, fps: float) -> Loop:
 def loop_motion(motion: Motion, frames: int, *, cleanup: CleanupConfig | None = None) -> Motion:
     """Return ``motion`` (T frames) followed by ``frames`` frames of its own, from where it is most like its end.
 
-    For a motion the model cannot continue (mocap, a file): the frames after a :func:`find_loops` frame follow
-    the last one again, turned about +Y and moved along the floor to go on from it, as often as needed (the best
-    of :data:`LOOP_TRIES` frames whose loop is no faster at its junctions than the motion itself). At each
-    junction the difference of each joint's rotation (and of the root's place) fades out over
-    :data:`JOIN_SECONDS` (twice that where the first is too fast) — rotations, not positions, so that a limb
-    moving fast carries its correction with it and the bones keep their lengths. ``cleanup``: the new frames are
-    then cleaned up with it (the fade slides a planted foot a little; None: they are left as made).
+    For a motion the model cannot continue (mocap, a file): the frames after a :func:`find_loops` frame follow the
+    last one again, turned about +Y and moved along the floor to go on from it, as often as needed (the best of
+    :data:`LOOP_TRIES` frames whose loop is no faster at its junctions than the motion itself). At each junction the
+    difference of each joint's rotation (and of the root's place) fades out over :data:`JOIN_SECONDS` (twice that
+    where the first is too fast) — rotations, not positions, so that a limb moving fast carries its correction with
+    it and the bones keep their lengths — and the body is moved along the floor so that a foot the source stands on
+    there stays put. ``cleanup``: the new frames are then cleaned up with it (None: they are left as made).
 
-    A motion whose end is like none of its earlier frames raises :class:`InputError`, as a loop of it would
-    jump: its match off by more than :data:`LOOP_MAX_POSE_M`, or its velocities by more than
-    :data:`LOOP_MAX_SPEED_SHARE` of the motion's peak joint speed, or a junction faster than that peak, for
-    every frame tried. The first
-    T frames are the input's, bit for bit; the new ones are on the rig fitted to them. Deterministic."""
+    A motion whose end is like none of its earlier frames raises :class:`InputError`, as a loop of it would jump:
+    its match off by more than :data:`LOOP_MAX_POSE_M`, or its velocities by more than :data:`LOOP_MAX_SPEED_SHARE`
+    of the motion's peak joint speed, or a junction faster than that peak (times :data:`LOOP_JUNCTION_SLACK`), for
+    every frame tried. The first T frames are the input's, bit for bit; the new ones are on the rig fitted to them.
+    Deterministic."""
     if frames <= 0:
         return motion
     if tuple(motion.joint_names) != T2M.joint_names:
@@ -269,7 +276,7 @@ def loop_motion(motion: Motion, frames: int, *, cleanup: CleanupConfig | None = 
             out = _looped(motion, ik, loop, frames, join_s)                            # (T + N, J, 3)
             speed = np.linalg.norm(np.diff(out, axis=0), axis=-1).max(axis=1) * fps   # (T + N − 1,)
             fast = max(float(speed[j:j + n_join + 1].max()) for j in range(t - 1, t + frames - 1, loop.period))
-            if fast <= peak * (1.0 + 1e-6):
+            if fast <= peak * LOOP_JUNCTION_SLACK:
                 if cleanup is not None:          # (the fade slid a planted foot a little)
                     kept = np.zeros(out.shape[0], dtype=bool)
                     kept[:t] = True
@@ -283,7 +290,8 @@ def loop_motion(motion: Motion, frames: int, *, cleanup: CleanupConfig | None = 
                                                          "join_s": join_s}}
                 return Motion(motion.joint_names, motion.parents, out, motion.fps, metadata=meta)
         refused.append(f"a loop of the motion from its frame {loop.start} would move a joint at {fast:.2f} m/s "
-                       f"at its junction, faster than the motion ever does ({peak:.2f} m/s)")
+                       f"at its junction, faster than the motion ever does ({peak:.2f} m/s, "
+                       f"{100 * (LOOP_JUNCTION_SLACK - 1):g} % allowed)")
     raise InputError(refused[0] if len(refused) == 1 else f"{refused[0]}; nor do its next {len(refused) - 1} "
                      "best frames make a loop")
 
@@ -327,4 +335,34 @@ def _looped(motion: Motion, ik: IKResult, loop: Loop, frames: int, join_s: float
         cyc = np.concatenate([np.arange(t)] + [np.arange(k + 1, t)] * ((made - t) // loop.period))[:t + frames]
         for c in ik.animated[1:]:
             tr[:, c] = trans[cyc, c]
-    return forward_kinematics_np(rot_all, tr, tuple(motion.parents))[0]
+    out = forward_kinematics_np(rot_all, tr, tuple(motion.parents))[0]                  # (T + N, J, 3)
+    return _keep_standing_foot(out, src, loop, motion.fps, join_s)
+
+
+def _keep_standing_foot(out: np.ndarray, src: np.ndarray, loop: Loop, fps: float, join_s: float) -> np.ndarray:
+    """Move the frames after each junction along the floor so that the feet the source stands on stay put.
+
+    The junction's fade turns the legs, which would slide a planted foot. Over the fade, wherever the source's own
+    frame (after the loop frame) has a foot standing (slower than :data:`LOOP_STILL_FOOT_M_S` along the floor,
+    within :data:`LOOP_LOW_FOOT_M` of its lowest), the body is moved back by that foot's drift from the frame
+    before, and the frames after keep the last shift, so the path stays continuous. ``out`` (T + N, J, 3),
+    ``src`` (T, J, 3)."""
+    t = src.shape[0]
+    feet = (list(T2M.contact_order[:2]), list(T2M.contact_order[2:]))                  # (ankle, toe) per leg
+    flat = src[:, :, [0, 2]]
+    speed = np.linalg.norm(np.diff(flat, axis=0, prepend=flat[:1]), axis=-1) * fps      # (T, J) arriving
+    low = src[:, :, 1] - src[:, :, 1].min(axis=0) < LOOP_LOW_FOOT_M                      # (T, J) near its floor
+    n_join = int(np.ceil(join_s * fps))
+    out = out.copy()
+    for j in range(t - 1, out.shape[0] - 1, loop.period):                  # each junction, in turn
+        for i in range(1, min(n_join, out.shape[0] - 1 - j) + 1):
+            f = loop.start + i                                              # the source frame this one replays
+            legs = [leg for leg in feet if speed[f, leg].max() < LOOP_STILL_FOOT_M_S and low[f, leg].all()]
+            if len(legs) != 1:        # none, or both: a body shift cannot keep two feet (the clean-up's IK does)
+                continue
+            planted = legs[0]
+            drift = (out[j + i, planted] - out[j + i - 1, planted])[:, [0, 2]].mean(axis=0)
+            drift -= (src[f, planted] - src[f - 1, planted])[:, [0, 2]].mean(axis=0)   # the source's own (≈ 0)
+            out[j + i:, :, 0] -= drift[0]
+            out[j + i:, :, 2] -= drift[1]
+    return out

@@ -660,3 +660,28 @@ def test_a_faster_pace_past_the_end_of_any_other_motion_goes_on_from_its_own_fra
     held = edit(_rising(src), model, frames=(10, 34), instruction="walk much faster")
     assert any("holds that frame" in n for n in held.report.notes), held.report.notes
     assert "its last frame held" in held.report.after_span
+
+
+@pytest.mark.parametrize("hold", [True, False])
+def test_a_loop_keeps_the_foot_it_stands_on_at_its_junction(walk_motion, hold, monkeypatch):
+    """Over the junction's fade the body is moved so that a foot the source stands on there does not slide (with
+    the hold off, monkeypatched, the procedural walk's standing foot slides: the test can fail)."""
+    from pgr2m.geometry.skeleton import T2M
+    from pgr2m.pipeline import continuation
+
+    if not hold:
+        monkeypatch.setattr(continuation, "LOOP_STILL_FOOT_M_S", 0.0)
+    src = dataclasses.replace(walk_motion, positions=walk_motion.positions[:52])   # ends mid-stance, off-cycle
+    ext = continuation.loop_motion(src, 30)
+    t, fps, k = src.num_frames, src.fps, ext.metadata["continued"]["loop_from"]
+    s, x = src.positions.astype(np.float64), ext.positions.astype(np.float64)
+    feet = (list(T2M.contact_order[:2]), list(T2M.contact_order[2:]))
+    slide = 0.0
+    for i in range(1, int(np.ceil(continuation.JOIN_SECONDS * fps)) + 1):
+        f = k + i
+        for leg in feet:
+            own = np.linalg.norm((s[f, leg] - s[f - 1, leg])[:, [0, 2]], axis=-1).max() * fps
+            if own < continuation.LOOP_STILL_FOOT_M_S or not hold and own < 0.3:
+                made = np.linalg.norm((x[t - 1 + i, leg] - x[t - 2 + i, leg])[:, [0, 2]], axis=-1).max() * fps
+                slide = max(slide, made - own)
+    assert (slide < 0.02) == hold, slide

@@ -284,13 +284,13 @@ def _pgr2m_edit(src: Motion, codes: SourceCodes | None, model: TextToMotionModel
 
 
 def _continued(src: Motion, joints: np.ndarray, model: TextToMotionModel, carried, loco, perm, seed: int,
-               cleanup: bool) -> tuple[Motion, str] | None:
-    """Continue the motion for a pace that ran past its end: the motion, longer, and what its new frames are.
+               cleanup: bool) -> tuple[Motion, str, str] | str:
+    """Continue the motion for a pace that ran past its end: the motion, longer, how, and what its new frames are.
 
     ``joints`` (T, 22, 3): the motion as the moves before this one left it. The model continues a motion it made
     (its ``backend``), at its rate, on the T2M joints in T2M order, with one locomotion move asked (a pace after
     a turn would continue the turned motion); any other goes on from its own frames
-    (:func:`~pgr2m.pipeline.continuation.loop_motion`, a walk's steps again). None where neither can: the
+    (:func:`~pgr2m.pipeline.continuation.loop_motion`, a walk's steps again). Where neither can, why not: the
     replay holds the last frame, as its note says."""
     from pgr2m.pipeline.continuation import continue_motion, loop_motion
     from pgr2m.pipeline.generate import BACKENDS
@@ -310,8 +310,7 @@ def _continued(src: Motion, joints: np.ndarray, model: TextToMotionModel, carrie
         longer = loop_motion(replace(src, positions=joints.astype(src.positions.dtype), rotations=None), need,
                              cleanup=CleanupConfig(measure=False) if cleanup else None)
     except InputError as exc:
-        log.info("edit: the source could not go on from its own frames: %s", exc)
-        return None
+        return str(exc)
     k = longer.metadata["continued"]["loop_from"]
     return longer, (f"the source went on by {need} frames from its own frames after frame {k} (the frame "
                     f"most like its last), turned and moved on from there"), f"its own frames from {k + 1} on, again"
@@ -404,6 +403,9 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     for m in loco:                    # the motion from the span on: before it the source, after it carried on
         carried = locomote(full, a, b, m, _pace_ease(fps))
         went_on = _continued(src, full, model, carried, loco, perm, seed, cleanup) if carried.short_by else None
+        if isinstance(went_on, str):  # it holds the last frame: say why it could not go on
+            carried.notes.append(f"it could not go on from its own frames: {went_on}")
+            went_on = None
         if went_on is not None:       # a faster pace that ran out of source: the replay goes on into more of it
             longer, how, more_is = went_on
             notes.append(f"the replay needed {carried.short_by} frames past the source's last: {how}")

@@ -659,6 +659,7 @@ def test_a_faster_pace_past_the_end_of_any_other_motion_goes_on_from_its_own_fra
     # a motion whose end is like none of its frames holds the last frame, and says so
     held = edit(_rising(src), model, frames=(10, 34), instruction="walk much faster")
     assert any("holds that frame" in n for n in held.report.notes), held.report.notes
+    assert any("could not go on from its own frames: the motion's end is like none" in n for n in held.report.notes)
     assert "its last frame held" in held.report.after_span
 
 

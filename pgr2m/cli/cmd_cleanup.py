@@ -28,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
     """Run ``pgr2m cleanup`` with the parsed ``args``; return the exit status."""
     from pgr2m.cleanup import CleanupConfig, cleanup_motion
     from pgr2m.data.motion_io import load_motion
-    from pgr2m.exporters import FORMATS
+    from pgr2m.exporters import FORMATS, export
 
     out = Path(args.out)
     if out.suffix.lower() != ".npz" and out.suffix.lower() not in FORMATS:
@@ -59,10 +59,12 @@ def run(args: argparse.Namespace) -> int:
         take = read_character(args.motion)
         units = next((u for u, per_m in UNITS.items() if abs(per_m * take.meters_per_unit - 1.0) < 1e-6), "m")
         given = {} if out.suffix.lower() in (".glb", ".gltf") else {"units": units, "up_axis": take.up_axis}
-        retarget_to_file(res.motion, take, out, **given)       # in the take's own units and up axis
+        try:
+            retarget_to_file(res.motion, take, out, **given)   # in the take's own units and up axis
+        except InputError as exc:                              # a skeleton the mapping does not know
+            print(f"not on the take's own skeleton ({exc}); written on a rig fitted to its joints instead")
+            export(res.motion, out)
     else:
-        from pgr2m.exporters import export
-
         export(res.motion, out)
     write_text_atomic(out.with_suffix(".cleanup.json"), json.dumps(res.report.as_dict(), indent=1, default=float)
                       + "\n")

@@ -10,6 +10,8 @@ Contents
   error naming what is missing.
 * :mod:`.transfer` — ``retarget(motion, character, joint_map, config) -> Retargeted``: rest-pose alignment,
   rotations onto the character's bone lengths, the root path scaled by leg length, leg IK onto the scaled ankles.
+* :mod:`.own_pose` — a motion on a character's own joints posed on it exactly (``pose_deltas``, ``posed``), and
+  ``onto_take(edited, take, character, kept)``: an edit of a take on the take's skeleton, its kept frames exact.
 * :mod:`.writers` — ``write_retargeted(result, path, options)`` and ``retarget_to_file(motion, character, out,
   target=None, joint_map=None, **options)``: the character's own glTF animated, or its skeleton as BVH, USD, FBX.
 * :mod:`.procedural` — test characters made by the project (Mixamo- and Unreal-named, other proportions, A-pose,
@@ -17,6 +19,7 @@ Contents
 """
 
 from pgr2m.character.mapping import JointMap, map_joints
+from pgr2m.character.own_pose import onto_take
 from pgr2m.character.skeleton import Character, read_character
 from pgr2m.character.transfer import RetargetConfig, Retargeted, retarget
 from pgr2m.character.writers import OUTPUT_SUFFIXES, retarget_to_file, write_retargeted
@@ -29,6 +32,7 @@ __all__ = [
     "RetargetConfig",
     "Retargeted",
     "retarget",
+    "onto_take",
     "write_retargeted",
     "retarget_to_file",
     "OUTPUT_SUFFIXES",

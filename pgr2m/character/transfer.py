@@ -34,14 +34,11 @@ import numpy as np
 import torch
 
 from pgr2m.character.mapping import JointMap, map_joints
+from pgr2m.character.own_pose import pose_deltas, same_bones
 from pgr2m.character.skeleton import Character
 from pgr2m.errors import InputError
 from pgr2m.geometry.limb_ik import two_bone_ik
 from pgr2m.geometry.rotations import matrix_to_quat, qbetween, qfix, qinv, qmul, qrot
-from pgr2m.geometry.rotations_np import matrix_to_quat as matrix_to_quat_np
-from pgr2m.geometry.rotations_np import qbetween as qbetween_np
-from pgr2m.geometry.rotations_np import qmul as qmul_np
-from pgr2m.geometry.rotations_np import qrot as qrot_np
 from pgr2m.geometry.skeleton import T2M
 from pgr2m.motion import Motion
 
@@ -52,8 +49,6 @@ log = logging.getLogger(__name__)
 SPINE = ("spine1", "spine2", "spine3", "neck", "head")
 ARM = ("collar", "shoulder", "elbow", "wrist")
 LEG = ("hip", "knee", "ankle", "foot")
-#: a motion on a character's own joints whose bones are this close to the character's is posed on it exactly
-OWN_BONE_TOLERANCE_M = 0.001
 _ACROSS_W = {"pelvis": 0.0, "spine1": 1 / 3, "spine2": 2 / 3, "spine3": 1.0, "neck": 1.0}  # hips → shoulders
 
 
@@ -162,12 +157,11 @@ def _on_own_skeleton(motion: Motion, character: Character, joint_map: JointMap |
     """Return the motion posed exactly on ``character`` where it is on the character's own joints; else None.
 
     That is a take put back on its own file (``pgr2m cleanup take.bvh``, then ``export --character take.bvh``):
-    the same joint names and parents, and the same bone lengths within :data:`OWN_BONE_TOLERANCE_M` (the joints
-    above the pelvis and the pelvis's own offset, which travels, aside). Each joint is then turned so that its
-    children are where the motion has them — with one child the shortest turn from where its parent carried it
-    (its twist is the parent's, as below), with several the best rotation of all of them (Kabsch), which a
-    rigid joint group meets exactly — so that every joint from the pelvis down is the motion's; no scale, no leg
-    IK. The joints above the pelvis stay at rest, as the writers' root motion expects."""
+    the same joint names and parents, and the same bone lengths (:func:`.own_pose.same_bones`). Each joint is then
+    turned so that its children are where the motion has them (:func:`.own_pose.pose_deltas`), so that every
+    joint from the pelvis down is the motion's; no scale, no leg IK, the character's own rest pose (a BVH written
+    back keeps the file's OFFSETs). The joints above the pelvis stay at rest, as the writers' root motion
+    expects."""
     if (tuple(motion.joint_names) != tuple(character.joint_names)
             or tuple(motion.parents) != tuple(character.parents)):
         return None
@@ -175,48 +169,15 @@ def _on_own_skeleton(motion: Motion, character: Character, joint_map: JointMap |
     cmap = jm.mapped()
     if "pelvis" not in cmap:
         return None
-    ch = character                   # its own rest pose: a BVH written back keeps the file's OFFSETs
     pos = motion.positions.astype(np.float64)                                          # (T, J, 3)
-    rest = ch.rest_positions.astype(np.float64)                                        # (J, 3)
     pel = cmap["pelvis"]
-    above = set(ch.ancestors(pel))
-    for c, p in enumerate(ch.parents):
-        if p < 0 or c == pel or c in above:
-            continue
-        length = float(np.median(np.linalg.norm(pos[:, c] - pos[:, p], axis=-1)))
-        if abs(length - float(np.linalg.norm(rest[c] - rest[p]))) > OWN_BONE_TOLERANCE_M:
-            return None
-    t, j = pos.shape[:2]
-    delta = np.zeros((t, j, 4))
-    delta[..., 0] = 1.0
-    kids: list[list[int]] = [[] for _ in range(j)]
-    for c, p in enumerate(ch.parents):
-        if p >= 0:
-            kids[p].append(c)
-    for c in range(j):                                 # parents come first in a character's joint order
-        p = ch.parents[c]
-        if c in above:
-            continue
-        dp = delta[:, p] if p >= 0 and c != pel else delta[:, c]
-        if not kids[c]:
-            delta[:, c] = dp
-        elif len(kids[c]) == 1:
-            k = kids[c][0]
-            carried = qrot_np(dp, np.broadcast_to(rest[k] - rest[c], (t, 3)))
-            delta[:, c] = qmul_np(qbetween_np(carried, pos[:, k] - pos[:, c]), dp)
-        else:                                          # the rotation of the group that fits all its children
-            a = rest[kids[c]] - rest[c]                                                # (K, 3) at rest
-            b = pos[:, kids[c]] - pos[:, c:c + 1]                                      # (T, K, 3) now
-            u, _, vt = np.linalg.svd(np.einsum("ki,tkj->tij", a, b))
-            fix = np.ones((t, 3))
-            fix[:, 2] = np.sign(np.linalg.det(np.einsum("tij,tjk->tik", u, vt)))
-            m = np.einsum("tji,tj,tkj->tik", vt, fix, u)                               # V·diag·Uᵀ: a → b
-            delta[:, c] = matrix_to_quat_np(m)
+    if not same_bones(character, pos, pel):
+        return None
     world = pos.copy()
-    for k in above:
-        world[:, k] = rest[k]
-    d = qfix(torch.from_numpy(delta)).numpy()
-    return Retargeted(ch, jm, d, world, float(motion.fps), 1.0, dict(motion.metadata))
+    for k in character.ancestors(pel):
+        world[:, k] = character.rest_positions[k]
+    d = qfix(torch.from_numpy(pose_deltas(character, pos, pel))).numpy()
+    return Retargeted(character, jm, d, world, float(motion.fps), 1.0, dict(motion.metadata))
 
 
 def retarget(

@@ -6,13 +6,14 @@ after the span the source carries on from where the span left it, as the report'
     pgr2m edit MOTION --frames 20:40 --set "left elbow: straight" [--set ...] --out DIR
     pgr2m edit MOTION --frames 20:40 --instruction "raise the left arm" [--blend 8] --out DIR
 
-MOTION is anything :func:`pgr2m.data.motion_io.load_motion` reads (.npz, joints .npy, features .npy, .bvh) on
-the 22-joint T2M skeleton, or any BVH with ``--profile NAME`` (retargeted to T2M first, which is said). The
-frames are the motion's own, at its own rate. Writes ``DIR/<stem>_edited.npz`` (the edit: same frames and fps
-as the source) and ``DIR/<stem>_edit.json`` (the report: max change outside the span, seam speeds, each asked
-change's effect), the span cleaned up (:mod:`pgr2m.cleanup`, the other frames kept bit-identical) unless
-``--no-cleanup``; ``--diagnostics`` also writes PGR²M's decodings of the source and edited codes. The
-vocabulary is in docs/editing.md.
+MOTION is anything :func:`pgr2m.data.motion_io.load_motion` reads (.npz, joints .npy, features .npy, .bvh) on the
+22-joint T2M skeleton, or any BVH with ``--profile NAME`` (retargeted to T2M first, which is said). The frames are
+the motion's own, at its own rate. Writes ``DIR/<stem>_edited.npz`` (the edit: same frames and fps as the source),
+for a BVH take on another skeleton also ``DIR/<stem>_edited.bvh`` (the edit on the take's own skeleton, in its
+units, the frames it kept the file's exactly: :func:`pgr2m.character.onto_take`) and ``DIR/<stem>_edit.json`` (the
+report: max change outside the span, seam speeds, each asked change's effect), the span cleaned up
+(:mod:`pgr2m.cleanup`, the other frames kept bit-identical) unless ``--no-cleanup``; ``--diagnostics`` also writes
+PGR²M's decodings of the source and edited codes. The vocabulary is in docs/editing.md.
 """
 
 from __future__ import annotations
@@ -82,7 +83,36 @@ def run(args: argparse.Namespace) -> int:
               f"{v['nearest'][0][0]!r}, similarity {v['similarity']:.2f} < {v['threshold']:.2f})")
     print(res.report.summary())
     print(f"wrote {out / (stem + '_edited.npz')}")
+    if Path(args.motion).suffix.lower() == ".bvh":
+        _onto_take(args.motion, motion, res.motion, out / f"{stem}_edited.bvh")
     return 0
+
+
+def _onto_take(path: str, given, edited, out: Path) -> None:
+    """Write the edit of a BVH take on the take's own skeleton too, its kept frames the file's exactly.
+
+    ``given``: the T2M motion the edit was made from (the take retargeted by joint names or a profile). A take
+    already on the T2M joints needs nothing more (``pgr2m export`` writes it); a skeleton the character mapping
+    does not know is said, and only the .npz is written."""
+    from pgr2m.character import onto_take, read_character
+    from pgr2m.character.writers import retarget_to_file
+    from pgr2m.data.motion_io import load_motion
+    from pgr2m.exporters.presets import UNITS
+    from pgr2m.geometry.skeleton import T2M
+
+    take = load_motion(path)
+    if sorted(take.joint_names) == sorted(T2M.joint_names):
+        return
+    try:
+        character = read_character(path)
+        kept = (edited.positions == given.positions).all(axis=(1, 2))              # (T,) frames left as they were
+        on = onto_take(edited, take, character, kept, given=given)
+        units = next((u for u, per_m in UNITS.items() if abs(per_m * character.meters_per_unit - 1.0) < 1e-6), "m")
+        retarget_to_file(on, character, out, units=units, up_axis=character.up_axis)
+    except InputError as exc:
+        print(f"not written on the take's own skeleton ({exc}); export the .npz with --character {path}")
+        return
+    print(f"wrote {out} (on the take's own skeleton: its {int(kept.sum())} frames the edit kept are the file's)")
 
 
 def register(cli) -> None:

@@ -81,6 +81,8 @@ __all__ = ["Change", "Rule", "RULES", "Instruction", "parse_instruction", "Sourc
 RESIDUAL_MODES = ("refine", "keep", "drop")
 #: an asked change that gets less of the way than this is reported as short (docs/editing.md)
 REACH_GOAL = 0.8
+#: a span whose feet are all within this of the source's is not cleaned up (an arm raised: the legs stay the take's)
+FEET_KEPT_M = 1e-4
 
 log = logging.getLogger(__name__)
 
@@ -447,6 +449,10 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
                                                base=reference)
     outside = np.ones(t, dtype=bool)                  # the frames the edit keeps as they are (the reference's)
     outside[a:b] = False
+    feet = list(T2M.contact_order)
+    if cleanup and np.abs(out[a:b, feet] - src.positions[a:b, feet]).max() <= FEET_KEPT_M:
+        cleanup = False                               # nothing to plant: the span's feet are the source's
+        notes.append("the span was not cleaned up: the edit left every foot where the source has it")
     if cleanup:                                       # feet, floor and jitter, on the span alone
         from pgr2m.cleanup import CleanupConfig, cleanup_motion
         from pgr2m.pipeline.edit_span import seam_speeds

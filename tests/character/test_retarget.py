@@ -542,3 +542,25 @@ def test_glb_of_a_character_with_a_root_carries_its_root_motion(tmp_path, motion
         np.testing.assert_allclose(pos[:, root, [0, 2]] - pos[0, root, [0, 2]], travel[:, [0, 2]] - travel[0, [0, 2]],
                                    atol=1e-4)
         assert np.ptp(pos[:, root, 1]) < 1e-6
+
+
+def test_onto_take_refuses_what_is_not_an_edit_of_that_take(tmp_path):
+    from bvh_fixtures import bandai_namco_bvh
+
+    from pgr2m.character import onto_take
+    from pgr2m.data.motion_io import load_motion, to_t2m
+
+    path = tmp_path / "take.bvh"
+    path.write_text(bandai_namco_bvh(walk(seconds=2.0).positions, fps=20))
+    take, ch = load_motion(path), read_character(path)
+    t2m = to_t2m(take, "take")
+    kept = np.ones(take.num_frames, dtype=bool)
+    kept[5:15] = False
+    back = onto_take(t2m, take, ch, kept, given=t2m)        # an "edit" that changed nothing: the take itself
+    assert np.array_equal(back.positions[kept], take.positions[kept])
+    body = [i for i, n in enumerate(ch.joint_names) if n != "joint_Root"]
+    assert np.abs(back.positions[~kept][:, body] - take.positions[~kept][:, body]).max() < 1e-5
+    with pytest.raises(InputError, match="own joints"):
+        onto_take(t2m, t2m, ch, kept)
+    with pytest.raises(InputError, match="needs 40 frames"):
+        onto_take(t2m, take, ch, kept[:10])

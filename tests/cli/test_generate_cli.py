@@ -198,6 +198,37 @@ def test_edit_cli_profile_keeps_the_figures_size(runs, tmp_path, capsys):
     assert np.array_equal(edited.positions[:8], m.positions[:8])
 
 
+def test_edit_cli_writes_a_bvh_take_back_on_its_own_skeleton(runs, tmp_path, capsys):
+    """``edit take.bvh`` on a Bandai Namco skeleton also writes ``take_edited.bvh`` on it: the file's joints and
+    OFFSETs; the frames the edit kept, and inside the span every joint it did not turn, the file's; the arm it
+    raised raised (read back with the BVH reader, and bvhio where installed)."""
+    from bvh_fixtures import bandai_namco_bvh
+
+    from pgr2m.data.bvh import read_bvh
+    from pgr2m.data.procedural import walk
+
+    take = tmp_path / "take.bvh"
+    take.write_text(bandai_namco_bvh(walk(seconds=2.0).positions, fps=20, root="origin"))
+    assert main(["edit", str(take), "--model", str(runs["refine"]), "--frames", "8:24", "--instruction",
+                 "raise the left arm", "--out", str(tmp_path / "out")]) == 0
+    assert "on the take's own skeleton" in capsys.readouterr().out
+    given, back = read_bvh(take), read_bvh(tmp_path / "out" / "take_edited.bvh")
+    assert back.joint_names == given.joint_names and back.num_frames == given.num_frames
+    np.testing.assert_allclose([j.offset for j in back.joints], [j.offset for j in given.joints], atol=1e-4)
+    a, b = given.world_positions(), back.world_positions()                       # centimetres
+    d = np.linalg.norm(a - b, axis=-1)                                           # (T, J)
+    arm = [given.joint_names.index(n) for n in ("LowerArm_L", "Hand_L")]
+    rest = [k for k in range(len(given.joint_names)) if k not in arm]
+    assert d[:8].max() < 1e-3 and d[24:].max() < 1e-3                            # kept frames: the file's
+    assert d[8:24][:, rest].max() < 1e-3                                         # the joints it did not turn
+    assert d[8:24][:, arm].max() > 5.0                                           # the arm it raised
+    # a take on the T2M joints needs nothing more: only the .npz
+    walk(seconds=2.0).save(tmp_path / "t2m.npz")
+    assert main(["edit", str(tmp_path / "t2m.npz"), "--model", str(runs["refine"]), "--frames", "8:24",
+                 "--instruction", "raise the left arm", "--out", str(tmp_path / "t2m")]) == 0
+    assert not (tmp_path / "t2m" / "t2m_edited.bvh").exists()
+
+
 def test_edit_cli_span_edit_and_instruction(runs, tmp_path, capsys):
     src = tmp_path / "clip.npz"
     wave(seconds=2.3, side="right").with_metadata(text="a person waves the right hand").save(src)

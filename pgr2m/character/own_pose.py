@@ -1,0 +1,190 @@
+"""Posing a character's own skeleton exactly: a take put back on its file, and an edit of it spliced in.
+
+A motion on a character's own joints (a take read from its BVH, cleaned up, or an edit of it) needs no
+transfer: :func:`pose_deltas` turns each joint so that its children are where the motion has them — with one
+child the shortest turn from where its parent carried it (its twist is the parent's, as the transfer's), with
+several the best rotation of them all (Kabsch), which a rigid joint group meets exactly — and :func:`posed`
+poses the skeleton with those rotations again (forward kinematics from the character's rest offsets).
+
+:func:`onto_take` puts an edit back on the take it was made from. The edit is made on the 22 T2M joints, so
+the frames it changed are transferred onto the take's skeleton (:func:`pgr2m.character.transfer.retarget`,
+a few millimetres off the T2M joints at the collars and a straight knee); the frames it kept are the take's
+own, exactly; and the transfer's difference from the take at the frames on either side of each changed run —
+a rotation per joint, and the pelvis's place — is spread across the run, so that there is no step at the seams.
+
+Shapes: T frames, J the character's joints; quaternions (w, x, y, z); metres, Y up.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pgr2m.character.mapping import JointMap, map_joints
+from pgr2m.character.skeleton import Character
+from pgr2m.errors import InputError
+from pgr2m.geometry.rotations_np import matrix_to_quat, qbetween, qinv, qmul, qrot, qslerp
+from pgr2m.motion import Motion
+
+__all__ = ["OWN_BONE_TOLERANCE_M", "pose_deltas", "posed", "same_bones", "onto_take"]
+
+#: a motion on a character's own joints whose bones are this close to the character's is posed on it exactly
+OWN_BONE_TOLERANCE_M = 0.001
+
+
+def _children(parents: tuple[int, ...]) -> list[list[int]]:
+    kids: list[list[int]] = [[] for _ in parents]
+    for c, p in enumerate(parents):
+        if p >= 0:
+            kids[p].append(c)
+    return kids
+
+
+def same_bones(character: Character, positions: np.ndarray, pelvis: int) -> bool:
+    """Say whether the joints ``positions`` (T, J, 3) keep the character's bone lengths.
+
+    Each bone's median length over the frames within :data:`OWN_BONE_TOLERANCE_M` of the character's; the pelvis's
+    own offset (it travels) and the joints above it aside."""
+    rest = character.rest_positions.astype(np.float64)
+    above = set(character.ancestors(pelvis))
+    for c, p in enumerate(character.parents):
+        if p < 0 or c == pelvis or c in above:
+            continue
+        length = float(np.median(np.linalg.norm(positions[:, c] - positions[:, p], axis=-1)))
+        if abs(length - float(np.linalg.norm(rest[c] - rest[p]))) > OWN_BONE_TOLERANCE_M:
+            return False
+    return True
+
+
+def pose_deltas(character: Character, positions: np.ndarray, pelvis: int) -> np.ndarray:
+    """Return (T, J, 4) each joint's world rotation from the character's rest pose, posing ``positions``.
+
+    The rotation puts the joint's children where ``positions`` (T, J, 3) has them, from the pelvis down (the
+    joints above it: identity)."""
+    pos = np.asarray(positions, dtype=np.float64)
+    rest = character.rest_positions.astype(np.float64)                                 # (J, 3)
+    t, j = pos.shape[:2]
+    above = set(character.ancestors(pelvis))
+    kids = _children(tuple(character.parents))
+    delta = np.zeros((t, j, 4))
+    delta[..., 0] = 1.0
+    for c in range(j):                                 # parents come first in a character's joint order
+        p = character.parents[c]
+        if c in above:
+            continue
+        dp = delta[:, p] if p >= 0 and c != pelvis else delta[:, c]
+        if not kids[c]:
+            delta[:, c] = dp
+        elif len(kids[c]) == 1:
+            k = kids[c][0]
+            carried = qrot(dp, np.broadcast_to(rest[k] - rest[c], (t, 3)))
+            delta[:, c] = qmul(qbetween(carried, pos[:, k] - pos[:, c]), dp)
+        else:                                          # the rotation of the group that fits all its children
+            a = rest[kids[c]] - rest[c]                                                # (K, 3) at rest
+            b = pos[:, kids[c]] - pos[:, c:c + 1]                                      # (T, K, 3) now
+            u, _, vt = np.linalg.svd(np.einsum("ki,tkj->tij", a, b))
+            fix = np.ones((t, 3))
+            fix[:, 2] = np.sign(np.linalg.det(np.einsum("tij,tjk->tik", u, vt)))
+            delta[:, c] = matrix_to_quat(np.einsum("tji,tj,tkj->tik", vt, fix, u))    # V·diag·Uᵀ: a → b
+    return delta
+
+
+def posed(character: Character, delta: np.ndarray, pelvis: int, pelvis_at: np.ndarray,
+          above_at: np.ndarray) -> np.ndarray:
+    """Return (T, J, 3) the character posed by world rotations ``delta`` (T, J, 4) from its rest pose.
+
+    Its pelvis at ``pelvis_at`` (T, 3) and the joints above the pelvis where ``above_at`` (T, J, 3) has them."""
+    rest = character.rest_positions.astype(np.float64)
+    above = set(character.ancestors(pelvis))
+    out = np.array(above_at, dtype=np.float64, copy=True)
+    out[:, pelvis] = pelvis_at
+    for c, p in enumerate(character.parents):
+        if p < 0 or c == pelvis or c in above:
+            continue
+        out[:, c] = out[:, p] + qrot(delta[:, p], np.broadcast_to(rest[c] - rest[p], (out.shape[0], 3)))
+    return out
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    m = np.concatenate([[False], mask.astype(bool), [False]])
+    edges = np.flatnonzero(m[1:] != m[:-1])
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
+def _joints_kept(edited: Motion, given: Motion | None, character: Character, cmap: dict[str, int]) -> np.ndarray:
+    """(T, J) whether each character joint's turn is the take's own in each frame of the edit.
+
+    A joint whose T2M counterpart has the same vectors to its T2M children in the edit as in ``given`` (the T2M
+    motion the edit was made from, within 0.1 mm) is turned as the take turns it: the edit did not move what it
+    turns (the legs and the other arm when an arm is raised). Any other joint, and one without a counterpart, is
+    the transfer's. ``given`` None: none is kept."""
+    t, j = edited.num_frames, character.num_joints
+    out = np.zeros((t, j), dtype=bool)
+    if given is None or tuple(given.joint_names) != tuple(edited.joint_names):
+        return out
+    names = list(edited.joint_names)
+    kids = _children(tuple(edited.parents))
+    ed, src = edited.positions.astype(np.float64), given.positions.astype(np.float64)
+    for name, c in cmap.items():
+        if name not in names:
+            continue
+        n = names.index(name)
+        if not kids[n]:
+            continue
+        moved = np.linalg.norm((ed[:, kids[n]] - ed[:, n:n + 1]) - (src[:, kids[n]] - src[:, n:n + 1]), axis=-1)
+        out[:, c] = moved.max(axis=1) <= 1e-4
+    return out
+
+
+def onto_take(edited: Motion, take: Motion, character: Character, kept: np.ndarray,
+              joint_map: JointMap | None = None, given: Motion | None = None) -> Motion:
+    """Return an edit of ``take`` on the take's own skeleton: its ``kept`` (T,) frames the take's, exactly.
+
+    ``edited``: the edit, on any joints :func:`~pgr2m.character.transfer.retarget` takes (the 22 T2M joints);
+    ``take``: the motion it was made from, on ``character``'s own joints (the file both were read from); ``kept``:
+    the frames the edit left as they were. The other frames are the edit transferred onto the character, turned
+    and moved by the transfer's difference from the take at the kept frames on either side of their run, which
+    fades from one side's to the other's across it (a run at an end takes its one side's). ``given``: the T2M
+    motion the edit was made from; in the changed frames a joint the edit did not turn is then the take's own
+    (:func:`_joints_kept`: raise an arm, and the legs and the other arm stay the file's)."""
+    from pgr2m.character.transfer import retarget
+
+    if tuple(take.joint_names) != tuple(character.joint_names) or tuple(take.parents) != tuple(character.parents):
+        raise InputError(f"the take is not on {character.name!r}'s own joints ({take.num_joints} joints, "
+                         f"{character.num_joints} expected)")
+    kept = np.asarray(kept, dtype=bool)
+    t = take.num_frames
+    if edited.num_frames != t or kept.shape != (t,):
+        raise InputError(f"an edit of a {t}-frame take needs {t} frames and a ({t},) mask of the frames it kept; "
+                         f"got {edited.num_frames} frames and a mask of shape {kept.shape}")
+    cmap = (joint_map or map_joints(character)).mapped()
+    pelvis = cmap["pelvis"]
+    own = take.positions.astype(np.float64)                                           # (T, J, 3)
+    if not same_bones(character, own, pelvis):
+        raise InputError(f"the take's bones are not {character.name!r}'s (more than "
+                         f"{OWN_BONE_TOLERANCE_M * 1000:g} mm off)")
+    moved = retarget(edited, character, joint_map).positions.astype(np.float64)        # (T, J, 3) transferred
+    d_own, d_moved = pose_deltas(character, own, pelvis), pose_deltas(character, moved, pelvis)
+    delta, root = d_own.copy(), own[:, pelvis].copy()
+    for a, b in _runs(~kept):              # a run the edit changed: the transfer, turned onto the take's seams
+        sides = [i for i in (a - 1, b) if 0 <= i < t]
+        turn = {i: qmul(d_own[i], qinv(d_moved[i])) for i in sides}                    # (J, 4) per seam
+        shift = {i: own[i, pelvis] - moved[i, pelvis] for i in sides}                  # (3,)
+        if not sides:                                                                  # nothing kept at all
+            delta[a:b], root[a:b] = d_moved[a:b], moved[a:b, pelvis]
+            continue
+        first, last = sides[0], sides[-1]
+        s = (np.arange(a, b) - (a - 1)) / (b - a + 1.0) if len(sides) == 2 else np.zeros(b - a)   # (n,)
+        n, j = b - a, character.num_joints
+        turned = qslerp(np.broadcast_to(turn[first], (n, j, 4)), np.broadcast_to(turn[last], (n, j, 4)),
+                        np.broadcast_to(s[:, None], (n, j)))
+        delta[a:b] = qmul(turned, d_moved[a:b])
+        root[a:b] = moved[a:b, pelvis] + (1.0 - s)[:, None] * shift[first] + s[:, None] * shift[last]
+    own_turn = _joints_kept(edited, given, character, cmap) & ~kept[:, None]        # (T, J)
+    delta[own_turn] = d_own[own_turn]
+    if given is not None and own_turn[:, pelvis].any():   # a pelvis the edit left: its place is the take's too
+        still = own_turn[:, pelvis] & (np.abs(edited.positions[:, 0] - given.positions[:, 0]).max(axis=-1) <= 1e-4)
+        root[still] = own[still, pelvis]
+    out = posed(character, delta, pelvis, root, own)
+    out[kept] = own[kept]
+    meta = {**edited.metadata, "on_take": {"character": character.name, "kept_frames": int(kept.sum())}}
+    return Motion(take.joint_names, take.parents, out.astype(take.positions.dtype), take.fps, metadata=meta)

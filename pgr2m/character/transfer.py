@@ -160,7 +160,7 @@ def _on_own_skeleton(motion: Motion, character: Character, joint_map: JointMap |
     the same joint names and parents, and the same bone lengths (:func:`.own_pose.same_bones`). Each joint is then
     turned so that its children are where the motion has them (:func:`.own_pose.pose_deltas`), so that every
     joint from the pelvis down is the motion's; no scale, no leg IK, the character's own rest pose (a BVH written
-    back keeps the file's OFFSETs). The joints above the pelvis stay at rest, as the writers' root motion
+    back keeps the file's joint OFFSETs). The joints above the pelvis stay at rest, as the writers' root motion
     expects."""
     if (tuple(motion.joint_names) != tuple(character.joint_names)
             or tuple(motion.parents) != tuple(character.parents)):

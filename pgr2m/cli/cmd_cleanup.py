@@ -5,7 +5,7 @@
 MOTION is anything :func:`pgr2m.data.motion_io.load_motion` reads (.npz, joints or features .npy, .bvh). A features
 ``.npy`` input (T, 263) also gives the clean-up its foot-contact channels. Writes ``OUT`` — a Motion ``.npz``, or
 any format ``pgr2m export`` writes (.bvh, .usda/.usdc/.usd/.usdz, .glb/.gltf, .fbx) with its default options; a BVH
-take is written back onto its own skeleton (its joints, hierarchy and OFFSETs, in its own units and up axis, posed
+take is written back onto its own skeleton (its joints, hierarchy and joint OFFSETs, in its own units and up axis, posed
 exactly: ``export --character take.bvh``) — and ``OUT.cleanup.json`` (the report: contacts, floor, measures before /
 after).
 A motion with no foot contact at all (a jump's flight) is written unchanged, and the command says so.

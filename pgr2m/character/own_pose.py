@@ -181,8 +181,10 @@ def onto_take(edited: Motion, take: Motion, character: Character, kept: np.ndarr
         root[a:b] = moved[a:b, pelvis] + (1.0 - s)[:, None] * shift[first] + s[:, None] * shift[last]
     own_turn = _joints_kept(edited, given, character, cmap) & ~kept[:, None]        # (T, J)
     delta[own_turn] = d_own[own_turn]
-    if given is not None and own_turn[:, pelvis].any():   # a pelvis the edit left: its place is the take's too
-        still = own_turn[:, pelvis] & (np.abs(edited.positions[:, 0] - given.positions[:, 0]).max(axis=-1) <= 1e-4)
+    hips = list(edited.joint_names).index("pelvis") if "pelvis" in edited.joint_names else None
+    if given is not None and hips is not None and own_turn[:, pelvis].any():   # a pelvis the edit left: its place
+        left = np.abs(edited.positions[:, hips] - given.positions[:, hips]).max(axis=-1) <= 1e-4     # is the take's
+        still = own_turn[:, pelvis] & left
         root[still] = own[still, pelvis]
     out = posed(character, delta, pelvis, root, own)
     out[kept] = own[kept]

@@ -25,7 +25,7 @@ from pgr2m.errors import InputError
 from pgr2m.geometry.rotations_np import matrix_to_quat, qbetween, qinv, qmul, qrot, qslerp
 from pgr2m.motion import Motion
 
-__all__ = ["OWN_BONE_TOLERANCE_M", "pose_deltas", "posed", "same_bones", "onto_take"]
+__all__ = ["OWN_BONE_TOLERANCE_M", "pose_deltas", "posed", "same_bones", "file_turns", "onto_take"]
 
 #: a motion on a character's own joints whose bones are this close to the character's is posed on it exactly
 OWN_BONE_TOLERANCE_M = 0.001
@@ -55,11 +55,16 @@ def same_bones(character: Character, positions: np.ndarray, pelvis: int) -> bool
     return True
 
 
-def pose_deltas(character: Character, positions: np.ndarray, pelvis: int) -> np.ndarray:
+def pose_deltas(character: Character, positions: np.ndarray, pelvis: int,
+                reference: np.ndarray | None = None) -> np.ndarray:
     """Return (T, J, 4) each joint's world rotation from the character's rest pose, posing ``positions``.
 
     The rotation puts the joint's children where ``positions`` (T, J, 3) has them, from the pelvis down (the
-    joints above it: identity)."""
+    joints above it: identity). ``reference`` (T, J, 4): turns to stay near (the take's own file,
+    :func:`file_turns`) — a joint with one child is turned the shortest way from its reference turn, so it keeps
+    the file's twist, and a leaf (the head, hands and toes of a mocap file, each ending in a zero-length End
+    Site, which no position shows) takes the file's own turn relative to its parent; None: from the parent's
+    turn, and a leaf turned as its parent."""
     pos = np.asarray(positions, dtype=np.float64)
     rest = character.rest_positions.astype(np.float64)                                 # (J, 3)
     t, j = pos.shape[:2]
@@ -73,11 +78,12 @@ def pose_deltas(character: Character, positions: np.ndarray, pelvis: int) -> np.
             continue
         dp = delta[:, p] if p >= 0 and c != pelvis else delta[:, c]
         if not kids[c]:
-            delta[:, c] = dp
+            delta[:, c] = dp if reference is None or p < 0 else qmul(dp, qmul(qinv(reference[:, p]), reference[:, c]))
         elif len(kids[c]) == 1:
             k = kids[c][0]
-            carried = qrot(dp, np.broadcast_to(rest[k] - rest[c], (t, 3)))
-            delta[:, c] = qmul(qbetween(carried, pos[:, k] - pos[:, c]), dp)
+            base = dp if reference is None else reference[:, c]
+            carried = qrot(base, np.broadcast_to(rest[k] - rest[c], (t, 3)))
+            delta[:, c] = qmul(qbetween(carried, pos[:, k] - pos[:, c]), base)
         else:                                          # the rotation of the group that fits all its children
             a = rest[kids[c]] - rest[c]                                                # (K, 3) at rest
             b = pos[:, kids[c]] - pos[:, c:c + 1]                                      # (T, K, 3) now
@@ -102,6 +108,26 @@ def posed(character: Character, delta: np.ndarray, pelvis: int, pelvis_at: np.nd
             continue
         out[:, c] = out[:, p] + qrot(delta[:, p], np.broadcast_to(rest[c] - rest[p], (out.shape[0], 3)))
     return out
+
+
+def file_turns(character: Character, frames: int) -> np.ndarray | None:
+    """Return (T, J, 4) the world turns of a BVH character's own file, frame by frame; None where there are none.
+
+    That is a Y-up BVH file with ``frames`` frames and the character's joints: its channels, composed down the
+    hierarchy (its zero pose is the character's rest, so a world turn is a turn from rest)."""
+    path = character.metadata.get("path")
+    if character.kind != "bvh" or not path or character.up_axis != "Y":
+        return None
+    from pgr2m.data.bvh import read_bvh
+    from pgr2m.geometry.kinematics_np import forward_kinematics_np
+
+    try:
+        clip = read_bvh(path)
+    except (OSError, InputError):
+        return None
+    if clip.num_frames != frames or clip.joint_names != tuple(character.joint_names):
+        return None
+    return forward_kinematics_np(*clip.local_transforms(), tuple(character.parents))[1]
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:

@@ -108,7 +108,7 @@ def _read_bvh(path: Path, meters_per_unit: float | None) -> Character:
     rot[:, 0] = 1.0
     first = _to_y_up(clip.world_positions()[0], up) * scale if clip.num_frames else None
     return Character(path.stem, clip.joint_names, clip.parents, rest * scale, rot, "bvh", float(scale), up,
-                     first_pose=first)
+                     first_pose=first, metadata={"path": str(path)})
 
 
 def parse_glb(data: bytes, source: str) -> tuple[dict[str, Any], bytes]:

@@ -34,7 +34,7 @@ import numpy as np
 import torch
 
 from pgr2m.character.mapping import JointMap, map_joints
-from pgr2m.character.own_pose import pose_deltas, same_bones
+from pgr2m.character.own_pose import file_turns, pose_deltas, same_bones
 from pgr2m.character.skeleton import Character
 from pgr2m.errors import InputError
 from pgr2m.geometry.limb_ik import two_bone_ik
@@ -176,7 +176,8 @@ def _on_own_skeleton(motion: Motion, character: Character, joint_map: JointMap |
     world = pos.copy()
     for k in character.ancestors(pel):
         world[:, k] = character.rest_positions[k]
-    d = qfix(torch.from_numpy(pose_deltas(character, pos, pel))).numpy()
+    d = pose_deltas(character, pos, pel, file_turns(character, pos.shape[0]))       # the file's twists and leaves
+    d = qfix(torch.from_numpy(d)).numpy()
     return Retargeted(character, jm, d, world, float(motion.fps), 1.0, dict(motion.metadata))
 
 

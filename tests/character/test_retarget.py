@@ -564,3 +564,40 @@ def test_onto_take_refuses_what_is_not_an_edit_of_that_take(tmp_path):
         onto_take(t2m, t2m, ch, kept)
     with pytest.raises(InputError, match="needs 40 frames"):
         onto_take(t2m, take, ch, kept[:10])
+
+
+def test_a_take_written_back_keeps_its_own_turns(tmp_path):
+    # a BVH posed by its rotations (as a mocap file is; the tool's own export), its head turned 40° about its own
+    # vertical: neither that turn nor any joint's twist shows in the joints' positions, and the take written back
+    # onto its own file turns every joint as the file does (before, the head was turned as the neck: 40° off)
+    from pgr2m.character.writers import retarget_to_file
+    from pgr2m.data.bvh import read_bvh
+    from pgr2m.data.motion_io import load_motion
+    from pgr2m.exporters import export
+    from pgr2m.geometry.kinematics_np import forward_kinematics_np
+
+    plain = export(walk(seconds=2.0), tmp_path / "plain.bvh")
+    text = plain.read_text()
+    clip = read_bvh(plain)
+    col = 0
+    for j in clip.joints:
+        if j.name == "head":
+            head_y = col + j.channels.index("Yrotation")
+        col += len(j.channels)
+    top, rows = text.split("Frame Time:")
+    lines = rows.split("\n")
+    body = [[float(v) for v in ln.split()] for ln in lines[1:] if ln.strip()]
+    for row in body:
+        row[head_y] += 40.0
+    take = tmp_path / "take.bvh"
+    take.write_text(top + "Frame Time:" + lines[0] + "\n" + "\n".join(" ".join(f"{v:.6f}" for v in r) for r in body)
+                    + "\n")
+    out = tmp_path / "back.bvh"
+    retarget_to_file(load_motion(take), take, out)
+    a, b = read_bvh(take), read_bvh(out)
+    assert b.joint_names == a.joint_names
+    wa = forward_kinematics_np(*a.local_transforms(), a.parents)[1]
+    wb = forward_kinematics_np(*b.local_transforms(), b.parents)[1]
+    off = np.degrees(2 * np.arccos(np.clip(np.abs((wa * wb).sum(-1)), 0.0, 1.0)))        # (T, J)
+    assert off.max() < 0.01, (off.max(), a.joint_names[int(off.max(0).argmax())])
+    assert np.abs(a.world_positions() - b.world_positions()).max() < 1e-5

@@ -60,10 +60,11 @@ def pose_deltas(character: Character, positions: np.ndarray, pelvis: int,
     """Return (T, J, 4) each joint's world rotation from the character's rest pose, posing ``positions``.
 
     The rotation puts the joint's children where ``positions`` (T, J, 3) has them, from the pelvis down (the
-    joints above it: identity). ``reference`` (T, J, 4): turns to stay near (the take's own file,
-    :func:`file_turns`) — a joint with one child is turned the shortest way from its reference turn, so it keeps
-    the file's twist, and a leaf (the head, hands and toes of a mocap file, each ending in a zero-length End
-    Site, which no position shows) takes the file's own turn relative to its parent; None: from the parent's
+    joints above it: identity). ``reference`` (T, J, 4): each joint's turn relative to its parent to stay near
+    (the take's own file, :func:`file_turns`) — a joint with one child is turned the shortest way from its
+    parent's turn composed with that, so it keeps the file's twist, and a leaf (the head, hands and toes of a
+    mocap file, each ending in a zero-length End Site, which no position shows) takes it as it is; relative to
+    the parent, so a body turned as a whole (after "turn left") turns them with it. None: from the parent's
     turn, and a leaf turned as its parent."""
     pos = np.asarray(positions, dtype=np.float64)
     rest = character.rest_positions.astype(np.float64)                                 # (J, 3)
@@ -77,11 +78,11 @@ def pose_deltas(character: Character, positions: np.ndarray, pelvis: int,
         if c in above:
             continue
         dp = delta[:, p] if p >= 0 and c != pelvis else delta[:, c]
+        base = dp if reference is None else qmul(dp, reference[:, c])
         if not kids[c]:
-            delta[:, c] = dp if reference is None or p < 0 else qmul(dp, qmul(qinv(reference[:, p]), reference[:, c]))
+            delta[:, c] = base
         elif len(kids[c]) == 1:
             k = kids[c][0]
-            base = dp if reference is None else reference[:, c]
             carried = qrot(base, np.broadcast_to(rest[k] - rest[c], (t, 3)))
             delta[:, c] = qmul(qbetween(carried, pos[:, k] - pos[:, c]), base)
         else:                                          # the rotation of the group that fits all its children
@@ -111,15 +112,14 @@ def posed(character: Character, delta: np.ndarray, pelvis: int, pelvis_at: np.nd
 
 
 def file_turns(character: Character, frames: int) -> np.ndarray | None:
-    """Return (T, J, 4) the world turns of a BVH character's own file, frame by frame; None where there are none.
+    """Return (T, J, 4) a BVH character's own file's turns, each joint's relative to its parent; None without one.
 
-    That is a Y-up BVH file with ``frames`` frames and the character's joints: its channels, composed down the
-    hierarchy (its zero pose is the character's rest, so a world turn is a turn from rest)."""
+    That is a Y-up BVH file with ``frames`` frames and the character's joints: its rotation channels (its zero
+    pose is the character's rest, so a channel's turn is the joint's turn from rest relative to its parent)."""
     path = character.metadata.get("path")
     if character.kind != "bvh" or not path or character.up_axis != "Y":
         return None
     from pgr2m.data.bvh import read_bvh
-    from pgr2m.geometry.kinematics_np import forward_kinematics_np
 
     try:
         clip = read_bvh(path)
@@ -127,7 +127,7 @@ def file_turns(character: Character, frames: int) -> np.ndarray | None:
         return None
     if clip.num_frames != frames or clip.joint_names != tuple(character.joint_names):
         return None
-    return forward_kinematics_np(*clip.local_transforms(), tuple(character.parents))[1]
+    return clip.local_transforms()[0]
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:

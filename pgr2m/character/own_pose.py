@@ -21,7 +21,9 @@ import numpy as np
 
 from pgr2m.character.mapping import JointMap, map_joints
 from pgr2m.character.skeleton import Character
+from pgr2m.cleanup.contacts import contact_runs
 from pgr2m.errors import InputError
+from pgr2m.geometry.kinematics_np import children
 from pgr2m.geometry.rotations_np import matrix_to_quat, qbetween, qinv, qmul, qrot, qslerp
 from pgr2m.motion import Motion
 
@@ -29,14 +31,6 @@ __all__ = ["OWN_BONE_TOLERANCE_M", "pose_deltas", "posed", "same_bones", "file_t
 
 #: a motion on a character's own joints whose bones are this close to the character's is posed on it exactly
 OWN_BONE_TOLERANCE_M = 0.001
-
-
-def _children(parents: tuple[int, ...]) -> list[list[int]]:
-    kids: list[list[int]] = [[] for _ in parents]
-    for c, p in enumerate(parents):
-        if p >= 0:
-            kids[p].append(c)
-    return kids
 
 
 def same_bones(character: Character, positions: np.ndarray, pelvis: int) -> bool:
@@ -70,7 +64,7 @@ def pose_deltas(character: Character, positions: np.ndarray, pelvis: int,
     rest = character.rest_positions.astype(np.float64)                                 # (J, 3)
     t, j = pos.shape[:2]
     above = set(character.ancestors(pelvis))
-    kids = _children(tuple(character.parents))
+    kids = children(tuple(character.parents))
     delta = np.zeros((t, j, 4))
     delta[..., 0] = 1.0
     for c in range(j):                                 # parents come first in a character's joint order
@@ -130,12 +124,6 @@ def file_turns(character: Character, frames: int) -> np.ndarray | None:
     return clip.local_transforms()[0]
 
 
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    m = np.concatenate([[False], mask.astype(bool), [False]])
-    edges = np.flatnonzero(m[1:] != m[:-1])
-    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
-
-
 def _joints_kept(edited: Motion, given: Motion | None, character: Character, cmap: dict[str, int]) -> np.ndarray:
     """(T, J) whether each character joint's turn is the take's own in each frame of the edit.
 
@@ -148,7 +136,7 @@ def _joints_kept(edited: Motion, given: Motion | None, character: Character, cma
     if given is None or tuple(given.joint_names) != tuple(edited.joint_names):
         return out
     names = list(edited.joint_names)
-    kids = _children(tuple(edited.parents))
+    kids = children(tuple(edited.parents))
     ed, src = edited.positions.astype(np.float64), given.positions.astype(np.float64)
     for name, c in cmap.items():
         if name not in names:
@@ -191,7 +179,7 @@ def onto_take(edited: Motion, take: Motion, character: Character, kept: np.ndarr
     moved = retarget(edited, character, joint_map).positions.astype(np.float64)        # (T, J, 3) transferred
     d_own, d_moved = pose_deltas(character, own, pelvis), pose_deltas(character, moved, pelvis)
     delta, root = d_own.copy(), own[:, pelvis].copy()
-    for a, b in _runs(~kept):              # a run the edit changed: the transfer, turned onto the take's seams
+    for a, b in contact_runs(~kept):              # a run the edit changed: the transfer, turned onto the take's seams
         sides = [i for i in (a - 1, b) if 0 <= i < t]
         turn = {i: qmul(d_own[i], qinv(d_moved[i])) for i in sides}                    # (J, 4) per seam
         shift = {i: own[i, pelvis] - moved[i, pelvis] for i in sides}                  # (3,)

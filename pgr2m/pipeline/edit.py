@@ -59,6 +59,7 @@ from pgr2m.pipeline.edit_effects import (
 from pgr2m.pipeline.edit_report import EditReport
 from pgr2m.pipeline.edit_span import choose_blend
 from pgr2m.pipeline.generate import (
+    BACKENDS,
     TextToMotionModel,
     _refine_stage,
     check_precision,
@@ -295,7 +296,6 @@ def _continued(src: Motion, joints: np.ndarray, model: TextToMotionModel, carrie
     (:func:`~pgr2m.pipeline.continuation.loop_motion`, a walk's steps again). Where neither can, why not: the
     replay holds the last frame, as its note says."""
     from pgr2m.pipeline.continuation import continue_motion, loop_motion
-    from pgr2m.pipeline.generate import BACKENDS
 
     need = carried.short_by + 1
     if (len(loco) == 1 and perm is None and str(src.metadata.get("backend", "")) in BACKENDS
@@ -462,7 +462,7 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
         best, was_ok = None, speeds.ok
         first = fade = CleanupConfig().blend_s
         # a generated source's feet are held as generate holds them (one contact each), mocap's end where they step
-        split = False if str(src.metadata.get("backend", "")) in ("pgr2m", "como") else None
+        split = False if str(src.metadata.get("backend", "")) in BACKENDS else None
         while True:
             cleaned = cleanup_motion(replace(src, positions=out, rotations=None),
                                      CleanupConfig(blend_s=fade, split_steps=split, own_foot_shape=split),

@@ -106,22 +106,12 @@ def posed(character: Character, delta: np.ndarray, pelvis: int, pelvis_at: np.nd
 
 
 def file_turns(character: Character, frames: int) -> np.ndarray | None:
-    """Return (T, J, 4) a BVH character's own file's turns, each joint's relative to its parent; None without one.
+    """Return (T, J, 4) a BVH character's own file's turns, each joint's relative to its parent; None without.
 
-    That is a Y-up BVH file with ``frames`` frames and the character's joints: its rotation channels (its zero
-    pose is the character's rest, so a channel's turn is the joint's turn from rest relative to its parent)."""
-    path = character.metadata.get("path")
-    if character.kind != "bvh" or not path or character.up_axis != "Y":
-        return None
-    from pgr2m.data.bvh import read_bvh
-
-    try:
-        clip = read_bvh(path)
-    except (OSError, InputError):
-        return None
-    if clip.num_frames != frames or clip.joint_names != tuple(character.joint_names):
-        return None
-    return clip.local_transforms()[0]
+    That is a Y-up BVH file with ``frames`` frames (:attr:`Character.turns`, its rotation channels: its zero pose
+    is the character's rest, so a channel's turn is the joint's turn from rest relative to its parent)."""
+    turns = character.turns
+    return turns if turns is not None and turns.shape[0] == frames else None
 
 
 def _joints_kept(edited: Motion, given: Motion | None, character: Character, cmap: dict[str, int]) -> np.ndarray:

@@ -65,6 +65,8 @@ class Character:
     has_mesh: bool = False
     metadata: dict[str, Any] = field(default_factory=dict)
     first_pose: np.ndarray | None = None  # (J, 3) BVH: the file's first frame (a fallback rest pose), metres
+    turns: np.ndarray | None = None  # (T, J, 4) a Y-up BVH: its rotation channels per frame (each joint's turn from
+    #                                  its zero pose relative to its parent)
     mesh: Mesh | None = None  # USD: its skinned meshes merged, in the rest pose, metres, Y up, character joint order
 
     @property
@@ -107,8 +109,9 @@ def _read_bvh(path: Path, meters_per_unit: float | None) -> Character:
     rot = np.zeros((len(clip.joints), 4))
     rot[:, 0] = 1.0
     first = _to_y_up(clip.world_positions()[0], up) * scale if clip.num_frames else None
+    turns = clip.local_transforms()[0] if clip.num_frames and up == "Y" else None
     return Character(path.stem, clip.joint_names, clip.parents, rest * scale, rot, "bvh", float(scale), up,
-                     first_pose=first, metadata={"path": str(path)})
+                     first_pose=first, turns=turns)
 
 
 def parse_glb(data: bytes, source: str) -> tuple[dict[str, Any], bytes]:

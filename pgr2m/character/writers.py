@@ -38,7 +38,8 @@ from pgr2m.exporters.rig import Rig, axis_conversion, provenance
 from pgr2m.files import atomic_path
 from pgr2m.geometry.rotations import matrix_to_quat, qfix, qinv, qmul, qrot
 
-__all__ = ["retarget_rig", "character_gltf", "write_retargeted", "retarget_to_file", "retarget_for_output",
+__all__ = ["retarget_rig", "character_gltf", "write_retargeted", "retarget_to_file", "write_on_own_file",
+           "retarget_for_output",
            "OUTPUT_SUFFIXES"]
 
 log = logging.getLogger(__name__)
@@ -314,6 +315,21 @@ def retarget_to_file(
     opts = resolve_options(target, **options)
     res = retarget_for_output(motion, character, opts, joint_map, foot_ik)
     return write_retargeted(res, out, opts), res
+
+
+def write_on_own_file(motion, character, out: str | os.PathLike) -> Path:
+    """Write ``motion`` onto ``character`` (a Character or a file) in the file's own units and up axis.
+
+    As :func:`retarget_to_file` with no target: a take written back onto the file it came from (``pgr2m cleanup
+    take.bvh --out clean.bvh``, ``pgr2m edit take.bvh``) comes back in its own centimetres or metres and up axis;
+    glTF is metres and Y up whatever the file was."""
+    from pgr2m.character.skeleton import Character, read_character
+    from pgr2m.exporters.presets import UNITS
+
+    ch = character if isinstance(character, Character) else read_character(character)
+    units = next((u for u, per_m in UNITS.items() if abs(per_m * ch.meters_per_unit - 1.0) < 1e-6), "m")
+    own = {} if Path(out).suffix.lower() in (".glb", ".gltf") else {"units": units, "up_axis": ch.up_axis}
+    return retarget_to_file(motion, ch, out, **own)[0]
 
 
 def retarget_for_output(motion, character, opts, joint_map=None, foot_ik: bool = True) -> Retargeted:

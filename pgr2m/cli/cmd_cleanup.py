@@ -52,15 +52,10 @@ def run(args: argparse.Namespace) -> int:
     if out.suffix.lower() == ".npz":
         res.motion.save(out)
     elif Path(args.motion).suffix.lower() == ".bvh":      # back onto the take's own skeleton, exactly
-        from pgr2m.character import read_character
-        from pgr2m.character.writers import retarget_to_file
-        from pgr2m.exporters.presets import UNITS
+        from pgr2m.character.writers import write_on_own_file
 
-        take = read_character(args.motion)
-        units = next((u for u, per_m in UNITS.items() if abs(per_m * take.meters_per_unit - 1.0) < 1e-6), "m")
-        given = {} if out.suffix.lower() in (".glb", ".gltf") else {"units": units, "up_axis": take.up_axis}
         try:
-            retarget_to_file(res.motion, take, out, **given)   # in the take's own units and up axis
+            write_on_own_file(res.motion, args.motion, out)    # in the take's own units and up axis
         except InputError as exc:                              # a skeleton the mapping does not know
             print(f"not on the take's own skeleton ({exc}); written on a rig fitted to its joints instead")
             export(res.motion, out)

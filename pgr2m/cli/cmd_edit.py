@@ -95,9 +95,8 @@ def _onto_take(path: str, given, edited, out: Path) -> None:
     already on the T2M joints needs nothing more (``pgr2m export`` writes it); a skeleton the character mapping
     does not know is said, and only the .npz is written."""
     from pgr2m.character import onto_take, read_character
-    from pgr2m.character.writers import retarget_to_file
+    from pgr2m.character.writers import write_on_own_file
     from pgr2m.data.motion_io import load_motion
-    from pgr2m.exporters.presets import UNITS
     from pgr2m.geometry.skeleton import T2M
 
     take = load_motion(path)
@@ -106,9 +105,7 @@ def _onto_take(path: str, given, edited, out: Path) -> None:
     try:
         character = read_character(path)
         kept = (edited.positions == given.positions).all(axis=(1, 2))              # (T,) frames left as they were
-        on = onto_take(edited, take, character, kept, given=given)
-        units = next((u for u, per_m in UNITS.items() if abs(per_m * character.meters_per_unit - 1.0) < 1e-6), "m")
-        retarget_to_file(on, character, out, units=units, up_axis=character.up_axis)
+        write_on_own_file(onto_take(edited, take, character, kept, given=given), character, out)
     except InputError as exc:
         print(f"not written on the take's own skeleton ({exc}); export the .npz with --character {path}")
         return

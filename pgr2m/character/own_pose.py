@@ -160,13 +160,14 @@ def onto_take(edited: Motion, take: Motion, character: Character, kept: np.ndarr
     if edited.num_frames != t or kept.shape != (t,):
         raise InputError(f"an edit of a {t}-frame take needs {t} frames and a ({t},) mask of the frames it kept; "
                          f"got {edited.num_frames} frames and a mask of shape {kept.shape}")
-    cmap = (joint_map or map_joints(character)).mapped()
+    jm = joint_map or map_joints(character)
+    cmap = jm.mapped()
     pelvis = cmap["pelvis"]
     own = take.positions.astype(np.float64)                                           # (T, J, 3)
     if not same_bones(character, own, pelvis):
         raise InputError(f"the take's bones are not {character.name!r}'s (more than "
                          f"{OWN_BONE_TOLERANCE_M * 1000:g} mm off)")
-    moved = retarget(edited, character, joint_map).positions.astype(np.float64)        # (T, J, 3) transferred
+    moved = retarget(edited, character, jm).positions.astype(np.float64)               # (T, J, 3) transferred
     d_own, d_moved = pose_deltas(character, own, pelvis), pose_deltas(character, moved, pelvis)
     delta, root = d_own.copy(), own[:, pelvis].copy()
     for a, b in contact_runs(~kept):              # a run the edit changed: the transfer, turned onto the take's seams

@@ -24,6 +24,7 @@ import numpy as np
 
 from pgr2m.errors import InputError
 from pgr2m.geometry.limb_ik import two_bone_ik
+from pgr2m.geometry.rotations_np import axis_angle_to_quat, qrot
 from pgr2m.posecodes import CATEGORIES, parse
 from pgr2m.posecodes.tables import JOINTS27
 
@@ -172,12 +173,6 @@ def _crouch(joints: np.ndarray, target_deg) -> np.ndarray:
     return out
 
 
-def _rodrigues(v: np.ndarray, k: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Vectors ``v`` (T, N, 3) turned by ``t`` (T,) radians about unit axes ``k`` (T, 3), right-handed."""
-    k, t = k[:, None], t[:, None, None]
-    return v * np.cos(t) + np.cross(k, v) * np.sin(t) + k * (k * v).sum(-1, keepdims=True) * (1 - np.cos(t))
-
-
 def _trunk_towards(joints: np.ndarray, direction: np.ndarray) -> np.ndarray:
     """Turn the body above spine1 about spine1 until pelvis → neck points along unit ``direction`` (T, 3).
 
@@ -197,7 +192,7 @@ def _trunk_towards(joints: np.ndarray, direction: np.ndarray) -> np.ndarray:
     axis = np.where(norm[:, None] > 1e-12, axis / np.maximum(norm, 1e-12)[:, None], np.array([1.0, 0.0, 0.0]))
     out = joints.copy()
     above = list(_ABOVE_SPINE1)
-    out[:, above] = s[:, None] + _rodrigues(joints[:, above] - s[:, None], axis, angle)
+    out[:, above] = s[:, None] + qrot(axis_angle_to_quat(axis, angle)[:, None], joints[:, above] - s[:, None])
     return out
 
 
@@ -301,7 +296,7 @@ def move_joints(joints: np.ndarray, move: PoseMove) -> np.ndarray:
     if move.kind == "lean forward":                   # the trunk (pelvis → neck) tilted LEAN_DEG further forwards
         v = _unit(joints[:, 12] - joints[:, 0])
         lean = np.full(joints.shape[0], np.radians(LEAN_DEG * move.factor))
-        return _trunk_towards(joints, _rodrigues(v[:, None], _unit(_outward(joints, "left")), lean)[:, 0])
+        return _trunk_towards(joints, qrot(axis_angle_to_quat(_unit(_outward(joints, "left")), lean), v))
     if move.kind == "upright":                         # pelvis → neck vertical
         return _trunk_towards(joints, np.broadcast_to(np.array([0.0, 1.0, 0.0]), (joints.shape[0], 3)))
     if move.kind == "hands in":

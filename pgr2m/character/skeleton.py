@@ -5,7 +5,7 @@ its bone's own frame) keeps its first frame as ``first_pose``; retargeting then 
 
 ``read_character(path)`` reads ``.fbx`` (converted to GLB by Blender, :func:`pgr2m.exporters.fbx.fbx_to_glb`),
 ``.bvh`` (the rest pose is the OFFSETs with zero rotations; units guessed from the
-figure's height unless given; a Z-up file is detected from its rest extent) and ``.glb``/``.gltf`` (the skin's
+figure's height in the first frame unless given; a Z-up file is detected from that figure's extent) and ``.glb``/``.gltf`` (the skin's
 joints; the rest pose is the nodes' rest TRS, ancestors that are not joints included; the document is kept so the
 writer can animate the character's own mesh) and ``.usd``/``.usda``/``.usdc``/``.usdz`` (a UsdSkel Skeleton's joints,
 its restTransforms or else bindTransforms, the stage's metersPerUnit/upAxis, and its skinned meshes:
@@ -96,16 +96,34 @@ def _to_y_up(p: np.ndarray, up_axis: str) -> np.ndarray:
     return p if up_axis == "Y" else np.stack((p[..., 0], p[..., 2], -p[..., 1]), axis=-1)
 
 
+def _figure(parents: tuple[int, ...] | list[int]) -> list[int]:
+    """The joints of a skeleton's figure: from its first joint with more than one child (the hips) down."""
+    kids = [[c for c, p in enumerate(parents) if p == j] for j in range(len(parents))]
+    top = 0
+    while len(kids[top]) == 1:
+        top = kids[top][0]
+    out, todo = [], [top]
+    while todo:
+        j = todo.pop()
+        out.append(j)
+        todo += kids[j]
+    return sorted(out)
+
+
 def _read_bvh(path: Path, meters_per_unit: float | None) -> Character:
     from pgr2m.data.bvh import guess_scale_to_metres, read_bvh
 
     clip = read_bvh(path)
     rest = rest_positions(np.array([j.offset for j in clip.joints], dtype=np.float64), clip.parents)
-    ext = np.ptp(rest, axis=0)
+    # up axis and units from the figure as the file poses it in its first frame (its OFFSETs alone without one):
+    # the joints from the first that branches down, as a ground joint above the hips, and the hips' OFFSET,
+    # place the figure (a Bandai Namco take starts 4 m out along Z) rather than measure it
+    figure = _figure(clip.parents)
+    pose = (clip.world_positions()[0] if clip.num_frames else rest)[figure]
+    ext = np.ptp(pose, axis=0)
     up = "Z" if ext[2] > 1.5 * ext[1] else "Y"
     rest = _to_y_up(rest, up)
-    rest[0] = rest[0]  # the root's OFFSET is its rest position
-    scale = meters_per_unit or guess_scale_to_metres(rest[None])
+    scale = meters_per_unit or guess_scale_to_metres(_to_y_up(pose, up)[None])
     rot = np.zeros((len(clip.joints), 4))
     rot[:, 0] = 1.0
     first = _to_y_up(clip.world_positions()[0], up) * scale if clip.num_frames else None

@@ -489,6 +489,26 @@ def test_a_motion_put_back_on_its_own_rig_is_that_motion(tmp_path):
     assert retarget(bigger, ch).scale == pytest.approx(1 / 1.1, rel=1e-3)
 
 
+@pytest.mark.parametrize("start_m", [(0.0, 0.0), (0.05, -4.27), (5.3, 0.0)])
+def test_a_take_that_starts_away_from_the_origin_reads_in_its_own_units_and_up_axis(tmp_path, start_m):
+    # a Bandai Namco take's joint_Root stays at the origin while the Hips OFFSET places the figure where the take
+    # starts (4.27 m out along Z in a real walk): that place is not the figure's extent. Read from the OFFSETs
+    # with the root, 70 % of the real takes were taken for a Z-up file in millimetres
+    from bvh_fixtures import bandai_namco_bvh
+
+    from pgr2m.data.motion_io import load_motion
+
+    src = walk(seconds=1.0, fps=30.0).positions + np.array([start_m[0], 0.0, start_m[1]], dtype=np.float32)
+    path = tmp_path / "take.bvh"
+    path.write_text(bandai_namco_bvh(src, fps=30.0, root="origin"))
+    ch = read_character(path)
+    assert (ch.up_axis, ch.meters_per_unit) == ("Y", 0.01)
+    assert ch.turns is not None                                          # its own turns kept, for posing it back
+    motion = load_motion(path)
+    hips = ch.joint_names.index("Hips")
+    np.testing.assert_allclose(ch.first_pose[hips], motion.positions[0, hips], atol=1e-5)   # metres, Y up
+
+
 @pytest.mark.parametrize("mode", ["hips", "ground", "in_place"])
 def test_root_motion_on_a_character_with_a_root(tmp_path, motion, mode):
     # which joint carries the travel: the pelvis, its root at rest (hips, the default; a mocap BVH's joint_Root

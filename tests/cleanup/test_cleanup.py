@@ -490,9 +490,12 @@ def test_a_large_burst_does_not_hide_the_detail_after_it():
     assert np.ptp(out[second, 1, 0]) > 0.9 * np.ptp(low_pass(pos, fps, 5.0)[second, 1, 0])   # as the low-pass keeps it
 
 
-def test_cli_cleans_a_bvh_take_back_onto_its_own_skeleton(tmp_path, capsys):
+@pytest.mark.parametrize("start_z_m", [0.0, -4.27])
+def test_cli_cleans_a_bvh_take_back_onto_its_own_skeleton(tmp_path, capsys, start_z_m):
     # `pgr2m cleanup take.bvh --out clean.bvh`: the take's joints, hierarchy and OFFSETs (its centimetres), its
-    # cleaned motion read back by bvhio as the .npz clean-up has it; other formats, and a wrong suffix refused
+    # cleaned motion read back by bvhio as the .npz clean-up has it; other formats, and a wrong suffix refused.
+    # A take that starts 4.27 m out (a real walk's Hips OFFSET) too: read as millimetres and Z up, it came back
+    # 2.8 m off
     bvhio = pytest.importorskip("bvhio")
     from bvh_fixtures import bandai_namco_bvh
 
@@ -500,7 +503,8 @@ def test_cli_cleans_a_bvh_take_back_onto_its_own_skeleton(tmp_path, capsys):
     from pgr2m.data.bvh import read_bvh
 
     take = tmp_path / "take.bvh"
-    take.write_text(bandai_namco_bvh(walk(seconds=3.0).positions, fps=20, root="origin"))
+    start = np.array([0.0, 0.0, start_z_m], dtype=np.float32)
+    take.write_text(bandai_namco_bvh(walk(seconds=3.0).positions + start, fps=20, root="origin"))
     assert main(["cleanup", str(take), "--out", str(tmp_path / "clean.npz")]) == 0
     assert main(["cleanup", str(take), "--out", str(tmp_path / "clean.bvh")]) == 0
     assert "wrote" in capsys.readouterr().out and (tmp_path / "clean.cleanup.json").exists()

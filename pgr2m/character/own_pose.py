@@ -105,29 +105,91 @@ def posed(character: Character, delta: np.ndarray, pelvis: int, pelvis_at: np.nd
     return out
 
 
-def file_turns(character: Character, frames: int) -> np.ndarray | None:
+def file_turns(character: Character, frames: int, times=None) -> np.ndarray | None:
     """Return (T, J, 4) a BVH character's own file's turns, each joint's relative to its parent; None without.
 
     That is a Y-up BVH file with ``frames`` frames (:attr:`Character.turns`, its rotation channels: its zero pose
-    is the character's rest, so a channel's turn is the joint's turn from rest relative to its parent)."""
+    is the character's rest, so a channel's turn is the joint's turn from rest relative to its parent).
+    ``times`` (T,): the file's frame each frame shows (an edit that re-timed the take, :func:`onto_take`), the
+    turns taken there — between two frames, slerped; NaN (a frame no file frame shows), no turn."""
     turns = character.turns
-    return turns if turns is not None and turns.shape[0] == frames else None
+    if turns is None or turns.shape[0] != frames:
+        return None
+    if times is None:
+        return turns
+    tau = np.asarray(times, dtype=np.float64)
+    if tau.shape != (frames,):
+        return turns
+    return _turns_at(turns, tau)
 
 
-def _joints_kept(edited: Motion, given: Motion | None, character: Character, cmap: dict[str, int]) -> np.ndarray:
+def _turns_at(turns: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """(n, J, 4) ``turns`` (T, J, 4) at frames ``tau`` (n,), slerped between two; NaN: identity."""
+    out = np.zeros(tau.shape + turns.shape[1:])
+    out[..., 0] = 1.0
+    ok = np.isfinite(tau)
+    lo, hi, f = _between(tau[ok], turns.shape[0])
+    j = turns.shape[1]
+    out[ok] = qslerp(turns[lo], turns[hi], np.broadcast_to(f[:, None], (f.shape[0], j)))
+    return out
+
+
+def _between(tau: np.ndarray, frames: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The frames (n,) before and after each time ``tau`` (n,) of ``frames`` frames, and how far between (n,)."""
+    lo = np.clip(np.floor(tau).astype(int), 0, frames - 1)
+    hi = np.minimum(lo + 1, frames - 1)
+    return lo, hi, np.clip(tau - lo, 0.0, 1.0)
+
+
+def _take_at(character: Character, own: np.ndarray, d_own: np.ndarray, pelvis: int,
+             tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The take at its frames ``tau`` (T,): joints (T, J, 3) and world rotations (T, J, 4) from rest.
+
+    ``own`` (T, J, 3), ``d_own`` (T, J, 4): the take's frames and their :func:`pose_deltas`. A whole frame is the
+    take's exactly; between two, each joint's rotation slerped and the pelvis (and the joints above it) moved
+    linearly, posed again with the character's bones; NaN: the frame's own (no frame of the take is shown)."""
+    t, j = own.shape[:2]
+    pos, delta = own.copy(), d_own.copy()
+    ok = np.isfinite(tau)
+    lo, hi, f = _between(tau[ok], t)
+    idx = np.flatnonzero(ok)
+    whole = f == 0.0
+    pos[idx[whole]], delta[idx[whole]] = own[lo[whole]], d_own[lo[whole]]
+    part = idx[~whole]
+    if part.size:
+        lo_p, hi_p, fp = lo[~whole], hi[~whole], f[~whole]
+        delta[part] = qslerp(d_own[lo_p], d_own[hi_p], np.broadcast_to(fp[:, None], (fp.shape[0], j)))
+        at = own[lo_p] * (1.0 - fp)[:, None, None] + own[hi_p] * fp[:, None, None]
+        pos[part] = posed(character, delta[part], pelvis, at[:, pelvis], at)
+    return pos, delta
+
+
+def _t2m_at(given: Motion, tau: np.ndarray) -> np.ndarray:
+    """(T, 22, 3) the T2M motion the edit was made from at its frames ``tau`` (T,), linearly between two, as the
+    edit's re-timing samples it (:mod:`pgr2m.pipeline.locomotion`); NaN: the frame's own."""
+    src = given.positions.astype(np.float64)
+    out = src.copy()
+    ok = np.isfinite(tau)
+    lo, hi, f = _between(tau[ok], src.shape[0])
+    out[ok] = src[lo] * (1.0 - f)[:, None, None] + src[hi] * f[:, None, None]
+    return out
+
+
+def _joints_kept(edited: Motion, given: Motion | None, src: np.ndarray | None, character: Character,
+                 cmap: dict[str, int]) -> np.ndarray:
     """(T, J) whether each character joint's turn is the take's own in each frame of the edit.
 
-    A joint whose T2M counterpart has the same vectors to its T2M children in the edit as in ``given`` (the T2M
-    motion the edit was made from, within 0.1 mm) is turned as the take turns it: the edit did not move what it
-    turns (the legs and the other arm when an arm is raised). Any other joint, and one without a counterpart, is
-    the transfer's. ``given`` None: none is kept."""
+    A joint whose T2M counterpart has the same vectors to its T2M children in the edit as in ``src`` (T, 22, 3;
+    ``given``, the T2M motion the edit was made from, at the frames the edit shows, within 0.1 mm) is turned as
+    the take turns it: the edit did not move what it turns (the legs and the other arm when an arm is raised).
+    Any other joint, and one without a counterpart, is the transfer's. ``given`` None: none is kept."""
     t, j = edited.num_frames, character.num_joints
     out = np.zeros((t, j), dtype=bool)
-    if given is None or tuple(given.joint_names) != tuple(edited.joint_names):
+    if given is None or src is None or tuple(given.joint_names) != tuple(edited.joint_names):
         return out
     names = list(edited.joint_names)
     kids = children(tuple(edited.parents))
-    ed, src = edited.positions.astype(np.float64), given.positions.astype(np.float64)
+    ed = edited.positions.astype(np.float64)
     for name, c in cmap.items():
         if name not in names:
             continue
@@ -139,24 +201,39 @@ def _joints_kept(edited: Motion, given: Motion | None, character: Character, cma
     return out
 
 
-def onto_take(edited: Motion, take: Motion, character: Character, kept: np.ndarray,
-              joint_map: JointMap | None = None, given: Motion | None = None) -> Motion:
+def onto_take(edited: Motion, take: Motion, character: Character, kept: np.ndarray | None = None,
+              joint_map: JointMap | None = None, given: Motion | None = None,
+              take_time: np.ndarray | None = None) -> Motion:
     """Return an edit of ``take`` on the take's own skeleton: its ``kept`` (T,) frames the take's, exactly.
 
     ``edited``: the edit, on any joints :func:`~pgr2m.character.transfer.retarget` takes (the 22 T2M joints);
     ``take``: the motion it was made from, on ``character``'s own joints (the file both were read from); ``kept``:
-    the frames the edit left as they were. The other frames are the edit transferred onto the character, turned
-    and moved by the transfer's difference from the take at the kept frames on either side of their run, which
-    fades from one side's to the other's across it (a run at an end takes its one side's). ``given``: the T2M
-    motion the edit was made from; in the changed frames a joint the edit did not turn is then the take's own
-    (:func:`_joints_kept`: raise an arm, and the legs and the other arm stay the file's)."""
+    the frames the edit left as they were (None: those where ``edited`` is ``given`` at the whole frame it shows).
+    The other frames are the edit transferred onto the character, turned and moved by the transfer's difference
+    from the take at the kept frames on either side of their run, which fades from one side's to the other's
+    across it (a run at an end takes its one side's). ``given``: the T2M motion the edit was made from; in the
+    changed frames a joint the edit did not turn is then the take's own (:func:`_joints_kept`: raise an arm, and
+    the legs and the other arm stay the file's). ``take_time`` (T,): the take's frame each frame of the edit
+    shows (:attr:`pgr2m.pipeline.edit.EditResult.source_time`: "walk faster" replays the take faster and goes on
+    from the frame it reached; fractional between two, NaN for none); "the take's" is then the take at that
+    frame, and the result's metadata keeps it (``on_take["take_time"]``) for the file's own turns when it is
+    written (:func:`file_turns`). None: each frame its own."""
     from pgr2m.character.transfer import retarget
 
     if tuple(take.joint_names) != tuple(character.joint_names) or tuple(take.parents) != tuple(character.parents):
         raise InputError(f"the take is not on {character.name!r}'s own joints ({take.num_joints} joints, "
                          f"{character.num_joints} expected)")
-    kept = np.asarray(kept, dtype=bool)
     t = take.num_frames
+    tau = np.arange(t, dtype=np.float64) if take_time is None else np.asarray(take_time, dtype=np.float64)
+    if tau.shape != (t,) or (np.isfinite(tau) & ((tau < 0) | (tau > t - 1))).any():
+        raise InputError(f"an edit of a {t}-frame take needs a ({t},) take_time of frames 0 … {t - 1} (or NaN); "
+                         f"got shape {tau.shape}")
+    src = None if given is None else _t2m_at(given, tau)                              # (T, 22, 3) as shown
+    if kept is None:
+        if src is None:
+            raise InputError("onto_take needs the frames the edit kept, or the motion it was made from (given)")
+        kept = (np.abs(edited.positions.astype(np.float64) - src) <= 1e-6).all(axis=(1, 2)) & (tau == np.floor(tau))
+    kept = np.asarray(kept, dtype=bool)
     if edited.num_frames != t or kept.shape != (t,):
         raise InputError(f"an edit of a {t}-frame take needs {t} frames and a ({t},) mask of the frames it kept; "
                          f"got {edited.num_frames} frames and a mask of shape {kept.shape}")
@@ -168,7 +245,8 @@ def onto_take(edited: Motion, take: Motion, character: Character, kept: np.ndarr
         raise InputError(f"the take's bones are not {character.name!r}'s (more than "
                          f"{OWN_BONE_TOLERANCE_M * 1000:g} mm off)")
     moved = retarget(edited, character, jm).positions.astype(np.float64)               # (T, J, 3) transferred
-    d_own, d_moved = pose_deltas(character, own, pelvis), pose_deltas(character, moved, pelvis)
+    own, d_own = _take_at(character, own, pose_deltas(character, own, pelvis), pelvis, tau)   # the take as shown
+    d_moved = pose_deltas(character, moved, pelvis)
     delta, root = d_own.copy(), own[:, pelvis].copy()
     for a, b in contact_runs(~kept):              # a run the edit changed: the transfer, turned onto the take's seams
         sides = [i for i in (a - 1, b) if 0 <= i < t]
@@ -184,14 +262,17 @@ def onto_take(edited: Motion, take: Motion, character: Character, kept: np.ndarr
                         np.broadcast_to(s[:, None], (n, j)))
         delta[a:b] = qmul(turned, d_moved[a:b])
         root[a:b] = moved[a:b, pelvis] + (1.0 - s)[:, None] * shift[first] + s[:, None] * shift[last]
-    own_turn = _joints_kept(edited, given, character, cmap) & ~kept[:, None]        # (T, J)
+    own_turn = _joints_kept(edited, given, src, character, cmap) & ~kept[:, None]   # (T, J)
     delta[own_turn] = d_own[own_turn]
     hips = list(edited.joint_names).index("pelvis") if "pelvis" in edited.joint_names else None
-    if given is not None and hips is not None and own_turn[:, pelvis].any():   # a pelvis the edit left: its place
-        left = np.abs(edited.positions[:, hips] - given.positions[:, hips]).max(axis=-1) <= 1e-4     # is the take's
+    if src is not None and hips is not None and own_turn[:, pelvis].any():     # a pelvis the edit left: its place
+        left = np.abs(edited.positions[:, hips] - src[:, hips]).max(axis=-1) <= 1e-4                 # is the take's
         still = own_turn[:, pelvis] & left
         root[still] = own[still, pelvis]
     out = posed(character, delta, pelvis, root, own)
     out[kept] = own[kept]
-    meta = {**edited.metadata, "on_take": {"character": character.name, "kept_frames": int(kept.sum())}}
+    on_take = {"character": character.name, "kept_frames": int(kept.sum())}
+    if take_time is not None:
+        on_take["take_time"] = [None if not np.isfinite(x) else float(x) for x in tau]
+    meta = {**edited.metadata, "on_take": on_take}
     return Motion(take.joint_names, take.parents, out.astype(take.positions.dtype), take.fps, metadata=meta)

@@ -176,7 +176,9 @@ def _on_own_skeleton(motion: Motion, character: Character, joint_map: JointMap |
     world = pos.copy()
     for k in character.ancestors(pel):
         world[:, k] = character.rest_positions[k]
-    d = pose_deltas(character, pos, pel, file_turns(character, pos.shape[0]))       # the file's twists and leaves
+    shown = (motion.metadata.get("on_take") or {}).get("take_time")                  # an edit that re-timed it
+    times = None if shown is None else np.array([np.nan if x is None else x for x in shown], dtype=np.float64)
+    d = pose_deltas(character, pos, pel, file_turns(character, pos.shape[0], times))  # the file's twists, leaves
     d = qfix(torch.from_numpy(d)).numpy()
     return Retargeted(character, jm, d, world, float(motion.fps), 1.0, dict(motion.metadata))
 

@@ -84,16 +84,17 @@ def run(args: argparse.Namespace) -> int:
     print(res.report.summary())
     print(f"wrote {out / (stem + '_edited.npz')}")
     if Path(args.motion).suffix.lower() == ".bvh":
-        _onto_take(args.motion, motion, res.motion, out / f"{stem}_edited.bvh")
+        _onto_take(args.motion, motion, res.motion, out / f"{stem}_edited.bvh", res.source_time)
     return 0
 
 
-def _onto_take(path: str, given, edited, out: Path) -> None:
+def _onto_take(path: str, given, edited, out: Path, source_time=None) -> None:
     """Write the edit of a BVH take on the take's own skeleton too, its kept frames the file's exactly.
 
     ``given``: the T2M motion the edit was made from (the take retargeted by joint names or a profile). A take
     already on the T2M joints needs nothing more (``pgr2m export`` writes it); a skeleton the character mapping
-    does not know is said, and only the .npz is written."""
+    does not know is said, and only the .npz is written. ``source_time``: the take's frame each frame shows (an
+    edit that re-timed it)."""
     from pgr2m.character import onto_take, read_character
     from pgr2m.character.writers import write_on_own_file
     from pgr2m.data.motion_io import load_motion
@@ -104,12 +105,13 @@ def _onto_take(path: str, given, edited, out: Path) -> None:
         return
     try:
         character = read_character(path)
-        kept = (edited.positions == given.positions).all(axis=(1, 2))              # (T,) frames left as they were
-        write_on_own_file(onto_take(edited, take, character, kept, given=given), character, out)
+        on = onto_take(edited, take, character, given=given, take_time=source_time)
+        write_on_own_file(on, character, out)
     except InputError as exc:
         print(f"not written on the take's own skeleton ({exc}); export the .npz with --character {path}")
         return
-    print(f"wrote {out} (on the take's own skeleton: its {int(kept.sum())} frames the edit kept are the file's)")
+    print(f"wrote {out} (on the take's own skeleton: its {on.metadata['on_take']['kept_frames']} frames the edit "
+          "kept are the file's)")
 
 
 def register(cli) -> None:

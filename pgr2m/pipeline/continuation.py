@@ -50,7 +50,8 @@ from pgr2m.pipeline.generate import (
 from pgr2m.pipeline.locomotion import heading_rad, turn_y
 from pgr2m.posecodes import MODEL_STRIDE
 
-__all__ = ["continue_motion", "loop_motion", "find_loop", "find_loops", "Loop", "JOIN_SECONDS", "CONTEXT_TOKENS"]
+__all__ = ["continue_motion", "loop_motion", "looped_time", "find_loop", "find_loops", "Loop", "JOIN_SECONDS",
+           "CONTEXT_TOKENS"]
 
 #: the pose-code frames of the motion the base Transformer continues from (C; 4 = 0.8 s, as a shot's segments)
 CONTEXT_TOKENS = 4
@@ -294,6 +295,21 @@ def loop_motion(motion: Motion, frames: int, *, cleanup: CleanupConfig | None = 
                        f"{100 * (LOOP_JUNCTION_SLACK - 1):g} % allowed)")
     raise InputError(refused[0] if len(refused) == 1 else f"{refused[0]}; nor do its next {len(refused) - 1} "
                      "best frames make a loop")
+
+
+def looped_time(times: np.ndarray, num_frames: int, loop_from: int) -> np.ndarray:
+    """Return the source frame each of ``times`` (n,) shows, frames of a :func:`loop_motion` result.
+
+    ``num_frames``: the source's T; ``loop_from``: the frame it went on from (``metadata["continued"]
+    ["loop_from"]``). Frames past the source's last replay its frames after ``loop_from`` again, and the last frame
+    stands for ``loop_from`` (the loop's match), so a time between two replayed frames stays between their source
+    frames. Fractional times and NaN (unknown) pass through."""
+    tau = np.asarray(times, dtype=np.float64)
+    period = num_frames - 1 - loop_from
+    past = tau > num_frames - 1
+    out = tau.copy()
+    out[past] = loop_from + np.mod(tau[past] - (num_frames - 1), period)
+    return out
 
 
 def _looped(motion: Motion, ik: IKResult, loop: Loop, frames: int, join_s: float) -> np.ndarray:

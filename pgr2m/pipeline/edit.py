@@ -142,6 +142,10 @@ class EditResult(NamedTuple):
     residual: torch.Tensor | None  # edited residual codes (S, T′), None for residual="drop"
     report: EditReport
     weights: np.ndarray       # (T,) how much of the edit each frame holds: 0 outside the span, 1 where held
+    # (T,) the source frame each frame shows, fractional between two and NaN where none does (a pace re-times
+    # the motion: "walk faster" replays the source faster, then goes on from the frame it reached); None: each
+    # frame its own
+    source_time: np.ndarray | None = None
 
 
 # --------------------------------------------------------------------------------------- editing
@@ -318,6 +322,27 @@ def _continued(src: Motion, joints: np.ndarray, model: TextToMotionModel, carrie
                     f"most like its last), turned and moved on from there"), f"its own frames from {k + 1} on, again"
 
 
+def _shown(before: np.ndarray, times: np.ndarray | None) -> np.ndarray:
+    """Return (T,) the source frame each frame shows after a move that shows ``times`` (T,) of its input's frames.
+
+    ``before`` (N,): the source frame each of that input's frames shows. Between two frames, the time between
+    theirs (where the two are not neighbours in the source, a loop's junction: the nearer); NaN stays NaN.
+    ``times`` None: the move kept every frame where it was."""
+    if times is None:
+        return before[: before.shape[0]].copy()
+    out = np.full(times.shape, np.nan)
+    ok = np.isfinite(times)
+    lo = np.clip(np.floor(times[ok]).astype(int), 0, before.shape[0] - 1)
+    hi = np.minimum(lo + 1, before.shape[0] - 1)
+    f = times[ok] - lo
+    a, b = before[lo], before[hi]
+    mixed = a + (b - a) * f
+    jump = np.abs(b - a) > 1.5
+    mixed[jump] = np.where(f[jump] < 0.5, a[jump], b[jump])
+    out[ok] = mixed
+    return out
+
+
 def _pace_ease(fps: float) -> int:
     """Return the frames a pace change eases over at ``fps`` (even, at least 2)."""
     return max(2, int(round(PACE_EASE_SECONDS * fps / 2)) * 2)
@@ -402,8 +427,10 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     body = [m for m in asked.moves if not is_locomotion(m)]
     full = src.positions.astype(np.float64)
     loco_targets, carried, paces, after_span = [], None, [], []
+    shown = np.arange(t, dtype=np.float64)          # (T,) the source frame each frame of ``full`` shows
     for m in loco:                    # the motion from the span on: before it the source, after it carried on
         carried = locomote(full, a, b, m, _pace_ease(fps))
+        reached = np.arange(t, dtype=np.float64)    # the frames of ``full`` (or of it gone on) carried shows
         went_on = _continued(src, full, model, carried, loco, perm, seed, cleanup) if carried.short_by else None
         if isinstance(went_on, str):  # it holds the last frame: say why it could not go on
             carried.notes.append(f"it could not go on from its own frames: {went_on}")
@@ -413,7 +440,16 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
             notes.append(f"the replay needed {carried.short_by} frames past the source's last: {how}")
             more = longer.positions[:t + carried.short_by].astype(np.float64)
             carried = locomote(more, a, b, m, _pace_ease(fps), frames=t)
+            loop_from = longer.metadata["continued"].get("loop_from")
+            reached = np.arange(more.shape[0], dtype=np.float64)
+            if loop_from is None:                    # the model's new frames show no frame of the source
+                reached[t:] = np.nan
+            else:
+                from pgr2m.pipeline.continuation import looped_time
+
+                reached = looped_time(reached, t, int(loop_from))
         full = carried.joints
+        shown = _shown(shown, None if carried.times is None else _shown(reached, carried.times))
         paces.append(carried.factor)
         loco_targets.append((full[a:b], carried.held_from))
         notes += carried.notes
@@ -546,6 +582,9 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
               "moves": [[m.kind, m.side, float(m.degrees), float(m.factor)] for m in asked.moves],
               "residual": residual, "seed": seed, "max_outside_change_m": max_out, "cleanup": cleanup,
               "pose_from": pose_from}
+    retimed = None if np.array_equal(shown, np.arange(t, dtype=np.float64)) else shown
+    if retimed is not None:                      # which source frame each frame shows (a pace re-timed it)
+        record["source_time"] = [None if not np.isfinite(x) else round(float(x), 4) for x in retimed]
     if known:
         record["vocabulary"] = known[0].to_dict()
     meta = dict(base.metadata)
@@ -557,4 +596,4 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     mf = model.fps
     recon = None if dec_before is None else Motion.from_joints(dec_before, fps=mf, **{**meta, "edit": None})
     decoded = None if dec_after is None else Motion.from_joints(dec_after, fps=mf, **meta)
-    return EditResult(edited, base, recon, decoded, codes, pose, res, report, weights)
+    return EditResult(edited, base, recon, decoded, codes, pose, res, report, weights, retimed)

@@ -59,7 +59,8 @@ class Carried(NamedTuple):
     source frame the span's stop frame shows (a pace with frames after the span; None otherwise).
     ``turned_deg``: the heading change the frames after the span keep (a turn; 0 otherwise). ``held_from``: the
     first frame that holds the source's last frame (a faster pace that runs past it; None otherwise), and
-    ``short_by`` how many more source frames the replay would have needed."""
+    ``short_by`` how many more source frames the replay would have needed. ``times`` (T,) float64: the source
+    frame each frame shows, fractional where the replay falls between two (a pace; None: each its own, a turn)."""
 
     joints: np.ndarray
     notes: list[str]
@@ -68,6 +69,7 @@ class Carried(NamedTuple):
     turned_deg: float = 0.0
     held_from: int | None = None
     short_by: int = 0
+    times: np.ndarray | None = None
 
     def after(self, stop: int, num_frames: int, more: tuple[int, str] | None = None) -> str:
         """Say what the frames after the span are ("" when the span ends the motion).
@@ -161,7 +163,9 @@ def _pace(j: np.ndarray, start: int, stop: int, factor: float, ease: int, t: int
     if tail and tail_from + (t - stop) <= last:
         notes.append(f"at {made:.3g}× the source's last {last + 1 - tail_from - (t - stop)} frames fall past the "
                      "motion's end")
-    return Carried(out, notes, made, tail_from, 0.0, held_from, short_by)
+    shown = np.arange(t, dtype=np.float64)
+    shown[start:] = np.minimum(times, last)
+    return Carried(out, notes, made, tail_from, 0.0, held_from, short_by, shown)
 
 
 def locomote(joints: np.ndarray, start: int, stop: int, move: PoseMove, ease: int = 0,

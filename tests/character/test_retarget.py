@@ -621,3 +621,58 @@ def test_a_take_written_back_keeps_its_own_turns(tmp_path):
     off = np.degrees(2 * np.arccos(np.clip(np.abs((wa * wb).sum(-1)), 0.0, 1.0)))        # (T, J)
     assert off.max() < 0.01, (off.max(), a.joint_names[int(off.max(0).argmax())])
     assert np.abs(a.world_positions() - b.world_positions()).max() < 1e-5
+
+
+def test_an_edit_that_re_timed_a_take_is_the_take_at_the_frames_it_shows(tmp_path):
+    # "walk faster" replays a take faster over its span, then goes on from the frame it reached: those frames are
+    # the take's own, exactly — their joints and every turn, the head's too, which no position shows (here it
+    # turns back and forth over the take). Posed frame by frame instead, they had the head turns of other frames
+    from pgr2m.character import onto_take
+    from pgr2m.character.own_pose import _t2m_at
+    from pgr2m.character.writers import write_on_own_file
+    from pgr2m.data.bvh import read_bvh
+    from pgr2m.data.motion_io import load_motion
+    from pgr2m.exporters import export
+    from pgr2m.geometry.kinematics_np import forward_kinematics_np
+
+    plain = export(walk(seconds=2.0), tmp_path / "plain.bvh")
+    top, rows = plain.read_text().split("Frame Time:")
+    clip = read_bvh(plain)
+    col = 0
+    for j in clip.joints:
+        if j.name == "head":
+            head_y = col + j.channels.index("Yrotation")
+        col += len(j.channels)
+    lines = rows.split("\n")
+    body = [[float(v) for v in ln.split()] for ln in lines[1:] if ln.strip()]
+    for f, row in enumerate(body):
+        row[head_y] += 40.0 * np.sin(f / 3.0)
+    take_path = tmp_path / "take.bvh"
+    take_path.write_text(top + "Frame Time:" + lines[0] + "\n"
+                         + "\n".join(" ".join(f"{v:.6f}" for v in r) for r in body) + "\n")
+    take, ch = load_motion(take_path), read_character(take_path)
+    t = take.num_frames
+    tau = np.concatenate([np.arange(10.0), 10.0 + 1.5 * np.arange(10), np.minimum(25.0 + np.arange(t - 20), t - 1)])
+    edited = dataclasses.replace(take, positions=_t2m_at(take, tau).astype(np.float32))   # the re-timed take
+    back = onto_take(edited, take, ch, given=take, take_time=tau)
+    whole = tau == np.floor(tau)
+    assert back.metadata["on_take"]["kept_frames"] == int(whole.sum())
+    assert np.array_equal(back.positions[whole], take.positions[tau[whole].astype(int)])
+    out = write_on_own_file(back, ch, tmp_path / "back.bvh")
+    a, b = read_bvh(take_path), read_bvh(out)
+    wa = forward_kinematics_np(*a.local_transforms(), a.parents)[1]
+    wb = forward_kinematics_np(*b.local_transforms(), b.parents)[1]
+    off = np.degrees(2 * np.arccos(np.clip(np.abs((wa[tau[whole].astype(int)] * wb[whole]).sum(-1)), 0.0, 1.0)))
+    assert off.max() < 0.01, (off.max(), a.joint_names[int(off.max(0).argmax())])
+    head = a.joint_names.index("head")
+    la, lb = a.local_transforms()[0][:, head], b.local_transforms()[0][:, head]
+    lo = np.floor(tau[~whole]).astype(int)
+    near = np.minimum(np.abs((lb[~whole] * la[lo]).sum(-1)), np.abs((lb[~whole] * la[lo + 1]).sum(-1)))
+    assert np.degrees(2 * np.arccos(np.clip(near, 0.0, 1.0))).max() < 15.0      # between the two frames it shows
+    # the frames past the span, posed by their own index, had other frames' head turns
+    plain_back = onto_take(edited, take, ch, given=take)
+    assert plain_back.metadata["on_take"]["kept_frames"] == int((tau == np.arange(t)).sum())
+    wc = forward_kinematics_np(*read_bvh(write_on_own_file(plain_back, ch, tmp_path / "plain_back.bvh"))
+                               .local_transforms(), a.parents)[1]
+    off = np.degrees(2 * np.arccos(np.clip(np.abs((wa[tau[whole].astype(int)] * wc[whole]).sum(-1)), 0.0, 1.0)))
+    assert off[:, head].max() > 20.0

@@ -222,6 +222,15 @@ def test_edit_cli_writes_a_bvh_take_back_on_its_own_skeleton(runs, tmp_path, cap
     assert d[:8].max() < 1e-3 and d[24:].max() < 1e-3                            # kept frames: the file's
     assert d[8:24][:, rest].max() < 1e-3                                         # the joints it did not turn
     assert d[8:24][:, arm].max() > 5.0                                           # the arm it raised
+    # "walk faster" re-times the take: the frames after the span are the file's frames the replay reached
+    assert main(["edit", str(take), "--model", str(runs["refine"]), "--frames", "8:24", "--instruction",
+                 "walk faster", "--out", str(tmp_path / "fast")]) == 0
+    shown = json.loads((tmp_path / "fast" / "take_edit.json").read_text())["edit"]["source_time"]
+    fast = read_bvh(tmp_path / "fast" / "take_edited.bvh").world_positions()
+    loop = next((i for i in range(25, given.num_frames) if shown[i] < shown[i - 1]), given.num_frames)
+    tail = list(range(24, loop))                               # (past the take's end it goes on from its own frames)
+    assert tail and shown[24] > 24 and all(shown[i] == int(shown[i]) for i in tail)
+    assert np.abs(fast[tail] - a[[int(shown[i]) for i in tail]]).max() < 1e-3
     # a take on the T2M joints needs nothing more: only the .npz
     walk(seconds=2.0).save(tmp_path / "t2m.npz")
     assert main(["edit", str(tmp_path / "t2m.npz"), "--model", str(runs["refine"]), "--frames", "8:24",

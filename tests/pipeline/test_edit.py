@@ -495,6 +495,8 @@ def test_a_pace_replays_whole_source_frames_after_the_span(walk_motion):
         assert abs(c.factor - factor) <= 1 / 14 + 1e-12 and (factor != 0 or c.factor == 0.0), factor
         frames = np.minimum(c.tail_from + np.arange(len(j) - 25), len(j) - 1)
         assert np.array_equal(c.joints[25:], j[frames]) and np.array_equal(c.joints[:5], j[:5]), factor
+        assert np.array_equal(c.times[25:], frames) and np.array_equal(c.times[:5], np.arange(5)), factor
+        np.testing.assert_allclose(c.times[5:25], _replayed_times(c.joints[5:25], j), atol=1e-6)  # what it shows
         rate = np.diff(_replayed_times(c.joints[4:27], j))
         assert rate[0] == pytest.approx(1.0) and rate[-1] == pytest.approx(1.0), (factor, rate)
         assert np.all(np.abs(np.diff(rate)) <= abs(1 - c.factor) / 2 + 1e-6), (factor, rate)   # eased, no jump
@@ -654,6 +656,27 @@ def test_a_faster_pace_past_the_end_of_any_other_motion_goes_on_from_its_own_fra
     assert "from its own frames" in " ".join(r.notes) and not any("holds that frame" in n for n in r.notes), r
     assert re.search(r"frames of its own frames from \d+ on, again", r.after_span), r.after_span
     _outside_follows_the_path(res, src, 10, 34)
+    # which source frame each frame shows: the whole frames after the span the source's own, and past its end the
+    # frames after the loop's (the walk's steps again, each pose about the root the source's)
+    st = res.source_time
+    k = int(re.search(r"its own frames from (\d+) on", r.after_span).group(1)) - 1
+    assert st is not None and res.motion.metadata["edit"]["source_time"] == [round(float(x), 4) for x in st]
+    assert np.array_equal(st[:10], np.arange(10)) and np.all(np.diff(st[10:34]) > 0)
+    t = src.num_frames
+    looped = np.flatnonzero(np.diff(st) < 0)             # the last frame before each junction
+    assert looped.size and st[looped[0] + 1] == k + 1, (k, st[looped[0] - 2:looped[0] + 3])
+    for i in range(34, looped[0] + 1):                   # the source's frames after the span, exactly
+        assert st[i] == int(st[i]) and np.array_equal(res.motion.positions[i], src.positions[int(st[i])]), i
+    assert st[looped[0]] == t - 1 and k <= st[-1] < t - 1
+    assert np.array_equal(np.diff(st[looped[0] + 1:]), np.ones(t - looped[0] - 2))
+
+    def shape(p):                                        # (22, 22) joint distances: the pose whichever way it faces
+        return np.linalg.norm(p[:, None] - p[None], axis=-1)
+
+    late = looped[0] + 1 + int(np.ceil(0.8 * src.fps))  # after the junction's fade (0.4 s, twice where too fast)
+    for i in range(late, t):
+        d = np.abs(shape(res.motion.positions[i].astype(np.float64)) - shape(src.positions[int(st[i])]))
+        assert d.max() < 0.02, (i, st[i], d.max())
     root = res.motion.positions[:, 0, [0, 2]].astype(np.float64)
     assert (np.linalg.norm(np.diff(root[34:], axis=0), axis=-1) > 0.01).all()  # it walks on to the end
     # a motion whose end is like none of its frames holds the last frame, and says so

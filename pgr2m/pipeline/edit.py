@@ -329,7 +329,7 @@ def _shown(before: np.ndarray, times: np.ndarray | None) -> np.ndarray:
     theirs (where the two are not neighbours in the source, a loop's junction: the nearer); NaN stays NaN.
     ``times`` None: the move kept every frame where it was."""
     if times is None:
-        return before[: before.shape[0]].copy()
+        return before.copy()
     out = np.full(times.shape, np.nan)
     ok = np.isfinite(times)
     lo = np.clip(np.floor(times[ok]).astype(int), 0, before.shape[0] - 1)

@@ -135,7 +135,7 @@ def _turns_at(turns: np.ndarray, tau: np.ndarray) -> np.ndarray:
 
 
 def _between(tau: np.ndarray, frames: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The frames (n,) before and after each time ``tau`` (n,) of ``frames`` frames, and how far between (n,)."""
+    """Return the frames (n,) before and after each time ``tau`` (n,) of ``frames`` frames, and how far between."""
     lo = np.clip(np.floor(tau).astype(int), 0, frames - 1)
     hi = np.minimum(lo + 1, frames - 1)
     return lo, hi, np.clip(tau - lo, 0.0, 1.0)
@@ -143,7 +143,7 @@ def _between(tau: np.ndarray, frames: int) -> tuple[np.ndarray, np.ndarray, np.n
 
 def _take_at(character: Character, own: np.ndarray, d_own: np.ndarray, pelvis: int,
              tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The take at its frames ``tau`` (T,): joints (T, J, 3) and world rotations (T, J, 4) from rest.
+    """Return the take at its frames ``tau`` (T,): joints (T, J, 3) and world rotations (T, J, 4) from rest.
 
     ``own`` (T, J, 3), ``d_own`` (T, J, 4): the take's frames and their :func:`pose_deltas`. A whole frame is the
     take's exactly; between two, each joint's rotation slerped and the pelvis (and the joints above it) moved
@@ -165,8 +165,10 @@ def _take_at(character: Character, own: np.ndarray, d_own: np.ndarray, pelvis: i
 
 
 def _t2m_at(given: Motion, tau: np.ndarray) -> np.ndarray:
-    """(T, 22, 3) the T2M motion the edit was made from at its frames ``tau`` (T,), linearly between two, as the
-    edit's re-timing samples it (:mod:`pgr2m.pipeline.locomotion`); NaN: the frame's own."""
+    """Return (T, 22, 3) the T2M motion the edit was made from at its frames ``tau`` (T,).
+
+    Linearly between two, as the edit's re-timing samples it (:mod:`pgr2m.pipeline.locomotion`); NaN: the frame's
+    own."""
     src = given.positions.astype(np.float64)
     out = src.copy()
     ok = np.isfinite(tau)

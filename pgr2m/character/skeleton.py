@@ -4,9 +4,9 @@ A BVH whose zero-rotation pose is not a standing figure (some datasets, e.g. Ban
 its bone's own frame) keeps its first frame as ``first_pose``; retargeting then uses that as the rest pose.
 
 ``read_character(path)`` reads ``.fbx`` (converted to GLB by Blender, :func:`pgr2m.exporters.fbx.fbx_to_glb`),
-``.bvh`` (the rest pose is the OFFSETs with zero rotations; units guessed from the
-figure's height in the first frame unless given; a Z-up file is detected from that figure's extent) and ``.glb``/``.gltf`` (the skin's
-joints; the rest pose is the nodes' rest TRS, ancestors that are not joints included; the document is kept so the
+``.bvh`` (the rest pose is the OFFSETs with zero rotations; units guessed from the figure's height in the first
+frame unless given; a Z-up file is detected from that figure's extent) and ``.glb``/``.gltf`` (the skin's joints;
+the rest pose is the nodes' rest TRS, ancestors that are not joints included; the document is kept so the
 writer can animate the character's own mesh) and ``.usd``/``.usda``/``.usdc``/``.usdz`` (a UsdSkel Skeleton's joints,
 its restTransforms or else bindTransforms, the stage's metersPerUnit/upAxis, and its skinned meshes:
 :mod:`.usd_character`).
@@ -97,7 +97,7 @@ def _to_y_up(p: np.ndarray, up_axis: str) -> np.ndarray:
 
 
 def _figure(parents: tuple[int, ...] | list[int]) -> list[int]:
-    """The joints of a skeleton's figure: from its first joint with more than one child (the hips) down."""
+    """Return the joints of a skeleton's figure: from its first joint with more than one child (the hips) down."""
     kids = [[c for c, p in enumerate(parents) if p == j] for j in range(len(parents))]
     top = 0
     while len(kids[top]) == 1:

@@ -90,3 +90,17 @@ def test_out_of_range_values_refused_before_work(tmp_path, capsys):
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and argv[argv.index(next(a for a in argv if a.startswith("--")))] in err
     assert not (tmp_path / "o").exists()
+
+
+def test_every_command_says_what_it_does(capsys):
+    # `pgr2m --help` lists each command with a line on what it does (retarget had none)
+    import re
+
+    from pgr2m.cli import main
+
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    listing = capsys.readouterr().out
+    rows = dict(re.findall(r"^    ([a-z]+)[ ]*(.*)$", listing, re.M))      # each command: its help's first line
+    assert {"generate", "edit", "export", "retarget", "cleanup", "render", "recipe"} <= set(rows), rows
+    assert all(len(h) > 10 for h in rows.values()), rows

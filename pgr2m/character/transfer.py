@@ -140,6 +140,26 @@ def _two_bone(h, a, pole, l1: float, l2: float, own_reach: torch.Tensor):
     return torch.from_numpy(limb.middle).to(h.dtype), torch.from_numpy(limb.end).to(h.dtype)
 
 
+def _at_home(ch: Character, pose: np.ndarray, cmap: dict[str, int]) -> np.ndarray:
+    """Return a file's first frame ``pose`` (J, 3) as a rest pose: its figure over its root, facing +Z.
+
+    The figure (the pelvis and every joint below it) is turned about +Y and moved along the floor so that the
+    pelvis stands over the joint it hangs from (the origin for a root pelvis) and the hips face +Z, as a bind
+    pose does; a take's first frame stands wherever the take began (a Bandai Namco walk 5.3 m out, turned)."""
+    pel = cmap["pelvis"]
+    above = ch.ancestors(pel)
+    figure = [j for j in range(ch.num_joints) if j not in above]
+    across = pose[cmap["left_hip"]] - pose[cmap["right_hip"]]                   # the body's left, along the floor
+    phi = np.arctan2(across[2], across[0])             # the turn about +Y that takes it to +X (facing +Z)
+    c, s_ = np.cos(phi), np.sin(phi)
+    turn = np.array([[c, 0.0, s_], [0.0, 1.0, 0.0], [-s_, 0.0, c]])
+    home = pose[above[-1]] if above else np.zeros(3)
+    out = pose.copy()
+    rel = (pose[figure] - pose[pel] * np.array([1.0, 0.0, 1.0])) @ turn.T
+    out[figure] = rel + home * np.array([1.0, 0.0, 1.0])
+    return out
+
+
 def _standing(ch: Character, cmap: dict[str, int]) -> Character:
     """``ch`` with a standing rest pose: its own, or its file's first frame where its zero pose is not one."""
     if _stands(ch.rest_positions, cmap):
@@ -147,7 +167,7 @@ def _standing(ch: Character, cmap: dict[str, int]) -> Character:
     if ch.first_pose is not None and _stands(ch.first_pose, cmap):
         log.warning("%s: the skeleton's zero pose is not a standing figure; using the file's first frame as "
                     "its rest (bind) pose", ch.name)
-        return replace(ch, rest_positions=np.asarray(ch.first_pose, dtype=np.float64))
+        return replace(ch, rest_positions=_at_home(ch, np.asarray(ch.first_pose, dtype=np.float64), cmap))
     log.warning("%s: the rest pose is not a standing figure (legs not below the spine): expect a poor "
                 "transfer; give the character in a T-pose or A-pose", ch.name)
     return ch

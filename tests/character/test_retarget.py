@@ -676,3 +676,43 @@ def test_an_edit_that_re_timed_a_take_is_the_take_at_the_frames_it_shows(tmp_pat
                                .local_transforms(), a.parents)[1]
     off = np.degrees(2 * np.arccos(np.clip(np.abs((wa[tau[whole].astype(int)] * wc[whole]).sum(-1)), 0.0, 1.0)))
     assert off[:, head].max() > 20.0
+
+
+def test_a_take_s_first_frame_as_the_rest_pose_stands_at_home(tmp_path):
+    # a mocap file whose zero pose is no figure (Bandai Namco's OFFSETs lie along each bone's own X) is bound in
+    # its first frame; that frame stands where the take began (a real walk 5.3 m out) and faces its own way, so
+    # it is moved over the root and turned to face +Z — the motion written is the same (before, the bind pose of
+    # a retarget onto a Bandai Namco take stood 5.3 m from the origin)
+    import re
+
+    from bvh_fixtures import bandai_namco_bvh
+
+    from pgr2m.data.bvh import read_bvh
+    from pgr2m.geometry.kinematics_np import rest_positions
+    from pgr2m.pipeline.locomotion import turn_y
+
+    src = walk(seconds=1.0, fps=30.0).positions.astype(np.float64)
+    placed = turn_y(src, np.full(src.shape[0], np.radians(60.0))) + np.array([1.0, 0.0, 5.3])
+    text = bandai_namco_bvh(placed.astype(np.float32), fps=30.0, root="origin")
+
+    def along_x(m):                                  # each OFFSET along its bone's own X, as the real files
+        x, y, z = (float(v) for v in m.group(2).split())
+        return f"{m.group(1)}OFFSET {np.sqrt(x * x + y * y + z * z):.6f} 0 0"
+
+    head, motion = text.split("MOTION")
+    head = re.sub(r"(\s*)OFFSET ([-\d. ]+)", lambda m: along_x(m) if "." in m.group(2) else m.group(0), head)
+    take = tmp_path / "take.bvh"
+    take.write_text(head + "MOTION" + motion)
+    ch = read_character(take)
+    assert (ch.up_axis, ch.meters_per_unit) == ("Y", 0.01)
+    out = tmp_path / "on_take.bvh"
+    _, res = retarget_to_file(walk(seconds=1.0), take, out)
+    back = read_bvh(out)
+    names = [j.name for j in back.joints]
+    rest = rest_positions(np.array([j.offset for j in back.joints], dtype=np.float64), back.parents)
+    hips, left, right = (names.index(n) for n in ("Hips", "UpperLeg_L", "UpperLeg_R"))
+    assert np.abs(rest[hips, [0, 2]]).max() < 1e-6                              # over the root, at the origin
+    across = rest[left] - rest[right]
+    assert across[0] > 0.1 and abs(across[2]) < 1e-6                            # facing +Z: the left hip on +X
+    body = [i for i, n in enumerate(names) if n != "joint_Root"]
+    np.testing.assert_allclose(back.world_positions()[:, body], res.positions[:, body], atol=1e-5)

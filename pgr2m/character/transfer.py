@@ -165,8 +165,10 @@ def _standing(ch: Character, cmap: dict[str, int]) -> Character:
     if _stands(ch.rest_positions, cmap):
         return ch
     if ch.first_pose is not None and _stands(ch.first_pose, cmap):
-        log.warning("%s: the skeleton's zero pose is not a standing figure; using the file's first frame as "
-                    "its rest (bind) pose", ch.name)
+        # (as a mocap file's is, Bandai Namco's: expected, so said at info level, not a warning on every edit of
+        # a take, whose own skeleton is written from its own OFFSETs)
+        log.info("%s: the skeleton's zero pose is not a standing figure; using the file's first frame as its rest "
+                 "(bind) pose", ch.name)
         return replace(ch, rest_positions=_at_home(ch, np.asarray(ch.first_pose, dtype=np.float64), cmap))
     log.warning("%s: the rest pose is not a standing figure (legs not below the spine): expect a poor "
                 "transfer; give the character in a T-pose or A-pose", ch.name)

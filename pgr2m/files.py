@@ -77,8 +77,12 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
     if key not in _cleaned:  # once per folder and process: earlier killed runs' leftovers
         _cleaned.add(key)
         remove_orphans(path.parent)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name[:100]}{TEMP_MARK}{_HOST}-{os.getpid()}-",
-                               suffix=suffix if suffix is not None else path.suffix, dir=path.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name[:100]}{TEMP_MARK}{_HOST}-{os.getpid()}-",
+                                   suffix=suffix if suffix is not None else path.suffix, dir=path.parent)
+    except OSError as exc:             # the user's path, not the temporary sibling's
+        raise InputError(f"{path}: cannot be written ({exc.strerror or exc}); expected a writable folder for "
+                         "it") from None
     os.close(fd)
     tmp_path = Path(tmp)
     try:

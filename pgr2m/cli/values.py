@@ -63,6 +63,8 @@ _OUT_KINDS: dict[tuple[str, str | None], str] = {
     ("render", None): "file",
     ("posecodes", None): "file",
     ("export", None): "files",
+    ("retarget", None): "files",
+    ("cleanup", None): "file",
     ("generate", None): "folder",
     ("edit", None): "folder",
     ("demo", None): "folder",
@@ -109,6 +111,19 @@ def _nearest_existing(path: Path) -> Path:
     return p
 
 
+def _probe(base: Path, what: str, p: Path) -> None:
+    """Create and remove a file in ``base``: permissions alone do not say (root on /proc, a read-only mount)."""
+    import tempfile
+
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".pgr2m-probe-", dir=base)
+    except OSError as exc:
+        raise InputError(f"{what} {p}: cannot write in {base} ({exc.strerror or exc}); expected a writable "
+                         "folder") from None
+    os.close(fd)
+    os.unlink(tmp)
+
+
 def check_output_file(path: str | os.PathLike, what: str = "output") -> None:
     """``path`` can be written as a file: not a folder, its folder creatable and writable."""
     p = Path(path)
@@ -123,6 +138,7 @@ def check_output_file(path: str | os.PathLike, what: str = "output") -> None:
         raise InputError(f"{what} {p}: cannot write in {base} (permission denied); expected a writable folder")
     if p.exists() and not os.access(p, os.W_OK) and not os.access(p.parent, os.W_OK):
         raise InputError(f"{what} {p}: exists and cannot be replaced (permission denied)")
+    _probe(base, what, p)
 
 
 def check_output_folder(path: str | os.PathLike, what: str = "output folder") -> None:
@@ -135,3 +151,4 @@ def check_output_folder(path: str | os.PathLike, what: str = "output folder") ->
         raise InputError(f"{what} {p}: {base} is a file, not a folder; expected a folder path")
     if not os.access(base, os.W_OK | os.X_OK):
         raise InputError(f"{what} {p}: cannot write in {base} (permission denied); expected a writable folder")
+    _probe(base, what, p)

@@ -4,14 +4,18 @@ reading joints by position, one-line internal errors with --debug, and one-line 
 from __future__ import annotations
 
 import json
+import os
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 from bvh_fixtures import bandai_namco_bvh
 
 from pgr2m.cli import main
-from pgr2m.data.procedural import PROCEDURAL_CLIPS
+from pgr2m.data.procedural import PROCEDURAL_CLIPS, walk
+from pgr2m.errors import InputError
+from pgr2m.files import TEMP_MARK
 
 
 def test_usdz_bytes_do_not_depend_on_the_clock(tmp_path):
@@ -96,11 +100,47 @@ def test_every_command_says_what_it_does(capsys):
     # `pgr2m --help` lists each command with a line on what it does (retarget had none)
     import re
 
-    from pgr2m.cli import main
-
     with pytest.raises(SystemExit):
         main(["--help"])
     listing = capsys.readouterr().out
     rows = dict(re.findall(r"^    ([a-z]+)[ ]*(.*)$", listing, re.M))      # each command: its help's first line
     assert {"generate", "edit", "export", "retarget", "cleanup", "render", "recipe"} <= set(rows), rows
     assert all(len(h) > 10 for h in rows.values()), rows
+
+
+def _unwritable_folder():
+    """A folder no process can create files in, root included (/proc), or None."""
+    import tempfile
+
+    try:
+        fd, tmp = tempfile.mkstemp(dir="/proc")
+    except OSError:
+        return Path("/proc")
+    os.close(fd)
+    os.unlink(tmp)
+    return None
+
+
+def test_an_unwritable_output_is_named_before_any_work(tmp_path, capsys):
+    # permission bits do not say (root on /proc): each command tries its output folder before work, and the
+    # atomic writer names the user's path, not its temporary sibling's (".x.json.pgr2m-…")
+    from pgr2m.files import write_bytes_atomic
+
+    bad = _unwritable_folder()
+    if bad is None:
+        pytest.skip("no folder here refuses new files")
+    motion = tmp_path / "m.npz"
+    walk(seconds=1.0).save(motion)
+    for argv in (["posecodes", str(motion), "--out", str(bad / "x.json")],
+                 ["render", str(motion), "--out", str(bad / "x.mp4")],
+                 ["export", str(motion), str(tmp_path / "ok.bvh"), str(bad / "x.bvh")],
+                 ["cleanup", str(motion), "--out", str(bad / "c.npz")],
+                 ["retarget", str(motion), "--to", str(motion), "--out", str(bad / "r.bvh")],
+                 ["generate", "a person walks", "--out", str(bad / "gen")]):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and f"{bad}" in err and TEMP_MARK not in err and "cannot write" in err, err
+    assert not (tmp_path / "ok.bvh").exists()
+    with pytest.raises(InputError, match=r"/proc/x\.bin: cannot be written") as info:
+        write_bytes_atomic(bad / "x.bin", b"x")
+    assert TEMP_MARK not in str(info.value)

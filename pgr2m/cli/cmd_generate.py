@@ -69,6 +69,11 @@ def run(args: argparse.Namespace) -> int:
     from pgr2m.pipeline.generate import TextToMotionModel, check_guidance, check_refine_guidance, generate
 
     texts = _prompts(args)
+    if args.timeline:               # a malformed timeline is refused before the output folder is made
+        from pgr2m.pipeline.shots import parse_timeline
+
+        for t in texts:
+            parse_timeline(t)
     model = TextToMotionModel.load(resolve_model_arg(args.model), precision=args.precision)
     default_guidance = check_guidance(model, args.guidance)   # refused before anything is made; logged below
     args.refine_guidance = check_refine_guidance(model, args.refine_guidance)

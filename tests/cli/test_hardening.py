@@ -144,3 +144,15 @@ def test_an_unwritable_output_is_named_before_any_work(tmp_path, capsys):
     with pytest.raises(InputError, match=r"/proc/x\.bin: cannot be written") as info:
         write_bytes_atomic(bad / "x.bin", b"x")
     assert TEMP_MARK not in str(info.value)
+
+
+def test_a_malformed_timeline_makes_no_output_folder(tmp_path, capsys):
+    # refused before the model loads and before --out is made (an empty folder was left behind)
+    for timeline, why in (("4-0: a person walks forward", "must be after the start"),
+                          ("0-4 a person walks", "expected 'START-END: prompt'"),
+                          ("0-4: a person walks; 3-6: a person bows", "should start at 4 s"),
+                          ("0-4: ", "has no prompt")):
+        out = tmp_path / "shot"
+        assert main(["generate", "--timeline", timeline, "--model", str(tmp_path / "no-model"), "--out",
+                     str(out)]) == 2
+        assert why in capsys.readouterr().err and not out.exists(), timeline

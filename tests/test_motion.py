@@ -60,3 +60,14 @@ def test_load_motion_dispatch(tmp_path, walk_motion):
     (tmp_path / "x.txt").write_text("hi")
     with pytest.raises(InputError, match="unknown motion file type"):
         load_motion(tmp_path / "x.txt")
+
+
+@pytest.mark.parametrize("scale, says", [(100.0, "; they look like centimetres"),
+                                         (1000.0, "; they look like millimetres"), (0.05, "")])
+def test_joints_npy_not_in_metres_is_refused(tmp_path, walk_motion, scale, says):
+    # a (T, 22, 3) joints file in centimetres, read as metres, made a figure 140 m tall that every exporter wrote
+    np.save(tmp_path / "j.npy", walk_motion.positions * np.float32(scale))
+    with pytest.raises(InputError, match=rf"bones are .* × HumanML3D's.*\(T, 22, 3\) in metres{says}$"):
+        load_motion(tmp_path / "j.npy")
+    np.save(tmp_path / "child.npy", walk_motion.positions * np.float32(0.6))   # a child's size is metres still
+    assert load_motion(tmp_path / "child.npy").num_frames == walk_motion.num_frames

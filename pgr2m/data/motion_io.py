@@ -168,4 +168,31 @@ def _read_npy(path: Path, fps: float | None, mean: np.ndarray | None, std: np.nd
         pos = features_to_joints_np(arr.astype(np.float32), skel.num_joints)
         return Motion.from_joints(pos, fps=fps or skel.fps, skeleton=skel, source=name)
     skel = T2M if arr.shape[1] == 22 else KIT
+    if skel is T2M:
+        _check_metres(path, arr)
     return Motion.from_joints(arr.astype(np.float32), fps=fps or skel.fps, skeleton=skel, source=name)
+
+
+#: a joints .npy whose bones are within this factor of HumanML3D's (a child's to a giant's) is in metres
+_METRES_BONE_RATIO = (0.3, 3.0)
+
+
+def _check_metres(path: Path, arr: np.ndarray) -> None:
+    """Refuse T2M joints ``arr`` (T, 22, 3) that are not in metres, naming the units they look like.
+
+    The scale is the median over bones of each bone's median length over the frames against HumanML3D's own
+    (:attr:`~pgr2m.geometry.skeleton.Skeleton.bone_lengths_m`): centimetres read as metres make a figure 170 m
+    tall, which every tool downstream would take as it is."""
+    canon = np.asarray(T2M.bone_lengths_m)
+    bones = [j for j in range(1, 22) if canon[j] > 0.05]
+    par = [T2M.parents[j] for j in bones]
+    length = np.median(np.linalg.norm(arr[:, bones] - arr[:, par], axis=-1), axis=0)           # (B,)
+    ratio = float(np.median(length / canon[bones]))
+    lo, hi = _METRES_BONE_RATIO
+    if lo <= ratio <= hi:
+        return
+    height = float(np.ptp(arr[0, :, 1]))
+    hint = ("; they look like centimetres (divide by 100)" if 30 <= ratio <= 300 else
+            "; they look like millimetres (divide by 1000)" if 300 < ratio <= 3000 else "")
+    raise InputError(f"{path}: its bones are {ratio:.3g} × HumanML3D's (the figure {height:.3g} units tall); "
+                     f"expected joint positions (T, 22, 3) in metres{hint}")

@@ -62,8 +62,8 @@ def test_load_motion_dispatch(tmp_path, walk_motion):
         load_motion(tmp_path / "x.txt")
 
 
-@pytest.mark.parametrize("scale, says", [(100.0, "; they look like centimetres"),
-                                         (1000.0, "; they look like millimetres"), (0.05, "")])
+@pytest.mark.parametrize("scale, says", [(100.0, r"; they look like centimetres \(divide by 100\)"),
+                                         (1000.0, r"; they look like millimetres \(divide by 1000\)"), (0.05, "")])
 def test_joints_npy_not_in_metres_is_refused(tmp_path, walk_motion, scale, says):
     # a (T, 22, 3) joints file in centimetres, read as metres, made a figure 140 m tall that every exporter wrote
     np.save(tmp_path / "j.npy", walk_motion.positions * np.float32(scale))

@@ -4,7 +4,8 @@ Parses a motion into its 70 pose categories and prints the active codes of every
 frame at 20 fps, as the models see them). ``--out x.json`` writes one list of code names per frame plus the
 bin indices and code ids; ``--out x.png`` draws a categories × time timeline. A motion at another frame rate
 is first resampled to 20 fps by linear interpolation of the joint positions (the parser's thresholds assume
-HumanML3D's 20 fps clips; the rate only matters for which frames become pose-code frames).
+HumanML3D's 20 fps clips; the rate only matters for which frames become pose-code frames). ``--frames`` are
+the motion's own frames, at its own rate, as in ``pgr2m edit``; the printed frames are the 20 fps ones.
 """
 
 from __future__ import annotations
@@ -13,14 +14,16 @@ import argparse
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from pgr2m.errors import InputError
 from pgr2m.motion import resample_positions
 
 __all__ = ["register", "parse_frames"]
 
 
-def parse_frames(text: str | None, num_frames: int) -> tuple[int, int]:
-    """``"a:b"`` (either side may be empty) → (start, stop), half-open, checked against ``num_frames``."""
+def parse_frames(text: str | None, num_frames: int, fps: float = 20.0) -> tuple[int, int]:
+    """``"a:b"`` (either side may be empty) → (start, stop), half-open, checked against ``num_frames`` at ``fps``."""
     if text is None:
         return 0, num_frames
     parts = text.split(":")
@@ -33,7 +36,7 @@ def parse_frames(text: str | None, num_frames: int) -> tuple[int, int]:
         raise InputError(f"--frames {text!r}: START and STOP must be integers (e.g. 0:80)") from None
     if not 0 <= start < stop <= num_frames:
         raise InputError(f"--frames {text!r}: expected 0 <= START < STOP <= {num_frames} (the motion has "
-                         f"{num_frames} frames at 20 fps)")
+                         f"{num_frames} frames at {fps:g} fps)")
     return start, stop
 
 
@@ -52,11 +55,16 @@ def _run(args: argparse.Namespace) -> int:
         raise InputError(f"{args.motion}: pose codes need HumanML3D's 22-joint skeleton; this motion has "
                          f"{motion.num_joints} joints")
     positions = motion.positions
+    start, stop = parse_frames(args.frames, motion.num_frames, motion.fps)        # the motion's own frames
     if abs(motion.fps - PARSER_FPS) > 1e-6:
         positions = resample_positions(positions, motion.fps, PARSER_FPS)
+        r = PARSER_FPS / motion.fps
+        own = (start, stop)
+        start = min(int(np.floor(start * r + 1e-3)), positions.shape[0] - 1)         # (a 30.00003 fps file)
+        stop = min(max(int(np.ceil(stop * r - 1e-3)), start + 1), positions.shape[0])
         print(f"resampled {motion.num_frames} frames at {motion.fps:g} fps to {positions.shape[0]} frames at "
-              f"{PARSER_FPS:g} fps", file=sys.stderr)
-    start, stop = parse_frames(args.frames, positions.shape[0])
+              f"{PARSER_FPS:g} fps" + (f" (frames {own[0]}:{own[1]} are {start}:{stop} there)" if args.frames
+                                       else ""), file=sys.stderr)
     track = model_frame_codes(positions, args.convention, start, stop)
     frames, per_frame = track.frames, track.names
 
@@ -81,7 +89,8 @@ def register(cli) -> None:
     """Add ``pgr2m posecodes`` and its options to the command line."""
     p = cli.command("posecodes", _run)
     p.add_argument("motion", metavar="MOTION", help="a motion file (.npz, joints/features .npy, .bvh)")
-    p.add_argument("--frames", metavar="A:B", help="source frames A <= f < B at 20 fps (default: all)")
+    p.add_argument("--frames", metavar="A:B", help="the motion's own frames A <= f < B, at its own rate "
+                                                   "(default: all)")
     p.add_argument("--convention", choices=("body", "official"), default="body",
                    help="body: labels true of the body (default); official: the official parser's bins "
                         "(180° turn: relX/relZ bin b is body bin 2 - b)")

@@ -143,3 +143,24 @@ def test_timeline_is_body_true_and_checks_input(walk_motion, tmp_path):
     with pytest.raises(InputError, match="frame numbers"):
         draw_timeline(body, tmp_path / "c.png", frames=[0, 4])
     assert not (tmp_path / "c.png").exists()
+
+
+def test_frames_are_the_motion_s_own_at_its_own_rate(tmp_path, capsys):
+    # as in `pgr2m edit`: a 30 fps file's --frames count its own frames (they counted the 20 fps resampling, so
+    # a whole 30 fps take's 0:T was refused); the codes are those of the matching 20 fps frames
+    from pgr2m.data.procedural import walk
+
+    m = walk(seconds=3.0, fps=30.0)
+    m.save(tmp_path / "w30.npz")
+    t = m.num_frames
+    assert main(["posecodes", str(tmp_path / "w30.npz"), "--frames", f"0:{t}", "-q"]) == 0
+    assert f"frames 0:{t} are 0:60 there" in capsys.readouterr().err
+    assert main(["posecodes", str(tmp_path / "w30.npz"), "--frames", "30:60", "--out", str(tmp_path / "a.json"),
+                 "-q"]) == 0
+    m.resampled(20.0).save(tmp_path / "w20.npz")
+    assert main(["posecodes", str(tmp_path / "w20.npz"), "--frames", "20:40", "--out", str(tmp_path / "b.json"),
+                 "-q"]) == 0
+    a, b = (json.loads((tmp_path / f"{k}.json").read_text()) for k in "ab")
+    assert a["frames"] == b["frames"]
+    assert main(["posecodes", str(tmp_path / "w30.npz"), "--frames", f"0:{t + 1}"]) == 2
+    assert f"the motion has {t} frames at 30 fps" in capsys.readouterr().err

@@ -204,11 +204,25 @@ def _end_now() -> None:
     os._exit(_EXIT_STATUS[0])
 
 
+def _joined_spans(argv: list[str]) -> list[str]:
+    """Return ``argv`` with ``--frames -5:10`` joined as ``--frames=-5:10``.
+
+    argparse takes a value starting with "-" for an option and says only "expected one argument"; joined, the
+    span's own check names what is wrong with it."""
+    out: list[str] = []
+    for a in argv:
+        if out and out[-1] == "--frames" and a.startswith("-") and ":" in a:
+            out[-1] = f"--frames={a}"
+        else:
+            out.append(a)
+    return out
+
+
 def _main(argv: Sequence[str] | None) -> int:
     from pgr2m.cli.values import check_values
 
     cli = _build()
-    args = cli.parser.parse_args(argv)
+    args = cli.parser.parse_args(_joined_spans(sys.argv[1:] if argv is None else list(argv)))
     level = logging.WARNING - 10 * min(args.verbose, 2)
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
     func = getattr(args, "func", None)

@@ -156,3 +156,11 @@ def test_a_malformed_timeline_makes_no_output_folder(tmp_path, capsys):
         assert main(["generate", "--timeline", timeline, "--model", str(tmp_path / "no-model"), "--out",
                      str(out)]) == 2
         assert why in capsys.readouterr().err and not out.exists(), timeline
+
+
+def test_a_negative_span_is_named(tmp_path, capsys):
+    # "--frames -5:10" read as an option gave argparse's "expected one argument"; the span's own check names it
+    motion = tmp_path / "m.npz"
+    walk(seconds=1.0).save(motion)
+    assert main(["posecodes", str(motion), "--frames", "-5:10", "-q"]) == 2
+    assert "--frames '-5:10': expected 0 <= START < STOP <= 20" in capsys.readouterr().err

@@ -23,7 +23,7 @@ def _import(args: argparse.Namespace) -> int:
         print(f"{len(report.failures)} files failed:")
         for src, msg in report.failures:
             print(f"  {msg}" if src in msg else f"  {src}: {msg}")
-        return 1
+        return 2                     # an input was malformed (the others are imported): a mistake's status
     return 0
 
 

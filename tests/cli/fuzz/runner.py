@@ -157,6 +157,8 @@ def run_case(case: Case, folder: Path, timeout: float = 60.0) -> Outcome:
         kind = "internal error"
     elif pipe and rc in (0, 141):
         kind = "pipe ok"
+    elif rc == 2 and "files failed:" in out:            # an import that skipped the files it names
+        kind = "partial"
     elif rc == 2:
         kind = "clean exit 2" if len(lines) == 1 else "exit 2 several lines"
     elif rc == 0:

@@ -72,7 +72,7 @@ class RunLog:
             runs = []
         numbers = _numbers(folder)
         first = max(numbers) + 1 if numbers else 0
-        started = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+        started = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
         run = {"run": len(runs), "started": started, "options": options, "motions": []}
         return cls(folder, log_name, first, runs, run, replaced)
 

@@ -31,7 +31,7 @@ __all__ = [
 ]
 
 
-class KindName(str, Enum):
+class KindName(str, Enum):  # noqa: UP042 - str() and format() stay as they were (not StrEnum's)
     """The six kinds of pose category."""
 
     ANGLE = "angle"

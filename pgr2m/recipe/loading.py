@@ -12,10 +12,9 @@ from __future__ import annotations
 
 import inspect
 import os
+import tomllib
 from pathlib import Path
 from typing import Any
-
-import tomllib
 
 from pgr2m.errors import InputError
 from pgr2m.files import read_bytes, sha256_bytes

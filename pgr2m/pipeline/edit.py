@@ -322,6 +322,11 @@ def _continued(src: Motion, joints: np.ndarray, model: TextToMotionModel, carrie
                     f"most like its last), turned and moved on from there"), f"its own frames from {k + 1} on, again"
 
 
+#: notes that say how an edit was made as asked (the report and the CLI's summary carry them): logged at info
+_SAID_AT_INFO = ("the model's codes were made from the source resampled", "the span was not cleaned up",
+                 "the replay needed", "the span's clean-up faded in over")
+
+
 def _shown(before: np.ndarray, times: np.ndarray | None) -> np.ndarray:
     """Return (T,) the source frame each frame shows after a move that shows ``times`` (T,) of its input's frames.
 
@@ -573,8 +578,8 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
                         tuple(notes), seam_limit_mps=speeds.limit, pose_from=pose_from,
                         decoder_pose_reached=dec_reach, frame_sources=frame_sources,
                         after_span="; then ".join(x for x in after_span if x))
-    for n in notes:
-        log.warning("edit: %s", n)
+    for n in notes:                   # what went as asked, and how, is said at info level; the rest warns
+        (log.info if n.startswith(_SAID_AT_INFO) else log.warning)("edit: %s", n)
 
     record = {"frames": [a, b], "blend": k, "instruction": instruction,
               "changes": [[CATEGORIES[g.category].name, CATEGORIES[g.category].spec.bin_labels[g.bin]]

@@ -97,10 +97,12 @@ class CleanupReport:
         b, a = self.before, self.after
         tail = f"; {self.note}" if self.note else ""
         if b is None or a is None:
-            return (f"{self.contact_runs} contacts over {self.contact_frames} frames; floor at {self.floor_m:+.3f} m; "
+            return (f"{self.contact_runs} foot contacts, a foot planted in {self.contact_frames} frames; floor at "
+                    f"{self.floor_m:+.3f} m; "
                     f"joints moved {100 * self.changed_mean_m:.1f} cm on average "
                     f"(max {100 * self.changed_max_m:.1f} cm){tail}")
-        return (f"{self.contact_runs} contacts over {self.contact_frames} frames; floor at {self.floor_m:+.3f} m; "
+        return (f"{self.contact_runs} foot contacts, a foot planted in {self.contact_frames} frames; floor at "
+                f"{self.floor_m:+.3f} m; "
                 f"skating {_speed(b.skating_mean_mps)} → {_speed(a.skating_mean_mps)} m/s; deepest penetration "
                 f"{100 * b.penetration_max_m:.1f} → {100 * a.penetration_max_m:.1f} cm; jitter "
                 f"{b.jitter_mps2:.2f} → {a.jitter_mps2:.2f} m/s²; joints moved {100 * self.changed_mean_m:.1f} cm "

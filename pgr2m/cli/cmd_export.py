@@ -41,10 +41,14 @@ def _rig_error(path: str, names: tuple[str, ...], ik, allowed_mm: float) -> Inpu
     worst = [k for k in worst if ik.bone_error_m[k] * 1000 > 0.5 * allowed_mm][:4]
     joints = ", ".join(f"{names[k]} {ik.bone_error_m[k] * 1000:.1f} mm" for k in worst)
     error_mm = float(ik.position_error_m.max()) * 1000
+    from pgr2m.geometry.skeleton import KIT
+
+    kit = (" It was read as KIT-ML's 21 joints (a (T, 21, 3) array); HumanML3D's T2M joints are (T, 22, 3)."
+           if tuple(names) == tuple(KIT.joint_names) else "")
     return InputError(
         f"{path}: the rig cannot follow this motion: its joints come out up to {error_mm:.1f} mm off (more than "
         f"the {allowed_mm:g} mm allowed) because these joints do not keep a fixed offset from their parent "
-        f"(non-rigid bones): {joints}. Export anyway with --allow-error {np.ceil(error_mm):g}"
+        f"(non-rigid bones): {joints}.{kit} Export anyway with --allow-error {np.ceil(error_mm):g}"
     )
 
 

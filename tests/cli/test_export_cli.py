@@ -86,3 +86,14 @@ def test_errors_are_one_line(tmp_path, motion_file, capsys, argv, message):
 def test_missing_motion(tmp_path, capsys):
     assert run(["export", str(tmp_path / "nope.npz"), str(tmp_path / "o.bvh")]) == 2
     assert "no such file" in capsys.readouterr().err
+
+
+def test_a_21_joint_array_is_named_as_read_as_kit(tmp_path, capsys):
+    # a (T, 21, 3) array is KIT-ML's skeleton; a T2M array cut to 21 joints failed with "non-rigid bones" alone
+    from pgr2m.cli import main
+    from pgr2m.data.procedural import walk
+
+    np.save(tmp_path / "w21.npy", walk(seconds=1.0).positions[:, :21])
+    assert main(["export", str(tmp_path / "w21.npy"), str(tmp_path / "w21.bvh")]) == 2
+    err = capsys.readouterr().err
+    assert "read as KIT-ML's 21 joints" in err and "(T, 22, 3)" in err and not (tmp_path / "w21.bvh").exists()

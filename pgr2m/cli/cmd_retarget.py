@@ -2,8 +2,8 @@
 
     pgr2m retarget MOTION --to CHARACTER.{glb,gltf,fbx,bvh,usd*} --out OUT.{glb,gltf,bvh,usda,usdc,usd,usdz,fbx}
                    [OUT2 …] [--map MAP.json] [--target blender|maya|unreal|unity|omniverse|houdini]
-                   [--fps native|24|30|60] [--units m|cm] [--up-axis Y|Z] [--root-motion hips|in_place] [--rest-frame]
-                   [--no-foot-ik]
+                   [--fps native|24|30|60] [--units m|cm] [--up-axis Y|Z] [--root-motion hips|in_place|ground]
+                   [--rest-frame] [--no-foot-ik]
 
 The character's joints are mapped automatically (built-in profiles: Mixamo, Unreal mannequin, SMPL, CMU,
 Bandai Namco; else by name); ``--map`` overrides. A glTF character is written with its own mesh animated.
@@ -38,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
 
 def register(cli) -> None:
     """Add ``pgr2m retarget`` and its options to the command line."""
-    from pgr2m.exporters.presets import TARGETS, UNITS
+    from pgr2m.exporters.presets import ROOT_MOTIONS, TARGETS, UNITS
 
     p = cli.command("retarget", run)
     p.add_argument("motion", help="input motion (.npz Motion, features/joints .npy, .bvh) on HumanML3D's 22 joints "
@@ -53,6 +53,8 @@ def register(cli) -> None:
     p.add_argument("--fps", help="'native' (default) or a frame rate to resample to")
     p.add_argument("--units", choices=tuple(UNITS), help="linear units (BVH/USD/FBX; glTF is always m)")
     p.add_argument("--up-axis", choices=("Y", "Z"), help="up axis (BVH/USD/FBX; glTF is always Y)")
-    p.add_argument("--root-motion", choices=("hips", "in_place"), help="in_place: no horizontal travel")
+    p.add_argument("--root-motion", choices=ROOT_MOTIONS,
+                   help="hips: the travel on the pelvis (default); in_place: none; ground: the root along the floor "
+                        "under the pelvis (the unreal target's default)")
     p.add_argument("--rest-frame", action="store_true", help="prepend one frame in the character's rest pose")
     p.add_argument("--no-foot-ik", action="store_true", help="no leg IK onto the motion's scaled ankle paths")

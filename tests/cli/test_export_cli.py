@@ -97,3 +97,21 @@ def test_a_21_joint_array_is_named_as_read_as_kit(tmp_path, capsys):
     assert main(["export", str(tmp_path / "w21.npy"), str(tmp_path / "w21.bvh")]) == 2
     err = capsys.readouterr().err
     assert "read as KIT-ML's 21 joints" in err and "(T, 22, 3)" in err and not (tmp_path / "w21.bvh").exists()
+
+
+def test_retarget_takes_every_root_motion_export_does(tmp_path, capsys):
+    # retargeting.md's `--root-motion ground` (the unreal target's default) was refused by `retarget`'s choices
+    from bvh_fixtures import bandai_namco_bvh
+
+    from pgr2m.cli import main
+    from pgr2m.data.bvh import read_bvh
+    from pgr2m.data.procedural import walk
+
+    take = tmp_path / "take.bvh"
+    take.write_text(bandai_namco_bvh(walk(seconds=1.0).positions, fps=20, root="origin"))
+    walk(seconds=1.0).save(tmp_path / "m.npz")
+    assert main(["retarget", str(tmp_path / "m.npz"), "--to", str(take), "--out", str(tmp_path / "g.bvh"),
+                 "--root-motion", "ground"]) == 0
+    w = read_bvh(tmp_path / "g.bvh").world_positions()
+    assert np.ptp(w[:, 0, 1]) < 1e-6 and np.abs(w[:, 1, [0, 2]] - w[:, 0, [0, 2]]).max() < 1e-6   # under the hips
+    assert np.linalg.norm(w[-1, 0] - w[0, 0]) > 0.5                                               # and travels

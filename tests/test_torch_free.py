@@ -56,8 +56,11 @@ def test_data_info_does_not_import_torch(tmp_path):
     assert "train      3 clips" in out and "a person" in out
 
 
-def test_recipe_check_does_not_import_torch():
-    out = run_without_torch(["recipe", "check", str(REPO / "recipes" / "procedural.toml")])
+@pytest.mark.parametrize("recipe", sorted(p.name for p in (REPO / "recipes").glob("*.toml")))
+def test_recipe_check_does_not_import_torch(recipe):
+    # every shipped recipe: an edit's instruction and a shot's timeline are checked without torch too (fig6 and
+    # longshot imported it through the editing and shot modules)
+    out = run_without_torch(["recipe", "check", str(REPO / "recipes" / recipe)])
     assert "ok" in out
 
 

@@ -70,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
 
     texts = _prompts(args)
     if args.timeline:               # a malformed timeline is refused before the output folder is made
-        from pgr2m.pipeline.shots import parse_timeline
+        from pgr2m.pipeline.timeline import parse_timeline
 
         for t in texts:
             parse_timeline(t)
@@ -79,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
     args.refine_guidance = check_refine_guidance(model, args.refine_guidance)
     if args.strict_vocabulary:      # every prompt checked here, once, before the output folder is touched
         from pgr2m.pipeline.generate import vocabulary_matches
-        from pgr2m.pipeline.shots import parse_timeline
+        from pgr2m.pipeline.timeline import parse_timeline
 
         asked = [seg.text for t in texts for seg in parse_timeline(t)] if args.timeline else texts
         vocabulary_matches(model, list(dict.fromkeys(asked)), args.backend, strict=True)

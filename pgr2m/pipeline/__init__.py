@@ -4,6 +4,7 @@
 * :mod:`pgr2m.pipeline.generate` — ``TextToMotionModel`` and ``generate`` (text → pose codes → residual codes →
   joints), both backends (PGR²M and the CoMo baseline)
 * :mod:`pgr2m.pipeline.vocabulary` — what a model was trained on: nearest training captions, the known threshold
+* :mod:`pgr2m.pipeline.timeline` — a shot's timeline of prompts parsed (no torch: checked before any model loads)
 * :mod:`pgr2m.pipeline.shots` — shots of any length from a timeline of prompts, one continuous motion
 * :mod:`pgr2m.pipeline.edit` — editing a motion over a frame span (the source kept exactly outside it)
 * :mod:`pgr2m.pipeline.instructions` — the rule vocabulary of editing instructions (no language model)
@@ -17,5 +18,5 @@
 * :mod:`pgr2m.pipeline.edit_report` — the edit's report
 """
 
-__all__ = ["bundle", "generate", "vocabulary", "shots", "edit", "instructions", "pose_moves", "label_moves",
+__all__ = ["bundle", "generate", "vocabulary", "timeline", "shots", "edit", "instructions", "pose_moves", "label_moves",
            "locomotion", "continuation", "edit_decoder", "edit_span", "edit_effects", "edit_report"]

@@ -20,7 +20,6 @@ rounded to whole pose-code frames (0.2 s at 20 fps); every segment is at least o
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,21 +43,10 @@ from pgr2m.pipeline.generate import (
     vocabulary_matches,
 )
 from pgr2m.pipeline.threads import ThreadPlan, as_plan, stage_threads
+from pgr2m.pipeline.timeline import ShotSegment, parse_timeline
 from pgr2m.posecodes import MODEL_STRIDE, NUM_CODES
 
 __all__ = ["ShotSegment", "ShotConfig", "SeamReport", "parse_timeline", "generate_shot", "seam_report"]
-
-_SEGMENT = re.compile(r"^\s*(\d+(?:\.\d+)?)\s*-\s*(\d+(?:\.\d+)?)\s*(?:s\s*)?:\s*(.+?)\s*$", re.S)
-
-
-@dataclass(frozen=True)
-class ShotSegment:
-    """One prompt over [start_s, end_s) seconds of the shot."""
-
-    start_s: float
-    end_s: float
-    text: str
-
 
 @dataclass(frozen=True)
 class ShotConfig:
@@ -88,42 +76,6 @@ class SeamReport:
         """
         return (all(p <= self.motion_peak for p in self.seam_peak)
                 and all(h <= self.max_heading_step for h in self.heading_jump))
-
-
-def parse_timeline(spec: str | list) -> list[ShotSegment]:
-    """Parse a timeline ``"0-4: text; 4-7: text"`` into segments.
-
-    Also ``;``/newline separated, or a list of ``{start, end, text}`` tables / of ``"A-B: text"`` strings.
-    They must start at 0 and follow each other without gaps."""
-    if isinstance(spec, str):
-        parts = [p for p in re.split(r"[;\n]", spec) if p.strip()]
-    else:
-        parts = list(spec)
-    if not parts:
-        raise InputError("empty timeline; expected '0-4: a person walks forward; 4-7: a person bows'")
-    segs: list[ShotSegment] = []
-    for part in parts:
-        if isinstance(part, dict):
-            try:
-                seg = ShotSegment(float(part["start"]), float(part["end"]), str(part["text"]).strip())
-            except (KeyError, TypeError, ValueError):
-                raise InputError(f"timeline entry {part!r}: expected {{start = 0, end = 4, text = \"...\"}}") from None
-        else:
-            m = _SEGMENT.match(str(part))
-            if not m:
-                raise InputError(f"timeline segment {str(part).strip()!r}: expected 'START-END: prompt' in seconds, "
-                                 "e.g. '0-4: a person walks forward'")
-            seg = ShotSegment(float(m.group(1)), float(m.group(2)), m.group(3).strip())
-        if not seg.text:
-            raise InputError(f"timeline segment {seg.start_s:g}-{seg.end_s:g} has no prompt")
-        if not seg.end_s > seg.start_s:
-            raise InputError(f"timeline segment {seg.start_s:g}-{seg.end_s:g}: the end must be after the start")
-        expect = segs[-1].end_s if segs else 0.0
-        if abs(seg.start_s - expect) > 1e-6:
-            raise InputError(f"timeline segment {seg.start_s:g}-{seg.end_s:g} should start at {expect:g} s "
-                             "(segments start at 0 and follow each other without gaps or overlaps)")
-        segs.append(seg)
-    return segs
 
 
 def _chunks(segments: list[ShotSegment], fps: float, window: int) -> list[tuple[int, int, int]]:

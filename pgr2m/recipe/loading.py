@@ -144,7 +144,7 @@ def _track(
     src = sources[0]
     value = raw[src]
     if src == "timeline" and isinstance(value, list | str):          # one long shot (pgr2m.pipeline.shots)
-        from pgr2m.pipeline.shots import parse_timeline
+        from pgr2m.pipeline.timeline import parse_timeline
 
         try:
             segs = parse_timeline(value)
@@ -228,7 +228,7 @@ def _check_edit(
         problems.append(f"{where}: needs an instruction or changes")
     out = dict(raw)
     try:
-        from pgr2m.pipeline.edit import parse_instruction
+        from pgr2m.pipeline.instructions import parse_instruction
         from pgr2m.posecodes.editing import parse_edit_spec
     except ImportError:
         problems.append(f"{where}: editing needs pgr2m.pipeline.edit, which is not available")

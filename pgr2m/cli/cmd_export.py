@@ -94,15 +94,21 @@ def run(args: argparse.Namespace) -> int:
     )  # fmt: skip
     options = {k: v for k, v in options.items() if v is not None}
     if args.character:  # onto the animator's own character (pgr2m retarget)
-        from pgr2m.character.writers import retarget_for_output, write_retargeted
-        from pgr2m.exporters.presets import resolve_options
+        from pgr2m.character.skeleton import read_character
+        from pgr2m.character.writers import retarget_for_output
+        from pgr2m.cli.cmd_retarget import write_and_report
+        from pgr2m.exporters.presets import UNITS, resolve_options
 
+        character = read_character(args.character)
+        own = (tuple(motion.joint_names) == tuple(character.joint_names)
+               and tuple(motion.parents) == tuple(character.parents))
+        if own and args.target is None:      # a take written back onto its own file: in the file's units and up
+            units = next((u for u, per_m in UNITS.items() if abs(per_m * character.meters_per_unit - 1) < 1e-6), "m")
+            options.setdefault("units", units)
+            options.setdefault("up_axis", character.up_axis)
         opts = resolve_options(args.target, **options)
-        res = retarget_for_output(motion, args.character, opts)     # one transfer for every output
-        for out in args.out:
-            path = write_retargeted(res, out, opts)
-            print(f"{path}  {res.num_frames} frames @ {res.fps:g} fps on {res.character.name} "
-                  f"({res.joint_map.profile})")
+        res = retarget_for_output(motion, character, opts)           # one transfer for every output
+        write_and_report(res, args.out, opts, args.target)
         return 0
     try:
         ik = fit(motion)  # once for every output

@@ -16,7 +16,7 @@ import argparse
 
 def run(args: argparse.Namespace) -> int:
     """Run ``pgr2m retarget`` with the parsed ``args``; return the exit status."""
-    from pgr2m.character.writers import OUTPUT_SUFFIXES, retarget_for_output, write_retargeted
+    from pgr2m.character.writers import OUTPUT_SUFFIXES, retarget_for_output
     from pgr2m.cli.cmd_export import _fps, checked_outputs
     from pgr2m.data.motion_io import load_motion, to_t2m
     from pgr2m.exporters.presets import resolve_options
@@ -27,13 +27,31 @@ def run(args: argparse.Namespace) -> int:
                            root_motion=args.root_motion, rest_frame=True if args.rest_frame else None)
     motion = to_t2m(load_motion(args.motion), args.motion)      # here, so that a rig it cannot read names the file
     res = retarget_for_output(motion, args.to, opts, args.map, foot_ik=not args.no_foot_ik)
+    write_and_report(res, args.out, opts, args.target)
+    return 0
+
+
+def write_and_report(res, outs: list[str], opts, target: str | None) -> None:
+    """Write the transfer ``res`` to each of ``outs`` and say what was written and how to import it.
+
+    The joints mapped and the root path's scale, then per file its frames, rate, units and up axis and the
+    importer's settings (``pgr2m retarget`` and ``pgr2m export --character`` alike)."""
+    from pathlib import Path
+
+    from pgr2m.character.writers import write_retargeted
+    from pgr2m.exporters import FORMATS
+    from pgr2m.exporters.presets import importer_settings
+
     character, jmap = res.character, res.joint_map
     print(f"{character.name}: {len(jmap.mapped())} of 22 joints mapped ({jmap.profile}), "
           f"{character.num_joints - len(jmap.mapped())} left at rest; root path ×{res.scale:.3f} (leg length)")
-    for out in args.out:
+    for out in outs:
         path = write_retargeted(res, out, opts)
-        print(f"{path}  {res.num_frames} frames @ {res.fps:g} fps  {opts.units}, {opts.up_axis} up")
-    return 0
+        fmt = FORMATS.get(Path(path).suffix.lower(), "")
+        units, up = ("m", "Y") if fmt in ("glb", "gltf") else (opts.units, opts.up_axis)
+        print(f"{path}  {res.num_frames} frames @ {res.fps:g} fps  {units}, {up} up")
+        if fmt:
+            print("  " + importer_settings(target, fmt, units, up, res.fps, res.num_frames))
 
 
 def register(cli) -> None:

@@ -288,7 +288,8 @@ def test_retarget_cli_and_errors(tmp_path, motion, capsys):
     assert f"{odd}: its 3 joints (a, b, c) are not HumanML3D's" in capsys.readouterr().err
     assert main(["export", str(tmp_path / "walk.npz"), str(tmp_path / "e.bvh"), "--character",
                  str(tmp_path / "ue.glb"), "--target", "maya"]) == 0
-    assert "on ue (unreal)" in capsys.readouterr().out
+    said = capsys.readouterr().out          # what retarget says: the joints mapped, units and axis, the importer
+    assert "ue: 22 of 22 joints mapped (unreal)" in said and "cm, Y up" in said and "\n  Maya: " in said
     text = (tmp_path / "e.bvh").read_text()
     assert "ROOT root" in text and "JOINT upperarm_twist_01_l" in text and "Frame Time: 0.033333" in text
 
@@ -716,3 +717,22 @@ def test_a_take_s_first_frame_as_the_rest_pose_stands_at_home(tmp_path):
     assert across[0] > 0.1 and abs(across[2]) < 1e-6                            # facing +Z: the left hip on +X
     body = [i for i, n in enumerate(names) if n != "joint_Root"]
     np.testing.assert_allclose(back.world_positions()[:, body], res.positions[:, body], atol=1e-5)
+
+
+def test_export_of_a_take_onto_its_own_file_keeps_its_units(tmp_path, capsys):
+    # `export take.bvh back.bvh --character take.bvh` wrote the take back in metres (its OFFSETs a hundredth of the
+    # file's); as `cleanup --out` and `edit take.bvh` do, it keeps the file's own units and up axis unless asked
+    from bvh_fixtures import bandai_namco_bvh
+
+    from pgr2m.cli import main
+    from pgr2m.data.bvh import read_bvh
+
+    take = tmp_path / "take.bvh"
+    take.write_text(bandai_namco_bvh(walk(seconds=1.0).positions, fps=20, root="origin"))
+    assert main(["export", str(take), str(tmp_path / "back.bvh"), "--character", str(take)]) == 0
+    assert "cm, Y up" in capsys.readouterr().out
+    a, b = read_bvh(take), read_bvh(tmp_path / "back.bvh")
+    np.testing.assert_allclose([j.offset for j in b.joints], [j.offset for j in a.joints], atol=1e-4)
+    np.testing.assert_allclose(b.world_positions()[:, 1:], a.world_positions()[:, 1:], atol=1e-3)   # cm
+    assert main(["export", str(take), str(tmp_path / "m.bvh"), "--character", str(take), "--units", "m"]) == 0
+    assert read_bvh(tmp_path / "m.bvh").joints[1].offset[1] == pytest.approx(a.joints[1].offset[1] / 100, abs=1e-5)

@@ -215,6 +215,33 @@ def importer_settings(
                 f"sets 0–{frames - 1}; {units}, {up_axis} up are converted); the scene must be at {fps:g} fps "
                 f"(the importer keeps the scene's rate)"
             )
-    app = _APPS.get(target or "", "Any tool")
     size = "metres" if units == "m" else "centimetres"
-    return f"{app}: the file is {size}, {up_axis} up, {span}; set the scene to {fps:g} fps before importing"
+    facts = f"the file is {size}, {up_axis} up, {span}"
+    kind = {"bvh": "BVH", "glb": "glTF", "gltf": "glTF", "usd": "USD", "usdz": "USD", "fbx": "FBX"}.get(fmt, fmt)
+    if target == "maya":
+        if fmt == "fbx":
+            return (f"Maya: set Preferences > Settings > Time to {fps:g} fps and the working units to {size}, then "
+                    f"File > Import the .fbx; {facts}")
+        if fmt in ("usd", "usdz"):
+            return f"Maya: File > Import with the Maya USD plug-in, the scene at {fps:g} fps; {facts}"
+        return (f"Maya has no built-in {kind} importer: write .fbx (or .usd, with the Maya USD plug-in) for Maya; "
+                f"{facts}")
+    if target in ("unreal", "unity") and kind == "BVH":
+        return f"{_APPS[target]} has no built-in BVH importer: write .fbx for it; {facts}"
+    if target == "unreal":
+        return (f"Unreal: Content Browser > Import as a Skeletal Mesh with Import Animations on, the project at "
+                f"{fps:g} fps; with the ground root (the unreal target's) root motion comes from the 'root' "
+                f"joint; {facts}")
+    if target == "unity":
+        extra = {"glTF": " (glTF needs a glTF package)", "USD": " (USD needs the USD package)"}.get(kind, "")
+        return (f"Unity: drop it into Assets{extra}; Model tab: Scale Factor 1, Convert Units on; Rig tab: Animation "
+                f"Type Humanoid; {fps:g} fps; {facts}")
+    if target == "omniverse" and fmt in ("usd", "usdz"):
+        return (f"Omniverse: open or reference it in USD Composer; the stage carries its up axis, metersPerUnit and "
+                f"timeCodesPerSecond, nothing to set ({facts})")
+    if target == "houdini":
+        sop = {"USD": "USD Character Import", "FBX": "FBX Character Import", "glTF": "glTF Character Import"}
+        how = f"KineFX {sop[kind]} SOP; " if kind in sop else ""
+        return f"Houdini: {how}set the scene to {fps:g} fps; {facts}"
+    app = _APPS.get(target or "", "Any tool")
+    return f"{app}: {facts}; set the scene to {fps:g} fps before importing"

@@ -289,7 +289,7 @@ def test_retarget_cli_and_errors(tmp_path, motion, capsys):
     assert main(["export", str(tmp_path / "walk.npz"), str(tmp_path / "e.bvh"), "--character",
                  str(tmp_path / "ue.glb"), "--target", "maya"]) == 0
     said = capsys.readouterr().out          # what retarget says: the joints mapped, units and axis, the importer
-    assert "ue: 22 of 22 joints mapped (unreal)" in said and "cm, Y up" in said and "\n  Maya: " in said
+    assert "ue: 22 of 22 joints mapped (unreal)" in said and "cm, Y up" in said and "Maya has no built-in BVH" in said
     text = (tmp_path / "e.bvh").read_text()
     assert "ROOT root" in text and "JOINT upperarm_twist_01_l" in text and "Frame Time: 0.033333" in text
 

@@ -266,3 +266,22 @@ def test_an_unmapped_naming_is_said_once(tmp_path, caplog, monkeypatch):
         assert _cli(["export", str(path), str(tmp_path / "a.bvh"), str(tmp_path / "a.glb"), "--target",
                      "unity"]) == 0
     assert sum("naming 'humanik' has no mapping" in r.getMessage() for r in caplog.records) == 1
+
+
+def test_each_application_s_importer_line_follows_its_table():
+    # docs/exporters.md's per-application table: the line the CLI prints says the same (every target but Blender
+    # printed "set the scene to N fps", also for a format the application cannot import)
+    from pgr2m.exporters.presets import importer_settings
+
+    def line(target, fmt, units="cm", up="Y", fps=30.0):
+        return importer_settings(target, fmt, units, up, fps, 90)
+
+    assert "Maya has no built-in glTF importer" in line("maya", "glb", "m")
+    assert "Maya has no built-in BVH importer" in line("maya", "bvh")
+    assert "Time to 30 fps and the working units to centimetres" in line("maya", "fbx")
+    assert "Unreal has no built-in BVH importer" in line("unreal", "bvh", up="Z")
+    assert "Skeletal Mesh" in line("unreal", "fbx", up="Z") and "'root'" in line("unreal", "fbx", up="Z")
+    assert "Humanoid" in line("unity", "fbx", "m") and "glTF package" in line("unity", "glb", "m")
+    assert "nothing to set" in line("omniverse", "usd")
+    assert "USD Character Import" in line("houdini", "usd", "m", fps=24.0) and "24 fps" in line("houdini", "usd", "m", fps=24.0)
+    assert line(None, "bvh", "m").startswith("Any tool: the file is metres, Y up, 30 fps, frames 0–89")

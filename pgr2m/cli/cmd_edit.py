@@ -62,14 +62,30 @@ def run(args: argparse.Namespace) -> int:
         motion = replace(moved, metadata={**moved.metadata, "retargeted": profile.name})
         print(f"retargeted {args.motion} to the 22 T2M joints with profile {profile.name!r} "
               f"({motion.num_frames} frames at {motion.fps:g} fps)")
+    frames = _frames(args.frames)                     # the asked edit is checked first, then the outputs
+    if args.instruction:
+        from pgr2m.pipeline.instructions import parse_instruction
+
+        parse_instruction(args.instruction)
+    for spec in args.set or ():
+        from pgr2m.posecodes.editing import parse_edit_spec
+
+        parse_edit_spec(spec)
+    stem = Path(args.motion).stem
+    out = Path(args.out)
+    names = [f"{stem}_edited.npz", f"{stem}_edit.json"]
+    names += [f"{stem}_edited.bvh"] if Path(args.motion).suffix.lower() == ".bvh" else []
+    names += [f"{stem}_reconstruction.npz", f"{stem}_decoded.npz"] if args.diagnostics else []
+    there = [n for n in names if (out / n).exists()]
+    if there and not args.overwrite:                  # refused before any work: nothing is replaced silently
+        raise InputError(f"--out {out}: {there[0]} is there already (an earlier edit of a motion named {stem!r}); "
+                         "give --overwrite to replace it, or another --out")
     model = TextToMotionModel.load(resolve_model_arg(args.model), precision=args.precision)
-    res = edit(motion, model, frames=_frames(args.frames), changes=args.set or (),
+    res = edit(motion, model, frames=frames, changes=args.set or (),
                instruction=args.instruction, text=args.text, residual=args.residual, seed=args.seed,
                greedy=not args.sample, blend=args.blend, threads=args.threads, cleanup=not args.no_cleanup,
                strict_vocabulary=args.strict_vocabulary)
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    stem = Path(args.motion).stem
     res.motion.save(out / f"{stem}_edited.npz")
     if args.diagnostics:
         for name, m in (("reconstruction", res.reconstruction), ("decoded", res.decoded)):
@@ -145,5 +161,7 @@ def register(cli) -> None:
                    help="leave the edited span as made (no foot locking, floor or jitter removal inside it; "
                         "outside the span the motion is always the source)")
     p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an earlier edit's outputs of the same name in --out (default: refuse)")
     add_threads_argument(p)
     add_precision_argument(p)

@@ -306,8 +306,8 @@ def _continued(src: Motion, joints: np.ndarray, model: TextToMotionModel, carrie
             and abs(src.fps - model.fps) <= 1e-6 and model.base is not None):
         try:
             longer = continue_motion(src, model, need, seed=seed)
-            return longer, (f"the model continued the source by {longer.num_frames - src.num_frames} frames (its "
-                            f"own caption, seed {seed})"), "the model's continuation of it"
+            return longer, f"the model continued the source (its own caption, seed {seed})", \
+                "the model's continuation of it"
         except InputError as exc:              # too much to continue: its own frames, else the last one held
             log.info("edit: the model could not continue the source: %s", exc)
     from pgr2m.cleanup import CleanupConfig
@@ -318,8 +318,8 @@ def _continued(src: Motion, joints: np.ndarray, model: TextToMotionModel, carrie
     except InputError as exc:
         return str(exc)
     k = longer.metadata["continued"]["loop_from"]
-    return longer, (f"the source went on by {need} frames from its own frames after frame {k} (the frame "
-                    f"most like its last), turned and moved on from there"), f"its own frames from {k + 1} on, again"
+    return longer, (f"the source went on from its own frames after frame {k} (the frame most like its last), "
+                    "turned and moved on from there"), f"its own frames from {k + 1} on, again"
 
 
 #: notes that say how an edit was made as asked (the report and the CLI's summary carry them): logged at info

@@ -265,6 +265,15 @@ def test_edit_cli_span_edit_and_instruction(runs, tmp_path, capsys):
     assert main(["edit", str(src), "--model", str(runs["refine"]), "--instruction", "do a backflip",
                  "--out", str(out)]) == 2
     assert "no editing rule" in capsys.readouterr().err
+    # a second edit of a motion of the same name into the same folder is refused before any work (it replaced
+    # the first one's files silently), and made with --overwrite
+    before = (out / "clip_edited.npz").read_bytes()
+    again = ["edit", str(src), "--model", str(runs["refine"]), "--frames", "0:8", "--set", "left knee: 1",
+             "--out", str(out)]
+    assert main(again) == 2
+    assert "clip_edited.npz is there already" in capsys.readouterr().err
+    assert (out / "clip_edited.npz").read_bytes() == before
+    assert main([*again, "--overwrite"]) == 0 and (out / "clip_edited.npz").read_bytes() != before
 
 
 def test_runs_moved_together_still_load(runs, tmp_path):

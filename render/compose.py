@@ -405,7 +405,15 @@ def render_filmstrip(
             q[:, 0] += (j - (len(poses) - 1) / 2) * stride
             placed.append(q)
             figs.append(Figure(q[None], m.joint_names, m.parents, style, config.stage))
-        cam = replace(config.camera, mode="fixed", azimuth_deg=8.0, margin=1.05, yfov_deg=24.0)
+        px = max(int(config.height * 0.045), 9)
+        head = [tr.label] if tr.label else []
+        if i == 0 and config.captions:
+            head = [*caption, *head]
+        head = [line for line in head if line]
+        # the caption panel's lines (≈ 1.35 × the text size each, and a margin) are kept free above the figures
+        reserve = min((1.35 * len(head) + 1.0) * px / config.height, 0.45) if head else 0.0
+        cam = replace(config.camera, mode="fixed", azimuth_deg=8.0, margin=1.05, yfov_deg=24.0,
+                      top_reserve=max(config.camera.top_reserve, reserve))
         pts = np.concatenate(placed)[None]
         pose = camera_path(pts, config.width, config.height, cam)[0]
         stage = Stage(
@@ -418,12 +426,8 @@ def render_filmstrip(
         pil = Image.fromarray(img).convert("RGBA")
         layer = Image.new("RGBA", pil.size, (0, 0, 0, 0))
         draw = ImageDraw.Draw(layer)
-        px = max(int(config.height * 0.045), 9)
-        head = [tr.label] if tr.label else []
-        if i == 0 and config.captions:
-            head = [*caption, *head]
         if head:
-            draw_text_panel(draw, (px // 2, px // 2), [line for line in head if line], px)
+            draw_text_panel(draw, (px // 2, px // 2), head, px)
         for f, q in zip(frames, placed, strict=True):
             xy = project(
                 np.array([[q[0, 0], -0.05, q[0, 2]]]), pose, cam.yfov_deg, config.width, config.height

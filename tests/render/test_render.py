@@ -103,6 +103,19 @@ def test_filmstrip_rows_and_poses(walk_motion, wave_motion):
     assert runs == 4
 
 
+def test_a_filmstrip_keeps_its_caption_lines_clear_of_the_figures(walk_motion):
+    # fig6's three caption lines covered the heads of its "before" row: the row's camera now keeps them free
+    cfg = replace(SMALL, layout="filmstrip", filmstrip_poses=4, width=320, height=180, captions=True)
+    lines = ["a person walks forward", "edit, frames 5:15: raise the left arm", "before (the source)"]
+    img = render_still([Track(walk_motion, color=RED)], cfg, caption=lines[:2])
+    img2 = render_still([Track(walk_motion, "before (the source)", color=RED)], cfg, caption=lines[:2])
+    px = max(int(180 * 0.045), 9)
+    panel = int(np.ceil((1.35 * 3 + 0.5) * px))        # three lines of text and the panel's margin
+    for im in (img, img2):
+        rows = np.flatnonzero(_mask(im, 0).any(1))
+        assert rows.size and rows.min() > panel * 0.9, (rows.min(), panel)
+
+
 def test_mp4_frame_count_duration_and_determinism(tmp_path, wave_motion):
     import imageio.v3 as iio
 

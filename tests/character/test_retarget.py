@@ -587,6 +587,29 @@ def test_onto_take_refuses_what_is_not_an_edit_of_that_take(tmp_path):
         onto_take(t2m, take, ch, kept[:10])
 
 
+def _head_turned_take(tmp_path, degrees):
+    """Write the tool's own BVH of a walk (posed by its rotations, as a mocap file is) with the head turned about
+    its own vertical by ``degrees(frame)`` more: a turn no joint position shows. Returns its path."""
+    from pgr2m.data.bvh import read_bvh
+    from pgr2m.exporters import export
+
+    plain = export(walk(seconds=2.0), tmp_path / "plain.bvh")
+    top, rows = plain.read_text().split("Frame Time:")
+    col = 0
+    for j in read_bvh(plain).joints:
+        if j.name == "head":
+            head_y = col + j.channels.index("Yrotation")
+        col += len(j.channels)
+    lines = rows.split("\n")
+    body = [[float(v) for v in ln.split()] for ln in lines[1:] if ln.strip()]
+    for f, row in enumerate(body):
+        row[head_y] += degrees(f)
+    take = tmp_path / "take.bvh"
+    take.write_text(top + "Frame Time:" + lines[0] + "\n" + "\n".join(" ".join(f"{v:.6f}" for v in r) for r in body)
+                    + "\n")
+    return take
+
+
 def test_a_take_written_back_keeps_its_own_turns(tmp_path):
     # a BVH posed by its rotations (as a mocap file is; the tool's own export), its head turned 40° about its own
     # vertical: neither that turn nor any joint's twist shows in the joints' positions, and the take written back
@@ -594,25 +617,9 @@ def test_a_take_written_back_keeps_its_own_turns(tmp_path):
     from pgr2m.character.writers import retarget_to_file
     from pgr2m.data.bvh import read_bvh
     from pgr2m.data.motion_io import load_motion
-    from pgr2m.exporters import export
     from pgr2m.geometry.kinematics_np import forward_kinematics_np
 
-    plain = export(walk(seconds=2.0), tmp_path / "plain.bvh")
-    text = plain.read_text()
-    clip = read_bvh(plain)
-    col = 0
-    for j in clip.joints:
-        if j.name == "head":
-            head_y = col + j.channels.index("Yrotation")
-        col += len(j.channels)
-    top, rows = text.split("Frame Time:")
-    lines = rows.split("\n")
-    body = [[float(v) for v in ln.split()] for ln in lines[1:] if ln.strip()]
-    for row in body:
-        row[head_y] += 40.0
-    take = tmp_path / "take.bvh"
-    take.write_text(top + "Frame Time:" + lines[0] + "\n" + "\n".join(" ".join(f"{v:.6f}" for v in r) for r in body)
-                    + "\n")
+    take = _head_turned_take(tmp_path, lambda f: 40.0)
     out = tmp_path / "back.bvh"
     retarget_to_file(load_motion(take), take, out)
     a, b = read_bvh(take), read_bvh(out)
@@ -633,24 +640,9 @@ def test_an_edit_that_re_timed_a_take_is_the_take_at_the_frames_it_shows(tmp_pat
     from pgr2m.character.writers import write_on_own_file
     from pgr2m.data.bvh import read_bvh
     from pgr2m.data.motion_io import load_motion
-    from pgr2m.exporters import export
     from pgr2m.geometry.kinematics_np import forward_kinematics_np
 
-    plain = export(walk(seconds=2.0), tmp_path / "plain.bvh")
-    top, rows = plain.read_text().split("Frame Time:")
-    clip = read_bvh(plain)
-    col = 0
-    for j in clip.joints:
-        if j.name == "head":
-            head_y = col + j.channels.index("Yrotation")
-        col += len(j.channels)
-    lines = rows.split("\n")
-    body = [[float(v) for v in ln.split()] for ln in lines[1:] if ln.strip()]
-    for f, row in enumerate(body):
-        row[head_y] += 40.0 * np.sin(f / 3.0)
-    take_path = tmp_path / "take.bvh"
-    take_path.write_text(top + "Frame Time:" + lines[0] + "\n"
-                         + "\n".join(" ".join(f"{v:.6f}" for v in r) for r in body) + "\n")
+    take_path = _head_turned_take(tmp_path, lambda f: 40.0 * np.sin(f / 3.0))
     take, ch = load_motion(take_path), read_character(take_path)
     t = take.num_frames
     tau = np.concatenate([np.arange(10.0), 10.0 + 1.5 * np.arange(10), np.minimum(25.0 + np.arange(t - 20), t - 1)])

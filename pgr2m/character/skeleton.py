@@ -93,37 +93,23 @@ class Character:
 
 
 def _to_y_up(p: np.ndarray, up_axis: str) -> np.ndarray:
-    return p if up_axis == "Y" else np.stack((p[..., 0], p[..., 2], -p[..., 1]), axis=-1)
+    from pgr2m.data.bvh import z_up_to_y_up
 
-
-def _figure(parents: tuple[int, ...] | list[int]) -> list[int]:
-    """Return the joints of a skeleton's figure: from its first joint with more than one child (the hips) down."""
-    kids = [[c for c, p in enumerate(parents) if p == j] for j in range(len(parents))]
-    top = 0
-    while len(kids[top]) == 1:
-        top = kids[top][0]
-    out, todo = [], [top]
-    while todo:
-        j = todo.pop()
-        out.append(j)
-        todo += kids[j]
-    return sorted(out)
+    return p if up_axis == "Y" else z_up_to_y_up(p)
 
 
 def _read_bvh(path: Path, meters_per_unit: float | None) -> Character:
-    from pgr2m.data.bvh import guess_scale_to_metres, read_bvh
+    from pgr2m.data.bvh import figure_joints, guess_scale_to_metres, guess_up_axis, read_bvh
 
     clip = read_bvh(path)
     rest = rest_positions(np.array([j.offset for j in clip.joints], dtype=np.float64), clip.parents)
     # up axis and units from the figure as the file poses it in its first frame (its OFFSETs alone without one):
     # the joints from the first that branches down, as a ground joint above the hips, and the hips' OFFSET,
     # place the figure (a Bandai Namco take starts 4 m out along Z) rather than measure it
-    figure = _figure(clip.parents)
-    pose = (clip.world_positions()[0] if clip.num_frames else rest)[figure]
-    ext = np.ptp(pose, axis=0)
-    up = "Z" if ext[2] > 1.5 * ext[1] else "Y"
+    pose = clip.world_positions()[0] if clip.num_frames else rest
+    up = guess_up_axis(pose, clip.parents)
     rest = _to_y_up(rest, up)
-    scale = meters_per_unit or guess_scale_to_metres(_to_y_up(pose, up)[None])
+    scale = meters_per_unit or guess_scale_to_metres(_to_y_up(pose[figure_joints(clip.parents)], up)[None])
     rot = np.zeros((len(clip.joints), 4))
     rot[:, 0] = 1.0
     first = _to_y_up(clip.world_positions()[0], up) * scale if clip.num_frames else None

@@ -124,12 +124,53 @@ class BVHClip:
         return pos
 
     def to_motion(self, scale: float | None = None) -> Motion:
-        """Return the clip as a Motion in metres (file units guessed from the skeleton's height unless ``scale``)."""
+        """Return the clip as a Motion in metres, Y up.
+
+        A Z-up file (:func:`guess_up_axis`: its figure in the first frame stands along Z, as pgr2m's own
+        ``--up-axis Z`` export writes it) is turned to Y up; the file units are guessed from the figure's height
+        unless ``scale``."""
         pos = self.world_positions()
+        meta = {"source": self.source} if self.source else {}
+        if pos.shape[0] and guess_up_axis(pos[0], self.parents) == "Z":
+            pos = z_up_to_y_up(pos)
+            meta["source_up_axis"] = "Z"
         if scale is None:
             scale = guess_scale_to_metres(pos)
-        return Motion(self.joint_names, self.parents, (pos * scale).astype(np.float32), self.fps,
-                      metadata={"source": self.source} if self.source else {})
+        return Motion(self.joint_names, self.parents, (pos * scale).astype(np.float32), self.fps, metadata=meta)
+
+
+def figure_joints(parents: tuple[int, ...] | list[int]) -> list[int]:
+    """Return the joints of a skeleton's figure: from its first joint with more than one child (the hips) down.
+
+    A ground joint above the hips, and the hips' OFFSET, place the figure (a Bandai Namco take starts 4 m out
+    along Z) rather than measure it."""
+    kids = [[c for c, p in enumerate(parents) if p == j] for j in range(len(parents))]
+    top = 0
+    while len(kids[top]) == 1:
+        top = kids[top][0]
+    out, todo = [], [top]
+    while todo:
+        j = todo.pop()
+        out.append(j)
+        todo += kids[j]
+    return sorted(out)
+
+
+def guess_up_axis(pose: np.ndarray, parents: tuple[int, ...] | list[int]) -> str:
+    """Return "Z" when the figure of ``pose`` (J, 3) stands along Z (its extent there 1.5 × that along Y), else "Y".
+
+    BVH carries no up axis; a figure's first pose is taken to stand (a take that begins lying down along Z in a
+    Y-up file would be read as Z up)."""
+    ext = np.ptp(np.asarray(pose, dtype=np.float64)[figure_joints(parents)], axis=0)
+    return "Z" if ext[2] > 1.5 * ext[1] else "Y"
+
+
+def z_up_to_y_up(p: np.ndarray) -> np.ndarray:
+    """Return points (…, 3) of a Z-up frame in pgr2m's Y-up one: (x, y, z) → (x, z, −y).
+
+    The inverse of the exporters' Y-up → Z-up turn (+90° about X, :func:`pgr2m.exporters.rig.axis_conversion`)."""
+    p = np.asarray(p)
+    return np.stack((p[..., 0], p[..., 2], -p[..., 1]), axis=-1)
 
 
 def guess_scale_to_metres(positions: np.ndarray) -> float:

@@ -4,7 +4,8 @@
 * ``.npy`` of shape (T, 263) or (T, 251) — HumanML3D / KIT-ML features (un-normalised), recovered with
   ``features_to_joints``; a ``Mean.npy``/``Std.npy`` pair can be given to de-normalise first;
 * ``.npy`` of shape (T, 22, 3) or (T, 21, 3) — joint positions in metres, Y up;
-* ``.bvh`` — read with :mod:`pgr2m.data.bvh`, world positions by forward kinematics, converted to metres with Y up.
+* ``.bvh`` — read with :mod:`pgr2m.data.bvh`, world positions by forward kinematics, converted to metres with Y up
+  (a file whose first pose stands along Z is read as Z up: ``metadata["source_up_axis"]``).
 
 Every input is checked where it enters (shape, dtype, finite values within physical bounds, a scalar frame rate
 within :data:`MAX_FPS`, a duration within :data:`MAX_SECONDS`); a bad one raises one

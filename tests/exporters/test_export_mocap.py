@@ -285,3 +285,20 @@ def test_each_application_s_importer_line_follows_its_table():
     assert "nothing to set" in line("omniverse", "usd")
     assert "USD Character Import" in line("houdini", "usd", "m", fps=24.0) and "24 fps" in line("houdini", "usd", "m", fps=24.0)
     assert line(None, "bvh", "m").startswith("Any tool: the file is metres, Y up, 30 fps, frames 0–89")
+
+
+@pytest.mark.parametrize("units", ["m", "cm"])
+def test_a_z_up_bvh_reads_back_standing(tmp_path, units):
+    # pgr2m's own `--up-axis Z` BVH (Unreal's, Houdini's) read back by every command: it was taken as Y up, the
+    # figure lying on its back (6.2 m off the motion it was written from); now turned to Y up and said so
+    from pgr2m.data.motion_io import load_motion
+
+    src = walk(seconds=2.0, turn_deg=60.0)
+    path = export(src, tmp_path / "zup.bvh", up_axis="Z", units=units)
+    back = load_motion(path)
+    names = list(back.joint_names)
+    idx = [names.index(n) for n in src.joint_names]
+    assert back.metadata["source_up_axis"] == "Z"
+    assert np.abs(back.positions[:, idx] - src.positions).max() < 1e-5
+    y_up = load_motion(export(src, tmp_path / "yup.bvh"))
+    assert "source_up_axis" not in y_up.metadata

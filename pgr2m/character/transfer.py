@@ -141,11 +141,13 @@ def _two_bone(h, a, pole, l1: float, l2: float, own_reach: torch.Tensor):
 
 
 def _at_home(ch: Character, pose: np.ndarray, cmap: dict[str, int]) -> np.ndarray:
-    """Return a file's first frame ``pose`` (J, 3) as a rest pose: its figure over its root, facing +Z.
+    """Return a file's first frame ``pose`` (J, 3) as a rest pose: its figure turned to face +Z.
 
-    The figure (the pelvis and every joint below it) is turned about +Y and moved along the floor so that the
-    pelvis stands over the joint it hangs from (the origin for a root pelvis) and the hips face +Z, as a bind
-    pose does; a take's first frame stands wherever the take began (a Bandai Namco walk 5.3 m out, turned)."""
+    The figure (the pelvis and every joint below it) is turned about +Y through the pelvis so that the hips face
+    +Z, as a bind pose does (a take's first frame faces wherever the take began). It is left where it stands:
+    moved over its root, the pelvis stood straight above the root joint, and Blender's FBX importer then
+    connects the two bones, so the pelvis's location keys — the root motion — are ignored (the body walked in
+    place at the origin)."""
     pel = cmap["pelvis"]
     above = ch.ancestors(pel)
     figure = [j for j in range(ch.num_joints) if j not in above]
@@ -153,10 +155,8 @@ def _at_home(ch: Character, pose: np.ndarray, cmap: dict[str, int]) -> np.ndarra
     phi = np.arctan2(across[2], across[0])             # the turn about +Y that takes it to +X (facing +Z)
     c, s_ = np.cos(phi), np.sin(phi)
     turn = np.array([[c, 0.0, s_], [0.0, 1.0, 0.0], [-s_, 0.0, c]])
-    home = pose[above[-1]] if above else np.zeros(3)
     out = pose.copy()
-    rel = (pose[figure] - pose[pel] * np.array([1.0, 0.0, 1.0])) @ turn.T
-    out[figure] = rel + home * np.array([1.0, 0.0, 1.0])
+    out[figure] = (pose[figure] - pose[pel]) @ turn.T + pose[pel]
     return out
 
 

@@ -671,11 +671,11 @@ def test_an_edit_that_re_timed_a_take_is_the_take_at_the_frames_it_shows(tmp_pat
     assert off[:, head].max() > 20.0
 
 
-def test_a_take_s_first_frame_as_the_rest_pose_stands_at_home(tmp_path):
+def test_a_take_s_first_frame_as_the_rest_pose_faces_forward(tmp_path):
     # a mocap file whose zero pose is no figure (Bandai Namco's OFFSETs lie along each bone's own X) is bound in
-    # its first frame; that frame stands where the take began (a real walk 5.3 m out) and faces its own way, so
-    # it is moved over the root and turned to face +Z — the motion written is the same (before, the bind pose of
-    # a retarget onto a Bandai Namco take stood 5.3 m from the origin)
+    # its first frame, which faces wherever the take began: it is turned about the pelvis to face +Z, and left
+    # where it stands (moved straight over the root joint, Blender's FBX importer connected the hips to it and
+    # dropped the root motion) — the motion written is the same
     import re
 
     from bvh_fixtures import bandai_namco_bvh
@@ -704,7 +704,7 @@ def test_a_take_s_first_frame_as_the_rest_pose_stands_at_home(tmp_path):
     names = [j.name for j in back.joints]
     rest = rest_positions(np.array([j.offset for j in back.joints], dtype=np.float64), back.parents)
     hips, left, right = (names.index(n) for n in ("Hips", "UpperLeg_L", "UpperLeg_R"))
-    assert np.abs(rest[hips, [0, 2]]).max() < 1e-6                              # over the root, at the origin
+    np.testing.assert_allclose(rest[hips, [0, 2]], placed[0, 0, [0, 2]], atol=1e-3)       # where it stood
     across = rest[left] - rest[right]
     assert across[0] > 0.1 and abs(across[2]) < 1e-6                            # facing +Z: the left hip on +X
     body = [i for i, n in enumerate(names) if n != "joint_Root"]

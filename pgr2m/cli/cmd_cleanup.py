@@ -49,13 +49,19 @@ def run(args: argparse.Namespace) -> int:
     config = replace(CleanupConfig(), cutoff_hz=args.cutoff_hz, floor_to_zero=not args.keep_floor)
     res = cleanup_motion(motion, config, contacts=contacts)
     out.parent.mkdir(parents=True, exist_ok=True)
+    units, up = "m", "Y"                                   # what an export file is in (the exporters' default)
     if out.suffix.lower() == ".npz":
         res.motion.save(out)
     elif Path(args.motion).suffix.lower() == ".bvh":      # back onto the take's own skeleton, exactly
+        from pgr2m.character.skeleton import read_character
         from pgr2m.character.writers import write_on_own_file
+        from pgr2m.exporters.presets import UNITS
 
         try:
-            write_on_own_file(res.motion, args.motion, out)    # in the take's own units and up axis
+            character = read_character(args.motion)
+            write_on_own_file(res.motion, character, out)      # in the take's own units and up axis
+            units = next((u for u, per_m in UNITS.items() if abs(per_m * character.meters_per_unit - 1) < 1e-6), "m")
+            up = character.up_axis
         except InputError as exc:                              # a skeleton the mapping does not know
             print(f"not on the take's own skeleton ({exc}); written on a rig fitted to its joints instead")
             export(res.motion, out)
@@ -65,6 +71,13 @@ def run(args: argparse.Namespace) -> int:
                       + "\n")
     print(res.report.summary())
     print(f"wrote {out}")
+    fmt = FORMATS.get(out.suffix.lower())
+    if fmt is not None:                                   # how to import it: its units, axis, rate and frames
+        from pgr2m.exporters.presets import importer_settings
+
+        if fmt in ("glb", "gltf"):
+            units, up = "m", "Y"
+        print("  " + importer_settings(None, fmt, units, up, res.motion.fps, res.motion.num_frames))
     return 0
 
 

@@ -507,7 +507,9 @@ def test_cli_cleans_a_bvh_take_back_onto_its_own_skeleton(tmp_path, capsys, star
     take.write_text(bandai_namco_bvh(walk(seconds=3.0).positions + start, fps=20, root="origin"))
     assert main(["cleanup", str(take), "--out", str(tmp_path / "clean.npz")]) == 0
     assert main(["cleanup", str(take), "--out", str(tmp_path / "clean.bvh")]) == 0
-    assert "wrote" in capsys.readouterr().out and (tmp_path / "clean.cleanup.json").exists()
+    said = capsys.readouterr().out              # and how to import it: the take's own centimetres, Blender's frames
+    assert "wrote" in said and (tmp_path / "clean.cleanup.json").exists()
+    assert "the file is centimetres, Y up, 20 fps, frames 0–59 (Blender's BVH and FBX importers put them on 1–60)" in said
     given, back = read_bvh(take), read_bvh(tmp_path / "clean.bvh")
     assert back.joint_names == given.joint_names and back.parents == given.parents
     np.testing.assert_allclose([j.offset for j in back.joints], [j.offset for j in given.joints], atol=1e-4)

@@ -30,7 +30,7 @@ import torch
 from pgr2m.errors import InputError
 from pgr2m.exporters.mannequin import Mesh
 from pgr2m.geometry.kinematics_np import children as child_lists
-from pgr2m.geometry.kinematics_np import rest_positions
+from pgr2m.geometry.kinematics_np import forward_kinematics_np, rest_positions
 from pgr2m.geometry.rotations import matrix_to_quat, quat_to_matrix
 
 __all__ = ["Character", "GltfSource", "read_character", "CHARACTER_SUFFIXES", "parse_glb"]
@@ -106,14 +106,15 @@ def _read_bvh(path: Path, meters_per_unit: float | None) -> Character:
     # up axis and units from the figure as the file poses it in its first frame (its OFFSETs alone without one):
     # the joints from the first that branches down, as a ground joint above the hips, and the hips' OFFSET,
     # place the figure (a Bandai Namco take starts 4 m out along Z) rather than measure it
-    pose = clip.world_positions()[0] if clip.num_frames else rest
+    local = clip.local_transforms() if clip.num_frames else None                 # (T, J, 4), (T, J, 3)
+    pose = forward_kinematics_np(local[0][:1], local[1][:1], clip.parents)[0][0] if local else rest    # (J, 3)
     up = guess_up_axis(pose, clip.parents)
     rest = _to_y_up(rest, up)
     scale = meters_per_unit or guess_scale_to_metres(_to_y_up(pose[figure_joints(clip.parents)], up)[None])
     rot = np.zeros((len(clip.joints), 4))
     rot[:, 0] = 1.0
-    first = _to_y_up(clip.world_positions()[0], up) * scale if clip.num_frames else None
-    turns = clip.local_transforms()[0] if clip.num_frames and up == "Y" else None
+    first = _to_y_up(pose, up) * scale if local else None
+    turns = local[0] if local and up == "Y" else None
     return Character(path.stem, clip.joint_names, clip.parents, rest * scale, rot, "bvh", float(scale), up,
                      first_pose=first, turns=turns)
 

@@ -39,7 +39,7 @@ from pgr2m.files import atomic_path
 from pgr2m.geometry.rotations import matrix_to_quat, qfix, qinv, qmul, qrot
 
 __all__ = ["retarget_rig", "character_gltf", "write_retargeted", "retarget_to_file", "write_on_own_file",
-           "retarget_for_output",
+           "own_units", "retarget_for_output",
            "OUTPUT_SUFFIXES"]
 
 log = logging.getLogger(__name__)
@@ -317,6 +317,14 @@ def retarget_to_file(
     return write_retargeted(res, out, opts), res
 
 
+def own_units(character) -> tuple[str, str]:
+    """Return the export units ("m" or "cm"; "m" for any other) and up axis of ``character``'s own file."""
+    from pgr2m.exporters.presets import UNITS
+
+    units = next((u for u, per_m in UNITS.items() if abs(per_m * character.meters_per_unit - 1.0) < 1e-6), "m")
+    return units, character.up_axis
+
+
 def write_on_own_file(motion, character, out: str | os.PathLike) -> Path:
     """Write ``motion`` onto ``character`` (a Character or a file) in the file's own units and up axis.
 
@@ -324,11 +332,10 @@ def write_on_own_file(motion, character, out: str | os.PathLike) -> Path:
     take.bvh --out clean.bvh``, ``pgr2m edit take.bvh``) comes back in its own centimetres or metres and up axis;
     glTF is metres and Y up whatever the file was."""
     from pgr2m.character.skeleton import Character, read_character
-    from pgr2m.exporters.presets import UNITS
 
     ch = character if isinstance(character, Character) else read_character(character)
-    units = next((u for u, per_m in UNITS.items() if abs(per_m * ch.meters_per_unit - 1.0) < 1e-6), "m")
-    own = {} if Path(out).suffix.lower() in (".glb", ".gltf") else {"units": units, "up_axis": ch.up_axis}
+    units, up = own_units(ch)
+    own = {} if Path(out).suffix.lower() in (".glb", ".gltf") else {"units": units, "up_axis": up}
     return retarget_to_file(motion, ch, out, **own)[0]
 
 

@@ -54,14 +54,12 @@ def run(args: argparse.Namespace) -> int:
         res.motion.save(out)
     elif Path(args.motion).suffix.lower() == ".bvh":      # back onto the take's own skeleton, exactly
         from pgr2m.character.skeleton import read_character
-        from pgr2m.character.writers import write_on_own_file
-        from pgr2m.exporters.presets import UNITS
+        from pgr2m.character.writers import own_units, write_on_own_file
 
         try:
             character = read_character(args.motion)
             write_on_own_file(res.motion, character, out)      # in the take's own units and up axis
-            units = next((u for u, per_m in UNITS.items() if abs(per_m * character.meters_per_unit - 1) < 1e-6), "m")
-            up = character.up_axis
+            units, up = own_units(character)
         except InputError as exc:                              # a skeleton the mapping does not know
             print(f"not on the take's own skeleton ({exc}); written on a rig fitted to its joints instead")
             export(res.motion, out)

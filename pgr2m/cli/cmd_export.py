@@ -95,17 +95,17 @@ def run(args: argparse.Namespace) -> int:
     options = {k: v for k, v in options.items() if v is not None}
     if args.character:  # onto the animator's own character (pgr2m retarget)
         from pgr2m.character.skeleton import read_character
-        from pgr2m.character.writers import retarget_for_output
+        from pgr2m.character.writers import own_units, retarget_for_output
         from pgr2m.cli.cmd_retarget import write_and_report
-        from pgr2m.exporters.presets import UNITS, resolve_options
+        from pgr2m.exporters.presets import resolve_options
 
         character = read_character(args.character)
         own = (tuple(motion.joint_names) == tuple(character.joint_names)
                and tuple(motion.parents) == tuple(character.parents))
         if own and args.target is None:      # a take written back onto its own file: in the file's units and up
-            units = next((u for u, per_m in UNITS.items() if abs(per_m * character.meters_per_unit - 1) < 1e-6), "m")
+            units, up = own_units(character)
             options.setdefault("units", units)
-            options.setdefault("up_axis", character.up_axis)
+            options.setdefault("up_axis", up)
         opts = resolve_options(args.target, **options)
         res = retarget_for_output(motion, character, opts)           # one transfer for every output
         write_and_report(res, args.out, opts, args.target)

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from pgr2m.errors import InputError
-from pgr2m.geometry.kinematics_np import forward_kinematics_np
+from pgr2m.geometry.kinematics_np import children, forward_kinematics_np
 from pgr2m.geometry.rotations_np import euler_to_quat, qrot
 from pgr2m.motion import Motion
 
@@ -144,7 +144,7 @@ def figure_joints(parents: tuple[int, ...] | list[int]) -> list[int]:
 
     A ground joint above the hips, and the hips' OFFSET, place the figure (a Bandai Namco take starts 4 m out
     along Z) rather than measure it."""
-    kids = [[c for c, p in enumerate(parents) if p == j] for j in range(len(parents))]
+    kids = children(parents)
     top = 0
     while len(kids[top]) == 1:
         top = kids[top][0]

@@ -244,5 +244,5 @@ def importer_settings(
         how = f"KineFX {sop[kind]} SOP; " if kind in sop else ""
         return f"Houdini: {how}set the scene to {fps:g} fps; {facts}"
     app = _APPS.get(target or "", "Any tool")
-    ones = " (Blender's BVH and FBX importers put them on 1–" + f"{frames})" if kind in ("BVH", "FBX") else ""
+    ones = f" (Blender's BVH and FBX importers put them on 1–{frames})" if kind in ("BVH", "FBX") else ""
     return f"{app}: {facts}{ones}; set the scene to {fps:g} fps before importing"

@@ -140,7 +140,7 @@ def _two_bone(h, a, pole, l1: float, l2: float, own_reach: torch.Tensor):
     return torch.from_numpy(limb.middle).to(h.dtype), torch.from_numpy(limb.end).to(h.dtype)
 
 
-def _at_home(ch: Character, pose: np.ndarray, cmap: dict[str, int]) -> np.ndarray:
+def _facing_forward(ch: Character, pose: np.ndarray, cmap: dict[str, int]) -> np.ndarray:
     """Return a file's first frame ``pose`` (J, 3) as a rest pose: its figure turned to face +Z.
 
     The figure (the pelvis and every joint below it) is turned about +Y through the pelvis so that the hips face
@@ -169,7 +169,7 @@ def _standing(ch: Character, cmap: dict[str, int]) -> Character:
         # a take, whose own skeleton is written from its own OFFSETs)
         log.info("%s: the skeleton's zero pose is not a standing figure; using the file's first frame as its rest "
                  "(bind) pose", ch.name)
-        return replace(ch, rest_positions=_at_home(ch, np.asarray(ch.first_pose, dtype=np.float64), cmap))
+        return replace(ch, rest_positions=_facing_forward(ch, np.asarray(ch.first_pose, dtype=np.float64), cmap))
     log.warning("%s: the rest pose is not a standing figure (legs not below the spine): expect a poor "
                 "transfer; give the character in a T-pose or A-pose", ch.name)
     return ch

@@ -56,10 +56,16 @@ def one_clip_per_action(data: Path, per_action: int) -> list[tuple[str, str]]:
     return out
 
 
-def _row(report) -> tuple[float, ...]:
+def _row(motion, result) -> tuple[float, ...]:
+    report = result.report
     b, a = report.before, report.after
+    hands = [j for j, n in enumerate(motion.joint_names) if "hand" in n.lower() or "wrist" in n.lower()]
+    shift = np.array([0.0, result.motion.metadata.get("cleanup", {}).get("floor_shift_m", 0.0), 0.0])
+    moved = np.linalg.norm(result.motion.positions[:, hands] + shift - motion.positions[:, hands], axis=-1)
+    hand_max = float(moved.max()) if hands else float("nan")
     return (b.skating_mean_mps, a.skating_mean_mps, b.skating_median_mps, a.skating_median_mps,
-            b.floating_frames, a.floating_frames, report.changed_mean_m, report.changed_max_m, a.penetration_max_m)
+            b.floating_frames, a.floating_frames, report.changed_mean_m, report.changed_max_m, a.penetration_max_m,
+            hand_max)
 
 
 def main() -> int:
@@ -84,7 +90,7 @@ def main() -> int:
             return 2
         other = replace(base, **{args.compare: False})
     clips = one_clip_per_action(args.data, args.per_action)
-    head = "| clip | skating mean | skating median | floating | moved mean / max | below floor |"
+    head = "| clip | skating mean | skating median | floating | moved mean / max | hands moved max | below floor |"
     if other is not None:
         head += f" without {args.compare}: skating mean, median, floating, moved max |"
     print(head)
@@ -96,12 +102,12 @@ def main() -> int:
             path = Path(tmp) / name
             path.write_text(text)
             motion = read_bvh(path).to_motion()
-            r = _row(cleanup_motion(motion, base).report)
+            r = _row(motion, cleanup_motion(motion, base))
             rows.append(r)
             line = (f"| {name[:-4]} | {r[0]:.3f} → {r[1]:.3f} | {r[2]:.3f} → {r[3]:.3f} | {r[4]:.2f} → {r[5]:.2f} | "
-                    f"{100 * r[6]:.2f} / {100 * r[7]:.1f} cm | {100 * r[8]:.1f} cm |")
+                    f"{100 * r[6]:.2f} / {100 * r[7]:.1f} cm | {100 * r[9]:.1f} cm | {100 * r[8]:.1f} cm |")
             if other is not None:
-                r2 = _row(cleanup_motion(motion, other).report)
+                r2 = _row(motion, cleanup_motion(motion, other))
                 rows2.append(r2)
                 line += f" {r2[1]:.3f}, {r2[3]:.3f}, {r2[5]:.2f}, {100 * r2[7]:.1f} cm |"
             print(line, flush=True)
@@ -112,7 +118,8 @@ def main() -> int:
         worse = int(np.sum(a[:, 1] > a[:, 0] + 1e-3))
         print(f"{tag}: median over clips: skating mean {med(0):.3f} → {med(1):.3f}, median {med(2):.3f} → "
               f"{med(3):.3f}; floating {med(4):.2f} → {med(5):.2f}; moved {100 * med(6):.2f} cm (max over clips "
-              f"{100 * a[:, 7].max():.1f}); clips whose mean skating rose: {worse} of {len(rs)}")
+              f"{100 * a[:, 7].max():.1f}; the hands' {100 * np.nanmax(a[:, 9]):.1f}, median "
+              f"{100 * np.nanmedian(a[:, 9]):.1f}); clips whose mean skating rose: {worse} of {len(rs)}")
 
     print()
     summary(rows, "default")

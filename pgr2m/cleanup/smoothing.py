@@ -14,6 +14,11 @@ Motion under ``detail_hz`` is kept as it is. The pose (each joint relative to th
 (the root) have floors of their own: a wave or a jump moves centimetres, a walk bobs the body by ≥ 3 mm in that
 band, and the wobble is ~1–4 mm of pose and ~1 mm of body.
 
+A real take (mocap, a file) is another matter above f_c: there its fast motion is the actor's — a punch's or
+a kick's hand carries 25–38 mm of it — and the low-pass took up to 5.5 cm off a hand. ``fast_floor_m`` gives what
+the low-pass took back where its local amplitude (RMS over ~0.4 s: a hit lasts ~0.2 s) is above a floor of its
+own, so capture noise of a few mm still goes; the stage uses it only for real feet (``CleanupConfig.fast_floor_m``).
+
 Then :func:`rigid_lengths` walks the tree from the root and puts each child back at its bone's length along the
 filtered bone's direction, so the skeleton stays rigid.
 
@@ -54,6 +59,7 @@ def low_pass(positions: np.ndarray, fps: float, cutoff_hz: float, order: int = 4
 
 
 ENVELOPE_S = 0.5   # σ of the Gaussian that averages a band's power into its local power (±2σ: ~2 s)
+FAST_ENVELOPE_S = 0.1  # σ of the same average for the motion above the low-pass: a hit lasts ~0.2 s
 
 
 def _kept(band: np.ndarray, fps: float, floor_m: float, envelope_s: float = ENVELOPE_S) -> np.ndarray:
@@ -78,21 +84,31 @@ def _kept(band: np.ndarray, fps: float, floor_m: float, envelope_s: float = ENVE
 
 
 def remove_jitter(positions: np.ndarray, fps: float, cutoff_hz: float, detail_hz: float, floor_m: float,
-                  root_floor_m: float, root: int = 0) -> np.ndarray:
+                  root_floor_m: float, root: int = 0, fast_floor_m: float = 0.0) -> np.ndarray:
     """Low-pass ``positions`` (T, J, 3) at ``cutoff_hz``, keeping the band above ``detail_hz`` where it is large.
 
     The band is kept only where it is larger than a floor: the pose's band (each joint's relative to the
     ``root`` joint's) against ``floor_m``, the root's own band (the body as a whole) against
-    ``root_floor_m``. ``floor_m`` 0 or ``detail_hz`` not below ``cutoff_hz``: the plain low-pass."""
+    ``root_floor_m``. ``floor_m`` 0 or ``detail_hz`` not below ``cutoff_hz``: the plain low-pass.
+
+    ``fast_floor_m`` > 0: what the low-pass takes (the motion above ``cutoff_hz``) is given back where its local
+    amplitude is larger than that floor — the pose's and the body's each against it — as a real take's kicks,
+    punches and hits are; capture noise of a few mm stays removed. 0: all of it is removed."""
     smooth = low_pass(positions, fps, cutoff_hz)
-    if floor_m <= 0 or not 0 < detail_hz < min(cutoff_hz, 0.9 * 0.5 * fps) or positions.shape[0] < 4:
-        return smooth
-    band = smooth - low_pass(positions, fps, detail_hz)                    # (T, J, 3)
-    whole = band[:, root:root + 1]                                         # (T, 1, 3) the body as a whole
-    pose = band - whole
-    out = smooth - (1.0 - _kept(pose, fps, floor_m)) * pose
-    if root_floor_m > 0:
-        out -= (1.0 - _kept(whole, fps, root_floor_m)) * whole
+    out = smooth
+    if 0 < detail_hz < min(cutoff_hz, 0.9 * 0.5 * fps) and positions.shape[0] >= 4 and floor_m > 0:
+        band = smooth - low_pass(positions, fps, detail_hz)                # (T, J, 3)
+        whole = band[:, root:root + 1]                                     # (T, 1, 3) the body as a whole
+        pose = band - whole
+        out = smooth - (1.0 - _kept(pose, fps, floor_m)) * pose
+        if root_floor_m > 0:
+            out -= (1.0 - _kept(whole, fps, root_floor_m)) * whole
+    if fast_floor_m > 0 and positions.shape[0] >= 4:
+        fast = positions - smooth                                          # (T, J, 3) what the low-pass took
+        whole = fast[:, root:root + 1]                                     # (T, 1, 3)
+        pose = fast - whole
+        out = (out + _kept(pose, fps, fast_floor_m, FAST_ENVELOPE_S) * pose
+               + _kept(whole, fps, fast_floor_m, FAST_ENVELOPE_S) * whole)
     return out
 
 

@@ -47,6 +47,7 @@ __all__ = ["CleanupConfig", "CleanupReport", "CleanupResult", "cleanup_motion", 
 
 log = logging.getLogger(__name__)
 
+REAL_FAST_FLOOR_M = 0.012   # CleanupConfig.fast_floor_m's value for real feet (docs/cleanup.md, "A real hit")
 T2M_LEG_M = 0.826     # thigh + shin of the T2M skeleton: the body size the metre-valued settings are for
 
 
@@ -58,6 +59,9 @@ class CleanupConfig:
     detail_hz: float = 2.0                 # motion slower than this is kept; faster only where it is large:
     jitter_floor_m: float = 0.006          # the pose's fast detail under this local amplitude is jitter (0: keep)
     root_jitter_floor_m: float = 0.00125   # the body's own (root's) fast detail under this is jitter
+    fast_floor_m: float | None = None      # motion above cutoff_hz given back where its local amplitude is over
+    #                                        this (None: 12 mm for real feet, as split_steps: a take's hits are the
+    #                                        actor's; 0, the plain low-pass, for a model's frame-to-frame noise)
     blend_s: float = 0.2                   # fades at contact starts / ends and into kept frames
     reach: float = 1.0                     # a leg stretches at most this fraction of its length
     default_ankle_height_m: float = 0.095  # flat foot, when the motion has no slow, low toe frame to measure it
@@ -186,8 +190,10 @@ def _ground_level(pos: np.ndarray, moving: tuple[int, ...]) -> float | None:
 def _toe_height(pos: np.ndarray, feet: tuple[int, ...], fps: float, scale: float, ground: float) -> float:
     """Measure how high the toe joints sit above a stated floor when the foot is flat.
 
-    A rig's toe joint may be at the ball of the foot, above the sole: per toe, the median height of its slow
-    frames near its lowest level; the lower toe's (the other stands up to ``max_above_floor_m`` higher)."""
+    A rig's toe joint may be at the ball of the foot, above the sole: per toe, the 10th percentile of the heights
+    of its slow frames near its lowest level (a dancer stands on the balls of the feet for much of a take: the
+    median put the flat foot 0.7 cm above the file's, and every lower toe was raised to it); the lower toe's
+    (the other stands up to ``max_above_floor_m`` higher)."""
     toes = pos[:, [feet[1], feet[3]]]                                    # (T, 2, 3)
     h = toes[..., 1] - ground
     slow = foot_speeds(toes, fps) < 0.2 * scale
@@ -195,7 +201,7 @@ def _toe_height(pos: np.ndarray, feet: tuple[int, ...], fps: float, scale: float
     for k in range(2):
         sel = slow[:, k] & (h[:, k] < np.percentile(h[:, k], 10) + 0.03 * scale)
         if sel.sum() >= 3:
-            levels.append(float(np.median(h[sel, k])))
+            levels.append(float(np.percentile(h[sel, k], 10)))
     return float(np.clip(min(levels), 0.0, 0.1 * scale)) if levels else 0.0
 
 
@@ -242,8 +248,10 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
     leg_len = float(lengths[0, [legs.left.knee, legs.left.ankle, legs.right.knee, legs.right.ankle]].sum() / 2)
     scale = leg_len / T2M_LEG_M
 
+    split = channels is None if config.split_steps is None else config.split_steps
+    fast_floor = (REAL_FAST_FLOOR_M if split else 0.0) if config.fast_floor_m is None else config.fast_floor_m
     calm = remove_jitter(src, fps, config.cutoff_hz, config.detail_hz, config.jitter_floor_m * scale,
-                         config.root_jitter_floor_m * scale, root=body_root)
+                         config.root_jitter_floor_m * scale, root=body_root, fast_floor_m=fast_floor * scale)
     if body_root:                               # the ground root: its own path, low-passed alone
         calm[:, 0] = low_pass(src[:, :1], fps, config.cutoff_hz)[:, 0]
     smooth = rigid_lengths(calm, motion.parents, _with_travel(lengths, calm, moving))
@@ -260,7 +268,6 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
     sole = foot[..., 1] - flat                                          # (T, J_f)
     guess = float(np.percentile(sole.min(axis=1), 10))
     planted = detect_contacts(sole - guess, foot_speeds(foot, fps), config.contacts, channels, scale)
-    split = channels is None if config.split_steps is None else config.split_steps
     if split:                   # mocap: where its feet stand still and step (not a model's planted, skating feet)
         given = src[:, list(feet)]              # the input's own: the low-pass moves a still foot a little
         planted = split_steps(planted, given, foot_speeds(given, fps), config.contacts, scale, fps)

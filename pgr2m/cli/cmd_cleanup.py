@@ -1,6 +1,7 @@
 """``pgr2m cleanup``: planted feet, a floor at y = 0 and no jitter for any motion file.
 
-    pgr2m cleanup MOTION --out OUT.{npz,bvh,usda,glb,fbx,…} [--contacts FEATURES.npy] [--cutoff-hz 5] [--keep-floor]
+    pgr2m cleanup MOTION --out OUT.{npz,bvh,usda,glb,fbx,…} [--contacts FEATURES.npy] [--cutoff-hz 5]
+        [--fast-floor-mm 12] [--keep-floor]
 
 MOTION is anything :func:`pgr2m.data.motion_io.load_motion` reads (.npz, joints or features .npy, .bvh). A features
 ``.npy`` input (T, 263) also gives the clean-up its foot-contact channels. Writes ``OUT`` — a Motion ``.npz``, or
@@ -46,7 +47,10 @@ def run(args: argparse.Namespace) -> int:
     if contacts is not None and contacts.shape[0] != motion.num_frames:
         raise InputError(f"{source}: {contacts.shape[0]} frames of contact features for a {motion.num_frames}-frame "
                          "motion")
-    config = replace(CleanupConfig(), cutoff_hz=args.cutoff_hz, floor_to_zero=not args.keep_floor)
+    if args.fast_floor_mm is not None and not (np.isfinite(args.fast_floor_mm) and args.fast_floor_mm >= 0):
+        raise InputError(f"--fast-floor-mm {args.fast_floor_mm}: expected a size in mm, 0 or more")
+    fast = None if args.fast_floor_mm is None else args.fast_floor_mm / 1000.0
+    config = replace(CleanupConfig(), cutoff_hz=args.cutoff_hz, floor_to_zero=not args.keep_floor, fast_floor_m=fast)
     res = cleanup_motion(motion, config, contacts=contacts)
     out.parent.mkdir(parents=True, exist_ok=True)
     units, up = "m", "Y"                                   # what an export file is in (the exporters' default)
@@ -87,4 +91,8 @@ def register(cli) -> None:
                    "own skeleton); the report goes next to it, .cleanup.json")
     p.add_argument("--contacts", help="HumanML3D features .npy (T, 263) whose last 4 channels are foot contacts")
     p.add_argument("--cutoff-hz", type=float, default=5.0, help="jitter low-pass cutoff in Hz (0: no smoothing)")
+    p.add_argument("--fast-floor-mm", type=float, default=None,
+                   help="motion above the cutoff is kept where it is larger than this, in mm of local RMS "
+                   "(default: 12 for a take without the model's contact channels — mocap, a file — so that a hit "
+                   "keeps its snap, 0 for a model's; 0: the plain low-pass, for noisy capture)")
     p.add_argument("--keep-floor", action="store_true", help="do not move the motion so that its floor is y = 0")

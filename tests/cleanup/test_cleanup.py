@@ -93,7 +93,11 @@ def test_cleanup_is_idempotent():
         d = np.linalg.norm(twice.positions - once.positions, axis=-1)
         assert d.mean() < 1e-3
         assert d[:, [0, 3, 6, 9, 12, 15]].max() < 2e-3                  # root, spine, head
-        assert d[:, [20, 21]].max() < 5e-3                              # hands (the low-pass again)
+        # hands: the low-pass again, and the procedural wave's raise stops dead at 0.6 s (a corner in the hand's
+        # path, which no real take has): the fast motion there is at a real foot's fast floor (fast_floor_m), so
+        # each pass gives back part of what the last one kept — 6.6 mm at that frame; on 26 Bandai Namco takes
+        # a second pass moves joints 5.5 mm at the 99th percentile (median over takes; 6.5 with the low-pass alone)
+        assert d[:, [20, 21]].max() < 7e-3
         assert d[:, FEET].max() < feet_tol
 
 
@@ -488,6 +492,38 @@ def test_a_large_burst_does_not_hide_the_detail_after_it():
     out = remove_jitter(pos, fps, 5.0, 2.0, 0.006, 0.00125)
     second = (t >= 3.5) & (t < 3.9)
     assert np.ptp(out[second, 1, 0]) > 0.9 * np.ptp(low_pass(pos, fps, 5.0)[second, 1, 0])   # as the low-pass keeps it
+
+
+def test_a_real_takes_jab_keeps_its_reach_and_capture_noise_still_goes():
+    # a hand punched 30 cm out and back in 0.2 s, with 2 mm of capture noise, at 30 fps: the 5 Hz low-pass alone
+    # takes 5.6 cm off its reach (as it took up to 5.5 cm off the hands of Bandai Namco takes); given back where
+    # it is large, the jab keeps it, and the noise goes as with the low-pass
+    fps = 30.0
+    t = np.arange(int(4 * fps)) / fps
+    pos = np.zeros((len(t), 2, 3))
+    pos[:, 1, 1] = 1.0
+    on = (t >= 2.0) & (t < 2.2)
+    pos[on, 1, 2] += 0.30 * np.sin(np.pi * (t[on] - 2.0) / 0.2) ** 2
+    noise = np.random.default_rng(0).normal(0.0, 0.002, pos.shape)
+    noise[:, 0] = 0.0
+    plain = remove_jitter(pos + noise, fps, 5.0, 2.0, 0.006, 0.00125)
+    kept = remove_jitter(pos + noise, fps, 5.0, 2.0, 0.006, 0.00125, fast_floor_m=0.012)
+    assert plain[:, 1, 2].max() < 0.26
+    assert kept[:, 1, 2].max() == pytest.approx(0.30, abs=0.005)
+    calm = (t > 0.5) & (t < 1.5)
+    left = lambda p: np.sqrt(((p[calm, 1] - pos[calm, 1]) ** 2).sum(-1).mean())  # noqa: E731
+    assert left(kept) < 0.6 * left(pos + noise) and left(kept) < left(plain) + 1e-4
+
+
+def test_the_fast_floor_is_a_real_takes_and_not_a_models():
+    # without the model's contact channels (mocap, a file) the clean-up gives fast motion back where it is large;
+    # with them (a generated motion) it keeps the plain low-pass, whose frame-to-frame noise that is
+    m = _jittery_walk()
+    ch = np.zeros((m.num_frames, 4), np.float32)
+    same = lambda a, b: np.array_equal(a.motion.positions, b.motion.positions)  # noqa: E731
+    assert same(cleanup_motion(m), cleanup_motion(m, CleanupConfig(fast_floor_m=0.012)))
+    assert not same(cleanup_motion(m), cleanup_motion(m, CleanupConfig(fast_floor_m=0.0)))
+    assert same(cleanup_motion(m, contacts=ch), cleanup_motion(m, CleanupConfig(fast_floor_m=0.0), contacts=ch))
 
 
 @pytest.mark.parametrize("start_z_m", [0.0, -4.27])

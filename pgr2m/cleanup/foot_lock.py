@@ -17,7 +17,8 @@ over the neighbouring frames and smoothed so the body does not bob. The leg is t
 :func:`pgr2m.geometry.limb_ik.two_bone_ik` with the knee kept on the side it was bending to, and no foot joint
 ends below its floor clearance. *The side it was bending to* is taken relative to the leg itself: the input knee's
 direction is turned by the shortest rotation that takes the input leg's axis (hip → ankle) to the solved one
-(hip → held ankle). Taken as it is, the input knee follows the input's sliding ankle, so a held leg's knee would
+(hip → held ankle); a nearly straight knee, whose own side is a millimetre of rounding, takes its neighbours'
+(:func:`_knee_side`). Taken as it is, the input knee follows the input's sliding ankle, so a held leg's knee would
 swing about its axis with every slide it no longer makes (on the built-in model's in-place motions the knees'
 acceleration after clean-up fell 0.98 / 1.11 → 0.79 / 0.86 m/s² with this, real clips' 0.20 → 0.19).
 
@@ -38,6 +39,8 @@ __all__ = ["spread", "held_offsets", "root_offset", "place_legs", "fade_weights"
 
 _UP = np.array([0.0, 1.0, 0.0])
 IK_SLACK_M = 1e-6      # a straight leg stays straight (a knee bent by 1 mm of slack would move 2 cm)
+KNEE_SIDE_M = 0.01     # a knee standing off its leg by less than ~this takes its side from its neighbours
+KNEE_SIDE_S = 0.1      # over about this long (σ of their average)
 
 
 def _fall(x: np.ndarray) -> np.ndarray:
@@ -143,14 +146,42 @@ def _foot(ankle: np.ndarray, toe: np.ndarray, foot_len: np.ndarray, toe_pivot: n
     return (1 - a) * heel_first[0] + a * toe_first[0], (1 - a) * heel_first[1] + a * toe_first[1]
 
 
-def _solve_leg(out: np.ndarray, leg: Leg, ankle: np.ndarray, toe: np.ndarray, forward: np.ndarray) -> None:
+def _knee_side(bend: np.ndarray, reach: np.ndarray, forward: np.ndarray, sigma: float) -> np.ndarray:
+    """Return the side (T, 3) each frame's knee bends to: its own where bent, its neighbours' where straight.
+
+    ``bend`` (T, 3) the knee's offset from the hip (leg-relative), ``reach`` (T, 3) hip → ankle; ``sigma`` frames.
+    A straight leg (a real heel strike: the knee on the hip–ankle line) has no side of its own; where the body
+    then comes down a little its knee took the side of a millimetre of offset, forwards or backwards (on a Bandai
+    Namco walk a second clean-up bent a straight knee 3.2 cm backwards between two frames bent forwards). The
+    side is the frames' own where the knee stands off its leg by well over ``KNEE_SIDE_M``, and elsewhere the
+    neighbours' (their offsets averaged over ``sigma``, so the more bent count more), then forwards."""
+    def unit(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n = np.linalg.norm(v, axis=-1, keepdims=True)
+        return v / np.maximum(n, 1e-12), n
+
+    def clear(n: np.ndarray) -> np.ndarray:                  # how well a size of offset says a side: 0.94 at 2 cm
+        q = (n / KNEE_SIDE_M) ** 4
+        return q / (q + 1.0)
+
+    a, _ = unit(reach)
+    off = bend - (bend * a).sum(-1, keepdims=True) * a                                   # (T, 3) across the leg
+    own, n = unit(off)
+    near, n_near = unit(gaussian_nearest(off, sigma))
+    ahead, _ = unit(forward)
+    near = clear(n_near) * near + (1.0 - clear(n_near)) * ahead
+    return clear(n) * own + (1.0 - clear(n)) * near
+
+
+def _solve_leg(out: np.ndarray, leg: Leg, ankle: np.ndarray, toe: np.ndarray, forward: np.ndarray,
+               sigma: float) -> None:
     hip, knee = out[:, leg.hip], out[:, leg.knee]
     upper = np.linalg.norm(knee - hip, axis=-1)
     lower = np.linalg.norm(out[:, leg.ankle] - knee, axis=-1)
     foot_len = np.linalg.norm(out[:, leg.toe] - out[:, leg.ankle], axis=-1)
     old_toe = out[:, leg.toe].copy()
     bend = qrot(qbetween(out[:, leg.ankle] - hip, ankle - hip), knee - hip)      # the knee's side, leg-relative
-    limb = two_bone_ik(hip, ankle, upper, lower, [bend, forward], slack=IK_SLACK_M)
+    side = _knee_side(bend, ankle - hip, forward, sigma)
+    limb = two_bone_ik(hip, ankle, upper, lower, [side, forward], slack=IK_SLACK_M)
     out[:, leg.knee] = limb.middle
     out[:, leg.ankle] = limb.end
     d = toe - limb.end
@@ -160,7 +191,8 @@ def _solve_leg(out: np.ndarray, leg: Leg, ankle: np.ndarray, toe: np.ndarray, fo
 
 
 def place_legs(pos: np.ndarray, legs: Legs, offsets: np.ndarray, weights: np.ndarray, body: np.ndarray,
-               floor: float, clearance: np.ndarray, ground_root: bool = False, own_shape: bool = False) -> np.ndarray:
+               floor: float, clearance: np.ndarray, ground_root: bool = False, own_shape: bool = False,
+               fps: float = 20.0) -> np.ndarray:
     """Move the body by ``body`` (T, 3) and solve each leg for its held feet; return the pose.
 
     ``offsets`` / ``weights`` from :func:`held_offsets` (T, J_f, 3) / (T, J_f); a free foot joint moves with the body
@@ -193,5 +225,5 @@ def place_legs(pos: np.ndarray, legs: Legs, offsets: np.ndarray, weights: np.nda
         lift = np.maximum(np.maximum(floor + clearance[a] - ankle[:, 1], floor + clearance[t] - toe[:, 1]), 0.0)
         ankle[:, 1] += lift
         toe[:, 1] += lift
-        _solve_leg(out, leg, ankle, toe, forward)
+        _solve_leg(out, leg, ankle, toe, forward, KNEE_SIDE_S * fps)
     return out

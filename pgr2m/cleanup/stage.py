@@ -284,7 +284,8 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
     offsets, weights = held_offsets(foot, planted, floor, flat, blend, above)
     ankles = foot[:, [0, 2]] + offsets[:, [0, 2]]                       # (T, 2, 3) held ankles
     body = root_offset(smooth, legs, ankles, weights[:, [0, 2]], config.reach, blend)
-    out = place_legs(smooth, legs, offsets, weights, body, floor, clearance, ground_root=bool(moving), own_shape=own)
+    out = place_legs(smooth, legs, offsets, weights, body, floor, clearance, ground_root=bool(moving), own_shape=own,
+                     fps=fps)
 
     shift = floor if (config.floor_to_zero and keep is None) else 0.0
     out[..., 1] -= shift

@@ -211,6 +211,32 @@ def test_a_held_leg_keeps_its_knee_side_when_the_input_foot_slid():
     assert np.ptp(out[:, 4, 0]) < 2e-3, np.ptp(out[:, 4, 0])              # the knee does not swing (measured: 0)
 
 
+def test_a_straight_knee_bends_the_way_its_neighbours_do():
+    # a leg bent forwards, straight for 4 frames (a heel strike) with the knee 1.5 mm behind the line, then bent
+    # again; the body comes down 4 mm with the foot held, so the straight frames must bend: they bent backwards
+    # (the side of that 1.5 mm, -4 cm between frames at +4 cm), as on real walks; now forwards, as around them
+    from pgr2m.cleanup.foot_lock import place_legs
+
+    m = wave(seconds=1.0)
+    p = m.positions.astype(np.float64).copy()
+    hip, knee, ankle, toe = find_legs(m.joint_names, m.parents).left[:4]
+    half = np.linalg.norm(p[0, knee] - p[0, hip])
+    bent = np.r_[np.linspace(0.06, 0.0, 8), np.zeros(4), np.linspace(0.0, 0.06, 8)]     # the knee's forward offset
+    reach = 2 * np.sqrt(half ** 2 - bent ** 2)                                         # hip → ankle
+    p[:, knee] = p[:, hip] - np.array([0.0, 1.0, 0.0]) * (reach / 2)[:, None]
+    p[:, knee, 2] += bent
+    p[8:12, knee, 2] -= 0.0015
+    p[:, ankle] = p[:, hip] - np.array([0.0, 1.0, 0.0]) * reach[:, None]
+    p[:, toe] = p[:, ankle] + np.array([0.0, -0.05, 0.12])
+    body = np.tile([0.0, -0.004, 0.0], (20, 1))
+    legs = find_legs(m.joint_names, m.parents)
+    out = place_legs(p, legs, np.zeros((20, 4, 3)), np.ones((20, 4)), body, -1.0, np.zeros(4), fps=20.0)
+    ahead = out[:, knee, 2] - out[:, hip, 2]
+    assert ahead.min() > 0.03, np.round(ahead, 3)
+    assert np.abs(np.diff(ahead)).max() < 0.01
+    assert np.allclose(out[:, ankle], p[:, ankle])                       # the foot held
+
+
 def test_bad_inputs_say_what_was_expected():
     m = wave(seconds=1.0)
     with pytest.raises(InputError, match="contacts must have shape"):

@@ -12,11 +12,13 @@
 * :mod:`pgr2m.pipeline.label_moves` — ``--set`` labels made on the body
 * :mod:`pgr2m.pipeline.locomotion` — instructions about the root's path and pace (turn, faster, slower, stop)
 * :mod:`pgr2m.pipeline.continuation` — a motion the model made, continued past its last frame (for a faster pace)
+* :mod:`pgr2m.pipeline.edit_carry` — an edit's locomotion moves carried past their span, and the frames each shows
 * :mod:`pgr2m.pipeline.edit_decoder` — PGR²M's decoded edit made on the source's own limbs
-* :mod:`pgr2m.pipeline.edit_span` — the edited span blended into the source: weights, seams, joint speeds
+* :mod:`pgr2m.pipeline.edit_span` — the edited span blended into the source: weights, seams, joint speeds, and
+  its clean-up with the frames outside it kept
 * :mod:`pgr2m.pipeline.edit_effects` — what each asked change reached, and what else moved
 * :mod:`pgr2m.pipeline.edit_report` — the edit's report
 """
 
 __all__ = ["bundle", "generate", "vocabulary", "timeline", "shots", "edit", "instructions", "pose_moves", "label_moves",
-           "locomotion", "continuation", "edit_decoder", "edit_span", "edit_effects", "edit_report"]
+           "locomotion", "continuation", "edit_carry", "edit_decoder", "edit_span", "edit_effects", "edit_report"]

@@ -4,7 +4,7 @@
 
 1. **outside** [a, b) the result *is* the source: the same array values, frames, frame rate and world
    placement (root included), never re-encoded or re-decoded — except that after a locomotion move's span
-   the source carries on from where the span left it (:mod:`pgr2m.pipeline.locomotion`: the source's own
+   the source carries on from where the span left it (:mod:`pgr2m.pipeline.edit_carry`: the source's own
    poses, turned and moved rigidly or re-timed; the report's ``after_span``), so the feet are not dragged
    back to the source's path;
 2. the asked change is made **on the body**, on the source's own joints over the span: an instruction's pose
@@ -47,17 +47,11 @@ from pgr2m.errors import InputError
 from pgr2m.geometry.realise import realise
 from pgr2m.geometry.skeleton import T2M
 from pgr2m.motion import Motion, resample_positions
+from pgr2m.pipeline.edit_carry import carry_on, pace_ease
 from pgr2m.pipeline.edit_decoder import decoded_on_source, model_times
-from pgr2m.pipeline.edit_effects import (
-    Effect,
-    label_effect,
-    move_effect,
-    move_quantity,
-    named_joints,
-    trunk_tilt,
-)
+from pgr2m.pipeline.edit_effects import label_effect, move_quantity, named_joints, span_effects
 from pgr2m.pipeline.edit_report import EditReport
-from pgr2m.pipeline.edit_span import choose_blend
+from pgr2m.pipeline.edit_span import choose_blend, clean_span
 from pgr2m.pipeline.generate import (
     BACKENDS,
     TextToMotionModel,
@@ -69,7 +63,7 @@ from pgr2m.pipeline.generate import (
 )
 from pgr2m.pipeline.instructions import RULES, Change, Instruction, Rule, parse_instruction
 from pgr2m.pipeline.label_moves import LabelGoal, label_drivers, label_goal, solve_labels
-from pgr2m.pipeline.locomotion import PACE_EASE_SECONDS, is_locomotion, locomote, locomotion_quantity
+from pgr2m.pipeline.locomotion import is_locomotion, locomote
 from pgr2m.pipeline.pose_moves import move_joints, moved_categories
 from pgr2m.pipeline.threads import ThreadPlan, as_plan, stage_threads
 from pgr2m.posecodes import CATEGORIES, MODEL_STRIDE, bins_to_multihot, multihot_to_bins, parse
@@ -251,7 +245,7 @@ def _pgr2m_edit(src: Motion, codes: SourceCodes | None, model: TextToMotionModel
     loco = [m for m in moves if is_locomotion(m)]
     body = [m for m in moves if not is_locomotion(m)]
     for m in loco:                                     # the path and pace from the span on (carried past it)
-        moved = locomote(moved, fa, fb, m, _pace_ease(model.fps)).joints
+        moved = locomote(moved, fa, fb, m, pace_ease(model.fps)).joints
     if loco and fb < moved.shape[0]:                   # the frames after the span changed with it: their codes too
         tb = tl
     for m in body:
@@ -290,67 +284,9 @@ def _pgr2m_edit(src: Motion, codes: SourceCodes | None, model: TextToMotionModel
     return codes, pose, res, before, after, (ta, tb), counts, notes
 
 
-def _continued(src: Motion, joints: np.ndarray, model: TextToMotionModel, carried, loco, perm, seed: int,
-               cleanup: bool) -> tuple[Motion, str, str] | str:
-    """Continue the motion for a pace that ran past its end: the motion, longer, how, and what its new frames are.
-
-    ``joints`` (T, 22, 3): the motion as the moves before this one left it. The model continues a motion it made
-    (its ``backend``), at its rate, on the T2M joints in T2M order, with one locomotion move asked (a pace after
-    a turn would continue the turned motion); any other goes on from its own frames
-    (:func:`~pgr2m.pipeline.continuation.loop_motion`, a walk's steps again). Where neither can, why not: the
-    replay holds the last frame, as its note says."""
-    from pgr2m.pipeline.continuation import continue_motion, loop_motion
-
-    need = carried.short_by + 1
-    if (len(loco) == 1 and perm is None and str(src.metadata.get("backend", "")) in BACKENDS
-            and abs(src.fps - model.fps) <= 1e-6 and model.base is not None):
-        try:
-            longer = continue_motion(src, model, need, seed=seed)
-            return longer, f"the model continued the source (its own caption, seed {seed})", \
-                "the model's continuation of it"
-        except InputError as exc:              # too much to continue: its own frames, else the last one held
-            log.info("edit: the model could not continue the source: %s", exc)
-    from pgr2m.cleanup import CleanupConfig
-
-    try:
-        longer = loop_motion(replace(src, positions=joints.astype(src.positions.dtype), rotations=None), need,
-                             cleanup=CleanupConfig(measure=False) if cleanup else None)
-    except InputError as exc:
-        return str(exc)
-    k = longer.metadata["continued"]["loop_from"]
-    return longer, (f"the source went on from its own frames after frame {k} (the frame most like its last), "
-                    "turned and moved on from there"), f"its own frames from {k + 1} on, again"
-
-
 #: notes that say how an edit was made as asked (the report and the CLI's summary carry them): logged at info
 _SAID_AT_INFO = ("the model's codes were made from the source resampled", "the span was not cleaned up",
                  "the replay needed", "the span's clean-up faded in over")
-
-
-def _shown(before: np.ndarray, times: np.ndarray | None) -> np.ndarray:
-    """Return (T,) the source frame each frame shows after a move that shows ``times`` (T,) of its input's frames.
-
-    ``before`` (N,): the source frame each of that input's frames shows. Between two frames, the time between
-    theirs (where the two are not neighbours in the source, a loop's junction: the nearer); NaN stays NaN.
-    ``times`` None: the move kept every frame where it was."""
-    if times is None:
-        return before.copy()
-    out = np.full(times.shape, np.nan)
-    ok = np.isfinite(times)
-    lo = np.clip(np.floor(times[ok]).astype(int), 0, before.shape[0] - 1)
-    hi = np.minimum(lo + 1, before.shape[0] - 1)
-    f = times[ok] - lo
-    a, b = before[lo], before[hi]
-    mixed = a + (b - a) * f
-    jump = np.abs(b - a) > 1.5
-    mixed[jump] = np.where(f[jump] < 0.5, a[jump], b[jump])
-    out[ok] = mixed
-    return out
-
-
-def _pace_ease(fps: float) -> int:
-    """Return the frames a pace change eases over at ``fps`` (even, at least 2)."""
-    return max(2, int(round(PACE_EASE_SECONDS * fps / 2)) * 2)
 
 
 def _least_reach(span: np.ndarray, cand: np.ndarray, body, goals, heading, named) -> float | None:
@@ -430,38 +366,10 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     span = src.positions[a:b].astype(np.float64)
     loco = [m for m in asked.moves if is_locomotion(m)]          # the path and pace first, then the body
     body = [m for m in asked.moves if not is_locomotion(m)]
-    full = src.positions.astype(np.float64)
-    loco_targets, carried, paces, after_span = [], None, [], []
-    shown = np.arange(t, dtype=np.float64)          # (T,) the source frame each frame of ``full`` shows
-    for m in loco:                    # the motion from the span on: before it the source, after it carried on
-        carried = locomote(full, a, b, m, _pace_ease(fps))
-        reached = np.arange(t, dtype=np.float64)    # the frames of ``full`` (or of it gone on) carried shows
-        went_on = _continued(src, full, model, carried, loco, perm, seed, cleanup) if carried.short_by else None
-        if isinstance(went_on, str):  # it holds the last frame: say why it could not go on
-            carried.notes.append(f"it could not go on from its own frames: {went_on}")
-            went_on = None
-        if went_on is not None:       # a faster pace that ran out of source: the replay goes on into more of it
-            longer, how, more_is = went_on
-            notes.append(f"the replay needed {carried.short_by} frames past the source's last: {how}")
-            more = longer.positions[:t + carried.short_by].astype(np.float64)
-            carried = locomote(more, a, b, m, _pace_ease(fps), frames=t)
-            loop_from = longer.metadata["continued"].get("loop_from")
-            reached = np.arange(more.shape[0], dtype=np.float64)
-            if loop_from is None:                    # the model's new frames show no frame of the source
-                reached[t:] = np.nan
-            else:
-                from pgr2m.pipeline.continuation import looped_time
-
-                reached = looped_time(reached, t, int(loop_from))
-        full = carried.joints
-        shown = _shown(shown, None if carried.times is None else _shown(reached, carried.times))
-        paces.append(carried.factor)
-        loco_targets.append((full[a:b], carried.held_from))
-        notes += carried.notes
-        # (a second move carries on the first's result)
-        after_span.append(carried.after(b, t, None if went_on is None else (t, more_is)))
+    carry = carry_on(src, a, b, loco, model, perm, seed, cleanup)  # the path and pace first, then the body
+    full, shown, notes = carry.joints, carry.shown, notes + carry.notes
     # what the frames outside the span are: the source, or after a locomotion move the source carried on
-    reference = src.positions if carried is None else full.astype(src.positions.dtype)
+    reference = src.positions if not loco else full.astype(src.positions.dtype)
     target = full[a:b]
     for m in body:
         target = move_joints(target, m)
@@ -475,7 +383,7 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     named = named_joints(asked.moves, label_drivers([g.category for g in goals]))
     cand = _decoder_pose(span, body, goals, loco, dec_before, dec_after, a, b, fps, model.fps, src.parents,
                          heading, named)
-    pace = max([1.0] + paces)
+    pace = max([1.0, *carry.paces])
     pose_from, dec_reach = "body", None
     if cand is not None:               # the decoder's change, where it reaches every target over the held frames
         k, weights, out, speeds = choose_blend(src.positions, cand, a, b, fps, src.parents, blend, pace,
@@ -495,29 +403,9 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
         cleanup = False                               # nothing to plant: the span's feet are the source's
         notes.append("the span was not cleaned up: the edit left every foot where the source has it")
     if cleanup:                                       # feet, floor and jitter, on the span alone
-        from pgr2m.cleanup import CleanupConfig, cleanup_motion
-        from pgr2m.pipeline.edit_span import seam_speeds
-
-        # the clean-up fades into the kept frames over its blend; where that makes a seam faster than the edit
-        # left it and than the motion's peak, fade over longer (up to half the span) and keep the best
-        best, was_ok = None, speeds.ok
-        first = fade = CleanupConfig().blend_s
-        # a generated source's feet are held as generate holds them (one contact each), mocap's end where they step
-        split = False if str(src.metadata.get("backend", "")) in BACKENDS else None
-        while True:
-            cleaned = cleanup_motion(replace(src, positions=out, rotations=None),
-                                     CleanupConfig(blend_s=fade, split_steps=split, own_foot_shape=split),
-                                     keep=outside)
-            s2 = seam_speeds(cleaned.motion.positions, src.positions, weights, a, b, fps, pace)
-            if best is None or s2.worst < best[1].worst:
-                best = (cleaned.motion.positions, s2, fade)
-            fade *= 2
-            if s2.ok or not was_ok or fade * fps > max((b - a) // 2, 1):
-                break
-        out, speeds, fade = best
-        if fade != first:
-            notes.append(f"the span's clean-up faded in over {fade:g} s (not {first:g} s) to keep the seams within "
-                         "the motion's peak speed")
+        made = str(src.metadata.get("backend", "")) in BACKENDS
+        out, speeds, said = clean_span(src, out, outside, weights, a, b, pace, speeds, generated=made)
+        notes += said
     else:                  # the blend of two poses bends a rig's joint groups (hips and spine, neck and collars)
         out = realise(out, src.parents, src.joint_names, fps, rest_frames=outside if outside.sum() >= 2 else None)
         out[outside] = reference[outside]
@@ -531,37 +419,14 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     held = np.flatnonzero(weights >= 1.0)
     if held.size == 0:
         held = np.flatnonzero(weights == weights.max())
-    s_h, o_h = span[held - a], out[held].astype(np.float64)
     dec_span = None                    # PGR²M's decodings over the same (held) time, at the model's rate
     if dec_before is not None:
         r = model.fps / fps
         lo, hi = int(held.min() * r), min(int(np.ceil((held.max() + 1) * r)), dec_after.shape[0])
         if hi > lo:
             dec_span = (dec_before[lo:hi].astype(np.float64), dec_after[lo:hi].astype(np.float64))
-    effects, dec = [], []
-    for m, (lt, held_from) in zip(loco, loco_targets, strict=True):
-        what, unit, f = locomotion_quantity(m)
-        hm = held if held_from is None or (held < held_from).sum() < 2 else held[held < held_from]
-        sm, om = span[hm - a], out[hm].astype(np.float64)          # a pace: where it replays, not holds
-        e0, et, e1 = f(sm, sm), f(lt[hm - a], sm), f(om, sm)
-        reach = 1.0 if abs(et - e0) < 1e-6 else (e1 - e0) / (et - e0)
-        side = "" if m.side == "both" else f" ({m.side})"
-        effects.append(Effect(f"{m.kind}{side}", what, unit, e0, et, e1, float(reach), 0.0,
-                              float((trunk_tilt(om) - trunk_tilt(sm)).mean())))
-        dec.append(None if dec_span is None or abs(et - e0) < 1e-6 else
-                   float((f(dec_span[1], dec_span[0]) - f(dec_span[0], dec_span[0])) / (et - e0)))
-    moved_src = loco_targets[-1][0][held - a] if loco else s_h
-    for m in body:
-        step = move_joints(moved_src, m)
-        e = move_effect(m, s_h, step, o_h, named)
-        effects.append(e)
-        moved_src = step
-        f = move_quantity(m)[2]
-        dec.append(None if dec_span is None or abs(e.target - e.before) < 1e-6 else
-                   float((f(dec_span[1]).mean() - f(dec_span[0]).mean()) / (e.target - e.before)))
-    for g in goals:
-        effects.append(label_effect(g, s_h, o_h, heading, named))
-        dec.append(None if dec_span is None else label_effect(g, dec_span[0], dec_span[1], np.eye(3), named).reached)
+    effects, dec = span_effects(span, out, held, a, loco, carry.targets, body, goals, heading, named,
+                                dec_span)
     for e in effects:
         if e.reached < REACH_GOAL:
             notes.append(f"{e.change} reached only {100 * e.reached:.0f} % of its target")
@@ -577,7 +442,7 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
                         speeds.held_peak, speeds.ok, tuple(effects), ta, tb, counts[0], counts[1], tuple(dec),
                         tuple(notes), seam_limit_mps=speeds.limit, pose_from=pose_from,
                         decoder_pose_reached=dec_reach, frame_sources=frame_sources,
-                        after_span="; then ".join(x for x in after_span if x))
+                        after_span="; then ".join(x for x in carry.after_span if x))
     for n in notes:                   # what went as asked, and how, is said at info level; the rest warns
         (log.info if n.startswith(_SAID_AT_INFO) else log.warning)("edit: %s", n)
 

@@ -20,11 +20,13 @@ import numpy as np
 import torch
 
 from pgr2m.pipeline.label_moves import LabelGoal
-from pgr2m.pipeline.pose_moves import PoseMove
+from pgr2m.pipeline.locomotion import locomotion_quantity
+from pgr2m.pipeline.pose_moves import PoseMove, move_joints
 from pgr2m.posecodes.measure import measure
 from pgr2m.posecodes.tables import CATEGORIES, KINDS
 
-__all__ = ["Effect", "move_quantity", "move_effect", "label_effect", "named_joints", "trunk_tilt", "MOVE_JOINTS"]
+__all__ = ["Effect", "move_quantity", "move_effect", "label_effect", "span_effects", "named_joints", "trunk_tilt",
+           "MOVE_JOINTS"]
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -147,6 +149,47 @@ def label_effect(goal: LabelGoal, before: np.ndarray, after: np.ndarray, heading
     return Effect(f"{cat.name}: {cat.spec.bin_labels[goal.bin]}", cat.name, KINDS[cat.kind].unit,
                   float(v0.mean()), None, float(v1.mean()), inside, _others(before, after, named),
                   float((trunk_tilt(after) - trunk_tilt(before)).mean()))
+
+
+def span_effects(span: np.ndarray, out: np.ndarray, held: np.ndarray, start: int, loco: Sequence[PoseMove],
+                 loco_targets: Sequence[tuple[np.ndarray, int | None]], body: Sequence[PoseMove],
+                 goals: Sequence[LabelGoal], heading: np.ndarray, named: set[int],
+                 decoded: tuple[np.ndarray, np.ndarray] | None) -> tuple[list[Effect], list[float | None]]:
+    """Measure every asked change of an edit where it is held; return the effects and how far the decoder went.
+
+    ``span`` (n, 22, 3) the source over the span from ``start``; ``out`` (T, 22, 3) the edit; ``held`` the frames
+    (absolute) where it is held. ``loco``: the locomotion moves, each with its target over the span and the frame
+    its replay holds from (``loco_targets``; a pace is measured where it replays); ``body``: the pose moves, in the
+    order they were made (each measured against the source moved by the ones before it); ``goals``: the labels.
+    ``decoded``: PGR²M's decodings of the source and the edited codes over the same held time, at the model's
+    rate, or None; the second list is, per effect, the share of its target the decoder's own change reaches."""
+    s_h, o_h = span[held - start], out[held].astype(np.float64)
+    effects: list[Effect] = []
+    dec: list[float | None] = []
+    for m, (lt, held_from) in zip(loco, loco_targets, strict=True):
+        what, unit, f = locomotion_quantity(m)
+        hm = held if held_from is None or (held < held_from).sum() < 2 else held[held < held_from]
+        sm, om = span[hm - start], out[hm].astype(np.float64)          # a pace: where it replays, not holds
+        e0, et, e1 = f(sm, sm), f(lt[hm - start], sm), f(om, sm)
+        reach = 1.0 if abs(et - e0) < 1e-6 else (e1 - e0) / (et - e0)
+        side = "" if m.side == "both" else f" ({m.side})"
+        effects.append(Effect(f"{m.kind}{side}", what, unit, e0, et, e1, float(reach), 0.0,
+                              float((trunk_tilt(om) - trunk_tilt(sm)).mean())))
+        dec.append(None if decoded is None or abs(et - e0) < 1e-6 else
+                   float((f(decoded[1], decoded[0]) - f(decoded[0], decoded[0])) / (et - e0)))
+    moved_src = loco_targets[-1][0][held - start] if loco else s_h
+    for m in body:
+        step = move_joints(moved_src, m)
+        e = move_effect(m, s_h, step, o_h, named)
+        effects.append(e)
+        moved_src = step
+        f = move_quantity(m)[2]
+        dec.append(None if decoded is None or abs(e.target - e.before) < 1e-6 else
+                   float((f(decoded[1]).mean() - f(decoded[0]).mean()) / (e.target - e.before)))
+    for g in goals:
+        effects.append(label_effect(g, s_h, o_h, heading, named))
+        dec.append(None if decoded is None else label_effect(g, decoded[0], decoded[1], np.eye(3), named).reached)
+    return effects, dec
 
 
 def named_joints(moves: Sequence[PoseMove], drivers: Sequence[int]) -> set[int]:

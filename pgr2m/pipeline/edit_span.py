@@ -21,9 +21,10 @@ from typing import NamedTuple
 import numpy as np
 
 from pgr2m.errors import InputError
+from pgr2m.motion import Motion
 
 __all__ = ["BLEND_SECONDS", "span_weights", "blend_span", "joint_speeds", "SeamSpeeds", "seam_speeds",
-           "choose_blend"]
+           "choose_blend", "clean_span"]
 
 #: the default transition at a seam, in seconds (lengthened, up to half the span at each of two seams, while a
 #: seam is faster
@@ -346,3 +347,35 @@ def choose_blend(source: np.ndarray, target: np.ndarray, start: int, stop: int, 
             k = int(max(ramp[start:start + max(cap, 1)].sum(), ramp[max(stop - cap, start):stop].sum()))
             return k, w2, out2, speeds2
     return k, w, out, speeds
+
+
+def clean_span(source: Motion, edited: np.ndarray, keep: np.ndarray, weights: np.ndarray, start: int, stop: int,
+               pace: float, speeds: SeamSpeeds, generated: bool) -> tuple[np.ndarray, SeamSpeeds, list[str]]:
+    """Clean the edited span up (feet, floor, jitter) with every ``keep`` frame left as it is.
+
+    ``edited`` (T, J, 3) the edit laid into ``source``; ``speeds`` its seams before the clean-up. The clean-up
+    fades into the kept frames over its blend; where that makes a seam faster than the edit left it and than the
+    motion's peak, it fades over longer (doubling, up to half the span) and the best is kept. ``generated``: the
+    source was made by the model, so its feet are held as ``generate`` holds them (one contact each); mocap's
+    end where they step. Returns the positions, their seam speeds and what to say."""
+    from dataclasses import replace
+
+    from pgr2m.cleanup import CleanupConfig, cleanup_motion
+
+    fps = source.fps
+    split = False if generated else None
+    best, was_ok = None, speeds.ok
+    first = fade = CleanupConfig().blend_s
+    while True:
+        cleaned = cleanup_motion(replace(source, positions=edited, rotations=None),
+                                 CleanupConfig(blend_s=fade, split_steps=split, own_foot_shape=split), keep=keep)
+        s2 = seam_speeds(cleaned.motion.positions, source.positions, weights, start, stop, fps, pace)
+        if best is None or s2.worst < best[1].worst:
+            best = (cleaned.motion.positions, s2, fade)
+        fade *= 2
+        if s2.ok or not was_ok or fade * fps > max((stop - start) // 2, 1):
+            break
+    out, got, fade = best
+    said = [] if fade == first else [f"the span's clean-up faded in over {fade:g} s (not {first:g} s) to keep the "
+                                     "seams within the motion's peak speed"]
+    return out, got, said

@@ -40,6 +40,8 @@ BPY = "bpy==5.0.1"
 DEFAULT_VENV = Path.home() / ".cache" / "pgr2m" / "blender-venv"
 ENV_VAR = "PGR2M_BLENDER_PYTHON"
 TIMEOUT_S = 600
+#: how far the rest frame of a bone whose moving child Blender's FBX importer would connect to it is turned (INNER)
+TILT_RAD = 1e-4
 
 INSTALL_HINT = (
     f"install it once with `python -m pgr2m.exporters.fbx --install` (creates {DEFAULT_VENV} with "
@@ -90,6 +92,44 @@ INNER = textwrap.dedent(
         raise SystemExit("the glTF import made no action")
     first, last = action.frame_range
     scene.frame_start, scene.frame_end = int(round(first)), int(round(last))
+    # Blender's FBX importer connects a bone to its parent when it stands where it puts the parent's tail (the
+    # parent's +Y at its children's mean distance) and then ignores the bone's location keys: a pelvis straight
+    # above its root (an Unreal-style rig from a BVH) stood still through a walk. Such a parent's rest frame is
+    # turned by TILT rad about its own X (its tail 0.1 mm per metre aside) and its keys with it (basis turned to
+    # Q^-1 B Q), so that every joint, the mesh and the other bones' frames stay where they were.
+    from mathutils import Matrix
+
+    moving = set(job["translating"])
+    tilted = []
+    for bone in arm.data.bones:
+        par = bone.parent
+        if par is None or bone.name not in moving or par.name in tilted:
+            continue
+        size = sum((c.head_local - par.head_local).length for c in par.children) / len(par.children)
+        tail = par.head_local + par.matrix_local.to_3x3().col[1].normalized() * size
+        if (tail - bone.head_local).length <= 1e-5 * max(size, 1e-9):
+            tilted.append(par.name)
+    if tilted:
+        tilt = Matrix.Rotation(job["tilt"], 4, "X")
+        frames = range(scene.frame_start, scene.frame_end + 1)
+        kept = {}
+        for f in frames:
+            scene.frame_set(f)
+            kept[f] = {n: arm.pose.bones[n].matrix_basis.copy() for n in tilted}
+        bpy.context.view_layer.objects.active = arm
+        bpy.ops.object.mode_set(mode="EDIT")
+        for n in tilted:
+            eb = arm.data.edit_bones[n]
+            eb.matrix = eb.matrix @ tilt
+        bpy.ops.object.mode_set(mode="OBJECT")
+        for n in tilted:
+            pb = arm.pose.bones[n]
+            rot = "rotation_quaternion" if pb.rotation_mode == "QUATERNION" else (
+                "rotation_axis_angle" if pb.rotation_mode == "AXIS_ANGLE" else "rotation_euler")
+            for f in frames:
+                pb.matrix_basis = tilt.inverted() @ kept[f][n] @ tilt
+                pb.keyframe_insert("location", frame=f)
+                pb.keyframe_insert(rot, frame=f)
     bpy.ops.export_scene.fbx(
         filepath=job["fbx"], use_selection=False, object_types={"ARMATURE", "MESH"},
         axis_forward=job["axis_forward"], axis_up=job["axis_up"], global_scale=1.0, apply_unit_scale=True,
@@ -100,7 +140,7 @@ INNER = textwrap.dedent(
         bake_anim_use_all_actions=False, bake_anim_force_startend_keying=True, bake_anim_step=1.0,
         bake_anim_simplify_factor=0.0, path_mode="AUTO", embed_textures=False)
     print("PGR2M-FBX " + json.dumps({"frames": [first, last], "fps": fps, "bones": len(arm.data.bones),
-                                     "meshes": sum(o.type == "MESH" for o in scene.objects)}))
+                                     "meshes": sum(o.type == "MESH" for o in scene.objects), "tilted": tilted}))
     """
 )
 
@@ -183,6 +223,8 @@ def write_fbx(rig_m: Rig, options: ExportOptions, path: str | os.PathLike, glb: 
                 "fbx": str(out),
                 "fps": float(rig_m.fps),
                 "armature_name": "Armature",
+                "translating": [rig_m.joint_names[j] for j in rig_m.animated_translation],
+                "tilt": TILT_RAD,
                 "custom": custom,
                 "axis_forward": forward,
                 "axis_up": up,

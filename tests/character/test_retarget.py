@@ -315,10 +315,12 @@ print("PGR2M-RESULT " + json.dumps(out))
 
 @pytest.mark.slow
 @pytest.mark.parametrize("ext", [".glb", ".fbx"])
-@pytest.mark.parametrize("style", ["unreal", "mixamo"])
-def test_blender_imports_the_retargeted_character(tmp_path, motion, ext, style):
+@pytest.mark.parametrize("style,given", [("unreal", ".glb"), ("mixamo", ".glb"), ("unreal", ".bvh")])
+def test_blender_imports_the_retargeted_character(tmp_path, motion, ext, style, given):
     """Blender's own glTF/FBX importer: every bone head within 1 mm of the retarget at several frames (the Mixamo
-    character has a 0.01-scaled Armature over centimetres)."""
+    character has a 0.01-scaled Armature over centimetres). The Unreal-style BVH has its pelvis straight above
+    the root joint with no rest rotations: Blender's FBX importer connected the two bones and the pelvis stood
+    still at its rest place through the walk (exporters/fbx.py turns the root's rest frame by 1e-4 rad)."""
     import subprocess
 
     from pgr2m.errors import MissingExtraError
@@ -328,7 +330,7 @@ def test_blender_imports_the_retargeted_character(tmp_path, motion, ext, style):
         py = blender_python()
     except MissingExtraError as exc:
         pytest.skip(f"Blender's bpy is not installed: {exc}")
-    src = write_character(make_character(style, pose="A", scale=1.12), tmp_path / f"{style}.glb")
+    src = write_character(make_character(style, pose="A", scale=1.12), tmp_path / f"{style}{given}")
     out, res = retarget_to_file(motion, src, tmp_path / f"out{ext}", fps=24)
     frames = [0, 11, 29, res.num_frames - 1]
     offset = 1 if ext == ".fbx" else 0  # Blender's FBX importer puts frame 0 on scene frame 1

@@ -20,9 +20,28 @@ from pgr2m.errors import InputError
 from pgr2m.files import write_bytes_atomic
 from pgr2m.geometry.skeleton import T2M, Skeleton
 
-__all__ = ["Motion", "MOTION_FORMAT_VERSION", "resample_positions"]
+__all__ = ["Motion", "MOTION_FORMAT_VERSION", "resample_positions", "frames_around", "positions_at"]
 
 MOTION_FORMAT_VERSION = 1
+
+
+def frames_around(times: np.ndarray, num_frames: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return the frames before and after each fractional frame time (n,) of ``num_frames``, and how far between.
+
+    (lo, hi, f): frame indices (n,) clipped into the motion and f = times − lo in [0, 1] (a time past the last
+    frame is the last frame's, one before the first the first's)."""
+    lo = np.clip(np.floor(times).astype(np.int64), 0, num_frames - 1)
+    hi = np.minimum(lo + 1, num_frames - 1)
+    return lo, hi, np.clip(times - lo, 0.0, 1.0)
+
+
+def positions_at(positions: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """``positions`` (T, J, 3) at fractional frame ``times`` (n,): linearly between the two frames around each.
+
+    A whole frame's time gives that frame exactly."""
+    lo, hi, f = frames_around(times, positions.shape[0])
+    w = f[:, None, None].astype(positions.dtype)
+    return positions[lo] * (1 - w) + positions[hi] * w
 
 
 def resample_positions(positions: np.ndarray, fps_in: float, fps_out: float,
@@ -37,11 +56,7 @@ def resample_positions(positions: np.ndarray, fps_in: float, fps_out: float,
         if t < 2 or abs(fps_in - fps_out) < 1e-9 * fps_out:
             return positions
         num_frames = int(np.floor((t - 1) / fps_in * fps_out + 1e-6)) + 1
-    src = np.clip(np.arange(num_frames) * (fps_in / fps_out), 0, t - 1)
-    i0 = np.floor(src).astype(np.int64)
-    i1 = np.minimum(i0 + 1, t - 1)
-    w = (src - i0)[:, None, None].astype(positions.dtype)
-    return positions[i0] * (1 - w) + positions[i1] * w
+    return positions_at(positions, np.clip(np.arange(num_frames) * (fps_in / fps_out), 0, t - 1))
 
 
 @dataclass(frozen=True)

@@ -71,3 +71,15 @@ def test_joints_npy_not_in_metres_is_refused(tmp_path, walk_motion, scale, says)
         load_motion(tmp_path / "j.npy")
     np.save(tmp_path / "child.npy", walk_motion.positions * np.float32(0.6))   # a child's size is metres still
     assert load_motion(tmp_path / "child.npy").num_frames == walk_motion.num_frames
+
+
+def test_positions_at_fractional_frames_are_whole_frames_exactly_and_linear_between():
+    from pgr2m.motion import frames_around, positions_at
+
+    p = np.random.default_rng(0).normal(size=(5, 3, 3)).astype(np.float32)
+    assert np.array_equal(positions_at(p, np.array([0.0, 2.0, 4.0])), p[[0, 2, 4]])
+    got = positions_at(p, np.array([1.25]))
+    assert np.allclose(got[0], 0.75 * p[1] + 0.25 * p[2], atol=1e-6) and got.dtype == p.dtype
+    lo, hi, f = frames_around(np.array([-1.0, 3.5, 9.0]), 5)    # held at the ends, never extrapolated
+    assert lo.tolist() == [0, 3, 4] and hi.tolist() == [1, 4, 4] and f.tolist() == [0.0, 0.5, 1.0]
+    assert np.array_equal(positions_at(p, np.array([-1.0, 9.0])), p[[0, 4]])

@@ -25,7 +25,7 @@ from pgr2m.cleanup.contacts import contact_runs
 from pgr2m.errors import InputError
 from pgr2m.geometry.kinematics_np import children
 from pgr2m.geometry.rotations_np import matrix_to_quat, qbetween, qinv, qmul, qrot, qslerp
-from pgr2m.motion import Motion
+from pgr2m.motion import Motion, frames_around, positions_at
 
 __all__ = ["OWN_BONE_TOLERANCE_M", "pose_deltas", "posed", "same_bones", "file_turns", "onto_take"]
 
@@ -128,17 +128,10 @@ def _turns_at(turns: np.ndarray, tau: np.ndarray) -> np.ndarray:
     out = np.zeros(tau.shape + turns.shape[1:])
     out[..., 0] = 1.0
     ok = np.isfinite(tau)
-    lo, hi, f = _between(tau[ok], turns.shape[0])
+    lo, hi, f = frames_around(tau[ok], turns.shape[0])
     j = turns.shape[1]
     out[ok] = qslerp(turns[lo], turns[hi], np.broadcast_to(f[:, None], (f.shape[0], j)))
     return out
-
-
-def _between(tau: np.ndarray, frames: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Return the frames (n,) before and after each time ``tau`` (n,) of ``frames`` frames, and how far between."""
-    lo = np.clip(np.floor(tau).astype(int), 0, frames - 1)
-    hi = np.minimum(lo + 1, frames - 1)
-    return lo, hi, np.clip(tau - lo, 0.0, 1.0)
 
 
 def _take_at(character: Character, own: np.ndarray, d_own: np.ndarray, pelvis: int,
@@ -151,7 +144,7 @@ def _take_at(character: Character, own: np.ndarray, d_own: np.ndarray, pelvis: i
     t, j = own.shape[:2]
     pos, delta = own.copy(), d_own.copy()
     ok = np.isfinite(tau)
-    lo, hi, f = _between(tau[ok], t)
+    lo, hi, f = frames_around(tau[ok], t)
     idx = np.flatnonzero(ok)
     whole = f == 0.0
     pos[idx[whole]], delta[idx[whole]] = own[lo[whole]], d_own[lo[whole]]
@@ -172,8 +165,7 @@ def _t2m_at(given: Motion, tau: np.ndarray) -> np.ndarray:
     src = given.positions.astype(np.float64)
     out = src.copy()
     ok = np.isfinite(tau)
-    lo, hi, f = _between(tau[ok], src.shape[0])
-    out[ok] = src[lo] * (1.0 - f)[:, None, None] + src[hi] * f[:, None, None]
+    out[ok] = positions_at(src, tau[ok])
     return out
 
 

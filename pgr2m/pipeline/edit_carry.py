@@ -22,7 +22,7 @@ from typing import NamedTuple
 import numpy as np
 
 from pgr2m.errors import InputError
-from pgr2m.motion import Motion
+from pgr2m.motion import Motion, frames_around
 from pgr2m.pipeline.generate import BACKENDS, TextToMotionModel
 from pgr2m.pipeline.locomotion import PACE_EASE_SECONDS, locomote
 from pgr2m.pipeline.pose_moves import PoseMove
@@ -126,9 +126,7 @@ def _shown(before: np.ndarray, times: np.ndarray | None) -> np.ndarray:
         return before.copy()
     out = np.full(times.shape, np.nan)
     ok = np.isfinite(times)
-    lo = np.clip(np.floor(times[ok]).astype(int), 0, before.shape[0] - 1)
-    hi = np.minimum(lo + 1, before.shape[0] - 1)
-    f = times[ok] - lo
+    lo, hi, f = frames_around(times[ok], before.shape[0])
     a, b = before[lo], before[hi]
     mixed = a + (b - a) * f
     jump = np.abs(b - a) > 1.5

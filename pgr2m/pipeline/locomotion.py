@@ -35,6 +35,7 @@ from typing import NamedTuple
 import numpy as np
 
 from pgr2m.errors import InputError
+from pgr2m.motion import positions_at
 from pgr2m.pipeline.pose_moves import PoseMove
 
 __all__ = ["LOCOMOTION_MOVES", "Carried", "is_locomotion", "locomote", "locomotion_quantity", "heading_deg",
@@ -111,14 +112,6 @@ def _ease(x: np.ndarray) -> np.ndarray:
     return x * x * (3.0 - 2.0 * x)
 
 
-def _sample(joints: np.ndarray, times: np.ndarray) -> np.ndarray:
-    """``joints`` (T, J, 3) at fractional frame ``times`` (n,), linearly between neighbours."""
-    lo = np.clip(np.floor(times).astype(int), 0, joints.shape[0] - 1)
-    hi = np.minimum(lo + 1, joints.shape[0] - 1)
-    f = (times - lo)[:, None, None]
-    return joints[lo] * (1.0 - f) + joints[hi] * f
-
-
 def _pace(j: np.ndarray, start: int, stop: int, factor: float, ease: int, t: int) -> Carried:
     """Re-time ``j`` (≥ t, 22, 3) from ``start``: ``factor`` × its rate over [start, stop), eased, then 1 again.
 
@@ -150,7 +143,7 @@ def _pace(j: np.ndarray, start: int, stop: int, factor: float, ease: int, t: int
     if tail:
         times = np.concatenate([times, tail_from + np.arange(t - stop, dtype=np.float64)])
     out = j[:t].copy()
-    out[start:] = _sample(j, np.minimum(times, last))
+    out[start:] = positions_at(j, np.minimum(times, last))
     if tail:                                                    # the tail's times are whole: the source's frames
         held = np.clip(np.arange(tail_from, tail_from + t - stop), 0, last)
         out[stop:] = j[held]

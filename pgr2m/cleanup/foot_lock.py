@@ -41,6 +41,7 @@ _UP = np.array([0.0, 1.0, 0.0])
 IK_SLACK_M = 1e-6      # a straight leg stays straight (a knee bent by 1 mm of slack would move 2 cm)
 KNEE_SIDE_M = 0.01     # a knee standing off its leg by less than ~this takes its side from its neighbours
 KNEE_SIDE_S = 0.1      # over about this long (σ of their average)
+OWN_REACH = 0.95       # a real foot's hold may stretch its leg to this share of its length, or as far as the input's
 
 
 def _fall(x: np.ndarray) -> np.ndarray:
@@ -225,5 +226,33 @@ def place_legs(pos: np.ndarray, legs: Legs, offsets: np.ndarray, weights: np.nda
         lift = np.maximum(np.maximum(floor + clearance[a] - ankle[:, 1], floor + clearance[t] - toe[:, 1]), 0.0)
         ankle[:, 1] += lift
         toe[:, 1] += lift
+        if own_shape:               # a real leg is not stretched straighter than the actor held it (a knee pop)
+            ankle, toe = _within_own_reach(out, pos, leg, ankle, toe)
         _solve_leg(out, leg, ankle, toe, forward, KNEE_SIDE_S * fps)
     return out
+
+
+def _within_own_reach(out: np.ndarray, pos: np.ndarray, leg: Leg, ankle: np.ndarray, toe: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Pull the held ankle (T, 3) towards the hip where it would stretch a real leg past its own extension.
+
+    Near full extension a few mm of hip–ankle distance are centimetres of knee (at 99 % of its length a knee
+    stands ~6 cm off the line): a hold 2 cm from a running foot's own place locked the knee straight for a few
+    frames, 166.9° → 179.8° and back, a pop. The hip–ankle distance may grow up to ``OWN_REACH`` of the leg's
+    length or the input's own (``out``'s, the body moved), whichever is longer; the toe moves with the ankle.
+    Towards the hip, not back towards the input's own place: the foot then rises a little (over 26 Bandai Namco
+    takes, one per action, its largest rise over the take's, median over the takes, 5.0 → 6.8 mm) rather than
+    slide (their median skating after clean-up 0.009 → 0.008 m/s; back towards the input's, 0.019)."""
+    hip = out[:, leg.hip]
+    length = (np.linalg.norm(pos[:, leg.knee] - pos[:, leg.hip], axis=-1)
+              + np.linalg.norm(pos[:, leg.ankle] - pos[:, leg.knee], axis=-1))
+    own = np.linalg.norm(out[:, leg.ankle] - hip, axis=-1)
+    most = np.maximum(own, OWN_REACH * length)                                          # (T,)
+    d = ankle - hip
+    n = np.linalg.norm(d, axis=-1)
+    over = n > most
+    if not over.any():
+        return ankle, toe
+    new = ankle.copy()
+    new[over] = hip[over] + d[over] * (most[over] / n[over])[:, None]
+    return new, toe + (new - ankle)

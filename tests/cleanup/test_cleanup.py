@@ -237,6 +237,36 @@ def test_a_straight_knee_bends_the_way_its_neighbours_do():
     assert np.allclose(out[:, ankle], p[:, ankle])                       # the foot held
 
 
+def test_a_real_leg_is_not_stretched_straight_by_its_hold():
+    # a real leg at 98.9 % of its length (a running foot landing) whose hold lies 2 cm further out: holding it
+    # there locked the knee straight (166.9° → 179.8° on a Bandai Namco run, a pop); a real foot's leg now
+    # stretches no further than the actor's, a model's foot is still held where asked
+    from pgr2m.cleanup.foot_lock import place_legs
+
+    m = wave(seconds=0.5)
+    p = m.positions.astype(np.float64).copy()
+    legs = find_legs(m.joint_names, m.parents)
+    hip, knee, ankle, toe = legs.left[:4]
+    half = np.linalg.norm(p[0, knee] - p[0, hip])
+    reach = 2 * half * 0.989
+    p[:, knee] = p[:, hip] + np.array([0.0, -reach / 2, np.sqrt(half ** 2 - (reach / 2) ** 2)])
+    p[:, ankle] = p[:, hip] + np.array([0.0, -reach, 0.0])
+    p[:, toe] = p[:, ankle] + np.array([0.0, -0.05, 0.12])
+    offsets = np.zeros((len(p), 4, 3))
+    offsets[:, 0] = offsets[:, 1] = [0.0, -0.015, 0.015]                 # held 2 cm lower and ahead
+    w, body = np.ones((len(p), 4)), np.zeros((len(p), 3))
+
+    def knee_deg(q):
+        u, v = q[:, hip] - q[:, knee], q[:, ankle] - q[:, knee]
+        return np.degrees(np.arccos((u * v).sum(-1) / np.linalg.norm(u, axis=-1) / np.linalg.norm(v, axis=-1)))
+
+    real = place_legs(p, legs, offsets, w, body, -1.0, np.zeros(4), own_shape=True, fps=20.0)
+    model = place_legs(p, legs, offsets, w, body, -1.0, np.zeros(4), own_shape=False, fps=20.0)
+    assert knee_deg(model).min() > 179.0                                 # held exactly: straight
+    assert knee_deg(real).max() < knee_deg(p).max() + 0.5                # as the actor held it (~163°)
+    assert np.linalg.norm(real[:, ankle] - (p[:, ankle] + offsets[:, 0]), axis=-1).max() < 0.03
+
+
 def test_bad_inputs_say_what_was_expected():
     m = wave(seconds=1.0)
     with pytest.raises(InputError, match="contacts must have shape"):
@@ -575,6 +605,8 @@ def test_cli_cleans_a_bvh_take_back_onto_its_own_skeleton(tmp_path, capsys, star
     given, back = read_bvh(take), read_bvh(tmp_path / "clean.bvh")
     assert back.joint_names == given.joint_names and back.parents == given.parents
     np.testing.assert_allclose([j.offset for j in back.joints], [j.offset for j in given.joints], atol=1e-4)
+    ends = [(j.name, j.end_site) for j in given.joints if j.end_site is not None]      # the file's own End Sites
+    assert ends and all(np.allclose(e, back.joints[back.joint_names.index(n)].end_site, atol=1e-4) for n, e in ends)
     cleaned = Motion.load(tmp_path / "clean.npz")
     hier = bvhio.readAsHierarchy(str(tmp_path / "clean.bvh"))
     joints = {j.Name: j for j, _, _ in hier.layout()}

@@ -47,6 +47,12 @@ def run(args: argparse.Namespace) -> int:
     if contacts is not None and contacts.shape[0] != motion.num_frames:
         raise InputError(f"{source}: {contacts.shape[0]} frames of contact features for a {motion.num_frames}-frame "
                          "motion")
+    if not (np.isfinite(args.cutoff_hz) and args.cutoff_hz >= 0):
+        raise InputError(f"--cutoff-hz {args.cutoff_hz}: expected a frequency in Hz, 0 (no smoothing) or more")
+    nyquist = 0.5 * motion.fps
+    if args.cutoff_hz >= 0.9 * nyquist:
+        raise InputError(f"--cutoff-hz {args.cutoff_hz:g}: at {motion.fps:g} fps a low-pass must stay under "
+                         f"{0.9 * nyquist:g} Hz (90 % of half the frame rate); 0 turns smoothing off")
     if args.fast_floor_mm is not None and not (np.isfinite(args.fast_floor_mm) and args.fast_floor_mm >= 0):
         raise InputError(f"--fast-floor-mm {args.fast_floor_mm}: expected a size in mm, 0 or more")
     fast = None if args.fast_floor_mm is None else args.fast_floor_mm / 1000.0
@@ -69,8 +75,14 @@ def run(args: argparse.Namespace) -> int:
             export(res.motion, out)
     else:
         export(res.motion, out)
-    write_text_atomic(out.with_suffix(".cleanup.json"), json.dumps(res.report.as_dict(), indent=1, default=float)
-                      + "\n")
+    from pgr2m.cleanup.stage import REAL_FAST_FLOOR_M
+
+    fast_mm = args.fast_floor_mm if args.fast_floor_mm is not None else (
+        1000.0 * REAL_FAST_FLOOR_M if contacts is None else 0.0)       # the default: a take's, a model's
+    said = {**res.report.as_dict(), "settings": {"cutoff_hz": config.cutoff_hz, "keep_floor": bool(args.keep_floor),
+                                                 "fast_floor_mm": fast_mm,
+                                                 "contact_channels": contacts is not None}}
+    write_text_atomic(out.with_suffix(".cleanup.json"), json.dumps(said, indent=1, default=float) + "\n")
     print(res.report.summary())
     print(f"wrote {out}")
     fmt = FORMATS.get(out.suffix.lower())

@@ -8,7 +8,8 @@
   previous frame is kept, shifted by whole turns, so curves never jump by 360° (or flip to the mirror
   solution).
 * The root's OFFSET is zero and its position channels are its absolute position, the reading every importer
-  agrees on. Leaves end in an ``End Site`` half their bone's length further along the bone.
+  agrees on. Leaves end in an ``End Site`` half their bone's length further along the bone (a BVH character's
+  rig keeps the file's own End Sites, ``Rig.end_sites``).
 * Units and up axis are those of the rig (metres or centimetres, Y or Z up); frame time is 1/fps, written
   with 10 decimals so that importers recover the exact rate (1/30 s, not 0.0333333).
 """
@@ -91,6 +92,8 @@ def bvh_text(rig: Rig, rotation_order: str = "ZXY") -> str:
             end = (
                 rig.offsets[k] * END_SITE_RATIO if k != 0 else np.array([0.0, 0.1 / rig.meters_per_unit, 0.0])
             )
+            if rig.end_sites is not None and np.isfinite(rig.end_sites[k]).all():
+                end = rig.end_sites[k]                  # a BVH character's own
             lines.append(f"{pad}\tEnd Site")
             lines.append(f"{pad}\t{{")
             lines.append(f"{pad}\t\tOFFSET {_fmt(end[0])} {_fmt(end[1])} {_fmt(end[2])}")

@@ -66,6 +66,8 @@ class Rig:
     ik_error_m: np.ndarray  # (J_motion,) max FK(IK(positions)) error per motion joint, metres
     metadata: dict[str, Any] = field(default_factory=dict)
     has_rest_frame: bool = False
+    end_sites: np.ndarray | None = None  # (J, 3) End Site offsets of the leaves, output units (None, NaN: the BVH
+    #                                      writer's own, half the leaf's bone): a BVH character's, kept
 
     @property
     def num_frames(self) -> int:

@@ -68,6 +68,7 @@ class Character:
     turns: np.ndarray | None = None  # (T, J, 4) a Y-up BVH: its rotation channels per frame (each joint's turn from
     #                                  its zero pose relative to its parent)
     mesh: Mesh | None = None  # USD: its skinned meshes merged, in the rest pose, metres, Y up, character joint order
+    end_sites: np.ndarray | None = None  # (J, 3) BVH: each joint's End Site OFFSET, metres, Y up (NaN: none)
 
     @property
     def num_joints(self) -> int:
@@ -115,8 +116,9 @@ def _read_bvh(path: Path, meters_per_unit: float | None) -> Character:
     rot[:, 0] = 1.0
     first = _to_y_up(pose, up) * scale if local else None
     turns = local[0] if local and up == "Y" else None
+    ends = np.array([j.end_site if j.end_site is not None else (np.nan,) * 3 for j in clip.joints], np.float64)
     return Character(path.stem, clip.joint_names, clip.parents, rest * scale, rot, "bvh", float(scale), up,
-                     first_pose=first, turns=turns)
+                     first_pose=first, turns=turns, end_sites=_to_y_up(ends, up) * scale)
 
 
 def parse_glb(data: bytes, source: str) -> tuple[dict[str, Any], bytes]:

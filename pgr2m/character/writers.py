@@ -122,6 +122,7 @@ def retarget_rig(res: Retargeted, options: ExportOptions) -> Rig:
         ik_error_m=np.zeros(1),
         metadata=_meta(res),
         has_rest_frame=bool(options.rest_frame),
+        end_sites=None if ch.end_sites is None else ch.end_sites @ c.T * options.scale,
     )
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -619,5 +621,9 @@ def test_cli_cleans_a_bvh_take_back_onto_its_own_skeleton(tmp_path, capsys, star
                                                         - cleaned.positions[f, k])))
     assert worst < 1e-4, worst
     assert main(["cleanup", str(take), "--out", str(tmp_path / "clean.glb")]) == 0
+    for bad, said in (("-3", "expected a frequency in Hz"), ("14", "must stay under 9 Hz")):  # 20 fps: Nyquist 10
+        assert main(["cleanup", str(take), "--out", str(tmp_path / "c2.bvh"), "--cutoff-hz", bad]) == 2
+        assert said in capsys.readouterr().err and not (tmp_path / "c2.bvh").exists()
+    assert json.loads((tmp_path / "clean.cleanup.json").read_text())["settings"]["cutoff_hz"] == 5.0
     assert main(["cleanup", str(take), "--out", str(tmp_path / "clean.txt")]) == 2
     assert "unknown output '.txt'" in capsys.readouterr().err and not (tmp_path / "clean.txt").exists()

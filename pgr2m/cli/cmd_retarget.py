@@ -49,9 +49,11 @@ def write_and_report(res, outs: list[str], opts, target: str | None) -> None:
         path = write_retargeted(res, out, opts)
         fmt = FORMATS.get(Path(path).suffix.lower(), "")
         units, up = ("m", "Y") if fmt in ("glb", "gltf") else (opts.units, opts.up_axis)
-        print(f"{path}  {res.num_frames} frames @ {res.fps:g} fps  {units}, {up} up")
+        frames = res.num_frames + (1 if opts.rest_frame else 0)      # --rest-frame: the rest pose first
+        rest = " (the first the rest pose)" if opts.rest_frame else ""
+        print(f"{path}  {frames} frames{rest} @ {res.fps:g} fps  {units}, {up} up")
         if fmt:
-            print("  " + importer_settings(target, fmt, units, up, res.fps, res.num_frames))
+            print("  " + importer_settings(target, fmt, units, up, res.fps, frames))
 
 
 def register(cli) -> None:

@@ -292,6 +292,12 @@ def test_retarget_cli_and_errors(tmp_path, motion, capsys):
     assert "ue: 22 of 22 joints mapped (unreal)" in said and "cm, Y up" in said and "Maya has no built-in BVH" in said
     text = (tmp_path / "e.bvh").read_text()
     assert "ROOT root" in text and "JOINT upperarm_twist_01_l" in text and "Frame Time: 0.033333" in text
+    # --rest-frame: the count printed is the file's (it said one frame less, and the advised range cut the last)
+    assert main(["retarget", str(tmp_path / "walk.npz"), "--to", str(tmp_path / "ue.glb"), "--out",
+                 str(tmp_path / "r.bvh"), "--rest-frame", "--fps", "20"]) == 0
+    frames = int(next(ln for ln in (tmp_path / "r.bvh").read_text().splitlines() if ln.startswith("Frames:")).split()[1])
+    said = capsys.readouterr().out
+    assert f"{frames} frames (the first the rest pose)" in said and f"frames 0–{frames - 1}" in said
 
 
 BLENDER_INNER = """

@@ -42,13 +42,14 @@ from pgr2m.geometry.rotations import matrix_to_quat, qbetween, qfix, qinv, qmul,
 from pgr2m.geometry.skeleton import T2M
 from pgr2m.motion import Motion
 
-__all__ = ["RetargetConfig", "Retargeted", "retarget", "leg_length"]
+__all__ = ["RetargetConfig", "Retargeted", "retarget", "leg_length", "flat_foot", "FlatFoot"]
 
 log = logging.getLogger(__name__)
 
 SPINE = ("spine1", "spine2", "spine3", "neck", "head")
 ARM = ("collar", "shoulder", "elbow", "wrist")
 LEG = ("hip", "knee", "ankle", "foot")
+FLAT_FOOT_MAX_LIFT = 0.05  # m (× the leg-length scale): a larger height offset is not made (a rest pose off the floor)
 _ACROSS_W = {"pelvis": 0.0, "spine1": 1 / 3, "spine2": 2 / 3, "spine3": 1.0, "neck": 1.0}  # hips → shoulders
 
 
@@ -123,6 +124,31 @@ def _frame(primary: torch.Tensor, across: torch.Tensor) -> torch.Tensor:
     x = x / x.norm(dim=-1, keepdim=True).clamp_min(1e-9)
     z = torch.cross(x, y, dim=-1)
     return torch.stack((x, y, z), dim=-1)
+
+
+class FlatFoot(NamedTuple):
+    """How a foot stands flat: the ankle's height (metres, over the floor at y = 0) and the foot's pitch."""
+
+    ankle_m: float
+    pitch_deg: float  # the ankle → toe (ball) direction below horizontal: negative, toes down
+
+
+def _pitch_deg(v: np.ndarray) -> np.ndarray:
+    return np.degrees(np.arctan2(v[..., 1], np.linalg.norm(v[..., [0, 2]], axis=-1)))
+
+
+def flat_foot(positions: np.ndarray, ankle: int, toe: int, fps: float, scale: float = 1.0) -> FlatFoot | None:
+    """Measure a motion's flat foot: the median ankle height and pitch over its flat frames.
+
+    ``positions`` (T, J, 3), floor at y = 0; flat frames: the toe slow and low, and the ankle low. None: fewer
+    than 3 such frames."""
+    a, t = positions[:, ankle].astype(np.float64), positions[:, toe].astype(np.float64)
+    speed = np.r_[0.0, np.linalg.norm(np.diff(t, axis=0), axis=-1) * fps]
+    low = (t[:, 1] < np.percentile(t[:, 1], 10) + 0.02 * scale) & (a[:, 1] < np.percentile(a[:, 1], 10) + 0.03 * scale)
+    sel = low & (speed < 0.2 * scale)
+    if sel.sum() < 3:
+        return None
+    return FlatFoot(float(np.median(a[sel, 1])), float(np.median(_pitch_deg(t[sel] - a[sel]))))
 
 
 def _two_bone(h, a, pole, l1: float, l2: float, own_reach: torch.Tensor):
@@ -271,9 +297,31 @@ def retarget(
     f_src = _frame(sp(up_name) - sp("pelvis"), across(sp, 0.0))
     f_rest = _frame(rp(up_name) - rp("pelvis"), across(rp, 0.0))
     d_pelvis = matrix_to_quat(f_src @ f_rest.transpose(-1, -2))
+    # the feet: where the motion's foot stands flat, the character's stands as in its rest pose — the ankle at its
+    # own height (the whole body moved up or down by the difference, so the legs keep the motion's shape) and the
+    # foot at its own pitch (the motion's ankle → toe line is ~40° down with the toe joint on the floor; a rig's
+    # ankle → ball ~25°, the ball above it: copied as they are, the toes went 2–3 cm into the floor and the heel
+    # rose)
+    lift: dict[str, float] = {}
+    turn: dict[str, float] = {}
+    for side in ("left", "right"):
+        if f"{side}_foot" not in cmap:
+            continue
+        flat = flat_foot(motion.positions, t2m_idx[f"{side}_ankle"], t2m_idx[f"{side}_foot"], motion.fps)
+        if flat is None or not (flat.ankle_m > 0.02 and -70.0 < flat.pitch_deg < -5.0):
+            continue                    # no flat frame, or not a foot's (a procedural skeleton's lies on the floor)
+        a_c, b_c = ch.rest_positions[cmap[f"{side}_ankle"]], ch.rest_positions[cmap[f"{side}_foot"]]
+        lift[side] = float(a_c[1]) - s * flat.ankle_m
+        turn[side] = float(np.radians(float(_pitch_deg(b_c - a_c)) - flat.pitch_deg))
+    drop = float(np.mean(list(lift.values()))) if lift else 0.0
+    if abs(drop) > FLAT_FOOT_MAX_LIFT * s:
+        log.info("retarget: the motion's flat feet and the character's rest pose are %.1f cm apart in height; "
+                 "the feet are transferred as the motion has them", 100 * drop)
+        drop, turn = 0.0, {}
+    up = torch.tensor([0.0, drop, 0.0], dtype=torch.float64)
     mid_src = 0.5 * (sp("left_hip") + sp("right_hip"))
     mid_rest = 0.5 * (rp("left_hip") + rp("right_hip"))
-    p_pelvis = s * mid_src - qrot(d_pelvis, (mid_rest - rest[pelvis]).expand(t, 3))
+    p_pelvis = s * mid_src + up - qrot(d_pelvis, (mid_rest - rest[pelvis]).expand(t, 3))
     forward = qrot(d_pelvis, f_rest[:, 2].expand(t, 3))  # the character's facing (rest frame's z) over time
     for k in above:                   # at rest: the pelvis carries the travel (the default root motion, "hips")
         delta[k] = ident
@@ -310,11 +358,18 @@ def retarget(
             pole = k_src - 0.5 * (h_src + a_src) + 0.01 * forward
             own = (a_src - h_src).norm(dim=-1) / ((k_src - h_src).norm(dim=-1) + (a_src - k_src).norm(dim=-1)
                                                  ).clamp_min(1e-9)
-            knee, ankle = _two_bone(pos[c], s * a_src, pole, l1, l2, own)
+            knee, ankle = _two_bone(pos[c], s * a_src + up, pole, l1, l2, own)
             want = knee - pos[c]
             leg_dirs[f"{side}_knee"] = ankle - knee
         elif name in leg_dirs:
             want = leg_dirs[name]
+        elif name == f"{side}_ankle" and nxt == f"{side}_foot" and side in turn:   # toes up by the pitch offset
+            shin = sp(f"{side}_knee") - sp(name)
+            axis = torch.cross(want, shin, dim=-1)
+            axis = axis / axis.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+            half = 0.5 * turn[side]
+            q = torch.cat((torch.full((t, 1), np.cos(half), dtype=torch.float64), axis * np.sin(half)), -1)
+            want = qrot(q, want)
         carried = qrot(dp, (rest[cmap[nxt]] - rest[c]).expand(t, 3))
         delta[c] = qmul(qbetween(carried, want), dp)
     d = qfix(torch.stack(delta, 1))

@@ -22,7 +22,7 @@ import pytest
 
 from pgr2m.character import map_joints, read_character, retarget, retarget_to_file
 from pgr2m.character.procedural import make_character, write_character
-from pgr2m.data.procedural import walk
+from pgr2m.data.procedural import walk, wave
 from pgr2m.errors import InputError
 from pgr2m.geometry.skeleton import T2M
 from pgr2m.motion import Motion
@@ -268,6 +268,29 @@ def test_usd_output_through_usdskel(tmp_path, motion):
         for c in range(res.character.num_joints):
             p = np.array(xf[order.index(order[c])].ExtractTranslation()) / 100.0
             assert np.linalg.norm(p - res.positions[k, c]) < 1e-3
+
+
+def test_a_flat_foot_stands_flat_on_the_character(tmp_path):
+    # a standing motion whose feet stand as HumanML3D's do (ankle 10 cm up, the toe joint on the floor 11 cm
+    # ahead: 42° down); the character's rest foot: ankle 8 cm up, ball 2 cm up, 25° down. The direction copied as
+    # it was, the ball went 1.6 cm under its rest height and the toes into the floor; now the foot stands as at rest
+    from pgr2m.character.transfer import flat_foot
+
+    p = wave(seconds=2.0).positions.astype(np.float64) + [0.0, 0.10, 0.0]
+    for ankle, toe in ((7, 10), (8, 11)):
+        p[:, toe] = p[:, ankle] + [0.0, -0.10, 0.11]
+    m = Motion.from_joints(p.astype(np.float32), fps=20.0)
+    assert flat_foot(m.positions, 7, 10, m.fps).pitch_deg == pytest.approx(-42.3, abs=0.1)
+    ch = read_character(write_character(make_character("unreal"), tmp_path / "ue.glb"))
+    cm = map_joints(ch).mapped()
+    got = retarget(m, ch).positions
+    for side in ("left", "right"):
+        a, b = cm[f"{side}_ankle"], cm[f"{side}_foot"]
+        rest = ch.rest_positions
+        pitch = lambda v: np.degrees(np.arctan2(v[..., 1], np.linalg.norm(v[..., [0, 2]], axis=-1)))  # noqa: E731
+        assert np.abs(pitch(got[:, b] - got[:, a]) - pitch(rest[b] - rest[a])).max() < 2.0
+        assert np.abs(got[:, b, 1] - rest[b, 1]).max() < 0.006
+        assert np.abs(got[:, a, 1] - rest[a, 1]).max() < 0.006
 
 
 def test_retarget_cli_and_errors(tmp_path, motion, capsys):

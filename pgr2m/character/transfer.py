@@ -231,17 +231,65 @@ def _on_own_skeleton(motion: Motion, character: Character, joint_map: JointMap |
     return Retargeted(character, jm, d, world, float(motion.fps), 1.0, dict(motion.metadata))
 
 
+def _placement(ch: Character) -> tuple[np.ndarray, np.ndarray] | None:
+    """Return where the file places its character: a turn about +Y (3, 3) and a move (3,); None: nowhere.
+
+    Those of the skeleton's root joint's non-joint ancestors (a glTF ``Armature`` node: Blender's armature
+    object). The scale and any tilt of those ancestors are the rest pose's (a 0.01-scaled armature over centimetres, a
+    Z-up rig turned upright); only the turn about the vertical and the move place it on the floor."""
+    if ch.gltf is None or not len(ch.gltf.base_world):
+        return None
+    base = np.asarray(ch.gltf.base_world[0], dtype=np.float64)           # (4, 4) the root joint's parent node
+    m = base[:3, :3]
+    ahead = m @ np.array([0.0, 0.0, 1.0])
+    yaw = float(np.arctan2(ahead[0], ahead[2])) if np.hypot(ahead[0], ahead[2]) > 1e-6 else 0.0
+    move = base[:3, 3].copy()
+    if abs(yaw) < 1e-9 and np.abs(move).max() < 1e-9:
+        return None
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]]), move
+
+
+def _moved(ch: Character, turn: np.ndarray, move: np.ndarray) -> Character:
+    """Return the character with its rest pose turned by ``turn`` (3, 3) about the origin, then moved by ``move``."""
+    q = matrix_to_quat(torch.from_numpy(turn)).numpy()
+    rot = qmul(torch.from_numpy(np.broadcast_to(q, ch.rest_rotations.shape).copy()),
+               torch.from_numpy(ch.rest_rotations.astype(np.float64))).numpy()
+    return replace(ch, rest_positions=ch.rest_positions @ turn.T + move, rest_rotations=rot)
+
+
 def retarget(
     motion: Motion, character: Character, joint_map: JointMap | None = None, config: RetargetConfig = RetargetConfig()
 ) -> Retargeted:
     """Transfer ``motion`` onto ``character``; see the module docstring.
 
-    The motion is on HumanML3D's 22 joints, in any order (a BVH the exporter wrote), or on a rig of a known
-    import profile (a Bandai Namco, CMU or Mixamo BVH), which is first put on them by joint names
-    (:func:`pgr2m.data.motion_io.to_t2m`)."""
+    Where the file places its character (:func:`_placement`: a glTF armature node moved or turned about the
+    vertical), the motion is made in that place: it starts where the character stands and goes the way it faces,
+    as the animation plays under a moved armature object in Blender (before, the body left it for the world's
+    origin and turned to +Z)."""
     own = _on_own_skeleton(motion, character, joint_map)
     if own is not None:
         return own
+    placed = _placement(character)
+    if placed is None:
+        return _retarget(motion, character, joint_map, config)
+    turn, move = placed
+    local = _retarget(motion, _moved(character, turn.T, -move @ turn), joint_map, config)     # in the placement
+    q = torch.from_numpy(np.broadcast_to(matrix_to_quat(torch.from_numpy(turn)).numpy(),
+                                         local.world_delta.shape).copy())
+    delta = qmul(qmul(q, torch.from_numpy(local.world_delta)), qinv(q))
+    rest = _moved(local.character, turn, move)
+    return local._replace(character=rest, world_delta=qfix(delta).numpy(), positions=local.positions @ turn.T + move)
+
+
+def _retarget(
+    motion: Motion, character: Character, joint_map: JointMap | None = None, config: RetargetConfig = RetargetConfig()
+) -> Retargeted:
+    """Transfer ``motion`` onto ``character`` in the world's frame (:func:`retarget` places it).
+
+    The motion is on HumanML3D's 22 joints, in any order (a BVH the exporter wrote), or on a rig of a known
+    import profile (a Bandai Namco, CMU or Mixamo BVH), which is first put on them by joint names
+    (:func:`pgr2m.data.motion_io.to_t2m`)."""
     if tuple(motion.joint_names) != T2M.joint_names:
         from pgr2m.data.motion_io import to_t2m
 

@@ -293,6 +293,35 @@ def test_a_flat_foot_stands_flat_on_the_character(tmp_path):
         assert np.abs(got[:, a, 1] - rest[a, 1]).max() < 0.006
 
 
+def test_a_placed_character_walks_from_where_it_stands_the_way_it_faces(tmp_path, motion):
+    # the Mixamo-style GLB's Armature node moved 3 m and turned 90° about +Y (Blender's armature object placed in
+    # the scene): the walk starts where the character stands and goes the way it faces — before, the body left
+    # for the world's origin and turned to +Z (an audit: "the character teleports 3.6 m")
+    from pgr2m.character.skeleton import parse_glb
+
+    src = write_character(make_character("mixamo"), tmp_path / "m.glb")
+    doc, binary = parse_glb(src.read_bytes(), str(src))
+    arm = next(n for n in doc["nodes"] if n.get("name") == "Armature")
+    arm["translation"] = [3.0, 0.0, -2.0]
+    arm["rotation"] = [0.0, float(np.sin(np.pi / 4)), 0.0, float(np.cos(np.pi / 4))]      # x, y, z, w
+    from pgr2m.character.writers import _glb
+
+    placed_path = tmp_path / "placed.glb"
+    placed_path.write_bytes(_glb(doc, binary))
+    plain = retarget(motion, read_character(src))
+    placed = retarget(motion, read_character(placed_path))
+    turn = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])                 # +90° about +Y
+    pel = plain.joint_map.mapped()["pelvis"]
+    below = [j for j in range(plain.positions.shape[1]) if j == pel or pel in plain.character.ancestors(j)]
+    want = plain.positions[:, below] @ turn.T + [3.0, 0.0, -2.0]
+    assert np.abs(placed.positions[:, below] - want).max() < 1e-6
+    # and written: the file's own pelvis node, evaluated from the GLB, is there too
+    out, _ = retarget_to_file(motion, placed_path, tmp_path / "out.glb")
+    doc2, _, _, world = gltf_world(out)
+    node = next(i for i, n in enumerate(doc2["nodes"]) if n.get("name") == placed.character.joint_names[pel])
+    assert np.abs(world[:, node, :3, 3] - want[: world.shape[0], below.index(pel)]).max() < 1e-4
+
+
 def test_retarget_cli_and_errors(tmp_path, motion, capsys):
     from pgr2m.cli import main
 

@@ -64,6 +64,28 @@ class BVHJoint:
         return "".join(c[0].upper() for c in self.channels if c.endswith("rotation"))
 
 
+def _whole_rate(text: str) -> float:
+    """Return a Frame Time's seconds; one that is 1/N s to the digits written (0.0333333) is 1/N exactly.
+
+    Files write 1/30 s rounded (Bandai Namco's 0.0333333): read as it is, the rate was 30.00003 fps, and every
+    tool given it (an FBX's time mode, Blender's fps_base 0.999999) put the keys off whole frames (the 63 s
+    dance's last at 1900.998). A value that is not such a rounding is kept as written."""
+    from decimal import Decimal, InvalidOperation
+
+    value = float(text)
+    try:
+        exponent = Decimal(text).as_tuple().exponent
+    except InvalidOperation:
+        return value
+    if not isinstance(exponent, int) or exponent >= 0 or not np.isfinite(value) or value <= 0:
+        return value
+    half = 0.5 * 10.0 ** exponent                      # half the last digit written
+    n = round(1.0 / value)
+    if n >= 1 and half <= 1e-4 * value and abs(value - 1.0 / n) <= half * (1 + 1e-9):
+        return 1.0 / n                                 # (enough digits that the rounding is the only doubt)
+    return value
+
+
 @dataclass(frozen=True)
 class BVHClip:
     """A parsed BVH file: joints (parents first), frame time, and the channel values (T, C) as written."""
@@ -297,7 +319,7 @@ def parse_bvh(text: str, source: str = "<bvh>") -> BVHClip:
     toks = lines.next("Frame Time:")
     if len(toks) != 3 or toks[0].lower() != "frame" or toks[1].lower() != "time:" or not _NUM.match(toks[2]):
         raise lines.error("expected 'Frame Time: <seconds>'")
-    frame_time = float(toks[2])
+    frame_time = _whole_rate(toks[2])
     if not LIMITS.min_frame_time <= frame_time <= LIMITS.max_frame_time:
         raise lines.error(f"Frame Time {toks[2]} is out of range; expected {LIMITS.min_frame_time:g} to "
                           f"{LIMITS.max_frame_time:g} seconds ({1 / LIMITS.max_frame_time:g} to "

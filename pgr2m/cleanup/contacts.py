@@ -39,7 +39,8 @@ class ContactConfig:
     max_gap_frames: int = 1
     still_speed_mps: float = 0.1           # a contact's still part: slower than this ...
     still_frames: int = 3                  # ... for at least this many frames
-    step_m: float = 0.03                   # two still parts of one contact this far apart are two (a shuffled step)
+    step_m: float = 0.015                  # two still parts of one contact this far apart are two (a shuffled step;
+    #                                        3 cm held a kick's still foot 1.6 cm from where it stood)
     release_m: float = 0.015               # a contact's ends farther than this from its still part are free
     slide_max_s: float = 1.0               # a contact never still, moving > step_m, at most this long: a slide
 

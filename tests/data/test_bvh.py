@@ -125,3 +125,15 @@ def test_bandai_namco_file_matches_bvhio():
             for i, name in enumerate(clip.joint_names):
                 assert np.allclose(list(joints[name].PositionWorld), ours[frame, i], atol=1e-3)
     assert math.isclose(clip.fps, 30.0, rel_tol=1e-4)
+
+
+@pytest.mark.parametrize("written, fps", [("0.0333333", 30.0), ("0.016667", 60.0), ("0.0416667", 24.0),
+                                          ("0.0333333333", 30.0), ("0.04", 25.0), ("0.03", 1 / 0.03),
+                                          ("0.0347", 1 / 0.0347)])
+def test_a_frame_time_rounded_from_1_over_n_is_n_fps_exactly(written, fps):
+    # Bandai Namco's 0.0333333 read as 30.00003 fps put an FBX's keys off whole frames in Blender; a value with
+    # too few digits to tell (0.03) or that is no such rounding (0.0347) is kept as written
+    lines = ARM.splitlines()
+    k = next(i for i, ln in enumerate(lines) if ln.strip().startswith("Frame Time"))
+    lines[k] = f"Frame Time: {written}"
+    assert parse_bvh("\n".join(lines) + "\n").fps == fps

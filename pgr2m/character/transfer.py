@@ -40,6 +40,7 @@ from pgr2m.errors import InputError
 from pgr2m.geometry.limb_ik import two_bone_ik
 from pgr2m.geometry.rotations import matrix_to_quat, qbetween, qfix, qinv, qmul, qrot
 from pgr2m.geometry.skeleton import T2M
+from pgr2m.geometry.time_filters import gaussian_nearest, minimum_nearest
 from pgr2m.motion import Motion
 
 __all__ = ["RetargetConfig", "Retargeted", "retarget", "leg_length", "flat_foot", "FlatFoot"]
@@ -149,6 +150,40 @@ def flat_foot(positions: np.ndarray, ankle: int, toe: int, fps: float, scale: fl
     if sel.sum() < 3:
         return None
     return FlatFoot(float(np.median(a[sel, 1])), float(np.median(_pitch_deg(t[sel] - a[sel]))))
+
+
+def _toes_off_floor(dp: torch.Tensor, ball: torch.Tensor, rest: torch.Tensor, c: int, ankle: int,
+                    kids: list[int], fps: float) -> torch.Tensor:
+    """Return the toe joint's rotation (T, 4): its parent's (``dp``), bent up where the toes would go under.
+
+    T2M has no toe joint to follow, so the toes kept their rest turn relative to the foot: as the heel rose before
+    toe-off they went ~2 cm into the floor. Here they bend up about the ball (the joint, ``ball`` (T, 3)) until
+    their tip is at its rest height, at most 60°. The tip: the toe joint's first child, else the foot's rest
+    direction, level, half the ankle → ball length on."""
+    if kids:
+        toe = rest[kids[0]] - rest[c]
+    else:
+        foot = rest[c] - rest[ankle]
+        toe = torch.tensor([float(foot[0]), 0.0, float(foot[2])], dtype=torch.float64)
+        toe = 0.5 * foot.norm() * toe / toe.norm().clamp_min(1e-9)
+    length = float(toe.norm())
+    if length < 1e-6:
+        return dp
+    t = dp.shape[0]
+    v = qrot(dp, toe.expand(t, 3))                                               # (T, 3) the toes, as carried
+    want = float(rest[c, 1] + toe[1]) - ball[:, 1]                               # the tip's height above the ball
+    pitch = torch.asin((v[:, 1] / length).clamp(-1.0, 1.0))
+    goal = torch.asin((want / length).clamp(-1.0, 1.0))
+    bend = (goal - pitch).clamp(0.0, np.radians(60.0)).numpy()                   # (T,) only ever up
+    # eased in and out over ~0.1 s (held at its most over the window first, so the tip never dips): bent
+    # frame by frame the toes turned up to 37° between two frames at 20 fps
+    width = max(1, int(round(0.05 * fps)))
+    bend = gaussian_nearest(-minimum_nearest(-bend, 2 * width + 1), float(width))
+    bend = torch.from_numpy(bend)
+    axis = torch.cross(v, torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64).expand(t, 3), dim=-1)
+    axis = axis / axis.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    q = torch.cat((torch.cos(0.5 * bend)[:, None], axis * torch.sin(0.5 * bend)[:, None]), -1)
+    return qmul(q, dp)
 
 
 def _two_bone(h, a, pole, l1: float, l2: float, own_reach: torch.Tensor):
@@ -387,8 +422,13 @@ def _retarget(
         pos[c] = pos[p] + qrot(dp, (rest[c] - rest[p]).expand(t, 3))
         name = inv.get(c)
         nxt = chain_next(name) if name else None
+        if name in ("left_foot", "right_foot") and nxt is None and name.split("_")[0] in turn:
+            # the toes, where the feet stand as the character's: bent up off the floor, not into it
+            delta[c] = _toes_off_floor(dp, pos[c], rest, c, cmap[name.replace("foot", "ankle")], ch.children(c),
+                                       motion.fps)
+            continue
         if name is None or nxt is None:
-            delta[c] = dp  # unmapped, or a T2M leaf (head, wrists, toes): rest pose relative to the parent
+            delta[c] = dp  # unmapped, or a T2M leaf (head, wrists): rest pose relative to the parent
             continue
         if name in _ACROSS_W:  # spine joints and neck: full frame
             w = _ACROSS_W[name]

@@ -19,11 +19,13 @@ import struct
 
 import numpy as np
 import pytest
+import torch
 
 from pgr2m.character import map_joints, read_character, retarget, retarget_to_file
 from pgr2m.character.procedural import make_character, write_character
 from pgr2m.data.procedural import walk, wave
 from pgr2m.errors import InputError
+from pgr2m.geometry.rotations import qrot
 from pgr2m.geometry.skeleton import T2M
 from pgr2m.motion import Motion
 
@@ -291,6 +293,33 @@ def test_a_flat_foot_stands_flat_on_the_character(tmp_path):
         assert np.abs(pitch(got[:, b] - got[:, a]) - pitch(rest[b] - rest[a])).max() < 2.0
         assert np.abs(got[:, b, 1] - rest[b, 1]).max() < 0.006
         assert np.abs(got[:, a, 1] - rest[a, 1]).max() < 0.006
+
+
+def test_toes_bend_up_off_the_floor_as_the_heel_rises(tmp_path):
+    # the standing motion of the test above, its left heel rising 8 cm about the toe joint over 1 s and coming down
+    # again: the character's toes kept their rest turn relative to the foot and went into the floor (the toe
+    # joint has no T2M counterpart to follow); now they bend up at the ball, the tip never under its rest height
+    p = wave(seconds=3.0).positions.astype(np.float64) + [0.0, 0.10, 0.0]
+    for ankle, toe in ((7, 10), (8, 11)):
+        p[:, toe] = p[:, ankle] + [0.0, -0.10, 0.11]
+    t = np.arange(len(p)) / 20.0
+    rise = 0.08 * np.sin(np.pi * np.clip((t - 1.0) / 1.0, 0.0, 1.0)) ** 2        # 0 → 8 cm → 0 over 1–2 s
+    toe0 = p[:, 10].copy()
+    for j in (1, 4, 7):                                                          # the left leg above the toe
+        p[:, j, 1] += rise
+    p[:, 10] = toe0
+    m = Motion.from_joints(p.astype(np.float32), fps=20.0)
+    ch = read_character(write_character(make_character("unreal"), tmp_path / "ue.glb"))
+    cm = map_joints(ch).mapped()
+    res = retarget(m, ch)
+    a, b = cm["left_ankle"], cm["left_foot"]
+    rest = ch.rest_positions
+    ahead = rest[b] - rest[a]
+    ahead = 0.5 * np.linalg.norm(ahead) * np.array([ahead[0], 0.0, ahead[2]]) / np.hypot(ahead[0], ahead[2])
+    q = torch.from_numpy(res.world_delta[:, b])
+    tip = res.positions[:, b] + qrot(q, torch.from_numpy(np.broadcast_to(ahead, (len(p), 3)).copy())).numpy()
+    assert tip[:, 1].min() > rest[b, 1] - 0.001, tip[:, 1].min() - rest[b, 1]    # never under the floor (was 4 mm)
+    assert res.positions[(t > 1.4) & (t < 1.6), a, 1].min() > rest[a, 1] + 0.05  # the heel did rise
 
 
 def test_a_placed_character_walks_from_where_it_stands_the_way_it_faces(tmp_path, motion):

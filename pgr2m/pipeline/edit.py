@@ -346,6 +346,8 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     src, perm = _source_motion(source, model)
     codes = source if isinstance(source, SourceCodes) else None
     asked = parse_instruction(instruction) if instruction else Instruction([], [])
+    unread = [f"the instruction's words {asked.ignored!r} match no rule and were not made (docs/editing.md lists "
+              "what is understood)"] if asked.ignored else []
     todo = _changes(changes) + asked.changes
     if not todo and not asked.moves:
         raise InputError("nothing to edit: give at least one change ('left elbow: straight') or an instruction")
@@ -357,7 +359,7 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     # a new caption: is it known? (refused here, before any work, under strict_vocabulary)
     known = vocabulary_matches(model, [text], strict=strict_vocabulary) if text is not None else None
     caption = text if text is not None else str(src.metadata.get("text", ""))
-    notes: list[str] = []
+    notes: list[str] = list(unread)
     if not caption:
         notes.append("the motion has no caption: the Refine Transformer was given an empty text (use --text)")
 

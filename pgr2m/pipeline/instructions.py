@@ -94,10 +94,22 @@ _LESS = re.compile(r"\b(?:less|slightly|a bit|a little)\b")
 
 
 class Instruction(NamedTuple):
-    """What an instruction asks for: code changes (set / shift a category) and pose moves (every current rule)."""
+    """What an instruction asks for: code changes (set / shift a category) and pose moves (every current rule).
+
+    ``ignored``: its words no rule read (besides ones that only link or qualify: "and", "the", "more"…)."""
 
     changes: list[Change]
     moves: list[PoseMove]
+    ignored: str = ""
+
+
+#: a negated instruction ("do not raise the left arm") would be made as asked without the "not": refused
+_NEGATION = re.compile(r"\b(?:not|don'?t|doesn'?t|never|no longer|without)\b")
+#: words that only link, qualify or name the performer: left unread they are no loss
+_FILLER = frozenset("""a an the and then also please person he she they his her their its keep keeps keeping make
+    makes making let bring brings hold holds put more less much bit little lot slightly further deeper very really
+    both left right arm arms hand hands leg legs knee knees while with to of in on at up is are be should but only
+    just""".split())
 
 
 def parse_instruction(instruction: str) -> Instruction:
@@ -108,10 +120,15 @@ def parse_instruction(instruction: str) -> Instruction:
     others.
     """
     text = re.sub(r"\s+", " ", instruction.lower().strip())
+    if _NEGATION.search(text):
+        raise InputError(f"{instruction!r}: a negated instruction is not understood (it would be made without the "
+                         "'not'); say what to do instead, e.g. 'lower the left arm', 'straighten the knees'")
     changes: list[Change] = []
     moves: list[PoseMove] = []
+    read = [False] * len(text)
     for rule in RULES:
         for m in re.finditer(rule.pattern, text):
+            read[m.start():m.end()] = [True] * (m.end() - m.start())
             side = m.groupdict().get("side") or "both"
             sides = ("left", "right") if side == "both" else (side,)
             factor = 2 if _MORE.search(text) else 1
@@ -140,4 +157,6 @@ def parse_instruction(instruction: str) -> Instruction:
         raise InputError(f"no editing rule matches {instruction!r}; see docs/editing.md for the vocabulary "
                          "(e.g. 'raise the left arm', 'bend the knees more', 'keep the hands closer to the body'), "
                          "or use --set '<category>: <label>'")
-    return Instruction(changes, moves)
+    left = "".join(ch if not r else " " for ch, r in zip(text, read, strict=True))
+    ignored = " ".join(w for w in re.findall(r"[a-z']+", left) if w not in _FILLER)
+    return Instruction(changes, moves, ignored)

@@ -241,7 +241,9 @@ def _hands_radial(joints: np.ndarray, side: str, scale: float) -> np.ndarray:
     axis = _spine_axis(joints)
     off = (joints[:, w] - axis) * np.array([1.0, 0.0, 1.0])
     r = np.linalg.norm(off, axis=-1, keepdims=True)
-    new_r = np.maximum(r * scale, BODY_RADIUS_M) if scale < 1 else r * scale
+    # closer never moves a hand out: one already within BODY_RADIUS_M stays where it is (the floor had pushed a
+    # running hand at 0.18 m out to 0.2 m, and the report called it reached)
+    new_r = np.minimum(r, np.maximum(r * scale, BODY_RADIUS_M)) if scale < 1 else r * scale
     target = joints[:, w] + _unit(off) * (new_r - r)
     return _reach(joints, side, target)
 

@@ -326,6 +326,26 @@ def test_instruction_rules():
     with pytest.raises(InputError, match="no editing rule"):
         parse_instruction("do a backflip")
     assert len({r.name for r in RULES}) == len(RULES)
+    # what no rule reads is said, not dropped in silence; a "not" is refused (it was made without the "not")
+    assert parse_instruction("raise the left arm and do a backflip").ignored == "do backflip"
+    assert parse_instruction("hands apart, but only slightly").ignored == ""
+    for negated in ("do not raise the left arm", "don't bend the knees", "walk without lifting the feet"):
+        with pytest.raises(InputError, match="negated instruction"):
+            parse_instruction(negated)
+
+
+def test_hands_closer_never_moves_a_hand_out(wave_motion):
+    # a hand already within the body radius was pushed out to it (a running hand 0.18 → 0.2 m) and called reached
+    from pgr2m.pipeline.pose_moves import BODY_RADIUS_M, move_joints
+
+    j = wave_motion.positions.astype(np.float64).copy()
+    axis = 0.5 * (j[:, 0] + j[:, 12])
+    off = (j[:, 20] - axis) * [1.0, 0.0, 1.0]
+    j[:, 20] -= off * (1.0 - 0.15 / np.linalg.norm(off, axis=-1, keepdims=True))   # the left hand 15 cm out
+    r = np.linalg.norm((j[:, 20] - axis) * [1.0, 0.0, 1.0], axis=-1)
+    out = move_joints(j, PoseMove("hands in", "left"))
+    r2 = np.linalg.norm((out[:, 20] - 0.5 * (out[:, 0] + out[:, 12])) * [1.0, 0.0, 1.0], axis=-1)
+    assert (r < BODY_RADIUS_M).any() and np.all(r2 <= r + 1e-6)
 
 
 def _elbow_deg(joints, side):

@@ -149,6 +149,12 @@ class _SpanBlend:
         self.s, self.tg = np.asarray(source, dtype=np.float64), np.asarray(target, dtype=np.float64)
         self.par = list(parents)
         self.kids = list(range(1, len(self.par)))
+        # the T2M legs (hip, knee, ankle, toe), for the feet's own blend; another skeleton blends bone by bone
+        from pgr2m.geometry.skeleton import T2M
+
+        t2m = tuple(self.par) == tuple(T2M.parents)
+        self.legs = ((1, 4, 7, 10), (2, 5, 8, 11)) if t2m else ()
+        self.below = {10: [], 11: []}
         p = np.array([self.par[j] for j in self.kids])
         b0, b1 = self.s[:, self.kids] - self.s[:, p], self.tg[:, self.kids] - self.tg[:, p]   # (n, J − 1, 3)
         self.l0, self.l1 = np.linalg.norm(b0, axis=-1), np.linalg.norm(b1, axis=-1)
@@ -173,9 +179,39 @@ class _SpanBlend:
         pos[:, 0] = s[:, 0] + w[:, None] * (tg[:, 0] - s[:, 0])
         for i, j in enumerate(self.kids):                                  # parents precede their children
             pos[:, j] = pos[:, self.par[j]] + length[:, i, None] * d[:, i]
+        if self.legs:                               # planted feet stay planted through the blend
+            self._feet_between(pos, s, tg, w)
         full = w >= 1.0
         pos[full] = tg[full]
         return pos
+
+    def _feet_between(self, pos: np.ndarray, s: np.ndarray, tg: np.ndarray, w: np.ndarray) -> None:
+        """Put each leg whose foot the target moves or keeps (n, J, 3) on the blend of the two feet's places.
+
+        Bone by bone, a crouch's blend swung the feet down: the pelvis comes down by w of the way while each leg
+        bone has turned w of its turn, and the two do not keep a foot where it stands (a bow's "bend the knees
+        more": ankles and toes 2.1–2.6 cm under the take's lowest in the blends). So the ankle and the toe go to
+        w of the way between their source and target places and the leg is solved by two-bone IK from the
+        blended hip, its knee on the blended knee's side; the leg's bones keep their blended lengths."""
+        from pgr2m.geometry.limb_ik import two_bone_ik
+
+        for hip, knee, ankle, toe in self.legs:
+            if np.abs(tg[:, [knee, ankle, toe]] - s[:, [knee, ankle, toe]]).max() <= 1e-9:
+                continue                             # the edit leaves this leg as it is
+            want_a = s[:, ankle] + w[:, None] * (tg[:, ankle] - s[:, ankle])
+            want_t = s[:, toe] + w[:, None] * (tg[:, toe] - s[:, toe])
+            l1 = np.linalg.norm(pos[:, knee] - pos[:, hip], axis=-1)
+            l2 = np.linalg.norm(pos[:, ankle] - pos[:, knee], axis=-1)
+            foot = np.linalg.norm(pos[:, toe] - pos[:, ankle], axis=-1)
+            side = pos[:, knee] - 0.5 * (pos[:, hip] + pos[:, ankle])
+            limb = two_bone_ik(pos[:, hip], want_a, l1, l2, [side, pos[:, knee] - pos[:, hip]], slack=1e-6)
+            moved_toe = limb.end + (want_t - limb.end) * (foot / np.maximum(
+                np.linalg.norm(want_t - limb.end, axis=-1), 1e-12))[:, None]
+            delta = moved_toe - pos[:, toe]
+            pos[:, knee], pos[:, ankle] = limb.middle, limb.end
+            pos[:, toe] = moved_toe
+            for j in self.below[toe]:
+                pos[:, j] += delta
 
 
 def blend_span(source: np.ndarray, target: np.ndarray, start: int, weights: np.ndarray,

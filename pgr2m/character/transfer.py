@@ -128,10 +128,13 @@ def _frame(primary: torch.Tensor, across: torch.Tensor) -> torch.Tensor:
 
 
 class FlatFoot(NamedTuple):
-    """How a foot stands flat: the ankle's height (metres, over the floor at y = 0) and the foot's pitch."""
+    """How a foot stands flat: ankle and toe heights (metres, over the floor at y = 0), pitch, length."""
 
     ankle_m: float
     pitch_deg: float  # the ankle → toe (ball) direction below horizontal: negative, toes down
+    toe_m: float = 0.0
+    reach_m: float = 0.0  # the ankle → toe distance along the floor
+    frames: np.ndarray | None = None  # (T,) bool: the flat frames measured
 
 
 def _pitch_deg(v: np.ndarray) -> np.ndarray:
@@ -149,7 +152,9 @@ def flat_foot(positions: np.ndarray, ankle: int, toe: int, fps: float, scale: fl
     sel = low & (speed < 0.2 * scale)
     if sel.sum() < 3:
         return None
-    return FlatFoot(float(np.median(a[sel, 1])), float(np.median(_pitch_deg(t[sel] - a[sel]))))
+    return FlatFoot(float(np.median(a[sel, 1])), float(np.median(_pitch_deg(t[sel] - a[sel]))),
+                    float(np.median(t[sel, 1])), float(np.median(np.linalg.norm((t[sel] - a[sel])[:, [0, 2]],
+                                                                                axis=-1))), sel)
 
 
 def _toes_off_floor(dp: torch.Tensor, ball: torch.Tensor, rest: torch.Tensor, c: int, ankle: int,
@@ -196,8 +201,14 @@ def _two_bone(h, a, pole, l1: float, l2: float, own_reach: torch.Tensor):
     the knee stood 4.9 cm off and the ankle 6 mm short at every heel strike.
     """
     soft = np.maximum(0.98, own_reach.numpy())
-    limb = two_bone_ik(h.numpy(), a.numpy(), np.float64(l1), np.float64(l2), [pole.numpy()], slack=1e-6,
-                       soft_from=soft)
+    # and no further: a target beyond that reach (the ankle placed about the ball at a heel strike) straightened
+    # the knee to 179° for a frame and snapped it back, where the motion's own stood at 175°
+    h_np, a_np = h.numpy(), a.numpy()
+    d = a_np - h_np
+    n = np.linalg.norm(d, axis=-1, keepdims=True)
+    most = (soft * (l1 + l2))[..., None]
+    a_np = np.where(n > most, h_np + d * most / np.maximum(n, 1e-12), a_np)
+    limb = two_bone_ik(h_np, a_np, np.float64(l1), np.float64(l2), [pole.numpy()], slack=1e-6, soft_from=soft)
     return torch.from_numpy(limb.middle).to(h.dtype), torch.from_numpy(limb.end).to(h.dtype)
 
 
@@ -386,7 +397,7 @@ def _retarget(
     # ankle → ball ~25°, the ball above it: copied as they are, the toes went 2–3 cm into the floor and the heel
     # rose)
     lift: dict[str, float] = {}
-    turn: dict[str, float] = {}
+    aim: dict[str, tuple[FlatFoot, np.ndarray, np.ndarray]] = {}
     for side in ("left", "right"):
         if f"{side}_foot" not in cmap:
             continue
@@ -395,13 +406,45 @@ def _retarget(
             continue                    # no flat frame, or not a foot's (a procedural skeleton's lies on the floor)
         a_c, b_c = ch.rest_positions[cmap[f"{side}_ankle"]], ch.rest_positions[cmap[f"{side}_foot"]]
         lift[side] = float(a_c[1]) - s * flat.ankle_m
-        turn[side] = float(np.radians(float(_pitch_deg(b_c - a_c)) - flat.pitch_deg))
+        aim[side] = (flat, a_c, b_c)
     drop = float(np.mean(list(lift.values()))) if lift else 0.0
     if abs(drop) > FLAT_FOOT_MAX_LIFT * s:
         log.info("retarget: the motion's flat feet and the character's rest pose are %.1f cm apart in height; "
                  "the feet are transferred as the motion has them", 100 * drop)
-        drop, turn = 0.0, {}
+        drop, aim = 0.0, {}
     up = torch.tensor([0.0, drop, 0.0], dtype=torch.float64)
+    # each calibrated foot: its ball follows the motion's toe (scaled, the body's drop, raised to the rest ball's
+    # height on the flat frames) and its ankle stands off the ball along the motion's toe → ankle line turned by
+    # the pitch difference, at the rest foot's length — so a planted toe stays where it stands as the heel rises
+    # about it (a constant turn of the foot about the ankle slid the ball 10–16 mm within a contact, an audit)
+    balls: dict[str, torch.Tensor] = {}
+    ankles: dict[str, torch.Tensor] = {}
+    for side, (flat, a_c, b_c) in aim.items():
+        toe_src, ank_src = sp(f"{side}_foot"), sp(f"{side}_ankle")
+        ball = s * toe_src + up + torch.tensor([0.0, float(b_c[1]) - s * flat.toe_m - drop, 0.0],
+                                               dtype=torch.float64)
+        ball[:, 1] = ball[:, 1].clamp_min(float(b_c[1]))                  # never under its rest height
+        u = ank_src - toe_src                                                          # (T, 3) toe → ankle
+        u = u / u.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+        # turned about the ankle's hinge (across the shin and the foot; the body's across where they line up)
+        hinge = torch.cross(sp(f"{side}_knee") - ank_src, u, dim=-1)
+        weak = hinge.norm(dim=-1) < 1e-3
+        hinge[weak] = (sp("left_hip") - sp("right_hip"))[weak]
+        hinge = hinge / hinge.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+        rest_rise = float(np.arctan2(a_c[1] - b_c[1], np.hypot(a_c[0] - b_c[0], a_c[2] - b_c[2])))
+        turn = rest_rise - float(np.radians(-flat.pitch_deg))                           # rad, < 0: flatter
+        flat_frames = torch.from_numpy(flat.frames)
+
+        def turned(angle: float, u=u, hinge=hinge) -> torch.Tensor:
+            q = torch.cat((torch.full((t, 1), np.cos(angle / 2), dtype=torch.float64), hinge * np.sin(angle / 2)), -1)
+            return qrot(q, u)
+
+        # the sense that brings the flat frames' rise to the rest foot's
+        cands = [turned(turn), turned(-turn)]
+        errs = [float((torch.asin(v[flat_frames, 1].clamp(-1, 1)) - rest_rise).abs().median()) for v in cands]
+        length = float(np.linalg.norm(a_c - b_c))
+        ankles[side] = ball + length * cands[int(np.argmin(errs))]          # about the planted ball
+        balls[side] = ball
     mid_src = 0.5 * (sp("left_hip") + sp("right_hip"))
     mid_rest = 0.5 * (rp("left_hip") + rp("right_hip"))
     p_pelvis = s * mid_src + up - qrot(d_pelvis, (mid_rest - rest[pelvis]).expand(t, 3))
@@ -422,7 +465,7 @@ def _retarget(
         pos[c] = pos[p] + qrot(dp, (rest[c] - rest[p]).expand(t, 3))
         name = inv.get(c)
         nxt = chain_next(name) if name else None
-        if name in ("left_foot", "right_foot") and nxt is None and name.split("_")[0] in turn:
+        if name in ("left_foot", "right_foot") and nxt is None and name.split("_")[0] in aim:
             # the toes, where the feet stand as the character's: bent up off the floor, not into it
             delta[c] = _toes_off_floor(dp, pos[c], rest, c, cmap[name.replace("foot", "ankle")], ch.children(c),
                                        motion.fps)
@@ -446,18 +489,27 @@ def _retarget(
             pole = k_src - 0.5 * (h_src + a_src) + 0.01 * forward
             own = (a_src - h_src).norm(dim=-1) / ((k_src - h_src).norm(dim=-1) + (a_src - k_src).norm(dim=-1)
                                                  ).clamp_min(1e-9)
-            knee, ankle = _two_bone(pos[c], s * a_src + up, pole, l1, l2, own)
+            knee, ankle = _two_bone(pos[c], ankles[side] if side in ankles else s * a_src + up, pole, l1, l2, own)
             want = knee - pos[c]
             leg_dirs[f"{side}_knee"] = ankle - knee
         elif name in leg_dirs:
             want = leg_dirs[name]
-        elif name == f"{side}_ankle" and nxt == f"{side}_foot" and side in turn:   # toes up by the pitch offset
-            shin = sp(f"{side}_knee") - sp(name)
-            axis = torch.cross(want, shin, dim=-1)
-            axis = axis / axis.norm(dim=-1, keepdim=True).clamp_min(1e-9)
-            half = 0.5 * turn[side]
-            q = torch.cat((torch.full((t, 1), np.cos(half), dtype=torch.float64), axis * np.sin(half)), -1)
-            want = qrot(q, want)
+        elif name == f"{side}_ankle" and nxt == f"{side}_foot" and side in aim:
+            # the foot points at the motion's toe (scaled, the body's drop) raised by a constant, so that where
+            # the motion's foot stands flat the character's stands at its rest pitch: a planted toe stays where
+            # it stands as the heel rises about it (a constant turn of the foot about the ankle instead slid the
+            # ball 10–16 mm within a contact, an audit found)
+            want = balls[side] - pos[c]                                             # the foot at its ball
+            # and the ball never under its rest height: where it would be (a steep foot before toe-off, the
+            # toe's target nearer than the foot is long), the foot pitches up about the ankle until it is there
+            length = float((rest[cmap[nxt]] - rest[c]).norm())
+            floor_y = float(rest[cmap[nxt], 1])
+            flat_len = want[:, [0, 2]].norm(dim=-1).clamp_min(1e-9)
+            pitch = torch.atan2(want[:, 1], flat_len)
+            least = torch.asin(((floor_y - pos[c][:, 1]) / length).clamp(-1.0, 1.0))
+            pitch = torch.maximum(pitch, least)
+            horiz = want[:, [0, 2]] / flat_len[:, None]
+            want = torch.stack((horiz[:, 0] * torch.cos(pitch), torch.sin(pitch), horiz[:, 1] * torch.cos(pitch)), -1)
         carried = qrot(dp, (rest[cmap[nxt]] - rest[c]).expand(t, 3))
         delta[c] = qmul(qbetween(carried, want), dp)
     d = qfix(torch.stack(delta, 1))

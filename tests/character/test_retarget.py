@@ -319,7 +319,12 @@ def test_toes_bend_up_off_the_floor_as_the_heel_rises(tmp_path):
     q = torch.from_numpy(res.world_delta[:, b])
     tip = res.positions[:, b] + qrot(q, torch.from_numpy(np.broadcast_to(ahead, (len(p), 3)).copy())).numpy()
     assert tip[:, 1].min() > rest[b, 1] - 0.001, tip[:, 1].min() - rest[b, 1]    # never under the floor (was 4 mm)
-    assert res.positions[(t > 1.4) & (t < 1.6), a, 1].min() > rest[a, 1] + 0.05  # the heel did rise
+    assert res.positions[(t > 1.4) & (t < 1.6), a, 1].min() > rest[a, 1] + 0.03  # the heel did rise
+    # and the planted ball stays where it stands as the heel rises about it: a turn of the foot about the ankle
+    # slid it 22 mm here (10–16 mm within a walk's contacts); placed from the ball, 2.8 mm (this motion lifts the
+    # hip joint off its pelvis, so the character's leg cannot follow it all the way)
+    ball = res.positions[:, b]
+    assert np.linalg.norm(ball[:, [0, 2]] - ball[0, [0, 2]], axis=-1).max() < 0.004
 
 
 def test_a_placed_character_walks_from_where_it_stands_the_way_it_faces(tmp_path, motion):

@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
+import logging
 import os
 import shutil
 import subprocess
@@ -33,6 +34,8 @@ from pgr2m.errors import MissingExtraError, PGR2MError
 from pgr2m.exporters.presets import ExportOptions
 from pgr2m.exporters.rig import Rig, provenance
 from pgr2m.files import atomic_path
+
+log = logging.getLogger(__name__)
 
 __all__ = ["BPY", "DEFAULT_VENV", "blender_python", "install_blender", "fbx_axes", "write_fbx", "fbx_to_glb"]
 
@@ -100,6 +103,7 @@ INNER = textwrap.dedent(
     from mathutils import Matrix
 
     moving = set(job["translating"])
+    unnamed = sorted(moving - {b.name for b in arm.data.bones})      # renamed by the glTF import: not checked
     tilted = []
     for bone in arm.data.bones:
         par = bone.parent
@@ -140,7 +144,8 @@ INNER = textwrap.dedent(
         bake_anim_use_all_actions=False, bake_anim_force_startend_keying=True, bake_anim_step=1.0,
         bake_anim_simplify_factor=0.0, path_mode="AUTO", embed_textures=False)
     print("PGR2M-FBX " + json.dumps({"frames": [first, last], "fps": fps, "bones": len(arm.data.bones),
-                                     "meshes": sum(o.type == "MESH" for o in scene.objects), "tilted": tilted}))
+                                     "meshes": sum(o.type == "MESH" for o in scene.objects), "tilted": tilted,
+                                     "unnamed": unnamed}))
     """
 )
 
@@ -242,6 +247,11 @@ def write_fbx(rig_m: Rig, options: ExportOptions, path: str | os.PathLike, glb: 
             if proc.returncode != 0 or not lines or not out.exists() or out.stat().st_size == 0:
                 tail = " | ".join((proc.stderr or proc.stdout).strip().splitlines()[-3:])
                 raise PGR2MError(f"Blender's FBX export of {path} failed (exit {proc.returncode}): {tail}")
+            said = json.loads(lines[-1].split(" ", 1)[1])
+            if said.get("unnamed"):
+                log.warning("FBX %s: Blender renamed the moving bones %s, so whether its FBX importer would "
+                            "connect them to their parents (and drop their location keys) was not checked",
+                            path, ", ".join(said["unnamed"]))
     return path
 
 

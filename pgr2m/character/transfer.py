@@ -186,9 +186,11 @@ def _toes_off_floor(dp: torch.Tensor, ball: torch.Tensor, rest: torch.Tensor, c:
     bend = gaussian_nearest(-minimum_nearest(-bend, 2 * width + 1), float(width))
     bend = torch.from_numpy(bend)
     axis = torch.cross(v, torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64).expand(t, 3), dim=-1)
-    axis = axis / axis.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    weak = axis.norm(dim=-1) < 1e-6                  # toes straight up or down: the foot's own across (+X at rest)
+    axis[weak] = qrot(dp[weak], torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64).expand(int(weak.sum()), 3))
+    axis = axis / axis.norm(dim=-1, keepdim=True).clamp_min(1e-12)
     q = torch.cat((torch.cos(0.5 * bend)[:, None], axis * torch.sin(0.5 * bend)[:, None]), -1)
-    return qmul(q, dp)
+    return qmul(q / q.norm(dim=-1, keepdim=True), dp)
 
 
 def _two_bone(h, a, pole, l1: float, l2: float, own_reach: torch.Tensor):
@@ -287,8 +289,15 @@ def _placement(ch: Character) -> tuple[np.ndarray, np.ndarray] | None:
         return None
     base = np.asarray(ch.gltf.base_world[0], dtype=np.float64)           # (4, 4) the root joint's parent node
     m = base[:3, :3]
-    ahead = m @ np.array([0.0, 0.0, 1.0])
-    yaw = float(np.arctan2(ahead[0], ahead[2])) if np.hypot(ahead[0], ahead[2]) > 1e-6 else 0.0
+    ahead, side = m @ np.array([0.0, 0.0, 1.0]), m @ np.array([1.0, 0.0, 0.0])
+    # the turn about +Y from whichever axis stays nearer the floor: a Z-up rig turned upright (a tilt about X, as
+    # Blender's FBX import of a Mixamo rig has) points its +Z straight up, its +X not
+    if np.hypot(ahead[0], ahead[2]) >= np.hypot(side[0], side[2]):
+        yaw = float(np.arctan2(ahead[0], ahead[2]))
+    elif np.hypot(side[0], side[2]) > 1e-6:
+        yaw = float(np.arctan2(-side[2], side[0]))
+    else:
+        yaw = 0.0
     move = base[:3, 3].copy()
     if abs(yaw) < 1e-9 and np.abs(move).max() < 1e-9:
         return None

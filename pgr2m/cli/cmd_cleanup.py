@@ -47,16 +47,19 @@ def run(args: argparse.Namespace) -> int:
     if contacts is not None and contacts.shape[0] != motion.num_frames:
         raise InputError(f"{source}: {contacts.shape[0]} frames of contact features for a {motion.num_frames}-frame "
                          "motion")
-    if not (np.isfinite(args.cutoff_hz) and args.cutoff_hz >= 0):
-        raise InputError(f"--cutoff-hz {args.cutoff_hz}: expected a frequency in Hz, 0 (no smoothing) or more")
-    nyquist = 0.5 * motion.fps
-    if args.cutoff_hz >= 0.9 * nyquist:
-        raise InputError(f"--cutoff-hz {args.cutoff_hz:g}: at {motion.fps:g} fps a low-pass must stay under "
-                         f"{0.9 * nyquist:g} Hz (90 % of half the frame rate); 0 turns smoothing off")
+    cutoff = CleanupConfig().cutoff_hz          # the default: skipped by the filter where the rate is too low
+    if args.cutoff_hz is not None:              # a value the user gave: refused where it cannot be what they meant
+        if not (np.isfinite(args.cutoff_hz) and args.cutoff_hz >= 0):
+            raise InputError(f"--cutoff-hz {args.cutoff_hz}: expected a frequency in Hz, 0 (no smoothing) or more")
+        nyquist = 0.5 * motion.fps
+        if args.cutoff_hz >= 0.9 * nyquist:
+            raise InputError(f"--cutoff-hz {args.cutoff_hz:g}: at {motion.fps:g} fps a low-pass must stay under "
+                             f"{0.9 * nyquist:g} Hz (90 % of half the frame rate); 0 turns smoothing off")
+        cutoff = args.cutoff_hz
     if args.fast_floor_mm is not None and not (np.isfinite(args.fast_floor_mm) and args.fast_floor_mm >= 0):
         raise InputError(f"--fast-floor-mm {args.fast_floor_mm}: expected a size in mm, 0 or more")
     fast = None if args.fast_floor_mm is None else args.fast_floor_mm / 1000.0
-    config = replace(CleanupConfig(), cutoff_hz=args.cutoff_hz, floor_to_zero=not args.keep_floor, fast_floor_m=fast)
+    config = replace(CleanupConfig(), cutoff_hz=cutoff, floor_to_zero=not args.keep_floor, fast_floor_m=fast)
     res = cleanup_motion(motion, config, contacts=contacts)
     out.parent.mkdir(parents=True, exist_ok=True)
     units, up = "m", "Y"                                   # what an export file is in (the exporters' default)
@@ -102,7 +105,8 @@ def register(cli) -> None:
     p.add_argument("--out", required=True, help="output: a Motion .npz, or .bvh/.usda/.glb/.fbx… (a BVH take: on its "
                    "own skeleton); the report goes next to it, .cleanup.json")
     p.add_argument("--contacts", help="HumanML3D features .npy (T, 263) whose last 4 channels are foot contacts")
-    p.add_argument("--cutoff-hz", type=float, default=5.0, help="jitter low-pass cutoff in Hz (0: no smoothing)")
+    p.add_argument("--cutoff-hz", type=float, default=None,
+                   help="jitter low-pass cutoff in Hz (default 5; 0: no smoothing)")
     p.add_argument("--fast-floor-mm", type=float, default=None,
                    help="motion above the cutoff is kept where it is larger than this, in mm of local RMS "
                    "(default: 12 for a take without the model's contact channels — mocap, a file — so that a hit "

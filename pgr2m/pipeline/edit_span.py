@@ -195,6 +195,10 @@ class _SpanBlend:
         blended hip, its knee on the blended knee's side; the leg's bones keep their blended lengths."""
         from pgr2m.geometry.limb_ik import two_bone_ik
 
+        if s.shape[0] == 0:
+            return
+        lat = pos[:, 1] - pos[:, 2]                                           # left hip − right hip
+        ahead = np.cross(lat, np.array([0.0, 1.0, 0.0]))                      # the body's forward: a last hint
         for hip, knee, ankle, toe in self.legs:
             if np.abs(tg[:, [knee, ankle, toe]] - s[:, [knee, ankle, toe]]).max() <= 1e-9:
                 continue                             # the edit leaves this leg as it is
@@ -204,7 +208,8 @@ class _SpanBlend:
             l2 = np.linalg.norm(pos[:, ankle] - pos[:, knee], axis=-1)
             foot = np.linalg.norm(pos[:, toe] - pos[:, ankle], axis=-1)
             side = pos[:, knee] - 0.5 * (pos[:, hip] + pos[:, ankle])
-            limb = two_bone_ik(pos[:, hip], want_a, l1, l2, [side, pos[:, knee] - pos[:, hip]], slack=1e-6)
+            limb = two_bone_ik(pos[:, hip], want_a, l1, l2, [side, s[:, knee] - 0.5 * (s[:, hip] + s[:, ankle]), ahead],
+                               slack=1e-6)
             moved_toe = limb.end + (want_t - limb.end) * (foot / np.maximum(
                 np.linalg.norm(want_t - limb.end, axis=-1), 1e-12))[:, None]
             delta = moved_toe - pos[:, toe]

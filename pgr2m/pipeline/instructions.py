@@ -104,7 +104,7 @@ class Instruction(NamedTuple):
 
 
 #: a negated instruction ("do not raise the left arm") would be made as asked without the "not": refused
-_NEGATION = re.compile(r"\b(?:not|don'?t|doesn'?t|never|no longer|without)\b")
+_NEGATION = re.compile(r"\b(?:not|never|no longer|dont|doesnt|\w+n't)\b")
 #: words that only link, qualify or name the performer: left unread they are no loss
 _FILLER = frozenset("""a an the and then also please person he she they his her their its keep keeps keeping make
     makes making let bring brings hold holds put more less much bit little lot slightly further deeper very really
@@ -119,7 +119,7 @@ def parse_instruction(instruction: str) -> Instruction:
     doubles shifts and degrees, "less"/"slightly" inverts a bend rule's (bend less = open up a little) or halves
     others.
     """
-    text = re.sub(r"\s+", " ", instruction.lower().strip())
+    text = re.sub(r"\s+", " ", instruction.lower().strip()).replace("\u2019", "'")
     if _NEGATION.search(text):
         raise InputError(f"{instruction!r}: a negated instruction is not understood (it would be made without the "
                          "'not'); say what to do instead, e.g. 'lower the left arm', 'straighten the knees'")

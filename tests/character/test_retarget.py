@@ -356,6 +356,32 @@ def test_a_placed_character_walks_from_where_it_stands_the_way_it_faces(tmp_path
     assert np.abs(world[:, node, :3, 3] - want[: world.shape[0], below.index(pel)]).max() < 1e-4
 
 
+def test_a_tilted_armatures_turn_is_read_from_its_level_axis(tmp_path):
+    # Blender's FBX import of a Mixamo rig turns its armature upright (+90° about X, ×0.01) — read from +Z alone,
+    # whose image then points straight up, a further 30° turn about the vertical read as none
+    from pgr2m.character.transfer import _placement
+
+    ch = read_character(write_character(make_character("mixamo"), tmp_path / "m.glb"))
+    c, s = np.cos(np.radians(30.0)), np.sin(np.radians(30.0))
+    yaw = np.array([[c, 0, s, 0], [0, 1, 0, 0], [-s, 0, c, 0], [0, 0, 0, 1.0]])
+    tilt = np.array([[1, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1.0]])
+    for m in (yaw, yaw @ tilt * [[0.01], [0.01], [0.01], [1]]):
+        base = ch.gltf.base_world.copy()
+        base[0] = m
+        turn, _ = _placement(dataclasses.replace(ch, gltf=dataclasses.replace(ch.gltf, base_world=base)))
+        assert np.allclose(turn, yaw[:3, :3], atol=1e-9)
+
+
+def test_toes_turned_straight_up_still_get_a_unit_rotation():
+    from pgr2m.character.transfer import _toes_off_floor
+
+    rest = torch.tensor([[0.0, 0.08, 0.0], [0.0, 0.02, 0.1], [0.0, -0.05, 0.1]], dtype=torch.float64)
+    dp = torch.tensor([[1.0, 0.0, 0.0, 0.0]] * 3, dtype=torch.float64)                # the toe child straight down
+    ball = torch.tensor([[0.0, 0.01, 0.1]] * 3, dtype=torch.float64)                 # 1 cm under its rest height
+    q = _toes_off_floor(dp, ball, rest, 1, 0, [2], 20.0)
+    assert torch.allclose(q.norm(dim=-1), torch.ones(3, dtype=torch.float64))
+
+
 def test_retarget_cli_and_errors(tmp_path, motion, capsys):
     from pgr2m.cli import main
 

@@ -625,5 +625,8 @@ def test_cli_cleans_a_bvh_take_back_onto_its_own_skeleton(tmp_path, capsys, star
         assert main(["cleanup", str(take), "--out", str(tmp_path / "c2.bvh"), "--cutoff-hz", bad]) == 2
         assert said in capsys.readouterr().err and not (tmp_path / "c2.bvh").exists()
     assert json.loads((tmp_path / "clean.cleanup.json").read_text())["settings"]["cutoff_hz"] == 5.0
+    slow = walk(seconds=3.0, fps=10.0)                   # at 10 fps the default 5 Hz is no filter: not refused
+    slow.save(tmp_path / "slow.npz")
+    assert main(["cleanup", str(tmp_path / "slow.npz"), "--out", str(tmp_path / "slow_clean.npz")]) == 0
     assert main(["cleanup", str(take), "--out", str(tmp_path / "clean.txt")]) == 2
     assert "unknown output '.txt'" in capsys.readouterr().err and not (tmp_path / "clean.txt").exists()

@@ -329,9 +329,13 @@ def test_instruction_rules():
     # what no rule reads is said, not dropped in silence; a "not" is refused (it was made without the "not")
     assert parse_instruction("raise the left arm and do a backflip").ignored == "do backflip"
     assert parse_instruction("hands apart, but only slightly").ignored == ""
-    for negated in ("do not raise the left arm", "don't bend the knees", "walk without lifting the feet"):
+    for negated in ("do not raise the left arm", "don't bend the knees", "don\u2019t bend the knees",
+                    "you shouldn't raise the left arm", "never lean forward"):
         with pytest.raises(InputError, match="negated instruction"):
             parse_instruction(negated)
+    # a constraint no rule reads is said, not refused (nor are words that only end in "nt": "in front")
+    assert parse_instruction("raise the left arm without bending the elbow").ignored == "without bending elbow"
+    assert parse_instruction("raise the left arm in front").moves == [PoseMove("arm up", "left")]
 
 
 def test_hands_closer_never_moves_a_hand_out(wave_motion):

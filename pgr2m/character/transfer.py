@@ -196,21 +196,20 @@ def _toes_off_floor(dp: torch.Tensor, ball: torch.Tensor, rest: torch.Tensor, c:
 def _two_bone(h, a, pole, l1: float, l2: float, own_reach: torch.Tensor):
     """Place the knee for hip h and ankle target a (…, 3), bending towards ``pole``.
 
-    The target is clamped to the leg's reach, softly beyond 98 % of its length (no snap of the knee when a
-    target comes back within reach) or beyond the motion's own leg's reach ``own_reach`` (…,) (hip → ankle over
-    thigh + shin), where that is longer: a leg the motion holds straight is straight on the character too.
-    Softened from 98 % throughout, a straight leg stayed bent: on a Bandai Namco walk put back on its own rig
-    the knee stood 4.9 cm off and the ankle 6 mm short at every heel strike.
+    The target is held within 98 % of the leg's length, or within the motion's own leg's reach ``own_reach``
+    (…,) (hip → ankle over thigh + shin) where that is longer: a leg the motion holds straight is straight on the
+    character too (held within 98 % throughout, a straight leg stayed bent: on a Bandai Namco walk put back on
+    its own rig the knee stood 4.9 cm off and the ankle 6 mm short at every heel strike), and one it holds bent
+    is not straightened (before, a target beyond that reach was softened towards full extension: the ankle
+    placed about the ball at a heel strike straightened the knee to 179° for a frame and snapped it back, where
+    the motion's own stood at 175°).
     """
-    soft = np.maximum(0.98, own_reach.numpy())
-    # and no further: a target beyond that reach (the ankle placed about the ball at a heel strike) straightened
-    # the knee to 179° for a frame and snapped it back, where the motion's own stood at 175°
+    reach = np.maximum(0.98, own_reach.numpy()) * (l1 + l2)                       # (…,)
     h_np, a_np = h.numpy(), a.numpy()
     d = a_np - h_np
     n = np.linalg.norm(d, axis=-1, keepdims=True)
-    most = (soft * (l1 + l2))[..., None]
-    a_np = np.where(n > most, h_np + d * most / np.maximum(n, 1e-12), a_np)
-    limb = two_bone_ik(h_np, a_np, np.float64(l1), np.float64(l2), [pole.numpy()], slack=1e-6, soft_from=soft)
+    a_np = np.where(n > reach[..., None], h_np + d * reach[..., None] / np.maximum(n, 1e-12), a_np)
+    limb = two_bone_ik(h_np, a_np, np.float64(l1), np.float64(l2), [pole.numpy()], slack=1e-6)
     return torch.from_numpy(limb.middle).to(h.dtype), torch.from_numpy(limb.end).to(h.dtype)
 
 
@@ -504,11 +503,7 @@ def _retarget(
         elif name in leg_dirs:
             want = leg_dirs[name]
         elif name == f"{side}_ankle" and nxt == f"{side}_foot" and side in aim:
-            # the foot points at the motion's toe (scaled, the body's drop) raised by a constant, so that where
-            # the motion's foot stands flat the character's stands at its rest pitch: a planted toe stays where
-            # it stands as the heel rises about it (a constant turn of the foot about the ankle instead slid the
-            # ball 10–16 mm within a contact, an audit found)
-            want = balls[side] - pos[c]                                             # the foot at its ball
+            want = balls[side] - pos[c]            # the foot points at its ball, placed above from the motion's toe
             # and the ball never under its rest height: where it would be (a steep foot before toe-off, the
             # toe's target nearer than the foot is long), the foot pitches up about the ankle until it is there
             length = float((rest[cmap[nxt]] - rest[c]).norm())

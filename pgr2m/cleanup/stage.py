@@ -43,7 +43,7 @@ from pgr2m.evaluation.foot_metrics import FootMeasures, measure_feet
 from pgr2m.geometry.realise import realise
 from pgr2m.motion import Motion
 
-__all__ = ["CleanupConfig", "CleanupReport", "CleanupResult", "cleanup_motion", "T2M_LEG_M"]
+__all__ = ["CleanupConfig", "CleanupReport", "CleanupResult", "cleanup_motion", "fast_floor_m", "T2M_LEG_M"]
 
 log = logging.getLogger(__name__)
 
@@ -221,6 +221,17 @@ def _untouched(motion: Motion, note: str, before: FootMeasures | None) -> Cleanu
     return CleanupResult(motion, CleanupReport(False, 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, before, before, note))
 
 
+def fast_floor_m(config: CleanupConfig, contact_channels: bool) -> float:
+    """Return the fast floor the stage uses (metres, T2M body): ``config.fast_floor_m`` unless None.
+
+    None: :data:`REAL_FAST_FLOOR_M` for real feet (``split_steps``, or without the model's contact channels), 0
+    for a model's."""
+    if config.fast_floor_m is not None:
+        return config.fast_floor_m
+    real = not contact_channels if config.split_steps is None else config.split_steps
+    return REAL_FAST_FLOOR_M if real else 0.0
+
+
 def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, contacts: np.ndarray | None = None,
                    keep: np.ndarray | None = None) -> CleanupResult:
     """Clean ``motion`` up: planted feet, a floor, no jitter, rigid bones.
@@ -249,7 +260,7 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
     scale = leg_len / T2M_LEG_M
 
     split = channels is None if config.split_steps is None else config.split_steps
-    fast_floor = (REAL_FAST_FLOOR_M if split else 0.0) if config.fast_floor_m is None else config.fast_floor_m
+    fast_floor = fast_floor_m(config, channels is not None)
     calm = remove_jitter(src, fps, config.cutoff_hz, config.detail_hz, config.jitter_floor_m * scale,
                          config.root_jitter_floor_m * scale, root=body_root, fast_floor_m=fast_floor * scale)
     if body_root:                               # the ground root: its own path, low-passed alone

@@ -78,12 +78,10 @@ def run(args: argparse.Namespace) -> int:
             export(res.motion, out)
     else:
         export(res.motion, out)
-    from pgr2m.cleanup.stage import REAL_FAST_FLOOR_M
+    from pgr2m.cleanup.stage import fast_floor_m
 
-    fast_mm = args.fast_floor_mm if args.fast_floor_mm is not None else (
-        1000.0 * REAL_FAST_FLOOR_M if contacts is None else 0.0)       # the default: a take's, a model's
     said = {**res.report.as_dict(), "settings": {"cutoff_hz": config.cutoff_hz, "keep_floor": bool(args.keep_floor),
-                                                 "fast_floor_mm": fast_mm,
+                                                 "fast_floor_mm": 1000.0 * fast_floor_m(config, contacts is not None),
                                                  "contact_channels": contacts is not None}}
     write_text_atomic(out.with_suffix(".cleanup.json"), json.dumps(said, indent=1, default=float) + "\n")
     print(res.report.summary())

@@ -77,11 +77,11 @@ def _whole_rate(text: str) -> float:
         exponent = Decimal(text).as_tuple().exponent
     except InvalidOperation:
         return value
-    if not isinstance(exponent, int) or exponent >= 0 or not np.isfinite(value) or value <= 0:
+    if not isinstance(exponent, int) or exponent >= 0:
         return value
     half = 0.5 * 10.0 ** exponent                      # half the last digit written
     if not LIMITS.min_frame_time <= value <= LIMITS.max_frame_time or half > 1e-4 * value:
-        return value                                   # (out of range: refused by the caller)
+        return value                                   # (out of range, NaN included: refused by the caller)
     n = round(1.0 / value)
     if n >= 1 and abs(value - 1.0 / n) <= half * (1 + 1e-9):
         return 1.0 / n                                 # (enough digits that the rounding is the only doubt)

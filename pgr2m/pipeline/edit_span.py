@@ -150,11 +150,11 @@ class _SpanBlend:
         self.par = list(parents)
         self.kids = list(range(1, len(self.par)))
         # the T2M legs (hip, knee, ankle, toe), for the feet's own blend; another skeleton blends bone by bone
+        from pgr2m.cleanup.legs import find_legs
         from pgr2m.geometry.skeleton import T2M
 
         t2m = tuple(self.par) == tuple(T2M.parents)
-        self.legs = ((1, 4, 7, 10), (2, 5, 8, 11)) if t2m else ()
-        self.below = {10: [], 11: []}
+        self.legs = tuple(leg[:4] for leg in find_legs(T2M.joint_names, T2M.parents)) if t2m else ()
         p = np.array([self.par[j] for j in self.kids])
         b0, b1 = self.s[:, self.kids] - self.s[:, p], self.tg[:, self.kids] - self.tg[:, p]   # (n, J − 1, 3)
         self.l0, self.l1 = np.linalg.norm(b0, axis=-1), np.linalg.norm(b1, axis=-1)
@@ -210,13 +210,9 @@ class _SpanBlend:
             side = pos[:, knee] - 0.5 * (pos[:, hip] + pos[:, ankle])
             limb = two_bone_ik(pos[:, hip], want_a, l1, l2, [side, s[:, knee] - 0.5 * (s[:, hip] + s[:, ankle]), ahead],
                                slack=1e-6)
-            moved_toe = limb.end + (want_t - limb.end) * (foot / np.maximum(
-                np.linalg.norm(want_t - limb.end, axis=-1), 1e-12))[:, None]
-            delta = moved_toe - pos[:, toe]
             pos[:, knee], pos[:, ankle] = limb.middle, limb.end
-            pos[:, toe] = moved_toe
-            for j in self.below[toe]:
-                pos[:, j] += delta
+            pos[:, toe] = limb.end + (want_t - limb.end) * (foot / np.maximum(          # (T2M's toes are leaves)
+                np.linalg.norm(want_t - limb.end, axis=-1), 1e-12))[:, None]
 
 
 def blend_span(source: np.ndarray, target: np.ndarray, start: int, weights: np.ndarray,

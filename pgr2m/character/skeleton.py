@@ -69,6 +69,8 @@ class Character:
     #                                  its zero pose relative to its parent)
     mesh: Mesh | None = None  # USD: its skinned meshes merged, in the rest pose, metres, Y up, character joint order
     end_sites: np.ndarray | None = None  # (J, 3) BVH: each joint's End Site OFFSET, metres, Y up (NaN: none)
+    placement: np.ndarray | None = None  # (4, 4) USD: the Skeleton prim's own world transform in metres, Y up
+    #                                      (where the file places its character; glTF: gltf.base_world)
 
     @property
     def num_joints(self) -> int:

@@ -282,11 +282,15 @@ def _placement(ch: Character) -> tuple[np.ndarray, np.ndarray] | None:
     """Return where the file places its character: a turn about +Y (3, 3) and a move (3,); None: nowhere.
 
     Those of the skeleton's root joint's non-joint ancestors (a glTF ``Armature`` node: Blender's armature
-    object). The scale and any tilt of those ancestors are the rest pose's (a 0.01-scaled armature over centimetres, a
-    Z-up rig turned upright); only the turn about the vertical and the move place it on the floor."""
-    if ch.gltf is None or not len(ch.gltf.base_world):
+    object), or a USD Skeleton prim's own transform (and its ancestors'). The scale and any tilt of those are the
+    rest pose's (a 0.01-scaled armature over centimetres, a Z-up rig turned upright); only the turn about the
+    vertical and the move place it on the floor."""
+    if ch.gltf is not None and len(ch.gltf.base_world):
+        base = np.asarray(ch.gltf.base_world[0], dtype=np.float64)       # (4, 4) the root joint's parent node
+    elif ch.placement is not None:
+        base = np.asarray(ch.placement, dtype=np.float64)                # (4, 4) the Skeleton prim's frame
+    else:
         return None
-    base = np.asarray(ch.gltf.base_world[0], dtype=np.float64)           # (4, 4) the root joint's parent node
     m = base[:3, :3]
     ahead, side = m @ np.array([0.0, 0.0, 1.0]), m @ np.array([1.0, 0.0, 0.0])
     # the turn about +Y from whichever axis stays nearer the floor: a Z-up rig turned upright (a tilt about X, as
@@ -317,7 +321,7 @@ def retarget(
 ) -> Retargeted:
     """Transfer ``motion`` onto ``character``; see the module docstring.
 
-    Where the file places its character (:func:`_placement`: a glTF armature node moved or turned about the
+    Where the file places its character (:func:`_placement`: a glTF armature node or a USD Skeleton prim moved or turned about the
     vertical), the motion is made in that place: it starts where the character stands and goes the way it faces,
     as the animation plays under a moved armature object in Blender (before, the body left it for the world's
     origin and turned to +Z)."""

@@ -180,5 +180,6 @@ def read_usd_character(path: Path):
     if len(set(names)) != len(names):
         names = [t.replace("/", "_") if names.count(n) > 1 else n for t, n in zip(tokens, names, strict=True)]
     mesh = _mesh(skel_prim, tokens, bind, rest, to_y @ skel_world, path)
+    placement = to_y @ skel_world @ np.linalg.inv(to_y)       # the Skeleton prim's frame, in metres, Y up
     return Character(path.stem, tuple(names), tuple(usd_parents), pos, quats, "usd", meters, up,
-                     has_mesh=mesh is not None, mesh=mesh)
+                     has_mesh=mesh is not None, mesh=mesh, placement=placement)

@@ -223,3 +223,28 @@ def test_usdz_character_through_the_cli(tmp_path, motion, capsys):
     assert main(["retarget", str(tmp_path / "walk.npz"), "--to", str(tmp_path / "none.usda"), "--out",
                  str(tmp_path / "x.usda")]) == 2
     assert "no such character file" in capsys.readouterr().err
+
+
+def test_a_placed_usd_skeleton_starts_where_it_stands_and_walks_the_way_it_faces(tmp_path):
+    """A Skeleton prim moved (2 m, 1 m) and turned a quarter about the stage's up axis (Z, centimetres): the
+    retargeted walk starts at the character's pelvis and travels the way the character faces (its hips' normal),
+    not from the world's origin along +Z."""
+    pc = make_character("unreal", pose="T", scale=0.9)
+    src = _pxr_character(tmp_path / "hero.usda", pc, with_mesh=False)
+    stage = Usd.Stage.Open(str(src))
+    rig = UsdGeom.Xformable(stage.GetPrimAtPath("/Hero/Rig"))
+    rig.AddTranslateOp().Set(Gf.Vec3d(200.0, 100.0, 0.0))
+    rig.AddRotateZOp().Set(90.0)
+    stage.GetRootLayer().Save()
+    ch = read_character(src)
+    out, res = retarget_to_file(walk(seconds=3.0), src, tmp_path / "walk.usda", units="cm", up_axis="Z")
+    pos, _, _ = _usd_joints(out)
+    cm = res.joint_map.mapped()
+    start = ch.rest_positions[cm["pelvis"]]
+    np.testing.assert_allclose(start[[0, 2]], [2.0, -1.0], atol=1e-6)          # Z-up (200, 100) cm → Y-up metres
+    pelvis = pos[:, cm["pelvis"]]
+    assert np.linalg.norm((pelvis[0] - start)[[0, 2]]) < 0.02, pelvis[0]
+    left = ch.rest_positions[cm["left_hip"]] - ch.rest_positions[cm["right_hip"]]
+    faces = np.array([-left[2], 0.0, left[0]]) / np.hypot(left[0], left[2])   # left at +X faces +Z
+    travel = (pelvis[-1] - pelvis[0]) * np.array([1.0, 0.0, 1.0])
+    assert faces @ travel / np.linalg.norm(travel) > 0.99 and np.linalg.norm(travel) > 2.0, (faces, travel)

@@ -321,10 +321,10 @@ def retarget(
 ) -> Retargeted:
     """Transfer ``motion`` onto ``character``; see the module docstring.
 
-    Where the file places its character (:func:`_placement`: a glTF armature node or a USD Skeleton prim moved or turned about the
-    vertical), the motion is made in that place: it starts where the character stands and goes the way it faces,
-    as the animation plays under a moved armature object in Blender (before, the body left it for the world's
-    origin and turned to +Z)."""
+    Where the file places its character (:func:`_placement`: a glTF armature node or a USD Skeleton prim moved or
+    turned about the vertical), the motion is made in that place: it starts where the character stands and goes the
+    way it faces, as the animation plays under a moved armature object in Blender (before, the body left it for
+    the world's origin and turned to +Z)."""
     own = _on_own_skeleton(motion, character, joint_map)
     if own is not None:
         return own

@@ -245,7 +245,7 @@ def _pgr2m_edit(src: Motion, codes: SourceCodes | None, model: TextToMotionModel
     loco = [m for m in moves if is_locomotion(m)]
     body = [m for m in moves if not is_locomotion(m)]
     for m in loco:                                     # the path and pace from the span on (carried past it)
-        moved = locomote(moved, fa, fb, m, pace_ease(model.fps)).joints
+        moved = locomote(moved, fa, fb, m, pace_ease(model.fps), fps=model.fps).joints
     if loco and fb < moved.shape[0]:                   # the frames after the span changed with it: their codes too
         tb = tl
     for m in body:

@@ -55,7 +55,7 @@ def carry_on(src: Motion, a: int, b: int, loco: Sequence[PoseMove], model: TextT
     loco_targets, carried, paces, after_span = [], None, [], []
     shown = np.arange(t, dtype=np.float64)          # (T,) the source frame each frame of ``full`` shows
     for m in loco:                    # the motion from the span on: before it the source, after it carried on
-        carried = locomote(full, a, b, m, pace_ease(fps))
+        carried = locomote(full, a, b, m, pace_ease(fps), fps=fps)
         reached = np.arange(t, dtype=np.float64)    # the frames of ``full`` (or of it gone on) carried shows
         went_on = _went_on(src, full, model, carried, loco, perm, seed, cleanup) if carried.short_by else None
         if isinstance(went_on, str):  # it holds the last frame: say why it could not go on
@@ -65,7 +65,7 @@ def carry_on(src: Motion, a: int, b: int, loco: Sequence[PoseMove], model: TextT
             longer, how, more_is = went_on
             notes.append(f"the replay needed {carried.short_by} frames past the source's last: {how}")
             more = longer.positions[:t + carried.short_by].astype(np.float64)
-            carried = locomote(more, a, b, m, pace_ease(fps), frames=t)
+            carried = locomote(more, a, b, m, pace_ease(fps), frames=t, fps=fps)
             loop_from = longer.metadata["continued"].get("loop_from")
             reached = np.arange(more.shape[0], dtype=np.float64)
             if loop_from is None:                    # the model's new frames show no frame of the source

@@ -5,10 +5,14 @@ root). A locomotion move changes the path itself from the span's first frame (wh
 source, so the first seam is continuous by construction), and the motion goes on from where the span left it:
 
 * **turn** (side left / right, ``degrees``): the heading turns by ``degrees`` (towards the character's left
-  = about +Y, its facing +Z turning to +X) with an eased rate over the first half of the span, then holds. The
-  source's own travel, frame by frame, is turned with the heading, and so is the body about the root. After
-  the span the source goes on turned by the whole turn along the new path: its frames moved rigidly (turned
-  about +Y and shifted), each pose the source's;
+  = about +Y, its facing +Z turning to +X) over the first half of the span, then holds. The source's own
+  travel, frame by frame, is turned with the heading. Each frame's share of the turn is made about the foot the
+  source stands on (a person turns on the standing foot, which would otherwise slide round the hips), about
+  the middle of both feet while both stand and about the root in the air; and the turn goes mostly where one
+  foot stands, little while both do (eased as a whole, the shares smoothed over ~0.1 s so that the body's
+  turn rate never jumps). Without a frame rate (``fps``) it turns about the root, evenly eased. After the span
+  the source goes on turned by the whole turn along the new path: its frames moved rigidly (turned about +Y
+  and shifted), each pose the source's;
 * **pace** (``factor`` = the speed multiplier; 0 = stop): the motion is re-timed. Over the span it replays the
   source at ``factor`` times its rate, poses and path (linearly interpolated between source frames), the rate
   eased from 1 over the span's first :data:`PACE_EASE_SECONDS` and back to 1 over its last where source frames
@@ -112,6 +116,90 @@ def _ease(x: np.ndarray) -> np.ndarray:
     return x * x * (3.0 - 2.0 * x)
 
 
+#: a foot joint stands while slower than the first speed along the floor (m/s) and within the first height of
+#: its own lowest (m; linear to nothing at the second of each), as a foot that carries the body does
+STAND_SPEED_MPS = (0.25, 0.6)
+STAND_HEIGHT_M = (0.03, 0.06)
+#: a turn's share while both feet stand, against 1 where one does (a person turns little in double support)
+BOTH_FEET_SHARE = 0.2
+#: ... and while a foot is this close to landing or lifting (s): the other's turn would swing it over the floor
+LANDING_S = 0.07
+#: the shares are smoothed over this long (Gaussian σ), so the body's turn rate never jumps
+SHARE_SMOOTH_S = 0.05
+_FEET = ((7, 10), (8, 11))                 # T2M (ankle, toe), left then right
+
+
+def _standing(j: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per foot (left, right), how much it stands (n, 2) in [0, 1] and where ((n, 2, 3): its standing joints)."""
+    share = np.zeros((j.shape[0], 2))
+    where = np.zeros((j.shape[0], 2, 3))
+    # heights above the lower foot's (5th percentile): the ankles' and the toes' own, a lifted foot is not low
+    low = [min(np.percentile(j[:, foot[i], 1], 5) for foot in _FEET) for i in (0, 1)]
+    for f, joints in enumerate(_FEET):
+        w = []
+        for i, k in enumerate(joints):
+            x = j[:, k]
+            speed = np.linalg.norm(np.gradient(x[:, [0, 2]], axis=0), axis=-1) * fps
+            w.append(_falls(speed, *STAND_SPEED_MPS) * _falls(x[:, 1] - low[i], *STAND_HEIGHT_M))
+        a, b = w
+        share[:, f] = np.maximum(a, b)
+        total = np.maximum(a + b, 1e-9)[:, None]
+        where[:, f] = np.where((a + b)[:, None] > 1e-9, (a[:, None] * j[:, joints[0]] + b[:, None] * j[:, joints[1]])
+                               / total, 0.5 * (j[:, joints[0]] + j[:, joints[1]]))
+    return share, where
+
+
+def _falls(x: np.ndarray, full: float, none: float) -> np.ndarray:
+    return np.clip((none - x) / (none - full), 0.0, 1.0)
+
+
+def _turn_share(rest: np.ndarray, over: int, fps: float | None) -> np.ndarray:
+    """(n,) the share of the whole turn made by each frame of ``rest`` (n, 22, 3): 0 → 1 by frame ``over``.
+
+    Eased (a smoothstep); with ``fps``, each step's part weighted by the feet the source stands on (1 on one
+    foot or none, :data:`BOTH_FEET_SHARE` on both), the weights smoothed over :data:`SHARE_SMOOTH_S`."""
+    x = np.clip(np.arange(rest.shape[0]) / over, 0.0, 1.0)
+    eased = _ease(x)
+    if fps is None or rest.shape[0] < 3:
+        return eased
+    share, _ = _standing(rest, fps)
+    r = int(round(LANDING_S * fps))                 # a foot about to land or just lifted counts as standing
+    near = np.stack([np.max(np.stack([np.roll(np.pad(share[:, f], r, mode="edge"), k)[r:len(share) + r]
+                                      for k in range(-r, r + 1)]), axis=0) for f in (0, 1)], axis=1)
+    weight = 1.0 - (1.0 - BOTH_FEET_SHARE) * near[:, 0] * near[:, 1]                    # (n,)
+    weight = _gaussian(weight, SHARE_SMOOTH_S * fps)
+    step = np.diff(eased) * 0.5 * (weight[1:] + weight[:-1])                           # (n − 1,)
+    if step.sum() <= 0:
+        return eased
+    return np.concatenate([[0.0], np.cumsum(step) / step.sum()])
+
+
+def _pivots(rest: np.ndarray, fps: float | None) -> np.ndarray:
+    """(n, 3) the point each step k (frame k − 1 → k) of a turn turns about: the standing foot at k − 1.
+
+    Between the feet by how much each stands, the root where neither does (in the air); row 0 is unused. Without
+    ``fps``: the root's previous position (the body turned about its root)."""
+    prev = np.concatenate([rest[:1], rest[:-1]])                                        # (n, 22, 3): frame k − 1
+    if fps is None or rest.shape[0] < 3:
+        return prev[:, 0].copy()
+    share, where = _standing(rest, fps)
+    share = np.concatenate([share[:1], share[:-1]])
+    where = np.concatenate([where[:1], where[:-1]])
+    air = (1.0 - share[:, 0]) * (1.0 - share[:, 1])
+    total = share[:, 0] + share[:, 1] + air
+    return (share[:, :1] * where[:, 0] + share[:, 1:] * where[:, 1] + air[:, None] * prev[:, 0]) / total[:, None]
+
+
+def _gaussian(x: np.ndarray, sigma: float) -> np.ndarray:
+    """x (n,) smoothed by a Gaussian of ``sigma`` frames, the ends mirrored."""
+    if sigma <= 0.3:
+        return x
+    r = int(np.ceil(3 * sigma))
+    k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
+    padded = np.pad(x, r, mode="symmetric" if len(x) > r else "edge")
+    return np.convolve(padded, k / k.sum(), mode="valid")
+
+
 def _pace(j: np.ndarray, start: int, stop: int, factor: float, ease: int, t: int) -> Carried:
     """Re-time ``j`` (≥ t, 22, 3) from ``start``: ``factor`` × its rate over [start, stop), eased, then 1 again.
 
@@ -162,13 +250,14 @@ def _pace(j: np.ndarray, start: int, stop: int, factor: float, ease: int, t: int
 
 
 def locomote(joints: np.ndarray, start: int, stop: int, move: PoseMove, ease: int = 0,
-             frames: int | None = None) -> Carried:
+             frames: int | None = None, fps: float | None = None) -> Carried:
     """Make ``move`` from frame ``start`` of ``joints`` (T, 22, 3) over the span [start, stop), carried on after.
 
     ``ease``: the frames a pace eases in and out over (module docstring). ``frames``: the result's frame count
     (default T); ``joints`` may run longer — a source continued past its end — and a pace replays into those
-    frames. Returns the whole motion (``frames``, 22, 3) float64 with how the frames after the span carry on
-    (:class:`Carried`)."""
+    frames. ``fps``: the motion's rate, which a turn needs to find the feet the source stands on (None: it turns
+    about the root). Returns the whole motion (``frames``, 22, 3) float64 with how the frames after the span
+    carry on (:class:`Carried`)."""
     j = np.asarray(joints, dtype=np.float64)
     if j.ndim != 3 or j.shape[1:] != (22, 3):
         raise InputError(f"locomotion moves need T2M joints (T, 22, 3); got shape {j.shape}")
@@ -179,15 +268,15 @@ def locomote(joints: np.ndarray, start: int, stop: int, move: PoseMove, ease: in
         if move.side not in ("left", "right"):
             raise InputError(f"a turn needs side left or right; got {move.side!r}")
         sign = 1.0 if move.side == "left" else -1.0
-        over = max((n - 1) // 2, 1)
-        phi = sign * np.radians(move.degrees) * _ease(np.clip(np.arange(t - start) / over, 0.0, 1.0))  # (T − a,)
-        rest = j[start:t]
-        root = rest[:, 0]
-        steps = np.diff(root, axis=0) * np.array([1.0, 0.0, 1.0])                                 # (T − a − 1, 3)
-        path = np.concatenate([root[:1], root[:1] + np.cumsum(turn_y(steps, phi[1:]), axis=0)])
-        path[:, 1] = root[:, 1]
+        rest = j[start:t]                                                                         # (T − a, 22, 3)
+        phi = sign * np.radians(move.degrees) * _turn_share(rest, max((n - 1) // 2, 1), fps)        # (T − a,)
+        pivot = _pivots(rest, fps) * np.array([1.0, 0.0, 1.0])       # (T − a, 3): step k turns about pivot[k]
+        # frame k is R(φ_k)·x + c_k; a point still in the source from k − 1 to k stays still when
+        # c_k = c_{k−1} + (R(φ_{k−1}) − R(φ_k))·pivot_k (about the root, pivot_k = root_{k−1}: its old path)
+        steps = turn_y(pivot[1:], phi[:-1]) - turn_y(pivot[1:], phi[1:])                        # (T − a − 1, 3)
+        shift = np.concatenate([np.zeros((1, 3)), np.cumsum(steps, axis=0)])                   # (T − a, 3)
         out = j[:t].copy()
-        out[start:] = turn_y(rest - root[:, None], phi) + path[:, None]
+        out[start:] = turn_y(rest, phi) + shift[:, None]
         return Carried(out, [], 1.0, None, float(np.degrees(phi[min(n, t - start) - 1])) if stop < t else 0.0)
     if move.kind == "pace":
         return _pace(j, start, stop, float(move.factor), ease, t)
@@ -208,12 +297,14 @@ def heading_deg(j: np.ndarray) -> np.ndarray:
 def locomotion_quantity(move: PoseMove) -> tuple[str, str, Callable[[np.ndarray, np.ndarray], float]]:
     """Return what a locomotion move changes: (what, unit, f(joints, reference) → one number), joints (n, 22, 3).
 
-    That is a turn's mean heading relative to ``reference`` (the source, wrapped to ±180°), a pace's root
-    travel (path length along the floor over the frames)."""
+    That is a turn's heading relative to ``reference`` (the source, wrapped to ±180°) over the last quarter of
+    the frames (a turn is made over the span's first half, then held), a pace's root travel (path length along
+    the floor over the frames)."""
     if move.kind == "turn":
         def turned(x: np.ndarray, ref: np.ndarray) -> float:
             d = heading_deg(x) - heading_deg(ref)
-            return float(((d + 180.0) % 360.0 - 180.0).mean())
+            d = (d + 180.0) % 360.0 - 180.0
+            return float(d[-max(len(d) // 4, 1):].mean())      # where the turn has been made: the last quarter
         return "heading turned from the source's", "deg", turned
     if move.kind == "pace":
         def travel(x: np.ndarray, ref: np.ndarray) -> float:

@@ -509,6 +509,36 @@ def test_locomotion_changes_the_path_from_the_span_on(walk_motion, model):
         assert res.report.effects[0].reached >= 0.8 and res.report.seams_ok, (ins, res.report.effects[0])
 
 
+def test_a_turn_is_made_on_the_standing_foot():
+    """A turn with the motion's rate turns the body about the foot the source stands on: a foot held still on the
+    floor (its middle) stays where it is while the other is in the air, where a turn about the root swings it
+    round by the hips' distance. The whole turn is made (the heading a quarter turn by the span's middle, the
+    frames before the span the source's), and the report measures it where it is held."""
+    from pgr2m.data.procedural import squat
+    from pgr2m.pipeline.locomotion import heading_deg, locomotion_quantity
+
+    m = squat(seconds=3.0)
+    j = m.positions.astype(np.float64)
+    t = np.arange(len(j)) / m.fps
+    j[:, [7, 10]] = j[:1, [7, 10]]                              # the left foot still on the floor
+    j[:, [8, 11], 1] += 0.2                                     # the right in the air, swinging
+    j[:, [8, 11], 0] += 0.1 * np.sin(3 * t)[:, None]
+    move = PoseMove("turn", "left", 90.0)
+    mid = lambda x: 0.5 * (x[:, 7] + x[:, 10])[:, [0, 2]]        # noqa: E731
+    for fps, most in ((m.fps, 1e-9), (None, None)):
+        c = locomote(j, 10, 40, move, fps=fps)
+        moved = np.linalg.norm(mid(c.joints) - mid(j), axis=-1).max()
+        if most is None:
+            assert moved > 0.1, moved                           # about the root: the foot swung round
+        else:
+            assert moved < most, moved
+        turned = heading_deg(c.joints) - heading_deg(j)
+        assert np.array_equal(c.joints[:10], j[:10]) and abs(turned[25] - 90.0) < 1e-6 and c.turned_deg == 90.0
+        assert np.abs(np.diff(turned)).max() < 90.0 / 5, turned  # spread over the span's first half
+    what, _, f = locomotion_quantity(move)
+    assert f(c.joints[10:40], j[10:40]) == pytest.approx(90.0)   # where the turn is held, not its mean
+
+
 def test_a_pace_replays_whole_source_frames_after_the_span(walk_motion):
     """The pace's rate is eased in and out and rounded so that the span ends on a source frame; a stop holds a
     source frame; a faster replay past the source's end holds its last frame and says so."""

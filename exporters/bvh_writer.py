@@ -1,7 +1,8 @@
 """BVH: HIERARCHY (with End Sites) and MOTION, written from a :class:`~.rig.Rig`.
 
 * Position channels (``Xposition Yposition Zposition``) on the root and on every joint whose translation is
-  animated (a mocap ``Hips`` below a static root, the pelvis under a ground root), then the rotation channels
+  animated (a mocap ``Hips`` below a static root, the pelvis under a ground root) or that a BVH character's own
+  file gives them (``Rig.position_channels``: its layout kept, the values its offsets), then the rotation channels
   in the chosen intrinsic order (``"ZXY"`` → ``Zrotation Xrotation Yrotation``, R = Rz·Rx·Ry, as
   :mod:`pgr2m.geometry.rotations`).
 * Angles in degrees, unwrapped along time: of the two Euler solutions of each rotation the one nearest the
@@ -71,7 +72,7 @@ def bvh_text(rig: Rig, rotation_order: str = "ZXY") -> str:
     roots = [k for k, p in enumerate(rig.parents) if p < 0]
     if len(roots) != 1 or roots[0] != 0:
         raise ValueError("BVH needs exactly one root joint, joint 0")
-    moving = set(rig.animated_translation) | {0}
+    moving = set(rig.animated_translation) | {0} | set(rig.position_channels)
     lines: list[str] = ["HIERARCHY"]
     channel_joints: list[int] = []  # depth-first order of joints = order of the channels in each frame line
 

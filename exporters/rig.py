@@ -68,6 +68,8 @@ class Rig:
     has_rest_frame: bool = False
     end_sites: np.ndarray | None = None  # (J, 3) End Site offsets of the leaves, output units (None, NaN: the BVH
     #                                      writer's own, half the leaf's bone): a BVH character's, kept
+    position_channels: tuple[int, ...] = ()  # joints a BVH is written with position channels for although they
+    #                                         do not move (a BVH character's own layout; their values the offsets)
 
     @property
     def num_frames(self) -> int:

@@ -69,6 +69,8 @@ class Character:
     #                                  its zero pose relative to its parent)
     mesh: Mesh | None = None  # USD: its skinned meshes merged, in the rest pose, metres, Y up, character joint order
     end_sites: np.ndarray | None = None  # (J, 3) BVH: each joint's End Site OFFSET, metres, Y up (NaN: none)
+    position_channels: tuple[int, ...] = ()  # BVH: the joints the file gives position channels (its layout)
+    rotation_order: str | None = None  # BVH: the rotation channels' order when every joint has the same
     placement: np.ndarray | None = None  # (4, 4) USD: the Skeleton prim's own world transform in metres, Y up
     #                                      (where the file places its character; glTF: gltf.base_world)
 
@@ -119,8 +121,12 @@ def _read_bvh(path: Path, meters_per_unit: float | None) -> Character:
     first = _to_y_up(pose, up) * scale if local else None
     turns = local[0] if local and up == "Y" else None
     ends = np.array([j.end_site if j.end_site is not None else (np.nan,) * 3 for j in clip.joints], np.float64)
+    positioned = tuple(k for k, j in enumerate(clip.joints) if any(c.endswith("position") for c in j.channels))
+    orders = {j.rotation_order for j in clip.joints if j.rotation_order}
+    order = orders.pop() if len(orders) == 1 and len(next(iter(orders))) == 3 else None
     return Character(path.stem, clip.joint_names, clip.parents, rest * scale, rot, "bvh", float(scale), up,
-                     first_pose=first, turns=turns, end_sites=_to_y_up(ends, up) * scale)
+                     first_pose=first, turns=turns, end_sites=_to_y_up(ends, up) * scale,
+                     position_channels=positioned, rotation_order=order)
 
 
 def parse_glb(data: bytes, source: str) -> tuple[dict[str, Any], bytes]:

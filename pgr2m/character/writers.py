@@ -123,6 +123,7 @@ def retarget_rig(res: Retargeted, options: ExportOptions) -> Rig:
         metadata=_meta(res),
         has_rest_frame=bool(options.rest_frame),
         end_sites=None if ch.end_sites is None else ch.end_sites @ c.T * options.scale,
+        position_channels=ch.position_channels,
     )
 
 
@@ -331,12 +332,15 @@ def write_on_own_file(motion, character, out: str | os.PathLike) -> Path:
 
     As :func:`retarget_to_file` with no target: a take written back onto the file it came from (``pgr2m cleanup
     take.bvh --out clean.bvh``, ``pgr2m edit take.bvh``) comes back in its own centimetres or metres and up axis;
-    glTF is metres and Y up whatever the file was."""
+    glTF is metres and Y up whatever the file was. A BVH back on a BVH keeps the file's channel layout: its
+    rotation order (where every joint has the same) and position channels where the file has them."""
     from pgr2m.character.skeleton import Character, read_character
 
     ch = character if isinstance(character, Character) else read_character(character)
     units, up = own_units(ch)
     own = {} if Path(out).suffix.lower() in (".glb", ".gltf") else {"units": units, "up_axis": up}
+    if Path(out).suffix.lower() == ".bvh" and ch.rotation_order:
+        own["rotation_order"] = ch.rotation_order              # the file's own channels, in its own order
     return retarget_to_file(motion, ch, out, **own)[0]
 
 

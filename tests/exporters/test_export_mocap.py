@@ -302,3 +302,20 @@ def test_a_z_up_bvh_reads_back_standing(tmp_path, units):
     assert np.abs(back.positions[:, idx] - src.positions).max() < 1e-5
     y_up = load_motion(export(src, tmp_path / "yup.bvh"))
     assert "source_up_axis" not in y_up.metadata
+
+
+def test_a_take_written_back_on_its_own_bvh_keeps_the_file_s_channels(tmp_path):
+    """A take back on its own skeleton (``pgr2m cleanup take.bvh``, ``pgr2m edit take.bvh``) is written with the
+    file's channel layout: position channels on every joint that has them there (the Bandai Namco files: all),
+    the rotation channels in the file's own order, and the same joints where they were."""
+    from pgr2m.character.writers import write_on_own_file
+    from pgr2m.data.bvh import read_bvh
+
+    text = bandai_namco_bvh(walk(seconds=1.0).positions.astype(np.float64), root="origin")
+    src = tmp_path / "take.bvh"
+    src.write_text(text.replace("Zrotation Xrotation Yrotation", "Yrotation Xrotation Zrotation"))
+    out = write_on_own_file(load_motion(src), src, tmp_path / "back.bvh")
+    a, b = read_bvh(src), read_bvh(out)
+    assert [j.channels for j in b.joints] == [j.channels for j in a.joints]
+    assert all(j.channels[:3] == ("Xposition", "Yposition", "Zposition") for j in b.joints)
+    np.testing.assert_allclose(b.world_positions(), a.world_positions(), atol=1e-3)    # cm

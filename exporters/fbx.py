@@ -82,9 +82,16 @@ INNER = textwrap.dedent(
     # the glTF importer adds a display shape for bones (an icosphere object): not part of the character
     for pb in arm.pose.bones:
         pb.custom_shape = None
+    keep = [arm] + [o for o in scene.objects
+                    if o.type == "MESH" and any(md.type == "ARMATURE" for md in o.modifiers)]
+    # what is kept stays where its parents placed it (an Empty above the armature, moved and turned, is removed)
+    for obj in keep:
+        if obj.parent is not None and obj.parent not in keep:
+            world = obj.matrix_world.copy()
+            obj.parent = None
+            obj.matrix_world = world
     for obj in list(scene.objects):
-        skinned = obj.type == "MESH" and any(md.type == "ARMATURE" for md in obj.modifiers)
-        if obj is not arm and not skinned:
+        if obj not in keep:
             bpy.data.objects.remove(obj, do_unlink=True)
     arm.name = job["armature_name"]
     arm.data.name = job["armature_name"]

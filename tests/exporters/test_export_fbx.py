@@ -164,6 +164,36 @@ def test_retargeted_fbx_carries_the_characters_mesh(tmp_path):
     _retarget_fbx(tmp_path, "mixamo", "unity")
 
 
+def test_a_character_under_a_moved_parent_stays_there_in_fbx(tmp_path):
+    """A GLB character whose Armature hangs under a layout node moved (1, 0, 2) m and turned 180° about +Y: the
+    FBX walk starts where the character stands and goes the way it faces, as the GLB does (Blender's scene kept
+    the armature but dropped the parent node, and with it the placement: the walk started 2 m off, backwards)."""
+    from pgr2m.character import retarget_to_file
+    from pgr2m.character.procedural import make_character, write_character
+    from pgr2m.character.skeleton import parse_glb
+    from pgr2m.character.writers import _glb
+
+    _blender_or_skip()
+    src = write_character(make_character("mixamo"), tmp_path / "m.glb")
+    doc, binary = parse_glb(src.read_bytes(), str(src))
+    arm = next(i for i, n in enumerate(doc["nodes"]) if n.get("name") == "Armature")
+    doc["nodes"].append({"name": "Layout", "translation": [1.0, 0.0, 2.0], "rotation": [0.0, 1.0, 0.0, 0.0],
+                         "children": [arm]})
+    scene = doc["scenes"][doc.get("scene", 0)]["nodes"]
+    scene[scene.index(arm)] = len(doc["nodes"]) - 1
+    placed = tmp_path / "placed.glb"
+    placed.write_bytes(_glb(doc, binary))
+    out, res = retarget_to_file(walk(seconds=2.0), placed, tmp_path / "placed.fbx", "unity")
+    pelvis = res.joint_map.mapped()["pelvis"]
+    start = res.character.rest_positions[pelvis]
+    assert np.abs(start[[0, 2]] - [1.0, 2.0]).max() < 0.05                       # the GLB stands there
+    got = _read(out, res.fps, res.character.joint_names)
+    frames = np.array(got["frames"]) * got["unit_meters"]
+    assert np.abs(frames - res.positions).max() < 1e-3                            # and so does the FBX
+    assert np.linalg.norm((frames[0, pelvis] - start)[[0, 2]]) < 0.02
+    assert frames[-1, pelvis, 2] - frames[0, pelvis, 2] < -1.0                    # walking along −Z, as it faces
+
+
 @pytest.mark.slow
 def test_retargeted_fbx_unreal(tmp_path):
     _retarget_fbx(tmp_path, "unreal", "unreal")

@@ -39,8 +39,14 @@ OPTIONAL = tuple(n for n in T2M.joint_names if n not in REQUIRED)
 
 _SKIP = re.compile(
     r"twist|roll|end|nub|tip|finger|thumb|index|middle|ring|pinky|little|ik|pole|target|helper|prop|weapon|"
-    r"socket|attach|corrective|bend|eye|jaw|toe_?\d|toes_?\d|metacarpal|breast|hair|tail"
-)
+    r"socket|attach|corrective|bend|eye|jaw|toes?_?[1-9]|toes?_?0\d|metacarpal|breast|hair|tail"
+)  # a foot's single toe bone may be numbered 0 (3ds Max Biped's "Toe0"); Toe1, Toe01 … are separate toes
+# a rig's own prefix before the body-part name: SMPL's m_avg_, 3ds Max Biped's Bip01 / Bip001 (also under
+# ValveBiped.), Maya HumanIK's Character1_, VRoid/VRM's J_Bip_, Reallusion's CC_Base_, Rigify's DEF- / MCH-
+_PREFIX = re.compile(r"^(valvebiped\.)?(m_avg_|f_avg_|bip\d+[_ ]?|def[-_]|mch[-_]|character\d*_|j_bip_|cc_base_)",
+                     re.IGNORECASE)
+# and after it: Maya-style joint suffixes (Hip_L_jnt, l_thigh_jnt, spine_01_joint, …_bind, …_bn)
+_SUFFIX = re.compile(r"[_.\-]?(jnt|joint|bind|bn|bone|drv)$", re.IGNORECASE)
 # body-part word (name with side and separators removed, lower case) → T2M joint (without side)
 _PART = (
     (("upleg", "thigh", "upperleg", "hip"), "hip"),
@@ -70,17 +76,19 @@ class JointMap:
         return {k: v for k, v in self.joints.items() if v is not None}
 
 
-def _norm(name: str) -> str:
+def _bare(name: str) -> str:
+    """Return the name without a namespace (``mixamorig:``, ``rig|``) and a rig's own prefix and joint suffix."""
     base = name.split(":")[-1].split("|")[-1]
-    base = re.sub(r"^(m_avg_|f_avg_|bip0?1_?|def[-_]|mch[-_])", "", base, flags=re.IGNORECASE)
-    return base.lower()
+    return _SUFFIX.sub("", _PREFIX.sub("", base)) or base
+
+
+def _norm(name: str) -> str:
+    return _bare(name).lower()
 
 
 def _side_and_part(name: str) -> tuple[str | None, str]:
     """('left'|'right'|None, the name without its side marker and separators, lower case)."""
-    base = name.split(":")[-1].split("|")[-1]
-    base = re.sub(r"^(m_avg_|f_avg_|bip0?1_?|def[-_]|mch[-_])", "", base, flags=re.IGNORECASE)
-    tokens = [t for t in re.split(r"[_.\-\s]+|(?<=[a-z])(?=[A-Z])", base) if t]
+    tokens = [t for t in re.split(r"[_.\-\s]+|(?<=[a-z])(?=[A-Z])", _bare(name)) if t]
     side = None
     rest = []
     for t in tokens:
@@ -89,6 +97,8 @@ def _side_and_part(name: str) -> tuple[str | None, str]:
             side = "left"
         elif side is None and low in ("r", "right"):
             side = "right"
+        elif low in ("c", "m", "center", "centre", "mid") and side is None and len(tokens) > 1:
+            continue                                    # a centre marker (VRoid's J_Bip_C_Hips)
         else:
             rest.append(low)
     if side is None:  # glued: LeftArm / armleft
@@ -130,16 +140,17 @@ def _by_names(ch: Character) -> dict[str, int]:
     spine: list[int] = []
     for i, name in enumerate(ch.joint_names):
         side, part = _side_and_part(name)
-        if _SKIP.search(part) and part not in ("hip", "hips"):
+        neck = re.fullmatch(r"neck(twist)?\d*", part)        # Reallusion's neck is CC_Base_NeckTwist01
+        if _SKIP.search(part) and part not in ("hip", "hips") and not neck:
             continue
         if side is None:
             if part in ("hips", "pelvis", "hip"):
                 cand.setdefault("pelvis", []).append(i)
             elif re.fullmatch(r"(spine|chest|upperchest|torso|abdomen|waist)\d*", part):
                 spine.append(i)
-            elif re.fullmatch(r"neck\d*", part):
+            elif neck:
                 cand.setdefault("neck", []).append(i)
-            elif part == "head":
+            elif re.fullmatch(r"head\d*", part):
                 cand.setdefault("head", []).append(i)
             continue
         part = part.rstrip("0123456789")
@@ -157,11 +168,40 @@ def _by_names(ch: Character) -> dict[str, int]:
             slot = f"{side}_collar" if f"{side}_shoulder" in out else f"{side}_shoulder"
             out.setdefault(slot, min(words, key=lambda i: _depth(ch, i)))
     spine.sort(key=lambda i: _depth(ch, i))
+    spine = _trunk_by_shape(ch, out, spine)
     slots = {1: ("spine1",), 2: ("spine1", "spine3")}.get(len(spine), ("spine1", "spine2", "spine3"))
     picks = [spine[0], spine[len(spine) // 2], spine[-1]] if len(spine) >= 3 else spine
     for slot, i in zip(slots, picks, strict=False):
         out[slot] = i
     return out
+
+
+def _trunk_by_shape(ch: Character, out: dict[str, int], spine: list[int]) -> list[int]:
+    """Where a rig names its trunk by one word (Rigify's DEF-spine … DEF-spine.006), find it by the tree.
+
+    No pelvis by name: the spine joint the thighs hang from is the pelvis. No neck or head by name: the spine
+    joints above the one the collars (or upper arms) hang from are the neck (the first) and the head (the last).
+    Fills ``out``; returns the spine joints left between the pelvis and the shoulders, parents first."""
+    def below(j: int, a: int) -> bool:
+        return a in ch.ancestors(j)
+
+    hips = [out.get(f"{s}_hip") for s in ("left", "right")]
+    if "pelvis" not in out and None not in hips:
+        under = [i for i in spine if all(below(h, i) for h in hips)]
+        if under:
+            out["pelvis"] = under[-1]                          # the deepest joint above both thighs
+            spine = [i for i in spine if i != out["pelvis"]]
+    arms = [out.get(f"{s}_collar", out.get(f"{s}_shoulder")) for s in ("left", "right")]
+    if "neck" not in out and "head" not in out and None not in arms:
+        chest = [i for i in spine if all(below(a, i) for a in arms)]
+        if chest:
+            top = [i for i in spine if below(i, chest[-1])]
+            if top:
+                out["neck"] = top[0]
+                if len(top) > 1:
+                    out["head"] = top[-1]
+            spine = [i for i in spine if i not in top]
+    return spine
 
 
 def load_user_map(spec: str | os.PathLike | dict[str, Any]) -> dict[str, str | None]:
@@ -190,9 +230,11 @@ def map_joints(ch: Character, user_map: str | os.PathLike | dict[str, Any] | Non
         if k not in joints and v not in joints.values():
             joints[k] = v
     out: dict[str, int | None] = {n: joints.get(n) for n in T2M.joint_names}
+    given: set[str] = set()
     if user_map is not None:
         profile += "+user"
         for k, v in load_user_map(user_map).items():
+            given.add(k)
             if v is None:
                 out[k] = None
             elif v in ch.joint_names:
@@ -200,6 +242,17 @@ def map_joints(ch: Character, user_map: str | os.PathLike | dict[str, Any] | Non
             else:
                 raise InputError(f"joint map: {k!r} → {v!r}, but the character has no joint {v!r} "
                                  f"(it has: {', '.join(ch.joint_names[:40])}{' …' if ch.num_joints > 40 else ''})")
+        taken = {out[k] for k in given if out[k] is not None}
+        for k in T2M.joint_names:             # a joint the user gave one T2M joint is no other's by guess
+            if k not in given and out[k] in taken:
+                out[k] = None
+    clash = _tree_clash(ch, out)
+    if clash is not None:
+        name, parent = clash
+        raise InputError(
+            f"joint map: {name} → {ch.joint_names[out[name]]!r} is not below {parent} → "
+            f"{ch.joint_names[out[parent]]!r} in the character's skeleton; fix the map (--map FILE)"
+        )
     missing = [n for n in REQUIRED if out[n] is None]
     if out["neck"] is None and out["head"] is None:
         missing.append("neck or head")
@@ -209,12 +262,13 @@ def map_joints(ch: Character, user_map: str | os.PathLike | dict[str, Any] | Non
             f"(its joints: {', '.join(ch.joint_names[:40])}{' …' if ch.num_joints > 40 else ''}); map them in a "
             'JSON file {"joints": {"left_knee": "<its knee joint>", ...}} and pass it with --map FILE'
         )
-    _check_tree(ch, out)
     return JointMap(out, profile)
 
 
-def _check_tree(ch: Character, joints: dict[str, int | None]) -> None:
-    """Every mapped joint lies below the character joint of its T2M parent (catches swapped or wrong maps)."""
+def _tree_clash(ch: Character, joints: dict[str, int | None]) -> tuple[str, str] | None:
+    """Return the first mapped joint not below the joint of its T2M parent, with that parent (None: none).
+
+    (Catches swapped or wrong maps.)"""
     par = T2M.parents
     for k, name in enumerate(T2M.joint_names):
         c = joints[name]
@@ -228,7 +282,5 @@ def _check_tree(ch: Character, joints: dict[str, int | None]) -> None:
         while j >= 0 and j != a:
             j = ch.parents[j]
         if j != a:
-            raise InputError(
-                f"joint map: {name} → {ch.joint_names[c]!r} is not below {T2M.joint_names[p]} → "
-                f"{ch.joint_names[a]!r} in the character's skeleton; fix the map (--map FILE)"
-            )
+            return name, T2M.joint_names[p]
+    return None

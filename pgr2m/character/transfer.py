@@ -410,20 +410,22 @@ def _retarget(
     # rose)
     lift: dict[str, float] = {}
     aim: dict[str, tuple[FlatFoot, np.ndarray, np.ndarray]] = {}
+    toeless: dict[str, FlatFoot] = {}       # a foot with no toe joint on the character: its ankle is its end
     for side in ("left", "right"):
-        if f"{side}_foot" not in cmap:
-            continue
         flat = flat_foot(motion.positions, t2m_idx[f"{side}_ankle"], t2m_idx[f"{side}_foot"], motion.fps)
         if flat is None or not (flat.ankle_m > 0.02 and -70.0 < flat.pitch_deg < -5.0):
             continue                    # no flat frame, or not a foot's (a procedural skeleton's lies on the floor)
-        a_c, b_c = ch.rest_positions[cmap[f"{side}_ankle"]], ch.rest_positions[cmap[f"{side}_foot"]]
+        a_c = ch.rest_positions[cmap[f"{side}_ankle"]]
         lift[side] = float(a_c[1]) - s * flat.ankle_m
-        aim[side] = (flat, a_c, b_c)
+        if f"{side}_foot" in cmap:
+            aim[side] = (flat, a_c, ch.rest_positions[cmap[f"{side}_foot"]])
+        else:
+            toeless[side] = flat
     drop = float(np.mean(list(lift.values()))) if lift else 0.0
     if abs(drop) > FLAT_FOOT_MAX_LIFT * s:
         log.info("retarget: the motion's flat feet and the character's rest pose are %.1f cm apart in height; "
                  "the feet are transferred as the motion has them", 100 * drop)
-        drop, aim = 0.0, {}
+        drop, aim, toeless = 0.0, {}, {}
     up = torch.tensor([0.0, drop, 0.0], dtype=torch.float64)
     # each calibrated foot: its ball follows the motion's toe (scaled, the body's drop, raised to the rest ball's
     # height on the flat frames) and its ankle stands off the ball along the motion's toe → ankle line turned by
@@ -481,6 +483,26 @@ def _retarget(
             # the toes, where the feet stand as the character's: bent up off the floor, not into it
             delta[c] = _toes_off_floor(dp, pos[c], rest, c, cmap[name.replace("foot", "ankle")], ch.children(c),
                                        motion.fps)
+            continue
+        if nxt is None and name in (f"{sd}_ankle" for sd in toeless):
+            # no toe joint: the foot turns as the motion's (ankle → toe) does, standing as at rest where the motion
+            # stands flat — left at rest on its shin, its toes swung with the shin and slid 45 mm a frame (an audit)
+            # Its ball — taken the motion's ankle → toe (scaled) out along that line — never lower than it is when
+            # the foot stands flat: the foot pitches up about the ankle until it is there (as a toe joint's foot).
+            flat = toeless[name.split("_")[0]]
+            rest_pitch = np.radians(flat.pitch_deg)
+            ahead = f_rest[:, 2] * torch.tensor([1.0, 0.0, 1.0], dtype=torch.float64)
+            v_rest = ahead / ahead.norm().clamp_min(1e-9) * np.cos(rest_pitch) + torch.tensor(
+                [0.0, np.sin(rest_pitch), 0.0], dtype=torch.float64)                         # (3,) as flat
+            want = sp(name.replace("ankle", "foot")) - sp(name)
+            ball = s * float(np.hypot(flat.reach_m, flat.ankle_m - flat.toe_m))
+            ball_y = float(rest[c, 1]) + ball * np.sin(rest_pitch)               # the ball's height, standing flat
+            flat_len = want[:, [0, 2]].norm(dim=-1).clamp_min(1e-9)
+            pitch = torch.maximum(torch.atan2(want[:, 1], flat_len),
+                                  torch.asin(((ball_y - pos[c][:, 1]) / ball).clamp(-1.0, 1.0)))
+            horiz = want[:, [0, 2]] / flat_len[:, None]
+            want = torch.stack((horiz[:, 0] * torch.cos(pitch), torch.sin(pitch), horiz[:, 1] * torch.cos(pitch)), -1)
+            delta[c] = qmul(qbetween(qrot(dp, v_rest.expand(t, 3)), want), dp)
             continue
         if name is None or nxt is None:
             delta[c] = dp  # unmapped, or a T2M leaf (head, wrists): rest pose relative to the parent

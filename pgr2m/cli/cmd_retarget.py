@@ -43,11 +43,21 @@ def write_and_report(res, outs: list[str], opts, target: str | None) -> None:
     from pgr2m.exporters.presets import importer_settings
 
     character, jmap = res.character, res.joint_map
-    print(f"{character.name}: {len(jmap.mapped())} of 22 joints mapped ({jmap.profile}), "
+    open_ = [n for n, i in jmap.joints.items() if i is None]
+    print(f"{character.name}: {len(jmap.mapped())} of 22 joints mapped ({jmap.profile}"
+          f"{'; not on it: ' + ', '.join(open_) if open_ else ''}), "
           f"{character.num_joints - len(jmap.mapped())} left at rest; root path ×{res.scale:.3f} (leg length)")
+    if {"left_foot", "right_foot"} & set(open_):
+        print("  no toe joint mapped: the feet turn as the motion's do, in one piece (map the toes with --map FILE "
+              "if the character has them)")
     for out in outs:
         path = write_retargeted(res, out, opts)
         fmt = FORMATS.get(Path(path).suffix.lower(), "")
+        own = ("gltf" if character.gltf is not None else "usd" if character.mesh is not None else None)
+        if own == "gltf" and fmt in ("usd", "usdz") or own == "usd" and fmt in ("glb", "gltf", "fbx"):
+            into = ".glb, .gltf and .fbx" if own == "gltf" else ".usd*"
+            print(f"  {Path(path).name}: pgr2m's mannequin on the character's skeleton, not its own mesh (that "
+                  f"goes into {into})")
         units, up = ("m", "Y") if fmt in ("glb", "gltf") else (opts.units, opts.up_axis)
         frames = res.num_frames + (1 if opts.rest_frame else 0)      # --rest-frame: the rest pose first
         rest = " (the first the rest pose)" if opts.rest_frame else ""

@@ -190,6 +190,78 @@ def test_mapping_profiles_names_and_user_map(tmp_path):
         map_joints(bl, {"joints": {"left_knee": "Shin.R"}})
 
 
+_T2M_KEY = {"pelvis": "pelvis", "spine1": "spine1", "spine2": "spine2", "spine3": "spine3", "neck": "neck",
+            "head": "head"} | {f"{side}_{t}": f"{k}_{side[0]}" for side in ("left", "right") for t, k in (
+                ("hip", "hip"), ("knee", "knee"), ("ankle", "ankle"), ("foot", "toe"), ("collar", "collar"),
+                ("shoulder", "shoulder"), ("elbow", "elbow"), ("wrist", "wrist"))}
+_LIMB = {"hip": "Thigh", "knee": "Calf", "ankle": "Foot", "toe": "Toe0", "collar": "Clavicle",
+         "shoulder": "UpperArm", "elbow": "Forearm", "wrist": "Hand"}
+_TRUNK = {"pelvis": "Pelvis", "spine1": "Spine", "spine2": "Spine1", "spine3": "Spine2", "neck": "Neck",
+          "head": "Head"}
+_HIK = {"hip": "UpLeg", "knee": "Leg", "ankle": "Foot", "toe": "ToeBase", "collar": "Shoulder",
+        "shoulder": "Arm", "elbow": "ForeArm", "wrist": "Hand"}
+_RIGIFY = {"pelvis": "DEF-spine", "spine1": "DEF-spine.001", "spine2": "DEF-spine.002", "spine3": "DEF-spine.003",
+           "neck": "DEF-spine.004", "head": "DEF-spine.006"}
+_RIGIFY_LIMB = {"hip": "thigh", "knee": "shin", "ankle": "foot", "toe": "toe", "collar": "shoulder",
+                "shoulder": "upper_arm", "elbow": "forearm", "wrist": "hand"}
+# naming conventions of the tools animators bring characters from: template joint (part, side) → name
+NAMINGS = {
+    "3ds Max Biped": lambda k, s: f"Bip001 {_TRUNK[k]}" if not s else f"Bip001 {s.upper()} {_LIMB[k]}",
+    "Maya HumanIK": lambda k, s: (f"Character1_{_TRUNK[k].replace('Pelvis', 'Hips')}" if not s else
+                                  f"Character1_{'Left' if s == 'l' else 'Right'}{_HIK[k]}"),
+    "VRoid": lambda k, s: (f"J_Bip_C_{_TRUNK[k].replace('Pelvis', 'Hips')}" if not s else
+                           f"J_Bip_{s.upper()}_{_HIK[k].replace('UpLeg', 'UpperLeg').replace('Leg', 'LowerLeg')}"
+                           .replace("UpperLowerLeg", "UpperLeg")),
+    "Reallusion CC": lambda k, s: ({"pelvis": "CC_Base_Hip", "spine1": "CC_Base_Waist", "spine2": "CC_Base_Spine01",
+                                    "spine3": "CC_Base_Spine02", "neck": "CC_Base_NeckTwist01",
+                                    "head": "CC_Base_Head"}[k] if not s else f"CC_Base_{s.upper()}_{_LIMB[k]}"),
+    "Maya _jnt": lambda k, s: (f"{_TRUNK[k]}_jnt" if not s else f"{_LIMB[k]}_{s.upper()}_jnt"),
+    "Rigify": lambda k, s: _RIGIFY[k] if not s else f"DEF-{_RIGIFY_LIMB[k]}.{s.upper()}",
+}
+
+
+@pytest.mark.parametrize("naming", sorted(NAMINGS))
+def test_common_rig_namings_map_by_themselves(tmp_path, naming):
+    """A character named as 3ds Max, Maya HumanIK, VRoid, Reallusion, a Maya _jnt rig or Rigify names its joints
+    maps every T2M joint to the right one without a --map (8 of 10 such namings were refused, an audit): a rig's
+    own prefix and suffix, a centre marker, a spaced side, Biped's Toe0, the trunk of a rig that calls it all
+    "spine" found by where the thighs and the collars hang."""
+    from pgr2m.character.procedural import _names
+
+    ue = read_character(write_character(make_character("unreal"), tmp_path / "c.bvh"))
+    key_of = {v: k for k, v in _names("unreal").items()}
+    name = NAMINGS[naming]
+    names = []
+    for n in ue.joint_names:
+        key = key_of[n]
+        part, _, side = key.rpartition("_") if key.endswith(("_l", "_r")) else (key, "", "")
+        known = part in _TRUNK if not side else part in _LIMB
+        names.append(name(part, side) if known else f"helper_{key}")          # twist, finger, root: none of them
+    ch = dataclasses.replace(ue, joint_names=tuple(names))
+    got = {t: ch.joint_names[i] for t, i in map_joints(ch).mapped().items()}
+    want = {t: names[ue.joint_names.index(_names("unreal")[k])] for t, k in _T2M_KEY.items()}
+    assert got == want
+
+
+def test_a_user_map_wins_over_the_guesses_it_clashes_with(tmp_path):
+    """Mapping a Rigify character's pelvis, neck and head by hand is refused no more because the automatic spine
+    picks collide with them ("spine1 → 'DEF-spine' is not below pelvis", an audit): the user's map wins."""
+    from pgr2m.character.procedural import _names
+
+    ue = read_character(write_character(make_character("unreal"), tmp_path / "c.bvh"))
+    key_of = {v: k for k, v in _names("unreal").items()}
+    trunk = {"pelvis": "DEF-spine", "spine1": "DEF-spine.001", "spine2": "DEF-spine.002", "spine3": "DEF-spine.003",
+             "neck": "DEF-neck", "head": "DEF-head"}
+    names = [trunk.get(key_of[n], f"DEF-{n}") for n in ue.joint_names]         # DEF-thigh_l, DEF-calf_l …
+    ch = dataclasses.replace(ue, joint_names=tuple(names))
+    jm = map_joints(ch, {"joints": {"pelvis": "DEF-spine", "neck": "DEF-neck", "head": "DEF-head"}})
+    got = {t: ch.joint_names[i] for t, i in jm.mapped().items()}
+    assert got["pelvis"] == "DEF-spine" and got["neck"] == "DEF-neck" and got["left_knee"] == "DEF-calf_l"
+    assert [got.get(f"spine{k}") for k in (1, 2, 3)] == ["DEF-spine.001", "DEF-spine.002", "DEF-spine.003"]
+    with pytest.raises(InputError, match="not below"):                          # a wrong map is still said
+        map_joints(ch, {"joints": {"pelvis": "DEF-spine.002"}})
+
+
 def test_non_humanoid_gets_a_clear_error(tmp_path):
     text = ("HIERARCHY\nROOT Body\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation "
             "Yrotation\n JOINT Tail\n {\n  OFFSET 0 0 -50\n  CHANNELS 3 Zrotation Xrotation Yrotation\n  End Site\n"
@@ -325,6 +397,30 @@ def test_toes_bend_up_off_the_floor_as_the_heel_rises(tmp_path):
     # hip joint off its pelvis, so the character's leg cannot follow it all the way)
     ball = res.positions[:, b]
     assert np.linalg.norm(ball[:, [0, 2]] - ball[0, [0, 2]], axis=-1).max() < 0.004
+
+
+def test_a_foot_without_toes_stays_flat_as_the_knees_bend(tmp_path):
+    """A character with no toe joints (the foot one rigid bone): its foot turns as the motion's ankle → toe does.
+    In a squat the motion's feet stay flat while the shins tilt forward; left at rest on its shin, the foot
+    tilted with it (its toes into the floor, the heel up: on a walk the ball slid 35–45 mm a frame, an audit)."""
+    from pgr2m.data.procedural import squat
+
+    p = squat(seconds=3.0).positions.astype(np.float64) + [0.0, 0.10, 0.0]
+    for ankle, toe in ((7, 10), (8, 11)):
+        p[:, toe] = p[:, ankle] + [0.0, -0.10, 0.11]                 # HumanML3D's flat foot, 42° down
+    m = Motion.from_joints(p.astype(np.float32), fps=20.0)
+    full = read_character(write_character(make_character("unreal"), tmp_path / "ue.bvh"))
+    keep = [i for i, n in enumerate(full.joint_names) if n not in ("ball_l", "ball_r")]
+    ch = dataclasses.replace(full, joint_names=tuple(full.joint_names[i] for i in keep),
+                             parents=tuple(keep.index(full.parents[i]) if full.parents[i] >= 0 else -1 for i in keep),
+                             rest_positions=full.rest_positions[keep], rest_rotations=full.rest_rotations[keep],
+                             first_pose=None, turns=None, end_sites=None, position_channels=())
+    res = retarget(m, ch)
+    angle = lambda q: np.degrees(2 * np.arccos(np.clip(np.abs(q[..., 0]), 0.0, 1.0)))  # noqa: E731
+    for side in "lr":
+        foot, calf = ch.joint_names.index(f"foot_{side}"), ch.joint_names.index(f"calf_{side}")
+        assert angle(res.world_delta[:, calf]).max() > 20.0                       # the shin tilts ...
+        assert angle(res.world_delta[:, foot]).max() < 3.0                        # ... the foot stays as it stands (77° before)
 
 
 def test_a_placed_character_walks_from_where_it_stands_the_way_it_faces(tmp_path, motion):

@@ -2,7 +2,8 @@
 
 Table of contents — one folder per layer, lower layers never import higher ones (heavy parts load on first use):
 
-* :mod:`pgr2m.api` — the common jobs, also as ``pgr2m.load_model``, ``pgr2m.generate``, ``pgr2m.edit``,
+* :mod:`pgr2m.api` — the common jobs, also as ``pgr2m.load_model``, ``pgr2m.generate``,
+  ``pgr2m.generate_shot``, ``pgr2m.edit``,
   ``pgr2m.export``, ``pgr2m.render_motions``, ``pgr2m.load_motion``
 * :mod:`pgr2m.errors`, :mod:`pgr2m.files` (atomic writes), :mod:`pgr2m.motion` (``Motion``, the hand-off record
   to exporters and renderer)
@@ -54,6 +55,7 @@ _LAZY = {
     # the common jobs (pgr2m.api): load the default model, generate, edit, export, render, read a motion file
     "load_model": "pgr2m.api",
     "generate": "pgr2m.api",
+    "generate_shot": "pgr2m.api",
     "edit": "pgr2m.api",
     "export": "pgr2m.api",
     "render_motions": "pgr2m.api",  # (pgr2m.render is the renderer package)
@@ -71,6 +73,10 @@ _LAZY = {
 }
 
 __all__ = ["__version__", *_LAZY]
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
 
 
 def __getattr__(name: str) -> Any:

@@ -6,6 +6,7 @@
     pgr2m.export(walk, "walk.glb", target="blender")         # also .usda/.usdc/.usdz/.bvh/.gltf
     pgr2m.render_motions([walk], "walk.mp4")                 # .mp4, .gif or .png
     raised = pgr2m.edit(walk, "raise the left arm", model, frames=(20, 60))
+    shot = pgr2m.generate_shot("0-4: a person walks forward; 4-7: a person bows", model)   # any length
 
 Each function is a thin front over the library (:mod:`pgr2m.pipeline`, :mod:`pgr2m.exporters`,
 :mod:`pgr2m.render`); a model argument is a loaded ``TextToMotionModel``, a folder, or ``"default"``.
@@ -27,7 +28,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from pgr2m.pipeline.generate import TextToMotionModel
     from pgr2m.render.compose import RenderResult
 
-__all__ = ["load_model", "generate", "edit", "export", "render_motions", "load_motion"]
+__all__ = ["load_model", "generate", "generate_shot", "edit", "export", "render_motions", "load_motion"]
 
 _LOADED: dict[str, Any] = {}
 
@@ -59,6 +60,19 @@ def generate(text: str | Sequence[str], model: Any = "default", **options: Any) 
     from pgr2m.pipeline.generate import generate as _generate
 
     return _generate(text, _model(model), **options)
+
+
+def generate_shot(timeline: str | Sequence[str], model: Any = "default", **options: Any) -> Motion:
+    """One continuous motion of any length from a timeline, ``"0-4: a person walks forward; 4-7: a person bows"``.
+
+    ``options`` as :func:`pgr2m.pipeline.shots.generate_shot` (``backend``, ``seed``, ``guidance`` …); what
+    ``pgr2m generate --timeline`` makes.
+    """
+    from pgr2m.pipeline.shots import generate_shot as _shot
+
+    if isinstance(timeline, tuple):
+        timeline = list(timeline)
+    return _shot(timeline, _model(model), **options)
 
 
 def edit(motion: Motion, instruction: str | None = None, model: Any = "default", *,

@@ -51,11 +51,13 @@ def _slug(text: str) -> str:
 
 
 def _shots(args: argparse.Namespace, model, timeline: str) -> list:
+    from pgr2m.cleanup import CleanupConfig
     from pgr2m.pipeline.shots import generate_shot
 
     return [generate_shot(timeline, model, backend=args.backend, seed=args.seed + k, greedy=args.greedy,
                           temperature=args.temperature, precision=args.precision, guidance=args.guidance,
-                          refine_guidance=args.refine_guidance, threads=args.threads)
+                          refine_guidance=args.refine_guidance, threads=args.threads,
+                          cleanup=None if args.no_cleanup else CleanupConfig())
             for k in range(args.n)]
 
 
@@ -66,7 +68,13 @@ def run(args: argparse.Namespace) -> int:
     from pgr2m.cleanup import CleanupConfig
     from pgr2m.cli.run_log import RunLog
     from pgr2m.pipeline.bundle import resolve_model_arg
-    from pgr2m.pipeline.generate import TextToMotionModel, check_guidance, check_refine_guidance, generate
+    from pgr2m.pipeline.generate import (
+        TextToMotionModel,
+        check_guidance,
+        check_refine_guidance,
+        check_seconds,
+        generate,
+    )
 
     texts = _prompts(args)
     if args.timeline:               # a malformed timeline is refused before the output folder is made
@@ -76,6 +84,7 @@ def run(args: argparse.Namespace) -> int:
             parse_timeline(t)
     model = TextToMotionModel.load(resolve_model_arg(args.model), precision=args.precision)
     default_guidance = check_guidance(model, args.guidance)   # refused before anything is made; logged below
+    check_seconds(model, args.seconds)                        # (before --overwrite removes anything)
     args.refine_guidance = check_refine_guidance(model, args.refine_guidance)
     if args.strict_vocabulary:      # every prompt checked here, once, before the output folder is touched
         from pgr2m.pipeline.generate import vocabulary_matches
@@ -113,6 +122,10 @@ def run(args: argparse.Namespace) -> int:
     for r in records:
         flag = vocabulary_flag(r.get("vocabulary"), r.get("guidance"))
         print(f"{out / r['file']}  {r['frames']} frames  seed {r['seed']}  {r['text']!r}{f'  {flag}' if flag else ''}")
+        for seg in r.get("timeline") or ():              # a shot: each segment's own flags
+            flag = vocabulary_flag(seg.get("vocabulary"), seg.get("guidance"))
+            if flag:
+                print(f"  {seg['start_s']:g}-{seg['end_s']:g} s {seg['text']!r}  {flag}")
     return 0
 
 

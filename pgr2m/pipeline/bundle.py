@@ -27,6 +27,8 @@ def default_model_path() -> Path | None:
 
 def resolve_model_arg(model: str | os.PathLike | None) -> Path:
     """Resolve a model argument to a folder: a path as given, or the built-in default for None / "default"."""
+    if model is not None and not isinstance(model, (str, os.PathLike)):
+        raise InputError(f"a model is a loaded model, a path or {DEFAULT_MODEL_NAME!r}; got {model!r:.60}")
     if model is not None and str(model) != DEFAULT_MODEL_NAME:
         path = Path(model)
         if path.exists() or tuple(path.parts[-3:]) != _OLD_DEFAULT:

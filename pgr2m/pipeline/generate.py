@@ -412,22 +412,49 @@ def decoded_joints(features: np.ndarray) -> np.ndarray:
 
 def decode_codes(model: TextToMotionModel, pose: torch.Tensor, residual: torch.Tensor | None,
                  backend: str = "pgr2m", threads: int | ThreadPlan | None = None,
-                 timings: dict[str, float] | None = None, cleanup: CleanupConfig | None = None) -> np.ndarray:
+                 timings: dict[str, float] | None = None, cleanup: CleanupConfig | None = None,
+                 seams: Sequence[int] = (), softened: list[float] | None = None) -> np.ndarray:
     """Decode one motion's codes to joints (T, J, 3), rigid and realised on the exporters' rig.
 
     Pose (T′, 392), residual (S, T′) or None, decoded by ``model.decoder_for(backend)``, with the canonical
     bone lengths (:func:`pgr2m.data.features.rigid_bones`), realised on the rig the exporters write
     (:func:`pgr2m.geometry.realise.realise`: exports match exactly), then with ``cleanup`` planted feet on
     a floor (:func:`pgr2m.cleanup.cleanup_motion`, told the model's own foot-contact features; its result is
-    the rig's again). ``threads``/``timings``: as :func:`generate_codes` (stages ``decode`` and ``joints``)."""
+    the rig's again). ``threads``/``timings``: as :func:`generate_codes` (stages ``decode`` and ``joints``).
+    ``seams``: frames where a shot's segments meet, softened first where they are faster than the motion
+    elsewhere (:func:`pgr2m.pipeline.seams.soften_seams`; how long each was softened over is appended to
+    ``softened``, seconds)."""
     plan = as_plan(threads)
     feats = decode_features(model, pose, residual, backend, plan, timings)
     with stage_threads(plan, "joints", timings=timings):
-        joints = decoded_joints(feats)
+        if seams:
+            from pgr2m.pipeline.seams import soften_seams
+
+            soft = soften_seams(rigid_bones(features_to_joints(feats)), seams, model.fps)
+            joints = realise(rigid_bones(soft.joints.astype(np.float32)))
+            if softened is not None:
+                softened.extend(soft.seconds)
+        else:
+            joints = decoded_joints(feats)
         if cleanup is not None:           # the clean-up puts its result back on the rig (CleanupConfig.realise)
             joints = cleanup_motion(Motion.from_joints(joints, fps=model.fps), cleanup,
                                     contacts=feats[:, -4:]).motion.positions
         return joints
+
+
+def check_seconds(model: TextToMotionModel, seconds: float | None) -> int | None:
+    """Return the pose-code frames ``seconds`` asks of ``model`` (None: END decides); InputError when it cannot."""
+    if seconds is None:
+        return None
+    if isinstance(seconds, bool) or not isinstance(seconds, (int, float)):
+        raise InputError(f"seconds must be a number; got {seconds!r}")
+    if not (math.isfinite(seconds) and seconds > 0):
+        raise InputError(f"seconds must be > 0; got {seconds}")
+    tokens = max(1, round(seconds * model.fps / MODEL_STRIDE))
+    if tokens > model.base.config.max_tokens:
+        raise InputError(f"{seconds:g} s is longer than this model's maximum of {model.max_seconds:g} s; a longer "
+                         "shot is a timeline (generate --timeline '0-6: …; 6-12: …', pgr2m.generate_shot)")
+    return tokens
 
 
 def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.PathLike | None = "default", *,
@@ -453,9 +480,20 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
     about and recorded in its motion's metadata."""
     if isinstance(texts, str):
         texts = [texts]
+    if not isinstance(texts, (list, tuple)) or not all(isinstance(t, str) for t in texts):
+        raise InputError(f"generate's texts are a prompt or a list of prompts (str); got {texts!r:.80}")
     texts = [t.strip() for t in texts]
     if not texts or any(not t for t in texts):
         raise InputError("generate needs at least one non-empty text")
+    from pgr2m.pipeline.timeline import looks_like_timeline
+
+    shot = next((t for t in texts if looks_like_timeline(t)), None)
+    if shot is not None:
+        raise InputError(f"{shot!r:.60} is a timeline, not a prompt: make it with pgr2m.generate_shot (the CLI's "
+                         "generate --timeline)")
+    for name, value in (("n", n), ("seed", seed), ("batch_size", batch_size)):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise InputError(f"{name} must be a whole number; got {value!r}")
     if n < 1:
         raise InputError(f"n must be ≥ 1; got {n}")
     if keywords is not None and len(keywords) != len(texts):
@@ -467,13 +505,7 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
     model = model.with_precision(precision)
     check_guidance(model, guidance)
     refine_guidance = check_refine_guidance(model, refine_guidance)
-    tokens = None
-    if seconds is not None:
-        if not seconds > 0:
-            raise InputError(f"seconds must be > 0; got {seconds}")
-        tokens = max(1, round(seconds * model.fps / MODEL_STRIDE))
-        if tokens > model.base.config.max_tokens:
-            raise InputError(f"{seconds} s is longer than this model's maximum of {model.max_seconds:g} s")
+    tokens = check_seconds(model, seconds)
     known = vocabulary_matches(model, texts, backend, strict=strict_vocabulary)
     scales = prompt_guidance(model, known, guidance, len(texts))
     jobs = [(i, k) for i in range(len(texts)) for k in range(n)]

@@ -5,14 +5,18 @@ from the start of a motion. A shot is a timeline ``"0-4: a person walks forward;
 hand; 7-12: a person bows"``; :func:`generate_shot` makes it one motion of any length:
 
 1. each segment (a segment longer than the window is cut into chunks with the same prompt) is sampled by the
-   base Transformer with the last C pose-code frames written so far as its **context**: the first C rows are
-   those codes, fed instead of sampled (:meth:`~pgr2m.model.base_transformer.BaseTransformer.sample`), so the
-   new prompt continues the motion from where it is instead of starting a new one;
+   base Transformer on its own prompt; a chunk that goes on with the same prompt gets the last C pose-code
+   frames written so far as its **context** (the first C rows are those codes, fed instead of sampled,
+   :meth:`~pgr2m.model.base_transformer.BaseTransformer.sample`), so a long walk keeps walking. A new prompt
+   starts without context (:class:`ShotConfig`: given the last 0.8 s of a walk, a wave mostly went on walking);
 2. backend ``"pgr2m"``: the refine Transformer predicts every chunk's residual codes in one batch, each chunk
    over its window (its C context frames and its own, its own prompt), keeping its own frames' codes;
 3. all pose (and residual) codes are decoded **at once** by the tokenizer decoder (T′ = the whole shot): its
    convolutions see across every seam, and the root's velocity and heading features are integrated over the
    whole shot by :func:`pgr2m.data.features.features_to_joints`, so the root and heading are continuous.
+
+4. a seam faster than the motion elsewhere is softened (:func:`pgr2m.pipeline.seams.soften_seams`; how long
+   over is in its timeline record, ``seam_softened_s``) before the bones are made rigid and the clean-up runs.
 
 Seams are checked by :func:`seam_report` (joint speed at each seam against the motion's own peak). Times are
 rounded to whole pose-code frames (0.2 s at 20 fps); every segment is at least one frame long.
@@ -50,9 +54,18 @@ __all__ = ["ShotSegment", "ShotConfig", "SeamReport", "parse_timeline", "generat
 
 @dataclass(frozen=True)
 class ShotConfig:
-    """``context_tokens``: pose-code frames of the motion so far fed to each new chunk (C; 4 = 0.8 s)."""
+    """How much of the motion so far each new chunk is given (C, pose-code frames; 4 = 0.8 s).
+
+    ``context_tokens``: a chunk that goes on with the same prompt (a segment longer than the window), so a 60 s
+    walk keeps walking; ``seam_context_tokens``: a chunk that starts a new prompt. Given the last 0.8 s of a
+    walk, the next prompt mostly went on walking: of 25 two-segment pairs × 5 seeds, the second segment passed
+    its probe 66/125 (PGR²M) and 65/125 (CoMo) against 120 and 115 given none; with none the seams are as
+    smooth (124 and 120 of 125 no faster than the motion elsewhere, against 123 and 123) once
+    :func:`pgr2m.pipeline.seams.soften_seams` has softened the few that are not
+    (``bench/bench_shots.py --matrix``, 2026-12-25)."""
 
     context_tokens: int = 4
+    seam_context_tokens: int = 0
 
 
 @dataclass(frozen=True)
@@ -130,13 +143,15 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
         raise InputError("this model has no refine Transformer; use backend 'como'")
     known = vocabulary_matches(model, [s.text for s in segments], backend, strict=strict_vocabulary)
     scales = prompt_guidance(model, known, guidance, len(segments))           # one per segment
-    ctx_n = int(config.context_tokens)
+    ctx_n, seam_n = int(config.context_tokens), int(config.seam_context_tokens)
     max_tokens = model.base.config.max_tokens
-    if not 0 <= ctx_n < max_tokens:
-        raise InputError(f"context_tokens must be in 0..{max_tokens - 1}; got {ctx_n}")
+    for what, v in (("context_tokens", ctx_n), ("seam_context_tokens", seam_n)):
+        if not 0 <= v < max_tokens:
+            raise InputError(f"{what} must be in 0..{max_tokens - 1}; got {v}")
+    ctx_max = max(ctx_n, seam_n)
     if backend == "pgr2m":
         max_tokens = min(max_tokens, model.refine.config.max_tokens)
-    chunks = _chunks(segments, model.fps, max_tokens - ctx_n)
+    chunks = _chunks(segments, model.fps, max_tokens - ctx_max)
     refine = backend == "pgr2m" and model.tokenizer.num_stages > 0
     texts = list(dict.fromkeys(s.text for s in segments))                   # distinct prompts, encoded once
     row_of = {t: i for i, t in enumerate(texts)}
@@ -147,9 +162,11 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
     gen_base = _generators([seed], 0)[0]
     pose = torch.zeros(0, NUM_CODES, dtype=torch.bool)                        # (T′ so far, 392)
     windows = []                                                              # (first T′ row, context rows)
+    last_seg = None
     for seg_i, _, n in chunks:
         k = row_of[segments[seg_i].text]
-        c = min(ctx_n, pose.shape[0])
+        c = min(ctx_n if seg_i == last_seg else seam_n, pose.shape[0])      # the same prompt goes on; a new one
+        last_seg = seg_i                                                     # starts on its own
         context = pose[pose.shape[0] - c:].unsqueeze(0) if c else None       # (1, C, 392)
         with _base_stage(plan, model, 1, scales[seg_i]):
             sample = model.base.sample(base_cond.vectors[k:k + 1], base_cond.mask[k:k + 1],
@@ -170,12 +187,16 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
                                        temperature=temperature, generator=gens,
                                        guidance=refine_guidance)                            # (B, S, T′)
         residual = torch.cat([res[j, :, c: int(lengths[j])] for j, (_, c) in enumerate(windows)], 1)
-    joints = decode_codes(model, pose, residual, backend, plan, cleanup=cleanup)
     frames = [round(s.end_s * model.fps / MODEL_STRIDE) * MODEL_STRIDE for s in segments]
+    softened: list[float] = []
+    joints = decode_codes(model, pose, residual, backend, plan, cleanup=cleanup, seams=frames[:-1],
+                          softened=softened)
     records = []
     for i, s in enumerate(segments):
         rec = {"start_s": s.start_s, "end_s": s.end_s, "text": s.text,
                "frames": [frames[i - 1] if i else 0, frames[i]], "guidance": scales[i]}
+        if i:
+            rec["seam_softened_s"] = softened[i - 1]
         if known:
             rec["vocabulary"] = known[i].to_dict()
         records.append(rec)
@@ -187,7 +208,7 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
                               greedy=bool(greedy), temperature=float(temperature), guidance=default_guidance,
                               timeline=records,
                               **({"refine_guidance": refine_guidance} if refine_guidance != 1.0 else {}),
-                              context_tokens=ctx_n, cleanup=cleanup is not None,
+                              context_tokens=ctx_n, seam_context_tokens=seam_n, cleanup=cleanup is not None,
                               requested_seconds=segments[-1].end_s)
 
 

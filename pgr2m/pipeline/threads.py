@@ -25,7 +25,9 @@ was shared with other jobs (py-spy on the sampling loop; ``bench/bench_paper_con
   process's own threads).
 
 Thread counts do not change results here: torch's CPU kernels split work across threads by output rows, and
-generation with 1 and 2 threads gives bit-identical motions (``tests/pipeline/test_threads.py``).
+generation with 1 and 2 threads gives bit-identical motions (``tests/pipeline/test_threads.py``). The one
+exception found, the decoder's convolutions over motions longer than ~10 s, always runs on one thread
+(:data:`SINGLE_THREAD`).
 
 ``ThreadPlan(threads=N)`` (``--threads N``, the recipe key ``threads``, ``generate(..., threads=N)``) runs every
 stage on exactly N threads, capped at the cores this process may use; ``ThreadPlan()`` is the default above.
@@ -45,7 +47,7 @@ import torch
 
 from pgr2m.errors import InputError
 
-__all__ = ["STAGES", "MIN_WORK", "MIN_STEP_WIDTH", "ThreadPlan", "usable_cores", "idle_cores", "stage_threads",
+__all__ = ["STAGES", "MIN_WORK", "SINGLE_THREAD", "MIN_STEP_WIDTH", "ThreadPlan", "usable_cores", "idle_cores", "stage_threads",
            "as_plan"]
 
 STAGES = ("text_encoder", "base", "refine", "decode", "joints", "cleanup")
@@ -64,6 +66,10 @@ MIN_WORK: dict[str, int | None] = {
     "joints": None,
     "cleanup": None,
 }
+# Stages that always run on one thread, whatever the plan: the tokenizer decoder's convolutions over a motion
+# longer than ~10 s split their sums differently on 2 threads (features up to 3e-7 apart, joints 7.6e-6 m on a
+# 30 s shot, an audit), and decoding a 60 s shot takes 0.022 s on 1 thread against 0.018 on 2.
+SINGLE_THREAD = ("decode",)
 
 # The smallest model width whose batch-1 cached step gives NumPy's BLAS the idle cores (torch then on one
 # thread). Such a step is a matrix–vector product per Linear, bound by reading the weights from memory; one
@@ -124,6 +130,8 @@ class ThreadPlan:
     def count(self, stage: str, rows: int = 1, width: int = 1) -> int:
         """Threads for ``stage`` doing ops of ``rows`` rows × ``width`` columns."""
         _check_stage(stage)
+        if stage in SINGLE_THREAD:
+            return 1
         if self.threads is not None:
             return min(self.threads, usable_cores())
         need = MIN_WORK[stage]

@@ -11,9 +11,13 @@ from dataclasses import dataclass
 
 from pgr2m.errors import InputError
 
-__all__ = ["ShotSegment", "parse_timeline"]
+__all__ = ["ShotSegment", "parse_timeline", "looks_like_timeline", "MAX_SHOT_SECONDS"]
 
 _SEGMENT = re.compile(r"^\s*(\d+(?:\.\d+)?)\s*-\s*(\d+(?:\.\d+)?)\s*(?:s\s*)?:\s*(.+?)\s*$", re.S)
+#: "START-END:" inside a prompt: another segment after a comma or other sign instead of ';'
+_INNER = re.compile(r"[,|/]\s*\d+(?:\.\d+)?\s*-\s*\d+(?:\.\d+)?\s*(?:s\s*)?:")
+#: a shot is at most an hour long (as every motion the tool reads and writes: pgr2m.data.motion_io)
+MAX_SHOT_SECONDS = 3600.0
 
 
 @dataclass(frozen=True)
@@ -51,6 +55,13 @@ def parse_timeline(spec: str | list) -> list[ShotSegment]:
             seg = ShotSegment(float(m.group(1)), float(m.group(2)), m.group(3).strip())
         if not seg.text:
             raise InputError(f"timeline segment {seg.start_s:g}-{seg.end_s:g} has no prompt")
+        inner = _INNER.search(seg.text)
+        if inner:
+            raise InputError(f"timeline segment {seg.start_s:g}-{seg.end_s:g}: its prompt {seg.text!r} holds another "
+                             f"segment ({inner.group(0)[1:].strip()!r}); segments are separated by ';'")
+        if seg.end_s > MAX_SHOT_SECONDS:
+            raise InputError(f"timeline segment {seg.start_s:g}-{seg.end_s:g}: a shot is at most "
+                             f"{MAX_SHOT_SECONDS:g} s (an hour) long")
         if not seg.end_s > seg.start_s:
             raise InputError(f"timeline segment {seg.start_s:g}-{seg.end_s:g}: the end must be after the start")
         expect = segs[-1].end_s if segs else 0.0
@@ -59,3 +70,8 @@ def parse_timeline(spec: str | list) -> list[ShotSegment]:
                              "(segments start at 0 and follow each other without gaps or overlaps)")
         segs.append(seg)
     return segs
+
+
+def looks_like_timeline(text: str) -> bool:
+    """Whether a prompt is a timeline (``"0-4: …"``), given where one prompt was expected."""
+    return bool(_SEGMENT.match(text)) and bool(re.match(r"^\s*\d", text))

@@ -174,6 +174,37 @@ def _make_motion(t: TrackSpec):
                     guidance=t.guidance, threads=_THREADS[0], cleanup=DEFAULT_CLEANUP if t.cleanup else None)[0]
 
 
+def _check_out(recipe: Recipe, out: Path, force: bool) -> None:
+    """Refuse an ``out`` folder that holds another recipe's outputs (its ``manifest.json``) unless ``force``."""
+    manifest = out / "manifest.json"
+    if force or not manifest.is_file():
+        return
+    try:
+        theirs = json.loads(manifest.read_text()).get("recipe", {})
+    except (json.JSONDecodeError, OSError, AttributeError):
+        theirs = {}
+    if theirs.get("name") not in (None, recipe.name):
+        raise InputError(f"--out {out}: it holds the outputs of recipe {theirs.get('name')!r} ({manifest}); a run "
+                         f"of {recipe.name!r} would replace jobs of the same name and its manifest — give another "
+                         "--out, or --force to run into it anyway")
+
+
+def check_lengths(jobs: list[Job]) -> None:
+    """Refuse (InputError naming the job) a prompt track asking more seconds than its model writes at once."""
+    from pgr2m.pipeline.generate import TextToMotionModel, check_seconds
+
+    for job in jobs:
+        for t in job.tracks:
+            if t.source == "prompt" and t.seconds is not None:
+                model = _model(t.model)
+                if not isinstance(model, TextToMotionModel):     # (a stand-in, in tests)
+                    continue
+                try:
+                    check_seconds(model, t.seconds)
+                except InputError as exc:
+                    raise InputError(f"job {job.name!r}, track {t.label!r}: {exc}") from None
+
+
 def check_vocabulary(jobs: list[Job]) -> None:
     """Refuse (InputError naming each) the jobs' prompts their models do not know or do poorly, per backend."""
     from pgr2m.pipeline.generate import vocabulary_matches
@@ -425,6 +456,8 @@ def run_recipe(
         check_precision(precision)
     precision = precision if precision is not None else recipe.precision
     jobs = shard_jobs(recipe.jobs, shard)
+    _check_out(recipe, Path(out), force)
+    check_lengths(jobs)
     if strict_vocabulary:
         check_vocabulary(jobs)
     per_worker = None if threads is None else max(1, threads // max(1, min(workers, len(jobs))))

@@ -87,6 +87,10 @@ def test_generate_into_a_used_folder_appends_or_overwrites(runs, tmp_path, capsy
     log = json.loads((out / "generate.json").read_text())["runs"]
     assert [len(r["motions"]) for r in log] == [1, 2] and log[1]["options"]["seconds"] == 1.2
     assert [r["frames"] for r in log[0]["motions"] + log[1]["motions"]] == [8, 24, 24]
+    # a length the model cannot write is refused before --overwrite removes anything (it removed them all)
+    assert main(["generate", "a person bows", "--seconds", "300", "--overwrite", *model]) == 2
+    assert "longer than this model's maximum" in capsys.readouterr().err
+    assert sorted(p.name for p in out.glob("*.npz")) == names
     assert main(["generate", "a person waves the right hand", "--seconds", "0.4", "--overwrite", *model]) == 0
     assert "removed 3 earlier output(s)" in capsys.readouterr().out
     assert sorted(p.name for p in out.glob("*.npz")) == ["000_a_person_waves_the_right_hand_s0.npz"]

@@ -20,7 +20,9 @@ def test_parse_timeline_forms_and_errors():
     assert parse_timeline([{"start": 0, "end": 2.5, "text": "a person bows"}, "2.5-3: a person runs"])[1].end_s == 3
     for bad, msg in [("", "empty timeline"), ("0-4 walk", "START-END: prompt"), ("1-4: walk", "should start at 0"),
                      ("0-4: walk; 5-6: bow", "should start at 4"), ("0-4: walk; 4-4: bow", "end must be after"),
-                     ([{"start": 0}], "expected {start")]:
+                     ([{"start": 0}], "expected {start"),
+                     ("0-4: a person walks forward, 4-8: a person bows", "holds another segment .'4-8:'.; segments "
+                      "are separated by ';'"), ("0-4000: a person walks", "at most 3600 s")]:
         with pytest.raises(InputError, match=msg):
             parse_timeline(bad)
 
@@ -90,6 +92,16 @@ def test_generate_cli_timeline(tmp_path, capsys):
     recs = json.loads((tmp_path / "generate.json").read_text())["runs"][0]["motions"]
     assert [r["frames"] for r in recs] == [40, 40] and [r["seed"] for r in recs] == [0, 1]
     assert [s["text"] for s in recs[0]["timeline"]] == ["a person walks forward", "a person bows"]
+    # --no-cleanup reaches a shot (it was dropped: cleaned anyway), and a segment's own flag is printed
+    raw = tmp_path / "raw"
+    assert main(["generate", "--timeline", "0-2: a person walks forward; 2-4: a person throws a punch",
+                 "--no-cleanup", "--out", str(raw), "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    assert "2-4 s 'a person throws a punch'  [measured poor" in printed
+    from pgr2m.motion import Motion
+
+    shot = Motion.load(next(raw.glob("*.npz")))
+    assert shot.metadata["cleanup"] is False
 
 
 @pytest.mark.skipif(default_model_path() is None, reason="no built-in default model")
@@ -221,3 +233,25 @@ def test_a_recipe_job_records_the_guidance_each_track_sampled_at(tmp_path):
     got = {j: json.loads((tmp_path / "out" / j / "job.json").read_text())["guidance"]
            for j in ("shot", "guide", "fixed")}
     assert got == {"shot": [[1.5, 16.0]], "guide": [4.0], "fixed": [2.0]}
+
+
+@pytest.mark.skipif(default_model_path() is None, reason="no built-in default model")
+def test_each_segment_does_its_own_prompt_and_long_shots_ignore_thread_counts():
+    """A new prompt starts on its own: given the walk's last 0.8 s as context, "waves the right hand" after a
+    walk went on walking in 5 of 5 seeds (an audit); now its wrist is up and the body stops. The seam stays
+    smooth (softened where needed, recorded). A shot longer than 10 s is the same on 1 and 2 threads (the
+    decoder's convolutions split their sums by thread count beyond ~10 s: 7.6e-6 m on a 30 s shot)."""
+    from pgr2m.pipeline.generate import TextToMotionModel
+    from pgr2m.pipeline.shots import generate_shot
+
+    model = TextToMotionModel.load("default")
+    for seed in range(3):
+        shot = generate_shot("0-5: a person walks forward; 5-10: a person waves the right hand", model, seed=seed)
+        p = shot.positions.astype(np.float64)
+        wave = p[120:]                                                   # the wave after its first second
+        assert (wave[:, 21, 1] > wave[:, 17, 1]).mean() > 0.2, seed      # right wrist above the shoulder
+        assert np.linalg.norm(wave[-1, 0, [0, 2]] - wave[0, 0, [0, 2]]) / 4.0 < 0.3, seed   # not walking on
+        assert seam_report(shot).smooth and "seam_softened_s" in shot.metadata["timeline"][1]
+    one = generate_shot("0-16: a person walks forward", model, seed=0, threads=1)
+    two = generate_shot("0-16: a person walks forward", model, seed=0, threads=2)
+    assert np.array_equal(one.positions, two.positions)

@@ -29,7 +29,8 @@ def _blas_threads() -> list[int]:
 
 def test_fixed_plan_caps_at_the_usable_cores_and_rejects_bad_counts():
     assert ThreadPlan(1).count("base", 32, 1024) == 1
-    assert ThreadPlan(10_000).count("decode") == usable_cores()
+    assert ThreadPlan(10_000).count("base") == usable_cores()
+    assert ThreadPlan(10_000).count("decode", 10_000, 10_000) == 1      # always one thread (SINGLE_THREAD)
     for bad in (0, -2, 1.5, "2"):
         with pytest.raises(InputError, match="threads must be"):
             ThreadPlan(bad)

@@ -336,3 +336,29 @@ outputs = ["npz"]
         run_recipe(r, tmp_path / "out", strict_vocabulary=True)
     assert "'a person slashes with a sword'" in str(err.value) and "walks forward" not in str(err.value)
     assert not (tmp_path / "out" / "walk").exists() and not (tmp_path / "out" / "manifest.json").exists()
+
+
+def test_a_run_refuses_another_recipe_s_folder_and_a_length_its_model_cannot_write(tmp_path):
+    """A second recipe run into a folder that holds another recipe's outputs replaced its jobs of the same name
+    and its manifest silently (an audit): refused unless --force. A prompt track longer than its model writes
+    at once failed mid-run, unnamed, after earlier jobs: refused before any job, naming the job."""
+    recipe_path = _small_copy(tmp_path)
+    out = tmp_path / "out"
+    run_recipe(recipe_path, out)
+    other = tmp_path / "other.toml"
+    other.write_text(recipe_path.read_text().replace('name = "procedural"', 'name = "other"', 1))
+    assert load_recipe(other).name != load_recipe(recipe_path).name
+    with pytest.raises(InputError, match="holds the outputs of recipe"):
+        run_recipe(other, out)
+    assert [r.status for r in run_recipe(other, out, force=True)] == ["done"] * 4
+    from pgr2m.pipeline.bundle import default_model_path
+
+    if default_model_path() is None:
+        pytest.skip("no built-in default model")
+    long = tmp_path / "long.toml"
+    long.write_text('[defaults]\nmodel = "default"\noutputs = ["npz"]\n[[job]]\nname = "fine"\n'
+                    'prompt = "a person bows"\nseconds = 2.0\n[[job]]\nname = "too-long"\nprompt = "a person bows"\n'
+                    'seconds = 40.0\n')
+    with pytest.raises(InputError, match="job 'too-long'.*longer than this model's maximum"):
+        run_recipe(long, tmp_path / "long")
+    assert not (tmp_path / "long" / "fine").exists()

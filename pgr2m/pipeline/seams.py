@@ -5,8 +5,8 @@ decoder's convolutions already join them; where two very different motions meet 
 bow's) the join can still be faster than anything else in the shot. :func:`soften_seams` finds each seam whose
 peak joint speed within ±``SEAM_WINDOW`` frames is above the motion's own peak elsewhere and blends a low-passed
 copy of the joints in around it, over a window that grows (0.2 s steps, at most :data:`MAX_SOFTEN_S` either
-side) until the seam is no faster than :data:`MARGIN` × that peak, or the best it got. Everything outside the blend windows is
-left as it was; the caller puts the joints back on the rig (bone lengths).
+side) until the seam is no faster than :data:`MARGIN` × that peak, or the best it got. Everything outside the
+blend windows is left as it was; the caller puts the joints back on the rig (bone lengths).
 
 Shapes: T frames, J joints; joints (T, J, 3) metres.
 """

@@ -47,8 +47,8 @@ import torch
 
 from pgr2m.errors import InputError
 
-__all__ = ["STAGES", "MIN_WORK", "SINGLE_THREAD", "MIN_STEP_WIDTH", "ThreadPlan", "usable_cores", "idle_cores", "stage_threads",
-           "as_plan"]
+__all__ = ["STAGES", "MIN_WORK", "SINGLE_THREAD", "MIN_STEP_WIDTH", "ThreadPlan", "usable_cores", "idle_cores",
+           "stage_threads", "as_plan"]
 
 STAGES = ("text_encoder", "base", "refine", "decode", "joints", "cleanup")
 

@@ -11,12 +11,14 @@
 * The root's OFFSET is zero and its position channels are its absolute position, the reading every importer
   agrees on. Leaves end in an ``End Site`` half their bone's length further along the bone (a BVH character's
   rig keeps the file's own End Sites, ``Rig.end_sites``).
+* Joint names with blanks get ``_`` instead (:func:`bvh_names`).
 * Units and up axis are those of the rig (metres or centimetres, Y or Z up); frame time is 1/fps, written
   with 10 decimals so that importers recover the exact rate (1/30 s, not 0.0333333).
 """
 
 from __future__ import annotations
 
+import logging
 import math
 
 import numpy as np
@@ -25,7 +27,9 @@ from pgr2m.exporters.rig import Rig
 from pgr2m.geometry.kinematics_np import children as child_lists
 from pgr2m.geometry.rotations_np import matrix_to_euler, quat_to_matrix
 
-__all__ = ["bvh_text", "euler_curves", "END_SITE_RATIO"]
+log = logging.getLogger(__name__)
+
+__all__ = ["bvh_text", "bvh_names", "euler_curves", "END_SITE_RATIO"]
 
 END_SITE_RATIO = 0.5  # End Site offset = this × the leaf's incoming bone
 
@@ -59,6 +63,23 @@ def euler_curves(rotations: np.ndarray, order: str) -> np.ndarray:
     return out
 
 
+def bvh_names(names: tuple[str, ...] | list[str]) -> list[str]:
+    """Joint names as a BVH can carry them: blanks become ``_`` (3ds Max's ``Bip01 L Thigh`` → ``Bip01_L_Thigh``).
+
+    A BVH names a joint by the rest of its line, and readers split it at the first blank: bvhio read a Biped's
+    59 joints all as "Bip01" (an audit); Blender's importer does the same renaming. A name that then collides
+    gets a number."""
+    out: list[str] = []
+    for n in names:
+        name = "_".join(str(n).split()) or "joint"
+        base, k = name, 1
+        while name in out:
+            k += 1
+            name = f"{base}_{k}"
+        out.append(name)
+    return out
+
+
 def _fmt(x: float) -> str:
     s = f"{x:.6f}"
     return "0.000000" if s == "-0.000000" else s
@@ -76,10 +97,16 @@ def bvh_text(rig: Rig, rotation_order: str = "ZXY") -> str:
     lines: list[str] = ["HIERARCHY"]
     channel_joints: list[int] = []  # depth-first order of joints = order of the channels in each frame line
 
+    names = bvh_names(rig.joint_names)
+    renamed = [(a, b) for a, b in zip(rig.joint_names, names, strict=True) if a != b]
+    if renamed:
+        log.warning("BVH joint names cannot hold blanks: %r is written %r%s", *renamed[0],
+                    f" (and {len(renamed) - 1} more)" if len(renamed) > 1 else "")
+
     def emit(k: int, depth: int) -> None:
         pad = "\t" * depth
         off = np.zeros(3) if k == 0 else rig.offsets[k]
-        lines.append(f"{pad}{'ROOT' if k == 0 else 'JOINT'} {rig.joint_names[k]}")
+        lines.append(f"{pad}{'ROOT' if k == 0 else 'JOINT'} {names[k]}")
         lines.append(f"{pad}{{")
         lines.append(f"{pad}\tOFFSET {_fmt(off[0])} {_fmt(off[1])} {_fmt(off[2])}")
         if k in moving:

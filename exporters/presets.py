@@ -185,12 +185,13 @@ _APPS = {
 
 
 def importer_settings(
-    target: str | None, fmt: str, units: str, up_axis: str, fps: float, frames: int
+    target: str | None, fmt: str, units: str, up_axis: str, fps: float, frames: int, root_joint: str = "root"
 ) -> str:
     """Tell the user in one line how to import a file written for ``target`` (None: any tool).
 
     Following it, the motion lands at the right size, orientation and speed. ``fmt`` is a format name of
-    ``pgr2m.exporters.FORMATS``; the rest are the file's own units, up axis, frame rate and frame count.
+    ``pgr2m.exporters.FORMATS``; the rest are the file's own units, up axis, frame rate and frame count, and
+    the joint that carries the root motion (a retargeted character's own: its root above the pelvis).
     The Blender lines for BVH, glTF and USD are what Blender 5's importers were measured to do
     (tools/blender_interop.py); otherwise the line states the file's facts."""
     span = f"{fps:g} fps, frames 0–{frames - 1}"
@@ -230,8 +231,8 @@ def importer_settings(
         return f"{_APPS[target]} has no built-in BVH importer: write .fbx for it; {facts}"
     if target == "unreal":
         return (f"Unreal: Content Browser > Import as a Skeletal Mesh with Import Animations on, the project at "
-                f"{fps:g} fps; with the ground root (the unreal target's) root motion comes from the 'root' "
-                f"joint; {facts}")
+                f"{fps:g} fps; with the ground root (the unreal target's) root motion comes from the "
+                f"'{root_joint}' joint; {facts}")
     if target == "unity":
         extra = {"glTF": " (glTF needs a glTF package)", "USD": " (USD needs the USD package)"}.get(kind, "")
         return (f"Unity: drop it into Assets{extra}; Model tab: Scale Factor 1, Convert Units on; Rig tab: Animation "

@@ -63,7 +63,9 @@ def write_and_report(res, outs: list[str], opts, target: str | None) -> None:
         rest = " (the first the rest pose)" if opts.rest_frame else ""
         print(f"{path}  {frames} frames{rest} @ {res.fps:g} fps  {units}, {up} up")
         if fmt:
-            print("  " + importer_settings(target, fmt, units, up, res.fps, frames))
+            pelvis = jmap.mapped()["pelvis"]                   # the ground root: the skeleton's root above it
+            carrier = character.joint_names[(character.ancestors(pelvis) or [pelvis])[0]]
+            print("  " + importer_settings(target, fmt, units, up, res.fps, frames, root_joint=carrier))
 
 
 def register(cli) -> None:

@@ -122,3 +122,22 @@ def test_export_errors(tmp_path):
     with pytest.raises(InputError, match="unknown export option"):
         export(m, tmp_path / "x.bvh", colour="red")
     assert not list(tmp_path.iterdir()), "failed exports leave no file behind"
+
+
+def test_joint_names_with_blanks_are_written_so_readers_keep_them_apart(tmp_path):
+    """3ds Max Biped names ("Bip01 L Thigh") written as they were: bvhio read all 59 joints of such a file as
+    "Bip01" (an audit). Blanks become '_' (a name that then collides gets a number)."""
+    import bvhio
+
+    from pgr2m.data.procedural import walk
+    from pgr2m.exporters.bvh_writer import bvh_names
+    from pgr2m.motion import Motion
+
+    assert bvh_names(["Bip01", "Bip01 L Thigh", "Bip01_L_Thigh", "a\tb"]) == ["Bip01", "Bip01_L_Thigh",
+                                                                              "Bip01_L_Thigh_2", "a_b"]
+    m = walk(seconds=0.5)
+    spaced = Motion(tuple(f"Bip01 {n}" for n in m.joint_names), m.parents, m.positions, m.fps)
+    out = tmp_path / "biped.bvh"
+    export(spaced, out)
+    names = [j.Name for j, _, _ in bvhio.readAsHierarchy(str(out)).layout()]
+    assert len(set(names)) == len(names) == 22 and names[0] == "Bip01_pelvis"

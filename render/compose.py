@@ -409,7 +409,7 @@ def render_filmstrip(
         head = [tr.label] if tr.label else []
         if i == 0 and config.captions:
             head = [*caption, *head]
-        head = [line for line in head if line]
+        head = wrap_lines([line for line in head if line], config.width, config.height, px)   # fits the width
         # the caption panel's lines (≈ 1.35 × the text size each, and a margin) are kept free above the figures
         reserve = min((1.35 * len(head) + 1.0) * px / config.height, 0.45) if head else 0.0
         cam = replace(config.camera, mode="fixed", azimuth_deg=8.0, margin=1.05, yfov_deg=24.0,

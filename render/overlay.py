@@ -77,10 +77,13 @@ def caption_px(height: int) -> int:
     return max(int(height * 0.042), 9)
 
 
-def wrap_lines(lines: Sequence[str], width: int, height: int) -> list[str]:
-    """Caption lines broken at spaces so that each fits the frame's width (a long word stays whole)."""
-    f = font(caption_px(height))
-    room = width * 0.94 - caption_px(height)
+def wrap_lines(lines: Sequence[str], width: int, height: int, px: int | None = None) -> list[str]:
+    """Caption lines broken at spaces so that each fits the frame's width (a long word stays whole).
+
+    ``px``: the text size (default :func:`caption_px` of the height)."""
+    px = caption_px(height) if px is None else px
+    f = font(px)
+    room = width * 0.94 - px
     out: list[str] = []
     for line in lines:
         words, cur = line.split(" "), ""

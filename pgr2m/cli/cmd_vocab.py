@@ -95,8 +95,9 @@ def run_check(args: argparse.Namespace) -> int:
         return 0
     for m in matches:
         at = f" at guidance {m.measured.guidance:g}" if m.measured is not None and m.measured.guidance else ""
-        measured = (f"; measured with {args.backend}{at}: {m.measured.passed} of {m.measured.seeds} seeds passed "
-                    f"'{m.measured.check}'" if m.measured is not None else "")
+        of = f" its nearest caption's action ({m.action}, {m.style})" if m.action else " its nearest caption"
+        measured = (f"; measured for{of} with {args.backend}{at}: {m.measured.passed} of {m.measured.seeds} seeds "
+                    f"passed '{m.measured.check}'" if m.measured is not None else "")
         if m.guidance is not None:
             measured += f"; generate samples it at guidance {m.guidance:g} (measured for its action)"
         verdict = ("OUTSIDE the vocabulary" if not m.known else

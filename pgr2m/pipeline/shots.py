@@ -24,6 +24,7 @@ rounded to whole pose-code frames (0.2 s at 20 fps); every segment is at least o
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,6 +50,8 @@ from pgr2m.pipeline.generate import (
 from pgr2m.pipeline.threads import ThreadPlan, as_plan, stage_threads
 from pgr2m.pipeline.timeline import ShotSegment, parse_timeline
 from pgr2m.posecodes import MODEL_STRIDE, NUM_CODES
+
+log = logging.getLogger(__name__)
 
 __all__ = ["ShotSegment", "ShotConfig", "SeamReport", "parse_timeline", "generate_shot", "seam_report"]
 
@@ -188,6 +191,11 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
                                        guidance=refine_guidance)                            # (B, S, T′)
         residual = torch.cat([res[j, :, c: int(lengths[j])] for j, (_, c) in enumerate(windows)], 1)
     frames = [round(s.end_s * model.fps / MODEL_STRIDE) * MODEL_STRIDE for s in segments]
+    moved = [(s.end_s, f / model.fps) for s, f in zip(segments, frames, strict=True)
+             if abs(f / model.fps - s.end_s) > 1e-6]
+    if moved:
+        log.warning("shot: segment times are whole pose-code frames (%g s): %s", MODEL_STRIDE / model.fps,
+                    ", ".join(f"{a:g} s → {b:g} s" for a, b in moved))
     softened: list[float] = []
     joints = decode_codes(model, pose, residual, backend, plan, cleanup=cleanup, seams=frames[:-1],
                           softened=softened)

@@ -153,7 +153,7 @@ def test_vocab_build_check_and_generate_report_the_nearest_captions(runs, tmp_pa
                  "--out", str(tmp_path / "out2"), "--quiet"]) == 0
     assert "[measured poor: 1 of 5 seeds passed its check]" in capsys.readouterr().out
     assert main(["vocab", "check", "a person walks forward", "--model", str(bundle)]) == 0
-    assert "measured with pgr2m: 1 of 5 seeds passed 'forward > 0.4 m/s'" in capsys.readouterr().out
+    assert "action (walk, normal) with pgr2m: 1 of 5 seeds passed 'forward > 0.4 m/s'" in capsys.readouterr().out
     assert main(["vocab", "--model", str(bundle)]) == 0                  # the listing shows it per action
     row = next(line for line in capsys.readouterr().out.splitlines() if line.startswith(f"{match.action} "))
     assert "POOR 1/5" in row

@@ -61,6 +61,9 @@ def run(args: argparse.Namespace) -> int:
     fast = None if args.fast_floor_mm is None else args.fast_floor_mm / 1000.0
     config = replace(CleanupConfig(), cutoff_hz=cutoff, floor_to_zero=not args.keep_floor, fast_floor_m=fast)
     res = cleanup_motion(motion, config, contacts=contacts)
+    from pgr2m.cli.values import replacing
+
+    was = replacing(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     units, up = "m", "Y"                                   # what an export file is in (the exporters' default)
     if out.suffix.lower() == ".npz":
@@ -85,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
                                                  "contact_channels": contacts is not None}}
     write_text_atomic(out.with_suffix(".cleanup.json"), json.dumps(said, indent=1, default=float) + "\n")
     print(res.report.summary())
-    print(f"wrote {out}")
+    print(f"wrote {out}{was}")
     fmt = FORMATS.get(out.suffix.lower())
     if fmt is not None:                                   # how to import it: its units, axis, rate and frames
         from pgr2m.exporters.presets import importer_settings

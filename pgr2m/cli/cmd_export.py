@@ -79,6 +79,7 @@ def checked_outputs(outs: list[str], target: str | None, formats, what: str) -> 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``pgr2m export`` with the parsed ``args``; return the exit status."""
+    from pgr2m.cli.values import replacing
     from pgr2m.data.motion_io import load_motion
     from pgr2m.exporters import FORMATS, export, fit, prepare
     from pgr2m.exporters.presets import importer_settings
@@ -124,9 +125,10 @@ def run(args: argparse.Namespace) -> int:
         if fmt in ("glb", "gltf"):  # glTF is metres, Y up whatever the preset says
             given.update(units="m", up_axis="Y")
         rig = prepare(motion, args.target, ik=ik, **given)
+        was = replacing(out)
         path = export(motion, out, args.target, ik=ik, **options)
         print(f"{path}  {rig.num_frames} frames @ {rig.fps:g} fps  {rig.units}, {rig.up_axis} up  "
-              f"max error {error_mm:.4f} mm vs the motion's joints")
+              f"max error {error_mm:.4f} mm vs the motion's joints{was}")
         print("  " + importer_settings(args.target, fmt, rig.units, rig.up_axis, rig.fps, rig.num_frames))
     return 0
 

@@ -75,13 +75,16 @@ def _run(args: argparse.Namespace) -> int:
                 n for n, p in zip(row, previous, strict=True) if n != p]
             print(f"frame {f} ({f / PARSER_FPS:.2f} s): " + ("; ".join(shown) or "(no change)"))
             previous = row
+    from pgr2m.cli.values import replacing
+
+    was = "" if out is None else replacing(out)
     if out is not None and out.suffix.lower() == ".json":
         write_text_atomic(out, document_json(codes_document(track, str(args.motion))))
-        print(f"wrote {out} ({len(frames)} pose-code frames)", file=sys.stderr)
+        print(f"wrote {out} ({len(frames)} pose-code frames){was}", file=sys.stderr)
     elif out is not None:
         title = f"{Path(args.motion).name}: pose codes ({args.convention} convention), frames {start}:{stop}"
         draw_timeline(track.codes.bins, out, frames=frames, fps=PARSER_FPS, convention=args.convention, title=title)
-        print(f"wrote {out} ({len(frames)} pose-code frames)", file=sys.stderr)
+        print(f"wrote {out} ({len(frames)} pose-code frames){was}", file=sys.stderr)
     return 0
 
 

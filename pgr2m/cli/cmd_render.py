@@ -96,6 +96,9 @@ def _run(args: argparse.Namespace) -> int:
             caption = [f"\u201c{texts.pop()}\u201d"]
     span = parse_span(args.span) if args.span else None
     out = Path(args.out)
+    from pgr2m.cli.values import replacing
+
+    was = replacing(out)
     if out.suffix.lower() == ".png":
         res = render_to_file(tracks, out, config, caption, span)
     else:
@@ -105,7 +108,7 @@ def _run(args: argparse.Namespace) -> int:
         with tqdm(total=n, unit="frame", desc=out.name, leave=False) as bar:
             res = render_to_file(tracks, out, config, caption, span, progress=bar.update)
     extra = f", {res.frames} frames, {res.seconds:.2f} s at {res.fps:g} fps" if res.frames > 1 else ""
-    print(f"wrote {res.path}{extra}")
+    print(f"wrote {res.path}{extra}{was}")
     return 0
 
 

@@ -50,7 +50,10 @@ def write_and_report(res, outs: list[str], opts, target: str | None) -> None:
     if {"left_foot", "right_foot"} & set(open_):
         print("  no toe joint mapped: the feet turn as the motion's do, in one piece (map the toes with --map FILE "
               "if the character has them)")
+    from pgr2m.cli.values import replacing
+
     for out in outs:
+        was = replacing(out)
         path = write_retargeted(res, out, opts)
         fmt = FORMATS.get(Path(path).suffix.lower(), "")
         own = ("gltf" if character.gltf is not None else "usd" if character.mesh is not None else None)
@@ -61,7 +64,7 @@ def write_and_report(res, outs: list[str], opts, target: str | None) -> None:
         units, up = ("m", "Y") if fmt in ("glb", "gltf") else (opts.units, opts.up_axis)
         frames = res.num_frames + (1 if opts.rest_frame else 0)      # --rest-frame: the rest pose first
         rest = " (the first the rest pose)" if opts.rest_frame else ""
-        print(f"{path}  {frames} frames{rest} @ {res.fps:g} fps  {units}, {up} up")
+        print(f"{path}  {frames} frames{rest} @ {res.fps:g} fps  {units}, {up} up{was}")
         if fmt:
             pelvis = jmap.mapped()["pelvis"]                   # the ground root: the skeleton's root above it
             carrier = character.joint_names[(character.ancestors(pelvis) or [pelvis])[0]]

@@ -16,7 +16,7 @@ from typing import NamedTuple
 
 from pgr2m.errors import InputError
 
-__all__ = ["Range", "VALUE_RANGES", "check_values", "check_output_file", "check_output_folder"]
+__all__ = ["Range", "VALUE_RANGES", "check_values", "check_output_file", "check_output_folder", "replacing"]
 
 
 class Range(NamedTuple):
@@ -152,3 +152,10 @@ def check_output_folder(path: str | os.PathLike, what: str = "output folder") ->
     if not os.access(base, os.W_OK | os.X_OK):
         raise InputError(f"{what} {p}: cannot write in {base} (permission denied); expected a writable folder")
     _probe(base, what, p)
+
+
+def replacing(path: str | os.PathLike) -> str:
+    """Return what to add to a command's "wrote PATH" line when PATH is there already (asked before writing).
+
+    A command that writes the file it is told to replaces one that is there (as ``cp`` does), and says so."""
+    return "  (replaced the file that was there)" if Path(path).is_file() else ""

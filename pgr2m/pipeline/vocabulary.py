@@ -368,9 +368,12 @@ class Vocabulary:
         return {a: sorted(styles[a]) for a in order}
 
     def examples(self, action: str, count: int = 2) -> list[str]:
-        """Training captions of an action: of its styles with the most clips first (a style with few is flagged
-        rare), the shortest first (the plainest wording)."""
-        caps = sorted(((c, lab) for c, lab in zip(self.captions, self.labels, strict=True) if lab and lab[0] == action),
+        """Return training captions of an action, the plainest first.
+
+        Those of its style with the most clips first ("normal" on a tie: a style with few is flagged rare), then
+        the shortest wording."""
+        caps = sorted(((c, lab) for c, lab in zip(self.captions, self.labels, strict=True)
+                       if lab and lab[0] == action),
                       key=lambda x: (-self.pair_clips.get(f"{x[1][0]}|{x[1][1]}", 0), x[1][1] != "normal",
                                      len(x[0]), x[0]))
         return [c for c, _ in caps[:count]]

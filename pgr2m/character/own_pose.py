@@ -212,7 +212,7 @@ def onto_take(edited: Motion, take: Motion, character: Character, kept: np.ndarr
     from the frame it reached; fractional between two, NaN for none); "the take's" is then the take at that
     frame, and the result's metadata keeps it (``on_take["take_time"]``) for the file's own turns when it is
     written (:func:`file_turns`). None: each frame its own."""
-    from pgr2m.character.transfer import retarget
+    from pgr2m.character.transfer import RetargetConfig, retarget
 
     if tuple(take.joint_names) != tuple(character.joint_names) or tuple(take.parents) != tuple(character.parents):
         raise InputError(f"the take is not on {character.name!r}'s own joints ({take.num_joints} joints, "
@@ -238,9 +238,15 @@ def onto_take(edited: Motion, take: Motion, character: Character, kept: np.ndarr
     if not same_bones(character, own, pelvis):
         raise InputError(f"the take's bones are not {character.name!r}'s (more than "
                          f"{OWN_BONE_TOLERANCE_M * 1000:g} mm off)")
-    moved = retarget(edited, character, jm).positions.astype(np.float64)               # (T, J, 3) transferred
-    own, d_own = _take_at(character, own, pose_deltas(character, own, pelvis), pelvis, tau)   # the take as shown
-    d_moved = pose_deltas(character, moved, pelvis)
+    moved = retarget(edited, character, jm,                                            # (T, J, 3) transferred,
+                     RetargetConfig(stand_feet=False)).positions.astype(np.float64)    # the take's own feet
+    # both posed with the file's own turns as the reference for what positions leave open (a joint's twist): the
+    # transfer's turns and the take's then differ by what the positions differ by, not by a twist (without it a
+    # run's thigh differed by a 34° twist at the seam, and that "correction", carried across a looped tail, swung
+    # the leg 31 cm: an audit)
+    own, d_own = _take_at(character, own, pose_deltas(character, own, pelvis, file_turns(character, t)), pelvis,
+                          tau)                                                          # the take as shown
+    d_moved = pose_deltas(character, moved, pelvis, file_turns(character, t, tau))
     delta, root = d_own.copy(), own[:, pelvis].copy()
     for a, b in contact_runs(~kept):              # a run the edit changed: the transfer, turned onto the take's seams
         sides = [i for i in (a - 1, b) if 0 <= i < t]

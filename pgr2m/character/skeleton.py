@@ -36,6 +36,7 @@ from pgr2m.geometry.rotations import matrix_to_quat, quat_to_matrix
 __all__ = ["Character", "GltfSource", "read_character", "CHARACTER_SUFFIXES", "parse_glb"]
 
 CHARACTER_SUFFIXES = (".bvh", ".glb", ".gltf", ".fbx", ".usd", ".usda", ".usdc", ".usdz")
+MAX_POSES = 400  # frames of a BVH kept (evenly) to find a standing rest pose in
 
 
 @dataclass(frozen=True)
@@ -65,6 +66,9 @@ class Character:
     has_mesh: bool = False
     metadata: dict[str, Any] = field(default_factory=dict)
     first_pose: np.ndarray | None = None  # (J, 3) BVH: the file's first frame (a fallback rest pose), metres
+    poses: np.ndarray | None = None  # (N, J, 3) BVH: frames of the file (every k-th, at most MAX_POSES), metres,
+    #                                  Y up: the one that stands flattest is a rest pose where the zero pose is not
+    poses_fps: float = 0.0  # their rate (the file's fps / k)
     turns: np.ndarray | None = None  # (T, J, 4) a Y-up BVH: its rotation channels per frame (each joint's turn from
     #                                  its zero pose relative to its parent)
     mesh: Mesh | None = None  # USD: its skinned meshes merged, in the rest pose, metres, Y up, character joint order
@@ -119,14 +123,20 @@ def _read_bvh(path: Path, meters_per_unit: float | None) -> Character:
     rot = np.zeros((len(clip.joints), 4))
     rot[:, 0] = 1.0
     first = _to_y_up(pose, up) * scale if local else None
+    poses, k = None, 1
+    if local:                                           # every k-th frame, for a standing rest pose (transfer)
+        k = max(1, -(-clip.num_frames // MAX_POSES))
+        sampled = forward_kinematics_np(local[0][::k], local[1][::k], clip.parents)[0]          # (N, J, 3)
+        poses = _to_y_up(sampled, up) * scale
+    poses_fps = clip.fps / k if local else 0.0
     turns = local[0] if local and up == "Y" else None
     ends = np.array([j.end_site if j.end_site is not None else (np.nan,) * 3 for j in clip.joints], np.float64)
     positioned = tuple(k for k, j in enumerate(clip.joints) if any(c.endswith("position") for c in j.channels))
     orders = {j.rotation_order for j in clip.joints if j.rotation_order}
     order = orders.pop() if len(orders) == 1 and len(next(iter(orders))) == 3 else None
     return Character(path.stem, clip.joint_names, clip.parents, rest * scale, rot, "bvh", float(scale), up,
-                     first_pose=first, turns=turns, end_sites=_to_y_up(ends, up) * scale,
-                     position_channels=positioned, rotation_order=order)
+                     first_pose=first, poses=poses, poses_fps=poses_fps, turns=turns,
+                     end_sites=_to_y_up(ends, up) * scale, position_channels=positioned, rotation_order=order)
 
 
 def parse_glb(data: bytes, source: str) -> tuple[dict[str, Any], bytes]:

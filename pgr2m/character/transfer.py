@@ -60,6 +60,10 @@ class RetargetConfig:
 
     foot_ik: bool = True  # two-bone leg IK onto the motion's scaled ankle paths
     scale: float | None = None  # root-path scale; None: leg length ratio
+    # where the motion's foot stands flat, the character's stands as its own does (body height, foot pitch, the
+    # ball on its floor); off: the feet as the motion has them (a motion made on this very skeleton: an edit of a
+    # take written back onto it, pgr2m.character.own_pose.onto_take)
+    stand_feet: bool = True
 
 
 class Retargeted(NamedTuple):
@@ -233,19 +237,38 @@ def _facing_forward(ch: Character, pose: np.ndarray, cmap: dict[str, int]) -> np
     return out
 
 
-def _standing(ch: Character, cmap: dict[str, int]) -> Character:
-    """``ch`` with a standing rest pose: its own, or its file's first frame where its zero pose is not one."""
+def _flattest(poses: np.ndarray, cmap: dict[str, int]) -> int | None:
+    """Return the pose (of N, J, 3) standing with both feet lowest (ankles, toes; the first of any within 5 mm)."""
+    feet = [cmap[n] for n in ("left_ankle", "right_ankle", "left_foot", "right_foot") if n in cmap]
+    ok = [i for i in range(len(poses)) if _stands(poses[i], cmap)]
+    if not ok:
+        return None
+    height = poses[ok][:, feet, 1].sum(axis=1)                                   # (n,)
+    return ok[int(np.flatnonzero(height <= height.min() + 0.005)[0])]
+
+
+def _standing(ch: Character, cmap: dict[str, int]) -> tuple[Character, bool]:
+    """Return ``ch`` with a standing rest pose, and whether that is one of its file's frames.
+
+    Its own, or, where its zero pose is not one, its file's frame that stands with both feet on the floor (the
+    first frame if it does).
+
+    A take's first frame may be mid-step: read as the rest pose, its lifted foot was the character's "flat" foot,
+    and a take put back on its own skeleton came out 4.3 cm high, the lifted side's toes 6 cm up, all through the
+    take (an audit: a Bandai Namco dataset-2 walk)."""
     if _stands(ch.rest_positions, cmap):
-        return ch
-    if ch.first_pose is not None and _stands(ch.first_pose, cmap):
+        return ch, False
+    poses = [p for p in (ch.first_pose, *(() if ch.poses is None else ch.poses)) if p is not None]
+    best = _flattest(np.asarray(poses, dtype=np.float64), cmap) if poses else None
+    if best is not None:
         # (as a mocap file's is, Bandai Namco's: expected, so said at info level, not a warning on every edit of
         # a take, whose own skeleton is written from its own OFFSETs)
-        log.info("%s: the skeleton's zero pose is not a standing figure; using the file's first frame as its rest "
-                 "(bind) pose", ch.name)
-        return replace(ch, rest_positions=_facing_forward(ch, np.asarray(ch.first_pose, dtype=np.float64), cmap))
+        log.info("%s: the skeleton's zero pose is not a standing figure; using a frame of the file that stands on "
+                 "both feet as its rest (bind) pose", ch.name)
+        return replace(ch, rest_positions=_facing_forward(ch, np.asarray(poses[best], dtype=np.float64), cmap)), True
     log.warning("%s: the rest pose is not a standing figure (legs not below the spine): expect a poor "
                 "transfer; give the character in a T-pose or A-pose", ch.name)
-    return ch
+    return ch, False
 
 
 def _on_own_skeleton(motion: Motion, character: Character, joint_map: JointMap | None) -> Retargeted | None:
@@ -358,7 +381,7 @@ def _retarget(
                      given, motion.metadata["retargeted_from"])
     jm = joint_map or map_joints(character)
     cmap = jm.mapped()
-    ch = _standing(character, cmap)
+    ch, from_frames = _standing(character, cmap)
     inv = {c: n for n, c in cmap.items()}
     src = torch.from_numpy(motion.positions.astype(np.float64))  # (T, 22, 3)
     t = src.shape[0]
@@ -411,14 +434,25 @@ def _retarget(
     lift: dict[str, float] = {}
     aim: dict[str, tuple[FlatFoot, np.ndarray, np.ndarray]] = {}
     toeless: dict[str, FlatFoot] = {}       # a foot with no toe joint on the character: its ankle is its end
-    for side in ("left", "right"):
+    for side in ("left", "right") if config.stand_feet else ():
         flat = flat_foot(motion.positions, t2m_idx[f"{side}_ankle"], t2m_idx[f"{side}_foot"], motion.fps)
         if flat is None or not (flat.ankle_m > 0.02 and -70.0 < flat.pitch_deg < -5.0):
             continue                    # no flat frame, or not a foot's (a procedural skeleton's lies on the floor)
         a_c = ch.rest_positions[cmap[f"{side}_ankle"]]
+        b_c = ch.rest_positions[cmap[f"{side}_foot"]] if f"{side}_foot" in cmap else None
+        own = (flat_foot(ch.poses, cmap[f"{side}_ankle"], cmap[f"{side}_foot"], ch.poses_fps)
+               if from_frames and b_c is not None and ch.poses is not None and ch.poses_fps > 0 else None)
+        if own is not None:
+            # a rest pose that is a frame of a take: the character's flat foot is the take's own, over its flat
+            # frames, as the motion's is measured (one frame's foot may be mid-roll: a take put back on its own
+            # skeleton then stood millimetres to centimetres off); the direction along the floor stays the rest's
+            ahead = (b_c - a_c) * np.array([1.0, 0.0, 1.0])
+            ahead = ahead / max(float(np.linalg.norm(ahead)), 1e-9)
+            a_c = np.array([a_c[0], own.ankle_m, a_c[2]])
+            b_c = a_c + ahead * own.reach_m + np.array([0.0, own.toe_m - own.ankle_m, 0.0])
         lift[side] = float(a_c[1]) - s * flat.ankle_m
-        if f"{side}_foot" in cmap:
-            aim[side] = (flat, a_c, ch.rest_positions[cmap[f"{side}_foot"]])
+        if b_c is not None:
+            aim[side] = (flat, a_c, b_c)
         else:
             toeless[side] = flat
     drop = float(np.mean(list(lift.values()))) if lift else 0.0
@@ -533,7 +567,7 @@ def _retarget(
             # and the ball never under its rest height: where it would be (a steep foot before toe-off, the
             # toe's target nearer than the foot is long), the foot pitches up about the ankle until it is there
             length = float((rest[cmap[nxt]] - rest[c]).norm())
-            floor_y = float(rest[cmap[nxt], 1])
+            floor_y = float(aim[side][2][1])                    # the ball's height where the foot stands flat
             flat_len = want[:, [0, 2]].norm(dim=-1).clamp_min(1e-9)
             pitch = torch.atan2(want[:, 1], flat_len)
             least = torch.asin(((floor_y - pos[c][:, 1]) / length).clamp(-1.0, 1.0))

@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import struct
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -611,6 +612,45 @@ def test_bandai_namco_skeleton_from_shared(tmp_path, motion):
     assert _max_jump_deg(res.local_rotations()) < ROT_JUMP_DEG
 
 
+def test_takes_through_the_t2m_joints_and_back_onto_their_own_skeleton_are_those_takes(tmp_path):
+    """A Bandai Namco take on HumanML3D's 22 joints (as an edit makes it) transferred back onto its own skeleton
+    is the take. Its zero pose is not a standing figure, so the rest pose is a frame of the file; the first frame
+    was used, mid-step on these takes, and its lifted foot taken for the character's flat foot: the whole take
+    came back 4–5 cm high (median 46 mm off on the walk to the left, 45 on the walk backwards; an audit). The
+    rest is now the frame that stands on both feet, and the character's flat foot the take's own. And an edit of
+    such a take written back on it (``pgr2m edit take.bvh``) is the edit there too."""
+    import tarfile
+
+    from conftest import shared_path
+
+    from pgr2m.character import onto_take
+    from pgr2m.data.motion_io import load_motion
+
+    archive = shared_path("data", "bandai-namco", "bandai-namco-1.tar.xz")
+    names = ("dataset-1_walk-left_tired_001.bvh", "dataset-1_walk-back_musical_001.bvh")
+    with tarfile.open(archive) as tar:
+        for x in tar:
+            if x.name.endswith(names):
+                (tmp_path / Path(x.name).name).write_bytes(tar.extractfile(x).read())
+    for name in names:
+        path = tmp_path / name
+        take, t2m, ch = load_motion(path), load_motion(path, t2m=True), read_character(path)
+        d = np.linalg.norm(retarget(t2m, ch).positions - take.positions, axis=-1)          # (T, J) metres
+        assert np.median(d) < 0.002 and d.max() < 0.03, (name, np.median(d), d.max())
+    # a turn's frames after the span are the take's own poses turned: written back, its legs are the edit's
+    from pgr2m.pipeline.edit import edit
+
+    path = tmp_path / names[0]
+    take, t2m, ch = load_motion(path), load_motion(path, t2m=True), read_character(path)
+    res = edit(t2m, "default", frames=(30, 90), instruction="turn left", cleanup=True)
+    on = onto_take(res.motion, take, ch, given=t2m, take_time=res.source_time)
+    legs = {"left_ankle": "Foot_L", "right_ankle": "Foot_R", "left_knee": "LowerLeg_L", "right_knee": "LowerLeg_R"}
+    for t2m_name, own_name in legs.items():
+        gap = np.linalg.norm(on.positions[:, ch.joint_names.index(own_name)]
+                             - res.motion.positions[:, T2M.joint_names.index(t2m_name)], axis=-1)
+        assert np.median(gap) < 0.005 and gap.max() < 0.03, (own_name, np.median(gap), gap.max())
+
+
 def test_recipe_character_key(tmp_path):
     """A recipe job with ``character = "..."`` writes its exports on that character (and validates the path)."""
     import importlib.util
@@ -889,9 +929,9 @@ def test_an_edit_that_re_timed_a_take_is_the_take_at_the_frames_it_shows(tmp_pat
 
 def test_a_take_s_first_frame_as_the_rest_pose_faces_forward(tmp_path):
     # a mocap file whose zero pose is no figure (Bandai Namco's OFFSETs lie along each bone's own X) is bound in
-    # its first frame, which faces wherever the take began: it is turned about the pelvis to face +Z, and left
-    # where it stands (moved straight over the root joint, Blender's FBX importer connected the hips to it and
-    # dropped the root motion) — the motion written is the same
+    # a frame of its own that stands on both feet (its first, if that does), which faces wherever the take was:
+    # it is turned about the pelvis to face +Z, and left where it stands (moved straight over the root joint,
+    # Blender's FBX importer connected the hips to it and dropped the root motion) — the motion written is the same
     import re
 
     from bvh_fixtures import bandai_namco_bvh
@@ -920,7 +960,8 @@ def test_a_take_s_first_frame_as_the_rest_pose_faces_forward(tmp_path):
     names = [j.name for j in back.joints]
     rest = rest_positions(np.array([j.offset for j in back.joints], dtype=np.float64), back.parents)
     hips, left, right = (names.index(n) for n in ("Hips", "UpperLeg_L", "UpperLeg_R"))
-    np.testing.assert_allclose(rest[hips, [0, 2]], placed[0, 0, [0, 2]], atol=1e-3)       # where it stood
+    stood = np.linalg.norm(placed[:, 0, [0, 2]] - rest[hips, [0, 2]], axis=-1)
+    assert stood.min() < 1e-3, stood.min()                                      # where one of its frames stood
     across = rest[left] - rest[right]
     assert across[0] > 0.1 and abs(across[2]) < 1e-6                            # facing +Z: the left hip on +X
     body = [i for i, n in enumerate(names) if n != "joint_Root"]

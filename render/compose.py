@@ -123,6 +123,28 @@ def parse_span(text: str) -> tuple[int, int]:
     return a, b
 
 
+#: a root whose one link to the body changes length by more than this over the motion is no bone (m)
+MAX_ROOT_STRETCH_M = 0.3
+
+
+def _drawable(tr: Track) -> Track:
+    """The track without a root joint that is no part of the body.
+
+    A mocap file's root left at the origin while the hips walk away (Bandai Namco's ``joint_Root``) was drawn as
+    a stick across the floor and held the camera at the origin (an audit); as the exporters' mannequin, it is
+    left out: a root with one child whose distance to it changes by metres."""
+    m = tr.motion
+    kids = [c for c, p in enumerate(m.parents) if p == 0]
+    if m.num_joints < 3 or m.parents[0] != -1 or len(kids) != 1 or m.joint_names[0] in tr.highlight:
+        return tr
+    gap = np.linalg.norm(m.positions[:, kids[0]] - m.positions[:, 0], axis=-1)
+    if float(np.ptp(gap)) <= MAX_ROOT_STRETCH_M:
+        return tr
+    parents = tuple(-1 if p <= 0 else p - 1 for p in m.parents[1:])
+    body = Motion(tuple(m.joint_names[1:]), parents, m.positions[:, 1:], m.fps, metadata=dict(m.metadata))
+    return replace(tr, motion=body)
+
+
 def _check_tracks(tracks: Sequence[Track]) -> None:
     if not tracks:
         raise InputError("nothing to render: give at least one motion")
@@ -220,6 +242,7 @@ def _build(tracks: Sequence[Track], config: RenderConfig, caption: Sequence[str]
     config.validate()
     _check_tracks(tracks)
     select_backend(config.backend)
+    tracks = [_drawable(tr) for tr in tracks]
     fps, n = _timebase(tracks, config)
     placed = _place(tracks, config, fps, n)
     figures = [
@@ -385,6 +408,7 @@ def render_filmstrip(
     config.validate()
     _check_tracks(tracks)
     select_backend(config.backend)
+    tracks = [_drawable(tr) for tr in tracks]
     k = config.filmstrip_poses
     rows = []
     for i, tr in enumerate(tracks):

@@ -418,3 +418,30 @@ def test_the_figures_lean_shading_matches_pyrenders_shader(wave_motion):
     assert body.sum() > 300
     diff = np.abs(lean - theirs).max(-1)[body]
     assert diff.mean() < 0.1 and np.percentile(diff, 99) <= 1, (diff.mean(), np.percentile(diff, 99))
+
+
+def test_a_mocap_root_left_at_the_origin_is_not_drawn(tmp_path):
+    """A Bandai Namco-style take whose root joint stays at the origin while the hips walk away: the link between
+    them is no bone (it was drawn as a stick across the floor, and the camera kept the origin in view); a ground
+    root that follows under the hips is kept."""
+    from bvh_fixtures import bandai_namco_bvh
+
+    from pgr2m.data.motion_io import load_motion
+    from pgr2m.data.procedural import walk
+    from pgr2m.render.compose import Track, _drawable
+
+    joints = walk(seconds=2.0).positions.astype(np.float64)
+    for root, dropped in (("origin", True), ("floor", False)):
+        path = tmp_path / f"{root}.bvh"
+        path.write_text(bandai_namco_bvh(joints, fps=20.0, root=root))
+        m = load_motion(path)
+        got = _drawable(Track(m)).motion
+        assert (got.num_joints == m.num_joints - 1) is dropped, root
+        if dropped:
+            assert got.joint_names[0] == "Hips" and got.parents[0] == -1
+            np.testing.assert_array_equal(got.positions, m.positions[:, 1:])
+    out = tmp_path / "take.png"
+    assert main(["render", str(tmp_path / "origin.bvh"), "--out", str(out), "--size", "160x120"]) == 0
+    import imageio.v3 as iio
+
+    assert iio.imread(out).std() > 5                                                  # pixels were drawn

@@ -128,7 +128,7 @@ MAX_ROOT_STRETCH_M = 0.3
 
 
 def _drawable(tr: Track) -> Track:
-    """The track without a root joint that is no part of the body.
+    """Return the track without a root joint that is no part of the body.
 
     A mocap file's root left at the origin while the hips walk away (Bandai Namco's ``joint_Root``) was drawn as
     a stick across the floor and held the camera at the origin (an audit); as the exporters' mannequin, it is

@@ -18,6 +18,7 @@ first. Shapes: J joints; quaternions (w, x, y, z).
 from __future__ import annotations
 
 import json
+import logging
 import os
 import struct
 from dataclasses import dataclass, field
@@ -33,10 +34,13 @@ from pgr2m.geometry.kinematics_np import children as child_lists
 from pgr2m.geometry.kinematics_np import forward_kinematics_np, rest_positions
 from pgr2m.geometry.rotations import matrix_to_quat, quat_to_matrix
 
+log = logging.getLogger(__name__)
+
 __all__ = ["Character", "GltfSource", "read_character", "CHARACTER_SUFFIXES", "parse_glb"]
 
 CHARACTER_SUFFIXES = (".bvh", ".glb", ".gltf", ".fbx", ".usd", ".usda", ".usdc", ".usdz")
 MAX_POSES = 400  # frames of a BVH kept (evenly) to find a standing rest pose in
+MAX_GLTF_BYTES = 256 * 2**20  # the largest glTF/GLB character (and external buffer) read
 
 
 @dataclass(frozen=True)
@@ -144,12 +148,19 @@ def parse_glb(data: bytes, source: str) -> tuple[dict[str, Any], bytes]:
     if len(data) < 20 or data[:4] != b"glTF":
         raise InputError(f"{source}: not a binary glTF (GLB) file")
     _, _, total = struct.unpack_from("<III", data, 0)
+    if total > len(data):
+        raise InputError(f"{source}: the GLB says it is {total} bytes but the file has {len(data)} (truncated)")
     off, doc, binary = 12, None, b""
-    while off + 8 <= min(total, len(data)):
+    while off + 8 <= total:
         length, kind = struct.unpack_from("<II", data, off)
+        if off + 8 + length > total:
+            raise InputError(f"{source}: a GLB chunk of {length} bytes runs past the file's end (truncated)")
         chunk = data[off + 8 : off + 8 + length]
         if kind == 0x4E4F534A:
-            doc = json.loads(chunk.decode("utf-8"))
+            try:
+                doc = json.loads(chunk.decode("utf-8"))
+            except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+                raise InputError(f"{source}: the GLB's JSON chunk is not valid JSON ({str(exc)[:80]})") from None
         elif kind == 0x004E4942:
             binary = bytes(chunk)
         off += 8 + length
@@ -169,23 +180,128 @@ def _node_matrix(node: dict[str, Any]) -> np.ndarray:
     return m
 
 
+def _buffer_file(path: Path, uri: str) -> bytes:
+    """Return a .gltf's external buffer: a file beside it (or below), never elsewhere, at most MAX_GLTF_BYTES."""
+    from urllib.parse import unquote
+
+    rel = Path(unquote(uri))
+    if not rel.parts or rel.is_absolute() or ".." in rel.parts or ":" in rel.parts[0]:
+        raise InputError(f"{path}: buffer uri {uri!r} points outside the glTF's folder; expected a file beside it "
+                         "(or a data: uri)")
+    file = path.parent / rel
+    if not file.is_file():
+        raise InputError(f"{path}: buffer file {uri!r} is not a file beside it")
+    if file.stat().st_size > MAX_GLTF_BYTES:
+        raise InputError(f"{path}: buffer file {uri!r} is over {MAX_GLTF_BYTES // 2**20} MB")
+    return file.read_bytes()
+
+
+def _finite(values: Any, n: int) -> bool:
+    return (isinstance(values, list) and len(values) == n
+            and all(isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) for v in values))
+
+
+def _check_gltf(doc: Any, binary: bytes, path: Path) -> None:
+    """Refuse (InputError) a glTF document this reader would misread: its nodes, skin and data ranges.
+
+    Node transforms finite and of their sizes, children and skin joints within the nodes, one parent each, no
+    cycle; every buffer view and accessor inside the data it names (a short or truncated file was read as is and
+    written on into a corrupt output; an audit)."""
+    if not isinstance(doc, dict):
+        raise InputError(f"{path}: a glTF document is a JSON object; got {type(doc).__name__}")
+    nodes = doc.get("nodes") or []
+    if not isinstance(nodes, list) or not all(isinstance(n, dict) for n in nodes):
+        raise InputError(f"{path}: glTF 'nodes' must be a list of objects")
+    parent: dict[int, int] = {}
+    for i, n in enumerate(nodes):
+        for key, size in (("translation", 3), ("rotation", 4), ("scale", 3), ("matrix", 16)):
+            if key in n and not _finite(n[key], size):
+                raise InputError(f"{path}: node {i} ({n.get('name', '')!r}): its {key} must be {size} finite numbers")
+        kids = n.get("children", [])
+        if not isinstance(kids, list) or not all(isinstance(c, int) and 0 <= c < len(nodes) for c in kids):
+            raise InputError(f"{path}: node {i}: its children must be node indices 0 … {len(nodes) - 1}")
+        for c in kids:
+            if c in parent or c == i:
+                raise InputError(f"{path}: node {c} has more than one parent (or is its own); a glTF node tree has one")
+            parent[c] = i
+    for i in range(len(nodes)):                                     # no cycle: every chain ends at a scene root
+        seen, k = set(), i
+        while k in parent:
+            if k in seen:
+                raise InputError(f"{path}: the glTF node tree has a cycle through node {k}")
+            seen.add(k)
+            k = parent[k]
+    skins = doc.get("skins") or []
+    if not isinstance(skins, list) or not all(isinstance(sk, dict) for sk in skins):
+        raise InputError(f"{path}: glTF 'skins' must be a list of objects")
+    if skins:
+        joints = skins[0].get("joints")
+        if not isinstance(joints, list) or not joints or not all(
+                isinstance(j, int) and 0 <= j < len(nodes) for j in joints):
+            raise InputError(f"{path}: skin 0's joints must be a non-empty list of node indices 0 … {len(nodes) - 1}")
+    sizes = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
+    widths = {5120: 1, 5121: 1, 5122: 2, 5123: 2, 5125: 4, 5126: 4}
+    views = doc.get("bufferViews") or []
+    for i, v in enumerate(views):
+        try:
+            end = int(v.get("byteOffset", 0)) + int(v["byteLength"])
+            ok = int(v.get("buffer", 0)) == 0 and int(v.get("byteOffset", 0)) >= 0 and end <= len(binary)
+        except (AttributeError, KeyError, TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise InputError(f"{path}: bufferView {i} lies outside the file's {len(binary)} bytes of data (a "
+                             "truncated or damaged file)")
+    for i, a in enumerate(doc.get("accessors") or []):
+        try:
+            if "bufferView" not in a:
+                continue
+            v = views[int(a["bufferView"])]
+            n = int(a["count"]) * sizes[a["type"]] * widths[int(a["componentType"])]
+            stride = int(v.get("byteStride", 0))
+            if stride:
+                n = (int(a["count"]) - 1) * stride + sizes[a["type"]] * widths[int(a["componentType"])]
+            ok = int(a.get("byteOffset", 0)) + n <= int(v["byteLength"]) and int(a["count"]) >= 0
+        except (AttributeError, IndexError, KeyError, TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise InputError(f"{path}: accessor {i} reads past its bufferView (a truncated or damaged file)")
+    for img in doc.get("images") or []:
+        uri = img.get("uri") if isinstance(img, dict) else None
+        if isinstance(uri, str) and uri and not uri.startswith("data:"):
+            log.warning("%s: its texture %r is a file beside it: the output keeps the reference, copy the file "
+                        "beside the output (or give the character as one .glb)", path, uri)
+
+
 def _read_gltf(path: Path, raw: bytes | None = None) -> Character:
+    if raw is None and path.stat().st_size > MAX_GLTF_BYTES:
+        raise InputError(f"{path}: over {MAX_GLTF_BYTES // 2**20} MB; a glTF character is expected smaller")
     raw = path.read_bytes() if raw is None else raw
     if raw[:4] == b"glTF":
         doc, binary = parse_glb(raw, str(path))
+        if not isinstance(doc, dict):
+            raise InputError(f"{path}: a glTF document is a JSON object; got {type(doc).__name__}")
     else:
         try:
             doc = json.loads(raw.decode("utf-8"))
         except (UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise InputError(f"{path}: not a glTF JSON file ({exc})") from exc
         binary = b""
+        if not isinstance(doc, dict):
+            raise InputError(f"{path}: a glTF document is a JSON object; got {type(doc).__name__}")
         uri = (doc.get("buffers") or [{}])[0].get("uri", "")
+        if not isinstance(uri, str):
+            raise InputError(f"{path}: buffer 0's uri must be a string; got {uri!r:.40}")
         if uri.startswith("data:"):
             import base64
+            import binascii
 
-            binary = base64.b64decode(uri.split(",", 1)[1])
+            try:
+                binary = base64.b64decode(uri.split(",", 1)[1], validate=True)
+            except (IndexError, binascii.Error, ValueError):
+                raise InputError(f"{path}: buffer 0's data: uri is not base64 data") from None
         elif uri:
-            binary = (path.parent / uri).read_bytes()
+            binary = _buffer_file(path, uri)
+    _check_gltf(doc, binary, path)
     nodes = doc.get("nodes") or []
     skins = doc.get("skins") or []
     if not skins:

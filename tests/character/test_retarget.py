@@ -985,3 +985,42 @@ def test_export_of_a_take_onto_its_own_file_keeps_its_units(tmp_path, capsys):
     np.testing.assert_allclose(b.world_positions()[:, 1:], a.world_positions()[:, 1:], atol=1e-3)   # cm
     assert main(["export", str(take), str(tmp_path / "m.bvh"), "--character", str(take), "--units", "m"]) == 0
     assert read_bvh(tmp_path / "m.bvh").joints[1].offset[1] == pytest.approx(a.joints[1].offset[1] / 100, abs=1e-5)
+
+
+def test_a_damaged_or_hostile_gltf_character_is_refused(tmp_path):
+    """A .gltf whose buffer uri points outside its folder was read and embedded in the output (an audit:
+    ../../etc/passwd); a truncated GLB, a buffer view past the data, a NaN node transform or a node cycle were
+    read as they were and written into a corrupt output. Each is one clear error now."""
+    import base64
+
+    from pgr2m.character.skeleton import parse_glb
+
+    src = write_character(make_character("mixamo"), tmp_path / "m.glb")
+    raw = src.read_bytes()
+    doc, binary = parse_glb(raw, "m.glb")
+
+    def gltf(d, name):
+        p = tmp_path / name
+        p.write_text(json.dumps(d))
+        return p
+
+    inline = {**doc, "buffers": [{"byteLength": len(binary),
+                                  "uri": "data:application/octet-stream;base64," + base64.b64encode(binary).decode()}]}
+    assert read_character(gltf(inline, "ok.gltf")).num_joints == read_character(src).num_joints
+    (tmp_path / "sub").mkdir()
+    cases = {
+        "outside": ({**doc, "buffers": [{"byteLength": 10, "uri": "../../../../etc/passwd"}]}, "outside the glTF"),
+        "absolute": ({**doc, "buffers": [{"byteLength": 10, "uri": "/dev/zero"}]}, "outside the glTF"),
+        "nan": ({**inline, "nodes": [{**n, "translation": [float("nan"), 0, 0]} if i == 3 else n
+                                      for i, n in enumerate(doc["nodes"])]}, "finite numbers"),
+        "cycle": ({**inline, "nodes": [{**n, "children": [0]} if i == 1 else n
+                                        for i, n in enumerate(doc["nodes"])]}, "cycle|more than one parent"),
+        "view": ({**inline, "bufferViews": [{**v, "byteLength": 10 ** 7} for v in doc["bufferViews"]]},
+                 "outside the file"),
+    }
+    for name, (d, msg) in cases.items():
+        with pytest.raises(InputError, match=msg):
+            read_character(gltf(d, f"{name}.gltf"))
+    (tmp_path / "trunc.glb").write_bytes(raw[: len(raw) // 2])
+    with pytest.raises(InputError, match="truncated"):
+        read_character(tmp_path / "trunc.glb")

@@ -16,11 +16,19 @@ its shader program is this module's, handed to pyrender's renderer when it asks 
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
 from pgr2m.render.shading import BRDF_GLSL, LIGHTS_GLSL, program_class, route_programs
 
-__all__ = ["Floor", "checker_image", "srgb_to_linear"]
+log = logging.getLogger(__name__)
+
+__all__ = ["Floor", "checker_image", "srgb_to_linear", "MAX_TEXELS", "MAX_TILES"]
+
+#: the floor texture's largest side (texels) and the most tiles a side it covers
+MAX_TEXELS = 4096
+MAX_TILES = 4096
 
 GRID = 64  # vertices a side of the lit grid
 
@@ -124,15 +132,15 @@ def checker_image(
     """
     size = n * tile
     idx = np.arange(n * texels) // texels
-    parity = (np.add.outer(idx, idx) + int(round(x0 / tile)) + int(round(z0 / tile))) % 2
-    a, b = (srgb_to_linear(np.array(c)) for c in colors)
-    rgb = np.where((parity == 0)[..., None], a, b)
-    c = (np.arange(n * texels) + 0.5) / texels * tile - size / 2  # texel centres, metres from the centre
+    parity = (np.add.outer(idx, idx) + int(round(x0 / tile)) + int(round(z0 / tile))) % 2 == 0
+    a, b = ((srgb_to_linear(np.array(c)) * 255).round().astype(np.uint8) for c in colors)
+    img = np.empty((n * texels, n * texels, 4), dtype=np.uint8)     # RGBA: rows stay 4-byte aligned
+    img[..., :3] = np.where(parity[..., None], a, b)
+    c = ((np.arange(n * texels) + 0.5) / texels * tile - size / 2).astype(np.float32)  # texel centres, m
     dist = np.sqrt(np.add.outer(c**2, c**2))
     fade = np.clip((dist - clear) / max(size / 2 - clear, 1e-3), 0.0, 1.0)
-    alpha = 1.0 - fade * fade * (3 - 2 * fade)  # smoothstep
-    img = np.concatenate([rgb, alpha[..., None]], -1)
-    return (img * 255).round().astype(np.uint8)  # RGBA: rows stay 4-byte aligned
+    img[..., 3] = ((1.0 - fade * fade * (3 - 2 * fade)) * 255).round().astype(np.uint8)       # smoothstep
+    return img
 
 
 class Floor:
@@ -147,10 +155,17 @@ class Floor:
         import pyrender
 
         n = int(np.ceil(2 * half / tile))
+        if n > MAX_TILES:                # a path of kilometres: the floor under its middle, said once
+            log.warning("the motion travels %.0f m: the floor is drawn over the middle %.0f m of it",
+                        2 * half, MAX_TILES * tile)
+            n, half = MAX_TILES, MAX_TILES * tile / 2
+            clear = min(clear, 0.9 * half)
         x0 = float(np.floor((center_xz[0] - half) / tile) * tile)
         z0 = float(np.floor((center_xz[1] - half) / tile) * tile)
         size = n * tile
-        img = checker_image(x0, z0, n, tile, clear, colors)
+        # the texture at most MAX_TEXELS a side: fewer texels a tile on a long path (sampled nearest, a tile's
+        # edges stay sharp); 8 a tile made a 300 m walk's texture 4 GB and an hour's walk ran out of memory
+        img = checker_image(x0, z0, n, tile, clear, colors, texels=int(np.clip(MAX_TEXELS // n, 1, 8)))
         sampler = pyrender.Sampler(magFilter=9728)  # GL_NEAREST up close; trilinear mipmaps far away
         tex = pyrender.Texture(source=img, source_channels="RGBA", sampler=sampler)
         mat = pyrender.MetallicRoughnessMaterial(

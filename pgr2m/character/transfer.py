@@ -50,6 +50,7 @@ log = logging.getLogger(__name__)
 SPINE = ("spine1", "spine2", "spine3", "neck", "head")
 ARM = ("collar", "shoulder", "elbow", "wrist")
 LEG = ("hip", "knee", "ankle", "foot")
+TOELESS_PITCH_DEG = -40.0  # a toeless foot's ankle → ball where no flat foot was measured (HumanML3D's ~40° down)
 FLAT_FOOT_MAX_LIFT = 0.05  # m (× the leg-length scale): a larger height offset is not made (a rest pose off the floor)
 _ACROSS_W = {"pelvis": 0.0, "spine1": 1 / 3, "spine2": 2 / 3, "spine3": 1.0, "neck": 1.0}  # hips → shoulders
 
@@ -426,6 +427,8 @@ def _retarget(
     f_src = _frame(sp(up_name) - sp("pelvis"), across(sp, 0.0))
     f_rest = _frame(rp(up_name) - rp("pelvis"), across(rp, 0.0))
     d_pelvis = matrix_to_quat(f_src @ f_rest.transpose(-1, -2))
+    rest_ahead = f_rest[:, 2] * torch.tensor([1.0, 0.0, 1.0], dtype=torch.float64)  # the rest body's facing, level
+    rest_ahead = rest_ahead / rest_ahead.norm().clamp_min(1e-9)
     # the feet: where the motion's foot stands flat, the character's stands as in its rest pose — the ankle at its
     # own height (the whole body moved up or down by the difference, so the legs keep the motion's shape) and the
     # foot at its own pitch (the motion's ankle → toe line is ~40° down with the toe joint on the floor; a rig's
@@ -433,7 +436,9 @@ def _retarget(
     # rose)
     lift: dict[str, float] = {}
     aim: dict[str, tuple[FlatFoot, np.ndarray, np.ndarray]] = {}
-    toeless: dict[str, FlatFoot] = {}       # a foot with no toe joint on the character: its ankle is its end
+    # a foot with no toe joint on the character (its ankle is its end) turns with the motion's foot whatever the
+    # calibration finds: its flat foot where one was measured (None: a toe joint's typical pitch, no floor)
+    toeless: dict[str, FlatFoot | None] = {sd: None for sd in ("left", "right") if f"{sd}_foot" not in cmap}
     for side in ("left", "right") if config.stand_feet else ():
         flat = flat_foot(motion.positions, t2m_idx[f"{side}_ankle"], t2m_idx[f"{side}_foot"], motion.fps)
         if flat is None or not (flat.ankle_m > 0.02 and -70.0 < flat.pitch_deg < -5.0):
@@ -459,7 +464,8 @@ def _retarget(
     if abs(drop) > FLAT_FOOT_MAX_LIFT * s:
         log.info("retarget: the motion's flat feet and the character's rest pose are %.1f cm apart in height; "
                  "the feet are transferred as the motion has them", 100 * drop)
-        drop, aim, toeless = 0.0, {}, {}
+        drop, aim = 0.0, {}
+        toeless = dict.fromkeys(toeless)
     up = torch.tensor([0.0, drop, 0.0], dtype=torch.float64)
     # each calibrated foot: its ball follows the motion's toe (scaled, the body's drop, raised to the rest ball's
     # height on the flat frames) and its ankle stands off the ball along the motion's toe → ankle line turned by
@@ -524,16 +530,16 @@ def _retarget(
             # Its ball — taken the motion's ankle → toe (scaled) out along that line — never lower than it is when
             # the foot stands flat: the foot pitches up about the ankle until it is there (as a toe joint's foot).
             flat = toeless[name.split("_")[0]]
-            rest_pitch = np.radians(flat.pitch_deg)
-            ahead = f_rest[:, 2] * torch.tensor([1.0, 0.0, 1.0], dtype=torch.float64)
-            v_rest = ahead / ahead.norm().clamp_min(1e-9) * np.cos(rest_pitch) + torch.tensor(
-                [0.0, np.sin(rest_pitch), 0.0], dtype=torch.float64)                         # (3,) as flat
+            rest_pitch = np.radians(TOELESS_PITCH_DEG if flat is None else flat.pitch_deg)
+            v_rest = rest_ahead * np.cos(rest_pitch) + torch.tensor([0.0, np.sin(rest_pitch), 0.0],
+                                                                    dtype=torch.float64)   # (3,) as it stands flat
             want = sp(name.replace("ankle", "foot")) - sp(name)
-            ball = s * float(np.hypot(flat.reach_m, flat.ankle_m - flat.toe_m))
-            ball_y = float(rest[c, 1]) + ball * np.sin(rest_pitch)               # the ball's height, standing flat
             flat_len = want[:, [0, 2]].norm(dim=-1).clamp_min(1e-9)
-            pitch = torch.maximum(torch.atan2(want[:, 1], flat_len),
-                                  torch.asin(((ball_y - pos[c][:, 1]) / ball).clamp(-1.0, 1.0)))
+            pitch = torch.atan2(want[:, 1], flat_len)
+            if flat is not None:
+                ball = s * float(np.hypot(flat.reach_m, flat.ankle_m - flat.toe_m))
+                ball_y = float(rest[c, 1]) + ball * np.sin(rest_pitch)           # the ball's height, standing flat
+                pitch = torch.maximum(pitch, torch.asin(((ball_y - pos[c][:, 1]) / ball).clamp(-1.0, 1.0)))
             horiz = want[:, [0, 2]] / flat_len[:, None]
             want = torch.stack((horiz[:, 0] * torch.cos(pitch), torch.sin(pitch), horiz[:, 1] * torch.cos(pitch)), -1)
             delta[c] = qmul(qbetween(qrot(dp, v_rest.expand(t, 3)), want), dp)

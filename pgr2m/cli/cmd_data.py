@@ -13,7 +13,14 @@ def _import(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from pgr2m.data.importer import import_bvh
+    from pgr2m.errors import InputError
 
+    out = Path(args.out)
+    if out.is_dir() and any(out.iterdir()) and not args.overwrite:
+        # an import writes the dataset's splits and normalisation whole: into a folder with a dataset (or anything
+        # else) it replaced them silently and left the earlier clips unlisted (an audit)
+        raise InputError(f"--out {out} is not empty; an import writes a whole dataset there (its splits and Mean/Std "
+                         "replaced): give an empty or new folder, or --overwrite")
     report = import_bvh(args.sources, args.out, args.profile, mirror=args.mirror, workers=args.workers,
                         progress=lambda it: tqdm(it, desc="import", unit="file", disable=args.quiet))
     print(f"imported {report.clips} clips from {report.source_files} files into {args.out}: "
@@ -69,6 +76,7 @@ def register(cli) -> None:
     p.add_argument("--mirror", action="store_true", help="add mirrored copies (HumanML3D 'M' clips)")
     p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--overwrite", action="store_true", help="import into a folder that is not empty")
     p = cli.subcommand("data", "info", "print counts, hours, lengths and text examples of a dataset folder", _info)
     p.add_argument("dir")
     p.add_argument("--examples", type=int, default=5)

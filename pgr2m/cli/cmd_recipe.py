@@ -82,7 +82,8 @@ def register(cli) -> None:
     p.add_argument("--out", "-o", required=True, help="output folder")
     p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--shard", help="run only shard i of N (i/N, 0-based), e.g. $SLURM_ARRAY_TASK_ID/8")
-    p.add_argument("--force", action="store_true", help="remake outputs even when they are up to date")
+    p.add_argument("--force", action="store_true", help="remake outputs even when they are up to date (also: run "
+                   "into a folder that holds another recipe's outputs)")
     p.add_argument("--strict-vocabulary", action="store_true",
                    help="refuse the run (exit 2, nothing made) if a prompt is one its model does not know or was "
                         "measured to do poorly, instead of warning about it")

@@ -56,7 +56,8 @@ def write_and_report(res, outs: list[str], opts, target: str | None) -> None:
         was = replacing(out)
         path = write_retargeted(res, out, opts)
         fmt = FORMATS.get(Path(path).suffix.lower(), "")
-        own = ("gltf" if character.gltf is not None else "usd" if character.mesh is not None else None)
+        own = ("gltf" if character.gltf is not None and character.has_mesh else
+               "usd" if character.mesh is not None else None)
         if own == "gltf" and fmt in ("usd", "usdz") or own == "usd" and fmt in ("glb", "gltf", "fbx"):
             into = ".glb, .gltf and .fbx" if own == "gltf" else ".usd*"
             print(f"  {Path(path).name}: pgr2m's mannequin on the character's skeleton, not its own mesh (that "

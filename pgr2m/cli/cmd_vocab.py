@@ -122,6 +122,10 @@ def run_build(args: argparse.Namespace) -> int:
     )
 
     path, model = _model(args)
+    out = Path(args.out) if args.out else path / "vocab"
+    if (out / "vocab.json").is_file() and not args.overwrite:   # (the built-in model's shipped one, unasked)
+        raise InputError(f"{out} holds a vocabulary already (this model's{' built-in' if args.out is None else ''} "
+                         "one); give --overwrite to replace it, or --out DIR for a new one")
     # the base Transformer's run says whether clips of 200 frames or more trained it (as windows) or not
     sampling = load_checkpoint(model.sources["base"], verify=False).extra.get("sampling", {})
     windows = sampling.get("long_clips") == "window"
@@ -139,7 +143,6 @@ def run_build(args: argparse.Namespace) -> int:
     if unseen:
         groups_in["held-back captions not in train"] = unseen
     calibrate(vocab, model.text_encoder, groups_in, {"out-of-domain prompts": list(OUT_OF_DOMAIN_PROMPTS)})
-    out = Path(args.out) if args.out else path / "vocab"
     kept = ""
     if (out / "vocab.json").is_file():            # checks measured of this very model stay (bench_probes --record)
         from pgr2m.pipeline.vocabulary import Vocabulary
@@ -188,3 +191,4 @@ def register(cli) -> None:
     b.add_argument("--split", default="train", help="the training split (default train)")
     b.add_argument("--held-out", nargs="+", default=["val", "test"], help="held-back splits for the calibration")
     b.add_argument("--out", help="output folder (default: the bundle's vocab/, named in its model.json)")
+    b.add_argument("--overwrite", action="store_true", help="replace a vocabulary that is there already")

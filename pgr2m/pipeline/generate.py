@@ -32,6 +32,7 @@ import hashlib
 import itertools
 import logging
 import math
+import numbers
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -446,8 +447,9 @@ def check_seconds(model: TextToMotionModel, seconds: float | None) -> int | None
     """Return the pose-code frames ``seconds`` asks of ``model`` (None: END decides); InputError when it cannot."""
     if seconds is None:
         return None
-    if isinstance(seconds, bool) or not isinstance(seconds, (int, float)):
+    if isinstance(seconds, bool) or not isinstance(seconds, numbers.Real):
         raise InputError(f"seconds must be a number; got {seconds!r}")
+    seconds = float(seconds)
     if not (math.isfinite(seconds) and seconds > 0):
         raise InputError(f"seconds must be > 0; got {seconds}")
     tokens = max(1, round(seconds * model.fps / MODEL_STRIDE))
@@ -492,7 +494,7 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
         raise InputError(f"{shot!r:.60} is a timeline, not a prompt: make it with pgr2m.generate_shot (the CLI's "
                          "generate --timeline)")
     for name, value in (("n", n), ("seed", seed), ("batch_size", batch_size)):
-        if isinstance(value, bool) or not isinstance(value, int):
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral):
             raise InputError(f"{name} must be a whole number; got {value!r}")
     if n < 1:
         raise InputError(f"n must be ≥ 1; got {n}")

@@ -64,19 +64,20 @@ def soften_seams(joints: np.ndarray, seams: Sequence[int], fps: float) -> Soften
     """Soften each seam of ``joints`` (T, J, 3) at frames ``seams`` that is faster than the motion elsewhere."""
     x = np.asarray(joints, dtype=np.float64)
     t = x.shape[0]
-    seams = [int(f) for f in seams if 0 < int(f) < t]
-    if not seams or t < 3:
+    inside = [0 < int(f) < t for f in seams]
+    at = [int(f) for f, ok in zip(seams, inside, strict=True) if ok]
+    near = _near(t - 1, at, SEAM_WINDOW) if t > 1 else np.zeros(0, dtype=bool)
+    if not at or t < 3 or not (~near).any():          # (no frame away from a seam: nothing to compare with)
         return Softened(x, tuple(0.0 for _ in seams))
-    speed = peak_speeds(x, fps)
-    near = _near(t - 1, seams, SEAM_WINDOW)
-    limit = MARGIN * (float(speed[~near].max()) if (~near).any() else float(speed.max()))
-    out, took = x.copy(), []
-    for f in seams:
+    limit = MARGIN * float(peak_speeds(x, fps)[~near].max())
+    out, took = x.copy(), {}
+    for f in at:
         a, b = max(0, f - SEAM_WINDOW), min(t - 1, f + SEAM_WINDOW)
-        if peak_speeds(out, fps)[a:b].max() <= limit:
-            took.append(0.0)
+        before = peak_speeds(out, fps)
+        if before[a:b].max() <= limit:
+            took[f] = 0.0
             continue
-        best, best_peak, best_s = out, np.inf, 0.0
+        best, best_peak, best_s = out, float(before[a:b].max()), 0.0
         for step in range(1, int(round(MAX_SOFTEN_S / 0.2)) + 1):
             h = max(2, int(round(0.2 * step * fps)))                       # frames each side
             lo, hi = max(0, f - h), min(t, f + h + 1)
@@ -84,11 +85,16 @@ def soften_seams(joints: np.ndarray, seams: Sequence[int], fps: float) -> Soften
             w = (u * u * (3.0 - 2.0 * u))[:, None, None]                     # smoothstep bump, 1 at the seam
             tried = out.copy()
             tried[lo:hi] = out[lo:hi] + w * (_lowpass(out, h / 2.0)[lo:hi] - out[lo:hi])
-            peak = float(peak_speeds(tried, fps)[max(0, lo - 1): min(t - 1, hi)].max())
+            speed = peak_speeds(tried, fps)
+            # the seam's own frames decide; nothing else in the window may get faster than it was
+            span = slice(max(0, lo - 1), min(t - 1, hi))
+            if (speed[span] > np.maximum(before[span], limit) + 1e-9).any():
+                continue
+            peak = float(speed[a:b].max())
             if peak < best_peak:
                 best, best_peak, best_s = tried, peak, h / fps
             if peak <= limit:
                 break
         out = best
-        took.append(best_s)
-    return Softened(out, tuple(took))
+        took[f] = best_s
+    return Softened(out, tuple(took.get(int(f), 0.0) if ok else 0.0 for f, ok in zip(seams, inside, strict=True)))

@@ -30,7 +30,8 @@ exception found, the decoder's convolutions over motions longer than ~10 s, alwa
 (:data:`SINGLE_THREAD`).
 
 ``ThreadPlan(threads=N)`` (``--threads N``, the recipe key ``threads``, ``generate(..., threads=N)``) runs every
-stage on exactly N threads, capped at the cores this process may use; ``ThreadPlan()`` is the default above.
+stage but the decoder (:data:`SINGLE_THREAD`) on exactly N threads, capped at the cores this process may use;
+``ThreadPlan()`` is the default above.
 """
 
 from __future__ import annotations

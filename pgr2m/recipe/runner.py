@@ -183,6 +183,8 @@ def _check_out(recipe: Recipe, out: Path, force: bool) -> None:
         theirs = json.loads(manifest.read_text()).get("recipe", {})
     except (json.JSONDecodeError, OSError, AttributeError):
         theirs = {}
+    if not isinstance(theirs, dict):
+        theirs = {}
     if theirs.get("name") not in (None, recipe.name):
         raise InputError(f"--out {out}: it holds the outputs of recipe {theirs.get('name')!r} ({manifest}); a run "
                          f"of {recipe.name!r} would replace jobs of the same name and its manifest — give another "

@@ -416,12 +416,14 @@ def test_a_foot_without_toes_stays_flat_as_the_knees_bend(tmp_path):
                              parents=tuple(keep.index(full.parents[i]) if full.parents[i] >= 0 else -1 for i in keep),
                              rest_positions=full.rest_positions[keep], rest_rotations=full.rest_rotations[keep],
                              first_pose=None, turns=None, end_sites=None, position_channels=())
-    res = retarget(m, ch)
     angle = lambda q: np.degrees(2 * np.arccos(np.clip(np.abs(q[..., 0]), 0.0, 1.0)))  # noqa: E731
-    for side in "lr":
-        foot, calf = ch.joint_names.index(f"foot_{side}"), ch.joint_names.index(f"calf_{side}")
-        assert angle(res.world_delta[:, calf]).max() > 20.0                       # the shin tilts ...
-        assert angle(res.world_delta[:, foot]).max() < 3.0                        # ... the foot stays as it stands (77° before)
+    floating = Motion.from_joints((p + [0.0, 0.4, 0.0]).astype(np.float32), fps=20.0)   # no flat foot measured
+    for motion in (m, floating):
+        res = retarget(motion, ch)
+        for side in "lr":
+            foot, calf = ch.joint_names.index(f"foot_{side}"), ch.joint_names.index(f"calf_{side}")
+            assert angle(res.world_delta[:, calf]).max() > 20.0                   # the shin tilts ...
+            assert angle(res.world_delta[:, foot]).max() < 3.0                    # ... the foot stays (77° before)
 
 
 def test_a_placed_character_walks_from_where_it_stands_the_way_it_faces(tmp_path, motion):

@@ -147,7 +147,10 @@ def test_vocab_build_check_and_generate_report_the_nearest_captions(runs, tmp_pa
     vocab.record_checks(model.model_hash, "pgr2m", {(match.action, match.style): MeasuredCheck(
         "a person walks forward", "forward > 0.4 m/s", 1, 5)}, {"command": "test"})
     vocab.save(bundle / "vocab")
-    assert main(["vocab", "build", "--data", str(runs["data"]), "--model", str(bundle)]) == 0
+    # a vocabulary there is not replaced unasked (the built-in model's was, by 'vocab build' without --model)
+    assert main(["vocab", "build", "--data", str(runs["data"]), "--model", str(bundle)]) == 2
+    assert "holds a vocabulary already" in capsys.readouterr().err
+    assert main(["vocab", "build", "--data", str(runs["data"]), "--model", str(bundle), "--overwrite"]) == 0
     assert "kept the checks measured of this model" in capsys.readouterr().out
     assert main(["generate", "a person walks forward", "--model", str(bundle), "--seconds", "0.4",
                  "--out", str(tmp_path / "out2"), "--quiet"]) == 0

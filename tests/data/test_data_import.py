@@ -142,6 +142,11 @@ def test_cli_import_and_info(tmp_path, capsys):
     assert "imported 2 clips from 2 files" in capsys.readouterr().out
     assert main(["data", "info", str(tmp_path / "ds")]) == 0
     assert "clips" in capsys.readouterr().out
+    # a second import into the dataset replaced its splits and Mean/Std silently (an audit): refused, or --overwrite
+    again = ["data", "import-bvh", str(src), "--out", str(tmp_path / "ds"), "--workers", "1", "--quiet"]
+    assert main(again) == 2 and "is not empty" in capsys.readouterr().err
+    assert main([*again, "--overwrite"]) == 0
+    capsys.readouterr()
     assert main(["data", "import-bvh", str(tmp_path / "nope"), "--out", str(tmp_path / "x")]) == 2
     assert "no such file or folder" in capsys.readouterr().err
 

@@ -255,3 +255,23 @@ def test_each_segment_does_its_own_prompt_and_long_shots_ignore_thread_counts():
     one = generate_shot("0-16: a person walks forward", model, seed=0, threads=1)
     two = generate_shot("0-16: a person walks forward", model, seed=0, threads=2)
     assert np.array_equal(one.positions, two.positions)
+
+
+def test_soften_seams_softens_a_pop_and_leaves_motion_beside_it():
+    """A seam faster than the motion elsewhere is softened over a growing window until it is not; a fast gesture
+    0.3 s before it is left as it was (the window's own frames never get faster), one entry per seam given
+    (0 for one outside the motion), and a shot all seams (no frame away from one) is not softened."""
+    from pgr2m.pipeline.seams import soften_seams
+
+    fps = 20.0
+    t = np.arange(200) / fps
+    x = np.zeros((200, 3, 3))
+    x[:, 0, 0] = 0.5 * t                                                             # a steady walk
+    x[:, 1, 1] = 0.15 * (np.exp(-((t - 4.7) / 0.08) ** 2) + np.exp(-((t - 8.0) / 0.08) ** 2))   # two gestures
+    x[100:, 2, 2] += 0.3                                                             # a pop at the seam
+    r = soften_seams(x, [0, 100, 250], fps)
+    assert r.seconds[0] == r.seconds[2] == 0.0 and 0.0 < r.seconds[1] <= 1.0
+    assert abs(r.joints[:, 1, 1].max() - x[:, 1, 1].max()) < 1e-9                   # the gesture kept
+    assert np.abs(np.diff(r.joints[:, 2, 2])).max() * fps < 0.95 * 1.5 + 1e-6          # under the motion's peak
+    assert np.array_equal(r.joints[:80], x[:80]) and np.array_equal(r.joints[120:], x[120:])
+    assert soften_seams(x[:8], [4], fps).seconds == (0.0,)

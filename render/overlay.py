@@ -85,8 +85,8 @@ def wrap_lines(lines: Sequence[str], width: int, height: int, px: int | None = N
     f = font(px)
     room = width * 0.94 - px
     out: list[str] = []
-    for line in lines:
-        words, cur = line.split(" "), ""
+    for line in (part for text in lines for part in str(text).splitlines() or [""]):   # a newline starts a line
+        words, cur = line.replace("\t", " ").split(" "), ""
         for word in words:
             trial = f"{cur} {word}" if cur else word
             if cur and f.getlength(trial) > room:
@@ -102,6 +102,11 @@ def _rgb255(c: Sequence[float], a: int = 255) -> tuple[int, int, int, int]:
     return (*(int(round(255 * float(v))) for v in c[:3]), a)
 
 
+def _one_line(text) -> str:
+    """Return ``text`` with control characters (newlines, tabs) as spaces: the text layout refuses them."""
+    return "".join(ch if ch.isprintable() else " " for ch in str(text))
+
+
 def draw_text_panel(
     draw,
     xy: tuple[float, float],
@@ -114,6 +119,8 @@ def draw_text_panel(
     """Lines of text on a rounded translucent panel; returns the panel box."""
     f = font(px)
     pad = max(px // 4, 2)
+    # one line each: the text layout refuses control characters (a prompt with a newline failed to render)
+    lines = [_one_line(line) for line in lines]
     widths = [draw.textlength(line, font=f) for line in lines]
     w = max(widths, default=0) + 2 * pad
     h = len(lines) * (px + pad) + pad
@@ -152,7 +159,7 @@ def draw_overlay(frame: np.ndarray, spec: OverlaySpec, copy: bool = True) -> np.
     for label in spec.labels:
         if not np.all(np.isfinite(label.xy)):
             continue
-        lw = draw.textlength(label.text, font=font(px)) + 2 * max(px // 4, 2)
+        lw = draw.textlength(_one_line(label.text), font=font(px)) + 2 * max(px // 4, 2)
         lh = px + 2 * max(px // 4, 2)
         x = float(np.clip(label.xy[0], lw / 2, max(w - lw / 2, lw / 2)))  # keep the whole label inside
         y = float(np.clip(label.xy[1], below + lh, h))

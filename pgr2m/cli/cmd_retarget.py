@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import argparse
 
+from pgr2m.errors import InputError
+
 
 def run(args: argparse.Namespace) -> int:
     """Run ``pgr2m retarget`` with the parsed ``args``; return the exit status."""
@@ -22,7 +24,10 @@ def run(args: argparse.Namespace) -> int:
     from pgr2m.exporters.presets import resolve_options
 
     args.out = checked_outputs(args.out, args.target, OUTPUT_SUFFIXES, "retarget output format")
-    fps = _fps(args.fps) if args.fps else None
+    try:
+        fps = _fps(args.fps) if args.fps else None
+    except argparse.ArgumentTypeError as exc:
+        raise InputError(f"--fps: {exc}") from None
     opts = resolve_options(args.target, up_axis=args.up_axis, units=args.units, fps=fps,
                            root_motion=args.root_motion, rest_frame=True if args.rest_frame else None)
     motion = to_t2m(load_motion(args.motion), args.motion)      # here, so that a rig it cannot read names the file

@@ -445,3 +445,16 @@ def test_a_mocap_root_left_at_the_origin_is_not_drawn(tmp_path):
     import imageio.v3 as iio
 
     assert iio.imread(out).std() > 5                                                  # pixels were drawn
+
+
+def test_a_caption_or_label_with_a_newline_renders(tmp_path):
+    """A prompt or label with a newline (or tab) made the text layout fail: a newline starts a caption line, and
+    a label is one line."""
+    from pgr2m.data.procedural import walk
+
+    m = walk(seconds=0.5).with_metadata(text="a person walks\nforward")
+    path = tmp_path / "w.npz"
+    m.save(path)
+    out = tmp_path / "w.png"
+    assert main(["render", str(path), "--out", str(out), "--labels", "x\ny\tz", "--size", "160x120"]) == 0
+    assert out.is_file()

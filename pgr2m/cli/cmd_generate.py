@@ -63,9 +63,6 @@ def _shots(args: argparse.Namespace, model, timeline: str) -> list:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``pgr2m generate`` with the parsed ``args``; return the exit status."""
-    from tqdm import tqdm
-
-    from pgr2m.cleanup import CleanupConfig
     from pgr2m.cli.run_log import RunLog
     from pgr2m.pipeline.bundle import resolve_model_arg
     from pgr2m.pipeline.generate import (
@@ -73,7 +70,6 @@ def run(args: argparse.Namespace) -> int:
         check_guidance,
         check_refine_guidance,
         check_seconds,
-        generate,
     )
 
     texts = _prompts(args)
@@ -97,6 +93,19 @@ def run(args: argparse.Namespace) -> int:
     if args.refine_guidance != 1.0:                        # only then: other run logs keep their form
         options["refine_guidance"] = args.refine_guidance
     log = RunLog.open(args.out, options, overwrite=args.overwrite)
+    try:
+        return _run_into(args, log, texts, model)
+    except BaseException:                 # nothing half-done: this run's files go, what it replaced comes back
+        log.restore()
+        raise
+
+
+def _run_into(args: argparse.Namespace, log, texts: list[str], model) -> int:
+    from tqdm import tqdm
+
+    from pgr2m.cleanup import CleanupConfig
+    from pgr2m.pipeline.generate import generate
+
     out, records = log.folder, log.run["motions"]
     bar = tqdm(total=len(texts) * args.n, desc="generate", unit="motion", disable=args.quiet or len(texts) * args.n < 2)
     chunk = 32  # motions in flight: each chunk is written before the next is made (seeds are per motion)

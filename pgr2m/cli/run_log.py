@@ -6,7 +6,9 @@ its ``--out`` through :class:`RunLog`:
 * a folder that already holds outputs is **appended to**: new files are numbered after the highest number
   present, and the log (``generate.json``) gains one run record ``{"started", "options", "motions": [...]}``
   while keeping every earlier one (a log in the old one-run form ``{"motions": [...]}`` becomes the first run);
-* ``overwrite=True`` replaces the earlier outputs: the files the old log lists are removed, numbering starts
+* ``overwrite=True`` replaces the earlier outputs: the files the old log lists are put aside (a hidden folder in
+  it) while the run makes its own, removed when it has saved its log (:meth:`RunLog.save`) and put back if it
+  fails (:meth:`RunLog.restore`: a run that failed after ``--overwrite`` left nothing, an audit); numbering starts
   at 000 and the log holds this run only.
 
 Nothing is replaced silently: a new file never takes the name of an existing one (:meth:`RunLog.claim` refuses).
@@ -16,7 +18,9 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import os
 import re
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -43,6 +47,7 @@ class RunLog:
     runs: list[dict[str, Any]] = field(default_factory=list)
     run: dict[str, Any] = field(default_factory=dict)
     replaced: list[str] = field(default_factory=list)
+    aside: Path | None = None            # where the replaced outputs wait until this run has saved its log
 
     @classmethod
     def open(cls, folder: str | Path, options: dict[str, Any], *, log_name: str = "generate.json",
@@ -62,19 +67,25 @@ class RunLog:
                 raise
             runs = []
         replaced: list[str] = []
+        aside = None
         if overwrite:
+            aside = folder / f".replaced-{os.getpid()}"
+            aside.mkdir(exist_ok=True)
             for run in runs:
                 for rec in run.get("motions", []):
                     p = folder / str(rec.get("file", ""))
                     if rec.get("file") and p.is_file() and p.parent == folder:
-                        p.unlink()
+                        os.replace(p, aside / p.name)
                         replaced.append(p.name)
+            log_file = folder / log_name
+            if log_file.is_file():
+                os.replace(log_file, aside / log_name)
             runs = []
         numbers = _numbers(folder)
         first = max(numbers) + 1 if numbers else 0
         started = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
         run = {"run": len(runs), "started": started, "options": options, "motions": []}
-        return cls(folder, log_name, first, runs, run, replaced)
+        return cls(folder, log_name, first, runs, run, replaced, aside)
 
     def claim(self, name: str) -> Path:
         """Claim the path for a new output ``name``; an InputError when the name is already taken."""
@@ -85,9 +96,23 @@ class RunLog:
         return path
 
     def save(self) -> Path:
-        """Write the log (atomically): every earlier run plus this one as it stands."""
-        return write_text_atomic(self.folder / self.log_name,
-                                 json.dumps({"runs": [*self.runs, self.run]}, indent=1) + "\n")
+        """Write the log (atomically): every earlier run plus this one as it stands; drop what it replaced."""
+        out = write_text_atomic(self.folder / self.log_name,
+                                json.dumps({"runs": [*self.runs, self.run]}, indent=1) + "\n")
+        if self.aside is not None:
+            shutil.rmtree(self.aside, ignore_errors=True)
+            self.aside = None
+        return out
+
+    def restore(self) -> None:
+        """Undo a run that failed: remove the files it made and put back what ``overwrite`` put aside."""
+        for rec in self.run.get("motions", []):
+            (self.folder / str(rec.get("file", ""))).unlink(missing_ok=True)
+        if self.aside is not None:
+            for p in self.aside.iterdir():
+                os.replace(p, self.folder / p.name)
+            self.aside.rmdir()
+            self.aside = None
 
 
 def _read_runs(path: Path) -> list[dict[str, Any]]:

@@ -102,6 +102,11 @@ def test_generate_cli_timeline(tmp_path, capsys):
 
     shot = Motion.load(next(raw.glob("*.npz")))
     assert shot.metadata["cleanup"] is False
+    # --overwrite and then a run that fails: the earlier outputs are back, as they were (they were deleted)
+    before = {p.name: p.read_bytes() for p in raw.iterdir()}
+    assert main(["generate", "--overwrite", "--timeline", "0-0.1: a person walks forward", "--out", str(raw),
+                 "--quiet"]) == 2
+    assert {p.name: p.read_bytes() for p in raw.iterdir()} == before
 
 
 @pytest.mark.skipif(default_model_path() is None, reason="no built-in default model")

@@ -85,6 +85,10 @@ def run(args: argparse.Namespace) -> int:
     from pgr2m.exporters.presets import importer_settings
 
     args.out = checked_outputs(args.out, args.target, FORMATS, "export format")
+    if len(args.out) > 1 and any(o.lower().endswith(".fbx") for o in args.out):
+        from pgr2m.exporters.fbx import blender_python
+
+        blender_python()          # before any output is written: all of them or none (an audit: .bvh, then no FBX)
     if args.allow_error is not None and not args.allow_error >= 0:
         raise InputError(f"--allow-error must be a distance in millimetres (>= 0); got {args.allow_error}")
     motion = load_motion(args.motion)

@@ -85,6 +85,12 @@ def test_missing_blender_is_one_clear_line(monkeypatch, tmp_path):
     with pytest.raises(MissingExtraError, match=r"cannot import bpy.*--install"):
         export(walk(seconds=0.5), tmp_path / "w.fbx")
     assert not (tmp_path / "w.fbx").exists()
+    # several outputs on the command line: none is written (the .bvh was, then the FBX failed; an audit)
+    from pgr2m.cli import main
+
+    walk(seconds=0.5).save(tmp_path / "w.npz")
+    assert main(["export", str(tmp_path / "w.npz"), str(tmp_path / "a.bvh"), str(tmp_path / "a.fbx")]) == 2
+    assert not (tmp_path / "a.bvh").exists() and not (tmp_path / "a.fbx").exists()
 
 
 def _check(tmp_path, target: str, **options):

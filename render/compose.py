@@ -354,9 +354,12 @@ def movie_workers(config: RenderConfig, frames: int) -> int:
     """
     if config.workers is not None:
         return max(1, min(config.workers, frames))
-    if os.environ.get(WORKERS_ENV, "").strip().isdigit():  # set by callers that run several renders at once
-        return max(1, min(int(os.environ[WORKERS_ENV]), frames))
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    asked = os.environ.get(WORKERS_ENV, "").strip()
+    if asked:                                             # set by callers that run several renders at once
+        if not asked.isdigit() or int(asked) < 1:
+            raise InputError(f"{WORKERS_ENV}={asked!r}: expected a whole number of render processes ≥ 1")
+        return max(1, min(int(asked), frames, 4 * cores))  # (100 000 started 60 renderers on 2 cores; an audit)
     if cores < 2 or frames < 2 * MIN_FRAMES_PER_WORKER or _idle_cores(cores) < 1:
         return 1
     return 2

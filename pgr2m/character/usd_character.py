@@ -58,7 +58,11 @@ def _mesh(skel_prim, joint_order: list[str], bind: np.ndarray, rest: np.ndarray,
     cache = UsdSkel.Cache()
     root = UsdSkel.Root(root_prim)
     cache.Populate(root, Usd.TraverseInstanceProxies())
-    skin_to_rest = rest @ np.linalg.inv(bind)  # (J, 4, 4) skeleton space: bind pose → rest pose
+    try:
+        skin_to_rest = rest @ np.linalg.inv(bind)  # (J, 4, 4) skeleton space: bind pose → rest pose
+    except np.linalg.LinAlgError:
+        raise InputError(f"{path}: Skeleton {skel_prim.GetPath()} has a singular bindTransform (expected "
+                         "invertible joint matrices)") from None
     verts, faces, idx, wts = [], [], [], []
     count = 0
     for binding in cache.ComputeSkelBindings(root, Usd.TraverseInstanceProxies()):
@@ -152,6 +156,11 @@ def read_usd_character(path: Path):
     if not ok:
         raise InputError(f"{path}: Skeleton {skel_prim.GetPath()} joints are not a valid hierarchy ({why})")
     usd_parents = [int(p) for p in topo.GetParentIndices()]
+    roots = [tokens[k] for k, q in enumerate(usd_parents) if q < 0]
+    if len(roots) != 1:
+        raise InputError(f"{path}: Skeleton {skel_prim.GetPath()} has {len(roots)} root joints ({', '.join(roots[:4])}"
+                         f"{' …' if len(roots) > 4 else ''}); a character's joints hang from one root (each path "
+                         "under its parent's)")
     j = len(tokens)
     bind_attr, rest_attr = skel.GetBindTransformsAttr().Get(), skel.GetRestTransformsAttr().Get()
     rest_local = _np(rest_attr) if rest_attr is not None and len(rest_attr) == j else None
@@ -160,8 +169,12 @@ def read_usd_character(path: Path):
         raise InputError(f"{path}: Skeleton {skel_prim.GetPath()} has neither restTransforms nor bindTransforms "
                          f"for its {j} joints (expected one of them to give the rest pose)")
     if rest_local is None:  # the bind pose is the rest pose: its locals are parent⁻¹ · child
-        rest_local = np.stack([bind[c] if p < 0 else np.linalg.solve(bind[p], bind[c])
-                               for c, p in enumerate(usd_parents)])
+        try:
+            rest_local = np.stack([bind[c] if p < 0 else np.linalg.solve(bind[p], bind[c])
+                                   for c, p in enumerate(usd_parents)])
+        except np.linalg.LinAlgError:
+            raise InputError(f"{path}: Skeleton {skel_prim.GetPath()} has a singular bindTransform (expected "
+                             "invertible joint matrices)") from None
     rest = np.zeros((j, 4, 4))
     for c, p in enumerate(usd_parents):  # UsdSkel orders parents before children
         rest[c] = rest_local[c] if p < 0 else rest[p] @ rest_local[c]
@@ -170,6 +183,11 @@ def read_usd_character(path: Path):
     skel_world = _np([UsdGeom.Xformable(skel_prim).ComputeLocalToWorldTransform(Usd.TimeCode.Default())])[0]
     up = str(UsdGeom.GetStageUpAxis(stage)).upper()
     meters = float(UsdGeom.GetStageMetersPerUnit(stage))
+    if up not in ("Y", "Z") or not (np.isfinite(meters) and meters > 0):
+        raise InputError(f"{path}: the stage's upAxis {up!r} and metersPerUnit {meters:g}: expected Y or Z, and a "
+                         "size > 0")
+    if not (np.isfinite(rest).all() and np.isfinite(bind).all() and np.isfinite(skel_world).all()):
+        raise InputError(f"{path}: Skeleton {skel_prim.GetPath()}'s rest, bind or prim transforms are not finite")
     to_y = _to_pgr2m(up, meters)
     world = to_y @ skel_world @ rest
     pos = world[:, :3, 3]

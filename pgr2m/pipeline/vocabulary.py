@@ -408,13 +408,21 @@ class Vocabulary:
         try:
             meta = json.loads(meta_path.read_text(encoding="utf-8"))
             emb = load_file(str(emb_path))["embeddings"]
-            return cls(list(meta["captions"]), emb, dict(meta["encoder"]), float(meta["threshold"]),
+            threshold = float(meta["threshold"])
+            if not (np.isfinite(threshold) and -1.0 <= threshold <= 1.0):
+                raise ValueError(f"threshold {threshold} is not a cosine similarity")
+            if emb.ndim != 2 or emb.shape[0] != len(meta["captions"]) or not np.isfinite(emb).all():
+                raise ValueError(f"embeddings of shape {emb.shape} for {len(meta['captions'])} captions")
+            return cls(list(meta["captions"]), emb, dict(meta["encoder"]), threshold,
                        [tuple(x) if x else None for x in meta["labels"]], dict(meta.get("action_clips", {})),
                        dict(meta.get("pair_clips", {})),
                        [CalibrationRow(**r) for r in meta.get("calibration", [])], dict(meta.get("source", {})),
                        _checked_measured(meta.get("measured", {}), folder))
-        except (json.JSONDecodeError, KeyError, TypeError) as exc:
-            raise InputError(f"{folder}: malformed vocabulary ({exc!r}); rebuild it with 'pgr2m vocab build'") from None
+        except Exception as exc:       # a damaged file of any kind (safetensors raises its own error type)
+            if isinstance(exc, InputError):
+                raise
+            raise InputError(f"{folder}: malformed vocabulary ({str(exc)[:120]}); rebuild it with 'pgr2m vocab "
+                             "build'") from None
 
 
 def _is_scale(g: Any) -> bool:

@@ -248,3 +248,32 @@ def test_a_placed_usd_skeleton_starts_where_it_stands_and_walks_the_way_it_faces
     faces = np.array([-left[2], 0.0, left[0]]) / np.hypot(left[0], left[2])   # left at +X faces +Z
     travel = (pelvis[-1] - pelvis[0]) * np.array([1.0, 0.0, 1.0])
     assert faces @ travel / np.linalg.norm(travel) > 0.99 and np.linalg.norm(travel) > 2.0, (faces, travel)
+
+
+def test_a_damaged_usd_character_is_one_clear_error(tmp_path):
+    """Non-finite rest transforms (legal in USD) went on into NaN outputs, a metersPerUnit of 0 into an internal
+    error, a second root joint into one at the BVH writer (an audit): each is refused where it is read."""
+    pc = make_character("unreal", pose="T", scale=0.9)
+    bad = _pxr_character(tmp_path / "nan.usda", pc, with_mesh=False)
+    stage = Usd.Stage.Open(str(bad))
+    skel = UsdSkel.Skeleton(stage.GetPrimAtPath("/Hero/Rig"))
+    m = np.array(skel.GetBindTransformsAttr().Get())
+    m[3, 3, 0] = np.nan
+    skel.GetBindTransformsAttr().Set(Vt.Matrix4dArray.FromNumpy(m))
+    stage.GetRootLayer().Save()
+    with pytest.raises(InputError, match="not finite"):
+        read_character(bad)
+    scale = _pxr_character(tmp_path / "mpu.usda", pc, with_mesh=False)
+    stage = Usd.Stage.Open(str(scale))
+    UsdGeom.SetStageMetersPerUnit(stage, 0.0)
+    stage.GetRootLayer().Save()
+    with pytest.raises(InputError, match="metersPerUnit"):
+        read_character(scale)
+    roots = _pxr_character(tmp_path / "roots.usda", pc, with_mesh=False)
+    stage = Usd.Stage.Open(str(roots))
+    skel = UsdSkel.Skeleton(stage.GetPrimAtPath("/Hero/Rig"))
+    joints = list(skel.GetJointsAttr().Get())
+    skel.GetJointsAttr().Set(Vt.TokenArray([*joints[:-1], "Stray"]))
+    stage.GetRootLayer().Save()
+    with pytest.raises(InputError, match="2 root joints"):
+        read_character(roots)

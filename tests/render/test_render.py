@@ -458,3 +458,16 @@ def test_a_caption_or_label_with_a_newline_renders(tmp_path):
     out = tmp_path / "w.png"
     assert main(["render", str(path), "--out", str(out), "--labels", "x\ny\tz", "--size", "160x120"]) == 0
     assert out.is_file()
+
+
+def test_a_bad_render_workers_setting_is_one_clear_error(monkeypatch):
+    """PGR2M_RENDER_WORKERS 'abc' or -5 was ignored and 100000 started 60 renderers on 2 cores (an audit)."""
+    from pgr2m.errors import InputError
+    from pgr2m.render.compose import RenderConfig, movie_workers
+
+    for bad in ("abc", "-5", "0"):
+        monkeypatch.setenv("PGR2M_RENDER_WORKERS", bad)
+        with pytest.raises(InputError, match="PGR2M_RENDER_WORKERS"):
+            movie_workers(RenderConfig(), 1000)
+    monkeypatch.setenv("PGR2M_RENDER_WORKERS", "100000")
+    assert movie_workers(RenderConfig(), 1000) <= 4 * os.cpu_count()

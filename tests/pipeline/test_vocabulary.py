@@ -249,3 +249,33 @@ def test_the_built_in_model_samples_its_measured_actions_at_their_guidance():
     forced = generate(prompt, model, seconds=2, cleanup=None, guidance=model.guidance)[0]
     assert forced.metadata["guidance"] == model.guidance
     assert not np.array_equal(forced.positions, alone.positions)
+
+
+def test_a_damaged_vocabulary_is_one_clear_error(tmp_path):
+    """A truncated embeddings file raised safetensors' own error, a threshold "high" a ValueError, and a NaN
+    threshold flagged every prompt (an audit): each is an InputError naming the folder."""
+    import json
+    import shutil
+    from pathlib import Path
+
+    import pytest
+
+    from pgr2m.errors import InputError
+    from pgr2m.pipeline.vocabulary import Vocabulary
+
+    shipped = Path(__file__).resolve().parents[2] / "pgr2m" / "weights" / "default" / "vocab"
+    if not (shipped / "vocab.json").is_file():
+        pytest.skip("no built-in vocabulary")
+    for name, damage in (("trunc", "trunc"), ("high", "high"), ("nan", float("nan"))):
+        folder = tmp_path / name
+        shutil.copytree(shipped, folder)
+        if damage == "trunc":
+            data = (folder / "vocab.safetensors").read_bytes()
+            (folder / "vocab.safetensors").write_bytes(data[: len(data) // 3])
+        else:
+            meta = json.loads((folder / "vocab.json").read_text())
+            meta["threshold"] = damage
+            (folder / "vocab.json").write_text(json.dumps(meta))
+        with pytest.raises(InputError, match="malformed vocabulary"):
+            Vocabulary.load(folder)
+    assert Vocabulary.load(shipped).threshold > 0

@@ -28,6 +28,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from pgr2m.errors import InputError
 from pgr2m.geometry.rotations_np import quat_to_matrix
 
 __all__ = [
@@ -287,7 +288,8 @@ def mannequin_mesh(
         nose = cfg.nose_radius_ratio * r
         rigid(centre + fwd * (NOSE[0] * r), centre + fwd * (NOSE[1] * r), nose, head)
     if not verts:
-        raise ValueError("mannequin_mesh: the skeleton has no bone of non-zero length")
+        raise InputError("the skeleton has no bone of non-zero length, so no mannequin to skin: export it as .bvh, "
+                         "or without a mesh (--no-mannequin)")
     jw = np.concatenate(wts)
     jw /= jw.sum(axis=1, keepdims=True)
     return Mesh(

@@ -141,3 +141,17 @@ def test_joint_names_with_blanks_are_written_so_readers_keep_them_apart(tmp_path
     export(spaced, out)
     names = [j.Name for j, _, _ in bvhio.readAsHierarchy(str(out)).layout()]
     assert len(set(names)) == len(names) == 22 and names[0] == "Bip01_pelvis"
+
+
+def test_a_one_joint_motion_exports_or_says_why_not(tmp_path, capsys):
+    """A 1-joint BVH to .glb was an internal error from the mannequin (an audit): one clear line saying what to
+    do; without the mannequin it exports."""
+    from pgr2m.cli import main
+
+    src = tmp_path / "one.bvh"
+    src.write_text("HIERARCHY\nROOT Body\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition Zposition Zrotation "
+                   "Xrotation Yrotation\n End Site\n {\n  OFFSET 0 10 0\n }\n}\nMOTION\nFrames: 3\nFrame Time: "
+                   "0.033333\n0 90 0 0 0 0\n0 91 0 0 0 0\n0 92 0 0 0 0\n")
+    assert main(["export", str(src), str(tmp_path / "one.glb")]) == 2
+    assert "no bone of non-zero length" in capsys.readouterr().err and not (tmp_path / "one.glb").exists()
+    assert main(["export", str(src), str(tmp_path / "one.glb"), "--no-mannequin"]) == 0

@@ -31,8 +31,8 @@ def _fps(text: str) -> float | str:
     except ValueError:
         raise argparse.ArgumentTypeError(
             f"expected 'native' or a frame rate such as 24, 30, 60; got {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"frame rate must be positive; got {text!r}")
+    if not 1.0 <= value <= 1000.0:            # the rates a motion may have (pgr2m.data.motion_io MIN/MAX_FPS)
+        raise argparse.ArgumentTypeError(f"frame rate must be 1 to 1000 fps; got {text!r}")
     return value
 
 

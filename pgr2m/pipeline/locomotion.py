@@ -39,6 +39,8 @@ from typing import NamedTuple
 import numpy as np
 
 from pgr2m.errors import InputError
+from pgr2m.geometry.skeleton import T2M
+from pgr2m.geometry.time_filters import gaussian_nearest, minimum_nearest
 from pgr2m.motion import positions_at
 from pgr2m.pipeline.pose_moves import PoseMove
 
@@ -126,7 +128,7 @@ BOTH_FEET_SHARE = 0.2
 LANDING_S = 0.07
 #: the shares are smoothed over this long (Gaussian σ), so the body's turn rate never jumps
 SHARE_SMOOTH_S = 0.05
-_FEET = ((7, 10), (8, 11))                 # T2M (ankle, toe), left then right
+_FEET = (T2M.contact_order[:2], T2M.contact_order[2:])   # T2M (ankle, toe), left then right
 
 
 def _standing(j: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
@@ -153,51 +155,41 @@ def _falls(x: np.ndarray, full: float, none: float) -> np.ndarray:
     return np.clip((none - x) / (none - full), 0.0, 1.0)
 
 
-def _turn_share(rest: np.ndarray, over: int, fps: float | None) -> np.ndarray:
-    """(n,) the share of the whole turn made by each frame of ``rest`` (n, 22, 3): 0 → 1 by frame ``over``.
+def _turn_share(n: int, over: int, share: np.ndarray | None, fps: float | None) -> np.ndarray:
+    """(n,) the share of the whole turn made by each of ``n`` frames: 0 → 1 by frame ``over``.
 
-    Eased (a smoothstep); with ``fps``, each step's part weighted by the feet the source stands on (1 on one
-    foot or none, :data:`BOTH_FEET_SHARE` on both), the weights smoothed over :data:`SHARE_SMOOTH_S`."""
-    x = np.clip(np.arange(rest.shape[0]) / over, 0.0, 1.0)
-    eased = _ease(x)
-    if fps is None or rest.shape[0] < 3:
+    Eased (a smoothstep); with the feet's standing shares (n, 2) (:func:`_standing`, at ``fps``), each step's part
+    weighted by the feet the source stands on (1 on one foot or none, :data:`BOTH_FEET_SHARE` on both), the
+    weights smoothed over :data:`SHARE_SMOOTH_S`."""
+    eased = _ease(np.clip(np.arange(n) / over, 0.0, 1.0))
+    if share is None:
         return eased
-    share, _ = _standing(rest, fps)
     r = int(round(LANDING_S * fps))                 # a foot about to land or just lifted counts as standing
-    near = np.stack([np.max(np.stack([np.roll(np.pad(share[:, f], r, mode="edge"), k)[r:len(share) + r]
-                                      for k in range(-r, r + 1)]), axis=0) for f in (0, 1)], axis=1)
+    near = -minimum_nearest(-share, 2 * r + 1)                                          # (n, 2) running max
     weight = 1.0 - (1.0 - BOTH_FEET_SHARE) * near[:, 0] * near[:, 1]                    # (n,)
-    weight = _gaussian(weight, SHARE_SMOOTH_S * fps)
+    sigma = SHARE_SMOOTH_S * fps
+    if sigma > 0.3:
+        weight = gaussian_nearest(weight, sigma, truncate=3.0)
     step = np.diff(eased) * 0.5 * (weight[1:] + weight[:-1])                           # (n − 1,)
     if step.sum() <= 0:
         return eased
     return np.concatenate([[0.0], np.cumsum(step) / step.sum()])
 
 
-def _pivots(rest: np.ndarray, fps: float | None) -> np.ndarray:
+def _pivots(rest: np.ndarray, standing: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
     """(n, 3) the point each step k (frame k − 1 → k) of a turn turns about: the standing foot at k − 1.
 
-    Between the feet by how much each stands, the root where neither does (in the air); row 0 is unused. Without
-    ``fps``: the root's previous position (the body turned about its root)."""
+    Between the feet by how much each stands (``standing``: :func:`_standing` of ``rest``), the root where neither
+    does (in the air); row 0 is unused. Without: the root's previous position (the body turned about its root)."""
     prev = np.concatenate([rest[:1], rest[:-1]])                                        # (n, 22, 3): frame k − 1
-    if fps is None or rest.shape[0] < 3:
+    if standing is None:
         return prev[:, 0].copy()
-    share, where = _standing(rest, fps)
+    share, where = standing
     share = np.concatenate([share[:1], share[:-1]])
     where = np.concatenate([where[:1], where[:-1]])
     air = (1.0 - share[:, 0]) * (1.0 - share[:, 1])
     total = share[:, 0] + share[:, 1] + air
     return (share[:, :1] * where[:, 0] + share[:, 1:] * where[:, 1] + air[:, None] * prev[:, 0]) / total[:, None]
-
-
-def _gaussian(x: np.ndarray, sigma: float) -> np.ndarray:
-    """x (n,) smoothed by a Gaussian of ``sigma`` frames, the ends mirrored."""
-    if sigma <= 0.3:
-        return x
-    r = int(np.ceil(3 * sigma))
-    k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
-    padded = np.pad(x, r, mode="symmetric" if len(x) > r else "edge")
-    return np.convolve(padded, k / k.sum(), mode="valid")
 
 
 def _pace(j: np.ndarray, start: int, stop: int, factor: float, ease: int, t: int) -> Carried:
@@ -269,8 +261,10 @@ def locomote(joints: np.ndarray, start: int, stop: int, move: PoseMove, ease: in
             raise InputError(f"a turn needs side left or right; got {move.side!r}")
         sign = 1.0 if move.side == "left" else -1.0
         rest = j[start:t]                                                                         # (T − a, 22, 3)
-        phi = sign * np.radians(move.degrees) * _turn_share(rest, max((n - 1) // 2, 1), fps)        # (T − a,)
-        pivot = _pivots(rest, fps) * np.array([1.0, 0.0, 1.0])       # (T − a, 3): step k turns about pivot[k]
+        standing = _standing(rest, fps) if fps is not None and rest.shape[0] >= 3 else None       # (once)
+        phi = sign * np.radians(move.degrees) * _turn_share(rest.shape[0], max((n - 1) // 2, 1),
+                                                            None if standing is None else standing[0], fps)
+        pivot = _pivots(rest, standing) * np.array([1.0, 0.0, 1.0])  # (T − a, 3): step k turns about pivot[k]
         # frame k is R(φ_k)·x + c_k; a point still in the source from k − 1 to k stays still when
         # c_k = c_{k−1} + (R(φ_{k−1}) − R(φ_k))·pivot_k (about the root, pivot_k = root_{k−1}: its old path)
         steps = turn_y(pivot[1:], phi[:-1]) - turn_y(pivot[1:], phi[1:])                        # (T − a − 1, 3)

@@ -413,34 +413,30 @@ def decoded_joints(features: np.ndarray) -> np.ndarray:
 
 def decode_codes(model: TextToMotionModel, pose: torch.Tensor, residual: torch.Tensor | None,
                  backend: str = "pgr2m", threads: int | ThreadPlan | None = None,
-                 timings: dict[str, float] | None = None, cleanup: CleanupConfig | None = None,
-                 seams: Sequence[int] = (), softened: list[float] | None = None) -> np.ndarray:
+                 timings: dict[str, float] | None = None, cleanup: CleanupConfig | None = None) -> np.ndarray:
     """Decode one motion's codes to joints (T, J, 3), rigid and realised on the exporters' rig.
 
     Pose (T′, 392), residual (S, T′) or None, decoded by ``model.decoder_for(backend)``, with the canonical
     bone lengths (:func:`pgr2m.data.features.rigid_bones`), realised on the rig the exporters write
     (:func:`pgr2m.geometry.realise.realise`: exports match exactly), then with ``cleanup`` planted feet on
     a floor (:func:`pgr2m.cleanup.cleanup_motion`, told the model's own foot-contact features; its result is
-    the rig's again). ``threads``/``timings``: as :func:`generate_codes` (stages ``decode`` and ``joints``).
-    ``seams``: frames where a shot's segments meet, softened first where they are faster than the motion
-    elsewhere (:func:`pgr2m.pipeline.seams.soften_seams`; how long each was softened over is appended to
-    ``softened``, seconds)."""
+    the rig's again). ``threads``/``timings``: as :func:`generate_codes` (stages ``decode`` and ``joints``)."""
     plan = as_plan(threads)
     feats = decode_features(model, pose, residual, backend, plan, timings)
     with stage_threads(plan, "joints", timings=timings):
-        if seams:
-            from pgr2m.pipeline.seams import soften_seams
+        return cleaned_joints(model, decoded_joints(feats), feats, cleanup)
 
-            soft = soften_seams(rigid_bones(features_to_joints(feats)), seams, model.fps)
-            joints = realise(rigid_bones(soft.joints.astype(np.float32)))
-            if softened is not None:
-                softened.extend(soft.seconds)
-        else:
-            joints = decoded_joints(feats)
-        if cleanup is not None:           # the clean-up puts its result back on the rig (CleanupConfig.realise)
-            joints = cleanup_motion(Motion.from_joints(joints, fps=model.fps), cleanup,
-                                    contacts=feats[:, -4:]).motion.positions
+
+def cleaned_joints(model: TextToMotionModel, joints: np.ndarray, features: np.ndarray,
+                   cleanup: CleanupConfig | None) -> np.ndarray:
+    """Return decoded ``joints`` (T, J, 3) cleaned up with ``cleanup`` (None: as they are).
+
+    The clean-up is told the model's own foot-contact features (the last four of ``features``, (T, F)) and puts
+    its result back on the rig (``CleanupConfig.realise``)."""
+    if cleanup is None:
         return joints
+    return cleanup_motion(Motion.from_joints(joints, fps=model.fps), cleanup,
+                          contacts=features[:, -4:]).motion.positions
 
 
 def check_seconds(model: TextToMotionModel, seconds: float | None) -> int | None:

@@ -18,6 +18,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from pgr2m.geometry.time_filters import gaussian_nearest
+
 __all__ = ["SEAM_WINDOW", "MAX_SOFTEN_S", "MARGIN", "Softened", "peak_speeds", "soften_seams"]
 
 #: frames either side of a seam whose joint speeds are the seam's (as :func:`pgr2m.pipeline.shots.seam_report`)
@@ -48,18 +50,6 @@ def _near(t: int, seams: Sequence[int], window: int) -> np.ndarray:
     return near
 
 
-def _lowpass(x: np.ndarray, sigma: float) -> np.ndarray:
-    """x (T, …) smoothed along time by a Gaussian of ``sigma`` frames, the ends held."""
-    r = max(1, int(np.ceil(3 * sigma)))
-    k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
-    k /= k.sum()
-    pad = np.concatenate([np.repeat(x[:1], r, 0), x, np.repeat(x[-1:], r, 0)])
-    out = np.zeros_like(x)
-    for i, w in enumerate(k):
-        out += w * pad[i: i + len(x)]
-    return out
-
-
 def soften_seams(joints: np.ndarray, seams: Sequence[int], fps: float) -> Softened:
     """Soften each seam of ``joints`` (T, J, 3) at frames ``seams`` that is faster than the motion elsewhere."""
     x = np.asarray(joints, dtype=np.float64)
@@ -84,7 +74,7 @@ def soften_seams(joints: np.ndarray, seams: Sequence[int], fps: float) -> Soften
             u = np.clip(1.0 - np.abs(np.arange(lo, hi) - f) / h, 0.0, 1.0)
             w = (u * u * (3.0 - 2.0 * u))[:, None, None]                     # smoothstep bump, 1 at the seam
             tried = out.copy()
-            tried[lo:hi] = out[lo:hi] + w * (_lowpass(out, h / 2.0)[lo:hi] - out[lo:hi])
+            tried[lo:hi] = out[lo:hi] + w * (gaussian_nearest(out, h / 2.0, truncate=3.0)[lo:hi] - out[lo:hi])
             speed = peak_speeds(tried, fps)
             # the seam's own frames decide; nothing else in the window may get faster than it was
             span = slice(max(0, lo - 1), min(t - 1, hi))

@@ -31,7 +31,9 @@ import numpy as np
 import torch
 
 from pgr2m.cleanup import CleanupConfig
+from pgr2m.data.features import features_to_joints, rigid_bones
 from pgr2m.errors import InputError
+from pgr2m.geometry.realise import realise
 from pgr2m.motion import Motion
 from pgr2m.pipeline.generate import (
     BACKENDS,
@@ -43,10 +45,12 @@ from pgr2m.pipeline.generate import (
     check_guidance,
     check_precision,
     check_refine_guidance,
-    decode_codes,
+    cleaned_joints,
+    decode_features,
     prompt_guidance,
     vocabulary_matches,
 )
+from pgr2m.pipeline.seams import soften_seams
 from pgr2m.pipeline.threads import ThreadPlan, as_plan, stage_threads
 from pgr2m.pipeline.timeline import ShotSegment, parse_timeline
 from pgr2m.posecodes import MODEL_STRIDE, NUM_CODES
@@ -196,9 +200,11 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
     if moved:
         log.warning("shot: segment times are whole pose-code frames (%g s): %s", MODEL_STRIDE / model.fps,
                     ", ".join(f"{a:g} s → {b:g} s" for a, b in moved))
-    softened: list[float] = []
-    joints = decode_codes(model, pose, residual, backend, plan, cleanup=cleanup, seams=frames[:-1],
-                          softened=softened)
+    feats = decode_features(model, pose, residual, backend, plan)     # the whole shot at once
+    with stage_threads(plan, "joints"):
+        soft = soften_seams(rigid_bones(features_to_joints(feats)), frames[:-1], model.fps)
+        joints = cleaned_joints(model, realise(rigid_bones(soft.joints.astype(np.float32))), feats, cleanup)
+    softened = soft.seconds
     records = []
     for i, s in enumerate(segments):
         rec = {"start_s": s.start_s, "end_s": s.end_s, "text": s.text,

@@ -1,7 +1,8 @@
 """A character: its skeleton, its rest (bind) pose and, for glTF, its own skinned mesh, read from a file.
 
 A BVH whose zero-rotation pose is not a standing figure (some datasets, e.g. Bandai Namco's, write each OFFSET in
-its bone's own frame) keeps its first frame as ``first_pose``; retargeting then uses that as the rest pose.
+its bone's own frame) keeps its first frame as ``first_pose`` and frames of the file as ``poses``; retargeting
+then binds it in the one that stands on both feet (:func:`pgr2m.character.transfer.retarget`).
 
 ``read_character(path)`` reads ``.fbx`` (converted to GLB by Blender, :func:`pgr2m.exporters.fbx.fbx_to_glb`),
 ``.bvh`` (the rest pose is the OFFSETs with zero rotations; units guessed from the figure's height in the first

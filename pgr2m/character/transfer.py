@@ -259,7 +259,7 @@ def _standing(ch: Character, cmap: dict[str, int]) -> tuple[Character, bool]:
     take (an audit: a Bandai Namco dataset-2 walk)."""
     if _stands(ch.rest_positions, cmap):
         return ch, False
-    poses = [p for p in (ch.first_pose, *(() if ch.poses is None else ch.poses)) if p is not None]
+    poses = [] if ch.poses is None else list(ch.poses)               # the file's frames, its first frame first
     best = _flattest(np.asarray(poses, dtype=np.float64), cmap) if poses else None
     if best is not None:
         # (as a mocap file's is, Bandai Namco's: expected, so said at info level, not a warning on every edit of

@@ -73,5 +73,5 @@ def parse_timeline(spec: str | list) -> list[ShotSegment]:
 
 
 def looks_like_timeline(text: str) -> bool:
-    """Whether a prompt is a timeline (``"0-4: …"``), given where one prompt was expected."""
-    return bool(_SEGMENT.match(text)) and bool(re.match(r"^\s*\d", text))
+    """Return whether a prompt is a timeline (``"0-4: …"``), given where one prompt was expected."""
+    return bool(_SEGMENT.match(text))

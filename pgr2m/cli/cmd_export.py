@@ -66,7 +66,8 @@ def _with_recommended_suffix(out: str, target: str | None) -> str:
 def checked_outputs(outs: list[str], target: str | None, formats, what: str) -> list[str]:
     """Give output paths without a suffix the target's recommended one, and check every suffix.
 
-    Each path must end in one of ``formats`` (else an InputError naming ``what`` was unknown).
+    Each path must end in one of ``formats`` (else an InputError naming ``what`` was unknown); with several, one
+    of them .fbx, Blender is found first (a MissingExtraError before any is written).
     """
     outs = [_with_recommended_suffix(out, target) for out in outs]
     for out in outs:
@@ -74,6 +75,10 @@ def checked_outputs(outs: list[str], target: str | None, formats, what: str) -> 
         if suffix not in formats:
             raise InputError(f"{out}: unknown {what} {suffix or '(no extension)'!r}; expected one of "
                              f"{', '.join(formats)}")
+    if len(outs) > 1 and any(o.lower().endswith(".fbx") for o in outs):
+        from pgr2m.exporters.fbx import blender_python
+
+        blender_python()          # before any output is written: all of them or none (an audit: .bvh, then no FBX)
     return outs
 
 
@@ -85,10 +90,6 @@ def run(args: argparse.Namespace) -> int:
     from pgr2m.exporters.presets import importer_settings
 
     args.out = checked_outputs(args.out, args.target, FORMATS, "export format")
-    if len(args.out) > 1 and any(o.lower().endswith(".fbx") for o in args.out):
-        from pgr2m.exporters.fbx import blender_python
-
-        blender_python()          # before any output is written: all of them or none (an audit: .bvh, then no FBX)
     if args.allow_error is not None and not args.allow_error >= 0:
         raise InputError(f"--allow-error must be a distance in millimetres (>= 0); got {args.allow_error}")
     motion = load_motion(args.motion)

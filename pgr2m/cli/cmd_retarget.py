@@ -24,10 +24,6 @@ def run(args: argparse.Namespace) -> int:
     from pgr2m.exporters.presets import resolve_options
 
     args.out = checked_outputs(args.out, args.target, OUTPUT_SUFFIXES, "retarget output format")
-    if len(args.out) > 1 and any(o.lower().endswith(".fbx") for o in args.out):
-        from pgr2m.exporters.fbx import blender_python
-
-        blender_python()                          # before any output is written: all of them or none
     try:
         fps = _fps(args.fps) if args.fps else None
     except argparse.ArgumentTypeError as exc:

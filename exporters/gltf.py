@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from pgr2m.exporters.presets import ExportOptions
-from pgr2m.exporters.rig import Rig, mannequin_for, provenance
+from pgr2m.exporters.rig import Rig, animation_name, mannequin_for, provenance
 from pgr2m.geometry.kinematics_np import children as child_lists
 
 __all__ = ["glb_bytes", "gltf_text", "gltf_document"]
@@ -148,7 +148,7 @@ def gltf_document(rig: Rig, options: ExportOptions) -> tuple[dict[str, Any], byt
         samplers.append({"input": times, "output": out, "interpolation": "LINEAR"})
         channels.append({"sampler": len(samplers) - 1, "target": {"node": k, "path": "rotation"}})
     doc["animations"] = [
-        {"name": str(rig.metadata.get("text") or "motion"), "samplers": samplers, "channels": channels}
+        {"name": animation_name(rig.metadata, "motion"), "samplers": samplers, "channels": channels}
     ]
     while len(buf.data) % 4:
         buf.data.append(0)

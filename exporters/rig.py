@@ -35,6 +35,8 @@ __all__ = [
     "expected_positions",
     "mannequin_for",
     "provenance",
+    "json_safe",
+    "animation_name",
 ]
 
 log = logging.getLogger(__name__)
@@ -284,17 +286,46 @@ def mannequin_for(rig: Rig, segments: int = 12) -> Mesh:
     )
 
 
+def json_safe(value: Any) -> Any:
+    """``value`` as JSON that every reader takes: NUL and the other control characters but tab and newline
+    dropped from strings (USD cuts a string at a NUL; FBX and many tools choke on them), a non-finite float as its
+    name ("nan", "inf": the JSON standard has no NaN, and glTF readers refuse the file), numpy scalars and arrays as
+    numbers and lists, anything else as its ``str``."""
+    if isinstance(value, str):
+        return value.translate(_CONTROL_CHARACTERS)
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, bool) or value is None or isinstance(value, int):
+        return value
+    if isinstance(value, float):
+        return value if np.isfinite(value) else str(value)
+    if isinstance(value, dict):
+        return {json_safe(str(k)): json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [json_safe(v) for v in (value.tolist() if isinstance(value, np.ndarray) else value)]
+    return json_safe(str(value))
+
+
+_CONTROL_CHARACTERS = {c: None for c in range(32) if chr(c) not in "\t\n"} | {0x7F: None}
+
+
+def animation_name(metadata: dict[str, Any], fallback: str) -> str:
+    """The name an animation takes from its motion's text (cleaned as :func:`json_safe` cleans), or ``fallback``."""
+    text = json_safe(str(metadata.get("text") or "")).strip()
+    return text or fallback
+
+
 def provenance(rig: Rig) -> dict[str, Any]:
-    """Scalar provenance values for customData / extras (text, seed, backend, model id and hash, source …)."""
-    meta = rig.metadata
+    """Scalar provenance values for customData / extras (text, seed, backend, model id and hash, source …).
+
+    Every value is :func:`json_safe`; ``metadata_json`` is all of the motion's metadata as strict JSON."""
+    meta = json_safe(rig.metadata)
     out: dict[str, Any] = {}
     for key in PROVENANCE_KEYS:
         if key in meta and meta[key] is not None:
             v = meta[key]
-            out[key] = (
-                v if isinstance(v, (int, float, str, bool)) else json.dumps(v, sort_keys=True, default=str)
-            )
-    out["metadata_json"] = json.dumps(meta, sort_keys=True, default=str)
+            out[key] = v if isinstance(v, (int, float, str, bool)) else json.dumps(v, sort_keys=True, allow_nan=False)
+    out["metadata_json"] = json.dumps(meta, sort_keys=True, allow_nan=False)
     out["ik_max_error_mm"] = float(np.round(rig.ik_error_m.max() * 1000.0, 4))
     out["generator"] = "pgr2m"
     return out

@@ -34,7 +34,7 @@ import torch
 from pgr2m.character.transfer import Retargeted
 from pgr2m.errors import InputError
 from pgr2m.exporters.presets import ExportOptions
-from pgr2m.exporters.rig import Rig, axis_conversion, provenance
+from pgr2m.exporters.rig import Rig, animation_name, axis_conversion, provenance
 from pgr2m.files import atomic_path
 from pgr2m.geometry.rotations import matrix_to_quat, qfix, qinv, qmul, qrot
 
@@ -208,7 +208,7 @@ def character_gltf(res: Retargeted, options: ExportOptions) -> tuple[dict[str, A
     for m in moving:
         samplers.append({"input": times, "output": add(moved_t[m], "VEC3"), "interpolation": "LINEAR"})
         channels.append({"sampler": len(samplers) - 1, "target": {"node": src.joint_nodes[m], "path": "translation"}})
-    doc["animations"] = [{"name": str(res.metadata.get("text") or "retargeted"), "samplers": samplers,
+    doc["animations"] = [{"name": animation_name(res.metadata, "retargeted"), "samplers": samplers,
                           "channels": channels}]
     doc.setdefault("buffers", [{}])
     doc["buffers"] = [{"byteLength": len(binary)}] + doc["buffers"][1:]

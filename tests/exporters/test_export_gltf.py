@@ -60,6 +60,21 @@ def test_structure_and_provenance():
     assert to_glb(m, naming="humanik") == data, "deterministic"
 
 
+def test_metadata_with_nan_and_nul_gives_valid_json(tmp_path):
+    """Free-form metadata (a NaN, an inf in a nested dict, NUL in a string) reaches the file as strict JSON."""
+    m = CASES["wave"].with_metadata(text="waves\x00 hello", seed=float("nan"), note={"x": float("inf")})
+    path = export(m, tmp_path / "w.glb")
+    report = assert_valid(path)
+    assert report["issues"]["numWarnings"] == 0, report["issues"]["messages"]
+    data = path.read_bytes()
+    (jlen,) = struct.unpack_from("<I", data, 12)
+    doc = json.loads(data[20 : 20 + jlen], parse_constant=lambda c: pytest.fail(f"{c} in the JSON"))
+    extras = doc["asset"]["extras"]
+    assert extras["text"] == "waves hello" and extras["seed"] == "nan"
+    assert json.loads(extras["metadata_json"])["note"] == {"x": "inf"}
+    assert doc["animations"][0]["name"] == "waves hello"
+
+
 def test_without_mannequin(tmp_path):
     path = export(CASES["squat"], tmp_path / "s.glb", mannequin=False)
     assert_valid(path)

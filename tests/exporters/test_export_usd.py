@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -172,3 +174,12 @@ def test_deterministic_bytes(tmp_path):
     a = export(m, tmp_path / "a.usda").read_bytes()
     b = export(m, tmp_path / "b.usda").read_bytes()
     assert a == b
+
+
+def test_metadata_with_nul_is_not_cut(tmp_path):
+    """USD cuts a string at a NUL: the provenance arrives without it, whole, and a NaN as its name."""
+    m = CASES["squat"].with_metadata(text="squats\x00 low", model_hash="ab\x00cd", seed=float("nan"))
+    stage = Usd.Stage.Open(str(export(m, tmp_path / "s.usda")))
+    info = stage.GetPrimAtPath("/Character").GetCustomData()["pgr2m"]
+    assert (info["text"], info["model_hash"], info["seed"]) == ("squats low", "abcd", "nan")
+    assert json.loads(info["metadata_json"])["text"] == "squats low"

@@ -287,10 +287,11 @@ def mannequin_for(rig: Rig, segments: int = 12) -> Mesh:
 
 
 def json_safe(value: Any) -> Any:
-    """``value`` as JSON that every reader takes: NUL and the other control characters but tab and newline
-    dropped from strings (USD cuts a string at a NUL; FBX and many tools choke on them), a non-finite float as its
-    name ("nan", "inf": the JSON standard has no NaN, and glTF readers refuse the file), numpy scalars and arrays as
-    numbers and lists, anything else as its ``str``."""
+    """Return ``value`` as JSON that every reader takes.
+
+    NUL and the other control characters but tab and newline are dropped from strings (USD cuts a string at a
+    NUL; FBX and many tools choke on them), a non-finite float becomes its name ("nan", "inf": JSON has no NaN,
+    and glTF readers refuse the file), numpy scalars and arrays numbers and lists, anything else its ``str``."""
     if isinstance(value, str):
         return value.translate(_CONTROL_CHARACTERS)
     if isinstance(value, np.generic):
@@ -310,7 +311,7 @@ _CONTROL_CHARACTERS = {c: None for c in range(32) if chr(c) not in "\t\n"} | {0x
 
 
 def animation_name(metadata: dict[str, Any], fallback: str) -> str:
-    """The name an animation takes from its motion's text (cleaned as :func:`json_safe` cleans), or ``fallback``."""
+    """Return the name an animation takes from its motion's text (cleaned by :func:`json_safe`), or ``fallback``."""
     text = json_safe(str(metadata.get("text") or "")).strip()
     return text or fallback
 

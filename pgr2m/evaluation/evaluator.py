@@ -377,7 +377,7 @@ class Evaluator:
 
         ``glove`` overrides the GloVe folder an evaluator trained with GloVe text recorded. Guo et al.'s
         released ``finest.tar`` loads through :func:`pgr2m.interop.load_evaluator`."""
-        from pgr2m.model.checkpoint import config_from_dict, is_checkpoint, load_checkpoint
+        from pgr2m.model.checkpoint import is_checkpoint, load_checkpoint, model_from_checkpoint
 
         p = Path(path)
         folder = next((q for q in (p, p / "best", p / "last") if is_checkpoint(q)), None)
@@ -385,8 +385,7 @@ class Evaluator:
             raise InputError(f"{p}: not an evaluator run or checkpoint (no best/ or last/); an official "
                              "finest.tar loads with pgr2m.interop.load_evaluator")
         ck = load_checkpoint(folder, kind=CHECKPOINT_KIND, map_location=map_location)
-        model = TextMotionEvaluator(config_from_dict(EvaluatorConfig, ck.config))
-        model.load_state_dict(ck.state_dict)
+        model = model_from_checkpoint(ck, TextMotionEvaluator, EvaluatorConfig)
         spec = ck.extra.get("text", {})
         if spec.get("kind") == "glove":
             from pgr2m.evaluation.glove import GloveText

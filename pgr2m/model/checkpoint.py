@@ -37,7 +37,7 @@ from pgr2m.files import atomic_path, sha256_file, write_text_atomic
 __all__ = [
     "CHECKPOINT_VERSION", "MODEL_FILE", "CONFIG_FILE", "Checkpoint", "save_checkpoint", "load_checkpoint",
     "load_optimizer_state", "model_hash", "config_to_dict", "config_from_dict", "is_checkpoint", "resolve_run",
-    "weights_to_be_loaded",
+    "weights_to_be_loaded", "model_from_checkpoint",
 ]
 
 log = logging.getLogger(__name__)
@@ -144,6 +144,8 @@ def _coerce(value: Any, hint: Any) -> Any:
         return tuple(_coerce(v, inner) for v in value)
     if hint is float and isinstance(value, int) and not isinstance(value, bool):
         return float(value)
+    if hint in _SCALARS and not (isinstance(value, hint) and (hint is bool or not isinstance(value, bool))):
+        raise InputError(f"{value!r} is not a {_SCALARS[hint]}")
     if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
         for arg in typing.get_args(hint):
             if arg is type(None):
@@ -151,6 +153,9 @@ def _coerce(value: Any, hint: Any) -> Any:
             if (arg is tuple or typing.get_origin(arg) is tuple) and isinstance(value, list):
                 return _coerce(value, arg)
     return value
+
+
+_SCALARS = {int: "whole number", float: "number", bool: "true or false", str: "string"}
 
 
 def config_from_dict(cls: type[C], data: Mapping[str, Any], *, strict: bool = True) -> C:
@@ -170,10 +175,16 @@ def config_from_dict(cls: type[C], data: Mapping[str, Any], *, strict: bool = Tr
         if strict:
             raise InputError(msg)
         log.warning("%s; ignoring them", msg)
-    kwargs = {k: _coerce(v, hints.get(k, Any)) for k, v in data.items() if k in names}
+    kwargs = {}
+    for k, v in data.items():
+        if k in names:
+            try:
+                kwargs[k] = _coerce(v, hints.get(k, Any))
+            except InputError as exc:
+                raise InputError(f"{cls.__name__}.{k}: {exc}") from None
     try:
         return cls(**kwargs)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, ZeroDivisionError) as exc:
         raise InputError(f"cannot build {cls.__name__} from the stored config: {exc}") from exc
 
 
@@ -361,6 +372,45 @@ def load_checkpoint(folder: str | os.PathLike, kind: str | None = None,
     return Checkpoint(kind=str(doc["kind"]), config=dict(doc.get("config", {})), state_dict=state,
                       extra=dict(doc.get("extra", {})), folder=folder, version=int(doc["version"]),
                       tensors=loose, sha256=digest)
+
+
+M = TypeVar("M", bound=torch.nn.Module)
+
+
+def model_from_checkpoint(ck: Checkpoint, model_cls: type[M], config_cls: type[Any]) -> M:
+    """Build ``model_cls`` from the checkpoint's stored config and load its weights, strictly.
+
+    A damaged ``config.json`` (a width of a million, zero heads, a negative depth, a word for a number) is an
+    InputError naming the checkpoint and what does not fit, not an error from inside the model's code: the
+    module is built without drawing its starting weights (nothing is written into memory it asks for, so a
+    huge config costs address space, not RAM, or fails to allocate at once) and its tensor names and shapes
+    are compared with the stored weights before they are loaded."""
+    try:
+        config = config_from_dict(config_cls, ck.config)
+    except InputError as exc:
+        raise InputError(f"{ck.folder}/{CONFIG_FILE}: {exc}") from None
+    try:
+        with weights_to_be_loaded():                    # every tensor is loaded below, strictly
+            model = model_cls(config)
+    except (ValueError, TypeError, ZeroDivisionError, RuntimeError, AssertionError, OverflowError,
+            MemoryError) as exc:
+        said = str(exc).splitlines()[0][:160] if str(exc) else ""
+        raise InputError(f"{ck.folder}: the config in {CONFIG_FILE} cannot build a {model_cls.__name__} "
+                         f"({type(exc).__name__}: {said}); the checkpoint is damaged") from None
+    want = {k: tuple(v.shape) for k, v in model.state_dict().items()}
+    have = {k: tuple(v.shape) for k, v in ck.state_dict.items()}
+    missing = sorted(set(want) - set(have))
+    unexpected = sorted(set(have) - set(want))
+    wrong = [f"{k} {have[k]} where the config builds {want[k]}" for k in sorted(set(want) & set(have))
+             if want[k] != have[k]]
+    if missing or unexpected or wrong:
+        said = [f"{len(missing)} missing ({', '.join(missing[:3])})" if missing else "",
+                f"{len(unexpected)} not in the model ({', '.join(unexpected[:3])})" if unexpected else "",
+                f"{len(wrong)} of another shape ({'; '.join(wrong[:2])})" if wrong else ""]
+        raise InputError(f"{ck.folder}: {MODEL_FILE} does not fit the config in {CONFIG_FILE}: "
+                         f"{', '.join(x for x in said if x)}; the checkpoint is damaged or mixed")
+    model.load_state_dict(ck.state_dict)
+    return model
 
 
 def load_optimizer_state(folder: str | os.PathLike, optimizer: torch.optim.Optimizer) -> bool:

@@ -359,17 +359,11 @@ class Tokenizer(nn.Module):
     @classmethod
     def from_loaded(cls, ck, map_location: str | torch.device = "cpu") -> Tokenizer:
         """Build from an already loaded :class:`~pgr2m.model.checkpoint.Checkpoint` of kind ``tokenizer``."""
-        from pgr2m.model.checkpoint import config_from_dict, weights_to_be_loaded
+        from pgr2m.model.checkpoint import model_from_checkpoint
 
         if ck.kind != CHECKPOINT_KIND:
             raise InputError(f"{ck.folder}: a {ck.kind!r} checkpoint; expected a {CHECKPOINT_KIND!r} one")
-        with weights_to_be_loaded():                       # every weight is loaded next, or the load refused
-            model = cls(config_from_dict(TokenizerConfig, ck.config))
-        missing, unexpected = model.load_state_dict(ck.state_dict, strict=False)
-        if missing or unexpected:
-            raise InputError(f"{ck.folder}: weights do not fit the stored config (missing {missing[:5]}, "
-                             f"unexpected {unexpected[:5]})")
-        return model.to(map_location).eval()
+        return model_from_checkpoint(ck, cls, TokenizerConfig).to(map_location).eval()
 
     def num_parameters(self) -> int:
         """Return the number of parameters."""

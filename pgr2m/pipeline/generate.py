@@ -46,12 +46,7 @@ from pgr2m.data.features import features_to_joints, rigid_bones
 from pgr2m.errors import InputError
 from pgr2m.geometry.realise import realise
 from pgr2m.model.base_transformer import BaseTransformer, BaseTransformerConfig
-from pgr2m.model.checkpoint import (
-    config_from_dict,
-    load_checkpoint,
-    resolve_run,
-    weights_to_be_loaded,
-)
+from pgr2m.model.checkpoint import load_checkpoint, model_from_checkpoint, resolve_run
 from pgr2m.model.refine_transformer import RefineTransformer, RefineTransformerConfig
 from pgr2m.model.text_encoder import ConditionPrefix, TextEncoder, condition_prefix, text_encoder_from_spec
 from pgr2m.model.tokenizer import Tokenizer
@@ -73,6 +68,8 @@ REFINE_KIND = "refine_transformer"
 FPS = 20.0  # HumanML3D frame rate: one pose-code frame = 4 frames = 0.2 s
 DEFAULT_CLEANUP = CleanupConfig(measure=False)  # generate cleans up by default (its report is not kept)
 PRECISIONS = ("fp32", "int8")
+
+BUNDLE_KEYS = {"refine", "base", "como_tokenizer", "vocabulary", "guidance", "refine_guidance"}  # model.json
 
 
 def check_precision(precision: str) -> str:
@@ -125,6 +122,11 @@ class TextToMotionModel:
         if self.mean.shape != (f,) or self.std.shape != (f,):
             raise InputError(f"mean/std must have {f} values (the tokenizer's feature width); "
                              f"got {self.mean.shape} and {self.std.shape}")
+        if not (np.isfinite(self.mean).all() and np.isfinite(self.std).all() and (self.std > 0).all()):
+            bad = int((~np.isfinite(self.mean)).sum() + (~(np.isfinite(self.std) & (self.std > 0))).sum())
+            raise InputError(f"the feature mean/std hold {bad} values that are not finite (or a std not above 0); "
+                             f"expected the training data's statistics (the model's {self.sources.get('base', 'base')} "
+                             "config.json \"extra\")")
         if self.base.config.cond_dim != self.text_encoder.dim:
             raise InputError(f"the base Transformer expects {self.base.config.cond_dim}-d text features but "
                              f"the text encoder gives {self.text_encoder.dim}")
@@ -213,6 +215,9 @@ class TextToMotionModel:
             except (json.JSONDecodeError, KeyError, AttributeError) as exc:
                 raise InputError(f"{bundle}: expected {{\"refine\" or \"base\": …, \"como_tokenizer\": …}} "
                                  f"({exc})") from None
+            unknown = sorted(set(parts) - BUNDLE_KEYS)
+            if unknown:
+                raise InputError(f"{bundle}: unknown keys {unknown} (expected some of {sorted(BUNDLE_KEYS)})")
             model = cls.load(Path(path) / main_part, map_location=map_location)
             if parts.get("como_tokenizer"):
                 como_path = resolve_run(Path(path) / parts["como_tokenizer"])
@@ -240,9 +245,7 @@ class TextToMotionModel:
         refine = None
         sources = {}
         if ck.kind == REFINE_KIND:
-            with weights_to_be_loaded():                  # replaced next by a strict load
-                refine = RefineTransformer(config_from_dict(RefineTransformerConfig, ck.config))
-            refine.load_state_dict(ck.state_dict)
+            refine = model_from_checkpoint(ck, RefineTransformer, RefineTransformerConfig)
             sources["refine"] = str(folder)
             base_path = _recorded_path(ck.extra, "base", folder)
             ck_base = load_checkpoint(resolve_run(base_path), kind=BASE_KIND, map_location=map_location)
@@ -250,9 +253,7 @@ class TextToMotionModel:
             ck_base = ck
         else:
             raise InputError(f"{folder}: a {ck.kind!r} checkpoint; expected a base or refine Transformer run")
-        with weights_to_be_loaded():
-            base = BaseTransformer(config_from_dict(BaseTransformerConfig, ck_base.config))
-        base.load_state_dict(ck_base.state_dict)
+        base = model_from_checkpoint(ck_base, BaseTransformer, BaseTransformerConfig)
         sources["base"] = str(ck_base.folder)
         tok_path = resolve_run(_recorded_path(ck_base.extra, "tokenizer", ck_base.folder))
         ck_tok = load_checkpoint(tok_path, map_location=map_location)

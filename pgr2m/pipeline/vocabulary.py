@@ -49,6 +49,7 @@ RARE_STYLE_SHARE = 0.05   # ... and an action's style with fewer clips than that
 # probe suite's bar, 4 of 5 seeds.
 MEASURED_PASS_SHARE = 0.8
 VOCAB_FILE = "vocab.safetensors"
+VOCAB_FORMAT = "pgr2m-vocabulary/1"
 VOCAB_JSON = "vocab.json"
 _BATCH = 64
 
@@ -387,7 +388,7 @@ class Vocabulary:
         folder.mkdir(parents=True, exist_ok=True)
         with atomic_path(folder / VOCAB_FILE) as tmp:
             save_file({"embeddings": np.ascontiguousarray(self.embeddings.astype(np.float16))}, str(tmp))
-        meta = {"format": "pgr2m-vocabulary/1", "encoder": self.encoder_spec, "threshold": self.threshold,
+        meta = {"format": VOCAB_FORMAT, "encoder": self.encoder_spec, "threshold": self.threshold,
                 "captions": self.captions, "labels": [list(x) if x else None for x in self.labels],
                 "action_clips": self.action_clips, "pair_clips": self.pair_clips,
                 "calibration": [asdict(r) for r in self.calibration], "source": self.source,
@@ -407,6 +408,9 @@ class Vocabulary:
                              "'pgr2m vocab build' writes them)")
         try:
             meta = json.loads(meta_path.read_text(encoding="utf-8"))
+            if meta.get("format", VOCAB_FORMAT) != VOCAB_FORMAT:
+                raise InputError(f"{meta_path}: vocabulary format {meta.get('format')!r}, and this pgr2m reads "
+                                 f"{VOCAB_FORMAT!r} (a newer pgr2m wrote it, or it is not a vocabulary)")
             emb = load_file(str(emb_path))["embeddings"]
             threshold = float(meta["threshold"])
             if not (np.isfinite(threshold) and -1.0 <= threshold <= 1.0):

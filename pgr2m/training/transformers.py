@@ -46,7 +46,13 @@ from pgr2m.model.base_transformer import (
     drop_conditions,
     token_rows,
 )
-from pgr2m.model.checkpoint import config_from_dict, is_checkpoint, load_checkpoint, resolve_run
+from pgr2m.model.checkpoint import (
+    config_from_dict,
+    is_checkpoint,
+    load_checkpoint,
+    model_from_checkpoint,
+    resolve_run,
+)
 from pgr2m.model.refine_transformer import (
     REFINE_CONFIGS,
     RefineTransformer,
@@ -415,8 +421,7 @@ def train_refine(data: str | os.PathLike, tokenizer: str | os.PathLike, base: st
     tok_dir, tok, tok_norm, convention, train_data, val_data, extra = _common(data, tokenizer, out, config)
     base_dir = resolve_run(base)
     ck = load_checkpoint(base_dir, kind=BASE_KIND)
-    base_model = BaseTransformer(config_from_dict(BaseTransformerConfig, ck.config))
-    base_model.load_state_dict(ck.state_dict)
+    base_model = model_from_checkpoint(ck, BaseTransformer, BaseTransformerConfig)
     encoder = text_encoder_from_spec(ck.extra["text_encoder"])
     tc = tok.config
     if tc.num_stages < 1:

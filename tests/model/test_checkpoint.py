@@ -16,6 +16,7 @@ from pgr2m.model.checkpoint import (
     config_to_dict,
     load_checkpoint,
     load_optimizer_state,
+    model_from_checkpoint,
     model_hash,
     save_checkpoint,
     weights_to_be_loaded,
@@ -147,6 +148,25 @@ def test_config_from_dict_rejects_unknown_keys():
         config_from_dict(_Cfg, d)
     assert config_from_dict(_Cfg, d, strict=False) == _Cfg()
     assert config_from_dict(_Cfg, {"width": 3}) == _Cfg(width=3)  # missing keys keep defaults
+
+
+def test_a_damaged_config_is_refused_before_the_model_is_built(tmp_path):
+    """model_from_checkpoint loads the weights it saved; a config.json edited afterwards (a width of a million,
+    a negative or a text width) is an InputError naming the folder and what does not fit, before any weight is loaded."""
+    net, _, x = _trained()
+    save_checkpoint(tmp_path / "ck", net, _Cfg(), "toy")
+    back = model_from_checkpoint(load_checkpoint(tmp_path / "ck"), _Net, _Cfg)
+    assert torch.equal(back(x), net(x))
+    config = tmp_path / "ck" / "config.json"
+    doc = json.loads(config.read_text())
+    for width, said in ((10**6, r"4 of another shape \(a.bias \(8,\) where the config builds \(1000000,\)"),
+                        (-1, "cannot build a _Net"), ("8", "_Cfg.width: '8' is not a whole number"),
+                        (True, "_Cfg.width: True is not a whole number")):
+        doc["config"]["width"] = width
+        config.write_text(json.dumps(doc))
+        with pytest.raises(InputError, match=said) as err:
+            model_from_checkpoint(load_checkpoint(tmp_path / "ck"), _Net, _Cfg)
+        assert str(tmp_path / "ck") in str(err.value)
 
 
 def test_a_loaded_checkpoint_carries_the_digest_it_was_checked_against(tmp_path):

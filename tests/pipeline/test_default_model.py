@@ -133,6 +133,28 @@ def test_a_bundle_carries_its_default_guidance(tmp_path, capsys):
             TextToMotionModel.load(tmp_path)
 
 
+def test_a_bundle_with_an_unknown_key_or_a_newer_vocabulary_is_refused(tmp_path):
+    """A misspelt key in model.json ("guidence") would be ignored and the model run without it; a vocabulary of
+    another format read as this one. Both are refused, naming the file."""
+    import json
+    import shutil
+
+    from pgr2m.errors import InputError
+    from pgr2m.pipeline.generate import TextToMotionModel
+
+    parts = json.loads((DEFAULT_MODEL_DIR / "model.json").read_text())
+    bundle = {k: str(DEFAULT_MODEL_DIR / v) for k, v in parts.items() if isinstance(v, str)}
+    (tmp_path / "model.json").write_text(json.dumps({**bundle, "guidence": 2.0}))
+    with pytest.raises(InputError, match=r"model.json: unknown keys \['guidence'\]"):
+        TextToMotionModel.load(tmp_path)
+    shutil.copytree(DEFAULT_MODEL_DIR / parts["vocabulary"], tmp_path / "vocab")
+    meta = json.loads((tmp_path / "vocab" / "vocab.json").read_text())
+    (tmp_path / "vocab" / "vocab.json").write_text(json.dumps({**meta, "format": "pgr2m-vocabulary/2"}))
+    (tmp_path / "model.json").write_text(json.dumps({**bundle, "vocabulary": "vocab"}))
+    with pytest.raises(InputError, match="vocabulary format 'pgr2m-vocabulary/2'"):
+        TextToMotionModel.load(tmp_path)
+
+
 class _Clips:
     """A minimal dataset view (names, features, joints, mean/std) over in-memory feature clips (T, F)."""
 

@@ -23,6 +23,7 @@ import importlib.util
 import json
 import logging
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -30,7 +31,7 @@ import tempfile
 import textwrap
 from pathlib import Path
 
-from pgr2m.errors import MissingExtraError, PGR2MError
+from pgr2m.errors import InputError, MissingExtraError, PGR2MError
 from pgr2m.exporters.presets import ExportOptions
 from pgr2m.exporters.rig import Rig, provenance
 from pgr2m.files import atomic_path
@@ -252,8 +253,8 @@ def write_fbx(rig_m: Rig, options: ExportOptions, path: str | os.PathLike, glb: 
                 raise PGR2MError(f"Blender's FBX export of {path} took over {TIMEOUT_S} s") from exc
             lines = [x for x in proc.stdout.splitlines() if x.startswith("PGR2M-FBX ")]
             if proc.returncode != 0 or not lines or not out.exists() or out.stat().st_size == 0:
-                tail = " | ".join((proc.stderr or proc.stdout).strip().splitlines()[-3:])
-                raise PGR2MError(f"Blender's FBX export of {path} failed (exit {proc.returncode}): {tail}")
+                raise PGR2MError(f"Blender's FBX export of {path} failed (exit {proc.returncode}): "
+                                 f"{blender_error(proc)}")
             said = json.loads(lines[-1].split(" ", 1)[1])
             if said.get("unnamed"):
                 log.warning("FBX %s: Blender renamed the moving bones %s, so whether its FBX importer would "
@@ -282,13 +283,45 @@ FBX_TO_GLB = textwrap.dedent(
 )
 
 
+FBX_MAGIC = b"Kaydara FBX Binary  \x00"
+
+
+def check_fbx_file(path: Path) -> None:
+    """Refuse, before Blender starts, a file that is not a binary FBX (Blender reads no other kind)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(len(FBX_MAGIC))
+    except IsADirectoryError:
+        raise InputError(f"{path}: is a folder; expected an FBX file") from None
+    if head == FBX_MAGIC:
+        return
+    if not head:
+        raise InputError(f"{path}: empty file (0 bytes); expected a binary FBX")
+    if head.lstrip().startswith(b";") or b"FBXHeaderExtension" in head:
+        raise InputError(f"{path}: an ASCII FBX, which Blender's importer does not read; save it as binary FBX "
+                         "(FBX 7.x) from the program that made it")
+    raise InputError(f"{path}: not an FBX file (it starts with {head[:12]!r}; a binary FBX starts with "
+                     f"{FBX_MAGIC[:18].decode()!r})")
+
+
+def blender_error(proc: subprocess.CompletedProcess) -> str:
+    """The line of a failed Blender run that says what went wrong, without the traceback around it."""
+    lines = [x.strip() for x in (proc.stderr or proc.stdout or "").splitlines() if x.strip()]
+    for line in reversed(lines):
+        m = re.match(r"^(?:[A-Za-z_.]*(?:Error|Exception)|SystemExit): (?:Error: )?(.+)$", line)
+        if m:
+            return m.group(1)
+    return lines[-1] if lines else "no message"
+
+
 def fbx_to_glb(path: str | os.PathLike) -> bytes:
     """Convert an FBX character to GLB with Blender (its importer, then its glTF exporter).
 
-    The GLB keeps the skeleton, rest pose and skinned meshes. Raises MissingExtraError without Blender,
-    PGR2MError when Blender fails."""
-    python = blender_python()
+    The GLB keeps the skeleton, rest pose and skinned meshes. Raises InputError for a file that is no binary
+    FBX (before starting Blender) or that Blender cannot read, MissingExtraError without Blender."""
     path = Path(path)
+    check_fbx_file(path)
+    python = blender_python()
     with tempfile.TemporaryDirectory(prefix="pgr2m-fbx-") as tmp:
         tmpdir = Path(tmp)
         job = {"fbx": str(path.resolve()), "glb": str(tmpdir / "character.glb")}
@@ -302,8 +335,7 @@ def fbx_to_glb(path: str | os.PathLike) -> bytes:
             raise PGR2MError(f"Blender's reading of {path} took over {TIMEOUT_S} s") from exc
         out = tmpdir / "character.glb"
         if proc.returncode != 0 or not out.exists():
-            tail = " | ".join((proc.stderr or proc.stdout).strip().splitlines()[-3:])
-            raise PGR2MError(f"Blender could not read the FBX character {path} (exit {proc.returncode}): {tail}")
+            raise InputError(f"{path}: Blender could not read the FBX character: {blender_error(proc)}")
         return out.read_bytes()
 
 

@@ -93,6 +93,42 @@ def test_missing_blender_is_one_clear_line(monkeypatch, tmp_path):
     assert not (tmp_path / "a.bvh").exists() and not (tmp_path / "a.fbx").exists()
 
 
+def test_a_file_that_is_no_binary_fbx_is_refused_before_blender_starts(monkeypatch, tmp_path):
+    """Empty, ASCII, foreign files and folders named .fbx: one line each, saying what the file is, and Blender is
+    never started (no interpreter is needed for the check)."""
+    from pgr2m.character import read_character
+    from pgr2m.errors import InputError
+    from pgr2m.exporters.fbx import FBX_MAGIC
+
+    monkeypatch.setenv("PGR2M_BLENDER_PYTHON", "/nonexistent/python")   # starting Blender would fail otherwise
+    cases = {"empty.fbx": (b"", "empty file"), "ascii.fbx": (b"; FBX 6.1.0 project file\n", "an ASCII FBX"),
+             "png.fbx": (b"\x89PNG\r\n\x1a\n" + bytes(16), "not an FBX file"), "folder.fbx": (None, "is a folder")}
+    for name, (data, said) in cases.items():
+        if data is None:
+            (tmp_path / name).mkdir()
+        else:
+            (tmp_path / name).write_bytes(data)
+        with pytest.raises(InputError, match=said):
+            read_character(tmp_path / name)
+    (tmp_path / "binary.fbx").write_bytes(FBX_MAGIC + bytes(64))   # past the check: Blender is looked for
+    with pytest.raises(MissingExtraError):
+        read_character(tmp_path / "binary.fbx")
+
+
+def test_a_blender_failure_is_told_by_its_error_line():
+    """Not the traceback's last three lines (source, carets, error) joined: the error's own words."""
+    from pgr2m.exporters.fbx import blender_error
+
+    err = ('Traceback (most recent call last):\n  File "inner.py", line 9, in <module>\n'
+           '    ret = _op_call(self.idname_py(), kw)\n          ^^^^^^^^^^^^^^^^^^^^^^^^^^^^^^\n'
+           "RuntimeError: Error: Couldn't open file 'a.fbx' (failed to read complete nested block)\n")
+    proc = subprocess.CompletedProcess([], 1, "", err)
+    assert blender_error(proc) == "Couldn't open file 'a.fbx' (failed to read complete nested block)"
+    assert blender_error(subprocess.CompletedProcess([], 1, "", "the FBX has no armature (skeleton)\n")) == (
+        "the FBX has no armature (skeleton)")
+    assert blender_error(subprocess.CompletedProcess([], -9, "", "")) == "no message"
+
+
 def _check(tmp_path, target: str, **options):
     _blender_or_skip()
     motion = walk(seconds=2.0, turn_deg=90.0)

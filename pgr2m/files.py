@@ -12,6 +12,7 @@ import contextlib
 import hashlib
 import os
 import re
+import shutil
 import socket
 import tempfile
 import time
@@ -22,7 +23,7 @@ from typing import Any
 from pgr2m.errors import InputError
 
 __all__ = ["atomic_path", "write_bytes_atomic", "write_text_atomic", "sha256_file", "sha256_bytes",
-           "remove_orphans", "read_bytes", "read_text", "read_json", "TEMP_MARK"]
+           "remove_orphans", "staging_folder", "read_bytes", "read_text", "read_json", "TEMP_MARK"]
 
 TEMP_MARK = ".pgr2m-"  # in every temporary name: ".<name>.pgr2m-<host>-<pid>-<random><suffix>"
 _HOST = re.sub(r"[^A-Za-z0-9]+", "", socket.gethostname())[:32] or "host"
@@ -42,7 +43,7 @@ def _alive(pid: int) -> bool:
 
 
 def remove_orphans(folder: str | os.PathLike) -> list[Path]:
-    """Remove the temporary files of pgr2m writes into ``folder`` whose process no longer runs; the removed."""
+    """Remove pgr2m's temporary files and staging folders in ``folder`` whose process is gone; return them."""
     removed = []
     now = time.time()
     try:
@@ -58,7 +59,10 @@ def remove_orphans(folder: str | os.PathLike) -> list[Path]:
             same_host = m["host"] == _HOST
             if (same_host and age > _ORPHAN_AGE_S and not _alive(int(m["pid"]))) or (
                     not same_host and age > 3600.0):
-                os.unlink(e.path)
+                if e.is_dir(follow_symlinks=False):       # a staging_folder
+                    shutil.rmtree(e.path)
+                else:
+                    os.unlink(e.path)
                 removed.append(Path(e.path))
         except OSError:
             continue
@@ -95,6 +99,22 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
         with contextlib.suppress(FileNotFoundError):
             tmp_path.unlink()
         raise
+
+
+@contextlib.contextmanager
+def staging_folder(parent: str | os.PathLike, name: str) -> Iterator[Path]:
+    """Yield a new hidden folder in ``parent`` to make several files in before they are moved into place.
+
+    It is removed on leaving, with whatever is still in it (a failure leaves nothing); one left by a killed
+    process is removed by the next :func:`remove_orphans` of ``parent``."""
+    parent = Path(parent)
+    parent.mkdir(parents=True, exist_ok=True)
+    remove_orphans(parent)
+    stage = Path(tempfile.mkdtemp(prefix=f".{name[:100]}{TEMP_MARK}{_HOST}-{os.getpid()}-", dir=parent))
+    try:
+        yield stage
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
 
 
 def _umask() -> int:

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from pgr2m.errors import InputError
-from pgr2m.files import sha256_bytes, sha256_file, write_text_atomic
+from pgr2m.files import sha256_bytes, sha256_file, staging_folder, write_text_atomic
 from pgr2m.recipe.loading import load_recipe
 from pgr2m.recipe.schema import EXPORT_KINDS, MOVIE_KINDS, RUNNER_VERSION, Job, Recipe, TrackSpec
 
@@ -306,9 +306,9 @@ def _render_config(job: Job):
 
 
 def run_job(job: Job, out: str | os.PathLike, force: bool = False) -> JobResult:
-    """Make one job's outputs under ``out/<job>/`` unless its record says they are up to date."""
-    from dataclasses import replace
+    """Make one job's outputs under ``out/<job>/`` unless its record says they are up to date.
 
+    The outputs are all made before any replaces the last run's: a job that fails leaves them as they were."""
     out = Path(out)
     folder = out / job.name
     record_path = folder / "job.json"
@@ -336,33 +336,12 @@ def run_job(job: Job, out: str | os.PathLike, force: bool = False) -> JobResult:
         if job.edit is not None and span is not None:      # the instruction in the frame
             asked = job.edit.get("instruction") or "; ".join(job.edit.get("changes", ()))
             caption.append(f"edit, frames {span[0]}:{span[1]}: \u201c{asked}\u201d")
-    from pgr2m.render import render_to_file
-
-    written: list[Path] = []
-    for kind, path in _output_paths(job, out).items():
-        cfg = replace(config, layout="filmstrip") if kind == "filmstrip" else config
-        written.append(render_to_file(tracks, path, cfg, caption, span).path)
-    exports = [k for k in job.options["outputs"] if k in EXPORT_KINDS]
-    if exports:
-        used: set[str] = set()
-        for tr in tracks:
-            slug = _slug(tr.label)
-            while slug in used:
-                slug += "-2"
-            used.add(slug)
-            for kind in exports:
-                path = folder / "motions" / f"{slug}.{kind}"
-                if kind == "npz":
-                    written.append(tr.motion.save(path))
-                elif job.options.get("character"):  # onto the recipe's character (pgr2m retarget)
-                    from pgr2m.character import retarget_to_file
-
-                    written.append(retarget_to_file(tr.motion, job.options["character"], path)[0])
-                else:
-                    from pgr2m.exporters import export
-
-                    written.append(export(tr.motion, path))
-    outputs = {str(p.relative_to(out)): sha256_file(p) for p in written}
+    with staging_folder(out, job.name) as stage:     # beside the job's folder: relative paths in outputs hold
+        made = _make_outputs(job, out, tracks, config, caption, span, stage)
+        for final in made:                                 # all made: only now do they replace the last run's
+            final.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(stage / final.relative_to(folder), final)
+    outputs = {str(p.relative_to(out)): sha256_file(p) for p in made}
     record = {
         "job": job.name,
         "input_key": key,
@@ -382,6 +361,44 @@ def run_job(job: Job, out: str | os.PathLike, force: bool = False) -> JobResult:
     }
     write_text_atomic(record_path, json.dumps(record, indent=2, sort_keys=True) + "\n")
     return JobResult(job.name, "done", outputs, record)
+
+
+def _make_outputs(job: Job, out: Path, tracks: list, config, caption: list[str], span, stage: Path) -> list[Path]:
+    """Render and export the job's outputs into ``stage``; return the final paths they are made for."""
+    from dataclasses import replace
+
+    from pgr2m.render import render_to_file
+
+    folder = out / job.name
+    made: list[Path] = []
+
+    def staged(final: Path) -> Path:
+        made.append(final)
+        return stage / final.relative_to(folder)
+
+    for kind, path in _output_paths(job, out).items():
+        cfg = replace(config, layout="filmstrip") if kind == "filmstrip" else config
+        render_to_file(tracks, staged(path), cfg, caption, span)
+    exports = [k for k in job.options["outputs"] if k in EXPORT_KINDS]
+    used: set[str] = set()
+    for tr in tracks if exports else ():
+        slug = _slug(tr.label)
+        while slug in used:
+            slug += "-2"
+        used.add(slug)
+        for kind in exports:
+            path = staged(folder / "motions" / f"{slug}.{kind}")
+            if kind == "npz":
+                tr.motion.save(path)
+            elif job.options.get("character"):  # onto the recipe's character (pgr2m retarget)
+                from pgr2m.character import retarget_to_file
+
+                retarget_to_file(tr.motion, job.options["character"], path)
+            else:
+                from pgr2m.exporters import export
+
+                export(tr.motion, path)
+    return made
 
 
 def _backend_name() -> str | None:

@@ -180,6 +180,32 @@ def test_run_writes_outputs_and_manifest_then_skips_unchanged_work(tmp_path):
     }
 
 
+def test_a_job_that_fails_leaves_no_stray_file_and_the_last_outputs_as_they_were(tmp_path, monkeypatch):
+    """Its movie and pictures were written before an export failed and stayed, listed by no record (an audit);
+    a rerun's failure replaced some of the last good run's files. Now a failed job changes nothing."""
+    import pgr2m.exporters
+
+    recipe_path = _small_copy(tmp_path)
+    out = tmp_path / "out"
+    run_recipe(recipe_path, out)
+    before = {p: sha256_file(p) for p in out.rglob("*") if p.is_file() and p.name != "manifest.json"}
+
+    def broken(motion, path, *args, **kwargs):
+        raise InputError(f"{path}: the disk is full")
+
+    monkeypatch.setattr(pgr2m.exporters, "export", broken)
+    recipe_path.write_text(recipe_path.read_text().replace("walk vs squat", "walk and squat"))
+    with pytest.raises(InputError, match="walk.bvh: the disk is full"):
+        run_recipe(recipe_path, out)
+    after = {p: sha256_file(p) for p in out.rglob("*") if p.is_file() and p.name != "manifest.json"}
+    assert after == before, "the failed job changed the last run's outputs"
+    assert [p.name for p in out.iterdir() if p.name.startswith(".")] == []        # no staging folder left
+    fresh = tmp_path / "fresh"
+    with pytest.raises(InputError, match="disk is full"):
+        run_recipe(recipe_path, fresh)
+    assert [p for p in fresh.rglob("*") if p.is_file()] == []
+
+
 def test_shards_partition_the_jobs(tmp_path):
     recipe = load_recipe(_small_copy(tmp_path))
     names = [j.name for j in recipe.jobs]

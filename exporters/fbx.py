@@ -305,7 +305,7 @@ def check_fbx_file(path: Path) -> None:
 
 
 def blender_error(proc: subprocess.CompletedProcess) -> str:
-    """The line of a failed Blender run that says what went wrong, without the traceback around it."""
+    """Return the line of a failed Blender run that says what went wrong, without the traceback around it."""
     lines = [x.strip() for x in (proc.stderr or proc.stdout or "").splitlines() if x.strip()]
     for line in reversed(lines):
         m = re.match(r"^(?:[A-Za-z_.]*(?:Error|Exception)|SystemExit): (?:Error: )?(.+)$", line)

@@ -20,6 +20,7 @@ __all__ = [
     "RECOMMENDED_FORMAT",
     "NAMINGS",
     "ROOT_MOTIONS",
+    "RETARGET_STARTS",
     "UNITS",
     "resolve_options",
     "joint_display_names",
@@ -29,6 +30,7 @@ __all__ = [
 
 UNITS = {"m": 1.0, "cm": 100.0}  # output units per metre
 ROOT_MOTIONS = ("hips", "in_place", "ground")
+RETARGET_STARTS = ("character", "motion")  # where a retargeted motion starts (RetargetConfig.start)
 NAMINGS = ("smpl", "humanik", "mixamo")
 UP_AXES = ("Y", "Z")
 GROUND_ROOT_NAME = "root"

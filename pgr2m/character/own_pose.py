@@ -238,8 +238,8 @@ def onto_take(edited: Motion, take: Motion, character: Character, kept: np.ndarr
     if not same_bones(character, own, pelvis):
         raise InputError(f"the take's bones are not {character.name!r}'s (more than "
                          f"{OWN_BONE_TOLERANCE_M * 1000:g} mm off)")
-    moved = retarget(edited, character, jm,                                            # (T, J, 3) transferred,
-                     RetargetConfig(stand_feet=False)).positions.astype(np.float64)    # the take's own feet
+    config = RetargetConfig(stand_feet=False, start="motion")   # the take's own feet, where the take has them
+    moved = retarget(edited, character, jm, config).positions.astype(np.float64)      # (T, J, 3) transferred
     # both posed with the file's own turns as the reference for what positions leave open (a joint's twist): the
     # transfer's turns and the take's then differ by what the positions differ by, not by a twist (without it a
     # run's thigh differed by a 34° twist at the seam, and that "correction", carried across a looped tail, swung

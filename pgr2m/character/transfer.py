@@ -37,13 +37,14 @@ from pgr2m.character.mapping import JointMap, map_joints
 from pgr2m.character.own_pose import file_turns, pose_deltas, same_bones
 from pgr2m.character.skeleton import Character
 from pgr2m.errors import InputError
+from pgr2m.exporters.presets import RETARGET_STARTS
 from pgr2m.geometry.limb_ik import two_bone_ik
 from pgr2m.geometry.rotations import matrix_to_quat, qbetween, qfix, qinv, qmul, qrot
 from pgr2m.geometry.skeleton import T2M
 from pgr2m.geometry.time_filters import gaussian_nearest, minimum_nearest
 from pgr2m.motion import Motion
 
-__all__ = ["RetargetConfig", "Retargeted", "retarget", "leg_length", "flat_foot", "FlatFoot"]
+__all__ = ["RetargetConfig", "RETARGET_STARTS", "Retargeted", "retarget", "leg_length", "flat_foot", "FlatFoot"]
 
 log = logging.getLogger(__name__)
 
@@ -65,6 +66,15 @@ class RetargetConfig:
     # ball on its floor); off: the feet as the motion has them (a motion made on this very skeleton: an edit of a
     # take written back onto it, pgr2m.character.own_pose.onto_take)
     stand_feet: bool = True
+    # where the motion starts: "character" — its first frame's pelvis over the character's skeleton root (its
+    # pelvis when that is the root), along the floor, the heading as the motion has it; "motion" — where the
+    # motion has it, scaled about the origin (a take captured 4.3 m from the volume's centre started there × the
+    # scale, away from the character; a generated motion starts at the origin either way)
+    start: str = "character"
+
+    def __post_init__(self) -> None:
+        if self.start not in RETARGET_STARTS:
+            raise InputError(f"retarget start {self.start!r}: expected one of {', '.join(RETARGET_STARTS)}")
 
 
 class Retargeted(NamedTuple):
@@ -391,6 +401,10 @@ def _retarget(
     s = config.scale or leg_length(ch.rest_positions, cmap) / leg_length(motion.positions.astype(np.float64), t2m_idx)
     if not (np.isfinite(s) and s > 0):
         raise InputError(f"character {ch.name!r}: cannot measure its leg length (zero-length hip/knee/ankle bones)")
+    if config.start == "character":   # the first frame's pelvis over the character's root, along the floor
+        root = next((k for k in ch.ancestors(cmap["pelvis"]) if ch.parents[k] < 0), cmap["pelvis"])
+        shift = (ch.rest_positions[root] / s - motion.positions[0, t2m_idx["pelvis"]]) * np.array([1.0, 0.0, 1.0])
+        src = src + torch.from_numpy(shift)
 
     def sp(name):  # source positions (T, 3)
         return src[:, t2m_idx[name]]

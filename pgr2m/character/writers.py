@@ -344,11 +344,12 @@ def write_on_own_file(motion, character, out: str | os.PathLike) -> Path:
     return retarget_to_file(motion, ch, out, **own)[0]
 
 
-def retarget_for_output(motion, character, opts, joint_map=None, foot_ik: bool = True) -> Retargeted:
+def retarget_for_output(motion, character, opts, joint_map=None, foot_ik: bool = True,
+                        start: str = "character") -> Retargeted:
     """Transfer the motion as :func:`retarget_to_file` does, once for any number of outputs.
 
     The outputs are written with ``opts`` (resolved export options: their fps resamples the motion before the
-    transfer).
+    transfer); ``start``: where the motion starts (:attr:`pgr2m.character.RetargetConfig.start`).
     """
     from pgr2m.character.mapping import map_joints
     from pgr2m.character.skeleton import Character, read_character
@@ -359,4 +360,4 @@ def retarget_for_output(motion, character, opts, joint_map=None, foot_ik: bool =
     if opts.fps is not None and abs(float(opts.fps) - motion.fps) > 1e-9:
         pos = resample_positions(motion.positions, motion.fps, float(opts.fps))
         motion = Motion(motion.joint_names, motion.parents, pos, float(opts.fps), metadata=dict(motion.metadata))
-    return retarget(motion, ch, map_joints(ch, joint_map), RetargetConfig(foot_ik=foot_ik))
+    return retarget(motion, ch, map_joints(ch, joint_map), RetargetConfig(foot_ik=foot_ik, start=start))

@@ -31,7 +31,7 @@ def run(args: argparse.Namespace) -> int:
     opts = resolve_options(args.target, up_axis=args.up_axis, units=args.units, fps=fps,
                            root_motion=args.root_motion, rest_frame=True if args.rest_frame else None)
     motion = to_t2m(load_motion(args.motion), args.motion)      # here, so that a rig it cannot read names the file
-    res = retarget_for_output(motion, args.to, opts, args.map, foot_ik=not args.no_foot_ik)
+    res = retarget_for_output(motion, args.to, opts, args.map, foot_ik=not args.no_foot_ik, start=args.start)
     write_and_report(res, args.out, opts, args.target)
     return 0
 
@@ -79,7 +79,7 @@ def write_and_report(res, outs: list[str], opts, target: str | None) -> None:
 
 def register(cli) -> None:
     """Add ``pgr2m retarget`` and its options to the command line."""
-    from pgr2m.exporters.presets import ROOT_MOTIONS, TARGETS, UNITS
+    from pgr2m.exporters.presets import RETARGET_STARTS, ROOT_MOTIONS, TARGETS, UNITS
 
     p = cli.command("retarget", run)
     p.add_argument("motion", help="input motion (.npz Motion, features/joints .npy, .bvh) on HumanML3D's 22 joints "
@@ -99,3 +99,7 @@ def register(cli) -> None:
                         "under the pelvis (the unreal target's default)")
     p.add_argument("--rest-frame", action="store_true", help="prepend one frame in the character's rest pose")
     p.add_argument("--no-foot-ik", action="store_true", help="no leg IK onto the motion's scaled ankle paths")
+    p.add_argument("--start", choices=RETARGET_STARTS, default="character",
+                   help="character (default): the first frame's pelvis over the character's root, the path and "
+                        "heading as the motion's; motion: where the motion has it (a take where the actor stood in "
+                        "the capture volume), scaled with the legs about the origin")

@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 import torch
 
-from pgr2m.character import map_joints, read_character, retarget, retarget_to_file
+from pgr2m.character import RetargetConfig, map_joints, read_character, retarget, retarget_to_file
 from pgr2m.character.procedural import make_character, write_character
 from pgr2m.data.procedural import walk, wave
 from pgr2m.errors import InputError
@@ -455,6 +455,25 @@ def test_a_placed_character_walks_from_where_it_stands_the_way_it_faces(tmp_path
     assert np.abs(world[:, node, :3, 3] - want[: world.shape[0], below.index(pel)]).max() < 1e-4
 
 
+def test_a_take_captured_away_from_the_origin_starts_at_the_character(tmp_path, motion):
+    """A take's actor stood 4.3 m from the capture volume's centre (an audit): onto a character at the origin the
+    pelvis started there times the leg-length scale. By default the first frame's pelvis is over the character's
+    root now, the path, heading and every pose as before; ``start="motion"`` keeps where the motion has it."""
+    ch = read_character(write_character(make_character("unreal", pose="A", scale=1.12), tmp_path / "ue.glb"))
+    away = dataclasses.replace(motion, positions=motion.positions + np.array([4.3, 0.0, -2.0], dtype=np.float32))
+    here, there = retarget(motion, ch), retarget(away, ch)
+    assert np.abs(there.positions - here.positions).max() < 1e-5        # the same as the motion at the origin
+    kept = retarget(away, ch, config=RetargetConfig(start="motion"))
+    pel = ch.joint_names.index(ch.joint_names[here.joint_map.mapped()["pelvis"]])
+    moved = kept.positions[0, pel] - here.positions[0, pel]
+    assert np.allclose(moved, here.scale * np.array([4.3, 0.0, -2.0]), atol=1e-5)
+    root = next(k for k in ch.ancestors(pel) if ch.parents[k] < 0) if ch.ancestors(pel) else pel
+    start = here.positions[0, pel] - ch.rest_positions[root]
+    assert np.hypot(start[0], start[2]) < 0.01    # over the character's root (its mid-hip follows the motion's)
+    with pytest.raises(InputError, match="retarget start 'center'"):
+        RetargetConfig(start="center")
+
+
 def test_a_tilted_armatures_turn_is_read_from_its_level_axis(tmp_path):
     # Blender's FBX import of a Mixamo rig turns its armature upright (+90° about X, ×0.01) — read from +Z alone,
     # whose image then points straight up, a further 30° turn about the vertical read as none
@@ -637,7 +656,8 @@ def test_takes_through_the_t2m_joints_and_back_onto_their_own_skeleton_are_those
     for name in names:
         path = tmp_path / name
         take, t2m, ch = load_motion(path), load_motion(path, t2m=True), read_character(path)
-        d = np.linalg.norm(retarget(t2m, ch).positions - take.positions, axis=-1)          # (T, J) metres
+        back = retarget(t2m, ch, config=RetargetConfig(start="motion"))                    # where the take is
+        d = np.linalg.norm(back.positions - take.positions, axis=-1)                         # (T, J) metres
         assert np.median(d) < 0.002 and d.max() < 0.03, (name, np.median(d), d.max())
     # a turn's frames after the span are the take's own poses turned: written back, its legs are the edit's
     from pgr2m.pipeline.edit import edit

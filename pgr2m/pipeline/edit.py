@@ -289,6 +289,22 @@ _SAID_AT_INFO = ("the model's codes were made from the source resampled", "the s
                  "the replay needed", "the span's clean-up faded in over")
 
 
+#: a leg's weight this close to 1 counts as there (a stance just touching a ramp holds the foot at 0.97)
+LEGS_THERE = 0.05
+
+
+def _held(weights: np.ndarray, legs: np.ndarray) -> np.ndarray:
+    """Return the frames where the edit is held: the body's weight and each leg's are 1.
+
+    A standing foot moves at its next step (:mod:`.edit_feet`); failing any such frame, where the body's weight
+    is 1, or at its fullest."""
+    legs_there = legs.min(axis=1) >= 1.0 - LEGS_THERE
+    for frames in (np.flatnonzero((weights >= 1.0) & legs_there), np.flatnonzero(weights >= 1.0)):
+        if frames.size:
+            return frames
+    return np.flatnonzero(weights == weights.max())
+
+
 def _least_reach(span: np.ndarray, cand: np.ndarray, body, goals, heading, named) -> float | None:
     """Return the least share of its target any asked change reaches on ``cand`` (n, 22, 3).
 
@@ -388,16 +404,15 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     pace = max([1.0, *carry.paces])
     pose_from, dec_reach = "body", None
     if cand is not None:               # the decoder's change, where it reaches every target over the held frames
-        k, weights, out, speeds = choose_blend(src.positions, cand, a, b, fps, src.parents, blend, pace,
-                                               base=reference)
-        h = np.flatnonzero(weights >= 1.0)
-        h = h if h.size else np.flatnonzero(weights == weights.max())
+        k, weights, out, speeds, legs = choose_blend(src.positions, cand, a, b, fps, src.parents, blend, pace,
+                                                     base=reference)
+        h = _held(weights, legs)
         dec_reach = _least_reach(span[h - a], out[h].astype(np.float64), body, goals, heading, named)
         if dec_reach is not None and dec_reach >= REACH_GOAL:
             pose_from = "decoder"
     if pose_from == "body":
-        k, weights, out, speeds = choose_blend(src.positions, target, a, b, fps, src.parents, blend, pace,
-                                               base=reference)
+        k, weights, out, speeds, legs = choose_blend(src.positions, target, a, b, fps, src.parents, blend, pace,
+                                                     base=reference)
     outside = np.ones(t, dtype=bool)                  # the frames the edit keeps as they are (the reference's)
     outside[a:b] = False
     feet = list(T2M.contact_order)
@@ -418,9 +433,7 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     frame_sources = tuple(pose_from if w >= 1.0 else f"blend:{pose_from}" for w in weights[a:b])
 
     # effects, where the edit is held (or at its fullest)
-    held = np.flatnonzero(weights >= 1.0)
-    if held.size == 0:
-        held = np.flatnonzero(weights == weights.max())
+    held = _held(weights, legs)
     dec_span = None                    # PGR²M's decodings over the same (held) time, at the model's rate
     if dec_before is not None:
         r = model.fps / fps

@@ -123,6 +123,10 @@ def _others(before: np.ndarray, after: np.ndarray, named: set[int]) -> float:
     return float(np.linalg.norm(rel1[:, rest] - rel0[:, rest], axis=-1).max()) if rest else 0.0
 
 
+#: a move asking less than this of its quantity, by unit, asks nothing (its effect is "reached")
+NOTHING_ASKED = {"m": 0.005, "deg": 0.5}
+
+
 def move_effect(move: PoseMove, before: np.ndarray, target: np.ndarray, after: np.ndarray,
                 named: set[int]) -> Effect:
     """Measure ``move`` on ``before`` (the source), ``target`` (the move's own result) and ``after`` (the edit).
@@ -130,7 +134,9 @@ def move_effect(move: PoseMove, before: np.ndarray, target: np.ndarray, after: n
     Each is (n, 22, 3) over the held frames; ``named``: joints any asked change may move."""
     what, unit, f = move_quantity(move)
     b, t, a = (float(f(x).mean()) for x in (before, target, after))
-    reached = 1.0 if abs(t - b) < 1e-6 else (a - b) / (t - b)
+    # a move that asks for (next to) nothing over these frames is reached (feet apart of a walk to the side,
+    # already as wide: 0.1 mm asked, 17 mm off, read as 178 × the way)
+    reached = 1.0 if abs(t - b) < NOTHING_ASKED.get(unit, 1e-6) else (a - b) / (t - b)
     side = "" if move.side == "both" else f" ({move.side})"
     return Effect(f"{move.kind}{side}", what, unit, b, t, a, float(reached), _others(before, after, named),
                   float((trunk_tilt(after) - trunk_tilt(before)).mean()))

@@ -21,10 +21,13 @@ from typing import NamedTuple
 import numpy as np
 
 from pgr2m.errors import InputError
+from pgr2m.geometry.skeleton import T2M
 from pgr2m.motion import Motion
+from pgr2m.pipeline.edit_feet import STANCE_SHARE, leg_weights
+from pgr2m.pipeline.locomotion import standing_feet
 
 __all__ = ["BLEND_SECONDS", "span_weights", "blend_span", "joint_speeds", "SeamSpeeds", "seam_speeds",
-           "choose_blend", "clean_span"]
+           "choose_blend", "Blend", "clean_span"]
 
 #: the default transition at a seam, in seconds (lengthened, up to half the span at each of two seams, while a
 #: seam is faster
@@ -145,16 +148,19 @@ class _SpanBlend:
     with the source. At w = 1 every bone points where the target's does.
     """
 
-    def __init__(self, source: np.ndarray, target: np.ndarray, parents: Sequence[int]) -> None:
+    def __init__(self, source: np.ndarray, target: np.ndarray, parents: Sequence[int],
+                 stance: np.ndarray | None = None) -> None:
         self.s, self.tg = np.asarray(source, dtype=np.float64), np.asarray(target, dtype=np.float64)
+        self.stance = stance               # (n, 2) where the source stands on each foot (left, right), or None
         self.par = list(parents)
         self.kids = list(range(1, len(self.par)))
         # the T2M legs (hip, knee, ankle, toe), for the feet's own blend; another skeleton blends bone by bone
         from pgr2m.cleanup.legs import find_legs
-        from pgr2m.geometry.skeleton import T2M
 
         t2m = tuple(self.par) == tuple(T2M.parents)
         self.legs = tuple(leg[:4] for leg in find_legs(T2M.joint_names, T2M.parents)) if t2m else ()
+        self.moved = tuple(bool(np.abs(self.tg[:, leg[1:]] - self.s[:, leg[1:]]).max() > 1e-9) if self.s.size else
+                           False for leg in self.legs)          # the legs the edit moves (knee, ankle or toe)
         p = np.array([self.par[j] for j in self.kids])
         b0, b1 = self.s[:, self.kids] - self.s[:, p], self.tg[:, self.kids] - self.tg[:, p]   # (n, J − 1, 3)
         self.l0, self.l1 = np.linalg.norm(b0, axis=-1), np.linalg.norm(b1, axis=-1)
@@ -169,8 +175,23 @@ class _SpanBlend:
                 if turns is not None:
                     self.axis[:, k], self.angle[:, k], self.axis2[:, k], self.angle2[:, k] = turns
 
-    def pose(self, rows: np.ndarray, w: np.ndarray) -> np.ndarray:
-        """Frames ``rows`` (m,) of the span posed at weights ``w`` (m,) → (m, J, 3) float64."""
+    def leg_weights(self, w: np.ndarray, seam_before: bool, seam_after: bool) -> np.ndarray:
+        """Return each leg's weight (n, 2) for the span's weights ``w`` (n,).
+
+        Held while its foot stands where the edit moves the leg (:func:`pgr2m.pipeline.edit_feet.leg_weights`),
+        else the body's."""
+        out = np.repeat(np.asarray(w, dtype=np.float64)[:, None], 2, axis=1)
+        if self.stance is not None and any(self.moved):
+            own = leg_weights(w, self.stance, seam_before, seam_after)
+            for f, moved in enumerate(self.moved):
+                if moved:
+                    out[:, f] = own[:, f]
+        return out
+
+    def pose(self, rows: np.ndarray, w: np.ndarray, leg_w: np.ndarray | None = None) -> np.ndarray:
+        """Frames ``rows`` (m,) of the span posed at weights ``w`` (m,) → (m, J, 3) float64.
+
+        ``leg_w`` (m, 2): the legs' own weights (:func:`pgr2m.pipeline.edit_feet.leg_weights`; default ``w``)."""
         d = _rotate(self.d0[rows], self.axis[rows], self.angle[rows] * w[:, None])
         d = _rotate(d, self.axis2[rows], self.angle2[rows] * w[:, None])
         length = self.l0[rows] + w[:, None] * (self.l1[rows] - self.l0[rows])
@@ -179,31 +200,40 @@ class _SpanBlend:
         pos[:, 0] = s[:, 0] + w[:, None] * (tg[:, 0] - s[:, 0])
         for i, j in enumerate(self.kids):                                  # parents precede their children
             pos[:, j] = pos[:, self.par[j]] + length[:, i, None] * d[:, i]
+        lw = np.repeat(w[:, None], 2, axis=1) if leg_w is None else leg_w
         if self.legs:                               # planted feet stay planted through the blend
-            self._feet_between(pos, s, tg, w)
+            self._feet_between(pos, s, tg, lw, w)
         full = w >= 1.0
-        pos[full] = tg[full]
+        own = np.zeros(pos.shape[:2], dtype=bool)   # (m, J) a standing leg's knee, ankle, toe wait for its step
+        for f, leg in enumerate(self.legs):
+            own[np.ix_(full & (lw[:, f] < 1.0) & self.moved[f], list(leg[1:]))] = True
+        take = full[:, None] & ~own
+        pos[take] = tg[take]
         return pos
 
-    def _feet_between(self, pos: np.ndarray, s: np.ndarray, tg: np.ndarray, w: np.ndarray) -> None:
+    def _feet_between(self, pos: np.ndarray, s: np.ndarray, tg: np.ndarray, lw: np.ndarray, w_body: np.ndarray
+                      ) -> None:
         """Put each leg whose foot the target moves or keeps (n, J, 3) on the blend of the two feet's places.
 
         Bone by bone, a crouch's blend swung the feet down: the pelvis comes down by w of the way while each leg
         bone has turned w of its turn, and the two do not keep a foot where it stands (a bow's "bend the knees
         more": ankles and toes 2.1–2.6 cm under the take's lowest in the blends). So the ankle and the toe go to
         w of the way between their source and target places and the leg is solved by two-bone IK from the
-        blended hip, its knee on the blended knee's side; the leg's bones keep their blended lengths."""
+        blended hip, its knee on the blended knee's side; the leg's bones keep their blended lengths. ``lw``
+        (n, 2): each leg's weight along the floor (the body's, or one held while its foot stands:
+        :mod:`.edit_feet`); up and down the feet go at the body's, ``w_body`` (n,)."""
         from pgr2m.geometry.limb_ik import two_bone_ik
 
         if s.shape[0] == 0:
             return
         lat = pos[:, 1] - pos[:, 2]                                           # left hip − right hip
         ahead = np.cross(lat, np.array([0.0, 1.0, 0.0]))                      # the body's forward: a last hint
-        for hip, knee, ankle, toe in self.legs:
+        for f, (hip, knee, ankle, toe) in enumerate(self.legs):
             if np.abs(tg[:, [knee, ankle, toe]] - s[:, [knee, ankle, toe]]).max() <= 1e-9:
                 continue                             # the edit leaves this leg as it is
-            want_a = s[:, ankle] + w[:, None] * (tg[:, ankle] - s[:, ankle])
-            want_t = s[:, toe] + w[:, None] * (tg[:, toe] - s[:, toe])
+            w = lw[:, f, None] * np.array([1.0, 0.0, 1.0]) + w_body[:, None] * np.array([0.0, 1.0, 0.0])
+            want_a = s[:, ankle] + w * (tg[:, ankle] - s[:, ankle])       # along the floor at the leg's weight,
+            want_t = s[:, toe] + w * (tg[:, toe] - s[:, toe])             # up at the body's (a lift is no slide)
             l1 = np.linalg.norm(pos[:, knee] - pos[:, hip], axis=-1)
             l2 = np.linalg.norm(pos[:, ankle] - pos[:, knee], axis=-1)
             foot = np.linalg.norm(pos[:, toe] - pos[:, ankle], axis=-1)
@@ -227,12 +257,16 @@ def blend_span(source: np.ndarray, target: np.ndarray, start: int, weights: np.n
 
 
 def _laid(source: np.ndarray, span: _SpanBlend, start: int, weights: np.ndarray) -> np.ndarray:
-    """:func:`blend_span` with the span's turns already worked out (``span`` over frames [start, start + n))."""
+    """:func:`blend_span` with the span's turns already worked out (``span`` over frames [start, start + n)).
+
+    Where the span knows the source's stances, each leg it moves is blended at its own weight along the floor
+    (:meth:`_SpanBlend.leg_weights`)."""
     src = np.asarray(source)
     out = src.copy()
     n = span.s.shape[0]
     w = np.asarray(weights, dtype=np.float64)[start:start + n]
-    out[start:start + n] = span.pose(np.arange(n), w).astype(src.dtype)
+    lw = span.leg_weights(w, start > 0, start + n < src.shape[0])
+    out[start:start + n] = span.pose(np.arange(n), w, lw).astype(src.dtype)
     return out
 
 
@@ -342,10 +376,20 @@ def _limited_weights(source: np.ndarray, span: _SpanBlend, start: int, stop: int
     return w
 
 
+class Blend(NamedTuple):
+    """The transition :func:`choose_blend` chose."""
+
+    frames: int                # blend frames at each seam (the ramp's length where the speed limit shaped it)
+    weights: np.ndarray        # (T,) the body's weight: 0 outside the span, 1 where the edit is held
+    edited: np.ndarray         # (T, J, 3) the edit laid into the source
+    speeds: SeamSpeeds
+    legs: np.ndarray           # (T, 2) each leg's weight along the floor (left, right): :mod:`.edit_feet`
+
+
 def choose_blend(source: np.ndarray, target: np.ndarray, start: int, stop: int, fps: float,
                  parents: Sequence[int], blend: int | None,
-                 pace: float = 1.0, base: np.ndarray | None = None) -> tuple[int, np.ndarray, np.ndarray, SeamSpeeds]:
-    """Choose the transition into and out of the span → (blend frames, weights, edited, seam speeds).
+                 pace: float = 1.0, base: np.ndarray | None = None) -> Blend:
+    """Choose the transition into and out of the span → :class:`Blend` (frames, weights, edited, seam speeds).
 
     It is ``blend`` frames if given; else the shortest eased one from :data:`BLEND_SECONDS` up to half the
     span whose seams are no faster than the motion's own peak, and failing that a ramp that rises as fast
@@ -367,13 +411,22 @@ def choose_blend(source: np.ndarray, target: np.ndarray, start: int, stop: int, 
     else:
         first = min(max(int(round(BLEND_SECONDS * fps)), 1), cap)
         tries = list(range(first, cap + 1)) or [first]
-    span = _SpanBlend(np.asarray(source)[start:stop], target, parents)     # the turns, the same for every try
+    stance = None                                  # where the source stands on each foot (T2M legs only)
+    if tuple(parents) == tuple(T2M.parents) and t >= 3:
+        stance = standing_feet(np.asarray(source, dtype=np.float64), fps)[0][start:stop] > STANCE_SHARE
+    span = _SpanBlend(np.asarray(source)[start:stop], target, parents, stance)   # the same for every try
+
+    def legs(w: np.ndarray) -> np.ndarray:
+        out = np.zeros((t, 2))
+        out[start:stop] = span.leg_weights(w[start:stop], start > 0, stop < t)
+        return out
+
     for k in tries:
         w = span_weights(t, start, stop, k)
         out = _laid(source, span, start, w)
         speeds = seam_speeds(out, peak_of, w, start, stop, fps, pace)
         if speeds.ok:
-            return k, w, out, speeds
+            return Blend(k, w, out, speeds, legs(w))
     if blend is None and open_sides:
         limit = 0.995 * speeds.limit
         w2 = _limited_weights(source, span, start, stop, fps, limit, cap)
@@ -382,8 +435,8 @@ def choose_blend(source: np.ndarray, target: np.ndarray, start: int, stop: int, 
         if speeds2.worst < speeds.worst:
             ramp = (w2 > 0) & (w2 < 1)
             k = int(max(ramp[start:start + max(cap, 1)].sum(), ramp[max(stop - cap, start):stop].sum()))
-            return k, w2, out2, speeds2
-    return k, w, out, speeds
+            return Blend(k, w2, out2, speeds2, legs(w2))
+    return Blend(k, w, out, speeds, legs(w))
 
 
 def clean_span(source: Motion, edited: np.ndarray, keep: np.ndarray, weights: np.ndarray, start: int, stop: int,

@@ -44,7 +44,8 @@ from pgr2m.geometry.time_filters import gaussian_nearest, minimum_nearest
 from pgr2m.motion import positions_at
 from pgr2m.pipeline.pose_moves import PoseMove
 
-__all__ = ["LOCOMOTION_MOVES", "Carried", "is_locomotion", "locomote", "locomotion_quantity", "heading_deg",
+__all__ = ["LOCOMOTION_MOVES", "Carried", "is_locomotion", "locomote", "locomotion_quantity", "standing_feet",
+           "heading_deg",
            "heading_rad", "turn_y", "TURN_DEG", "FASTER", "SLOWER", "PACE_EASE_SECONDS"]
 
 LOCOMOTION_MOVES = ("turn", "pace")
@@ -131,7 +132,7 @@ SHARE_SMOOTH_S = 0.05
 _FEET = (T2M.contact_order[:2], T2M.contact_order[2:])   # T2M (ankle, toe), left then right
 
 
-def _standing(j: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
+def standing_feet(j: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
     """Per foot (left, right), how much it stands (n, 2) in [0, 1] and where ((n, 2, 3): its standing joints)."""
     share = np.zeros((j.shape[0], 2))
     where = np.zeros((j.shape[0], 2, 3))
@@ -158,7 +159,7 @@ def _falls(x: np.ndarray, full: float, none: float) -> np.ndarray:
 def _turn_share(n: int, over: int, share: np.ndarray | None, fps: float | None) -> np.ndarray:
     """(n,) the share of the whole turn made by each of ``n`` frames: 0 → 1 by frame ``over``.
 
-    Eased (a smoothstep); with the feet's standing shares (n, 2) (:func:`_standing`, at ``fps``), each step's part
+    Eased (a smoothstep); with the feet's standing shares (n, 2) (:func:`standing_feet`, at ``fps``), each step's part
     weighted by the feet the source stands on (1 on one foot or none, :data:`BOTH_FEET_SHARE` on both), the
     weights smoothed over :data:`SHARE_SMOOTH_S`."""
     eased = _ease(np.clip(np.arange(n) / over, 0.0, 1.0))
@@ -179,7 +180,7 @@ def _turn_share(n: int, over: int, share: np.ndarray | None, fps: float | None) 
 def _pivots(rest: np.ndarray, standing: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
     """(n, 3) the point each step k (frame k − 1 → k) of a turn turns about: the standing foot at k − 1.
 
-    Between the feet by how much each stands (``standing``: :func:`_standing` of ``rest``), the root where neither
+    Between the feet by how much each stands (``standing``: :func:`standing_feet` of ``rest``), the root where neither
     does (in the air); row 0 is unused. Without: the root's previous position (the body turned about its root)."""
     prev = np.concatenate([rest[:1], rest[:-1]])                                        # (n, 22, 3): frame k − 1
     if standing is None:
@@ -261,7 +262,7 @@ def locomote(joints: np.ndarray, start: int, stop: int, move: PoseMove, ease: in
             raise InputError(f"a turn needs side left or right; got {move.side!r}")
         sign = 1.0 if move.side == "left" else -1.0
         rest = j[start:t]                                                                         # (T − a, 22, 3)
-        standing = _standing(rest, fps) if fps is not None and rest.shape[0] >= 3 else None       # (once)
+        standing = standing_feet(rest, fps) if fps is not None and rest.shape[0] >= 3 else None       # (once)
         phi = sign * np.radians(move.degrees) * _turn_share(rest.shape[0], max((n - 1) // 2, 1),
                                                             None if standing is None else standing[0], fps)
         pivot = _pivots(rest, standing) * np.array([1.0, 0.0, 1.0])  # (T − a, 3): step k turns about pivot[k]

@@ -262,6 +262,24 @@ def test_every_rule_moves_the_body_the_asked_way_and_nothing_else(rule, walk_mot
             assert abs(e.trunk_deg) < 0.05, (rule, e)                # e.g. a hand move does not deepen a bow
 
 
+def test_a_standing_foot_stays_where_it_stands_through_the_blends(walk_motion, model):
+    """"feet apart" begun mid-step: the foot the walk stands on went w of the way to its wider place while the blend's
+    weight rose (2.4 m/s on this walk; 0.5–0.6 m/s on a real take, an audit). It waits for its next step now: no
+    standing foot moves faster than the source's own standing feet (+5 cm/s), and the edit still gets there."""
+    from pgr2m.pipeline.locomotion import standing_feet
+
+    src = walk_motion.positions.astype(np.float64)
+    res = edit(walk_motion, model, frames=(10, 34), instruction="feet apart")
+    out = res.motion.positions.astype(np.float64)
+    share = standing_feet(src, walk_motion.fps)[0]                                   # (T, 2) left, right
+    for f, foot in enumerate(((7, 10), (8, 11))):                                   # ankle and toe
+        stands = (share[1:, f] > 0.5) & (share[:-1, f] > 0.5)
+        own = np.linalg.norm(np.diff(src[:, foot][..., [0, 2]], axis=0), axis=-1).max(-1) * walk_motion.fps
+        got = np.linalg.norm(np.diff(out[:, foot][..., [0, 2]], axis=0), axis=-1).max(-1) * walk_motion.fps
+        assert got[stands].max() <= own[stands].max() + 0.05, (f, got[stands].max(), own[stands].max())
+    assert res.report.effects[0].reached >= 0.8, res.report.effects
+
+
 def test_rule_effects_measured_independently(walk_motion, model):
     """The report's numbers checked against plain geometry of the edited frames (held part of 10:50)."""
     j0 = walk_motion.positions.astype(np.float64)

@@ -60,7 +60,7 @@ def test_choose_blend_returns_the_weights_its_output_was_made_with():
     source, target = _swinging_arm(frames=80, hz=1.5)
     a, b = 20, 60
     for blend in (None, 2, 6):
-        k, w, out, speeds = choose_blend(source, target[a:b], a, b, FPS, PARENTS, blend)
+        k, w, out, speeds, _ = choose_blend(source, target[a:b], a, b, FPS, PARENTS, blend)
         np.testing.assert_array_equal(out, blend_span(source, target[a:b], a, w, PARENTS))
         assert np.array_equal(out[:a], source[:a]) and np.array_equal(out[b:], source[b:])
         assert speeds == seam_speeds(out, source, w, a, b, FPS)
@@ -70,7 +70,7 @@ def test_choose_blend_returns_the_weights_its_output_was_made_with():
 def test_the_chosen_transition_is_no_faster_than_any_eased_one():
     source, target = _swinging_arm(frames=80, hz=1.5)
     a, b = 20, 60
-    k, w, out, speeds = choose_blend(source, target[a:b], a, b, FPS, PARENTS, None)
+    k, w, out, speeds, _ = choose_blend(source, target[a:b], a, b, FPS, PARENTS, None)
     eased = [seam_speeds(blend_span(source, target[a:b], a, span_weights(80, a, b, n), PARENTS), source,
                          span_weights(80, a, b, n), a, b, FPS).worst for n in range(6, 21)]
     assert speeds.worst <= min(eased) + 1e-9

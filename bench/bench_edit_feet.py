@@ -1,4 +1,4 @@
-"""Foot skating inside locomotion edits of the shipped model's walks ("walk faster", "stop", "turn left", …).
+"""Foot skating inside locomotion and foot-placing edits of the shipped model's walks ("walk faster", "stop", …).
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/bench_edit_feet.py [--seeds 2] [--model BUNDLE]
     OMP_NUM_THREADS=1 .venv/bin/python bench/bench_edit_feet.py --turns-on TAKE.bvh ...   # real takes turned
@@ -34,7 +34,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 ROOT = Path(__file__).resolve().parents[1]
 CASES = [("walk faster", (20, 60)), ("walk much faster", (20, 60)), ("walk slower", (20, 60)),
          ("stop", (20, 60)), ("turn left", (20, 60)), ("turn right", (20, 60)), ("walk faster", (20, 80)),
-         ("turn left", (40, 80))]
+         ("turn left", (40, 80)), ("feet apart", (20, 60)), ("feet together", (20, 60)),
+         ("lift the left foot", (20, 60))]
 
 
 def main() -> int:
@@ -55,8 +56,8 @@ def main() -> int:
 
     model = TextToMotionModel.load(args.model)
     walks = [generate("a person walks forward", model, seconds=4.0, seed=s)[0] for s in range(args.seeds)]
-    print("| edit | frames | seed | skating in the span (source) | around | seams / limit | after the span |")
-    print("| --- | --- | --- | --- | --- | --- | --- |")
+    print("| edit | frames | seed | skating in the span (source) | around | seams / limit | reached | after the span |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     t0 = time.perf_counter()
     worst = 0.0
     for instruction, (a, b) in CASES:
@@ -69,8 +70,10 @@ def main() -> int:
             worst = max(worst, around)
             r = res.report
             seams = "/".join("–" if v is None else f"{v:.2f}" for v in (r.seam_start_mps, r.seam_stop_mps))
+            reached = f"{r.effects[0].reached:.0%}" if r.effects else "–"
             print(f"| {instruction} | {a}:{b} | {seed} | {span:.3f} m/s ({source:.3f}) | {around:.3f} | {seams} / "
-                  f"{r.seam_limit_mps:.2f}{'' if r.seams_ok else ' FASTER'} | {r.after_span or '–'} |", flush=True)
+                  f"{r.seam_limit_mps:.2f}{'' if r.seams_ok else ' FASTER'} | {reached} | {r.after_span or '–'} |",
+                  flush=True)
     print(f"\nworst median skating over a span and the 10 frames after it: {worst:.3f} m/s "
           f"({len(CASES) * len(walks)} edits in {time.perf_counter() - t0:.0f} s)")
     return 0

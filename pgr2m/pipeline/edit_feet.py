@@ -10,6 +10,10 @@ for the blend out, the weight it lifts off with), so the foot waits for its next
 between its stances while it is in the air. Where a stance does not cross a blend (the weight the same all
 through it) nothing changes.
 
+Only edits that place the feet (:data:`FOOT_PLACING`) are blended so: an edit of a leg's shape ("straighten the
+right knee", ``--set "right knee: bent 110-120 deg"``) held at a standing foot's weight kept the knee bent (74 %
+and 54 % of the way on the built-in model's walk, against 100 %), and the clean-up plants those feet.
+
 Shapes: n span frames, 2 legs (left, right).
 """
 
@@ -19,8 +23,10 @@ import numpy as np
 
 from pgr2m.cleanup.contacts import contact_runs
 
-__all__ = ["STANCE_SHARE", "leg_weights"]
+__all__ = ["STANCE_SHARE", "FOOT_PLACING", "leg_weights"]
 
+#: the pose moves that place the feet (pgr2m.pipeline.pose_moves), whose blends hold a standing foot
+FOOT_PLACING = ("feet apart", "feet together", "foot up")
 #: a foot stands (for this) where the source stands on it at least this much (locomotion's standing share)
 STANCE_SHARE = 0.5
 

@@ -388,7 +388,7 @@ class Blend(NamedTuple):
 
 def choose_blend(source: np.ndarray, target: np.ndarray, start: int, stop: int, fps: float,
                  parents: Sequence[int], blend: int | None,
-                 pace: float = 1.0, base: np.ndarray | None = None) -> Blend:
+                 pace: float = 1.0, base: np.ndarray | None = None, hold_feet: bool = False) -> Blend:
     """Choose the transition into and out of the span → :class:`Blend` (frames, weights, edited, seam speeds).
 
     It is ``blend`` frames if given; else the shortest eased one from :data:`BLEND_SECONDS` up to half the
@@ -396,7 +396,9 @@ def choose_blend(source: np.ndarray, target: np.ndarray, start: int, stop: int, 
     as that peak allows) → (blend frames, weights, edited, seam speeds). ``pace``: the speed multiplier a
     locomotion edit asked for (the peak it may reach is the source's times that, when over 1). ``base``: the
     motion the target is blended into, when it is not the source (a locomotion edit's, carried on past the
-    span); the seams' limit stays the source's peak."""
+    span); the seams' limit stays the source's peak. ``hold_feet``: the edit places the feet (apart, together,
+    one lifted), so a foot the source stands on waits for its next step to move (:mod:`.edit_feet`); an edit of a
+    leg's shape (a knee straightened) is blended as the rest of the body is."""
     peak_of = source
     source = peak_of if base is None else base
     if source.shape != peak_of.shape:
@@ -412,7 +414,7 @@ def choose_blend(source: np.ndarray, target: np.ndarray, start: int, stop: int, 
         first = min(max(int(round(BLEND_SECONDS * fps)), 1), cap)
         tries = list(range(first, cap + 1)) or [first]
     stance = None                                  # where the source stands on each foot (T2M legs only)
-    if tuple(parents) == tuple(T2M.parents) and t >= 3:
+    if hold_feet and tuple(parents) == tuple(T2M.parents) and t >= 3:
         stance = standing_feet(np.asarray(source, dtype=np.float64), fps)[0][start:stop] > STANCE_SHARE
     span = _SpanBlend(np.asarray(source)[start:stop], target, parents, stance)   # the same for every try
 

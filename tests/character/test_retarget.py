@@ -1046,3 +1046,49 @@ def test_a_damaged_or_hostile_gltf_character_is_refused(tmp_path):
     (tmp_path / "trunc.glb").write_bytes(raw[: len(raw) // 2])
     with pytest.raises(InputError, match="truncated"):
         read_character(tmp_path / "trunc.glb")
+
+
+def test_a_gltf_characters_textures_in_files_beside_it_travel_in_the_output(tmp_path, motion, caplog):
+    """A .gltf's texture is a file beside it: the output, written elsewhere, kept the reference and lost the texture
+    (only a warning). The PNG is now in the output's own data, byte for byte, and the GLB validates; a texture
+    that cannot be read is said, and the rest written."""
+    import base64
+    import struct
+
+    from gltf_validator import khronos_report
+
+    from pgr2m.character.skeleton import parse_glb
+
+    src = write_character(make_character("mixamo"), tmp_path / "m.glb")
+    doc, binary = parse_glb(src.read_bytes(), "m.glb")
+    png = (b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR\x00\x00\x00\x01\x00\x00\x00\x01\x08\x02\x00\x00\x00\x90wS\xde"
+           b"\x00\x00\x00\x0cIDATx\x9cc\xf8\xcf\xc0\x00\x00\x03\x01\x01\x00\xc9\xfe\x92\xef\x00\x00\x00\x00IEND"
+           b"\xaeB`\x82")                                               # a 1×1 red PNG
+    (tmp_path / "chars").mkdir()
+    (tmp_path / "chars" / "skin.png").write_bytes(png)
+    textured = {**doc, "buffers": [{"byteLength": len(binary), "uri": "data:application/octet-stream;base64,"
+                                    + base64.b64encode(binary).decode()}],
+                "images": [{"uri": "skin.png"}, {"uri": "gone.png"}], "samplers": [{}],
+                "textures": [{"source": 0, "sampler": 0}, {"source": 1, "sampler": 0}],
+                "materials": [{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}},
+                               "emissiveTexture": {"index": 1}}]}
+    for mesh in textured["meshes"]:
+        for prim in mesh["primitives"]:
+            prim["material"] = 0
+    (tmp_path / "chars" / "hero.gltf").write_text(json.dumps(textured))
+    (tmp_path / "out").mkdir()
+    with caplog.at_level("WARNING"):
+        out, _ = retarget_to_file(motion, tmp_path / "chars" / "hero.gltf", tmp_path / "out" / "hero_walk.glb")
+    assert "texture 1 ('gone.png') is not carried" in caplog.text
+    data = out.read_bytes()
+    (jlen,) = struct.unpack_from("<I", data, 12)
+    got = json.loads(data[20:20 + jlen])
+    img = got["images"][0]
+    assert "uri" not in img and img["mimeType"] == "image/png"
+    view = got["bufferViews"][img["bufferView"]]
+    bin_start = 20 + jlen + 8
+    assert data[bin_start + view["byteOffset"]: bin_start + view["byteOffset"] + view["byteLength"]] == png
+    errors = [m for m in khronos_report(out)["issues"]["messages"] if m["severity"] == 0]
+    # what stays: the unreadable texture's reference, and this test's mesh having no texture coordinates
+    assert {m["code"] for m in errors} <= {"IO_ERROR", "MESH_PRIMITIVE_TOO_FEW_TEXCOORDS"}, errors
+    assert [m["pointer"] for m in errors if m["code"] == "IO_ERROR"] == ["/images/1/uri"], errors

@@ -123,6 +123,8 @@ def _ease(x: np.ndarray) -> np.ndarray:
 #: its own lowest (m; linear to nothing at the second of each), as a foot that carries the body does
 STAND_SPEED_MPS = (0.25, 0.6)
 STAND_HEIGHT_M = (0.03, 0.06)
+#: a stop holds a pose where both feet stand at least this much (standing_feet's share)
+BOTH_FEET_STAND = 0.5
 #: a turn's share while both feet stand, against 1 where one does (a person turns little in double support)
 BOTH_FEET_SHARE = 0.2
 #: ... and while a foot is this close to landing or lifting (s): the other's turn would swing it over the floor
@@ -193,7 +195,31 @@ def _pivots(rest: np.ndarray, standing: tuple[np.ndarray, np.ndarray] | None) ->
     return (share[:, :1] * where[:, 0] + share[:, 1:] * where[:, 1] + air[:, None] * prev[:, 0]) / total[:, None]
 
 
-def _pace(j: np.ndarray, start: int, stop: int, factor: float, ease: int, t: int) -> Carried:
+def _stop_ease(j: np.ndarray, start: int, ease: int, cap: int, fps: float) -> int:
+    """Return the frames (even) a stop eases to a standstill over, so that the pose it holds stands on both feet.
+
+    A stop at ``start`` over e frames holds the source's frame start + e / 2; held mid-stride it stood frozen on
+    one leg, the other foot up to 9 cm in the air (4 of 6 walks, an audit). Of e from half to four times
+    ``ease`` (at most ``cap``), the one nearest ``ease`` whose held frame has both feet standing
+    (:func:`standing_feet`, each at least :data:`BOTH_FEET_STAND`), else the one whose feet stand most, else
+    ``ease`` (a source that never stands on both feet there)."""
+    lo, hi = max(2, ease // 2 // 2 * 2), min(4 * ease, cap) // 2 * 2
+    if hi < lo or j.shape[0] - start < 3:
+        return ease
+    share = standing_feet(j[start:start + hi // 2 + 2], fps)[0].min(axis=1)         # both feet: the lesser
+    cands = list(range(lo, hi + 1, 2))
+    score = [float(share[e // 2]) for e in cands]
+    good = [e for e, sc in zip(cands, score, strict=True) if sc >= BOTH_FEET_STAND]
+    if good:
+        return min(good, key=lambda e: (abs(e - ease), e))
+    best = max(score)
+    if best <= 0.0:
+        return ease                                   # the source never stands on both feet near here
+    return min((e for e, sc in zip(cands, score, strict=True) if sc == best), key=lambda e: (abs(e - ease), e))
+
+
+def _pace(j: np.ndarray, start: int, stop: int, factor: float, ease: int, t: int,
+          ease_in: int | None = None) -> Carried:
     """Re-time ``j`` (≥ t, 22, 3) from ``start``: ``factor`` × its rate over [start, stop), eased, then 1 again.
 
     The result has ``t`` frames; the replay may use all of ``j``'s frames (a source continued past its end).
@@ -205,7 +231,8 @@ def _pace(j: np.ndarray, start: int, stop: int, factor: float, ease: int, t: int
     last, n = j.shape[0] - 1, stop - start
     tail = stop < t
     half = ease // 2 * 2                                        # even: the ramps sum to whole frames
-    e_in = min(half, (n // 2 if tail else n) // 2 * 2) if start > 0 else 0
+    cap_in = (n // 2 if tail else n) // 2 * 2
+    e_in = (min(half, cap_in) if ease_in is None else min(ease_in, cap_in)) if start > 0 else 0
     e_out = min(half, n // 2 // 2 * 2) if tail else 0
     w = np.ones(n)
     if e_in:
@@ -274,7 +301,10 @@ def locomote(joints: np.ndarray, start: int, stop: int, move: PoseMove, ease: in
         out[start:] = turn_y(rest, phi) + shift[:, None]
         return Carried(out, [], 1.0, None, float(np.degrees(phi[min(n, t - start) - 1])) if stop < t else 0.0)
     if move.kind == "pace":
-        return _pace(j, start, stop, float(move.factor), ease, t)
+        ease_in = None
+        if float(move.factor) == 0.0 and fps is not None and start > 0:          # a stop: on both feet
+            ease_in = _stop_ease(j, start, ease // 2 * 2, ((n // 2 if stop < t else n) // 2 * 2), fps)
+        return _pace(j, start, stop, float(move.factor), ease, t, ease_in)
     raise InputError(f"locomotion move {move.kind!r} is unknown; expected one of {list(LOCOMOTION_MOVES)}")
 
 

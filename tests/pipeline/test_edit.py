@@ -280,6 +280,26 @@ def test_a_standing_foot_stays_where_it_stands_through_the_blends(walk_motion, m
     assert res.report.effects[0].reached >= 0.8, res.report.effects
 
 
+def test_a_stop_stands_on_both_feet(walk_motion):
+    """A stop held the pose its replay reached: mid-stride, one foot in the air (4 of 6 walks, an audit). Its ease
+    is now the length nearest the default whose held frame stands on both feet; with no such frame, the default."""
+    from pgr2m.pipeline.locomotion import _stop_ease, standing_feet
+
+    j = walk_motion.positions.astype(np.float64).copy()            # (60, 22, 3) at 20 fps
+    both = np.zeros(len(j), dtype=bool)
+    both[23:31] = True                                             # a double support made at frames 23–30
+    for k in (7, 8, 10, 11):                                       # ankles and toes: there low and still,
+        j[~both, k, 1] += 0.2                                      # elsewhere 20 cm up and moving
+        j[~both, k, 0] += 0.05 * np.arange(len(j))[~both]
+        j[both, k] = j[25, k]
+    share = standing_feet(j, walk_motion.fps)[0].min(axis=1)
+    first = int(np.flatnonzero(share >= 0.5)[0])
+    assert 23 <= first <= 25 and (share[first:30] >= 0.5).all() and (share[:first] < 0.5).all()
+    e = _stop_ease(j, 18, 6, 40, walk_motion.fps)                  # held frame 18 + e / 2
+    assert e % 2 == 0 and 18 + e // 2 == first, (e, first)         # the nearest one standing on both feet
+    assert _stop_ease(j, 2, 6, 40, walk_motion.fps) == 6           # none within reach: the default's length
+
+
 def test_rule_effects_measured_independently(walk_motion, model):
     """The report's numbers checked against plain geometry of the edited frames (held part of 10:50)."""
     j0 = walk_motion.positions.astype(np.float64)

@@ -50,7 +50,7 @@ from pgr2m.motion import Motion, resample_positions
 from pgr2m.pipeline.edit_carry import carry_on, pace_ease
 from pgr2m.pipeline.edit_decoder import decoded_on_source, model_times
 from pgr2m.pipeline.edit_effects import label_effect, move_quantity, named_joints, span_effects
-from pgr2m.pipeline.edit_feet import FOOT_PLACING
+from pgr2m.pipeline.edit_feet import FOOT_PLACING, held_frames
 from pgr2m.pipeline.edit_report import EditReport
 from pgr2m.pipeline.edit_span import choose_blend, clean_span
 from pgr2m.pipeline.generate import (
@@ -290,25 +290,6 @@ _SAID_AT_INFO = ("the model's codes were made from the source resampled", "the s
                  "the replay needed", "the span's clean-up faded in over")
 
 
-#: a leg's weight this close to 1 counts as there (a stance just touching a ramp holds the foot at 0.97)
-LEGS_THERE = 0.05
-#: ... and the legs' held frames measure an edit where they last this long (s), else the body's do
-LEGS_HELD_S = 0.25
-
-
-def _held(weights: np.ndarray, legs: np.ndarray, fps: float) -> np.ndarray:
-    """Return the frames where the edit is held: the body's weight and each leg's are 1.
-
-    A standing foot moves at its next step (:mod:`.edit_feet`); where that leaves less than
-    :data:`LEGS_HELD_S` (a short span against the steps: the feet are both there for a moment between them),
-    where the body's weight is 1, or at its fullest."""
-    body = np.flatnonzero(weights >= 1.0)
-    both = np.flatnonzero((weights >= 1.0) & (legs.min(axis=1) >= 1.0 - LEGS_THERE))
-    if both.size >= max(LEGS_HELD_S * fps, 1.0):
-        return both
-    return body if body.size else np.flatnonzero(weights == weights.max())
-
-
 def _least_reach(span: np.ndarray, cand: np.ndarray, body, goals, heading, named) -> float | None:
     """Return the least share of its target any asked change reaches on ``cand`` (n, 22, 3).
 
@@ -411,7 +392,7 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     if cand is not None:               # the decoder's change, where it reaches every target over the held frames
         k, weights, out, speeds, legs = choose_blend(src.positions, cand, a, b, fps, src.parents, blend, pace,
                                                      base=reference, hold_feet=hold_feet)
-        h = _held(weights, legs, fps)
+        h = held_frames(weights, legs, fps)
         dec_reach = _least_reach(span[h - a], out[h].astype(np.float64), body, goals, heading, named)
         if dec_reach is not None and dec_reach >= REACH_GOAL:
             pose_from = "decoder"
@@ -438,7 +419,7 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     frame_sources = tuple(pose_from if w >= 1.0 else f"blend:{pose_from}" for w in weights[a:b])
 
     # effects, where the edit is held (or at its fullest)
-    held = _held(weights, legs, fps)
+    held = held_frames(weights, legs, fps)
     dec_span = None                    # PGR²M's decodings over the same (held) time, at the model's rate
     if dec_before is not None:
         r = model.fps / fps

@@ -23,12 +23,16 @@ import numpy as np
 
 from pgr2m.cleanup.contacts import contact_runs
 
-__all__ = ["STANCE_SHARE", "FOOT_PLACING", "leg_weights"]
+__all__ = ["STANCE_SHARE", "FOOT_PLACING", "leg_weights", "held_frames"]
 
 #: the pose moves that place the feet (pgr2m.pipeline.pose_moves), whose blends hold a standing foot
 FOOT_PLACING = ("feet apart", "feet together", "foot up")
 #: a foot stands (for this) where the source stands on it at least this much (locomotion's standing share)
 STANCE_SHARE = 0.5
+#: a leg's weight this close to 1 counts as there (a stance just touching a ramp holds the foot at 0.97)
+LEGS_THERE = 0.05
+#: ... and the legs' held frames measure an edit where they last this long (s), else the body's do
+LEGS_HELD_S = 0.25
 
 
 def _smoothstep(x: np.ndarray) -> np.ndarray:
@@ -72,3 +76,16 @@ def leg_weights(w: np.ndarray, stance: np.ndarray, seam_before: bool, seam_after
                 d[i] = ys[k - 1] + (ys[k] - ys[k - 1]) * _smoothstep(np.array((i - x0) / (x1 - x0)))
         out[:, f] = np.clip(w + d, 0.0, 1.0)
     return out
+
+
+def held_frames(weights: np.ndarray, legs: np.ndarray, fps: float) -> np.ndarray:
+    """Return the frames where the edit is held: the body's weight and each leg's are 1.
+
+    A standing foot moves at its next step; where that leaves less than :data:`LEGS_HELD_S` (a short span
+    against the steps: the feet are both there for a moment between them), where the body's weight is 1, or at
+    its fullest."""
+    body = np.flatnonzero(weights >= 1.0)
+    both = np.flatnonzero((weights >= 1.0) & (legs.min(axis=1) >= 1.0 - LEGS_THERE))
+    if both.size >= max(LEGS_HELD_S * fps, 1.0):
+        return both
+    return body if body.size else np.flatnonzero(weights == weights.max())

@@ -418,6 +418,10 @@ class Stage:
         reach = float(np.hypot(hi[0] - lo[0], hi[2] - lo[2])) / 2  # the figures' radius on the floor
         half = reach + 9.0
         self._centre = (lo + hi) / 2
+        frames = max(f.num_frames for f in self.figures)   # each frame's figures' centre (the fill's distance)
+        now = np.stack([np.concatenate([f.positions[min(t, f.num_frames - 1)] for f in self.figures])
+                        for t in range(frames)])                                           # (T, ΣJ, 3)
+        self._centres = (now.min(axis=1) + now.max(axis=1)) / 2                             # (T, 3)
         self.floor = Floor(
             center_xz, half, reach + 1.5, config.floor_tile_m, config.floor_colors, roughness=0.95
         )
@@ -482,15 +486,21 @@ class Stage:
             tc = min(max(t, 0), len(self._casters) - 1)
             mask = shadow_mask(self._light, self._casters[tc], w, tc, self.config.shadow_softness_m)
             self.floor.set_shadow(mask, self._light, w.origin[tc], w.texel)
-        self._set_lights(camera_pose)
+        self._set_lights(camera_pose, None if still else t)
         if still:
             return self._over_background(t, camera_pose)
         return self._two_pass(t, camera_pose)
 
-    def _set_lights(self, camera_pose: np.ndarray) -> None:
+    def _set_lights(self, camera_pose: np.ndarray, t: int | None = None) -> None:
+        """Put the camera and its fill light at ``camera_pose``, the fill set for the figures of frame ``t``.
+
+        The fill gives them the key light's 35 % (``t`` None: at the whole motion's centre, for a camera that does
+        not move and a stage drawn once). Measured from the whole motion's centre, a camera following a 30 s walk 40 m along lit the figure from
+        20 m away as from 4: the figure and the floor around it came out white."""
         self.scene.set_pose(self.camera_node, camera_pose)
         self.scene.set_pose(self.fill_node, camera_pose)
-        d2 = float(np.sum((camera_pose[:3, 3] - self._centre) ** 2))
+        centre = self._centre if t is None else self._centres[min(max(t, 0), len(self._centres) - 1)]
+        d2 = float(np.sum((camera_pose[:3, 3] - centre) ** 2))
         self.fill.intensity = self.config.key_light * 0.35 * d2  # the key light's 35 % at the figures
 
     def _render_background(self, camera_pose: np.ndarray) -> np.ndarray:

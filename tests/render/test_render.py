@@ -471,3 +471,24 @@ def test_a_bad_render_workers_setting_is_one_clear_error(monkeypatch):
             movie_workers(RenderConfig(), 1000)
     monkeypatch.setenv("PGR2M_RENDER_WORKERS", "100000")
     assert movie_workers(RenderConfig(), 1000) <= 4 * os.cpu_count()
+
+
+def test_a_long_walk_followed_by_the_camera_is_lit_alike_at_its_start_and_end():
+    """The fill light at the camera was set for the whole motion's centre: following a 30 s walk 40 m along, the
+    figure and the floor around it came out white by its end. It is set for the figures of each frame now."""
+    from pgr2m.data.procedural import walk
+    from pgr2m.render import CameraConfig
+
+    m = walk(seconds=30.0)
+    assert np.ptp(m.positions[:, 0, 2]) > 20.0                          # a long way
+    cfg = replace(SMALL, camera=CameraConfig(mode="follow"))
+    sc = _build([Track(m, color=RED)], cfg)
+    try:
+        first, last = (sc.stage.render(t, sc.poses[t]).astype(int) for t in (5, sc.n - 5))
+    finally:
+        sc.stage.close()
+    white = [float((img.min(-1) > 245).mean()) for img in (first, last)]
+    assert white[1] <= white[0] + 0.05, white
+    assert abs(float(last.mean()) - float(first.mean())) < 12, (first.mean(), last.mean())
+    body = [_mask(img, 0).mean() for img in (first, last)]                # the figure keeps its colour
+    assert body[1] > 0.5 * body[0] > 0, body

@@ -495,8 +495,8 @@ class Stage:
         """Put the camera and its fill light at ``camera_pose``, the fill set for the figures of frame ``t``.
 
         The fill gives them the key light's 35 % (``t`` None: at the whole motion's centre, for a camera that does
-        not move and a stage drawn once). Measured from the whole motion's centre, a camera following a 30 s walk 40 m along lit the figure from
-        20 m away as from 4: the figure and the floor around it came out white."""
+        not move and a stage drawn once). Measured from the whole motion's centre, a camera following a 30 s walk
+        40 m along lit the figure from 20 m away as from 4: the figure and the floor around it came out white."""
         self.scene.set_pose(self.camera_node, camera_pose)
         self.scene.set_pose(self.fill_node, camera_pose)
         centre = self._centre if t is None else self._centres[min(max(t, 0), len(self._centres) - 1)]

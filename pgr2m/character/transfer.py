@@ -52,7 +52,7 @@ SPINE = ("spine1", "spine2", "spine3", "neck", "head")
 ARM = ("collar", "shoulder", "elbow", "wrist")
 LEG = ("hip", "knee", "ankle", "foot")
 TOELESS_PITCH_DEG = -40.0  # a toeless foot's ankle → ball where no flat foot was measured (HumanML3D's ~40° down)
-FLAT_FOOT_MAX_LIFT = 0.05  # m (× the leg-length scale): a larger height offset is not made (a rest pose off the floor)
+FLAT_FOOT_MAX_LIFT = 0.08  # m (× the leg-length scale): a larger height offset is not made (a rest pose off the floor)
 _ACROSS_W = {"pelvis": 0.0, "spine1": 1 / 3, "spine2": 2 / 3, "spine3": 1.0, "neck": 1.0}  # hips → shoulders
 
 

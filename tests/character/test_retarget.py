@@ -368,6 +368,25 @@ def test_a_flat_foot_stands_flat_on_the_character(tmp_path):
         assert np.abs(got[:, a, 1] - rest[a, 1]).max() < 0.006
 
 
+def test_a_take_standing_on_high_ankles_still_stands_flat_on_the_character(tmp_path):
+    """A Bandai Namco standing take (a goodbye) measures its flat foot with the ankle 13.7 cm up and the toe joint
+    4.7 cm (50° down); onto a character whose rest ankle is 7.5 cm up, that is 6 cm of height to take up, over
+    the 5 cm the transfer then allowed, so the feet came over as the motion had them: the balls 1.8 cm over their
+    rest height (an audit's finding on 3 of 26 takes). Up to 8 cm (× the scale) is taken up now."""
+    p = wave(seconds=2.0).positions.astype(np.float64) + [0.0, 0.14, 0.0]
+    for ankle, toe in ((7, 10), (8, 11)):
+        p[:, toe] = p[:, ankle] + [0.0, -0.093, 0.078]
+    m = Motion.from_joints(p.astype(np.float32), fps=20.0)
+    ch = read_character(write_character(make_character("unreal"), tmp_path / "ue.glb"))
+    cm = map_joints(ch).mapped()
+    res = retarget(m, ch)
+    lift = ch.rest_positions[cm["left_ankle"], 1] - res.scale * float(np.median(p[:, 7, 1]))
+    assert 0.05 * res.scale < -lift < 0.08 * res.scale, lift                    # the case the limit refused
+    for side in ("left", "right"):
+        b = cm[f"{side}_foot"]
+        assert np.abs(res.positions[:, b, 1] - ch.rest_positions[b, 1]).max() < 0.006, side
+
+
 def test_toes_bend_up_off_the_floor_as_the_heel_rises(tmp_path):
     # the standing motion of the test above, its left heel rising 8 cm about the toe joint over 1 s and coming down
     # again: the character's toes kept their rest turn relative to the foot and went into the floor (the toe

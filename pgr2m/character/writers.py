@@ -39,7 +39,7 @@ from pgr2m.files import atomic_path
 from pgr2m.geometry.rotations import matrix_to_quat, qfix, qinv, qmul, qrot
 
 __all__ = ["retarget_rig", "character_gltf", "write_retargeted", "retarget_to_file", "write_on_own_file",
-           "own_units", "retarget_for_output",
+           "own_units", "on_own_joints", "retarget_for_output",
            "OUTPUT_SUFFIXES"]
 
 log = logging.getLogger(__name__)
@@ -325,6 +325,15 @@ def own_units(character) -> tuple[str, str]:
 
     units = next((u for u, per_m in UNITS.items() if abs(per_m * character.meters_per_unit - 1.0) < 1e-6), "m")
     return units, character.up_axis
+
+
+def on_own_joints(motion, character) -> bool:
+    """Return whether ``motion`` is on ``character``'s own joints: the same names and parents (a take and its file).
+
+    Such a motion is posed on the character exactly (:func:`pgr2m.character.transfer.retarget`), where the file
+    has it, and written in the file's own units and up axis unless a target says otherwise."""
+    return (tuple(motion.joint_names) == tuple(character.joint_names)
+            and tuple(motion.parents) == tuple(character.parents))
 
 
 def write_on_own_file(motion, character, out: str | os.PathLike) -> Path:

@@ -101,14 +101,12 @@ def run(args: argparse.Namespace) -> int:
     options = {k: v for k, v in options.items() if v is not None}
     if args.character:  # onto the animator's own character (pgr2m retarget)
         from pgr2m.character.skeleton import read_character
-        from pgr2m.character.writers import own_units, retarget_for_output
+        from pgr2m.character.writers import on_own_joints, own_units, retarget_for_output
         from pgr2m.cli.cmd_retarget import write_and_report
         from pgr2m.exporters.presets import resolve_options
 
         character = read_character(args.character)
-        own = (tuple(motion.joint_names) == tuple(character.joint_names)
-               and tuple(motion.parents) == tuple(character.parents))
-        if own and args.target is None:      # a take written back onto its own file: in the file's units and up
+        if on_own_joints(motion, character) and args.target is None:   # a take back onto its file: its units, up
             units, up = own_units(character)
             options.setdefault("units", units)
             options.setdefault("up_axis", up)

@@ -18,7 +18,8 @@ from pgr2m.errors import InputError
 
 def run(args: argparse.Namespace) -> int:
     """Run ``pgr2m retarget`` with the parsed ``args``; return the exit status."""
-    from pgr2m.character.writers import OUTPUT_SUFFIXES, retarget_for_output
+    from pgr2m.character.skeleton import read_character
+    from pgr2m.character.writers import OUTPUT_SUFFIXES, on_own_joints, own_units, retarget_for_output
     from pgr2m.cli.cmd_export import _fps, checked_outputs
     from pgr2m.data.motion_io import load_motion, to_t2m
     from pgr2m.exporters.presets import resolve_options
@@ -28,10 +29,17 @@ def run(args: argparse.Namespace) -> int:
         fps = _fps(args.fps) if args.fps else None
     except argparse.ArgumentTypeError as exc:
         raise InputError(f"--fps: {exc}") from None
-    opts = resolve_options(args.target, up_axis=args.up_axis, units=args.units, fps=fps,
-                           root_motion=args.root_motion, rest_frame=True if args.rest_frame else None)
-    motion = to_t2m(load_motion(args.motion), args.motion)      # here, so that a rig it cannot read names the file
-    res = retarget_for_output(motion, args.to, opts, args.map, foot_ik=not args.no_foot_ik, start=args.start)
+    options = dict(up_axis=args.up_axis, units=args.units, fps=fps, root_motion=args.root_motion,
+                   rest_frame=True if args.rest_frame else None)
+    given = load_motion(args.motion)
+    character = read_character(args.to)
+    own = on_own_joints(given, character)           # a take put back on its own file: posed there, not moved
+    if own and args.target is None:                 # ... in the file's own units and up axis (as export does)
+        units, up = own_units(character)
+        options = {"units": units, "up_axis": up} | {k: v for k, v in options.items() if v is not None}
+    opts = resolve_options(args.target, **{k: v for k, v in options.items() if v is not None})
+    motion = given if own else to_t2m(given, args.motion)   # here, so that a rig it cannot read names the file
+    res = retarget_for_output(motion, character, opts, args.map, foot_ik=not args.no_foot_ik, start=args.start)
     write_and_report(res, args.out, opts, args.target)
     return 0
 

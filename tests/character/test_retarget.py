@@ -1026,6 +1026,13 @@ def test_export_of_a_take_onto_its_own_file_keeps_its_units(tmp_path, capsys):
     np.testing.assert_allclose(b.world_positions()[:, 1:], a.world_positions()[:, 1:], atol=1e-3)   # cm
     assert main(["export", str(take), str(tmp_path / "m.bvh"), "--character", str(take), "--units", "m"]) == 0
     assert read_bvh(tmp_path / "m.bvh").joints[1].offset[1] == pytest.approx(a.joints[1].offset[1] / 100, abs=1e-5)
+    # `retarget take.bvh --to take.bvh` the same (it put the take on HumanML3D's joints first and transferred it:
+    # metres, the OFFSETs rewritten, joints 9 mm off, and it started at the origin instead of where the file has it)
+    assert main(["retarget", str(take), "--to", str(take), "--out", str(tmp_path / "r.bvh")]) == 0
+    assert "cm, Y up" in capsys.readouterr().out
+    r = read_bvh(tmp_path / "r.bvh")
+    np.testing.assert_allclose([j.offset for j in r.joints], [j.offset for j in a.joints], atol=1e-4)
+    np.testing.assert_allclose(r.world_positions()[:, 1:], a.world_positions()[:, 1:], atol=1e-3)
 
 
 def test_a_damaged_or_hostile_gltf_character_is_refused(tmp_path):

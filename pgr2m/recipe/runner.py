@@ -337,10 +337,11 @@ def run_job(job: Job, out: str | os.PathLike, force: bool = False) -> JobResult:
             asked = job.edit.get("instruction") or "; ".join(job.edit.get("changes", ()))
             caption.append(f"edit, frames {span[0]}:{span[1]}: \u201c{asked}\u201d")
     with staging_folder(out, job.name) as stage:     # beside the job's folder: relative paths in outputs hold
-        made = _make_outputs(job, out, tracks, config, caption, span, stage)
-        for final in made:                                 # all made: only now do they replace the last run's
-            final.parent.mkdir(parents=True, exist_ok=True)
-            os.replace(stage / final.relative_to(folder), final)
+        try:
+            made = _make_outputs(job, out, tracks, config, caption, span, stage)
+        except InputError as exc:                         # name the output, not its place in the staging folder
+            raise InputError(str(exc).replace(str(stage), str(folder))) from None
+        _move_in(made, stage, folder)                      # all made: only now do they replace the last run's
     outputs = {str(p.relative_to(out)): sha256_file(p) for p in made}
     record = {
         "job": job.name,
@@ -361,6 +362,37 @@ def run_job(job: Job, out: str | os.PathLike, force: bool = False) -> JobResult:
     }
     write_text_atomic(record_path, json.dumps(record, indent=2, sort_keys=True) + "\n")
     return JobResult(job.name, "done", outputs, record)
+
+
+def _move_in(made: list[Path], stage: Path, folder: Path) -> None:
+    """Move the outputs made in ``stage`` to their places in ``folder``, all or none.
+
+    The last run's files are put aside in the staging folder first; if a move fails (a locked folder, a full
+    disk), those moved in are taken out and the last run's put back, and the error names the output."""
+    import contextlib
+
+    aside = stage / ".replaced"
+    placed: list[tuple[Path, Path | None]] = []
+    for final in made:
+        rel = final.relative_to(folder)
+        old = None
+        try:
+            final.parent.mkdir(parents=True, exist_ok=True)
+            if final.exists():
+                old = aside / rel
+                old.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(final, old)
+            os.replace(stage / rel, final)
+        except OSError as exc:
+            for f, o in [(final, old), *reversed(placed)]:
+                with contextlib.suppress(OSError):
+                    if (f, o) != (final, old):
+                        f.unlink()                         # this run's, moved in
+                    if o is not None:
+                        os.replace(o, f)                   # the last run's, back
+            raise InputError(f"{final}: cannot be written ({exc.strerror or exc}); the job's outputs are left as the "
+                             "last run made them") from None
+        placed.append((final, old))
 
 
 def _make_outputs(job: Job, out: Path, tracks: list, config, caption: list[str], span, stage: Path) -> list[Path]:

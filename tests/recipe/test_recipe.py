@@ -206,6 +206,33 @@ def test_a_job_that_fails_leaves_no_stray_file_and_the_last_outputs_as_they_were
     assert [p for p in fresh.rglob("*") if p.is_file()] == []
 
 
+def test_a_job_whose_outputs_cannot_all_be_moved_in_puts_the_last_run_back(tmp_path, monkeypatch):
+    """All made, the outputs replace the last run's one by one: a locked motions/ folder (an audit: chattr +i) let
+    the movie and picture through and stopped the motions, a mix of two runs, and the error named the hidden
+    staging folder. Now the last run's files are put back and the error names the output."""
+    import os
+
+    recipe_path = _small_copy(tmp_path)
+    out = tmp_path / "out"
+    run_recipe(recipe_path, out)
+    before = {p: sha256_file(p) for p in out.rglob("*") if p.is_file() and p.name != "manifest.json"}
+    real = os.replace
+
+    def locked(src, dst, *args, **kwargs):
+        if Path(dst).name == "walk.bvh" and ".pgr2m-" not in str(dst) and ".replaced" not in str(src):  # this run's in
+            raise PermissionError(1, "Operation not permitted")
+        return real(src, dst, *args, **kwargs)
+
+    monkeypatch.setattr(os, "replace", locked)
+    recipe_path.write_text(recipe_path.read_text().replace("walk vs squat", "walk and squat"))
+    with pytest.raises(InputError, match=r"out/walk-vs-squat/motions/walk\.bvh: cannot be written") as err:
+        run_recipe(recipe_path, out)
+    assert ".pgr2m-" not in str(err.value)
+    after = {p: sha256_file(p) for p in out.rglob("*") if p.is_file() and p.name != "manifest.json"}
+    assert after == before, "the last run's outputs were not all put back"
+    assert [p.name for p in out.iterdir() if p.name.startswith(".")] == []
+
+
 def test_shards_partition_the_jobs(tmp_path):
     recipe = load_recipe(_small_copy(tmp_path))
     names = [j.name for j in recipe.jobs]

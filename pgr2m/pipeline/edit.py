@@ -49,7 +49,7 @@ from pgr2m.geometry.skeleton import T2M
 from pgr2m.motion import Motion, resample_positions
 from pgr2m.pipeline.edit_carry import carry_on, pace_ease
 from pgr2m.pipeline.edit_decoder import decoded_on_source, model_times
-from pgr2m.pipeline.edit_effects import label_effect, move_quantity, named_joints, span_effects
+from pgr2m.pipeline.edit_effects import label_effect, move_quantity, named_joints, reached_share, span_effects
 from pgr2m.pipeline.edit_feet import FOOT_PLACING, held_frames
 from pgr2m.pipeline.edit_report import EditReport
 from pgr2m.pipeline.edit_span import choose_blend, clean_span
@@ -299,9 +299,8 @@ def _least_reach(span: np.ndarray, cand: np.ndarray, body, goals, heading, named
     step = span
     for m in body:
         nxt = move_joints(step, m)
-        f = move_quantity(m)[2]
-        want = f(nxt).mean() - f(span).mean()
-        reach.append(1.0 if abs(want) < 1e-6 else float((f(cand).mean() - f(span).mean()) / want))
+        _, unit, f = move_quantity(m)
+        reach.append(float(reached_share(f(nxt).mean() - f(span).mean(), f(cand).mean() - f(span).mean(), unit)))
         step = nxt
     for g in goals:
         reach.append(label_effect(g, span, cand, heading, named).reached)

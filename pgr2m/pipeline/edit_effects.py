@@ -26,7 +26,7 @@ from pgr2m.posecodes.measure import measure
 from pgr2m.posecodes.tables import CATEGORIES, KINDS
 
 __all__ = ["Effect", "move_quantity", "move_effect", "label_effect", "span_effects", "named_joints", "trunk_tilt",
-           "MOVE_JOINTS"]
+           "MOVE_JOINTS", "reached_share"]
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -123,8 +123,20 @@ def _others(before: np.ndarray, after: np.ndarray, named: set[int]) -> float:
     return float(np.linalg.norm(rel1[:, rest] - rel0[:, rest], axis=-1).max()) if rest else 0.0
 
 
-#: a move asking less than this of its quantity, by unit, asks nothing (its effect is "reached")
+#: a move asking less than this of its quantity, by unit, asks nothing: reached where it changed it less
 NOTHING_ASKED = {"m": 0.005, "deg": 0.5}
+
+
+def reached_share(asked: float, got: float, unit: str) -> float:
+    """Return the share ``got`` / ``asked`` of a move's change made.
+
+    Where the move asks for next to nothing (:data:`NOTHING_ASKED`: "feet together" of feet already together),
+    1 if it changed that little too, else 0. As a plain ratio, 0.1 mm asked and 17 mm made read 178 × the way,
+    and a decoder pose that moved the legs 7 cm when nothing was asked was taken as reaching it (an audit)."""
+    tol = NOTHING_ASKED.get(unit, 1e-6)
+    if abs(asked) < tol:
+        return 1.0 if abs(got) < tol else 0.0
+    return got / asked
 
 
 def move_effect(move: PoseMove, before: np.ndarray, target: np.ndarray, after: np.ndarray,
@@ -134,9 +146,7 @@ def move_effect(move: PoseMove, before: np.ndarray, target: np.ndarray, after: n
     Each is (n, 22, 3) over the held frames; ``named``: joints any asked change may move."""
     what, unit, f = move_quantity(move)
     b, t, a = (float(f(x).mean()) for x in (before, target, after))
-    # a move that asks for (next to) nothing over these frames is reached (feet apart of a walk to the side,
-    # already as wide: 0.1 mm asked, 17 mm off, read as 178 × the way)
-    reached = 1.0 if abs(t - b) < NOTHING_ASKED.get(unit, 1e-6) else (a - b) / (t - b)
+    reached = reached_share(t - b, a - b, unit)
     side = "" if move.side == "both" else f" ({move.side})"
     return Effect(f"{move.kind}{side}", what, unit, b, t, a, float(reached), _others(before, after, named),
                   float((trunk_tilt(after) - trunk_tilt(before)).mean()))
@@ -190,8 +200,8 @@ def span_effects(span: np.ndarray, out: np.ndarray, held: np.ndarray, start: int
         effects.append(e)
         moved_src = step
         f = move_quantity(m)[2]
-        dec.append(None if decoded is None or abs(e.target - e.before) < 1e-6 else
-                   float((f(decoded[1]).mean() - f(decoded[0]).mean()) / (e.target - e.before)))
+        dec.append(None if decoded is None else
+                   float(reached_share(e.target - e.before, f(decoded[1]).mean() - f(decoded[0]).mean(), e.unit)))
     for g in goals:
         effects.append(label_effect(g, s_h, o_h, heading, named))
         dec.append(None if decoded is None else label_effect(g, decoded[0], decoded[1], np.eye(3), named).reached)

@@ -192,6 +192,9 @@ def _beside(path: Path, uri: str, what: str) -> Path:
     file = path.parent / rel
     if not file.is_file():
         raise InputError(f"{path}: {what} file {uri!r} is not a file beside it")
+    if not file.resolve().is_relative_to(path.parent.resolve()):      # a link beside it to a file elsewhere
+        raise InputError(f"{path}: {what} file {uri!r} is a link to a file outside the glTF's folder; expected a "
+                         "file beside it")
     if file.stat().st_size > MAX_GLTF_BYTES:
         raise InputError(f"{path}: {what} file {uri!r} is over {MAX_GLTF_BYTES // 2**20} MB")
     return file
@@ -393,6 +396,8 @@ def read_character(path: str | os.PathLike, meters_per_unit: float | None = None
     path = Path(path)
     if not path.exists():
         raise InputError(f"{path}: no such character file (expected {', '.join(CHARACTER_SUFFIXES)})")
+    if not path.is_file():            # a device, a pipe (read without end, or hanging) or a folder
+        raise InputError(f"{path}: not a regular file; expected a character file ({', '.join(CHARACTER_SUFFIXES)})")
     suffix = path.suffix.lower()
     if suffix == ".bvh":
         ch = _read_bvh(path, meters_per_unit)

@@ -409,6 +409,15 @@ def model_from_checkpoint(ck: Checkpoint, model_cls: type[M], config_cls: type[A
                 f"{len(wrong)} of another shape ({'; '.join(wrong[:2])})" if wrong else ""]
         raise InputError(f"{ck.folder}: {MODEL_FILE} does not fit the config in {CONFIG_FILE}: "
                          f"{', '.join(x for x in said if x)}; the checkpoint is damaged or mixed")
+    own = model.state_dict()
+    for k, v in ck.state_dict.items():     # a NaN weight made every motion the same meaningless one, exit 0
+        mine = own[k].dtype
+        if v.dtype.is_floating_point != mine.is_floating_point or (not mine.is_floating_point and v.dtype != mine):
+            raise InputError(f"{ck.folder}: {MODEL_FILE} holds {k} as {v.dtype}, where the model's is {mine}; "
+                             "the checkpoint is damaged")
+        if v.dtype.is_floating_point and not bool(torch.isfinite(v).all()):
+            raise InputError(f"{ck.folder}: {MODEL_FILE} holds NaN or infinite values in {k}; the checkpoint is "
+                             "damaged (the save of a diverged training run?)")
     model.load_state_dict(ck.state_dict)
     return model
 

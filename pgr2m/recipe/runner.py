@@ -371,6 +371,10 @@ def _move_in(made: list[Path], stage: Path, folder: Path) -> None:
     disk), those moved in are taken out and the last run's put back, and the error names the output."""
     import contextlib
 
+    folders = [f for f in made if f.is_dir()]
+    if folders:                                            # not replaced by a file: refused before any move
+        raise InputError(f"{folders[0]}: is a folder where the job writes a file; move it away (nothing of the job "
+                         "was replaced)")
     aside = stage / ".replaced"
     placed: list[tuple[Path, Path | None]] = []
     for final in made:

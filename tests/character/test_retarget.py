@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import struct
 from pathlib import Path
 
@@ -1072,6 +1073,20 @@ def test_a_damaged_or_hostile_gltf_character_is_refused(tmp_path):
     (tmp_path / "trunc.glb").write_bytes(raw[: len(raw) // 2])
     with pytest.raises(InputError, match="truncated"):
         read_character(tmp_path / "trunc.glb")
+    # a link beside it to a file elsewhere took the file in (an audit: a secret after the mesh data); a device or
+    # a pipe named .glb was read without end, or hung
+    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "elsewhere" / "buf.bin").write_bytes(binary + b"TOP-SECRET")
+    (tmp_path / "sub" / "buf.bin").symlink_to(tmp_path / "elsewhere" / "buf.bin")
+    (tmp_path / "sub" / "linked.gltf").write_text(json.dumps({**doc, "buffers": [{"byteLength": len(binary),
+                                                                                   "uri": "buf.bin"}]}))
+    with pytest.raises(InputError, match="a link to a file outside the glTF's folder"):
+        read_character(tmp_path / "sub" / "linked.gltf")
+    (tmp_path / "zero.glb").symlink_to("/dev/zero")
+    os.mkfifo(tmp_path / "pipe.bvh")
+    for name in ("zero.glb", "pipe.bvh"):
+        with pytest.raises(InputError, match="not a regular file"):
+            read_character(tmp_path / name)
 
 
 def test_a_gltf_characters_textures_in_files_beside_it_travel_in_the_output(tmp_path, motion, caplog):

@@ -169,6 +169,21 @@ def test_a_damaged_config_is_refused_before_the_model_is_built(tmp_path):
         assert str(tmp_path / "ck") in str(err.value)
 
 
+def test_non_finite_or_integer_weights_are_refused(tmp_path):
+    """One NaN in a weight made every generated motion the same meaningless one, exit 0 (an audit); integer
+    weights were cast and loaded. Both are refused, naming the tensor."""
+    net, _, _ = _trained()
+    with torch.no_grad():
+        net.b.bias[1] = float("nan")
+    save_checkpoint(tmp_path / "nan", net, _Cfg(), "toy")
+    with pytest.raises(InputError, match="NaN or infinite values in b.bias"):
+        model_from_checkpoint(load_checkpoint(tmp_path / "nan"), _Net, _Cfg)
+    ints = {k: (v.to(torch.int32) if k == "b.weight" else v) for k, v in _trained()[0].state_dict().items()}
+    save_checkpoint(tmp_path / "int", ints, _Cfg(), "toy")
+    with pytest.raises(InputError, match="holds b.weight as torch.int32, where the model's is torch.float32"):
+        model_from_checkpoint(load_checkpoint(tmp_path / "int"), _Net, _Cfg)
+
+
 def test_a_loaded_checkpoint_carries_the_digest_it_was_checked_against(tmp_path):
     net, _, _ = _trained()
     save_checkpoint(tmp_path / "ck", net, _Cfg(), "toy")

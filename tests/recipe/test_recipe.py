@@ -231,6 +231,15 @@ def test_a_job_whose_outputs_cannot_all_be_moved_in_puts_the_last_run_back(tmp_p
     after = {p: sha256_file(p) for p in out.rglob("*") if p.is_file() and p.name != "manifest.json"}
     assert after == before, "the last run's outputs were not all put back"
     assert [p.name for p in out.iterdir() if p.name.startswith(".")] == []
+    # a folder where the job writes a file: it would have been moved into the staging folder and deleted with it
+    monkeypatch.setattr(os, "replace", real)
+    (out / "walk-vs-squat" / "motions" / "walk.bvh").unlink()
+    (out / "walk-vs-squat" / "motions" / "walk.bvh").mkdir()
+    (out / "walk-vs-squat" / "motions" / "walk.bvh" / "notes.txt").write_text("mine")
+    with pytest.raises(InputError, match=r"motions/walk\.bvh: is a folder where the job writes a file"):
+        run_recipe(recipe_path, out)
+    assert (out / "walk-vs-squat" / "motions" / "walk.bvh" / "notes.txt").read_text() == "mine"
+    assert sha256_file(out / "walk-vs-squat" / "walk-vs-squat.mp4") == before[out / "walk-vs-squat" / "walk-vs-squat.mp4"]
 
 
 def test_shards_partition_the_jobs(tmp_path):

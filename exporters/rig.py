@@ -286,27 +286,39 @@ def mannequin_for(rig: Rig, segments: int = 12) -> Mesh:
     )
 
 
-def json_safe(value: Any) -> Any:
+def json_safe(value: Any, depth: int = 0) -> Any:
     """Return ``value`` as JSON that every reader takes.
 
     NUL and the other control characters but tab and newline are dropped from strings (USD cuts a string at a
-    NUL; FBX and many tools choke on them), a non-finite float becomes its name ("nan", "inf": JSON has no NaN,
-    and glTF readers refuse the file), numpy scalars and arrays numbers and lists, anything else its ``str``."""
+    NUL; FBX and many tools choke on them), a lone surrogate (bytes that were not UTF-8) becomes U+FFFD and a
+    string is cut at :data:`MAX_TEXT` characters; a non-finite float becomes its name ("nan", "inf": JSON has no
+    NaN, and glTF readers refuse the file) and an integer past 64 bits its digits (USD overflowed); nesting past
+    :data:`MAX_DEPTH` becomes text; numpy scalars and arrays numbers and lists, anything else its ``str``."""
     if isinstance(value, str):
-        return value.translate(_CONTROL_CHARACTERS)
+        text = value.translate(_CONTROL_CHARACTERS)
+        if any(0xD800 <= ord(c) <= 0xDFFF for c in text):
+            text = "".join("\ufffd" if 0xD800 <= ord(c) <= 0xDFFF else c for c in text)
+        return text if len(text) <= MAX_TEXT else text[:MAX_TEXT] + "…"
     if isinstance(value, np.generic):
         value = value.item()
-    if isinstance(value, bool) or value is None or isinstance(value, int):
+    if isinstance(value, bool) or value is None:
         return value
+    if isinstance(value, int):
+        return value if -(2**63) <= value < 2**63 else json_safe(str(value))
     if isinstance(value, float):
         return value if np.isfinite(value) else str(value)
+    if depth >= MAX_DEPTH and isinstance(value, (dict, list, tuple, np.ndarray)):
+        return json_safe(str(value)[:MAX_TEXT])
     if isinstance(value, dict):
-        return {json_safe(str(k)): json_safe(v) for k, v in value.items()}
+        return {json_safe(str(k)): json_safe(v, depth + 1) for k, v in value.items()}
     if isinstance(value, (list, tuple, np.ndarray)):
-        return [json_safe(v) for v in (value.tolist() if isinstance(value, np.ndarray) else value)]
+        return [json_safe(v, depth + 1) for v in (value.tolist() if isinstance(value, np.ndarray) else value)]
     return json_safe(str(value))
 
 
+#: provenance strings are cut at this many characters (a 20 MB prompt made a 100 MB GLB), nesting at this depth
+MAX_TEXT = 10_000
+MAX_DEPTH = 16
 _CONTROL_CHARACTERS = {c: None for c in range(32) if chr(c) not in "\t\n"} | {0x7F: None}
 
 

@@ -72,6 +72,8 @@ def checked_outputs(outs: list[str], target: str | None, formats, what: str) -> 
     outs = [_with_recommended_suffix(out, target) for out in outs]
     for out in outs:
         suffix = "." + out.rsplit(".", 1)[-1].lower() if "." in out else ""
+        if any(0xD800 <= ord(c) <= 0xDFFF for c in out):     # usd-core and Blender take UTF-8 paths only
+            raise InputError(f"{out!r}: the file name holds bytes that are not UTF-8; expected a UTF-8 name")
         if suffix not in formats:
             raise InputError(f"{out}: unknown {what} {suffix or '(no extension)'!r}; expected one of "
                              f"{', '.join(formats)}")

@@ -75,6 +75,8 @@ def _check_texts(texts: Sequence[str]) -> list[str]:
     for i, t in enumerate(texts):
         if not isinstance(t, str):
             raise InputError(f"text {i} is {type(t).__name__}; expected a str")
+        if any(0xD800 <= ord(c) <= 0xDFFF for c in t):           # bytes that were not UTF-8 (a shell's \xff)
+            raise InputError(f"text {t!r} holds bytes that are not UTF-8; expected UTF-8 text")
     return texts
 
 

@@ -183,3 +183,16 @@ def test_metadata_with_nul_is_not_cut(tmp_path):
     info = stage.GetPrimAtPath("/Character").GetCustomData()["pgr2m"]
     assert (info["text"], info["model_hash"], info["seed"]) == ("squats low", "abcd", "nan")
     assert json.loads(info["metadata_json"])["text"] == "squats low"
+    # bytes that were not UTF-8, an integer past 64 bits, 500 levels of nesting, a 20 MB string: internal errors
+    # (UnicodeEncodeError, OverflowError, RecursionError) or a 100 MB file before
+    deep: dict = {}
+    d = deep
+    for _ in range(500):
+        d["x"] = {}
+        d = d["x"]
+    m = CASES["squat"].with_metadata(text="squats \udcff low", seed=10**40, deep=deep, note="y" * 2_000_000)
+    path = export(m, tmp_path / "odd.usda")
+    odd = Usd.Stage.Open(str(path))
+    info = odd.GetPrimAtPath("/Character").GetCustomData()["pgr2m"]
+    assert info["text"] == "squats \ufffd low" and info["seed"] == str(10**40)
+    assert path.stat().st_size < 1_000_000

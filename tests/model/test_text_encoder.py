@@ -34,6 +34,8 @@ def test_bad_input_is_an_input_error():
         enc.encode([])
     with pytest.raises(InputError, match="expected a str"):
         enc.encode(["ok", 3])
+    with pytest.raises(InputError, match="not UTF-8"):             # a shell's $'walk \xff': an internal error
+        enc.encode(["walk \udcff"])
     with pytest.raises(InputError, match="unknown text encoder backend"):
         text_encoder_from_spec({"backend": "word2vec"})
 

@@ -43,6 +43,7 @@ from pgr2m.model.blocks import (
     KVCache,
     block_step,
     causal_attend,
+    check_transformer_sizes,
     init_gpt_weights,
     sinusoid_table,
     step_linear,
@@ -73,6 +74,9 @@ class BaseTransformerConfig:
     cond_len: int = 12         # sentence + 11 keywords (official code); 1 = sentence only (KIT †)
     max_tokens: int = 50       # 50 code frames = 200 frames; block size 62 = 12 + 50 (official code)
     use_keywords: bool = False  # prefix = sentence + keywords (the paper) or sentence + text tokens (ours)
+
+    def __post_init__(self) -> None:
+        check_transformer_sizes(self)
 
 
 BASE_CONFIGS: dict[str, BaseTransformerConfig] = {

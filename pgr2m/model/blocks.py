@@ -36,6 +36,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from pgr2m.errors import InputError
 from pgr2m.model.int8 import Int8Linear, Int8Op
 
 __all__ = ["SelfAttention", "Block", "KVCache", "StepLinear", "StepWeights", "block_step", "step_linear",
@@ -73,6 +74,22 @@ def dense_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | Non
     else:
         y = _ONEDNN(rows, weight, bias, "none", [], "")
     return y.view(*x.shape[:-1], weight.shape[0])
+
+
+def check_transformer_sizes(c) -> None:
+    """Refuse (InputError) a Transformer config whose sizes cannot make a model.
+
+    Zero or negative sizes, a width the heads do not divide, a dropout outside [0, 1): a config.json edited by
+    hand, or a typo in code. A negative head count built a model whose first step raised inside PyTorch (an
+    audit)."""
+    for name in ("width", "layers", "heads", "mlp_ratio", "cond_dim", "cond_len", "max_tokens"):
+        v = getattr(c, name)
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise InputError(f"{type(c).__name__}.{name} must be a whole number ≥ 1; got {v!r}")
+    if c.width % c.heads:
+        raise InputError(f"{type(c).__name__}: width {c.width} is not a multiple of heads {c.heads}")
+    if not (isinstance(c.dropout, (int, float)) and math.isfinite(c.dropout) and 0.0 <= c.dropout < 1.0):
+        raise InputError(f"{type(c).__name__}.dropout must be in [0, 1); got {c.dropout!r}")
 
 
 class KVCache:

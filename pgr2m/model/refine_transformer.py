@@ -36,7 +36,7 @@ from torch import nn
 
 from pgr2m.errors import InputError
 from pgr2m.model.base_transformer import TOKEN_DIM, BaseTransformer, gumbel_noise, null_condition
-from pgr2m.model.blocks import Block, dense_linear, init_gpt_weights, sinusoid_table
+from pgr2m.model.blocks import Block, check_transformer_sizes, dense_linear, init_gpt_weights, sinusoid_table
 from pgr2m.posecodes import NUM_CODES
 
 __all__ = [
@@ -61,6 +61,9 @@ class RefineTransformerConfig:
     num_stages: int = 6        # S: rvq_num_quantizers 6 (official code); set from the tokenizer
     codebook_size: int = 512   # K: rvq_nb_code 512 (official code); set from the tokenizer
     use_keywords: bool = False  # prefix = sentence + keywords (the paper) or sentence + text tokens (ours)
+
+    def __post_init__(self) -> None:
+        check_transformer_sizes(self)
 
 
 REFINE_CONFIGS: dict[str, RefineTransformerConfig] = {

@@ -93,6 +93,15 @@ class TokenizerConfig:
             raise InputError(f"feature_dim {self.feature_dim} is not 12·J − 1 for a joint count J")
         if self.edge_tokens < 0:
             raise InputError(f"edge_tokens must be ≥ 0; got {self.edge_tokens}")
+        for name, lo, hi in (("width", 1, 8192), ("depth", 1, 64), ("dilation_growth", 1, 16), ("down_t", 0, 6),
+                             ("codebook_size", 2, 2**20), ("edge_tokens", 0, 4096), ("feature_dim", 11, 10**5)):
+            v = getattr(self, name)                     # a config.json edited by hand (an audit: growth 0, 10**6)
+            if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+                raise InputError(f"TokenizerConfig.{name} must be a whole number from {lo} to {hi}; got {v!r}")
+        for name in ("residual_dropout", "quantize_dropout_prob"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and 0.0 <= v <= 1.0):
+                raise InputError(f"TokenizerConfig.{name} must be a probability in [0, 1]; got {v!r}")
 
     @property
     def factor(self) -> int:

@@ -190,6 +190,24 @@ class TextToMotionModel:
     @classmethod
     def load(cls, path: str | os.PathLike | None = "default", map_location: str = "cpu",
              precision: str = "fp32") -> TextToMotionModel:
+        """Read a ``train refine`` run, a ``train base`` run (no refine), or a model bundle (:meth:`_load`).
+
+        What the files hold is the user's input: a value of the wrong kind anywhere in them (``"refine": 5`` in
+        model.json, a word for a number in a config's ``extra``) is an InputError naming the model, not an
+        internal error from the code that reads it (an audit found about twenty)."""
+        try:
+            return cls._load(path, map_location, precision)
+        except InputError:
+            raise
+        except (TypeError, ValueError, KeyError, IndexError, AttributeError, ZeroDivisionError, OverflowError,
+                RuntimeError, OSError) as exc:
+            said = str(exc).splitlines()[0][:160] if str(exc) else ""
+            raise InputError(f"{path}: cannot read the model ({type(exc).__name__}: {said}); a file of it holds "
+                             "a value of the wrong kind — the bundle or one of its parts is damaged") from exc
+
+    @classmethod
+    def _load(cls, path: str | os.PathLike | None = "default", map_location: str = "cpu",
+              precision: str = "fp32") -> TextToMotionModel:
         """Read a ``train refine`` run, a ``train base`` run (no refine), or a model bundle.
 
         ``precision`` (:data:`PRECISIONS`): ``"int8"`` quantises the base and refine Transformers as they are

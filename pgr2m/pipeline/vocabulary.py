@@ -415,8 +415,19 @@ class Vocabulary:
             threshold = float(meta["threshold"])
             if not (np.isfinite(threshold) and -1.0 <= threshold <= 1.0):
                 raise ValueError(f"threshold {threshold} is not a cosine similarity")
-            if emb.ndim != 2 or emb.shape[0] != len(meta["captions"]) or not np.isfinite(emb).all():
+            if emb.ndim != 2 or emb.shape[0] != len(meta["captions"]):
                 raise ValueError(f"embeddings of shape {emb.shape} for {len(meta['captions'])} captions")
+            if not np.issubdtype(emb.dtype, np.floating) or not np.isfinite(emb).all():
+                raise ValueError(f"embeddings of dtype {emb.dtype} with NaN or infinite values, or not floats")
+            if not isinstance(meta["captions"], list) or not all(isinstance(c, str) for c in meta["captions"]):
+                raise ValueError("captions must be a list of texts")
+            if not isinstance(meta.get("labels", []), list) or len(meta.get("labels", [])) != len(meta["captions"]):
+                raise ValueError(f"{len(meta.get('labels', []))} labels for {len(meta['captions'])} captions")
+            for key in ("action_clips", "pair_clips"):
+                v = meta.get(key, {})
+                if not isinstance(v, dict) or not all(isinstance(n, int) and not isinstance(n, bool) and n >= 0
+                                                      for n in v.values()):
+                    raise ValueError(f"{key} must map names to clip counts")
             return cls(list(meta["captions"]), emb, dict(meta["encoder"]), threshold,
                        [tuple(x) if x else None for x in meta["labels"]], dict(meta.get("action_clips", {})),
                        dict(meta.get("pair_clips", {})),

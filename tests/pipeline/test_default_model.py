@@ -155,6 +155,31 @@ def test_a_bundle_with_an_unknown_key_or_a_newer_vocabulary_is_refused(tmp_path)
         TextToMotionModel.load(tmp_path)
 
 
+def test_values_of_the_wrong_kind_in_a_bundle_are_one_clear_error(tmp_path):
+    """An audit's damaged bundles: ``"refine": 5`` in model.json, a negative head count, a word for the frame rate
+    in a config's extra — each was an internal error (TypeError, a PyTorch error at the first step)."""
+    import json
+    import shutil
+
+    from pgr2m.errors import InputError
+    from pgr2m.pipeline.generate import TextToMotionModel
+
+    parts = json.loads((DEFAULT_MODEL_DIR / "model.json").read_text())
+    shutil.copytree(DEFAULT_MODEL_DIR, tmp_path / "b", ignore=shutil.ignore_patterns("*.md"))
+    bundle, part_cfg = tmp_path / "b" / "model.json", tmp_path / "b" / "refine" / "config.json"
+    original = part_cfg.read_text()
+    cases = [(bundle, {**parts, "refine": 5}, "cannot read the model"),
+             (part_cfg, {**json.loads(original), "config": {**json.loads(original)["config"], "heads": -1}},
+              "heads must be a whole number ≥ 1"),
+             (part_cfg, {**json.loads(original), "extra": [1]}, "cannot read the model")]
+    for path, doc, said in cases:
+        path.write_text(json.dumps(doc))
+        with pytest.raises(InputError, match=said):
+            TextToMotionModel.load(tmp_path / "b")
+        (bundle.write_text(json.dumps(parts)), part_cfg.write_text(original))
+    assert TextToMotionModel.load(tmp_path / "b").model_hash == TextToMotionModel.load("default").model_hash
+
+
 class _Clips:
     """A minimal dataset view (names, features, joints, mean/std) over in-memory feature clips (T, F)."""
 

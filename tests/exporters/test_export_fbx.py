@@ -102,7 +102,7 @@ def test_a_file_that_is_no_binary_fbx_is_refused_before_blender_starts(monkeypat
 
     monkeypatch.setenv("PGR2M_BLENDER_PYTHON", "/nonexistent/python")   # starting Blender would fail otherwise
     cases = {"empty.fbx": (b"", "empty file"), "ascii.fbx": (b"; FBX 6.1.0 project file\n", "an ASCII FBX"),
-             "png.fbx": (b"\x89PNG\r\n\x1a\n" + bytes(16), "not an FBX file"), "folder.fbx": (None, "is a folder")}
+             "png.fbx": (b"\x89PNG\r\n\x1a\n" + bytes(16), "not an FBX file"), "folder.fbx": (None, "not a regular file")}
     for name, (data, said) in cases.items():
         if data is None:
             (tmp_path / name).mkdir()

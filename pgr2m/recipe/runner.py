@@ -207,6 +207,25 @@ def check_lengths(jobs: list[Job]) -> None:
                     raise InputError(f"job {job.name!r}, track {t.label!r}: {exc}") from None
 
 
+def check_characters(jobs: list[Job]) -> None:
+    """Refuse (InputError naming the job) a character its exports go onto that cannot be read, before any job.
+
+    A broken character was found only after that job's movie had been rendered, and the jobs after it were
+    never made (an audit). Each character is read once (an .fbx through Blender: seconds)."""
+    from pgr2m.character import read_character
+
+    seen: set[str] = set()
+    for job in jobs:
+        char = job.options.get("character")
+        if not char or char in seen or not any(k in EXPORT_KINDS and k != "npz" for k in job.options["outputs"]):
+            continue
+        seen.add(char)
+        try:
+            read_character(char)
+        except InputError as exc:
+            raise InputError(f"job {job.name!r}: its character cannot be read: {exc}") from None
+
+
 def check_vocabulary(jobs: list[Job]) -> None:
     """Refuse (InputError naming each) the jobs' prompts their models do not know or do poorly, per backend."""
     from pgr2m.pipeline.generate import vocabulary_matches
@@ -513,6 +532,7 @@ def run_recipe(
     jobs = shard_jobs(recipe.jobs, shard)
     _check_out(recipe, Path(out), force)
     check_lengths(jobs)
+    check_characters(jobs)
     if strict_vocabulary:
         check_vocabulary(jobs)
     per_worker = None if threads is None else max(1, threads // max(1, min(workers, len(jobs))))

@@ -714,6 +714,13 @@ def test_recipe_character_key(tmp_path):
     (tmp_path / "bad.toml").write_text(text.replace("ue.glb", "missing.glb"))
     with pytest.raises(RecipeError, match="character file 'missing.glb' not found"):
         load_recipe(tmp_path / "bad.toml")
+    # a broken one is found before any job runs (it was found after the job's movie, and later jobs never ran)
+    (tmp_path / "broken.glb").write_bytes((tmp_path / "ue.glb").read_bytes()[:5000])
+    (tmp_path / "broken.toml").write_text('[[job]]\nname = "first"\nprocedural = "walk"\nseconds = 1.0\n'
+                                          'outputs = ["png"]\n' + text.replace("ue.glb", "broken.glb"))
+    with pytest.raises(InputError, match="job 'onchar': its character cannot be read: .*truncated"):
+        run_recipe(tmp_path / "broken.toml", tmp_path / "out2")
+    assert not (tmp_path / "out2" / "first").exists()
 
 
 def test_a_bvh_of_the_t2m_joints_and_a_known_rig_retarget_too(tmp_path, motion):

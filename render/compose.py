@@ -391,7 +391,10 @@ def render_still(
         return render_filmstrip(tracks, config, caption, span)
     sc = _build(tracks, config, caption)
     try:
-        t = sc.n // 2 if config.still_frame is None else min(max(config.still_frame, 0), sc.n - 1)
+        if config.still_frame is not None and not 0 <= config.still_frame < sc.n:    # was clamped without a word
+            raise InputError(f"frame {config.still_frame} is not a frame of the output's {sc.n} (expected 0 to "
+                             f"{sc.n - 1})")
+        t = sc.n // 2 if config.still_frame is None else config.still_frame
         return draw_overlay(
             sc.stage.render(t, sc.poses[t]), _overlay_spec(sc, tracks, config, t, caption, span)
         )

@@ -235,6 +235,11 @@ def test_cli_render_png_and_errors(tmp_path, capsys):
     assert main(["render", "procedural:wave", "--size", "big", "--out", str(tmp_path / "x.png")]) == 2
     assert main(["render", "procedural:wave", "--labels", "a", "b", "--out", str(tmp_path / "x.png")]) == 2
     assert "--labels" in capsys.readouterr().err
+    # a frame past the end was drawn as the last one without a word
+    assert main(["render", "procedural:wave", "--frame", "100000", "--size", "160x120",
+                 "--out", str(tmp_path / "x.png")]) == 2
+    assert "frame 100000 is not a frame of the output's" in capsys.readouterr().err
+    assert not (tmp_path / "x.png").exists()
 
 
 @pytest.fixture(scope="module")

@@ -157,6 +157,8 @@ def read_bytes(path: str | os.PathLike, what: str) -> bytes:
     problem (no such file, a folder, permission denied) and ``what``.
     """
     path = Path(path)
+    if path.exists() and not path.is_dir() and not path.is_file():   # a pipe hung, a device read without end
+        raise InputError(f"{path}: not a regular file; expected {what}")
     try:
         return path.read_bytes()
     except FileNotFoundError:

@@ -44,7 +44,9 @@ def test_user_files_fail_in_one_line_naming_path_problem_and_kind(tmp_path, read
     (tmp_path / f"folder{suffix}").mkdir()
     (tmp_path / f"latin1{suffix}").write_bytes("{\"name\": \"caf\xe9\"}".encode("latin-1"))
     (tmp_path / f"broken{suffix}").write_text("{not json" if suffix == ".json" else "[recipe\n")
-    cases = {"missing": "no such file; expected " + kind, "folder": "is a folder; expected " + kind}
+    os.mkfifo(tmp_path / f"pipe{suffix}")                      # read, it hung (an audit)
+    cases = {"missing": "no such file; expected " + kind, "folder": "is a folder; expected " + kind,
+             "pipe": "not a regular file; expected " + kind}
     if suffix == ".json":
         cases.update({"latin1": "not UTF-8 text; expected " + kind, "broken": "not valid JSON"})
     for name, why in cases.items():

@@ -39,7 +39,7 @@ class Range(NamedTuple):
 # option dest → accepted range (an option a command does not have is skipped)
 VALUE_RANGES: dict[str, Range] = {
     "temperature": Range(0.0, 100.0, lo_open=True),
-    "guidance": Range(0.0, 100.0),
+    "guidance": Range(0.0, 100.0, lo_open=True),
     "seconds": Range(0.0, 3600.0, lo_open=True),
     "n": Range(1, 1_000_000),
     "segments": Range(3, 64),

@@ -68,6 +68,8 @@ REFINE_KIND = "refine_transformer"
 FPS = 20.0  # HumanML3D frame rate: one pose-code frame = 4 frames = 0.2 s
 DEFAULT_CLEANUP = CleanupConfig(measure=False)  # generate cleans up by default (its report is not kept)
 PRECISIONS = ("fp32", "int8")
+#: the largest guidance scale taken (the CLI's --guidance range)
+MAX_GUIDANCE = 100.0
 
 BUNDLE_KEYS = {"refine", "base", "como_tokenizer", "vocabulary", "guidance", "refine_guidance"}  # model.json
 
@@ -321,8 +323,8 @@ def _generators(seeds: Sequence[int], stream: int) -> list[torch.Generator]:
 def _checked_scale(scale: float, cond_drop: float, name: str, part: str) -> float:
     """``scale`` as a float, refused when not a positive number or ≠ 1 for a ``part`` trained without dropout."""
     scale = float(scale)
-    if not (math.isfinite(scale) and scale > 0):
-        raise InputError(f"{name} must be a positive number (1: none); got {scale}")
+    if not (math.isfinite(scale) and 0 < scale <= MAX_GUIDANCE):      # 1e308 was taken (a model.json, an audit)
+        raise InputError(f"{name} must be a positive number up to {MAX_GUIDANCE:g} (1: none); got {scale}")
     if scale != 1.0 and cond_drop <= 0:
         raise InputError(f"this model's {part} Transformer was trained without condition dropout, so it has no "
                          f"text-free prediction to guide with; use {name} 1 (or train one with 'pgr2m train "

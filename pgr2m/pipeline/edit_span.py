@@ -33,6 +33,8 @@ __all__ = ["BLEND_SECONDS", "span_weights", "blend_span", "joint_speeds", "SeamS
 #: seam is faster
 #: than the motion's own peak joint speed)
 BLEND_SECONDS = 0.3
+#: ... and the speed-limited ramp (no eased blend keeps the seams under the limit) rises no faster than over this
+MIN_RAMP_SECONDS = 0.1
 
 
 #: the share of a transition spent speeding up (and, at its end, slowing down)
@@ -339,9 +341,12 @@ def _limited_weights(source: np.ndarray, span: _SpanBlend, start: int, stop: int
     """Return weights (T,) that rise from each seam as fast as the joints may move.
 
     No joint moves faster than ``limit`` m/s, frame by frame, over at most ``cap`` frames (then the rest of the
-    way at once); each frame posed with ``span``'s turns, as the whole span's blend poses it.
+    way at once); each frame posed with ``span``'s turns, as the whole span's blend poses it. Nor does the weight
+    rise faster than over :data:`MIN_RAMP_SECONDS`: the limit is the motion's fastest joint (a swinging foot's
+    4.9 m/s), and a ramp of one frame passed it while a standing foot snapped 12–15 cm sideways (an audit).
     """
     t = source.shape[0]
+    step_most = 1.0 / max(int(round(MIN_RAMP_SECONDS * fps)), 1)     # the weight's largest rise in one frame
     w = np.zeros(t)
     w[start:stop] = 1.0
     dtype = np.asarray(source).dtype
@@ -353,16 +358,19 @@ def _limited_weights(source: np.ndarray, span: _SpanBlend, start: int, stop: int
     def ramp(frames: list[int], prev: np.ndarray) -> np.ndarray:
         out, wp = np.ones(len(frames)), 0.0
         for n, i in enumerate(frames[:cap]):
-            v, pose = speed(i, 1.0, prev)
-            if v <= limit:
+            most = min(1.0, wp + step_most)
+            if most >= 1.0 and speed(i, 1.0, prev)[0] <= limit:
                 break
-            lo, hi = wp, 1.0
-            for _ in range(12):
-                mid = 0.5 * (lo + hi)
-                if speed(i, mid, prev)[0] <= limit:
-                    lo = mid
-                else:
-                    hi = mid
+            lo, hi = wp, most
+            if speed(i, most, prev)[0] <= limit:
+                lo = most
+            else:
+                for _ in range(12):
+                    mid = 0.5 * (lo + hi)
+                    if speed(i, mid, prev)[0] <= limit:
+                        lo = mid
+                    else:
+                        hi = mid
             wp = lo
             out[n] = wp
             prev = speed(i, wp, prev)[1]

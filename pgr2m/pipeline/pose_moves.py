@@ -173,6 +173,95 @@ def _crouch(joints: np.ndarray, target_deg) -> np.ndarray:
     return out
 
 
+STRAIGHT_KNEE_DEG = 175.0  # "straighten the knee" opens it this far
+STANCE_FROM_M = 0.02        # a foot within this of its lowest height stands on the floor (fully) …
+STANCE_TO_M = 0.04          # … and one this far above it swings (in between: partly)
+MIN_CLEAR_KNEE_DEG = 90.0   # a knee bends back to lift a foot clear of the floor, not below this or the source's
+
+
+def _stance(joints: np.ndarray, side: str, ground: float) -> np.ndarray:
+    """(T,) how much the ``side`` foot stands: 1 with its heel or ball at its lowest height, 0 well above it."""
+    _, _, a, foot = _LEGS[side]
+    heel = joints[:, a, 1] - joints[:, a, 1].min()
+    ball = joints[:, foot, 1] - ground
+    w = np.clip((STANCE_TO_M - np.minimum(heel, ball)) / (STANCE_TO_M - STANCE_FROM_M), 0.0, 1.0)
+    if w.shape[0] >= 3:                                       # a little smoothing: no one-frame flicker
+        w = np.convolve(np.pad(w, 1, mode="edge"), np.ones(3) / 3, mode="valid")
+    return w
+
+
+def _raise_to_reach(hip: np.ndarray, ankle: np.ndarray, reach: np.ndarray) -> np.ndarray:
+    """(T,) the rise r ≥ 0 of ``hip`` after which |hip + r·up − ankle| = ``reach`` (0 where it cannot help)."""
+    d = hip - ankle
+    disc = d[:, 1] ** 2 - (d ** 2).sum(-1) + reach ** 2
+    return np.where(disc >= 0, np.maximum(-d[:, 1] + np.sqrt(np.maximum(disc, 0.0)), 0.0), 0.0)
+
+
+def _straight_knee(joints: np.ndarray, side: str) -> np.ndarray:
+    """One knee opened to :data:`STRAIGHT_KNEE_DEG`, the leg on the floor where it stood, a swinging one above it.
+
+    Turning the shin alone put a standing foot through the floor and forwards (a walk's right foot 6.6 cm under
+    it mid-swing; the clean-up then bent the knee back, to 31 % of the target). Where the foot stands (by its
+    height: :func:`_stance`) the pelvis and all above it rise until the leg reaches its planted ankle at the
+    new angle — as far as the other leg, where it stands too, reaches its own — and the leg is solved onto that
+    ankle; where the foot swings the shin turns, bent back just enough to keep the foot above the floor (the
+    lowest the source's ankle and ball go) where the longer leg would reach under it. The other leg keeps its
+    ankle by IK. The bone lengths stay."""
+    h, k, a, foot = _LEGS[side]
+    oh, ok, oa, ofoot = _LEGS["right" if side == "left" else "left"]
+    ground = float(joints[:, [7, 8, 10, 11], 1].min())
+    l1 = np.linalg.norm(joints[:, k] - joints[:, h], axis=-1)
+    l2 = np.linalg.norm(joints[:, a] - joints[:, k], axis=-1)
+    stand, other = _stance(joints, side, ground), _stance(joints, "left" if side == "right" else "right", ground)
+    cos = np.cos(np.radians(STRAIGHT_KNEE_DEG))
+    reach = np.maximum(np.sqrt(l1 ** 2 + l2 ** 2 - 2 * l1 * l2 * cos),
+                       np.linalg.norm(joints[:, a] - joints[:, h], axis=-1))          # never bent further
+    rise = _raise_to_reach(joints[:, h], joints[:, a], reach)
+    o1 = np.linalg.norm(joints[:, ok] - joints[:, oh], axis=-1)
+    o2 = np.linalg.norm(joints[:, oa] - joints[:, ok], axis=-1)
+    room = _raise_to_reach(joints[:, oh], joints[:, oa], (o1 + o2) * 0.995)   # the other leg at full stretch
+    rise = stand * np.minimum(rise, room + (1.0 - other) * 1.0)
+    out = joints.copy()
+    out[:, [0, 1, 2, *_UPPER], 1] += rise[:, None]
+    # the leg: on its planted ankle where it stands, the shin turned where it swings, and in between each bone's
+    # direction blended (blending the two ankles would bend the knee)
+    swung = _elbow_angle(out, side, STRAIGHT_KNEE_DEG, chain=(h, k, a), carry=(foot,), backwards=True)
+    planted = _reach(out, side, joints[:, a], chain=(h, k, a), carry=(foot,), lengths=(l1, l2))
+    w = stand[:, None]
+    thigh = _unit(w * _unit(planted[:, k] - out[:, h]) + (1 - w) * _unit(swung[:, k] - out[:, h]))
+    shin = _unit(w * _unit(planted[:, a] - planted[:, k]) + (1 - w) * _unit(swung[:, a] - swung[:, k]))
+    out[:, k] = out[:, h] + l1[:, None] * thigh
+    out[:, a] = out[:, k] + l2[:, None] * shin
+    out[:, foot] = out[:, a] + joints[:, foot] - joints[:, a]
+    out = _clear_floor(out, side, joints)
+    return _reach(out, "left" if side == "right" else "right", joints[:, oa], chain=(oh, ok, oa), carry=(ofoot,),
+                  lengths=(o1, o2))
+
+
+def _clear_floor(out: np.ndarray, side: str, source: np.ndarray) -> np.ndarray:
+    """Bend the ``side`` knee back, each frame as little as lifts the foot clear of the floor.
+
+    Clear: its ankle and ball no lower than the lowest they go in ``source``. A swinging straight leg is longer
+    than the hip is high; swinging it out about the hip instead (circumduction) moved a foot that was leaving
+    the floor 13 cm sideways for each centimetre gained, and a few degrees at the knee lift it as much."""
+    h, k, a, foot = _LEGS[side]
+    lows = np.array([source[:, a, 1].min(), source[:, foot, 1].min()]) - 1e-4
+    now = _knee_deg(out, side)
+    least = np.maximum(_knee_deg(source, side), MIN_CLEAR_KNEE_DEG)     # never bent further than the source
+    todo = ~(out[:, [a, foot], 1] >= lows).all(-1)
+    for deg in np.arange(STRAIGHT_KNEE_DEG - 1.0, least.min() - 1.0, -1.0):
+        if not todo.any():
+            break
+        bent = bend_limb(out, (h, k, a), np.minimum(now, np.maximum(deg, least)), carry=(foot,), backwards=True)
+        ok = todo & (bent[:, [a, foot], 1] >= lows).all(-1)
+        out = np.where(ok[:, None, None], bent, out)
+        todo &= ~ok
+    if todo.any():                                    # as near as the source's own angle lets it
+        out = np.where(todo[:, None, None], bend_limb(out, (h, k, a), np.minimum(now, least), carry=(foot,),
+                                                      backwards=True), out)
+    return out
+
+
 def _trunk_towards(joints: np.ndarray, direction: np.ndarray) -> np.ndarray:
     """Turn the body above spine1 about spine1 until pelvis → neck points along unit ``direction`` (T, 3).
 
@@ -286,10 +375,11 @@ def move_joints(joints: np.ndarray, move: PoseMove) -> np.ndarray:
         if move.kind == "knees straight":
             return _crouch(joints, lambda deg: np.full_like(deg, 175.0))
         return _crouch(joints, lambda deg: deg - move.degrees)
-    if move.kind in ("knee bend", "knee straight"):
+    if move.kind == "knee straight":
+        return _straight_knee(joints, move.side)
+    if move.kind == "knee bend":
         h, k, a, foot = _LEGS[move.side]
-        return _elbow_angle(joints, move.side, 175.0 if move.kind == "knee straight" else None, move.degrees,
-                            chain=(h, k, a), carry=(foot,), backwards=True)
+        return _elbow_angle(joints, move.side, None, move.degrees, chain=(h, k, a), carry=(foot,), backwards=True)
     if move.kind == "foot up":
         h, k, a, foot = _LEGS[move.side]
         lift = LIFT_FOOT_M * move.factor

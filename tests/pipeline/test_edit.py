@@ -390,6 +390,31 @@ def test_hands_closer_never_moves_a_hand_out(wave_motion):
     assert (r < BODY_RADIUS_M).any() and np.all(r2 <= r + 1e-6)
 
 
+def test_straightening_a_standing_knee_raises_the_body_and_keeps_the_foot_on_the_floor(walk_motion):
+    """"Straighten the right knee" turned the shin alone: on a walk the straighter leg reached under the floor
+    (6.6 cm on the default model's walk; here 6–11 cm) and a standing foot moved forwards, and the clean-up then
+    bent the knee back to 31 % of the way. Where the foot stands the body now rises and the leg is solved onto
+    the planted ankle; where it swings the knee bends back only as far as keeps the foot above the floor."""
+    from pgr2m.pipeline.pose_moves import _knee_deg, _stance, bend_limb
+
+    j = move_joints(walk_motion.positions.astype(np.float64), PoseMove("knees bend", "both", 20.0))  # a bent walk
+    out = move_joints(j, PoseMove("knee straight", "right"))
+    legs = lambda x: np.linalg.norm(x[:, [4, 7, 5, 8]] - x[:, [1, 4, 2, 5]], axis=-1)  # noqa: E731
+    np.testing.assert_allclose(legs(out), legs(j), atol=1e-9)
+    for k in (8, 11):                                              # right ankle and ball: not under the floor
+        assert out[:, k, 1].min() >= j[:, k, 1].min() - 1e-3, k
+    naive = bend_limb(j, (2, 5, 8), np.full(len(j), 175.0), carry=(11,), backwards=True)
+    assert naive[:, 11, 1].min() < j[:, 11, 1].min() - 0.05         # (what the shin turned alone did)
+    stands = _stance(j, "right", float(j[:, [7, 8, 10, 11], 1].min())) == 1.0
+    assert stands.sum() >= 10
+    np.testing.assert_allclose(out[stands][:, [8, 11]], j[stands][:, [8, 11]], atol=1e-3)   # the foot stays put
+    assert np.all(_knee_deg(out, "right")[stands] >= 170.0)
+    assert np.all(_knee_deg(out, "right") >= _knee_deg(j, "right") - 0.5)   # never bent further than it was
+    assert _knee_deg(out, "right").mean() > _knee_deg(j, "right").mean() + 15.0
+    np.testing.assert_allclose(out[:, [7, 10]], j[:, [7, 10]], atol=3e-3)   # the left foot stays where it was
+    assert (out[stands, 0, 1] - j[stands, 0, 1]).min() > 0.03        # the body rose over the standing leg
+
+
 def _elbow_deg(joints, side):
     return parse(joints.astype(np.float32)).values[:, resolve_category(f"{side} elbow")].numpy()
 

@@ -23,11 +23,12 @@ heading the turn reached. ``--poses-on``: the same measure for pose edits that m
 standing foot waits for its next step to move: docs/editing.md), and how far each got. ``--stops``: "stop" over
 20:60 of the model's walks (``--seeds``) and over 2–3 s of each take given; the pose held (the root still): each
 toe's and ankle's height above the motion's floor (its toes' 3rd percentile) and how far apart the feet are.
-``--knees``: "straighten the right knee" over 20:60 of the model's walks (and of "a person stands still", seed 0)
-and over 2 s of each take, clean-up on;
-the right knee's mean angle over the span before → after, the share reached, the right toe's and ankle's 90th
-percentile horizontal speed where the source stands on them (as ``--poses-on``; the source's in brackets), and
-how far the right foot's lowest point over the span is below (−) the lowest its ankle and toe go in the source.
+``--knees``: "straighten the right knee" and "bend the right knee" over 20:60 of the model's walks (and of "a
+person stands still", seed 0) and over 2 s of each take, clean-up on; the right knee's mean angle over the span
+before → after, the share reached, the right toe's and ankle's 90th percentile horizontal speed where the source
+stands on them (as ``--poses-on``; the source's in brackets), how far the right foot's lowest point over the span
+is below (−) the lowest its ankle and toe go in the source, and the frames where the body floats (every ankle
+and toe more than 3 cm above the floor, the toes' 3rd percentile; the source's in brackets) and the most it does.
 """
 
 from __future__ import annotations
@@ -199,16 +200,22 @@ def _knees(takes: list[str], model_name: str, seeds: int) -> int:
         m = load_motion(path, t2m=True)
         a = min(30, m.num_frames // 4)
         cases.append((Path(path).stem, m, (a, min(a + int(round(2.0 * m.fps)), m.num_frames - 10))))
-    print("| motion | frames | right knee | reached | standing toe / ankle p90 (source) | lowest foot |")
-    print("| --- | --- | --- | --- | --- | --- |")
+    print("| motion | frames | edit | right knee | reached | standing toe / ankle p90 (source) | lowest foot | "
+          "floating (source) |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for name, m, (a, b) in cases:
-        res = edit(m, model, frames=(a, b), instruction="straighten the right knee", cleanup=True)
-        src, out = m.positions.astype(np.float64), res.motion.positions.astype(np.float64)
-        (toe, toe0), (ankle, ankle0) = (_standing_p90(src, out, k, a, b, m.fps) for k in (11, 8))
-        low = min(out[a:b, k, 1].min() - src[:, k, 1].min() for k in (8, 11))
-        k0, k1 = _knee_deg(src[a:b], "right").mean(), _knee_deg(out[a:b], "right").mean()
-        print(f"| {name} | {a}:{b} | {k0:.0f} → {k1:.0f}° | {res.report.effects[0].reached:.0%} | {toe:.2f} / "
-              f"{ankle:.2f} ({toe0:.2f} / {ankle0:.2f}) m/s | {100 * low:+.1f} cm |", flush=True)
+        for instruction in ("straighten the right knee", "bend the right knee"):
+            res = edit(m, model, frames=(a, b), instruction=instruction, cleanup=True)
+            src, out = m.positions.astype(np.float64), res.motion.positions.astype(np.float64)
+            (toe, toe0), (ankle, ankle0) = (_standing_p90(src, out, k, a, b, m.fps) for k in (11, 8))
+            low = min(out[a:b, k, 1].min() - src[:, k, 1].min() for k in (8, 11))
+            k0, k1 = _knee_deg(src[a:b], "right").mean(), _knee_deg(out[a:b], "right").mean()
+            floor = np.percentile(src[:, [10, 11], 1], 3)
+            up, up0 = (x[a:b][:, [7, 8, 10, 11], 1].min(-1) - floor for x in (out, src))   # the lowest foot joint
+            print(f"| {name} | {a}:{b} | {instruction.split()[0]} | {k0:.0f} → {k1:.0f}° | "
+                  f"{res.report.effects[0].reached:.0%} | {toe:.2f} / {ankle:.2f} ({toe0:.2f} / {ankle0:.2f}) m/s | "
+                  f"{100 * low:+.1f} cm | {(up > 0.03).sum()} ({(up0 > 0.03).sum()}) frames, {100 * up.max():.1f} cm "
+                  f"|", flush=True)
     return 0
 
 

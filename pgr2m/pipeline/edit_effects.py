@@ -87,9 +87,10 @@ MOVE_JOINTS: dict[str, Callable[[str], set[int]]] = {
        for k in ("arm up", "arm down", "elbow bend", "elbow straight", "hands in", "hands out", "hands together",
                  "hands apart")},
     **{k: (lambda side: {j for s in _sides(side) for j in (_LEG[s][1], _LEG[s][2], _LEG[s][2] + 3)})
-       for k in ("knee bend", "foot up", "feet apart", "feet together")},
-    # a knee straightened on a standing leg raises the pelvis (the other foot kept): relative to the root, both legs
-    "knee straight": lambda side: {4, 5, 7, 8, 10, 11},
+       for k in ("foot up", "feet apart", "feet together")},
+    # one knee bent or straightened on a standing leg lowers or raises the pelvis (the other foot kept): relative
+    # to the root, both legs
+    **{k: (lambda side: {4, 5, 7, 8, 10, 11}) for k in ("knee bend", "knee straight")},
     # a crouch lowers the pelvis and all above it (feet planted): relative to the root only the legs move
     **{k: (lambda side: {4, 5, 7, 8, 10, 11}) for k in ("knees bend", "knees straight")},
     **{k: (lambda side: {3, 6, 9, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21}) for k in ("lean forward", "upright")},

@@ -176,57 +176,77 @@ def _crouch(joints: np.ndarray, target_deg) -> np.ndarray:
 STRAIGHT_KNEE_DEG = 175.0  # "straighten the knee" opens it this far
 STANCE_FROM_M = 0.02        # a foot within this of its lowest height stands on the floor (fully) …
 STANCE_TO_M = 0.04          # … and one this far above it swings (in between: partly)
+STANCE_PIVOT_M = 0.06       # … unless its ball is still under this and within PIVOT_M of where it stood
+PIVOT_M = 0.01              # (fully; partly up to twice that)
 MIN_CLEAR_KNEE_DEG = 90.0   # a knee bends back to lift a foot clear of the floor, not below this or the source's
 
 
 def _stance(joints: np.ndarray, side: str, ground: float) -> np.ndarray:
-    """(T,) how much the ``side`` foot stands: 1 with its heel or ball at its lowest height, 0 well above it."""
+    """(T,) how much the ``side`` foot stands: 1 with its heel or ball at its lowest height, 0 well above it.
+
+    A ball that rose a little but stays where it stood (a toe-off's pivot, within :data:`PIVOT_M` of its place
+    at the last frame it fully stood, under :data:`STANCE_PIVOT_M` up) still stands: counted by height alone,
+    the model's walks lifted their toes two frames early (0.3–0.7 m/s where the source still stood on them)."""
     _, _, a, foot = _LEGS[side]
     heel = joints[:, a, 1] - joints[:, a, 1].min()
     ball = joints[:, foot, 1] - ground
     w = np.clip((STANCE_TO_M - np.minimum(heel, ball)) / (STANCE_TO_M - STANCE_FROM_M), 0.0, 1.0)
+    place = None
+    for t in range(w.shape[0]):
+        if w[t] >= 1.0:
+            place = joints[t, foot, [0, 2]]
+        elif place is not None and ball[t] < STANCE_PIVOT_M:
+            off = float(np.linalg.norm(joints[t, foot, [0, 2]] - place))
+            w[t] = max(w[t], float(np.clip((2 * PIVOT_M - off) / PIVOT_M, 0.0, 1.0)))
+        else:
+            place = None
     if w.shape[0] >= 3:                                       # a little smoothing: no one-frame flicker
         w = np.convolve(np.pad(w, 1, mode="edge"), np.ones(3) / 3, mode="valid")
     return w
 
 
 def _raise_to_reach(hip: np.ndarray, ankle: np.ndarray, reach: np.ndarray) -> np.ndarray:
-    """(T,) the rise r ≥ 0 of ``hip`` after which |hip + r·up − ankle| = ``reach`` (0 where it cannot help)."""
+    """(T,) the rise r (negative: a drop) of ``hip`` after which |hip + r·up − ankle| = ``reach``.
+
+    0 where no vertical move reaches it (the ankle farther off to the side than ``reach``)."""
     d = hip - ankle
     disc = d[:, 1] ** 2 - (d ** 2).sum(-1) + reach ** 2
-    return np.where(disc >= 0, np.maximum(-d[:, 1] + np.sqrt(np.maximum(disc, 0.0)), 0.0), 0.0)
+    return np.where(disc >= 0, -d[:, 1] + np.sqrt(np.maximum(disc, 0.0)), 0.0)
 
 
-def _straight_knee(joints: np.ndarray, side: str) -> np.ndarray:
-    """One knee opened to :data:`STRAIGHT_KNEE_DEG`, the leg on the floor where it stood, a swinging one above it.
+def _one_knee(joints: np.ndarray, side: str, target_deg: np.ndarray) -> np.ndarray:
+    """One knee to ``target_deg`` (T,), the leg on the floor where it stood, a swinging one above it.
 
-    Turning the shin alone put a standing foot through the floor and forwards (a walk's right foot 6.6 cm under
-    it mid-swing; the clean-up then bent the knee back, to 31 % of the target). Where the foot stands (by its
-    height: :func:`_stance`) the pelvis and all above it rise until the leg reaches its planted ankle at the
-    new angle — as far as the other leg, where it stands too, reaches its own — and the leg is solved onto that
-    ankle; where the foot swings the shin turns, bent back just enough to keep the foot above the floor (the
-    lowest the source's ankle and ball go) where the longer leg would reach under it. The other leg keeps its
-    ankle by IK. The bone lengths stay."""
+    Turning the shin alone, a straightened standing leg reached through the floor and its foot moved forwards
+    (a walk's right foot 6.6 cm under it; the clean-up then bent the knee back, to 31 % of the way), and a bent
+    one lifted its foot off the floor behind, the body floating up to 12 cm over both feet. Where the foot stands
+    (by its height: :func:`_stance`) the pelvis and all above it rise, or sink, until the leg reaches its planted
+    ankle at the new angle — a rise only as far as the other leg, where it stands too, reaches its own foot —
+    and the leg is solved onto that ankle; where the foot swings its shin turns, bent back just enough to keep
+    the foot above the floor (the lowest the source's ankle and ball go) where the longer leg would reach under
+    it. In between each bone's direction is blended (blending the two ankles would bend the knee). The other leg
+    keeps its ankle by IK. The bone lengths stay."""
     h, k, a, foot = _LEGS[side]
-    oh, ok, oa, ofoot = _LEGS["right" if side == "left" else "left"]
+    other_side = "right" if side == "left" else "left"
+    oh, ok, oa, ofoot = _LEGS[other_side]
     ground = float(joints[:, [7, 8, 10, 11], 1].min())
     l1 = np.linalg.norm(joints[:, k] - joints[:, h], axis=-1)
     l2 = np.linalg.norm(joints[:, a] - joints[:, k], axis=-1)
-    stand, other = _stance(joints, side, ground), _stance(joints, "left" if side == "right" else "right", ground)
-    cos = np.cos(np.radians(STRAIGHT_KNEE_DEG))
-    reach = np.maximum(np.sqrt(l1 ** 2 + l2 ** 2 - 2 * l1 * l2 * cos),
-                       np.linalg.norm(joints[:, a] - joints[:, h], axis=-1))          # never bent further
+    stand, other = _stance(joints, side, ground), _stance(joints, other_side, ground)
+    reach = np.sqrt(l1 ** 2 + l2 ** 2 - 2 * l1 * l2 * np.cos(np.radians(target_deg)))
     rise = _raise_to_reach(joints[:, h], joints[:, a], reach)
     o1 = np.linalg.norm(joints[:, ok] - joints[:, oh], axis=-1)
     o2 = np.linalg.norm(joints[:, oa] - joints[:, ok], axis=-1)
     room = _raise_to_reach(joints[:, oh], joints[:, oa], (o1 + o2) * 0.995)   # the other leg at full stretch
-    rise = stand * np.minimum(rise, room + (1.0 - other) * 1.0)
+    full = np.where(rise > 0, np.minimum(rise, np.maximum(room, 0.0) + (1.0 - other)), rise)
+    rise = stand * full
     out = joints.copy()
     out[:, [0, 1, 2, *_UPPER], 1] += rise[:, None]
-    # the leg: on its planted ankle where it stands, the shin turned where it swings, and in between each bone's
-    # direction blended (blending the two ankles would bend the knee)
-    swung = _elbow_angle(out, side, STRAIGHT_KNEE_DEG, chain=(h, k, a), carry=(foot,), backwards=True)
-    planted = _reach(out, side, joints[:, a], chain=(h, k, a), carry=(foot,), lengths=(l1, l2))
+    swung = bend_limb(out, (h, k, a), target_deg, carry=(foot,), backwards=True)
+    # a foot leaving the floor while the body has not yet sunk all the way: its ankle that much higher, so the
+    # knee is at its new angle there too
+    lifted = joints[:, a] + np.maximum(rise - full, 0.0)[:, None] * np.array([0.0, 1.0, 0.0])
+    planted = _reach(out, side, lifted, chain=(h, k, a), carry=(foot,), lengths=(l1, l2))
     w = stand[:, None]
     thigh = _unit(w * _unit(planted[:, k] - out[:, h]) + (1 - w) * _unit(swung[:, k] - out[:, h]))
     shin = _unit(w * _unit(planted[:, a] - planted[:, k]) + (1 - w) * _unit(swung[:, a] - swung[:, k]))
@@ -234,8 +254,8 @@ def _straight_knee(joints: np.ndarray, side: str) -> np.ndarray:
     out[:, a] = out[:, k] + l2[:, None] * shin
     out[:, foot] = out[:, a] + joints[:, foot] - joints[:, a]
     out = _clear_floor(out, side, joints)
-    return _reach(out, "left" if side == "right" else "right", joints[:, oa], chain=(oh, ok, oa), carry=(ofoot,),
-                  lengths=(o1, o2))
+    kept = _reach(out, other_side, joints[:, oa], chain=(oh, ok, oa), carry=(ofoot,), lengths=(o1, o2))
+    return np.where((np.abs(rise) > 1e-9)[:, None, None], kept, out)    # where the body stays, so does that leg
 
 
 def _clear_floor(out: np.ndarray, side: str, source: np.ndarray) -> np.ndarray:
@@ -375,11 +395,11 @@ def move_joints(joints: np.ndarray, move: PoseMove) -> np.ndarray:
         if move.kind == "knees straight":
             return _crouch(joints, lambda deg: np.full_like(deg, 175.0))
         return _crouch(joints, lambda deg: deg - move.degrees)
-    if move.kind == "knee straight":
-        return _straight_knee(joints, move.side)
-    if move.kind == "knee bend":
-        h, k, a, foot = _LEGS[move.side]
-        return _elbow_angle(joints, move.side, None, move.degrees, chain=(h, k, a), carry=(foot,), backwards=True)
+    if move.kind in ("knee straight", "knee bend"):            # never bent further by a straightening
+        now = _knee_deg(joints, move.side)
+        target = (np.maximum(now, STRAIGHT_KNEE_DEG) if move.kind == "knee straight"
+                  else np.clip(now - move.degrees, MIN_ELBOW_DEG, 180.0))
+        return _one_knee(joints, move.side, target)
     if move.kind == "foot up":
         h, k, a, foot = _LEGS[move.side]
         lift = LIFT_FOOT_M * move.factor
@@ -410,15 +430,15 @@ def move_joints(joints: np.ndarray, move: PoseMove) -> np.ndarray:
 
 #: the moves and the joints each displaces, per side (27-joint indices)
 _BOTH = {"both": _ARM["left"] | _ARM["right"]}
-_SHIN = {"left": {7, 10}, "right": {8, 11}}                          # ankle, foot
 _LEG = {"left": {4, 7, 10}, "right": {5, 8, 11}}                     # knee, ankle, foot
 _FEET = {"both": _LEG["left"] | _LEG["right"]}
 _CROUCH = {"both": set(range(27)) - {7, 8, 10, 11}}                  # all but the planted feet
+_ONE_KNEE = {"left": set(range(27)) - {8, 11}, "right": set(range(27)) - {7, 10}}   # the body rises or sinks
 _TRUNK = {"both": set(_UPPER) | {22, 23, 24, 25, 26}}                # and the derived hand points and torso
 POSE_MOVES: dict[str, dict[str, set[int]]] = {
     "arm up": _ARM, "arm down": _ARM, "elbow straight": _FOREARM, "elbow bend": _FOREARM, "hands in": _ARM,
-    "hands out": _ARM, "hands together": _BOTH, "hands apart": _BOTH, "knee bend": _SHIN, "knee straight": _SHIN,
-    "knees bend": _CROUCH, "knees straight": _CROUCH, "foot up": _LEG, "feet apart": _FEET,
+    "hands out": _ARM, "hands together": _BOTH, "hands apart": _BOTH, "knee bend": _ONE_KNEE,
+    "knee straight": _ONE_KNEE, "knees bend": _CROUCH, "knees straight": _CROUCH, "foot up": _LEG, "feet apart": _FEET,
     "feet together": _FEET, "lean forward": _TRUNK, "upright": _TRUNK}
 
 

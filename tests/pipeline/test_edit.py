@@ -415,6 +415,26 @@ def test_straightening_a_standing_knee_raises_the_body_and_keeps_the_foot_on_the
     assert (out[stands, 0, 1] - j[stands, 0, 1]).min() > 0.03        # the body rose over the standing leg
 
 
+def test_bending_a_standing_knee_lowers_the_body_instead_of_lifting_the_foot(walk_motion):
+    """"Bend the right knee" turned the shin back on every frame: a standing foot left the floor behind the body,
+    which then floated over both feet (up to 12 cm, 11–26 frames of 40–60 on walks, an audit). Where the foot
+    stands the body now sinks until the leg, 30° more bent, reaches its planted ankle; the other foot is kept."""
+    from pgr2m.pipeline.pose_moves import _knee_deg, _stance, bend_limb
+
+    j = walk_motion.positions.astype(np.float64)
+    out = move_joints(j, PoseMove("knee bend", "right", 30.0))
+    feet = lambda x: x[:, [7, 8, 10, 11], 1].min(-1) - j[:, [10, 11], 1].min()  # noqa: E731  lowest foot joint
+    naive = bend_limb(j, (2, 5, 8), _knee_deg(j, "right") - 30.0, carry=(11,), backwards=True)
+    higher = lambda x: int((feet(x) - feet(j) > 0.01).sum())  # noqa: E731  frames the body is off the floor more
+    assert higher(naive) >= 20 and feet(naive).max() > feet(j).max() + 0.04   # (what the shin turned alone did)
+    assert higher(out) <= 6 and (feet(out) - feet(j)).max() < 0.05    # only where a step begins or ends
+    stands = _stance(j, "right", float(j[:, [7, 8, 10, 11], 1].min())) == 1.0
+    assert stands.sum() >= 10
+    np.testing.assert_allclose(out[stands][:, [8, 11]], j[stands][:, [8, 11]], atol=1e-3)   # the foot stays put
+    np.testing.assert_allclose(_knee_deg(out, "right")[stands], _knee_deg(j, "right")[stands] - 30.0, atol=0.5)
+    assert (j[stands, 0, 1] - out[stands, 0, 1]).min() > 0.02         # the body sank over the standing leg
+
+
 def _elbow_deg(joints, side):
     return parse(joints.astype(np.float32)).values[:, resolve_category(f"{side} elbow")].numpy()
 
@@ -466,7 +486,8 @@ def test_leg_and_trunk_moves(walk_motion):
     assert np.all(stand[:, 0, 1] > crouch[:, 0, 1])
     kick = move_joints(j, PoseMove("knee bend", "left", 30.0))
     np.testing.assert_allclose(knee(kick)[:, 0], np.maximum(knee(j)[:, 0] - 30, 10), atol=0.1)
-    np.testing.assert_array_equal(kick[:, [2, 5, 8, 11]], j[:, [2, 5, 8, 11]])
+    np.testing.assert_allclose(legs(kick), legs(j), atol=1e-9)
+    np.testing.assert_allclose(kick[:, [8, 11]], j[:, [8, 11]], atol=1e-3)      # the other foot stays
     up = move_joints(j, PoseMove("foot up", "right"))
     np.testing.assert_allclose(legs(up), legs(j), atol=1e-9)
     assert np.all(up[:, 8, 1] > j[:, 8, 1] + 0.1) and np.array_equal(up[:, 2], j[:, 2])

@@ -4,6 +4,7 @@ Contents
 --------
 * :mod:`.skeleton` — :class:`Character` (joints, parents, rest pose in metres/Y up, its glTF document) and
   ``read_character(path)`` for ``.bvh``, ``.glb``, ``.gltf``, ``.fbx``, ``.usd*``.
+* :mod:`.gltf_textures` — a glTF character's files beside it and its textures: references checked, files embedded.
 * :mod:`.usd_character` — a UsdSkel character (joints, rest/bind transforms, metersPerUnit/upAxis, skinned meshes).
 * :mod:`.mapping` — ``map_joints(character, user_map=None) -> JointMap``: built-in profiles (Mixamo, Unreal
   mannequin, SMPL, CMU, Bandai Namco), name matching with left/right detection, a user map file on top; a clear

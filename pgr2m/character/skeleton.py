@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from pgr2m.character.gltf_textures import MAX_GLTF_BYTES, check_textures, embed_images, file_beside
 from pgr2m.errors import InputError
 from pgr2m.exporters.mannequin import Mesh
 from pgr2m.geometry.kinematics_np import children as child_lists
@@ -41,7 +42,6 @@ __all__ = ["Character", "GltfSource", "read_character", "CHARACTER_SUFFIXES", "p
 
 CHARACTER_SUFFIXES = (".bvh", ".glb", ".gltf", ".fbx", ".usd", ".usda", ".usdc", ".usdz")
 MAX_POSES = 400  # frames of a BVH kept (evenly) to find a standing rest pose in
-MAX_GLTF_BYTES = 256 * 2**20  # the largest glTF/GLB character (and external buffer) read
 
 
 @dataclass(frozen=True)
@@ -181,68 +181,9 @@ def _node_matrix(node: dict[str, Any]) -> np.ndarray:
     return m
 
 
-def _beside(path: Path, uri: str, what: str) -> Path:
-    """Return the file a glTF's ``uri`` names beside it (or below), never elsewhere, at most MAX_GLTF_BYTES."""
-    from urllib.parse import unquote
-
-    rel = Path(unquote(uri))
-    if not rel.parts or rel.is_absolute() or ".." in rel.parts or ":" in rel.parts[0]:
-        raise InputError(f"{path}: {what} uri {uri!r} points outside the glTF's folder; expected a file beside it "
-                         "(or a data: uri)")
-    file = path.parent / rel
-    if not file.is_file():
-        raise InputError(f"{path}: {what} file {uri!r} is not a file beside it")
-    if not file.resolve().is_relative_to(path.parent.resolve()):      # a link beside it to a file elsewhere
-        raise InputError(f"{path}: {what} file {uri!r} is a link to a file outside the glTF's folder; expected a "
-                         "file beside it")
-    if file.stat().st_size > MAX_GLTF_BYTES:
-        raise InputError(f"{path}: {what} file {uri!r} is over {MAX_GLTF_BYTES // 2**20} MB")
-    return file
-
-
 def _buffer_file(path: Path, uri: str) -> bytes:
-    """Return a .gltf's external buffer (:func:`_beside`)."""
-    return _beside(path, uri, "buffer").read_bytes()
-
-
-_IMAGE_TYPES = {b"\x89PNG\r\n\x1a\n": "image/png", b"\xff\xd8\xff": "image/jpeg"}
-
-
-def _embed_images(doc: dict[str, Any], binary: bytes, path: Path) -> bytes:
-    """Put the textures a glTF keeps in files beside it into its binary data; return the data.
-
-    Each image with a file ``uri`` (PNG or JPEG, beside the glTF or below it) becomes a buffer view of buffer 0,
-    so an output written anywhere carries its textures (before, a GLB written elsewhere pointed at files that
-    were not beside it). One that cannot be taken (missing, outside the folder, not PNG/JPEG, too large) is said
-    and keeps its reference."""
-    images = doc.get("images") or []
-    if not isinstance(images, list):
-        return binary
-    out = bytearray(binary)
-    views = doc.setdefault("bufferViews", [])
-    for i, img in enumerate(images):
-        uri = img.get("uri") if isinstance(img, dict) else None
-        if not (isinstance(uri, str) and uri) or uri.startswith("data:"):
-            continue
-        try:
-            data = _beside(path, uri, "texture").read_bytes()
-        except (InputError, OSError) as exc:
-            log.warning("%s: texture %d (%r) is not carried into the output: %s", path, i, uri, exc)
-            continue
-        mime = next((m for magic, m in _IMAGE_TYPES.items() if data.startswith(magic)), None)
-        if mime is None or len(out) + len(data) > MAX_GLTF_BYTES:
-            log.warning("%s: texture %d (%r) is not carried into the output: %s", path, i, uri,
-                        "not a PNG or JPEG file" if mime is None else f"over {MAX_GLTF_BYTES // 2**20} MB in all")
-            continue
-        out.extend(b"\x00" * (-len(out) % 4))
-        views.append({"buffer": 0, "byteOffset": len(out), "byteLength": len(data)})
-        out.extend(data)
-        del img["uri"]
-        img["bufferView"], img["mimeType"] = len(views) - 1, mime
-    if len(out) != len(binary):
-        buffers = doc.setdefault("buffers", [{}])
-        buffers[0] = {k: v for k, v in buffers[0].items() if k != "uri"} | {"byteLength": len(out)}
-    return bytes(out)
+    """Return a .gltf's external buffer (:func:`~pgr2m.character.gltf_textures.file_beside`)."""
+    return file_beside(path, uri, "buffer").read_bytes()
 
 
 def _finite(values: Any, n: int) -> bool:
@@ -346,7 +287,8 @@ def _read_gltf(path: Path, raw: bytes | None = None) -> Character:
         elif uri:
             binary = _buffer_file(path, uri)
     _check_gltf(doc, binary, path)
-    binary = _embed_images(doc, binary, path)
+    check_textures(doc, path)
+    binary = embed_images(doc, binary, path)
     nodes = doc.get("nodes") or []
     skins = doc.get("skins") or []
     if not skins:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import re
 import struct
 from pathlib import Path
 
@@ -1140,3 +1141,34 @@ def test_a_gltf_characters_textures_in_files_beside_it_travel_in_the_output(tmp_
     # what stays: the unreadable texture's reference, and this test's mesh having no texture coordinates
     assert {m["code"] for m in errors} <= {"IO_ERROR", "MESH_PRIMITIVE_TOO_FEW_TEXCOORDS"}, errors
     assert [m["pointer"] for m in errors if m["code"] == "IO_ERROR"] == ["/images/1/uri"], errors
+
+    # a damaged document's materials, textures and images went on into an output that was not valid glTF: now
+    # refused, naming the pointer, before anything is written
+    one = {**textured, "images": [{"uri": "skin.png"}], "textures": [{"source": 0, "sampler": 0}],
+           "materials": [{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}}]}
+    b64 = "data:image/png;base64,"
+    broken = {
+        "texture index": ({**one, "materials": [{"pbrMetallicRoughness": {"baseColorTexture": {"index": 3}}}]},
+                          "/materials/0/pbrMetallicRoughness/baseColorTexture/index is 3; expected a texture index"),
+        "image index": ({**one, "textures": [{"source": 5}]}, "/textures/0/source is 5; expected an image index"),
+        "sampler index": ({**one, "textures": [{"source": 0, "sampler": 2}]}, "/textures/0/sampler is 2"),
+        "material index": ({**one, "meshes": [{**textured["meshes"][0], "primitives": [
+            {**textured["meshes"][0]["primitives"][0], "material": 7}]}]}, "/meshes/0/primitives/0/material is 7"),
+        "not base64": ({**one, "images": [{"uri": b64 + "@@@not base64@@@"}]}, "not base64 data"),
+        "not an image": ({**one, "images": [{"uri": b64 + base64.b64encode(b"GIF89a, not a PNG").decode()}]},
+                         "not an image"),
+        "view, no mime": ({**one, "images": [{"bufferView": 0}]}, "needs a bufferView index of the file and a "
+                          "mimeType"),
+        "no source": ({**one, "images": [{"name": "nothing"}]}, "has neither a uri nor a bufferView"),
+    }
+    for name, (d, msg) in broken.items():
+        (tmp_path / "chars" / "bad.gltf").write_text(json.dumps(d))
+        target = tmp_path / "out" / f"bad_{len(name)}.glb"
+        with pytest.raises(InputError, match=re.escape(msg)):
+            retarget_to_file(motion, tmp_path / "chars" / "bad.gltf", target)
+        assert not target.exists(), name
+    (tmp_path / "chars" / "inline.gltf").write_text(json.dumps(
+        {**one, "images": [{"uri": b64 + base64.b64encode(png).decode()}]}))      # inline PNG data: fine
+    out2, _ = retarget_to_file(motion, tmp_path / "chars" / "inline.gltf", tmp_path / "out" / "inline.glb")
+    errors = [m for m in khronos_report(out2)["issues"]["messages"] if m["severity"] == 0]
+    assert {m["code"] for m in errors} <= {"MESH_PRIMITIVE_TOO_FEW_TEXCOORDS"}, errors

@@ -164,9 +164,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _main(argv)
     except BrokenPipeError:
         return _broken_pipe()
+    except Terminated:
+        print("pgr2m: terminated", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print("pgr2m: interrupted", file=sys.stderr)
         return 130
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the command is (:func:`entry`), so that what it was writing is removed as on Ctrl-C.
+
+    Killed outright, a recipe left its staging folder and a write its temporary file beside the output (removed by
+    the next run only)."""
+
+
+def _on_sigterm(signum, frame) -> None:
+    raise Terminated()
 
 
 _EXIT_STATUS: list[int] = []     # set by entry() once main has returned: the status _end_now exits with
@@ -186,6 +200,9 @@ def entry() -> int:
     import atexit
 
     atexit.register(_end_now)
+    import signal
+
+    signal.signal(signal.SIGTERM, _on_sigterm)
     rc = main()
     _EXIT_STATUS.append(int(rc))
     return rc

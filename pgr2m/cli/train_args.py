@@ -35,5 +35,7 @@ def print_training_result(what: str, result, best: str) -> None:
     metrics = result.val_metrics or result.train_metrics
     print(f"trained {what} to step {result.step}"
           + (": " + ", ".join(f"{k} {v:.4g}" for k, v in metrics.items()) if metrics else ""))
-    print(f"checkpoints: {result.out / 'best'} ({best}), {result.out / 'last'}; "
-          f"logs: {result.out / 'train_log.csv'}, {result.out / 'curves.png'}")
+    # no validation split (or no validation yet): no best/ — said, not named as if it were there
+    kept = (f"{result.out / 'best'} ({best}), {result.out / 'last'}" if (result.out / "best").is_dir() else
+            f"{result.out / 'last'} (no best/: the data has no validation split to select one on)")
+    print(f"checkpoints: {kept}; logs: {result.out / 'train_log.csv'}, {result.out / 'curves.png'}")

@@ -16,7 +16,8 @@ from typing import NamedTuple
 
 from pgr2m.errors import InputError
 
-__all__ = ["Range", "VALUE_RANGES", "check_values", "check_output_file", "check_output_folder", "replacing"]
+__all__ = ["Range", "VALUE_RANGES", "COMMAND_RANGES", "check_values", "check_output_file", "check_output_folder",
+           "replacing"]
 
 
 class Range(NamedTuple):
@@ -58,6 +59,11 @@ VALUE_RANGES: dict[str, Range] = {
     "max_clips": Range(1, 100_000_000),
 }
 
+# a command whose option has a narrower range than VALUE_RANGES gives: (command, dest) → its range
+COMMAND_RANGES: dict[tuple[str, str], Range] = {
+    ("render", "fps"): Range(0.0, 240.0, lo_open=True),      # the renderer's limit (render.compose.RenderConfig)
+}
+
 # (command, subcommand) → how its --out is used: "file", "files" (a list) or "folder"
 _OUT_KINDS: dict[tuple[str, str | None], str] = {
     ("render", None): "file",
@@ -81,14 +87,16 @@ def _opt(dest: str) -> str:
 
 def check_values(args: argparse.Namespace) -> None:
     """Raise :class:`InputError` for the first numeric option out of range or unusable output path."""
+    command = getattr(args, "command", None)
     for dest, rng in VALUE_RANGES.items():
+        rng = COMMAND_RANGES.get((command, dest), rng)
         value = getattr(args, dest, None)
         if isinstance(value, bool) or not isinstance(value, int | float):
             continue
         msg = rng.problem(value)
         if msg:
             raise InputError(f"{_opt(dest)} {value!r}: {msg}")
-    kind = _OUT_KINDS.get((getattr(args, "command", None), getattr(args, "subcommand", None)))
+    kind = _OUT_KINDS.get((command, getattr(args, "subcommand", None)))
     if kind is None:
         return
     if kind == "files":

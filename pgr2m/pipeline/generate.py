@@ -238,6 +238,10 @@ class TextToMotionModel:
             unknown = sorted(set(parts) - BUNDLE_KEYS)
             if unknown:
                 raise InputError(f"{bundle}: unknown keys {unknown} (expected some of {sorted(BUNDLE_KEYS)})")
+            if not isinstance(main_part, str) or (Path(path) / main_part / "model.json").exists():
+                # a part that is a bundle again (".": the bundle itself) recursed until Python gave up
+                raise InputError(f"{bundle}: \"refine\"/\"base\" is {main_part!r}; expected the folder of a "
+                                 "'pgr2m train refine' or 'train base' run, not a model bundle")
             model = cls.load(Path(path) / main_part, map_location=map_location)
             if parts.get("como_tokenizer"):
                 como_path = resolve_run(Path(path) / parts["como_tokenizer"])

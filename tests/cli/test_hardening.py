@@ -94,6 +94,16 @@ def test_out_of_range_values_refused_before_work(tmp_path, capsys):
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and argv[argv.index(next(a for a in argv if a.startswith("--")))] in err
     assert not (tmp_path / "o").exists()
+    # the command line took --fps 1000 for a render and the renderer then refused it with its own (0, 240]
+    from pgr2m.cli.values import COMMAND_RANGES
+    from pgr2m.render.compose import RenderConfig
+
+    assert main(["render", "procedural:walk", "--fps", "1000", "--out", str(tmp_path / "r.mp4")]) == 2
+    assert "--fps 1000.0: expected a finite number > 0 and <= 240" in capsys.readouterr().err
+    hi = COMMAND_RANGES[("render", "fps")].hi
+    RenderConfig(fps=hi).validate()
+    with pytest.raises(InputError, match="fps"):
+        RenderConfig(fps=hi + 1).validate()
 
 
 def test_every_command_says_what_it_does(capsys):
@@ -164,3 +174,29 @@ def test_a_negative_span_is_named(tmp_path, capsys):
     walk(seconds=1.0).save(motion)
     assert main(["posecodes", str(motion), "--frames", "-5:10", "-q"]) == 2
     assert "--frames '-5:10': expected 0 <= START < STOP <= 20" in capsys.readouterr().err
+
+
+def test_sigterm_removes_what_a_recipe_was_making(tmp_path):
+    """Killed with SIGTERM (a pipeline's timeout, a closed terminal), a recipe left its staging folder beside the
+    job's outputs until the next run removed it. SIGTERM now unwinds the command as Ctrl-C does: nothing left,
+    "pgr2m: terminated", exit status 143."""
+    import signal
+    import subprocess
+    import sys
+
+    recipe = tmp_path / "r.toml"
+    recipe.write_text('[recipe]\nname = "t"\nformat = 1\n[defaults]\nsize = "320x240"\nseconds = 6.0\n'
+                      '[[job]]\nname = "walk"\noutputs = ["mp4", "bvh"]\n[[job.track]]\nprocedural = "walk"\n')
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "pgr2m", "recipe", "run", str(recipe), "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if out.is_dir() and any(TEMP_MARK in p.name for p in out.iterdir()):
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, proc.communicate()            # still making the job: staging in place
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143 and "pgr2m: terminated" in err, err
+    assert not [p.name for p in out.iterdir() if TEMP_MARK in p.name]

@@ -166,6 +166,21 @@ def test_matching_samples_follow_the_eval_crop_rule(tmp_path):
     assert all(v == {0, 4} for v in lengths.values())
 
 
+def test_a_run_without_a_validation_split_says_it_has_no_best(tmp_path, capsys):
+    """With no val split nothing selects OUT/best, and the command named it anyway ("checkpoints: OUT/best (best
+    val R-precision top-1), OUT/last": a folder that was not there). It names last/ and says why."""
+    from pgr2m.cli import main
+
+    data = write_dataset(tmp_path / "d")
+    (data / "val.txt").unlink()
+    assert main(["train", "evaluator", "--data", str(data), "--config", "tiny", "--steps", "4",
+                 "--out", str(tmp_path / "run"), "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert not (tmp_path / "run" / "best").exists() and (tmp_path / "run" / "last").is_dir()
+    assert "no best/: the data has no validation split" in out and str(tmp_path / "run" / "best") not in out
+    assert Evaluator.load(tmp_path / "run").config.word_dim == 16          # the run still resolves (to last/)
+
+
 def test_tiny_training_run_lowers_the_matching_loss(tmp_path):
     data = write_dataset(tmp_path / "d")
     result = train_evaluator(data, tmp_path / "run", config="tiny", steps=40, progress=False)

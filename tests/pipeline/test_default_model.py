@@ -168,7 +168,8 @@ def test_values_of_the_wrong_kind_in_a_bundle_are_one_clear_error(tmp_path):
     shutil.copytree(DEFAULT_MODEL_DIR, tmp_path / "b", ignore=shutil.ignore_patterns("*.md"))
     bundle, part_cfg = tmp_path / "b" / "model.json", tmp_path / "b" / "refine" / "config.json"
     original = part_cfg.read_text()
-    cases = [(bundle, {**parts, "refine": 5}, "cannot read the model"),
+    cases = [(bundle, {**parts, "refine": 5}, "expected the folder of a 'pgr2m train refine'"),
+             (bundle, {**parts, "refine": "."}, "not a model bundle"),         # itself: a RecursionError
              (part_cfg, {**json.loads(original), "config": {**json.loads(original)["config"], "heads": -1}},
               "heads must be a whole number ≥ 1"),
              (part_cfg, {**json.loads(original), "extra": [1]}, "cannot read the model")]

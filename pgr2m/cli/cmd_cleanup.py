@@ -9,7 +9,9 @@ any format ``pgr2m export`` writes (.bvh, .usda/.usdc/.usd/.usdz, .glb/.gltf, .f
 take is written back onto its own skeleton (its joints, hierarchy and joint OFFSETs, in its own units and up axis, posed
 exactly: ``export --character take.bvh``) — and ``OUT.cleanup.json`` (the report: contacts, floor, measures before /
 after).
-A motion with no foot contact at all (a jump's flight) is written unchanged, and the command says so.
+A motion with no foot contact at all (a jump's flight) is written unchanged, and the command says so; so is a motion
+pgr2m has cleaned already (a ``generate``, ``edit`` or recipe output: its provenance records the clean-up), unless
+``--again``.
 """
 
 from __future__ import annotations
@@ -60,34 +62,45 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--fast-floor-mm {args.fast_floor_mm}: expected a size in mm, 0 or more")
     fast = None if args.fast_floor_mm is None else args.fast_floor_mm / 1000.0
     config = replace(CleanupConfig(), cutoff_hz=cutoff, floor_to_zero=not args.keep_floor, fast_floor_m=fast)
-    res = cleanup_motion(motion, config, contacts=contacts)
+    from pgr2m.cleanup.stage import fast_floor_m
+
+    settings = {"cutoff_hz": config.cutoff_hz, "keep_floor": bool(args.keep_floor),
+                "fast_floor_mm": 1000.0 * fast_floor_m(config, contacts is not None),
+                "contact_channels": contacts is not None}
+    earlier = _cleaned_by_pgr2m(motion.metadata)
+    if earlier is not None and not args.again:
+        # cleaned already (generate, edit and recipes clean what they make): a second pass is not a no-op on
+        # its soft filters — 1.4–6.4 mm on average on Bandai Namco takes — so the motion is kept as it is
+        final = motion
+        said = {"already_cleaned": earlier, "changed": False, "settings": settings}
+        summary = ("already cleaned up by pgr2m (the motion's provenance records it): written unchanged; --again "
+                   "cleans it once more")
+    else:
+        res = cleanup_motion(motion, config, contacts=contacts)
+        final, summary = res.motion, res.report.summary()
+        said = {**res.report.as_dict(), "settings": settings}
     from pgr2m.cli.values import replacing
 
     was = replacing(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     units, up = "m", "Y"                                   # what an export file is in (the exporters' default)
     if out.suffix.lower() == ".npz":
-        res.motion.save(out)
+        final.save(out)
     elif Path(args.motion).suffix.lower() == ".bvh":      # back onto the take's own skeleton, exactly
         from pgr2m.character.skeleton import read_character
         from pgr2m.character.writers import own_units, write_on_own_file
 
         try:
             character = read_character(args.motion)
-            write_on_own_file(res.motion, character, out)      # in the take's own units and up axis
+            write_on_own_file(final, character, out)           # in the take's own units and up axis
             units, up = own_units(character)
         except InputError as exc:                              # a skeleton the mapping does not know
             print(f"not on the take's own skeleton ({exc}); written on a rig fitted to its joints instead")
-            export(res.motion, out)
+            export(final, out)
     else:
-        export(res.motion, out)
-    from pgr2m.cleanup.stage import fast_floor_m
-
-    said = {**res.report.as_dict(), "settings": {"cutoff_hz": config.cutoff_hz, "keep_floor": bool(args.keep_floor),
-                                                 "fast_floor_mm": 1000.0 * fast_floor_m(config, contacts is not None),
-                                                 "contact_channels": contacts is not None}}
+        export(final, out)
     write_text_atomic(out.with_suffix(".cleanup.json"), json.dumps(said, indent=1, default=float) + "\n")
-    print(res.report.summary())
+    print(summary)
     print(f"wrote {out}{was}")
     fmt = FORMATS.get(out.suffix.lower())
     if fmt is not None:                                   # how to import it: its units, axis, rate and frames
@@ -95,8 +108,22 @@ def run(args: argparse.Namespace) -> int:
 
         if fmt in ("glb", "gltf"):
             units, up = "m", "Y"
-        print("  " + importer_settings(None, fmt, units, up, res.motion.fps, res.motion.num_frames))
+        print("  " + importer_settings(None, fmt, units, up, final.fps, final.num_frames))
     return 0
+
+
+def _cleaned_by_pgr2m(meta: dict) -> dict | None:
+    """Return what a motion's provenance says of its clean-up when every frame of it was cleaned (else None).
+
+    ``generate`` records ``cleanup: true``, this command the clean-up's own record; an edit made with
+    ``--no-cleanup`` left its span as made, so a motion with such an edit is not taken as cleaned."""
+    said = meta.get("cleanup")
+    if said is not True and not isinstance(said, dict):
+        return None
+    edits = meta.get("edits") or []
+    if not isinstance(edits, list) or any(not isinstance(e, dict) or e.get("cleanup") is False for e in edits):
+        return None
+    return said if isinstance(said, dict) else {"by": "generate"}
 
 
 def register(cli) -> None:
@@ -113,3 +140,5 @@ def register(cli) -> None:
                    "(default: 12 for a take without the model's contact channels — mocap, a file — so that a hit "
                    "keeps its snap, 0 for a model's; 0: the plain low-pass, for noisy capture)")
     p.add_argument("--keep-floor", action="store_true", help="do not move the motion so that its floor is y = 0")
+    p.add_argument("--again", action="store_true", help="clean up a motion pgr2m has cleaned already (its "
+                   "provenance says so; default: written unchanged)")

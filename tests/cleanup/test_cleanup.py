@@ -327,6 +327,34 @@ def test_cli_cleans_and_says_when_there_is_no_contact(tmp_path, capsys):
     assert np.array_equal(Motion.load(tmp_path / "f.npz").positions, _flight().positions)
 
 
+def test_cli_leaves_a_motion_pgr2m_has_cleaned_as_it_is(tmp_path, capsys):
+    """A second clean-up is not a no-op on real motion (its soft filters take a little more each pass: 1.4–6.4
+    mm on average on Bandai Namco takes, docs/cleanup.md). A motion whose provenance records a clean-up of every
+    frame is written unchanged and the command says so; --again cleans it; an edit made --no-cleanup is not
+    taken as cleaned."""
+    from pgr2m.cli import main
+
+    _sliding().save(tmp_path / "slide.npz")
+    assert main(["cleanup", str(tmp_path / "slide.npz"), "--out", str(tmp_path / "once.npz")]) == 0
+    once = Motion.load(tmp_path / "once.npz")
+    capsys.readouterr()
+    assert main(["cleanup", str(tmp_path / "once.npz"), "--out", str(tmp_path / "twice.npz")]) == 0
+    assert "already cleaned up by pgr2m" in capsys.readouterr().out
+    assert np.array_equal(Motion.load(tmp_path / "twice.npz").positions, once.positions)
+    said = json.loads((tmp_path / "twice.cleanup.json").read_text())
+    assert said["changed"] is False and said["already_cleaned"]["contact_runs"] >= 1
+    generated = _sliding().with_metadata(cleanup=True)                 # what generate records
+    generated.save(tmp_path / "gen.npz")
+    assert main(["cleanup", str(tmp_path / "gen.npz"), "--out", str(tmp_path / "g.npz")]) == 0
+    assert np.array_equal(Motion.load(tmp_path / "g.npz").positions, generated.positions)
+    assert main(["cleanup", str(tmp_path / "gen.npz"), "--out", str(tmp_path / "g2.npz"), "--again"]) == 0
+    assert not np.array_equal(Motion.load(tmp_path / "g2.npz").positions, generated.positions)
+    _sliding().with_metadata(cleanup=True, edits=[{"cleanup": False}]).save(tmp_path / "ed.npz")
+    capsys.readouterr()
+    assert main(["cleanup", str(tmp_path / "ed.npz"), "--out", str(tmp_path / "e.npz")]) == 0
+    assert "already cleaned" not in capsys.readouterr().out
+
+
 def test_config_can_turn_smoothing_off():
     m = _sliding()
     a = cleanup_motion(m, CleanupConfig(cutoff_hz=0.0)).motion

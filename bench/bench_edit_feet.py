@@ -18,8 +18,8 @@ against the limit (the source's peak joint speed, × the pace asked for).
 as ``pgr2m edit take.bvh`` reads it, with the clean-up on (which keeps a real foot's own slides: what the turn
 does to a standing foot stays). Per row, the horizontal speed of each toe and ankle over the span's frames where
 the take stands on it (slower than 0.1 m/s and within 3 cm of its lowest): median and 90th percentile, and the
-heading the turn reached. ``--poses-on``: the same measure for pose edits that move the legs ("feet apart",
-"bend the knees", "lift the left foot") over 2 s of each take, begun wherever the take is in its step (a
+heading the turn reached. ``--poses-on``: the same measure for pose edits that move the legs ("feet apart", "feet
+together", "bend the knees", "lift the left foot") over 2 s of each take, begun wherever the take is in its step (a
 standing foot waits for its next step to move: docs/editing.md), and how far each got. ``--stops``: "stop" over
 20:60 of the model's walks (``--seeds``) and over 2–3 s of each take given; the pose held (the root still): each
 toe's and ankle's height above the motion's floor (its toes' 3rd percentile) and how far apart the feet are.
@@ -65,7 +65,8 @@ def main() -> int:
     if args.turns_on:
         return _on_takes(args.turns_on, args.model, ("turn left", "turn right"), 3.0)
     if args.poses_on:
-        return _on_takes(args.poses_on, args.model, ("feet apart", "bend the knees", "lift the left foot"), 2.0)
+        return _on_takes(args.poses_on, args.model, ("feet apart", "feet together", "bend the knees",
+                                                     "lift the left foot"), 2.0)
     from pgr2m.evaluation.foot_metrics import measure_feet
     from pgr2m.pipeline.edit import edit
     from pgr2m.pipeline.generate import TextToMotionModel, generate

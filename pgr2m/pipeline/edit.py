@@ -49,8 +49,15 @@ from pgr2m.geometry.skeleton import T2M
 from pgr2m.motion import Motion, resample_positions
 from pgr2m.pipeline.edit_carry import carry_on, pace_ease
 from pgr2m.pipeline.edit_decoder import decoded_on_source, model_times
-from pgr2m.pipeline.edit_effects import label_effect, move_quantity, named_joints, reached_share, span_effects
-from pgr2m.pipeline.edit_feet import FOOT_PLACING, held_frames
+from pgr2m.pipeline.edit_effects import (
+    NOTHING_ASKED,
+    label_effect,
+    move_quantity,
+    named_joints,
+    reached_share,
+    span_effects,
+)
+from pgr2m.pipeline.edit_feet import FOOT_PLACING, feet_stay, held_frames
 from pgr2m.pipeline.edit_report import EditReport
 from pgr2m.pipeline.edit_span import choose_blend, clean_span
 from pgr2m.pipeline.generate import (
@@ -294,14 +301,21 @@ def _least_reach(span: np.ndarray, cand: np.ndarray, body, goals, heading, named
     """Return the least share of its target any asked change reaches on ``cand`` (n, 22, 3).
 
     ``span`` holds the source's same frames; each pose move's target is that move made on the body (None:
-    nothing asked)."""
+    nothing asked — also where every move asks next to nothing of its quantity, :data:`NOTHING_ASKED`: "feet
+    together" of feet already together took the decoder's change, which had "reached" it and slid the standing
+    feet at 0.22 m/s)."""
     reach = []
     step = span
+    asked = bool(goals)
     for m in body:
         nxt = move_joints(step, m)
         _, unit, f = move_quantity(m)
-        reach.append(float(reached_share(f(nxt).mean() - f(span).mean(), f(cand).mean() - f(span).mean(), unit)))
+        want = f(nxt).mean() - f(span).mean()
+        asked |= abs(want) >= NOTHING_ASKED.get(unit, 1e-6)
+        reach.append(float(reached_share(want, f(cand).mean() - f(span).mean(), unit)))
         step = nxt
+    if not asked:
+        return None
     for g in goals:
         reach.append(label_effect(g, span, cand, heading, named).reached)
     return min(reach) if reach else None
@@ -393,7 +407,8 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
                                                      base=reference, hold_feet=hold_feet)
         h = held_frames(weights, legs, fps)
         dec_reach = _least_reach(span[h - a], out[h].astype(np.float64), body, goals, heading, named)
-        if dec_reach is not None and dec_reach >= REACH_GOAL:
+        if dec_reach is not None and dec_reach >= REACH_GOAL and (
+                not hold_feet or feet_stay(src.positions, out, a, b, fps)):   # a foot placed: standing feet stay
             pose_from = "decoder"
     if pose_from == "body":
         k, weights, out, speeds, legs = choose_blend(src.positions, target, a, b, fps, src.parents, blend, pace,

@@ -71,14 +71,20 @@ def move_quantity(move: PoseMove) -> tuple[str, str, Callable[[np.ndarray], np.n
                 lambda j: np.linalg.norm((j[:, w] - 0.5 * (j[:, 0] + j[:, 12])) * [1.0, 0.0, 1.0], axis=-1))
     if k in ("hands together", "hands apart"):
         return "wrist to wrist", "m", lambda j: np.linalg.norm(j[:, 20] - j[:, 21], axis=-1)
-    if k in ("feet together", "feet apart"):
-        return "ankle to ankle", "m", lambda j: np.linalg.norm(j[:, 7] - j[:, 8], axis=-1)
+    if k in ("feet together", "feet apart"):          # sideways, as the move places them: a walk's stride is not
+        return "ankles apart sideways", "m", _ankles_sideways      # their width (it made "together" ask for 1.5 cm)
     if k == "foot up":
         a = _LEG[sides[0]][2]
         return f"{sides[0]} ankle height", "m", lambda j: j[:, a, 1]
     if k in ("lean forward", "upright"):
         return "trunk tilt", "deg", trunk_tilt
     raise KeyError(k)
+
+
+def _ankles_sideways(j: np.ndarray) -> np.ndarray:
+    """(n,) the ankles' distance along the shoulder line, horizontally (the body's side axis)."""
+    lat = (j[:, 16] - j[:, 17]) * np.array([1.0, 0.0, 1.0])
+    return np.abs(((j[:, 7] - j[:, 8]) * _unit(lat)).sum(-1))
 
 
 #: T2M joints each move may displace (the rest keeps its pose relative to the root)

@@ -23,7 +23,7 @@ import numpy as np
 
 from pgr2m.cleanup.contacts import contact_runs
 
-__all__ = ["STANCE_SHARE", "FOOT_PLACING", "leg_weights", "held_frames"]
+__all__ = ["STANCE_SHARE", "FOOT_PLACING", "leg_weights", "held_frames", "feet_stay"]
 
 #: the pose moves that place the feet (pgr2m.pipeline.pose_moves), whose blends hold a standing foot
 FOOT_PLACING = ("feet apart", "feet together", "foot up")
@@ -89,3 +89,32 @@ def held_frames(weights: np.ndarray, legs: np.ndarray, fps: float) -> np.ndarray
     if both.size >= max(LEGS_HELD_S * fps, 1.0):
         return both
     return body if body.size else np.flatnonzero(weights == weights.max())
+
+
+#: a standing foot may move this much faster than the source's own standing feet (m/s) and still stand …
+STANDING_SLACK_MPS = 0.05
+#: … where the source's is slower than this (m/s)
+STILL_MPS = 0.1
+
+
+def feet_stay(source: np.ndarray, edited: np.ndarray, start: int, stop: int, fps: float) -> bool:
+    """Whether ``edited`` (T, 22, 3) keeps each foot the source stands on as still as the source keeps it.
+
+    Over ``start:stop``, at the frames where the source stands still on a foot (its share over
+    :data:`STANCE_SHARE` by :func:`pgr2m.pipeline.locomotion.standing_feet`, its ankle and toe slower than
+    :data:`STILL_MPS`): the edited ankle's and toe's horizontal speed there, 90th percentile, at most the
+    source's plus :data:`STANDING_SLACK_MPS`. The decoder's change of a foot-placing edit "reached" its target
+    while it slid the feet the source stood on (a Bandai Namco elderly walk's "feet together": the toes at 0.29
+    m/s, against 0.06 on the body's own move)."""
+    from pgr2m.pipeline.locomotion import standing_feet
+
+    src = np.asarray(source, dtype=np.float64)
+    out = np.asarray(edited, dtype=np.float64)
+    share = standing_feet(src, fps)[0][start:stop]                                     # (n, 2)
+    for f, joints in enumerate(((7, 10), (8, 11))):
+        own = np.linalg.norm(np.diff(src[start:stop][:, joints][..., [0, 2]], axis=0), axis=-1).max(-1) * fps
+        got = np.linalg.norm(np.diff(out[start:stop][:, joints][..., [0, 2]], axis=0), axis=-1).max(-1) * fps
+        still = (share[1:, f] > STANCE_SHARE) & (share[:-1, f] > STANCE_SHARE) & (own < STILL_MPS)
+        if still.any() and np.percentile(got[still], 90) > np.percentile(own[still], 90) + STANDING_SLACK_MPS:
+            return False
+    return True

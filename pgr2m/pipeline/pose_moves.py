@@ -22,6 +22,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from pgr2m.cleanup.contacts import contact_runs
 from pgr2m.errors import InputError
 from pgr2m.geometry.limb_ik import two_bone_ik
 from pgr2m.geometry.rotations_np import axis_angle_to_quat, qrot
@@ -369,13 +370,37 @@ def _hands_pair(joints: np.ndarray, together: bool, factor: float) -> np.ndarray
     return _reach(out, "right", rw - d)
 
 
+def _held_while_standing(offset: np.ndarray, stand: np.ndarray) -> np.ndarray:
+    """Hold a foot's ``offset`` (T, 3) at its value where each stance (``stand`` (T,) bool) begins.
+
+    Between stances it goes linearly from one stance's to the next's; before the first and after the last it
+    stays at theirs. No stance: the offset as it is."""
+    runs = contact_runs(stand)
+    if not runs:
+        return offset
+    frames, values = [], []
+    for r0, r1 in runs:
+        frames += [r0, r1 - 1]
+        values += [offset[r0], offset[r0]]
+    frames, values = np.asarray(frames, dtype=np.float64), np.asarray(values)
+    t = np.arange(offset.shape[0], dtype=np.float64)
+    return np.stack([np.interp(t, frames, values[:, c]) for c in range(3)], axis=-1)
+
+
 def _feet_pair(joints: np.ndarray, together: bool, factor: float) -> np.ndarray:
-    """Both ankles (feet carried) moved sideways: out by ``FEET_STEP_M`` × factor, or in to 0.1 m apart."""
+    """Both ankles (feet carried) moved sideways: out by ``FEET_STEP_M`` × factor, or in to 0.1 m apart.
+
+    Sideways is the shoulder line's, which turns with the trunk at every step (±10° in a dash): taken frame by
+    frame, a standing foot's new place swept along the floor with it (a dash's toes at 0.27 m/s where the take
+    stands on them, against its own 0.03). Each foot's move is held from the frame its stance begins to its end."""
     lat = _outward(joints, "left")
     gap = ((joints[:, 7] - joints[:, 8]) * lat).sum(-1, keepdims=True)
     step = -np.maximum((gap - 0.1) / 2, 0.0) if together else np.full_like(gap, FEET_STEP_M * factor)
-    out = _reach(joints, "left", joints[:, 7] + step * lat, chain=(1, 4, 7), carry=(10,))
-    return _reach(out, "right", joints[:, 8] - step * lat, chain=(2, 5, 8), carry=(11,))
+    ground = float(joints[:, [7, 8, 10, 11], 1].min())
+    left = _held_while_standing(step * lat, _stance(joints, "left", ground) >= 0.5)
+    right = _held_while_standing(-step * lat, _stance(joints, "right", ground) >= 0.5)
+    out = _reach(joints, "left", joints[:, 7] + left, chain=(1, 4, 7), carry=(10,))
+    return _reach(out, "right", joints[:, 8] + right, chain=(2, 5, 8), carry=(11,))
 
 
 def move_joints(joints: np.ndarray, move: PoseMove) -> np.ndarray:

@@ -435,6 +435,45 @@ def test_bending_a_standing_knee_lowers_the_body_instead_of_lifting_the_foot(wal
     assert (j[stands, 0, 1] - out[stands, 0, 1]).min() > 0.02         # the body sank over the standing leg
 
 
+def test_feet_apart_holds_each_standing_foot_where_its_stance_began(wave_motion):
+    """"Feet apart" moved each ankle out along the shoulder line of its own frame; that line turns with the trunk
+    (at every step of a walk), so a standing foot's new place swept along the floor (a Bandai Namco dash's toes at
+    0.27 m/s where the take stands on them, against its own 0.03). Each foot's move is now held through its
+    stance: here a figure standing on both feet while its shoulders turn ±10°."""
+    j = wave_motion.positions.astype(np.float64).copy()
+    t = np.arange(len(j)) / wave_motion.fps
+    yaw = np.radians(10.0) * np.sin(2 * np.pi * 1.0 * t)
+    mid = 0.5 * (j[:, 16] + j[:, 17])
+    for k in (16, 17):                                                     # turn the shoulder line only
+        r = j[:, k] - mid
+        j[:, k, 0] = mid[:, 0] + np.cos(yaw) * r[:, 0] + np.sin(yaw) * r[:, 2]
+        j[:, k, 2] = mid[:, 2] - np.sin(yaw) * r[:, 0] + np.cos(yaw) * r[:, 2]
+    out = move_joints(j, PoseMove("feet apart", "both"))
+    speed = lambda x: np.linalg.norm(np.diff(x[..., [0, 2]], axis=0), axis=-1) * wave_motion.fps  # noqa: E731
+    assert speed(j[:, [7, 8, 10, 11]]).max() < 1e-6                        # the source stands still
+    lat = _unit((j[:, 16] - j[:, 17]) * [1, 0, 1])
+    assert speed(j[:, 7] + 0.15 * lat).max() > 0.1                         # (its shoulder line's own frame)
+    assert speed(out[:, [7, 8, 10, 11]]).max() < 1e-6                      # the moved feet stand still too
+    apart = lambda x: np.abs(((x[:, 7] - x[:, 8]) * lat).sum(-1))  # noqa: E731
+    assert apart(out).mean() > apart(j).mean() + 0.25                      # and 2 × 15 cm wider
+
+
+def test_a_decoder_pose_that_slides_a_standing_foot_is_not_taken(wave_motion):
+    """The decoder's change of "feet together" on a real walk reached its target and slid the feet the walk stood
+    on (0.29 m/s); a foot-placing edit takes it only where the standing feet stay as still as the source's."""
+    from pgr2m.pipeline.edit_feet import feet_stay
+
+    j = wave_motion.positions.astype(np.float64)
+    fps = wave_motion.fps
+    assert feet_stay(j, j.copy(), 0, len(j), fps)
+    slid = j.copy()
+    slid[:, [8, 11], 0] += 0.2 * np.arange(len(j))[:, None] / fps         # the right foot sliding at 0.2 m/s
+    assert not feet_stay(j, slid, 0, len(j), fps)
+    lifted = j.copy()
+    lifted[:, [8, 11], 1] += 0.1                                           # up is no slide
+    assert feet_stay(j, lifted, 0, len(j), fps)
+
+
 def _elbow_deg(joints, side):
     return parse(joints.astype(np.float32)).values[:, resolve_category(f"{side} elbow")].numpy()
 

@@ -190,7 +190,7 @@ def _knees(takes: list[str], model_name: str, seeds: int) -> int:
     from pgr2m.data.motion_io import load_motion
     from pgr2m.pipeline.edit import edit
     from pgr2m.pipeline.generate import TextToMotionModel, generate
-    from pgr2m.pipeline.pose_moves import _knee_deg
+    from pgr2m.pipeline.limbs import knee_deg
 
     logging.getLogger("pgr2m").setLevel(logging.ERROR)
     model = TextToMotionModel.load(model_name)
@@ -210,7 +210,7 @@ def _knees(takes: list[str], model_name: str, seeds: int) -> int:
             src, out = m.positions.astype(np.float64), res.motion.positions.astype(np.float64)
             (toe, toe0), (ankle, ankle0) = (_standing_p90(src, out, k, a, b, m.fps) for k in (11, 8))
             low = min(out[a:b, k, 1].min() - src[:, k, 1].min() for k in (8, 11))
-            k0, k1 = _knee_deg(src[a:b], "right").mean(), _knee_deg(out[a:b], "right").mean()
+            k0, k1 = knee_deg(src[a:b], "right").mean(), knee_deg(out[a:b], "right").mean()
             floor = np.percentile(src[:, [10, 11], 1], 3)
             up, up0 = (x[a:b][:, [7, 8, 10, 11], 1].min(-1) - floor for x in (out, src))   # the lowest foot joint
             print(f"| {name} | {a}:{b} | {instruction.split()[0]} | {k0:.0f} → {k1:.0f}° | "

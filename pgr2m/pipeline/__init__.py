@@ -9,6 +9,8 @@
 * :mod:`pgr2m.pipeline.edit` — editing a motion over a frame span (the source kept exactly outside it)
 * :mod:`pgr2m.pipeline.instructions` — the rule vocabulary of editing instructions (no language model)
 * :mod:`pgr2m.pipeline.pose_moves` — the instruction rules' pose moves (move the body, then re-parse)
+* :mod:`pgr2m.pipeline.leg_moves` — the leg moves (crouch, one knee, feet apart / together), standing feet kept
+* :mod:`pgr2m.pipeline.limbs` — limb primitives of the moves: facing and sides, a limb bent or reaching by IK
 * :mod:`pgr2m.pipeline.label_moves` — ``--set`` labels made on the body
 * :mod:`pgr2m.pipeline.locomotion` — instructions about the root's path and pace (turn, faster, slower, stop)
 * :mod:`pgr2m.pipeline.continuation` — a motion the model made, continued past its last frame (for a faster pace)
@@ -16,9 +18,11 @@
 * :mod:`pgr2m.pipeline.edit_decoder` — PGR²M's decoded edit made on the source's own limbs
 * :mod:`pgr2m.pipeline.edit_span` — the edited span blended into the source: weights, seams, joint speeds, and
   its clean-up with the frames outside it kept
+* :mod:`pgr2m.pipeline.edit_feet` — a standing foot kept through an edit's blends
 * :mod:`pgr2m.pipeline.edit_effects` — what each asked change reached, and what else moved
 * :mod:`pgr2m.pipeline.edit_report` — the edit's report
 """
 
-__all__ = ["bundle", "generate", "vocabulary", "timeline", "shots", "edit", "instructions", "pose_moves", "label_moves",
-           "locomotion", "continuation", "edit_carry", "edit_decoder", "edit_span", "edit_effects", "edit_report"]
+__all__ = ["bundle", "generate", "vocabulary", "timeline", "shots", "edit", "instructions", "pose_moves", "leg_moves",
+           "limbs", "label_moves", "locomotion", "continuation", "edit_carry", "edit_decoder", "edit_span", "edit_feet",
+           "edit_effects", "edit_report"]

@@ -29,7 +29,7 @@ import numpy as np
 import torch
 
 from pgr2m.errors import InputError
-from pgr2m.pipeline.pose_moves import bend_limb
+from pgr2m.pipeline.limbs import bend_limb
 from pgr2m.posecodes.measure import measure
 from pgr2m.posecodes.tables import CATEGORIES, KINDS, KindName
 

@@ -395,7 +395,8 @@ def test_straightening_a_standing_knee_raises_the_body_and_keeps_the_foot_on_the
     (6.6 cm on the default model's walk; here 6–11 cm) and a standing foot moved forwards, and the clean-up then
     bent the knee back to 31 % of the way. Where the foot stands the body now rises and the leg is solved onto
     the planted ankle; where it swings the knee bends back only as far as keeps the foot above the floor."""
-    from pgr2m.pipeline.pose_moves import _knee_deg, _stance, bend_limb
+    from pgr2m.pipeline.leg_moves import stance
+    from pgr2m.pipeline.limbs import bend_limb, knee_deg
 
     j = move_joints(walk_motion.positions.astype(np.float64), PoseMove("knees bend", "both", 20.0))  # a bent walk
     out = move_joints(j, PoseMove("knee straight", "right"))
@@ -405,12 +406,12 @@ def test_straightening_a_standing_knee_raises_the_body_and_keeps_the_foot_on_the
         assert out[:, k, 1].min() >= j[:, k, 1].min() - 1e-3, k
     naive = bend_limb(j, (2, 5, 8), np.full(len(j), 175.0), carry=(11,), backwards=True)
     assert naive[:, 11, 1].min() < j[:, 11, 1].min() - 0.05         # (what the shin turned alone did)
-    stands = _stance(j, "right", float(j[:, [7, 8, 10, 11], 1].min())) == 1.0
+    stands = stance(j, "right", float(j[:, [7, 8, 10, 11], 1].min())) == 1.0
     assert stands.sum() >= 10
     np.testing.assert_allclose(out[stands][:, [8, 11]], j[stands][:, [8, 11]], atol=1e-3)   # the foot stays put
-    assert np.all(_knee_deg(out, "right")[stands] >= 170.0)
-    assert np.all(_knee_deg(out, "right") >= _knee_deg(j, "right") - 0.5)   # never bent further than it was
-    assert _knee_deg(out, "right").mean() > _knee_deg(j, "right").mean() + 15.0
+    assert np.all(knee_deg(out, "right")[stands] >= 170.0)
+    assert np.all(knee_deg(out, "right") >= knee_deg(j, "right") - 0.5)   # never bent further than it was
+    assert knee_deg(out, "right").mean() > knee_deg(j, "right").mean() + 15.0
     np.testing.assert_allclose(out[:, [7, 10]], j[:, [7, 10]], atol=3e-3)   # the left foot stays where it was
     assert (out[stands, 0, 1] - j[stands, 0, 1]).min() > 0.03        # the body rose over the standing leg
 
@@ -419,19 +420,20 @@ def test_bending_a_standing_knee_lowers_the_body_instead_of_lifting_the_foot(wal
     """"Bend the right knee" turned the shin back on every frame: a standing foot left the floor behind the body,
     which then floated over both feet (up to 12 cm, 11–26 frames of 40–60 on walks, an audit). Where the foot
     stands the body now sinks until the leg, 30° more bent, reaches its planted ankle; the other foot is kept."""
-    from pgr2m.pipeline.pose_moves import _knee_deg, _stance, bend_limb
+    from pgr2m.pipeline.leg_moves import stance
+    from pgr2m.pipeline.limbs import bend_limb, knee_deg
 
     j = walk_motion.positions.astype(np.float64)
     out = move_joints(j, PoseMove("knee bend", "right", 30.0))
     feet = lambda x: x[:, [7, 8, 10, 11], 1].min(-1) - j[:, [10, 11], 1].min()  # noqa: E731  lowest foot joint
-    naive = bend_limb(j, (2, 5, 8), _knee_deg(j, "right") - 30.0, carry=(11,), backwards=True)
+    naive = bend_limb(j, (2, 5, 8), knee_deg(j, "right") - 30.0, carry=(11,), backwards=True)
     higher = lambda x: int((feet(x) - feet(j) > 0.01).sum())  # noqa: E731  frames the body is off the floor more
     assert higher(naive) >= 20 and feet(naive).max() > feet(j).max() + 0.04   # (what the shin turned alone did)
     assert higher(out) <= 6 and (feet(out) - feet(j)).max() < 0.05    # only where a step begins or ends
-    stands = _stance(j, "right", float(j[:, [7, 8, 10, 11], 1].min())) == 1.0
+    stands = stance(j, "right", float(j[:, [7, 8, 10, 11], 1].min())) == 1.0
     assert stands.sum() >= 10
     np.testing.assert_allclose(out[stands][:, [8, 11]], j[stands][:, [8, 11]], atol=1e-3)   # the foot stays put
-    np.testing.assert_allclose(_knee_deg(out, "right")[stands], _knee_deg(j, "right")[stands] - 30.0, atol=0.5)
+    np.testing.assert_allclose(knee_deg(out, "right")[stands], knee_deg(j, "right")[stands] - 30.0, atol=0.5)
     assert (j[stands, 0, 1] - out[stands, 0, 1]).min() > 0.02         # the body sank over the standing leg
 
 

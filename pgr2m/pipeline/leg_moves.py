@@ -1,0 +1,182 @@
+"""Leg moves: a crouch, one knee bent or straightened, the feet apart or together — the feet kept where they stand.
+
+A leg moved as an arm is — its shin turned, its ankle put out sideways — takes a foot the body stands on with it:
+it slid, went under the floor, or left the floor with the body floating over both feet. These moves find where
+each foot stands (:func:`stance`, by its height, a pivoting toe still standing) and keep it there: the body
+rises or sinks over a standing leg, a heel lifts about the toe, a foot's sideways move is held from its stance's
+first frame to its last. docs/editing.md has what each does and what was measured.
+
+Conventions: T2M joints (T, 22, 3), metres, Y up; angles in degrees; bone lengths are kept. Shapes: T frames.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pgr2m.cleanup.contacts import contact_runs
+from pgr2m.pipeline.limbs import LEGS, UPPER, bend_limb, knee_deg, outward, reach_to, unit
+
+__all__ = ["crouch", "one_knee", "feet_pair", "stance", "STRAIGHT_KNEE_DEG", "MIN_KNEE_DEG", "FEET_STEP_M"]
+
+STRAIGHT_KNEE_DEG = 175.0  # "straighten the knee" opens it this far
+STANCE_FROM_M = 0.02        # a foot within this of its lowest height stands on the floor (fully) …
+STANCE_TO_M = 0.04          # … and one this far above it swings (in between: partly)
+STANCE_PIVOT_M = 0.06       # … unless its ball is still under this and within PIVOT_M of where it stood
+PIVOT_M = 0.01              # (fully; partly up to twice that)
+MIN_CLEAR_KNEE_DEG = 90.0   # a knee bends back to lift a foot clear of the floor, not below this or the source's
+MIN_KNEE_DEG = 40.0       # a crouch stops here
+FEET_STEP_M = 0.15        # "feet apart": each foot moves out this much (× factor)
+
+
+def crouch(joints: np.ndarray, target_deg) -> np.ndarray:
+    """Both knees to ``target_deg(current)`` by lowering (or raising) the pelvis and all above it, feet kept."""
+    drops, bones = [], {}
+    for side in ("left", "right"):
+        h, k, a, _ = LEGS[side]
+        l1 = np.linalg.norm(joints[:, k] - joints[:, h], axis=-1)
+        l2 = np.linalg.norm(joints[:, a] - joints[:, k], axis=-1)
+        bones[side] = (l1, l2)
+        new = np.radians(np.clip(target_deg(knee_deg(joints, side)), MIN_KNEE_DEG, 179.0))
+        reach = np.sqrt(l1 ** 2 + l2 ** 2 - 2 * l1 * l2 * np.cos(new))
+        drops.append(np.linalg.norm(joints[:, a] - joints[:, h], axis=-1) - reach)
+    out = joints.copy()
+    above = [0, 1, 2, *UPPER]
+    out[:, above, 1] -= np.mean(drops, axis=0)[:, None]
+    for side in ("left", "right"):
+        h, k, a, foot = LEGS[side]
+        out = reach_to(out, side, joints[:, a], chain=(h, k, a), carry=(foot,), lengths=bones[side])
+    return out
+
+
+def stance(joints: np.ndarray, side: str, ground: float) -> np.ndarray:
+    """(T,) how much the ``side`` foot stands: 1 with its heel or ball at its lowest height, 0 well above it.
+
+    A ball that rose a little but stays where it stood (a toe-off's pivot, within :data:`PIVOT_M` of its place
+    at the last frame it fully stood, under :data:`STANCE_PIVOT_M` up) still stands: counted by height alone,
+    the model's walks lifted their toes two frames early (0.3–0.7 m/s where the source still stood on them)."""
+    _, _, a, foot = LEGS[side]
+    heel = joints[:, a, 1] - joints[:, a, 1].min()
+    ball = joints[:, foot, 1] - ground
+    w = np.clip((STANCE_TO_M - np.minimum(heel, ball)) / (STANCE_TO_M - STANCE_FROM_M), 0.0, 1.0)
+    place = None
+    for t in range(w.shape[0]):
+        if w[t] >= 1.0:
+            place = joints[t, foot, [0, 2]]
+        elif place is not None and ball[t] < STANCE_PIVOT_M:
+            off = float(np.linalg.norm(joints[t, foot, [0, 2]] - place))
+            w[t] = max(w[t], float(np.clip((2 * PIVOT_M - off) / PIVOT_M, 0.0, 1.0)))
+        else:
+            place = None
+    if w.shape[0] >= 3:                                       # a little smoothing: no one-frame flicker
+        w = np.convolve(np.pad(w, 1, mode="edge"), np.ones(3) / 3, mode="valid")
+    return w
+
+
+def _raise_to_reach(hip: np.ndarray, ankle: np.ndarray, reach: np.ndarray) -> np.ndarray:
+    """(T,) the rise r (negative: a drop) of ``hip`` after which |hip + r·up − ankle| = ``reach``.
+
+    0 where no vertical move reaches it (the ankle farther off to the side than ``reach``)."""
+    d = hip - ankle
+    disc = d[:, 1] ** 2 - (d ** 2).sum(-1) + reach ** 2
+    return np.where(disc >= 0, -d[:, 1] + np.sqrt(np.maximum(disc, 0.0)), 0.0)
+
+
+def one_knee(joints: np.ndarray, side: str, target_deg: np.ndarray) -> np.ndarray:
+    """One knee to ``target_deg`` (T,), the leg on the floor where it stood, a swinging one above it.
+
+    Turning the shin alone, a straightened standing leg reached through the floor and its foot moved forwards
+    (a walk's right foot 6.6 cm under it; the clean-up then bent the knee back, to 31 % of the way), and a bent
+    one lifted its foot off the floor behind, the body floating up to 12 cm over both feet. Where the foot stands
+    (by its height: :func:`stance`) the pelvis and all above it rise, or sink, until the leg reaches its planted
+    ankle at the new angle — a rise only as far as the other leg, where it stands too, reaches its own foot —
+    and the leg is solved onto that ankle; where the foot swings its shin turns, bent back just enough to keep
+    the foot above the floor (the lowest the source's ankle and ball go) where the longer leg would reach under
+    it. In between each bone's direction is blended (blending the two ankles would bend the knee). The other leg
+    keeps its ankle by IK. The bone lengths stay."""
+    h, k, a, foot = LEGS[side]
+    other_side = "right" if side == "left" else "left"
+    oh, ok, oa, ofoot = LEGS[other_side]
+    ground = float(joints[:, [7, 8, 10, 11], 1].min())
+    l1 = np.linalg.norm(joints[:, k] - joints[:, h], axis=-1)
+    l2 = np.linalg.norm(joints[:, a] - joints[:, k], axis=-1)
+    stand, other = stance(joints, side, ground), stance(joints, other_side, ground)
+    reach = np.sqrt(l1 ** 2 + l2 ** 2 - 2 * l1 * l2 * np.cos(np.radians(target_deg)))
+    rise = _raise_to_reach(joints[:, h], joints[:, a], reach)
+    o1 = np.linalg.norm(joints[:, ok] - joints[:, oh], axis=-1)
+    o2 = np.linalg.norm(joints[:, oa] - joints[:, ok], axis=-1)
+    room = _raise_to_reach(joints[:, oh], joints[:, oa], (o1 + o2) * 0.995)   # the other leg at full stretch
+    full = np.where(rise > 0, np.minimum(rise, np.maximum(room, 0.0) + (1.0 - other)), rise)
+    rise = stand * full
+    out = joints.copy()
+    out[:, [0, 1, 2, *UPPER], 1] += rise[:, None]
+    swung = bend_limb(out, (h, k, a), target_deg, carry=(foot,), backwards=True)
+    # a foot leaving the floor while the body has not yet sunk all the way: its ankle that much higher, so the
+    # knee is at its new angle there too
+    lifted = joints[:, a] + np.maximum(rise - full, 0.0)[:, None] * np.array([0.0, 1.0, 0.0])
+    planted = reach_to(out, side, lifted, chain=(h, k, a), carry=(foot,), lengths=(l1, l2))
+    w = stand[:, None]
+    thigh = unit(w * unit(planted[:, k] - out[:, h]) + (1 - w) * unit(swung[:, k] - out[:, h]))
+    shin = unit(w * unit(planted[:, a] - planted[:, k]) + (1 - w) * unit(swung[:, a] - swung[:, k]))
+    out[:, k] = out[:, h] + l1[:, None] * thigh
+    out[:, a] = out[:, k] + l2[:, None] * shin
+    out[:, foot] = out[:, a] + joints[:, foot] - joints[:, a]
+    out = _clear_floor(out, side, joints)
+    kept = reach_to(out, other_side, joints[:, oa], chain=(oh, ok, oa), carry=(ofoot,), lengths=(o1, o2))
+    return np.where((np.abs(rise) > 1e-9)[:, None, None], kept, out)    # where the body stays, so does that leg
+
+
+def _clear_floor(out: np.ndarray, side: str, source: np.ndarray) -> np.ndarray:
+    """Bend the ``side`` knee back, each frame as little as lifts the foot clear of the floor.
+
+    Clear: its ankle and ball no lower than the lowest they go in ``source``. A swinging straight leg is longer
+    than the hip is high; swinging it out about the hip instead (circumduction) moved a foot that was leaving
+    the floor 13 cm sideways for each centimetre gained, and a few degrees at the knee lift it as much."""
+    h, k, a, foot = LEGS[side]
+    lows = np.array([source[:, a, 1].min(), source[:, foot, 1].min()]) - 1e-4
+    now = knee_deg(out, side)
+    least = np.maximum(knee_deg(source, side), MIN_CLEAR_KNEE_DEG)     # never bent further than the source
+    todo = ~(out[:, [a, foot], 1] >= lows).all(-1)
+    for deg in np.arange(STRAIGHT_KNEE_DEG - 1.0, least.min() - 1.0, -1.0):
+        if not todo.any():
+            break
+        bent = bend_limb(out, (h, k, a), np.minimum(now, np.maximum(deg, least)), carry=(foot,), backwards=True)
+        ok = todo & (bent[:, [a, foot], 1] >= lows).all(-1)
+        out = np.where(ok[:, None, None], bent, out)
+        todo &= ~ok
+    if todo.any():                                    # as near as the source's own angle lets it
+        out = np.where(todo[:, None, None], bend_limb(out, (h, k, a), np.minimum(now, least), carry=(foot,),
+                                                      backwards=True), out)
+    return out
+
+
+def _held_while_standing(offset: np.ndarray, stand: np.ndarray) -> np.ndarray:
+    """Hold a foot's ``offset`` (T, 3) at its value where each stance (``stand`` (T,) bool) begins.
+
+    Between stances it goes linearly from one stance's to the next's; before the first and after the last it
+    stays at theirs. No stance: the offset as it is."""
+    runs = contact_runs(stand)
+    if not runs:
+        return offset
+    frames, values = [], []
+    for r0, r1 in runs:
+        frames += [r0, r1 - 1]
+        values += [offset[r0], offset[r0]]
+    frames, values = np.asarray(frames, dtype=np.float64), np.asarray(values)
+    t = np.arange(offset.shape[0], dtype=np.float64)
+    return np.stack([np.interp(t, frames, values[:, c]) for c in range(3)], axis=-1)
+
+
+def feet_pair(joints: np.ndarray, together: bool, factor: float) -> np.ndarray:
+    """Both ankles (feet carried) moved sideways: out by ``FEET_STEP_M`` × factor, or in to 0.1 m apart.
+
+    Sideways is the shoulder line's, which turns with the trunk at every step (±10° in a dash): taken frame by
+    frame, a standing foot's new place swept along the floor with it (a dash's toes at 0.27 m/s where the take
+    stands on them, against its own 0.03). Each foot's move is held from the frame its stance begins to its end."""
+    lat = outward(joints, "left")
+    gap = ((joints[:, 7] - joints[:, 8]) * lat).sum(-1, keepdims=True)
+    step = -np.maximum((gap - 0.1) / 2, 0.0) if together else np.full_like(gap, FEET_STEP_M * factor)
+    ground = float(joints[:, [7, 8, 10, 11], 1].min())
+    left = _held_while_standing(step * lat, stance(joints, "left", ground) >= 0.5)
+    right = _held_while_standing(-step * lat, stance(joints, "right", ground) >= 0.5)
+    out = reach_to(joints, "left", joints[:, 7] + left, chain=(1, 4, 7), carry=(10,))
+    return reach_to(out, "right", joints[:, 8] + right, chain=(2, 5, 8), carry=(11,))

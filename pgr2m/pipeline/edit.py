@@ -257,7 +257,7 @@ def _pgr2m_edit(src: Motion, codes: SourceCodes | None, model: TextToMotionModel
     if loco and fb < moved.shape[0]:                   # the frames after the span changed with it: their codes too
         tb = tl
     for m in body:
-        moved = move_joints(moved, m)
+        moved = move_joints(moved, m, model.fps)
     cats = list(range(len(CATEGORIES))) if loco else moved_categories(body) if body else []
     if goals:                                          # the labels on the span's coded frames only
         moved[fa:fb] = solve_labels(moved[fa:fb], goals, np.eye(3), steps=150)
@@ -297,10 +297,12 @@ _SAID_AT_INFO = ("the model's codes were made from the source resampled", "the s
                  "the replay needed", "the span's clean-up faded in over")
 
 
-def _least_reach(span: np.ndarray, cand: np.ndarray, body, goals, heading, named) -> float | None:
-    """Return the least share of its target any asked change reaches on ``cand`` (n, 22, 3).
+def _least_reach(span: np.ndarray, held: np.ndarray, cand: np.ndarray, body, goals, heading, named,
+                 fps: float) -> float | None:
+    """Return the least share of its target any asked change reaches on ``cand`` (n, 22, 3), the ``held`` frames.
 
-    ``span`` holds the source's same frames; each pose move's target is that move made on the body (None:
+    ``span`` holds the source's frames of the span (``held`` indexes them); each pose move's target is that move
+    made on the body over the span, at the held frames (None:
     nothing asked — also where every move asks next to nothing of its quantity, :data:`NOTHING_ASKED`: "feet
     together" of feet already together took the decoder's change, which had "reached" it and slid the standing
     feet at 0.22 m/s)."""
@@ -308,14 +310,15 @@ def _least_reach(span: np.ndarray, cand: np.ndarray, body, goals, heading, named
     step = span
     asked = bool(goals)
     for m in body:
-        nxt = move_joints(step, m)
+        nxt = move_joints(step, m, fps)
         _, unit, f = move_quantity(m)
-        want = f(nxt).mean() - f(span).mean()
+        want = f(nxt[held]).mean() - f(span[held]).mean()
         asked |= abs(want) >= NOTHING_ASKED.get(unit, 1e-6)
-        reach.append(float(reached_share(want, f(cand).mean() - f(span).mean(), unit)))
+        reach.append(float(reached_share(want, f(cand).mean() - f(span[held]).mean(), unit)))
         step = nxt
     if not asked:
         return None
+    span = span[held]
     for g in goals:
         reach.append(label_effect(g, span, cand, heading, named).reached)
     return min(reach) if reach else None
@@ -388,7 +391,7 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     reference = src.positions if not loco else full.astype(src.positions.dtype)
     target = full[a:b]
     for m in body:
-        target = move_joints(target, m)
+        target = move_joints(target, m, fps)
     goals = _goals(todo, target, heading)
     target = solve_labels(target, goals, heading)
 
@@ -406,7 +409,7 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
         k, weights, out, speeds, legs = choose_blend(src.positions, cand, a, b, fps, src.parents, blend, pace,
                                                      base=reference, hold_feet=hold_feet)
         h = held_frames(weights, legs, fps)
-        dec_reach = _least_reach(span[h - a], out[h].astype(np.float64), body, goals, heading, named)
+        dec_reach = _least_reach(span, h - a, out[h].astype(np.float64), body, goals, heading, named, fps)
         if dec_reach is not None and dec_reach >= REACH_GOAL and (
                 not hold_feet or feet_stay(src.positions, out, a, b, fps)):   # a foot placed: standing feet stay
             pose_from = "decoder"
@@ -441,7 +444,7 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
         if hi > lo:
             dec_span = (dec_before[lo:hi].astype(np.float64), dec_after[lo:hi].astype(np.float64))
     effects, dec = span_effects(span, out, held, a, loco, carry.targets, body, goals, heading, named,
-                                dec_span)
+                                dec_span, fps)
     for e in effects:
         if e.reached < REACH_GOAL:
             notes.append(f"{e.change} reached only {100 * e.reached:.0f} % of its target")

@@ -26,6 +26,7 @@ PIVOT_M = 0.01              # (fully; partly up to twice that)
 MIN_CLEAR_KNEE_DEG = 90.0   # a knee bends back to lift a foot clear of the floor, not below this or the source's
 MIN_KNEE_DEG = 40.0       # a crouch stops here
 FEET_STEP_M = 0.15        # "feet apart": each foot moves out this much (× factor)
+BOTH_FEET_S = 0.4         # standing on both feet this long, a knee bent lifts its heel (shorter: the body sinks)
 
 
 def crouch(joints: np.ndarray, target_deg) -> np.ndarray:
@@ -81,18 +82,54 @@ def _raise_to_reach(hip: np.ndarray, ankle: np.ndarray, reach: np.ndarray) -> np
     return np.where(disc >= 0, -d[:, 1] + np.sqrt(np.maximum(disc, 0.0)), 0.0)
 
 
-def one_knee(joints: np.ndarray, side: str, target_deg: np.ndarray) -> np.ndarray:
+def _heel_lift(hip: np.ndarray, ankle: np.ndarray, ball: np.ndarray, reach: np.ndarray) -> np.ndarray:
+    """(T, 3) the ankle turned about the planted ``ball`` until it is ``reach`` from ``hip``: the heel lifted.
+
+    The ankle keeps its distance to the ball; of the circle of such places, the nearest to where it is. Where
+    no place is that near the hip, the nearest the foot allows (the ankle on the line from the ball to the hip)."""
+    foot_len = np.linalg.norm(ankle - ball, axis=-1)
+    d_vec = ball - hip
+    d = np.maximum(np.linalg.norm(d_vec, axis=-1), 1e-9)
+    u = d_vec / d[:, None]                                            # hip → ball
+    r = np.clip(reach, np.abs(d - foot_len) + 1e-6, d + foot_len - 1e-6)
+    x = (r ** 2 - foot_len ** 2 + d ** 2) / (2 * d)                 # along u, from the hip: the circle's centre
+    radius = np.sqrt(np.maximum(r ** 2 - x ** 2, 0.0))
+    centre = hip + x[:, None] * u
+    off = ankle - centre
+    off = off - (off * u).sum(-1, keepdims=True) * u
+    return centre + radius[:, None] * unit(off)
+
+
+def _sustained(w: np.ndarray, fps: float) -> np.ndarray:
+    """``w`` (T,) where its runs over 0.5 last at least :data:`BOTH_FEET_S`, eased in and out over a third of that.
+
+    A walk stands on both feet for a few frames at each step; a heel lifted there and dropped again moved the
+    ankle at 0.5–1 m/s. Only a stance on both feet that lasts is one to lift a heel in."""
+    keep = np.zeros(w.shape[0])
+    for r0, r1 in contact_runs(w > 0.5):
+        if (r1 - r0) >= BOTH_FEET_S * fps:
+            keep[r0:r1] = 1.0
+    ease = max(int(round(BOTH_FEET_S * fps / 3)), 1)
+    if keep.any() and w.shape[0] > 1:
+        kernel = np.ones(2 * ease + 1) / (2 * ease + 1)
+        keep = np.convolve(np.pad(keep, ease, mode="edge"), kernel, mode="valid")
+    return np.minimum(keep, w)
+
+
+def one_knee(joints: np.ndarray, side: str, target_deg: np.ndarray, fps: float = 20.0) -> np.ndarray:
     """One knee to ``target_deg`` (T,), the leg on the floor where it stood, a swinging one above it.
 
     Turning the shin alone, a straightened standing leg reached through the floor and its foot moved forwards
     (a walk's right foot 6.6 cm under it; the clean-up then bent the knee back, to 31 % of the way), and a bent
     one lifted its foot off the floor behind, the body floating up to 12 cm over both feet. Where the foot stands
-    (by its height: :func:`stance`) the pelvis and all above it rise, or sink, until the leg reaches its planted
-    ankle at the new angle — a rise only as far as the other leg, where it stands too, reaches its own foot —
-    and the leg is solved onto that ankle; where the foot swings its shin turns, bent back just enough to keep
-    the foot above the floor (the lowest the source's ankle and ball go) where the longer leg would reach under
-    it. In between each bone's direction is blended (blending the two ankles would bend the knee). The other leg
-    keeps its ankle by IK. The bone lengths stay."""
+    (by its height: :func:`stance`) and the other does not, the pelvis and all above it rise, or sink, until
+    the leg reaches its planted ankle at the new angle, and the leg is solved onto that ankle; a rise goes only
+    as far as the other leg, where it stands too, reaches its own foot. Standing on both feet, a bend lifts the
+    heel about the toe instead (sinking the body there bent the other knee as much: "bend the right knee" of a
+    figure standing still was a crouch). Where the foot swings its shin turns, bent back just enough to keep the
+    foot above the floor (the lowest the source's ankle and ball go) where the longer leg would reach under it.
+    In between each bone's direction is blended (blending the ankles would bend the knee). The other leg keeps
+    its planted foot where it stands and moves with the body where it swings. The bone lengths stay."""
     h, k, a, foot = LEGS[side]
     other_side = "right" if side == "left" else "left"
     oh, ok, oa, ofoot = LEGS[other_side]
@@ -101,11 +138,12 @@ def one_knee(joints: np.ndarray, side: str, target_deg: np.ndarray) -> np.ndarra
     l2 = np.linalg.norm(joints[:, a] - joints[:, k], axis=-1)
     stand, other = stance(joints, side, ground), stance(joints, other_side, ground)
     reach = np.sqrt(l1 ** 2 + l2 ** 2 - 2 * l1 * l2 * np.cos(np.radians(target_deg)))
-    rise = _raise_to_reach(joints[:, h], joints[:, a], reach)
+    need = _raise_to_reach(joints[:, h], joints[:, a], reach)          # > 0 straightens, < 0 bends
     o1 = np.linalg.norm(joints[:, ok] - joints[:, oh], axis=-1)
     o2 = np.linalg.norm(joints[:, oa] - joints[:, ok], axis=-1)
     room = _raise_to_reach(joints[:, oh], joints[:, oa], (o1 + o2) * 0.995)   # the other leg at full stretch
-    full = np.where(rise > 0, np.minimum(rise, np.maximum(room, 0.0) + (1.0 - other)), rise)
+    both = _sustained(stand * other, fps)                               # standing on both feet, and for a while
+    full = np.where(need > 0, np.minimum(need, np.maximum(room, 0.0) + (1.0 - other)), need * (1.0 - both))
     rise = stand * full
     out = joints.copy()
     out[:, [0, 1, 2, *UPPER], 1] += rise[:, None]
@@ -114,14 +152,25 @@ def one_knee(joints: np.ndarray, side: str, target_deg: np.ndarray) -> np.ndarra
     # knee is at its new angle there too
     lifted = joints[:, a] + np.maximum(rise - full, 0.0)[:, None] * np.array([0.0, 1.0, 0.0])
     planted = reach_to(out, side, lifted, chain=(h, k, a), carry=(foot,), lengths=(l1, l2))
-    w = stand[:, None]
-    thigh = unit(w * unit(planted[:, k] - out[:, h]) + (1 - w) * unit(swung[:, k] - out[:, h]))
-    shin = unit(w * unit(planted[:, a] - planted[:, k]) + (1 - w) * unit(swung[:, a] - swung[:, k]))
+    heel_ankle = _heel_lift(out[:, h], joints[:, a], joints[:, foot], reach)
+    heel = reach_to(out, side, heel_ankle, chain=(h, k, a), lengths=(l1, l2))
+    heel[:, foot] = joints[:, foot]
+    on_both = np.where(need < 0, np.minimum(both, stand), 0.0)        # a bend standing on both feet: the heel
+    parts = ((1.0 - stand, swung), (stand - on_both, planted), (on_both, heel))
+    thigh = unit(sum(w[:, None] * unit(x[:, k] - out[:, h]) for w, x in parts))
+    shin = unit(sum(w[:, None] * unit(x[:, a] - x[:, k]) for w, x in parts))
+    toe = sum(w[:, None] * (x[:, foot] - x[:, a]) for w, x in parts)
     out[:, k] = out[:, h] + l1[:, None] * thigh
     out[:, a] = out[:, k] + l2[:, None] * shin
-    out[:, foot] = out[:, a] + joints[:, foot] - joints[:, a]
+    out[:, foot] = out[:, a] + np.linalg.norm(joints[:, foot] - joints[:, a], axis=-1)[:, None] * unit(toe)
     out = _clear_floor(out, side, joints)
-    kept = reach_to(out, other_side, joints[:, oa], chain=(oh, ok, oa), carry=(ofoot,), lengths=(o1, o2))
+    # the other foot: kept where it stands, carried with the body where it swings (no lower than it goes)
+    shift = (1.0 - other) * rise
+    goal = joints[:, oa] + shift[:, None] * np.array([0.0, 1.0, 0.0])
+    floor_y = np.maximum(joints[:, oa, 1].min(),                       # the ankle, and the ball it carries
+                         joints[:, ofoot, 1].min() - (joints[:, ofoot, 1] - joints[:, oa, 1]))
+    goal[:, 1] = np.where(shift < 0, np.maximum(goal[:, 1], np.minimum(floor_y, joints[:, oa, 1])), goal[:, 1])
+    kept = reach_to(out, other_side, goal, chain=(oh, ok, oa), carry=(ofoot,), lengths=(o1, o2))
     return np.where((np.abs(rise) > 1e-9)[:, None, None], kept, out)    # where the body stays, so does that leg
 
 

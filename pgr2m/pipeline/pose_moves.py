@@ -152,8 +152,10 @@ def _hands_pair(joints: np.ndarray, together: bool, factor: float) -> np.ndarray
     return reach_to(out, "right", rw - d)
 
 
-def move_joints(joints: np.ndarray, move: PoseMove) -> np.ndarray:
-    """Apply ``move`` to every frame of ``joints`` (T, 22, 3); return a new array."""
+def move_joints(joints: np.ndarray, move: PoseMove, fps: float = 20.0) -> np.ndarray:
+    """Apply ``move`` to every frame of ``joints`` (T, 22, 3) at ``fps``; return a new array.
+
+    The leg moves find where the feet stand over the frames given, so give them the span, not a selection."""
     pair = move.kind in PAIR_MOVES
     if move.side not in (("both",) if pair else ("left", "right")):
         raise InputError(f"pose move {move.kind!r} needs side {'both' if pair else 'left or right'}; "
@@ -173,7 +175,7 @@ def move_joints(joints: np.ndarray, move: PoseMove) -> np.ndarray:
         now = knee_deg(joints, move.side)
         target = (np.maximum(now, STRAIGHT_KNEE_DEG) if move.kind == "knee straight"
                   else np.clip(now - move.degrees, MIN_ELBOW_DEG, 180.0))
-        return one_knee(joints, move.side, target)
+        return one_knee(joints, move.side, target, fps)
     if move.kind == "foot up":
         h, k, a, foot = LEGS[move.side]
         lift = LIFT_FOOT_M * move.factor
@@ -227,7 +229,7 @@ def moved_categories(moves: Sequence[PoseMove]) -> list[int]:
 
 
 def pose_move_bins(joints: np.ndarray, moves: Sequence[PoseMove], convention: str,
-                   stride: int) -> tuple[np.ndarray, list[int]]:
+                   stride: int, fps: float = 20.0) -> tuple[np.ndarray, list[int]]:
     """Apply ``moves`` in order to ``joints`` (T, 22, 3); parse every ``stride``-th frame of the result.
 
     Returns the bins (⌈T / stride⌉, 70) int64 of the moved body and the categories the moves decide
@@ -235,6 +237,6 @@ def pose_move_bins(joints: np.ndarray, moves: Sequence[PoseMove], convention: st
     """
     moved = np.asarray(joints, dtype=np.float64)
     for m in moves:
-        moved = move_joints(moved, m)
+        moved = move_joints(moved, m, fps)
     bins = parse(moved.astype(np.float32), convention).bins[::stride]
     return np.asarray(bins, dtype=np.int64), moved_categories(moves)

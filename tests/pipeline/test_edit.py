@@ -412,7 +412,11 @@ def test_straightening_a_standing_knee_raises_the_body_and_keeps_the_foot_on_the
     assert np.all(knee_deg(out, "right")[stands] >= 170.0)
     assert np.all(knee_deg(out, "right") >= knee_deg(j, "right") - 0.5)   # never bent further than it was
     assert knee_deg(out, "right").mean() > knee_deg(j, "right").mean() + 15.0
-    np.testing.assert_allclose(out[:, [7, 10]], j[:, [7, 10]], atol=3e-3)   # the left foot stays where it was
+    left = stance(j, "left", float(j[:, [7, 8, 10, 11], 1].min())) == 1.0
+    np.testing.assert_allclose(out[left][:, [7, 10]], j[left][:, [7, 10]], atol=3e-3)   # the left foot: where it
+    rise = out[:, 0, 1] - j[:, 0, 1]                                                  # stands, kept; where it
+    swing = stance(j, "left", float(j[:, [7, 8, 10, 11], 1].min())) == 0.0           # swings, carried up
+    np.testing.assert_allclose(out[swing, 7, 1] - j[swing, 7, 1], rise[swing], atol=3e-3)
     assert (out[stands, 0, 1] - j[stands, 0, 1]).min() > 0.03        # the body rose over the standing leg
 
 
@@ -458,6 +462,25 @@ def test_feet_apart_holds_each_standing_foot_where_its_stance_began(wave_motion)
     assert speed(out[:, [7, 8, 10, 11]]).max() < 1e-6                      # the moved feet stand still too
     apart = lambda x: np.abs(((x[:, 7] - x[:, 8]) * lat).sum(-1))  # noqa: E731
     assert apart(out).mean() > apart(j).mean() + 0.25                      # and 2 × 15 cm wider
+
+
+def test_bending_one_knee_standing_on_both_feet_lifts_its_heel(wave_motion):
+    """Standing on both feet, sinking the body to bend one knee bent the other as much ("bend the right knee" of a
+    figure standing still: right 156° → 131°, left 160° → 133°, a crouch). It lifts the heel about the toe
+    instead: the body, the other leg and the toe stay; a walk's short double supports still sink the body."""
+    from pgr2m.pipeline.limbs import knee_deg
+
+    j = wave_motion.positions.astype(np.float64)
+    out = move_joints(j, PoseMove("knee bend", "right", 30.0), fps=wave_motion.fps)
+    bent = knee_deg(j, "right") - knee_deg(out, "right")
+    assert bent.mean() > 15.0 and bent.min() > -0.5
+    np.testing.assert_allclose(out[:, [0, 1, 2, 3, 4, 7, 10, 12, 15]], j[:, [0, 1, 2, 3, 4, 7, 10, 12, 15]], atol=1e-9)
+    np.testing.assert_allclose(out[:, 11], j[:, 11], atol=1e-9)            # the right toe planted
+    assert (out[:, 8, 1] - j[:, 8, 1]).min() > 0.01                        # its heel up
+    legs = lambda x: np.linalg.norm(x[:, [4, 7, 5, 8]] - x[:, [1, 4, 2, 5]], axis=-1)  # noqa: E731
+    np.testing.assert_allclose(legs(out), legs(j), atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(out[:, 11] - out[:, 8], axis=-1),
+                               np.linalg.norm(j[:, 11] - j[:, 8], axis=-1), atol=1e-9)   # the foot keeps its length
 
 
 def test_a_decoder_pose_that_slides_a_standing_foot_is_not_taken(wave_motion):
@@ -528,7 +551,11 @@ def test_leg_and_trunk_moves(walk_motion):
     kick = move_joints(j, PoseMove("knee bend", "left", 30.0))
     np.testing.assert_allclose(knee(kick)[:, 0], np.maximum(knee(j)[:, 0] - 30, 10), atol=0.1)
     np.testing.assert_allclose(legs(kick), legs(j), atol=1e-9)
-    np.testing.assert_allclose(kick[:, [8, 11]], j[:, [8, 11]], atol=1e-3)      # the other foot stays
+    from pgr2m.pipeline.leg_moves import stance
+
+    right = stance(j, "right", float(j[:, [7, 8, 10, 11], 1].min())) == 1.0
+    np.testing.assert_allclose(kick[right][:, [8, 11]], j[right][:, [8, 11]], atol=1e-3)   # the other foot stays
+    assert kick[:, 8, 1].min() >= j[:, 8, 1].min() - 1e-6 and kick[:, 11, 1].min() >= j[:, 11, 1].min() - 1e-6
     up = move_joints(j, PoseMove("foot up", "right"))
     np.testing.assert_allclose(legs(up), legs(j), atol=1e-9)
     assert np.all(up[:, 8, 1] > j[:, 8, 1] + 0.1) and np.array_equal(up[:, 2], j[:, 2])

@@ -314,9 +314,14 @@ def _check_plausible(pos: np.ndarray, source: str) -> None:
 
 
 def _worker_init() -> None:
+    import signal
+
     import torch
 
     torch.set_num_threads(1)
+    # a forked worker inherits the command's SIGTERM handler (pgr2m.cli.entry), which turns the signal into an
+    # exception its task would catch; a worker the pool terminates should end
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def _process_safe(args):

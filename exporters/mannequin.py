@@ -46,7 +46,7 @@ __all__ = [
 
 INFLUENCES = 4
 
-# The body, shared with the renderer's instanced figure (render/scene.py) so that a preview looks like what a user
+# The body, shared with the renderer's instanced figure (render/figure.py) so that a preview looks like what a user
 # imports. Capsule radius (m) per child joint of a T2M bone (other skeletons: a length-based radius); the spine's
 # make the torso.
 T2M_BONE_RADIUS_M: dict[str, float] = {

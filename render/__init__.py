@@ -5,8 +5,9 @@ Installed as ``pgr2m.render``.
 Contents:
 
 * :mod:`.backend` — EGL → OSMesa selection (``select_backend``), before OpenGL is imported;
-* :mod:`.scene` — the stage: capsule mannequins posed per frame, lights, multisampling where the figures are, the
-  floor drawn once for a still camera;
+* :mod:`.scene` — the stage: the figures, lights, multisampling where the figures are, the floor drawn once for a
+  still camera;
+* :mod:`.figure` — a capsule mannequin posed per frame by instancing, its style and ``--highlight`` body parts;
 * :mod:`.floor` — the checkerboard floor, lit per vertex by its own shader, with the shadow;
 * :mod:`.shading` — the figures' own lean shader program and a program base that caches uniform locations;
 * :mod:`.shadow` — the planar shadow: the figures' silhouette along the key light as a floor mask;
@@ -33,7 +34,8 @@ from pgr2m.render.compose import (
     render_still,
     render_to_file,
 )
-from pgr2m.render.scene import BODY_PARTS, FigureStyle, StageConfig, expand_parts
+from pgr2m.render.figure import BODY_PARTS, FigureStyle, expand_parts
+from pgr2m.render.scene import StageConfig
 from pgr2m.render.video import write_gif, write_mp4, write_png
 
 __all__ = [

@@ -26,8 +26,9 @@ from pgr2m.errors import InputError
 from pgr2m.motion import Motion, resample_positions
 from pgr2m.render.backend import select_backend
 from pgr2m.render.camera import CameraConfig, camera_path, project
+from pgr2m.render.figure import Figure, FigureStyle
 from pgr2m.render.overlay import Label, OverlaySpec, draw_overlay, draw_text_panel, wrap_lines
-from pgr2m.render.scene import Figure, FigureStyle, Stage, StageConfig
+from pgr2m.render.scene import Stage, StageConfig
 
 __all__ = [
     "LAYOUTS",

@@ -351,7 +351,7 @@ def test_a_flat_foot_stands_flat_on_the_character(tmp_path):
     # a standing motion whose feet stand as HumanML3D's do (ankle 10 cm up, the toe joint on the floor 11 cm
     # ahead: 42° down); the character's rest foot: ankle 8 cm up, ball 2 cm up, 25° down. The direction copied as
     # it was, the ball went 1.6 cm under its rest height and the toes into the floor; now the foot stands as at rest
-    from pgr2m.character.transfer import flat_foot
+    from pgr2m.character.feet import flat_foot
 
     p = wave(seconds=2.0).positions.astype(np.float64) + [0.0, 0.10, 0.0]
     for ankle, toe in ((7, 10), (8, 11)):
@@ -512,7 +512,7 @@ def test_a_tilted_armatures_turn_is_read_from_its_level_axis(tmp_path):
 
 
 def test_toes_turned_straight_up_still_get_a_unit_rotation():
-    from pgr2m.character.transfer import _toes_off_floor
+    from pgr2m.character.feet import toes_off_floor as _toes_off_floor
 
     rest = torch.tensor([[0.0, 0.08, 0.0], [0.0, 0.02, 0.1], [0.0, -0.05, 0.1]], dtype=torch.float64)
     dp = torch.tensor([[1.0, 0.0, 0.0, 0.0]] * 3, dtype=torch.float64)                # the toe child straight down

@@ -297,25 +297,22 @@ _SAID_AT_INFO = ("the model's codes were made from the source resampled", "the s
                  "the replay needed", "the span's clean-up faded in over")
 
 
-def _least_reach(span: np.ndarray, held: np.ndarray, cand: np.ndarray, body, goals, heading, named,
-                 fps: float) -> float | None:
+def _least_reach(span: np.ndarray, held: np.ndarray, cand: np.ndarray, body, moved, goals, heading,
+                 named) -> float | None:
     """Return the least share of its target any asked change reaches on ``cand`` (n, 22, 3), the ``held`` frames.
 
     ``span`` holds the source's frames of the span (``held`` indexes them); each pose move's target is that move
-    made on the body over the span, at the held frames (None:
+    made on the body over the span (``moved``: the span after each of ``body``), at the held frames (None:
     nothing asked — also where every move asks next to nothing of its quantity, :data:`NOTHING_ASKED`: "feet
     together" of feet already together took the decoder's change, which had "reached" it and slid the standing
     feet at 0.22 m/s)."""
     reach = []
-    step = span
     asked = bool(goals)
-    for m in body:
-        nxt = move_joints(step, m, fps)
+    for m, nxt in zip(body, moved, strict=True):
         _, unit, f = move_quantity(m)
         want = f(nxt[held]).mean() - f(span[held]).mean()
         asked |= abs(want) >= NOTHING_ASKED.get(unit, 1e-6)
         reach.append(float(reached_share(want, f(cand).mean() - f(span[held]).mean(), unit)))
-        step = nxt
     if not asked:
         return None
     span = span[held]
@@ -390,8 +387,10 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     # what the frames outside the span are: the source, or after a locomotion move the source carried on
     reference = src.positions if not loco else full.astype(src.positions.dtype)
     target = full[a:b]
-    for m in body:
+    moved: list[np.ndarray] = []                      # the span after each pose move, in order (made once:
+    for m in body:                                    # the report and the decoder's test read them too)
         target = move_joints(target, m, fps)
+        moved.append(target)
     goals = _goals(todo, target, heading)
     target = solve_labels(target, goals, heading)
 
@@ -409,7 +408,7 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
         k, weights, out, speeds, legs = choose_blend(src.positions, cand, a, b, fps, src.parents, blend, pace,
                                                      base=reference, hold_feet=hold_feet)
         h = held_frames(weights, legs, fps)
-        dec_reach = _least_reach(span, h - a, out[h].astype(np.float64), body, goals, heading, named, fps)
+        dec_reach = _least_reach(span, h - a, out[h].astype(np.float64), body, moved, goals, heading, named)
         if dec_reach is not None and dec_reach >= REACH_GOAL and (
                 not hold_feet or feet_stay(src.positions, out, a, b, fps)):   # a foot placed: standing feet stay
             pose_from = "decoder"
@@ -443,8 +442,8 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
         lo, hi = int(held.min() * r), min(int(np.ceil((held.max() + 1) * r)), dec_after.shape[0])
         if hi > lo:
             dec_span = (dec_before[lo:hi].astype(np.float64), dec_after[lo:hi].astype(np.float64))
-    effects, dec = span_effects(span, out, held, a, loco, carry.targets, body, goals, heading, named,
-                                dec_span, fps)
+    effects, dec = span_effects(span, out, held, a, loco, carry.targets, body, moved, goals, heading, named,
+                                dec_span)
     for e in effects:
         if e.reached < REACH_GOAL:
             notes.append(f"{e.change} reached only {100 * e.reached:.0f} % of its target")

@@ -21,7 +21,7 @@ import torch
 
 from pgr2m.pipeline.label_moves import LabelGoal
 from pgr2m.pipeline.locomotion import locomotion_quantity
-from pgr2m.pipeline.pose_moves import PoseMove, move_joints
+from pgr2m.pipeline.pose_moves import PoseMove
 from pgr2m.posecodes.measure import measure
 from pgr2m.posecodes.tables import CATEGORIES, KINDS
 
@@ -178,18 +178,17 @@ def label_effect(goal: LabelGoal, before: np.ndarray, after: np.ndarray, heading
 
 def span_effects(span: np.ndarray, out: np.ndarray, held: np.ndarray, start: int, loco: Sequence[PoseMove],
                  loco_targets: Sequence[tuple[np.ndarray, int | None]], body: Sequence[PoseMove],
-                 goals: Sequence[LabelGoal], heading: np.ndarray, named: set[int],
-                 decoded: tuple[np.ndarray, np.ndarray] | None, fps: float = 20.0
-                 ) -> tuple[list[Effect], list[float | None]]:
+                 moved: Sequence[np.ndarray], goals: Sequence[LabelGoal], heading: np.ndarray, named: set[int],
+                 decoded: tuple[np.ndarray, np.ndarray] | None) -> tuple[list[Effect], list[float | None]]:
     """Measure every asked change of an edit where it is held; return the effects and how far the decoder went.
 
     ``span`` (n, 22, 3) the source over the span from ``start``; ``out`` (T, 22, 3) the edit; ``held`` the frames
     (absolute) where it is held. ``loco``: the locomotion moves, each with its target over the span and the frame
     its replay holds from (``loco_targets``; a pace is measured where it replays); ``body``: the pose moves, in the
-    order they were made (each measured against the source moved by the ones before it); ``goals``: the labels.
+    order they were made, and ``moved`` the span after each of them (made over the span, after the locomotion
+    moves; each measured where held, against the source moved by the ones before it); ``goals``: the labels.
     ``decoded``: PGR²M's decodings of the source and the edited codes over the same held time, at the model's
-    rate, or None; the second list is, per effect, the share of its target the decoder's own change reaches.
-    ``fps``: the span's rate (the leg moves find its standing feet over time)."""
+    rate, or None; the second list is, per effect, the share of its target the decoder's own change reaches."""
     s_h, o_h = span[held - start], out[held].astype(np.float64)
     effects: list[Effect] = []
     dec: list[float | None] = []
@@ -204,12 +203,9 @@ def span_effects(span: np.ndarray, out: np.ndarray, held: np.ndarray, start: int
                               float((trunk_tilt(om) - trunk_tilt(sm)).mean())))
         dec.append(None if decoded is None or abs(et - e0) < 1e-6 else
                    float((f(decoded[1], decoded[0]) - f(decoded[0], decoded[0])) / (et - e0)))
-    moved_src = loco_targets[-1][0] if loco else span          # each move made over the span, read where held
-    for m in body:
-        whole = move_joints(moved_src, m, fps)
+    for m, whole in zip(body, moved, strict=True):
         e = move_effect(m, s_h, whole[held - start], o_h, named)
         effects.append(e)
-        moved_src = whole
         f = move_quantity(m)[2]
         dec.append(None if decoded is None else
                    float(reached_share(e.target - e.before, f(decoded[1]).mean() - f(decoded[0]).mean(), e.unit)))

@@ -29,6 +29,11 @@ FEET_STEP_M = 0.15        # "feet apart": each foot moves out this much (× fact
 BOTH_FEET_S = 0.4         # standing on both feet this long, a knee bent lifts its heel (shorter: the body sinks)
 
 
+def _chord(l1: np.ndarray, l2: np.ndarray, knee: np.ndarray) -> np.ndarray:
+    """(T,) hip → ankle distance of a leg of thigh ``l1`` and shin ``l2`` with its knee at ``knee`` radians."""
+    return np.sqrt(l1 ** 2 + l2 ** 2 - 2 * l1 * l2 * np.cos(knee))
+
+
 def crouch(joints: np.ndarray, target_deg) -> np.ndarray:
     """Both knees to ``target_deg(current)`` by lowering (or raising) the pelvis and all above it, feet kept."""
     drops, bones = [], {}
@@ -38,8 +43,7 @@ def crouch(joints: np.ndarray, target_deg) -> np.ndarray:
         l2 = np.linalg.norm(joints[:, a] - joints[:, k], axis=-1)
         bones[side] = (l1, l2)
         new = np.radians(np.clip(target_deg(knee_deg(joints, side)), MIN_KNEE_DEG, 179.0))
-        reach = np.sqrt(l1 ** 2 + l2 ** 2 - 2 * l1 * l2 * np.cos(new))
-        drops.append(np.linalg.norm(joints[:, a] - joints[:, h], axis=-1) - reach)
+        drops.append(np.linalg.norm(joints[:, a] - joints[:, h], axis=-1) - _chord(l1, l2, new))
     out = joints.copy()
     above = [0, 1, 2, *UPPER]
     out[:, above, 1] -= np.mean(drops, axis=0)[:, None]
@@ -137,7 +141,7 @@ def one_knee(joints: np.ndarray, side: str, target_deg: np.ndarray, fps: float =
     l1 = np.linalg.norm(joints[:, k] - joints[:, h], axis=-1)
     l2 = np.linalg.norm(joints[:, a] - joints[:, k], axis=-1)
     stand, other = stance(joints, side, ground), stance(joints, other_side, ground)
-    reach = np.sqrt(l1 ** 2 + l2 ** 2 - 2 * l1 * l2 * np.cos(np.radians(target_deg)))
+    reach = _chord(l1, l2, np.radians(target_deg))
     need = _raise_to_reach(joints[:, h], joints[:, a], reach)          # > 0 straightens, < 0 bends
     o1 = np.linalg.norm(joints[:, ok] - joints[:, oh], axis=-1)
     o2 = np.linalg.norm(joints[:, oa] - joints[:, ok], axis=-1)

@@ -100,7 +100,10 @@ def test_out_of_range_values_refused_before_work(tmp_path, capsys):
 
     assert main(["render", "procedural:walk", "--fps", "1000", "--out", str(tmp_path / "r.mp4")]) == 2
     assert "--fps 1000.0: expected a finite number > 0 and <= 240" in capsys.readouterr().err
-    hi = COMMAND_RANGES[("render", "fps")].hi
+    from pgr2m.recipe.schema import MAX_FPS
+
+    hi = COMMAND_RANGES[("render", "fps")].hi                 # the renderer's limit, written where its import is
+    assert hi == MAX_FPS                                      # too slow for the command line's start: kept equal
     RenderConfig(fps=hi).validate()
     with pytest.raises(InputError, match="fps"):
         RenderConfig(fps=hi + 1).validate()

@@ -31,8 +31,10 @@ def _fps(text: str) -> float | str:
     except ValueError:
         raise argparse.ArgumentTypeError(
             f"expected 'native' or a frame rate such as 24, 30, 60; got {text!r}") from None
-    if not 1.0 <= value <= 1000.0:            # the rates a motion may have (pgr2m.data.motion_io MIN/MAX_FPS)
-        raise argparse.ArgumentTypeError(f"frame rate must be 1 to 1000 fps; got {text!r}")
+    from pgr2m.data.motion_io import MAX_FPS, MIN_FPS  # the rates a motion may have
+
+    if not MIN_FPS <= value <= MAX_FPS:
+        raise argparse.ArgumentTypeError(f"frame rate must be {MIN_FPS:g} to {MAX_FPS:g} fps; got {text!r}")
     return value
 
 

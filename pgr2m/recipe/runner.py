@@ -407,12 +407,14 @@ def _move_in(made: list[Path], stage: Path, folder: Path) -> None:
                 os.replace(final, old)
             os.replace(stage / rel, final)
         except OSError as exc:
-            for f, o in [(final, old), *reversed(placed)]:
+            if old is not None:                            # this output's last-run file, back
                 with contextlib.suppress(OSError):
-                    if (f, o) != (final, old):
-                        f.unlink()                         # this run's, moved in
+                    os.replace(old, final)
+            for f, o in reversed(placed):                  # those moved in: out, the last run's back
+                with contextlib.suppress(OSError):
+                    f.unlink()
                     if o is not None:
-                        os.replace(o, f)                   # the last run's, back
+                        os.replace(o, f)
             raise InputError(f"{final}: cannot be written ({exc.strerror or exc}); the job's outputs are left as the "
                              "last run made them") from None
         placed.append((final, old))

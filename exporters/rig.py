@@ -20,6 +20,7 @@ import numpy as np
 from pgr2m.errors import InputError
 from pgr2m.exporters.mannequin import Mesh, mannequin_mesh
 from pgr2m.exporters.presets import GROUND_ROOT_NAME, ExportOptions, joint_display_names
+from pgr2m.files import not_utf8
 from pgr2m.geometry.ik import IKResult, solve_ik
 from pgr2m.geometry.kinematics_np import forward_kinematics_np, rest_positions
 from pgr2m.geometry.rotations_np import qfix, qmul, qslerp
@@ -296,8 +297,8 @@ def json_safe(value: Any, depth: int = 0) -> Any:
     :data:`MAX_DEPTH` becomes text; numpy scalars and arrays numbers and lists, anything else its ``str``."""
     if isinstance(value, str):
         text = value.translate(_CONTROL_CHARACTERS)
-        if any(0xD800 <= ord(c) <= 0xDFFF for c in text):
-            text = "".join("\ufffd" if 0xD800 <= ord(c) <= 0xDFFF else c for c in text)
+        if not_utf8(text):
+            text = "".join("\ufffd" if not_utf8(c) else c for c in text)
         return text if len(text) <= MAX_TEXT else text[:MAX_TEXT] + "…"
     if isinstance(value, np.generic):
         value = value.item()

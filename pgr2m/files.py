@@ -23,7 +23,7 @@ from typing import Any
 from pgr2m.errors import InputError
 
 __all__ = ["atomic_path", "write_bytes_atomic", "write_text_atomic", "sha256_file", "sha256_bytes",
-           "remove_orphans", "staging_folder", "read_bytes", "read_text", "read_json", "TEMP_MARK"]
+           "remove_orphans", "staging_folder", "read_bytes", "read_text", "read_json", "not_utf8", "TEMP_MARK"]
 
 TEMP_MARK = ".pgr2m-"  # in every temporary name: ".<name>.pgr2m-<host>-<pid>-<random><suffix>"
 _HOST = re.sub(r"[^A-Za-z0-9]+", "", socket.gethostname())[:32] or "host"
@@ -169,6 +169,13 @@ def read_bytes(path: str | os.PathLike, what: str) -> bytes:
         raise InputError(f"{path}: permission denied; expected a readable {what.removeprefix('a ')}") from None
     except OSError as exc:
         raise InputError(f"{path}: cannot be read ({exc.strerror or exc}); expected {what}") from None
+
+
+def not_utf8(text: str) -> bool:
+    """Return whether ``text`` holds bytes that were not UTF-8.
+
+    Python keeps such bytes of a command line's arguments and of file names as lone surrogates."""
+    return any(0xD800 <= ord(c) <= 0xDFFF for c in text)
 
 
 def read_text(path: str | os.PathLike, what: str) -> str:

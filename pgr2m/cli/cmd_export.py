@@ -19,6 +19,7 @@ import argparse
 import numpy as np
 
 from pgr2m.errors import InputError
+from pgr2m.files import not_utf8
 
 DEFAULT_ALLOWED_MM = 1.0  # exported joints must be within this of the motion's, unless --allow-error says
 
@@ -74,7 +75,7 @@ def checked_outputs(outs: list[str], target: str | None, formats, what: str) -> 
     outs = [_with_recommended_suffix(out, target) for out in outs]
     for out in outs:
         suffix = "." + out.rsplit(".", 1)[-1].lower() if "." in out else ""
-        if any(0xD800 <= ord(c) <= 0xDFFF for c in out):     # usd-core and Blender take UTF-8 paths only
+        if not_utf8(out):                                    # usd-core and Blender take UTF-8 paths only
             raise InputError(f"{out!r}: the file name holds bytes that are not UTF-8; expected a UTF-8 name")
         if suffix not in formats:
             raise InputError(f"{out}: unknown {what} {suffix or '(no extension)'!r}; expected one of "

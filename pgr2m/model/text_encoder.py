@@ -34,6 +34,7 @@ from typing import NamedTuple
 import torch
 
 from pgr2m.errors import InputError, require
+from pgr2m.files import not_utf8
 
 __all__ = [
     "TextFeatures",
@@ -75,7 +76,7 @@ def _check_texts(texts: Sequence[str]) -> list[str]:
     for i, t in enumerate(texts):
         if not isinstance(t, str):
             raise InputError(f"text {i} is {type(t).__name__}; expected a str")
-        if any(0xD800 <= ord(c) <= 0xDFFF for c in t):           # bytes that were not UTF-8 (a shell's \xff)
+        if not_utf8(t):                                          # (a shell's \xff)
             raise InputError(f"text {t!r} holds bytes that are not UTF-8; expected UTF-8 text")
     return texts
 

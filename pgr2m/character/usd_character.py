@@ -31,6 +31,11 @@ USD_SUFFIXES = (".usd", ".usda", ".usdc", ".usdz")
 MAX_INFLUENCES = 4
 
 
+def _singular_bind(path, skel_prim) -> InputError:
+    return InputError(f"{path}: Skeleton {skel_prim.GetPath()} has a singular bindTransform (expected invertible "
+                      "joint matrices)")
+
+
 def _np(matrices) -> np.ndarray:
     """Convert a Vt.Matrix4dArray to (N, 4, 4) column-vector matrices (pgr2m's convention)."""
     return np.array([np.array(m) for m in matrices], dtype=np.float64).reshape(-1, 4, 4).transpose(0, 2, 1)
@@ -61,8 +66,7 @@ def _mesh(skel_prim, joint_order: list[str], bind: np.ndarray, rest: np.ndarray,
     try:
         skin_to_rest = rest @ np.linalg.inv(bind)  # (J, 4, 4) skeleton space: bind pose → rest pose
     except np.linalg.LinAlgError:
-        raise InputError(f"{path}: Skeleton {skel_prim.GetPath()} has a singular bindTransform (expected "
-                         "invertible joint matrices)") from None
+        raise _singular_bind(path, skel_prim) from None
     verts, faces, idx, wts = [], [], [], []
     count = 0
     for binding in cache.ComputeSkelBindings(root, Usd.TraverseInstanceProxies()):
@@ -173,8 +177,7 @@ def read_usd_character(path: Path):
             rest_local = np.stack([bind[c] if p < 0 else np.linalg.solve(bind[p], bind[c])
                                    for c, p in enumerate(usd_parents)])
         except np.linalg.LinAlgError:
-            raise InputError(f"{path}: Skeleton {skel_prim.GetPath()} has a singular bindTransform (expected "
-                             "invertible joint matrices)") from None
+            raise _singular_bind(path, skel_prim) from None
     rest = np.zeros((j, 4, 4))
     for c, p in enumerate(usd_parents):  # UsdSkel orders parents before children
         rest[c] = rest_local[c] if p < 0 else rest[p] @ rest_local[c]

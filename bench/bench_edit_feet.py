@@ -120,12 +120,7 @@ def _on_takes(takes: list[str], model_name: str, instructions: tuple[str, ...], 
             for joints in ((10, 11), (7, 8)):                    # toes, ankles
                 speeds = []
                 for k in joints:
-                    src = np.linalg.norm(np.diff(m.positions[:, k][:, [0, 2]], axis=0), axis=1) * fps
-                    out = np.linalg.norm(np.diff(res.motion.positions[:, k][:, [0, 2]], axis=0), axis=1) * fps
-                    low = m.positions[1:, k, 1] - np.percentile(m.positions[:, k, 1], 5) < 0.03
-                    stands = (src < 0.1) & low
-                    stands[:a] = stands[b - 1:] = False
-                    speeds.append(out[stands])
+                    speeds.append(_standing_speeds(m.positions, res.motion.positions, k, a, b, fps)[0])
                 v = np.concatenate(speeds)
                 got.append("–" if v.size == 0 else f"{np.median(v):.3f} / {np.percentile(v, 90):.3f} m/s")
             e = res.report.effects[0]
@@ -169,17 +164,27 @@ def _stops(takes: list[str], model_name: str, seeds: int) -> int:
     return 0
 
 
-def _standing_p90(src, out, k: int, a: int, b: int, fps: float) -> tuple[float, float]:
-    """90th percentile horizontal speed of joint ``k`` in ``out`` and ``src`` where ``src`` stands on it."""
+def _standing_speeds(src, out, k: int, a: int, b: int, fps: float):
+    """Horizontal speeds of joint ``k`` in ``out`` and in ``src`` over a:b where ``src`` stands on it.
+
+    Stands: slower than 0.1 m/s and within 3 cm of its lowest (5th percentile). Returns (out's, src's) arrays."""
     import numpy as np
 
     vs = np.linalg.norm(np.diff(src[:, k][:, [0, 2]], axis=0), axis=1) * fps
     vo = np.linalg.norm(np.diff(out[:, k][:, [0, 2]], axis=0), axis=1) * fps
     stands = (vs < 0.1) & (src[1:, k, 1] - np.percentile(src[:, k, 1], 5) < 0.03)
     stands[:a] = stands[b - 1:] = False
-    if not stands.any():
+    return vo[stands], vs[stands]
+
+
+def _standing_p90(src, out, k: int, a: int, b: int, fps: float) -> tuple[float, float]:
+    """90th percentile horizontal speed of joint ``k`` in ``out`` and ``src`` where ``src`` stands on it."""
+    import numpy as np
+
+    vo, vs = _standing_speeds(src, out, k, a, b, fps)
+    if vo.size == 0:
         return float("nan"), float("nan")
-    return float(np.percentile(vo[stands], 90)), float(np.percentile(vs[stands], 90))
+    return float(np.percentile(vo, 90)), float(np.percentile(vs, 90))
 
 
 def _knees(takes: list[str], model_name: str, seeds: int) -> int:

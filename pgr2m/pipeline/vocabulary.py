@@ -433,9 +433,9 @@ class Vocabulary:
                        dict(meta.get("pair_clips", {})),
                        [CalibrationRow(**r) for r in meta.get("calibration", [])], dict(meta.get("source", {})),
                        _checked_measured(meta.get("measured", {}), folder))
+        except InputError:
+            raise
         except Exception as exc:       # a damaged file of any kind (safetensors raises its own error type)
-            if isinstance(exc, InputError):
-                raise
             raise InputError(f"{folder}: malformed vocabulary ({str(exc)[:120]}); rebuild it with 'pgr2m vocab "
                              "build'") from None
 

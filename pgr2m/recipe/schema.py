@@ -79,7 +79,9 @@ def _within(lo: float, hi: float) -> Callable[[Any], str | None]:
 MAX_SECONDS = 600.0  # a generated or procedural track
 MAX_FPS = 240.0  # the renderer's limit
 MAX_POSES = 64
-MAX_GUIDANCE = 10.0  # classifier-free guidance scale (useful values: 1-3)
+MAX_GUIDANCE = 100.0  # classifier-free guidance scale: generate's own limit (the built-in model measured 16 best
+#                       for two rare actions; 10 refused them); equal to text_to_motion.MAX_GUIDANCE, kept a
+#                       literal because importing the model costs recipe validation its speed
 
 def _size(v: str) -> str | None:
     m = _SIZE.match(v)

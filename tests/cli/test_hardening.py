@@ -109,6 +109,24 @@ def test_out_of_range_values_refused_before_work(tmp_path, capsys):
         RenderConfig(fps=hi + 1).validate()
 
 
+def test_guidance_has_one_limit_everywhere(tmp_path):
+    # recipes refused guidance above 10 while generate took up to 100 and the built-in model's bundle samples two
+    # rare actions at its measured 16: one limit for the command line, recipes and the library
+    from pgr2m.cli.values import VALUE_RANGES
+    from pgr2m.pipeline.text_to_motion import MAX_GUIDANCE
+    from pgr2m.recipe import RecipeError, load_recipe
+    from pgr2m.recipe.schema import MAX_GUIDANCE as RECIPE_MAX
+
+    assert VALUE_RANGES["guidance"].hi == RECIPE_MAX == MAX_GUIDANCE
+    text = '[[job]]\nname = "a"\nmodel = "default"\nprompt = "a person walks forward"\nguidance = {g}\n'
+    recipe = tmp_path / "r.toml"
+    recipe.write_text(text.format(g=16))
+    assert load_recipe(recipe).jobs[0].tracks[0].guidance == 16
+    recipe.write_text(text.format(g=MAX_GUIDANCE + 1))
+    with pytest.raises(RecipeError, match="guidance"):
+        load_recipe(recipe)
+
+
 def test_every_command_says_what_it_does(capsys):
     # `pgr2m --help` lists each command with a line on what it does (retarget had none)
     import re

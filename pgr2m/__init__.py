@@ -69,7 +69,7 @@ _LAZY = {
     "InputError": "pgr2m.errors",
     "joints_to_features": "pgr2m.data.features",
     "features_to_joints": "pgr2m.data.features",
-    "TextToMotionModel": "pgr2m.pipeline.generate",
+    "TextToMotionModel": "pgr2m.pipeline.text_to_motion",
 }
 
 __all__ = ["__version__", *_LAZY]

@@ -25,7 +25,7 @@ from pgr2m.motion import Motion
 
 if TYPE_CHECKING:  # pragma: no cover
     from pgr2m.pipeline.edit import EditResult
-    from pgr2m.pipeline.generate import TextToMotionModel
+    from pgr2m.pipeline.text_to_motion import TextToMotionModel
     from pgr2m.render.compose import RenderResult
 
 __all__ = ["load_model", "generate", "generate_shot", "edit", "export", "render_motions", "load_motion"]
@@ -39,7 +39,7 @@ def load_model(model: str | os.PathLike = "default", map_location: str = "cpu") 
     Each folder is loaded once per process.
     """
     from pgr2m.pipeline.bundle import resolve_model_arg
-    from pgr2m.pipeline.generate import TextToMotionModel
+    from pgr2m.pipeline.text_to_motion import TextToMotionModel
 
     folder = str(resolve_model_arg(model).resolve())
     if folder not in _LOADED:

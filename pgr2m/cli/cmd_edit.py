@@ -43,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     from pgr2m.geometry.skeleton import T2M
     from pgr2m.pipeline.bundle import resolve_model_arg
     from pgr2m.pipeline.edit import edit, on_rig
-    from pgr2m.pipeline.generate import TextToMotionModel
+    from pgr2m.pipeline.text_to_motion import TextToMotionModel
 
     if not args.set and not args.instruction:
         raise InputError("nothing to edit: give --set '<category>: <label>' and/or --instruction TEXT")

@@ -43,7 +43,7 @@ def _run(args: argparse.Namespace) -> int:
     from pgr2m.evaluation.protocol import PAPER_PROTOCOL, evaluate_generation, format_table, model_generator
     from pgr2m.files import write_text_atomic
     from pgr2m.interop.loading import load_evaluator
-    from pgr2m.pipeline.generate import TextToMotionModel, check_guidance, check_refine_guidance
+    from pgr2m.pipeline.text_to_motion import TextToMotionModel, check_guidance, check_refine_guidance
 
     if not args.model and not args.tokenizer:
         raise InputError("nothing to evaluate: pass --model RUN (generation) and/or --tokenizer RUN (reconstruction)")

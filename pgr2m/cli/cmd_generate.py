@@ -65,12 +65,8 @@ def run(args: argparse.Namespace) -> int:
     """Run ``pgr2m generate`` with the parsed ``args``; return the exit status."""
     from pgr2m.cli.run_log import RunLog
     from pgr2m.pipeline.bundle import resolve_model_arg
-    from pgr2m.pipeline.generate import (
-        TextToMotionModel,
-        check_guidance,
-        check_refine_guidance,
-        check_seconds,
-    )
+    from pgr2m.pipeline.generate import check_seconds
+    from pgr2m.pipeline.text_to_motion import TextToMotionModel, check_guidance, check_refine_guidance
 
     texts = _prompts(args)
     if args.timeline:               # a malformed timeline is refused before the output folder is made

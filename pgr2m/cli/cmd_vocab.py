@@ -20,7 +20,7 @@ from pgr2m.files import write_text_atomic
 
 def _model(args: argparse.Namespace):
     from pgr2m.pipeline.bundle import resolve_model_arg
-    from pgr2m.pipeline.generate import TextToMotionModel
+    from pgr2m.pipeline.text_to_motion import TextToMotionModel
 
     path = resolve_model_arg(args.model)
     return path, TextToMotionModel.load(path)
@@ -113,7 +113,7 @@ def run_check(args: argparse.Namespace) -> int:
 def run_build(args: argparse.Namespace) -> int:
     """Run ``pgr2m vocab build``: embed a training split's captions and calibrate the threshold."""
     from pgr2m.model.checkpoint import load_checkpoint
-    from pgr2m.pipeline.vocabulary import (
+    from pgr2m.pipeline.vocab_build import (
         IN_DOMAIN_PARAPHRASES,
         OUT_OF_DOMAIN_PROMPTS,
         build_vocabulary,

@@ -1,9 +1,12 @@
 """From a trained model to motions: bundles, generation, editing.
 
 * :mod:`pgr2m.pipeline.bundle` — the built-in default model and how a model argument names a folder
-* :mod:`pgr2m.pipeline.generate` — ``TextToMotionModel`` and ``generate`` (text → pose codes → residual codes →
-  joints), both backends (PGR²M and the CoMo baseline)
+* :mod:`pgr2m.pipeline.text_to_motion` — ``TextToMotionModel``: the model's parts read from a run or a bundle,
+  its precision and guidance checks
+* :mod:`pgr2m.pipeline.generate` — ``generate`` (text → pose codes → residual codes → joints), both backends
+  (PGR²M and the CoMo baseline)
 * :mod:`pgr2m.pipeline.vocabulary` — what a model was trained on: nearest training captions, the known threshold
+* :mod:`pgr2m.pipeline.vocab_build` — a vocabulary built from a training split, its threshold calibrated
 * :mod:`pgr2m.pipeline.timeline` — a shot's timeline of prompts parsed (no torch: checked before any model loads)
 * :mod:`pgr2m.pipeline.shots` — shots of any length from a timeline of prompts, one continuous motion
 * :mod:`pgr2m.pipeline.edit` — editing a motion over a frame span (the source kept exactly outside it)
@@ -23,6 +26,6 @@
 * :mod:`pgr2m.pipeline.edit_report` — the edit's report
 """
 
-__all__ = ["bundle", "generate", "vocabulary", "timeline", "shots", "edit", "instructions", "pose_moves", "leg_moves",
-           "limbs", "label_moves", "locomotion", "continuation", "edit_carry", "edit_decoder", "edit_span", "edit_feet",
-           "edit_effects", "edit_report"]
+__all__ = ["bundle", "text_to_motion", "generate", "vocabulary", "vocab_build", "timeline", "shots", "edit",
+           "instructions", "pose_moves", "leg_moves", "limbs", "label_moves", "locomotion", "continuation",
+           "edit_carry", "edit_decoder", "edit_span", "edit_feet", "edit_effects", "edit_report"]

@@ -39,15 +39,9 @@ from pgr2m.geometry.realise import realise
 from pgr2m.geometry.rotations_np import qinv, qmul, qslerp
 from pgr2m.geometry.skeleton import T2M
 from pgr2m.motion import Motion
-from pgr2m.pipeline.generate import (
-    BACKENDS,
-    DEFAULT_CLEANUP,
-    TextToMotionModel,
-    check_guidance,
-    check_refine_guidance,
-    decode_codes,
-)
+from pgr2m.pipeline.generate import DEFAULT_CLEANUP, decode_codes
 from pgr2m.pipeline.locomotion import heading_rad, turn_y
+from pgr2m.pipeline.text_to_motion import BACKENDS, TextToMotionModel, check_guidance, check_refine_guidance
 from pgr2m.posecodes import MODEL_STRIDE
 
 __all__ = ["continue_motion", "loop_motion", "looped_time", "find_loop", "find_loops", "Loop", "JOIN_SECONDS",

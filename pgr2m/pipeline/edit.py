@@ -60,19 +60,12 @@ from pgr2m.pipeline.edit_effects import (
 from pgr2m.pipeline.edit_feet import FOOT_PLACING, feet_stay, held_frames
 from pgr2m.pipeline.edit_report import EditReport
 from pgr2m.pipeline.edit_span import choose_blend, clean_span
-from pgr2m.pipeline.generate import (
-    BACKENDS,
-    TextToMotionModel,
-    _refine_stage,
-    check_precision,
-    check_refine_guidance,
-    decode_codes,
-    vocabulary_matches,
-)
+from pgr2m.pipeline.generate import _refine_stage, decode_codes, vocabulary_matches
 from pgr2m.pipeline.instructions import RULES, Change, Instruction, Rule, parse_instruction
 from pgr2m.pipeline.label_moves import LabelGoal, label_drivers, label_goal, solve_labels
 from pgr2m.pipeline.locomotion import is_locomotion, locomote
 from pgr2m.pipeline.pose_moves import move_joints, moved_categories
+from pgr2m.pipeline.text_to_motion import BACKENDS, TextToMotionModel, check_precision, check_refine_guidance
 from pgr2m.pipeline.threads import ThreadPlan, as_plan, stage_threads
 from pgr2m.posecodes import CATEGORIES, MODEL_STRIDE, bins_to_multihot, multihot_to_bins, parse
 from pgr2m.posecodes.editing import parse_edit_spec, resolve_category

@@ -23,9 +23,9 @@ import numpy as np
 
 from pgr2m.errors import InputError
 from pgr2m.motion import Motion, frames_around
-from pgr2m.pipeline.generate import BACKENDS, TextToMotionModel
 from pgr2m.pipeline.locomotion import PACE_EASE_SECONDS, locomote
 from pgr2m.pipeline.pose_moves import PoseMove
+from pgr2m.pipeline.text_to_motion import BACKENDS, TextToMotionModel
 
 __all__ = ["CarriedOn", "carry_on", "pace_ease"]
 

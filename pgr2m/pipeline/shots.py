@@ -36,21 +36,23 @@ from pgr2m.errors import InputError
 from pgr2m.geometry.realise import realise
 from pgr2m.motion import Motion
 from pgr2m.pipeline.generate import (
-    BACKENDS,
     DEFAULT_CLEANUP,
-    TextToMotionModel,
     _base_stage,
     _generators,
     _refine_stage,
-    check_guidance,
-    check_precision,
-    check_refine_guidance,
     cleaned_joints,
     decode_features,
     prompt_guidance,
     vocabulary_matches,
 )
 from pgr2m.pipeline.seams import soften_seams
+from pgr2m.pipeline.text_to_motion import (
+    BACKENDS,
+    TextToMotionModel,
+    check_guidance,
+    check_precision,
+    check_refine_guidance,
+)
 from pgr2m.pipeline.threads import ThreadPlan, as_plan, stage_threads
 from pgr2m.pipeline.timeline import ShotSegment, parse_timeline
 from pgr2m.posecodes import MODEL_STRIDE, NUM_CODES

@@ -148,7 +148,7 @@ _PRECISION: list[str] = ["fp32"]      # this process's Transformer precision (ru
 def _model(path: str):
     """Return the loaded model at ``path`` (kept) at this process's precision (its int8 copy is kept too)."""
     if path not in _MODELS:
-        from pgr2m.pipeline.generate import TextToMotionModel
+        from pgr2m.pipeline.text_to_motion import TextToMotionModel
 
         _MODELS[path] = TextToMotionModel.load(path)
     return _MODELS[path].with_precision(_precision())
@@ -193,7 +193,8 @@ def _check_out(recipe: Recipe, out: Path, force: bool) -> None:
 
 def check_lengths(jobs: list[Job]) -> None:
     """Refuse (InputError naming the job) a prompt track asking more seconds than its model writes at once."""
-    from pgr2m.pipeline.generate import TextToMotionModel, check_seconds
+    from pgr2m.pipeline.generate import check_seconds
+    from pgr2m.pipeline.text_to_motion import TextToMotionModel
 
     for job in jobs:
         for t in job.tracks:
@@ -527,7 +528,7 @@ def run_recipe(
         raise InputError(f"--threads must be ≥ 1; got {threads}")
     threads = threads if threads is not None else recipe.threads
     if precision is not None:
-        from pgr2m.pipeline.generate import check_precision
+        from pgr2m.pipeline.text_to_motion import check_precision
 
         check_precision(precision)
     precision = precision if precision is not None else recipe.precision

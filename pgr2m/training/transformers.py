@@ -66,7 +66,7 @@ from pgr2m.model.text_encoder import (
     text_encoder_spec,
 )
 from pgr2m.model.tokenizer import Tokenizer
-from pgr2m.pipeline.generate import BASE_KIND, FPS, REFINE_KIND
+from pgr2m.pipeline.text_to_motion import BASE_KIND, FPS, REFINE_KIND
 from pgr2m.posecodes import MODEL_STRIDE, parse
 from pgr2m.training.loop import StepOutput, TrainConfig, TrainResult, train, with_steps
 from pgr2m.training.tokenizer import load_tokenizer_run

@@ -8,7 +8,8 @@ import pytest
 from pgr2m.data.captions import bandai_namco_captions, format_text_line, mirror_caption
 from pgr2m.errors import InputError
 from pgr2m.model.text_encoder import HashedBagOfWords
-from pgr2m.pipeline.vocabulary import Vocabulary, build_vocabulary, calibrate, caption_label
+from pgr2m.pipeline.vocab_build import build_vocabulary, calibrate
+from pgr2m.pipeline.vocabulary import Vocabulary, caption_label
 
 
 def _data(root, clips):

@@ -23,7 +23,8 @@ from typing import Any
 from pgr2m.errors import InputError
 
 __all__ = ["atomic_path", "write_bytes_atomic", "write_text_atomic", "sha256_file", "sha256_bytes",
-           "remove_orphans", "staging_folder", "read_bytes", "read_text", "read_json", "not_utf8", "TEMP_MARK"]
+           "remove_orphans", "staging_folder", "read_bytes", "read_text", "read_json", "not_utf8", "file_stem",
+           "TEMP_MARK"]
 
 TEMP_MARK = ".pgr2m-"  # in every temporary name: ".<name>.pgr2m-<host>-<pid>-<random><suffix>"
 _HOST = re.sub(r"[^A-Za-z0-9]+", "", socket.gethostname())[:32] or "host"
@@ -176,6 +177,14 @@ def not_utf8(text: str) -> bool:
 
     Python keeps such bytes of a command line's arguments and of file names as lone surrogates."""
     return any(0xD800 <= ord(c) <= 0xDFFF for c in text)
+
+
+def file_stem(text: str, sep: str = "_", limit: int | None = 40) -> str:
+    """Return a file name stem made of ``text``: ASCII letters and digits, lower case, each other run as ``sep``.
+
+    "²" counts as "2" (PGR²M); cut to ``limit`` characters (None: whole); "motion" when nothing is left."""
+    stem = re.sub(r"[^a-z0-9]+", sep, text.replace("²", "2").lower()).strip(sep)
+    return (stem if limit is None else stem[:limit]) or "motion"
 
 
 def read_text(path: str | os.PathLike, what: str) -> str:

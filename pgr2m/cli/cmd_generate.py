@@ -15,11 +15,11 @@ Motions are cleaned up (:mod:`pgr2m.cleanup`: planted feet, a floor at y = 0, no
 from __future__ import annotations
 
 import argparse
-import re
 from pathlib import Path
 
 from pgr2m.cli.thread_args import add_precision_argument, add_threads_argument
 from pgr2m.errors import InputError
+from pgr2m.files import file_stem
 
 
 def _prompts(args: argparse.Namespace) -> list[str]:
@@ -44,10 +44,6 @@ def _prompts(args: argparse.Namespace) -> list[str]:
 
 
 _LOGGED = ("model", "backend", "seconds", "seed", "n", "greedy", "temperature", "guidance", "precision")
-
-
-def _slug(text: str) -> str:
-    return re.sub(r"[^a-z0-9]+", "_", text.lower()).strip("_")[:40] or "motion"
 
 
 def _shots(args: argparse.Namespace, model, timeline: str) -> list:
@@ -113,7 +109,7 @@ def _run_into(args: argparse.Namespace, log, texts: list[str], model) -> int:
                                 guidance=args.guidance, threads=args.threads, refine_guidance=args.refine_guidance,
                                 cleanup=None if args.no_cleanup else CleanupConfig()))
             for m in motions:
-                name = f"{log.first_index + i:03d}_{_slug(text)}_s{m.metadata['seed']}.npz"
+                name = f"{log.first_index + i:03d}_{file_stem(text)}_s{m.metadata['seed']}.npz"
                 m.save(log.claim(name))
                 records.append({"file": name, "frames": int(m.positions.shape[0]), "fps": m.fps,
                                 **{k: m.metadata[k] for k in ("text", "seed", "backend", "model_hash", "precision",

@@ -49,6 +49,8 @@ Contents:
   :class:`Recipe`;
 * :mod:`.runner` — shards (:func:`parse_shard`, :func:`shard_jobs`), input keys, :func:`run_job` and
   :class:`JobResult`, ``manifest.json`` and :func:`run_recipe` (serial or worker processes);
+* :mod:`.outputs` — a job's output paths and render settings, its outputs made in a staging folder and moved
+  in all or none;
 * :mod:`.pool` — :func:`~pgr2m.recipe.pool.run_in_workers`: spawned worker processes, the unfinished jobs run
   once more when a worker dies, :class:`~pgr2m.recipe.pool.WorkerCrash` when one dies again.
 """

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pgr2m.files import write_text_atomic
+from pgr2m.files import file_stem, write_text_atomic
 from pgr2m.motion import Motion
 from pgr2m.pipeline.bundle import DEFAULT_MODEL_DIR, default_model_path, resolve_model_arg
 
@@ -56,10 +56,6 @@ class DemoReport:
         self.outputs.setdefault(group, []).append(str(path.relative_to(self.out)))
 
 
-def _slug(text: str) -> str:
-    return "".join(c if c.isalnum() else "_" for c in text.lower()).strip("_")[:40]
-
-
 def _motions(report: DemoReport, model_path: Path | None, seconds: float, seed: int
              ) -> tuple[list[tuple[str, Motion, Motion | None]], object | None]:
     """(name, PGR²M-or-procedural motion, CoMo motion or None) triples, and the loaded model."""
@@ -69,7 +65,7 @@ def _motions(report: DemoReport, model_path: Path | None, seconds: float, seed: 
         model = TextToMotionModel.load(model_path)
         ours = generate(list(DEMO_PROMPTS), model, backend="pgr2m", seconds=seconds, seed=seed)
         como = generate(list(DEMO_PROMPTS), model, backend="como", seconds=seconds, seed=seed)
-        return [(_slug(t), a, b) for t, a, b in zip(DEMO_PROMPTS, ours, como, strict=True)], model
+        return [(file_stem(t), a, b) for t, a, b in zip(DEMO_PROMPTS, ours, como, strict=True)], model
     from pgr2m.data.procedural import squat, walk, wave
 
     report.notes.append("no text-to-motion model is installed (pgr2m/weights/default); the demo used procedural "

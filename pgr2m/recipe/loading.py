@@ -253,12 +253,12 @@ def _check_edit(
 
 def _check_render(job: Job, where: str, problems: list[str]) -> None:
     """Return the render settings the run will use, validated the way the renderer does."""
-    from pgr2m.recipe.runner import _render_config
+    from pgr2m.recipe.outputs import render_config
 
     if any(p.startswith(where) for p in problems):  # its keys are already reported
         return
     try:
-        _render_config(job).validate()
+        render_config(job).validate()
     except (InputError, ValueError, TypeError) as exc:
         problems.append(f"{where}: {exc}")
 

@@ -2,7 +2,8 @@
 
 This module holds shards (``i/N``, round-robin over the recipe's job order), each job's input key (the job spec,
 input-file and model hashes, the pgr2m version, ``RUNNER_VERSION``), :func:`run_job` (skipped when its
-``job.json`` record and output hashes still match, otherwise motions made, rendered and exported atomically),
+``job.json`` record and output hashes still match, otherwise motions made, then rendered and exported by
+:mod:`pgr2m.recipe.outputs`),
 ``manifest.json`` and :func:`run_recipe` (serially or in spawned worker processes, :mod:`pgr2m.recipe.pool`: a job
 a dead worker left unfinished is run once more; the worker functions stay at module level so that they pickle).
 """
@@ -21,7 +22,8 @@ from typing import Any, NamedTuple
 from pgr2m.errors import InputError
 from pgr2m.files import sha256_bytes, sha256_file, staging_folder, write_text_atomic
 from pgr2m.recipe.loading import load_recipe
-from pgr2m.recipe.schema import EXPORT_KINDS, MOVIE_KINDS, RUNNER_VERSION, Job, Recipe, TrackSpec
+from pgr2m.recipe.outputs import backend_name, make_outputs, move_in, render_config
+from pgr2m.recipe.schema import EXPORT_KINDS, RUNNER_VERSION, Job, Recipe, TrackSpec
 
 log = logging.getLogger(__name__)
 
@@ -120,24 +122,6 @@ def input_key(job: Job) -> tuple[str, dict]:
         payload["measured_guidance"] = guidance
     key = sha256_bytes(json.dumps(payload, sort_keys=True, default=str).encode())
     return key, {"files": files, "models": models}
-
-
-def _output_paths(job: Job, out: Path) -> dict[str, Path]:
-    folder = out / job.name
-    paths: dict[str, Path] = {}
-    for kind in job.options["outputs"]:
-        if kind in MOVIE_KINDS:
-            paths[kind] = folder / f"{job.name}.{kind}"
-        elif kind == "png":
-            paths[kind] = folder / f"{job.name}.png"
-        elif kind == "filmstrip":
-            paths[kind] = folder / f"{job.name}_filmstrip.png"
-    return paths
-
-
-def _slug(text: str) -> str:
-    s = re.sub(r"[^A-Za-z0-9]+", "-", text.replace("²", "2")).strip("-").lower()
-    return s or "motion"
 
 
 _MODELS: dict[str, Any] = {}
@@ -308,23 +292,6 @@ def _tracks(job: Job) -> tuple[list, tuple[int, int] | None, dict]:
     return tracks, (res.report.frame_start, res.report.frame_stop), facts
 
 
-def _render_config(job: Job):
-    from pgr2m.render import RenderConfig, StageConfig, camera_config
-
-    o = job.options
-    w, h = (int(x) for x in o.get("size", "640x480").split("x"))
-    return RenderConfig(
-        width=w,
-        height=h,
-        fps=o.get("fps"),
-        layout=o.get("layout", "grid"),
-        camera=camera_config(o.get("camera", "auto")),
-        stage=StageConfig(shadows=bool(o.get("shadows", True))),
-        captions=bool(o.get("captions", True)),
-        filmstrip_poses=int(o.get("poses", 6)),
-    )
-
-
 def run_job(job: Job, out: str | os.PathLike, force: bool = False) -> JobResult:
     """Make one job's outputs under ``out/<job>/`` unless its record says they are up to date.
 
@@ -347,7 +314,7 @@ def run_job(job: Job, out: str | os.PathLike, force: bool = False) -> JobResult:
             return JobResult(job.name, "skipped", outs, old)
     t0 = time.perf_counter()
     tracks, span, facts = _tracks(job)
-    config = _render_config(job)
+    config = render_config(job)
     caption = list(job.caption)
     if not caption:
         texts = {str(tr.motion.metadata.get("text", "")) for tr in tracks}
@@ -358,10 +325,10 @@ def run_job(job: Job, out: str | os.PathLike, force: bool = False) -> JobResult:
             caption.append(f"edit, frames {span[0]}:{span[1]}: \u201c{asked}\u201d")
     with staging_folder(out, job.name) as stage:     # beside the job's folder: relative paths in outputs hold
         try:
-            made = _make_outputs(job, out, tracks, config, caption, span, stage)
+            made = make_outputs(job, out, tracks, config, caption, span, stage)
         except InputError as exc:                         # name the output, not its place in the staging folder
             raise InputError(str(exc).replace(str(stage), str(folder))) from None
-        _move_in(made, stage, folder)                      # all made: only now do they replace the last run's
+        move_in(made, stage, folder)                      # all made: only now do they replace the last run's
     outputs = {str(p.relative_to(out)): sha256_file(p) for p in made}
     record = {
         "job": job.name,
@@ -377,93 +344,11 @@ def run_job(job: Job, out: str | os.PathLike, force: bool = False) -> JobResult:
         ),
         "precision": _precision(),
         "seconds": round(time.perf_counter() - t0, 3),
-        "render_backend": _backend_name(),
+        "render_backend": backend_name(),
         **facts,
     }
     write_text_atomic(record_path, json.dumps(record, indent=2, sort_keys=True) + "\n")
     return JobResult(job.name, "done", outputs, record)
-
-
-def _move_in(made: list[Path], stage: Path, folder: Path) -> None:
-    """Move the outputs made in ``stage`` to their places in ``folder``, all or none.
-
-    The last run's files are put aside in the staging folder first; if a move fails (a locked folder, a full
-    disk), those moved in are taken out and the last run's put back, and the error names the output."""
-    import contextlib
-
-    folders = [f for f in made if f.is_dir()]
-    if folders:                                            # not replaced by a file: refused before any move
-        raise InputError(f"{folders[0]}: is a folder where the job writes a file; move it away (nothing of the job "
-                         "was replaced)")
-    aside = stage / ".replaced"
-    placed: list[tuple[Path, Path | None]] = []
-    for final in made:
-        rel = final.relative_to(folder)
-        old = None
-        try:
-            final.parent.mkdir(parents=True, exist_ok=True)
-            if final.exists():
-                old = aside / rel
-                old.parent.mkdir(parents=True, exist_ok=True)
-                os.replace(final, old)
-            os.replace(stage / rel, final)
-        except OSError as exc:
-            if old is not None:                            # this output's last-run file, back
-                with contextlib.suppress(OSError):
-                    os.replace(old, final)
-            for f, o in reversed(placed):                  # those moved in: out, the last run's back
-                with contextlib.suppress(OSError):
-                    f.unlink()
-                    if o is not None:
-                        os.replace(o, f)
-            raise InputError(f"{final}: cannot be written ({exc.strerror or exc}); the job's outputs are left as the "
-                             "last run made them") from None
-        placed.append((final, old))
-
-
-def _make_outputs(job: Job, out: Path, tracks: list, config, caption: list[str], span, stage: Path) -> list[Path]:
-    """Render and export the job's outputs into ``stage``; return the final paths they are made for."""
-    from dataclasses import replace
-
-    from pgr2m.render import render_to_file
-
-    folder = out / job.name
-    made: list[Path] = []
-
-    def staged(final: Path) -> Path:
-        made.append(final)
-        return stage / final.relative_to(folder)
-
-    for kind, path in _output_paths(job, out).items():
-        cfg = replace(config, layout="filmstrip") if kind == "filmstrip" else config
-        render_to_file(tracks, staged(path), cfg, caption, span)
-    exports = [k for k in job.options["outputs"] if k in EXPORT_KINDS]
-    used: set[str] = set()
-    for tr in tracks if exports else ():
-        slug = _slug(tr.label)
-        while slug in used:
-            slug += "-2"
-        used.add(slug)
-        for kind in exports:
-            path = staged(folder / "motions" / f"{slug}.{kind}")
-            if kind == "npz":
-                tr.motion.save(path)
-            elif job.options.get("character"):  # onto the recipe's character (pgr2m retarget)
-                from pgr2m.character import retarget_to_file
-
-                retarget_to_file(tr.motion, job.options["character"], path)
-            else:
-                from pgr2m.exporters import export
-
-                export(tr.motion, path)
-    return made
-
-
-def _backend_name() -> str | None:
-    from pgr2m.render import current_backend
-
-    backend = current_backend()
-    return backend.name if backend else None
 
 
 def _worker_init(threads: int | None = None, precision: str = "fp32") -> None:
@@ -494,7 +379,7 @@ def write_manifest(recipe: Recipe, out: str | os.PathLike) -> Path:
         "recipe": {"name": recipe.name, "path": str(recipe.path), "sha256": recipe.sha256},
         "runner": RUNNER_VERSION,
         "packages": _package_versions(),
-        "render_backend": _backend_name(),
+        "render_backend": backend_name(),
         "jobs": jobs,
         "missing": [j.name for j in recipe.jobs if j.name not in jobs],
     }

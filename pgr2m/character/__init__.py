@@ -9,6 +9,8 @@ Contents
 * :mod:`.mapping` — ``map_joints(character, user_map=None) -> JointMap``: built-in profiles (Mixamo, Unreal
   mannequin, SMPL, CMU, Bandai Namco), name matching with left/right detection, a user map file on top; a clear
   error naming what is missing.
+* :mod:`.rest_pose` — a rest pose that stands and faces +Z (a take's flattest frame), and where the file places
+  its character (armature node, Skeleton prim).
 * :mod:`.feet` — a motion's flat foot measured, toes bent off the floor, a leg's knee placed onto its ankle.
 * :mod:`.transfer` — ``retarget(motion, character, joint_map, config) -> Retargeted``: rest-pose alignment,
   rotations onto the character's bone lengths, the root path scaled by leg length, leg IK onto the scaled ankles.

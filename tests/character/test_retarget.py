@@ -498,7 +498,7 @@ def test_a_take_captured_away_from_the_origin_starts_at_the_character(tmp_path, 
 def test_a_tilted_armatures_turn_is_read_from_its_level_axis(tmp_path):
     # Blender's FBX import of a Mixamo rig turns its armature upright (+90° about X, ×0.01) — read from +Z alone,
     # whose image then points straight up, a further 30° turn about the vertical read as none
-    from pgr2m.character.transfer import _placement
+    from pgr2m.character.rest_pose import placement
 
     ch = read_character(write_character(make_character("mixamo"), tmp_path / "m.glb"))
     c, s = np.cos(np.radians(30.0)), np.sin(np.radians(30.0))
@@ -507,7 +507,7 @@ def test_a_tilted_armatures_turn_is_read_from_its_level_axis(tmp_path):
     for m in (yaw, yaw @ tilt * [[0.01], [0.01], [0.01], [1]]):
         base = ch.gltf.base_world.copy()
         base[0] = m
-        turn, _ = _placement(dataclasses.replace(ch, gltf=dataclasses.replace(ch.gltf, base_world=base)))
+        turn, _ = placement(dataclasses.replace(ch, gltf=dataclasses.replace(ch.gltf, base_world=base)))
         assert np.allclose(turn, yaw[:3, :3], atol=1e-9)
 
 

@@ -5,7 +5,7 @@
 * ``overlay`` — all figures in the same place; every track but the last is a translucent ghost (the last is
   the result: "after" in an edit), with a colour legend.
 * ``filmstrip`` — key poses of each motion side by side (evenly spaced in time), one row per motion, as papers
-  show them; a still only.
+  show them; a still only (:mod:`pgr2m.render.filmstrip`).
 
 Motions are resampled to the output frame rate by linear interpolation of joint positions; a shorter motion
 holds its last pose. A marked ``span`` (frames a:b of the first motion) shows on the timeline bar.
@@ -27,8 +27,9 @@ from pgr2m.motion import Motion, resample_positions
 from pgr2m.render.backend import select_backend
 from pgr2m.render.camera import CameraConfig, camera_path, project
 from pgr2m.render.figure import Figure, FigureStyle
-from pgr2m.render.overlay import Label, OverlaySpec, draw_overlay, draw_text_panel, wrap_lines
+from pgr2m.render.overlay import Label, OverlaySpec, draw_overlay, wrap_lines
 from pgr2m.render.scene import Stage, StageConfig
+from pgr2m.render.workers import movie_workers
 
 __all__ = [
     "LAYOUTS",
@@ -38,7 +39,6 @@ __all__ = [
     "RenderResult",
     "render_frames",
     "render_still",
-    "render_filmstrip",
     "render_to_file",
     "parse_span",
 ]
@@ -320,7 +320,7 @@ def render_frames(
     _, n = _timebase(tracks, config)
     workers = movie_workers(config, n)
     if workers > 1:
-        from pgr2m.render.workers import render_in_workers
+        from pgr2m.render.workers import render_in_workers  # (a module-level import: a cycle with the worker)
 
         select_backend(config.backend)  # the choice reaches the workers through PYOPENGL_PLATFORM
         yield from render_in_workers(tracks, config, caption, span, workers, n, (config.height, config.width))
@@ -340,42 +340,6 @@ def _frame(sc: _Scene, tracks, config: RenderConfig, t: int, caption, span) -> n
     )
 
 
-WORKERS_ENV = "PGR2M_RENDER_WORKERS"
-MIN_FRAMES_PER_WORKER = 40  # below this a worker's start-up (imports, OpenGL context, shaders: ≈ 1 s) is not won back
-
-
-def movie_workers(config: RenderConfig, frames: int) -> int:
-    """Count the processes that render a movie of ``frames`` frames.
-
-    ``config.workers`` if set, else ``PGR2M_RENDER_WORKERS`` if set, else 2 when there are 2+ cores, a core is
-    idle right now and each worker gets ``MIN_FRAMES_PER_WORKER`` frames; otherwise 1. On a busy machine two
-    workers lost: the clip of the README's Speed section went from 2.73 to 2.13 and 2.07 to 1.76 frames/s
-    (load 6–7), the frames handed through pipes and each worker's start-up costing more than the second
-    process won.
-    """
-    if config.workers is not None:
-        return max(1, min(config.workers, frames))
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-    asked = os.environ.get(WORKERS_ENV, "").strip()
-    if asked:                                             # set by callers that run several renders at once
-        if not asked.isdigit() or int(asked) < 1:
-            raise InputError(f"{WORKERS_ENV}={asked!r}: expected a whole number of render processes ≥ 1")
-        return max(1, min(int(asked), frames, 4 * cores))  # (100 000 started 60 renderers on 2 cores; an audit)
-    if cores < 2 or frames < 2 * MIN_FRAMES_PER_WORKER or _idle_cores(cores) < 1:
-        return 1
-    return 2
-
-
-def _idle_cores(cores: int) -> int:
-    """Cores no runnable task holds right now (``/proc/loadavg``'s running count, this process excluded)."""
-    try:
-        with open("/proc/loadavg") as f:
-            running = int(f.read().split()[3].split("/")[0])
-    except (OSError, ValueError, IndexError):
-        return 0
-    return max(0, cores - max(running - 1, 0))
-
-
 def num_output_frames(tracks: Sequence[Track], config: RenderConfig) -> tuple[float, int]:
     """(fps, frame count) of the movie ``render_frames`` yields."""
     return _timebase(tracks, config)
@@ -389,6 +353,8 @@ def render_still(
 ) -> np.ndarray:
     """One frame (``config.still_frame``, default the middle) of the grid or overlay layout."""
     if config.layout == "filmstrip":
+        from pgr2m.render.filmstrip import render_filmstrip
+
         return render_filmstrip(tracks, config, caption, span)
     sc = _build(tracks, config, caption)
     try:
@@ -401,82 +367,6 @@ def render_still(
         )
     finally:
         sc.stage.close()
-
-
-def render_filmstrip(
-    tracks: Sequence[Track],
-    config: RenderConfig = RenderConfig(),
-    caption: Sequence[str] = (),
-    span: tuple[int, int] | None = None,
-) -> np.ndarray:
-    """Key poses of each track side by side: one row (H, W) per track, stacked → (N·H, W, 3) uint8."""
-    from PIL import Image, ImageDraw
-
-    config.validate()
-    _check_tracks(tracks)
-    select_backend(config.backend)
-    tracks = [_drawable(tr) for tr in tracks]
-    k = config.filmstrip_poses
-    rows = []
-    for i, tr in enumerate(tracks):
-        m = tr.motion
-        frames = np.unique(np.round(np.linspace(0, m.num_frames - 1, k)).astype(int))
-        poses = [m.positions[f].astype(np.float64) for f in frames]
-        poses = [p - np.array([p[0, 0], 0.0, p[0, 2]]) for p in poses]
-        if config.camera.view is not None:      # a named view: each pose turned so the row camera sees it so
-            phi = -math.radians(config.camera.azimuth_deg)
-            c, s_ = math.cos(phi), math.sin(phi)
-            poses = [np.stack((p[:, 0] * c + p[:, 2] * s_, p[:, 1], -p[:, 0] * s_ + p[:, 2] * c), -1) for p in poses]
-        stride = max(np.ptp(p[:, 0]) for p in poses) + 0.35
-        stride = max(stride, 0.75)
-        style = FigureStyle(color=tr.color or PALETTE[i % len(PALETTE)], highlight=frozenset(tr.highlight))
-        figs, placed = [], []
-        for j, p in enumerate(poses):
-            q = p.copy()
-            q[:, 0] += (j - (len(poses) - 1) / 2) * stride
-            placed.append(q)
-            figs.append(Figure(q[None], m.joint_names, m.parents, style, config.stage))
-        px = max(int(config.height * 0.045), 9)
-        head = [tr.label] if tr.label else []
-        if i == 0 and config.captions:
-            head = [*caption, *head]
-        head = wrap_lines([line for line in head if line], config.width, config.height, px)   # fits the width
-        # the caption panel's lines (≈ 1.35 × the text size each, and a margin) are kept free above the figures
-        reserve = min((1.35 * len(head) + 1.0) * px / config.height, 0.45) if head else 0.0
-        cam = replace(config.camera, mode="fixed", azimuth_deg=8.0, margin=1.05, yfov_deg=24.0,
-                      top_reserve=max(config.camera.top_reserve, reserve))
-        pts = np.concatenate(placed)[None]
-        pose = camera_path(pts, config.width, config.height, cam)[0]
-        stage = Stage(
-            figs, config.width, config.height, math.radians(cam.yfov_deg), config.stage, config.backend
-        )
-        try:
-            img = stage.render(0, pose)
-        finally:
-            stage.close()
-        pil = Image.fromarray(img).convert("RGBA")
-        layer = Image.new("RGBA", pil.size, (0, 0, 0, 0))
-        draw = ImageDraw.Draw(layer)
-        if head:
-            draw_text_panel(draw, (px // 2, px // 2), head, px)
-        for f, q in zip(frames, placed, strict=True):
-            xy = project(
-                np.array([[q[0, 0], -0.05, q[0, 2]]]), pose, cam.yfov_deg, config.width, config.height
-            )[0]
-            inside = span is not None and span[0] <= f < span[1]
-            text = f"{f / m.fps:.1f} s"
-            if np.isfinite(xy).all():
-                y = min(xy[1] + px * 1.8, config.height - 2)
-                draw_text_panel(
-                    draw,
-                    (xy[0], y),
-                    [text],
-                    px,
-                    anchor_center=True,
-                    fill=(200, 50, 30, 255) if inside else (25, 25, 30, 255),
-                )
-        rows.append(np.asarray(Image.alpha_composite(pil, layer).convert("RGB")))
-    return np.concatenate(rows, axis=0)
 
 
 def render_to_file(

@@ -20,12 +20,51 @@ import subprocess
 import sys
 import tempfile
 from collections.abc import Iterator
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from pgr2m.errors import PGR2MError
+from pgr2m.errors import InputError, PGR2MError
 
-__all__ = ["render_in_workers"]
+if TYPE_CHECKING:
+    from pgr2m.render.compose import RenderConfig
+
+__all__ = ["render_in_workers", "movie_workers", "WORKERS_ENV", "MIN_FRAMES_PER_WORKER"]
+
+WORKERS_ENV = "PGR2M_RENDER_WORKERS"
+MIN_FRAMES_PER_WORKER = 40  # below this a worker's start-up (imports, OpenGL context, shaders: ≈ 1 s) is not won back
+
+
+def movie_workers(config: RenderConfig, frames: int) -> int:
+    """Count the processes that render a movie of ``frames`` frames.
+
+    ``config.workers`` if set, else ``PGR2M_RENDER_WORKERS`` if set, else 2 when there are 2+ cores, a core is
+    idle right now and each worker gets ``MIN_FRAMES_PER_WORKER`` frames; otherwise 1. On a busy machine two
+    workers lost: the clip of the README's Speed section went from 2.73 to 2.13 and 2.07 to 1.76 frames/s
+    (load 6–7), the frames handed through pipes and each worker's start-up costing more than the second
+    process won.
+    """
+    if config.workers is not None:
+        return max(1, min(config.workers, frames))
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    asked = os.environ.get(WORKERS_ENV, "").strip()
+    if asked:                                             # set by callers that run several renders at once
+        if not asked.isdigit() or int(asked) < 1:
+            raise InputError(f"{WORKERS_ENV}={asked!r}: expected a whole number of render processes ≥ 1")
+        return max(1, min(int(asked), frames, 4 * cores))  # (100 000 started 60 renderers on 2 cores; an audit)
+    if cores < 2 or frames < 2 * MIN_FRAMES_PER_WORKER or _idle_cores(cores) < 1:
+        return 1
+    return 2
+
+
+def _idle_cores(cores: int) -> int:
+    """Cores no runnable task holds right now (``/proc/loadavg``'s running count, this process excluded)."""
+    try:
+        with open("/proc/loadavg") as f:
+            running = int(f.read().split()[3].split("/")[0])
+    except (OSError, ValueError, IndexError):
+        return 0
+    return max(0, cores - max(running - 1, 0))
 
 
 def render_in_workers(

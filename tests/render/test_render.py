@@ -468,7 +468,8 @@ def test_a_caption_or_label_with_a_newline_renders(tmp_path):
 def test_a_bad_render_workers_setting_is_one_clear_error(monkeypatch):
     """PGR2M_RENDER_WORKERS 'abc' or -5 was ignored and 100000 started 60 renderers on 2 cores (an audit)."""
     from pgr2m.errors import InputError
-    from pgr2m.render.compose import RenderConfig, movie_workers
+    from pgr2m.render.compose import RenderConfig
+    from pgr2m.render.workers import movie_workers
 
     for bad in ("abc", "-5", "0"):
         monkeypatch.setenv("PGR2M_RENDER_WORKERS", bad)

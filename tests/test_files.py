@@ -58,3 +58,15 @@ def test_user_files_fail_in_one_line_naming_path_problem_and_kind(tmp_path, read
     if suffix == ".toml":  # TOML problems are the recipe's own report (a PGR2MError listing every problem)
         with pytest.raises(PGR2MError, match="not valid TOML"):
             load(tmp_path / "broken.toml")
+
+
+def test_file_stems_are_ascii_and_one_rule_for_every_writer():
+    # generate, the demo and recipes each had a rule of their own (the demo's kept non-ASCII letters)
+    from pgr2m.files import file_stem
+
+    assert file_stem("A person waves the right hand!") == "a_person_waves_the_right_hand"
+    assert file_stem("CoMo vs PGR²M", "-", None) == "como-vs-pgr2m"
+    assert file_stem("a person walks forward, slowly and very carefully, then stops") == \
+        "a_person_walks_forward_slowly_and_very_c"
+    assert file_stem("a person dances a café tango") == "a_person_dances_a_caf_tango"
+    assert file_stem("¿¡!", limit=None) == file_stem("") == "motion"

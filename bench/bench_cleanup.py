@@ -2,6 +2,7 @@
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/bench_cleanup.py [--model default] [--prompts 15] [--seeds 5] [--seconds 4]
         [--real 75] [--data /work/data-bn] [--cache /tmp/bench_cleanup.npz] [--json out.json] [--plain-low-pass]
+        [--stretch-legs]
 
 Generated: ``--model`` (the built-in default model unless given; the cache is keyed on its weights), ``--prompts`` prompts from its own vocabulary (below), seeds 0…, both
 backends (PGR²M and CoMo), ``--seconds`` long, decoded exactly as ``generate`` does (joints, rigid bones, realised
@@ -15,7 +16,10 @@ as ``generate`` runs it and with the report's before/after measures. *Motion kep
 joint relative to the root's horizontal place): the RMS of the part slower than 2 Hz, of the 2–5 Hz part of the
 hands (wrists, elbows) and of the trunk, and each joint's spread over the clip (standard deviation), after
 clean-up as a fraction of before. ``--plain-low-pass`` runs the stage without its small-detail floors (the
-low-pass alone, as before they were added) for comparison.
+low-pass alone, as before they were added) for comparison. *Knee pops*: per clip, the knees' peak acceleration
+after clean-up over before (median and max over the clips, and how many clips it doubled), and the most the body was
+lowered for a held leg to reach (max over the clips). ``--stretch-legs`` runs the stage as before a model's held
+legs were kept within their own stretch and deep holds let go (``soft_reach=None, max_lower_m=inf``).
 
 Targets (issue 15): skating ≤ 2× real mocap in place and in locomotion; no frame with a foot > 1 cm below the
 floor; jitter ≤ real + 10 %; ≥ 2,000 frames/s on one core.
@@ -140,6 +144,15 @@ def kept_motion(before: np.ndarray, after: np.ndarray) -> dict[str, tuple[float,
     return {k: (out["after"][k], out["before"][k]) for k in out["after"]}
 
 
+KNEES = [4, 5]   # T2M left, right knee
+
+
+def knee_peak(joints: np.ndarray) -> float:
+    """The knees' peak acceleration (m/s², at 20 fps) over a clip (T, 22, 3)."""
+    k = np.asarray(joints, dtype=np.float64)[:, KNEES]
+    return float(np.linalg.norm(k[2:] - 2 * k[1:-1] + k[:-2], axis=-1).max() * 400.0)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--model", default="default", help="model bundle or run (default: the built-in model)")
@@ -151,6 +164,8 @@ def main() -> int:
     ap.add_argument("--cache", default="/tmp/bench_cleanup.npz")
     ap.add_argument("--json", help="also write the table as JSON")
     ap.add_argument("--plain-low-pass", action="store_true", help="no small-detail floors (the low-pass alone)")
+    ap.add_argument("--stretch-legs", action="store_true",
+                    help="a model's held legs stretched to full length, no hold let go (the stage before 2026-12-25)")
     args = ap.parse_args()
 
     import torch
@@ -164,29 +179,36 @@ def main() -> int:
     from pgr2m.pipeline.generate import DEFAULT_CLEANUP
 
     plain = {"jitter_floor_m": 0.0, "root_jitter_floor_m": 0.0} if args.plain_low_pass else {}
+    if args.stretch_legs:
+        plain.update(soft_reach=None, max_lower_m=float("inf"))
     config, fast = replace(CleanupConfig(), **plain), replace(DEFAULT_CLEANUP, **plain)
     gen = generated(args)
     groups = {"real": [(j, None) for j in real_clips(args)], "como": gen["como"], "pgr2m": gen["pgr2m"]}
     table: dict[str, dict[str, dict[str, float]]] = {}
     changed: dict[str, float] = {}
     nocontact: dict[str, int] = {}
+    knee_pops: dict[str, dict[str, float]] = {}
     kept: dict[str, dict[str, float]] = {}
     for name, items in groups.items():
         if not items:
             continue
-        before, after, moved, none, sums = [], [], [], 0, []
+        before, after, moved, none, sums, pops, lowered = [], [], [], 0, [], [], []
         for joints, contacts in items:
             m = Motion.from_joints(joints, fps=20.0)
             res = cleanup_motion(m, config, contacts=contacts)
             before.append(measure_feet(joints, 20.0))
             after.append(measure_feet(res.motion.positions, 20.0))
             moved.append(res.report.changed_mean_m)
+            pops.append(knee_peak(res.motion.positions) / max(knee_peak(joints), 1e-9))
+            lowered.append(res.report.body_lowered_max_m)
             none += not res.report.found_contact
             if not before[-1].locomotion:
                 sums.append(kept_motion(joints, res.motion.positions))
         table[name] = {"before": summarise_feet(before), "after": summarise_feet(after)}
         changed[name] = float(np.mean(moved))
         nocontact[name] = none
+        knee_pops[name] = {"median": float(np.median(pops)), "max": float(np.max(pops)),
+                           "doubled": int(np.sum(np.array(pops) > 2.0)), "lowered_max_m": float(np.max(lowered))}
         kept[name] = ({k: float(np.sqrt(sum(s[k][0] for s in sums) / sum(s[k][1] for s in sums))) for k in sums[0]}
                       if sums else {})                        # a small run may have no in-place clip
 
@@ -204,6 +226,12 @@ def main() -> int:
                        ("spread", "motion kept, in place: joints' spread over the clip (%)")):
         print(f"| {label} | " + " | ".join(("" if w == "before" else f"{100 * kept[g][key]:.1f}" if key in kept[g]
                                             else "–") for g, w in cols) + " |")
+    print("| knees' peak acceleration after / before, median; max (ratio) | " + " | ".join(
+        ("" if w == "before" else f"{knee_pops[g]['median']:.2f}; {knee_pops[g]['max']:.2f}") for g, w in cols) + " |")
+    print("| clips whose knees' peak acceleration the clean-up doubled | " + " | ".join(
+        ("" if w == "before" else str(knee_pops[g]["doubled"])) for g, w in cols) + " |")
+    print("| body lowered for a held leg, max over the clips (cm) | " + " | ".join(
+        ("" if w == "before" else f"{100 * knee_pops[g]['lowered_max_m']:.1f}") for g, w in cols) + " |")
     print("clips per group: " + ", ".join(f"{g} {table[g]['before']['clips']} "
                                           f"({table[g]['before']['clips_in_place']} in place, "
                                           f"{nocontact[g]} without contact)" for g in table))
@@ -225,7 +253,7 @@ def main() -> int:
     fps = speeds["as generate runs it (no report measures)"]
     if args.json:
         Path(args.json).write_text(json.dumps({"table": table, "changed_mean_m": changed, "kept_in_place": kept,
-                                               "frames_per_s": fps},
+                                               "knee_pops": knee_pops, "frames_per_s": fps},
                                               indent=1) + "\n")
     return 0
 

@@ -35,7 +35,7 @@ from pgr2m.geometry.limb_ik import two_bone_ik
 from pgr2m.geometry.rotations_np import qbetween, qrot
 from pgr2m.geometry.time_filters import gaussian_nearest, minimum_nearest
 
-__all__ = ["spread", "held_offsets", "root_offset", "place_legs", "fade_weights"]
+__all__ = ["spread", "held_offsets", "root_offset", "too_deep", "place_legs", "fade_weights"]
 
 _UP = np.array([0.0, 1.0, 0.0])
 IK_SLACK_M = 1e-6      # a straight leg stays straight (a knee bent by 1 mm of slack would move 2 cm)
@@ -98,26 +98,54 @@ def _smooth(x: np.ndarray, sigma: float) -> np.ndarray:
     return gaussian_nearest(x, sigma) if sigma > 0 else x
 
 
-def root_offset(pos: np.ndarray, legs: Legs, ankle_targets: np.ndarray, weights: np.ndarray, reach: float,
-                blend: int) -> np.ndarray:
-    """(T, 3) the smallest smooth body offset that lets each leg reach its held ankle.
+def _lowering(pos: np.ndarray, legs: Legs, ankle_targets: np.ndarray, weights: np.ndarray, reach: float,
+              soft_reach: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """Per leg, how far the body must come down (T, 2; ≤ 0) and move sideways (T, 2, 3) for its held ankle.
 
-    ``ankle_targets`` (T, 2, 3) left and right held ankles, ``weights`` (T, 2) how much each is held."""
+    A leg reaches ``reach`` of its length; with ``soft_reach`` no further than that share or the input's own
+    stretch, whichever is longer (frames where the leg is not held need nothing)."""
     t = pos.shape[0]
-    down = np.zeros(t)
-    side = np.zeros((t, 3))
+    down = np.zeros((t, 2))
+    side = np.zeros((t, 2, 3))
     for s, leg in enumerate(legs):
         hip = pos[:, leg.hip]
-        length = reach * (np.linalg.norm(pos[:, leg.knee] - hip, axis=-1)
-                          + np.linalg.norm(pos[:, leg.ankle] - pos[:, leg.knee], axis=-1))
+        full = (np.linalg.norm(pos[:, leg.knee] - hip, axis=-1)
+                + np.linalg.norm(pos[:, leg.ankle] - pos[:, leg.knee], axis=-1))
+        share = np.full(t, reach)
+        if soft_reach is not None:
+            own = np.linalg.norm(pos[:, leg.ankle] - hip, axis=-1) / np.maximum(full, 1e-9)
+            share = np.minimum(share, np.maximum(own, soft_reach))
+        length = share * full
         v = ankle_targets[:, s] - hip
         flat = np.hypot(v[:, 0], v[:, 2])
         too_far = np.maximum(flat - 0.97 * length, 0.0)             # even a vertical leg would not reach
         held = weights[:, s] > 0
-        side[:, [0, 2]] += np.where(held, too_far, 0.0)[:, None] * v[:, [0, 2]] / np.maximum(flat, 1e-9)[:, None]
+        side[:, s, [0, 2]] = np.where(held, too_far, 0.0)[:, None] * v[:, [0, 2]] / np.maximum(flat, 1e-9)[:, None]
         flat = np.minimum(flat, 0.97 * length)
         need = ankle_targets[:, s, 1] + np.sqrt(length ** 2 - flat ** 2) - hip[:, 1]    # ≤ 0: lower the hip
-        down = np.minimum(down, np.where(held, need, 0.0))
+        down[:, s] = np.minimum(np.where(held, need, 0.0), 0.0)
+    return down, side
+
+
+def too_deep(pos: np.ndarray, legs: Legs, ankle_targets: np.ndarray, weights: np.ndarray, reach: float,
+             soft_reach: float | None, max_lower: float) -> np.ndarray:
+    """(T, 2) frames where holding a leg's ankle would take the body down more than ``max_lower`` (metres)."""
+    down, _ = _lowering(pos, legs, ankle_targets, weights, reach, soft_reach)
+    return down < -max_lower
+
+
+def root_offset(pos: np.ndarray, legs: Legs, ankle_targets: np.ndarray, weights: np.ndarray, reach: float,
+                blend: int, soft_reach: float | None = None) -> np.ndarray:
+    """(T, 3) the smallest smooth body offset that lets each leg reach its held ankle.
+
+    ``ankle_targets`` (T, 2, 3) left and right held ankles, ``weights`` (T, 2) how much each is held. A leg
+    stretches to ``reach`` of its length; with ``soft_reach`` (a model's feet) no further than that share or
+    its own stretch: holding a model's sliding foot at its mean place stretched the leg from its own 94 % to
+    99.8 % of its length in three frames and back (a walk's knee 128° → 172° → 160°: a pop)."""
+    t = pos.shape[0]
+    need, sides = _lowering(pos, legs, ankle_targets, weights, reach, soft_reach)
+    down = need.min(axis=1)
+    side = sides.sum(axis=1)
     if not down.any() and not side.any():
         return np.zeros((t, 3))
     size = 2 * blend + 1

@@ -35,7 +35,7 @@ from typing import NamedTuple
 import numpy as np
 
 from pgr2m.cleanup.contacts import ContactConfig, contact_runs, detect_contacts, foot_speeds, split_steps
-from pgr2m.cleanup.foot_lock import fade_weights, held_offsets, place_legs, root_offset
+from pgr2m.cleanup.foot_lock import fade_weights, held_offsets, place_legs, root_offset, too_deep
 from pgr2m.cleanup.legs import Legs, find_legs
 from pgr2m.cleanup.smoothing import bone_lengths, low_pass, remove_jitter, rigid_lengths
 from pgr2m.errors import InputError
@@ -64,6 +64,9 @@ class CleanupConfig:
     #                                        actor's; 0, the plain low-pass, for a model's frame-to-frame noise)
     blend_s: float = 0.2                   # fades at contact starts / ends and into kept frames
     reach: float = 1.0                     # a leg stretches at most this fraction of its length
+    soft_reach: float | None = 0.98        # a model's held leg, no further than this or its own stretch (None: reach;
+    #                                        docs/cleanup.md, "A model's held leg is not snapped straight")
+    max_lower_m: float = 0.05              # a hold that needs the body lower than this is let go (a crouch otherwise)
     default_ankle_height_m: float = 0.095  # flat foot, when the motion has no slow, low toe frame to measure it
     max_above_floor_m: float = 0.015       # a planted foot this close above the floor keeps its height (a model's;
     #                                        a real one, own_foot_shape, keeps any height above it)
@@ -221,6 +224,44 @@ def _untouched(motion: Motion, note: str, before: FootMeasures | None) -> Cleanu
     return CleanupResult(motion, CleanupReport(False, 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, before, before, note))
 
 
+MAX_LET_GO_PASSES = 4   # holds let go and the rest held again at most this often
+
+
+def _held(foot: np.ndarray, planted: np.ndarray, floor: float, flat: np.ndarray, blend: int, above: float,
+          pos: np.ndarray, legs: Legs, config: CleanupConfig, soft: float | None, max_lower: float
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
+    """Hold the planted feet (:func:`held_offsets`), letting go where a hold would take the body down too far.
+
+    A contact whose held place is farther than the leg reaches needs the body lowered; a model's foot that skates
+    far while its contact channels call it planted (a backward walk's) needed 22 cm: a crouch. Where a leg's hold
+    needs more than ``max_lower`` (metres), its planted frames within ``blend`` frames of it are let go (the foot
+    moves as the input's there) and the rest of the contact is held again, at its own mean place. Returns the
+    planted mask (T, J_f) left, the offsets and weights, and a note saying what was let go ("" if nothing)."""
+    planted = planted.copy()
+    offsets, weights = held_offsets(foot, planted, floor, flat, blend, above)
+    freed = np.zeros(planted.shape[0], dtype=bool)
+    for _ in range(MAX_LET_GO_PASSES):
+        ankles = foot[:, [0, 2]] + offsets[:, [0, 2]]                   # (T, 2, 3) held ankles
+        deep = too_deep(pos, legs, ankles, weights[:, [0, 2]], config.reach, soft, max_lower)    # (T, 2)
+        changed = False
+        for s in range(2):
+            near = fade_weights(deep[:, s], blend) > 0                  # the deep frames and blend frames around
+            hit = near & planted[:, 2 * s: 2 * s + 2].any(axis=1)
+            if hit.any():
+                planted[hit, 2 * s: 2 * s + 2] = False
+                freed |= hit
+                changed = True
+        if not changed:
+            break
+        offsets, weights = held_offsets(foot, planted, floor, flat, blend, above)
+    if not freed.any():
+        return planted, offsets, weights, ""
+    note = (f"a foot let go over {int(freed.sum())} frames where holding it would have taken the body more than "
+            f"{100 * max_lower:.0f} cm down (it slid as the input's)")
+    log.info("clean-up: %s", note)
+    return planted, offsets, weights, note
+
+
 def fast_floor_m(config: CleanupConfig, contact_channels: bool) -> float:
     """Return the fast floor the stage uses (metres, T2M body): ``config.fast_floor_m`` unless None.
 
@@ -292,9 +333,14 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
     own = split if config.own_foot_shape is None else config.own_foot_shape
     # a real foot held above the floor stands there (on the tips of its toes, say); a model's is brought down
     above = np.inf if own else config.max_above_floor_m * scale
-    offsets, weights = held_offsets(foot, planted, floor, flat, blend, above)
+    # a model's held leg is not stretched straighter than its own or soft_reach: the body comes down instead (a
+    # real one's hold is pulled towards its hip, place_legs)
+    soft = None if own else config.soft_reach
+    planted, offsets, weights, let_go = _held(foot, planted, floor, flat, blend, above, smooth, legs, config,
+                                              soft, config.max_lower_m * scale)
+    runs = [(j, a, b) for j in range(4) for a, b in contact_runs(planted[:, j])]
     ankles = foot[:, [0, 2]] + offsets[:, [0, 2]]                       # (T, 2, 3) held ankles
-    body = root_offset(smooth, legs, ankles, weights[:, [0, 2]], config.reach, blend)
+    body = root_offset(smooth, legs, ankles, weights[:, [0, 2]], config.reach, blend, soft)
     out = place_legs(smooth, legs, offsets, weights, body, floor, clearance, ground_root=bool(moving), own_shape=own,
                      fps=fps)
 
@@ -319,7 +365,8 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
         changed_mean_m=float(moved.mean()), changed_max_m=float(moved.max()),
         before=measure_feet(src, fps, feet, floor=floor) if config.measure else None,
         after=measure_feet(result, fps, feet, floor=floor - shift) if config.measure else None,
-        note="" if no_rig is None else f"the result is not a rig's, and exporters will refuse it too: {no_rig}")
+        note="; ".join(n for n in (let_go, "" if no_rig is None else
+                                   f"the result is not a rig's, and exporters will refuse it too: {no_rig}") if n))
     if no_rig is not None:
         log.warning("clean-up: %s", report.note)
     meta = {**motion.metadata, "cleanup": {"floor_m": floor, "floor_shift_m": shift, "contact_runs": len(runs),

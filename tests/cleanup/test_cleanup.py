@@ -269,6 +269,50 @@ def test_a_real_leg_is_not_stretched_straight_by_its_hold():
     assert np.linalg.norm(real[:, ankle] - (p[:, ankle] + offsets[:, 0]), axis=-1).max() < 0.03
 
 
+def test_a_models_held_leg_is_not_stretched_past_its_own_reach():
+    # a model's leg at 95 % of its length whose hold lies 24 cm ahead of the ankle: holding it there needs the leg at
+    # 99.5 % (a knee snapped straight); with soft_reach the body comes down until it is within 98 %
+    from pgr2m.cleanup.foot_lock import root_offset
+
+    m = wave(seconds=0.5)
+    p = m.positions.astype(np.float64).copy()
+    legs = find_legs(m.joint_names, m.parents)
+    hip, knee, ankle = legs.left[:3]
+    half = np.linalg.norm(p[0, knee] - p[0, hip])
+    p[:, knee] = p[:, hip] + np.array([0.0, -0.95 * half, np.sqrt(half ** 2 - (0.95 * half) ** 2)])
+    p[:, ankle] = p[:, hip] + np.array([0.0, -1.9 * half, 0.0])
+    held = p[:, [legs.left.ankle, legs.right.ankle]].copy()
+    held[:, 0, 2] += 0.59 * half                                           # ahead of the hip: 99.5 % of the leg
+    w = np.zeros((len(p), 2))
+    w[:, 0] = 1.0
+
+    def reach(body):
+        return np.linalg.norm(held[:, 0] - (p[:, hip] + body), axis=-1) / (2 * half)
+
+    assert reach(np.zeros((len(p), 3))).min() > 0.99
+    assert not root_offset(p, legs, held, w, 1.0, 4).any()                  # within the leg: not lowered before
+    body = root_offset(p, legs, held, w, 1.0, 4, soft_reach=0.98)
+    assert (body[:, 1] < 0).all() and np.abs(body[:, [0, 2]]).max() < 1e-12
+    assert reach(body).max() < 0.981
+
+
+def test_a_hold_that_would_crouch_the_body_is_let_go():
+    # a model's foot its contact channels call planted for 2 s while the body skates 1.2 m: held at its mean place
+    # the body came down 24 cm to reach it; now the hold is let go where it would need more than max_lower_m, and
+    # the report says so
+    m = wave(seconds=2.0)
+    p = m.positions.astype(np.float64).copy()
+    p[..., 2] += (0.6 * np.arange(len(p)) / m.fps)[:, None]
+    skating = Motion.from_joints(p.astype(np.float32), fps=m.fps)
+    channels = np.zeros((len(p), 4), np.float32)
+    channels[:, :2] = 1.0                                                   # the left foot "planted" throughout
+    before = cleanup_motion(skating, CleanupConfig(max_lower_m=np.inf), contacts=channels).report
+    after = cleanup_motion(skating, contacts=channels).report
+    assert before.body_lowered_max_m > 0.2 and "let go" not in before.note
+    assert after.body_lowered_max_m < CleanupConfig().max_lower_m           # measured: 1.1 cm
+    assert "a foot let go over" in after.note and after.contact_frames < before.contact_frames
+
+
 def test_bad_inputs_say_what_was_expected():
     m = wave(seconds=1.0)
     with pytest.raises(InputError, match="contacts must have shape"):

@@ -46,6 +46,36 @@ def test_generated_motions_do_not_jerk_at_their_ends():
     assert np.mean(ratios) < 2.0, ratios              # measured: 1.50 (the previous decoders: 4.62)
 
 
+def test_the_clean_up_does_not_snap_a_generated_walks_knees_straight():
+    """Holding a generated foot at its contact's mean place stretched the leg to 99.8 % of its length in three
+    frames and back, the knee 128° → 172° → 160° (a pop): the knees' peak acceleration 2.1–3.3 times the walk's
+    own on three seeds. The body now comes down instead (``CleanupConfig.soft_reach``): measured 1.63, 1.68 and
+    0.90 times (docs/cleanup.md, "A model's held leg is not snapped straight")."""
+    from pgr2m.pipeline.generate import (
+        DEFAULT_CLEANUP,
+        cleaned_joints,
+        decode_features,
+        decoded_joints,
+        generate_codes,
+    )
+    from pgr2m.pipeline.text_to_motion import TextToMotionModel
+
+    model = TextToMotionModel.load(default_model_path())
+    codes = generate_codes(model, ["a person walks forward"] * 3, [0, 1, 2], tokens=20)
+    knees = [T2M.joint_names.index("left_knee"), T2M.joint_names.index("right_knee")]
+
+    def peak(j):
+        return np.linalg.norm(j[2:, knees] - 2 * j[1:-1, knees] + j[:-2, knees], axis=-1).max()
+
+    ratios = []
+    for row in range(3):
+        tl = int(codes.lengths[row])
+        feats = decode_features(model, codes.pose[row, :tl], codes.residual[row, :, :tl])
+        raw = decoded_joints(feats)
+        ratios.append(peak(cleaned_joints(model, raw, feats, DEFAULT_CLEANUP)) / peak(raw))
+    assert max(ratios) < 2.0, ratios
+
+
 def test_generate_cli_defaults_to_the_built_in_model(tmp_path):
     from pgr2m.cli import main
 

@@ -19,7 +19,8 @@ clean-up as a fraction of before. ``--plain-low-pass`` runs the stage without it
 low-pass alone, as before they were added) for comparison. *Knee pops*: per clip, the knees' peak acceleration
 after clean-up over before (median and max over the clips, and how many clips it doubled), and the most the body was
 lowered for a held leg to reach (max over the clips). ``--stretch-legs`` runs the stage as before a model's held
-legs were kept within their own stretch and deep holds let go (``soft_reach=None, max_lower_m=inf``).
+legs were kept within their own stretch, deep holds let go and fast crossings between holds widened
+(``soft_reach=None, max_lower_m=inf, crossing_margin=None``).
 
 Targets (issue 15): skating ≤ 2× real mocap in place and in locomotion; no frame with a foot > 1 cm below the
 floor; jitter ≤ real + 10 %; ≥ 2,000 frames/s on one core.
@@ -165,7 +166,8 @@ def main() -> int:
     ap.add_argument("--json", help="also write the table as JSON")
     ap.add_argument("--plain-low-pass", action="store_true", help="no small-detail floors (the low-pass alone)")
     ap.add_argument("--stretch-legs", action="store_true",
-                    help="a model's held legs stretched to full length, no hold let go (the stage before 2026-12-25)")
+                    help="a model's held legs stretched to full length, no hold let go, crossings as the fades make "
+                         "them (the stage before 2026-12-25)")
     args = ap.parse_args()
 
     import torch
@@ -180,7 +182,7 @@ def main() -> int:
 
     plain = {"jitter_floor_m": 0.0, "root_jitter_floor_m": 0.0} if args.plain_low_pass else {}
     if args.stretch_legs:
-        plain.update(soft_reach=None, max_lower_m=float("inf"))
+        plain.update(soft_reach=None, max_lower_m=float("inf"), crossing_margin=None)
     config, fast = replace(CleanupConfig(), **plain), replace(DEFAULT_CLEANUP, **plain)
     gen = generated(args)
     groups = {"real": [(j, None) for j in real_clips(args)], "como": gen["como"], "pgr2m": gen["pgr2m"]}

@@ -35,7 +35,7 @@ from pgr2m.geometry.limb_ik import two_bone_ik
 from pgr2m.geometry.rotations_np import qbetween, qrot
 from pgr2m.geometry.time_filters import gaussian_nearest, minimum_nearest
 
-__all__ = ["spread", "held_offsets", "root_offset", "too_deep", "place_legs", "fade_weights"]
+__all__ = ["spread", "held_offsets", "root_offset", "too_deep", "fast_crossings", "place_legs", "fade_weights"]
 
 _UP = np.array([0.0, 1.0, 0.0])
 IK_SLACK_M = 1e-6      # a straight leg stays straight (a knee bent by 1 mm of slack would move 2 cm)
@@ -92,6 +92,37 @@ def held_offsets(feet: np.ndarray, contacts: np.ndarray, floor: float, flat_heig
             held[a:b, 1] = feet[a:b, j, 1] + (floor + flat_heights[j] + min(max(above, 0.0), max_above) - level)
         offsets[:, j], weights[:, j] = spread(held - feet[:, j], contacts[:, j], blend)
     return offsets, weights
+
+
+def fast_crossings(feet: np.ndarray, planted: np.ndarray, offsets: np.ndarray, fps: float, blend: int,
+                   margin: float) -> np.ndarray:
+    """(T, J_f) the ends of holds to let go because the foot crosses between two holds faster than it moved.
+
+    Two contacts of a joint a short gap apart (at most 2 × ``blend`` frames) are joined by the fades of both
+    holds: the held joint crosses from one held place to the other within the gap. Where the model's contact
+    channels call a foot planted through most of a step, the places lie 20–38 cm apart and the gap is a frame or
+    two: the foot slid across at up to 2.6 m/s where the input's took 0.35 s, and the knee popped. Where the
+    held path inside the gap and ``blend`` frames around it is faster than ``margin`` × the input joint's own
+    fastest there, the last frame of the first hold and the first of the second are returned (each kept if it is
+    its hold's only frame); ``feet`` (T, J_f, 3) the input, ``offsets`` from :func:`held_offsets`."""
+    t, k, _ = feet.shape
+    out = np.zeros((t, k), dtype=bool)
+    held = feet + offsets
+    for j in range(k):
+        runs = contact_runs(planted[:, j])
+        for (a, b), (c, d) in zip(runs[:-1], runs[1:], strict=True):
+            if c - b > 2 * blend:
+                continue
+            lo, hi = max(0, b - blend), min(t, c + blend)
+            path = np.linalg.norm(np.diff(held[lo:hi, j][:, [0, 2]], axis=0), axis=-1)
+            own = np.linalg.norm(np.diff(feet[lo:hi, j][:, [0, 2]], axis=0), axis=-1)
+            if path.max(initial=0.0) * fps <= margin * own.max(initial=0.0) * fps + 1e-6:
+                continue
+            if b - a > 1:
+                out[b - 1, j] = True
+            if d - c > 1:
+                out[c, j] = True
+    return out
 
 
 def _smooth(x: np.ndarray, sigma: float) -> np.ndarray:

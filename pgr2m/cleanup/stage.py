@@ -35,7 +35,14 @@ from typing import NamedTuple
 import numpy as np
 
 from pgr2m.cleanup.contacts import ContactConfig, contact_runs, detect_contacts, foot_speeds, split_steps
-from pgr2m.cleanup.foot_lock import fade_weights, held_offsets, place_legs, root_offset, too_deep
+from pgr2m.cleanup.foot_lock import (
+    fade_weights,
+    fast_crossings,
+    held_offsets,
+    place_legs,
+    root_offset,
+    too_deep,
+)
 from pgr2m.cleanup.legs import Legs, find_legs
 from pgr2m.cleanup.smoothing import bone_lengths, low_pass, remove_jitter, rigid_lengths
 from pgr2m.errors import InputError
@@ -67,6 +74,8 @@ class CleanupConfig:
     soft_reach: float | None = 0.98        # a model's held leg, no further than this or its own stretch (None: reach;
     #                                        docs/cleanup.md, "A model's held leg is not snapped straight")
     max_lower_m: float = 0.05              # a hold that needs the body lower than this is let go (a crouch otherwise)
+    crossing_margin: float | None = 1.25   # a model's foot crosses between two holds at most this much faster than
+    #                                        the input's did: the holds' ends are let go (None: as the fades join them)
     default_ankle_height_m: float = 0.095  # flat foot, when the motion has no slow, low toe frame to measure it
     max_above_floor_m: float = 0.015       # a planted foot this close above the floor keeps its height (a model's;
     #                                        a real one, own_foot_shape, keeps any height above it)
@@ -224,26 +233,32 @@ def _untouched(motion: Motion, note: str, before: FootMeasures | None) -> Cleanu
     return CleanupResult(motion, CleanupReport(False, 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, before, before, note))
 
 
-MAX_LET_GO_PASSES = 4   # holds let go and the rest held again at most this often
+MAX_LET_GO_PASSES = 8   # holds let go and the rest held again at most this often
 
 
 def _held(foot: np.ndarray, planted: np.ndarray, floor: float, flat: np.ndarray, blend: int, above: float,
-          pos: np.ndarray, legs: Legs, config: CleanupConfig, soft: float | None, max_lower: float
-          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
+          pos: np.ndarray, legs: Legs, config: CleanupConfig, soft: float | None, max_lower: float, fps: float,
+          crossing: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
     """Hold the planted feet (:func:`held_offsets`), letting go where a hold would take the body down too far.
 
     A contact whose held place is farther than the leg reaches needs the body lowered; a model's foot that skates
     far while its contact channels call it planted (a backward walk's) needed 22 cm: a crouch. Where a leg's hold
     needs more than ``max_lower`` (metres), its planted frames within ``blend`` frames of it are let go (the foot
-    moves as the input's there) and the rest of the contact is held again, at its own mean place. Returns the
-    planted mask (T, J_f) left, the offsets and weights, and a note saying what was let go ("" if nothing)."""
+    moves as the input's there) and the rest of the contact is held again, at its own mean place. With
+    ``crossing`` (a model's feet), two holds of a joint whose fades join them faster than the input foot moved
+    there (:func:`~pgr2m.cleanup.foot_lock.fast_crossings`) lose a frame at each end per pass, until the foot
+    crosses no faster than ``crossing`` × the input's. Returns the planted mask (T, J_f) left, the offsets and
+    weights, and a note saying what was let go for the body ("" if nothing)."""
     planted = planted.copy()
     offsets, weights = held_offsets(foot, planted, floor, flat, blend, above)
     freed = np.zeros(planted.shape[0], dtype=bool)
     for _ in range(MAX_LET_GO_PASSES):
         ankles = foot[:, [0, 2]] + offsets[:, [0, 2]]                   # (T, 2, 3) held ankles
         deep = too_deep(pos, legs, ankles, weights[:, [0, 2]], config.reach, soft, max_lower)    # (T, 2)
-        changed = False
+        fast = (fast_crossings(foot, planted, offsets, fps, blend, crossing) if crossing is not None
+                else np.zeros_like(planted))
+        changed = bool(fast.any())
+        planted &= ~fast
         for s in range(2):
             near = fade_weights(deep[:, s], blend) > 0                  # the deep frames and blend frames around
             hit = near & planted[:, 2 * s: 2 * s + 2].any(axis=1)
@@ -337,7 +352,8 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
     # real one's hold is pulled towards its hip, place_legs)
     soft = None if own else config.soft_reach
     planted, offsets, weights, let_go = _held(foot, planted, floor, flat, blend, above, smooth, legs, config,
-                                              soft, config.max_lower_m * scale)
+                                              soft, config.max_lower_m * scale, fps,
+                                              None if own else config.crossing_margin)
     runs = [(j, a, b) for j in range(4) for a, b in contact_runs(planted[:, j])]
     ankles = foot[:, [0, 2]] + offsets[:, [0, 2]]                       # (T, 2, 3) held ankles
     body = root_offset(smooth, legs, ankles, weights[:, [0, 2]], config.reach, blend, soft)

@@ -702,3 +702,36 @@ def test_cli_cleans_a_bvh_take_back_onto_its_own_skeleton(tmp_path, capsys, star
     assert main(["cleanup", str(tmp_path / "slow.npz"), "--out", str(tmp_path / "slow_clean.npz")]) == 0
     assert main(["cleanup", str(take), "--out", str(tmp_path / "clean.txt")]) == 2
     assert "unknown output '.txt'" in capsys.readouterr().err and not (tmp_path / "clean.txt").exists()
+
+
+def test_a_foot_does_not_cross_between_two_holds_faster_than_it_moved():
+    # the model's channels call a foot planted through most of a 30 cm step (0.74 m/s at most), with a one-frame
+    # gap: the two holds' fades joined them within it and the held foot crossed at 2.7 m/s (a knee pop); the
+    # holds' ends are let go until it crosses no faster than 1.25 × the input's
+    from pgr2m.cleanup.foot_lock import fast_crossings, held_offsets
+
+    t = 40
+    u = np.clip((np.arange(t) - 8) / 12.0, 0, 1)
+    feet = np.zeros((t, 4, 3))
+    feet[:, :, 1] = [0.1, 0.0, 0.1, 0.0]
+    feet[:, 0, 2] = feet[:, 1, 2] = 0.30 * u * u * (3 - 2 * u)
+    planted = np.ones((t, 4), bool)
+    planted[14, :2] = False
+    flat = np.array([0.1, 0.0, 0.1, 0.0])
+
+    def fastest(offsets):
+        return np.linalg.norm(np.diff((feet + offsets)[:, 0][:, [0, 2]], axis=0), axis=-1).max() * 20.0
+
+    own = fastest(np.zeros_like(feet))
+    offsets, _ = held_offsets(feet, planted, 0.0, flat, 4, 0.015)
+    assert fastest(offsets) > 3 * own                                     # measured: 2.70 against 0.74 m/s
+    ends = fast_crossings(feet, planted, offsets, 20.0, 4, 1.25)
+    assert set(np.flatnonzero(ends[:, 0])) == {13, 15} and not ends[:, 2:].any()   # the standing foot is left
+    for _ in range(8):
+        ends = fast_crossings(feet, planted, offsets, 20.0, 4, 1.25)
+        if not ends.any():
+            break
+        planted &= ~ends
+        offsets, _ = held_offsets(feet, planted, 0.0, flat, 4, 0.015)
+    assert fastest(offsets) <= 1.25 * own + 1e-9
+    assert planted[:11, 0].all() and planted[18:, 0].all() and planted[:, 2:].all()

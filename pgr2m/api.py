@@ -79,10 +79,13 @@ def edit(motion: Motion, instruction: str | None = None, model: Any = "default",
          frames: tuple[int, int] | None = None, **options: Any) -> EditResult:
     """Edit ``motion`` over ``frames`` (start, stop) by an ``instruction`` in plain words and/or ``changes``.
 
-    ``changes`` as ``["left elbow: straight", …]``; ``options`` as :func:`pgr2m.pipeline.edit.edit`.
+    ``changes`` as ``["left elbow: straight", …]``; ``options`` as :func:`pgr2m.pipeline.edit.edit`. The span is
+    cleaned up (planted feet, a floor, no jitter; every other frame kept bit-identical) unless ``cleanup=False``,
+    as ``pgr2m edit`` does unless ``--no-cleanup``.
     """
     from pgr2m.pipeline.edit import edit as _edit
 
+    options.setdefault("cleanup", True)
     return _edit(motion, _model(model), frames=frames, instruction=instruction, **options)
 
 

@@ -36,3 +36,15 @@ def test_readme_python_example_runs(tmp_path, monkeypatch, capsys):
         assert (tmp_path / name).stat().st_size > 1000, name
     back = pgr2m.load_motion(tmp_path / "walk.bvh")
     assert back.positions.shape == (80, 22, 3)
+
+
+@pytest.mark.skipif(default_model_path() is None, reason="no built-in default model in pgr2m/weights/default")
+def test_the_python_edit_cleans_up_as_the_command_line_does():
+    # pgr2m.edit left the span's feet as the edit made them while `pgr2m edit` planted them (its default)
+    model = pgr2m.load_model()
+    walk, = pgr2m.generate("a person walks forward", model, seconds=4, seed=0)
+    cleaned = pgr2m.edit(walk, "feet apart", model, frames=(20, 60))
+    raw = pgr2m.edit(walk, "feet apart", model, frames=(20, 60), cleanup=False)
+    assert cleaned.motion.metadata["edit"]["cleanup"] is True
+    assert raw.motion.metadata["edit"]["cleanup"] is False
+    assert (cleaned.motion.positions[:20] == walk.positions[:20]).all()

@@ -11,9 +11,12 @@ pop; between two close runs the two fades are mixed. The foot pivots about which
 Where both are, a real foot (``own_shape``: mocap, files) is held at its toe and keeps its own shape about it, a
 model's at its heel with the toe at the foot's length (:func:`place_legs`).
 
-The hip must reach the held ankle: where the leg would have to be longer than ``reach`` × its length, the whole
-body is moved (down, and sideways when even a straight vertical leg is too short) by the smallest offset, spread
-over the neighbouring frames and smoothed so the body does not bob. The leg is then solved by
+The hip must reach the held ankle: where the leg would have to be longer than ``reach`` × its length (a model's:
+than its own stretch or ``soft_reach`` × its length, whichever is longer, so that a hold does not snap its knee
+straight), the whole body is moved (down, and sideways when even a straight vertical leg is too short) by the
+smallest offset, spread over the neighbouring frames and smoothed so the body does not bob; :func:`too_deep` says
+where that would be a crouch and :func:`fast_crossings` where two holds carry the foot faster than it moved, for the
+stage to let those holds go. The leg is then solved by
 :func:`pgr2m.geometry.limb_ik.two_bone_ik` with the knee kept on the side it was bending to, and no foot joint
 ends below its floor clearance. *The side it was bending to* is taken relative to the leg itself: the input knee's
 direction is turned by the shortest rotation that takes the input leg's axis (hip → ankle) to the solved one

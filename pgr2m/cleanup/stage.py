@@ -11,7 +11,9 @@
 4. **the floor**: under the lowest planted foot (the lowest run's mean sole height); every planted foot stands
    on it, and with ``floor_to_zero`` the motion is moved so that the floor is y = 0;
 5. **foot locking** (:mod:`pgr2m.cleanup.foot_lock`): held feet, legs by two-bone IK, the body lowered where a leg
-   cannot reach, no foot joint below the floor;
+   cannot reach (a model's leg: past its own stretch or ``soft_reach``), a hold let go where it would take the
+   body more than ``max_lower_m`` down or carry a model's foot between two holds faster than it moved
+   (``crossing_margin``), no foot joint below the floor;
 6. ``keep`` frames come out bit-identical, with a smoothstep blend of ``blend_s`` into the cleaned frames.
 
 A motion with no contact at all (a jump's flight, a swim) is returned unchanged; the report says so. Bones are

@@ -17,7 +17,8 @@ joint relative to the root's horizontal place): the RMS of the part slower than 
 hands (wrists, elbows) and of the trunk, and each joint's spread over the clip (standard deviation), after
 clean-up as a fraction of before. ``--plain-low-pass`` runs the stage without its small-detail floors (the
 low-pass alone, as before they were added) for comparison. *Knee pops*: per clip, the knees' peak acceleration
-after clean-up over before (median and max over the clips, and how many clips it doubled), and the most the body was
+after clean-up over before (median and max over the clips, and how many clips it doubled; also for any joint, its
+peak before taken as at least 2 m/s²), and the most the body was
 lowered for a held leg to reach (max over the clips). ``--stretch-legs`` runs the stage as before a model's held
 legs were kept within their own stretch, deep holds let go and fast crossings between holds widened
 (``soft_reach=None, max_lower_m=inf, crossing_margin=None``).
@@ -154,6 +155,14 @@ def knee_peak(joints: np.ndarray) -> float:
     return float(np.linalg.norm(k[2:] - 2 * k[1:-1] + k[:-2], axis=-1).max() * 400.0)
 
 
+def joint_peak_ratio(before: np.ndarray, after: np.ndarray, floor_mps2: float = 2.0) -> float:
+    """The largest ratio over joints of the peak acceleration after to before (before taken as at least 2 m/s²)."""
+    def peaks(j):
+        j = np.asarray(j, dtype=np.float64)
+        return np.linalg.norm(j[2:] - 2 * j[1:-1] + j[:-2], axis=-1).max(axis=0) * 400.0      # (J,)
+    return float((peaks(after) / np.maximum(peaks(before), floor_mps2)).max())
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--model", default="default", help="model bundle or run (default: the built-in model)")
@@ -194,7 +203,7 @@ def main() -> int:
     for name, items in groups.items():
         if not items:
             continue
-        before, after, moved, none, sums, pops, lowered = [], [], [], 0, [], [], []
+        before, after, moved, none, sums, pops, lowered, any_pops = [], [], [], 0, [], [], [], []
         for joints, contacts in items:
             m = Motion.from_joints(joints, fps=20.0)
             res = cleanup_motion(m, config, contacts=contacts)
@@ -202,6 +211,7 @@ def main() -> int:
             after.append(measure_feet(res.motion.positions, 20.0))
             moved.append(res.report.changed_mean_m)
             pops.append(knee_peak(res.motion.positions) / max(knee_peak(joints), 1e-9))
+            any_pops.append(joint_peak_ratio(joints, res.motion.positions))
             lowered.append(res.report.body_lowered_max_m)
             none += not res.report.found_contact
             if not before[-1].locomotion:
@@ -210,7 +220,8 @@ def main() -> int:
         changed[name] = float(np.mean(moved))
         nocontact[name] = none
         knee_pops[name] = {"median": float(np.median(pops)), "max": float(np.max(pops)),
-                           "doubled": int(np.sum(np.array(pops) > 2.0)), "lowered_max_m": float(np.max(lowered))}
+                           "doubled": int(np.sum(np.array(pops) > 2.0)), "lowered_max_m": float(np.max(lowered)),
+                           "any_joint_doubled": int(np.sum(np.array(any_pops) > 2.0))}
         kept[name] = ({k: float(np.sqrt(sum(s[k][0] for s in sums) / sum(s[k][1] for s in sums))) for k in sums[0]}
                       if sums else {})                        # a small run may have no in-place clip
 
@@ -232,6 +243,8 @@ def main() -> int:
         ("" if w == "before" else f"{knee_pops[g]['median']:.2f}; {knee_pops[g]['max']:.2f}") for g, w in cols) + " |")
     print("| clips whose knees' peak acceleration the clean-up doubled | " + " | ".join(
         ("" if w == "before" else str(knee_pops[g]["doubled"])) for g, w in cols) + " |")
+    print("| clips with any joint's peak acceleration doubled (over 2 m/s²) | " + " | ".join(
+        ("" if w == "before" else str(knee_pops[g]["any_joint_doubled"])) for g, w in cols) + " |")
     print("| body lowered for a held leg, max over the clips (cm) | " + " | ".join(
         ("" if w == "before" else f"{100 * knee_pops[g]['lowered_max_m']:.1f}") for g, w in cols) + " |")
     print("clips per group: " + ", ".join(f"{g} {table[g]['before']['clips']} "

@@ -44,6 +44,9 @@ _UP = np.array([0.0, 1.0, 0.0])
 IK_SLACK_M = 1e-6      # a straight leg stays straight (a knee bent by 1 mm of slack would move 2 cm)
 KNEE_SIDE_M = 0.01     # a knee standing off its leg by less than ~this takes its side from its neighbours
 KNEE_SIDE_S = 0.1      # over about this long (σ of their average)
+OWN_STRETCH_SLACK = 0.005  # a model's held leg may stretch this share of its length past its own (with soft_reach):
+#                            none lowered every standing body ~2.4 mm and CoMo's cleaned FID went 0.366 → 0.446
+#                            (docs/cleanup.md, "A model's held leg is not snapped straight")
 OWN_REACH = 0.95       # a real foot's hold may stretch its leg to this share of its length, or as far as the input's
 
 
@@ -137,7 +140,7 @@ def _lowering(pos: np.ndarray, legs: Legs, ankle_targets: np.ndarray, weights: n
     """Per leg, how far the body must come down (T, 2; ≤ 0) and move sideways (T, 2, 3) for its held ankle.
 
     A leg reaches ``reach`` of its length; with ``soft_reach`` no further than that share or the input's own
-    stretch, whichever is longer (frames where the leg is not held need nothing)."""
+    stretch + :data:`OWN_STRETCH_SLACK`, whichever is longer (frames where the leg is not held need nothing)."""
     t = pos.shape[0]
     down = np.zeros((t, 2))
     side = np.zeros((t, 2, 3))
@@ -148,7 +151,7 @@ def _lowering(pos: np.ndarray, legs: Legs, ankle_targets: np.ndarray, weights: n
         share = np.full(t, reach)
         if soft_reach is not None:
             own = np.linalg.norm(pos[:, leg.ankle] - hip, axis=-1) / np.maximum(full, 1e-9)
-            share = np.minimum(share, np.maximum(own, soft_reach))
+            share = np.minimum(share, np.maximum(own + OWN_STRETCH_SLACK, soft_reach))
         length = share * full
         v = ankle_targets[:, s] - hip
         flat = np.hypot(v[:, 0], v[:, 2])
@@ -174,8 +177,8 @@ def root_offset(pos: np.ndarray, legs: Legs, ankle_targets: np.ndarray, weights:
 
     ``ankle_targets`` (T, 2, 3) left and right held ankles, ``weights`` (T, 2) how much each is held. A leg
     stretches to ``reach`` of its length; with ``soft_reach`` (a model's feet) no further than that share or
-    its own stretch: holding a model's sliding foot at its mean place stretched the leg from its own 94 % to
-    99.8 % of its length in three frames and back (a walk's knee 128° → 172° → 160°: a pop)."""
+    its own stretch (and a little slack): holding a model's sliding foot at its mean place stretched the leg from
+    its own 94 % to 99.8 % of its length in three frames and back (a walk's knee 128° → 172° → 160°: a pop)."""
     t = pos.shape[0]
     need, sides = _lowering(pos, legs, ankle_targets, weights, reach, soft_reach)
     down = need.min(axis=1)

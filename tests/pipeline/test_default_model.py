@@ -49,8 +49,8 @@ def test_generated_motions_do_not_jerk_at_their_ends():
 def test_the_clean_up_does_not_snap_a_generated_walks_knees_straight():
     """Holding a generated foot at its contact's mean place stretched the leg to 99.8 % of its length in three
     frames and back, the knee 128° → 172° → 160° (a pop): the knees' peak acceleration 2.1–3.3 times the walk's
-    own on three seeds. The body now comes down instead (``CleanupConfig.soft_reach``): measured 1.63, 1.68 and
-    0.90 times (docs/cleanup.md, "A model's held leg is not snapped straight")."""
+    own on three seeds. The body now comes down instead (``CleanupConfig.soft_reach``): measured 1.62, 1.71 and
+    1.11 times (docs/cleanup.md, "A model's held leg is not snapped straight")."""
     from pgr2m.pipeline.generate import (
         DEFAULT_CLEANUP,
         cleaned_joints,

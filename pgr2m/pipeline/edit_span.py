@@ -471,11 +471,13 @@ def clean_span(source: Motion, edited: np.ndarray, keep: np.ndarray, weights: np
                                  CleanupConfig(blend_s=fade, split_steps=split, own_foot_shape=split), keep=keep)
         s2 = seam_speeds(cleaned.motion.positions, source.positions, weights, start, stop, fps, pace)
         if best is None or s2.worst < best[1].worst:
-            best = (cleaned.motion.positions, s2, fade)
+            best = (cleaned.motion.positions, s2, fade, cleaned.report.note)
         fade *= 2
         if s2.ok or not was_ok or fade * fps > max((stop - start) // 2, 1):
             break
-    out, got, fade = best
+    out, got, fade, note = best
     said = [] if fade == first else [f"the span's clean-up faded in over {fade:g} s (not {first:g} s) to keep the "
                                      "seams within the motion's peak speed"]
+    if note:                                  # what the clean-up let go or could not do: said, not dropped
+        said.append(f"the span's clean-up: {note}")
     return out, got, said

@@ -75,3 +75,26 @@ def test_the_chosen_transition_is_no_faster_than_any_eased_one():
                          span_weights(80, a, b, n), a, b, FPS).worst for n in range(6, 21)]
     assert speeds.worst <= min(eased) + 1e-9
     assert speeds.worst < 1.2 * speeds.limit          # an arm raised 170° in a second, against a 3 m/s swing
+
+
+def test_what_the_spans_clean_up_let_go_is_said():
+    # the edit's clean-up dropped its report: a foot it let go (a hold that would have crouched the body) went
+    # unsaid; the edit's notes now carry it
+    from pgr2m.data.procedural import wave
+    from pgr2m.motion import Motion
+    from pgr2m.pipeline.edit_span import clean_span
+
+    m = wave(seconds=3.0)
+    p = m.positions.astype(np.float64).copy()
+    p[..., 2] += (0.3 * np.arange(len(p)) / m.fps)[:, None]          # the whole body skates 0.9 m, feet too
+    src = Motion.from_joints(p.astype(np.float32), fps=m.fps)
+    a, b = 10, 50
+    w = np.zeros(src.num_frames)
+    w[a:b] = 1.0
+    keep = np.ones(src.num_frames, bool)
+    keep[a:b] = False
+    edited = src.positions.astype(np.float64)
+    speeds = seam_speeds(edited, src.positions, w, a, b, src.fps)
+    out, _, said = clean_span(src, edited, keep, w, a, b, 1.0, speeds, generated=True)
+    assert any("clean-up: a foot let go over" in s for s in said), said
+    assert (out[keep] == src.positions[keep]).all()

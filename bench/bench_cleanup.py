@@ -149,18 +149,20 @@ def kept_motion(before: np.ndarray, after: np.ndarray) -> dict[str, tuple[float,
 KNEES = [4, 5]   # T2M left, right knee
 
 
+def peak_accelerations(joints: np.ndarray) -> np.ndarray:
+    """(J,) each joint's peak acceleration (m/s², at 20 fps) over a clip (T, J, 3)."""
+    j = np.asarray(joints, dtype=np.float64)
+    return np.linalg.norm(j[2:] - 2 * j[1:-1] + j[:-2], axis=-1).max(axis=0) * 400.0
+
+
 def knee_peak(joints: np.ndarray) -> float:
     """The knees' peak acceleration (m/s², at 20 fps) over a clip (T, 22, 3)."""
-    k = np.asarray(joints, dtype=np.float64)[:, KNEES]
-    return float(np.linalg.norm(k[2:] - 2 * k[1:-1] + k[:-2], axis=-1).max() * 400.0)
+    return float(peak_accelerations(joints)[KNEES].max())
 
 
 def joint_peak_ratio(before: np.ndarray, after: np.ndarray, floor_mps2: float = 2.0) -> float:
     """The largest ratio over joints of the peak acceleration after to before (before taken as at least 2 m/s²)."""
-    def peaks(j):
-        j = np.asarray(j, dtype=np.float64)
-        return np.linalg.norm(j[2:] - 2 * j[1:-1] + j[:-2], axis=-1).max(axis=0) * 400.0      # (J,)
-    return float((peaks(after) / np.maximum(peaks(before), floor_mps2)).max())
+    return float((peak_accelerations(after) / np.maximum(peak_accelerations(before), floor_mps2)).max())
 
 
 def main() -> int:

@@ -239,7 +239,7 @@ MAX_LET_GO_PASSES = 8   # holds let go and the rest held again at most this ofte
 
 
 def _held(foot: np.ndarray, planted: np.ndarray, floor: float, flat: np.ndarray, blend: int, above: float,
-          pos: np.ndarray, legs: Legs, config: CleanupConfig, soft: float | None, max_lower: float, fps: float,
+          pos: np.ndarray, legs: Legs, reach: float, soft: float | None, max_lower: float, fps: float,
           crossing: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
     """Hold the planted feet (:func:`held_offsets`), letting go where a hold would take the body down too far.
 
@@ -256,7 +256,7 @@ def _held(foot: np.ndarray, planted: np.ndarray, floor: float, flat: np.ndarray,
     freed = np.zeros(planted.shape[0], dtype=bool)
     for _ in range(MAX_LET_GO_PASSES):
         ankles = foot[:, [0, 2]] + offsets[:, [0, 2]]                   # (T, 2, 3) held ankles
-        deep = too_deep(pos, legs, ankles, weights[:, [0, 2]], config.reach, soft, max_lower)    # (T, 2)
+        deep = too_deep(pos, legs, ankles, weights[:, [0, 2]], reach, soft, max_lower)           # (T, 2)
         fast = (fast_crossings(foot, planted, offsets, fps, blend, crossing) if crossing is not None
                 else np.zeros_like(planted))
         changed = bool(fast.any())
@@ -353,7 +353,7 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
     # a model's held leg is not stretched straighter than its own or soft_reach: the body comes down instead (a
     # real one's hold is pulled towards its hip, place_legs)
     soft = None if own else config.soft_reach
-    planted, offsets, weights, let_go = _held(foot, planted, floor, flat, blend, above, smooth, legs, config,
+    planted, offsets, weights, let_go = _held(foot, planted, floor, flat, blend, above, smooth, legs, config.reach,
                                               soft, config.max_lower_m * scale, fps,
                                               None if own else config.crossing_margin)
     runs = [(j, a, b) for j in range(4) for a, b in contact_runs(planted[:, j])]

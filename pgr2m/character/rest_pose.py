@@ -22,7 +22,7 @@ from pgr2m.geometry.rotations import matrix_to_quat, qmul
 
 __all__ = ["stands", "facing_forward", "flattest", "standing_rest", "placement", "moved"]
 
-log = logging.getLogger("pgr2m.character.transfer")     # its messages are the transfer's, as they were
+log = logging.getLogger(__name__)
 
 def stands(rest: np.ndarray, cmap: dict[str, int]) -> bool:
     """Whether a rest pose (J, 3) is a standing figure: both legs (hip → ankle) point away from the spine."""

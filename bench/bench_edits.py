@@ -71,7 +71,7 @@ def main() -> int:
         span = tuple(span[0]) if span else SPAN
         if prompt not in motions:
             motions[prompt] = generate(prompt, model, seconds=4.0, seed=0)[0]
-        res = edit(motions[prompt], model, frames=span, instruction=instruction, changes=changes)
+        res = edit(motions[prompt], model, frames=span, instruction=instruction, changes=changes, cleanup=False)
         r = res.report
         seams = "/".join("–" if v is None else f"{v:.2f}" for v in (r.seam_start_mps, r.seam_stop_mps))
         for e, dec in zip(r.effects, r.decoder_reached, strict=True):

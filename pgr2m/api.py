@@ -85,7 +85,6 @@ def edit(motion: Motion, instruction: str | None = None, model: Any = "default",
     """
     from pgr2m.pipeline.edit import edit as _edit
 
-    options.setdefault("cleanup", True)
     return _edit(motion, _model(model), frames=frames, instruction=instruction, **options)
 
 

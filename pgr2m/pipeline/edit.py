@@ -330,14 +330,15 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
          frames: tuple[int, int] | None = None, changes: Sequence[str | Change | tuple[int, int]] = (),
          instruction: str | None = None, text: str | None = None, residual: str = "refine", seed: int = 0,
          greedy: bool = True, blend: int | None = None, threads: int | ThreadPlan | None = None,
-         cleanup: bool = False, precision: str | None = None, strict_vocabulary: bool = False) -> EditResult:
+         cleanup: bool = True, precision: str | None = None, strict_vocabulary: bool = False) -> EditResult:
     """Edit ``source`` over ``frames`` = (start, stop), its own frames, half-open (None = the whole motion).
 
     ``model``: a loaded model, a path, or ``"default"`` (the built-in model). ``blend``: transition frames at
     each seam (None: automatic, module docstring). ``text``: the caption for the Refine Transformer (default:
     the motion's own). Instruction moves are made first, ``changes`` (labels) last. ``threads``: a count for
-    every model stage, or a :class:`~pgr2m.pipeline.threads.ThreadPlan`. ``cleanup``: run the motion clean-up
-    (:func:`pgr2m.cleanup.cleanup_motion`) on the span only, every other frame kept bit-identical.
+    every model stage, or a :class:`~pgr2m.pipeline.threads.ThreadPlan`. ``cleanup`` (on by default, as
+    in :func:`~pgr2m.pipeline.generate.generate`): run the motion clean-up (:func:`pgr2m.cleanup.cleanup_motion`)
+    on the span only, every other frame kept bit-identical; False: the span as the model decoded it.
     ``precision``: of the base and refine Transformers, ``"fp32"`` or ``"int8"`` (None: the model's own;
     :meth:`~pgr2m.pipeline.generate.TextToMotionModel.with_precision`), recorded in the metadata.
     ``strict_vocabulary``: refuse a ``text`` the model does not know or was measured to do poorly, before

@@ -246,9 +246,9 @@ RULE_WORDS = {
 def test_every_rule_moves_the_body_the_asked_way_and_nothing_else(rule, walk_motion, wave_motion, model):
     src = (wave_motion if rule in ("straighten elbow", "lower arm", "hands together") else walk_motion)
     if rule in ("stand upright", "straighten knee"):               # needs something to undo: a bent source
-        src = edit(src, model, instruction="lean forward" if rule == "stand upright" else "bend the right knee"
-                   ).motion
-    res = edit(src, model, frames=(10, 34), instruction=RULE_WORDS[rule])
+        src = edit(src, model, instruction="lean forward" if rule == "stand upright" else "bend the right knee",
+                   cleanup=False).motion
+    res = edit(src, model, frames=(10, 34), instruction=RULE_WORDS[rule], cleanup=False)  # the rule's move alone
     if rule in ("turn", "walk faster", "walk slower", "stop"):
         _outside_follows_the_path(res, src, 10, 34)
     else:
@@ -269,7 +269,7 @@ def test_a_standing_foot_stays_where_it_stands_through_the_blends(walk_motion, m
     from pgr2m.pipeline.locomotion import standing_feet
 
     src = walk_motion.positions.astype(np.float64)
-    res = edit(walk_motion, model, frames=(10, 34), instruction="feet apart")
+    res = edit(walk_motion, model, frames=(10, 34), instruction="feet apart", cleanup=False)  # the blend's own feet
     out = res.motion.positions.astype(np.float64)
     share = standing_feet(src, walk_motion.fps)[0]                                   # (T, 2) left, right
     for f, foot in enumerate(((7, 10), (8, 11))):                                   # ankle and toe
@@ -327,7 +327,7 @@ def test_rule_effects_measured_independently(walk_motion, model):
 def test_set_labels_land_in_their_bin(spec, walk_motion, model):
     cat, b = parse_edit_spec(spec)
     # the hand from the hip to over the shoulder needs ~0.5 s each side at the walk's own peak speed
-    res = edit(walk_motion, model, frames=(8, 52), changes=[spec])
+    res = edit(walk_motion, model, frames=(8, 52), changes=[spec], cleanup=False)   # the label's move alone
     _outside_is_the_source(res, walk_motion, 8, 52)
     held = res.weights >= 1
     assert held.sum() >= 8 and res.report.seams_ok
@@ -631,7 +631,7 @@ def test_locomotion_changes_the_path_from_the_span_on(walk_motion, model):
     travel = lambda x: np.linalg.norm(np.diff(x[:, 0, [0, 2]], axis=0), axis=-1).sum()  # noqa: E731
     feet = lambda x: np.linalg.norm(np.diff(x[:, [7, 8, 10, 11]][..., [0, 2]], axis=0), axis=-1).max() * src.fps  # noqa: E731
     # a turn to the motion's end: the body faces a quarter turn to its left (+X from +Z) by the last frame
-    res = edit(src, model, frames=(30, 60), instruction="turn left")
+    res = edit(src, model, frames=(30, 60), instruction="turn left", cleanup=False)  # the path's geometry alone
     _outside_follows_the_path(res, src, 30, 60)
     j1 = res.motion.positions.astype(np.float64)
     turned = _heading(j1) - _heading(j0)
@@ -641,7 +641,7 @@ def test_locomotion_changes_the_path_from_the_span_on(walk_motion, model):
     assert res.report.effects[0].reached >= 0.8 and res.report.seams_ok
     # a turn, faster, slower and a stop inside a span with source after it: the motion goes on from the span
     for ins, how in (("turn left", "turn"), ("walk faster", "more"), ("walk slower", "less"), ("stop", "none")):
-        res = edit(src, model, frames=(10, 40), instruction=ins)
+        res = edit(src, model, frames=(10, 40), instruction=ins, cleanup=False)  # a clean-up moves a loop's frames
         _outside_follows_the_path(res, src, 10, 40)
         j1 = res.motion.positions.astype(np.float64)
         held = np.flatnonzero(res.weights >= 1)
@@ -857,7 +857,7 @@ def test_a_motion_unlike_its_own_end_is_not_looped(walk_motion):
 
 def test_a_faster_pace_past_the_end_of_any_other_motion_goes_on_from_its_own_frames(walk_motion, model):
     src = walk_motion                                             # the procedural walk: not the model's
-    res = edit(src, model, frames=(10, 34), instruction="walk much faster")
+    res = edit(src, model, frames=(10, 34), instruction="walk much faster", cleanup=False)  # its own frames, as they are
     r = res.report
     assert "from its own frames" in " ".join(r.notes) and not any("holds that frame" in n for n in r.notes), r
     assert re.search(r"frames of its own frames from \d+ on, again", r.after_span), r.after_span

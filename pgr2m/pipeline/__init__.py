@@ -18,9 +18,11 @@
 * :mod:`pgr2m.pipeline.locomotion` — instructions about the root's path and pace (turn, faster, slower, stop)
 * :mod:`pgr2m.pipeline.continuation` — a motion the model made, continued past its last frame (for a faster pace)
 * :mod:`pgr2m.pipeline.edit_carry` — an edit's locomotion moves carried past their span, and the frames each shows
+* :mod:`pgr2m.pipeline.edit_codes` — an edit's codes: the source tokenized, its pose codes changed over the span
 * :mod:`pgr2m.pipeline.edit_decoder` — PGR²M's decoded edit made on the source's own limbs
-* :mod:`pgr2m.pipeline.edit_span` — the edited span blended into the source: weights, seams, joint speeds, and
-  its clean-up with the frames outside it kept
+* :mod:`pgr2m.pipeline.edit_span` — the edited span blended into the source: weights, and the blend that keeps
+  its seams within the motion's own speed
+* :mod:`pgr2m.pipeline.edit_seams` — the seams' joint speeds, and the span's clean-up with the frames outside it kept
 * :mod:`pgr2m.pipeline.edit_feet` — a standing foot kept through an edit's blends
 * :mod:`pgr2m.pipeline.edit_effects` — what each asked change reached, and what else moved
 * :mod:`pgr2m.pipeline.edit_report` — the edit's report
@@ -28,4 +30,5 @@
 
 __all__ = ["bundle", "text_to_motion", "generate", "vocabulary", "vocab_build", "timeline", "shots", "edit",
            "instructions", "pose_moves", "leg_moves", "limbs", "label_moves", "locomotion", "continuation",
-           "edit_carry", "edit_decoder", "edit_span", "edit_feet", "edit_effects", "edit_report"]
+           "edit_carry", "edit_codes", "edit_decoder", "edit_span", "edit_seams", "edit_feet", "edit_effects",
+           "edit_report"]

@@ -107,7 +107,7 @@ def continue_motion(motion: Motion, model: TextToMotionModel, frames: int, *, se
     The motion must be on the T2M joints at the model's frame rate (a motion the model made); ``text``: the
     caption to continue with (default: the motion's own). Backend: the motion's ``backend`` metadata (``"pgr2m"``
     or ``"como"``). The first T frames are the input's, bit for bit. Deterministic in ``seed``."""
-    from pgr2m.pipeline.edit import tokenize_motion
+    from pgr2m.pipeline.edit_codes import tokenize_motion
 
     if frames <= 0:
         return motion

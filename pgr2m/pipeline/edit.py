@@ -16,9 +16,10 @@
 3. that target (or step 4's) is blended into the source over ``blend`` frames inside the span at each seam
    (:mod:`pgr2m.pipeline.edit_span`; by default 0.3 s, lengthened until the seams are no faster than the
    motion's own peak joint speed);
-4. PGR²M's own edit is made on the codes: the source tokenized (at the model's frame rate; a resampling is
-   said), its pose codes changed inside the span's pose-code frames to those of the target, residual codes
-   re-predicted there by the Refine Transformer (``residual="refine"``; ``"keep"`` / ``"drop"``), and decoded;
+4. PGR²M's own edit is made on the codes (:mod:`pgr2m.pipeline.edit_codes`): the source tokenized (at the
+   model's frame rate; a resampling is said), its pose codes changed inside the span's pose-code frames to
+   those of the target, residual codes re-predicted there by the Refine Transformer (``residual="refine"``;
+   ``"keep"`` / ``"drop"``), and decoded;
    the decoder's change (each bone's turn from the decoded source codes to the decoded edited codes) is made
    on the source's own bones of the named limbs (:mod:`pgr2m.pipeline.edit_decoder`), and that pose is the
    span's (``pose_from="decoder"``) when it reaches every asked change's target at least :data:`REACH_GOAL`
@@ -42,12 +43,12 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from pgr2m.data.features import features_to_joints, joints_to_features
 from pgr2m.errors import InputError
 from pgr2m.geometry.realise import realise
 from pgr2m.geometry.skeleton import T2M
-from pgr2m.motion import Motion, resample_positions
-from pgr2m.pipeline.edit_carry import carry_on, pace_ease
+from pgr2m.motion import Motion
+from pgr2m.pipeline.edit_carry import carry_on
+from pgr2m.pipeline.edit_codes import SourceCodes, edit_codes, tokenize_motion
 from pgr2m.pipeline.edit_decoder import decoded_on_source, model_times
 from pgr2m.pipeline.edit_effects import (
     NOTHING_ASKED,
@@ -59,17 +60,17 @@ from pgr2m.pipeline.edit_effects import (
 )
 from pgr2m.pipeline.edit_feet import FOOT_PLACING, feet_stay, held_frames
 from pgr2m.pipeline.edit_report import EditReport
-from pgr2m.pipeline.edit_span import choose_blend, clean_span
-from pgr2m.pipeline.generate import _refine_stage, decode_codes, vocabulary_matches
+from pgr2m.pipeline.edit_seams import clean_span
+from pgr2m.pipeline.edit_span import choose_blend
+from pgr2m.pipeline.generate import decode_codes, vocabulary_matches
 from pgr2m.pipeline.instructions import RULES, Change, Instruction, Rule, parse_instruction
 from pgr2m.pipeline.label_moves import LabelGoal, label_drivers, label_goal, solve_labels
-from pgr2m.pipeline.locomotion import is_locomotion, locomote
-from pgr2m.pipeline.pose_moves import move_joints, moved_categories
-from pgr2m.pipeline.text_to_motion import BACKENDS, TextToMotionModel, check_precision, check_refine_guidance
-from pgr2m.pipeline.threads import ThreadPlan, as_plan, stage_threads
-from pgr2m.posecodes import CATEGORIES, MODEL_STRIDE, bins_to_multihot, multihot_to_bins, parse
+from pgr2m.pipeline.locomotion import is_locomotion
+from pgr2m.pipeline.pose_moves import move_joints
+from pgr2m.pipeline.text_to_motion import BACKENDS, TextToMotionModel, check_precision
+from pgr2m.pipeline.threads import ThreadPlan
+from pgr2m.posecodes import CATEGORIES, parse
 from pgr2m.posecodes.editing import parse_edit_spec, resolve_category
-from pgr2m.posecodes.parser import MIRRORED_CATEGORIES
 
 __all__ = ["Change", "Rule", "RULES", "Instruction", "parse_instruction", "SourceCodes", "EditReport", "EditResult",
            "edit", "on_rig", "tokenize_motion", "RESIDUAL_MODES", "REACH_GOAL"]
@@ -81,48 +82,6 @@ REACH_GOAL = 0.8
 FEET_KEPT_M = 1e-4
 
 log = logging.getLogger(__name__)
-
-
-# ----------------------------------------------------------------------------------- tokenizing
-
-class SourceCodes(NamedTuple):
-    """A tokenized motion: pose (T′, 392) bool, residual (S, T′) int64, text, and its canonical joints.
-
-    The joints (4·T′, 22, 3) are the T2M ones the pose codes were parsed from (None: unknown; the codes are
-    decoded for the body).
-    """
-
-    pose: torch.Tensor
-    residual: torch.Tensor
-    text: str
-    joints: np.ndarray | None = None
-
-
-def tokenize_motion(motion: Motion, model: TextToMotionModel, convention: str | None = None) -> SourceCodes:
-    """Tokenize a motion: its pose codes (frames 0, 4, …) and the tokenizer's residual indices.
-
-    The motion (T2M joints, any frame rate: resampled to the model's) is cut to the model's longest motion.
-    """
-    if motion.positions.shape[1] != 22:
-        raise InputError(f"editing needs the 22-joint T2M skeleton; the motion has {motion.positions.shape[1]}")
-    joints = motion.positions
-    if abs(motion.fps - model.fps) > 1e-6:
-        joints = resample_positions(joints, motion.fps, model.fps)
-    feats = joints_to_features(joints)                                         # (T − 1, F)
-    t = feats.shape[0] // MODEL_STRIDE * MODEL_STRIDE
-    if t < MODEL_STRIDE:
-        raise InputError(f"the motion is too short to edit ({joints.shape[0]} frames at {model.fps:g} fps); "
-                         f"expected ≥ {MODEL_STRIDE + 1} frames")
-    max_t = model.base.config.max_tokens * MODEL_STRIDE
-    if t > max_t:
-        log.info("the model codes the first %d of %d frames (its longest motion)", max_t, t)
-    feats = feats[: min(t, max_t)]
-    canon = features_to_joints(feats)                                           # the joints the codes describe
-    pose = parse(canon, convention or model.pose_convention).multihot[::MODEL_STRIDE]                    # (T′, 392)
-    norm = torch.from_numpy((feats - model.mean) / model.std).float()
-    codes = model.tokenizer.encode(norm[None], pose[None].float())
-    return SourceCodes(pose.bool(), codes.residual_indices[0].cpu(), str(motion.metadata.get("text", "")),
-                       np.asarray(canon, dtype=np.float32))
 
 
 class EditResult(NamedTuple):
@@ -215,74 +174,6 @@ def _source_motion(source: Motion | SourceCodes, model: TextToMotionModel) -> tu
         return on_rig(moved), None
     joints = source.joints if source.joints is not None else decode_codes(model, source.pose, source.residual)
     return Motion.from_joints(joints, fps=model.fps, text=source.text), None
-
-
-@torch.no_grad()
-def _pgr2m_edit(src: Motion, codes: SourceCodes | None, model: TextToMotionModel, moves, goals, a: int, b: int,
-                text: str, residual: str, seed: int, greedy: bool, threads: int | ThreadPlan | None):
-    """Edit the codes over the span as PGR²M does.
-
-    Returns (codes, pose, residual, before, after, token span, counts, notes); ``before``/``after`` are decoded
-    joints (4·T′, 22, 3) at the model's rate, canonical.
-    """
-    notes = []
-    if abs(src.fps - model.fps) > 1e-6:
-        notes.append(f"the model's codes were made from the source resampled {src.fps:g} → {model.fps:g} fps; "
-                     "the edited motion keeps the source's frames and rate")
-    if codes is None:
-        codes = tokenize_motion(src, model)
-    tl = codes.pose.shape[0]
-    r = model.fps / src.fps
-    ta, tb = int(a * r) // MODEL_STRIDE, min(tl, -(-int(np.ceil(b * r)) // MODEL_STRIDE))
-    if ta >= tb:
-        notes.append("the span lies past the frames the model codes; PGR²M's decoder was not consulted")
-        return codes, None, None, None, None, (ta, ta), (0, 0), notes
-    bins = multihot_to_bins(codes.pose)
-    new_bins = bins.clone()
-    canon = codes.joints if codes.joints is not None else decode_codes(model, codes.pose, codes.residual,
-                                                                       threads=threads)
-    moved = np.asarray(canon, dtype=np.float64)
-    fa, fb = ta * MODEL_STRIDE, min(tb * MODEL_STRIDE, moved.shape[0])
-    loco = [m for m in moves if is_locomotion(m)]
-    body = [m for m in moves if not is_locomotion(m)]
-    for m in loco:                                     # the path and pace from the span on (carried past it)
-        moved = locomote(moved, fa, fb, m, pace_ease(model.fps), fps=model.fps).joints
-    if loco and fb < moved.shape[0]:                   # the frames after the span changed with it: their codes too
-        tb = tl
-    for m in body:
-        moved = move_joints(moved, m, model.fps)
-    cats = list(range(len(CATEGORIES))) if loco else moved_categories(body) if body else []
-    if goals:                                          # the labels on the span's coded frames only
-        moved[fa:fb] = solve_labels(moved[fa:fb], goals, np.eye(3), steps=150)
-        cats = sorted(set(cats) | {g.category for g in goals})
-    moved_bins = parse(moved.astype(np.float32), model.pose_convention).bins[::MODEL_STRIDE]
-    stop = min(tb, moved_bins.shape[0])
-    new_bins[ta:stop, cats] = moved_bins[ta:stop][:, cats].to(new_bins.dtype)
-    for g in goals:                                   # the asked bin, exactly, in the model's convention
-        gb = 2 - g.bin if model.pose_convention == "official" and g.category in MIRRORED_CATEGORIES else g.bin
-        new_bins[ta:tb, g.category] = gb
-    pose = bins_to_multihot(new_bins).bool()
-    inside = torch.zeros(tl, dtype=torch.bool)
-    inside[ta:tb] = True
-    res = None
-    if residual == "keep" or (residual == "refine" and model.tokenizer.num_stages == 0):
-        res = codes.residual.clone()
-    elif residual == "refine":
-        if model.refine is None:
-            raise InputError("residual='refine' needs a model with a refine Transformer; use 'keep' or 'drop'")
-        plan = as_plan(threads)
-        with stage_threads(plan, "text_encoder", 1, model.text_encoder.dim):
-            cond = model.prefix([text], None, model.refine.config)
-        gen = [torch.Generator().manual_seed(int(seed) * 2 + 1)]
-        guidance = check_refine_guidance(model, None)
-        with _refine_stage(plan, model, 1, cond.vectors.shape[1], tl, guidance):
-            res = model.refine.predict(cond.vectors, cond.mask, pose[None], torch.tensor([tl]), greedy=greedy,
-                                       generator=gen, keep=codes.residual[None], keep_mask=~inside[None],
-                                       guidance=guidance)[0]
-    before = decode_codes(model, codes.pose, None if residual == "drop" else codes.residual, threads=threads)
-    after = decode_codes(model, pose, res, threads=threads)
-    counts = (int((new_bins != bins).sum()), 0 if res is None else int((res != codes.residual).sum()))
-    return codes, pose, res, before, after, (ta, tb), counts, notes
 
 
 #: notes that say how an edit was made as asked (the report and the CLI's summary carry them): logged at info
@@ -389,7 +280,7 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     target = solve_labels(target, goals, heading)
 
     # PGR²M's own edit of the codes; its decoded change is the span's pose where it reaches every target
-    codes, pose, res, dec_before, dec_after, (ta, tb), counts, more = _pgr2m_edit(
+    codes, pose, res, dec_before, dec_after, (ta, tb), counts, more = edit_codes(
         src, codes, model, asked.moves, goals, a, b, caption, residual, seed, greedy, threads)
     notes += more
     named = named_joints(asked.moves, label_drivers([g.category for g in goals]))

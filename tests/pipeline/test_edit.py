@@ -753,18 +753,17 @@ def test_the_span_takes_the_decoders_edit_where_it_reaches_the_target(walk_motio
     res = edit(src, model, frames=(10, 40), instruction="raise the left arm")
     assert res.report.pose_from == "body" and res.report.decoder_pose_reached < 0.8
     assert set(res.report.frame_sources) == {"body", "blend:body"} and len(res.report.frame_sources) == 30
-    original = editing._pgr2m_edit
+    original = editing.edit_codes
 
     def reaching(*args, **kw):                   # the decoder's edit raises the left arm in its canonical frame
-        out = list(original(*args, **kw))
-        canon = out[0].joints.astype(np.float64)
-        ta, tb = out[5]
+        out = original(*args, **kw)
+        canon = out.codes.joints.astype(np.float64)
+        ta, tb = out.tokens
         after = canon.copy()
         after[ta * 4:tb * 4] = move_joints(canon[ta * 4:tb * 4], PoseMove("arm up", "left"))
-        out[3], out[4] = canon, after
-        return tuple(out)
+        return out._replace(before=canon, after=after)
 
-    monkeypatch.setattr(editing, "_pgr2m_edit", reaching)
+    monkeypatch.setattr(editing, "edit_codes", reaching)
     res = edit(src, model, frames=(10, 40), instruction="raise the left arm")
     _outside_is_the_source(res, src, 10, 40)
     r = res.report

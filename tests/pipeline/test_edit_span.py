@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from pgr2m.pipeline.edit_span import blend_span, choose_blend, joint_speeds, seam_speeds, span_weights
+from pgr2m.pipeline.edit_seams import joint_speeds, seam_speeds
+from pgr2m.pipeline.edit_span import blend_span, choose_blend, span_weights
 
 FPS = 20.0
 PARENTS = [-1, 0, 1, 2]          # a chain: root, shoulder, elbow, wrist
@@ -82,7 +83,7 @@ def test_what_the_spans_clean_up_let_go_is_said():
     # unsaid; the edit's notes now carry it
     from pgr2m.data.procedural import wave
     from pgr2m.motion import Motion
-    from pgr2m.pipeline.edit_span import clean_span
+    from pgr2m.pipeline.edit_seams import clean_span
 
     m = wave(seconds=3.0)
     p = m.positions.astype(np.float64).copy()

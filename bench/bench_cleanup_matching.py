@@ -36,7 +36,7 @@ def main() -> None:
     from pgr2m.cleanup import CleanupConfig, cleanup_motion
     from pgr2m.data.dataset import MotionDataset
     from pgr2m.data.features import joints_to_features
-    from pgr2m.evaluation.evaluator import MatchingSamples
+    from pgr2m.evaluation.matching_samples import MatchingSamples
     from pgr2m.evaluation.protocol import model_generator
     from pgr2m.interop.loading import load_evaluator
     from pgr2m.motion import Motion

@@ -38,8 +38,8 @@ def _tokenizer_row(run: str, data, feature_dim: int):
 def _run(args: argparse.Namespace) -> int:
     from pgr2m.data.dataset import MotionDataset
     from pgr2m.errors import InputError
-    from pgr2m.evaluation.evaluator import MatchingSamples
     from pgr2m.evaluation.foot_eval import FootTally, feet_block, real_feet
+    from pgr2m.evaluation.matching_samples import MatchingSamples
     from pgr2m.evaluation.protocol import PAPER_PROTOCOL, evaluate_generation, format_table, model_generator
     from pgr2m.files import write_text_atomic
     from pgr2m.interop.loading import load_evaluator

@@ -12,7 +12,7 @@ Pure functions on embeddings (numpy, float64 inside):
 * :func:`confidence_interval` — mean ± 1.96·std/√R over R repetitions (population std, as the reference).
 
 The driver :func:`evaluate_generation` runs a :data:`Generator` (texts, seeds → raw features) over a test split
-(:class:`pgr2m.evaluation.evaluator.MatchingSamples`: the evaluation loader's crop rules) for R passes and
+(:class:`pgr2m.evaluation.matching_samples.MatchingSamples`: the evaluation loader's crop rules) for R passes and
 scores it with
 a :class:`pgr2m.evaluation.evaluator.Evaluator`; :func:`model_generator` wraps a trained PGR²M / CoMo model;
 :class:`Reconstructor` scores a tokenizer's reconstructions instead; :func:`format_table` prints the paper's Table I
@@ -295,7 +295,7 @@ def evaluate_generation(evaluator, samples, generator: Generator | Reconstructor
                         seed: int = 0, max_batches: int | None = None, progress: bool = False) -> GenerationEval:
     """Run ``generator`` over ``samples`` with the reference protocol and score it with ``evaluator``.
 
-    ``samples`` is a :class:`pgr2m.evaluation.evaluator.MatchingSamples` (the test split), ``evaluator`` a
+    ``samples`` is a :class:`pgr2m.evaluation.matching_samples.MatchingSamples` (the test split), ``evaluator`` a
     :class:`pgr2m.evaluation.evaluator.Evaluator`.
 
     Each pass reshuffles the pairs and redraws their captions and crops (seeded by ``seed`` and the pass), keeps

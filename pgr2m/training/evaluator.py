@@ -1,7 +1,7 @@
 """Training the text–motion matching evaluator (Guo et al.'s contrastive loss; official code).
 
 :func:`train_evaluator` draws pairs from the train split with the evaluation loader's rules
-(:class:`pgr2m.evaluation.evaluator.MatchingSamples`), encodes each caption with the chosen text front end
+(:class:`pgr2m.evaluation.matching_samples.MatchingSamples`), encodes each caption with the chosen text front end
 (cached), and runs
 :func:`pgr2m.training.loop.train` with :func:`evaluator_step`: the matching loss of matched pairs against each text's
 motion shifted by a random 1 ≤ s < B in the batch. Validation embeds the val split in shuffled batches of 32 and
@@ -28,14 +28,13 @@ from pgr2m.errors import InputError
 from pgr2m.evaluation.evaluator import (
     CHECKPOINT_KIND,
     Evaluator,
-    MatchingSamples,
     TextMotionEvaluator,
     TokenFeatureText,
-    embed_pairs,
     evaluator_config,
     matching_loss,
     with_text_dims,
 )
+from pgr2m.evaluation.matching_samples import MatchingSamples, embed_pairs
 from pgr2m.training.loop import StepOutput, TrainConfig, TrainResult, with_steps
 
 __all__ = ["TRAIN_CONFIGS", "collate_pairs", "evaluator_step", "make_text_front_end", "train_evaluator"]

@@ -17,9 +17,6 @@ A model family supplies a ``step_fn(model, batch, step) -> StepOutput`` (loss + 
 
 from __future__ import annotations
 
-import csv
-import io
-import json
 import logging
 import math
 import os
@@ -36,7 +33,6 @@ import torch.distributed as dist
 from torch.utils.data import DataLoader, Dataset, DistributedSampler
 
 from pgr2m.errors import InputError
-from pgr2m.files import write_bytes_atomic, write_text_atomic
 from pgr2m.model.checkpoint import (
     config_from_dict,
     config_to_dict,
@@ -45,6 +41,7 @@ from pgr2m.model.checkpoint import (
     load_optimizer_state,
     save_checkpoint,
 )
+from pgr2m.training.train_logs import TrainLogs, scalar
 
 __all__ = ["TrainConfig", "with_steps", "StepOutput", "TrainResult", "DistributedContext", "train", "learning_rate",
            "seed_everything", "distributed_context", "to_device", "rng_state", "restore_rng_state"]
@@ -244,93 +241,6 @@ def _batches(loader: DataLoader, sampler: _ResumableSampler, start_step: int) ->
         epoch, offset = epoch + 1, 0
 
 
-# ------------------------------------------------------------------------------------------- logging
-
-def _scalar(v: float | torch.Tensor) -> float:
-    return float(v.detach()) if isinstance(v, torch.Tensor) else float(v)
-
-
-def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
-    keys: list[str] = []
-    for r in rows:
-        keys.extend(k for k in r if k not in keys)
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=keys, lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
-    write_text_atomic(path, buf.getvalue())
-
-
-def _plot(path: Path, train_rows: list[dict[str, Any]], val_rows: list[dict[str, Any]]) -> None:
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        log.info("matplotlib not installed; skipping %s", path.name)
-        return
-    skip = {"step", "time", "lr", "split", "steps_per_s"}
-    names = [k for k in dict.fromkeys(k for r in train_rows + val_rows for k in r) if k not in skip]
-    names = [k for k in names if any(isinstance(r.get(k), float) and math.isfinite(r[k])
-                                     for r in train_rows + val_rows)]
-    if not names:
-        return
-    cols = min(3, len(names))
-    rows = math.ceil(len(names) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 2.8 * rows), squeeze=False)
-    for ax, name in zip(axes.flat, names, strict=False):
-        for label, data, style in (("train", train_rows, "-"), ("val", val_rows, "o-")):
-            pts = [(r["step"], r[name]) for r in data if isinstance(r.get(name), float)]
-            if pts:
-                ax.plot(*zip(*pts, strict=True), style, label=label, markersize=3)
-        ax.set_title(name, fontsize=9)
-        ax.set_xlabel("step", fontsize=8)
-        if name.endswith("loss") and all(r.get(name, 1) > 0 for r in train_rows if name in r):
-            ax.set_yscale("log")
-        ax.legend(fontsize=7)
-    for ax in list(axes.flat)[len(names):]:
-        ax.axis("off")
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90, metadata={"Software": None})
-    plt.close(fig)
-    write_bytes_atomic(path, buf.getvalue())
-
-
-class _Logs:
-    """train_log.csv, val_log.csv, log.jsonl and curves.png under OUT (rank 0 only)."""
-
-    def __init__(self, out: Path):
-        self.out = out
-        self.train: list[dict[str, Any]] = []
-        self.val: list[dict[str, Any]] = []
-
-    def load(self, upto_step: int) -> None:
-        path = self.out / "log.jsonl"
-        if not path.is_file():
-            return
-        for line in path.read_text(encoding="utf-8").splitlines():
-            rec = json.loads(line)
-            if rec.get("step", 0) <= upto_step:
-                (self.val if rec.get("split") == "val" else self.train).append(rec)
-
-    def add(self, record: dict[str, Any], split: str) -> None:
-        record = {"split": split, **record}
-        (self.val if split == "val" else self.train).append(record)
-
-    def flush(self, plot: bool) -> None:
-        records = sorted(self.train + self.val, key=lambda r: (r["step"], r["split"] == "val"))
-        text = "".join(json.dumps(r, sort_keys=True) + "\n" for r in records)
-        write_text_atomic(self.out / "log.jsonl", text)
-        _write_csv(self.out / "train_log.csv", self.train)
-        if self.val:
-            _write_csv(self.out / "val_log.csv", self.val)
-        if plot:
-            _plot(self.out / "curves.png", self.train, self.val)
-
-
 # ---------------------------------------------------------------------------------------------- loop
 
 def train(*, model: torch.nn.Module, dataset: Dataset,
@@ -367,7 +277,7 @@ def train(*, model: torch.nn.Module, dataset: Dataset,
     optimizer = (optimizer_factory(model, config) if optimizer_factory else
                  torch.optim.AdamW(model.parameters(), lr=config.lr, betas=config.betas,
                                    weight_decay=config.weight_decay))
-    logs = _Logs(out)
+    logs = TrainLogs(out)
     start, best = 0, None
     if resume:
         ck = load_checkpoint(last_dir, kind=kind, map_location=ctx.device)
@@ -413,7 +323,7 @@ def train(*, model: torch.nn.Module, dataset: Dataset,
         model.eval()
         try:
             with torch.no_grad():
-                return {k: _scalar(v) for k, v in validate(model, step).items()}
+                return {k: scalar(v) for k, v in validate(model, step).items()}
         finally:
             model.train()
 
@@ -439,9 +349,9 @@ def train(*, model: torch.nn.Module, dataset: Dataset,
         if config.grad_clip > 0:
             torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
         optimizer.step()
-        acc.setdefault("loss", []).append(_scalar(result.loss))
+        acc.setdefault("loss", []).append(scalar(result.loss))
         for k, v in result.metrics.items():
-            acc.setdefault(k, []).append(_scalar(v))
+            acc.setdefault(k, []).append(scalar(v))
         n_since += 1
         done = step + 1
         if bar is not None:

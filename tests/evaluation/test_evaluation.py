@@ -157,7 +157,7 @@ def tiny_eval(tmp_path_factory):
     from test_evaluator import _evaluator, write_dataset
 
     from pgr2m.data.dataset import MotionDataset
-    from pgr2m.evaluation.evaluator import MatchingSamples
+    from pgr2m.evaluation.matching_samples import MatchingSamples
 
     torch.manual_seed(0)
     data = write_dataset(tmp_path_factory.mktemp("evaldata") / "d")

@@ -18,12 +18,12 @@ from pgr2m.evaluation.evaluator import (
     CHECKPOINT_KIND,
     EVALUATOR_CONFIGS,
     Evaluator,
-    MatchingSamples,
     TextMotionEvaluator,
     TokenFeatureText,
     matching_loss,
     with_text_dims,
 )
+from pgr2m.evaluation.matching_samples import MatchingSamples
 from pgr2m.interop.official_evaluator import (
     POS_TAGS,
     GloveText,

@@ -16,14 +16,14 @@ than its own stretch or ``soft_reach`` × its length, whichever is longer, so th
 straight), the whole body is moved (down, and sideways when even a straight vertical leg is too short) by the
 smallest offset, spread over the neighbouring frames and smoothed so the body does not bob; :func:`too_deep` says
 where that would be a crouch and :func:`fast_crossings` where two holds carry the foot faster than it moved, for the
-stage to let those holds go. The leg is then solved by
-:func:`pgr2m.geometry.limb_ik.two_bone_ik` with the knee kept on the side it was bending to, and no foot joint
-ends below its floor clearance. *The side it was bending to* is taken relative to the leg itself: the input knee's
-direction is turned by the shortest rotation that takes the input leg's axis (hip → ankle) to the solved one
-(hip → held ankle); a nearly straight knee, whose own side is a millimetre of rounding, takes its neighbours'
-(:func:`_knee_side`). Taken as it is, the input knee follows the input's sliding ankle, so a held leg's knee would
-swing about its axis with every slide it no longer makes (on the built-in model's in-place motions the knees'
-acceleration after clean-up fell 0.98 / 1.11 → 0.79 / 0.86 m/s² with this, real clips' 0.20 → 0.19).
+stage to let those holds go. The leg is then solved by :func:`pgr2m.geometry.limb_ik.two_bone_ik` with the knee kept
+on the side it was bending to, and no foot joint ends below its floor clearance (a model's foot that came down into
+the floor is eased onto it, :data:`LIFT_EASE_S`). *The side it was bending to* is taken relative to the leg itself:
+the input knee's direction is turned by the shortest rotation that takes the input leg's axis (hip → ankle) to the
+solved one (hip → held ankle); a nearly straight knee, whose own side is a millimetre of rounding, takes its
+neighbours' (:func:`_knee_side`). Taken as it is, the input knee follows the input's sliding ankle, so a held leg's
+knee would swing about its axis with every slide it no longer makes (on the built-in model's in-place motions the
+knees' acceleration after clean-up fell 0.98 / 1.11 → 0.79 / 0.86 m/s² with this, real clips' 0.20 → 0.19).
 
 Shapes: T frames, J joints, J_f = 4 foot joints (left ankle, left toe, right ankle, right toe).
 """
@@ -47,6 +47,7 @@ KNEE_SIDE_S = 0.1      # over about this long (σ of their average)
 OWN_STRETCH_SLACK = 0.005  # a model's held leg may stretch this share of its length past its own (with soft_reach):
 #                            none lowered every standing body ~2.4 mm and CoMo's cleaned FID went 0.366 → 0.446
 #                            (docs/cleanup.md, "A model's held leg is not snapped straight")
+LIFT_EASE_S = 0.05     # a foot lifted onto the floor eases onto it (σ): a straight leg's knee turned a kink into a jolt
 OWN_REACH = 0.95       # a real foot's hold may stretch its leg to this share of its length, or as far as the input's
 
 
@@ -289,12 +290,25 @@ def place_legs(pos: np.ndarray, legs: Legs, offsets: np.ndarray, weights: np.nda
             ankle = (1.0 - both) * ankle + both * shaped
             toe = (1.0 - both) * toe + both * targets[:, t]
         lift = np.maximum(np.maximum(floor + clearance[a] - ankle[:, 1], floor + clearance[t] - toe[:, 1]), 0.0)
+        if not own_shape:           # a model's foot that came down into the floor eases onto it (a real one is on it)
+            lift = _eased_lift(lift, LIFT_EASE_S * fps)
         ankle[:, 1] += lift
         toe[:, 1] += lift
         if own_shape:               # a real leg is not stretched straighter than the actor held it (a knee pop)
             ankle, toe = _within_own_reach(out, pos, leg, ankle, toe)
         _solve_leg(out, leg, ankle, toe, forward, KNEE_SIDE_S * fps)
     return out
+
+
+def _eased_lift(lift: np.ndarray, sigma: float) -> np.ndarray:
+    """(T,) a foot's lift onto the floor eased in and out (a Gaussian of ``sigma`` frames), never below ``lift``.
+
+    Lifted at once, a foot that came down into the floor stopped dead on it, and a nearly straight leg's knee
+    turned that kink in the ankle's height into a jolt: on a generated bow 2 cm of knee in one frame (12 m/s²
+    against the bow's own 5.7)."""
+    if sigma <= 0 or not lift.any():
+        return lift
+    return np.maximum(lift, gaussian_nearest(lift, sigma))
 
 
 def _within_own_reach(out: np.ndarray, pos: np.ndarray, leg: Leg, ankle: np.ndarray, toe: np.ndarray

@@ -735,3 +735,38 @@ def test_a_foot_does_not_cross_between_two_holds_faster_than_it_moved():
         offsets, _ = held_offsets(feet, planted, 0.0, flat, 4, 0.015)
     assert fastest(offsets) <= 1.25 * own + 1e-9
     assert planted[:11, 0].all() and planted[18:, 0].all() and planted[:, 2:].all()
+
+
+def test_a_models_foot_that_comes_down_into_the_floor_eases_onto_it(monkeypatch):
+    # a nearly straight leg (98.5 % of its length) whose foot goes on down through the floor at 0.3 m/s: lifted at
+    # once it stopped dead on the floor and the knee, near full extension, turned that into a jolt (a generated
+    # bow: 2 cm of knee in one frame); eased, it slows onto the floor and no foot joint ends below it
+    import pgr2m.cleanup.foot_lock as fl
+
+    m = wave(seconds=1.0)
+    p = m.positions.astype(np.float64).copy()
+    legs = find_legs(m.joint_names, m.parents)
+    hip, knee, ankle, toe = legs.left[:4]
+    half = np.linalg.norm(p[0, knee] - p[0, hip])
+    t = np.arange(len(p)) / m.fps
+    sink = np.where(t > 0.4, -0.3 * (t - 0.4), 0.0)                        # from 0.4 s on, down into the floor
+    p[:, knee] = p[:, hip] + np.array([0.0, -0.985 * half, np.sqrt(half ** 2 - (0.985 * half) ** 2)])
+    p[:, ankle] = p[:, hip] + np.array([0.0, -1.97 * half, 0.0])
+    p[:, toe] = p[:, ankle] + np.array([0.0, -0.02, 0.12])
+    floor = float(p[:, [ankle, toe], 1].min())
+    p[:, [knee, ankle, toe], 1] += sink[:, None]
+    n = len(p)
+    zeros = (np.zeros((n, 4, 3)), np.zeros((n, 4)), np.zeros((n, 3)))
+
+    def placed(own_shape: bool) -> np.ndarray:
+        return fl.place_legs(p, legs, *zeros, floor=floor, clearance=np.zeros(4), own_shape=own_shape, fps=m.fps)
+
+    def knee_peak(x: np.ndarray) -> float:
+        return float(np.linalg.norm(np.diff(x[:, knee], 2, axis=0), axis=-1).max() * m.fps ** 2)
+
+    eased, real = placed(False), placed(True)
+    monkeypatch.setattr(fl, "LIFT_EASE_S", 0.0)
+    at_once, real_before = placed(False), placed(True)
+    assert eased[:, [ankle, toe], 1].min() >= floor - 1e-9                 # never below the floor
+    assert knee_peak(eased) < 0.6 * knee_peak(at_once), (knee_peak(eased), knee_peak(at_once))  # 6.5 against 14.1 m/s²
+    assert np.array_equal(real, real_before)                               # a real foot stands on its floor: as it was

@@ -47,6 +47,8 @@ KNEE_SIDE_S = 0.1      # over about this long (σ of their average)
 OWN_STRETCH_SLACK = 0.005  # a model's held leg may stretch this share of its length past its own (with soft_reach):
 #                            none lowered every standing body ~2.4 mm and CoMo's cleaned FID went 0.366 → 0.446
 #                            (docs/cleanup.md, "A model's held leg is not snapped straight")
+CROSSING_ACCEL_MARGIN = 2.0   # a crossing between two holds is too abrupt past this × the input foot's own peak
+CROSSING_ACCEL_FLOOR_MPS2 = 2.0  # acceleration (that taken as at least this): :func:`fast_crossings`
 LIFT_EASE_S = 0.05     # a foot lifted onto the floor eases onto it (σ): a straight leg's knee turned a kink into a jolt
 OWN_REACH = 0.95       # a real foot's hold may stretch its leg to this share of its length, or as far as the input's
 
@@ -110,8 +112,11 @@ def fast_crossings(feet: np.ndarray, planted: np.ndarray, offsets: np.ndarray, f
     channels call a foot planted through most of a step, the places lie 20–38 cm apart and the gap is a frame or
     two: the foot slid across at up to 2.6 m/s where the input's took 0.35 s, and the knee popped. Where the
     held path inside the gap and ``blend`` frames around it is faster than ``margin`` × the input joint's own
-    fastest there, the last frame of the first hold and the first of the second are returned (each kept if it is
-    its hold's only frame); ``feet`` (T, J_f, 3) the input, ``offsets`` from :func:`held_offsets`."""
+    fastest there, or its peak acceleration more than :data:`CROSSING_ACCEL_MARGIN` × the input's (a wave's
+    first frames: a foot the channels called planted while it stepped at 0.8 m/s stood still for two frames
+    and then went at once, the knee 6.5 → 14.8 m/s²), the last frame of the first hold and the first of the
+    second are returned (each kept if it is its hold's only frame); ``feet`` (T, J_f, 3) the input, ``offsets``
+    from :func:`held_offsets`."""
     t, k, _ = feet.shape
     out = np.zeros((t, k), dtype=bool)
     held = feet + offsets
@@ -123,7 +128,12 @@ def fast_crossings(feet: np.ndarray, planted: np.ndarray, offsets: np.ndarray, f
             lo, hi = max(0, b - blend), min(t, c + blend)
             path = np.linalg.norm(np.diff(held[lo:hi, j][:, [0, 2]], axis=0), axis=-1)
             own = np.linalg.norm(np.diff(feet[lo:hi, j][:, [0, 2]], axis=0), axis=-1)
-            if path.max(initial=0.0) * fps <= margin * own.max(initial=0.0) * fps + 1e-6:
+            fast = not path.max(initial=0.0) * fps <= margin * own.max(initial=0.0) * fps + 1e-6
+            if not fast and hi - lo >= 3:                   # nor from still to the input's speed at once
+                pa = np.linalg.norm(np.diff(held[lo:hi, j][:, [0, 2]], 2, axis=0), axis=-1).max() * fps ** 2
+                oa = np.linalg.norm(np.diff(feet[lo:hi, j][:, [0, 2]], 2, axis=0), axis=-1).max() * fps ** 2
+                fast = pa > CROSSING_ACCEL_MARGIN * max(oa, CROSSING_ACCEL_FLOOR_MPS2)
+            if not fast:
                 continue
             if b - a > 1:
                 out[b - 1, j] = True

@@ -707,7 +707,7 @@ def test_cli_cleans_a_bvh_take_back_onto_its_own_skeleton(tmp_path, capsys, star
 def test_a_foot_does_not_cross_between_two_holds_faster_than_it_moved():
     # the model's channels call a foot planted through most of a 30 cm step (0.74 m/s at most), with a one-frame
     # gap: the two holds' fades joined them within it and the held foot crossed at 2.7 m/s (a knee pop); the
-    # holds' ends are let go until it crosses no faster than 1.25 × the input's
+    # holds' ends are let go until it crosses no faster than 1.25 × the input's, nor accelerates past 2 × its
     from pgr2m.cleanup.foot_lock import fast_crossings, held_offsets
 
     t = 40
@@ -734,7 +734,39 @@ def test_a_foot_does_not_cross_between_two_holds_faster_than_it_moved():
         planted &= ~ends
         offsets, _ = held_offsets(feet, planted, 0.0, flat, 4, 0.015)
     assert fastest(offsets) <= 1.25 * own + 1e-9
-    assert planted[:11, 0].all() and planted[18:, 0].all() and planted[:, 2:].all()
+    # and no more abrupt than twice the input's peak acceleration (by speed alone it stopped at 10.7 against 4.2)
+    held = np.diff((feet + offsets)[:, 0][:, [0, 2]], 2, axis=0)
+    assert np.linalg.norm(held, axis=-1).max() * 400.0 <= 2 * 4.17                 # measured: 6.76 m/s²
+    assert planted[:10, 0].all() and planted[19:, 0].all() and planted[:, 2:].all()
+
+
+
+def test_a_foot_does_not_go_from_still_to_its_speed_at_once_between_two_holds(monkeypatch):
+    # a wave's first frames: the channels call a foot planted while it steps at 0.8 m/s, holds at frames 0-1 and
+    # from 6 on; the held foot stood still and then went at the input's speed at once (the knee 6.5 -> 14.8 m/s²),
+    # no faster than the input, so the speed test let it be: its acceleration now counts too
+    import pgr2m.cleanup.foot_lock as fl
+
+    t = 30
+    u = np.clip(np.arange(t) / 6.0, 0, 1)
+    feet = np.zeros((t, 4, 3))
+    feet[:, :, 1] = [0.1, 0.0, 0.1, 0.0]
+    feet[:, 0, 2] = feet[:, 1, 2] = 0.24 * u * (2 - u)                     # 0.8 m/s at frame 0, easing to a stop
+    planted = np.ones((t, 4), bool)
+    planted[2:6, :2] = False
+    flat = np.array([0.1, 0.0, 0.1, 0.0])
+    offsets, _ = fl.held_offsets(feet, planted, 0.0, flat, 4, 0.015)
+
+    def peaks(x):                                                         # (speed, acceleration) of the ankle, SI
+        step = np.diff(x[:, 0][:, [0, 2]], axis=0)
+        return np.linalg.norm(step, axis=-1).max() * 20.0, np.linalg.norm(np.diff(step, axis=0), axis=-1).max() * 400.0
+
+    (held_v, held_a), (own_v, own_a) = peaks(feet + offsets), peaks(feet)
+    assert held_v <= 1.25 * own_v and held_a > 2 * own_a, (held_v, own_v, held_a, own_a)
+    ends = fl.fast_crossings(feet, planted, offsets, 20.0, 4, 1.25)
+    assert set(np.flatnonzero(ends[:, 0])) == {1, 6} and not ends[:, 2:].any()
+    monkeypatch.setattr(fl, "CROSSING_ACCEL_MARGIN", np.inf)              # by speed alone: left as it was
+    assert not fl.fast_crossings(feet, planted, offsets, 20.0, 4, 1.25).any()
 
 
 def test_a_models_foot_that_comes_down_into_the_floor_eases_onto_it(monkeypatch):

@@ -128,7 +128,7 @@ def fast_crossings(feet: np.ndarray, planted: np.ndarray, offsets: np.ndarray, f
             lo, hi = max(0, b - blend), min(t, c + blend)
             path = np.linalg.norm(np.diff(held[lo:hi, j][:, [0, 2]], axis=0), axis=-1)
             own = np.linalg.norm(np.diff(feet[lo:hi, j][:, [0, 2]], axis=0), axis=-1)
-            fast = not path.max(initial=0.0) * fps <= margin * own.max(initial=0.0) * fps + 1e-6
+            fast = path.max(initial=0.0) * fps > margin * own.max(initial=0.0) * fps + 1e-6
             if not fast and hi - lo >= 3:                   # nor from still to the input's speed at once
                 pa = np.linalg.norm(np.diff(held[lo:hi, j][:, [0, 2]], 2, axis=0), axis=-1).max() * fps ** 2
                 oa = np.linalg.norm(np.diff(feet[lo:hi, j][:, [0, 2]], 2, axis=0), axis=-1).max() * fps ** 2

@@ -126,12 +126,13 @@ def fast_crossings(feet: np.ndarray, planted: np.ndarray, offsets: np.ndarray, f
             if c - b > 2 * blend:
                 continue
             lo, hi = max(0, b - blend), min(t, c + blend)
-            path = np.linalg.norm(np.diff(held[lo:hi, j][:, [0, 2]], axis=0), axis=-1)
-            own = np.linalg.norm(np.diff(feet[lo:hi, j][:, [0, 2]], axis=0), axis=-1)
-            fast = path.max(initial=0.0) * fps > margin * own.max(initial=0.0) * fps + 1e-6
+            path = np.diff(held[lo:hi, j][:, [0, 2]], axis=0)                 # steps along the floor, per frame
+            own = np.diff(feet[lo:hi, j][:, [0, 2]], axis=0)
+            fast = (np.linalg.norm(path, axis=-1).max(initial=0.0) * fps
+                    > margin * np.linalg.norm(own, axis=-1).max(initial=0.0) * fps + 1e-6)
             if not fast and hi - lo >= 3:                   # nor from still to the input's speed at once
-                pa = np.linalg.norm(np.diff(held[lo:hi, j][:, [0, 2]], 2, axis=0), axis=-1).max() * fps ** 2
-                oa = np.linalg.norm(np.diff(feet[lo:hi, j][:, [0, 2]], 2, axis=0), axis=-1).max() * fps ** 2
+                pa = np.linalg.norm(np.diff(path, axis=0), axis=-1).max() * fps ** 2
+                oa = np.linalg.norm(np.diff(own, axis=0), axis=-1).max() * fps ** 2
                 fast = pa > CROSSING_ACCEL_MARGIN * max(oa, CROSSING_ACCEL_FLOOR_MPS2)
             if not fast:
                 continue

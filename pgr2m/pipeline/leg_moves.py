@@ -27,6 +27,7 @@ MIN_CLEAR_KNEE_DEG = 90.0   # a knee bends back to lift a foot clear of the floo
 MIN_KNEE_DEG = 40.0       # a crouch stops here
 FEET_STEP_M = 0.15        # "feet apart": each foot moves out this much (× factor)
 BOTH_FEET_S = 0.4         # standing on both feet this long, a knee bent lifts its heel (shorter: the body sinks)
+HIKE_MAX_DEG = 10.0       # … and a knee straightened hikes its hip, the pelvis rolled about the other hip this far
 
 
 def _chord(l1: np.ndarray, l2: np.ndarray, knee: np.ndarray) -> np.ndarray:
@@ -128,7 +129,8 @@ def one_knee(joints: np.ndarray, side: str, target_deg: np.ndarray, fps: float =
     one lifted its foot off the floor behind, the body floating up to 12 cm over both feet. Where the foot stands
     (by its height: :func:`stance`) and the other does not, the pelvis and all above it rise, or sink, until
     the leg reaches its planted ankle at the new angle, and the leg is solved onto that ankle; a rise goes only
-    as far as the other leg, where it stands too, reaches its own foot. Standing on both feet, a bend lifts the
+    as far as the other leg, where it stands too, reaches its own foot. Standing on both feet, a straightening hikes
+    the hip instead (:func:`_hip_hike`: rising, the other knee straightened as much), and a bend lifts the
     heel about the toe instead (sinking the body there bent the other knee as much: "bend the right knee" of a
     figure standing still was a crouch). Where the foot swings its shin turns, bent back just enough to keep the
     foot above the floor (the lowest the source's ankle and ball go) where the longer leg would reach under it.
@@ -147,10 +149,15 @@ def one_knee(joints: np.ndarray, side: str, target_deg: np.ndarray, fps: float =
     o2 = np.linalg.norm(joints[:, oa] - joints[:, ok], axis=-1)
     room = _raise_to_reach(joints[:, oh], joints[:, oa], (o1 + o2) * 0.995)   # the other leg at full stretch
     both = _sustained(stand * other, fps)                               # standing on both feet, and for a while
-    full = np.where(need > 0, np.minimum(need, np.maximum(room, 0.0) + (1.0 - other)), need * (1.0 - both))
-    rise = stand * full
+    # straightening there, the hip hikes (the pelvis rolls about the other hip) as far as HIKE_MAX_DEG takes it,
+    # so the other knee keeps its angle; what is left the body rises by, as far as the other leg reaches
+    width = np.linalg.norm(joints[:, h] - joints[:, oh], axis=-1)
+    hike = np.where(need > 0, both * np.minimum(need, width * np.sin(np.radians(HIKE_MAX_DEG))), 0.0)
+    full = np.where(need > 0, np.minimum(need - hike, np.maximum(room, 0.0) + (1.0 - other)), need * (1.0 - both))
+    rise, hike = stand * full, stand * hike
     out = joints.copy()
     out[:, [0, 1, 2, *UPPER], 1] += rise[:, None]
+    out = _hip_hike(out, side, hike)
     swung = bend_limb(out, (h, k, a), target_deg, carry=(foot,), backwards=True)
     # a foot leaving the floor while the body has not yet sunk all the way: its ankle that much higher, so the
     # knee is at its new angle there too
@@ -175,7 +182,36 @@ def one_knee(joints: np.ndarray, side: str, target_deg: np.ndarray, fps: float =
                          joints[:, ofoot, 1].min() - (joints[:, ofoot, 1] - joints[:, oa, 1]))
     goal[:, 1] = np.where(shift < 0, np.maximum(goal[:, 1], np.minimum(floor_y, joints[:, oa, 1])), goal[:, 1])
     kept = reach_to(out, other_side, goal, chain=(oh, ok, oa), carry=(ofoot,), lengths=(o1, o2))
-    return np.where((np.abs(rise) > 1e-9)[:, None, None], kept, out)    # where the body stays, so does that leg
+    moved = (np.abs(rise) > 1e-9) | (hike > 1e-9)
+    return np.where(moved[:, None, None], kept, out)                    # where the body stays, so does that leg
+
+
+def _hip_hike(joints: np.ndarray, side: str, hike: np.ndarray) -> np.ndarray:
+    """Raise the ``side`` hip by ``hike`` (T,) metres, rolling the pelvis about the other hip; the trunk stays upright.
+
+    The pelvis and both hips turn as one (about the axis across the hip line and the vertical, through the
+    other hip); spine1 and all above it move with the pelvis without turning, so every bone keeps its length."""
+    h, oh = LEGS[side][0], LEGS["right" if side == "left" else "left"][0]
+    if not np.any(hike > 1e-9):
+        return joints
+    v = joints[:, h] - joints[:, oh]                                   # (T, 3) the other hip → this hip
+    length = np.linalg.norm(v, axis=-1)
+    flat = v * np.array([1.0, 0.0, 1.0])
+    new_y = np.clip(v[:, 1] + hike, -length, length)
+    w = flat * (np.sqrt(np.maximum(length ** 2 - new_y ** 2, 0.0)) / np.maximum(np.linalg.norm(flat, axis=-1),
+                                                                                   1e-9))[:, None]
+    w[:, 1] = new_y
+    axis = unit(np.cross(v, w))
+    cos = np.clip((v * w).sum(-1) / np.maximum(length ** 2, 1e-18), -1.0, 1.0)
+    sin = np.sqrt(1.0 - cos ** 2)
+    out = joints.copy()
+    for j in (0, 1, 2):                                                # Rodrigues' rotation about the other hip
+        p = joints[:, j] - joints[:, oh]
+        turned = (p * cos[:, None] + np.cross(axis, p) * sin[:, None]
+                  + axis * (axis * p).sum(-1, keepdims=True) * (1.0 - cos[:, None]))
+        out[:, j] = joints[:, oh] + turned
+    out[:, list(UPPER)] += (out[:, 0] - joints[:, 0])[:, None]
+    return out
 
 
 def _clear_floor(out: np.ndarray, side: str, source: np.ndarray) -> np.ndarray:

@@ -483,6 +483,30 @@ def test_bending_one_knee_standing_on_both_feet_lifts_its_heel(wave_motion):
                                np.linalg.norm(j[:, 11] - j[:, 8], axis=-1), atol=1e-9)   # the foot keeps its length
 
 
+def test_straightening_one_knee_standing_on_both_feet_hikes_its_hip(wave_motion):
+    """Standing on both feet, the body rose to straighten one knee only as far as the other leg reached, which
+    straightened with it ("straighten the right knee" of "a person stands still": right 157° → 166°, the left
+    158° → 167°). The pelvis now rolls about the other hip (a hip hike, a few degrees): the knee reaches its
+    target, the other leg, both feet and the trunk's uprightness stay, and every bone keeps its length."""
+    from pgr2m.pipeline.limbs import knee_deg
+
+    j = move_joints(wave_motion.positions.astype(np.float64), PoseMove("knees bend", "both", 20.0))  # knees soft
+    out = move_joints(j, PoseMove("knee straight", "right"), fps=wave_motion.fps)
+    assert knee_deg(j, "right").max() < 165.0
+    assert knee_deg(out, "right").min() > 172.0                            # straightened: the target is 175°
+    np.testing.assert_allclose(knee_deg(out, "left"), knee_deg(j, "left"), atol=0.5)   # the other knee kept
+    np.testing.assert_allclose(out[:, [1, 4, 7, 10, 8, 11]], j[:, [1, 4, 7, 10, 8, 11]], atol=2e-3)  # feet, left leg
+    roll = lambda x: np.degrees(np.arcsin((x[:, 2, 1] - x[:, 1, 1]) / np.linalg.norm(x[:, 2] - x[:, 1], axis=-1)))  # noqa: E731
+    hiked = roll(out) - roll(j)
+    assert hiked.min() > 0.5 and hiked.max() <= 10.0 + 1e-6                 # the right hip up, no more than 10°
+    trunk = lambda x: x[:, [6, 9, 12, 15]] - x[:, [3, 6, 9, 12]]  # noqa: E731  spine1 → head: not turned
+    np.testing.assert_allclose(trunk(out), trunk(j), atol=1e-9)
+    bones = [(0, 1), (0, 2), (0, 3), (1, 4), (4, 7), (7, 10), (2, 5), (5, 8), (8, 11), (12, 16), (16, 18)]
+    for a, b in bones:
+        np.testing.assert_allclose(np.linalg.norm(out[:, b] - out[:, a], axis=-1),
+                                   np.linalg.norm(j[:, b] - j[:, a], axis=-1), atol=1e-9)
+
+
 def test_a_decoder_pose_that_slides_a_standing_foot_is_not_taken(wave_motion):
     """The decoder's change of "feet together" on a real walk reached its target and slid the feet the walk stood
     on (0.29 m/s); a foot-placing edit takes it only where the standing feet stay as still as the source's."""

@@ -9,7 +9,8 @@
 * :mod:`pgr2m.model.base_transformer` — text → pose codes
 * :mod:`pgr2m.model.refine_transformer` — pose codes → residual codes
 * :mod:`pgr2m.model.checkpoint` — self-describing safetensors + JSON checkpoints
+* :mod:`pgr2m.model.config_json` — a frozen config dataclass as JSON and back (a checkpoint's config)
 """
 
 __all__ = ["motion_codec", "quantize", "pose_code_encoder", "tokenizer", "text_encoder", "blocks",
-           "base_transformer", "refine_transformer", "checkpoint"]
+           "base_transformer", "refine_transformer", "checkpoint", "config_json"]

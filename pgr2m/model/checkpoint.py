@@ -10,18 +10,16 @@ Layout of a checkpoint folder (every file written atomically; ``config.json`` la
 * ``config.json`` — ``{"format", "version", "kind", "config", "extra", "model_sha256"}``.
 
 ``kind`` names the model family (``"tokenizer"``, ``"base_transformer"``, …) so a loader can refuse the wrong
-folder with a clear message. ``config`` is a flat JSON object of the model's frozen config dataclass;
-:func:`config_from_dict` rebuilds the dataclass.
+folder with a clear message. ``config`` is a flat JSON object of the model's frozen config dataclass
+(:mod:`pgr2m.model.config_json` writes it and rebuilds the dataclass).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 import os
 import threading
-import typing
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -33,10 +31,11 @@ from safetensors.torch import load_file, save_file
 
 from pgr2m.errors import InputError
 from pgr2m.files import atomic_path, sha256_file, write_text_atomic
+from pgr2m.model.config_json import config_from_dict, config_to_dict, jsonable
 
 __all__ = [
     "CHECKPOINT_VERSION", "MODEL_FILE", "CONFIG_FILE", "Checkpoint", "save_checkpoint", "load_checkpoint",
-    "load_optimizer_state", "model_hash", "config_to_dict", "config_from_dict", "is_checkpoint", "resolve_run",
+    "load_optimizer_state", "model_hash", "is_checkpoint", "resolve_run",
     "weights_to_be_loaded", "model_from_checkpoint",
 ]
 
@@ -49,8 +48,6 @@ CONFIG_FILE = "config.json"
 OPTIMIZER_FILE = "optimizer.safetensors"
 OPTIMIZER_META = "optimizer.json"
 STATE_FILE = "state.safetensors"
-
-C = TypeVar("C")
 
 
 @dataclass(frozen=True)
@@ -103,89 +100,6 @@ def weights_to_be_loaded() -> Iterator[None]:
         finally:
             for name, fn in saved.items():
                 setattr(init, name, fn)
-
-
-# ----------------------------------------------------------------------------------------------- configs
-
-def _jsonable(value: Any) -> Any:
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {f.name: _jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, Mapping):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, Path):
-        return str(value)
-    if value is None or isinstance(value, (bool, int, float, str)):
-        return value
-    raise InputError(f"config value {value!r} of type {type(value).__name__} cannot be stored in JSON; "
-                     "expected numbers, strings, booleans, lists or nested dataclasses")
-
-
-def config_to_dict(config: Any) -> dict[str, Any]:
-    """Convert a frozen config dataclass (or a mapping) to a JSON-ready dict; tuples become lists."""
-    if dataclasses.is_dataclass(config) and not isinstance(config, type):
-        return _jsonable(config)
-    if isinstance(config, Mapping):
-        return {str(k): _jsonable(v) for k, v in config.items()}
-    raise InputError(f"a checkpoint config must be a dataclass instance or a dict, "
-                     f"got {type(config).__name__}")
-
-
-def _coerce(value: Any, hint: Any) -> Any:
-    origin = typing.get_origin(hint)
-    if dataclasses.is_dataclass(hint) and isinstance(value, Mapping):
-        return config_from_dict(hint, value)
-    if (hint is tuple or origin is tuple) and isinstance(value, list):
-        args = typing.get_args(hint)
-        if args and args[-1] is not Ellipsis and len(args) == len(value):
-            return tuple(_coerce(v, a) for v, a in zip(value, args, strict=True))
-        inner = args[0] if args else Any
-        return tuple(_coerce(v, inner) for v in value)
-    if hint is float and isinstance(value, int) and not isinstance(value, bool):
-        return float(value)
-    if hint in _SCALARS and not (isinstance(value, hint) and (hint is bool or not isinstance(value, bool))):
-        raise InputError(f"{value!r} is not a {_SCALARS[hint]}")
-    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
-        for arg in typing.get_args(hint):
-            if arg is type(None):
-                continue
-            if (arg is tuple or typing.get_origin(arg) is tuple) and isinstance(value, list):
-                return _coerce(value, arg)
-    return value
-
-
-_SCALARS = {int: "whole number", float: "number", bool: "true or false", str: "string"}
-
-
-def config_from_dict(cls: type[C], data: Mapping[str, Any], *, strict: bool = True) -> C:
-    """Rebuild config dataclass ``cls`` from :func:`config_to_dict` output.
-
-    Lists go back to tuples where the field is a tuple. Fields missing from ``data`` keep their defaults (a
-    newer config may have added fields); unknown keys raise :class:`InputError` when ``strict``, else are
-    dropped with a warning.
-    """
-    if not dataclasses.is_dataclass(cls):
-        raise TypeError(f"{cls!r} is not a dataclass")
-    hints = typing.get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls) if f.init}
-    unknown = sorted(set(data) - names)
-    if unknown:
-        msg = f"config keys {unknown} are not fields of {cls.__name__} (expected some of {sorted(names)})"
-        if strict:
-            raise InputError(msg)
-        log.warning("%s; ignoring them", msg)
-    kwargs = {}
-    for k, v in data.items():
-        if k in names:
-            try:
-                kwargs[k] = _coerce(v, hints.get(k, Any))
-            except InputError as exc:
-                raise InputError(f"{cls.__name__}.{k}: {exc}") from None
-    try:
-        return cls(**kwargs)
-    except (TypeError, ValueError, ZeroDivisionError) as exc:
-        raise InputError(f"cannot build {cls.__name__} from the stored config: {exc}") from exc
 
 
 # ------------------------------------------------------------------------------------------- tensors
@@ -299,7 +213,7 @@ def save_checkpoint(folder: str | os.PathLike, model: torch.nn.Module | Mapping[
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     cfg = config_to_dict(config)
-    extra_json = _jsonable(dict(extra or {}))
+    extra_json = jsonable(dict(extra or {}))
     # one metadata key only: safetensors writes metadata in arbitrary order, which would break byte equality
     _write_tensors(folder / MODEL_FILE, _module_state(model), metadata={"format": "pt"})
     if optimizer is not None:

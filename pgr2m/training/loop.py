@@ -34,13 +34,12 @@ from torch.utils.data import DataLoader, Dataset, DistributedSampler
 
 from pgr2m.errors import InputError
 from pgr2m.model.checkpoint import (
-    config_from_dict,
-    config_to_dict,
     is_checkpoint,
     load_checkpoint,
     load_optimizer_state,
     save_checkpoint,
 )
+from pgr2m.model.config_json import config_from_dict, config_to_dict
 from pgr2m.training.train_logs import TrainLogs, scalar
 
 __all__ = ["TrainConfig", "with_steps", "StepOutput", "TrainResult", "DistributedContext", "train", "learning_rate",

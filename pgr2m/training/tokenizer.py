@@ -239,7 +239,8 @@ LOSS_FIELDS = ("beta", "entropy_weight", "rvq_weight", "residual_dropout", "quan
 
 def _init_tokenizer(init: str | os.PathLike, model: Tokenizer, extra: dict) -> None:
     """Load ``init``'s weights into ``model`` (fine-tuning); the architectures must be the same."""
-    from pgr2m.model.checkpoint import config_from_dict, resolve_run
+    from pgr2m.model.checkpoint import resolve_run
+    from pgr2m.model.config_json import config_from_dict
 
     folder = resolve_run(init)
     ck = load_checkpoint(folder, kind=CHECKPOINT_KIND)

@@ -47,12 +47,12 @@ from pgr2m.model.base_transformer import (
     token_rows,
 )
 from pgr2m.model.checkpoint import (
-    config_from_dict,
     is_checkpoint,
     load_checkpoint,
     model_from_checkpoint,
     resolve_run,
 )
+from pgr2m.model.config_json import config_from_dict
 from pgr2m.model.refine_transformer import (
     REFINE_CONFIGS,
     RefineTransformer,

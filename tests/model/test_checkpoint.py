@@ -12,8 +12,6 @@ from safetensors.torch import load_file
 from pgr2m.errors import InputError
 from pgr2m.files import sha256_file
 from pgr2m.model.checkpoint import (
-    config_from_dict,
-    config_to_dict,
     load_checkpoint,
     load_optimizer_state,
     model_from_checkpoint,
@@ -21,6 +19,7 @@ from pgr2m.model.checkpoint import (
     save_checkpoint,
     weights_to_be_loaded,
 )
+from pgr2m.model.config_json import config_from_dict, config_to_dict
 
 _KAIMING, _NORMAL = torch.nn.init.kaiming_uniform_, torch.nn.init.normal_
 

@@ -199,7 +199,8 @@ def test_same_seed_same_output():
 
 
 def test_save_load_same_output_and_no_codebook_reinit(tmp_path):
-    from pgr2m.model.checkpoint import config_to_dict, save_checkpoint
+    from pgr2m.model.checkpoint import save_checkpoint
+    from pgr2m.model.config_json import config_to_dict
 
     tok = tiny().train()
     m, p = batch()

@@ -27,23 +27,21 @@ physically plausible after retargeting (joints within :data:`MAX_REACH_M` of the
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import io
 import json
 import logging
 import os
 import re
-import tarfile
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from pgr2m.data.bvh import LIMITS, parse_bvh
+from pgr2m.data.bvh import parse_bvh
 from pgr2m.data.captions import (
     Caption,
     bandai_namco_captions,
@@ -52,8 +50,9 @@ from pgr2m.data.captions import (
     parse_text_line,
 )
 from pgr2m.data.features import features_to_joints, joints_to_features
+from pgr2m.data.import_sources import SourceItem, assign_ids, error_line, iter_sources
 from pgr2m.data.retarget import RetargetProfile, load_profile, resample, retarget_positions
-from pgr2m.errors import InputError, PGR2MError
+from pgr2m.errors import InputError
 from pgr2m.files import write_bytes_atomic, write_text_atomic
 from pgr2m.geometry.skeleton import T2M
 
@@ -89,157 +88,8 @@ class ImportReport:
     splits: dict[str, int] = field(default_factory=dict)
 
 
-@dataclass(frozen=True)
-class _Item:
-    name: str  # file stem (captions are made from it)
-    source: str  # display path
-    text: str  # BVH text
-    sidecar: str | None  # .json labels or .txt captions, if found next to it
-    parts: tuple[str, ...] = ()  # folders from the source root down to the file (ids of same-named files)
-    clip_id: str = ""  # the unique id its files are written under (set by _assign_ids)
-
-
-# ---------------------------------------------------------------------------------------------- sources
-def _error_line(source: str, exc: BaseException) -> str:
-    """One line for a file that failed: PGR2MError messages already name the file (and line)."""
-    msg = " ".join(str(exc).split())[:300]
-    if isinstance(exc, PGR2MError):
-        return msg if source in msg else f"{source}: {msg}"
-    return f"{source}: cannot be imported ({type(exc).__name__}: {msg or 'no message'})"
-
-
-def _iter_sources(sources: Iterable[str | os.PathLike], failures: list[tuple[str, str]]) -> Iterator[_Item]:
-    """Every BVH item of ``sources``; a file or archive that cannot be read is added to ``failures``."""
-    for src in sources:
-        p = Path(src)
-        if not p.exists():
-            raise InputError(f"{p}: no such file or folder (expected .bvh files, folders or .tar.* archives)")
-        if p.is_dir():
-            for f in sorted(p.rglob("*")):
-                if f.suffix.lower() == ".bvh" and f.is_file():
-                    item = _read_item(f, failures, f.relative_to(p).parent.parts)
-                    if item is not None:
-                        yield item
-        elif p.suffix.lower() == ".bvh":
-            item = _read_item(p, failures, ())
-            if item is not None:
-                yield item
-        elif tarfile.is_tarfile(p):
-            yield from _iter_tar(p, failures)
-        else:
-            raise InputError(f"{p}: not a .bvh file, a folder or a tar archive")
-
-
-def _read_item(f: Path, failures: list[tuple[str, str]], parts: tuple[str, ...]) -> _Item | None:
-    try:
-        if f.stat().st_size > LIMITS.max_bytes:
-            raise InputError(f"{f}: the file is {f.stat().st_size / 2**20:.0f} MB; expected a BVH of at most "
-                             f"{LIMITS.max_bytes / 2**20:.0f} MB")
-        side = None
-        for ext in (".json", ".txt"):
-            s = f.with_suffix(ext)
-            if s.is_file():
-                side = s.read_text(encoding="utf-8", errors="replace")
-                break
-        return _Item(f.stem, str(f), f.read_text(encoding="utf-8", errors="replace"), side, parts)
-    except Exception as exc:  # noqa: BLE001 - one unreadable file is reported and skipped
-        failures.append((str(f), _error_line(str(f), exc)))
-        log.warning("skipped %s", failures[-1][1])
-        return None
-
-
-def _iter_tar(path: Path, failures: list[tuple[str, str]]) -> Iterator[_Item]:
-    """Read an archive's BVH members in one sequential pass (compressed archives cannot seek cheaply).
-
-    Items come in name order. A truncated or corrupt archive is reported; the members read whole before the
-    damage are kept.
-    """
-    bvh: dict[str, tuple[str, str]] = {}
-    side: dict[str, str] = {}
-    try:
-        with tarfile.open(path, mode="r:*") as tar:
-            for m in tar:
-                if not m.isfile():
-                    continue
-                stem, ext = os.path.splitext(m.name)
-                ext = ext.lower()
-                if ext not in (".bvh", ".json", ".txt"):
-                    continue
-                if m.size > LIMITS.max_bytes:
-                    failures.append((f"{path}:{m.name}", f"{path}:{m.name}: {m.size / 2**20:.0f} MB; expected a "
-                                     f"BVH of at most {LIMITS.max_bytes / 2**20:.0f} MB"))
-                    continue
-                text = tar.extractfile(m).read().decode("utf-8", errors="replace")
-                if ext == ".bvh":
-                    bvh[stem] = (m.name, text)
-                else:
-                    side.setdefault(stem, text)
-    except Exception as exc:  # noqa: BLE001 - EOFError, tarfile.ReadError, lzma/zlib errors: a damaged archive
-        failures.append((str(path), f"{path}: damaged archive after {len(bvh)} BVH files "
-                         f"({type(exc).__name__}: {' '.join(str(exc).split())[:200]}); the rest of it is skipped"))
-        log.warning("skipped %s", failures[-1][1])
-    for stem in sorted(bvh):
-        name, text = bvh[stem]
-        yield _Item(os.path.basename(stem), f"{path}:{name}", text, side.get(stem),
-                    tuple(Path(stem).parent.parts))
-
-
-_ID_CHARS = re.compile(r"[^A-Za-z0-9._-]+")
-
-
-def _assign_ids(items: list[_Item], mirror: bool) -> list[_Item]:
-    """Give every file a unique, deterministic clip id.
-
-    The id is the stem; stems shared by several files take folder prefixes until they differ (then a number);
-    with ``mirror``, a real id equal to ``"M" + another id`` gets a ``_bvh`` suffix.
-    """
-    seen_sources: set[str] = set()
-    unique = []
-    for it in items:  # the same file named twice is imported once
-        if it.source not in seen_sources:
-            seen_sources.add(it.source)
-            unique.append(it)
-    ids = [_ID_CHARS.sub("_", it.name) or "clip" for it in unique]
-    depth = [0] * len(unique)
-    while True:
-        groups: dict[str, list[int]] = {}
-        for i, cid in enumerate(ids):
-            groups.setdefault(cid, []).append(i)
-        clashes = [g for g in groups.values() if len(g) > 1]
-        if not clashes:
-            break
-        grew = False
-        for g in clashes:
-            for i in g:
-                parts = unique[i].parts
-                if depth[i] < len(parts):
-                    depth[i] += 1
-                    prefix = "_".join(_ID_CHARS.sub("_", p) for p in parts[len(parts) - depth[i]:])
-                    ids[i] = f"{prefix}_{_ID_CHARS.sub('_', unique[i].name)}"
-                    grew = True
-        if not grew:  # same relative path in two sources: number them in source order
-            for g in clashes:
-                for n, i in enumerate(g[1:], start=2):
-                    ids[i] = f"{ids[i]}_{n}"
-    if mirror:
-        taken = set(ids)
-        changed = True
-        while changed:
-            changed = False
-            for i, cid in enumerate(ids):
-                if cid.startswith("M") and cid[1:] in taken:
-                    new = f"{cid}_bvh"
-                    while new in taken or new[1:] in taken:
-                        new += "_bvh"
-                    taken.discard(cid)
-                    taken.add(new)
-                    ids[i] = new
-                    changed = True
-    return [dataclasses.replace(it, clip_id=cid) for it, cid in zip(unique, ids, strict=True)]
-
-
 # ---------------------------------------------------------------------------------------------- captions
-def _captions_for(item: _Item, profile: RetargetProfile) -> list[Caption]:
+def _captions_for(item: SourceItem, profile: RetargetProfile) -> list[Caption]:
     if profile.name == "bandai-namco":
         m = _BN_NAME.match(item.name)
         if m:
@@ -254,7 +104,7 @@ def _captions_for(item: _Item, profile: RetargetProfile) -> list[Caption]:
     return [Caption(f"a person performs {words}", ())]
 
 
-def _check_bn_labels(item: _Item, dataset: str, content: str, style: str) -> None:
+def _check_bn_labels(item: SourceItem, dataset: str, content: str, style: str) -> None:
     try:
         labels = json.loads(item.sidecar or "{}")
     except json.JSONDecodeError:
@@ -276,7 +126,7 @@ def mirror_joints(joints: np.ndarray) -> np.ndarray:
     return out[:, T2M.mirror_permutation()]
 
 
-def _process(item: _Item, profile: RetargetProfile, mirror: bool) -> list[tuple[str, np.ndarray, np.ndarray,
+def _process(item: SourceItem, profile: RetargetProfile, mirror: bool) -> list[tuple[str, np.ndarray, np.ndarray,
                                                                               list[Caption]]]:
     clip = parse_bvh(item.text, item.source)
     pos = retarget_positions(clip.world_positions(), clip.joint_names, profile, item.source)
@@ -329,7 +179,7 @@ def _process_safe(args):
     try:
         return item.clip_id or item.name, item.source, _process(item, profile, mirror), None
     except Exception as exc:  # noqa: BLE001 - RecursionError, IndexError, MemoryError …: skip the file, say why
-        return item.clip_id or item.name, item.source, None, _error_line(item.source, exc)
+        return item.clip_id or item.name, item.source, None, error_line(item.source, exc)
 
 
 # ---------------------------------------------------------------------------------------------- splits and stats
@@ -382,7 +232,7 @@ def import_bvh(sources: Iterable[str | os.PathLike], out: str | os.PathLike, pro
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out}: is a file; expected a folder for the dataset")
     read_failures: list[tuple[str, str]] = []
-    items = _assign_ids(list(_iter_sources(sources, read_failures)), mirror)
+    items = assign_ids(list(iter_sources(sources, read_failures)), mirror)
     if not items:
         first = f"; first failure: {read_failures[0][1]}" if read_failures else ""
         raise InputError(f"no .bvh files could be read from the given sources{first}")

@@ -12,4 +12,5 @@
 * :mod:`pgr2m.data.procedural` — small procedural clips for tests and the model-less demo
 """
 
-__all__ = ["bvh", "retarget", "features", "recovery", "captions", "importer", "import_sources", "dataset", "motion_io", "procedural"]
+__all__ = ["bvh", "retarget", "features", "recovery", "captions", "importer", "import_sources", "dataset", "motion_io",
+           "procedural"]

@@ -5,6 +5,7 @@ The targets are :mod:`pgr2m.model` and :mod:`pgr2m.evaluation`; this package imp
 * :mod:`pgr2m.interop.loading` — ``load_tokenizer`` / ``load_evaluator``: a pgr2m checkpoint or the official files
 * :mod:`pgr2m.interop.official_tokenizer` — official tokenizer checkpoints → ``Tokenizer``
 * :mod:`pgr2m.interop.official_evaluator` — the official text–motion matching evaluator
+* :mod:`pgr2m.interop.official_transformers` — official Base / Refine Transformer state dicts → ours
 """
 
-__all__ = ["loading", "official_tokenizer", "official_evaluator"]
+__all__ = ["loading", "official_tokenizer", "official_evaluator", "official_transformers"]

@@ -53,7 +53,7 @@ from pgr2m.posecodes import CATEGORIES, NUM_CODES
 __all__ = [
     "BaseTransformerConfig", "BASE_CONFIGS", "BaseTransformer", "BaseSample",
     "END", "PAD", "TOKEN_DIM", "token_rows", "category_codes", "project_to_codes", "corrupt_rows",
-    "base_loss", "gumbel_noise", "from_official_state_dict", "null_condition", "drop_conditions",
+    "base_loss", "gumbel_noise", "null_condition", "drop_conditions",
 ]
 
 END = NUM_CODES          # 392: the END column (paper's N + 1)
@@ -396,43 +396,3 @@ class BaseTransformer(nn.Module):
         codes = rows[:b, :n, :NUM_CODES] > 0.5
         codes &= (torch.arange(n, device=device).view(1, -1, 1) < out_len.view(-1, 1, 1))
         return codes, out_len
-
-
-# ------------------------------------------------------------------ official checkpoints (official code)
-
-def from_official_state_dict(state: dict[str, torch.Tensor], heads: int = 16,
-                             use_keywords: bool = True) -> BaseTransformer:
-    """Build a :class:`BaseTransformer` from the official ``BaseTrans`` state dict (the ``'trans'`` entry).
-
-    ``trans_base.blocks.*`` then ``trans_head.blocks.*`` become ``blocks.0..L−1``; the unused learned position
-    table and the attention-mask buffers are ignored; the stored sinusoid ``trans_base.pos_embed.embed``
-    (62, 1, D) replaces ours. ``heads`` comes from ``arguments.yaml`` (n_head_gpt); ``use_keywords`` sets the
-    prefix length (12, or 1 for KIT †).
-    """
-    def blocks(prefix: str) -> list[int]:
-        return sorted({int(k.split(".")[2]) for k in state if k.startswith(prefix + ".blocks.")})
-
-    try:
-        width, cond_dim = state["trans_base.cond_emb.weight"].shape
-        order = [("trans_base", i) for i in blocks("trans_base")] + [("trans_head", i) for i in blocks("trans_head")]
-        pe = state["trans_base.pos_embed.embed"].reshape(-1, width)
-    except KeyError as exc:
-        raise InputError(f"not an official base Transformer state dict (missing {exc})") from None
-    cond_len = 12 if use_keywords else 1
-    cfg = BaseTransformerConfig(width=int(width), layers=len(order), heads=heads, cond_dim=int(cond_dim),
-                                cond_len=cond_len, max_tokens=pe.shape[0] - cond_len, use_keywords=use_keywords)
-    mine = {"cond_emb.weight": "trans_base.cond_emb.weight", "cond_emb.bias": "trans_base.cond_emb.bias",
-            "tok_emb.weight": "trans_base.tok_emb.weight", "tok_emb.bias": "trans_base.tok_emb.bias",
-            "ln_f.weight": "trans_head.ln_f.weight", "ln_f.bias": "trans_head.ln_f.bias",
-            "head.weight": "trans_head.head.weight"}
-    for j, (stack, i) in enumerate(order):
-        for part in ("ln1", "ln2", "attn.key", "attn.query", "attn.value", "attn.proj", "mlp.0", "mlp.2"):
-            for p in ("weight", "bias"):
-                mine[f"blocks.{j}.{part}.{p}"] = f"{stack}.blocks.{i}.{part}.{p}"
-    model = BaseTransformer(cfg)
-    missing = [v for v in mine.values() if v not in state]
-    if missing:
-        raise InputError(f"official base state dict lacks {missing[:4]}")
-    model.load_state_dict({k: state[v] for k, v in mine.items()})
-    model.pos = pe[: model.block_size].float().clone()
-    return model.eval()

@@ -41,7 +41,6 @@ from pgr2m.posecodes import NUM_CODES
 
 __all__ = [
     "RefineTransformerConfig", "REFINE_CONFIGS", "RefineTransformer", "refine_loss", "sample_training_stages",
-    "from_official_state_dict",
     "stage_probabilities",
 ]
 
@@ -225,42 +224,6 @@ class RefineTransformer(nn.Module):
             residual[:, s] = pick * valid
         self.train(was_training)
         return residual
-
-
-def from_official_state_dict(state: dict[str, torch.Tensor], heads: int = 8,
-                             use_keywords: bool = True) -> RefineTransformer:
-    """Build a :class:`RefineTransformer` from the official ``RefineTrans`` state dict (``'r_trans'``).
-
-    Takes ``embed_proj_shared_weight`` (S, K + 2, D) without its 2 spare classes, ``proc_in.{cond_emb,
-    pose_tok_emb, quant_emb}`` and ``trans_base.blocks.*``; aliases, duplicates and the ``_`` leftovers are
-    ignored (official code). The stored sinusoid ``proc_in.pos_embed.embed`` replaces ours.
-    """
-    try:
-        table = state["embed_proj_shared_weight"]
-        width, cond_dim = state["proc_in.cond_emb.weight"].shape
-        pe = state["proc_in.pos_embed.embed"].reshape(-1, width)
-    except KeyError as exc:
-        raise InputError(f"not an official refine Transformer state dict (missing {exc})") from None
-    layers = len({int(k.split(".")[2]) for k in state if k.startswith("trans_base.blocks.")})
-    s, k2, _ = table.shape
-    cfg = RefineTransformerConfig(width=int(width), layers=layers, heads=heads, cond_dim=int(cond_dim),
-                                  cond_len=12 if use_keywords else 1, max_tokens=min(50, pe.shape[0]),
-                                  num_stages=int(s), codebook_size=int(k2) - 2, use_keywords=use_keywords)
-    mine = {"codes": table[:, : k2 - 2]}
-    try:
-        for name, off in (("cond_emb", "cond_emb"), ("pose_emb", "pose_tok_emb"), ("stage_emb", "quant_emb")):
-            for p in ("weight", "bias"):
-                mine[f"{name}.{p}"] = state[f"proc_in.{off}.{p}"]
-        for i in range(layers):
-            for part in ("ln1", "ln2", "attn.key", "attn.query", "attn.value", "attn.proj", "mlp.0", "mlp.2"):
-                for p in ("weight", "bias"):
-                    mine[f"blocks.{i}.{part}.{p}"] = state[f"trans_base.blocks.{i}.{part}.{p}"]
-    except KeyError as exc:
-        raise InputError(f"official refine state dict lacks {exc}") from None
-    model = RefineTransformer(cfg)
-    model.load_state_dict(mine)
-    model.pos = pe[: cfg.max_tokens].float().clone()
-    return model.eval()
 
 
 class _StagePasses:

@@ -209,7 +209,7 @@ def test_per_row_generators_make_a_row_independent_of_its_batch():
 
 
 def test_official_state_dict_maps_onto_the_model():
-    from pgr2m.model.base_transformer import from_official_state_dict
+    from pgr2m.interop.official_transformers import official_base_transformer
 
     cfg = dataclasses.replace(TINY, layers=4, cond_len=12, max_tokens=50, use_keywords=True)
     torch.manual_seed(0)
@@ -228,7 +228,7 @@ def test_official_state_dict_maps_onto_the_model():
         for k, v in mine.items():
             if k.startswith(f"blocks.{j}."):
                 official[f"{stack}.blocks.{i}." + k.split(".", 2)[2]] = v
-    model = from_official_state_dict(official, heads=cfg.heads)
+    model = official_base_transformer(official, heads=cfg.heads)
     assert model.config.layers == 4 and model.config.cond_len == 12 and model.config.max_tokens == 50
     cond, mask = torch.randn(2, 12, cfg.cond_dim), torch.ones(2, 12, dtype=torch.bool)
     rows = token_rows(_random_codes(2, 3), torch.tensor([3, 3]), rows=4)[:, :3]
@@ -236,7 +236,7 @@ def test_official_state_dict_maps_onto_the_model():
         ours.pos = ours.pos + 0.5
         assert torch.allclose(model(cond, mask, rows), ours(cond, mask, rows), atol=1e-6)
     with pytest.raises(InputError, match="official base"):
-        from_official_state_dict({"x": torch.zeros(1)})
+        official_base_transformer({"x": torch.zeros(1)})
 
 
 def test_paper_config_has_the_reference_parameter_count():

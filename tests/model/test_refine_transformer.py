@@ -136,7 +136,7 @@ def test_training_steps_fit_one_sample():
 
 
 def test_official_state_dict_maps_onto_the_model():
-    from pgr2m.model.refine_transformer import from_official_state_dict
+    from pgr2m.interop.official_transformers import official_refine_transformer
 
     cfg = dataclasses.replace(TINY, cond_len=12, use_keywords=True)
     torch.manual_seed(0)
@@ -154,7 +154,7 @@ def test_official_state_dict_maps_onto_the_model():
     for key, v in mine.items():
         if key.startswith("blocks."):
             official["trans_base." + key] = v
-    model = from_official_state_dict(official, heads=cfg.heads)
+    model = official_refine_transformer(official, heads=cfg.heads)
     assert (model.config.num_stages, model.config.codebook_size, model.config.layers) == (s, k, cfg.layers)
     cond, mask, pose, residual, lengths = _inputs(cfg=cfg)
     stage = torch.tensor([1, 0])

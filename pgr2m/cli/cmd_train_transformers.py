@@ -21,7 +21,8 @@ from pgr2m.errors import InputError
 
 def run(args: argparse.Namespace) -> int:
     """Run ``pgr2m train base`` or ``train refine`` with the parsed ``args``; return the exit status."""
-    from pgr2m.training.transformers import Sampling, train_base, train_refine
+    from pgr2m.training.transformer_samples import Sampling
+    from pgr2m.training.transformers import train_base, train_refine
 
     kind = args.subcommand
     common = dict(config=args.config, steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed,

@@ -259,10 +259,10 @@ def _init_tokenizer(init: str | os.PathLike, model: Tokenizer, extra: dict) -> N
 def window_balance_weights(windows, alpha: float) -> np.ndarray:
     """Return sampling weights (N,) for tokenizer windows: a clip weighs n^-alpha, n the clips of its action.
 
-    A clip's action is its captions' one action label (:func:`pgr2m.training.transformers.caption_action`);
+    A clip's action is its captions' one action label (:func:`pgr2m.training.transformer_samples.caption_action`);
     clips with none or several form one class. Normalised to sum to N; alpha 0 gives uniform weights."""
     from pgr2m.data.dataset import class_balance_weights
-    from pgr2m.training.transformers import caption_action
+    from pgr2m.training.transformer_samples import caption_action
 
     return class_balance_weights([windows.ds.captions(n) for n in windows.names], alpha, caption_action)
 

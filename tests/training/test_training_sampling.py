@@ -18,7 +18,8 @@ from pgr2m.errors import InputError
 from pgr2m.model.checkpoint import load_checkpoint, save_checkpoint
 from pgr2m.model.tokenizer import Tokenizer, tokenizer_config
 from pgr2m.training.loop import DistributedContext, _ResumableSampler
-from pgr2m.training.transformers import Sampling, TransformerSamples, caption_action, train_base, train_refine
+from pgr2m.training.transformer_samples import Sampling, TransformerSamples, caption_action
+from pgr2m.training.transformers import train_base, train_refine
 
 WALK = "a person walks forward"          # Bandai Namco captions: their action labels are walk / wave-right-hand
 WAVE = "a person waves the right hand"

@@ -48,8 +48,25 @@ def preload() -> None:
     import pgr2m.recipe  # noqa: F401
 
 
+def _one_core() -> None:
+    """Hold this forked child to one core, torch's pool to one thread.
+
+    The child is forked from the test process, whose OpenMP pool has run (earlier tests, 2 threads), and
+    libgomp is not fork-safe: the child's first parallel region waits for pool threads that were not forked,
+    for ever ("generate --n 100 streams" hung past 120 s in a full slow run, where pgr2m's thread plan gave a
+    stage 2 threads on idle cores). On one core every stage's plan is one thread (``--threads N`` is capped at
+    the usable cores), and a one-thread torch op runs inline, outside any parallel region."""
+    try:
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    except (AttributeError, OSError):   # not Linux
+        pass
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
+
+
 def _child(argv: list[str], folder: Path, out_path: Path, err_path: Path, pipe_w: int | None) -> None:
     try:
+        _one_core()
         os.chdir(folder)
         out_fd = pipe_w if pipe_w is not None else os.open(out_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
         err_fd = os.open(err_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC)

@@ -130,7 +130,7 @@ def one_knee(joints: np.ndarray, side: str, target_deg: np.ndarray, fps: float =
     (by its height: :func:`stance`) and the other does not, the pelvis and all above it rise, or sink, until
     the leg reaches its planted ankle at the new angle, and the leg is solved onto that ankle; a rise goes only
     as far as the other leg, where it stands too, reaches its own foot. Standing on both feet, a straightening hikes
-    the hip instead (:func:`_hip_hike`: rising, the other knee straightened as much), and a bend lifts the
+    the hip instead (:func:`_hip_hike`; rising there straightened the other knee as much), and a bend lifts the
     heel about the toe instead (sinking the body there bent the other knee as much: "bend the right knee" of a
     figure standing still was a crouch). Where the foot swings its shin turns, bent back just enough to keep the
     foot above the floor (the lowest the source's ankle and ball go) where the longer leg would reach under it.

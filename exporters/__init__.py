@@ -12,8 +12,10 @@ Contents
   several outputs of one motion solve it once.
 * ``presets`` — :class:`~.presets.ExportOptions` and the ``--target`` presets (blender, maya, unreal, unity,
   omniverse, houdini); ``rig`` — IK (:mod:`pgr2m.geometry.ik`) + root mode + resampling
-  + units/axes (``build_rig``); ``mannequin`` — the procedural body: ``mannequin_mesh(rest_positions, parents,
-  segments=12) -> Mesh`` and ``skin(mesh, rest, world_positions, world_rotations)`` (also for the renderer);
+  + units/axes (``build_rig``); ``bone_frames`` — joint frames turned along the bones (glTF, USD, FBX: the
+  tools that draw a bone from its joint's +Y); ``mannequin`` — the procedural body:
+  ``mannequin_mesh(rest_positions, parents, segments=12) -> Mesh`` and
+  ``skin(mesh, rest, world_positions, world_rotations)`` (also for the renderer);
   ``bvh_writer``, ``usd``, ``gltf``, ``fbx`` — the writers; :data:`WRITERS` — the registry (file extension →
   :class:`FormatWriter`) that :func:`export` dispatches on; :data:`FORMATS` — extension → format name.
 
@@ -35,6 +37,7 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from pgr2m.errors import InputError
+from pgr2m.exporters.bone_frames import bone_frames
 from pgr2m.exporters.presets import PRESETS, TARGETS, ExportOptions, resolve_options
 from pgr2m.exporters.rig import Rig, build_rig, fit
 from pgr2m.files import atomic_path
@@ -101,7 +104,7 @@ def to_usd_stage(motion: Motion, target: str | None = None, *, ik: IKResult | No
             "naming 'mixamo' puts ':' in joint names, which USD paths cannot hold; "
             "use naming 'humanik' (the same names without the 'mixamorig:' prefix) for USD"
         )
-    return usd_stage(build_rig(_check_motion(motion), opts, ik), opts)
+    return usd_stage(bone_frames(build_rig(_check_motion(motion), opts, ik)), opts)
 
 
 def _gltf_options(opts: ExportOptions) -> ExportOptions:
@@ -120,7 +123,7 @@ def to_glb(motion: Motion, target: str | None = None, *, ik: IKResult | None = N
     from pgr2m.exporters.gltf import glb_bytes
 
     opts = _gltf_options(_options(target, options))
-    return glb_bytes(build_rig(_check_motion(motion), opts, ik), opts)
+    return glb_bytes(bone_frames(build_rig(_check_motion(motion), opts, ik)), opts)
 
 
 def to_gltf(motion: Motion, target: str | None = None, *, ik: IKResult | None = None, **options: Any) -> str:
@@ -128,7 +131,7 @@ def to_gltf(motion: Motion, target: str | None = None, *, ik: IKResult | None = 
     from pgr2m.exporters.gltf import gltf_text
 
     opts = _gltf_options(_options(target, options))
-    return gltf_text(build_rig(_check_motion(motion), opts, ik), opts)
+    return gltf_text(bone_frames(build_rig(_check_motion(motion), opts, ik)), opts)
 
 
 def export(
@@ -205,7 +208,7 @@ def _write_fbx(motion: Motion, path: Path, opts: ExportOptions, ik: IKResult | N
     from pgr2m.exporters.fbx import write_fbx
 
     # Blender imports the rig's GLB (metres, Y up) and its FBX exporter converts to the options' axes/units
-    write_fbx(build_rig(motion, replace(opts, up_axis="Y", units="m"), ik), opts, path)
+    write_fbx(bone_frames(build_rig(motion, replace(opts, up_axis="Y", units="m"), ik)), opts, path)
 
 
 # file extension → its writer; :func:`export` dispatches on this table

@@ -23,6 +23,7 @@ import numpy as np
 from pgr2m.exporters.presets import ExportOptions
 from pgr2m.exporters.rig import Rig, animation_name, mannequin_for, provenance
 from pgr2m.geometry.kinematics_np import children as child_lists
+from pgr2m.geometry.rotations_np import quat_to_matrix
 
 __all__ = ["glb_bytes", "gltf_text", "gltf_document"]
 
@@ -71,11 +72,15 @@ def gltf_document(rig: Rig, options: ExportOptions) -> tuple[dict[str, Any], byt
     j = rig.num_joints
     children = child_lists(rig.parents)
     nodes: list[dict[str, Any]] = []
+    rest_local = rig.rest_local_rotations()
     for k in range(j):
         node: dict[str, Any] = {"name": rig.joint_names[k]}
         t = [float(v) for v in rig.offsets[k]]
         if any(t):
             node["translation"] = t
+        if rig.rest_rotations is not None and abs(float(rest_local[k, 0])) < 1.0 - 1e-12:
+            w, x, y, z = (float(v) for v in rest_local[k])
+            node["rotation"] = [x, y, z, w]
         if children[k]:
             node["children"] = children[k]
         nodes.append(node)
@@ -105,8 +110,14 @@ def gltf_document(rig: Rig, options: ExportOptions) -> tuple[dict[str, Any], byt
             else buf.add(idx.astype(np.uint32), _UINT, "SCALAR", _ELEMENT_ARRAY_BUFFER)
         )
         rest = rig.rest_world_positions()
-        ibm = np.tile(np.eye(4, dtype=np.float32), (j, 1, 1))
-        ibm[:, :3, 3] = -rest  # rest world rotations are identity: the inverse bind is a translation
+        ibm = np.tile(np.eye(4), (j, 1, 1))
+        if rig.rest_rotations is None:
+            ibm[:, :3, 3] = -rest  # rest world rotations are identity: the inverse bind is a translation
+        else:                      # the inverse of [O | rest]: [Oᵀ | −Oᵀ rest]
+            turn_t = quat_to_matrix(rig.rest_rotations.astype(np.float64)).transpose(0, 2, 1)
+            ibm[:, :3, :3] = turn_t
+            ibm[:, :3, 3] = -np.einsum("jab,jb->ja", turn_t, rest)
+        ibm = ibm.astype(np.float32)
         ibm_acc = buf.add(ibm.transpose(0, 2, 1).reshape(j, 16), _FLOAT, "MAT4")  # column-major
         doc["materials"] = [
             {

@@ -194,7 +194,7 @@ def importer_settings(
     Following it, the motion lands at the right size, orientation and speed. ``fmt`` is a format name of
     ``pgr2m.exporters.FORMATS``; the rest are the file's own units, up axis, frame rate and frame count, and
     the joint that carries the root motion (a retargeted character's own: its root above the pelvis).
-    The Blender lines for BVH, glTF and USD are what Blender 5's importers were measured to do
+    The Blender lines for BVH, FBX, glTF and USD are what Blender 5's importers were measured to do
     (tools/blender_interop.py); otherwise the line states the file's facts."""
     span = f"{fps:g} fps, frames 0–{frames - 1}"
     if target == "blender":
@@ -211,6 +211,11 @@ def importer_settings(
                 f"Blender: File > Import > glTF 2.0 with the defaults (metres, Y up are converted); with the "
                 f"scene at {fps:g} fps every key lands on a whole frame 0–{frames - 1}: set the frame range to "
                 f"that (glTF cannot)"
+            )
+        if fmt == "fbx":
+            return (
+                f"Blender: File > Import > FBX with the defaults (it sets the scene to the file's {fps:g} fps); the "
+                f"clip lands on frames 1–{frames}: set the scene's frame range to that (the importer leaves it)"
             )
         if fmt in ("usd", "usdz"):
             return (

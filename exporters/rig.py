@@ -23,7 +23,7 @@ from pgr2m.exporters.presets import GROUND_ROOT_NAME, ExportOptions, joint_displ
 from pgr2m.files import not_utf8
 from pgr2m.geometry.ik import IKResult, solve_ik
 from pgr2m.geometry.kinematics_np import forward_kinematics_np, rest_positions
-from pgr2m.geometry.rotations_np import qfix, qmul, qslerp
+from pgr2m.geometry.rotations_np import qfix, qinv, qmul, qslerp
 from pgr2m.motion import Motion
 
 __all__ = [
@@ -73,6 +73,8 @@ class Rig:
     #                                      writer's own, half the leaf's bone): a BVH character's, kept
     position_channels: tuple[int, ...] = ()  # joints a BVH is written with position channels for although they
     #                                         do not move (a BVH character's own layout; their values the offsets)
+    rest_rotations: np.ndarray | None = None  # (J, 4) each joint's rest world rotation (None: the identity, BVH's
+    #                                         frames); :func:`pgr2m.exporters.bone_frames.bone_frames` sets them
 
     @property
     def num_frames(self) -> int:
@@ -99,9 +101,22 @@ class Rig:
         """Return the joints' world positions (T, J, 3) by forward kinematics, output units and axes."""
         return self.world_transforms()[0]
 
+    def rest_local_rotations(self) -> np.ndarray:
+        """(J, 4) each joint's rest rotation in its parent's frame (the identity without ``rest_rotations``)."""
+        if self.rest_rotations is None:
+            out = np.zeros((self.num_joints, 4))
+            out[:, 0] = 1.0
+            return out
+        o = self.rest_rotations.astype(np.float64)
+        parent = np.array([o[p] if p >= 0 else [1.0, 0.0, 0.0, 0.0] for p in self.parents])
+        return qmul(qinv(parent), o)
+
     def rest_world_positions(self) -> np.ndarray:
         """(J, 3) joint positions of the rest pose (bind pose), root at its rest offset."""
-        return rest_positions(self.offsets, self.parents)
+        if self.rest_rotations is None:
+            return rest_positions(self.offsets, self.parents)
+        return forward_kinematics_np(self.rest_local_rotations()[None], self.offsets.astype(np.float64)[None],
+                                     self.parents)[0][0]
 
     def leaves(self) -> tuple[int, ...]:
         """Return the joints without children."""

@@ -86,8 +86,10 @@ def usd_stage(rig: Rig, options: ExportOptions, mesh: Mesh | None = None):
     skel = UsdSkel.Skeleton.Define(stage, f"{ROOT_PATH}/Skeleton")
     skel.CreateJointsAttr(paths)
     skel.CreateJointNamesAttr(Vt.TokenArray(list(rig.joint_names)))
-    skel.CreateBindTransformsAttr(_matrices(Vt.Matrix4dArray, rig.rest_world_positions()))
-    skel.CreateRestTransformsAttr(_matrices(Vt.Matrix4dArray, rig.offsets))
+    rest_world = None if rig.rest_rotations is None else rig.rest_rotations.astype(np.float64)
+    rest_local = None if rig.rest_rotations is None else rig.rest_local_rotations()
+    skel.CreateBindTransformsAttr(_matrices(Vt.Matrix4dArray, rig.rest_world_positions(), rest_world))
+    skel.CreateRestTransformsAttr(_matrices(Vt.Matrix4dArray, rig.offsets, rest_local))
 
     anim = UsdSkel.Animation.Define(stage, f"{ROOT_PATH}/Animation")
     anim.CreateJointsAttr(paths)

@@ -19,10 +19,14 @@ and any ``--motion`` files. For each motion, target preset (``none`` = no preset
 2. **plays right**: export with the preset as it is (``--target blender``: 24 fps), import into Blender's
    *default* scene (24 fps, frames 1–250) with the printed settings, and report the scene's rate and range and
    the action's keys: the clip plays right when the keys span the motion's duration at the scene's rate and
-   land on whole frames.
+   land on whole frames;
+3. **bones**: in the exact import, each bone with one child points at it (head → tail against head → the child's
+   head, at rest): Blender draws a glTF, USD or FBX bone along its joint's +Y, and pgr2m's joint frames
+   (``pgr2m.exporters.bone_frames``) put +Y along the bone.
 
-Prints one table row per (motion, target, format). Exit status 0 when every exact comparison is within 1 mm and
-every clip plays right for ``--target blender``, 1 otherwise, 2 when Blender is unavailable.
+Prints one table row per (motion, target, format). Exit status 0 when every exact comparison is within 1 mm,
+every bone points at its child within 1° and every clip plays right for ``--target blender``, 1 otherwise, 2 when
+Blender is unavailable.
 """
 
 from __future__ import annotations
@@ -44,6 +48,7 @@ DEFAULT_VENV = Path.home() / ".cache" / "pgr2m" / "blender-venv"
 FORMATS = (".bvh", ".glb", ".usda", ".usdc", ".usdz")
 TARGETS = ("none", "blender", "maya", "unreal", "unity", "omniverse", "houdini")
 TOLERANCE_MM = 1.0
+BONE_TOLERANCE_DEG = 1.0
 REPO = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("PGR2M_SHARED", REPO.parent / "shared"))  # as tests/conftest.py
 BANDAI_ARCHIVE = SHARED / "data" / "bandai-namco" / "bandai-namco-1.tar.xz"
@@ -52,7 +57,7 @@ BANDAI_CLIP = "dataset-1_walk_normal_001.bvh"
 # Runs inside the Blender venv: imports each file and prints bone-head world positions / timing as JSON.
 INNER = textwrap.dedent(
     """
-    import json, sys
+    import json, math, sys
     import bpy
 
     def fcurves(act):
@@ -118,6 +123,14 @@ INNER = textwrap.dedent(
                 mw = arm.matrix_world
                 frames.append([list(mw @ arm.pose.bones[n].head) for n in names])
             res["positions"] = frames
+            # each bone with one child, at rest: the angle between its head → tail and its head → child's head
+            worst = 0.0
+            for bone in arm.data.bones:
+                kids = [c for c in bone.children if (c.head_local - bone.head_local).length > 1e-6]
+                if len(kids) == 1 and bone.length > 1e-9:
+                    along = (bone.tail_local - bone.head_local).normalized()
+                    worst = max(worst, math.degrees(along.angle((kids[0].head_local - bone.head_local).normalized())))
+            res["bone_deg"] = worst
         out.append(res)
     print("PGR2M-RESULT " + json.dumps(out))
     """
@@ -202,7 +215,7 @@ def main() -> int:
                     extra = rig.num_joints - motion.num_joints  # 1 with a ground root (joint 0)
                     names = list(rig.joint_names[extra:])
                     common = {"kind": suffix, "up_axis": rig.up_axis, "meters_per_unit": rig.meters_per_unit}
-                    first = 1 if suffix == ".bvh" else 0  # Blender's BVH importer starts at frame 1
+                    first = 1 if suffix in (".bvh", ".fbx") else 0  # Blender's BVH and FBX importers start at 1
                     files.append({**common, "path": str(exact), "mode": "exact", "fps": rig.fps, "names": names,
                                   "first": first, "frames": motion.num_frames})
                     files.append({**common, "path": str(timed), "mode": "timing", "fps": trig.fps})
@@ -219,7 +232,7 @@ def main() -> int:
             return 1
         results = json.loads(lines[-1].split(" ", 1)[1])
     ok = True
-    print(f"{'motion':44s} {'target':9s} {'format':6s} {'max error vs motion':>19s}  {'file':>11s}  "
+    print(f"{'motion':44s} {'target':9s} {'format':6s} {'max error vs motion':>19s}  {'bones':>6s}  {'file':>9s}  "
           f"{'default scene after import':30s}  plays")
     for k, (mname, motion, target, suffix, trig) in enumerate(rows):
         ex, tm = results[2 * k], results[2 * k + 1]
@@ -229,7 +242,8 @@ def main() -> int:
             continue
         want = blender_world(motion.positions)
         err_mm = float(np.linalg.norm(np.array(ex["positions"]) - want, axis=-1).max()) * 1000.0
-        good = err_mm < TOLERANCE_MM
+        bone_deg = float(ex.get("bone_deg", 0.0))
+        good = err_mm < TOLERANCE_MM and bone_deg < BONE_TOLERANCE_DEG
         t = tm["timing"]
         first, last, count = t["keys"]
         span_s = (last - first) / t["scene_fps"]
@@ -239,10 +253,10 @@ def main() -> int:
         if target == "blender":
             ok &= speed_ok and whole
         ok &= good
-        print(f"{mname:44s} {target:9s} {suffix:6s} {err_mm:16.4f} mm  {trig.fps:5g} fps  "
+        print(f"{mname:44s} {target:9s} {suffix:6s} {err_mm:16.4f} mm  {bone_deg:5.1f}°  {trig.fps:5g} fps  "
               f"{t['scene_fps']:4g} fps, {t['scene_range'][0]}–{t['scene_range'][1]}, keys {first:g}–{last:g}"
               f"  {plays}")
-    print(f"every frame of every motion compared; tolerance {TOLERANCE_MM} mm; "
+    print(f"every frame of every motion compared; tolerance {TOLERANCE_MM} mm, bones {BONE_TOLERANCE_DEG}°; "
           f"{'all ok' if ok else 'MISMATCHES above'}")
     return 0 if ok else 1
 

@@ -30,10 +30,12 @@ from pgr2m.files import write_text_atomic
 def run(args: argparse.Namespace) -> int:
     """Run ``pgr2m cleanup`` with the parsed ``args``; return the exit status."""
     from pgr2m.cleanup import CleanupConfig, cleanup_motion
+    from pgr2m.cli.values import not_an_input
     from pgr2m.data.motion_io import load_motion
     from pgr2m.exporters import FORMATS, export
 
     out = Path(args.out)
+    not_an_input(out, [args.motion, getattr(args, "contacts", None)])
     if out.suffix.lower() != ".npz" and out.suffix.lower() not in FORMATS:
         raise InputError(f"--out {out}: unknown output {out.suffix or '(no extension)'!r}; expected .npz (a Motion) "
                          f"or one of {', '.join(FORMATS)}")

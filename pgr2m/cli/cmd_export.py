@@ -89,12 +89,14 @@ def checked_outputs(outs: list[str], target: str | None, formats, what: str) -> 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``pgr2m export`` with the parsed ``args``; return the exit status."""
-    from pgr2m.cli.values import replacing
+    from pgr2m.cli.values import not_an_input, replacing
     from pgr2m.data.motion_io import load_motion
     from pgr2m.exporters import FORMATS, export, fit, prepare
     from pgr2m.exporters.presets import importer_settings
 
     args.out = checked_outputs(args.out, args.target, FORMATS, "export format")
+    for out in args.out:
+        not_an_input(out, [args.motion, getattr(args, "character", None)], "output")
     if args.allow_error is not None and not args.allow_error >= 0:
         raise InputError(f"--allow-error must be a distance in millimetres (>= 0); got {args.allow_error}")
     motion = load_motion(args.motion)

@@ -25,6 +25,10 @@ def run(args: argparse.Namespace) -> int:
     from pgr2m.exporters.presets import resolve_options
 
     args.out = checked_outputs(args.out, args.target, OUTPUT_SUFFIXES, "retarget output format")
+    from pgr2m.cli.values import not_an_input
+
+    for out in args.out:
+        not_an_input(out, [args.motion, args.to, getattr(args, "map", None)])
     try:
         fps = _fps(args.fps) if args.fps else None
     except argparse.ArgumentTypeError as exc:

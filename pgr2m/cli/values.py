@@ -162,6 +162,26 @@ def check_output_folder(path: str | os.PathLike, what: str = "output folder") ->
     _probe(base, what, p)
 
 
+def not_an_input(out: str | os.PathLike, inputs, flag: str = "--out") -> None:
+    """Refuse an output that is one of the command's own input files: the result would replace its source.
+
+    ``pgr2m cleanup take.bvh --out take.bvh`` wrote the cleaned take over the mocap it was read from, with only
+    "(replaced the file that was there)" to say so (an audit)."""
+    o = Path(out)
+    if not o.exists():
+        return
+    for given in inputs:
+        if given is None or str(given).startswith("procedural:"):
+            continue
+        try:
+            same = Path(given).exists() and os.path.samefile(o, given)
+        except OSError:
+            continue
+        if same:
+            raise InputError(f"{flag} {out}: it is the input {given} itself, and writing it would replace the "
+                             f"source with the result; expected another output path")
+
+
 def replacing(path: str | os.PathLike) -> str:
     """Return what to add to a command's "wrote PATH" line when PATH is there already (asked before writing).
 

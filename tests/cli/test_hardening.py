@@ -221,3 +221,19 @@ def test_sigterm_removes_what_a_recipe_was_making(tmp_path):
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 143 and "pgr2m: terminated" in err, err
     assert not [p.name for p in out.iterdir() if TEMP_MARK in p.name]
+
+
+def test_an_output_that_is_the_input_is_refused(tmp_path, capsys):
+    """``pgr2m cleanup take.bvh --out take.bvh`` wrote the cleaned take over the mocap it read, saying only
+    "(replaced the file that was there)" (an audit). cleanup, export and retarget now refuse such an output."""
+    take = tmp_path / "take.bvh"
+    take.write_text(bandai_namco_bvh(walk(seconds=2.0).positions, fps=30))
+    before = take.read_bytes()
+    for argv in (["cleanup", str(take), "--out", str(take)],
+                 ["export", str(take), str(tmp_path / "." / "take.bvh")],
+                 ["retarget", "procedural:walk", "--to", str(take), "--out", str(take)]):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "is the input" in err[0] and "take.bvh" in err[0], err
+    assert take.read_bytes() == before
+    assert main(["cleanup", str(take), "--out", str(tmp_path / "clean.bvh")]) == 0       # another path: written

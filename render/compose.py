@@ -146,13 +146,17 @@ def _drawable(tr: Track) -> Track:
     return replace(tr, motion=body)
 
 
-def _check_tracks(tracks: Sequence[Track]) -> None:
+def _check_tracks(tracks: Sequence[Track], span: tuple[int, int] | None = None) -> None:
     if not tracks:
         raise InputError("nothing to render: give at least one motion")
     for tr in tracks:
         unknown = set(tr.highlight) - set(tr.motion.joint_names)
         if unknown:
             raise InputError(f"highlight joints {sorted(unknown)} are not in the motion's skeleton")
+    n = tracks[0].motion.num_frames
+    if span is not None and not 0 <= span[0] < span[1] <= n:   # (a span past the end drew nothing, exit 0)
+        raise InputError(f"span {span[0]}:{span[1]}: not inside the first motion's {n} frames; expected "
+                         f"0 <= a < b <= {n}")
 
 
 def _timebase(tracks: Sequence[Track], config: RenderConfig) -> tuple[float, int]:
@@ -316,7 +320,7 @@ def render_frames(
     if config.layout == "filmstrip":
         raise InputError("the filmstrip layout makes a still image: write it as .png")
     config.validate()
-    _check_tracks(tracks)
+    _check_tracks(tracks, span)
     _, n = _timebase(tracks, config)
     workers = movie_workers(config, n)
     if workers > 1:
@@ -352,6 +356,7 @@ def render_still(
     span: tuple[int, int] | None = None,
 ) -> np.ndarray:
     """One frame (``config.still_frame``, default the middle) of the grid or overlay layout."""
+    _check_tracks(tracks, span)
     if config.layout == "filmstrip":
         from pgr2m.render.filmstrip import render_filmstrip
 

@@ -313,7 +313,10 @@ def run_job(job: Job, out: str | os.PathLike, force: bool = False) -> JobResult:
         ):
             return JobResult(job.name, "skipped", outs, old)
     t0 = time.perf_counter()
-    tracks, span, facts = _tracks(job)
+    try:
+        tracks, span, facts = _tracks(job)
+    except InputError as exc:                 # found only once its motions are made: say which job (an audit)
+        raise InputError(f"job {job.name!r}: {exc}") from None
     config = render_config(job)
     caption = list(job.caption)
     if not caption:
@@ -327,7 +330,7 @@ def run_job(job: Job, out: str | os.PathLike, force: bool = False) -> JobResult:
         try:
             made = make_outputs(job, out, tracks, config, caption, span, stage)
         except InputError as exc:                         # name the output, not its place in the staging folder
-            raise InputError(str(exc).replace(str(stage), str(folder))) from None
+            raise InputError(f"job {job.name!r}: " + str(exc).replace(str(stage), str(folder))) from None
         move_in(made, stage, folder)                      # all made: only now do they replace the last run's
     outputs = {str(p.relative_to(out)): sha256_file(p) for p in made}
     record = {

@@ -237,3 +237,14 @@ def test_an_output_that_is_the_input_is_refused(tmp_path, capsys):
         assert len(err) == 1 and "is the input" in err[0] and "take.bvh" in err[0], err
     assert take.read_bytes() == before
     assert main(["cleanup", str(take), "--out", str(tmp_path / "clean.bvh")]) == 0       # another path: written
+
+
+def test_a_span_outside_the_motion_is_refused(tmp_path, capsys):
+    """``render … --span 70:90`` of a 60-frame motion wrote the picture, its span nowhere (an audit); ``edit
+    --frames`` refused the same span. The renderer refuses it too (and a recipe's job, naming the job)."""
+    src = PROCEDURAL_CLIPS["walk"](seconds=3.0).save(tmp_path / "w.npz")       # 60 frames
+    assert main(["render", str(src), "--span", "50:70", "--out", str(tmp_path / "r.png")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "span 50:70" in err[0] and "60 frames" in err[0], err
+    assert not list(tmp_path.glob("r*"))
+    assert main(["render", str(src), "--span", "40:60", "--out", str(tmp_path / "r.png")]) == 0

@@ -24,6 +24,7 @@ def _small_copy(tmp_path: Path) -> Path:
     text = (RECIPES / "procedural.toml").read_text()
     text = text.replace('size = "640x480"', 'size = "160x120"').replace('size = "800x240"', 'size = "240x80"')
     text = text.replace("seconds = 3.0", "seconds = 1.0").replace("seconds = 4.0", "seconds = 1.0")
+    text = text.replace('span = "20:40"', 'span = "5:15"')          # inside the 1 s clips (20 frames)
     path = tmp_path / "procedural.toml"
     path.write_text(text)
     return path

@@ -18,13 +18,16 @@ USD matrices are row-vector (translation in the last row): the transpose of pgr2
 
 from __future__ import annotations
 
+import errno
 import os
+import shutil
 import tempfile
+import zipfile
 from pathlib import Path
 
 import numpy as np
 
-from pgr2m.errors import require
+from pgr2m.errors import PGR2MError, require
 from pgr2m.exporters.mannequin import Mesh
 from pgr2m.exporters.presets import ExportOptions
 from pgr2m.exporters.rig import Rig, mannequin_for, provenance
@@ -147,24 +150,38 @@ def save_stage(stage, path: str | os.PathLike, usdz: bool = False) -> Path:
     """Write ``stage`` to ``path`` in the format of its extension: .usda text, .usdc/.usd crate.
 
     ``usdz`` packages a crate file into a .usdz archive at ``path``. Callers make it atomic
-    (``pgr2m.files.atomic_path``)."""
+    (``pgr2m.files.atomic_path``). A full disk is an ``OSError(ENOSPC)`` naming ``path``: usd-core's own
+    exception, passed on, was reported as a bug, and a .usdz packaged onto a full disk as a damaged zip."""
     _, Sdf, _, _, _, _ = _pxr()
     path = Path(path)
     if not usdz:
         fmt = "usda" if path.suffix.lower() == ".usda" else "usdc"
-        if not stage.GetRootLayer().Export(str(path), args={"format": fmt}):
-            raise OSError(f"USD could not write {path}")
+        _written(path, lambda: stage.GetRootLayer().Export(str(path), args={"format": fmt}))
         return path
     from pxr import UsdUtils
 
     with tempfile.TemporaryDirectory(prefix="pgr2m-usdz-") as tmp:
         inner = Path(tmp) / "character.usdc"
-        if not stage.GetRootLayer().Export(str(inner), args={"format": "usdc"}):
-            raise OSError(f"USD could not write {inner}")
-        if not UsdUtils.CreateNewUsdzPackage(Sdf.AssetPath(str(inner)), str(path)):
-            raise OSError(f"USD could not package {path}")
+        _written(path, lambda: stage.GetRootLayer().Export(str(inner), args={"format": "usdc"}))
+        _written(path, lambda: UsdUtils.CreateNewUsdzPackage(Sdf.AssetPath(str(inner)), str(path)))
+        if not zipfile.is_zipfile(path):
+            if shutil.disk_usage(path.parent).free < inner.stat().st_size:
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+            raise PGR2MError(f"USD wrote a damaged package {path}: not a zip archive")
     _zero_zip_times(path)
     return path
+
+
+def _written(path: Path, write) -> None:
+    """Run usd-core's ``write()``; its failure as an OSError (a full disk) or a PGR2MError naming ``path``."""
+    try:
+        ok = write()
+    except Exception as exc:    # noqa: BLE001 - pxr's Tf.ErrorException: its message says what went wrong
+        if "No space left on device" in str(exc):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path)) from None
+        raise PGR2MError(f"USD could not write {path}: {' '.join(str(exc).split())[:300]}") from None
+    if not ok:
+        raise PGR2MError(f"USD could not write {path}")
 
 
 def _zero_zip_times(path: Path) -> None:

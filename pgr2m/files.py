@@ -96,9 +96,11 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
         if tmp_path.exists():
             os.chmod(tmp_path, 0o666 & ~_umask())
         os.replace(tmp_path, path)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):
             tmp_path.unlink()
+        if isinstance(exc, OSError) and exc.filename is not None and str(exc.filename) == str(tmp_path):
+            exc.filename = str(path)   # the user's path in the message (a full disk named the hidden sibling)
         raise
 
 

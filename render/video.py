@@ -17,6 +17,7 @@ All files are written atomically.
 """
 from __future__ import annotations
 
+import errno
 import os
 import subprocess
 from collections.abc import Iterable
@@ -81,21 +82,32 @@ def _pipe(frames: Iterable[np.ndarray], out: Path, fps: float, args: list[str]) 
         str(out),
     ]
     proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stderr=subprocess.PIPE)
-    n = 0
+    n, stopped = 0, False
     try:
         for frame in _chain(first, it):
             if frame.shape[:2] != (h, w):
                 raise InputError(f"frame {n} is {frame.shape[1]}x{frame.shape[0]}; expected {w}x{h}")
-            proc.stdin.write(np.ascontiguousarray(frame[..., :3], dtype=np.uint8).tobytes())
+            try:
+                proc.stdin.write(np.ascontiguousarray(frame[..., :3], dtype=np.uint8).tobytes())
+            except BrokenPipeError:      # ffmpeg stopped reading (a full disk): its own message says why, below;
+                stopped = True           # let through, the command took it for stdout's reader going away and
+                break                    # ended silently, exit 141 (an audit)
             n += 1
-        proc.stdin.close()
+        try:
+            proc.stdin.close()
+        except BrokenPipeError:
+            stopped = True
     except BaseException:
         proc.kill()
         proc.wait()
         raise
     err = proc.stderr.read().decode(errors="replace")
-    if proc.wait() != 0:
-        raise PGR2MError(f"ffmpeg failed writing {out.name}: {err.strip()[-400:]}")
+    code = proc.wait()
+    if code != 0 or stopped:
+        if "No space left on device" in err:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(out))
+        raise PGR2MError(f"ffmpeg failed writing {out.name} after {n} frames (exit {code}): "
+                         f"{err.strip()[-400:] or 'no message'}")
     return n
 
 

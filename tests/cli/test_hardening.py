@@ -248,3 +248,32 @@ def test_a_span_outside_the_motion_is_refused(tmp_path, capsys):
     assert len(err) == 1 and "span 50:70" in err[0] and "60 frames" in err[0], err
     assert not list(tmp_path.glob("r*"))
     assert main(["render", str(src), "--span", "40:60", "--out", str(tmp_path / "r.png")]) == 0
+
+
+def test_a_full_disk_is_said_for_movies_and_usd(tmp_path, capsys, monkeypatch):
+    """On a full disk ``render … x.mp4`` ended silently with exit 141 (ffmpeg died; the broken pipe to it was taken
+    for stdout's reader going away) and ``export … x.usda`` was "internal error: ErrorException …" (an audit)."""
+    import pgr2m.render.video as video
+
+    fake = tmp_path / "ffmpeg"                        # an ffmpeg that reads a little and finds the disk full
+    fake.write_text("#!/bin/sh\nhead -c 1000 > /dev/null\necho 'x.mp4: No space left on device' >&2\nexit 1\n")
+    fake.chmod(0o755)
+    monkeypatch.setattr(video, "ffmpeg_exe", lambda: str(fake))
+    src = PROCEDURAL_CLIPS["walk"](seconds=1.0).save(tmp_path / "w.npz")
+    assert main(["render", str(src), "--out", str(tmp_path / "r.mp4"), "--workers", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err == f"pgr2m: error: {tmp_path / 'r.mp4'}: no space left on the device", err
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith((".r.mp4", "r.mp4"))]
+    pytest.importorskip("pxr")
+    from pxr import Sdf
+
+    def full(self, *args, **kwargs):
+        raise RuntimeError("Error in 'ArFilesystemWritableAsset::Write': 'Error occurred writing file: No space "
+                           "left on device'")
+
+    monkeypatch.setattr(Sdf.Layer, "Export", full)
+    for suffix in (".usda", ".usdz"):
+        assert main(["export", str(src), str(tmp_path / f"x{suffix}")]) == 2
+        err = capsys.readouterr().err.strip().splitlines()[-1]
+        assert err.endswith(f"x{suffix}: no space left on the device"), err
+    assert not list(tmp_path.glob("*x.usd*"))

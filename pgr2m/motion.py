@@ -10,6 +10,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import zipfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -168,6 +169,8 @@ class Motion:
         """Read a motion ``.npz`` written by :meth:`save`; an InputError names what is wrong with the file."""
         path = Path(path)
         try:
+            if Path(path).is_file() and not zipfile.is_zipfile(path):   # numpy took it for a pickle and said so
+                raise InputError(f"{path}: not an .npz (zip) archive; expected an .npz written by Motion.save")
             with np.load(path, allow_pickle=False) as z:
                 missing = {"joint_names", "parents", "positions", "fps"} - set(z.files)
                 if missing:

@@ -11,7 +11,8 @@ joints that only translate), nothing else:
   the chest's side children) give it width;
 * a **nose** on the head shows which way the figure faces (the way its feet point in the rest pose);
 * **soles on the floor**: the capsules of the bones at the lowest joints (the feet) are cut flat at the height
-  of those joints, so the mesh stands on the floor where they do instead of sinking under it;
+  of those joints (the exporters then shape each sole to the floor where the motion's foot stands:
+  :mod:`pgr2m.exporters.soles`);
 * bones to joints that only translate (a mocap root left at the origin while the hips travel) get no capsule.
 
 Deterministic: same inputs → same arrays.

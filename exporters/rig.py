@@ -279,11 +279,12 @@ def expected_positions(motion: Motion, options: ExportOptions) -> np.ndarray:
     return motion.positions.astype(np.float64) @ axis_conversion(options.up_axis).T * options.scale
 
 
-def mannequin_for(rig: Rig, segments: int = 12) -> Mesh:
+def mannequin_for(rig: Rig, segments: int = 12, soles: bool = True) -> Mesh:
     """Mesh the skinned mannequin in the rig's rest pose (output units/axes), joint indices in rig order.
 
     A ground root gets no geometry (its bone to the pelvis is not part of the body), nor does the bone to a
-    translating joint (a mocap root left at the origin while the hips travel).
+    translating joint (a mocap root left at the origin while the hips travel). ``soles``: each foot's underside
+    shaped to stand flat on the floor where the motion's foot does (:mod:`pgr2m.exporters.soles`).
     """
     body = [j for j, n in enumerate(rig.source_names) if not (n == GROUND_ROOT_NAME and rig.parents[j] < 0)]
     remap = {j: k for k, j in enumerate(body)}
@@ -295,11 +296,20 @@ def mannequin_for(rig: Rig, segments: int = 12) -> Mesh:
                           translating=translating)
     lookup = np.array(body, dtype=np.int32)
     indices = np.where(mesh.joint_weights > 0, lookup[mesh.joint_indices], 0).astype(np.int32)  # unused: 0
-    return mesh._replace(
+    mesh = mesh._replace(
         joint_indices=indices,
         vertices=(mesh.vertices.astype(np.float64) @ c.T).astype(np.float32),
         normals=(mesh.normals.astype(np.float64) @ c.T).astype(np.float32),
     )
+    if not soles:
+        return mesh
+    from pgr2m.exporters.soles import stand_soles
+
+    positions, rotations = rig.world_transforms()
+    first = 1 if rig.has_rest_frame else 0              # the T-pose frame stands otherwise than the motion
+    up = np.array([0.0, 0.0, 1.0]) if rig.up_axis == "Z" else np.array([0.0, 1.0, 0.0])
+    return stand_soles(mesh, rig.rest_world_positions(), rig.parents, positions[first:], rotations[first:],
+                       rig.rest_rotations, up, rig.meters_per_unit, rig.fps)
 
 
 def json_safe(value: Any, depth: int = 0) -> Any:

@@ -34,7 +34,7 @@ from pathlib import Path
 from pgr2m.errors import InputError, MissingExtraError, PGR2MError
 from pgr2m.exporters.presets import ExportOptions
 from pgr2m.exporters.rig import Rig, provenance
-from pgr2m.files import atomic_path
+from pgr2m.files import atomic_path, staging_folder
 
 log = logging.getLogger(__name__)
 
@@ -226,8 +226,9 @@ def write_fbx(rig_m: Rig, options: ExportOptions, path: str | os.PathLike, glb: 
     custom = {k: v for k, v in provenance(rig_m).items()}
     custom["pgr2m_fps"] = float(rig_m.fps)
     custom["pgr2m_rest_frame"] = bool(rig_m.has_rest_frame)
-    with tempfile.TemporaryDirectory(prefix="pgr2m-fbx-") as tmp:
-        tmpdir = Path(tmp)
+    # Blender's inputs beside the output, in a hidden staging folder: one that a killed run leaves (SIGKILL: no
+    # clean-up runs) is removed by the next write into that folder; in /tmp it stayed (an audit)
+    with staging_folder(path.parent, path.name) as tmpdir:
         (tmpdir / "rig.glb").write_bytes(glb if glb is not None else glb_bytes(rig_m, options))
         (tmpdir / "inner.py").write_text(INNER, encoding="utf-8")
         with atomic_path(path) as out:

@@ -33,6 +33,7 @@ import torch
 
 from pgr2m.character.transfer import Retargeted
 from pgr2m.errors import InputError
+from pgr2m.exporters.bone_frames import bone_frames
 from pgr2m.exporters.presets import ExportOptions
 from pgr2m.exporters.rig import Rig, animation_name, axis_conversion, provenance
 from pgr2m.files import atomic_path
@@ -261,7 +262,7 @@ def write_retargeted(res: Retargeted, path: str | os.PathLike, options: ExportOp
         else:
             from pgr2m.exporters.gltf import gltf_document
 
-            doc, binary = gltf_document(retarget_rig(res, gl_opts), gl_opts)
+            doc, binary = gltf_document(bone_frames(retarget_rig(res, gl_opts)), gl_opts)
             doc["buffers"] = [{"byteLength": len(binary)}]
         with atomic_path(path) as tmp:
             if suffix == ".glb":
@@ -273,14 +274,15 @@ def write_retargeted(res: Retargeted, path: str | os.PathLike, options: ExportOp
         from pgr2m.exporters.fbx import write_fbx
 
         glb = _glb(*character_gltf(res, gl_opts)) if own_gltf else None
-        write_fbx(retarget_rig(res, gl_opts), options, path, glb=glb)
+        write_fbx(retarget_rig(res, gl_opts) if own_gltf else bone_frames(retarget_rig(res, gl_opts)), options, path,
+                  glb=glb)
     else:
         from pgr2m.exporters.usd import save_stage, usd_stage
 
         own_mesh = res.character.mesh
         if own_gltf:
             log.info("USD output carries the character's skeleton with pgr2m's mannequin, not its own mesh")
-        rig = retarget_rig(res, options)
+        rig = bone_frames(retarget_rig(res, options))         # Blender draws its bones along their joints' +Y
         if own_mesh is not None:  # rest pose, metres, Y up → the output's units and axes
             c = axis_conversion(options.up_axis)
             own_mesh = own_mesh._replace(

@@ -10,10 +10,12 @@ own skinning and Blender's importers agreed).
 :func:`stand_soles` finds, for each foot (the joint driving the bone to one of the two lowest chain ends, those
 under :data:`TOE_LOW_M` on a tenth of the frames: the ankle over its toe), the frames where it stands flat (its
 joint and its toe within :data:`FLAT_M` of the lowest they go, the toe slower than :data:`STILL_MPS`), and there
-the floor's plane in the foot's rest frame. The
-foot's own vertices (those it drives most) under that plane are lifted onto it and those facing down are brought
-down to it: a sole, flat on the floor wherever the foot stands flat, a heel under the ankle. A foot that never
-stands flat, or stands far from the floor (a motion not on y = 0), keeps the rest pose's cut.
+the floor's plane in the foot's rest frame. The foot's own vertices (those it drives most) under that plane are
+lifted onto it and those facing down are brought down to it: a sole, flat on the floor wherever the foot stands
+flat, a heel under the ankle, springing up ahead of the toe joint (:data:`TOE_SPRING_DEG`). The foot's pitch
+varies while it stands, so the plane is then moved by the median of the posed sole's lowest point over those
+frames. A foot that never stands flat, or stands far from the floor (a motion not on y = 0), keeps the rest
+pose's cut. docs/exporters.md ("The mannequin") has the measures.
 
 Shapes: T frames, J joints, V vertices; quaternions (w, x, y, z). Lengths in the rig's units.
 """

@@ -277,7 +277,7 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
         target = move_joints(target, m, fps)
         moved.append(target)
     goals = _goals(todo, target, heading)
-    target = solve_labels(target, goals, heading)
+    target = solve_labels(target, goals, heading, fps=fps)
 
     # PGR²M's own edit of the codes; its decoded change is the span's pose where it reaches every target
     codes, pose, res, dec_before, dec_after, (ta, tb), counts, more = edit_codes(

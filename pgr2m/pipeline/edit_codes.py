@@ -127,7 +127,7 @@ def edit_codes(src: Motion, codes: SourceCodes | None, model: TextToMotionModel,
         moved = move_joints(moved, m, model.fps)
     cats = list(range(len(CATEGORIES))) if loco else moved_categories(body) if body else []
     if goals:                                          # the labels on the span's coded frames only
-        moved[fa:fb] = solve_labels(moved[fa:fb], goals, np.eye(3), steps=150)
+        moved[fa:fb] = solve_labels(moved[fa:fb], goals, np.eye(3), steps=150, fps=model.fps)
         cats = sorted(set(cats) | {g.category for g in goals})
     moved_bins = parse(moved.astype(np.float32), model.pose_convention).bins[::MODEL_STRIDE]
     stop = min(tb, moved_bins.shape[0])

@@ -29,6 +29,7 @@ import numpy as np
 import torch
 
 from pgr2m.errors import InputError
+from pgr2m.pipeline.leg_moves import one_knee
 from pgr2m.pipeline.limbs import bend_limb
 from pgr2m.posecodes.measure import measure
 from pgr2m.posecodes.tables import CATEGORIES, KINDS, KindName
@@ -136,12 +137,17 @@ def _pose(joints: torch.Tensor, drivers: Sequence[int], rot: torch.Tensor) -> to
     return torch.stack(out, 1)
 
 
+LEG_KNEES = {4: "left", 5: "right"}   # T2M knee joints → their side
+
 def solve_labels(joints: np.ndarray, goals: Sequence[LabelGoal], heading: np.ndarray,
-                 steps: int = 250) -> np.ndarray:
-    """``joints`` (n, 22, 3) world, with the label moves of ``goals`` made (a new float64 array).
+                 steps: int = 250, fps: float = 20.0) -> np.ndarray:
+    """``joints`` (n, 22, 3) world at ``fps``, with the label moves of ``goals`` made (a new float64 array).
 
     ``heading`` (3, 3): the rotation about Y into the codes' measuring frame. When every frame is inside
-    every goal's aim already, nothing moves."""
+    every goal's aim already, nothing moves. A knee's angle is set as "bend the knee" sets it
+    (:func:`pgr2m.pipeline.leg_moves.one_knee`: a standing foot stays on the floor, the body sinks or the heel
+    lifts); turning the shin alone, ``--set "right knee: bent 110-120 deg"`` lifted a standing foot 23 cm off
+    the floor for the whole span (an audit, on four Bandai Namco takes)."""
     j = np.asarray(joints, dtype=np.float64)
     if j.ndim != 3 or j.shape[1:] != (22, 3):
         raise InputError(f"label moves need T2M joints (n, 22, 3); got shape {j.shape}")
@@ -156,8 +162,11 @@ def solve_labels(joints: np.ndarray, goals: Sequence[LabelGoal], heading: np.nda
         a, b, c = CATEGORIES[g.category].joints
         lo, hi = _aim(g)
         now = measure(torch.as_tensor(j))[:, g.category].numpy()
-        j = bend_limb(j, (a, b, c), np.clip(now, max(lo, 0.0), min(hi, 180.0)), carry=_CARRY.get(c, ()),
-                      backwards=b in (4, 5))
+        aim = np.clip(now, max(lo, 0.0), min(hi, 180.0))
+        if b in LEG_KNEES:
+            j = one_knee(j, LEG_KNEES[b], aim, fps)
+        else:
+            j = bend_limb(j, (a, b, c), aim, carry=_CARRY.get(c, ()))
     goals = [g for g in goals if g not in angles]
     if not goals:
         return j

@@ -335,7 +335,9 @@ def test_set_labels_land_in_their_bin(spec, walk_motion, model):
     bins = parse((res.motion.positions[held] @ heading.T).astype(np.float32)).bins[:, cat].numpy()
     assert (bins == b).mean() >= 0.8, (spec, bins)
     e = res.report.effects[-1]
-    assert e.reached >= 0.8 and e.others_m < 1e-4, e
+    # a knee is set as "bend the knee" is: the body sinks over a standing foot and the other leg keeps its own
+    # foot where it stands, so the other joints move relative to the root (here at most 2.4 cm)
+    assert e.reached >= 0.8 and e.others_m < (0.03 if "knee" in spec else 1e-4), e
 
 
 def test_set_applies_after_the_instruction(walk_motion, model):
@@ -938,3 +940,22 @@ def test_a_loop_keeps_the_foot_it_stands_on_at_its_junction(walk_motion, hold, m
                 made = np.linalg.norm((x[t - 1 + i, leg] - x[t - 2 + i, leg])[:, [0, 2]], axis=-1).max() * fps
                 slide = max(slide, made - own)
     assert (slide < 0.02) == hold, slide
+
+
+def test_a_knee_set_by_its_label_keeps_a_standing_foot_on_the_floor(wave_motion, walk_motion):
+    """``--set "right knee: bent 110-120 deg"`` turned the shin alone: a standing foot rose 23 cm off the floor and
+    stayed there for the whole span (an audit, four Bandai Namco takes). A knee's label is set as "bend the knee"
+    is: standing on both feet the heel lifts about the toe; on one, the body sinks over it."""
+    from pgr2m.pipeline.label_moves import label_goal, solve_labels
+    from pgr2m.pipeline.limbs import knee_deg
+
+    j = wave_motion.positions.astype(np.float64)                                    # standing on both feet
+    out = solve_labels(j, [label_goal(1, 12)], np.eye(3), fps=wave_motion.fps)     # right knee: 120-130°
+    assert (knee_deg(j, "right") - knee_deg(out, "right")).mean() > 10.0
+    np.testing.assert_allclose(out[:, 11], j[:, 11], atol=2e-3)                      # the right toe stays
+    assert out[:, [8, 11], 1].min() >= j[:, [8, 11], 1].min() - 1e-3                 # not under the floor
+    w = move_joints(walk_motion.positions.astype(np.float64), PoseMove("knees bend", "both", 20.0))
+    out = solve_labels(w, [label_goal(1, 12)], np.eye(3), fps=walk_motion.fps)      # a walk: nearer the bin
+    off = lambda x: np.abs(knee_deg(x, "right") - np.clip(knee_deg(x, "right"), 120.0, 130.0)).mean()  # noqa: E731
+    assert off(out) < 0.5 * off(w)
+    assert out[:, [8, 11], 1].min() >= w[:, [8, 11], 1].min() - 1e-3

@@ -175,7 +175,6 @@ def one_knee(joints: np.ndarray, side: str, target_deg: np.ndarray, fps: float =
     out[:, a] = out[:, k] + l2[:, None] * shin
     out[:, foot] = out[:, a] + np.linalg.norm(joints[:, foot] - joints[:, a], axis=-1)[:, None] * unit(toe)
     out = _clear_floor(out, side, joints)
-    out = _unbend_gradually(out, side, joints, stand <= 0.0)
     # the other foot: kept where it stands, carried with the body where it swings (no lower than it goes)
     shift = (1.0 - other) * rise
     goal = joints[:, oa] + shift[:, None] * np.array([0.0, 1.0, 0.0])
@@ -213,31 +212,6 @@ def _hip_hike(joints: np.ndarray, side: str, hike: np.ndarray) -> np.ndarray:
         out[:, j] = joints[:, oh] + turned
     out[:, list(UPPER)] += (out[:, 0] - joints[:, 0])[:, None]
     return out
-
-
-def _unbend_gradually(out: np.ndarray, side: str, source: np.ndarray, swinging: np.ndarray) -> np.ndarray:
-    """Straighten the swinging ``side`` knee no faster, frame to frame, than half the source's knee ever turns.
-
-    ``swinging`` (T,) bool: the frames whose foot swings (a standing foot stays where the leg put it).
-
-    Where a swinging straightened leg had to bend to clear the floor and then had room again, it snapped
-    straight in one frame: a run's knee 119° → 175°, its ankle 50 cm in a frame (15 m/s against the take's 8.3;
-    an audit). Bending stays as it is (a more bent leg only lifts the foot higher)."""
-    h, k, a, foot = LEGS[side]
-    now = knee_deg(out, side)
-    if now.shape[0] < 2:
-        return out
-    rate = max(0.5 * float(np.abs(np.diff(knee_deg(source, side))).max()), 1.0)   # degrees per frame
-    slow = now.copy()
-    for t in range(1, len(slow)):
-        slow[t] = min(slow[t], slow[t - 1] + rate)
-    for t in range(len(slow) - 2, -1, -1):
-        slow[t] = min(slow[t], slow[t + 1] + rate)
-    todo = (slow < now - 0.5) & swinging            # a standing foot stays where the leg put it
-    if not todo.any():
-        return out
-    bent = bend_limb(out, (h, k, a), slow, carry=(foot,), backwards=True)
-    return np.where(todo[:, None, None], bent, out)
 
 
 def _clear_floor(out: np.ndarray, side: str, source: np.ndarray) -> np.ndarray:

@@ -959,25 +959,3 @@ def test_a_knee_set_by_its_label_keeps_a_standing_foot_on_the_floor(wave_motion,
     off = lambda x: np.abs(knee_deg(x, "right") - np.clip(knee_deg(x, "right"), 120.0, 130.0)).mean()  # noqa: E731
     assert off(out) < 0.5 * off(w)
     assert out[:, [8, 11], 1].min() >= w[:, [8, 11], 1].min() - 1e-3
-
-
-def test_a_swinging_knee_is_not_snapped_straight_in_one_frame(walk_motion):
-    """A run's straightened swinging knee bent to clear the floor, then snapped back to 175° in one frame (its
-    ankle 50 cm in a frame, 15 m/s against the take's 8.3; an audit): it now straightens no faster than half the
-    source's knee's fastest turn, where the foot swings; a standing leg is left as it is."""
-    from pgr2m.pipeline.leg_moves import _unbend_gradually
-    from pgr2m.pipeline.limbs import bend_limb, knee_deg
-
-    src = walk_motion.positions.astype(np.float64)
-    rate = 0.5 * np.abs(np.diff(knee_deg(src, "right"))).max()
-    target = np.full(len(src), 175.0)
-    target[10:14] = 120.0                                                 # bent for four frames, then free
-    snapped = bend_limb(src, (2, 5, 8), target, carry=(11,), backwards=True)
-    swinging = np.ones(len(src), dtype=bool)
-    out = _unbend_gradually(snapped, "right", src, swinging)
-    k = knee_deg(out, "right")
-    assert np.diff(knee_deg(snapped, "right")).max() > 50.0 and np.diff(k).max() <= rate + 0.5
-    assert np.all(k <= knee_deg(snapped, "right") + 1e-6)                 # only ever more bent, never less
-    standing = swinging.copy()
-    standing[:] = False
-    np.testing.assert_array_equal(_unbend_gradually(snapped, "right", src, standing), snapped)

@@ -329,9 +329,12 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
             dec_span = (dec_before[lo:hi].astype(np.float64), dec_after[lo:hi].astype(np.float64))
     effects, dec = span_effects(span, out, held, a, loco, carry.targets, body, moved, goals, heading, named,
                                 dec_span)
+    waited = hold_feet and float(np.abs(legs[a:b]).max(initial=0.0)) < 0.05     # no foot ever left its place
     for e in effects:
         if e.reached < REACH_GOAL:
-            notes.append(f"{e.change} reached only {100 * e.reached:.0f} % of its target")
+            why = ("; the feet stand through the whole span, and a standing foot moves only at its next step, "
+                   "which the source does not take there (widen the span to a step)") if waited else ""
+            notes.append(f"{e.change} reached only {100 * e.reached:.0f} % of its target{why}")
     max_out = float(np.abs(out[outside] - reference[outside]).max()) if outside.any() else 0.0
     base = given if isinstance(given, Motion) and (perm is not None or src is given) else src
     if base.rotations is not None:

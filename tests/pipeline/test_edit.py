@@ -959,3 +959,12 @@ def test_a_knee_set_by_its_label_keeps_a_standing_foot_on_the_floor(wave_motion,
     off = lambda x: np.abs(knee_deg(x, "right") - np.clip(knee_deg(x, "right"), 120.0, 130.0)).mean()  # noqa: E731
     assert off(out) < 0.5 * off(w)
     assert out[:, [8, 11], 1].min() >= w[:, [8, 11], 1].min() - 1e-3
+
+
+def test_feet_placed_on_a_motion_that_never_steps_say_why_they_did_not_move(wave_motion, model):
+    """"feet apart" over a standing take reached 0–1 % and the note said only that (an audit): a standing foot
+    moves at its next step, and the take takes none. The note now says so."""
+    res = edit(wave_motion, model, frames=(5, 35), instruction="feet apart")
+    said = [n for n in res.report.notes if "reached only" in n]
+    assert said and "stand through the whole span" in said[0] and "next step" in said[0], res.report.notes
+    assert res.report.effects[0].reached < 0.1

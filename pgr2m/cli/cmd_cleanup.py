@@ -101,9 +101,12 @@ def run(args: argparse.Namespace) -> int:
             export(final, out)
     else:
         export(final, out)
-    write_text_atomic(out.with_suffix(".cleanup.json"), json.dumps(said, indent=1, default=float) + "\n")
+    report = out.with_suffix(".cleanup.json")
+    was_report = replacing(report)            # X.bvh's and X.npz's reports are one file: the second run says so
+    write_text_atomic(report, json.dumps(said, indent=1, default=float) + "\n")
     print(summary)
     print(f"wrote {out}{was}")
+    print(f"wrote {report}{was_report}")
     fmt = FORMATS.get(out.suffix.lower())
     if fmt is not None:                                   # how to import it: its units, axis, rate and frames
         from pgr2m.exporters.presets import importer_settings

@@ -36,6 +36,7 @@ stage but the decoder (:data:`SINGLE_THREAD`) on exactly N threads, capped at th
 
 from __future__ import annotations
 
+import logging
 import os
 import sys
 import time
@@ -47,6 +48,8 @@ from pathlib import Path
 import torch
 
 from pgr2m.errors import InputError
+
+log = logging.getLogger(__name__)
 
 __all__ = ["STAGES", "MIN_WORK", "SINGLE_THREAD", "MIN_STEP_WIDTH", "ThreadPlan", "usable_cores", "idle_cores",
            "stage_threads", "as_plan"]
@@ -115,6 +118,9 @@ def _check_stage(stage: str) -> None:
         raise InputError(f"unknown stage {stage!r}; expected one of {list(STAGES)}")
 
 
+_SAID_CAPPED: set[tuple[int, int]] = set()
+
+
 @dataclass(frozen=True)
 class ThreadPlan:
     """Thread counts per stage.
@@ -127,6 +133,11 @@ class ThreadPlan:
     def __post_init__(self) -> None:
         if self.threads is not None and (not isinstance(self.threads, int) or self.threads < 1):
             raise InputError(f"threads must be a whole number ≥ 1 (or unset for automatic); got {self.threads!r}")
+        cores = usable_cores()
+        if self.threads is not None and self.threads > cores and (self.threads, cores) not in _SAID_CAPPED:
+            _SAID_CAPPED.add((self.threads, cores))    # once: a plan is made per call (--threads 99 was silent)
+            log.warning("threads %d: this process may use %d core(s); each stage runs on at most %d",
+                        self.threads, cores, cores)
 
     def count(self, stage: str, rows: int = 1, width: int = 1) -> int:
         """Threads for ``stage`` doing ops of ``rows`` rows × ``width`` columns."""

@@ -15,7 +15,8 @@ Contents
   + units/axes (``build_rig``); ``bone_frames`` — joint frames turned along the bones (glTF, USD, FBX: the
   tools that draw a bone from its joint's +Y); ``mannequin`` — the procedural body:
   ``mannequin_mesh(rest_positions, parents, segments=12) -> Mesh`` and
-  ``skin(mesh, rest, world_positions, world_rotations)`` (also for the renderer);
+  ``skin(mesh, rest, world_positions, world_rotations)`` (also for the renderer); ``soles`` — its feet shaped to
+  stand on the floor where the motion's feet stand;
   ``bvh_writer``, ``usd``, ``gltf``, ``fbx`` — the writers; :data:`WRITERS` — the registry (file extension →
   :class:`FormatWriter`) that :func:`export` dispatches on; :data:`FORMATS` — extension → format name.
 

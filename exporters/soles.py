@@ -28,6 +28,7 @@ import numpy as np
 
 from pgr2m.exporters.mannequin import Mesh
 from pgr2m.geometry.kinematics_np import children as child_lists
+from pgr2m.geometry.kinematics_np import descendants
 from pgr2m.geometry.rotations_np import qinv, qmul, qrot, quat_to_matrix
 
 __all__ = ["stand_soles", "FLAT_M", "STILL_MPS", "MAX_ANKLE_M", "MIN_FLAT_FRAMES", "TOE_LOW_M", "TOE_SPRING_DEG"]
@@ -39,15 +40,6 @@ MIN_FLAT_FRAMES = 3     # fewer flat frames: the rest pose's cut stays
 TOE_LOW_M = 0.12        # a foot's end: a leaf joint at least this low on a tenth of the frames (the two lowest)
 TOE_SPRING_DEG = 30.0   # ahead of the toe joint the sole rises at this angle (a shoe's toe spring)
 FACING_DOWN = 0.5       # a vertex whose normal points this much down (cos) is on the underside
-
-
-def _descendants(kids: list[list[int]], j: int) -> list[int]:
-    out, todo = [], list(kids[j])
-    while todo:
-        k = todo.pop()
-        out.append(k)
-        todo.extend(kids[k])
-    return out
 
 
 def stand_soles(mesh: Mesh, rest: np.ndarray, parents: Sequence[int], positions: np.ndarray,
@@ -77,7 +69,8 @@ def stand_soles(mesh: Mesh, rest: np.ndarray, parents: Sequence[int], positions:
     verts = mesh.vertices.astype(np.float64)
     normals = mesh.normals.astype(np.float64)
     for d in sorted({parents[k] for k in toes}):
-        foot = [k for k in _descendants(kids, d) if k in toes]
+        below = descendants(parents, d)
+        foot = [k for k in below if k in toes]
         pace = np.linalg.norm(np.diff(positions[:, foot], axis=0), axis=-1).max(axis=1)   # (T − 1,) per frame
         still = np.concatenate(([pace[0]], pace)) < STILL_MPS * unit / fps
         flat = np.all(lifted[:, [d, *foot]] - lifted[:, [d, *foot]].min(axis=0) < FLAT_M * unit, axis=1) & still
@@ -87,7 +80,7 @@ def stand_soles(mesh: Mesh, rest: np.ndarray, parents: Sequence[int], positions:
         n = n.mean(axis=0)
         n /= np.linalg.norm(n)
         h = float(lifted[flat, d].mean())                            # the foot's joint over the floor there
-        mine = np.isin(dominant, [d, *_descendants(kids, d)])          # the foot's own vertices
+        mine = np.isin(dominant, [d, *below])                          # the foot's own vertices
         moved, nm = _sole(verts[mine], normals[mine], rest, d, foot, n, h)
         # the foot's pitch varies from frame to frame where it stands: its lowest point, posed, was under the
         # floor by some millimetres at the median (a standing wave's 2.9); the sole goes up or down by that

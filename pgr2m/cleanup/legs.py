@@ -14,6 +14,7 @@ from typing import NamedTuple
 
 from pgr2m.errors import InputError
 from pgr2m.geometry.kinematics_np import children as child_lists
+from pgr2m.geometry.kinematics_np import descendants
 from pgr2m.geometry.skeleton import T2M
 
 __all__ = ["Leg", "Legs", "find_legs"]
@@ -78,13 +79,7 @@ def find_legs(joint_names: Sequence[str], parents: Sequence[int]) -> Legs:
             chain.append(kids[chain[-1]][0])
         if len(chain) < 4:
             continue
-        below: list[int] = []
-        stack = list(kids[chain[3]])
-        while stack:
-            c = stack.pop()
-            below.append(c)
-            stack.extend(kids[c])
-        found[side] = Leg(*chain, tuple(sorted(below)))
+        found[side] = Leg(*chain, tuple(descendants(parents, chain[3])))
     missing = [s for s in ("left", "right") if s not in found]
     if missing:
         raise InputError(f"motion clean-up needs two legs (hip → knee → ankle → toe); found no {' or '.join(missing)} "

@@ -17,7 +17,7 @@ import numpy as np
 
 from pgr2m.geometry.rotations_np import qmul, qrot
 
-__all__ = ["children", "rest_positions", "forward_kinematics_np"]
+__all__ = ["children", "descendants", "rest_positions", "forward_kinematics_np"]
 
 
 def children(parents: Sequence[int]) -> list[list[int]]:
@@ -27,6 +27,17 @@ def children(parents: Sequence[int]) -> list[list[int]]:
         if p >= 0:
             out[p].append(k)
     return out
+
+
+def descendants(parents: Sequence[int], j: int) -> list[int]:
+    """List every joint below joint ``j`` (its children, theirs, …; not ``j``), in joint order."""
+    kids = children(parents)
+    out, todo = [], list(kids[j])
+    while todo:
+        k = todo.pop()
+        out.append(k)
+        todo.extend(kids[k])
+    return sorted(out)
 
 
 def rest_positions(offsets: np.ndarray, parents: Sequence[int]) -> np.ndarray:

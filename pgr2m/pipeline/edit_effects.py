@@ -19,6 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from pgr2m.geometry.kinematics_np import descendants
+from pgr2m.geometry.skeleton import T2M
 from pgr2m.pipeline.label_moves import LabelGoal
 from pgr2m.pipeline.locomotion import locomotion_quantity
 from pgr2m.pipeline.pose_moves import PoseMove
@@ -222,15 +224,5 @@ def named_joints(moves: Sequence[PoseMove], drivers: Sequence[int]) -> set[int]:
         out |= MOVE_JOINTS[m.kind](m.side)
     below = {3: set(range(3, 22)) - {4, 5, 7, 8, 10, 11}}
     for d in drivers:
-        out |= below.get(d, _descendants(d))
-    return out
-
-
-def _descendants(j: int) -> set[int]:
-    from pgr2m.pipeline.label_moves import _PARENTS
-
-    out = {j}
-    for k in range(j + 1, 22):
-        if _PARENTS[k] in out:
-            out.add(k)
+        out |= below.get(d, {d, *descendants(T2M.parents, d)})
     return out

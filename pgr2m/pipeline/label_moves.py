@@ -30,7 +30,7 @@ import torch
 
 from pgr2m.errors import InputError
 from pgr2m.pipeline.leg_moves import one_knee
-from pgr2m.pipeline.limbs import bend_limb
+from pgr2m.pipeline.limbs import LEGS, bend_limb
 from pgr2m.posecodes.measure import measure
 from pgr2m.posecodes.tables import CATEGORIES, KINDS, KindName
 
@@ -137,7 +137,7 @@ def _pose(joints: torch.Tensor, drivers: Sequence[int], rot: torch.Tensor) -> to
     return torch.stack(out, 1)
 
 
-LEG_KNEES = {4: "left", 5: "right"}   # T2M knee joints → their side
+LEG_KNEES = {knee: side for side, (_, knee, _, _) in LEGS.items()}   # T2M knee joints → their side
 
 def solve_labels(joints: np.ndarray, goals: Sequence[LabelGoal], heading: np.ndarray,
                  steps: int = 250, fps: float = 20.0) -> np.ndarray:

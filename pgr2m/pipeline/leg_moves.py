@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from pgr2m.cleanup.contacts import contact_runs
+from pgr2m.geometry.rotations_np import qbetween, qrot
 from pgr2m.pipeline.limbs import LEGS, UPPER, bend_limb, knee_deg, outward, reach_to, unit
 
 __all__ = ["crouch", "one_knee", "feet_pair", "stance", "STRAIGHT_KNEE_DEG", "MIN_KNEE_DEG", "FEET_STEP_M"]
@@ -201,15 +202,10 @@ def _hip_hike(joints: np.ndarray, side: str, hike: np.ndarray) -> np.ndarray:
     w = flat * (np.sqrt(np.maximum(length ** 2 - new_y ** 2, 0.0)) / np.maximum(np.linalg.norm(flat, axis=-1),
                                                                                    1e-9))[:, None]
     w[:, 1] = new_y
-    axis = unit(np.cross(v, w))
-    cos = np.clip((v * w).sum(-1) / np.maximum(length ** 2, 1e-18), -1.0, 1.0)
-    sin = np.sqrt(1.0 - cos ** 2)
+    turn = qbetween(v, w)                                              # (T, 4) the roll, about the other hip
     out = joints.copy()
-    for j in (0, 1, 2):                                                # Rodrigues' rotation about the other hip
-        p = joints[:, j] - joints[:, oh]
-        turned = (p * cos[:, None] + np.cross(axis, p) * sin[:, None]
-                  + axis * (axis * p).sum(-1, keepdims=True) * (1.0 - cos[:, None]))
-        out[:, j] = joints[:, oh] + turned
+    for j in (0, 1, 2):
+        out[:, j] = joints[:, oh] + qrot(turn, joints[:, j] - joints[:, oh])
     out[:, list(UPPER)] += (out[:, 0] - joints[:, 0])[:, None]
     return out
 

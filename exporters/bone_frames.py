@@ -30,7 +30,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from pgr2m.exporters.rig import Rig
+from pgr2m.exporters.rig import Rig, parent_rotations
 from pgr2m.geometry.kinematics_np import children as child_lists
 from pgr2m.geometry.rotations_np import qbetween, qfix, qinv, qmul, qrot
 
@@ -75,8 +75,7 @@ def bone_frames(rig: Rig) -> Rig:
         return rig
     up = np.array([0.0, 0.0, 1.0]) if rig.up_axis == "Z" else _Y
     o = rest_frames(rig.rest_world_positions(), rig.parents, up, rig.animated_translation)  # (J, 4) world, rest
-    o_parent = np.array([o[p] if p >= 0 else [1.0, 0.0, 0.0, 0.0] for p in rig.parents])
-    inv_parent = qinv(o_parent)
+    inv_parent = qinv(parent_rotations(o, rig.parents))
     t = rig.num_frames
     rotations = qmul(qmul(np.broadcast_to(inv_parent, (t, *inv_parent.shape)), rig.rotations),
                      np.broadcast_to(o, (t, *o.shape)))

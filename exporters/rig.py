@@ -38,6 +38,7 @@ __all__ = [
     "provenance",
     "json_safe",
     "animation_name",
+    "parent_rotations",
 ]
 
 log = logging.getLogger(__name__)
@@ -108,8 +109,7 @@ class Rig:
             out[:, 0] = 1.0
             return out
         o = self.rest_rotations.astype(np.float64)
-        parent = np.array([o[p] if p >= 0 else [1.0, 0.0, 0.0, 0.0] for p in self.parents])
-        return qmul(qinv(parent), o)
+        return qmul(qinv(parent_rotations(o, self.parents)), o)
 
     def rest_world_positions(self) -> np.ndarray:
         """(J, 3) joint positions of the rest pose (bind pose), root at its rest offset."""
@@ -122,6 +122,11 @@ class Rig:
         """Return the joints without children."""
         has_child = set(p for p in self.parents if p >= 0)
         return tuple(j for j in range(self.num_joints) if j not in has_child)
+
+
+def parent_rotations(rotations: np.ndarray, parents) -> np.ndarray:
+    """(J, 4) each joint's parent's rotation of ``rotations`` (J, 4); the identity for a root."""
+    return np.array([rotations[p] if p >= 0 else [1.0, 0.0, 0.0, 0.0] for p in parents], dtype=np.float64)
 
 
 def axis_conversion(up_axis: str) -> np.ndarray:

@@ -133,7 +133,7 @@ class ThreadPlan:
     def __post_init__(self) -> None:
         if self.threads is not None and (not isinstance(self.threads, int) or self.threads < 1):
             raise InputError(f"threads must be a whole number ≥ 1 (or unset for automatic); got {self.threads!r}")
-        cores = usable_cores()
+        cores = usable_cores() if self.threads is not None else 0
         if self.threads is not None and self.threads > cores and (self.threads, cores) not in _SAID_CAPPED:
             _SAID_CAPPED.add((self.threads, cores))    # once: a plan is made per call (--threads 99 was silent)
             log.warning("threads %d: this process may use %d core(s); each stage runs on at most %d",

@@ -85,6 +85,9 @@ def run(args: argparse.Namespace) -> int:
     if args.refine_guidance != 1.0:                        # only then: other run logs keep their form
         options["refine_guidance"] = args.refine_guidance
     log = RunLog.open(args.out, options, overwrite=args.overwrite)
+    if log.recovered and not args.overwrite:       # (with --overwrite they are among the outputs it replaces)
+        print(f"{args.out}: {len(log.recovered)} motion(s) of an interrupted run were not in its generate.json; "
+              f"listed them as run {len(log.runs) - 1} ({log.recovered[0]}{' …' if len(log.recovered) > 1 else ''})")
     try:
         return _run_into(args, log, texts, model)
     except BaseException:                 # nothing half-done: this run's files go, what it replaced comes back

@@ -12,6 +12,9 @@ its ``--out`` through :class:`RunLog`:
   at 000 and the log holds this run only.
 
 Nothing is replaced silently: a new file never takes the name of an existing one (:meth:`RunLog.claim` refuses).
+A run killed outright (SIGKILL, a power cut) leaves motions it had saved but not logged: the next open lists
+those that read as a generated motion as a run of their own (``"recovered": true``, their text, seed and length
+from each file), so ``--overwrite`` replaces them too and nothing in the folder goes unlisted.
 """
 
 from __future__ import annotations
@@ -48,6 +51,7 @@ class RunLog:
     run: dict[str, Any] = field(default_factory=dict)
     replaced: list[str] = field(default_factory=list)
     aside: Path | None = None            # where the replaced outputs wait until this run has saved its log
+    recovered: list[str] = field(default_factory=list)   # files of a killed run, listed when this log was opened
 
     @classmethod
     def open(cls, folder: str | Path, options: dict[str, Any], *, log_name: str = "generate.json",
@@ -66,6 +70,9 @@ class RunLog:
             if not overwrite:
                 raise
             runs = []
+        recovered = _unlisted_motions(folder, runs)
+        if recovered:
+            runs.append({"run": len(runs), "recovered": True, "motions": recovered})
         replaced: list[str] = []
         aside = None
         if overwrite:
@@ -85,7 +92,7 @@ class RunLog:
         first = max(numbers) + 1 if numbers else 0
         started = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
         run = {"run": len(runs), "started": started, "options": options, "motions": []}
-        return cls(folder, log_name, first, runs, run, replaced, aside)
+        return cls(folder, log_name, first, runs, run, replaced, aside, [r["file"] for r in recovered])
 
     def claim(self, name: str) -> Path:
         """Claim the path for a new output ``name``; an InputError when the name is already taken."""
@@ -113,6 +120,26 @@ class RunLog:
                 os.replace(p, self.folder / p.name)
             self.aside.rmdir()
             self.aside = None
+
+
+def _unlisted_motions(folder: Path, runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Records for the numbered motions in ``folder`` that no run lists and that read as generated motions."""
+    from pgr2m.motion import Motion
+
+    listed = {str(rec.get("file")) for run in runs for rec in run.get("motions", [])}
+    out = []
+    for p in sorted(folder.iterdir()):
+        if p.suffix != ".npz" or p.name in listed or not p.is_file() or not _NUMBERED.match(p.name):
+            continue
+        try:
+            m = Motion.load(p)
+        except Exception:                    # not a motion (a user's own file): left alone, as before
+            continue
+        if "seed" not in m.metadata or "text" not in m.metadata:
+            continue
+        out.append({"file": p.name, "frames": int(m.positions.shape[0]), "fps": m.fps,
+                    **{k: m.metadata[k] for k in ("text", "seed", "backend", "model_hash") if k in m.metadata}})
+    return out
 
 
 def _read_runs(path: Path) -> list[dict[str, Any]]:

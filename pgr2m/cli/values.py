@@ -143,9 +143,9 @@ def check_output_file(path: str | os.PathLike, what: str = "output") -> None:
     if not base.is_dir():
         raise InputError(f"{what} {p}: {base} is a file, not a folder; expected a writable folder for it")
     if not os.access(base, os.W_OK | os.X_OK):
-        raise InputError(f"{what} {p}: cannot write in {base} (permission denied); expected a writable folder")
+        raise InputError(f"{what} {p}: cannot write in {base} ({_why_not(base)}); expected a writable folder")
     if p.exists() and not os.access(p, os.W_OK) and not os.access(p.parent, os.W_OK):
-        raise InputError(f"{what} {p}: exists and cannot be replaced (permission denied)")
+        raise InputError(f"{what} {p}: exists and cannot be replaced ({_why_not(p)})")
     _probe(base, what, p)
 
 
@@ -158,8 +158,18 @@ def check_output_folder(path: str | os.PathLike, what: str = "output folder") ->
     if not base.is_dir():
         raise InputError(f"{what} {p}: {base} is a file, not a folder; expected a folder path")
     if not os.access(base, os.W_OK | os.X_OK):
-        raise InputError(f"{what} {p}: cannot write in {base} (permission denied); expected a writable folder")
+        raise InputError(f"{what} {p}: cannot write in {base} ({_why_not(base)}); expected a writable folder")
     _probe(base, what, p)
+
+
+def _why_not(path: Path) -> str:
+    """Why ``path`` cannot be written: its file system mounted read-only, or its permissions."""
+    try:
+        if os.statvfs(path).f_flag & os.ST_RDONLY:
+            return "a read-only file system"
+    except OSError:
+        pass
+    return "permission denied"
 
 
 def not_an_input(out: str | os.PathLike, inputs, flag: str = "--out") -> None:

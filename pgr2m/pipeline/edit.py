@@ -313,6 +313,9 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     else:                  # the blend of two poses bends a rig's joint groups (hips and spine, neck and collars)
         out = realise(out, src.parents, src.joint_names, fps, rest_frames=outside if outside.sum() >= 2 else None)
         out[outside] = reference[outside]
+    if blend is not None and k < blend:               # --blend asked more than the span holds
+        sides = "the span" if (a == 0) != (b == t) else "half the span (a seam at each end)"
+        notes.append(f"blend {blend} was shortened to {k} frames: a transition fits in {sides}, {b - a} frames")
     if not speeds.ok:
         notes.append(f"a seam is faster ({speeds.worst:.2f} m/s) than the motion's own peak ({speeds.limit:.2f}); "
                      "widen the span or give a longer --blend")

@@ -111,6 +111,28 @@ def test_run_log_reads_the_old_one_run_form_and_refuses_taken_names(tmp_path):
     assert len(json.loads((tmp_path / "generate.json").read_text())["runs"]) == 2
 
 
+def test_motions_of_a_killed_run_are_listed_when_the_folder_is_next_used(runs, tmp_path, capsys):
+    """A run killed outright (no chance to save its log) left motions no run listed: a rerun numbered on past them
+    and --overwrite did not know them."""
+    out = tmp_path / "out"
+    model = ["--model", str(runs["refine"]), "--out", str(out), "--quiet"]
+    assert main(["generate", "a person walks forward", "--seconds", "0.4", "--n", "2", *model]) == 0
+    (out / "generate.json").unlink()                      # as if killed before its log was written
+    (out / "009_notes.npz").write_bytes(b"not a motion")  # a user's own numbered file: left alone
+    capsys.readouterr()
+    assert main(["generate", "a person bows", "--seconds", "0.4", *model]) == 0
+    said = capsys.readouterr().out
+    assert "2 motion(s) of an interrupted run were not in its generate.json; listed them as run 0" in said, said
+    log = json.loads((out / "generate.json").read_text())["runs"]
+    assert log[0]["recovered"] is True and [r["seed"] for r in log[0]["motions"]] == [0, 1]
+    assert [r["file"] for r in log[0]["motions"]] == ["000_a_person_walks_forward_s0.npz",
+                                                     "000_a_person_walks_forward_s1.npz"]
+    assert log[0]["motions"][0]["frames"] == 8 and log[1]["motions"][0]["file"] == "010_a_person_bows_s0.npz"
+    assert main(["generate", "a person bows", "--seconds", "0.4", "--overwrite", *model]) == 0
+    assert "removed 3 earlier output(s)" in capsys.readouterr().out
+    assert sorted(p.name for p in out.iterdir()) == ["009_notes.npz", "010_a_person_bows_s0.npz", "generate.json"]
+
+
 def test_vocab_build_check_and_generate_report_the_nearest_captions(runs, tmp_path, capsys, caplog):
     """A bundle gains a vocabulary from its training split; generate records each prompt's match and marks a
     prompt outside it on the command line, in generate.json and in the Motion's metadata."""

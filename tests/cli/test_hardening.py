@@ -177,6 +177,23 @@ def test_an_unwritable_output_is_named_before_any_work(tmp_path, capsys):
     assert TEMP_MARK not in str(info.value)
 
 
+def test_a_read_only_file_system_is_named_as_such(tmp_path, monkeypatch):
+    # a read-only mount was reported as "permission denied", sending the user to chmod
+    from types import SimpleNamespace
+
+    from pgr2m.cli import values
+
+    monkeypatch.setattr(values.os, "access", lambda *a, **k: False)
+    monkeypatch.setattr(values.os, "statvfs", lambda p: SimpleNamespace(f_flag=os.ST_RDONLY))
+    with pytest.raises(InputError, match=r"cannot write in .* \(a read-only file system\); expected a writable"):
+        values.check_output_folder(tmp_path / "out")
+    with pytest.raises(InputError, match=r"a read-only file system"):
+        values.check_output_file(tmp_path / "x.bvh")
+    monkeypatch.setattr(values.os, "statvfs", lambda p: SimpleNamespace(f_flag=0))
+    with pytest.raises(InputError, match=r"\(permission denied\)"):
+        values.check_output_folder(tmp_path / "out")
+
+
 def test_a_malformed_timeline_makes_no_output_folder(tmp_path, capsys):
     # refused before the model loads and before --out is made (an empty folder was left behind)
     for timeline, why in (("4-0: a person walks forward", "must be after the start"),

@@ -176,6 +176,18 @@ def test_seams_are_no_faster_than_the_motion_itself(walk_motion, model):
         assert abs(res.report.source_peak_mps - peak) < 1e-6
 
 
+def test_a_blend_longer_than_the_span_holds_is_shortened_and_said(walk_motion, model):
+    res = edit(walk_motion, model, frames=(15, 45), instruction="raise the left arm", blend=999, cleanup=False)
+    assert res.report.blend == 15 and res.motion.metadata["edit"]["blend"] == 15
+    assert any(n.startswith("blend 999 was shortened to 15 frames: a transition fits in half the span")
+               for n in res.report.notes), res.report.notes
+    fits = edit(walk_motion, model, frames=(15, 45), instruction="raise the left arm", blend=6, cleanup=False)
+    assert fits.report.blend == 6 and not any(n.startswith("blend ") for n in fits.report.notes)
+    end = edit(walk_motion, model, frames=(40, walk_motion.num_frames), instruction="raise the left arm",
+               blend=999, cleanup=False)
+    assert any("fits in the span," in n for n in end.report.notes), end.report.notes
+
+
 def test_a_cleaned_span_keeps_its_seams_within_the_motion_s_peak(walk_motion, model):
     """The span's clean-up fades into the kept frames; it must not make a seam faster than the motion's peak."""
     src = walk_motion.with_metadata(text="a person walks")

@@ -202,6 +202,14 @@ class _SpanBlend:
         for i, j in enumerate(self.kids):                                  # parents precede their children
             pos[:, j] = pos[:, self.par[j]] + length[:, i, None] * d[:, i]
         lw = np.repeat(w[:, None], 2, axis=1) if leg_w is None else leg_w
+        dy = np.zeros(pos.shape[0])
+        if self.stance is not None and any(self.moved):
+            # feet placed: the target's body sank (or rose) for the feet's new places, so it goes up and down
+            # with the feet's progress, not the body's (a standing foot that waits for its step keeps the body
+            # where the source has it: a goodbye's pelvis sank 3 cm for feet that never moved)
+            feet_w = np.max([lw[:, f] for f, moved in enumerate(self.moved) if moved], axis=0)
+            dy = (np.minimum(w, feet_w) - w) * (tg[:, 0, 1] - s[:, 0, 1])
+            pos[:, :, 1] += dy[:, None]
         if self.legs:                               # planted feet stay planted through the blend
             self._feet_between(pos, s, tg, lw, w)
         full = w >= 1.0
@@ -210,6 +218,7 @@ class _SpanBlend:
             own[np.ix_(full & (lw[:, f] < 1.0) & self.moved[f], list(leg[1:]))] = True
         take = full[:, None] & ~own
         pos[take] = tg[take]
+        pos[..., 1] += np.where(take, dy[:, None], 0.0)
         return pos
 
     def _feet_between(self, pos: np.ndarray, s: np.ndarray, tg: np.ndarray, lw: np.ndarray, w_body: np.ndarray

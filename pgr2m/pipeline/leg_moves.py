@@ -29,6 +29,8 @@ MIN_KNEE_DEG = 40.0       # a crouch stops here
 FEET_STEP_M = 0.15        # "feet apart": each foot moves out this much (× factor)
 BOTH_FEET_S = 0.4         # standing on both feet this long, a knee bent lifts its heel (shorter: the body sinks)
 HIKE_MAX_DEG = 10.0       # … and a knee straightened hikes its hip, the pelvis rolled about the other hip this far
+REACH_STRETCH = 0.995     # feet apart/together: a standing leg reaches its foot's new place at most this straight
+SINK_SMOOTH_S = 0.1       # … and the body's sink for it is smoothed over this on each side
 
 
 def _chord(l1: np.ndarray, l2: np.ndarray, knee: np.ndarray) -> np.ndarray:
@@ -251,17 +253,50 @@ def _held_while_standing(offset: np.ndarray, stand: np.ndarray) -> np.ndarray:
     return np.stack([np.interp(t, frames, values[:, c]) for c in range(3)], axis=-1)
 
 
-def feet_pair(joints: np.ndarray, together: bool, factor: float) -> np.ndarray:
+def feet_pair(joints: np.ndarray, together: bool, factor: float, fps: float = 20.0) -> np.ndarray:
     """Both ankles (feet carried) moved sideways: out by ``FEET_STEP_M`` × factor, or in to 0.1 m apart.
 
     Sideways is the shoulder line's, which turns with the trunk at every step (±10° in a dash): taken frame by
     frame, a standing foot's new place swept along the floor with it (a dash's toes at 0.27 m/s where the take
-    stands on them, against its own 0.03). Each foot's move is held from the frame its stance begins to its end."""
+    stands on them, against its own 0.03). Each foot's move is held from the frame its stance begins to its end.
+
+    A straight standing leg does not reach a foot moved out: it stopped short, and the foot hung in the air (a
+    Bandai Namco goodbye's feet 1.9–2.8 cm up through the whole span, an audit). So the body sinks as far as a
+    standing foot's new place needs (its leg at :data:`REACH_STRETCH` of its length), weighted by how much that
+    foot stands, and smoothed over :data:`SINK_SMOOTH_S` on each side, never below what a frame needs (a sink
+    that followed each step's stance bobbed a walk's pelvis, 5.0 → 12.7 m/s² at its peak); a swinging foot goes
+    as near as its leg reaches."""
     lat = outward(joints, "left")
     gap = ((joints[:, 7] - joints[:, 8]) * lat).sum(-1, keepdims=True)
     step = -np.maximum((gap - 0.1) / 2, 0.0) if together else np.full_like(gap, FEET_STEP_M * factor)
     ground = float(joints[:, [7, 8, 10, 11], 1].min())
-    left = _held_while_standing(step * lat, stance(joints, "left", ground) >= 0.5)
-    right = _held_while_standing(-step * lat, stance(joints, "right", ground) >= 0.5)
-    out = reach_to(joints, "left", joints[:, 7] + left, chain=(1, 4, 7), carry=(10,))
-    return reach_to(out, "right", joints[:, 8] + right, chain=(2, 5, 8), carry=(11,))
+    goals, bones, sink = {}, {}, np.zeros(joints.shape[0])
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        h, k, a, _ = LEGS[side]
+        stand = stance(joints, side, ground)
+        goals[side] = joints[:, a] + _held_while_standing(sign * step * lat, stand >= 0.5)
+        bones[side] = (np.linalg.norm(joints[:, k] - joints[:, h], axis=-1),
+                       np.linalg.norm(joints[:, a] - joints[:, k], axis=-1))
+        reach = REACH_STRETCH * (bones[side][0] + bones[side][1])
+        short = np.linalg.norm(goals[side] - joints[:, h], axis=-1) > reach
+        rise = _raise_to_reach(joints[:, h], goals[side], reach)
+        sink = np.maximum(sink, np.where(short, stand * np.maximum(-rise, 0.0), 0.0))
+    out = joints.copy()
+    out[:, [0, 1, 2, *UPPER], 1] -= _smooth_above(sink, max(int(round(SINK_SMOOTH_S * fps)), 1))[:, None]
+    for side in ("left", "right"):
+        h, k, a, foot = LEGS[side]
+        out = reach_to(out, side, goals[side], chain=(h, k, a), carry=(foot,), lengths=bones[side])
+    return out
+
+
+def _smooth_above(x: np.ndarray, r: int) -> np.ndarray:
+    """(T,) ``x`` smoothed and nowhere below it: its running maximum over ±2r frames, then two running means
+    over ±r (each mean's window lies inside the maximum's window of every frame it covers)."""
+    if not np.any(x > 0):
+        return x
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    y = sliding_window_view(np.pad(x, 2 * r, mode="edge"), 4 * r + 1).max(-1)
+    for _ in range(2):
+        y = sliding_window_view(np.pad(y, r, mode="edge"), 2 * r + 1).mean(-1)
+    return y

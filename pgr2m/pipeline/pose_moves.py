@@ -166,7 +166,7 @@ def move_joints(joints: np.ndarray, move: PoseMove, fps: float = 20.0) -> np.nda
     if move.kind in ("hands together", "hands apart"):
         return _hands_pair(joints, move.kind == "hands together", move.factor)
     if move.kind in ("feet together", "feet apart"):
-        return feet_pair(joints, move.kind == "feet together", move.factor)
+        return feet_pair(joints, move.kind == "feet together", move.factor, fps)
     if move.kind in ("knees bend", "knees straight"):
         if move.kind == "knees straight":
             return crouch(joints, lambda deg: np.full_like(deg, 175.0))

@@ -980,3 +980,21 @@ def test_feet_placed_on_a_motion_that_never_steps_say_why_they_did_not_move(wave
     said = [n for n in res.report.notes if "reached only" in n]
     assert said and "stand through the whole span" in said[0] and "next step" in said[0], res.report.notes
     assert res.report.effects[0].reached < 0.1
+    # the feet wait, and so does the body: the target's pelvis sank for feet that never moved (a goodbye's 3 cm)
+    np.testing.assert_allclose(res.motion.positions, wave_motion.positions, atol=1e-3)   # (a straight knee: 0.6 mm)
+
+
+def test_feet_apart_sinks_the_body_so_straight_standing_legs_reach_the_floor(wave_motion):
+    """A straight standing leg did not reach its foot's new place: the foot hung 1.9–2.8 cm in the air through a
+    Bandai Namco goodbye's whole "feet apart" span (an audit). The body sinks instead, smoothly."""
+    j = wave_motion.positions.astype(np.float64)
+    for kind in ("feet apart", "feet together"):
+        out = move_joints(j, PoseMove(kind, "both", 1.0), fps=wave_motion.fps)
+        np.testing.assert_allclose(out[:, [7, 8, 10, 11], 1], j[:, [7, 8, 10, 11], 1], atol=1e-3)   # on the floor
+        gap = lambda x: np.abs(x[:, 7, 0] - x[:, 8, 0]).mean()  # noqa: E731
+        assert (gap(out) > gap(j) + 0.2) if kind == "feet apart" else (gap(out) < gap(j))
+        for a, b in ((1, 4), (4, 7), (2, 5), (5, 8)):                                  # bones kept
+            np.testing.assert_allclose(np.linalg.norm(out[:, a] - out[:, b], axis=-1),
+                                       np.linalg.norm(j[:, a] - j[:, b], axis=-1), atol=1e-6)
+    sink = j[:, 0, 1] - move_joints(j, PoseMove("feet apart", "both", 1.0), fps=wave_motion.fps)[:, 0, 1]
+    assert sink.min() > 0.005 and np.abs(np.diff(sink, 2)).max() * wave_motion.fps ** 2 < 1.0     # no bobbing

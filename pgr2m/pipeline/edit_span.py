@@ -247,9 +247,13 @@ class _SpanBlend:
             l1 = np.linalg.norm(pos[:, knee] - pos[:, hip], axis=-1)
             l2 = np.linalg.norm(pos[:, ankle] - pos[:, knee], axis=-1)
             foot = np.linalg.norm(pos[:, toe] - pos[:, ankle], axis=-1)
-            side = pos[:, knee] - 0.5 * (pos[:, hip] + pos[:, ankle])
-            limb = two_bone_ik(pos[:, hip], want_a, l1, l2, [side, s[:, knee] - 0.5 * (s[:, hip] + s[:, ankle]), ahead],
-                               slack=1e-6)
+            # the knee's side goes from the source's to the target's at the leg's weight along the floor, so a
+            # leg that waits for its step keeps the source's knee (the blended knee's side swung a goodbye's
+            # straight standing knees 0.7-1.6 cm)
+            side_s = s[:, knee] - 0.5 * (s[:, hip] + s[:, ankle])
+            side = side_s + lw[:, f, None] * (tg[:, knee] - 0.5 * (tg[:, hip] + tg[:, ankle]) - side_s)
+            limb = two_bone_ik(pos[:, hip], want_a, l1, l2,
+                               [side, pos[:, knee] - 0.5 * (pos[:, hip] + pos[:, ankle]), side_s, ahead], slack=1e-6)
             pos[:, knee], pos[:, ankle] = limb.middle, limb.end
             pos[:, toe] = limb.end + (want_t - limb.end) * (foot / np.maximum(          # (T2M's toes are leaves)
                 np.linalg.norm(want_t - limb.end, axis=-1), 1e-12))[:, None]

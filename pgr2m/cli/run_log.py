@@ -123,7 +123,7 @@ class RunLog:
 
 
 def _unlisted_motions(folder: Path, runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Records for the numbered motions in ``folder`` that no run lists and that read as generated motions."""
+    """Return records for the numbered motions in ``folder`` that no run lists and that read as generated ones."""
     from pgr2m.motion import Motion
 
     listed = {str(rec.get("file")) for run in runs for rec in run.get("motions", [])}

@@ -290,8 +290,10 @@ def feet_pair(joints: np.ndarray, together: bool, factor: float, fps: float = 20
 
 
 def _smooth_above(x: np.ndarray, r: int) -> np.ndarray:
-    """(T,) ``x`` smoothed and nowhere below it: its running maximum over ±2r frames, then two running means
-    over ±r (each mean's window lies inside the maximum's window of every frame it covers)."""
+    """Return ``x`` (T,) smoothed and nowhere below it.
+
+    Its running maximum over ±2r frames, then two running means over ±r (each mean's window lies inside the
+    maximum's window of every frame it covers)."""
     if not np.any(x > 0):
         return x
     from numpy.lib.stride_tricks import sliding_window_view

@@ -23,6 +23,8 @@ import re
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from pgr2m.character.skeleton import Character
 from pgr2m.data.retarget import PROFILES
 from pgr2m.errors import InputError
@@ -253,6 +255,13 @@ def map_joints(ch: Character, user_map: str | os.PathLike | dict[str, Any] | Non
             f"joint map: {name} → {ch.joint_names[out[name]]!r} is not below {parent} → "
             f"{ch.joint_names[out[parent]]!r} in the character's skeleton; fix the map (--map FILE)"
         )
+    mirrored = _mirrored(ch, out)
+    if mirrored is not None:
+        raise InputError(
+            f"joint map: the joints mapped as left ({mirrored}) are on the character's right side, judged by "
+            "where its feet point: left and right are swapped (the character's own left, not the screen's); "
+            "fix the map (--map FILE)"
+        )
     missing = [n for n in REQUIRED if out[n] is None]
     if out["neck"] is None and out["head"] is None:
         missing.append("neck or head")
@@ -263,6 +272,36 @@ def map_joints(ch: Character, user_map: str | os.PathLike | dict[str, Any] | Non
             'JSON file {"joints": {"left_knee": "<its knee joint>", ...}} and pass it with --map FILE'
         )
     return JointMap(out, profile)
+
+
+#: a pair's left joint this far (× the pair's width) to the character's right counts as mirrored
+MIRROR_SHARE = 0.2
+
+
+def _mirrored(ch: Character, joints: dict[str, int | None]) -> str | None:
+    """Return the left joints of a map whose hips and shoulders are both mirrored (None: not, or unknown).
+
+    The character's forward is where its feet point at rest (ankle → toe, along the floor; a swap of every left
+    joint with its right keeps that); its left is then up × forward (Y up). Unknown without both feet."""
+    pos = np.asarray(ch.rest_positions, dtype=np.float64)
+    feet = [(joints[f"{s}_ankle"], joints[f"{s}_foot"]) for s in ("left", "right")]
+    if any(a is None or f is None for a, f in feet):
+        return None
+    forward = sum(pos[f] - pos[a] for a, f in feet) * np.array([1.0, 0.0, 1.0])
+    if np.linalg.norm(forward) < 1e-3:
+        return None
+    left_axis = np.cross([0.0, 1.0, 0.0], forward / np.linalg.norm(forward))
+    flipped = []
+    for pair in ("hip", "shoulder"):
+        lj, rj = joints[f"left_{pair}"], joints[f"right_{pair}"]
+        if lj is None or rj is None:
+            return None
+        d = pos[lj] - pos[rj]
+        side = float(d @ left_axis)
+        if side >= -MIRROR_SHARE * np.linalg.norm(d):
+            return None
+        flipped.append(f"left_{pair} → {ch.joint_names[lj]!r}")
+    return ", ".join(flipped)
 
 
 def _tree_clash(ch: Character, joints: dict[str, int | None]) -> tuple[str, str] | None:

@@ -191,6 +191,15 @@ def test_mapping_profiles_names_and_user_map(tmp_path):
         map_joints(bl, {"joints": {"head": "Nope"}})
     with pytest.raises(InputError, match="not below"):
         map_joints(bl, {"joints": {"left_knee": "Shin.R"}})
+    # every left joint given the right one's bone (and so on): the tree agrees, the body does not (the legs
+    # crossed, feet sliding 12 cm a frame, exit 0: an audit); refused by where the feet point
+    swapped = {t: bl.joint_names[i] for t, i in map_joints(bl).mapped().items()}
+    swapped = {t: swapped[t.replace("left", "@").replace("right", "left").replace("@", "right")] for t in swapped}
+    with pytest.raises(InputError, match=r"mapped as left \(left_hip → 'Thigh.R', left_shoulder → 'UpperArm.R'\)"
+                                         r" are on the character's right side.*swapped"):
+        map_joints(bl, {"joints": swapped})
+    turned = dataclasses.replace(bl, rest_positions=bl.rest_positions * np.array([-1.0, 1.0, -1.0]))
+    assert map_joints(turned).mapped() == map_joints(bl).mapped()     # facing the other way is no swap
 
 
 _T2M_KEY = {"pelvis": "pelvis", "spine1": "spine1", "spine2": "spine2", "spine3": "spine3", "neck": "neck",

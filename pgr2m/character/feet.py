@@ -81,10 +81,14 @@ def toes_off_floor(dp: torch.Tensor, ball: torch.Tensor, rest: torch.Tensor, c: 
     width = max(1, int(round(0.05 * fps)))
     bend = gaussian_nearest(-minimum_nearest(-bend, 2 * width + 1), float(width))
     bend = torch.from_numpy(bend)
-    axis = torch.cross(v, torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64).expand(t, 3), dim=-1)
-    weak = axis.norm(dim=-1) < 1e-6                  # toes straight up or down: the foot's own across (+X at rest)
-    axis[weak] = qrot(dp[weak], torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64).expand(int(weak.sum()), 3))
-    axis = axis / axis.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+    # the toes bend up as toes do, about the foot's own across axis (the one that lifts the tip at rest), turned
+    # with the foot: about the level axis across the toes as carried, a foot past vertical before toe-off (the
+    # motion's ankle → toe pointing back) had the bend's axis flip, and the toes turned 178° in a frame (an audit)
+    up = torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64)
+    across = torch.cross(toe, up, dim=-1)
+    if float(across.norm()) < 1e-6 * length:         # toes straight up or down at rest: +X
+        across = torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64)
+    axis = qrot(dp, (across / across.norm()).expand(t, 3))
     q = torch.cat((torch.cos(0.5 * bend)[:, None], axis * torch.sin(0.5 * bend)[:, None]), -1)
     return qmul(q / q.norm(dim=-1, keepdim=True), dp)
 

@@ -119,6 +119,31 @@ def leg_length(pos: np.ndarray, idx: dict[str, int]) -> float:
     return float(np.median(np.mean(total, axis=0)))
 
 
+#: a foot's aim steeper than this share of its length along the floor leans on its carried heading (below) …
+STEEP_SHARE = 0.5
+#: … where its pitch was raised (in full from this many degrees up) to keep the ball off the floor
+RAISED_FULL_DEG = 10.0
+
+
+def _heading(want: torch.Tensor, carried: torch.Tensor, raised: torch.Tensor) -> torch.Tensor:
+    """Return the unit direction along the floor (T, 2: x, z) a foot aimed along ``want`` (T, 3) points.
+
+    Its own level part, where that is long enough to mean a direction; where ``want`` is near vertical (a foot
+    before toe-off, the ball's target under the ankle) the level part is a few millimetres that swing anywhere, and
+    where the foot's pitch is then raised to keep its ball off the floor (``raised`` (T,) 0–1) the foot swung round
+    (80° in a frame without the leg IK, an audit). There the foot's heading as its shin carries it (``carried``
+    (T, 3)) is leant on: in full at vertical, not at all from :data:`STEEP_SHARE` of its length along the floor.
+    (A pitch not raised keeps ``want`` itself, whatever its level part.)"""
+    level = want[:, [0, 2]]
+    length = want.norm(dim=-1).clamp_min(1e-9)
+    share = level.norm(dim=-1) / length
+    lean = ((1.0 - share / STEEP_SHARE).clamp(0.0, 1.0) * raised * length)[:, None]
+    own = carried[:, [0, 2]]
+    own = own / own.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    out = level + lean * own
+    return out / out.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+
+
 def _frame(primary: torch.Tensor, across: torch.Tensor) -> torch.Tensor:
     """(…, 3, 3) rotation with columns x = across (orthogonalised), y = primary, z = x × y."""
     y = primary / primary.norm(dim=-1, keepdim=True).clamp_min(1e-9)
@@ -399,8 +424,9 @@ def _retarget(
             flat_len = want[:, [0, 2]].norm(dim=-1).clamp_min(1e-9)
             pitch = torch.atan2(want[:, 1], flat_len)
             least = torch.asin(((floor_y - pos[c][:, 1]) / length).clamp(-1.0, 1.0))
+            raised = ((least - pitch) / np.radians(RAISED_FULL_DEG)).clamp(0.0, 1.0)   # (T,) how far it pitched up
             pitch = torch.maximum(pitch, least)
-            horiz = want[:, [0, 2]] / flat_len[:, None]
+            horiz = _heading(want, qrot(dp, (rest[cmap[nxt]] - rest[c]).expand(t, 3)), raised)
             want = torch.stack((horiz[:, 0] * torch.cos(pitch), torch.sin(pitch), horiz[:, 1] * torch.cos(pitch)), -1)
         carried = qrot(dp, (rest[cmap[nxt]] - rest[c]).expand(t, 3))
         delta[c] = qmul(qbetween(carried, want), dp)

@@ -530,6 +530,27 @@ def test_toes_turned_straight_up_still_get_a_unit_rotation():
     assert torch.allclose(q.norm(dim=-1), torch.ones(3, dtype=torch.float64))
 
 
+def test_toes_bend_about_the_foot_s_own_axis_as_it_pitches_past_vertical():
+    """Before toe-off a motion's ankle → toe can pass vertical (the generated walk's, and with --no-foot-ik the
+    character's foot follows it): the toes' bend turned about the level axis across them as carried, which flips
+    there, and the toes turned 178° in one frame (an audit). They bend about the foot's own across axis now."""
+    from pgr2m.character.feet import toes_off_floor as _toes_off_floor
+    from pgr2m.geometry.rotations import qrot as _qrot
+
+    rest = torch.tensor([[0.0, 0.08, 0.0], [0.0, 0.02, 0.1], [0.0, 0.02, 0.15]], dtype=torch.float64)
+    pitch = torch.linspace(0.0, -2.2, 24, dtype=torch.float64)            # the foot pitched down, 0 → 126°
+    dp = torch.stack((torch.cos(pitch / 2), -torch.sin(pitch / 2), torch.zeros(24), torch.zeros(24)), -1)
+    ankle = torch.tensor([0.0, 0.12, 0.0], dtype=torch.float64)
+    ball = ankle + _qrot(dp, (rest[1] - rest[0]).expand(24, 3))
+    ball[:, 1] = torch.minimum(ball[:, 1], torch.tensor(0.021, dtype=torch.float64))   # low: the bend is on
+    q = _toes_off_floor(dp, ball, rest, 1, 0, [2], 20.0)
+    step = torch.rad2deg(2 * torch.arccos((q[1:] * q[:-1]).sum(-1).abs().clamp(max=1.0)))
+    foot_step = float(torch.rad2deg(pitch[0] - pitch[1]))
+    assert float(step.max()) < foot_step + 15.0, (step.max(), foot_step)
+    tip = ball + _qrot(q, (rest[2] - rest[1]).expand(24, 3))
+    assert bool((tip[:, 1] >= ball[:, 1] - 0.05).all())                   # bent up, towards the shin
+
+
 def test_retarget_cli_and_errors(tmp_path, motion, capsys):
     from pgr2m.cli import main
 

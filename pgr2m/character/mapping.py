@@ -55,7 +55,7 @@ _PART = (
     (("calf", "shin", "lowerleg", "knee", "leg"), "knee"),
     (("foot", "ankle"), "ankle"),
     (("toebase", "toe", "toes", "ball"), "foot"),
-    (("clavicle", "collar", "collarbone"), "collar"),
+    (("clavicle", "collar", "collarbone", "scapula"), "collar"),
     (("upperarm", "uparm", "arm"), "shoulder"),
     (("forearm", "lowerarm", "elbow"), "elbow"),
     (("hand", "wrist"), "wrist"),
@@ -99,8 +99,10 @@ def _side_and_part(name: str) -> tuple[str | None, str]:
             side = "left"
         elif side is None and low in ("r", "right"):
             side = "right"
-        elif low in ("c", "m", "center", "centre", "mid") and side is None and len(tokens) > 1:
-            continue                                    # a centre marker (VRoid's J_Bip_C_Hips)
+        elif low in ("c", "m", "x", "center", "centre", "mid") and side is None and len(tokens) > 1:
+            continue                                    # a centre marker (VRoid's J_Bip_C_Hips, Auto-Rig Pro's neck.x)
+        elif low == "stretch" and len(tokens) > 1:
+            continue                                    # Auto-Rig Pro's deforming limb bones (thigh_stretch.l)
         else:
             rest.append(low)
     if side is None:  # glued: LeftArm / armleft
@@ -140,6 +142,7 @@ def _by_profiles(ch: Character) -> tuple[str, dict[str, int]]:
 def _by_names(ch: Character) -> dict[str, int]:
     cand: dict[str, list[int]] = {}
     spine: list[int] = []
+    roots: list[int] = []             # "root": the pelvis only where the thighs hang from it (Auto-Rig Pro's root.x)
     for i, name in enumerate(ch.joint_names):
         side, part = _side_and_part(name)
         neck = re.fullmatch(r"neck(twist)?\d*", part)        # Reallusion's neck is CC_Base_NeckTwist01
@@ -154,6 +157,8 @@ def _by_names(ch: Character) -> dict[str, int]:
                 cand.setdefault("neck", []).append(i)
             elif re.fullmatch(r"head\d*", part):
                 cand.setdefault("head", []).append(i)
+            elif part == "root":
+                roots.append(i)
             continue
         part = part.rstrip("0123456789")
         for words, t2m in _PART:
@@ -169,8 +174,14 @@ def _by_names(ch: Character) -> dict[str, int]:
         if words:
             slot = f"{side}_collar" if f"{side}_shoulder" in out else f"{side}_shoulder"
             out.setdefault(slot, min(words, key=lambda i: _depth(ch, i)))
+    for side in ("left", "right"):     # one numbered toe bone under the foot is its toes (Auto-Rig Pro's toes_01.l)
+        a = out.get(f"{side}_ankle")
+        if a is not None and f"{side}_foot" not in out:
+            toes = [c for c in ch.children(a) if re.fullmatch(r"toes?\d+", _side_and_part(ch.joint_names[c])[1])]
+            if len(toes) == 1:
+                out[f"{side}_foot"] = toes[0]
     spine.sort(key=lambda i: _depth(ch, i))
-    spine = _trunk_by_shape(ch, out, spine)
+    spine = _trunk_by_shape(ch, out, spine, roots)
     slots = {1: ("spine1",), 2: ("spine1", "spine3")}.get(len(spine), ("spine1", "spine2", "spine3"))
     picks = [spine[0], spine[len(spine) // 2], spine[-1]] if len(spine) >= 3 else spine
     for slot, i in zip(slots, picks, strict=False):
@@ -178,7 +189,7 @@ def _by_names(ch: Character) -> dict[str, int]:
     return out
 
 
-def _trunk_by_shape(ch: Character, out: dict[str, int], spine: list[int]) -> list[int]:
+def _trunk_by_shape(ch: Character, out: dict[str, int], spine: list[int], roots: list[int] = ()) -> list[int]:
     """Where a rig names its trunk by one word (Rigify's DEF-spine … DEF-spine.006), find it by the tree.
 
     No pelvis by name: the spine joint the thighs hang from is the pelvis. No neck or head by name: the spine
@@ -189,7 +200,8 @@ def _trunk_by_shape(ch: Character, out: dict[str, int], spine: list[int]) -> lis
 
     hips = [out.get(f"{s}_hip") for s in ("left", "right")]
     if "pelvis" not in out and None not in hips:
-        under = [i for i in spine if all(below(h, i) for h in hips)]
+        trunk = sorted([*roots, *spine], key=lambda i: _depth(ch, i))
+        under = [i for i in trunk if all(below(h, i) for h in hips)]
         if under:
             out["pelvis"] = under[-1]                          # the deepest joint above both thighs
             spine = [i for i in spine if i != out["pelvis"]]

@@ -216,6 +216,14 @@ _RIGIFY = {"pelvis": "DEF-spine", "spine1": "DEF-spine.001", "spine2": "DEF-spin
            "neck": "DEF-spine.004", "head": "DEF-spine.006"}
 _RIGIFY_LIMB = {"hip": "thigh", "knee": "shin", "ankle": "foot", "toe": "toe", "collar": "shoulder",
                 "shoulder": "upper_arm", "elbow": "forearm", "wrist": "hand"}
+_ARP = {"pelvis": "root.x", "spine1": "spine_01.x", "spine2": "spine_02.x", "spine3": "spine_03.x", "neck": "neck.x",
+        "head": "head.x"}
+_ARP_LIMB = {"hip": "thigh_stretch", "knee": "leg_stretch", "ankle": "foot", "toe": "toes_01", "collar": "shoulder",
+             "shoulder": "arm_stretch", "elbow": "forearm_stretch", "wrist": "hand"}
+_ADVSKEL = {"pelvis": "Root_M", "spine1": "Spine1_M", "spine2": "Spine2_M", "spine3": "Chest_M", "neck": "Neck_M",
+            "head": "Head_M"}
+_ADVSKEL_LIMB = {"hip": "Hip", "knee": "Knee", "ankle": "Ankle", "toe": "Toes", "collar": "Scapula",
+                 "shoulder": "Shoulder", "elbow": "Elbow", "wrist": "Wrist"}
 # naming conventions of the tools animators bring characters from: template joint (part, side) → name
 NAMINGS = {
     "3ds Max Biped": lambda k, s: f"Bip001 {_TRUNK[k]}" if not s else f"Bip001 {s.upper()} {_LIMB[k]}",
@@ -229,13 +237,16 @@ NAMINGS = {
                                     "head": "CC_Base_Head"}[k] if not s else f"CC_Base_{s.upper()}_{_LIMB[k]}"),
     "Maya _jnt": lambda k, s: (f"{_TRUNK[k]}_jnt" if not s else f"{_LIMB[k]}_{s.upper()}_jnt"),
     "Rigify": lambda k, s: _RIGIFY[k] if not s else f"DEF-{_RIGIFY_LIMB[k]}.{s.upper()}",
+    "Auto-Rig Pro": lambda k, s: (_ARP[k] if not s else f"{_ARP_LIMB[k]}.{s}"),
+    "Advanced Skeleton": lambda k, s: (_ADVSKEL[k] if not s else f"{_ADVSKEL_LIMB[k]}_{s.upper()}"),
 }
 
 
 @pytest.mark.parametrize("naming", sorted(NAMINGS))
 def test_common_rig_namings_map_by_themselves(tmp_path, naming):
-    """A character named as 3ds Max, Maya HumanIK, VRoid, Reallusion, a Maya _jnt rig or Rigify names its joints
-    maps every T2M joint to the right one without a --map (8 of 10 such namings were refused, an audit): a rig's
+    """A character named as 3ds Max, Maya HumanIK, VRoid, Reallusion, a Maya _jnt rig, Rigify, Auto-Rig Pro or
+    Advanced Skeleton names its joints maps every T2M joint to the right one without a --map (8 of 10 such namings
+    were refused, an audit; Auto-Rig Pro's and Advanced Skeleton's pelvis, neck, head and collars, another): a rig's
     own prefix and suffix, a centre marker, a spaced side, Biped's Toe0, the trunk of a rig that calls it all
     "spine" found by where the thighs and the collars hang."""
     from pgr2m.character.procedural import _names

@@ -18,6 +18,7 @@ InputError listing what is missing and how to map it.
 
 from __future__ import annotations
 
+import logging
 import os
 import re
 from dataclasses import dataclass
@@ -32,6 +33,8 @@ from pgr2m.files import read_json
 from pgr2m.geometry.skeleton import T2M
 
 __all__ = ["JointMap", "map_joints", "REQUIRED", "OPTIONAL", "load_user_map"]
+
+log = logging.getLogger(__name__)
 
 REQUIRED = (
     "pelvis", "left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle",
@@ -283,6 +286,8 @@ def map_joints(ch: Character, user_map: str | os.PathLike | dict[str, Any] | Non
             f"(its joints: {', '.join(ch.joint_names[:40])}{' …' if ch.num_joints > 40 else ''}); map them in a "
             'JSON file {"joints": {"left_knee": "<its knee joint>", ...}} and pass it with --map FILE'
         )
+    log.info("joint map (%s): %s", profile, ", ".join(f"{k} → {ch.joint_names[v]}" for k, v in out.items()
+                                                     if v is not None))
     return JointMap(out, profile)
 
 

@@ -117,14 +117,15 @@ def _run_into(args: argparse.Namespace, log, texts: list[str], model) -> int:
                 records.append({"file": name, "frames": int(m.positions.shape[0]), "fps": m.fps,
                                 **{k: m.metadata[k] for k in ("text", "seed", "backend", "model_hash", "precision",
                                                               "tokens", "guidance")},
-                                **{k: m.metadata[k] for k in ("vocabulary", "timeline") if k in m.metadata}})
+                                **{k: m.metadata[k] for k in ("vocabulary", "timeline", "measured_seconds")
+                                   if k in m.metadata}})
                 bar.update(1)
     bar.close()
     log.save()
     if log.replaced:
         print(f"--overwrite: removed {len(log.replaced)} earlier output(s) of {out}")
     for r in records:
-        flag = vocabulary_flag(r.get("vocabulary"), r.get("guidance"))
+        flag = vocabulary_flag(r.get("vocabulary"), r.get("guidance"), r.get("measured_seconds"))
         print(f"{out / r['file']}  {r['frames']} frames  seed {r['seed']}  {r['text']!r}{f'  {flag}' if flag else ''}")
         for seg in r.get("timeline") or ():              # a shot: each segment's own flags
             flag = vocabulary_flag(seg.get("vocabulary"), seg.get("guidance"))
@@ -133,19 +134,21 @@ def _run_into(args: argparse.Namespace, log, texts: list[str], model) -> int:
     return 0
 
 
-def vocabulary_flag(v: dict | None, guidance: float | None = None) -> str:
+def vocabulary_flag(v: dict | None, guidance: float | None = None, seconds: float | None = None) -> str:
     """Return a prompt's vocabulary flag from its match record (``PromptMatch.to_dict``), "" when it is fine.
 
     "[measured poor: 0 of 20 seeds passed its check]", "[rare in the model's vocabulary: 0.91]" or "[outside the
     model's vocabulary: 0.52]"; with ``guidance`` (the scale it was sampled with) equal to the one measured for its
-    action, "[guidance 8, measured for its action: 19 of 20 seeds passed its check]" first."""
+    action, "[guidance 8, measured for its action: 19 of 20 seeds passed its check]" first (with the ``seconds``
+    it was made at, for no --seconds: "[guidance 16 and 4 s, measured for its action: …]")."""
     if v is None:
         return ""
     flags = []
     measured = v.get("measured")
     if v.get("guidance") is not None and guidance == v["guidance"]:
         count = f": {measured['passed']} of {measured['seeds']} seeds passed its check" if measured else ""
-        flags.append(f"[guidance {guidance:g}, measured for its action{count}]")
+        at = f" and {seconds:g} s" if seconds is not None else ""
+        flags.append(f"[guidance {guidance:g}{at}, measured for its action{count}]")
     if not v["known"] or v.get("rare"):
         flags.append(f"[measured poor: {measured['passed']} of {measured['seeds']} seeds passed its check]"
                      if v["known"] and measured else

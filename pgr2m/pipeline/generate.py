@@ -55,7 +55,7 @@ from pgr2m.posecodes import MODEL_STRIDE
 
 __all__ = ["TextToMotionModel", "GeneratedCodes", "generate", "generate_codes", "decoded_joints", "vocabulary_matches",
            "BACKENDS", "BASE_KIND", "REFINE_KIND", "FPS", "PRECISIONS", "check_precision", "check_guidance",
-           "check_refine_guidance", "prompt_guidance"]
+           "check_refine_guidance", "prompt_guidance", "measured_lengths"]
 
 log = logging.getLogger(__name__)
 
@@ -255,15 +255,17 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
     tokens = check_seconds(model, seconds)
     known = vocabulary_matches(model, texts, backend, strict=strict_vocabulary)
     scales = prompt_guidance(model, known, guidance, len(texts))
+    lengths, measured_at = measured_lengths(model, known, guidance, seconds, len(texts))
     jobs = [(i, k) for i in range(len(texts)) for k in range(n)]
-    chunks = []                      # batches of one guidance each (consecutive texts of one scale share them)
-    for _, same in itertools.groupby(jobs, key=lambda j: scales[j[0]]):
+    chunks = []                      # batches of one guidance and length each (consecutive texts share them)
+    for _, same in itertools.groupby(jobs, key=lambda j: (scales[j[0]], lengths[j[0]])):
         same = list(same)
         chunks += [same[start: start + batch_size] for start in range(0, len(same), batch_size)]
     out: list[Motion] = []
     for chunk in chunks:
         codes = generate_codes(model, [texts[i] for i, _ in chunk], [seed + k for _, k in chunk],
-                               backend=backend, tokens=tokens, greedy=greedy, temperature=temperature,
+                               backend=backend, tokens=tokens if tokens is not None else lengths[chunk[0][0]],
+                               greedy=greedy, temperature=temperature,
                                keywords=None if keywords is None else [keywords[i] for i, _ in chunk],
                                use_cache=use_cache, guidance=scales[chunk[0][0]], threads=threads, timings=timings,
                                refine_guidance=refine_guidance)
@@ -279,8 +281,24 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
                 guidance=scales[i], cleanup=cleanup is not None, precision=model.precision,
                 **({"refine_guidance": float(refine_guidance)} if refine_guidance != 1.0 else {}),
                 requested_seconds=seconds, keywords=list(keywords[i]) if keywords is not None else None,
+                **({"measured_seconds": measured_at[i]} if measured_at[i] is not None else {}),
                 **({"vocabulary": known[i].to_dict()} if known else {})))
     return out
+
+
+def measured_lengths(model: TextToMotionModel, matches: Sequence[PromptMatch] | None, guidance: float | None,
+                     seconds: float | None, count: int) -> tuple[list[int | None], list[float | None]]:
+    """Return each prompt's pose-code length (None: END decides) and the seconds it was measured at (None: not).
+
+    A prompt sampled at the guidance measured for its action (none given, no ``seconds``) is made at the length
+    that guidance was measured at (:meth:`Vocabulary.measured_seconds`): the END the base Transformer writes under
+    a strong guidance was never measured, and "a person dances briefly" at its 16 stopped after 0.2 s (4 frames,
+    every seed; an audit)."""
+    if seconds is not None or guidance is not None or not matches:
+        return [None] * count, [None] * count
+    secs = [model.vocabulary.measured_seconds(m.action, m.style) if m.guidance is not None and m.guidance != 1.0
+            and m.action is not None else None for m in matches]
+    return [None if s is None else check_seconds(model, min(s, model.max_seconds)) for s in secs], secs
 
 
 def prompt_guidance(model: TextToMotionModel, matches: Sequence[PromptMatch] | None, guidance: float | None,

@@ -63,6 +63,11 @@ def embed_sentences(encoder: TextEncoder, texts: list[str]) -> np.ndarray:
     return np.concatenate(rows) if rows else np.zeros((0, encoder.dim), np.float32)
 
 
+#: the length (s) of the probes that measure and calibrate a model (bench/bench_probes.py --seconds), where a
+#: vocabulary's record does not say
+GUIDED_SECONDS = 4.0
+
+
 @dataclass(frozen=True)
 class MeasuredCheck:
     """How often a model's motions for one labelled prompt did what it asks (``bench/bench_probes.py --record``).
@@ -257,6 +262,14 @@ class Vocabulary:
         if not model_hash or self.measured.get("model_hash") != model_hash:
             return {}
         return {k: float(g) for k, g in self.measured.get("guidance", {}).items()}
+
+    def measured_seconds(self, action: str, style: str) -> float:
+        """Return the length (s) the motions of (action, style) were measured at (the probes' 4 s by default)."""
+        for rows in self.measured.get("source", {}).values():
+            sec = rows.get(f"{action}|{style}", {}).get("seconds")
+            if sec is not None and _is_scale(sec):
+                return float(sec)
+        return GUIDED_SECONDS
 
     def measured_guidance(self, model_hash: str | None, action: str, style: str) -> float | None:
         """Return the base guidance measured for (action, style) on model ``model_hash`` (any backend), else None."""

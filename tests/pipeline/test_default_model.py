@@ -129,6 +129,23 @@ def test_library_takes_the_default_model_by_name():
     assert a.positions.shape == (8, 22, 3) and np.array_equal(a.positions, b.positions)
 
 
+def test_a_prompt_at_its_measured_guidance_is_made_at_the_measured_length():
+    """"a person dances briefly" samples at the guidance measured for its action (16), at which the base
+    Transformer's END came after 0.2 s (4 frames, every seed: an audit); that guidance was measured on 4 s
+    motions, so with no length asked that is the length. An explicit guidance or length is left to END / kept."""
+    from pgr2m.pipeline.generate import TextToMotionModel, generate
+
+    model = TextToMotionModel.load(default_model_path())
+    assert model.vocabulary.measured_guidance(model.model_hash, "dance-short", "normal") == 16.0
+    m = generate("a person dances briefly", model, seed=10)[0]
+    assert m.metadata["guidance"] == 16.0 and m.metadata["measured_seconds"] == 4.0
+    assert m.positions.shape[0] == 80 and m.metadata["requested_seconds"] is None
+    walk = generate("a person walks forward", model, seed=0)[0]                # no measured guidance: END
+    assert "measured_seconds" not in walk.metadata
+    two = generate("a person dances briefly", model, seed=10, seconds=2.0)[0]
+    assert two.positions.shape[0] == 40 and "measured_seconds" not in two.metadata
+
+
 def test_a_bundle_carries_its_default_guidance(tmp_path, capsys):
     """model.json "guidance" is the bundle's default scale (the built-in bundle's: 1.5): generate and the CLI use it
     unless told otherwise; it is part of the model's hash; a bad value is refused."""

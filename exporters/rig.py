@@ -184,6 +184,7 @@ def build_rig(motion: Motion, options: ExportOptions, ik: IKResult | None = None
 
     ``ik`` is the motion's :func:`fit`, computed when not given.
     """
+    motion.check_values()                       # positions changed in place since the Motion was made
     if ik is None:
         ik = fit(motion)
     t, j = ik.local_rotations.shape[:2]

@@ -21,9 +21,10 @@ from pgr2m.errors import InputError
 from pgr2m.files import write_bytes_atomic
 from pgr2m.geometry.skeleton import T2M, Skeleton
 
-__all__ = ["Motion", "MOTION_FORMAT_VERSION", "resample_positions", "frames_around", "positions_at"]
+__all__ = ["Motion", "MOTION_FORMAT_VERSION", "MAX_JOINT_M", "resample_positions", "frames_around", "positions_at"]
 
 MOTION_FORMAT_VERSION = 1
+MAX_JOINT_M = 1e4  # joints farther than 10 km from the origin are not a character's (readers refuse them too)
 
 
 def frames_around(times: np.ndarray, num_frames: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -91,9 +92,7 @@ class Motion:
                     f"Motion parents must list the root (-1) first and every parent before its child; "
                     f"joint {i} ({self.joint_names[i]}) has parent {p}"
                 )
-        if not np.isfinite(pos).all():
-            bad = np.argwhere(~np.isfinite(pos))[0]
-            raise InputError(f"Motion positions contain NaN/inf (first at frame {bad[0]}, joint {bad[1]})")
+        self.check_values()
         if not (self.fps > 0 and np.isfinite(self.fps)):
             raise InputError(f"Motion fps must be a positive number; got {self.fps}")
         if self.rotations is not None:
@@ -103,6 +102,20 @@ class Motion:
             object.__setattr__(self, "rotations", rot)
         if self.up_axis != "Y" or self.units != "m":
             raise InputError("Motion positions are always metres with Y up; convert at the format boundary")
+
+    def check_values(self) -> None:
+        """Raise InputError where a position is NaN/inf or a joint farther than :data:`MAX_JOINT_M` from the origin.
+
+        The constructor checks; so do the exporters and the renderer, for positions changed in place since."""
+        pos = self.positions
+        if not np.isfinite(pos).all():
+            bad = np.argwhere(~np.isfinite(pos))[0]
+            raise InputError(f"Motion positions contain NaN/inf (first at frame {bad[0]}, joint {bad[1]})")
+        far = np.abs(pos) > MAX_JOINT_M
+        if far.any():
+            bad = np.argwhere(far)[0]
+            raise InputError(f"Motion positions reach {float(np.abs(pos).max()):.3g} m (first at frame {bad[0]}, "
+                             f"joint {bad[1]}); expected joints within {MAX_JOINT_M:g} m of the origin (metres?)")
 
     # ------------------------------------------------------------------ constructors and views
     @classmethod

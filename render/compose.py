@@ -385,6 +385,9 @@ def render_to_file(
     """Render to ``out`` (.mp4, .gif or .png), atomically; ``progress(1)`` is called per frame written."""
     from pgr2m.render.video import write_frames, write_png
 
+    for tr in tracks:                 # positions changed in place since each Motion was made (NaN, 1e6 m)
+        tr.motion.check_values()
+
     out = Path(out)
     suffix = out.suffix.lower()
     if suffix not in (".mp4", ".gif", ".png"):

@@ -48,3 +48,36 @@ def test_the_python_edit_cleans_up_as_the_command_line_does():
     assert cleaned.motion.metadata["edit"]["cleanup"] is True
     assert raw.motion.metadata["edit"]["cleanup"] is False
     assert (cleaned.motion.positions[:20] == walk.positions[:20]).all()
+
+
+@pytest.mark.skipif(default_model_path() is None, reason="no built-in default model in pgr2m/weights/default")
+def test_the_api_takes_what_a_user_types_after_the_command_line(tmp_path):
+    """An audit's first tries in Python: ``cleanup=False`` on generate (AttributeError: 'bool' object has no
+    attribute 'split_steps'), ``frames="20:60"`` on edit (read as frames 2:0), and a motion changed in place
+    to NaN or to a million metres (a raw ValueError from the renderer; a BVH pgr2m's own reader refused)."""
+    import numpy as np
+
+    model = pgr2m.load_model()
+    on, = pgr2m.generate("a person bows", model, seconds=1, seed=0, cleanup=True)
+    off, = pgr2m.generate("a person bows", model, seconds=1, seed=0, cleanup=False)
+    none, = pgr2m.generate("a person bows", model, seconds=1, seed=0, cleanup=None)
+    assert on.metadata["cleanup"] is True and off.metadata["cleanup"] is False
+    assert np.array_equal(off.positions, none.positions) and not np.array_equal(on.positions, off.positions)
+    shot = pgr2m.generate_shot("0-1: a person bows", model, cleanup=False)
+    assert shot.metadata["cleanup"] is False and shot.num_frames == 20
+    with pytest.raises(pgr2m.InputError, match="cleanup must be True, False, None or a CleanupConfig"):
+        pgr2m.generate("a person bows", model, seconds=1, cleanup="yes")
+    walk, = pgr2m.generate("a person walks forward", model, seconds=4, seed=0)
+    a = pgr2m.edit(walk, "raise the left arm", model, frames="20:60")
+    b = pgr2m.edit(walk, "raise the left arm", model, frames=(20, 60))
+    assert np.array_equal(a.motion.positions, b.motion.positions)
+    with pytest.raises(pgr2m.InputError, match="expected \\(start, stop\\) whole numbers or 'START:STOP'"):
+        pgr2m.edit(walk, "raise the left arm", model, frames="20-60")
+    walk.positions[3, 3, 1] = np.inf
+    for do in (lambda: pgr2m.render_motions([walk], tmp_path / "x.png"), lambda: pgr2m.export(walk, tmp_path / "x.bvh")):
+        with pytest.raises(pgr2m.InputError, match="NaN/inf \\(first at frame 3, joint 3\\)"):
+            do()
+    walk.positions[:] = 1e5
+    with pytest.raises(pgr2m.InputError, match="expected joints within 10000 m"):
+        pgr2m.export(walk, tmp_path / "x.bvh")
+    assert not list(tmp_path.iterdir())

@@ -28,7 +28,7 @@ import numpy as np
 
 from pgr2m.errors import InputError
 from pgr2m.geometry.skeleton import KIT, T2M
-from pgr2m.motion import Motion
+from pgr2m.motion import MAX_JOINT_M, Motion
 
 if TYPE_CHECKING:
     from pgr2m.data.retarget import RetargetProfile
@@ -39,7 +39,7 @@ MOTION_SUFFIXES = (".npz", ".npy", ".bvh")
 MAX_SECONDS = 3600.0  # the longest motion read (frames / fps)
 MAX_FRAMES = 1_000_000
 MIN_FPS, MAX_FPS = 1.0, 1000.0
-MAX_ABS_METRES = 1e4  # joint positions further than 10 km from the origin are not a character
+MAX_ABS_METRES = MAX_JOINT_M  # joint positions further than 10 km from the origin are not a character
 MAX_ABS_FEATURE = 1e6
 
 

@@ -35,6 +35,7 @@ Shapes: T frames, n = b − a span frames, T′ pose-code frames, S stages, J = 
 from __future__ import annotations
 
 import logging
+import numbers
 import os
 from collections.abc import Sequence
 from dataclasses import replace
@@ -181,6 +182,18 @@ _SAID_AT_INFO = ("the model's codes were made from the source resampled", "the s
                  "the replay needed", "the span's clean-up faded in over")
 
 
+def _span(frames) -> tuple[int, int]:
+    """Return ``frames`` as (start, stop): a pair of whole numbers or the CLI's "START:STOP" text."""
+    if isinstance(frames, str):
+        parts = frames.split(":")
+        if len(parts) == 2 and all(p.strip().lstrip("-").isdigit() for p in parts):
+            return int(parts[0]), int(parts[1])
+    elif (isinstance(frames, (tuple, list)) and len(frames) == 2
+          and all(isinstance(f, numbers.Integral) and not isinstance(f, bool) for f in frames)):
+        return int(frames[0]), int(frames[1])
+    raise InputError(f"frames {frames!r:.40}: expected (start, stop) whole numbers or 'START:STOP', half-open")
+
+
 def _least_reach(span: np.ndarray, held: np.ndarray, cand: np.ndarray, body, moved, goals, heading,
                  named) -> float | None:
     """Return the least share of its target any asked change reaches on ``cand`` (n, 22, 3), the ``held`` frames.
@@ -251,7 +264,7 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     if not todo and not asked.moves:
         raise InputError("nothing to edit: give at least one change ('left elbow: straight') or an instruction")
     t, fps = src.num_frames, src.fps
-    a, b = (0, t) if frames is None else (int(frames[0]), int(frames[1]))
+    a, b = (0, t) if frames is None else _span(frames)
     if not 0 <= a < b <= t:
         raise InputError(f"frames {a}:{b} are not a span inside the motion's {t} frames "
                          f"(expected 0 <= start < stop <= {t}, half-open)")

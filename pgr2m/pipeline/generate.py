@@ -55,11 +55,22 @@ from pgr2m.posecodes import MODEL_STRIDE
 
 __all__ = ["TextToMotionModel", "GeneratedCodes", "generate", "generate_codes", "decoded_joints", "vocabulary_matches",
            "BACKENDS", "BASE_KIND", "REFINE_KIND", "FPS", "PRECISIONS", "check_precision", "check_guidance",
-           "check_refine_guidance", "prompt_guidance", "measured_lengths"]
+           "check_refine_guidance", "prompt_guidance", "measured_lengths", "cleanup_option"]
 
 log = logging.getLogger(__name__)
 
 DEFAULT_CLEANUP = CleanupConfig(measure=False)  # generate cleans up by default (its report is not kept)
+
+
+def cleanup_option(cleanup: CleanupConfig | bool | None) -> CleanupConfig | None:
+    """Return the clean-up a ``cleanup`` argument asks for: a config, True (the default one), False or None (off)."""
+    if cleanup is None or cleanup is False:
+        return None
+    if cleanup is True:
+        return DEFAULT_CLEANUP
+    if isinstance(cleanup, CleanupConfig):
+        return cleanup
+    raise InputError(f"cleanup must be True, False, None or a CleanupConfig; got {cleanup!r:.60}")
 
 
 @dataclass(frozen=True)
@@ -210,7 +221,7 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
              keywords: Sequence[Sequence[str]] | None = None, use_cache: bool = True,
              batch_size: int = 32, guidance: float | None = None, threads: int | ThreadPlan | None = None,
              timings: dict[str, float] | None = None,
-             cleanup: CleanupConfig | None = DEFAULT_CLEANUP, precision: str | None = None,
+             cleanup: CleanupConfig | bool | None = DEFAULT_CLEANUP, precision: str | None = None,
              refine_guidance: float | None = None, strict_vocabulary: bool = False) -> list[Motion]:
     """Generate ``n`` motions per text (text-major order).
 
@@ -218,13 +229,15 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
     is per-category softmax at ``temperature`` (the reference's test setting) unless ``greedy``;
     ``guidance``, ``refine_guidance``, ``threads`` and ``timings`` see :func:`generate_codes`; with ``guidance``
     left out, a prompt of an (action, style) whose guidance was measured on this model samples with that one
-    (:func:`prompt_guidance`), recorded in its metadata. ``model`` is a
-    loaded model, a path, or ``"default"`` (the built-in model, also when left out). ``cleanup`` (on by default;
-    None: off) plants the feet on a floor and removes jitter (:mod:`pgr2m.cleanup`). ``precision``: ``"fp32"``
-    (exact; the default of a model loaded without one) or ``"int8"`` (:data:`PRECISIONS`; None: the model's
-    own), recorded in each motion's metadata. ``strict_vocabulary``: refuse, before generating, any text the
+    (:func:`prompt_guidance`), recorded in its metadata, and with no ``seconds`` at the length that guidance was
+    measured at (:func:`measured_lengths`). ``model`` is a loaded model, a path, or ``"default"`` (the built-in
+    model, also when left out). ``cleanup`` (on by default; None or False: off, True: the default) plants the
+    feet on a floor and removes jitter (:mod:`pgr2m.cleanup`). ``precision``: ``"fp32"`` (exact; the default of a
+    model loaded without one) or ``"int8"`` (:data:`PRECISIONS`; None: the model's own), recorded in each
+    motion's metadata. ``strict_vocabulary``: refuse, before generating, any text the
     model does not know or was measured to do poorly (:func:`vocabulary_matches`); otherwise each is warned
     about and recorded in its motion's metadata."""
+    cleanup = cleanup_option(cleanup)
     if isinstance(texts, str):
         texts = [texts]
     if not isinstance(texts, (list, tuple)) or not all(isinstance(t, str) for t in texts):

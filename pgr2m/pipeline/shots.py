@@ -41,6 +41,7 @@ from pgr2m.pipeline.generate import (
     _generators,
     _refine_stage,
     cleaned_joints,
+    cleanup_option,
     decode_features,
     prompt_guidance,
     vocabulary_matches,
@@ -123,7 +124,7 @@ def _chunks(segments: list[ShotSegment], fps: float, window: int) -> list[tuple[
 @torch.no_grad()
 def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backend: str = "pgr2m",
                   seed: int = 0, greedy: bool = False, temperature: float = 1.0,
-                  config: ShotConfig = ShotConfig(), cleanup: CleanupConfig | None = DEFAULT_CLEANUP,
+                  config: ShotConfig = ShotConfig(), cleanup: CleanupConfig | bool | None = DEFAULT_CLEANUP,
                   precision: str | None = None, guidance: float | None = None,
                   refine_guidance: float | None = None, threads: int | ThreadPlan | None = None,
                   strict_vocabulary: bool = False) -> Motion:
@@ -137,6 +138,7 @@ def generate_shot(timeline: str | list | list[ShotSegment], model=None, *, backe
     ``refine_guidance`` the same for the refine Transformer; ``threads`` as :func:`pgr2m.pipeline.generate.generate`
     (the same stages; thread counts do not change the numbers), ``strict_vocabulary`` as there (every segment's
     prompt checked before anything is made). Deterministic in ``seed``."""
+    cleanup = cleanup_option(cleanup)
     if backend not in BACKENDS:
         raise InputError(f"backend {backend!r} is unknown; expected one of {list(BACKENDS)}")
     segments = (list(timeline) if isinstance(timeline, list) and timeline and

@@ -40,6 +40,8 @@ def _prompts(args: argparse.Namespace) -> list[str]:
                   if ln.strip() and not ln.lstrip().startswith("#")]
     if not texts:
         raise InputError("no prompt: give TEXT arguments or --prompts FILE")
+    if any(not t.strip() for t in texts):               # refused before the output folder is made
+        raise InputError("an empty prompt: each TEXT must say something (e.g. 'a person walks forward')")
     return texts
 
 

@@ -86,12 +86,19 @@ def run_list(args: argparse.Namespace) -> int:
 
 def run_check(args: argparse.Namespace) -> int:
     """Run ``pgr2m vocab check``: each prompt's nearest training captions and whether it is known."""
+    if any(not t.strip() for t in args.text):
+        raise InputError("vocab check: an empty prompt; each PROMPT must say something")
     path, model = _model(args)
     vocab = _known(model, path)
     matches = vocab.match(list(args.text), model.text_encoder, k=args.k, backend=args.backend,
                           model_hash=model.model_hash)
+    # --strict: a gate for pipelines, as generate --strict-vocabulary refuses (exit 2, each prompt named)
+    failed = [m.text for m in matches if not m.known or m.rare] if getattr(args, "strict", False) else []
     if args.json:
         print(json.dumps({m.text: m.to_dict() for m in matches}, indent=1))
+        if failed:
+            raise InputError(f"strict vocabulary: {len(failed)} prompt(s) the model does not know or does poorly: "
+                             + " | ".join(repr(t) for t in failed))
         return 0
     for m in matches:
         at = f" at guidance {m.measured.guidance:g}" if m.measured is not None and m.measured.guidance else ""
@@ -107,6 +114,9 @@ def run_check(args: argparse.Namespace) -> int:
         print(f"{m.text!r}: {verdict} (similarity {m.similarity:.3f}, threshold {m.threshold:.3f})")
         for cap, sim in m.nearest:
             print(f"    {sim:.3f}  {cap}")
+    if failed:
+        raise InputError(f"strict vocabulary: {len(failed)} prompt(s) the model does not know or does poorly: "
+                         + " | ".join(repr(t) for t in failed))
     return 0
 
 
@@ -184,6 +194,8 @@ def register(cli) -> None:
     c.add_argument("--backend", choices=("pgr2m", "como"), default=argparse.SUPPRESS,
                    help="whose measured checks to show (default pgr2m)")
     c.add_argument("--json", action="store_true", default=argparse.SUPPRESS, help="print JSON")
+    c.add_argument("--strict", action="store_true",
+                   help="exit 2 when any prompt is outside the vocabulary or one the model does poorly (a gate)")
     b = sub.add_parser("build", help="embed a training split's captions with the model's text encoder, calibrate")
     b.set_defaults(func=run_build)
     b.add_argument("--data", required=True, help="the HumanML3D-layout folder the model was trained on")

@@ -134,6 +134,7 @@ def _probe(base: Path, what: str, p: Path) -> None:
 
 def check_output_file(path: str | os.PathLike, what: str = "output") -> None:
     """``path`` can be written as a file: not a folder, its folder creatable and writable."""
+    _not_empty(path, what)
     p = Path(path)
     if p.is_dir():
         raise InputError(f"{what} {p}: is a folder; expected a file name")
@@ -151,6 +152,7 @@ def check_output_file(path: str | os.PathLike, what: str = "output") -> None:
 
 def check_output_folder(path: str | os.PathLike, what: str = "output folder") -> None:
     """``path`` can be used as an output folder: not a file, creatable and writable."""
+    _not_empty(path, what)
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise InputError(f"{what} {p}: is a file; expected a folder (it is created if missing)")
@@ -160,6 +162,12 @@ def check_output_folder(path: str | os.PathLike, what: str = "output folder") ->
     if not os.access(base, os.W_OK | os.X_OK):
         raise InputError(f"{what} {p}: cannot write in {base} ({_why_not(base)}); expected a writable folder")
     _probe(base, what, p)
+
+
+def _not_empty(path: str | os.PathLike, what: str) -> None:
+    """Refuse an empty path: ``--out ""`` (an unset shell variable) wrote into the current folder."""
+    if not str(path).strip():
+        raise InputError(f"{what} is empty; expected a path (an unset shell variable?)")
 
 
 def _why_not(path: Path) -> str:

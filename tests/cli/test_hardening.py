@@ -294,3 +294,28 @@ def test_a_full_disk_is_said_for_movies_and_usd(tmp_path, capsys, monkeypatch):
         err = capsys.readouterr().err.strip().splitlines()[-1]
         assert err.endswith(f"x{suffix}: no space left on the device"), err
     assert not list(tmp_path.glob("*x.usd*"))
+
+
+def test_an_empty_out_or_prompt_is_refused_before_anything_is_made(tmp_path, capsys, monkeypatch):
+    # `--out ""` (an unset shell variable) wrote into the current folder; an empty prompt left an empty --out
+    monkeypatch.chdir(tmp_path)
+    motion = tmp_path / "m.npz"
+    walk(seconds=1.0).save(motion)
+    for argv in (["generate", "a person bows", "--out", ""], ["export", str(motion), ""],
+                 ["render", str(motion), "--out", ""], ["generate", "  ", "--out", str(tmp_path / "gen")]):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and ("is empty; expected a path" in err or "an empty prompt" in err), err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.npz"]
+
+
+def test_vocab_check_strict_is_a_gate(capsys):
+    from pgr2m.pipeline.bundle import default_model_path
+
+    if default_model_path() is None:
+        pytest.skip("no built-in default model")
+    assert main(["vocab", "check", "a person walks forward", "--strict"]) == 0
+    assert main(["vocab", "check", "a person walks forward", "a person does a backflip", "--strict"]) == 2
+    assert "strict vocabulary: 1 prompt(s)" in capsys.readouterr().err
+    assert main(["vocab", "check", "a person does a backflip"]) == 0            # without --strict: reported only
+    assert main(["vocab", "check", ""]) == 2

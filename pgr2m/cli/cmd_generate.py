@@ -86,15 +86,21 @@ def run(args: argparse.Namespace) -> int:
     options["guidance"] = default_guidance        # a prompt of an action with a measured guidance: its own, per motion
     if args.refine_guidance != 1.0:                        # only then: other run logs keep their form
         options["refine_guidance"] = args.refine_guidance
-    log = RunLog.open(args.out, options, overwrite=args.overwrite)
+    log = RunLog.open(args.out, options, overwrite=args.overwrite, count=len(texts))
     if log.recovered and not args.overwrite:       # (with --overwrite they are among the outputs it replaces)
         print(f"{args.out}: {len(log.recovered)} motion(s) of an interrupted run were not in its generate.json; "
-              f"listed them as run {len(log.runs) - 1} ({log.recovered[0]}{' …' if len(log.recovered) > 1 else ''})")
+              f"listed them as run {_run_of(log, log.recovered[0])} ({log.recovered[0]}"
+              f"{' …' if len(log.recovered) > 1 else ''})")
     try:
         return _run_into(args, log, texts, model)
     except BaseException:                 # nothing half-done: this run's files go, what it replaced comes back
         log.restore()
         raise
+
+
+def _run_of(log, name: str) -> int:
+    """Return the index of the run in ``log`` that lists file ``name``."""
+    return next(i for i, r in enumerate(log.runs) if any(m.get("file") == name for m in r.get("motions", [])))
 
 
 def _run_into(args: argparse.Namespace, log, texts: list[str], model) -> int:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -131,6 +132,36 @@ def test_motions_of_a_killed_run_are_listed_when_the_folder_is_next_used(runs, t
     assert main(["generate", "a person bows", "--seconds", "0.4", "--overwrite", *model]) == 0
     assert "removed 3 earlier output(s)" in capsys.readouterr().out
     assert sorted(p.name for p in out.iterdir()) == ["009_notes.npz", "010_a_person_bows_s0.npz", "generate.json"]
+
+
+def test_runs_into_one_folder_at_once_take_turns_and_a_killed_ones_reservation_is_recovered(runs, tmp_path,
+                                                                                              capsys):
+    """Two generates into one --out at the same time both numbered 000 and one run's log record was lost (2 of 3
+    trials, an audit). A run reserves its numbers in the log when it opens; another run, while that process
+    lives, numbers after them and keeps its record; once it is gone (killed), its files become its record."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "out"
+    out.mkdir()
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    busy = {"run": 0, "started": "x", "options": {}, "motions": [], "in_progress": {"pid": os.getpid(),
+                                                                                    "numbers": [0, 1]}}
+    dead = {"run": 1, "started": "y", "options": {}, "motions": [],
+            "in_progress": {"pid": int(gone.stdout), "numbers": [2, 2]}}
+    model = ["--model", str(runs["refine"]), "--quiet"]
+    assert main(["generate", "a person bows", "--seconds", "0.4", "--out", str(tmp_path / "tmp"), *model]) == 0
+    os.replace(tmp_path / "tmp" / "000_a_person_bows_s0.npz", out / "002_a_person_bows_s0.npz")   # the dead one's
+    (out / "generate.json").write_text(json.dumps({"runs": [busy, dead]}))
+    capsys.readouterr()
+    assert main(["generate", "a person walks forward", "--seconds", "0.4", "--out", str(out), *model]) == 0
+    assert "1 motion(s) of an interrupted run were not in its generate.json; listed them as run 1" in \
+        capsys.readouterr().out
+    log = json.loads((out / "generate.json").read_text())["runs"]
+    assert log[0]["in_progress"]["numbers"] == [0, 1] and log[0]["motions"] == []        # the live one: kept
+    assert log[1]["recovered"] is True and [m["file"] for m in log[1]["motions"]] == ["002_a_person_bows_s0.npz"]
+    assert "in_progress" not in log[1] and "in_progress" not in log[2]
+    assert [m["file"] for m in log[2]["motions"]] == ["003_a_person_walks_forward_s0.npz"]   # after the reserved
 
 
 def test_vocab_build_check_and_generate_report_the_nearest_captions(runs, tmp_path, capsys, caplog):

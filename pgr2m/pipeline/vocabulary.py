@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -61,6 +62,17 @@ def embed_sentences(encoder: TextEncoder, texts: list[str]) -> np.ndarray:
         s = encoder.encode(texts[start: start + _BATCH]).sentence                 # (B, D_text)
         rows.append(torch.nn.functional.normalize(s.float(), dim=-1).numpy())
     return np.concatenate(rows) if rows else np.zeros((0, encoder.dim), np.float32)
+
+
+#: a prompt of one side (left or right) takes the nearest caption not of the other side within this cosine of the
+#: nearest (among the nearest SIDE_SEARCH)
+SIDE_MARGIN = 0.05
+SIDE_SEARCH = 50
+
+
+def _sides(text: str) -> set[str]:
+    """Return the sides ("left", "right") a text names as words."""
+    return {w for w in ("left", "right") if re.search(rf"\b{w}\b", text.lower())}
 
 
 #: the length (s) of the probes that measure and calibrate a model (bench/bench_probes.py --seconds), where a
@@ -219,8 +231,9 @@ class Vocabulary:
         sims = q @ self.embeddings.astype(np.float32).T                            # (B, N)
         out = []
         for text, row in zip(texts, sims, strict=True):
-            top = np.argsort(-row, kind="stable")[:k]
-            best = int(top[0])
+            order = np.argsort(-row, kind="stable")
+            best = self._same_side(text, row, order)
+            top = [best, *(int(i) for i in order[:k] if int(i) != best)][:k]
             lab = self.labels[best]
             known = bool(row[best] >= self.threshold)
             guidance = self.measured_guidance(model_hash, *lab) if lab and known else None
@@ -233,6 +246,30 @@ class Vocabulary:
                                    bool(lab) and self._action_passed(model_hash, backend, lab[0], guidance),
                                    guidance))
         return out
+
+    def _sides_of(self, i: int) -> set[str]:
+        """Return the sides (left, right) training caption ``i`` and its action's name speak of."""
+        lab = self.labels[i]
+        return _sides(self.captions[i]) | (_sides(lab[0].replace("-", " ")) if lab else set())
+
+    def _same_side(self, text: str, row: np.ndarray, order: np.ndarray) -> int:
+        """Return the nearest caption (index) that does not speak of the other side than ``text`` does.
+
+        The sentence encoder hardly tells left from right: "a person greets with the right hand" was nearest a
+        caption of raise-up-left-hand (0.697 against 0.691 for the right hand), and its measured check, of the
+        left wrist, was reported for it (an audit). A prompt of one side takes the nearest caption of that side
+        or of none within :data:`SIDE_MARGIN` of the nearest; otherwise (or for no side, or both) the nearest."""
+        best = int(order[0])
+        want = _sides(text)
+        if len(want) != 1 or not (self._sides_of(best) - want):
+            return best
+        for i in order[:SIDE_SEARCH]:
+            i = int(i)
+            if row[i] < row[best] - SIDE_MARGIN:
+                break
+            if not (self._sides_of(i) - want):
+                return i
+        return best
 
     def _measured_rows(self, model_hash: str | None, backend: str | None) -> dict[str, dict[str, Any]]:
         """Return the rows measured of model ``model_hash`` with ``backend`` ("action|style" → fields), else {}."""

@@ -182,6 +182,26 @@ def test_the_built_in_model_carries_its_own_measured_checks():
     assert left.rare == left.measured.poor and (not left.rare or "seeds" in left.warning())
 
 
+def test_a_prompt_of_one_side_is_matched_to_that_side():
+    """The sentence encoder hardly tells left from right: "a person greets with the right hand" was nearest a
+    raise-up-left-hand caption and was reported as measured by the left wrist's check (an audit)."""
+    from pgr2m.pipeline.bundle import default_model_path
+    from pgr2m.pipeline.generate import TextToMotionModel, vocabulary_matches
+
+    if default_model_path() is None:
+        pytest.skip("no built-in default model")
+    model = TextToMotionModel.load("default")
+    prompts = {"a person greets with the right hand": "raise-up-right-hand",
+               "a person greets with the left hand": "raise-up-left-hand",
+               "a person waves the right hand": "wave-right-hand", "a person walks to the left": "walk-left",
+               "a person walks to the right": "walk-right", "a person walks forward": "walk"}
+    got = vocabulary_matches(model, list(prompts))
+    assert [m.action for m in got] == list(prompts.values())
+    right = got[0]
+    assert "right" in right.nearest[0][0] and abs(right.similarity - right.nearest[0][1]) < 1e-9
+    assert right.measured is not None and right.measured.check.startswith("right wrist")
+
+
 def test_a_measured_guidance_belongs_to_its_model_and_known_prompts(tmp_path):
     """``record_guidance`` keeps one base guidance per (action, style) for one model, for every backend; a known
     prompt nearest to that pair carries it, an outside prompt, another pair or another model's does not; it

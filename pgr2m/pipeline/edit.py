@@ -346,10 +346,14 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     effects, dec = span_effects(span, out, held, a, loco, carry.targets, body, moved, goals, heading, named,
                                 dec_span)
     waited = hold_feet and float(np.abs(legs[a:b]).max(initial=0.0)) < 0.05     # no foot ever left its place
+    peak = float(weights[a:b].max(initial=0.0))                     # a span all blend never holds the edit
     for e in effects:
         if e.reached < REACH_GOAL:
             why = ("; the feet stand through the whole span, and a standing foot moves only at its next step, "
-                   "which the source does not take there (widen the span to a step)") if waited else ""
+                   "which the source does not take there (widen the span to a step)") if waited else (
+                f"; the span ({b - a} frames) is all transition (a {k}-frame blend at each seam) and goes only "
+                f"{100 * peak:.0f} % of the way at its fullest (widen the span, or give a shorter --blend)"
+                if peak < 1.0 else "")
             notes.append(f"{e.change} reached only {100 * e.reached:.0f} % of its target{why}")
     max_out = float(np.abs(out[outside] - reference[outside]).max()) if outside.any() else 0.0
     base = given if isinstance(given, Motion) and (perm is not None or src is given) else src

@@ -188,6 +188,14 @@ def test_a_blend_longer_than_the_span_holds_is_shortened_and_said(walk_motion, m
     assert any("fits in the span," in n for n in end.report.notes), end.report.notes
 
 
+def test_a_span_that_is_all_transition_says_so_when_it_falls_short(walk_motion, model):
+    # "left elbow 102 → 166 deg, reached 0 %" on a 10-frame span with a 5-frame blend each side said only that
+    res = edit(walk_motion, model, frames=(20, 26), changes=["left elbow: bent 90-100 deg"], cleanup=False)
+    assert res.weights[20:26].max() < 1.0
+    short = [n for n in res.report.notes if "reached only" in n]
+    assert short and "the span (6 frames) is all transition (a 3-frame blend" in short[0], res.report.notes
+
+
 def test_a_cleaned_span_keeps_its_seams_within_the_motion_s_peak(walk_motion, model):
     """The span's clean-up fades into the kept frames; it must not make a seam faster than the motion's peak."""
     src = walk_motion.with_metadata(text="a person walks")

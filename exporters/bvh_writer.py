@@ -8,8 +8,11 @@
 * Angles in degrees, unwrapped along time: of the two Euler solutions of each rotation the one nearest the
   previous frame is kept, shifted by whole turns, so curves never jump by 360° (or flip to the mirror
   solution).
-* The root's OFFSET is zero and its position channels are its absolute position, the reading every importer
-  agrees on. Leaves end in an ``End Site`` half their bone's length further along the bone (a BVH character's
+* The root's OFFSET is its rest position (the rest pose standing on the floor, a character's root where its own
+  file has it) and its position channels are its absolute position, as Blender's BVH exporter writes them and
+  its importer, bvhio and assimp read them (each reads the channels alone: the walk's pelvis at frame 0 the
+  motion's to 0.003 mm in Blender, 1 µm in assimp). With a zero OFFSET the rest pose Blender builds stood with
+  its hips at the origin and its feet 0.9 m under the floor (an audit). Leaves end in an ``End Site`` half their bone's length further along the bone (a BVH character's
   rig keeps the file's own End Sites, ``Rig.end_sites``).
 * Joint names with blanks get ``_`` instead (:func:`bvh_names`).
 * Units and up axis are those of the rig (metres or centimetres, Y or Z up); frame time is 1/fps, written
@@ -105,7 +108,7 @@ def bvh_text(rig: Rig, rotation_order: str = "ZXY") -> str:
 
     def emit(k: int, depth: int) -> None:
         pad = "\t" * depth
-        off = np.zeros(3) if k == 0 else rig.offsets[k]
+        off = rig.offsets[k]
         lines.append(f"{pad}{'ROOT' if k == 0 else 'JOINT'} {names[k]}")
         lines.append(f"{pad}{{")
         lines.append(f"{pad}\tOFFSET {_fmt(off[0])} {_fmt(off[1])} {_fmt(off[2])}")

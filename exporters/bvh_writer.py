@@ -12,8 +12,9 @@
   file has it) and its position channels are its absolute position, as Blender's BVH exporter writes them and
   its importer, bvhio and assimp read them (each reads the channels alone: the walk's pelvis at frame 0 the
   motion's to 0.003 mm in Blender, 1 µm in assimp). With a zero OFFSET the rest pose Blender builds stood with
-  its hips at the origin and its feet 0.9 m under the floor (an audit). Leaves end in an ``End Site`` half their bone's length further along the bone (a BVH character's
-  rig keeps the file's own End Sites, ``Rig.end_sites``).
+  its hips at the origin and its feet 0.9 m under the floor (an audit).
+* Leaves end in an ``End Site`` half their bone's length further along the bone (a BVH character's rig keeps
+  the file's own End Sites, ``Rig.end_sites``).
 * Joint names with blanks get ``_`` instead (:func:`bvh_names`).
 * Units and up axis are those of the rig (metres or centimetres, Y or Z up); frame time is 1/fps, written
   with 10 decimals so that importers recover the exact rate (1/30 s, not 0.0333333).

@@ -15,6 +15,7 @@ the target.
 from __future__ import annotations
 
 import argparse
+import os
 
 import numpy as np
 
@@ -80,6 +81,12 @@ def checked_outputs(outs: list[str], target: str | None, formats, what: str) -> 
         if suffix not in formats:
             raise InputError(f"{out}: unknown {what} {suffix or '(no extension)'!r}; expected one of "
                              f"{', '.join(formats)}")
+    seen: dict[str, str] = {}
+    for out in outs:                                         # the same file named twice was written twice
+        key = os.path.normcase(os.path.abspath(out))
+        if key in seen:
+            raise InputError(f"{out}: named twice as an output ({seen[key]!r} and {out!r}); expected each once")
+        seen[key] = out
     if len(outs) > 1 and any(o.lower().endswith(".fbx") for o in outs):
         from pgr2m.exporters.fbx import blender_python
 

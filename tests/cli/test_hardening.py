@@ -319,3 +319,15 @@ def test_vocab_check_strict_is_a_gate(capsys):
     assert "strict vocabulary: 1 prompt(s)" in capsys.readouterr().err
     assert main(["vocab", "check", "a person does a backflip"]) == 0            # without --strict: reported only
     assert main(["vocab", "check", ""]) == 2
+
+
+def test_an_output_named_twice_is_refused(tmp_path, capsys, monkeypatch):
+    # `retarget … --out a.glb a.glb` wrote the file twice, the second time "(replaced the file that was there)"
+    monkeypatch.chdir(tmp_path)
+    motion = tmp_path / "m.npz"
+    walk(seconds=1.0).save(motion)
+    for argv in (["export", str(motion), "a.bvh", "./a.bvh"],
+                 ["retarget", str(motion), "--to", str(motion), "--out", "b.bvh", str(tmp_path / "b.bvh")]):
+        assert main(argv) == 2, argv
+        assert "named twice as an output" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.npz"]

@@ -98,6 +98,10 @@ def run(args: argparse.Namespace) -> int:
         raise
 
 
+#: a prompt (or timeline) longer than this is cut on the command line (generate.json keeps it whole)
+SHOWN_TEXT = 100
+
+
 def _run_of(log, name: str) -> int:
     """Return the index of the run in ``log`` that lists file ``name``."""
     return next(i for i, r in enumerate(log.runs) if any(m.get("file") == name for m in r.get("motions", [])))
@@ -134,7 +138,9 @@ def _run_into(args: argparse.Namespace, log, texts: list[str], model) -> int:
         print(f"--overwrite: removed {len(log.replaced)} earlier output(s) of {out}")
     for r in records:
         flag = vocabulary_flag(r.get("vocabulary"), r.get("guidance"), r.get("measured_seconds"))
-        print(f"{out / r['file']}  {r['frames']} frames  seed {r['seed']}  {r['text']!r}{f'  {flag}' if flag else ''}")
+        text = r["text"] if len(r["text"]) <= SHOWN_TEXT else (r["text"][:SHOWN_TEXT - 1] + "…")
+        segs = f"  ({len(r['timeline'])} segments)" if r.get("timeline") and text != r["text"] else ""
+        print(f"{out / r['file']}  {r['frames']} frames  seed {r['seed']}  {text!r}{segs}{f'  {flag}' if flag else ''}")
         for seg in r.get("timeline") or ():              # a shot: each segment's own flags
             flag = vocabulary_flag(seg.get("vocabulary"), seg.get("guidance"))
             if flag:
@@ -154,7 +160,9 @@ def vocabulary_flag(v: dict | None, guidance: float | None = None, seconds: floa
     flags = []
     measured = v.get("measured")
     if v.get("guidance") is not None and guidance == v["guidance"]:
-        count = f": {measured['passed']} of {measured['seeds']} seeds passed its check" if measured else ""
+        poor = v["known"] and bool(v.get("rare")) and bool(measured)       # said once, by the flag below
+        count = f": {measured['passed']} of {measured['seeds']} seeds passed its check" if measured and not poor \
+            else ""
         at = f" and {seconds:g} s" if seconds is not None else ""
         flags.append(f"[guidance {guidance:g}{at}, measured for its action{count}]")
     if not v["known"] or v.get("rare"):

@@ -331,3 +331,16 @@ def test_an_output_named_twice_is_refused(tmp_path, capsys, monkeypatch):
         assert main(argv) == 2, argv
         assert "named twice as an output" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.npz"]
+
+
+def test_generate_s_line_says_each_thing_once_and_keeps_long_timelines_short():
+    # CoMo's short dance said "0 of 20" twice; a 300-segment timeline printed a 6 KB line
+    from pgr2m.cli.cmd_generate import SHOWN_TEXT, vocabulary_flag
+
+    v = {"known": True, "rare": True, "guidance": 16.0, "similarity": 1.0,
+         "measured": {"passed": 0, "seeds": 20, "check": "x", "prompt": "p"}}
+    flag = vocabulary_flag(v, 16.0, 4.0)
+    assert flag.count("0 of 20") == 1 and "[guidance 16 and 4 s, measured for its action]" in flag
+    ok = dict(v, rare=False, measured={"passed": 19, "seeds": 20, "check": "x", "prompt": "p"})
+    assert vocabulary_flag(ok, 16.0) == "[guidance 16, measured for its action: 19 of 20 seeds passed its check]"
+    assert SHOWN_TEXT <= 120

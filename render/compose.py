@@ -294,8 +294,8 @@ def _overlay_spec(
             if tr.label
         ]
     out_span = None
+    scale = sc.fps / tracks[0].motion.fps
     if span is not None:
-        scale = sc.fps / tracks[0].motion.fps
         out_span = (int(round(span[0] * scale)), int(round(span[1] * scale)))
     return OverlaySpec(
         caption=tuple(caption) if config.captions else (),
@@ -307,7 +307,20 @@ def _overlay_spec(
         show_time=config.captions,
         timeline=config.timeline,
         legend=tuple(legend),
+        segments=_segments(tracks[0].motion, sc.fps) if config.captions else (),
     )
+
+
+def _segments(motion: Motion, fps: float) -> tuple[tuple[int, int, str], ...]:
+    """Return a shot's segments (its ``timeline`` metadata) as (first, stop) frames at ``fps`` and prompts."""
+    out = []
+    for seg in motion.metadata.get("timeline") or ():
+        try:
+            a, b, text = float(seg["start_s"]), float(seg["end_s"]), str(seg["text"])
+        except (KeyError, TypeError, ValueError):
+            return ()
+        out.append((int(round(a * fps)), int(round(b * fps)), text))
+    return tuple(out)
 
 
 def render_frames(

@@ -40,6 +40,9 @@ class OverlaySpec:
     show_time: bool = True
     timeline: bool = True
     legend: Sequence[tuple[str, tuple[float, float, float]]] = field(default=())
+    # a shot's timeline: (first, stop) output frames and the prompt of each segment; the frame's own is captioned
+    # and the bar gets a tick where each segment begins
+    segments: Sequence[tuple[int, int, str]] = field(default=())
 
 
 def _font_file() -> str | None:
@@ -147,7 +150,8 @@ def draw_overlay(frame: np.ndarray, spec: OverlaySpec, copy: bool = True) -> np.
     draw = ImageDraw.Draw(layer)
     px = caption_px(h)
     margin = max(h // 60, 3)
-    lines = wrap_lines([line for line in spec.caption if line], w, h)
+    now = [f"{a / spec.fps:g}\u2013{b / spec.fps:g} s: {text}" for a, b, text in spec.segments if a <= spec.frame < b]
+    lines = wrap_lines([line for line in (*spec.caption, *now[:1]) if line], w, h)
     if spec.show_time and spec.num_frames:
         lines.append(f"t = {spec.frame / spec.fps:5.2f} s / {spec.num_frames / spec.fps:.2f} s")
     below = margin  # first free line under the caption panel
@@ -197,6 +201,10 @@ def draw_overlay(frame: np.ndarray, spec: OverlaySpec, copy: bool = True) -> np.
             draw.rectangle(
                 (x0 + a * scale, y0, x0 + max(b - 1, a) * scale, y1), fill=(235, 41, 41, 235)
             )  # the highlight red
+        for a, _, _ in spec.segments[1:]:                  # where each segment after the first begins
+            x = x0 + a * scale
+            draw.rectangle((x - max(bar_h // 6, 1), y0 - bar_h * 0.4, x + max(bar_h // 6, 1), y1 + bar_h * 0.4),
+                           fill=(255, 255, 255, 230))
         head = x0 + spec.frame * scale
         r = bar_h * 0.9
         boxes.append((x0 - r, (y0 + y1) / 2 - r, x1 + r, (y0 + y1) / 2 + r))

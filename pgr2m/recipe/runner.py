@@ -319,10 +319,12 @@ def run_job(job: Job, out: str | os.PathLike, force: bool = False) -> JobResult:
         raise InputError(f"job {job.name!r}: {exc}") from None
     config = render_config(job)
     caption = list(job.caption)
-    if not caption:
+    shot = all(tr.motion.metadata.get("timeline") for tr in tracks)   # the frame's own segment is captioned
+    if not caption and not shot:
         texts = {str(tr.motion.metadata.get("text", "")) for tr in tracks}
         if len(texts) == 1 and "" not in texts:
             caption = [f"\u201c{texts.pop()}\u201d"]
+    if not job.caption:
         if job.edit is not None and span is not None:      # the instruction in the frame
             asked = job.edit.get("instruction") or "; ".join(job.edit.get("changes", ()))
             caption.append(f"edit, frames {span[0]}:{span[1]}: \u201c{asked}\u201d")

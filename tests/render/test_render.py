@@ -498,3 +498,26 @@ def test_a_long_walk_followed_by_the_camera_is_lit_alike_at_its_start_and_end():
     assert abs(float(last.mean()) - float(first.mean())) < 12, (first.mean(), last.mean())
     body = [_mask(img, 0).mean() for img in (first, last)]                # the figure keeps its colour
     assert body[1] > 0.5 * body[0] > 0, body
+
+
+def test_a_shot_is_captioned_by_the_segment_of_each_frame_and_its_bar_ticked_where_segments_begin(walk_motion):
+    # a long shot's video showed the whole timeline as one caption and no segment on its bar (an audit)
+    from pgr2m.render.compose import _segments
+    from pgr2m.render.overlay import OverlaySpec, draw_overlay
+
+    shot = walk_motion.with_metadata(timeline=[{"start_s": 0.0, "end_s": 1.0, "text": "a person walks forward"},
+                                               {"start_s": 1.0, "end_s": 2.0, "text": "a person bows"}])
+    segs = _segments(shot, 20.0)
+    assert segs == ((0, 20, "a person walks forward"), (20, 40, "a person bows"))
+    blank = np.full((240, 320, 3), 128, np.uint8)
+    plain = OverlaySpec(num_frames=40, frame=30, fps=20.0, show_time=False)
+    a = draw_overlay(blank, replace(plain, segments=segs))
+    b = draw_overlay(blank, plain)
+    h, w = blank.shape[:2]
+    margin = max(h // 60, 3)
+    x = margin * 2 + 20 * (w - 4 * margin) / 39                 # frame 20 on the bar
+    bar = slice(h - margin * 2 - max(h // 40, 3) - 2, h - margin * 2 + 2)
+    cols = slice(int(x) - 1, int(x) + 2)
+    assert a[bar, cols].mean() > b[bar, cols].mean() + 40           # a white tick where "bows" begins
+    assert (a[: h // 4] != b[: h // 4]).any()                         # the frame's segment captioned at the top
+    assert not (b[: h // 4] != blank[: h // 4]).any()

@@ -112,7 +112,10 @@ class RunLog:
                 ip = r.get("in_progress")
                 if not isinstance(ip, dict):
                     continue
-                lo, hi = (int(x) for x in ip.get("numbers", (0, -1)))
+                try:
+                    lo, hi = (int(x) for x in ip.get("numbers", (0, -1)))
+                except (TypeError, ValueError):          # a hand-edited log: no numbers reserved
+                    lo, hi = 0, -1
                 if _alive(ip.get("pid")):
                     reserved.update(range(lo, hi + 1))
                 else:                            # killed: what it saved is its record

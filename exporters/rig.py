@@ -139,9 +139,13 @@ def axis_conversion(up_axis: str) -> np.ndarray:
 def _resample(
     rot: np.ndarray, trans: np.ndarray, fps_in: float, fps_out: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Resample rotations (T, J, 4) by slerp and translations (T, J, 3) linearly to ``fps_out``, same span."""
+    """Resample rotations (T, J, 4) by slerp and translations (T, J, 3) linearly to ``fps_out``, same duration.
+
+    A clip of T frames lasts T / fps: the output has round(T · fps_out / fps_in) frames, the last holding the
+    last pose where they run past it (an 80-frame 20 fps clip is 96 frames at 24 fps, 120 at 30; it was 95 and
+    119, its last 17–33 ms cut and its last pose never shown: an audit)."""
     t_in = rot.shape[0]
-    n_out = int(np.floor((t_in - 1) * fps_out / fps_in + 1e-6)) + 1
+    n_out = max(int(round(t_in * fps_out / fps_in)), 1)
     u = np.arange(n_out) * (fps_in / fps_out)  # fractional input frame of each output frame
     i0 = np.minimum(np.floor(u + 1e-9).astype(np.int64), t_in - 1)
     i1 = np.minimum(i0 + 1, t_in - 1)

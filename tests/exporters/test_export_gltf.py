@@ -37,7 +37,10 @@ def test_gltf_text_with_ground_root_and_resampling(tmp_path):
     assert back.joint_names[0] == "root" and len(back.joint_names) == 23
     assert np.abs(back.positions - rig.world_positions()).max() < 1e-5
     assert np.allclose(back.times, np.arange(rig.num_frames) / 30.0, atol=1e-5)
-    assert back.times[-1] <= (m.num_frames - 1) / m.fps
+    # the same duration, T / fps (40 frames at 20 fps: 60 at 30), the last pose held where the frames run past it
+    assert rig.num_frames == 60 and back.times[-1] < m.num_frames / m.fps
+    last = prepare(m, target="unreal", up_axis="Y", units="m", fps=m.fps).world_positions()[-1]
+    np.testing.assert_allclose(back.positions[-1], last, atol=1e-5)
 
 
 def test_structure_and_provenance():

@@ -220,11 +220,14 @@ def test_resampling_keeps_duration_and_coincident_frames():
     native = prepare(m).world_positions()
     rig = prepare(m, fps=60)
     assert rig.fps == 60.0
-    assert rig.num_frames == (m.num_frames - 1) * 3 + 1
+    # T frames last T / fps: 40 at 20 fps are 120 at 60 (the last two hold the last pose) and 48 at 24; the
+    # source's frames are every third
+    assert rig.num_frames == m.num_frames * 3
     assert np.abs(rig.world_positions()[::3] - native).max() < 1e-5
-    assert math.isclose(rig.times[-1], (m.num_frames - 1) / m.fps)
+    assert np.abs(rig.world_positions()[-2:] - native[-1]).max() < 1e-5
+    assert math.isclose(rig.times[-1] + 1 / 60, m.num_frames / m.fps)
     rig24 = prepare(m, fps=24)
-    assert rig24.num_frames == int((m.num_frames - 1) * 24 / 20) + 1
+    assert rig24.num_frames == 48
 
 
 def test_rest_frame_and_z_up_and_units():

@@ -369,6 +369,7 @@ def retarget_for_output(motion, character, opts, joint_map=None, foot_ik: bool =
 
     ch = character if isinstance(character, Character) else read_character(character)
     if opts.fps is not None and abs(float(opts.fps) - motion.fps) > 1e-9:
-        pos = resample_positions(motion.positions, motion.fps, float(opts.fps))
+        frames = max(int(round(motion.num_frames * float(opts.fps) / motion.fps)), 1)   # the same duration, T/fps
+        pos = resample_positions(motion.positions, motion.fps, float(opts.fps), frames)   # (as export's --fps)
         motion = Motion(motion.joint_names, motion.parents, pos, float(opts.fps), metadata=dict(motion.metadata))
     return retarget(motion, ch, map_joints(ch, joint_map), RetargetConfig(foot_ik=foot_ik, start=start))

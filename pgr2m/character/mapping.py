@@ -286,9 +286,49 @@ def map_joints(ch: Character, user_map: str | os.PathLike | dict[str, Any] | Non
             f"(its joints: {', '.join(ch.joint_names[:40])}{' …' if ch.num_joints > 40 else ''}); map them in a "
             'JSON file {"joints": {"left_knee": "<its knee joint>", ...}} and pass it with --map FILE'
         )
+    for said in _odd_limbs(ch, out):
+        log.warning("joint map: %s", said)
     log.info("joint map (%s): %s", profile, ", ".join(f"{k} → {ch.joint_names[v]}" for k, v in out.items()
                                                      if v is not None))
     return JointMap(out, profile)
+
+
+#: a limb's lower bone longer than this × its upper bone is said to look mapped one joint too far
+ODD_LIMB_RATIO = 1.5
+
+
+def _odd_limbs(ch: Character, joints: dict[str, int | None]) -> list[str]:
+    """Say where a limb's lower bone (elbow → wrist, knee → ankle) is much longer than its upper bone.
+
+    A map that names a finger as the wrist passes every check of the tree (the finger is below the elbow) and
+    the arm then reaches through the hand (an audit); forearms and shins are about as long as the bone above."""
+    pos = np.asarray(ch.rest_positions, dtype=np.float64)
+    out = []
+    words = {t2m: ws for ws, t2m in _PART}
+    for name, j in joints.items():      # a bone between it and its parent's joint is named as it is: skipped
+        side, _, part = name.partition("_")
+        p = T2M.parents[T2M.joint_names.index(name)]
+        if j is None or part not in words or side not in ("left", "right") or p < 0:
+            continue
+        top = joints[T2M.joint_names[p]]
+        k = ch.parents[j]
+        while k >= 0 and k != top:
+            s, bare = _side_and_part(ch.joint_names[k])
+            if s == side and bare.rstrip("0123456789") in words[part]:
+                out.append(f"{name} → {ch.joint_names[j]!r} is below {ch.joint_names[k]!r}, which is named as "
+                           f"the {part} is: is that the {part}? (else fix the map, --map FILE)")
+                break
+            k = ch.parents[k]
+    for side in ("left", "right"):
+        for top, mid, end in (("shoulder", "elbow", "wrist"), ("hip", "knee", "ankle")):
+            a, b, c = (joints[f"{side}_{n}"] for n in (top, mid, end))
+            if a is None or b is None or c is None:
+                continue
+            upper, lower = np.linalg.norm(pos[b] - pos[a]), np.linalg.norm(pos[c] - pos[b])
+            if upper > 1e-6 and lower > ODD_LIMB_RATIO * upper:
+                out.append(f"{side}_{end} → {ch.joint_names[c]!r} is {lower / upper:.1f}× as far from the "
+                           f"{mid} as the {mid} from the {top}: is it the {end}? (else fix the map, --map FILE)")
+    return out
 
 
 #: a pair's left joint this far (× the pair's width) to the character's right counts as mirrored

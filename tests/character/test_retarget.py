@@ -169,7 +169,7 @@ def test_retarget_follows_the_motion(tmp_path, motion, name, ext):
     assert np.abs(posed - rest_len[:, None]).max() < 1e-6
 
 
-def test_mapping_profiles_names_and_user_map(tmp_path):
+def test_mapping_profiles_names_and_user_map(tmp_path, caplog):
     mix = read_character(write_character(make_character("mixamo"), tmp_path / "m.glb"))
     jm = map_joints(mix)
     assert jm.profile == "mixamo" and len(jm.mapped()) == 22
@@ -198,6 +198,17 @@ def test_mapping_profiles_names_and_user_map(tmp_path):
     with pytest.raises(InputError, match=r"mapped as left \(left_hip → 'Thigh.R', left_shoulder → 'UpperArm.R'\)"
                                          r" are on the character's right side.*swapped"):
         map_joints(bl, {"joints": swapped})
+    # a finger given as the wrist passes the tree's check: it is said (the arm reached through the hand)
+    import logging
+
+    with caplog.at_level(logging.WARNING, logger="pgr2m.character.mapping"):
+        map_joints(ue, {"joints": {"left_wrist": "index_01_l"}})
+    assert "left_wrist → 'index_01_l' is below 'hand_l', which is named as the wrist is" in caplog.text
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="pgr2m.character.mapping"):
+        map_joints(ue)
+        map_joints(mix)
+    assert caplog.text == ""
     turned = dataclasses.replace(bl, rest_positions=bl.rest_positions * np.array([-1.0, 1.0, -1.0]))
     assert map_joints(turned).mapped() == map_joints(bl).mapped()     # facing the other way is no swap
 

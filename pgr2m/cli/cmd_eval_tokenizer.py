@@ -6,6 +6,26 @@ import argparse
 import json
 
 
+def _tokenizer_runs(runs: list[str]) -> list[str]:
+    """Return the tokenizer runs ``runs`` name.
+
+    A model bundle ("default", or a folder with a model.json) stands for its tokenizer and its CoMo tokenizer
+    (``eval tokenizer default`` was refused; its tokenizer/ was not)."""
+    from pathlib import Path
+
+    out: list[str] = []
+    for run in runs:
+        if run == "default" or (Path(run) / "model.json").is_file():
+            from pgr2m.pipeline.bundle import resolve_model_arg
+            from pgr2m.pipeline.text_to_motion import TextToMotionModel
+
+            sources = TextToMotionModel.load(resolve_model_arg(run)).sources
+            out += [str(sources[k]) for k in ("tokenizer", "como_tokenizer") if sources.get(k)]
+        else:
+            out.append(run)
+    return out
+
+
 def _run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
@@ -18,6 +38,7 @@ def _run(args: argparse.Namespace) -> int:
         pose_code_parser,
     )
 
+    args.runs = _tokenizer_runs(list(args.runs))
     results, report = [], {}
     for run in tqdm(args.runs, desc="eval", unit="model", disable=args.quiet or len(args.runs) == 1):
         folder, model, norm, convention = load_tokenizer_run(run)
@@ -41,7 +62,8 @@ def register(cli) -> None:
     """Add ``pgr2m eval tokenizer`` and its options to the command line."""
     p = cli.subcommand("eval", "tokenizer", "reconstruction table of one or more tokenizer runs", _run)
     p.add_argument("runs", nargs="+", metavar="RUN",
-                   help="run folder (uses RUN/best, else RUN/last), a checkpoint folder, or an official bundle")
+                   help="run folder (uses RUN/best, else RUN/last), a checkpoint folder, an official bundle, or a "
+                        "model bundle ('default': the built-in one) for its tokenizer and CoMo tokenizer")
     p.add_argument("--data", required=True, help="dataset folder in the HumanML3D layout")
     p.add_argument("--split", default="val", choices=["train", "val", "test"], help="default: val")
     p.add_argument("--max-clips", type=int, help="evaluate N clips evenly spaced over the split")

@@ -344,3 +344,15 @@ def test_generate_s_line_says_each_thing_once_and_keeps_long_timelines_short():
     ok = dict(v, rare=False, measured={"passed": 19, "seeds": 20, "check": "x", "prompt": "p"})
     assert vocabulary_flag(ok, 16.0) == "[guidance 16, measured for its action: 19 of 20 seeds passed its check]"
     assert SHOWN_TEXT <= 120
+
+
+def test_eval_tokenizer_takes_a_model_bundle_for_its_tokenizers():
+    # `eval tokenizer default` (or the bundle's folder) was refused; only its tokenizer/ folder was read
+    from pgr2m.cli.cmd_eval_tokenizer import _tokenizer_runs
+    from pgr2m.pipeline.bundle import default_model_path
+
+    if default_model_path() is None:
+        pytest.skip("no built-in default model")
+    bundle = default_model_path()
+    runs = _tokenizer_runs(["default", str(bundle), "some/run"])
+    assert [Path(r).name for r in runs] == ["tokenizer", "tokenizer-como", "tokenizer", "tokenizer-como", "run"]

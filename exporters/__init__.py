@@ -92,7 +92,7 @@ def to_bvh(motion: Motion, target: str | None = None, *, ik: IKResult | None = N
     from pgr2m.exporters.bvh_writer import bvh_text
 
     opts = _options(target, options)
-    return bvh_text(build_rig(_check_motion(motion), opts, ik), opts.rotation_order)
+    return bvh_text(build_rig(_check_motion(motion), opts, ik), opts.bvh_order)
 
 
 def to_usd_stage(motion: Motion, target: str | None = None, *, ik: IKResult | None = None, **options: Any):

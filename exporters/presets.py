@@ -48,7 +48,8 @@ class ExportOptions:
     )
     root_motion: str = "hips"  # "hips": translation on the pelvis; "in_place": no horizontal travel;
     # "ground": a separate root joint on the floor under the pelvis carries the horizontal travel
-    rotation_order: str = "ZXY"  # BVH Euler channel order (intrinsic, as pgr2m.geometry.rotations)
+    # BVH Euler channel order (intrinsic, as pgr2m.geometry.rotations); None: the up axis's (bvh_order)
+    rotation_order: str | None = None
     rest_frame: bool = False  # prepend one frame in the rest pose (T-pose), e.g. for retargeting set-ups
     mannequin: bool = True  # USD/glTF: include the skinned mannequin mesh
     segments: int = 12  # mannequin tessellation
@@ -68,13 +69,26 @@ class ExportOptions:
             raise InputError(
                 f"root_motion must be one of {', '.join(ROOT_MOTIONS)}; got {self.root_motion!r}"
             )
-        if self.rotation_order.upper() not in EULER_ORDERS:
+        if self.rotation_order is not None and str(self.rotation_order).upper() not in EULER_ORDERS:
             raise InputError(
                 f"rotation_order must be one of {', '.join(EULER_ORDERS)}; got {self.rotation_order!r}"
             )
         if int(self.segments) < 3:
             raise InputError(f"segments (mannequin tessellation) must be at least 3; got {self.segments}")
-        object.__setattr__(self, "rotation_order", self.rotation_order.upper())
+        if self.rotation_order is not None:
+            object.__setattr__(self, "rotation_order", str(self.rotation_order).upper())
+
+    @property
+    def bvh_order(self) -> str:
+        """The BVH rotation order written: the one asked, else ZXY for Y up and YXZ for Z up.
+
+        YXZ about Z up is ZXY about Y up (the turn about the up axis first, then the side axis, then the
+        third), so the two files' curves are the same angles; ZXY about Z up put the body's side axis in the
+        middle near 90° for the collars, and Blender's BVH import keyed a walk's left collar 34.6° apart in one
+        frame (17.2° with YXZ; a Y-up file, 17.6°: an audit, a walk exported with --target unreal)."""
+        if self.rotation_order is not None:
+            return self.rotation_order
+        return "YXZ" if self.up_axis == "Z" else "ZXY"
 
     @property
     def scale(self) -> float:

@@ -253,7 +253,7 @@ def write_retargeted(res: Retargeted, path: str | os.PathLike, options: ExportOp
     own_gltf = res.character.gltf is not None
     gl_opts = replace(options, up_axis="Y", units="m")
     if suffix == ".bvh":
-        text = bvh_text(retarget_rig(res, options), options.rotation_order)
+        text = bvh_text(retarget_rig(res, options), options.bvh_order)
         with atomic_path(path) as tmp:
             tmp.write_text(text, encoding="utf-8")
     elif suffix in (".glb", ".gltf"):

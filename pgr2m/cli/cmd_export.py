@@ -165,7 +165,7 @@ def register(cli) -> None:
     p.add_argument("--naming", choices=NAMINGS, help="joint names (default smpl)")
     p.add_argument("--root-motion", choices=ROOT_MOTIONS,
                    help="hips: travel on the pelvis (default); in_place: none; ground: a floor root joint")
-    p.add_argument("--rotation-order", help="BVH Euler channel order (default ZXY)")
+    p.add_argument("--rotation-order", help="BVH Euler channel order (default ZXY; YXZ when Z is up: the same turns)")
     p.add_argument("--rest-frame", action="store_true", help="prepend one frame in the rest pose (T-pose)")
     p.add_argument("--no-mannequin", action="store_true", help="USD/glTF: skeleton only, no body mesh")
     p.add_argument("--segments", type=int, help="mannequin tessellation (default 12)")

@@ -155,3 +155,22 @@ def test_a_one_joint_motion_exports_or_says_why_not(tmp_path, capsys):
     assert main(["export", str(src), str(tmp_path / "one.glb")]) == 2
     assert "no bone of non-zero length" in capsys.readouterr().err and not (tmp_path / "one.glb").exists()
     assert main(["export", str(src), str(tmp_path / "one.glb"), "--no-mannequin"]) == 0
+
+
+def test_a_z_up_file_has_the_y_up_files_angles_in_the_order_about_its_own_axes():
+    """Z up's default order is YXZ, Y up's ZXY about the new axes: each joint's curves are the Y-up file's
+    (the turn about Y up becomes minus the turn about Z up's −Y). With ZXY about Z up a walk's collars neared
+    the middle angle's 90° and Blender keyed them 34.6° apart in a frame (an audit)."""
+    m = CASES["walk"]
+
+    def angles(text):
+        lines = text.split("MOTION")[1].strip().splitlines()[2:]
+        return np.array([[float(x) for x in ln.split()] for ln in lines])
+
+    y_up, z_up = to_bvh(m), to_bvh(m, up_axis="Z")
+    assert "Zrotation Xrotation Yrotation" in y_up and "Yrotation Xrotation Zrotation" in z_up
+    a, b = angles(y_up), angles(z_up)
+    n = len(m.joint_names)
+    ry, rz = a[:, 6:].reshape(len(a), n - 1, 3), b[:, 6:].reshape(len(b), n - 1, 3)   # after the root's 6
+    np.testing.assert_allclose(rz, ry * np.array([-1.0, 1.0, 1.0]), atol=1e-3)
+    assert "Zrotation Xrotation Yrotation" in to_bvh(m, up_axis="Z", rotation_order="ZXY")   # asked: kept

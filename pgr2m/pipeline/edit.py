@@ -182,6 +182,30 @@ _SAID_AT_INFO = ("the model's codes were made from the source resampled", "the s
                  "the replay needed", "the span's clean-up faded in over")
 
 
+#: a joint inside the span this much faster than the motion's own peak (× the pace asked) is said to pop
+POP_SHARE = 1.25
+
+
+def _pop(out: np.ndarray, a: int, b: int, fps: float, limit: float, names) -> str | None:
+    """Say where a joint inside the span [a, b) of ``out`` (T, J, 3) moves faster than the motion ever does.
+
+    The seams are checked where the blends are; a leg move made frame by frame can still snap inside the held
+    frames (a straightened swinging knee 134° → 175° → 144°, its ankle at 10.7 m/s where the take's fastest joint
+    moves at 4.1; an audit), which the report did not say."""
+    from pgr2m.pipeline.edit_seams import joint_speeds
+
+    lo, hi = max(a - 1, 0), min(b + 1, out.shape[0])
+    if hi - lo < 2 or limit <= 0:
+        return None
+    v = joint_speeds(out[lo:hi], fps)                                   # (n − 1, J)
+    if v.max() <= POP_SHARE * limit:
+        return None
+    f, j = np.unravel_index(int(v.argmax()), v.shape)
+    return (f"inside the span the {names[j]} moves at {v.max():.1f} m/s between frames {lo + f} and {lo + f + 1}, "
+            f"faster than the motion's own fastest joint ({limit:.1f} m/s): the edit snaps there ("
+            "a smaller change may not)")
+
+
 def _span(frames) -> tuple[int, int]:
     """Return ``frames`` as (start, stop): a pair of whole numbers or the CLI's "START:STOP" text."""
     if isinstance(frames, str):
@@ -326,6 +350,9 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     else:                  # the blend of two poses bends a rig's joint groups (hips and spine, neck and collars)
         out = realise(out, src.parents, src.joint_names, fps, rest_frames=outside if outside.sum() >= 2 else None)
         out[outside] = reference[outside]
+    pop = _pop(out, a, b, fps, speeds.limit, src.joint_names)
+    if pop:
+        notes.append(pop)
     if blend is not None and k < blend:               # --blend asked more than the span holds
         sides = "the span" if (a == 0) != (b == t) else "half the span (a seam at each end)"
         notes.append(f"blend {blend} was shortened to {k} frames: a transition fits in {sides}, {b - a} frames")

@@ -1006,3 +1006,18 @@ def test_feet_apart_sinks_the_body_so_straight_standing_legs_reach_the_floor(wav
                                        np.linalg.norm(j[:, a] - j[:, b], axis=-1), atol=1e-6)
     sink = j[:, 0, 1] - move_joints(j, PoseMove("feet apart", "both", 1.0), fps=wave_motion.fps)[:, 0, 1]
     assert sink.min() > 0.005 and np.abs(np.diff(sink, 2)).max() * wave_motion.fps ** 2 < 1.0     # no bobbing
+
+
+def test_a_joint_that_snaps_inside_the_span_is_said():
+    # a straightened swinging knee snapped 134 → 175 → 144° inside the held frames (10.7 m/s ankle) and the
+    # report said nothing: the seams are checked at the blends only (an audit)
+    from pgr2m.pipeline.edit import _pop
+
+    t = np.linspace(0, 2, 41)[:, None, None]
+    still = np.concatenate([np.sin(t) * [[0.1, 0.0, 0.0]], np.zeros((41, 1, 3))], axis=1)     # 0.1 m/s at most
+    assert _pop(still, 10, 30, 20.0, 0.1, ("a", "b")) is None
+    snap = still.copy()
+    snap[20, 1] += [0.0, 0.2, 0.0]                                                          # 4 m/s for a frame
+    said = _pop(snap, 10, 30, 20.0, 0.1, ("a", "b"))
+    assert said is not None and said.startswith("inside the span the b moves at 4.0 m/s between frames 19 and 20")
+    assert _pop(snap, 25, 35, 20.0, 0.1, ("a", "b")) is None                               # outside this span

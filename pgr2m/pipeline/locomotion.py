@@ -326,10 +326,16 @@ def locomotion_quantity(move: PoseMove) -> tuple[str, str, Callable[[np.ndarray,
     the frames (a turn is made over the span's first half, then held), a pace's root travel (path length along
     the floor over the frames)."""
     if move.kind == "turn":
+        asked = (1.0 if move.side == "left" else -1.0) * float(move.degrees)
+
         def turned(x: np.ndarray, ref: np.ndarray) -> float:
-            d = heading_deg(x) - heading_deg(ref)
-            d = (d + 180.0) % 360.0 - 180.0
-            return float(d[-max(len(d) // 4, 1):].mean())      # where the turn has been made: the last quarter
+            # where the turn has been made (the last quarter), as an angle (its circular mean) written nearest the
+            # turn asked: about ±180° the headings wrap, and a half turn made was read as −20° (an audit)
+            d = np.radians(heading_deg(x) - heading_deg(ref))[-max(x.shape[0] // 4, 1):]
+            mean = float(np.degrees(np.arctan2(np.sin(d).mean(), np.cos(d).mean())))
+            near = asked + (mean - asked + 180.0) % 360.0 - 180.0
+            # half a turn from the asked one either way (none made, of a half turn asked): the one nearer none
+            return min((near, near + 360.0, near - 360.0), key=lambda c: (round(abs(c - asked), 6), abs(c)))
         return "heading turned from the source's", "deg", turned
     if move.kind == "pace":
         def travel(x: np.ndarray, ref: np.ndarray) -> float:

@@ -1021,3 +1021,16 @@ def test_a_joint_that_snaps_inside_the_span_is_said():
     said = _pop(snap, 10, 30, 20.0, 0.1, ("a", "b"))
     assert said is not None and said.startswith("inside the span the b moves at 4.0 m/s between frames 19 and 20")
     assert _pop(snap, 25, 35, 20.0, 0.1, ("a", "b")) is None                               # outside this span
+
+
+def test_a_half_turn_is_measured_as_one(walk_motion):
+    # "turn right a lot" (180°) made was reported "→ -20.1 deg (target -160), reached 13 %": headings wrap at ±180°
+    from pgr2m.pipeline.locomotion import locomotion_quantity
+
+    j = walk_motion.positions.astype(np.float64)
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        turned = turn_y(j - j[:1, :1] * [1, 0, 1], np.full(len(j), np.radians(180.0 + sign * 0.5)))
+        f = locomotion_quantity(PoseMove("turn", side, 180.0))[2]
+        assert f(j, j) == 0.0 and abs(f(turned, j) - sign * 180.0) < 1.0, (side, f(turned, j))
+        quarter = turn_y(j - j[:1, :1] * [1, 0, 1], np.full(len(j), sign * np.radians(90.0)))
+        assert abs(locomotion_quantity(PoseMove("turn", side, 90.0))[2](quarter, j) - sign * 90.0) < 1e-6

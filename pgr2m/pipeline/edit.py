@@ -332,7 +332,7 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
         h = held_frames(weights, legs, fps)
         dec_reach = _least_reach(span, h - a, out[h].astype(np.float64), body, moved, goals, heading, named)
         if dec_reach is not None and dec_reach >= REACH_GOAL and (
-                not hold_feet or feet_stay(src.positions, out, a, b, fps)):   # a foot placed: standing feet stay
+                feet_stay(src.positions, out, a, b, fps)):   # standing feet stay where the source has them
             pose_from = "decoder"
     if pose_from == "body":
         k, weights, out, speeds, legs = choose_blend(src.positions, target, a, b, fps, src.parents, blend, pace,

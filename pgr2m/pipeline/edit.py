@@ -206,6 +206,33 @@ def _pop(out: np.ndarray, a: int, b: int, fps: float, limit: float, names) -> st
             "a smaller change may not)")
 
 
+#: a foot is down where one of its joints (ankle, toe) is within this of the lowest the source's goes (m) …
+DOWN_M = 0.03
+#: … and frames of the span with neither foot down, where the source has one, are said from this many on
+AFLOAT_FRAMES = 3
+
+
+def _afloat(out: np.ndarray, source: np.ndarray, a: int, b: int) -> str | None:
+    """Say where the edit has both feet off the floor in [a, b) while the source stands on one (T2M joints).
+
+    "lift the left foot" on a walking take held the foot up while the other leg kept stepping: the body in the
+    air, no foot down, for 20 of 90 frames (23 of 100 on a punch; an audit), and the report said "reached 100 %"."""
+    if out.shape[1:] != (22, 3) or b - a < AFLOAT_FRAMES:
+        return None
+    feet = [(7, 10), (8, 11)]
+    low = {k: float(source[:, k, 1].min()) for f in feet for k in f}
+
+    def down(x: np.ndarray) -> np.ndarray:
+        return np.stack([np.any([x[a:b, k, 1] <= low[k] + DOWN_M for k in f], axis=0) for f in feet]).any(0)
+
+    afloat = ~down(out) & down(source)
+    if afloat.sum() < AFLOAT_FRAMES:
+        return None
+    where = np.flatnonzero(afloat) + a
+    return (f"both feet are off the floor in {int(afloat.sum())} frames of the span ({where[0]}–{where[-1]}) where "
+            "the source stands on one: the body is in the air there (the other leg steps on as the source's does)")
+
+
 def _span(frames) -> tuple[int, int]:
     """Return ``frames`` as (start, stop): a pair of whole numbers or the CLI's "START:STOP" text."""
     if isinstance(frames, str):
@@ -350,9 +377,9 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     else:                  # the blend of two poses bends a rig's joint groups (hips and spine, neck and collars)
         out = realise(out, src.parents, src.joint_names, fps, rest_frames=outside if outside.sum() >= 2 else None)
         out[outside] = reference[outside]
-    pop = _pop(out, a, b, fps, speeds.limit, src.joint_names)
-    if pop:
-        notes.append(pop)
+    for said in (_pop(out, a, b, fps, speeds.limit, src.joint_names), _afloat(out, reference, a, b)):
+        if said:
+            notes.append(said)
     if blend is not None and k < blend:               # --blend asked more than the span holds
         sides = "the span" if (a == 0) != (b == t) else "half the span (a seam at each end)"
         notes.append(f"blend {blend} was shortened to {k} frames: a transition fits in {sides}, {b - a} frames")

@@ -1034,3 +1034,17 @@ def test_a_half_turn_is_measured_as_one(walk_motion):
         assert f(j, j) == 0.0 and abs(f(turned, j) - sign * 180.0) < 1.0, (side, f(turned, j))
         quarter = turn_y(j - j[:1, :1] * [1, 0, 1], np.full(len(j), sign * np.radians(90.0)))
         assert abs(locomotion_quantity(PoseMove("turn", side, 90.0))[2](quarter, j) - sign * 90.0) < 1e-6
+
+
+def test_both_feet_off_the_floor_where_the_source_stands_is_said(walk_motion):
+    # "lift the left foot" on a walking take held the foot up while the other leg stepped on: the body in the air
+    # for 20 of 90 frames, reported as "reached 100 %" (an audit)
+    from pgr2m.pipeline.edit import _afloat
+
+    j = walk_motion.positions.astype(np.float64)
+    assert _afloat(j, j, 0, len(j)) is None
+    up = j.copy()
+    up[10:20, :, 1] += 0.2                                          # the whole body 20 cm up for ten frames
+    said = _afloat(up, j, 0, len(j))
+    assert said is not None and said.startswith("both feet are off the floor in 10 frames of the span (10–19)")
+    assert _afloat(up, j, 25, len(j)) is None

@@ -69,13 +69,14 @@ def run(args: argparse.Namespace) -> int:
     settings = {"cutoff_hz": config.cutoff_hz, "keep_floor": bool(args.keep_floor),
                 "fast_floor_mm": 1000.0 * fast_floor_m(config, contacts is not None),
                 "contact_channels": contacts is not None}
-    earlier = _cleaned_by_pgr2m(motion.metadata)
+    earlier = _cleaned_by_pgr2m(motion.metadata) or _cleaned_file(Path(args.motion))
     if earlier is not None and not args.again:
         # cleaned already (generate, edit and recipes clean what they make): a second pass is not a no-op on
         # its soft filters — 1.4–6.4 mm on average on Bandai Namco takes — so the motion is kept as it is
         final = motion
         said = {"already_cleaned": earlier, "changed": False, "settings": settings}
-        summary = ("already cleaned up by pgr2m (the motion's provenance records it): written unchanged; --again "
+        summary = ("already cleaned up by pgr2m (the motion's provenance records it"
+                   f"{', or the report beside it' if earlier.get('report') else ''}): written unchanged; --again "
                    "cleans it once more")
     else:
         res = cleanup_motion(motion, config, contacts=contacts)
@@ -86,7 +87,17 @@ def run(args: argparse.Namespace) -> int:
     was = replacing(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     units, up = "m", "Y"                                   # what an export file is in (the exporters' default)
-    if out.suffix.lower() == ".npz":
+    unchanged = "already_cleaned" in said and out.suffix.lower() == Path(args.motion).suffix.lower()
+    if unchanged:                                          # written unchanged: the very bytes
+        from pgr2m.files import write_bytes_atomic
+
+        write_bytes_atomic(out, Path(args.motion).read_bytes())
+        if out.suffix.lower() == ".bvh":
+            from pgr2m.character.skeleton import read_character
+            from pgr2m.character.writers import own_units
+
+            units, up = own_units(read_character(args.motion))
+    elif out.suffix.lower() == ".npz":
         final.save(out)
     elif Path(args.motion).suffix.lower() == ".bvh":      # back onto the take's own skeleton, exactly
         from pgr2m.character.skeleton import read_character
@@ -103,6 +114,8 @@ def run(args: argparse.Namespace) -> int:
         export(final, out)
     report = out.with_suffix(".cleanup.json")
     was_report = replacing(report)            # X.bvh's and X.npz's reports are one file: the second run says so
+    # the output's own hash: a BVH or USD file carries no provenance, so cleaning it again is known by this
+    said["output"] = {"file": out.name, "sha256": _sha256(out)}
     write_text_atomic(report, json.dumps(said, indent=1, default=float) + "\n")
     print(summary)
     print(f"wrote {out}{was}")
@@ -115,6 +128,33 @@ def run(args: argparse.Namespace) -> int:
             units, up = "m", "Y"
         print("  " + importer_settings(None, fmt, units, up, final.fps, final.num_frames))
     return 0
+
+
+def _sha256(path: Path) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _cleaned_file(path: Path) -> dict | None:
+    """Return the clean-up record of a file this command wrote, as it wrote it (its report beside it says so).
+
+    A cleaned BVH carries no provenance: ``cleanup clean.bvh`` cleaned it again, silently (joints moved up to
+    1.2–3.8 cm, the skating figure worse; an audit). ``clean.cleanup.json`` holds the hash of the file it was
+    written for; a file with that hash is the cleaned one."""
+    report = path.with_suffix(".cleanup.json")
+    try:
+        said = json.loads(report.read_text(encoding="utf-8"))
+        out = said["output"]
+        if out["file"] == path.name and out["sha256"] == _sha256(path):
+            return {"by": "pgr2m cleanup", "report": report.name}
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    return None
 
 
 def _cleaned_by_pgr2m(meta: dict) -> dict | None:

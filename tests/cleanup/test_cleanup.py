@@ -399,6 +399,27 @@ def test_cli_leaves_a_motion_pgr2m_has_cleaned_as_it_is(tmp_path, capsys):
     assert "already cleaned" not in capsys.readouterr().out
 
 
+def test_cli_knows_a_bvh_it_cleaned_by_the_report_beside_it(tmp_path, capsys):
+    """A cleaned BVH carries no provenance: cleaning it again moved joints up to 1.2–3.8 cm, silently (an audit).
+    The report beside it records the hash of the file it was written for: that file is written unchanged (its
+    very bytes); one changed since is cleaned again."""
+    from pgr2m.cli import main
+    from pgr2m.exporters import export
+
+    export(_sliding(), tmp_path / "take.bvh")
+    assert main(["cleanup", str(tmp_path / "take.bvh"), "--out", str(tmp_path / "clean.bvh")]) == 0
+    said = json.loads((tmp_path / "clean.cleanup.json").read_text())
+    assert said["output"]["file"] == "clean.bvh" and len(said["output"]["sha256"]) == 64
+    capsys.readouterr()
+    assert main(["cleanup", str(tmp_path / "clean.bvh"), "--out", str(tmp_path / "again.bvh")]) == 0
+    assert "already cleaned up by pgr2m" in capsys.readouterr().out
+    assert (tmp_path / "again.bvh").read_bytes() == (tmp_path / "clean.bvh").read_bytes()
+    text = (tmp_path / "clean.bvh").read_text()
+    (tmp_path / "clean.bvh").write_text(text + "\n")                 # changed since it was written
+    assert main(["cleanup", str(tmp_path / "clean.bvh"), "--out", str(tmp_path / "third.bvh")]) == 0
+    assert "already cleaned" not in capsys.readouterr().out
+
+
 def test_config_can_turn_smoothing_off():
     m = _sliding()
     a = cleanup_motion(m, CleanupConfig(cutoff_hz=0.0)).motion

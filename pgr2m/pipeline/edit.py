@@ -208,7 +208,7 @@ def _pop(out: np.ndarray, a: int, b: int, fps: float, limit: float, names) -> st
 
 #: a foot is down where one of its joints (ankle, toe) is within this of the lowest the source's goes (m) …
 DOWN_M = 0.03
-#: … and frames of the span with neither foot down, where the source has one, are said from this many on
+#: … and frames of the span with neither foot down, where the source has one, are said from this many in a row on
 AFLOAT_FRAMES = 3
 
 
@@ -226,11 +226,40 @@ def _afloat(out: np.ndarray, source: np.ndarray, a: int, b: int) -> str | None:
         return np.stack([np.any([x[a:b, k, 1] <= low[k] + DOWN_M for k in f], axis=0) for f in feet]).any(0)
 
     afloat = ~down(out) & down(source)
-    if afloat.sum() < AFLOAT_FRAMES:
+    edges = np.diff(np.r_[0, afloat.astype(np.int8), 0])
+    longest = int((np.flatnonzero(edges < 0) - np.flatnonzero(edges > 0)).max(initial=0))
+    if longest < AFLOAT_FRAMES:                       # a frame or two at the edge of a foot's height: not said
         return None
     where = np.flatnonzero(afloat) + a
     return (f"both feet are off the floor in {int(afloat.sum())} frames of the span ({where[0]}–{where[-1]}) where "
             "the source stands on one: the body is in the air there (the other leg steps on as the source's does)")
+
+
+def _last_held(weights: np.ndarray, a: int, b: int) -> int:
+    """Return the last frame of [a, b) where the edit is held (its weight 1; else the fullest)."""
+    w = weights[a:b]
+    return a + int(np.flatnonzero(w >= w.max())[-1])
+
+
+def _stop_in_the_air(out: np.ndarray, source: np.ndarray, f: int) -> str | None:
+    """Say where a stop holds a pose with a foot off the floor (at its held frame ``f``, T2M joints).
+
+    A stop holds the source's pose where it stands on both feet; a run never does, and "stop" on one held the
+    runner mid-stride, a foot 34 cm up, with nothing said (an audit)."""
+    if out.shape[1:] != (22, 3):
+        return None
+    up = {}
+    for side, (ankle, toe) in (("left", (7, 10)), ("right", (8, 11))):
+        up[side] = min(float(out[f, k, 1] - source[:, k, 1].min()) for k in (ankle, toe))
+    side = max(up, key=up.get)
+    if up[side] <= STOP_UP_M:
+        return None
+    return (f"the stop holds a pose with the {side} foot {100 * up[side]:.0f} cm off the floor: the source stands on "
+            "both feet nowhere near the span (a run's stride is held as it is)")
+
+
+#: a stop's held pose with a foot this far (m) above the lowest the source's goes is said
+STOP_UP_M = 0.05
 
 
 def _span(frames) -> tuple[int, int]:
@@ -377,7 +406,9 @@ def edit(source: Motion | SourceCodes, model: TextToMotionModel | str | os.PathL
     else:                  # the blend of two poses bends a rig's joint groups (hips and spine, neck and collars)
         out = realise(out, src.parents, src.joint_names, fps, rest_frames=outside if outside.sum() >= 2 else None)
         out[outside] = reference[outside]
-    for said in (_pop(out, a, b, fps, speeds.limit, src.joint_names), _afloat(out, reference, a, b)):
+    stop = any(m.kind == "pace" and float(m.factor) == 0.0 for m in asked.moves)
+    for said in (_pop(out, a, b, fps, speeds.limit, src.joint_names), _afloat(out, reference, a, b),
+                 _stop_in_the_air(out, src.positions, _last_held(weights, a, b)) if stop else None):
         if said:
             notes.append(said)
     if blend is not None and k < blend:               # --blend asked more than the span holds

@@ -262,8 +262,8 @@ def _pace(j: np.ndarray, start: int, stop: int, factor: float, ease: int, t: int
         notes.append(f"at {made:.3g}× the motion runs past the source's last frame from frame {held_from}; it "
                      "holds that frame (give a longer source motion to keep walking)")
     if tail and tail_from + (t - stop) <= last:
-        notes.append(f"at {made:.3g}× the source's last {last + 1 - tail_from - (t - stop)} frames fall past the "
-                     "motion's end")
+        pace = "stopped, the source does not go on: its" if made == 0 else f"at {made:.3g}×, the source's"
+        notes.append(f"{pace} last {last + 1 - tail_from - (t - stop)} frames fall past the motion's end")
     shown = np.arange(t, dtype=np.float64)
     shown[start:] = np.minimum(times, last)
     return Carried(out, notes, made, tail_from, 0.0, held_from, short_by, shown)

@@ -1048,3 +1048,20 @@ def test_both_feet_off_the_floor_where_the_source_stands_is_said(walk_motion):
     said = _afloat(up, j, 0, len(j))
     assert said is not None and said.startswith("both feet are off the floor in 10 frames of the span (10–19)")
     assert _afloat(up, j, 25, len(j)) is None
+
+
+def test_a_stop_held_with_a_foot_up_is_said(wave_motion):
+    # "stop" on a run held the runner mid-stride, a foot 34 cm up, and said nothing (an audit)
+    from pgr2m.pipeline.edit import _last_held, _stop_in_the_air
+
+    j = wave_motion.positions.astype(np.float64)                            # standing on both feet
+    w = np.zeros(len(j))
+    w[10:30] = 1.0
+    w[30:34] = [0.8, 0.6, 0.4, 0.2]
+    assert _last_held(w, 5, 34) == 29
+    low = int(np.argmin(j[:, [7, 8, 10, 11], 1].max(-1)))                  # both feet lowest
+    assert _stop_in_the_air(j, j, low) is None
+    up = j.copy()
+    up[low, [8, 11], 1] += 0.3
+    said = _stop_in_the_air(up, j, low)
+    assert said is not None and said.startswith("the stop holds a pose with the right foot")

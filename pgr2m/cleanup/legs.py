@@ -70,6 +70,7 @@ def find_legs(joint_names: Sequence[str], parents: Sequence[int]) -> Legs:
         return _T2M_LEGS
     kids = child_lists(parents)
     found: dict[str, Leg] = {}
+    short: dict[str, list[str]] = {}              # a thigh found, its chain below it too short (no toe joint)
     for j, name in enumerate(joint_names):
         side, part = _side_and_part(name)
         if side is None or part not in _THIGH or side in found:
@@ -78,9 +79,15 @@ def find_legs(joint_names: Sequence[str], parents: Sequence[int]) -> Legs:
         while len(chain) < 4 and kids[chain[-1]]:
             chain.append(kids[chain[-1]][0])
         if len(chain) < 4:
+            short[side] = [joint_names[c] for c in chain]
             continue
         found[side] = Leg(*chain, tuple(descendants(parents, chain[3])))
     missing = [s for s in ("left", "right") if s not in found]
+    cut = [s for s in missing if s in short]
+    if cut:
+        s = cut[0]
+        raise InputError(f"motion clean-up needs two legs (hip → knee → ankle → toe); the {s} leg ends at "
+                         f"{short[s][-1]!r} ({' → '.join(short[s])}): it has no toe joint below its ankle")
     if missing:
         raise InputError(f"motion clean-up needs two legs (hip → knee → ankle → toe); found no {' or '.join(missing)} "
                          "thigh joint among the joint names (expected names like left_hip, LeftUpLeg, UpperLeg_L)")

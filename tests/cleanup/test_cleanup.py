@@ -823,3 +823,15 @@ def test_a_models_foot_that_comes_down_into_the_floor_eases_onto_it(monkeypatch)
     assert eased[:, [ankle, toe], 1].min() >= floor - 1e-9                 # never below the floor
     assert knee_peak(eased) < 0.6 * knee_peak(at_once), (knee_peak(eased), knee_peak(at_once))  # 6.5 against 14.1 m/s²
     assert np.array_equal(real, real_before)                               # a real foot stands on its floor: as it was
+
+
+def test_a_leg_without_a_toe_joint_is_named_as_such():
+    # a take with its toe joints removed was refused as having "no left or right thigh joint" (an audit)
+    from pgr2m.cleanup.legs import find_legs
+    from pgr2m.errors import InputError
+
+    names = ("Hips", "UpperLeg_L", "LowerLeg_L", "Foot_L", "UpperLeg_R", "LowerLeg_R", "Foot_R", "Toes_R")
+    parents = (-1, 0, 1, 2, 0, 4, 5, 6)
+    with pytest.raises(InputError, match=r"the left leg ends at 'Foot_L' \(UpperLeg_L → LowerLeg_L → Foot_L\): it "
+                                         r"has no toe joint below its ankle"):
+        find_legs(names, parents)

@@ -121,7 +121,7 @@ class CleanupReport:
                     f"(max {100 * self.changed_max_m:.1f} cm){tail}")
         return (f"{self.contact_runs} foot contacts, a foot planted in {self.contact_frames} frames; floor at "
                 f"{self.floor_m:+.3f} m; "
-                f"skating {_speed(b.skating_mean_mps)} → {_speed(a.skating_mean_mps)} m/s; deepest penetration "
+                f"skating ({_skating_kind(b)}) {_speed(_skating(b))} → {_speed(_skating(a))} m/s; deepest penetration "
                 f"{100 * b.penetration_max_m:.1f} → {100 * a.penetration_max_m:.1f} cm; jitter "
                 f"{b.jitter_mps2:.2f} → {a.jitter_mps2:.2f} m/s²; joints moved {100 * self.changed_mean_m:.1f} cm "
                 f"on average (max {100 * self.changed_max_m:.1f} cm){tail}")
@@ -129,6 +129,15 @@ class CleanupReport:
     def as_dict(self) -> dict:
         """Return the report as a JSON-ready dict."""
         return asdict(self)
+
+
+def _skating(m: FootMeasures) -> float:
+    """Return a clip's skating as the issue and the reports summarise it: locomotion's median, in place the mean."""
+    return m.skating_median_mps if m.locomotion else m.skating_mean_mps
+
+
+def _skating_kind(m: FootMeasures) -> str:
+    return "median, locomotion" if m.locomotion else "mean, in place"
 
 
 def _speed(mps: float) -> str:

@@ -48,6 +48,11 @@ def run(args: argparse.Namespace) -> int:
             contacts = arr[:, -4:]
         elif args.contacts:
             raise InputError(f"{source}: --contacts needs HumanML3D features (T, 263); got shape {arr.shape}")
+    kept = motion.metadata.get("foot_contacts")           # a motion generate left raw keeps the model's own
+    if contacts is None and isinstance(kept, list) and len(kept) == motion.num_frames:
+        arr = np.asarray(kept, dtype=np.float32)
+        if arr.shape == (motion.num_frames, 4) and np.isfinite(arr).all():
+            contacts = arr
     if contacts is not None and contacts.shape[0] != motion.num_frames:
         raise InputError(f"{source}: {contacts.shape[0]} frames of contact features for a {motion.num_frames}-frame "
                          "motion")

@@ -285,7 +285,12 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
         for row, (i, k) in enumerate(chunk):
             tl = int(codes.lengths[row])
             res = None if codes.residual is None else codes.residual[row, :, :tl]
-            joints = decode_codes(model, codes.pose[row, :tl], res, backend, threads, timings, cleanup=cleanup)
+            plan = as_plan(threads)
+            feats = decode_features(model, codes.pose[row, :tl], res, backend, plan, timings)
+            with stage_threads(plan, "joints", timings=timings):
+                joints = cleaned_joints(model, decoded_joints(feats), feats, cleanup)
+            # left raw: the model's own foot contacts go with it, so that `pgr2m cleanup` later is this clean-up
+            contacts = {} if cleanup is not None else {"foot_contacts": np.round(feats[:, -4:], 4).tolist()}
             decoder = ("como-tokenizer" if model.decoder_for(backend) is not model.tokenizer else
                        "pgr2m-tokenizer" + (" (pose codes only)" if res is None else ""))
             out.append(Motion.from_joints(
@@ -294,7 +299,7 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
                 guidance=scales[i], cleanup=cleanup is not None, precision=model.precision,
                 **({"refine_guidance": float(refine_guidance)} if refine_guidance != 1.0 else {}),
                 requested_seconds=seconds, keywords=list(keywords[i]) if keywords is not None else None,
-                **({"measured_seconds": measured_at[i]} if measured_at[i] is not None else {}),
+                **({"measured_seconds": measured_at[i]} if measured_at[i] is not None else {}), **contacts,
                 **({"vocabulary": known[i].to_dict()} if known else {})))
     return out
 

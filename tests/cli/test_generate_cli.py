@@ -164,6 +164,22 @@ def test_runs_into_one_folder_at_once_take_turns_and_a_killed_ones_reservation_i
     assert [m["file"] for m in log[2]["motions"]] == ["003_a_person_walks_forward_s0.npz"]   # after the reserved
 
 
+def test_cleanup_of_a_raw_generated_motion_is_generates_own_clean_up(runs, tmp_path, capsys):
+    """`generate --no-cleanup` then `pgr2m cleanup` took the motion for mocap (no contact channels kept): a walk's
+    median skating 0.157 m/s where generate's own clean-up made 0.000 (an audit). The raw motion keeps the model's
+    foot contacts, and the command's clean-up is then generate's, to the bit."""
+    model = ["--model", str(runs["refine"]), "--quiet", "--seconds", "1.2"]
+    assert main(["generate", "a person walks forward", "--no-cleanup", "--out", str(tmp_path / "raw"), *model]) == 0
+    assert main(["generate", "a person walks forward", "--out", str(tmp_path / "made"), *model]) == 0
+    raw = next((tmp_path / "raw").glob("*.npz"))
+    assert len(Motion.load(raw).metadata["foot_contacts"]) == Motion.load(raw).num_frames
+    assert main(["cleanup", str(raw), "--out", str(tmp_path / "c.npz")]) == 0
+    assert "skating (" in capsys.readouterr().out
+    made = Motion.load(next((tmp_path / "made").glob("*.npz")))
+    assert np.array_equal(Motion.load(tmp_path / "c.npz").positions, made.positions)
+    assert json.loads((tmp_path / "c.cleanup.json").read_text())["settings"]["contact_channels"] is True
+
+
 def test_vocab_build_check_and_generate_report_the_nearest_captions(runs, tmp_path, capsys, caplog):
     """A bundle gains a vocabulary from its training split; generate records each prompt's match and marks a
     prompt outside it on the command line, in generate.json and in the Motion's metadata."""

@@ -71,15 +71,29 @@ def test_a_clean_standing_clip_barely_changes():
     assert np.abs(d[:, FEET]).max() < 2e-3       # the planted feet stay where they are
 
 
-def test_a_real_mocap_clip_changes_by_a_few_mm():
+def test_a_real_mocap_clip_changes_by_a_few_mm(tmp_path):
+    # two Bandai Namco walks on the T2M joints at 20 fps, as `data import-bvh` makes them (it read a developer's
+    # own import folder, and skipped everywhere else)
+    import tarfile
     from pathlib import Path
 
-    folder = Path("/work/data-bn/new_joints")
-    files = sorted(folder.glob("dataset-2_walk_normal_*.npy"))[:2] if folder.exists() else []
-    if not files:
-        pytest.skip(f"needs imported Bandai Namco clips in {folder}")
+    from conftest import shared_path
+
+    from pgr2m.data.motion_io import load_motion
+
+    archive = shared_path("data", "bandai-namco", "bandai-namco-2.tar.xz")
+    names = ("dataset-2_walk_normal_001.bvh", "dataset-2_walk_normal_002.bvh")
+    files = []
+    with tarfile.open(archive) as tar:
+        for x in tar:
+            if x.name.endswith(names):
+                files.append(tmp_path / Path(x.name).name)
+                files[-1].write_bytes(tar.extractfile(x).read())
+                if len(files) == len(names):
+                    break
+    assert len(files) == 2
     for f in files:
-        m = Motion.from_joints(np.load(f), fps=20.0)
+        m = load_motion(f, t2m=True).resampled(20.0)
         res = cleanup_motion(m)
         shift = res.motion.metadata["cleanup"]["floor_shift_m"]
         d = np.linalg.norm(res.motion.positions + np.array([0, shift, 0], np.float32) - m.positions, axis=-1)

@@ -240,6 +240,10 @@ def resolve_run(path: str | os.PathLike) -> Path:
     for cand in (p, p / "best", p / "last"):
         if is_checkpoint(cand):
             return cand
+    if not p.exists():
+        where = "" if p.is_absolute() else f" (relative to {Path.cwd()})"
+        raise InputError(f"{p}: no such file or folder{where}; expected a checkpoint folder, a training run or a "
+                         "model bundle")
     raise InputError(f"{p}: neither a checkpoint folder nor a training run (no best/ or last/ checkpoint)")
 
 

@@ -356,3 +356,11 @@ def test_eval_tokenizer_takes_a_model_bundle_for_its_tokenizers():
     bundle = default_model_path()
     runs = _tokenizer_runs(["default", str(bundle), "some/run"])
     assert [Path(r).name for r in runs] == ["tokenizer", "tokenizer-como", "tokenizer", "tokenizer-como", "run"]
+
+
+def test_a_model_path_that_is_not_there_is_named_as_missing(tmp_path, capsys, monkeypatch):
+    # "--model /nonexistent/x" said "neither a checkpoint folder nor a training run"
+    monkeypatch.chdir(tmp_path)
+    assert main(["generate", "a person bows", "--model", "no/such/model", "--out", str(tmp_path / "g")]) == 2
+    err = capsys.readouterr().err
+    assert f"no/such/model: no such file or folder (relative to {tmp_path})" in err and not (tmp_path / "g").exists()

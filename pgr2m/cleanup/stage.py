@@ -306,6 +306,7 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
     ``contacts`` (T, 4): the model's foot-contact channels (left ankle, left toe, right ankle, right toe;
     probabilities or 0/1); ``keep`` (T,) bool: frames returned bit-identical to the input."""
     legs = find_legs(motion.joint_names, motion.parents)
+    pelvis = max(motion.parents[legs.left.hip], 0)              # the thighs' parent: its travel is the body's
     feet = legs.feet
     t = motion.num_frames
     channels = _check("contacts", contacts, (t, 4))
@@ -352,7 +353,7 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
     before_floor = guess
     if not planted.any():
         return _untouched(motion, "no frame has a foot near the floor and still",
-                          measure_feet(src, fps, feet, floor=before_floor) if config.measure else None)
+                          measure_feet(src, fps, feet, floor=before_floor, root=pelvis) if config.measure else None)
     runs = [(j, a, b) for j in range(4) for a, b in contact_runs(planted[:, j])]
     floor = ground if ground is not None else min(float(sole[a:b, j].mean()) for j, a, b in runs)
     blend = max(1, int(round(config.blend_s * fps)))
@@ -390,8 +391,8 @@ def cleanup_motion(motion: Motion, config: CleanupConfig = CleanupConfig(), *, c
         found_contact=True, contact_frames=int(planted.any(axis=1).sum()), contact_runs=len(runs),
         floor_m=floor, ankle_height_m=ankle_h, body_lowered_max_m=float(np.abs(body).max()),
         changed_mean_m=float(moved.mean()), changed_max_m=float(moved.max()),
-        before=measure_feet(src, fps, feet, floor=floor) if config.measure else None,
-        after=measure_feet(result, fps, feet, floor=floor - shift) if config.measure else None,
+        before=measure_feet(src, fps, feet, floor=floor, root=pelvis) if config.measure else None,
+        after=measure_feet(result, fps, feet, floor=floor - shift, root=pelvis) if config.measure else None,
         note="; ".join(n for n in (let_go, "" if no_rig is None else
                                    f"the result is not a rig's, and exporters will refuse it too: {no_rig}") if n))
     if no_rig is not None:

@@ -65,9 +65,12 @@ def _velocity(x: np.ndarray, fps: float) -> np.ndarray:
     return np.gradient(x, axis=0) * fps
 
 
-def measure_feet(positions: np.ndarray, fps: float, feet: Sequence[int] = T2M_FEET, floor: float = 0.0
-                 ) -> FootMeasures:
-    """Measure one clip: ``positions`` (T, J, 3), ``feet`` the J_f foot joints (ankles and toes)."""
+def measure_feet(positions: np.ndarray, fps: float, feet: Sequence[int] = T2M_FEET, floor: float = 0.0,
+                 root: int = 0) -> FootMeasures:
+    """Measure one clip: ``positions`` (T, J, 3), ``feet`` the J_f foot joints (ankles and toes).
+
+    ``root``: the joint whose travel says whether the clip is locomotion (a mocap take's pelvis, not its fixed
+    ``joint_Root``: a Bandai Namco walk was filed as in place)."""
     pos = np.asarray(positions, dtype=np.float64)
     if pos.ndim != 3 or pos.shape[2] != 3:
         raise InputError(f"foot measures need positions of shape (T, J, 3); got {pos.shape}")
@@ -83,7 +86,7 @@ def measure_feet(positions: np.ndarray, fps: float, feet: Sequence[int] = T2M_FE
     slide = speed[contact]
     lowest = height.min(axis=1)                                             # (T,)
     depth = np.maximum(-lowest, 0.0)
-    root_speed = float(np.linalg.norm(_velocity(pos[:, 0, [0, 2]], fps), axis=-1).mean())
+    root_speed = float(np.linalg.norm(_velocity(pos[:, root, [0, 2]], fps), axis=-1).mean())
     acc = np.linalg.norm(np.diff(pos, n=2, axis=0), axis=-1) * fps ** 2     # (T − 2, J)
     nan = float("nan")
     return FootMeasures(

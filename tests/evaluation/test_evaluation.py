@@ -294,3 +294,18 @@ def test_cli_train_evaluator_and_eval_generation(tiny_eval, tmp_path, capsys):
     assert "not an evaluator run" in capsys.readouterr().err
     assert main(["eval", "generation", "--evaluator", str(evr), "--data", str(data), "--out", str(out)]) == 2
     assert "nothing to evaluate" in capsys.readouterr().err
+
+
+def test_a_take_whose_root_stays_put_is_locomotion_by_its_pelvis():
+    # a Bandai Namco walk's joint_Root stays at the origin while its Hips travel: it was filed as in place
+    import numpy as np
+
+    from pgr2m.data.procedural import walk
+    from pgr2m.evaluation.foot_metrics import measure_feet
+
+    p = walk(seconds=2.0).positions.astype(np.float64)
+    fixed = np.concatenate([np.zeros((len(p), 1, 3)), p], axis=1)     # a static root joint above the pelvis
+    feet = [8, 9, 11, 12]                                             # T2M's ankles and toes, one joint on
+    assert measure_feet(p, 20.0).locomotion
+    assert not measure_feet(fixed, 20.0, feet).locomotion
+    assert measure_feet(fixed, 20.0, feet, root=1).locomotion

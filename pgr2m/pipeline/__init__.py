@@ -25,10 +25,12 @@
 * :mod:`pgr2m.pipeline.edit_seams` — the seams' joint speeds, and the span's clean-up with the frames outside it kept
 * :mod:`pgr2m.pipeline.edit_feet` — a standing foot kept through an edit's blends
 * :mod:`pgr2m.pipeline.edit_effects` — what each asked change reached, and what else moved
+* :mod:`pgr2m.pipeline.edit_checks` — what the span looks like as a whole: a snap, both feet off the floor, a stop
+  held mid-stride
 * :mod:`pgr2m.pipeline.edit_report` — the edit's report
 """
 
 __all__ = ["bundle", "text_to_motion", "generate", "vocabulary", "vocab_build", "timeline", "shots", "edit",
            "instructions", "pose_moves", "leg_moves", "limbs", "label_moves", "locomotion", "continuation",
            "edit_carry", "edit_codes", "edit_decoder", "edit_span", "edit_seams", "edit_feet", "edit_effects",
-           "edit_report"]
+           "edit_checks", "edit_report"]

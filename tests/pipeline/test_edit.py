@@ -1011,7 +1011,7 @@ def test_feet_apart_sinks_the_body_so_straight_standing_legs_reach_the_floor(wav
 def test_a_joint_that_snaps_inside_the_span_is_said():
     # a straightened swinging knee snapped 134 → 175 → 144° inside the held frames (10.7 m/s ankle) and the
     # report said nothing: the seams are checked at the blends only (an audit)
-    from pgr2m.pipeline.edit import _pop
+    from pgr2m.pipeline.edit_checks import pop as _pop
 
     t = np.linspace(0, 2, 41)[:, None, None]
     still = np.concatenate([np.sin(t) * [[0.1, 0.0, 0.0]], np.zeros((41, 1, 3))], axis=1)     # 0.1 m/s at most
@@ -1039,7 +1039,7 @@ def test_a_half_turn_is_measured_as_one(walk_motion):
 def test_both_feet_off_the_floor_where_the_source_stands_is_said(walk_motion):
     # "lift the left foot" on a walking take held the foot up while the other leg stepped on: the body in the air
     # for 20 of 90 frames, reported as "reached 100 %" (an audit)
-    from pgr2m.pipeline.edit import _afloat
+    from pgr2m.pipeline.edit_checks import afloat as _afloat
 
     j = walk_motion.positions.astype(np.float64)
     assert _afloat(j, j, 0, len(j)) is None
@@ -1052,7 +1052,8 @@ def test_both_feet_off_the_floor_where_the_source_stands_is_said(walk_motion):
 
 def test_a_stop_held_with_a_foot_up_is_said(wave_motion):
     # "stop" on a run held the runner mid-stride, a foot 34 cm up, and said nothing (an audit)
-    from pgr2m.pipeline.edit import _last_held, _stop_in_the_air
+    from pgr2m.pipeline.edit_checks import last_held as _last_held
+    from pgr2m.pipeline.edit_checks import stop_in_the_air as _stop_in_the_air
 
     j = wave_motion.positions.astype(np.float64)                            # standing on both feet
     w = np.zeros(len(j))

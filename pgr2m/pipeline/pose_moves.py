@@ -83,6 +83,22 @@ def _straight_arm(joints: np.ndarray, side: str, direction: np.ndarray) -> np.nd
     return out
 
 
+def _part_way(joints: np.ndarray, side: str, full: np.ndarray, factor: float) -> np.ndarray:
+    """(T, 3) the arm's direction ``factor`` of the way (by angle) from where it points to ``full`` (T, 3).
+
+    "raise the left arm slightly" went fully overhead, as the plain instruction does (an audit): "slightly" and
+    "a bit" halve a move (factor 0.5); 1 or more is the whole way."""
+    if factor >= 1.0:
+        return full
+    s, _, w = arm_chain(side)
+    now = unit(joints[:, w] - joints[:, s])
+    theta = np.arccos(np.clip((now * unit(full)).sum(-1), -1.0, 1.0))[:, None]      # (T, 1)
+    small = np.sin(theta) < 1e-6
+    sin = np.where(small, 1.0, np.sin(theta))
+    d = np.where(small, unit(full), (np.sin((1.0 - factor) * theta) * now + np.sin(factor * theta) * unit(full)) / sin)
+    return unit(d)
+
+
 def _tilted(vertical: np.ndarray, outward: np.ndarray, degrees: float) -> np.ndarray:
     a = np.radians(degrees)
     return np.cos(a) * vertical + np.sin(a) * outward
@@ -193,10 +209,10 @@ def move_joints(joints: np.ndarray, move: PoseMove, fps: float = 20.0) -> np.nda
         return _hands_radial(joints, move.side, 1.0 + 0.6 * move.factor)
     up = np.array([0.0, 1.0, 0.0])
     out_dir = outward(joints, move.side)
-    if move.kind == "arm up":
-        return _straight_arm(joints, move.side, _tilted(up, out_dir, RAISED_OUTWARD_DEG))
-    if move.kind == "arm down":
-        return _straight_arm(joints, move.side, _tilted(-up, out_dir, HANGING_OUTWARD_DEG))
+    if move.kind in ("arm up", "arm down"):
+        full = (_tilted(up, out_dir, RAISED_OUTWARD_DEG) if move.kind == "arm up" else
+                _tilted(-up, out_dir, HANGING_OUTWARD_DEG))
+        return _straight_arm(joints, move.side, _part_way(joints, move.side, full, move.factor))
     if move.kind == "elbow straight":
         return bend_in_plane(joints, move.side, 180.0)
     if move.kind == "elbow bend":

@@ -1066,3 +1066,18 @@ def test_a_stop_held_with_a_foot_up_is_said(wave_motion):
     up[low, [8, 11], 1] += 0.3
     said = _stop_in_the_air(up, j, low)
     assert said is not None and said.startswith("the stop holds a pose with the right foot")
+
+
+def test_slightly_raises_an_arm_part_of_the_way(walk_motion):
+    # "raise the left arm slightly" went fully overhead, as the plain instruction does (an audit)
+    from pgr2m.pipeline.edit_effects import move_quantity
+
+    j = walk_motion.positions.astype(np.float64)
+    (move,), (half,) = parse_instruction("raise the left arm").moves, parse_instruction("raise the left arm slightly").moves
+    assert half.factor == 0.5 and move.factor == 1
+    f = move_quantity(move)[2]
+    before, full, part = f(j), f(move_joints(j, move)), f(move_joints(j, half))
+    np.testing.assert_allclose(part, (before + full) / 2, atol=2.0)          # about half the angle, each frame
+    for a, b in ((16, 18), (18, 20)):                                         # the arm's bones keep their lengths
+        np.testing.assert_allclose(np.linalg.norm(move_joints(j, half)[:, a] - move_joints(j, half)[:, b], axis=-1),
+                                   np.linalg.norm(j[:, a] - j[:, b], axis=-1), atol=1e-9)

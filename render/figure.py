@@ -57,6 +57,21 @@ _T2M_RADIUS = T2M_BONE_RADIUS_M  # capsule radius (m) per child joint of a T2M b
 _HEAD_RADIUS = HEAD_RADIUS_M
 
 
+def _part_on_rig(t2m_joints: Sequence[str], joint_names: Sequence[str]) -> list[str]:
+    """Return a body part's joints on a rig of a known profile (a Bandai Namco, CMU or Mixamo take), by name.
+
+    ``render take.bvh --highlight right_leg`` was refused ("right_ankle … not in the motion's skeleton"): the part
+    names are T2M's. The import profile whose joints are all there names them (its own for each T2M joint)."""
+    from pgr2m.data.retarget import PROFILES
+
+    have = set(joint_names)
+    for profile in PROFILES.values():
+        mapped = [profile.joints[j].a for j in t2m_joints if j in profile.joints]
+        if mapped and all(m in have for m in mapped):
+            return list(dict.fromkeys(mapped))
+    return []
+
+
 def expand_parts(names: Sequence[str], joint_names: Sequence[str]) -> frozenset[str]:
     """Joint names from joint and/or body-part names (``arms``, ``left_leg`` …); raises on unknown names."""
     from pgr2m.errors import InputError
@@ -67,7 +82,8 @@ def expand_parts(names: Sequence[str], joint_names: Sequence[str]) -> frozenset[
         if not n:
             continue
         if n in BODY_PARTS:
-            out.update(BODY_PARTS[n])
+            own = [j for j in BODY_PARTS[n] if j in joint_names]
+            out.update(own if own else _part_on_rig(BODY_PARTS[n], joint_names))
         elif n in joint_names:
             out.add(n)
         else:

@@ -63,7 +63,8 @@ def _run(args: argparse.Namespace) -> int:
         raise InputError(f"--labels: got {len(labels)} labels for {len(motions)} motions")
     if not labels:
         labels = [
-            str(m.metadata.get("backend") or m.metadata.get("source") or Path(a).stem)
+            str(m.metadata.get("backend") or (Path(str(m.metadata["source"])).name if m.metadata.get("source")
+                                              else Path(a).stem))            # a file's name, not its whole path
             for m, a in zip(motions, args.motions, strict=True)
         ]
         if len(set(labels)) < len(labels):

@@ -521,3 +521,21 @@ def test_a_shot_is_captioned_by_the_segment_of_each_frame_and_its_bar_ticked_whe
     assert a[bar, cols].mean() > b[bar, cols].mean() + 40           # a white tick where "bows" begins
     assert (a[: h // 4] != b[: h // 4]).any()                         # the frame's segment captioned at the top
     assert not (b[: h // 4] != blank[: h // 4]).any()
+
+
+def test_a_body_part_is_found_on_a_take_of_a_known_rig(tmp_path, capsys):
+    # `render take.bvh --highlight right_leg` was refused: the part names are T2M's (an audit)
+    from bvh_fixtures import bandai_namco_bvh
+
+    from pgr2m.data.procedural import PROCEDURAL_CLIPS
+    from pgr2m.render.figure import expand_parts
+
+    names = ("Hips", "UpperLeg_R", "LowerLeg_R", "Foot_R", "Toes_R", "UpperLeg_L")
+    assert expand_parts(["right_leg"], names) == {"UpperLeg_R", "LowerLeg_R", "Foot_R", "Toes_R"}
+    with pytest.raises(Exception, match="neither a joint nor a body part"):
+        expand_parts(["tail"], names)
+    path = tmp_path / "take.bvh"
+    path.write_text(bandai_namco_bvh(PROCEDURAL_CLIPS["wave"]().positions, fps=20))
+    assert main(["render", str(path), "--highlight", "right_leg", "--frame", "5", "--size", "160x120",
+                 "--out", str(tmp_path / "t.png")]) == 0
+    capsys.readouterr()

@@ -13,7 +13,7 @@ Conventions are :mod:`pgr2m.geometry.rotations`' (Y up, metres). Colours are flo
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -57,23 +57,12 @@ _T2M_RADIUS = T2M_BONE_RADIUS_M  # capsule radius (m) per child joint of a T2M b
 _HEAD_RADIUS = HEAD_RADIUS_M
 
 
-def _part_on_rig(t2m_joints: Sequence[str], joint_names: Sequence[str]) -> list[str]:
-    """Return a body part's joints on a rig of a known profile (a Bandai Namco, CMU or Mixamo take), by name.
+def expand_parts(names: Sequence[str], joint_names: Sequence[str],
+                 aliases: Mapping[str, str] | None = None) -> frozenset[str]:
+    """Joint names from joint and/or body-part names (``arms``, ``left_leg`` …); raises on unknown names.
 
-    ``render take.bvh --highlight right_leg`` was refused ("right_ankle … not in the motion's skeleton"): the part
-    names are T2M's. The import profile whose joints are all there names them (its own for each T2M joint)."""
-    from pgr2m.data.retarget import PROFILES
-
-    have = set(joint_names)
-    for profile in PROFILES.values():
-        mapped = [profile.joints[j].a for j in t2m_joints if j in profile.joints]
-        if mapped and all(m in have for m in mapped):
-            return list(dict.fromkeys(mapped))
-    return []
-
-
-def expand_parts(names: Sequence[str], joint_names: Sequence[str]) -> frozenset[str]:
-    """Joint names from joint and/or body-part names (``arms``, ``left_leg`` …); raises on unknown names."""
+    ``aliases``: T2M joint name → the rig's own, for a rig whose joints are not T2M's (a Bandai Namco take: its
+    import profile's names, :func:`pgr2m.data.retarget.part_aliases`); a body part is then found on it."""
     from pgr2m.errors import InputError
 
     out: set[str] = set()
@@ -82,8 +71,12 @@ def expand_parts(names: Sequence[str], joint_names: Sequence[str]) -> frozenset[
         if not n:
             continue
         if n in BODY_PARTS:
-            own = [j for j in BODY_PARTS[n] if j in joint_names]
-            out.update(own if own else _part_on_rig(BODY_PARTS[n], joint_names))
+            got = [j for j in BODY_PARTS[n] if j in joint_names] or [
+                (aliases or {})[j] for j in BODY_PARTS[n] if j in (aliases or {})]
+            if not got:
+                raise InputError(f"--highlight: body part {n!r} has no joint on this skeleton (its joints: "
+                                 f"{', '.join(joint_names)}); name the joints instead")
+            out.update(got)
         elif n in joint_names:
             out.add(n)
         else:

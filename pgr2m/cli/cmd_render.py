@@ -42,6 +42,7 @@ def load_motion_arg(text: str):
 def _run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from pgr2m.data.retarget import part_aliases
     from pgr2m.render import (
         RenderConfig,
         StageConfig,
@@ -72,7 +73,7 @@ def _run(args: argparse.Namespace) -> int:
     highlight_names = [h for part in (args.highlight or []) for h in part.split(",")]
     tracks = []
     for i, (m, label) in enumerate(zip(motions, labels, strict=True)):
-        hl = expand_parts(highlight_names, m.joint_names)
+        hl = expand_parts(highlight_names, m.joint_names, part_aliases(m.joint_names))
         if args.highlight_only_last and i < len(motions) - 1:
             hl = frozenset()
         tracks.append(Track(m, label, hl, trail=args.trail))

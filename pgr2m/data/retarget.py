@@ -201,3 +201,16 @@ def retarget_positions(positions: np.ndarray, joint_names: tuple[str, ...] | lis
         out = np.stack((out[..., 0], out[..., 2], -out[..., 1]), axis=-1)
     scale = profile.metres_per_unit or guess_scale_to_metres(out)
     return out * scale
+
+
+def part_aliases(joint_names) -> dict[str, str]:
+    """Return T2M joint name → the rig's own for a rig of a known profile (every one of its joints there), else {}.
+
+    ``render take.bvh --highlight right_leg`` of a Bandai Namco take was refused: the body parts are named by
+    T2M's joints (an audit)."""
+    have = set(joint_names)
+    for profile in PROFILES.values():
+        own = {t: src.a for t, src in profile.joints.items() if src.b is None}
+        if own and all(v in have for v in own.values()):
+            return own
+    return {}

@@ -528,14 +528,20 @@ def test_a_body_part_is_found_on_a_take_of_a_known_rig(tmp_path, capsys):
     from bvh_fixtures import bandai_namco_bvh
 
     from pgr2m.data.procedural import PROCEDURAL_CLIPS
+    from pgr2m.data.retarget import part_aliases
     from pgr2m.render.figure import expand_parts
 
-    names = ("Hips", "UpperLeg_R", "LowerLeg_R", "Foot_R", "Toes_R", "UpperLeg_L")
-    assert expand_parts(["right_leg"], names) == {"UpperLeg_R", "LowerLeg_R", "Foot_R", "Toes_R"}
-    with pytest.raises(Exception, match="neither a joint nor a body part"):
-        expand_parts(["tail"], names)
     path = tmp_path / "take.bvh"
     path.write_text(bandai_namco_bvh(PROCEDURAL_CLIPS["wave"]().positions, fps=20))
+    from pgr2m.data.motion_io import load_motion
+
+    names = load_motion(path).joint_names
+    aliases = part_aliases(names)
+    assert expand_parts(["right_leg"], names, aliases) == {"UpperLeg_R", "LowerLeg_R", "Foot_R", "Toes_R"}
+    with pytest.raises(Exception, match="body part 'right_leg' has no joint on this skeleton"):
+        expand_parts(["right_leg"], names)                                     # without the rig's names
+    with pytest.raises(Exception, match="neither a joint nor a body part"):
+        expand_parts(["tail"], names, aliases)
     assert main(["render", str(path), "--highlight", "right_leg", "--frame", "5", "--size", "160x120",
                  "--out", str(tmp_path / "t.png")]) == 0
     capsys.readouterr()

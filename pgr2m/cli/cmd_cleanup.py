@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from pgr2m.errors import InputError
-from pgr2m.files import write_text_atomic
+from pgr2m.files import sha256_file, write_text_atomic
 
 
 def run(args: argparse.Namespace) -> int:
@@ -120,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
     report = out.with_suffix(".cleanup.json")
     was_report = replacing(report)            # X.bvh's and X.npz's reports are one file: the second run says so
     # the output's own hash: a BVH or USD file carries no provenance, so cleaning it again is known by this
-    said["output"] = {"file": out.name, "sha256": _sha256(out)}
+    said["output"] = {"file": out.name, "sha256": sha256_file(out)}
     write_text_atomic(report, json.dumps(said, indent=1, default=float) + "\n")
     print(summary)
     print(f"wrote {out}{was}")
@@ -135,16 +135,6 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _sha256(path: Path) -> str:
-    import hashlib
-
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def _cleaned_file(path: Path) -> dict | None:
     """Return the clean-up record of a file this command wrote, as it wrote it (its report beside it says so).
 
@@ -155,7 +145,7 @@ def _cleaned_file(path: Path) -> dict | None:
     try:
         said = json.loads(report.read_text(encoding="utf-8"))
         out = said["output"]
-        if out["file"] == path.name and out["sha256"] == _sha256(path):
+        if out["file"] == path.name and out["sha256"] == sha256_file(path):
             return {"by": "pgr2m cleanup", "report": report.name}
     except (OSError, ValueError, KeyError, TypeError):
         pass

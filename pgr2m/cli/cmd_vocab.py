@@ -96,14 +96,20 @@ def run_check(args: argparse.Namespace) -> int:
     failed = [m.text for m in matches if not m.known or m.rare] if getattr(args, "strict", False) else []
     if args.json:
         print(json.dumps({m.text: m.to_dict() for m in matches}, indent=1))
-        if failed:
-            raise InputError(f"strict vocabulary: {len(failed)} prompt(s) the model does not know or does poorly: "
-                             + " | ".join(repr(t) for t in failed))
-        return 0
+    else:
+        _print_matches(matches, args.backend)
+    if failed:
+        raise InputError(f"strict vocabulary: {len(failed)} prompt(s) the model does not know or does poorly: "
+                         + " | ".join(repr(t) for t in failed))
+    return 0
+
+
+def _print_matches(matches, backend: str) -> None:
+    """Print each prompt's verdict and its nearest captions (``vocab check`` without --json)."""
     for m in matches:
         at = f" at guidance {m.measured.guidance:g}" if m.measured is not None and m.measured.guidance else ""
         of = f" its nearest caption's action ({m.action}, {m.style})" if m.action else " its nearest caption"
-        measured = (f"; measured for{of} with {args.backend}{at}: {m.measured.passed} of {m.measured.seeds} seeds "
+        measured = (f"; measured for{of} with {backend}{at}: {m.measured.passed} of {m.measured.seeds} seeds "
                     f"passed '{m.measured.check}'" if m.measured is not None else "")
         if m.guidance is not None:
             measured += f"; generate samples it at guidance {m.guidance:g} (measured for its action)"
@@ -114,10 +120,6 @@ def run_check(args: argparse.Namespace) -> int:
         print(f"{m.text!r}: {verdict} (similarity {m.similarity:.3f}, threshold {m.threshold:.3f})")
         for cap, sim in m.nearest:
             print(f"    {sim:.3f}  {cap}")
-    if failed:
-        raise InputError(f"strict vocabulary: {len(failed)} prompt(s) the model does not know or does poorly: "
-                         + " | ".join(repr(t) for t in failed))
-    return 0
 
 
 def run_build(args: argparse.Namespace) -> int:

@@ -29,6 +29,7 @@ import numbers
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -55,7 +56,7 @@ from pgr2m.posecodes import MODEL_STRIDE
 
 __all__ = ["TextToMotionModel", "GeneratedCodes", "generate", "generate_codes", "decoded_joints", "vocabulary_matches",
            "BACKENDS", "BASE_KIND", "REFINE_KIND", "FPS", "PRECISIONS", "check_precision", "check_guidance",
-           "check_refine_guidance", "prompt_guidance", "measured_lengths", "cleanup_option"]
+           "check_refine_guidance", "prompt_guidance", "measured_lengths", "cleanup_option", "decoded_motion", "Decoded"]
 
 log = logging.getLogger(__name__)
 
@@ -181,10 +182,24 @@ def decode_codes(model: TextToMotionModel, pose: torch.Tensor, residual: torch.T
     (:func:`pgr2m.geometry.realise.realise`: exports match exactly), then with ``cleanup`` planted feet on
     a floor (:func:`pgr2m.cleanup.cleanup_motion`, told the model's own foot-contact features; its result is
     the rig's again). ``threads``/``timings``: as :func:`generate_codes` (stages ``decode`` and ``joints``)."""
+    return decoded_motion(model, pose, residual, backend, threads, timings, cleanup).joints
+
+
+class Decoded(NamedTuple):
+    """One motion decoded from its codes: joints (T, J, 3) and the model's foot contacts (T, 4)."""
+
+    joints: np.ndarray
+    contacts: np.ndarray
+
+
+def decoded_motion(model: TextToMotionModel, pose: torch.Tensor, residual: torch.Tensor | None,
+                   backend: str = "pgr2m", threads: int | ThreadPlan | None = None,
+                   timings: dict[str, float] | None = None, cleanup: CleanupConfig | None = None) -> Decoded:
+    """:func:`decode_codes`, keeping the model's own foot-contact features (the last four of its features)."""
     plan = as_plan(threads)
     feats = decode_features(model, pose, residual, backend, plan, timings)
     with stage_threads(plan, "joints", timings=timings):
-        return cleaned_joints(model, decoded_joints(feats), feats, cleanup)
+        return Decoded(cleaned_joints(model, decoded_joints(feats), feats, cleanup), feats[:, -4:])
 
 
 def cleaned_joints(model: TextToMotionModel, joints: np.ndarray, features: np.ndarray,
@@ -285,12 +300,9 @@ def generate(texts: str | Sequence[str], model: TextToMotionModel | str | os.Pat
         for row, (i, k) in enumerate(chunk):
             tl = int(codes.lengths[row])
             res = None if codes.residual is None else codes.residual[row, :, :tl]
-            plan = as_plan(threads)
-            feats = decode_features(model, codes.pose[row, :tl], res, backend, plan, timings)
-            with stage_threads(plan, "joints", timings=timings):
-                joints = cleaned_joints(model, decoded_joints(feats), feats, cleanup)
+            joints, feet = decoded_motion(model, codes.pose[row, :tl], res, backend, threads, timings, cleanup)
             # left raw: the model's own foot contacts go with it, so that `pgr2m cleanup` later is this clean-up
-            contacts = {} if cleanup is not None else {"foot_contacts": np.round(feats[:, -4:], 4).tolist()}
+            contacts = {} if cleanup is not None else {"foot_contacts": np.round(feet, 4).tolist()}
             decoder = ("como-tokenizer" if model.decoder_for(backend) is not model.tokenizer else
                        "pgr2m-tokenizer" + (" (pose codes only)" if res is None else ""))
             out.append(Motion.from_joints(

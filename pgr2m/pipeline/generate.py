@@ -56,7 +56,8 @@ from pgr2m.posecodes import MODEL_STRIDE
 
 __all__ = ["TextToMotionModel", "GeneratedCodes", "generate", "generate_codes", "decoded_joints", "vocabulary_matches",
            "BACKENDS", "BASE_KIND", "REFINE_KIND", "FPS", "PRECISIONS", "check_precision", "check_guidance",
-           "check_refine_guidance", "prompt_guidance", "measured_lengths", "cleanup_option", "decoded_motion", "Decoded"]
+           "check_refine_guidance", "prompt_guidance", "measured_lengths", "cleanup_option", "decoded_motion",
+           "Decoded"]
 
 log = logging.getLogger(__name__)
 

@@ -23,7 +23,7 @@ from typing import NamedTuple
 import numpy as np
 
 from pgr2m.errors import InputError
-from pgr2m.geometry.rotations_np import axis_angle_to_quat, qrot
+from pgr2m.geometry.rotations_np import axis_angle_to_quat, qbetween, qrot, qslerp
 from pgr2m.pipeline.leg_moves import STRAIGHT_KNEE_DEG, crouch, feet_pair, one_knee
 from pgr2m.pipeline.limbs import (
     LEGS,
@@ -92,11 +92,8 @@ def _part_way(joints: np.ndarray, side: str, full: np.ndarray, factor: float) ->
         return full
     s, _, w = arm_chain(side)
     now = unit(joints[:, w] - joints[:, s])
-    theta = np.arccos(np.clip((now * unit(full)).sum(-1), -1.0, 1.0))[:, None]      # (T, 1)
-    small = np.sin(theta) < 1e-6
-    sin = np.where(small, 1.0, np.sin(theta))
-    d = np.where(small, unit(full), (np.sin((1.0 - factor) * theta) * now + np.sin(factor * theta) * unit(full)) / sin)
-    return unit(d)
+    ident = np.broadcast_to([1.0, 0.0, 0.0, 0.0], (now.shape[0], 4))
+    return unit(qrot(qslerp(ident, qbetween(now, full), np.full(now.shape[0], float(factor))), now))
 
 
 def _tilted(vertical: np.ndarray, outward: np.ndarray, degrees: float) -> np.ndarray:

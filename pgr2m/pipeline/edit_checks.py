@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from pgr2m.pipeline.limbs import LEGS
+
 __all__ = ["pop", "afloat", "last_held", "stop_in_the_air", "POP_SHARE", "DOWN_M", "AFLOAT_FRAMES", "STOP_UP_M"]
 
 
@@ -51,7 +53,7 @@ def afloat(out: np.ndarray, source: np.ndarray, a: int, b: int) -> str | None:
     air, no foot down, for 20 of 90 frames (23 of 100 on a punch; an audit), and the report said "reached 100 %"."""
     if out.shape[1:] != (22, 3) or b - a < AFLOAT_FRAMES:
         return None
-    feet = [(7, 10), (8, 11)]
+    feet = [LEGS[side][2:] for side in ("left", "right")]            # (ankle, toe) each
     low = {k: float(source[:, k, 1].min()) for f in feet for k in f}
 
     def down(x: np.ndarray) -> np.ndarray:
@@ -80,9 +82,8 @@ def stop_in_the_air(out: np.ndarray, source: np.ndarray, f: int) -> str | None:
     runner mid-stride, a foot 34 cm up, with nothing said (an audit)."""
     if out.shape[1:] != (22, 3):
         return None
-    up = {}
-    for side, (ankle, toe) in (("left", (7, 10)), ("right", (8, 11))):
-        up[side] = min(float(out[f, k, 1] - source[:, k, 1].min()) for k in (ankle, toe))
+    up = {side: min(float(out[f, k, 1] - source[:, k, 1].min()) for k in LEGS[side][2:])   # ankle, toe
+          for side in ("left", "right")}
     side = max(up, key=up.get)
     if up[side] <= STOP_UP_M:
         return None

@@ -150,6 +150,7 @@ def _check_tracks(tracks: Sequence[Track], span: tuple[int, int] | None = None) 
     if not tracks:
         raise InputError("nothing to render: give at least one motion")
     for tr in tracks:
+        tr.motion.check_values()      # positions changed in place since the Motion was made (NaN, 1e6 m)
         unknown = set(tr.highlight) - set(tr.motion.joint_names)
         if unknown:
             raise InputError(f"highlight joints {sorted(unknown)} are not in the motion's skeleton")
@@ -398,9 +399,7 @@ def render_to_file(
     """Render to ``out`` (.mp4, .gif or .png), atomically; ``progress(1)`` is called per frame written."""
     from pgr2m.render.video import write_frames, write_png
 
-    for tr in tracks:                 # positions changed in place since each Motion was made (NaN, 1e6 m)
-        tr.motion.check_values()
-
+    _check_tracks(tracks, span)       # here, before any frame is drawn (a worker's error would wrap it)
     out = Path(out)
     suffix = out.suffix.lower()
     if suffix not in (".mp4", ".gif", ".png"):

@@ -24,7 +24,7 @@ from pgr2m.files import not_utf8
 from pgr2m.geometry.ik import IKResult, solve_ik
 from pgr2m.geometry.kinematics_np import forward_kinematics_np, rest_positions
 from pgr2m.geometry.rotations_np import qfix, qinv, qmul, qslerp
-from pgr2m.motion import Motion
+from pgr2m.motion import Motion, frames_for_duration
 
 __all__ = [
     "Rig",
@@ -145,7 +145,7 @@ def _resample(
     last pose where they run past it (an 80-frame 20 fps clip is 96 frames at 24 fps, 120 at 30; it was 95 and
     119, its last 17–33 ms cut and its last pose never shown: an audit)."""
     t_in = rot.shape[0]
-    n_out = max(int(round(t_in * fps_out / fps_in)), 1)
+    n_out = frames_for_duration(t_in, fps_in, fps_out)
     u = np.arange(n_out) * (fps_in / fps_out)  # fractional input frame of each output frame
     i0 = np.minimum(np.floor(u + 1e-9).astype(np.int64), t_in - 1)
     i1 = np.minimum(i0 + 1, t_in - 1)

@@ -21,7 +21,8 @@ from pgr2m.errors import InputError
 from pgr2m.files import write_bytes_atomic
 from pgr2m.geometry.skeleton import T2M, Skeleton
 
-__all__ = ["Motion", "MOTION_FORMAT_VERSION", "MAX_JOINT_M", "resample_positions", "frames_around", "positions_at"]
+__all__ = ["Motion", "MOTION_FORMAT_VERSION", "MAX_JOINT_M", "frames_for_duration", "resample_positions",
+           "frames_around", "positions_at"]
 
 MOTION_FORMAT_VERSION = 1
 MAX_JOINT_M = 1e4  # joints farther than 10 km from the origin are not a character's (readers refuse them too)
@@ -44,6 +45,14 @@ def positions_at(positions: np.ndarray, times: np.ndarray) -> np.ndarray:
     lo, hi, f = frames_around(times, positions.shape[0])
     w = f[:, None, None].astype(positions.dtype)
     return positions[lo] * (1 - w) + positions[hi] * w
+
+
+def frames_for_duration(num_frames: int, fps_in: float, fps_out: float) -> int:
+    """Return the frames at ``fps_out`` of a clip of ``num_frames`` at ``fps_in``, keeping its duration T / fps.
+
+    80 frames at 20 fps are 96 at 24 and 120 at 30 (the exporters' and retargeting's ``fps``; the last frames
+    hold the last pose, as :func:`resample_positions` with ``num_frames`` does)."""
+    return max(int(round(num_frames * fps_out / fps_in)), 1)
 
 
 def resample_positions(positions: np.ndarray, fps_in: float, fps_out: float,

@@ -365,11 +365,11 @@ def retarget_for_output(motion, character, opts, joint_map=None, foot_ik: bool =
     from pgr2m.character.mapping import map_joints
     from pgr2m.character.skeleton import Character, read_character
     from pgr2m.character.transfer import RetargetConfig, retarget
-    from pgr2m.motion import Motion, resample_positions
+    from pgr2m.motion import Motion, frames_for_duration, resample_positions
 
     ch = character if isinstance(character, Character) else read_character(character)
     if opts.fps is not None and abs(float(opts.fps) - motion.fps) > 1e-9:
-        frames = max(int(round(motion.num_frames * float(opts.fps) / motion.fps)), 1)   # the same duration, T/fps
-        pos = resample_positions(motion.positions, motion.fps, float(opts.fps), frames)   # (as export's --fps)
+        frames = frames_for_duration(motion.num_frames, motion.fps, float(opts.fps))   # as export's --fps
+        pos = resample_positions(motion.positions, motion.fps, float(opts.fps), frames)
         motion = Motion(motion.joint_names, motion.parents, pos, float(opts.fps), metadata=dict(motion.metadata))
     return retarget(motion, ch, map_joints(ch, joint_map), RetargetConfig(foot_ik=foot_ik, start=start))

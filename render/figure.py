@@ -65,14 +65,14 @@ def expand_parts(names: Sequence[str], joint_names: Sequence[str],
     import profile's names, :func:`pgr2m.data.retarget.part_aliases`); a body part is then found on it."""
     from pgr2m.errors import InputError
 
+    aliases = aliases or {}
     out: set[str] = set()
     for n in names:
         n = n.strip()
         if not n:
             continue
         if n in BODY_PARTS:
-            got = [j for j in BODY_PARTS[n] if j in joint_names] or [
-                (aliases or {})[j] for j in BODY_PARTS[n] if j in (aliases or {})]
+            got = [j for j in BODY_PARTS[n] if j in joint_names] or [aliases[j] for j in BODY_PARTS[n] if j in aliases]
             if not got:
                 raise InputError(f"--highlight: body part {n!r} has no joint on this skeleton (its joints: "
                                  f"{', '.join(joint_names)}); name the joints instead")
